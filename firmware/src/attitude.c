@@ -1,0 +1,3 @@
+#include "twip/attitude.h"
+
+typedef int twip_attitude_placeholder_t;

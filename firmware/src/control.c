@@ -1,0 +1,3 @@
+#include "twip/control.h"
+
+typedef int twip_control_placeholder_t;

@@ -1,0 +1,3 @@
+#include "twip/estimator.h"
+
+typedef int twip_estimator_placeholder_t;

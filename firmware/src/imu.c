@@ -1,0 +1,3 @@
+#include "twip/imu.h"
+
+typedef int twip_imu_placeholder_t;

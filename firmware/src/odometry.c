@@ -1,0 +1,3 @@
+#include "twip/odometry.h"
+
+typedef int twip_odometry_placeholder_t;

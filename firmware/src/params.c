@@ -1,0 +1,3 @@
+#include "twip/params.h"
+
+typedef int twip_params_placeholder_t;

@@ -1,0 +1,3 @@
+#include "twip/trajectory.h"
+
+typedef int twip_trajectory_placeholder_t;

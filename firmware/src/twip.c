@@ -1,0 +1,3 @@
+#include "twip/twip.h"
+
+typedef int twip_top_placeholder_t;

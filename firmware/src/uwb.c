@@ -1,0 +1,3 @@
+#include "twip/uwb.h"
+
+typedef int twip_uwb_placeholder_t;

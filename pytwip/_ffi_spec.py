@@ -1,0 +1,36 @@
+"""Makes the cffi FFI description of the firmware from its public headers.
+
+The cdef is the firmware's own umbrella header run through the C preprocessor
+with TWIP_CDEF defined (system includes are skipped there), so the C API is
+declared exactly once, in firmware/include/twip/*.h.
+"""
+import os
+import shlex
+import subprocess
+import sysconfig
+from pathlib import Path
+
+
+def include_dirs(fw_dir: Path, fw_build: Path):
+    dirs = [str(Path(fw_dir) / "include")]
+    gen = Path(fw_build) / "generated"
+    if gen.is_dir():
+        dirs.append(str(gen))
+    return dirs
+
+
+def preprocess_cdef(fw_dir: Path) -> str:
+    cc = os.environ.get("CC") or sysconfig.get_config_var("CC") or "cc"
+    cmd = shlex.split(cc) + ["-E", "-P", "-DTWIP_CDEF", "-I", str(Path(fw_dir) / "include"),
+                             str(Path(fw_dir) / "include" / "twip" / "twip.h")]
+    out = subprocess.run(cmd, check=True, capture_output=True, text=True).stdout
+    return out
+
+
+def make_ffi(fw_dir: Path, fw_build: Path):
+    from cffi import FFI
+
+    ffi = FFI()
+    ffi.cdef(preprocess_cdef(fw_dir))
+    ffi.set_source("pytwip._twip", '#include "twip/twip.h"\n')
+    return ffi
