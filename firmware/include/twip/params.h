@@ -1,5 +1,58 @@
-/** @file params.h  (placeholder: to be written) */
+/**
+ * @file params.h
+ * @brief Typed parameter descriptors: name, type, range, unit, where the value
+ *        lives in a configuration struct. The firmware's table of every tunable
+ *        is in twip.c; this module is the generic machinery that validates,
+ *        reads and writes one entry.
+ *
+ * Values cross the API as float32 (as MAVLink's PARAM_VALUE/PARAM_SET carry
+ * them, C-cast encoding). Integer parameters must be integral and are stored
+ * in their own type. A refused write changes nothing.
+ */
 #ifndef TWIP_PARAMS_H
 #define TWIP_PARAMS_H
+
 #include "twip/common.h"
-#endif
+
+/** Longest parameter name (MAVLink's param_id is 16 chars, not NUL-terminated when full). */
+#define TWIP_PARAM_NAME_MAX 16
+
+/** Parameter types; the values are MAVLink's MAV_PARAM_TYPE numbers. */
+typedef enum {
+  TWIP_PARAM_U8 = 1,
+  TWIP_PARAM_I8 = 2,
+  TWIP_PARAM_U16 = 3,
+  TWIP_PARAM_I16 = 4,
+  TWIP_PARAM_U32 = 5,
+  TWIP_PARAM_I32 = 6,
+  TWIP_PARAM_F32 = 9
+} twip_param_type_t;
+
+/** One entry of a parameter table. */
+typedef struct {
+  const char *name;  /**< upper-case, at most TWIP_PARAM_NAME_MAX chars */
+  uint8_t type;      /**< twip_param_type_t */
+  uint16_t offset;   /**< byte offset of the value in the configuration struct */
+  uint16_t groups;   /**< bit mask of the modules that must be re-initialised */
+  float min;         /**< smallest allowed value (inclusive) */
+  float max;         /**< largest allowed value (inclusive) */
+  const char *unit;  /**< SI unit, "" when dimensionless */
+  const char *desc;  /**< one-line description */
+} twip_param_desc_t;
+
+/** Check a value against a descriptor (NaN, range, integrality). */
+twip_status_t twip_param_check(const twip_param_desc_t *d, float value);
+
+/** Read the value of d from the struct at base, as float. */
+float twip_param_get(const twip_param_desc_t *d, const void *base);
+
+/** Validate then store value into the struct at base; on refusal nothing is written. */
+twip_status_t twip_param_put(const twip_param_desc_t *d, void *base, float value);
+
+/**
+ * Index of the entry called name (compared over at most TWIP_PARAM_NAME_MAX
+ * chars, so a 16-char MAVLink id without NUL works), or -1.
+ */
+int32_t twip_param_find(const twip_param_desc_t *table, uint32_t n, const char *name);
+
+#endif /* TWIP_PARAMS_H */

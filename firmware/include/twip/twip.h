@@ -1,6 +1,35 @@
-/** @file twip.h  The firmware's top level (placeholder: to be written). */
+/**
+ * @file twip.h
+ * @brief The firmware's top level: one object, one fixed-rate step function.
+ *
+ * The board (a real MCU's timer interrupt, or the SIL) fills a twip_inputs_t
+ * with what its peripherals delivered — the raw 14-byte MPU-6050 burst, the two
+ * 16-bit encoder counters, the UWB ranges with per-anchor "new" flags, the tick
+ * number — and calls twip_step() at the configured control rate. It returns the
+ * wheel torque commands. Time is the tick count times the configured period;
+ * nothing reads a clock.
+ *
+ * Mode machine (custom_mode numbers are the MAVLink link's):
+ *   IDLE (0): torques zero. Sensing and estimation keep running.
+ *   BALANCE (1): balance in place (v_d = omega_d = 0). Needs armed.
+ *   TRACK (2): follow the configured trajectory; its clock starts (t = 0) on
+ *              the tick TRACK is entered. Needs armed.
+ *   MANUAL (3): reserved for the command link (joystick); refused for now.
+ * Disarming returns to IDLE. |theta| above tip_angle_rad while in BALANCE or
+ * TRACK drops to IDLE, disarms and latches TWIP_FLAG_TIP_LATCHED; only a new
+ * arm request (with the vehicle back within arm_max_tilt_rad) clears it.
+ * Consecutive IMU read failures (imu_ok == 0 or an undecodable burst) beyond
+ * imu_fault_ticks disarm the same way.
+ *
+ * Parameters: every tunable is an entry of the parameter table (name, type,
+ * default, min, max, unit). Rule: parameters are written only while disarmed
+ * (TWIP_ERR_STATE otherwise) — a deliberate choice, so a gain, a rate or a
+ * trajectory never changes under a balancing vehicle. A refused write (range,
+ * NaN, type, or the module rejecting the combination) changes nothing.
+ */
 #ifndef TWIP_TWIP_H
 #define TWIP_TWIP_H
+
 #include "twip/common.h"
 #include "twip/params.h"
 #include "twip/imu.h"
@@ -10,4 +39,134 @@
 #include "twip/estimator.h"
 #include "twip/trajectory.h"
 #include "twip/control.h"
-#endif
+
+/** Operating modes (MAVLink custom_mode values). */
+typedef enum {
+  TWIP_MODE_IDLE = 0,
+  TWIP_MODE_BALANCE = 1,
+  TWIP_MODE_TRACK = 2,
+  TWIP_MODE_MANUAL = 3
+} twip_mode_t;
+
+/** Bits of twip_outputs_t.flags. */
+typedef enum {
+  TWIP_FLAG_ARMED = 1 << 0,
+  TWIP_FLAG_TIP_LATCHED = 1 << 1,
+  TWIP_FLAG_IMU_FAULT = 1 << 2,      /**< IMU read failed this tick */
+  TWIP_FLAG_IMU_SATURATED = 1 << 3,  /**< a raw IMU channel at full scale */
+  TWIP_FLAG_ATT_VALID = 1 << 4,      /**< attitude filter initialised */
+  TWIP_FLAG_POS_VALID = 1 << 5,      /**< position initialised by UWB */
+  TWIP_FLAG_UWB_FIX = 1 << 6,        /**< a UWB fix was produced this tick */
+  TWIP_FLAG_UWB_REJECTED = 1 << 7,   /**< this tick's fix was refused */
+  TWIP_FLAG_TORQUE_SAT = 1 << 8,     /**< a wheel torque was clamped */
+  TWIP_FLAG_ENC_GLITCH = 1 << 9,     /**< an implausible encoder step was ignored */
+  TWIP_FLAG_INPUT_ERROR = 1 << 10,   /**< some input was refused this tick */
+  TWIP_FLAG_IMU_FAILSAFE = 1 << 11   /**< disarmed by consecutive IMU failures (latched) */
+} twip_flag_t;
+
+/** What the board delivers every control tick. */
+typedef struct {
+  uint32_t tick;                               /**< tick number, +1 per call */
+  uint8_t imu_ok;                              /**< 1 when the I2C burst read succeeded */
+  uint8_t imu_burst[TWIP_IMU_BURST_LEN];       /**< MPU-6050 registers 0x3B..0x48 */
+  uint16_t enc_left;                           /**< raw 16-bit left encoder counter */
+  uint16_t enc_right;                          /**< raw 16-bit right encoder counter */
+  uint8_t uwb_new_mask;                        /**< bit i: uwb_range_m[i] is a new range */
+  float uwb_range_m[TWIP_UWB_N_ANCHORS];       /**< latest tag-anchor ranges */
+} twip_inputs_t;
+
+/** What the firmware returns every tick. */
+typedef struct {
+  float tau_left_nm;   /**< left wheel torque command (clamped) */
+  float tau_right_nm;  /**< right wheel torque command (clamped) */
+  uint8_t mode;        /**< twip_mode_t */
+  uint32_t flags;      /**< twip_flag_t bits */
+  int32_t status;      /**< first error of this tick, TWIP_OK if none */
+} twip_outputs_t;
+
+/** Top-level configuration: the firmware's own settings and every module's. */
+typedef struct {
+  float rate_hz;             /**< control rate, 100 .. 1000; sets every module's dt */
+  float tip_angle_rad;       /**< |theta| beyond this in BALANCE/TRACK → IDLE, latched */
+  float arm_max_tilt_rad;    /**< arming refused while |theta| exceeds this */
+  uint16_t imu_fault_ticks;  /**< consecutive IMU failures tolerated before disarm */
+  float yaw0_rad;            /**< heading the vehicle is placed at (EST_YAW0) */
+  float tag_height_m;        /**< UWB tag height above the axle along body z */
+  twip_imu_cfg_t imu;
+  twip_attitude_cfg_t att;
+  twip_odometry_cfg_t odo;
+  twip_uwb_cfg_t uwb;
+  twip_estimator_cfg_t est;
+  twip_traj_cfg_t traj;
+  twip_control_cfg_t ctrl;
+} twip_cfg_t;
+
+/** The firmware object; caller-owned, one per vehicle. */
+typedef struct {
+  twip_cfg_t cfg;
+  twip_imu_t imu;
+  twip_attitude_t att;
+  twip_odometry_t odo;
+  twip_uwb_t uwb;
+  twip_estimator_t est;
+  twip_traj_t traj;
+  twip_control_t ctrl;
+  uint8_t mode;
+  bool armed;
+  bool tip_latched;
+  bool imu_failsafe;
+  bool have_tick;
+  uint32_t tick;             /**< last tick stepped */
+  uint32_t track_start_tick; /**< tick TRACK was entered (trajectory t = 0) */
+  uint16_t imu_fail_run;     /**< consecutive IMU failures */
+  uint32_t n_steps;
+  uint32_t n_imu_failures;
+  uint32_t n_input_errors;
+  uint32_t last_flags;
+  twip_imu_sample_t imu_sample;
+  twip_state_t state;        /**< estimate used this tick */
+  twip_ref_t ref;            /**< reference this tick (TRACK) */
+  float traj_t_s;            /**< trajectory time this tick (TRACK) */
+  twip_control_out_t ctrl_out;
+  twip_uwb_fix_t uwb_fix;    /**< last UWB fix */
+} twip_fw_t;
+
+/** Fill cfg with the firmware's defaults (every module's default config). */
+void twip_cfg_defaults(twip_cfg_t *cfg);
+
+/** Initialise a firmware object; the cfg is validated by every module. */
+twip_status_t twip_init(twip_fw_t *fw, const twip_cfg_t *cfg);
+
+/** One control tick. Always writes out (zero torques on any error). */
+twip_status_t twip_step(twip_fw_t *fw, const twip_inputs_t *in, twip_outputs_t *out);
+
+/** Arm (true) or disarm (false). Arming is refused with TWIP_ERR_STATE when
+ *  the attitude is not initialised, |theta| > arm_max_tilt_rad or the IMU is failing. */
+twip_status_t twip_arm(twip_fw_t *fw, bool arm);
+
+/** Request a mode (twip_mode_t). BALANCE/TRACK need armed (TWIP_ERR_STATE). */
+twip_status_t twip_set_mode(twip_fw_t *fw, uint8_t mode);
+
+/** Number of entries of the parameter table. */
+uint32_t twip_param_count(void);
+/** Descriptor of entry index, NULL when out of range. */
+const twip_param_desc_t *twip_param_desc(uint32_t index);
+/** Index of the parameter called name, -1 if unknown. */
+int32_t twip_param_index(const char *name);
+/** Current value of entry index. */
+twip_status_t twip_param_read(const twip_fw_t *fw, uint32_t index, float *value);
+/** Default value of entry index. */
+twip_status_t twip_param_default(uint32_t index, float *value);
+/** Write entry index (disarmed only); the affected modules are re-initialised. */
+twip_status_t twip_param_write(twip_fw_t *fw, uint32_t index, float value);
+
+/** Getters. */
+uint8_t twip_get_mode(const twip_fw_t *fw);
+bool twip_get_armed(const twip_fw_t *fw);
+twip_status_t twip_get_state(const twip_fw_t *fw, twip_state_t *out);
+twip_status_t twip_get_control(const twip_fw_t *fw, twip_control_out_t *out);
+twip_status_t twip_get_ref(const twip_fw_t *fw, twip_ref_t *out);
+/** Start pose of the configured trajectory (where the SIL places the vehicle). */
+twip_status_t twip_get_start_pose(const twip_fw_t *fw, float *x_m, float *y_m, float *delta_rad);
+
+#endif /* TWIP_TWIP_H */

@@ -1,0 +1,170 @@
+"""pytwip.Firmware: a thin wrapper over the C firmware object.
+
+Every struct crossing the boundary is allocated once (``ffi.new`` in
+``__init__``) and reused, so the control loop allocates nothing per tick.
+C status codes become :class:`TwipError` with the firmware's own message.
+"""
+from __future__ import annotations
+
+from typing import Dict, Iterable, Optional
+
+from ._twip import ffi, lib
+
+MODES = {"IDLE": lib.TWIP_MODE_IDLE, "BALANCE": lib.TWIP_MODE_BALANCE,
+         "TRACK": lib.TWIP_MODE_TRACK, "MANUAL": lib.TWIP_MODE_MANUAL}
+MODE_NAMES = {v: k for k, v in MODES.items()}
+IMU_BURST_LEN = 14
+TRAJECTORIES = {"circle": 0, "trifolium": 1, "hexagon": 2}
+INNER = {"P": 0, "S": 1, "2S": 2}
+OUTER = {"D": 0, "B": 1}
+
+
+class TwipError(RuntimeError):
+    """A firmware call refused its input; ``status`` is the C status code."""
+
+    def __init__(self, status: int, what: str):
+        self.status = int(status)
+        msg = ffi.string(lib.twip_status_str(self.status)).decode()
+        super().__init__(f"{what}: {msg} (status {self.status})")
+
+
+def check(status: int, what: str) -> int:
+    if status != lib.TWIP_OK:
+        raise TwipError(status, what)
+    return status
+
+
+def struct_to_dict(cdata) -> Dict[str, object]:
+    """Copy a cffi struct (pointer or value) into a plain dict (arrays → lists)."""
+    t = ffi.typeof(cdata)
+    if t.kind == "pointer":
+        t = t.item
+        cdata = cdata[0]
+    out = {}
+    for name, field in t.fields:
+        v = getattr(cdata, name)
+        if field.type.kind == "array":
+            v = list(v)
+        elif field.type.kind == "struct":
+            v = struct_to_dict(ffi.addressof(cdata, name))
+        out[name] = v
+    return out
+
+
+def parse_ctrl(ctrl: str):
+    """'2S-B' → (inner, outer) codes; clear error otherwise."""
+    try:
+        inner, outer = ctrl.upper().split("-")
+        return INNER[inner], OUTER[outer]
+    except (ValueError, KeyError):
+        raise ValueError(f"unknown controller {ctrl!r}: expected INNER-OUTER with INNER in "
+                         f"{sorted(INNER)} and OUTER in {sorted(OUTER)}, e.g. 2S-B") from None
+
+
+class Firmware:
+    """One firmware instance (one vehicle)."""
+
+    def __init__(self, params: Optional[Dict[str, float]] = None):
+        self._cfg = ffi.new("twip_cfg_t *")
+        lib.twip_cfg_defaults(self._cfg)
+        self._fw = ffi.new("twip_fw_t *")
+        check(lib.twip_init(self._fw, self._cfg), "twip_init")
+        self.inputs = ffi.new("twip_inputs_t *")
+        self.outputs = ffi.new("twip_outputs_t *")
+        self._state = ffi.new("twip_state_t *")
+        self._ref = ffi.new("twip_ref_t *")
+        self._ctrl = ffi.new("twip_control_out_t *")
+        self._f = ffi.new("float[3]")
+        self._imu_buf = ffi.cast("uint8_t *", ffi.addressof(self.inputs[0], "imu_burst"))
+        for name, value in (params or {}).items():
+            self.set_param(name, value)
+
+    # -- the control tick -------------------------------------------------
+    def step(self):
+        """Run one tick on ``self.inputs``; returns ``self.outputs`` (reused)."""
+        lib.twip_step(self._fw, self.inputs, self.outputs)
+        return self.outputs
+
+    def set_imu_burst(self, burst: bytes) -> None:
+        if len(burst) != IMU_BURST_LEN:
+            raise ValueError(f"an MPU-6050 burst is {IMU_BURST_LEN} bytes, got {len(burst)}")
+        ffi.memmove(self._imu_buf, burst, 14)
+
+    # -- commands ---------------------------------------------------------
+    def arm(self) -> None:
+        check(lib.twip_arm(self._fw, True), "arm")
+
+    def disarm(self) -> None:
+        check(lib.twip_arm(self._fw, False), "disarm")
+
+    def set_mode(self, mode) -> None:
+        code = MODES[mode.upper()] if isinstance(mode, str) else int(mode)
+        check(lib.twip_set_mode(self._fw, code), f"set mode {mode}")
+
+    @property
+    def mode(self) -> str:
+        return MODE_NAMES.get(lib.twip_get_mode(self._fw), "?")
+
+    @property
+    def armed(self) -> bool:
+        return bool(lib.twip_get_armed(self._fw))
+
+    # -- parameters -------------------------------------------------------
+    def _index(self, name: str) -> int:
+        i = lib.twip_param_index(name.upper().encode())
+        if i < 0:
+            raise KeyError(f"unknown parameter {name!r}")
+        return i
+
+    def set_param(self, name: str, value: float) -> None:
+        check(lib.twip_param_write(self._fw, self._index(name), float(value)),
+              f"set parameter {name}={value}")
+
+    def get_param(self, name: str) -> float:
+        v = ffi.new("float *")
+        check(lib.twip_param_read(self._fw, self._index(name), v), f"read parameter {name}")
+        return v[0]
+
+    @staticmethod
+    def param_table() -> list:
+        """Every parameter: name, type, default, min, max, unit, description."""
+        rows = []
+        v = ffi.new("float *")
+        for i in range(lib.twip_param_count()):
+            d = lib.twip_param_desc(i)
+            lib.twip_param_default(i, v)
+            rows.append({"name": ffi.string(d.name).decode(), "type": int(d.type),
+                         "default": v[0], "min": d.min, "max": d.max,
+                         "unit": ffi.string(d.unit).decode(), "desc": ffi.string(d.desc).decode()})
+        return rows
+
+    def params(self) -> Dict[str, float]:
+        v = ffi.new("float *")
+        out = {}
+        for i in range(lib.twip_param_count()):
+            lib.twip_param_read(self._fw, i, v)
+            out[ffi.string(lib.twip_param_desc(i).name).decode()] = v[0]
+        return out
+
+    # -- observation ------------------------------------------------------
+    def state(self) -> Dict[str, float]:
+        lib.twip_get_state(self._fw, self._state)
+        return struct_to_dict(self._state)
+
+    def ref(self) -> Dict[str, float]:
+        lib.twip_get_ref(self._fw, self._ref)
+        return struct_to_dict(self._ref)
+
+    def control(self) -> Dict[str, object]:
+        lib.twip_get_control(self._fw, self._ctrl)
+        return struct_to_dict(self._ctrl)
+
+    def start_pose(self):
+        f = self._f
+        check(lib.twip_get_start_pose(self._fw, f, f + 1, f + 2), "start pose")
+        return f[0], f[1], f[2]
+
+    @property
+    def raw(self):
+        """The underlying ``twip_fw_t *`` (for tests and fast loops)."""
+        return self._fw

@@ -1,0 +1,168 @@
+"""The top-level firmware object: step function, mode machine, safety cut-offs,
+determinism and instance independence — driven with hand-made raw inputs."""
+import math
+import struct
+
+import pytest
+
+from pytwip._twip import ffi, lib
+from pytwip.firmware import Firmware, TwipError
+
+G0 = 9.80665
+ACC_LSB_PER_G = 8192.0      # default ACCEL_FS_SEL = 1 (±4 g)
+GYRO_LSB_PER_DPS = 65.5     # default FS_SEL = 1 (±500 °/s)
+ANCHORS = [(6, 6, 2.0), (-6, 6, 2.5), (-6, -6, 2.0), (6, -6, 2.5)]
+
+
+def burst(acc_mps2=(0.0, 0.0, G0), gyro_radps=(0.0, 0.0, 0.0), temp_c=25.0):
+    def i16(v):
+        return max(-32768, min(32767, int(round(v))))
+    a = [i16(x / G0 * ACC_LSB_PER_G) for x in acc_mps2]
+    g = [i16(math.degrees(x) * GYRO_LSB_PER_DPS) for x in gyro_radps]
+    t = i16((temp_c - 36.53) * 340.0)
+    return struct.pack(">7h", a[0], a[1], a[2], t, g[0], g[1], g[2])
+
+
+def tilted(theta):
+    return burst(acc_mps2=(-G0 * math.sin(theta), 0.0, G0 * math.cos(theta)))
+
+
+def feed(fw, imu=None, ticks=1, imu_ok=1, pos=(0.0, 0.0, 0.19), uwb_every=20):
+    inp = fw.inputs
+    for _ in range(ticks):
+        k = getattr(fw, "_k", 0)
+        inp.tick = k
+        inp.imu_ok = imu_ok
+        fw.set_imu_burst(imu if imu is not None else tilted(0.0))
+        if k % uwb_every == 0:
+            for i, a in enumerate(ANCHORS):
+                inp.uwb_range_m[i] = math.dist(pos, a)
+            inp.uwb_new_mask = 0xF
+        else:
+            inp.uwb_new_mask = 0
+        fw.step()
+        fw._k = k + 1
+    return fw.outputs
+
+
+def hold_upright(fw, ticks=100):
+    return feed(fw, tilted(0.0), ticks)
+
+
+def test_idle_outputs_zero_torque_and_flags():
+    fw = Firmware()
+    out = hold_upright(fw, 100)
+    assert out.mode == lib.TWIP_MODE_IDLE
+    assert out.tau_left_nm == 0.0 and out.tau_right_nm == 0.0
+    assert out.flags & lib.TWIP_FLAG_ATT_VALID
+    assert out.flags & lib.TWIP_FLAG_POS_VALID
+    assert not out.flags & lib.TWIP_FLAG_ARMED
+    st = fw.state()
+    assert abs(st["theta_rad"]) < 1e-4
+    assert st["x_m"] == pytest.approx(0.0, abs=1e-3) and st["y_m"] == pytest.approx(0.0, abs=1e-3)
+
+
+def test_arming_rules():
+    fw = Firmware()
+    with pytest.raises(TwipError) as e:          # no attitude yet
+        fw.arm()
+    assert e.value.status == lib.TWIP_ERR_STATE
+    with pytest.raises(TwipError):
+        fw.set_mode("BALANCE")                   # not armed
+    feed(fw, tilted(0.6), 200)                   # beyond ARM_MAX_TILT
+    with pytest.raises(TwipError):
+        fw.arm()
+    hold_upright(fw, 400)
+    fw.arm()
+    assert fw.armed and fw.mode == "IDLE"
+    with pytest.raises(TwipError):
+        fw.set_mode("MANUAL")                    # reserved for the link
+    with pytest.raises(TwipError):
+        fw.set_mode(7)
+    fw.set_mode("BALANCE")
+    assert fw.mode == "BALANCE"
+    fw.disarm()
+    assert fw.mode == "IDLE" and not fw.armed
+
+
+def test_balance_pushes_back_against_tilt():
+    fw = Firmware()
+    hold_upright(fw, 100)
+    feed(fw, tilted(0.1), 300)
+    fw.arm()
+    fw.set_mode("BALANCE")
+    out = feed(fw, tilted(0.1), 1)
+    # leaning forward: the wheels must drive forward (positive torque on both wheels
+    # pushes the body back by reaction, model.md 1.3: the body feels -tau_v)
+    assert out.tau_left_nm > 0 and out.tau_right_nm > 0
+    assert out.flags & lib.TWIP_FLAG_ARMED
+
+
+def test_tip_over_latches_idle():
+    fw = Firmware()
+    hold_upright(fw, 200)
+    fw.arm()
+    fw.set_mode("BALANCE")
+    tip = fw.get_param("SAFE_TIP_RAD")
+    out = feed(fw, tilted(tip + 0.3), 400)
+    assert out.mode == lib.TWIP_MODE_IDLE
+    assert out.tau_left_nm == 0.0 and out.tau_right_nm == 0.0
+    assert out.flags & lib.TWIP_FLAG_TIP_LATCHED
+    assert not fw.armed
+    with pytest.raises(TwipError):
+        fw.set_mode("BALANCE")
+    hold_upright(fw, 600)                     # still latched while upright again
+    assert fw.outputs.flags & lib.TWIP_FLAG_TIP_LATCHED
+    fw.arm()                                  # a deliberate re-arm clears it
+    assert not (feed(fw, tilted(0.0), 1).flags & lib.TWIP_FLAG_TIP_LATCHED)
+
+
+def test_imu_failure_disarms():
+    fw = Firmware()
+    hold_upright(fw, 200)
+    fw.arm()
+    fw.set_mode("BALANCE")
+    n = int(fw.get_param("SAFE_IMU_FAULT_N"))
+    out = feed(fw, tilted(0.0), n, imu_ok=0)
+    assert out.flags & lib.TWIP_FLAG_IMU_FAULT
+    assert fw.armed                           # tolerated up to n failures
+    out = feed(fw, tilted(0.0), 1, imu_ok=0)
+    assert not fw.armed and out.mode == lib.TWIP_MODE_IDLE
+    assert out.flags & lib.TWIP_FLAG_IMU_FAILSAFE
+
+
+def test_null_and_backwards_tick():
+    fw = Firmware()
+    hold_upright(fw, 10)
+    assert lib.twip_step(ffi.NULL, fw.inputs, fw.outputs) == lib.TWIP_ERR_NULL
+    assert lib.twip_step(fw.raw, ffi.NULL, fw.outputs) == lib.TWIP_ERR_NULL
+    fw.inputs.tick = 3                        # went backwards
+    assert lib.twip_step(fw.raw, fw.inputs, fw.outputs) == lib.TWIP_ERR_INVALID
+    assert fw.outputs.tau_left_nm == 0.0 and fw.outputs.flags & lib.TWIP_FLAG_INPUT_ERROR
+
+
+def test_bad_uwb_range_refused_but_step_runs():
+    fw = Firmware()
+    hold_upright(fw, 50)
+    fw.inputs.tick = fw._k
+    fw.inputs.uwb_range_m[2] = float("nan")
+    fw.inputs.uwb_new_mask = 0xF
+    out = fw.step()
+    assert out.flags & lib.TWIP_FLAG_INPUT_ERROR
+    assert fw.state()["x_m"] == pytest.approx(0.0, abs=1e-3)
+
+
+def test_deterministic_and_independent_instances():
+    def run(fw, theta):
+        hold_upright(fw, 100)
+        fw.arm()
+        fw.set_mode("BALANCE")
+        return [tuple((o.tau_left_nm, o.tau_right_nm)) for o in
+                (feed(fw, tilted(theta), 1) for _ in range(50))]
+    a, b, c = Firmware(), Firmware(), Firmware()
+    # interleave a and c so shared hidden state would show
+    ra = run(a, 0.05)
+    rc = run(c, -0.05)
+    rb = run(b, 0.05)
+    assert ra == rb
+    assert ra != rc
