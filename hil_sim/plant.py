@@ -1,0 +1,348 @@
+"""Nonlinear TWIP plant of model.md section 1.3 (the simulated world).
+
+State (9 floats, in this order, see ``STATE_NAMES``)::
+
+    x, y        axle-centre position in the inertial frame [m]
+    delta       heading from X toward Y [rad]  (continuous, NOT wrapped)
+    v           forward speed of the axle centre [m/s]
+    w           yaw rate omega = d(delta)/dt [rad/s]
+    theta       body tilt, positive leaning forward [rad]
+    theta_rate  d(theta)/dt [rad/s]
+    phi_l/phi_r absolute wheel angles [rad] (not relative to the body);
+                d(phi_l)/dt = (v - D w)/r,  d(phi_r)/dt = (v + D w)/r
+
+Input: wheel torques tau_l, tau_r [N m] applied between body and wheel
+(tau_v = tau_l + tau_r, tau_w = tau_r - tau_l).
+
+Dynamics (model.md 1.3, explicit form)::
+
+    w_dot     = f1 + g1 tau_w
+    v_dot     = f2 + g2 tau_v
+    theta_ddot = f3 + g3 tau_v
+
+Integration is classical RK4 with the torques held constant over the step.
+Plain Python floats and ``math`` are used on purpose: for a 9-state system
+they are several times faster than numpy.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+from typing import Mapping, NamedTuple, Sequence
+
+STATE_NAMES = ("x", "y", "delta", "v", "w", "theta", "theta_rate", "phi_l", "phi_r")
+IX, IY, IDELTA, IV, IW, ITHETA, ITHETA_RATE, IPHI_L, IPHI_R = range(9)
+N_STATE = 9
+INPUT_NAMES = ("tau_l", "tau_r")
+
+
+@dataclass(frozen=True)
+class PlantParams:
+    """Physical parameters (model.md Table 1), SI units."""
+
+    m: float = 2.0           #: body mass [kg]
+    M_w: float = 0.03        #: mass of each wheel [kg]
+    r: float = 0.04          #: wheel radius [m]
+    l: float = 0.1           #: axle to body CoM [m]
+    J_w: float = 3.17e-5     #: wheel inertia about its axle [kg m^2]
+    J_theta: float = 0.003   #: body pitch inertia about the CoM [kg m^2]
+    J_delta: float = 0.002   #: body yaw inertia [kg m^2]
+    D: float = 0.17          #: half the distance between the wheels [m]
+    g: float = 9.8           #: gravity [m/s^2]
+
+    def __post_init__(self) -> None:
+        for f in dataclasses.fields(self):
+            _check_positive_finite(f.name, getattr(self, f.name))
+
+    # ---- derived quantities -------------------------------------------
+    @property
+    def P(self) -> float:
+        """P = m l^2 + J_theta."""
+        return self.m * self.l ** 2 + self.J_theta
+
+    @property
+    def Q(self) -> float:
+        """Q = m + 2 M_w + 2 J_w / r^2."""
+        return self.m + 2.0 * self.M_w + 2.0 * self.J_w / self.r ** 2
+
+    @property
+    def alpha(self) -> float:
+        """alpha = D^2 (2 M_w + J_w / r^2) + J_delta (as coded in [3p])."""
+        return self.D ** 2 * (2.0 * self.M_w + self.J_w / self.r ** 2) + self.J_delta
+
+    def beta(self, theta: float) -> float:
+        """beta(theta) = P Q - m^2 l^2 cos^2(theta)."""
+        c = math.cos(theta)
+        return self.P * self.Q - (self.m * self.l * c) ** 2
+
+    def I_w(self, theta: float) -> float:
+        """Yaw inertia I_omega(theta) = alpha + m l^2 sin^2(theta)."""
+        s = math.sin(theta)
+        return self.alpha + self.m * self.l ** 2 * s * s
+
+    # ---- construction -------------------------------------------------
+    @classmethod
+    def field_names(cls) -> tuple:
+        return tuple(f.name for f in dataclasses.fields(cls))
+
+    def with_overrides(self, overrides: Mapping[str, float]) -> "PlantParams":
+        """A copy with some parameters replaced, e.g. ``{"m": 2.4}``.
+
+        Raises KeyError for an unknown name and ValueError for a value that is
+        not a positive finite number.
+        """
+        names = self.field_names()
+        unknown = [k for k in overrides if k not in names]
+        if unknown:
+            raise KeyError(
+                f"unknown plant parameter(s) {unknown}; valid names: {', '.join(names)}")
+        clean = {}
+        for k, val in overrides.items():
+            clean[k] = _check_positive_finite(k, val)
+        return dataclasses.replace(self, **clean)
+
+    def as_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+    def to_firmware(self) -> dict:
+        """The parameters keyed by the C ``twip_plant_params_t`` field names."""
+        return {c: getattr(self, p) for p, c in _FW_FIELDS.items()}
+
+
+#: Python field name -> twip_plant_params_t field name (firmware/common.h)
+_FW_FIELDS = {
+    "m": "m_kg", "M_w": "mw_kg", "r": "r_m", "l": "l_m", "J_w": "jw_kgm2",
+    "J_theta": "jtheta_kgm2", "J_delta": "jdelta_kgm2", "D": "d_m", "g": "g_mps2",
+}
+FIRMWARE_FIELDS = dict(_FW_FIELDS)
+
+
+def _check_positive_finite(name: str, val) -> float:
+    if isinstance(val, bool) or not isinstance(val, (int, float)):
+        raise ValueError(f"plant parameter {name!r} must be a number, got {val!r}")
+    val = float(val)
+    if not math.isfinite(val) or val <= 0.0:
+        raise ValueError(f"plant parameter {name!r} must be positive and finite, got {val!r}")
+    return val
+
+
+class Accelerations(NamedTuple):
+    v_dot: float        #: [m/s^2]
+    w_dot: float        #: [rad/s^2]
+    theta_ddot: float   #: [rad/s^2]
+
+
+class Linearization(NamedTuple):
+    A: "object"          #: 9x9 numpy array, d(state_dot)/d(state) at upright rest
+    B: "object"          #: 9x2 numpy array, d(state_dot)/d(tau_l, tau_r)
+    tilt_pole: float     #: the unstable real pole [rad/s] (≈ +22.3 for Table 1)
+    eigenvalues: "object"
+
+
+class Plant:
+    """The nonlinear TWIP. ``Plant(params, state0)``; ``step(tau_l, tau_r, dt)``.
+
+    ``state0`` may be a 9-sequence in ``STATE_NAMES`` order, a mapping with any
+    subset of those names (others are 0), or None (all zero: upright at rest).
+    """
+
+    def __init__(self, params: PlantParams | None = None, state0=None,
+                 substeps: int = 1) -> None:
+        self.params = params if params is not None else PlantParams()
+        if isinstance(substeps, bool) or not isinstance(substeps, int) or substeps < 1:
+            raise ValueError(f"substeps must be a positive int, got {substeps!r}")
+        #: RK4 sub-steps per ``step`` call (torques held over all of them)
+        self.substeps = substeps
+        self._bind_constants()
+        self.state: tuple = self._coerce_state(state0)
+        self.t: float = 0.0
+        #: torques applied during the most recent step (held by the actuators)
+        self.tau_l: float = 0.0
+        self.tau_r: float = 0.0
+
+    # ------------------------------------------------------------------
+    def _bind_constants(self) -> None:
+        p = self.params
+        self._m, self._l, self._r, self._D, self._g = p.m, p.l, p.r, p.D, p.g
+        self._P, self._Q, self._alpha = p.P, p.Q, p.alpha
+        self._PQ = p.P * p.Q
+        self._ml = p.m * p.l
+        self._ml2 = p.m * p.l * p.l
+        self._m2l2 = (p.m * p.l) ** 2
+
+    @staticmethod
+    def _coerce_state(state0) -> tuple:
+        if state0 is None:
+            return (0.0,) * N_STATE
+        if isinstance(state0, Mapping):
+            unknown = [k for k in state0 if k not in STATE_NAMES]
+            if unknown:
+                raise KeyError(f"unknown state name(s) {unknown}; valid: {STATE_NAMES}")
+            s = [float(state0.get(k, 0.0)) for k in STATE_NAMES]
+        else:
+            s = [float(v) for v in state0]
+            if len(s) != N_STATE:
+                raise ValueError(f"state must have {N_STATE} entries, got {len(s)}")
+        if not all(math.isfinite(v) for v in s):
+            raise ValueError("state must be finite")
+        return tuple(s)
+
+    def reset(self, state0=None) -> None:
+        self.state = self._coerce_state(state0)
+        self.t = 0.0
+        self.tau_l = self.tau_r = 0.0
+
+    def state_dict(self) -> dict:
+        return dict(zip(STATE_NAMES, self.state))
+
+    # ------------------------------------------------------------------
+    def accelerations(self, state: Sequence[float] | None = None,
+                      tau_l: float | None = None, tau_r: float | None = None) -> Accelerations:
+        """(v_dot, w_dot, theta_ddot) at ``state`` with torques ``tau_l, tau_r``.
+
+        Defaults: the current state and the torques held during the last step.
+        """
+        s = self.state if state is None else state
+        tl = self.tau_l if tau_l is None else tau_l
+        tr = self.tau_r if tau_r is None else tau_r
+        return Accelerations(*self._acc(s[IW], s[ITHETA], s[ITHETA_RATE], tl + tr, tr - tl))
+
+    def _acc(self, w: float, th: float, thd: float, tau_v: float, tau_w: float):
+        m_l, ml2 = self._ml, self._ml2
+        s = math.sin(th)
+        c = math.cos(th)
+        s2 = 2.0 * s * c                          # sin(2 theta)
+        iw = self._alpha + ml2 * s * s            # I_omega(theta)
+        beta = self._PQ - self._m2l2 * c * c
+        r = self._r
+        w2 = w * w
+        thd2 = thd * thd
+        inv2b = 0.5 / beta
+        # f1 + g1 tau_w
+        w_dot = (-ml2 * s2 * thd * w + self._D * tau_w / r) / iw
+        # f2 + g2 tau_v
+        v_dot = ((-self._m2l2 * self._g * s2 - self._m2l2 * self._l * s2 * c * w2
+                  + 2.0 * self._P * m_l * s * thd2) * inv2b
+                 + (self._P + m_l * r * c) * tau_v / (beta * r))
+        # f3 + g3 tau_v
+        th_dd = ((-self._m2l2 * s2 * thd2 + self._Q * ml2 * s2 * w2
+                  + 2.0 * self._Q * m_l * self._g * s) * inv2b
+                 - (self._Q * r + m_l * c) * tau_v / (beta * r))
+        return v_dot, w_dot, th_dd
+
+    def explicit_terms(self, state: Sequence[float]) -> dict:
+        """f1, f2, f3, g1, g2, g3 of model.md 1.3 at ``state``."""
+        w, th, thd = state[IW], state[ITHETA], state[ITHETA_RATE]
+        v0, w0, t0 = self._acc(w, th, thd, 0.0, 0.0)
+        p = self.params
+        c = math.cos(th)
+        beta = p.beta(th)
+        return {
+            "f1": w0, "f2": v0, "f3": t0,
+            "g1": p.D / (p.r * p.I_w(th)),
+            "g2": (p.P + p.m * p.l * p.r * c) / (beta * p.r),
+            "g3": -(p.Q * p.r + p.m * p.l * c) / (beta * p.r),
+        }
+
+    def derivatives(self, state: Sequence[float], tau_l: float, tau_r: float) -> tuple:
+        """d(state)/dt as a 9-tuple."""
+        x, y, dl, v, w, th, thd, pl, pr = state
+        v_dot, w_dot, th_dd = self._acc(w, th, thd, tau_l + tau_r, tau_r - tau_l)
+        r, D = self._r, self._D
+        return (v * math.cos(dl), v * math.sin(dl), w, v_dot, w_dot, thd, th_dd,
+                (v - D * w) / r, (v + D * w) / r)
+
+    def step(self, tau_l: float, tau_r: float, dt: float) -> tuple:
+        """Advance by ``dt`` with RK4, torques held; returns the new state tuple."""
+        tau_l = float(tau_l)
+        tau_r = float(tau_r)
+        if not (math.isfinite(tau_l) and math.isfinite(tau_r)):
+            raise ValueError(f"non-finite torque ({tau_l}, {tau_r})")
+        if not (dt > 0.0 and math.isfinite(dt)):
+            raise ValueError(f"dt must be positive and finite, got {dt}")
+        n = self.substeps
+        if n == 1:
+            self._rk4(tau_l + tau_r, tau_r - tau_l, dt)
+        else:
+            h = dt / n
+            for _ in range(n):
+                self._rk4(tau_l + tau_r, tau_r - tau_l, h)
+        self.t += dt
+        self.tau_l = tau_l
+        self.tau_r = tau_r
+        return self.state
+
+    def _rk4(self, tv: float, tw: float, dt: float) -> None:
+        acc = self._acc
+        cos, sin = math.cos, math.sin
+        ir = 1.0 / self._r
+        D = self._D
+        x, y, dl, v, w, th, thd, pl, pr = self.state
+        h2 = 0.5 * dt
+
+        # k1
+        a1v, a1w, a1t = acc(w, th, thd, tv, tw)
+        k1x = v * cos(dl); k1y = v * sin(dl)
+        # k2 (midpoint with k1)
+        dl2 = dl + h2 * w; v2 = v + h2 * a1v; w2 = w + h2 * a1w
+        th2 = th + h2 * thd; thd2 = thd + h2 * a1t
+        a2v, a2w, a2t = acc(w2, th2, thd2, tv, tw)
+        k2x = v2 * cos(dl2); k2y = v2 * sin(dl2)
+        # k3 (midpoint with k2)
+        dl3 = dl + h2 * w2; v3 = v + h2 * a2v; w3 = w + h2 * a2w
+        th3 = th + h2 * thd2; thd3 = thd + h2 * a2t
+        a3v, a3w, a3t = acc(w3, th3, thd3, tv, tw)
+        k3x = v3 * cos(dl3); k3y = v3 * sin(dl3)
+        # k4 (end with k3)
+        dl4 = dl + dt * w3; v4 = v + dt * a3v; w4 = w + dt * a3w
+        th4 = th + dt * thd3; thd4 = thd + dt * a3t
+        a4v, a4w, a4t = acc(w4, th4, thd4, tv, tw)
+        k4x = v4 * cos(dl4); k4y = v4 * sin(dl4)
+
+        h6 = dt / 6.0
+        sv = v + 2.0 * (v2 + v3) + v4        # sum of weighted v   (for phi)
+        sw = w + 2.0 * (w2 + w3) + w4        # sum of weighted w   (for delta, phi)
+        self.state = (
+            x + h6 * (k1x + 2.0 * (k2x + k3x) + k4x),
+            y + h6 * (k1y + 2.0 * (k2y + k3y) + k4y),
+            dl + h6 * sw,
+            v + h6 * (a1v + 2.0 * (a2v + a3v) + a4v),
+            w + h6 * (a1w + 2.0 * (a2w + a3w) + a4w),
+            th + h6 * (thd + 2.0 * (thd2 + thd3) + thd4),
+            thd + h6 * (a1t + 2.0 * (a2t + a3t) + a4t),
+            pl + h6 * (sv - D * sw) * ir,
+            pr + h6 * (sv + D * sw) * ir,
+        )
+
+    # ------------------------------------------------------------------
+    def energy(self, state: Sequence[float] | None = None) -> float:
+        """T + V of model.md 1.3 (V = m g l cos(theta), zero at the axle)."""
+        s = self.state if state is None else state
+        p = self.params
+        v, w, th, thd = s[IV], s[IW], s[ITHETA], s[ITHETA_RATE]
+        c = math.cos(th)
+        T = (0.5 * p.Q * v * v + p.m * p.l * c * v * thd + 0.5 * p.P * thd * thd
+             + 0.5 * p.I_w(th) * w * w)
+        return T + p.m * p.g * p.l * c
+
+    def linearize(self, eps: float = 1e-6) -> Linearization:
+        """A, B about upright rest (central-difference Jacobian) and the tilt pole."""
+        import numpy as np
+
+        x0 = [0.0] * N_STATE
+        A = np.zeros((N_STATE, N_STATE))
+        B = np.zeros((N_STATE, 2))
+        for j in range(N_STATE):
+            xp = list(x0); xm = list(x0)
+            xp[j] += eps; xm[j] -= eps
+            A[:, j] = (np.array(self.derivatives(xp, 0.0, 0.0))
+                       - np.array(self.derivatives(xm, 0.0, 0.0))) / (2 * eps)
+        for j in range(2):
+            up = [0.0, 0.0]; um = [0.0, 0.0]
+            up[j] += eps; um[j] -= eps
+            B[:, j] = (np.array(self.derivatives(x0, *up))
+                       - np.array(self.derivatives(x0, *um))) / (2 * eps)
+        ev = np.linalg.eigvals(A)
+        tilt = float(max(ev.real))
+        return Linearization(A, B, tilt, ev)
