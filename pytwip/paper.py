@@ -1,0 +1,182 @@
+"""The paper's reference numbers as data (model.md section 5).
+
+Xia, Yao, Cheng, "Indoor Autonomous Control of a Two-Wheeled Inverted Pendulum
+Vehicle Using Ultra Wide Band Technology", Sensors 2017, 17(6), 1401.
+
+Table 7 of the paper is not available; what survives is quoted in its prose
+(section 5 for the simulations, section 6 for the real-robot experiment).
+Every figure here carries the relation the paper used (``"≈"`` for "about",
+``"="`` for a plain value, ``"<"`` / ``">"`` for bounds, ``"diverges"``) and a
+note with the paper's wording, so a comparison never claims more precision
+than the paper gives.
+
+Keys of a figure match the keys of :func:`pytwip.metrics.summarize`, so
+``format_summary`` can print the paper's figure beside ours.
+
+Caveats:
+
+* The paper's "tracking error of x / y" in its figures may be the inertial
+  error x - x_r rather than the Kanayama body-frame e_x; we compare it with
+  our Kanayama ``ex_settling_s`` (model.md 4 defines settling on e_x, e_y).
+* The paper's settling-time band is not stated; ours is model.md 4's
+  (2 % of the initial magnitude, floor 0.01 rad / 0.01 m).
+* The simulation figures belong to the paper's world (our ``paper``
+  profile); the experiment's to a real robot (compare with ``realistic``).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+from typing import Dict, Optional, Tuple, Union
+
+__all__ = ["PaperFigure", "TRAJECTORIES", "CONTROLLERS", "SIMULATION", "EXPERIMENT",
+           "TRAJECTORY_NOTES", "canonical_ctrl", "canonical_traj", "numbers_for", "as_json"]
+
+TRAJECTORIES = ("circle", "trifolium", "hexagon")
+#: Inner-outer combinations; the paper's choice is 2S-B.
+CONTROLLERS = ("P-D", "P-B", "S-D", "S-B", "2S-D", "2S-B")
+
+
+@dataclass(frozen=True)
+class PaperFigure:
+    """One number quoted by the paper.
+
+    value:    the number in SI units of the summary key (s, m, N*m, rad, or a
+              fraction), or ``True`` for ``diverged``.
+    relation: how it was quoted: ``"≈"``, ``"="``, ``"<"``, ``">"``, ``"diverges"``.
+    note:     the paper's wording / context.
+    source:   where in the paper.
+    """
+    value: Union[float, bool]
+    relation: str
+    note: str = ""
+    source: str = ""
+
+    def as_dict(self) -> dict:
+        return asdict(self)
+
+
+def _f(value, relation, note="", source=""):
+    return PaperFigure(value, relation, note, source)
+
+
+_DIVERGES_TRIF = _f(True, "diverges", "states diverge: e_v converges more slowly than "
+                    "v_r accelerates", "sec. 5, trifolium")
+_DIVERGES_HEX = _f(True, "diverges", "states diverge", "sec. 5, hexagon")
+
+#: Simulation figures per (trajectory, controller), keyed by summary key.
+SIMULATION: Dict[Tuple[str, str], Dict[str, PaperFigure]] = {
+    ("circle", "2S-B"): {
+        "tilt_settling_s": _f(1.55, "≈", "about 1.55 s, shortest of the six", "sec. 5, Fig. 10a"),
+        "ex_settling_s": _f(0.95, "=", "x error decreases to zero after t = 0.95 s",
+                            "sec. 5, Fig. 10d"),
+    },
+    ("circle", "P-D"): {
+        "tilt_settling_s": _f(7.06, "≈", "about 7.06 s, worst of the six", "sec. 5, Fig. 10a"),
+        "ex_settling_s": _f(4.44, "=", "longest x error settling, 4.44 s", "sec. 5, Fig. 10d"),
+    },
+    ("trifolium", "P-D"): {"diverged": _DIVERGES_TRIF},
+    ("trifolium", "P-B"): {"diverged": _DIVERGES_TRIF},
+    ("trifolium", "S-D"): {
+        "tilt_settling_s": _f(2.3, "≈", "about 2.3 s, shortest of the four", "sec. 5, Fig. 11a"),
+        "peak_tau_w_nm": _f(20.0, "≈", "tau_w up to around 20 N*m", "sec. 5, Fig. 11e"),
+    },
+    ("trifolium", "2S-D"): {
+        "peak_tau_w_nm": _f(20.0, "≈", "tau_w up to around 20 N*m", "sec. 5, Fig. 11e"),
+    },
+    ("trifolium", "S-B"): {
+        "tilt_settling_s": _f(4.37, "≈", "about 4.37 s, longest of the four", "sec. 5, Fig. 11a"),
+        "peak_tau_w_nm": _f(2.0, "<", "tau_w smaller than 2 N*m", "sec. 5, Fig. 11e"),
+    },
+    ("hexagon", "P-D"): {"diverged": _DIVERGES_HEX},
+    ("hexagon", "P-B"): {"diverged": _DIVERGES_HEX},
+    ("hexagon", "2S-B"): {
+        "tilt_settling_s": _f(2.3, "≈", "about 2.3 s, shortest of the four", "sec. 5, Fig. 12c"),
+    },
+    ("hexagon", "S-D"): {
+        "tilt_settling_s": _f(3.3, "≈", "about 3.3 s, longest of the four", "sec. 5, Fig. 12c"),
+        "ex_settling_s": _f(7.0, "≈", "x, y errors settle in up to about 7 s", "sec. 5, Fig. 12d"),
+        "ey_settling_s": _f(7.0, "≈", "x, y errors settle in up to about 7 s", "sec. 5, Fig. 12d"),
+    },
+    ("hexagon", "2S-D"): {
+        "ex_settling_s": _f(7.0, "≈", "x, y errors settle in up to about 7 s", "sec. 5, Fig. 12d"),
+        "ey_settling_s": _f(7.0, "≈", "x, y errors settle in up to about 7 s", "sec. 5, Fig. 12d"),
+    },
+}
+
+#: Real-robot experiment (2S-B, circle R = 1 m, about 30 s, UWB positioning).
+EXPERIMENT: Dict[Tuple[str, str], Dict[str, PaperFigure]] = {
+    ("circle", "2S-B"): {
+        "rms_x_m": _f(0.1036, "=", "RMS position error, x-direction", "sec. 6, Fig. 15g"),
+        "rms_y_m": _f(0.0841, "=", "RMS position error, y-direction", "sec. 6, Fig. 15h"),
+        "max_abs_x_err_m": _f(0.27, "≈", "max error about +/-0.27 m in x", "sec. 6, Fig. 15g"),
+        "max_abs_y_err_m": _f(0.23, "≈", "max error about +/-0.23 m in y", "sec. 6, Fig. 15h"),
+        "frac_within_0p1m": _f(0.80, ">", "more than 80 % of points within 0.1 m",
+                               "sec. 6"),
+        "tilt_settling_s": _f(3.5, "≈", "tilt settling about 3.5 s", "sec. 6, Fig. 15a"),
+        "max_abs_tilt_after_settling_rad": _f(math.radians(1.5), "≈",
+                                              "then within +/-1.5 deg", "sec. 6, Fig. 15a"),
+    },
+}
+
+#: Qualitative claims per trajectory (printed as notes).
+TRAJECTORY_NOTES: Dict[str, Tuple[str, ...]] = {
+    "circle": (
+        "2S-B has the smallest overshoot of theta and of the x/y errors of the six.",
+        "D (DMLF) outer loops respond better in e_delta, worse in e_x, e_y than B.",
+    ),
+    "trifolium": (
+        "P-D and P-B diverge.",
+        "e_x, e_y much smaller with S-B and 2S-B than with S-D and 2S-D.",
+        "2S-B has the smallest overshoots of the four.",
+    ),
+    "hexagon": (
+        "P-D and P-B diverge; x/y errors decrease most quickly with 2S-B.",
+        "Torques are poor at the corners (abrupt v_r, w_r changes).",
+    ),
+    "*": (
+        "Paper claims 2S-B has the best CFI and shortest tilt settling on all three "
+        "trajectories (its trifolium paragraph gives S-D the shortest tilt settling).",
+    ),
+}
+
+_CTRL_ALIASES = {c.replace("-", "").upper(): c for c in CONTROLLERS}
+
+
+def canonical_ctrl(ctrl: Optional[str]) -> Optional[str]:
+    """``"2s-b"``, ``"2SB"``, ``"2s_b"`` -> ``"2S-B"``; unknown names pass through."""
+    if ctrl is None:
+        return None
+    key = str(ctrl).strip().upper().replace("-", "").replace("_", "").replace(" ", "")
+    return _CTRL_ALIASES.get(key, str(ctrl))
+
+
+def canonical_traj(traj: Optional[str]) -> Optional[str]:
+    return None if traj is None else str(traj).strip().lower()
+
+
+def numbers_for(traj: Optional[str], ctrl: Optional[str]) -> dict:
+    """The paper's figures for one case.
+
+    Returns ``{"simulation": {key: PaperFigure}, "experiment": {key:
+    PaperFigure}, "notes": [str]}`` (empty dicts where the paper quotes
+    nothing for that case).
+    """
+    tr, ct = canonical_traj(traj), canonical_ctrl(ctrl)
+    notes = list(TRAJECTORY_NOTES.get(tr, ())) if tr in TRAJECTORIES else []
+    if tr in TRAJECTORIES:
+        notes += list(TRAJECTORY_NOTES["*"])
+    return {
+        "simulation": dict(SIMULATION.get((tr, ct), {})),
+        "experiment": dict(EXPERIMENT.get((tr, ct), {})),
+        "notes": notes,
+    }
+
+
+def as_json() -> dict:
+    """The whole table as plain JSON-able data."""
+    def table(t):
+        return [{"traj": k[0], "ctrl": k[1],
+                 "figures": {m: f.as_dict() for m, f in v.items()}} for k, v in t.items()]
+    return {"simulation": table(SIMULATION), "experiment": table(EXPERIMENT),
+            "notes": {k: list(v) for k, v in TRAJECTORY_NOTES.items()}}
