@@ -44,7 +44,6 @@ def cmd_sil(args) -> int:
     from hil_sim.runner import run_sil, write_outputs
     from pytwip.firmware import TwipError, parse_ctrl
     from pytwip.metrics import format_summary
-    from pytwip.paper import paper_numbers
 
     try:
         parse_ctrl(args.ctrl)
@@ -65,7 +64,7 @@ def cmd_sil(args) -> int:
     if args.json:
         print(json.dumps(result.summary, indent=2))
     else:
-        print(format_summary(result.summary, paper_numbers(args.traj, args.ctrl.upper())))
+        print(format_summary(result.summary))
         print(f"\nwrote {out}/summary.json, log.csv" + ("" if args.no_plot else ", plot.png"))
     return 0
 

@@ -1,3 +1,617 @@
+/**
+ * @file twip.c
+ * @brief The firmware's top level: configuration, parameter table, mode
+ *        machine and the fixed-rate step. See twip.h.
+ */
 #include "twip/twip.h"
 
-typedef int twip_top_placeholder_t;
+#include <math.h>
+#include <stddef.h>
+
+/* ---- module groups re-initialised by a parameter write -------------------- */
+#define G_IMU 0x01u
+#define G_ATT 0x02u
+#define G_ODO 0x04u
+#define G_UWB 0x08u
+#define G_EST 0x10u
+#define G_TRAJ 0x20u
+#define G_CTRL 0x40u
+#define G_ALL 0x7Fu
+
+#define OFF(field) ((uint16_t)offsetof(twip_cfg_t, field))
+#define FSIZE(field) sizeof(((twip_cfg_t *)0)->field)
+/* unsigned integer / enum fields: the descriptor type follows the field's size */
+#define UTYPE(field)                                                          \
+  ((uint8_t)(FSIZE(field) == 1u ? TWIP_PARAM_U8                               \
+                                : (FSIZE(field) == 2u ? TWIP_PARAM_U16 : TWIP_PARAM_U32)))
+#define PF(n, field, g, lo, hi, u, d) {n, TWIP_PARAM_F32, OFF(field), g, lo, hi, u, d}
+#define PU(n, field, g, lo, hi, u, d) {n, UTYPE(field), OFF(field), g, lo, hi, u, d}
+#define PI8(n, field, g, lo, hi, u, d) {n, TWIP_PARAM_I8, OFF(field), g, lo, hi, u, d}
+
+static const twip_param_desc_t k_params[] = {
+  PF("SYS_RATE_HZ", rate_hz, G_ALL, 100.0f, 1000.0f, "Hz", "control rate; sets every module's period"),
+  PF("SAFE_TIP_RAD", tip_angle_rad, 0, 0.1f, 1.5f, "rad", "tilt beyond which BALANCE/TRACK cut to IDLE (latched)"),
+  PF("SAFE_ARM_TILT", arm_max_tilt_rad, 0, 0.0f, 1.0f, "rad", "arming refused while |tilt| exceeds this"),
+  PU("SAFE_IMU_FAULT_N", imu_fault_ticks, 0, 0.0f, 1000.0f, "ticks", "consecutive IMU failures tolerated before disarm"),
+  PF("EST_YAW0", yaw0_rad, G_EST, -3.2f, 3.2f, "rad", "heading the vehicle is placed at"),
+  PF("EST_TAG_H", tag_height_m, G_EST, 0.0f, 2.0f, "m", "UWB tag height above the axle along body z"),
+  PF("EST_UWB_GAIN", est.uwb_gain, G_EST, 0.01f, 1.0f, "", "position blend per accepted UWB fix"),
+  PF("EST_UWB_GATE", est.uwb_gate_m, G_EST, 0.01f, 100.0f, "m", "UWB fix innovation gate"),
+  PU("EST_UWB_REACQ", est.uwb_reacquire_n, G_EST, 1.0f, 1000.0f, "fixes", "consecutive gated fixes before re-snapping"),
+  PU("IMU_GYRO_FS", imu.gyro_fs_sel, G_IMU, 0.0f, 3.0f, "", "MPU-6050 FS_SEL: 0..3 = 250/500/1000/2000 deg/s"),
+  PU("IMU_ACC_FS", imu.accel_fs_sel, G_IMU, 0.0f, 3.0f, "", "MPU-6050 AFS_SEL: 0..3 = 2/4/8/16 g"),
+  PI8("IMU_MAP_X", imu.axis_map[0], G_IMU, 0.0f, 2.0f, "", "sensor axis that is body x"),
+  PI8("IMU_MAP_Y", imu.axis_map[1], G_IMU, 0.0f, 2.0f, "", "sensor axis that is body y"),
+  PI8("IMU_MAP_Z", imu.axis_map[2], G_IMU, 0.0f, 2.0f, "", "sensor axis that is body z"),
+  PI8("IMU_SIGN_X", imu.axis_sign[0], G_IMU, -1.0f, 1.0f, "", "sign of body x (+1/-1)"),
+  PI8("IMU_SIGN_Y", imu.axis_sign[1], G_IMU, -1.0f, 1.0f, "", "sign of body y (+1/-1)"),
+  PI8("IMU_SIGN_Z", imu.axis_sign[2], G_IMU, -1.0f, 1.0f, "", "sign of body z (+1/-1)"),
+  PF("ATT_TAU_S", att.tau_s, G_ATT, 0.01f, 10.0f, "s", "complementary filter time constant"),
+  PF("ATT_ACC_GATE", att.accel_gate, G_ATT, 0.01f, 1.0f, "", "accelerometer used while ||f|/g-1| below this"),
+  PF("ATT_MOUNT_H", att.mount_height_m, G_ATT, -1.0f, 1.0f, "m", "IMU height above the axle along body z"),
+  PF("ATT_G", att.g_mps2, G_ATT, 9.0f, 10.5f, "m/s^2", "gravity used by the attitude filter"),
+  PU("ODO_CPR", odo.counts_per_rev, G_ODO, 1.0f, 65535.0f, "counts", "encoder counts per wheel revolution"),
+  PF("ODO_WHEEL_R", odo.wheel_radius_m, G_ODO, 0.005f, 1.0f, "m", "wheel radius"),
+  PF("ODO_HALF_TRACK", odo.half_track_m, G_ODO, 0.01f, 5.0f, "m", "half the distance between the wheels"),
+  PI8("ODO_SIGN_L", odo.sign_left, G_ODO, -1.0f, 1.0f, "", "left encoder direction (+1/-1)"),
+  PI8("ODO_SIGN_R", odo.sign_right, G_ODO, -1.0f, 1.0f, "", "right encoder direction (+1/-1)"),
+  PF("ODO_MAX_WSPD", odo.max_wheel_speed_radps, G_ODO, 1.0f, 1000.0f, "rad/s", "wheel rate beyond which a count step is a glitch"),
+  PF("ODO_VEL_BW", odo.vel_bandwidth_hz, G_ODO, 0.5f, 150.0f, "Hz", "velocity tracking-loop natural frequency"),
+  PF("ODO_VEL_ZETA", odo.vel_damping, G_ODO, 0.3f, 3.0f, "", "velocity tracking-loop damping"),
+  PF("ODO_ACC_TAU", odo.accel_tau_s, G_ODO, 0.0f, 1.0f, "s", "low-pass time constant of dv/dt"),
+  PF("UWB_A0_X", uwb.anchor_m[0][0], G_UWB, -1000.0f, 1000.0f, "m", "anchor 0 X"),
+  PF("UWB_A0_Y", uwb.anchor_m[0][1], G_UWB, -1000.0f, 1000.0f, "m", "anchor 0 Y"),
+  PF("UWB_A0_Z", uwb.anchor_m[0][2], G_UWB, -1000.0f, 1000.0f, "m", "anchor 0 Z"),
+  PF("UWB_A1_X", uwb.anchor_m[1][0], G_UWB, -1000.0f, 1000.0f, "m", "anchor 1 X"),
+  PF("UWB_A1_Y", uwb.anchor_m[1][1], G_UWB, -1000.0f, 1000.0f, "m", "anchor 1 Y"),
+  PF("UWB_A1_Z", uwb.anchor_m[1][2], G_UWB, -1000.0f, 1000.0f, "m", "anchor 1 Z"),
+  PF("UWB_A2_X", uwb.anchor_m[2][0], G_UWB, -1000.0f, 1000.0f, "m", "anchor 2 X"),
+  PF("UWB_A2_Y", uwb.anchor_m[2][1], G_UWB, -1000.0f, 1000.0f, "m", "anchor 2 Y"),
+  PF("UWB_A2_Z", uwb.anchor_m[2][2], G_UWB, -1000.0f, 1000.0f, "m", "anchor 2 Z"),
+  PF("UWB_A3_X", uwb.anchor_m[3][0], G_UWB, -1000.0f, 1000.0f, "m", "anchor 3 X"),
+  PF("UWB_A3_Y", uwb.anchor_m[3][1], G_UWB, -1000.0f, 1000.0f, "m", "anchor 3 Y"),
+  PF("UWB_A3_Z", uwb.anchor_m[3][2], G_UWB, -1000.0f, 1000.0f, "m", "anchor 3 Z"),
+  PU("UWB_HGT_MODE", uwb.height_mode, G_UWB, 0.0f, 2.0f, "", "0 known tag height (2-D), 1 auto, 2 free (3-D)"),
+  PF("UWB_COPLANAR", uwb.coplanar_tol_m, G_UWB, 0.0f, 10.0f, "m", "anchor coplanarity tolerance"),
+  PF("UWB_MIN_RANGE", uwb.min_range_m, G_UWB, 0.0f, 1000.0f, "m", "shortest accepted range"),
+  PF("UWB_MAX_RANGE", uwb.max_range_m, G_UWB, 0.0f, 1000.0f, "m", "longest accepted range"),
+  PU("UWB_GN_ITERS", uwb.gn_iters, G_UWB, 0.0f, 20.0f, "", "Gauss-Newton refinement steps"),
+  PF("UWB_MAX_RESID", uwb.max_residual_m, G_UWB, 0.001f, 100.0f, "m", "RMS residual limit of a valid fix"),
+  PF("UWB_MAX_AGE_S", uwb_max_age_s, G_UWB, 0.01f, 10.0f, "s", "staleness limit of a stored range"),
+  PF("UWB_MIN_DET", uwb.min_rel_det, G_UWB, 1.0e-09f, 0.1f, "", "conditioning limit of the solver"),
+  PU("TRAJ_TYPE", traj.type, G_TRAJ, 0.0f, 2.0f, "", "0 circle, 1 trifolium, 2 hexagon"),
+  PF("TRAJ_CIRC_R", traj.circle_radius_m, G_TRAJ, 0.01f, 1000.0f, "m", "circle radius"),
+  PF("TRAJ_CIRC_V", traj.circle_speed_mps, G_TRAJ, 0.01f, 10.0f, "m/s", "circle speed"),
+  PF("TRAJ_TRI_RHO", traj.trifolium_rho_m, G_TRAJ, 0.01f, 1000.0f, "m", "trifolium size rho"),
+  PF("TRAJ_TRI_C", traj.trifolium_c_radps, G_TRAJ, 0.001f, 10.0f, "rad/s", "trifolium rate c"),
+  PF("TRAJ_HEX_R", traj.hexagon_radius_m, G_TRAJ, 0.01f, 1000.0f, "m", "hexagon circumradius"),
+  PF("TRAJ_HEX_V", traj.hexagon_speed_mps, G_TRAJ, 0.01f, 10.0f, "m/s", "hexagon speed"),
+  PU("CTRL_INNER", ctrl.inner, G_CTRL, 0.0f, 2.0f, "", "inner loop: 0 P (PID), 1 S (SMC), 2 2S (2-RASMC)"),
+  PU("CTRL_OUTER", ctrl.outer, G_CTRL, 0.0f, 1.0f, "", "outer loop: 0 D (Lyapunov), 1 B (backstepping)"),
+  PF("CTRL_L1", ctrl.lambda1, G_CTRL, 0.0f, 100.0f, "", "outer-loop gain lambda1"),
+  PF("CTRL_L2", ctrl.lambda2, G_CTRL, 0.01f, 100.0f, "1/s", "outer-loop gain lambda2"),
+  PF("CTRL_L3", ctrl.lambda3, G_CTRL, 0.01f, 1000.0f, "1/m^2", "outer-loop gain lambda3"),
+  PF("CTRL_L4", ctrl.lambda4, G_CTRL, 0.01f, 100.0f, "rad/s", "outer-loop gain lambda4"),
+  PF("CTRL_C1", ctrl.c1, G_CTRL, 0.01f, 1000.0f, "1/s", "s1 heading gain c1"),
+  PF("CTRL_C2", ctrl.c2, G_CTRL, 0.01f, 1000.0f, "1/s", "s2 speed-integral gain c2"),
+  PF("CTRL_C3", ctrl.c3, G_CTRL, 0.01f, 1000.0f, "1/s", "s2 tilt gain c3"),
+  PF("CTRL_C4", ctrl.c4, G_CTRL, -1000.0f, -0.001f, "rad/m", "s2 speed weight c4 (negative: c4 > 0 is unstable)"),
+  PF("CTRL_TAU_MAX", ctrl.tau_wheel_max_nm, G_CTRL, 0.01f, 100.0f, "N.m", "per-wheel torque limit"),
+  PF("CTRL_DFILT_HZ", ctrl.deriv_filter_hz, G_CTRL, 0.1f, 500.0f, "Hz", "cut-off of the v_d, w_d derivative filter"),
+  PF("CTRL_ES_MAX", ctrl.e_s_max_m, G_CTRL, 0.001f, 1000.0f, "m", "bound of the speed-error integral"),
+  PF("CTRL_EPSI_MAX", ctrl.e_psi_max_rad, G_CTRL, 0.001f, 1000.0f, "rad", "bound of the yaw-rate-error integral"),
+  PF("STW_K1_INIT", ctrl.sta_w.k1_init, G_CTRL, 0.0f, 10000.0f, "", "yaw STA initial k1"),
+  PF("STW_K1_MIN", ctrl.sta_w.k1_min, G_CTRL, 0.0f, 10000.0f, "", "yaw STA lower bound of k1"),
+  PF("STW_K1_MAX", ctrl.sta_w.k1_max, G_CTRL, 0.0f, 10000.0f, "", "yaw STA upper bound of k1"),
+  PF("STW_K2", ctrl.sta_w.k2, G_CTRL, 0.0f, 10000.0f, "1/s", "yaw STA linear gain k2"),
+  PF("STW_K4", ctrl.sta_w.k4, G_CTRL, 0.0f, 1000000.0f, "1/s^2", "yaw STA linear integral gain k4"),
+  PF("STW_VARPI", ctrl.sta_w.varpi, G_CTRL, 0.0f, 10000.0f, "", "yaw STA adaptation rate varpi"),
+  PF("STW_GAMMA", ctrl.sta_w.gamma, G_CTRL, 0.0f, 10000.0f, "", "yaw STA adaptation gamma"),
+  PF("STW_MU", ctrl.sta_w.mu, G_CTRL, 0.0f, 1000.0f, "", "yaw STA adaptation boundary mu"),
+  PF("STW_EPS", ctrl.sta_w.eps, G_CTRL, 0.0f, 1000.0f, "", "yaw STA k3 = 2 eps k1"),
+  PF("STW_ETA", ctrl.sta_w.eta, G_CTRL, 0.0f, 10000.0f, "", "yaw STA k1 growth at k1_min"),
+  PF("STW_ZMAX", ctrl.sta_w.z_max, G_CTRL, 0.001f, 1000000.0f, "", "yaw STA bound of the STA integrator"),
+  PF("STV_K1_INIT", ctrl.sta_v.k1_init, G_CTRL, 0.0f, 10000.0f, "", "speed-tilt STA initial k1"),
+  PF("STV_K1_MIN", ctrl.sta_v.k1_min, G_CTRL, 0.0f, 10000.0f, "", "speed-tilt STA lower bound of k1"),
+  PF("STV_K1_MAX", ctrl.sta_v.k1_max, G_CTRL, 0.0f, 10000.0f, "", "speed-tilt STA upper bound of k1"),
+  PF("STV_K2", ctrl.sta_v.k2, G_CTRL, 0.0f, 10000.0f, "1/s", "speed-tilt STA linear gain k2"),
+  PF("STV_K4", ctrl.sta_v.k4, G_CTRL, 0.0f, 1000000.0f, "1/s^2", "speed-tilt STA linear integral gain k4"),
+  PF("STV_VARPI", ctrl.sta_v.varpi, G_CTRL, 0.0f, 10000.0f, "", "speed-tilt STA adaptation rate varpi"),
+  PF("STV_GAMMA", ctrl.sta_v.gamma, G_CTRL, 0.0f, 10000.0f, "", "speed-tilt STA adaptation gamma"),
+  PF("STV_MU", ctrl.sta_v.mu, G_CTRL, 0.0f, 1000.0f, "", "speed-tilt STA adaptation boundary mu"),
+  PF("STV_EPS", ctrl.sta_v.eps, G_CTRL, 0.0f, 1000.0f, "", "speed-tilt STA k3 = 2 eps k1"),
+  PF("STV_ETA", ctrl.sta_v.eta, G_CTRL, 0.0f, 10000.0f, "", "speed-tilt STA k1 growth at k1_min"),
+  PF("STV_ZMAX", ctrl.sta_v.z_max, G_CTRL, 0.001f, 1000000.0f, "", "speed-tilt STA bound of the STA integrator"),
+  PF("MDL_M", ctrl.plant.m_kg, G_CTRL, 0.01f, 100.0f, "kg", "controller model: body mass m"),
+  PF("MDL_MW", ctrl.plant.mw_kg, G_CTRL, 0.001f, 10.0f, "kg", "controller model: wheel mass M_w"),
+  PF("MDL_R", ctrl.plant.r_m, G_CTRL, 0.005f, 1.0f, "m", "controller model: wheel radius r"),
+  PF("MDL_L", ctrl.plant.l_m, G_CTRL, 0.005f, 2.0f, "m", "controller model: axle to body CoM l"),
+  PF("MDL_JW", ctrl.plant.jw_kgm2, G_CTRL, 1.0e-07f, 1.0f, "kg.m^2", "controller model: wheel inertia J_w"),
+  PF("MDL_JTHETA", ctrl.plant.jtheta_kgm2, G_CTRL, 1.0e-06f, 10.0f, "kg.m^2", "controller model: body pitch inertia J_theta"),
+  PF("MDL_JDELTA", ctrl.plant.jdelta_kgm2, G_CTRL, 1.0e-06f, 10.0f, "kg.m^2", "controller model: body yaw inertia J_delta"),
+  PF("MDL_D", ctrl.plant.d_m, G_CTRL, 0.01f, 5.0f, "m", "controller model: half wheel distance D"),
+  PF("MDL_G", ctrl.plant.g_mps2, G_CTRL, 9.0f, 10.5f, "m/s^2", "controller model: gravity g"),
+};
+
+#define N_PARAMS ((uint32_t)(sizeof k_params / sizeof k_params[0]))
+
+/* ---- configuration --------------------------------------------------------- */
+void twip_cfg_defaults(twip_cfg_t *cfg)
+{
+  if (cfg == NULL) {
+    return;
+  }
+  cfg->rate_hz = 200.0f;
+  cfg->tip_angle_rad = 0.7f;
+  cfg->arm_max_tilt_rad = 0.35f;
+  cfg->imu_fault_ticks = 10u;
+  cfg->yaw0_rad = 0.0f;
+  cfg->tag_height_m = 0.15f;
+  cfg->uwb_max_age_s = 0.25f;
+  cfg->imu = twip_imu_cfg_default;
+  cfg->att = twip_attitude_cfg_default;
+  cfg->odo = twip_odometry_cfg_default;
+  cfg->uwb = twip_uwb_cfg_default;
+  cfg->est = twip_estimator_cfg_default;
+  cfg->traj = twip_traj_cfg_default;
+  cfg->ctrl = twip_control_cfg_default;
+}
+
+/** Fill the fields derived from the top-level settings (periods, heights). */
+static twip_status_t derive(twip_cfg_t *c)
+{
+  if (!twip_isfinite(c->rate_hz) || !twip_isfinite(c->tip_angle_rad) ||
+      !twip_isfinite(c->arm_max_tilt_rad) || !twip_isfinite(c->yaw0_rad) ||
+      !twip_isfinite(c->tag_height_m) || !twip_isfinite(c->uwb_max_age_s)) {
+    return TWIP_ERR_NAN;
+  }
+  if (c->rate_hz < 100.0f || c->rate_hz > 1000.0f || c->tip_angle_rad <= 0.0f ||
+      c->tip_angle_rad > 1.5f || c->arm_max_tilt_rad < 0.0f ||
+      c->arm_max_tilt_rad > c->tip_angle_rad || c->uwb_max_age_s <= 0.0f ||
+      c->uwb_max_age_s > 10.0f || c->tag_height_m < 0.0f || c->tag_height_m > 2.0f) {
+    return TWIP_ERR_RANGE;
+  }
+  const float dt = 1.0f / c->rate_hz;
+  c->att.dt_s = dt;
+  c->odo.dt_s = dt;
+  c->est.dt_s = dt;
+  c->ctrl.dt_s = dt;
+  c->est.tag_height_m = c->tag_height_m;
+  c->uwb.max_age_ticks = (uint32_t)ceilf(c->uwb_max_age_s * c->rate_hz);
+  return TWIP_OK;
+}
+
+/* Initialise the modules of `groups` into `dst` from `c`. Stops at the first
+ * refusal. */
+static twip_status_t init_modules(twip_fw_t *dst, const twip_cfg_t *c, uint32_t groups)
+{
+  twip_status_t st = TWIP_OK;
+  if (st == TWIP_OK && (groups & G_IMU) != 0u) {
+    st = twip_imu_init(&dst->imu, &c->imu);
+  }
+  if (st == TWIP_OK && (groups & G_ATT) != 0u) {
+    st = twip_attitude_init(&dst->att, &c->att);
+  }
+  if (st == TWIP_OK && (groups & G_ODO) != 0u) {
+    st = twip_odometry_init(&dst->odo, &c->odo);
+  }
+  if (st == TWIP_OK && (groups & G_UWB) != 0u) {
+    st = twip_uwb_init(&dst->uwb, &c->uwb);
+  }
+  if (st == TWIP_OK && (groups & G_EST) != 0u) {
+    st = twip_estimator_init(&dst->est, &c->est);
+    if (st == TWIP_OK) {
+      st = twip_estimator_set_heading(&dst->est, c->yaw0_rad);
+    }
+  }
+  if (st == TWIP_OK && (groups & G_TRAJ) != 0u) {
+    st = twip_traj_init(&dst->traj, &c->traj);
+  }
+  if (st == TWIP_OK && (groups & G_CTRL) != 0u) {
+    st = twip_control_init(&dst->ctrl, &c->ctrl);
+  }
+  return st;
+}
+
+/* Validate cfg with every module of `groups`, in the firmware's scratch area,
+ * without touching the live modules. */
+static twip_status_t try_modules(twip_fw_t *fw, const twip_cfg_t *c, uint32_t groups)
+{
+  twip_status_t st = TWIP_OK;
+  if (st == TWIP_OK && (groups & G_IMU) != 0u) {
+    st = twip_imu_init(&fw->scratch.imu, &c->imu);
+  }
+  if (st == TWIP_OK && (groups & G_ATT) != 0u) {
+    st = twip_attitude_init(&fw->scratch.att, &c->att);
+  }
+  if (st == TWIP_OK && (groups & G_ODO) != 0u) {
+    st = twip_odometry_init(&fw->scratch.odo, &c->odo);
+  }
+  if (st == TWIP_OK && (groups & G_UWB) != 0u) {
+    st = twip_uwb_init(&fw->scratch.uwb, &c->uwb);
+  }
+  if (st == TWIP_OK && (groups & G_EST) != 0u) {
+    st = twip_estimator_init(&fw->scratch.est, &c->est);
+    if (st == TWIP_OK) {
+      st = twip_estimator_set_heading(&fw->scratch.est, c->yaw0_rad);
+    }
+  }
+  if (st == TWIP_OK && (groups & G_TRAJ) != 0u) {
+    st = twip_traj_init(&fw->scratch.traj, &c->traj);
+  }
+  if (st == TWIP_OK && (groups & G_CTRL) != 0u) {
+    st = twip_control_init(&fw->scratch.ctrl, &c->ctrl);
+  }
+  return st;
+}
+
+twip_status_t twip_init(twip_fw_t *fw, const twip_cfg_t *cfg)
+{
+  if (fw == NULL || cfg == NULL) {
+    return TWIP_ERR_NULL;
+  }
+  twip_cfg_t c = *cfg;
+  twip_status_t st = derive(&c);
+  if (st != TWIP_OK) {
+    return st;
+  }
+  st = try_modules(fw, &c, G_ALL);
+  if (st != TWIP_OK) {
+    return st;
+  }
+  const twip_fw_t zero = {0};
+  *fw = zero;
+  fw->cfg = c;
+  st = init_modules(fw, &fw->cfg, G_ALL);
+  fw->mode = TWIP_MODE_IDLE;
+  return st;
+}
+
+/* ---- parameters ------------------------------------------------------------ */
+uint32_t twip_param_count(void)
+{
+  return N_PARAMS;
+}
+
+const twip_param_desc_t *twip_param_desc(uint32_t index)
+{
+  return (index < N_PARAMS) ? &k_params[index] : NULL;
+}
+
+int32_t twip_param_index(const char *name)
+{
+  return twip_param_find(k_params, N_PARAMS, name);
+}
+
+twip_status_t twip_param_read(const twip_fw_t *fw, uint32_t index, float *value)
+{
+  if (fw == NULL || value == NULL) {
+    return TWIP_ERR_NULL;
+  }
+  if (index >= N_PARAMS) {
+    return TWIP_ERR_NOT_FOUND;
+  }
+  *value = twip_param_get(&k_params[index], &fw->cfg);
+  return TWIP_OK;
+}
+
+twip_status_t twip_param_default(uint32_t index, float *value)
+{
+  if (value == NULL) {
+    return TWIP_ERR_NULL;
+  }
+  if (index >= N_PARAMS) {
+    return TWIP_ERR_NOT_FOUND;
+  }
+  twip_cfg_t c;
+  twip_cfg_defaults(&c);
+  *value = twip_param_get(&k_params[index], &c);
+  return TWIP_OK;
+}
+
+twip_status_t twip_param_write(twip_fw_t *fw, uint32_t index, float value)
+{
+  if (fw == NULL) {
+    return TWIP_ERR_NULL;
+  }
+  if (index >= N_PARAMS) {
+    return TWIP_ERR_NOT_FOUND;
+  }
+  if (fw->armed) {
+    return TWIP_ERR_STATE;
+  }
+  const twip_param_desc_t *d = &k_params[index];
+  twip_cfg_t *trial = &fw->scratch_cfg;
+  *trial = fw->cfg;
+  twip_status_t st = twip_param_put(d, trial, value);
+  if (st == TWIP_OK) {
+    st = derive(trial);
+  }
+  if (st == TWIP_OK) {
+    st = try_modules(fw, trial, d->groups);
+  }
+  if (st != TWIP_OK) {
+    return st;
+  }
+  fw->cfg = *trial;
+  return init_modules(fw, &fw->cfg, d->groups);
+}
+
+/* ---- mode machine ------------------------------------------------------------ */
+static void disarm(twip_fw_t *fw)
+{
+  fw->armed = false;
+  fw->mode = TWIP_MODE_IDLE;
+}
+
+twip_status_t twip_arm(twip_fw_t *fw, bool arm)
+{
+  if (fw == NULL) {
+    return TWIP_ERR_NULL;
+  }
+  if (!arm) {
+    disarm(fw);
+    return TWIP_OK;
+  }
+  if (fw->armed) {
+    return TWIP_OK;
+  }
+  if (!fw->att.initialised || fw->imu_fail_run > 0u ||
+      fabsf(fw->att.theta_rad) > fw->cfg.arm_max_tilt_rad) {
+    return TWIP_ERR_STATE;
+  }
+  twip_status_t st = twip_control_reset(&fw->ctrl);
+  if (st != TWIP_OK) {
+    return st;
+  }
+  fw->armed = true;
+  fw->tip_latched = false;
+  fw->imu_failsafe = false;
+  fw->mode = TWIP_MODE_IDLE;
+  return TWIP_OK;
+}
+
+twip_status_t twip_set_mode(twip_fw_t *fw, uint8_t mode)
+{
+  if (fw == NULL) {
+    return TWIP_ERR_NULL;
+  }
+  if (mode > TWIP_MODE_MANUAL) {
+    return TWIP_ERR_RANGE;
+  }
+  if (mode == TWIP_MODE_MANUAL) {
+    return TWIP_ERR_INVALID; /* needs the command link (joystick) */
+  }
+  if (mode == TWIP_MODE_IDLE) {
+    fw->mode = TWIP_MODE_IDLE;
+    return TWIP_OK;
+  }
+  if (!fw->armed) {
+    return TWIP_ERR_STATE;
+  }
+  if (mode == fw->mode) {
+    return TWIP_OK;
+  }
+  if (fw->mode == TWIP_MODE_IDLE) {
+    const twip_status_t st = twip_control_reset(&fw->ctrl);
+    if (st != TWIP_OK) {
+      return st;
+    }
+  }
+  if (mode == TWIP_MODE_TRACK) {
+    fw->track_start_tick = fw->have_tick ? fw->tick + 1u : 0u;
+  }
+  fw->mode = mode;
+  return TWIP_OK;
+}
+
+/* ---- the control tick -------------------------------------------------------- */
+static void note(twip_status_t *first, twip_status_t st)
+{
+  if (*first == TWIP_OK && st != TWIP_OK) {
+    *first = st;
+  }
+}
+
+twip_status_t twip_step(twip_fw_t *fw, const twip_inputs_t *in, twip_outputs_t *out)
+{
+  if (out == NULL) {
+    return TWIP_ERR_NULL;
+  }
+  out->tau_left_nm = 0.0f;
+  out->tau_right_nm = 0.0f;
+  out->flags = 0u;
+  out->status = TWIP_OK;
+  if (fw == NULL || in == NULL) {
+    out->status = TWIP_ERR_NULL;
+    return TWIP_ERR_NULL;
+  }
+  out->mode = fw->mode;
+  if (fw->have_tick && in->tick <= fw->tick) {
+    /* a repeated or backwards tick is a board fault: refuse the tick */
+    fw->n_input_errors++;
+    out->flags = fw->last_flags | TWIP_FLAG_INPUT_ERROR;
+    out->status = TWIP_ERR_INVALID;
+    return TWIP_ERR_INVALID;
+  }
+  fw->tick = in->tick;
+  fw->have_tick = true;
+  fw->n_steps++;
+
+  uint32_t flags = 0u;
+  twip_status_t first = TWIP_OK;
+  const twip_cfg_t *c = &fw->cfg;
+
+  /* 1. IMU → attitude */
+  bool imu_good = false;
+  if (in->imu_ok != 0u) {
+    twip_status_t st = twip_imu_decode(&fw->imu, in->imu_burst, &fw->imu_sample);
+    if (st == TWIP_OK) {
+      st = twip_attitude_update(&fw->att, &fw->imu_sample, twip_odometry_dv_mps2(&fw->odo));
+    }
+    note(&first, st);
+    imu_good = (st == TWIP_OK);
+    if (imu_good && fw->imu_sample.saturated_mask != 0u) {
+      flags |= TWIP_FLAG_IMU_SATURATED;
+    }
+  }
+  if (imu_good) {
+    fw->imu_fail_run = 0u;
+  } else {
+    flags |= TWIP_FLAG_IMU_FAULT;
+    fw->n_imu_failures++;
+    if (fw->imu_fail_run < UINT16_MAX) {
+      fw->imu_fail_run++;
+    }
+    if (fw->imu_fail_run > c->imu_fault_ticks && fw->armed) {
+      disarm(fw);
+      fw->imu_failsafe = true;
+    }
+  }
+  const float theta = twip_attitude_theta_rad(&fw->att);
+  const float theta_rate = twip_attitude_theta_rate_radps(&fw->att);
+  const float yaw_rate = twip_attitude_yaw_rate_radps(&fw->att);
+
+  /* 2. encoders → odometry */
+  const uint32_t glitches = twip_odometry_glitch_count(&fw->odo);
+  note(&first, twip_odometry_update(&fw->odo, in->enc_left, in->enc_right, theta, theta_rate));
+  if (twip_odometry_glitch_count(&fw->odo) != glitches) {
+    flags |= TWIP_FLAG_ENC_GLITCH;
+  }
+
+  /* 3. UWB ranges → fix */
+  bool have_fix = false;
+  uint32_t rejected = 0u;
+  for (uint32_t i = 0; i < TWIP_UWB_N_ANCHORS; i++) {
+    rejected += fw->uwb.n_rejected[i];
+  }
+  (void)twip_uwb_set_tag_height(&fw->uwb, c->ctrl.plant.r_m + c->tag_height_m * cosf(theta));
+  const int urc = twip_uwb_update(&fw->uwb, in->uwb_range_m, in->uwb_new_mask, in->tick,
+                                  &fw->uwb_fix);
+  if (urc < 0) {
+    note(&first, (twip_status_t)urc);
+    flags |= TWIP_FLAG_INPUT_ERROR;
+  } else if (urc == 1) {
+    have_fix = fw->uwb_fix.valid;
+  }
+  uint32_t rejected_now = 0u;
+  for (uint32_t i = 0; i < TWIP_UWB_N_ANCHORS; i++) {
+    rejected_now += fw->uwb.n_rejected[i];
+  }
+  if (rejected_now != rejected) {
+    flags |= TWIP_FLAG_INPUT_ERROR;
+    note(&first, TWIP_ERR_RANGE);
+  }
+
+  /* 4. estimator */
+  note(&first, twip_estimator_predict(&fw->est, theta, theta_rate,
+                                      twip_odometry_v_mps(&fw->odo), yaw_rate));
+  if (have_fix) {
+    flags |= TWIP_FLAG_UWB_FIX;
+    if (twip_estimator_uwb_fix(&fw->est, fw->uwb_fix.pos_m[0], fw->uwb_fix.pos_m[1]) != TWIP_OK) {
+      flags |= TWIP_FLAG_UWB_REJECTED;
+    }
+  }
+  fw->state = fw->est.s;
+
+  /* 5. safety */
+  if (fw->armed && fw->mode != TWIP_MODE_IDLE && fabsf(theta) > c->tip_angle_rad) {
+    disarm(fw);
+    fw->tip_latched = true;
+  }
+
+  /* 6. control */
+  twip_control_out_t *co = &fw->ctrl_out;
+  twip_status_t cst = TWIP_OK;
+  if (fw->armed && fw->mode == TWIP_MODE_BALANCE) {
+    cst = twip_control_step_hold(&fw->ctrl, &fw->state, 0.0f, 0.0f, co);
+  } else if (fw->armed && fw->mode == TWIP_MODE_TRACK) {
+    fw->traj_t_s = (float)(in->tick - fw->track_start_tick) / c->rate_hz;
+    cst = twip_traj_eval(&fw->traj, fw->traj_t_s, &fw->ref);
+    if (cst == TWIP_OK) {
+      cst = twip_control_step_track(&fw->ctrl, &fw->state, &fw->ref, co);
+    }
+  } else {
+    const twip_control_out_t zero = {0};
+    *co = zero;
+  }
+  note(&first, cst);
+  if (cst == TWIP_OK) {
+    out->tau_left_nm = co->tau_l_nm;
+    out->tau_right_nm = co->tau_r_nm;
+    if (co->saturated) {
+      flags |= TWIP_FLAG_TORQUE_SAT;
+    }
+  }
+
+  if (fw->armed) {
+    flags |= TWIP_FLAG_ARMED;
+  }
+  if (fw->tip_latched) {
+    flags |= TWIP_FLAG_TIP_LATCHED;
+  }
+  if (fw->imu_failsafe) {
+    flags |= TWIP_FLAG_IMU_FAILSAFE;
+  }
+  if (fw->att.initialised) {
+    flags |= TWIP_FLAG_ATT_VALID;
+  }
+  if (fw->est.pos_valid) {
+    flags |= TWIP_FLAG_POS_VALID;
+  }
+  if (first != TWIP_OK) {
+    flags |= TWIP_FLAG_INPUT_ERROR;
+    fw->n_input_errors++;
+  }
+  fw->last_flags = flags;
+  out->mode = fw->mode;
+  out->flags = flags;
+  out->status = first;
+  return first;
+}
+
+/* ---- getters ----------------------------------------------------------------- */
+uint8_t twip_get_mode(const twip_fw_t *fw)
+{
+  return (fw != NULL) ? fw->mode : (uint8_t)TWIP_MODE_IDLE;
+}
+
+bool twip_get_armed(const twip_fw_t *fw)
+{
+  return (fw != NULL) && fw->armed;
+}
+
+twip_status_t twip_get_state(const twip_fw_t *fw, twip_state_t *out)
+{
+  if (fw == NULL || out == NULL) {
+    return TWIP_ERR_NULL;
+  }
+  *out = fw->state;
+  return TWIP_OK;
+}
+
+twip_status_t twip_get_control(const twip_fw_t *fw, twip_control_out_t *out)
+{
+  if (fw == NULL || out == NULL) {
+    return TWIP_ERR_NULL;
+  }
+  *out = fw->ctrl_out;
+  return TWIP_OK;
+}
+
+twip_status_t twip_get_ref(const twip_fw_t *fw, twip_ref_t *out)
+{
+  if (fw == NULL || out == NULL) {
+    return TWIP_ERR_NULL;
+  }
+  *out = fw->ref;
+  return TWIP_OK;
+}
+
+twip_status_t twip_get_start_pose(const twip_fw_t *fw, float *x_m, float *y_m, float *delta_rad)
+{
+  if (fw == NULL) {
+    return TWIP_ERR_NULL;
+  }
+  return twip_traj_start_pose(&fw->traj, x_m, y_m, delta_rad);
+}

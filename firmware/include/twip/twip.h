@@ -92,6 +92,7 @@ typedef struct {
   uint16_t imu_fault_ticks;  /**< consecutive IMU failures tolerated before disarm */
   float yaw0_rad;            /**< heading the vehicle is placed at (EST_YAW0) */
   float tag_height_m;        /**< UWB tag height above the axle along body z */
+  float uwb_max_age_s;       /**< staleness limit of a stored UWB range */
   twip_imu_cfg_t imu;
   twip_attitude_cfg_t att;
   twip_odometry_cfg_t odo;
@@ -129,6 +130,18 @@ typedef struct {
   float traj_t_s;            /**< trajectory time this tick (TRACK) */
   twip_control_out_t ctrl_out;
   twip_uwb_fix_t uwb_fix;    /**< last UWB fix */
+  /** Scratch space where a parameter write is validated by the modules
+   *  before anything live changes (static memory, not stack). */
+  union {
+    twip_imu_t imu;
+    twip_attitude_t att;
+    twip_odometry_t odo;
+    twip_uwb_t uwb;
+    twip_estimator_t est;
+    twip_traj_t traj;
+    twip_control_t ctrl;
+  } scratch;
+  twip_cfg_t scratch_cfg;
 } twip_fw_t;
 
 /** Fill cfg with the firmware's defaults (every module's default config). */
