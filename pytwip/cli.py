@@ -43,7 +43,7 @@ def _parse_set(items):
 def cmd_sil(args) -> int:
     from hil_sim.runner import run_sil, write_outputs
     from pytwip.firmware import TwipError, parse_ctrl
-    from pytwip.metrics import format_summary
+    from pytwip.metrics import format_summary, json_safe
 
     try:
         parse_ctrl(args.ctrl)
@@ -62,7 +62,7 @@ def cmd_sil(args) -> int:
     out = Path(args.out) if args.out else _new_run_dir(args.traj, args.ctrl.upper())
     write_outputs(result, out, plot=not args.no_plot)
     if args.json:
-        print(json.dumps(result.summary, indent=2))
+        print(json.dumps(json_safe(result.summary), indent=2))
     else:
         print(format_summary(result.summary))
         print(f"\nwrote {out}/summary.json, log.csv" + ("" if args.no_plot else ", plot.png"))
