@@ -1,3 +1,200 @@
 #include "twip/attitude.h"
 
-typedef int twip_attitude_placeholder_t;
+#include <math.h>
+
+const twip_attitude_cfg_t twip_attitude_cfg_default = {
+  .dt_s = 0.005f,
+  .tau_s = 0.4f,
+  .accel_gate = 0.15f,
+  .mount_height_m = 0.1f,
+  .g_mps2 = 9.80665f,
+};
+
+static const float k_max_bias_radps = 1.0f;
+static const float k_max_fwd_accel_mps2 = 100.0f;
+
+static bool in_range(float x, float lo, float hi)
+{
+  return twip_isfinite(x) && x >= lo && x <= hi;
+}
+
+static twip_status_t check_cfg(const twip_attitude_cfg_t *cfg)
+{
+  const float v[5] = {cfg->dt_s, cfg->tau_s, cfg->accel_gate, cfg->mount_height_m, cfg->g_mps2};
+  for (int i = 0; i < 5; ++i) {
+    if (!twip_isfinite(v[i])) {
+      return TWIP_ERR_NAN;
+    }
+  }
+  if (!in_range(cfg->dt_s, 1e-3f, 1e-2f) || !in_range(cfg->tau_s, 0.01f, 10.0f) ||
+      !(cfg->accel_gate > 0.0f && cfg->accel_gate <= 1.0f) ||
+      !in_range(cfg->mount_height_m, -1.0f, 1.0f) || !in_range(cfg->g_mps2, 9.0f, 10.5f)) {
+    return TWIP_ERR_RANGE;
+  }
+  return TWIP_OK;
+}
+
+static void clear_estimate(twip_attitude_t *ctx)
+{
+  ctx->theta_rad = 0.0f;
+  ctx->theta_rate_radps = 0.0f;
+  ctx->theta_accel_radps2 = 0.0f;
+  ctx->yaw_rate_radps = 0.0f;
+  ctx->theta_acc_rad = 0.0f;
+  ctx->initialised = false;
+  ctx->accel_used = false;
+  ctx->n_updates = 0u;
+  ctx->n_gated = 0u;
+}
+
+twip_status_t twip_attitude_init(twip_attitude_t *ctx, const twip_attitude_cfg_t *cfg)
+{
+  if (ctx == NULL || cfg == NULL) {
+    return TWIP_ERR_NULL;
+  }
+  twip_status_t st = check_cfg(cfg);
+  if (st != TWIP_OK) {
+    return st;
+  }
+  ctx->cfg = *cfg;
+  ctx->k = cfg->tau_s / (cfg->tau_s + cfg->dt_s);
+  for (int i = 0; i < 3; ++i) {
+    ctx->gyro_bias_radps[i] = 0.0f;
+  }
+  clear_estimate(ctx);
+  return TWIP_OK;
+}
+
+/* Accelerometer tilt after removing the mount point's own acceleration. */
+static float accel_tilt(const float f[3], float theta, float a_fwd, float h, float theta_rate,
+                        float theta_ddot, float *norm_out)
+{
+  float c = cosf(theta);
+  float s = sinf(theta);
+  float fx = f[0] - a_fwd * c - h * theta_ddot;
+  float fy = f[1];
+  float fz = f[2] - a_fwd * s + h * theta_rate * theta_rate;
+  *norm_out = sqrtf(fx * fx + fy * fy + fz * fz);
+  return atan2f(-fx, fz);
+}
+
+twip_status_t twip_attitude_update(twip_attitude_t *ctx, const twip_imu_sample_t *s,
+                                   float fwd_accel_mps2)
+{
+  if (ctx == NULL || s == NULL) {
+    return TWIP_ERR_NULL;
+  }
+  if (!(ctx->k > 0.0f && ctx->k < 1.0f)) {
+    return TWIP_ERR_STATE;
+  }
+  for (int i = 0; i < 3; ++i) {
+    if (!twip_isfinite(s->accel_mps2[i]) || !twip_isfinite(s->gyro_radps[i])) {
+      return TWIP_ERR_NAN;
+    }
+  }
+  if (!twip_isfinite(fwd_accel_mps2)) {
+    return TWIP_ERR_NAN;
+  }
+  if (fabsf(fwd_accel_mps2) > k_max_fwd_accel_mps2) {
+    return TWIP_ERR_RANGE;
+  }
+
+  const float dt = ctx->cfg.dt_s;
+  const float h = ctx->cfg.mount_height_m;
+  float gyro[3];
+  for (int i = 0; i < 3; ++i) {
+    gyro[i] = s->gyro_radps[i] - ctx->gyro_bias_radps[i];
+  }
+  const float rate = gyro[1];
+  float norm = 0.0f;
+  float theta;
+  float theta_acc;
+  float theta_ddot;
+  bool used;
+
+  if (!ctx->initialised) {
+    theta_ddot = 0.0f;
+    theta = 0.0f;
+    theta_acc = 0.0f;
+    for (int pass = 0; pass < 3; ++pass) {
+      theta_acc = accel_tilt(s->accel_mps2, theta, fwd_accel_mps2, h, rate, theta_ddot, &norm);
+      theta = theta_acc;
+    }
+    used = true;
+  } else {
+    theta_ddot = (rate - ctx->theta_rate_radps) / dt;
+    float theta_pred = ctx->theta_rad + 0.5f * (ctx->theta_rate_radps + rate) * dt; /* trapezoid */
+    theta_acc = accel_tilt(s->accel_mps2, theta_pred, fwd_accel_mps2, h, rate, theta_ddot, &norm);
+    used = fabsf(norm / ctx->cfg.g_mps2 - 1.0f) < ctx->cfg.accel_gate;
+    if (used) {
+      float innov = twip_wrap_pi(theta_acc - theta_pred);
+      theta = theta_pred + (1.0f - ctx->k) * innov;
+    } else {
+      theta = theta_pred;
+    }
+  }
+  theta = twip_wrap_pi(theta);
+
+  ctx->theta_rad = theta;
+  ctx->theta_rate_radps = rate;
+  ctx->theta_accel_radps2 = theta_ddot;
+  ctx->theta_acc_rad = theta_acc;
+  ctx->yaw_rate_radps = gyro[2] * cosf(theta) - gyro[0] * sinf(theta);
+  ctx->accel_used = used;
+  ctx->initialised = true;
+  ctx->n_updates += 1u;
+  if (!used) {
+    ctx->n_gated += 1u;
+  }
+  return TWIP_OK;
+}
+
+twip_status_t twip_attitude_set_gyro_bias(twip_attitude_t *ctx, const float bias_radps[3])
+{
+  if (ctx == NULL || bias_radps == NULL) {
+    return TWIP_ERR_NULL;
+  }
+  for (int i = 0; i < 3; ++i) {
+    if (!twip_isfinite(bias_radps[i])) {
+      return TWIP_ERR_NAN;
+    }
+  }
+  for (int i = 0; i < 3; ++i) {
+    if (fabsf(bias_radps[i]) > k_max_bias_radps) {
+      return TWIP_ERR_RANGE;
+    }
+  }
+  for (int i = 0; i < 3; ++i) {
+    ctx->gyro_bias_radps[i] = bias_radps[i];
+  }
+  return TWIP_OK;
+}
+
+twip_status_t twip_attitude_reset(twip_attitude_t *ctx)
+{
+  if (ctx == NULL) {
+    return TWIP_ERR_NULL;
+  }
+  clear_estimate(ctx);
+  return TWIP_OK;
+}
+
+float twip_attitude_theta_rad(const twip_attitude_t *ctx)
+{
+  return (ctx == NULL) ? 0.0f : ctx->theta_rad;
+}
+
+float twip_attitude_theta_rate_radps(const twip_attitude_t *ctx)
+{
+  return (ctx == NULL) ? 0.0f : ctx->theta_rate_radps;
+}
+
+float twip_attitude_yaw_rate_radps(const twip_attitude_t *ctx)
+{
+  return (ctx == NULL) ? 0.0f : ctx->yaw_rate_radps;
+}
+
+uint32_t twip_attitude_n_gated(const twip_attitude_t *ctx)
+{
+  return (ctx == NULL) ? 0u : ctx->n_gated;
+}

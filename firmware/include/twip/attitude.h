@@ -1,5 +1,93 @@
-/** @file attitude.h  (placeholder: to be written) */
+/**
+ * @file attitude.h
+ * @brief Complementary filter for the body tilt theta, its rate and the
+ *        heading (yaw) rate, from one MPU-6050 sample per control tick.
+ *
+ * Per update (dt = cfg.dt_s, K = tau/(tau + dt), model.md 6):
+ *   gyro  = sample gyro - gyro bias                  (bias: calibration hook)
+ *   theta_rate  = gyro_y                             (pitch rate, body y)
+ *   theta_ddot  = (theta_rate - previous theta_rate)/dt   (0 on the first update)
+ *   theta_pred  = theta + (theta_rate + previous theta_rate)/2 dt   (trapezoid:
+ *                 the rectangle rule would put the estimate dt/2 ahead)
+ *   f = accel with the non-gravity specific force of the mount point removed,
+ *       using theta_pred as the current tilt:
+ *         f_x -= a cos(theta) + h theta_ddot      (axle acceleration, tangential)
+ *         f_z -= a sin(theta) - h theta_rate^2    (axle acceleration, centripetal)
+ *       with a = fwd_accel_mps2 (axle forward acceleration from odometry, 0 if
+ *       unknown) and h = mount_height_m.
+ *   theta_acc   = atan2(-f_x, f_z)
+ *   accel used only while | |f|/g - 1 | < accel_gate (|f| the 3-axis norm);
+ *   otherwise the sample is "gated": theta = theta_pred and n_gated += 1.
+ *   theta = K theta_pred + (1 - K) theta_acc   (blended on the short arc), wrapped
+ *   yaw_rate    = gyro_z cos(theta) - gyro_x sin(theta)
+ * The first update after init/reset sets theta from the accelerometer alone
+ * (no gate; three fixed-point passes of the fwd_accel compensation).
+ *
+ * Not compensated: the IMU's centripetal terms from yawing (they act mostly on
+ * body y, which theta_acc does not use) and accelerometer bias (calibrate).
+ * With the SIL's noise numbers (sensors-and-platform.md 1.5: ~0.19 deg per
+ * sample at 42 Hz DLPF) the static tilt noise after tau = 0.4 s is well under
+ * 0.05 deg.
+ */
 #ifndef TWIP_ATTITUDE_H
 #define TWIP_ATTITUDE_H
 #include "twip/common.h"
-#endif
+#include "twip/imu.h"
+
+/** Configuration. */
+typedef struct {
+  float dt_s;            /**< update period, 1e-3 .. 1e-2 s */
+  float tau_s;           /**< filter time constant, 0.01 .. 10 s (default 0.4) */
+  float accel_gate;      /**< relative |f|/g deviation allowed, (0, 1] (default 0.15) */
+  float mount_height_m;  /**< IMU height above the axle along body z, |h| <= 1 m (default 0.1) */
+  float g_mps2;          /**< gravity, 9 .. 10.5 (default 9.80665, as the IMU scale) */
+} twip_attitude_cfg_t;
+
+/** Defaults: dt 5 ms (200 Hz), tau 0.4 s, gate 0.15, h 0.1 m, g 9.80665. */
+extern const twip_attitude_cfg_t twip_attitude_cfg_default;
+
+/** Filter state (caller-owned). */
+typedef struct {
+  twip_attitude_cfg_t cfg;
+  float k;                    /**< tau/(tau + dt) */
+  float gyro_bias_radps[3];   /**< subtracted from every gyro sample */
+  float theta_rad;            /**< tilt estimate, wrapped to (-pi, pi] */
+  float theta_rate_radps;     /**< bias-corrected gyro y */
+  float theta_accel_radps2;   /**< differenced gyro y (0 on first update) */
+  float yaw_rate_radps;       /**< heading rate from body rates */
+  float theta_acc_rad;        /**< last accelerometer tilt (compensated) */
+  bool initialised;           /**< false until the first update after init/reset */
+  bool accel_used;            /**< the last update blended the accelerometer */
+  uint32_t n_updates;         /**< successful updates since init/reset */
+  uint32_t n_gated;           /**< updates whose accelerometer was gated out */
+} twip_attitude_t;
+
+/** Validate cfg and start ctx uninitialised with zero gyro bias. */
+twip_status_t twip_attitude_init(twip_attitude_t *ctx, const twip_attitude_cfg_t *cfg);
+
+/**
+ * One filter step. NULL -> TWIP_ERR_NULL, ctx not initialised -> TWIP_ERR_STATE,
+ * NaN/inf in the sample's accel/gyro or in fwd_accel_mps2 -> TWIP_ERR_NAN,
+ * |fwd_accel_mps2| > 100 -> TWIP_ERR_RANGE. On error the state is unchanged.
+ */
+twip_status_t twip_attitude_update(twip_attitude_t *ctx, const twip_imu_sample_t *s,
+                                   float fwd_accel_mps2);
+
+/**
+ * Set the gyro bias (body axes, rad/s) subtracted from every later sample.
+ * NaN -> TWIP_ERR_NAN; any |bias| > 1 rad/s (beyond the MPU-6050's +-40 deg/s
+ * worst-case zero-rate offset) -> TWIP_ERR_RANGE.
+ */
+twip_status_t twip_attitude_set_gyro_bias(twip_attitude_t *ctx, const float bias_radps[3]);
+
+/** Forget the estimate (next update re-initialises from the accelerometer);
+ *  keeps cfg and gyro bias, zeroes the counters. */
+twip_status_t twip_attitude_reset(twip_attitude_t *ctx);
+
+/** Getters (return 0 for a NULL ctx). */
+float twip_attitude_theta_rad(const twip_attitude_t *ctx);
+float twip_attitude_theta_rate_radps(const twip_attitude_t *ctx);
+float twip_attitude_yaw_rate_radps(const twip_attitude_t *ctx);
+uint32_t twip_attitude_n_gated(const twip_attitude_t *ctx);
+
+#endif /* TWIP_ATTITUDE_H */
