@@ -25,9 +25,17 @@
  *
  * Not compensated: the IMU's centripetal terms from yawing (they act mostly on
  * body y, which theta_acc does not use) and accelerometer bias (calibrate).
- * With the SIL's noise numbers (sensors-and-platform.md 1.5: ~0.19 deg per
- * sample at 42 Hz DLPF) the static tilt noise after tau = 0.4 s is well under
- * 0.05 deg.
+ * Measured (tests/test_attitude.py, defaults):
+ *   - static tilt with 3 mg accel and 0.04 deg/s gyro noise per sample:
+ *     0.014 deg RMS (theory sigma_a/g sqrt((1-K)/(1+K)) = 2.4e-4 rad);
+ *   - step response: 1 - K^n, 63.0 % after tau (effective time constant
+ *     dt / ln(1 + dt/tau) = tau + dt/2);
+ *   - body pitching 0.1 rad at 2 Hz with the IMU 0.1 m above the axle:
+ *     0.95 mrad peak error with the mount compensation (what is left is the
+ *     dt/2 lag of the differenced gyro), 32 mrad without;
+ *   - 1 m/s^2 forward acceleration not passed in: tilt off by atan(a/g)
+ *     = 0.10 rad; passed in: < 1e-4 rad.
+ */
  */
 #ifndef TWIP_ATTITUDE_H
 #define TWIP_ATTITUDE_H
