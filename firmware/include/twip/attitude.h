@@ -25,6 +25,7 @@
  *
  * Not compensated: the IMU's centripetal terms from yawing (they act mostly on
  * body y, which theta_acc does not use) and accelerometer bias (calibrate).
+ *
  * Measured (tests/test_attitude.py, defaults):
  *   - static tilt with 3 mg accel and 0.04 deg/s gyro noise per sample:
  *     0.014 deg RMS (theory sigma_a/g sqrt((1-K)/(1+K)) = 2.4e-4 rad);
@@ -35,7 +36,6 @@
  *     dt/2 lag of the differenced gyro), 32 mrad without;
  *   - 1 m/s^2 forward acceleration not passed in: tilt off by atan(a/g)
  *     = 0.10 rad; passed in: < 1e-4 rad.
- */
  */
 #ifndef TWIP_ATTITUDE_H
 #define TWIP_ATTITUDE_H
