@@ -37,6 +37,7 @@ class CMakeCffiBuild(build_ext):
                 ext.sources = [str(c_file)]
                 ext.include_dirs = _ffi_spec.include_dirs(ROOT / "firmware", fw_build)
                 ext.extra_objects = [str(lib)]
+                ext.depends = [str(lib)]  # relink when only a firmware .c changed
                 ext.libraries = ["m"]
         super().run()
 
