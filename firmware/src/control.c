@@ -1,3 +1,602 @@
+/**
+ * @file control.c
+ * @brief Dual-loop 2S-B controller (see control.h for the laws).
+ */
 #include "twip/control.h"
 
-typedef int twip_control_placeholder_t;
+#include <math.h>
+
+#define CTL_PI 3.14159265358979f
+#define CTL_TWO_PI 6.28318530717959f
+/* tilt beyond which the input gain b2 is evaluated at the limit (fallen) */
+#define CTL_THETA_B_MAX 1.0f
+
+/* Tuned with tools/tuning/tune_2sb.py (closed loop with hil_sim.plant, true
+ * state, 1 kHz plant, 200 Hz controller). */
+const twip_control_cfg_t twip_control_cfg_default = {
+  .inner = TWIP_INNER_2S,
+  .outer = TWIP_OUTER_B,
+  .dt_s = 0.005f,
+  .plant = {
+    .m_kg = 2.0f,
+    .mw_kg = 0.03f,
+    .r_m = 0.04f,
+    .l_m = 0.1f,
+    .jw_kgm2 = 3.17e-5f,
+    .jtheta_kgm2 = 0.003f,
+    .jdelta_kgm2 = 0.002f,
+    .d_m = 0.17f,
+    .g_mps2 = 9.8f,
+  },
+  .lambda1 = 0.0f,
+  .lambda2 = 0.5f,
+  .lambda3 = 20.0f,
+  .lambda4 = 10.0f,
+  .b_w_ey_gain = 0.0f,
+  .c1 = 5.0f,
+  .c2 = 3.0f,
+  .c3 = 8.0f,
+  .c4 = -6.0f,
+  .sta_w = {
+    .k1_init = 2.0f, .k1_min = 1.0f, .k1_max = 20.0f,
+    .k2 = 10.0f, .k4 = 0.0f,
+    .varpi = 5.0f, .gamma = 2.0f, .mu = 0.05f, .eps = 1.0f, .eta = 1.0f,
+    .z_max = 50.0f,
+  },
+  .sta_v = {
+    .k1_init = 2.0f, .k1_min = 1.0f, .k1_max = 20.0f,
+    .k2 = 10.0f, .k4 = 0.0f,
+    .varpi = 5.0f, .gamma = 2.0f, .mu = 0.05f, .eps = 1.0f, .eta = 1.0f,
+    .z_max = 50.0f,
+  },
+  .tau_wheel_max_nm = 0.8f,
+  .v_filter_hz = 5.0f,
+  .w_filter_hz = 8.0f,
+  .e_s_max_m = 2.0f,
+  .e_psi_max_rad = 2.0f,
+  .v_d_max_mps = 1.5f,
+  .w_d_max_radps = 5.0f,
+};
+
+/* ------------------------------------------------------------------ helpers */
+
+static float clampf(float x, float lo, float hi)
+{
+  return x < lo ? lo : (x > hi ? hi : x);
+}
+
+static float sgnf(float x)
+{
+  return x > 0.0f ? 1.0f : (x < 0.0f ? -1.0f : 0.0f);
+}
+
+static bool all_finite(const float *v, int n)
+{
+  for (int i = 0; i < n; ++i) {
+    if (!twip_isfinite(v[i])) {
+      return false;
+    }
+  }
+  return true;
+}
+
+static twip_status_t validate_plant(const twip_plant_params_t *p)
+{
+  const float v[9] = {p->m_kg, p->mw_kg, p->r_m, p->l_m, p->jw_kgm2,
+                      p->jtheta_kgm2, p->jdelta_kgm2, p->d_m, p->g_mps2};
+  if (!all_finite(v, 9)) {
+    return TWIP_ERR_NAN;
+  }
+  if (!(p->m_kg > 0.0f) || !(p->r_m > 0.0f) || !(p->l_m > 0.0f) || !(p->jtheta_kgm2 > 0.0f) ||
+      !(p->jdelta_kgm2 > 0.0f) || !(p->d_m > 0.0f) || !(p->g_mps2 > 0.0f) ||
+      p->mw_kg < 0.0f || p->jw_kgm2 < 0.0f) {
+    return TWIP_ERR_RANGE;
+  }
+  if (p->m_kg > 1000.0f || p->r_m > 10.0f || p->l_m > 10.0f || p->d_m > 10.0f ||
+      p->g_mps2 > 100.0f) {
+    return TWIP_ERR_RANGE;
+  }
+  return TWIP_OK;
+}
+
+typedef struct {
+  float P, Q, alpha, ml, ml2, m2l2;
+} consts_t;
+
+static consts_t make_consts(const twip_plant_params_t *p)
+{
+  consts_t k;
+  k.P = p->m_kg * p->l_m * p->l_m + p->jtheta_kgm2;
+  k.Q = p->m_kg + 2.0f * p->mw_kg + 2.0f * p->jw_kgm2 / (p->r_m * p->r_m);
+  k.alpha = p->d_m * p->d_m * (2.0f * p->mw_kg + p->jw_kgm2 / (p->r_m * p->r_m)) + p->jdelta_kgm2;
+  k.ml = p->m_kg * p->l_m;
+  k.ml2 = k.ml * p->l_m;
+  k.m2l2 = k.ml * k.ml;
+  return k;
+}
+
+/* f/g terms of model.md 1.3. */
+static void terms(const consts_t *k, const twip_plant_params_t *p, float th, float thd, float w,
+                  twip_model_terms_t *o)
+{
+  const float s = sinf(th);
+  const float c = cosf(th);
+  const float s2 = 2.0f * s * c;
+  const float iw = k->alpha + k->ml2 * s * s;
+  const float beta = k->P * k->Q - k->m2l2 * c * c;
+  const float inv2b = 0.5f / beta;
+  const float w2 = w * w;
+  const float thd2 = thd * thd;
+  o->f1_radps2 = -k->ml2 * s2 * thd * w / iw;
+  o->f2_mps2 = (-k->m2l2 * p->g_mps2 * s2 - k->m2l2 * p->l_m * s2 * c * w2 +
+                2.0f * k->P * k->ml * s * thd2) * inv2b;
+  o->f3_radps2 = (-k->m2l2 * s2 * thd2 + k->Q * k->ml2 * s2 * w2 +
+                  2.0f * k->Q * k->ml * p->g_mps2 * s) * inv2b;
+  o->g1_radps2_per_nm = p->d_m / (p->r_m * iw);
+  o->g2_mps2_per_nm = (k->P + k->ml * p->r_m * c) / (beta * p->r_m);
+  o->g3_radps2_per_nm = -(k->Q * p->r_m + k->ml * c) / (beta * p->r_m);
+}
+
+/* Coefficients of the sliding-dynamics characteristic polynomial (control.h). */
+static void charpoly(const consts_t *k, const twip_plant_params_t *p, float c2, float c3,
+                     float c4, float *a2, float *a1, float *a0)
+{
+  twip_model_terms_t t0;
+  terms(k, p, 0.0f, 0.0f, 0.0f, &t0);
+  const float beta0 = k->P * k->Q - k->m2l2;
+  const float A2 = -k->m2l2 * p->g_mps2 / beta0; /* d f2 / d theta at 0 */
+  const float A3 = k->Q * k->ml * p->g_mps2 / beta0; /* d f3 / d theta at 0 */
+  const float b2 = t0.g3_radps2_per_nm - c4 * t0.g2_mps2_per_nm;
+  const float G = t0.g2_mps2_per_nm / b2;
+  /* state (e_s, v, theta) on s2 = 0, see control.h */
+  const float m00 = 0.0f, m01 = -1.0f, m02 = 0.0f;
+  const float m10 = G * c2 * c3 * c4;
+  const float m11 = -G * (c3 * c4 - c2 * c4);
+  const float m12 = A2 - G * (A3 - c4 * A2 - c3 * c3);
+  const float m20 = -c2 * c4, m21 = c4, m22 = -c3;
+  const float tr = m00 + m11 + m22;
+  const float minors = (m00 * m11 - m01 * m10) + (m00 * m22 - m02 * m20) + (m11 * m22 - m12 * m21);
+  const float det = m00 * (m11 * m22 - m12 * m21) - m01 * (m10 * m22 - m12 * m20) +
+                    m02 * (m10 * m21 - m11 * m20);
+  *a2 = -tr;
+  *a1 = minors;
+  *a0 = -det;
+}
+
+static twip_status_t validate_sta(const twip_sta_cfg_t *s)
+{
+  const float v[11] = {s->k1_init, s->k1_min, s->k1_max, s->k2, s->k4, s->varpi,
+                       s->gamma, s->mu, s->eps, s->eta, s->z_max};
+  if (!all_finite(v, 11)) {
+    return TWIP_ERR_NAN;
+  }
+  for (int i = 0; i < 11; ++i) {
+    if (v[i] < 0.0f || v[i] > 1.0e4f) {
+      return TWIP_ERR_RANGE;
+    }
+  }
+  if (s->k1_min > s->k1_max || s->k1_init < s->k1_min || s->k1_init > s->k1_max ||
+      !(s->z_max > 0.0f)) {
+    return TWIP_ERR_RANGE;
+  }
+  return TWIP_OK;
+}
+
+static twip_status_t validate_cfg(const twip_control_cfg_t *c)
+{
+  const float v[17] = {c->dt_s, c->lambda1, c->lambda2, c->lambda3, c->lambda4, c->c1, c->c2,
+                       c->c3, c->c4, c->tau_wheel_max_nm, c->v_filter_hz, c->w_filter_hz,
+                       c->e_s_max_m, c->e_psi_max_rad, c->v_d_max_mps, c->w_d_max_radps,
+                       c->b_w_ey_gain};
+  if (!all_finite(v, 17)) {
+    return TWIP_ERR_NAN;
+  }
+  twip_status_t st = validate_plant(&c->plant);
+  if (st != TWIP_OK) {
+    return st;
+  }
+  st = validate_sta(&c->sta_w);
+  if (st != TWIP_OK) {
+    return st;
+  }
+  st = validate_sta(&c->sta_v);
+  if (st != TWIP_OK) {
+    return st;
+  }
+  if (!(c->dt_s > 0.0f) || c->dt_s > 0.1f) {
+    return TWIP_ERR_RANGE;
+  }
+  if (c->lambda1 < 0.0f || c->lambda1 > 100.0f || !(c->lambda2 > 0.0f) || c->lambda2 > 100.0f ||
+      !(c->lambda3 > 0.0f) || c->lambda3 > 1000.0f || !(c->lambda4 > 0.0f) ||
+      c->lambda4 > 100.0f) {
+    return TWIP_ERR_RANGE;
+  }
+  if (!(c->c1 > 0.0f) || c->c1 > 1000.0f || !(c->c2 > 0.0f) || c->c2 > 1000.0f ||
+      !(c->c3 > 0.0f) || c->c3 > 1000.0f) {
+    return TWIP_ERR_RANGE;
+  }
+  /* c4 > 0 is unstable (model.md 2.5); c4 = 0 decouples speed from s2 */
+  if (!(c->c4 < 0.0f) || c->c4 < -1000.0f) {
+    return TWIP_ERR_RANGE;
+  }
+  if (!(c->tau_wheel_max_nm > 0.0f) || c->tau_wheel_max_nm > 100.0f) {
+    return TWIP_ERR_RANGE;
+  }
+  /* prefilter: w_f dt <= 0.5 keeps the explicit discretisation well damped */
+  const float f_max = 0.5f / (CTL_TWO_PI * c->dt_s);
+  if (!(c->v_filter_hz > 0.0f) || c->v_filter_hz > f_max || !(c->w_filter_hz > 0.0f) ||
+      c->w_filter_hz > f_max) {
+    return TWIP_ERR_RANGE;
+  }
+  if (!(c->e_s_max_m > 0.0f) || c->e_s_max_m > 1000.0f || !(c->e_psi_max_rad > 0.0f) ||
+      c->e_psi_max_rad > 1000.0f) {
+    return TWIP_ERR_RANGE;
+  }
+  if (c->b_w_ey_gain < 0.0f || c->b_w_ey_gain > 1.0f) {
+    return TWIP_ERR_RANGE;
+  }
+  if (!(c->v_d_max_mps > 0.0f) || c->v_d_max_mps > 10.0f || !(c->w_d_max_radps > 0.0f) ||
+      c->w_d_max_radps > 50.0f) {
+    return TWIP_ERR_RANGE;
+  }
+  /* b2 = g3 - c4 g2 = -[Q r + c4 P + m l cos(theta) (1 + c4 r)] / (beta r) must keep
+   * its sign (and stay away from 0) for |theta| <= CTL_THETA_B_MAX: require the
+   * bracket at cos(CTL_THETA_B_MAX) to be at least 10 % of its upright value. */
+  const consts_t k = make_consts(&c->plant);
+  const float n_side = k.Q * c->plant.r_m + c->c4 * k.P;
+  const float n_up = n_side + k.ml * (1.0f + c->c4 * c->plant.r_m);
+  const float n_lim = n_side + k.ml * (1.0f + c->c4 * c->plant.r_m) * cosf(CTL_THETA_B_MAX);
+  if (!(n_up > 0.0f) || !(n_lim > 0.1f * n_up)) {
+    return TWIP_ERR_RANGE;
+  }
+  /* linearised sliding dynamics must be Hurwitz (Routh: a2, a0 > 0, a2 a1 > a0) */
+  float a2, a1, a0;
+  charpoly(&k, &c->plant, c->c2, c->c3, c->c4, &a2, &a1, &a0);
+  if (!(a2 > 0.0f) || !(a0 > 0.0f) || !(a2 * a1 > a0)) {
+    return TWIP_ERR_RANGE;
+  }
+  if (c->inner != TWIP_INNER_P && c->inner != TWIP_INNER_S && c->inner != TWIP_INNER_2S) {
+    return TWIP_ERR_INVALID;
+  }
+  if (c->outer != TWIP_OUTER_D && c->outer != TWIP_OUTER_B) {
+    return TWIP_ERR_INVALID;
+  }
+  /* reserved but not implemented yet */
+  if (c->inner != TWIP_INNER_2S || c->outer != TWIP_OUTER_B) {
+    return TWIP_ERR_INVALID;
+  }
+  return TWIP_OK;
+}
+
+static void reset_state(twip_control_t *ctx)
+{
+  ctx->e_s_m = 0.0f;
+  ctx->e_psi_rad = 0.0f;
+  ctx->z_w = 0.0f;
+  ctx->z_v = 0.0f;
+  ctx->k1_w = ctx->cfg.sta_w.k1_init;
+  ctx->k1_v = ctx->cfg.sta_v.k1_init;
+  ctx->v_f_mps = 0.0f;
+  ctx->dv_f_mps2 = 0.0f;
+  ctx->w_f_radps = 0.0f;
+  ctx->dw_f_radps2 = 0.0f;
+  ctx->have_prev = 0;
+}
+
+/* ------------------------------------------------------------------ public */
+
+twip_status_t twip_control_init(twip_control_t *ctx, const twip_control_cfg_t *cfg)
+{
+  if (ctx == NULL || cfg == NULL) {
+    return TWIP_ERR_NULL;
+  }
+  const twip_status_t st = validate_cfg(cfg);
+  if (st != TWIP_OK) {
+    return st;
+  }
+  const consts_t k = make_consts(&cfg->plant);
+  ctx->cfg = *cfg;
+  ctx->P_kgm2 = k.P;
+  ctx->Q_kg = k.Q;
+  ctx->alpha_kgm2 = k.alpha;
+  ctx->ml_kgm = k.ml;
+  ctx->ml2_kgm2 = k.ml2;
+  ctx->m2l2_kg2m2 = k.m2l2;
+  reset_state(ctx);
+  ctx->initialised = 1;
+  return TWIP_OK;
+}
+
+twip_status_t twip_control_reset(twip_control_t *ctx)
+{
+  if (ctx == NULL) {
+    return TWIP_ERR_NULL;
+  }
+  if (ctx->initialised != 1) {
+    return TWIP_ERR_STATE;
+  }
+  reset_state(ctx);
+  return TWIP_OK;
+}
+
+twip_status_t twip_control_model_terms(const twip_plant_params_t *plant, float theta_rad,
+                                       float theta_rate_radps, float w_radps,
+                                       twip_model_terms_t *out)
+{
+  if (plant == NULL || out == NULL) {
+    return TWIP_ERR_NULL;
+  }
+  const float v[3] = {theta_rad, theta_rate_radps, w_radps};
+  if (!all_finite(v, 3)) {
+    return TWIP_ERR_NAN;
+  }
+  const twip_status_t st = validate_plant(plant);
+  if (st != TWIP_OK) {
+    return st;
+  }
+  const consts_t k = make_consts(plant);
+  terms(&k, plant, theta_rad, theta_rate_radps, w_radps, out);
+  return TWIP_OK;
+}
+
+twip_status_t twip_control_sliding_charpoly(const twip_plant_params_t *plant, float c2, float c3,
+                                            float c4, float *a2, float *a1, float *a0)
+{
+  if (plant == NULL || a2 == NULL || a1 == NULL || a0 == NULL) {
+    return TWIP_ERR_NULL;
+  }
+  const float v[3] = {c2, c3, c4};
+  if (!all_finite(v, 3)) {
+    return TWIP_ERR_NAN;
+  }
+  const twip_status_t st = validate_plant(plant);
+  if (st != TWIP_OK) {
+    return st;
+  }
+  const consts_t k = make_consts(plant);
+  twip_model_terms_t t0;
+  terms(&k, plant, 0.0f, 0.0f, 0.0f, &t0);
+  if (fabsf(t0.g3_radps2_per_nm - c4 * t0.g2_mps2_per_nm) < 1e-6f) {
+    return TWIP_ERR_RANGE; /* b2 = 0: no equivalent control */
+  }
+  charpoly(&k, plant, c2, c3, c4, a2, a1, a0);
+  return TWIP_OK;
+}
+
+/* One super-twisting channel: returns w, and the proposed integrator/gain
+ * derivatives (applied after the saturation check). */
+static float sta_w_term(float s, float k1, const twip_sta_cfg_t *g, float z)
+{
+  return -k1 * sqrtf(fabsf(s)) * sgnf(s) - g->k2 * s + z;
+}
+
+static void sta_update(const twip_sta_cfg_t *g, float dt, float s, float b, float tau_cmd,
+                       float tau_applied, bool sat, float *z, float *k1)
+{
+  const float k3 = 2.0f * g->eps * (*k1);
+  const float zdot = -k3 * sgnf(s) - g->k4 * s;
+  /* u = (w - phi)/b: a change dz moves tau by dz / b. Freeze z if that pushes
+   * further into the active limit. */
+  const float excess = tau_cmd - tau_applied;
+  const bool freeze = sat && (excess * (zdot / b) > 0.0f);
+  if (!freeze) {
+    *z = clampf(*z + dt * zdot, -g->z_max, g->z_max);
+  }
+  float rate;
+  if (*k1 > g->k1_min) {
+    rate = g->varpi * sqrtf(0.5f * g->gamma) * sgnf(fabsf(s) - g->mu);
+  } else {
+    rate = g->eta;
+  }
+  if (sat && rate > 0.0f) {
+    rate = 0.0f; /* no gain growth while the actuator cannot deliver */
+  }
+  *k1 = clampf(*k1 + dt * rate, g->k1_min, g->k1_max);
+}
+
+/* Critically damped second-order prefilter x'' = wf^2 (u - x) - 2 wf x'
+ * (semi-implicit Euler). On the first tick after init/reset it starts from the
+ * measured value x0 with x' = 0 (bumpless: the command is approached smoothly
+ * from where the vehicle is). */
+static void prefilter(float *x, float *dx, float u, float x0, float f_hz, float dt, bool first)
+{
+  if (first) {
+    *x = x0;
+    *dx = 0.0f;
+    return;
+  }
+  const float wf = CTL_TWO_PI * f_hz;
+  *dx += dt * (wf * wf * (u - *x) - 2.0f * wf * (*dx));
+  *x += dt * (*dx);
+}
+
+/* Inner 2S loop on a working copy n (derivative filter already updated). */
+static twip_status_t inner_2s(twip_control_t *n, const twip_state_t *est,
+                              twip_control_out_t *o)
+{
+  const twip_control_cfg_t *c = &n->cfg;
+  const consts_t k = {n->P_kgm2, n->Q_kg, n->alpha_kgm2, n->ml_kgm, n->ml2_kgm2, n->m2l2_kg2m2};
+  const float dt = c->dt_s;
+  const float e_w = n->w_f_radps - est->w_radps;
+  const float e_v = n->v_f_mps - est->v_mps;
+  const float s1 = c->c1 * n->e_psi_rad + e_w;
+  const float s2 = c->c4 * (c->c2 * n->e_s_m + e_v) + c->c3 * est->theta_rad +
+                   est->theta_rate_radps;
+  twip_model_terms_t t;
+  terms(&k, &c->plant, est->theta_rad, est->theta_rate_radps, est->w_radps, &t);
+  /* input gains at a tilt clamped to +-CTL_THETA_B_MAX (beyond it the vehicle
+   * has fallen; init guarantees b2 stays away from 0 on that range) */
+  float g1 = t.g1_radps2_per_nm, g2 = t.g2_mps2_per_nm, g3 = t.g3_radps2_per_nm;
+  if (fabsf(est->theta_rad) > CTL_THETA_B_MAX) {
+    twip_model_terms_t tb;
+    terms(&k, &c->plant, CTL_THETA_B_MAX, 0.0f, 0.0f, &tb);
+    g2 = tb.g2_mps2_per_nm;
+    g3 = tb.g3_radps2_per_nm;
+  }
+  const float b1 = -g1;
+  const float b2 = g3 - c->c4 * g2;
+  const float phi1 = c->c1 * e_w + n->dw_f_radps2 - t.f1_radps2;
+  const float phi2 = c->c4 * (c->c2 * e_v + n->dv_f_mps2 - t.f2_mps2) +
+                     c->c3 * est->theta_rate_radps + t.f3_radps2;
+  const float w1 = sta_w_term(s1, n->k1_w, &c->sta_w, n->z_w);
+  const float w2 = sta_w_term(s2, n->k1_v, &c->sta_v, n->z_v);
+  const float tau_w_cmd = (w1 - phi1) / b1;
+  const float tau_v_cmd = (w2 - phi2) / b2;
+  if (!twip_isfinite(tau_w_cmd) || !twip_isfinite(tau_v_cmd)) {
+    return TWIP_ERR_DEGENERATE;
+  }
+  /* allocation with balance priority */
+  const float tmax = c->tau_wheel_max_nm;
+  const float tau_v = clampf(tau_v_cmd, -2.0f * tmax, 2.0f * tmax);
+  const float room = 2.0f * tmax - fabsf(tau_v);
+  const float tau_w = clampf(tau_w_cmd, -room, room);
+  const float tau_l = clampf(0.5f * (tau_v - tau_w), -tmax, tmax);
+  const float tau_r = clampf(0.5f * (tau_v + tau_w), -tmax, tmax);
+  const bool sat_v = tau_v != tau_v_cmd;
+  const bool sat_w = tau_w != tau_w_cmd;
+
+  o->tau_l_nm = tau_l;
+  o->tau_r_nm = tau_r;
+  o->tau_v_nm = tau_l + tau_r;
+  o->tau_w_nm = tau_r - tau_l;
+  o->v_ref_mps = n->v_f_mps;
+  o->w_ref_radps = n->w_f_radps;
+  o->dv_d_mps2 = n->dv_f_mps2;
+  o->dw_d_radps2 = n->dw_f_radps2;
+  o->s1_radps = s1;
+  o->s2_radps = s2;
+  o->k1_w = n->k1_w;
+  o->k1_v = n->k1_v;
+  o->z_w = n->z_w;
+  o->z_v = n->z_v;
+  o->saturated = sat_v || sat_w;
+
+  /* integrators and adaptation for the next tick */
+  sta_update(&c->sta_w, dt, s1, b1, tau_w_cmd, tau_w, sat_w, &n->z_w, &n->k1_w);
+  sta_update(&c->sta_v, dt, s2, b2, tau_v_cmd, tau_v, sat_v, &n->z_v, &n->k1_v);
+  if (!sat_v) {
+    n->e_s_m = clampf(n->e_s_m + dt * e_v, -c->e_s_max_m, c->e_s_max_m);
+  }
+  if (!sat_w) {
+    n->e_psi_rad = clampf(n->e_psi_rad + dt * e_w, -c->e_psi_max_rad, c->e_psi_max_rad);
+  }
+  return TWIP_OK;
+}
+
+static void zero_out(twip_control_out_t *out)
+{
+  const twip_control_out_t z = {0};
+  *out = z;
+}
+
+static bool state_finite(const twip_state_t *e)
+{
+  const float v[7] = {e->x_m, e->y_m, e->delta_rad, e->v_mps, e->w_radps, e->theta_rad,
+                      e->theta_rate_radps};
+  return all_finite(v, 7);
+}
+
+twip_status_t twip_control_step_track(twip_control_t *ctx, const twip_state_t *est,
+                                      const twip_ref_t *ref, twip_control_out_t *out)
+{
+  if (ctx == NULL || est == NULL || ref == NULL || out == NULL) {
+    return TWIP_ERR_NULL;
+  }
+  if (ctx->initialised != 1) {
+    zero_out(out);
+    return TWIP_ERR_STATE;
+  }
+  const float rv[7] = {ref->x_m, ref->y_m, ref->delta_rad, ref->v_mps, ref->w_radps,
+                       ref->dv_mps2, ref->dw_radps2};
+  if (!state_finite(est) || !all_finite(rv, 7)) {
+    zero_out(out);
+    return TWIP_ERR_NAN;
+  }
+  twip_control_t n = *ctx;
+  const twip_control_cfg_t *c = &n.cfg;
+  const bool first = n.have_prev == 0;
+
+  /* Kanayama errors (model.md 2.1) */
+  const float cd = cosf(est->delta_rad);
+  const float sd = sinf(est->delta_rad);
+  const float dx = ref->x_m - est->x_m;
+  const float dy = ref->y_m - est->y_m;
+  const float e_x = dx * cd + dy * sd;
+  const float e_y = -dx * sd + dy * cd;
+  const float e_d = twip_wrap_pi(ref->delta_rad - est->delta_rad);
+  const float v_r = ref->v_mps;
+
+  /* yaw law (shared by D and B) */
+  const float w_d = clampf(ref->w_radps + 2.0f * c->lambda3 * v_r * e_y * cosf(0.5f * e_d) +
+                               c->lambda4 * sinf(0.5f * e_d),
+                           -c->w_d_max_radps, c->w_d_max_radps);
+  prefilter(&n.w_f_radps, &n.dw_f_radps2, w_d, est->w_radps, c->w_filter_hz, c->dt_s, first);
+
+  /* B speed law, derived from z = e_x - l1 tanh(w) e_y, z' = -l2 z (control.h) */
+  const float w = est->w_radps;
+  const float th = tanhf(w);
+  const float l1 = c->lambda1, l2 = c->lambda2;
+  const float v_d = clampf(v_r * cosf(e_d) + l2 * e_x + c->b_w_ey_gain * w * e_y + l1 * th * w * e_x -
+                               l1 * th * (v_r * sinf(e_d) + l2 * e_y) -
+                               l1 * (1.0f - th * th) * n.dw_f_radps2 * e_y,
+                           -c->v_d_max_mps, c->v_d_max_mps);
+  prefilter(&n.v_f_mps, &n.dv_f_mps2, v_d, est->v_mps, c->v_filter_hz, c->dt_s, first);
+  n.have_prev = 1;
+
+  twip_control_out_t o;
+  const twip_status_t st = inner_2s(&n, est, &o);
+  if (st != TWIP_OK) {
+    zero_out(out);
+    return st;
+  }
+  o.v_d_mps = v_d;
+  o.w_d_radps = w_d;
+  o.e_x_m = e_x;
+  o.e_y_m = e_y;
+  o.e_delta_rad = e_d;
+  *ctx = n;
+  *out = o;
+  return TWIP_OK;
+}
+
+twip_status_t twip_control_step_hold(twip_control_t *ctx, const twip_state_t *est,
+                                     float v_d_mps, float w_d_radps, twip_control_out_t *out)
+{
+  if (ctx == NULL || est == NULL || out == NULL) {
+    return TWIP_ERR_NULL;
+  }
+  if (ctx->initialised != 1) {
+    zero_out(out);
+    return TWIP_ERR_STATE;
+  }
+  if (!state_finite(est) || !twip_isfinite(v_d_mps) || !twip_isfinite(w_d_radps)) {
+    zero_out(out);
+    return TWIP_ERR_NAN;
+  }
+  if (fabsf(v_d_mps) > 10.0f || fabsf(w_d_radps) > 50.0f) {
+    zero_out(out);
+    return TWIP_ERR_RANGE;
+  }
+  twip_control_t n = *ctx;
+  const bool first = n.have_prev == 0;
+  prefilter(&n.w_f_radps, &n.dw_f_radps2,
+            clampf(w_d_radps, -n.cfg.w_d_max_radps, n.cfg.w_d_max_radps), est->w_radps,
+            n.cfg.w_filter_hz, n.cfg.dt_s, first);
+  prefilter(&n.v_f_mps, &n.dv_f_mps2, clampf(v_d_mps, -n.cfg.v_d_max_mps, n.cfg.v_d_max_mps),
+            est->v_mps, n.cfg.v_filter_hz, n.cfg.dt_s, first);
+  n.have_prev = 1;
+  twip_control_out_t o;
+  const twip_status_t st = inner_2s(&n, est, &o);
+  if (st != TWIP_OK) {
+    zero_out(out);
+    return st;
+  }
+  o.v_d_mps = v_d_mps;
+  o.w_d_radps = w_d_radps;
+  o.e_x_m = 0.0f;
+  o.e_y_m = 0.0f;
+  o.e_delta_rad = 0.0f;
+  *ctx = n;
+  *out = o;
+  return TWIP_OK;
+}

@@ -1,5 +1,209 @@
-/** @file control.h  (placeholder: to be written) */
+/**
+ * @file control.h
+ * @brief Dual-loop trajectory controller (model.md section 2): an outer
+ *        kinematic loop (reference + pose -> v_d, omega_d) and an inner
+ *        dynamic loop (balance theta and track v_d, omega_d -> wheel torques).
+ *
+ * Implemented now: inner TWIP_INNER_2S (robust adaptive second-order sliding
+ * mode, model.md 2.5 + 2.6) and outer TWIP_OUTER_B (backstepping, 2.3). The
+ * other combinations (inner P, S; outer D) have their enum values reserved;
+ * selecting one of them at init returns TWIP_ERR_INVALID until it is added.
+ *
+ * Outer B. Kanayama body-frame errors (model.md 2.1)
+ *     e_x = (x_r - x) cos d + (y_r - y) sin d,  e_y = -(x_r - x) sin d + (y_r - y) cos d,
+ *     e_d = wrap(d_r - d),
+ * with the error kinematics  e_x' = w e_y - v + v_r cos e_d,
+ * e_y' = -w e_x + v_r sin e_d.  Yaw law (same as D):
+ *     w_d = w_r + 2 l3 v_r e_y cos(e_d/2) + l4 sin(e_d/2).
+ * Speed law: with z = e_x - l1 tanh(w) e_y, imposing z' = -l2 z gives
+ *     v_d = v_r cos e_d + l2 e_x + w e_y + l1 tanh(w) w e_x
+ *           - l1 tanh(w) (v_r sin e_d + l2 e_y) - l1 (1 - tanh^2 w) w' e_y.
+ * The "w e_y" term comes from e_x' and is required for z' = -l2 z to hold
+ * exactly (derivation: z' = e_x' - l1 (1 - tanh^2 w) w' e_y - l1 tanh(w) e_y',
+ * substitute the error kinematics and solve z' = -l2 z for v); the 3p MATLAB
+ * code omits it, so there z' = -l2 z - w e_y. The derived law is the correct
+ * backstepping law; both are stable (for l1 = 0 the 3p law is the Lyapunov
+ * law D, whose V = (e_x^2 + e_y^2)/2 + ... does not need the term). The term
+ * is weighted by cfg.b_w_ey_gain: 1 = as derived, 0 = 3p. The tuned default
+ * is 0 because in closed loop the term feeds the measured yaw rate times the
+ * lateral error straight into v_d, which at hexagon vertices (w up to
+ * w_d_max) gives v_d spikes: circle tilt settling 1.12 s (0) vs 1.85 s (1),
+ * hexagon vertex tilt peaks 0.13 vs 0.20 rad (tools/tuning, true state).
+ * w is the measured yaw rate; w' is the derivative state of the w_d
+ * prefilter (the inner loop makes w follow it; the true w' is not measured).
+ * v_d is clamped to +-v_d_max_mps and w_d to +-w_d_max_radps.
+ *
+ * Inner 2S. Surfaces (model.md 2.5)
+ *     s1 = c1 e_psi + e_w,          e_w = w_d - w,  e_psi = int e_w dt
+ *     s2 = c4 (c2 e_s + e_v) + c3 theta + theta_rate,  e_v = v_d - v, e_s = int e_v dt
+ * (s1 uses the integral of the yaw-rate error, not the outer loop's heading
+ * error: its derivative is exactly e_w, matching the equivalent control's
+ * c1 e_w term; it also works in hold/manual modes where there is no heading
+ * reference; the outer loop already feeds e_d back through w_d.)
+ * Each channel s' = phi + b u with
+ *     phi1 = c1 e_w + w_d' - f1,                      b1 = -g1,  u1 = tau_w
+ *     phi2 = c4 (c2 e_v + v_d' - f2) + c3 theta_rate + f3,  b2 = g3 - c4 g2,  u2 = tau_v
+ * and u = (w - phi)/b with the adaptive generalized super-twisting term
+ *     w = -k1 |s|^1/2 sgn s - k2 s + z,   z' = -k3 sgn s - k4 s,  k3 = 2 eps k1,
+ *     k1' = varpi sqrt(gamma/2) sgn(|s| - mu) if k1 > k1_min, else eta;
+ *     k1 clamped to [k1_min, k1_max], |z| <= z_max.
+ * c4 must be negative (c4 > 0 gives a right-half-plane pole of the sliding
+ * dynamics, model.md 2.5); init also refuses surface gains whose linearised
+ * sliding dynamics are not Hurwitz, and c4 so negative that b2 could vanish
+ * for |theta| <= pi/2.
+ *
+ * Derivatives v_d', w_d': v_d and w_d (outer loop outputs, clamped to
+ * +-v_d_max_mps / +-w_d_max_radps, or the hold inputs) pass through a
+ * critically damped second-order prefilter (bandwidths v_filter_hz,
+ * w_filter_hz); the inner loop tracks the filtered commands and uses the
+ * filter's own derivative state as v_d', w_d' (a filtered derivative that is
+ * consistent with the tracked signal and continuous at command steps). On the
+ * first tick after init/reset the filter starts at the command with zero
+ * derivative.
+ *
+ * Torques: tau_v, tau_w -> wheels tau_l = (tau_v - tau_w)/2,
+ * tau_r = (tau_v + tau_w)/2, each within +-tau_wheel_max_nm. Allocation gives
+ * balance priority: tau_v is limited to +-2 tau_max first and tau_w gets the
+ * remaining room (2 tau_max - |tau_v|), so both wheels are within the limit
+ * and the tilt channel is not distorted by yaw demand; a final per-wheel
+ * clamp is kept as a safety net. Anti-windup: while a channel is saturated
+ * its integrators (z, e_s or e_psi) are frozen when integrating would push
+ * further into saturation, and its k1 does not grow.
+ */
 #ifndef TWIP_CONTROL_H
 #define TWIP_CONTROL_H
 #include "twip/common.h"
-#endif
+
+/** Inner loop type. Only TWIP_INNER_2S is implemented; P and S return
+ *  TWIP_ERR_INVALID at init. */
+typedef enum { TWIP_INNER_P = 0, TWIP_INNER_S = 1, TWIP_INNER_2S = 2 } twip_inner_type_t;
+
+/** Outer loop type. Only TWIP_OUTER_B is implemented; D returns
+ *  TWIP_ERR_INVALID at init. */
+typedef enum { TWIP_OUTER_D = 0, TWIP_OUTER_B = 1 } twip_outer_type_t;
+
+/** Adaptive super-twisting gains of one channel (model.md 2.6). With s in
+ *  rad/s: k1 in (rad/s^2)/(rad/s)^1/2, k2 and k4 in 1/s and 1/s^2, k3 = 2 eps k1,
+ *  varpi sqrt(gamma/2) and eta are rates of k1 per second, mu in rad/s. */
+typedef struct {
+  float k1_init;  /**< k1 after init/reset, in [k1_min, k1_max] */
+  float k1_min;   /**< lower bound of k1, >= 0 */
+  float k1_max;   /**< upper bound of k1, >= k1_min, <= 1e4 */
+  float k2;       /**< linear term, >= 0 */
+  float k4;       /**< linear integral term, >= 0 */
+  float varpi;    /**< adaptation rate varpi, >= 0 */
+  float gamma;    /**< adaptation gamma, >= 0 */
+  float mu;       /**< boundary-layer width of the adaptation, >= 0 */
+  float eps;      /**< k3 = 2 eps k1, >= 0 */
+  float eta;      /**< k1 growth rate when at k1_min, >= 0 */
+  float z_max;    /**< bound of the STA integrator |z| (rad/s^2), > 0 */
+} twip_sta_cfg_t;
+
+/** Controller configuration (all fields validated by twip_control_init). */
+typedef struct {
+  twip_inner_type_t inner;      /**< TWIP_INNER_2S */
+  twip_outer_type_t outer;      /**< TWIP_OUTER_B */
+  float dt_s;                   /**< control period, (0, 0.1] s; default 0.005 */
+  twip_plant_params_t plant;    /**< model parameters (f/g terms of model.md 1.3) */
+  float lambda1;                /**< outer B: tanh(w) coupling, [0, 100] */
+  float lambda2;                /**< outer: e_x gain, (0, 100] 1/s */
+  float lambda3;                /**< outer: e_y gain, (0, 1000] 1/m^2 */
+  float lambda4;                /**< outer: heading gain, (0, 100] rad/s */
+  float b_w_ey_gain;            /**< weight of the derived w e_y term of the B law, [0, 1]:
+                                     1 = as derived (z' = -l2 z exactly), 0 = the 3p code */
+  float c1;                     /**< s1 yaw integral gain, (0, 1000] 1/s */
+  float c2;                     /**< s2 speed integral gain, (0, 1000] 1/s */
+  float c3;                     /**< s2 tilt gain, (0, 1000] 1/s */
+  float c4;                     /**< s2 speed weight, < 0 (rad/m) */
+  twip_sta_cfg_t sta_w;         /**< yaw channel (s1) super-twisting */
+  twip_sta_cfg_t sta_v;         /**< speed-tilt channel (s2) super-twisting */
+  float tau_wheel_max_nm;       /**< per-wheel torque limit, (0, 100] N m */
+  float v_filter_hz;            /**< bandwidth of the v_d command prefilter, (0, 0.5/(2 pi dt)] */
+  float w_filter_hz;            /**< bandwidth of the w_d command prefilter, (0, 0.5/(2 pi dt)] */
+  float e_s_max_m;              /**< bound of int e_v dt, > 0 */
+  float e_psi_max_rad;          /**< bound of int e_w dt, > 0 */
+  float v_d_max_mps;            /**< clamp of the outer loop's |v_d|, (0, 10] m/s */
+  float w_d_max_radps;          /**< clamp of the outer loop's |w_d|, (0, 50] rad/s */
+} twip_control_cfg_t;
+
+/** Tuned default 2S-B configuration (see tools/tuning/tune_2sb.py). */
+extern const twip_control_cfg_t twip_control_cfg_default;
+
+/** Controller context (caller owned). Fields are internal state, readable
+ *  for diagnostics; change them only through the API. */
+typedef struct {
+  twip_control_cfg_t cfg;
+  /* constants derived from cfg.plant at init */
+  float P_kgm2, Q_kg, alpha_kgm2, ml_kgm, ml2_kgm2, m2l2_kg2m2;
+  /* integrators and adaptation */
+  float e_s_m;          /**< int e_v dt */
+  float e_psi_rad;      /**< int e_w dt */
+  float z_w;            /**< STA integrator, yaw channel */
+  float z_v;            /**< STA integrator, speed-tilt channel */
+  float k1_w;           /**< adaptive k1, yaw channel */
+  float k1_v;           /**< adaptive k1, speed-tilt channel */
+  /* command prefilters (critically damped 2nd order) and their derivatives */
+  float v_f_mps, dv_f_mps2;
+  float w_f_radps, dw_f_radps2;
+  int have_prev;        /**< 0 on the first tick after init/reset */
+  int initialised;      /**< 1 after a successful init */
+} twip_control_t;
+
+/** Output of one control tick. */
+typedef struct {
+  float tau_l_nm, tau_r_nm;   /**< wheel torques (after limiting) */
+  float tau_v_nm, tau_w_nm;   /**< tau_l + tau_r, tau_r - tau_l (after limiting) */
+  float v_d_mps, w_d_radps;   /**< desired speed / yaw rate (outer loop or hold input) */
+  float v_ref_mps, w_ref_radps; /**< prefiltered v_d, w_d: what the inner loop tracks */
+  float dv_d_mps2, dw_d_radps2; /**< derivatives of the prefiltered commands */
+  float e_x_m, e_y_m, e_delta_rad; /**< Kanayama errors (0 in hold mode) */
+  float s1_radps, s2_radps;   /**< sliding variables */
+  float k1_w, k1_v;           /**< adaptive gains used this tick */
+  float z_w, z_v;             /**< STA integrators used this tick */
+  bool saturated;             /**< a torque limit was active this tick */
+} twip_control_out_t;
+
+/** The f/g terms of model.md 1.3 at a state (omega' = f1 + g1 tau_w,
+ *  v' = f2 + g2 tau_v, theta'' = f3 + g3 tau_v). */
+typedef struct {
+  float f1_radps2, f2_mps2, f3_radps2;
+  float g1_radps2_per_nm, g2_mps2_per_nm, g3_radps2_per_nm;
+} twip_model_terms_t;
+
+/** Validate cfg, copy it into ctx and reset the integrators. Errors: NULL;
+ *  NAN (non-finite field); RANGE (a field outside its documented range,
+ *  c4 >= 0, unstable linearised sliding dynamics, b2 could vanish);
+ *  INVALID (unknown or not yet implemented inner/outer type). On error ctx
+ *  is unchanged. */
+twip_status_t twip_control_init(twip_control_t *ctx, const twip_control_cfg_t *cfg);
+
+/** Zero the integrators (e_s, e_psi, z), set k1 back to k1_init and restart
+ *  the derivative filter. Call on entering BALANCE or TRACK. Errors: NULL, STATE. */
+twip_status_t twip_control_reset(twip_control_t *ctx);
+
+/** One tick of outer + inner loop. Errors: NULL; STATE (not initialised);
+ *  NAN (non-finite est or ref: ctx unchanged, *out all zero);
+ *  DEGENERATE (numerics gave a non-finite torque: ctx unchanged, *out zero). */
+twip_status_t twip_control_step_track(twip_control_t *ctx, const twip_state_t *est,
+                                      const twip_ref_t *ref, twip_control_out_t *out);
+
+/** One tick of the inner loop only, tracking v_d, w_d (BALANCE: 0, 0; MANUAL:
+ *  a joystick). Kanayama errors are reported as 0. Errors as step_track;
+ *  RANGE if |v_d| > 10 m/s or |w_d| > 50 rad/s (ctx unchanged, out zero). */
+twip_status_t twip_control_step_hold(twip_control_t *ctx, const twip_state_t *est,
+                                     float v_d_mps, float w_d_radps, twip_control_out_t *out);
+
+/** f/g terms at (theta, theta_rate, omega). Errors: NULL, NAN, RANGE (params
+ *  not physical). */
+twip_status_t twip_control_model_terms(const twip_plant_params_t *plant, float theta_rad,
+                                       float theta_rate_radps, float w_radps,
+                                       twip_model_terms_t *out);
+
+/** Characteristic polynomial s^3 + a2 s^2 + a1 s + a0 of the linearised
+ *  sliding dynamics of (e_s, v, theta) on s2 = 0 (upright, v_d = 0, equivalent
+ *  control; model.md 2.5). The full closed loop with a linear reaching term
+ *  s2' = -K s2 has these three poles plus -K. Errors: NULL, NAN, RANGE. */
+twip_status_t twip_control_sliding_charpoly(const twip_plant_params_t *plant, float c2, float c3,
+                                            float c4, float *a2, float *a1, float *a0);
+
+#endif /* TWIP_CONTROL_H */
