@@ -30,7 +30,7 @@ const twip_control_cfg_t twip_control_cfg_default = {
   },
   .lambda1 = 0.0f,
   .lambda2 = 0.5f,
-  .lambda3 = 20.0f,
+  .lambda3 = 10.0f,
   .lambda4 = 10.0f,
   .b_w_ey_gain = 0.0f,
   .c1 = 5.0f,
@@ -55,6 +55,7 @@ const twip_control_cfg_t twip_control_cfg_default = {
   .e_s_max_m = 2.0f,
   .e_psi_max_rad = 2.0f,
   .v_d_max_mps = 1.5f,
+  .theta_cmd_max_rad = 0.25f,
   .w_d_max_radps = 5.0f,
 };
 
@@ -184,11 +185,11 @@ static twip_status_t validate_sta(const twip_sta_cfg_t *s)
 
 static twip_status_t validate_cfg(const twip_control_cfg_t *c)
 {
-  const float v[17] = {c->dt_s, c->lambda1, c->lambda2, c->lambda3, c->lambda4, c->c1, c->c2,
+  const float v[18] = {c->dt_s, c->lambda1, c->lambda2, c->lambda3, c->lambda4, c->c1, c->c2,
                        c->c3, c->c4, c->tau_wheel_max_nm, c->v_filter_hz, c->w_filter_hz,
                        c->e_s_max_m, c->e_psi_max_rad, c->v_d_max_mps, c->w_d_max_radps,
-                       c->b_w_ey_gain};
-  if (!all_finite(v, 17)) {
+                       c->b_w_ey_gain, c->theta_cmd_max_rad};
+  if (!all_finite(v, 18)) {
     return TWIP_ERR_NAN;
   }
   twip_status_t st = validate_plant(&c->plant);
@@ -230,6 +231,9 @@ static twip_status_t validate_cfg(const twip_control_cfg_t *c)
   }
   if (!(c->e_s_max_m > 0.0f) || c->e_s_max_m > 1000.0f || !(c->e_psi_max_rad > 0.0f) ||
       c->e_psi_max_rad > 1000.0f) {
+    return TWIP_ERR_RANGE;
+  }
+  if (!(c->theta_cmd_max_rad > 0.0f) || c->theta_cmd_max_rad > 1.0f) {
     return TWIP_ERR_RANGE;
   }
   if (c->b_w_ey_gain < 0.0f || c->b_w_ey_gain > 1.0f) {
@@ -420,8 +424,13 @@ static twip_status_t inner_2s(twip_control_t *n, const twip_state_t *est,
   const float e_w = n->w_f_radps - est->w_radps;
   const float e_v = n->v_f_mps - est->v_mps;
   const float s1 = c->c1 * n->e_psi_rad + e_w;
-  const float s2 = c->c4 * (c->c2 * n->e_s_m + e_v) + c->c3 * est->theta_rad +
-                   est->theta_rate_radps;
+  /* speed part of s2, limited to +-c3 theta_cmd_max: on s2 = 0 the vehicle
+   * leans at most theta_cmd_max to correct a speed error */
+  const float us_raw = c->c4 * (c->c2 * n->e_s_m + e_v);
+  const float us_lim = c->c3 * c->theta_cmd_max_rad;
+  const bool us_clamped = fabsf(us_raw) > us_lim;
+  const float us = clampf(us_raw, -us_lim, us_lim);
+  const float s2 = us + c->c3 * est->theta_rad + est->theta_rate_radps;
   twip_model_terms_t t;
   terms(&k, &c->plant, est->theta_rad, est->theta_rate_radps, est->w_radps, &t);
   /* input gains at a tilt clamped to +-CTL_THETA_B_MAX (beyond it the vehicle
@@ -434,9 +443,11 @@ static twip_status_t inner_2s(twip_control_t *n, const twip_state_t *est,
     g3 = tb.g3_radps2_per_nm;
   }
   const float b1 = -g1;
-  const float b2 = g3 - c->c4 * g2;
+  /* while the speed part is clamped its derivative is 0: s2' = c3 theta' + theta'' */
+  const float c4e = us_clamped ? 0.0f : c->c4;
+  const float b2 = g3 - c4e * g2;
   const float phi1 = c->c1 * e_w + n->dw_f_radps2 - t.f1_radps2;
-  const float phi2 = c->c4 * (c->c2 * e_v + n->dv_f_mps2 - t.f2_mps2) +
+  const float phi2 = c4e * (c->c2 * e_v + n->dv_f_mps2 - t.f2_mps2) +
                      c->c3 * est->theta_rate_radps + t.f3_radps2;
   const float w1 = sta_w_term(s1, n->k1_w, &c->sta_w, n->z_w);
   const float w2 = sta_w_term(s2, n->k1_v, &c->sta_v, n->z_v);
@@ -474,7 +485,7 @@ static twip_status_t inner_2s(twip_control_t *n, const twip_state_t *est,
   /* integrators and adaptation for the next tick */
   sta_update(&c->sta_w, dt, s1, b1, tau_w_cmd, tau_w, sat_w, &n->z_w, &n->k1_w);
   sta_update(&c->sta_v, dt, s2, b2, tau_v_cmd, tau_v, sat_v, &n->z_v, &n->k1_v);
-  if (!sat_v) {
+  if (!sat_v && !us_clamped) {
     n->e_s_m = clampf(n->e_s_m + dt * e_v, -c->e_s_max_m, c->e_s_max_m);
   }
   if (!sat_w) {

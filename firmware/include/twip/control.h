@@ -21,7 +21,7 @@
  * The "w e_y" term comes from e_x' and is required for z' = -l2 z to hold
  * exactly (derivation: z' = e_x' - l1 (1 - tanh^2 w) w' e_y - l1 tanh(w) e_y',
  * substitute the error kinematics and solve z' = -l2 z for v); the 3p MATLAB
- * code omits it, so there z' = -l2 z - w e_y. The derived law is the correct
+ * code omits it, so there z' = -l2 z + w e_y. The derived law is the correct
  * backstepping law; both are stable (for l1 = 0 the 3p law is the Lyapunov
  * law D, whose V = (e_x^2 + e_y^2)/2 + ... does not need the term). The term
  * is weighted by cfg.b_w_ey_gain: 1 = as derived, 0 = 3p. The tuned default
@@ -40,6 +40,11 @@
  * error: its derivative is exactly e_w, matching the equivalent control's
  * c1 e_w term; it also works in hold/manual modes where there is no heading
  * reference; the outer loop already feeds e_d back through w_d.)
+ * The speed part c4 (c2 e_s + e_v) of s2 is clamped to +-c3 theta_cmd_max_rad
+ * (on s2 = 0 a speed error then asks for at most theta_cmd_max of lean; with
+ * c4/c3 = -0.75 an unclamped 0.9 m/s error would ask for 0.67 rad). While it
+ * is clamped, e_s is frozen and the equivalent control uses c4 = 0 (the
+ * clamped term has zero derivative).
  * Each channel s' = phi + b u with
  *     phi1 = c1 e_w + w_d' - f1,                      b1 = -g1,  u1 = tau_w
  *     phi2 = c4 (c2 e_v + v_d' - f2) + c3 theta_rate + f3,  b2 = g3 - c4 g2,  u2 = tau_v
@@ -117,13 +122,18 @@ typedef struct {
   float c4;                     /**< s2 speed weight, < 0 (rad/m) */
   twip_sta_cfg_t sta_w;         /**< yaw channel (s1) super-twisting */
   twip_sta_cfg_t sta_v;         /**< speed-tilt channel (s2) super-twisting */
-  float tau_wheel_max_nm;       /**< per-wheel torque limit, (0, 100] N m */
+  float tau_wheel_max_nm;       /**< per-wheel torque limit, (0, 100] N m. Default 0.8:
+                                     a Pololu 37D 30:1 12 V gearmotor stalls at 1.37 N m and
+                                     still gives ~0.85 N m at 0.5 m/s on r = 0.04 m wheels
+                                     (12.5 of 34.6 rad/s free speed) */
   float v_filter_hz;            /**< bandwidth of the v_d command prefilter, (0, 0.5/(2 pi dt)] */
   float w_filter_hz;            /**< bandwidth of the w_d command prefilter, (0, 0.5/(2 pi dt)] */
   float e_s_max_m;              /**< bound of int e_v dt, > 0 */
   float e_psi_max_rad;          /**< bound of int e_w dt, > 0 */
   float v_d_max_mps;            /**< clamp of the outer loop's |v_d|, (0, 10] m/s */
   float w_d_max_radps;          /**< clamp of the outer loop's |w_d|, (0, 50] rad/s */
+  float theta_cmd_max_rad;      /**< lean limit: the speed part of s2 is clamped to
+                                     +-c3 theta_cmd_max, (0, 1] rad */
 } twip_control_cfg_t;
 
 /** Tuned default 2S-B configuration (see tools/tuning/tune_2sb.py). */
