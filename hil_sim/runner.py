@@ -30,7 +30,7 @@ from pytwip.firmware import Firmware, TRAJECTORIES, parse_ctrl
 from pytwip.metrics import LOG_COLUMNS, kanayama_errors, summarize, write_log_csv
 
 from .actuators import make_actuators
-from .plant import Plant, PlantParams
+from .plant import Accelerations, Plant, PlantParams
 from .sensors import make_sensors
 
 THETA0_RAD = 0.2
@@ -105,7 +105,8 @@ def run_sil(traj: str = "hexagon", ctrl: str = "2S-B", duration_s: Optional[floa
     cols = {k: np.full(n, np.nan) for k in LOG_COLUMNS}
     inp, fwp = fw.inputs, fw.raw
     ranges = inp.uwb_range_m
-    acc = plant.accelerations()
+    held = Accelerations(0.0, 0.0, 0.0)   # the rig holds the body still: no acceleration
+    acc = held
     released = False
     k_end = n
     fell_at = None

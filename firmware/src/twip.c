@@ -97,7 +97,12 @@ static const twip_param_desc_t k_params[] = {
   PF("CTRL_C3", ctrl.c3, G_CTRL, 0.01f, 1000.0f, "1/s", "s2 tilt gain c3"),
   PF("CTRL_C4", ctrl.c4, G_CTRL, -1000.0f, -0.001f, "rad/m", "s2 speed weight c4 (negative: c4 > 0 is unstable)"),
   PF("CTRL_TAU_MAX", ctrl.tau_wheel_max_nm, G_CTRL, 0.01f, 100.0f, "N.m", "per-wheel torque limit"),
-  PF("CTRL_DFILT_HZ", ctrl.deriv_filter_hz, G_CTRL, 0.1f, 500.0f, "Hz", "cut-off of the v_d, w_d derivative filter"),
+  PF("CTRL_VFILT_HZ", ctrl.v_filter_hz, G_CTRL, 0.1f, 15.0f, "Hz", "bandwidth of the v_d command prefilter"),
+  PF("CTRL_WFILT_HZ", ctrl.w_filter_hz, G_CTRL, 0.1f, 15.0f, "Hz", "bandwidth of the w_d command prefilter"),
+  PF("CTRL_B_WEY", ctrl.b_w_ey_gain, G_CTRL, 0.0f, 1.0f, "", "weight of the derived w*e_y term of the B law (0 = 3p form)"),
+  PF("CTRL_VD_MAX", ctrl.v_d_max_mps, G_CTRL, 0.01f, 10.0f, "m/s", "clamp of the outer loop's |v_d|"),
+  PF("CTRL_WD_MAX", ctrl.w_d_max_radps, G_CTRL, 0.01f, 50.0f, "rad/s", "clamp of the outer loop's |w_d|"),
+  PF("CTRL_LEAN_MAX", ctrl.theta_cmd_max_rad, G_CTRL, 0.01f, 1.0f, "rad", "lean limit of the speed part of s2"),
   PF("CTRL_ES_MAX", ctrl.e_s_max_m, G_CTRL, 0.001f, 1000.0f, "m", "bound of the speed-error integral"),
   PF("CTRL_EPSI_MAX", ctrl.e_psi_max_rad, G_CTRL, 0.001f, 1000.0f, "rad", "bound of the yaw-rate-error integral"),
   PF("STW_K1_INIT", ctrl.sta_w.k1_init, G_CTRL, 0.0f, 10000.0f, "", "yaw STA initial k1"),
@@ -155,6 +160,26 @@ void twip_cfg_defaults(twip_cfg_t *cfg)
   cfg->est = twip_estimator_cfg_default;
   cfg->traj = twip_traj_cfg_default;
   cfg->ctrl = twip_control_cfg_default;
+
+  /* System tuning. The module defaults above are each module's standalone
+   * values (the controller's were tuned on the true state). With the
+   * firmware's own estimation in the loop, these were chosen by a closed-loop
+   * search through the full SIL (tools/tuning/tune_sil.py; docs/firmware.md):
+   * - a slower complementary filter with a tight accelerometer gate, so the
+   *   release transient's accelerometer corruption does not linger in theta;
+   * - a faster odometry velocity loop (less lag in the speed channel);
+   * - outer/surface gains that settle the tilt sooner after release. */
+  cfg->att.tau_s = 1.2f;
+  cfg->att.accel_gate = 0.03f;
+  cfg->odo.vel_bandwidth_hz = 25.0f;
+  cfg->odo.accel_tau_s = 0.02f;
+  cfg->ctrl.lambda2 = 0.357f;
+  cfg->ctrl.lambda3 = 23.09f;
+  cfg->ctrl.lambda4 = 19.49f;
+  cfg->ctrl.c2 = 1.45f;
+  cfg->ctrl.c3 = 6.94f;
+  cfg->ctrl.c4 = -6.44f;
+  cfg->ctrl.v_filter_hz = 9.74f;
 }
 
 /** Fill the fields derived from the top-level settings (periods, heights). */
