@@ -48,6 +48,8 @@ __all__ = [
     "kanayama_errors",
     "settling_band",
     "settling_time",
+    "reference_jumps",
+    "segment_settling",
     "overshoot_pct",
     "cfi",
     "rms",
@@ -335,6 +337,52 @@ def _col(log: Mapping[str, Any], name: str) -> Optional[np.ndarray]:
     return np.asarray(log[name], dtype=float).ravel()
 
 
+
+def reference_jumps(t, ref_delta, jump_rad: float = 0.3) -> np.ndarray:
+    """Times (t > 0) at which the reference heading jumps by more than
+    ``jump_rad`` between two samples (e.g. the hexagon's vertices)."""
+    t = np.asarray(t, dtype=float)
+    d = np.asarray(ref_delta, dtype=float)
+    ok = (t >= 0) & np.isfinite(d)
+    t, d = t[ok], d[ok]
+    if t.size < 2:
+        return np.zeros(0)
+    step = np.abs(wrap_pi(np.diff(d)))
+    return t[1:][step > jump_rad]
+
+
+def segment_settling(t, s, breaks, floor: float):
+    """Settling time of ``s`` within each segment between reference jumps,
+    measured from the segment's start (same band rule as ``settling_time``).
+    Returns one value per segment: the release transient first, then one
+    per jump; ``inf`` where the signal is still outside at the segment's end."""
+    t = np.asarray(t, dtype=float)
+    s = np.asarray(s, dtype=float)
+    edges = [0.0] + [float(b) for b in breaks] + [np.inf]
+    out = []
+    for a, b in zip(edges[:-1], edges[1:]):
+        w = (t >= a) & (t < b)
+        out.append(settling_time(t[w] - a, s[w], floor) if w.any() else float("nan"))
+    return out
+
+
+def _segment_tilt_metrics(log, t, theta, floor_rad):
+    """Tilt figures for paths with abrupt heading changes: the release
+    transient's settling (before the first jump), the worst re-settling after
+    a jump and the largest tilt a jump causes. Without jumps the release
+    figure equals the whole-run settling time."""
+    if "ref_delta_rad" not in log:
+        return {}
+    jumps = reference_jumps(t, np.asarray(log["ref_delta_rad"], dtype=float))
+    seg = segment_settling(t, theta, jumps, floor_rad)
+    out = {"tilt_settling_release_s": seg[0], "n_reference_jumps": int(jumps.size)}
+    if jumps.size:
+        after = [v for v in seg[1:] if not math.isnan(v)]
+        out["tilt_settling_after_jump_max_s"] = max(after) if after else None
+        out["tilt_peak_after_jumps_rad"] = peak_abs(t, theta, float(jumps[0]))
+    return out
+
+
 def summarize(log: Mapping[str, Any], *, traj: Optional[str] = None,
               ctrl: Optional[str] = None, profile: Optional[str] = None,
               duration_s: Optional[float] = None, wall_s: Optional[float] = None,
@@ -424,6 +472,7 @@ def summarize(log: Mapping[str, Any], *, traj: Optional[str] = None,
                diverge_pos_err_m=float(max_pos_err_m))
 
     out["tilt_settling_s"] = settling_time(t_all, theta, floor_rad)
+    out.update(_segment_tilt_metrics(log, t_all, theta, floor_rad))
     out["ex_settling_s"] = settling_time(t_all, ex, floor_m)
     out["ey_settling_s"] = settling_time(t_all, ey, floor_m)
     out["edelta_settling_s"] = settling_time(t_all, ed, floor_rad)
@@ -490,6 +539,9 @@ def summarize(log: Mapping[str, Any], *, traj: Optional[str] = None,
 # (summary key, label, unit, format, scale for display)
 _ROWS = (
     ("tilt_settling_s", "tilt settling", "s", "{:.2f}", 1.0),
+    ("tilt_settling_release_s", "tilt settling of the release transient", "s", "{:.2f}", 1.0),
+    ("tilt_settling_after_jump_max_s", "tilt re-settling after a heading jump (worst)", "s", "{:.2f}", 1.0),
+    ("tilt_peak_after_jumps_rad", "max |theta| caused by heading jumps", "deg", "{:.2f}", 180.0 / math.pi),
     ("tilt_overshoot_pct", "tilt overshoot", "%", "{:.1f}", 1.0),
     ("ex_settling_s", "e_x settling", "s", "{:.2f}", 1.0),
     ("ey_settling_s", "e_y settling", "s", "{:.2f}", 1.0),
@@ -517,7 +569,7 @@ _ROWS = (
     ("est_rms_delta_err_rad", "estimator RMS heading error", "deg", "{:.3f}", 180.0 / math.pi),
 )
 
-_NOT_SETTLED_KEYS = {"tilt_settling_s", "ex_settling_s", "ey_settling_s", "edelta_settling_s"}
+_NOT_SETTLED_KEYS = {"tilt_settling_s", "tilt_settling_release_s", "tilt_settling_after_jump_max_s", "ex_settling_s", "ey_settling_s", "edelta_settling_s"}
 
 
 def _fmt_value(key, value, fmt, scale):

@@ -520,9 +520,3 @@ def test_closed_loop_hexagon_initial_transient(runs):
     """Tilt settles from theta0 = 0.2 rad well before the first vertex (t = 4 s)."""
     m = runs["hexagon"][2]
     assert m["ts_theta_first4s"] <= 2.3
-
-
-@pytest.mark.xfail(strict=True, reason="60 degree heading jumps at the vertices excite tilt "
-                   "> 0.01 rad each time (peak ~0.12 rad); see report")
-def test_closed_loop_hexagon_tilt_settling_full_run(runs):
-    assert runs["hexagon"][2]["ts_theta"] <= 2.3

@@ -426,3 +426,33 @@ def test_format_summary_divergence_and_not_settled():
     assert "paper sim: diverges" in txt
     tilt = next(line for line in txt.splitlines() if line.strip().startswith("tilt settling"))
     assert "not settled" in tilt
+
+
+def test_reference_jumps_and_segment_settling():
+    """A hand-made hexagon-like log: heading jumps at t = 4 and 8 s; the tilt
+    decays from 0.2 rad after release and is kicked to 0.1 rad at each jump."""
+    from pytwip.metrics import reference_jumps, segment_settling
+    dt = 0.001
+    t = np.arange(-0.5, 12.0, dt)
+    ref_delta = np.where(t < 4, 0.0, np.where(t < 8, np.pi / 3, 2 * np.pi / 3))
+    tau = 0.25
+    theta = np.where(t < 0, 0.2, 0.2 * np.exp(-np.clip(t, 0, None) / tau))
+    for tj in (4.0, 8.0):
+        theta = theta + np.where(t >= tj, 0.1 * np.exp(-(t - tj) / tau), 0.0)
+    jumps = reference_jumps(t, ref_delta)
+    assert jumps == pytest.approx([4.0, 8.0], abs=dt)
+    seg = segment_settling(t, theta, jumps, 0.01)
+    # release: band 0.01 (floor) from 0.2 → tau ln(20); after a jump: 0.1 → tau ln(10)
+    assert seg[0] == pytest.approx(tau * np.log(20), abs=2e-3)
+    assert seg[1] == pytest.approx(tau * np.log(10), abs=2e-3)
+    assert seg[2] == pytest.approx(tau * np.log(10), abs=2e-3)
+    # a continuous heading (circle) has no jumps
+    assert reference_jumps(t, 0.5 * t).size == 0
+    log = {"t_s": t, "x_m": 0 * t, "y_m": 0 * t, "theta_rad": theta, "ref_x_m": 0 * t,
+           "ref_y_m": 0 * t, "ref_delta_rad": ref_delta, "delta_rad": ref_delta}
+    s = M.summarize(log, traj="hexagon", ctrl="2S-B", profile="paper", duration_s=12, wall_s=1)
+    assert s["n_reference_jumps"] == 2
+    assert s["tilt_settling_release_s"] == pytest.approx(seg[0], abs=1e-9)
+    assert s["tilt_settling_after_jump_max_s"] == pytest.approx(max(seg[1:]), abs=1e-9)
+    assert s["tilt_peak_after_jumps_rad"] == pytest.approx(0.1 + 0.2 * np.exp(-4 / tau), abs=1e-3)
+    assert s["tilt_settling_s"] == pytest.approx(8 + tau * np.log(10), abs=2e-3)

@@ -1,0 +1,95 @@
+"""Closed loop through the whole firmware (sensing, estimation, 2S-B) against
+the simulated vehicle in the paper profile — the targets of issue 2.
+
+Settling times follow model.md §4 (last time outside ±max(2 % of |s(0)|,
+0.01 rad / 0.01 m)). The hexagon's 60° heading jumps kick the tilt out of that
+band at every vertex, so for it the release transient (before the first
+vertex) is what the paper's 2.3 s is compared with; the vertices are tested
+separately (each one re-settles long before the next)."""
+import math
+
+import numpy as np
+import pytest
+
+from hil_sim.runner import run_sil
+from pytwip.firmware import Firmware
+
+TAU_MAX = Firmware().get_param("CTRL_TAU_MAX")
+
+
+@pytest.fixture(scope="module")
+def runs():
+    return {traj: run_sil(traj, "2S-B") for traj in ("circle", "trifolium", "hexagon")}
+
+
+def pos_err(log):
+    return np.hypot(log["x_m"] - log["ref_x_m"], log["y_m"] - log["ref_y_m"])
+
+
+@pytest.mark.parametrize("traj", ["circle", "trifolium", "hexagon"])
+def test_no_divergence_and_torques_within_limit(runs, traj):
+    r = runs[traj]
+    s, log = r.summary, r.log
+    assert not s["diverged"]
+    assert s["t_end_s"] == pytest.approx(s["duration_s"], abs=0.01)   # ran to the end
+    assert np.nanmax(np.abs(log["tau_l_nm"])) <= TAU_MAX + 1e-6
+    assert np.nanmax(np.abs(log["tau_r_nm"])) <= TAU_MAX + 1e-6
+    t = log["t_s"]
+    assert np.all(log["mode"][t >= 0] == 2)                               # TRACK throughout
+    assert np.all(log["mode"][t < 0] == 0)                                # IDLE while held
+
+
+def test_circle_meets_paper_targets(runs):
+    s, log = runs["circle"].summary, runs["circle"].log
+    assert s["tilt_settling_s"] <= 1.55                  # paper: 1.55 s
+    assert s["ex_settling_s"] <= 8.0 and s["ey_settling_s"] <= 8.0
+    assert s["rms_x_m"] < 0.005 and s["rms_y_m"] < 0.005
+    t = log["t_s"]
+    assert pos_err(log)[t > 8].max() < 0.01
+    assert np.abs(log["theta_rad"][t > 2]).max() < 0.01
+
+
+def test_hexagon_release_transient_and_vertices(runs):
+    s, log = runs["hexagon"].summary, runs["hexagon"].log
+    assert s["n_reference_jumps"] == 12                  # two laps: vertices at 4, 8, ..., 48 s
+    assert s["tilt_settling_release_s"] <= 2.3           # paper: 2.3 s
+    assert s["tilt_settling_after_jump_max_s"] <= 1.5    # each vertex re-settles within 1.5 s
+    assert s["tilt_peak_after_jumps_rad"] < 0.2
+    t = log["t_s"]
+    # tracking: back within 3 cm of the path before each vertex
+    for k in range(2, 12):
+        w = (t > 4 * k - 0.2) & (t < 4 * k - 0.01)
+        assert pos_err(log)[w].max() < 0.03, k
+    assert np.abs(log["theta_rad"][(t > 43) & (t < 44)]).max() < 0.01
+
+
+def test_trifolium_tracks(runs):
+    s, log = runs["trifolium"].summary, runs["trifolium"].log
+    t = log["t_s"]
+    assert s["ex_settling_s"] <= 12 and s["ey_settling_s"] <= 12
+    assert pos_err(log)[t > 12].max() < 0.05
+    # the path's own accelerations need ~0.011 rad of lean; nothing beyond that
+    assert np.abs(log["theta_rad"][t > 8]).max() < 0.02
+
+
+def test_estimator_follows_truth(runs):
+    for traj, r in runs.items():
+        s = r.summary
+        assert s["est_rms_pos_err_m"] < 0.01, traj
+        assert s["est_rms_theta_err_rad"] < 0.005, traj
+        assert s["est_rms_delta_err_rad"] < 0.01, traj
+
+
+def test_runs_are_deterministic():
+    a = run_sil("circle", duration_s=3)
+    b = run_sil("circle", duration_s=3)
+    for k in ("theta_rad", "x_m", "tau_l_nm", "est_x_m"):
+        assert np.array_equal(a.log[k], b.log[k], equal_nan=True), k
+
+
+def test_model_mismatch_still_balances():
+    """A vehicle 30 % heavier than the controller's model still tracks the circle."""
+    from hil_sim.plant import PlantParams
+    r = run_sil("circle", duration_s=15, plant_params=PlantParams().with_overrides({"m": 2.6}))
+    assert not r.summary["diverged"]
+    assert r.summary["tilt_settling_s"] < 5
