@@ -17,13 +17,38 @@ sys.path.insert(0, str(ROOT / "pytwip"))
 import _ffi_spec  # noqa: E402  (pure-Python helper that makes the cdef)
 
 
+def _drop_stale_cache(fw_build: Path, cmake: str, ninja):
+    """pip builds in a fresh isolated environment each time, so a CMake cache
+    left in the tree by an earlier build may name tools that no longer exist
+    (or another generator): start that build directory afresh."""
+    cache = fw_build / "CMakeCache.txt"
+    if not cache.exists():
+        return
+    text = cache.read_text(errors="replace")
+    wanted = {"CMAKE_COMMAND": str(Path(cmake).resolve()),
+              "CMAKE_MAKE_PROGRAM": str(Path(ninja).resolve()) if ninja else None}
+    for line in text.splitlines():
+        key, _, value = line.partition("=")
+        name = key.split(":")[0]
+        if name in wanted and wanted[name] is not None and str(Path(value).resolve()) != wanted[name]:
+            shutil.rmtree(fw_build)
+            fw_build.mkdir(parents=True)
+            return
+        if name == "CMAKE_GENERATOR" and (value == "Ninja") != bool(ninja):
+            shutil.rmtree(fw_build)
+            fw_build.mkdir(parents=True)
+            return
+
+
 class CMakeCffiBuild(build_ext):
     def run(self):
         build_root = Path(self.build_temp).resolve() / "twip"
         fw_build = build_root / "firmware"
         fw_build.mkdir(parents=True, exist_ok=True)
         cmake = shutil.which("cmake") or "cmake"
-        gen = ["-G", "Ninja"] if shutil.which("ninja") else []
+        ninja = shutil.which("ninja")
+        gen = ["-G", "Ninja", f"-DCMAKE_MAKE_PROGRAM={ninja}"] if ninja else []
+        _drop_stale_cache(fw_build, cmake, ninja)
         subprocess.check_call([cmake, "-S", str(ROOT / "firmware"), "-B", str(fw_build), *gen,
                                "-DCMAKE_BUILD_TYPE=Release",
                                "-DCMAKE_POSITION_INDEPENDENT_CODE=ON"])
