@@ -51,7 +51,8 @@ class CMakeCffiBuild(build_ext):
         _drop_stale_cache(fw_build, cmake, ninja)
         subprocess.check_call([cmake, "-S", str(ROOT / "firmware"), "-B", str(fw_build), *gen,
                                "-DCMAKE_BUILD_TYPE=Release",
-                               "-DCMAKE_POSITION_INDEPENDENT_CODE=ON"])
+                               "-DCMAKE_POSITION_INDEPENDENT_CODE=ON",
+                               f"-DPython3_EXECUTABLE={sys.executable}"])
         subprocess.check_call([cmake, "--build", str(fw_build), "--parallel"])
         lib = fw_build / "libtwip.a"
         c_file = build_root / "_twip.c"
@@ -64,7 +65,26 @@ class CMakeCffiBuild(build_ext):
                 ext.extra_objects = [str(lib)]
                 ext.depends = [str(lib)]  # relink when only a firmware .c changed
                 ext.libraries = ["m"]
+        self._make_python_dialect(build_root)
         super().run()
+
+    def _make_python_dialect(self, build_root: Path):
+        """pytwip.mavlink_dialect: pymavlink's mavgen run on our dialect XML (in-place
+        builds: into the source tree, where it is gitignored)."""
+        import pymavlink
+
+        xml_dir = build_root / "mavlink_xml"
+        xml_dir.mkdir(parents=True, exist_ok=True)
+        src = Path(pymavlink.__file__).resolve().parent / "dialects" / "v20"
+        for name in ("common.xml", "standard.xml", "minimal.xml"):
+            shutil.copyfile(src / name, xml_dir / name)
+        shutil.copyfile(ROOT / "firmware" / "mavlink" / "twip.xml", xml_dir / "twip.xml")
+        pkg = ROOT / "pytwip" if self.inplace else Path(self.build_lib) / "pytwip"
+        pkg.mkdir(parents=True, exist_ok=True)
+        out = pkg / "mavlink_dialect.py"
+        subprocess.check_call([sys.executable, "-m", "pymavlink.tools.mavgen", "--lang=Python",
+                               "--wire-protocol=2.0", "-o", str(out), str(xml_dir / "twip.xml")],
+                              stdout=subprocess.DEVNULL)
 
 
 setup(

@@ -14,9 +14,14 @@ set(TWIP_SOURCES
   src/trajectory.c
   src/control.c
   src/twip.c
+  src/link.c
 )
 
 option(TWIP_WERROR "Treat warnings as errors" ON)
+# The MAVLink command link needs pymavlink at build time (its mavgen generates
+# the C headers from mavlink/twip.xml). OFF builds the library without it: the
+# link API stays, but nothing is parsed or sent (twip_link_stats_t.enabled = 0).
+option(TWIP_LINK "Build the MAVLink command link (needs Python 3 with pymavlink)" ON)
 
 add_library(twip STATIC ${TWIP_SOURCES})
 target_include_directories(twip PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
@@ -29,4 +34,45 @@ if(TWIP_WERROR)
 endif()
 if(NOT CMAKE_CROSSCOMPILING)
   target_link_libraries(twip PUBLIC m)
+endif()
+# link.c views an opaque byte block of twip_link_t as the MAVLink state structs
+set_source_files_properties(src/link.c PROPERTIES COMPILE_OPTIONS "-fno-strict-aliasing")
+
+if(TWIP_LINK)
+  # MAVLink C headers generated at build time from our dialect (nothing
+  # generated is committed). mavgen resolves <include>common.xml</include>
+  # beside the dialect file, so pymavlink's common/standard/minimal XML are
+  # copied next to a copy of ours in the build tree.
+  find_package(Python3 REQUIRED COMPONENTS Interpreter)
+  execute_process(
+    COMMAND ${Python3_EXECUTABLE} -c "import os, pymavlink; print(os.path.join(os.path.dirname(pymavlink.__file__), 'dialects', 'v20'))"
+    OUTPUT_VARIABLE TWIP_PYMAVLINK_XML_DIR OUTPUT_STRIP_TRAILING_WHITESPACE
+    RESULT_VARIABLE TWIP_PYMAVLINK_RC)
+  if(NOT TWIP_PYMAVLINK_RC EQUAL 0 OR NOT EXISTS "${TWIP_PYMAVLINK_XML_DIR}/common.xml")
+    message(FATAL_ERROR "TWIP_LINK=ON needs pymavlink for ${Python3_EXECUTABLE} "
+                        "(pip install pymavlink), or configure with -DTWIP_LINK=OFF")
+  endif()
+  set(TWIP_MAV_XML_DIR ${CMAKE_CURRENT_BINARY_DIR}/mavlink_xml)
+  set(TWIP_MAV_GEN_DIR ${CMAKE_CURRENT_BINARY_DIR}/generated)
+  set(TWIP_MAV_STAMP ${TWIP_MAV_GEN_DIR}/mavlink/twip/mavlink.h)
+  add_custom_command(
+    OUTPUT ${TWIP_MAV_STAMP}
+    COMMAND ${CMAKE_COMMAND} -E remove_directory ${TWIP_MAV_GEN_DIR}/mavlink
+    COMMAND ${CMAKE_COMMAND} -E make_directory ${TWIP_MAV_XML_DIR}
+    COMMAND ${CMAKE_COMMAND} -E copy
+            ${TWIP_PYMAVLINK_XML_DIR}/common.xml ${TWIP_PYMAVLINK_XML_DIR}/standard.xml
+            ${TWIP_PYMAVLINK_XML_DIR}/minimal.xml ${CMAKE_CURRENT_SOURCE_DIR}/mavlink/twip.xml
+            ${TWIP_MAV_XML_DIR}/
+    COMMAND ${Python3_EXECUTABLE} -m pymavlink.tools.mavgen --lang=C --wire-protocol=2.0
+            -o ${TWIP_MAV_GEN_DIR}/mavlink ${TWIP_MAV_XML_DIR}/twip.xml
+    DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/mavlink/twip.xml
+    COMMENT "mavgen: MAVLink 2 C headers from mavlink/twip.xml"
+    VERBATIM)
+  add_custom_target(twip_mavlink_headers DEPENDS ${TWIP_MAV_STAMP})
+  add_dependencies(twip twip_mavlink_headers)
+  # SYSTEM: the generated code is not -Wconversion clean; ours keeps every warning
+  target_include_directories(twip SYSTEM PRIVATE ${TWIP_MAV_GEN_DIR})
+  target_compile_definitions(twip PRIVATE TWIP_HAVE_MAVLINK=1)
+  # link.c must be recompiled when the headers are regenerated
+  set_property(SOURCE src/link.c APPEND PROPERTY OBJECT_DEPENDS ${TWIP_MAV_STAMP})
 endif()

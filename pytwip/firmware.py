@@ -75,6 +75,8 @@ class Firmware:
         self._ref = ffi.new("twip_ref_t *")
         self._ctrl = ffi.new("twip_control_out_t *")
         self._f = ffi.new("float[3]")
+        self._link_stats = ffi.new("twip_link_stats_t *")
+        self._link_buf = ffi.new("uint8_t[]", 4096)
         self._imu_buf = ffi.cast("uint8_t *", ffi.addressof(self.inputs[0], "imu_burst"))
         for name, value in (params or {}).items():
             self.set_param(name, value)
@@ -127,7 +129,8 @@ class Firmware:
 
     @staticmethod
     def param_table() -> list:
-        """Every parameter: name, type, default, min, max, unit, description."""
+        """Every parameter: name, type, default, min, max, unit, description, and
+        armed_ok (may be written while armed)."""
         rows = []
         v = ffi.new("float *")
         for i in range(lib.twip_param_count()):
@@ -135,7 +138,8 @@ class Firmware:
             lib.twip_param_default(i, v)
             rows.append({"name": ffi.string(d.name).decode(), "type": int(d.type),
                          "default": v[0], "min": d.min, "max": d.max,
-                         "unit": ffi.string(d.unit).decode(), "desc": ffi.string(d.desc).decode()})
+                         "unit": ffi.string(d.unit).decode(), "desc": ffi.string(d.desc).decode(),
+                         "armed_ok": bool(d.groups & lib.TWIP_PARAM_ARMED_OK)})
         return rows
 
     def params(self) -> Dict[str, float]:
@@ -145,6 +149,32 @@ class Firmware:
             lib.twip_param_read(self._fw, i, v)
             out[ffi.string(lib.twip_param_desc(i).name).decode()] = v[0]
         return out
+
+    # -- the MAVLink command link (docs/link.md) -----------------------------
+    def link_rx(self, data: bytes) -> int:
+        """Queue received bytes as a UART RX ISR would (parsed inside step(),
+        at most LINK_RX_BUDGET per tick). Returns how many were accepted; the
+        rest are counted as RX overflow drops."""
+        data = bytes(data)
+        if not data:
+            return 0
+        return int(lib.twip_link_rx(self._fw, data, len(data)))
+
+    def link_tx(self, max_bytes: int = 4096) -> bytes:
+        """Drain up to max_bytes of the frames the firmware queued for sending."""
+        max_bytes = int(max_bytes)
+        if max_bytes <= 0:
+            return b""
+        if max_bytes > len(self._link_buf):
+            self._link_buf = ffi.new("uint8_t[]", max_bytes)
+        n = lib.twip_link_tx(self._fw, self._link_buf, max_bytes)
+        return bytes(ffi.buffer(self._link_buf, n))
+
+    def link_stats(self) -> Dict[str, object]:
+        """The link's counters (bytes/frames each way, drops by reason, commands,
+        parameters, failsafe stage, GCS heartbeat age)."""
+        check(lib.twip_link_get_stats(self._fw, self._link_stats), "link stats")
+        return struct_to_dict(self._link_stats)
 
     # -- observation ------------------------------------------------------
     def state(self) -> Dict[str, float]:

@@ -5,6 +5,8 @@
  */
 #include "twip/twip.h"
 
+#include "link_priv.h"
+
 #include <math.h>
 #include <stddef.h>
 
@@ -17,6 +19,8 @@
 #define G_TRAJ 0x20u
 #define G_CTRL 0x40u
 #define G_ALL 0x7Fu
+/* not a module: the entry may be written while armed (see twip.h) */
+#define P_ARMED ((uint16_t)TWIP_PARAM_ARMED_OK)
 
 #define OFF(field) ((uint16_t)offsetof(twip_cfg_t, field))
 #define FSIZE(field) sizeof(((twip_cfg_t *)0)->field)
@@ -136,6 +140,18 @@ static const twip_param_desc_t k_params[] = {
   PF("MDL_JDELTA", ctrl.plant.jdelta_kgm2, G_CTRL, 1.0e-06f, 10.0f, "kg.m^2", "controller model: body yaw inertia J_delta"),
   PF("MDL_D", ctrl.plant.d_m, G_CTRL, 0.01f, 5.0f, "m", "controller model: half wheel distance D"),
   PF("MDL_G", ctrl.plant.g_mps2, G_CTRL, 9.0f, 10.5f, "m/s^2", "controller model: gravity g"),
+  /* the command link (docs/link.md); P_ARMED: may change while armed */
+  PU("LINK_RX_BUDGET", link.rx_budget, 0, 16.0f, 2048.0f, "bytes", "link bytes parsed per tick at most"),
+  PF("LINK_PARAM_HZ", link.param_hz, P_ARMED, 1.0f, 200.0f, "Hz", "PARAM_VALUE rate answering PARAM_REQUEST_LIST"),
+  PF("TEL_ATT_HZ", link.tel_att_hz, P_ARMED, 0.0f, 50.0f, "Hz", "ATTITUDE telemetry rate (0 off)"),
+  PF("TEL_POS_HZ", link.tel_pos_hz, P_ARMED, 0.0f, 50.0f, "Hz", "LOCAL_POSITION_NED telemetry rate (0 off)"),
+  PF("TEL_SYS_HZ", link.tel_sys_hz, P_ARMED, 0.0f, 10.0f, "Hz", "SYS_STATUS telemetry rate (0 off)"),
+  PF("TEL_TRK_HZ", link.tel_trk_hz, P_ARMED, 0.0f, 50.0f, "Hz", "TWIP_TRACKING telemetry rate (0 off)"),
+  PF("FS_GCS_HOLD_S", link.fs_hold_s, P_ARMED, 0.5f, 60.0f, "s", "GCS heartbeat loss: TRACK/MANUAL to BALANCE after"),
+  PF("FS_GCS_STOP_S", link.fs_stop_s, P_ARMED, 1.0f, 600.0f, "s", "GCS heartbeat loss: latched controlled stop after"),
+  PF("MAN_V_MAX", link.man_v_max_mps, 0, 0.0f, 2.0f, "m/s", "MANUAL: forward speed at joystick x = 1000"),
+  PF("MAN_W_MAX", link.man_w_max_radps, 0, 0.0f, 6.0f, "rad/s", "MANUAL: yaw rate at joystick r = 1000 (CCW)"),
+  PF("MAN_TIMEOUT_S", link.man_timeout_s, 0, 0.05f, 5.0f, "s", "MANUAL: joystick older than this gives zero speed"),
 };
 
 #define N_PARAMS ((uint32_t)(sizeof k_params / sizeof k_params[0]))
@@ -160,6 +176,7 @@ void twip_cfg_defaults(twip_cfg_t *cfg)
   cfg->est = twip_estimator_cfg_default;
   cfg->traj = twip_traj_cfg_default;
   cfg->ctrl = twip_control_cfg_default;
+  cfg->link = twip_link_cfg_default;
 
   /* System tuning. The module defaults above are each module's standalone
    * values (the controller's were tuned on the true state). With the
@@ -195,6 +212,10 @@ static twip_status_t derive(twip_cfg_t *c)
       c->arm_max_tilt_rad > c->tip_angle_rad || c->uwb_max_age_s <= 0.0f ||
       c->uwb_max_age_s > 10.0f || c->tag_height_m < 0.0f || c->tag_height_m > 2.0f) {
     return TWIP_ERR_RANGE;
+  }
+  const twip_status_t lst = twip_link_cfg_check(&c->link);
+  if (lst != TWIP_OK) {
+    return lst;
   }
   const float dt = 1.0f / c->rate_hz;
   c->att.dt_s = dt;
@@ -288,6 +309,9 @@ twip_status_t twip_init(twip_fw_t *fw, const twip_cfg_t *cfg)
   *fw = zero;
   fw->cfg = c;
   st = init_modules(fw, &fw->cfg, G_ALL);
+  if (st == TWIP_OK) {
+    st = twip_link_init(&fw->link, &fw->cfg.link);
+  }
   fw->mode = TWIP_MODE_IDLE;
   return st;
 }
@@ -342,10 +366,10 @@ twip_status_t twip_param_write(twip_fw_t *fw, uint32_t index, float value)
   if (index >= N_PARAMS) {
     return TWIP_ERR_NOT_FOUND;
   }
-  if (fw->armed) {
+  const twip_param_desc_t *d = &k_params[index];
+  if (fw->armed && (d->groups & P_ARMED) == 0u) {
     return TWIP_ERR_STATE;
   }
-  const twip_param_desc_t *d = &k_params[index];
   twip_cfg_t *trial = &fw->scratch_cfg;
   *trial = fw->cfg;
   twip_status_t st = twip_param_put(d, trial, value);
@@ -359,7 +383,7 @@ twip_status_t twip_param_write(twip_fw_t *fw, uint32_t index, float value)
     return st;
   }
   fw->cfg = *trial;
-  return init_modules(fw, &fw->cfg, d->groups);
+  return init_modules(fw, &fw->cfg, (uint32_t)(d->groups & G_ALL));
 }
 
 /* ---- mode machine ------------------------------------------------------------ */
@@ -367,6 +391,66 @@ static void disarm(twip_fw_t *fw)
 {
   fw->armed = false;
   fw->mode = TWIP_MODE_IDLE;
+  fw->link.fs_stage = TWIP_FS_NONE; /* nothing left to hold */
+}
+
+/* Ticks a GCS heartbeat is old at tick now (0 if it is from a later tick). */
+static uint32_t gcs_age_ticks(const twip_fw_t *fw, uint32_t now)
+{
+  const uint32_t hb = fw->link.gcs_hb_tick;
+  return (now >= hb) ? now - hb : 0u;
+}
+
+static uint32_t seconds_to_ticks(const twip_fw_t *fw, float s)
+{
+  return (uint32_t)ceilf(s * fw->cfg.rate_hz);
+}
+
+/* A GCS was seen and its heartbeat is older than FS_GCS_HOLD_S at tick now. */
+static bool gcs_lost(const twip_fw_t *fw, uint32_t now)
+{
+  return fw->link.gcs_seen &&
+         gcs_age_ticks(fw, now) >= seconds_to_ticks(fw, fw->cfg.link.fs_hold_s);
+}
+
+uint8_t twip_arm_check(const twip_fw_t *fw)
+{
+  if (fw == NULL) {
+    return TWIP_REASON_INTERNAL;
+  }
+  if (!fw->att.initialised) {
+    return TWIP_REASON_ATTITUDE_NOT_READY;
+  }
+  if (fw->imu_fail_run > 0u) {
+    return TWIP_REASON_IMU_FAILING;
+  }
+  if (fabsf(fw->att.theta_rad) > fw->cfg.arm_max_tilt_rad) {
+    return TWIP_REASON_TILT_TOO_LARGE;
+  }
+  if (gcs_lost(fw, fw->tick)) {
+    return TWIP_REASON_GCS_LINK_LOST;
+  }
+  return TWIP_REASON_NONE;
+}
+
+uint8_t twip_mode_check(const twip_fw_t *fw, uint8_t mode)
+{
+  if (fw == NULL) {
+    return TWIP_REASON_INTERNAL;
+  }
+  if (mode > TWIP_MODE_MANUAL) {
+    return TWIP_REASON_BAD_PARAM;
+  }
+  if (mode == TWIP_MODE_IDLE) {
+    return TWIP_REASON_NONE;
+  }
+  if (!fw->armed) {
+    return TWIP_REASON_NOT_ARMED;
+  }
+  if ((mode == TWIP_MODE_TRACK || mode == TWIP_MODE_MANUAL) && gcs_lost(fw, fw->tick)) {
+    return TWIP_REASON_GCS_LINK_LOST;
+  }
+  return TWIP_REASON_NONE;
 }
 
 twip_status_t twip_arm(twip_fw_t *fw, bool arm)
@@ -379,10 +463,12 @@ twip_status_t twip_arm(twip_fw_t *fw, bool arm)
     return TWIP_OK;
   }
   if (fw->armed) {
+    if (!gcs_lost(fw, fw->tick)) {
+      fw->link.fs_stage = TWIP_FS_NONE; /* a command with the link back clears the latch */
+    }
     return TWIP_OK;
   }
-  if (!fw->att.initialised || fw->imu_fail_run > 0u ||
-      fabsf(fw->att.theta_rad) > fw->cfg.arm_max_tilt_rad) {
+  if (twip_arm_check(fw) != TWIP_REASON_NONE) {
     return TWIP_ERR_STATE;
   }
   twip_status_t st = twip_control_reset(&fw->ctrl);
@@ -392,6 +478,7 @@ twip_status_t twip_arm(twip_fw_t *fw, bool arm)
   fw->armed = true;
   fw->tip_latched = false;
   fw->imu_failsafe = false;
+  fw->link.fs_stage = TWIP_FS_NONE;
   fw->mode = TWIP_MODE_IDLE;
   return TWIP_OK;
 }
@@ -404,30 +491,68 @@ twip_status_t twip_set_mode(twip_fw_t *fw, uint8_t mode)
   if (mode > TWIP_MODE_MANUAL) {
     return TWIP_ERR_RANGE;
   }
-  if (mode == TWIP_MODE_MANUAL) {
-    return TWIP_ERR_INVALID; /* needs the command link (joystick) */
+  if (twip_mode_check(fw, mode) != TWIP_REASON_NONE) {
+    return TWIP_ERR_STATE;
   }
   if (mode == TWIP_MODE_IDLE) {
     fw->mode = TWIP_MODE_IDLE;
-    return TWIP_OK;
-  }
-  if (!fw->armed) {
-    return TWIP_ERR_STATE;
-  }
-  if (mode == fw->mode) {
-    return TWIP_OK;
-  }
-  if (fw->mode == TWIP_MODE_IDLE) {
-    const twip_status_t st = twip_control_reset(&fw->ctrl);
-    if (st != TWIP_OK) {
-      return st;
+  } else if (mode != fw->mode) {
+    if (fw->mode == TWIP_MODE_IDLE) {
+      const twip_status_t st = twip_control_reset(&fw->ctrl);
+      if (st != TWIP_OK) {
+        return st;
+      }
     }
+    if (mode == TWIP_MODE_TRACK) {
+      fw->track_start_tick = fw->have_tick ? fw->tick + 1u : 0u;
+    }
+    fw->mode = mode;
   }
-  if (mode == TWIP_MODE_TRACK) {
-    fw->track_start_tick = fw->have_tick ? fw->tick + 1u : 0u;
+  if (!gcs_lost(fw, fw->tick)) {
+    fw->link.fs_stage = TWIP_FS_NONE; /* an accepted command with the link back clears the latch */
   }
-  fw->mode = mode;
   return TWIP_OK;
+}
+
+/* The GCS heartbeat failsafe at tick now (after this tick's link input). */
+static void gcs_failsafe(twip_fw_t *fw, uint32_t now)
+{
+  twip_link_t *l = &fw->link;
+  if (!l->gcs_seen || !fw->armed) {
+    return;
+  }
+  const uint32_t age = gcs_age_ticks(fw, now);
+  if (age < seconds_to_ticks(fw, fw->cfg.link.fs_hold_s)) {
+    if (l->fs_stage == TWIP_FS_HOLD) {
+      l->fs_stage = TWIP_FS_NONE; /* link back; the vehicle stays in BALANCE until commanded */
+    }
+    return;
+  }
+  if (fw->mode == TWIP_MODE_TRACK || fw->mode == TWIP_MODE_MANUAL) {
+    fw->mode = TWIP_MODE_BALANCE; /* stop in place: v_d = w_d = 0 through the prefilter */
+  }
+  if (l->fs_stage == TWIP_FS_NONE) {
+    l->fs_stage = TWIP_FS_HOLD;
+    l->stats.failsafe_holds++;
+  }
+  if (l->fs_stage != TWIP_FS_STOP && age >= seconds_to_ticks(fw, fw->cfg.link.fs_stop_s)) {
+    l->fs_stage = TWIP_FS_STOP;
+    l->stats.failsafe_stops++;
+  }
+}
+
+/* MANUAL: the joystick's speed and yaw-rate commands at tick now (zero when stale). */
+static void manual_command(const twip_fw_t *fw, uint32_t now, float *v_d, float *w_d)
+{
+  const twip_link_t *l = &fw->link;
+  *v_d = 0.0f;
+  *w_d = 0.0f;
+  if (!l->man_seen || now < l->man_tick ||
+      now - l->man_tick > seconds_to_ticks(fw, fw->cfg.link.man_timeout_s)) {
+    return;
+  }
+  *v_d = l->man_x * fw->cfg.link.man_v_max_mps;
+  *w_d = l->man_r * fw->cfg.link.man_w_max_radps;
 }
 
 /* ---- the control tick -------------------------------------------------------- */
@@ -459,6 +584,10 @@ twip_status_t twip_step(twip_fw_t *fw, const twip_inputs_t *in, twip_outputs_t *
     out->status = TWIP_ERR_INVALID;
     return TWIP_ERR_INVALID;
   }
+  /* 0. the command link: this tick's bytes act as commands issued between the
+   *    previous tick and this one; then the GCS heartbeat failsafe */
+  twip_link_poll(fw, in->tick);
+  gcs_failsafe(fw, in->tick);
   fw->tick = in->tick;
   fw->have_tick = true;
   fw->n_steps++;
@@ -550,6 +679,11 @@ twip_status_t twip_step(twip_fw_t *fw, const twip_inputs_t *in, twip_outputs_t *
   twip_status_t cst = TWIP_OK;
   if (fw->armed && fw->mode == TWIP_MODE_BALANCE) {
     cst = twip_control_step_hold(&fw->ctrl, &fw->state, 0.0f, 0.0f, co);
+  } else if (fw->armed && fw->mode == TWIP_MODE_MANUAL) {
+    float v_d = 0.0f;
+    float w_d = 0.0f;
+    manual_command(fw, in->tick, &v_d, &w_d);
+    cst = twip_control_step_hold(&fw->ctrl, &fw->state, v_d, w_d, co);
   } else if (fw->armed && fw->mode == TWIP_MODE_TRACK) {
     fw->traj_t_s = (float)(in->tick - fw->track_start_tick) / c->rate_hz;
     cst = twip_traj_eval(&fw->traj, fw->traj_t_s, &fw->ref);
@@ -584,6 +718,9 @@ twip_status_t twip_step(twip_fw_t *fw, const twip_inputs_t *in, twip_outputs_t *
   if (fw->est.pos_valid) {
     flags |= TWIP_FLAG_POS_VALID;
   }
+  if (fw->link.fs_stage != TWIP_FS_NONE) {
+    flags |= TWIP_FLAG_GCS_FAILSAFE;
+  }
   if (first != TWIP_OK) {
     flags |= TWIP_FLAG_INPUT_ERROR;
     fw->n_input_errors++;
@@ -592,6 +729,8 @@ twip_status_t twip_step(twip_fw_t *fw, const twip_inputs_t *in, twip_outputs_t *
   out->mode = fw->mode;
   out->flags = flags;
   out->status = first;
+  /* 7. telemetry of this tick's state */
+  twip_link_telemetry(fw, in->tick);
   return first;
 }
 

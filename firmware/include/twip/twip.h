@@ -14,18 +14,32 @@
  *   BALANCE (1): balance in place (v_d = omega_d = 0). Needs armed.
  *   TRACK (2): follow the configured trajectory; its clock starts (t = 0) on
  *              the tick TRACK is entered. Needs armed.
- *   MANUAL (3): reserved for the command link (joystick); refused for now.
+ *   MANUAL (3): the inner loop tracks v_d, omega_d from the link's MANUAL_CONTROL
+ *               joystick (x → forward speed, r → yaw rate, bounded by MAN_V_MAX,
+ *               MAN_W_MAX; a joystick older than MAN_TIMEOUT_S → zero). Needs armed.
  * Disarming returns to IDLE. |theta| above tip_angle_rad while in BALANCE or
  * TRACK drops to IDLE, disarms and latches TWIP_FLAG_TIP_LATCHED; only a new
  * arm request (with the vehicle back within arm_max_tilt_rad) clears it.
  * Consecutive IMU read failures (imu_ok == 0 or an undecodable burst) beyond
  * imu_fault_ticks disarm the same way.
  *
+ * Ground-station failsafe (link.h, docs/link.md): once a GCS heartbeat has been
+ * seen, its age is counted in controller ticks. After FS_GCS_HOLD_S, TRACK and
+ * MANUAL switch to BALANCE (stop in place); after FS_GCS_STOP_S a controlled
+ * stop latches (keeps balancing at standstill, TRACK/MANUAL and arming refused,
+ * system_status CRITICAL). Nothing resumes by itself when heartbeats return:
+ * recovery is a mode or arm command with the heartbeat fresh again. Before any
+ * GCS heartbeat there is no failsafe (direct API use).
+ *
  * Parameters: every tunable is an entry of the parameter table (name, type,
  * default, min, max, unit). Rule: parameters are written only while disarmed
  * (TWIP_ERR_STATE otherwise) — a deliberate choice, so a gain, a rate or a
- * trajectory never changes under a balancing vehicle. A refused write (range,
- * NaN, type, or the module rejecting the combination) changes nothing.
+ * trajectory never changes under a balancing vehicle. The exception, marked
+ * per entry with TWIP_PARAM_ARMED_OK in the descriptor's groups: what only
+ * shapes the link's traffic or its failsafe timing and never the control
+ * loop (TEL_*_HZ, LINK_PARAM_HZ, FS_GCS_HOLD_S, FS_GCS_STOP_S) may change
+ * while armed. A refused write (range, NaN, type, or the module rejecting the
+ * combination) changes nothing.
  */
 #ifndef TWIP_TWIP_H
 #define TWIP_TWIP_H
@@ -39,6 +53,7 @@
 #include "twip/estimator.h"
 #include "twip/trajectory.h"
 #include "twip/control.h"
+#include "twip/link.h"
 
 /** Operating modes (MAVLink custom_mode values). */
 typedef enum {
@@ -61,8 +76,25 @@ typedef enum {
   TWIP_FLAG_TORQUE_SAT = 1 << 8,     /**< a wheel torque was clamped */
   TWIP_FLAG_ENC_GLITCH = 1 << 9,     /**< an implausible encoder step was ignored */
   TWIP_FLAG_INPUT_ERROR = 1 << 10,   /**< some input was refused this tick */
-  TWIP_FLAG_IMU_FAILSAFE = 1 << 11   /**< disarmed by consecutive IMU failures (latched) */
+  TWIP_FLAG_IMU_FAILSAFE = 1 << 11,  /**< disarmed by consecutive IMU failures (latched) */
+  TWIP_FLAG_GCS_FAILSAFE = 1 << 12   /**< GCS heartbeat failsafe active (HOLD or STOP) */
 } twip_flag_t;
+
+/** Why an arm or mode request is refused (twip_arm_check, twip_mode_check);
+ *  the numbers are the dialect's TWIP_CMD_REASON (COMMAND_ACK.result_param2). */
+typedef enum {
+  TWIP_REASON_NONE = 0,
+  TWIP_REASON_ATTITUDE_NOT_READY = 1,
+  TWIP_REASON_TILT_TOO_LARGE = 2,
+  TWIP_REASON_IMU_FAILING = 3,
+  TWIP_REASON_NOT_ARMED = 4,
+  TWIP_REASON_GCS_LINK_LOST = 5,
+  TWIP_REASON_BAD_PARAM = 6,
+  TWIP_REASON_INTERNAL = 7
+} twip_reason_t;
+
+/** Bit of twip_param_desc_t.groups: the entry may be written while armed. */
+enum { TWIP_PARAM_ARMED_OK = 0x8000 };
 
 /** What the board delivers every control tick. */
 typedef struct {
@@ -100,10 +132,11 @@ typedef struct {
   twip_estimator_cfg_t est;
   twip_traj_cfg_t traj;
   twip_control_cfg_t ctrl;
+  twip_link_cfg_t link;
 } twip_cfg_t;
 
-/** The firmware object; caller-owned, one per vehicle. */
-typedef struct {
+/** The firmware object; caller-owned, one per vehicle (twip_fw_t, typedef in link.h). */
+struct twip_fw_s {
   twip_cfg_t cfg;
   twip_imu_t imu;
   twip_attitude_t att;
@@ -142,7 +175,8 @@ typedef struct {
     twip_control_t ctrl;
   } scratch;
   twip_cfg_t scratch_cfg;
-} twip_fw_t;
+  twip_link_t link;          /**< the MAVLink command link */
+};
 
 /** Fill cfg with the firmware's defaults (every module's default config). */
 void twip_cfg_defaults(twip_cfg_t *cfg);
@@ -157,8 +191,17 @@ twip_status_t twip_step(twip_fw_t *fw, const twip_inputs_t *in, twip_outputs_t *
  *  the attitude is not initialised, |theta| > arm_max_tilt_rad or the IMU is failing. */
 twip_status_t twip_arm(twip_fw_t *fw, bool arm);
 
-/** Request a mode (twip_mode_t). BALANCE/TRACK need armed (TWIP_ERR_STATE). */
+/** Request a mode (twip_mode_t). BALANCE/TRACK/MANUAL need armed; TRACK and
+ *  MANUAL are refused while the GCS heartbeat is lost (TWIP_ERR_STATE). */
 twip_status_t twip_set_mode(twip_fw_t *fw, uint8_t mode);
+
+/** Would twip_arm(fw, true) be refused, and why (TWIP_REASON_NONE: allowed).
+ *  Refused while the attitude is not initialised, the IMU is failing,
+ *  |theta| > arm_max_tilt_rad, or a GCS was seen and its heartbeat is lost. */
+uint8_t twip_arm_check(const twip_fw_t *fw);
+
+/** Would twip_set_mode(fw, mode) be refused, and why (TWIP_REASON_NONE: allowed). */
+uint8_t twip_mode_check(const twip_fw_t *fw, uint8_t mode);
 
 /** Number of entries of the parameter table. */
 uint32_t twip_param_count(void);
@@ -170,7 +213,8 @@ int32_t twip_param_index(const char *name);
 twip_status_t twip_param_read(const twip_fw_t *fw, uint32_t index, float *value);
 /** Default value of entry index. */
 twip_status_t twip_param_default(uint32_t index, float *value);
-/** Write entry index (disarmed only); the affected modules are re-initialised. */
+/** Write entry index (disarmed only, unless the entry is TWIP_PARAM_ARMED_OK);
+ *  the affected modules are re-initialised. */
 twip_status_t twip_param_write(twip_fw_t *fw, uint32_t index, float value);
 
 /** Getters. */

@@ -1,0 +1,889 @@
+/**
+ * @file link.c
+ * @brief The MAVLink 2 command link (see link.h and docs/link.md).
+ *
+ * The MAVLink C library is generated at build time by pymavlink's mavgen from
+ * firmware/mavlink/twip.xml and included as a system header (it is not
+ * -Wconversion clean; our own code keeps every warning). Only the
+ * caller-buffer entry points are used — mavlink_frame_char_buffer() with our
+ * own mavlink_status_t/mavlink_message_t, mavlink_msg_*_pack_status() with our
+ * own TX status — so no MAVLink channel globals exist: the channel accessors
+ * are declared here and deliberately never defined, so any use of a
+ * channel-indexed helper fails to link.
+ */
+#include "twip/twip.h"
+
+#include "link_priv.h"
+
+#include <math.h>
+#include <string.h>
+
+const twip_link_cfg_t twip_link_cfg_default = {
+  .rx_budget = 256u,
+  .param_hz = 20.0f,
+  .tel_att_hz = 10.0f,
+  .tel_pos_hz = 5.0f,
+  .tel_sys_hz = 1.0f,
+  .tel_trk_hz = 5.0f,
+  .fs_hold_s = 2.0f,
+  .fs_stop_s = 10.0f,
+  .man_v_max_mps = 0.5f,
+  .man_w_max_radps = 1.5f,
+  .man_timeout_s = 0.5f,
+};
+
+static bool in_range(float x, float lo, float hi)
+{
+  return x >= lo && x <= hi;
+}
+
+twip_status_t twip_link_cfg_check(const twip_link_cfg_t *c)
+{
+  if (c == NULL) {
+    return TWIP_ERR_NULL;
+  }
+  const float f[] = {c->param_hz, c->tel_att_hz, c->tel_pos_hz, c->tel_sys_hz, c->tel_trk_hz,
+                     c->fs_hold_s, c->fs_stop_s, c->man_v_max_mps, c->man_w_max_radps,
+                     c->man_timeout_s};
+  for (uint32_t i = 0; i < (uint32_t)(sizeof f / sizeof f[0]); i++) {
+    if (!twip_isfinite(f[i])) {
+      return TWIP_ERR_NAN;
+    }
+  }
+  if (c->rx_budget < 16u || c->rx_budget > TWIP_LINK_RX_BUF || !in_range(c->param_hz, 1.0f, 200.0f) ||
+      !in_range(c->tel_att_hz, 0.0f, 50.0f) || !in_range(c->tel_pos_hz, 0.0f, 50.0f) ||
+      !in_range(c->tel_sys_hz, 0.0f, 10.0f) || !in_range(c->tel_trk_hz, 0.0f, 50.0f) ||
+      !in_range(c->fs_hold_s, 0.5f, 60.0f) || !in_range(c->fs_stop_s, 1.0f, 600.0f) ||
+      !(c->fs_stop_s > c->fs_hold_s) || !in_range(c->man_v_max_mps, 0.0f, 2.0f) ||
+      !in_range(c->man_w_max_radps, 0.0f, 6.0f) || !in_range(c->man_timeout_s, 0.05f, 5.0f)) {
+    return TWIP_ERR_RANGE;
+  }
+  return TWIP_OK;
+}
+
+/* Telemetry streams (index into tel_acc, bit of oneshot_mask). */
+enum { S_HB = 0, S_ATT = 1, S_POS = 2, S_SYS = 3, S_TRK = 4, S_VER = 5 };
+
+twip_status_t twip_link_init(twip_link_t *ctx, const twip_link_cfg_t *cfg)
+{
+  if (ctx == NULL || cfg == NULL) {
+    return TWIP_ERR_NULL;
+  }
+  const twip_status_t st = twip_link_cfg_check(cfg);
+  if (st != TWIP_OK) {
+    return st;
+  }
+  memset(ctx, 0, sizeof *ctx);
+  /* the heartbeat goes out on the first tick; the other streams are staggered
+   * so their frames do not all fall on the same tick */
+  for (uint32_t k = 0; k < TWIP_LINK_N_STREAMS; k++) {
+    ctx->tel_acc[k] = 1.0f - 0.17f * (float)k;
+  }
+#if defined(TWIP_HAVE_MAVLINK)
+  ctx->stats.enabled = 1u;
+#endif
+  return TWIP_OK;
+}
+
+uint32_t twip_link_rx(twip_fw_t *fw, const uint8_t *bytes, uint32_t n)
+{
+  if (fw == NULL || (bytes == NULL && n > 0u)) {
+    return 0u;
+  }
+  twip_link_t *l = &fw->link;
+  const uint32_t room = TWIP_LINK_RX_BUF - l->rx_count;
+  const uint32_t take = (n < room) ? n : room;
+  uint32_t tail = (l->rx_head + l->rx_count) % TWIP_LINK_RX_BUF;
+  for (uint32_t i = 0; i < take; i++) {
+    l->rx_buf[tail] = bytes[i];
+    tail = (tail + 1u) % TWIP_LINK_RX_BUF;
+  }
+  l->rx_count += take;
+  l->stats.rx_bytes += take;
+  l->stats.rx_overflow_bytes += n - take;
+  return take;
+}
+
+uint32_t twip_link_tx(twip_fw_t *fw, uint8_t *buf, uint32_t cap)
+{
+  if (fw == NULL || buf == NULL) {
+    return 0u;
+  }
+  twip_link_t *l = &fw->link;
+  const uint32_t n = (cap < l->tx_count) ? cap : l->tx_count;
+  for (uint32_t i = 0; i < n; i++) {
+    buf[i] = l->tx_buf[l->tx_head];
+    l->tx_head = (l->tx_head + 1u) % TWIP_LINK_TX_BUF;
+  }
+  l->tx_count -= n;
+  l->stats.tx_bytes += n;
+  return n;
+}
+
+twip_status_t twip_link_get_stats(const twip_fw_t *fw, twip_link_stats_t *out)
+{
+  if (fw == NULL || out == NULL) {
+    return TWIP_ERR_NULL;
+  }
+  const twip_link_t *l = &fw->link;
+  *out = l->stats;
+  out->tx_pending_bytes = l->tx_count;
+  out->failsafe = l->fs_stage;
+  out->gcs_seen = l->gcs_seen ? 1u : 0u;
+  if (l->gcs_seen && fw->cfg.rate_hz > 0.0f) {
+    const uint32_t age = (fw->tick >= l->gcs_hb_tick) ? fw->tick - l->gcs_hb_tick : 0u;
+    out->gcs_hb_age_s = (float)age / fw->cfg.rate_hz;
+  } else {
+    out->gcs_hb_age_s = -1.0f;
+  }
+  return TWIP_OK;
+}
+
+#if !defined(TWIP_HAVE_MAVLINK)
+/* ---- built without the link (TWIP_LINK=OFF): bytes are consumed, never acted on */
+void twip_link_poll(twip_fw_t *fw, uint32_t now)
+{
+  (void)now;
+  twip_link_t *l = &fw->link;
+  l->stats.rx_parsed_bytes += l->rx_count;
+  l->stats.last_tick_parsed_bytes = 0u;
+  l->rx_head = 0u;
+  l->rx_count = 0u;
+}
+
+void twip_link_telemetry(twip_fw_t *fw, uint32_t now)
+{
+  (void)fw;
+  (void)now;
+}
+
+#else /* TWIP_HAVE_MAVLINK */
+
+/* ---- the generated MAVLink library, without any channel globals -------------- */
+#define MAVLINK_HELPER static inline
+#define MAVLINK_NO_SIGN_PACKET
+#define MAVLINK_NO_SIGNATURE_CHECK
+#define MAVLINK_GET_CHANNEL_STATUS
+#define MAVLINK_GET_CHANNEL_BUFFER
+#include <mavlink/mavlink_types.h>
+/* Declared, never defined: the channel-indexed helpers (static per-channel
+ * state) must not be used; a use fails at link time. */
+mavlink_status_t *mavlink_get_channel_status(uint8_t chan);
+mavlink_message_t *mavlink_get_channel_buffer(uint8_t chan);
+#include <mavlink/twip/mavlink.h>
+
+/* The MAVLink state kept in twip_link_t.mav (opaque in the public header). */
+typedef struct {
+  mavlink_status_t rx_status;
+  mavlink_message_t rx_work;   /* the parser's frame under construction */
+  mavlink_message_t rx_msg;    /* the last complete frame */
+  mavlink_status_t tx_status;  /* TX sequence number (and no signing) */
+  mavlink_message_t tx_msg;
+  uint8_t tx_frame[MAVLINK_MAX_PACKET_LEN];
+} mav_state_t;
+
+_Static_assert(sizeof(mav_state_t) <= TWIP_LINK_MAV_STATE_SIZE,
+               "TWIP_LINK_MAV_STATE_SIZE too small for the MAVLink state");
+_Static_assert(_Alignof(mav_state_t) <= _Alignof(uint64_t),
+               "MAVLink state needs more alignment than twip_link_t.mav has");
+_Static_assert((int)TWIP_MODE_MANUAL == (int)TWIP_CUSTOM_MODE_MANUAL && (int)TWIP_MODE_TRACK == (int)TWIP_CUSTOM_MODE_TRACK &&
+               (int)TWIP_MODE_BALANCE == (int)TWIP_CUSTOM_MODE_BALANCE && (int)TWIP_MODE_IDLE == (int)TWIP_CUSTOM_MODE_IDLE,
+               "mode numbers differ from the dialect's TWIP_CUSTOM_MODE");
+_Static_assert((int)TWIP_REASON_ATTITUDE_NOT_READY == (int)TWIP_CMD_REASON_ATTITUDE_NOT_READY &&
+               (int)TWIP_REASON_TILT_TOO_LARGE == (int)TWIP_CMD_REASON_TILT_TOO_LARGE &&
+               (int)TWIP_REASON_IMU_FAILING == (int)TWIP_CMD_REASON_IMU_FAILING &&
+               (int)TWIP_REASON_NOT_ARMED == (int)TWIP_CMD_REASON_NOT_ARMED &&
+               (int)TWIP_REASON_GCS_LINK_LOST == (int)TWIP_CMD_REASON_GCS_LINK_LOST &&
+               (int)TWIP_REASON_BAD_PARAM == (int)TWIP_CMD_REASON_BAD_PARAM &&
+               (int)TWIP_REASON_INTERNAL == (int)TWIP_CMD_REASON_INTERNAL,
+               "refusal reasons differ from the dialect's TWIP_CMD_REASON");
+_Static_assert((int)TWIP_FS_STOP == (int)TWIP_FAILSAFE_STOP && (int)TWIP_FS_HOLD == (int)TWIP_FAILSAFE_HOLD,
+               "failsafe stages differ from the dialect's TWIP_FAILSAFE");
+_Static_assert(TWIP_LINK_MSG_ID_TRACKING == MAVLINK_MSG_ID_TWIP_TRACKING, "tracking message id");
+_Static_assert(TWIP_PARAM_NAME_MAX == 16, "MAVLink param_id is 16 chars");
+
+#define SYSID ((uint8_t)TWIP_LINK_SYSID)
+#define COMPID ((uint8_t)TWIP_LINK_COMPID)
+/* most PARAM_VALUEs one tick may queue while streaming */
+#define PARAM_STREAM_MAX_PER_TICK 4u
+
+static mav_state_t *mav(twip_link_t *l)
+{
+  return (mav_state_t *)(void *)l->mav.bytes;
+}
+
+/* ---- TX ------------------------------------------------------------------------ */
+static uint32_t tx_room(const twip_link_t *l)
+{
+  return TWIP_LINK_TX_BUF - l->tx_count;
+}
+
+/* Serialise the packed tx_msg and queue the whole frame, or count it dropped. */
+static bool queue_msg(twip_fw_t *fw)
+{
+  twip_link_t *l = &fw->link;
+  mav_state_t *m = mav(l);
+  const uint32_t len = mavlink_msg_to_send_buffer(m->tx_frame, &m->tx_msg);
+  if (len > tx_room(l)) {
+    l->stats.tx_overflow_frames++;
+    return false;
+  }
+  uint32_t tail = (l->tx_head + l->tx_count) % TWIP_LINK_TX_BUF;
+  for (uint32_t i = 0; i < len; i++) {
+    l->tx_buf[tail] = m->tx_frame[i];
+    tail = (tail + 1u) % TWIP_LINK_TX_BUF;
+  }
+  l->tx_count += len;
+  l->stats.tx_frames++;
+  return true;
+}
+
+static uint32_t time_boot_ms(const twip_fw_t *fw, uint32_t now)
+{
+  const uint64_t rate_mhz = (uint64_t)(fw->cfg.rate_hz * 1000.0f);
+  return (rate_mhz > 0u) ? (uint32_t)(((uint64_t)now * 1000000u) / rate_mhz) : 0u;
+}
+
+/* Copy at most n chars of src into a zero-padded n-byte field (MAVLink char
+ * arrays are copied whole, so the source must be n bytes long). */
+static void pad_copy(char *dst, uint32_t n, const char *src)
+{
+  memset(dst, 0, n);
+  for (uint32_t i = 0; i < n && src != NULL && src[i] != '\0'; i++) {
+    dst[i] = src[i];
+  }
+}
+
+/* Append src to the NUL-terminated text in buf of size n. */
+static void append(char *buf, uint32_t n, const char *src)
+{
+  uint32_t i = 0;
+  while (i + 1u < n && buf[i] != '\0') {
+    i++;
+  }
+  for (uint32_t j = 0; i + 1u < n && src[j] != '\0'; j++) {
+    buf[i++] = src[j];
+  }
+  buf[i] = '\0';
+}
+
+static void send_text(twip_fw_t *fw, uint8_t severity, const char *a, const char *b, const char *c)
+{
+  mav_state_t *m = mav(&fw->link);
+  char text[MAVLINK_MSG_STATUSTEXT_FIELD_TEXT_LEN + 1];
+  text[0] = '\0';
+  append(text, (uint32_t)sizeof text, a);
+  append(text, (uint32_t)sizeof text, b);
+  append(text, (uint32_t)sizeof text, c);
+  char field[MAVLINK_MSG_STATUSTEXT_FIELD_TEXT_LEN];
+  pad_copy(field, (uint32_t)sizeof field, text);
+  mavlink_msg_statustext_pack_status(SYSID, COMPID, &m->tx_status, &m->tx_msg, severity, field, 0u, 0u);
+  (void)queue_msg(fw);
+}
+
+static bool send_param_value(twip_fw_t *fw, uint32_t index)
+{
+  const twip_param_desc_t *d = twip_param_desc(index);
+  float v = 0.0f;
+  if (d == NULL || twip_param_read(fw, index, &v) != TWIP_OK) {
+    return false;
+  }
+  mav_state_t *m = mav(&fw->link);
+  char id[MAVLINK_MSG_PARAM_VALUE_FIELD_PARAM_ID_LEN];
+  pad_copy(id, (uint32_t)sizeof id, d->name);
+  mavlink_msg_param_value_pack_status(SYSID, COMPID, &m->tx_status, &m->tx_msg, id, v, d->type,
+                                      (uint16_t)twip_param_count(), (uint16_t)index);
+  const bool ok = queue_msg(fw);
+  if (ok) {
+    fw->link.stats.param_values_sent++;
+  }
+  return ok;
+}
+
+static void send_ack(twip_fw_t *fw, uint16_t command, uint8_t result, uint8_t reason,
+                     uint8_t to_sys, uint8_t to_comp)
+{
+  twip_link_stats_t *s = &fw->link.stats;
+  switch (result) {
+  case MAV_RESULT_ACCEPTED: s->cmd_accepted++; break;
+  case MAV_RESULT_DENIED: s->cmd_denied++; break;
+  case MAV_RESULT_TEMPORARILY_REJECTED: s->cmd_rejected++; break;
+  default: s->cmd_unsupported++; break;
+  }
+  mav_state_t *m = mav(&fw->link);
+  mavlink_msg_command_ack_pack_status(SYSID, COMPID, &m->tx_status, &m->tx_msg, command, result, 0u,
+                                      (int32_t)reason, to_sys, to_comp);
+  (void)queue_msg(fw);
+}
+
+static uint8_t system_status(const twip_fw_t *fw)
+{
+  if (fw->link.fs_stage != TWIP_FS_NONE || fw->tip_latched || fw->imu_failsafe) {
+    return MAV_STATE_CRITICAL;
+  }
+  return fw->armed ? (uint8_t)MAV_STATE_ACTIVE : (uint8_t)MAV_STATE_STANDBY;
+}
+
+static void send_heartbeat(twip_fw_t *fw)
+{
+  uint8_t base = MAV_MODE_FLAG_CUSTOM_MODE_ENABLED;
+  if (fw->armed) {
+    base |= MAV_MODE_FLAG_SAFETY_ARMED;
+    if (fw->mode != TWIP_MODE_IDLE) {
+      base |= MAV_MODE_FLAG_STABILIZE_ENABLED;
+    }
+    if (fw->mode == TWIP_MODE_TRACK) {
+      base |= MAV_MODE_FLAG_AUTO_ENABLED;
+    } else if (fw->mode == TWIP_MODE_MANUAL) {
+      base |= MAV_MODE_FLAG_MANUAL_INPUT_ENABLED;
+    }
+  }
+  mav_state_t *m = mav(&fw->link);
+  mavlink_msg_heartbeat_pack_status(SYSID, COMPID, &m->tx_status, &m->tx_msg, MAV_TYPE_GROUND_ROVER,
+                                    MAV_AUTOPILOT_GENERIC, base, (uint32_t)fw->mode, system_status(fw));
+  (void)queue_msg(fw);
+}
+
+/* ATTITUDE: roll 0 (not estimated), pitch = theta (> 0 leaning forward), and
+ * the heading in the NED convention of LOCAL_POSITION_NED: yaw = -delta. */
+static void send_attitude(twip_fw_t *fw, uint32_t now)
+{
+  const twip_state_t *s = &fw->state;
+  mav_state_t *m = mav(&fw->link);
+  mavlink_msg_attitude_pack_status(SYSID, COMPID, &m->tx_status, &m->tx_msg, time_boot_ms(fw, now),
+                                   0.0f, s->theta_rad, -s->delta_rad, 0.0f, s->theta_rate_radps,
+                                   -s->w_radps);
+  (void)queue_msg(fw);
+}
+
+/* LOCAL_POSITION_NED: x_ned = X, y_ned = -Y, z_ned = 0 (our frame is Z-up). */
+static void send_position(twip_fw_t *fw, uint32_t now)
+{
+  const twip_state_t *s = &fw->state;
+  const float vx = s->v_mps * cosf(s->delta_rad);
+  const float vy = s->v_mps * sinf(s->delta_rad);
+  mav_state_t *m = mav(&fw->link);
+  mavlink_msg_local_position_ned_pack_status(SYSID, COMPID, &m->tx_status, &m->tx_msg,
+                                             time_boot_ms(fw, now), s->x_m, -s->y_m, 0.0f, vx, -vy,
+                                             0.0f);
+  (void)queue_msg(fw);
+}
+
+static uint16_t sat16(uint32_t x)
+{
+  return (x > 0xFFFFu) ? (uint16_t)0xFFFFu : (uint16_t)x;
+}
+
+static uint32_t rx_drops(const twip_link_stats_t *s)
+{
+  return s->drop_bad_crc + s->drop_unknown_msgid + s->drop_v1 + s->drop_incompat + s->drop_signed +
+         s->drop_bad_length + s->rx_overflow_bytes;
+}
+
+static void send_sys_status(twip_fw_t *fw)
+{
+  const uint32_t present = MAV_SYS_STATUS_SENSOR_3D_GYRO | MAV_SYS_STATUS_SENSOR_3D_ACCEL |
+                           MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION |
+                           MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL | MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS;
+  uint32_t enabled = MAV_SYS_STATUS_SENSOR_3D_GYRO | MAV_SYS_STATUS_SENSOR_3D_ACCEL;
+  if (fw->armed && fw->mode != TWIP_MODE_IDLE) {
+    enabled |= MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION | MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS;
+  }
+  if (fw->armed && fw->mode == TWIP_MODE_TRACK) {
+    enabled |= MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL;
+  }
+  uint32_t health = present;
+  if (fw->imu_fail_run > 0u || fw->imu_failsafe) {
+    health &= ~(uint32_t)(MAV_SYS_STATUS_SENSOR_3D_GYRO | MAV_SYS_STATUS_SENSOR_3D_ACCEL);
+  }
+  if (fw->tip_latched) {
+    health &= ~(uint32_t)MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION;
+  }
+  if (!fw->est.pos_valid) {
+    health &= ~(uint32_t)MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL;
+  }
+  const twip_link_stats_t *s = &fw->link.stats;
+  const uint32_t drops = s->drop_bad_crc + s->drop_unknown_msgid + s->drop_v1 + s->drop_incompat +
+                         s->drop_signed + s->drop_bad_length;
+  const uint32_t seen = drops + s->rx_frames;
+  const uint16_t drop_rate = (seen > 0u) ? (uint16_t)(((uint64_t)drops * 10000u) / seen) : 0u;
+  mav_state_t *m = mav(&fw->link);
+  mavlink_msg_sys_status_pack_status(SYSID, COMPID, &m->tx_status, &m->tx_msg, present, enabled, health,
+                                     0u, UINT16_MAX, -1, -1, drop_rate, sat16(rx_drops(s)),
+                                     sat16(fw->n_imu_failures), sat16(fw->n_input_errors),
+                                     sat16(s->tx_overflow_frames), sat16(s->rx_overflow_bytes), 0u, 0u, 0u);
+  (void)queue_msg(fw);
+}
+
+static void send_tracking(twip_fw_t *fw, uint32_t now)
+{
+  const twip_control_out_t *c = &fw->ctrl_out;
+  const bool track = fw->armed && fw->mode == TWIP_MODE_TRACK;
+  mav_state_t *m = mav(&fw->link);
+  mavlink_msg_twip_tracking_pack_status(
+      SYSID, COMPID, &m->tx_status, &m->tx_msg, time_boot_ms(fw, now), track ? fw->traj_t_s : 0.0f,
+      c->e_x_m, c->e_y_m, c->e_delta_rad, c->s1_radps, c->s2_radps, c->tau_l_nm, c->tau_r_nm,
+      c->v_d_mps, c->w_d_radps, fw->last_flags, fw->mode, (uint8_t)fw->cfg.ctrl.inner,
+      (uint8_t)fw->cfg.ctrl.outer, (uint8_t)fw->cfg.traj.type, fw->link.fs_stage);
+  (void)queue_msg(fw);
+}
+
+static void send_version(twip_fw_t *fw)
+{
+  const uint64_t caps = MAV_PROTOCOL_CAPABILITY_MAVLINK2 | MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST;
+  const uint8_t zero8[8] = {0};
+  const uint8_t zero18[18] = {0};
+  mav_state_t *m = mav(&fw->link);
+  mavlink_msg_autopilot_version_pack_status(SYSID, COMPID, &m->tx_status, &m->tx_msg, caps, 0x00010000u,
+                                            0u, 0u, 0u, zero8, zero8, zero8, 0u, 0u, 0u, zero18);
+  (void)queue_msg(fw);
+}
+
+static void send_stream(twip_fw_t *fw, uint32_t k, uint32_t now)
+{
+  switch (k) {
+  case S_HB: send_heartbeat(fw); break;
+  case S_ATT: send_attitude(fw, now); break;
+  case S_POS: send_position(fw, now); break;
+  case S_SYS: send_sys_status(fw); break;
+  case S_TRK: send_tracking(fw, now); break;
+  case S_VER: send_version(fw); break;
+  default: break;
+  }
+}
+
+/* Stream of a message id, or -1. */
+static int32_t stream_of_msgid(float id)
+{
+  if (!twip_isfinite(id)) {
+    return -1;
+  }
+  if (id == (float)MAVLINK_MSG_ID_HEARTBEAT) return S_HB;
+  if (id == (float)MAVLINK_MSG_ID_ATTITUDE) return S_ATT;
+  if (id == (float)MAVLINK_MSG_ID_LOCAL_POSITION_NED) return S_POS;
+  if (id == (float)MAVLINK_MSG_ID_SYS_STATUS) return S_SYS;
+  if (id == (float)MAVLINK_MSG_ID_TWIP_TRACKING) return S_TRK;
+  if (id == (float)MAVLINK_MSG_ID_AUTOPILOT_VERSION) return S_VER;
+  return -1;
+}
+
+/* The rate parameter of a stream (for SET_MESSAGE_INTERVAL), or NULL. */
+static const char *rate_param_of_stream(int32_t k)
+{
+  switch (k) {
+  case S_ATT: return "TEL_ATT_HZ";
+  case S_POS: return "TEL_POS_HZ";
+  case S_SYS: return "TEL_SYS_HZ";
+  case S_TRK: return "TEL_TRK_HZ";
+  default: return NULL;
+  }
+}
+
+void twip_link_telemetry(twip_fw_t *fw, uint32_t now)
+{
+  twip_link_t *l = &fw->link;
+  const twip_link_cfg_t *c = &fw->cfg.link;
+  const float rate = fw->cfg.rate_hz;
+  const float hz[TWIP_LINK_N_STREAMS] = {1.0f, c->tel_att_hz, c->tel_pos_hz, c->tel_sys_hz,
+                                         c->tel_trk_hz, 0.0f};
+  for (uint32_t k = 0; k < TWIP_LINK_N_STREAMS; k++) {
+    bool due = false;
+    if (hz[k] > 0.0f) {
+      l->tel_acc[k] += hz[k] / rate;
+      if (l->tel_acc[k] >= 1.0f) {
+        l->tel_acc[k] -= 1.0f;
+        if (l->tel_acc[k] >= 1.0f) {
+          l->tel_acc[k] = 0.0f; /* never a burst after a rate change */
+        }
+        due = true;
+      }
+    }
+    const uint8_t bit = (uint8_t)(1u << k);
+    if ((l->oneshot_mask & bit) != 0u) {
+      l->oneshot_mask = (uint8_t)(l->oneshot_mask & ~bit);
+      due = true;
+    }
+    if (due) {
+      send_stream(fw, k, now);
+    }
+  }
+  if (l->param_streaming) {
+    l->param_acc += c->param_hz / rate;
+    uint32_t sent = 0u;
+    while (l->param_acc >= 1.0f && l->param_streaming && sent < PARAM_STREAM_MAX_PER_TICK) {
+      /* PARAM_VALUE is at most 37 bytes: wait for room instead of dropping */
+      if (tx_room(l) < (uint32_t)(MAVLINK_MSG_ID_PARAM_VALUE_LEN + MAVLINK_NUM_NON_PAYLOAD_BYTES)) {
+        break;
+      }
+      (void)send_param_value(fw, l->param_next);
+      l->param_acc -= 1.0f;
+      sent++;
+      l->param_next++;
+      if (l->param_next >= twip_param_count()) {
+        l->param_streaming = false;
+      }
+    }
+    if (l->param_acc > (float)PARAM_STREAM_MAX_PER_TICK) {
+      l->param_acc = (float)PARAM_STREAM_MAX_PER_TICK;
+    }
+  }
+}
+
+/* ---- RX handlers ---------------------------------------------------------------- */
+static bool for_us(uint8_t sys, uint8_t comp)
+{
+  return (sys == 0u || sys == SYSID) && (comp == 0u || comp == COMPID);
+}
+
+/* An integral float in [lo, hi]. */
+static bool integral_in(float x, float lo, float hi)
+{
+  return twip_isfinite(x) && x >= lo && x <= hi && floorf(x) == x;
+}
+
+static void cmd_arm(twip_fw_t *fw, const mavlink_command_long_t *c, uint8_t *result, uint8_t *reason)
+{
+  if (!twip_isfinite(c->param1) || (c->param1 != 0.0f && c->param1 != 1.0f)) {
+    *result = MAV_RESULT_DENIED;
+    *reason = TWIP_REASON_BAD_PARAM;
+    return;
+  }
+  if (c->param1 == 0.0f) {
+    (void)twip_arm(fw, false);
+    *result = MAV_RESULT_ACCEPTED;
+    return;
+  }
+  if (!fw->armed) {
+    const uint8_t why = twip_arm_check(fw);
+    if (why != TWIP_REASON_NONE) {
+      *result = MAV_RESULT_TEMPORARILY_REJECTED;
+      *reason = why;
+      return;
+    }
+  }
+  if (twip_arm(fw, true) != TWIP_OK) {
+    *result = MAV_RESULT_FAILED;
+    *reason = TWIP_REASON_INTERNAL;
+    return;
+  }
+  *result = MAV_RESULT_ACCEPTED;
+}
+
+static void set_mode_request(twip_fw_t *fw, float base_mode, float custom_mode, uint8_t *result,
+                             uint8_t *reason)
+{
+  if (!integral_in(base_mode, 0.0f, 255.0f) ||
+      (((uint32_t)base_mode) & MAV_MODE_FLAG_CUSTOM_MODE_ENABLED) == 0u ||
+      !integral_in(custom_mode, 0.0f, (float)TWIP_MODE_MANUAL)) {
+    *result = MAV_RESULT_DENIED;
+    *reason = TWIP_REASON_BAD_PARAM;
+    return;
+  }
+  const uint8_t mode = (uint8_t)custom_mode;
+  const uint8_t why = twip_mode_check(fw, mode);
+  if (why != TWIP_REASON_NONE) {
+    *result = (why == TWIP_REASON_BAD_PARAM) ? (uint8_t)MAV_RESULT_DENIED
+                                             : (uint8_t)MAV_RESULT_TEMPORARILY_REJECTED;
+    *reason = why;
+    return;
+  }
+  if (twip_set_mode(fw, mode) != TWIP_OK) {
+    *result = MAV_RESULT_FAILED;
+    *reason = TWIP_REASON_INTERNAL;
+    return;
+  }
+  *result = MAV_RESULT_ACCEPTED;
+}
+
+static void cmd_message_interval(twip_fw_t *fw, const mavlink_command_long_t *c, uint8_t *result,
+                                 uint8_t *reason)
+{
+  const char *name = rate_param_of_stream(stream_of_msgid(c->param1));
+  const float us = c->param2;
+  *result = MAV_RESULT_DENIED;
+  *reason = TWIP_REASON_BAD_PARAM;
+  if (name == NULL || !twip_isfinite(us)) {
+    return;
+  }
+  const int32_t idx = twip_param_index(name);
+  float hz = 0.0f;
+  if (us == 0.0f) {
+    if (idx < 0 || twip_param_default((uint32_t)idx, &hz) != TWIP_OK) {
+      return;
+    }
+  } else if (us > 0.0f) {
+    hz = 1.0e6f / us;
+  } else if (us != -1.0f) {
+    return;
+  }
+  if (idx >= 0 && twip_param_write(fw, (uint32_t)idx, hz) == TWIP_OK) {
+    *result = MAV_RESULT_ACCEPTED;
+    *reason = TWIP_REASON_NONE;
+  }
+}
+
+static void handle_command_long(twip_fw_t *fw, const mavlink_message_t *msg)
+{
+  mavlink_command_long_t c;
+  mavlink_msg_command_long_decode(msg, &c);
+  if (!for_us(c.target_system, c.target_component)) {
+    fw->link.stats.drop_not_for_us++;
+    return;
+  }
+  fw->link.stats.rx_handled++;
+  uint8_t result = MAV_RESULT_UNSUPPORTED;
+  uint8_t reason = TWIP_REASON_NONE;
+  switch (c.command) {
+  case MAV_CMD_COMPONENT_ARM_DISARM:
+    cmd_arm(fw, &c, &result, &reason);
+    break;
+  case MAV_CMD_DO_SET_MODE:
+    set_mode_request(fw, c.param1, c.param2, &result, &reason);
+    break;
+  case MAV_CMD_REQUEST_MESSAGE: {
+    const int32_t k = stream_of_msgid(c.param1);
+    if (k < 0) {
+      result = MAV_RESULT_DENIED;
+      reason = TWIP_REASON_BAD_PARAM;
+    } else {
+      fw->link.oneshot_mask = (uint8_t)(fw->link.oneshot_mask | (1u << (uint32_t)k));
+      result = MAV_RESULT_ACCEPTED;
+    }
+    break;
+  }
+  case MAV_CMD_SET_MESSAGE_INTERVAL:
+    cmd_message_interval(fw, &c, &result, &reason);
+    break;
+  default:
+    break;
+  }
+  send_ack(fw, c.command, result, reason, msg->sysid, msg->compid);
+  if (result == MAV_RESULT_TEMPORARILY_REJECTED || result == MAV_RESULT_DENIED) {
+    static const char *const k_why[] = {"", ": attitude not ready", ": tilt too large",
+                                        ": IMU failing", ": not armed", ": GCS link lost",
+                                        ": bad parameter", ": internal"};
+    const char *why = (reason < (uint8_t)(sizeof k_why / sizeof k_why[0])) ? k_why[reason] : "";
+    const char *what = (c.command == MAV_CMD_COMPONENT_ARM_DISARM) ? "Arm/disarm refused"
+                       : (c.command == MAV_CMD_DO_SET_MODE)        ? "Mode change refused"
+                                                                   : "Command refused";
+    send_text(fw, MAV_SEVERITY_WARNING, what, why, "");
+  }
+}
+
+static void handle_command_int(twip_fw_t *fw, const mavlink_message_t *msg)
+{
+  mavlink_command_int_t c;
+  mavlink_msg_command_int_decode(msg, &c);
+  if (!for_us(c.target_system, c.target_component)) {
+    fw->link.stats.drop_not_for_us++;
+    return;
+  }
+  fw->link.stats.rx_handled++;
+  send_ack(fw, c.command, MAV_RESULT_UNSUPPORTED, TWIP_REASON_NONE, msg->sysid, msg->compid);
+}
+
+static void handle_set_mode(twip_fw_t *fw, const mavlink_message_t *msg)
+{
+  mavlink_set_mode_t s;
+  mavlink_msg_set_mode_decode(msg, &s);
+  if (s.target_system != SYSID) {
+    fw->link.stats.drop_not_for_us++;
+    return;
+  }
+  fw->link.stats.rx_handled++;
+  uint8_t result = MAV_RESULT_UNSUPPORTED;
+  uint8_t reason = TWIP_REASON_NONE;
+  set_mode_request(fw, (float)s.base_mode, (float)s.custom_mode, &result, &reason);
+  /* SET_MODE has no ACK of its own; answer as for MAV_CMD_DO_SET_MODE */
+  send_ack(fw, MAV_CMD_DO_SET_MODE, result, reason, msg->sysid, msg->compid);
+}
+
+/* NUL-terminated copy of a 16-char param_id. */
+static void param_name(char out[TWIP_PARAM_NAME_MAX + 1], const char *id)
+{
+  memcpy(out, id, TWIP_PARAM_NAME_MAX);
+  out[TWIP_PARAM_NAME_MAX] = '\0';
+}
+
+static void handle_param_set(twip_fw_t *fw, const mavlink_message_t *msg)
+{
+  mavlink_param_set_t p;
+  mavlink_msg_param_set_decode(msg, &p);
+  if (!for_us(p.target_system, p.target_component)) {
+    fw->link.stats.drop_not_for_us++;
+    return;
+  }
+  fw->link.stats.rx_handled++;
+  char name[TWIP_PARAM_NAME_MAX + 1];
+  param_name(name, p.param_id);
+  const int32_t idx = twip_param_index(name);
+  if (idx < 0) {
+    fw->link.stats.param_unknown++;
+    send_text(fw, MAV_SEVERITY_WARNING, "PARAM_SET unknown: ", name, "");
+    return;
+  }
+  const twip_param_desc_t *d = twip_param_desc((uint32_t)idx);
+  twip_status_t st = TWIP_ERR_TYPE;
+  if (p.param_type == d->type || p.param_type == MAV_PARAM_TYPE_REAL32) {
+    st = twip_param_write(fw, (uint32_t)idx, p.param_value);
+  }
+  if (st == TWIP_OK) {
+    fw->link.stats.param_sets_accepted++;
+  } else {
+    fw->link.stats.param_sets_refused++;
+    send_text(fw, MAV_SEVERITY_WARNING, name, " refused: ", twip_status_str(st));
+  }
+  (void)send_param_value(fw, (uint32_t)idx); /* the value now in force (unchanged if refused) */
+}
+
+static void handle_param_read(twip_fw_t *fw, const mavlink_message_t *msg)
+{
+  mavlink_param_request_read_t p;
+  mavlink_msg_param_request_read_decode(msg, &p);
+  if (!for_us(p.target_system, p.target_component)) {
+    fw->link.stats.drop_not_for_us++;
+    return;
+  }
+  fw->link.stats.rx_handled++;
+  int32_t idx = p.param_index;
+  if (idx < 0) {
+    char name[TWIP_PARAM_NAME_MAX + 1];
+    param_name(name, p.param_id);
+    idx = twip_param_index(name);
+  }
+  if (idx < 0 || (uint32_t)idx >= twip_param_count()) {
+    fw->link.stats.param_unknown++;
+    return;
+  }
+  (void)send_param_value(fw, (uint32_t)idx);
+}
+
+static void handle_param_list(twip_fw_t *fw, const mavlink_message_t *msg)
+{
+  mavlink_param_request_list_t p;
+  mavlink_msg_param_request_list_decode(msg, &p);
+  if (!for_us(p.target_system, p.target_component)) {
+    fw->link.stats.drop_not_for_us++;
+    return;
+  }
+  fw->link.stats.rx_handled++;
+  fw->link.param_streaming = true;
+  fw->link.param_next = 0u;
+  fw->link.param_acc = 1.0f; /* the first one goes out this tick */
+}
+
+static float joystick_axis(int16_t v)
+{
+  if (v == INT16_MAX) {
+    return 0.0f; /* INT16_MAX marks an invalid axis */
+  }
+  const float f = (float)v / 1000.0f;
+  return (f > 1.0f) ? 1.0f : ((f < -1.0f) ? -1.0f : f);
+}
+
+static void handle_manual_control(twip_fw_t *fw, const mavlink_message_t *msg, uint32_t now)
+{
+  mavlink_manual_control_t mc;
+  mavlink_msg_manual_control_decode(msg, &mc);
+  if (mc.target != SYSID && mc.target != 0u) {
+    fw->link.stats.drop_not_for_us++;
+    return;
+  }
+  twip_link_t *l = &fw->link;
+  l->stats.rx_handled++;
+  l->stats.manual_controls++;
+  l->man_x = joystick_axis(mc.x);
+  l->man_r = joystick_axis(mc.r);
+  l->man_seen = true;
+  l->man_tick = now;
+}
+
+static void handle_heartbeat(twip_fw_t *fw, const mavlink_message_t *msg, uint32_t now)
+{
+  twip_link_t *l = &fw->link;
+  if (mavlink_msg_heartbeat_get_type(msg) != MAV_TYPE_GCS) {
+    l->stats.rx_unhandled++;
+    return;
+  }
+  l->stats.rx_handled++;
+  l->stats.gcs_heartbeats++;
+  l->gcs_seen = true;
+  l->gcs_hb_tick = now;
+}
+
+static void dispatch(twip_fw_t *fw, const mavlink_message_t *msg, uint32_t now)
+{
+  switch (msg->msgid) {
+  case MAVLINK_MSG_ID_HEARTBEAT: handle_heartbeat(fw, msg, now); break;
+  case MAVLINK_MSG_ID_COMMAND_LONG: handle_command_long(fw, msg); break;
+  case MAVLINK_MSG_ID_COMMAND_INT: handle_command_int(fw, msg); break;
+  case MAVLINK_MSG_ID_SET_MODE: handle_set_mode(fw, msg); break;
+  case MAVLINK_MSG_ID_PARAM_SET: handle_param_set(fw, msg); break;
+  case MAVLINK_MSG_ID_PARAM_REQUEST_READ: handle_param_read(fw, msg); break;
+  case MAVLINK_MSG_ID_PARAM_REQUEST_LIST: handle_param_list(fw, msg); break;
+  case MAVLINK_MSG_ID_MANUAL_CONTROL: handle_manual_control(fw, msg, now); break;
+  default: fw->link.stats.rx_unhandled++; break;
+  }
+}
+
+/* A frame the parser finished (OK or BAD_CRC): classify, then act on it. */
+static void frame_done(twip_fw_t *fw, uint8_t framing, uint32_t now)
+{
+  twip_link_t *l = &fw->link;
+  const mavlink_message_t *msg = &mav(l)->rx_msg;
+  if (msg->magic != MAVLINK_STX) {
+    l->stats.drop_v1++;
+    return;
+  }
+  const mavlink_msg_entry_t *e = mavlink_get_msg_entry(msg->msgid);
+  if (e == NULL) {
+    l->stats.drop_unknown_msgid++;
+    return;
+  }
+  if (framing != MAVLINK_FRAMING_OK) {
+    l->stats.drop_bad_crc++;
+    return;
+  }
+  if ((msg->incompat_flags & MAVLINK_IFLAG_SIGNED) != 0u) {
+    l->stats.drop_signed++;
+    return;
+  }
+  if (msg->len > e->max_msg_len) {
+    l->stats.drop_bad_length++;
+    return;
+  }
+  l->stats.rx_frames++;
+  dispatch(fw, msg, now);
+}
+
+void twip_link_poll(twip_fw_t *fw, uint32_t now)
+{
+  twip_link_t *l = &fw->link;
+  mav_state_t *m = mav(l);
+  const uint32_t budget = fw->cfg.link.rx_budget;
+  const uint32_t n = (l->rx_count < budget) ? l->rx_count : budget;
+  for (uint32_t i = 0; i < n; i++) {
+    const uint8_t c = l->rx_buf[l->rx_head];
+    l->rx_head = (l->rx_head + 1u) % TWIP_LINK_RX_BUF;
+    l->rx_count--;
+    /* the parser drops a frame with an unknown incompat bit silently and
+     * resynchronises: count it here, where it decides */
+    if (m->rx_status.parse_state == MAVLINK_PARSE_STATE_GOT_LENGTH &&
+        (c & (uint8_t)~MAVLINK_IFLAG_MASK) != 0u) {
+      l->stats.drop_incompat++;
+    }
+    const uint8_t r = mavlink_frame_char_buffer(&m->rx_work, &m->rx_status, c, &m->rx_msg, NULL);
+    if (r == MAVLINK_FRAMING_OK || r == MAVLINK_FRAMING_BAD_CRC) {
+      frame_done(fw, r, now);
+    } else if (r == MAVLINK_FRAMING_BAD_SIGNATURE) {
+      l->stats.drop_signed++; /* not reachable without a signing key; counted anyway */
+    }
+  }
+  l->stats.rx_parsed_bytes += n;
+  l->stats.last_tick_parsed_bytes = n;
+  if (n > l->stats.max_tick_parsed_bytes) {
+    l->stats.max_tick_parsed_bytes = n;
+  }
+}
+
+#endif /* TWIP_HAVE_MAVLINK */
