@@ -75,8 +75,8 @@ def test_arming_rules():
     hold_upright(fw, 400)
     fw.arm()
     assert fw.armed and fw.mode == "IDLE"
-    with pytest.raises(TwipError):
-        fw.set_mode("MANUAL")                    # reserved for the link
+    fw.set_mode("MANUAL")                        # the link's joystick mode (needs armed)
+    assert fw.mode == "MANUAL"
     with pytest.raises(TwipError):
         fw.set_mode(7)
     fw.set_mode("BALANCE")
