@@ -81,6 +81,8 @@ static const twip_param_desc_t k_params[] = {
   PF("UWB_MAX_RANGE", uwb.max_range_m, G_UWB, 0.0f, 1000.0f, "m", "longest accepted range"),
   PU("UWB_GN_ITERS", uwb.gn_iters, G_UWB, 0.0f, 20.0f, "", "Gauss-Newton refinement steps"),
   PF("UWB_MAX_RESID", uwb.max_residual_m, G_UWB, 0.001f, 100.0f, "m", "RMS residual limit of a valid fix"),
+  PF("SAFE_STOP_DECEL", stop_decel_mps2, 0, 0.05f, 10.0f, "m/s^2", "BALANCE from motion: v_d ramps to 0 at this rate"),
+  PF("SAFE_STOP_WDEC", stop_wdecel_radps2, 0, 0.1f, 50.0f, "rad/s^2", "BALANCE from motion: w_d ramps to 0 at this rate"),
   PF("UWB_MAX_AGE_S", uwb_max_age_s, G_UWB, 0.01f, 10.0f, "s", "staleness limit of a stored range"),
   PF("UWB_MIN_DET", uwb.min_rel_det, G_UWB, 1.0e-09f, 0.1f, "", "conditioning limit of the solver"),
   PU("TRAJ_TYPE", traj.type, G_TRAJ, 0.0f, 2.0f, "", "0 circle, 1 trifolium, 2 hexagon"),
@@ -169,6 +171,8 @@ void twip_cfg_defaults(twip_cfg_t *cfg)
   cfg->yaw0_rad = 0.0f;
   cfg->tag_height_m = 0.15f;
   cfg->uwb_max_age_s = 0.25f;
+  cfg->stop_decel_mps2 = 0.5f;
+  cfg->stop_wdecel_radps2 = 3.0f;
   cfg->imu = twip_imu_cfg_default;
   cfg->att = twip_attitude_cfg_default;
   cfg->odo = twip_odometry_cfg_default;
@@ -204,13 +208,16 @@ static twip_status_t derive(twip_cfg_t *c)
 {
   if (!twip_isfinite(c->rate_hz) || !twip_isfinite(c->tip_angle_rad) ||
       !twip_isfinite(c->arm_max_tilt_rad) || !twip_isfinite(c->yaw0_rad) ||
-      !twip_isfinite(c->tag_height_m) || !twip_isfinite(c->uwb_max_age_s)) {
+      !twip_isfinite(c->tag_height_m) || !twip_isfinite(c->uwb_max_age_s) ||
+      !twip_isfinite(c->stop_decel_mps2) || !twip_isfinite(c->stop_wdecel_radps2)) {
     return TWIP_ERR_NAN;
   }
   if (c->rate_hz < 100.0f || c->rate_hz > 1000.0f || c->tip_angle_rad <= 0.0f ||
       c->tip_angle_rad > 1.5f || c->arm_max_tilt_rad < 0.0f ||
       c->arm_max_tilt_rad > c->tip_angle_rad || c->uwb_max_age_s <= 0.0f ||
-      c->uwb_max_age_s > 10.0f || c->tag_height_m < 0.0f || c->tag_height_m > 2.0f) {
+      c->uwb_max_age_s > 10.0f || c->tag_height_m < 0.0f || c->tag_height_m > 2.0f ||
+      c->stop_decel_mps2 < 0.05f || c->stop_decel_mps2 > 10.0f || c->stop_wdecel_radps2 < 0.1f ||
+      c->stop_wdecel_radps2 > 50.0f) {
     return TWIP_ERR_RANGE;
   }
   const twip_status_t lst = twip_link_cfg_check(&c->link);
@@ -453,6 +460,32 @@ uint8_t twip_mode_check(const twip_fw_t *fw, uint8_t mode)
   return TWIP_REASON_NONE;
 }
 
+/* Switch to BALANCE; from TRACK/MANUAL the commands in force become the
+ * start of the braking ramp (no step in v_d, w_d). */
+static void enter_balance(twip_fw_t *fw)
+{
+  if (fw->mode == TWIP_MODE_TRACK || fw->mode == TWIP_MODE_MANUAL) {
+    fw->brake_v_mps = fw->ctrl_out.v_ref_mps;
+    fw->brake_w_radps = fw->ctrl_out.w_ref_radps;
+  } else if (fw->mode != TWIP_MODE_BALANCE) {
+    fw->brake_v_mps = 0.0f;
+    fw->brake_w_radps = 0.0f;
+  }
+  fw->mode = TWIP_MODE_BALANCE;
+}
+
+/* Move x toward 0 by at most step. */
+static float toward_zero(float x, float step)
+{
+  if (x > step) {
+    return x - step;
+  }
+  if (x < -step) {
+    return x + step;
+  }
+  return 0.0f;
+}
+
 twip_status_t twip_arm(twip_fw_t *fw, bool arm)
 {
   if (fw == NULL) {
@@ -506,7 +539,11 @@ twip_status_t twip_set_mode(twip_fw_t *fw, uint8_t mode)
     if (mode == TWIP_MODE_TRACK) {
       fw->track_start_tick = fw->have_tick ? fw->tick + 1u : 0u;
     }
-    fw->mode = mode;
+    if (mode == TWIP_MODE_BALANCE) {
+      enter_balance(fw);
+    } else {
+      fw->mode = mode;
+    }
   }
   if (!gcs_lost(fw, fw->tick)) {
     fw->link.fs_stage = TWIP_FS_NONE; /* an accepted command with the link back clears the latch */
@@ -529,7 +566,7 @@ static void gcs_failsafe(twip_fw_t *fw, uint32_t now)
     return;
   }
   if (fw->mode == TWIP_MODE_TRACK || fw->mode == TWIP_MODE_MANUAL) {
-    fw->mode = TWIP_MODE_BALANCE; /* stop in place: v_d = w_d = 0 through the prefilter */
+    enter_balance(fw); /* stop in place, braking along the ramp */
   }
   if (l->fs_stage == TWIP_FS_NONE) {
     l->fs_stage = TWIP_FS_HOLD;
@@ -678,7 +715,10 @@ twip_status_t twip_step(twip_fw_t *fw, const twip_inputs_t *in, twip_outputs_t *
   twip_control_out_t *co = &fw->ctrl_out;
   twip_status_t cst = TWIP_OK;
   if (fw->armed && fw->mode == TWIP_MODE_BALANCE) {
-    cst = twip_control_step_hold(&fw->ctrl, &fw->state, 0.0f, 0.0f, co);
+    cst = twip_control_step_hold(&fw->ctrl, &fw->state, fw->brake_v_mps, fw->brake_w_radps, co);
+    const float dt = 1.0f / c->rate_hz;
+    fw->brake_v_mps = toward_zero(fw->brake_v_mps, c->stop_decel_mps2 * dt);
+    fw->brake_w_radps = toward_zero(fw->brake_w_radps, c->stop_wdecel_radps2 * dt);
   } else if (fw->armed && fw->mode == TWIP_MODE_MANUAL) {
     float v_d = 0.0f;
     float w_d = 0.0f;

@@ -41,7 +41,9 @@ enum {
   TWIP_LINK_COMPID = 1,
   TWIP_LINK_GCS_SYSID = 255,
   TWIP_LINK_GCS_COMPID = 190,
-  TWIP_LINK_MSG_ID_TRACKING = 59900
+  TWIP_LINK_MSG_ID_TRACKING = 59900,
+  TWIP_LINK_RX_CAPACITY = TWIP_LINK_RX_BUF, /**< the macros, visible to Python */
+  TWIP_LINK_TX_CAPACITY = TWIP_LINK_TX_BUF
 };
 
 /** Ground-station heartbeat failsafe stage. */

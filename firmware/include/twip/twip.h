@@ -11,7 +11,10 @@
  *
  * Mode machine (custom_mode numbers are the MAVLink link's):
  *   IDLE (0): torques zero. Sensing and estimation keep running.
- *   BALANCE (1): balance in place (v_d = omega_d = 0). Needs armed.
+ *   BALANCE (1): balance in place (v_d = omega_d = 0). Needs armed. Entered
+ *              from TRACK or MANUAL (command or failsafe), the commands in force
+ *              ramp down to 0 at SAFE_STOP_DECEL / SAFE_STOP_WDECEL instead of
+ *              stepping, so a vehicle at speed brakes without a large lean.
  *   TRACK (2): follow the configured trajectory; its clock starts (t = 0) on
  *              the tick TRACK is entered. Needs armed.
  *   MANUAL (3): the inner loop tracks v_d, omega_d from the link's MANUAL_CONTROL
@@ -125,6 +128,8 @@ typedef struct {
   float yaw0_rad;            /**< heading the vehicle is placed at (EST_YAW0) */
   float tag_height_m;        /**< UWB tag height above the axle along body z */
   float uwb_max_age_s;       /**< staleness limit of a stored UWB range */
+  float stop_decel_mps2;     /**< BALANCE entered while moving: v_d ramps to 0 at this rate */
+  float stop_wdecel_radps2;  /**< ... and w_d at this rate */
   twip_imu_cfg_t imu;
   twip_attitude_cfg_t att;
   twip_odometry_cfg_t odo;
@@ -161,6 +166,8 @@ struct twip_fw_s {
   twip_state_t state;        /**< estimate used this tick */
   twip_ref_t ref;            /**< reference this tick (TRACK) */
   float traj_t_s;            /**< trajectory time this tick (TRACK) */
+  float brake_v_mps;         /**< BALANCE: speed command still ramping down to 0 */
+  float brake_w_radps;       /**< BALANCE: yaw-rate command still ramping down to 0 */
   twip_control_out_t ctrl_out;
   twip_uwb_fix_t uwb_fix;    /**< last UWB fix */
   /** Scratch space where a parameter write is validated by the modules
