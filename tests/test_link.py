@@ -427,7 +427,8 @@ def test_param_refusals_change_nothing_and_reply_the_unchanged_value():
         (b"TRAJ_TYPE", 1.5, md.MAV_PARAM_TYPE_REAL32),         # not integral
         (b"TRAJ_TYPE", 1.0, md.MAV_PARAM_TYPE_INT16),          # wrong type
         (b"CTRL_L1", float("nan"), md.MAV_PARAM_TYPE_REAL32),  # NaN
-        (b"CTRL_C4", 0.5, md.MAV_PARAM_TYPE_REAL32),           # c4 > 0 is unstable
+        (b"CTRL_C4", 0.5, md.MAV_PARAM_TYPE_REAL32),           # table range: c4 must be < 0
+        (b"SAFE_ARM_TILT", 0.9, md.MAV_PARAM_TYPE_REAL32),     # above SAFE_TIP_RAD (derived check)
         (b"FS_GCS_HOLD_S", 20.0, md.MAV_PARAM_TYPE_REAL32),    # not below FS_GCS_STOP_S
         (b"SYS_RATE_HZ", float("inf"), md.MAV_PARAM_TYPE_REAL32),
     ]
