@@ -762,3 +762,50 @@ def test_library_builds_without_the_link(tmp_path):
     assert not (tmp_path / "generated").exists()
     cache = (tmp_path / "CMakeCache.txt").read_text()
     assert "TWIP_LINK:BOOL=OFF" in cache
+
+
+# ---- robustness against arbitrary input (structure-aware, anchors.md §4) -------------------
+from hypothesis import HealthCheck, given, settings, strategies as hst
+
+HANDLED_IDS = (0, 11, 20, 21, 23, 69, 75, 76)
+
+
+@hst.composite
+def hostile_stream(draw):
+    """Random bytes mixed with frames that carry a valid CRC but random payloads
+    (random bytes alone rarely pass a CRC), of the messages we handle."""
+    parts = []
+    for _ in range(draw(hst.integers(1, 12))):
+        if draw(hst.booleans()):
+            parts.append(draw(hst.binary(min_size=0, max_size=60)))
+        else:
+            mid = draw(hst.sampled_from(HANDLED_IDS))
+            n = draw(hst.integers(0, md.mavlink_map[mid].unpacker.size))
+            payload = draw(hst.binary(min_size=n, max_size=n))
+            parts.append(frame(mid, payload, seq=draw(hst.integers(0, 255)),
+                               sysid=draw(hst.integers(0, 255))))
+    return b"".join(parts)
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(hostile_stream())
+def test_hostile_input_never_breaks_the_parser_or_the_vehicle(data):
+    fw, gcs = ready_fw()
+    fw.link_rx(data)
+    tick(fw, gcs, 1 + len(data) // 256)
+    st = fw.link_stats()
+    assert st["rx_parsed_bytes"] == len(data)
+    assert st["tx_overflow_frames"] == 0
+    # the vehicle may only have been armed by a frame that really said so
+    oracle = md.MAVLink(None)
+    oracle.robust_parsing = True
+    arm_frames = [m for m in (oracle.parse_buffer(data) or [])
+                  if m.get_type() == "COMMAND_LONG" and m.command == 400 and m.param1 == 1.0]
+    if not arm_frames:
+        assert not fw.armed
+    # after at most one maximal frame of filler the parser is back in sync
+    fw.link_rx(b"\x00" * 300)
+    gcs.command(md.MAV_CMD_COMPONENT_ARM_DISARM, 0)
+    tick(fw, gcs, 3)
+    assert acks(gcs.msgs, md.MAV_CMD_COMPONENT_ARM_DISARM)
+    assert not fw.armed
