@@ -406,12 +406,14 @@ class _Direction:
             seg = out[0]
             t0, dt, data, pos = seg
             n = len(data)
+            if t0 > te:
+                break
             if dt > 0.0:
-                k = int((te - t0) / dt) + 1      # bytes with t0 + i*dt <= t
+                k = int((te - t0) / dt) + 1      # bytes with t0 + i*dt <= t (te >= t0: floor)
                 if k > n:
                     k = n
             else:
-                k = n if t0 <= te else 0
+                k = n
             if k <= pos:
                 break
             res.append((t0 + pos * dt, t0 + (k - 1) * dt, data[pos:k] if (pos or k < n) else data))

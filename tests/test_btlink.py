@@ -37,16 +37,25 @@ def _stream(link, rate_Bps, write_bytes, t_end, read_dt=0.001, src=None):
     chunks = []
     data = src if src is not None else _pattern(write_bytes * n_w)
     k_r = 0
+    t_prev = [-math.inf]
+
+    def poll(tr):
+        got = link.ground.read_timed(tr)
+        for t0, t1, _ in got:      # each byte is handed out by the first read at/after its time
+            assert t_prev[0] < t0 <= t1 <= tr + 1e-9, (t_prev[0], t0, t1, tr)
+        t_prev[0] = tr
+        return got
+
     for i in range(n_w):
         t = i * period
         while k_r * read_dt <= t:
-            chunks += link.ground.read_timed(k_r * read_dt)
+            chunks += poll(k_r * read_dt)
             k_r += 1
         piece = data[i * write_bytes:(i + 1) * write_bytes]
         link.vehicle.write(piece, t)
         written.append(piece)
     while k_r * read_dt <= t_end + 1.0:
-        chunks += link.ground.read_timed(k_r * read_dt)
+        chunks += poll(k_r * read_dt)
         k_r += 1
     return b"".join(written), chunks
 
@@ -309,6 +318,36 @@ def test_spp_corruption_rate_and_count():
     N = len(written)
     assert abs(bad - N * p) < 4 * math.sqrt(N * p * (1 - p))
     assert link.stats()["vehicle_to_ground"]["bytes_corrupted"] == bad   # every corruption changes the byte
+
+
+def test_spp_fifo_accounting_exact():
+    """The FIFO holds what has not yet passed the bottleneck (hand-computed)."""
+    link = make_link("spp", fifo_bytes=1000)          # 10 000 B/s
+    assert link.vehicle.write(bytes(1200), 0.0) == 1000
+    # at 0.05 s, 500 bytes have left: room for 500 of 600
+    assert link.vehicle.write(bytes(600), 0.05) == 500
+    # at 0.0501 one more byte has left (departures at (j+1) x 0.1 ms)
+    assert link.vehicle.write(bytes(5), 0.0501) == 1
+    s = link.stats()["vehicle_to_ground"]
+    assert s["dropped"]["overflow"] == 200 + 100 + 4
+    assert s["bytes_accepted"] == 1501
+
+
+@pytest.mark.parametrize("p", [0.3, 0.05])
+def test_spp_high_rate_faults_are_independent_per_byte(p):
+    link = make_link("spp", seed=13, corrupt_prob=p, fifo_bytes=1 << 20)
+    written, chunks = _stream(link, 9000.0, 90, 5.0, read_dt=0.01)
+    got = b"".join(c[2] for c in chunks)
+    bad = np.frombuffer(got, np.uint8) != np.frombuffer(written, np.uint8)
+    N = bad.size
+    assert abs(bad.sum() - N * p) < 4 * math.sqrt(N * p * (1 - p))
+    pairs = np.count_nonzero(bad[1:] & bad[:-1])          # independence: P(both) = p^2
+    assert abs(pairs - (N - 1) * p * p) < 5 * math.sqrt((N - 1) * p * p)
+    lossy = make_link("spp", seed=13, loss_prob=p, fifo_bytes=1 << 20)
+    written, chunks = _stream(lossy, 9000.0, 90, 5.0, read_dt=0.01)
+    lost = len(written) - sum(len(c[2]) for c in chunks)
+    N = len(written)
+    assert abs(lost - N * p) < 4 * math.sqrt(N * p * (1 - p))
 
 
 def test_spp_loss_and_corruption_together():
