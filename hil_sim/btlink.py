@@ -127,7 +127,7 @@ import dataclasses
 import math
 import random
 from collections import deque
-from typing import Any, Dict, List, Optional, Sequence, Tuple
+from typing import Any, Dict, List, Optional, Tuple
 
 __all__ = ["SppConfig", "BleConfig", "IdealConfig", "Link", "Endpoint", "make_link",
            "PRESETS", "DEFAULT_PRESET"]

@@ -654,3 +654,44 @@ def test_cost_of_a_48s_run_at_200hz():
         best[kind] = min(times)
         assert link.stats()["vehicle_to_ground"]["dropped"]["overflow"] == 0
     assert best["spp"] < 0.1 and best["ble"] < 0.1, best
+
+
+# ----------------------------------------------------------------- MAVLink over the mock
+@pytest.mark.parametrize("kind,kw", [("spp", {}), ("ble", {}),
+                                     ("spp", {"preset": "hc05-115200-softserial"})])
+def test_mavlink_frames_cross_the_link(kind, kw):
+    """pymavlink frames written at 50 Hz arrive decodable; on a faulty link the CRC
+    rejects damaged frames and nothing that was not sent is ever decoded."""
+    from pymavlink.dialects.v20 import common as mav
+    tx = mav.MAVLink(None, srcSystem=1, srcComponent=1)
+    rx = mav.MAVLink(None)
+    rx.robust_parsing = True
+    link = make_link(kind, seed=2, **kw)
+    sent, frames, got = {}, [], []
+    n = 1500
+    for i in range(n):
+        t = i * 0.02
+        for b in link.ground.read(t):
+            m = rx.parse_char(bytes([b]))
+            if m is not None and m.get_type() == "ATTITUDE":
+                got.append(m.time_boot_ms)
+        msg = mav.MAVLink_attitude_message(i * 20, 0.1 * i, 0.2, 0.3, 0.0, 0.0, 0.0)
+        buf = msg.pack(tx)
+        sent[i * 20] = buf
+        frames.append(buf)
+        link.vehicle.write(buf, t)
+    for b in link.ground.read(n * 0.02 + 1.0):
+        m = rx.parse_char(bytes([b]))
+        if m is not None and m.get_type() == "ATTITUDE":
+            got.append(m.time_boot_ms)
+    s = link.stats()["vehicle_to_ground"]
+    assert got == sorted(got) and set(got) <= set(sent)
+    if s["bytes_dropped"] == 0 and s["bytes_corrupted"] == 0:
+        assert len(got) == n
+    else:
+        # a frame survives only if all its bytes do: at most (1-pl)^L (1-pc)^L of them
+        L = len(frames[0])
+        c = link.config
+        p_ok = ((1 - c.loss_prob) * (1 - c.corrupt_prob)) ** L
+        assert len(got) <= n * p_ok + 4 * math.sqrt(n * p_ok * (1 - p_ok))
+        assert len(got) >= 0.5 * n * p_ok
