@@ -1,19 +1,28 @@
 """The lockstep SIL runner: the simulation owns time.
 
 Per control tick k (period dt = 1/SYS_RATE_HZ):
-  1. the sensor models sample the plant's state at t_k in the raw formats the
+  1. the bytes the mocked command link delivered to the vehicle by t_k go into
+     the firmware's UART RX queue (``fw.link_rx``);
+  2. the sensor models sample the plant's state at t_k in the raw formats the
      board delivers (MPU-6050 burst, 16-bit encoder counters, UWB ranges with
      "new" flags) — the accelerometer sees the accelerations produced by the
      torque held since the previous tick;
-  2. the firmware's twip_step() runs on those inputs and returns wheel torques;
-  3. the actuators apply them and the plant integrates [t_k, t_k + dt) with RK4
-     at the plant rate (substeps per tick), torques held.
+  3. the firmware's twip_step() runs on those inputs (parsing at most its RX
+     budget of link bytes) and returns wheel torques;
+  4. what the firmware queued for transmission (``fw.link_tx``) goes into the
+     link at t_k, and the ground station polls its end of the link;
+  5. the actuators apply the torques and the plant integrates [t_k, t_k + dt)
+     with RK4 at the plant rate (substeps per tick), torques held.
 
-Start-up: the rig holds the vehicle still on the trajectory's start pose at the
-paper's initial tilt (theta0 = 0.2 rad) for ``hold_s`` while the firmware
-boots (attitude filter initialised, UWB position acquired, still in IDLE). At
-the release tick a scripted ground station arms the firmware and switches it
-to TRACK; that instant is t = 0 of every metric and of the trajectory clock.
+Start-up: the rig holds the vehicle still (zero accelerations) on the
+trajectory's start pose at the paper's initial tilt (theta0 = 0.2 rad) while
+the firmware boots in IDLE and a ground station configures it over the link
+(the scripted one: TRAJ_TYPE, CTRL_INNER, CTRL_OUTER, any overrides,
+EST_YAW0; then ``hold_s`` of settling, ARM, DO_SET_MODE TRACK). The first tick
+the firmware reports itself armed in TRACK (an external client: BALANCE or
+TRACK) releases the vehicle; that tick is t = 0 of every metric and of the
+trajectory clock. ``link="none"`` keeps the direct-API path: the rig arms the
+firmware and sets TRACK itself after ``hold_s``.
 """
 from __future__ import annotations
 
@@ -22,14 +31,15 @@ import json
 import math
 import time
 from pathlib import Path
-from typing import Dict, Optional
+from typing import Callable, Dict, Optional, Sequence
 
 import numpy as np
 
-from pytwip.firmware import Firmware, TRAJECTORIES, parse_ctrl
+from pytwip.firmware import MODES, Firmware, TRAJECTORIES, lib, parse_ctrl
 from pytwip.metrics import LOG_COLUMNS, kanayama_errors, summarize, write_log_csv
 
 from .actuators import make_actuators
+from .gcs import IdealLink
 from .plant import Accelerations, Plant, PlantParams
 from .sensors import make_sensors
 
@@ -58,42 +68,157 @@ class SilResult:
     summary: dict
     params: Dict[str, float]
     anchors_m: list
+    gcs: object = None      # the ground-station client (link runs)
+    link: object = None     # the link mock (link runs)
 
 
 def _wrap(a: float) -> float:
     return math.atan2(math.sin(a), math.cos(a))
 
 
+LINK_KINDS = ("spp", "ble", "ideal", "none")
+#: sim seconds the scripted ground station has to get the vehicle into TRACK
+RELEASE_TIMEOUT_S = 20.0
+
+
+class SilError(RuntimeError):
+    """The run could not start: e.g. the ground station never got the vehicle to TRACK."""
+
+
+def make_command_link(kind: str, seed: int = 0, options: Optional[dict] = None):
+    """The mocked command link: ``spp``/``ble`` (hil_sim.btlink) or ``ideal``."""
+    if kind == "ideal":
+        if options:
+            raise ValueError("the ideal link takes no options")
+        return IdealLink()
+    if kind in ("spp", "ble"):
+        from .btlink import make_link
+
+        return make_link(kind, seed=seed, **(options or {}))
+    raise ValueError(f"unknown link {kind!r}; choose from {list(LINK_KINDS)}")
+
+
+class _Log:
+    """Column arrays that grow (the hold before release has no fixed length)."""
+
+    def __init__(self, n: int):
+        self.n = max(16, n)
+        self.cols = {k: np.full(self.n, np.nan) for k in LOG_COLUMNS}
+
+    def ensure(self, k: int) -> Dict[str, np.ndarray]:
+        if k >= self.n:
+            grow = self.n
+            for name, col in self.cols.items():
+                self.cols[name] = np.concatenate([col, np.full(grow, np.nan)])
+            self.n += grow
+        return self.cols
+
+
+def _config_dict(cfg):
+    if cfg is None:
+        return None
+    if dataclasses.is_dataclass(cfg):
+        return dataclasses.asdict(cfg)
+    return dict(cfg) if isinstance(cfg, dict) else str(cfg)
+
+
 def run_sil(traj: str = "hexagon", ctrl: str = "2S-B", duration_s: Optional[float] = None,
             seed: int = 0, profile: str = "paper", params: Optional[Dict[str, float]] = None,
             hold_s: float = HOLD_S, plant_rate_hz: float = PLANT_RATE_HZ,
-            theta0_rad: float = THETA0_RAD, plant_params: Optional[PlantParams] = None) -> SilResult:
-    """Run one closed-loop simulation; returns the log and the summary."""
+            theta0_rad: float = THETA0_RAD, plant_params: Optional[PlantParams] = None,
+            link: str = "spp", link_options: Optional[dict] = None,
+            ground: Optional[Callable] = None, release_modes: Optional[Sequence[str]] = None,
+            release_timeout_s: Optional[float] = None, wait_wall_s: Optional[float] = None,
+            realtime: bool = False, gcs_rate_hz: Optional[float] = None,
+            firmware_factory: Optional[Callable] = None) -> SilResult:
+    """Run one closed-loop simulation; returns the log and the summary.
+
+    ``link="none"``: the rig arms the firmware and switches it to TRACK through
+    the C API after ``hold_s`` (the pre-link path, kept for comparison).
+    Otherwise the firmware boots with its defaults in IDLE and is commanded
+    over MAVLink through the mocked link (``spp``, ``ble`` or ``ideal``;
+    ``link_options`` override the mock's defaults). ``ground``: a factory
+    ``ground(endpoint) -> client`` (client: ``poll(t_s)``, ``stats()``,
+    optional ``closed``/``failed``/``failures``); default the scripted
+    :class:`hil_sim.gcs.GroundStation` (configure, settle ``hold_s``, arm,
+    TRACK). An external client finds the vehicle booted with the rig's
+    parameters (``traj``/``ctrl``/``params``/start heading) already stored. The rig holds the vehicle until the firmware reports itself armed
+    in one of ``release_modes`` (default TRACK for the scripted station,
+    BALANCE or TRACK for an external client); that tick is t = 0. The scripted
+    station must get there within ``release_timeout_s`` sim seconds
+    (:class:`SilError` otherwise); an external client within ``wait_wall_s``
+    wall-clock seconds (else the run ends unreleased). ``realtime`` paces the
+    simulation to wall-clock time.
+    """
     if traj not in TRAJECTORIES:
         raise ValueError(f"unknown trajectory {traj!r}; choose from {sorted(TRAJECTORIES)}")
+    if link not in LINK_KINDS:
+        raise ValueError(f"unknown link {link!r}; choose from {list(LINK_KINDS)}")
     inner, outer = parse_ctrl(ctrl)
     if duration_s is None:
         duration_s = default_duration_s(traj)
     if not (duration_s > 0 and math.isfinite(duration_s)):
         raise ValueError("duration must be positive")
-    fw = Firmware({"TRAJ_TYPE": TRAJECTORIES[traj], "CTRL_INNER": inner, "CTRL_OUTER": outer})
-    for name, value in (params or {}).items():
-        fw.set_param(name, value)
-
-    rate_hz = fw.get_param("SYS_RATE_HZ")
+    use_link = link != "none"
+    if not use_link and ground is not None:
+        raise ValueError("an external ground station needs a link (link='none' has none)")
+    overrides = {name.upper(): float(v) for name, v in (params or {}).items()}
+    base = {"TRAJ_TYPE": TRAJECTORIES[traj], "CTRL_INNER": inner, "CTRL_OUTER": outer}
+    # the rig is built to the configuration the vehicle will have: a scratch
+    # firmware validates the overrides (clear error before anything runs)
+    rig = Firmware(base)
+    for name, value in overrides.items():
+        rig.set_param(name, value)
+    x0, y0, d0 = rig.start_pose()
+    rig.set_param("EST_YAW0", d0)      # the stand places the vehicle at a known heading
+    rate_hz = rig.get_param("SYS_RATE_HZ")
     dt = 1.0 / rate_hz
     substeps = max(1, round(plant_rate_hz / rate_hz))
     pp = plant_params or PlantParams()
+    anchors = [[rig.get_param(f"UWB_A{i}_{a}") for a in "XYZ"] for i in range(4)]
 
-    x0, y0, d0 = fw.start_pose()
-    fw.set_param("EST_YAW0", d0)      # the stand places the vehicle at a known heading
-    anchors = [[fw.get_param(f"UWB_A{i}_{a}") for a in "XYZ"] for i in range(4)]
+    make_fw = firmware_factory or Firmware
+    cmd_link = client = None
+    if use_link:
+        fw = make_fw()                  # boots with its defaults, configured over the link
+        if not hasattr(fw, "link_rx"):
+            raise SilError("this firmware build has no command link; run with link='none'")
+        cmd_link = make_command_link(link, seed, link_options)
+        if ground is None:
+            from .gcs import GroundStation, default_script, load_dialect
+
+            script_params = dict(base)
+            script_params.update(overrides)
+            script_params.pop("EST_YAW0", None)
+            script_params["EST_YAW0"] = d0    # last: its write re-initialises the estimator
+            dialect = load_dialect()
+            client = GroundStation(cmd_link.ground, dialect=dialect, script=default_script(
+                dialect, script_params, mode="TRACK", settle_s=hold_s))
+            release = tuple(release_modes or ("TRACK",))
+            if release_timeout_s is None:
+                release_timeout_s = RELEASE_TIMEOUT_S
+        else:
+            # an external ground station finds the vehicle configured for the rig
+            # (--traj/--ctrl/--set and the stand's heading, as if stored in its
+            # flash); it may change anything over the link before arming
+            for name, value in {**base, **overrides, "EST_YAW0": d0}.items():
+                fw.set_param(name, value)
+            client = ground(cmd_link.ground)
+            release = tuple(release_modes or ("BALANCE", "TRACK"))
+        release_codes = {MODES[m.upper()] for m in release}
+    else:
+        fw = make_fw(dict(base))
+        for name, value in overrides.items():
+            fw.set_param(name, value)
+        fw.set_param("EST_YAW0", d0)
+        release_codes = set()
+
     # the rig is built to the firmware's configuration (same ranges, CPR, mount, anchors)
-    sensors = make_sensors(profile, pp, tick_hz=rate_hz, h_imu_m=fw.get_param("ATT_MOUNT_H"),
-                           accel_fs_sel=int(fw.get_param("IMU_ACC_FS")),
-                           gyro_fs_sel=int(fw.get_param("IMU_GYRO_FS")),
-                           cpr=int(fw.get_param("ODO_CPR")), anchors_m=anchors,
-                           h_tag_m=fw.get_param("EST_TAG_H"))
+    sensors = make_sensors(profile, pp, tick_hz=rate_hz, h_imu_m=rig.get_param("ATT_MOUNT_H"),
+                           accel_fs_sel=int(rig.get_param("IMU_ACC_FS")),
+                           gyro_fs_sel=int(rig.get_param("IMU_GYRO_FS")),
+                           cpr=int(rig.get_param("ODO_CPR")), anchors_m=anchors,
+                           h_tag_m=rig.get_param("EST_TAG_H"))
     sensors.reset(seed)
     actuators = make_actuators(profile)
     actuators.reset(seed)
@@ -101,22 +226,39 @@ def run_sil(traj: str = "hexagon", ctrl: str = "2S-B", duration_s: Optional[floa
 
     n_hold = int(round(hold_s * rate_hz))
     n_run = int(math.floor(duration_s * rate_hz + 1e-9)) + 1
-    n = n_hold + n_run
-    cols = {k: np.full(n, np.nan) for k in LOG_COLUMNS}
+    logbuf = _Log(n_hold * 2 + n_run if use_link else n_hold + n_run)
     inp, fwp = fw.inputs, fw.raw
     ranges = inp.uwb_range_m
     held = Accelerations(0.0, 0.0, 0.0)   # the rig holds the body still: no acceleration
     acc = held
     released = False
-    k_end = n
+    k_rel = None                          # the release tick (t = 0)
+    k_end = None
     fell_at = None
+    ended_by = "duration"
+    max_hold_ticks = (int(math.ceil(release_timeout_s * rate_hz)) if release_timeout_s is not None
+                      else None)
+    gcs_period = None if gcs_rate_hz is None else 1.0 / gcs_rate_hz
+    next_poll = 0.0
+    armed_bit = lib.TWIP_FLAG_ARMED
+    track_code = MODES["TRACK"]
     t_wall0 = time.perf_counter()
-    for k in range(n):
-        t = (k - n_hold) * dt
-        if k == n_hold:
+    k = 0
+    while True:
+        t_boot = k * dt
+        if realtime:
+            ahead = t_boot - (time.perf_counter() - t_wall0)
+            if ahead > 0.0005:
+                time.sleep(ahead)
+        cols = logbuf.ensure(k)
+        if not use_link and k == n_hold:
             fw.arm()
             fw.set_mode("TRACK")
-            released = True
+            released, k_rel = True, k
+        if use_link:
+            rx = cmd_link.vehicle.read(t_boot)
+            if rx:
+                fw.link_rx(rx)
         s = plant.state
         frame = sensors.sample(k, s, acc)
         inp.tick = k
@@ -130,9 +272,22 @@ def run_sil(traj: str = "hexagon", ctrl: str = "2S-B", duration_s: Optional[floa
                 ranges[i] = r
         out = fw.step()
         tau_l, tau_r = out.tau_left_nm, out.tau_right_nm
+        mode = out.mode
+        if use_link:
+            while True:
+                tx = fw.link_tx(4096)
+                if not tx:
+                    break
+                cmd_link.vehicle.write(tx, t_boot)
+            if gcs_period is None or t_boot >= next_poll - 1e-12:
+                client.poll(t_boot)
+                if gcs_period is not None:
+                    while next_poll <= t_boot + 1e-12:
+                        next_poll += gcs_period
+            if not released and mode in release_codes and (out.flags & armed_bit):
+                released, k_rel = True, k
 
         est, ref, co = fwp.state, fwp.ref, fwp.ctrl_out
-        cols["t_s"][k] = t
         cols["x_m"][k], cols["y_m"][k] = s[0], s[1]
         cols["delta_rad"][k] = _wrap(s[2])
         cols["v_mps"][k], cols["w_radps"][k] = s[3], s[4]
@@ -141,7 +296,7 @@ def run_sil(traj: str = "hexagon", ctrl: str = "2S-B", duration_s: Optional[floa
         cols["est_delta_rad"][k] = est.delta_rad
         cols["est_v_mps"][k], cols["est_w_radps"][k] = est.v_mps, est.w_radps
         cols["est_theta_rad"][k], cols["est_theta_rate_radps"][k] = est.theta_rad, est.theta_rate_radps
-        if released:
+        if released and mode == track_code:
             cols["ref_x_m"][k], cols["ref_y_m"][k] = ref.x_m, ref.y_m
             cols["ref_delta_rad"][k] = ref.delta_rad
             cols["ref_v_mps"][k], cols["ref_w_radps"][k] = ref.v_mps, ref.w_radps
@@ -149,7 +304,7 @@ def run_sil(traj: str = "hexagon", ctrl: str = "2S-B", duration_s: Optional[floa
         cols["tau_v_nm"][k], cols["tau_w_nm"][k] = tau_l + tau_r, tau_r - tau_l
         cols["s1"][k], cols["s2"][k] = co.s1_radps, co.s2_radps
         cols["v_d_mps"][k], cols["w_d_radps"][k] = co.v_d_mps, co.w_d_radps
-        cols["mode"][k] = out.mode
+        cols["mode"][k] = mode
 
         if released:
             tl, tr = actuators.apply(k, tau_l, tau_r)
@@ -158,23 +313,80 @@ def run_sil(traj: str = "hexagon", ctrl: str = "2S-B", duration_s: Optional[floa
             if fell_at is None and abs(plant.state[5]) > FELL_RAD:
                 fell_at = k
             if fell_at is not None and k - fell_at > AFTER_FALL_S * rate_hz:
+                k_end, ended_by = k + 1, "fell"
+                break
+            if k - k_rel + 1 >= n_run:
                 k_end = k + 1
                 break
+        elif use_link:
+            if getattr(client, "failed", False) and ground is None:
+                raise SilError("the scripted ground station failed before release: "
+                               + "; ".join(client.failures))
+            if max_hold_ticks is not None and k >= max_hold_ticks:
+                if ground is None:
+                    raise SilError(
+                        f"the scripted ground station did not get the vehicle armed into "
+                        f"{'/'.join(release)} within {release_timeout_s:g} s of simulated time "
+                        f"(vehicle mode {fw.mode}, armed {fw.armed}; GCS at step "
+                        f"{client.step_index}/{len(client.script)}: "
+                        f"{getattr(client.script[min(client.step_index, len(client.script) - 1)], 'name', '?')}"
+                        f"{'; ' + '; '.join(client.failures) if client.failures else ''})")
+                k_end, ended_by = k + 1, "release_timeout"
+                break
+            if wait_wall_s is not None and time.perf_counter() - t_wall0 > wait_wall_s:
+                k_end, ended_by = k + 1, "wait_timeout"
+                break
+        if use_link and getattr(client, "closed", False):
+            k_end, ended_by = k + 1, "client_closed"
+            break
+        k += 1
     wall_s = time.perf_counter() - t_wall0
 
+    cols = logbuf.cols
+    k_zero = k_rel if k_rel is not None else k_end
+    cols["t_s"][:k_end] = (np.arange(k_end) - k_zero) * dt
     log = {name: col[:k_end] for name, col in cols.items()}
     run = log["t_s"] >= 0
     ex, ey, ed = kanayama_errors(log["x_m"], log["y_m"], log["delta_rad"],
                                  log["ref_x_m"], log["ref_y_m"], log["ref_delta_rad"])
     for name, e in (("e_x_m", ex), ("e_y_m", ey), ("e_delta_rad", ed)):
         log[name] = np.where(run, e, np.nan)
-    summary = summarize(log, traj=traj, ctrl=ctrl, profile=profile, duration_s=duration_s,
-                        wall_s=wall_s)
+    if released:
+        summary = summarize(log, traj=traj, ctrl=ctrl, profile=profile, duration_s=duration_s,
+                            wall_s=wall_s)
+    else:
+        summary = {"traj": traj, "ctrl": ctrl, "profile": profile, "duration_s": duration_s,
+                   "t_end_s": None, "n_samples": 0, "diverged": False, "wall_s": wall_s,
+                   "simulated_s": k_end * dt, "realtime_factor": k_end * dt / max(wall_s, 1e-9)}
+    summary["released"] = released
+    summary["ended_by"] = ended_by
     summary["seed"] = seed
     summary["rate_hz"] = rate_hz
     summary["plant_rate_hz"] = rate_hz * substeps
-    summary["hold_s"] = n_hold * dt
-    return SilResult(log=log, summary=summary, params=fw.params(), anchors_m=anchors)
+    summary["hold_s"] = (k_rel if k_rel is not None else k_end) * dt
+    summary["link_kind"] = link
+    if use_link:
+        summary["link"] = link_summary(link, cmd_link, fw, client, t_release_boot_s=(
+            k_rel * dt if k_rel is not None else None))
+    return SilResult(log=log, summary=summary, params=fw.params(), anchors_m=anchors,
+                     gcs=client, link=cmd_link)
+
+
+def link_summary(kind: str, cmd_link, fw, client, t_release_boot_s=None) -> dict:
+    """The link block of the summary: the firmware's counters, the mock's and the
+    ground side's (bytes and frames each way, drops by reason, command
+    latencies, telemetry counts and rates)."""
+    ground = client.stats() if hasattr(client, "stats") else {}
+    fw_stats = fw.link_stats()
+    mock = cmd_link.stats()
+    return {
+        "kind": kind,
+        "config": _config_dict(getattr(cmd_link, "config", None)),
+        "release_at_boot_s": t_release_boot_s,
+        "firmware": fw_stats,
+        "mock": mock,
+        "ground": ground,
+    }
 
 
 def write_outputs(result: SilResult, out_dir, plot: bool = True) -> Path:

@@ -1,9 +1,18 @@
 """The ``pytwip`` command line.
 
     pytwip sil --traj hexagon [--ctrl 2S-B] [--duration S] [--seed N] [--out DIR] [--json]
+               [--link {spp,ble,ideal,none}] [--gcs tcp:HOST:PORT] [--realtime]
 
 runs the firmware in the loop against the simulated vehicle and reports the
 paper's metrics, writing summary.json, log.csv and plot.png to DIR.
+
+By default the vehicle is commanded over MAVLink 2 through a mocked Bluetooth
+SPP link by a scripted ground station (configure, arm, TRACK); ``--link``
+picks the mock (``none``: the rig drives the firmware's C API directly).
+``--gcs tcp:HOST:PORT`` instead listens on that address for one real MAVLink
+client (pymavlink, MAVProxy) and bridges it to the firmware through the mock;
+the vehicle waits in IDLE for its commands. ``--realtime`` paces simulated
+time to the wall clock.
 """
 from __future__ import annotations
 
@@ -15,6 +24,7 @@ from pathlib import Path
 
 TRAJ_CHOICES = ("circle", "trifolium", "hexagon")
 PROFILES = ("paper",)
+LINK_CHOICES = ("spp", "ble", "ideal", "none")
 
 
 def _new_run_dir(traj: str, ctrl: str) -> Path:
@@ -40,8 +50,38 @@ def _parse_set(items):
     return out
 
 
+def _format_link(summary) -> str:
+    link = summary.get("link")
+    if not link:
+        return ""
+    g, fw, mock = link.get("ground") or {}, link.get("firmware") or {}, link.get("mock") or {}
+    lines = [f"link: {link.get('kind')}"
+             + (f", released {link['release_at_boot_s']:.3f} s after boot"
+                if link.get("release_at_boot_s") is not None else ", never released")]
+    lines.append(f"  ground -> vehicle: {g.get('bytes_tx', 0)} B, {g.get('frames_tx', 0)} frames; "
+                 f"vehicle -> ground: {g.get('bytes_rx', 0)} B, {g.get('frames_rx', 0)} frames")
+    drops = {k: v for k, v in fw.items() if ("drop" in k or "overflow" in k) and v}
+    lines.append("  firmware drops: " + (", ".join(f"{k} {v}" for k, v in drops.items()) or "none"))
+    for direction, d in (mock.items() if isinstance(mock, dict) else ()):
+        if isinstance(d, dict):
+            lost = {k: v for k, v in d.items() if any(w in k for w in ("dropped", "corrupt", "lost")) and v}
+            lines.append(f"  mock {direction}: " + (", ".join(f"{k} {v}" for k, v in lost.items()) or "no loss"))
+    lat = g.get("command_latency_s") or {}
+    if lat.get("n"):
+        lines.append(f"  command latency: {lat['n']} acks, min {lat['min'] * 1e3:.1f} ms, "
+                     f"mean {lat['mean'] * 1e3:.1f} ms, max {lat['max'] * 1e3:.1f} ms")
+    rates = g.get("telemetry_rates_hz") or {}
+    counts = g.get("frames_rx_by_type") or {}
+    if counts:
+        lines.append("  received: " + ", ".join(
+            f"{k} {v}" + (f" ({rates[k]:.1f} Hz)" if k in rates else "") for k, v in sorted(counts.items())))
+    if g.get("failures"):
+        lines.append("  GCS failures: " + "; ".join(g["failures"]))
+    return "\n".join(lines)
+
+
 def cmd_sil(args) -> int:
-    from hil_sim.runner import run_sil, write_outputs
+    from hil_sim.runner import SilError, run_sil, write_outputs
     from pytwip.firmware import TwipError, parse_ctrl
     from pytwip.metrics import format_summary, json_safe
 
@@ -53,20 +93,71 @@ def cmd_sil(args) -> int:
     if args.duration is not None and not (args.duration > 0):
         print("pytwip sil: --duration must be positive", file=sys.stderr)
         return 2
+    if args.gcs and args.link == "none":
+        print("pytwip sil: --gcs needs a link (--link spp, ble or ideal)", file=sys.stderr)
+        return 2
+    if not (args.wait_timeout > 0):
+        print("pytwip sil: --wait-timeout must be positive", file=sys.stderr)
+        return 2
+    params = _parse_set(args.set)
+    kwargs = dict(traj=args.traj, ctrl=args.ctrl.upper(), duration_s=args.duration, seed=args.seed,
+                  profile=args.profile, params=params, link=args.link, realtime=args.realtime)
+    bridge = None
     try:
-        result = run_sil(traj=args.traj, ctrl=args.ctrl.upper(), duration_s=args.duration,
-                         seed=args.seed, profile=args.profile, params=_parse_set(args.set))
-    except (TwipError, KeyError, ValueError) as e:
+        if args.gcs:
+            from hil_sim.bridge import TcpBridge, parse_endpoint, wait_for_client
+
+            try:
+                host, port = parse_endpoint(args.gcs)
+                bridge = TcpBridge(host, port)
+            except (ValueError, OSError) as e:
+                print(f"pytwip sil: {e}", file=sys.stderr)
+                return 2
+            # the rig's configuration is checked before anyone connects
+            _validate_rig(kwargs)
+            conn = wait_for_client(bridge, args.wait_timeout)
+            if conn is None:
+                print(f"pytwip sil: no client connected to {bridge.address} within "
+                      f"{args.wait_timeout:g} s", file=sys.stderr)
+                return 2
+            kwargs.update(ground=bridge.attach(conn), wait_wall_s=args.wait_timeout)
+        result = run_sil(**kwargs)
+    except (TwipError, KeyError, ValueError, SilError) as e:
         print(f"pytwip sil: {e}", file=sys.stderr)
         return 2
+    finally:
+        if bridge is not None:
+            bridge.close()
     out = Path(args.out) if args.out else _new_run_dir(args.traj, args.ctrl.upper())
-    write_outputs(result, out, plot=not args.no_plot)
+    released = result.summary.get("released", True)
+    write_outputs(result, out, plot=not args.no_plot and released)
     if args.json:
         print(json.dumps(json_safe(result.summary), indent=2))
     else:
-        print(format_summary(result.summary))
-        print(f"\nwrote {out}/summary.json, log.csv" + ("" if args.no_plot else ", plot.png"))
+        if released:
+            print(format_summary(result.summary))
+        else:
+            print(f"twip run: the vehicle was never released (armed in BALANCE/TRACK); "
+                  f"ended by {result.summary.get('ended_by')}")
+        text = _format_link(json_safe(result.summary))
+        if text:
+            print(text)
+        print(f"\nwrote {out}/summary.json, log.csv" + ("" if args.no_plot or not released else ", plot.png"))
+    if not released:
+        print(f"pytwip sil: the vehicle was never armed into BALANCE/TRACK "
+              f"({result.summary.get('ended_by')})", file=sys.stderr)
+        return 1
     return 0
+
+
+def _validate_rig(kwargs) -> None:
+    """Refuse bad --traj/--set before waiting for a client (same checks as run_sil)."""
+    from pytwip.firmware import TRAJECTORIES, Firmware, parse_ctrl
+
+    inner, outer = parse_ctrl(kwargs["ctrl"])
+    fw = Firmware({"TRAJ_TYPE": TRAJECTORIES[kwargs["traj"]], "CTRL_INNER": inner, "CTRL_OUTER": outer})
+    for name, value in (kwargs.get("params") or {}).items():
+        fw.set_param(name, value)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -84,6 +175,16 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--out", default=None, help="output folder (default: a new folder under runs/)")
     s.add_argument("--json", action="store_true", help="print summary.json to stdout")
     s.add_argument("--no-plot", action="store_true", help="skip plot.png")
+    s.add_argument("--link", choices=LINK_CHOICES, default="spp",
+                   help="command link: mocked Bluetooth SPP (default) or BLE UART, an ideal wire, "
+                        "or none (the rig calls the firmware's C API, no MAVLink)")
+    s.add_argument("--gcs", metavar="tcp:HOST:PORT", default=None,
+                   help="listen there for one MAVLink client (pymavlink, MAVProxy) and bridge it to "
+                        "the vehicle through the link, instead of the scripted ground station")
+    s.add_argument("--realtime", action="store_true", help="pace simulated time to the wall clock")
+    s.add_argument("--wait-timeout", type=float, default=300.0, metavar="S",
+                   help="with --gcs: wall-clock seconds to wait for the client to connect, and "
+                        "again for it to arm the vehicle into BALANCE/TRACK (default 300)")
     s.set_defaults(func=cmd_sil)
     return p
 

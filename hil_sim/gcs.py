@@ -1,0 +1,510 @@
+"""A scripted ground station built on pymavlink, for the simulated command link.
+
+It talks MAVLink 2 to the firmware through a byte endpoint — the ground side
+of a link mock (``hil_sim.btlink``) or :class:`IdealLink` — never a socket::
+
+    endpoint.write(data: bytes, t_s)      # bytes the GCS transmits at sim time t_s
+    endpoint.read(t_s) -> bytes           # bytes delivered to the GCS by t_s
+
+:meth:`GroundStation.poll` is called by the runner at the GCS's own rate with
+the simulation time. Each poll decodes what arrived (pymavlink's ``MAVLink``
+class of the dialect: ``pytwip.mavlink_dialect`` when built, else
+``pymavlink.dialects.v20.common``), records it, sends the 1 Hz HEARTBEAT and
+advances the script one step at a time:
+
+    default_script(params)   =  wait for the vehicle's HEARTBEAT
+                                PARAM_SET each parameter, wait for its PARAM_VALUE
+                                (retransmit on timeout; an echo that differs from
+                                the request is a refusal and fails the script)
+                                wait ``settle_s`` (the estimator re-initialises
+                                on EST_YAW0 and re-acquires its UWB position)
+                                COMMAND_LONG ARM → COMMAND_ACK (retry while the
+                                vehicle answers TEMPORARILY_REJECTED)
+                                COMMAND_LONG DO_SET_MODE TRACK → COMMAND_ACK
+                                wait for a HEARTBEAT armed in TRACK
+
+Everything is in simulation time, so a run is deterministic. Recorded: every
+decoded message (counts per type, arrival times), the telemetry series
+(ATTITUDE, LOCAL_POSITION_NED, SYS_STATUS, HEARTBEAT and the dialect's
+tracking message) with times, command and parameter round-trip latencies
+(send → reply, per attempt that was answered), and failures.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+import struct
+from typing import Dict, List, Optional, Sequence
+
+import numpy as np
+
+GCS_SYSID = 255
+GCS_COMPID = 190            # MAV_COMP_ID_MISSIONPLANNER
+VEHICLE_SYSID = 1
+VEHICLE_COMPID = 1          # MAV_COMP_ID_AUTOPILOT1
+
+MODES = {"IDLE": 0, "BALANCE": 1, "TRACK": 2, "MANUAL": 3}
+MODE_NAMES = {v: k for k, v in MODES.items()}
+
+#: message types whose fields are kept as time series (others are only counted)
+SERIES_TYPES = ("HEARTBEAT", "ATTITUDE", "LOCAL_POSITION_NED", "SYS_STATUS")
+#: names the tracking-state message may have in the dialect (twip.xml)
+TRACKING_TYPES = ("TWIP_TRACKING", "TWIP_TRACKING_STATE", "TRACKING_STATE", "TWIP_STATE")
+
+
+def load_dialect(dialect=None):
+    """The pymavlink dialect module: ``dialect`` itself when a module is given,
+    a name under ``pymavlink.dialects.v20`` when a string is given, else
+    ``pytwip.mavlink_dialect`` (generated from firmware/mavlink/twip.xml at
+    build time) falling back to ``pymavlink.dialects.v20.common``."""
+    import importlib
+
+    if dialect is not None and not isinstance(dialect, str):
+        return dialect
+    if isinstance(dialect, str):
+        if "." in dialect:
+            return importlib.import_module(dialect)
+        return importlib.import_module(f"pymavlink.dialects.v20.{dialect}")
+    try:
+        return importlib.import_module("pytwip.mavlink_dialect")
+    except ImportError:
+        return importlib.import_module("pymavlink.dialects.v20.common")
+
+
+def f32(x: float) -> float:
+    """x rounded to float32, as it travels in a PARAM_SET/PARAM_VALUE float."""
+    return struct.unpack("<f", struct.pack("<f", float(x)))[0]
+
+
+# ----------------------------------------------------------------- ideal link
+class _IdealSide:
+    def __init__(self, link: "IdealLink", name: str, peer: str):
+        self._link, self._name, self._peer = link, name, peer
+        self._t_last = -math.inf
+
+    def _check_time(self, t_s: float) -> float:
+        t = float(t_s)
+        if not math.isfinite(t) or t < self._t_last:
+            raise ValueError(f"time must be finite and non-decreasing, got {t_s!r} after {self._t_last}")
+        self._t_last = t
+        return t
+
+    def write(self, data: bytes, t_s: float) -> None:
+        self._check_time(t_s)
+        if data:
+            d = self._link._dirs[f"{self._name}_to_{self._peer}"]
+            d["queue"] += bytes(data)
+            d["offered"] += len(data)
+
+    def read(self, t_s: float) -> bytes:
+        self._check_time(t_s)
+        d = self._link._dirs[f"{self._peer}_to_{self._name}"]
+        out = bytes(d["queue"])
+        d["queue"].clear()
+        d["delivered"] += len(out)
+        return out
+
+
+class IdealLink:
+    """A wire with no latency, no loss and unlimited throughput: what one side
+    writes at t is readable by the other side at t (``--link ideal``). Same
+    interface as the Bluetooth mocks of ``hil_sim.btlink``."""
+
+    kind = "ideal"
+
+    def __init__(self):
+        self._dirs = {name: {"queue": bytearray(), "offered": 0, "delivered": 0}
+                      for name in ("vehicle_to_ground", "ground_to_vehicle")}
+        self.vehicle = _IdealSide(self, "vehicle", "ground")
+        self.ground = _IdealSide(self, "ground", "vehicle")
+        self.config = {"kind": "ideal", "latency_s": 0.0, "throughput_Bps": math.inf}
+
+    def stats(self) -> dict:
+        return {name: {"bytes_offered": d["offered"], "bytes_delivered": d["delivered"],
+                       "bytes_dropped": 0, "bytes_corrupted": 0, "bytes_in_flight": len(d["queue"]),
+                       "latency_mean_s": 0.0, "latency_max_s": 0.0}
+                for name, d in self._dirs.items()}
+
+
+# ----------------------------------------------------------------- script steps
+@dataclasses.dataclass
+class WaitHeartbeat:
+    """Wait for the vehicle's HEARTBEAT (optionally: armed in a given mode)."""
+    mode: Optional[int] = None
+    armed: Optional[bool] = None
+    timeout_s: float = 10.0
+    name: str = "wait heartbeat"
+
+
+@dataclasses.dataclass
+class SetParam:
+    """PARAM_SET name=value; done when PARAM_VALUE echoes the requested value."""
+    param: str
+    value: float
+    name: str = ""
+
+
+@dataclasses.dataclass
+class Command:
+    """COMMAND_LONG; done on MAV_RESULT_ACCEPTED. TEMPORARILY_REJECTED is retried
+    after ``retry_s`` (up to ``max_rejects`` times); other results fail."""
+    command: int
+    params: Sequence[float]
+    name: str = "command"
+    retry_s: float = 0.25
+    max_rejects: int = 40
+
+
+@dataclasses.dataclass
+class Wait:
+    """Do nothing for ``seconds`` of simulation time."""
+    seconds: float
+    name: str = "wait"
+
+
+class ScriptError(RuntimeError):
+    """The scripted ground station could not complete its script."""
+
+
+def default_script(mav_module, params: Optional[Dict[str, float]] = None, *,
+                   mode: str = "TRACK", settle_s: float = 1.0) -> list:
+    """Heartbeat, PARAM_SET each of ``params`` (in order), settle, ARM, set ``mode``,
+    wait for the vehicle's HEARTBEAT armed in that mode."""
+    m = mav_module
+    steps: list = [WaitHeartbeat()]
+    for name, value in (params or {}).items():
+        steps.append(SetParam(name.upper(), float(value), name=f"set {name.upper()}"))
+    if settle_s > 0:
+        steps.append(Wait(settle_s, name="settle"))
+    steps.append(Command(m.MAV_CMD_COMPONENT_ARM_DISARM, [1, 0, 0, 0, 0, 0, 0], name="arm"))
+    steps.append(Command(m.MAV_CMD_DO_SET_MODE,
+                         [m.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, MODES[mode], 0, 0, 0, 0, 0],
+                         name=f"mode {mode}"))
+    steps.append(WaitHeartbeat(mode=MODES[mode], armed=True, name=f"heartbeat {mode}"))
+    return steps
+
+
+class _Sink:
+    """File-like object pymavlink's MAVLink.send() writes frames into."""
+
+    def __init__(self):
+        self.buf = bytearray()
+
+    def write(self, data) -> None:
+        self.buf += data
+
+
+# ----------------------------------------------------------------- the ground station
+class GroundStation:
+    """Scripted MAVLink 2 ground station on a byte endpoint (see module doc).
+
+    ``script``: a list of steps (:func:`default_script`), or ``None`` for a
+    passive station that only sends heartbeats and records telemetry.
+    ``timeout_s``: reply timeout before a PARAM_SET/COMMAND_LONG is resent
+    (``retries`` resends, then the script fails).
+    """
+
+    def __init__(self, endpoint, *, dialect=None, sysid: int = GCS_SYSID, compid: int = GCS_COMPID,
+                 script: Optional[list] = None, target_sysid: int = VEHICLE_SYSID,
+                 target_compid: int = VEHICLE_COMPID, heartbeat_hz: float = 1.0,
+                 timeout_s: float = 0.5, retries: int = 5, heartbeat_stop_s: Optional[float] = None):
+        self.endpoint = endpoint
+        self.dialect = load_dialect(dialect)
+        self._sink = _Sink()
+        self.mav = self.dialect.MAVLink(self._sink, srcSystem=sysid, srcComponent=compid)
+        self.mav.robust_parsing = True
+        self.target_sysid, self.target_compid = target_sysid, target_compid
+        self.heartbeat_period_s = 1.0 / heartbeat_hz
+        self.heartbeat_stop_s = heartbeat_stop_s
+        self.timeout_s, self.retries = float(timeout_s), int(retries)
+        self.script = list(script) if script is not None else []
+        self.scripted = script is not None
+        self.step_index = 0
+        self._step_t0: Optional[float] = None    # when the current step started
+        self._sent_t: Optional[float] = None     # when its request was (last) sent
+        self._attempts = 0
+        self._rejects = 0
+        self._next_hb_s: Optional[float] = None
+        self.t_last_s: Optional[float] = None
+        # records
+        self.counts: Dict[str, int] = {}
+        self.arrivals: Dict[str, List[float]] = {}
+        self.series: Dict[str, List[tuple]] = {}
+        self.bad_frames: Dict[str, int] = {}
+        self.v1_frames = 0
+        self.foreign_frames = 0
+        self.bytes_rx = 0
+        self.bytes_tx = 0
+        self.frames_tx: Dict[str, int] = {}
+        self.command_log: List[dict] = []     # one entry per answered COMMAND_LONG attempt
+        self.param_log: List[dict] = []       # one entry per answered PARAM_SET / READ attempt
+        self.params_seen: Dict[str, float] = {}
+        self.param_types: Dict[str, int] = {}
+        self.param_count: Optional[int] = None
+        self.failures: List[str] = []
+        self.events: List[tuple] = []         # (t, text): script progress
+        self.vehicle_hb: Optional[object] = None
+        self.vehicle_hb_t: Optional[float] = None
+        self._pending_reply: List[object] = []
+
+    # ------------------------------------------------------------- state
+    @property
+    def vehicle_mode(self) -> Optional[int]:
+        return None if self.vehicle_hb is None else int(self.vehicle_hb.custom_mode)
+
+    @property
+    def vehicle_armed(self) -> Optional[bool]:
+        if self.vehicle_hb is None:
+            return None
+        return bool(self.vehicle_hb.base_mode & self.dialect.MAV_MODE_FLAG_SAFETY_ARMED)
+
+    @property
+    def done(self) -> bool:
+        """The script has completed (a passive station is never done)."""
+        return self.scripted and self.step_index >= len(self.script) and not self.failures
+
+    @property
+    def failed(self) -> bool:
+        return bool(self.failures)
+
+    # ------------------------------------------------------------- I/O
+    def _send(self, msg) -> None:
+        self.mav.send(msg)
+        name = msg.get_type()
+        self.frames_tx[name] = self.frames_tx.get(name, 0) + 1
+
+    def send_heartbeat(self) -> None:
+        d = self.dialect
+        self._send(d.MAVLink_heartbeat_message(d.MAV_TYPE_GCS, d.MAV_AUTOPILOT_INVALID, 0, 0,
+                                               d.MAV_STATE_ACTIVE, 3))
+
+    def send_param_set(self, name: str, value: float, param_type: Optional[int] = None) -> None:
+        d = self.dialect
+        ptype = param_type if param_type is not None else self.param_types.get(name, d.MAV_PARAM_TYPE_REAL32)
+        self._send(d.MAVLink_param_set_message(self.target_sysid, self.target_compid,
+                                               name.encode("ascii"), float(value), ptype))
+
+    def send_param_request_read(self, name: str = "", index: int = -1) -> None:
+        self._send(self.dialect.MAVLink_param_request_read_message(
+            self.target_sysid, self.target_compid, name.encode("ascii"), index))
+
+    def send_param_request_list(self) -> None:
+        self._send(self.dialect.MAVLink_param_request_list_message(self.target_sysid, self.target_compid))
+
+    def send_command_long(self, command: int, params: Sequence[float], confirmation: int = 0) -> None:
+        p = list(params) + [0.0] * (7 - len(params))
+        self._send(self.dialect.MAVLink_command_long_message(
+            self.target_sysid, self.target_compid, command, confirmation, *[float(v) for v in p[:7]]))
+
+    def send_manual_control(self, x: int, y: int = 0, z: int = 0, r: int = 0, buttons: int = 0) -> None:
+        self._send(self.dialect.MAVLink_manual_control_message(self.target_sysid, x, y, z, r, buttons))
+
+    def _flush(self, t_s: float) -> None:
+        if self._sink.buf:
+            data = bytes(self._sink.buf)
+            self._sink.buf.clear()
+            self.bytes_tx += len(data)
+            self.endpoint.write(data, t_s)
+
+    # ------------------------------------------------------------- receive
+    def _record(self, msg, t_s: float) -> None:
+        name = msg.get_type()
+        if name == "BAD_DATA":
+            reason = str(getattr(msg, "reason", "bad data"))
+            key = ("bad_crc" if "crc" in reason.lower() else
+                   "bad_prefix" if "prefix" in reason.lower() else
+                   "unknown_msgid" if "unknown" in reason.lower() else
+                   "incompat_flags" if "incompat" in reason.lower() else "other")
+            self.bad_frames[key] = self.bad_frames.get(key, 0) + 1
+            return
+        hdr = msg.get_header()
+        if msg.get_msgbuf()[:1] != b"\xfd":
+            self.v1_frames += 1
+        if hdr.srcSystem != self.target_sysid or hdr.srcComponent != self.target_compid:
+            self.foreign_frames += 1
+            return
+        self.counts[name] = self.counts.get(name, 0) + 1
+        self.arrivals.setdefault(name, []).append(t_s)
+        if name in SERIES_TYPES or name in TRACKING_TYPES or name.startswith("TWIP_"):
+            fields = {k: getattr(msg, k) for k in msg.get_fieldnames()}
+            self.series.setdefault(name, []).append((t_s, fields))
+        if name == "HEARTBEAT":
+            self.vehicle_hb, self.vehicle_hb_t = msg, t_s
+        elif name == "PARAM_VALUE":
+            self.params_seen[msg.param_id] = float(msg.param_value)
+            self.param_types[msg.param_id] = int(msg.param_type)
+            self.param_count = int(msg.param_count)
+        if name in ("PARAM_VALUE", "COMMAND_ACK"):
+            self._pending_reply.append(msg)
+
+    # ------------------------------------------------------------- the poll
+    def poll(self, t_s: float) -> None:
+        """Receive what arrived by ``t_s``, send the heartbeat when due, advance the script."""
+        t_s = float(t_s)
+        data = self.endpoint.read(t_s)
+        if data:
+            self.bytes_rx += len(data)
+            for msg in self.mav.parse_buffer(data) or ():
+                self._record(msg, t_s)
+        if self._next_hb_s is None:
+            self._next_hb_s = t_s
+        if t_s >= self._next_hb_s and (self.heartbeat_stop_s is None or t_s < self.heartbeat_stop_s):
+            self.send_heartbeat()
+            while self._next_hb_s <= t_s:
+                self._next_hb_s += self.heartbeat_period_s
+        self._run_script(t_s)
+        self._pending_reply.clear()
+        self._flush(t_s)
+        self.t_last_s = t_s
+
+    def _fail(self, t_s: float, why: str) -> None:
+        step = self.script[self.step_index] if self.step_index < len(self.script) else None
+        self.failures.append(f"t={t_s:.3f} s: {getattr(step, 'name', '?')}: {why}")
+
+    def _next_step(self, t_s: float, text: str) -> None:
+        self.events.append((t_s, text))
+        self.step_index += 1
+        self._step_t0 = None
+        self._sent_t = None
+        self._attempts = 0
+        self._rejects = 0
+
+    def _run_script(self, t_s: float) -> None:
+        # at most one step completes per poll, then the next one starts at once
+        for _ in range(2):
+            if self.failures or self.step_index >= len(self.script):
+                return
+            step = self.script[self.step_index]
+            if self._step_t0 is None:
+                self._step_t0 = t_s
+            if not self._advance(step, t_s):
+                return
+
+    def _advance(self, step, t_s: float) -> bool:
+        """Work on ``step``; True when it completed in this poll."""
+        d = self.dialect
+        if isinstance(step, Wait):
+            if t_s - self._step_t0 >= step.seconds - 1e-9:
+                self._next_step(t_s, step.name)
+                return True
+            return False
+        if isinstance(step, WaitHeartbeat):
+            hb = self.vehicle_hb
+            if hb is not None and (step.mode is None or int(hb.custom_mode) == step.mode) and (
+                    step.armed is None or self.vehicle_armed == step.armed):
+                self._next_step(t_s, step.name)
+                return True
+            if t_s - self._step_t0 > step.timeout_s:
+                self._fail(t_s, f"no matching vehicle HEARTBEAT within {step.timeout_s} s")
+            return False
+        if isinstance(step, SetParam):
+            for msg in self._pending_reply:
+                if msg.get_type() == "PARAM_VALUE" and msg.param_id == step.param and self._sent_t is not None:
+                    self.param_log.append({"param": step.param, "t_send_s": self._sent_t, "t_reply_s": t_s,
+                                           "latency_s": t_s - self._sent_t, "attempt": self._attempts,
+                                           "value": float(msg.param_value)})
+                    want = f32(step.value)
+                    if float(msg.param_value) == want:
+                        self._next_step(t_s, f"{step.name} = {want:g}")
+                        return True
+                    self._fail(t_s, f"refused: vehicle kept {step.param} = {msg.param_value:g} "
+                                    f"(requested {step.value:g})")
+                    return False
+            if self._sent_t is None or t_s - self._sent_t >= self.timeout_s:
+                if self._attempts > self.retries:
+                    self._fail(t_s, f"no PARAM_VALUE after {self._attempts} PARAM_SET attempts")
+                    return False
+                self.send_param_set(step.param, step.value)
+                self._sent_t = t_s
+                self._attempts += 1
+            return False
+        if isinstance(step, Command):
+            for msg in self._pending_reply:
+                if msg.get_type() == "COMMAND_ACK" and msg.command == step.command and self._sent_t is not None:
+                    result = int(msg.result)
+                    self.command_log.append({"command": step.name, "id": step.command, "t_send_s": self._sent_t,
+                                             "t_ack_s": t_s, "latency_s": t_s - self._sent_t,
+                                             "attempt": self._attempts, "result": result,
+                                             "result_name": _enum_name(d, "MAV_RESULT", result)})
+                    if result == d.MAV_RESULT_ACCEPTED:
+                        self._next_step(t_s, step.name)
+                        return True
+                    if result == d.MAV_RESULT_TEMPORARILY_REJECTED and self._rejects < step.max_rejects:
+                        self._rejects += 1
+                        self._retry_at = t_s + step.retry_s
+                        self._sent_t = None
+                        self._attempts = 0
+                        return False
+                    self._fail(t_s, f"COMMAND_ACK {_enum_name(d, 'MAV_RESULT', result)}")
+                    return False
+            if self._sent_t is None:
+                if self._rejects and t_s < getattr(self, "_retry_at", -math.inf):
+                    return False
+                self.send_command_long(step.command, step.params, confirmation=0)
+                self._sent_t = t_s
+                self._attempts = 1
+            elif t_s - self._sent_t >= self.timeout_s:
+                if self._attempts > self.retries:
+                    self._fail(t_s, f"no COMMAND_ACK after {self._attempts} attempts")
+                    return False
+                # a retransmission carries an incremented confirmation (MAVLink command protocol)
+                self.send_command_long(step.command, step.params, confirmation=min(self._attempts, 255))
+                self._sent_t = t_s
+                self._attempts += 1
+            return False
+        raise TypeError(f"unknown script step {step!r}")
+
+    # ------------------------------------------------------------- results
+    def series_arrays(self, name: str) -> Dict[str, np.ndarray]:
+        """One recorded message type as arrays: ``t_s`` and every field."""
+        rows = self.series.get(name, [])
+        out = {"t_s": np.array([r[0] for r in rows], dtype=float)}
+        if rows:
+            for k, v in rows[0][1].items():
+                if isinstance(v, (int, float)):
+                    out[k] = np.array([r[1][k] for r in rows], dtype=float)
+        return out
+
+    def rates_hz(self, t_from_s: Optional[float] = None) -> Dict[str, float]:
+        """Mean arrival rate of each message type (from ``t_from_s``, default its
+        first arrival) up to the last poll."""
+        out = {}
+        t_end = self.t_last_s
+        for name, ts in self.arrivals.items():
+            ts = [t for t in ts if t_from_s is None or t >= t_from_s]
+            if len(ts) >= 2 and t_end is not None:
+                t0 = ts[0] if t_from_s is None else t_from_s
+                span = max(t_end - t0, 1e-9)
+                out[name] = (len(ts) - (1 if t_from_s is None else 0)) / span
+        return out
+
+    def stats(self) -> dict:
+        lat = [c["latency_s"] for c in self.command_log]
+        plat = [p["latency_s"] for p in self.param_log]
+        return {
+            "scripted": self.scripted, "done": self.done, "failures": list(self.failures),
+            "bytes_rx": self.bytes_rx, "bytes_tx": self.bytes_tx,
+            "frames_rx": int(sum(self.counts.values())), "frames_tx": int(sum(self.frames_tx.values())),
+            "frames_tx_by_type": dict(self.frames_tx), "frames_rx_by_type": dict(self.counts),
+            "bad_frames_rx": dict(self.bad_frames), "v1_frames_rx": self.v1_frames,
+            "foreign_frames_rx": self.foreign_frames,
+            "telemetry_rates_hz": self.rates_hz(),
+            "commands": list(self.command_log),
+            "command_latency_s": _lat_stats(lat),
+            "param_latency_s": _lat_stats(plat),
+            "params_set": [p["param"] for p in self.param_log],
+            "events": [{"t_s": t, "event": e} for t, e in self.events],
+        }
+
+
+def _lat_stats(v: List[float]) -> dict:
+    if not v:
+        return {"n": 0, "min": None, "mean": None, "max": None}
+    return {"n": len(v), "min": float(min(v)), "mean": float(sum(v) / len(v)), "max": float(max(v))}
+
+
+def _enum_name(dialect, enum: str, value: int) -> str:
+    try:
+        return dialect.enums[enum][value].name
+    except (AttributeError, KeyError):
+        return str(value)
