@@ -1,7 +1,7 @@
 """A scripted ground station built on pymavlink, for the simulated command link.
 
 It talks MAVLink 2 to the firmware through a byte endpoint — the ground side
-of a link mock (``hil_sim.btlink``) or :class:`IdealLink` — never a socket::
+of a link mock (``hil_sim.btlink.make_link(...).ground``) — never a socket::
 
     endpoint.write(data: bytes, t_s)      # bytes the GCS transmits at sim time t_s
     endpoint.read(t_s) -> bytes           # bytes delivered to the GCS by t_s
@@ -74,56 +74,6 @@ def load_dialect(dialect=None):
 def f32(x: float) -> float:
     """x rounded to float32, as it travels in a PARAM_SET/PARAM_VALUE float."""
     return struct.unpack("<f", struct.pack("<f", float(x)))[0]
-
-
-# ----------------------------------------------------------------- ideal link
-class _IdealSide:
-    def __init__(self, link: "IdealLink", name: str, peer: str):
-        self._link, self._name, self._peer = link, name, peer
-        self._t_last = -math.inf
-
-    def _check_time(self, t_s: float) -> float:
-        t = float(t_s)
-        if not math.isfinite(t) or t < self._t_last:
-            raise ValueError(f"time must be finite and non-decreasing, got {t_s!r} after {self._t_last}")
-        self._t_last = t
-        return t
-
-    def write(self, data: bytes, t_s: float) -> None:
-        self._check_time(t_s)
-        if data:
-            d = self._link._dirs[f"{self._name}_to_{self._peer}"]
-            d["queue"] += bytes(data)
-            d["offered"] += len(data)
-
-    def read(self, t_s: float) -> bytes:
-        self._check_time(t_s)
-        d = self._link._dirs[f"{self._peer}_to_{self._name}"]
-        out = bytes(d["queue"])
-        d["queue"].clear()
-        d["delivered"] += len(out)
-        return out
-
-
-class IdealLink:
-    """A wire with no latency, no loss and unlimited throughput: what one side
-    writes at t is readable by the other side at t (``--link ideal``). Same
-    interface as the Bluetooth mocks of ``hil_sim.btlink``."""
-
-    kind = "ideal"
-
-    def __init__(self):
-        self._dirs = {name: {"queue": bytearray(), "offered": 0, "delivered": 0}
-                      for name in ("vehicle_to_ground", "ground_to_vehicle")}
-        self.vehicle = _IdealSide(self, "vehicle", "ground")
-        self.ground = _IdealSide(self, "ground", "vehicle")
-        self.config = {"kind": "ideal", "latency_s": 0.0, "throughput_Bps": math.inf}
-
-    def stats(self) -> dict:
-        return {name: {"bytes_offered": d["offered"], "bytes_delivered": d["delivered"],
-                       "bytes_dropped": 0, "bytes_corrupted": 0, "bytes_in_flight": len(d["queue"]),
-                       "latency_mean_s": 0.0, "latency_max_s": 0.0}
-                for name, d in self._dirs.items()}
 
 
 # ----------------------------------------------------------------- script steps
@@ -235,6 +185,7 @@ class GroundStation:
         self.foreign_frames = 0
         self.bytes_rx = 0
         self.bytes_tx = 0
+        self.bytes_tx_refused = 0     # not accepted by the link (its sender FIFO full)
         self.frames_tx: Dict[str, int] = {}
         self.command_log: List[dict] = []     # one entry per answered COMMAND_LONG attempt
         self.param_log: List[dict] = []       # one entry per answered PARAM_SET / READ attempt
@@ -304,7 +255,9 @@ class GroundStation:
             data = bytes(self._sink.buf)
             self._sink.buf.clear()
             self.bytes_tx += len(data)
-            self.endpoint.write(data, t_s)
+            accepted = self.endpoint.write(data, t_s)
+            if accepted is not None and accepted < len(data):
+                self.bytes_tx_refused += len(data) - accepted
 
     # ------------------------------------------------------------- receive
     def _record(self, msg, t_s: float) -> None:
@@ -484,6 +437,7 @@ class GroundStation:
         return {
             "scripted": self.scripted, "done": self.done, "failures": list(self.failures),
             "bytes_rx": self.bytes_rx, "bytes_tx": self.bytes_tx,
+            "bytes_tx_refused": self.bytes_tx_refused,
             "frames_rx": int(sum(self.counts.values())), "frames_tx": int(sum(self.frames_tx.values())),
             "frames_tx_by_type": dict(self.frames_tx), "frames_rx_by_type": dict(self.counts),
             "bad_frames_rx": dict(self.bad_frames), "v1_frames_rx": self.v1_frames,

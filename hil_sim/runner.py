@@ -39,7 +39,6 @@ from pytwip.firmware import MODES, Firmware, TRAJECTORIES, lib, parse_ctrl
 from pytwip.metrics import LOG_COLUMNS, kanayama_errors, summarize, write_log_csv
 
 from .actuators import make_actuators
-from .gcs import IdealLink
 from .plant import Accelerations, Plant, PlantParams
 from .sensors import make_sensors
 
@@ -86,16 +85,13 @@ class SilError(RuntimeError):
 
 
 def make_command_link(kind: str, seed: int = 0, options: Optional[dict] = None):
-    """The mocked command link: ``spp``/``ble`` (hil_sim.btlink) or ``ideal``."""
-    if kind == "ideal":
-        if options:
-            raise ValueError("the ideal link takes no options")
-        return IdealLink()
-    if kind in ("spp", "ble"):
-        from .btlink import make_link
+    """The mocked command link (``hil_sim.btlink``): ``spp``, ``ble`` or ``ideal``;
+    ``options``: ``preset=`` and config overrides (SppConfig / BleConfig fields)."""
+    from .btlink import make_link
 
-        return make_link(kind, seed=seed, **(options or {}))
-    raise ValueError(f"unknown link {kind!r}; choose from {list(LINK_KINDS)}")
+    if kind not in ("spp", "ble", "ideal"):
+        raise ValueError(f"unknown link {kind!r}; choose from {list(LINK_KINDS)}")
+    return make_link(kind, seed=seed, **(options or {}))
 
 
 class _Log:

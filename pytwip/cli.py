@@ -62,10 +62,18 @@ def _format_link(summary) -> str:
                  f"vehicle -> ground: {g.get('bytes_rx', 0)} B, {g.get('frames_rx', 0)} frames")
     drops = {k: v for k, v in fw.items() if ("drop" in k or "overflow" in k) and v}
     lines.append("  firmware drops: " + (", ".join(f"{k} {v}" for k, v in drops.items()) or "none"))
-    for direction, d in (mock.items() if isinstance(mock, dict) else ()):
-        if isinstance(d, dict):
-            lost = {k: v for k, v in d.items() if any(w in k for w in ("dropped", "corrupt", "lost")) and v}
-            lines.append(f"  mock {direction}: " + (", ".join(f"{k} {v}" for k, v in lost.items()) or "no loss"))
+    for direction in ("ground_to_vehicle", "vehicle_to_ground"):
+        d = mock.get(direction)
+        if not isinstance(d, dict):
+            continue
+        lost = {k: v for k, v in (d.get("dropped") or {}).items() if v}
+        if d.get("bytes_corrupted"):
+            lost["corrupted"] = d["bytes_corrupted"]
+        lat = d.get("latency_s") or {}
+        lat_txt = (f", latency mean {lat['mean'] * 1e3:.1f} ms, max {lat['max'] * 1e3:.1f} ms"
+                   if lat.get("mean") is not None else "")
+        lines.append(f"  mock {direction.replace('_', ' ')}: {d.get('bytes_delivered', 0)} B delivered"
+                     + lat_txt + "; " + (", ".join(f"{k} {v}" for k, v in lost.items()) or "no loss"))
     lat = g.get("command_latency_s") or {}
     if lat.get("n"):
         lines.append(f"  command latency: {lat['n']} acks, min {lat['min'] * 1e3:.1f} ms, "
@@ -96,12 +104,16 @@ def cmd_sil(args) -> int:
     if args.gcs and args.link == "none":
         print("pytwip sil: --gcs needs a link (--link spp, ble or ideal)", file=sys.stderr)
         return 2
+    if args.link_preset and args.link == "none":
+        print("pytwip sil: --link-preset needs a link", file=sys.stderr)
+        return 2
     if not (args.wait_timeout > 0):
         print("pytwip sil: --wait-timeout must be positive", file=sys.stderr)
         return 2
     params = _parse_set(args.set)
     kwargs = dict(traj=args.traj, ctrl=args.ctrl.upper(), duration_s=args.duration, seed=args.seed,
-                  profile=args.profile, params=params, link=args.link, realtime=args.realtime)
+                  profile=args.profile, params=params, link=args.link, realtime=args.realtime,
+                  link_options={"preset": args.link_preset} if args.link_preset else None)
     bridge = None
     try:
         if args.gcs:
@@ -178,6 +190,9 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--link", choices=LINK_CHOICES, default="spp",
                    help="command link: mocked Bluetooth SPP (default) or BLE UART, an ideal wire, "
                         "or none (the rig calls the firmware's C API, no MAVLink)")
+    s.add_argument("--link-preset", default=None, metavar="NAME",
+                   help="a named link configuration of hil_sim.btlink.PRESETS (e.g. hc05-57600, "
+                        "nus-zephyr-50ms); default: the section-8 figures")
     s.add_argument("--gcs", metavar="tcp:HOST:PORT", default=None,
                    help="listen there for one MAVLink client (pymavlink, MAVProxy) and bridge it to "
                         "the vehicle through the link, instead of the scripted ground station")

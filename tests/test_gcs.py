@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 from pymavlink.dialects.v20 import common as mavcommon
 
-from hil_sim.gcs import (Command, GroundStation, IdealLink, SetParam, Wait, WaitHeartbeat,
-                         default_script, f32, load_dialect)
+from hil_sim.btlink import make_link
+from hil_sim.gcs import Command, GroundStation, WaitHeartbeat, default_script, f32, load_dialect
 
 m = mavcommon
 
@@ -88,7 +88,7 @@ def run_stub(gcs, veh, t_end, dt=0.005):
 
 
 def make(script_params=None, settle_s=0.1, **stub):
-    link = IdealLink()
+    link = make_link("ideal")
     gcs = GroundStation(link.ground, dialect=m,
                         script=default_script(m, script_params or {"TRAJ_TYPE": 2, "EST_YAW0": 0.5},
                                               settle_s=settle_s))
@@ -141,7 +141,7 @@ def test_lost_request_is_retransmitted_after_the_timeout():
 
 
 def test_lost_command_is_resent_with_incremented_confirmation():
-    link = IdealLink()
+    link = make_link("ideal")
     gcs = GroundStation(link.ground, dialect=m, script=[
         WaitHeartbeat(), Command(m.MAV_CMD_COMPONENT_ARM_DISARM, [1], name="arm")])
     veh = StubVehicle(link.vehicle, drop_first=2)
@@ -168,7 +168,7 @@ def test_temporarily_rejected_arm_is_retried():
 
 
 def test_silent_vehicle_is_a_clear_failure():
-    link = IdealLink()
+    link = make_link("ideal")
     gcs = GroundStation(link.ground, dialect=m, script=[WaitHeartbeat(timeout_s=2.0)])
     t = 0.0
     while t < 3.0 and not gcs.failed:
@@ -177,21 +177,9 @@ def test_silent_vehicle_is_a_clear_failure():
     assert gcs.failed and "HEARTBEAT" in gcs.failures[0]
 
 
-def test_ideal_link_is_in_order_and_refuses_time_going_back():
-    link = IdealLink()
-    link.vehicle.write(b"ab", 0.0)
-    link.vehicle.write(b"cd", 0.1)
-    assert link.ground.read(0.1) == b"abcd"
-    assert link.ground.read(0.2) == b""
-    with pytest.raises(ValueError):
-        link.ground.read(0.1)
-    st = link.stats()
-    assert st["vehicle_to_ground"]["bytes_offered"] == 4 and st["vehicle_to_ground"]["bytes_delivered"] == 4
-
-
 def test_default_dialect_is_mavlink2():
     d = load_dialect()
     assert d.PROTOCOL_MARKER_V2 == 0xFD
-    gcs = GroundStation(IdealLink().ground)
+    gcs = GroundStation(make_link("ideal").ground)
     gcs.send_heartbeat()
     assert gcs._sink.buf[0] == 0xFD                     # v2 framing only
