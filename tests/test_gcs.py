@@ -183,3 +183,132 @@ def test_default_dialect_is_mavlink2():
     gcs = GroundStation(make_link("ideal").ground)
     gcs.send_heartbeat()
     assert gcs._sink.buf[0] == 0xFD                     # v2 framing only
+
+
+# ---------------------------------------------------------------- part 2: the whole loop
+from hil_sim.runner import SilError, run_sil  # noqa: E402
+from pytwip.firmware import Firmware  # noqa: E402
+
+needs_link = pytest.mark.skipif(not hasattr(Firmware, "link_rx"),
+                                reason="firmware built without the command link")
+DT = 1.0 / Firmware().get_param("SYS_RATE_HZ")
+
+
+@pytest.fixture(scope="module")
+def spp_run():
+    return run_sil("circle", duration_s=8.0, link="spp")
+
+
+@needs_link
+def test_scripted_run_arms_and_tracks_over_spp(spp_run):
+    r = spp_run
+    s, log, g = r.summary, r.log, r.gcs
+    assert s["released"] and s["ended_by"] == "duration" and not s["diverged"]
+    assert g.done and not g.failures
+    assert [e for _, e in g.events] == ["wait heartbeat", "set TRAJ_TYPE = 0", "set CTRL_INNER = 2",
+                                        "set CTRL_OUTER = 1", f"set EST_YAW0 = {f32(2 * math.pi / 3):g}",
+                                        "settle", "arm", "mode TRACK", "heartbeat TRACK"]
+    t = log["t_s"]
+    assert np.all(log["mode"][t < 0] == 0) and np.all(log["mode"][t >= 0] == 2)
+    # the release tick is the trajectory's t = 0: x_r = cos 0, y_r = sin 0, delta_r = pi/2
+    k0 = int(np.argmax(t >= 0))
+    assert t[k0] == 0.0
+    assert (log["ref_x_m"][k0], log["ref_y_m"][k0]) == pytest.approx((1.0, 0.0), abs=1e-6)
+    assert log["ref_delta_rad"][k0] == pytest.approx(math.pi / 2, abs=1e-6)
+    # the hold: the GCS's four round trips, 1 s of settling, arm and mode round trips
+    assert 1.0 + 6 * 0.05 <= s["hold_s"] <= 1.0 + 6 * 0.1
+    # the firmware was configured over the link
+    assert r.params["TRAJ_TYPE"] == 0 and r.params["EST_YAW0"] == pytest.approx(2 * math.pi / 3, abs=1e-6)
+    # ... and it tracks as well as ever
+    assert s["tilt_settling_s"] <= 1.55
+    pos_err = np.hypot(log["x_m"] - log["ref_x_m"], log["y_m"] - log["ref_y_m"])
+    assert pos_err[t > 6].max() < 0.01
+
+
+@needs_link
+def test_summary_link_stats_agree_with_each_other(spp_run):
+    s = spp_run.summary
+    L = s["link"]
+    mock, g = L["mock"], L["ground"]
+    assert L["kind"] == "spp" and mock["kind"] == "spp"
+    v2g, g2v = mock["vehicle_to_ground"], mock["ground_to_vehicle"]
+    # the ground station's byte counts are the mock's, and nothing was lost on the paper link
+    assert g["bytes_tx"] == g2v["bytes_offered"] == g2v["bytes_delivered"]
+    assert g["bytes_rx"] == v2g["bytes_delivered"] > 0
+    assert v2g["bytes_dropped"] == 0 and g2v["bytes_dropped"] == 0
+    assert g["bad_frames_rx"] == {} and g["v1_frames_rx"] == 0 and g["foreign_frames_rx"] == 0
+    assert g["frames_tx_by_type"]["PARAM_SET"] == 4 and g["frames_tx_by_type"]["COMMAND_LONG"] == 2
+    assert L["firmware"]  # the firmware's own counters are in the summary
+    assert L["release_at_boot_s"] == pytest.approx(s["hold_s"])
+
+
+@needs_link
+def test_command_latency_is_the_links_round_trip(spp_run):
+    cfg = spp_run.link.config
+    g = spp_run.summary["link"]["ground"]
+    lat = [c["latency_s"] for c in g["commands"]] + [p["latency_s"] for p in spp_run.gcs.param_log]
+    assert len(lat) == 6
+    # request and reply each take at least the base latency; at most base + the jitter's
+    # truncation, plus one tick each for the firmware to parse and the GCS to poll, plus
+    # the serialisation of what is queued ahead (a few frames at the link's capacity)
+    lo = 2 * cfg.latency_base_s
+    hi = 2 * (cfg.latency_base_s + cfg.latency_jitter_max_s) + 2 * DT + 300 / cfg.capacity_Bps
+    assert all(lo <= x <= hi for x in lat), (lo, hi, lat)
+    # the jitter is drawn per write: the latencies are not all equal
+    assert len({round(x, 6) for x in lat}) > 1
+
+
+@needs_link
+def test_ble_run_also_arms_and_tracks():
+    r = run_sil("circle", duration_s=6.0, link="ble")
+    s, g = r.summary, r.gcs
+    assert s["released"] and not s["diverged"] and g.done
+    cfg = r.link.config
+    lat = [c["latency_s"] for c in g.command_log]
+    # each way: wait for the next connection event (<= one interval) + stack time
+    assert all(2 * cfg.stack_latency_min_s <= x <= 2 * (cfg.conn_interval_s + cfg.stack_latency_max_s) + 2 * DT
+               for x in lat), lat
+    assert s["tilt_settling_s"] <= 1.6
+    assert s["link"]["mock"]["kind"] == "ble"
+
+
+@needs_link
+def test_link_does_not_degrade_the_closed_loop():
+    """The same circle through the direct API and through SPP: only the release
+    instant differs, so the figures of merit agree closely."""
+    a = run_sil("circle", duration_s=15.0, link="none").summary
+    b = run_sil("circle", duration_s=15.0, link="spp").summary
+    assert b["tilt_settling_s"] == pytest.approx(a["tilt_settling_s"], abs=0.1)
+    assert b["rms_x_m"] == pytest.approx(a["rms_x_m"], abs=0.001)
+    assert b["rms_y_m"] == pytest.approx(a["rms_y_m"], abs=0.001)
+    assert b["cfi"] == pytest.approx(a["cfi"], rel=0.1)
+
+
+@needs_link
+def test_ground_station_that_cannot_finish_is_a_clear_error():
+    # the script needs 1 s of settling after its parameter writes: 0.5 s is not enough
+    with pytest.raises(SilError, match="did not get the vehicle armed into TRACK within 0.5 s"):
+        run_sil("circle", duration_s=2.0, link="spp", release_timeout_s=0.5)
+
+
+@needs_link
+def test_link_runs_are_deterministic():
+    a = run_sil("circle", duration_s=2.0, link="spp", seed=3)
+    b = run_sil("circle", duration_s=2.0, link="spp", seed=3)
+    assert a.summary["hold_s"] == b.summary["hold_s"]
+    assert [c["latency_s"] for c in a.gcs.command_log] == [c["latency_s"] for c in b.gcs.command_log]
+    assert np.array_equal(a.log["theta_rad"], b.log["theta_rad"], equal_nan=True)
+
+
+def test_cli_refuses_gcs_without_a_link(capsys):
+    from pytwip.cli import main
+    assert main(["sil", "--gcs", "tcp:127.0.0.1:5760", "--link", "none"]) == 2
+    assert "--gcs needs a link" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("spec", ["udp:127.0.0.1:5760", "tcp:127.0.0.1", "tcp:localhost:http", "tcp::5760"])
+def test_cli_refuses_a_malformed_gcs_endpoint(spec, capsys):
+    from pytwip.cli import main
+    assert main(["sil", "--gcs", spec]) == 2
+    err = capsys.readouterr().err
+    assert "--gcs expects tcp:HOST:PORT" in err or "is not a number" in err
