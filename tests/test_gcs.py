@@ -312,3 +312,79 @@ def test_cli_refuses_a_malformed_gcs_endpoint(spec, capsys):
     assert main(["sil", "--gcs", spec]) == 2
     err = capsys.readouterr().err
     assert "--gcs expects tcp:HOST:PORT" in err or "is not a number" in err
+
+
+TELEMETRY_RATE_PARAMS = {"ATTITUDE": "TEL_ATT_HZ", "LOCAL_POSITION_NED": "TEL_POS_HZ",
+                         "SYS_STATUS": "TEL_SYS_HZ", "TWIP_TRACKING": "TEL_TRK_HZ"}
+
+
+@needs_link
+def test_telemetry_arrives_at_its_configured_rates(spp_run):
+    g, params = spp_run.gcs, spp_run.params
+    t_end = g.t_last_s
+    expected = {name: params[p] for name, p in TELEMETRY_RATE_PARAMS.items()}
+    expected["HEARTBEAT"] = 1.0
+    for name, hz in expected.items():
+        assert hz > 0, name
+        ts = np.array(g.arrivals.get(name, []))
+        # count arrivals over a window starting 1 s after the first one
+        t0 = ts[0] + 1.0
+        n = int(np.sum(ts >= t0))
+        want = hz * (t_end - t0)
+        assert abs(n - want) <= 2 + 0.02 * want, (name, n, want)
+
+
+@needs_link
+def test_telemetry_content_matches_the_firmware(spp_run):
+    """ATTITUDE pitch is theta; LOCAL_POSITION_NED is (X, -Y); times in controller ms."""
+    log, g = spp_run.log, spp_run.gcs
+    k_rel = int(np.argmax(log["t_s"] >= 0))
+    t_boot = (np.arange(log["t_s"].size) - k_rel) * DT + spp_run.summary["hold_s"]
+    att = g.series_arrays("ATTITUDE")
+    pos = g.series_arrays("LOCAL_POSITION_NED")
+    for arr, cols in ((att, [("pitch", "est_theta_rad", 1.0)]),
+                      (pos, [("x", "est_x_m", 1.0), ("y", "est_y_m", -1.0)])):
+        k = np.rint(arr["time_boot_ms"] / 1000.0 / DT).astype(int)   # the tick it was sampled at
+        assert np.all(arr["t_s"] >= t_boot[k] - 1e-9)               # arrives after it was sampled
+        for field, col, sign in cols:
+            np.testing.assert_allclose(arr[field], sign * log[col][k], atol=1e-5)
+
+
+@needs_link
+def test_heartbeat_loss_in_track_balances_then_stops_upright():
+    """A ground station that stops its heartbeat 3 s into the run: the vehicle
+    switches from TRACK to BALANCE after FS_GCS_HOLD_S, later stops, never falls."""
+    from hil_sim.gcs import Command, GroundStation, WaitHeartbeat
+
+    d = load_dialect()
+
+    def ground(ep):
+        return GroundStation(ep, dialect=d, heartbeat_stop_s=3.0, script=[
+            WaitHeartbeat(), Wait(1.0),
+            Command(d.MAV_CMD_COMPONENT_ARM_DISARM, [1], name="arm"),
+            Command(d.MAV_CMD_DO_SET_MODE, [d.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 2], name="track")])
+
+    r = run_sil("circle", duration_s=16.0, link="spp", ground=ground, release_modes=("TRACK",))
+    fwp = Firmware().params()
+    hold, stop = fwp["FS_GCS_HOLD_S"], fwp["FS_GCS_STOP_S"]
+    log, s = r.log, r.summary
+    assert s["released"] and s["ended_by"] == "duration"
+    t_boot = log["t_s"] + s["hold_s"]
+    mode = log["mode"]
+    # the GCS's last heartbeat left at t = 2 s (1 Hz from t = 0, none from 3 s on) and
+    # reached the vehicle after the link's latency; HOLD follows FS_GCS_HOLD_S later
+    cfg = r.link.config
+    t_last_hb = 2.0
+    k_bal = int(np.argmax((mode == 1) & (log["t_s"] >= 0)))
+    assert mode[k_bal - 1] == 2 and log["t_s"][k_bal] > 0
+    lo = t_last_hb + cfg.latency_base_s + hold
+    hi = t_last_hb + cfg.latency_base_s + cfg.latency_jitter_max_s + hold + 2 * DT
+    assert lo - 1e-9 <= t_boot[k_bal] <= hi, (lo, t_boot[k_bal], hi)
+    assert np.all(mode[k_bal:] == 1)                     # BALANCE from then on, never back to TRACK
+    fs = s["link"]["firmware"]
+    assert fs["failsafe_holds"] == 1 and fs["failsafe_stops"] == 1 and fs["failsafe"] == 2
+    # upright and (after the stop) at a standstill
+    assert np.abs(log["theta_rad"]).max() < 0.3
+    late = t_boot > 3.0 + stop + 2.0
+    assert np.abs(log["v_mps"][late]).max() < 0.02
+    assert np.abs(log["theta_rad"][late]).max() < 0.01
