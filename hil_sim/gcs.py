@@ -13,9 +13,11 @@ class of the dialect: ``pytwip.mavlink_dialect`` when built, else
 advances the script one step at a time:
 
     default_script(params)   =  wait for the vehicle's HEARTBEAT
-                                PARAM_SET each parameter, wait for its PARAM_VALUE
-                                (retransmit on timeout; an echo that differs from
-                                the request is a refusal and fails the script)
+                                for each parameter: PARAM_REQUEST_READ (learn its
+                                MAV_PARAM_TYPE), PARAM_SET with that type, wait for
+                                the PARAM_VALUE echo (retransmit on timeout; an echo
+                                that differs from the request twice is a refusal
+                                and fails the script)
                                 wait ``settle_s`` (the estimator re-initialises
                                 on EST_YAW0 and re-acquires its UWB position)
                                 COMMAND_LONG ARM → COMMAND_ACK (retry while the
@@ -174,6 +176,8 @@ class GroundStation:
         self._sent_t: Optional[float] = None     # when its request was (last) sent
         self._attempts = 0
         self._rejects = 0
+        self._phase: Optional[str] = None     # SetParam: "read" (learn the type) or "set"
+        self._mismatches = 0
         self._next_hb_s: Optional[float] = None
         self.t_last_s: Optional[float] = None
         # records
@@ -230,12 +234,14 @@ class GroundStation:
                                                d.MAV_STATE_ACTIVE, 3))
 
     def send_param_set(self, name: str, value: float, param_type: Optional[int] = None) -> None:
+        """PARAM_SET with the entry's type as last reported by the vehicle (REAL32 if never seen)."""
         d = self.dialect
         ptype = param_type if param_type is not None else self.param_types.get(name, d.MAV_PARAM_TYPE_REAL32)
         self._send(d.MAVLink_param_set_message(self.target_sysid, self.target_compid,
                                                name.encode("ascii"), float(value), ptype))
 
     def send_param_request_read(self, name: str = "", index: int = -1) -> None:
+        """PARAM_REQUEST_READ by name (index -1) or by index."""
         self._send(self.dialect.MAVLink_param_request_read_message(
             self.target_sysid, self.target_compid, name.encode("ascii"), index))
 
@@ -321,6 +327,8 @@ class GroundStation:
         self._sent_t = None
         self._attempts = 0
         self._rejects = 0
+        self._phase = None
+        self._mismatches = 0
 
     def _run_script(self, t_s: float) -> None:
         # at most one step completes per poll, then the next one starts at once
@@ -332,6 +340,48 @@ class GroundStation:
                 self._step_t0 = t_s
             if not self._advance(step, t_s):
                 return
+
+    def _advance_param(self, step: "SetParam", t_s: float) -> bool:
+        """PARAM_REQUEST_READ first when the parameter's type is not known yet (the
+        set must carry the table's MAV_PARAM_TYPE), then PARAM_SET until the
+        PARAM_VALUE echo. An echo with another value is taken as a refusal only
+        when a second PARAM_SET gets the same answer (a late reply to an earlier
+        request can overtake nothing on an in-order link, but may follow it)."""
+        reading = self._phase == "read" or (self._phase is None and step.param not in self.param_types)
+        if self._phase is None:
+            self._phase = "read" if reading else "set"
+        for msg in self._pending_reply:
+            if msg.get_type() != "PARAM_VALUE" or msg.param_id != step.param or self._sent_t is None:
+                continue
+            self.param_log.append({"param": step.param, "op": self._phase, "t_send_s": self._sent_t,
+                                   "t_reply_s": t_s, "latency_s": t_s - self._sent_t,
+                                   "attempt": self._attempts, "value": float(msg.param_value)})
+            if self._phase == "read":
+                self._phase, self._sent_t, self._attempts = "set", None, 0
+                break
+            want = f32(step.value)
+            if float(msg.param_value) == want:
+                self._next_step(t_s, f"{step.name} = {want:g}")
+                return True
+            self._mismatches += 1
+            if self._mismatches >= 2:
+                self._fail(t_s, f"refused: vehicle kept {step.param} = {msg.param_value:g} "
+                                f"(requested {step.value:g})")
+                return False
+            self._sent_t = None          # ask once more
+            break
+        if self._sent_t is None or t_s - self._sent_t >= self.timeout_s:
+            if self._attempts > self.retries:
+                what = "PARAM_REQUEST_READ" if self._phase == "read" else "PARAM_SET"
+                self._fail(t_s, f"no PARAM_VALUE after {self._attempts} {what} attempts")
+                return False
+            if self._phase == "read":
+                self.send_param_request_read(step.param)
+            else:
+                self.send_param_set(step.param, step.value)
+            self._sent_t = t_s
+            self._attempts += 1
+        return False
 
     def _advance(self, step, t_s: float) -> bool:
         """Work on ``step``; True when it completed in this poll."""
@@ -351,26 +401,7 @@ class GroundStation:
                 self._fail(t_s, f"no matching vehicle HEARTBEAT within {step.timeout_s} s")
             return False
         if isinstance(step, SetParam):
-            for msg in self._pending_reply:
-                if msg.get_type() == "PARAM_VALUE" and msg.param_id == step.param and self._sent_t is not None:
-                    self.param_log.append({"param": step.param, "t_send_s": self._sent_t, "t_reply_s": t_s,
-                                           "latency_s": t_s - self._sent_t, "attempt": self._attempts,
-                                           "value": float(msg.param_value)})
-                    want = f32(step.value)
-                    if float(msg.param_value) == want:
-                        self._next_step(t_s, f"{step.name} = {want:g}")
-                        return True
-                    self._fail(t_s, f"refused: vehicle kept {step.param} = {msg.param_value:g} "
-                                    f"(requested {step.value:g})")
-                    return False
-            if self._sent_t is None or t_s - self._sent_t >= self.timeout_s:
-                if self._attempts > self.retries:
-                    self._fail(t_s, f"no PARAM_VALUE after {self._attempts} PARAM_SET attempts")
-                    return False
-                self.send_param_set(step.param, step.value)
-                self._sent_t = t_s
-                self._attempts += 1
-            return False
+            return self._advance_param(step, t_s)
         if isinstance(step, Command):
             for msg in self._pending_reply:
                 if msg.get_type() == "COMMAND_ACK" and msg.command == step.command and self._sent_t is not None:
@@ -446,7 +477,8 @@ class GroundStation:
             "commands": list(self.command_log),
             "command_latency_s": _lat_stats(lat),
             "param_latency_s": _lat_stats(plat),
-            "params_set": [p["param"] for p in self.param_log],
+            "params_set": [p["param"] for p in self.param_log
+                           if p["op"] == "set" and p["value"] == self.params_seen.get(p["param"])],
             "events": [{"t_s": t, "event": e} for t, e in self.events],
         }
 

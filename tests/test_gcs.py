@@ -36,6 +36,7 @@ class StubVehicle:
         self.mav = m.MAVLink(self.sink, 1, 1)
         self.mav.robust_parsing = True
         self.params = {"TRAJ_TYPE": 0.0, "CTRL_INNER": 2.0, "EST_YAW0": 0.0}
+        self.types = {"TRAJ_TYPE": m.MAV_PARAM_TYPE_UINT32, "CTRL_INNER": m.MAV_PARAM_TYPE_UINT32}
         self.drop_first, self.refuse, self.reject_arm = drop_first, set(refuse), reject_arm
         self.armed, self.mode = False, 0
         self.rx = []
@@ -48,7 +49,11 @@ class StubVehicle:
             if name in ("PARAM_SET", "COMMAND_LONG") and self.drop_first > 0:
                 self.drop_first -= 1
                 continue
-            if name == "PARAM_SET":
+            if name == "PARAM_REQUEST_READ":
+                self.mav.send(m.MAVLink_param_value_message(
+                    msg.param_id.encode(), self.params.get(msg.param_id, 0.0),
+                    self.types.get(msg.param_id, m.MAV_PARAM_TYPE_REAL32), len(self.params), 0))
+            elif name == "PARAM_SET":
                 if msg.param_id not in self.refuse:
                     self.params[msg.param_id] = msg.param_value
                 self.mav.send(m.MAVLink_param_value_message(
@@ -105,7 +110,10 @@ def test_default_script_configures_arms_and_tracks_a_stub_vehicle():
     # what the vehicle received, in order, decoded by pymavlink: the GCS's
     # heartbeat (sysid 255, compid 190, MAV_TYPE_GCS), the two sets, arm, mode
     kinds = [msg.get_type() for _, msg in veh.rx if msg.get_type() != "HEARTBEAT"]
-    assert kinds == ["PARAM_SET", "PARAM_SET", "COMMAND_LONG", "COMMAND_LONG"]
+    assert kinds == ["PARAM_REQUEST_READ", "PARAM_SET"] * 2 + ["COMMAND_LONG", "COMMAND_LONG"]
+    sets = [msg for _, msg in veh.rx if msg.get_type() == "PARAM_SET"]
+    assert [(x.param_id, x.param_value, x.param_type) for x in sets] == [
+        ("TRAJ_TYPE", 2.0, m.MAV_PARAM_TYPE_UINT32), ("EST_YAW0", f32(0.5), m.MAV_PARAM_TYPE_REAL32)]
     hb = [msg for _, msg in veh.rx if msg.get_type() == "HEARTBEAT"][0]
     assert hb.get_srcSystem() == 255 and hb.get_srcComponent() == 190 and hb.type == m.MAV_TYPE_GCS
     cmds = [msg for _, msg in veh.rx if msg.get_type() == "COMMAND_LONG"]
@@ -137,7 +145,8 @@ def test_lost_request_is_retransmitted_after_the_timeout():
     sets = [t for t, msg in veh.rx if msg.get_type() == "PARAM_SET"]
     assert len(sets) == 3                            # TRAJ_TYPE twice, then EST_YAW0
     assert sets[1] - sets[0] == pytest.approx(gcs.timeout_s, abs=0.006)
-    assert gcs.param_log[0]["attempt"] == 2
+    set_log = [p for p in gcs.param_log if p["op"] == "set"]
+    assert set_log[0]["attempt"] == 2
 
 
 def test_lost_command_is_resent_with_incremented_confirmation():
@@ -156,6 +165,8 @@ def test_refused_parameter_fails_the_script_with_the_reason():
     run_stub(gcs, veh, 10)
     assert gcs.failed and not gcs.done
     assert "refused" in gcs.failures[0] and "TRAJ_TYPE" in gcs.failures[0]
+    # a refusal is only concluded from two PARAM_SETs answered with the old value
+    assert sum(1 for _, msg in veh.rx if msg.get_type() == "PARAM_SET") == 2
     assert not veh.armed                               # the script stopped there
 
 
