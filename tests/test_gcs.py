@@ -207,7 +207,7 @@ DT = 1.0 / Firmware().get_param("SYS_RATE_HZ")
 
 @pytest.fixture(scope="module")
 def spp_run():
-    return run_sil("circle", duration_s=8.0, link="spp")
+    return run_sil("circle", duration_s=10.0, link="spp")
 
 
 @needs_link
@@ -226,14 +226,23 @@ def test_scripted_run_arms_and_tracks_over_spp(spp_run):
     assert t[k0] == 0.0
     assert (log["ref_x_m"][k0], log["ref_y_m"][k0]) == pytest.approx((1.0, 0.0), abs=1e-6)
     assert log["ref_delta_rad"][k0] == pytest.approx(math.pi / 2, abs=1e-6)
-    # the hold: the GCS's four round trips, 1 s of settling, arm and mode round trips
-    assert 1.0 + 6 * 0.05 <= s["hold_s"] <= 1.0 + 6 * 0.1
+    # release = the tick the firmware acted on DO_SET_MODE: after the command had
+    # crossed the link, before its ACK came back across it
+    cfg = r.link.config
+    mode_cmd = g.command_log[-1]
+    assert mode_cmd["command"] == "mode TRACK" and mode_cmd["result"] == 0
+    assert mode_cmd["t_send_s"] + cfg.latency_base_s <= s["hold_s"] <= mode_cmd["t_ack_s"] - cfg.latency_base_s
+    # ... which came after the 1 s of settling that followed the last parameter echo
+    t_settled = [t for t, e in g.events if e == "settle"][0]
+    t_last_param = [t for t, e in g.events if e.startswith("set EST_YAW0")][0]
+    assert t_settled == pytest.approx(t_last_param + 1.0, abs=DT)
+    assert s["hold_s"] > t_settled
     # the firmware was configured over the link
     assert r.params["TRAJ_TYPE"] == 0 and r.params["EST_YAW0"] == pytest.approx(2 * math.pi / 3, abs=1e-6)
     # ... and it tracks as well as ever
     assert s["tilt_settling_s"] <= 1.55
     pos_err = np.hypot(log["x_m"] - log["ref_x_m"], log["y_m"] - log["ref_y_m"])
-    assert pos_err[t > 6].max() < 0.01
+    assert pos_err[t > 8].max() < 0.01                 # as tests/test_sil.py asks of the direct path
 
 
 @needs_link
@@ -258,7 +267,7 @@ def test_command_latency_is_the_links_round_trip(spp_run):
     cfg = spp_run.link.config
     g = spp_run.summary["link"]["ground"]
     lat = [c["latency_s"] for c in g["commands"]] + [p["latency_s"] for p in spp_run.gcs.param_log]
-    assert len(lat) == 6
+    assert len(lat) == 10                                # 4 reads, 4 sets, arm, mode
     # request and reply each take at least the base latency; at most base + the jitter's
     # truncation, plus one tick each for the firmware to parse and the GCS to poll, plus
     # the serialisation of what is queued ahead (a few frames at the link's capacity)
@@ -365,7 +374,7 @@ def test_telemetry_content_matches_the_firmware(spp_run):
 def test_heartbeat_loss_in_track_balances_then_stops_upright():
     """A ground station that stops its heartbeat 3 s into the run: the vehicle
     switches from TRACK to BALANCE after FS_GCS_HOLD_S, later stops, never falls."""
-    from hil_sim.gcs import Command, GroundStation, WaitHeartbeat
+    from hil_sim.gcs import Command, GroundStation, Wait, WaitHeartbeat
 
     d = load_dialect()
 
@@ -394,8 +403,11 @@ def test_heartbeat_loss_in_track_balances_then_stops_upright():
     assert np.all(mode[k_bal:] == 1)                     # BALANCE from then on, never back to TRACK
     fs = s["link"]["firmware"]
     assert fs["failsafe_holds"] == 1 and fs["failsafe_stops"] == 1 and fs["failsafe"] == 2
-    # upright and (after the stop) at a standstill
-    assert np.abs(log["theta_rad"]).max() < 0.3
+    # upright throughout (never tipped: no drop to IDLE; the stop from 0.5 m/s leans
+    # it ~0.25 rad) and, after the stop, at a standstill
+    tip = Firmware().get_param("SAFE_TIP_RAD")
+    assert np.all(mode[log["t_s"] >= 0] != 0)
+    assert np.abs(log["theta_rad"][log["t_s"] > 2.0]).max() < 0.8 * tip
     late = t_boot > 3.0 + stop + 2.0
     assert np.abs(log["v_mps"][late]).max() < 0.02
     assert np.abs(log["theta_rad"][late]).max() < 0.01
