@@ -83,6 +83,10 @@ def _format_link(summary) -> str:
     if counts:
         lines.append("  received: " + ", ".join(
             f"{k} {v}" + (f" ({rates[k]:.1f} Hz)" if k in rates else "") for k, v in sorted(counts.items())))
+    bad = g.get("bad_frames_rx")
+    if bad:
+        lines.append("  ground station dropped: " + (", ".join(f"{k} {v}" for k, v in bad.items())
+                                                     if isinstance(bad, dict) else f"{bad} bad frames"))
     if g.get("failures"):
         lines.append("  GCS failures: " + "; ".join(g["failures"]))
     return "\n".join(lines)

@@ -411,3 +411,22 @@ def test_heartbeat_loss_in_track_balances_then_stops_upright():
     late = t_boot > 3.0 + stop + 2.0
     assert np.abs(log["v_mps"][late]).max() < 0.02
     assert np.abs(log["theta_rad"][late]).max() < 0.01
+
+
+@needs_link
+def test_lossy_link_still_gets_the_vehicle_tracking():
+    """SPP through a soft UART (0.5 % byte loss + 0.5 % corruption, stalls): frames
+    are lost both ways, the ground station retransmits, the run still starts and
+    every loss is counted where it happened."""
+    r = run_sil("circle", duration_s=3.0, link="spp", link_options={"preset": "hc05-115200-softserial"})
+    s, g = r.summary, r.gcs
+    assert s["released"] and g.done and not s["diverged"]
+    mock = s["link"]["mock"]
+    lost_up = mock["ground_to_vehicle"]["bytes_dropped"] + mock["ground_to_vehicle"]["bytes_corrupted"]
+    lost_down = mock["vehicle_to_ground"]["bytes_dropped"] + mock["vehicle_to_ground"]["bytes_corrupted"]
+    assert lost_up > 0 and lost_down > 0
+    fw = s["link"]["firmware"]
+    assert fw["drop_bad_crc"] + fw["drop_unknown_msgid"] + fw["drop_bad_length"] > 0
+    assert sum(g.bad_frames.values()) > 0
+    # some request needed more than one attempt
+    assert max([p["attempt"] for p in g.param_log] + [c["attempt"] for c in g.command_log]) > 1
