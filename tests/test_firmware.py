@@ -166,3 +166,26 @@ def test_deterministic_and_independent_instances():
     rb = run(b, 0.05)
     assert ra == rb
     assert ra != rc
+
+
+def test_track_needs_a_position_fix():
+    """TRACK is refused until UWB has initialised the position; BALANCE is not."""
+    fw2 = Firmware()
+    inp = fw2.inputs
+    for k in range(50):                               # never any UWB range
+        inp.tick = k
+        inp.imu_ok = 1
+        fw2.set_imu_burst(tilted(0.0))
+        inp.uwb_new_mask = 0
+        fw2.step()
+    fw2._k = 50
+    assert not fw2.outputs.flags & lib.TWIP_FLAG_POS_VALID
+    fw2.arm()
+    assert lib.twip_mode_check(fw2.raw, lib.TWIP_MODE_TRACK) == lib.TWIP_REASON_NO_POSITION
+    with pytest.raises(TwipError):
+        fw2.set_mode("TRACK")
+    fw2.set_mode("BALANCE")                           # balancing in place needs no position
+    feed(fw2, tilted(0.0), 1, uwb_every=1)            # a fix arrives
+    assert fw2.outputs.flags & lib.TWIP_FLAG_POS_VALID
+    fw2.set_mode("TRACK")
+    assert fw2.mode == "TRACK"

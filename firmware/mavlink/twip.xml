@@ -67,6 +67,9 @@
       <entry value="7" name="TWIP_CMD_REASON_INTERNAL">
         <description>The firmware refused for another internal reason (e.g. the controller could not be reset).</description>
       </entry>
+      <entry value="8" name="TWIP_CMD_REASON_NO_POSITION">
+        <description>TRACK needs a position: no UWB fix has initialised the estimator yet.</description>
+      </entry>
     </enum>
     <enum name="TWIP_FAILSAFE">
       <description>Ground-station heartbeat failsafe stage (TWIP_TRACKING.failsafe).</description>

@@ -195,7 +195,8 @@ _Static_assert((int)TWIP_REASON_ATTITUDE_NOT_READY == (int)TWIP_CMD_REASON_ATTIT
                (int)TWIP_REASON_NOT_ARMED == (int)TWIP_CMD_REASON_NOT_ARMED &&
                (int)TWIP_REASON_GCS_LINK_LOST == (int)TWIP_CMD_REASON_GCS_LINK_LOST &&
                (int)TWIP_REASON_BAD_PARAM == (int)TWIP_CMD_REASON_BAD_PARAM &&
-               (int)TWIP_REASON_INTERNAL == (int)TWIP_CMD_REASON_INTERNAL,
+               (int)TWIP_REASON_INTERNAL == (int)TWIP_CMD_REASON_INTERNAL &&
+               (int)TWIP_REASON_NO_POSITION == (int)TWIP_CMD_REASON_NO_POSITION,
                "refusal reasons differ from the dialect's TWIP_CMD_REASON");
 _Static_assert((int)TWIP_FS_STOP == (int)TWIP_FAILSAFE_STOP && (int)TWIP_FS_HOLD == (int)TWIP_FAILSAFE_HOLD,
                "failsafe stages differ from the dialect's TWIP_FAILSAFE");

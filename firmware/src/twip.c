@@ -457,6 +457,9 @@ uint8_t twip_mode_check(const twip_fw_t *fw, uint8_t mode)
   if ((mode == TWIP_MODE_TRACK || mode == TWIP_MODE_MANUAL) && gcs_lost(fw, fw->tick)) {
     return TWIP_REASON_GCS_LINK_LOST;
   }
+  if (mode == TWIP_MODE_TRACK && !fw->est.pos_valid) {
+    return TWIP_REASON_NO_POSITION; /* tracking needs to know where the vehicle is */
+  }
   return TWIP_REASON_NONE;
 }
 

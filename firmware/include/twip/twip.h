@@ -93,7 +93,8 @@ typedef enum {
   TWIP_REASON_NOT_ARMED = 4,
   TWIP_REASON_GCS_LINK_LOST = 5,
   TWIP_REASON_BAD_PARAM = 6,
-  TWIP_REASON_INTERNAL = 7
+  TWIP_REASON_INTERNAL = 7,
+  TWIP_REASON_NO_POSITION = 8
 } twip_reason_t;
 
 /** Bit of twip_param_desc_t.groups: the entry may be written while armed. */
