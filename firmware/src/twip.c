@@ -234,68 +234,63 @@ static twip_status_t derive(twip_cfg_t *c)
   return TWIP_OK;
 }
 
-/* Initialise the modules of `groups` into `dst` from `c`. Stops at the first
- * refusal. */
-static twip_status_t init_modules(twip_fw_t *dst, const twip_cfg_t *c, uint32_t groups)
+/* Where init_into() puts each module's context: the live modules, or the
+ * scratch area where a configuration is tried without touching them. */
+typedef struct {
+  twip_imu_t *imu;
+  twip_attitude_t *att;
+  twip_odometry_t *odo;
+  twip_uwb_t *uwb;
+  twip_estimator_t *est;
+  twip_traj_t *traj;
+  twip_control_t *ctrl;
+} module_set_t;
+
+/* Initialise the modules of `groups` from `c`; stops at the first refusal. */
+static twip_status_t init_into(const module_set_t *m, const twip_cfg_t *c, uint32_t groups)
 {
   twip_status_t st = TWIP_OK;
   if (st == TWIP_OK && (groups & G_IMU) != 0u) {
-    st = twip_imu_init(&dst->imu, &c->imu);
+    st = twip_imu_init(m->imu, &c->imu);
   }
   if (st == TWIP_OK && (groups & G_ATT) != 0u) {
-    st = twip_attitude_init(&dst->att, &c->att);
+    st = twip_attitude_init(m->att, &c->att);
   }
   if (st == TWIP_OK && (groups & G_ODO) != 0u) {
-    st = twip_odometry_init(&dst->odo, &c->odo);
+    st = twip_odometry_init(m->odo, &c->odo);
   }
   if (st == TWIP_OK && (groups & G_UWB) != 0u) {
-    st = twip_uwb_init(&dst->uwb, &c->uwb);
+    st = twip_uwb_init(m->uwb, &c->uwb);
   }
   if (st == TWIP_OK && (groups & G_EST) != 0u) {
-    st = twip_estimator_init(&dst->est, &c->est);
+    st = twip_estimator_init(m->est, &c->est);
     if (st == TWIP_OK) {
-      st = twip_estimator_set_heading(&dst->est, c->yaw0_rad);
+      st = twip_estimator_set_heading(m->est, c->yaw0_rad);
     }
   }
   if (st == TWIP_OK && (groups & G_TRAJ) != 0u) {
-    st = twip_traj_init(&dst->traj, &c->traj);
+    st = twip_traj_init(m->traj, &c->traj);
   }
   if (st == TWIP_OK && (groups & G_CTRL) != 0u) {
-    st = twip_control_init(&dst->ctrl, &c->ctrl);
+    st = twip_control_init(m->ctrl, &c->ctrl);
   }
   return st;
 }
 
-/* Validate cfg with every module of `groups`, in the firmware's scratch area,
- * without touching the live modules. */
+/* (Re)initialise the live modules of `groups`. */
+static twip_status_t init_modules(twip_fw_t *fw, const twip_cfg_t *c, uint32_t groups)
+{
+  const module_set_t m = {&fw->imu, &fw->att, &fw->odo, &fw->uwb, &fw->est, &fw->traj, &fw->ctrl};
+  return init_into(&m, c, groups);
+}
+
+/* Validate cfg with every module of `groups`, in the firmware's scratch area
+ * (static memory, one module at a time), without touching the live modules. */
 static twip_status_t try_modules(twip_fw_t *fw, const twip_cfg_t *c, uint32_t groups)
 {
-  twip_status_t st = TWIP_OK;
-  if (st == TWIP_OK && (groups & G_IMU) != 0u) {
-    st = twip_imu_init(&fw->scratch.imu, &c->imu);
-  }
-  if (st == TWIP_OK && (groups & G_ATT) != 0u) {
-    st = twip_attitude_init(&fw->scratch.att, &c->att);
-  }
-  if (st == TWIP_OK && (groups & G_ODO) != 0u) {
-    st = twip_odometry_init(&fw->scratch.odo, &c->odo);
-  }
-  if (st == TWIP_OK && (groups & G_UWB) != 0u) {
-    st = twip_uwb_init(&fw->scratch.uwb, &c->uwb);
-  }
-  if (st == TWIP_OK && (groups & G_EST) != 0u) {
-    st = twip_estimator_init(&fw->scratch.est, &c->est);
-    if (st == TWIP_OK) {
-      st = twip_estimator_set_heading(&fw->scratch.est, c->yaw0_rad);
-    }
-  }
-  if (st == TWIP_OK && (groups & G_TRAJ) != 0u) {
-    st = twip_traj_init(&fw->scratch.traj, &c->traj);
-  }
-  if (st == TWIP_OK && (groups & G_CTRL) != 0u) {
-    st = twip_control_init(&fw->scratch.ctrl, &c->ctrl);
-  }
-  return st;
+  const module_set_t m = {&fw->scratch.imu, &fw->scratch.att, &fw->scratch.odo, &fw->scratch.uwb,
+                          &fw->scratch.est, &fw->scratch.traj, &fw->scratch.ctrl};
+  return init_into(&m, c, groups);
 }
 
 twip_status_t twip_init(twip_fw_t *fw, const twip_cfg_t *cfg)
