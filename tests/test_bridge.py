@@ -19,7 +19,12 @@ from pathlib import Path
 
 import pytest
 
-ROOT = Path(__file__).resolve().parents[1]
+import pytwip
+
+# The folder holding the pytwip this test imported (site-packages after
+# `pip install`, the checkout for an in-place build), so the subprocesses run
+# the same build and never a source tree without the compiled extension.
+PKG_ROOT = Path(pytwip.__file__).resolve().parents[1]
 
 CLIENT = r'''
 import json, math, os, sys, time
@@ -168,7 +173,7 @@ def _kill(p):
 
 def test_real_pymavlink_client_arms_and_tracks_through_the_bridge(tmp_path):
     port = free_port()
-    env = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    env = dict(os.environ, PYTHONPATH=str(PKG_ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
     out_dir = tmp_path / "run"
     sim = subprocess.Popen([sys.executable, "-m", "pytwip.cli", "sil", "--traj", "circle",
                             "--gcs", f"tcp:127.0.0.1:{port}", "--realtime", "--duration", "5",

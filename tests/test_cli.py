@@ -53,6 +53,16 @@ def test_bad_parameter_override_is_refused(tmp_path, capsys):
     assert "SYS_RATE_HZ" in capsys.readouterr().err
 
 
-def test_console_script_entry_point():
-    r = subprocess.run([sys.executable, "-m", "pytwip.cli", "sil", "--help"], capture_output=True, text=True)
-    assert r.returncode == 0 and "--traj" in r.stdout
+def test_module_entry_point_runs_a_simulation(tmp_path):
+    """`python -m pytwip.cli` from a neutral folder runs the same build as this test."""
+    import os
+    from pathlib import Path
+
+    import pytwip
+    env = dict(os.environ, PYTHONPATH=str(Path(pytwip.__file__).resolve().parents[1]))
+    r = subprocess.run([sys.executable, "-m", "pytwip.cli", "sil", "--traj", "circle", "--duration", "1",
+                        "--no-plot", "--json", "--out", "out"], capture_output=True, text=True, cwd=tmp_path,
+                       env=env, timeout=120)
+    assert r.returncode == 0, r.stderr
+    assert json.loads(r.stdout)["traj"] == "circle"
+    assert (tmp_path / "out" / "summary.json").exists()
