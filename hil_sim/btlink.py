@@ -368,6 +368,12 @@ class _Direction:
         raise ValueError(f"{self.name}: time went backwards ({t!r} s after {self._t!r} s); "
                          "calls on one direction need non-decreasing sim time")
 
+    def _offer(self, n: int, t: float) -> None:
+        """Account an offered write of n > 0 bytes at time t."""
+        if self.t_first_offer is None:
+            self.t_first_offer = t
+        self.offered += n
+
     # -- delivery
     def _push(self, t_first: float, dt: float, data: bytes) -> None:
         if not self._out:
@@ -477,9 +483,7 @@ class _IdealDirection(_Direction):
         n = len(data)
         if not n:
             return 0
-        if self.t_first_offer is None:
-            self.t_first_offer = t
-        self.offered += n
+        self._offer(n, t)
         self.accepted += n
         self.writes += 1
         self._push(t, 0.0, bytes(data))
@@ -598,9 +602,7 @@ class _SppDirection(_Direction):
         n = len(data)
         if not n:
             return 0
-        if self.t_first_offer is None:
-            self.t_first_offer = t
-        self.offered += n
+        self._offer(n, t)
         room = self._fifo - self._backlog(t)
         if n > room:
             self.drop_overflow += n - max(room, 0)
@@ -847,9 +849,7 @@ class _BleDirection(_Direction):
         n = len(data)
         if not n:
             return 0
-        if self.t_first_offer is None:
-            self.t_first_offer = t
-        self.offered += n
+        self._offer(n, t)
         if self._flush and self._clk.disconnects and self._clk.disconnected_at(t):
             self.drop_disconnect += n
             return 0
