@@ -237,6 +237,7 @@ def run_sil(traj: str = "hexagon", ctrl: str = "2S-B", duration_s: Optional[floa
     gcs_period = None if gcs_rate_hz is None else 1.0 / gcs_rate_hz
     next_poll = 0.0
     armed_bit = lib.TWIP_FLAG_ARMED
+    POS_VALID = lib.TWIP_FLAG_POS_VALID
     track_code = MODES["TRACK"]
     t_wall0 = time.perf_counter()
     k = 0
@@ -288,7 +289,8 @@ def run_sil(traj: str = "hexagon", ctrl: str = "2S-B", duration_s: Optional[floa
         cols["delta_rad"][k] = _wrap(s[2])
         cols["v_mps"][k], cols["w_radps"][k] = s[3], s[4]
         cols["theta_rad"][k], cols["theta_rate_radps"][k] = s[5], s[6]
-        cols["est_x_m"][k], cols["est_y_m"][k] = est.x_m, est.y_m
+        if out.flags & POS_VALID:           # no position estimate before the first UWB fix
+            cols["est_x_m"][k], cols["est_y_m"][k] = est.x_m, est.y_m
         cols["est_delta_rad"][k] = est.delta_rad
         cols["est_v_mps"][k], cols["est_w_radps"][k] = est.v_mps, est.w_radps
         cols["est_theta_rad"][k], cols["est_theta_rate_radps"][k] = est.theta_rad, est.theta_rate_radps
@@ -385,6 +387,18 @@ def link_summary(kind: str, cmd_link, fw, client, t_release_boot_s=None) -> dict
     }
 
 
+def _anchors_worth_drawing(log, anchors_m):
+    """The UWB anchors, unless drawing them would shrink the path to a speck
+    (the path's extent is under a third of the anchors')."""
+    xs = np.concatenate([log["x_m"], log["ref_x_m"]])
+    ys = np.concatenate([log["y_m"], log["ref_y_m"]])
+    ax = np.array([a[0] for a in anchors_m])
+    ay = np.array([a[1] for a in anchors_m])
+    path = max(np.nanmax(xs) - np.nanmin(xs), np.nanmax(ys) - np.nanmin(ys))
+    span = max(ax.max() - ax.min(), ay.max() - ay.min())
+    return [a[:2] for a in anchors_m] if path * 3 >= span else None
+
+
 def write_outputs(result: SilResult, out_dir, plot: bool = True) -> Path:
     """summary.json, log.csv, params.json and (optionally) plot.png into out_dir."""
     from pytwip.metrics import json_safe
@@ -398,5 +412,5 @@ def write_outputs(result: SilResult, out_dir, plot: bool = True) -> Path:
         from pytwip.plots import plot_run
 
         plot_run(result.log, result.summary, out / "plot.png",
-                 anchors=[a[:2] for a in result.anchors_m])
+                 anchors=_anchors_worth_drawing(result.log, result.anchors_m))
     return out
