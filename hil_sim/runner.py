@@ -38,15 +38,17 @@ import numpy as np
 from pytwip.firmware import MODES, Firmware, TRAJECTORIES, lib, parse_ctrl
 from pytwip.metrics import LOG_COLUMNS, kanayama_errors, summarize, write_log_csv
 
-from .actuators import make_actuators
+from .faults import FaultSchedule
 from .plant import Accelerations, Plant, PlantParams
-from .sensors import make_sensors
+from .world import make_world
 
 THETA0_RAD = 0.2
 PLANT_RATE_HZ = 1000.0
 HOLD_S = 1.0
 FELL_RAD = math.pi / 2
 AFTER_FALL_S = 0.5
+#: extra hold beyond the firmware's CAL_TIME_S (gyro calibration while still)
+CAL_MARGIN_S = 0.5
 
 
 def default_duration_s(traj: str) -> float:
@@ -94,12 +96,22 @@ def make_command_link(kind: str, seed: int = 0, options: Optional[dict] = None):
     return make_link(kind, seed=seed, **(options or {}))
 
 
+#: columns the world adds to pytwip.metrics.LOG_COLUMNS: the torques the motors
+#: applied (end of the tick), the UWB ranges delivered this tick (bit mask),
+#: those carrying an NLOS / outlier / fault error, the firmware's cumulative
+#: UWB counters (ranges accepted / rejected by the uwb module, fixes accepted /
+#: gated by the estimator) and the active faults (bit i: fault i of the summary)
+WORLD_COLUMNS = ("tau_l_applied_nm", "tau_r_applied_nm", "uwb_new_mask", "uwb_corrupt_mask",
+                 "fw_uwb_accepted", "fw_uwb_rejected", "fw_fix_accepted", "fw_fix_rejected",
+                 "fault_mask")
+
+
 class _Log:
     """Column arrays that grow (the hold before release has no fixed length)."""
 
     def __init__(self, n: int):
         self.n = max(16, n)
-        self.cols = {k: np.full(self.n, np.nan) for k in LOG_COLUMNS}
+        self.cols = {k: np.full(self.n, np.nan) for k in LOG_COLUMNS + WORLD_COLUMNS}
 
     def ensure(self, k: int) -> Dict[str, np.ndarray]:
         if k >= self.n:
@@ -126,7 +138,9 @@ def run_sil(traj: str = "hexagon", ctrl: str = "2S-B", duration_s: Optional[floa
             ground: Optional[Callable] = None, release_modes: Optional[Sequence[str]] = None,
             release_timeout_s: Optional[float] = None, wait_wall_s: Optional[float] = None,
             realtime: bool = False, gcs_rate_hz: Optional[float] = None,
-            firmware_factory: Optional[Callable] = None) -> SilResult:
+            firmware_factory: Optional[Callable] = None,
+            faults: Sequence = (), plant_overrides: Optional[Dict[str, float]] = None,
+            sensor_overrides: Optional[Dict[str, float]] = None) -> SilResult:
     """Run one closed-loop simulation; returns the log and the summary.
 
     ``link="none"``: the rig arms the firmware and switches it to TRACK through
@@ -145,6 +159,14 @@ def run_sil(traj: str = "hexagon", ctrl: str = "2S-B", duration_s: Optional[floa
     (:class:`SilError` otherwise); an external client within ``wait_wall_s``
     wall-clock seconds (else the run ends unreleased). ``realtime`` paces the
     simulation to wall-clock time.
+
+    ``profile``: the world (``hil_sim.world``: ``paper`` exact sensors and
+    actuators, ``realistic`` noisy ones with motor lag and a tick of delay);
+    ``faults``: ``--fault`` specs (``hil_sim.faults``; times on the run clock,
+    t = 0 at release); ``plant_overrides`` (e.g. ``{"m": 2.4}``) change the
+    simulated vehicle only (the firmware keeps its nominal model);
+    ``sensor_overrides`` (e.g. ``{"uwb.sigma_m": 0.2}``) the world's sensors
+    and actuators. Every run is reproducible from ``seed``.
     """
     if traj not in TRAJECTORIES:
         raise ValueError(f"unknown trajectory {traj!r}; choose from {sorted(TRAJECTORIES)}")
@@ -170,8 +192,23 @@ def run_sil(traj: str = "hexagon", ctrl: str = "2S-B", duration_s: Optional[floa
     rate_hz = rig.get_param("SYS_RATE_HZ")
     dt = 1.0 / rate_hz
     substeps = max(1, round(plant_rate_hz / rate_hz))
-    pp = plant_params or PlantParams()
     anchors = [[rig.get_param(f"UWB_A{i}_{a}") for a in "XYZ"] for i in range(4)]
+    # the world is built to the firmware's configuration (same ranges, CPR, mount,
+    # anchors, torque limit); the plant may differ from the firmware's model
+    world = make_world(profile, seed=seed, plant_overrides=plant_overrides,
+                       sensor_overrides=sensor_overrides,
+                       faults=FaultSchedule.from_specs(faults, len(anchors)),
+                       plant_params=plant_params, tick_hz=rate_hz,
+                       h_imu_m=rig.get_param("ATT_MOUNT_H"),
+                       accel_fs_sel=int(rig.get_param("IMU_ACC_FS")),
+                       gyro_fs_sel=int(rig.get_param("IMU_GYRO_FS")),
+                       cpr=int(rig.get_param("ODO_CPR")), anchors_m=anchors,
+                       h_tag_m=rig.get_param("EST_TAG_H"),
+                       tau_max_nm=rig.get_param("CTRL_TAU_MAX"))
+    pp = world.plant_params
+    rig_params = rig.params()
+    if "CAL_TIME_S" in rig_params:      # the firmware calibrates the gyro while held still
+        hold_s = max(hold_s, rig_params["CAL_TIME_S"] + CAL_MARGIN_S)
 
     make_fw = firmware_factory or Firmware
     cmd_link = client = None
@@ -209,16 +246,20 @@ def run_sil(traj: str = "hexagon", ctrl: str = "2S-B", duration_s: Optional[floa
         fw.set_param("EST_YAW0", d0)
         release_codes = set()
 
-    # the rig is built to the firmware's configuration (same ranges, CPR, mount, anchors)
-    sensors = make_sensors(profile, pp, tick_hz=rate_hz, h_imu_m=rig.get_param("ATT_MOUNT_H"),
-                           accel_fs_sel=int(rig.get_param("IMU_ACC_FS")),
-                           gyro_fs_sel=int(rig.get_param("IMU_GYRO_FS")),
-                           cpr=int(rig.get_param("ODO_CPR")), anchors_m=anchors,
-                           h_tag_m=rig.get_param("EST_TAG_H"))
-    sensors.reset(seed)
-    actuators = make_actuators(profile)
-    actuators.reset(seed)
-    plant = Plant(pp, {"x": x0, "y": y0, "delta": d0, "theta": theta0_rad}, substeps=substeps)
+    if world.imu_device is not None:
+        if hasattr(fw, "boot_imu"):
+            fw.boot_imu(world.imu_device)      # the firmware's own start-up over I2C
+        else:                                  # this firmware has no I2C start-up: the rig's
+            world.configure_device(int(rig.get_param("IMU_ACC_FS")),
+                                   int(rig.get_param("IMU_GYRO_FS")))
+    actuators = world.actuators
+    per_substep = world.imu_device is not None or actuators.lag_s > 0.0
+    plant = Plant(pp, {"x": x0, "y": y0, "delta": d0, "theta": theta0_rad},
+                  substeps=1 if per_substep else substeps)
+    h_sub = dt / substeps
+    faults_sched = world.faults
+    n_faults = len(faults_sched)
+    fw_uwb, fw_est = fwp_uwb_est(fw)
 
     n_hold = int(round(hold_s * rate_hz))
     n_run = int(math.floor(duration_s * rate_hz + 1e-9)) + 1
@@ -252,14 +293,16 @@ def run_sil(traj: str = "hexagon", ctrl: str = "2S-B", duration_s: Optional[floa
             fw.arm()
             fw.set_mode("TRACK")
             released, k_rel = True, k
+        t_run = (k - k_rel) * dt if k_rel is not None else None
+        link_down = world.link_down(t_run)
         if use_link:
             rx = cmd_link.vehicle.read(t_boot)
-            if rx:
+            if rx and not link_down:          # link-loss: what arrives is lost
                 fw.link_rx(rx)
         s = plant.state
-        frame = sensors.sample(k, s, acc)
+        frame = world.sample(k, s, acc, t_run)
         inp.tick = k
-        inp.imu_ok = 1
+        inp.imu_ok = frame.imu_ok
         fw.set_imu_burst(frame.imu_raw)
         inp.enc_left = frame.enc_left
         inp.enc_right = frame.enc_right
@@ -275,7 +318,8 @@ def run_sil(traj: str = "hexagon", ctrl: str = "2S-B", duration_s: Optional[floa
                 tx = fw.link_tx(4096)
                 if not tx:
                     break
-                cmd_link.vehicle.write(tx, t_boot)
+                if not link_down:
+                    cmd_link.vehicle.write(tx, t_boot)
             if gcs_period is None or t_boot >= next_poll - 1e-12:
                 client.poll(t_boot)
                 if gcs_period is not None:
@@ -303,11 +347,36 @@ def run_sil(traj: str = "hexagon", ctrl: str = "2S-B", duration_s: Optional[floa
         cols["s1"][k], cols["s2"][k] = co.s1_radps, co.s2_radps
         cols["v_d_mps"][k], cols["w_d_radps"][k] = co.v_d_mps, co.w_d_radps
         cols["mode"][k] = mode
+        cols["uwb_new_mask"][k] = frame.uwb_new_mask
+        cols["uwb_corrupt_mask"][k] = frame.uwb_corrupt_mask
+        if fw_uwb is not None:
+            cols["fw_uwb_accepted"][k] = sum(fw_uwb.n_accepted)
+            cols["fw_uwb_rejected"][k] = sum(fw_uwb.n_rejected)
+        if fw_est is not None:
+            cols["fw_fix_accepted"][k] = fw_est.n_fix_accepted
+            cols["fw_fix_rejected"][k] = fw_est.n_fix_rejected
+        if n_faults:
+            fm = 0
+            for i, f in enumerate(faults_sched.faults):
+                if t_run is not None and (f.active(t_run) or (f.duration_s == 0.0 and
+                                                               f.t_s <= t_run < f.t_s + dt)):
+                    fm |= 1 << i
+            cols["fault_mask"][k] = fm
 
         if released:
-            tl, tr = actuators.apply(k, tau_l, tau_r)
-            plant.step(tl, tr, dt)
-            acc = plant.accelerations()
+            actuators.command(tau_l, tau_r)
+            world.apply_instant_faults(plant, t_run)
+            if per_substep:
+                for j in range(substeps):
+                    tl, tr = actuators.substep(h_sub)
+                    plant.step(tl, tr, h_sub)
+                    acc = plant.accelerations()
+                    world.advance_imu(t_boot + (j + 1) * h_sub, plant.state, acc)
+            else:
+                tl, tr = actuators.substep(dt)
+                plant.step(tl, tr, dt)
+                acc = plant.accelerations()
+            cols["tau_l_applied_nm"][k], cols["tau_r_applied_nm"][k] = tl, tr
             if fell_at is None and abs(plant.state[5]) > FELL_RAD:
                 fell_at = k
             if fell_at is not None and k - fell_at > AFTER_FALL_S * rate_hz:
@@ -316,7 +385,12 @@ def run_sil(traj: str = "hexagon", ctrl: str = "2S-B", duration_s: Optional[floa
             if k - k_rel + 1 >= n_run:
                 k_end = k + 1
                 break
-        elif use_link:
+        else:
+            if world.imu_device is not None:   # held still: the IMU sees gravity only
+                for j in range(substeps):
+                    world.advance_imu(t_boot + (j + 1) * h_sub, plant.state, held)
+            cols["tau_l_applied_nm"][k] = cols["tau_r_applied_nm"][k] = 0.0
+        if not released and use_link:
             if getattr(client, "failed", False) and ground is None:
                 raise SilError("the scripted ground station failed before release: "
                                + "; ".join(client.failures))
@@ -363,11 +437,39 @@ def run_sil(traj: str = "hexagon", ctrl: str = "2S-B", duration_s: Optional[floa
     summary["plant_rate_hz"] = rate_hz * substeps
     summary["hold_s"] = (k_rel if k_rel is not None else k_end) * dt
     summary["link_kind"] = link
+    summary["world"] = world.summary()
+    summary["faults"] = faults_sched.as_list()
+    summary["fault_spans"] = faults_sched.spans()
+    summary["uwb_rejections"] = uwb_rejections(fw_uwb, fw_est, world)
     if use_link:
         summary["link"] = link_summary(link, cmd_link, fw, client, t_release_boot_s=(
             k_rel * dt if k_rel is not None else None))
     return SilResult(log=log, summary=summary, params=fw.params(), anchors_m=anchors,
                      gcs=client, link=cmd_link)
+
+
+def fwp_uwb_est(fw):
+    """The firmware's uwb module and estimator structs (for their counters), or None."""
+    raw = getattr(fw, "raw", None)
+    return getattr(raw, "uwb", None), getattr(raw, "est", None)
+
+
+def uwb_rejections(fw_uwb, fw_est, world) -> dict:
+    """What the firmware did with the world's ranges: per-anchor accepted /
+    rejected counts of its uwb module, the estimator's accepted / gated fixes,
+    and how many ranges the world corrupted (NLOS, outliers, fault bias)."""
+    out = {}
+    if fw_uwb is not None:
+        n = len(world.uwb.anchors_m)
+        out["uwb_accepted"] = [int(fw_uwb.n_accepted[i]) for i in range(n)]
+        out["uwb_rejected"] = [int(fw_uwb.n_rejected[i]) for i in range(n)]
+    if fw_est is not None:
+        for name in ("n_fix_accepted", "n_fix_rejected"):
+            if hasattr(fw_est, name):
+                out[name[2:]] = int(getattr(fw_est, name))
+    st = world.uwb.stats
+    out["world_corrupted"] = int(st.get("nlos", 0) + st.get("outliers", 0) + st.get("fault_biased", 0))
+    return out
 
 
 def link_summary(kind: str, cmd_link, fw, client, t_release_boot_s=None) -> dict:
@@ -412,5 +514,6 @@ def write_outputs(result: SilResult, out_dir, plot: bool = True) -> Path:
         from pytwip.plots import plot_run
 
         plot_run(result.log, result.summary, out / "plot.png",
-                 anchors=_anchors_worth_drawing(result.log, result.anchors_m))
+                 anchors=_anchors_worth_drawing(result.log, result.anchors_m),
+                 spans=[tuple(sp) for sp in result.summary.get("fault_spans") or ()] or None)
     return out

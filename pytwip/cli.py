@@ -2,6 +2,8 @@
 
     pytwip sil --traj hexagon [--ctrl 2S-B] [--duration S] [--seed N] [--out DIR] [--json]
                [--link {spp,ble,ideal,none}] [--gcs tcp:HOST:PORT] [--realtime]
+               [--profile {paper,realistic}] [--fault SPEC ...] [--plant NAME=V,...]
+               [--sensor GROUP.NAME=V,...]
 
 runs the firmware in the loop against the simulated vehicle and reports the
 paper's metrics, writing summary.json, log.csv and plot.png to DIR.
@@ -13,6 +15,15 @@ picks the mock (``none``: the rig drives the firmware's C API directly).
 client (pymavlink, MAVProxy) and bridges it to the firmware through the mock;
 the vehicle waits in IDLE for its commands. ``--realtime`` paces simulated
 time to the wall clock.
+
+``--profile realistic`` simulates noisy sensors (UWB noise, bias, NLOS,
+outliers, dropouts; the MPU-6050 device model when present) and motors with a
+torque limit, a first-order lag and a tick of computation delay; ``--fault``
+injects repeatable faults (``uwb-dropout@T+D``, ``uwb-nlos@T+D:BIAS[:ANCHOR]``,
+``push@T:IMPULSE``, ``imu-stuck@T+D``, ``encoder-glitch@T[:WHEEL]``,
+``link-loss@T+D``; t = 0 at release); ``--plant m=2.4,l=0.12`` changes the
+simulated vehicle (not the firmware's model); ``--sensor uwb.sigma_m=0.2``
+the world's sensor and actuator figures.
 """
 from __future__ import annotations
 
@@ -23,7 +34,7 @@ import time
 from pathlib import Path
 
 TRAJ_CHOICES = ("circle", "trifolium", "hexagon")
-PROFILES = ("paper",)
+PROFILES = ("paper", "realistic")
 LINK_CHOICES = ("spp", "ble", "ideal", "none")
 
 
@@ -48,6 +59,50 @@ def _parse_set(items):
         except ValueError:
             raise SystemExit(f"pytwip: --set {name}: {value!r} is not a number") from None
     return out
+
+
+def _parse_kv_list(flag: str, items):
+    """``["m=2.4,l=0.12", "J_w=4e-5"]`` -> {"m": 2.4, "l": 0.12, "J_w": 4e-5} (names kept as written)."""
+    out = {}
+    for item in items or []:
+        for part in item.split(","):
+            if not part.strip():
+                continue
+            name, sep, value = part.partition("=")
+            if not sep or not name.strip():
+                raise SystemExit(f"pytwip: {flag} expects NAME=VALUE[,NAME=VALUE...], got {part!r}")
+            try:
+                out[name.strip()] = float(value)
+            except ValueError:
+                raise SystemExit(f"pytwip: {flag} {name.strip()}: {value!r} is not a number") from None
+    return out
+
+
+def _format_world(summary) -> str:
+    w = summary.get("world")
+    if not w:
+        return ""
+    lines = [f"world: {w.get('profile')} (seed {w.get('seed')}, IMU {w.get('imu_model')})"]
+    if w.get("config", {}).get("plant_overrides"):
+        lines.append("  plant overrides: " + ", ".join(
+            f"{k}={v:g}" for k, v in w["config"]["plant_overrides"].items()))
+    u = w.get("uwb") or {}
+    lines.append("  UWB ranges: " + ", ".join(f"{k} {v}" for k, v in u.items()))
+    rj = summary.get("uwb_rejections") or {}
+    if rj:
+        lines.append("  firmware: " + ", ".join(
+            f"{k} {v}" for k, v in rj.items() if k != "world_corrupted"))
+    a = w.get("actuators") or {}
+    if a:
+        lines.append(f"  actuators: limit {a['tau_max_nm']:.3f} N m, lag {a['lag_s'] * 1e3:.1f} ms, "
+                     f"delay {a['delay_ticks']} tick(s); max applied {a['max_abs_applied_nm']:.3f} N m, "
+                     f"saturated ticks {a['saturated_ticks']}")
+    for f in summary.get("faults") or []:
+        lines.append(f"  fault {f['spec']}: {f['t_s']:g} .. {f['t_end_s']:g} s")
+    for p in w.get("pushes") or []:
+        lines.append(f"  push at {p['t_s']:.3f} s: dv {p['dv_mps']:+.3f} m/s, "
+                     f"dtheta_rate {p['dtheta_rate_radps']:+.3f} rad/s")
+    return "\n".join(lines)
 
 
 def _format_link(summary) -> str:
@@ -115,9 +170,19 @@ def cmd_sil(args) -> int:
         print("pytwip sil: --wait-timeout must be positive", file=sys.stderr)
         return 2
     params = _parse_set(args.set)
+    plant_over = _parse_kv_list("--plant", args.plant)
+    sensor_over = _parse_kv_list("--sensor", args.sensor)
+    try:
+        _validate_world(args.profile, args.fault, plant_over, sensor_over)
+    except (KeyError, ValueError) as e:
+        msg = e.args[0] if isinstance(e, KeyError) and e.args else e
+        print(f"pytwip sil: {msg}", file=sys.stderr)
+        return 2
     kwargs = dict(traj=args.traj, ctrl=args.ctrl.upper(), duration_s=args.duration, seed=args.seed,
                   profile=args.profile, params=params, link=args.link, realtime=args.realtime,
-                  link_options={"preset": args.link_preset} if args.link_preset else None)
+                  link_options={"preset": args.link_preset} if args.link_preset else None,
+                  faults=tuple(args.fault or ()), plant_overrides=plant_over or None,
+                  sensor_overrides=sensor_over or None)
     bridge = None
     try:
         if args.gcs:
@@ -155,15 +220,25 @@ def cmd_sil(args) -> int:
         else:
             print(f"twip run: the vehicle was never released (armed in BALANCE/TRACK); "
                   f"ended by {result.summary.get('ended_by')}")
-        text = _format_link(json_safe(result.summary))
-        if text:
-            print(text)
+        for text in (_format_world(json_safe(result.summary)), _format_link(json_safe(result.summary))):
+            if text:
+                print(text)
         print(f"\nwrote {out}/summary.json, log.csv" + ("" if args.no_plot or not released else ", plot.png"))
     if not released:
         print(f"pytwip sil: the vehicle was never armed into BALANCE/TRACK "
               f"({result.summary.get('ended_by')})", file=sys.stderr)
         return 1
     return 0
+
+
+def _validate_world(profile, faults, plant_over, sensor_over) -> None:
+    """Refuse bad --fault/--plant/--sensor before anything runs (clear messages)."""
+    from hil_sim.faults import FaultSchedule
+    from hil_sim.world import make_world
+
+    make_world(profile, seed=0, plant_overrides=plant_over or None,
+               sensor_overrides=sensor_over or None,
+               faults=FaultSchedule.from_specs(faults or ()))
 
 
 def _validate_rig(kwargs) -> None:
@@ -185,7 +260,20 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--duration", type=float, default=None,
                    help="simulated seconds after release (default: circle 30, trifolium one period, hexagon two laps)")
     s.add_argument("--seed", type=int, default=0, help="random seed (noise-free paper profile ignores it)")
-    s.add_argument("--profile", choices=PROFILES, default="paper", help="simulated world")
+    s.add_argument("--profile", choices=PROFILES, default="paper",
+                   help="simulated world: paper (exact sensors, ideal motors; default) or realistic "
+                        "(noisy sensors, UWB outliers/NLOS/dropouts, motor lag, one tick of delay)")
+    s.add_argument("--fault", action="append", metavar="SPEC",
+                   help="inject a fault (t = 0 at release): uwb-dropout@T+D, uwb-nlos@T+D:BIAS[:ANCHOR], "
+                        "push@T:IMPULSE (N s, forward), imu-stuck@T+D, encoder-glitch@T[:left|right|both], "
+                        "link-loss@T+D; repeatable")
+    s.add_argument("--plant", action="append", metavar="NAME=V[,NAME=V]",
+                   help="override the simulated vehicle's parameters (m, M_w, r, l, J_w, J_theta, "
+                        "J_delta, D, g); the firmware keeps its nominal model; repeatable")
+    s.add_argument("--sensor", action="append", metavar="GROUP.NAME=V[,...]",
+                   help="override the world's sensor/actuator figures (uwb.sigma_m, uwb.outlier_p, "
+                        "enc.cpr, act.tau_max_nm, act.lag_s, act.delay_ticks, imu.<device option>, ...); "
+                        "realistic profile; repeatable")
     s.add_argument("--set", action="append", metavar="NAME=VALUE",
                    help="override a firmware parameter (range-checked by the firmware); repeatable")
     s.add_argument("--out", default=None, help="output folder (default: a new folder under runs/)")
