@@ -15,6 +15,7 @@ set(TWIP_SOURCES
   src/control.c
   src/twip.c
   src/link.c
+  src/board.c
 )
 
 option(TWIP_WERROR "Treat warnings as errors" ON)

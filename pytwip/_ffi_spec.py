@@ -27,10 +27,21 @@ def preprocess_cdef(fw_dir: Path) -> str:
     return out
 
 
+# The board's I2C functions (board.h) implemented in Python: Firmware.boot_imu
+# routes them to a device object through the board's user pointer.
+PY_CALLBACKS = """
+extern "Python" bool twip_py_i2c_write(void *user, uint8_t dev_addr, uint8_t reg,
+                                       const uint8_t *data, uint16_t len);
+extern "Python" bool twip_py_i2c_read(void *user, uint8_t dev_addr, uint8_t reg,
+                                      uint8_t *data, uint16_t len);
+"""
+
+
 def make_ffi(fw_dir: Path, fw_build: Path):
     from cffi import FFI
 
     ffi = FFI()
     ffi.cdef(preprocess_cdef(fw_dir))
+    ffi.cdef(PY_CALLBACKS)
     ffi.set_source("pytwip._twip", '#include "twip/twip.h"\n')
     return ffi

@@ -19,6 +19,18 @@ INNER = {"P": 0, "S": 1, "2S": 2}
 OUTER = {"D": 0, "B": 1}
 
 
+REASONS = {getattr(lib, n): n[len("TWIP_REASON_"):] for n in dir(lib)
+           if n.startswith("TWIP_REASON_")}
+BOOT_ERRORS = {lib.TWIP_BOOT_ERR_NONE: "ok",
+               lib.TWIP_BOOT_ERR_NO_DEVICE: "no device (I2C bus dead / NACK)",
+               lib.TWIP_BOOT_ERR_WRONG_ID: "wrong device",
+               lib.TWIP_BOOT_ERR_RESET_TIMEOUT: "DEVICE_RESET never cleared",
+               lib.TWIP_BOOT_ERR_VERIFY: "register read-back mismatch",
+               lib.TWIP_BOOT_ERR_CONFIG: "invalid start-up configuration"}
+CAL_STATES = {lib.TWIP_CAL_IDLE: "idle", lib.TWIP_CAL_RUNNING: "running",
+              lib.TWIP_CAL_DONE: "done", lib.TWIP_CAL_FAILED: "failed"}
+
+
 class TwipError(RuntimeError):
     """A firmware call refused its input; ``status`` is the C status code."""
 
@@ -49,6 +61,42 @@ def struct_to_dict(cdata) -> Dict[str, object]:
             v = struct_to_dict(ffi.addressof(cdata, name))
         out[name] = v
     return out
+
+
+class _Bus:
+    """What the board's user pointer carries during Firmware.boot_imu."""
+
+    def __init__(self, device):
+        self.device = device
+        self.exc = None
+
+
+@ffi.def_extern(error=False)
+def twip_py_i2c_write(user, dev_addr, reg, data, n):
+    bus = ffi.from_handle(user)
+    if bus.exc is not None or dev_addr != lib.TWIP_MPU_I2C_ADDR:
+        return False
+    try:
+        return bool(bus.device.i2c_write(int(reg), bytes(ffi.buffer(data, n))))
+    except Exception as e:  # a bug in the device model: re-raised after the boot
+        bus.exc = e
+        return False
+
+
+@ffi.def_extern(error=False)
+def twip_py_i2c_read(user, dev_addr, reg, data, n):
+    bus = ffi.from_handle(user)
+    if bus.exc is not None or dev_addr != lib.TWIP_MPU_I2C_ADDR:
+        return False
+    try:
+        got = bus.device.i2c_read(int(reg), int(n))
+    except Exception as e:
+        bus.exc = e
+        return False
+    if got is None or len(got) != n:
+        return False
+    ffi.memmove(data, bytes(got), n)
+    return True
 
 
 def parse_ctrl(ctrl: str):
@@ -91,6 +139,50 @@ class Firmware:
         if len(burst) != IMU_BURST_LEN:
             raise ValueError(f"an MPU-6050 burst is {IMU_BURST_LEN} bytes, got {len(burst)}")
         ffi.memmove(self._imu_buf, burst, 14)
+
+    # -- start-up -----------------------------------------------------------
+    def boot_imu(self, device) -> None:
+        """Run the firmware's MPU-6050 start-up (reset, wake, WHO_AM_I,
+        configure, verify) through ``device.i2c_write(reg, data) -> bool`` and
+        ``device.i2c_read(reg, n) -> bytes | None``. Raises :class:`TwipError`
+        with the reason on a dead bus, a wrong WHO_AM_I or a verify failure
+        (arming then stays refused with IMU_BOOT_FAILED). On success the gyro
+        calibration runs over the next CAL_TIME_S of still IDLE ticks."""
+        bus = _Bus(device)
+        handle = ffi.new_handle(bus)
+        board = ffi.new("twip_board_t *")
+        board.i2c_write = lib.twip_py_i2c_write
+        board.i2c_read = lib.twip_py_i2c_read
+        board.user = handle
+        st = lib.twip_imu_boot(self._fw, board)
+        if bus.exc is not None:
+            raise bus.exc
+        if st != lib.TWIP_OK:
+            b = self._fw.boot
+            why = BOOT_ERRORS.get(b.error, f"error {b.error}")
+            if b.error == lib.TWIP_BOOT_ERR_WRONG_ID:
+                why += f" (WHO_AM_I 0x{b.who_am_i:02X}, expected 0x68)"
+            elif b.state == lib.TWIP_BOOT_FAILED and b.error != lib.TWIP_BOOT_ERR_NONE:
+                why += f" (register 0x{b.failed_reg:02X}, {b.attempts} attempt(s))"
+            elif st == lib.TWIP_ERR_STATE:
+                why = "refused while armed"
+            raise TwipError(st, f"boot_imu: {why}")
+
+    def boot_info(self) -> Dict[str, object]:
+        """The last start-up result (twip_mpu_boot_info_t fields) plus the
+        calibration: cal_state ('idle'/'running'/'done'/'failed'),
+        cal_bias_radps, cal_restarts, cal_count."""
+        b = struct_to_dict(ffi.addressof(self._fw[0], "boot"))
+        c = self._fw.cal
+        b["cal_state"] = CAL_STATES.get(c.state, "?")
+        b["cal_bias_radps"] = list(c.bias_radps)
+        b["cal_restarts"] = int(c.restarts)
+        b["cal_count"] = int(c.count)
+        return b
+
+    def arm_reason(self) -> str:
+        """Why arming would be refused now ('NONE': it would be accepted)."""
+        return REASONS.get(lib.twip_arm_check(self._fw), "?")
 
     # -- commands ---------------------------------------------------------
     def arm(self) -> None:

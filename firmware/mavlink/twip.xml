@@ -70,6 +70,18 @@
       <entry value="8" name="TWIP_CMD_REASON_NO_POSITION">
         <description>TRACK needs a position: no UWB fix has initialised the estimator yet.</description>
       </entry>
+      <entry value="9" name="TWIP_CMD_REASON_IMU_NOT_BOOTED">
+        <description>Arming refused (TEMPORARILY_REJECTED): the MPU-6050 start-up has not run (IMU_BOOT_REQ = 1), or an IMU_* register parameter changed since; boot the IMU.</description>
+      </entry>
+      <entry value="10" name="TWIP_CMD_REASON_IMU_BOOT_FAILED">
+        <description>Arming refused (DENIED): the MPU-6050 start-up failed (no device / dead bus, wrong WHO_AM_I, reset or register verify failure).</description>
+      </entry>
+      <entry value="11" name="TWIP_CMD_REASON_NOT_CALIBRATED">
+        <description>Arming refused (TEMPORARILY_REJECTED): the gyro calibration is still running; hold the vehicle still for CAL_TIME_S.</description>
+      </entry>
+      <entry value="12" name="TWIP_CMD_REASON_CAL_FAILED">
+        <description>Arming refused (DENIED): the calibrated gyro bias exceeded CAL_MAX_BIAS; boot the IMU again.</description>
+      </entry>
     </enum>
     <enum name="TWIP_FAILSAFE">
       <description>Ground-station heartbeat failsafe stage (TWIP_TRACKING.failsafe).</description>

@@ -196,7 +196,11 @@ _Static_assert((int)TWIP_REASON_ATTITUDE_NOT_READY == (int)TWIP_CMD_REASON_ATTIT
                (int)TWIP_REASON_GCS_LINK_LOST == (int)TWIP_CMD_REASON_GCS_LINK_LOST &&
                (int)TWIP_REASON_BAD_PARAM == (int)TWIP_CMD_REASON_BAD_PARAM &&
                (int)TWIP_REASON_INTERNAL == (int)TWIP_CMD_REASON_INTERNAL &&
-               (int)TWIP_REASON_NO_POSITION == (int)TWIP_CMD_REASON_NO_POSITION,
+               (int)TWIP_REASON_NO_POSITION == (int)TWIP_CMD_REASON_NO_POSITION &&
+               (int)TWIP_REASON_IMU_NOT_BOOTED == (int)TWIP_CMD_REASON_IMU_NOT_BOOTED &&
+               (int)TWIP_REASON_IMU_BOOT_FAILED == (int)TWIP_CMD_REASON_IMU_BOOT_FAILED &&
+               (int)TWIP_REASON_NOT_CALIBRATED == (int)TWIP_CMD_REASON_NOT_CALIBRATED &&
+               (int)TWIP_REASON_CAL_FAILED == (int)TWIP_CMD_REASON_CAL_FAILED,
                "refusal reasons differ from the dialect's TWIP_CMD_REASON");
 _Static_assert((int)TWIP_FS_STOP == (int)TWIP_FAILSAFE_STOP && (int)TWIP_FS_HOLD == (int)TWIP_FAILSAFE_HOLD,
                "failsafe stages differ from the dialect's TWIP_FAILSAFE");
@@ -557,7 +561,10 @@ static void cmd_arm(twip_fw_t *fw, const mavlink_command_long_t *c, uint8_t *res
   if (!fw->armed) {
     const uint8_t why = twip_arm_check(fw);
     if (why != TWIP_REASON_NONE) {
-      *result = MAV_RESULT_TEMPORARILY_REJECTED;
+      /* a failed start-up or calibration does not heal by waiting: DENIED */
+      *result = (why == TWIP_REASON_IMU_BOOT_FAILED || why == TWIP_REASON_CAL_FAILED)
+                    ? (uint8_t)MAV_RESULT_DENIED
+                    : (uint8_t)MAV_RESULT_TEMPORARILY_REJECTED;
       *reason = why;
       return;
     }

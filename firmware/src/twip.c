@@ -18,7 +18,10 @@
 #define G_EST 0x10u
 #define G_TRAJ 0x20u
 #define G_CTRL 0x40u
-#define G_ALL 0x7Fu
+#define G_CAL 0x80u
+#define G_ALL 0xFFu
+/* not a module: the MPU-6050's start-up registers (a boot no longer matches) */
+#define G_BOOT 0x100u
 /* not a module: the entry may be written while armed (see twip.h) */
 #define P_ARMED ((uint16_t)TWIP_PARAM_ARMED_OK)
 
@@ -42,8 +45,15 @@ static const twip_param_desc_t k_params[] = {
   PF("EST_UWB_GAIN", est.uwb_gain, G_EST, 0.01f, 1.0f, "", "position blend per accepted UWB fix"),
   PF("EST_UWB_GATE", est.uwb_gate_m, G_EST, 0.01f, 100.0f, "m", "UWB fix innovation gate"),
   PU("EST_UWB_REACQ", est.uwb_reacquire_n, G_EST, 1.0f, 1000.0f, "fixes", "consecutive gated fixes before re-snapping"),
-  PU("IMU_GYRO_FS", imu.gyro_fs_sel, G_IMU, 0.0f, 3.0f, "", "MPU-6050 FS_SEL: 0..3 = 250/500/1000/2000 deg/s"),
-  PU("IMU_ACC_FS", imu.accel_fs_sel, G_IMU, 0.0f, 3.0f, "", "MPU-6050 AFS_SEL: 0..3 = 2/4/8/16 g"),
+  PU("IMU_GYRO_FS", imu.gyro_fs_sel, G_IMU | G_BOOT, 0.0f, 3.0f, "", "MPU-6050 FS_SEL: 0..3 = 250/500/1000/2000 deg/s"),
+  PU("IMU_ACC_FS", imu.accel_fs_sel, G_IMU | G_BOOT, 0.0f, 3.0f, "", "MPU-6050 AFS_SEL: 0..3 = 2/4/8/16 g"),
+  PU("IMU_DLPF", boot.dlpf_cfg, G_BOOT, 0.0f, 6.0f, "", "MPU-6050 CONFIG DLPF_CFG written at start-up (3: 44 Hz)"),
+  PU("IMU_SMPLRT_DIV", boot.smplrt_div, G_BOOT, 0.0f, 255.0f, "", "MPU-6050 SMPLRT_DIV written at start-up"),
+  PU("IMU_BOOT_REQ", imu_boot_req, 0, 0.0f, 1.0f, "", "1: arming needs the IMU start-up and gyro calibration"),
+  PF("CAL_TIME_S", cal_time_s, G_CAL, 0.05f, 30.0f, "s", "still time averaged by the gyro calibration"),
+  PF("CAL_GYRO_SPREAD", cal.max_spread_radps, G_CAL, 0.001f, 1.0f, "rad/s", "calibration restarts when a gyro axis spreads more"),
+  PF("CAL_ACC_TOL", cal.max_accel_dev_mps2, G_CAL, 0.01f, 5.0f, "m/s^2", "calibration restarts when ||f|-g| exceeds this"),
+  PF("CAL_MAX_BIAS", cal.max_bias_radps, G_CAL, 0.001f, 1.0f, "rad/s", "a gyro bias beyond this fails the calibration"),
   PI8("IMU_MAP_X", imu.axis_map[0], G_IMU, 0.0f, 2.0f, "", "sensor axis that is body x"),
   PI8("IMU_MAP_Y", imu.axis_map[1], G_IMU, 0.0f, 2.0f, "", "sensor axis that is body y"),
   PI8("IMU_MAP_Z", imu.axis_map[2], G_IMU, 0.0f, 2.0f, "", "sensor axis that is body z"),
@@ -173,6 +183,10 @@ void twip_cfg_defaults(twip_cfg_t *cfg)
   cfg->uwb_max_age_s = 0.25f;
   cfg->stop_decel_mps2 = 0.5f;
   cfg->stop_wdecel_radps2 = 3.0f;
+  cfg->imu_boot_req = 0u; /* see twip_imu_boot(); docs/firmware.md "IMU start-up" */
+  cfg->cal_time_s = 0.5f;
+  cfg->boot = twip_mpu_boot_cfg_default;
+  cfg->cal = twip_gyrocal_cfg_default;
   cfg->imu = twip_imu_cfg_default;
   cfg->att = twip_attitude_cfg_default;
   cfg->odo = twip_odometry_cfg_default;
@@ -209,7 +223,8 @@ static twip_status_t derive(twip_cfg_t *c)
   if (!twip_isfinite(c->rate_hz) || !twip_isfinite(c->tip_angle_rad) ||
       !twip_isfinite(c->arm_max_tilt_rad) || !twip_isfinite(c->yaw0_rad) ||
       !twip_isfinite(c->tag_height_m) || !twip_isfinite(c->uwb_max_age_s) ||
-      !twip_isfinite(c->stop_decel_mps2) || !twip_isfinite(c->stop_wdecel_radps2)) {
+      !twip_isfinite(c->stop_decel_mps2) || !twip_isfinite(c->stop_wdecel_radps2) ||
+      !twip_isfinite(c->cal_time_s)) {
     return TWIP_ERR_NAN;
   }
   if (c->rate_hz < 100.0f || c->rate_hz > 1000.0f || c->tip_angle_rad <= 0.0f ||
@@ -217,8 +232,15 @@ static twip_status_t derive(twip_cfg_t *c)
       c->arm_max_tilt_rad > c->tip_angle_rad || c->uwb_max_age_s <= 0.0f ||
       c->uwb_max_age_s > 10.0f || c->tag_height_m < 0.0f || c->tag_height_m > 2.0f ||
       c->stop_decel_mps2 < 0.05f || c->stop_decel_mps2 > 10.0f || c->stop_wdecel_radps2 < 0.1f ||
-      c->stop_wdecel_radps2 > 50.0f) {
+      c->stop_wdecel_radps2 > 50.0f || c->imu_boot_req > 1u || c->cal_time_s < 0.05f ||
+      c->cal_time_s > 30.0f) {
     return TWIP_ERR_RANGE;
+  }
+  c->boot.gyro_fs_sel = c->imu.gyro_fs_sel;
+  c->boot.accel_fs_sel = c->imu.accel_fs_sel;
+  const twip_status_t bst = twip_mpu_boot_cfg_check(&c->boot);
+  if (bst != TWIP_OK) {
+    return bst;
   }
   const twip_status_t lst = twip_link_cfg_check(&c->link);
   if (lst != TWIP_OK) {
@@ -231,6 +253,8 @@ static twip_status_t derive(twip_cfg_t *c)
   c->ctrl.dt_s = dt;
   c->est.tag_height_m = c->tag_height_m;
   c->uwb.max_age_ticks = (uint32_t)ceilf(c->uwb_max_age_s * c->rate_hz);
+  c->cal.n_samples = (uint32_t)ceilf(c->cal_time_s * c->rate_hz);
+  c->cal.g_mps2 = c->att.g_mps2;
   return TWIP_OK;
 }
 
@@ -244,6 +268,7 @@ typedef struct {
   twip_estimator_t *est;
   twip_traj_t *traj;
   twip_control_t *ctrl;
+  twip_gyrocal_t *cal;
 } module_set_t;
 
 /* Initialise the modules of `groups` from `c`; stops at the first refusal. */
@@ -274,13 +299,16 @@ static twip_status_t init_into(const module_set_t *m, const twip_cfg_t *c, uint3
   if (st == TWIP_OK && (groups & G_CTRL) != 0u) {
     st = twip_control_init(m->ctrl, &c->ctrl);
   }
+  if (st == TWIP_OK && (groups & G_CAL) != 0u) {
+    st = twip_gyrocal_init(m->cal, &c->cal);
+  }
   return st;
 }
 
 /* (Re)initialise the live modules of `groups`. */
 static twip_status_t init_modules(twip_fw_t *fw, const twip_cfg_t *c, uint32_t groups)
 {
-  const module_set_t m = {&fw->imu, &fw->att, &fw->odo, &fw->uwb, &fw->est, &fw->traj, &fw->ctrl};
+  const module_set_t m = {&fw->imu, &fw->att, &fw->odo, &fw->uwb, &fw->est, &fw->traj, &fw->ctrl, &fw->cal};
   return init_into(&m, c, groups);
 }
 
@@ -289,7 +317,7 @@ static twip_status_t init_modules(twip_fw_t *fw, const twip_cfg_t *c, uint32_t g
 static twip_status_t try_modules(twip_fw_t *fw, const twip_cfg_t *c, uint32_t groups)
 {
   const module_set_t m = {&fw->scratch.imu, &fw->scratch.att, &fw->scratch.odo, &fw->scratch.uwb,
-                          &fw->scratch.est, &fw->scratch.traj, &fw->scratch.ctrl};
+                          &fw->scratch.est, &fw->scratch.traj, &fw->scratch.ctrl, &fw->scratch.cal};
   return init_into(&m, c, groups);
 }
 
@@ -316,6 +344,106 @@ twip_status_t twip_init(twip_fw_t *fw, const twip_cfg_t *cfg)
   }
   fw->mode = TWIP_MODE_IDLE;
   return st;
+}
+
+/* ---- IMU start-up and gyro calibration ---------------------------------------- */
+/* Restart the calibration when the IMU was booted successfully. */
+static void cal_restart(twip_fw_t *fw)
+{
+  if (fw->boot.state == TWIP_BOOT_OK) {
+    (void)twip_gyrocal_start(&fw->cal);
+  }
+}
+
+/* After a parameter write re-initialised `groups`: keep the boot/calibration
+ * consistent with what the device and the modules now hold. */
+static void after_reinit(twip_fw_t *fw, uint32_t groups)
+{
+  if ((groups & G_BOOT) != 0u && fw->boot.state != TWIP_BOOT_NONE) {
+    const twip_mpu_boot_info_t zero = {0};
+    fw->boot = zero; /* the device still runs the old registers: boot again */
+    fw->boot_attempted = true;
+    (void)twip_gyrocal_init(&fw->cal, &fw->cfg.cal);
+    return;
+  }
+  if ((groups & (G_CAL | G_IMU)) != 0u) {
+    if ((groups & G_CAL) == 0u) {
+      (void)twip_gyrocal_init(&fw->cal, &fw->cfg.cal); /* mount changed: bias axes changed */
+    }
+    cal_restart(fw);
+  }
+  if ((groups & G_ATT) != 0u && fw->cal.state == TWIP_CAL_DONE) {
+    (void)twip_attitude_set_gyro_bias(&fw->att, fw->cal.bias_radps); /* init zeroed it */
+  }
+}
+
+twip_status_t twip_imu_boot(twip_fw_t *fw, const twip_board_t *board)
+{
+  if (fw == NULL) {
+    return TWIP_ERR_NULL;
+  }
+  if (fw->armed) {
+    return TWIP_ERR_STATE;
+  }
+  fw->boot_attempted = true;
+  (void)twip_gyrocal_init(&fw->cal, &fw->cfg.cal);
+  const twip_status_t st = twip_mpu_boot_run(board, &fw->cfg.boot, &fw->boot);
+  if (st == TWIP_OK) {
+    cal_restart(fw);
+  }
+  return st;
+}
+
+twip_status_t twip_get_imu_boot(const twip_fw_t *fw, twip_mpu_boot_info_t *boot, twip_gyrocal_t *cal)
+{
+  if (fw == NULL) {
+    return TWIP_ERR_NULL;
+  }
+  if (boot != NULL) {
+    *boot = fw->boot;
+  }
+  if (cal != NULL) {
+    *cal = fw->cal;
+  }
+  return TWIP_OK;
+}
+
+/* Why the IMU start-up/calibration refuses arming (TWIP_REASON_NONE: ready). */
+static uint8_t boot_check(const twip_fw_t *fw)
+{
+  if (fw->cfg.imu_boot_req == 0u && !fw->boot_attempted) {
+    return TWIP_REASON_NONE; /* the board configured the IMU itself (IMU_BOOT_REQ = 0) */
+  }
+  if (fw->boot.state == TWIP_BOOT_NONE) {
+    return TWIP_REASON_IMU_NOT_BOOTED;
+  }
+  if (fw->boot.state != TWIP_BOOT_OK) {
+    return TWIP_REASON_IMU_BOOT_FAILED;
+  }
+  if (fw->cal.state == TWIP_CAL_FAILED) {
+    return TWIP_REASON_CAL_FAILED;
+  }
+  if (fw->cal.state != TWIP_CAL_DONE) {
+    return TWIP_REASON_NOT_CALIBRATED;
+  }
+  return TWIP_REASON_NONE;
+}
+
+/* One calibration step in IDLE, disarmed; the bias goes to the attitude filter
+ * when the window completes and the filter restarts from the accelerometer. */
+static void cal_step(twip_fw_t *fw, bool imu_good)
+{
+  if (fw->cal.state != TWIP_CAL_RUNNING || fw->armed) {
+    return;
+  }
+  (void)twip_gyrocal_update(&fw->cal, imu_good ? &fw->imu_sample : NULL);
+  if (fw->cal.state == TWIP_CAL_DONE) {
+    if (twip_attitude_set_gyro_bias(&fw->att, fw->cal.bias_radps) != TWIP_OK) {
+      fw->cal.state = TWIP_CAL_FAILED;
+      return;
+    }
+    (void)twip_attitude_reset(&fw->att);
+  }
 }
 
 /* ---- parameters ------------------------------------------------------------ */
@@ -385,7 +513,9 @@ twip_status_t twip_param_write(twip_fw_t *fw, uint32_t index, float value)
     return st;
   }
   fw->cfg = *trial;
-  return init_modules(fw, &fw->cfg, (uint32_t)(d->groups & G_ALL));
+  st = init_modules(fw, &fw->cfg, (uint32_t)(d->groups & G_ALL));
+  after_reinit(fw, d->groups);
+  return st;
 }
 
 /* ---- mode machine ------------------------------------------------------------ */
@@ -419,6 +549,10 @@ uint8_t twip_arm_check(const twip_fw_t *fw)
 {
   if (fw == NULL) {
     return TWIP_REASON_INTERNAL;
+  }
+  const uint8_t why = boot_check(fw);
+  if (why != TWIP_REASON_NONE) {
+    return why;
   }
   if (!fw->att.initialised) {
     return TWIP_REASON_ATTITUDE_NOT_READY;
@@ -644,6 +778,7 @@ twip_status_t twip_step(twip_fw_t *fw, const twip_inputs_t *in, twip_outputs_t *
       flags |= TWIP_FLAG_IMU_SATURATED;
     }
   }
+  cal_step(fw, imu_good);
   if (imu_good) {
     fw->imu_fail_run = 0u;
   } else {

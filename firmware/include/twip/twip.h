@@ -57,6 +57,7 @@
 #include "twip/trajectory.h"
 #include "twip/control.h"
 #include "twip/link.h"
+#include "twip/board.h"
 
 /** Operating modes (MAVLink custom_mode values). */
 typedef enum {
@@ -94,7 +95,11 @@ typedef enum {
   TWIP_REASON_GCS_LINK_LOST = 5,
   TWIP_REASON_BAD_PARAM = 6,
   TWIP_REASON_INTERNAL = 7,
-  TWIP_REASON_NO_POSITION = 8
+  TWIP_REASON_NO_POSITION = 8,
+  TWIP_REASON_IMU_NOT_BOOTED = 9,  /**< IMU_BOOT_REQ = 1 and twip_imu_boot() not run (or an IMU_* parameter changed since) */
+  TWIP_REASON_IMU_BOOT_FAILED = 10, /**< the MPU-6050 start-up failed (no device, wrong WHO_AM_I, verify) */
+  TWIP_REASON_NOT_CALIBRATED = 11, /**< gyro calibration still running: hold the vehicle still */
+  TWIP_REASON_CAL_FAILED = 12      /**< gyro bias implausible (> CAL_MAX_BIAS); boot again */
 } twip_reason_t;
 
 /** Bit of twip_param_desc_t.groups: the entry may be written while armed. */
@@ -131,6 +136,10 @@ typedef struct {
   float uwb_max_age_s;       /**< staleness limit of a stored UWB range */
   float stop_decel_mps2;     /**< BALANCE entered while moving: v_d ramps to 0 at this rate */
   float stop_wdecel_radps2;  /**< ... and w_d at this rate */
+  uint8_t imu_boot_req;      /**< IMU_BOOT_REQ: 1 = arming needs twip_imu_boot() first */
+  float cal_time_s;          /**< CAL_TIME_S: still time the gyro calibration averages */
+  twip_mpu_boot_cfg_t boot;  /**< start-up register values (fs fields derived from imu) */
+  twip_gyrocal_cfg_t cal;    /**< n_samples derived from cal_time_s x rate_hz */
   twip_imu_cfg_t imu;
   twip_attitude_cfg_t att;
   twip_odometry_cfg_t odo;
@@ -151,10 +160,13 @@ struct twip_fw_s {
   twip_estimator_t est;
   twip_traj_t traj;
   twip_control_t ctrl;
+  twip_gyrocal_t cal;        /**< still-rig gyro calibration (runs in IDLE after a boot) */
+  twip_mpu_boot_info_t boot; /**< result of the last twip_imu_boot() */
   uint8_t mode;
   bool armed;
   bool tip_latched;
   bool imu_failsafe;
+  bool boot_attempted;       /**< twip_imu_boot() was called (or a boot was invalidated) */
   bool have_tick;
   uint32_t tick;             /**< last tick stepped */
   uint32_t track_start_tick; /**< tick TRACK was entered (trajectory t = 0) */
@@ -181,6 +193,7 @@ struct twip_fw_s {
     twip_estimator_t est;
     twip_traj_t traj;
     twip_control_t ctrl;
+    twip_gyrocal_t cal;
   } scratch;
   twip_cfg_t scratch_cfg;
   twip_link_t link;          /**< the MAVLink command link */
@@ -191,6 +204,29 @@ void twip_cfg_defaults(twip_cfg_t *cfg);
 
 /** Initialise a firmware object; the cfg is validated by every module. */
 twip_status_t twip_init(twip_fw_t *fw, const twip_cfg_t *cfg);
+
+/**
+ * Start the MPU-6050 through the board's I2C interface (board.h: reset, wake,
+ * WHO_AM_I, configure from IMU_SMPLRT_DIV / IMU_DLPF / IMU_GYRO_FS /
+ * IMU_ACC_FS, verify), like a real main() before the control timer starts.
+ * The board pointer is used only during this call. On success the gyro
+ * calibration starts: in IDLE and disarmed, CAL_TIME_S of still samples are
+ * averaged, the bias goes to the attitude filter and the filter re-initialises
+ * from the accelerometer. Once a boot was attempted (or with IMU_BOOT_REQ = 1)
+ * arming needs a successful boot and a finished calibration
+ * (TWIP_REASON_IMU_NOT_BOOTED / IMU_BOOT_FAILED / NOT_CALIBRATED / CAL_FAILED).
+ * Writing IMU_GYRO_FS, IMU_ACC_FS, IMU_DLPF or IMU_SMPLRT_DIV after a boot
+ * means the device no longer matches: boot again. Writing the mount
+ * (IMU_MAP_*, IMU_SIGN_*) or a CAL_* parameter restarts the calibration.
+ * NULL fw -> TWIP_ERR_NULL; armed -> TWIP_ERR_STATE (nothing done); otherwise
+ * the status of twip_mpu_boot_run() (dead bus TWIP_ERR_NOT_FOUND, wrong
+ * WHO_AM_I TWIP_ERR_INVALID, reset/verify TWIP_ERR_STATE); the details are in
+ * fw->boot.
+ */
+twip_status_t twip_imu_boot(twip_fw_t *fw, const twip_board_t *board);
+
+/** Copy the last start-up result and the calibration state. */
+twip_status_t twip_get_imu_boot(const twip_fw_t *fw, twip_mpu_boot_info_t *boot, twip_gyrocal_t *cal);
 
 /** One control tick. Always writes out (zero torques on any error). */
 twip_status_t twip_step(twip_fw_t *fw, const twip_inputs_t *in, twip_outputs_t *out);
