@@ -127,7 +127,8 @@ def test_dialect_matches_firmware_constants():
     for name in ("IDLE", "BALANCE", "TRACK", "MANUAL"):
         assert getattr(md, f"TWIP_CUSTOM_MODE_{name}") == getattr(lib, f"TWIP_MODE_{name}")
     for name in ("ATTITUDE_NOT_READY", "TILT_TOO_LARGE", "IMU_FAILING", "NOT_ARMED",
-                 "GCS_LINK_LOST", "BAD_PARAM", "INTERNAL"):
+                 "GCS_LINK_LOST", "BAD_PARAM", "INTERNAL", "NO_POSITION", "IMU_NOT_BOOTED",
+                 "IMU_BOOT_FAILED", "NOT_CALIBRATED", "CAL_FAILED"):
         assert getattr(md, f"TWIP_CMD_REASON_{name}") == getattr(lib, f"TWIP_REASON_{name}")
     assert md.TWIP_FAILSAFE_HOLD == lib.TWIP_FS_HOLD and md.TWIP_FAILSAFE_STOP == lib.TWIP_FS_STOP
     # the tracking message id is clear of every dialect pymavlink ships

@@ -442,7 +442,12 @@ static void cal_step(twip_fw_t *fw, bool imu_good)
       fw->cal.state = TWIP_CAL_FAILED;
       return;
     }
+    /* restart what integrated the biased rate: the tilt (from the
+     * accelerometer) and the odometry's velocity loop (wheel speed uses the
+     * tilt rate), so neither carries a transient of the bias step */
     (void)twip_attitude_reset(&fw->att);
+    (void)twip_attitude_update(&fw->att, &fw->imu_sample, 0.0f); /* ready this tick */
+    (void)twip_odometry_init(&fw->odo, &fw->cfg.odo);
   }
 }
 
