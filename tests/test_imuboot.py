@@ -338,7 +338,7 @@ def test_motion_restarts_the_window_and_does_not_leak_into_the_bias():
     dev2 = FakeMpu(gyro_bias_dps=bias)
     fw2.boot_imu(dev2)
     run(fw2, dev2, 60)
-    run(fw2, dev2, 3, acc=(5.0, 0.0, G0))   # |f| - g = 1.2 m/s^2 > CAL_ACC_TOL
+    run(fw2, dev2, 3, acc=(7.0, 0.0, G0))   # |f| - g = 2.2 m/s^2 > CAL_ACC_TOL
     run(fw2, dev2, CAL_TICKS - 1)
     assert fw2.boot_info()["cal_state"] == "running" and fw2.boot_info()["cal_restarts"] == 1
     run(fw2, dev2, 1)
@@ -489,27 +489,69 @@ def test_refusals_are_visible_over_mavlink():
 
 # ---- against the hil_sim MPU-6050 model (branch mpu), when present ---------------------
 
+def _run_model(fw, dev, ticks, t0=0.0, k0=0, omega=(0.0, 0.0, 0.0)):
+    """Plant at 1 kHz, firmware at 200 Hz reading the 14-byte burst each tick."""
+    inp = fw.inputs
+    t = t0
+    for k in range(k0, k0 + ticks):
+        for _ in range(5):
+            t += 0.001
+            dev.update(t, (0.0, 0.0, G0), omega)
+        b = dev.i2c_read(0x3B, 14)
+        inp.tick = k
+        inp.imu_ok = 0 if b is None else 1
+        if b is not None:
+            fw.set_imu_burst(b)
+        fw.step()
+    return t, k0 + ticks
+
+
 def test_boot_and_calibrate_against_the_mpu6050_model():
     mpu = pytest.importorskip("hil_sim.mpu6050")
-    for ideal in (True, False):
+    # ideal part (paper profile): configured as written, zero bias found
+    fw = Firmware()
+    dev = mpu.Mpu6050Device(seed=3, ideal=True)
+    fw.boot_imu(dev)
+    assert dev.registers[0x6B] == 0x01 and bytes(dev.registers[0x19:0x1D]) == b"\x04\x03\x08\x08"
+    _run_model(fw, dev, CAL_TICKS)
+    assert fw.boot_info()["cal_state"] == "done" and np.all(np.abs(cal_bias_dps(fw)) < 1e-6)
+    assert fw.arm_reason() == "NONE"
+    # realistic parts (noise, per-unit ZRO/offset/scale, DLPF delay), several seeds:
+    # the calibrated bias is the unit's ZRO within the noise of a 0.5 s mean
+    # (0.005 deg/s/rtHz / sqrt(0.5 s) = 0.007 deg/s) and half an LSB (0.0076 deg/s)
+    for seed in range(5):
         fw = Firmware()
-        dev = mpu.Mpu6050Device(seed=3, ideal=ideal)
+        dev = mpu.Mpu6050Device(seed=seed)
         fw.boot_imu(dev)
-        assert dev.registers[0x6B] & 0x40 == 0 and dev.registers[0x1A] == 3
-        assert dev.registers[0x1B] == 0x08 and dev.registers[0x1C] == 0x08
-        inp = fw.inputs
-        t = 0.0
-        for k in range(2 * CAL_TICKS):
-            for _ in range(5):
-                t += 0.001
-                dev.update(t, (0.0, 0.0, G0), (0.0, 0.0, 0.0))
-            b = dev.i2c_read(0x3B, 14)
-            inp.tick = k
-            inp.imu_ok = 1
-            fw.set_imu_burst(b)
-            fw.step()
+        _run_model(fw, dev, CAL_TICKS)
         info = fw.boot_info()
-        assert info["cal_state"] == "done", info
-        if ideal:
-            assert np.all(np.abs(cal_bias_dps(fw)) < 0.01)
-        assert fw.arm_reason() in ("NONE", "TILT_TOO_LARGE")
+        assert info["cal_state"] == "done" and info["cal_restarts"] == 0, info
+        true = np.degrees(np.array(dev.unit.gyro_bias_radps))
+        assert np.all(np.abs(cal_bias_dps(fw) - true) < 4 * 0.007 + 0.0076), (seed, true)
+        assert fw.arm_reason() == "NONE"
+
+
+def test_model_faults_at_start_up():
+    mpu = pytest.importorskip("hil_sim.mpu6050")
+    fw = Firmware()
+    dev = mpu.Mpu6050Device(seed=1, who_am_i=0x70)
+    with pytest.raises(TwipError, match="WHO_AM_I 0x70"):
+        fw.boot_imu(dev)
+    assert fw.arm_reason() == "IMU_BOOT_FAILED"
+    fw = Firmware()
+    dev = mpu.Mpu6050Device(seed=1)
+    dev.set_fault(bus_dead=True)
+    with pytest.raises(TwipError, match="no device"):
+        fw.boot_imu(dev)
+    _run_model(fw, dev, 20)                  # keeps stepping on the dead bus
+    assert fw.arm_reason() == "IMU_BOOT_FAILED" and not fw.armed
+    # a part rotating during the calibration (vehicle not held) keeps it running
+    fw = Firmware()
+    dev = mpu.Mpu6050Device(seed=2)
+    fw.boot_imu(dev)
+    t, k = _run_model(fw, dev, 50)
+    t, k = _run_model(fw, dev, 20, t, k, omega=(0.0, 1.0, 0.0))
+    t, k = _run_model(fw, dev, CAL_TICKS - 10, t, k)
+    assert fw.boot_info()["cal_restarts"] >= 1 and fw.arm_reason() == "NOT_CALIBRATED"
+    _run_model(fw, dev, 20, t, k)
+    assert fw.boot_info()["cal_state"] == "done"

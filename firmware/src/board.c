@@ -19,7 +19,7 @@ const twip_mpu_boot_cfg_t twip_mpu_boot_cfg_default = {
 const twip_gyrocal_cfg_t twip_gyrocal_cfg_default = {
   .n_samples = 200u,
   .max_spread_radps = 0.05f,
-  .max_accel_dev_mps2 = 0.5f,
+  .max_accel_dev_mps2 = 1.5f, /* per-unit offset (<= 80 mg) + scale (<= 3 %) stay inside */
   .max_bias_radps = 0.34906585f, /* 20 deg/s */
   .g_mps2 = 9.81f,
 };

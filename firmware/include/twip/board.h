@@ -144,7 +144,7 @@ typedef struct {
   float g_mps2;             /**< gravity the |f| check uses */
 } twip_gyrocal_cfg_t;
 
-/** Defaults: 200 samples, 0.05 rad/s spread, 0.5 m/s^2, 20 deg/s, 9.81. */
+/** Defaults: 200 samples, 0.05 rad/s spread, 1.5 m/s^2, 20 deg/s, 9.81. */
 extern const twip_gyrocal_cfg_t twip_gyrocal_cfg_default;
 
 typedef struct {
