@@ -19,11 +19,11 @@ def test_init_refuses_bad_config_and_leaves_ctx():
     est = make()
     est.s.x_m = 1.25
     cfg = ffi.new("twip_estimator_cfg_t *", lib.twip_estimator_cfg_default)
-    cfg.uwb_gain = float("nan")
+    cfg.uwb_sigma_m = float("nan")
     assert lib.twip_estimator_init(est, cfg) == lib.TWIP_ERR_NAN
-    cfg.uwb_gain = 1.5
+    cfg.uwb_sigma_m = 0.0
     assert lib.twip_estimator_init(est, cfg) == lib.TWIP_ERR_RANGE
-    cfg.uwb_gain = 0.3
+    cfg.uwb_sigma_m = 0.1
     cfg.dt_s = 0.5
     assert lib.twip_estimator_init(est, cfg) == lib.TWIP_ERR_RANGE
     assert est.s.x_m == 1.25
@@ -56,33 +56,23 @@ def test_predict_refuses_nan_and_changes_nothing():
     assert (est.s.x_m, est.s.y_m, est.s.delta_rad, est.s.theta_rad) == before
 
 
-def test_first_fix_snaps_with_lever_arm_then_blends():
+def test_first_fix_snaps_with_lever_arm_then_only_ranges_update():
     h = 0.15
-    est = make(tag_height_m=h, uwb_gain=0.5)
+    est = make(tag_height_m=h, pos0_sigma_m=0.2)
     lib.twip_estimator_set_heading(est, 0.0)
     theta = 0.2
     lib.twip_estimator_predict(est, theta, 0.0, 0.0, 0.0)
+    # ranges are refused until a least-squares fix has initialised the position
+    assert lib.twip_estimator_uwb_range(est, 0, 5.0) == lib.TWIP_ERR_STATE
     # tag leans forward (+X) by h sin(theta): the axle is behind the tag
     assert lib.twip_estimator_uwb_fix(est, 1.0, 2.0) == lib.TWIP_OK
     assert est.s.x_m == pytest.approx(1.0 - h * math.sin(theta), abs=1e-6)
     assert est.s.y_m == pytest.approx(2.0, abs=1e-6)
-    assert est.pos_valid
-    # a second fix 0.2 m away blends in half of the innovation
-    x0 = est.s.x_m
-    assert lib.twip_estimator_uwb_fix(est, 1.2, 2.0) == lib.TWIP_OK
-    assert est.s.x_m == pytest.approx(x0 + 0.1, abs=1e-6)
-    assert est.n_fix_accepted == 2
-
-
-def test_gate_rejects_outlier_then_reacquires():
-    est = make(uwb_gate_m=0.5, uwb_reacquire_n=3)
-    lib.twip_estimator_uwb_fix(est, 0.0, 0.0)
-    for i in range(3):
-        assert lib.twip_estimator_uwb_fix(est, 5.0, 0.0) == lib.TWIP_ERR_RANGE
-        assert est.s.x_m == 0.0
-    assert est.n_fix_rejected == 3
-    # after reacquire_n consecutive rejections the next fix re-snaps
-    assert lib.twip_estimator_uwb_fix(est, 5.0, 0.0) == lib.TWIP_OK
-    assert est.s.x_m == pytest.approx(5.0)
+    assert est.pos_valid and est.n_fix_snaps == 1
+    assert est.P[0][0] == pytest.approx(0.04, rel=1e-6) and est.P[0][1] == 0.0
+    # while the filter runs, further fixes are not used (the ranges are)
+    assert lib.twip_estimator_uwb_fix(est, 1.2, 2.0) == lib.TWIP_ERR_STATE
+    assert est.s.x_m == pytest.approx(1.0 - h * math.sin(theta), abs=1e-6)
     assert lib.twip_estimator_uwb_fix(est, float("nan"), 0.0) == lib.TWIP_ERR_NAN
-    assert est.s.x_m == pytest.approx(5.0)
+    assert lib.twip_estimator_uwb_fix(est, 2000.0, 0.0) == lib.TWIP_ERR_RANGE
+    assert est.n_fix_snaps == 1

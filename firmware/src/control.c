@@ -57,6 +57,7 @@ const twip_control_cfg_t twip_control_cfg_default = {
   .v_d_max_mps = 1.5f,
   .theta_cmd_max_rad = 0.25f,
   .w_d_max_radps = 5.0f,
+  .outer_aw = 1u,
 };
 
 /* ------------------------------------------------------------------ helpers */
@@ -239,6 +240,9 @@ static twip_status_t validate_cfg(const twip_control_cfg_t *c)
   if (c->b_w_ey_gain < 0.0f || c->b_w_ey_gain > 1.0f) {
     return TWIP_ERR_RANGE;
   }
+  if (c->outer_aw > 1u) {
+    return TWIP_ERR_RANGE;
+  }
   if (!(c->v_d_max_mps > 0.0f) || c->v_d_max_mps > 10.0f || !(c->w_d_max_radps > 0.0f) ||
       c->w_d_max_radps > 50.0f) {
     return TWIP_ERR_RANGE;
@@ -285,6 +289,8 @@ static void reset_state(twip_control_t *ctx)
   ctx->w_f_radps = 0.0f;
   ctx->dw_f_radps2 = 0.0f;
   ctx->have_prev = 0;
+  ctx->sat_v_prev = 0;
+  ctx->sat_w_prev = 0;
 }
 
 /* ------------------------------------------------------------------ public */
@@ -414,6 +420,19 @@ static void prefilter(float *x, float *dx, float u, float x0, float f_hz, float 
   *x += dt * (*dx);
 }
 
+/* Outer-loop anti-windup (control.h): a prefilter step taken while the
+ * channel was saturated is undone when it moved the command further from the
+ * measured value. Returns true when it held the command. */
+static bool aw_hold(float *x, float *dx, float x_old, float meas, bool sat)
+{
+  if (sat && fabsf(*x - meas) > fabsf(x_old - meas)) {
+    *x = x_old;
+    *dx = 0.0f;
+    return true;
+  }
+  return false;
+}
+
 /* Inner 2S loop on a working copy n (derivative filter already updated). */
 static twip_status_t inner_2s(twip_control_t *n, const twip_state_t *est,
                               twip_control_out_t *o)
@@ -481,6 +500,8 @@ static twip_status_t inner_2s(twip_control_t *n, const twip_state_t *est,
   o->z_w = n->z_w;
   o->z_v = n->z_v;
   o->saturated = sat_v || sat_w;
+  n->sat_v_prev = sat_v ? 1 : 0;
+  n->sat_w_prev = sat_w ? 1 : 0;
 
   /* integrators and adaptation for the next tick */
   sta_update(&c->sta_w, dt, s1, b1, tau_w_cmd, tau_w, sat_w, &n->z_w, &n->k1_w);
@@ -541,7 +562,12 @@ twip_status_t twip_control_step_track(twip_control_t *ctx, const twip_state_t *e
   const float w_d = clampf(ref->w_radps + 2.0f * c->lambda3 * v_r * e_y * cosf(0.5f * e_d) +
                                c->lambda4 * sinf(0.5f * e_d),
                            -c->w_d_max_radps, c->w_d_max_radps);
+  const float w_f_old = n.w_f_radps;
   prefilter(&n.w_f_radps, &n.dw_f_radps2, w_d, est->w_radps, c->w_filter_hz, c->dt_s, first);
+  if (aw_hold(&n.w_f_radps, &n.dw_f_radps2, w_f_old, est->w_radps,
+              !first && c->outer_aw != 0u && n.sat_w_prev != 0)) {
+    n.n_aw_hold_w++;
+  }
 
   /* B speed law, derived from z = e_x - l1 tanh(w) e_y, z' = -l2 z (control.h) */
   const float w = est->w_radps;
@@ -551,7 +577,12 @@ twip_status_t twip_control_step_track(twip_control_t *ctx, const twip_state_t *e
                                l1 * th * (v_r * sinf(e_d) + l2 * e_y) -
                                l1 * (1.0f - th * th) * n.dw_f_radps2 * e_y,
                            -c->v_d_max_mps, c->v_d_max_mps);
+  const float v_f_old = n.v_f_mps;
   prefilter(&n.v_f_mps, &n.dv_f_mps2, v_d, est->v_mps, c->v_filter_hz, c->dt_s, first);
+  if (aw_hold(&n.v_f_mps, &n.dv_f_mps2, v_f_old, est->v_mps,
+              !first && c->outer_aw != 0u && n.sat_v_prev != 0)) {
+    n.n_aw_hold_v++;
+  }
   n.have_prev = 1;
 
   twip_control_out_t o;
@@ -590,11 +621,20 @@ twip_status_t twip_control_step_hold(twip_control_t *ctx, const twip_state_t *es
   }
   twip_control_t n = *ctx;
   const bool first = n.have_prev == 0;
+  const bool aw = !first && n.cfg.outer_aw != 0u;
+  const float w_f_old = n.w_f_radps;
+  const float v_f_old = n.v_f_mps;
   prefilter(&n.w_f_radps, &n.dw_f_radps2,
             clampf(w_d_radps, -n.cfg.w_d_max_radps, n.cfg.w_d_max_radps), est->w_radps,
             n.cfg.w_filter_hz, n.cfg.dt_s, first);
+  if (aw_hold(&n.w_f_radps, &n.dw_f_radps2, w_f_old, est->w_radps, aw && n.sat_w_prev != 0)) {
+    n.n_aw_hold_w++;
+  }
   prefilter(&n.v_f_mps, &n.dv_f_mps2, clampf(v_d_mps, -n.cfg.v_d_max_mps, n.cfg.v_d_max_mps),
             est->v_mps, n.cfg.v_filter_hz, n.cfg.dt_s, first);
+  if (aw_hold(&n.v_f_mps, &n.dv_f_mps2, v_f_old, est->v_mps, aw && n.sat_v_prev != 0)) {
+    n.n_aw_hold_v++;
+  }
   n.have_prev = 1;
   twip_control_out_t o;
   const twip_status_t st = inner_2s(&n, est, &o);

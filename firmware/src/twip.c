@@ -39,9 +39,14 @@ static const twip_param_desc_t k_params[] = {
   PU("SAFE_IMU_FAULT_N", imu_fault_ticks, 0, 0.0f, 1000.0f, "ticks", "consecutive IMU failures tolerated before disarm"),
   PF("EST_YAW0", yaw0_rad, G_EST, -3.2f, 3.2f, "rad", "heading the vehicle is placed at"),
   PF("EST_TAG_H", tag_height_m, G_EST, 0.0f, 2.0f, "m", "UWB tag height above the axle along body z"),
-  PF("EST_UWB_GAIN", est.uwb_gain, G_EST, 0.01f, 1.0f, "", "position blend per accepted UWB fix"),
-  PF("EST_UWB_GATE", est.uwb_gate_m, G_EST, 0.01f, 100.0f, "m", "UWB fix innovation gate"),
-  PU("EST_UWB_REACQ", est.uwb_reacquire_n, G_EST, 1.0f, 1000.0f, "fixes", "consecutive gated fixes before re-snapping"),
+  PF("EST_YAW0_SIG", est.yaw0_sigma_rad, G_EST, 0.001f, 4.0f, "rad", "standard deviation of the EST_YAW0 heading prior"),
+  PF("EST_POS0_SIG", est.pos0_sigma_m, G_EST, 0.001f, 10.0f, "m", "standard deviation of a position snapped from a UWB fix"),
+  PF("EST_Q_V", est.q_v_mps, G_EST, 0.0f, 10.0f, "m/s/rtHz", "EKF odometry speed noise density"),
+  PF("EST_Q_W", est.q_w_radps, G_EST, 0.0f, 10.0f, "rad/s/rtHz", "EKF yaw-rate noise density"),
+  PF("EST_Q_P", est.q_p_m, G_EST, 0.0f, 10.0f, "m/rts", "EKF position random walk (wheel slip)"),
+  PF("EST_UWB_SIG", est.uwb_sigma_m, G_EST, 0.001f, 10.0f, "m", "EKF UWB range noise standard deviation"),
+  PF("EST_UWB_GATE", est.gate_nis, G_EST, 0.1f, 1000.0f, "", "chi^2 (1 dof) gate on a range's normalised innovation squared"),
+  PU("EST_UWB_REACQ", est.uwb_reacquire_n, G_EST, 1.0f, 1000.0f, "ranges", "consecutive gated ranges (all anchors) before re-snapping to a UWB fix"),
   PU("IMU_GYRO_FS", imu.gyro_fs_sel, G_IMU, 0.0f, 3.0f, "", "MPU-6050 FS_SEL: 0..3 = 250/500/1000/2000 deg/s"),
   PU("IMU_ACC_FS", imu.accel_fs_sel, G_IMU, 0.0f, 3.0f, "", "MPU-6050 AFS_SEL: 0..3 = 2/4/8/16 g"),
   PI8("IMU_MAP_X", imu.axis_map[0], G_IMU, 0.0f, 2.0f, "", "sensor axis that is body x"),
@@ -63,18 +68,18 @@ static const twip_param_desc_t k_params[] = {
   PF("ODO_VEL_BW", odo.vel_bandwidth_hz, G_ODO, 0.5f, 150.0f, "Hz", "velocity tracking-loop natural frequency"),
   PF("ODO_VEL_ZETA", odo.vel_damping, G_ODO, 0.3f, 3.0f, "", "velocity tracking-loop damping"),
   PF("ODO_ACC_TAU", odo.accel_tau_s, G_ODO, 0.0f, 1.0f, "s", "low-pass time constant of dv/dt"),
-  PF("UWB_A0_X", uwb.anchor_m[0][0], G_UWB, -1000.0f, 1000.0f, "m", "anchor 0 X"),
-  PF("UWB_A0_Y", uwb.anchor_m[0][1], G_UWB, -1000.0f, 1000.0f, "m", "anchor 0 Y"),
-  PF("UWB_A0_Z", uwb.anchor_m[0][2], G_UWB, -1000.0f, 1000.0f, "m", "anchor 0 Z"),
-  PF("UWB_A1_X", uwb.anchor_m[1][0], G_UWB, -1000.0f, 1000.0f, "m", "anchor 1 X"),
-  PF("UWB_A1_Y", uwb.anchor_m[1][1], G_UWB, -1000.0f, 1000.0f, "m", "anchor 1 Y"),
-  PF("UWB_A1_Z", uwb.anchor_m[1][2], G_UWB, -1000.0f, 1000.0f, "m", "anchor 1 Z"),
-  PF("UWB_A2_X", uwb.anchor_m[2][0], G_UWB, -1000.0f, 1000.0f, "m", "anchor 2 X"),
-  PF("UWB_A2_Y", uwb.anchor_m[2][1], G_UWB, -1000.0f, 1000.0f, "m", "anchor 2 Y"),
-  PF("UWB_A2_Z", uwb.anchor_m[2][2], G_UWB, -1000.0f, 1000.0f, "m", "anchor 2 Z"),
-  PF("UWB_A3_X", uwb.anchor_m[3][0], G_UWB, -1000.0f, 1000.0f, "m", "anchor 3 X"),
-  PF("UWB_A3_Y", uwb.anchor_m[3][1], G_UWB, -1000.0f, 1000.0f, "m", "anchor 3 Y"),
-  PF("UWB_A3_Z", uwb.anchor_m[3][2], G_UWB, -1000.0f, 1000.0f, "m", "anchor 3 Z"),
+  PF("UWB_A0_X", uwb.anchor_m[0][0], G_UWB | G_EST, -1000.0f, 1000.0f, "m", "anchor 0 X"),
+  PF("UWB_A0_Y", uwb.anchor_m[0][1], G_UWB | G_EST, -1000.0f, 1000.0f, "m", "anchor 0 Y"),
+  PF("UWB_A0_Z", uwb.anchor_m[0][2], G_UWB | G_EST, -1000.0f, 1000.0f, "m", "anchor 0 Z"),
+  PF("UWB_A1_X", uwb.anchor_m[1][0], G_UWB | G_EST, -1000.0f, 1000.0f, "m", "anchor 1 X"),
+  PF("UWB_A1_Y", uwb.anchor_m[1][1], G_UWB | G_EST, -1000.0f, 1000.0f, "m", "anchor 1 Y"),
+  PF("UWB_A1_Z", uwb.anchor_m[1][2], G_UWB | G_EST, -1000.0f, 1000.0f, "m", "anchor 1 Z"),
+  PF("UWB_A2_X", uwb.anchor_m[2][0], G_UWB | G_EST, -1000.0f, 1000.0f, "m", "anchor 2 X"),
+  PF("UWB_A2_Y", uwb.anchor_m[2][1], G_UWB | G_EST, -1000.0f, 1000.0f, "m", "anchor 2 Y"),
+  PF("UWB_A2_Z", uwb.anchor_m[2][2], G_UWB | G_EST, -1000.0f, 1000.0f, "m", "anchor 2 Z"),
+  PF("UWB_A3_X", uwb.anchor_m[3][0], G_UWB | G_EST, -1000.0f, 1000.0f, "m", "anchor 3 X"),
+  PF("UWB_A3_Y", uwb.anchor_m[3][1], G_UWB | G_EST, -1000.0f, 1000.0f, "m", "anchor 3 Y"),
+  PF("UWB_A3_Z", uwb.anchor_m[3][2], G_UWB | G_EST, -1000.0f, 1000.0f, "m", "anchor 3 Z"),
   PU("UWB_HGT_MODE", uwb.height_mode, G_UWB, 0.0f, 2.0f, "", "0 known tag height (2-D), 1 auto, 2 free (3-D)"),
   PF("UWB_COPLANAR", uwb.coplanar_tol_m, G_UWB, 0.0f, 10.0f, "m", "anchor coplanarity tolerance"),
   PF("UWB_MIN_RANGE", uwb.min_range_m, G_UWB, 0.0f, 1000.0f, "m", "shortest accepted range"),
@@ -133,9 +138,10 @@ static const twip_param_desc_t k_params[] = {
   PF("STV_EPS", ctrl.sta_v.eps, G_CTRL, 0.0f, 1000.0f, "", "speed-tilt STA k3 = 2 eps k1"),
   PF("STV_ETA", ctrl.sta_v.eta, G_CTRL, 0.0f, 10000.0f, "", "speed-tilt STA k1 growth at k1_min"),
   PF("STV_ZMAX", ctrl.sta_v.z_max, G_CTRL, 0.001f, 1000000.0f, "", "speed-tilt STA bound of the STA integrator"),
+  PU("CTRL_OUTER_AW", ctrl.outer_aw, G_CTRL, 0.0f, 1.0f, "", "outer-loop anti-windup: 1 hold the command prefilters while the torque clamps"),
   PF("MDL_M", ctrl.plant.m_kg, G_CTRL, 0.01f, 100.0f, "kg", "controller model: body mass m"),
   PF("MDL_MW", ctrl.plant.mw_kg, G_CTRL, 0.001f, 10.0f, "kg", "controller model: wheel mass M_w"),
-  PF("MDL_R", ctrl.plant.r_m, G_CTRL, 0.005f, 1.0f, "m", "controller model: wheel radius r"),
+  PF("MDL_R", ctrl.plant.r_m, G_CTRL | G_EST, 0.005f, 1.0f, "m", "controller model: wheel radius r"),
   PF("MDL_L", ctrl.plant.l_m, G_CTRL, 0.005f, 2.0f, "m", "controller model: axle to body CoM l"),
   PF("MDL_JW", ctrl.plant.jw_kgm2, G_CTRL, 1.0e-07f, 1.0f, "kg.m^2", "controller model: wheel inertia J_w"),
   PF("MDL_JTHETA", ctrl.plant.jtheta_kgm2, G_CTRL, 1.0e-06f, 10.0f, "kg.m^2", "controller model: body pitch inertia J_theta"),
@@ -230,6 +236,12 @@ static twip_status_t derive(twip_cfg_t *c)
   c->est.dt_s = dt;
   c->ctrl.dt_s = dt;
   c->est.tag_height_m = c->tag_height_m;
+  c->est.axle_height_m = c->ctrl.plant.r_m;
+  for (uint32_t i = 0; i < TWIP_UWB_N_ANCHORS; i++) {
+    for (uint32_t j = 0; j < 3u; j++) {
+      c->est.anchor_m[i][j] = c->uwb.anchor_m[i][j];
+    }
+  }
   c->uwb.max_age_ticks = (uint32_t)ceilf(c->uwb_max_age_s * c->rate_hz);
   return TWIP_OK;
 }
@@ -668,37 +680,54 @@ twip_status_t twip_step(twip_fw_t *fw, const twip_inputs_t *in, twip_outputs_t *
     flags |= TWIP_FLAG_ENC_GLITCH;
   }
 
-  /* 3. UWB ranges → fix */
+  /* 3. UWB ranges → fix (the least-squares fix only initialises and
+   *    re-acquires the EKF position; the EKF uses the ranges themselves) */
   bool have_fix = false;
-  uint32_t rejected = 0u;
+  uint32_t rej_before[TWIP_UWB_N_ANCHORS];
   for (uint32_t i = 0; i < TWIP_UWB_N_ANCHORS; i++) {
-    rejected += fw->uwb.n_rejected[i];
+    rej_before[i] = fw->uwb.n_rejected[i];
   }
   (void)twip_uwb_set_tag_height(&fw->uwb, c->ctrl.plant.r_m + c->tag_height_m * cosf(theta));
   const int urc = twip_uwb_update(&fw->uwb, in->uwb_range_m, in->uwb_new_mask, in->tick,
                                   &fw->uwb_fix);
+  uint8_t range_mask = 0u; /* new ranges the UWB module accepted (finite, in range) */
   if (urc < 0) {
     note(&first, (twip_status_t)urc);
     flags |= TWIP_FLAG_INPUT_ERROR;
-  } else if (urc == 1) {
-    have_fix = fw->uwb_fix.valid;
-  }
-  uint32_t rejected_now = 0u;
-  for (uint32_t i = 0; i < TWIP_UWB_N_ANCHORS; i++) {
-    rejected_now += fw->uwb.n_rejected[i];
-  }
-  if (rejected_now != rejected) {
-    flags |= TWIP_FLAG_INPUT_ERROR;
-    note(&first, TWIP_ERR_RANGE);
+  } else {
+    have_fix = (urc == 1) && fw->uwb_fix.valid;
+    for (uint32_t i = 0; i < TWIP_UWB_N_ANCHORS; i++) {
+      if ((in->uwb_new_mask & (1u << i)) == 0u) {
+        continue;
+      }
+      if (fw->uwb.n_rejected[i] != rej_before[i]) {
+        flags |= TWIP_FLAG_INPUT_ERROR;
+        note(&first, TWIP_ERR_RANGE);
+      } else {
+        range_mask = (uint8_t)(range_mask | (1u << i));
+      }
+    }
   }
 
-  /* 4. estimator */
+  /* 4. estimator: predict, then (re)initialise from the fix if needed, else
+   *    one scalar update per new range */
   note(&first, twip_estimator_predict(&fw->est, theta, theta_rate,
                                       twip_odometry_v_mps(&fw->odo), yaw_rate));
+  bool snapped = false;
   if (have_fix) {
     flags |= TWIP_FLAG_UWB_FIX;
-    if (twip_estimator_uwb_fix(&fw->est, fw->uwb_fix.pos_m[0], fw->uwb_fix.pos_m[1]) != TWIP_OK) {
-      flags |= TWIP_FLAG_UWB_REJECTED;
+    snapped = (twip_estimator_uwb_fix(&fw->est, fw->uwb_fix.pos_m[0], fw->uwb_fix.pos_m[1]) ==
+               TWIP_OK);
+  }
+  if (!snapped && fw->est.pos_valid) {
+    for (uint8_t i = 0; i < TWIP_UWB_N_ANCHORS; i++) {
+      if ((range_mask & (1u << i)) == 0u) {
+        continue;
+      }
+      const int rrc = twip_estimator_uwb_range(&fw->est, i, in->uwb_range_m[i]);
+      if (rrc == 0) {
+        flags |= TWIP_FLAG_UWB_REJECTED;
+      }
     }
   }
   fw->state = fw->est.s;

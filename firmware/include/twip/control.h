@@ -74,6 +74,17 @@
  * clamp is kept as a safety net. Anti-windup: while a channel is saturated
  * its integrators (z, e_s or e_psi) are frozen when integrating would push
  * further into saturation, and its k1 does not grow.
+ * Outer-loop anti-windup (cfg.outer_aw): the outer law has no integrator, but
+ * the command prefilters are its memory: while the wheels cannot deliver
+ * (after a push, at a sharp corner) the outer loop's v_d / w_d run away from
+ * what the vehicle does, the prefilter follows, and when the torque comes
+ * back the inner loop faces a large stored speed error (a lean at
+ * theta_cmd_max and a lurch). So while a channel's torque was clamped on the
+ * previous tick, a prefilter step that would move v_ref (w_ref) further away
+ * from the measured v (w) is not taken: the command is held (its derivative
+ * zeroed) and resumes from there once the clamp releases; steps toward the
+ * measured value are always taken. The inner integrators e_s / e_psi and the
+ * STA z are frozen as described above.
  */
 #ifndef TWIP_CONTROL_H
 #define TWIP_CONTROL_H
@@ -134,6 +145,11 @@ typedef struct {
   float w_d_max_radps;          /**< clamp of the outer loop's |w_d|, (0, 50] rad/s */
   float theta_cmd_max_rad;      /**< lean limit: the speed part of s2 is clamped to
                                      +-c3 theta_cmd_max, (0, 1] rad */
+  uint8_t outer_aw;             /**< outer-loop anti-windup, 0 off / 1 on (default 1):
+                                     while a channel's torque was clamped on the previous
+                                     tick, its command prefilter (v_d -> v_ref, w_d -> w_ref)
+                                     is not moved further from the measured v / w, and its
+                                     derivative is zeroed (see the file comment) */
 } twip_control_cfg_t;
 
 /** Tuned default 2S-B configuration (see tools/tuning/tune_2sb.py). */
@@ -156,6 +172,10 @@ typedef struct {
   float v_f_mps, dv_f_mps2;
   float w_f_radps, dw_f_radps2;
   int have_prev;        /**< 0 on the first tick after init/reset */
+  int sat_v_prev;       /**< speed-tilt channel torque clamped on the last tick */
+  int sat_w_prev;       /**< yaw channel torque clamped on the last tick */
+  uint32_t n_aw_hold_v; /**< ticks the v_d prefilter was held by the anti-windup */
+  uint32_t n_aw_hold_w; /**< ticks the w_d prefilter was held by the anti-windup */
   int initialised;      /**< 1 after a successful init */
 } twip_control_t;
 

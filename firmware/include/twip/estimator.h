@@ -1,56 +1,128 @@
 /**
  * @file estimator.h
- * @brief The state the controllers use (x, y, delta, v, omega, theta, theta_dot),
- *        fused from the attitude filter, wheel odometry, the gyro's yaw rate and
- *        UWB position fixes.
+ * @brief The state the controllers use (x, y, delta, v, omega, theta, theta_dot):
+ *        an extended Kalman filter on the pose [x, y, delta] that dead-reckons
+ *        with wheel odometry and the gyro's yaw rate at the control rate and is
+ *        corrected by every UWB range as it arrives (one scalar update per
+ *        anchor), with per-anchor innovation gating.
  *
- * Scheme (a complementary filter; the realistic-world issue replaces it by an
- * EKF with innovation gating per anchor):
- * - Prediction at the control rate: the heading integrates the gyro yaw rate
- *   (smoother than the encoder difference, and free of wheel slip), the
- *   position dead-reckons with the odometry speed at the midpoint heading.
- * - Correction on every valid UWB fix: the tag sits on the body at height
- *   tag_height_m above the axle, so the axle centre is the tag position minus
- *   the lever arm h*sin(theta) along the heading. The first fix snaps the
- *   position; later fixes blend in with gain uwb_gain (per fix). A fix whose
- *   innovation exceeds uwb_gate_m is rejected and counted; after
- *   uwb_reacquire_n consecutive rejections the estimator re-snaps (so a wrong
- *   dead-reckoned position cannot lock UWB out forever).
- * - The initial heading cannot be observed from a standing start: it is set by
- *   twip_estimator_set_heading() (the EST_YAW0 parameter: the heading the
- *   vehicle is placed at on its stand).
+ * State and why only three: x, y (axle centre) and delta (heading). v, omega,
+ * theta and theta_dot are passed through from odometry and the attitude filter
+ * (they are measured directly at the control rate; the UWB ranges carry no
+ * information about them at 10 Hz). A gyro yaw-bias state was considered and
+ * left out: the gyro bias is calibrated at start-up while the vehicle is held
+ * still, the residual (< 0.01 deg/s after calibration of an MPU-6050) drifts
+ * the heading by < 0.6 deg/min, and with four anchors the heading is corrected
+ * through the position ranges whenever the vehicle moves; a bias state would
+ * only be observable while moving and would wander during standstill. A speed
+ * scale state (wheel radius error) was left out for the same reason: a 2 %
+ * radius error is a 2 % along-track drift that the ranges remove at 10 Hz.
+ *
+ * Prediction (every control tick, dt = cfg.dt_s), midpoint heading
+ * d_m = delta + w dt / 2:
+ *     x += v cos(d_m) dt,  y += v sin(d_m) dt,  delta += w dt
+ *     F = [[1, 0, -v sin(d_m) dt], [0, 1, v cos(d_m) dt], [0, 0, 1]]
+ *     P = F P F^T + Q,  Q = q_v^2 dt u u^T + q_p^2 dt I2 (position) , q_w^2 dt (heading)
+ * with u = (cos d_m, sin d_m) (odometry speed noise is along the track) and
+ * q_p a small isotropic position random walk (wheel slip). P is kept
+ * symmetric, its diagonal within [var_floor, pos_var_max] / [var_floor,
+ * yaw_var_max] (covariance floors and ceilings), so dead reckoning through a
+ * UWB dropout grows the covariance without bound problems.
+ *
+ * Measurement (twip_estimator_uwb_range, anchor i at A_i): the tag sits on the
+ * body at tag_height_m above the axle, so with a = tag_height_m sin(theta)
+ *     tag = (x + a cos delta, y + a sin delta, axle_height_m + tag_height_m cos theta)
+ *     h_i = |tag - A_i|,  H = [dx/h, dy/h, a (-dx sin delta + dy cos delta)/h]
+ * (dx, dy: horizontal components of tag - A_i). Innovation nu = r - h_i,
+ * S = H P H^T + uwb_sigma_m^2, NIS = nu^2 / S. NIS > gate_nis (a chi^2 1-dof
+ * threshold; 10.83 = 99.9 %) rejects the range as an outlier / NLOS range:
+ * counted per anchor, nothing else changes. Otherwise K = P H^T / S,
+ * state += K nu, P = (I - K H) P (I - K H)^T + K R K^T (Joseph form), then
+ * symmetrised and floored.
+ *
+ * Initialisation and re-acquisition: the position is unknown until the first
+ * least-squares fix of the UWB solver (twip_estimator_uwb_fix with the tag's
+ * horizontal position): it snaps the axle position (tag minus lever arm) with
+ * variance pos0_sigma_m^2. Ranges before that are refused (TWIP_ERR_STATE).
+ * After reacquire_n consecutive gated ranges (counted across all anchors; any
+ * accepted range resets the count) the filter is assumed lost: the next
+ * least-squares fix re-snaps the position the same way and raises the heading
+ * variance to at least yaw0_sigma_rad^2 (so a wrong heading can be corrected
+ * from motion again) — a wrong state cannot lock UWB out forever.
+ * Heading: twip_estimator_set_heading (the EST_YAW0 parameter: the heading the
+ * vehicle is placed at) is the prior, with variance yaw0_sigma_rad^2; the
+ * heading becomes observable from the ranges as soon as the vehicle moves
+ * (the position increments along the heading).
+ *
+ * Units: q_v_mps in m/s/sqrt(Hz) (= m/sqrt(s)), q_w_radps in rad/s/sqrt(Hz),
+ * q_p_m in m/sqrt(s).
  */
 #ifndef TWIP_ESTIMATOR_H
 #define TWIP_ESTIMATOR_H
 
 #include "twip/common.h"
 
+#define TWIP_EST_N_ANCHORS 4
+#define TWIP_EST_N_STATES 3
+
+/** Outcome of the last range of an anchor (twip_est_anchor_diag_t.last_result). */
+enum {
+  TWIP_EST_RANGE_NONE = 0,     /**< no range processed yet */
+  TWIP_EST_RANGE_ACCEPTED = 1, /**< used in a measurement update */
+  TWIP_EST_RANGE_GATED = 2     /**< rejected by the innovation gate (outlier / NLOS) */
+};
+
 typedef struct {
   float dt_s;              /**< control period (1e-3 .. 1e-2) */
-  float uwb_gain;          /**< position blend per accepted fix (0 .. 1] */
-  float uwb_gate_m;        /**< innovation above this is rejected (> 0) */
-  uint16_t uwb_reacquire_n;/**< consecutive rejections before re-snapping (>= 1) */
-  float tag_height_m;      /**< UWB tag height above the axle along body z (>= 0) */
+  float q_v_mps;           /**< odometry speed noise density, m/s/sqrt(Hz) [0, 10] */
+  float q_w_radps;         /**< yaw-rate noise density, rad/s/sqrt(Hz) [0, 10] */
+  float q_p_m;             /**< position random walk (slip), m/sqrt(s) [0, 10] */
+  float uwb_sigma_m;       /**< UWB range noise standard deviation (0.001 .. 10] */
+  float gate_nis;          /**< chi^2 (1 dof) gate on the normalised innovation squared (0.1 .. 1000] */
+  uint16_t uwb_reacquire_n;/**< consecutive gated ranges before re-snapping (>= 1) */
+  float tag_height_m;      /**< UWB tag height above the axle along body z [0, 2] */
+  float axle_height_m;     /**< axle height above the floor (wheel radius) [0, 2] */
+  float yaw0_sigma_rad;    /**< standard deviation of the heading prior (0.001 .. 4] */
+  float pos0_sigma_m;      /**< standard deviation of a snapped position (0.001 .. 10] */
+  float anchor_m[TWIP_EST_N_ANCHORS][3]; /**< anchor positions (X, Y, Z), |coord| <= 1000 */
 } twip_estimator_cfg_t;
 
 extern const twip_estimator_cfg_t twip_estimator_cfg_default;
 
+/** Per-anchor diagnostics (what the runner logs as "rejected UWB ranges"). */
+typedef struct {
+  uint32_t n_accepted;       /**< ranges used in an update */
+  uint32_t n_gated;          /**< ranges rejected by the innovation gate */
+  uint32_t n_consecutive_gated; /**< gated in a row on this anchor */
+  float last_range_m;        /**< last range processed (accepted or gated) */
+  float last_innovation_m;   /**< its innovation r - h (before the update) */
+  float last_nis;            /**< its normalised innovation squared */
+  uint8_t last_result;       /**< TWIP_EST_RANGE_* */
+} twip_est_anchor_diag_t;
+
 typedef struct {
   twip_estimator_cfg_t cfg;
   twip_state_t s;          /**< current estimate */
+  float P[TWIP_EST_N_STATES][TWIP_EST_N_STATES]; /**< covariance of (x, y, delta) */
   bool pos_valid;          /**< a UWB fix has initialised the position */
-  uint32_t n_fix_accepted; /**< UWB fixes blended in (incl. snaps) */
-  uint32_t n_fix_rejected; /**< UWB fixes refused by the innovation gate */
-  uint16_t n_consecutive_rejected;
-  float last_innovation_m; /**< norm of the last fix's innovation */
+  bool reacquire_pending;  /**< lost: the next LS fix re-snaps the position */
+  uint32_t n_fix_snaps;    /**< LS fixes used to (re)initialise the position */
+  uint32_t n_reacquired;   /**< of which re-acquisitions after consecutive gating */
+  uint32_t n_consecutive_gated; /**< gated ranges in a row, across anchors */
+  uint32_t n_range_accepted;    /**< totals over the anchors */
+  uint32_t n_range_gated;
+  twip_est_anchor_diag_t anchor[TWIP_EST_N_ANCHORS];
 } twip_estimator_t;
 
+/** Validate cfg (NULL, NaN, ranges) and start: pose 0, position not valid,
+ *  P = diag(pos_var_max, pos_var_max, yaw0_sigma^2). ctx unchanged on error. */
 twip_status_t twip_estimator_init(twip_estimator_t *est, const twip_estimator_cfg_t *cfg);
 
-/** Set the heading (e.g. from the EST_YAW0 parameter). */
+/** Set the heading prior (e.g. EST_YAW0): delta = delta_rad, its variance
+ *  yaw0_sigma_rad^2, its cross-covariances 0. */
 twip_status_t twip_estimator_set_heading(twip_estimator_t *est, float delta_rad);
 
-/** Set the position (and forget whether UWB initialised it). */
+/** Set the position (and forget whether UWB initialised it: the next LS fix snaps). */
 twip_status_t twip_estimator_set_position(twip_estimator_t *est, float x_m, float y_m);
 
 /**
@@ -62,13 +134,29 @@ twip_status_t twip_estimator_predict(twip_estimator_t *est, float theta_rad,
                                      float theta_rate_radps, float v_mps, float w_radps);
 
 /**
- * Correct with a UWB fix of the tag's horizontal position.
- * Returns TWIP_OK when accepted, TWIP_ERR_RANGE when gated out (counted),
- * TWIP_ERR_NAN for non-finite input (nothing changes).
+ * Offer a least-squares UWB fix of the tag's horizontal position (from uwb.c).
+ * Used only to initialise / re-acquire: returns TWIP_OK when it snapped the
+ * position, TWIP_ERR_STATE when the filter is running on ranges and does not
+ * need it (nothing changes), TWIP_ERR_NAN for non-finite input, TWIP_ERR_RANGE
+ * for |coord| > 1000 m.
  */
 twip_status_t twip_estimator_uwb_fix(twip_estimator_t *est, float tag_x_m, float tag_y_m);
 
+/**
+ * One UWB range to anchor `anchor` (0..3): scalar EKF update with gating.
+ * Returns 1 accepted, 0 gated (counted in the anchor's diagnostics), or a
+ * negative twip_status_t with nothing changed: TWIP_ERR_NULL,
+ * TWIP_ERR_INVALID (anchor >= 4), TWIP_ERR_NAN, TWIP_ERR_RANGE (range < 0 or
+ * > 1000 m), TWIP_ERR_STATE (position not initialised yet),
+ * TWIP_ERR_DEGENERATE (tag on the anchor's vertical, or numerics).
+ */
+int twip_estimator_uwb_range(twip_estimator_t *est, uint8_t anchor, float range_m);
+
 /** Copy of the current estimate. */
 twip_status_t twip_estimator_get(const twip_estimator_t *est, twip_state_t *out);
+
+/** Copy of one anchor's diagnostics (TWIP_ERR_INVALID for anchor >= 4). */
+twip_status_t twip_estimator_get_anchor(const twip_estimator_t *est, uint8_t anchor,
+                                        twip_est_anchor_diag_t *out);
 
 #endif /* TWIP_ESTIMATOR_H */

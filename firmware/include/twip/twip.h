@@ -75,7 +75,7 @@ typedef enum {
   TWIP_FLAG_ATT_VALID = 1 << 4,      /**< attitude filter initialised */
   TWIP_FLAG_POS_VALID = 1 << 5,      /**< position initialised by UWB */
   TWIP_FLAG_UWB_FIX = 1 << 6,        /**< a UWB fix was produced this tick */
-  TWIP_FLAG_UWB_REJECTED = 1 << 7,   /**< this tick's fix was refused */
+  TWIP_FLAG_UWB_REJECTED = 1 << 7,   /**< a UWB range was gated out by the EKF this tick */
   TWIP_FLAG_TORQUE_SAT = 1 << 8,     /**< a wheel torque was clamped */
   TWIP_FLAG_ENC_GLITCH = 1 << 9,     /**< an implausible encoder step was ignored */
   TWIP_FLAG_INPUT_ERROR = 1 << 10,   /**< some input was refused this tick */

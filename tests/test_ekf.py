@@ -1,0 +1,330 @@
+"""The position/heading EKF (firmware/src/estimator.c): convergence, noise
+rejection, per-anchor gating of NLOS ranges and outliers, dead reckoning
+through dropouts, re-acquisition, refusals, numerical safety; the firmware-level
+integration and its diagnostics getter.
+
+Truth is generated here in double precision: a vehicle driving a circle of
+radius 1 m (v = 0.5 m/s, w = 0.5 rad/s) centred at (1, 0.5) inside the default
+anchor square, with a constant forward lean, tag 0.15 m above the axle,
+axle at 0.04 m. Ranges are |tag - A_i| (3-D), optionally with noise.
+"""
+import math
+
+import numpy as np
+import pytest
+
+from pytwip._twip import ffi, lib
+
+ANCHORS = np.array([(6.0, 6.0, 2.0), (-6.0, 6.0, 2.5), (-6.0, -6.0, 2.0), (6.0, -6.0, 2.5)])
+H_TAG, R_AXLE, DT = 0.15, 0.04, 0.005
+V, W, THETA = 0.5, 0.5, 0.05
+UWB_EVERY = 20  # 10 Hz at 200 Hz
+
+
+def make(**over):
+    cfg = ffi.new("twip_estimator_cfg_t *", lib.twip_estimator_cfg_default)
+    for k, v in over.items():
+        setattr(cfg, k, v)
+    est = ffi.new("twip_estimator_t *")
+    assert lib.twip_estimator_init(est, cfg) == lib.TWIP_OK
+    return est
+
+
+def truth(n, d0=0.0):
+    """Pose at ticks 0..n-1 on the circle (exact solution of the unicycle)."""
+    t = np.arange(n) * DT
+    d = d0 + W * t
+    rad = V / W
+    x0, y0 = 1.0, 0.0                       # start point; the centre is to the left
+    ccx, ccy = x0 - rad * math.sin(d0), y0 + rad * math.cos(d0)
+    x = ccx + rad * np.sin(d)
+    y = ccy - rad * np.cos(d)
+    return t, x, y, d
+
+
+def tag(x, y, d, theta=THETA):
+    a = H_TAG * math.sin(theta)
+    return np.array([x + a * math.cos(d), y + a * math.sin(d), R_AXLE + H_TAG * math.cos(theta)])
+
+
+def ranges_at(x, y, d, theta=THETA):
+    return np.linalg.norm(ANCHORS - tag(x, y, d, theta), axis=1)
+
+
+def run(n, *, d0=0.0, yaw_prior=None, init_off=(0.0, 0.0), rng=None, sig_r=0.0, v_scale=1.0,
+        sig_v=0.0, w_bias=0.0, sig_w=0.0, range_fn=None, est=None, **over):
+    """Simulate n ticks; returns (est, log) with log rows
+    (t, x, y, d, ex, ey, ed, trace_pos, accepted_total, gated_total)."""
+    rng = rng or np.random.default_rng(0)
+    t, x, y, d = truth(n, d0)
+    if est is None:
+        est = make(**over)
+        lib.twip_estimator_set_heading(est, d0 if yaw_prior is None else yaw_prior)
+        lib.twip_estimator_predict(est, THETA, 0.0, 0.0, 0.0)
+        tg = tag(x[0], y[0], d[0])
+        assert lib.twip_estimator_uwb_fix(est, tg[0] + init_off[0], tg[1] + init_off[1]) == lib.TWIP_OK
+    log = np.zeros((n, 10))
+    for k in range(1, n):
+        v_meas = V * v_scale + sig_v * rng.standard_normal()
+        w_meas = W + w_bias + sig_w * rng.standard_normal()
+        assert lib.twip_estimator_predict(est, THETA, 0.0, v_meas, w_meas) == lib.TWIP_OK
+        if k % UWB_EVERY == 0:
+            r = ranges_at(x[k], y[k], d[k]) + sig_r * rng.standard_normal(4)
+            if range_fn is not None:
+                r = range_fn(k, r)
+            for i in range(4):
+                if r[i] is not None and np.isfinite(r[i]):
+                    rc = lib.twip_estimator_uwb_range(est, i, float(r[i]))
+                    assert rc in (0, 1)
+        ed = math.remainder(est.s.delta_rad - d[k], 2 * math.pi)
+        log[k] = (t[k], x[k], y[k], d[k], est.s.x_m - x[k], est.s.y_m - y[k], ed,
+                  est.P[0][0] + est.P[1][1], est.n_range_accepted, est.n_range_gated)
+    log[0, :4] = (t[0], x[0], y[0], d[0])
+    return est, log
+
+
+def pos_err(log):
+    return np.hypot(log[:, 4], log[:, 5])
+
+
+def single_fix_rms(rng, n_fix, sig_r):
+    """RMS error of independent least-squares fixes (uwb.c) with the same noise."""
+    ctx = ffi.new("twip_uwb_t *")
+    ucfg = ffi.new("twip_uwb_cfg_t *", lib.twip_uwb_cfg_default)
+    ucfg.tag_height_m = R_AXLE + H_TAG * math.cos(THETA)
+    assert lib.twip_uwb_init(ctx, ucfg) == lib.TWIP_OK
+    fix = ffi.new("twip_uwb_fix_t *")
+    rr = ffi.new("float[4]")
+    t, x, y, d = truth(n_fix * UWB_EVERY)
+    errs = []
+    for k in range(0, n_fix * UWB_EVERY, UWB_EVERY):
+        r = ranges_at(x[k], y[k], d[k]) + sig_r * rng.standard_normal(4)
+        for i in range(4):
+            rr[i] = r[i]
+        lib.twip_uwb_solve(ctx, rr, 0xF, fix)
+        tg = tag(x[k], y[k], d[k])
+        errs.append(math.hypot(fix.pos_m[0] - tg[0], fix.pos_m[1] - tg[1]))
+    return float(np.sqrt(np.mean(np.square(errs))))
+
+
+# --------------------------------------------------------------- accuracy
+def test_exact_ranges_pull_a_wrong_start_to_the_truth_within_mm():
+    # 0.2 m initial position error, exact odometry: the ranges remove it
+    est, log = run(4000, init_off=(0.2, -0.15), q_v_mps=0.01, q_p_m=0.005, q_w_radps=0.005)
+    e = pos_err(log)
+    assert e[1] > 0.2                       # it really started off
+    assert np.max(e[log[:, 0] > 10.0]) < 1e-3
+    assert np.max(np.abs(log[log[:, 0] > 10.0, 6])) < 1e-3
+    assert est.n_range_gated == 0
+
+
+def test_exact_ranges_remove_odometry_scale_error_and_gyro_bias():
+    # 5 % speed scale error and 0.02 rad/s gyro bias: dead reckoning alone is
+    # metres off after 20 s; with the ranges the error stays at the cm level
+    est, log = run(4000, v_scale=1.05, w_bias=0.02)
+    e = pos_err(log)
+    assert np.max(e[log[:, 0] > 3.0]) < 0.03
+    dr_est, dr_log = run(4000, v_scale=1.05, w_bias=0.02, range_fn=lambda k, r: [None] * 4)
+    assert np.max(pos_err(dr_log)) > 0.3   # so the ranges are what does it
+
+
+@pytest.mark.parametrize("yaw_err,t_conv,tol", [(0.5, 15.0, 0.005), (-0.8, 15.0, 0.005), (1.5, 25.0, 0.01)])
+def test_heading_converges_from_a_wrong_prior_while_moving(yaw_err, t_conv, tol):
+    """EST_YAW0 wrong by yaw_err (prior sigma 1 rad): the heading is observed
+    through the ranges as the vehicle moves. Measured: 0.5 rad -> 0.015 rad
+    after 10 s, 0.0014 after 15 s; 1.5 rad -> 0.09 after 20 s, 0.008 after 25 s."""
+    est, log = run(6000, yaw_prior=yaw_err, yaw0_sigma_rad=1.0)
+    assert abs(log[1, 6]) == pytest.approx(abs(yaw_err), abs=0.01)
+    late = log[:, 0] > t_conv
+    assert np.max(np.abs(log[late, 6])) < tol
+    assert np.max(pos_err(log)[late]) < tol
+    if abs(yaw_err) < 1.0:
+        assert est.n_range_gated == 0
+
+
+@pytest.mark.parametrize("seed", [1, 2, 3])
+def test_noisy_ranges_rms_well_below_single_fix_error(seed):
+    rng = np.random.default_rng(seed)
+    sig = 0.1
+    est, log = run(6000, rng=rng, sig_r=sig, v_scale=1.02, sig_v=0.02, w_bias=0.005, sig_w=0.01)
+    late = log[:, 0] > 5.0
+    rms = float(np.sqrt(np.mean(pos_err(log)[late] ** 2)))
+    fix_rms = single_fix_rms(np.random.default_rng(seed + 100), 300, sig)
+    assert 0.07 < fix_rms < 0.2            # the single fix really is that noisy
+    assert rms < 0.4 * fix_rms, (rms, fix_rms)
+    assert np.sqrt(np.mean(log[late, 6] ** 2)) < 0.05
+    # Gaussian ranges are almost never gated at the 99.9 % threshold
+    assert est.n_range_gated <= 0.01 * est.n_range_accepted + 2
+
+
+# --------------------------------------------------------------- gating
+def test_nlos_biased_anchor_is_gated_and_the_estimate_stays_close():
+    rng = np.random.default_rng(7)
+    bias_from, bias_to = 1000, 5000      # 20 s of +0.5 m on anchor 2
+
+    def nlos(k, r):
+        if bias_from <= k < bias_to:
+            r = r.copy()
+            r[2] += 0.5
+        return r
+
+    est, log = run(6000, rng=rng, sig_r=0.1, sig_v=0.02, sig_w=0.01, range_fn=nlos)
+    n_biased = (bias_to - bias_from) // UWB_EVERY
+    a2 = est.anchor[2]
+    assert a2.n_gated >= 0.9 * n_biased, a2.n_gated
+    for i in (0, 1, 3):
+        assert est.anchor[i].n_gated <= 3
+        assert est.anchor[i].n_accepted >= 290
+    assert np.max(pos_err(log)[log[:, 0] > 3.0]) < 0.15
+    # the last biased range was flagged with its innovation
+    assert a2.last_result in (lib.TWIP_EST_RANGE_GATED, lib.TWIP_EST_RANGE_ACCEPTED)
+    # a bias the gate did not see would pull the estimate: the same run without
+    # gating (huge threshold) is much worse
+    est2, log2 = run(6000, rng=np.random.default_rng(7), sig_r=0.1, sig_v=0.02, sig_w=0.01,
+                     range_fn=nlos, gate_nis=1000.0)
+    mid = (log[:, 0] > 8.0) & (log[:, 0] < 25.0)
+    assert np.sqrt(np.mean(pos_err(log2)[mid] ** 2)) > 1.5 * np.sqrt(np.mean(pos_err(log)[mid] ** 2))
+
+
+def test_gross_outliers_are_gated_and_counted_per_anchor():
+    rng = np.random.default_rng(11)
+    orng = np.random.default_rng(12)
+    hits = np.zeros(4, int)
+
+    def outliers(k, r):
+        r = r.copy()
+        for i in range(4):
+            if orng.random() < 0.1:
+                r[i] += orng.uniform(1.0, 5.0) * orng.choice([-1, 1])
+                hits[i] += 1
+        return r
+
+    est, log = run(6000, rng=rng, sig_r=0.1, sig_v=0.02, sig_w=0.01, range_fn=outliers)
+    for i in range(4):
+        a = est.anchor[i]
+        assert hits[i] > 10
+        assert hits[i] <= a.n_gated <= hits[i] + 3, (i, hits[i], a.n_gated)
+    assert np.max(pos_err(log)[log[:, 0] > 3.0]) < 0.15
+    assert est.n_reacquired == 0
+
+
+# --------------------------------------------------------------- dropout, re-acquisition
+def test_dropout_dead_reckons_covariance_grows_and_recovers():
+    rng = np.random.default_rng(5)
+    k0, k1 = 2000, 2400                  # 2 s without ranges from t = 10 s
+
+    def drop(k, r):
+        return [None] * 4 if k0 <= k < k1 else r
+
+    est, log = run(4000, rng=rng, sig_r=0.1, v_scale=1.03, sig_v=0.02, w_bias=0.01, sig_w=0.01,
+                   range_fn=drop)
+    tr = log[:, 7]
+    assert np.all(np.diff(tr[k0:k1]) > 0)          # covariance grows every tick
+    assert tr[k1 - 1] > 3 * tr[k0 - 1]
+    e = pos_err(log)
+    assert np.max(e[k0:k1]) < 0.3
+    assert e[k1 - 1] > e[k0 - 1]                   # it really drifted
+    assert np.max(e[k1 + 400:]) < 0.12             # recovered 2 s after the return
+    n_gated = int(log[-1, 9])
+    assert n_gated <= 3                            # the returning ranges are accepted
+
+
+def test_wrong_state_reacquires_from_the_least_squares_fix():
+    est, log = run(1000, uwb_reacquire_n=8)
+    assert est.n_range_gated == 0
+    # teleport the estimate 3 m away with an overconfident covariance
+    est.s.x_m += 3.0
+    for i in range(3):
+        for j in range(3):
+            est.P[i][j] = 0.0
+    est.P[0][0] = est.P[1][1] = 1e-4
+    est.P[2][2] = 1e-4
+    t, x, y, d = truth(1200)
+    k = 1000
+    for _ in range(2):                  # 8 ranges: all gated
+        for i, r in enumerate(ranges_at(x[k], y[k], d[k])):
+            assert lib.twip_estimator_uwb_range(est, i, float(r)) == 0
+    assert est.reacquire_pending
+    tg = tag(x[k], y[k], d[k])
+    assert lib.twip_estimator_uwb_fix(est, tg[0], tg[1]) == lib.TWIP_OK
+    assert est.n_reacquired == 1 and not est.reacquire_pending
+    assert math.hypot(est.s.x_m - x[k], est.s.y_m - y[k]) < 1e-3
+    assert est.P[2][2] >= lib.twip_estimator_cfg_default.yaw0_sigma_rad ** 2 * 0.999
+    for i, r in enumerate(ranges_at(x[k], y[k], d[k])):
+        assert lib.twip_estimator_uwb_range(est, i, float(r)) == 1
+
+
+# --------------------------------------------------------------- refusals, safety
+BAD = [("q_v_mps", float("nan"), lib.TWIP_ERR_NAN), ("q_w_radps", -0.1, lib.TWIP_ERR_RANGE),
+       ("q_p_m", 11.0, lib.TWIP_ERR_RANGE), ("uwb_sigma_m", 0.0, lib.TWIP_ERR_RANGE),
+       ("gate_nis", 0.0, lib.TWIP_ERR_RANGE), ("gate_nis", float("inf"), lib.TWIP_ERR_NAN),
+       ("uwb_reacquire_n", 0, lib.TWIP_ERR_RANGE), ("yaw0_sigma_rad", 0.0, lib.TWIP_ERR_RANGE),
+       ("pos0_sigma_m", 20.0, lib.TWIP_ERR_RANGE), ("axle_height_m", -0.1, lib.TWIP_ERR_RANGE),
+       ("tag_height_m", 3.0, lib.TWIP_ERR_RANGE)]
+
+
+@pytest.mark.parametrize("field,val,code", BAD)
+def test_init_refuses_bad_config_ctx_unchanged(field, val, code):
+    est, _ = run(100)
+    before = bytes(ffi.buffer(est))
+    cfg = ffi.new("twip_estimator_cfg_t *", lib.twip_estimator_cfg_default)
+    setattr(cfg, field, val)
+    assert lib.twip_estimator_init(est, cfg) == code
+    assert bytes(ffi.buffer(est)) == before
+
+
+def test_init_refuses_bad_anchor_and_range_calls_change_nothing():
+    est, _ = run(100)
+    cfg = ffi.new("twip_estimator_cfg_t *", lib.twip_estimator_cfg_default)
+    cfg.anchor_m[1][2] = float("nan")
+    before = bytes(ffi.buffer(est))
+    assert lib.twip_estimator_init(est, cfg) == lib.TWIP_ERR_NAN
+    cfg.anchor_m[1][2] = 2000.0
+    assert lib.twip_estimator_init(est, cfg) == lib.TWIP_ERR_RANGE
+    assert lib.twip_estimator_uwb_range(est, 4, 5.0) == lib.TWIP_ERR_INVALID
+    assert lib.twip_estimator_uwb_range(est, 0, float("nan")) == lib.TWIP_ERR_NAN
+    assert lib.twip_estimator_uwb_range(est, 0, -1.0) == lib.TWIP_ERR_RANGE
+    assert lib.twip_estimator_uwb_range(ffi.NULL, 0, 5.0) == lib.TWIP_ERR_NULL
+    assert lib.twip_estimator_predict(est, 0.0, 0.0, float("inf"), 0.0) == lib.TWIP_ERR_NAN
+    assert bytes(ffi.buffer(est)) == before
+    d = ffi.new("twip_est_anchor_diag_t *")
+    assert lib.twip_estimator_get_anchor(est, 4, d) == lib.TWIP_ERR_INVALID
+    assert lib.twip_estimator_get_anchor(est, 0, d) == lib.TWIP_OK
+    assert d.n_accepted == est.anchor[0].n_accepted > 0
+
+
+def test_tag_under_an_anchor_is_degenerate_not_nan():
+    est = make(axle_height_m=0.04)
+    lib.twip_estimator_set_heading(est, 0.0)
+    assert lib.twip_estimator_uwb_fix(est, 6.0, 6.0) == lib.TWIP_OK   # right below A0
+    before = bytes(ffi.buffer(est))
+    assert lib.twip_estimator_uwb_range(est, 0, 1.8) == lib.TWIP_ERR_DEGENERATE
+    assert bytes(ffi.buffer(est)) == before
+
+
+def test_covariance_stays_finite_symmetric_psd_under_abuse():
+    rng = np.random.default_rng(3)
+    est = make()
+    lib.twip_estimator_uwb_fix(est, 0.0, 0.0)
+    for k in range(20000):
+        v = float(rng.uniform(-3, 3))
+        w = float(rng.uniform(-10, 10))
+        assert lib.twip_estimator_predict(est, float(rng.uniform(-0.5, 0.5)), 0.0, v, w) == 0
+        if k % 7 == 0:
+            i = int(rng.integers(4))
+            r = float(rng.choice([rng.uniform(0, 30), 1e-6, 999.0]))
+            assert lib.twip_estimator_uwb_range(est, i, r) in (0, 1, lib.TWIP_ERR_DEGENERATE)
+            if est.reacquire_pending:
+                lib.twip_estimator_uwb_fix(est, float(rng.uniform(-5, 5)), float(rng.uniform(-5, 5)))
+    P = np.array([[est.P[i][j] for j in range(3)] for i in range(3)])
+    assert np.all(np.isfinite(P)) and np.allclose(P, P.T)
+    assert np.min(np.linalg.eigvalsh(P)) > -1e-6
+    assert P[0, 0] <= 1e4 and P[2, 2] <= 10.0
+    assert all(math.isfinite(v) for v in (est.s.x_m, est.s.y_m, est.s.delta_rad))
+
+
+def test_long_dropout_hits_the_covariance_ceiling_not_inf():
+    est, _ = run(10)
+    for _ in range(200000):             # 1000 s of dead reckoning at speed
+        lib.twip_estimator_predict(est, 0.0, 0.0, 2.0, 1.0)
+    assert est.P[0][0] <= 1e4 and math.isfinite(est.P[0][1]) and est.P[2][2] <= 10.0
