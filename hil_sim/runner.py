@@ -102,7 +102,7 @@ def make_command_link(kind: str, seed: int = 0, options: Optional[dict] = None):
 #: UWB counters (ranges accepted / rejected by the uwb module, fixes accepted /
 #: gated by the estimator) and the active faults (bit i: fault i of the summary)
 WORLD_COLUMNS = ("tau_l_applied_nm", "tau_r_applied_nm", "uwb_new_mask", "uwb_corrupt_mask",
-                 "fw_uwb_accepted", "fw_uwb_rejected", "fw_fix_accepted", "fw_fix_rejected",
+                 "fw_uwb_accepted", "fw_uwb_rejected", "fw_range_accepted", "fw_range_gated",
                  "fault_mask")
 
 
@@ -353,8 +353,8 @@ def run_sil(traj: str = "hexagon", ctrl: str = "2S-B", duration_s: Optional[floa
             cols["fw_uwb_accepted"][k] = sum(fw_uwb.n_accepted)
             cols["fw_uwb_rejected"][k] = sum(fw_uwb.n_rejected)
         if fw_est is not None:
-            cols["fw_fix_accepted"][k] = fw_est.n_fix_accepted
-            cols["fw_fix_rejected"][k] = fw_est.n_fix_rejected
+            cols["fw_range_accepted"][k] = fw_est.n_range_accepted
+            cols["fw_range_gated"][k] = fw_est.n_range_gated
         if n_faults:
             fm = 0
             for i, f in enumerate(faults_sched.faults):
@@ -459,14 +459,15 @@ def uwb_rejections(fw_uwb, fw_est, world) -> dict:
     rejected counts of its uwb module, the estimator's accepted / gated fixes,
     and how many ranges the world corrupted (NLOS, outliers, fault bias)."""
     out = {}
+    n = len(world.uwb.anchors_m)
     if fw_uwb is not None:
-        n = len(world.uwb.anchors_m)
         out["uwb_accepted"] = [int(fw_uwb.n_accepted[i]) for i in range(n)]
         out["uwb_rejected"] = [int(fw_uwb.n_rejected[i]) for i in range(n)]
     if fw_est is not None:
-        for name in ("n_fix_accepted", "n_fix_rejected"):
-            if hasattr(fw_est, name):
-                out[name[2:]] = int(getattr(fw_est, name))
+        out["est_range_accepted"] = [int(fw_est.anchor[i].n_accepted) for i in range(n)]
+        out["est_range_gated"] = [int(fw_est.anchor[i].n_gated) for i in range(n)]
+        out["est_fix_snaps"] = int(fw_est.n_fix_snaps)
+        out["est_reacquired"] = int(fw_est.n_reacquired)
     st = world.uwb.stats
     out["world_corrupted"] = int(st.get("nlos", 0) + st.get("outliers", 0) + st.get("fault_biased", 0))
     return out
