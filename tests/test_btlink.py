@@ -5,7 +5,6 @@ distribution, connection-event grid), not read back from the mock's internals.
 """
 import math
 import random
-import time
 
 import numpy as np
 import pytest
@@ -631,29 +630,26 @@ def test_stats_conservation(kind, kw):
     assert s["kind"] == kind and s["seed"] == 1
 
 
-def test_cost_of_a_48s_run_at_200hz():
-    """The runner's pattern: vehicle read+write every 5 ms tick with ~10 KB/s of telemetry,
-    ground polling at 50 Hz with a 1 Hz heartbeat. Link cost must stay well under 0.1 s."""
+def test_runner_pattern_at_10kBps_does_not_overflow():
+    """The runner's pattern (vehicle read+write every 5 ms with ~10 KB/s, ground polling at
+    50 Hz): no overflow drops on SPP or on BLE with MTU 247. Its cost is measured by the
+    benchmark tools/bench/btlink_cost.py, not here."""
     frame, hb = bytes(range(50)), bytes(21)
-    best = {}
     for kind in ("spp", "ble"):
-        times = []
-        for _ in range(3):
-            link = make_link(kind, seed=1, preset="nus-mtu247-15ms" if kind == "ble" else None)
-            v, g = link.vehicle, link.ground
-            t0 = time.perf_counter()
-            for k in range(48 * 200):
-                t = k * 0.005
-                v.read(t)
-                v.write(frame, t)
-                if k % 4 == 0:
-                    g.read(t)
-                    if k % 200 == 0:
-                        g.write(hb, t)
-            times.append(time.perf_counter() - t0)
-        best[kind] = min(times)
-        assert link.stats()["vehicle_to_ground"]["dropped"]["overflow"] == 0
-    assert best["spp"] < 0.1 and best["ble"] < 0.1, best
+        link = make_link(kind, seed=1, preset="nus-mtu247-15ms" if kind == "ble" else None)
+        v, g = link.vehicle, link.ground
+        got = 0
+        for k in range(48 * 200):
+            t = k * 0.005
+            v.read(t)
+            v.write(frame, t)
+            if k % 4 == 0:
+                got += len(g.read(t))
+                if k % 200 == 0:
+                    g.write(hb, t)
+        st = link.stats()["vehicle_to_ground"]
+        assert st["dropped"]["overflow"] == 0, kind
+        assert got == st["bytes_delivered"] and got > 0.95 * 48 * 200 * len(frame), kind
 
 
 # ----------------------------------------------------------------- MAVLink over the mock
