@@ -48,7 +48,8 @@ Register behaviour (RM p.8 reset values, §1.2):
   always one sampling instant (reads happen between ``update`` calls).
 * SIGNAL_PATH_RESET 0x68 (bits 2:0) and USER_CTRL 0x6A bit 0 (SIG_COND_RESET,
   which also clears the data registers) restart the filters; both self-clear.
-  FIFO, I2C master and the DMP are not modelled (FIFO_COUNT reads 0).
+  FIFO, I2C master and the DMP are not modelled (FIFO_COUNT reads 0, writes to
+  FIFO_R_W are dropped).
 
 Signal model (``ideal=False``), per axis::
 
@@ -184,12 +185,6 @@ _DEG = math.pi / 180.0
 _NOISE_BLOCK = 4096
 
 
-def _q(x: float) -> int:
-    """``sensors._to_int16`` for finite input: round half away from zero, saturate."""
-    v = int(x + 0.5) if x >= 0.0 else -int(0.5 - x)
-    return 32767 if v > 32767 else (-32768 if v < -32768 else v)
-
-
 class Mpu6050Unit(NamedTuple):
     """The per-unit errors of one simulated part (SI units, fractions)."""
     gyro_bias_radps: tuple          #: ZRO per axis
@@ -297,10 +292,13 @@ class _Filter:
         self.buf = collections.deque(maxlen=self.n + 2)
         self.y = None
 
-    @property
-    def lag_s_times_rate(self) -> float:
-        """Steady-state ramp lag in samples: delay + tau/T."""
-        return self.n + self.f + (1.0 / self.alpha - 1.0)
+    def carry(self, old: "_Filter") -> None:
+        """Continue from another filter's output (a DLPF_CFG change mid-run)."""
+        if old.y is not None:
+            y = tuple(old.y)
+            for _ in range(self.n + 2):
+                self.buf.append(y)
+            self.y = list(y)
 
     def step(self, x0: float, x1: float, x2: float) -> list:
         y = self.y
@@ -430,6 +428,8 @@ class Mpu6050Device:
         self._gnoise = _Noise(noise_rng)
         self._anoise = _Noise(noise_rng)
         self._identity = (self.unit.gyro_matrix == _I3 and self.unit.accel_matrix == _I3)
+        self._ma = tuple(c for row in self.unit.accel_matrix for c in row)
+        self._mg = tuple(c for row in self.unit.gyro_matrix for c in row)
         self.registers = bytearray(128)
         self.bus_dead = False
         self.stuck = False
@@ -480,6 +480,7 @@ class Mpu6050Device:
 
     # ------------------------------------------------------------- state
     def _power_on(self) -> None:
+        self._afilt = self._gfilt = None
         r = self.registers
         r[:] = bytes(128)
         r[REG_PWR_MGMT_1] = PWR_MGMT_1_RESET
@@ -492,14 +493,19 @@ class Mpu6050Device:
         abw, adl, gbw, gdl, grate = DLPF_TABLE[cfg]
         self._dlpf_cfg = cfg
         self._gyro_every = int(BASE_RATE_HZ // grate)
-        self._afilt = _Filter(abw, adl, ACCEL_RATE_HZ, self.dlpf_filter)
-        self._gfilt = _Filter(gbw, gdl, grate, self.dlpf_filter)
+        af = _Filter(abw, adl, ACCEL_RATE_HZ, self.dlpf_filter)
+        gf = _Filter(gbw, gdl, grate, self.dlpf_filter)
+        if getattr(self, "_afilt", None) is not None:
+            af.carry(self._afilt)      # a CONFIG change keeps the filtered values
+            gf.carry(self._gfilt)
+        self._afilt, self._gfilt = af, gf
         self._gnoise.configure(self.gyro_noise_radps_rthz * math.sqrt(math.pi / 2.0 * gbw),
                                gbw, grate)
         self._anoise.configure(self.accel_noise_mps2_rthz * math.sqrt(math.pi / 2.0 * abw),
                                abw, float(ACCEL_RATE_HZ))
-        self._acc_out = None
-        self._acc_noise = (0.0, 0.0, 0.0)
+        if af.y is None:
+            self._acc_out = None
+        self._acc_noise = _ZERO3
 
     def _restart_filters(self) -> None:
         self._afilt.y = None
@@ -599,6 +605,13 @@ class Mpu6050Device:
         None = bus dead or a register address above 0x7F."""
         if self.bus_dead:
             return None
+        r = self.registers
+        if (type(reg) is int and type(n) is int and REG_INT_STATUS < reg and 0 < n
+                and reg + n <= 0x80):
+            # fast path (the per-tick burst): inside 0x3B..0x7F, INT_STATUS not read
+            if r[REG_INT_PIN_CFG] & INT_PIN_CFG_RD_CLEAR:
+                r[REG_INT_STATUS] &= ~INT_DATA_RDY & 0xFF
+            return bytes(r[reg:reg + n])
         if isinstance(reg, bool) or not isinstance(reg, int) or not 0 <= reg <= 0xFF:
             raise ValueError(f"register address must be an int 0..255, got {reg!r}")
         if isinstance(n, bool) or not isinstance(n, int) or not 0 <= n <= 256:
@@ -642,7 +655,17 @@ class Mpu6050Device:
         x = (fx, fy, fz, wx, wy, wz)
         n_target = math.floor(t_s * BASE_RATE_HZ + 1e-6)
         n0 = self._n
-        if n_target > n0 and self.running:
+        if (n_target > n0 and self._gyro_every == _ACC_EVERY and not n_target & 7
+                and n_target - n0 <= 8 and abs(n_target * (1.0 / BASE_RATE_HZ) - t_s) < 1e-9
+                and self.running and self._afilt.y is not None):
+            # fast path: exactly one 1 kHz sample, at t_s itself
+            self._acc_out = a = self._afilt.step(fx, fy, fz)
+            self._acc_noise = an = self._anoise.next()
+            g = self._gfilt.step(wx, wy, wz)
+            gn = self._gnoise.next()
+            if (n_target >> 3) % (1 + self.registers[REG_SMPLRT_DIV]) == 0:
+                self._emit(a, an, g, gn)
+        elif n_target > n0 and self.running:
             ge = self._gyro_every
             k = (n0 // ge + 1) * ge
             x_prev = self._x_prev
@@ -676,18 +699,20 @@ class Mpu6050Device:
         """A data-register update: per-unit errors, noise, quantisation, DATA_RDY."""
         r = self.registers
         u = self.unit
+        a0, a1, a2 = a
+        g0, g1, g2 = g
         if self._identity:
-            ax, ay, az = a
-            gx, gy, gz = g
+            ax, ay, az = a0, a1, a2
+            gx, gy, gz = g0, g1, g2
         else:
-            M = u.accel_matrix
-            ax = M[0][0] * a[0] + M[0][1] * a[1] + M[0][2] * a[2]
-            ay = M[1][0] * a[0] + M[1][1] * a[1] + M[1][2] * a[2]
-            az = M[2][0] * a[0] + M[2][1] * a[1] + M[2][2] * a[2]
-            M = u.gyro_matrix
-            gx = M[0][0] * g[0] + M[0][1] * g[1] + M[0][2] * g[2]
-            gy = M[1][0] * g[0] + M[1][1] * g[1] + M[1][2] * g[2]
-            gz = M[2][0] * g[0] + M[2][1] * g[1] + M[2][2] * g[2]
+            m00, m01, m02, m10, m11, m12, m20, m21, m22 = self._ma
+            ax = m00 * a0 + m01 * a1 + m02 * a2
+            ay = m10 * a0 + m11 * a1 + m12 * a2
+            az = m20 * a0 + m21 * a1 + m22 * a2
+            m00, m01, m02, m10, m11, m12, m20, m21, m22 = self._mg
+            gx = m00 * g0 + m01 * g1 + m02 * g2
+            gy = m10 * g0 + m11 * g1 + m12 * g2
+            gz = m20 * g0 + m21 * g1 + m22 * g2
         ao, gb = u.accel_offset_mps2, u.gyro_bias_radps
         ak = ACCEL_LSB_PER_G[(r[REG_ACCEL_CONFIG] >> 3) & 3] / G0_MPS2
         gk = GYRO_LSB_PER_DPS[(r[REG_GYRO_CONFIG] >> 3) & 3] * (180.0 / math.pi)
@@ -696,12 +721,14 @@ class Mpu6050Device:
         else:
             traw = self._temp_raw
         if not self.stuck:
-            q = _q
+            # as sensors._to_int16 (inlined): round half away from zero, saturate
+            v = [(32767 if x >= 32766.5 else int(x + 0.5)) if x >= 0.0 else
+                 (-32768 if x <= -32767.5 else -int(0.5 - x))
+                 for x in ((ax + ao[0] + an[0]) * ak, (ay + ao[1] + an[1]) * ak,
+                           (az + ao[2] + an[2]) * ak, (gx + gb[0] + gn[0]) * gk,
+                           (gy + gb[1] + gn[1]) * gk, (gz + gb[2] + gn[2]) * gk)]
             r[REG_ACCEL_XOUT_H:REG_ACCEL_XOUT_H + BURST_LEN] = _BE7.pack(
-                q((ax + ao[0] + an[0]) * ak), q((ay + ao[1] + an[1]) * ak),
-                q((az + ao[2] + an[2]) * ak), traw,
-                q((gx + gb[0] + gn[0]) * gk), q((gy + gb[1] + gn[1]) * gk),
-                q((gz + gb[2] + gn[2]) * gk))
+                v[0], v[1], v[2], traw, v[3], v[4], v[5])
         if r[REG_INT_ENABLE] & INT_DATA_RDY:
             r[REG_INT_STATUS] |= INT_DATA_RDY
 

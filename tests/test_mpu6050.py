@@ -360,7 +360,11 @@ def test_dlpf_change_reconfigures():
         dev.update(k * 1e-3, REST_F, (0.0, 1.0, 0.0))
     slow = decode_mpu6050(dev.burst(), 1, 3).gyro_radps[1]
     dev.i2c_write(0x1A, b"\x01")
-    for k in range(100, 200):
+    dev.update(0.1, REST_F, (0.0, 1.0, 0.0))
+    # the filter continues from where it was (no restart on the new input)
+    right_after = decode_mpu6050(dev.burst(), 1, 3).gyro_radps[1]
+    assert slow - 2e-3 <= right_after < 1.0 - 1e-3
+    for k in range(101, 200):
         dev.update(k * 1e-3, REST_F, (0.0, 1.0, 0.0))
     assert abs(decode_mpu6050(dev.burst(), 1, 3).gyro_radps[1] - 1.0) < 2e-3
     # 99 ms through 18.6 ms of first-order lag: 1 - exp(-99/18.6) = 0.995
@@ -494,12 +498,40 @@ def test_update_state_uses_the_mount_point_helpers():
 
 
 def test_fast_enough_for_a_60_s_run_at_1_khz():
+    """60 s at 1 kHz (update + 14-byte burst read). Timed against the paper
+    profile's PaperImu.sample on the same host, interleaved, so load from other
+    processes affects both: measured 0.4-0.7 s on the shared, loaded
+    2-vCPU host, about 3x PaperImu."""
+    from hil_sim.sensors import PaperImu
     dev = booted(seed=1)
-    t0 = time.perf_counter()
-    for k in range(60000):
-        dev.update(k * 1e-3, (0.1, 0.2, 9.8), (0.01, 0.02, 0.03))
-        dev.i2c_read(0x3B, 14)
-    elapsed = time.perf_counter() - t0
-    # about 0.6 s measured on the shared 2-vCPU host; a regression to
-    # per-sample numpy calls or scipy would take several seconds
-    assert elapsed < 2.0, elapsed
+    ref = PaperImu()
+    state = (0.0, 0.0, 0.0, 0.1, 0.0, 0.05, 0.0, 0.0, 0.0)
+    acc = (0.1, 0.0, 0.2)
+    t_dev = t_ref = 0.0
+    for chunk in range(6):
+        t0 = time.perf_counter()
+        for k in range(chunk * 10000, (chunk + 1) * 10000):
+            dev.update(k * 1e-3, (0.1, 0.2, 9.8), (0.01, 0.02, 0.03))
+            dev.i2c_read(0x3B, 14)
+        t1 = time.perf_counter()
+        for k in range(chunk * 10000, (chunk + 1) * 10000):
+            ref.sample(k, state, acc)
+        t_ref += time.perf_counter() - t1
+        t_dev += t1 - t0
+    # the device does several times PaperImu's work (two filters, two noise
+    # streams, per-unit errors, the I2C read); a per-sample numpy/scipy call
+    # would make it 10x or more
+    assert t_dev < 5.0 * t_ref, (t_dev, t_ref)
+
+
+def test_ideal_rounding_and_saturation_edges_match_encode_mpu6050():
+    k = 2048 / G0
+    gk = 16.4 / DEG
+    vals = [100.5, -100.5, 0.5, -0.5, 0.49999, -0.49999, 32766.5, 32766.49, -32767.5,
+            -32767.51, 40000.0, -40000.0, 0.0]
+    dev = booted(ideal=True, accel_fs_sel=3, gyro_fs_sel=3)
+    for i, v in enumerate(vals):
+        f = (v / k, -v / k, v / k)
+        w = (v / gk, -v / gk, 0.0)
+        dev.update(i * 1e-3, f, w)
+        assert dev.burst() == encode_mpu6050(f, w, 25.0, 3, 3), v
