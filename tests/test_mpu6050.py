@@ -211,7 +211,7 @@ def test_temperature_register():
 
 
 # ----------------------------------------------------------------- signal model
-@pytest.mark.parametrize("cfg", [2, 3, 4])
+@pytest.mark.parametrize("cfg", [0, 2, 3, 4])
 def test_noise_sigma_after_the_dlpf_matches_the_density(cfg):
     """sigma = ND sqrt(pi/2 BW): gyro 0.005 deg/s/rtHz, accel 400 ug/rtHz
     (DLPF 3: 0.041 deg/s and 3.2 mg, sensors-and-platform.md 1.5)."""
