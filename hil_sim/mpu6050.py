@@ -387,7 +387,13 @@ class _Noise:
 
 # ----------------------------------------------------------------- the device
 class Mpu6050Device:
-    """One simulated MPU-6050 on the board's I2C bus (see the module docstring)."""
+    """One simulated MPU-6050 on the board's I2C bus (see the module docstring).
+
+    ``unit`` holds the per-unit errors drawn from ``seed``; ``config`` the
+    resolved overrides (names and defaults: ``OVERRIDES``).
+    """
+
+    OVERRIDES = OVERRIDES
 
     def __init__(self, *, seed: int | None = 0, ideal: bool = False,
                  h_imu_m: float = H_IMU_DEFAULT_M, who_am_i: int = WHO_AM_I_DEFAULT,
@@ -566,6 +572,8 @@ class Mpu6050Device:
         if reg > 0x7F:
             return False
         try:
+            if isinstance(data, (int, str)):
+                raise TypeError
             vals = bytes(data)
         except (TypeError, ValueError):
             raise ValueError(f"data must be bytes (values 0..255), got {data!r}") from None

@@ -481,8 +481,10 @@ def test_input_validation():
         dev.i2c_read(-1, 1)
     with pytest.raises(ValueError):
         dev.i2c_read(0x3B, 300)
-    with pytest.raises(ValueError):
-        dev.i2c_write(0x6B, [300])
+    for bad in ([300], 5, "x"):
+        with pytest.raises(ValueError):
+            dev.i2c_write(0x6B, bad)
+    assert bytes(dev.registers) == snap
     with pytest.raises(ValueError):
         dev.set_fault(bus_dead=1)
 
