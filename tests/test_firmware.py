@@ -6,7 +6,16 @@ import struct
 import pytest
 
 from pytwip._twip import ffi, lib
-from pytwip.firmware import Firmware, TwipError
+from pytwip.firmware import Firmware as _Firmware, TwipError
+
+
+class Firmware(_Firmware):
+    """These tests feed hand-made bursts like a board that configured the
+    MPU-6050 itself: no start-up over I2C, so IMU_BOOT_REQ = 0 whatever its
+    default (the start-up and calibration are tests/test_imuboot.py's)."""
+
+    def __init__(self, params=None):
+        super().__init__({"IMU_BOOT_REQ": 0, **(params or {})})
 
 G0 = 9.80665
 ACC_LSB_PER_G = 8192.0      # default ACCEL_FS_SEL = 1 (±4 g)

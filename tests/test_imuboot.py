@@ -387,13 +387,13 @@ def test_cal_time_parameter_sets_the_window():
 
 # ---- arming rules ------------------------------------------------------------------
 
-def test_without_boot_the_legacy_default_arms_and_boot_req_refuses():
-    fw = Firmware()
+def test_without_boot_imu_boot_req_decides():
+    fw = Firmware({"IMU_BOOT_REQ": 0})
     dev = FakeMpu()
     dev.registers[0x6B] = 0x01  # a board that configured the part itself
     dev.registers[0x1B] = dev.registers[0x1C] = 0x08
     run(fw, dev, 300)
-    assert fw.get_param("IMU_BOOT_REQ") == 0 and fw.arm_reason() == "NONE"
+    assert fw.arm_reason() == "NONE"      # IMU_BOOT_REQ = 0: the board's own configuration is trusted
     fw2 = Firmware({"IMU_BOOT_REQ": 1})
     run(fw2, dev, 300)
     assert fw2.arm_reason() == "IMU_NOT_BOOTED"

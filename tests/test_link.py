@@ -16,7 +16,16 @@ from pymavlink.generator.mavcrc import x25crc
 
 from pytwip import mavlink_dialect as md
 from pytwip._twip import lib
-from pytwip.firmware import Firmware
+from pytwip.firmware import Firmware as _Firmware
+
+
+class Firmware(_Firmware):
+    """These tests feed hand-made bursts like a board that configured the
+    MPU-6050 itself: no start-up over I2C, so IMU_BOOT_REQ = 0 whatever its
+    default (the start-up and calibration are tests/test_imuboot.py's)."""
+
+    def __init__(self, params=None):
+        super().__init__({"IMU_BOOT_REQ": 0, **(params or {})})
 
 from test_firmware import feed, hold_upright, tilted
 

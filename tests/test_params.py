@@ -4,7 +4,16 @@ import math
 import pytest
 
 from pytwip._twip import ffi, lib
-from pytwip.firmware import Firmware, TwipError
+from pytwip.firmware import Firmware as _Firmware, TwipError
+
+
+class Firmware(_Firmware):
+    """These tests feed hand-made bursts like a board that configured the
+    MPU-6050 itself: no start-up over I2C, so IMU_BOOT_REQ = 0 whatever its
+    default (the start-up and calibration are tests/test_imuboot.py's)."""
+
+    def __init__(self, params=None):
+        super().__init__({"IMU_BOOT_REQ": 0, **(params or {})})
 
 
 def desc(type_, lo, hi):
@@ -74,7 +83,7 @@ def test_firmware_refuses_bad_values_and_changes_nothing():
 
 
 def test_defaults_match_table_and_writes_read_back():
-    fw = Firmware()
+    fw = _Firmware()              # the real defaults, no test override
     for r in Firmware.param_table():
         assert fw.get_param(r["name"]) == pytest.approx(r["default"], rel=1e-6, abs=1e-9), r["name"]
     fw.set_param("TRAJ_TYPE", 1)
