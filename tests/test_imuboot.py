@@ -555,3 +555,54 @@ def test_model_faults_at_start_up():
     assert fw.boot_info()["cal_restarts"] >= 1 and fw.arm_reason() == "NOT_CALIBRATED"
     _run_model(fw, dev, 20, t, k)
     assert fw.boot_info()["cal_state"] == "done"
+
+
+# ---- C-level validation ------------------------------------------------------------
+
+def test_boot_run_and_calibration_validate_their_inputs():
+    info = ffi.new("twip_mpu_boot_info_t *")
+    cfg = ffi.new("twip_mpu_boot_cfg_t *", lib.twip_mpu_boot_cfg_default)
+    board = ffi.new("twip_board_t *")          # no I2C functions
+    assert lib.twip_mpu_boot_run(board, cfg, info) == lib.TWIP_ERR_NULL
+    assert info.state == lib.TWIP_BOOT_FAILED and info.error == lib.TWIP_BOOT_ERR_CONFIG
+    assert lib.twip_mpu_boot_run(ffi.NULL, cfg, info) == lib.TWIP_ERR_NULL
+    assert lib.twip_mpu_boot_run(board, cfg, ffi.NULL) == lib.TWIP_ERR_NULL
+    for field, bad in (("dlpf_cfg", 7), ("gyro_fs_sel", 4), ("accel_fs_sel", 4), ("attempts", 0),
+                       ("attempts", 11), ("reset_polls", 0), ("reset_polls", 101)):
+        c = ffi.new("twip_mpu_boot_cfg_t *", lib.twip_mpu_boot_cfg_default)
+        setattr(c, field, bad)
+        assert lib.twip_mpu_boot_cfg_check(c) == lib.TWIP_ERR_RANGE, field
+    assert lib.twip_mpu_boot_cfg_check(cfg) == lib.TWIP_OK
+
+    cal = ffi.new("twip_gyrocal_t *")
+    assert lib.twip_gyrocal_init(cal, ffi.new("twip_gyrocal_cfg_t *", lib.twip_gyrocal_cfg_default)) == 0
+    cal.restarts = 77                          # a marker: a refused init leaves ctx untouched
+    for field, bad, st in (("n_samples", 0, lib.TWIP_ERR_RANGE), ("max_spread_radps", 0.0, lib.TWIP_ERR_RANGE),
+                           ("max_bias_radps", -1.0, lib.TWIP_ERR_RANGE),
+                           ("max_accel_dev_mps2", float("nan"), lib.TWIP_ERR_NAN),
+                           ("g_mps2", float("inf"), lib.TWIP_ERR_NAN)):
+        c = ffi.new("twip_gyrocal_cfg_t *", lib.twip_gyrocal_cfg_default)
+        setattr(c, field, bad)
+        assert lib.twip_gyrocal_init(cal, c) == st, field
+        assert cal.restarts == 77
+    # a non-finite sample restarts the window and says so
+    lib.twip_gyrocal_start(cal)
+    s = ffi.new("twip_imu_sample_t *")
+    s.accel_mps2 = [0.0, 0.0, 9.81]
+    assert lib.twip_gyrocal_update(cal, s) == lib.TWIP_OK and cal.count == 1
+    s.gyro_radps = [float("nan"), 0.0, 0.0]
+    assert lib.twip_gyrocal_update(cal, s) == lib.TWIP_ERR_NAN and cal.count == 0 and cal.restarts == 1
+
+
+@pytest.mark.parametrize("name, bad", [("IMU_DLPF", 7), ("IMU_SMPLRT_DIV", 256), ("IMU_BOOT_REQ", 2),
+                                       ("CAL_TIME_S", 0.0), ("CAL_TIME_S", float("nan")),
+                                       ("CAL_MAX_BIAS", 2.0), ("CAL_GYRO_SPREAD", 0.0)])
+def test_bad_boot_and_cal_parameters_are_refused_and_change_nothing(name, bad):
+    fw = Firmware()
+    dev = FakeMpu()
+    fw.boot_imu(dev)
+    run(fw, dev, 30)
+    before = (fw.params(), fw.boot_info())
+    with pytest.raises(TwipError):
+        fw.set_param(name, bad)
+    assert (fw.params(), fw.boot_info()) == before
