@@ -189,6 +189,27 @@ class Firmware:
         lib.twip_get_control(self._fw, self._ctrl)
         return struct_to_dict(self._ctrl)
 
+    def estimator_diag(self) -> Dict[str, object]:
+        """The EKF's diagnostics (firmware/include/twip/estimator.h), cheap enough
+        to read every tick: position valid / re-acquisition pending, the
+        covariance P of (x, y, delta) as a 3x3 list, totals of accepted and
+        gated ranges, LS-fix snaps and re-acquisitions, and per anchor
+        (``anchors``, a list of 4 dicts): n_accepted, n_gated,
+        n_consecutive_gated, last_range_m, last_innovation_m, last_nis,
+        last_result (0 none, 1 accepted, 2 gated)."""
+        e = self._fw.est
+        return {
+            "pos_valid": bool(e.pos_valid),
+            "reacquire_pending": bool(e.reacquire_pending),
+            "P": [[float(e.P[i][j]) for j in range(3)] for i in range(3)],
+            "n_range_accepted": int(e.n_range_accepted),
+            "n_range_gated": int(e.n_range_gated),
+            "n_consecutive_gated": int(e.n_consecutive_gated),
+            "n_fix_snaps": int(e.n_fix_snaps),
+            "n_reacquired": int(e.n_reacquired),
+            "anchors": [struct_to_dict(ffi.addressof(e.anchor, i)) for i in range(lib.TWIP_EST_NUM_ANCHORS)],
+        }
+
     def start_pose(self):
         f = self._f
         check(lib.twip_get_start_pose(self._fw, f, f + 1, f + 2), "start pose")

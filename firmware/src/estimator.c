@@ -19,6 +19,8 @@ const twip_estimator_cfg_t twip_estimator_cfg_default = {
   .axle_height_m = 0.04f,
   .yaw0_sigma_rad = 0.1f,
   .pos0_sigma_m = 0.15f,
+  .quarantine_n = 10u,
+  .quarantine_nis = 2.7f,
   .anchor_m = {{6.0f, 6.0f, 2.0f}, {-6.0f, 6.0f, 2.5f}, {-6.0f, -6.0f, 2.0f}, {6.0f, -6.0f, 2.5f}},
 };
 
@@ -31,7 +33,7 @@ static twip_status_t check_cfg(const twip_estimator_cfg_t *c)
 {
   const float f[] = {c->dt_s,         c->q_v_mps,        c->q_w_radps,     c->q_p_m,
                      c->uwb_sigma_m,  c->gate_nis,       c->tag_height_m,  c->axle_height_m,
-                     c->yaw0_sigma_rad, c->pos0_sigma_m};
+                     c->yaw0_sigma_rad, c->pos0_sigma_m, c->quarantine_nis};
   for (uint32_t i = 0; i < sizeof f / sizeof f[0]; i++) {
     if (!twip_isfinite(f[i])) {
       return TWIP_ERR_NAN;
@@ -49,7 +51,8 @@ static twip_status_t check_cfg(const twip_estimator_cfg_t *c)
       c->uwb_sigma_m < 0.001f || c->uwb_sigma_m > 10.0f || c->gate_nis < 0.1f ||
       c->gate_nis > 1000.0f || c->uwb_reacquire_n < 1u || !in_range(c->tag_height_m, 0.0f, 2.0f) ||
       !in_range(c->axle_height_m, 0.0f, 2.0f) || !in_range(c->yaw0_sigma_rad, 0.001f, 4.0f) ||
-      !in_range(c->pos0_sigma_m, 0.001f, 10.0f)) {
+      !in_range(c->pos0_sigma_m, 0.001f, 10.0f) || c->quarantine_n > 1000u ||
+      c->quarantine_nis < 0.1f || c->quarantine_nis > c->gate_nis) {
     return TWIP_ERR_RANGE;
   }
   for (uint32_t i = 0; i < TWIP_EST_N_ANCHORS; i++) {
@@ -283,7 +286,9 @@ int twip_estimator_uwb_range(twip_estimator_t *est, uint8_t anchor, float range_
   d->last_range_m = range_m;
   d->last_innovation_m = nu;
   d->last_nis = nis;
-  if (nis > c->gate_nis) {
+  const float gate = (d->quarantine_left > 0u) ? c->quarantine_nis : c->gate_nis;
+  if (nis > gate) {
+    d->quarantine_left = c->quarantine_n;
     d->n_gated++;
     d->n_consecutive_gated++;
     d->last_result = TWIP_EST_RANGE_GATED;
@@ -321,6 +326,9 @@ int twip_estimator_uwb_range(twip_estimator_t *est, uint8_t anchor, float range_
   }
   condition(P);
   d->n_accepted++;
+  if (d->quarantine_left > 0u) {
+    d->quarantine_left--;
+  }
   d->n_consecutive_gated = 0u;
   d->last_result = TWIP_EST_RANGE_ACCEPTED;
   est->n_range_accepted++;

@@ -46,6 +46,8 @@ static const twip_param_desc_t k_params[] = {
   PF("EST_Q_P", est.q_p_m, G_EST, 0.0f, 10.0f, "m/rts", "EKF position random walk (wheel slip)"),
   PF("EST_UWB_SIG", est.uwb_sigma_m, G_EST, 0.001f, 10.0f, "m", "EKF UWB range noise standard deviation"),
   PF("EST_UWB_GATE", est.gate_nis, G_EST, 0.1f, 1000.0f, "", "chi^2 (1 dof) gate on a range's normalised innovation squared"),
+  PU("EST_QUAR_N", est.quarantine_n, G_EST, 0.0f, 1000.0f, "ranges", "after a gated range, the anchor's next N ranges must pass EST_QUAR_GATE (0 off)"),
+  PF("EST_QUAR_GATE", est.quarantine_nis, G_EST, 0.1f, 1000.0f, "", "tighter NIS gate of an anchor in NLOS quarantine (<= EST_UWB_GATE)"),
   PU("EST_UWB_REACQ", est.uwb_reacquire_n, G_EST, 1.0f, 1000.0f, "ranges", "consecutive gated ranges (all anchors) before re-snapping to a UWB fix"),
   PU("IMU_GYRO_FS", imu.gyro_fs_sel, G_IMU, 0.0f, 3.0f, "", "MPU-6050 FS_SEL: 0..3 = 250/500/1000/2000 deg/s"),
   PU("IMU_ACC_FS", imu.accel_fs_sel, G_IMU, 0.0f, 3.0f, "", "MPU-6050 AFS_SEL: 0..3 = 2/4/8/16 g"),

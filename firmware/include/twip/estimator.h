@@ -39,6 +39,13 @@
  * counted per anchor, nothing else changes. Otherwise K = P H^T / S,
  * state += K nu, P = (I - K H) P (I - K H)^T + K R K^T (Joseph form), then
  * symmetrised and floored.
+ * NLOS quarantine: a biased anchor (NLOS, e.g. +0.5 m with sigma 0.1 m) is
+ * mostly gated, but the few biased ranges whose noise brings them under the
+ * gate would pull the estimate toward the bias, which lets more through. So a
+ * gated range puts its anchor in quarantine: its next quarantine_n ranges must
+ * pass the tighter quarantine_nis gate (default 2.7: |nu| < 1.6 sigma_S), and
+ * any range gated meanwhile restarts the quarantine. A healthy anchor leaves
+ * quarantine after quarantine_n ranges; an NLOS anchor stays out.
  *
  * Initialisation and re-acquisition: the position is unknown until the first
  * least-squares fix of the UWB solver (twip_estimator_uwb_fix with the tag's
@@ -65,6 +72,9 @@
 #define TWIP_EST_N_ANCHORS 4
 #define TWIP_EST_N_STATES 3
 
+/** TWIP_EST_N_ANCHORS again, visible to cffi. */
+enum { TWIP_EST_NUM_ANCHORS = TWIP_EST_N_ANCHORS };
+
 /** Outcome of the last range of an anchor (twip_est_anchor_diag_t.last_result). */
 enum {
   TWIP_EST_RANGE_NONE = 0,     /**< no range processed yet */
@@ -84,6 +94,9 @@ typedef struct {
   float axle_height_m;     /**< axle height above the floor (wheel radius) [0, 2] */
   float yaw0_sigma_rad;    /**< standard deviation of the heading prior (0.001 .. 4] */
   float pos0_sigma_m;      /**< standard deviation of a snapped position (0.001 .. 10] */
+  uint16_t quarantine_n;   /**< after a gated range, this many of the anchor's next ranges
+                                must pass quarantine_nis (0: off) [0, 1000] */
+  float quarantine_nis;    /**< the tighter NIS gate of a quarantined anchor (0.1 .. gate_nis] */
   float anchor_m[TWIP_EST_N_ANCHORS][3]; /**< anchor positions (X, Y, Z), |coord| <= 1000 */
 } twip_estimator_cfg_t;
 
@@ -97,6 +110,7 @@ typedef struct {
   float last_range_m;        /**< last range processed (accepted or gated) */
   float last_innovation_m;   /**< its innovation r - h (before the update) */
   float last_nis;            /**< its normalised innovation squared */
+  uint32_t quarantine_left;  /**< ranges still to pass the tighter quarantine gate */
   uint8_t last_result;       /**< TWIP_EST_RANGE_* */
 } twip_est_anchor_diag_t;
 
