@@ -360,3 +360,168 @@ def test_long_dropout_hits_the_covariance_ceiling_not_inf():
     for _ in range(200000):             # 1000 s of dead reckoning at speed
         lib.twip_estimator_predict(est, 0.0, 0.0, 2.0, 1.0)
     assert est.P[0][0] <= 1e4 and math.isfinite(est.P[0][1]) and est.P[2][2] <= 10.0
+
+
+# --------------------------------------------------------------- firmware in the loop
+# The SIL (paper profile: ideal IMU and encoders) with the UWB model wrapped to
+# add range noise and faults, so the firmware's EKF is exercised in closed loop
+# before the realistic world exists. Times in the fault functions are sensor
+# ticks / 200 Hz from the start of the run (the rig hold is ~1.7 s of them).
+import contextlib  # noqa: E402
+
+import hil_sim.runner as runner  # noqa: E402
+from hil_sim.sensors import UwbSample  # noqa: E402
+from pytwip.firmware import Firmware  # noqa: E402
+
+
+class NoisyUwb:
+    """The paper UWB plus Gaussian noise on every new range; fault(tick, i, r, rng)
+    returns the range to deliver or None (dropped)."""
+
+    def __init__(self, base, sig, seed, fault=None):
+        self.base, self.sig, self.seed, self.fault = base, sig, seed, fault
+        self.reset()
+
+    def reset(self, seed=None):
+        self.base.reset(seed)
+        self.rng = np.random.default_rng(self.seed)
+        self.last = None
+
+    def sample(self, tick, state, acc=None):
+        u = self.base.sample(tick, state, acc)
+        if self.last is None:
+            self.last = list(u.ranges_m)
+        mask = 0
+        for i in range(len(u.ranges_m)):
+            if u.new_mask >> i & 1:
+                r = u.ranges_m[i] + self.sig * self.rng.standard_normal()
+                if self.fault is not None:
+                    r = self.fault(tick, i, r, self.rng)
+                if r is not None:
+                    self.last[i] = r
+                    mask |= 1 << i
+        return UwbSample(tuple(self.last), mask)
+
+
+@contextlib.contextmanager
+def noisy_uwb(sig, seed, fault=None):
+    orig = runner.make_sensors
+
+    def mk(*a, **k):
+        suite = orig(*a, **k)
+        suite.uwb = NoisyUwb(suite.uwb, sig, seed, fault)
+        return suite
+
+    runner.make_sensors = mk
+    try:
+        yield
+    finally:
+        runner.make_sensors = orig
+
+
+def sil(seed, fault=None, sig=0.1, kind="circle"):
+    fws = []
+
+    def factory(*a, **k):
+        fws.append(Firmware(*a, **k))
+        return fws[-1]
+
+    with noisy_uwb(sig, seed, fault):
+        r = runner.run_sil(kind, seed=seed, firmware_factory=factory)
+    L = r.log
+    t = L["t_s"]
+    ok = np.isfinite(L["ref_x_m"])
+    a = ok & (t >= 10.0)
+    b = ok & (t >= 3.5)
+    est_e = np.hypot(L["est_x_m"] - L["x_m"], L["est_y_m"] - L["y_m"])
+    m = dict(rms_x=float(np.sqrt(np.mean((L["x_m"][a] - L["ref_x_m"][a]) ** 2))),
+             rms_y=float(np.sqrt(np.mean((L["y_m"][a] - L["ref_y_m"][a]) ** 2))),
+             max_th_deg=float(np.degrees(np.max(np.abs(L["theta_rad"][b])))),
+             est_max=float(np.max(est_e[ok])), t=t, est_e=est_e,
+             track_e=np.hypot(L["x_m"] - L["ref_x_m"], L["y_m"] - L["ref_y_m"]),
+             max_tau=float(np.max(np.abs(np.r_[L["tau_l_nm"], L["tau_r_nm"]]))),
+             t_end=float(t[-1]), diag=fws[-1].estimator_diag(), summary=r.summary)
+    return m
+
+
+def nlos_fault(tick, i, r, rng):
+    return r + 0.5 if (i == 2 and 8.0 <= tick / 200.0 < 28.0) else r
+
+
+def dropout_fault(tick, i, r, rng):
+    return None if 12.0 <= tick / 200.0 < 14.0 else r
+
+
+def outlier_fault(tick, i, r, rng):
+    return r + rng.uniform(1.0, 5.0) if rng.random() < 0.05 else r
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_closed_loop_circle_with_noisy_uwb_meets_the_targets(seed):
+    """sigma 0.1 m ranges. Measured (seeds 0/1/2): RMS x 0.014/0.016/0.014 m,
+    y 0.018/0.009/0.010 m, max |theta| after 3.5 s 1.12/1.04/1.34 deg."""
+    m = sil(seed)
+    assert m["t_end"] >= 29.9 and not m["summary"]["diverged"]
+    assert m["rms_x"] <= 0.05 and m["rms_y"] <= 0.05
+    assert m["max_th_deg"] <= 1.5
+    assert m["max_tau"] <= 0.8 + 1e-6
+    d = m["diag"]
+    assert d["pos_valid"] and d["n_reacquired"] == 0
+    assert d["n_range_accepted"] > 1100
+    assert d["n_range_gated"] <= 0.02 * d["n_range_accepted"]
+    assert len(d["anchors"]) == 4 and all(a["n_accepted"] > 250 for a in d["anchors"])
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_closed_loop_nlos_anchor_is_gated_and_tracking_holds(seed):
+    """20 s of +0.5 m on anchor 2. Measured est error max 0.10/0.08 m."""
+    m = sil(seed, nlos_fault)
+    a2 = m["diag"]["anchors"][2]
+    assert a2["n_gated"] >= 180                       # of ~200 biased ranges
+    assert max(m["diag"]["anchors"][i]["n_gated"] for i in (0, 1, 3)) <= 10
+    assert m["est_max"] < 0.3 and np.max(m["track_e"][m["t"] > 10.0]) < 0.3
+    assert m["rms_x"] <= 0.05 and m["rms_y"] <= 0.05
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_closed_loop_dropout_dead_reckons_and_recovers(seed):
+    m = sil(seed, dropout_fault)
+    t, e = m["t"], m["est_e"]
+    assert m["est_max"] < 0.3
+    after = t > (14.0 - 1.7) + 3.0            # 3 s after the ranges return
+    assert np.max(e[after]) < 0.12
+    assert m["diag"]["n_reacquired"] == 0
+    assert m["rms_x"] <= 0.05 and m["rms_y"] <= 0.05
+
+
+def test_closed_loop_gross_outliers_are_gated():
+    m = sil(3, outlier_fault)
+    d = m["diag"]
+    assert d["n_range_gated"] >= 0.04 * (d["n_range_accepted"] + d["n_range_gated"])
+    assert m["est_max"] < 0.3
+    assert m["rms_x"] <= 0.05 and m["rms_y"] <= 0.05
+
+
+def test_firmware_flags_gated_ranges_and_counts_them():
+    """twip_step sets TWIP_FLAG_UWB_REJECTED on the tick a range is gated, and the
+    diagnostics getter sees the same counters as the C struct."""
+    fw = Firmware()
+    raw = fw.raw
+    assert lib.twip_estimator_uwb_fix(ffi.addressof(raw, "est"), 0.0, 0.0) == lib.TWIP_OK
+    tg = np.array([0.0, 0.0, 0.04 + 0.15])
+    r = np.linalg.norm(ANCHORS - tg, axis=1)
+    inp = fw.inputs
+    inp.imu_ok = 0
+    flags = []
+    for k, bias in enumerate([0.0, 0.0, 3.0]):
+        inp.tick = k + 1
+        inp.uwb_new_mask = 0xF
+        for i in range(4):
+            inp.uwb_range_m[i] = float(r[i] + (bias if i == 1 else 0.0))
+        out = fw.step()
+        flags.append(out.flags)
+    d = fw.estimator_diag()
+    assert not flags[0] & lib.TWIP_FLAG_UWB_REJECTED and flags[2] & lib.TWIP_FLAG_UWB_REJECTED
+    assert d["anchors"][1]["n_gated"] == 1 and d["anchors"][1]["last_result"] == lib.TWIP_EST_RANGE_GATED
+    assert d["anchors"][1]["last_innovation_m"] == pytest.approx(3.0, abs=0.05)
+    assert d["anchors"][0]["n_accepted"] == raw.est.anchor[0].n_accepted >= 2
