@@ -525,3 +525,123 @@ def test_firmware_flags_gated_ranges_and_counts_them():
     assert d["anchors"][1]["n_gated"] == 1 and d["anchors"][1]["last_result"] == lib.TWIP_EST_RANGE_GATED
     assert d["anchors"][1]["last_innovation_m"] == pytest.approx(3.0, abs=0.05)
     assert d["anchors"][0]["n_accepted"] == raw.est.anchor[0].n_accepted >= 2
+
+
+# --------------------------------------------------------------- anti-windup in closed loop
+# hil_sim plant (RK4, 1 kHz) + the C controller at 200 Hz on the true state,
+# with a weak actuator (0.1 N m per wheel instead of 0.8) so the torque clamps.
+from hil_sim.plant import Plant, PlantParams  # noqa: E402
+
+
+def _ctl(**over):
+    cfg = ffi.new("twip_control_cfg_t *", lib.twip_control_cfg_default)
+    for k, v in over.items():
+        setattr(cfg, k, v)
+    ctl = ffi.new("twip_control_t *")
+    assert lib.twip_control_init(ctl, cfg) == lib.TWIP_OK
+    return ctl
+
+
+def _est_from(plant, est):
+    x, y, dl, v, w, th, thd, _, _ = plant.state
+    est.x_m, est.y_m, est.delta_rad = x, y, math.remainder(dl, 2 * math.pi)
+    est.v_mps, est.w_radps, est.theta_rad, est.theta_rate_radps = v, w, th, thd
+
+
+def push_circle(J, tau_max, aw=1, t_push=10.0, T=25.0):
+    """Track the circle; at t_push a forward impulse J (N s) at the body's CoM:
+    the generalised impulse (J, J l cos theta) on (x, theta) through the planar
+    mass matrix [[Q, m l cos], [m l cos, P]] (model.md 1.2)."""
+    ctl = _ctl(outer_aw=aw, tau_wheel_max_nm=tau_max)
+    tcfg = ffi.new("twip_traj_cfg_t *", lib.twip_traj_cfg_default)
+    tcfg.type = lib.TWIP_TRAJ_CIRCLE
+    tr = ffi.new("twip_traj_t *")
+    assert lib.twip_traj_init(tr, tcfg) == lib.TWIP_OK
+    p0 = ffi.new("float[3]")
+    lib.twip_traj_start_pose(tr, p0, p0 + 1, p0 + 2)
+    pp = PlantParams()
+    plant = Plant(pp, {"x": p0[0], "y": p0[1], "delta": p0[2], "theta": 0.2})
+    est, ref, out = ffi.new("twip_state_t *"), ffi.new("twip_ref_t *"), ffi.new("twip_control_out_t *")
+    rows, pushed = [], False
+    for i in range(int(T / 0.005)):
+        t = i * 0.005
+        if not pushed and t >= t_push:
+            s = list(plant.state)
+            c = math.cos(s[5])
+            mlc = pp.m * pp.l * c
+            dq = np.linalg.solve([[pp.Q, mlc], [mlc, pp.P]], [J, J * pp.l * c])
+            s[3] += dq[0]
+            s[6] += dq[1]
+            plant.reset(s)
+            pushed = True
+        _est_from(plant, est)
+        assert lib.twip_traj_eval(tr, t, ref) == lib.TWIP_OK
+        assert lib.twip_control_step_track(ctl, est, ref, out) == lib.TWIP_OK
+        rows.append((t, plant.state[5], math.hypot(ref.x_m - plant.state[0], ref.y_m - plant.state[1]),
+                     float(out.saturated), out.tau_l_nm, out.tau_r_nm, ctl.z_w, ctl.k1_w,
+                     float(ctl.sat_w_prev)))
+        if abs(plant.state[5]) > 1.2:
+            break
+        for _ in range(5):
+            plant.step(out.tau_l_nm, out.tau_r_nm, 1e-3)
+    return np.array(rows), ctl
+
+
+def test_push_with_a_clamping_actuator_stays_upright_and_returns():
+    """5 N s push with 0.1 N m wheels: the torque clamps for ~24 ticks; the
+    vehicle stays up and is back within 5 cm of the path in 6.8 s (measured)."""
+    L, ctl = push_circle(5.0, 0.1)
+    assert abs(L[-1, 1]) < 1.2 and L[-1, 0] > 24.9            # ran to the end, upright
+    after = L[:, 0] >= 10.0
+    sat = after & (L[:, 3] > 0)
+    assert sat.sum() >= 20                                     # really saturated
+    assert np.max(np.abs(L[:, 4:6])) <= 0.1 + 1e-6             # never beyond the limit
+    cfg = lib.twip_control_cfg_default
+    assert np.max(np.abs(L[:, 6])) <= cfg.sta_v.z_max
+    # k1 does not grow while the actuator cannot deliver
+    # (row i logs k1_v after tick i's update: a tick with the speed-tilt
+    # channel clamped never raises it)
+    k = np.nonzero(after & (L[:, 8] > 0))[0]
+    assert len(k) >= 10
+    k = k[k > 0]
+    assert np.all(L[k, 7] <= L[k - 1, 7] + 1e-6)
+    bad = np.nonzero(after & (L[:, 2] > 0.05))[0]
+    assert L[bad[-1], 0] - 10.0 < 8.0                          # back on the path
+    assert np.max(np.abs(L[L[:, 0] > 20.0, 1])) < 0.02
+
+
+@pytest.mark.parametrize("aw", [1, 0])
+def test_outer_anti_windup_holds_the_yaw_command_while_clamped(aw):
+    """Hold mode, 0.1 N m wheels, a step to v = 1 m/s, w = 4 rad/s: the yaw
+    channel clamps. With CTRL_OUTER_AW the prefiltered yaw command is held
+    near the yaw rate (measured max |w_ref - w| 0.44 rad/s); without it the
+    command runs away (0.96 rad/s)."""
+    ctl = _ctl(outer_aw=aw, tau_wheel_max_nm=0.1)
+    plant = Plant(PlantParams(), {"theta": 0.0})
+    est, out = ffi.new("twip_state_t *"), ffi.new("twip_control_out_t *")
+    gap, nsat = [], 0
+    for i in range(int(12.0 / 0.005)):
+        _est_from(plant, est)
+        on = i * 0.005 >= 2.0
+        assert lib.twip_control_step_hold(ctl, est, 1.0 if on else 0.0, 4.0 if on else 0.0, out) == 0
+        gap.append(abs(out.w_ref_radps - est.w_radps))
+        nsat += bool(out.saturated)
+        assert max(abs(out.tau_l_nm), abs(out.tau_r_nm)) <= 0.1 + 1e-6
+        for _ in range(5):
+            plant.step(out.tau_l_nm, out.tau_r_nm, 1e-3)
+    assert abs(plant.state[5]) < 0.3 and nsat >= 1
+    if aw:
+        assert ctl.n_aw_hold_w >= 1 and max(gap) < 0.6
+    else:
+        assert ctl.n_aw_hold_w == 0 and max(gap) > 0.8
+
+
+def test_outer_aw_parameter_is_validated():
+    cfg = ffi.new("twip_control_cfg_t *", lib.twip_control_cfg_default)
+    cfg.outer_aw = 2
+    ctl = ffi.new("twip_control_t *")
+    assert lib.twip_control_init(ctl, cfg) == lib.TWIP_ERR_RANGE
+    fw = Firmware()
+    assert fw.get_param("CTRL_OUTER_AW") == 1.0
+    fw.set_param("CTRL_OUTER_AW", 0)
+    assert fw.raw.ctrl.cfg.outer_aw == 0
