@@ -645,3 +645,23 @@ def test_outer_aw_parameter_is_validated():
     assert fw.get_param("CTRL_OUTER_AW") == 1.0
     fw.set_param("CTRL_OUTER_AW", 0)
     assert fw.raw.ctrl.cfg.outer_aw == 0
+
+
+def test_estimator_parameters_are_validated_through_the_table():
+    from pytwip.firmware import TwipError
+    fw = Firmware()
+    before = fw.params()
+    for name, bad in (("EST_UWB_SIG", 0.0), ("EST_UWB_GATE", 0.01), ("EST_YAW0_SIG", 5.0),
+                      ("EST_Q_V", -1.0), ("EST_QUAR_GATE", 20.0), ("EST_UWB_REACQ", 0),
+                      ("EST_QUAR_N", 2000), ("EST_POS0_SIG", float("nan"))):
+        with pytest.raises(TwipError):
+            fw.set_param(name, bad)      # EST_QUAR_GATE 20 > EST_UWB_GATE: refused by the module
+    assert fw.params() == before
+    fw.set_param("EST_UWB_SIG", 0.2)
+    fw.set_param("EST_QUAR_N", 0)
+    assert fw.raw.est.cfg.uwb_sigma_m == pytest.approx(0.2) and fw.raw.est.cfg.quarantine_n == 0
+    # the EKF's anchors and axle height follow the UWB anchors and the model's wheel radius
+    fw.set_param("UWB_A1_Z", 3.0)
+    fw.set_param("MDL_R", 0.05)
+    assert fw.raw.est.cfg.anchor_m[1][2] == 3.0
+    assert fw.raw.est.cfg.axle_height_m == pytest.approx(0.05)
