@@ -193,7 +193,8 @@ class Firmware:
         """The EKF's diagnostics (firmware/include/twip/estimator.h), cheap enough
         to read every tick: position valid / re-acquisition pending, the
         covariance P of (x, y, delta) as a 3x3 list, totals of accepted and
-        gated ranges, LS-fix snaps and re-acquisitions, and per anchor
+        gated ranges, LS-fix snaps and re-acquisitions, this tick's accepted /
+        gated anchors as bit masks, and per anchor
         (``anchors``, a list of 4 dicts): n_accepted, n_gated,
         n_consecutive_gated, last_range_m, last_innovation_m, last_nis,
         last_result (0 none, 1 accepted, 2 gated)."""
@@ -207,6 +208,8 @@ class Firmware:
             "n_consecutive_gated": int(e.n_consecutive_gated),
             "n_fix_snaps": int(e.n_fix_snaps),
             "n_reacquired": int(e.n_reacquired),
+            "accepted_mask": int(e.accepted_mask),   # this tick's accepted ranges (bit i: anchor i)
+            "gated_mask": int(e.gated_mask),         # this tick's gated ranges
             "anchors": [struct_to_dict(ffi.addressof(e.anchor, i)) for i in range(lib.TWIP_EST_NUM_ANCHORS)],
         }
 

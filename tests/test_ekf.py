@@ -520,11 +520,18 @@ def test_firmware_flags_gated_ranges_and_counts_them():
             inp.uwb_range_m[i] = float(r[i] + (bias if i == 1 else 0.0))
         out = fw.step()
         flags.append(out.flags)
+        if k == 1:
+            assert fw.raw.est.accepted_mask == 0xF and fw.raw.est.gated_mask == 0
     d = fw.estimator_diag()
+    assert d["gated_mask"] == 0b0010 and d["accepted_mask"] == 0b1101
     assert not flags[0] & lib.TWIP_FLAG_UWB_REJECTED and flags[2] & lib.TWIP_FLAG_UWB_REJECTED
     assert d["anchors"][1]["n_gated"] == 1 and d["anchors"][1]["last_result"] == lib.TWIP_EST_RANGE_GATED
     assert d["anchors"][1]["last_innovation_m"] == pytest.approx(3.0, abs=0.05)
     assert d["anchors"][0]["n_accepted"] == raw.est.anchor[0].n_accepted >= 2
+    inp.uwb_new_mask = 0
+    inp.tick += 1
+    fw.step()                                   # no ranges: the masks clear
+    assert raw.est.accepted_mask == 0 and raw.est.gated_mask == 0
 
 
 # --------------------------------------------------------------- anti-windup in closed loop

@@ -168,6 +168,8 @@ twip_status_t twip_estimator_predict(twip_estimator_t *est, float theta_rad,
   est->s.w_radps = w_radps;
   est->s.theta_rad = theta_rad;
   est->s.theta_rate_radps = theta_rate_radps;
+  est->accepted_mask = 0u;
+  est->gated_mask = 0u;
 
   /* P = F P F^T + Q with F = I + e * [f0, f1, 0] (e = column of delta) */
   float (*P)[TWIP_EST_N_STATES] = est->P;
@@ -293,6 +295,7 @@ int twip_estimator_uwb_range(twip_estimator_t *est, uint8_t anchor, float range_
     d->n_consecutive_gated++;
     d->last_result = TWIP_EST_RANGE_GATED;
     est->n_range_gated++;
+    est->gated_mask = (uint8_t)(est->gated_mask | (1u << anchor));
     est->n_consecutive_gated++;
     if (est->n_consecutive_gated >= c->uwb_reacquire_n) {
       est->reacquire_pending = true;
@@ -332,6 +335,7 @@ int twip_estimator_uwb_range(twip_estimator_t *est, uint8_t anchor, float range_
   d->n_consecutive_gated = 0u;
   d->last_result = TWIP_EST_RANGE_ACCEPTED;
   est->n_range_accepted++;
+  est->accepted_mask = (uint8_t)(est->accepted_mask | (1u << anchor));
   est->n_consecutive_gated = 0u;
   return 1;
 }

@@ -125,6 +125,9 @@ typedef struct {
   uint32_t n_consecutive_gated; /**< gated ranges in a row, across anchors */
   uint32_t n_range_accepted;    /**< totals over the anchors */
   uint32_t n_range_gated;
+  uint8_t accepted_mask;   /**< bit i: a range of anchor i was accepted since the last predict
+                                (in the firmware: this tick) */
+  uint8_t gated_mask;      /**< bit i: a range of anchor i was gated since the last predict */
   twip_est_anchor_diag_t anchor[TWIP_EST_N_ANCHORS];
 } twip_estimator_t;
 
