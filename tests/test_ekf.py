@@ -672,3 +672,25 @@ def test_estimator_parameters_are_validated_through_the_table():
     fw.set_param("MDL_R", 0.05)
     assert fw.raw.est.cfg.anchor_m[1][2] == 3.0
     assert fw.raw.est.cfg.axle_height_m == pytest.approx(0.05)
+
+
+def test_closed_loop_wrong_stand_heading_is_corrected_while_tracking():
+    """The vehicle stands 0.3 rad away from EST_YAW0. Measured: heading error
+    0.062 rad at 5 s, 0.006 at 10 s (after 10 s: RMS 0.014, max 0.038 with the range noise);
+    path error <= 0.043 m after 10 s."""
+    class OffsetYaw(Firmware):
+        def set_param(self, name, value):
+            return super().set_param(name, value + 0.3 if name == "EST_YAW0" else value)
+
+    with noisy_uwb(0.1, 0):
+        r = runner.run_sil("circle", seed=0, link="none", firmware_factory=OffsetYaw)
+    L, t = r.log, r.log["t_s"]
+    ok = np.isfinite(L["ref_x_m"])
+    ed = np.abs(np.remainder(L["est_delta_rad"] - L["delta_rad"] + np.pi, 2 * np.pi) - np.pi)
+    assert ed[ok][0] == pytest.approx(0.3, abs=0.02)
+    late = ok & (t >= 10.0)
+    assert np.sqrt(np.mean(ed[late] ** 2)) < 0.02
+    assert np.max(ed[late]) < 0.06
+    te = np.hypot(L["x_m"] - L["ref_x_m"], L["y_m"] - L["ref_y_m"])
+    assert np.max(te[ok & (t >= 10.0)]) < 0.1
+    assert not r.summary["diverged"]
