@@ -371,7 +371,8 @@ def run_sil(traj: str = "hexagon", ctrl: str = "2S-B", duration_s: Optional[floa
                     tl, tr = actuators.substep(h_sub)
                     plant.step(tl, tr, h_sub)
                     acc = plant.accelerations()
-                    world.advance_imu(t_boot + (j + 1) * h_sub, plant.state, acc)
+                    world.advance_imu(t_boot + (j + 1) * h_sub, plant.state, acc,
+                                      None if t_run is None else t_run + (j + 1) * h_sub)
             else:
                 tl, tr = actuators.substep(dt)
                 plant.step(tl, tr, dt)

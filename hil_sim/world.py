@@ -506,11 +506,14 @@ class World:
         if not ok:
             raise RuntimeError("the simulated MPU-6050 NACKed its configuration")
 
-    def advance_imu(self, t_boot_s: float, state, acc) -> None:
-        """Feed the device the physical motion at the mount point (call per plant substep)."""
+    def advance_imu(self, t_boot_s: float, state, acc, t_run_s: Optional[float] = None) -> None:
+        """Feed the device the physical motion at the mount point (call per plant
+        substep; ``t_run_s``: the same instant on the run clock, for imu-stuck)."""
         dev = self.imu_device
         if dev is None:
             return
+        if len(self.faults) and hasattr(dev, "set_fault"):
+            dev.set_fault(stuck=self.faults.any_active("imu-stuck", t_run_s))
         h, g = self.imu_paper.h_imu_m, self.plant_params.g
         dev.update(t_boot_s, specific_force_body(state, acc, h, g), body_angular_velocity(state))
 
@@ -527,9 +530,9 @@ class World:
                 raw, imu_ok = bytes(MPU_BURST_LEN), 0
             raw = bytes(raw)
         else:
-            if stuck:
+            if stuck:                  # the registers stop updating at T: frozen at that sample
                 if self._frozen_burst is None:
-                    self._frozen_burst = self._last_burst
+                    self._frozen_burst = self.imu_paper.sample(tick, state, acc)
                 raw = self._frozen_burst
             else:
                 self._frozen_burst = None
@@ -618,9 +621,10 @@ def make_world(profile: str = "realistic", *, seed: int = 0,
         act = RealisticActuators(tau_lim, act_cfg.lag_s, act_cfg.delay_ticks)
         if Dev is not None:
             try:
-                device = Dev(seed=int(seed) * 7919 + 3, ideal=False, h_imu_m=h_imu_m, **groups["imu"])
+                device = Dev(seed=(int(seed) * 7919 + 3) & 0x7FFFFFFF, ideal=False, h_imu_m=h_imu_m,
+                             **groups["imu"])
             except TypeError as e:
-                raise KeyError(f"unknown imu.* sensor parameter: {e}") from None
+                raise ValueError(f"bad imu.* sensor parameter: {e}") from None
         elif groups["imu"]:
             raise ValueError("imu.* overrides need the MPU-6050 device model (hil_sim.mpu6050), "
                              "which this build does not have")

@@ -88,13 +88,25 @@ def test_schedule_active_and_fire_once():
 STATE = (0.3, -0.4, 0.7, 0.0, 0.0, 0.05, 0.0, 0.0, 0.0)
 
 
-def frames(world, ticks, t_of):
+def frames(world, ticks, t_of, dt=0.005):
+    """World samples along a made-up motion (200 Hz ticks; the IMU device, when
+    modelled, is woken and fed at 1 kHz)."""
     out = []
-    for k in ticks:
+    if world.imu_device is not None:
+        world.configure_device(1, 1)
+
+    def state(k):
         s = list(STATE)
         s[7] = s[8] = 0.01 * k           # wheels turn: encoder counts change
         s[5] = 0.05 + 0.001 * k          # tilt changes: IMU burst changes
-        out.append(world.sample(k, tuple(s), (0.0, 0.0, 0.0), t_of(k)))
+        return tuple(s)
+
+    for k in ticks:
+        out.append(world.sample(k, state(k), (0.0, 0.0, 0.0), t_of(k)))
+        for j in range(5):
+            t = t_of(k)
+            world.advance_imu(k * dt + (j + 1) * dt / 5, state(k + (j + 1) / 5), (0.0, 0.0, 0.0),
+                              None if t is None else t + (j + 1) * dt / 5)
     return out
 
 
@@ -166,8 +178,8 @@ def test_imu_stuck_freezes_the_burst_during_its_span():
     raw = [f.imu_raw for f in fr]
     t = np.array([t_of(k) for k in range(400)])
     inside = np.flatnonzero((t >= 1.0) & (t < 1.5))
-    assert len({raw[k] for k in inside}) == 1               # frozen
-    assert raw[inside[0]] == raw[inside[0] - 1]            # at the value read before the fault
+    assert len({raw[k] for k in inside}) == 1               # frozen from T
+    assert raw[inside[0]] != raw[inside[0] - 1]            # at the sample of T
     assert raw[inside[-1] + 1] != raw[inside[-1]]          # live again after
     assert len({raw[k] for k in range(150, 199)}) > 40     # live before
 

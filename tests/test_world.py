@@ -304,13 +304,22 @@ def test_realistic_circle_cli_end_to_end(tmp_path, capsys):
     from pytwip.cli import main
     from pytwip.metrics import read_log_csv
 
+    from pytwip.firmware import Firmware
+
+    extra = []
+    if not hasattr(Firmware, "boot_imu"):
+        # a firmware without the start-up gyro calibration cannot cope with the
+        # MPU-6050's per-unit zero-rate offset (up to +-20 deg/s): zero it here
+        extra = ["--sensor", "imu.gyro_bias_sigma_dps=0"]
     rc = main(["sil", "--traj", "circle", "--profile", "realistic", "--seed", "1",
-               "--out", str(tmp_path), "--fault", "uwb-dropout@10+2", "--fault", "push@20:1"])
+               "--out", str(tmp_path), "--fault", "uwb-dropout@10+2", "--fault", "push@20:1"]
+              + extra)
     assert rc == 0
     text = capsys.readouterr().out
     assert "world: realistic" in text and "fault uwb-dropout@10+2" in text
     s = json.loads((tmp_path / "summary.json").read_text())
     assert s["profile"] == "realistic" and s["released"]
+    assert not s["diverged"]
     assert s["t_end_s"] == pytest.approx(30.0, abs=0.01)
     assert [f["spec"] for f in s["faults"]] == ["uwb-dropout@10+2", "push@20:1"]
     assert s["fault_spans"][0][:2] == [10.0, 12.0]
