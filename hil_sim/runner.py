@@ -101,9 +101,13 @@ def make_command_link(kind: str, seed: int = 0, options: Optional[dict] = None):
 #: those carrying an NLOS / outlier / fault error, the firmware's cumulative
 #: UWB counters (ranges accepted / rejected by the uwb module, fixes accepted /
 #: gated by the estimator) and the active faults (bit i: fault i of the summary)
+#: When the estimator counts ranges per anchor (the EKF: n_range_accepted /
+#: n_range_gated, anchor[i].n_gated), ``fw_range_accepted`` / ``fw_range_gated``
+#: are its totals and ``fw_gated_mask`` has bit i set on a tick anchor i's range
+#: was gated; columns the firmware cannot fill stay NaN.
 WORLD_COLUMNS = ("tau_l_applied_nm", "tau_r_applied_nm", "uwb_new_mask", "uwb_corrupt_mask",
                  "fw_uwb_accepted", "fw_uwb_rejected", "fw_fix_accepted", "fw_fix_rejected",
-                 "fault_mask")
+                 "fw_range_accepted", "fw_range_gated", "fw_gated_mask", "fault_mask")
 
 
 class _Log:
@@ -260,6 +264,10 @@ def run_sil(traj: str = "hexagon", ctrl: str = "2S-B", duration_s: Optional[floa
     faults_sched = world.faults
     n_faults = len(faults_sched)
     fw_uwb, fw_est = fwp_uwb_est(fw)
+    est_fix = _has(fw_est, "n_fix_accepted") and _has(fw_est, "n_fix_rejected")
+    est_ranges = _has(fw_est, "n_range_accepted") and _has(fw_est, "anchor")
+    n_est_anchors = len(fw_est.anchor) if est_ranges else 0
+    gated_prev = [fw_est.anchor[i].n_gated for i in range(n_est_anchors)]
 
     n_hold = int(round(hold_s * rate_hz))
     n_run = int(math.floor(duration_s * rate_hz + 1e-9)) + 1
@@ -352,9 +360,19 @@ def run_sil(traj: str = "hexagon", ctrl: str = "2S-B", duration_s: Optional[floa
         if fw_uwb is not None:
             cols["fw_uwb_accepted"][k] = sum(fw_uwb.n_accepted)
             cols["fw_uwb_rejected"][k] = sum(fw_uwb.n_rejected)
-        if fw_est is not None:
+        if est_fix:
             cols["fw_fix_accepted"][k] = fw_est.n_fix_accepted
             cols["fw_fix_rejected"][k] = fw_est.n_fix_rejected
+        if est_ranges:
+            cols["fw_range_accepted"][k] = fw_est.n_range_accepted
+            cols["fw_range_gated"][k] = fw_est.n_range_gated
+            gm = 0
+            for i in range(n_est_anchors):
+                g = fw_est.anchor[i].n_gated
+                if g != gated_prev[i]:
+                    gm |= 1 << i
+                    gated_prev[i] = g
+            cols["fw_gated_mask"][k] = gm
         if n_faults:
             fm = 0
             for i, f in enumerate(faults_sched.faults):
@@ -449,6 +467,16 @@ def run_sil(traj: str = "hexagon", ctrl: str = "2S-B", duration_s: Optional[floa
                      gcs=client, link=cmd_link)
 
 
+def _has(cdata, name: str) -> bool:
+    if cdata is None:
+        return False
+    try:
+        getattr(cdata, name)
+    except AttributeError:
+        return False
+    return True
+
+
 def fwp_uwb_est(fw):
     """The firmware's uwb module and estimator structs (for their counters), or None."""
     raw = getattr(fw, "raw", None)
@@ -464,10 +492,12 @@ def uwb_rejections(fw_uwb, fw_est, world) -> dict:
         n = len(world.uwb.anchors_m)
         out["uwb_accepted"] = [int(fw_uwb.n_accepted[i]) for i in range(n)]
         out["uwb_rejected"] = [int(fw_uwb.n_rejected[i]) for i in range(n)]
-    if fw_est is not None:
-        for name in ("n_fix_accepted", "n_fix_rejected"):
-            if hasattr(fw_est, name):
-                out[name[2:]] = int(getattr(fw_est, name))
+    for name in ("n_fix_accepted", "n_fix_rejected", "n_range_accepted", "n_range_gated"):
+        if _has(fw_est, name):
+            out[name[2:]] = int(getattr(fw_est, name))
+    if _has(fw_est, "anchor"):
+        out["range_accepted_per_anchor"] = [int(a.n_accepted) for a in fw_est.anchor]
+        out["range_gated_per_anchor"] = [int(a.n_gated) for a in fw_est.anchor]
     st = world.uwb.stats
     out["world_corrupted"] = int(st.get("nlos", 0) + st.get("outliers", 0) + st.get("fault_biased", 0))
     return out
