@@ -208,7 +208,8 @@ def run_sil(traj: str = "hexagon", ctrl: str = "2S-B", duration_s: Optional[floa
                        gyro_fs_sel=int(rig.get_param("IMU_GYRO_FS")),
                        cpr=int(rig.get_param("ODO_CPR")), anchors_m=anchors,
                        h_tag_m=rig.get_param("EST_TAG_H"),
-                       tau_max_nm=rig.get_param("CTRL_TAU_MAX"))
+                       tau_max_nm=rig.get_param("CTRL_TAU_MAX"),
+                       paper_device=bool(rig.params().get("IMU_BOOT_REQ", 0.0)))
     pp = world.plant_params
     rig_params = rig.params()
     if "CAL_TIME_S" in rig_params:      # the firmware calibrates the gyro while held still

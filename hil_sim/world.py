@@ -583,7 +583,8 @@ def make_world(profile: str = "realistic", *, seed: int = 0,
                tick_hz: float = 200.0, h_imu_m: float = H_IMU_DEFAULT_M,
                accel_fs_sel: int = 1, gyro_fs_sel: int = 1, cpr: int = ENCODER_CPR_DEFAULT,
                anchors_m: Sequence[Sequence[float]] = UWB_ANCHORS_DEFAULT,
-               h_tag_m: float = H_TAG_DEFAULT_M, tau_max_nm: float = 0.8) -> World:
+               h_tag_m: float = H_TAG_DEFAULT_M, tau_max_nm: float = 0.8,
+               paper_device: bool = False) -> World:
     """Build the world of a profile (``realistic`` or ``paper``).
 
     ``plant_overrides`` go through ``PlantParams.with_overrides`` (KeyError /
@@ -591,7 +592,9 @@ def make_world(profile: str = "realistic", *, seed: int = 0,
     :func:`split_sensor_overrides` and the config dataclasses; ``faults``:
     spec strings or :class:`Fault` objects. The rest is the firmware's
     configuration the rig is built to (tick rate, mount heights, ranges, CPR,
-    anchors, CTRL_TAU_MAX)."""
+    anchors, CTRL_TAU_MAX). ``paper_device``: the paper profile uses an ideal
+    ``Mpu6050Device`` (noise-free, no DLPF delay) instead of ``PaperImu`` — for a
+    firmware that insists on booting its IMU (IMU_BOOT_REQ = 1)."""
     if profile not in PROFILES:
         raise ValueError(f"unknown profile {profile!r}; choose from {list(PROFILES)}")
     pp = plant_params or PlantParams()
@@ -616,6 +619,10 @@ def make_world(profile: str = "realistic", *, seed: int = 0,
         uwb = PaperUwbAdapter(PaperUwb.at_rate(10.0, tick_hz, params=pp, anchors_m=anchors_m,
                                                h_tag_m=h_tag_m))
         act = PaperActuators(tau_lim)
+        if paper_device:
+            if Dev is None:
+                raise ValueError("paper_device needs the MPU-6050 device model (hil_sim.mpu6050)")
+            device = Dev(seed=0, ideal=True, h_imu_m=h_imu_m)
     else:
         uwb = RealisticUwb(uwb_cfg, pp, anchors_m=anchors_m, h_tag_m=h_tag_m, tick_hz=tick_hz)
         act = RealisticActuators(tau_lim, act_cfg.lag_s, act_cfg.delay_ticks)

@@ -70,11 +70,11 @@ def _parse_kv_list(flag: str, items):
                 continue
             name, sep, value = part.partition("=")
             if not sep or not name.strip():
-                raise SystemExit(f"pytwip: {flag} expects NAME=VALUE[,NAME=VALUE...], got {part!r}")
+                raise ValueError(f"{flag} expects NAME=VALUE[,NAME=VALUE...], got {part!r}")
             try:
                 out[name.strip()] = float(value)
             except ValueError:
-                raise SystemExit(f"pytwip: {flag} {name.strip()}: {value!r} is not a number") from None
+                raise ValueError(f"{flag} {name.strip()}: {value!r} is not a number") from None
     return out
 
 
@@ -170,9 +170,9 @@ def cmd_sil(args) -> int:
         print("pytwip sil: --wait-timeout must be positive", file=sys.stderr)
         return 2
     params = _parse_set(args.set)
-    plant_over = _parse_kv_list("--plant", args.plant)
-    sensor_over = _parse_kv_list("--sensor", args.sensor)
     try:
+        plant_over = _parse_kv_list("--plant", args.plant)
+        sensor_over = _parse_kv_list("--sensor", args.sensor)
         _validate_world(args.profile, args.fault, plant_over, sensor_over)
     except (KeyError, ValueError) as e:
         msg = e.args[0] if isinstance(e, KeyError) and e.args else e

@@ -331,3 +331,27 @@ def test_realistic_circle_cli_end_to_end(tmp_path, capsys):
         assert c in log
     run = log["t_s"] >= 0
     assert np.nanmax(np.abs(log["tau_l_applied_nm"][run])) <= s["world"]["actuators"]["tau_max_nm"]
+
+
+@pytest.mark.parametrize("argv, msg", [
+    (["--sensor", "uwb.sgma=1"], "valid names: uwb.rate_hz"),
+    (["--sensor", "uwb.sigma_m"], "expects NAME=VALUE"),
+    (["--sensor", "uwb.sigma_m=abc"], "is not a number"),
+    (["--profile", "paper", "--sensor", "uwb.sigma_m=0.2"], "realistic"),
+    (["--plant", "mass=2"], "valid names: m, M_w"),
+    (["--plant", "m=0"], "positive"),
+    (["--fault", "uwb-nlos@1+2:0.5:9"], "ANCHOR must be 0..3"),
+])
+def test_cli_refuses_bad_world_options(argv, msg, capsys, tmp_path):
+    from pytwip.cli import main
+
+    rc = main(["sil", "--profile", "realistic", "--out", str(tmp_path / "o")] + argv)
+    assert rc == 2
+    assert msg in capsys.readouterr().err
+    assert not (tmp_path / "o").exists()
+
+
+def test_paper_device_is_ideal():
+    w = make_world("paper", paper_device=True)
+    assert w.imu_device is not None and w.imu_device.ideal
+    assert make_world("paper").imu_device is None
