@@ -270,6 +270,14 @@ def run_sil(traj: str = "hexagon", ctrl: str = "2S-B", duration_s: Optional[floa
     n_est_anchors = len(fw_est.anchor) if est_ranges else 0
     gated_prev = [fw_est.anchor[i].n_gated for i in range(n_est_anchors)]
 
+    # the IMU is powered and sampling one tick before the firmware's first read
+    # (the board configures it during boot): the first burst is a real sample,
+    # not the zeros of a part that has not converted yet
+    dev_t0 = dt
+    if world.imu_device is not None:
+        for j in range(substeps):
+            world.advance_imu((j + 1) * h_sub, plant.state, Accelerations(0.0, 0.0, 0.0))
+
     n_hold = int(round(hold_s * rate_hz))
     n_run = int(math.floor(duration_s * rate_hz + 1e-9)) + 1
     logbuf = _Log(n_hold * 2 + n_run if use_link else n_hold + n_run)
@@ -390,7 +398,7 @@ def run_sil(traj: str = "hexagon", ctrl: str = "2S-B", duration_s: Optional[floa
                     tl, tr = actuators.substep(h_sub)
                     plant.step(tl, tr, h_sub)
                     acc = plant.accelerations()
-                    world.advance_imu(t_boot + (j + 1) * h_sub, plant.state, acc,
+                    world.advance_imu(dev_t0 + t_boot + (j + 1) * h_sub, plant.state, acc,
                                       None if t_run is None else t_run + (j + 1) * h_sub)
             else:
                 tl, tr = actuators.substep(dt)
@@ -408,7 +416,7 @@ def run_sil(traj: str = "hexagon", ctrl: str = "2S-B", duration_s: Optional[floa
         else:
             if world.imu_device is not None:   # held still: the IMU sees gravity only
                 for j in range(substeps):
-                    world.advance_imu(t_boot + (j + 1) * h_sub, plant.state, held)
+                    world.advance_imu(dev_t0 + t_boot + (j + 1) * h_sub, plant.state, held)
             cols["tau_l_applied_nm"][k] = cols["tau_r_applied_nm"][k] = 0.0
         if not released and use_link:
             if getattr(client, "failed", False) and ground is None:

@@ -355,3 +355,21 @@ def test_paper_device_is_ideal():
     w = make_world("paper", paper_device=True)
     assert w.imu_device is not None and w.imu_device.ideal
     assert make_world("paper").imu_device is None
+
+
+@pytest.mark.parametrize("seed", [1, 2, 3])
+def test_imu_device_delivers_real_samples_from_the_first_tick(seed):
+    """The device is sampling before the firmware's first read: with its per-unit
+    errors zeroed the firmware's tilt at release matches the rig's 0.2 rad (a
+    first all-zero burst would initialise the attitude at 0 and leave it short)."""
+    from hil_sim.world import _device_class
+
+    if _device_class() is None:
+        pytest.skip("no MPU-6050 device model in this build")
+    zero = {"imu.gyro_bias_sigma_dps": 0, "imu.accel_offset_sigma_mg": 0, "imu.scale_sigma": 0,
+            "imu.cross_axis_sigma": 0}
+    r = run_sil("circle", profile="realistic", seed=seed, link="none", duration_s=0.05,
+                sensor_overrides=zero)
+    assert r.summary["world"]["imu_model"] == "mpu6050-device"
+    k = int(np.flatnonzero(r.log["t_s"] >= 0)[0])
+    assert r.log["est_theta_rad"][k] == pytest.approx(0.2, abs=0.01)
