@@ -147,6 +147,40 @@ def _shade(axes, t_min: float, spans: Sequence[Span]):
                             color="tab:orange")
 
 
+def _uwb_event_times(log):
+    """(rejected, corrupted) tick times: the firmware rejected or gated a UWB range
+    (``fw_gated_mask``, else increments of ``fw_range_gated`` / ``fw_fix_rejected`` /
+    ``fw_uwb_rejected``) and the world delivered a corrupted one (``uwb_corrupt_mask``)."""
+    t = _c(log, "t_s")
+    if t is None:
+        return None, None
+    rej = None
+    gm = _c(log, "fw_gated_mask")
+    if gm is not None and np.isfinite(gm).any():
+        rej = t[np.nan_to_num(gm) > 0]
+    else:
+        hits = np.zeros(t.shape, dtype=bool)
+        found = False
+        for name in ("fw_range_gated", "fw_fix_rejected", "fw_uwb_rejected"):
+            c = _c(log, name)
+            if c is not None and np.isfinite(c).any():
+                found = True
+                d = np.diff(np.nan_to_num(c), prepend=np.nan_to_num(c[:1]))
+                hits |= d > 0
+        if found:
+            rej = t[hits]
+    cm = _c(log, "uwb_corrupt_mask")
+    cor = t[np.nan_to_num(cm) > 0] if cm is not None and np.isfinite(cm).any() else None
+    return rej, cor
+
+
+def _rug(ax, times, y_frac, color, label):
+    if times is None or not len(times):
+        return
+    ax.plot(times, np.full(len(times), y_frac), ls="none", marker="|", ms=6, color=color,
+            transform=ax.get_xaxis_transform(), label=f"{label} ({len(times)})")
+
+
 def _draw_xy(ax, log, color, label, *, primary: bool, show_estimate: bool):
     x, y = _c(log, "x_m"), _c(log, "y_m")
     if x is None or y is None:
@@ -284,6 +318,9 @@ def plot_run(log: LogLike, summary: Optional[Mapping[str, Any]] = None,
             ax_e.axvline(summary[key], color=col, lw=0.8, ls="--")
     if summary.get("edelta_settling_s") is not None:
         ax_d.axvline(summary["edelta_settling_s"], color="tab:purple", lw=0.8, ls="--")
+    rej, cor = _uwb_event_times(log)
+    _rug(ax_e, cor, 0.10, "tab:olive", "UWB ranges corrupted by the world")
+    _rug(ax_e, rej, 0.04, "k", "UWB rejected by the firmware")
     ax_e.set_ylabel("Kanayama e_x, e_y [m]")
     ax_d.set_ylabel("e_delta [deg]")
 

@@ -373,3 +373,18 @@ def test_imu_device_delivers_real_samples_from_the_first_tick(seed):
     assert r.summary["world"]["imu_model"] == "mpu6050-device"
     k = int(np.flatnonzero(r.log["t_s"] >= 0)[0])
     assert r.log["est_theta_rad"][k] == pytest.approx(0.2, abs=0.01)
+
+
+def test_plot_uwb_event_times():
+    from pytwip.plots import _uwb_event_times
+
+    t = np.arange(6) * 0.1
+    nan = np.full(6, np.nan)
+    log = {"t_s": t, "fw_gated_mask": nan, "fw_fix_rejected": np.array([0, 0, 1, 1, 3, 3.0]),
+           "fw_uwb_rejected": np.array([0, 1, 1, 1, 1, 1.0]),
+           "uwb_corrupt_mask": np.array([0, 0, 0, 4, 0, 1.0])}
+    rej, cor = _uwb_event_times(log)
+    assert np.allclose(rej, [0.1, 0.2, 0.4]) and np.allclose(cor, [0.3, 0.5])
+    log["fw_gated_mask"] = np.array([0, 0, 0, 0, 0, 2.0])      # the EKF's mask wins
+    rej, _ = _uwb_event_times(log)
+    assert np.allclose(rej, [0.5])
