@@ -51,5 +51,5 @@ def make_actuators(profile: str = "paper", *, tau_max_nm: float | None = None):
     if profile == "paper":
         return IdealActuators(tau_max_nm)
     if profile == "realistic":
-        raise NotImplementedError("the 'realistic' actuator profile is not written yet")
+        raise NotImplementedError("the realistic actuators live in hil_sim.world (RealisticActuators, make_world)")
     raise ValueError(f"unknown actuator profile {profile!r}")

@@ -378,7 +378,7 @@ def make_sensors(profile: str = "paper", params: PlantParams | None = None, *,
     """Sensor suite for a profile. Only ``paper`` exists so far."""
     if profile != "paper":
         if profile == "realistic":
-            raise NotImplementedError("the 'realistic' sensor profile is not written yet")
+            raise NotImplementedError("the realistic sensors live in hil_sim.world (make_world(\"realistic\"))")
         raise ValueError(f"unknown sensor profile {profile!r}; known: {PROFILES}")
     params = params if params is not None else PlantParams()
     suite = SensorSuite(
