@@ -101,9 +101,13 @@ def make_command_link(kind: str, seed: int = 0, options: Optional[dict] = None):
 #: those carrying an NLOS / outlier / fault error, the firmware's cumulative
 #: UWB counters (ranges accepted / rejected by the uwb module, fixes accepted /
 #: gated by the estimator) and the active faults (bit i: fault i of the summary)
+#: When the estimator counts ranges per anchor (the EKF: n_range_accepted /
+#: n_range_gated, anchor[i].n_gated), ``fw_range_accepted`` / ``fw_range_gated``
+#: are its totals and ``fw_gated_mask`` has bit i set on a tick anchor i's range
+#: was gated; columns the firmware cannot fill stay NaN.
 WORLD_COLUMNS = ("tau_l_applied_nm", "tau_r_applied_nm", "uwb_new_mask", "uwb_corrupt_mask",
-                 "fw_uwb_accepted", "fw_uwb_rejected", "fw_range_accepted", "fw_range_gated",
-                 "fault_mask")
+                 "fw_uwb_accepted", "fw_uwb_rejected",
+                 "fw_range_accepted", "fw_range_gated", "fw_gated_mask", "fault_mask")
 
 
 class _Log:
@@ -204,7 +208,8 @@ def run_sil(traj: str = "hexagon", ctrl: str = "2S-B", duration_s: Optional[floa
                        gyro_fs_sel=int(rig.get_param("IMU_GYRO_FS")),
                        cpr=int(rig.get_param("ODO_CPR")), anchors_m=anchors,
                        h_tag_m=rig.get_param("EST_TAG_H"),
-                       tau_max_nm=rig.get_param("CTRL_TAU_MAX"))
+                       tau_max_nm=rig.get_param("CTRL_TAU_MAX"),
+                       paper_device=bool(rig.params().get("IMU_BOOT_REQ", 0.0)))
     pp = world.plant_params
     rig_params = rig.params()
     if "CAL_TIME_S" in rig_params:      # the firmware calibrates the gyro while held still
@@ -260,6 +265,17 @@ def run_sil(traj: str = "hexagon", ctrl: str = "2S-B", duration_s: Optional[floa
     faults_sched = world.faults
     n_faults = len(faults_sched)
     fw_uwb, fw_est = fwp_uwb_est(fw)
+    est_ranges = _has(fw_est, "n_range_accepted") and _has(fw_est, "anchor")
+    n_est_anchors = len(fw_est.anchor) if est_ranges else 0
+    gated_prev = [fw_est.anchor[i].n_gated for i in range(n_est_anchors)]
+
+    # the IMU is powered and sampling one tick before the firmware's first read
+    # (the board configures it during boot): the first burst is a real sample,
+    # not the zeros of a part that has not converted yet
+    dev_t0 = dt
+    if world.imu_device is not None:
+        for j in range(substeps):
+            world.advance_imu((j + 1) * h_sub, plant.state, Accelerations(0.0, 0.0, 0.0))
 
     n_hold = int(round(hold_s * rate_hz))
     n_run = int(math.floor(duration_s * rate_hz + 1e-9)) + 1
@@ -352,9 +368,16 @@ def run_sil(traj: str = "hexagon", ctrl: str = "2S-B", duration_s: Optional[floa
         if fw_uwb is not None:
             cols["fw_uwb_accepted"][k] = sum(fw_uwb.n_accepted)
             cols["fw_uwb_rejected"][k] = sum(fw_uwb.n_rejected)
-        if fw_est is not None:
+        if est_ranges:
             cols["fw_range_accepted"][k] = fw_est.n_range_accepted
             cols["fw_range_gated"][k] = fw_est.n_range_gated
+            gm = 0
+            for i in range(n_est_anchors):
+                g = fw_est.anchor[i].n_gated
+                if g != gated_prev[i]:
+                    gm |= 1 << i
+                    gated_prev[i] = g
+            cols["fw_gated_mask"][k] = gm
         if n_faults:
             fm = 0
             for i, f in enumerate(faults_sched.faults):
@@ -371,7 +394,8 @@ def run_sil(traj: str = "hexagon", ctrl: str = "2S-B", duration_s: Optional[floa
                     tl, tr = actuators.substep(h_sub)
                     plant.step(tl, tr, h_sub)
                     acc = plant.accelerations()
-                    world.advance_imu(t_boot + (j + 1) * h_sub, plant.state, acc)
+                    world.advance_imu(dev_t0 + t_boot + (j + 1) * h_sub, plant.state, acc,
+                                      None if t_run is None else t_run + (j + 1) * h_sub)
             else:
                 tl, tr = actuators.substep(dt)
                 plant.step(tl, tr, dt)
@@ -388,7 +412,7 @@ def run_sil(traj: str = "hexagon", ctrl: str = "2S-B", duration_s: Optional[floa
         else:
             if world.imu_device is not None:   # held still: the IMU sees gravity only
                 for j in range(substeps):
-                    world.advance_imu(t_boot + (j + 1) * h_sub, plant.state, held)
+                    world.advance_imu(dev_t0 + t_boot + (j + 1) * h_sub, plant.state, held)
             cols["tau_l_applied_nm"][k] = cols["tau_r_applied_nm"][k] = 0.0
         if not released and use_link:
             if getattr(client, "failed", False) and ground is None:
@@ -446,6 +470,16 @@ def run_sil(traj: str = "hexagon", ctrl: str = "2S-B", duration_s: Optional[floa
             k_rel * dt if k_rel is not None else None))
     return SilResult(log=log, summary=summary, params=fw.params(), anchors_m=anchors,
                      gcs=client, link=cmd_link)
+
+
+def _has(cdata, name: str) -> bool:
+    if cdata is None:
+        return False
+    try:
+        getattr(cdata, name)
+    except AttributeError:
+        return False
+    return True
 
 
 def fwp_uwb_est(fw):

@@ -304,13 +304,22 @@ def test_realistic_circle_cli_end_to_end(tmp_path, capsys):
     from pytwip.cli import main
     from pytwip.metrics import read_log_csv
 
+    from pytwip.firmware import Firmware
+
+    extra = []
+    if not hasattr(Firmware, "boot_imu"):
+        # a firmware without the start-up gyro calibration cannot cope with the
+        # MPU-6050's per-unit zero-rate offset (up to +-20 deg/s): zero it here
+        extra = ["--sensor", "imu.gyro_bias_sigma_dps=0"]
     rc = main(["sil", "--traj", "circle", "--profile", "realistic", "--seed", "1",
-               "--out", str(tmp_path), "--fault", "uwb-dropout@10+2", "--fault", "push@20:1"])
+               "--out", str(tmp_path), "--fault", "uwb-dropout@10+2", "--fault", "push@20:1"]
+              + extra)
     assert rc == 0
     text = capsys.readouterr().out
     assert "world: realistic" in text and "fault uwb-dropout@10+2" in text
     s = json.loads((tmp_path / "summary.json").read_text())
     assert s["profile"] == "realistic" and s["released"]
+    assert not s["diverged"]
     assert s["t_end_s"] == pytest.approx(30.0, abs=0.01)
     assert [f["spec"] for f in s["faults"]] == ["uwb-dropout@10+2", "push@20:1"]
     assert s["fault_spans"][0][:2] == [10.0, 12.0]
@@ -322,3 +331,60 @@ def test_realistic_circle_cli_end_to_end(tmp_path, capsys):
         assert c in log
     run = log["t_s"] >= 0
     assert np.nanmax(np.abs(log["tau_l_applied_nm"][run])) <= s["world"]["actuators"]["tau_max_nm"]
+
+
+@pytest.mark.parametrize("argv, msg", [
+    (["--sensor", "uwb.sgma=1"], "valid names: uwb.rate_hz"),
+    (["--sensor", "uwb.sigma_m"], "expects NAME=VALUE"),
+    (["--sensor", "uwb.sigma_m=abc"], "is not a number"),
+    (["--profile", "paper", "--sensor", "uwb.sigma_m=0.2"], "realistic"),
+    (["--plant", "mass=2"], "valid names: m, M_w"),
+    (["--plant", "m=0"], "positive"),
+    (["--fault", "uwb-nlos@1+2:0.5:9"], "ANCHOR must be 0..3"),
+])
+def test_cli_refuses_bad_world_options(argv, msg, capsys, tmp_path):
+    from pytwip.cli import main
+
+    rc = main(["sil", "--profile", "realistic", "--out", str(tmp_path / "o")] + argv)
+    assert rc == 2
+    assert msg in capsys.readouterr().err
+    assert not (tmp_path / "o").exists()
+
+
+def test_paper_device_is_ideal():
+    w = make_world("paper", paper_device=True)
+    assert w.imu_device is not None and w.imu_device.ideal
+    assert make_world("paper").imu_device is None
+
+
+@pytest.mark.parametrize("seed", [1, 2, 3])
+def test_imu_device_delivers_real_samples_from_the_first_tick(seed):
+    """The device is sampling before the firmware's first read: with its per-unit
+    errors zeroed the firmware's tilt at release matches the rig's 0.2 rad (a
+    first all-zero burst would initialise the attitude at 0 and leave it short)."""
+    from hil_sim.world import _device_class
+
+    if _device_class() is None:
+        pytest.skip("no MPU-6050 device model in this build")
+    zero = {"imu.gyro_bias_sigma_dps": 0, "imu.accel_offset_sigma_mg": 0, "imu.scale_sigma": 0,
+            "imu.cross_axis_sigma": 0}
+    r = run_sil("circle", profile="realistic", seed=seed, link="none", duration_s=0.05,
+                sensor_overrides=zero)
+    assert r.summary["world"]["imu_model"] == "mpu6050-device"
+    k = int(np.flatnonzero(r.log["t_s"] >= 0)[0])
+    assert r.log["est_theta_rad"][k] == pytest.approx(0.2, abs=0.01)
+
+
+def test_plot_uwb_event_times():
+    from pytwip.plots import _uwb_event_times
+
+    t = np.arange(6) * 0.1
+    nan = np.full(6, np.nan)
+    log = {"t_s": t, "fw_gated_mask": nan, "fw_fix_rejected": np.array([0, 0, 1, 1, 3, 3.0]),
+           "fw_uwb_rejected": np.array([0, 1, 1, 1, 1, 1.0]),
+           "uwb_corrupt_mask": np.array([0, 0, 0, 4, 0, 1.0])}
+    rej, cor = _uwb_event_times(log)
+    assert np.allclose(rej, [0.1, 0.2, 0.4]) and np.allclose(cor, [0.3, 0.5])
+    log["fw_gated_mask"] = np.array([0, 0, 0, 0, 0, 2.0])      # the EKF's mask wins
+    rej, _ = _uwb_event_times(log)
+    assert np.allclose(rej, [0.5])
