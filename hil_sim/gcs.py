@@ -153,13 +153,13 @@ class GroundStation:
     ``script``: a list of steps (:func:`default_script`), or ``None`` for a
     passive station that only sends heartbeats and records telemetry.
     ``timeout_s``: reply timeout before a PARAM_SET/COMMAND_LONG is resent
-    (``retries`` resends, then the script fails).
+    (``retries`` resends, then the script fails; 20 by default: at 0.5 s each that rides out the ~1 % byte loss and stalls of a soft-UART HC-05, where 5 failed on 4 of 6 seeds).
     """
 
     def __init__(self, endpoint, *, dialect=None, sysid: int = GCS_SYSID, compid: int = GCS_COMPID,
                  script: Optional[list] = None, target_sysid: int = VEHICLE_SYSID,
                  target_compid: int = VEHICLE_COMPID, heartbeat_hz: float = 1.0,
-                 timeout_s: float = 0.5, retries: int = 5, heartbeat_stop_s: Optional[float] = None):
+                 timeout_s: float = 0.5, retries: int = 20, heartbeat_stop_s: Optional[float] = None):
         self.endpoint = endpoint
         self.dialect = load_dialect(dialect)
         self._sink = _Sink()

@@ -291,15 +291,18 @@ def divergence(t, theta, pos_err, *, max_pos_err_m: float = DEFAULT_DIVERGE_POS_
 
     Diverged if ``|theta| > pi/2`` (the body has fallen), if the position
     error ``pos_err`` (inertial distance to the reference) exceeds
-    ``max_pos_err_m`` (default 2 m), or if either is non-finite, at any
-    sample.  Returns ``(diverged, t_first, reason)`` with ``t_first`` the time
+    ``max_pos_err_m`` (default 2 m), or if the tilt is non-finite, at any
+    sample. A non-finite position error means there is no reference at that
+    sample (the firmware left TRACK, e.g. a failsafe to BALANCE or a tip-over
+    cut to IDLE) and is not by itself a divergence.  Returns ``(diverged, t_first, reason)`` with ``t_first`` the time
     of the first offending sample (``None`` if not diverged) and ``reason``
     one of ``"fell"``, ``"position_error"``, ``"non_finite"`` or ``None``.
     """
     t, theta, pos_err = _released(t, theta, pos_err)
     fell = np.abs(theta) > (math.pi / 2.0)
-    lost = np.abs(pos_err) > max_pos_err_m
-    bad = ~np.isfinite(theta) | ~np.isfinite(pos_err)
+    with np.errstate(invalid="ignore"):
+        lost = np.abs(pos_err) > max_pos_err_m       # NaN (no reference) compares False
+    bad = ~np.isfinite(theta)
     any_bad = fell | lost | bad
     if not any_bad.any():
         return False, None, None

@@ -405,18 +405,19 @@ class NoisyUwb:
 
 @contextlib.contextmanager
 def noisy_uwb(sig, seed, fault=None):
-    orig = runner.make_sensors
+    """Paper world, but the exact UWB ranges get this test's noise/faults."""
+    orig = runner.make_world
 
     def mk(*a, **k):
-        suite = orig(*a, **k)
-        suite.uwb = NoisyUwb(suite.uwb, sig, seed, fault)
-        return suite
+        world = orig(*a, **k)
+        world.uwb.uwb = NoisyUwb(world.uwb.uwb, sig, seed, fault)
+        return world
 
-    runner.make_sensors = mk
+    runner.make_world = mk
     try:
         yield
     finally:
-        runner.make_sensors = orig
+        runner.make_world = orig
 
 
 def sil(seed, fault=None, sig=0.1, kind="circle"):

@@ -215,6 +215,12 @@ def test_divergence_detection():
     assert M.divergence(t, th, pos, max_pos_err_m=3.0) == (False, None, None)
     th[400] = np.nan
     assert M.divergence(t, th, 0 * pos)[2] == "non_finite"
+    # no reference (NaN position error: the firmware left TRACK) is not a divergence
+    th[400] = 0.1
+    gap = np.where((t > 2.0) & (t < 4.0), np.nan, 0.1)
+    assert M.divergence(t, th, gap) == (False, None, None)
+    th[450] = 2.0                                       # but a fall during the gap is
+    assert M.divergence(t, th, gap)[2] == "fell"
 
 
 # ---------------------------------------------------------------- summarize

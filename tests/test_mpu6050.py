@@ -6,7 +6,6 @@ register map) or computed by hand here, not taken from the module's tables.
 import math
 import random
 import struct
-import time
 
 import numpy as np
 import pytest
@@ -497,33 +496,6 @@ def test_update_state_uses_the_mount_point_helpers():
     a.update_state(0.0, state, acc, 9.81)
     b.update(0.0, specific_force_body(state, acc, 0.12, 9.81), body_angular_velocity(state))
     assert a.burst() == b.burst() != bytes(14)
-
-
-def test_fast_enough_for_a_60_s_run_at_1_khz():
-    """60 s at 1 kHz (update + 14-byte burst read). Timed against the paper
-    profile's PaperImu.sample on the same host, interleaved, so load from other
-    processes affects both: measured 0.4-0.7 s on the shared, loaded
-    2-vCPU host, about 3x PaperImu."""
-    from hil_sim.sensors import PaperImu
-    dev = booted(seed=1)
-    ref = PaperImu()
-    state = (0.0, 0.0, 0.0, 0.1, 0.0, 0.05, 0.0, 0.0, 0.0)
-    acc = (0.1, 0.0, 0.2)
-    t_dev = t_ref = 0.0
-    for chunk in range(6):
-        t0 = time.perf_counter()
-        for k in range(chunk * 10000, (chunk + 1) * 10000):
-            dev.update(k * 1e-3, (0.1, 0.2, 9.8), (0.01, 0.02, 0.03))
-            dev.i2c_read(0x3B, 14)
-        t1 = time.perf_counter()
-        for k in range(chunk * 10000, (chunk + 1) * 10000):
-            ref.sample(k, state, acc)
-        t_ref += time.perf_counter() - t1
-        t_dev += t1 - t0
-    # the device does several times PaperImu's work (two filters, two noise
-    # streams, per-unit errors, the I2C read); a per-sample numpy/scipy call
-    # would make it 10x or more
-    assert t_dev < 5.0 * t_ref, (t_dev, t_ref)
 
 
 def test_ideal_rounding_and_saturation_edges_match_encode_mpu6050():

@@ -191,7 +191,7 @@ void twip_cfg_defaults(twip_cfg_t *cfg)
   cfg->uwb_max_age_s = 0.25f;
   cfg->stop_decel_mps2 = 0.5f;
   cfg->stop_wdecel_radps2 = 3.0f;
-  cfg->imu_boot_req = 0u; /* 0 until every board path boots the IMU; see twip_imu_boot() */
+  cfg->imu_boot_req = 1u; /* arming needs the IMU start-up and gyro calibration (twip_imu_boot) */
   cfg->cal_time_s = 0.5f;
   cfg->boot = twip_mpu_boot_cfg_default;
   cfg->cal = twip_gyrocal_cfg_default;
