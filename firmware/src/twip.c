@@ -194,6 +194,11 @@ void twip_cfg_defaults(twip_cfg_t *cfg)
   cfg->imu_boot_req = 1u; /* arming needs the IMU start-up and gyro calibration (twip_imu_boot) */
   cfg->cal_time_s = 0.5f;
   cfg->boot = twip_mpu_boot_cfg_default;
+  /* System tuning: DLPF_CFG 1 (188 Hz, 1.9 ms gyro delay) rather than the
+   * module default 3 (42 Hz, 4.8 ms). With a 5 ms computation delay and a
+   * 10 ms motor lag, 4.8 ms more sustained 20-26 deg tilt swings in the
+   * realistic world; DLPF 1 holds the tilt within about 1 deg (docs/firmware.md). */
+  cfg->boot.dlpf_cfg = 1u;
   cfg->cal = twip_gyrocal_cfg_default;
   cfg->imu = twip_imu_cfg_default;
   cfg->att = twip_attitude_cfg_default;
