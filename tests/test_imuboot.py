@@ -131,7 +131,7 @@ def cal_bias_dps(fw):
 # ---- the start-up sequence -------------------------------------------------------
 
 @pytest.mark.parametrize("params, regs", [
-    ({}, (0x04, 0x03, 0x08, 0x08)),                                    # defaults
+    ({}, (0x04, 0x01, 0x08, 0x08)),                                    # defaults (DLPF 1: system tuning)
     ({"IMU_DLPF": 0, "IMU_SMPLRT_DIV": 39, "IMU_GYRO_FS": 3, "IMU_ACC_FS": 2},
      (39, 0x00, 0x18, 0x10)),
     ({"IMU_DLPF": 6, "IMU_SMPLRT_DIV": 0, "IMU_GYRO_FS": 0, "IMU_ACC_FS": 0},
@@ -512,7 +512,7 @@ def test_boot_and_calibrate_against_the_mpu6050_model():
     fw = Firmware()
     dev = mpu.Mpu6050Device(seed=3, ideal=True)
     fw.boot_imu(dev)
-    assert dev.registers[0x6B] == 0x01 and bytes(dev.registers[0x19:0x1D]) == b"\x04\x03\x08\x08"
+    assert dev.registers[0x6B] == 0x01 and bytes(dev.registers[0x19:0x1D]) == b"\x04\x01\x08\x08"
     _run_model(fw, dev, CAL_TICKS)
     assert fw.boot_info()["cal_state"] == "done" and np.all(np.abs(cal_bias_dps(fw)) < 1e-6)
     assert fw.arm_reason() == "NONE"
