@@ -260,9 +260,10 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--duration", type=float, default=None,
                    help="simulated seconds after release (default: circle 30, trifolium one period, hexagon two laps)")
     s.add_argument("--seed", type=int, default=0, help="random seed (noise-free paper profile ignores it)")
-    s.add_argument("--profile", choices=PROFILES, default="paper",
-                   help="simulated world: paper (exact sensors, ideal motors; default) or realistic "
-                        "(noisy sensors, UWB outliers/NLOS/dropouts, motor lag, one tick of delay)")
+    s.add_argument("--profile", choices=PROFILES, default="realistic",
+                   help="simulated world: realistic (default: MPU-6050 device model with noise, bias and "
+                        "DLPF delay, UWB noise/bias/NLOS/outliers/dropouts, motor lag, torque limit, one "
+                        "tick of delay) or paper (exact sensors, ideal motors: the paper's simulation)")
     s.add_argument("--fault", action="append", metavar="SPEC",
                    help="inject a fault (t = 0 at release): uwb-dropout@T+D, uwb-nlos@T+D:BIAS[:ANCHOR], "
                         "push@T:IMPULSE (N s, forward), imu-stuck@T+D, encoder-glitch@T[:left|right|both], "

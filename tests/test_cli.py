@@ -20,7 +20,7 @@ def test_sil_writes_outputs_and_json(tmp_path, capsys):
     on_disk = json.loads((out / "summary.json").read_text())
     assert REQUIRED_KEYS <= set(on_disk)
     assert printed == on_disk
-    assert on_disk["traj"] == "circle" and on_disk["ctrl"] == "2S-B" and on_disk["profile"] == "paper"
+    assert on_disk["traj"] == "circle" and on_disk["ctrl"] == "2S-B" and on_disk["profile"] == "realistic"   # the default world
     assert on_disk["duration_s"] == 4.0
     header = (out / "log.csv").read_text().splitlines()[0].split(",")
     for col in ("t_s", "x_m", "est_x_m", "ref_x_m", "e_x_m", "tau_l_nm", "s1", "s2", "theta_rad"):
