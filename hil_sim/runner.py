@@ -193,6 +193,9 @@ def run_sil(traj: str = "hexagon", ctrl: str = "2S-B", duration_s: Optional[floa
         rig.set_param(name, value)
     x0, y0, d0 = rig.start_pose()
     rig.set_param("EST_YAW0", d0)      # the stand places the vehicle at a known heading
+    # ... at a surveyed position, where the firmware measures the UWB anchors'
+    # range offsets while it is held (UWB_CAL_*, docs/firmware.md)
+    stand = {"UWB_CAL_X": x0, "UWB_CAL_Y": y0, "UWB_CAL_EN": 1.0}
     rate_hz = rig.get_param("SYS_RATE_HZ")
     dt = 1.0 / rate_hz
     substeps = max(1, round(plant_rate_hz / rate_hz))
@@ -226,6 +229,7 @@ def run_sil(traj: str = "hexagon", ctrl: str = "2S-B", duration_s: Optional[floa
             from .gcs import GroundStation, default_script, load_dialect
 
             script_params = dict(base)
+            script_params.update(stand)
             script_params.update(overrides)
             script_params.pop("EST_YAW0", None)
             script_params["EST_YAW0"] = d0    # last: its write re-initialises the estimator
@@ -239,14 +243,14 @@ def run_sil(traj: str = "hexagon", ctrl: str = "2S-B", duration_s: Optional[floa
             # an external ground station finds the vehicle configured for the rig
             # (--traj/--ctrl/--set and the stand's heading, as if stored in its
             # flash); it may change anything over the link before arming
-            for name, value in {**base, **overrides, "EST_YAW0": d0}.items():
+            for name, value in {**base, **stand, **overrides, "EST_YAW0": d0}.items():
                 fw.set_param(name, value)
             client = ground(cmd_link.ground)
             release = tuple(release_modes or ("BALANCE", "TRACK"))
         release_codes = {MODES[m.upper()] for m in release}
     else:
         fw = make_fw(dict(base))
-        for name, value in overrides.items():
+        for name, value in {**stand, **overrides}.items():
             fw.set_param(name, value)
         fw.set_param("EST_YAW0", d0)
         release_codes = set()

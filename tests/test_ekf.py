@@ -428,7 +428,8 @@ def sil(seed, fault=None, sig=0.1, kind="circle"):
         return fws[-1]
 
     with noisy_uwb(sig, seed, fault):
-        r = runner.run_sil(kind, seed=seed, firmware_factory=factory)
+        # the EKF alone: no stand calibration of range offsets (this world has none)
+        r = runner.run_sil(kind, seed=seed, firmware_factory=factory, params={"UWB_CAL_EN": 0})
     L = r.log
     t = L["t_s"]
     ok = np.isfinite(L["ref_x_m"])

@@ -198,3 +198,42 @@ def test_track_needs_a_position_fix():
     assert fw2.outputs.flags & lib.TWIP_FLAG_POS_VALID
     fw2.set_mode("TRACK")
     assert fw2.mode == "TRACK"
+
+
+def test_uwb_range_offsets_measured_at_the_stand():
+    """Disarmed at the surveyed stand, the firmware averages each anchor's
+    (range - expected range) inside UWB_CAL_GATE, subtracts it from every later
+    range, stops measuring once armed, and starts again when the stand moves."""
+    fw = Firmware({"IMU_BOOT_REQ": 0, "UWB_CAL_X": 1.0, "UWB_CAL_Y": -2.0, "UWB_CAL_EN": 1})
+    biases = [0.08, -0.05, 0.0, 0.03]
+    stand = (1.0, -2.0, 0.04 + 0.15)          # upright: tag at r + h above the stand
+    inp = fw.inputs
+    for k in range(200):
+        inp.tick = k
+        inp.imu_ok = 1
+        fw.set_imu_burst(tilted(0.0))
+        inp.uwb_new_mask = 0xF if k % 20 == 0 else 0
+        for i, a in enumerate(ANCHORS):
+            inp.uwb_range_m[i] = math.dist(stand, a) + biases[i] + (3.0 if (k == 100 and i == 2) else 0.0)
+        fw.step()
+    fw._k = 200
+    got = list(fw.raw.uwb_bias_m)
+    assert got == pytest.approx(biases, abs=1e-4)            # the 3 m outlier was gated out
+    assert list(fw.raw.uwb_cal_n) == [10, 10, 9, 10]
+    st = fw.state()
+    assert (st["x_m"], st["y_m"]) == pytest.approx((1.0, -2.0), abs=2e-3)   # corrected ranges
+    fw.arm()
+    n_before = list(fw.raw.uwb_cal_n)
+    feed(fw, tilted(0.0), 40, pos=stand)                      # armed: no more averaging
+    assert list(fw.raw.uwb_cal_n) == n_before
+    fw.disarm()
+    fw.set_param("UWB_CAL_X", 2.0)                            # stand moved: measure again
+    assert list(fw.raw.uwb_cal_n) == [0, 0, 0, 0] and list(fw.raw.uwb_bias_m) == [0.0] * 4
+    with pytest.raises(TwipError):
+        fw.set_param("UWB_CAL_GATE", float("nan"))
+
+
+def test_uwb_stand_calibration_off_by_default():
+    fw = Firmware({"IMU_BOOT_REQ": 0})
+    feed(fw, tilted(0.0), 100)
+    assert list(fw.raw.uwb_cal_n) == [0, 0, 0, 0]

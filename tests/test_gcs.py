@@ -217,7 +217,9 @@ def test_scripted_run_arms_and_tracks_over_spp(spp_run):
     assert s["released"] and s["ended_by"] == "duration" and not s["diverged"]
     assert g.done and not g.failures
     assert [e for _, e in g.events] == ["wait heartbeat", "set TRAJ_TYPE = 0", "set CTRL_INNER = 2",
-                                        "set CTRL_OUTER = 1", f"set EST_YAW0 = {f32(2 * math.pi / 3):g}",
+                                        "set CTRL_OUTER = 1", f"set UWB_CAL_X = {f32(1.3):g}",
+                                        f"set UWB_CAL_Y = {f32(-0.3):g}", "set UWB_CAL_EN = 1",
+                                        f"set EST_YAW0 = {f32(2 * math.pi / 3):g}",
                                         "settle", "arm", "mode TRACK", "heartbeat TRACK"]
     t = log["t_s"]
     assert np.all(log["mode"][t < 0] == 0) and np.all(log["mode"][t >= 0] == 2)
@@ -257,7 +259,7 @@ def test_summary_link_stats_agree_with_each_other(spp_run):
     assert g["bytes_rx"] == v2g["bytes_delivered"] > 0
     assert v2g["bytes_dropped"] == 0 and g2v["bytes_dropped"] == 0
     assert g["bad_frames_rx"] == {} and g["v1_frames_rx"] == 0 and g["foreign_frames_rx"] == 0
-    assert g["frames_tx_by_type"]["PARAM_SET"] == 4 and g["frames_tx_by_type"]["COMMAND_LONG"] == 2
+    assert g["frames_tx_by_type"]["PARAM_SET"] == 7 and g["frames_tx_by_type"]["COMMAND_LONG"] == 2
     assert L["firmware"]  # the firmware's own counters are in the summary
     assert L["release_at_boot_s"] == pytest.approx(s["hold_s"])
 
@@ -267,7 +269,7 @@ def test_command_latency_is_the_links_round_trip(spp_run):
     cfg = spp_run.link.config
     g = spp_run.summary["link"]["ground"]
     lat = [c["latency_s"] for c in g["commands"]] + [p["latency_s"] for p in spp_run.gcs.param_log]
-    assert len(lat) == 10                                # 4 reads, 4 sets, arm, mode
+    assert len(lat) == 16                                # 7 reads, 7 sets, arm, mode
     # request and reply each take at least the base latency; at most base + the jitter's
     # truncation, plus one tick each for the firmware to parse and the GCS to poll, plus
     # the serialisation of what is queued ahead (a few frames at the link's capacity)

@@ -101,6 +101,10 @@ static const twip_param_desc_t k_params[] = {
   PF("SAFE_STOP_DECEL", stop_decel_mps2, 0, 0.05f, 10.0f, "m/s^2", "BALANCE from motion: v_d ramps to 0 at this rate"),
   PF("SAFE_STOP_WDEC", stop_wdecel_radps2, 0, 0.1f, 50.0f, "rad/s^2", "BALANCE from motion: w_d ramps to 0 at this rate"),
   PF("UWB_MAX_AGE_S", uwb_max_age_s, G_UWB, 0.01f, 10.0f, "s", "staleness limit of a stored range"),
+  PU("UWB_CAL_EN", uwb_cal_en, G_UWB, 0.0f, 1.0f, "", "1: measure per-anchor range offsets while held at the stand"),
+  PF("UWB_CAL_X", uwb_cal_x_m, G_UWB, -1000.0f, 1000.0f, "m", "surveyed stand position X (range-offset calibration)"),
+  PF("UWB_CAL_Y", uwb_cal_y_m, G_UWB, -1000.0f, 1000.0f, "m", "surveyed stand position Y (range-offset calibration)"),
+  PF("UWB_CAL_GATE", uwb_cal_gate_m, G_UWB, 0.01f, 5.0f, "m", "ranges further than this from the expected one are not averaged"),
   PF("UWB_MIN_DET", uwb.min_rel_det, G_UWB, 1.0e-09f, 0.1f, "", "conditioning limit of the solver"),
   PU("TRAJ_TYPE", traj.type, G_TRAJ, 0.0f, 2.0f, "", "0 circle, 1 trifolium, 2 hexagon"),
   PF("TRAJ_CIRC_R", traj.circle_radius_m, G_TRAJ, 0.01f, 1000.0f, "m", "circle radius"),
@@ -189,6 +193,10 @@ void twip_cfg_defaults(twip_cfg_t *cfg)
   cfg->yaw0_rad = 0.0f;
   cfg->tag_height_m = 0.15f;
   cfg->uwb_max_age_s = 0.25f;
+  cfg->uwb_cal_en = 0u;
+  cfg->uwb_cal_x_m = 0.0f;
+  cfg->uwb_cal_y_m = 0.0f;
+  cfg->uwb_cal_gate_m = 0.5f;
   cfg->stop_decel_mps2 = 0.5f;
   cfg->stop_wdecel_radps2 = 3.0f;
   cfg->imu_boot_req = 1u; /* arming needs the IMU start-up and gyro calibration (twip_imu_boot) */
@@ -237,7 +245,8 @@ static twip_status_t derive(twip_cfg_t *c)
       !twip_isfinite(c->arm_max_tilt_rad) || !twip_isfinite(c->yaw0_rad) ||
       !twip_isfinite(c->tag_height_m) || !twip_isfinite(c->uwb_max_age_s) ||
       !twip_isfinite(c->stop_decel_mps2) || !twip_isfinite(c->stop_wdecel_radps2) ||
-      !twip_isfinite(c->cal_time_s)) {
+      !twip_isfinite(c->cal_time_s) || !twip_isfinite(c->uwb_cal_x_m) ||
+      !twip_isfinite(c->uwb_cal_y_m) || !twip_isfinite(c->uwb_cal_gate_m)) {
     return TWIP_ERR_NAN;
   }
   if (c->rate_hz < 100.0f || c->rate_hz > 1000.0f || c->tip_angle_rad <= 0.0f ||
@@ -246,7 +255,8 @@ static twip_status_t derive(twip_cfg_t *c)
       c->uwb_max_age_s > 10.0f || c->tag_height_m < 0.0f || c->tag_height_m > 2.0f ||
       c->stop_decel_mps2 < 0.05f || c->stop_decel_mps2 > 10.0f || c->stop_wdecel_radps2 < 0.1f ||
       c->stop_wdecel_radps2 > 50.0f || c->imu_boot_req > 1u || c->cal_time_s < 0.05f ||
-      c->cal_time_s > 30.0f) {
+      c->cal_time_s > 30.0f || c->uwb_cal_en > 1u || fabsf(c->uwb_cal_x_m) > 1000.0f ||
+      fabsf(c->uwb_cal_y_m) > 1000.0f || c->uwb_cal_gate_m < 0.01f || c->uwb_cal_gate_m > 5.0f) {
     return TWIP_ERR_RANGE;
   }
   c->boot.gyro_fs_sel = c->imu.gyro_fs_sel;
@@ -512,6 +522,45 @@ twip_status_t twip_param_default(uint32_t index, float *value)
   return TWIP_OK;
 }
 
+/* ---- UWB range-offset calibration at the stand --------------------------------- */
+static void uwb_cal_clear(twip_fw_t *fw)
+{
+  for (uint32_t i = 0; i < TWIP_UWB_N_ANCHORS; i++) {
+    fw->uwb_cal_sum_m[i] = 0.0f;
+    fw->uwb_cal_n[i] = 0u;
+    fw->uwb_bias_m[i] = 0.0f;
+  }
+}
+
+/* While disarmed in IDLE at the surveyed stand (UWB_CAL_X/Y, heading EST_YAW0),
+ * average each anchor's (range - expected range); the tag leans with theta. */
+static void uwb_cal_step(twip_fw_t *fw, const twip_inputs_t *in, float theta)
+{
+  const twip_cfg_t *c = &fw->cfg;
+  if (c->uwb_cal_en == 0u || fw->armed || fw->mode != TWIP_MODE_IDLE || !fw->att.initialised) {
+    return;
+  }
+  const float lean = c->tag_height_m * sinf(theta);
+  const float tx = c->uwb_cal_x_m + lean * cosf(c->yaw0_rad);
+  const float ty = c->uwb_cal_y_m + lean * sinf(c->yaw0_rad);
+  const float tz = c->ctrl.plant.r_m + c->tag_height_m * cosf(theta);
+  for (uint32_t i = 0; i < TWIP_UWB_N_ANCHORS; i++) {
+    const float r = in->uwb_range_m[i];
+    if ((in->uwb_new_mask & (1u << i)) == 0u || !twip_isfinite(r)) {
+      continue;
+    }
+    const float dx = tx - c->uwb.anchor_m[i][0];
+    const float dy = ty - c->uwb.anchor_m[i][1];
+    const float dz = tz - c->uwb.anchor_m[i][2];
+    const float res = r - sqrtf(dx * dx + dy * dy + dz * dz);
+    if (fabsf(res) <= c->uwb_cal_gate_m && fw->uwb_cal_n[i] < UINT32_MAX) {
+      fw->uwb_cal_sum_m[i] += res;
+      fw->uwb_cal_n[i]++;
+      fw->uwb_bias_m[i] = fw->uwb_cal_sum_m[i] / (float)fw->uwb_cal_n[i];
+    }
+  }
+}
+
 twip_status_t twip_param_write(twip_fw_t *fw, uint32_t index, float value)
 {
   if (fw == NULL) {
@@ -539,6 +588,9 @@ twip_status_t twip_param_write(twip_fw_t *fw, uint32_t index, float value)
   fw->cfg = *trial;
   st = init_modules(fw, &fw->cfg, (uint32_t)(d->groups & G_ALL));
   after_reinit(fw, d->groups);
+  if ((d->groups & (G_UWB | G_EST)) != 0u) {
+    uwb_cal_clear(fw); /* the stand, the anchors or the heading changed: measure again */
+  }
   return st;
 }
 
@@ -835,8 +887,12 @@ twip_status_t twip_step(twip_fw_t *fw, const twip_inputs_t *in, twip_outputs_t *
     rej_before[i] = fw->uwb.n_rejected[i];
   }
   (void)twip_uwb_set_tag_height(&fw->uwb, c->ctrl.plant.r_m + c->tag_height_m * cosf(theta));
-  const int urc = twip_uwb_update(&fw->uwb, in->uwb_range_m, in->uwb_new_mask, in->tick,
-                                  &fw->uwb_fix);
+  uwb_cal_step(fw, in, theta);
+  float ranges_m[TWIP_UWB_N_ANCHORS]; /* less the offsets measured at the stand */
+  for (uint32_t i = 0; i < TWIP_UWB_N_ANCHORS; i++) {
+    ranges_m[i] = in->uwb_range_m[i] - fw->uwb_bias_m[i];
+  }
+  const int urc = twip_uwb_update(&fw->uwb, ranges_m, in->uwb_new_mask, in->tick, &fw->uwb_fix);
   uint8_t range_mask = 0u; /* new ranges the UWB module accepted (finite, in range) */
   if (urc < 0) {
     note(&first, (twip_status_t)urc);
@@ -871,7 +927,7 @@ twip_status_t twip_step(twip_fw_t *fw, const twip_inputs_t *in, twip_outputs_t *
       if ((range_mask & (1u << i)) == 0u) {
         continue;
       }
-      const int rrc = twip_estimator_uwb_range(&fw->est, i, in->uwb_range_m[i]);
+      const int rrc = twip_estimator_uwb_range(&fw->est, i, ranges_m[i]);
       if (rrc == 0) {
         flags |= TWIP_FLAG_UWB_REJECTED;
       }

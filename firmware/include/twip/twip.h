@@ -134,6 +134,10 @@ typedef struct {
   float yaw0_rad;            /**< heading the vehicle is placed at (EST_YAW0) */
   float tag_height_m;        /**< UWB tag height above the axle along body z */
   float uwb_max_age_s;       /**< staleness limit of a stored UWB range */
+  uint8_t uwb_cal_en;        /**< 1: measure per-anchor range offsets at the stand (UWB_CAL_EN) */
+  float uwb_cal_x_m;         /**< surveyed stand position X (UWB_CAL_X) */
+  float uwb_cal_y_m;         /**< surveyed stand position Y (UWB_CAL_Y) */
+  float uwb_cal_gate_m;      /**< |range - expected| beyond this is not averaged (UWB_CAL_GATE) */
   float stop_decel_mps2;     /**< BALANCE entered while moving: v_d ramps to 0 at this rate */
   float stop_wdecel_radps2;  /**< ... and w_d at this rate */
   uint8_t imu_boot_req;      /**< IMU_BOOT_REQ: 1 = arming needs twip_imu_boot() first */
@@ -183,6 +187,12 @@ struct twip_fw_s {
   float brake_w_radps;       /**< BALANCE: yaw-rate command still ramping down to 0 */
   twip_control_out_t ctrl_out;
   twip_uwb_fix_t uwb_fix;    /**< last UWB fix */
+  /** Per-anchor range offsets measured at the stand (see UWB_CAL_EN): the mean
+   *  of (range - expected range) over the ranges inside UWB_CAL_GATE while
+   *  disarmed in IDLE; subtracted from every range before the solver and the EKF. */
+  float uwb_cal_sum_m[TWIP_UWB_N_ANCHORS];
+  uint32_t uwb_cal_n[TWIP_UWB_N_ANCHORS];
+  float uwb_bias_m[TWIP_UWB_N_ANCHORS];
   /** Scratch space where a parameter write is validated by the modules
    *  before anything live changes (static memory, not stack). */
   union {

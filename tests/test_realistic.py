@@ -1,0 +1,75 @@
+"""Closed loop in the realistic world (issue 4's targets), 2S-B, several seeds.
+
+Figures follow the paper's experiment (model.md §5): the tilt is "settled"
+once it stays within ±1.5°, and the RMS position error in x and y is taken
+after t = 5 s. Every run uses the firmware's own I2C start-up and gyro
+calibration, the EKF, the MPU-6050 device model, noisy/biased UWB with NLOS
+bursts, outliers and dropouts, motor lag, the torque limit and one tick of
+computation delay."""
+import math
+
+import numpy as np
+import pytest
+
+from hil_sim.runner import run_sil
+from pytwip.metrics import settling_time
+
+SEEDS = (1, 2, 3, 4, 5)
+TILT_BAND = math.radians(1.5)
+
+
+def pos_err(log):
+    return np.hypot(log["x_m"] - log["ref_x_m"], log["y_m"] - log["ref_y_m"])
+
+
+@pytest.fixture(scope="module")
+def circles():
+    return {s: run_sil("circle", seed=s, profile="realistic", link="none") for s in SEEDS}
+
+
+@pytest.mark.parametrize("seed", SEEDS)
+def test_circle_beats_the_papers_experiment(circles, seed):
+    r = circles[seed]
+    log, t = r.log, r.log["t_s"]
+    assert not r.summary["diverged"]
+    assert settling_time(t, log["theta_rad"], TILT_BAND) <= 3.5        # paper experiment ≈ 3.5 s
+    assert np.abs(log["theta_rad"][t >= 3.5]).max() <= TILT_BAND        # then within ±1.5°
+    a = t >= 5.0
+    assert np.sqrt(np.mean((log["x_m"] - log["ref_x_m"])[a] ** 2)) <= 0.05   # paper: 0.1036 m
+    assert np.sqrt(np.mean((log["y_m"] - log["ref_y_m"])[a] ** 2)) <= 0.05   # paper: 0.0841 m
+
+
+@pytest.mark.parametrize("seed", SEEDS)
+def test_wheel_torque_never_exceeds_its_limit(circles, seed):
+    log = circles[seed].log
+    limit = circles[seed].params["CTRL_TAU_MAX"]
+    for col in ("tau_l_nm", "tau_r_nm", "tau_l_applied_nm", "tau_r_applied_nm"):
+        assert np.nanmax(np.abs(log[col])) <= limit + 1e-6, col
+
+
+@pytest.mark.parametrize("seed", (1, 2))
+@pytest.mark.parametrize("fault", ["uwb-dropout@10+2", "uwb-nlos@10+20:0.5:0"])
+def test_uwb_faults_keep_tracking(seed, fault):
+    r = run_sil("circle", seed=seed, profile="realistic", link="none", faults=[fault])
+    log, t = r.log, r.log["t_s"]
+    assert not r.summary["diverged"]
+    e = pos_err(log)
+    assert e[t >= 10].max() < 0.3                     # error stays below 0.3 m through the fault
+    assert e[t > t[-1] - 2].mean() < 0.1              # and recovers
+
+
+@pytest.mark.parametrize("seed", (1, 2))
+def test_push_keeps_it_upright_and_back_on_the_path(seed):
+    r = run_sil("circle", seed=seed, profile="realistic", link="none", faults=["push@10:3"])
+    log, t = r.log, r.log["t_s"]
+    assert not r.summary["diverged"]
+    assert np.abs(log["theta_rad"]).max() < math.radians(45)
+    assert np.all(log["mode"][t >= 0] == 2)           # never tipped over into IDLE
+    assert pos_err(log)[t > 25].max() < 0.15          # back on the path
+
+
+@pytest.mark.parametrize("traj", ["hexagon", "trifolium"])
+def test_other_paths_do_not_diverge(traj):
+    r = run_sil(traj, seed=1, profile="realistic", link="none")
+    assert not r.summary["diverged"]
+    assert pos_err(r.log)[r.log["t_s"] > 15].max() < 0.5
