@@ -102,6 +102,10 @@ LOG_COLUMNS = (
 # Geometry
 # --------------------------------------------------------------------------
 
+
+#: The paper experiment's tilt criterion (model.md 5): within +/-1.5 deg after settling.
+EXPERIMENT_TILT_BAND_RAD = math.radians(1.5)
+
 def wrap_pi(a):
     """Wrap angle(s) to the half-open interval (-pi, pi].
 
@@ -475,6 +479,8 @@ def summarize(log: Mapping[str, Any], *, traj: Optional[str] = None,
                diverge_pos_err_m=float(max_pos_err_m))
 
     out["tilt_settling_s"] = settling_time(t_all, theta, floor_rad)
+    # the paper's experiment: tilt settled once it stays within +/-1.5 deg
+    out["tilt_settling_1p5deg_s"] = settling_time(t_all, theta, EXPERIMENT_TILT_BAND_RAD)
     out.update(_segment_tilt_metrics(log, t_all, theta, floor_rad))
     out["ex_settling_s"] = settling_time(t_all, ex, floor_m)
     out["ey_settling_s"] = settling_time(t_all, ey, floor_m)
@@ -542,6 +548,7 @@ def summarize(log: Mapping[str, Any], *, traj: Optional[str] = None,
 # (summary key, label, unit, format, scale for display)
 _ROWS = (
     ("tilt_settling_s", "tilt settling", "s", "{:.2f}", 1.0),
+    ("tilt_settling_1p5deg_s", "tilt settling into +/-1.5 deg (experiment)", "s", "{:.2f}", 1.0),
     ("tilt_settling_release_s", "tilt settling of the release transient", "s", "{:.2f}", 1.0),
     ("tilt_settling_after_jump_max_s", "tilt re-settling after a heading jump (worst)", "s", "{:.2f}", 1.0),
     ("tilt_peak_after_jumps_rad", "max |theta| caused by heading jumps", "deg", "{:.2f}", 180.0 / math.pi),
@@ -572,7 +579,7 @@ _ROWS = (
     ("est_rms_delta_err_rad", "estimator RMS heading error", "deg", "{:.3f}", 180.0 / math.pi),
 )
 
-_NOT_SETTLED_KEYS = {"tilt_settling_s", "tilt_settling_release_s", "tilt_settling_after_jump_max_s", "ex_settling_s", "ey_settling_s", "edelta_settling_s"}
+_NOT_SETTLED_KEYS = {"tilt_settling_s", "tilt_settling_1p5deg_s", "tilt_settling_release_s", "tilt_settling_after_jump_max_s", "ex_settling_s", "ey_settling_s", "edelta_settling_s"}
 
 
 def _fmt_value(key, value, fmt, scale):

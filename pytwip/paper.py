@@ -113,7 +113,7 @@ EXPERIMENT: Dict[Tuple[str, str], Dict[str, PaperFigure]] = {
         "max_abs_y_err_m": _f(0.23, "≈", "max error about +/-0.23 m in y", "sec. 6, Fig. 15h"),
         "frac_within_0p1m": _f(0.80, ">", "more than 80 % of points within 0.1 m",
                                "sec. 6"),
-        "tilt_settling_s": _f(3.5, "≈", "tilt settling about 3.5 s", "sec. 6, Fig. 15a"),
+        "tilt_settling_1p5deg_s": _f(3.5, "≈", "tilt settling about 3.5 s", "sec. 6, Fig. 15a"),
         "max_abs_tilt_after_settling_rad": _f(math.radians(1.5), "≈",
                                               "then within +/-1.5 deg", "sec. 6, Fig. 15a"),
     },

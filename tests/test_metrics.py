@@ -405,7 +405,8 @@ def test_format_summary_shows_paper_beside_ours():
     lines = txt.splitlines()
     tilt = next(line for line in lines if line.strip().startswith("tilt settling"))
     assert f"{s['tilt_settling_s']:.2f}" in tilt and "paper sim ≈ 1.55 s" in tilt
-    assert "paper exp ≈ 3.50 s" in tilt
+    exp_tilt = next(line for line in lines if line.strip().startswith("tilt settling into"))
+    assert "paper exp ≈ 3.50 s" in exp_tilt and "paper exp" not in tilt
     exl = next(line for line in lines if line.strip().startswith("e_x settling"))
     assert f"{s['ex_settling_s']:.2f}" in exl and "0.95 s" in exl
     rmsx = next(line for line in lines if "RMS x - x_r (after settling)" in line)
@@ -462,3 +463,16 @@ def test_reference_jumps_and_segment_settling():
     assert s["tilt_settling_after_jump_max_s"] == pytest.approx(max(seg[1:]), abs=1e-9)
     assert s["tilt_peak_after_jumps_rad"] == pytest.approx(0.1 + 0.2 * np.exp(-4 / tau), abs=1e-3)
     assert s["tilt_settling_s"] == pytest.approx(8 + tau * np.log(10), abs=2e-3)
+
+
+def test_experiment_tilt_criterion_in_summary():
+    """The paper experiment's criterion: settled once the tilt stays within ±1.5°."""
+    t = np.arange(0.0, 10.0, 0.001)
+    theta = 0.2 * np.exp(-t / 0.5) + 0.015 * np.sin(2 * np.pi * t)   # never inside 0.01 rad
+    z = 0 * t
+    log = {"t_s": t, "x_m": z, "y_m": z, "theta_rad": theta, "ref_x_m": z, "ref_y_m": z,
+           "delta_rad": z, "ref_delta_rad": z}
+    s = M.summarize(log, traj="circle", ctrl="2S-B", profile="realistic", duration_s=10, wall_s=1)
+    assert s["tilt_settling_s"] > 9.0          # the 0.01 rad band: only at the very end
+    want = M.settling_time(t, theta, math.radians(1.5))
+    assert s["tilt_settling_1p5deg_s"] == pytest.approx(want) and 0.5 < want < 2.0
