@@ -21,13 +21,7 @@ V, W, THETA = 0.5, 0.5, 0.05
 UWB_EVERY = 20  # 10 Hz at 200 Hz
 
 
-def make(**over):
-    cfg = ffi.new("twip_estimator_cfg_t *", lib.twip_estimator_cfg_default)
-    for k, v in over.items():
-        setattr(cfg, k, v)
-    est = ffi.new("twip_estimator_t *")
-    assert lib.twip_estimator_init(est, cfg) == lib.TWIP_OK
-    return est
+from test_estimator import make  # noqa: E402  (one helper for both estimator test files)
 
 
 def truth(n, d0=0.0):
