@@ -247,9 +247,9 @@ static twip_status_t validate_cfg(const twip_control_cfg_t *c)
       c->w_d_max_radps > 50.0f) {
     return TWIP_ERR_RANGE;
   }
-  /* b2 = g3 - c4 g2 = -[Q r + c4 P + m l cos(theta) (1 + c4 r)] / (beta r) must keep
+  /* b2 = g3 - c4 g2 = -[Q r + c4 P + m l cosf(theta) (1 + c4 r)] / (beta r) must keep
    * its sign (and stay away from 0) for |theta| <= CTL_THETA_B_MAX: require the
-   * bracket at cos(CTL_THETA_B_MAX) to be at least 10 % of its upright value. */
+   * bracket at cosf(CTL_THETA_B_MAX) to be at least 10 % of its upright value. */
   const consts_t k = make_consts(&c->plant);
   const float n_side = k.Q * c->plant.r_m + c->c4 * k.P;
   const float n_up = n_side + k.ml * (1.0f + c->c4 * c->plant.r_m);

@@ -92,7 +92,7 @@ static const twip_param_desc_t k_params[] = {
   PF("UWB_A3_X", uwb.anchor_m[3][0], G_UWB | G_EST, -1000.0f, 1000.0f, "m", "anchor 3 X"),
   PF("UWB_A3_Y", uwb.anchor_m[3][1], G_UWB | G_EST, -1000.0f, 1000.0f, "m", "anchor 3 Y"),
   PF("UWB_A3_Z", uwb.anchor_m[3][2], G_UWB | G_EST, -1000.0f, 1000.0f, "m", "anchor 3 Z"),
-  PU("UWB_HGT_MODE", uwb.height_mode, G_UWB, 0.0f, 2.0f, "", "0 known tag height (2-D), 1 auto, 2 free (3-D)"),
+  PU("UWB_HGT_MODE", uwb.height_mode, G_UWB, 0.0f, 2.0f, "", "0 known tag height (2-D), 1 auto, 2 free: 3-D solve"),
   PF("UWB_COPLANAR", uwb.coplanar_tol_m, G_UWB, 0.0f, 10.0f, "m", "anchor coplanarity tolerance"),
   PF("UWB_MIN_RANGE", uwb.min_range_m, G_UWB, 0.0f, 1000.0f, "m", "shortest accepted range"),
   PF("UWB_MAX_RANGE", uwb.max_range_m, G_UWB, 0.0f, 1000.0f, "m", "longest accepted range"),
