@@ -2,17 +2,7 @@
 
 #include <math.h>
 
-const twip_plant_params_t twip_plant_params_default = {
-  .m_kg = 2.0f,
-  .mw_kg = 0.03f,
-  .r_m = 0.04f,
-  .l_m = 0.1f,
-  .jw_kgm2 = 3.17e-5f,
-  .jtheta_kgm2 = 0.003f,
-  .jdelta_kgm2 = 0.002f,
-  .d_m = 0.17f,
-  .g_mps2 = 9.8f,
-};
+const twip_plant_params_t twip_plant_params_default = TWIP_PLANT_PARAMS_TABLE1;
 
 const char *twip_status_str(int status)
 {

@@ -17,17 +17,7 @@ const twip_control_cfg_t twip_control_cfg_default = {
   .inner = TWIP_INNER_2S,
   .outer = TWIP_OUTER_B,
   .dt_s = 0.005f,
-  .plant = {
-    .m_kg = 2.0f,
-    .mw_kg = 0.03f,
-    .r_m = 0.04f,
-    .l_m = 0.1f,
-    .jw_kgm2 = 3.17e-5f,
-    .jtheta_kgm2 = 0.003f,
-    .jdelta_kgm2 = 0.002f,
-    .d_m = 0.17f,
-    .g_mps2 = 9.8f,
-  },
+  .plant = TWIP_PLANT_PARAMS_TABLE1,
   .lambda1 = 0.0f,
   .lambda2 = 0.5f,
   .lambda3 = 10.0f,
@@ -528,6 +518,29 @@ static bool state_finite(const twip_state_t *e)
   return all_finite(v, 7);
 }
 
+/* Common end of both steps: run the inner loop on the updated copy n, fill
+ * the outputs and commit n to ctx only on success (ctx unchanged otherwise). */
+static twip_status_t finish_step(twip_control_t *n, const twip_state_t *est, float v_d, float w_d,
+                                 float e_x, float e_y, float e_d, twip_control_t *ctx,
+                                 twip_control_out_t *out)
+{
+  n->have_prev = 1;
+  twip_control_out_t o;
+  const twip_status_t st = inner_2s(n, est, &o);
+  if (st != TWIP_OK) {
+    zero_out(out);
+    return st;
+  }
+  o.v_d_mps = v_d;
+  o.w_d_radps = w_d;
+  o.e_x_m = e_x;
+  o.e_y_m = e_y;
+  o.e_delta_rad = e_d;
+  *ctx = *n;
+  *out = o;
+  return TWIP_OK;
+}
+
 twip_status_t twip_control_step_track(twip_control_t *ctx, const twip_state_t *est,
                                       const twip_ref_t *ref, twip_control_out_t *out)
 {
@@ -583,22 +596,7 @@ twip_status_t twip_control_step_track(twip_control_t *ctx, const twip_state_t *e
               !first && c->outer_aw != 0u && n.sat_v_prev != 0)) {
     n.n_aw_hold_v++;
   }
-  n.have_prev = 1;
-
-  twip_control_out_t o;
-  const twip_status_t st = inner_2s(&n, est, &o);
-  if (st != TWIP_OK) {
-    zero_out(out);
-    return st;
-  }
-  o.v_d_mps = v_d;
-  o.w_d_radps = w_d;
-  o.e_x_m = e_x;
-  o.e_y_m = e_y;
-  o.e_delta_rad = e_d;
-  *ctx = n;
-  *out = o;
-  return TWIP_OK;
+  return finish_step(&n, est, v_d, w_d, e_x, e_y, e_d, ctx, out);
 }
 
 twip_status_t twip_control_step_hold(twip_control_t *ctx, const twip_state_t *est,
@@ -635,19 +633,5 @@ twip_status_t twip_control_step_hold(twip_control_t *ctx, const twip_state_t *es
   if (aw_hold(&n.v_f_mps, &n.dv_f_mps2, v_f_old, est->v_mps, aw && n.sat_v_prev != 0)) {
     n.n_aw_hold_v++;
   }
-  n.have_prev = 1;
-  twip_control_out_t o;
-  const twip_status_t st = inner_2s(&n, est, &o);
-  if (st != TWIP_OK) {
-    zero_out(out);
-    return st;
-  }
-  o.v_d_mps = v_d_mps;
-  o.w_d_radps = w_d_radps;
-  o.e_x_m = 0.0f;
-  o.e_y_m = 0.0f;
-  o.e_delta_rad = 0.0f;
-  *ctx = n;
-  *out = o;
-  return TWIP_OK;
+  return finish_step(&n, est, v_d_mps, w_d_radps, 0.0f, 0.0f, 0.0f, ctx, out);
 }

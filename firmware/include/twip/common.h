@@ -71,6 +71,16 @@ typedef struct {
   float g_mps2;        /**< gravity g */
 } twip_plant_params_t;
 
+/** Table 1 of the paper (model.md 1.2), as an initializer, so every const
+ *  default config that embeds the model uses the one set of numbers (C does
+ *  not allow one const object to initialise another). */
+#define TWIP_PLANT_PARAMS_TABLE1                                              \
+  {                                                                           \
+    .m_kg = 2.0f, .mw_kg = 0.03f, .r_m = 0.04f, .l_m = 0.1f,                  \
+    .jw_kgm2 = 3.17e-5f, .jtheta_kgm2 = 0.003f, .jdelta_kgm2 = 0.002f,        \
+    .d_m = 0.17f, .g_mps2 = 9.8f                                              \
+  }
+
 /** Table 1 of the paper (model.md 1.2). */
 extern const twip_plant_params_t twip_plant_params_default;
 
