@@ -35,8 +35,9 @@ from typing import Callable, Dict, Optional, Sequence
 
 import numpy as np
 
-from pytwip.firmware import MODES, Firmware, TRAJECTORIES, lib, parse_ctrl
+from pytwip.firmware import MODES, TRAJ_PATH, Firmware, TRAJECTORIES, lib, parse_ctrl
 from pytwip.metrics import LOG_COLUMNS, kanayama_errors, summarize, write_log_csv
+from pytwip.paths import PathSpec, resolve_traj
 
 from .faults import FaultSchedule
 from .plant import Accelerations, Plant, PlantParams
@@ -51,9 +52,12 @@ AFTER_FALL_S = 0.5
 CAL_MARGIN_S = 0.5
 
 
-def default_duration_s(traj: str) -> float:
+def default_duration_s(traj) -> float:
     """Durations that show the whole path: circle 30 s, trifolium one period
-    (pi/c), hexagon two laps (2 x 6 sides x side/speed)."""
+    (pi/c), hexagon two laps (2 x 6 sides x side/speed); a user's path
+    (PathSpec) its duration, plus a few seconds of the final hold when open."""
+    if isinstance(traj, PathSpec):
+        return traj.default_duration_s()
     if traj == "circle":
         return 30.0
     if traj == "trifolium":
@@ -172,8 +176,8 @@ def run_sil(traj: str = "hexagon", ctrl: str = "2S-B", duration_s: Optional[floa
     ``sensor_overrides`` (e.g. ``{"uwb.sigma_m": 0.2}``) the world's sensors
     and actuators. Every run is reproducible from ``seed``.
     """
-    if traj not in TRAJECTORIES:
-        raise ValueError(f"unknown trajectory {traj!r}; choose from {sorted(TRAJECTORIES)}")
+    traj_label, traj = resolve_traj(traj)     # a built-in name, a .csv file or a PathSpec
+    path = traj if isinstance(traj, PathSpec) else None
     if link not in LINK_KINDS:
         raise ValueError(f"unknown link {link!r}; choose from {list(LINK_KINDS)}")
     inner, outer = parse_ctrl(ctrl)
@@ -185,10 +189,11 @@ def run_sil(traj: str = "hexagon", ctrl: str = "2S-B", duration_s: Optional[floa
     if not use_link and ground is not None:
         raise ValueError("an external ground station needs a link (link='none' has none)")
     overrides = {name.upper(): float(v) for name, v in (params or {}).items()}
-    base = {"TRAJ_TYPE": TRAJECTORIES[traj], "CTRL_INNER": inner, "CTRL_OUTER": outer}
+    base = {"TRAJ_TYPE": TRAJ_PATH if path is not None else TRAJECTORIES[traj],
+            "CTRL_INNER": inner, "CTRL_OUTER": outer}
     # the rig is built to the configuration the vehicle will have: a scratch
     # firmware validates the overrides (clear error before anything runs)
-    rig = Firmware(base)
+    rig = Firmware(base, path=path)
     for name, value in overrides.items():
         rig.set_param(name, value)
     x0, y0, d0 = rig.start_pose()
@@ -224,6 +229,8 @@ def run_sil(traj: str = "hexagon", ctrl: str = "2S-B", duration_s: Optional[floa
         fw = make_fw()                  # boots with its defaults, configured over the link
         if not hasattr(fw, "link_rx"):
             raise SilError("this firmware build has no command link; run with link='none'")
+        if path is not None:            # the user's path, as if stored in the vehicle's flash
+            _load_path(fw, path)
         cmd_link = make_command_link(link, seed, link_options)
         if ground is None:
             from .gcs import GroundStation, default_script, load_dialect
@@ -249,7 +256,13 @@ def run_sil(traj: str = "hexagon", ctrl: str = "2S-B", duration_s: Optional[floa
             release = tuple(release_modes or ("BALANCE", "TRACK"))
         release_codes = {MODES[m.upper()] for m in release}
     else:
-        fw = make_fw(dict(base))
+        if path is None:
+            fw = make_fw(dict(base))
+        else:                           # the path first: TRAJ_TYPE = 3 needs it loaded
+            fw = make_fw()
+            _load_path(fw, path)
+            for name, value in base.items():
+                fw.set_param(name, value)
         for name, value in {**stand, **overrides}.items():
             fw.set_param(name, value)
         fw.set_param("EST_YAW0", d0)
@@ -452,12 +465,14 @@ def run_sil(traj: str = "hexagon", ctrl: str = "2S-B", duration_s: Optional[floa
     for name, e in (("e_x_m", ex), ("e_y_m", ey), ("e_delta_rad", ed)):
         log[name] = np.where(run, e, np.nan)
     if released:
-        summary = summarize(log, traj=traj, ctrl=ctrl, profile=profile, duration_s=duration_s,
-                            wall_s=wall_s)
+        summary = summarize(log, traj=traj_label, ctrl=ctrl, profile=profile,
+                            duration_s=duration_s, wall_s=wall_s)
     else:
-        summary = {"traj": traj, "ctrl": ctrl, "profile": profile, "duration_s": duration_s,
+        summary = {"traj": traj_label, "ctrl": ctrl, "profile": profile, "duration_s": duration_s,
                    "t_end_s": None, "n_samples": 0, "diverged": False, "wall_s": wall_s,
                    "simulated_s": k_end * dt, "realtime_factor": k_end * dt / max(wall_s, 1e-9)}
+    if path is not None:
+        summary["path"] = path.summary()
     summary["released"] = released
     summary["ended_by"] = ended_by
     summary["seed"] = seed
@@ -474,6 +489,12 @@ def run_sil(traj: str = "hexagon", ctrl: str = "2S-B", duration_s: Optional[floa
             k_rel * dt if k_rel is not None else None))
     return SilResult(log=log, summary=summary, params=fw.params(), anchors_m=anchors,
                      gcs=client, link=cmd_link)
+
+
+def _load_path(fw, path: PathSpec) -> None:
+    if not hasattr(fw, "load_path"):
+        raise SilError("this firmware build cannot load a user's path (no load_path)")
+    fw.load_path(path)
 
 
 def _has(cdata, name: str) -> bool:

@@ -15,6 +15,8 @@ MODES = {"IDLE": lib.TWIP_MODE_IDLE, "BALANCE": lib.TWIP_MODE_BALANCE,
 MODE_NAMES = {v: k for k, v in MODES.items()}
 IMU_BURST_LEN = 14
 TRAJECTORIES = {"circle": 0, "trifolium": 1, "hexagon": 2}
+#: TRAJ_TYPE of a loaded user path (Firmware.load_path)
+TRAJ_PATH = 3
 INNER = {"P": 0, "S": 1, "2S": 2}
 OUTER = {"D": 0, "B": 1}
 
@@ -112,7 +114,7 @@ def parse_ctrl(ctrl: str):
 class Firmware:
     """One firmware instance (one vehicle)."""
 
-    def __init__(self, params: Optional[Dict[str, float]] = None):
+    def __init__(self, params: Optional[Dict[str, float]] = None, path=None):
         self._cfg = ffi.new("twip_cfg_t *")
         lib.twip_cfg_defaults(self._cfg)
         self._fw = ffi.new("twip_fw_t *")
@@ -126,6 +128,10 @@ class Firmware:
         self._link_stats = ffi.new("twip_link_stats_t *")
         self._link_buf = ffi.new("uint8_t[]", 4096)
         self._imu_buf = ffi.cast("uint8_t *", ffi.addressof(self.inputs[0], "imu_burst"))
+        self._path = ffi.new("twip_path_t *")
+        self._bad_seg = ffi.new("uint32_t *")
+        if path is not None:
+            self.load_path(path)   # before the parameters: TRAJ_TYPE = 3 needs it
         for name, value in (params or {}).items():
             self.set_param(name, value)
 
@@ -241,6 +247,31 @@ class Firmware:
             lib.twip_param_read(self._fw, i, v)
             out[ffi.string(lib.twip_param_desc(i).name).decode()] = v[0]
         return out
+
+    # -- users' paths (TRAJ_TYPE = 3) -------------------------------------------
+    def load_path(self, spec) -> None:
+        """Load a fitted path (pytwip.paths.PathSpec, or anything with n_seg,
+        seg_s, closed, coeffs[k, 0|1, i]) into the firmware (twip_path_load,
+        disarmed only). Select it with TRAJ_TYPE = 3. A refused path raises
+        TwipError naming the failing segment and changes nothing."""
+        from .paths import path_to_struct
+
+        p = path_to_struct(spec, ffi, self._path)
+        st = lib.twip_path_load(self._fw, p)
+        if st != lib.TWIP_OK:
+            what = "load path"
+            if st != lib.TWIP_ERR_STATE:
+                lib.twip_path_validate(p, self._bad_seg)
+                k = int(self._bad_seg[0])
+                what += f" {getattr(spec, 'source', '')}".rstrip()
+                what += f" (segment {k})" if k < int(p.n_seg) else ""
+            else:
+                what += " (refused while armed)"
+            raise TwipError(st, what)
+
+    @property
+    def path_loaded(self) -> bool:
+        return bool(self._fw.path_loaded)
 
     # -- the MAVLink command link (docs/link.md) -----------------------------
     def link_rx(self, data: bytes) -> int:

@@ -106,7 +106,7 @@ static const twip_param_desc_t k_params[] = {
   PF("UWB_CAL_Y", uwb_cal_y_m, G_UWB, -1000.0f, 1000.0f, "m", "surveyed stand position Y (range-offset calibration)"),
   PF("UWB_CAL_GATE", uwb_cal_gate_m, G_UWB, 0.01f, 5.0f, "m", "ranges further than this from the expected one are not averaged"),
   PF("UWB_MIN_DET", uwb.min_rel_det, G_UWB, 1.0e-09f, 0.1f, "", "conditioning limit of the solver"),
-  PU("TRAJ_TYPE", traj.type, G_TRAJ, 0.0f, 2.0f, "", "0 circle, 1 trifolium, 2 hexagon"),
+  PU("TRAJ_TYPE", traj.type, G_TRAJ, 0.0f, 3.0f, "", "0 circle, 1 trifolium, 2 hexagon, 3 the loaded path (twip_path_load)"),
   PF("TRAJ_CIRC_R", traj.circle_radius_m, G_TRAJ, 0.01f, 1000.0f, "m", "circle radius"),
   PF("TRAJ_CIRC_V", traj.circle_speed_mps, G_TRAJ, 0.01f, 10.0f, "m/s", "circle speed"),
   PF("TRAJ_TRI_RHO", traj.trifolium_rho_m, G_TRAJ, 0.01f, 1000.0f, "m", "trifolium size rho"),
@@ -298,6 +298,7 @@ typedef struct {
   twip_traj_t *traj;
   twip_control_t *ctrl;
   twip_gyrocal_t *cal;
+  const twip_path_t *path; /* the loaded path, NULL if none */
 } module_set_t;
 
 /* Initialise the modules of `groups` from `c`; stops at the first refusal. */
@@ -323,7 +324,7 @@ static twip_status_t init_into(const module_set_t *m, const twip_cfg_t *c, uint3
     }
   }
   if (st == TWIP_OK && (groups & G_TRAJ) != 0u) {
-    st = twip_traj_init(m->traj, &c->traj);
+    st = twip_traj_init_path(m->traj, &c->traj, m->path);
   }
   if (st == TWIP_OK && (groups & G_CTRL) != 0u) {
     st = twip_control_init(m->ctrl, &c->ctrl);
@@ -337,17 +338,26 @@ static twip_status_t init_into(const module_set_t *m, const twip_cfg_t *c, uint3
 /* (Re)initialise the live modules of `groups`. */
 static twip_status_t init_modules(twip_fw_t *fw, const twip_cfg_t *c, uint32_t groups)
 {
-  const module_set_t m = {&fw->imu, &fw->att, &fw->odo, &fw->uwb, &fw->est, &fw->traj, &fw->ctrl, &fw->cal};
+  const module_set_t m = {&fw->imu, &fw->att, &fw->odo, &fw->uwb, &fw->est, &fw->traj, &fw->ctrl, &fw->cal,
+                          fw->path_loaded ? &fw->path : NULL};
   return init_into(&m, c, groups);
 }
 
 /* Validate cfg with every module of `groups`, in the firmware's scratch area
  * (static memory, one module at a time), without touching the live modules. */
-static twip_status_t try_modules(twip_fw_t *fw, const twip_cfg_t *c, uint32_t groups)
+static twip_status_t try_modules_path(twip_fw_t *fw, const twip_cfg_t *c, uint32_t groups,
+                                      const twip_path_t *path)
 {
   const module_set_t m = {&fw->scratch.imu, &fw->scratch.att, &fw->scratch.odo, &fw->scratch.uwb,
-                          &fw->scratch.est, &fw->scratch.traj, &fw->scratch.ctrl, &fw->scratch.cal};
+                          &fw->scratch.est, &fw->scratch.traj, &fw->scratch.ctrl, &fw->scratch.cal,
+                          path};
   return init_into(&m, c, groups);
+}
+
+/* As try_modules_path with the loaded path (fw initialised). */
+static twip_status_t try_modules(twip_fw_t *fw, const twip_cfg_t *c, uint32_t groups)
+{
+  return try_modules_path(fw, c, groups, fw->path_loaded ? &fw->path : NULL);
 }
 
 twip_status_t twip_init(twip_fw_t *fw, const twip_cfg_t *cfg)
@@ -360,7 +370,7 @@ twip_status_t twip_init(twip_fw_t *fw, const twip_cfg_t *cfg)
   if (st != TWIP_OK) {
     return st;
   }
-  st = try_modules(fw, &c, G_ALL);
+  st = try_modules_path(fw, &c, G_ALL, NULL); /* fw not initialised yet: no path */
   if (st != TWIP_OK) {
     return st;
   }
@@ -592,6 +602,26 @@ twip_status_t twip_param_write(twip_fw_t *fw, uint32_t index, float value)
     uwb_cal_clear(fw); /* the stand, the anchors or the heading changed: measure again */
   }
   return st;
+}
+
+twip_status_t twip_path_load(twip_fw_t *fw, const twip_path_t *path)
+{
+  if (fw == NULL || path == NULL) {
+    return TWIP_ERR_NULL;
+  }
+  if (fw->armed) {
+    return TWIP_ERR_STATE;
+  }
+  const twip_status_t st = twip_path_validate(path, NULL);
+  if (st != TWIP_OK) {
+    return st; /* nothing changed */
+  }
+  fw->path = *path;
+  fw->path_loaded = true;
+  if (fw->cfg.traj.type == TWIP_TRAJ_PATH) {
+    return twip_traj_init_path(&fw->traj, &fw->cfg.traj, &fw->path);
+  }
+  return TWIP_OK;
 }
 
 /* ---- mode machine ------------------------------------------------------------ */

@@ -21,6 +21,15 @@
  *   heading jump at a vertex is not represented by an impulse in omega_r
  *   (the reference is right-continuous: at a vertex time the new side is
  *   returned).
+ * - Path (TWIP_TRAJ_PATH): a user's path loaded as a twip_path_t (below):
+ *   piecewise-cubic x(t), y(t) on uniform knots. The firmware evaluates the
+ *   cubics and their derivatives analytically: v_r = |p'|,
+ *   delta_r = atan2(y', x'), omega_r = (x'y'' - y'x'')/v_r^2,
+ *   dv_r = (x'x'' + y'y'')/v_r, domega_r = (x'y''' - y'x''')/v_r^2
+ *   - 2 omega_r dv_r / v_r. Period = n_seg x seg_s. Beyond the end: a closed
+ *   path repeats; an open one holds its final point with v_r = omega_r = 0
+ *   (and zero derivatives) at its final heading. Start pose: the path's point
+ *   at t = 0 with heading delta_r(0) (no offset).
  */
 #ifndef TWIP_TRAJECTORY_H
 #define TWIP_TRAJECTORY_H
@@ -30,8 +39,52 @@
 typedef enum {
   TWIP_TRAJ_CIRCLE = 0,
   TWIP_TRAJ_TRIFOLIUM = 1,
-  TWIP_TRAJ_HEXAGON = 2
+  TWIP_TRAJ_HEXAGON = 2,
+  TWIP_TRAJ_PATH = 3 /**< a loaded twip_path_t (twip_traj_init_path / twip_path_load) */
 } twip_traj_type_t;
+
+/** Most segments of a twip_path_t. */
+#define TWIP_PATH_MAX_SEG 64
+/** The macro, visible to Python (cffi sees the preprocessed header). */
+enum { TWIP_PATH_SEG_CAPACITY = TWIP_PATH_MAX_SEG };
+
+/** One cubic segment in local time tau in [0, seg_s):
+ *  x(tau) = x[0] + x[1] tau + x[2] tau^2 + x[3] tau^3 (m, m/s, m/s^2, m/s^3),
+ *  y likewise. */
+typedef struct {
+  float x[4];
+  float y[4];
+} twip_path_seg_t;
+
+/**
+ * A user's path: n_seg cubic segments of seg_s seconds each (uniform knots),
+ * segment k covering t in [k seg_s, (k + 1) seg_s). Caller owned; 2060 bytes.
+ * Validation (twip_path_validate), first failure wins:
+ * - NULL path -> TWIP_ERR_NULL;
+ * - closed not 0/1 -> TWIP_ERR_INVALID; n_seg outside 1..TWIP_PATH_MAX_SEG ->
+ *   TWIP_ERR_RANGE;
+ * - seg_s not finite -> TWIP_ERR_NAN; outside [0.05, 10] s -> TWIP_ERR_RANGE;
+ * - per segment: a coefficient not finite -> TWIP_ERR_NAN; |x[0]|, |y[0]|
+ *   > 1000 m, |x[1]| > 10, |x[2]| > 100, |x[3]| > 1000 (same for y) ->
+ *   TWIP_ERR_RANGE;
+ * - C0 / C1 continuity at every inner knot (and from the end back to the
+ *   start when closed): position within 2 mm, velocity within 2 mm/s (plus
+ *   float32 rounding of the terms) -> TWIP_ERR_INVALID;
+ * - the speed |p'| sampled 17 times per segment (both ends included) below
+ *   0.02 m/s (the heading would be undefined) -> TWIP_ERR_DEGENERATE; above
+ *   10 m/s -> TWIP_ERR_RANGE.
+ */
+typedef struct {
+  uint32_t n_seg;  /**< number of segments, 1..TWIP_PATH_MAX_SEG */
+  float seg_s;     /**< duration of every segment h, [0.05, 10] s */
+  uint8_t closed;  /**< 1: end = start (point and velocity); repeats after the end */
+  twip_path_seg_t seg[TWIP_PATH_MAX_SEG];
+} twip_path_t;
+
+/** Validate a path completely (see twip_path_t). bad_seg (may be NULL) gets
+ *  the index of the segment (or knot: the segment after it) that failed, or
+ *  n_seg when the failure is not a segment's. */
+twip_status_t twip_path_validate(const twip_path_t *path, uint32_t *bad_seg);
 
 /** Trajectory configuration. Only the fields of the selected type are used,
  *  but all are validated (finite, > 0, and at most the limits below). */
@@ -48,8 +101,9 @@ typedef struct {
 /** Trajectory object (caller owned). Treat as opaque; fill by twip_traj_init. */
 typedef struct {
   twip_traj_cfg_t cfg;
-  float period_s;   /**< time of one lap / period */
+  float period_s;   /**< time of one lap / period (a path: its duration) */
   int initialised;  /**< 1 after a successful init */
+  const twip_path_t *path; /**< TWIP_TRAJ_PATH: the path (must outlive traj, unchanged) */
 } twip_traj_t;
 
 /** Default: the paper's circle (R = 1 m, 0.5 m/s) with the other shapes'
@@ -57,9 +111,17 @@ typedef struct {
 extern const twip_traj_cfg_t twip_traj_cfg_default;
 
 /** Validate cfg and set up traj. Errors: NULL, NAN (non-finite field),
- *  RANGE (field out of range), INVALID (unknown type). On error traj is
- *  left unchanged. */
+ *  RANGE (field out of range), INVALID (unknown type), STATE (type
+ *  TWIP_TRAJ_PATH: it needs twip_traj_init_path). On error traj is left
+ *  unchanged. */
 twip_status_t twip_traj_init(twip_traj_t *traj, const twip_traj_cfg_t *cfg);
+
+/** As twip_traj_init, with the path used when cfg->type is TWIP_TRAJ_PATH
+ *  (ignored, may be NULL, otherwise). The path is validated here
+ *  (twip_path_validate's status); NULL with TWIP_TRAJ_PATH -> TWIP_ERR_STATE.
+ *  traj keeps a pointer to path: it must stay valid and unchanged. */
+twip_status_t twip_traj_init_path(twip_traj_t *traj, const twip_traj_cfg_t *cfg,
+                                  const twip_path_t *path);
 
 /** Reference at time t_s >= 0 (t = 0 at release). Errors: NULL, STATE (traj
  *  not initialised), NAN (t not finite), RANGE (t < 0). On error *out is left
@@ -67,7 +129,7 @@ twip_status_t twip_traj_init(twip_traj_t *traj, const twip_traj_cfg_t *cfg);
 twip_status_t twip_traj_eval(const twip_traj_t *traj, float t_s, twip_ref_t *out);
 
 /** Period (lap time) in seconds: circle 2 pi R / v, trifolium pi / c,
- *  hexagon 6 R / v. Errors: NULL, STATE. */
+ *  hexagon 6 R / v, path n_seg x seg_s. Errors: NULL, STATE. */
 twip_status_t twip_traj_period(const twip_traj_t *traj, float *period_s);
 
 /** Start pose of model.md section 3 (the vehicle's pose at release), defined
@@ -78,6 +140,7 @@ twip_status_t twip_traj_period(const twip_traj_t *traj, float *period_s);
  *  - hexagon: (R + 0.3, 0), 0.3 m radially outside the first vertex, with the
  *    first side's heading 2 pi / 3 (so the initial heading error is 0)
  *    [choice]                                          -> (2.3, 0)
+ *  - path: its point at t = 0, heading delta_r(0)
  *  Errors: NULL, STATE. Outputs untouched on error. */
 twip_status_t twip_traj_start_pose(const twip_traj_t *traj, float *x_m, float *y_m,
                                    float *delta_rad);

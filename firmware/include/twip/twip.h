@@ -207,6 +207,11 @@ struct twip_fw_s {
   } scratch;
   twip_cfg_t scratch_cfg;
   twip_link_t link;          /**< the MAVLink command link */
+  /** The user's path (TRAJ_TYPE = 3), as stored in flash: loaded by
+   *  twip_path_load while disarmed; fw->traj points at it, so a twip_fw_t
+   *  must not be copied by value. */
+  twip_path_t path;
+  bool path_loaded;
 };
 
 /** Fill cfg with the firmware's defaults (every module's default config). */
@@ -270,6 +275,18 @@ twip_status_t twip_param_default(uint32_t index, float *value);
 /** Write entry index (disarmed only, unless the entry is TWIP_PARAM_ARMED_OK);
  *  the affected modules are re-initialised. */
 twip_status_t twip_param_write(twip_fw_t *fw, uint32_t index, float value);
+
+/**
+ * Load a user's path (trajectory type TWIP_TRAJ_PATH = 3, TRAJ_TYPE = 3) into
+ * the firmware's own copy, as if stored in its flash. Disarmed only
+ * (TWIP_ERR_STATE while armed). The path is validated completely first
+ * (twip_path_validate: NULL, NAN, RANGE, INVALID, DEGENERATE); a refused path
+ * changes nothing (a previously loaded one stays). With TRAJ_TYPE = 3 in force
+ * the trajectory restarts on the new path. Until a path is loaded, writing
+ * TRAJ_TYPE = 3 is refused with TWIP_ERR_STATE (and twip_init refuses a cfg
+ * with traj.type = 3 the same way: load after init, then select it).
+ */
+twip_status_t twip_path_load(twip_fw_t *fw, const twip_path_t *path);
 
 /** Getters. */
 uint8_t twip_get_mode(const twip_fw_t *fw);
