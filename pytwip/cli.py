@@ -1,12 +1,15 @@
 """The ``pytwip`` command line.
 
-    pytwip sil --traj hexagon [--ctrl 2S-B] [--duration S] [--seed N] [--out DIR] [--json]
+    pytwip sil --traj {circle,trifolium,hexagon,FILE.csv} [--ctrl 2S-B] [--duration S] [--seed N] [--out DIR] [--json]
                [--link {spp,ble,ideal,none}] [--gcs tcp:HOST:PORT] [--realtime]
                [--profile {paper,realistic}] [--fault SPEC ...] [--plant NAME=V,...]
                [--sensor GROUP.NAME=V,...]
 
 runs the firmware in the loop against the simulated vehicle and reports the
 paper's metrics, writing summary.json, log.csv and plot.png to DIR.
+``--traj FILE.csv`` follows a user's path: ``t,x,y`` rows (a timed path) or
+``x,y,speed`` rows (waypoints), fitted by a cubic spline that the firmware
+evaluates itself (pytwip.paths; examples/paths/).
 
 By default the vehicle is commanded over MAVLink 2 through a mocked Bluetooth
 SPP link by a scripted ground station (configure, arm, TRACK); ``--link``
@@ -36,6 +39,19 @@ from pathlib import Path
 TRAJ_CHOICES = ("circle", "trifolium", "hexagon")
 PROFILES = ("paper", "realistic")
 LINK_CHOICES = ("spp", "ble", "ideal", "none")
+
+
+def _traj_arg(value: str) -> str:
+    """--traj: a built-in name or an existing .csv file (parsed later, in cmd_sil)."""
+    if value in TRAJ_CHOICES:
+        return value
+    if value.lower().endswith(".csv") and Path(value).is_file():
+        return value
+    if value.lower().endswith(".csv"):
+        raise argparse.ArgumentTypeError(f"no such file: {value!r}")
+    raise argparse.ArgumentTypeError(
+        f"invalid choice: {value!r} (choose from {', '.join(repr(c) for c in TRAJ_CHOICES)} "
+        f"or an existing .csv file)")
 
 
 def _new_run_dir(traj: str, ctrl: str) -> Path:
@@ -169,6 +185,13 @@ def cmd_sil(args) -> int:
     if not (args.wait_timeout > 0):
         print("pytwip sil: --wait-timeout must be positive", file=sys.stderr)
         return 2
+    from pytwip.paths import PathError, resolve_traj
+
+    try:
+        traj_label, traj = resolve_traj(args.traj)
+    except (PathError, ValueError) as e:
+        print(f"pytwip sil: {e}", file=sys.stderr)
+        return 2
     params = _parse_set(args.set)
     try:
         plant_over = _parse_kv_list("--plant", args.plant)
@@ -178,7 +201,7 @@ def cmd_sil(args) -> int:
         msg = e.args[0] if isinstance(e, KeyError) and e.args else e
         print(f"pytwip sil: {msg}", file=sys.stderr)
         return 2
-    kwargs = dict(traj=args.traj, ctrl=args.ctrl.upper(), duration_s=args.duration, seed=args.seed,
+    kwargs = dict(traj=traj, ctrl=args.ctrl.upper(), duration_s=args.duration, seed=args.seed,
                   profile=args.profile, params=params, link=args.link, realtime=args.realtime,
                   link_options={"preset": args.link_preset} if args.link_preset else None,
                   faults=tuple(args.fault or ()), plant_overrides=plant_over or None,
@@ -209,7 +232,7 @@ def cmd_sil(args) -> int:
     finally:
         if bridge is not None:
             bridge.close()
-    out = Path(args.out) if args.out else _new_run_dir(args.traj, args.ctrl.upper())
+    out = Path(args.out) if args.out else _new_run_dir(Path(traj_label).stem, args.ctrl.upper())
     released = result.summary.get("released", True)
     write_outputs(result, out, plot=not args.no_plot and released)
     if args.json:
@@ -217,6 +240,8 @@ def cmd_sil(args) -> int:
     else:
         if released:
             print(format_summary(result.summary))
+        if not isinstance(traj, str):
+            print(traj.describe())
         else:
             print(f"twip run: the vehicle was never released (armed in BALANCE/TRACK); "
                   f"ended by {result.summary.get('ended_by')}")
@@ -243,10 +268,14 @@ def _validate_world(profile, faults, plant_over, sensor_over) -> None:
 
 def _validate_rig(kwargs) -> None:
     """Refuse bad --traj/--set before waiting for a client (same checks as run_sil)."""
-    from pytwip.firmware import TRAJECTORIES, Firmware, parse_ctrl
+    from pytwip.firmware import TRAJ_PATH, TRAJECTORIES, Firmware, parse_ctrl
 
     inner, outer = parse_ctrl(kwargs["ctrl"])
-    fw = Firmware({"TRAJ_TYPE": TRAJECTORIES[kwargs["traj"]], "CTRL_INNER": inner, "CTRL_OUTER": outer})
+    traj = kwargs["traj"]
+    if isinstance(traj, str):
+        fw = Firmware({"TRAJ_TYPE": TRAJECTORIES[traj], "CTRL_INNER": inner, "CTRL_OUTER": outer})
+    else:                                  # a user's path (PathSpec)
+        fw = Firmware({"TRAJ_TYPE": TRAJ_PATH, "CTRL_INNER": inner, "CTRL_OUTER": outer}, path=traj)
     for name, value in (kwargs.get("params") or {}).items():
         fw.set_param(name, value)
 
@@ -255,10 +284,13 @@ def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="pytwip", description=__doc__.split("\n\n")[0])
     sub = p.add_subparsers(dest="cmd", required=True)
     s = sub.add_parser("sil", help="run the firmware in the loop against the simulated vehicle")
-    s.add_argument("--traj", choices=TRAJ_CHOICES, default="hexagon", help="reference trajectory")
+    s.add_argument("--traj", type=_traj_arg, default="hexagon", metavar="{circle,trifolium,hexagon,FILE.csv}",
+                   help="reference trajectory: a built-in one, or a .csv file with a header "
+                        "'t,x,y' (a timed path) or 'x,y,speed' (waypoints), e.g. examples/paths/figure8.csv")
     s.add_argument("--ctrl", default="2S-B", help="INNER-OUTER controller (default 2S-B)")
     s.add_argument("--duration", type=float, default=None,
-                   help="simulated seconds after release (default: circle 30, trifolium one period, hexagon two laps)")
+                   help="simulated seconds after release (default: circle 30, trifolium one period, hexagon two "
+                        "laps, a path file its duration, +5 s of final hold when it is not closed)")
     s.add_argument("--seed", type=int, default=0, help="random seed (noise-free paper profile ignores it)")
     s.add_argument("--profile", choices=PROFILES, default="realistic",
                    help="simulated world: realistic (default: MPU-6050 device model with noise, bias and "
