@@ -110,8 +110,12 @@ class PathSpec:
         """The fitted x, y (or their ``order``-th derivative) at times t, in float64
         from the stored coefficients (for the fit's residual and for tests; the
         firmware evaluates the path itself). Closed paths wrap, open ones clamp."""
-        return _eval_coeffs(self.coeffs.astype(float), self.seg_s, self.closed,
-                            np.asarray(t, dtype=float), order)
+        t = np.asarray(t, dtype=float)
+        x, y = _eval_coeffs(self.coeffs.astype(float), self.seg_s, self.closed,
+                            np.atleast_1d(t), order)
+        if t.ndim == 0:
+            return float(x[0]), float(y[0])
+        return x.reshape(t.shape), y.reshape(t.shape)
 
     def summary(self) -> dict:
         return {"source": self.source, "kind": self.kind, "n_seg": self.n_seg,
@@ -189,9 +193,10 @@ def _fit_spline(t, x, y, n: int, T: float, closed: bool) -> np.ndarray:
     h = T / n
     A = _basis(t, h, n, closed)
     S = _smoothing(A.shape[1], closed, 1e-4)
-    M = np.vstack([A, S])
-    rhs = np.vstack([np.stack([x, y], axis=1), np.zeros((S.shape[0], 2))])
-    P, *_ = np.linalg.lstsq(M, rhs, rcond=None)             # (n_ctrl, 2)
+    # normal equations (small: n_ctrl <= 67; B-spline Gram matrices are well
+    # conditioned and the smoothing rows make them definite)
+    G = A.T @ A + S.T @ S
+    P = np.linalg.solve(G, A.T @ np.stack([x, y], axis=1))   # (n_ctrl, 2)
     coeffs = np.zeros((n, 2, 4))
     scale = np.array([1.0, 1.0 / h, 1.0 / h ** 2, 1.0 / h ** 3])
     for k in range(n):
@@ -202,7 +207,7 @@ def _fit_spline(t, x, y, n: int, T: float, closed: bool) -> np.ndarray:
     return coeffs
 
 
-_DENSE = 40   # evaluation points per segment for distances and speeds
+_DENSE = 24   # evaluation points per segment for distances and speeds
 
 
 def _residuals(coeffs, h, closed, t, x, y):
@@ -258,15 +263,20 @@ def fit_path(t, x, y, lines, *, closed: bool, source: str, kind: str,
                         f"({FW_SEG_MIN_S:g} s)")
     n_min = max(1, math.ceil(T / FW_SEG_MAX_S - 1e-9))
     n_max = max(n_min, min(max_seg, int(math.floor(T / MIN_SEG_S + 1e-9))))
-    best = None
-    for n in range(n_min, n_max + 1):
+    def attempt(n):
         c = _fit_spline(t, x, y, n, T, closed)
         dist, same = _residuals(c, T / n, closed, t, x, y)
-        if best is None or dist.max() < best[1].max():
-            best = (c, dist, same, n)
-        if dist.max() <= tol_m:
-            best = (c, dist, same, n)
-            break
+        return c, dist, same, n
+
+    # the finest allowed spline first: when even it misses tol_m (corners of a
+    # polyline, noisy samples) it is the answer; else the fewest segments that meet tol_m
+    best = attempt(n_max)
+    if best[1].max() <= tol_m:
+        for n in range(n_min, n_max):
+            trial = attempt(n)
+            if trial[1].max() <= tol_m:
+                best = trial
+                break
     c, dist, same, n = best
     h = T / n
     c32 = c.astype(np.float32)
