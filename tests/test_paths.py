@@ -493,3 +493,17 @@ def test_cli_runs_a_path_file(tmp_path, capsys):
     assert "path figure8.csv" in text and "fit residual max" in text
     summary = json.loads((out / "summary.json").read_text())
     assert summary["traj"] == "figure8.csv" and summary["path"]["closed"] is True
+
+
+def test_figure8_in_the_realistic_world():
+    """The CLI's default world (noisy sensors, motor lag, a tick of delay) over the
+    default link: observed max 51 mm, RMS 22 mm after 10 s, tilt <= 0.03 rad."""
+    from hil_sim.runner import run_sil
+
+    r = run_sil(str(FIG8), "2S-B", profile="realistic")
+    log = r.log
+    assert not r.summary["diverged"] and r.summary["traj"] == "figure8.csv"
+    run = (log["t_s"] > 10.0) & np.isfinite(log["ref_x_m"])
+    e = np.hypot(log["x_m"][run] - log["ref_x_m"][run], log["y_m"][run] - log["ref_y_m"][run])
+    assert e.max() < 0.08 and np.sqrt(np.mean(e ** 2)) < 0.035
+    assert np.max(np.abs(log["theta_rad"][log["t_s"] > 5.0])) < 0.08
