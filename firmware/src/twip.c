@@ -374,8 +374,12 @@ twip_status_t twip_init(twip_fw_t *fw, const twip_cfg_t *cfg)
   if (st != TWIP_OK) {
     return st;
   }
-  const twip_fw_t zero = {0};
-  *fw = zero;
+  /* zero in place: a zero-initialised twip_fw_t on the stack would double the
+   * object's 10.9 KiB (the path alone is 2 KiB) against a 16 KiB RAM budget */
+  unsigned char *bytes = (unsigned char *)fw;
+  for (size_t i = 0; i < sizeof *fw; ++i) {
+    bytes[i] = 0u;
+  }
   fw->cfg = c;
   st = init_modules(fw, &fw->cfg, G_ALL);
   if (st == TWIP_OK) {
