@@ -1,6 +1,7 @@
 """Users' paths (issue 5, part 2): the firmware's TWIP_TRAJ_PATH evaluation and
 validation (through cffi), pytwip.paths' CSV parsing and spline fit, the
 closed loop on the example files, and the CLI's error for a bad file."""
+import dataclasses
 import math
 from pathlib import Path
 
@@ -507,3 +508,14 @@ def test_figure8_in_the_realistic_world():
     e = np.hypot(log["x_m"][run] - log["ref_x_m"][run], log["y_m"][run] - log["ref_y_m"][run])
     assert e.max() < 0.08 and np.sqrt(np.mean(e ** 2)) < 0.035
     assert np.max(np.abs(log["theta_rad"][log["t_s"] > 5.0])) < 0.08
+
+
+def test_firmware_load_path_error_names_the_segment():
+    spec = wavy_spec()
+    bad = dataclasses.replace(spec, coeffs=spec.coeffs.copy())
+    bad.coeffs[3, 1, 2] = np.nan
+    fw = Firmware()
+    with pytest.raises(TwipError) as e:
+        fw.load_path(bad)
+    assert e.value.status == lib.TWIP_ERR_NAN and "wavy.csv (segment 3)" in str(e.value)
+    assert not fw.path_loaded
