@@ -1,5 +1,13 @@
 """The ``pytwip`` command line.
 
+    pytwip compare [--traj circle,trifolium,hexagon] [--ctrl P-D,P-B,S-D,S-B,2S-D,2S-B]
+                   [--profile {paper,realistic}] [--seed N] [--jobs N] [--link ...]
+                   [--set NAME=VALUE ...] [--duration S] [--out DIR] [--json] [--no-plot]
+                   [--results-md FILE]
+
+runs the paper's six-controller comparison (pytwip.compare) in parallel and
+writes table.md, table.csv, summaries.json and compare_<traj>.png.
+
     pytwip sil --traj hexagon [--ctrl 2S-B] [--duration S] [--seed N] [--out DIR] [--json]
                [--link {spp,ble,ideal,none}] [--gcs tcp:HOST:PORT] [--realtime]
                [--profile {paper,realistic}] [--fault SPEC ...] [--plant NAME=V,...]
@@ -251,6 +259,91 @@ def _validate_rig(kwargs) -> None:
         fw.set_param(name, value)
 
 
+def _split_list(text: str):
+    return [p.strip() for p in str(text).split(",") if p.strip()]
+
+
+def compare_config(args):
+    """The parsed ``compare`` arguments -> :class:`pytwip.compare.CompareConfig`
+    (ValueError with a clear message for a bad list, duration or --set)."""
+    from pytwip.compare import CompareConfig, resolve_traj
+    from pytwip.firmware import parse_ctrl
+    from pytwip.paper import canonical_ctrl
+
+    trajs = _split_list(args.traj)
+    if not trajs:
+        raise ValueError("--traj needs at least one trajectory")
+    for tr in trajs:
+        resolve_traj(tr)
+    ctrls = []
+    for c in _split_list(args.ctrl):
+        c = canonical_ctrl(c)
+        parse_ctrl(c)
+        if c not in ctrls:
+            ctrls.append(c)
+    if not ctrls:
+        raise ValueError("--ctrl needs at least one combination")
+    if args.duration is not None and not (args.duration > 0 and args.duration < float("inf")):
+        raise ValueError("--duration must be positive")
+    if args.jobs is not None and args.jobs < 1:
+        raise ValueError("--jobs must be at least 1")
+    params = _parse_set(args.set)
+    if params:                 # the firmware range-checks them once, before any run
+        from pytwip.firmware import Firmware, TwipError
+
+        fw = Firmware()
+        for name, value in params.items():
+            try:
+                fw.set_param(name, value)
+            except (TwipError, KeyError) as e:
+                raise ValueError(f"--set {name}={value:g}: {e}") from None
+    return CompareConfig(trajs=tuple(trajs), ctrls=tuple(ctrls), profile=args.profile,
+                         seed=args.seed, jobs=args.jobs, link=args.link, params=params,
+                         duration_s=args.duration)
+
+
+def cmd_compare(args, argv=None) -> int:
+    from pytwip import compare as cmp
+    from pytwip.metrics import json_safe
+
+    try:
+        cfg = compare_config(args)
+    except ValueError as e:
+        print(f"pytwip compare: {e}", file=sys.stderr)
+        return 2
+    if args.results_md and args.no_plot:
+        print("pytwip compare: --results-md needs the figures (drop --no-plot)", file=sys.stderr)
+        return 2
+    show_bar = not args.json and sys.stderr.isatty()
+    result = cmp.run_compare(cfg, progress=show_bar)
+    if args.out:
+        out = Path(args.out)
+    else:
+        out = Path("runs") / f"{time.strftime('%Y%m%d-%H%M%S')}-compare"
+        k = 1
+        while out.exists():
+            k += 1
+            out = out.with_name(f"{time.strftime('%Y%m%d-%H%M%S')}-compare-{k}")
+    figs = cmp.write_outputs(result, out, plot=not args.no_plot)
+    if args.results_md:
+        cmp.write_results_md(result, args.results_md, figs,
+                             cmp.command_line(argv if argv is not None else sys.argv[2:]))
+    n_ok = sum(1 for r in result.runs if not r.error)
+    if args.json:
+        print(json.dumps(json_safe(result.summaries()), indent=2, allow_nan=False))
+    else:
+        print(cmp.table_markdown(result.runs), end="")
+        print()
+        print(cmp.timing_text(result))
+        print(f"\nwrote {out}/table.md, table.csv, summaries.json"
+              + ("" if not figs else ", " + ", ".join(p.name for p in figs.values()))
+              + (f"; {args.results_md}" if args.results_md else ""))
+    if n_ok < len(result.runs):
+        print(f"pytwip compare: {len(result.runs) - n_ok} of {len(result.runs)} runs could not "
+              f"start (error rows in the table)", file=sys.stderr)
+    return 0 if n_ok else 1
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="pytwip", description=__doc__.split("\n\n")[0])
     sub = p.add_subparsers(dest="cmd", required=True)
@@ -294,11 +387,39 @@ def build_parser() -> argparse.ArgumentParser:
                    help="with --gcs: wall-clock seconds to wait for the client to connect, and "
                         "again for it to arm the vehicle into BALANCE/TRACK (default 300)")
     s.set_defaults(func=cmd_sil)
+
+    c = sub.add_parser("compare", help="the paper's six-controller comparison (Table 7, Figs 10-12)")
+    c.add_argument("--traj", default="circle,trifolium,hexagon", metavar="LIST",
+                   help="comma list of trajectories (default circle,trifolium,hexagon)")
+    c.add_argument("--ctrl", default="P-D,P-B,S-D,S-B,2S-D,2S-B", metavar="LIST",
+                   help="comma list of INNER-OUTER combinations (default all six)")
+    c.add_argument("--profile", choices=PROFILES, default="paper",
+                   help="simulated world: paper (default: the paper's simulation) or realistic")
+    c.add_argument("--seed", type=int, default=0, help="random seed (every run)")
+    c.add_argument("--jobs", type=int, default=None,
+                   help="worker processes (default os.cpu_count())")
+    c.add_argument("--link", choices=LINK_CHOICES, default="spp",
+                   help="command link of every run (default spp; none: direct C API)")
+    c.add_argument("--set", action="append", metavar="NAME=VALUE",
+                   help="override a firmware parameter in every run; repeatable")
+    c.add_argument("--duration", type=float, default=None,
+                   help="simulated seconds after release (default per trajectory, as sil)")
+    c.add_argument("--out", default=None, help="output folder (default: a new folder under runs/)")
+    c.add_argument("--json", action="store_true",
+                   help="print the per-run summaries as a JSON list (no table, no progress bar)")
+    c.add_argument("--no-plot", action="store_true", help="skip the compare_<traj>.png figures")
+    c.add_argument("--results-md", default=None, metavar="FILE",
+                   help="write the results document there (figures copied to FILE's stem/ "
+                        "beside it; discussion from <stem>_discussion.md)")
+    c.set_defaults(func=cmd_compare)
     return p
 
 
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
+    if args.func is cmd_compare:
+        raw = list(sys.argv[1:] if argv is None else argv)
+        return cmd_compare(args, raw[raw.index("compare") + 1:] if "compare" in raw else [])
     return args.func(args)
 
 

@@ -29,8 +29,9 @@ import math
 from dataclasses import asdict, dataclass
 from typing import Dict, Optional, Tuple, Union
 
-__all__ = ["PaperFigure", "TRAJECTORIES", "CONTROLLERS", "SIMULATION", "EXPERIMENT",
-           "TRAJECTORY_NOTES", "canonical_ctrl", "canonical_traj", "numbers_for", "as_json"]
+__all__ = ["PaperFigure", "PaperClaim", "TRAJECTORIES", "CONTROLLERS", "SIMULATION",
+           "EXPERIMENT", "TRAJECTORY_NOTES", "CLAIMS", "claims_for", "canonical_ctrl",
+           "canonical_traj", "numbers_for", "as_json"]
 
 TRAJECTORIES = ("circle", "trifolium", "hexagon")
 #: Inner-outer combinations; the paper's choice is 2S-B.
@@ -140,6 +141,82 @@ TRAJECTORY_NOTES: Dict[str, Tuple[str, ...]] = {
     ),
 }
 
+#: The four combinations that do not diverge on the trifolium and the hexagon.
+_NOT_P = ("S-D", "S-B", "2S-D", "2S-B")
+
+
+@dataclass(frozen=True)
+class PaperClaim:
+    """A comparative statement of the paper, in a form the numbers can check.
+
+    kind ``"min"`` / ``"max"``: ``ctrl`` has the smallest / largest value of
+    every one of ``metrics`` among ``among`` (on ``traj``).  kind ``"less"``:
+    for every ``(a, b)`` of ``pairs`` and every metric, value(a) <
+    ``factor`` * value(b) (``factor`` < 1 for "much smaller").  Metric keys
+    are summary keys.
+    """
+    traj: str
+    text: str
+    kind: str
+    metrics: Tuple[str, ...]
+    ctrl: str = ""
+    among: Tuple[str, ...] = ()
+    pairs: Tuple[Tuple[str, str], ...] = ()
+    factor: float = 1.0
+    source: str = ""
+
+    def as_dict(self) -> dict:
+        return asdict(self)
+
+
+_OVERSHOOTS = ("tilt_overshoot_pct", "ex_overshoot_pct", "ey_overshoot_pct")
+
+#: Every comparative claim of the paper's section 5 (model.md 5 and TRAJECTORY_NOTES).
+CLAIMS: Tuple[PaperClaim, ...] = (
+    PaperClaim("circle", "2S-B has the shortest tilt settling of the six (about 1.55 s)", "min",
+               ("tilt_settling_s",), "2S-B", CONTROLLERS, source="sec. 5, Fig. 10a"),
+    PaperClaim("circle", "P-D has the longest tilt settling of the six (about 7.06 s)", "max",
+               ("tilt_settling_s",), "P-D", CONTROLLERS, source="sec. 5, Fig. 10a"),
+    PaperClaim("circle", "P-D has the longest e_x settling of the six (4.44 s)", "max",
+               ("ex_settling_s",), "P-D", CONTROLLERS, source="sec. 5, Fig. 10d"),
+    PaperClaim("circle", "2S-B has the smallest overshoot of theta, e_x and e_y of the six", "min",
+               _OVERSHOOTS, "2S-B", CONTROLLERS, source="sec. 5, Fig. 10"),
+    PaperClaim("circle", "D outer loops settle e_delta sooner than B (same inner loop)", "less",
+               ("edelta_settling_s",), pairs=(("P-D", "P-B"), ("S-D", "S-B"), ("2S-D", "2S-B")),
+               source="sec. 5, Fig. 10f"),
+    PaperClaim("circle", "B outer loops settle e_x and e_y sooner than D (same inner loop)", "less",
+               ("ex_settling_s", "ey_settling_s"),
+               pairs=(("P-B", "P-D"), ("S-B", "S-D"), ("2S-B", "2S-D")), source="sec. 5, Fig. 10d-e"),
+    PaperClaim("circle", "2S-B has the smallest CFI of the six", "min", ("cfi",), "2S-B",
+               CONTROLLERS, source="sec. 5"),
+    PaperClaim("trifolium", "S-D has the shortest tilt settling of the four (about 2.3 s)", "min",
+               ("tilt_settling_s",), "S-D", _NOT_P, source="sec. 5, Fig. 11a"),
+    PaperClaim("trifolium", "S-B has the longest tilt settling of the four (about 4.37 s)", "max",
+               ("tilt_settling_s",), "S-B", _NOT_P, source="sec. 5, Fig. 11a"),
+    PaperClaim("trifolium", "e_x, e_y much smaller (here: under half, whole-run RMS) with "
+               "S-B, 2S-B than with S-D, 2S-D", "less", ("rms_x_full_m", "rms_y_full_m"),
+               pairs=(("S-B", "S-D"), ("2S-B", "2S-D")), factor=0.5, source="sec. 5, Fig. 11d-e"),
+    PaperClaim("trifolium", "2S-B has the smallest overshoots of the four", "min", _OVERSHOOTS,
+               "2S-B", _NOT_P, source="sec. 5, Fig. 11"),
+    PaperClaim("trifolium", "2S-B has the smallest CFI of the four", "min", ("cfi",), "2S-B",
+               _NOT_P, source="sec. 5"),
+    PaperClaim("hexagon", "2S-B has the shortest tilt settling of the four (about 2.3 s)", "min",
+               ("tilt_settling_s",), "2S-B", _NOT_P, source="sec. 5, Fig. 12c"),
+    PaperClaim("hexagon", "S-D has the longest tilt settling of the four (about 3.3 s)", "max",
+               ("tilt_settling_s",), "S-D", _NOT_P, source="sec. 5, Fig. 12c"),
+    PaperClaim("hexagon", "x/y errors settle most quickly with 2S-B", "min",
+               ("ex_settling_s", "ey_settling_s"), "2S-B", _NOT_P, source="sec. 5, Fig. 12d"),
+    PaperClaim("hexagon", "2S-B has the smallest CFI of the four", "min", ("cfi",), "2S-B",
+               _NOT_P, source="sec. 5"),
+)
+
+
+def claims_for(traj: Optional[str]) -> Tuple[PaperClaim, ...]:
+    """The paper's comparative claims about one trajectory (empty for others)."""
+    tr = canonical_traj(traj)
+    return tuple(c for c in CLAIMS if c.traj == tr)
+
+
 _CTRL_ALIASES = {c.replace("-", "").upper(): c for c in CONTROLLERS}
 
 
@@ -179,4 +256,5 @@ def as_json() -> dict:
         return [{"traj": k[0], "ctrl": k[1],
                  "figures": {m: f.as_dict() for m, f in v.items()}} for k, v in t.items()]
     return {"simulation": table(SIMULATION), "experiment": table(EXPERIMENT),
-            "notes": {k: list(v) for k, v in TRAJECTORY_NOTES.items()}}
+            "notes": {k: list(v) for k, v in TRAJECTORY_NOTES.items()},
+            "claims": [c.as_dict() for c in CLAIMS]}

@@ -368,15 +368,20 @@ def plot_compare(logs: Mapping[str, LogLike], path: Union[str, Path] = "compare.
                  summaries: Optional[Mapping[str, Mapping[str, Any]]] = None,
                  spans: Optional[Iterable[Span]] = None,
                  anchors: Optional[Sequence[Sequence[float]]] = None,
-                 title: Optional[str] = None, dpi: int = 110) -> Path:
+                 title: Optional[str] = None, dpi: int = 110,
+                 errors: str = "distance") -> Path:
     """Overlay several runs ``{label: log}`` in one PNG and return its path.
 
     Left: XY paths over the reference of the first run.  Right, against t:
-    theta [deg], distance to the reference sqrt(e_x^2 + e_y^2) [m],
-    e_delta [deg], tau_v [N*m], tau_w [N*m].  The legend carries each run's
+    theta [deg], the tracking error, e_delta [deg], tau_v [N*m], tau_w [N*m].
+    ``errors="distance"`` draws the error as the distance to the reference
+    sqrt(e_x^2 + e_y^2) [m]; ``errors="components"`` draws e_x and e_y [m]
+    on two panels (the paper's Figures 10-12).  The legend carries each run's
     tilt settling time and CFI (from ``summaries`` or computed).  Diverged
     runs are cut ``AFTER_DIVERGENCE_S`` after divergence, as in plot_run.
     """
+    if errors not in ("distance", "components"):
+        raise ValueError(f"errors must be 'distance' or 'components', not {errors!r}")
     if not logs:
         raise ValueError("plot_compare needs at least one log")
     path = Path(path)
@@ -388,7 +393,12 @@ def plot_compare(logs: Mapping[str, LogLike], path: Union[str, Path] = "compare.
                 summaries[lab] = _m.summarize(lg)
             except (KeyError, ValueError):
                 summaries[lab] = {}
-    fig, ax_xy, (ax_th, ax_dist, ax_d, ax_tv, ax_tw) = _layout(5, (15.0, 11.0))
+    split = errors == "components"
+    if split:
+        fig, ax_xy, (ax_th, ax_dist, ax_ey, ax_d, ax_tv, ax_tw) = _layout(6, (15.0, 12.5))
+    else:
+        fig, ax_xy, (ax_th, ax_dist, ax_d, ax_tv, ax_tw) = _layout(5, (15.0, 11.0))
+        ax_ey = None
     _draw_ref(ax_xy, items[0][1])
     t_min = 0.0
     for k, (lab, lg) in enumerate(items):
@@ -409,7 +419,11 @@ def plot_compare(logs: Mapping[str, LogLike], path: Union[str, Path] = "compare.
             ax_th.plot(t, th * _DEG, color=colr, lw=1.0, label=tag)
         ex, ey, ed = _errors(lg)
         if ex is not None:
-            ax_dist.plot(t, np.hypot(ex, ey), color=colr, lw=1.0, label=str(lab))
+            if split:
+                ax_dist.plot(t, ex, color=colr, lw=1.0, label=str(lab))
+                ax_ey.plot(t, ey, color=colr, lw=1.0, label=str(lab))
+            else:
+                ax_dist.plot(t, np.hypot(ex, ey), color=colr, lw=1.0, label=str(lab))
             ax_d.plot(t, ed * _DEG, color=colr, lw=1.0, label=str(lab))
         for ax, cname in ((ax_tv, "tau_v_nm"), (ax_tw, "tau_w_nm")):
             v = _c(lg, cname)
@@ -418,11 +432,14 @@ def plot_compare(logs: Mapping[str, LogLike], path: Union[str, Path] = "compare.
     _draw_anchors(ax_xy, anchors)
     _finish_xy(ax_xy)
     ax_th.set_ylabel("theta [deg]")
-    ax_dist.set_ylabel("|e| [m]")
+    ax_dist.set_ylabel("e_x [m]" if split else "|e| [m]")
     ax_d.set_ylabel("e_delta [deg]")
     ax_tv.set_ylabel("tau_v [N*m]")
     ax_tw.set_ylabel("tau_w [N*m]")
     right = [ax_th, ax_dist, ax_d, ax_tv, ax_tw]
+    if split:
+        ax_ey.set_ylabel("e_y [m]")
+        right.insert(2, ax_ey)
     for k, (lab, lg) in enumerate(items):
         _mark_divergence(right, _divergence_time(lg, summaries.get(lab) or None),
                          _COLORS[k % len(_COLORS)])
