@@ -62,6 +62,9 @@ DEFAULT_CTRLS = _paper.CONTROLLERS
 #: Log columns a worker sends back for the figures (the rest stays in the worker).
 FIG_COLUMNS = ("t_s", "x_m", "y_m", "delta_rad", "ref_x_m", "ref_y_m", "ref_delta_rad",
                "theta_rad", "e_x_m", "e_y_m", "e_delta_rad", "tau_v_nm", "tau_w_nm")
+#: One colour per combination, the same in every figure.
+CTRL_COLORS = {"P-D": "tab:orange", "P-B": "tab:brown", "S-D": "tab:green", "S-B": "tab:purple",
+               "2S-D": "tab:red", "2S-B": "tab:blue"}
 #: At most this many samples per run go back to the parent for the figures.
 FIG_MAX_POINTS = 4000
 #: A paper figure quoted as "about" (≈) or as a plain value (=) agrees with
@@ -493,7 +496,7 @@ def plot_trajectory(runs: Sequence[RunResult], path, traj: str, profile: str) ->
              + f"\n{_m.CFI_DEFINITION}")
     return plot_compare({r.ctrl: r.log for r in ok}, path,
                         summaries={r.ctrl: r.summary for r in ok}, title=title,
-                        errors="components")
+                        errors="components", colors=CTRL_COLORS)
 
 
 # --------------------------------------------------------------------------

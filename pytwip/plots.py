@@ -369,14 +369,17 @@ def plot_compare(logs: Mapping[str, LogLike], path: Union[str, Path] = "compare.
                  spans: Optional[Iterable[Span]] = None,
                  anchors: Optional[Sequence[Sequence[float]]] = None,
                  title: Optional[str] = None, dpi: int = 110,
-                 errors: str = "distance") -> Path:
+                 errors: str = "distance",
+                 colors: Optional[Mapping[str, str]] = None) -> Path:
     """Overlay several runs ``{label: log}`` in one PNG and return its path.
 
     Left: XY paths over the reference of the first run.  Right, against t:
     theta [deg], the tracking error, e_delta [deg], tau_v [N*m], tau_w [N*m].
     ``errors="distance"`` draws the error as the distance to the reference
     sqrt(e_x^2 + e_y^2) [m]; ``errors="components"`` draws e_x and e_y [m]
-    on two panels (the paper's Figures 10-12).  The legend carries each run's
+    on two panels (the paper's Figures 10-12).  ``colors``: ``{label:
+    colour}`` (so one combination keeps its colour across figures); labels
+    not in it take the default cycle.  The legend carries each run's
     tilt settling time and CFI (from ``summaries`` or computed).  Diverged
     runs are cut ``AFTER_DIVERGENCE_S`` after divergence, as in plot_run.
     """
@@ -401,8 +404,12 @@ def plot_compare(logs: Mapping[str, LogLike], path: Union[str, Path] = "compare.
         ax_ey = None
     _draw_ref(ax_xy, items[0][1])
     t_min = 0.0
+    colors = dict(colors or {})
+
+    def colour_of(k, lab):
+        return colors.get(lab) or _COLORS[k % len(_COLORS)]
     for k, (lab, lg) in enumerate(items):
-        colr = _COLORS[k % len(_COLORS)]
+        colr = colour_of(k, lab)
         s = summaries.get(lab) or {}
         tag = (f"{lab} (tilt {_fmt(s.get('tilt_settling_s'), none='n.s.')} s, "
                f"CFI {_fmt(s.get('cfi'), '{:.3f}')}"
@@ -442,7 +449,7 @@ def plot_compare(logs: Mapping[str, LogLike], path: Union[str, Path] = "compare.
         right.insert(2, ax_ey)
     for k, (lab, lg) in enumerate(items):
         _mark_divergence(right, _divergence_time(lg, summaries.get(lab) or None),
-                         _COLORS[k % len(_COLORS)])
+                         colour_of(k, lab))
     _clip_tilt(ax_th)
     _shade(right, t_min, list(spans or []))
     _legend(ax_th, loc="upper right", fontsize=7, framealpha=0.8)

@@ -342,3 +342,29 @@ def test_decimate_log_keeps_released_part_and_last_sample():
     assert d["t_s"][0] == 0.0 and d["t_s"][-1] == t[-1]
     assert len(d["t_s"]) <= 1001 and np.all(np.diff(d["t_s"]) > 0)
     assert np.array_equal(d["x_m"], np.nonzero(np.isin(t, d["t_s"]))[0].astype(float))
+
+
+def test_trajectory_figure_overlays_runs_in_fixed_colours(tmp_path):
+    from matplotlib.colors import to_rgb
+    from matplotlib.image import imread
+    from tests.test_plots import _closed_loop_log
+
+    good = _closed_loop_log()
+    bad = _closed_loop_log(diverge_at=4.0)
+    sg = summarize(good, traj="circle", ctrl="2S-B", profile="paper")
+    sb = summarize(bad, traj="circle", ctrl="P-D", profile="paper")
+    assert sb["diverged"] and not sg["diverged"]
+    runs = [cmp.RunResult("circle", "P-D", sb, cmp.decimate_log(bad), 0.0),
+            cmp.RunResult("circle", "S-D", {"error": "TwipError: x"}, None, 0.0),
+            cmp.RunResult("circle", "2S-B", sg, cmp.decimate_log(good), 0.0)]
+    out = cmp.plot_trajectory(runs, tmp_path / "c.png", "circle", "paper")
+    img = imread(str(out))[..., :3]
+
+    def share(name):
+        c = np.array(to_rgb(cmp.CTRL_COLORS[name]))
+        return np.mean(np.all(np.abs(img - c) < 0.02, axis=-1))
+    assert share("2S-B") > 1e-3 and share("P-D") > 1e-4     # both drawn, in their colours
+    assert share("S-D") < 1e-5                               # the error row is not drawn
+    # only error rows: no figure
+    assert cmp.plot_trajectory(runs[1:2], tmp_path / "none.png", "circle", "paper") is None
+    assert not (tmp_path / "none.png").exists()
