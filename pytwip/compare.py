@@ -610,8 +610,7 @@ def results_markdown(result: CompareResult, command: str, figures: Mapping[str, 
         "    " + command,
         "",
         f"World: `{cfg.profile}` profile, seed {cfg.seed}, command link `{cfg.link}`, "
-        + ("durations: circle 30 s, trifolium one period (62.8 s), hexagon two laps (48 s)"
-           if cfg.duration_s is None else f"duration {cfg.duration_s:g} s")
+        + _durations_text(result)
         + (", parameter overrides: " + ", ".join(f"{k}={v:g}" for k, v in sorted(cfg.params.items()))
            if cfg.params else "") + ".",
         "",
@@ -635,6 +634,21 @@ def results_markdown(result: CompareResult, command: str, figures: Mapping[str, 
     lines += ["", "## Discussion", ""]
     lines.append(discussion.strip("\n") if discussion.strip() else "(no discussion yet)")
     return "\n".join(lines) + "\n"
+
+
+def _durations_text(result: CompareResult) -> str:
+    """The simulated durations of the document's runs (after release)."""
+    cfg = result.config
+    if cfg.duration_s is not None:
+        return f"duration {cfg.duration_s:g} s after release"
+    parts = []
+    for traj, runs in result.by_traj().items():
+        d = next((r.summary.get("duration_s") for r in runs if not r.error), None)
+        if d is None and traj in DEFAULT_TRAJS:
+            from hil_sim.runner import default_duration_s
+            d = default_duration_s(traj)
+        parts.append(f"{traj} {d:.1f} s" if d is not None else f"{traj} (default)")
+    return "durations after release: " + ", ".join(parts)
 
 
 def discussion_path(results_md: Path) -> Path:

@@ -368,3 +368,27 @@ def test_trajectory_figure_overlays_runs_in_fixed_colours(tmp_path):
     # only error rows: no figure
     assert cmp.plot_trajectory(runs[1:2], tmp_path / "none.png", "circle", "paper") is None
     assert not (tmp_path / "none.png").exists()
+
+
+def test_realistic_profile_and_seed_reach_every_run(tmp_path, capsys):
+    code, text, _ = _run_cli(["--traj", "circle", "--ctrl", "2S-B", "--profile", "realistic",
+                              "--seed", "3", "--duration", "2", "--link", "none", "--no-plot",
+                              "--json", "--out", str(tmp_path)], capsys)
+    assert code == 0
+    (s,) = json.loads(text)
+    assert s["profile"] == "realistic" and s["seed"] == 3 and s["world"]["seed"] == 3
+    assert s["error"] is None
+
+
+def test_results_markdown_is_deterministic_and_has_no_wall_clock(tmp_path):
+    cfg = cmp.CompareConfig(trajs=("circle",), ctrls=("2S-B",), duration_s=2.0, link="none",
+                            jobs=1)
+    a, b = cmp.run_compare(cfg), cmp.run_compare(cfg)
+    figs = {"circle": "results/compare_circle.png"}
+    ma = cmp.results_markdown(a, "pytwip compare --x", figs, "hand text")
+    mb = cmp.results_markdown(b, "pytwip compare --x", figs, "hand text")
+    assert ma == mb
+    assert "pytwip compare --x" in ma and ma.rstrip().endswith("hand text")
+    assert "wall" not in ma and "real time" not in ma
+    assert "duration 2 s after release" in ma
+    assert cmp.table_markdown(a.runs).strip() in ma
