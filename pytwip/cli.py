@@ -274,7 +274,12 @@ def compare_config(args):
     if not trajs:
         raise ValueError("--traj needs at least one trajectory")
     for tr in trajs:
-        resolve_traj(tr)
+        try:
+            resolve_traj(tr)
+        except ImportError as e:
+            raise ValueError(f"--traj {tr}: CSV trajectories need pytwip.paths ({e})") from None
+        except OSError as e:
+            raise ValueError(f"--traj {tr}: {e}") from None
     ctrls = []
     for c in _split_list(args.ctrl):
         c = canonical_ctrl(c)

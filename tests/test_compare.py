@@ -202,6 +202,9 @@ def test_csv_trajectory_goes_through_pytwip_paths(monkeypatch):
     assert cmp.resolve_traj("/data/my_path.CSV") == ("mypath", {"csv": "/data/my_path.CSV"})
     assert calls == ["/data/my_path.CSV"]
     assert cmp.resolve_traj("Circle") == ("circle", "circle")
+    monkeypatch.setattr(mod, "resolve_traj", lambda arg: open(arg))
+    code = main(["compare", "--traj", "/nonexistent/x.csv"])
+    assert code == 2
     with pytest.raises(ValueError, match="unknown trajectory"):
         cmp.resolve_traj("square")
 
