@@ -411,7 +411,11 @@ def plot_compare(logs: Mapping[str, LogLike], path: Union[str, Path] = "compare.
     for k, (lab, lg) in enumerate(items):
         colr = colour_of(k, lab)
         s = summaries.get(lab) or {}
-        tag = (f"{lab} (tilt {_fmt(s.get('tilt_settling_s'), none='n.s.')} s, "
+        # on a path with heading jumps (the hexagon) the release transient's settling
+        tkey, tname = (("tilt_settling_release_s", "tilt (release)")
+                       if s.get("n_reference_jumps") and "tilt_settling_release_s" in s
+                       else ("tilt_settling_s", "tilt"))
+        tag = (f"{lab} ({tname} {_fmt(s.get(tkey), none='n.s.')} s, "
                f"CFI {_fmt(s.get('cfi'), '{:.3f}')}"
                + (", DIVERGED" if s.get("diverged") else "") + ")")
         lg, t_div = _cut(lg, s or None)
