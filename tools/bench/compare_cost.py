@@ -4,7 +4,8 @@ Until all six controllers exist in the firmware only 2S-B runs, so this runs
 2S-B six times on each of the three trajectories (18 full-length runs of the
 paper profile, the same work as the real comparison) through
 pytwip.compare.run_compare, once per link kind asked for, and prints the
-total wall time and every run's simulated / wall seconds. The machine may be
+total wall time, the CPU seconds the workers used (what the wall time would
+be on idle cores: CPU / jobs) and the runs' simulated / wall seconds. The machine may be
 shared: the load average is printed beside the figures.
 
     python tools/bench/compare_cost.py [--jobs N] [--links spp,none] [--copies 6]
@@ -27,7 +28,11 @@ def main():
           f"{' '.join(f'{x:.2f}' for x in os.getloadavg())}")
     for link in a.links.split(","):
         cfg = cmp.CompareConfig(ctrls=(a.ctrl,) * a.copies, link=link, jobs=a.jobs)
+        t0 = os.times()
         res = cmp.run_compare(cfg)
+        t1 = os.times()
+        cpu = (t1.children_user + t1.children_system + t1.user + t1.system
+               - t0.children_user - t0.children_system - t0.user - t0.system)
         ran = [r for r in res.runs if not r.error]
         ratios = [r.summary["simulated_s"] / r.wall_s for r in ran]
         sim = sum(r.summary["simulated_s"] for r in ran)
@@ -35,6 +40,8 @@ def main():
               f"{sim:.0f} simulated s; per run simulated/wall: median {statistics.median(ratios):.1f}, "
               f"min {min(ratios):.1f}, max {max(ratios):.1f}; load average after "
               f"{' '.join(f'{x:.2f}' for x in os.getloadavg())}")
+        print(f"  CPU time of the workers {cpu:.1f} s: on {a.jobs} idle cores about "
+              f"{cpu / a.jobs:.1f} s wall")
         for traj in cmp.DEFAULT_TRAJS:
             w = [r.wall_s for r in ran if r.traj == traj]
             if w:
