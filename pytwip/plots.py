@@ -368,15 +368,23 @@ def plot_compare(logs: Mapping[str, LogLike], path: Union[str, Path] = "compare.
                  summaries: Optional[Mapping[str, Mapping[str, Any]]] = None,
                  spans: Optional[Iterable[Span]] = None,
                  anchors: Optional[Sequence[Sequence[float]]] = None,
-                 title: Optional[str] = None, dpi: int = 110) -> Path:
+                 title: Optional[str] = None, dpi: int = 110,
+                 errors: str = "distance",
+                 colors: Optional[Mapping[str, str]] = None) -> Path:
     """Overlay several runs ``{label: log}`` in one PNG and return its path.
 
     Left: XY paths over the reference of the first run.  Right, against t:
-    theta [deg], distance to the reference sqrt(e_x^2 + e_y^2) [m],
-    e_delta [deg], tau_v [N*m], tau_w [N*m].  The legend carries each run's
+    theta [deg], the tracking error, e_delta [deg], tau_v [N*m], tau_w [N*m].
+    ``errors="distance"`` draws the error as the distance to the reference
+    sqrt(e_x^2 + e_y^2) [m]; ``errors="components"`` draws e_x and e_y [m]
+    on two panels (the paper's Figures 10-12).  ``colors``: ``{label:
+    colour}`` (so one combination keeps its colour across figures); labels
+    not in it take the default cycle.  The legend carries each run's
     tilt settling time and CFI (from ``summaries`` or computed).  Diverged
     runs are cut ``AFTER_DIVERGENCE_S`` after divergence, as in plot_run.
     """
+    if errors not in ("distance", "components"):
+        raise ValueError(f"errors must be 'distance' or 'components', not {errors!r}")
     if not logs:
         raise ValueError("plot_compare needs at least one log")
     path = Path(path)
@@ -388,13 +396,26 @@ def plot_compare(logs: Mapping[str, LogLike], path: Union[str, Path] = "compare.
                 summaries[lab] = _m.summarize(lg)
             except (KeyError, ValueError):
                 summaries[lab] = {}
-    fig, ax_xy, (ax_th, ax_dist, ax_d, ax_tv, ax_tw) = _layout(5, (15.0, 11.0))
+    split = errors == "components"
+    if split:
+        fig, ax_xy, (ax_th, ax_dist, ax_ey, ax_d, ax_tv, ax_tw) = _layout(6, (15.0, 12.5))
+    else:
+        fig, ax_xy, (ax_th, ax_dist, ax_d, ax_tv, ax_tw) = _layout(5, (15.0, 11.0))
+        ax_ey = None
     _draw_ref(ax_xy, items[0][1])
     t_min = 0.0
+    colors = dict(colors or {})
+
+    def colour_of(k, lab):
+        return colors.get(lab) or _COLORS[k % len(_COLORS)]
     for k, (lab, lg) in enumerate(items):
-        colr = _COLORS[k % len(_COLORS)]
+        colr = colour_of(k, lab)
         s = summaries.get(lab) or {}
-        tag = (f"{lab} (tilt {_fmt(s.get('tilt_settling_s'), none='n.s.')} s, "
+        # on a path with heading jumps (the hexagon) the release transient's settling
+        tkey, tname = (("tilt_settling_release_s", "tilt (release)")
+                       if s.get("n_reference_jumps") and "tilt_settling_release_s" in s
+                       else ("tilt_settling_s", "tilt"))
+        tag = (f"{lab} ({tname} {_fmt(s.get(tkey), none='n.s.')} s, "
                f"CFI {_fmt(s.get('cfi'), '{:.3f}')}"
                + (", DIVERGED" if s.get("diverged") else "") + ")")
         lg, t_div = _cut(lg, s or None)
@@ -409,7 +430,11 @@ def plot_compare(logs: Mapping[str, LogLike], path: Union[str, Path] = "compare.
             ax_th.plot(t, th * _DEG, color=colr, lw=1.0, label=tag)
         ex, ey, ed = _errors(lg)
         if ex is not None:
-            ax_dist.plot(t, np.hypot(ex, ey), color=colr, lw=1.0, label=str(lab))
+            if split:
+                ax_dist.plot(t, ex, color=colr, lw=1.0, label=str(lab))
+                ax_ey.plot(t, ey, color=colr, lw=1.0, label=str(lab))
+            else:
+                ax_dist.plot(t, np.hypot(ex, ey), color=colr, lw=1.0, label=str(lab))
             ax_d.plot(t, ed * _DEG, color=colr, lw=1.0, label=str(lab))
         for ax, cname in ((ax_tv, "tau_v_nm"), (ax_tw, "tau_w_nm")):
             v = _c(lg, cname)
@@ -418,14 +443,17 @@ def plot_compare(logs: Mapping[str, LogLike], path: Union[str, Path] = "compare.
     _draw_anchors(ax_xy, anchors)
     _finish_xy(ax_xy)
     ax_th.set_ylabel("theta [deg]")
-    ax_dist.set_ylabel("|e| [m]")
+    ax_dist.set_ylabel("e_x [m]" if split else "|e| [m]")
     ax_d.set_ylabel("e_delta [deg]")
     ax_tv.set_ylabel("tau_v [N*m]")
     ax_tw.set_ylabel("tau_w [N*m]")
     right = [ax_th, ax_dist, ax_d, ax_tv, ax_tw]
+    if split:
+        ax_ey.set_ylabel("e_y [m]")
+        right.insert(2, ax_ey)
     for k, (lab, lg) in enumerate(items):
         _mark_divergence(right, _divergence_time(lg, summaries.get(lab) or None),
-                         _COLORS[k % len(_COLORS)])
+                         colour_of(k, lab))
     _clip_tilt(ax_th)
     _shade(right, t_min, list(spans or []))
     _legend(ax_th, loc="upper right", fontsize=7, framealpha=0.8)
