@@ -189,13 +189,13 @@ def test_init_refuses_c4_where_b2_can_vanish():
 
 # ------------------------------------------------------------ init refusals
 
-def test_init_null_and_unimplemented_types():
+def test_init_null_and_unknown_types():
     ctl = ffi.new("twip_control_t *")
     cfg = cfg_default()
     assert lib.twip_control_init(ffi.NULL, cfg) == lib.TWIP_ERR_NULL
     assert lib.twip_control_init(ctl, ffi.NULL) == lib.TWIP_ERR_NULL
-    for inner, outer in [(lib.TWIP_INNER_P, lib.TWIP_OUTER_B), (lib.TWIP_INNER_S, lib.TWIP_OUTER_B),
-                         (lib.TWIP_INNER_2S, lib.TWIP_OUTER_D), (7, lib.TWIP_OUTER_B),
+    # (the six implemented combinations: tests/test_controllers.py)
+    for inner, outer in [(3, lib.TWIP_OUTER_B), (7, lib.TWIP_OUTER_D), (lib.TWIP_INNER_P, 2),
                          (lib.TWIP_INNER_2S, 9)]:
         assert lib.twip_control_init(ctl, cfg_default(inner=inner, outer=outer)) == \
             lib.TWIP_ERR_INVALID

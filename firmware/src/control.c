@@ -1,6 +1,7 @@
 /**
  * @file control.c
- * @brief Dual-loop 2S-B controller (see control.h for the laws).
+ * @brief Dual-loop controller: inner P / S / 2S, outer D / B (see control.h
+ *        for the laws).
  */
 #include "twip/control.h"
 
@@ -48,6 +49,21 @@ const twip_control_cfg_t twip_control_cfg_default = {
   .theta_cmd_max_rad = 0.25f,
   .w_d_max_radps = 5.0f,
   .outer_aw = 1u,
+  /* inner S (tools/tuning/closed_loop.py, see control.h) */
+  .s_k1_radps2 = 10.0f,
+  .s_k2_radps2 = 25.0f,
+  .s_phi1_radps = 1.0f,
+  .s_phi2_radps = 1.0f,
+  /* inner P: Ziegler-Nichols on the tilt loop (tools/tuning/ziegler_nichols.py) */
+  .p_kp_nm_per_rad = 2.59103f,
+  .p_ki_nm_per_rads = 47.0168f,
+  .p_kd_nms_per_rad = 0.0356971f,
+  .p_vkp_rad_per_mps = 0.825981f,
+  .p_vki_rad_per_m = 1.17717f,
+  .p_wkp_nms_per_rad = 0.0144415f,
+  .p_wki_nm_per_rad = 0.0411636f,
+  .p_wkd_nms2_per_rad = 0.0f,
+  .p_i_max_nm = 0.4f,
 };
 
 /* ------------------------------------------------------------------ helpers */
@@ -174,6 +190,35 @@ static twip_status_t validate_sta(const twip_sta_cfg_t *s)
   return TWIP_OK;
 }
 
+/* Ranges of the S and P gains (control.h). */
+static twip_status_t validate_sp(const twip_control_cfg_t *c)
+{
+  const float v[13] = {c->s_k1_radps2, c->s_k2_radps2, c->s_phi1_radps, c->s_phi2_radps,
+                       c->p_kp_nm_per_rad, c->p_ki_nm_per_rads, c->p_kd_nms_per_rad,
+                       c->p_vkp_rad_per_mps, c->p_vki_rad_per_m, c->p_wkp_nms_per_rad,
+                       c->p_wki_nm_per_rad, c->p_wkd_nms2_per_rad, c->p_i_max_nm};
+  if (!all_finite(v, 13)) {
+    return TWIP_ERR_NAN;
+  }
+  if (!(c->s_k1_radps2 > 0.0f) || c->s_k1_radps2 > 1.0e4f || !(c->s_k2_radps2 > 0.0f) ||
+      c->s_k2_radps2 > 1.0e4f || !(c->s_phi1_radps > 0.0f) || c->s_phi1_radps > 100.0f ||
+      !(c->s_phi2_radps > 0.0f) || c->s_phi2_radps > 100.0f) {
+    return TWIP_ERR_RANGE;
+  }
+  if (!(c->p_kp_nm_per_rad > 0.0f) || c->p_kp_nm_per_rad > 100.0f ||
+      c->p_ki_nm_per_rads < 0.0f || c->p_ki_nm_per_rads > 1000.0f ||
+      c->p_kd_nms_per_rad < 0.0f || c->p_kd_nms_per_rad > 100.0f ||
+      c->p_vkp_rad_per_mps < 0.0f || c->p_vkp_rad_per_mps > 10.0f ||
+      c->p_vki_rad_per_m < 0.0f || c->p_vki_rad_per_m > 100.0f ||
+      c->p_wkp_nms_per_rad < 0.0f || c->p_wkp_nms_per_rad > 100.0f ||
+      c->p_wki_nm_per_rad < 0.0f || c->p_wki_nm_per_rad > 1000.0f ||
+      c->p_wkd_nms2_per_rad < 0.0f || c->p_wkd_nms2_per_rad > 10.0f ||
+      !(c->p_i_max_nm > 0.0f) || c->p_i_max_nm > 100.0f) {
+    return TWIP_ERR_RANGE;
+  }
+  return TWIP_OK;
+}
+
 static twip_status_t validate_cfg(const twip_control_cfg_t *c)
 {
   const float v[18] = {c->dt_s, c->lambda1, c->lambda2, c->lambda3, c->lambda4, c->c1, c->c2,
@@ -192,6 +237,10 @@ static twip_status_t validate_cfg(const twip_control_cfg_t *c)
     return st;
   }
   st = validate_sta(&c->sta_v);
+  if (st != TWIP_OK) {
+    return st;
+  }
+  st = validate_sp(c);
   if (st != TWIP_OK) {
     return st;
   }
@@ -237,6 +286,15 @@ static twip_status_t validate_cfg(const twip_control_cfg_t *c)
       c->w_d_max_radps > 50.0f) {
     return TWIP_ERR_RANGE;
   }
+  if (c->inner != TWIP_INNER_P && c->inner != TWIP_INNER_S && c->inner != TWIP_INNER_2S) {
+    return TWIP_ERR_INVALID;
+  }
+  if (c->outer != TWIP_OUTER_D && c->outer != TWIP_OUTER_B) {
+    return TWIP_ERR_INVALID;
+  }
+  if (c->inner == TWIP_INNER_P) {
+    return TWIP_OK; /* the surfaces are not used; P's gains were range-checked above */
+  }
   /* b2 = g3 - c4 g2 = -[Q r + c4 P + m l cosf(theta) (1 + c4 r)] / (beta r) must keep
    * its sign (and stay away from 0) for |theta| <= CTL_THETA_B_MAX: require the
    * bracket at cosf(CTL_THETA_B_MAX) to be at least 10 % of its upright value. */
@@ -252,16 +310,6 @@ static twip_status_t validate_cfg(const twip_control_cfg_t *c)
   charpoly(&k, &c->plant, c->c2, c->c3, c->c4, &a2, &a1, &a0);
   if (!(a2 > 0.0f) || !(a0 > 0.0f) || !(a2 * a1 > a0)) {
     return TWIP_ERR_RANGE;
-  }
-  if (c->inner != TWIP_INNER_P && c->inner != TWIP_INNER_S && c->inner != TWIP_INNER_2S) {
-    return TWIP_ERR_INVALID;
-  }
-  if (c->outer != TWIP_OUTER_D && c->outer != TWIP_OUTER_B) {
-    return TWIP_ERR_INVALID;
-  }
-  /* reserved but not implemented yet */
-  if (c->inner != TWIP_INNER_2S || c->outer != TWIP_OUTER_B) {
-    return TWIP_ERR_INVALID;
   }
   return TWIP_OK;
 }
@@ -281,6 +329,8 @@ static void reset_state(twip_control_t *ctx)
   ctx->have_prev = 0;
   ctx->sat_v_prev = 0;
   ctx->sat_w_prev = 0;
+  ctx->p_i_theta_rads = 0.0f;
+  ctx->p_w_prev_radps = 0.0f;
 }
 
 /* ------------------------------------------------------------------ public */
@@ -423,23 +473,63 @@ static bool aw_hold(float *x, float *dx, float x_old, float meas, bool sat)
   return false;
 }
 
-/* Inner 2S loop on a working copy n (derivative filter already updated). */
-static twip_status_t inner_2s(twip_control_t *n, const twip_state_t *est,
-                              twip_control_out_t *o)
+/* Torque allocation with balance priority (control.h). */
+typedef struct {
+  float tau_v, tau_w, tau_l, tau_r;
+  bool sat_v, sat_w;
+} alloc_t;
+
+static alloc_t allocate(float tau_v_cmd, float tau_w_cmd, float tmax)
+{
+  alloc_t a;
+  a.tau_v = clampf(tau_v_cmd, -2.0f * tmax, 2.0f * tmax);
+  const float room = 2.0f * tmax - fabsf(a.tau_v);
+  a.tau_w = clampf(tau_w_cmd, -room, room);
+  a.tau_l = clampf(0.5f * (a.tau_v - a.tau_w), -tmax, tmax);
+  a.tau_r = clampf(0.5f * (a.tau_v + a.tau_w), -tmax, tmax);
+  a.sat_v = a.tau_v != tau_v_cmd;
+  a.sat_w = a.tau_w != tau_w_cmd;
+  return a;
+}
+
+/* Fill the outputs common to every inner loop and remember the saturation. */
+static void put_alloc(twip_control_t *n, const alloc_t *a, twip_control_out_t *o)
+{
+  o->tau_l_nm = a->tau_l;
+  o->tau_r_nm = a->tau_r;
+  o->tau_v_nm = a->tau_l + a->tau_r;
+  o->tau_w_nm = a->tau_r - a->tau_l;
+  o->v_ref_mps = n->v_f_mps;
+  o->w_ref_radps = n->w_f_radps;
+  o->dv_d_mps2 = n->dv_f_mps2;
+  o->dw_d_radps2 = n->dw_f_radps2;
+  o->saturated = a->sat_v || a->sat_w;
+  n->sat_v_prev = a->sat_v ? 1 : 0;
+  n->sat_w_prev = a->sat_w ? 1 : 0;
+}
+
+/* The s1/s2 surfaces of S and 2S and the known part of each channel's
+ * s' = phi + b u (control.h). */
+typedef struct {
+  float e_w, e_v, s1, s2, us, b1, b2, phi1, phi2;
+  bool us_clamped;
+} surf_t;
+
+static surf_t surfaces(const twip_control_t *n, const twip_state_t *est)
 {
   const twip_control_cfg_t *c = &n->cfg;
   const consts_t k = {n->P_kgm2, n->Q_kg, n->alpha_kgm2, n->ml_kgm, n->ml2_kgm2, n->m2l2_kg2m2};
-  const float dt = c->dt_s;
-  const float e_w = n->w_f_radps - est->w_radps;
-  const float e_v = n->v_f_mps - est->v_mps;
-  const float s1 = c->c1 * n->e_psi_rad + e_w;
+  surf_t sf;
+  sf.e_w = n->w_f_radps - est->w_radps;
+  sf.e_v = n->v_f_mps - est->v_mps;
+  sf.s1 = c->c1 * n->e_psi_rad + sf.e_w;
   /* speed part of s2, limited to +-c3 theta_cmd_max: on s2 = 0 the vehicle
    * leans at most theta_cmd_max to correct a speed error */
-  const float us_raw = c->c4 * (c->c2 * n->e_s_m + e_v);
+  const float us_raw = c->c4 * (c->c2 * n->e_s_m + sf.e_v);
   const float us_lim = c->c3 * c->theta_cmd_max_rad;
-  const bool us_clamped = fabsf(us_raw) > us_lim;
-  const float us = clampf(us_raw, -us_lim, us_lim);
-  const float s2 = us + c->c3 * est->theta_rad + est->theta_rate_radps;
+  sf.us_clamped = fabsf(us_raw) > us_lim;
+  sf.us = clampf(us_raw, -us_lim, us_lim);
+  sf.s2 = sf.us + c->c3 * est->theta_rad + est->theta_rate_radps;
   twip_model_terms_t t;
   terms(&k, &c->plant, est->theta_rad, est->theta_rate_radps, est->w_radps, &t);
   /* input gains at a tilt clamped to +-CTL_THETA_B_MAX (beyond it the vehicle
@@ -451,56 +541,140 @@ static twip_status_t inner_2s(twip_control_t *n, const twip_state_t *est,
     g2 = tb.g2_mps2_per_nm;
     g3 = tb.g3_radps2_per_nm;
   }
-  const float b1 = -g1;
+  sf.b1 = -g1;
   /* while the speed part is clamped its derivative is 0: s2' = c3 theta' + theta'' */
-  const float c4e = us_clamped ? 0.0f : c->c4;
-  const float b2 = g3 - c4e * g2;
-  const float phi1 = c->c1 * e_w + n->dw_f_radps2 - t.f1_radps2;
-  const float phi2 = c4e * (c->c2 * e_v + n->dv_f_mps2 - t.f2_mps2) +
-                     c->c3 * est->theta_rate_radps + t.f3_radps2;
-  const float w1 = sta_w_term(s1, n->k1_w, &c->sta_w, n->z_w);
-  const float w2 = sta_w_term(s2, n->k1_v, &c->sta_v, n->z_v);
-  const float tau_w_cmd = (w1 - phi1) / b1;
-  const float tau_v_cmd = (w2 - phi2) / b2;
+  const float c4e = sf.us_clamped ? 0.0f : c->c4;
+  sf.b2 = g3 - c4e * g2;
+  sf.phi1 = c->c1 * sf.e_w + n->dw_f_radps2 - t.f1_radps2;
+  sf.phi2 = c4e * (c->c2 * sf.e_v + n->dv_f_mps2 - t.f2_mps2) +
+            c->c3 * est->theta_rate_radps + t.f3_radps2;
+  return sf;
+}
+
+/* Surface integrators e_s, e_psi with anti-windup (shared by S and 2S). */
+static void surface_integrators(twip_control_t *n, const surf_t *sf, const alloc_t *a)
+{
+  const twip_control_cfg_t *c = &n->cfg;
+  if (!a->sat_v && !sf->us_clamped) {
+    n->e_s_m = clampf(n->e_s_m + c->dt_s * sf->e_v, -c->e_s_max_m, c->e_s_max_m);
+  }
+  if (!a->sat_w) {
+    n->e_psi_rad = clampf(n->e_psi_rad + c->dt_s * sf->e_w, -c->e_psi_max_rad, c->e_psi_max_rad);
+  }
+}
+
+static void put_surfaces(const twip_control_t *n, const surf_t *sf, twip_control_out_t *o)
+{
+  o->s1_radps = sf->s1;
+  o->s2_radps = sf->s2;
+  o->theta_ref_rad = -sf->us / n->cfg.c3;
+}
+
+/* Inner 2S loop on a working copy n (derivative filter already updated). */
+static twip_status_t inner_2s(twip_control_t *n, const twip_state_t *est,
+                              twip_control_out_t *o)
+{
+  const twip_control_cfg_t *c = &n->cfg;
+  const surf_t sf = surfaces(n, est);
+  const float w1 = sta_w_term(sf.s1, n->k1_w, &c->sta_w, n->z_w);
+  const float w2 = sta_w_term(sf.s2, n->k1_v, &c->sta_v, n->z_v);
+  const float tau_w_cmd = (w1 - sf.phi1) / sf.b1;
+  const float tau_v_cmd = (w2 - sf.phi2) / sf.b2;
   if (!twip_isfinite(tau_w_cmd) || !twip_isfinite(tau_v_cmd)) {
     return TWIP_ERR_DEGENERATE;
   }
-  /* allocation with balance priority */
-  const float tmax = c->tau_wheel_max_nm;
-  const float tau_v = clampf(tau_v_cmd, -2.0f * tmax, 2.0f * tmax);
-  const float room = 2.0f * tmax - fabsf(tau_v);
-  const float tau_w = clampf(tau_w_cmd, -room, room);
-  const float tau_l = clampf(0.5f * (tau_v - tau_w), -tmax, tmax);
-  const float tau_r = clampf(0.5f * (tau_v + tau_w), -tmax, tmax);
-  const bool sat_v = tau_v != tau_v_cmd;
-  const bool sat_w = tau_w != tau_w_cmd;
-
-  o->tau_l_nm = tau_l;
-  o->tau_r_nm = tau_r;
-  o->tau_v_nm = tau_l + tau_r;
-  o->tau_w_nm = tau_r - tau_l;
-  o->v_ref_mps = n->v_f_mps;
-  o->w_ref_radps = n->w_f_radps;
-  o->dv_d_mps2 = n->dv_f_mps2;
-  o->dw_d_radps2 = n->dw_f_radps2;
-  o->s1_radps = s1;
-  o->s2_radps = s2;
+  const alloc_t a = allocate(tau_v_cmd, tau_w_cmd, c->tau_wheel_max_nm);
+  put_alloc(n, &a, o);
+  put_surfaces(n, &sf, o);
   o->k1_w = n->k1_w;
   o->k1_v = n->k1_v;
   o->z_w = n->z_w;
   o->z_v = n->z_v;
-  o->saturated = sat_v || sat_w;
-  n->sat_v_prev = sat_v ? 1 : 0;
-  n->sat_w_prev = sat_w ? 1 : 0;
 
   /* integrators and adaptation for the next tick */
-  sta_update(&c->sta_w, dt, s1, b1, tau_w_cmd, tau_w, sat_w, &n->z_w, &n->k1_w);
-  sta_update(&c->sta_v, dt, s2, b2, tau_v_cmd, tau_v, sat_v, &n->z_v, &n->k1_v);
-  if (!sat_v && !us_clamped) {
+  sta_update(&c->sta_w, c->dt_s, sf.s1, sf.b1, tau_w_cmd, a.tau_w, a.sat_w, &n->z_w, &n->k1_w);
+  sta_update(&c->sta_v, c->dt_s, sf.s2, sf.b2, tau_v_cmd, a.tau_v, a.sat_v, &n->z_v, &n->k1_v);
+  surface_integrators(n, &sf, &a);
+  return TWIP_OK;
+}
+
+/* Boundary-layer saturation sat(s / phi), phi > 0. */
+static float sat_bl(float s, float phi)
+{
+  return clampf(s / phi, -1.0f, 1.0f);
+}
+
+/* Inner S loop: same surfaces and equivalent control as 2S, reaching term
+ * w = -K sat(s / phi), u = (w - phi)/b (control.h). */
+static twip_status_t inner_s(twip_control_t *n, const twip_state_t *est, twip_control_out_t *o)
+{
+  const twip_control_cfg_t *c = &n->cfg;
+  const surf_t sf = surfaces(n, est);
+  const float w1 = -c->s_k1_radps2 * sat_bl(sf.s1, c->s_phi1_radps);
+  const float w2 = -c->s_k2_radps2 * sat_bl(sf.s2, c->s_phi2_radps);
+  const float tau_w_cmd = (w1 - sf.phi1) / sf.b1;
+  const float tau_v_cmd = (w2 - sf.phi2) / sf.b2;
+  if (!twip_isfinite(tau_w_cmd) || !twip_isfinite(tau_v_cmd)) {
+    return TWIP_ERR_DEGENERATE;
+  }
+  const alloc_t a = allocate(tau_v_cmd, tau_w_cmd, c->tau_wheel_max_nm);
+  put_alloc(n, &a, o);
+  put_surfaces(n, &sf, o);
+  surface_integrators(n, &sf, &a);
+  return TWIP_OK;
+}
+
+/* Inner P loop (control.h): speed PI -> lean command theta_ref (clamped to
+ * +-theta_cmd_max), tilt PID on theta - theta_ref with the derivative on the
+ * measured theta_rate, yaw-rate PID with the derivative on the measured w. */
+static twip_status_t inner_p(twip_control_t *n, const twip_state_t *est, bool first,
+                             twip_control_out_t *o)
+{
+  const twip_control_cfg_t *c = &n->cfg;
+  const float dt = c->dt_s;
+  const float e_v = n->v_f_mps - est->v_mps;
+  const float e_w = n->w_f_radps - est->w_radps;
+  /* speed PI: lean command (positive lean accelerates forward) */
+  const float th_raw = c->p_vkp_rad_per_mps * e_v + c->p_vki_rad_per_m * n->e_s_m;
+  const float th_ref = clampf(th_raw, -c->theta_cmd_max_rad, c->theta_cmd_max_rad);
+  const bool th_clamped = th_ref != th_raw;
+  /* tilt PID: positive error (leaning forward of the command) drives the
+   * wheels forward, under the body */
+  const float e_th = est->theta_rad - th_ref;
+  const float tau_v_cmd = c->p_kp_nm_per_rad * e_th + c->p_ki_nm_per_rads * n->p_i_theta_rads +
+                          c->p_kd_nms_per_rad * est->theta_rate_radps;
+  /* yaw-rate PID (omega' = f1 + g1 tau_w, g1 > 0) */
+  const float dw_meas = first ? 0.0f : (est->w_radps - n->p_w_prev_radps) / dt;
+  const float tau_w_cmd = c->p_wkp_nms_per_rad * e_w + c->p_wki_nm_per_rad * n->e_psi_rad -
+                          c->p_wkd_nms2_per_rad * dw_meas;
+  if (!twip_isfinite(tau_w_cmd) || !twip_isfinite(tau_v_cmd)) {
+    return TWIP_ERR_DEGENERATE;
+  }
+  const alloc_t a = allocate(tau_v_cmd, tau_w_cmd, c->tau_wheel_max_nm);
+  put_alloc(n, &a, o);
+  o->s1_radps = 0.0f;
+  o->s2_radps = 0.0f;
+  o->theta_ref_rad = th_ref;
+  n->p_w_prev_radps = est->w_radps;
+
+  /* integrators: clamped (I terms within +-p_i_max_nm, e_s within e_s_max_m)
+   * and frozen when integrating would push further into an active limit */
+  const float ex_v = tau_v_cmd - a.tau_v;
+  const float ex_w = tau_w_cmd - a.tau_w;
+  if (c->p_ki_nm_per_rads > 0.0f && !(a.sat_v && ex_v * e_th > 0.0f)) {
+    const float lim = c->p_i_max_nm / c->p_ki_nm_per_rads;
+    n->p_i_theta_rads = clampf(n->p_i_theta_rads + dt * e_th, -lim, lim);
+  }
+  /* e_s raises theta_ref, which lowers tau_v: d tau_v / d e_s = -Kp VKI */
+  if (!(a.sat_v && ex_v * e_v < 0.0f) && !(th_clamped && th_raw * e_v > 0.0f)) {
     n->e_s_m = clampf(n->e_s_m + dt * e_v, -c->e_s_max_m, c->e_s_max_m);
   }
-  if (!sat_w) {
-    n->e_psi_rad = clampf(n->e_psi_rad + dt * e_w, -c->e_psi_max_rad, c->e_psi_max_rad);
+  if (!(a.sat_w && ex_w * e_w > 0.0f)) {
+    float lim = c->e_psi_max_rad;
+    if (c->p_wki_nm_per_rad > 0.0f && c->p_i_max_nm / c->p_wki_nm_per_rad < lim) {
+      lim = c->p_i_max_nm / c->p_wki_nm_per_rad;
+    }
+    n->e_psi_rad = clampf(n->e_psi_rad + dt * e_w, -lim, lim);
   }
   return TWIP_OK;
 }
@@ -524,9 +698,19 @@ static twip_status_t finish_step(twip_control_t *n, const twip_state_t *est, flo
                                  float e_x, float e_y, float e_d, twip_control_t *ctx,
                                  twip_control_out_t *out)
 {
+  const bool first = n->have_prev == 0;
   n->have_prev = 1;
   twip_control_out_t o;
-  const twip_status_t st = inner_2s(n, est, &o);
+  const twip_control_out_t z = {0};
+  o = z;
+  twip_status_t st;
+  if (n->cfg.inner == TWIP_INNER_P) {
+    st = inner_p(n, est, first, &o);
+  } else if (n->cfg.inner == TWIP_INNER_S) {
+    st = inner_s(n, est, &o);
+  } else {
+    st = inner_2s(n, est, &o);
+  }
   if (st != TWIP_OK) {
     zero_out(out);
     return st;
@@ -582,14 +766,20 @@ twip_status_t twip_control_step_track(twip_control_t *ctx, const twip_state_t *e
     n.n_aw_hold_w++;
   }
 
-  /* B speed law, derived from z = e_x - l1 tanh(w) e_y, z' = -l2 z (control.h) */
-  const float w = est->w_radps;
-  const float th = tanhf(w);
-  const float l1 = c->lambda1, l2 = c->lambda2;
-  const float v_d = clampf(v_r * cosf(e_d) + l2 * e_x + c->b_w_ey_gain * w * e_y + l1 * th * w * e_x -
-                               l1 * th * (v_r * sinf(e_d) + l2 * e_y) -
-                               l1 * (1.0f - th * th) * n.dw_f_radps2 * e_y,
-                           -c->v_d_max_mps, c->v_d_max_mps);
+  float v_d;
+  if (c->outer == TWIP_OUTER_D) {
+    /* D speed law (model.md 2.2): the Lyapunov law, lambda1 = 0 case of B */
+    v_d = clampf(v_r * cosf(e_d) + c->lambda2 * e_x, -c->v_d_max_mps, c->v_d_max_mps);
+  } else {
+    /* B speed law, derived from z = e_x - l1 tanh(w) e_y, z' = -l2 z (control.h) */
+    const float w = est->w_radps;
+    const float th = tanhf(w);
+    const float l1 = c->lambda1, l2 = c->lambda2;
+    v_d = clampf(v_r * cosf(e_d) + l2 * e_x + c->b_w_ey_gain * w * e_y + l1 * th * w * e_x -
+                     l1 * th * (v_r * sinf(e_d) + l2 * e_y) -
+                     l1 * (1.0f - th * th) * n.dw_f_radps2 * e_y,
+                 -c->v_d_max_mps, c->v_d_max_mps);
+  }
   const float v_f_old = n.v_f_mps;
   prefilter(&n.v_f_mps, &n.dv_f_mps2, v_d, est->v_mps, c->v_filter_hz, c->dt_s, first);
   if (aw_hold(&n.v_f_mps, &n.dv_f_mps2, v_f_old, est->v_mps,

@@ -90,12 +90,10 @@
 #define TWIP_CONTROL_H
 #include "twip/common.h"
 
-/** Inner loop type. Only TWIP_INNER_2S is implemented; P and S return
- *  TWIP_ERR_INVALID at init. */
+/** Inner loop type: P (PID), S (boundary-layer SMC), 2S (2-RASMC). */
 typedef enum { TWIP_INNER_P = 0, TWIP_INNER_S = 1, TWIP_INNER_2S = 2 } twip_inner_type_t;
 
-/** Outer loop type. Only TWIP_OUTER_B is implemented; D returns
- *  TWIP_ERR_INVALID at init. */
+/** Outer loop type: D (direct Lyapunov), B (backstepping). */
 typedef enum { TWIP_OUTER_D = 0, TWIP_OUTER_B = 1 } twip_outer_type_t;
 
 /** Adaptive super-twisting gains of one channel (model.md 2.6). With s in
@@ -117,8 +115,8 @@ typedef struct {
 
 /** Controller configuration (all fields validated by twip_control_init). */
 typedef struct {
-  twip_inner_type_t inner;      /**< TWIP_INNER_2S */
-  twip_outer_type_t outer;      /**< TWIP_OUTER_B */
+  twip_inner_type_t inner;      /**< TWIP_INNER_P, _S or _2S (default 2S) */
+  twip_outer_type_t outer;      /**< TWIP_OUTER_D or _B (default B) */
   float dt_s;                   /**< control period, (0, 0.1] s; default 0.005 */
   twip_plant_params_t plant;    /**< model parameters (f/g terms of model.md 1.3) */
   float lambda1;                /**< outer B: tanh(w) coupling, [0, 100] */
@@ -150,6 +148,25 @@ typedef struct {
                                      tick, its command prefilter (v_d -> v_ref, w_d -> w_ref)
                                      is not moved further from the measured v / w, and its
                                      derivative is zeroed (see the file comment) */
+  /* inner S: boundary-layer reaching term w = -K sat(s / phi) per channel */
+  float s_k1_radps2;            /**< S: yaw reaching gain K1, (0, 1e4] rad/s^2 */
+  float s_k2_radps2;            /**< S: speed-tilt reaching gain K2, (0, 1e4] rad/s^2 */
+  float s_phi1_radps;           /**< S: boundary-layer width of s1, (0, 100] rad/s */
+  float s_phi2_radps;           /**< S: boundary-layer width of s2, (0, 100] rad/s */
+  /* inner P: tilt PID + speed PI (lean command) + yaw-rate PID */
+  float p_kp_nm_per_rad;        /**< P: tilt proportional gain, (0, 100] N m/rad */
+  float p_ki_nm_per_rads;       /**< P: tilt integral gain, [0, 1000] N m/(rad s) */
+  float p_kd_nms_per_rad;       /**< P: tilt derivative gain (on the measured theta_rate),
+                                     [0, 100] N m s/rad */
+  float p_vkp_rad_per_mps;      /**< P: speed PI proportional gain (lean per speed error),
+                                     [0, 10] rad/(m/s) */
+  float p_vki_rad_per_m;        /**< P: speed PI integral gain, [0, 100] rad/m */
+  float p_wkp_nms_per_rad;      /**< P: yaw-rate proportional gain, [0, 100] N m/(rad/s) */
+  float p_wki_nm_per_rad;       /**< P: yaw-rate integral gain, [0, 1000] N m/rad */
+  float p_wkd_nms2_per_rad;     /**< P: yaw-rate derivative gain (on the measured w),
+                                     [0, 10] N m/(rad/s^2) */
+  float p_i_max_nm;             /**< P: bound of the tilt and yaw I terms |Ki int e|,
+                                     (0, 100] N m */
 } twip_control_cfg_t;
 
 /** Tuned default 2S-B configuration (see tools/tuning/tune_2sb.py). */
@@ -176,6 +193,8 @@ typedef struct {
   int sat_w_prev;       /**< yaw channel torque clamped on the last tick */
   uint32_t n_aw_hold_v; /**< ticks the v_d prefilter was held by the anti-windup */
   uint32_t n_aw_hold_w; /**< ticks the w_d prefilter was held by the anti-windup */
+  float p_i_theta_rads; /**< P: int (theta - theta_ref) dt */
+  float p_w_prev_radps; /**< P: measured w of the previous tick (yaw D term) */
   int initialised;      /**< 1 after a successful init */
 } twip_control_t;
 
@@ -187,10 +206,12 @@ typedef struct {
   float v_ref_mps, w_ref_radps; /**< prefiltered v_d, w_d: what the inner loop tracks */
   float dv_d_mps2, dw_d_radps2; /**< derivatives of the prefiltered commands */
   float e_x_m, e_y_m, e_delta_rad; /**< Kanayama errors (0 in hold mode) */
-  float s1_radps, s2_radps;   /**< sliding variables */
-  float k1_w, k1_v;           /**< adaptive gains used this tick */
-  float z_w, z_v;             /**< STA integrators used this tick */
+  float s1_radps, s2_radps;   /**< sliding variables (S, 2S; 0 for P) */
+  float k1_w, k1_v;           /**< adaptive gains used this tick (2S; 0 for P, S) */
+  float z_w, z_v;             /**< STA integrators used this tick (2S; 0 for P, S) */
   bool saturated;             /**< a torque limit was active this tick */
+  float theta_ref_rad;        /**< lean asked for by the speed loop: P the clamped speed
+                                   PI output; S, 2S -(clamped speed part of s2)/c3 */
 } twip_control_out_t;
 
 /** The f/g terms of model.md 1.3 at a state (omega' = f1 + g1 tau_w,
@@ -203,11 +224,12 @@ typedef struct {
 /** Validate cfg, copy it into ctx and reset the integrators. Errors: NULL;
  *  NAN (non-finite field); RANGE (a field outside its documented range,
  *  c4 >= 0, unstable linearised sliding dynamics, b2 could vanish);
- *  INVALID (unknown or not yet implemented inner/outer type). On error ctx
- *  is unchanged. */
+ *  INVALID (unknown inner/outer type). The surface conditions (c4 < 0,
+ *  Hurwitz, b2) are checked for S and 2S only; every other field's range
+ *  always. On error ctx is unchanged. */
 twip_status_t twip_control_init(twip_control_t *ctx, const twip_control_cfg_t *cfg);
 
-/** Zero the integrators (e_s, e_psi, z), set k1 back to k1_init and restart
+/** Zero the integrators (e_s, e_psi, z, P's tilt integral), set k1 back to k1_init and restart
  *  the derivative filter. Call on entering BALANCE or TRACK. Errors: NULL, STATE. */
 twip_status_t twip_control_reset(twip_control_t *ctx);
 
