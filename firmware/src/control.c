@@ -49,11 +49,11 @@ const twip_control_cfg_t twip_control_cfg_default = {
   .theta_cmd_max_rad = 0.25f,
   .w_d_max_radps = 5.0f,
   .outer_aw = 1u,
-  /* inner S (tools/tuning/closed_loop.py, see control.h) */
+  /* inner S: grid search tools/tuning/tune_s.py (see control.h) */
   .s_k1_radps2 = 10.0f,
-  .s_k2_radps2 = 25.0f,
-  .s_phi1_radps = 1.0f,
-  .s_phi2_radps = 1.0f,
+  .s_k2_radps2 = 21.0f,
+  .s_phi1_radps = 0.5f,
+  .s_phi2_radps = 0.5f,
   /* inner P: Ziegler-Nichols on the tilt loop (tools/tuning/ziegler_nichols.py) */
   .p_kp_nm_per_rad = 2.59103f,
   .p_ki_nm_per_rads = 47.0168f,
