@@ -22,13 +22,17 @@ profile, no command link), controller P-B, released from a small tilt.
    above. Tu from the zero crossings at the last growing gain.
 3. Classic ZN PID: Kp = 0.6 Ku, Ti = Tu/2, Td = Tu/8 -> Ki = Kp/Ti,
    Kd = Kp Td.
-4. Speed PI (lean command theta_ref = VKP e_v + VKI int e_v): with the tilt
-   loop holding theta at theta_ref, v' = K_acc theta_ref with K_acc the static
-   lean-to-acceleration gain of the firmware's model (from
-   twip_control_model_terms: K_acc = df2/dtheta + g2 (df3/dtheta)/|g3| at
-   upright). Rule: a critically damped speed loop a decade below the tilt
-   loop's closed-loop bandwidth (taken as w_u/2, w_u = 2 pi/Tu):
-   w_v = w_u/20, VKP = 2 w_v/K_acc, VKI = w_v^2/K_acc.
+4. Speed PI (lean command theta_ref = VKP e_v + VKI int e_v), chosen on
+   the linearised cascade with the ZN tilt PID: the firmware's model terms
+   at upright (v' = A2 theta + g2 tau_v, theta'' = A3 theta + g3 tau_v, from
+   twip_control_model_terms), sampled with a zero-order hold at the control
+   period, states (v, theta, theta', int e_theta, int e_v). Rule: the (VKP,
+   VKI) of a log grid that makes the slowest closed-loop mode decay fastest.
+   (A first rule, "critically damped speed loop a decade below the tilt
+   loop, v' = K_acc theta_ref", gave VKP = 0.83, VKI = 1.18 and a linearised
+   loop with a pole at +180 1/s: the speed term reaches the wheels directly,
+   tau_v = Kp (theta - theta_ref), and the ZN tilt loop's dominant pair is
+   too lightly damped (zeta ~ 0.07) to absorb it.)
 5. Yaw-rate PID: the channel is an integrator, w' = g1 tau_w (g1 from the
    model terms). Rule: crossover w_c = w_u/4 (the same lag that limits the
    tilt loop then costs about a quarter of its phase), WKP = w_c/g1, the
@@ -107,6 +111,62 @@ def model_gains():
     return k_acc, o0.g1_radps2_per_nm, a3, abs(o0.g3_radps2_per_nm)
 
 
+def _expm(a):
+    """Matrix exponential (scaling and squaring, Taylor series): numpy only."""
+    n = max(0, int(np.ceil(np.log2(max(np.abs(a).sum(axis=1).max(), 1e-12)))) + 4)
+    b = a / (2.0 ** n)
+    e = np.eye(len(a))
+    term = np.eye(len(a))
+    for k in range(1, 20):
+        term = term @ b / k
+        e = e + term
+    for _ in range(n):
+        e = e @ e
+    return e
+
+
+def linear_cascade(kp, ki, kd, vkp, vki, dt=None):
+    """Closed-loop transition matrix of the linearised P cascade (v_d = 0),
+    sampled at the control period: states (v, theta, theta', int e_theta, int e_v)."""
+    cfg = lib.twip_control_cfg_default
+    dt = cfg.dt_s if dt is None else dt
+    o0 = ffi.new("twip_model_terms_t *")
+    o1 = ffi.new("twip_model_terms_t *")
+    h = 1e-3
+    lib.twip_control_model_terms(ffi.addressof(cfg, "plant"), 0.0, 0.0, 0.0, o0)
+    lib.twip_control_model_terms(ffi.addressof(cfg, "plant"), h, 0.0, 0.0, o1)
+    a2 = (o1.f2_mps2 - o0.f2_mps2) / h
+    a3 = (o1.f3_radps2 - o0.f3_radps2) / h
+    ac = np.array([[0.0, a2, 0.0, o0.g2_mps2_per_nm], [0.0, 0.0, 1.0, 0.0],
+                   [0.0, a3, 0.0, o0.g3_radps2_per_nm], [0.0, 0.0, 0.0, 0.0]])
+    m = _expm(ac * dt)
+    ad, bd = m[:3, :3], m[:3, 3:]
+    # tau_v = Kp (theta - theta_ref) + Ki int e_theta + Kd theta', theta_ref = -VKP v + VKI int e_v
+    t = np.array([kp * vkp, kp, kd, ki, -kp * vki])
+    a = np.zeros((5, 5))
+    a[:3, :3] = ad
+    a[:3, :] += bd @ t[None, :]
+    a[3] = [vkp * dt, dt, 0.0, 1.0, -vki * dt]
+    a[4] = [-dt, 0.0, 0.0, 0.0, 1.0]
+    return a, dt
+
+
+def slowest_decay(kp, ki, kd, vkp, vki):
+    """ln(spectral radius)/dt of the linearised cascade: < 0 is stable (1/s)."""
+    a, dt = linear_cascade(kp, ki, kd, vkp, vki)
+    return float(np.log(np.max(np.abs(np.linalg.eigvals(a)))) / dt)
+
+
+def speed_pi_by_model(kp, ki, kd):
+    best = None
+    for vkp in np.r_[0.0, np.logspace(-4, 0.5, 46)]:
+        for vki in np.r_[0.0, np.logspace(-4, 1.5, 56)]:
+            r = slowest_decay(kp, ki, kd, vkp, vki)
+            if best is None or r < best[0]:
+                best = (r, float(vkp), float(vki))
+    return best
+
+
 def bisect_ku(lo: float, hi: float, iters: int = 14, verbose: bool = True):
     """Upper stability limit in Kp between a decaying lo and a growing hi."""
     r_lo, _ = growth(*experiment(lo))
@@ -151,8 +211,17 @@ def main(kd0: float = KD0, quiet: bool = False):
     ti, td = tu / 2.0, tu / 8.0
     ki, kd = kp / ti, kp * td
     wu = 2.0 * math.pi / tu
+    a, dt = linear_cascade(kp, ki, kd, 0.0, 0.0)
+    poles = np.log(np.linalg.eigvals(a).astype(complex)) / dt
+    print("linearised tilt loop with the ZN PID (speed loop open), poles 1/s:",
+          ", ".join(f"{p.real:.2f}{p.imag:+.2f}j" for p in sorted(poles, key=lambda z: z.real)
+                    if abs(p) > 1e-6))
     wv = wu / 20.0
-    vkp, vki = 2.0 * wv / k_acc, wv * wv / k_acc
+    vkp0, vki0 = 2.0 * wv / k_acc, wv * wv / k_acc
+    print(f"bandwidth rule (rejected): VKP = {vkp0:.4f}, VKI = {vki0:.4f}, slowest mode "
+          f"{slowest_decay(kp, ki, kd, vkp0, vki0):+.2f} 1/s (unstable)")
+    rate, vkp, vki = speed_pi_by_model(kp, ki, kd)
+    print(f"model rule: slowest mode {rate:+.3f} 1/s")
     wc = wu / 4.0
     wkp = wc / g1
     wki = wkp * wc / 5.0
@@ -161,7 +230,7 @@ def main(kd0: float = KD0, quiet: bool = False):
     print(f"Ku = {ku:.4f} N m/rad, Tu = {tu * 1e3:.2f} ms (w_u = {wu:.2f} rad/s)")
     print(f"ZN PID: Kp = {kp:.4f} N m/rad, Ti = {ti * 1e3:.2f} ms, Td = {td * 1e3:.2f} ms")
     print(f"        Ki = {ki:.4f} N m/(rad s), Kd = {kd:.5f} N m s/rad")
-    print(f"speed PI (w_v = {wv:.3f} rad/s): VKP = {vkp:.4f} rad/(m/s), VKI = {vki:.4f} rad/m")
+    print(f"speed PI: VKP = {vkp:.4f} rad/(m/s), VKI = {vki:.4f} rad/m")
     print(f"yaw PID (w_c = {wc:.3f} rad/s): WKP = {wkp:.6f} N m s/rad, WKI = {wki:.6f} N m/rad, WKD = 0")
     print(f"I_MAX = {i_max:.3f} N m")
     print("as parameters:")
