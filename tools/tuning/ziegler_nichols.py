@@ -6,17 +6,17 @@ odometry and estimator, on the ``hil_sim.plant`` plant at 1 kHz, paper
 profile, no command link), controller P-B, released from a small tilt.
 
 1. Tilt loop only: speed PI off (CTRL_P_VKP = CTRL_P_VKI = 0), no tilt
-   integral (CTRL_P_KI = 0). Pure P cannot show a sustained oscillation here:
-   with tau_v = Kp theta the linearised tilt dynamics are
-   theta'' = (a - |g3| Kp) theta (a ~ 496 1/s^2, |g3| ~ 856 1/(kg m^2)), an
-   undamped oscillator for every Kp > a/|g3| ~ 0.58 N m/rad, and the sampling
-   and filter lag of the digital loop turn "undamped" into "growing" for
-   every Kp (step 1a checks this). So the variant used is the usual one for an
-   open-loop-unstable plant: a small fixed damping KD0 (about a fifth of the
-   final Kd) and the *upper* stability limit in Kp, where the phase lag of
-   the sample-and-hold, the control delay and the estimator eats the phase
-   lead of KD0. That Kp is the ultimate gain Ku and the period of the
-   oscillation there is Tu.
+   integral (CTRL_P_KI = 0), yaw PID off. Pure P (step 1a): with tau_v = Kp theta the
+   linearised tilt dynamics are theta'' = (a - |g3| Kp) theta (a ~ 496 1/s^2,
+   |g3| ~ 856), an undamped oscillator for every Kp > a/|g3| ~ 0.58 N m/rad.
+   In the SIL the firmware's attitude estimate adds a little phase lead, so
+   pure P decays for Kp ~ 1.2-2.24, but beyond that the loop does not
+   oscillate with a growing amplitude, it falls: pure P gives no Ku/Tu. So
+   the variant used (step 1b) is the usual one for an open-loop-unstable
+   plant: a small fixed damping KD0 = 0.01 N m s/rad (zeta ~ 0.08 at the
+   limit) and the *upper* stability limit in Kp, where the phase lag of the
+   sample-and-hold and the estimator eats KD0's phase lead: a clean sustained
+   oscillation. That Kp is the ultimate gain Ku, its period Tu.
 2. Ku by bisection on the growth rate of the tilt oscillation (log of the
    peak amplitudes against time, least squares): decaying below Ku, growing
    above. Tu from the zero crossings at the last growing gain.
@@ -30,9 +30,9 @@ profile, no command link), controller P-B, released from a small tilt.
    VKI) of a log grid that makes the slowest closed-loop mode decay fastest.
    (A first rule, "critically damped speed loop a decade below the tilt
    loop, v' = K_acc theta_ref", gave VKP = 0.83, VKI = 1.18 and a linearised
-   loop with a pole at +180 1/s: the speed term reaches the wheels directly,
-   tau_v = Kp (theta - theta_ref), and the ZN tilt loop's dominant pair is
-   too lightly damped (zeta ~ 0.07) to absorb it.)
+   loop with a pole at +126 1/s: the speed term reaches the wheels directly,
+   tau_v = Kp (theta - theta_ref), and the ZN tilt loop's dominant pair
+   (-0.35 +- 40.2j 1/s sampled) is too lightly damped to absorb it.)
 5. Yaw-rate PID: the channel is an integrator, w' = g1 tau_w (g1 from the
    model terms). Rule: crossover w_c = w_u/4 (the same lag that limits the
    tilt loop then costs about a quarter of its phase), WKP = w_c/g1, the
@@ -58,14 +58,17 @@ from pytwip._twip import ffi, lib
 
 THETA0_RAD = 0.02      # small release tilt: the experiment stays linear (no torque clamp)
 T_EXP_S = 3.0          # experiment length after release
-KD0 = 0.0              # N m s/rad: fixed damping of the tilt-only experiment (0: pure P)
+KD0 = 0.01             # N m s/rad: fixed damping of the tilt-only experiment
 
 
 def experiment(kp: float, kd: float = None, duration_s: float = T_EXP_S):
     """Tilt-only P(+KD0) loop: returns (t, theta) after release."""
     kd = KD0 if kd is None else kd
+    # every P gain set here: the experiment does not depend on the defaults it
+    # produces (yaw PID off: tau_w = 0, the vehicle does not steer)
     params = {"CTRL_P_KP": kp, "CTRL_P_KD": kd, "CTRL_P_KI": 0.0, "CTRL_P_VKP": 0.0,
-              "CTRL_P_VKI": 0.0}
+              "CTRL_P_VKI": 0.0, "CTRL_P_WKP": 0.0, "CTRL_P_WKI": 0.0, "CTRL_P_WKD": 0.0,
+              "CTRL_P_I_MAX": 0.4}
     r = run_sil("circle", ctrl="P-B", profile="paper", link="none", duration_s=duration_s,
                 theta0_rad=THETA0_RAD, params=params)
     t = np.asarray(r.log["t_s"])
@@ -193,7 +196,12 @@ def main(kd0: float = KD0, quiet: bool = False):
     k_acc, g1, a3, g3 = model_gains()
     print(f"model: a = {a3:.1f} 1/s^2, |g3| = {g3:.1f}, static limit Kp > a/|g3| = {a3 / g3:.3f} N m/rad")
     print(f"model: K_acc = {k_acc:.3f} m/s^2 per rad, g1 = {g1:.1f} rad/s^2 per N m")
-    print(f"1. scan, tilt loop P with Kd = {KD0} N m s/rad:")
+    print("1a. pure P (Kd = 0), scan:")
+    for kp in np.arange(0.6, 4.01, 0.2):
+        r, p = growth(*experiment(float(kp), kd=0.0))
+        print(f"  Kp = {kp:5.2f}: growth {r:+8.3f} 1/s, period {p * 1e3:6.1f} ms")
+    print("  (decaying, then falling: no sustained oscillation, no Ku from pure P)")
+    print(f"1b. scan, tilt loop P with the fixed damping Kd = KD0 = {KD0} N m s/rad:")
     lo = hi = None
     for kp in np.arange(0.6, 20.0, 0.2):
         r, p = growth(*experiment(float(kp)))

@@ -4,10 +4,21 @@
  *        kinematic loop (reference + pose -> v_d, omega_d) and an inner
  *        dynamic loop (balance theta and track v_d, omega_d -> wheel torques).
  *
- * Implemented now: inner TWIP_INNER_2S (robust adaptive second-order sliding
- * mode, model.md 2.5 + 2.6) and outer TWIP_OUTER_B (backstepping, 2.3). The
- * other combinations (inner P, S; outer D) have their enum values reserved;
- * selecting one of them at init returns TWIP_ERR_INVALID until it is added.
+ * Six combinations inner x outer (model.md 2): inner TWIP_INNER_P (PID),
+ * TWIP_INNER_S (sliding mode with a boundary-layer reaching term, 2.5) or
+ * TWIP_INNER_2S (robust adaptive second-order sliding mode, 2.5 + 2.6);
+ * outer TWIP_OUTER_D (direct Lyapunov law, 2.2) or TWIP_OUTER_B
+ * (backstepping, 2.3). Selected by cfg.inner / cfg.outer (firmware
+ * parameters CTRL_INNER, CTRL_OUTER; like every controller parameter they
+ * are written only while disarmed, and the write re-initialises, i.e.
+ * resets, the controller). The prefilters, clamps, outer-loop anti-windup
+ * and torque allocation below are shared by all six.
+ *
+ * Outer D. v_d = v_r cos e_d + l2 e_x, w_d as B (shared code); V = (e_x^2 +
+ * e_y^2)/2 + (2/l3)(1 - cos(e_d/2)) gives V' = -l2 e_x^2 - (l4/l3) sin^2(e_d/2).
+ * D is B with l1 = 0 and without the w e_y term: with the tuned defaults
+ * (lambda1 = 0, b_w_ey_gain = 0) the two laws coincide exactly, so every -D
+ * run with default gains equals the -B run.
  *
  * Outer B. Kanayama body-frame errors (model.md 2.1)
  *     e_x = (x_r - x) cos d + (y_r - y) sin d,  e_y = -(x_r - x) sin d + (y_r - y) cos d,
@@ -56,6 +67,53 @@
  * dynamics, model.md 2.5); init also refuses surface gains whose linearised
  * sliding dynamics are not Hurwitz, and c4 so negative that b2 could vanish
  * for |theta| <= pi/2.
+ *
+ * Inner S. The s1/s2 surfaces, their lean clamp, the integrators e_s, e_psi
+ * with their anti-windup and the equivalent control (phi, b) are the 2S
+ * ones (same code); the reaching term is w = -K sat(s / phi_bl) with
+ * sat(x) = clamp(x, -1, 1), u = (w - phi)/b:
+ *     tau_w = [c1 e_w + w_d' - f1 + K1 sat(s1/phi1)] / g1
+ *     tau_v = [c4 (c2 e_v + v_d' - f2) + c3 theta_rate + f3 + K2 sat(s2/phi2)] / (c4 g2 - g3)
+ * (c4 -> 0 while the speed part is clamped). Outside the layer s' = -K;
+ * inside it s' = -(K/phi) s. Gains cfg.s_k1_radps2, s_k2_radps2,
+ * s_phi1_radps, s_phi2_radps (CTRL_S_K1/K2/PHI1/PHI2), defaults K1 10,
+ * K2 21 rad/s^2, phi1 = phi2 = 0.5 rad/s: the best of a grid over the 3p
+ * ranges (K1 5/10/20, K2 21/25/30, phi 0.5/1/2) for the 2S surfaces
+ * (tools/tuning/tune_s.py, full SIL, paper profile; costs 3.86-5.09: the
+ * layer width matters most, thinner settles faster; K1, K2 hardly matter).
+ *
+ * Inner P (model.md 2.4), a cascade: the speed PI commands a lean,
+ *     theta_ref = clamp(VKP e_v + VKI e_s, +-theta_cmd_max_rad),
+ * the tilt PID tracks it with the derivative on the measured tilt rate,
+ *     tau_v = Kp (theta - theta_ref) + Ki int (theta - theta_ref) dt + Kd theta_rate,
+ * and the yaw-rate PID, derivative on the measured w (backward difference;
+ * 0 on the first tick),
+ *     tau_w = WKP e_w + WKI e_psi - WKD dw/dt.
+ * e_v, e_w are errors to the prefiltered commands; e_s = int e_v dt and
+ * e_psi = int e_w dt share the 2S fields. Integrators: |Ki int e_theta| and
+ * |WKI e_psi| <= p_i_max_nm (and e_s, e_psi within e_s_max_m, e_psi_max_rad);
+ * each is frozen while its channel's torque is clamped and integrating would
+ * push further into the limit; e_s is also frozen while theta_ref is at the
+ * lean clamp in the direction it would grow. Same allocation and limits as 2S.
+ * Init checks the ranges of the P gains and, for P only, skips the surface
+ * conditions (the surfaces are not used).
+ * Tuning (tools/tuning/ziegler_nichols.py, as the paper: Ziegler-Nichols on
+ * the tilt loop, in the full SIL, paper profile, released from 0.02 rad with
+ * the speed PI, the tilt integral and the yaw PID off). Pure P has no oscillatory stability limit here (the
+ * loop jumps from decaying to falling between Kp = 2.2 and 2.4 N m/rad), so the
+ * experiment uses a small fixed damping KD0 = 0.01 N m s/rad and the upper
+ * stability limit set by sampling and estimator lag: Ku = 4.278 N m/rad,
+ * Tu = 111.1 ms. Classic ZN: Kp = 0.6 Ku = 2.567 N m/rad, Ti = Tu/2 =
+ * 55.5 ms, Td = Tu/8 = 13.9 ms, so Ki = 46.21 N m/(rad s), Kd = 0.03564 N m s/rad.
+ * Speed PI: the (VKP, VKI) that makes the slowest mode of the linearised,
+ * sampled cascade decay fastest: VKP = 0.001 rad/(m/s), VKI = 2.512 rad/m
+ * (slowest mode -0.18 1/s). Yaw: crossover w_u/4 on w' = g1 tau_w:
+ * WKP = 0.01433 N m s/rad, WKI = 0.04052 N m/rad (zero at w_c/5), WKD = 0.
+ * I_MAX = 0.4 N m. Result (docs/firmware.md): released from the paper's
+ * 0.2 rad, P-D and P-B fall within 0.28 s on every path (the ZN tilt loop's
+ * dominant pair is nearly undamped, the swing exceeds the gyro's 8.7 rad/s
+ * range); released from 0.02-0.05 rad, P-B stays up on the circle but its
+ * tilt never settles into +-1.5 deg.
  *
  * Derivatives v_d', w_d': v_d and w_d (outer loop outputs, clamped to
  * +-v_d_max_mps / +-w_d_max_radps, or the hold inputs) pass through a
