@@ -477,3 +477,50 @@ def test_closed_loop(runs, combo, traj):
     assert np.nanmax(err) < (0.1 if traj == "hexagon" else 0.02)
     assert s["peak_tau_v_nm"] <= 1.6 + 1e-6
     assert s["cfi"] < 0.2
+
+
+# ------------------------------------------------------------------ ZN defaults
+
+def _zn():
+    import importlib.util
+    from pathlib import Path
+    path = Path(__file__).resolve().parents[1] / "tools" / "tuning" / "ziegler_nichols.py"
+    spec = importlib.util.spec_from_file_location("ziegler_nichols", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_p_defaults_follow_the_zn_rules():
+    c = lib.twip_control_cfg_default
+    kp, ki, kd = c.p_kp_nm_per_rad, c.p_ki_nm_per_rads, c.p_kd_nms_per_rad
+    # Kp = 0.6 Ku, Ti = Tu/2, Td = Tu/8 -> Ki Kd = Kp^2 / 4, and Tu = 8 Kd / Kp
+    assert ki * kd == pytest.approx(kp * kp / 4.0, rel=1e-4)
+    tu = 8.0 * kd / kp
+    assert tu == pytest.approx(0.1111, abs=0.0005)          # docs/firmware.md
+    # yaw: WKP = w_c / g1 with w_c = w_u / 4, WKI = WKP w_c / 5, WKD = 0
+    g1 = 986.86
+    wc = 2 * math.pi / tu / 4
+    assert c.p_wkp_nms_per_rad == pytest.approx(wc / g1, rel=1e-3)
+    assert c.p_wki_nm_per_rad == pytest.approx(c.p_wkp_nms_per_rad * wc / 5, rel=1e-3)
+    assert c.p_wkd_nms2_per_rad == 0.0
+
+
+def test_zn_ultimate_gain_brackets_the_observed_limit():
+    """Below Ku the tilt-only experiment (KD0 damping) decays, above it the
+    oscillation grows, at the period Tu."""
+    zn = _zn()
+    ku = lib.twip_control_cfg_default.p_kp_nm_per_rad / 0.6
+    r_lo, _ = zn.growth(*zn.experiment(0.95 * ku))
+    r_hi, p_hi = zn.growth(*zn.experiment(1.05 * ku))
+    assert r_lo < 0.0 < r_hi
+    tu = 8.0 * lib.twip_control_cfg_default.p_kd_nms_per_rad / lib.twip_control_cfg_default.p_kp_nm_per_rad
+    assert p_hi == pytest.approx(tu, rel=0.05)
+
+
+def test_p_speed_rule_on_the_linearised_cascade():
+    zn = _zn()
+    c = lib.twip_control_cfg_default
+    g = (c.p_kp_nm_per_rad, c.p_ki_nm_per_rads, c.p_kd_nms_per_rad)
+    assert zn.slowest_decay(*g, c.p_vkp_rad_per_mps, c.p_vki_rad_per_m) < -0.1    # stable
+    assert zn.slowest_decay(*g, 0.82, 1.16) > 100.0      # the rejected bandwidth rule
