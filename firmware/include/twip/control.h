@@ -4,10 +4,21 @@
  *        kinematic loop (reference + pose -> v_d, omega_d) and an inner
  *        dynamic loop (balance theta and track v_d, omega_d -> wheel torques).
  *
- * Implemented now: inner TWIP_INNER_2S (robust adaptive second-order sliding
- * mode, model.md 2.5 + 2.6) and outer TWIP_OUTER_B (backstepping, 2.3). The
- * other combinations (inner P, S; outer D) have their enum values reserved;
- * selecting one of them at init returns TWIP_ERR_INVALID until it is added.
+ * Six combinations inner x outer (model.md 2): inner TWIP_INNER_P (PID),
+ * TWIP_INNER_S (sliding mode with a boundary-layer reaching term, 2.5) or
+ * TWIP_INNER_2S (robust adaptive second-order sliding mode, 2.5 + 2.6);
+ * outer TWIP_OUTER_D (direct Lyapunov law, 2.2) or TWIP_OUTER_B
+ * (backstepping, 2.3). Selected by cfg.inner / cfg.outer (firmware
+ * parameters CTRL_INNER, CTRL_OUTER; like every controller parameter they
+ * are written only while disarmed, and the write re-initialises, i.e.
+ * resets, the controller). The prefilters, clamps, outer-loop anti-windup
+ * and torque allocation below are shared by all six.
+ *
+ * Outer D. v_d = v_r cos e_d + l2 e_x, w_d as B (shared code); V = (e_x^2 +
+ * e_y^2)/2 + (2/l3)(1 - cos(e_d/2)) gives V' = -l2 e_x^2 - (l4/l3) sin^2(e_d/2).
+ * D is B with l1 = 0 and without the w e_y term: with the tuned defaults
+ * (lambda1 = 0, b_w_ey_gain = 0) the two laws coincide exactly, so every -D
+ * run with default gains equals the -B run.
  *
  * Outer B. Kanayama body-frame errors (model.md 2.1)
  *     e_x = (x_r - x) cos d + (y_r - y) sin d,  e_y = -(x_r - x) sin d + (y_r - y) cos d,
@@ -57,6 +68,53 @@
  * sliding dynamics are not Hurwitz, and c4 so negative that b2 could vanish
  * for |theta| <= pi/2.
  *
+ * Inner S. The s1/s2 surfaces, their lean clamp, the integrators e_s, e_psi
+ * with their anti-windup and the equivalent control (phi, b) are the 2S
+ * ones (same code); the reaching term is w = -K sat(s / phi_bl) with
+ * sat(x) = clamp(x, -1, 1), u = (w - phi)/b:
+ *     tau_w = [c1 e_w + w_d' - f1 + K1 sat(s1/phi1)] / g1
+ *     tau_v = [c4 (c2 e_v + v_d' - f2) + c3 theta_rate + f3 + K2 sat(s2/phi2)] / (c4 g2 - g3)
+ * (c4 -> 0 while the speed part is clamped). Outside the layer s' = -K;
+ * inside it s' = -(K/phi) s. Gains cfg.s_k1_radps2, s_k2_radps2,
+ * s_phi1_radps, s_phi2_radps (CTRL_S_K1/K2/PHI1/PHI2), defaults K1 10,
+ * K2 21 rad/s^2, phi1 = phi2 = 0.5 rad/s: the best of a grid over the 3p
+ * ranges (K1 5/10/20, K2 21/25/30, phi 0.5/1/2) for the 2S surfaces
+ * (tools/tuning/tune_s.py, full SIL, paper profile; costs 3.86-5.09: the
+ * layer width matters most, thinner settles faster; K1, K2 hardly matter).
+ *
+ * Inner P (model.md 2.4), a cascade: the speed PI commands a lean,
+ *     theta_ref = clamp(VKP e_v + VKI e_s, +-theta_cmd_max_rad),
+ * the tilt PID tracks it with the derivative on the measured tilt rate,
+ *     tau_v = Kp (theta - theta_ref) + Ki int (theta - theta_ref) dt + Kd theta_rate,
+ * and the yaw-rate PID, derivative on the measured w (backward difference;
+ * 0 on the first tick),
+ *     tau_w = WKP e_w + WKI e_psi - WKD dw/dt.
+ * e_v, e_w are errors to the prefiltered commands; e_s = int e_v dt and
+ * e_psi = int e_w dt share the 2S fields. Integrators: |Ki int e_theta| and
+ * |WKI e_psi| <= p_i_max_nm (and e_s, e_psi within e_s_max_m, e_psi_max_rad);
+ * each is frozen while its channel's torque is clamped and integrating would
+ * push further into the limit; e_s is also frozen while theta_ref is at the
+ * lean clamp in the direction it would grow. Same allocation and limits as 2S.
+ * Init checks the ranges of the P gains and, for P only, skips the surface
+ * conditions (the surfaces are not used).
+ * Tuning (tools/tuning/ziegler_nichols.py, as the paper: Ziegler-Nichols on
+ * the tilt loop, in the full SIL, paper profile, released from 0.02 rad with
+ * the speed PI, the tilt integral and the yaw PID off). Pure P has no oscillatory stability limit here (the
+ * loop jumps from decaying to falling between Kp = 2.2 and 2.4 N m/rad), so the
+ * experiment uses a small fixed damping KD0 = 0.01 N m s/rad and the upper
+ * stability limit set by sampling and estimator lag: Ku = 4.278 N m/rad,
+ * Tu = 111.1 ms. Classic ZN: Kp = 0.6 Ku = 2.567 N m/rad, Ti = Tu/2 =
+ * 55.5 ms, Td = Tu/8 = 13.9 ms, so Ki = 46.21 N m/(rad s), Kd = 0.03564 N m s/rad.
+ * Speed PI: the (VKP, VKI) that makes the slowest mode of the linearised,
+ * sampled cascade decay fastest: VKP = 0.001 rad/(m/s), VKI = 2.512 rad/m
+ * (slowest mode -0.18 1/s). Yaw: crossover w_u/4 on w' = g1 tau_w:
+ * WKP = 0.01433 N m s/rad, WKI = 0.04052 N m/rad (zero at w_c/5), WKD = 0.
+ * I_MAX = 0.4 N m. Result (docs/firmware.md): released from the paper's
+ * 0.2 rad, P-D and P-B fall within 0.28 s on every path (the ZN tilt loop's
+ * dominant pair is nearly undamped, the swing exceeds the gyro's 8.7 rad/s
+ * range); released from 0.02-0.05 rad, P-B stays up on the circle but its
+ * tilt never settles into +-1.5 deg.
+ *
  * Derivatives v_d', w_d': v_d and w_d (outer loop outputs, clamped to
  * +-v_d_max_mps / +-w_d_max_radps, or the hold inputs) pass through a
  * critically damped second-order prefilter (bandwidths v_filter_hz,
@@ -90,12 +148,10 @@
 #define TWIP_CONTROL_H
 #include "twip/common.h"
 
-/** Inner loop type. Only TWIP_INNER_2S is implemented; P and S return
- *  TWIP_ERR_INVALID at init. */
+/** Inner loop type: P (PID), S (boundary-layer SMC), 2S (2-RASMC). */
 typedef enum { TWIP_INNER_P = 0, TWIP_INNER_S = 1, TWIP_INNER_2S = 2 } twip_inner_type_t;
 
-/** Outer loop type. Only TWIP_OUTER_B is implemented; D returns
- *  TWIP_ERR_INVALID at init. */
+/** Outer loop type: D (direct Lyapunov), B (backstepping). */
 typedef enum { TWIP_OUTER_D = 0, TWIP_OUTER_B = 1 } twip_outer_type_t;
 
 /** Adaptive super-twisting gains of one channel (model.md 2.6). With s in
@@ -117,8 +173,8 @@ typedef struct {
 
 /** Controller configuration (all fields validated by twip_control_init). */
 typedef struct {
-  twip_inner_type_t inner;      /**< TWIP_INNER_2S */
-  twip_outer_type_t outer;      /**< TWIP_OUTER_B */
+  twip_inner_type_t inner;      /**< TWIP_INNER_P, _S or _2S (default 2S) */
+  twip_outer_type_t outer;      /**< TWIP_OUTER_D or _B (default B) */
   float dt_s;                   /**< control period, (0, 0.1] s; default 0.005 */
   twip_plant_params_t plant;    /**< model parameters (f/g terms of model.md 1.3) */
   float lambda1;                /**< outer B: tanh(w) coupling, [0, 100] */
@@ -150,6 +206,25 @@ typedef struct {
                                      tick, its command prefilter (v_d -> v_ref, w_d -> w_ref)
                                      is not moved further from the measured v / w, and its
                                      derivative is zeroed (see the file comment) */
+  /* inner S: boundary-layer reaching term w = -K sat(s / phi) per channel */
+  float s_k1_radps2;            /**< S: yaw reaching gain K1, (0, 1e4] rad/s^2 */
+  float s_k2_radps2;            /**< S: speed-tilt reaching gain K2, (0, 1e4] rad/s^2 */
+  float s_phi1_radps;           /**< S: boundary-layer width of s1, (0, 100] rad/s */
+  float s_phi2_radps;           /**< S: boundary-layer width of s2, (0, 100] rad/s */
+  /* inner P: tilt PID + speed PI (lean command) + yaw-rate PID */
+  float p_kp_nm_per_rad;        /**< P: tilt proportional gain, (0, 100] N m/rad */
+  float p_ki_nm_per_rads;       /**< P: tilt integral gain, [0, 1000] N m/(rad s) */
+  float p_kd_nms_per_rad;       /**< P: tilt derivative gain (on the measured theta_rate),
+                                     [0, 100] N m s/rad */
+  float p_vkp_rad_per_mps;      /**< P: speed PI proportional gain (lean per speed error),
+                                     [0, 10] rad/(m/s) */
+  float p_vki_rad_per_m;        /**< P: speed PI integral gain, [0, 100] rad/m */
+  float p_wkp_nms_per_rad;      /**< P: yaw-rate proportional gain, [0, 100] N m/(rad/s) */
+  float p_wki_nm_per_rad;       /**< P: yaw-rate integral gain, [0, 1000] N m/rad */
+  float p_wkd_nms2_per_rad;     /**< P: yaw-rate derivative gain (on the measured w),
+                                     [0, 10] N m/(rad/s^2) */
+  float p_i_max_nm;             /**< P: bound of the tilt and yaw I terms |Ki int e|,
+                                     (0, 100] N m */
 } twip_control_cfg_t;
 
 /** Tuned default 2S-B configuration (see tools/tuning/tune_2sb.py). */
@@ -176,6 +251,8 @@ typedef struct {
   int sat_w_prev;       /**< yaw channel torque clamped on the last tick */
   uint32_t n_aw_hold_v; /**< ticks the v_d prefilter was held by the anti-windup */
   uint32_t n_aw_hold_w; /**< ticks the w_d prefilter was held by the anti-windup */
+  float p_i_theta_rads; /**< P: int (theta - theta_ref) dt */
+  float p_w_prev_radps; /**< P: measured w of the previous tick (yaw D term) */
   int initialised;      /**< 1 after a successful init */
 } twip_control_t;
 
@@ -187,10 +264,12 @@ typedef struct {
   float v_ref_mps, w_ref_radps; /**< prefiltered v_d, w_d: what the inner loop tracks */
   float dv_d_mps2, dw_d_radps2; /**< derivatives of the prefiltered commands */
   float e_x_m, e_y_m, e_delta_rad; /**< Kanayama errors (0 in hold mode) */
-  float s1_radps, s2_radps;   /**< sliding variables */
-  float k1_w, k1_v;           /**< adaptive gains used this tick */
-  float z_w, z_v;             /**< STA integrators used this tick */
+  float s1_radps, s2_radps;   /**< sliding variables (S, 2S; 0 for P) */
+  float k1_w, k1_v;           /**< adaptive gains used this tick (2S; 0 for P, S) */
+  float z_w, z_v;             /**< STA integrators used this tick (2S; 0 for P, S) */
   bool saturated;             /**< a torque limit was active this tick */
+  float theta_ref_rad;        /**< lean asked for by the speed loop: P the clamped speed
+                                   PI output; S, 2S -(clamped speed part of s2)/c3 */
 } twip_control_out_t;
 
 /** The f/g terms of model.md 1.3 at a state (omega' = f1 + g1 tau_w,
@@ -203,11 +282,12 @@ typedef struct {
 /** Validate cfg, copy it into ctx and reset the integrators. Errors: NULL;
  *  NAN (non-finite field); RANGE (a field outside its documented range,
  *  c4 >= 0, unstable linearised sliding dynamics, b2 could vanish);
- *  INVALID (unknown or not yet implemented inner/outer type). On error ctx
- *  is unchanged. */
+ *  INVALID (unknown inner/outer type). The surface conditions (c4 < 0,
+ *  Hurwitz, b2) are checked for S and 2S only; every other field's range
+ *  always. On error ctx is unchanged. */
 twip_status_t twip_control_init(twip_control_t *ctx, const twip_control_cfg_t *cfg);
 
-/** Zero the integrators (e_s, e_psi, z), set k1 back to k1_init and restart
+/** Zero the integrators (e_s, e_psi, z, P's tilt integral), set k1 back to k1_init and restart
  *  the derivative filter. Call on entering BALANCE or TRACK. Errors: NULL, STATE. */
 twip_status_t twip_control_reset(twip_control_t *ctx);
 
