@@ -245,7 +245,10 @@ static bool queue_msg(twip_fw_t *fw)
 
 static uint32_t time_boot_ms(const twip_fw_t *fw, uint32_t now)
 {
-  const uint64_t rate_mhz = (uint64_t)(fw->cfg.rate_hz * 1000.0f);
+  /* rate_hz is 100..1000 (SYS_RATE_HZ), so the product fits a uint32_t: a
+   * float -> uint64_t conversion would call libgcc's __aeabi_f2ulz, which is
+   * done in double precision on a Cortex-M4F (tools/target/check.py) */
+  const uint64_t rate_mhz = (uint64_t)(uint32_t)(fw->cfg.rate_hz * 1000.0f);
   return (rate_mhz > 0u) ? (uint32_t)(((uint64_t)now * 1000000u) / rate_mhz) : 0u;
 }
 

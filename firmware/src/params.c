@@ -70,13 +70,30 @@ twip_status_t twip_param_put(const twip_param_desc_t *d, void *base, float value
   return TWIP_OK;
 }
 
+/* strncmp(a, b, TWIP_PARAM_NAME_MAX) == 0, inline: the table search is on the
+ * link's per-frame path (PARAM_SET / PARAM_REQUEST_READ by name), and most
+ * entries differ in the first characters, so a call per entry cost ~35 host
+ * instructions each (~5,500 per lookup over the whole table; docs/target.md). */
+static bool name_eq(const char *a, const char *b)
+{
+  for (uint32_t k = 0; k < TWIP_PARAM_NAME_MAX; k++) {
+    if (a[k] != b[k]) {
+      return false;
+    }
+    if (a[k] == '\0') {
+      return true;
+    }
+  }
+  return true;
+}
+
 int32_t twip_param_find(const twip_param_desc_t *table, uint32_t n, const char *name)
 {
   if (table == NULL || name == NULL) {
     return -1;
   }
   for (uint32_t i = 0; i < n; i++) {
-    if (table[i].name != NULL && strncmp(table[i].name, name, TWIP_PARAM_NAME_MAX) == 0) {
+    if (table[i].name != NULL && name_eq(table[i].name, name)) {
       return (int32_t)i;
     }
   }
