@@ -27,15 +27,25 @@ option(TWIP_LINK "Build the MAVLink command link (needs Python 3 with pymavlink)
 add_library(twip STATIC ${TWIP_SOURCES})
 target_include_directories(twip PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
 set_target_properties(twip PROPERTIES C_STANDARD 11 C_STANDARD_REQUIRED ON C_EXTENSIONS OFF)
-target_compile_options(twip PRIVATE
+# The strict warning set, shared with the target image (firmware/target/).
+set(TWIP_WARNING_FLAGS
   -Wall -Wextra -Wdouble-promotion -Wconversion -Wfloat-conversion -Wshadow
   -Wstrict-prototypes -Wmissing-prototypes -Wundef -Wvla -fno-common)
+get_directory_property(TWIP_HAS_PARENT PARENT_DIRECTORY)
+if(TWIP_HAS_PARENT)
+  set(TWIP_WARNING_FLAGS ${TWIP_WARNING_FLAGS} PARENT_SCOPE)
+endif()
+target_compile_options(twip PRIVATE ${TWIP_WARNING_FLAGS})
 if(TWIP_WERROR)
   target_compile_options(twip PRIVATE -Werror)
 endif()
 if(NOT CMAKE_CROSSCOMPILING)
   target_link_libraries(twip PUBLIC m)
 endif()
+
+# Host-only: the per-tick instruction-count driver of tools/target/report.py
+# (tools/target/tickbench.c, run under valgrind's callgrind).
+option(TWIP_TICKBENCH "Build the host tick benchmark driver (tools/target/tickbench.c)" OFF)
 # link.c views an opaque byte block of twip_link_t as the MAVLink state structs
 set_source_files_properties(src/link.c PROPERTIES COMPILE_OPTIONS "-fno-strict-aliasing")
 
@@ -76,4 +86,16 @@ if(TWIP_LINK)
   target_compile_definitions(twip PRIVATE TWIP_HAVE_MAVLINK=1)
   # link.c must be recompiled when the headers are regenerated
   set_property(SOURCE src/link.c APPEND PROPERTY OBJECT_DEPENDS ${TWIP_MAV_STAMP})
+endif()
+
+if(TWIP_TICKBENCH AND NOT CMAKE_CROSSCOMPILING)
+  add_executable(twip_tickbench ${CMAKE_CURRENT_SOURCE_DIR}/../tools/target/tickbench.c)
+  target_link_libraries(twip_tickbench PRIVATE twip)
+  set_target_properties(twip_tickbench PROPERTIES C_STANDARD 11 C_STANDARD_REQUIRED ON C_EXTENSIONS OFF)
+  if(TWIP_LINK)
+    # the driver packs its MAVLink frames with the generated headers
+    add_dependencies(twip_tickbench twip_mavlink_headers)
+    target_include_directories(twip_tickbench SYSTEM PRIVATE ${TWIP_MAV_GEN_DIR})
+    target_compile_definitions(twip_tickbench PRIVATE TWIP_HAVE_MAVLINK=1)
+  endif()
 endif()

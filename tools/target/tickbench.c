@@ -1,0 +1,285 @@
+/*
+ * Host driver of the per-tick instruction counts (tools/target/report.py runs
+ * it under valgrind --tool=callgrind --collect-atstart=no; docs/target.md).
+ *
+ * Built from the same CMake source list as the firmware (firmware/CMakeLists.txt,
+ * option TWIP_TICKBENCH, host compiler, -O2). It initialises a firmware with its
+ * defaults, boots the MPU-6050 through a fake I2C device, holds the vehicle
+ * still and upright at the trajectory's start pose (UWB ranges from the default
+ * anchors every 20 ticks) until the gyro calibration is done and the position
+ * is initialised, arms, enters TRACK and runs 50 TRACK ticks. That state is
+ * the base of every measured tick; each scenario starts from a copy of it
+ * (twip_fw_t holds no pointers), so the scenarios are independent:
+ *
+ *   typical    no UWB range, no link byte, no telemetry frame due
+ *   uwb1       one new UWB range (one EKF range update)
+ *   uwb4       four new ranges (the least-squares fix + four EKF updates)
+ *   mavlink    one complete PARAM_SET frame parsed (TEL_ATT_HZ, allowed while
+ *              armed: applied, PARAM_VALUE echo queued) on the tick that
+ *              queues the most telemetry frames
+ *   worst      LINK_RX_BUDGET bytes of PARAM_SET frames (the most one tick
+ *              parses) + four new ranges + the most telemetry frames
+ *
+ * Only twip_step() is counted: collection is toggled on just before the
+ * measured call and off after it, then the counts are dumped under the
+ * scenario's name (CALLGRIND_DUMP_STATS_AT). Without valgrind the client
+ * requests are no-ops and the driver just runs. It exits non-zero when the
+ * firmware does not get to TRACK or a scenario did not do what it says.
+ *
+ * The vehicle does not move in this driver (static, exact sensor inputs): the
+ * counts are those of the code paths named above, not of a closed-loop run.
+ */
+#include <math.h>
+#include <stdio.h>
+#include <string.h>
+
+#include "twip/twip.h"
+#include <mavlink/twip/mavlink.h>
+
+#if defined(__has_include)
+#if __has_include(<valgrind/callgrind.h>)
+#include <valgrind/callgrind.h>
+#define HAVE_CALLGRIND 1
+#endif
+#endif
+#ifndef HAVE_CALLGRIND
+#define CALLGRIND_ZERO_STATS
+#define CALLGRIND_TOGGLE_COLLECT
+#define CALLGRIND_DUMP_STATS_AT(s) ((void)(s))
+#endif
+
+/* ---- a fake MPU-6050 on the I2C callbacks of board.h -------------------- */
+typedef struct {
+  uint8_t reg[128];
+} fake_mpu_t;
+
+static bool mpu_write(void *user, uint8_t dev, uint8_t reg, const uint8_t *data, uint16_t len)
+{
+  fake_mpu_t *m = user;
+  if (dev != TWIP_MPU_I2C_ADDR) {
+    return false;
+  }
+  for (uint16_t i = 0; i < len && reg + i < 128; i++) {
+    uint8_t v = data[i];
+    if (reg + i == TWIP_MPU_REG_PWR_MGMT_1 && (v & TWIP_MPU_PWR_RESET) != 0u) {
+      memset(m->reg, 0, sizeof m->reg); /* reset: registers to their defaults */
+      m->reg[TWIP_MPU_REG_WHO_AM_I] = TWIP_MPU_WHO_AM_I_VALUE;
+      v = TWIP_MPU_PWR_SLEEP;
+    }
+    m->reg[reg + i] = v;
+  }
+  return true;
+}
+
+static bool mpu_read(void *user, uint8_t dev, uint8_t reg, uint8_t *data, uint16_t len)
+{
+  const fake_mpu_t *m = user;
+  if (dev != TWIP_MPU_I2C_ADDR) {
+    return false;
+  }
+  for (uint16_t i = 0; i < len; i++) {
+    data[i] = (reg + i < 128) ? m->reg[reg + i] : 0u;
+  }
+  return true;
+}
+
+/* upright and still: +1 g on the sensor z axis at the configured ACCEL_FS */
+static void still_burst(const twip_fw_t *fw, uint8_t b[TWIP_IMU_BURST_LEN])
+{
+  const int32_t one_g = 16384 >> fw->cfg.boot.accel_fs_sel;
+  const int16_t v[7] = {0, 0, (int16_t)one_g, -3920 /* 25 degC: (25 - 36.53) x 340 */, 0, 0, 0};
+  for (int i = 0; i < 7; i++) {
+    b[2 * i] = (uint8_t)((uint16_t)v[i] >> 8);
+    b[2 * i + 1] = (uint8_t)((uint16_t)v[i] & 0xFFu);
+  }
+}
+
+static float g_pos[3];
+
+static void set_ranges(const twip_fw_t *fw, twip_inputs_t *in, uint8_t mask)
+{
+  in->uwb_new_mask = mask;
+  for (int i = 0; i < TWIP_UWB_N_ANCHORS; i++) {
+    const float *a = fw->cfg.uwb.anchor_m[i];
+    const float dx = g_pos[0] - a[0], dy = g_pos[1] - a[1], dz = g_pos[2] - a[2];
+    in->uwb_range_m[i] = sqrtf(dx * dx + dy * dy + dz * dz);
+  }
+}
+
+static twip_inputs_t g_in;
+static twip_outputs_t g_out;
+static uint32_t g_tick;
+
+/* one unmeasured tick (uwb: all four anchors' ranges new) */
+static void plain_tick(twip_fw_t *fw, bool uwb)
+{
+  g_in.tick = ++g_tick;
+  g_in.imu_ok = 1u;
+  still_burst(fw, g_in.imu_burst);
+  set_ranges(fw, &g_in, uwb ? 0xFu : 0u);
+  (void)twip_step(fw, &g_in, &g_out);
+}
+
+static int fail(const char *what)
+{
+  fprintf(stderr, "tickbench: %s\n", what);
+  return 1;
+}
+
+/* PARAM_SET TEL_ATT_HZ frame from the GCS (sysid 255); returns its length */
+static uint16_t param_set_frame(uint8_t *buf, uint8_t seq, float value)
+{
+  mavlink_message_t msg;
+  mavlink_status_t *st = mavlink_get_channel_status(MAVLINK_COMM_0);
+  st->current_tx_seq = seq;
+  char id[16] = "TEL_ATT_HZ";
+  mavlink_msg_param_set_pack(TWIP_LINK_GCS_SYSID, TWIP_LINK_GCS_COMPID, &msg, TWIP_LINK_SYSID,
+                             TWIP_LINK_COMPID, id, value, MAV_PARAM_TYPE_REAL32);
+  return mavlink_msg_to_send_buffer(buf, &msg);
+}
+
+static twip_fw_t g_base, g_work, g_probe;
+static uint32_t g_base_tick;
+static uint32_t g_tx0; /* tx_frames before the measured tick */
+
+/* the first of the next 200 ticks (offset >= 1) queuing no telemetry frame
+ * (want_max false) or the one queuing the most (want_max true) */
+static uint32_t probe_tick(bool want_max)
+{
+  g_probe = g_base;
+  uint32_t saved = g_tick;
+  g_tick = g_base_tick;
+  uint32_t best_k = 0, best_n = 0;
+  for (uint32_t k = 1; k <= 200; k++) {
+    const uint32_t before = g_probe.link.stats.tx_frames;
+    plain_tick(&g_probe, false);
+    const uint32_t n = g_probe.link.stats.tx_frames - before;
+    if (!want_max && n == 0u) {
+      best_k = k;
+      break;
+    }
+    if (want_max && n > best_n) {
+      best_n = n;
+      best_k = k;
+    }
+  }
+  g_tick = saved;
+  return best_k;
+}
+
+/* step the work copy to the tick before offset k, then the measured tick */
+static void measured(const char *name, uint32_t k, uint8_t uwb_mask, const uint8_t *rx, uint32_t n_rx)
+{
+  g_work = g_base;
+  g_tick = g_base_tick;
+  for (uint32_t i = 1; i < k; i++) {
+    plain_tick(&g_work, false);
+  }
+  if (n_rx > 0u) {
+    (void)twip_link_rx(&g_work, rx, n_rx);
+  }
+  g_in.tick = ++g_tick;
+  g_in.imu_ok = 1u;
+  still_burst(&g_work, g_in.imu_burst);
+  set_ranges(&g_work, &g_in, uwb_mask);
+  g_tx0 = g_work.link.stats.tx_frames;
+  CALLGRIND_ZERO_STATS;
+  CALLGRIND_TOGGLE_COLLECT;
+  (void)twip_step(&g_work, &g_in, &g_out);
+  CALLGRIND_TOGGLE_COLLECT;
+  CALLGRIND_DUMP_STATS_AT(name);
+}
+
+int main(void)
+{
+  static fake_mpu_t mpu;
+  twip_cfg_t cfg;
+  twip_cfg_defaults(&cfg);
+  if (twip_init(&g_base, &cfg) != TWIP_OK) {
+    return fail("twip_init failed");
+  }
+  float x, y, d;
+  if (twip_get_start_pose(&g_base, &x, &y, &d) != TWIP_OK) {
+    return fail("no start pose");
+  }
+  if (twip_param_write(&g_base, (uint32_t)twip_param_index("EST_YAW0"), d) != TWIP_OK) {
+    return fail("EST_YAW0 refused");
+  }
+  g_pos[0] = x;
+  g_pos[1] = y;
+  g_pos[2] = g_base.cfg.ctrl.plant.r_m + g_base.cfg.tag_height_m;
+
+  mpu.reg[TWIP_MPU_REG_WHO_AM_I] = TWIP_MPU_WHO_AM_I_VALUE;
+  mpu.reg[TWIP_MPU_REG_PWR_MGMT_1] = TWIP_MPU_PWR_SLEEP;
+  const twip_board_t board = {mpu_write, mpu_read, NULL, &mpu};
+  if (twip_imu_boot(&g_base, &board) != TWIP_OK) {
+    return fail("IMU boot failed");
+  }
+  const uint32_t n_boot = (uint32_t)(g_base.cfg.cal_time_s * g_base.cfg.rate_hz) + 200u;
+  for (uint32_t i = 0; i < n_boot; i++) {
+    plain_tick(&g_base, (g_tick % 20u) == 0u);
+  }
+  if (twip_arm(&g_base, true) != TWIP_OK) {
+    fprintf(stderr, "arm refused: reason %u\n", (unsigned)twip_arm_check(&g_base));
+    return fail("arm refused");
+  }
+  if (twip_set_mode(&g_base, TWIP_MODE_TRACK) != TWIP_OK) {
+    fprintf(stderr, "TRACK refused: reason %u\n", (unsigned)twip_mode_check(&g_base, TWIP_MODE_TRACK));
+    return fail("TRACK refused");
+  }
+  for (uint32_t i = 0; i < 50u; i++) {
+    plain_tick(&g_base, false);
+  }
+  if (twip_get_mode(&g_base) != TWIP_MODE_TRACK) {
+    return fail("left TRACK");
+  }
+  g_base_tick = g_tick;
+
+  /* the link frames */
+  static uint8_t one[MAVLINK_MAX_PACKET_LEN];
+  const uint16_t n_one = param_set_frame(one, 0u, 12.0f);
+  static uint8_t flood[TWIP_LINK_RX_BUF];
+  uint32_t n_flood = 0, n_frames = 0;
+  const uint32_t budget = g_base.cfg.link.rx_budget;
+  while (n_flood + n_one <= budget) {
+    n_flood += param_set_frame(flood + n_flood, (uint8_t)(1u + n_frames), 10.0f + (float)(n_frames % 5u));
+    n_frames++;
+  }
+
+  const uint32_t k_quiet = probe_tick(false);
+  const uint32_t k_tel = probe_tick(true);
+  if (k_quiet == 0u || k_tel == 0u) {
+    return fail("no quiet / telemetry tick found");
+  }
+  int rc = 0;
+  const struct {
+    const char *name;
+    uint32_t k;
+    uint8_t uwb;
+    const uint8_t *rx;
+    uint32_t n_rx;
+    uint32_t want_frames_in;
+  } sc[] = {
+    {"typical", k_quiet, 0u, NULL, 0u, 0u},
+    {"uwb1", k_quiet, 0x1u, NULL, 0u, 0u},
+    {"uwb4", k_quiet, 0xFu, NULL, 0u, 0u},
+    {"mavlink", k_tel, 0u, one, n_one, 1u},
+    {"worst", k_tel, 0xFu, flood, n_flood, n_frames},
+  };
+  for (size_t i = 0; i < sizeof sc / sizeof sc[0]; i++) {
+    const uint32_t handled0 = g_base.link.stats.rx_handled;
+    measured(sc[i].name, sc[i].k, sc[i].uwb, sc[i].rx, sc[i].n_rx);
+    twip_link_stats_t st;
+    (void)twip_link_get_stats(&g_work, &st);
+    const uint32_t handled = st.rx_handled - handled0;
+    const bool ok = g_out.mode == TWIP_MODE_TRACK && g_out.status == TWIP_OK && handled == sc[i].want_frames_in;
+    printf("%-8s tick %lu: rx %lu bytes, frames handled %lu, tx queued %lu frames, uwb mask 0x%x, fix %d, status %ld%s\n",
+           sc[i].name, (unsigned long)g_in.tick, (unsigned long)sc[i].n_rx, (unsigned long)handled,
+           (unsigned long)(st.tx_frames - g_tx0), (unsigned)sc[i].uwb,
+           (g_out.flags & TWIP_FLAG_UWB_FIX) != 0u, (long)g_out.status, ok ? "" : "  <-- UNEXPECTED");
+    if (!ok) {
+      rc = 1;
+    }
+  }
+  return rc;
+}
