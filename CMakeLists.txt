@@ -38,3 +38,6 @@ add_custom_target(twip_target_report ALL
   WORKING_DIRECTORY ${CMAKE_SOURCE_DIR}
   USES_TERMINAL
   VERBATIM)
+if(TARGET firmware_qemu.elf)
+  add_dependencies(twip_target_report firmware_qemu.elf)
+endif()

@@ -66,6 +66,9 @@ if(TWIP_LINK)
   set(TWIP_MAV_XML_DIR ${CMAKE_CURRENT_BINARY_DIR}/mavlink_xml)
   set(TWIP_MAV_GEN_DIR ${CMAKE_CURRENT_BINARY_DIR}/generated)
   set(TWIP_MAV_STAMP ${TWIP_MAV_GEN_DIR}/mavlink/twip/mavlink.h)
+  if(TWIP_HAS_PARENT)
+    set(TWIP_MAV_GEN_DIR ${TWIP_MAV_GEN_DIR} PARENT_SCOPE) # firmware/target's QEMU bench image
+  endif()
   add_custom_command(
     OUTPUT ${TWIP_MAV_STAMP}
     COMMAND ${CMAKE_COMMAND} -E remove_directory ${TWIP_MAV_GEN_DIR}/mavlink
@@ -88,14 +91,12 @@ if(TWIP_LINK)
   set_property(SOURCE src/link.c APPEND PROPERTY OBJECT_DEPENDS ${TWIP_MAV_STAMP})
 endif()
 
-if(TWIP_TICKBENCH AND NOT CMAKE_CROSSCOMPILING)
+if(TWIP_TICKBENCH AND TWIP_LINK AND NOT CMAKE_CROSSCOMPILING)
   add_executable(twip_tickbench ${CMAKE_CURRENT_SOURCE_DIR}/../tools/target/tickbench.c)
   target_link_libraries(twip_tickbench PRIVATE twip)
   set_target_properties(twip_tickbench PROPERTIES C_STANDARD 11 C_STANDARD_REQUIRED ON C_EXTENSIONS OFF)
-  if(TWIP_LINK)
-    # the driver packs its MAVLink frames with the generated headers
-    add_dependencies(twip_tickbench twip_mavlink_headers)
-    target_include_directories(twip_tickbench SYSTEM PRIVATE ${TWIP_MAV_GEN_DIR})
-    target_compile_definitions(twip_tickbench PRIVATE TWIP_HAVE_MAVLINK=1)
-  endif()
+  # the driver packs its MAVLink frames with the generated headers
+  add_dependencies(twip_tickbench twip_mavlink_headers)
+  target_include_directories(twip_tickbench SYSTEM PRIVATE ${TWIP_MAV_GEN_DIR})
+  target_compile_definitions(twip_tickbench PRIVATE TWIP_HAVE_MAVLINK=1)
 endif()

@@ -51,6 +51,12 @@ void UsageFault_Handler(void) __attribute__((weak, alias("Default_Handler")));
 void SVC_Handler(void) __attribute__((weak, alias("Default_Handler")));
 void DebugMon_Handler(void) __attribute__((weak, alias("Default_Handler")));
 void PendSV_Handler(void) __attribute__((weak, alias("Default_Handler")));
+/* Strong definitions in main.c / board_stm32.c; weak here so the QEMU bench
+ * image (tools/target/tickbench.c) links without the board layer.
+ * report.py checks that firmware.elf's SysTick_Handler is not Default_Handler. */
+void SysTick_Handler(void) __attribute__((weak, alias("Default_Handler")));
+void USART2_IRQHandler(void) __attribute__((weak, alias("Default_Handler")));
+void USART3_IRQHandler(void) __attribute__((weak, alias("Default_Handler")));
 
 typedef void (*twip_vector_t)(void);
 

@@ -126,10 +126,10 @@ def doubles_and_heap(rep: Report, a) -> None:
     rep.line("heap symbols (malloc, free, _sbrk, _malloc_r, ...)", len(heap), 0, "")
     for h in heap:
         print("    " + h)
-    vec = [n for _t, n in tc.nm_symbols(run([a.nm, str(a.elf)])) if n == "twip_vector_table"]
-    if not vec:
-        rep.failures.append("twip_vector_table missing from the image")
-    print(f"  vector table symbol: {'twip_vector_table' if vec else 'MISSING'}")
+    probs = tc.vector_problems(run([a.nm, str(a.elf)]))
+    rep.failures += probs
+    print("  vector table: " + ("twip_vector_table at the flash origin; Reset/SysTick/USART2/USART3 handlers are "
+                                "the image's own (not Default_Handler)" if not probs else "; ".join(probs)))
 
 
 def stack(rep: Report, a, budgets) -> None:
@@ -137,11 +137,12 @@ def stack(rep: Report, a, budgets) -> None:
     dis = run([a.objdump, "-d", str(a.elf)])
     funcs = tc.parse_objdump_functions(dis)
     su = []
-    for p in sorted(a.build_dir.rglob("*.su")):
+    obj_dirs = [a.build_dir / "firmware/CMakeFiles/twip.dir", a.build_dir / "firmware/target/CMakeFiles/firmware.elf.dir"]
+    for p in sorted(q for d in obj_dirs for q in d.rglob("*.su")):
         su += tc.parse_su(tc.read(p))
     tc.apply_su(funcs, su)
     ci_indirect = set()
-    for p in sorted(a.build_dir.rglob("*.ci")):
+    for p in sorted(q for d in obj_dirs for q in d.rglob("*.ci")):
         ci_indirect.update(tc.parse_ci_indirect(tc.read(p)))
     biggest = max(funcs.values(), key=lambda f: f.frame or 0)
     rep.line(f"largest frame ({biggest.name})", biggest.frame or 0, budgets["frame"], "B")
@@ -252,6 +253,12 @@ def qemu(rep: Report, a) -> None:
     p = subprocess.run([sys.executable, str(script), "--build-dir", str(a.build_dir)], capture_output=True, text=True)
     print("\n".join("  " + line for line in (p.stdout + p.stderr).strip().splitlines()))
     rep.figures["qemu"] = {"rc": p.returncode, "out": p.stdout}
+    if p.returncode == 1:
+        rep.failures.append("the QEMU run failed")
+    elif p.returncode == 0:
+        m = [int(x) for x in __import__("re").findall(r"typical\s+(\d+) instructions", p.stdout)]
+        if m:
+            print(f"  typical tick at 200 Hz, 1 instruction/cycle: {m[0] * 200 / 168e6 * 100:.2f} % of a 168 MHz core")
 
 
 def main(argv=None) -> int:

@@ -91,6 +91,25 @@ def heap_symbols_in_nm(text: str) -> list[str]:
     return sorted({n for t, n in nm_symbols(text) if n in HEAP_SYMBOLS})
 
 
+def vector_problems(nm_text: str) -> list[str]:
+    """The image's vector table is at the flash origin and its handlers are
+    the real ones (startup.c's weak aliases point to Default_Handler)."""
+    addr = {}
+    for line in nm_text.splitlines():
+        parts = line.split()
+        if len(parts) == 3:
+            addr[parts[2]] = int(parts[0], 16)
+    probs = []
+    if addr.get("twip_vector_table") != FLASH_ORIGIN:
+        probs.append("twip_vector_table missing or not at the flash origin 0x08000000")
+    for h in ("Reset_Handler", "SysTick_Handler", "USART2_IRQHandler", "USART3_IRQHandler"):
+        if h not in addr:
+            probs.append(f"{h} missing")
+        elif addr[h] == addr.get("Default_Handler"):
+            probs.append(f"{h} is Default_Handler (its definition was not linked)")
+    return probs
+
+
 # ---- sections and memory ----------------------------------------------------
 @dataclass
 class Section:

@@ -30,12 +30,62 @@
  * counts are those of the code paths named above, not of a closed-loop run.
  */
 #include <math.h>
-#include <stdio.h>
 #include <string.h>
 
 #include "twip/twip.h"
 #include <mavlink/twip/mavlink.h>
 
+/* ---- output and measurement: host (stdio + callgrind client requests) or
+ *      the QEMU image (semihosting + SysTick under -icount) ---------------- */
+#ifdef TWIP_TICKBENCH_QEMU
+/* ARM semihosting (SYS_WRITE0 = 0x04, SYS_EXIT = 0x18; "Semihosting for
+ * AArch32 and AArch64", ARM DUI 0058 / IHI 0102): bkpt 0xAB on M-profile. */
+static int32_t semihost(uint32_t op, const void *arg)
+{
+  register uint32_t r0 __asm__("r0") = op;
+  register const void *r1 __asm__("r1") = arg;
+  __asm__ volatile("bkpt 0xAB" : "+r"(r0) : "r"(r1) : "memory");
+  return (int32_t)r0;
+}
+static void out_str(const char *s) { (void)semihost(0x04u, s); }
+static void out_u32(uint32_t v)
+{
+  char buf[12];
+  int i = 11;
+  buf[i] = '\0';
+  do {
+    buf[--i] = (char)('0' + (v % 10u));
+    v /= 10u;
+  } while (v != 0u && i > 0);
+  out_str(&buf[i]);
+}
+static void qemu_exit(uint32_t code)
+{
+  /* r1 = ADP_Stopped_ApplicationExit (0x20026): QEMU exits with status 0;
+   * ADP_Stopped_InternalError (0x20024): status 1 */
+  (void)semihost(0x18u, (const void *)(uintptr_t)(code == 0u ? 0x20026u : 0x20024u));
+}
+#define SYST_CSR (*(volatile uint32_t *)0xE000E010u)
+#define SYST_RVR (*(volatile uint32_t *)0xE000E014u)
+#define SYST_CVR (*(volatile uint32_t *)0xE000E018u)
+static uint32_t g_t0;
+static uint32_t g_overhead;
+static uint32_t g_counts;
+#define MEASURE_BEGIN() (g_t0 = SYST_CVR)
+#define MEASURE_END(name) (g_counts = ((g_t0 - SYST_CVR) & 0xFFFFFFu), report_counts(name))
+static void report_counts(const char *name)
+{
+  if (name == NULL) {
+    return;
+  }
+  out_str("qemu ");
+  out_str(name);
+  out_str(" systick ");
+  out_u32(g_counts - g_overhead);
+  out_str("\n");
+}
+#else
+#include <stdio.h>
 #if defined(__has_include)
 #if __has_include(<valgrind/callgrind.h>)
 #include <valgrind/callgrind.h>
@@ -46,6 +96,11 @@
 #define CALLGRIND_ZERO_STATS
 #define CALLGRIND_TOGGLE_COLLECT
 #define CALLGRIND_DUMP_STATS_AT(s) ((void)(s))
+#endif
+static void out_str(const char *s) { fputs(s, stdout); }
+static void out_u32(uint32_t v) { printf("%lu", (unsigned long)v); }
+#define MEASURE_BEGIN() do { CALLGRIND_ZERO_STATS; CALLGRIND_TOGGLE_COLLECT; } while (0)
+#define MEASURE_END(name) do { CALLGRIND_TOGGLE_COLLECT; CALLGRIND_DUMP_STATS_AT(name); } while (0)
 #endif
 
 /* ---- a fake MPU-6050 on the I2C callbacks of board.h -------------------- */
@@ -122,7 +177,9 @@ static void plain_tick(twip_fw_t *fw, bool uwb)
 
 static int fail(const char *what)
 {
-  fprintf(stderr, "tickbench: %s\n", what);
+  out_str("tickbench: ");
+  out_str(what);
+  out_str("\n");
   return 1;
 }
 
@@ -183,14 +240,12 @@ static void measured(const char *name, uint32_t k, uint8_t uwb_mask, const uint8
   still_burst(&g_work, g_in.imu_burst);
   set_ranges(&g_work, &g_in, uwb_mask);
   g_tx0 = g_work.link.stats.tx_frames;
-  CALLGRIND_ZERO_STATS;
-  CALLGRIND_TOGGLE_COLLECT;
+  MEASURE_BEGIN();
   (void)twip_step(&g_work, &g_in, &g_out);
-  CALLGRIND_TOGGLE_COLLECT;
-  CALLGRIND_DUMP_STATS_AT(name);
+  MEASURE_END(name);
 }
 
-int main(void)
+static int bench(void)
 {
   static fake_mpu_t mpu;
   twip_cfg_t cfg;
@@ -220,11 +275,15 @@ int main(void)
     plain_tick(&g_base, (g_tick % 20u) == 0u);
   }
   if (twip_arm(&g_base, true) != TWIP_OK) {
-    fprintf(stderr, "arm refused: reason %u\n", (unsigned)twip_arm_check(&g_base));
+    out_str("arm refused: reason ");
+    out_u32(twip_arm_check(&g_base));
+    out_str("\n");
     return fail("arm refused");
   }
   if (twip_set_mode(&g_base, TWIP_MODE_TRACK) != TWIP_OK) {
-    fprintf(stderr, "TRACK refused: reason %u\n", (unsigned)twip_mode_check(&g_base, TWIP_MODE_TRACK));
+    out_str("TRACK refused: reason ");
+    out_u32(twip_mode_check(&g_base, TWIP_MODE_TRACK));
+    out_str("\n");
     return fail("TRACK refused");
   }
   for (uint32_t i = 0; i < 50u; i++) {
@@ -273,13 +332,57 @@ int main(void)
     (void)twip_link_get_stats(&g_work, &st);
     const uint32_t handled = st.rx_handled - handled0;
     const bool ok = g_out.mode == TWIP_MODE_TRACK && g_out.status == TWIP_OK && handled == sc[i].want_frames_in;
-    printf("%-8s tick %lu: rx %lu bytes, frames handled %lu, tx queued %lu frames, uwb mask 0x%x, fix %d, status %ld%s\n",
-           sc[i].name, (unsigned long)g_in.tick, (unsigned long)sc[i].n_rx, (unsigned long)handled,
-           (unsigned long)(st.tx_frames - g_tx0), (unsigned)sc[i].uwb,
-           (g_out.flags & TWIP_FLAG_UWB_FIX) != 0u, (long)g_out.status, ok ? "" : "  <-- UNEXPECTED");
+    out_str(sc[i].name);
+    out_str(": tick ");
+    out_u32(g_in.tick);
+    out_str(", rx ");
+    out_u32(sc[i].n_rx);
+    out_str(" bytes, frames handled ");
+    out_u32(handled);
+    out_str(", tx queued ");
+    out_u32(st.tx_frames - g_tx0);
+    out_str(" frames, uwb mask ");
+    out_u32(sc[i].uwb);
+    out_str(", fix ");
+    out_u32((g_out.flags & TWIP_FLAG_UWB_FIX) != 0u);
+    out_str(ok ? ", as expected\n" : ", UNEXPECTED\n");
     if (!ok) {
       rc = 1;
     }
   }
   return rc;
 }
+
+#ifdef TWIP_TICKBENCH_QEMU
+void SysTick_Handler(void);
+void SysTick_Handler(void) {}
+int main(void);
+int main(void)
+{
+  /* SysTick free-running from the processor clock, no interrupt */
+  SYST_RVR = 0xFFFFFFu;
+  SYST_CVR = 0u;
+  SYST_CSR = 5u; /* CLKSOURCE | ENABLE */
+  MEASURE_BEGIN();
+  MEASURE_END(NULL);
+  g_overhead = g_counts;
+  out_str("qemu overhead systick ");
+  out_u32(g_overhead);
+  out_str("\n");
+  /* calibration: 10,000 iterations of a 2-instruction loop = 20,000 instructions */
+  uint32_t n = 10000u;
+  MEASURE_BEGIN();
+  __asm__ volatile("1: subs %0, %0, #1\n\tbne 1b" : "+r"(n) : : "cc");
+  MEASURE_END("calib20000");
+  const int rc = bench();
+  out_str(rc == 0 ? "qemu done\n" : "qemu FAILED\n");
+  qemu_exit((uint32_t)rc);
+  for (;;) {
+  }
+}
+#else
+int main(void)
+{
+  return bench();
+}
+#endif
