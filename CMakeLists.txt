@@ -31,7 +31,7 @@ add_custom_target(twip_target_report ALL
           --build-dir ${CMAKE_BINARY_DIR}
           --elf $<TARGET_FILE:firmware.elf>
           --map ${CMAKE_BINARY_DIR}/firmware/target/firmware.map
-          --objdump ${CMAKE_OBJDUMP} --nm ${CMAKE_NM}
+          --objdump ${CMAKE_OBJDUMP} --nm ${CMAKE_NM} --cc ${CMAKE_C_COMPILER}
           --python ${Python3_EXECUTABLE}
           ${TWIP_REPORT_ARGS}
   DEPENDS firmware.elf

@@ -100,8 +100,40 @@ def memory(rep: Report, a, budgets) -> None:
         print(f"  {name:<30} {d['text']:>7} {d['rodata']:>7} {d['data']:>7} {d['bss']:>7} {flash:>7} {ram:>7}")
     top_ram = sorted(grouped.items(), key=lambda kv: -(kv[1]["data"] + kv[1]["bss"]))[:5]
     print("  top 5 RAM: " + ", ".join(f"{n} {d['data'] + d['bss']} B" for n, d in top_ram))
+    fw_sizes(rep, a)
     libm = sorted(n for n in mods if n.startswith("libm.a("))
     print("  newlib libm members linked: " + ", ".join(m[7:-1] for m in libm))
+
+
+FW_MEMBERS = ("link", "cfg", "scratch_cfg", "scratch", "est", "ctrl", "uwb", "odo", "cal", "att", "traj",
+              "imu", "boot", "state", "ref", "ctrl_out", "uwb_fix", "imu_sample")
+
+
+def fw_sizes(rep: Report, a) -> None:
+    """The firmware's state is one twip_fw_t (main.c's s_fw): its members'
+    sizes on the target, compiled with the cross compiler and read back with nm -S."""
+    if not a.cc:
+        return
+    with tempfile.TemporaryDirectory() as td:
+        src = Path(td) / "sz.c"
+        lines = ['#include "twip/twip.h"', "#define SZ(m) const unsigned char twip_sz_##m[sizeof(((twip_fw_t *)0)->m)] = {1};"]
+        lines += [f"SZ({m})" for m in FW_MEMBERS]
+        lines.append("const unsigned char twip_sz_total[sizeof(twip_fw_t)] = {1};")
+        src.write_text("\n".join(lines) + "\n")
+        obj = Path(td) / "sz.o"
+        run([a.cc, "-mcpu=cortex-m4", "-mthumb", "-mfpu=fpv4-sp-d16", "-mfloat-abi=hard", "-c",
+             f"-I{ROOT / 'firmware' / 'include'}", str(src), "-o", str(obj)])
+        sizes = {}
+        for line in run([a.nm, "-S", str(obj)]).splitlines():
+            parts = line.split()
+            if len(parts) == 4 and parts[3].startswith("twip_sz_"):
+                sizes[parts[3][8:]] = int(parts[1], 16)
+    total = sizes.pop("total", 0)
+    rep.figures["fw_object"] = {"total": total, **sizes}
+    rest = total - sum(sizes.values())
+    top = sorted(sizes.items(), key=lambda kv: -kv[1])
+    print(f"\n  twip_fw_t (main.c s_fw) = {total} B on the target; by member (module):")
+    print("    " + ", ".join(f"{k} {v}" for k, v in top) + f", other fields/padding {rest}")
 
 
 def doubles_and_heap(rep: Report, a) -> None:
@@ -268,6 +300,7 @@ def main(argv=None) -> int:
     ap.add_argument("--map", type=Path, required=True)
     ap.add_argument("--objdump", default="arm-none-eabi-objdump")
     ap.add_argument("--nm", default="arm-none-eabi-nm")
+    ap.add_argument("--cc", default=shutil.which("arm-none-eabi-gcc"), help="cross compiler (twip_fw_t member sizes)")
     ap.add_argument("--python", default=sys.executable)
     ap.add_argument("--no-callgrind", action="store_true", help="skip the host instruction counts")
     ap.add_argument("--no-qemu", action="store_true")
