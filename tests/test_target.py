@@ -216,7 +216,8 @@ def image(tmp_path_factory):
     subprocess.run(["cmake", "-S", str(ROOT), "-B", str(b), f"-DCMAKE_TOOLCHAIN_FILE={ROOT}/cmake/arm-none-eabi.cmake",
                     "-DCMAKE_BUILD_TYPE=MinSizeRel", f"-DPython3_EXECUTABLE={sys.executable}"],
                    check=True, capture_output=True)
-    subprocess.run(["cmake", "--build", str(b), "--target", "firmware.elf"], check=True, capture_output=True)
+    subprocess.run(["cmake", "--build", str(b), "--target", "firmware.elf", "firmware_qemu.elf"],
+                   check=True, capture_output=True)
     return b
 
 
@@ -249,6 +250,16 @@ def test_report_passes_on_the_image_and_fails_over_budget(image):
     for budget in ("flash=1024", "ram=1024", "tick_stack=256", "frame=64"):
         bad = _report(image, "--budget", budget)
         assert bad.returncode == 1 and "OVER BUDGET" in bad.stdout, budget
+
+
+@pytest.mark.skipif(shutil.which("qemu-system-arm") is None, reason="needs qemu-system-arm")
+def test_tick_scenarios_run_on_qemu_stm32f405(image):
+    p = subprocess.run([sys.executable, str(ROOT / "tools/target/qemu_tick.py"), "--build-dir", str(image)],
+                       capture_output=True, text=True, timeout=300)
+    assert p.returncode == 0, p.stdout + p.stderr
+    n = {k: int(v) for k, v in re.findall(r"^\s+(\w+)\s+(\d+) instructions$", p.stdout, re.M)}
+    assert set(n) == {"typical", "uwb1", "uwb4", "mavlink", "worst"}
+    assert n["typical"] < n["uwb1"] < n["uwb4"] and n["typical"] < n["mavlink"] < n["worst"]
 
 
 # ---- host instruction counts ---------------------------------------------------------
