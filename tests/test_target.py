@@ -258,8 +258,9 @@ def test_tick_scenarios_run_on_qemu_stm32f405(image):
                        capture_output=True, text=True, timeout=300)
     assert p.returncode == 0, p.stdout + p.stderr
     n = {k: int(v) for k, v in re.findall(r"^\s+(\w+)\s+(\d+) instructions$", p.stdout, re.M)}
-    assert set(n) == {"typical", "uwb1", "uwb4", "mavlink", "worst"}
-    assert n["typical"] < n["uwb1"] < n["uwb4"] and n["typical"] < n["mavlink"] < n["worst"]
+    assert set(n) == {"typical", "uwb1", "uwb4", "mavlink", "combined", "worst"}
+    assert n["typical"] < n["uwb1"] < n["uwb4"] < n["combined"] < n["worst"]
+    assert n["typical"] < n["mavlink"] < n["combined"]
 
 
 # ---- host instruction counts ---------------------------------------------------------
@@ -276,6 +277,7 @@ def test_tick_driver_runs_under_callgrind(tmp_path):
     assert all("as expected" in line for line in counts["driver_log"]), counts["driver_log"]
     # more work costs more instructions; the budgets are the issue's
     assert counts["typical"] < counts["uwb1"] < counts["uwb4"]
-    assert counts["typical"] < counts["mavlink"] < counts["worst"]
+    assert counts["typical"] < counts["mavlink"] < counts["combined"] < counts["worst"]
+    assert counts["uwb4"] < counts["combined"]
     assert counts["typical"] <= tc.BUDGETS["typical_instr"]
-    assert max(counts[k] for k in ("uwb1", "uwb4", "mavlink")) <= tc.BUDGETS["worst_instr"]
+    assert max(counts[k] for k in ("uwb1", "uwb4", "mavlink", "combined")) <= tc.BUDGETS["worst_instr"]

@@ -23,7 +23,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-SCENARIOS = ("typical", "uwb1", "uwb4", "mavlink", "worst")
+SCENARIOS = ("typical", "uwb1", "uwb4", "mavlink", "combined", "worst")
 
 
 def parse(out: str) -> dict:

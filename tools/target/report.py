@@ -240,11 +240,12 @@ def callgrind(rep: Report, a, budgets) -> None:
     names = {"typical": "typical tick (no UWB, no link, no telemetry)",
              "uwb1": "tick with one UWB range",
              "uwb4": "tick with four UWB ranges (LS fix + 4 EKF updates)",
-             "mavlink": "tick parsing a PARAM_SET frame + telemetry"}
+             "mavlink": "tick parsing a PARAM_SET frame + telemetry",
+             "combined": "PARAM_SET frame + telemetry + four ranges"}
     rep.line(names["typical"], counts["typical"], budgets["typical_instr"], "instr")
-    for k in ("uwb1", "uwb4", "mavlink"):
+    for k in ("uwb1", "uwb4", "mavlink", "combined"):
         rep.line(names[k], counts[k], budgets["worst_instr"], "instr")
-    worst3 = max(counts[k] for k in ("typical", "uwb1", "uwb4", "mavlink"))
+    worst3 = max(counts[k] for k in ("typical", "uwb1", "uwb4", "mavlink", "combined"))
     rep.line("worst of these ticks", worst3, budgets["worst_instr"], "instr")
     print(f"  {'flood bound: LINK_RX_BUDGET of PARAM_SETs + 4 ranges':<44} {counts['worst']:>10} instr  "
           f"(reported, not gated: {counts['worst'] / budgets['worst_instr']:.1f} x the 25,000 target; docs/target.md)")
@@ -266,7 +267,7 @@ def tickbench_counts(exe: Path) -> dict:
             trig = tc.callgrind_trigger(text)
             if trig.startswith("Client Request:"):
                 counts[trig.split(":", 1)[1].strip()] = tc.callgrind_total(text)
-        missing = {"typical", "uwb1", "uwb4", "mavlink", "worst"} - set(counts)
+        missing = {"typical", "uwb1", "uwb4", "mavlink", "combined", "worst"} - set(counts)
         if missing:
             raise SystemExit(f"tickbench: no callgrind dump for {sorted(missing)}")
         counts["driver_log"] = p.stdout.strip().splitlines()

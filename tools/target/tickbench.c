@@ -17,6 +17,7 @@
  *   mavlink    one complete PARAM_SET frame parsed (TEL_ATT_HZ, allowed while
  *              armed: applied, PARAM_VALUE echo queued) on the tick that
  *              queues the most telemetry frames
+ *   combined   mavlink + four new ranges: every tick path at once, one frame
  *   worst      LINK_RX_BUDGET bytes of PARAM_SET frames (the most one tick
  *              parses) + four new ranges + the most telemetry frames
  *
@@ -323,6 +324,7 @@ static int bench(void)
     {"uwb1", k_quiet, 0x1u, NULL, 0u, 0u},
     {"uwb4", k_quiet, 0xFu, NULL, 0u, 0u},
     {"mavlink", k_tel, 0u, one, n_one, 1u},
+    {"combined", k_tel, 0xFu, one, n_one, 1u},
     {"worst", k_tel, 0xFu, flood, n_flood, n_frames},
   };
   for (size_t i = 0; i < sizeof sc / sizeof sc[0]; i++) {
