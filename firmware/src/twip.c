@@ -1049,3 +1049,17 @@ twip_status_t twip_get_start_pose(const twip_fw_t *fw, float *x_m, float *y_m, f
   }
   return twip_traj_start_pose(&fw->traj, x_m, y_m, delta_rad);
 }
+
+uint32_t twip_step_batch(twip_fw_t *fws, const twip_inputs_t *in, twip_outputs_t *out, uint32_t n)
+{
+  uint32_t n_err = 0u;
+  if (fws == NULL || in == NULL || out == NULL) {
+    return n;
+  }
+  for (uint32_t i = 0u; i < n; i++) {
+    if (twip_step(&fws[i], &in[i], &out[i]) != TWIP_OK) {
+      n_err++;
+    }
+  }
+  return n_err;
+}

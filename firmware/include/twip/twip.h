@@ -280,4 +280,13 @@ twip_status_t twip_get_ref(const twip_fw_t *fw, twip_ref_t *out);
 /** Start pose of the configured trajectory (where the SIL places the vehicle). */
 twip_status_t twip_get_start_pose(const twip_fw_t *fw, float *x_m, float *y_m, float *delta_rad);
 
+/**
+ * Step n firmware instances (a batch of vehicles, one tick each): fws[i] runs
+ * twip_step() on in[i] and writes out[i] (its status in out[i].status). The
+ * three arrays are caller-owned and contiguous (e.g. numpy-owned memory).
+ * Returns how many vehicles' steps did not return TWIP_OK; a NULL array
+ * steps nothing and returns n.
+ */
+uint32_t twip_step_batch(twip_fw_t *fws, const twip_inputs_t *in, twip_outputs_t *out, uint32_t n);
+
 #endif /* TWIP_TWIP_H */
