@@ -60,7 +60,7 @@ class CMakeCffiBuild(build_ext):
         ffi.emit_c_code(str(c_file))
         for ext in self.extensions:
             if ext.name == "pytwip._twip":
-                ext.sources = [str(c_file)]
+                ext.sources = [str(c_file)] + _ffi_spec.SIM_SOURCES
                 ext.include_dirs = _ffi_spec.include_dirs(ROOT / "firmware", fw_build)
                 ext.extra_objects = [str(lib)]
                 ext.depends = [str(lib)]  # relink when only a firmware .c changed

@@ -286,6 +286,32 @@ class BatchPlant:
         self.state[6] += (-m12 * b1 + self.Q * b2) / det
 
 
+def plant_consts(p: BatchPlant) -> np.ndarray:
+    """The (TWIP_SIM_NCONST, N) constants array of the C kernel (twip_sim.h)."""
+    rows = (p.m, p.l, p.r, p.D, p.g, p.P, p.Q, p.alpha, p.PQ, p.ml, p.ml2, p.m2l2)
+    if len(rows) != lib.TWIP_SIM_NCONST:
+        raise RuntimeError("twip_sim.h and hil_sim.batch disagree on the constants")
+    return np.ascontiguousarray(np.stack(rows), dtype=np.float64)
+
+
+def plant_step_c(p: BatchPlant, tau_l, tau_r, h: float, substeps: int = 1) -> np.ndarray:
+    """One call of the C kernel on a BatchPlant's state (no actuator lag);
+    returns the accelerations (3, N). For tests and benchmarks."""
+    n = p.state.shape[1]
+    if not p.state.flags.c_contiguous:
+        raise ValueError("state must be C-contiguous")
+    cmd = np.ascontiguousarray(np.stack([np.broadcast_to(tau_l, n), np.broadcast_to(tau_r, n)]),
+                               dtype=np.float64)
+    y = cmd.copy()
+    a = np.ones(n)
+    acc = np.zeros((3, n))
+    consts = plant_consts(p)
+    dp = lambda arr: ffi.cast("double *", ffi.from_buffer(arr))  # noqa: E731
+    lib.twip_sim_plant_step(dp(p.state), dp(cmd), dp(y), dp(a), dp(consts), n, float(h),
+                            int(substeps), dp(acc))
+    return acc
+
+
 # ----------------------------------------------------------------- sensors, vectorised
 def _round_sat16(x: np.ndarray) -> np.ndarray:
     """As hil_sim.sensors._to_int16: round half away from zero, saturate to int16."""
@@ -321,7 +347,7 @@ def run_batch(traj: str = "circle", ctrl: str = "2S-B", n: Optional[int] = None,
               params: Optional[Mapping[str, object]] = None,
               hold_s: float = HOLD_S, theta0_rad: float = THETA0_RAD,
               plant_rate_hz: float = PLANT_RATE_HZ, log_every: int = 4,
-              noise_block: int = 1000, progress=None) -> BatchResult:
+              noise_block: int = 1000, plant_engine: str = "c", progress=None) -> BatchResult:
     """Run N closed-loop vehicles together; returns per-vehicle metrics.
 
     ``seeds``: N ints (default 0..N-1); ``n`` defaults to len(seeds). ``plant``
@@ -330,8 +356,15 @@ def run_batch(traj: str = "circle", ctrl: str = "2S-B", n: Optional[int] = None,
     table names, written through the firmware's range-checked table: an
     out-of-range value raises :class:`BatchError` before anything runs).
     ``log_every``: log decimation in ticks (metrics are computed from the
-    decimated log). ``progress``: optional callable(fraction) per block.
+    decimated log). ``plant_engine``: ``"c"`` (default; the C kernel
+    ``twip_sim_plant_step`` of hil_sim/csrc, one call per tick for all
+    vehicles and substeps) or ``"numpy"`` (:class:`BatchPlant`, the same
+    equations vectorised with numpy: the reference, ~5x slower at N = 500).
+    Both reproduce :class:`hil_sim.plant.Plant` (tests/test_batch.py).
+    ``progress``: optional callable(fraction), called every 200 ticks.
     """
+    if plant_engine not in ("c", "numpy"):
+        raise BatchError(f"unknown plant_engine {plant_engine!r}; choose 'c' or 'numpy'")
     t_wall0 = time.perf_counter()
     if traj not in TRAJECTORIES:
         raise BatchError(f"unknown trajectory {traj!r}; choose from {sorted(TRAJECTORIES)}")
@@ -534,6 +567,16 @@ def run_batch(traj: str = "circle", ctrl: str = "2S-B", n: Optional[int] = None,
     s0 = np.zeros((9, n))
     s0[0], s0[1], s0[2], s0[5] = x0, y0, d0, theta0_rad
     plant_b = BatchPlant(pp, s0)
+    use_c = plant_engine == "c"
+    if use_c:
+        consts = plant_consts(plant_b)
+        cmd_c = np.zeros((2, n))
+        acc_c = np.zeros((3, n))
+        y_act = np.zeros((2, n))
+        a_lag_c = np.where(lag_s > 0, a_lag, 1.0)
+        dp = lambda a: ffi.cast("double *", ffi.from_buffer(a))  # noqa: E731
+        c_state, c_cmd, c_y, c_alag, c_consts, c_acc = (
+            dp(plant_b.state), dp(cmd_c), dp(y_act), dp(a_lag_c), dp(consts), dp(acc_c))
     inp = np.zeros(n, dtype=INPUTS_DTYPE)
     out = np.zeros(n, dtype=OUTPUTS_DTYPE)
     c_in = ffi.cast("twip_inputs_t *", ffi.from_buffer(inp))
@@ -688,13 +731,19 @@ def run_batch(traj: str = "circle", ctrl: str = "2S-B", n: Optional[int] = None,
                 plant_b.push(imp)
         t5 = pc()
         timing["actuators"] += t5 - t4
-        for _ in range(substeps):
-            if has_lag:
-                y_act = np.where(lag_s > 0, y_act + a_lag * (cmd - y_act), cmd)
-            else:
-                y_act = cmd
-            plant_b.rk4(y_act[0], y_act[1], h_sub)
-        acc = plant_b.accelerations(y_act[0], y_act[1])
+        if use_c:
+            cmd_c[...] = cmd
+            lib.twip_sim_plant_step(c_state, c_cmd, c_y, c_alag, c_consts, n, h_sub, substeps,
+                                    c_acc)
+            acc = (acc_c[0], acc_c[1], acc_c[2])
+        else:
+            for _ in range(substeps):
+                if has_lag:
+                    y_act = np.where(lag_s > 0, y_act + a_lag * (cmd - y_act), cmd)
+                else:
+                    y_act = cmd
+                plant_b.rk4(y_act[0], y_act[1], h_sub)
+            acc = plant_b.accelerations(y_act[0], y_act[1])
         timing["plant"] += pc() - t5
         if progress is not None and k % 200 == 0:
             progress(k / n_ticks)

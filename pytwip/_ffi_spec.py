@@ -12,7 +12,7 @@ from pathlib import Path
 
 
 def include_dirs(fw_dir: Path, fw_build: Path):
-    dirs = [str(Path(fw_dir) / "include")]
+    dirs = [str(Path(fw_dir) / "include"), str(SIM_DIR)]
     gen = Path(fw_build) / "generated"
     if gen.is_dir():
         dirs.append(str(gen))
@@ -37,11 +37,18 @@ extern "Python" bool twip_py_i2c_read(void *user, uint8_t dev_addr, uint8_t reg,
 """
 
 
+#: the batch simulator's plant kernel (hil_sim/csrc: simulator code, not
+#: firmware) is compiled into the same extension; its header is its cdef
+SIM_DIR = Path(__file__).resolve().parents[1] / "hil_sim" / "csrc"
+SIM_SOURCES = [str(SIM_DIR / "twip_sim.c")]
+
+
 def make_ffi(fw_dir: Path, fw_build: Path):
     from cffi import FFI
 
     ffi = FFI()
     ffi.cdef(preprocess_cdef(fw_dir))
     ffi.cdef(PY_CALLBACKS)
-    ffi.set_source("pytwip._twip", '#include "twip/twip.h"\n')
+    ffi.cdef((SIM_DIR / "twip_sim.h").read_text())
+    ffi.set_source("pytwip._twip", '#include "twip/twip.h"\n#include "twip_sim.h"\n')
     return ffi
