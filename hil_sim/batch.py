@@ -424,7 +424,10 @@ def run_batch(traj: str = "circle", ctrl: str = "2S-B", n: Optional[int] = None,
         overrides[k.upper()] = _vec(f"parameter {k}", v, n)
     base = {"TRAJ_TYPE": float(TRAJECTORIES[traj]), "CTRL_INNER": float(inner),
             "CTRL_OUTER": float(outer)}
-    rig = Firmware(base)
+    try:
+        rig = Firmware(base)
+    except Exception as e:
+        raise BatchError(f"controller {ctrl} / trajectory {traj}: {e}") from None
     fws = ffi.new("twip_fw_t[]", n)
     cfg = ffi.new("twip_cfg_t *")
     lib.twip_cfg_defaults(cfg)
@@ -584,6 +587,9 @@ def run_batch(traj: str = "circle", ctrl: str = "2S-B", n: Optional[int] = None,
     ref_x = _fw_view(fws, n, "ref", "x_m")
     ref_y = _fw_view(fws, n, "ref", "y_m")
     ref_d = _fw_view(fws, n, "ref", "delta_rad")
+    est_x = _fw_view(fws, n, "state", "x_m")
+    est_y = _fw_view(fws, n, "state", "y_m")
+    est_th = _fw_view(fws, n, "state", "theta_rad")
     inp["imu_ok"] = 1
     burst = np.zeros((n, 7))
     burst[:, 3] = temp_raw
@@ -597,7 +603,7 @@ def run_batch(traj: str = "circle", ctrl: str = "2S-B", n: Optional[int] = None,
     # ---- logs (decimated)
     n_log = (n_ticks + log_every - 1) // log_every
     LOGC = ("t_s", "x_m", "y_m", "delta_rad", "theta_rad", "ref_x_m", "ref_y_m", "ref_delta_rad",
-            "tau_l_nm", "tau_r_nm")
+            "tau_l_nm", "tau_r_nm", "est_x_m", "est_y_m", "est_theta_rad")
     log = {c: np.full((n, n_log), np.nan, dtype=np.float64) for c in LOGC}
     track = MODES["TRACK"]
     timing = {"firmware": 0.0, "plant": 0.0, "sensors": 0.0, "actuators": 0.0, "logging": 0.0,
@@ -711,6 +717,10 @@ def run_batch(traj: str = "circle", ctrl: str = "2S-B", n: Optional[int] = None,
                 log["ref_x_m"][:, j_log] = np.where(in_track, ref_x, np.nan)
                 log["ref_y_m"][:, j_log] = np.where(in_track, ref_y, np.nan)
                 log["ref_delta_rad"][:, j_log] = np.where(in_track, ref_d, np.nan)
+            pos_ok = (out["flags"] & lib.TWIP_FLAG_POS_VALID) != 0
+            log["est_x_m"][:, j_log] = np.where(pos_ok, est_x, np.nan)
+            log["est_y_m"][:, j_log] = np.where(pos_ok, est_y, np.nan)
+            log["est_theta_rad"][:, j_log] = est_th
             log["tau_l_nm"][:, j_log] = tau[0]
             log["tau_r_nm"][:, j_log] = tau[1]
             j_log += 1
