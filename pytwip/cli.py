@@ -294,7 +294,51 @@ def build_parser() -> argparse.ArgumentParser:
                    help="with --gcs: wall-clock seconds to wait for the client to connect, and "
                         "again for it to arm the vehicle into BALANCE/TRACK (default 300)")
     s.set_defaults(func=cmd_sil)
+
+    w = sub.add_parser("sweep", help="run a Monte Carlo study (a TOML file) on the batch runner")
+    w.add_argument("study", help="study file (TOML; see examples/studies/ and docs/performance.md)")
+    w.add_argument("--engine", choices=("local", "dask"), default="local",
+                   help="local: worker processes on every core of this machine (default); "
+                        "dask: a Dask distributed cluster (a LocalCluster, or --address)")
+    w.add_argument("--address", default=None, metavar="tcp://HOST:8786",
+                   help="with --engine dask: the scheduler of an existing cluster")
+    w.add_argument("--workers", type=int, default=None,
+                   help="worker processes (local engine / LocalCluster; default: all cores)")
+    w.add_argument("--runs", type=int, default=None,
+                   help="override the study's runs per controller x trajectory")
+    w.add_argument("--out", default=None, help="output folder (default: a new folder under runs/)")
+    w.add_argument("--format", choices=("auto", "parquet", "csv"), default="auto",
+                   help="result file: parquet when pyarrow is installed (auto), else csv")
+    w.add_argument("--no-plot", action="store_true", help="skip the summary plots")
+    w.add_argument("--json", action="store_true", help="print study.json to stdout")
+    w.set_defaults(func=cmd_sweep)
     return p
+
+
+def cmd_sweep(args) -> int:
+    from pytwip.metrics import json_safe
+    from pytwip.sweep import StudyError, format_summary, load_study, run_sweep
+
+    try:
+        study = load_study(args.study)
+        if args.runs is not None:
+            if args.runs < 1:
+                raise StudyError("--runs must be >= 1")
+            study.runs = args.runs
+        if args.workers is not None and args.workers < 1:
+            raise StudyError("--workers must be >= 1")
+        out = Path(args.out) if args.out else _new_run_dir("sweep", study.name)
+        res = run_sweep(study, engine=args.engine, workers=args.workers, address=args.address,
+                        out_dir=out, fmt=args.format, plots=not args.no_plot)
+    except StudyError as e:
+        print(f"pytwip sweep: {e}", file=sys.stderr)
+        return 2
+    if args.json:
+        print(json.dumps(json_safe(res.summary), indent=2))
+    else:
+        print(format_summary(res.summary))
+        print(f"  output: {out}")
+    return 0
 
 
 def main(argv=None) -> int:
