@@ -313,12 +313,6 @@ def plant_step_c(p: BatchPlant, tau_l, tau_r, h: float, substeps: int = 1) -> np
 
 
 # ----------------------------------------------------------------- sensors, vectorised
-def _round_sat16(x: np.ndarray) -> np.ndarray:
-    """As hil_sim.sensors._to_int16: round half away from zero, saturate to int16."""
-    r = np.where(x >= 0.0, np.floor(x + 0.5), -np.floor(0.5 - x))
-    return np.clip(r, -32768.0, 32767.0)
-
-
 def specific_force(state, acc, h_m, g):
     """hil_sim.sensors.specific_force_body over vehicles: (fx, fy, fz)."""
     v, w, th, thd = state[3], state[4], state[5], state[6]
@@ -570,6 +564,10 @@ def run_batch(traj: str = "circle", ctrl: str = "2S-B", n: Optional[int] = None,
     s0 = np.zeros((9, n))
     s0[0], s0[1], s0[2], s0[5] = x0, y0, d0, theta0_rad
     plant_b = BatchPlant(pp, s0)
+    dp = lambda a: ffi.cast("double *", ffi.from_buffer(a))  # noqa: E731
+    k6 = np.stack([a_k, a_k, a_k, g_k, g_k, g_k])
+    imu_scale = np.concatenate([ascale, gscale])
+    imu_off = np.concatenate([aoff, gbias])
     use_c = plant_engine == "c"
     if use_c:
         consts = plant_consts(plant_b)
@@ -577,7 +575,6 @@ def run_batch(traj: str = "circle", ctrl: str = "2S-B", n: Optional[int] = None,
         acc_c = np.zeros((3, n))
         y_act = np.zeros((2, n))
         a_lag_c = np.where(lag_s > 0, a_lag, 1.0)
-        dp = lambda a: ffi.cast("double *", ffi.from_buffer(a))  # noqa: E731
         c_state, c_cmd, c_y, c_alag, c_consts, c_acc = (
             dp(plant_b.state), dp(cmd_c), dp(y_act), dp(a_lag_c), dp(consts), dp(acc_c))
     inp = np.zeros(n, dtype=INPUTS_DTYPE)
@@ -590,9 +587,6 @@ def run_batch(traj: str = "circle", ctrl: str = "2S-B", n: Optional[int] = None,
     est_x = _fw_view(fws, n, "state", "x_m")
     est_y = _fw_view(fws, n, "state", "y_m")
     est_th = _fw_view(fws, n, "state", "theta_rad")
-    inp["imu_ok"] = 1
-    burst = np.zeros((n, 7))
-    burst[:, 3] = temp_raw
     ranges = np.zeros((N_ANCHORS, n))
     nlos = np.zeros((N_ANCHORS, n), dtype=bool)
     filt = None                                        # realistic DLPF state (6, n)
@@ -630,35 +624,22 @@ def run_batch(traj: str = "circle", ctrl: str = "2S-B", n: Optional[int] = None,
         t_run = (k - n_hold) * dt
         st = plant_b.state
         t1 = pc()
-        # IMU
+        # IMU (physical values in LSB) and encoders (unwrapped counts); the C
+        # helper rounds, saturates, wraps and packs them into twip_inputs_t
         fx, fy, fz = specific_force(st, acc, h_imu, plant_b.g)
         th, w = st[5], st[4]
-        gx, gy, gz = -w * np.sin(th), st[6], w * np.cos(th)
+        x6 = np.stack([fx, fy, fz, -w * np.sin(th), st[6], w * np.cos(th)])
         if realistic:
-            x6 = np.stack([fx, fy, fz, gx, gy, gz])
             if filt is None:
                 filt = x6.copy()
             else:
                 filt += imu_lag * (x6 - filt)
-            sc = np.concatenate([ascale, gscale])
-            off = np.concatenate([aoff, gbias])
-            meas = filt * sc + off + imu_noise[b] * imu_sig
-            burst[:, 0:3] = _round_sat16(meas[0:3] * a_k).T
-            burst[:, 4:7] = _round_sat16(meas[3:6] * g_k).T
-        else:
-            burst[:, 0] = _round_sat16(fx * a_k)
-            burst[:, 1] = _round_sat16(fy * a_k)
-            burst[:, 2] = _round_sat16(fz * a_k)
-            burst[:, 4] = _round_sat16(gx * g_k)
-            burst[:, 5] = _round_sat16(gy * g_k)
-            burst[:, 6] = _round_sat16(gz * g_k)
-        inp["imu_burst"] = burst
-        # encoders
-        inp["enc_left"] = np.floor((st[7] - th) * cpr / TWO_PI).astype(np.int64) & 0xFFFF
-        inp["enc_right"] = np.floor((st[8] - th) * cpr / TWO_PI).astype(np.int64) & 0xFFFF
+            x6 = filt * imu_scale + imu_off + imu_noise[b] * imu_sig
+        imu_lsb = x6 * k6
+        enc = (st[7:9] - th) * cpr / TWO_PI
         # UWB
         due = [j for j in range(N_ANCHORS) if k >= phase[j] and (k - phase[j]) % uwb_period == 0]
-        mask = np.zeros(n, dtype=np.int64)
+        mask = np.zeros(n, dtype=np.uint8)
         if due:
             hs = h_tag * np.sin(th)
             px = st[0] + hs * np.cos(st[2])
@@ -692,10 +673,9 @@ def run_batch(traj: str = "circle", ctrl: str = "2S-B", n: Optional[int] = None,
                 r = r + np.where(nlos_f & (S["fault.nlos_anchor"] == j), S["fault.nlos_bias_m"], 0.0)
                 r = np.maximum(r, 0.0) if realistic else r
                 ranges[j] = np.where(ok, r, ranges[j])
-                mask |= ok.astype(np.int64) << j
-            inp["uwb_range_m"] = ranges.T
-        inp["uwb_new_mask"] = mask
-        inp["tick"] = k
+                mask |= ok.astype(np.uint8) << np.uint8(j)
+        lib.twip_sim_pack_inputs(c_in, n, k, dp(imu_lsb), temp_raw, dp(enc), dp(ranges),
+                                 ffi.cast("uint8_t *", ffi.from_buffer(mask)))
         t2 = pc()
         timing["sensors"] += t2 - t1
         n_bad = lib.twip_step_batch(fws, c_in, c_out, n)

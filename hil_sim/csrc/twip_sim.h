@@ -22,3 +22,16 @@ enum {
 void twip_sim_plant_step(double *state, const double *cmd, double *y_act, const double *a_lag,
                          const double *consts, unsigned int n, double h, unsigned int substeps,
                          double *acc_out);
+
+/**
+ * Pack one tick of sensor readings of n vehicles into in[0..n-1] (the board's
+ * formats, as hil_sim.sensors / hil_sim.world produce them): imu_lsb 6 x n
+ * (accel x, y, z, gyro x, y, z in LSB, unrounded: rounded half away from
+ * zero, saturated to int16, stored big-endian with TEMP_OUT = temp_raw),
+ * enc_counts 2 x n (unwrapped counts phi_rel * CPR / 2 pi: floor, wrapped to
+ * 16 bits), ranges_m TWIP_UWB_NUM_ANCHORS x n (the held latest ranges,
+ * written when new_mask[i] != 0), new_mask n. Sets tick and imu_ok = 1.
+ */
+void twip_sim_pack_inputs(twip_inputs_t *in, unsigned int n, uint32_t tick, const double *imu_lsb,
+                          int16_t temp_raw, const double *enc_counts, const double *ranges_m,
+                          const uint8_t *new_mask);
