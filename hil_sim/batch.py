@@ -174,15 +174,21 @@ class BatchResult:
     simulated_s: float            #: per vehicle, hold included
     run_s: float                  #: per vehicle, from release
     wall_s: float
-    timing: Dict[str, float]      #: wall seconds per part (firmware, plant, sensors, logging, ...)
+    timing: Dict[str, float]      #: CPU seconds of this process per part (firmware, plant, ...)
     profile: str
     traj: str
     ctrl: str
+    cpu_s: float = 0.0            #: CPU seconds of this process for the whole batch
 
     @property
     def rtf(self) -> float:
         """Aggregate real-time factor: simulated vehicle-seconds per wall second."""
         return self.n * self.simulated_s / max(self.wall_s, 1e-12)
+
+    @property
+    def rtf_cpu(self) -> float:
+        """Simulated vehicle-seconds per CPU second of this process (one core)."""
+        return self.n * self.simulated_s / max(self.cpu_s, 1e-12)
 
 
 # ----------------------------------------------------------------- the plant, vectorised
@@ -360,6 +366,7 @@ def run_batch(traj: str = "circle", ctrl: str = "2S-B", n: Optional[int] = None,
     if plant_engine not in ("c", "numpy"):
         raise BatchError(f"unknown plant_engine {plant_engine!r}; choose 'c' or 'numpy'")
     t_wall0 = time.perf_counter()
+    t_cpu0 = time.process_time()
     if traj not in TRAJECTORIES:
         raise BatchError(f"unknown trajectory {traj!r}; choose from {sorted(TRAJECTORIES)}")
     if profile not in PROFILES:
@@ -602,8 +609,10 @@ def run_batch(traj: str = "circle", ctrl: str = "2S-B", n: Optional[int] = None,
     track = MODES["TRACK"]
     timing = {"firmware": 0.0, "plant": 0.0, "sensors": 0.0, "actuators": 0.0, "logging": 0.0,
               "noise": 0.0}
-    pc = time.perf_counter
-    t_setup = pc() - t_wall0
+    # the split is in CPU time of this process (time.process_time): on a shared
+    # machine wall-clock deltas would also count the time other processes ran
+    pc = time.process_time
+    t_setup = pc() - t_cpu0
     armed_fail = np.zeros(n, dtype=bool)
     err_ticks = np.zeros(n, dtype=np.int64)
     released = False
@@ -737,7 +746,6 @@ def run_batch(traj: str = "circle", ctrl: str = "2S-B", n: Optional[int] = None,
         timing["plant"] += pc() - t5
         if progress is not None and k % 200 == 0:
             progress(k / n_ticks)
-    wall = pc() - t_wall0
     timing["setup"] = t_setup
     t_m = pc()
     metrics = batch_metrics(log)
@@ -745,12 +753,13 @@ def run_batch(traj: str = "circle", ctrl: str = "2S-B", n: Optional[int] = None,
     metrics["arm_failed"] = armed_fail
     metrics["fw_error_ticks"] = err_ticks
     timing["metrics"] = pc() - t_m
-    wall = pc() - t_wall0
+    wall = time.perf_counter() - t_wall0
+    cpu = time.process_time() - t_cpu0
     if progress is not None:
         progress(1.0)
     return BatchResult(metrics=metrics, log=log, n=n, seeds=seeds, simulated_s=n_ticks * dt,
                        run_s=n_run * dt, wall_s=wall, timing=timing, profile=profile, traj=traj,
-                       ctrl=ctrl)
+                       ctrl=ctrl, cpu_s=cpu)
 
 
 def _norm_ppf(u):

@@ -12,7 +12,10 @@ vehicle-seconds (hold included) / wall seconds, the wall time, and the cost
 per vehicle-tick split into firmware (the C call), plant (the C RK4 kernel),
 sensors (numpy IMU/encoder/UWB synthesis and input packing), actuators,
 logging (decimated) and the rest (noise blocks, set-up, metrics), summed
-over the workers. The worker pool is started (and has imported everything)
+over the workers, in CPU time (time.process_time), so a busy shared machine
+does not inflate them. "CPU-bound" RTF = simulated vehicle-seconds / the
+largest worker's CPU seconds: what the wall-clock figure is when each worker
+has its core to itself. The worker pool is started (and has imported everything)
 before the clock starts. A benchmark, not a test: it prints figures.
 """
 from __future__ import annotations
@@ -39,7 +42,8 @@ def _one(args):
     profile, seeds, duration = args
     r = run_batch("circle", "2S-B", seeds=seeds, duration_s=duration, profile=profile)
     return {"n": r.n, "sim_s": r.simulated_s * r.n, "ticks": r.n * round(r.simulated_s * 200),
-            "timing": r.timing, "wall_s": r.wall_s, "diverged": int(r.metrics["diverged"].sum())}
+            "timing": r.timing, "wall_s": r.wall_s, "cpu_s": r.cpu_s,
+            "diverged": int(r.metrics["diverged"].sum())}
 
 
 def bench(ns, profiles, duration, workers):
@@ -60,12 +64,15 @@ def bench(ns, profiles, duration, workers):
                     for key, v in p["timing"].items():
                         tim[key] = tim.get(key, 0.0) + v
                 per = {key: 1e6 * v / ticks for key, v in tim.items()}
+                cpu_max = max(p["cpu_s"] for p in parts)
                 rows.append({"profile": profile, "n": n, "batches": k, "wall_s": wall,
                              "simulated_vehicle_s": sim, "rtf": sim / wall,
+                             "cpu_s_per_worker_max": cpu_max, "rtf_cpu": sim / cpu_max,
                              "diverged": sum(p["diverged"] for p in parts),
                              "us_per_vehicle_tick": per})
                 print(f"{profile:<9} N={n:<5} batches={k} wall {wall:7.2f} s  "
-                      f"aggregate RTF {sim / wall:8.0f}x   per vehicle-tick: "
+                      f"aggregate RTF {sim / wall:7.0f}x (CPU-bound: {sim / cpu_max:7.0f}x)  "
+                      f"CPU us per vehicle-tick: "
                       + "  ".join(f"{key} {per.get(key, 0.0):.2f}" for key in
                                   ("firmware", "plant", "sensors", "actuators", "logging"))
                       + f"  other {sum(v for key, v in per.items() if key not in ('firmware', 'plant', 'sensors', 'actuators', 'logging')):.2f} us"
@@ -87,7 +94,8 @@ def main(argv=None) -> int:
           f"{os.getloadavg()[0]:.2f} at start")
     rows, _ = bench(a.n, a.profiles, a.duration, a.workers)
     best = max((r for r in rows if r["n"] == max(a.n)), key=lambda r: r["rtf"])
-    print(f"batch_rtf (N={best['n']}, {best['profile']}): {best['rtf']:.0f}")
+    print(f"batch_rtf (N={best['n']}, {best['profile']}): {best['rtf']:.0f} wall-clock; "
+          f"{best['rtf_cpu']:.0f} from the workers' CPU time (the figure of an unloaded machine)")
     if a.json:
         print(json.dumps({"batch_rtf": best["rtf"], "rows": rows}, indent=2))
     return 0
