@@ -594,7 +594,7 @@ def run_batch(traj: str = "circle", ctrl: str = "2S-B", n: Optional[int] = None,
     est_x = _fw_view(fws, n, "state", "x_m")
     est_y = _fw_view(fws, n, "state", "y_m")
     est_th = _fw_view(fws, n, "state", "theta_rad")
-    ranges = np.zeros((N_ANCHORS, n))
+    ranges = np.full((N_ANCHORS, n), np.nan)       # held ranges: NaN before the first (as run_sil)
     nlos = np.zeros((N_ANCHORS, n), dtype=bool)
     filt = None                                        # realistic DLPF state (6, n)
     tau = np.zeros((2, n))
