@@ -889,3 +889,58 @@ def batch_metrics(log: Mapping[str, np.ndarray],
         m["peak_tau_r_nm"] = np.nanmax(np.abs(log["tau_r_nm"][:, run]), axis=1)
     m["max_pos_err_m"] = np.where(np.isfinite(m["max_pos_err_m"]), m["max_pos_err_m"], np.nan)
     return m
+
+
+# ----------------------------------------------------------------- benchmark helper
+def _bench_part(args):
+    profile, seeds, duration_s, traj = args
+    r = run_batch(traj, "2S-B", seeds=seeds, duration_s=duration_s, profile=profile)
+    return {"sim_s": r.simulated_s * r.n, "ticks": r.n * int(round(r.simulated_s * 200.0)),
+            "timing": r.timing, "cpu_s": r.cpu_s, "diverged": int(r.metrics["diverged"].sum())}
+
+
+def _bench_warm(_=None) -> int:
+    import os
+
+    return os.getpid()
+
+
+def measure_batch_rtf(ns=(1, 10, 100, 1000), profiles=("paper", "realistic"),
+                      duration_s: float = 30.0, workers: Optional[int] = None,
+                      traj: str = "circle", report=None) -> list:
+    """The aggregate real-time factor of the batch runner (tools/bench/batch_rtf.py,
+    ``batch_rtf`` of ``pytwip bench --json``): for each profile and N, N vehicles of
+    ``traj`` (2S-B) for ``duration_s`` split into one batch per worker process
+    (the sweep's local engine), pool started beforehand. Returns one dict per
+    (profile, N): wall_s, rtf (simulated vehicle-seconds incl. the hold / wall
+    second), rtf_cpu (/ the busiest worker's CPU seconds) and us_per_vehicle_tick
+    (CPU time per part, summed over workers). ``report(row)`` is called per row."""
+    import os
+    from concurrent.futures import ProcessPoolExecutor
+
+    workers = workers or os.cpu_count() or 1
+    rows = []
+    with ProcessPoolExecutor(max_workers=workers) as ex:
+        list(ex.map(_bench_warm, range(2 * workers)))
+        for profile in profiles:
+            for n in ns:
+                k = min(workers, int(n))
+                chunks = [list(range(i, int(n), k)) for i in range(k)]
+                t0 = time.perf_counter()
+                parts = list(ex.map(_bench_part, [(profile, c, duration_s, traj) for c in chunks]))
+                wall = time.perf_counter() - t0
+                sim = sum(p["sim_s"] for p in parts)
+                ticks = sum(p["ticks"] for p in parts)
+                tim: Dict[str, float] = {}
+                for p in parts:
+                    for key, v in p["timing"].items():
+                        tim[key] = tim.get(key, 0.0) + v
+                cpu_max = max(p["cpu_s"] for p in parts)
+                row = {"profile": profile, "n": int(n), "batches": k, "wall_s": wall,
+                       "simulated_vehicle_s": sim, "rtf": sim / wall, "rtf_cpu": sim / cpu_max,
+                       "diverged": sum(p["diverged"] for p in parts),
+                       "us_per_vehicle_tick": {key: 1e6 * v / ticks for key, v in tim.items()}}
+                rows.append(row)
+                if report is not None:
+                    report(row)
+    return rows
