@@ -29,6 +29,16 @@ def _cells(table):
     return out
 
 
+def _err_metric(table):
+    """RMS position error after settling [mm] if any run settled, else over the
+    whole run (short studies never settle): (values, label)."""
+    r = np.asarray(table["rms_pos_m"], dtype=float)
+    if np.isfinite(r).any():
+        return r * 1000, "RMS position error after settling [mm]"
+    full = np.hypot(np.asarray(table["rms_x_full_m"], float), np.asarray(table["rms_y_full_m"], float))
+    return full * 1000, "RMS position error, whole run [mm] (no run settled)"
+
+
 def _save(fig, path):
     FigureCanvasAgg(fig)
     fig.savefig(path, dpi=100)
@@ -55,16 +65,17 @@ def plot_sweep(table: Dict[str, np.ndarray], varied: Sequence[str], out_dir) -> 
 
     fig = Figure(figsize=(9, 3.5), layout="constrained")
     a1, a2 = fig.add_subplot(1, 2, 1), fig.add_subplot(1, 2, 2)
+    err, err_label = _err_metric(table)
     for lab, sel in cells:
-        r = table["rms_pos_m"][sel & ok]
-        r = r[np.isfinite(r)] * 1000
+        r = err[sel & ok]
+        r = r[np.isfinite(r)]
         if r.size:
             a1.hist(r, bins=30, histtype="step", label=lab)
         th = table["max_abs_tilt_rad"][sel & ok]
         th = th[np.isfinite(th)] * _DEG
         if th.size:
             a2.hist(th, bins=30, histtype="step", label=lab)
-    a1.set_xlabel("RMS position error after settling [mm]")
+    a1.set_xlabel(err_label)
     a2.set_xlabel("max |tilt| [deg]")
     for a in (a1, a2):
         a.set_ylabel("runs")
@@ -78,7 +89,7 @@ def plot_sweep(table: Dict[str, np.ndarray], varied: Sequence[str], out_dir) -> 
             x = np.asarray(table[name], dtype=float)
             a1 = fig.add_subplot(len(varied), 2, 2 * i + 1)
             a2 = fig.add_subplot(len(varied), 2, 2 * i + 2)
-            r = np.asarray(table["rms_pos_m"], dtype=float) * 1000
+            r = err
             good = ok & np.isfinite(r)
             a1.scatter(x[good], r[good], s=6, alpha=0.5, label="success")
             if (~ok).any():
@@ -86,7 +97,7 @@ def plot_sweep(table: Dict[str, np.ndarray], varied: Sequence[str], out_dir) -> 
                 a1.scatter(x[~ok], np.full((~ok).sum(), top * 1.1), s=12, marker="x",
                            color="tab:red", label="failed")
             a1.set_xlabel(name)
-            a1.set_ylabel("RMS pos. error [mm]")
+            a1.set_ylabel(err_label.replace("RMS position error", "RMS pos. err.").replace(" (no run settled)", ""))
             a1.legend(fontsize=7)
             edges = np.unique(np.quantile(x, np.linspace(0, 1, 9)))
             if edges.size >= 2:
