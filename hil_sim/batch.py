@@ -849,7 +849,8 @@ def batch_metrics(log: Mapping[str, np.ndarray],
     max(2 % |theta(0)|, 0.01 rad)), ``tilt_settling_1p5deg_s``,
     ``ex_settling_s`` / ``ey_settling_s``, ``rms_x_m`` / ``rms_y_m`` (inertial
     errors after e_x/e_y settling, NaN if they never settle), ``rms_pos_m``
-    (hypot of the two), ``rms_x_full_m`` / ``rms_y_full_m``, ``max_pos_err_m``,
+    (hypot of the two), ``rms_x_full_m`` / ``rms_y_full_m`` / ``rms_pos_full_m``
+    (whole run), ``max_pos_err_m``,
     ``max_abs_tilt_rad``, ``peak_tau_l_nm`` / ``peak_tau_r_nm``."""
     t = log["t_s"][0]
     run = t >= 0
@@ -881,6 +882,7 @@ def batch_metrics(log: Mapping[str, np.ndarray],
     zeros = np.zeros(x.shape[0])
     m["rms_x_full_m"] = _rms_rows(t, dx, zeros)
     m["rms_y_full_m"] = _rms_rows(t, dy, zeros)
+    m["rms_pos_full_m"] = np.hypot(m["rms_x_full_m"], m["rms_y_full_m"])
     with np.errstate(invalid="ignore"):
         m["max_pos_err_m"] = np.nanmax(np.where(np.isfinite(dpos[:, run]), dpos[:, run], -np.inf),
                                        axis=1)

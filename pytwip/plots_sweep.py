@@ -1,7 +1,8 @@
 """Summary plots of a ``pytwip sweep`` study (PNG, Agg canvas, no pyplot).
 
 * ``success.png``: success rate (not diverged, armed) per controller x trajectory.
-* ``errors.png``: distributions of the RMS position error after settling and of
+* ``errors.png``: distributions of the RMS position error (after settling, or
+  over the whole run when most runs never settle within the 1 cm band) and of
   the peak tilt, per controller x trajectory (successful runs).
 * ``sensitivity.png``: per varied parameter, the runs' RMS error against the
   parameter (scatter; failures marked) and the success rate in bins of it.
@@ -33,10 +34,11 @@ def _err_metric(table):
     """RMS position error after settling [mm] if any run settled, else over the
     whole run (short studies never settle): (values, label)."""
     r = np.asarray(table["rms_pos_m"], dtype=float)
-    if np.isfinite(r).any():
+    ok = table["success"].astype(bool)
+    if ok.any() and np.isfinite(r[ok]).mean() >= 0.5:
         return r * 1000, "RMS position error after settling [mm]"
-    full = np.hypot(np.asarray(table["rms_x_full_m"], float), np.asarray(table["rms_y_full_m"], float))
-    return full * 1000, "RMS position error, whole run [mm] (no run settled)"
+    full = np.asarray(table["rms_pos_full_m"], dtype=float)
+    return full * 1000, "RMS position error, whole run [mm] (most runs never settle in 1 cm)"
 
 
 def _save(fig, path):
@@ -97,10 +99,14 @@ def plot_sweep(table: Dict[str, np.ndarray], varied: Sequence[str], out_dir) -> 
                 a1.scatter(x[~ok], np.full((~ok).sum(), top * 1.1), s=12, marker="x",
                            color="tab:red", label="failed")
             a1.set_xlabel(name)
-            a1.set_ylabel(err_label.replace("RMS position error", "RMS pos. err.").replace(" (no run settled)", ""))
+            a1.set_ylabel(err_label.replace("RMS position error", "RMS pos. err.").replace(" (most runs never settle in 1 cm)", ""))
             a1.legend(fontsize=7)
+            uniq = np.unique(x[np.isfinite(x)])
             edges = np.unique(np.quantile(x, np.linspace(0, 1, 9)))
-            if edges.size >= 2:
+            if 1 <= uniq.size <= 10:          # a choice / grid: one point per value
+                rate = [ok[x == u].mean() * 100 for u in uniq]
+                a2.plot(uniq, rate, "o-")
+            elif edges.size >= 2:
                 b = np.clip(np.digitize(x, edges[1:-1]), 0, edges.size - 2)
                 mids = 0.5 * (edges[:-1] + edges[1:])
                 rate = [ok[b == j].mean() * 100 if (b == j).any() else np.nan

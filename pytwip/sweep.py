@@ -79,7 +79,7 @@ STUDY_KEYS = {"name", "profile", "controllers", "trajectories", "runs", "seed", 
 #: metric columns of the result file (hil_sim.batch.batch_metrics)
 METRIC_COLUMNS = ("success", "diverged", "diverged_at_s", "arm_failed", "tilt_settling_s",
                   "tilt_settling_1p5deg_s", "ex_settling_s", "ey_settling_s", "rms_x_m", "rms_y_m",
-                  "rms_pos_m", "rms_x_full_m", "rms_y_full_m", "max_pos_err_m",
+                  "rms_pos_m", "rms_x_full_m", "rms_y_full_m", "rms_pos_full_m", "max_pos_err_m",
                   "max_abs_tilt_rad", "peak_tau_l_nm", "peak_tau_r_nm", "fw_error_ticks")
 INPUT_COLUMNS = ("run", "controller", "trajectory", "profile", "seed", "duration_s")
 
@@ -607,11 +607,16 @@ def success_table(table) -> list:
                 continue
             ok = table["success"][sel].astype(bool)
             rms = table["rms_pos_m"][sel][ok]
+            settled = int(np.isfinite(rms).sum())
             rms = rms[np.isfinite(rms)]
+            full = table["rms_pos_full_m"][sel][ok]
+            full = full[np.isfinite(full)]
             rows.append({"controller": c, "trajectory": t, "runs": int(sel.sum()),
                          "success": int(ok.sum()), "success_rate": float(ok.mean()),
+                         "settled": settled,
                          "rms_pos_median_m": float(np.median(rms)) if rms.size else None,
-                         "rms_pos_p95_m": float(np.percentile(rms, 95)) if rms.size else None})
+                         "rms_pos_p95_m": float(np.percentile(rms, 95)) if rms.size else None,
+                         "rms_pos_full_median_m": float(np.median(full)) if full.size else None})
     return rows
 
 
@@ -621,9 +626,13 @@ def format_summary(summary: dict) -> str:
              f"(aggregate {summary['aggregate_rtf']:.0f}x real time)"]
     for r in summary["success_rate"]:
         med = r["rms_pos_median_m"]
+        full = r["rms_pos_full_median_m"]
         lines.append(f"  {r['controller']:>5} {r['trajectory']:<10} success {r['success']}/{r['runs']}"
                      f" ({100 * r['success_rate']:.1f} %)"
-                     + (f", RMS position error median {1000 * med:.1f} mm" if med is not None else ""))
+                     + (f", RMS position error median {1000 * full:.1f} mm (whole run)"
+                        if full is not None else "")
+                     + (f", {1000 * med:.1f} mm after settling ({r['settled']} settled)"
+                        if med is not None else ""))
     if summary.get("results"):
         lines.append(f"  results: {summary['results']}")
     return "\n".join(lines)
