@@ -392,6 +392,9 @@ def run_batch(traj: str = "circle", ctrl: str = "2S-B", n: Optional[int] = None,
         raise BatchError("duration must be positive")
     if isinstance(log_every, bool) or not isinstance(log_every, int) or log_every < 1:
         raise BatchError("log_every must be a positive int")
+    if not (isinstance(plant_rate_hz, (int, float)) and math.isfinite(plant_rate_hz)
+            and plant_rate_hz > 0):
+        raise BatchError(f"plant_rate_hz must be a positive number, got {plant_rate_hz!r}")
 
     # ---- plant parameters per vehicle
     base_pp = PlantParams().as_dict()
@@ -895,8 +898,9 @@ def batch_metrics(log: Mapping[str, np.ndarray],
 
 # ----------------------------------------------------------------- benchmark helper
 def _bench_part(args):
-    profile, seeds, duration_s, traj = args
-    r = run_batch(traj, "2S-B", seeds=seeds, duration_s=duration_s, profile=profile)
+    profile, seeds, duration_s, traj, plant_rate_hz = args
+    r = run_batch(traj, "2S-B", seeds=seeds, duration_s=duration_s, profile=profile,
+                  plant_rate_hz=plant_rate_hz)
     return {"sim_s": r.simulated_s * r.n, "ticks": r.n * int(round(r.simulated_s * 200.0)),
             "timing": r.timing, "cpu_s": r.cpu_s, "diverged": int(r.metrics["diverged"].sum())}
 
@@ -909,7 +913,8 @@ def _bench_warm(_=None) -> int:
 
 def measure_batch_rtf(ns=(1, 10, 100, 1000), profiles=("paper", "realistic"),
                       duration_s: float = 30.0, workers: Optional[int] = None,
-                      traj: str = "circle", report=None) -> list:
+                      traj: str = "circle", report=None,
+                      plant_rate_hz: float = PLANT_RATE_HZ) -> list:
     """The aggregate real-time factor of the batch runner (tools/bench/batch_rtf.py,
     ``batch_rtf`` of ``pytwip bench --json``): for each profile and N, N vehicles of
     ``traj`` (2S-B) for ``duration_s`` split into one batch per worker process
@@ -929,7 +934,8 @@ def measure_batch_rtf(ns=(1, 10, 100, 1000), profiles=("paper", "realistic"),
                 k = min(workers, int(n))
                 chunks = [list(range(i, int(n), k)) for i in range(k)]
                 t0 = time.perf_counter()
-                parts = list(ex.map(_bench_part, [(profile, c, duration_s, traj) for c in chunks]))
+                parts = list(ex.map(_bench_part, [(profile, c, duration_s, traj, plant_rate_hz)
+                                                  for c in chunks]))
                 wall = time.perf_counter() - t0
                 sim = sum(p["sim_s"] for p in parts)
                 ticks = sum(p["ticks"] for p in parts)
@@ -939,6 +945,7 @@ def measure_batch_rtf(ns=(1, 10, 100, 1000), profiles=("paper", "realistic"),
                         tim[key] = tim.get(key, 0.0) + v
                 cpu_max = max(p["cpu_s"] for p in parts)
                 row = {"profile": profile, "n": int(n), "batches": k, "wall_s": wall,
+                       "plant_rate_hz": plant_rate_hz,
                        "simulated_vehicle_s": sim, "rtf": sim / wall, "rtf_cpu": sim / cpu_max,
                        "diverged": sum(p["diverged"] for p in parts),
                        "us_per_vehicle_tick": {key: 1e6 * v / ticks for key, v in tim.items()}}

@@ -13,6 +13,7 @@ trajectories to run, how many runs, which parameters vary and how::
     duration_s = 30.0             # optional, default: the trajectory's (run_sil's)
     batch_size = 250              # optional: vehicles per batch (one task of the engine)
     log_every = 4                 # optional: log decimation of the metrics (ticks)
+    plant_rate_hz = 1000.0        # optional: the plant's RK4 rate (docs/performance.md)
 
     [fixed]                       # optional constant overrides
     "act.lag_s" = 0.015
@@ -75,7 +76,7 @@ import numpy as np
 DISTS = ("uniform", "normal", "choice", "grid")
 ENGINES = ("local", "dask")
 STUDY_KEYS = {"name", "profile", "controllers", "trajectories", "runs", "seed", "duration_s",
-              "batch_size", "log_every"}
+              "batch_size", "log_every", "plant_rate_hz"}
 #: metric columns of the result file (hil_sim.batch.batch_metrics)
 METRIC_COLUMNS = ("success", "diverged", "diverged_at_s", "arm_failed", "tilt_settling_s",
                   "tilt_settling_1p5deg_s", "ex_settling_s", "ey_settling_s", "rms_x_m", "rms_y_m",
@@ -107,6 +108,7 @@ class Study:
     duration_s: Optional[float]
     batch_size: int
     log_every: int
+    plant_rate_hz: float = 1000.0
     fixed: Dict[str, float] = field(default_factory=dict)
     vary: List[Vary] = field(default_factory=list)
     source: Optional[str] = None
@@ -247,6 +249,9 @@ def parse_study(text: str, source: Optional[str] = None) -> Study:
         dur = _num("[study] duration_s", dur)
         if dur <= 0:
             raise StudyError("[study] duration_s must be > 0")
+    prate = _num("[study] plant_rate_hz", st.get("plant_rate_hz", 1000.0))
+    if not 100.0 <= prate <= 10000.0:
+        raise StudyError("[study] plant_rate_hz must be within 100..10000 Hz")
     fixed = doc.get("fixed", {})
     if not isinstance(fixed, dict):
         raise StudyError("[fixed] must be a table NAME = value")
@@ -271,7 +276,8 @@ def parse_study(text: str, source: Optional[str] = None) -> Study:
     study = Study(name=str(st.get("name", Path(source).stem if source else "study")),
                   profile=profile, controllers=list(ctrls), trajectories=list(trajs), runs=runs,
                   seed=seed, duration_s=dur, batch_size=posint("batch_size", 250),
-                  log_every=posint("log_every", 4), fixed=fixed_clean, vary=vary, source=source)
+                  log_every=posint("log_every", 4), plant_rate_hz=prate, fixed=fixed_clean,
+                  vary=vary, source=source)
     expand(study)          # draws every value and checks it before anything runs
     return study
 
@@ -377,6 +383,7 @@ def make_tasks(study: Study, cols: Dict[str, np.ndarray]) -> List[dict]:
                     {"plant": plant, "sensor": sensor, "param": params}[_kind(name)][name] = val
                 tasks.append({"ctrl": c, "traj": t, "profile": study.profile,
                               "duration_s": study.duration_s, "log_every": study.log_every,
+                              "plant_rate_hz": study.plant_rate_hz,
                               "runs": sel, "seeds": cols["seed"][sel], "plant": plant,
                               "sensor": sensor, "params": params})
     return tasks
@@ -389,7 +396,8 @@ def run_task(task: dict) -> dict:
     t0 = time.perf_counter()
     res = run_batch(task["traj"], task["ctrl"], seeds=task["seeds"], duration_s=task["duration_s"],
                     profile=task["profile"], plant=task["plant"], sensor=task["sensor"],
-                    params=task["params"], log_every=task["log_every"])
+                    params=task["params"], log_every=task["log_every"],
+                    plant_rate_hz=task.get("plant_rate_hz", 1000.0))
     m = res.metrics
     out = {k: np.asarray(m[k]) for k in METRIC_COLUMNS if k in m}
     out["success"] = ~(np.asarray(m["diverged"]) | np.asarray(m["arm_failed"]))
@@ -576,6 +584,7 @@ def run_sweep(study: Study, engine: str = "local", workers: Optional[int] = None
     summary = {
         "study": study.name, "source": study.source, "profile": study.profile,
         "engine": engine, "address": address, "workers": workers, "runs": n,
+        "plant_rate_hz": study.plant_rate_hz,
         "tasks": len(tasks), "wall_s": wall, "simulated_vehicle_s": sim_s,
         "aggregate_rtf": sim_s / max(wall, 1e-9), "worker_s": cpu_s, "timing_s": timing,
         "success_rate": success_table(table),
