@@ -17,6 +17,17 @@ sys.path.insert(0, str(ROOT / "pytwip"))
 import _ffi_spec  # noqa: E402  (pure-Python helper that makes the cdef)
 
 
+def _simcore_spec():
+    """hil_sim/_simcore_build.py (the simulated world's compiled core, not firmware)."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("_simcore_build",
+                                                  ROOT / "hil_sim" / "_simcore_build.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
 def _drop_stale_cache(fw_build: Path, cmake: str, ninja):
     """pip builds in a fresh isolated environment each time, so a CMake cache
     left in the tree by an earlier build may name tools that no longer exist
@@ -65,6 +76,15 @@ class CMakeCffiBuild(build_ext):
                 ext.extra_objects = [str(lib)]
                 ext.depends = [str(lib)]  # relink when only a firmware .c changed
                 ext.libraries = ["m"]
+            elif ext.name == "hil_sim._simcore":
+                sim = _simcore_spec()
+                sim_c = build_root / "_simcore.c"
+                sim.make_ffi().emit_c_code(str(sim_c))
+                ext.sources = [str(sim_c), str(sim.CSRC / "simcore.c")]
+                ext.include_dirs = [str(sim.CSRC)]
+                ext.depends = [str(sim.CSRC / "simcore.h")]
+                ext.extra_compile_args = ["-O2", "-ffp-contract=off", "-fno-fast-math"]
+                ext.libraries = ["m"]
         self._make_python_dialect(build_root)
         super().run()
 
@@ -88,6 +108,6 @@ class CMakeCffiBuild(build_ext):
 
 
 setup(
-    ext_modules=[Extension("pytwip._twip", sources=[])],
+    ext_modules=[Extension("pytwip._twip", sources=[]), Extension("hil_sim._simcore", sources=[])],
     cmdclass={"build_ext": CMakeCffiBuild},
 )

@@ -104,6 +104,10 @@ from typing import NamedTuple, Sequence
 
 import numpy as np
 
+try:                                   # the compiled world core (setup.py)
+    from ._simcore import ffi as _cffi, lib as _clib
+except ImportError:                    # pragma: no cover - an unbuilt checkout
+    _cffi = _clib = None
 from .sensors import (ACCEL_LSB_PER_G, G0_MPS2, GYRO_LSB_PER_DPS, H_IMU_DEFAULT_M,
                       MPU6050_TEMP_LSB_PER_C, MPU6050_TEMP_OFFSET_C, _to_int16,
                       body_angular_velocity, specific_force_body)
@@ -358,11 +362,21 @@ class _Noise:
 
     def _refill(self) -> None:
         s, a = self.sigma, self.a
-        w = (self.rng.standard_normal((_NOISE_BLOCK, 3)) * (s * math.sqrt(1.0 - a * a))).tolist()
+        w = self.rng.standard_normal((_NOISE_BLOCK, 3)) * (s * math.sqrt(1.0 - a * a))
         if self.last is None:
             y0, y1, y2 = (self.rng.standard_normal(3) * s).tolist()
         else:
             y0, y1, y2 = self.last
+        if _clib is not None:
+            # the same recursion in C over the whole block (bit-identical)
+            w = np.ascontiguousarray(w)
+            y = _cffi.new("double[3]", [y0, y1, y2])
+            _clib.twip_sim_ar1(_cffi.cast("double *", w.ctypes.data), _NOISE_BLOCK, a, y)
+            self.block = list(map(tuple, w.tolist()))
+            self.last = (y[0], y[1], y[2])
+            self.i = 0
+            return
+        w = w.tolist()
         out = []
         app = out.append
         for w0, w1, w2 in w:
@@ -702,6 +716,51 @@ class Mpu6050Device:
             self._n = n_target
         self._t_prev = t_s
         self._x_prev = x
+
+    def update_block(self, t_base_s: float, h_s: float, n: int, x) -> None:
+        """``n`` calls of :meth:`update` in one: sample j (0-based) at
+        ``t_base_s + (j + 1) * h_s`` with the inputs ``x[6 j : 6 j + 6]``
+        (specific force xyz, body rate xyz; e.g. ``PlantCore.imu``).
+
+        The same result, register for register and noise draw for noise draw, as
+        the separate calls (tests/test_mpu6050.py checks it): samples on the
+        1 kHz fast path run their filter and noise steps inline and only the last
+        data-register update of the block is written (nothing can read the
+        registers between the samples of one block); any other sample goes
+        through :meth:`update` itself."""
+        afilt, gfilt = self._afilt, self._gfilt
+        anoise, gnoise = self._anoise, self._gnoise
+        pending = None
+        isfinite, floor = math.isfinite, math.floor
+        for j in range(n):
+            t_s = t_base_s + (j + 1) * h_s
+            o = 6 * j
+            fx, fy, fz, wx, wy, wz = x[o], x[o + 1], x[o + 2], x[o + 3], x[o + 4], x[o + 5]
+            n_target = floor(t_s * BASE_RATE_HZ + 1e-6)
+            n0 = self._n
+            t_prev = self._t_prev
+            if (n_target > n0 and self._gyro_every == _ACC_EVERY and not n_target & 7
+                    and n_target - n0 <= 8 and abs(n_target * (1.0 / BASE_RATE_HZ) - t_s) < 1e-9
+                    and afilt.y is not None and self.running
+                    and isfinite(fx + fy + fz + wx + wy + wz + t_s)
+                    and (t_prev is None or t_s >= t_prev)):
+                self._acc_out = a = afilt.step(fx, fy, fz)
+                self._acc_noise = an = anoise.next()
+                g = gfilt.step(wx, wy, wz)
+                gn = gnoise.next()
+                if (n_target >> 3) % (1 + self.registers[REG_SMPLRT_DIV]) == 0:
+                    pending = ((a[0], a[1], a[2]), an, (g[0], g[1], g[2]), gn)
+                self._n = n_target
+                self._t_prev = t_s
+                self._x_prev = (fx, fy, fz, wx, wy, wz)
+            else:
+                if pending is not None:
+                    self._emit(*pending)
+                    pending = None
+                self.update(t_s, (fx, fy, fz), (wx, wy, wz))
+                afilt, gfilt = self._afilt, self._gfilt
+        if pending is not None:
+            self._emit(*pending)
 
     def _emit(self, a, an, g, gn) -> None:
         """A data-register update: per-unit errors, noise, quantisation, DATA_RDY."""

@@ -22,7 +22,9 @@ Dynamics (model.md 1.3, explicit form)::
 
 Integration is classical RK4 with the torques held constant over the step.
 Plain Python floats and ``math`` are used on purpose: for a 9-state system
-they are several times faster than numpy.
+they are several times faster than numpy. The SIL runner's hot loop uses
+:class:`PlantCore` instead: the same RK4, operation for operation, compiled
+(``hil_sim/csrc/simcore.c``, bit-identical results; ``tests/test_simcore.py``).
 """
 from __future__ import annotations
 
@@ -346,3 +348,88 @@ class Plant:
         ev = np.linalg.eigvals(A)
         tilt = float(max(ev.real))
         return Linearization(A, B, tilt, ev)
+
+
+# ----------------------------------------------------------------- compiled core
+try:                                   # built by setup.py (hil_sim/csrc/simcore.c)
+    from ._simcore import ffi as _cffi, lib as _clib
+except ImportError:                    # pragma: no cover - an unbuilt checkout
+    _cffi = _clib = None
+
+
+def core_available() -> bool:
+    """True when the compiled world core (``hil_sim._simcore``) is built."""
+    return _clib is not None
+
+
+class PlantCore:
+    """A :class:`Plant` (and optionally its actuators) advanced by the compiled
+    core: ``advance(tau_l, tau_r, h, n)`` runs ``n`` substeps of ``h`` exactly as
+    ``n`` calls of ``Plant.step(tau, h)`` (with ``actuators.substep(h)`` before
+    each when actuators are given) would, and returns the torques of the last
+    substep; the accelerations at the end are in ``acc`` (a tuple), the IMU
+    inputs (specific force, body rate at ``h_imu_m``) of every substep in
+    ``imu`` (a flat cffi double array, 6 per substep). All buffers are
+    allocated once here; the plant's ``state``/``t``/``tau_*`` and the
+    actuators' ``y``/``max_abs_applied_nm`` are kept in step.
+    """
+
+    MAX_SUB = 64
+
+    def __init__(self, plant: "Plant", actuators=None, h_imu_m: float = 0.0) -> None:
+        if _clib is None:
+            raise RuntimeError("hil_sim._simcore is not built (python setup.py build_ext --inplace)")
+        self.plant = plant
+        self.actuators = actuators
+        self.h_imu_m = float(h_imu_m)
+        p = _cffi.new("twip_sim_plant_t *")
+        pl = plant
+        p.l_m, p.r_m, p.d_m, p.g_mps2 = pl._l, pl._r, pl._D, pl._g
+        p.P, p.Q, p.alpha, p.PQ = pl._P, pl._Q, pl._alpha, pl._PQ
+        p.ml, p.ml2, p.m2l2 = pl._ml, pl._ml2, pl._m2l2
+        self._p = p
+        self._state = _cffi.new("double[9]")
+        self._acc = _cffi.new("double[3]")
+        self._tau = _cffi.new("double[2]")
+        self.imu = _cffi.new("double[]", 6 * self.MAX_SUB)
+        self._act = _cffi.new("twip_sim_act_t *") if actuators is not None else _cffi.NULL
+        self._lag_h = None
+        self.acc = (0.0, 0.0, 0.0)
+
+    def advance(self, tau_l: float, tau_r: float, h: float, n: int, imu: bool = True,
+                dt_total: float | None = None) -> tuple:
+        if not 1 <= n <= self.MAX_SUB:
+            raise ValueError(f"substeps must be 1..{self.MAX_SUB}, got {n}")
+        if not (h > 0.0 and math.isfinite(h)):
+            raise ValueError(f"dt must be positive and finite, got {h}")
+        plant, st, act = self.plant, self._state, self._act
+        st[0:9] = plant.state
+        a = self.actuators
+        if a is not None:
+            if self._lag_h != h:
+                self._lag_h = h
+                self._a_lag = -1.0 if a.lag_s <= 0.0 else 1.0 - math.exp(-h / a.lag_s)
+            act.a_lag = self._a_lag
+            act.cmd_l_nm, act.cmd_r_nm = a._cmd
+            act.y_l_nm, act.y_r_nm = a.y
+            act.max_abs_nm = a.max_abs_applied_nm
+        rc = _clib.twip_sim_advance(self._p, st, act, tau_l, tau_r, h, n, self.h_imu_m,
+                                    self._acc, self._tau, self.imu if imu else _cffi.NULL)
+        if a is not None:
+            a.y = [act.y_l_nm, act.y_r_nm]
+            a.max_abs_applied_nm = act.max_abs_nm
+        tl, tr = self._tau[0], self._tau[1]
+        if rc != 0:
+            raise ValueError(f"non-finite torque or state (torques {tl}, {tr})")
+        plant.state = tuple(st)
+        if dt_total is not None:        # as one Plant.step(dt_total) with n substeps
+            plant.t += dt_total
+        else:
+            t = plant.t
+            for _ in range(n):          # the same float sums as n Plant.step calls
+                t += h
+            plant.t = t
+        plant.tau_l, plant.tau_r = tl, tr
+        acc = self._acc
+        self.acc = (acc[0], acc[1], acc[2])
+        return tl, tr

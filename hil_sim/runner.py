@@ -39,7 +39,8 @@ from pytwip.firmware import MODES, Firmware, TRAJECTORIES, lib, parse_ctrl
 from pytwip.metrics import LOG_COLUMNS, kanayama_errors, summarize, write_log_csv
 
 from .faults import FaultSchedule
-from .plant import Accelerations, Plant, PlantParams
+from .plant import Accelerations, Plant, PlantCore, PlantParams, core_available
+from .sensors import body_angular_velocity, specific_force_body
 from .world import make_world
 
 THETA0_RAD = 0.2
@@ -266,6 +267,21 @@ def run_sil(traj: str = "hexagon", ctrl: str = "2S-B", duration_s: Optional[floa
     plant = Plant(pp, {"x": x0, "y": y0, "delta": d0, "theta": theta0_rad},
                   substeps=1 if per_substep else substeps)
     h_sub = dt / substeps
+    # the compiled core (hil_sim/csrc/simcore.c: the same arithmetic, bit for bit)
+    # advances plant + actuators + the IMU's inputs per tick; an imu-stuck fault
+    # needs the per-substep path (the device's fault flag changes mid-tick)
+    imu_dev = world.imu_device
+    core = None
+    if core_available() and substeps <= PlantCore.MAX_SUB:
+        core = PlantCore(plant, actuators if per_substep else None,
+                         h_imu_m=world.imu_paper.h_imu_m)
+    dev_block = (core is not None and imu_dev is not None and hasattr(imu_dev, "update_block")
+                 and not any(f.kind == "imu-stuck" for f in world.faults.faults))
+    if dev_block:
+        _h_imu, _g = world.imu_paper.h_imu_m, world.plant_params.g
+
+        def held_imu(state):
+            return (specific_force_body(state, held, _h_imu, _g) + body_angular_velocity(state))
     faults_sched = world.faults
     n_faults = len(faults_sched)
     fw_uwb, fw_est = fwp_uwb_est(fw)
@@ -393,7 +409,16 @@ def run_sil(traj: str = "hexagon", ctrl: str = "2S-B", duration_s: Optional[floa
         if released:
             actuators.command(tau_l, tau_r)
             world.apply_instant_faults(plant, t_run)
-            if per_substep:
+            if core is not None:
+                if per_substep:          # motor lag and the IMU's 1 kHz inputs per substep
+                    tl, tr = core.advance(0.0, 0.0, h_sub, substeps, imu=dev_block)
+                    if dev_block:
+                        imu_dev.update_block(dev_t0 + t_boot, h_sub, substeps, core.imu)
+                else:
+                    tl, tr = actuators.substep(dt)
+                    core.advance(tl, tr, h_sub, substeps, imu=False, dt_total=dt)
+                acc = Accelerations(*core.acc)
+            elif per_substep:
                 for j in range(substeps):
                     tl, tr = actuators.substep(h_sub)
                     plant.step(tl, tr, h_sub)
@@ -414,7 +439,10 @@ def run_sil(traj: str = "hexagon", ctrl: str = "2S-B", duration_s: Optional[floa
                 k_end = k + 1
                 break
         else:
-            if world.imu_device is not None:   # held still: the IMU sees gravity only
+            if dev_block:                      # held still: the IMU sees gravity only
+                imu_dev.update_block(dev_t0 + t_boot, h_sub, substeps,
+                                     held_imu(plant.state) * substeps)
+            elif world.imu_device is not None:
                 for j in range(substeps):
                     world.advance_imu(dev_t0 + t_boot + (j + 1) * h_sub, plant.state, held)
             cols["tau_l_applied_nm"][k] = cols["tau_r_applied_nm"][k] = 0.0

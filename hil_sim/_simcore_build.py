@@ -1,0 +1,21 @@
+"""cffi description of hil_sim's compiled core (hil_sim/csrc/simcore.[ch]).
+
+Used by setup.py (``python setup.py build_ext --inplace``) to build the
+``hil_sim._simcore`` extension; the header is the cdef (preprocessor lines
+dropped)."""
+from pathlib import Path
+
+CSRC = Path(__file__).resolve().parent / "csrc"
+
+
+def make_ffi():
+    from cffi import FFI
+
+    ffi = FFI()
+    header = (CSRC / "simcore.h").read_text()
+    ffi.cdef("\n".join(line for line in header.splitlines() if not line.lstrip().startswith("#")))
+    ffi.set_source("hil_sim._simcore", '#include "simcore.h"\n',
+                   sources=[str(CSRC / "simcore.c")], include_dirs=[str(CSRC)],
+                   extra_compile_args=["-O2", "-ffp-contract=off", "-fno-fast-math"],
+                   libraries=["m"])
+    return ffi

@@ -1,0 +1,140 @@
+/* See simcore.h. Kept in the order of operations of the Python sources. */
+#include <math.h>
+#include "simcore.h"
+
+void twip_sim_acc(const twip_sim_plant_t *p, double w, double th, double thd,
+                  double tau_v, double tau_w, double *acc)
+{
+    const double m_l = p->ml, ml2 = p->ml2;
+    const double s = sin(th);
+    const double c = cos(th);
+    const double s2 = 2.0 * s * c;
+    const double iw = p->alpha + ml2 * s * s;
+    const double beta = p->PQ - p->m2l2 * c * c;
+    const double r = p->r_m;
+    const double w2 = w * w;
+    const double thd2 = thd * thd;
+    const double inv2b = 0.5 / beta;
+    const double w_dot = (-ml2 * s2 * thd * w + p->d_m * tau_w / r) / iw;
+    const double v_dot = ((-p->m2l2 * p->g_mps2 * s2 - p->m2l2 * p->l_m * s2 * c * w2
+                           + 2.0 * p->P * m_l * s * thd2) * inv2b
+                          + (p->P + m_l * r * c) * tau_v / (beta * r));
+    const double th_dd = ((-p->m2l2 * s2 * thd2 + p->Q * ml2 * s2 * w2
+                           + 2.0 * p->Q * m_l * p->g_mps2 * s) * inv2b
+                          - (p->Q * r + m_l * c) * tau_v / (beta * r));
+    acc[0] = v_dot;
+    acc[1] = w_dot;
+    acc[2] = th_dd;
+}
+
+void twip_sim_rk4(const twip_sim_plant_t *p, double *st, double tv, double tw, double dt)
+{
+    const double ir = 1.0 / p->r_m;
+    const double D = p->d_m;
+    const double x = st[0], y = st[1], dl = st[2], v = st[3], w = st[4];
+    const double th = st[5], thd = st[6], pl = st[7], pr = st[8];
+    const double h2 = 0.5 * dt;
+    double a1[3], a2[3], a3[3], a4[3];
+
+    twip_sim_acc(p, w, th, thd, tv, tw, a1);
+    const double k1x = v * cos(dl), k1y = v * sin(dl);
+    const double dl2 = dl + h2 * w, v2 = v + h2 * a1[0], w2 = w + h2 * a1[1];
+    const double th2 = th + h2 * thd, thd2 = thd + h2 * a1[2];
+    twip_sim_acc(p, w2, th2, thd2, tv, tw, a2);
+    const double k2x = v2 * cos(dl2), k2y = v2 * sin(dl2);
+    const double dl3 = dl + h2 * w2, v3 = v + h2 * a2[0], w3 = w + h2 * a2[1];
+    const double th3 = th + h2 * thd2, thd3 = thd + h2 * a2[2];
+    twip_sim_acc(p, w3, th3, thd3, tv, tw, a3);
+    const double k3x = v3 * cos(dl3), k3y = v3 * sin(dl3);
+    const double dl4 = dl + dt * w3, v4 = v + dt * a3[0], w4 = w + dt * a3[1];
+    const double th4 = th + dt * thd3, thd4 = thd + dt * a3[2];
+    twip_sim_acc(p, w4, th4, thd4, tv, tw, a4);
+    const double k4x = v4 * cos(dl4), k4y = v4 * sin(dl4);
+
+    const double h6 = dt / 6.0;
+    const double sv = v + 2.0 * (v2 + v3) + v4;
+    const double sw = w + 2.0 * (w2 + w3) + w4;
+    st[0] = x + h6 * (k1x + 2.0 * (k2x + k3x) + k4x);
+    st[1] = y + h6 * (k1y + 2.0 * (k2y + k3y) + k4y);
+    st[2] = dl + h6 * sw;
+    st[3] = v + h6 * (a1[0] + 2.0 * (a2[0] + a3[0]) + a4[0]);
+    st[4] = w + h6 * (a1[1] + 2.0 * (a2[1] + a3[1]) + a4[1]);
+    st[5] = th + h6 * (thd + 2.0 * (thd2 + thd3) + thd4);
+    st[6] = thd + h6 * (a1[2] + 2.0 * (a2[2] + a3[2]) + a4[2]);
+    st[7] = pl + h6 * (sv - D * sw) * ir;
+    st[8] = pr + h6 * (sv + D * sw) * ir;
+}
+
+static int finite9(const double *s)
+{
+    for (int i = 0; i < 9; i++) {
+        if (!isfinite(s[i])) {
+            return 0;
+        }
+    }
+    return 1;
+}
+
+int twip_sim_advance(const twip_sim_plant_t *p, double *state, twip_sim_act_t *act,
+                     double tau_l, double tau_r, double h, int n,
+                     double h_imu, double *acc, double *tau, double *imu)
+{
+    for (int j = 0; j < n; j++) {
+        double tl = tau_l, tr = tau_r;
+        if (act != 0) {
+            const double a = act->a_lag;
+            if (a < 0.0) {          /* no lag: y = c */
+                act->y_l_nm = act->cmd_l_nm;
+                act->y_r_nm = act->cmd_r_nm;
+            } else {
+                act->y_l_nm = act->y_l_nm + a * (act->cmd_l_nm - act->y_l_nm);
+                act->y_r_nm = act->y_r_nm + a * (act->cmd_r_nm - act->y_r_nm);
+            }
+            const double al = fabs(act->y_l_nm), ar = fabs(act->y_r_nm);
+            const double m = al >= ar ? al : ar;
+            if (m > act->max_abs_nm) {
+                act->max_abs_nm = m;
+            }
+            tl = act->y_l_nm;
+            tr = act->y_r_nm;
+        }
+        if (!isfinite(tl) || !isfinite(tr)) {
+            return -1;
+        }
+        twip_sim_rk4(p, state, tl + tr, tr - tl, h);
+        twip_sim_acc(p, state[4], state[5], state[6], tl + tr, tr - tl, acc);
+        tau[0] = tl;
+        tau[1] = tr;
+        if (imu != 0) {
+            const double v = state[3], w = state[4], th = state[5], thd = state[6];
+            const double vd = acc[0], wd = acc[1], thdd = acc[2];
+            const double s = sin(th), c = cos(th);
+            const double g = p->g_mps2;
+            double *o = imu + 6 * j;
+            o[0] = c * vd + h_imu * (thdd - w * w * s * c) - g * s;
+            o[1] = v * w + h_imu * (wd * s + 2.0 * w * c * thd);
+            o[2] = s * vd - h_imu * (w * w * s * s + thd * thd) + g * c;
+            o[3] = -w * sin(th);
+            o[4] = thd;
+            o[5] = w * cos(th);
+        }
+    }
+    return finite9(state) ? 0 : -1;
+}
+
+void twip_sim_ar1(double *w, long n, double a, double *y0)
+{
+    double y_0 = y0[0], y_1 = y0[1], y_2 = y0[2];
+    for (long i = 0; i < n; i++) {
+        double *r = w + 3 * i;
+        y_0 = a * y_0 + r[0];
+        y_1 = a * y_1 + r[1];
+        y_2 = a * y_2 + r[2];
+        r[0] = y_0;
+        r[1] = y_1;
+        r[2] = y_2;
+    }
+    y0[0] = y_0;
+    y0[1] = y_1;
+    y0[2] = y_2;
+}
