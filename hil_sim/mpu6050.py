@@ -304,6 +304,40 @@ class _Filter:
                 self.buf.append(y)
             self.y = list(y)
 
+    def run(self, xs, off: int, n: int, emit_j: int):
+        """``n`` steps on ``xs[6 j + off : 6 j + off + 3]`` (the filter has an
+        output already); returns the output after step ``emit_j`` (a tuple;
+        None for -1). The same arithmetic as ``n`` calls of :meth:`step`."""
+        y = self.y
+        out = None
+        if self.plain:
+            o = 6 * (n - 1) + off
+            y[0], y[1], y[2] = xs[o], xs[o + 1], xs[o + 2]
+            if emit_j >= 0:
+                o = 6 * emit_j + off
+                out = (xs[o], xs[o + 1], xs[o + 2])
+            return out
+        buf, nn, f, al = self.buf, self.n, self.f, self.alpha
+        g = 1.0 - f
+        y0, y1, y2 = y
+        for j in range(n):
+            o = 6 * j + off
+            buf.append((xs[o], xs[o + 1], xs[o + 2]))
+            if f == 0.0:
+                x0, x1, x2 = buf[-1 - nn]
+            else:
+                a, b = buf[-1 - nn], buf[-2 - nn]
+                x0 = g * a[0] + f * b[0]
+                x1 = g * a[1] + f * b[1]
+                x2 = g * a[2] + f * b[2]
+            y0 += al * (x0 - y0)
+            y1 += al * (x1 - y1)
+            y2 += al * (x2 - y2)
+            if j == emit_j:
+                out = (y0, y1, y2)
+        y[0], y[1], y[2] = y0, y1, y2
+        return out
+
     def step(self, x0: float, x1: float, x2: float) -> list:
         y = self.y
         if self.plain:
@@ -387,6 +421,16 @@ class _Noise:
         self.block = out
         self.last = (y0, y1, y2)
         self.i = 0
+
+    def take(self, n: int) -> list:
+        """The next ``n`` values (as ``n`` calls of :meth:`next`)."""
+        if self.sigma == 0.0:
+            return [_ZERO3] * n
+        i = self.i
+        if self.block is not None and i + n <= _NOISE_BLOCK:
+            self.i = i + n
+            return self.block[i:i + n]
+        return [self.next() for _ in range(n)]
 
     def next(self):
         if self.sigma == 0.0:
@@ -720,47 +764,60 @@ class Mpu6050Device:
     def update_block(self, t_base_s: float, h_s: float, n: int, x) -> None:
         """``n`` calls of :meth:`update` in one: sample j (0-based) at
         ``t_base_s + (j + 1) * h_s`` with the inputs ``x[6 j : 6 j + 6]``
-        (specific force xyz, body rate xyz; e.g. ``PlantCore.imu``).
+        (specific force xyz, body rate xyz; a flat list, e.g. the unpacked
+        ``PlantCore.imu``).
 
         The same result, register for register and noise draw for noise draw, as
-        the separate calls (tests/test_mpu6050.py checks it): samples on the
-        1 kHz fast path run their filter and noise steps inline and only the last
-        data-register update of the block is written (nothing can read the
-        registers between the samples of one block); any other sample goes
-        through :meth:`update` itself."""
-        afilt, gfilt = self._afilt, self._gfilt
-        anoise, gnoise = self._anoise, self._gnoise
-        pending = None
-        isfinite, floor = math.isfinite, math.floor
-        for j in range(n):
-            t_s = t_base_s + (j + 1) * h_s
-            o = 6 * j
-            fx, fy, fz, wx, wy, wz = x[o], x[o + 1], x[o + 2], x[o + 3], x[o + 4], x[o + 5]
-            n_target = floor(t_s * BASE_RATE_HZ + 1e-6)
+        the separate calls (tests/test_mpu6050.py checks it). When every sample
+        is one 1 kHz sample at its own instant (the fast path of ``update``), the
+        filters and noise run over the block in one go and only the last
+        data-register update of the block is written: nothing can read the
+        registers between the samples of one block. Otherwise each sample goes
+        through :meth:`update`."""
+        ts = [t_base_s + (j + 1) * h_s for j in range(n)]
+        afilt = self._afilt
+        fast = (n > 0 and self._gyro_every == _ACC_EVERY and afilt.y is not None and self.running
+                and (self._t_prev is None or ts[0] >= self._t_prev))
+        if fast:
             n0 = self._n
-            t_prev = self._t_prev
-            if (n_target > n0 and self._gyro_every == _ACC_EVERY and not n_target & 7
-                    and n_target - n0 <= 8 and abs(n_target * (1.0 / BASE_RATE_HZ) - t_s) < 1e-9
-                    and afilt.y is not None and self.running
-                    and isfinite(fx + fy + fz + wx + wy + wz + t_s)
-                    and (t_prev is None or t_s >= t_prev)):
-                self._acc_out = a = afilt.step(fx, fy, fz)
-                self._acc_noise = an = anoise.next()
-                g = gfilt.step(wx, wy, wz)
-                gn = gnoise.next()
-                if (n_target >> 3) % (1 + self.registers[REG_SMPLRT_DIV]) == 0:
-                    pending = ((a[0], a[1], a[2]), an, (g[0], g[1], g[2]), gn)
-                self._n = n_target
-                self._t_prev = t_s
-                self._x_prev = (fx, fy, fz, wx, wy, wz)
-            else:
-                if pending is not None:
-                    self._emit(*pending)
-                    pending = None
-                self.update(t_s, (fx, fy, fz), (wx, wy, wz))
-                afilt, gfilt = self._afilt, self._gfilt
-        if pending is not None:
-            self._emit(*pending)
+            nts = []
+            floor = math.floor
+            for t in ts:
+                nt = floor(t * BASE_RATE_HZ + 1e-6)
+                if not (nt > n0 and not nt & 7 and nt - n0 <= 8
+                        and abs(nt * (1.0 / BASE_RATE_HZ) - t) < 1e-9):
+                    fast = False
+                    break
+                n0 = nt
+                nts.append(nt)
+            if fast:
+                try:
+                    fast = math.isfinite(sum(x[:6 * n]))
+                except TypeError:
+                    fast = False
+        if not fast:
+            for j in range(n):
+                o = 6 * j
+                self.update(ts[j], (x[o], x[o + 1], x[o + 2]), (x[o + 3], x[o + 4], x[o + 5]))
+            return
+        div1 = 1 + self.registers[REG_SMPLRT_DIV]
+        emit_j = -1
+        for j in range(n - 1, -1, -1):
+            if (nts[j] >> 3) % div1 == 0:
+                emit_j = j
+                break
+        a = afilt.run(x, 0, n, emit_j)
+        g = self._gfilt.run(x, 3, n, emit_j)
+        an = self._anoise.take(n)
+        gn = self._gnoise.take(n)
+        self._acc_out = afilt.y
+        self._acc_noise = an[-1]
+        o = 6 * n - 6
+        self._n = nts[-1]
+        self._t_prev = ts[-1]
+        self._x_prev = (x[o], x[o + 1], x[o + 2], x[o + 3], x[o + 4], x[o + 5])
+        if emit_j >= 0:
+            self._emit(a, an[emit_j], g, gn[emit_j])
 
     def _emit(self, a, an, g, gn) -> None:
         """A data-register update: per-unit errors, noise, quantisation, DATA_RDY."""

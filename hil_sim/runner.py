@@ -277,6 +277,9 @@ def run_sil(traj: str = "hexagon", ctrl: str = "2S-B", duration_s: Optional[floa
                          h_imu_m=world.imu_paper.h_imu_m)
     dev_block = (core is not None and imu_dev is not None and hasattr(imu_dev, "update_block")
                  and not any(f.kind == "imu-stuck" for f in world.faults.faults))
+    if core is not None:
+        from ._simcore import ffi as _simffi
+        unpack, n_imu = _simffi.unpack, 6 * substeps
     if dev_block:
         _h_imu, _g = world.imu_paper.h_imu_m, world.plant_params.g
 
@@ -413,7 +416,8 @@ def run_sil(traj: str = "hexagon", ctrl: str = "2S-B", duration_s: Optional[floa
                 if per_substep:          # motor lag and the IMU's 1 kHz inputs per substep
                     tl, tr = core.advance(0.0, 0.0, h_sub, substeps, imu=dev_block)
                     if dev_block:
-                        imu_dev.update_block(dev_t0 + t_boot, h_sub, substeps, core.imu)
+                        imu_dev.update_block(dev_t0 + t_boot, h_sub, substeps,
+                                             unpack(core.imu, n_imu))
                 else:
                     tl, tr = actuators.substep(dt)
                     core.advance(tl, tr, h_sub, substeps, imu=False, dt_total=dt)
