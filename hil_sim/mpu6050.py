@@ -371,6 +371,52 @@ class _Filter:
         return y
 
 
+class _CFilter:
+    """:class:`_Filter` with its state in the compiled core
+    (``twip_sim_dlpf_t``): the same arithmetic, bit for bit, and ``run`` over a
+    whole block in one call."""
+
+    __slots__ = ("n", "f", "alpha", "plain", "c", "_out")
+
+    def __init__(self, bw_hz: float, delay_s: float, rate_hz: float, enabled: bool) -> None:
+        ref = _Filter(bw_hz, delay_s, rate_hz, enabled)
+        self.n, self.f, self.alpha, self.plain = ref.n, ref.f, ref.alpha, ref.plain
+        if self.n > _clib.TWIP_SIM_DLPF_MAXN:
+            raise ValueError(f"DLPF delay of {self.n} samples exceeds the core's "
+                             f"{_clib.TWIP_SIM_DLPF_MAXN}")
+        c = _cffi.new("twip_sim_dlpf_t *")
+        c.n, c.f, c.alpha, c.plain = self.n, self.f, self.alpha, int(self.plain)
+        self.c = c
+        self._out = _cffi.new("double[3]")
+
+    @property
+    def y(self):
+        c = self.c
+        return [c.y[0], c.y[1], c.y[2]] if c.has_y else None
+
+    @y.setter
+    def y(self, value) -> None:
+        if value is None:
+            self.c.has_y = 0
+        else:
+            self.c.y[0:3] = value
+            self.c.has_y = 1
+
+    def carry(self, old) -> None:
+        _clib.twip_sim_dlpf_carry(self.c, old.c)
+
+    def step(self, x0: float, x1: float, x2: float) -> list:
+        c = self.c
+        _clib.twip_sim_dlpf_step(c, x0, x1, x2)
+        y = c.y
+        return [y[0], y[1], y[2]]
+
+    def run(self, xs, off: int, n: int, emit_j: int):
+        o = self._out
+        _clib.twip_sim_dlpf_run(self.c, xs, off, n, emit_j, o)
+        return (o[0], o[1], o[2]) if emit_j >= 0 else None
+
+
 _ZERO3 = (0.0, 0.0, 0.0)
 
 
@@ -557,8 +603,9 @@ class Mpu6050Device:
         abw, adl, gbw, gdl, grate = DLPF_TABLE[cfg]
         self._dlpf_cfg = cfg
         self._gyro_every = int(BASE_RATE_HZ // grate)
-        af = _Filter(abw, adl, ACCEL_RATE_HZ, self.dlpf_filter)
-        gf = _Filter(gbw, gdl, grate, self.dlpf_filter)
+        F = _CFilter if _clib is not None else _Filter
+        af = F(abw, adl, ACCEL_RATE_HZ, self.dlpf_filter)
+        gf = F(gbw, gdl, grate, self.dlpf_filter)
         if getattr(self, "_afilt", None) is not None:
             af.carry(self._afilt)      # a CONFIG change keeps the filtered values
             gf.carry(self._gfilt)
@@ -790,7 +837,16 @@ class Mpu6050Device:
                     break
                 n0 = nt
                 nts.append(nt)
-            if fast:
+            if fast and _clib is not None:
+                if not isinstance(x, _cffi.CData):
+                    try:
+                        x = _cffi.new("double[]", [float(v) for v in x[:6 * n]])
+                    except (TypeError, ValueError):
+                        x = None
+                fast = x is not None and bool(_clib.twip_sim_all_finite(x, 6 * n))
+                if x is None:
+                    raise ValueError("MPU-6050 update: time and inputs must be finite numbers")
+            elif fast:
                 try:
                     fast = math.isfinite(sum(x[:6 * n]))
                 except TypeError:

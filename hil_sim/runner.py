@@ -35,7 +35,7 @@ from typing import Callable, Dict, Optional, Sequence
 
 import numpy as np
 
-from pytwip.firmware import MODES, Firmware, TRAJECTORIES, lib, parse_ctrl
+from pytwip.firmware import MODES, Firmware, TRAJECTORIES, ffi as fw_ffi, lib, parse_ctrl
 from pytwip.metrics import LOG_COLUMNS, kanayama_errors, summarize, write_log_csv
 
 from .faults import FaultSchedule
@@ -125,6 +125,36 @@ class _Log:
                 self.cols[name] = np.concatenate([col, np.full(grow, np.nan)])
             self.n += grow
         return self.cols
+
+
+class _StructLog:
+    """Per-tick copies of C structs (``ffi.memmove`` into preallocated numpy
+    byte rows: one copy per struct and tick, no per-field Python work);
+    ``field(name, k_end)`` -> float64 column of a float/int field."""
+
+    _NP = {"float": np.float32, "double": np.float64, "uint8_t": np.uint8, "uint16_t": np.uint16,
+           "uint32_t": np.uint32, "int32_t": np.int32, "_Bool": np.uint8}
+
+    def __init__(self, ffi, src, n: int):
+        self.ffi = ffi
+        self.ctype = ffi.typeof(src).item
+        self.src = src
+        self.size = ffi.sizeof(self.ctype)
+        self.n = max(16, n)
+        self.rows = np.zeros((self.n, self.size), np.uint8)
+        self.dst = ffi.cast("uint8_t *", ffi.from_buffer(self.rows))
+
+    def ensure(self, k: int) -> None:
+        if k >= self.n:
+            self.rows = np.concatenate([self.rows, np.zeros_like(self.rows)])
+            self.n = len(self.rows)
+            self.dst = self.ffi.cast("uint8_t *", self.ffi.from_buffer(self.rows))
+
+    def field(self, name: str, k_end: int) -> np.ndarray:
+        f = dict(self.ctype.fields)[name]
+        dt = np.dtype(self._NP[f.type.cname])
+        raw = np.ascontiguousarray(self.rows[:k_end, f.offset:f.offset + dt.itemsize])
+        return raw.view(dt)[:, 0].astype(np.float64)
 
 
 def _config_dict(cfg):
@@ -277,9 +307,6 @@ def run_sil(traj: str = "hexagon", ctrl: str = "2S-B", duration_s: Optional[floa
                          h_imu_m=world.imu_paper.h_imu_m)
     dev_block = (core is not None and imu_dev is not None and hasattr(imu_dev, "update_block")
                  and not any(f.kind == "imu-stuck" for f in world.faults.faults))
-    if core is not None:
-        from ._simcore import ffi as _simffi
-        unpack, n_imu = _simffi.unpack, 6 * substeps
     if dev_block:
         _h_imu, _g = world.imu_paper.h_imu_m, world.plant_params.g
 
@@ -319,6 +346,30 @@ def run_sil(traj: str = "hexagon", ctrl: str = "2S-B", duration_s: Optional[floa
     armed_bit = lib.TWIP_FLAG_ARMED
     POS_VALID = lib.TWIP_FLAG_POS_VALID
     track_code = MODES["TRACK"]
+    # logging: preallocated, grown (doubled) only if the hold runs long
+    memmove = fw_ffi.memmove
+    n_log = logbuf.n
+    states = [None] * n_log
+    ref_on = np.zeros(n_log, np.uint8)
+    slogs = {name: _StructLog(fw_ffi, fw_ffi.addressof(fwp, name), n_log)
+             for name in ("state", "ref", "ctrl_out")}
+    slogs["out"] = _StructLog(fw_ffi, fw.outputs, n_log)
+
+    def _grow_logs(k):
+        nonlocal states, ref_on, st_dst, ref_dst, co_dst, out_dst
+        logbuf.ensure(k)
+        states += [None] * (logbuf.n - len(states))
+        ref_on = np.concatenate([ref_on, np.zeros(logbuf.n - len(ref_on), np.uint8)])
+        for sl in slogs.values():
+            sl.ensure(k)
+        st_dst, ref_dst = slogs["state"].dst, slogs["ref"].dst
+        co_dst, out_dst = slogs["ctrl_out"].dst, slogs["out"].dst
+        return logbuf.n
+
+    st_dst, st_src, st_size = slogs["state"].dst, slogs["state"].src, slogs["state"].size
+    ref_dst, ref_src, ref_size = slogs["ref"].dst, slogs["ref"].src, slogs["ref"].size
+    co_dst, co_src, co_size = slogs["ctrl_out"].dst, slogs["ctrl_out"].src, slogs["ctrl_out"].size
+    out_dst, out_src, out_size = slogs["out"].dst, slogs["out"].src, slogs["out"].size
     t_wall0 = time.perf_counter()
     k = 0
     while True:
@@ -327,7 +378,9 @@ def run_sil(traj: str = "hexagon", ctrl: str = "2S-B", duration_s: Optional[floa
             ahead = t_boot - (time.perf_counter() - t_wall0)
             if ahead > 0.0005:
                 time.sleep(ahead)
-        cols = logbuf.ensure(k)
+        if k >= n_log:
+            n_log = _grow_logs(k)
+        cols = logbuf.cols
         if not use_link and k == n_hold:
             fw.arm()
             fw.set_mode("TRACK")
@@ -367,25 +420,15 @@ def run_sil(traj: str = "hexagon", ctrl: str = "2S-B", duration_s: Optional[floa
             if not released and mode in release_codes and (out.flags & armed_bit):
                 released, k_rel = True, k
 
-        est, ref, co = fwp.state, fwp.ref, fwp.ctrl_out
-        cols["x_m"][k], cols["y_m"][k] = s[0], s[1]
-        cols["delta_rad"][k] = _wrap(s[2])
-        cols["v_mps"][k], cols["w_radps"][k] = s[3], s[4]
-        cols["theta_rad"][k], cols["theta_rate_radps"][k] = s[5], s[6]
-        if out.flags & POS_VALID:           # no position estimate before the first UWB fix
-            cols["est_x_m"][k], cols["est_y_m"][k] = est.x_m, est.y_m
-        cols["est_delta_rad"][k] = est.delta_rad
-        cols["est_v_mps"][k], cols["est_w_radps"][k] = est.v_mps, est.w_radps
-        cols["est_theta_rad"][k], cols["est_theta_rate_radps"][k] = est.theta_rad, est.theta_rate_radps
+        # the log: the plant's state tuple by reference, the firmware's structs
+        # (estimate, reference, controller, outputs) copied raw (columns after the loop)
+        states[k] = s
+        memmove(st_dst + k * st_size, st_src, st_size)
+        memmove(ref_dst + k * ref_size, ref_src, ref_size)
+        memmove(co_dst + k * co_size, co_src, co_size)
+        memmove(out_dst + k * out_size, out_src, out_size)
         if released and mode == track_code:
-            cols["ref_x_m"][k], cols["ref_y_m"][k] = ref.x_m, ref.y_m
-            cols["ref_delta_rad"][k] = ref.delta_rad
-            cols["ref_v_mps"][k], cols["ref_w_radps"][k] = ref.v_mps, ref.w_radps
-        cols["tau_l_nm"][k], cols["tau_r_nm"][k] = tau_l, tau_r
-        cols["tau_v_nm"][k], cols["tau_w_nm"][k] = tau_l + tau_r, tau_r - tau_l
-        cols["s1"][k], cols["s2"][k] = co.s1_radps, co.s2_radps
-        cols["v_d_mps"][k], cols["w_d_radps"][k] = co.v_d_mps, co.w_d_radps
-        cols["mode"][k] = mode
+            ref_on[k] = 1
         cols["uwb_new_mask"][k] = frame.uwb_new_mask
         cols["uwb_corrupt_mask"][k] = frame.uwb_corrupt_mask
         if fw_uwb is not None:
@@ -416,8 +459,7 @@ def run_sil(traj: str = "hexagon", ctrl: str = "2S-B", duration_s: Optional[floa
                 if per_substep:          # motor lag and the IMU's 1 kHz inputs per substep
                     tl, tr = core.advance(0.0, 0.0, h_sub, substeps, imu=dev_block)
                     if dev_block:
-                        imu_dev.update_block(dev_t0 + t_boot, h_sub, substeps,
-                                             unpack(core.imu, n_imu))
+                        imu_dev.update_block(dev_t0 + t_boot, h_sub, substeps, core.imu)
                 else:
                     tl, tr = actuators.substep(dt)
                     core.advance(tl, tr, h_sub, substeps, imu=False, dt_total=dt)
@@ -475,6 +517,7 @@ def run_sil(traj: str = "hexagon", ctrl: str = "2S-B", duration_s: Optional[floa
     wall_s = time.perf_counter() - t_wall0
 
     cols = logbuf.cols
+    _fill_columns(cols, k_end, states, slogs, ref_on, POS_VALID)
     k_zero = k_rel if k_rel is not None else k_end
     cols["t_s"][:k_end] = (np.arange(k_end) - k_zero) * dt
     log = {name: col[:k_end] for name, col in cols.items()}
@@ -506,6 +549,33 @@ def run_sil(traj: str = "hexagon", ctrl: str = "2S-B", duration_s: Optional[floa
             k_rel * dt if k_rel is not None else None))
     return SilResult(log=log, summary=summary, params=fw.params(), anchors_m=anchors,
                      gcs=client, link=cmd_link)
+
+
+def _fill_columns(cols, k_end: int, states, slogs, ref_on, pos_valid_bit: int) -> None:
+    """The logged columns from the per-tick records (the same values, bit for
+    bit, as filling each column per tick: float32 fields widened exactly)."""
+    st = np.array(states[:k_end], dtype=np.float64).reshape(k_end, -1)
+    for i, name in enumerate(("x_m", "y_m", None, "v_mps", "w_radps", "theta_rad",
+                              "theta_rate_radps")):
+        if name is not None:
+            cols[name][:k_end] = st[:, i]
+    cols["delta_rad"][:k_end] = [_wrap(d) for d in st[:, 2].tolist()]
+    est, ref, co, out = slogs["state"], slogs["ref"], slogs["ctrl_out"], slogs["out"]
+    pos_ok = (out.field("flags", k_end).astype(np.int64) & pos_valid_bit) != 0
+    for name in ("x_m", "y_m"):           # no position estimate before the first UWB fix
+        cols["est_" + name][:k_end] = np.where(pos_ok, est.field(name, k_end), np.nan)
+    for name in ("delta_rad", "v_mps", "w_radps", "theta_rad", "theta_rate_radps"):
+        cols["est_" + name][:k_end] = est.field(name, k_end)
+    on = ref_on[:k_end] != 0
+    for name in ("x_m", "y_m", "delta_rad", "v_mps", "w_radps"):
+        cols["ref_" + name][:k_end] = np.where(on, ref.field(name, k_end), np.nan)
+    tl, tr = out.field("tau_left_nm", k_end), out.field("tau_right_nm", k_end)
+    cols["tau_l_nm"][:k_end], cols["tau_r_nm"][:k_end] = tl, tr
+    cols["tau_v_nm"][:k_end], cols["tau_w_nm"][:k_end] = tl + tr, tr - tl
+    cols["s1"][:k_end], cols["s2"][:k_end] = co.field("s1_radps", k_end), co.field("s2_radps", k_end)
+    cols["v_d_mps"][:k_end] = co.field("v_d_mps", k_end)
+    cols["w_d_radps"][:k_end] = co.field("w_d_radps", k_end)
+    cols["mode"][:k_end] = out.field("mode", k_end)
 
 
 def _has(cdata, name: str) -> bool:

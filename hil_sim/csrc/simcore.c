@@ -138,3 +138,86 @@ void twip_sim_ar1(double *w, long n, double a, double *y0)
     y0[1] = y_1;
     y0[2] = y_2;
 }
+
+static void dlpf_fill(twip_sim_dlpf_t *d, double x0, double x1, double x2)
+{
+    const int len = d->n + 2;
+    for (int i = 0; i < len; i++) {
+        d->buf[i][0] = x0;
+        d->buf[i][1] = x1;
+        d->buf[i][2] = x2;
+    }
+    d->head = len - 1;
+    d->y[0] = x0;
+    d->y[1] = x1;
+    d->y[2] = x2;
+    d->has_y = 1;
+}
+
+void twip_sim_dlpf_step(twip_sim_dlpf_t *d, double x0, double x1, double x2)
+{
+    if (d->plain) {
+        d->y[0] = x0;
+        d->y[1] = x1;
+        d->y[2] = x2;
+        d->has_y = 1;
+        return;
+    }
+    if (!d->has_y) {
+        dlpf_fill(d, x0, x1, x2);
+        return;
+    }
+    const int len = d->n + 2;
+    d->head = (d->head + 1) % len;
+    d->buf[d->head][0] = x0;
+    d->buf[d->head][1] = x1;
+    d->buf[d->head][2] = x2;
+    const double *a = d->buf[(d->head - d->n + len) % len];
+    double u0, u1, u2;
+    if (d->f == 0.0) {
+        u0 = a[0];
+        u1 = a[1];
+        u2 = a[2];
+    } else {
+        const double *b = d->buf[(d->head - d->n - 1 + 2 * len) % len];
+        const double f = d->f, g = 1.0 - f;
+        u0 = g * a[0] + f * b[0];
+        u1 = g * a[1] + f * b[1];
+        u2 = g * a[2] + f * b[2];
+    }
+    const double al = d->alpha;
+    d->y[0] += al * (u0 - d->y[0]);
+    d->y[1] += al * (u1 - d->y[1]);
+    d->y[2] += al * (u2 - d->y[2]);
+}
+
+void twip_sim_dlpf_carry(twip_sim_dlpf_t *d, const twip_sim_dlpf_t *old)
+{
+    if (old->has_y) {
+        dlpf_fill(d, old->y[0], old->y[1], old->y[2]);
+    }
+}
+
+void twip_sim_dlpf_run(twip_sim_dlpf_t *d, const double *xs, int off, int n, int emit_j,
+                       double *out)
+{
+    for (int j = 0; j < n; j++) {
+        const double *x = xs + 6 * j + off;
+        twip_sim_dlpf_step(d, x[0], x[1], x[2]);
+        if (j == emit_j) {
+            out[0] = d->y[0];
+            out[1] = d->y[1];
+            out[2] = d->y[2];
+        }
+    }
+}
+
+int twip_sim_all_finite(const double *x, long n)
+{
+    for (long i = 0; i < n; i++) {
+        if (!isfinite(x[i])) {
+            return 0;
+        }
+    }
+    return 1;
+}

@@ -46,4 +46,34 @@ int twip_sim_advance(const twip_sim_plant_t *p, double *state, twip_sim_act_t *a
  * the last row in and out */
 void twip_sim_ar1(double *w, long n, double a, double *y0);
 
+/* The MPU-6050 model's DLPF (hil_sim/mpu6050.py _Filter): a pure delay of
+ * n + f samples (linear interpolation) then y += alpha (x - y), 3 channels.
+ * The delay line is a ring of the last n + 2 inputs. */
+#define TWIP_SIM_DLPF_MAXN 64
+#define TWIP_SIM_DLPF_LEN 66   /* TWIP_SIM_DLPF_MAXN + 2 */
+typedef struct {
+    int n;                 /* whole samples of delay, 0..TWIP_SIM_DLPF_MAXN */
+    double f;              /* fractional sample of delay [0, 1) */
+    double alpha;          /* T / (tau + T) */
+    int plain;             /* no delay and alpha 1: y = x */
+    int has_y;             /* 0: not started (the next input fills the line) */
+    int head;              /* ring index of the latest input */
+    double buf[TWIP_SIM_DLPF_LEN][3];
+    double y[3];
+} twip_sim_dlpf_t;
+
+/* one input sample (as _Filter.step) */
+void twip_sim_dlpf_step(twip_sim_dlpf_t *d, double x0, double x1, double x2);
+
+/* continue from another filter's output (as _Filter.carry) */
+void twip_sim_dlpf_carry(twip_sim_dlpf_t *d, const twip_sim_dlpf_t *old);
+
+/* n steps on xs[6 j + off .. 6 j + off + 2]; the output after step emit_j into
+ * out[3] (emit_j -1: none) */
+void twip_sim_dlpf_run(twip_sim_dlpf_t *d, const double *xs, int off, int n, int emit_j,
+                       double *out);
+
+/* 1 if the n values are all finite */
+int twip_sim_all_finite(const double *x, long n);
+
 #endif
