@@ -425,13 +425,14 @@ class _Noise:
     ``rate_hz`` (exact discretisation, a = exp(-2 pi BW / rate)), stationary
     sigma per channel; drawn from numpy in blocks."""
 
-    __slots__ = ("rng", "a", "sigma", "block", "i", "last")
+    __slots__ = ("rng", "a", "sigma", "block", "cblock", "i", "last")
 
     def __init__(self, rng) -> None:
         self.rng = rng
         self.a = 0.0
         self.sigma = 0.0
         self.block = None
+        self.cblock = None
         self.i = 0
         self.last = None
 
@@ -448,14 +449,18 @@ class _Noise:
         else:
             y0, y1, y2 = self.last
         if _clib is not None:
-            # the same recursion in C over the whole block (bit-identical)
+            # the same recursion in C over the whole block (bit-identical); the
+            # block stays a C array, read three doubles at a time
             w = np.ascontiguousarray(w)
             y = _cffi.new("double[3]", [y0, y1, y2])
-            _clib.twip_sim_ar1(_cffi.cast("double *", w.ctypes.data), _NOISE_BLOCK, a, y)
-            self.block = list(map(tuple, w.tolist()))
+            cb = _cffi.cast("double *", _cffi.from_buffer(w))
+            _clib.twip_sim_ar1(cb, _NOISE_BLOCK, a, y)
+            self.block = w
+            self.cblock = cb
             self.last = (y[0], y[1], y[2])
             self.i = 0
             return
+        self.cblock = None
         w = w.tolist()
         out = []
         app = out.append
@@ -468,15 +473,23 @@ class _Noise:
         self.last = (y0, y1, y2)
         self.i = 0
 
-    def take(self, n: int) -> list:
-        """The next ``n`` values (as ``n`` calls of :meth:`next`)."""
+    def take(self, n: int, j: int) -> tuple:
+        """Advance by ``n`` values (as ``n`` calls of :meth:`next`); returns
+        (value ``j`` of them or None for -1, the last of them)."""
         if self.sigma == 0.0:
-            return [_ZERO3] * n
+            return (_ZERO3 if j >= 0 else None), _ZERO3
         i = self.i
-        if self.block is not None and i + n <= _NOISE_BLOCK:
+        cb = self.cblock
+        if self.block is not None and cb is not None and i + n <= _NOISE_BLOCK:
             self.i = i + n
-            return self.block[i:i + n]
-        return [self.next() for _ in range(n)]
+            o = 3 * (i + n - 1)
+            last = (cb[o], cb[o + 1], cb[o + 2])
+            if j < 0:
+                return None, last
+            o = 3 * (i + j)
+            return (cb[o], cb[o + 1], cb[o + 2]), last
+        vals = [self.next() for _ in range(n)]
+        return (vals[j] if j >= 0 else None), vals[-1]
 
     def next(self):
         if self.sigma == 0.0:
@@ -486,6 +499,10 @@ class _Noise:
             self._refill()
             i = 0
         self.i = i + 1
+        cb = self.cblock
+        if cb is not None:
+            o = 3 * i
+            return (cb[o], cb[o + 1], cb[o + 2])
         return self.block[i]
 
 
@@ -540,6 +557,15 @@ class Mpu6050Device:
         self._identity = (self.unit.gyro_matrix == _I3 and self.unit.accel_matrix == _I3)
         self._ma = tuple(c for row in self.unit.accel_matrix for c in row)
         self._mg = tuple(c for row in self.unit.gyro_matrix for c in row)
+        self._cunit = self._cblk = None
+        if _clib is not None:             # the compiled fast path (update_block, _emit)
+            cu = _cffi.new("twip_sim_mpu_unit_t *")
+            cu.identity = int(self._identity)
+            cu.ma[0:9], cu.mg[0:9] = self._ma, self._mg
+            cu.ao[0:3], cu.gb[0:3] = self.unit.accel_offset_mps2, self.unit.gyro_bias_radps
+            self._cunit, self._cblk = cu, _cffi.new("twip_sim_mpu_block_t *")
+            self._out14 = _cffi.new("unsigned char[14]")
+            self._out14_buf = _cffi.buffer(self._out14)
         self.registers = bytearray(128)
         self.bus_dead = False
         self.stuck = False
@@ -821,8 +847,13 @@ class Mpu6050Device:
         data-register update of the block is written: nothing can read the
         registers between the samples of one block. Otherwise each sample goes
         through :meth:`update`."""
-        ts = [t_base_s + (j + 1) * h_s for j in range(n)]
         afilt = self._afilt
+        if (self._cblk is not None and isinstance(x, _cffi.CData) and 0 < n
+                and self._gyro_every == _ACC_EVERY and afilt.c.has_y and self.running
+                and (self._t_prev is None or t_base_s + h_s >= self._t_prev)
+                and self._block_c(t_base_s, h_s, n, x)):
+            return
+        ts = [t_base_s + (j + 1) * h_s for j in range(n)]
         fast = (n > 0 and self._gyro_every == _ACC_EVERY and afilt.y is not None and self.running
                 and (self._t_prev is None or ts[0] >= self._t_prev))
         if fast:
@@ -864,16 +895,47 @@ class Mpu6050Device:
                 break
         a = afilt.run(x, 0, n, emit_j)
         g = self._gfilt.run(x, 3, n, emit_j)
-        an = self._anoise.take(n)
-        gn = self._gnoise.take(n)
+        an, an_last = self._anoise.take(n, emit_j)
+        gn, _ = self._gnoise.take(n, emit_j)
         self._acc_out = afilt.y
-        self._acc_noise = an[-1]
+        self._acc_noise = an_last
         o = 6 * n - 6
         self._n = nts[-1]
         self._t_prev = ts[-1]
         self._x_prev = (x[o], x[o + 1], x[o + 2], x[o + 3], x[o + 4], x[o + 5])
         if emit_j >= 0:
-            self._emit(a, an[emit_j], g, gn[emit_j])
+            self._emit(a, an, g, gn)
+
+    def _block_c(self, t_base_s: float, h_s: float, n: int, x) -> bool:
+        """update_block's fast path in the compiled core; False (nothing
+        changed) when it does not apply."""
+        b = self._cblk
+        an_, gn_ = self._anoise, self._gnoise
+        for noise, ptr, idx in ((an_, "anoise", "a_i"), (gn_, "gnoise", "g_i")):
+            if noise.sigma == 0.0:
+                setattr(b, ptr, _cffi.NULL)
+            elif noise.block is not None and noise.cblock is not None and noise.i + n <= _NOISE_BLOCK:
+                setattr(b, ptr, noise.cblock)
+                setattr(b, idx, noise.i)
+            else:
+                return False             # a noise block boundary: the Python path refills
+        b.t_base_s, b.h_s, b.n, b.n0 = t_base_s, h_s, n, self._n
+        b.div1 = 1 + self.registers[REG_SMPLRT_DIV]
+        if _clib.twip_sim_mpu_block(b, self._afilt.c, self._gfilt.c, x):
+            return False
+        if an_.sigma != 0.0:
+            an_.i += n
+        if gn_.sigma != 0.0:
+            gn_.i += n
+        self._n, self._t_prev = b.n_last, b.t_last_s
+        o = 6 * n - 6
+        self._x_prev = (x[o], x[o + 1], x[o + 2], x[o + 3], x[o + 4], x[o + 5])
+        self._acc_out = self._afilt.y
+        al = b.an_last
+        self._acc_noise = (al[0], al[1], al[2]) if an_.sigma != 0.0 else _ZERO3
+        if b.emit_j >= 0:
+            self._emit(b.a, b.an, b.g, b.gn)
+        return True
 
     def _emit(self, a, an, g, gn) -> None:
         """A data-register update: per-unit errors, noise, quantisation, DATA_RDY."""
@@ -900,7 +962,10 @@ class Mpu6050Device:
             traw = _BE1.unpack_from(r, REG_TEMP_OUT_H)[0]
         else:
             traw = self._temp_raw
-        if not self.stuck:
+        if not self.stuck and self._cunit is not None:
+            _clib.twip_sim_mpu_emit(self._cunit, a, an, g, gn, ak, gk, traw, self._out14)
+            r[REG_ACCEL_XOUT_H:REG_ACCEL_XOUT_H + BURST_LEN] = self._out14_buf
+        elif not self.stuck:
             # as sensors._to_int16 (inlined): round half away from zero, saturate
             v = [(32767 if x >= 32766.5 else int(x + 0.5)) if x >= 0.0 else
                  (-32768 if x <= -32767.5 else -int(0.5 - x))

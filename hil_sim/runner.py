@@ -150,11 +150,43 @@ class _StructLog:
             self.n = len(self.rows)
             self.dst = self.ffi.cast("uint8_t *", self.ffi.from_buffer(self.rows))
 
-    def field(self, name: str, k_end: int) -> np.ndarray:
-        f = dict(self.ctype.fields)[name]
-        dt = np.dtype(self._NP[f.type.cname])
-        raw = np.ascontiguousarray(self.rows[:k_end, f.offset:f.offset + dt.itemsize])
+    def field(self, *path, k_end: int = None) -> np.ndarray:
+        """A scalar field (``field("x_m", k_end=n)``; nested:
+        ``field("anchor", 2, "n_gated", k_end=n)``) as float64 per tick."""
+        if k_end is None:                # field(name, k_end) positional form
+            *path, k_end = path
+        t = self.ctype
+        for p in path:
+            t = t.item if isinstance(p, int) else dict(t.fields)[p].type
+        off = self.ffi.offsetof(self.ctype, *path)
+        dt = np.dtype(self._NP[t.cname])
+        raw = np.ascontiguousarray(self.rows[:k_end, off:off + dt.itemsize])
         return raw.view(dt)[:, 0].astype(np.float64)
+
+
+_ZERO2 = (0.0, 0.0)
+#: per-component tick timing (``tick_timing()``): None = off
+_TICK_TIMING: Optional[Dict[str, int]] = None
+TIMING_PARTS = ("firmware", "plant", "sensors", "link", "logging")
+
+
+class tick_timing:
+    """``with tick_timing() as t: run_sil(...)``: ``t`` gets the wall
+    nanoseconds the tick loop spent per component (``TIMING_PARTS``: firmware =
+    inputs + ``twip_step``; plant = actuators + plant integration; sensors =
+    ``world.sample`` + the IMU device model; link = the link mock both ways +
+    the ground station; logging = the per-tick records), from
+    ``time.perf_counter_ns`` accumulators that exist only in this mode."""
+
+    def __enter__(self) -> Dict[str, int]:
+        global _TICK_TIMING
+        self.t = {k: 0 for k in TIMING_PARTS}
+        _TICK_TIMING = self.t
+        return self.t
+
+    def __exit__(self, *exc) -> None:
+        global _TICK_TIMING
+        _TICK_TIMING = None
 
 
 def _config_dict(cfg):
@@ -356,9 +388,10 @@ def run_sil(traj: str = "hexagon", ctrl: str = "2S-B", duration_s: Optional[floa
     slogs["out"] = _StructLog(fw_ffi, fw.outputs, n_log)
 
     def _grow_logs(k):
-        nonlocal states, ref_on, st_dst, ref_dst, co_dst, out_dst
+        nonlocal states, ref_on, st_dst, ref_dst, co_dst, out_dst, applied
         logbuf.ensure(k)
         states += [None] * (logbuf.n - len(states))
+        applied += [_ZERO2] * (logbuf.n - len(applied))
         ref_on = np.concatenate([ref_on, np.zeros(logbuf.n - len(ref_on), np.uint8)])
         for sl in slogs.values():
             sl.ensure(k)
@@ -370,6 +403,25 @@ def run_sil(traj: str = "hexagon", ctrl: str = "2S-B", duration_s: Optional[floa
     ref_dst, ref_src, ref_size = slogs["ref"].dst, slogs["ref"].src, slogs["ref"].size
     co_dst, co_src, co_size = slogs["ctrl_out"].dst, slogs["ctrl_out"].src, slogs["ctrl_out"].size
     out_dst, out_src, out_size = slogs["out"].dst, slogs["out"].src, slogs["out"].size
+    uwb_log = (_StructLog(fw_ffi, fw_ffi.addressof(fwp, "uwb"), n_log)
+               if fw_uwb is not None else None)
+    est_log = _StructLog(fw_ffi, fw_ffi.addressof(fwp, "est"), n_log) if est_ranges else None
+    if uwb_log is not None:
+        slogs["uwb"] = uwb_log
+    if est_log is not None:
+        slogs["est"] = est_log
+    applied = [_ZERO2] * n_log
+    # hoisted look-ups for the tick loop
+    world_sample, fw_step = world.sample, fw.step
+    imu_buf = fw_ffi.cast("uint8_t *", fw_ffi.addressof(inp[0], "imu_burst"))
+    fast_tx = use_link and type(fw).link_tx is Firmware.link_tx
+    twip_link_tx = lib.twip_link_tx
+    tx_buf = fw_ffi.new("uint8_t[]", 4096)
+    if use_link:
+        veh_read, veh_write, client_poll = cmd_link.vehicle.read, cmd_link.vehicle.write, client.poll
+    timing = _TICK_TIMING
+    clock_ns = time.perf_counter_ns
+    tn0 = tn1 = 0
     t_wall0 = time.perf_counter()
     k = 0
     while True:
@@ -386,64 +438,77 @@ def run_sil(traj: str = "hexagon", ctrl: str = "2S-B", duration_s: Optional[floa
             fw.set_mode("TRACK")
             released, k_rel = True, k
         t_run = (k - k_rel) * dt if k_rel is not None else None
-        link_down = world.link_down(t_run)
+        link_down = n_faults and world.link_down(t_run)
+        if timing is not None:
+            tn0 = clock_ns()
         if use_link:
-            rx = cmd_link.vehicle.read(t_boot)
+            rx = veh_read(t_boot)
             if rx and not link_down:          # link-loss: what arrives is lost
                 fw.link_rx(rx)
+        if timing is not None:
+            tn1 = clock_ns()
+            timing["link"] += tn1 - tn0
         s = plant.state
-        frame = world.sample(k, s, acc, t_run)
+        frame = world_sample(k, s, acc, t_run)
+        if timing is not None:
+            tn0 = clock_ns()
+            timing["sensors"] += tn0 - tn1
         inp.tick = k
         inp.imu_ok = frame.imu_ok
-        fw.set_imu_burst(frame.imu_raw)
+        memmove(imu_buf, frame.imu_raw, 14)   # the world's burst is always 14 bytes
         inp.enc_left = frame.enc_left
         inp.enc_right = frame.enc_right
         inp.uwb_new_mask = frame.uwb_new_mask
         if frame.uwb_new_mask:
-            for i, r in enumerate(frame.uwb_ranges_m):
-                ranges[i] = r
-        out = fw.step()
+            ur = frame.uwb_ranges_m
+            ranges[0:len(ur)] = ur
+        out = fw_step()
         tau_l, tau_r = out.tau_left_nm, out.tau_right_nm
         mode = out.mode
+        if timing is not None:
+            tn1 = clock_ns()
+            timing["firmware"] += tn1 - tn0
         if use_link:
             while True:
-                tx = fw.link_tx(4096)
-                if not tx:
-                    break
+                if fast_tx:
+                    n_tx = twip_link_tx(fwp, tx_buf, 4096)
+                    if not n_tx:
+                        break
+                    tx = fw_ffi.buffer(tx_buf, n_tx)[:]
+                else:
+                    tx = fw.link_tx(4096)
+                    if not tx:
+                        break
                 if not link_down:
-                    cmd_link.vehicle.write(tx, t_boot)
+                    veh_write(tx, t_boot)
             if gcs_period is None or t_boot >= next_poll - 1e-12:
-                client.poll(t_boot)
+                client_poll(t_boot)
                 if gcs_period is not None:
                     while next_poll <= t_boot + 1e-12:
                         next_poll += gcs_period
             if not released and mode in release_codes and (out.flags & armed_bit):
                 released, k_rel = True, k
+        if timing is not None:
+            tn0 = clock_ns()
+            timing["link"] += tn0 - tn1
 
         # the log: the plant's state tuple by reference, the firmware's structs
-        # (estimate, reference, controller, outputs) copied raw (columns after the loop)
+        # (estimate, reference, controller, outputs, UWB and estimator counters)
+        # copied raw into preallocated rows (columns after the loop)
         states[k] = s
         memmove(st_dst + k * st_size, st_src, st_size)
         memmove(ref_dst + k * ref_size, ref_src, ref_size)
         memmove(co_dst + k * co_size, co_src, co_size)
         memmove(out_dst + k * out_size, out_src, out_size)
+        if uwb_log is not None:
+            memmove(uwb_log.dst + k * uwb_log.size, uwb_log.src, uwb_log.size)
+        if est_log is not None:
+            memmove(est_log.dst + k * est_log.size, est_log.src, est_log.size)
         if released and mode == track_code:
             ref_on[k] = 1
-        cols["uwb_new_mask"][k] = frame.uwb_new_mask
-        cols["uwb_corrupt_mask"][k] = frame.uwb_corrupt_mask
-        if fw_uwb is not None:
-            cols["fw_uwb_accepted"][k] = sum(fw_uwb.n_accepted)
-            cols["fw_uwb_rejected"][k] = sum(fw_uwb.n_rejected)
-        if est_ranges:
-            cols["fw_range_accepted"][k] = fw_est.n_range_accepted
-            cols["fw_range_gated"][k] = fw_est.n_range_gated
-            gm = 0
-            for i in range(n_est_anchors):
-                g = fw_est.anchor[i].n_gated
-                if g != gated_prev[i]:
-                    gm |= 1 << i
-                    gated_prev[i] = g
-            cols["fw_gated_mask"][k] = gm
+        if frame.uwb_new_mask:
+            cols["uwb_new_mask"][k] = frame.uwb_new_mask
+            cols["uwb_corrupt_mask"][k] = frame.uwb_corrupt_mask
         if n_faults:
             fm = 0
             for i, f in enumerate(faults_sched.faults):
@@ -451,6 +516,9 @@ def run_sil(traj: str = "hexagon", ctrl: str = "2S-B", duration_s: Optional[floa
                                                                f.t_s <= t_run < f.t_s + dt)):
                     fm |= 1 << i
             cols["fault_mask"][k] = fm
+        if timing is not None:
+            tn1 = clock_ns()
+            timing["logging"] += tn1 - tn0
 
         if released:
             actuators.command(tau_l, tau_r)
@@ -459,7 +527,14 @@ def run_sil(traj: str = "hexagon", ctrl: str = "2S-B", duration_s: Optional[floa
                 if per_substep:          # motor lag and the IMU's 1 kHz inputs per substep
                     tl, tr = core.advance(0.0, 0.0, h_sub, substeps, imu=dev_block)
                     if dev_block:
-                        imu_dev.update_block(dev_t0 + t_boot, h_sub, substeps, core.imu)
+                        if timing is not None:     # the IMU device model counts as sensors
+                            tn0 = clock_ns()
+                            imu_dev.update_block(dev_t0 + t_boot, h_sub, substeps, core.imu)
+                            tn2 = clock_ns()
+                            timing["sensors"] += tn2 - tn0
+                            tn1 += tn2 - tn0
+                        else:
+                            imu_dev.update_block(dev_t0 + t_boot, h_sub, substeps, core.imu)
                 else:
                     tl, tr = actuators.substep(dt)
                     core.advance(tl, tr, h_sub, substeps, imu=False, dt_total=dt)
@@ -475,7 +550,9 @@ def run_sil(traj: str = "hexagon", ctrl: str = "2S-B", duration_s: Optional[floa
                 tl, tr = actuators.substep(dt)
                 plant.step(tl, tr, dt)
                 acc = plant.accelerations()
-            cols["tau_l_applied_nm"][k], cols["tau_r_applied_nm"][k] = tl, tr
+            applied[k] = (tl, tr)
+            if timing is not None:
+                timing["plant"] += clock_ns() - tn1
             if fell_at is None and abs(plant.state[5]) > FELL_RAD:
                 fell_at = k
             if fell_at is not None and k - fell_at > AFTER_FALL_S * rate_hz:
@@ -491,7 +568,9 @@ def run_sil(traj: str = "hexagon", ctrl: str = "2S-B", duration_s: Optional[floa
             elif world.imu_device is not None:
                 for j in range(substeps):
                     world.advance_imu(dev_t0 + t_boot + (j + 1) * h_sub, plant.state, held)
-            cols["tau_l_applied_nm"][k] = cols["tau_r_applied_nm"][k] = 0.0
+            applied[k] = _ZERO2
+            if timing is not None:
+                timing["plant"] += clock_ns() - tn1
         if not released and use_link:
             if getattr(client, "failed", False) and ground is None:
                 raise SilError("the scripted ground station failed before release: "
@@ -518,6 +597,27 @@ def run_sil(traj: str = "hexagon", ctrl: str = "2S-B", duration_s: Optional[floa
 
     cols = logbuf.cols
     _fill_columns(cols, k_end, states, slogs, ref_on, POS_VALID)
+    ap = np.array(applied[:k_end], dtype=np.float64).reshape(k_end, 2)
+    cols["tau_l_applied_nm"][:k_end], cols["tau_r_applied_nm"][:k_end] = ap[:, 0], ap[:, 1]
+    new_mask = cols["uwb_new_mask"][:k_end]
+    new_mask[np.isnan(new_mask)] = 0.0
+    corrupt = cols["uwb_corrupt_mask"][:k_end]
+    corrupt[np.isnan(corrupt)] = 0.0
+    if uwb_log is not None:
+        n_anch = len(fw_uwb.n_accepted)
+        cols["fw_uwb_accepted"][:k_end] = sum(uwb_log.field("n_accepted", i, k_end=k_end)
+                                              for i in range(n_anch))
+        cols["fw_uwb_rejected"][:k_end] = sum(uwb_log.field("n_rejected", i, k_end=k_end)
+                                              for i in range(n_anch))
+    if est_log is not None:
+        cols["fw_range_accepted"][:k_end] = est_log.field("n_range_accepted", k_end=k_end)
+        cols["fw_range_gated"][:k_end] = est_log.field("n_range_gated", k_end=k_end)
+        gm = np.zeros(k_end, np.int64)
+        for i in range(n_est_anchors):
+            g = est_log.field("anchor", i, "n_gated", k_end=k_end)
+            prev = np.concatenate([[gated_prev[i]], g[:-1]])
+            gm |= (g != prev).astype(np.int64) << i
+        cols["fw_gated_mask"][:k_end] = gm
     k_zero = k_rel if k_rel is not None else k_end
     cols["t_s"][:k_end] = (np.arange(k_end) - k_zero) * dt
     log = {name: col[:k_end] for name, col in cols.items()}

@@ -197,6 +197,9 @@ class RealisticUwb:
             raise ValueError(f"uwb.rate_hz {cfg.rate_hz} does not divide the tick rate {tick_hz}")
         self.phase_ticks = tuple((i * self.period_ticks) // n if cfg.stagger else 0
                                  for i in range(n))
+        self._due_by_phase: Dict[int, list] = {}
+        for i, ph in enumerate(self.phase_ticks):
+            self._due_by_phase.setdefault(ph % self.period_ticks, []).append(i)
         self.reset(0)
 
     def reset(self, seed: Optional[int] = 0) -> None:
@@ -206,6 +209,7 @@ class RealisticUwb:
         self.bias_m = tuple(self.rng.uniform(-c.bias_max_m, c.bias_max_m) for _ in range(n))
         self._nlos = [False] * n
         self._last = [math.nan] * n
+        self._idle = None
         self.last_corrupt_mask = 0
         self.last_errors_m = [0.0] * n
         self.stats = {"ranges": 0, "dropped": 0, "fault_dropped": 0, "nlos": 0, "outliers": 0,
@@ -218,10 +222,15 @@ class RealisticUwb:
     def sample(self, tick: int, state, acc=None, faults: Optional[FaultSchedule] = None,
                t_run_s: Optional[float] = None) -> UwbSample:
         P = self.period_ticks
-        due = [i for i, ph in enumerate(self.phase_ticks) if tick >= ph and (tick - ph) % P == 0]
         self.last_corrupt_mask = 0
+        due = self._due_by_phase.get(tick % P)
+        if due is not None:
+            due = [i for i in due if tick >= self.phase_ticks[i]]
         if not due:
-            return UwbSample(tuple(self._last), 0)
+            if self._idle is None:     # no new range: the same sample until the next one
+                self._idle = UwbSample(tuple(self._last), 0)
+            return self._idle
+        self._idle = None
         c, rng, st = self.cfg, self.rng, self.stats
         fault_drop = faults is not None and faults.any_active("uwb-dropout", t_run_s)
         fbias = (faults.nlos_bias_m(t_run_s, len(self.anchors_m)) if faults is not None
@@ -520,6 +529,20 @@ class World:
     # -- per tick ---------------------------------------------------------------
     def sample(self, tick: int, state, acc, t_run_s: Optional[float]) -> WorldFrame:
         f = self.faults
+        dev = self.imu_device
+        if not f.faults and dev is not None and type(self.encoders) is GlitchEncoders:
+            # no faults: the same calls without the fault bookkeeping
+            if hasattr(dev, "set_fault") and (dev.stuck or dev.bus_dead):
+                dev.set_fault(stuck=False)     # as the general path: set_fault every tick
+            raw = dev.i2c_read(MPU_ADDR_DATA, MPU_BURST_LEN)
+            imu_ok = 1
+            if raw is None or len(raw) != MPU_BURST_LEN:
+                raw, imu_ok = bytes(MPU_BURST_LEN), 0
+            self._last_burst = raw
+            el, er = self.encoders.inner.counts(state)
+            u = self.uwb.sample(tick, state, acc, faults=f, t_run_s=t_run_s)
+            return WorldFrame(raw, imu_ok, el & 0xFFFF, er & 0xFFFF, u.ranges_m, u.new_mask,
+                              self.uwb.last_corrupt_mask)
         stuck = f.any_active("imu-stuck", t_run_s)
         imu_ok = 1
         if self.imu_device is not None:

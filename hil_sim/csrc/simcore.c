@@ -221,3 +221,98 @@ int twip_sim_all_finite(const double *x, long n)
     }
     return 1;
 }
+
+int twip_sim_mpu_block(twip_sim_mpu_block_t *b, twip_sim_dlpf_t *af, twip_sim_dlpf_t *gf,
+                       const double *x)
+{
+    const int n = b->n;
+    long long n0 = b->n0, nt = 0;
+    double t = 0.0;
+    int emit_j = -1;
+    if (n <= 0 || !twip_sim_all_finite(x, 6L * n)) {
+        return 1;
+    }
+    for (int j = 0; j < n; j++) {          /* the fast-path conditions of update() */
+        t = b->t_base_s + (double)(j + 1) * b->h_s;
+        nt = (long long)floor(t * 8000.0 + 1e-6);
+        if (!(nt > n0 && (nt & 7) == 0 && nt - n0 <= 8
+              && fabs((double)nt * (1.0 / 8000.0) - t) < 1e-9)) {
+            return 1;
+        }
+        if (((nt >> 3) % b->div1) == 0) {
+            emit_j = j;
+        }
+        n0 = nt;
+    }
+    b->n_last = nt;
+    b->t_last_s = t;
+    b->emit_j = emit_j;
+    twip_sim_dlpf_run(af, x, 0, n, emit_j, b->a);
+    twip_sim_dlpf_run(gf, x, 3, n, emit_j, b->g);
+    for (int c = 0; c < 3; c++) {
+        b->an[c] = 0.0;
+        b->gn[c] = 0.0;
+        b->an_last[c] = 0.0;
+    }
+    if (b->anoise != 0) {
+        const double *r = b->anoise + 3 * (b->a_i + n - 1);
+        for (int c = 0; c < 3; c++) {
+            b->an_last[c] = r[c];
+        }
+        if (emit_j >= 0) {
+            r = b->anoise + 3 * (b->a_i + emit_j);
+            for (int c = 0; c < 3; c++) {
+                b->an[c] = r[c];
+            }
+        }
+    }
+    if (b->gnoise != 0 && emit_j >= 0) {
+        const double *r = b->gnoise + 3 * (b->g_i + emit_j);
+        for (int c = 0; c < 3; c++) {
+            b->gn[c] = r[c];
+        }
+    }
+    return 0;
+}
+
+static int quant16(double x)
+{
+    if (x >= 0.0) {
+        return x >= 32766.5 ? 32767 : (int)(x + 0.5);
+    }
+    return x <= -32767.5 ? -32768 : -(int)(0.5 - x);
+}
+
+static void put16(unsigned char *o, int v)
+{
+    const unsigned int u = (unsigned int)v & 0xFFFFu;
+    o[0] = (unsigned char)(u >> 8);
+    o[1] = (unsigned char)(u & 0xFFu);
+}
+
+void twip_sim_mpu_emit(const twip_sim_mpu_unit_t *u, const double *a, const double *an,
+                       const double *g, const double *gn, double ak, double gk, int temp_raw,
+                       unsigned char *out14)
+{
+    double ax, ay, az, gx, gy, gz;
+    if (u->identity) {
+        ax = a[0]; ay = a[1]; az = a[2];
+        gx = g[0]; gy = g[1]; gz = g[2];
+    } else {
+        const double *m = u->ma;
+        ax = m[0] * a[0] + m[1] * a[1] + m[2] * a[2];
+        ay = m[3] * a[0] + m[4] * a[1] + m[5] * a[2];
+        az = m[6] * a[0] + m[7] * a[1] + m[8] * a[2];
+        m = u->mg;
+        gx = m[0] * g[0] + m[1] * g[1] + m[2] * g[2];
+        gy = m[3] * g[0] + m[4] * g[1] + m[5] * g[2];
+        gz = m[6] * g[0] + m[7] * g[1] + m[8] * g[2];
+    }
+    put16(out14 + 0, quant16((ax + u->ao[0] + an[0]) * ak));
+    put16(out14 + 2, quant16((ay + u->ao[1] + an[1]) * ak));
+    put16(out14 + 4, quant16((az + u->ao[2] + an[2]) * ak));
+    put16(out14 + 6, temp_raw);
+    put16(out14 + 8, quant16((gx + u->gb[0] + gn[0]) * gk));
+    put16(out14 + 10, quant16((gy + u->gb[1] + gn[1]) * gk));
+    put16(out14 + 12, quant16((gz + u->gb[2] + gn[2]) * gk));
+}

@@ -73,6 +73,45 @@ void twip_sim_dlpf_carry(twip_sim_dlpf_t *d, const twip_sim_dlpf_t *old);
 void twip_sim_dlpf_run(twip_sim_dlpf_t *d, const double *xs, int off, int n, int emit_j,
                        double *out);
 
+/* The MPU-6050 model's 1 kHz fast path over a block of n samples
+ * (Mpu6050Device.update_block): sample j at t_base_s + (j + 1) h_s must be
+ * exactly one 1 kHz base tick after the previous one, as Mpu6050Device.update's
+ * fast path requires; the DLPFs step on every sample and the noise blocks (NULL:
+ * noise-free) advance by n; out: the last sample's tick and time, the sample of
+ * the last data-register update (emit_j, -1 none) with its filtered values and
+ * noise, and the accel noise of the last sample. */
+typedef struct {
+    double t_base_s, h_s;
+    int n;
+    long long n0;          /* the last processed 8 kHz base tick */
+    int div1;              /* 1 + SMPLRT_DIV */
+    const double *anoise;  /* accel noise rows (3 doubles each) from row a_i, or NULL */
+    long a_i;
+    const double *gnoise;
+    long g_i;
+    long long n_last;
+    double t_last_s;
+    int emit_j;
+    double a[3], g[3], an[3], gn[3], an_last[3];
+} twip_sim_mpu_block_t;
+
+/* 0: done; 1: not the fast path or non-finite input (nothing changed) */
+int twip_sim_mpu_block(twip_sim_mpu_block_t *b, twip_sim_dlpf_t *af, twip_sim_dlpf_t *gf,
+                       const double *x);
+
+/* A data-register update's numbers (Mpu6050Device._emit): out = M v + offset
+ * + noise, times the LSB scale, rounded half away from zero, saturated to
+ * int16, big-endian into out14 (accel xyz, temp_raw, gyro xyz). */
+typedef struct {
+    int identity;          /* both matrices are I */
+    double ma[9], mg[9];   /* accel / gyro matrices, row-major */
+    double ao[3], gb[3];   /* accel offset [m/s^2], gyro bias [rad/s] */
+} twip_sim_mpu_unit_t;
+
+void twip_sim_mpu_emit(const twip_sim_mpu_unit_t *u, const double *a, const double *an,
+                       const double *g, const double *gn, double ak, double gk, int temp_raw,
+                       unsigned char *out14);
+
 /* 1 if the n values are all finite */
 int twip_sim_all_finite(const double *x, long n);
 
