@@ -911,28 +911,32 @@ class Mpu6050Device:
         changed) when it does not apply."""
         b = self._cblk
         an_, gn_ = self._anoise, self._gnoise
-        for noise, ptr, idx in ((an_, "anoise", "a_i"), (gn_, "gnoise", "g_i")):
-            if noise.sigma == 0.0:
-                setattr(b, ptr, _cffi.NULL)
-            elif noise.block is not None and noise.cblock is not None and noise.i + n <= _NOISE_BLOCK:
-                setattr(b, ptr, noise.cblock)
-                setattr(b, idx, noise.i)
-            else:
+        a_on, g_on = an_.sigma != 0.0, gn_.sigma != 0.0
+        if a_on:
+            if an_.cblock is None or an_.block is None or an_.i + n > _NOISE_BLOCK:
                 return False             # a noise block boundary: the Python path refills
+            b.anoise, b.a_i = an_.cblock, an_.i
+        else:
+            b.anoise = _cffi.NULL
+        if g_on:
+            if gn_.cblock is None or gn_.block is None or gn_.i + n > _NOISE_BLOCK:
+                return False
+            b.gnoise, b.g_i = gn_.cblock, gn_.i
+        else:
+            b.gnoise = _cffi.NULL
         b.t_base_s, b.h_s, b.n, b.n0 = t_base_s, h_s, n, self._n
         b.div1 = 1 + self.registers[REG_SMPLRT_DIV]
         if _clib.twip_sim_mpu_block(b, self._afilt.c, self._gfilt.c, x):
             return False
-        if an_.sigma != 0.0:
+        if a_on:
             an_.i += n
-        if gn_.sigma != 0.0:
+        if g_on:
             gn_.i += n
         self._n, self._t_prev = b.n_last, b.t_last_s
         o = 6 * n - 6
-        self._x_prev = (x[o], x[o + 1], x[o + 2], x[o + 3], x[o + 4], x[o + 5])
+        self._x_prev = tuple(x[o:o + 6])
         self._acc_out = self._afilt.y
-        al = b.an_last
-        self._acc_noise = (al[0], al[1], al[2]) if an_.sigma != 0.0 else _ZERO3
+        self._acc_noise = tuple(b.an_last) if a_on else _ZERO3
         if b.emit_j >= 0:
             self._emit(b.a, b.an, b.g, b.gn)
         return True

@@ -393,6 +393,8 @@ class PlantCore:
         self._tau = _cffi.new("double[2]")
         self.imu = _cffi.new("double[]", 6 * self.MAX_SUB)
         self._act = _cffi.new("twip_sim_act_t *") if actuators is not None else _cffi.NULL
+        # the same struct seen as 6 doubles (one slice copy per tick)
+        self._actv = (_cffi.cast("double *", self._act) if actuators is not None else None)
         self._lag_h = None
         self.acc = (0.0, 0.0, 0.0)
 
@@ -409,15 +411,14 @@ class PlantCore:
             if self._lag_h != h:
                 self._lag_h = h
                 self._a_lag = -1.0 if a.lag_s <= 0.0 else 1.0 - math.exp(-h / a.lag_s)
-            act.a_lag = self._a_lag
-            act.cmd_l_nm, act.cmd_r_nm = a._cmd
-            act.y_l_nm, act.y_r_nm = a.y
-            act.max_abs_nm = a.max_abs_applied_nm
+            c, y = a._cmd, a.y
+            self._actv[0:6] = (self._a_lag, c[0], c[1], y[0], y[1], a.max_abs_applied_nm)
         rc = _clib.twip_sim_advance(self._p, st, act, tau_l, tau_r, h, n, self.h_imu_m,
                                     self._acc, self._tau, self.imu if imu else _cffi.NULL)
         if a is not None:
-            a.y = [act.y_l_nm, act.y_r_nm]
-            a.max_abs_applied_nm = act.max_abs_nm
+            v = self._actv
+            a.y = [v[3], v[4]]
+            a.max_abs_applied_nm = v[5]
         tl, tr = self._tau[0], self._tau[1]
         if rc != 0:
             raise ValueError(f"non-finite torque or state (torques {tl}, {tr})")

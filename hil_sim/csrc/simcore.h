@@ -16,6 +16,7 @@ typedef struct {
     double P, Q, alpha, PQ, ml, ml2, m2l2;
 } twip_sim_plant_t;
 
+/* six doubles in this order (hil_sim.plant.PlantCore copies them as double[6]) */
 typedef struct {
     double a_lag;          /* 1 - exp(-h / lag_s); negative: no lag (y = command) */
     double cmd_l_nm, cmd_r_nm;  /* the command the actuators follow */
