@@ -425,10 +425,11 @@ class _Noise:
     ``rate_hz`` (exact discretisation, a = exp(-2 pi BW / rate)), stationary
     sigma per channel; drawn from numpy in blocks."""
 
-    __slots__ = ("rng", "a", "sigma", "block", "cblock", "i", "last")
+    __slots__ = ("rng", "a", "sigma", "block", "cblock", "i", "last", "compiled")
 
-    def __init__(self, rng) -> None:
+    def __init__(self, rng, compiled: bool = True) -> None:
         self.rng = rng
+        self.compiled = compiled and _clib is not None
         self.a = 0.0
         self.sigma = 0.0
         self.block = None
@@ -448,7 +449,7 @@ class _Noise:
             y0, y1, y2 = (self.rng.standard_normal(3) * s).tolist()
         else:
             y0, y1, y2 = self.last
-        if _clib is not None:
+        if self.compiled:
             # the same recursion in C over the whole block (bit-identical); the
             # block stays a C array, read three doubles at a time
             w = np.ascontiguousarray(w)
@@ -518,9 +519,14 @@ class Mpu6050Device:
 
     def __init__(self, *, seed: int | None = 0, ideal: bool = False,
                  h_imu_m: float = H_IMU_DEFAULT_M, who_am_i: int = WHO_AM_I_DEFAULT,
-                 **overrides) -> None:
+                 compiled: bool = True, **overrides) -> None:
         if not isinstance(ideal, bool):
             raise ValueError(f"ideal must be a bool, got {ideal!r}")
+        if not isinstance(compiled, bool):
+            raise ValueError(f"compiled must be a bool, got {compiled!r}")
+        #: use the compiled core (hil_sim._simcore) when built; False: pure Python
+        #: (the same numbers; hil_sim.pyref uses it for its all-Python loop)
+        self.compiled = compiled and _clib is not None
         if isinstance(who_am_i, bool) or not isinstance(who_am_i, int) or not 0 <= who_am_i <= 255:
             raise ValueError(f"who_am_i must be an int 0..255, got {who_am_i!r}")
         if seed is not None and (isinstance(seed, bool) or not isinstance(seed, int) or seed < 0):
@@ -552,13 +558,13 @@ class Mpu6050Device:
         unit_ss, noise_ss = ss.spawn(2)
         self.unit = self._draw_unit(np.random.default_rng(unit_ss), cfg)
         noise_rng = np.random.default_rng(noise_ss)
-        self._gnoise = _Noise(noise_rng)
-        self._anoise = _Noise(noise_rng)
+        self._gnoise = _Noise(noise_rng, self.compiled)
+        self._anoise = _Noise(noise_rng, self.compiled)
         self._identity = (self.unit.gyro_matrix == _I3 and self.unit.accel_matrix == _I3)
         self._ma = tuple(c for row in self.unit.accel_matrix for c in row)
         self._mg = tuple(c for row in self.unit.gyro_matrix for c in row)
         self._cunit = self._cblk = None
-        if _clib is not None:             # the compiled fast path (update_block, _emit)
+        if self.compiled:                 # the compiled fast path (update_block, _emit)
             cu = _cffi.new("twip_sim_mpu_unit_t *")
             cu.identity = int(self._identity)
             cu.ma[0:9], cu.mg[0:9] = self._ma, self._mg
@@ -629,7 +635,7 @@ class Mpu6050Device:
         abw, adl, gbw, gdl, grate = DLPF_TABLE[cfg]
         self._dlpf_cfg = cfg
         self._gyro_every = int(BASE_RATE_HZ // grate)
-        F = _CFilter if _clib is not None else _Filter
+        F = _CFilter if self.compiled else _Filter
         af = F(abw, adl, ACCEL_RATE_HZ, self.dlpf_filter)
         gf = F(gbw, gdl, grate, self.dlpf_filter)
         if getattr(self, "_afilt", None) is not None:
@@ -868,7 +874,7 @@ class Mpu6050Device:
                     break
                 n0 = nt
                 nts.append(nt)
-            if fast and _clib is not None:
+            if fast and self.compiled:
                 if not isinstance(x, _cffi.CData):
                     try:
                         x = _cffi.new("double[]", [float(v) for v in x[:6 * n]])
