@@ -950,6 +950,21 @@ class Mpu6050Device:
     def _emit(self, a, an, g, gn) -> None:
         """A data-register update: per-unit errors, noise, quantisation, DATA_RDY."""
         r = self.registers
+        if self._cunit is not None:       # the compiled path: the same numbers in C
+            if not self.stuck:
+                if r[REG_PWR_MGMT_1] & PWR1_TEMP_DIS:
+                    traw = _BE1.unpack_from(r, REG_TEMP_OUT_H)[0]
+                else:
+                    traw = self._temp_raw
+                _clib.twip_sim_mpu_emit(
+                    self._cunit, a, an, g, gn,
+                    ACCEL_LSB_PER_G[(r[REG_ACCEL_CONFIG] >> 3) & 3] / G0_MPS2,
+                    GYRO_LSB_PER_DPS[(r[REG_GYRO_CONFIG] >> 3) & 3] * (180.0 / math.pi),
+                    traw, self._out14)
+                r[REG_ACCEL_XOUT_H:REG_ACCEL_XOUT_H + BURST_LEN] = self._out14_buf
+            if r[REG_INT_ENABLE] & INT_DATA_RDY:
+                r[REG_INT_STATUS] |= INT_DATA_RDY
+            return
         u = self.unit
         a0, a1, a2 = a
         g0, g1, g2 = g
@@ -972,10 +987,7 @@ class Mpu6050Device:
             traw = _BE1.unpack_from(r, REG_TEMP_OUT_H)[0]
         else:
             traw = self._temp_raw
-        if not self.stuck and self._cunit is not None:
-            _clib.twip_sim_mpu_emit(self._cunit, a, an, g, gn, ak, gk, traw, self._out14)
-            r[REG_ACCEL_XOUT_H:REG_ACCEL_XOUT_H + BURST_LEN] = self._out14_buf
-        elif not self.stuck:
+        if not self.stuck:
             # as sensors._to_int16 (inlined): round half away from zero, saturate
             v = [(32767 if x >= 32766.5 else int(x + 0.5)) if x >= 0.0 else
                  (-32768 if x <= -32767.5 else -int(0.5 - x))

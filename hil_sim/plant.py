@@ -400,10 +400,9 @@ class PlantCore:
 
     def advance(self, tau_l: float, tau_r: float, h: float, n: int, imu: bool = True,
                 dt_total: float | None = None) -> tuple:
-        if not 1 <= n <= self.MAX_SUB:
-            raise ValueError(f"substeps must be 1..{self.MAX_SUB}, got {n}")
-        if not (h > 0.0 and math.isfinite(h)):
-            raise ValueError(f"dt must be positive and finite, got {h}")
+        if not (0 < n <= self.MAX_SUB and 0.0 < h < math.inf):
+            raise ValueError(f"substeps must be 1..{self.MAX_SUB} and dt positive and finite, "
+                             f"got {n}, {h}")
         plant, st, act = self.plant, self._state, self._act
         st[0:9] = plant.state
         a = self.actuators
@@ -431,6 +430,5 @@ class PlantCore:
                 t += h
             plant.t = t
         plant.tau_l, plant.tau_r = tl, tr
-        acc = self._acc
-        self.acc = (acc[0], acc[1], acc[2])
+        self.acc = tuple(self._acc)
         return tl, tr

@@ -189,6 +189,32 @@ class tick_timing:
         _TICK_TIMING = None
 
 
+class _SpanLog(_StructLog):
+    """Per-tick copies of one contiguous span of a C struct (the firmware
+    object's members ``first`` .. ``last``: one ``ffi.memmove`` per tick);
+    ``field("state", "x_m", k_end=n)`` addresses a member by its path."""
+
+    def __init__(self, ffi, obj, first: str, last: str, n: int):
+        self.ffi = ffi
+        self.otype = ffi.typeof(obj).item
+        self.lo = ffi.offsetof(self.otype, first)
+        hi = ffi.offsetof(self.otype, last) + ffi.sizeof(dict(self.otype.fields)[last].type)
+        self.size = hi - self.lo
+        self.src = ffi.cast("uint8_t *", obj) + self.lo
+        self.n = max(16, n)
+        self.rows = np.zeros((self.n, self.size), np.uint8)
+        self.dst = ffi.cast("uint8_t *", ffi.from_buffer(self.rows))
+
+    def field(self, *path, k_end: int) -> np.ndarray:
+        t = self.otype
+        for p in path:
+            t = t.item if isinstance(p, int) else dict(t.fields)[p].type
+        off = self.ffi.offsetof(self.otype, *path) - self.lo
+        dt = np.dtype(self._NP[t.cname])
+        raw = np.ascontiguousarray(self.rows[:k_end, off:off + dt.itemsize])
+        return raw.view(dt)[:, 0].astype(np.float64)
+
+
 def _config_dict(cfg):
     if cfg is None:
         return None
@@ -383,36 +409,31 @@ def run_sil(traj: str = "hexagon", ctrl: str = "2S-B", duration_s: Optional[floa
     n_log = logbuf.n
     states = [None] * n_log
     ref_on = np.zeros(n_log, np.uint8)
-    slogs = {name: _StructLog(fw_ffi, fw_ffi.addressof(fwp, name), n_log)
-             for name in ("state", "ref", "ctrl_out")}
-    slogs["out"] = _StructLog(fw_ffi, fw.outputs, n_log)
+    # the firmware object's uwb .. ctrl_out members (UWB and estimator counters,
+    # estimate, reference, controller) are one contiguous span: one copy per tick
+    fwlog = _SpanLog(fw_ffi, fwp, "uwb" if fw_uwb is not None else "state", "ctrl_out", n_log)
+    slogs = {"fw": fwlog, "out": _StructLog(fw_ffi, fw.outputs, n_log)}
 
     def _grow_logs(k):
-        nonlocal states, ref_on, st_dst, ref_dst, co_dst, out_dst, applied
+        nonlocal states, ref_on, fw_dst, out_dst, applied
         logbuf.ensure(k)
         states += [None] * (logbuf.n - len(states))
         applied += [_ZERO2] * (logbuf.n - len(applied))
         ref_on = np.concatenate([ref_on, np.zeros(logbuf.n - len(ref_on), np.uint8)])
         for sl in slogs.values():
             sl.ensure(k)
-        st_dst, ref_dst = slogs["state"].dst, slogs["ref"].dst
-        co_dst, out_dst = slogs["ctrl_out"].dst, slogs["out"].dst
+        fw_dst, out_dst = slogs["fw"].dst, slogs["out"].dst
         return logbuf.n
 
-    st_dst, st_src, st_size = slogs["state"].dst, slogs["state"].src, slogs["state"].size
-    ref_dst, ref_src, ref_size = slogs["ref"].dst, slogs["ref"].src, slogs["ref"].size
-    co_dst, co_src, co_size = slogs["ctrl_out"].dst, slogs["ctrl_out"].src, slogs["ctrl_out"].size
+    fw_dst, fw_src, fw_size = fwlog.dst, fwlog.src, fwlog.size
     out_dst, out_src, out_size = slogs["out"].dst, slogs["out"].src, slogs["out"].size
-    uwb_log = (_StructLog(fw_ffi, fw_ffi.addressof(fwp, "uwb"), n_log)
-               if fw_uwb is not None else None)
-    est_log = _StructLog(fw_ffi, fw_ffi.addressof(fwp, "est"), n_log) if est_ranges else None
-    if uwb_log is not None:
-        slogs["uwb"] = uwb_log
-    if est_log is not None:
-        slogs["est"] = est_log
     applied = [_ZERO2] * n_log
     # hoisted look-ups for the tick loop
     world_sample, fw_step = world.sample, fw.step
+    # Firmware.step is lib.twip_step on fw.inputs/fw.outputs: called directly
+    # unless a subclass replaced it
+    direct_step = type(fw).step is Firmware.step
+    twip_step, out = lib.twip_step, fw.outputs
     imu_buf = fw_ffi.cast("uint8_t *", fw_ffi.addressof(inp[0], "imu_burst"))
     fast_tx = use_link and type(fw).link_tx is Firmware.link_tx
     twip_link_tx = lib.twip_link_tx
@@ -462,7 +483,10 @@ def run_sil(traj: str = "hexagon", ctrl: str = "2S-B", duration_s: Optional[floa
         if frame.uwb_new_mask:
             ur = frame.uwb_ranges_m
             ranges[0:len(ur)] = ur
-        out = fw_step()
+        if direct_step:
+            twip_step(fwp, inp, out)
+        else:
+            out = fw_step()
         tau_l, tau_r = out.tau_left_nm, out.tau_right_nm
         mode = out.mode
         if timing is not None:
@@ -496,14 +520,8 @@ def run_sil(traj: str = "hexagon", ctrl: str = "2S-B", duration_s: Optional[floa
         # (estimate, reference, controller, outputs, UWB and estimator counters)
         # copied raw into preallocated rows (columns after the loop)
         states[k] = s
-        memmove(st_dst + k * st_size, st_src, st_size)
-        memmove(ref_dst + k * ref_size, ref_src, ref_size)
-        memmove(co_dst + k * co_size, co_src, co_size)
+        memmove(fw_dst + k * fw_size, fw_src, fw_size)
         memmove(out_dst + k * out_size, out_src, out_size)
-        if uwb_log is not None:
-            memmove(uwb_log.dst + k * uwb_log.size, uwb_log.src, uwb_log.size)
-        if est_log is not None:
-            memmove(est_log.dst + k * est_log.size, est_log.src, est_log.size)
         if released and mode == track_code:
             ref_on[k] = 1
         if frame.uwb_new_mask:
@@ -522,7 +540,8 @@ def run_sil(traj: str = "hexagon", ctrl: str = "2S-B", duration_s: Optional[floa
 
         if released:
             actuators.command(tau_l, tau_r)
-            world.apply_instant_faults(plant, t_run)
+            if n_faults:
+                world.apply_instant_faults(plant, t_run)
             if core is not None:
                 if per_substep:          # motor lag and the IMU's 1 kHz inputs per substep
                     tl, tr = core.advance(0.0, 0.0, h_sub, substeps, imu=dev_block)
@@ -538,7 +557,7 @@ def run_sil(traj: str = "hexagon", ctrl: str = "2S-B", duration_s: Optional[floa
                 else:
                     tl, tr = actuators.substep(dt)
                     core.advance(tl, tr, h_sub, substeps, imu=False, dt_total=dt)
-                acc = Accelerations(*core.acc)
+                acc = core.acc           # (v_dot, w_dot, theta_ddot)
             elif per_substep:
                 for j in range(substeps):
                     tl, tr = actuators.substep(h_sub)
@@ -603,18 +622,18 @@ def run_sil(traj: str = "hexagon", ctrl: str = "2S-B", duration_s: Optional[floa
     new_mask[np.isnan(new_mask)] = 0.0
     corrupt = cols["uwb_corrupt_mask"][:k_end]
     corrupt[np.isnan(corrupt)] = 0.0
-    if uwb_log is not None:
+    if fw_uwb is not None:
         n_anch = len(fw_uwb.n_accepted)
-        cols["fw_uwb_accepted"][:k_end] = sum(uwb_log.field("n_accepted", i, k_end=k_end)
+        cols["fw_uwb_accepted"][:k_end] = sum(fwlog.field("uwb", "n_accepted", i, k_end=k_end)
                                               for i in range(n_anch))
-        cols["fw_uwb_rejected"][:k_end] = sum(uwb_log.field("n_rejected", i, k_end=k_end)
+        cols["fw_uwb_rejected"][:k_end] = sum(fwlog.field("uwb", "n_rejected", i, k_end=k_end)
                                               for i in range(n_anch))
-    if est_log is not None:
-        cols["fw_range_accepted"][:k_end] = est_log.field("n_range_accepted", k_end=k_end)
-        cols["fw_range_gated"][:k_end] = est_log.field("n_range_gated", k_end=k_end)
+    if est_ranges:
+        cols["fw_range_accepted"][:k_end] = fwlog.field("est", "n_range_accepted", k_end=k_end)
+        cols["fw_range_gated"][:k_end] = fwlog.field("est", "n_range_gated", k_end=k_end)
         gm = np.zeros(k_end, np.int64)
         for i in range(n_est_anchors):
-            g = est_log.field("anchor", i, "n_gated", k_end=k_end)
+            g = fwlog.field("est", "anchor", i, "n_gated", k_end=k_end)
             prev = np.concatenate([[gated_prev[i]], g[:-1]])
             gm |= (g != prev).astype(np.int64) << i
         cols["fw_gated_mask"][:k_end] = gm
@@ -660,21 +679,25 @@ def _fill_columns(cols, k_end: int, states, slogs, ref_on, pos_valid_bit: int) -
         if name is not None:
             cols[name][:k_end] = st[:, i]
     cols["delta_rad"][:k_end] = [_wrap(d) for d in st[:, 2].tolist()]
-    est, ref, co, out = slogs["state"], slogs["ref"], slogs["ctrl_out"], slogs["out"]
+    fwl, out = slogs["fw"], slogs["out"]
+
+    def f(*path):
+        return fwl.field(*path, k_end=k_end)
+
     pos_ok = (out.field("flags", k_end).astype(np.int64) & pos_valid_bit) != 0
     for name in ("x_m", "y_m"):           # no position estimate before the first UWB fix
-        cols["est_" + name][:k_end] = np.where(pos_ok, est.field(name, k_end), np.nan)
+        cols["est_" + name][:k_end] = np.where(pos_ok, f("state", name), np.nan)
     for name in ("delta_rad", "v_mps", "w_radps", "theta_rad", "theta_rate_radps"):
-        cols["est_" + name][:k_end] = est.field(name, k_end)
+        cols["est_" + name][:k_end] = f("state", name)
     on = ref_on[:k_end] != 0
     for name in ("x_m", "y_m", "delta_rad", "v_mps", "w_radps"):
-        cols["ref_" + name][:k_end] = np.where(on, ref.field(name, k_end), np.nan)
+        cols["ref_" + name][:k_end] = np.where(on, f("ref", name), np.nan)
     tl, tr = out.field("tau_left_nm", k_end), out.field("tau_right_nm", k_end)
     cols["tau_l_nm"][:k_end], cols["tau_r_nm"][:k_end] = tl, tr
     cols["tau_v_nm"][:k_end], cols["tau_w_nm"][:k_end] = tl + tr, tr - tl
-    cols["s1"][:k_end], cols["s2"][:k_end] = co.field("s1_radps", k_end), co.field("s2_radps", k_end)
-    cols["v_d_mps"][:k_end] = co.field("v_d_mps", k_end)
-    cols["w_d_radps"][:k_end] = co.field("w_d_radps", k_end)
+    cols["s1"][:k_end], cols["s2"][:k_end] = f("ctrl_out", "s1_radps"), f("ctrl_out", "s2_radps")
+    cols["v_d_mps"][:k_end] = f("ctrl_out", "v_d_mps")
+    cols["w_d_radps"][:k_end] = f("ctrl_out", "w_d_radps")
     cols["mode"][:k_end] = out.field("mode", k_end)
 
 
