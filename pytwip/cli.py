@@ -24,6 +24,12 @@ injects repeatable faults (``uwb-dropout@T+D``, ``uwb-nlos@T+D:BIAS[:ANCHOR]``,
 ``link-loss@T+D``; t = 0 at release); ``--plant m=2.4,l=0.12`` changes the
 simulated vehicle (not the firmware's model); ``--sensor uwb.sigma_m=0.2``
 the world's sensor and actuator figures.
+
+    pytwip bench [--traj T ...] [--json] [--repeat N]
+
+measures the SIL's speed (``pytwip.bench``): the real-time factor of
+``pytwip sil`` per trajectory, the end-to-end time of one ``pytwip sil``, the
+cost per control tick by component and the pure-Python reference loop's ratio.
 """
 from __future__ import annotations
 
@@ -294,7 +300,24 @@ def build_parser() -> argparse.ArgumentParser:
                    help="with --gcs: wall-clock seconds to wait for the client to connect, and "
                         "again for it to arm the vehicle into BALANCE/TRACK (default 300)")
     s.set_defaults(func=cmd_sil)
+    b = sub.add_parser("bench", help="measure the SIL's speed: real-time factor per trajectory, "
+                                     "end-to-end time, per-tick split, pure-Python reference")
+    b.add_argument("--traj", action="append", choices=TRAJ_CHOICES, metavar="TRAJ",
+                   help="trajectory to measure (repeatable; default: hexagon, circle, trifolium)")
+    b.add_argument("--json", action="store_true", help="print the figures as JSON")
+    b.add_argument("--repeat", type=int, default=3, metavar="N",
+                   help="runs per figure, the best is reported (default 3)")
+    b.set_defaults(func=cmd_bench)
     return p
+
+
+def cmd_bench(args) -> int:
+    from pytwip.bench import main_bench
+
+    if args.repeat < 1:
+        print("pytwip bench: --repeat must be >= 1", file=sys.stderr)
+        return 2
+    return main_bench(args.traj, args.json, args.repeat)
 
 
 def main(argv=None) -> int:

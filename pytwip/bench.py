@@ -1,0 +1,185 @@
+"""``pytwip bench``: how fast the SIL runs, measured (figures printed, nothing asserted).
+
+Per trajectory: the real-time factor of the run ``pytwip sil`` does (realistic
+profile, mocked SPP link and scripted ground station, default duration):
+simulated seconds / wall seconds of the whole ``run_sil`` call (set-up and log
+post-processing included), best and median of ``--repeat`` runs, and the same
+figure on CPU time (``time.process_time``: what the process itself used, less
+sensitive to other load on the machine). For the first trajectory also:
+
+* the end-to-end wall time of ``pytwip sil --traj T --no-plot`` in a fresh
+  interpreter (start-up, imports, the run, writing summary.json and log.csv);
+* the cost per control tick split into firmware / plant / sensors / link /
+  logging, from ``time.perf_counter_ns`` accumulators inside the tick loop that
+  exist only in this mode (``hil_sim.runner.tick_timing``; "other" is the rest
+  of the loop body);
+* the pure-Python reference of the same closed loop (``hil_sim.pyref``: the
+  same world and plant, the firmware's algorithms ported to Python), timed
+  interleaved with ``run_sil(..., link="none")`` (the same closed loop without
+  the command link), as the ratio python / ours;
+* ``batch_rtf``: the batch runner's aggregate real-time factor, from
+  ``hil_sim.batch`` when that module provides ``batch_rtf()`` (a number or a
+  dict with ``batch_rtf``/``rtf``); null with a note otherwise.
+"""
+from __future__ import annotations
+
+import os
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Dict, List, Optional, Sequence
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _timed(fn):
+    c0, w0 = time.process_time(), time.perf_counter()
+    out = fn()
+    return out, time.perf_counter() - w0, time.process_time() - c0
+
+
+def sil_rtf(traj: str, repeat: int) -> dict:
+    """RTF of run_sil(traj, profile="realistic", link="spp") over ``repeat`` runs."""
+    from hil_sim.runner import run_sil
+
+    walls, cpus, sim = [], [], None
+    for _ in range(repeat):
+        r, w, c = _timed(lambda: run_sil(traj, profile="realistic", link="spp"))
+        sim = r.summary["simulated_s"]
+        walls.append(w)
+        cpus.append(c)
+    return {"simulated_s": sim, "wall_s": walls, "cpu_s": cpus,
+            "rtf_best": sim / min(walls), "rtf_median": sim / statistics.median(walls),
+            "rtf_cpu_best": sim / min(cpus)}
+
+
+def tick_split(traj: str) -> dict:
+    """Microseconds per control tick per component (one instrumented run)."""
+    from hil_sim.runner import TIMING_PARTS, run_sil, tick_timing
+
+    with tick_timing() as t:
+        r = run_sil(traj, profile="realistic", link="spp")
+    n = int(round(r.summary["simulated_s"] * r.summary["rate_hz"]))
+    loop_ns = r.summary["wall_s"] * 1e9
+    out = {k: t[k] / n / 1e3 for k in TIMING_PARTS}
+    out["other"] = max(0.0, loop_ns / n / 1e3 - sum(out.values()))
+    out["total"] = loop_ns / n / 1e3
+    out["ticks"] = n
+    return out
+
+
+def end_to_end(traj: str, repeat: int) -> dict:
+    """Wall time of ``pytwip sil --traj T --no-plot`` as a subprocess."""
+    env = dict(os.environ)
+    env["PYTHONPATH"] = str(ROOT) + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
+    walls = []
+    with tempfile.TemporaryDirectory() as d:
+        for i in range(repeat):
+            cmd = [sys.executable, "-m", "pytwip.cli", "sil", "--traj", traj, "--no-plot",
+                   "--out", str(Path(d) / f"run{i}")]
+            w0 = time.perf_counter()
+            p = subprocess.run(cmd, env=env, cwd=str(ROOT), capture_output=True, text=True)
+            walls.append(time.perf_counter() - w0)
+            if p.returncode != 0:
+                raise RuntimeError(f"pytwip sil failed ({p.returncode}): {p.stderr.strip()[-400:]}")
+    return {"wall_s": walls, "best_s": min(walls), "median_s": statistics.median(walls)}
+
+
+def python_ref(traj: str, repeat: int) -> dict:
+    """pyref against run_sil(link="none"), interleaved; ratio of the best walls."""
+    from hil_sim.pyref import firmware_config, run_pyref, tracking_errors
+    from hil_sim.runner import run_sil
+
+    cfg = firmware_config(traj)
+    py_w, py_c, ours_w, ours_c = [], [], [], []
+    ref = ours = None
+    for _ in range(repeat):
+        ref, w, c = _timed(lambda: run_pyref(traj, config=cfg))
+        py_w.append(w / ref["simulated_s"])
+        py_c.append(c / ref["simulated_s"])
+        ours, w, c = _timed(lambda: run_sil(traj, profile="realistic", link="none"))
+        ours_w.append(w / ours.summary["simulated_s"])
+        ours_c.append(c / ours.summary["simulated_s"])
+    err = tracking_errors(ref, t_from_s=10.0)
+    return {"ratio": min(py_w) / min(ours_w), "ratio_cpu": min(py_c) / min(ours_c),
+            "python_rtf": 1.0 / min(py_w), "ours_rtf": 1.0 / min(ours_w),
+            "python_fell": ref["fell"], "python_rms_path_error_m": err["rms_m"],
+            "ours_rms_x_m": ours.summary.get("rms_x_m"), "ours_rms_y_m": ours.summary.get("rms_y_m")}
+
+
+def batch_figure() -> dict:
+    """The batch runner's aggregate RTF, if hil_sim.batch offers batch_rtf()."""
+    try:
+        import hil_sim.batch as batch
+    except ImportError:
+        return {"batch_rtf": None, "note": "hil_sim.batch is not in this build"}
+    fn = getattr(batch, "batch_rtf", None)
+    if not callable(fn):
+        return {"batch_rtf": None, "note": "hil_sim.batch has no batch_rtf()"}
+    v = fn()
+    if isinstance(v, dict):
+        v = v.get("batch_rtf", v.get("rtf"))
+    return {"batch_rtf": None if v is None else float(v), "note": "hil_sim.batch.batch_rtf()"}
+
+
+def run_bench(trajs: Sequence[str], repeat: int = 3) -> dict:
+    first = trajs[0]
+    per = {t: sil_rtf(t, repeat) for t in trajs}
+    split = tick_split(first)
+    e2e = end_to_end(first, repeat)
+    pyr = python_ref(first if first in ("circle", "hexagon") else "hexagon", repeat)
+    batch = batch_figure()
+    out = {
+        "rtf_hexagon": per["hexagon"]["rtf_best"] if "hexagon" in per else None,
+        "batch_rtf": batch["batch_rtf"],
+        "python_ref_ratio": pyr["ratio"],
+        "rtf": {t: v["rtf_best"] for t, v in per.items()},
+        "rtf_median": {t: v["rtf_median"] for t, v in per.items()},
+        "rtf_cpu": {t: v["rtf_cpu_best"] for t, v in per.items()},
+        "end_to_end_traj": first,
+        "end_to_end_s": e2e["best_s"],
+        "end_to_end_median_s": e2e["median_s"],
+        "tick_us": split,
+        "python_ref": pyr,
+        "batch_note": batch["note"],
+        "repeat": repeat,
+        "load_avg": os.getloadavg()[0] if hasattr(os, "getloadavg") else None,
+    }
+    return out
+
+
+def format_bench(b: dict) -> str:
+    lines = [f"pytwip bench (realistic profile, SPP link + scripted ground station; best of "
+             f"{b['repeat']}; load average {b['load_avg']:.2f} on {os.cpu_count()} cores)"]
+    for t, v in b["rtf"].items():
+        lines.append(f"  {t:<10} real-time factor {v:7.1f}x  (median {b['rtf_median'][t]:.1f}x; "
+                     f"on CPU time {b['rtf_cpu'][t]:.1f}x)")
+    lines.append(f"  end to end: pytwip sil --traj {b['end_to_end_traj']} --no-plot "
+                 f"{b['end_to_end_s']:.2f} s (median {b['end_to_end_median_s']:.2f} s)")
+    s = b["tick_us"]
+    lines.append(f"  per control tick ({s['ticks']} ticks, {s['total']:.1f} us): " + ", ".join(
+        f"{k} {s[k]:.1f}" for k in ("firmware", "plant", "sensors", "link", "logging", "other"))
+        + " us")
+    p = b["python_ref"]
+    lines.append(f"  pure-Python reference: {p['python_rtf']:.1f}x vs ours {p['ours_rtf']:.1f}x "
+                 f"(link none) -> ratio {p['ratio']:.1f} (CPU time {p['ratio_cpu']:.1f}); "
+                 f"its path error RMS {p['python_rms_path_error_m']:.3f} m after 10 s"
+                 + (", FELL" if p["python_fell"] else ""))
+    br = b["batch_rtf"]
+    lines.append(f"  batch: {'%.0fx' % br if br is not None else 'n/a'} ({b['batch_note']})")
+    return "\n".join(lines)
+
+
+def main_bench(trajs: Optional[List[str]], as_json: bool, repeat: int) -> int:
+    import json
+
+    trajs = list(dict.fromkeys(trajs or ["hexagon", "circle", "trifolium"]))
+    b = run_bench(trajs, repeat)
+    if as_json:
+        print(json.dumps(b, indent=2))
+    else:
+        print(format_bench(b))
+    return 0
