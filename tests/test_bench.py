@@ -1,0 +1,35 @@
+"""``pytwip bench`` prints its figures (no speed is asserted: the figures
+depend on the machine and its load; the bench only has to measure them)."""
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def test_bench_json_prints_the_keys():
+    p = subprocess.run([sys.executable, "-m", "pytwip.cli", "bench", "--json", "--repeat", "1",
+                        "--traj", "circle"], cwd=ROOT, capture_output=True, text=True,
+                       env={**__import__("os").environ, "PYTHONPATH": str(ROOT)})
+    assert p.returncode == 0, p.stderr
+    b = json.loads(p.stdout)
+    for key in ("rtf_hexagon", "batch_rtf", "python_ref_ratio", "rtf", "end_to_end_s", "tick_us",
+                "python_ref"):
+        assert key in b
+    assert b["rtf_hexagon"] is None                      # hexagon was not measured
+    assert b["rtf"]["circle"] > 0 and b["end_to_end_s"] > 0 and b["python_ref_ratio"] > 0
+    split = b["tick_us"]
+    for part in ("firmware", "plant", "sensors", "link", "logging", "other"):
+        assert split[part] >= 0.0
+    assert all(split[p] > 0.0 for p in ("firmware", "plant", "sensors", "logging"))
+    assert not b["python_ref"]["python_fell"]
+    if b["batch_rtf"] is None:
+        assert b["batch_note"]
+
+
+def test_bench_refuses_bad_repeat(capsys):
+    from pytwip.cli import main
+
+    assert main(["bench", "--repeat", "0"]) == 2
+    assert "--repeat" in capsys.readouterr().err
