@@ -678,12 +678,15 @@ def format_summary(summary: Mapping[str, Any], paper_numbers: Any = None) -> str
 def write_log_csv(log: Mapping[str, Any], path) -> None:
     """Write a run log as CSV, the column names as the header (``repr`` floats)."""
     names = list(log.keys())
-    cols = [np.asarray(log[k], dtype=float).ravel() for k in names]
+    # Python floats (tolist), one repr per value, rows joined directly: the
+    # same bytes as csv.writer rows of repr(float(v)) (a float's repr never
+    # needs quoting; csv's line terminator is \r\n), in about half the time
+    cols = [np.asarray(log[k], dtype=float).ravel().tolist() for k in names]
     with open(path, "w", newline="") as fh:
-        w = csv.writer(fh)
-        w.writerow(names)
-        for row in zip(*cols):
-            w.writerow([repr(float(v)) for v in row])
+        csv.writer(fh).writerow(names)
+        if cols and cols[0]:
+            fh.write("\r\n".join([",".join(map(repr, row)) for row in zip(*cols)]))
+            fh.write("\r\n")
 
 
 def read_log_csv(path) -> dict:
