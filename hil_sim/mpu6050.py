@@ -106,8 +106,9 @@ import numpy as np
 
 try:                                   # the compiled world core (setup.py)
     from ._simcore import ffi as _cffi, lib as _clib
+    _CDATA = _cffi.CData
 except ImportError:                    # pragma: no cover - an unbuilt checkout
-    _cffi = _clib = None
+    _cffi = _clib = _CDATA = None
 from .sensors import (ACCEL_LSB_PER_G, G0_MPS2, GYRO_LSB_PER_DPS, H_IMU_DEFAULT_M,
                       MPU6050_TEMP_LSB_PER_C, MPU6050_TEMP_OFFSET_C, _to_int16,
                       body_angular_velocity, specific_force_body)
@@ -854,11 +855,14 @@ class Mpu6050Device:
         registers between the samples of one block. Otherwise each sample goes
         through :meth:`update`."""
         afilt = self._afilt
-        if (self._cblk is not None and isinstance(x, _cffi.CData) and 0 < n
-                and self._gyro_every == _ACC_EVERY and afilt.c.has_y and self.running
-                and (self._t_prev is None or t_base_s + h_s >= self._t_prev)
-                and self._block_c(t_base_s, h_s, n, x)):
-            return
+        if (self._cblk is not None and isinstance(x, _CDATA) and 0 < n
+                and self._gyro_every == _ACC_EVERY):
+            p = self.registers[REG_PWR_MGMT_1]     # running: awake, sample clock on
+            tp = self._t_prev
+            if (not p & PWR1_SLEEP and (p & PWR1_CLKSEL_MASK) <= 3 and afilt.c.has_y
+                    and (tp is None or t_base_s + h_s >= tp)
+                    and self._block_c(t_base_s, h_s, n, x)):
+                return
         ts = [t_base_s + (j + 1) * h_s for j in range(n)]
         fast = (n > 0 and self._gyro_every == _ACC_EVERY and afilt.y is not None and self.running
                 and (self._t_prev is None or ts[0] >= self._t_prev))

@@ -414,14 +414,14 @@ class PlantCore:
             self._actv[0:6] = (self._a_lag, c[0], c[1], y[0], y[1], a.max_abs_applied_nm)
         rc = _clib.twip_sim_advance(self._p, st, act, tau_l, tau_r, h, n, self.h_imu_m,
                                     self._acc, self._tau, self.imu if imu else _cffi.NULL)
+        unpack = _cffi.unpack
         if a is not None:
-            v = self._actv
-            a.y = [v[3], v[4]]
-            a.max_abs_applied_nm = v[5]
-        tl, tr = self._tau[0], self._tau[1]
+            _, _, _, y0, y1, a.max_abs_applied_nm = unpack(self._actv, 6)
+            a.y = [y0, y1]
+        tl, tr = unpack(self._tau, 2)
         if rc != 0:
             raise ValueError(f"non-finite torque or state (torques {tl}, {tr})")
-        plant.state = tuple(st)
+        plant.state = tuple(unpack(st, 9))
         if dt_total is not None:        # as one Plant.step(dt_total) with n substeps
             plant.t += dt_total
         else:
@@ -430,5 +430,5 @@ class PlantCore:
                 t += h
             plant.t = t
         plant.tau_l, plant.tau_r = tl, tr
-        self.acc = tuple(self._acc)
+        self.acc = tuple(unpack(self._acc, 3))
         return tl, tr

@@ -8,7 +8,8 @@ figure on CPU time (``time.process_time``: what the process itself used, less
 sensitive to other load on the machine). For the first trajectory also:
 
 * the end-to-end wall time of ``pytwip sil --traj T --no-plot`` in a fresh
-  interpreter (start-up, imports, the run, writing summary.json and log.csv);
+  interpreter (start-up, imports, the run, writing summary.json and log.csv),
+  and its CPU time (user + system of the child);
 * the cost per control tick split into firmware / plant / sensors / link /
   logging, from ``time.perf_counter_ns`` accumulators inside the tick loop that
   exist only in this mode (``hil_sim.runner.tick_timing``; "other" is the rest
@@ -75,17 +76,23 @@ def end_to_end(traj: str, repeat: int) -> dict:
     """Wall time of ``pytwip sil --traj T --no-plot`` as a subprocess."""
     env = dict(os.environ)
     env["PYTHONPATH"] = str(ROOT) + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
-    walls = []
+    import resource
+
+    walls, cpus = [], []
     with tempfile.TemporaryDirectory() as d:
         for i in range(repeat):
             cmd = [sys.executable, "-m", "pytwip.cli", "sil", "--traj", traj, "--no-plot",
                    "--out", str(Path(d) / f"run{i}")]
+            r0 = resource.getrusage(resource.RUSAGE_CHILDREN)
             w0 = time.perf_counter()
             p = subprocess.run(cmd, env=env, cwd=str(ROOT), capture_output=True, text=True)
             walls.append(time.perf_counter() - w0)
+            r1 = resource.getrusage(resource.RUSAGE_CHILDREN)
+            cpus.append(r1.ru_utime - r0.ru_utime + r1.ru_stime - r0.ru_stime)
             if p.returncode != 0:
                 raise RuntimeError(f"pytwip sil failed ({p.returncode}): {p.stderr.strip()[-400:]}")
-    return {"wall_s": walls, "best_s": min(walls), "median_s": statistics.median(walls)}
+    return {"wall_s": walls, "best_s": min(walls), "median_s": statistics.median(walls),
+            "cpu_best_s": min(cpus)}
 
 
 def python_ref(traj: str, repeat: int) -> dict:
@@ -142,6 +149,7 @@ def run_bench(trajs: Sequence[str], repeat: int = 3) -> dict:
         "end_to_end_traj": first,
         "end_to_end_s": e2e["best_s"],
         "end_to_end_median_s": e2e["median_s"],
+        "end_to_end_cpu_s": e2e["cpu_best_s"],
         "tick_us": split,
         "python_ref": pyr,
         "batch_note": batch["note"],
@@ -158,7 +166,8 @@ def format_bench(b: dict) -> str:
         lines.append(f"  {t:<10} real-time factor {v:7.1f}x  (median {b['rtf_median'][t]:.1f}x; "
                      f"on CPU time {b['rtf_cpu'][t]:.1f}x)")
     lines.append(f"  end to end: pytwip sil --traj {b['end_to_end_traj']} --no-plot "
-                 f"{b['end_to_end_s']:.2f} s (median {b['end_to_end_median_s']:.2f} s)")
+                 f"{b['end_to_end_s']:.2f} s (median {b['end_to_end_median_s']:.2f} s; CPU time "
+                 f"{b['end_to_end_cpu_s']:.2f} s)")
     s = b["tick_us"]
     lines.append(f"  per control tick ({s['ticks']} ticks, {s['total']:.1f} us): " + ", ".join(
         f"{k} {s[k]:.1f}" for k in ("firmware", "plant", "sensors", "link", "logging", "other"))

@@ -11,6 +11,7 @@ real-time factor and the best CPU-time one.
 import argparse
 import json
 import os
+import resource
 import statistics
 import subprocess
 import sys
@@ -20,8 +21,8 @@ from pathlib import Path
 
 CODE = r'''
 import json, sys, time
-c0, w0 = time.process_time(), time.perf_counter()
 from hil_sim.runner import run_sil
+c0, w0 = time.process_time(), time.perf_counter()
 r = run_sil(sys.argv[1], profile=sys.argv[2], link="spp")
 print(json.dumps({"wall": time.perf_counter() - w0, "cpu": time.process_time() - c0,
                   "sim": r.summary["simulated_s"]}))
@@ -39,10 +40,13 @@ def one(root, traj, profile):
 def e2e(root):
     env = dict(os.environ, PYTHONPATH=str(root))
     with tempfile.TemporaryDirectory() as d:
+        r0 = resource.getrusage(resource.RUSAGE_CHILDREN)
         w0 = time.perf_counter()
         subprocess.run([sys.executable, "-m", "pytwip.cli", "sil", "--traj", "hexagon", "--no-plot",
                         "--out", d], cwd=root, env=env, capture_output=True, check=True)
-        return time.perf_counter() - w0
+        w = time.perf_counter() - w0
+        r1 = resource.getrusage(resource.RUSAGE_CHILDREN)
+        return w, (r1.ru_utime - r0.ru_utime) + (r1.ru_stime - r0.ru_stime)
 
 
 def main():
@@ -70,9 +74,10 @@ def main():
                   f"{sim / statistics.median(w):6.1f}x, CPU-time {sim / min(c):6.1f}x "
                   f"(run_sil incl. set-up, {sim:.2f} s simulated)")
     for name in trees:
-        w = res[(name, ("e2e", ""))]
-        print(f"  pytwip sil --traj hexagon --no-plot {name:<6}: best {min(w):.2f} s, "
-              f"median {statistics.median(w):.2f} s")
+        w = [x[0] for x in res[(name, ("e2e", ""))]]
+        c = [x[1] for x in res[(name, ("e2e", ""))]]
+        print(f"  pytwip sil --traj hexagon --no-plot {name:<6}: wall best {min(w):.2f} s, "
+              f"median {statistics.median(w):.2f} s; CPU time best {min(c):.2f} s")
 
 
 if __name__ == "__main__":
