@@ -584,6 +584,10 @@ def run_sil(traj: str = "hexagon", ctrl: str = "2S-B", duration_s: Optional[floa
             if dev_block:                      # held still: the IMU sees gravity only
                 imu_dev.update_block(dev_t0 + t_boot, h_sub, substeps,
                                      held_imu(plant.state) * substeps)
+                if timing is not None:         # the IMU device model counts as sensors
+                    tn0 = clock_ns()
+                    timing["sensors"] += tn0 - tn1
+                    tn1 = tn0
             elif world.imu_device is not None:
                 for j in range(substeps):
                     world.advance_imu(dev_t0 + t_boot + (j + 1) * h_sub, plant.state, held)
