@@ -415,12 +415,12 @@ class PlantCore:
         rc = _clib.twip_sim_advance(self._p, st, act, tau_l, tau_r, h, n, self.h_imu_m,
                                     self._acc, self._tau, self.imu if imu else _cffi.NULL)
         unpack = _cffi.unpack
+        tl, tr = unpack(self._tau, 2)
+        if rc != 0:                     # the plant and actuators keep their state
+            raise ValueError(f"non-finite torque or state (torques {tl}, {tr})")
         if a is not None:
             _, _, _, y0, y1, a.max_abs_applied_nm = unpack(self._actv, 6)
             a.y = [y0, y1]
-        tl, tr = unpack(self._tau, 2)
-        if rc != 0:
-            raise ValueError(f"non-finite torque or state (torques {tl}, {tr})")
         plant.state = tuple(unpack(st, 9))
         if dt_total is not None:        # as one Plant.step(dt_total) with n substeps
             plant.t += dt_total

@@ -124,3 +124,16 @@ def test_dlpf_filter_same_in_c_and_python():
         g = mpu._CFilter(bw, delay, rate, True)
         g.carry(fc)
         assert g.y == fc.y
+
+
+def test_plant_core_failure_changes_nothing():
+    acts = RealisticActuators(0.8, lag_s=0.01, delay_ticks=0)
+    plant = Plant(PlantParams(), S0)
+    core = PlantCore(plant, acts)
+    acts.command(0.2, 0.1)
+    core.advance(0.0, 0.0, 0.001, 5)
+    before = (plant.state, plant.t, list(acts.y), acts.max_abs_applied_nm)
+    acts._cmd = (math.inf, 0.0)                # what command() would refuse
+    with pytest.raises(ValueError):
+        core.advance(0.0, 0.0, 0.001, 5)
+    assert (plant.state, plant.t, list(acts.y), acts.max_abs_applied_nm) == before
