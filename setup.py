@@ -105,6 +105,12 @@ class CMakeCffiBuild(build_ext):
         subprocess.check_call([sys.executable, "-m", "pymavlink.tools.mavgen", "--lang=Python",
                                "--wire-protocol=2.0", "-o", str(out), str(xml_dir / "twip.xml")],
                               stdout=subprocess.DEVNULL)
+        # byte-compile it now: the generated module is 1.8 MB of source, and an
+        # interpreter that may not write bytecode (PYTHONDONTWRITEBYTECODE)
+        # would otherwise compile it again at every start-up (~1 s of pytwip sil)
+        import py_compile
+
+        py_compile.compile(str(out), doraise=True)
 
 
 setup(
