@@ -396,6 +396,7 @@ class PlantCore:
         # the same struct seen as 6 doubles (one slice copy per tick)
         self._actv = (_cffi.cast("double *", self._act) if actuators is not None else None)
         self._lag_h = None
+        self._state_out = self._y_out = self._max_out = None
         self.acc = (0.0, 0.0, 0.0)
 
     def advance(self, tau_l: float, tau_r: float, h: float, n: int, imu: bool = True,
@@ -404,24 +405,32 @@ class PlantCore:
             raise ValueError(f"substeps must be 1..{self.MAX_SUB} and dt positive and finite, "
                              f"got {n}, {h}")
         plant, st, act = self.plant, self._state, self._act
-        st[0:9] = plant.state
+        # the C buffers still hold what the last call left unless someone changed
+        # the plant's state or the actuators' output since (a push, a reset)
+        if plant.state is not self._state_out:
+            st[0:9] = plant.state
         a = self.actuators
         if a is not None:
             if self._lag_h != h:
                 self._lag_h = h
                 self._a_lag = -1.0 if a.lag_s <= 0.0 else 1.0 - math.exp(-h / a.lag_s)
             c, y = a._cmd, a.y
-            self._actv[0:6] = (self._a_lag, c[0], c[1], y[0], y[1], a.max_abs_applied_nm)
+            if y is self._y_out and a.max_abs_applied_nm == self._max_out:
+                self._actv[0:3] = (self._a_lag, c[0], c[1])
+            else:
+                self._actv[0:6] = (self._a_lag, c[0], c[1], y[0], y[1], a.max_abs_applied_nm)
         rc = _clib.twip_sim_advance(self._p, st, act, tau_l, tau_r, h, n, self.h_imu_m,
                                     self._acc, self._tau, self.imu if imu else _cffi.NULL)
         unpack = _cffi.unpack
         tl, tr = unpack(self._tau, 2)
         if rc != 0:                     # the plant and actuators keep their state
+            self._state_out = self._y_out = None      # the C buffers are stale
             raise ValueError(f"non-finite torque or state (torques {tl}, {tr})")
         if a is not None:
-            _, _, _, y0, y1, a.max_abs_applied_nm = unpack(self._actv, 6)
-            a.y = [y0, y1]
-        plant.state = tuple(unpack(st, 9))
+            _, _, _, y0, y1, m = unpack(self._actv, 6)
+            a.y = self._y_out = [y0, y1]
+            a.max_abs_applied_nm = self._max_out = m
+        plant.state = self._state_out = tuple(unpack(st, 9))
         if dt_total is not None:        # as one Plant.step(dt_total) with n substeps
             plant.t += dt_total
         else:

@@ -114,7 +114,15 @@ def python_ref(traj: str, repeat: int) -> dict:
     return {"ratio": min(py_w) / min(ours_w), "ratio_cpu": min(py_c) / min(ours_c),
             "python_rtf": 1.0 / min(py_w), "ours_rtf": 1.0 / min(ours_w),
             "python_fell": ref["fell"], "python_rms_path_error_m": err["rms_m"],
-            "ours_rms_x_m": ours.summary.get("rms_x_m"), "ours_rms_y_m": ours.summary.get("rms_y_m")}
+            "ours_rms_path_error_m": _rms_path_error(ours.log, 10.0)}
+
+
+def _rms_path_error(log, t_from_s: float) -> float:
+    import numpy as np
+
+    m = log["t_s"] >= t_from_s
+    d = np.hypot(log["x_m"] - log["ref_x_m"], log["y_m"] - log["ref_y_m"])[m]
+    return float(np.sqrt(np.nanmean(d ** 2)))
 
 
 def batch_figure() -> dict:
@@ -175,7 +183,8 @@ def format_bench(b: dict) -> str:
     p = b["python_ref"]
     lines.append(f"  pure-Python reference: {p['python_rtf']:.1f}x vs ours {p['ours_rtf']:.1f}x "
                  f"(link none) -> ratio {p['ratio']:.1f} (CPU time {p['ratio_cpu']:.1f}); "
-                 f"its path error RMS {p['python_rms_path_error_m']:.3f} m after 10 s"
+                 f"path error RMS after 10 s {p['python_rms_path_error_m']:.3f} m "
+                 f"(ours {p['ours_rms_path_error_m']:.3f} m)"
                  + (", FELL" if p["python_fell"] else ""))
     br = b["batch_rtf"]
     lines.append(f"  batch: {'%.0fx' % br if br is not None else 'n/a'} ({b['batch_note']})")
