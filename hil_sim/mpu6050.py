@@ -419,6 +419,7 @@ class _CFilter:
 
 
 _ZERO3 = (0.0, 0.0, 0.0)
+_IN_BLOCK = object()    # "in the compiled block struct" (Mpu6050Device._resolve_block)
 
 
 class _Noise:
@@ -812,6 +813,7 @@ class Mpu6050Device:
             if (n_target >> 3) % (1 + self.registers[REG_SMPLRT_DIV]) == 0:
                 self._emit(a, an, g, gn)
         elif n_target > n0 and self.running:
+            self._resolve_block()
             ge = self._gyro_every
             k = (n0 // ge + 1) * ge
             x_prev = self._x_prev
@@ -943,13 +945,23 @@ class Mpu6050Device:
         if g_on:
             gn_.i += n
         self._n, self._t_prev = b.n_last, b.t_last_s
-        o = 6 * n - 6
-        self._x_prev = tuple(x[o:o + 6])
-        self._acc_out = self._afilt.y
-        self._acc_noise = tuple(b.an_last) if a_on else _ZERO3
+        # what only update()'s general path reads stays in the block struct
+        # until then (_resolve_block), instead of three conversions per tick
+        self._x_prev = self._acc_out = self._acc_noise = _IN_BLOCK
         if b.emit_j >= 0:
             self._emit(b.a, b.an, b.g, b.gn)
         return True
+
+    def _resolve_block(self) -> None:
+        """The last block's input sample, accel output and accel noise as the
+        general path of update() keeps them."""
+        b = self._cblk
+        if self._x_prev is _IN_BLOCK:
+            self._x_prev = tuple(b.x_last)
+        if self._acc_out is _IN_BLOCK:
+            self._acc_out = self._afilt.y
+        if self._acc_noise is _IN_BLOCK:
+            self._acc_noise = tuple(b.an_last)
 
     def _emit(self, a, an, g, gn) -> None:
         """A data-register update: per-unit errors, noise, quantisation, DATA_RDY."""

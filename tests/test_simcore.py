@@ -137,3 +137,32 @@ def test_plant_core_failure_changes_nothing():
     with pytest.raises(ValueError):
         core.advance(0.0, 0.0, 0.001, 5)
     assert (plant.state, plant.t, list(acts.y), acts.max_abs_applied_nm) == before
+
+
+def test_general_update_after_compiled_blocks_matches_pure_python():
+    """After compiled blocks, an irregular update() (interpolating from the
+    last block's inputs, filter output and noise) is the pure-Python one."""
+    from hil_sim._simcore import ffi
+
+    a, b = Mpu6050Device(seed=4), Mpu6050Device(seed=4, compiled=False)
+    for d in (a, b):
+        wake_and_configure(d, smplrt_div=0, dlpf_cfg=1)
+    buf = ffi.new("double[30]")
+    t = 0.0
+    for rnd in range(6):
+        for tick in range(50):
+            xs = []
+            for j in range(5):
+                f, w = _inputs(5 * tick + j + 1000 * rnd)
+                b.update(t + (j + 1) * 0.001, f, w)
+                xs += f + w
+            buf[0:30] = xs
+            a.update_block(t, 0.001, 5, buf)
+            t += 0.005
+            assert a.registers == b.registers
+        f, w = _inputs(rnd)
+        t += 0.0035                                 # 3.5 ms: the general, interpolating path
+        for d in (a, b):
+            d.update(t, f, w)
+        assert a.registers == b.registers, rnd
+        t = math.floor(t * 1000.0 + 1e-6) / 1000.0  # back onto the 1 kHz grid

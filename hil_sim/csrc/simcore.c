@@ -247,6 +247,9 @@ int twip_sim_mpu_block(twip_sim_mpu_block_t *b, twip_sim_dlpf_t *af, twip_sim_dl
     b->n_last = nt;
     b->t_last_s = t;
     b->emit_j = emit_j;
+    for (int c = 0; c < 6; c++) {
+        b->x_last[c] = x[6 * (n - 1) + c];
+    }
     twip_sim_dlpf_run(af, x, 0, n, emit_j, b->a);
     twip_sim_dlpf_run(gf, x, 3, n, emit_j, b->g);
     for (int c = 0; c < 3; c++) {

@@ -94,6 +94,7 @@ typedef struct {
     double t_last_s;
     int emit_j;
     double a[3], g[3], an[3], gn[3], an_last[3];
+    double x_last[6];      /* the last sample's inputs */
 } twip_sim_mpu_block_t;
 
 /* 0: done; 1: not the fast path or non-finite input (nothing changed) */
