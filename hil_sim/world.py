@@ -39,6 +39,7 @@ from typing import Dict, Mapping, NamedTuple, Optional, Sequence, Tuple
 
 from .faults import Fault, FaultSchedule
 from .plant import IPHI_L, IPHI_R, ITHETA, ITHETA_RATE, IV, Plant, PlantParams
+from .sensors import _TWO_PI
 from .sensors import (ENCODER_CPR_DEFAULT, H_IMU_DEFAULT_M, H_TAG_DEFAULT_M, TICK_RATE_DEFAULT_HZ,
                       UWB_ANCHORS_DEFAULT, PaperEncoders, PaperImu, PaperUwb, UwbSample,
                       body_angular_velocity, body_point_position, specific_force_body)
@@ -197,6 +198,7 @@ class RealisticUwb:
             raise ValueError(f"uwb.rate_hz {cfg.rate_hz} does not divide the tick rate {tick_hz}")
         self.phase_ticks = tuple((i * self.period_ticks) // n if cfg.stagger else 0
                                  for i in range(n))
+        self._no_bias = (0.0,) * n
         self._due_by_phase: Dict[int, list] = {}
         for i, ph in enumerate(self.phase_ticks):
             self._due_by_phase.setdefault(ph % self.period_ticks, []).append(i)
@@ -232,10 +234,16 @@ class RealisticUwb:
             return self._idle
         self._idle = None
         c, rng, st = self.cfg, self.rng, self.stats
-        fault_drop = faults is not None and faults.any_active("uwb-dropout", t_run_s)
-        fbias = (faults.nlos_bias_m(t_run_s, len(self.anchors_m)) if faults is not None
-                 else (0.0,) * len(self.anchors_m))
-        true = self.geom.true_ranges(state)
+        if faults is not None and faults.faults:
+            fault_drop = faults.any_active("uwb-dropout", t_run_s)
+            fbias = faults.nlos_bias_m(t_run_s, len(self.anchors_m))
+        else:
+            fault_drop, fbias = False, self._no_bias
+        # the due anchors' true ranges (PaperUwb.true_ranges' arithmetic)
+        px, py, pz = self.geom.tag_position(state)
+        anchors = self.anchors_m
+        true = {i: math.sqrt((px - anchors[i][0]) ** 2 + (py - anchors[i][1]) ** 2
+                             + (pz - anchors[i][2]) ** 2) for i in due}
         mask = 0
         p_exit = 1.0 / c.nlos_len
         for i in due:
@@ -539,9 +547,12 @@ class World:
             if raw is None or len(raw) != MPU_BURST_LEN:
                 raw, imu_ok = bytes(MPU_BURST_LEN), 0
             self._last_burst = raw
-            el, er = self.encoders.inner.counts(state)
+            # PaperEncoders.counts inlined: floor((phi - theta) CPR / 2 pi), 16-bit
+            th, cpr = state[ITHETA], self.encoders.inner.cpr
+            el = math.floor((state[IPHI_L] - th) * cpr / _TWO_PI) & 0xFFFF
+            er = math.floor((state[IPHI_R] - th) * cpr / _TWO_PI) & 0xFFFF
             u = self.uwb.sample(tick, state, acc, faults=f, t_run_s=t_run_s)
-            return WorldFrame(raw, imu_ok, el & 0xFFFF, er & 0xFFFF, u.ranges_m, u.new_mask,
+            return WorldFrame(raw, imu_ok, el, er, u.ranges_m, u.new_mask,
                               self.uwb.last_corrupt_mask)
         stuck = f.any_active("imu-stuck", t_run_s)
         imu_ok = 1
