@@ -166,3 +166,18 @@ def test_general_update_after_compiled_blocks_matches_pure_python():
             d.update(t, f, w)
         assert a.registers == b.registers, rnd
         t = math.floor(t * 1000.0 + 1e-6) / 1000.0  # back onto the 1 kHz grid
+
+
+def test_runner_log_growth_gives_the_same_log(monkeypatch):
+    """The tick loop's preallocated records (columns, raw struct rows, state
+    references) grow when a hold runs long: starting them tiny changes nothing."""
+    import hil_sim.runner as R
+
+    a = R.run_sil("circle", profile="realistic", link="spp", duration_s=2.0)
+    orig = R._Log.__init__
+    monkeypatch.setattr(R._Log, "__init__", lambda self, n: orig(self, 16))
+    b = R.run_sil("circle", profile="realistic", link="spp", duration_s=2.0)
+    assert a.log.keys() == b.log.keys()
+    for k in a.log:
+        assert np.array_equal(a.log[k], b.log[k], equal_nan=True), k
+    assert a.summary["n_samples"] == b.summary["n_samples"] > 0
