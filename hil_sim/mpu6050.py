@@ -104,6 +104,11 @@ from typing import NamedTuple, Sequence
 
 import numpy as np
 
+try:                                   # the compiled world core (setup.py)
+    from ._simcore import ffi as _cffi, lib as _clib
+    _CDATA = _cffi.CData
+except ImportError:                    # pragma: no cover - an unbuilt checkout
+    _cffi = _clib = _CDATA = None
 from .sensors import (ACCEL_LSB_PER_G, G0_MPS2, GYRO_LSB_PER_DPS, H_IMU_DEFAULT_M,
                       MPU6050_TEMP_LSB_PER_C, MPU6050_TEMP_OFFSET_C, _to_int16,
                       body_angular_velocity, specific_force_body)
@@ -300,6 +305,40 @@ class _Filter:
                 self.buf.append(y)
             self.y = list(y)
 
+    def run(self, xs, off: int, n: int, emit_j: int):
+        """``n`` steps on ``xs[6 j + off : 6 j + off + 3]`` (the filter has an
+        output already); returns the output after step ``emit_j`` (a tuple;
+        None for -1). The same arithmetic as ``n`` calls of :meth:`step`."""
+        y = self.y
+        out = None
+        if self.plain:
+            o = 6 * (n - 1) + off
+            y[0], y[1], y[2] = xs[o], xs[o + 1], xs[o + 2]
+            if emit_j >= 0:
+                o = 6 * emit_j + off
+                out = (xs[o], xs[o + 1], xs[o + 2])
+            return out
+        buf, nn, f, al = self.buf, self.n, self.f, self.alpha
+        g = 1.0 - f
+        y0, y1, y2 = y
+        for j in range(n):
+            o = 6 * j + off
+            buf.append((xs[o], xs[o + 1], xs[o + 2]))
+            if f == 0.0:
+                x0, x1, x2 = buf[-1 - nn]
+            else:
+                a, b = buf[-1 - nn], buf[-2 - nn]
+                x0 = g * a[0] + f * b[0]
+                x1 = g * a[1] + f * b[1]
+                x2 = g * a[2] + f * b[2]
+            y0 += al * (x0 - y0)
+            y1 += al * (x1 - y1)
+            y2 += al * (x2 - y2)
+            if j == emit_j:
+                out = (y0, y1, y2)
+        y[0], y[1], y[2] = y0, y1, y2
+        return out
+
     def step(self, x0: float, x1: float, x2: float) -> list:
         y = self.y
         if self.plain:
@@ -333,7 +372,54 @@ class _Filter:
         return y
 
 
+class _CFilter:
+    """:class:`_Filter` with its state in the compiled core
+    (``twip_sim_dlpf_t``): the same arithmetic, bit for bit, and ``run`` over a
+    whole block in one call."""
+
+    __slots__ = ("n", "f", "alpha", "plain", "c", "_out")
+
+    def __init__(self, bw_hz: float, delay_s: float, rate_hz: float, enabled: bool) -> None:
+        ref = _Filter(bw_hz, delay_s, rate_hz, enabled)
+        self.n, self.f, self.alpha, self.plain = ref.n, ref.f, ref.alpha, ref.plain
+        if self.n > _clib.TWIP_SIM_DLPF_MAXN:
+            raise ValueError(f"DLPF delay of {self.n} samples exceeds the core's "
+                             f"{_clib.TWIP_SIM_DLPF_MAXN}")
+        c = _cffi.new("twip_sim_dlpf_t *")
+        c.n, c.f, c.alpha, c.plain = self.n, self.f, self.alpha, int(self.plain)
+        self.c = c
+        self._out = _cffi.new("double[3]")
+
+    @property
+    def y(self):
+        c = self.c
+        return [c.y[0], c.y[1], c.y[2]] if c.has_y else None
+
+    @y.setter
+    def y(self, value) -> None:
+        if value is None:
+            self.c.has_y = 0
+        else:
+            self.c.y[0:3] = value
+            self.c.has_y = 1
+
+    def carry(self, old) -> None:
+        _clib.twip_sim_dlpf_carry(self.c, old.c)
+
+    def step(self, x0: float, x1: float, x2: float) -> list:
+        c = self.c
+        _clib.twip_sim_dlpf_step(c, x0, x1, x2)
+        y = c.y
+        return [y[0], y[1], y[2]]
+
+    def run(self, xs, off: int, n: int, emit_j: int):
+        o = self._out
+        _clib.twip_sim_dlpf_run(self.c, xs, off, n, emit_j, o)
+        return (o[0], o[1], o[2]) if emit_j >= 0 else None
+
+
 _ZERO3 = (0.0, 0.0, 0.0)
+_IN_BLOCK = object()    # "in the compiled block struct" (Mpu6050Device._resolve_block)
 
 
 class _Noise:
@@ -341,13 +427,15 @@ class _Noise:
     ``rate_hz`` (exact discretisation, a = exp(-2 pi BW / rate)), stationary
     sigma per channel; drawn from numpy in blocks."""
 
-    __slots__ = ("rng", "a", "sigma", "block", "i", "last")
+    __slots__ = ("rng", "a", "sigma", "block", "cblock", "i", "last", "compiled")
 
-    def __init__(self, rng) -> None:
+    def __init__(self, rng, compiled: bool = True) -> None:
         self.rng = rng
+        self.compiled = compiled and _clib is not None
         self.a = 0.0
         self.sigma = 0.0
         self.block = None
+        self.cblock = None
         self.i = 0
         self.last = None
 
@@ -358,11 +446,25 @@ class _Noise:
 
     def _refill(self) -> None:
         s, a = self.sigma, self.a
-        w = (self.rng.standard_normal((_NOISE_BLOCK, 3)) * (s * math.sqrt(1.0 - a * a))).tolist()
+        w = self.rng.standard_normal((_NOISE_BLOCK, 3)) * (s * math.sqrt(1.0 - a * a))
         if self.last is None:
             y0, y1, y2 = (self.rng.standard_normal(3) * s).tolist()
         else:
             y0, y1, y2 = self.last
+        if self.compiled:
+            # the same recursion in C over the whole block (bit-identical); the
+            # block stays a C array, read three doubles at a time
+            w = np.ascontiguousarray(w)
+            y = _cffi.new("double[3]", [y0, y1, y2])
+            cb = _cffi.cast("double *", _cffi.from_buffer(w))
+            _clib.twip_sim_ar1(cb, _NOISE_BLOCK, a, y)
+            self.block = w
+            self.cblock = cb
+            self.last = (y[0], y[1], y[2])
+            self.i = 0
+            return
+        self.cblock = None
+        w = w.tolist()
         out = []
         app = out.append
         for w0, w1, w2 in w:
@@ -374,6 +476,24 @@ class _Noise:
         self.last = (y0, y1, y2)
         self.i = 0
 
+    def take(self, n: int, j: int) -> tuple:
+        """Advance by ``n`` values (as ``n`` calls of :meth:`next`); returns
+        (value ``j`` of them or None for -1, the last of them)."""
+        if self.sigma == 0.0:
+            return (_ZERO3 if j >= 0 else None), _ZERO3
+        i = self.i
+        cb = self.cblock
+        if self.block is not None and cb is not None and i + n <= _NOISE_BLOCK:
+            self.i = i + n
+            o = 3 * (i + n - 1)
+            last = (cb[o], cb[o + 1], cb[o + 2])
+            if j < 0:
+                return None, last
+            o = 3 * (i + j)
+            return (cb[o], cb[o + 1], cb[o + 2]), last
+        vals = [self.next() for _ in range(n)]
+        return (vals[j] if j >= 0 else None), vals[-1]
+
     def next(self):
         if self.sigma == 0.0:
             return _ZERO3
@@ -382,6 +502,10 @@ class _Noise:
             self._refill()
             i = 0
         self.i = i + 1
+        cb = self.cblock
+        if cb is not None:
+            o = 3 * i
+            return (cb[o], cb[o + 1], cb[o + 2])
         return self.block[i]
 
 
@@ -397,9 +521,14 @@ class Mpu6050Device:
 
     def __init__(self, *, seed: int | None = 0, ideal: bool = False,
                  h_imu_m: float = H_IMU_DEFAULT_M, who_am_i: int = WHO_AM_I_DEFAULT,
-                 **overrides) -> None:
+                 compiled: bool = True, **overrides) -> None:
         if not isinstance(ideal, bool):
             raise ValueError(f"ideal must be a bool, got {ideal!r}")
+        if not isinstance(compiled, bool):
+            raise ValueError(f"compiled must be a bool, got {compiled!r}")
+        #: use the compiled core (hil_sim._simcore) when built; False: pure Python
+        #: (the same numbers; hil_sim.pyref uses it for its all-Python loop)
+        self.compiled = compiled and _clib is not None
         if isinstance(who_am_i, bool) or not isinstance(who_am_i, int) or not 0 <= who_am_i <= 255:
             raise ValueError(f"who_am_i must be an int 0..255, got {who_am_i!r}")
         if seed is not None and (isinstance(seed, bool) or not isinstance(seed, int) or seed < 0):
@@ -431,11 +560,20 @@ class Mpu6050Device:
         unit_ss, noise_ss = ss.spawn(2)
         self.unit = self._draw_unit(np.random.default_rng(unit_ss), cfg)
         noise_rng = np.random.default_rng(noise_ss)
-        self._gnoise = _Noise(noise_rng)
-        self._anoise = _Noise(noise_rng)
+        self._gnoise = _Noise(noise_rng, self.compiled)
+        self._anoise = _Noise(noise_rng, self.compiled)
         self._identity = (self.unit.gyro_matrix == _I3 and self.unit.accel_matrix == _I3)
         self._ma = tuple(c for row in self.unit.accel_matrix for c in row)
         self._mg = tuple(c for row in self.unit.gyro_matrix for c in row)
+        self._cunit = self._cblk = None
+        if self.compiled:                 # the compiled fast path (update_block, _emit)
+            cu = _cffi.new("twip_sim_mpu_unit_t *")
+            cu.identity = int(self._identity)
+            cu.ma[0:9], cu.mg[0:9] = self._ma, self._mg
+            cu.ao[0:3], cu.gb[0:3] = self.unit.accel_offset_mps2, self.unit.gyro_bias_radps
+            self._cunit, self._cblk = cu, _cffi.new("twip_sim_mpu_block_t *")
+            self._out14 = _cffi.new("unsigned char[14]")
+            self._out14_buf = _cffi.buffer(self._out14)
         self.registers = bytearray(128)
         self.bus_dead = False
         self.stuck = False
@@ -499,8 +637,9 @@ class Mpu6050Device:
         abw, adl, gbw, gdl, grate = DLPF_TABLE[cfg]
         self._dlpf_cfg = cfg
         self._gyro_every = int(BASE_RATE_HZ // grate)
-        af = _Filter(abw, adl, ACCEL_RATE_HZ, self.dlpf_filter)
-        gf = _Filter(gbw, gdl, grate, self.dlpf_filter)
+        F = _CFilter if self.compiled else _Filter
+        af = F(abw, adl, ACCEL_RATE_HZ, self.dlpf_filter)
+        gf = F(gbw, gdl, grate, self.dlpf_filter)
         if getattr(self, "_afilt", None) is not None:
             af.carry(self._afilt)      # a CONFIG change keeps the filtered values
             gf.carry(self._gfilt)
@@ -674,6 +813,7 @@ class Mpu6050Device:
             if (n_target >> 3) % (1 + self.registers[REG_SMPLRT_DIV]) == 0:
                 self._emit(a, an, g, gn)
         elif n_target > n0 and self.running:
+            self._resolve_block()
             ge = self._gyro_every
             k = (n0 // ge + 1) * ge
             x_prev = self._x_prev
@@ -703,9 +843,144 @@ class Mpu6050Device:
         self._t_prev = t_s
         self._x_prev = x
 
+    def update_block(self, t_base_s: float, h_s: float, n: int, x) -> None:
+        """``n`` calls of :meth:`update` in one: sample j (0-based) at
+        ``t_base_s + (j + 1) * h_s`` with the inputs ``x[6 j : 6 j + 6]``
+        (specific force xyz, body rate xyz; a flat list, e.g. the unpacked
+        ``PlantCore.imu``).
+
+        The same result, register for register and noise draw for noise draw, as
+        the separate calls (tests/test_mpu6050.py checks it). When every sample
+        is one 1 kHz sample at its own instant (the fast path of ``update``), the
+        filters and noise run over the block in one go and only the last
+        data-register update of the block is written: nothing can read the
+        registers between the samples of one block. Otherwise each sample goes
+        through :meth:`update`."""
+        afilt = self._afilt
+        if (self._cblk is not None and isinstance(x, _CDATA) and 0 < n
+                and self._gyro_every == _ACC_EVERY):
+            p = self.registers[REG_PWR_MGMT_1]     # running: awake, sample clock on
+            tp = self._t_prev
+            if (not p & PWR1_SLEEP and (p & PWR1_CLKSEL_MASK) <= 3 and afilt.c.has_y
+                    and (tp is None or t_base_s + h_s >= tp)
+                    and self._block_c(t_base_s, h_s, n, x)):
+                return
+        ts = [t_base_s + (j + 1) * h_s for j in range(n)]
+        fast = (n > 0 and self._gyro_every == _ACC_EVERY and afilt.y is not None and self.running
+                and (self._t_prev is None or ts[0] >= self._t_prev))
+        if fast:
+            n0 = self._n
+            nts = []
+            floor = math.floor
+            for t in ts:
+                nt = floor(t * BASE_RATE_HZ + 1e-6)
+                if not (nt > n0 and not nt & 7 and nt - n0 <= 8
+                        and abs(nt * (1.0 / BASE_RATE_HZ) - t) < 1e-9):
+                    fast = False
+                    break
+                n0 = nt
+                nts.append(nt)
+            if fast and self.compiled:
+                if not isinstance(x, _cffi.CData):
+                    try:
+                        x = _cffi.new("double[]", [float(v) for v in x[:6 * n]])
+                    except (TypeError, ValueError):
+                        x = None
+                fast = x is not None and bool(_clib.twip_sim_all_finite(x, 6 * n))
+                if x is None:
+                    raise ValueError("MPU-6050 update: time and inputs must be finite numbers")
+            elif fast:
+                try:
+                    fast = math.isfinite(sum(x[:6 * n]))
+                except TypeError:
+                    fast = False
+        if not fast:
+            for j in range(n):
+                o = 6 * j
+                self.update(ts[j], (x[o], x[o + 1], x[o + 2]), (x[o + 3], x[o + 4], x[o + 5]))
+            return
+        div1 = 1 + self.registers[REG_SMPLRT_DIV]
+        emit_j = -1
+        for j in range(n - 1, -1, -1):
+            if (nts[j] >> 3) % div1 == 0:
+                emit_j = j
+                break
+        a = afilt.run(x, 0, n, emit_j)
+        g = self._gfilt.run(x, 3, n, emit_j)
+        an, an_last = self._anoise.take(n, emit_j)
+        gn, _ = self._gnoise.take(n, emit_j)
+        self._acc_out = afilt.y
+        self._acc_noise = an_last
+        o = 6 * n - 6
+        self._n = nts[-1]
+        self._t_prev = ts[-1]
+        self._x_prev = (x[o], x[o + 1], x[o + 2], x[o + 3], x[o + 4], x[o + 5])
+        if emit_j >= 0:
+            self._emit(a, an, g, gn)
+
+    def _block_c(self, t_base_s: float, h_s: float, n: int, x) -> bool:
+        """update_block's fast path in the compiled core; False (nothing
+        changed) when it does not apply."""
+        b = self._cblk
+        an_, gn_ = self._anoise, self._gnoise
+        a_on, g_on = an_.sigma != 0.0, gn_.sigma != 0.0
+        if a_on:
+            if an_.cblock is None or an_.block is None or an_.i + n > _NOISE_BLOCK:
+                return False             # a noise block boundary: the Python path refills
+            b.anoise, b.a_i = an_.cblock, an_.i
+        else:
+            b.anoise = _cffi.NULL
+        if g_on:
+            if gn_.cblock is None or gn_.block is None or gn_.i + n > _NOISE_BLOCK:
+                return False
+            b.gnoise, b.g_i = gn_.cblock, gn_.i
+        else:
+            b.gnoise = _cffi.NULL
+        b.t_base_s, b.h_s, b.n, b.n0 = t_base_s, h_s, n, self._n
+        b.div1 = 1 + self.registers[REG_SMPLRT_DIV]
+        if _clib.twip_sim_mpu_block(b, self._afilt.c, self._gfilt.c, x):
+            return False
+        if a_on:
+            an_.i += n
+        if g_on:
+            gn_.i += n
+        self._n, self._t_prev = b.n_last, b.t_last_s
+        # what only update()'s general path reads stays in the block struct
+        # until then (_resolve_block), instead of three conversions per tick
+        self._x_prev = self._acc_out = self._acc_noise = _IN_BLOCK
+        if b.emit_j >= 0:
+            self._emit(b.a, b.an, b.g, b.gn)
+        return True
+
+    def _resolve_block(self) -> None:
+        """The last block's input sample, accel output and accel noise as the
+        general path of update() keeps them."""
+        b = self._cblk
+        if self._x_prev is _IN_BLOCK:
+            self._x_prev = tuple(b.x_last)
+        if self._acc_out is _IN_BLOCK:
+            self._acc_out = self._afilt.y
+        if self._acc_noise is _IN_BLOCK:
+            self._acc_noise = tuple(b.an_last)
+
     def _emit(self, a, an, g, gn) -> None:
         """A data-register update: per-unit errors, noise, quantisation, DATA_RDY."""
         r = self.registers
+        if self._cunit is not None:       # the compiled path: the same numbers in C
+            if not self.stuck:
+                if r[REG_PWR_MGMT_1] & PWR1_TEMP_DIS:
+                    traw = _BE1.unpack_from(r, REG_TEMP_OUT_H)[0]
+                else:
+                    traw = self._temp_raw
+                _clib.twip_sim_mpu_emit(
+                    self._cunit, a, an, g, gn,
+                    ACCEL_LSB_PER_G[(r[REG_ACCEL_CONFIG] >> 3) & 3] / G0_MPS2,
+                    GYRO_LSB_PER_DPS[(r[REG_GYRO_CONFIG] >> 3) & 3] * (180.0 / math.pi),
+                    traw, self._out14)
+                r[REG_ACCEL_XOUT_H:REG_ACCEL_XOUT_H + BURST_LEN] = self._out14_buf
+            if r[REG_INT_ENABLE] & INT_DATA_RDY:
+                r[REG_INT_STATUS] |= INT_DATA_RDY
+            return
         u = self.unit
         a0, a1, a2 = a
         g0, g1, g2 = g

@@ -35,12 +35,13 @@ from typing import Callable, Dict, Optional, Sequence
 
 import numpy as np
 
-from pytwip.firmware import MODES, TRAJ_PATH, Firmware, TRAJECTORIES, lib, parse_ctrl
+from pytwip.firmware import MODES, TRAJ_PATH, Firmware, TRAJECTORIES, ffi as fw_ffi, lib, parse_ctrl
 from pytwip.metrics import LOG_COLUMNS, kanayama_errors, summarize, write_log_csv
 from pytwip.paths import PathSpec, resolve_traj
 
 from .faults import FaultSchedule
-from .plant import Accelerations, Plant, PlantParams
+from .plant import Accelerations, Plant, PlantCore, PlantParams, core_available
+from .sensors import body_angular_velocity, specific_force_body
 from .world import make_world
 
 THETA0_RAD = 0.2
@@ -128,6 +129,94 @@ class _Log:
                 self.cols[name] = np.concatenate([col, np.full(grow, np.nan)])
             self.n += grow
         return self.cols
+
+
+class _StructLog:
+    """Per-tick copies of C structs (``ffi.memmove`` into preallocated numpy
+    byte rows: one copy per struct and tick, no per-field Python work);
+    ``field(name, k_end)`` -> float64 column of a float/int field."""
+
+    _NP = {"float": np.float32, "double": np.float64, "uint8_t": np.uint8, "uint16_t": np.uint16,
+           "uint32_t": np.uint32, "int32_t": np.int32, "_Bool": np.uint8}
+
+    def __init__(self, ffi, src, n: int):
+        self.ffi = ffi
+        self.ctype = ffi.typeof(src).item
+        self.src = src
+        self.size = ffi.sizeof(self.ctype)
+        self.n = max(16, n)
+        self.rows = np.zeros((self.n, self.size), np.uint8)
+        self.dst = ffi.cast("uint8_t *", ffi.from_buffer(self.rows))
+
+    def ensure(self, k: int) -> None:
+        if k >= self.n:
+            self.rows = np.concatenate([self.rows, np.zeros_like(self.rows)])
+            self.n = len(self.rows)
+            self.dst = self.ffi.cast("uint8_t *", self.ffi.from_buffer(self.rows))
+
+    def field(self, *path, k_end: int = None) -> np.ndarray:
+        """A scalar field (``field("x_m", k_end=n)``; nested:
+        ``field("anchor", 2, "n_gated", k_end=n)``) as float64 per tick."""
+        if k_end is None:                # field(name, k_end) positional form
+            *path, k_end = path
+        t = self.ctype
+        for p in path:
+            t = t.item if isinstance(p, int) else dict(t.fields)[p].type
+        off = self.ffi.offsetof(self.ctype, *path)
+        dt = np.dtype(self._NP[t.cname])
+        raw = np.ascontiguousarray(self.rows[:k_end, off:off + dt.itemsize])
+        return raw.view(dt)[:, 0].astype(np.float64)
+
+
+_ZERO2 = (0.0, 0.0)
+#: per-component tick timing (``tick_timing()``): None = off
+_TICK_TIMING: Optional[Dict[str, int]] = None
+TIMING_PARTS = ("firmware", "plant", "sensors", "link", "logging")
+
+
+class tick_timing:
+    """``with tick_timing() as t: run_sil(...)``: ``t`` gets the wall
+    nanoseconds the tick loop spent per component (``TIMING_PARTS``: firmware =
+    inputs + ``twip_step``; plant = actuators + plant integration; sensors =
+    ``world.sample`` + the IMU device model; link = the link mock both ways +
+    the ground station; logging = the per-tick records), from
+    ``time.perf_counter_ns`` accumulators that exist only in this mode."""
+
+    def __enter__(self) -> Dict[str, int]:
+        global _TICK_TIMING
+        self.t = {k: 0 for k in TIMING_PARTS}
+        _TICK_TIMING = self.t
+        return self.t
+
+    def __exit__(self, *exc) -> None:
+        global _TICK_TIMING
+        _TICK_TIMING = None
+
+
+class _SpanLog(_StructLog):
+    """Per-tick copies of one contiguous span of a C struct (the firmware
+    object's members ``first`` .. ``last``: one ``ffi.memmove`` per tick);
+    ``field("state", "x_m", k_end=n)`` addresses a member by its path."""
+
+    def __init__(self, ffi, obj, first: str, last: str, n: int):
+        self.ffi = ffi
+        self.otype = ffi.typeof(obj).item
+        self.lo = ffi.offsetof(self.otype, first)
+        hi = ffi.offsetof(self.otype, last) + ffi.sizeof(dict(self.otype.fields)[last].type)
+        self.size = hi - self.lo
+        self.src = ffi.cast("uint8_t *", obj) + self.lo
+        self.n = max(16, n)
+        self.rows = np.zeros((self.n, self.size), np.uint8)
+        self.dst = ffi.cast("uint8_t *", ffi.from_buffer(self.rows))
+
+    def field(self, *path, k_end: int) -> np.ndarray:
+        t = self.otype
+        for p in path:
+            t = t.item if isinstance(p, int) else dict(t.fields)[p].type
+        off = self.ffi.offsetof(self.otype, *path) - self.lo
+        dt = np.dtype(self._NP[t.cname])
+        raw = np.ascontiguousarray(self.rows[:k_end, off:off + dt.itemsize])
+        return raw.view(dt)[:, 0].astype(np.float64)
 
 
 def _config_dict(cfg):
@@ -279,6 +368,21 @@ def run_sil(traj: str = "hexagon", ctrl: str = "2S-B", duration_s: Optional[floa
     plant = Plant(pp, {"x": x0, "y": y0, "delta": d0, "theta": theta0_rad},
                   substeps=1 if per_substep else substeps)
     h_sub = dt / substeps
+    # the compiled core (hil_sim/csrc/simcore.c: the same arithmetic, bit for bit)
+    # advances plant + actuators + the IMU's inputs per tick; an imu-stuck fault
+    # needs the per-substep path (the device's fault flag changes mid-tick)
+    imu_dev = world.imu_device
+    core = None
+    if core_available() and substeps <= PlantCore.MAX_SUB:
+        core = PlantCore(plant, actuators if per_substep else None,
+                         h_imu_m=world.imu_paper.h_imu_m)
+    dev_block = (core is not None and imu_dev is not None and hasattr(imu_dev, "update_block")
+                 and not any(f.kind == "imu-stuck" for f in world.faults.faults))
+    if dev_block:
+        _h_imu, _g = world.imu_paper.h_imu_m, world.plant_params.g
+
+        def held_imu(state):
+            return (specific_force_body(state, held, _h_imu, _g) + body_angular_velocity(state))
     faults_sched = world.faults
     n_faults = len(faults_sched)
     fw_uwb, fw_est = fwp_uwb_est(fw)
@@ -313,6 +417,45 @@ def run_sil(traj: str = "hexagon", ctrl: str = "2S-B", duration_s: Optional[floa
     armed_bit = lib.TWIP_FLAG_ARMED
     POS_VALID = lib.TWIP_FLAG_POS_VALID
     track_code = MODES["TRACK"]
+    # logging: preallocated, grown (doubled) only if the hold runs long
+    memmove = fw_ffi.memmove
+    n_log = logbuf.n
+    states = [None] * n_log
+    ref_on = np.zeros(n_log, np.uint8)
+    # the firmware object's uwb .. ctrl_out members (UWB and estimator counters,
+    # estimate, reference, controller) are one contiguous span: one copy per tick
+    fwlog = _SpanLog(fw_ffi, fwp, "uwb" if fw_uwb is not None else "state", "ctrl_out", n_log)
+    slogs = {"fw": fwlog, "out": _StructLog(fw_ffi, fw.outputs, n_log)}
+
+    def _grow_logs(k):
+        nonlocal states, ref_on, fw_dst, out_dst, applied
+        logbuf.ensure(k)
+        states += [None] * (logbuf.n - len(states))
+        applied += [_ZERO2] * (logbuf.n - len(applied))
+        ref_on = np.concatenate([ref_on, np.zeros(logbuf.n - len(ref_on), np.uint8)])
+        for sl in slogs.values():
+            sl.ensure(k)
+        fw_dst, out_dst = slogs["fw"].dst, slogs["out"].dst
+        return logbuf.n
+
+    fw_dst, fw_src, fw_size = fwlog.dst, fwlog.src, fwlog.size
+    out_dst, out_src, out_size = slogs["out"].dst, slogs["out"].src, slogs["out"].size
+    applied = [_ZERO2] * n_log
+    # hoisted look-ups for the tick loop
+    world_sample, fw_step = world.sample, fw.step
+    # Firmware.step is lib.twip_step on fw.inputs/fw.outputs: called directly
+    # unless a subclass replaced it
+    direct_step = type(fw).step is Firmware.step
+    twip_step, out = lib.twip_step, fw.outputs
+    imu_buf = fw_ffi.cast("uint8_t *", fw_ffi.addressof(inp[0], "imu_burst"))
+    fast_tx = use_link and type(fw).link_tx is Firmware.link_tx
+    twip_link_tx = lib.twip_link_tx
+    tx_buf = fw_ffi.new("uint8_t[]", 4096)
+    if use_link:
+        veh_read, veh_write, client_poll = cmd_link.vehicle.read, cmd_link.vehicle.write, client.poll
+    timing = _TICK_TIMING
+    clock_ns = time.perf_counter_ns
+    tn0 = tn1 = 0
     t_wall0 = time.perf_counter()
     k = 0
     while True:
@@ -321,80 +464,82 @@ def run_sil(traj: str = "hexagon", ctrl: str = "2S-B", duration_s: Optional[floa
             ahead = t_boot - (time.perf_counter() - t_wall0)
             if ahead > 0.0005:
                 time.sleep(ahead)
-        cols = logbuf.ensure(k)
+        if k >= n_log:
+            n_log = _grow_logs(k)
+        cols = logbuf.cols
         if not use_link and k == n_hold:
             fw.arm()
             fw.set_mode("TRACK")
             released, k_rel = True, k
         t_run = (k - k_rel) * dt if k_rel is not None else None
-        link_down = world.link_down(t_run)
+        link_down = n_faults and world.link_down(t_run)
+        if timing is not None:
+            tn0 = clock_ns()
         if use_link:
-            rx = cmd_link.vehicle.read(t_boot)
+            rx = veh_read(t_boot)
             if rx and not link_down:          # link-loss: what arrives is lost
                 fw.link_rx(rx)
+        if timing is not None:
+            tn1 = clock_ns()
+            timing["link"] += tn1 - tn0
         s = plant.state
-        frame = world.sample(k, s, acc, t_run)
+        frame = world_sample(k, s, acc, t_run)
+        if timing is not None:
+            tn0 = clock_ns()
+            timing["sensors"] += tn0 - tn1
         inp.tick = k
         inp.imu_ok = frame.imu_ok
-        fw.set_imu_burst(frame.imu_raw)
+        memmove(imu_buf, frame.imu_raw, 14)   # the world's burst is always 14 bytes
         inp.enc_left = frame.enc_left
         inp.enc_right = frame.enc_right
         inp.uwb_new_mask = frame.uwb_new_mask
         if frame.uwb_new_mask:
-            for i, r in enumerate(frame.uwb_ranges_m):
-                ranges[i] = r
-        out = fw.step()
+            ur = frame.uwb_ranges_m
+            ranges[0:len(ur)] = ur
+        if direct_step:
+            twip_step(fwp, inp, out)
+        else:
+            out = fw_step()
         tau_l, tau_r = out.tau_left_nm, out.tau_right_nm
         mode = out.mode
+        if timing is not None:
+            tn1 = clock_ns()
+            timing["firmware"] += tn1 - tn0
         if use_link:
             while True:
-                tx = fw.link_tx(4096)
-                if not tx:
-                    break
+                if fast_tx:
+                    n_tx = twip_link_tx(fwp, tx_buf, 4096)
+                    if not n_tx:
+                        break
+                    tx = fw_ffi.buffer(tx_buf, n_tx)[:]
+                else:
+                    tx = fw.link_tx(4096)
+                    if not tx:
+                        break
                 if not link_down:
-                    cmd_link.vehicle.write(tx, t_boot)
+                    veh_write(tx, t_boot)
             if gcs_period is None or t_boot >= next_poll - 1e-12:
-                client.poll(t_boot)
+                client_poll(t_boot)
                 if gcs_period is not None:
                     while next_poll <= t_boot + 1e-12:
                         next_poll += gcs_period
             if not released and mode in release_codes and (out.flags & armed_bit):
                 released, k_rel = True, k
+        if timing is not None:
+            tn0 = clock_ns()
+            timing["link"] += tn0 - tn1
 
-        est, ref, co = fwp.state, fwp.ref, fwp.ctrl_out
-        cols["x_m"][k], cols["y_m"][k] = s[0], s[1]
-        cols["delta_rad"][k] = _wrap(s[2])
-        cols["v_mps"][k], cols["w_radps"][k] = s[3], s[4]
-        cols["theta_rad"][k], cols["theta_rate_radps"][k] = s[5], s[6]
-        if out.flags & POS_VALID:           # no position estimate before the first UWB fix
-            cols["est_x_m"][k], cols["est_y_m"][k] = est.x_m, est.y_m
-        cols["est_delta_rad"][k] = est.delta_rad
-        cols["est_v_mps"][k], cols["est_w_radps"][k] = est.v_mps, est.w_radps
-        cols["est_theta_rad"][k], cols["est_theta_rate_radps"][k] = est.theta_rad, est.theta_rate_radps
+        # the log: the plant's state tuple by reference, the firmware's structs
+        # (estimate, reference, controller, outputs, UWB and estimator counters)
+        # copied raw into preallocated rows (columns after the loop)
+        states[k] = s
+        memmove(fw_dst + k * fw_size, fw_src, fw_size)
+        memmove(out_dst + k * out_size, out_src, out_size)
         if released and mode == track_code:
-            cols["ref_x_m"][k], cols["ref_y_m"][k] = ref.x_m, ref.y_m
-            cols["ref_delta_rad"][k] = ref.delta_rad
-            cols["ref_v_mps"][k], cols["ref_w_radps"][k] = ref.v_mps, ref.w_radps
-        cols["tau_l_nm"][k], cols["tau_r_nm"][k] = tau_l, tau_r
-        cols["tau_v_nm"][k], cols["tau_w_nm"][k] = tau_l + tau_r, tau_r - tau_l
-        cols["s1"][k], cols["s2"][k] = co.s1_radps, co.s2_radps
-        cols["v_d_mps"][k], cols["w_d_radps"][k] = co.v_d_mps, co.w_d_radps
-        cols["mode"][k] = mode
-        cols["uwb_new_mask"][k] = frame.uwb_new_mask
-        cols["uwb_corrupt_mask"][k] = frame.uwb_corrupt_mask
-        if fw_uwb is not None:
-            cols["fw_uwb_accepted"][k] = sum(fw_uwb.n_accepted)
-            cols["fw_uwb_rejected"][k] = sum(fw_uwb.n_rejected)
-        if est_ranges:
-            cols["fw_range_accepted"][k] = fw_est.n_range_accepted
-            cols["fw_range_gated"][k] = fw_est.n_range_gated
-            gm = 0
-            for i in range(n_est_anchors):
-                g = fw_est.anchor[i].n_gated
-                if g != gated_prev[i]:
-                    gm |= 1 << i
-                    gated_prev[i] = g
-            cols["fw_gated_mask"][k] = gm
+            ref_on[k] = 1
+        if frame.uwb_new_mask:
+            cols["uwb_new_mask"][k] = frame.uwb_new_mask
+            cols["uwb_corrupt_mask"][k] = frame.uwb_corrupt_mask
         if n_faults:
             fm = 0
             for i, f in enumerate(faults_sched.faults):
@@ -402,11 +547,31 @@ def run_sil(traj: str = "hexagon", ctrl: str = "2S-B", duration_s: Optional[floa
                                                                f.t_s <= t_run < f.t_s + dt)):
                     fm |= 1 << i
             cols["fault_mask"][k] = fm
+        if timing is not None:
+            tn1 = clock_ns()
+            timing["logging"] += tn1 - tn0
 
         if released:
             actuators.command(tau_l, tau_r)
-            world.apply_instant_faults(plant, t_run)
-            if per_substep:
+            if n_faults:
+                world.apply_instant_faults(plant, t_run)
+            if core is not None:
+                if per_substep:          # motor lag and the IMU's 1 kHz inputs per substep
+                    tl, tr = core.advance(0.0, 0.0, h_sub, substeps, imu=dev_block)
+                    if dev_block:
+                        if timing is not None:     # the IMU device model counts as sensors
+                            tn0 = clock_ns()
+                            imu_dev.update_block(dev_t0 + t_boot, h_sub, substeps, core.imu)
+                            tn2 = clock_ns()
+                            timing["sensors"] += tn2 - tn0
+                            tn1 += tn2 - tn0
+                        else:
+                            imu_dev.update_block(dev_t0 + t_boot, h_sub, substeps, core.imu)
+                else:
+                    tl, tr = actuators.substep(dt)
+                    core.advance(tl, tr, h_sub, substeps, imu=False, dt_total=dt)
+                acc = core.acc           # (v_dot, w_dot, theta_ddot)
+            elif per_substep:
                 for j in range(substeps):
                     tl, tr = actuators.substep(h_sub)
                     plant.step(tl, tr, h_sub)
@@ -417,7 +582,9 @@ def run_sil(traj: str = "hexagon", ctrl: str = "2S-B", duration_s: Optional[floa
                 tl, tr = actuators.substep(dt)
                 plant.step(tl, tr, dt)
                 acc = plant.accelerations()
-            cols["tau_l_applied_nm"][k], cols["tau_r_applied_nm"][k] = tl, tr
+            applied[k] = (tl, tr)
+            if timing is not None:
+                timing["plant"] += clock_ns() - tn1
             if fell_at is None and abs(plant.state[5]) > FELL_RAD:
                 fell_at = k
             if fell_at is not None and k - fell_at > AFTER_FALL_S * rate_hz:
@@ -427,10 +594,19 @@ def run_sil(traj: str = "hexagon", ctrl: str = "2S-B", duration_s: Optional[floa
                 k_end = k + 1
                 break
         else:
-            if world.imu_device is not None:   # held still: the IMU sees gravity only
+            if dev_block:                      # held still: the IMU sees gravity only
+                imu_dev.update_block(dev_t0 + t_boot, h_sub, substeps,
+                                     held_imu(plant.state) * substeps)
+                if timing is not None:         # the IMU device model counts as sensors
+                    tn0 = clock_ns()
+                    timing["sensors"] += tn0 - tn1
+                    tn1 = tn0
+            elif world.imu_device is not None:
                 for j in range(substeps):
                     world.advance_imu(dev_t0 + t_boot + (j + 1) * h_sub, plant.state, held)
-            cols["tau_l_applied_nm"][k] = cols["tau_r_applied_nm"][k] = 0.0
+            applied[k] = _ZERO2
+            if timing is not None:
+                timing["plant"] += clock_ns() - tn1
         if not released and use_link:
             if getattr(client, "failed", False) and ground is None:
                 raise SilError("the scripted ground station failed before release: "
@@ -456,6 +632,28 @@ def run_sil(traj: str = "hexagon", ctrl: str = "2S-B", duration_s: Optional[floa
     wall_s = time.perf_counter() - t_wall0
 
     cols = logbuf.cols
+    _fill_columns(cols, k_end, states, slogs, ref_on, POS_VALID)
+    ap = np.array(applied[:k_end], dtype=np.float64).reshape(k_end, 2)
+    cols["tau_l_applied_nm"][:k_end], cols["tau_r_applied_nm"][:k_end] = ap[:, 0], ap[:, 1]
+    new_mask = cols["uwb_new_mask"][:k_end]
+    new_mask[np.isnan(new_mask)] = 0.0
+    corrupt = cols["uwb_corrupt_mask"][:k_end]
+    corrupt[np.isnan(corrupt)] = 0.0
+    if fw_uwb is not None:
+        n_anch = len(fw_uwb.n_accepted)
+        cols["fw_uwb_accepted"][:k_end] = sum(fwlog.field("uwb", "n_accepted", i, k_end=k_end)
+                                              for i in range(n_anch))
+        cols["fw_uwb_rejected"][:k_end] = sum(fwlog.field("uwb", "n_rejected", i, k_end=k_end)
+                                              for i in range(n_anch))
+    if est_ranges:
+        cols["fw_range_accepted"][:k_end] = fwlog.field("est", "n_range_accepted", k_end=k_end)
+        cols["fw_range_gated"][:k_end] = fwlog.field("est", "n_range_gated", k_end=k_end)
+        gm = np.zeros(k_end, np.int64)
+        for i in range(n_est_anchors):
+            g = fwlog.field("est", "anchor", i, "n_gated", k_end=k_end)
+            prev = np.concatenate([[gated_prev[i]], g[:-1]])
+            gm |= (g != prev).astype(np.int64) << i
+        cols["fw_gated_mask"][:k_end] = gm
     k_zero = k_rel if k_rel is not None else k_end
     cols["t_s"][:k_end] = (np.arange(k_end) - k_zero) * dt
     log = {name: col[:k_end] for name, col in cols.items()}
@@ -495,6 +693,37 @@ def _load_path(fw, path: PathSpec) -> None:
     if not hasattr(fw, "load_path"):
         raise SilError("this firmware build cannot load a user's path (no load_path)")
     fw.load_path(path)
+
+
+def _fill_columns(cols, k_end: int, states, slogs, ref_on, pos_valid_bit: int) -> None:
+    """The logged columns from the per-tick records (the same values, bit for
+    bit, as filling each column per tick: float32 fields widened exactly)."""
+    st = np.array(states[:k_end], dtype=np.float64).reshape(k_end, -1)
+    for i, name in enumerate(("x_m", "y_m", None, "v_mps", "w_radps", "theta_rad",
+                              "theta_rate_radps")):
+        if name is not None:
+            cols[name][:k_end] = st[:, i]
+    cols["delta_rad"][:k_end] = [_wrap(d) for d in st[:, 2].tolist()]
+    fwl, out = slogs["fw"], slogs["out"]
+
+    def f(*path):
+        return fwl.field(*path, k_end=k_end)
+
+    pos_ok = (out.field("flags", k_end).astype(np.int64) & pos_valid_bit) != 0
+    for name in ("x_m", "y_m"):           # no position estimate before the first UWB fix
+        cols["est_" + name][:k_end] = np.where(pos_ok, f("state", name), np.nan)
+    for name in ("delta_rad", "v_mps", "w_radps", "theta_rad", "theta_rate_radps"):
+        cols["est_" + name][:k_end] = f("state", name)
+    on = ref_on[:k_end] != 0
+    for name in ("x_m", "y_m", "delta_rad", "v_mps", "w_radps"):
+        cols["ref_" + name][:k_end] = np.where(on, f("ref", name), np.nan)
+    tl, tr = out.field("tau_left_nm", k_end), out.field("tau_right_nm", k_end)
+    cols["tau_l_nm"][:k_end], cols["tau_r_nm"][:k_end] = tl, tr
+    cols["tau_v_nm"][:k_end], cols["tau_w_nm"][:k_end] = tl + tr, tr - tl
+    cols["s1"][:k_end], cols["s2"][:k_end] = f("ctrl_out", "s1_radps"), f("ctrl_out", "s2_radps")
+    cols["v_d_mps"][:k_end] = f("ctrl_out", "v_d_mps")
+    cols["w_d_radps"][:k_end] = f("ctrl_out", "w_d_radps")
+    cols["mode"][:k_end] = out.field("mode", k_end)
 
 
 def _has(cdata, name: str) -> bool:

@@ -39,6 +39,7 @@ from typing import Dict, Mapping, NamedTuple, Optional, Sequence, Tuple
 
 from .faults import Fault, FaultSchedule
 from .plant import IPHI_L, IPHI_R, ITHETA, ITHETA_RATE, IV, Plant, PlantParams
+from .sensors import _TWO_PI
 from .sensors import (ENCODER_CPR_DEFAULT, H_IMU_DEFAULT_M, H_TAG_DEFAULT_M, TICK_RATE_DEFAULT_HZ,
                       UWB_ANCHORS_DEFAULT, PaperEncoders, PaperImu, PaperUwb, UwbSample,
                       body_angular_velocity, body_point_position, specific_force_body)
@@ -197,6 +198,10 @@ class RealisticUwb:
             raise ValueError(f"uwb.rate_hz {cfg.rate_hz} does not divide the tick rate {tick_hz}")
         self.phase_ticks = tuple((i * self.period_ticks) // n if cfg.stagger else 0
                                  for i in range(n))
+        self._no_bias = (0.0,) * n
+        self._due_by_phase: Dict[int, list] = {}
+        for i, ph in enumerate(self.phase_ticks):
+            self._due_by_phase.setdefault(ph % self.period_ticks, []).append(i)
         self.reset(0)
 
     def reset(self, seed: Optional[int] = 0) -> None:
@@ -206,6 +211,7 @@ class RealisticUwb:
         self.bias_m = tuple(self.rng.uniform(-c.bias_max_m, c.bias_max_m) for _ in range(n))
         self._nlos = [False] * n
         self._last = [math.nan] * n
+        self._idle = None
         self.last_corrupt_mask = 0
         self.last_errors_m = [0.0] * n
         self.stats = {"ranges": 0, "dropped": 0, "fault_dropped": 0, "nlos": 0, "outliers": 0,
@@ -218,15 +224,26 @@ class RealisticUwb:
     def sample(self, tick: int, state, acc=None, faults: Optional[FaultSchedule] = None,
                t_run_s: Optional[float] = None) -> UwbSample:
         P = self.period_ticks
-        due = [i for i, ph in enumerate(self.phase_ticks) if tick >= ph and (tick - ph) % P == 0]
         self.last_corrupt_mask = 0
+        due = self._due_by_phase.get(tick % P)
+        if due is not None:
+            due = [i for i in due if tick >= self.phase_ticks[i]]
         if not due:
-            return UwbSample(tuple(self._last), 0)
+            if self._idle is None:     # no new range: the same sample until the next one
+                self._idle = UwbSample(tuple(self._last), 0)
+            return self._idle
+        self._idle = None
         c, rng, st = self.cfg, self.rng, self.stats
-        fault_drop = faults is not None and faults.any_active("uwb-dropout", t_run_s)
-        fbias = (faults.nlos_bias_m(t_run_s, len(self.anchors_m)) if faults is not None
-                 else (0.0,) * len(self.anchors_m))
-        true = self.geom.true_ranges(state)
+        if faults is not None and faults.faults:
+            fault_drop = faults.any_active("uwb-dropout", t_run_s)
+            fbias = faults.nlos_bias_m(t_run_s, len(self.anchors_m))
+        else:
+            fault_drop, fbias = False, self._no_bias
+        # the due anchors' true ranges (PaperUwb.true_ranges' arithmetic)
+        px, py, pz = self.geom.tag_position(state)
+        anchors = self.anchors_m
+        true = {i: math.sqrt((px - anchors[i][0]) ** 2 + (py - anchors[i][1]) ** 2
+                             + (pz - anchors[i][2]) ** 2) for i in due}
         mask = 0
         p_exit = 1.0 / c.nlos_len
         for i in due:
@@ -520,6 +537,23 @@ class World:
     # -- per tick ---------------------------------------------------------------
     def sample(self, tick: int, state, acc, t_run_s: Optional[float]) -> WorldFrame:
         f = self.faults
+        dev = self.imu_device
+        if not f.faults and dev is not None and type(self.encoders) is GlitchEncoders:
+            # no faults: the same calls without the fault bookkeeping
+            if hasattr(dev, "set_fault") and (dev.stuck or dev.bus_dead):
+                dev.set_fault(stuck=False)     # as the general path: set_fault every tick
+            raw = dev.i2c_read(MPU_ADDR_DATA, MPU_BURST_LEN)
+            imu_ok = 1
+            if raw is None or len(raw) != MPU_BURST_LEN:
+                raw, imu_ok = bytes(MPU_BURST_LEN), 0
+            self._last_burst = raw
+            # PaperEncoders.counts inlined: floor((phi - theta) CPR / 2 pi), 16-bit
+            th, cpr = state[ITHETA], self.encoders.inner.cpr
+            el = math.floor((state[IPHI_L] - th) * cpr / _TWO_PI) & 0xFFFF
+            er = math.floor((state[IPHI_R] - th) * cpr / _TWO_PI) & 0xFFFF
+            u = self.uwb.sample(tick, state, acc, faults=f, t_run_s=t_run_s)
+            return WorldFrame(raw, imu_ok, el, er, u.ranges_m, u.new_mask,
+                              self.uwb.last_corrupt_mask)
         stuck = f.any_active("imu-stuck", t_run_s)
         imu_ok = 1
         if self.imu_device is not None:
