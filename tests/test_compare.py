@@ -350,7 +350,7 @@ def test_decimate_log_keeps_released_part_and_last_sample():
 def test_trajectory_figure_overlays_runs_in_fixed_colours(tmp_path):
     from matplotlib.colors import to_rgb
     from matplotlib.image import imread
-    from tests.test_plots import _closed_loop_log
+    from test_plots import _closed_loop_log
 
     good = _closed_loop_log()
     bad = _closed_loop_log(diverge_at=4.0)
