@@ -3,83 +3,21 @@
 #include <stdint.h>
 #include "twip/twip.h"
 #include "twip_sim.h"
-
-typedef struct {
-  double m, l, r, D, g, P, Q, alpha, PQ, ml, ml2, m2l2;
-} twip_sim_k_t;
-
-static void twip_sim_acc(const twip_sim_k_t *k, double w, double s, double c, double thd,
-                         double tau_v, double tau_w, double *v_dot, double *w_dot, double *th_dd)
-{
-  const double m_l = k->ml, ml2 = k->ml2;
-  const double s2 = 2.0 * s * c;
-  const double iw = k->alpha + ml2 * s * s;
-  const double beta = k->PQ - k->m2l2 * c * c;
-  const double r = k->r;
-  const double w2 = w * w;
-  const double thd2 = thd * thd;
-  const double inv2b = 0.5 / beta;
-  *w_dot = (-ml2 * s2 * thd * w + k->D * tau_w / r) / iw;
-  *v_dot = ((-k->m2l2 * k->g * s2 - k->m2l2 * k->l * s2 * c * w2
-             + 2.0 * k->P * m_l * s * thd2) * inv2b
-            + (k->P + m_l * r * c) * tau_v / (beta * r));
-  *th_dd = ((-k->m2l2 * s2 * thd2 + k->Q * ml2 * s2 * w2
-             + 2.0 * k->Q * m_l * k->g * s) * inv2b
-            - (k->Q * r + m_l * c) * tau_v / (beta * r));
-}
-
-static void twip_sim_rk4(const twip_sim_k_t *k, double *st, double tv, double tw, double dt)
-{
-  const double ir = 1.0 / k->r;
-  const double D = k->D;
-  const double x = st[0], y = st[1], dl = st[2], v = st[3], w = st[4], th = st[5], thd = st[6];
-  const double pl = st[7], pr = st[8];
-  const double h2 = 0.5 * dt;
-  double a1v, a1w, a1t, a2v, a2w, a2t, a3v, a3w, a3t, a4v, a4w, a4t;
-
-  /* the scalar plant's operations in its order (bit-identical results: the
-   * closed loop amplifies a last-bit difference through the quantised sensors) */
-  twip_sim_acc(k, w, sin(th), cos(th), thd, tv, tw, &a1v, &a1w, &a1t);
-  const double k1x = v * cos(dl), k1y = v * sin(dl);
-  const double dl2 = dl + h2 * w, v2 = v + h2 * a1v, w2 = w + h2 * a1w;
-  const double th2 = th + h2 * thd, thd2 = thd + h2 * a1t;
-  twip_sim_acc(k, w2, sin(th2), cos(th2), thd2, tv, tw, &a2v, &a2w, &a2t);
-  const double k2x = v2 * cos(dl2), k2y = v2 * sin(dl2);
-  const double dl3 = dl + h2 * w2, v3 = v + h2 * a2v, w3 = w + h2 * a2w;
-  const double th3 = th + h2 * thd2, thd3 = thd + h2 * a2t;
-  twip_sim_acc(k, w3, sin(th3), cos(th3), thd3, tv, tw, &a3v, &a3w, &a3t);
-  const double k3x = v3 * cos(dl3), k3y = v3 * sin(dl3);
-  const double dl4 = dl + dt * w3, v4 = v + dt * a3v, w4 = w + dt * a3w;
-  const double th4 = th + dt * thd3, thd4 = thd + dt * a3t;
-  twip_sim_acc(k, w4, sin(th4), cos(th4), thd4, tv, tw, &a4v, &a4w, &a4t);
-  const double k4x = v4 * cos(dl4), k4y = v4 * sin(dl4);
-
-  const double h6 = dt / 6.0;
-  const double sv = v + 2.0 * (v2 + v3) + v4;
-  const double sw = w + 2.0 * (w2 + w3) + w4;
-  st[0] = x + h6 * (k1x + 2.0 * (k2x + k3x) + k4x);
-  st[1] = y + h6 * (k1y + 2.0 * (k2y + k3y) + k4y);
-  st[2] = dl + h6 * sw;
-  st[3] = v + h6 * (a1v + 2.0 * (a2v + a3v) + a4v);
-  st[4] = w + h6 * (a1w + 2.0 * (a2w + a3w) + a4w);
-  st[5] = th + h6 * (thd + 2.0 * (thd2 + thd3) + thd4);
-  st[6] = thd + h6 * (a1t + 2.0 * (a2t + a3t) + a4t);
-  st[7] = pl + h6 * (sv - D * sw) * ir;
-  st[8] = pr + h6 * (sv + D * sw) * ir;
-}
+#include "simcore.h"
 
 void twip_sim_plant_step(double *state, const double *cmd, double *y_act, const double *a_lag,
                          const double *consts, unsigned int n, double h, unsigned int substeps,
                          double *acc_out)
 {
   for (unsigned int i = 0; i < n; i++) {
-    twip_sim_k_t k;
-    double st[9];
-    k.m = consts[TWIP_SIM_M * n + i];
-    k.l = consts[TWIP_SIM_L * n + i];
-    k.r = consts[TWIP_SIM_R * n + i];
-    k.D = consts[TWIP_SIM_D * n + i];
-    k.g = consts[TWIP_SIM_G * n + i];
+    /* the single-run core's plant (simcore.c: the one C copy of
+     * hil_sim.plant.Plant's equations and RK4), per vehicle */
+    twip_sim_plant_t k;
+    double st[9], acc[3];
+    k.l_m = consts[TWIP_SIM_L * n + i];
+    k.r_m = consts[TWIP_SIM_R * n + i];
+    k.d_m = consts[TWIP_SIM_D * n + i];
+    k.g_mps2 = consts[TWIP_SIM_G * n + i];
     k.P = consts[TWIP_SIM_P * n + i];
     k.Q = consts[TWIP_SIM_Q * n + i];
     k.alpha = consts[TWIP_SIM_ALPHA * n + i];
@@ -108,8 +46,10 @@ void twip_sim_plant_step(double *state, const double *cmd, double *y_act, const 
     }
     y_act[i] = yl;
     y_act[n + i] = yr;
-    twip_sim_acc(&k, st[4], sin(st[5]), cos(st[5]), st[6], yl + yr, yr - yl, &acc_out[i],
-                 &acc_out[n + i], &acc_out[2 * n + i]);
+    twip_sim_acc(&k, st[4], st[5], st[6], yl + yr, yr - yl, acc);
+    acc_out[i] = acc[0];
+    acc_out[n + i] = acc[1];
+    acc_out[2 * n + i] = acc[2];
   }
 }
 
