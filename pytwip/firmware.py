@@ -262,6 +262,27 @@ class Firmware:
         n = lib.twip_link_tx(self._fw, self._link_buf, max_bytes)
         return bytes(ffi.buffer(self._link_buf, n))
 
+    # -- signing key, wired/USB provisioning path (docs/security.md) ------------
+    def set_signing_key(self, key: bytes, timestamp_10us: int = 0) -> None:
+        """Install a 32-byte MAVLink 2 signing key over the trusted wired path
+        (disarmed only). From then on the link requires signed frames."""
+        key = bytes(key)
+        check(lib.twip_link_set_key(self._fw, key, len(key), int(timestamp_10us)), "set signing key")
+
+    def clear_signing_key(self) -> None:
+        """Wired path: back to the factory, unsigned state (disarmed only)."""
+        check(lib.twip_link_clear_key(self._fw), "clear signing key")
+
+    def signing_key_id(self) -> int:
+        """Fingerprint of the installed key (first 48 bits of SHA-256(key)), 0 if none."""
+        out = ffi.new("uint64_t *")
+        check(lib.twip_link_key_id(self._fw, out), "signing key id")
+        return int(out[0])
+
+    def signing_timestamp(self) -> int:
+        """The firmware's signing timestamp (10 us units since 2015-01-01)."""
+        return int(lib.twip_link_sign_timestamp(self._fw))
+
     def link_stats(self) -> Dict[str, object]:
         """The link's counters (bytes/frames each way, drops by reason, commands,
         parameters, failsafe stage, GCS heartbeat age)."""

@@ -10,6 +10,15 @@
  * own TX status — so no MAVLink channel globals exist: the channel accessors
  * are declared here and deliberately never defined, so any use of a
  * channel-indexed helper fails to link.
+ *
+ * Signing (docs/security.md) is the generated library's own: one
+ * mavlink_signing_t and one bounded mavlink_signing_streams_t per firmware
+ * object, inside the opaque state block; its SHA-256 is the generated one. The
+ * status structs point at them only while a key is installed, and the
+ * pointers are re-set before every use (the object may have been moved).
+ * No accept-unsigned callback is installed: while keyed the parser reports
+ * every unsigned frame as BAD_SIGNATURE, and frame_done() applies the
+ * allow-list itself, so an allow-listed message can never pass as signed.
  */
 #include "twip/twip.h"
 
@@ -73,7 +82,7 @@ twip_status_t twip_link_init(twip_link_t *ctx, const twip_link_cfg_t *cfg)
   if (st != TWIP_OK) {
     return st;
   }
-  memset(ctx, 0, sizeof *ctx);
+  memset(ctx, 0, sizeof *ctx); /* no key: the factory, unsigned state */
   /* the heartbeat goes out on the first tick; the other streams are staggered
    * so their frames do not all fall on the same tick */
   for (uint32_t k = 0; k < TWIP_LINK_N_STREAMS; k++) {
@@ -120,6 +129,8 @@ uint32_t twip_link_tx(twip_fw_t *fw, uint8_t *buf, uint32_t cap)
   return n;
 }
 
+static bool twip_link_keyed(const twip_link_t *l);
+
 twip_status_t twip_link_get_stats(const twip_fw_t *fw, twip_link_stats_t *out)
 {
   if (fw == NULL || out == NULL) {
@@ -136,11 +147,46 @@ twip_status_t twip_link_get_stats(const twip_fw_t *fw, twip_link_stats_t *out)
   } else {
     out->gcs_hb_age_s = -1.0f;
   }
+  out->keyed = twip_link_keyed(l) ? 1u : 0u;
   return TWIP_OK;
 }
 
 #if !defined(TWIP_HAVE_MAVLINK)
 /* ---- built without the link (TWIP_LINK=OFF): bytes are consumed, never acted on */
+static bool twip_link_keyed(const twip_link_t *l)
+{
+  (void)l;
+  return false;
+}
+
+twip_status_t twip_link_set_key(twip_fw_t *fw, const uint8_t *key, uint32_t key_len,
+                                uint64_t timestamp_10us)
+{
+  (void)key_len;
+  (void)timestamp_10us;
+  return (fw == NULL || key == NULL) ? TWIP_ERR_NULL : TWIP_ERR_STATE; /* no link to sign */
+}
+
+twip_status_t twip_link_clear_key(twip_fw_t *fw)
+{
+  return (fw == NULL) ? TWIP_ERR_NULL : TWIP_OK;
+}
+
+twip_status_t twip_link_key_id(const twip_fw_t *fw, uint64_t *id_out)
+{
+  if (fw == NULL || id_out == NULL) {
+    return TWIP_ERR_NULL;
+  }
+  *id_out = 0u;
+  return TWIP_OK;
+}
+
+uint64_t twip_link_sign_timestamp(const twip_fw_t *fw)
+{
+  (void)fw;
+  return 0u;
+}
+
 void twip_link_poll(twip_fw_t *fw, uint32_t now)
 {
   (void)now;
@@ -161,8 +207,7 @@ void twip_link_telemetry(twip_fw_t *fw, uint32_t now)
 
 /* ---- the generated MAVLink library, without any channel globals -------------- */
 #define MAVLINK_HELPER static inline
-#define MAVLINK_NO_SIGN_PACKET
-#define MAVLINK_NO_SIGNATURE_CHECK
+#define MAVLINK_MAX_SIGNING_STREAMS TWIP_LINK_SIGN_STREAMS
 #define MAVLINK_GET_CHANNEL_STATUS
 #define MAVLINK_GET_CHANNEL_BUFFER
 #include <mavlink/mavlink_types.h>
@@ -177,9 +222,13 @@ typedef struct {
   mavlink_status_t rx_status;
   mavlink_message_t rx_work;   /* the parser's frame under construction */
   mavlink_message_t rx_msg;    /* the last complete frame */
-  mavlink_status_t tx_status;  /* TX sequence number (and no signing) */
+  mavlink_status_t tx_status;  /* TX sequence number (signing pointer while keyed) */
   mavlink_message_t tx_msg;
   uint8_t tx_frame[MAVLINK_MAX_PACKET_LEN];
+  mavlink_signing_t signing;   /* key, our timestamp, SIGN_OUTGOING; no callback */
+  mavlink_signing_streams_t streams; /* replay protection, TWIP_LINK_SIGN_STREAMS entries */
+  uint32_t sign_tick;          /* tick up to which the timestamp was advanced */
+  uint8_t keyed;               /* 1: a key is installed, signing required */
 } mav_state_t;
 
 _Static_assert(sizeof(mav_state_t) <= TWIP_LINK_MAV_STATE_SIZE,
@@ -215,6 +264,119 @@ _Static_assert(TWIP_PARAM_NAME_MAX == 16, "MAVLink param_id is 16 chars");
 static mav_state_t *mav(twip_link_t *l)
 {
   return (mav_state_t *)(void *)l->mav.bytes;
+}
+
+static const mav_state_t *cmav(const twip_link_t *l)
+{
+  return (const mav_state_t *)(const void *)l->mav.bytes;
+}
+
+static bool twip_link_keyed(const twip_link_t *l)
+{
+  return cmav(l)->keyed != 0u;
+}
+
+/* Point the parser and the packer at our signing state while keyed (NULL in
+ * the factory state: unsigned TX, signed RX frames reach frame_done() unchecked
+ * and are dropped there). Called before every parse or pack. */
+static void sync_signing(mav_state_t *m)
+{
+  mavlink_signing_t *sg = (m->keyed != 0u) ? &m->signing : NULL;
+  m->signing.flags = (m->keyed != 0u) ? (uint8_t)MAVLINK_SIGNING_FLAG_SIGN_OUTGOING : 0u;
+  m->signing.link_id = 0u;
+  m->signing.accept_unsigned_callback = NULL;
+  m->rx_status.signing = sg;
+  m->rx_status.signing_streams = &m->streams;
+  m->tx_status.signing = sg;
+  m->tx_status.signing_streams = &m->streams;
+}
+
+/* The largest timestamp a 6-byte signature field carries. */
+#define TS_MAX ((uint64_t)0xFFFFFFFFFFFFull)
+
+static bool key_nonzero(const uint8_t *key)
+{
+  uint8_t acc = 0u;
+  for (uint32_t i = 0; i < TWIP_LINK_KEY_LEN; i++) {
+    acc = (uint8_t)(acc | key[i]);
+  }
+  return acc != 0u;
+}
+
+/* Install key (32 bytes) and move our timestamp forward to ts if it is later. */
+static void install_key(mav_state_t *m, const uint8_t *key, uint64_t ts)
+{
+  memcpy(m->signing.secret_key, key, TWIP_LINK_KEY_LEN);
+  if (ts > m->signing.timestamp) {
+    m->signing.timestamp = ts;
+  }
+  m->signing.last_status = MAVLINK_SIGNING_STATUS_NONE;
+  m->keyed = 1u;
+  sync_signing(m);
+}
+
+twip_status_t twip_link_set_key(twip_fw_t *fw, const uint8_t *key, uint32_t key_len,
+                                uint64_t timestamp_10us)
+{
+  if (fw == NULL || key == NULL) {
+    return TWIP_ERR_NULL;
+  }
+  if (key_len != TWIP_LINK_KEY_LEN || !key_nonzero(key)) {
+    return TWIP_ERR_INVALID;
+  }
+  if (timestamp_10us > TS_MAX) {
+    return TWIP_ERR_RANGE;
+  }
+  if (fw->armed) {
+    return TWIP_ERR_STATE;
+  }
+  install_key(mav(&fw->link), key, timestamp_10us);
+  fw->link.stats.key_changes++;
+  return TWIP_OK;
+}
+
+twip_status_t twip_link_clear_key(twip_fw_t *fw)
+{
+  if (fw == NULL) {
+    return TWIP_ERR_NULL;
+  }
+  if (fw->armed) {
+    return TWIP_ERR_STATE;
+  }
+  mav_state_t *m = mav(&fw->link);
+  memset(m->signing.secret_key, 0, sizeof m->signing.secret_key);
+  memset(&m->streams, 0, sizeof m->streams);
+  m->keyed = 0u;
+  sync_signing(m);
+  return TWIP_OK;
+}
+
+twip_status_t twip_link_key_id(const twip_fw_t *fw, uint64_t *id_out)
+{
+  if (fw == NULL || id_out == NULL) {
+    return TWIP_ERR_NULL;
+  }
+  const mav_state_t *m = cmav(&fw->link);
+  *id_out = 0u;
+  if (m->keyed == 0u) {
+    return TWIP_OK;
+  }
+  mavlink_sha256_ctx ctx;
+  uint8_t h[6];
+  mavlink_sha256_init(&ctx);
+  mavlink_sha256_update(&ctx, m->signing.secret_key, TWIP_LINK_KEY_LEN);
+  mavlink_sha256_final_48(&ctx, h);
+  uint64_t id = 0u;
+  for (uint32_t i = 0; i < 6u; i++) {
+    id = (id << 8) | h[i];
+  }
+  *id_out = id;
+  return TWIP_OK;
+}
+
+uint64_t twip_link_sign_timestamp(const twip_fw_t *fw)
+{
+  return (fw == NULL) ? 0u : cmav(&fw->link)->signing.timestamp;
 }
 
 /* ---- TX ------------------------------------------------------------------------ */
@@ -382,7 +544,8 @@ static uint16_t sat16(uint32_t x)
 static uint32_t rx_drops(const twip_link_stats_t *s)
 {
   return s->drop_bad_crc + s->drop_unknown_msgid + s->drop_v1 + s->drop_incompat + s->drop_signed +
-         s->drop_bad_length + s->rx_overflow_bytes;
+         s->drop_bad_length + s->rx_overflow_bytes + s->sig_bad + s->sig_replay + s->sig_old +
+         s->sig_streams_full + s->unsigned_dropped;
 }
 
 static void send_sys_status(twip_fw_t *fw)
@@ -487,6 +650,7 @@ static const char *rate_param_of_stream(int32_t k)
 void twip_link_telemetry(twip_fw_t *fw, uint32_t now)
 {
   twip_link_t *l = &fw->link;
+  sync_signing(mav(l));
   const twip_link_cfg_t *c = &fw->cfg.link;
   const float rate = fw->cfg.rate_hz;
   const float hz[TWIP_LINK_N_STREAMS] = {1.0f, c->tel_att_hz, c->tel_pos_hz, c->tel_sys_hz,
@@ -819,6 +983,31 @@ static void handle_heartbeat(twip_fw_t *fw, const mavlink_message_t *msg, uint32
   l->gcs_hb_tick = now;
 }
 
+/* SETUP_SIGNING: reaches here only correctly signed with the current key (an
+ * unsigned one is refused in unsigned_frame(), a signed one in the factory state
+ * is dropped as drop_signed). Disarmed only; never acknowledged with the key. */
+static void handle_setup_signing(twip_fw_t *fw, const mavlink_message_t *msg)
+{
+  twip_link_t *l = &fw->link;
+  mavlink_setup_signing_t s;
+  mavlink_msg_setup_signing_decode(msg, &s);
+  if (s.target_system != SYSID || (s.target_component != 0u && s.target_component != COMPID)) {
+    l->stats.drop_not_for_us++;
+    return;
+  }
+  l->stats.rx_handled++;
+  if (fw->armed || !key_nonzero(s.secret_key) || s.initial_timestamp > TS_MAX) {
+    l->stats.key_refused++;
+    send_text(fw, MAV_SEVERITY_WARNING, "SETUP_SIGNING refused", fw->armed ? ": armed" : ": bad key",
+              "");
+    return;
+  }
+  install_key(mav(l), s.secret_key, s.initial_timestamp);
+  memset(&s, 0, sizeof s); /* no copy of the key left on the stack */
+  l->stats.key_changes++;
+  send_text(fw, MAV_SEVERITY_NOTICE, "Signing key changed", "", ""); /* signed with the new key */
+}
+
 static void dispatch(twip_fw_t *fw, const mavlink_message_t *msg, uint32_t now)
 {
   switch (msg->msgid) {
@@ -830,17 +1019,57 @@ static void dispatch(twip_fw_t *fw, const mavlink_message_t *msg, uint32_t now)
   case MAVLINK_MSG_ID_PARAM_REQUEST_READ: handle_param_read(fw, msg); break;
   case MAVLINK_MSG_ID_PARAM_REQUEST_LIST: handle_param_list(fw, msg); break;
   case MAVLINK_MSG_ID_MANUAL_CONTROL: handle_manual_control(fw, msg, now); break;
+  case MAVLINK_MSG_ID_SETUP_SIGNING:
+    if (twip_link_keyed(&fw->link)) {
+      handle_setup_signing(fw, msg);
+    } else {
+      fw->link.stats.refused_unsigned_key++; /* no key to authorise a change with */
+    }
+    break;
   default: fw->link.stats.rx_unhandled++; break;
   }
 }
 
-/* A frame the parser finished (OK or BAD_CRC): classify, then act on it. */
+/* An unsigned frame (good CRC, known id, sane length) while keyed: it changes
+ * nothing. The allow-list is HEARTBEAT, counted only (it is not GCS presence:
+ * an attacker's heartbeats must not hold off the failsafe); everything else is
+ * dropped, the dangerous messages counted per kind. No reply is sent. */
+static void unsigned_frame(twip_fw_t *fw, const mavlink_message_t *msg)
+{
+  twip_link_stats_t *s = &fw->link.stats;
+  switch (msg->msgid) {
+  case MAVLINK_MSG_ID_HEARTBEAT:
+    s->unsigned_allowed++;
+    return;
+  case MAVLINK_MSG_ID_COMMAND_LONG: {
+    const uint16_t cmd = mavlink_msg_command_long_get_command(msg);
+    if (cmd == MAV_CMD_COMPONENT_ARM_DISARM) {
+      s->refused_unsigned_arm++;
+    } else if (cmd == MAV_CMD_DO_SET_MODE) {
+      s->refused_unsigned_mode++;
+    }
+    break;
+  }
+  case MAVLINK_MSG_ID_SET_MODE: s->refused_unsigned_mode++; break;
+  case MAVLINK_MSG_ID_PARAM_SET: s->refused_unsigned_param++; break;
+  case MAVLINK_MSG_ID_MANUAL_CONTROL: s->refused_unsigned_manual++; break;
+  case MAVLINK_MSG_ID_SETUP_SIGNING: s->refused_unsigned_key++; break;
+  default: break;
+  }
+  s->unsigned_dropped++;
+}
+
+/* A frame the parser finished (OK, BAD_CRC or BAD_SIGNATURE): classify, then
+ * act on it. A bad CRC is decided before anything about signing, so it can
+ * never become OK (pymavlink#64/#1019: the parser keeps BAD_CRC through the
+ * signature bytes, and we test the CRC verdict first). */
 static void frame_done(twip_fw_t *fw, uint8_t framing, uint32_t now)
 {
   twip_link_t *l = &fw->link;
-  const mavlink_message_t *msg = &mav(l)->rx_msg;
+  const mav_state_t *m = mav(l);
+  const mavlink_message_t *msg = &m->rx_msg;
   if (msg->magic != MAVLINK_STX) {
-    l->stats.drop_v1++;
+    l->stats.drop_v1++; /* no MAVLink 1 fallback, keyed or not (CVE-2020-10283) */
     return;
   }
   const mavlink_msg_entry_t *e = mavlink_get_msg_entry(msg->msgid);
@@ -848,13 +1077,38 @@ static void frame_done(twip_fw_t *fw, uint8_t framing, uint32_t now)
     l->stats.drop_unknown_msgid++;
     return;
   }
-  if (framing != MAVLINK_FRAMING_OK) {
+  if (framing == MAVLINK_FRAMING_BAD_CRC) {
     l->stats.drop_bad_crc++;
     return;
   }
-  if ((msg->incompat_flags & MAVLINK_IFLAG_SIGNED) != 0u) {
-    l->stats.drop_signed++;
+  const bool is_signed = (msg->incompat_flags & MAVLINK_IFLAG_SIGNED) != 0u;
+  if (framing == MAVLINK_FRAMING_BAD_SIGNATURE) {
+    if (!is_signed) {
+      if (msg->len > e->max_msg_len) {
+        l->stats.drop_bad_length++;
+        return;
+      }
+      unsigned_frame(fw, msg);
+      return;
+    }
+    switch (m->signing.last_status) {
+    case MAVLINK_SIGNING_STATUS_REPLAY: l->stats.sig_replay++; break;
+    case MAVLINK_SIGNING_STATUS_OLD_TIMESTAMP: l->stats.sig_old++; break;
+    case MAVLINK_SIGNING_STATUS_TOO_MANY_STREAMS: l->stats.sig_streams_full++; break;
+    default: l->stats.sig_bad++; break;
+    }
     return;
+  }
+  if (framing != MAVLINK_FRAMING_OK) {
+    return;
+  }
+  if (m->keyed == 0u && is_signed) {
+    l->stats.drop_signed++; /* factory state: no key to check it with */
+    return;
+  }
+  if (m->keyed != 0u) {
+    /* OK while keyed is only ever a correctly signed, fresh frame */
+    l->stats.sig_ok++;
   }
   if (msg->len > e->max_msg_len) {
     l->stats.drop_bad_length++;
@@ -864,10 +1118,23 @@ static void frame_done(twip_fw_t *fw, uint8_t framing, uint32_t now)
   dispatch(fw, msg, now);
 }
 
+/* Advance our signing timestamp with the tick counter (10 us units). */
+static void advance_timestamp(twip_fw_t *fw, mav_state_t *m, uint32_t now)
+{
+  if (now > m->sign_tick && fw->cfg.rate_hz > 0.0f) {
+    const uint64_t per_tick = (uint64_t)(100000.0f / fw->cfg.rate_hz);
+    const uint64_t add = (uint64_t)(now - m->sign_tick) * per_tick;
+    m->signing.timestamp = (m->signing.timestamp + add > TS_MAX) ? TS_MAX : m->signing.timestamp + add;
+  }
+  m->sign_tick = now;
+}
+
 void twip_link_poll(twip_fw_t *fw, uint32_t now)
 {
   twip_link_t *l = &fw->link;
   mav_state_t *m = mav(l);
+  sync_signing(m);
+  advance_timestamp(fw, m, now);
   const uint32_t budget = fw->cfg.link.rx_budget;
   const uint32_t n = (l->rx_count < budget) ? l->rx_count : budget;
   for (uint32_t i = 0; i < n; i++) {
@@ -881,10 +1148,8 @@ void twip_link_poll(twip_fw_t *fw, uint32_t now)
       l->stats.drop_incompat++;
     }
     const uint8_t r = mavlink_frame_char_buffer(&m->rx_work, &m->rx_status, c, &m->rx_msg, NULL);
-    if (r == MAVLINK_FRAMING_OK || r == MAVLINK_FRAMING_BAD_CRC) {
+    if (r != MAVLINK_FRAMING_INCOMPLETE) {
       frame_done(fw, r, now);
-    } else if (r == MAVLINK_FRAMING_BAD_SIGNATURE) {
-      l->stats.drop_signed++; /* not reachable without a signing key; counted anyway */
     }
   }
   l->stats.rx_parsed_bytes += n;

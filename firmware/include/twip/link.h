@@ -12,10 +12,20 @@
  * MAVLink header and many vehicles can run in one process.
  *
  * Vehicle: sysid 1, compid 1 (MAV_COMP_ID_AUTOPILOT1), MAV_TYPE_GROUND_ROVER,
- * MAV_AUTOPILOT_GENERIC. MAVLink 2 only: v1 frames, frames with incompat flags
- * we do not implement (including signing) and bad CRCs are dropped, and every
- * drop reason is counted in twip_link_stats_t. The message set, the parameter
- * rules and the failsafe are documented in docs/link.md.
+ * MAV_AUTOPILOT_GENERIC. MAVLink 2 only: v1 frames, frames with unknown incompat
+ * flags and bad CRCs are dropped, and every drop reason is counted in
+ * twip_link_stats_t. The message set, the parameter rules and the failsafe are
+ * documented in docs/link.md.
+ *
+ * Signing (docs/security.md): in the factory state (no key) the link is
+ * unsigned and signed frames are dropped (drop_signed). Once a 32-byte key is
+ * provisioned — twip_link_set_key() on the wired/USB path, or SETUP_SIGNING
+ * signed with the current key, both only while disarmed — every outgoing frame
+ * is signed and every inbound frame must be correctly signed with a newer
+ * timestamp than its (sysid, compid, link id) stream's last one; unsigned frames
+ * are dropped (only an unsigned HEARTBEAT is counted, and it is not GCS
+ * presence). The key is never readable back; twip_link_key_id() gives a
+ * fingerprint.
  *
  * Built with the CMake option TWIP_LINK=OFF (no pymavlink at build time) the
  * same API exists, but every received byte is counted as a drop, nothing is
@@ -32,6 +42,10 @@
 #define TWIP_LINK_TX_BUF 2048
 /** Bytes reserved for the MAVLink parser/packer state (checked in link.c). */
 #define TWIP_LINK_MAV_STATE_SIZE 1536
+/** Signing key length in bytes (MAVLink 2 secret key). */
+#define TWIP_LINK_KEY_LEN 32
+/** Signing streams remembered for replay protection ((sysid, compid, link id) triples). */
+#define TWIP_LINK_SIGN_STREAMS 8
 /** Telemetry streams (heartbeat, attitude, position, sys status, tracking, version). */
 #define TWIP_LINK_N_STREAMS 6
 
@@ -43,7 +57,9 @@ enum {
   TWIP_LINK_GCS_COMPID = 190,
   TWIP_LINK_MSG_ID_TRACKING = 59900,
   TWIP_LINK_RX_CAPACITY = TWIP_LINK_RX_BUF, /**< the macros, visible to Python */
-  TWIP_LINK_TX_CAPACITY = TWIP_LINK_TX_BUF
+  TWIP_LINK_TX_CAPACITY = TWIP_LINK_TX_BUF,
+  TWIP_LINK_KEY_BYTES = TWIP_LINK_KEY_LEN,
+  TWIP_LINK_SIGN_STREAM_COUNT = TWIP_LINK_SIGN_STREAMS
 };
 
 /** Ground-station heartbeat failsafe stage. */
@@ -82,7 +98,7 @@ typedef struct {
   uint32_t drop_unknown_msgid;    /**< message id not in our dialect (its CRC_EXTRA is unknown) */
   uint32_t drop_v1;               /**< MAVLink 1 frames (0xFE): v1 is not accepted */
   uint32_t drop_incompat;         /**< incompat_flags with a bit no MAVLink version defines */
-  uint32_t drop_signed;           /**< signed frames (incompat 0x01): signing is not implemented */
+  uint32_t drop_signed;           /**< signed frames while no key is provisioned (nothing to check them with) */
   uint32_t drop_bad_length;       /**< payload longer than the message's longest form */
   uint32_t drop_not_for_us;       /**< target_system/target_component another vehicle's */
   uint32_t tx_frames;             /**< frames queued for sending */
@@ -103,6 +119,22 @@ typedef struct {
   uint32_t max_tick_parsed_bytes;  /**< most bytes parsed in one tick */
   uint32_t failsafe_holds;        /**< times the HOLD stage was entered */
   uint32_t failsafe_stops;        /**< times the STOP stage was entered */
+  /* signing (docs/security.md); all zero in the factory state except drop_signed */
+  uint32_t sig_ok;                /**< correctly signed frames with a fresh timestamp (accepted) */
+  uint32_t sig_bad;               /**< signed frames whose signature does not match our key */
+  uint32_t sig_replay;            /**< correctly signed, timestamp not newer than its stream's last */
+  uint32_t sig_old;               /**< correctly signed new stream more than 1 min behind our timestamp */
+  uint32_t sig_streams_full;      /**< correctly signed new stream, stream table full */
+  uint32_t unsigned_allowed;      /**< unsigned allow-listed frames while keyed (HEARTBEAT: counted, no effect) */
+  uint32_t unsigned_dropped;      /**< unsigned frames of any other message while keyed (all of these below included) */
+  uint32_t refused_unsigned_arm;  /**< unsigned COMMAND_LONG ARM_DISARM while keyed */
+  uint32_t refused_unsigned_mode; /**< unsigned DO_SET_MODE / SET_MODE while keyed */
+  uint32_t refused_unsigned_param;  /**< unsigned PARAM_SET while keyed */
+  uint32_t refused_unsigned_manual; /**< unsigned MANUAL_CONTROL while keyed */
+  uint32_t refused_unsigned_key;  /**< unsigned SETUP_SIGNING (also in the factory state) */
+  uint32_t key_changes;           /**< keys installed (wired path and SETUP_SIGNING) */
+  uint32_t key_refused;           /**< SETUP_SIGNING refused: signed but armed, not for us, or an all-zero key */
+  uint8_t keyed;                  /**< 1 once a key is provisioned (signing required) */
   uint8_t failsafe;               /**< twip_fs_stage_t now */
   uint8_t gcs_seen;               /**< 1 once any GCS heartbeat arrived */
   uint8_t enabled;                /**< 0 when built with TWIP_LINK=OFF */
@@ -139,6 +171,32 @@ typedef struct {
 
 /** The firmware object (defined in twip.h). */
 typedef struct twip_fw_s twip_fw_t;
+
+/** Wired/USB provisioning path (trusted: the board's factory or flash-load
+ *  step, the SIL): install a signing key. Only while disarmed (else
+ *  TWIP_ERR_STATE); key_len must be TWIP_LINK_KEY_LEN and the key not all zero
+ *  (TWIP_ERR_INVALID). timestamp_10us: the signing timestamp the board persisted
+ *  (MAVLink units of 10 us since 2015-01-01), or 0; ours becomes the larger of
+ *  it and the current one (it never goes back). Streams are kept. On error
+ *  nothing changes. From the next frame on, signing is required. */
+twip_status_t twip_link_set_key(twip_fw_t *fw, const uint8_t *key, uint32_t key_len,
+                                uint64_t timestamp_10us);
+
+/** Wired path only: forget the key and the signing streams (back to the
+ *  factory, unsigned state). Only while disarmed (TWIP_ERR_STATE). */
+twip_status_t twip_link_clear_key(twip_fw_t *fw);
+
+/** Fingerprint of the installed key: the first 48 bits of SHA-256(key), big
+ *  endian, in *id_out; 0 when no key is installed. The key itself is never
+ *  readable. */
+twip_status_t twip_link_key_id(const twip_fw_t *fw, uint64_t *id_out);
+
+/** The firmware's signing timestamp (10 us units since 2015-01-01): advances
+ *  with the tick counter and +1 per signed frame sent, jumps forward to the
+ *  newest correctly signed inbound timestamp. A board persists it to restore it
+ *  with twip_link_set_key() after a reset (replay protection across resets).
+ *  NULL → 0. */
+uint64_t twip_link_sign_timestamp(const twip_fw_t *fw);
 
 /** Check a link configuration: NULL, NAN, RANGE (incl. fs_stop_s <= fs_hold_s). */
 twip_status_t twip_link_cfg_check(const twip_link_cfg_t *cfg);
