@@ -24,6 +24,23 @@ option(TWIP_WERROR "Treat warnings as errors" ON)
 # link API stays, but nothing is parsed or sent (twip_link_stats_t.enabled = 0).
 option(TWIP_LINK "Build the MAVLink command link (needs Python 3 with pymavlink)" ON)
 
+# libFuzzer harness of the link RX path (fuzz/fuzz_link.c, docs/security.md):
+# configure with CC=clang -DTWIP_FUZZ=ON; the library is then built with
+# ASan + UBSan and libFuzzer's coverage instrumentation.
+option(TWIP_FUZZ "Build the libFuzzer link harness (clang, ASan+UBSan)" OFF)
+if(TWIP_FUZZ)
+  if(NOT CMAKE_C_COMPILER_ID MATCHES "Clang")
+    message(FATAL_ERROR "TWIP_FUZZ=ON needs clang (CC=clang)")
+  endif()
+  # Sanitizers and coverage on the input path (link, parameter table, mode
+  # machine); the sensing/control modules stay plain -O2 so a tick is cheap
+  # (ASan works with uninstrumented code, and the sensor inputs are fixed).
+  set(TWIP_SAN -fsanitize=address,undefined -fno-sanitize-recover=all -fno-omit-frame-pointer -g)
+  set_source_files_properties(src/link.c src/twip.c src/params.c src/common.c
+    PROPERTIES COMPILE_OPTIONS "${TWIP_SAN};-fsanitize=fuzzer-no-link")
+  add_link_options(${TWIP_SAN})
+endif()
+
 add_library(twip STATIC ${TWIP_SOURCES})
 target_include_directories(twip PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
 set_target_properties(twip PROPERTIES C_STANDARD 11 C_STANDARD_REQUIRED ON C_EXTENSIONS OFF)
@@ -37,7 +54,7 @@ if(NOT CMAKE_CROSSCOMPILING)
   target_link_libraries(twip PUBLIC m)
 endif()
 # link.c views an opaque byte block of twip_link_t as the MAVLink state structs
-set_source_files_properties(src/link.c PROPERTIES COMPILE_OPTIONS "-fno-strict-aliasing")
+set_property(SOURCE src/link.c APPEND PROPERTY COMPILE_OPTIONS "-fno-strict-aliasing")
 
 if(TWIP_LINK)
   # MAVLink C headers generated at build time from our dialect (nothing
@@ -76,4 +93,15 @@ if(TWIP_LINK)
   target_compile_definitions(twip PRIVATE TWIP_HAVE_MAVLINK=1)
   # link.c must be recompiled when the headers are regenerated
   set_property(SOURCE src/link.c APPEND PROPERTY OBJECT_DEPENDS ${TWIP_MAV_STAMP})
+endif()
+
+if(TWIP_FUZZ)
+  if(NOT TWIP_LINK)
+    message(FATAL_ERROR "TWIP_FUZZ=ON needs TWIP_LINK=ON")
+  endif()
+  add_executable(twip_fuzz_link ${CMAKE_CURRENT_SOURCE_DIR}/../fuzz/fuzz_link.c)
+  target_link_libraries(twip_fuzz_link PRIVATE twip)
+  set_target_properties(twip_fuzz_link PROPERTIES C_STANDARD 11 C_STANDARD_REQUIRED ON C_EXTENSIONS OFF)
+  target_compile_options(twip_fuzz_link PRIVATE -fsanitize=fuzzer -Wall -Wextra -Werror)
+  target_link_options(twip_fuzz_link PRIVATE -fsanitize=fuzzer)
 endif()

@@ -1148,7 +1148,13 @@ void twip_link_poll(twip_fw_t *fw, uint32_t now)
       l->stats.drop_incompat++;
     }
     const uint8_t r = mavlink_frame_char_buffer(&m->rx_work, &m->rx_status, c, &m->rx_msg, NULL);
-    if (r != MAVLINK_FRAMING_INCOMPLETE) {
+    /* A signed frame with a bad CRC makes the generated parser return BAD_CRC
+     * twice: at the second CRC byte (the signature still to come, rx_msg not yet
+     * written: a stale frame) and after the 13 signature bytes. Only a frame the
+     * parser has finished (back to IDLE) is classified, so it counts once and
+     * is never judged on the previous frame's bytes (found by the regression
+     * input bad_crc_signed, docs/security.md). */
+    if (r != MAVLINK_FRAMING_INCOMPLETE && m->rx_status.parse_state == MAVLINK_PARSE_STATE_IDLE) {
       frame_done(fw, r, now);
     }
   }
