@@ -13,6 +13,19 @@ pymavlink parser on each direction only watches them to count frames by type
 and to time COMMAND_LONG → COMMAND_ACK round trips for the summary.
 
 The client disconnecting sets :attr:`BridgeClient.closed`, which ends the run.
+
+Signed link (``pytwip sil --gcs tcp:... --signing-key FILE``, docs/security.md):
+the firmware is provisioned with the key and then acts only on correctly
+signed frames; the bridge still passes bytes unchanged, but its watchers check
+the signatures with the key and the summary counts what the client sent
+unsigned or badly signed (the vehicle drops those). The external ground station
+needs the same key, e.g. pymavlink::
+
+    m = mavutil.mavlink_connection("tcp:127.0.0.1:5760")
+    m.setup_signing(bytes.fromhex(open(FILE).read().strip()), sign_outgoing=True)
+
+(MAVProxy's ``signing setup`` takes a passphrase and uses its SHA-256 as the
+key, so it cannot load a ``pytwip keygen`` file as is.)
 """
 from __future__ import annotations
 
@@ -43,9 +56,11 @@ def parse_endpoint(spec: str) -> Tuple[str, int]:
 class _Watch:
     """A pymavlink parser watching one direction of the bridged bytes."""
 
-    def __init__(self, dialect):
+    def __init__(self, dialect, signing_key: Optional[bytes] = None):
         self.mav = dialect.MAVLink(None)
         self.mav.robust_parsing = True
+        if signing_key is not None:
+            self.mav.signing.secret_key = bytes(signing_key)
         self.counts: Dict[str, int] = {}
         self.bad = 0
 
@@ -63,14 +78,16 @@ class _Watch:
 class BridgeClient:
     """One accepted TCP client bridged to a link endpoint (``poll(t_s)`` per tick)."""
 
-    def __init__(self, sock: socket.socket, endpoint, peer, dialect=None):
+    def __init__(self, sock: socket.socket, endpoint, peer, dialect=None,
+                 signing_key: Optional[bytes] = None):
         self.sock = sock
         self.sock.setblocking(False)
         self.endpoint = endpoint
         self.peer = peer
         self.dialect = load_dialect(dialect)
-        self.up = _Watch(self.dialect)       # client → vehicle
-        self.down = _Watch(self.dialect)     # vehicle → client
+        self.signing_key = signing_key
+        self.up = _Watch(self.dialect, signing_key)       # client → vehicle
+        self.down = _Watch(self.dialect, signing_key)     # vehicle → client
         self.closed = False
         self.close_reason: Optional[str] = None
         self.bytes_up = 0
@@ -146,6 +163,10 @@ class BridgeClient:
             "bad_frames_rx": self.down.bad, "bad_frames_tx": self.up.bad,
             "commands": list(self.commands),
             "command_latency_s": _lat_stats([c["latency_s"] for c in self.commands]),
+            "signing": None if self.signing_key is None else {
+                "client_frames_unsigned_or_bad": int(getattr(self.up.mav.signing, "reject_count", 0)
+                                                     + getattr(self.up.mav.signing, "badsig_count", 0)),
+                "client_frames_signed_ok": int(getattr(self.up.mav.signing, "goodsig_count", 0))},
         }
 
 
@@ -182,12 +203,13 @@ class TcpBridge:
         sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
         return sock, peer
 
-    def attach(self, conn) -> "callable":
+    def attach(self, conn, signing_key: Optional[bytes] = None) -> "callable":
         """A ``ground`` factory for :func:`hil_sim.runner.run_sil`."""
         sock, peer = conn
 
         def factory(endpoint):
-            self.client = BridgeClient(sock, endpoint, peer, dialect=self.dialect)
+            self.client = BridgeClient(sock, endpoint, peer, dialect=self.dialect,
+                                       signing_key=signing_key)
             return self.client
         return factory
 

@@ -46,6 +46,10 @@ VEHICLE_SYSID = 1
 VEHICLE_COMPID = 1          # MAV_COMP_ID_AUTOPILOT1
 
 MODES = {"IDLE": 0, "BALANCE": 1, "TRACK": 2, "MANUAL": 3}
+
+#: signing timestamp of simulation time 0 (MAVLink units of 10 us since
+#: 2015-01-01): 2026-01-01 UTC, fixed so that a signed run is reproducible
+SIGN_T0 = (1767225600 - 1420070400) * 100_000
 MODE_NAMES = {v: k for k, v in MODES.items()}
 
 #: message types whose fields are kept as time series (others are only counted)
@@ -154,17 +158,31 @@ class GroundStation:
     passive station that only sends heartbeats and records telemetry.
     ``timeout_s``: reply timeout before a PARAM_SET/COMMAND_LONG is resent
     (``retries`` resends, then the script fails; 20 by default: at 0.5 s each that rides out the ~1 % byte loss and stalls of a soft-UART HC-05, where 5 failed on 4 of 6 seeds).
+    ``signing_key``: 32 bytes: sign every frame sent (pymavlink ``mav.signing``,
+    link id ``signing_link_id``, timestamp ``SIGN_T0`` + simulation time in
+    10 us units, +1 per frame) and accept only correctly signed frames from the
+    vehicle (docs/security.md).
     """
 
     def __init__(self, endpoint, *, dialect=None, sysid: int = GCS_SYSID, compid: int = GCS_COMPID,
                  script: Optional[list] = None, target_sysid: int = VEHICLE_SYSID,
                  target_compid: int = VEHICLE_COMPID, heartbeat_hz: float = 1.0,
-                 timeout_s: float = 0.5, retries: int = 20, heartbeat_stop_s: Optional[float] = None):
+                 timeout_s: float = 0.5, retries: int = 20, heartbeat_stop_s: Optional[float] = None,
+                 signing_key: Optional[bytes] = None, signing_link_id: int = 0):
         self.endpoint = endpoint
         self.dialect = load_dialect(dialect)
         self._sink = _Sink()
         self.mav = self.dialect.MAVLink(self._sink, srcSystem=sysid, srcComponent=compid)
         self.mav.robust_parsing = True
+        self.signing_key = None if signing_key is None else bytes(signing_key)
+        if self.signing_key is not None:
+            if len(self.signing_key) != 32:
+                raise ValueError("signing_key must be 32 bytes")
+            self.mav.signing.secret_key = self.signing_key
+            self.mav.signing.link_id = int(signing_link_id)
+            self.mav.signing.sign_outgoing = True
+            self.mav.signing.timestamp = SIGN_T0
+        self._t_now_s = 0.0
         self.target_sysid, self.target_compid = target_sysid, target_compid
         self.heartbeat_period_s = 1.0 / heartbeat_hz
         self.heartbeat_stop_s = heartbeat_stop_s
@@ -224,6 +242,10 @@ class GroundStation:
 
     # ------------------------------------------------------------- I/O
     def _send(self, msg) -> None:
+        if self.signing_key is not None:
+            # our clock: simulation time; never backwards (+1 per frame in pymavlink)
+            self.mav.signing.timestamp = max(self.mav.signing.timestamp,
+                                             SIGN_T0 + int(self._t_now_s * 100_000))
         self.mav.send(msg)
         name = msg.get_type()
         self.frames_tx[name] = self.frames_tx.get(name, 0) + 1
@@ -273,6 +295,7 @@ class GroundStation:
             key = ("bad_crc" if "crc" in reason.lower() else
                    "bad_prefix" if "prefix" in reason.lower() else
                    "unknown_msgid" if "unknown" in reason.lower() else
+                   "signature" if "signature" in reason.lower() else
                    "incompat_flags" if "incompat" in reason.lower() else "other")
             self.bad_frames[key] = self.bad_frames.get(key, 0) + 1
             return
@@ -300,6 +323,7 @@ class GroundStation:
     def poll(self, t_s: float) -> None:
         """Receive what arrived by ``t_s``, send the heartbeat when due, advance the script."""
         t_s = float(t_s)
+        self._t_now_s = t_s
         data = self.endpoint.read(t_s)
         if data:
             self.bytes_rx += len(data)
@@ -480,6 +504,9 @@ class GroundStation:
             "params_set": [p["param"] for p in self.param_log
                            if p["op"] == "set" and p["value"] == self.params_seen.get(p["param"])],
             "events": [{"t_s": t, "event": e} for t, e in self.events],
+            "signing": None if self.signing_key is None else {
+                k: int(getattr(self.mav.signing, k, 0))
+                for k in ("goodsig_count", "badsig_count", "unsigned_count", "reject_count")},
         }
 
 

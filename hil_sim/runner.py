@@ -31,7 +31,7 @@ import json
 import math
 import time
 from pathlib import Path
-from typing import Callable, Dict, Optional, Sequence
+from typing import Callable, Dict, List, Optional, Sequence
 
 import numpy as np
 
@@ -144,7 +144,8 @@ def run_sil(traj: str = "hexagon", ctrl: str = "2S-B", duration_s: Optional[floa
             realtime: bool = False, gcs_rate_hz: Optional[float] = None,
             firmware_factory: Optional[Callable] = None,
             faults: Sequence = (), plant_overrides: Optional[Dict[str, float]] = None,
-            sensor_overrides: Optional[Dict[str, float]] = None) -> SilResult:
+            sensor_overrides: Optional[Dict[str, float]] = None,
+            signing_key: Optional[bytes] = None, intruder: Optional[Callable] = None) -> SilResult:
     """Run one closed-loop simulation; returns the log and the summary.
 
     ``link="none"``: the rig arms the firmware and switches it to TRACK through
@@ -171,6 +172,15 @@ def run_sil(traj: str = "hexagon", ctrl: str = "2S-B", duration_s: Optional[floa
     simulated vehicle only (the firmware keeps its nominal model);
     ``sensor_overrides`` (e.g. ``{"uwb.sigma_m": 0.2}``) the world's sensors
     and actuators. Every run is reproducible from ``seed``.
+
+    ``signing_key`` (32 bytes, docs/security.md): the firmware is provisioned
+    with it over the wired path (``twip_link_set_key``) before it boots, and
+    the scripted ground station signs with it; an external client must sign
+    with it too. ``intruder``: a factory ``intruder(endpoint, sniffed) ->
+    obj`` with ``poll(t_s)``, polled with the ground station: a second
+    transmitter on the ground side of the same link (``endpoint.write(data,
+    t_s)``); ``sniffed`` is the list of byte chunks the ground station sent so
+    far (what an eavesdropper in radio range captures, for replays).
     """
     if traj not in TRAJECTORIES:
         raise ValueError(f"unknown trajectory {traj!r}; choose from {sorted(TRAJECTORIES)}")
@@ -219,12 +229,17 @@ def run_sil(traj: str = "hexagon", ctrl: str = "2S-B", duration_s: Optional[floa
         hold_s = max(hold_s, rig_params["CAL_TIME_S"] + CAL_MARGIN_S)
 
     make_fw = firmware_factory or Firmware
-    cmd_link = client = None
+    cmd_link = client = intr = None
     if use_link:
         fw = make_fw()                  # boots with its defaults, configured over the link
         if not hasattr(fw, "link_rx"):
             raise SilError("this firmware build has no command link; run with link='none'")
         cmd_link = make_command_link(link, seed, link_options)
+        if signing_key is not None:
+            fw.set_signing_key(bytes(signing_key))     # the wired/USB provisioning path
+        ground_ep = cmd_link.ground
+        if intruder is not None:
+            ground_ep = _Sniffed(cmd_link.ground)
         if ground is None:
             from .gcs import GroundStation, default_script, load_dialect
 
@@ -234,8 +249,8 @@ def run_sil(traj: str = "hexagon", ctrl: str = "2S-B", duration_s: Optional[floa
             script_params.pop("EST_YAW0", None)
             script_params["EST_YAW0"] = d0    # last: its write re-initialises the estimator
             dialect = load_dialect()
-            client = GroundStation(cmd_link.ground, dialect=dialect, script=default_script(
-                dialect, script_params, mode="TRACK", settle_s=hold_s))
+            client = GroundStation(ground_ep, dialect=dialect, script=default_script(
+                dialect, script_params, mode="TRACK", settle_s=hold_s), signing_key=signing_key)
             release = tuple(release_modes or ("TRACK",))
             if release_timeout_s is None:
                 release_timeout_s = RELEASE_TIMEOUT_S
@@ -245,9 +260,10 @@ def run_sil(traj: str = "hexagon", ctrl: str = "2S-B", duration_s: Optional[floa
             # flash); it may change anything over the link before arming
             for name, value in {**base, **stand, **overrides, "EST_YAW0": d0}.items():
                 fw.set_param(name, value)
-            client = ground(cmd_link.ground)
+            client = ground(ground_ep)
             release = tuple(release_modes or ("BALANCE", "TRACK"))
         release_codes = {MODES[m.upper()] for m in release}
+        intr = intruder(cmd_link.ground, ground_ep.sent) if intruder is not None else None
     else:
         fw = make_fw(dict(base))
         for name, value in {**stand, **overrides}.items():
@@ -342,6 +358,8 @@ def run_sil(traj: str = "hexagon", ctrl: str = "2S-B", duration_s: Optional[floa
                     cmd_link.vehicle.write(tx, t_boot)
             if gcs_period is None or t_boot >= next_poll - 1e-12:
                 client.poll(t_boot)
+                if intr is not None:
+                    intr.poll(t_boot)
                 if gcs_period is not None:
                     while next_poll <= t_boot + 1e-12:
                         next_poll += gcs_period
@@ -509,6 +527,24 @@ def uwb_rejections(fw_uwb, fw_est, world) -> dict:
     st = world.uwb.stats
     out["world_corrupted"] = int(st.get("nlos", 0) + st.get("outliers", 0) + st.get("fault_biased", 0))
     return out
+
+
+class _Sniffed:
+    """The ground side of the link, recording what the ground station sends."""
+
+    def __init__(self, endpoint):
+        self._ep = endpoint
+        self.sent: List[bytes] = []
+
+    def write(self, data, t_s):
+        self.sent.append(bytes(data))
+        return self._ep.write(data, t_s)
+
+    def read(self, t_s):
+        return self._ep.read(t_s)
+
+    def __getattr__(self, name):
+        return getattr(self._ep, name)
 
 
 def link_summary(kind: str, cmd_link, fw, client, t_release_boot_s=None) -> dict:

@@ -3,7 +3,8 @@
     pytwip sil --traj hexagon [--ctrl 2S-B] [--duration S] [--seed N] [--out DIR] [--json]
                [--link {spp,ble,ideal,none}] [--gcs tcp:HOST:PORT] [--realtime]
                [--profile {paper,realistic}] [--fault SPEC ...] [--plant NAME=V,...]
-               [--sensor GROUP.NAME=V,...]
+               [--sensor GROUP.NAME=V,...] [--signing-key FILE]
+    pytwip keygen FILE [--force]
 
 runs the firmware in the loop against the simulated vehicle and reports the
 paper's metrics, writing summary.json, log.csv and plot.png to DIR.
@@ -117,6 +118,10 @@ def _format_link(summary) -> str:
                  f"vehicle -> ground: {g.get('bytes_rx', 0)} B, {g.get('frames_rx', 0)} frames")
     drops = {k: v for k, v in fw.items() if ("drop" in k or "overflow" in k) and v}
     lines.append("  firmware drops: " + (", ".join(f"{k} {v}" for k, v in drops.items()) or "none"))
+    if fw.get("keyed"):
+        sig = {k: v for k, v in fw.items()
+               if (k.startswith(("sig_", "refused_unsigned", "unsigned_", "key_"))) and v}
+        lines.append("  signing: " + ", ".join(f"{k} {v}" for k, v in sig.items()))
     for direction in ("ground_to_vehicle", "vehicle_to_ground"):
         d = mock.get(direction)
         if not isinstance(d, dict):
@@ -147,6 +152,48 @@ def _format_link(summary) -> str:
     return "\n".join(lines)
 
 
+def read_key_file(path) -> bytes:
+    """A ``pytwip keygen`` file: the 32-byte signing key as 64 hex characters."""
+    text = Path(path).read_text().strip()
+    if len(text) != 64:
+        raise ValueError(f"{path}: a signing key file holds 64 hex characters, found {len(text)}")
+    try:
+        key = bytes.fromhex(text)
+    except ValueError:
+        raise ValueError(f"{path}: not hexadecimal") from None
+    if key == bytes(32):
+        raise ValueError(f"{path}: an all-zero key is refused")
+    return key
+
+
+def key_id(key: bytes) -> str:
+    """The firmware's fingerprint of a key (twip_link_key_id): SHA-256's first 48 bits."""
+    import hashlib
+    return hashlib.sha256(key).hexdigest()[:12]
+
+
+def cmd_keygen(args) -> int:
+    import os
+    import secrets
+
+    path = Path(args.file)
+    key = secrets.token_bytes(32)
+    flags = os.O_WRONLY | os.O_CREAT | (os.O_TRUNC if args.force else os.O_EXCL)
+    try:
+        fd = os.open(path, flags, 0o600)
+    except FileExistsError:
+        print(f"pytwip keygen: {path} exists (use --force to overwrite)", file=sys.stderr)
+        return 2
+    except OSError as e:
+        print(f"pytwip keygen: {e}", file=sys.stderr)
+        return 2
+    with os.fdopen(fd, "w") as f:
+        os.fchmod(f.fileno(), 0o600)        # also when --force reused an existing file
+        f.write(key.hex() + "\n")
+    print(f"wrote a MAVLink 2 signing key to {path} (mode 0600), key id {key_id(key)}")
+    return 0
+
+
 def cmd_sil(args) -> int:
     from hil_sim.runner import SilError, run_sil, write_outputs
     from pytwip.firmware import TwipError, parse_ctrl
@@ -169,6 +216,16 @@ def cmd_sil(args) -> int:
     if not (args.wait_timeout > 0):
         print("pytwip sil: --wait-timeout must be positive", file=sys.stderr)
         return 2
+    signing_key = None
+    if args.signing_key:
+        if args.link == "none":
+            print("pytwip sil: --signing-key needs a link (--link spp, ble or ideal)", file=sys.stderr)
+            return 2
+        try:
+            signing_key = read_key_file(args.signing_key)
+        except (OSError, ValueError) as e:
+            print(f"pytwip sil: --signing-key {e}", file=sys.stderr)
+            return 2
     params = _parse_set(args.set)
     try:
         plant_over = _parse_kv_list("--plant", args.plant)
@@ -182,7 +239,7 @@ def cmd_sil(args) -> int:
                   profile=args.profile, params=params, link=args.link, realtime=args.realtime,
                   link_options={"preset": args.link_preset} if args.link_preset else None,
                   faults=tuple(args.fault or ()), plant_overrides=plant_over or None,
-                  sensor_overrides=sensor_over or None)
+                  sensor_overrides=sensor_over or None, signing_key=signing_key)
     bridge = None
     try:
         if args.gcs:
@@ -201,7 +258,7 @@ def cmd_sil(args) -> int:
                 print(f"pytwip sil: no client connected to {bridge.address} within "
                       f"{args.wait_timeout:g} s", file=sys.stderr)
                 return 2
-            kwargs.update(ground=bridge.attach(conn), wait_wall_s=args.wait_timeout)
+            kwargs.update(ground=bridge.attach(conn, signing_key=signing_key), wait_wall_s=args.wait_timeout)
         result = run_sil(**kwargs)
     except (TwipError, KeyError, ValueError, SilError) as e:
         print(f"pytwip sil: {e}", file=sys.stderr)
@@ -293,7 +350,14 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--wait-timeout", type=float, default=300.0, metavar="S",
                    help="with --gcs: wall-clock seconds to wait for the client to connect, and "
                         "again for it to arm the vehicle into BALANCE/TRACK (default 300)")
+    s.add_argument("--signing-key", metavar="FILE", default=None,
+                   help="provision the firmware with this key (pytwip keygen) and sign the "
+                        "ground station's frames (docs/security.md)")
     s.set_defaults(func=cmd_sil)
+    k = sub.add_parser("keygen", help="write a new MAVLink 2 signing key (64 hex characters, mode 0600)")
+    k.add_argument("file", help="key file to create")
+    k.add_argument("--force", action="store_true", help="overwrite an existing file")
+    k.set_defaults(func=cmd_keygen)
     return p
 
 

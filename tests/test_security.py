@@ -514,3 +514,38 @@ def test_only_valid_signed_commands_change_anything(acts):
             assert after[2] == before[2]
     assert set(fw.params()) == set(params0)
     assert key_id != 0
+
+
+# ---- pytwip keygen / --signing-key ----------------------------------------------------
+def test_keygen_writes_a_private_hex_key_and_refuses_to_overwrite(tmp_path, capsys):
+    import os
+    import stat
+    from pytwip import cli
+
+    p = tmp_path / "gcs.key"
+    assert cli.main(["keygen", str(p)]) == 0
+    text = p.read_text()
+    assert len(text.strip()) == 64 and bytes.fromhex(text.strip()) != bytes(32)
+    assert stat.S_IMODE(os.stat(p).st_mode) == 0o600
+    key = cli.read_key_file(p)
+    out = capsys.readouterr().out
+    assert cli.key_id(key) in out and key.hex() not in out
+    assert cli.main(["keygen", str(p)]) == 2 and p.read_text() == text
+    os.chmod(p, 0o644)
+    assert cli.main(["keygen", str(p), "--force"]) == 0
+    assert p.read_text() != text and stat.S_IMODE(os.stat(p).st_mode) == 0o600
+    fw = make()
+    fw.set_signing_key(cli.read_key_file(p))
+    assert "%012x" % fw.signing_key_id() == cli.key_id(cli.read_key_file(p))
+
+
+@pytest.mark.parametrize("content", ["", "00" * 32, "zz" * 32, "ab" * 31, "ab" * 33])
+def test_bad_key_files_are_refused(tmp_path, content):
+    from pytwip import cli
+
+    p = tmp_path / "k"
+    p.write_text(content)
+    with pytest.raises(ValueError):
+        cli.read_key_file(p)
+    assert cli.main(["sil", "--duration", "1", "--signing-key", str(p), "--out", str(tmp_path / "o")]) == 2
+    assert cli.main(["sil", "--link", "none", "--signing-key", str(tmp_path / "nofile")]) == 2
