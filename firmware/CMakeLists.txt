@@ -24,6 +24,23 @@ option(TWIP_WERROR "Treat warnings as errors" ON)
 # link API stays, but nothing is parsed or sent (twip_link_stats_t.enabled = 0).
 option(TWIP_LINK "Build the MAVLink command link (needs Python 3 with pymavlink)" ON)
 
+# libFuzzer harness of the link RX path (fuzz/fuzz_link.c, docs/security.md):
+# configure with CC=clang -DTWIP_FUZZ=ON; the library is then built with
+# ASan + UBSan and libFuzzer's coverage instrumentation.
+option(TWIP_FUZZ "Build the libFuzzer link harness (clang, ASan+UBSan)" OFF)
+if(TWIP_FUZZ)
+  if(NOT CMAKE_C_COMPILER_ID MATCHES "Clang")
+    message(FATAL_ERROR "TWIP_FUZZ=ON needs clang (CC=clang)")
+  endif()
+  # Sanitizers and coverage on the input path (link, parameter table, mode
+  # machine); the sensing/control modules stay plain -O2 so a tick is cheap
+  # (ASan works with uninstrumented code, and the sensor inputs are fixed).
+  set(TWIP_SAN -fsanitize=address,undefined -fno-sanitize-recover=all -fno-omit-frame-pointer -g)
+  set_source_files_properties(src/link.c src/twip.c src/params.c src/common.c
+    PROPERTIES COMPILE_OPTIONS "${TWIP_SAN};-fsanitize=fuzzer-no-link")
+  add_link_options(${TWIP_SAN})
+endif()
+
 add_library(twip STATIC ${TWIP_SOURCES})
 target_include_directories(twip PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
 set_target_properties(twip PROPERTIES C_STANDARD 11 C_STANDARD_REQUIRED ON C_EXTENSIONS OFF)
@@ -47,7 +64,7 @@ endif()
 # (tools/target/tickbench.c, run under valgrind's callgrind).
 option(TWIP_TICKBENCH "Build the host tick benchmark driver (tools/target/tickbench.c)" OFF)
 # link.c views an opaque byte block of twip_link_t as the MAVLink state structs
-set_source_files_properties(src/link.c PROPERTIES COMPILE_OPTIONS "-fno-strict-aliasing")
+set_property(SOURCE src/link.c APPEND PROPERTY COMPILE_OPTIONS "-fno-strict-aliasing")
 
 if(TWIP_LINK)
   # MAVLink C headers generated at build time from our dialect (nothing
@@ -99,4 +116,15 @@ if(TWIP_TICKBENCH AND TWIP_LINK AND NOT CMAKE_CROSSCOMPILING)
   add_dependencies(twip_tickbench twip_mavlink_headers)
   target_include_directories(twip_tickbench SYSTEM PRIVATE ${TWIP_MAV_GEN_DIR})
   target_compile_definitions(twip_tickbench PRIVATE TWIP_HAVE_MAVLINK=1)
+endif()
+
+if(TWIP_FUZZ)
+  if(NOT TWIP_LINK)
+    message(FATAL_ERROR "TWIP_FUZZ=ON needs TWIP_LINK=ON")
+  endif()
+  add_executable(twip_fuzz_link ${CMAKE_CURRENT_SOURCE_DIR}/../fuzz/fuzz_link.c)
+  target_link_libraries(twip_fuzz_link PRIVATE twip)
+  set_target_properties(twip_fuzz_link PROPERTIES C_STANDARD 11 C_STANDARD_REQUIRED ON C_EXTENSIONS OFF)
+  target_compile_options(twip_fuzz_link PRIVATE -fsanitize=fuzzer -Wall -Wextra -Werror)
+  target_link_options(twip_fuzz_link PRIVATE -fsanitize=fuzzer)
 endif()
