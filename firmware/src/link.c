@@ -1125,7 +1125,9 @@ static void frame_done(twip_fw_t *fw, uint8_t framing, uint32_t now)
 static void advance_timestamp(twip_fw_t *fw, mav_state_t *m, uint32_t now)
 {
   if (now > m->sign_tick && fw->cfg.rate_hz > 0.0f) {
-    const uint64_t per_tick = (uint64_t)(100000.0f / fw->cfg.rate_hz);
+    /* via uint32_t: a float -> uint64_t conversion is libgcc's __aeabi_f2ulz,
+     * which works in doubles on a Cortex-M4F (rate_hz >= 1: at most 1e5) */
+    const uint64_t per_tick = (uint64_t)(uint32_t)(100000.0f / fw->cfg.rate_hz);
     const uint64_t add = (uint64_t)(now - m->sign_tick) * per_tick;
     m->signing.timestamp = (m->signing.timestamp + add > TS_MAX) ? TS_MAX : m->signing.timestamp + add;
   }
