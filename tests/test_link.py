@@ -16,7 +16,7 @@ from pymavlink.generator.mavcrc import x25crc
 
 from pytwip import mavlink_dialect as md
 from pytwip._twip import lib
-from pytwip.firmware import Firmware as _Firmware
+from pytwip.firmware import Firmware as _Firmware, TwipError
 
 
 class Firmware(_Firmware):
@@ -86,12 +86,22 @@ class Gcs:
         return [m for m in (self.msgs if msgs is None else msgs) if m.get_type() == kind]
 
 
-def tick(fw, gcs=None, n=1, imu=None):
+def rx_pending(fw):
+    st = fw.link_stats()
+    return st["rx_bytes"] - st["rx_parsed_bytes"]
+
+
+def tick(fw, gcs=None, n=1, imu=None, drain=True):
+    """n control ticks, then (drain) more until the RX ring is empty: the
+    firmware finishes at most LINK_RX_FRAMES frames per tick, so frames sent
+    together may take a few ticks (a flood bound, docs/target.md)."""
     out = []
-    for _ in range(n):
+    k = 0
+    while k < n or (drain and rx_pending(fw) > 0 and k < n + 4096):
         feed(fw, imu if imu is not None else tilted(0.0), 1)
         if gcs is not None:
             out.extend(gcs.poll())
+        k += 1
     return out
 
 
@@ -538,7 +548,7 @@ def test_resync_when_a_bad_frame_ends_in_stx():
 
 
 def test_rx_budget_bounds_each_tick_and_overflow_is_counted():
-    fw, gcs = ready_fw({"LINK_RX_BUDGET": 64})
+    fw, gcs = ready_fw({"LINK_RX_BUDGET": 64, "LINK_RX_FRAMES": 32})   # the byte budget binds
     hb = gcs.tx.heartbeat_encode(md.MAV_TYPE_GCS, md.MAV_AUTOPILOT_INVALID, 0, 0, 0).pack(gcs.tx)
     flood = hb * 300                                  # 6300 bytes at once
     accepted = fw.link_rx(flood)
@@ -547,7 +557,7 @@ def test_rx_budget_bounds_each_tick_and_overflow_is_counted():
     assert st["rx_overflow_bytes"] == len(flood) - accepted
     per_tick = []
     while fw.link_stats()["rx_parsed_bytes"] < accepted:
-        tick(fw, gcs)
+        tick(fw, gcs, drain=False)
         per_tick.append(fw.link_stats()["last_tick_parsed_bytes"])
     assert max(per_tick) == 64 and len(per_tick) == math.ceil(accepted / 64)
     assert all(n == 64 for n in per_tick[:-1])
@@ -819,3 +829,27 @@ def test_hostile_input_never_breaks_the_parser_or_the_vehicle(data):
     tick(fw, gcs, 3)
     assert acks(gcs.msgs, md.MAV_CMD_COMPONENT_ARM_DISARM)
     assert not fw.armed
+
+
+def test_frames_per_tick_are_bounded_and_the_rest_waits():
+    """LINK_RX_FRAMES bounds the frames finished (and acted on) per tick, so a
+    flood of parameter writes cannot stretch one tick (docs/target.md): the
+    rest stays in the RX ring and is handled on the following ticks, in order."""
+    fw, gcs = ready_fw({"LINK_RX_FRAMES": 2})
+    names = [b"TEL_ATT_HZ", b"TEL_POS_HZ", b"TEL_SYS_HZ", b"TEL_TRK_HZ", b"MAN_V_MAX"]
+    values = [7.0, 3.0, 2.0, 4.0, 0.25]
+    for n, v in zip(names, values):
+        gcs.send(gcs.tx.param_set_encode(1, 1, n, v, md.MAV_PARAM_TYPE_REAL32))
+    s0 = fw.link_stats()
+    handled = []
+    for _ in range(3):
+        tick(fw, gcs, drain=False)
+        handled.append(fw.link_stats()["rx_handled"] - s0["rx_handled"])
+    assert handled == [2, 4, 5]
+    assert rx_pending(fw) == 0
+    assert [fw.get_param(n.decode()) for n in names] == pytest.approx(values)
+    # the bound is a validated parameter
+    for bad in (0, 33):
+        with pytest.raises(TwipError):
+            fw.set_param("LINK_RX_FRAMES", bad)
+    assert fw.get_param("LINK_RX_FRAMES") == 2

@@ -43,7 +43,15 @@ def delta(fw, s0):
 def run(fw, data, ticks=None):
     s0 = fw.link_stats()
     assert fw.link_rx(data) == len(data)
-    hold_upright(fw, ticks if ticks is not None else 2 + len(data) // 128)
+    if ticks is not None:
+        hold_upright(fw, ticks)
+    else:   # until the RX ring is empty (LINK_RX_FRAMES frames per tick), then one more
+        for _ in range(len(data) + 2):
+            hold_upright(fw, 1)
+            st = fw.link_stats()
+            if st["rx_parsed_bytes"] - s0["rx_parsed_bytes"] >= len(data):
+                break
+        hold_upright(fw, 1)
     return delta(fw, s0)
 
 

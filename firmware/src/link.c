@@ -29,6 +29,7 @@
 
 const twip_link_cfg_t twip_link_cfg_default = {
   .rx_budget = 256u,
+  .rx_frames_max = 2u,
   .param_hz = 20.0f,
   .tel_att_hz = 10.0f,
   .tel_pos_hz = 5.0f,
@@ -59,7 +60,8 @@ twip_status_t twip_link_cfg_check(const twip_link_cfg_t *c)
       return TWIP_ERR_NAN;
     }
   }
-  if (c->rx_budget < 16u || c->rx_budget > TWIP_LINK_RX_BUF || !in_range(c->param_hz, 1.0f, 200.0f) ||
+  if (c->rx_budget < 16u || c->rx_budget > TWIP_LINK_RX_BUF || c->rx_frames_max < 1u ||
+      c->rx_frames_max > 32u || !in_range(c->param_hz, 1.0f, 200.0f) ||
       !in_range(c->tel_att_hz, 0.0f, 50.0f) || !in_range(c->tel_pos_hz, 0.0f, 50.0f) ||
       !in_range(c->tel_sys_hz, 0.0f, 10.0f) || !in_range(c->tel_trk_hz, 0.0f, 50.0f) ||
       !in_range(c->fs_hold_s, 0.5f, 60.0f) || !in_range(c->fs_stop_s, 1.0f, 600.0f) ||
@@ -1141,8 +1143,15 @@ void twip_link_poll(twip_fw_t *fw, uint32_t now)
   sync_signing(m);
   advance_timestamp(fw, m, now);
   const uint32_t budget = fw->cfg.link.rx_budget;
-  const uint32_t n = (l->rx_count < budget) ? l->rx_count : budget;
-  for (uint32_t i = 0; i < n; i++) {
+  const uint32_t avail = (l->rx_count < budget) ? l->rx_count : budget;
+  /* at most rx_frames_max frames are finished per tick (each may cost a
+   * parameter re-initialisation and a signature check): the tick's cost stays
+   * bounded under a flood, and the bytes after the last one wait for the next
+   * tick (docs/target.md, the flood tick) */
+  uint32_t frames = 0u;
+  uint32_t n = 0u;
+  while (n < avail && frames < fw->cfg.link.rx_frames_max) {
+    n++;
     const uint8_t c = l->rx_buf[l->rx_head];
     l->rx_head = (l->rx_head + 1u) % TWIP_LINK_RX_BUF;
     l->rx_count--;
@@ -1161,6 +1170,7 @@ void twip_link_poll(twip_fw_t *fw, uint32_t now)
      * input bad_crc_signed, docs/security.md). */
     if (r != MAVLINK_FRAMING_INCOMPLETE && m->rx_status.parse_state == MAVLINK_PARSE_STATE_IDLE) {
       frame_done(fw, r, now);
+      frames++;
     }
   }
   l->stats.rx_parsed_bytes += n;

@@ -245,10 +245,10 @@ def callgrind(rep: Report, a, budgets) -> None:
     rep.line(names["typical"], counts["typical"], budgets["typical_instr"], "instr")
     for k in ("uwb1", "uwb4", "mavlink", "combined"):
         rep.line(names[k], counts[k], budgets["worst_instr"], "instr")
-    worst3 = max(counts[k] for k in ("typical", "uwb1", "uwb4", "mavlink", "combined"))
-    rep.line("worst of these ticks", worst3, budgets["worst_instr"], "instr")
-    print(f"  {'flood bound: LINK_RX_BUDGET of PARAM_SETs + 4 ranges':<44} {counts['worst']:>10} instr  "
-          f"(reported, not gated: {counts['worst'] / budgets['worst_instr']:.1f} x the 25,000 target; docs/target.md)")
+    rep.line("flood: LINK_RX_BUDGET of PARAM_SETs (LINK_RX_FRAMES acted on) + 4 ranges",
+             counts["worst"], budgets["worst_instr"], "instr")
+    worst = max(counts[k] for k in ("typical", "uwb1", "uwb4", "mavlink", "combined", "worst"))
+    rep.line("worst of these ticks", worst, budgets["worst_instr"], "instr")
     print("  driver (tools/target/tickbench.c), per measured tick:")
     for line in counts["driver_log"]:
         print("    " + line)

@@ -325,7 +325,9 @@ static int bench(void)
     {"uwb4", k_quiet, 0xFu, NULL, 0u, 0u},
     {"mavlink", k_tel, 0u, one, n_one, 1u},
     {"combined", k_tel, 0xFu, one, n_one, 1u},
-    {"worst", k_tel, 0xFu, flood, n_flood, n_frames},
+    /* the firmware finishes at most LINK_RX_FRAMES frames per tick; the rest waits */
+    {"worst", k_tel, 0xFu, flood, n_flood,
+     (n_frames < g_base.cfg.link.rx_frames_max) ? n_frames : g_base.cfg.link.rx_frames_max},
   };
   for (size_t i = 0; i < sizeof sc / sizeof sc[0]; i++) {
     const uint32_t handled0 = g_base.link.stats.rx_handled;

@@ -72,6 +72,8 @@ typedef enum {
 /** Link settings (parameters LINK_*, TEL_*, FS_GCS_*, MAN_*). */
 typedef struct {
   uint16_t rx_budget;        /**< bytes parsed per tick at most (LINK_RX_BUDGET), 16..TWIP_LINK_RX_BUF */
+  uint16_t rx_frames_max;    /**< frames finished (and acted on) per tick at most (LINK_RX_FRAMES), 1..32:
+                                  bounds the tick's cost under a flood; the rest waits in the RX ring */
   float param_hz;            /**< PARAM_VALUE rate while answering PARAM_REQUEST_LIST, 1..200 */
   float tel_att_hz;          /**< ATTITUDE rate, 0 (off)..50 */
   float tel_pos_hz;          /**< LOCAL_POSITION_NED rate, 0..50 */
