@@ -76,6 +76,8 @@ class CMakeCffiBuild(build_ext):
                 ext.extra_objects = [str(lib)]
                 ext.depends = [str(lib)]  # relink when only a firmware .c changed
                 ext.libraries = ["m"]
+                # the simulator's C (twip_sim.c, simcore.c) as in hil_sim._simcore
+                ext.extra_compile_args = ["-O2", "-ffp-contract=off", "-fno-fast-math"]
             elif ext.name == "hil_sim._simcore":
                 sim = _simcore_spec()
                 sim_c = build_root / "_simcore.c"

@@ -75,6 +75,13 @@ from .sensors import (ACCEL_LSB_PER_G, G0_MPS2, GYRO_LSB_PER_DPS, MPU6050_TEMP_L
 from .world import UwbConfig
 
 PROFILES = ("paper", "realistic")
+#: the batch default plant step: one RK4 step per 200 Hz tick with the motor lag
+#: solved exactly at the stage times (plant_lag="exact"; the accuracy study is in
+#: docs/performance.md, "Plant integrator of the batch"). run_sil's plant is
+#: RUN_SIL_PLANT: RK4 at 1 kHz, the lag stepped once per substep and held.
+BATCH_PLANT_RATE_HZ = 200.0
+PLANT_LAGS = ("exact", "step")
+RUN_SIL_PLANT = {"plant_rate_hz": PLANT_RATE_HZ, "plant_lag": "step"}
 N_ANCHORS = int(lib.TWIP_UWB_NUM_ANCHORS)
 TWO_PI = 2.0 * math.pi
 
@@ -318,6 +325,47 @@ def plant_step_c(p: BatchPlant, tau_l, tau_r, h: float, substeps: int = 1) -> np
     return acc
 
 
+def replay_open_loop(log, veh, i0, n_ticks: int, plant_rate_hz: float, plant_lag: str,
+                     lag_s: float, dt: float = 0.005) -> np.ndarray:
+    """Replay windows of a ``run_batch(log_state=True, log_every=1)`` log open loop
+    with another integrator (the accuracy study, tools/bench/batch_plant_step.py):
+    window w starts from vehicle veh[w]'s logged state and motor torques at log
+    index i0[w] and follows its logged commands for n_ticks ticks of dt, with
+    the nominal plant and a motor lag of lag_s. Returns (x, y, delta, theta)
+    at every tick, shape (n_ticks + 1, 4, windows)."""
+    veh = np.asarray(veh)
+    i0 = np.asarray(i0)
+    w = veh.size
+    st = np.stack([log[c][veh, i0] for c in ("x_m", "y_m", "delta_raw_rad", "v_mps", "w_radps",
+                                             "theta_rad", "theta_rate_radps", "phi_l_rad",
+                                             "phi_r_rad")])
+    bp = BatchPlant({k: np.full(w, v) for k, v in PlantParams().as_dict().items()},
+                    np.ascontiguousarray(st))
+    consts = plant_consts(bp)
+    y = np.ascontiguousarray(np.stack([log["y_l_nm"][veh, i0], log["y_r_nm"][veh, i0]]))
+    sub = max(1, round(plant_rate_hz * dt))
+    h = dt / sub
+    a = np.full(w, 1.0 - np.exp(-h / lag_s) if lag_s > 0 else 1.0)
+    eh = np.full(w, np.exp(-0.5 * h / lag_s) if lag_s > 0 else 0.0)
+    ef = np.full(w, np.exp(-h / lag_s) if lag_s > 0 else 0.0)
+    acc = np.zeros((3, w))
+    cmd = np.zeros((2, w))
+    dp = lambda arr: ffi.cast("double *", ffi.from_buffer(arr))  # noqa: E731
+    out = np.zeros((n_ticks + 1, 4, w))
+    out[0] = bp.state[[0, 1, 2, 5]]
+    for k in range(n_ticks):
+        cmd[0] = log["cmd_l_nm"][veh, i0 + k]
+        cmd[1] = log["cmd_r_nm"][veh, i0 + k]
+        if plant_lag == "exact":
+            lib.twip_sim_plant_step_exact(dp(bp.state), dp(cmd), dp(y), dp(eh), dp(ef),
+                                          dp(consts), w, h, sub, dp(acc))
+        else:
+            lib.twip_sim_plant_step(dp(bp.state), dp(cmd), dp(y), dp(a), dp(consts), w, h, sub,
+                                    dp(acc))
+        out[k + 1] = bp.state[[0, 1, 2, 5]]
+    return out
+
+
 # ----------------------------------------------------------------- sensors, vectorised
 def specific_force(state, acc, h_m, g):
     """hil_sim.sensors.specific_force_body over vehicles: (fx, fy, fz)."""
@@ -346,8 +394,9 @@ def run_batch(traj: str = "circle", ctrl: str = "2S-B", n: Optional[int] = None,
               sensor: Optional[Mapping[str, object]] = None,
               params: Optional[Mapping[str, object]] = None,
               hold_s: float = HOLD_S, theta0_rad: float = THETA0_RAD,
-              plant_rate_hz: float = PLANT_RATE_HZ, log_every: int = 4,
-              noise_block: int = 1000, plant_engine: str = "c", progress=None) -> BatchResult:
+              plant_rate_hz: float = BATCH_PLANT_RATE_HZ, log_every: int = 4,
+              noise_block: int = 1000, plant_engine: str = "c", progress=None,
+              plant_lag: str = "exact", log_state: bool = False) -> BatchResult:
     """Run N closed-loop vehicles together; returns per-vehicle metrics.
 
     ``seeds``: N ints (default 0..N-1); ``n`` defaults to len(seeds). ``plant``
@@ -361,10 +410,24 @@ def run_batch(traj: str = "circle", ctrl: str = "2S-B", n: Optional[int] = None,
     vehicles and substeps) or ``"numpy"`` (:class:`BatchPlant`, the same
     equations vectorised with numpy: the reference, ~5x slower at N = 500).
     Both reproduce :class:`hil_sim.plant.Plant` (tests/test_batch.py).
+    ``plant_rate_hz`` (default :data:`BATCH_PLANT_RATE_HZ`, one RK4 step per
+    tick) and ``plant_lag``: ``"exact"`` (default; the first-order motor lag
+    solved analytically at the RK4 stage times, C engine only) or ``"step"``
+    (run_sil's: y += a (cmd - y) once per substep, held over it).
+    ``**RUN_SIL_PLANT`` (1 kHz, "step") is run_sil's plant; without motor lag
+    (the paper profile) both lags are the same arithmetic.
+    ``log_state``: also log the rest of the plant state (``v_mps``, ``w_radps``,
+    ``theta_rate_radps``, ``phi_l_rad``, ``phi_r_rad``, unwrapped ``delta_raw_rad``),
+    the motor torques at the tick's start (``y_l_nm``, ``y_r_nm``) and the
+    command the actuators follow over the tick (``cmd_l_nm``, ``cmd_r_nm``,
+    after limit and delay; NaN before release): enough to replay the plant
+    open loop (tools/bench/batch_plant_step.py).
     ``progress``: optional callable(fraction), called every 200 ticks.
     """
     if plant_engine not in ("c", "numpy"):
         raise BatchError(f"unknown plant_engine {plant_engine!r}; choose 'c' or 'numpy'")
+    if plant_lag not in PLANT_LAGS:
+        raise BatchError(f"unknown plant_lag {plant_lag!r}; choose from {list(PLANT_LAGS)}")
     t_wall0 = time.perf_counter()
     t_cpu0 = time.process_time()
     if traj not in TRAJECTORIES:
@@ -549,7 +612,8 @@ def run_batch(traj: str = "circle", ctrl: str = "2S-B", n: Optional[int] = None,
     lag_g = np.where(dly_g > 0, 1.0 - np.exp(-dt / np.maximum(dly_g, 1e-12)), 1.0)
     imu_sig = np.stack([sig_a, sig_a, sig_a, sig_g, sig_g, sig_g])      # (6, n)
     imu_lag = np.stack([lag_a, lag_a, lag_a, lag_g, lag_g, lag_g])
-    imu_noise = np.zeros((noise_block, 6, n), dtype=np.float32)
+    # per vehicle, contiguous: (n, noise_block, 6) (one generator's block in one write)
+    imu_noise = np.zeros((n, noise_block, 6), dtype=np.float32) if realistic else None
     bump_p = 1.0 - np.exp(-S["bump.rate_hz"] * dt)
     bump_u = np.zeros((noise_block, 2, n), dtype=np.float32)
     need_bumps = bool(np.any(bump_p > 0) and np.any(S["bump.impulse_ns"] > 0))
@@ -557,7 +621,7 @@ def run_batch(traj: str = "circle", ctrl: str = "2S-B", n: Optional[int] = None,
     def refill(b):
         for k, rng in enumerate(rngs):
             if realistic:
-                imu_noise[:, :, k] = rng.standard_normal((noise_block, 6), dtype=np.float32)
+                rng.standard_normal((noise_block, 6), dtype=np.float32, out=imu_noise[k])
             if need_bumps:
                 bump_u[:, :, k] = rng.random((noise_block, 2), dtype=np.float32)
 
@@ -569,6 +633,9 @@ def run_batch(traj: str = "circle", ctrl: str = "2S-B", n: Optional[int] = None,
     a_lag = np.where(lag_s > 0, 1.0 - np.exp(-h_sub / np.maximum(lag_s, 1e-12)), 1.0)
     y_act = np.zeros((2, n))
     has_lag = bool(np.any(lag_s > 0))
+    if plant_engine == "numpy" and plant_lag == "exact" and has_lag:
+        raise BatchError("plant_lag='exact' with motor lag needs plant_engine='c' "
+                         "(the numpy engine steps the lag: plant_lag='step')")
 
     # ---- state, inputs, outputs
     s0 = np.zeros((9, n))
@@ -585,8 +652,28 @@ def run_batch(traj: str = "circle", ctrl: str = "2S-B", n: Optional[int] = None,
         acc_c = np.zeros((3, n))
         y_act = np.zeros((2, n))
         a_lag_c = np.where(lag_s > 0, a_lag, 1.0)
-        c_state, c_cmd, c_y, c_alag, c_consts, c_acc = (
-            dp(plant_b.state), dp(cmd_c), dp(y_act), dp(a_lag_c), dp(consts), dp(acc_c))
+        lag_pos = np.maximum(lag_s, 1e-300)
+        e_half = np.where(lag_s > 0, np.exp(-0.5 * h_sub / lag_pos), 0.0)
+        e_full = np.where(lag_s > 0, np.exp(-h_sub / lag_pos), 0.0)
+        exact = plant_lag == "exact"
+        c_state, c_cmd, c_y, c_alag, c_consts, c_acc, c_eh, c_ef = (
+            dp(plant_b.state), dp(cmd_c), dp(y_act), dp(a_lag_c), dp(consts), dp(acc_c),
+            dp(e_half), dp(e_full))
+    plant_stepped = False
+    if use_c:
+        cont = lambda a: np.ascontiguousarray(a, dtype=np.float64)  # noqa: E731
+        s_keep = [cont(h_imu), cont(plant_b.g), cont(cpr), cont(k6), cont(imu_lag),
+                  cont(imu_scale), cont(imu_off), cont(imu_sig)]
+        c_himu, c_g, c_cpr, c_k6, c_ilag, c_iscale, c_ioff, c_isig = (dp(a) for a in s_keep)
+        imu_lsb = np.zeros((6, n))
+        enc = np.zeros((2, n))
+        filt_c = np.zeros((6, n))
+        acc0 = np.zeros((3, n))
+        c_imu_lsb, c_enc, c_acc0 = dp(imu_lsb), dp(enc), dp(acc0)
+        c_filt = dp(filt_c) if realistic else ffi.NULL
+        if realistic:
+            p_noise = ffi.cast("float *", ffi.from_buffer(imu_noise))
+            noise_rows = [p_noise + 6 * j for j in range(noise_block)]
     inp = np.zeros(n, dtype=INPUTS_DTYPE)
     out = np.zeros(n, dtype=OUTPUTS_DTYPE)
     c_in = ffi.cast("twip_inputs_t *", ffi.from_buffer(inp))
@@ -608,6 +695,9 @@ def run_batch(traj: str = "circle", ctrl: str = "2S-B", n: Optional[int] = None,
     n_log = (n_ticks + log_every - 1) // log_every
     LOGC = ("t_s", "x_m", "y_m", "delta_rad", "theta_rad", "ref_x_m", "ref_y_m", "ref_delta_rad",
             "tau_l_nm", "tau_r_nm", "est_x_m", "est_y_m", "est_theta_rad")
+    if log_state:
+        LOGC = LOGC + ("v_mps", "w_radps", "theta_rate_radps", "phi_l_rad", "phi_r_rad",
+                       "delta_raw_rad", "y_l_nm", "y_r_nm", "cmd_l_nm", "cmd_r_nm")
     log = {c: np.full((n, n_log), np.nan, dtype=np.float64) for c in LOGC}
     track = MODES["TRACK"]
     timing = {"firmware": 0.0, "plant": 0.0, "sensors": 0.0, "actuators": 0.0, "logging": 0.0,
@@ -638,17 +728,25 @@ def run_batch(traj: str = "circle", ctrl: str = "2S-B", n: Optional[int] = None,
         t1 = pc()
         # IMU (physical values in LSB) and encoders (unwrapped counts); the C
         # helper rounds, saturates, wraps and packs them into twip_inputs_t
-        fx, fy, fz = specific_force(st, acc, h_imu, plant_b.g)
-        th, w = st[5], st[4]
-        x6 = np.stack([fx, fy, fz, -w * np.sin(th), st[6], w * np.cos(th)])
-        if realistic:
-            if filt is None:
-                filt = x6.copy()
-            else:
-                filt += imu_lag * (x6 - filt)
-            x6 = filt * imu_scale + imu_off + imu_noise[b] * imu_sig
-        imu_lsb = x6 * k6
-        enc = (st[7:9] - th) * cpr / TWO_PI
+        th = st[5]
+        if use_c:
+            # one C pass, the numpy branch's operations in its order
+            lib.twip_sim_sense(n, c_state, c_acc if plant_stepped else c_acc0, c_himu, c_g,
+                               c_cpr, c_k6, c_filt, int(k == 0), c_ilag, c_iscale, c_ioff,
+                               noise_rows[b] if realistic else ffi.NULL, 6 * noise_block,
+                               c_isig, c_imu_lsb, c_enc)
+        else:
+            fx, fy, fz = specific_force(st, acc, h_imu, plant_b.g)
+            w = st[4]
+            x6 = np.stack([fx, fy, fz, -w * np.sin(th), st[6], w * np.cos(th)])
+            if realistic:
+                if filt is None:
+                    filt = x6.copy()
+                else:
+                    filt += imu_lag * (x6 - filt)
+                x6 = filt * imu_scale + imu_off + imu_noise[:, b, :].T * imu_sig
+            imu_lsb = x6 * k6
+            enc = (st[7:9] - th) * cpr / TWO_PI
         # UWB
         due = [j for j in range(N_ANCHORS) if k >= phase[j] and (k - phase[j]) % uwb_period == 0]
         mask = np.zeros(n, dtype=np.uint8)
@@ -715,6 +813,12 @@ def run_batch(traj: str = "circle", ctrl: str = "2S-B", n: Optional[int] = None,
             log["est_theta_rad"][:, j_log] = est_th
             log["tau_l_nm"][:, j_log] = tau[0]
             log["tau_r_nm"][:, j_log] = tau[1]
+            if log_state:
+                for c, row in (("v_mps", 3), ("w_radps", 4), ("theta_rate_radps", 6),
+                               ("phi_l_rad", 7), ("phi_r_rad", 8), ("delta_raw_rad", 2)):
+                    log[c][:, j_log] = st[row]
+                log["y_l_nm"][:, j_log] = y_act[0]
+                log["y_r_nm"][:, j_log] = y_act[1]
             j_log += 1
         t4 = pc()
         timing["logging"] += t4 - t3
@@ -726,6 +830,9 @@ def run_batch(traj: str = "circle", ctrl: str = "2S-B", n: Optional[int] = None,
             fifo[1:] = fifo[:-1].copy()
             fifo[0] = cmd
             cmd = fifo[delay, :, np.arange(n)].T
+        if log_state and k % log_every == 0:
+            log["cmd_l_nm"][:, j_log - 1] = cmd[0]
+            log["cmd_r_nm"][:, j_log - 1] = cmd[1]
         if need_bumps:
             hit = bump_u[b, 0] < bump_p
             if hit.any():
@@ -735,9 +842,14 @@ def run_batch(traj: str = "circle", ctrl: str = "2S-B", n: Optional[int] = None,
         timing["actuators"] += t5 - t4
         if use_c:
             cmd_c[...] = cmd
-            lib.twip_sim_plant_step(c_state, c_cmd, c_y, c_alag, c_consts, n, h_sub, substeps,
-                                    c_acc)
+            if exact:
+                lib.twip_sim_plant_step_exact(c_state, c_cmd, c_y, c_eh, c_ef, c_consts, n, h_sub,
+                                              substeps, c_acc)
+            else:
+                lib.twip_sim_plant_step(c_state, c_cmd, c_y, c_alag, c_consts, n, h_sub,
+                                        substeps, c_acc)
             acc = (acc_c[0], acc_c[1], acc_c[2])
+            plant_stepped = True
         else:
             for _ in range(substeps):
                 if has_lag:
@@ -898,9 +1010,9 @@ def batch_metrics(log: Mapping[str, np.ndarray],
 
 # ----------------------------------------------------------------- benchmark helper
 def _bench_part(args):
-    profile, seeds, duration_s, traj, plant_rate_hz = args
+    profile, seeds, duration_s, traj, plant_rate_hz, plant_lag = args
     r = run_batch(traj, "2S-B", seeds=seeds, duration_s=duration_s, profile=profile,
-                  plant_rate_hz=plant_rate_hz)
+                  plant_rate_hz=plant_rate_hz, plant_lag=plant_lag)
     return {"sim_s": r.simulated_s * r.n, "ticks": r.n * int(round(r.simulated_s * 200.0)),
             "timing": r.timing, "cpu_s": r.cpu_s, "diverged": int(r.metrics["diverged"].sum())}
 
@@ -914,14 +1026,17 @@ def _bench_warm(_=None) -> int:
 def measure_batch_rtf(ns=(1, 10, 100, 1000), profiles=("paper", "realistic"),
                       duration_s: float = 30.0, workers: Optional[int] = None,
                       traj: str = "circle", report=None,
-                      plant_rate_hz: float = PLANT_RATE_HZ) -> list:
+                      plant_rate_hz: float = BATCH_PLANT_RATE_HZ,
+                      plant_lag: str = "exact") -> list:
     """The aggregate real-time factor of the batch runner (tools/bench/batch_rtf.py,
     ``batch_rtf`` of ``pytwip bench --json``): for each profile and N, N vehicles of
     ``traj`` (2S-B) for ``duration_s`` split into one batch per worker process
     (the sweep's local engine), pool started beforehand. Returns one dict per
     (profile, N): wall_s, rtf (simulated vehicle-seconds incl. the hold / wall
     second), rtf_cpu (/ the busiest worker's CPU seconds) and us_per_vehicle_tick
-    (CPU time per part, summed over workers). ``report(row)`` is called per row."""
+    (CPU time per part, summed over workers). ``report(row)`` is called per row.
+    The plant defaults to run_batch's (:data:`BATCH_PLANT_RATE_HZ`, exact lag);
+    ``**RUN_SIL_PLANT`` measures run_sil's 1 kHz plant."""
     import os
     from concurrent.futures import ProcessPoolExecutor
 
@@ -934,8 +1049,8 @@ def measure_batch_rtf(ns=(1, 10, 100, 1000), profiles=("paper", "realistic"),
                 k = min(workers, int(n))
                 chunks = [list(range(i, int(n), k)) for i in range(k)]
                 t0 = time.perf_counter()
-                parts = list(ex.map(_bench_part, [(profile, c, duration_s, traj, plant_rate_hz)
-                                                  for c in chunks]))
+                parts = list(ex.map(_bench_part, [(profile, c, duration_s, traj, plant_rate_hz,
+                                                   plant_lag) for c in chunks]))
                 wall = time.perf_counter() - t0
                 sim = sum(p["sim_s"] for p in parts)
                 ticks = sum(p["ticks"] for p in parts)
@@ -945,7 +1060,7 @@ def measure_batch_rtf(ns=(1, 10, 100, 1000), profiles=("paper", "realistic"),
                         tim[key] = tim.get(key, 0.0) + v
                 cpu_max = max(p["cpu_s"] for p in parts)
                 row = {"profile": profile, "n": int(n), "batches": k, "wall_s": wall,
-                       "plant_rate_hz": plant_rate_hz,
+                       "plant_rate_hz": plant_rate_hz, "plant_lag": plant_lag,
                        "simulated_vehicle_s": sim, "rtf": sim / wall, "rtf_cpu": sim / cpu_max,
                        "diverged": sum(p["diverged"] for p in parts),
                        "us_per_vehicle_tick": {key: 1e6 * v / ticks for key, v in tim.items()}}
@@ -953,3 +1068,12 @@ def measure_batch_rtf(ns=(1, 10, 100, 1000), profiles=("paper", "realistic"),
                 if report is not None:
                     report(row)
     return rows
+
+
+def batch_rtf(n: int = 1000, profile: str = "realistic", duration_s: float = 30.0) -> dict:
+    """``batch_rtf`` of ``pytwip bench --json``: :func:`measure_batch_rtf` for one
+    (profile, N) in the default configuration (run_batch's plant, 2S-B, circle,
+    one batch per core). Returns its row with ``batch_rtf`` = the wall-clock
+    aggregate RTF and ``batch_rtf_cpu`` = the CPU-bound one."""
+    row = measure_batch_rtf(ns=(n,), profiles=(profile,), duration_s=duration_s)[0]
+    return {**row, "batch_rtf": row["rtf"], "batch_rtf_cpu": row["rtf_cpu"]}

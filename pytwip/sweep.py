@@ -13,7 +13,7 @@ trajectories to run, how many runs, which parameters vary and how::
     duration_s = 30.0             # optional, default: the trajectory's (run_sil's)
     batch_size = 250              # optional: vehicles per batch (one task of the engine)
     log_every = 4                 # optional: log decimation of the metrics (ticks)
-    plant_rate_hz = 1000.0        # optional: the plant's RK4 rate (docs/performance.md)
+    plant_rate_hz = 200.0         # optional: the plant's RK4 rate (default run_batch's; docs/performance.md)
 
     [fixed]                       # optional constant overrides
     "act.lag_s" = 0.015
@@ -108,7 +108,7 @@ class Study:
     duration_s: Optional[float]
     batch_size: int
     log_every: int
-    plant_rate_hz: float = 1000.0
+    plant_rate_hz: float = 200.0
     fixed: Dict[str, float] = field(default_factory=dict)
     vary: List[Vary] = field(default_factory=list)
     source: Optional[str] = None
@@ -249,7 +249,7 @@ def parse_study(text: str, source: Optional[str] = None) -> Study:
         dur = _num("[study] duration_s", dur)
         if dur <= 0:
             raise StudyError("[study] duration_s must be > 0")
-    prate = _num("[study] plant_rate_hz", st.get("plant_rate_hz", 1000.0))
+    prate = _num("[study] plant_rate_hz", st.get("plant_rate_hz", 200.0))
     if not 100.0 <= prate <= 10000.0:
         raise StudyError("[study] plant_rate_hz must be within 100..10000 Hz")
     fixed = doc.get("fixed", {})
@@ -397,7 +397,7 @@ def run_task(task: dict) -> dict:
     res = run_batch(task["traj"], task["ctrl"], seeds=task["seeds"], duration_s=task["duration_s"],
                     profile=task["profile"], plant=task["plant"], sensor=task["sensor"],
                     params=task["params"], log_every=task["log_every"],
-                    plant_rate_hz=task.get("plant_rate_hz", 1000.0))
+                    plant_rate_hz=task.get("plant_rate_hz", 200.0))
     m = res.metrics
     out = {k: np.asarray(m[k]) for k in METRIC_COLUMNS if k in m}
     out["success"] = ~(np.asarray(m["diverged"]) | np.asarray(m["arm_failed"]))

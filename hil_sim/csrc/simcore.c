@@ -29,6 +29,13 @@ void twip_sim_acc(const twip_sim_plant_t *p, double w, double th, double thd,
 
 void twip_sim_rk4(const twip_sim_plant_t *p, double *st, double tv, double tw, double dt)
 {
+    const double tvs[3] = {tv, tv, tv}, tws[3] = {tw, tw, tw};
+    twip_sim_rk4_ts(p, st, tvs, tws, dt);
+}
+
+void twip_sim_rk4_ts(const twip_sim_plant_t *p, double *st, const double *tv, const double *tw,
+                     double dt)
+{
     const double ir = 1.0 / p->r_m;
     const double D = p->d_m;
     const double x = st[0], y = st[1], dl = st[2], v = st[3], w = st[4];
@@ -36,19 +43,19 @@ void twip_sim_rk4(const twip_sim_plant_t *p, double *st, double tv, double tw, d
     const double h2 = 0.5 * dt;
     double a1[3], a2[3], a3[3], a4[3];
 
-    twip_sim_acc(p, w, th, thd, tv, tw, a1);
+    twip_sim_acc(p, w, th, thd, tv[0], tw[0], a1);
     const double k1x = v * cos(dl), k1y = v * sin(dl);
     const double dl2 = dl + h2 * w, v2 = v + h2 * a1[0], w2 = w + h2 * a1[1];
     const double th2 = th + h2 * thd, thd2 = thd + h2 * a1[2];
-    twip_sim_acc(p, w2, th2, thd2, tv, tw, a2);
+    twip_sim_acc(p, w2, th2, thd2, tv[1], tw[1], a2);
     const double k2x = v2 * cos(dl2), k2y = v2 * sin(dl2);
     const double dl3 = dl + h2 * w2, v3 = v + h2 * a2[0], w3 = w + h2 * a2[1];
     const double th3 = th + h2 * thd2, thd3 = thd + h2 * a2[2];
-    twip_sim_acc(p, w3, th3, thd3, tv, tw, a3);
+    twip_sim_acc(p, w3, th3, thd3, tv[1], tw[1], a3);
     const double k3x = v3 * cos(dl3), k3y = v3 * sin(dl3);
     const double dl4 = dl + dt * w3, v4 = v + dt * a3[0], w4 = w + dt * a3[1];
     const double th4 = th + dt * thd3, thd4 = thd + dt * a3[2];
-    twip_sim_acc(p, w4, th4, thd4, tv, tw, a4);
+    twip_sim_acc(p, w4, th4, thd4, tv[2], tw[2], a4);
     const double k4x = v4 * cos(dl4), k4y = v4 * sin(dl4);
 
     const double h6 = dt / 6.0;

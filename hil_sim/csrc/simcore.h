@@ -32,6 +32,12 @@ void twip_sim_acc(const twip_sim_plant_t *p, double w, double th, double thd,
 void twip_sim_rk4(const twip_sim_plant_t *p, double *state, double tau_v, double tau_w,
                   double h);
 
+/* the same RK4 step with the torques given at the stage times: tau_v[0] / tau_w[0]
+ * at the step's start (stage 1), [1] at its middle (stages 2 and 3), [2] at its
+ * end (stage 4); twip_sim_rk4 is this with all three equal */
+void twip_sim_rk4_ts(const twip_sim_plant_t *p, double *state, const double *tau_v,
+                     const double *tau_w, double h);
+
 /* n substeps of h: per substep the actuator lag update (when act != NULL),
  * one RK4 step (torques held over it), the accelerations at its end into
  * acc[3]; with imu != NULL also the specific force and body angular rate at

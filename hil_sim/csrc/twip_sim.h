@@ -24,6 +24,35 @@ void twip_sim_plant_step(double *state, const double *cmd, double *y_act, const 
                          double *acc_out);
 
 /**
+ * The batch default's integrator: `substeps` RK4 steps of h per tick with the
+ * first-order motor lag solved exactly instead of stepped and held: over a
+ * step from y0, y(t) = cmd + (y0 - cmd) exp(-t / lag), evaluated at the RK4
+ * stage times (start, middle, end). e_half[i] = exp(-h / (2 lag_i)), e_full[i]
+ * = exp(-h / lag_i); e_full[i] <= 0 means no lag (y = cmd, held: the same
+ * arithmetic as twip_sim_plant_step with a_lag >= 1). Other arguments as
+ * twip_sim_plant_step; y_act ends at y(substeps h).
+ */
+void twip_sim_plant_step_exact(double *state, const double *cmd, double *y_act,
+                               const double *e_half, const double *e_full, const double *consts,
+                               unsigned int n, double h, unsigned int substeps, double *acc_out);
+
+/**
+ * The IMU's and encoders' physical values of n vehicles in one pass (the
+ * operations of hil_sim.batch's numpy code, in its order): state 9 x n, acc
+ * 3 x n (v_dot, w_dot, theta_ddot); h_imu, g, cpr per vehicle; k6 6 x n (LSB
+ * per unit). With filt != NULL (realistic, all 6 x n): the DLPF lag filt +=
+ * lag (x - filt) (filt = x when filt_init), then x = filt scale + off +
+ * noise sig, the noise of vehicle i at noise[i * noise_stride + 0..5]
+ * (float32). Writes imu_lsb 6 x n (unrounded LSB) and enc 2 x n (unwrapped
+ * counts (phi - theta) CPR / 2 pi), the inputs of twip_sim_pack_inputs.
+ */
+void twip_sim_sense(unsigned int n, const double *state, const double *acc, const double *h_imu,
+                    const double *g, const double *cpr, const double *k6, double *filt,
+                    int filt_init, const double *lag, const double *scale, const double *off,
+                    const float *noise, unsigned int noise_stride, const double *sig,
+                    double *imu_lsb, double *enc);
+
+/**
  * Pack one tick of sensor readings of n vehicles into in[0..n-1] (the board's
  * formats, as hil_sim.sensors / hil_sim.world produce them): imu_lsb 6 x n
  * (accel x, y, z, gyro x, y, z in LSB, unrounded: rounded half away from

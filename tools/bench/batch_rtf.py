@@ -48,16 +48,20 @@ def main(argv=None) -> int:
                     choices=["paper", "realistic"])
     ap.add_argument("--duration", type=float, default=30.0)
     ap.add_argument("--workers", type=int, default=os.cpu_count() or 1)
-    ap.add_argument("--plant-rate", type=float, default=1000.0,
-                    help="plant RK4 rate [Hz] (default 1000, run_sil's; 200 = one step per tick)")
+    ap.add_argument("--plant-rate", type=float, default=200.0,
+                    help="plant RK4 rate [Hz] (default 200, run_batch's: one step per tick; "
+                         "1000 = run_sil's)")
+    ap.add_argument("--plant-lag", default="exact", choices=["exact", "step"],
+                    help="motor lag: exact at the RK4 stage times (default, run_batch's) or "
+                         "stepped per substep and held (run_sil's)")
     ap.add_argument("--json", action="store_true", help="also print the figures as JSON")
     a = ap.parse_args(argv)
     print(f"batch RTF: circle, 2S-B, {a.duration:g} s (+ 1 s hold) per vehicle, "
-          f"plant {a.plant_rate:g} Hz, "
+          f"plant {a.plant_rate:g} Hz, lag {a.plant_lag}, "
           f"{a.workers} worker process(es), {os.cpu_count()} cores; load average "
           f"{os.getloadavg()[0]:.2f} at start")
     rows = measure_batch_rtf(a.n, a.profiles, a.duration, a.workers, report=_print,
-                             plant_rate_hz=a.plant_rate)
+                             plant_rate_hz=a.plant_rate, plant_lag=a.plant_lag)
     best = max((r for r in rows if r["n"] == max(a.n)), key=lambda r: r["rtf"])
     print(f"batch_rtf (N={best['n']}, {best['profile']}): {best['rtf']:.0f} wall-clock; "
           f"{best['rtf_cpu']:.0f} from the workers' CPU time (the figure of an unloaded machine)")
