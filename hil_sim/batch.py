@@ -2,7 +2,8 @@
 
 One tick of the whole batch is
 
-  1. the sensor models, vectorised over vehicles with numpy, sample the N
+  1. the sensor models, vectorised over vehicles (the IMU's and encoders'
+     values in one C pass, twip_sim_sense; UWB with numpy), sample the N
      plant states in the board's raw formats (MPU-6050 burst as big-endian
      int16, 16-bit encoder counters, UWB ranges with "new" masks) straight
      into a numpy structured array laid out exactly as ``twip_inputs_t[N]``
@@ -10,9 +11,12 @@ One tick of the whole batch is
   2. **one** C call, ``twip_step_batch(fws, in, out, N)``, steps the N
      firmware instances (a ``twip_fw_t[N]`` array) and writes
      ``twip_outputs_t[N]``, again a numpy structured array;
-  3. the actuators and the plant (model.md 1.3, the same equations and the
-     same RK4 at the same sub-step as :class:`hil_sim.plant.Plant`) advance
-     all vehicles with numpy.
+  3. the actuators (numpy) and the plant (model.md 1.3, simcore.c's
+     equations: one C call for all vehicles) advance every vehicle. By default
+     one RK4 step per 200 Hz tick with the motor lag solved exactly at the
+     stage times (``plant_lag="exact"``); ``**RUN_SIL_PLANT`` is run_sil's
+     plant (RK4 at 1 kHz, the lag stepped per substep and held), the same
+     operations as :class:`hil_sim.plant.Plant`.
 
 No per-tick, per-vehicle Python object exists: the firmware's estimate and
 reference are read through strided numpy views into the ``twip_fw_t`` array.

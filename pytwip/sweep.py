@@ -14,6 +14,7 @@ trajectories to run, how many runs, which parameters vary and how::
     batch_size = 250              # optional: vehicles per batch (one task of the engine)
     log_every = 4                 # optional: log decimation of the metrics (ticks)
     plant_rate_hz = 200.0         # optional: the plant's RK4 rate (default run_batch's; docs/performance.md)
+    plant_lag = "exact"           # optional: motor lag exact at the RK4 stages, or "step" (run_sil's)
 
     [fixed]                       # optional constant overrides
     "act.lag_s" = 0.015
@@ -76,7 +77,7 @@ import numpy as np
 DISTS = ("uniform", "normal", "choice", "grid")
 ENGINES = ("local", "dask")
 STUDY_KEYS = {"name", "profile", "controllers", "trajectories", "runs", "seed", "duration_s",
-              "batch_size", "log_every", "plant_rate_hz"}
+              "batch_size", "log_every", "plant_rate_hz", "plant_lag"}
 #: metric columns of the result file (hil_sim.batch.batch_metrics)
 METRIC_COLUMNS = ("success", "diverged", "diverged_at_s", "arm_failed", "tilt_settling_s",
                   "tilt_settling_1p5deg_s", "ex_settling_s", "ey_settling_s", "rms_x_m", "rms_y_m",
@@ -109,6 +110,7 @@ class Study:
     batch_size: int
     log_every: int
     plant_rate_hz: float = 200.0
+    plant_lag: str = "exact"
     fixed: Dict[str, float] = field(default_factory=dict)
     vary: List[Vary] = field(default_factory=list)
     source: Optional[str] = None
@@ -252,6 +254,9 @@ def parse_study(text: str, source: Optional[str] = None) -> Study:
     prate = _num("[study] plant_rate_hz", st.get("plant_rate_hz", 200.0))
     if not 100.0 <= prate <= 10000.0:
         raise StudyError("[study] plant_rate_hz must be within 100..10000 Hz")
+    plag = st.get("plant_lag", "exact")
+    if plag not in ("exact", "step"):
+        raise StudyError(f"[study] plant_lag must be \"exact\" or \"step\", got {plag!r}")
     fixed = doc.get("fixed", {})
     if not isinstance(fixed, dict):
         raise StudyError("[fixed] must be a table NAME = value")
@@ -276,7 +281,8 @@ def parse_study(text: str, source: Optional[str] = None) -> Study:
     study = Study(name=str(st.get("name", Path(source).stem if source else "study")),
                   profile=profile, controllers=list(ctrls), trajectories=list(trajs), runs=runs,
                   seed=seed, duration_s=dur, batch_size=posint("batch_size", 250),
-                  log_every=posint("log_every", 4), plant_rate_hz=prate, fixed=fixed_clean,
+                  log_every=posint("log_every", 4), plant_rate_hz=prate, plant_lag=plag,
+                  fixed=fixed_clean,
                   vary=vary, source=source)
     expand(study)          # draws every value and checks it before anything runs
     return study
@@ -384,6 +390,8 @@ def make_tasks(study: Study, cols: Dict[str, np.ndarray]) -> List[dict]:
                 tasks.append({"ctrl": c, "traj": t, "profile": study.profile,
                               "duration_s": study.duration_s, "log_every": study.log_every,
                               "plant_rate_hz": study.plant_rate_hz,
+        "plant_lag": study.plant_lag,
+                              "plant_lag": study.plant_lag,
                               "runs": sel, "seeds": cols["seed"][sel], "plant": plant,
                               "sensor": sensor, "params": params})
     return tasks
@@ -397,7 +405,8 @@ def run_task(task: dict) -> dict:
     res = run_batch(task["traj"], task["ctrl"], seeds=task["seeds"], duration_s=task["duration_s"],
                     profile=task["profile"], plant=task["plant"], sensor=task["sensor"],
                     params=task["params"], log_every=task["log_every"],
-                    plant_rate_hz=task.get("plant_rate_hz", 200.0))
+                    plant_rate_hz=task.get("plant_rate_hz", 200.0),
+                    plant_lag=task.get("plant_lag", "exact"))
     m = res.metrics
     out = {k: np.asarray(m[k]) for k in METRIC_COLUMNS if k in m}
     out["success"] = ~(np.asarray(m["diverged"]) | np.asarray(m["arm_failed"]))

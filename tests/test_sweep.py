@@ -96,6 +96,7 @@ BAD = [
     ("[study]\nruns=1\n[fixed]\nm=2.0\n[vary.m]\ndist='uniform'\nlow=1\nhigh=2", "both fixed"),
     ("[study]\nruns=1\n[extra]\na=1", "unknown top-level"),
     ("[study]\nruns=1\nplant_rate_hz=50", "plant_rate_hz"),
+    ("[study]\nruns=1\nplant_lag=\"held\"", "plant_lag"),
 ]
 
 
