@@ -5,6 +5,45 @@
 #include "twip_sim.h"
 #include "simcore.h"
 
+/* Vehicle i's plant constants (rows of consts) and state (column i of state). */
+static void load_vehicle(const double *consts, const double *state, unsigned int n, unsigned int i,
+                         twip_sim_plant_t *k, double *st)
+{
+  k->l_m = consts[TWIP_SIM_L * n + i];
+  k->r_m = consts[TWIP_SIM_R * n + i];
+  k->d_m = consts[TWIP_SIM_D * n + i];
+  k->g_mps2 = consts[TWIP_SIM_G * n + i];
+  k->P = consts[TWIP_SIM_P * n + i];
+  k->Q = consts[TWIP_SIM_Q * n + i];
+  k->alpha = consts[TWIP_SIM_ALPHA * n + i];
+  k->PQ = consts[TWIP_SIM_PQ * n + i];
+  k->ml = consts[TWIP_SIM_ML * n + i];
+  k->ml2 = consts[TWIP_SIM_ML2 * n + i];
+  k->m2l2 = consts[TWIP_SIM_M2L2 * n + i];
+  for (unsigned int j = 0; j < 9; j++) {
+    st[j] = state[j * n + i];
+  }
+}
+
+
+/* Vehicle i's state and motor torques back, and its accelerations at the new
+ * state with the last torques. */
+static void store_vehicle(const twip_sim_plant_t *k, const double *st, double yl, double yr,
+                          unsigned int n, unsigned int i, double *state, double *y_act,
+                          double *acc_out)
+{
+  double acc[3];
+  for (unsigned int j = 0; j < 9; j++) {
+    state[j * n + i] = st[j];
+  }
+  y_act[i] = yl;
+  y_act[n + i] = yr;
+  twip_sim_acc(k, st[4], st[5], st[6], yl + yr, yr - yl, acc);
+  acc_out[i] = acc[0];
+  acc_out[n + i] = acc[1];
+  acc_out[2 * n + i] = acc[2];
+}
+
 void twip_sim_plant_step(double *state, const double *cmd, double *y_act, const double *a_lag,
                          const double *consts, unsigned int n, double h, unsigned int substeps,
                          double *acc_out)
@@ -13,21 +52,8 @@ void twip_sim_plant_step(double *state, const double *cmd, double *y_act, const 
     /* the single-run core's plant (simcore.c: the one C copy of
      * hil_sim.plant.Plant's equations and RK4), per vehicle */
     twip_sim_plant_t k;
-    double st[9], acc[3];
-    k.l_m = consts[TWIP_SIM_L * n + i];
-    k.r_m = consts[TWIP_SIM_R * n + i];
-    k.d_m = consts[TWIP_SIM_D * n + i];
-    k.g_mps2 = consts[TWIP_SIM_G * n + i];
-    k.P = consts[TWIP_SIM_P * n + i];
-    k.Q = consts[TWIP_SIM_Q * n + i];
-    k.alpha = consts[TWIP_SIM_ALPHA * n + i];
-    k.PQ = consts[TWIP_SIM_PQ * n + i];
-    k.ml = consts[TWIP_SIM_ML * n + i];
-    k.ml2 = consts[TWIP_SIM_ML2 * n + i];
-    k.m2l2 = consts[TWIP_SIM_M2L2 * n + i];
-    for (unsigned int j = 0; j < 9; j++) {
-      st[j] = state[j * n + i];
-    }
+    double st[9];
+    load_vehicle(consts, state, n, i, &k, st);
     double yl = y_act[i], yr = y_act[n + i];
     const double cl = cmd[i], cr = cmd[n + i];
     const double a = a_lag[i];
@@ -41,15 +67,7 @@ void twip_sim_plant_step(double *state, const double *cmd, double *y_act, const 
       }
       twip_sim_rk4(&k, st, yl + yr, yr - yl, h);
     }
-    for (unsigned int j = 0; j < 9; j++) {
-      state[j * n + i] = st[j];
-    }
-    y_act[i] = yl;
-    y_act[n + i] = yr;
-    twip_sim_acc(&k, st[4], st[5], st[6], yl + yr, yr - yl, acc);
-    acc_out[i] = acc[0];
-    acc_out[n + i] = acc[1];
-    acc_out[2 * n + i] = acc[2];
+    store_vehicle(&k, st, yl, yr, n, i, state, y_act, acc_out);
   }
 }
 
@@ -59,21 +77,8 @@ void twip_sim_plant_step_exact(double *state, const double *cmd, double *y_act,
 {
   for (unsigned int i = 0; i < n; i++) {
     twip_sim_plant_t k;
-    double st[9], acc[3];
-    k.l_m = consts[TWIP_SIM_L * n + i];
-    k.r_m = consts[TWIP_SIM_R * n + i];
-    k.d_m = consts[TWIP_SIM_D * n + i];
-    k.g_mps2 = consts[TWIP_SIM_G * n + i];
-    k.P = consts[TWIP_SIM_P * n + i];
-    k.Q = consts[TWIP_SIM_Q * n + i];
-    k.alpha = consts[TWIP_SIM_ALPHA * n + i];
-    k.PQ = consts[TWIP_SIM_PQ * n + i];
-    k.ml = consts[TWIP_SIM_ML * n + i];
-    k.ml2 = consts[TWIP_SIM_ML2 * n + i];
-    k.m2l2 = consts[TWIP_SIM_M2L2 * n + i];
-    for (unsigned int j = 0; j < 9; j++) {
-      st[j] = state[j * n + i];
-    }
+    double st[9];
+    load_vehicle(consts, state, n, i, &k, st);
     double yl = y_act[i], yr = y_act[n + i];
     const double cl = cmd[i], cr = cmd[n + i];
     const double eh = e_half[i], ef = e_full[i];
@@ -98,15 +103,7 @@ void twip_sim_plant_step_exact(double *state, const double *cmd, double *y_act,
         yr = r4;
       }
     }
-    for (unsigned int j = 0; j < 9; j++) {
-      state[j * n + i] = st[j];
-    }
-    y_act[i] = yl;
-    y_act[n + i] = yr;
-    twip_sim_acc(&k, st[4], st[5], st[6], yl + yr, yr - yl, acc);
-    acc_out[i] = acc[0];
-    acc_out[n + i] = acc[1];
-    acc_out[2 * n + i] = acc[2];
+    store_vehicle(&k, st, yl, yr, n, i, state, y_act, acc_out);
   }
 }
 
