@@ -280,4 +280,6 @@ def test_tick_driver_runs_under_callgrind(tmp_path):
     assert counts["typical"] < counts["mavlink"] < counts["combined"] < counts["worst"]
     assert counts["uwb4"] < counts["combined"]
     assert counts["typical"] <= tc.BUDGETS["typical_instr"]
-    assert max(counts[k] for k in ("uwb1", "uwb4", "mavlink", "combined")) <= tc.BUDGETS["worst_instr"]
+    assert max(counts[k] for k in ("uwb1", "uwb4", "mavlink", "combined", "worst")) <= tc.BUDGETS["worst_instr"]
+    # signed: the same ticks with a key installed cost more (a SHA-256 per frame in and out)
+    assert counts["combined"] < counts["keyed_combined"] and counts["worst"] < counts["keyed_worst"]

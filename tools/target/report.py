@@ -249,6 +249,15 @@ def callgrind(rep: Report, a, budgets) -> None:
              counts["worst"], budgets["worst_instr"], "instr")
     worst = max(counts[k] for k in ("typical", "uwb1", "uwb4", "mavlink", "combined", "worst"))
     rep.line("worst of these ticks", worst, budgets["worst_instr"], "instr")
+    # With a signing key installed every received frame is checked and every
+    # sent frame signed (SHA-256, ~10,000 host instructions each, in the tick):
+    # measured and printed against the same budget, NOT gated -- over it today
+    # (docs/target.md, "Keyed ticks"; the fix is to move the signing out of the tick).
+    for k, label in (("keyed_combined", "keyed (signed): PARAM_SET + telemetry + 4 ranges"),
+                     ("keyed_worst", "keyed (signed): the flood + 4 ranges")):
+        v = counts[k]
+        verdict = "OK" if v <= budgets["worst_instr"] else "OVER BUDGET (not gated: docs/target.md)"
+        print(f"  {label:<44} {v:>10} instr  budget {budgets['worst_instr']:>8} instr  {verdict}")
     print("  driver (tools/target/tickbench.c), per measured tick:")
     for line in counts["driver_log"]:
         print("    " + line)
@@ -267,7 +276,8 @@ def tickbench_counts(exe: Path) -> dict:
             trig = tc.callgrind_trigger(text)
             if trig.startswith("Client Request:"):
                 counts[trig.split(":", 1)[1].strip()] = tc.callgrind_total(text)
-        missing = {"typical", "uwb1", "uwb4", "mavlink", "combined", "worst"} - set(counts)
+        missing = {"typical", "uwb1", "uwb4", "mavlink", "combined", "worst",
+                   "keyed_combined", "keyed_worst"} - set(counts)
         if missing:
             raise SystemExit(f"tickbench: no callgrind dump for {sorted(missing)}")
         counts["driver_log"] = p.stdout.strip().splitlines()

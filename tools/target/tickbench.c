@@ -167,8 +167,17 @@ static twip_outputs_t g_out;
 static uint32_t g_tick;
 
 /* one unmeasured tick (uwb: all four anchors' ranges new) */
+/* the UART drains the TX queue between ticks, as the board's USART2 does */
+static void drain_tx(twip_fw_t *fw)
+{
+  static uint8_t sink[256];
+  while (twip_link_tx(fw, sink, (uint32_t)sizeof sink) > 0u) {
+  }
+}
+
 static void plain_tick(twip_fw_t *fw, bool uwb)
 {
+  drain_tx(fw);
   g_in.tick = ++g_tick;
   g_in.imu_ok = 1u;
   still_burst(fw, g_in.imu_burst);
@@ -185,6 +194,11 @@ static int fail(const char *what)
 }
 
 /* PARAM_SET TEL_ATT_HZ frame from the GCS (sysid 255); returns its length */
+/* the ground station's signing state for the keyed scenarios (NULL: unsigned) */
+static mavlink_signing_t g_gcs_signing;
+static const uint8_t k_key[32] = {0x54, 0x57, 0x49, 0x50, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12,
+                                  13, 14, 15, 16, 17, 18, 19, 20, 21, 22, 23, 24, 25, 26, 27, 28};
+
 static uint16_t param_set_frame(uint8_t *buf, uint8_t seq, float value)
 {
   mavlink_message_t msg;
@@ -233,6 +247,7 @@ static void measured(const char *name, uint32_t k, uint8_t uwb_mask, const uint8
   for (uint32_t i = 1; i < k; i++) {
     plain_tick(&g_work, false);
   }
+  drain_tx(&g_work);
   if (n_rx > 0u) {
     (void)twip_link_rx(&g_work, rx, n_rx);
   }
@@ -246,13 +261,20 @@ static void measured(const char *name, uint32_t k, uint8_t uwb_mask, const uint8
   MEASURE_END(name);
 }
 
-static int bench(void)
+/* g_base booted, armed and in TRACK; keyed: a signing key installed over the
+ * wired path before arming (every link frame then signed and checked) */
+static int boot_base(bool keyed)
 {
   static fake_mpu_t mpu;
   twip_cfg_t cfg;
   twip_cfg_defaults(&cfg);
+  memset(&mpu, 0, sizeof mpu);
+  g_tick = 0u;
   if (twip_init(&g_base, &cfg) != TWIP_OK) {
     return fail("twip_init failed");
+  }
+  if (keyed && twip_link_set_key(&g_base, k_key, 32u, 1000000u) != TWIP_OK) {
+    return fail("twip_link_set_key refused");
   }
   float x, y, d;
   if (twip_get_start_pose(&g_base, &x, &y, &d) != TWIP_OK) {
@@ -294,17 +316,61 @@ static int bench(void)
     return fail("left TRACK");
   }
   g_base_tick = g_tick;
+  return 0;
+}
+
+/* one measured scenario and its sanity check (mode, status, frames acted on) */
+static int scenario(const char *name, uint32_t k, uint8_t uwb, const uint8_t *rx, uint32_t n_rx,
+                    uint32_t want_frames_in)
+{
+  const uint32_t handled0 = g_base.link.stats.rx_handled;
+  measured(name, k, uwb, rx, n_rx);
+  twip_link_stats_t st;
+  (void)twip_link_get_stats(&g_work, &st);
+  const uint32_t handled = st.rx_handled - handled0;
+  const bool ok = g_out.mode == TWIP_MODE_TRACK && g_out.status == TWIP_OK && handled == want_frames_in;
+  out_str(name);
+  out_str(": tick ");
+  out_u32(g_in.tick);
+  out_str(", rx ");
+  out_u32(n_rx);
+  out_str(" bytes, frames handled ");
+  out_u32(handled);
+  out_str(", tx queued ");
+  out_u32(st.tx_frames - g_tx0);
+  out_str(" frames, uwb mask ");
+  out_u32(uwb);
+  out_str(", fix ");
+  out_u32((g_out.flags & TWIP_FLAG_UWB_FIX) != 0u);
+  out_str(ok ? ", as expected\n" : ", UNEXPECTED\n");
+  return ok ? 0 : 1;
+}
+
+/* the flood: PARAM_SETs filling LINK_RX_BUDGET */
+static uint32_t flood_frames(uint8_t *flood, uint32_t n_one, uint32_t *n_frames)
+{
+  uint32_t n_flood = 0;
+  *n_frames = 0;
+  const uint32_t budget = g_base.cfg.link.rx_budget;
+  while (n_flood + n_one <= budget) {
+    n_flood += param_set_frame(flood + n_flood, (uint8_t)(1u + *n_frames), 10.0f + (float)(*n_frames % 5u));
+    (*n_frames)++;
+  }
+  return n_flood;
+}
+
+static int bench(void)
+{
+  if (boot_base(false) != 0) {
+    return 1;
+  }
 
   /* the link frames */
   static uint8_t one[MAVLINK_MAX_PACKET_LEN];
   const uint16_t n_one = param_set_frame(one, 0u, 12.0f);
   static uint8_t flood[TWIP_LINK_RX_BUF];
-  uint32_t n_flood = 0, n_frames = 0;
-  const uint32_t budget = g_base.cfg.link.rx_budget;
-  while (n_flood + n_one <= budget) {
-    n_flood += param_set_frame(flood + n_flood, (uint8_t)(1u + n_frames), 10.0f + (float)(n_frames % 5u));
-    n_frames++;
-  }
+  uint32_t n_frames = 0;
+  const uint32_t n_flood = flood_frames(flood, n_one, &n_frames);
 
   const uint32_t k_quiet = probe_tick(false);
   const uint32_t k_tel = probe_tick(true);
@@ -330,30 +396,34 @@ static int bench(void)
      (n_frames < g_base.cfg.link.rx_frames_max) ? n_frames : g_base.cfg.link.rx_frames_max},
   };
   for (size_t i = 0; i < sizeof sc / sizeof sc[0]; i++) {
-    const uint32_t handled0 = g_base.link.stats.rx_handled;
-    measured(sc[i].name, sc[i].k, sc[i].uwb, sc[i].rx, sc[i].n_rx);
-    twip_link_stats_t st;
-    (void)twip_link_get_stats(&g_work, &st);
-    const uint32_t handled = st.rx_handled - handled0;
-    const bool ok = g_out.mode == TWIP_MODE_TRACK && g_out.status == TWIP_OK && handled == sc[i].want_frames_in;
-    out_str(sc[i].name);
-    out_str(": tick ");
-    out_u32(g_in.tick);
-    out_str(", rx ");
-    out_u32(sc[i].n_rx);
-    out_str(" bytes, frames handled ");
-    out_u32(handled);
-    out_str(", tx queued ");
-    out_u32(st.tx_frames - g_tx0);
-    out_str(" frames, uwb mask ");
-    out_u32(sc[i].uwb);
-    out_str(", fix ");
-    out_u32((g_out.flags & TWIP_FLAG_UWB_FIX) != 0u);
-    out_str(ok ? ", as expected\n" : ", UNEXPECTED\n");
-    if (!ok) {
-      rc = 1;
-    }
+    rc |= scenario(sc[i].name, sc[i].k, sc[i].uwb, sc[i].rx, sc[i].n_rx, sc[i].want_frames_in);
   }
+
+  /* keyed: the same frame and flood ticks with a signing key installed, every
+   * frame signed by the ground station (checked by the firmware) and every
+   * frame the firmware sends signed */
+  if (boot_base(true) != 0) {
+    return 1;
+  }
+  memset(&g_gcs_signing, 0, sizeof g_gcs_signing);
+  g_gcs_signing.flags = MAVLINK_SIGNING_FLAG_SIGN_OUTGOING;
+  g_gcs_signing.link_id = 0u;
+  g_gcs_signing.timestamp = twip_link_sign_timestamp(&g_base) + 1000u;
+  memcpy(g_gcs_signing.secret_key, k_key, sizeof k_key);
+  mavlink_get_channel_status(MAVLINK_COMM_0)->signing = &g_gcs_signing;
+  static uint8_t one_k[MAVLINK_MAX_PACKET_LEN];
+  static uint8_t flood_k[TWIP_LINK_RX_BUF];
+  const uint16_t n_one_k = param_set_frame(one_k, 0u, 12.0f);
+  uint32_t n_frames_k = 0;
+  const uint32_t n_flood_k = flood_frames(flood_k, n_one_k, &n_frames_k);
+  mavlink_get_channel_status(MAVLINK_COMM_0)->signing = NULL;
+  const uint32_t k_tel_k = probe_tick(true);
+  if (k_tel_k == 0u) {
+    return fail("no telemetry tick found (keyed)");
+  }
+  const uint32_t fmax = g_base.cfg.link.rx_frames_max;
+  rc |= scenario("keyed_combined", k_tel_k, 0xFu, one_k, n_one_k, 1u);
+  rc |= scenario("keyed_worst", k_tel_k, 0xFu, flood_k, n_flood_k, (n_frames_k < fmax) ? n_frames_k : fmax);
   return rc;
 }
 
