@@ -8,10 +8,14 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def test_bench_json_prints_the_keys():
+def test_bench_json_prints_the_keys(tmp_path):
+    # the pytwip this test imported (installed, or the in-place build), not
+    # whatever a working directory would shadow it with
+    import pytwip
+    where = str(Path(pytwip.__file__).resolve().parents[1])
     p = subprocess.run([sys.executable, "-m", "pytwip.cli", "bench", "--json", "--repeat", "1",
-                        "--traj", "circle"], cwd=ROOT, capture_output=True, text=True,
-                       env={**__import__("os").environ, "PYTHONPATH": str(ROOT)})
+                        "--traj", "circle"], cwd=tmp_path, capture_output=True, text=True,
+                       env={**__import__("os").environ, "PYTHONPATH": where})
     assert p.returncode == 0, p.stderr
     b = json.loads(p.stdout)
     for key in ("rtf_hexagon", "batch_rtf", "python_ref_ratio", "rtf", "end_to_end_s", "tick_us",

@@ -146,8 +146,13 @@ def test_the_varied_parameters_reach_the_runs():
     assert np.all(r["peak_tau_l_nm"][~low] > 0.05)
 
 
-def test_sweep_on_a_dask_local_cluster():
+def test_sweep_on_a_dask_local_cluster(tmp_path, monkeypatch):
     pytest.importorskip("distributed")
+    # the cluster's worker processes import the pytwip this test imported (not a
+    # source tree without its compiled extension in the working directory)
+    import pytwip
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setenv("PYTHONPATH", str(Path(pytwip.__file__).resolve().parents[1]))
     text = TINY.replace("runs = 3", "runs = 1")
     local = run_sweep(parse_study(text), workers=1, plots=False)
     dask = run_sweep(parse_study(text), engine="dask", workers=2, plots=False)
