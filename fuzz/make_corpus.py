@@ -15,7 +15,10 @@ import hashlib
 import sys
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+try:  # the installed pytwip, or (an in-place build) the checkout's; never shadow an install
+    import pytwip  # noqa: F401
+except ImportError:
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from pytwip import badframes as bf  # noqa: E402
 

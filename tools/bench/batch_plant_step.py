@@ -33,7 +33,10 @@ from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
+try:  # the installed pytwip, or (an in-place build) the checkout's; never shadow an install
+    import pytwip  # noqa: F401
+except ImportError:
+    sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 
 CONFIGS = {                      # name: (plant_rate_hz, plant_lag)
     "1k step (run_sil)": (1000.0, "step"),

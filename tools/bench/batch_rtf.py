@@ -25,7 +25,10 @@ import os
 import sys
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
+try:  # the installed pytwip, or (an in-place build) the checkout's; never shadow an install
+    import pytwip  # noqa: F401
+except ImportError:
+    sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 
 PARTS = ("firmware", "plant", "sensors", "actuators", "logging")
 
