@@ -570,6 +570,22 @@ static void put_surfaces(const twip_control_t *n, const surf_t *sf, twip_control
   o->theta_ref_rad = -sf->us / n->cfg.c3;
 }
 
+/* Torques of a sliding-mode law from its reaching terms w1, w2 (u = (w - phi)/b),
+ * allocated and written to o with the surfaces; shared by S and 2S. */
+static twip_status_t reach(twip_control_t *n, const surf_t *sf, float w1, float w2,
+                           twip_control_out_t *o, float *tau_w_cmd, float *tau_v_cmd, alloc_t *a)
+{
+  *tau_w_cmd = (w1 - sf->phi1) / sf->b1;
+  *tau_v_cmd = (w2 - sf->phi2) / sf->b2;
+  if (!twip_isfinite(*tau_w_cmd) || !twip_isfinite(*tau_v_cmd)) {
+    return TWIP_ERR_DEGENERATE;
+  }
+  *a = allocate(*tau_v_cmd, *tau_w_cmd, n->cfg.tau_wheel_max_nm);
+  put_alloc(n, a, o);
+  put_surfaces(n, sf, o);
+  return TWIP_OK;
+}
+
 /* Inner 2S loop on a working copy n (derivative filter already updated). */
 static twip_status_t inner_2s(twip_control_t *n, const twip_state_t *est,
                               twip_control_out_t *o)
@@ -578,14 +594,12 @@ static twip_status_t inner_2s(twip_control_t *n, const twip_state_t *est,
   const surf_t sf = surfaces(n, est);
   const float w1 = sta_w_term(sf.s1, n->k1_w, &c->sta_w, n->z_w);
   const float w2 = sta_w_term(sf.s2, n->k1_v, &c->sta_v, n->z_v);
-  const float tau_w_cmd = (w1 - sf.phi1) / sf.b1;
-  const float tau_v_cmd = (w2 - sf.phi2) / sf.b2;
-  if (!twip_isfinite(tau_w_cmd) || !twip_isfinite(tau_v_cmd)) {
-    return TWIP_ERR_DEGENERATE;
+  float tau_w_cmd, tau_v_cmd;
+  alloc_t a;
+  const twip_status_t st = reach(n, &sf, w1, w2, o, &tau_w_cmd, &tau_v_cmd, &a);
+  if (st != TWIP_OK) {
+    return st;
   }
-  const alloc_t a = allocate(tau_v_cmd, tau_w_cmd, c->tau_wheel_max_nm);
-  put_alloc(n, &a, o);
-  put_surfaces(n, &sf, o);
   o->k1_w = n->k1_w;
   o->k1_v = n->k1_v;
   o->z_w = n->z_w;
@@ -612,14 +626,12 @@ static twip_status_t inner_s(twip_control_t *n, const twip_state_t *est, twip_co
   const surf_t sf = surfaces(n, est);
   const float w1 = -c->s_k1_radps2 * sat_bl(sf.s1, c->s_phi1_radps);
   const float w2 = -c->s_k2_radps2 * sat_bl(sf.s2, c->s_phi2_radps);
-  const float tau_w_cmd = (w1 - sf.phi1) / sf.b1;
-  const float tau_v_cmd = (w2 - sf.phi2) / sf.b2;
-  if (!twip_isfinite(tau_w_cmd) || !twip_isfinite(tau_v_cmd)) {
-    return TWIP_ERR_DEGENERATE;
+  float tau_w_cmd, tau_v_cmd;
+  alloc_t a;
+  const twip_status_t st = reach(n, &sf, w1, w2, o, &tau_w_cmd, &tau_v_cmd, &a);
+  if (st != TWIP_OK) {
+    return st;
   }
-  const alloc_t a = allocate(tau_v_cmd, tau_w_cmd, c->tau_wheel_max_nm);
-  put_alloc(n, &a, o);
-  put_surfaces(n, &sf, o);
   surface_integrators(n, &sf, &a);
   return TWIP_OK;
 }
