@@ -23,7 +23,9 @@ OTHER = bytes(range(200, 232))
 #: counters that move with any traffic (bytes, telemetry), left out of exact comparisons
 NOISE = {"rx_bytes", "rx_parsed_bytes", "tx_frames", "tx_bytes", "tx_pending_bytes",
          "max_tick_parsed_bytes", "last_tick_parsed_bytes", "param_values_sent", "gcs_hb_age_s",
-         "failsafe", "enabled", "keyed", "gcs_seen"}
+         "failsafe", "enabled", "keyed", "gcs_seen",
+         # the time-sliced signature work (its own tests below)
+         "sig_blocks", "sig_tx_pending", "sig_rx_pending", "sig_tx_wait_ticks_max", "sig_rx_wait_ticks_max"}
 
 
 def make(key=None, ticks=300, timestamp=0):
@@ -45,11 +47,12 @@ def run(fw, data, ticks=None):
     assert fw.link_rx(data) == len(data)
     if ticks is not None:
         hold_upright(fw, ticks)
-    else:   # until the RX ring is empty (LINK_RX_FRAMES frames per tick), then one more
-        for _ in range(len(data) + 2):
+    else:   # until the RX ring is empty (LINK_RX_FRAMES frames per tick) and the
+        # last signed frame is checked (LINK_SIG_BLOCKS per tick), then one more
+        for _ in range(8 * len(data) + 2):
             hold_upright(fw, 1)
             st = fw.link_stats()
-            if st["rx_parsed_bytes"] - s0["rx_parsed_bytes"] >= len(data):
+            if st["rx_parsed_bytes"] - s0["rx_parsed_bytes"] >= len(data) and not st["sig_rx_pending"]:
                 break
         hold_upright(fw, 1)
     return delta(fw, s0)
@@ -233,9 +236,10 @@ FACTORY = {
 
 
 def _signed(d):
-    """The keyed reaction of a factory input whose good frames are now signed."""
+    """The keyed reaction of a factory input whose good frames are now signed
+    (an over-length frame is refused before its signature is checked)."""
     out = dict(d)
-    ok = d.get("rx_frames", 0) + d.get("drop_bad_length", 0)
+    ok = d.get("rx_frames", 0)
     if ok:
         out["sig_ok"] = ok
     return out
@@ -330,7 +334,12 @@ def _mutants(rng, frames, n):
 def _fw_valid(fw, data, keyed):
     s0 = fw.link_stats()
     fw.link_rx(data + bytes(300))
-    hold_upright(fw, 3)
+    for _ in range(40):   # until parsed and the check (LINK_SIG_BLOCKS per tick) is done
+        hold_upright(fw, 1)
+        s1 = fw.link_stats()
+        if s1["rx_parsed_bytes"] - s0["rx_parsed_bytes"] >= len(data) + 300 and not s1["sig_rx_pending"]:
+            break
+    hold_upright(fw, 1)
     s1 = fw.link_stats()
     return (s1["sig_ok"] - s0["sig_ok"]) if keyed else (s1["rx_frames"] - s0["rx_frames"])
 
@@ -482,7 +491,12 @@ def test_only_valid_signed_commands_change_anything(acts):
                 data = bytes(f)
         arm_ok = lib.twip_arm_check(fw._fw) == 0
         fw.link_rx(data)
-        feed(fw, tilted(0.0), 2 + len(data) // 128)
+        feed(fw, tilted(0.0), 2)
+        for _ in range(len(data) + 8):   # a signed frame is checked over a few ticks
+            st = fw.link_stats()
+            if st["rx_parsed_bytes"] - s0["rx_parsed_bytes"] >= len(data) and not st["sig_rx_pending"]:
+                break
+            feed(fw, tilted(0.0), 1)
         after = snapshot(fw)
         s1 = fw.link_stats()
         assert s1["rx_parsed_bytes"] - s0["rx_parsed_bytes"] == len(data)

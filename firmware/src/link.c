@@ -11,14 +11,20 @@
  * are declared here and deliberately never defined, so any use of a
  * channel-indexed helper fails to link.
  *
- * Signing (docs/security.md) is the generated library's own: one
- * mavlink_signing_t and one bounded mavlink_signing_streams_t per firmware
- * object, inside the opaque state block; its SHA-256 is the generated one. The
- * status structs point at them only while a key is installed, and the
- * pointers are re-set before every use (the object may have been moved).
- * No accept-unsigned callback is installed: while keyed the parser reports
- * every unsigned frame as BAD_SIGNATURE, and frame_done() applies the
- * allow-list itself, so an allow-listed message can never pass as signed.
+ * Signing (docs/security.md) is MAVLink 2's, with the generated library's
+ * SHA-256 (mavlink_sha256.h), one mavlink_signing_t (key, our timestamp) and
+ * one bounded mavlink_signing_streams_t per firmware object, inside the opaque
+ * state block. The hashing is time-sliced: the generated parser and packer
+ * never sign or check (their status structs have no signing pointer); a
+ * received signed frame waits, the parser paused, while at most
+ * LINK_SIG_BLOCKS SHA-256 compressions per tick check it, and a frame we send
+ * is queued with its link id and timestamp set and its 6 signature bytes
+ * pending, not drainable until the same per-tick budget has hashed it. One
+ * SHA-256 of a frame is 2..5 compressions of ~5,000 host instructions each, so
+ * a whole signature inside one tick would break the tick's cycle budget
+ * (docs/target.md). sig_step() follows mavlink_sha256_final_48()'s padding and
+ * sig_check_streams() mavlink_signature_check()'s replay rules exactly; the
+ * SHA-256 compression itself is the generated mavlink_sha256_calc().
  */
 #include "twip/twip.h"
 
@@ -30,6 +36,7 @@
 const twip_link_cfg_t twip_link_cfg_default = {
   .rx_budget = 256u,
   .rx_frames_max = 2u,
+  .sig_blocks = 1u,
   .param_hz = 20.0f,
   .tel_att_hz = 10.0f,
   .tel_pos_hz = 5.0f,
@@ -61,7 +68,7 @@ twip_status_t twip_link_cfg_check(const twip_link_cfg_t *c)
     }
   }
   if (c->rx_budget < 16u || c->rx_budget > TWIP_LINK_RX_BUF || c->rx_frames_max < 1u ||
-      c->rx_frames_max > 32u || !in_range(c->param_hz, 1.0f, 200.0f) ||
+      c->rx_frames_max > 32u || c->sig_blocks < 1u || c->sig_blocks > 16u || !in_range(c->param_hz, 1.0f, 200.0f) ||
       !in_range(c->tel_att_hz, 0.0f, 50.0f) || !in_range(c->tel_pos_hz, 0.0f, 50.0f) ||
       !in_range(c->tel_sys_hz, 0.0f, 10.0f) || !in_range(c->tel_trk_hz, 0.0f, 50.0f) ||
       !in_range(c->fs_hold_s, 0.5f, 60.0f) || !in_range(c->fs_stop_s, 1.0f, 600.0f) ||
@@ -121,7 +128,10 @@ uint32_t twip_link_tx(twip_fw_t *fw, uint8_t *buf, uint32_t cap)
     return 0u;
   }
   twip_link_t *l = &fw->link;
-  const uint32_t n = (cap < l->tx_count) ? cap : l->tx_count;
+  /* whole frames only, and only those signed already (the last tx_hold bytes
+   * are frames still waiting for their signature while keyed) */
+  const uint32_t ready = l->tx_count - l->tx_hold;
+  const uint32_t n = (cap < ready) ? cap : ready;
   for (uint32_t i = 0; i < n; i++) {
     buf[i] = l->tx_buf[l->tx_head];
     l->tx_head = (l->tx_head + 1u) % TWIP_LINK_TX_BUF;
@@ -219,6 +229,19 @@ mavlink_status_t *mavlink_get_channel_status(uint8_t chan);
 mavlink_message_t *mavlink_get_channel_buffer(uint8_t chan);
 #include <mavlink/twip/mavlink.h>
 
+/* One time-sliced SHA-256: the key, then `total - 32` bytes of a frame (the
+ * header from the magic byte, the payload, the CRC, and the signature's link
+ * id and timestamp: MAVLink 2's signature input). */
+typedef struct {
+  mavlink_sha256_ctx sha;
+  uint16_t total;   /* bytes to hash */
+  uint16_t fed;     /* bytes fed so far */
+  uint8_t stage;    /* SIG_IDLE, SIG_FEED, SIG_LENGTH */
+  uint8_t out[6];   /* the 48-bit signature, once done */
+} sig_job_t;
+
+enum { SIG_IDLE = 0, SIG_FEED = 1, SIG_LENGTH = 2 };
+
 /* The MAVLink state kept in twip_link_t.mav (opaque in the public header). */
 typedef struct {
   mavlink_status_t rx_status;
@@ -227,9 +250,18 @@ typedef struct {
   mavlink_status_t tx_status;  /* TX sequence number (signing pointer while keyed) */
   mavlink_message_t tx_msg;
   uint8_t tx_frame[MAVLINK_MAX_PACKET_LEN];
-  mavlink_signing_t signing;   /* key, our timestamp, SIGN_OUTGOING; no callback */
+  mavlink_signing_t signing;   /* key, our timestamp, link id 0; never given to the generated code */
   mavlink_signing_streams_t streams; /* replay protection, TWIP_LINK_SIGN_STREAMS entries */
   uint32_t sign_tick;          /* tick up to which the timestamp was advanced */
+  sig_job_t rx_job;            /* the check of rx_msg while rx_pending */
+  sig_job_t tx_job;            /* the signature of the oldest frame awaiting one */
+  uint16_t sign_len[TWIP_LINK_SIGN_QUEUE];  /* whole lengths of the frames awaiting a signature */
+  uint32_t sign_queued[TWIP_LINK_SIGN_QUEUE]; /* tick each was queued on */
+  uint32_t rx_pending_tick;    /* tick rx_msg was parsed on */
+  uint8_t sign_head;           /* oldest entry of sign_len */
+  uint8_t sign_n;              /* entries in sign_len */
+  uint8_t rx_pending;          /* 1: rx_msg is a signed frame awaiting its check (parser paused) */
+  uint8_t turn_tx;             /* round robin between the RX check and TX signing */
   uint8_t keyed;               /* 1: a key is installed, signing required */
 } mav_state_t;
 
@@ -278,19 +310,20 @@ static bool twip_link_keyed(const twip_link_t *l)
   return cmav(l)->keyed != 0u;
 }
 
-/* Point the parser and the packer at our signing state while keyed (NULL in
- * the factory state: unsigned TX, signed RX frames reach frame_done() unchecked
- * and are dropped there). Called before every parse or pack. */
+/* The generated parser and packer never sign or check (link.c does, time-
+ * sliced): their status structs carry no signing pointer, keyed or not, so
+ * every signed frame reaches frame_done() unchecked and every frame is packed
+ * unsigned first. Called before every parse or pack (the object may have
+ * been copied). */
 static void sync_signing(mav_state_t *m)
 {
-  mavlink_signing_t *sg = (m->keyed != 0u) ? &m->signing : NULL;
   m->signing.flags = (m->keyed != 0u) ? (uint8_t)MAVLINK_SIGNING_FLAG_SIGN_OUTGOING : 0u;
   m->signing.link_id = 0u;
   m->signing.accept_unsigned_callback = NULL;
-  m->rx_status.signing = sg;
-  m->rx_status.signing_streams = &m->streams;
-  m->tx_status.signing = sg;
-  m->tx_status.signing_streams = &m->streams;
+  m->rx_status.signing = NULL;
+  m->rx_status.signing_streams = NULL;
+  m->tx_status.signing = NULL;
+  m->tx_status.signing_streams = NULL;
 }
 
 /* The largest timestamp a 6-byte signature field carries. */
@@ -314,6 +347,11 @@ static void install_key(mav_state_t *m, const uint8_t *key, uint64_t ts)
   }
   m->signing.last_status = MAVLINK_SIGNING_STATUS_NONE;
   m->keyed = 1u;
+  /* a hash under way started with the old key: start it again with this one
+   * (frames awaiting their signature are signed with the key current when
+   * their hash starts; a received frame is checked against it) */
+  m->rx_job.stage = SIG_IDLE;
+  m->tx_job.stage = SIG_IDLE;
   sync_signing(m);
 }
 
@@ -345,10 +383,26 @@ twip_status_t twip_link_clear_key(twip_fw_t *fw)
   if (fw->armed) {
     return TWIP_ERR_STATE;
   }
-  mav_state_t *m = mav(&fw->link);
+  twip_link_t *l = &fw->link;
+  mav_state_t *m = mav(l);
   memset(m->signing.secret_key, 0, sizeof m->signing.secret_key);
   memset(&m->streams, 0, sizeof m->streams);
   m->keyed = 0u;
+  /* frames awaiting a signature cannot be sent any more: drop them from the
+   * end of the TX queue (what is before them is signed and complete) */
+  l->tx_count -= l->tx_hold;
+  l->tx_hold = 0u;
+  l->stats.tx_unsigned_discarded += m->sign_n;
+  m->sign_n = 0u;
+  m->sign_head = 0u;
+  m->tx_job.stage = SIG_IDLE;
+  l->stats.sig_tx_pending = 0u;
+  if (m->rx_pending != 0u) { /* a signed frame and no key to check it with */
+    m->rx_pending = 0u;
+    m->rx_job.stage = SIG_IDLE;
+    l->stats.sig_rx_pending = 0u;
+    l->stats.drop_signed++;
+  }
   sync_signing(m);
   return TWIP_OK;
 }
@@ -387,15 +441,65 @@ static uint32_t tx_room(const twip_link_t *l)
   return TWIP_LINK_TX_BUF - l->tx_count;
 }
 
-/* Serialise the packed tx_msg and queue the whole frame, or count it dropped. */
+/* Make the (unsigned) packed tx_msg a signed frame awaiting its hash: the
+ * SIGNED flag, the CRC again over the changed header (what the generated
+ * mavlink_finalize_message_buffer() computes for a signed frame), then link id
+ * and timestamp as mavlink_sign_packet() sets them; the 6 hash bytes are
+ * filled in by sig_run() before the frame can be drained. */
+static void make_signed(mav_state_t *m)
+{
+  mavlink_message_t *msg = &m->tx_msg;
+  msg->incompat_flags = (uint8_t)(msg->incompat_flags | MAVLINK_IFLAG_SIGNED);
+  const uint8_t hdr[MAVLINK_CORE_HEADER_LEN] = {msg->len, msg->incompat_flags, msg->compat_flags, msg->seq,
+                                                msg->sysid, msg->compid, (uint8_t)(msg->msgid & 0xFFu),
+                                                (uint8_t)((msg->msgid >> 8) & 0xFFu),
+                                                (uint8_t)((msg->msgid >> 16) & 0xFFu)};
+  const mavlink_msg_entry_t *e = mavlink_get_msg_entry(msg->msgid);
+  uint16_t ck = crc_calculate(hdr, MAVLINK_CORE_HEADER_LEN);
+  crc_accumulate_buffer(&ck, _MAV_PAYLOAD(msg), msg->len);
+  crc_accumulate((e != NULL) ? e->crc_extra : 0u, &ck);
+  mavlink_ck_a(msg) = (uint8_t)(ck & 0xFFu);
+  mavlink_ck_b(msg) = (uint8_t)(ck >> 8);
+  msg->checksum = ck;
+  msg->signature[0] = m->signing.link_id;
+  const uint64_t ts = m->signing.timestamp;
+  for (uint32_t i = 0; i < 6u; i++) {
+    msg->signature[1u + i] = (uint8_t)((ts >> (8u * i)) & 0xFFu);
+  }
+  memset(&msg->signature[7], 0, 6);
+  if (m->signing.timestamp < TS_MAX) {
+    m->signing.timestamp++;
+  }
+}
+
+/* Serialise the packed tx_msg and queue the whole frame, or count it dropped.
+ * While keyed it is queued signed, awaiting its hash (tx_hold). */
 static bool queue_msg(twip_fw_t *fw)
 {
   twip_link_t *l = &fw->link;
   mav_state_t *m = mav(l);
+  const bool keyed = m->keyed != 0u;
+  const uint32_t need = (uint32_t)m->tx_msg.len + MAVLINK_NUM_NON_PAYLOAD_BYTES +
+                        (keyed ? (uint32_t)MAVLINK_SIGNATURE_BLOCK_LEN : 0u);
+  if (need > tx_room(l) || (keyed && m->sign_n >= TWIP_LINK_SIGN_QUEUE)) {
+    l->stats.tx_overflow_frames++;
+    return false;
+  }
+  if (keyed) {
+    make_signed(m);
+  }
   const uint32_t len = mavlink_msg_to_send_buffer(m->tx_frame, &m->tx_msg);
   if (len > tx_room(l)) {
     l->stats.tx_overflow_frames++;
     return false;
+  }
+  if (keyed) {
+    const uint32_t slot = ((uint32_t)m->sign_head + m->sign_n) % TWIP_LINK_SIGN_QUEUE;
+    m->sign_len[slot] = (uint16_t)len;
+    m->sign_queued[slot] = fw->tick;
+    m->sign_n++;
+    l->tx_hold += len;
+    l->stats.sig_tx_pending = m->sign_n;
   }
   uint32_t tail = (l->tx_head + l->tx_count) % TWIP_LINK_TX_BUF;
   for (uint32_t i = 0; i < len; i++) {
@@ -1064,14 +1168,22 @@ static void unsigned_frame(twip_fw_t *fw, const mavlink_message_t *msg)
   s->unsigned_dropped++;
 }
 
-/* A frame the parser finished (OK, BAD_CRC or BAD_SIGNATURE): classify, then
- * act on it. A bad CRC is decided before anything about signing, so it can
- * never become OK (pymavlink#64/#1019: the parser keeps BAD_CRC through the
- * signature bytes, and we test the CRC verdict first). */
+/* A received frame checked (or never needing a check): act on it. */
+static void frame_accept(twip_fw_t *fw, const mavlink_message_t *msg, uint32_t now)
+{
+  fw->link.stats.rx_frames++;
+  dispatch(fw, msg, now);
+}
+
+/* A frame the parser finished (OK or BAD_CRC: the generated parser never
+ * checks signatures here, sync_signing()): classify, then act on it or, signed
+ * while keyed, start its check. A bad CRC is decided before anything about
+ * signing, so it can never become OK (pymavlink#64/#1019: the parser keeps
+ * BAD_CRC through the signature bytes, and we test the CRC verdict first). */
 static void frame_done(twip_fw_t *fw, uint8_t framing, uint32_t now)
 {
   twip_link_t *l = &fw->link;
-  const mav_state_t *m = mav(l);
+  mav_state_t *m = mav(l);
   const mavlink_message_t *msg = &m->rx_msg;
   if (msg->magic != MAVLINK_STX) {
     l->stats.drop_v1++; /* no MAVLink 1 fallback, keyed or not (CVE-2020-10283) */
@@ -1086,16 +1198,199 @@ static void frame_done(twip_fw_t *fw, uint8_t framing, uint32_t now)
     l->stats.drop_bad_crc++;
     return;
   }
+  if (framing != MAVLINK_FRAMING_OK) {
+    return;
+  }
   const bool is_signed = (msg->incompat_flags & MAVLINK_IFLAG_SIGNED) != 0u;
-  if (framing == MAVLINK_FRAMING_BAD_SIGNATURE) {
-    if (!is_signed) {
-      if (msg->len > e->max_msg_len) {
-        l->stats.drop_bad_length++;
-        return;
+  if (m->keyed == 0u && is_signed) {
+    l->stats.drop_signed++; /* factory state: no key to check it with */
+    return;
+  }
+  if (msg->len > e->max_msg_len) {
+    l->stats.drop_bad_length++; /* before any hashing: a cheap reject */
+    return;
+  }
+  if (m->keyed != 0u && !is_signed) {
+    unsigned_frame(fw, msg);
+    return;
+  }
+  if (m->keyed != 0u) {
+    /* check it across the next ticks (sig_run); the parser waits meanwhile,
+     * so rx_msg stays as it is and frames keep their order */
+    m->rx_pending = 1u;
+    m->rx_pending_tick = now;
+    m->rx_job.stage = SIG_IDLE;
+    l->stats.sig_rx_pending = 1u;
+    return;
+  }
+  frame_accept(fw, msg, now);
+}
+
+/* ---- time-sliced signing and checking ------------------------------------------ */
+/* The contiguous bytes of a job's input at offset off: the key first, then
+ * the frame's signature input. RX: from rx_msg's fields (the 10 header bytes
+ * from the magic byte on, as mavlink_signature_check() reads them, the
+ * payload, the CRC, link id + timestamp). TX: from the TX ring, where the
+ * frame awaiting its signature starts at `start`. */
+static uint32_t sig_chunk(const twip_link_t *l, const mav_state_t *m, bool rx, uint32_t start, uint32_t off,
+                          const uint8_t **p)
+{
+  if (off < TWIP_LINK_KEY_LEN) {
+    *p = &m->signing.secret_key[off];
+    return TWIP_LINK_KEY_LEN - off;
+  }
+  off -= TWIP_LINK_KEY_LEN;
+  if (!rx) {
+    const uint32_t pos = (start + off) % TWIP_LINK_TX_BUF;
+    *p = &l->tx_buf[pos];
+    return TWIP_LINK_TX_BUF - pos;
+  }
+  const mavlink_message_t *msg = &m->rx_msg;
+  if (off < MAVLINK_NUM_HEADER_BYTES) {
+    *p = &msg->magic + off;
+    return MAVLINK_NUM_HEADER_BYTES - off;
+  }
+  off -= MAVLINK_NUM_HEADER_BYTES;
+  if (off < msg->len) {
+    *p = (const uint8_t *)_MAV_PAYLOAD(msg) + off;
+    return msg->len - off;
+  }
+  off -= msg->len;
+  if (off < 2u) {
+    *p = &msg->ck[off];
+    return 2u - off;
+  }
+  off -= 2u;
+  *p = &msg->signature[off];
+  return 7u - off;
+}
+
+/* One step of a job: exactly one SHA-256 compression. Feeds the input up to
+ * the next 64-byte block (mavlink_sha256_update compresses a full block); when
+ * the input is exhausted, the padding of mavlink_sha256_final_48() (0x80,
+ * zeros, the 32-bit bit length at bytes 60..63), split so that a pad block
+ * and the length block are compressed on different steps. Returns true when
+ * the 48-bit result is in j->out. */
+static bool sig_step(twip_link_t *l, mav_state_t *m, sig_job_t *j, bool rx, uint32_t start)
+{
+  if (j->stage == SIG_IDLE) {
+    mavlink_sha256_init(&j->sha);
+    j->fed = 0u;
+    j->stage = SIG_FEED;
+  }
+  l->stats.sig_blocks++;
+  if (j->stage == SIG_FEED) {
+    if (j->fed < j->total) {
+      const uint32_t to_block = 64u - (uint32_t)(j->fed % 64u);
+      const uint32_t left = (uint32_t)j->total - j->fed;
+      uint32_t want = (to_block < left) ? to_block : left;
+      while (want > 0u) {
+        const uint8_t *p = NULL;
+        uint32_t n = sig_chunk(l, m, rx, start, j->fed, &p);
+        n = (n < want) ? n : want;
+        mavlink_sha256_update(&j->sha, p, n);
+        j->fed = (uint16_t)(j->fed + n);
+        want -= n;
       }
-      unsigned_frame(fw, msg);
-      return;
+      if ((j->fed % 64u) == 0u) {
+        return false; /* a full block: compressed by the update */
+      }
     }
+    /* all fed, the last block partial (no compression yet on this step) */
+    uint32_t off = j->sha.sz % 64u;
+    j->sha.u.save_bytes[off++] = 0x80u;
+    if (off > 56u) {
+      memset(&j->sha.u.save_bytes[off], 0, 64u - off);
+      mavlink_sha256_calc(&j->sha);
+      j->stage = SIG_LENGTH;
+      memset(j->sha.u.save_bytes, 0, 60u);
+      return false;
+    }
+    memset(&j->sha.u.save_bytes[off], 0, 60u - off);
+    j->stage = SIG_LENGTH;
+  }
+  const uint32_t bits = j->sha.sz * 8u;
+  j->sha.u.save_bytes[60] = (uint8_t)((bits >> 24) & 0xFFu);
+  j->sha.u.save_bytes[61] = (uint8_t)((bits >> 16) & 0xFFu);
+  j->sha.u.save_bytes[62] = (uint8_t)((bits >> 8) & 0xFFu);
+  j->sha.u.save_bytes[63] = (uint8_t)(bits & 0xFFu);
+  mavlink_sha256_calc(&j->sha);
+  for (uint32_t i = 0; i < 6u; i++) {
+    j->out[i] = (uint8_t)((j->sha.counter[i / 4u] >> (24u - 8u * (i % 4u))) & 0xFFu);
+  }
+  j->stage = SIG_IDLE;
+  return true;
+}
+
+/* The replay rules of the generated mavlink_signature_check(), for a frame
+ * whose signature matched: streams by (sysid, compid, link id), a new stream
+ * accepted only within MAVLINK_SIGNING_TIMESTAMP_LIMIT (60 s) of our
+ * timestamp, a known one only with a newer timestamp; our timestamp moves up
+ * to the frame's. Sets signing.last_status as the generated code does. */
+static bool sig_check_streams(mav_state_t *m, const mavlink_message_t *msg)
+{
+  const uint8_t *psig = msg->signature;
+  const uint8_t link_id = psig[0];
+  uint64_t ts = 0u;
+  for (uint32_t i = 0; i < 6u; i++) {
+    ts |= (uint64_t)psig[1u + i] << (8u * i);
+  }
+  mavlink_signing_streams_t *ss = &m->streams;
+  uint32_t i = 0u;
+  while (i < ss->num_signing_streams &&
+         !(ss->stream[i].sysid == msg->sysid && ss->stream[i].compid == msg->compid &&
+           ss->stream[i].link_id == link_id)) {
+    i++;
+  }
+  if (i == ss->num_signing_streams) {
+    if (ss->num_signing_streams >= MAVLINK_MAX_SIGNING_STREAMS) {
+      m->signing.last_status = MAVLINK_SIGNING_STATUS_TOO_MANY_STREAMS;
+      return false;
+    }
+    if (ts + (uint64_t)MAVLINK_SIGNING_TIMESTAMP_LIMIT * 100000u < m->signing.timestamp) {
+      m->signing.last_status = MAVLINK_SIGNING_STATUS_OLD_TIMESTAMP;
+      return false;
+    }
+    ss->stream[i].sysid = msg->sysid;
+    ss->stream[i].compid = msg->compid;
+    ss->stream[i].link_id = link_id;
+    ss->num_signing_streams++;
+  } else {
+    uint64_t last = 0u;
+    for (uint32_t k = 0; k < 6u; k++) {
+      last |= (uint64_t)ss->stream[i].timestamp_bytes[k] << (8u * k);
+    }
+    if (ts <= last) {
+      m->signing.last_status = MAVLINK_SIGNING_STATUS_REPLAY;
+      return false;
+    }
+  }
+  memcpy(ss->stream[i].timestamp_bytes, psig + 1, 6);
+  if (ts > m->signing.timestamp) {
+    m->signing.timestamp = ts;
+  }
+  m->signing.last_status = MAVLINK_SIGNING_STATUS_OK;
+  return true;
+}
+
+/* rx_msg's hash is done: the verdict, counted by reason, then act on it. */
+static void rx_checked(twip_fw_t *fw, mav_state_t *m, uint32_t now)
+{
+  twip_link_t *l = &fw->link;
+  const mavlink_message_t *msg = &m->rx_msg;
+  m->rx_pending = 0u;
+  l->stats.sig_rx_pending = 0u;
+  const uint32_t waited = now - m->rx_pending_tick;
+  if (waited > l->stats.sig_rx_wait_ticks_max) {
+    l->stats.sig_rx_wait_ticks_max = waited;
+  }
+  bool ok = memcmp(m->rx_job.out, &msg->signature[7], 6) == 0;
+  if (!ok) {
+    m->signing.last_status = MAVLINK_SIGNING_STATUS_BAD_SIGNATURE;
+  } else {
+    ok = sig_check_streams(m, msg);
+  }
+  if (!ok) {
     switch (m->signing.last_status) {
     case MAVLINK_SIGNING_STATUS_REPLAY: l->stats.sig_replay++; break;
     case MAVLINK_SIGNING_STATUS_OLD_TIMESTAMP: l->stats.sig_old++; break;
@@ -1104,23 +1399,56 @@ static void frame_done(twip_fw_t *fw, uint8_t framing, uint32_t now)
     }
     return;
   }
-  if (framing != MAVLINK_FRAMING_OK) {
-    return;
+  l->stats.sig_ok++; /* OK while keyed is only ever a correctly signed, fresh frame */
+  frame_accept(fw, msg, now);
+}
+
+/* The oldest frame awaiting its signature is hashed: write the 6 bytes into
+ * the queue and let it be drained. */
+static void tx_signed(twip_fw_t *fw, mav_state_t *m, uint32_t start)
+{
+  twip_link_t *l = &fw->link;
+  const uint32_t len = m->sign_len[m->sign_head];
+  for (uint32_t i = 0; i < 6u; i++) {
+    l->tx_buf[(start + len - 6u + i) % TWIP_LINK_TX_BUF] = m->tx_job.out[i];
   }
-  if (m->keyed == 0u && is_signed) {
-    l->stats.drop_signed++; /* factory state: no key to check it with */
-    return;
+  const uint32_t waited = fw->tick - m->sign_queued[m->sign_head];
+  if (waited > l->stats.sig_tx_wait_ticks_max) {
+    l->stats.sig_tx_wait_ticks_max = waited;
   }
-  if (m->keyed != 0u) {
-    /* OK while keyed is only ever a correctly signed, fresh frame */
-    l->stats.sig_ok++;
+  l->tx_hold -= len;
+  m->sign_head = (uint8_t)((m->sign_head + 1u) % TWIP_LINK_SIGN_QUEUE);
+  m->sign_n--;
+  l->stats.sig_tx_pending = m->sign_n;
+}
+
+/* Spend at most *steps SHA-256 compressions on the RX check and the TX
+ * signatures, taking turns when both wait. */
+static void sig_run(twip_fw_t *fw, mav_state_t *m, uint32_t *steps, uint32_t now)
+{
+  twip_link_t *l = &fw->link;
+  while (*steps > 0u && (m->rx_pending != 0u || m->sign_n > 0u)) {
+    const bool rx = m->rx_pending != 0u && (m->sign_n == 0u || m->turn_tx == 0u);
+    m->turn_tx = rx ? 1u : 0u;
+    (*steps)--;
+    if (rx) {
+      if (m->rx_job.stage == SIG_IDLE) {
+        m->rx_job.total = (uint16_t)(TWIP_LINK_KEY_LEN + MAVLINK_NUM_HEADER_BYTES + m->rx_msg.len + 2u + 7u);
+      }
+      if (sig_step(l, m, &m->rx_job, true, 0u)) {
+        rx_checked(fw, m, now);
+      }
+    } else {
+      const uint32_t start = (l->tx_head + l->tx_count - l->tx_hold) % TWIP_LINK_TX_BUF;
+      if (m->tx_job.stage == SIG_IDLE) {
+        /* everything up to the 6 hash bytes: header, payload, CRC, link id, timestamp */
+        m->tx_job.total = (uint16_t)(TWIP_LINK_KEY_LEN + m->sign_len[m->sign_head] - 6u);
+      }
+      if (sig_step(l, m, &m->tx_job, false, start)) {
+        tx_signed(fw, m, start);
+      }
+    }
   }
-  if (msg->len > e->max_msg_len) {
-    l->stats.drop_bad_length++;
-    return;
-  }
-  l->stats.rx_frames++;
-  dispatch(fw, msg, now);
 }
 
 /* Advance our signing timestamp with the tick counter (10 us units). */
@@ -1142,7 +1470,11 @@ void twip_link_poll(twip_fw_t *fw, uint32_t now)
   mav_state_t *m = mav(l);
   sync_signing(m);
   advance_timestamp(fw, m, now);
-  const uint32_t budget = fw->cfg.link.rx_budget;
+  /* the signature work first (a checked frame is acted on now), the parser
+   * only when no received frame awaits its check, then what budget is left */
+  uint32_t steps = fw->cfg.link.sig_blocks;
+  sig_run(fw, m, &steps, now);
+  const uint32_t budget = (m->rx_pending != 0u) ? 0u : fw->cfg.link.rx_budget;
   const uint32_t avail = (l->rx_count < budget) ? l->rx_count : budget;
   /* at most rx_frames_max frames are finished per tick (each may cost a
    * parameter re-initialisation and a signature check): the tick's cost stays
@@ -1150,7 +1482,7 @@ void twip_link_poll(twip_fw_t *fw, uint32_t now)
    * tick (docs/target.md, the flood tick) */
   uint32_t frames = 0u;
   uint32_t n = 0u;
-  while (n < avail && frames < fw->cfg.link.rx_frames_max) {
+  while (n < avail && frames < fw->cfg.link.rx_frames_max && m->rx_pending == 0u) {
     n++;
     const uint8_t c = l->rx_buf[l->rx_head];
     l->rx_head = (l->rx_head + 1u) % TWIP_LINK_RX_BUF;
@@ -1173,6 +1505,7 @@ void twip_link_poll(twip_fw_t *fw, uint32_t now)
       frames++;
     }
   }
+  sig_run(fw, m, &steps, now);
   l->stats.rx_parsed_bytes += n;
   l->stats.last_tick_parsed_bytes = n;
   if (n > l->stats.max_tick_parsed_bytes) {

@@ -41,11 +41,13 @@
 /** TX queue size in bytes (whole frames only). */
 #define TWIP_LINK_TX_BUF 2048
 /** Bytes reserved for the MAVLink parser/packer state (checked in link.c). */
-#define TWIP_LINK_MAV_STATE_SIZE 1536
+#define TWIP_LINK_MAV_STATE_SIZE 2048
 /** Signing key length in bytes (MAVLink 2 secret key). */
 #define TWIP_LINK_KEY_LEN 32
 /** Signing streams remembered for replay protection ((sysid, compid, link id) triples). */
 #define TWIP_LINK_SIGN_STREAMS 8
+/** Signed frames that can wait in the TX queue for their signature. */
+#define TWIP_LINK_SIGN_QUEUE 64
 /** Telemetry streams (heartbeat, attitude, position, sys status, tracking, version). */
 #define TWIP_LINK_N_STREAMS 6
 
@@ -74,6 +76,8 @@ typedef struct {
   uint16_t rx_budget;        /**< bytes parsed per tick at most (LINK_RX_BUDGET), 16..TWIP_LINK_RX_BUF */
   uint16_t rx_frames_max;    /**< frames finished (and acted on) per tick at most (LINK_RX_FRAMES), 1..32:
                                   bounds the tick's cost under a flood; the rest waits in the RX ring */
+  uint16_t sig_blocks;       /**< SHA-256 compressions per tick at most while keyed (LINK_SIG_BLOCKS), 1..16:
+                                  signing and verification are time-sliced across ticks (docs/security.md) */
   float param_hz;            /**< PARAM_VALUE rate while answering PARAM_REQUEST_LIST, 1..200 */
   float tel_att_hz;          /**< ATTITUDE rate, 0 (off)..50 */
   float tel_pos_hz;          /**< LOCAL_POSITION_NED rate, 0..50 */
@@ -136,6 +140,12 @@ typedef struct {
   uint32_t refused_unsigned_key;  /**< unsigned SETUP_SIGNING (also in the factory state) */
   uint32_t key_changes;           /**< keys installed (wired path and SETUP_SIGNING) */
   uint32_t key_refused;           /**< SETUP_SIGNING refused: signed but armed, not for us, or an all-zero key */
+  uint32_t sig_blocks;            /**< SHA-256 compressions done for signing and checking (LINK_SIG_BLOCKS per tick at most) */
+  uint32_t sig_tx_wait_ticks_max; /**< most ticks a sent frame waited for its signature (queued -> drainable) */
+  uint32_t sig_rx_wait_ticks_max; /**< most ticks a received signed frame waited for its check (parsed -> acted on) */
+  uint32_t tx_unsigned_discarded; /**< queued frames awaiting a signature, discarded when the key was removed */
+  uint16_t sig_tx_pending;        /**< frames queued and awaiting their signature now */
+  uint8_t sig_rx_pending;         /**< 1 while a received signed frame awaits its check (the parser waits) */
   uint8_t keyed;                  /**< 1 once a key is provisioned (signing required) */
   uint8_t failsafe;               /**< twip_fs_stage_t now */
   uint8_t gcs_seen;               /**< 1 once any GCS heartbeat arrived */
@@ -156,6 +166,7 @@ typedef struct {
   uint8_t tx_buf[TWIP_LINK_TX_BUF];
   uint32_t tx_head;               /**< next byte to drain */
   uint32_t tx_count;              /**< bytes queued */
+  uint32_t tx_hold;               /**< bytes at the end of the queue awaiting their signature (not drainable) */
   twip_link_stats_t stats;
   bool gcs_seen;
   uint32_t gcs_hb_tick;           /**< tick of the last GCS heartbeat */
