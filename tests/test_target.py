@@ -258,7 +258,8 @@ def test_tick_scenarios_run_on_qemu_stm32f405(image):
                        capture_output=True, text=True, timeout=300)
     assert p.returncode == 0, p.stdout + p.stderr
     n = {k: int(v) for k, v in re.findall(r"^\s+(\w+)\s+(\d+) instructions$", p.stdout, re.M)}
-    assert set(n) == {"typical", "uwb1", "uwb4", "mavlink", "combined", "worst"}
+    assert set(n) == {"typical", "uwb1", "uwb4", "mavlink", "combined", "worst", "keyed_combined", "keyed_worst"}
+    assert n["uwb4"] < n["keyed_combined"] <= n["keyed_worst"]
     assert n["typical"] < n["uwb1"] < n["uwb4"] < n["combined"] < n["worst"]
     assert n["typical"] < n["mavlink"] < n["combined"]
 
@@ -281,5 +282,19 @@ def test_tick_driver_runs_under_callgrind(tmp_path):
     assert counts["uwb4"] < counts["combined"]
     assert counts["typical"] <= tc.BUDGETS["typical_instr"]
     assert max(counts[k] for k in ("uwb1", "uwb4", "mavlink", "combined", "worst")) <= tc.BUDGETS["worst_instr"]
-    # signed: the same ticks with a key installed cost more (a SHA-256 per frame in and out)
-    assert counts["combined"] < counts["keyed_combined"] and counts["worst"] < counts["keyed_worst"]
+    # signed (time-sliced SHA-256): every tick of the keyed sequences has four
+    # ranges and one compression at most, and all of them are within the budget
+    assert counts["uwb4"] < counts["keyed_combined"] <= counts["keyed_worst"] <= tc.BUDGETS["worst_instr"]
+    seq = counts["keyed_seq"]
+    assert seq["keyed_combined"]["runs"] == 4 and seq["keyed_combined"]["ticks"] >= 4 * 4
+    assert seq["keyed_worst"]["ticks"] > seq["keyed_combined"]["ticks"]
+
+
+def test_keyed_sequences_reduce_to_their_worst_tick():
+    counts = {"typical": 10, "keyed_worst_j0_t0": 5, "keyed_worst_j0_t1": 9, "keyed_worst_j1_t0": 7,
+              "keyed_combined_j0_t0": 3, "keyed_combined_j2_t4": 4}
+    fam = tc.keyed_families(counts)
+    assert fam["keyed_worst"] == 9 and fam["keyed_combined"] == 4
+    assert fam["keyed_seq"]["keyed_worst"] == {"ticks": 3, "runs": 2, "argmax": "keyed_worst_j0_t1"}
+    assert fam["keyed_seq"]["keyed_combined"]["runs"] == 2
+    assert "typical" not in fam

@@ -128,8 +128,8 @@ uint32_t twip_link_tx(twip_fw_t *fw, uint8_t *buf, uint32_t cap)
     return 0u;
   }
   twip_link_t *l = &fw->link;
-  /* whole frames only, and only those signed already (the last tx_hold bytes
-   * are frames still waiting for their signature while keyed) */
+  /* not the last tx_hold bytes: frames still waiting for their signature
+   * while keyed (their bytes before the hash must not go out early either) */
   const uint32_t ready = l->tx_count - l->tx_hold;
   const uint32_t n = (cap < ready) ? cap : ready;
   for (uint32_t i = 0; i < n; i++) {
@@ -501,11 +501,10 @@ static bool queue_msg(twip_fw_t *fw)
     l->tx_hold += len;
     l->stats.sig_tx_pending = m->sign_n;
   }
-  uint32_t tail = (l->tx_head + l->tx_count) % TWIP_LINK_TX_BUF;
-  for (uint32_t i = 0; i < len; i++) {
-    l->tx_buf[tail] = m->tx_frame[i];
-    tail = (tail + 1u) % TWIP_LINK_TX_BUF;
-  }
+  const uint32_t tail = (l->tx_head + l->tx_count) % TWIP_LINK_TX_BUF;
+  const uint32_t first = (len < TWIP_LINK_TX_BUF - tail) ? len : TWIP_LINK_TX_BUF - tail;
+  memcpy(&l->tx_buf[tail], m->tx_frame, first); /* up to the ring's end, then from its start */
+  memcpy(l->tx_buf, &m->tx_frame[first], len - first);
   l->tx_count += len;
   l->stats.tx_frames++;
   return true;
@@ -1423,10 +1422,12 @@ static void tx_signed(twip_fw_t *fw, mav_state_t *m, uint32_t start)
 }
 
 /* Spend at most *steps SHA-256 compressions on the RX check and the TX
- * signatures, taking turns when both wait. */
-static void sig_run(twip_fw_t *fw, mav_state_t *m, uint32_t *steps, uint32_t now)
+ * signatures, taking turns when both wait. Returns true when a received
+ * frame's check finished (and the frame was acted on if it passed). */
+static bool sig_run(twip_fw_t *fw, mav_state_t *m, uint32_t *steps, uint32_t now)
 {
   twip_link_t *l = &fw->link;
+  bool checked = false;
   while (*steps > 0u && (m->rx_pending != 0u || m->sign_n > 0u)) {
     const bool rx = m->rx_pending != 0u && (m->sign_n == 0u || m->turn_tx == 0u);
     m->turn_tx = rx ? 1u : 0u;
@@ -1437,6 +1438,7 @@ static void sig_run(twip_fw_t *fw, mav_state_t *m, uint32_t *steps, uint32_t now
       }
       if (sig_step(l, m, &m->rx_job, true, 0u)) {
         rx_checked(fw, m, now);
+        checked = true;
       }
     } else {
       const uint32_t start = (l->tx_head + l->tx_count - l->tx_hold) % TWIP_LINK_TX_BUF;
@@ -1449,6 +1451,7 @@ static void sig_run(twip_fw_t *fw, mav_state_t *m, uint32_t *steps, uint32_t now
       }
     }
   }
+  return checked;
 }
 
 /* Advance our signing timestamp with the tick counter (10 us units). */
@@ -1470,11 +1473,14 @@ void twip_link_poll(twip_fw_t *fw, uint32_t now)
   mav_state_t *m = mav(l);
   sync_signing(m);
   advance_timestamp(fw, m, now);
-  /* the signature work first (a checked frame is acted on now), the parser
-   * only when no received frame awaits its check, then what budget is left */
+  /* the signature work first (a checked frame is acted on now); the parser
+   * only when no received frame awaits its check and none was just acted on
+   * (parsing the next one costs as much as the action: it waits a tick,
+   * which costs no throughput, as its check takes two ticks or more anyway);
+   * then what is left of the compressions */
   uint32_t steps = fw->cfg.link.sig_blocks;
-  sig_run(fw, m, &steps, now);
-  const uint32_t budget = (m->rx_pending != 0u) ? 0u : fw->cfg.link.rx_budget;
+  const bool acted = sig_run(fw, m, &steps, now);
+  const uint32_t budget = (m->rx_pending != 0u || acted) ? 0u : fw->cfg.link.rx_budget;
   const uint32_t avail = (l->rx_count < budget) ? l->rx_count : budget;
   /* at most rx_frames_max frames are finished per tick (each may cost a
    * parameter re-initialisation and a signature check): the tick's cost stays
@@ -1505,7 +1511,7 @@ void twip_link_poll(twip_fw_t *fw, uint32_t now)
       frames++;
     }
   }
-  sig_run(fw, m, &steps, now);
+  (void)sig_run(fw, m, &steps, now);
   l->stats.rx_parsed_bytes += n;
   l->stats.last_tick_parsed_bytes = n;
   if (n > l->stats.max_tick_parsed_bytes) {

@@ -23,13 +23,18 @@ import subprocess
 import sys
 from pathlib import Path
 
-SCENARIOS = ("typical", "uwb1", "uwb4", "mavlink", "combined", "worst")
+SCENARIOS = ("typical", "uwb1", "uwb4", "mavlink", "combined", "worst",
+             "keyed_combined", "keyed_worst")  # keyed: the worst tick of each keyed sequence
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import targetcheck as tc  # noqa: E402
 
 
 def parse(out: str) -> dict:
     counts = {m.group(1): int(m.group(2)) for m in re.finditer(r"^qemu (\w+) systick (\d+)$", out, re.M)}
     if "calib20000" not in counts or counts["calib20000"] <= 0:
         raise ValueError("no calibration figure in the QEMU output")
+    counts.update({k: v for k, v in tc.keyed_families(counts).items() if k != "keyed_seq"})
     per_instr = counts["calib20000"] / 20000.0
     return {k: round(counts[k] / per_instr) for k in SCENARIOS if k in counts}
 
@@ -60,7 +65,7 @@ def main(argv=None) -> int:
     figs = parse(out)
     print("machine netduinoplus2 (STM32F405, Cortex-M4F), -icount shift=3; Thumb-2 instructions per twip_step():")
     for k in SCENARIOS:
-        print(f"  {k:<8} {figs.get(k, '?'):>8} instructions")
+        print(f"  {k:<14} {figs.get(k, '?'):>8} instructions")
     bad = [line for line in out.splitlines() if "UNEXPECTED" in line]
     if bad or set(figs) != set(SCENARIOS):
         print("FAILED: " + "; ".join(bad or ["missing scenarios"]))

@@ -247,17 +247,18 @@ def callgrind(rep: Report, a, budgets) -> None:
         rep.line(names[k], counts[k], budgets["worst_instr"], "instr")
     rep.line("flood: LINK_RX_BUDGET of PARAM_SETs (LINK_RX_FRAMES acted on) + 4 ranges",
              counts["worst"], budgets["worst_instr"], "instr")
-    worst = max(counts[k] for k in ("typical", "uwb1", "uwb4", "mavlink", "combined", "worst"))
+    # With a signing key installed every frame in and out is hashed (SHA-256),
+    # time-sliced at LINK_SIG_BLOCKS compressions per tick: each keyed figure
+    # is the most costly tick of a whole sequence, from the frames' arrival to
+    # the last signature, every tick with four new ranges (docs/target.md).
+    for k, label in (("keyed_combined", "keyed: one signed PARAM_SET, worst tick of its sequence"),
+                     ("keyed_worst", "keyed: the signed flood, worst tick of its sequence")):
+        rep.line(label, counts[k], budgets["worst_instr"], "instr")
+        seq = counts["keyed_seq"][k]
+        print(f"      ({seq['ticks']} ticks measured over {seq['runs']} arrival offsets; the worst is {seq['argmax']})")
+    worst = max(counts[k] for k in ("typical", "uwb1", "uwb4", "mavlink", "combined", "worst",
+                                    "keyed_combined", "keyed_worst"))
     rep.line("worst of these ticks", worst, budgets["worst_instr"], "instr")
-    # With a signing key installed every received frame is checked and every
-    # sent frame signed (SHA-256, ~10,000 host instructions each, in the tick):
-    # measured and printed against the same budget, NOT gated -- over it today
-    # (docs/target.md, "Keyed ticks"; the fix is to move the signing out of the tick).
-    for k, label in (("keyed_combined", "keyed (signed): PARAM_SET + telemetry + 4 ranges"),
-                     ("keyed_worst", "keyed (signed): the flood + 4 ranges")):
-        v = counts[k]
-        verdict = "OK" if v <= budgets["worst_instr"] else "OVER BUDGET (not gated: docs/target.md)"
-        print(f"  {label:<44} {v:>10} instr  budget {budgets['worst_instr']:>8} instr  {verdict}")
     print("  driver (tools/target/tickbench.c), per measured tick:")
     for line in counts["driver_log"]:
         print("    " + line)
@@ -276,6 +277,7 @@ def tickbench_counts(exe: Path) -> dict:
             trig = tc.callgrind_trigger(text)
             if trig.startswith("Client Request:"):
                 counts[trig.split(":", 1)[1].strip()] = tc.callgrind_total(text)
+        counts.update(tc.keyed_families(counts))
         missing = {"typical", "uwb1", "uwb4", "mavlink", "combined", "worst",
                    "keyed_combined", "keyed_worst"} - set(counts)
         if missing:

@@ -423,6 +423,27 @@ def callgrind_trigger(text: str) -> str:
     return ""
 
 
+KEYED_FAMILIES = ("keyed_combined", "keyed_worst")
+_SEQ = re.compile(r"^(keyed_\w+?)_j(\d+)_t(\d+)$")
+
+
+def keyed_families(counts: dict) -> dict:
+    """The keyed tick sequences (tickbench.c: "<family>_j<offset>_t<tick>")
+    reduced to their most costly tick per family, plus where it was:
+    {"keyed_combined": max, ..., "keyed_seq": {family: {ticks, runs, argmax}}}."""
+    fam: dict = {}
+    for name, v in counts.items():
+        m = _SEQ.match(name) if isinstance(name, str) else None
+        if m and v is not None:
+            fam.setdefault(m.group(1), {})[name] = (int(m.group(2)), v)
+    out: dict = {"keyed_seq": {}}
+    for f, seq in fam.items():
+        argmax = max(seq, key=lambda n: seq[n][1])
+        out[f] = seq[argmax][1]
+        out["keyed_seq"][f] = {"ticks": len(seq), "runs": len({j for j, _ in seq.values()}), "argmax": argmax}
+    return out
+
+
 def check_budget(name: str, value: int, budget: int) -> list[str]:
     return [] if value <= budget else [f"{name}: {value} > budget {budget}"]
 

@@ -21,6 +21,21 @@
  *   worst      LINK_RX_BUDGET bytes of PARAM_SET frames (the most one tick
  *              parses) + four new ranges + the most telemetry frames
  *
+ * and, with a signing key installed (every frame checked and signed, the
+ * hashing time-sliced at LINK_SIG_BLOCKS SHA-256 compressions per tick), the
+ * same two link inputs as *sequences*: every tick from the frames' arrival
+ * until the last one is acted on and every reply and telemetry frame is
+ * signed is measured (each tick with four new UWB ranges, the most costly
+ * sensor path, so the maximum bounds every arrival pattern of the ranges),
+ * with the arrival put 0..3 ticks before the busiest telemetry tick, so that
+ * the tick acting on a frame also meets the most telemetry:
+ *
+ *   keyed_combined_jJ_tI   one signed PARAM_SET arriving J ticks before the
+ *                          telemetry tick, tick I of its sequence
+ *   keyed_worst_jJ_tI      LINK_RX_BUDGET bytes of signed PARAM_SETs, likewise
+ *
+ * (report.py takes the maximum of each family).
+ *
  * Only twip_step() is counted: collection is toggled on just before the
  * measured call and off after it, then the counts are dumped under the
  * scenario's name (CALLGRIND_DUMP_STATS_AT). Without valgrind the client
@@ -261,6 +276,94 @@ static void measured(const char *name, uint32_t k, uint8_t uwb_mask, const uint8
   MEASURE_END(name);
 }
 
+/* "prefix_jJ_tI" in buf (no stdio in the QEMU image) */
+static const char *seq_name(char *buf, const char *prefix, uint32_t j, uint32_t i)
+{
+  uint32_t n = 0;
+  for (const char *p = prefix; *p != '\0' && n < 40u; p++) {
+    buf[n++] = *p;
+  }
+  const char *mid[2] = {"_j", "_t"};
+  const uint32_t v[2] = {j, i};
+  for (int k = 0; k < 2; k++) {
+    buf[n++] = mid[k][0];
+    buf[n++] = mid[k][1];
+    char d[10];
+    int m = 0;
+    uint32_t x = v[k];
+    do {
+      d[m++] = (char)('0' + (x % 10u));
+      x /= 10u;
+    } while (x != 0u && m < 10);
+    while (m > 0) {
+      buf[n++] = d[--m];
+    }
+  }
+  buf[n] = '\0';
+  return buf;
+}
+
+/* A keyed sequence: the bytes arrive j ticks before the telemetry tick k;
+ * every tick is measured (with four new ranges) until the frames are acted on
+ * and nothing awaits a signature or a check. */
+#define SEQ_MAX_TICKS 120u
+static int keyed_sequence(const char *name, uint32_t k, uint32_t j, const uint8_t *rx, uint32_t n_rx,
+                          uint32_t want_frames)
+{
+  const uint32_t handled0 = g_base.link.stats.rx_handled;
+  const uint32_t blocks0 = g_base.link.stats.sig_blocks;
+  const uint32_t sigok0 = g_base.link.stats.sig_ok;
+  g_work = g_base;
+  g_tick = g_base_tick;
+  for (uint32_t i = 1; i + j < k; i++) {
+    plain_tick(&g_work, false);
+  }
+  drain_tx(&g_work);
+  (void)twip_link_rx(&g_work, rx, n_rx);
+  const uint32_t tx0 = g_work.link.stats.tx_frames;
+  uint32_t t = 0;
+  bool ok = true;
+  bool done = false;
+  static char nbuf[64];
+  while (t < SEQ_MAX_TICKS && !done) {
+    g_in.tick = ++g_tick;
+    g_in.imu_ok = 1u;
+    still_burst(&g_work, g_in.imu_burst);
+    set_ranges(&g_work, &g_in, 0xFu);
+    const char *nm = seq_name(nbuf, name, j, t);
+    MEASURE_BEGIN();
+    (void)twip_step(&g_work, &g_in, &g_out);
+    MEASURE_END(nm);
+    ok = ok && g_out.mode == TWIP_MODE_TRACK && g_out.status == TWIP_OK;
+    drain_tx(&g_work); /* the UART takes what is signed */
+    t++;
+    const twip_link_stats_t *st = &g_work.link.stats;
+    done = st->rx_handled - handled0 >= want_frames && g_work.link.rx_count == 0u && st->sig_rx_pending == 0u &&
+           st->sig_tx_pending == 0u;
+  }
+  const twip_link_stats_t *st = &g_work.link.stats;
+  const uint32_t handled = st->rx_handled - handled0;
+  ok = ok && done && handled == want_frames && st->sig_ok - sigok0 == want_frames;
+  out_str(name);
+  out_str("_j");
+  out_u32(j);
+  out_str(": ");
+  out_u32(t);
+  out_str(" ticks from arrival to the last signature, rx ");
+  out_u32(n_rx);
+  out_str(" bytes, signed frames checked and handled ");
+  out_u32(handled);
+  out_str(", tx frames signed ");
+  out_u32(st->tx_frames - tx0);
+  out_str(", SHA-256 blocks ");
+  out_u32(st->sig_blocks - blocks0);
+  out_str(" (LINK_SIG_BLOCKS ");
+  out_u32(g_work.cfg.link.sig_blocks);
+  out_str(")");
+  out_str(ok ? ", as expected\n" : ", UNEXPECTED\n");
+  return ok ? 0 : 1;
+}
+
 /* g_base booted, armed and in TRACK; keyed: a signing key installed over the
  * wired path before arming (every link frame then signed and checked) */
 static int boot_base(bool keyed)
@@ -421,9 +524,15 @@ static int bench(void)
   if (k_tel_k == 0u) {
     return fail("no telemetry tick found (keyed)");
   }
-  const uint32_t fmax = g_base.cfg.link.rx_frames_max;
-  rc |= scenario("keyed_combined", k_tel_k, 0xFu, one_k, n_one_k, 1u);
-  rc |= scenario("keyed_worst", k_tel_k, 0xFu, flood_k, n_flood_k, (n_frames_k < fmax) ? n_frames_k : fmax);
+  if (k_tel_k < 5u) {
+    return fail("telemetry tick too early for the keyed sequences");
+  }
+  for (uint32_t j = 0; j < 4u; j++) {
+    rc |= keyed_sequence("keyed_combined", k_tel_k, j, one_k, n_one_k, 1u);
+  }
+  for (uint32_t j = 0; j < 4u; j++) {
+    rc |= keyed_sequence("keyed_worst", k_tel_k, j, flood_k, n_flood_k, n_frames_k);
+  }
   return rc;
 }
 
