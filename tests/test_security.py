@@ -542,6 +542,151 @@ def test_only_valid_signed_commands_change_anything(acts):
     assert key_id != 0
 
 
+# ---- time-sliced signing (LINK_SIG_BLOCKS compressions per tick) ---------------------
+def signed_frames(tx, keys):
+    """Cut a drained TX stream into signed MAVLink 2 frames, each checked with
+    hashlib (an oracle independent of the firmware's SHA-256) against one of
+    keys; asserts the stream is whole signed frames only. Returns
+    [(frame, index of the key that signed it, timestamp)]."""
+    out, i = [], 0
+    while i < len(tx):
+        assert tx[i] == bf.STX2 and i + 25 <= len(tx), f"not a whole signed frame at {i}"
+        n = tx[i + 1]
+        assert tx[i + 2] == bf.IFLAG_SIGNED, "an unsigned frame while keyed"
+        f = tx[i:i + 25 + n]
+        assert len(f) == 25 + n, "partial frame at the end of a drain"
+        body, sig = f[:-6], f[-6:]
+        which = [k for k, key in enumerate(keys) if hashlib.sha256(key + body).digest()[:6] == sig]
+        assert which, f"bad signature on frame {f.hex()}"
+        out.append((f, which[0], int.from_bytes(f[-12:-6], "little")))
+        i += 25 + n
+    return out
+
+
+def steps(fw):
+    return fw.link_stats()["sig_blocks"]
+
+
+@pytest.mark.parametrize("blocks", [1, 3])
+def test_signature_work_per_tick_is_bounded_and_only_signed_frames_leave(blocks):
+    """Heavy keyed telemetry plus a parameter list stream: no tick does more
+    SHA-256 compressions than LINK_SIG_BLOCKS, and every drain is whole frames,
+    each correctly signed, timestamps strictly increasing, sequence numbers
+    without a gap (a frame the signer cannot keep up with is not queued, and
+    counted). At 1 block per tick (200 compressions/s) this load is more than
+    the signer can do, so frames are refused; at 3 it keeps up."""
+    fw = make(KEY)
+    fw.set_param("LINK_SIG_BLOCKS", blocks)
+    for p in ("TEL_ATT_HZ", "TEL_POS_HZ", "TEL_TRK_HZ"):
+        fw.set_param(p, 50)
+    s = bf.Signer(KEY, t0=20_000_000)
+    fw.link_rx(s.frame(md.MAVLink_param_request_list_message(1, 1)))
+    drained, per_tick = b"", []
+    ovf0 = fw.link_stats()["tx_overflow_frames"]
+    for t in range(600):
+        if t % 100 == 0:
+            fw.link_rx(s.frame(bf.handled_messages()["heartbeat"]))
+        b0 = steps(fw)
+        hold_upright(fw, 1)
+        per_tick.append(steps(fw) - b0)
+        chunk = fw.link_tx(1 << 16)
+        signed_frames(chunk, [KEY])          # every drain: whole, signed frames
+        drained += chunk
+    st = fw.link_stats()
+    assert max(per_tick) == blocks and min(per_tick) >= 0
+    frames = signed_frames(drained, [KEY])
+    stamps = [ts for _, _, ts in frames]
+    assert stamps == sorted(stamps) and len(set(stamps)) == len(stamps)
+    seqs = [f[4] for f, _, _ in frames]
+    gaps = sum((b - a) % 256 - 1 for a, b in zip(seqs, seqs[1:]))   # a refused frame had its seq
+    dec = decoder(KEY)
+    got = dec.parse_buffer(drained) or []
+    assert len(got) == len(frames) and dec.signing.badsig_count == 0
+    assert sum(m.get_type() == "PARAM_VALUE" for m in got) > 0
+    overflow = st["tx_overflow_frames"] - ovf0
+    assert 0 <= gaps <= overflow
+    if blocks == 1:
+        assert overflow > 0 and sum(per_tick) == 600      # saturated: one compression every tick
+    else:
+        assert overflow == 0 and gaps == 0 and st["sig_tx_wait_ticks_max"] <= 4
+
+
+def test_a_signed_frame_is_checked_over_ticks_while_the_parser_waits():
+    fw = make(KEY)
+    fw.link_tx(1 << 16)
+    s = bf.Signer(KEY, t0=30_000_000)
+    msg = md.MAVLink_param_set_message(1, 1, b"TEL_ATT_HZ", 7.0, md.MAV_PARAM_TYPE_REAL32)
+    a, b = s.frame(msg), s.frame(md.MAVLink_param_set_message(1, 1, b"TEL_POS_HZ", 3.0,
+                                                             md.MAV_PARAM_TYPE_REAL32))
+    fw.link_rx(a + b)
+    hold_upright(fw, 1)
+    st = fw.link_stats()
+    # 32 key + 19 frame + 23 payload bytes: two compressions, so not yet
+    assert st["sig_rx_pending"] == 1 and fw.get_param("TEL_ATT_HZ") != 7.0
+    assert fw._fw.link.rx_count == len(b)       # the second frame waits unparsed
+    hold_upright(fw, 1)
+    assert fw.get_param("TEL_ATT_HZ") == 7.0 and fw.get_param("TEL_POS_HZ") != 3.0
+    for _ in range(6):
+        hold_upright(fw, 1)
+    assert fw.get_param("TEL_POS_HZ") == 3.0
+    st = fw.link_stats()
+    assert st["sig_ok"] >= 2 and st["sig_rx_pending"] == 0 and st["sig_rx_wait_ticks_max"] >= 1
+    # with enough compressions per tick a frame is checked in the tick it arrives
+    fw2 = make(KEY)
+    fw2.set_param("LINK_SIG_BLOCKS", 2)
+    fw2.link_rx(s.frame(md.MAVLink_param_set_message(1, 1, b"TEL_ATT_HZ", 9.0, md.MAV_PARAM_TYPE_REAL32)))
+    hold_upright(fw2, 1)
+    assert fw2.get_param("TEL_ATT_HZ") == 9.0
+
+
+def test_every_payload_length_is_checked_right():
+    """The time-sliced SHA-256 (its own padding split over ticks) against
+    hashlib for every payload length 0..255, i.e. every position of the last
+    block (the input is 51 + length bytes): good signatures pass, one flipped
+    bit in any of the 6 signature bytes fails."""
+    fw = make(KEY)
+    s = bf.Signer(KEY, t0=40_000_000)
+    msg = md.MAVLink_encapsulated_data_message(0, bytes(253))   # ENCAPSULATED_DATA: up to 255 bytes
+    for n in range(256):
+        payload = bytes((i * 7 + n) & 0xFF for i in range(n))
+        good = s.frame(msg, payload=payload)
+        bad = bytearray(s.frame(msg, payload=payload))
+        bad[-1 - (n % 6)] ^= 1 << (n % 8)
+        d = run(fw, good + bytes(bad))
+        assert d.get("sig_ok") == 1 and d.get("sig_bad") == 1, (n, d)
+
+
+def test_removing_the_key_discards_the_frames_awaiting_their_signature():
+    fw = make(KEY)
+    for p in ("TEL_ATT_HZ", "TEL_POS_HZ", "TEL_TRK_HZ"):
+        fw.set_param(p, 50)
+    hold_upright(fw, 20)                       # more frames than one compression per tick signs
+    st = fw.link_stats()
+    pending = st["sig_tx_pending"]
+    assert pending > 0
+    fw.clear_signing_key()
+    st = fw.link_stats()
+    assert st["tx_unsigned_discarded"] == pending and st["sig_tx_pending"] == 0
+    tx = fw.link_tx(1 << 16)
+    assert signed_frames(tx, [KEY])            # what was signed before still goes, whole
+    hold_upright(fw, 20)                       # then unsigned frames (factory state)
+    tx = fw.link_tx(1 << 16)
+    assert tx and tx[2] == 0
+
+
+def test_a_key_change_restarts_the_hash_under_way():
+    fw = make(KEY)
+    for p in ("TEL_ATT_HZ", "TEL_POS_HZ", "TEL_TRK_HZ"):
+        fw.set_param(p, 50)
+    hold_upright(fw, 20)
+    assert fw.link_stats()["sig_tx_pending"] > 0
+    fw.set_signing_key(OTHER)
+    hold_upright(fw, 200)
+    frames = signed_frames(fw.link_tx(1 << 16), [KEY, OTHER])   # every frame valid under one key
+    keys = [k for _, k, _ in frames]
+    assert keys[0] == 0 and keys[-1] == 1 and keys == sorted(keys)
+
+
 # ---- pytwip keygen / --signing-key ----------------------------------------------------
 def test_keygen_writes_a_private_hex_key_and_refuses_to_overwrite(tmp_path, capsys):
     import os
