@@ -25,7 +25,10 @@
  *    frames within minutes, so cfg 2 is held to the same rule as cfg 1;
  *    docs/security.md.)
  *  - cfg 0: still no key; cfg 1: the key changed only if key_changes grew;
- *  - every byte fed was consumed by the parser, none lost.
+ *  - every byte fed was consumed by the parser, none lost, and no received
+ *    signed frame is left waiting for its check (time-sliced signing);
+ *  - every TX drain is whole MAVLink 2 frames: signed ones only in cfg 1 and
+ *    2 (a frame awaiting its signature is never drained), unsigned in cfg 0.
  *
  * The firmware objects are warmed up once (IDLE, attitude and UWB position
  * valid, so arming and TRACK are reachable) and copied per input.
@@ -109,6 +112,19 @@ static void read_params(const twip_fw_t *fw, float *v)
   }
 }
 
+/* A drain is whole frames, all signed (keyed) or all unsigned. */
+static void check_drain(const uint8_t *b, uint32_t n, int keyed)
+{
+  uint32_t i = 0u;
+  while (i < n) {
+    check(b[i] == 0xFDu && i + 12u <= n);
+    const uint32_t len = 12u + b[i + 1u] + (keyed ? 13u : 0u);
+    check(b[i + 2u] == (keyed ? 1u : 0u));
+    check(i + len <= n);
+    i += len;
+  }
+}
+
 int LLVMFuzzerInitialize(int *argc, char ***argv);
 int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size);
 
@@ -162,14 +178,16 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
     fed += twip_link_rx(fw, data + off, (uint32_t)n);
     off += n;
     step_checked(fw, tick++);
-    (void)twip_link_tx(fw, drain, (uint32_t)sizeof drain);
+    check_drain(drain, twip_link_tx(fw, drain, (uint32_t)sizeof drain), c != 0u);
   }
-  for (uint32_t k = 0; k < 3u + TWIP_LINK_RX_BUF / 16u; k++) {
+  /* signed frames are checked at LINK_SIG_BLOCKS compressions per tick (2..5
+   * ticks each, sharing them with the TX signatures): room for a full ring */
+  for (uint32_t k = 0; k < 3u + TWIP_LINK_RX_BUF / 2u; k++) {
     step_checked(fw, tick++);
-    (void)twip_link_tx(fw, drain, (uint32_t)sizeof drain);
+    check_drain(drain, twip_link_tx(fw, drain, (uint32_t)sizeof drain), c != 0u);
     twip_link_stats_t s;
     check(twip_link_get_stats(fw, &s) == TWIP_OK);
-    if (s.rx_parsed_bytes - s0.rx_parsed_bytes == fed) {
+    if (s.rx_parsed_bytes - s0.rx_parsed_bytes == fed && s.sig_rx_pending == 0u) {
       break;
     }
   }
@@ -177,6 +195,7 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
   twip_link_stats_t s;
   check(twip_link_get_stats(fw, &s) == TWIP_OK);
   check(s.rx_parsed_bytes - s0.rx_parsed_bytes == fed); /* nothing stuck, nothing lost */
+  check(s.sig_rx_pending == 0u);
   check(s.rx_bytes - s0.rx_bytes == fed);
 
   /* parameters finite and in range */
