@@ -41,8 +41,8 @@ EXC_ENTRY_BYTES = 26 * 4 + 4
 ALLOWED_INDIRECT = {
     # mavlink_helpers.h mavlink_frame_char_buffer(): status->signing->
     # accept_unsigned_callback(), only called when status->signing != NULL.
-    # link.c never sets a signing struct (signing is refused, docs/link.md), so
-    # the call is never made; a signing implementation must bound its callback.
+    # link.c never gives the generated parser a signing struct (it checks
+    # signatures itself, time-sliced: docs/security.md), so the call is never made.
     "twip_link_poll": "MAVLink accept_unsigned_callback (status->signing is NULL: never called)",
 }
 
