@@ -18,6 +18,10 @@ set(Python3_FIND_STRATEGY LOCATION)
 # worst-case stack depth of tools/target/report.py.
 add_compile_options(-fcallgraph-info=su)
 
+# The image leaves the parameter descriptions out of flash (about 5.5 kB):
+# nothing on the target reads them; the host/Python build keeps them.
+set(TWIP_PARAM_DOCS OFF CACHE BOOL "Keep the parameter descriptions in the parameter table")
+
 add_subdirectory(firmware)
 add_subdirectory(firmware/target)
 

@@ -24,6 +24,12 @@ option(TWIP_WERROR "Treat warnings as errors" ON)
 # link API stays, but nothing is parsed or sent (twip_link_stats_t.enabled = 0).
 option(TWIP_LINK "Build the MAVLink command link (needs Python 3 with pymavlink)" ON)
 
+# The parameter table's one-line descriptions (twip_param_desc_t.desc, about
+# 5.5 kB of strings) are read only by the host (pytwip's param_table); no link
+# message carries them. OFF leaves them out (desc is "" for every entry): the
+# Cortex-M4F image's default (../CMakeLists.txt, docs/target.md).
+option(TWIP_PARAM_DOCS "Keep the parameter descriptions in the parameter table" ON)
+
 # libFuzzer harness of the link RX path (fuzz/fuzz_link.c, docs/security.md):
 # configure with CC=clang -DTWIP_FUZZ=ON; the library is then built with
 # ASan + UBSan and libFuzzer's coverage instrumentation.
@@ -53,6 +59,9 @@ if(TWIP_HAS_PARENT)
   set(TWIP_WARNING_FLAGS ${TWIP_WARNING_FLAGS} PARENT_SCOPE)
 endif()
 target_compile_options(twip PRIVATE ${TWIP_WARNING_FLAGS})
+if(NOT TWIP_PARAM_DOCS)
+  set_property(SOURCE src/twip.c APPEND PROPERTY COMPILE_DEFINITIONS TWIP_PARAM_DOCS=0)
+endif()
 if(TWIP_WERROR)
   target_compile_options(twip PRIVATE -Werror)
 endif()

@@ -213,12 +213,43 @@ def image(tmp_path_factory):
     if _cmake_version() < (3, 21):
         pytest.skip("the target project needs CMake >= 3.21 (pip install cmake)")
     b = tmp_path_factory.mktemp("m4f")
-    subprocess.run(["cmake", "-S", str(ROOT), "-B", str(b), f"-DCMAKE_TOOLCHAIN_FILE={ROOT}/cmake/arm-none-eabi.cmake",
-                    "-DCMAKE_BUILD_TYPE=MinSizeRel", f"-DPython3_EXECUTABLE={sys.executable}"],
-                   check=True, capture_output=True)
+    _configure(b, "MinSizeRel")
     subprocess.run(["cmake", "--build", str(b), "--target", "firmware.elf", "firmware_qemu.elf"],
                    check=True, capture_output=True)
     return b
+
+
+def _configure(b, build_type):
+    subprocess.run(["cmake", "-S", str(ROOT), "-B", str(b), f"-DCMAKE_TOOLCHAIN_FILE={ROOT}/cmake/arm-none-eabi.cmake",
+                    f"-DCMAKE_BUILD_TYPE={build_type}", f"-DPython3_EXECUTABLE={sys.executable}",
+                    "-DCMAKE_EXPORT_COMPILE_COMMANDS=ON"],
+                   check=True, capture_output=True)
+
+
+def _compile_flags(b, source):
+    """The compile command of one firmware source in build tree b, as a list."""
+    import json
+    import shlex
+    cmds = json.loads((b / "compile_commands.json").read_text())
+    hits = [e["command"] for e in cmds if Path(e["file"]).name == source]
+    assert len(hits) == 1, hits
+    return shlex.split(hits[0])
+
+
+def test_image_has_no_parameter_descriptions_but_the_host_library_does(image):
+    # TWIP_PARAM_DOCS is OFF in the image: every name and unit is in the flashed
+    # bytes, no description is; the host/Python build keeps them all
+    from pytwip.firmware import Firmware
+    rows = Firmware.param_table()
+    assert len(rows) > 100 and all(r["desc"] for r in rows)
+    blob = (image / "firmware" / "target" / "firmware.bin").read_bytes()
+    for r in rows:
+        assert r["name"].encode() + b"\0" in blob, r["name"]
+        assert r["unit"].encode() + b"\0" in blob, r["unit"]
+    present = [r["name"] for r in rows if r["desc"].encode() in blob]
+    assert present == [], present
+    flags = _compile_flags(image, "twip.c")
+    assert "-DTWIP_PARAM_DOCS=0" in flags
 
 
 def test_image_has_the_vector_table_and_no_heap_or_double(image):

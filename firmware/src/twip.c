@@ -31,9 +31,21 @@
 #define UTYPE(field)                                                          \
   ((uint8_t)(FSIZE(field) == 1u ? TWIP_PARAM_U8                               \
                                 : (FSIZE(field) == 2u ? TWIP_PARAM_U16 : TWIP_PARAM_U32)))
-#define PF(n, field, g, lo, hi, u, d) {n, TWIP_PARAM_F32, OFF(field), g, lo, hi, u, d}
-#define PU(n, field, g, lo, hi, u, d) {n, UTYPE(field), OFF(field), g, lo, hi, u, d}
-#define PI8(n, field, g, lo, hi, u, d) {n, TWIP_PARAM_I8, OFF(field), g, lo, hi, u, d}
+/* The one-line descriptions are for the host (pytwip's parameter table); no
+ * link message carries them. TWIP_PARAM_DOCS=0 (the CMake option, OFF in the
+ * Cortex-M4F image: docs/target.md) leaves the strings out: desc is then ""
+ * for every entry, and the table is otherwise the same. */
+#ifndef TWIP_PARAM_DOCS
+#define TWIP_PARAM_DOCS 1
+#endif
+#if TWIP_PARAM_DOCS
+#define PDOC(d) d
+#else
+#define PDOC(d) ""
+#endif
+#define PF(n, field, g, lo, hi, u, d) {n, TWIP_PARAM_F32, OFF(field), g, lo, hi, u, PDOC(d)}
+#define PU(n, field, g, lo, hi, u, d) {n, UTYPE(field), OFF(field), g, lo, hi, u, PDOC(d)}
+#define PI8(n, field, g, lo, hi, u, d) {n, TWIP_PARAM_I8, OFF(field), g, lo, hi, u, PDOC(d)}
 
 static const twip_param_desc_t k_params[] = {
   PF("SYS_RATE_HZ", rate_hz, G_ALL, 100.0f, 1000.0f, "Hz", "control rate; sets every module's period"),

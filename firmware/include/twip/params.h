@@ -37,7 +37,7 @@ typedef struct {
   float min;         /**< smallest allowed value (inclusive) */
   float max;         /**< largest allowed value (inclusive) */
   const char *unit;  /**< SI unit, "" when dimensionless */
-  const char *desc;  /**< one-line description */
+  const char *desc;  /**< one-line description; "" in a TWIP_PARAM_DOCS=OFF build */
 } twip_param_desc_t;
 
 /** Check a value against a descriptor (NaN, range, integrality). */
