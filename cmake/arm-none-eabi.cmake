@@ -22,9 +22,18 @@ set(TWIP_ARM_CPU_FLAGS "-mcpu=cortex-m4 -mthumb -mfpu=fpv4-sp-d16 -mfloat-abi=ha
 set(CMAKE_C_FLAGS_INIT "${TWIP_ARM_CPU_FLAGS} -ffunction-sections -fdata-sections -fstack-usage")
 set(CMAKE_EXE_LINKER_FLAGS_INIT "${TWIP_ARM_CPU_FLAGS} -Wl,--gc-sections")
 
-# The two variants (build types): size-optimised and speed-optimised.
-set(CMAKE_C_FLAGS_MINSIZEREL_INIT "-Os -DNDEBUG")
-set(CMAKE_C_FLAGS_RELEASE_INIT "-O2 -DNDEBUG")
+# The two variants (build types): size-optimised and speed-optimised. Cache
+# entries, not CMAKE_C_FLAGS_<CONFIG>_INIT: CMake appends its own GNU defaults
+# to the _INIT values, so an _INIT of "-O2 -DNDEBUG" became
+# "-O2 -DNDEBUG -O3 -DNDEBUG" (the last -O wins: the "-O2" variant was -O3).
+set(CMAKE_C_FLAGS_MINSIZEREL "-Os -DNDEBUG" CACHE STRING "C flags of the -Os variant (MinSizeRel)")
+# The -O2 variant inlines less than GCC 12's -O2 defaults (max-inline-insns-single
+# 70 -> 10, max-inline-insns-auto 15 -> 10: what -finline-limit=20 sets). That
+# keeps mavgen's static inline pack/finalize code out of every call site (the
+# image fits the 64 KiB flash target with room to spare) at about the same
+# QEMU tick figures; docs/target.md, "The -O2 variant", has the numbers.
+set(CMAKE_C_FLAGS_RELEASE "-O2 -DNDEBUG --param=max-inline-insns-single=10 --param=max-inline-insns-auto=10"
+    CACHE STRING "C flags of the -O2 variant (Release)")
 
 set(CMAKE_FIND_ROOT_PATH_MODE_PROGRAM NEVER)
 set(CMAKE_FIND_ROOT_PATH_MODE_LIBRARY ONLY)

@@ -236,6 +236,21 @@ def _compile_flags(b, source):
     return shlex.split(hits[0])
 
 
+@needs_arm
+@pytest.mark.skipif(shutil.which("cmake") is None or _cmake_version() < (3, 21), reason="needs CMake >= 3.21")
+def test_the_variants_compile_at_their_own_optimisation_level(tmp_path):
+    # the last -O on the command line is the one GCC uses; CMake appends its
+    # own -O3 to a toolchain's CMAKE_C_FLAGS_RELEASE_INIT, which had made the
+    # "-O2" variant an -O3 one
+    for build_type, level in (("MinSizeRel", "-Os"), ("Release", "-O2")):
+        b = tmp_path / build_type
+        _configure(b, build_type)
+        for src in ("twip.c", "link.c", "uwb.c", "main.c"):
+            opts = [f for f in _compile_flags(b, src) if re.fullmatch(r"-O[0-3sgz]?|-Ofast", f)]
+            assert opts and opts[-1] == level and set(opts) == {level}, (build_type, src, opts)
+        assert "-DTWIP_PARAM_DOCS=0" in _compile_flags(b, "twip.c")
+
+
 def test_image_has_no_parameter_descriptions_but_the_host_library_does(image):
     # TWIP_PARAM_DOCS is OFF in the image: every name and unit is in the flashed
     # bytes, no description is; the host/Python build keeps them all
