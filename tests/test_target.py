@@ -251,6 +251,18 @@ def test_the_variants_compile_at_their_own_optimisation_level(tmp_path):
         assert "-DTWIP_PARAM_DOCS=0" in _compile_flags(b, "twip.c")
 
 
+def test_both_presets_gate_every_check_and_ci_builds_both():
+    import json
+    presets = json.loads((ROOT / "CMakePresets.json").read_text())
+    names = [p["name"] for p in presets["configurePresets"]]
+    assert names == ["cortex-m4f", "cortex-m4f-o2"]
+    for p in presets["configurePresets"]:   # no figure reported as advisory
+        assert "--advisory" not in p.get("cacheVariables", {}).get("TWIP_REPORT_ARGS", ""), p["name"]
+    ci = (ROOT / ".ci" / "run").read_text()
+    assert re.search(r"^for preset in cortex-m4f cortex-m4f-o2; do$", ci, re.M)
+    assert 'cmake --preset "$preset" && cmake --build --preset "$preset"' in ci
+
+
 def test_image_has_no_parameter_descriptions_but_the_host_library_does(image):
     # TWIP_PARAM_DOCS is OFF in the image: every name and unit is in the flashed
     # bytes, no description is; the host/Python build keeps them all
