@@ -29,9 +29,9 @@ set(CMAKE_EXE_LINKER_FLAGS_INIT "${TWIP_ARM_CPU_FLAGS} -Wl,--gc-sections")
 set(CMAKE_C_FLAGS_MINSIZEREL "-Os -DNDEBUG" CACHE STRING "C flags of the -Os variant (MinSizeRel)")
 # The -O2 variant inlines less than GCC 12's -O2 defaults (max-inline-insns-single
 # 70 -> 10, max-inline-insns-auto 15 -> 10: what -finline-limit=20 sets). That
-# keeps mavgen's static inline pack/finalize code out of every call site (the
-# image fits the 64 KiB flash target with room to spare) at about the same
-# QEMU tick figures; docs/target.md, "The -O2 variant", has the numbers.
+# keeps mavgen's static inline pack/finalize code out of most call sites
+# (-888 B, mostly link.c) at about the same QEMU tick figures; every other -O2
+# optimisation stays on. docs/target.md, "The -O2 variant", has the numbers.
 set(CMAKE_C_FLAGS_RELEASE "-O2 -DNDEBUG --param=max-inline-insns-single=10 --param=max-inline-insns-auto=10"
     CACHE STRING "C flags of the -O2 variant (Release)")
 
