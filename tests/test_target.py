@@ -213,12 +213,70 @@ def image(tmp_path_factory):
     if _cmake_version() < (3, 21):
         pytest.skip("the target project needs CMake >= 3.21 (pip install cmake)")
     b = tmp_path_factory.mktemp("m4f")
-    subprocess.run(["cmake", "-S", str(ROOT), "-B", str(b), f"-DCMAKE_TOOLCHAIN_FILE={ROOT}/cmake/arm-none-eabi.cmake",
-                    "-DCMAKE_BUILD_TYPE=MinSizeRel", f"-DPython3_EXECUTABLE={sys.executable}"],
-                   check=True, capture_output=True)
+    _configure(b, "MinSizeRel")
     subprocess.run(["cmake", "--build", str(b), "--target", "firmware.elf", "firmware_qemu.elf"],
                    check=True, capture_output=True)
     return b
+
+
+def _configure(b, build_type):
+    subprocess.run(["cmake", "-S", str(ROOT), "-B", str(b), f"-DCMAKE_TOOLCHAIN_FILE={ROOT}/cmake/arm-none-eabi.cmake",
+                    f"-DCMAKE_BUILD_TYPE={build_type}", f"-DPython3_EXECUTABLE={sys.executable}",
+                    "-DCMAKE_EXPORT_COMPILE_COMMANDS=ON"],
+                   check=True, capture_output=True)
+
+
+def _compile_flags(b, source):
+    """The compile command of one firmware source in build tree b, as a list."""
+    import json
+    import shlex
+    cmds = json.loads((b / "compile_commands.json").read_text())
+    hits = [e["command"] for e in cmds if Path(e["file"]).name == source]
+    assert len(hits) == 1, hits
+    return shlex.split(hits[0])
+
+
+@needs_arm
+@pytest.mark.skipif(shutil.which("cmake") is None or _cmake_version() < (3, 21), reason="needs CMake >= 3.21")
+def test_the_variants_compile_at_their_own_optimisation_level(tmp_path):
+    # the last -O on the command line is the one GCC uses; CMake appends its
+    # own -O3 to a toolchain's CMAKE_C_FLAGS_RELEASE_INIT, which had made the
+    # "-O2" variant an -O3 one
+    for build_type, level in (("MinSizeRel", "-Os"), ("Release", "-O2")):
+        b = tmp_path / build_type
+        _configure(b, build_type)
+        for src in ("twip.c", "link.c", "uwb.c", "main.c"):
+            opts = [f for f in _compile_flags(b, src) if re.fullmatch(r"-O[0-3sgz]?|-Ofast", f)]
+            assert opts and opts[-1] == level and set(opts) == {level}, (build_type, src, opts)
+        assert "-DTWIP_PARAM_DOCS=0" in _compile_flags(b, "twip.c")
+
+
+def test_both_presets_gate_every_check_and_ci_builds_both():
+    import json
+    presets = json.loads((ROOT / "CMakePresets.json").read_text())
+    names = [p["name"] for p in presets["configurePresets"]]
+    assert names == ["cortex-m4f", "cortex-m4f-o2"]
+    for p in presets["configurePresets"]:   # no figure reported as advisory
+        assert "--advisory" not in p.get("cacheVariables", {}).get("TWIP_REPORT_ARGS", ""), p["name"]
+    ci = (ROOT / ".ci" / "run").read_text()
+    assert re.search(r"^for preset in cortex-m4f cortex-m4f-o2; do$", ci, re.M)
+    assert 'cmake --preset "$preset" && cmake --build --preset "$preset"' in ci
+
+
+def test_image_has_no_parameter_descriptions_but_the_host_library_does(image):
+    # TWIP_PARAM_DOCS is OFF in the image: every name and unit is in the flashed
+    # bytes, no description is; the host/Python build keeps them all
+    from pytwip.firmware import Firmware
+    rows = Firmware.param_table()
+    assert len(rows) > 100 and all(r["desc"] for r in rows)
+    blob = (image / "firmware" / "target" / "firmware.bin").read_bytes()
+    for r in rows:
+        assert r["name"].encode() + b"\0" in blob, r["name"]
+        assert r["unit"].encode() + b"\0" in blob, r["unit"]
+    present = [r["name"] for r in rows if r["desc"].encode() in blob]
+    assert present == [], present
+    flags = _compile_flags(image, "twip.c")
+    assert "-DTWIP_PARAM_DOCS=0" in flags
 
 
 def test_image_has_the_vector_table_and_no_heap_or_double(image):
