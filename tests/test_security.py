@@ -656,6 +656,27 @@ def test_every_payload_length_is_checked_right():
         assert d.get("sig_ok") == 1 and d.get("sig_bad") == 1, (n, d)
 
 
+def test_a_keyed_parameter_download_skips_no_parameter_under_telemetry_load():
+    """PARAM_REQUEST_LIST while keyed, with more telemetry than one compression
+    per tick signs: the stream waits for TX room (50 bytes signed) and a
+    signing slot, so every parameter arrives exactly once, in order, signed
+    (telemetry frames are refused meanwhile)."""
+    fw = make(KEY)
+    for p in ("TEL_ATT_HZ", "TEL_POS_HZ", "TEL_TRK_HZ"):
+        fw.set_param(p, 50)
+    s = bf.Signer(KEY, t0=50_000_000)
+    fw.link_rx(s.frame(md.MAVLink_param_request_list_message(1, 1)))
+    tx = b""
+    for _ in range(3000):
+        hold_upright(fw, 1)
+        tx += fw.link_tx(1 << 16)
+        if not fw._fw.link.param_streaming and fw.link_stats()["sig_tx_pending"] == 0:
+            break
+    got = [m for m in decoder(KEY).parse_buffer(tx) or [] if m.get_type() == "PARAM_VALUE"]
+    assert [m.param_index for m in got] == list(range(len(Firmware.param_table())))
+    assert fw.link_stats()["tx_overflow_frames"] > 0      # the load was real
+
+
 def test_removing_the_key_discards_the_frames_awaiting_their_signature():
     fw = make(KEY)
     for p in ("TEL_ATT_HZ", "TEL_POS_HZ", "TEL_TRK_HZ"):

@@ -788,8 +788,12 @@ void twip_link_telemetry(twip_fw_t *fw, uint32_t now)
     l->param_acc += c->param_hz / rate;
     uint32_t sent = 0u;
     while (l->param_acc >= 1.0f && l->param_streaming && sent < PARAM_STREAM_MAX_PER_TICK) {
-      /* PARAM_VALUE is at most 37 bytes: wait for room instead of dropping */
-      if (tx_room(l) < (uint32_t)(MAVLINK_MSG_ID_PARAM_VALUE_LEN + MAVLINK_NUM_NON_PAYLOAD_BYTES)) {
+      /* PARAM_VALUE is at most 37 bytes (50 signed): wait for room, and while
+       * keyed for a free slot in the signing queue, instead of dropping one */
+      const mav_state_t *ms = cmav(l);
+      const uint32_t need = (uint32_t)(MAVLINK_MSG_ID_PARAM_VALUE_LEN + MAVLINK_NUM_NON_PAYLOAD_BYTES) +
+                            ((ms->keyed != 0u) ? (uint32_t)MAVLINK_SIGNATURE_BLOCK_LEN : 0u);
+      if (tx_room(l) < need || (ms->keyed != 0u && ms->sign_n >= TWIP_LINK_SIGN_QUEUE)) {
         break;
       }
       (void)send_param_value(fw, l->param_next);
