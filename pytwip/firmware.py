@@ -211,7 +211,7 @@ class Firmware:
 
     # -- parameters -------------------------------------------------------
     def _index(self, name: str) -> int:
-        i = lib.twip_param_index(name.upper().encode())
+        i = lib.twip_param_index_fw(self._fw, name.upper().encode())
         if i < 0:
             raise KeyError(f"unknown parameter {name!r}")
         return i

@@ -782,7 +782,7 @@ static void cmd_message_interval(twip_fw_t *fw, const mavlink_command_long_t *c,
   if (name == NULL || !twip_isfinite(us)) {
     return;
   }
-  const int32_t idx = twip_param_index(name);
+  const int32_t idx = twip_param_index_fw(fw, name);
   float hz = 0.0f;
   if (us == 0.0f) {
     if (idx < 0 || twip_param_default((uint32_t)idx, &hz) != TWIP_OK) {
@@ -893,7 +893,7 @@ static void handle_param_set(twip_fw_t *fw, const mavlink_message_t *msg)
   fw->link.stats.rx_handled++;
   char name[TWIP_PARAM_NAME_MAX + 1];
   param_name(name, p.param_id);
-  const int32_t idx = twip_param_index(name);
+  const int32_t idx = twip_param_index_fw(fw, name);
   if (idx < 0) {
     fw->link.stats.param_unknown++;
     send_text(fw, MAV_SEVERITY_WARNING, "PARAM_SET unknown: ", name, "");
@@ -926,7 +926,7 @@ static void handle_param_read(twip_fw_t *fw, const mavlink_message_t *msg)
   if (idx < 0) {
     char name[TWIP_PARAM_NAME_MAX + 1];
     param_name(name, p.param_id);
-    idx = twip_param_index(name);
+    idx = twip_param_index_fw(fw, name);
   }
   if (idx < 0 || (uint32_t)idx >= twip_param_count()) {
     fw->link.stats.param_unknown++;

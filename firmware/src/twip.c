@@ -193,6 +193,10 @@ static const twip_param_desc_t k_params[] = {
 };
 
 #define N_PARAMS ((uint32_t)(sizeof k_params / sizeof k_params[0]))
+_Static_assert(sizeof k_params / sizeof k_params[0] == TWIP_PARAM_COUNT,
+               "TWIP_PARAM_COUNT (twip.h) must equal the number of k_params entries");
+_Static_assert(TWIP_PARAM_COUNT <= TWIP_PARAM_SORT_MAX,
+               "more parameters than a uint8_t twip_fw_t.param_by_name can index: widen it");
 
 /* ---- configuration --------------------------------------------------------- */
 void twip_cfg_defaults(twip_cfg_t *cfg)
@@ -395,6 +399,8 @@ twip_status_t twip_init(twip_fw_t *fw, const twip_cfg_t *cfg)
     bytes[i] = 0u;
   }
   fw->cfg = c;
+  /* the name index (cannot fail: N_PARAMS == TWIP_PARAM_COUNT <= 256, checked above) */
+  (void)twip_param_sort(k_params, N_PARAMS, fw->param_by_name, TWIP_PARAM_COUNT);
   st = init_modules(fw, &fw->cfg, G_ALL);
   if (st == TWIP_OK) {
     st = twip_link_init(&fw->link, &fw->cfg.link);
@@ -522,6 +528,14 @@ const twip_param_desc_t *twip_param_desc(uint32_t index)
 int32_t twip_param_index(const char *name)
 {
   return twip_param_find(k_params, N_PARAMS, name);
+}
+
+int32_t twip_param_index_fw(const twip_fw_t *fw, const char *name)
+{
+  if (fw == NULL) {
+    return twip_param_find(k_params, N_PARAMS, name);
+  }
+  return twip_param_find_sorted(k_params, N_PARAMS, fw->param_by_name, name);
 }
 
 twip_status_t twip_param_read(const twip_fw_t *fw, uint32_t index, float *value)

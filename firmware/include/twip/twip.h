@@ -102,6 +102,10 @@ typedef enum {
   TWIP_REASON_CAL_FAILED = 12      /**< gyro bias implausible (> CAL_MAX_BIAS); boot again */
 } twip_reason_t;
 
+/** Number of entries of the parameter table (twip_param_count(); twip.c
+ *  fails to compile when the table has another number of entries). */
+#define TWIP_PARAM_COUNT 153
+
 /** Bit of twip_param_desc_t.groups: the entry may be written while armed. */
 enum { TWIP_PARAM_ARMED_OK = 0x8000 };
 
@@ -212,6 +216,10 @@ struct twip_fw_s {
    *  must not be copied by value. */
   twip_path_t path;
   bool path_loaded;
+  /** The parameter table's indices sorted by name (twip_param_sort), built
+   *  by twip_init: twip_param_index_fw's binary search. In the object, not a
+   *  global, so any number of firmware objects coexist without shared state. */
+  uint8_t param_by_name[TWIP_PARAM_COUNT];
 };
 
 /** Fill cfg with the firmware's defaults (every module's default config). */
@@ -266,8 +274,13 @@ uint8_t twip_mode_check(const twip_fw_t *fw, uint8_t mode);
 uint32_t twip_param_count(void);
 /** Descriptor of entry index, NULL when out of range. */
 const twip_param_desc_t *twip_param_desc(uint32_t index);
-/** Index of the parameter called name, -1 if unknown. */
+/** Index of the parameter called name, -1 if unknown (twip_param_find:
+ *  compared over at most TWIP_PARAM_NAME_MAX chars; a linear scan). */
 int32_t twip_param_index(const char *name);
+/** twip_param_index by binary search over fw->param_by_name (built by
+ *  twip_init): the same answer in O(log n) comparisons. The link resolves
+ *  PARAM_SET / PARAM_REQUEST_READ names with it. NULL fw -> the linear scan. */
+int32_t twip_param_index_fw(const twip_fw_t *fw, const char *name);
 /** Current value of entry index. */
 twip_status_t twip_param_read(const twip_fw_t *fw, uint32_t index, float *value);
 /** Default value of entry index. */
