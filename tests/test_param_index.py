@@ -60,12 +60,20 @@ def test_table_size_matches_the_header_and_names_fit():
     assert N <= 256                                                   # uint8_t indices
 
 
+def buckets(sorted_names):
+    """first[j]: rank of the first name not starting below 'A' + j."""
+    return [sum(1 for n in sorted_names if n is not None and n[:1] < bytes([ord("A") + j]))
+            for j in range(27)]
+
+
 def test_index_is_the_sorted_order_of_the_table(fw):
     order = list(fw.param_by_name)
     assert sorted(order) == list(range(N)), "the index is not a permutation of the table"
     names = [NAMES[i] for i in order]
     assert all(a < b for a, b in zip(names, names[1:])), "the index is not sorted by name"
     assert order == sorted(range(N), key=lambda i: NAMES[i])
+    assert list(fw.param_first) == buckets(names), "the first-char buckets are wrong"
+    assert fw.param_first[26] == N                                   # every name is A..Z first
 
 
 def test_every_parameter_fast_equals_linear(fw):
@@ -187,42 +195,54 @@ def make_table(names):
 def test_generic_sort_and_find_on_awkward_tables():
     rng = random.Random(7)
     pool = [b"B", b"A", b"AB", b"ABCDEFGHIJKLMNOP", b"ABCDEFGHIJKLMNOPQ", b"ABCDEFGHIJKLMNOPR",
-            b"\xff", b"\x7f", b"\x80Z", b"A\xe9", None, b"Z" * 20]
+            b"\xff", b"\x7f", b"\x80Z", b"A\xe9", None, b"Z" * 20, b"", b"a1", b"1A", b"_X", b"@",
+            b"[", b"ZZ", b"M\x01"]
     for _ in range(200):
         names = [rng.choice(pool) for _ in range(rng.randrange(1, 40))]
         t, _keep = make_table(names)
         order = ffi.new("uint8_t[]", len(names))
-        assert lib.twip_param_sort(t, len(names), order, len(names)) == lib.TWIP_OK
+        first = ffi.new("uint8_t[27]")
+        assert lib.twip_param_sort(t, len(names), order, len(names), first) == lib.TWIP_OK
         assert sorted(order) == list(range(len(names)))
         # sorted by the 16-char key, unnamed last, ties in table order
         keys = [(0, key(names[i]), i) if names[i] is not None else (1, b"", i) for i in order]
         assert keys == sorted(keys)
-        for q in pool + [b"", b"ABCDEFGHIJKLMNOPZZ", b"C", b"AA"]:
+        assert list(first) == buckets([names[i] for i in order])
+        for q in pool + [b"ABCDEFGHIJKLMNOPZZ", b"C", b"AA", b"\0", b"Y", b"\x01"]:
             if q is None:
                 continue
             b = buf(q)
-            assert lib.twip_param_find_sorted(t, len(names), order, b) == lib.twip_param_find(t, len(names), b), (names, q)
+            assert lib.twip_param_find_sorted(t, len(names), order, first, b) == \
+                lib.twip_param_find(t, len(names), b), (names, q)
 
 
 def test_generic_sort_refuses_null_and_overflow():
     t, _keep = make_table([b"A", b"B"])
     order = ffi.new("uint8_t[2]", [9, 9])
-    assert lib.twip_param_sort(ffi.NULL, 2, order, 2) == lib.TWIP_ERR_NULL
-    assert lib.twip_param_sort(t, 2, ffi.NULL, 2) == lib.TWIP_ERR_NULL
-    assert lib.twip_param_sort(t, 2, order, 1) == lib.TWIP_ERR_RANGE
-    assert list(order) == [9, 9]                                     # untouched
-    big, _k = make_table([b"X"] * 257)
-    many = ffi.new("uint8_t[257]")
-    assert lib.twip_param_sort(big, 257, many, 257) == lib.TWIP_ERR_RANGE
-    assert lib.twip_param_find_sorted(t, 2, ffi.NULL, b"A") == -1
-    assert lib.twip_param_find_sorted(ffi.NULL, 2, order, b"A") == -1
+    first = ffi.new("uint8_t[27]", [7] * 27)
+    assert lib.twip_param_sort(ffi.NULL, 2, order, 2, first) == lib.TWIP_ERR_NULL
+    assert lib.twip_param_sort(t, 2, ffi.NULL, 2, first) == lib.TWIP_ERR_NULL
+    assert lib.twip_param_sort(t, 2, order, 2, ffi.NULL) == lib.TWIP_ERR_NULL
+    assert lib.twip_param_sort(t, 2, order, 1, first) == lib.TWIP_ERR_RANGE
+    assert list(order) == [9, 9] and list(first) == [7] * 27         # untouched
+    big, _k = make_table([b"X"] * 256)
+    many = ffi.new("uint8_t[256]")
+    assert lib.twip_param_sort(big, 256, many, 256, first) == lib.TWIP_ERR_RANGE
+    assert lib.twip_param_sort(big, 255, many, 256, first) == lib.TWIP_OK     # the most it orders
+    assert lib.twip_param_find_sorted(big, 255, many, first, b"X") == 0
+    assert lib.twip_param_find_sorted(t, 2, ffi.NULL, first, b"A") == -1
+    assert lib.twip_param_find_sorted(t, 2, order, ffi.NULL, b"A") == -1
+    assert lib.twip_param_find_sorted(ffi.NULL, 2, order, first, b"A") == -1
 
 
 # ---- the checks above can fail: a broken index is caught -----------------------
-def lookups_with(order_values, names=NAMES):
+def lookups_with(order_values=None, first_values=None, names=NAMES):
     f = ffi.new("twip_fw_t *")
     assert lib.twip_init(f, Firmware()._cfg) == lib.TWIP_OK
-    f.param_by_name = order_values
+    if order_values is not None:
+        f.param_by_name = order_values
+    if first_values is not None:
+        f.param_first = first_values
     return [lib.twip_param_index_fw(f, n) for n in names]
 
 
@@ -239,6 +259,15 @@ def test_an_unsorted_or_incomplete_index_misses_names_but_never_answers_wrong():
     got = lookups_with(missing)
     assert got[good[N // 2]] == -1 and all(g in (-1, i) for i, g in enumerate(got))
     got = lookups_with([255] * N)                                   # not indices of the table
+    assert got == [-1] * N
+    # wrong buckets: names are missed, never mistaken (char 0 is checked)
+    good_first = buckets([NAMES[i] for i in good])
+    shifted = good_first[1:] + [N]                                  # every bucket one letter off
+    got = lookups_with(first_values=shifted)
+    assert got != list(range(N)) and all(g in (-1, i) for i, g in enumerate(got))
+    got = lookups_with(first_values=[255] * 27)                     # beyond the table: clamped
+    assert all(g in (-1, i) for i, g in enumerate(got))
+    got = lookups_with(first_values=[0] * 27)                       # every bucket empty
     assert got == [-1] * N
 
 
@@ -295,3 +324,19 @@ def test_link_resolves_every_name_through_the_index():
     pv = gcs.of("PARAM_VALUE", tick(fw, gcs))
     assert [(m.param_id, m.param_value) for m in pv] == [("SAFE_IMU_FAULT_N", 17.0)]
     assert fw.get_param("SAFE_IMU_FAULT_N") == 17.0
+
+
+def test_a_wrong_bucket_cannot_lend_its_first_char():
+    """Within a letter's bucket char 0 is not compared; with buckets that are
+    not twip_param_sort's the answer's char 0 is checked, so "AX" never
+    resolves to "BX"."""
+    t, _keep = make_table([b"AX", b"BX"])
+    order = ffi.new("uint8_t[2]")
+    first = ffi.new("uint8_t[27]")
+    assert lib.twip_param_sort(t, 2, order, 2, first) == lib.TWIP_OK
+    assert list(order) == [0, 1] and list(first)[:3] == [0, 1, 2]
+    assert lib.twip_param_find_sorted(t, 2, order, first, b"AX") == 0
+    assert lib.twip_param_find_sorted(t, 2, order, first, b"BX") == 1
+    first[0], first[1] = 1, 2                  # 'A' now points at "BX"'s rank
+    assert lib.twip_param_find_sorted(t, 2, order, first, b"AX") == -1
+    assert lib.twip_param_find(t, 2, b"AX") == 0

@@ -100,13 +100,14 @@ int32_t twip_param_find(const twip_param_desc_t *table, uint32_t n, const char *
   return -1;
 }
 
-/* Three-way version of name_eq: 0 exactly when name_eq(a, b); otherwise the
+/* Three-way version of name_eq from char `from` on (the chars before it
+ * known equal): 0 exactly when name_eq(a, b) would be true; otherwise the
  * order of the first differing byte as unsigned char (a NUL ends a name and
  * sorts first), over at most TWIP_PARAM_NAME_MAX chars. Like name_eq it reads
  * b only up to the first difference or NUL, never past 16 bytes. */
-static int name_cmp(const char *a, const char *b)
+static int name_cmp(const char *a, const char *b, uint32_t from)
 {
-  for (uint32_t k = 0; k < TWIP_PARAM_NAME_MAX; k++) {
+  for (uint32_t k = from; k < TWIP_PARAM_NAME_MAX; k++) {
     const unsigned char ca = (unsigned char)a[k];
     const unsigned char cb = (unsigned char)b[k];
     if (ca != cb) {
@@ -129,14 +130,14 @@ static bool entry_before(const twip_param_desc_t *table, uint32_t i, uint32_t j)
   if (a == NULL || b == NULL) {
     return (a != NULL) || (b == NULL && i < j);
   }
-  const int c = name_cmp(a, b);
+  const int c = name_cmp(a, b, 0u);
   return (c != 0) ? (c < 0) : (i < j);
 }
 
 twip_status_t twip_param_sort(const twip_param_desc_t *table, uint32_t n, uint8_t *order,
-                              uint32_t capacity)
+                              uint32_t capacity, uint8_t *first)
 {
-  if (table == NULL || order == NULL) {
+  if (table == NULL || order == NULL || first == NULL) {
     return TWIP_ERR_NULL;
   }
   if (n > capacity || n > TWIP_PARAM_SORT_MAX) {
@@ -151,22 +152,49 @@ twip_status_t twip_param_sort(const twip_param_desc_t *table, uint32_t n, uint8_
     }
     order[k] = (uint8_t)i;
   }
+  /* first[j]: the rank of the first entry whose name does not start below
+   * 'A' + j (unnamed entries, last, count as above every name) */
+  uint32_t r = 0;
+  for (uint32_t j = 0; j < TWIP_PARAM_BUCKETS; j++) {
+    const unsigned char c = (unsigned char)('A' + j);
+    while (r < n && table[order[r]].name != NULL && (unsigned char)table[order[r]].name[0] < c) {
+      r++;
+    }
+    first[j] = (uint8_t)r;
+  }
   return TWIP_OK;
 }
 
 int32_t twip_param_find_sorted(const twip_param_desc_t *table, uint32_t n, const uint8_t *order,
-                               const char *name)
+                               const uint8_t *first, const char *name)
 {
-  if (table == NULL || order == NULL || name == NULL) {
+  if (table == NULL || order == NULL || first == NULL || name == NULL) {
     return -1;
   }
-  /* lower bound: the first rank whose name is not below `name` (unnamed
-   * entries, at the end, count as above every name). The last time hi moves
-   * it moves to that rank, so the comparison made there says whether it is
-   * the name: no second pass over the chars. Every answer is an entry whose
-   * whole name compared equal, whatever order holds. */
-  uint32_t lo = 0;
-  uint32_t hi = n;
+  /* the ranks whose names start with name[0]: for 'A'..'Z' one bucket, where
+   * char 0 is known equal and the comparisons start at char 1; any other
+   * first byte searches everything below 'A' or from the end of 'Z' on */
+  const unsigned char c0 = (unsigned char)name[0];
+  uint32_t lo;
+  uint32_t hi;
+  uint32_t from = 0;
+  if (c0 < (unsigned char)'A') {
+    lo = 0;
+    hi = first[0];
+  } else if (c0 > (unsigned char)'Z') {
+    lo = first[TWIP_PARAM_BUCKETS - 1u];
+    hi = n;
+  } else {
+    lo = first[c0 - (unsigned char)'A'];
+    hi = first[c0 - (unsigned char)'A' + 1u];
+    from = 1;
+  }
+  if (hi > n) {
+    hi = n; /* not built by twip_param_sort for this n */
+  }
+  /* lower bound in [lo, hi): the first rank whose name is not below `name`.
+   * The last time hi moves it moves to that rank, so the comparison made
+   * there says whether it is the name: no second pass over the chars. */
   int32_t found = -1;
   while (lo < hi) {
     const uint32_t mid = lo + (hi - lo) / 2u;
@@ -175,7 +203,13 @@ int32_t twip_param_find_sorted(const twip_param_desc_t *table, uint32_t n, const
       return -1; /* not an index of this table: not built by twip_param_sort */
     }
     const char *e = table[i].name;
-    const int c = (e != NULL) ? name_cmp(e, name) : 1;
+    int c = 1;
+    if (e != NULL) {
+      /* char 0 is skipped only where it is c0 (always, in a bucket built by
+       * twip_param_sort): whatever order / first hold, no read past an
+       * entry's NUL and an answer is an entry really called `name` */
+      c = name_cmp(e, name, ((unsigned char)e[0] == c0) ? from : 0u);
+    }
     if (c < 0) {
       lo = mid + 1u;
     } else {

@@ -399,8 +399,8 @@ twip_status_t twip_init(twip_fw_t *fw, const twip_cfg_t *cfg)
     bytes[i] = 0u;
   }
   fw->cfg = c;
-  /* the name index (cannot fail: N_PARAMS == TWIP_PARAM_COUNT <= 256, checked above) */
-  (void)twip_param_sort(k_params, N_PARAMS, fw->param_by_name, TWIP_PARAM_COUNT);
+  /* the name index (cannot fail: N_PARAMS == TWIP_PARAM_COUNT <= 255, checked above) */
+  (void)twip_param_sort(k_params, N_PARAMS, fw->param_by_name, TWIP_PARAM_COUNT, fw->param_first);
   st = init_modules(fw, &fw->cfg, G_ALL);
   if (st == TWIP_OK) {
     st = twip_link_init(&fw->link, &fw->cfg.link);
@@ -535,7 +535,7 @@ int32_t twip_param_index_fw(const twip_fw_t *fw, const char *name)
   if (fw == NULL) {
     return twip_param_find(k_params, N_PARAMS, name);
   }
-  return twip_param_find_sorted(k_params, N_PARAMS, fw->param_by_name, name);
+  return twip_param_find_sorted(k_params, N_PARAMS, fw->param_by_name, fw->param_first, name);
 }
 
 twip_status_t twip_param_read(const twip_fw_t *fw, uint32_t index, float *value)

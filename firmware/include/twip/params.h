@@ -56,28 +56,35 @@ twip_status_t twip_param_put(const twip_param_desc_t *d, void *base, float value
 int32_t twip_param_find(const twip_param_desc_t *table, uint32_t n, const char *name);
 
 /** Most entries twip_param_sort orders (its permutation is uint8_t). */
-#define TWIP_PARAM_SORT_MAX 256
+#define TWIP_PARAM_SORT_MAX 255
+
+/** Entries of twip_param_sort's bucket array: rank boundaries of the first
+ *  chars 'A'..'Z' (parameter names are upper-case). */
+#define TWIP_PARAM_BUCKETS 27
 
 /**
  * Fill order[0..n) with the permutation of table's indices that sorts the
  * entries by name: bytes compared as unsigned char over at most
  * TWIP_PARAM_NAME_MAX chars (the twip_param_find comparison), equal names in
- * table order, entries without a name last. Insertion sort (for init time).
- * NULL -> TWIP_ERR_NULL; n > capacity or n > TWIP_PARAM_SORT_MAX ->
- * TWIP_ERR_RANGE (order untouched).
+ * table order, entries without a name last (insertion sort: init time).
+ * first[0..TWIP_PARAM_BUCKETS) gets the bucket boundaries: first[j] is the
+ * rank of the first entry whose name does not start below 'A' + j.
+ * NULL -> TWIP_ERR_NULL; n > capacity (order's length) or n >
+ * TWIP_PARAM_SORT_MAX -> TWIP_ERR_RANGE (nothing written).
  */
 twip_status_t twip_param_sort(const twip_param_desc_t *table, uint32_t n, uint8_t *order,
-                              uint32_t capacity);
+                              uint32_t capacity, uint8_t *first);
 
 /**
- * twip_param_find by binary search over order (from twip_param_sort on the
- * same table and n): the same answer, the index of the first entry whose
- * name matches over at most TWIP_PARAM_NAME_MAX chars, or -1, in
- * O(log n) comparisons. A candidate is always checked against name, so an
- * order that is not the sorted one can miss a name (-1) but never returns
- * another entry's index; an entry of order >= n gives -1.
+ * twip_param_find by binary search over order and first (from
+ * twip_param_sort on the same table and n): the same answer, the index of
+ * the first entry whose name matches over at most TWIP_PARAM_NAME_MAX chars,
+ * or -1, in O(log n) comparisons (within the bucket of name's first char).
+ * An answer is always an entry whose whole name compared equal, so arrays
+ * that are not twip_param_sort's can miss a name (-1) but never return
+ * another entry's index; entries of order >= n give -1.
  */
 int32_t twip_param_find_sorted(const twip_param_desc_t *table, uint32_t n, const uint8_t *order,
-                               const char *name);
+                               const uint8_t *first, const char *name);
 
 #endif /* TWIP_PARAMS_H */

@@ -220,6 +220,7 @@ struct twip_fw_s {
    *  by twip_init: twip_param_index_fw's binary search. In the object, not a
    *  global, so any number of firmware objects coexist without shared state. */
   uint8_t param_by_name[TWIP_PARAM_COUNT];
+  uint8_t param_first[TWIP_PARAM_BUCKETS]; /**< its first-char buckets (twip_param_sort) */
 };
 
 /** Fill cfg with the firmware's defaults (every module's default config). */
@@ -277,8 +278,8 @@ const twip_param_desc_t *twip_param_desc(uint32_t index);
 /** Index of the parameter called name, -1 if unknown (twip_param_find:
  *  compared over at most TWIP_PARAM_NAME_MAX chars; a linear scan). */
 int32_t twip_param_index(const char *name);
-/** twip_param_index by binary search over fw->param_by_name (built by
- *  twip_init): the same answer in O(log n) comparisons. The link resolves
+/** twip_param_index by binary search over fw->param_by_name and
+ *  param_first (built by twip_init): the same answer in O(log n) comparisons. The link resolves
  *  PARAM_SET / PARAM_REQUEST_READ names with it. NULL fw -> the linear scan. */
 int32_t twip_param_index_fw(const twip_fw_t *fw, const char *name);
 /** Current value of entry index. */
