@@ -338,7 +338,8 @@ class Firmware:
         to read every tick: position valid / re-acquisition pending, the
         covariance P of (x, y, delta) as a 3x3 list, totals of accepted and
         gated ranges, LS-fix snaps and re-acquisitions, this tick's accepted /
-        gated anchors as bit masks, and per anchor
+        gated anchors as bit masks, the start-up confirmation / fix check
+        (pos_init, n_confirm, n_init_restarts, n_lost_by_fix, last_fix_dist_m), and per anchor
         (``anchors``, a list of 4 dicts): n_accepted, n_gated,
         n_consecutive_gated, last_range_m, last_innovation_m, last_nis,
         last_result (0 none, 1 accepted, 2 gated)."""
@@ -352,6 +353,11 @@ class Firmware:
             "n_consecutive_gated": int(e.n_consecutive_gated),
             "n_fix_snaps": int(e.n_fix_snaps),
             "n_reacquired": int(e.n_reacquired),
+            "pos_init": bool(e.pos_init),            # the estimate runs (first UWB fix snapped)
+            "n_confirm": int(e.n_confirm),           # fixes agreeing since the last snap
+            "n_init_restarts": int(e.n_init_restarts),  # unconfirmed estimates re-snapped
+            "n_lost_by_fix": int(e.n_lost_by_fix),   # fix check: lost, re-acquired
+            "last_fix_dist_m": float(e.last_fix_dist_m),
             "accepted_mask": int(e.accepted_mask),   # this tick's accepted ranges (bit i: anchor i)
             "gated_mask": int(e.gated_mask),         # this tick's gated ranges
             "anchors": [struct_to_dict(ffi.addressof(e.anchor, i)) for i in range(lib.TWIP_EST_NUM_ANCHORS)],

@@ -178,7 +178,8 @@ def test_deterministic_and_independent_instances():
 
 
 def test_track_needs_a_position_fix():
-    """TRACK is refused until UWB has initialised the position; BALANCE is not."""
+    """TRACK is refused until UWB has initialised the position (EST_INIT_FIXES = 3
+    agreeing fixes: one fix is not enough, see estimator.h); BALANCE is not."""
     fw2 = Firmware()
     inp = fw2.inputs
     for k in range(50):                               # never any UWB range
@@ -194,7 +195,12 @@ def test_track_needs_a_position_fix():
     with pytest.raises(TwipError):
         fw2.set_mode("TRACK")
     fw2.set_mode("BALANCE")                           # balancing in place needs no position
-    feed(fw2, tilted(0.0), 1, uwb_every=1)            # a fix arrives
+    assert fw2.get_param("EST_INIT_FIXES") == 3
+    for _ in range(2):                                # one, then two fixes: not confirmed yet
+        feed(fw2, tilted(0.0), 1, uwb_every=1)
+        assert not fw2.outputs.flags & lib.TWIP_FLAG_POS_VALID
+        assert lib.twip_mode_check(fw2.raw, lib.TWIP_MODE_TRACK) == lib.TWIP_REASON_NO_POSITION
+    feed(fw2, tilted(0.0), 1, uwb_every=1)            # the third agreeing fix
     assert fw2.outputs.flags & lib.TWIP_FLAG_POS_VALID
     fw2.set_mode("TRACK")
     assert fw2.mode == "TRACK"

@@ -22,6 +22,10 @@ const twip_estimator_cfg_t twip_estimator_cfg_default = {
   .quarantine_n = 10u,
   .quarantine_nis = 2.7f,
   .anchor_m = {{6.0f, 6.0f, 2.0f}, {-6.0f, 6.0f, 2.5f}, {-6.0f, -6.0f, 2.0f}, {6.0f, -6.0f, 2.5f}},
+  .init_fixes = 3u,
+  .init_tol_m = 0.5f,
+  .fix_gate_m = 1.0f,
+  .fix_lost_n = 5u,
 };
 
 static bool in_range(float v, float lo, float hi)
@@ -33,7 +37,8 @@ static twip_status_t check_cfg(const twip_estimator_cfg_t *c)
 {
   const float f[] = {c->dt_s,         c->q_v_mps,        c->q_w_radps,     c->q_p_m,
                      c->uwb_sigma_m,  c->gate_nis,       c->tag_height_m,  c->axle_height_m,
-                     c->yaw0_sigma_rad, c->pos0_sigma_m, c->quarantine_nis};
+                     c->yaw0_sigma_rad, c->pos0_sigma_m, c->quarantine_nis, c->init_tol_m,
+                     c->fix_gate_m};
   for (uint32_t i = 0; i < sizeof f / sizeof f[0]; i++) {
     if (!twip_isfinite(f[i])) {
       return TWIP_ERR_NAN;
@@ -52,7 +57,9 @@ static twip_status_t check_cfg(const twip_estimator_cfg_t *c)
       c->gate_nis > 1000.0f || c->uwb_reacquire_n < 1u || !in_range(c->tag_height_m, 0.0f, 2.0f) ||
       !in_range(c->axle_height_m, 0.0f, 2.0f) || !in_range(c->yaw0_sigma_rad, 0.001f, 4.0f) ||
       !in_range(c->pos0_sigma_m, 0.001f, 10.0f) || c->quarantine_n > 1000u ||
-      c->quarantine_nis < 0.1f || c->quarantine_nis > c->gate_nis) {
+      c->quarantine_nis < 0.1f || c->quarantine_nis > c->gate_nis || c->init_fixes < 1u ||
+      c->init_fixes > 100u || !in_range(c->init_tol_m, 0.01f, 10.0f) ||
+      !in_range(c->fix_gate_m, 0.1f, 100.0f) || c->fix_lost_n > 1000u) {
     return TWIP_ERR_RANGE;
   }
   for (uint32_t i = 0; i < TWIP_EST_N_ANCHORS; i++) {
@@ -144,6 +151,9 @@ twip_status_t twip_estimator_set_position(twip_estimator_t *est, float x_m, floa
   est->s.x_m = x_m;
   est->s.y_m = y_m;
   est->pos_valid = false;
+  est->pos_init = false;
+  est->n_confirm = 0u;
+  est->n_fix_disagree = 0u;
   return TWIP_OK;
 }
 
@@ -199,24 +209,31 @@ twip_status_t twip_estimator_predict(twip_estimator_t *est, float theta_rad,
   return TWIP_OK;
 }
 
-twip_status_t twip_estimator_uwb_fix(twip_estimator_t *est, float tag_x_m, float tag_y_m)
+/* The axle position under a tag at (tag_x, tag_y): the tag leans forward with the body. */
+static void tag_to_axle(const twip_estimator_t *est, float tag_x_m, float tag_y_m, float *ax,
+                        float *ay)
 {
-  if (est == NULL) {
-    return TWIP_ERR_NULL;
-  }
+  const float arm = est->cfg.tag_height_m * sinf(est->s.theta_rad);
+  *ax = tag_x_m - arm * cosf(est->s.delta_rad);
+  *ay = tag_y_m - arm * sinf(est->s.delta_rad);
+}
+
+static twip_status_t check_fix_input(float tag_x_m, float tag_y_m)
+{
   if (!twip_isfinite(tag_x_m) || !twip_isfinite(tag_y_m)) {
     return TWIP_ERR_NAN;
   }
   if (fabsf(tag_x_m) > 1000.0f || fabsf(tag_y_m) > 1000.0f) {
     return TWIP_ERR_RANGE;
   }
-  if (est->pos_valid && !est->reacquire_pending) {
-    return TWIP_ERR_STATE;
-  }
-  /* lever arm: the tag leans forward with the body */
-  const float arm = est->cfg.tag_height_m * sinf(est->s.theta_rad);
-  est->s.x_m = tag_x_m - arm * cosf(est->s.delta_rad);
-  est->s.y_m = tag_y_m - arm * sinf(est->s.delta_rad);
+  return TWIP_OK;
+}
+
+/* (Re)initialise the position at the axle position (ax, ay). */
+static void snap_axle(twip_estimator_t *est, float ax, float ay)
+{
+  est->s.x_m = ax;
+  est->s.y_m = ay;
   const float pv = est->cfg.pos0_sigma_m * est->cfg.pos0_sigma_m;
   const float yv_min = est->cfg.yaw0_sigma_rad * est->cfg.yaw0_sigma_rad;
   const float yv = (est->P[2][2] > yv_min) ? est->P[2][2] : yv_min;
@@ -235,11 +252,85 @@ twip_status_t twip_estimator_uwb_fix(twip_estimator_t *est, float tag_x_m, float
   if (est->reacquire_pending) {
     est->n_reacquired++;
   }
-  est->pos_valid = true;
+  est->pos_init = true;
   est->reacquire_pending = false;
   est->n_consecutive_gated = 0u;
   est->n_fix_snaps++;
+  est->n_confirm = 1u;
+  est->n_fix_disagree = 0u;
+  if (est->n_confirm >= (uint32_t)est->cfg.init_fixes) {
+    est->pos_valid = true;
+  }
+}
+
+twip_status_t twip_estimator_uwb_fix(twip_estimator_t *est, float tag_x_m, float tag_y_m)
+{
+  if (est == NULL) {
+    return TWIP_ERR_NULL;
+  }
+  const twip_status_t st = check_fix_input(tag_x_m, tag_y_m);
+  if (st != TWIP_OK) {
+    return st;
+  }
+  if (est->pos_init && !est->reacquire_pending) {
+    return TWIP_ERR_STATE;
+  }
+  float ax;
+  float ay;
+  tag_to_axle(est, tag_x_m, tag_y_m, &ax, &ay);
+  snap_axle(est, ax, ay);
+  est->n_confirm = est->cfg.init_fixes; /* vetted by the caller */
+  est->pos_valid = true;
   return TWIP_OK;
+}
+
+int twip_estimator_uwb_offer_fix(twip_estimator_t *est, float tag_x_m, float tag_y_m)
+{
+  if (est == NULL) {
+    return (int)TWIP_ERR_NULL;
+  }
+  const twip_status_t st = check_fix_input(tag_x_m, tag_y_m);
+  if (st != TWIP_OK) {
+    return (int)st;
+  }
+  const twip_estimator_cfg_t *c = &est->cfg;
+  float ax;
+  float ay;
+  tag_to_axle(est, tag_x_m, tag_y_m, &ax, &ay);
+  if (!est->pos_init || est->reacquire_pending) {
+    est->last_fix_dist_m = 0.0f;
+    snap_axle(est, ax, ay); /* first fix, or re-acquisition */
+    return 1;
+  }
+  const float ex = ax - est->s.x_m;
+  const float ey = ay - est->s.y_m;
+  const float e = sqrtf(ex * ex + ey * ey);
+  est->last_fix_dist_m = e;
+  if (est->n_confirm < (uint32_t)c->init_fixes) {
+    /* not confirmed yet: agree, or start again from this fix */
+    if (e <= c->init_tol_m) {
+      est->n_confirm++;
+      if (est->n_confirm >= (uint32_t)c->init_fixes) {
+        est->pos_valid = true;
+      }
+      return 0;
+    }
+    est->n_init_restarts++;
+    snap_axle(est, ax, ay);
+    return 1;
+  }
+  /* the fix check: a running filter far from the fixes is lost */
+  if (!(e <= c->fix_gate_m)) {
+    est->n_fix_disagree++;
+    if (c->fix_lost_n > 0u && est->n_fix_disagree >= (uint32_t)c->fix_lost_n) {
+      est->reacquire_pending = true;
+      est->n_lost_by_fix++;
+      est->n_fix_disagree = 0u;
+    }
+  } else {
+    est->n_fix_disagree = 0u;
+  }
+  return 0;
 }
 
 int twip_estimator_uwb_range(twip_estimator_t *est, uint8_t anchor, float range_m)
@@ -256,7 +347,7 @@ int twip_estimator_uwb_range(twip_estimator_t *est, uint8_t anchor, float range_
   if (range_m < 0.0f || range_m > 1000.0f) {
     return (int)TWIP_ERR_RANGE;
   }
-  if (!est->pos_valid) {
+  if (!est->pos_init) {
     return (int)TWIP_ERR_STATE;
   }
   const twip_estimator_cfg_t *c = &est->cfg;

@@ -64,6 +64,10 @@ static const twip_param_desc_t k_params[] = {
   PU("EST_QUAR_N", est.quarantine_n, G_EST, 0.0f, 1000.0f, "ranges", "after a gated range, the anchor's next N ranges must pass EST_QUAR_GATE (0 off)"),
   PF("EST_QUAR_GATE", est.quarantine_nis, G_EST, 0.1f, 1000.0f, "", "tighter NIS gate of an anchor in NLOS quarantine (<= EST_UWB_GATE)"),
   PU("EST_UWB_REACQ", est.uwb_reacquire_n, G_EST, 1.0f, 1000.0f, "ranges", "consecutive gated ranges (all anchors) before re-snapping to a UWB fix"),
+  PU("EST_INIT_FIXES", est.init_fixes, G_EST, 1.0f, 100.0f, "fixes", "agreeing UWB fixes before the position is (re)initialised (1: the first fix)"),
+  PF("EST_INIT_TOL", est.init_tol_m, G_EST, 0.01f, 10.0f, "m", "a UWB fix agrees with the start-up candidate within this distance"),
+  PF("EST_FIX_GATE", est.fix_gate_m, G_EST, 0.1f, 100.0f, "m", "a UWB fix further than this from the running estimate disagrees with it"),
+  PU("EST_FIX_LOST_N", est.fix_lost_n, G_EST, 0.0f, 1000.0f, "fixes", "disagreeing UWB fixes in a row before the estimate is lost and re-acquired (0 off)"),
   PU("IMU_GYRO_FS", imu.gyro_fs_sel, G_IMU | G_BOOT, 0.0f, 3.0f, "", "MPU-6050 FS_SEL: 0..3 = 250/500/1000/2000 deg/s"),
   PU("IMU_ACC_FS", imu.accel_fs_sel, G_IMU | G_BOOT, 0.0f, 3.0f, "", "MPU-6050 AFS_SEL: 0..3 = 2/4/8/16 g"),
   PU("IMU_DLPF", boot.dlpf_cfg, G_BOOT, 0.0f, 6.0f, "", "MPU-6050 CONFIG DLPF_CFG written at start-up (3: 44 Hz)"),
@@ -994,10 +998,12 @@ twip_status_t twip_step(twip_fw_t *fw, const twip_inputs_t *in, twip_outputs_t *
   bool snapped = false;
   if (have_fix) {
     flags |= TWIP_FLAG_UWB_FIX;
-    snapped = (twip_estimator_uwb_fix(&fw->est, fw->uwb_fix.pos_m[0], fw->uwb_fix.pos_m[1]) ==
-               TWIP_OK);
+    /* start-up confirmation and the fix check (estimator.h): POS_VALID
+     * after EST_INIT_FIXES agreeing fixes */
+    snapped = (twip_estimator_uwb_offer_fix(&fw->est, fw->uwb_fix.pos_m[0], fw->uwb_fix.pos_m[1]) ==
+               1);
   }
-  if (!snapped && fw->est.pos_valid) {
+  if (!snapped && fw->est.pos_init) { /* ranges from the first (provisional) fix on */
     for (uint8_t i = 0; i < TWIP_UWB_N_ANCHORS; i++) {
       if ((range_mask & (1u << i)) == 0u) {
         continue;

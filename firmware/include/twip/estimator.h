@@ -47,15 +47,38 @@
  * any range gated meanwhile restarts the quarantine. A healthy anchor leaves
  * quarantine after quarantine_n ranges; an NLOS anchor stays out.
  *
- * Initialisation and re-acquisition: the position is unknown until the first
- * least-squares fix of the UWB solver (twip_estimator_uwb_fix with the tag's
- * horizontal position): it snaps the axle position (tag minus lever arm) with
- * variance pos0_sigma_m^2. Ranges before that are refused (TWIP_ERR_STATE).
- * After reacquire_n consecutive gated ranges (counted across all anchors; any
- * accepted range resets the count) the filter is assumed lost: the next
- * least-squares fix re-snaps the position the same way and raises the heading
+ * Initialisation and re-acquisition: the position is unknown until the UWB
+ * solver's least-squares fixes initialise it. A snap (twip_estimator_uwb_fix
+ * with the tag's horizontal position) sets the axle position (tag minus lever
+ * arm) with variance pos0_sigma_m^2. Ranges before that are refused
+ * (TWIP_ERR_STATE). After reacquire_n consecutive gated ranges (counted across
+ * all anchors; any accepted range resets the count) the filter is assumed
+ * lost: the next snap re-sets the position the same way and raises the heading
  * variance to at least yaw0_sigma_rad^2 (so a wrong heading can be corrected
  * from motion again) — a wrong state cannot lock UWB out forever.
+ *
+ * Start-up confirmation and the fix check (twip_estimator_uwb_offer_fix, what
+ * the firmware calls with every valid fix). One fix is not evidence enough:
+ * with three anchors in 2-D (the usual first fix with staggered anchors: the
+ * fourth has not reported yet) only one range is redundant, and with A0 and
+ * A2 on the diagonal y = x a single gross outlier on A1 (about -2 m) moves the
+ * fix to the start pose's mirror across y = x with an RMS residual of
+ * 0.003-0.07 m, far under the solver's max_residual_m (docs/performance.md,
+ * "Findings"). So the first offered fix snaps the position provisionally
+ * (pos_init: ranges are used from then on) and each further fix is compared
+ * with the running estimate: one within init_tol_m counts (n_confirm), one
+ * further away re-snaps the position to itself and restarts the count
+ * (n_init_restarts). pos_valid (what TRACK needs) is set once n_confirm
+ * reaches init_fixes. After that, fix_lost_n valid fixes in a row further
+ * than fix_gate_m from the estimate mean the filter is lost (n_lost_by_fix)
+ * even while some ranges are still accepted: a mirror state agrees with the
+ * two anchors on the mirror axis and disagrees with the other two, so the
+ * consecutive-gated count above never fills. The re-acquisition then snaps to
+ * the next fix and confirms it the same way (pos_valid stays set: tracking
+ * goes on). fix_lost_n = 0 turns the check off; init_fixes = 1 makes the
+ * first fix valid at once (the behaviour before the confirmation).
+ * twip_estimator_uwb_fix snaps and confirms at once (a vetted fix).
+ *
  * Heading: twip_estimator_set_heading (the EST_YAW0 parameter: the heading the
  * vehicle is placed at) is the prior, with variance yaw0_sigma_rad^2; the
  * heading becomes observable from the ranges as soon as the vehicle moves
@@ -98,6 +121,10 @@ typedef struct {
                                 must pass quarantine_nis (0: off) [0, 1000] */
   float quarantine_nis;    /**< the tighter NIS gate of a quarantined anchor (0.1 .. gate_nis] */
   float anchor_m[TWIP_EST_N_ANCHORS][3]; /**< anchor positions (X, Y, Z), |coord| <= 1000 */
+  uint16_t init_fixes;     /**< agreeing LS fixes (the snap's included) before pos_valid [1, 100] (3) */
+  float init_tol_m;        /**< a fix confirms an unconfirmed estimate within this distance [0.01, 10] (0.5) */
+  float fix_gate_m;        /**< a running filter disagrees with a fix beyond this distance [0.1, 100] (1.0) */
+  uint16_t fix_lost_n;     /**< disagreeing fixes in a row before the filter is lost (0 off) [0, 1000] (5) */
 } twip_estimator_cfg_t;
 
 extern const twip_estimator_cfg_t twip_estimator_cfg_default;
@@ -118,7 +145,8 @@ typedef struct {
   twip_estimator_cfg_t cfg;
   twip_state_t s;          /**< current estimate */
   float P[TWIP_EST_N_STATES][TWIP_EST_N_STATES]; /**< covariance of (x, y, delta) */
-  bool pos_valid;          /**< a UWB fix has initialised the position */
+  bool pos_valid;          /**< the position is confirmed (init_fixes agreeing UWB fixes) */
+  bool pos_init;           /**< a UWB fix has initialised the estimate (ranges are used) */
   bool reacquire_pending;  /**< lost: the next LS fix re-snaps the position */
   uint32_t n_fix_snaps;    /**< LS fixes used to (re)initialise the position */
   uint32_t n_reacquired;   /**< of which re-acquisitions after consecutive gating */
@@ -129,6 +157,11 @@ typedef struct {
                                 (in the firmware: this tick) */
   uint8_t gated_mask;      /**< bit i: a range of anchor i was gated since the last predict */
   twip_est_anchor_diag_t anchor[TWIP_EST_N_ANCHORS];
+  uint32_t n_confirm;      /**< fixes agreeing with the estimate since the last snap (incl. it) */
+  uint32_t n_init_restarts;   /**< unconfirmed estimates re-snapped by a disagreeing fix */
+  uint32_t n_fix_disagree;    /**< valid fixes in a row beyond fix_gate_m of the running estimate */
+  uint32_t n_lost_by_fix;     /**< times the fix check declared the filter lost */
+  float last_fix_dist_m;   /**< distance of the last offered fix from the estimate (axle) */
 } twip_estimator_t;
 
 /** Validate cfg (NULL, NaN, ranges) and start: pose 0, position not valid,
@@ -152,12 +185,25 @@ twip_status_t twip_estimator_predict(twip_estimator_t *est, float theta_rad,
 
 /**
  * Offer a least-squares UWB fix of the tag's horizontal position (from uwb.c).
+ * Snaps and confirms at once (pos_valid; no confirmation by later fixes: the
+ * caller has vetted the fix; the firmware uses twip_estimator_uwb_offer_fix).
  * Used only to initialise / re-acquire: returns TWIP_OK when it snapped the
- * position, TWIP_ERR_STATE when the filter is running on ranges and does not
- * need it (nothing changes), TWIP_ERR_NAN for non-finite input, TWIP_ERR_RANGE
+ * position, TWIP_ERR_STATE when the filter is running on ranges (pos_init, no
+ * re-acquisition pending) and does not need it (nothing changes), TWIP_ERR_NAN for non-finite input, TWIP_ERR_RANGE
  * for |coord| > 1000 m.
  */
 twip_status_t twip_estimator_uwb_fix(twip_estimator_t *est, float tag_x_m, float tag_y_m);
+
+/**
+ * Offer a valid least-squares UWB fix (tag horizontal position) under the
+ * start-up confirmation and the fix check (see the file comment). Returns 1
+ * when it snapped the position (first fix, re-snap of an unconfirmed
+ * estimate, re-acquisition), 0 when it was only compared with the estimate
+ * (confirming it, or counted by the fix check), or a negative twip_status_t
+ * with nothing changed:
+ * TWIP_ERR_NULL, TWIP_ERR_NAN (non-finite), TWIP_ERR_RANGE (|coord| > 1000 m).
+ */
+int twip_estimator_uwb_offer_fix(twip_estimator_t *est, float tag_x_m, float tag_y_m);
 
 /**
  * One UWB range to anchor `anchor` (0..3): scalar EKF update with gating.
