@@ -15,7 +15,8 @@ algorithms, tick for tick, with no cffi in the loop:
   wheel-rate tracking loop, the filtered forward acceleration, the pose from
   the exact increments (``odometry.c``);
 * the UWB stand calibration of range offsets (``uwb_cal_step``), a
-  Gauss-Newton fix that initialises the position, and the EKF on (x, y, delta)
+  Gauss-Newton fix when all four anchors have reported anew, the start-up
+  confirmation and the fix check (``twip_estimator_uwb_offer_fix``), and the EKF on (x, y, delta)
   with odometry prediction and one scalar range update per new range, NIS gate
   and quarantine (``estimator.c``);
 * the trajectory (``trajectory.c``: circle, hexagon) and the 2S-B controller:
@@ -195,8 +196,12 @@ class Ekf:
         self.v = self.w = self.theta = self.theta_rate = 0.0
         self.P = [[POS_VAR_MAX, 0.0, 0.0], [0.0, POS_VAR_MAX, 0.0], [0.0, 0.0, self.yaw0_var]]
         self.pos_valid = False
+        self.pos_init = False
         self.reacquire = False
         self.n_consec = 0
+        self.init_n, self.init_tol = int(p["EST_INIT_FIXES"]), p["EST_INIT_TOL"]
+        self.fix_gate, self.lost_n = p["EST_FIX_GATE"], int(p["EST_FIX_LOST_N"])
+        self.n_confirm = self.n_disagree = 0
         self.quar = [0] * len(anchors)
         self.n_accepted = self.n_gated = 0
 
@@ -243,13 +248,39 @@ class Ekf:
         P[2][2] += self.q_w * self.q_w * dt
         self._condition()
 
-    def fix(self, tx: float, ty: float) -> None:
-        arm = self.tag_h * math.sin(self.theta)
-        self.x = tx - arm * math.cos(self.delta)
-        self.y = ty - arm * math.sin(self.delta)
+    def _snap(self, ax: float, ay: float) -> None:
+        self.x, self.y = ax, ay
         yv = max(self.P[2][2], self.yaw0_var) if self.reacquire else self.P[2][2]
         self.P = [[self.pos0_var, 0.0, 0.0], [0.0, self.pos0_var, 0.0], [0.0, 0.0, max(yv, VAR_FLOOR)]]
-        self.pos_valid, self.reacquire, self.n_consec = True, False, 0
+        self.pos_init, self.reacquire, self.n_consec = True, False, 0
+        self.n_confirm, self.n_disagree = 1, 0
+        if self.n_confirm >= self.init_n:
+            self.pos_valid = True
+
+    def offer_fix(self, tx: float, ty: float) -> bool:
+        """twip_estimator_uwb_offer_fix: True when the fix snapped the position."""
+        arm = self.tag_h * math.sin(self.theta)
+        ax = tx - arm * math.cos(self.delta)
+        ay = ty - arm * math.sin(self.delta)
+        if not self.pos_init or self.reacquire:
+            self._snap(ax, ay)
+            return True
+        e = math.hypot(ax - self.x, ay - self.y)
+        if self.n_confirm < self.init_n:
+            if e <= self.init_tol:
+                self.n_confirm += 1
+                if self.n_confirm >= self.init_n:
+                    self.pos_valid = True
+                return False
+            self._snap(ax, ay)
+            return True
+        if not e <= self.fix_gate:
+            self.n_disagree += 1
+            if self.lost_n > 0 and self.n_disagree >= self.lost_n:
+                self.reacquire, self.n_disagree = True, 0
+        else:
+            self.n_disagree = 0
+        return False
 
     def range(self, i: int, r: float) -> bool:
         ax, ay, az = self.anchors[i]
@@ -561,6 +592,7 @@ def run_pyref(traj: str = "hexagon", duration_s: Optional[float] = None, seed: i
         for j in range(substeps):
             world.advance_imu((j + 1) * h, plant.state, held)
     last_r = [math.nan] * 4
+    fresh = 0
     fell = False
     t0 = time.perf_counter()
     for k in range(n_hold + n_run):
@@ -599,11 +631,14 @@ def run_pyref(traj: str = "hexagon", duration_s: Optional[float] = None, seed: i
             for i in range(4):
                 if mask >> i & 1:
                     last_r[i] = fr.uwb_ranges_m[i] - ubias[i]
-            if (not ekf.pos_valid or ekf.reacquire) and all(math.isfinite(r) for r in last_r):
+            fresh |= mask
+            snapped = False
+            if fresh == 0xF and all(math.isfinite(r) for r in last_r):
+                fresh = 0                       # each range in one fix (uwb.c)
                 f = uwb_fix(last_r, anchors, r_w + tag_h * math.cos(th))
                 if f is not None:
-                    ekf.fix(*f)
-            elif ekf.pos_valid:
+                    snapped = ekf.offer_fix(*f)
+            if not snapped and ekf.pos_init:
                 for i in range(4):
                     if mask >> i & 1:
                         ekf.range(i, last_r[i])
