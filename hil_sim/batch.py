@@ -811,7 +811,7 @@ def run_batch(traj: str = "circle", ctrl: str = "2S-B", n: Optional[int] = None,
                 log["ref_x_m"][:, j_log] = np.where(in_track, ref_x, np.nan)
                 log["ref_y_m"][:, j_log] = np.where(in_track, ref_y, np.nan)
                 log["ref_delta_rad"][:, j_log] = np.where(in_track, ref_d, np.nan)
-            pos_ok = (out["flags"] & lib.TWIP_FLAG_POS_VALID) != 0
+            pos_ok = (out["flags"] & lib.TWIP_FLAG_POS_INIT) != 0   # as run_sil's log
             log["est_x_m"][:, j_log] = np.where(pos_ok, est_x, np.nan)
             log["est_y_m"][:, j_log] = np.where(pos_ok, est_y, np.nan)
             log["est_theta_rad"][:, j_log] = est_th

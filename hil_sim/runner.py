@@ -431,7 +431,7 @@ def run_sil(traj: str = "hexagon", ctrl: str = "2S-B", duration_s: Optional[floa
     gcs_period = None if gcs_rate_hz is None else 1.0 / gcs_rate_hz
     next_poll = 0.0
     armed_bit = lib.TWIP_FLAG_ARMED
-    POS_VALID = lib.TWIP_FLAG_POS_VALID
+    POS_INIT = lib.TWIP_FLAG_POS_INIT     # the estimate exists (confirmed or not)
     track_code = MODES["TRACK"]
     # logging: preallocated, grown (doubled) only if the hold runs long
     memmove = fw_ffi.memmove
@@ -650,7 +650,7 @@ def run_sil(traj: str = "hexagon", ctrl: str = "2S-B", duration_s: Optional[floa
     wall_s = time.perf_counter() - t_wall0
 
     cols = logbuf.cols
-    _fill_columns(cols, k_end, states, slogs, ref_on, POS_VALID)
+    _fill_columns(cols, k_end, states, slogs, ref_on, POS_INIT)
     ap = np.array(applied[:k_end], dtype=np.float64).reshape(k_end, 2)
     cols["tau_l_applied_nm"][:k_end], cols["tau_r_applied_nm"][:k_end] = ap[:, 0], ap[:, 1]
     new_mask = cols["uwb_new_mask"][:k_end]
@@ -713,7 +713,7 @@ def _load_path(fw, path: PathSpec) -> None:
     fw.load_path(path)
 
 
-def _fill_columns(cols, k_end: int, states, slogs, ref_on, pos_valid_bit: int) -> None:
+def _fill_columns(cols, k_end: int, states, slogs, ref_on, pos_init_bit: int) -> None:
     """The logged columns from the per-tick records (the same values, bit for
     bit, as filling each column per tick: float32 fields widened exactly)."""
     st = np.array(states[:k_end], dtype=np.float64).reshape(k_end, -1)
@@ -727,8 +727,10 @@ def _fill_columns(cols, k_end: int, states, slogs, ref_on, pos_valid_bit: int) -
     def f(*path):
         return fwl.field(*path, k_end=k_end)
 
-    pos_ok = (out.field("flags", k_end).astype(np.int64) & pos_valid_bit) != 0
-    for name in ("x_m", "y_m"):           # no position estimate before the first UWB fix
+    # no position estimate before the first UWB fix (TWIP_FLAG_POS_INIT; it is
+    # provisional until TWIP_FLAG_POS_VALID, and the link reports it all the same)
+    pos_ok = (out.field("flags", k_end).astype(np.int64) & pos_init_bit) != 0
+    for name in ("x_m", "y_m"):
         cols["est_" + name][:k_end] = np.where(pos_ok, f("state", name), np.nan)
     for name in ("delta_rad", "v_mps", "w_radps", "theta_rad", "theta_rate_radps"):
         cols["est_" + name][:k_end] = f("state", name)

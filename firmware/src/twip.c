@@ -1069,6 +1069,9 @@ twip_status_t twip_step(twip_fw_t *fw, const twip_inputs_t *in, twip_outputs_t *
   if (fw->est.pos_valid) {
     flags |= TWIP_FLAG_POS_VALID;
   }
+  if (fw->est.pos_init) {
+    flags |= TWIP_FLAG_POS_INIT;
+  }
   if (fw->link.fs_stage != TWIP_FS_NONE) {
     flags |= TWIP_FLAG_GCS_FAILSAFE;
   }

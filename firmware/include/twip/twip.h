@@ -74,14 +74,15 @@ typedef enum {
   TWIP_FLAG_IMU_FAULT = 1 << 2,      /**< IMU read failed this tick */
   TWIP_FLAG_IMU_SATURATED = 1 << 3,  /**< a raw IMU channel at full scale */
   TWIP_FLAG_ATT_VALID = 1 << 4,      /**< attitude filter initialised */
-  TWIP_FLAG_POS_VALID = 1 << 5,      /**< position initialised by UWB */
+  TWIP_FLAG_POS_VALID = 1 << 5,      /**< position confirmed by UWB (EST_INIT_FIXES agreeing fixes) */
   TWIP_FLAG_UWB_FIX = 1 << 6,        /**< a UWB fix was produced this tick */
   TWIP_FLAG_UWB_REJECTED = 1 << 7,   /**< a UWB range was gated out by the EKF this tick */
   TWIP_FLAG_TORQUE_SAT = 1 << 8,     /**< a wheel torque was clamped */
   TWIP_FLAG_ENC_GLITCH = 1 << 9,     /**< an implausible encoder step was ignored */
   TWIP_FLAG_INPUT_ERROR = 1 << 10,   /**< some input was refused this tick */
   TWIP_FLAG_IMU_FAILSAFE = 1 << 11,  /**< disarmed by consecutive IMU failures (latched) */
-  TWIP_FLAG_GCS_FAILSAFE = 1 << 12   /**< GCS heartbeat failsafe active (HOLD or STOP) */
+  TWIP_FLAG_GCS_FAILSAFE = 1 << 12,  /**< GCS heartbeat failsafe active (HOLD or STOP) */
+  TWIP_FLAG_POS_INIT = 1 << 13       /**< a UWB fix initialised the estimate (provisional until POS_VALID) */
 } twip_flag_t;
 
 /** Why an arm or mode request is refused (twip_arm_check, twip_mode_check);
