@@ -202,6 +202,7 @@ class Ekf:
         self.init_n, self.init_tol = int(p["EST_INIT_FIXES"]), p["EST_INIT_TOL"]
         self.fix_gate, self.lost_n = p["EST_FIX_GATE"], int(p["EST_FIX_LOST_N"])
         self.n_confirm = self.n_disagree = 0
+        self.cand = None                    # an unconfirmed estimate's disagreeing fix (axle)
         self.quar = [0] * len(anchors)
         self.n_accepted = self.n_gated = 0
 
@@ -230,6 +231,8 @@ class Ekf:
         c, s = math.cos(mid), math.sin(mid)
         self.x += v * c * dt
         self.y += v * s * dt
+        if self.cand is not None:
+            self.cand = (self.cand[0] + v * c * dt, self.cand[1] + v * s * dt)
         self.delta = _wrap(self.delta + w * dt)
         self.v, self.w, self.theta, self.theta_rate = v, w, theta, theta_rate
         P = self.P
@@ -253,7 +256,7 @@ class Ekf:
         yv = max(self.P[2][2], self.yaw0_var) if self.reacquire else self.P[2][2]
         self.P = [[self.pos0_var, 0.0, 0.0], [0.0, self.pos0_var, 0.0], [0.0, 0.0, max(yv, VAR_FLOOR)]]
         self.pos_init, self.reacquire, self.n_consec = True, False, 0
-        self.n_confirm, self.n_disagree = 1, 0
+        self.n_confirm, self.n_disagree, self.cand = 1, 0, None
         if self.n_confirm >= self.init_n:
             self.pos_valid = True
 
@@ -269,11 +272,18 @@ class Ekf:
         if self.n_confirm < self.init_n:
             if e <= self.init_tol:
                 self.n_confirm += 1
+                self.cand = None
                 if self.n_confirm >= self.init_n:
                     self.pos_valid = True
                 return False
-            self._snap(ax, ay)
-            return True
+            if self.cand is not None and math.hypot(ax - self.cand[0], ay - self.cand[1]) <= self.init_tol:
+                self._snap(0.5 * (ax + self.cand[0]), 0.5 * (ay + self.cand[1]))
+                self.n_confirm = 2
+                if self.n_confirm >= self.init_n:
+                    self.pos_valid = True
+                return True
+            self.cand = (ax, ay)
+            return False
         if not e <= self.fix_gate:
             self.n_disagree += 1
             if self.lost_n > 0 and self.n_disagree >= self.lost_n:

@@ -8,8 +8,9 @@ A0 and A2 lie on the diagonal y = x, so that range picks the start pose's mirror
 across y = x, with an RMS residual far under UWB_MAX_RESID. The EKF then accepted
 A0/A2 (consistent with both points) and gated A1/A3, so the consecutive-gated
 re-acquisition never fired. The fix (estimator.h): EST_INIT_FIXES agreeing fixes
-before the position is valid (a disagreeing one re-snaps), and the fix check
-(EST_FIX_GATE / EST_FIX_LOST_N) that declares a running filter lost.
+before the position is valid (two fixes that agree with each other and not with the
+estimate re-snap it), and the fix check (EST_FIX_GATE / EST_FIX_LOST_N) that declares
+a running filter lost.
 
 The ranges below are what the firmware received from seed 3 of that batch in the
 first 0.6 s of the hold (float32, tick, anchor, range), the vehicle standing at
@@ -103,8 +104,9 @@ def test_seed3_first_three_ranges_solve_to_the_mirror_with_a_small_residual():
 
 def test_seed3_start_up_is_confirmed_at_the_true_position():
     """Through twip_step with seed 3's ranges: the first (mirror) fix snaps only
-    provisionally, the next fix disagrees and re-snaps, and POS_VALID comes with
-    the third agreeing fix, at the true position."""
+    provisionally, the next two fixes disagree with it and agree with each other,
+    so the estimate re-snaps, and POS_VALID comes with the third agreeing fix, at
+    the true position."""
     fw = Firmware()
     first_valid, end = replay_seed3(fw)
     d = fw.estimator_diag()
@@ -140,23 +142,51 @@ def _est(**over):
     return est
 
 
-def test_offer_fix_confirms_after_init_fixes_agreeing_fixes_and_restarts_on_a_disagreeing_one():
+def test_offer_fix_confirms_after_init_fixes_agreeing_fixes_and_re_snaps_to_two_agreeing_ones():
     est = _est()
     assert est.cfg.init_fixes == 3
     assert lib.twip_estimator_uwb_range(est, 0, 5.0) == lib.TWIP_ERR_STATE   # nothing yet
     assert lib.twip_estimator_uwb_offer_fix(est, -0.3, 1.3) == 1              # provisional snap
     assert est.pos_init and not est.pos_valid and est.n_confirm == 1
     assert lib.twip_estimator_uwb_range(est, 0, 8.0) in (0, 1)                # ranges are used
-    assert lib.twip_estimator_uwb_offer_fix(est, 1.3, -0.3) == 1              # disagrees: re-snap
-    assert est.n_init_restarts == 1 and est.n_confirm == 1 and not est.pos_valid
-    assert (est.s.x_m, est.s.y_m) == pytest.approx(TRUTH, abs=1e-6)
-    assert est.last_fix_dist_m > 2.0
-    assert lib.twip_estimator_uwb_offer_fix(est, 1.4, -0.2) == 0              # agrees (0.14 m)
-    assert not est.pos_valid and est.n_confirm == 2
+    x0, y0 = est.s.x_m, est.s.y_m
+    assert lib.twip_estimator_uwb_offer_fix(est, 1.3, -0.3) == 0              # disagrees: candidate
+    assert est.cand_n == 1 and est.n_init_restarts == 0 and est.n_confirm == 1
+    assert (est.s.x_m, est.s.y_m) == (x0, y0) and est.last_fix_dist_m > 2.0
+    assert lib.twip_estimator_uwb_offer_fix(est, 1.4, -0.2) == 1              # agrees with it
+    assert est.n_init_restarts == 1 and est.n_confirm == 2 and est.cand_n == 0
+    assert not est.pos_valid and est.n_fix_snaps == 2
+    assert (est.s.x_m, est.s.y_m) == pytest.approx((1.35, -0.25), abs=1e-6)  # the two fixes' mean
     assert lib.twip_estimator_uwb_offer_fix(est, 1.2, -0.35) == 0
     assert est.pos_valid and est.n_confirm == 3 and est.n_fix_snaps == 2
     # agreeing fixes do not move the estimate (the ranges do)
-    assert (est.s.x_m, est.s.y_m) == pytest.approx(TRUTH, abs=1e-6)
+    assert (est.s.x_m, est.s.y_m) == pytest.approx((1.35, -0.25), abs=1e-6)
+
+
+def test_a_lone_bad_fix_never_moves_an_unconfirmed_estimate():
+    est = _est()
+    lib.twip_estimator_uwb_offer_fix(est, *TRUTH)
+    for bad in (MIRROR, (3.0, -2.0)):                  # two bad fixes that disagree with each other
+        assert lib.twip_estimator_uwb_offer_fix(est, *bad) == 0
+        assert (est.s.x_m, est.s.y_m) == pytest.approx(TRUTH, abs=1e-6)
+        assert est.cand_n == 1 and (est.cand_x_m, est.cand_y_m) == pytest.approx(bad, abs=1e-6)
+    assert lib.twip_estimator_uwb_offer_fix(est, 1.35, -0.3) == 0     # back to agreeing
+    assert est.cand_n == 0 and est.n_confirm == 2 and est.n_init_restarts == 0
+    assert lib.twip_estimator_uwb_offer_fix(est, 1.25, -0.3) == 0
+    assert est.pos_valid and est.n_fix_snaps == 1
+
+
+def test_the_candidate_is_dead_reckoned_with_the_estimate():
+    est = _est()
+    lib.twip_estimator_uwb_offer_fix(est, -0.3, 1.3)
+    lib.twip_estimator_uwb_offer_fix(est, 1.3, -0.3)                  # candidate at TRUTH
+    for _ in range(40):                                               # 0.2 s at 1 m/s along +x
+        assert lib.twip_estimator_predict(est, 0.0, 0.0, 1.0, 0.0) == lib.TWIP_OK
+    assert (est.cand_x_m, est.cand_y_m) == pytest.approx((1.5, -0.3), abs=1e-4)
+    assert (est.s.x_m, est.s.y_m) == pytest.approx((-0.1, 1.3), abs=1e-4)
+    # a fix where the vehicle now is agrees with the moved candidate (0.2 m off the old spot)
+    assert lib.twip_estimator_uwb_offer_fix(est, 1.5, -0.3) == 1
+    assert (est.s.x_m, est.s.y_m) == pytest.approx((1.5, -0.3), abs=1e-4)
 
 
 def test_fix_check_declares_a_running_filter_lost_and_reacquires():

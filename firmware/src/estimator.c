@@ -153,6 +153,7 @@ twip_status_t twip_estimator_set_position(twip_estimator_t *est, float x_m, floa
   est->pos_valid = false;
   est->pos_init = false;
   est->n_confirm = 0u;
+  est->cand_n = 0u;
   est->n_fix_disagree = 0u;
   return TWIP_OK;
 }
@@ -173,6 +174,10 @@ twip_status_t twip_estimator_predict(twip_estimator_t *est, float theta_rad,
   const float s = sinf(d_mid);
   est->s.x_m += v_mps * c * dt;
   est->s.y_m += v_mps * s * dt;
+  if (est->cand_n > 0u) { /* a start-up candidate moves with the vehicle */
+    est->cand_x_m += v_mps * c * dt;
+    est->cand_y_m += v_mps * s * dt;
+  }
   est->s.delta_rad = twip_wrap_pi(est->s.delta_rad + w_radps * dt);
   est->s.v_mps = v_mps;
   est->s.w_radps = w_radps;
@@ -257,6 +262,7 @@ static void snap_axle(twip_estimator_t *est, float ax, float ay)
   est->n_consecutive_gated = 0u;
   est->n_fix_snaps++;
   est->n_confirm = 1u;
+  est->cand_n = 0u;
   est->n_fix_disagree = 0u;
   if (est->n_confirm >= (uint32_t)est->cfg.init_fixes) {
     est->pos_valid = true;
@@ -307,17 +313,34 @@ int twip_estimator_uwb_offer_fix(twip_estimator_t *est, float tag_x_m, float tag
   const float e = sqrtf(ex * ex + ey * ey);
   est->last_fix_dist_m = e;
   if (est->n_confirm < (uint32_t)c->init_fixes) {
-    /* not confirmed yet: agree, or start again from this fix */
+    /* not confirmed yet: the fix agrees with the estimate, or with the
+     * candidate of the last disagreeing fix (two fixes against one: re-snap to
+     * their mean), or becomes the candidate */
     if (e <= c->init_tol_m) {
       est->n_confirm++;
+      est->cand_n = 0u;
       if (est->n_confirm >= (uint32_t)c->init_fixes) {
         est->pos_valid = true;
       }
       return 0;
     }
-    est->n_init_restarts++;
-    snap_axle(est, ax, ay);
-    return 1;
+    if (est->cand_n > 0u) {
+      const float cx = ax - est->cand_x_m;
+      const float cy = ay - est->cand_y_m;
+      if (sqrtf(cx * cx + cy * cy) <= c->init_tol_m) {
+        est->n_init_restarts++;
+        snap_axle(est, 0.5f * (ax + est->cand_x_m), 0.5f * (ay + est->cand_y_m));
+        est->n_confirm = 2u;
+        if (est->n_confirm >= (uint32_t)c->init_fixes) {
+          est->pos_valid = true;
+        }
+        return 1;
+      }
+    }
+    est->cand_x_m = ax;
+    est->cand_y_m = ay;
+    est->cand_n = 1u;
+    return 0;
   }
   /* the fix check: a running filter far from the fixes is lost */
   if (!(e <= c->fix_gate_m)) {

@@ -66,10 +66,13 @@
  * 0.003-0.07 m, far under the solver's max_residual_m (docs/performance.md,
  * "Findings"). So the first offered fix snaps the position provisionally
  * (pos_init: ranges are used from then on) and each further fix is compared
- * with the running estimate: one within init_tol_m counts (n_confirm), one
- * further away re-snaps the position to itself and restarts the count
- * (n_init_restarts). pos_valid (what TRACK needs) is set once n_confirm
- * reaches init_fixes. After that, fix_lost_n valid fixes in a row further
+ * with the running estimate: one within init_tol_m counts (n_confirm). One
+ * further away becomes the candidate (cand_*, dead-reckoned like the
+ * estimate); if the next fix agrees with the candidate instead, the position
+ * re-snaps to the mean of the two with n_confirm = 2 (n_init_restarts), and
+ * if it agrees with neither it becomes the candidate. A lone bad fix
+ * therefore never moves the estimate. pos_valid (what TRACK needs) is set
+ * once n_confirm reaches init_fixes. After that, fix_lost_n valid fixes in a row further
  * than fix_gate_m from the estimate mean the filter is lost (n_lost_by_fix)
  * even while some ranges are still accepted: a mirror state agrees with the
  * two anchors on the mirror axis and disagrees with the other two, so the
@@ -158,7 +161,10 @@ typedef struct {
   uint8_t gated_mask;      /**< bit i: a range of anchor i was gated since the last predict */
   twip_est_anchor_diag_t anchor[TWIP_EST_N_ANCHORS];
   uint32_t n_confirm;      /**< fixes agreeing with the estimate since the last snap (incl. it) */
-  uint32_t n_init_restarts;   /**< unconfirmed estimates re-snapped by a disagreeing fix */
+  float cand_x_m;          /**< unconfirmed estimate: the last disagreeing fix (axle), */
+  float cand_y_m;          /**< dead-reckoned like the estimate */
+  uint32_t cand_n;         /**< 1 while that candidate exists, else 0 */
+  uint32_t n_init_restarts;   /**< unconfirmed estimates replaced by two agreeing fixes */
   uint32_t n_fix_disagree;    /**< valid fixes in a row beyond fix_gate_m of the running estimate */
   uint32_t n_lost_by_fix;     /**< times the fix check declared the filter lost */
   float last_fix_dist_m;   /**< distance of the last offered fix from the estimate (axle) */
@@ -198,8 +204,9 @@ twip_status_t twip_estimator_uwb_fix(twip_estimator_t *est, float tag_x_m, float
  * Offer a valid least-squares UWB fix (tag horizontal position) under the
  * start-up confirmation and the fix check (see the file comment). Returns 1
  * when it snapped the position (first fix, re-snap of an unconfirmed
- * estimate, re-acquisition), 0 when it was only compared with the estimate
- * (confirming it, or counted by the fix check), or a negative twip_status_t
+ * estimate to two agreeing fixes, re-acquisition), 0 when it was only compared with the estimate
+ * (confirming it, kept as the candidate, or counted by the fix check), or a
+ * negative twip_status_t
  * with nothing changed:
  * TWIP_ERR_NULL, TWIP_ERR_NAN (non-finite), TWIP_ERR_RANGE (|coord| > 1000 m).
  */
