@@ -764,7 +764,8 @@ def fwp_uwb_est(fw):
 
 def uwb_rejections(fw_uwb, fw_est, world) -> dict:
     """What the firmware did with the world's ranges: per-anchor accepted /
-    rejected counts of its uwb module, the estimator's accepted / gated fixes,
+    rejected counts of its uwb module, the estimator's accepted / gated ranges,
+    its LS-fix snaps, re-acquisitions, start-up re-snaps and fix-check losses,
     and how many ranges the world corrupted (NLOS, outliers, fault bias)."""
     out = {}
     n = len(world.uwb.anchors_m)
@@ -776,6 +777,8 @@ def uwb_rejections(fw_uwb, fw_est, world) -> dict:
         out["est_range_gated"] = [int(fw_est.anchor[i].n_gated) for i in range(n)]
         out["est_fix_snaps"] = int(fw_est.n_fix_snaps)
         out["est_reacquired"] = int(fw_est.n_reacquired)
+        out["est_init_restarts"] = int(fw_est.n_init_restarts)   # start-up re-snaps (estimator.h)
+        out["est_lost_by_fix"] = int(fw_est.n_lost_by_fix)       # fix check: lost, re-acquired
     st = world.uwb.stats
     out["world_corrupted"] = int(st.get("nlos", 0) + st.get("outliers", 0) + st.get("fault_biased", 0))
     return out

@@ -283,3 +283,19 @@ def test_realistic_fix_check_alone_recovers_a_mirror_start():
     the fix check declares the filter lost and re-acquires the true position."""
     m = _batch([3], {"EST_INIT_FIXES": 1}).metrics
     assert not m["diverged"][0] and m["max_pos_err_m"][0] < 0.6
+
+
+def test_run_sil_realistic_mirror_start_is_recovered():
+    """hil_sim.world's realistic world (run_sil, not the batch subset) has the same
+    mirror start: circle seed 61 diverged at 3.3 s with A1/A3 gated throughout."""
+    from hil_sim.runner import run_sil
+    new = run_sil("circle", "2S-B", duration_s=8.0, seed=61, profile="realistic", link="none")
+    old = run_sil("circle", "2S-B", duration_s=8.0, seed=61, profile="realistic", link="none",
+                  params=OLD_STARTUP)
+    u = new.summary["uwb_rejections"]
+    assert not new.summary["diverged"] and new.summary["max_pos_err_m"] < 0.6
+    assert u["est_init_restarts"] == 1 and u["est_lost_by_fix"] == 0 and u["est_fix_snaps"] == 2
+    assert min(u["est_range_accepted"]) > 50                 # every anchor in use
+    assert old.summary["diverged"] and old.summary["diverged_reason"] == "position_error"
+    assert old.summary["uwb_rejections"]["est_range_accepted"][1] == 0
+    assert old.summary["uwb_rejections"]["est_range_accepted"][3] == 0
