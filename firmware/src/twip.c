@@ -958,8 +958,8 @@ twip_status_t twip_step(twip_fw_t *fw, const twip_inputs_t *in, twip_outputs_t *
     flags |= TWIP_FLAG_ENC_GLITCH;
   }
 
-  /* 3. UWB ranges → fix (the least-squares fix only initialises and
-   *    re-acquires the EKF position; the EKF uses the ranges themselves) */
+  /* 3. UWB ranges → fix (the least-squares fix initialises, confirms, checks
+   *    and re-acquires the EKF position; the EKF uses the ranges themselves) */
   bool have_fix = false;
   uint32_t rej_before[TWIP_UWB_N_ANCHORS];
   for (uint32_t i = 0; i < TWIP_UWB_N_ANCHORS; i++) {
