@@ -290,6 +290,9 @@ def test_image_has_the_vector_table_and_no_heap_or_double(image):
     assert tc.heap_symbols_in_nm(nm) == []
     assert tc.double_symbols_in_nm(nm) == []
     assert tc.double_ops_in_objdump(_tool("objdump", "-d", str(elf))) == []
+    # no 64-bit division either (libgcc's __aeabi_uldivmod: 700 B and a slow
+    # bit loop; time_boot_ms and the drop rate are computed in 32-bit steps)
+    assert not names & {"__aeabi_uldivmod", "__aeabi_ldivmod", "__udivmoddi4", "__divmoddi4"}
     head = _tool("objdump", "-h", str(elf))
     assert re.search(r"\.isr_vector\s+[0-9a-f]+\s+08000000", head)
 

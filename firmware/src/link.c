@@ -515,8 +515,17 @@ static uint32_t time_boot_ms(const twip_fw_t *fw, uint32_t now)
   /* rate_hz is 100..1000 (SYS_RATE_HZ), so the product fits a uint32_t: a
    * float -> uint64_t conversion would call libgcc's __aeabi_f2ulz, which is
    * done in double precision on a Cortex-M4F (tools/target/check.py) */
-  const uint64_t rate_mhz = (uint64_t)(uint32_t)(fw->cfg.rate_hz * 1000.0f);
-  return (rate_mhz > 0u) ? (uint32_t)(((uint64_t)now * 1000000u) / rate_mhz) : 0u;
+  const uint32_t r = (uint32_t)(fw->cfg.rate_hz * 1000.0f); /* mHz, <= 1e6 */
+  if (r == 0u) {
+    return 0u;
+  }
+  /* floor(now * 1e6 / r) mod 2^32 in 32-bit steps (exactly the 64-bit value;
+   * a 64-bit division is libgcc's __aeabi_uldivmod on the Cortex-M4F, 700 B
+   * of flash and a slow loop): now = a*r + b, b*1000 = d*r + e, so
+   * now*1e6/r = a*1e6 + d*1000 + e*1000/r with b*1000, e*1000 < 1e9 */
+  const uint32_t a = now / r, b = now % r;
+  const uint32_t d = (b * 1000u) / r, e = (b * 1000u) % r;
+  return a * 1000000u + d * 1000u + (e * 1000u) / r;
 }
 
 /* Copy at most n chars of src into a zero-padded n-byte field (MAVLink char
@@ -656,6 +665,19 @@ static uint32_t rx_drops(const twip_link_stats_t *s)
          s->sig_streams_full + s->unsigned_dropped;
 }
 
+/* floor(10000 * x / y) for x <= y, y > 0 (0 for y = 0), in 32-bit steps:
+ * exact while y <= 429,496 (x * 10000 fits); beyond that both are scaled
+ * down first, exact to within 1 (SYS_STATUS drop_rate_comm, 0.01 % units).
+ * No 64-bit division (see time_boot_ms). */
+static uint16_t ratio_1e4(uint32_t x, uint32_t y)
+{
+  while (y > 429496u) {
+    x >>= 1;
+    y >>= 1;
+  }
+  return (y == 0u) ? (uint16_t)0u : (uint16_t)((x * 10000u) / y);
+}
+
 static void send_sys_status(twip_fw_t *fw)
 {
   const uint32_t present = MAV_SYS_STATUS_SENSOR_3D_GYRO | MAV_SYS_STATUS_SENSOR_3D_ACCEL |
@@ -682,7 +704,7 @@ static void send_sys_status(twip_fw_t *fw)
   const uint32_t drops = s->drop_bad_crc + s->drop_unknown_msgid + s->drop_v1 + s->drop_incompat +
                          s->drop_signed + s->drop_bad_length;
   const uint32_t seen = drops + s->rx_frames;
-  const uint16_t drop_rate = (seen > 0u) ? (uint16_t)(((uint64_t)drops * 10000u) / seen) : 0u;
+  const uint16_t drop_rate = ratio_1e4(drops, seen);
   mav_state_t *m = mav(&fw->link);
   mavlink_msg_sys_status_pack_status(SYSID, COMPID, &m->tx_status, &m->tx_msg, present, enabled, health,
                                      0u, UINT16_MAX, -1, -1, drop_rate, sat16(rx_drops(s)),
