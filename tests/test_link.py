@@ -853,3 +853,26 @@ def test_frames_per_tick_are_bounded_and_the_rest_waits():
         with pytest.raises(TwipError):
             fw.set_param("LINK_RX_FRAMES", bad)
     assert fw.get_param("LINK_RX_FRAMES") == 2
+
+
+@pytest.mark.parametrize("rate", [200, 333])
+def test_time_boot_ms_is_exact_at_any_tick(rate):
+    """time_boot_ms = floor(tick * 1000 / SYS_RATE_HZ) mod 2^32, computed by the
+    firmware in 32-bit steps (no 64-bit division on the Cortex-M4F): checked
+    against Python's integers near the top of the 32-bit tick range, where
+    tick * 1e6 needs 52 bits, and at a rate that does not divide 1000."""
+    fw = Firmware({"SYS_RATE_HZ": rate, "TEL_ATT_HZ": 50})
+    dec = md.MAVLink(None)
+    dec.robust_parsing = True
+    seen = 0
+    for start in (0, 123_456_789, 2**32 - 2_000):
+        fw2 = Firmware({"SYS_RATE_HZ": rate, "TEL_ATT_HZ": 50}) if start else fw
+        fw2._k = start
+        for _ in range(300):
+            feed(fw2, tilted(0.0), 1)
+            k = fw2._k - 1
+            for m in dec.parse_buffer(fw2.link_tx(1 << 16)) or []:
+                if m.get_type() == "ATTITUDE":
+                    assert m.time_boot_ms == (k * 1_000_000 // (rate * 1000)) % 2**32, (start, k)
+                    seen += 1
+    assert seen > 3 * 30
