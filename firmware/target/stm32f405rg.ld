@@ -21,7 +21,7 @@ MEMORY
 }
 
 /* Reserved main stack (the tick runs in the SysTick handler on it). */
-_stack_size = 4K;
+_stack_size = 8K;
 
 SECTIONS
 {
