@@ -24,6 +24,7 @@ import pytest
 from pytwip._twip import ffi, lib
 from pytwip.firmware import Firmware as _Firmware, TwipError
 
+from test_estimator import make as make_estimator
 from test_firmware import tilted
 
 TRUTH = (1.3, -0.3)
@@ -133,11 +134,7 @@ def test_seed3_old_start_up_locks_onto_the_mirror():
 
 
 def _est(**over):
-    cfg = ffi.new("twip_estimator_cfg_t *", lib.twip_estimator_cfg_default)
-    for k, v in over.items():
-        setattr(cfg, k, v)
-    est = ffi.new("twip_estimator_t *")
-    assert lib.twip_estimator_init(est, cfg) == lib.TWIP_OK
+    est = make_estimator(**over)
     lib.twip_estimator_set_heading(est, 0.0)
     return est
 
