@@ -519,7 +519,7 @@ static uint32_t time_boot_ms(const twip_fw_t *fw, uint32_t now)
   if (r == 0u) {
     return 0u;
   }
-  /* floor(now * 1e6 / r) mod 2^32 in 32-bit steps (exactly the 64-bit value;
+  /* the integer part of now * 1e6 / r, mod 2^32, in 32-bit steps (the 64-bit value exactly;
    * a 64-bit division is libgcc's __aeabi_uldivmod on the Cortex-M4F, 700 B
    * of flash and a slow loop): now = a*r + b, b*1000 = d*r + e, so
    * now*1e6/r = a*1e6 + d*1000 + e*1000/r with b*1000, e*1000 < 1e9 */
@@ -665,7 +665,7 @@ static uint32_t rx_drops(const twip_link_stats_t *s)
          s->sig_streams_full + s->unsigned_dropped;
 }
 
-/* floor(10000 * x / y) for x <= y, y > 0 (0 for y = 0), in 32-bit steps:
+/* The integer part of 10000 * x / y for x <= y, y > 0 (0 for y = 0), in 32-bit steps:
  * exact while y <= 429,496 (x * 10000 fits); beyond that both are scaled
  * down first, exact to within 1 (SYS_STATUS drop_rate_comm, 0.01 % units).
  * No 64-bit division (see time_boot_ms). */
