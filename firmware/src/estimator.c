@@ -234,6 +234,15 @@ static twip_status_t check_fix_input(float tag_x_m, float tag_y_m)
   return TWIP_OK;
 }
 
+/* n agreeing start-up fixes so far; the position is valid from init_fixes on. */
+static void set_confirmed(twip_estimator_t *est, uint32_t n)
+{
+  est->n_confirm = n;
+  if (n >= (uint32_t)est->cfg.init_fixes) {
+    est->pos_valid = true;
+  }
+}
+
 /* (Re)initialise the position at the axle position (ax, ay). */
 static void snap_axle(twip_estimator_t *est, float ax, float ay)
 {
@@ -261,12 +270,9 @@ static void snap_axle(twip_estimator_t *est, float ax, float ay)
   est->reacquire_pending = false;
   est->n_consecutive_gated = 0u;
   est->n_fix_snaps++;
-  est->n_confirm = 1u;
   est->cand_n = 0u;
   est->n_fix_disagree = 0u;
-  if (est->n_confirm >= (uint32_t)est->cfg.init_fixes) {
-    est->pos_valid = true;
-  }
+  set_confirmed(est, 1u);
 }
 
 twip_status_t twip_estimator_uwb_fix(twip_estimator_t *est, float tag_x_m, float tag_y_m)
@@ -317,11 +323,8 @@ int twip_estimator_uwb_offer_fix(twip_estimator_t *est, float tag_x_m, float tag
      * candidate of the last disagreeing fix (two fixes against one: re-snap to
      * their mean), or becomes the candidate */
     if (e <= c->init_tol_m) {
-      est->n_confirm++;
       est->cand_n = 0u;
-      if (est->n_confirm >= (uint32_t)c->init_fixes) {
-        est->pos_valid = true;
-      }
+      set_confirmed(est, est->n_confirm + 1u);
       return 0;
     }
     if (est->cand_n > 0u) {
@@ -330,10 +333,7 @@ int twip_estimator_uwb_offer_fix(twip_estimator_t *est, float tag_x_m, float tag
       if (sqrtf(cx * cx + cy * cy) <= c->init_tol_m) {
         est->n_init_restarts++;
         snap_axle(est, 0.5f * (ax + est->cand_x_m), 0.5f * (ay + est->cand_y_m));
-        est->n_confirm = 2u;
-        if (est->n_confirm >= (uint32_t)c->init_fixes) {
-          est->pos_valid = true;
-        }
+        set_confirmed(est, 2u);
         return 1;
       }
     }

@@ -142,6 +142,7 @@ uint32_t twip_link_tx(twip_fw_t *fw, uint8_t *buf, uint32_t cap)
 }
 
 static bool twip_link_keyed(const twip_link_t *l);
+static void sig_pending(const twip_link_t *l, twip_link_stats_t *out);
 
 twip_status_t twip_link_get_stats(const twip_fw_t *fw, twip_link_stats_t *out)
 {
@@ -160,6 +161,7 @@ twip_status_t twip_link_get_stats(const twip_fw_t *fw, twip_link_stats_t *out)
     out->gcs_hb_age_s = -1.0f;
   }
   out->keyed = twip_link_keyed(l) ? 1u : 0u;
+  sig_pending(l, out);
   return TWIP_OK;
 }
 
@@ -169,6 +171,13 @@ static bool twip_link_keyed(const twip_link_t *l)
 {
   (void)l;
   return false;
+}
+
+static void sig_pending(const twip_link_t *l, twip_link_stats_t *out)
+{
+  (void)l;
+  out->sig_rx_pending = 0u;
+  out->sig_tx_pending = 0u;
 }
 
 twip_status_t twip_link_set_key(twip_fw_t *fw, const uint8_t *key, uint32_t key_len,
@@ -247,10 +256,12 @@ typedef struct {
   mavlink_status_t rx_status;
   mavlink_message_t rx_work;   /* the parser's frame under construction */
   mavlink_message_t rx_msg;    /* the last complete frame */
-  mavlink_status_t tx_status;  /* TX sequence number (signing pointer while keyed) */
+  mavlink_status_t tx_status;  /* TX sequence number */
   mavlink_message_t tx_msg;
   uint8_t tx_frame[MAVLINK_MAX_PACKET_LEN];
-  mavlink_signing_t signing;   /* key, our timestamp, link id 0; never given to the generated code */
+  mavlink_signing_t signing;   /* key, our timestamp, link id 0; never given to the generated code:
+                                * rx_status/tx_status.signing stay NULL (zeroed by twip_link_init),
+                                * so the parser never checks and the packer never signs */
   mavlink_signing_streams_t streams; /* replay protection, TWIP_LINK_SIGN_STREAMS entries */
   uint32_t sign_tick;          /* tick up to which the timestamp was advanced */
   sig_job_t rx_job;            /* the check of rx_msg while rx_pending */
@@ -310,20 +321,10 @@ static bool twip_link_keyed(const twip_link_t *l)
   return cmav(l)->keyed != 0u;
 }
 
-/* The generated parser and packer never sign or check (link.c does, time-
- * sliced): their status structs carry no signing pointer, keyed or not, so
- * every signed frame reaches frame_done() unchecked and every frame is packed
- * unsigned first. Called before every parse or pack (the object may have
- * been copied). */
-static void sync_signing(mav_state_t *m)
+static void sig_pending(const twip_link_t *l, twip_link_stats_t *out)
 {
-  m->signing.flags = (m->keyed != 0u) ? (uint8_t)MAVLINK_SIGNING_FLAG_SIGN_OUTGOING : 0u;
-  m->signing.link_id = 0u;
-  m->signing.accept_unsigned_callback = NULL;
-  m->rx_status.signing = NULL;
-  m->rx_status.signing_streams = NULL;
-  m->tx_status.signing = NULL;
-  m->tx_status.signing_streams = NULL;
+  out->sig_rx_pending = cmav(l)->rx_pending;
+  out->sig_tx_pending = cmav(l)->sign_n;
 }
 
 /* The largest timestamp a 6-byte signature field carries. */
@@ -345,14 +346,12 @@ static void install_key(mav_state_t *m, const uint8_t *key, uint64_t ts)
   if (ts > m->signing.timestamp) {
     m->signing.timestamp = ts;
   }
-  m->signing.last_status = MAVLINK_SIGNING_STATUS_NONE;
   m->keyed = 1u;
   /* a hash under way started with the old key: start it again with this one
    * (frames awaiting their signature are signed with the key current when
    * their hash starts; a received frame is checked against it) */
   m->rx_job.stage = SIG_IDLE;
   m->tx_job.stage = SIG_IDLE;
-  sync_signing(m);
 }
 
 twip_status_t twip_link_set_key(twip_fw_t *fw, const uint8_t *key, uint32_t key_len,
@@ -396,14 +395,11 @@ twip_status_t twip_link_clear_key(twip_fw_t *fw)
   m->sign_n = 0u;
   m->sign_head = 0u;
   m->tx_job.stage = SIG_IDLE;
-  l->stats.sig_tx_pending = 0u;
   if (m->rx_pending != 0u) { /* a signed frame and no key to check it with */
     m->rx_pending = 0u;
     m->rx_job.stage = SIG_IDLE;
-    l->stats.sig_rx_pending = 0u;
     l->stats.drop_signed++;
   }
-  sync_signing(m);
   return TWIP_OK;
 }
 
@@ -439,6 +435,18 @@ uint64_t twip_link_sign_timestamp(const twip_fw_t *fw)
 static uint32_t tx_room(const twip_link_t *l)
 {
   return TWIP_LINK_TX_BUF - l->tx_count;
+}
+
+/* Whether a frame of payload_len bytes can be queued now: room for it in the
+ * TX ring (13 signature bytes more while keyed) and, keyed, a free slot in
+ * the signing queue. Returns its whole length, or 0 when it does not fit. */
+static uint32_t tx_fits(const twip_link_t *l, uint32_t payload_len)
+{
+  const mav_state_t *m = cmav(l);
+  const bool keyed = m->keyed != 0u;
+  const uint32_t need = payload_len + MAVLINK_NUM_NON_PAYLOAD_BYTES +
+                        (keyed ? (uint32_t)MAVLINK_SIGNATURE_BLOCK_LEN : 0u);
+  return (need > tx_room(l) || (keyed && m->sign_n >= TWIP_LINK_SIGN_QUEUE)) ? 0u : need;
 }
 
 /* Make the (unsigned) packed tx_msg a signed frame awaiting its hash: the
@@ -479,27 +487,20 @@ static bool queue_msg(twip_fw_t *fw)
   twip_link_t *l = &fw->link;
   mav_state_t *m = mav(l);
   const bool keyed = m->keyed != 0u;
-  const uint32_t need = (uint32_t)m->tx_msg.len + MAVLINK_NUM_NON_PAYLOAD_BYTES +
-                        (keyed ? (uint32_t)MAVLINK_SIGNATURE_BLOCK_LEN : 0u);
-  if (need > tx_room(l) || (keyed && m->sign_n >= TWIP_LINK_SIGN_QUEUE)) {
+  if (tx_fits(l, m->tx_msg.len) == 0u) {
     l->stats.tx_overflow_frames++;
     return false;
   }
   if (keyed) {
     make_signed(m);
   }
-  const uint32_t len = mavlink_msg_to_send_buffer(m->tx_frame, &m->tx_msg);
-  if (len > tx_room(l)) {
-    l->stats.tx_overflow_frames++;
-    return false;
-  }
+  const uint32_t len = mavlink_msg_to_send_buffer(m->tx_frame, &m->tx_msg); /* = tx_fits() */
   if (keyed) {
     const uint32_t slot = ((uint32_t)m->sign_head + m->sign_n) % TWIP_LINK_SIGN_QUEUE;
     m->sign_len[slot] = (uint16_t)len;
     m->sign_queued[slot] = fw->tick;
     m->sign_n++;
     l->tx_hold += len;
-    l->stats.sig_tx_pending = m->sign_n;
   }
   const uint32_t tail = (l->tx_head + l->tx_count) % TWIP_LINK_TX_BUF;
   const uint32_t first = (len < TWIP_LINK_TX_BUF - tail) ? len : TWIP_LINK_TX_BUF - tail;
@@ -780,7 +781,6 @@ static const char *rate_param_of_stream(int32_t k)
 void twip_link_telemetry(twip_fw_t *fw, uint32_t now)
 {
   twip_link_t *l = &fw->link;
-  sync_signing(mav(l));
   const twip_link_cfg_t *c = &fw->cfg.link;
   const float rate = fw->cfg.rate_hz;
   const float hz[TWIP_LINK_N_STREAMS] = {1.0f, c->tel_att_hz, c->tel_pos_hz, c->tel_sys_hz,
@@ -812,10 +812,7 @@ void twip_link_telemetry(twip_fw_t *fw, uint32_t now)
     while (l->param_acc >= 1.0f && l->param_streaming && sent < PARAM_STREAM_MAX_PER_TICK) {
       /* PARAM_VALUE is at most 37 bytes (50 signed): wait for room, and while
        * keyed for a free slot in the signing queue, instead of dropping one */
-      const mav_state_t *ms = cmav(l);
-      const uint32_t need = (uint32_t)(MAVLINK_MSG_ID_PARAM_VALUE_LEN + MAVLINK_NUM_NON_PAYLOAD_BYTES) +
-                            ((ms->keyed != 0u) ? (uint32_t)MAVLINK_SIGNATURE_BLOCK_LEN : 0u);
-      if (tx_room(l) < need || (ms->keyed != 0u && ms->sign_n >= TWIP_LINK_SIGN_QUEUE)) {
+      if (tx_fits(l, MAVLINK_MSG_ID_PARAM_VALUE_LEN) == 0u) {
         break;
       }
       (void)send_param_value(fw, l->param_next);
@@ -1201,7 +1198,7 @@ static void frame_accept(twip_fw_t *fw, const mavlink_message_t *msg, uint32_t n
 }
 
 /* A frame the parser finished (OK or BAD_CRC: the generated parser never
- * checks signatures here, sync_signing()): classify, then act on it or, signed
+ * checks signatures: mav_state_t): classify, then act on it or, signed
  * while keyed, start its check. A bad CRC is decided before anything about
  * signing, so it can never become OK (pymavlink#64/#1019: the parser keeps
  * BAD_CRC through the signature bytes, and we test the CRC verdict first). */
@@ -1245,7 +1242,6 @@ static void frame_done(twip_fw_t *fw, uint8_t framing, uint32_t now)
     m->rx_pending = 1u;
     m->rx_pending_tick = now;
     m->rx_job.stage = SIG_IDLE;
-    l->stats.sig_rx_pending = 1u;
     return;
   }
   frame_accept(fw, msg, now);
@@ -1351,8 +1347,8 @@ static bool sig_step(twip_link_t *l, mav_state_t *m, sig_job_t *j, bool rx, uint
  * whose signature matched: streams by (sysid, compid, link id), a new stream
  * accepted only within MAVLINK_SIGNING_TIMESTAMP_LIMIT (60 s) of our
  * timestamp, a known one only with a newer timestamp; our timestamp moves up
- * to the frame's. Sets signing.last_status as the generated code does. */
-static bool sig_check_streams(mav_state_t *m, const mavlink_message_t *msg)
+ * to the frame's. Returns the verdict as the generated code's last_status. */
+static mavlink_signing_status_t sig_check_streams(mav_state_t *m, const mavlink_message_t *msg)
 {
   const uint8_t *psig = msg->signature;
   const uint8_t link_id = psig[0];
@@ -1369,12 +1365,10 @@ static bool sig_check_streams(mav_state_t *m, const mavlink_message_t *msg)
   }
   if (i == ss->num_signing_streams) {
     if (ss->num_signing_streams >= MAVLINK_MAX_SIGNING_STREAMS) {
-      m->signing.last_status = MAVLINK_SIGNING_STATUS_TOO_MANY_STREAMS;
-      return false;
+      return MAVLINK_SIGNING_STATUS_TOO_MANY_STREAMS;
     }
     if (ts + (uint64_t)MAVLINK_SIGNING_TIMESTAMP_LIMIT * 100000u < m->signing.timestamp) {
-      m->signing.last_status = MAVLINK_SIGNING_STATUS_OLD_TIMESTAMP;
-      return false;
+      return MAVLINK_SIGNING_STATUS_OLD_TIMESTAMP;
     }
     ss->stream[i].sysid = msg->sysid;
     ss->stream[i].compid = msg->compid;
@@ -1386,16 +1380,14 @@ static bool sig_check_streams(mav_state_t *m, const mavlink_message_t *msg)
       last |= (uint64_t)ss->stream[i].timestamp_bytes[k] << (8u * k);
     }
     if (ts <= last) {
-      m->signing.last_status = MAVLINK_SIGNING_STATUS_REPLAY;
-      return false;
+      return MAVLINK_SIGNING_STATUS_REPLAY;
     }
   }
   memcpy(ss->stream[i].timestamp_bytes, psig + 1, 6);
   if (ts > m->signing.timestamp) {
     m->signing.timestamp = ts;
   }
-  m->signing.last_status = MAVLINK_SIGNING_STATUS_OK;
-  return true;
+  return MAVLINK_SIGNING_STATUS_OK;
 }
 
 /* rx_msg's hash is done: the verdict, counted by reason, then act on it. */
@@ -1404,19 +1396,15 @@ static void rx_checked(twip_fw_t *fw, mav_state_t *m, uint32_t now)
   twip_link_t *l = &fw->link;
   const mavlink_message_t *msg = &m->rx_msg;
   m->rx_pending = 0u;
-  l->stats.sig_rx_pending = 0u;
   const uint32_t waited = now - m->rx_pending_tick;
   if (waited > l->stats.sig_rx_wait_ticks_max) {
     l->stats.sig_rx_wait_ticks_max = waited;
   }
-  bool ok = memcmp(m->rx_job.out, &msg->signature[7], 6) == 0;
-  if (!ok) {
-    m->signing.last_status = MAVLINK_SIGNING_STATUS_BAD_SIGNATURE;
-  } else {
-    ok = sig_check_streams(m, msg);
-  }
-  if (!ok) {
-    switch (m->signing.last_status) {
+  const mavlink_signing_status_t v = (memcmp(m->rx_job.out, &msg->signature[7], 6) != 0)
+                                         ? MAVLINK_SIGNING_STATUS_BAD_SIGNATURE
+                                         : sig_check_streams(m, msg);
+  if (v != MAVLINK_SIGNING_STATUS_OK) {
+    switch (v) {
     case MAVLINK_SIGNING_STATUS_REPLAY: l->stats.sig_replay++; break;
     case MAVLINK_SIGNING_STATUS_OLD_TIMESTAMP: l->stats.sig_old++; break;
     case MAVLINK_SIGNING_STATUS_TOO_MANY_STREAMS: l->stats.sig_streams_full++; break;
@@ -1444,7 +1432,6 @@ static void tx_signed(twip_fw_t *fw, mav_state_t *m, uint32_t start)
   l->tx_hold -= len;
   m->sign_head = (uint8_t)((m->sign_head + 1u) % TWIP_LINK_SIGN_QUEUE);
   m->sign_n--;
-  l->stats.sig_tx_pending = m->sign_n;
 }
 
 /* Spend at most *steps SHA-256 compressions on the RX check and the TX
@@ -1497,7 +1484,6 @@ void twip_link_poll(twip_fw_t *fw, uint32_t now)
 {
   twip_link_t *l = &fw->link;
   mav_state_t *m = mav(l);
-  sync_signing(m);
   advance_timestamp(fw, m, now);
   /* the signature work first (a checked frame is acted on now); the parser
    * only when no received frame awaits its check and none was just acted on

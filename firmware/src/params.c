@@ -74,37 +74,11 @@ twip_status_t twip_param_put(const twip_param_desc_t *d, void *base, float value
  * link's per-frame path (PARAM_SET / PARAM_REQUEST_READ by name), and most
  * entries differ in the first characters, so a call per entry cost ~35 host
  * instructions each (~5,500 per lookup over the whole table; docs/target.md). */
-static bool name_eq(const char *a, const char *b)
-{
-  for (uint32_t k = 0; k < TWIP_PARAM_NAME_MAX; k++) {
-    if (a[k] != b[k]) {
-      return false;
-    }
-    if (a[k] == '\0') {
-      return true;
-    }
-  }
-  return true;
-}
-
-int32_t twip_param_find(const twip_param_desc_t *table, uint32_t n, const char *name)
-{
-  if (table == NULL || name == NULL) {
-    return -1;
-  }
-  for (uint32_t i = 0; i < n; i++) {
-    if (table[i].name != NULL && name_eq(table[i].name, name)) {
-      return (int32_t)i;
-    }
-  }
-  return -1;
-}
-
-/* Three-way version of name_eq from char `from` on (the chars before it
- * known equal): 0 exactly when name_eq(a, b) would be true; otherwise the
- * order of the first differing byte as unsigned char (a NUL ends a name and
- * sorts first), over at most TWIP_PARAM_NAME_MAX chars. Like name_eq it reads
- * b only up to the first difference or NUL, never past 16 bytes. */
+/* MAVLink param_id comparison from char `from` on (the chars before it known
+ * equal): 0 when a and b are the same name (at most TWIP_PARAM_NAME_MAX chars,
+ * a NUL ends a name); otherwise the order of the first differing byte as
+ * unsigned char (a NUL sorts first). Reads b only up to the first difference
+ * or NUL, never past 16 bytes. */
 static int name_cmp(const char *a, const char *b, uint32_t from)
 {
   for (uint32_t k = from; k < TWIP_PARAM_NAME_MAX; k++) {
@@ -118,6 +92,19 @@ static int name_cmp(const char *a, const char *b, uint32_t from)
     }
   }
   return 0;
+}
+
+int32_t twip_param_find(const twip_param_desc_t *table, uint32_t n, const char *name)
+{
+  if (table == NULL || name == NULL) {
+    return -1;
+  }
+  for (uint32_t i = 0; i < n; i++) {
+    if (table[i].name != NULL && name_cmp(table[i].name, name, 0u) == 0) {
+      return (int32_t)i;
+    }
+  }
+  return -1;
 }
 
 /* entry i against entry j for the sort: by name (an entry without a name sorts

@@ -337,9 +337,10 @@ static int keyed_sequence(const char *name, uint32_t k, uint32_t j, const uint8_
     ok = ok && g_out.mode == TWIP_MODE_TRACK && g_out.status == TWIP_OK;
     drain_tx(&g_work); /* the UART takes what is signed */
     t++;
-    const twip_link_stats_t *st = &g_work.link.stats;
-    done = st->rx_handled - handled0 >= want_frames && g_work.link.rx_count == 0u && st->sig_rx_pending == 0u &&
-           st->sig_tx_pending == 0u;
+    twip_link_stats_t now;
+    (void)twip_link_get_stats(&g_work, &now);
+    done = now.rx_handled - handled0 >= want_frames && g_work.link.rx_count == 0u && now.sig_rx_pending == 0u &&
+           now.sig_tx_pending == 0u;
   }
   const twip_link_stats_t *st = &g_work.link.stats;
   const uint32_t handled = st->rx_handled - handled0;
