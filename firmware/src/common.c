@@ -16,6 +16,7 @@ const char *twip_status_str(int status)
   case TWIP_ERR_STATE: return "not allowed in the current state";
   case TWIP_ERR_NOT_FOUND: return "not found";
   case TWIP_ERR_TYPE: return "wrong type";
+  case TWIP_ERR_UNAVAILABLE: return "not available in this build";
   default: return "unknown status";
   }
 }

@@ -109,6 +109,10 @@ uint32_t twip_link_rx(twip_fw_t *fw, const uint8_t *bytes, uint32_t n)
     return 0u;
   }
   twip_link_t *l = &fw->link;
+#if !defined(TWIP_HAVE_MAVLINK)
+  l->stats.rx_overflow_bytes += n; /* no link in this build: nothing is taken */
+  return 0u;
+#else
   const uint32_t room = TWIP_LINK_RX_BUF - l->rx_count;
   const uint32_t take = (n < room) ? n : room;
   uint32_t tail = (l->rx_head + l->rx_count) % TWIP_LINK_RX_BUF;
@@ -120,6 +124,7 @@ uint32_t twip_link_rx(twip_fw_t *fw, const uint8_t *bytes, uint32_t n)
   l->stats.rx_bytes += take;
   l->stats.rx_overflow_bytes += n - take;
   return take;
+#endif
 }
 
 uint32_t twip_link_tx(twip_fw_t *fw, uint8_t *buf, uint32_t cap)
@@ -166,7 +171,11 @@ twip_status_t twip_link_get_stats(const twip_fw_t *fw, twip_link_stats_t *out)
 }
 
 #if !defined(TWIP_HAVE_MAVLINK)
-/* ---- built without the link (TWIP_LINK=OFF): bytes are consumed, never acted on */
+/* ---- built without the link (TWIP_LINK=OFF): twip_step() does not call the
+ * link, twip_link_rx() takes no byte, nothing is queued to send, and the
+ * signing calls answer TWIP_ERR_UNAVAILABLE. No GCS can ever be seen, so the
+ * heartbeat failsafe never runs and the vehicle is armed only through the C
+ * API (twip_arm) by the board's own code. */
 static bool twip_link_keyed(const twip_link_t *l)
 {
   (void)l;
@@ -185,12 +194,12 @@ twip_status_t twip_link_set_key(twip_fw_t *fw, const uint8_t *key, uint32_t key_
 {
   (void)key_len;
   (void)timestamp_10us;
-  return (fw == NULL || key == NULL) ? TWIP_ERR_NULL : TWIP_ERR_STATE; /* no link to sign */
+  return (fw == NULL || key == NULL) ? TWIP_ERR_NULL : TWIP_ERR_UNAVAILABLE; /* no link to sign */
 }
 
 twip_status_t twip_link_clear_key(twip_fw_t *fw)
 {
-  return (fw == NULL) ? TWIP_ERR_NULL : TWIP_OK;
+  return (fw == NULL) ? TWIP_ERR_NULL : TWIP_ERR_UNAVAILABLE;
 }
 
 twip_status_t twip_link_key_id(const twip_fw_t *fw, uint64_t *id_out)
@@ -199,29 +208,13 @@ twip_status_t twip_link_key_id(const twip_fw_t *fw, uint64_t *id_out)
     return TWIP_ERR_NULL;
   }
   *id_out = 0u;
-  return TWIP_OK;
+  return TWIP_ERR_UNAVAILABLE;
 }
 
 uint64_t twip_link_sign_timestamp(const twip_fw_t *fw)
 {
   (void)fw;
   return 0u;
-}
-
-void twip_link_poll(twip_fw_t *fw, uint32_t now)
-{
-  (void)now;
-  twip_link_t *l = &fw->link;
-  l->stats.rx_parsed_bytes += l->rx_count;
-  l->stats.last_tick_parsed_bytes = 0u;
-  l->rx_head = 0u;
-  l->rx_count = 0u;
-}
-
-void twip_link_telemetry(twip_fw_t *fw, uint32_t now)
-{
-  (void)fw;
-  (void)now;
 }
 
 #else /* TWIP_HAVE_MAVLINK */

@@ -838,6 +838,7 @@ twip_status_t twip_set_mode(twip_fw_t *fw, uint8_t mode)
   return TWIP_OK;
 }
 
+#if defined(TWIP_HAVE_MAVLINK)
 /* The GCS heartbeat failsafe at tick now (after this tick's link input). */
 static void gcs_failsafe(twip_fw_t *fw, uint32_t now)
 {
@@ -864,6 +865,7 @@ static void gcs_failsafe(twip_fw_t *fw, uint32_t now)
     l->stats.failsafe_stops++;
   }
 }
+#endif /* TWIP_HAVE_MAVLINK */
 
 /* MANUAL: the joystick's speed and yaw-rate commands at tick now (zero when stale). */
 static void manual_command(const twip_fw_t *fw, uint32_t now, float *v_d, float *w_d)
@@ -910,8 +912,10 @@ twip_status_t twip_step(twip_fw_t *fw, const twip_inputs_t *in, twip_outputs_t *
   }
   /* 0. the command link: this tick's bytes act as commands issued between the
    *    previous tick and this one; then the GCS heartbeat failsafe */
+#if defined(TWIP_HAVE_MAVLINK) /* (built without the link: no GCS, no failsafe) */
   twip_link_poll(fw, in->tick);
   gcs_failsafe(fw, in->tick);
+#endif
   fw->tick = in->tick;
   fw->have_tick = true;
   fw->n_steps++;
@@ -1084,7 +1088,9 @@ twip_status_t twip_step(twip_fw_t *fw, const twip_inputs_t *in, twip_outputs_t *
   out->flags = flags;
   out->status = first;
   /* 7. telemetry of this tick's state */
+#if defined(TWIP_HAVE_MAVLINK)
   twip_link_telemetry(fw, in->tick);
+#endif
   return first;
 }
 

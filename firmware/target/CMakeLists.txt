@@ -35,7 +35,7 @@ target_include_directories(firmware_qemu.elf PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}
 target_compile_definitions(firmware_qemu.elf PRIVATE TWIP_TICKBENCH_QEMU=1)
 set_target_properties(firmware_qemu.elf PROPERTIES C_STANDARD 11 C_STANDARD_REQUIRED ON C_EXTENSIONS OFF
                       LINK_DEPENDS ${TWIP_TARGET_LD})
-if(TWIP_LINK)
+if(TWIP_LINK_ENABLED)
   add_dependencies(firmware_qemu.elf twip_mavlink_headers)
   target_include_directories(firmware_qemu.elf SYSTEM PRIVATE ${TWIP_MAV_GEN_DIR})
   target_compile_definitions(firmware_qemu.elf PRIVATE TWIP_HAVE_MAVLINK=1)

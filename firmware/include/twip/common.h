@@ -31,7 +31,8 @@ typedef enum {
   TWIP_ERR_DEGENERATE = -5, /**< geometry/numerics cannot give an answer */
   TWIP_ERR_STATE = -6,      /**< not allowed in the current mode/state */
   TWIP_ERR_NOT_FOUND = -7,  /**< unknown name or index */
-  TWIP_ERR_TYPE = -8        /**< value of the wrong type */
+  TWIP_ERR_TYPE = -8,       /**< value of the wrong type */
+  TWIP_ERR_UNAVAILABLE = -9 /**< not built into this library (e.g. the link with TWIP_LINK=OFF) */
 } twip_status_t;
 
 /** Short human-readable name of a status code (static string, never NULL). */

@@ -27,9 +27,14 @@
  * presence). The key is never readable back; twip_link_key_id() gives a
  * fingerprint.
  *
- * Built with the CMake option TWIP_LINK=OFF (no pymavlink at build time) the
- * same API exists, but every received byte is counted as a drop, nothing is
- * ever sent and twip_link_stats_t.enabled is 0.
+ * Built with the CMake option TWIP_LINK=OFF (or AUTO without pymavlink at
+ * build time) the same API exists and links, but there is no link:
+ * twip_step() skips the link section, twip_link_rx() takes no byte (returns 0;
+ * every byte is counted in rx_overflow_bytes), nothing is ever queued to send,
+ * twip_link_set_key(), twip_link_clear_key() and twip_link_key_id() return
+ * TWIP_ERR_UNAVAILABLE, and twip_link_stats_t.enabled is 0. No GCS can be
+ * seen, so nothing arms or commands the vehicle except the board's own calls
+ * of twip_arm()/twip_set_mode(), and the heartbeat failsafe never engages.
  */
 #ifndef TWIP_LINK_H
 #define TWIP_LINK_H
