@@ -22,6 +22,10 @@ add_compile_options(-fcallgraph-info=su)
 # nothing on the target reads them; the host/Python build keeps them.
 set(TWIP_PARAM_DOCS OFF CACHE BOOL "Keep the parameter descriptions in the parameter table")
 
+# The image always has the command link (pymavlink at build time: mavgen);
+# firmware/CMakeLists.txt's TWIP_LINK=ON refuses to configure without it.
+set(TWIP_LINK ON CACHE STRING "MAVLink command link: AUTO, ON (needs Python 3 with pymavlink) or OFF")
+
 add_subdirectory(firmware)
 add_subdirectory(firmware/target)
 

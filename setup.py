@@ -63,7 +63,7 @@ class CMakeCffiBuild(build_ext):
         subprocess.check_call([cmake, "-S", str(ROOT / "firmware"), "-B", str(fw_build), *gen,
                                "-DCMAKE_BUILD_TYPE=Release",
                                "-DCMAKE_POSITION_INDEPENDENT_CODE=ON",
-                               f"-DPython3_EXECUTABLE={sys.executable}"])
+                               f"-DPython3_EXECUTABLE={sys.executable}", "-DTWIP_LINK=ON", "-DTWIP_TESTS=OFF"])
         subprocess.check_call([cmake, "--build", str(fw_build), "--parallel"])
         lib = fw_build / "libtwip.a"
         c_file = build_root / "_twip.c"

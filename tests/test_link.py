@@ -8,6 +8,7 @@ import math
 import shutil
 import struct
 import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -776,12 +777,42 @@ def test_manual_control_drives_speed_and_yaw_rate_and_times_out():
 def test_library_builds_without_the_link(tmp_path):
     fw_dir = Path(__file__).resolve().parents[1] / "firmware"
     subprocess.run(["cmake", "-S", str(fw_dir), "-B", str(tmp_path), "-DTWIP_LINK=OFF",
-                    "-DCMAKE_BUILD_TYPE=Release"], check=True, capture_output=True)
+                    "-DTWIP_TESTS=OFF", "-DCMAKE_BUILD_TYPE=Release"], check=True, capture_output=True)
     subprocess.run(["cmake", "--build", str(tmp_path)], check=True, capture_output=True)
     assert (tmp_path / "libtwip.a").exists()
     assert not (tmp_path / "generated").exists()
     cache = (tmp_path / "CMakeCache.txt").read_text()
-    assert "TWIP_LINK:BOOL=OFF" in cache
+    assert "TWIP_LINK:STRING=OFF" in cache
+
+
+def _python_without_pymavlink(tmp_path):
+    """This interpreter with no site-packages (-I -S): a Python 3 that lacks pymavlink."""
+    py = tmp_path / "python3-bare"
+    py.write_text(f'#!/bin/sh\nexec "{sys.executable}" -I -S "$@"\n')
+    py.chmod(0o755)
+    assert subprocess.run([str(py), "-c", "import pymavlink"], capture_output=True).returncode != 0
+    return py
+
+
+@pytest.mark.skipif(shutil.which("cmake") is None, reason="needs cmake")
+def test_auto_without_pymavlink_builds_without_the_link_and_says_so(tmp_path):
+    """The default TWIP_LINK=AUTO: a C developer without pymavlink gets the
+    library without the link and one line saying what is missing; ON refuses."""
+    fw_dir = Path(__file__).resolve().parents[1] / "firmware"
+    py = _python_without_pymavlink(tmp_path)
+    b = tmp_path / "auto"
+    r = subprocess.run(["cmake", "-S", str(fw_dir), "-B", str(b), "-DTWIP_TESTS=OFF",
+                        f"-DPython3_EXECUTABLE={py}"], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    lines = [ln for ln in r.stdout.splitlines() if "MAVLink command link" in ln]
+    assert len(lines) == 1 and "WITHOUT" in lines[0] and "TWIP_LINK=AUTO" in lines[0], r.stdout
+    assert "pip install pymavlink" in lines[0] and "-DTWIP_LINK=ON" in lines[0]
+    subprocess.run(["cmake", "--build", str(b)], check=True, capture_output=True)
+    assert (b / "libtwip.a").exists() and not (b / "generated").exists()
+    r = subprocess.run(["cmake", "-S", str(fw_dir), "-B", str(tmp_path / "on"), "-DTWIP_LINK=ON",
+                        "-DTWIP_TESTS=OFF", f"-DPython3_EXECUTABLE={py}"], capture_output=True, text=True)
+    assert r.returncode != 0
+    assert "TWIP_LINK=ON needs pymavlink" in r.stderr and "pip install pymavlink" in r.stderr
 
 
 # ---- robustness against arbitrary input (structure-aware, anchors.md §4) -------------------

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import re
 import os
 import shutil
 import subprocess
@@ -233,7 +234,7 @@ def callgrind(rep: Report, a, budgets) -> None:
     env = {k: v for k, v in os.environ.items() if k not in ("CC", "CFLAGS", "LDFLAGS")}
     gen = ["-G", "Ninja"] if shutil.which("ninja") else []
     run(["cmake", "-S", str(ROOT / "firmware"), "-B", str(hb), *gen, "-DCMAKE_BUILD_TYPE=RelWithDebInfo",
-         "-DTWIP_TICKBENCH=ON", f"-DPython3_EXECUTABLE={a.python}"], env=env)
+         "-DTWIP_TICKBENCH=ON", "-DTWIP_LINK=ON", "-DTWIP_TESTS=OFF", f"-DPython3_EXECUTABLE={a.python}"], env=env)
     run(["cmake", "--build", str(hb)], env=env)
     counts = tickbench_counts(hb / "twip_tickbench")
     rep.figures["instructions"] = counts
@@ -286,6 +287,38 @@ def tickbench_counts(exe: Path) -> dict:
         return counts
 
 
+QEMU_NAMES = {"typical": "typical tick", "uwb1": "one UWB range", "uwb4": "four UWB ranges",
+              "mavlink": "PARAM_SET + telemetry", "combined": "PARAM_SET + telemetry + four ranges",
+              "worst": "flood + four ranges", "keyed_combined": "keyed: one signed PARAM_SET",
+              "keyed_worst": "keyed: the signed flood"}
+
+
+def qemu_lines(figs: dict, host: dict | None, budgets: dict) -> list[str]:
+    """The QEMU section's lines: every figure says what it is and which budget
+    gates it. The QEMU figures are Cortex-M4 (Thumb-2) instructions; the
+    instruction budgets are host (x86-64 callgrind) instructions, a different
+    instruction set, and are gated in the callgrind section: a QEMU figure is
+    reported, never compared with them (docs/target.md, "QEMU")."""
+    out = [f"Thumb-2 instructions per twip_step() (not cycles). Reported, not gated: the budgets "
+           f"typical {budgets['typical_instr']:,} / worst {budgets['worst_instr']:,} are host "
+           f"callgrind instructions, gated above"]
+    for k, label in QEMU_NAMES.items():
+        if k not in figs:
+            continue
+        budget = budgets["typical_instr"] if k == "typical" else budgets["worst_instr"]
+        if host and k in host:
+            gate = f"host {host[k]:,} vs budget {budget:,} above"
+        else:
+            gate = f"host figure not measured; budget {budget:,} is host instr"
+        out.append(f"{label:<44} {figs[k]:>10} instr  (QEMU, not gated; {gate})")
+    cpu = 168e6 / 200.0  # cycles per tick at 200 Hz on a 168 MHz core
+    if "typical" in figs:
+        worst = max(figs.values())
+        out.append(f"at 1 instruction/cycle, 200 Hz, 168 MHz: typical {figs['typical'] / cpu * 100:.2f} %, "
+                   f"worst {worst / cpu * 100:.2f} % of a tick")
+    return out
+
+
 def qemu(rep: Report, a) -> None:
     section("QEMU (qemu-system-arm -M netduinoplus2, an STM32F405)")
     script = ROOT / "tools" / "target" / "qemu_tick.py"
@@ -296,14 +329,16 @@ def qemu(rep: Report, a) -> None:
         print("  not run: no QEMU image")
         return
     p = subprocess.run([sys.executable, str(script), "--build-dir", str(a.build_dir)], capture_output=True, text=True)
-    print("\n".join("  " + line for line in (p.stdout + p.stderr).strip().splitlines()))
     rep.figures["qemu"] = {"rc": p.returncode, "out": p.stdout}
+    figs = {k: int(v) for k, v in re.findall(r"^\s+(\w+)\s+(\d+) instructions$", p.stdout, re.M)}
+    if p.returncode == 0 and figs:
+        print("  " + p.stdout.strip().splitlines()[0])  # the machine line
+        for line in qemu_lines(figs, rep.figures.get("instructions"), a.budgets):
+            print("  " + line)
+        return
+    print("\n".join("  " + line for line in (p.stdout + p.stderr).strip().splitlines()))
     if p.returncode == 1:
         rep.failures.append("the QEMU run failed")
-    elif p.returncode == 0:
-        m = [int(x) for x in __import__("re").findall(r"typical\s+(\d+) instructions", p.stdout)]
-        if m:
-            print(f"  typical tick at 200 Hz, 1 instruction/cycle: {m[0] * 200 / 168e6 * 100:.2f} % of a 168 MHz core")
 
 
 def main(argv=None) -> int:
@@ -329,6 +364,7 @@ def main(argv=None) -> int:
         if k not in budgets:
             ap.error(f"unknown budget {k}")
         budgets[k] = int(v)
+    a.budgets = budgets
     rep = Report(a.advisory)
     print(f"twip target report: {a.elf}")
     memory(rep, a, budgets)
