@@ -13,7 +13,7 @@ fi
 command -v cmake >/dev/null 2>&1 || python3 -m pip install -q cmake ninja >&2
 GEN=()
 command -v ninja >/dev/null 2>&1 && GEN=(-G Ninja)
-CC=clang cmake -S "$ROOT/firmware" -B "$BUILD" "${GEN[@]}" -DTWIP_FUZZ=ON \
+CC=clang cmake -S "$ROOT/firmware" -B "$BUILD" "${GEN[@]}" -DTWIP_FUZZ=ON -DTWIP_LINK=ON -DTWIP_TESTS=OFF \
   -DCMAKE_BUILD_TYPE=RelWithDebInfo -DPython3_EXECUTABLE="$(command -v python3)" >&2
 cmake --build "$BUILD" --target twip_fuzz_link >&2
 echo "$BUILD/twip_fuzz_link"

@@ -359,3 +359,22 @@ def test_keyed_sequences_reduce_to_their_worst_tick():
     assert fam["keyed_seq"]["keyed_worst"] == {"ticks": 3, "runs": 2, "argmax": "keyed_worst_j0_t1"}
     assert fam["keyed_seq"]["keyed_combined"]["runs"] == 2
     assert "typical" not in fam
+
+
+def test_report_qemu_lines_name_the_budget_they_are_not_gated_against():
+    """A QEMU figure above a host budget (27,529 Thumb-2 instructions against the
+    25,000 host-callgrind budget) must not read as a pass or a failure of that
+    budget: every line says it is not gated and shows the host figure that is."""
+    import report  # tools/target/report.py
+    figs = {"typical": 4557, "uwb4": 13605, "worst": 27529}
+    host = {"typical": 3639, "uwb4": 10782, "worst": 21188}
+    lines = report.qemu_lines(figs, host, dict(tc.BUDGETS))
+    assert "not gated" in lines[0] and "callgrind" in lines[0]
+    body = [ln for ln in lines if " instr  (QEMU" in ln]
+    assert len(body) == 3
+    for ln in body:
+        assert "not gated" in ln and " OK" not in ln and "OVER BUDGET" not in ln
+    worst = next(ln for ln in body if "27529" in ln)
+    assert "host 21,188 vs budget 25,000" in worst
+    assert "host 3,639 vs budget 5,000" in next(ln for ln in body if "4557" in ln)
+    assert "worst 3.28 % of a tick" in lines[-1]

@@ -299,9 +299,9 @@ def qemu_lines(figs: dict, host: dict | None, budgets: dict) -> list[str]:
     instruction budgets are host (x86-64 callgrind) instructions, a different
     instruction set, and are gated in the callgrind section: a QEMU figure is
     reported, never compared with them (docs/target.md, "QEMU")."""
-    out = [f"Thumb-2 instructions per twip_step() (not cycles). Reported, not gated: the budgets "
-           f"typical {budgets['typical_instr']:,} / worst {budgets['worst_instr']:,} are host "
-           f"callgrind instructions, gated above"]
+    out = [f"Reported, not gated: the instruction budgets (typical {budgets['typical_instr']:,}, "
+           f"worst {budgets['worst_instr']:,}) count host x86-64 instructions under callgrind and "
+           f"are checked in the section above; these are Cortex-M4 instructions, not cycles"]
     for k, label in QEMU_NAMES.items():
         if k not in figs:
             continue
