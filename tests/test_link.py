@@ -783,6 +783,17 @@ def test_library_builds_without_the_link(tmp_path):
     assert not (tmp_path / "generated").exists()
     cache = (tmp_path / "CMakeCache.txt").read_text()
     assert "TWIP_LINK:STRING=OFF" in cache
+    # the firmware's rules hold without the link too: float libm and mem* only
+    if shutil.which("nm"):
+        from test_symbols import ALLOWED_UNDEFINED
+        out = subprocess.run(["nm", "--undefined-only", str(tmp_path / "libtwip.a")],
+                             capture_output=True, text=True, check=True).stdout
+        undefined = {ln.split()[-1] for ln in out.splitlines() if ln.strip().startswith("U ")}
+        out = subprocess.run(["nm", "--defined-only", "--extern-only", str(tmp_path / "libtwip.a")],
+                             capture_output=True, text=True, check=True).stdout
+        defined = {ln.split()[-1] for ln in out.splitlines() if len(ln.split()) == 3}
+        assert undefined - defined <= ALLOWED_UNDEFINED, sorted(undefined - defined - ALLOWED_UNDEFINED)
+        assert "twip_link_rx" in defined and "twip_link_set_key" in defined  # the API still links
 
 
 def _python_without_pymavlink(tmp_path):

@@ -51,7 +51,8 @@ static void pack_command(uint16_t cmd, float p1, float p2)
 static void pack_param_set(const char *name, float value, uint8_t type)
 {
   char id[16] = {0};
-  strncpy(id, name, sizeof id);
+  const size_t n = strlen(name);
+  memcpy(id, name, n < sizeof id ? n : sizeof id); /* a 16-char id has no NUL */
   mavlink_message_t m;
   mavlink_msg_param_set_pack(GCS_SYS, GCS_COMP, &m, TWIP_LINK_SYSID, TWIP_LINK_COMPID, id, value,
                              type);
