@@ -385,15 +385,33 @@ def run_sil(traj: str = "hexagon", ctrl: str = "2S-B", duration_s: Optional[floa
                   substeps=1 if per_substep else substeps)
     h_sub = dt / substeps
     # the compiled core (hil_sim/csrc/simcore.c: the same arithmetic, bit for bit)
-    # advances plant + actuators + the IMU's inputs per tick; an imu-stuck fault
-    # needs the per-substep path (the device's fault flag changes mid-tick)
+    # advances plant + actuators + the IMU's inputs per tick. An imu-stuck fault
+    # keeps this path (a fault that has not started must change nothing): the
+    # device's stuck flag is set per substep (imu_update_block below), and a tick in
+    # which the flag changes feeds the device its substeps one at a time.
     imu_dev = world.imu_device
     core = None
     if core_available() and substeps <= PlantCore.MAX_SUB:
         core = PlantCore(plant, actuators if per_substep else None,
                          h_imu_m=world.imu_paper.h_imu_m)
-    dev_block = (core is not None and imu_dev is not None and hasattr(imu_dev, "update_block")
-                 and not any(f.kind == "imu-stuck" for f in world.faults.faults))
+    dev_block = (core is not None and imu_dev is not None and hasattr(imu_dev, "update_block"))
+    stuck_faults = [f for f in world.faults.faults if f.kind == "imu-stuck"]
+
+    def imu_update_block(t_base_s, x, t_run_s):
+        """The device's inputs of one tick (``substeps`` samples of 6 in ``x``);
+        with imu-stuck faults, the stuck flag of every substep (run clock
+        ``t_run_s + (j + 1) h_sub``, as ``world.advance_imu``)."""
+        if stuck_faults:
+            flags = [t_run_s is not None and any(f.active(t_run_s + (j + 1) * h_sub)
+                                                 for f in stuck_faults)
+                     for j in range(substeps)]
+            if any(fl != flags[0] for fl in flags):     # the flag changes within this tick
+                for j, fl in enumerate(flags):
+                    imu_dev.set_fault(stuck=fl)
+                    imu_dev.update_block(t_base_s + j * h_sub, h_sub, 1, x[6 * j:6 * j + 6])
+                return
+            imu_dev.set_fault(stuck=flags[0])
+        imu_dev.update_block(t_base_s, h_sub, substeps, x)
     if dev_block:
         _h_imu, _g = world.imu_paper.h_imu_m, world.plant_params.g
 
@@ -579,12 +597,12 @@ def run_sil(traj: str = "hexagon", ctrl: str = "2S-B", duration_s: Optional[floa
                     if dev_block:
                         if timing is not None:     # the IMU device model counts as sensors
                             tn0 = clock_ns()
-                            imu_dev.update_block(dev_t0 + t_boot, h_sub, substeps, core.imu)
+                            imu_update_block(dev_t0 + t_boot, core.imu, t_run)
                             tn2 = clock_ns()
                             timing["sensors"] += tn2 - tn0
                             tn1 += tn2 - tn0
                         else:
-                            imu_dev.update_block(dev_t0 + t_boot, h_sub, substeps, core.imu)
+                            imu_update_block(dev_t0 + t_boot, core.imu, t_run)
                 else:
                     tl, tr = actuators.substep(dt)
                     core.advance(tl, tr, h_sub, substeps, imu=False, dt_total=dt)
@@ -613,8 +631,7 @@ def run_sil(traj: str = "hexagon", ctrl: str = "2S-B", duration_s: Optional[floa
                 break
         else:
             if dev_block:                      # held still: the IMU sees gravity only
-                imu_dev.update_block(dev_t0 + t_boot, h_sub, substeps,
-                                     held_imu(plant.state) * substeps)
+                imu_update_block(dev_t0 + t_boot, held_imu(plant.state) * substeps, t_run)
                 if timing is not None:         # the IMU device model counts as sensors
                     tn0 = clock_ns()
                     timing["sensors"] += tn0 - tn1
@@ -657,6 +674,8 @@ def run_sil(traj: str = "hexagon", ctrl: str = "2S-B", duration_s: Optional[floa
     new_mask[np.isnan(new_mask)] = 0.0
     corrupt = cols["uwb_corrupt_mask"][:k_end]
     corrupt[np.isnan(corrupt)] = 0.0
+    fmask = cols["fault_mask"][:k_end]       # no fault active (or none given): 0
+    fmask[np.isnan(fmask)] = 0.0
     if fw_uwb is not None:
         n_anch = len(fw_uwb.n_accepted)
         cols["fw_uwb_accepted"][:k_end] = sum(fwlog.field("uwb", "n_accepted", i, k_end=k_end)
