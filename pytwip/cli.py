@@ -311,11 +311,11 @@ def cmd_sil(args) -> int:
     else:
         if released:
             print(format_summary(result.summary))
-        if not isinstance(traj, str):
-            print(traj.describe())
         else:
             print(f"twip run: the vehicle was never released (armed in BALANCE/TRACK); "
                   f"ended by {result.summary.get('ended_by')}")
+        if not isinstance(traj, str):
+            print(traj.describe())
         for text in (_format_world(json_safe(result.summary)), _format_link(json_safe(result.summary))):
             if text:
                 print(text)

@@ -75,7 +75,7 @@ REL_TOL = 0.25
 #: None did not settle ("n.s."), other None values are undefined ("-").
 TABLE_COLUMNS: Tuple[Tuple[str, str, str, str], ...] = (
     ("tilt_overshoot_pct", "θ OS %", "theta_overshoot_pct", "{:.1f}"),
-    ("tilt_settling_s", "θ ts s", "theta_settling_s", "{:.2f}"),
+    ("tilt_settling_s", "θ ts all s", "theta_settling_s", "{:.2f}"),
     ("tilt_settling_release_s", "θ ts rel s", "theta_settling_release_s", "{:.2f}"),
     ("ex_overshoot_pct", "e_x OS %", "ex_overshoot_pct", "{:.1f}"),
     ("ex_settling_s", "e_x ts s", "ex_settling_s", "{:.2f}"),
@@ -84,15 +84,19 @@ TABLE_COLUMNS: Tuple[Tuple[str, str, str, str], ...] = (
     ("edelta_overshoot_pct", "e_δ OS %", "edelta_overshoot_pct", "{:.1f}"),
     ("edelta_settling_s", "e_δ ts s", "edelta_settling_s", "{:.2f}"),
     ("cfi", "CFI", "cfi", "{:.3f}"),
-    ("rms_x_m", "RMS x m", "rms_x_m", "{:.3f}"),
-    ("rms_y_m", "RMS y m", "rms_y_m", "{:.3f}"),
+    ("steady_rms_x_m", "RMS x ss m", "steady_rms_x_m", "{:.3f}"),
+    ("steady_rms_y_m", "RMS y ss m", "steady_rms_y_m", "{:.3f}"),
+    ("steady_rms_pos_m", "RMS pos ss m", "steady_rms_pos_m", "{:.3f}"),
+    ("steady_max_abs_tilt_rad", "max abs θ ss °", "steady_max_abs_tilt_deg", "{:.2f}"),
     ("rms_x_full_m", "RMS x all m", "rms_x_full_m", "{:.3f}"),
     ("rms_y_full_m", "RMS y all m", "rms_y_full_m", "{:.3f}"),
     ("peak_tau_v_nm", "max abs τ_v N·m", "peak_tau_v_nm", "{:.2f}"),
     ("peak_tau_w_nm", "max abs τ_ω N·m", "peak_tau_w_nm", "{:.2f}"),
 )
+#: table cells shown in another unit than the summary's (key -> factor)
+_CELL_SCALE = {"steady_max_abs_tilt_rad": 180.0 / math.pi}
 _SETTLING_KEYS = {"tilt_settling_s", "tilt_settling_release_s", "ex_settling_s",
-                  "ey_settling_s", "edelta_settling_s"}
+                  "ey_settling_s", "edelta_settling_s", "tilt_settling_1p5deg_s"}
 
 #: Short names of the summary keys the paper quotes (paper column, verdicts).
 _FIG_LABELS = {
@@ -102,6 +106,10 @@ _FIG_LABELS = {
     "peak_tau_w_nm": ("max abs τ_ω", "N·m", "{:.1f}", 1.0),
     "rms_x_m": ("RMS x", "m", "{:.4f}", 1.0),
     "rms_y_m": ("RMS y", "m", "{:.4f}", 1.0),
+    "steady_rms_x_m": ("RMS x ss", "m", "{:.4f}", 1.0),
+    "steady_rms_y_m": ("RMS y ss", "m", "{:.4f}", 1.0),
+    "steady_rms_pos_m": ("RMS pos ss", "m", "{:.4f}", 1.0),
+    "steady_max_abs_tilt_rad": ("max abs θ ss", "°", "{:.2f}", 180.0 / math.pi),
     "max_abs_x_err_m": ("max abs x err", "m", "{:.2f}", 1.0),
     "max_abs_y_err_m": ("max abs y err", "m", "{:.2f}", 1.0),
     "frac_within_0p1m": ("within 0.1 m", "%", "{:.0f}", 100.0),
@@ -309,7 +317,7 @@ def _fmt_cell(key: str, value, fmt: str) -> str:
         return "n.s." if key in _SETTLING_KEYS else "-"
     if isinstance(value, bool):
         return "yes" if value else "no"
-    return fmt.format(value)
+    return fmt.format(value * _CELL_SCALE.get(key, 1.0))
 
 
 def _diverged_cell(s: Mapping[str, Any]) -> str:
@@ -382,14 +390,14 @@ def table_csv(runs: Sequence[RunResult]) -> str:
 # Agreement with the paper
 # --------------------------------------------------------------------------
 
-def _compare_key(summary: Mapping[str, Any], key: str) -> str:
-    """The summary key to set beside a paper figure: on a path with abrupt
-    heading changes (the hexagon) the paper's tilt settling is that of the
-    release transient (``tilt_settling_release_s``)."""
-    if key == "tilt_settling_s" and (summary.get("n_reference_jumps") or 0) > 0 \
-            and "tilt_settling_release_s" in summary:
+def _release_key(summary: Mapping[str, Any]) -> str:
+    """The tilt settling that describes the release transient: on a path with
+    abrupt heading changes (the hexagon) ``tilt_settling_release_s`` (up to
+    the first vertex), elsewhere the whole run's ``tilt_settling_s`` (the
+    two are the same there)."""
+    if (summary.get("n_reference_jumps") or 0) > 0 and "tilt_settling_release_s" in summary:
         return "tilt_settling_release_s"
-    return key
+    return "tilt_settling_s"
 
 
 def figure_verdict(summary: Optional[Mapping[str, Any]], key: str,
@@ -405,14 +413,11 @@ def figure_verdict(summary: Optional[Mapping[str, Any]], key: str,
     if fig.relation == "diverges":
         dv = bool(summary.get("diverged"))
         return ("agrees" if dv else "differs"), ("diverged" if dv else "did not diverge")
-    k = _compare_key(summary, key)
-    v = summary.get(k)
+    v = summary.get(key)
     label, unit, fmt, scale = _FIG_LABELS.get(key, (key, "", "{:g}", 1.0))
     if v is None:
-        return "differs", ("not settled" if k in _SETTLING_KEYS else "undefined")
+        return "differs", ("not settled" if key in _SETTLING_KEYS else "undefined")
     ours = f"{fmt.format(v * scale)} {unit}".strip()
-    if k != key:
-        ours += " (release transient)"
     p = float(fig.value)
     if fig.relation in ("≈", "="):
         ok = abs(v - p) <= REL_TOL * abs(p)
@@ -430,7 +435,7 @@ def _rank_value(summary: Mapping[str, Any], key: str) -> float:
     undefined figure ranks last (inf)."""
     if summary.get("diverged"):
         return math.inf
-    v = summary.get(_compare_key(summary, key))
+    v = summary.get(key)
     return math.inf if v is None else float(v)
 
 
@@ -505,21 +510,26 @@ def plot_trajectory(runs: Sequence[RunResult], path, traj: str, profile: str) ->
 
 def _definitions() -> str:
     return "\n".join([
-        f"- Settling time: {_m.SETTLING_DEFINITION}. \"n.s.\": not settled by the end of the run. "
+        f"- Settling time: {_m.SETTLING_DEFINITION}. \"n.s.\": not settled (outside the band at "
+        f"the end, or inside it for less than {_m.SETTLE_MIN_DWELL_S:g} s before the end). "
+        "\"θ ts all\": over the whole run (on the hexagon set by its last vertex); "
         "\"θ ts rel\": the same rule on the release transient only (up to the first jump of the "
-        "reference heading; the whole run on paths without jumps).",
+        "reference heading, the dwell before that jump; the whole run on paths without jumps).",
         f"- Overshoot: {_m.OVERSHOOT_DEFINITION}.",
         f"- CFI (coincidence factor indicator, rebuilt from the paper's description): "
         f"{_m.CFI_DEFINITION}.",
-        "- RMS x / y: time-weighted RMS of the inertial errors x - x_r, y - y_r after e_x and e_y "
-        "have settled (\"-\" if they never settle); \"all\": over the whole run.",
+        f"- Steady state (\"ss\"): {_m.STEADY_DEFINITION}; the same window for every run "
+        "(\"-\" if the run ends before it or diverges). RMS x / y: time-weighted RMS of the "
+        "inertial errors x - x_r, y - y_r; RMS pos: of the distance to the reference; "
+        "\"all\": over the whole run.",
         "- max abs τ_v, τ_ω: the largest commanded torques, whole run.",
         "- Diverged: |θ| > 90° or more than "
         f"{_m.DEFAULT_DIVERGE_POS_ERR_M:g} m from the reference, with the reason and time.",
         f"- Agreement with a paper figure: \"≈\" and plain values agree within ±{REL_TOL:.0%} "
         "of the paper's value, \"<\" / \">\" bounds must hold, \"diverges\" must diverge; "
-        "on a path with heading jumps (the hexagon) the paper's tilt settling is set beside "
-        "our release-transient settling. A ranking claim (\"shortest of the six\") agrees "
+        "like is set beside like: the paper's hexagon tilt settling (a release transient) beside "
+        "our release-transient settling, the experiment's RMS errors and tilt bound beside our "
+        "steady-state figures. A ranking claim (\"shortest of the six\") agrees "
         "only if the named combination is strictly best; diverged runs and values that never "
         "settled rank last.",
     ])
@@ -542,8 +552,8 @@ def _per_traj_findings(traj: str, runs: Sequence[RunResult]) -> List[str]:
         lines.append(f"- Best CFI: {c} ({_num(v)})" + (
             f" of {len(live)} runs that did not diverge" if len(live) > 1 else
             " (the only run that ran and did not diverge)"))
-        c, v = best("tilt_settling_s")
-        key = _compare_key(live[0].summary, "tilt_settling_s")
+        key = _release_key(live[0].summary)
+        c, v = best(key)
         what = "tilt settling of the release transient" if key != "tilt_settling_s" \
             else "tilt settling"
         lines.append(f"- Shortest {what}: {c} ({_num(v)} s)")

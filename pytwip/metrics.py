@@ -25,8 +25,12 @@ Conventions of the low-level functions (they return plain Python floats):
 ``summarize`` turns every non-finite number into ``None`` so that the summary
 is strict JSON (``json.dumps(summary, allow_nan=False)`` works).  In a summary,
 a ``null`` settling time therefore means "did not settle before the end of the
-run" and a ``null`` figure that depends on it (RMS after settling, max tilt
-after settling) means "undefined because the signal never settled".
+run" (``summary["settled"][key]`` is false and ``summary["not_settled_why"]``
+says why: outside the band at the end, or inside it for less than
+``SETTLE_MIN_DWELL_S`` before the end) and a ``null`` figure that depends on
+it (RMS after settling, max tilt after settling) means "undefined because the
+signal never settled". The ``steady_*`` figures use a fixed window instead
+(t >= ``STEADY_FROM_S`` after release) and exist for every run long enough.
 """
 from __future__ import annotations
 
@@ -39,6 +43,10 @@ import numpy as np
 __all__ = [
     "CFI_DEFINITION",
     "SETTLING_DEFINITION",
+    "STEADY_DEFINITION",
+    "SETTLE_MIN_DWELL_S",
+    "STEADY_FROM_S",
+    "settling_status",
     "OVERSHOOT_DEFINITION",
     "DEFAULT_FLOOR_RAD",
     "DEFAULT_FLOOR_M",
@@ -57,6 +65,7 @@ __all__ = [
     "divergence",
     "summarize",
     "format_summary",
+    "fmt_num",
     "json_safe",
     "read_log_csv",
     "write_log_csv",
@@ -70,11 +79,27 @@ DEFAULT_FLOOR_M = 0.01
 DEFAULT_DIVERGE_POS_ERR_M = 2.0
 #: Radius used for the "fraction of points within" figure of the experiment.
 WITHIN_RADIUS_M = 0.1
+#: A settling time counts only if the signal then stays inside its band for at
+#: least this long before the end of the run (or of its segment): a crossing
+#: later than that cannot be told from noise passing through the band.
+SETTLE_MIN_DWELL_S = 1.0
+#: Start of the steady-state window (s after release) of the ``steady_*``
+#: figures. docs/firmware.md (Results): the slowest release transient of the
+#: position errors of a run that does not diverge (paper profile, 2 % band)
+#: ends by 9.7 s (trifolium e_x), and from 8 s on the realistic circle's RMS
+#: errors no longer change; 10 s leaves two thirds of the shortest default run.
+STEADY_FROM_S = 10.0
 
 SETTLING_DEFINITION = (
     "settling time = last time the signal is outside the band "
     "+/-max(2 % of |s(0)|, floor) (floor 0.01 rad or 0.01 m), "
-    "linearly interpolated to the band crossing; t = 0 is the release"
+    "linearly interpolated to the band crossing; t = 0 is the release; "
+    f"not settled if it is outside the band at the end or inside it for less than "
+    f"{SETTLE_MIN_DWELL_S:g} s before the end"
+)
+STEADY_DEFINITION = (
+    f"steady state = t >= {STEADY_FROM_S:g} s after release (the release transient is over): "
+    "time-weighted RMS of x - x_r, y - y_r and of the distance to the reference, max |theta|"
 )
 OVERSHOOT_DEFINITION = (
     "overshoot = largest excursion past zero opposite to the sign of s(0), "
@@ -171,7 +196,28 @@ def settling_band(s0: float, floor: float) -> float:
     return max(0.02 * abs(float(s0)), float(floor))
 
 
-def settling_time(t, s, floor: float = DEFAULT_FLOOR_RAD) -> float:
+def _settling_raw(t, s, floor: float):
+    """(crossing time, end time) of settling_time without the dwell rule."""
+    t, s = _released(t, s)
+    if t.size == 0:
+        return math.nan, math.nan
+    t_end = float(t[-1])
+    band = settling_band(s[0], floor) if np.isfinite(s[0]) else float(floor)
+    outside = ~(np.abs(s) <= band)          # NaN counts as outside
+    if not outside.any():
+        return 0.0, t_end
+    i = int(np.nonzero(outside)[0][-1])
+    if i == t.size - 1:
+        return math.inf, t_end
+    si, sj = s[i], s[i + 1]
+    if not np.isfinite(si):
+        return float(t[i + 1]), t_end
+    target = math.copysign(band, si)
+    lam = (si - target) / (si - sj)         # si outside, sj inside => 0 < lam <= 1
+    return float(t[i] + lam * (t[i + 1] - t[i])), t_end
+
+
+def settling_time(t, s, floor: float = DEFAULT_FLOOR_RAD, min_dwell_s: float = 0.0) -> float:
     """Settling time of ``s`` (model.md 4), in the units of ``t``.
 
     Only samples with ``t >= 0`` are used; ``s(0)`` is the first of them.  The
@@ -183,25 +229,31 @@ def settling_time(t, s, floor: float = DEFAULT_FLOOR_RAD) -> float:
     next sample's time is used).
 
     Returns ``0.0`` if the signal is never outside the band, ``math.inf`` if
-    it is still outside at the last sample (not settled within the run), and
-    ``math.nan`` if there is no sample at ``t >= 0``.
+    it is still outside at the last sample (not settled within the run) or,
+    with ``min_dwell_s`` > 0, if it has been inside the band for less than
+    ``min_dwell_s`` at the last sample; ``math.nan`` if there is no sample at
+    ``t >= 0``.  ``summarize`` uses ``SETTLE_MIN_DWELL_S``.
     """
-    t, s = _released(t, s)
-    if t.size == 0:
-        return math.nan
-    band = settling_band(s[0], floor) if np.isfinite(s[0]) else float(floor)
-    outside = ~(np.abs(s) <= band)          # NaN counts as outside
-    if not outside.any():
-        return 0.0
-    i = int(np.nonzero(outside)[0][-1])
-    if i == t.size - 1:
+    ts, t_end = _settling_raw(t, s, floor)
+    if math.isfinite(ts) and t_end - ts < min_dwell_s:
         return math.inf
-    si, sj = s[i], s[i + 1]
-    if not np.isfinite(si):
-        return float(t[i + 1])
-    target = math.copysign(band, si)
-    lam = (si - target) / (si - sj)         # si outside, sj inside => 0 < lam <= 1
-    return float(t[i] + lam * (t[i + 1] - t[i]))
+    return ts
+
+
+def settling_status(t, s, floor: float, min_dwell_s: float = SETTLE_MIN_DWELL_S):
+    """``(settling time, why)``: ``why`` is ``None`` when the signal settled
+    (``settling_time(t, s, floor, min_dwell_s)``), else the reason it did not:
+    ``"outside the band at the end"``, ``"inside the band only for the last
+    X s, D s needed"`` or ``"no samples"`` (the time is then ``inf`` / ``nan``)."""
+    ts, t_end = _settling_raw(t, s, floor)
+    if math.isnan(ts):
+        return math.nan, "no samples"
+    if math.isinf(ts):
+        return math.inf, "outside the band at the end"
+    if t_end - ts < min_dwell_s:
+        return math.inf, (f"inside the band only for the last {t_end - ts:.2f} s, "
+                          f"{min_dwell_s:g} s needed")
+    return ts, None
 
 
 def overshoot_pct(t, s) -> float:
@@ -358,18 +410,25 @@ def reference_jumps(t, ref_delta, jump_rad: float = 0.3) -> np.ndarray:
     return t[1:][step > jump_rad]
 
 
-def segment_settling(t, s, breaks, floor: float):
+def segment_settling(t, s, breaks, floor: float, min_dwell_s: float = 0.0, status: bool = False):
     """Settling time of ``s`` within each segment between reference jumps,
-    measured from the segment's start (same band rule as ``settling_time``).
+    measured from the segment's start (same band rule as ``settling_time``,
+    ``min_dwell_s`` before the segment's end).
     Returns one value per segment: the release transient first, then one
-    per jump; ``inf`` where the signal is still outside at the segment's end."""
+    per jump; ``inf`` where the signal is still outside at the segment's end.
+    ``status``: ``(time, why)`` pairs of ``settling_status`` instead."""
     t = np.asarray(t, dtype=float)
     s = np.asarray(s, dtype=float)
     edges = [0.0] + [float(b) for b in breaks] + [np.inf]
     out = []
     for a, b in zip(edges[:-1], edges[1:]):
         w = (t >= a) & (t < b)
-        out.append(settling_time(t[w] - a, s[w], floor) if w.any() else float("nan"))
+        if not w.any():
+            out.append((float("nan"), "no samples") if status else float("nan"))
+        elif status:
+            out.append(settling_status(t[w] - a, s[w], floor, min_dwell_s))
+        else:
+            out.append(settling_time(t[w] - a, s[w], floor, min_dwell_s))
     return out
 
 
@@ -379,15 +438,18 @@ def _segment_tilt_metrics(log, t, theta, floor_rad):
     a jump and the largest tilt a jump causes. Without jumps the release
     figure equals the whole-run settling time."""
     if "ref_delta_rad" not in log:
-        return {}
+        return {}, {}
     jumps = reference_jumps(t, np.asarray(log["ref_delta_rad"], dtype=float))
-    seg = segment_settling(t, theta, jumps, floor_rad)
-    out = {"tilt_settling_release_s": seg[0], "n_reference_jumps": int(jumps.size)}
+    seg = segment_settling(t, theta, jumps, floor_rad, SETTLE_MIN_DWELL_S, status=True)
+    out = {"tilt_settling_release_s": seg[0][0], "n_reference_jumps": int(jumps.size)}
+    why = {"tilt_settling_release_s": seg[0][1]}
     if jumps.size:
-        after = [v for v in seg[1:] if not math.isnan(v)]
-        out["tilt_settling_after_jump_max_s"] = max(after) if after else None
+        after = [v for v in seg[1:] if not math.isnan(v[0])]
+        worst = max(after, key=lambda v: v[0]) if after else (None, "no samples")
+        out["tilt_settling_after_jump_max_s"] = worst[0]
+        why["tilt_settling_after_jump_max_s"] = worst[1]
         out["tilt_peak_after_jumps_rad"] = peak_abs(t, theta, float(jumps[0]))
-    return out
+    return out, why
 
 
 def summarize(log: Mapping[str, Any], *, traj: Optional[str] = None,
@@ -413,7 +475,16 @@ def summarize(log: Mapping[str, Any], *, traj: Optional[str] = None,
       ``max_pos_err_m``, ``non_finite``), ``diverge_pos_err_m``.
     * ``tilt_settling_s, ex_settling_s, ey_settling_s, edelta_settling_s`` and
       their bands ``tilt_band_rad, ex_band_m, ey_band_m, edelta_band_rad``
-      (``SETTLING_DEFINITION``).
+      (``SETTLING_DEFINITION``, whole run); ``tilt_settling_1p5deg_s`` (the
+      experiment's +/-1.5 deg band); ``tilt_settling_release_s`` (the release
+      transient: up to the first jump of the reference heading, the whole run
+      on paths without jumps), ``n_reference_jumps`` and, with jumps,
+      ``tilt_settling_after_jump_max_s``, ``tilt_peak_after_jumps_rad``.
+      A settling time is ``None`` when the signal did not settle: outside its
+      band at the end, or inside it for less than ``settling_min_dwell_s``
+      (``SETTLE_MIN_DWELL_S``) before the end; ``settled`` maps every
+      settling key to a bool and ``not_settled_why`` gives the reason of each
+      that did not settle.
     * ``tilt_overshoot_pct, ex_overshoot_pct, ey_overshoot_pct,
       edelta_overshoot_pct`` (``OVERSHOOT_DEFINITION``).
     * ``cfi`` (``CFI_DEFINITION``), ``cfi_definition``.
@@ -428,6 +499,12 @@ def summarize(log: Mapping[str, Any], *, traj: Optional[str] = None,
       distance to the reference is < 0.1 m) - the experiment's figures.
     * ``max_abs_tilt_rad`` (whole run), ``max_abs_tilt_after_settling_rad``
       (t >= tilt settling; ``None`` if the tilt never settles).
+    * The steady state (``STEADY_DEFINITION``): ``steady_from_s``
+      (``STEADY_FROM_S``), ``steady_window`` (text), ``steady_n_samples``,
+      ``steady_rms_x_m, steady_rms_y_m`` (RMS of x - x_r, y - y_r),
+      ``steady_rms_pos_m`` (RMS of the distance to the reference, the norm of
+      the two) and ``steady_max_abs_tilt_rad`` over t >= ``steady_from_s``
+      (``None`` if the run ends before).
     * ``peak_tau_v_nm, peak_tau_w_nm, peak_tau_l_nm, peak_tau_r_nm``
       (commanded, whole run).
     * ``est_rms_pos_err_m, est_rms_theta_err_rad, est_rms_delta_err_rad``:
@@ -478,13 +555,23 @@ def summarize(log: Mapping[str, Any], *, traj: Optional[str] = None,
     out.update(diverged=bool(dv), diverged_at_s=dv_t, diverged_reason=dv_why,
                diverge_pos_err_m=float(max_pos_err_m))
 
-    out["tilt_settling_s"] = settling_time(t_all, theta, floor_rad)
+    why = {}
+
+    def settle(key, sig, floor):
+        out[key], why[key] = settling_status(t_all, sig, floor, SETTLE_MIN_DWELL_S)
+
+    settle("tilt_settling_s", theta, floor_rad)
     # the paper's experiment: tilt settled once it stays within +/-1.5 deg
-    out["tilt_settling_1p5deg_s"] = settling_time(t_all, theta, EXPERIMENT_TILT_BAND_RAD)
-    out.update(_segment_tilt_metrics(log, t_all, theta, floor_rad))
-    out["ex_settling_s"] = settling_time(t_all, ex, floor_m)
-    out["ey_settling_s"] = settling_time(t_all, ey, floor_m)
-    out["edelta_settling_s"] = settling_time(t_all, ed, floor_rad)
+    settle("tilt_settling_1p5deg_s", theta, EXPERIMENT_TILT_BAND_RAD)
+    seg, seg_why = _segment_tilt_metrics(log, t_all, theta, floor_rad)
+    out.update(seg)
+    why.update(seg_why)
+    settle("ex_settling_s", ex, floor_m)
+    settle("ey_settling_s", ey, floor_m)
+    settle("edelta_settling_s", ed, floor_rad)
+    out["settling_min_dwell_s"] = SETTLE_MIN_DWELL_S
+    out["settled"] = {k: v is None for k, v in why.items()}
+    out["not_settled_why"] = {k: v for k, v in why.items() if v is not None}
     out["tilt_band_rad"] = settling_band(first(theta), floor_rad)
     out["ex_band_m"] = settling_band(first(ex), floor_m)
     out["ey_band_m"] = settling_band(first(ey), floor_m)
@@ -518,6 +605,18 @@ def summarize(log: Mapping[str, Any], *, traj: Optional[str] = None,
     out["frac_within_0p1m"] = float(np.mean(dw < WITHIN_RADIUS_M))
     out["max_abs_tilt_rad"] = peak_abs(t_all, theta)
     out["max_abs_tilt_after_settling_rad"] = peak_abs(t_all, theta, out["tilt_settling_s"])
+    # the steady state: a fixed window after the release transient, the same
+    # for every run (both profiles), so that runs compare like with like
+    t_ss = STEADY_FROM_S
+    n_ss = int(np.sum(t_rel >= t_ss))
+    out["steady_from_s"] = t_ss
+    out["steady_window"] = (f"t >= {t_ss:g} s after release" + (
+        f" ({n_ss} samples)" if n_ss else f": no samples (the run ends at {float(t_rel[-1]):.2f} s)"))
+    out["steady_n_samples"] = n_ss
+    out["steady_rms_x_m"] = rms(t_all, dx, t_ss)
+    out["steady_rms_y_m"] = rms(t_all, dy, t_ss)
+    out["steady_rms_pos_m"] = rms(t_all, dpos, t_ss)
+    out["steady_max_abs_tilt_rad"] = peak_abs(t_all, theta, t_ss)
 
     for key, col in (("peak_tau_v_nm", "tau_v_nm"), ("peak_tau_w_nm", "tau_w_nm"),
                      ("peak_tau_l_nm", "tau_l_nm"), ("peak_tau_r_nm", "tau_r_nm")):
@@ -560,8 +659,12 @@ _ROWS = (
     ("ey_overshoot_pct", "e_y overshoot", "%", "{:.1f}", 1.0),
     ("edelta_overshoot_pct", "e_delta overshoot", "%", "{:.1f}", 1.0),
     ("cfi", "CFI", "", "{:.4f}", 1.0),
-    ("rms_x_m", "RMS x - x_r (after settling)", "m", "{:.4f}", 1.0),
-    ("rms_y_m", "RMS y - y_r (after settling)", "m", "{:.4f}", 1.0),
+    ("steady_rms_x_m", "RMS x - x_r (steady state)", "m", "{:.4f}", 1.0),
+    ("steady_rms_y_m", "RMS y - y_r (steady state)", "m", "{:.4f}", 1.0),
+    ("steady_rms_pos_m", "RMS position error (steady state)", "m", "{:.4f}", 1.0),
+    ("steady_max_abs_tilt_rad", "max |theta| (steady state)", "deg", "{:.3f}", 180.0 / math.pi),
+    ("rms_x_m", "RMS x - x_r (after e_x/e_y settling)", "m", "{:.4f}", 1.0),
+    ("rms_y_m", "RMS y - y_r (after e_x/e_y settling)", "m", "{:.4f}", 1.0),
     ("rms_x_full_m", "RMS x - x_r (whole run)", "m", "{:.4f}", 1.0),
     ("rms_y_full_m", "RMS y - y_r (whole run)", "m", "{:.4f}", 1.0),
     ("max_abs_x_err_m", "max |x - x_r|", "m", "{:.3f}", 1.0),
@@ -580,16 +683,32 @@ _ROWS = (
 )
 
 _NOT_SETTLED_KEYS = {"tilt_settling_s", "tilt_settling_1p5deg_s", "tilt_settling_release_s", "tilt_settling_after_jump_max_s", "ex_settling_s", "ey_settling_s", "edelta_settling_s"}
+_STEADY_KEYS = {"steady_rms_x_m", "steady_rms_y_m", "steady_rms_pos_m", "steady_max_abs_tilt_rad"}
 
 
-def _fmt_value(key, value, fmt, scale):
+def _fmt_value(key, value, fmt, scale, summary=None):
     if value is None:
         if key in _NOT_SETTLED_KEYS:
-            return "not settled"
+            why = ((summary or {}).get("not_settled_why") or {}).get(key)
+            return f"not settled ({why})" if why else "not settled"
         if key in ("rms_x_m", "rms_y_m", "max_abs_tilt_after_settling_rad"):
             return "n/a (not settled)"
+        if key in _STEADY_KEYS:
+            return "n/a (run ends before the window)"
         return "n/a"
     return fmt.format(value * scale)
+
+
+def fmt_num(value, digits: int = 3) -> str:
+    """A float for people: ``0.20500000000000002`` -> ``0.205`` (``digits``
+    decimals, trailing zeros kept off); ``None`` / non-finite -> ``n/a``."""
+    if value is None or isinstance(value, bool):
+        return "n/a" if value is None else str(value)
+    v = float(value)
+    if not math.isfinite(v):
+        return "n/a"
+    txt = f"{v:.{digits}f}".rstrip("0").rstrip(".")
+    return "0" if txt in ("-0", "") else txt
 
 
 def _fmt_paper(fig, unit, fmt, scale) -> str:
@@ -629,14 +748,15 @@ def format_summary(summary: Mapping[str, Any], paper_numbers: Any = None) -> str
     lines = [f"twip run: {head}"]
     dur = summary.get("duration_s")
     t_end = summary.get("t_end_s")
-    lines.append(f"  duration {dur if dur is not None else 'n/a'} s (logged to "
-                 f"{t_end if t_end is not None else 'n/a'} s), {summary.get('n_samples')} samples")
+    ended = f", ended by {summary['ended_by']}" if summary.get("ended_by") else ""
+    lines.append(f"  duration {fmt_num(dur)} s (logged to {fmt_num(t_end)} s{ended}), "
+                 f"{summary.get('n_samples')} samples")
     if summary.get("wall_s") is not None:
         rtf = summary.get("realtime_factor")
         rtf_txt = f", realtime factor {rtf:.1f}x" if rtf is not None else ""
         lines.append(f"  wall clock {summary['wall_s']:.2f} s{rtf_txt}")
     if summary.get("diverged"):
-        lines.append(f"  DIVERGED at t = {summary.get('diverged_at_s')} s "
+        lines.append(f"  DIVERGED at t = {fmt_num(summary.get('diverged_at_s'))} s "
                      f"({summary.get('diverged_reason')})")
     else:
         lines.append("  diverged: no")
@@ -644,10 +764,13 @@ def format_summary(summary: Mapping[str, Any], paper_numbers: Any = None) -> str
         lines.append("      paper sim: " + _fmt_paper(sim["diverged"], "", "{}", 1.0))
 
     width = max(len(r[1]) + len(r[2]) for r in _ROWS) + 4
+    jumps = bool(summary.get("n_reference_jumps"))
     for key, label, unit, fmt, scale in _ROWS:
         if key not in summary:
             continue
-        val = _fmt_value(key, summary.get(key), fmt, scale)
+        if key == "tilt_settling_s" and jumps:
+            label = "tilt settling over the whole run"
+        val = _fmt_value(key, summary.get(key), fmt, scale, summary)
         name = f"{label} [{unit}]" if unit else label
         row = f"  {name:<{width}} {val:>12}"
         extra = []
@@ -658,9 +781,13 @@ def format_summary(summary: Mapping[str, Any], paper_numbers: Any = None) -> str
         if extra:
             row += "   | " + "; ".join(extra)
         lines.append(row)
+    if "steady_window" in summary:
+        lines.append(f"  steady-state window: {summary['steady_window']}")
     if "rms_window" in summary:
-        lines.append(f"  RMS window: {summary['rms_window']}")
+        lines.append(f"  RMS after settling: {summary['rms_window']}")
     lines.append("  " + SETTLING_DEFINITION)
+    if "steady_window" in summary:
+        lines.append("  " + STEADY_DEFINITION)
     lines.append("  " + OVERSHOOT_DEFINITION)
     lines.append("  " + CFI_DEFINITION)
     for k in set(sim) | set(exp):

@@ -20,6 +20,11 @@ Caveats:
   our Kanayama ``ex_settling_s`` (model.md 4 defines settling on e_x, e_y).
 * The paper's settling-time band is not stated; ours is model.md 4's
   (2 % of the initial magnitude, floor 0.01 rad / 0.01 m).
+* Like is set beside like: the paper's hexagon tilt settling (Fig. 12c) is
+  that of the release transient (``tilt_settling_release_s``; our whole-run
+  ``tilt_settling_s`` there is set by the last vertex), and the experiment's
+  RMS errors and tilt bound are set beside our steady-state figures
+  (``steady_*``: t >= ``pytwip.metrics.STEADY_FROM_S`` after release).
 * The simulation figures belong to the paper's world (our ``paper``
   profile); the experiment's to a real robot (compare with ``realistic``).
 """
@@ -91,11 +96,15 @@ SIMULATION: Dict[Tuple[str, str], Dict[str, PaperFigure]] = {
     },
     ("hexagon", "P-D"): {"diverged": _DIVERGES_HEX},
     ("hexagon", "P-B"): {"diverged": _DIVERGES_HEX},
+    # the hexagon's tilt figures describe the release transient (Fig. 12c: the
+    # tilt settles from theta0 before the first vertex), not the whole run
     ("hexagon", "2S-B"): {
-        "tilt_settling_s": _f(2.3, "≈", "about 2.3 s, shortest of the four", "sec. 5, Fig. 12c"),
+        "tilt_settling_release_s": _f(2.3, "≈", "about 2.3 s, shortest of the four",
+                                      "sec. 5, Fig. 12c"),
     },
     ("hexagon", "S-D"): {
-        "tilt_settling_s": _f(3.3, "≈", "about 3.3 s, longest of the four", "sec. 5, Fig. 12c"),
+        "tilt_settling_release_s": _f(3.3, "≈", "about 3.3 s, longest of the four",
+                                      "sec. 5, Fig. 12c"),
         "ex_settling_s": _f(7.0, "≈", "x, y errors settle in up to about 7 s", "sec. 5, Fig. 12d"),
         "ey_settling_s": _f(7.0, "≈", "x, y errors settle in up to about 7 s", "sec. 5, Fig. 12d"),
     },
@@ -108,15 +117,17 @@ SIMULATION: Dict[Tuple[str, str], Dict[str, PaperFigure]] = {
 #: Real-robot experiment (2S-B, circle R = 1 m, about 30 s, UWB positioning).
 EXPERIMENT: Dict[Tuple[str, str], Dict[str, PaperFigure]] = {
     ("circle", "2S-B"): {
-        "rms_x_m": _f(0.1036, "=", "RMS position error, x-direction", "sec. 6, Fig. 15g"),
-        "rms_y_m": _f(0.0841, "=", "RMS position error, y-direction", "sec. 6, Fig. 15h"),
+        # the experiment is judged by its tracking once the release transient
+        # is over: set beside our steady-state window (metrics.STEADY_FROM_S)
+        "steady_rms_x_m": _f(0.1036, "=", "RMS position error, x-direction", "sec. 6, Fig. 15g"),
+        "steady_rms_y_m": _f(0.0841, "=", "RMS position error, y-direction", "sec. 6, Fig. 15h"),
         "max_abs_x_err_m": _f(0.27, "≈", "max error about +/-0.27 m in x", "sec. 6, Fig. 15g"),
         "max_abs_y_err_m": _f(0.23, "≈", "max error about +/-0.23 m in y", "sec. 6, Fig. 15h"),
         "frac_within_0p1m": _f(0.80, ">", "more than 80 % of points within 0.1 m",
                                "sec. 6"),
         "tilt_settling_1p5deg_s": _f(3.5, "≈", "tilt settling about 3.5 s", "sec. 6, Fig. 15a"),
-        "max_abs_tilt_after_settling_rad": _f(math.radians(1.5), "≈",
-                                              "then within +/-1.5 deg", "sec. 6, Fig. 15a"),
+        "steady_max_abs_tilt_rad": _f(math.radians(1.5), "≈",
+                                      "then within +/-1.5 deg", "sec. 6, Fig. 15a"),
     },
 }
 
@@ -201,9 +212,9 @@ CLAIMS: Tuple[PaperClaim, ...] = (
     PaperClaim("trifolium", "2S-B has the smallest CFI of the four", "min", ("cfi",), "2S-B",
                _NOT_P, source="sec. 5"),
     PaperClaim("hexagon", "2S-B has the shortest tilt settling of the four (about 2.3 s)", "min",
-               ("tilt_settling_s",), "2S-B", _NOT_P, source="sec. 5, Fig. 12c"),
+               ("tilt_settling_release_s",), "2S-B", _NOT_P, source="sec. 5, Fig. 12c"),
     PaperClaim("hexagon", "S-D has the longest tilt settling of the four (about 3.3 s)", "max",
-               ("tilt_settling_s",), "S-D", _NOT_P, source="sec. 5, Fig. 12c"),
+               ("tilt_settling_release_s",), "S-D", _NOT_P, source="sec. 5, Fig. 12c"),
     PaperClaim("hexagon", "x/y errors settle most quickly with 2S-B", "min",
                ("ex_settling_s", "ey_settling_s"), "2S-B", _NOT_P, source="sec. 5, Fig. 12d"),
     PaperClaim("hexagon", "2S-B has the smallest CFI of the four", "min", ("cfi",), "2S-B",

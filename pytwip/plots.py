@@ -118,11 +118,15 @@ def _key_figures(summary: Optional[Mapping[str, Any]]) -> str:
     def st(key):
         v = s.get(key)
         return "not settled" if v is None else f"{v:.2f} s"
+    tilt = (f"tilt settling: release {st('tilt_settling_release_s')}, whole run "
+            f"{st('tilt_settling_s')}" if s.get("n_reference_jumps")
+            else f"tilt settling {st('tilt_settling_s')}")
     parts = [
-        f"tilt settling {st('tilt_settling_s')}",
+        tilt,
         f"e_x {st('ex_settling_s')}, e_y {st('ey_settling_s')}, e_delta {st('edelta_settling_s')}",
         f"CFI {_fmt(s.get('cfi'), '{:.3f}')}",
-        f"RMS x/y {_fmt(s.get('rms_x_m'), '{:.3f}')}/{_fmt(s.get('rms_y_m'), '{:.3f}')} m",
+        f"RMS x/y (t >= {_fmt(s.get('steady_from_s'), '{:g}')} s) "
+        f"{_fmt(s.get('steady_rms_x_m'), '{:.3f}')}/{_fmt(s.get('steady_rms_y_m'), '{:.3f}')} m",
         f"peak |tau_v|/|tau_w| {_fmt(s.get('peak_tau_v_nm'))}/{_fmt(s.get('peak_tau_w_nm'))} N*m",
     ]
     if s.get("diverged"):

@@ -244,11 +244,10 @@ def test_table_row_matches_hand_computed_metrics():
     assert row["cfi"] == f"{np.trapezoid(dn, t) / t[-1]:.3f}"
     assert row["peak_tau_v_nm"] == "1.50" and row["peak_tau_w_nm"] == "0.25"
     assert row["diverged"] == "no"
-    # RMS of x - x_r = -e_x after e_x / e_y settle (t >= 2 ln 50)
-    t0 = 2 * math.log(50.0)
-    keep = t >= t0
+    # RMS of x - x_r = -e_x over the steady-state window (t >= 10 s)
+    keep = t >= 10.0
     want = math.sqrt(np.trapezoid(log["e_x_m"][keep] ** 2, t[keep]) / (t[keep][-1] - t[keep][0]))
-    assert float(row["rms_x_m"]) == pytest.approx(want, abs=6e-4)
+    assert float(row["steady_rms_x_m"]) == pytest.approx(want, abs=6e-4)
 
 
 def test_diverged_cell_and_not_settled():
@@ -269,8 +268,8 @@ def test_paper_cells_present_for_every_quoted_cell():
     assert cmp.paper_cell("circle", "P-D") == "θ ts ≈ 7.06 s; e_x ts 4.44 s"
     assert cmp.paper_cell("trifolium", "S-B") == "θ ts ≈ 4.37 s; max abs τ_ω < 2.0 N·m"
     assert cmp.paper_cell("trifolium", "S-D") == "θ ts ≈ 2.30 s; max abs τ_ω ≈ 20.0 N·m"
-    assert cmp.paper_cell("hexagon", "2S-B") == "θ ts ≈ 2.30 s"
-    assert cmp.paper_cell("hexagon", "S-D") == "θ ts ≈ 3.30 s; e_x ts ≈ 7.00 s; e_y ts ≈ 7.00 s"
+    assert cmp.paper_cell("hexagon", "2S-B") == "θ ts rel ≈ 2.30 s"   # a release transient
+    assert cmp.paper_cell("hexagon", "S-D") == "θ ts rel ≈ 3.30 s; e_x ts ≈ 7.00 s; e_y ts ≈ 7.00 s"
     for traj in ("trifolium", "hexagon"):
         for ctrl in ("P-D", "P-B"):
             assert cmp.paper_cell(traj, ctrl) == "diverges"
@@ -292,9 +291,12 @@ def test_figure_verdicts():
     assert cmp.figure_verdict({"diverged": True}, "diverged", dv)[0] == "agrees"
     assert cmp.figure_verdict({"diverged": False}, "diverged", dv)[0] == "differs"
     # the hexagon's tilt figure is set beside the release transient's settling
-    hexfig = paper.SIMULATION[("hexagon", "2S-B")]["tilt_settling_s"]   # ≈ 2.3 s
+    # (the paper's figure is keyed as one: like beside like, the whole run's 40 s is not used)
+    hexfig = paper.SIMULATION[("hexagon", "2S-B")]["tilt_settling_release_s"]   # ≈ 2.3 s
+    assert "tilt_settling_s" not in paper.SIMULATION[("hexagon", "2S-B")]
     s = {"tilt_settling_s": 40.0, "tilt_settling_release_s": 2.2, "n_reference_jumps": 23}
-    assert cmp.figure_verdict(s, "tilt_settling_s", hexfig) == ("agrees", "2.20 s (release transient)")
+    assert cmp.figure_verdict(s, "tilt_settling_release_s", hexfig) == ("agrees", "2.20 s")
+    assert cmp.paper_cell("hexagon", "2S-B").startswith("θ ts rel ")
 
 
 def _summ(**kw):

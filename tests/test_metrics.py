@@ -372,10 +372,14 @@ def test_paper_numbers_encoded():
     assert c["simulation"]["tilt_settling_s"].value == 1.55
     assert c["simulation"]["tilt_settling_s"].relation == "≈"
     assert c["simulation"]["ex_settling_s"].value == 0.95
-    assert c["experiment"]["rms_x_m"].value == 0.1036
-    assert c["experiment"]["rms_y_m"].value == 0.0841
-    assert c["experiment"]["max_abs_tilt_after_settling_rad"].value == pytest.approx(
+    # the experiment's figures are set beside our steady-state window
+    assert c["experiment"]["steady_rms_x_m"].value == 0.1036
+    assert c["experiment"]["steady_rms_y_m"].value == 0.0841
+    assert c["experiment"]["steady_max_abs_tilt_rad"].value == pytest.approx(
         1.5 * math.pi / 180)
+    # the hexagon's tilt figures are release transients
+    h = P.numbers_for("hexagon", "2S-B")["simulation"]
+    assert "tilt_settling_s" not in h and h["tilt_settling_release_s"].value == 2.3
     assert P.numbers_for("circle", "P-D")["simulation"]["tilt_settling_s"].value == 7.06
     assert P.numbers_for("circle", "PD")["simulation"]["ex_settling_s"].value == 4.44
     for tr in ("trifolium", "hexagon"):
@@ -386,8 +390,8 @@ def test_paper_numbers_encoded():
     assert tri[("trifolium", "S-B")]["tilt_settling_s"].value == 4.37
     assert tri[("trifolium", "S-B")]["peak_tau_w_nm"].relation == "<"
     assert tri[("trifolium", "2S-D")]["peak_tau_w_nm"].value == 20.0
-    assert tri[("hexagon", "2S-B")]["tilt_settling_s"].value == 2.3
-    assert tri[("hexagon", "S-D")]["tilt_settling_s"].value == 3.3
+    assert tri[("hexagon", "2S-B")]["tilt_settling_release_s"].value == 2.3
+    assert tri[("hexagon", "S-D")]["tilt_settling_release_s"].value == 3.3
     assert tri[("hexagon", "2S-D")]["ey_settling_s"].value == 7.0
     assert P.numbers_for("circle", "S-D")["simulation"] == {}
     json.dumps(P.as_json(), allow_nan=False, ensure_ascii=False)
@@ -409,10 +413,16 @@ def test_format_summary_shows_paper_beside_ours():
     assert "paper exp ≈ 3.50 s" in exp_tilt and "paper exp" not in tilt
     exl = next(line for line in lines if line.strip().startswith("e_x settling"))
     assert f"{s['ex_settling_s']:.2f}" in exl and "0.95 s" in exl
-    rmsx = next(line for line in lines if "RMS x - x_r (after settling)" in line)
+    # the experiment's RMS errors beside our steady-state ones (t >= 10 s), not
+    # beside the after-settling ones
+    rmsx = next(line for line in lines if "RMS x - x_r (steady state)" in line)
     assert "[m]" in rmsx and "paper exp 0.1036 m" in rmsx
-    rmsy = next(line for line in lines if "RMS y - y_r (after settling)" in line)
+    assert f"{s['steady_rms_x_m']:.4f}" in rmsx
+    rmsy = next(line for line in lines if "RMS y - y_r (steady state)" in line)
     assert "0.0841" in rmsy
+    after = next(line for line in lines if "RMS x - x_r (after e_x/e_y settling)" in line)
+    assert "paper" not in after
+    assert "steady-state window: t >= 10 s after release" in txt
     assert M.CFI_DEFINITION in txt
     assert "realtime factor 10.0x" in txt
     # default lookup gives the same text
@@ -473,6 +483,9 @@ def test_experiment_tilt_criterion_in_summary():
     log = {"t_s": t, "x_m": z, "y_m": z, "theta_rad": theta, "ref_x_m": z, "ref_y_m": z,
            "delta_rad": z, "ref_delta_rad": z}
     s = M.summarize(log, traj="circle", ctrl="2S-B", profile="realistic", duration_s=10, wall_s=1)
-    assert s["tilt_settling_s"] > 9.0          # the 0.01 rad band: only at the very end
+    # the 0.01 rad band: the last crossing into it is at the very end, which is
+    # not settling (it used to be reported as a settling time of ~9.9 s)
+    assert s["tilt_settling_s"] is None and s["settled"]["tilt_settling_s"] is False
+    assert s["not_settled_why"]["tilt_settling_s"].startswith("inside the band only for the last")
     want = M.settling_time(t, theta, math.radians(1.5))
     assert s["tilt_settling_1p5deg_s"] == pytest.approx(want) and 0.5 < want < 2.0
