@@ -466,6 +466,8 @@ def claim_verdict(claim: "_paper.PaperClaim",
                 good = all(mine > v for v in others)
             details.append(f"{label}: {claim.ctrl} {_num(mine)}, "
                            + ("strictly best" if good else
+                              "none settled or all diverged" if not any(
+                                  math.isfinite(v) for v in vals.values()) else
                               f"{'smallest' if sign > 0 else 'largest'} {best} {_num(vals[best])}"))
             ok = ok and good
         elif claim.kind == "less":
@@ -510,8 +512,8 @@ def plot_trajectory(runs: Sequence[RunResult], path, traj: str, profile: str) ->
 
 def _definitions() -> str:
     return "\n".join([
-        f"- Settling time: {_m.SETTLING_DEFINITION}. \"n.s.\": not settled (outside the band at "
-        f"the end, or inside it for less than {_m.SETTLE_MIN_DWELL_S:g} s before the end). "
+        f"- Settling time: {_m.SETTLING_DEFINITION}. \"n.s.\": not settled by that rule (the "
+        "reason of each is `not_settled_why` in the run's summary). "
         "\"θ ts all\": over the whole run (on the hexagon set by its last vertex); "
         "\"θ ts rel\": the same rule on the release transient only (up to the first jump of the "
         "reference heading, the dwell before that jump; the whole run on paths without jumps).",
@@ -556,7 +558,8 @@ def _per_traj_findings(traj: str, runs: Sequence[RunResult]) -> List[str]:
         c, v = best(key)
         what = "tilt settling of the release transient" if key != "tilt_settling_s" \
             else "tilt settling"
-        lines.append(f"- Shortest {what}: {c} ({_num(v)} s)")
+        lines.append(f"- Shortest {what}: {c} ({_num(v)} s)" if math.isfinite(v) else
+                     f"- Shortest {what}: none (no run that did not diverge settled)")
     lines.append("- Diverged: " + (", ".join(
         f"{r.ctrl} ({r.summary.get('diverged_reason')} at {r.summary.get('diverged_at_s'):.2f} s)"
         for r in dv) if dv else "none"))

@@ -80,8 +80,9 @@ DEFAULT_DIVERGE_POS_ERR_M = 2.0
 #: Radius used for the "fraction of points within" figure of the experiment.
 WITHIN_RADIUS_M = 0.1
 #: A settling time counts only if the signal then stays inside its band for at
-#: least this long before the end of the run (or of its segment): a crossing
-#: later than that cannot be told from noise passing through the band.
+#: least this long before the end of the run (or of its segment), and longer
+#: than any earlier stay in the band that ended with it leaving again: a
+#: final stay shorter than that cannot be told from a signal passing through.
 SETTLE_MIN_DWELL_S = 1.0
 #: Start of the steady-state window (s after release) of the ``steady_*``
 #: figures. docs/firmware.md (Results): the slowest release transient of the
@@ -94,8 +95,9 @@ SETTLING_DEFINITION = (
     "settling time = last time the signal is outside the band "
     "+/-max(2 % of |s(0)|, floor) (floor 0.01 rad or 0.01 m), "
     "linearly interpolated to the band crossing; t = 0 is the release; "
-    f"not settled if it is outside the band at the end or inside it for less than "
-    f"{SETTLE_MIN_DWELL_S:g} s before the end"
+    f"not settled if it is outside the band at the end, or if its final stay inside "
+    f"lasts less than {SETTLE_MIN_DWELL_S:g} s or no longer than an earlier stay that "
+    f"ended outside the band"
 )
 STEADY_DEFINITION = (
     f"steady state = t >= {STEADY_FROM_S:g} s after release (the release transient is over): "
@@ -197,24 +199,38 @@ def settling_band(s0: float, floor: float) -> float:
 
 
 def _settling_raw(t, s, floor: float):
-    """(crossing time, end time) of settling_time without the dwell rule."""
+    """``(crossing time, end time, longest earlier stay)`` of settling_time
+    without the dwell rule; the last is the longest stretch of time the
+    signal spent inside the band before leaving it again (0 if none)."""
     t, s = _released(t, s)
     if t.size == 0:
-        return math.nan, math.nan
+        return math.nan, math.nan, 0.0
     t_end = float(t[-1])
     band = settling_band(s[0], floor) if np.isfinite(s[0]) else float(floor)
     outside = ~(np.abs(s) <= band)          # NaN counts as outside
     if not outside.any():
-        return 0.0, t_end
+        return 0.0, t_end, 0.0
     i = int(np.nonzero(outside)[0][-1])
+    # earlier stays inside the band that ended with the signal leaving it:
+    # from the first inside sample after an outside one (or t = 0) to the
+    # next outside sample
+    flips = np.flatnonzero(np.diff(outside.astype(np.int8)))   # k: outside[k] != outside[k+1]
+    stay = 0.0
+    enter = None if outside[0] else float(t[0])
+    for k in flips:
+        if outside[k]:                      # enters at k + 1
+            enter = float(t[k + 1])
+        elif enter is not None:             # leaves at k + 1
+            stay = max(stay, float(t[k + 1]) - enter)
+            enter = None
     if i == t.size - 1:
-        return math.inf, t_end
+        return math.inf, t_end, stay
     si, sj = s[i], s[i + 1]
     if not np.isfinite(si):
-        return float(t[i + 1]), t_end
+        return float(t[i + 1]), t_end, stay
     target = math.copysign(band, si)
     lam = (si - target) / (si - sj)         # si outside, sj inside => 0 < lam <= 1
-    return float(t[i] + lam * (t[i + 1] - t[i])), t_end
+    return float(t[i] + lam * (t[i + 1] - t[i])), t_end, stay
 
 
 def settling_time(t, s, floor: float = DEFAULT_FLOOR_RAD, min_dwell_s: float = 0.0) -> float:
@@ -229,30 +245,42 @@ def settling_time(t, s, floor: float = DEFAULT_FLOOR_RAD, min_dwell_s: float = 0
     next sample's time is used).
 
     Returns ``0.0`` if the signal is never outside the band, ``math.inf`` if
-    it is still outside at the last sample (not settled within the run) or,
-    with ``min_dwell_s`` > 0, if it has been inside the band for less than
-    ``min_dwell_s`` at the last sample; ``math.nan`` if there is no sample at
-    ``t >= 0``.  ``summarize`` uses ``SETTLE_MIN_DWELL_S``.
+    it is still outside at the last sample (not settled within the run), and
+    ``math.nan`` if there is no sample at ``t >= 0``.  With ``min_dwell_s`` >
+    0 the dwell rule of :func:`settling_status` applies too (``inf`` when the
+    final stay in the band is too short to count); ``summarize`` uses it with
+    ``SETTLE_MIN_DWELL_S``.
     """
-    ts, t_end = _settling_raw(t, s, floor)
-    if math.isfinite(ts) and t_end - ts < min_dwell_s:
-        return math.inf
-    return ts
+    if min_dwell_s > 0.0:
+        return settling_status(t, s, floor, min_dwell_s)[0]
+    return _settling_raw(t, s, floor)[0]
 
 
 def settling_status(t, s, floor: float, min_dwell_s: float = SETTLE_MIN_DWELL_S):
-    """``(settling time, why)``: ``why`` is ``None`` when the signal settled
-    (``settling_time(t, s, floor, min_dwell_s)``), else the reason it did not:
-    ``"outside the band at the end"``, ``"inside the band only for the last
-    X s, D s needed"`` or ``"no samples"`` (the time is then ``inf`` / ``nan``)."""
-    ts, t_end = _settling_raw(t, s, floor)
+    """``(settling time, why)`` with the dwell rule: the signal has settled
+    only if its final stay in the band, from the settling time to the end of
+    the samples, lasts at least ``min_dwell_s`` *and* longer than every
+    earlier stay in the band that ended with the signal leaving it again (a
+    noisy signal that wanders in and out of its band has not settled because
+    the run ended during one of its stays).
+
+    ``why`` is ``None`` when it settled, else ``"outside the band at the
+    end"``, ``"inside the band only for the last X s, D s needed"``,
+    ``"inside the band only for the last X s, after an earlier stay of Y s
+    that ended outside it"`` or ``"no samples"``; the time is then ``inf``
+    (``nan`` without samples)."""
+    ts, t_end, stay = _settling_raw(t, s, floor)
     if math.isnan(ts):
         return math.nan, "no samples"
     if math.isinf(ts):
         return math.inf, "outside the band at the end"
-    if t_end - ts < min_dwell_s:
-        return math.inf, (f"inside the band only for the last {t_end - ts:.2f} s, "
+    final = t_end - ts
+    if final < min_dwell_s:
+        return math.inf, (f"inside the band only for the last {final:.2f} s, "
                           f"{min_dwell_s:g} s needed")
+    if stay > 0.0 and final <= stay:
+        return math.inf, (f"inside the band only for the last {final:.2f} s, after an "
+                          f"earlier stay of {stay:.2f} s that ended outside it")
     return ts, None
 
 
@@ -415,15 +443,18 @@ def segment_settling(t, s, breaks, floor: float, min_dwell_s: float = 0.0, statu
     measured from the segment's start (same band rule as ``settling_time``,
     ``min_dwell_s`` before the segment's end).
     Returns one value per segment: the release transient first, then one
-    per jump; ``inf`` where the signal is still outside at the segment's end.
-    ``status``: ``(time, why)`` pairs of ``settling_status`` instead."""
+    per jump; ``inf`` where the signal is still outside at the segment's end;
+    ``nan`` for a segment without samples or (``min_dwell_s`` > 0) shorter
+    than ``min_dwell_s`` (cut by the end of the run). ``status``: ``(time, why)`` pairs of ``settling_status`` instead."""
     t = np.asarray(t, dtype=float)
     s = np.asarray(s, dtype=float)
     edges = [0.0] + [float(b) for b in breaks] + [np.inf]
     out = []
     for a, b in zip(edges[:-1], edges[1:]):
         w = (t >= a) & (t < b)
-        if not w.any():
+        if not w.any() or (min_dwell_s > 0.0 and float(t[w][-1]) - a < min_dwell_s):
+            # no samples, or cut by the end of the run before it could be judged
+            # (e.g. a heading jump on the last tick): no figure for the segment
             out.append((float("nan"), "no samples") if status else float("nan"))
         elif status:
             out.append(settling_status(t[w] - a, s[w], floor, min_dwell_s))

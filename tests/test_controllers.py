@@ -470,8 +470,20 @@ def test_closed_loop(runs, combo, traj):
     # strict 0.01 rad band: there the experiment's +-1.5 deg criterion is used)
     key = "tilt_settling_1p5deg_s" if traj == "trifolium" else "tilt_settling_release_s"
     assert s[key] < 1.5
-    assert s["max_abs_tilt_after_settling_rad"] < 0.02
     t = r.log["t_s"]
+    # the tilt stays small once the transient is over (the whole-run settling, on
+    # which this used to rest, is 'not settled' on the trifolium and the hexagon:
+    # its tilt leaves the strict band again at tight turns / every vertex)
+    if traj == "hexagon":
+        from pytwip.metrics import reference_jumps
+        jumps = reference_jumps(t, r.log["ref_delta_rad"])
+        edges = list(jumps) + [t[np.isfinite(t)].max()]
+        for a, b in zip(edges[:-1], edges[1:]):      # after each vertex's re-settling
+            w = (t >= a + 1.5) & (t < b)
+            if w.any():
+                assert np.abs(r.log["theta_rad"][w]).max() < 0.02, a
+    else:
+        assert s["steady_max_abs_tilt_rad"] < 0.02
     end = t > t[np.isfinite(t)].max() - 5.0
     err = np.hypot(r.log["e_x_m"][end], r.log["e_y_m"][end])
     assert np.nanmax(err) < (0.1 if traj == "hexagon" else 0.02)

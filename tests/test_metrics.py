@@ -472,7 +472,20 @@ def test_reference_jumps_and_segment_settling():
     assert s["tilt_settling_release_s"] == pytest.approx(seg[0], abs=1e-9)
     assert s["tilt_settling_after_jump_max_s"] == pytest.approx(max(seg[1:]), abs=1e-9)
     assert s["tilt_peak_after_jumps_rad"] == pytest.approx(0.1 + 0.2 * np.exp(-4 / tau), abs=1e-3)
-    assert s["tilt_settling_s"] == pytest.approx(8 + tau * np.log(10), abs=2e-3)
+    # over the whole run the last kick sets the crossing (8 + tau ln 10), but the run
+    # ends 3.42 s later, no longer than the stay between the two kicks (4.58 .. 8 s)
+    # that ended outside the band: the whole run does not show a settling
+    assert s["tilt_settling_s"] is None and s["settled"]["tilt_settling_s"] is False
+    assert "after an earlier stay of 3.42 s" in s["not_settled_why"]["tilt_settling_s"]
+    # a longer final stay shows it
+    keep = t < 12.0
+    t2 = np.concatenate([t[keep], np.arange(12.0, 13.0, dt)])
+    th2 = np.concatenate([theta[keep], 0.1 * np.exp(-(np.arange(12.0, 13.0, dt) - 8.0) / tau)])
+    rd2 = np.concatenate([ref_delta[keep], np.full(t2.size - keep.sum(), 2 * np.pi / 3)])
+    z = 0 * t2
+    s2 = M.summarize({"t_s": t2, "x_m": z, "y_m": z, "theta_rad": th2, "ref_x_m": z,
+                      "ref_y_m": z, "ref_delta_rad": rd2, "delta_rad": rd2})
+    assert s2["tilt_settling_s"] == pytest.approx(8 + tau * np.log(10), abs=2e-3)
 
 
 def test_experiment_tilt_criterion_in_summary():

@@ -152,6 +152,16 @@ def test_settling_needs_the_dwell_before_the_end():
     assert why is None and ts == pytest.approx(8.0, abs=0.006)
     out = np.full_like(t, 0.1)
     assert M.settling_status(t, out, 0.01) == (math.inf, "outside the band at the end")
+    # a signal that wanders in and out: its final 2 s stay proves nothing after an
+    # earlier 3 s stay that ended outside the band
+    wander = np.where((t >= 2.0) & (t < 5.0) | (t >= 8.0), 0.0, 0.1)
+    ts, why = M.settling_status(t, wander, 0.01)
+    assert math.isinf(ts)
+    assert why == ("inside the band only for the last 2.00 s, after an earlier stay of "
+                   "3.00 s that ended outside it")
+    assert math.isinf(M.settling_time(t, wander, 0.01, M.SETTLE_MIN_DWELL_S))
+    settles = np.where((t >= 2.0) & (t < 4.0) | (t >= 6.0), 0.0, 0.1)   # 4 s > 2 s
+    assert M.settling_status(t, settles, 0.01)[1] is None
     s = M.summarize(_flat_log(t, late))
     assert s["tilt_settling_s"] is None and s["settled"]["tilt_settling_s"] is False
     assert s["settling_min_dwell_s"] == 1.0
