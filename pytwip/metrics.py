@@ -26,8 +26,9 @@ Conventions of the low-level functions (they return plain Python floats):
 is strict JSON (``json.dumps(summary, allow_nan=False)`` works).  In a summary,
 a ``null`` settling time therefore means "did not settle before the end of the
 run" (``summary["settled"][key]`` is false and ``summary["not_settled_why"]``
-says why: outside the band at the end, or inside it for less than
-``SETTLE_MIN_DWELL_S`` before the end) and a ``null`` figure that depends on
+says why: outside the band at the end, or a final stay inside it shorter than
+``SETTLE_MIN_DWELL_S`` or no longer than an earlier stay that ended outside
+it; see ``settling_status``) and a ``null`` figure that depends on
 it (RMS after settling, max tilt after settling) means "undefined because the
 signal never settled". The ``steady_*`` figures use a fixed window instead
 (t >= ``STEADY_FROM_S`` after release) and exist for every run long enough.
