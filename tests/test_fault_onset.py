@@ -70,8 +70,7 @@ def test_fault_before_its_start_changes_nothing(profile, kind):
     assert _first_difference(base.log, r.log, T_S) is None
     # ... and the fault does act from T on (the comparison is not vacuous)
     assert _first_difference(base.log, r.log, np.inf) is not None
-    if kind != "push" and kind != "encoder-glitch":
-        assert np.all(r.log["fault_mask"][t < T_S] == 0)
+    assert np.all(r.log["fault_mask"][t < T_S] == 0) and r.log["fault_mask"][t >= T_S][0] == 1
 
 
 def test_fault_mask_is_zero_without_faults():
