@@ -162,6 +162,10 @@ def _check_sensor(name: str, a: np.ndarray) -> None:
     nonneg = not name.startswith("fault.nlos_anchor")
     if nonneg and np.any(a < 0):
         raise BatchError(f"sensor parameter {name} must be >= 0")
+    if name == "act.tau_max_nm" and np.any(a <= 0):
+        # 0 stands for the firmware's CTRL_TAU_MAX only when the name is left out
+        raise BatchError("sensor parameter act.tau_max_nm must be > 0 (leave it out for the "
+                         "firmware's CTRL_TAU_MAX)")
     if name in ("uwb.nlos_p", "uwb.outlier_p", "uwb.dropout_p") and np.any(a > 1):
         raise BatchError(f"sensor parameter {name} must be a probability in [0, 1]")
     if name == "uwb.nlos_len" and np.any(a < 1):

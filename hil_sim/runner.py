@@ -53,6 +53,24 @@ AFTER_FALL_S = 0.5
 CAL_MARGIN_S = 0.5
 
 
+def check_run_length(duration_s: float, rate_hz: float) -> None:
+    """Refuse a run longer than the documented limits (``pytwip.limits``):
+    ``MAX_DURATION_S`` and ``MAX_RUN_TICKS`` control ticks after release (the
+    log holds about 2 kB per tick); ValueError, before anything is allocated."""
+    from pytwip.limits import MAX_DURATION_S, MAX_RUN_TICKS
+
+    if not (duration_s > 0 and math.isfinite(duration_s)):
+        raise ValueError("duration must be positive")
+    if duration_s > MAX_DURATION_S:
+        raise ValueError(f"duration {duration_s:g} s is longer than the {MAX_DURATION_S:g} s "
+                         f"a run may last")
+    ticks = duration_s * rate_hz
+    if ticks > MAX_RUN_TICKS:
+        raise ValueError(f"duration {duration_s:g} s at {rate_hz:g} Hz is {ticks:.0f} control "
+                         f"ticks, more than the {MAX_RUN_TICKS} a run may log "
+                         f"(at most {MAX_RUN_TICKS / rate_hz:g} s at this rate)")
+
+
 def default_duration_s(traj) -> float:
     """Durations that show the whole path: circle 30 s, trifolium one period
     (pi/c), hexagon two laps (2 x 6 sides x side/speed); a user's path
@@ -301,6 +319,7 @@ def run_sil(traj: str = "hexagon", ctrl: str = "2S-B", duration_s: Optional[floa
     # range offsets while it is held (UWB_CAL_*, docs/firmware.md)
     stand = {"UWB_CAL_X": x0, "UWB_CAL_Y": y0, "UWB_CAL_EN": 1.0}
     rate_hz = rig.get_param("SYS_RATE_HZ")
+    check_run_length(duration_s, rate_hz)
     dt = 1.0 / rate_hz
     substeps = max(1, round(plant_rate_hz / rate_hz))
     anchors = [[rig.get_param(f"UWB_A{i}_{a}") for a in "XYZ"] for i in range(4)]

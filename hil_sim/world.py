@@ -166,8 +166,17 @@ def split_sensor_overrides(overrides: Optional[Mapping[str, float]]) -> Dict[str
                 val = int(fv)
             else:
                 val = float(val)
+            if f"{g}.{name}" in _ZERO_IS_DEFAULT and not val > 0:
+                # 0 is the dataclass's "the firmware's value" marker, never a user's value
+                raise ValueError(f"sensor parameter {key!r} must be > 0, got {val!r} (leave it out "
+                                 f"for {_ZERO_IS_DEFAULT[g + '.' + name]})")
         groups[g][name] = val
     return groups
+
+
+#: overrides whose dataclass default 0 stands for the firmware's value: an
+#: explicit value must be positive (refused, not silently read as the default)
+_ZERO_IS_DEFAULT = {"enc.cpr": "the firmware's ODO_CPR", "act.tau_max_nm": "the firmware's CTRL_TAU_MAX"}
 
 
 # ----------------------------------------------------------------- UWB

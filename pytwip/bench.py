@@ -42,7 +42,13 @@ def _timed(fn):
     return out, time.perf_counter() - w0, time.process_time() - c0
 
 
-def sil_rtf(traj: str, repeat: int) -> dict:
+def _tick(bar, label: str) -> None:
+    if bar is not None:
+        bar.set_postfix_str(label, refresh=False)
+        bar.update(1)
+
+
+def sil_rtf(traj: str, repeat: int, bar=None) -> dict:
     """RTF of run_sil(traj, profile="realistic", link="spp") over ``repeat`` runs."""
     from hil_sim.runner import run_sil
 
@@ -52,6 +58,7 @@ def sil_rtf(traj: str, repeat: int) -> dict:
         sim = r.summary["simulated_s"]
         walls.append(w)
         cpus.append(c)
+        _tick(bar, f"sil {traj}")
     return {"simulated_s": sim, "wall_s": walls, "cpu_s": cpus,
             "rtf_best": sim / min(walls), "rtf_median": sim / statistics.median(walls),
             "rtf_cpu_best": sim / min(cpus)}
@@ -72,7 +79,7 @@ def tick_split(traj: str) -> dict:
     return out
 
 
-def end_to_end(traj: str, repeat: int) -> dict:
+def end_to_end(traj: str, repeat: int, bar=None) -> dict:
     """Wall time of ``pytwip sil --traj T --no-plot`` as a subprocess."""
     env = dict(os.environ)
     env["PYTHONPATH"] = str(ROOT) + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
@@ -91,11 +98,12 @@ def end_to_end(traj: str, repeat: int) -> dict:
             cpus.append(r1.ru_utime - r0.ru_utime + r1.ru_stime - r0.ru_stime)
             if p.returncode != 0:
                 raise RuntimeError(f"pytwip sil failed ({p.returncode}): {p.stderr.strip()[-400:]}")
+            _tick(bar, "end to end")
     return {"wall_s": walls, "best_s": min(walls), "median_s": statistics.median(walls),
             "cpu_best_s": min(cpus)}
 
 
-def python_ref(traj: str, repeat: int) -> dict:
+def python_ref(traj: str, repeat: int, bar=None) -> dict:
     """pyref against run_sil(link="none"), interleaved; ratio of the best walls."""
     from hil_sim.pyref import firmware_config, run_pyref, tracking_errors
     from hil_sim.runner import run_sil
@@ -110,6 +118,7 @@ def python_ref(traj: str, repeat: int) -> dict:
         ours, w, c = _timed(lambda: run_sil(traj, profile="realistic", link="none"))
         ours_w.append(w / ours.summary["simulated_s"])
         ours_c.append(c / ours.summary["simulated_s"])
+        _tick(bar, "python reference")
     err = tracking_errors(ref, t_from_s=10.0)
     return {"ratio": min(py_w) / min(ours_w), "ratio_cpu": min(py_c) / min(ours_c),
             "python_rtf": 1.0 / min(py_w), "ours_rtf": 1.0 / min(ours_w),
@@ -140,12 +149,19 @@ def batch_figure() -> dict:
     return {"batch_rtf": None if v is None else float(v), "note": "hil_sim.batch.batch_rtf()"}
 
 
-def run_bench(trajs: Sequence[str], repeat: int = 3) -> dict:
+def run_bench(trajs: Sequence[str], repeat: int = 3, progress: bool = False) -> dict:
+    """Every figure of ``pytwip bench``; ``progress``: a tqdm bar on stderr (on a
+    terminal only), one step per measured run."""
+    from pytwip.cliutil import progress as _progress
+
     first = trajs[0]
-    per = {t: sil_rtf(t, repeat) for t in trajs}
-    split = tick_split(first)
-    e2e = end_to_end(first, repeat)
-    pyr = python_ref(first if first in ("circle", "hexagon") else "hexagon", repeat)
+    steps = len(trajs) * repeat + 1 + 2 * repeat
+    with _progress(steps, "bench", enabled=progress) as bar:
+        per = {t: sil_rtf(t, repeat, bar) for t in trajs}
+        split = tick_split(first)
+        _tick(bar, "tick split")
+        e2e = end_to_end(first, repeat, bar)
+        pyr = python_ref(first if first in ("circle", "hexagon") else "hexagon", repeat, bar)
     batch = batch_figure()
     out = {
         "rtf_hexagon": per["hexagon"]["rtf_best"] if "hexagon" in per else None,
@@ -195,7 +211,7 @@ def main_bench(trajs: Optional[List[str]], as_json: bool, repeat: int) -> int:
     import json
 
     trajs = list(dict.fromkeys(trajs or ["hexagon", "circle", "trifolium"]))
-    b = run_bench(trajs, repeat)
+    b = run_bench(trajs, repeat, progress=not as_json)
     if as_json:
         print(json.dumps(b, indent=2))
     else:

@@ -51,8 +51,16 @@ import sys
 import time
 from pathlib import Path
 
+from pytwip import limits
+from pytwip.cliutil import (EXIT_BAD_INPUT, EXIT_CODES_TEXT, EXIT_DIVERGED, EXIT_NOT_RELEASED,
+                            BadInput, OutDir, Parser, check_writable_file, float_arg, int_arg,
+                            run_main, split_items, strict_float)
+
 TRAJ_CHOICES = ("circle", "trifolium", "hexagon")
 PROFILES = ("paper", "realistic")
+#: each command's default world: sil simulates the vehicle as it would be
+#: (realistic), compare reproduces the paper's Table 7 (paper)
+PROFILE_DEFAULT = {"sil": "realistic", "compare": "paper"}
 LINK_CHOICES = ("spp", "ble", "ideal", "none")
 
 
@@ -60,6 +68,8 @@ def _traj_arg(value: str) -> str:
     """--traj: a built-in name or an existing .csv file (parsed later, in cmd_sil)."""
     if value in TRAJ_CHOICES:
         return value
+    if Path(value).is_dir():
+        raise argparse.ArgumentTypeError(f"{value!r} is a folder, not a .csv file")
     if value.lower().endswith(".csv") and Path(value).is_file():
         return value
     if value.lower().endswith(".csv"):
@@ -80,15 +90,18 @@ def _new_run_dir(traj: str, ctrl: str) -> Path:
 
 
 def _parse_set(items):
+    """``--set NAME=VALUE`` items -> {NAME: value}; BadInput for anything that is
+    not NAME=NUMBER (the firmware range-checks the values later, before the run)."""
     out = {}
     for item in items or []:
         name, sep, value = item.partition("=")
-        if not sep:
-            raise SystemExit(f"pytwip: --set expects NAME=VALUE, got {item!r}")
-        try:
-            out[name.strip().upper()] = float(value)
-        except ValueError:
-            raise SystemExit(f"pytwip: --set {name}: {value!r} is not a number") from None
+        name = name.strip()
+        if not sep or not name:
+            raise BadInput(f"--set expects NAME=VALUE, got {item!r}")
+        if not value.strip():
+            raise BadInput(f"--set {name}: no value after '='")
+        v = strict_float(value.strip(), f"--set {name}")
+        out[name.upper()] = v
     return out
 
 
@@ -102,10 +115,7 @@ def _parse_kv_list(flag: str, items):
             name, sep, value = part.partition("=")
             if not sep or not name.strip():
                 raise ValueError(f"{flag} expects NAME=VALUE[,NAME=VALUE...], got {part!r}")
-            try:
-                out[name.strip()] = float(value)
-            except ValueError:
-                raise ValueError(f"{flag} {name.strip()}: {value!r} is not a number") from None
+            out[name.strip()] = strict_float(value.strip(), f"{flag} {name.strip()}")
     return out
 
 
@@ -206,7 +216,13 @@ def cmd_keygen(args) -> int:
     import os
     import secrets
 
+    if not str(args.file).strip():
+        print("pytwip keygen: the key file name is empty", file=sys.stderr)
+        return EXIT_BAD_INPUT
     path = Path(args.file)
+    if path.is_dir():
+        print(f"pytwip keygen: {path} is a folder", file=sys.stderr)
+        return EXIT_BAD_INPUT
     key = secrets.token_bytes(32)
     flags = os.O_WRONLY | os.O_CREAT | (os.O_TRUNC if args.force else os.O_EXCL)
     try:
@@ -215,13 +231,18 @@ def cmd_keygen(args) -> int:
         print(f"pytwip keygen: {path} exists (use --force to overwrite)", file=sys.stderr)
         return 2
     except OSError as e:
-        print(f"pytwip keygen: {e}", file=sys.stderr)
-        return 2
+        print(f"pytwip keygen: cannot create {path}: {e.strerror or e}", file=sys.stderr)
+        return EXIT_BAD_INPUT
     with os.fdopen(fd, "w") as f:
         os.fchmod(f.fileno(), 0o600)        # also when --force reused an existing file
         f.write(key.hex() + "\n")
     print(f"wrote a MAVLink 2 signing key to {path} (mode 0600), key id {key_id(key)}")
     return 0
+
+
+def _bad(cmd: str, msg) -> int:
+    print(f"pytwip {cmd}: {msg}", file=sys.stderr)
+    return EXIT_BAD_INPUT
 
 
 def cmd_sil(args) -> int:
@@ -232,83 +253,94 @@ def cmd_sil(args) -> int:
     try:
         parse_ctrl(args.ctrl)
     except ValueError as e:
-        print(f"pytwip sil: {e}", file=sys.stderr)
-        return 2
-    if args.duration is not None and not (args.duration > 0):
-        print("pytwip sil: --duration must be positive", file=sys.stderr)
-        return 2
+        return _bad("sil", e)
     if args.gcs and args.link == "none":
-        print("pytwip sil: --gcs needs a link (--link spp, ble or ideal)", file=sys.stderr)
-        return 2
+        return _bad("sil", "--gcs needs a link (--link spp, ble or ideal)")
     if args.link_preset and args.link == "none":
-        print("pytwip sil: --link-preset needs a link", file=sys.stderr)
-        return 2
-    if not (args.wait_timeout > 0):
-        print("pytwip sil: --wait-timeout must be positive", file=sys.stderr)
-        return 2
+        return _bad("sil", "--link-preset needs a link")
+    if args.link_preset:
+        from hil_sim.runner import make_command_link
+
+        try:
+            make_command_link(args.link, options={"preset": args.link_preset})
+        except ValueError as e:
+            return _bad("sil", e)
     signing_key = None
     if args.signing_key:
         if args.link == "none":
-            print("pytwip sil: --signing-key needs a link (--link spp, ble or ideal)", file=sys.stderr)
-            return 2
+            return _bad("sil", "--signing-key needs a link (--link spp, ble or ideal)")
         try:
             signing_key = read_key_file(args.signing_key)
         except (OSError, ValueError) as e:
-            print(f"pytwip sil: --signing-key {e}", file=sys.stderr)
-            return 2
+            return _bad("sil", f"--signing-key {e}")
     from pytwip.paths import PathError, resolve_traj
 
     try:
         traj_label, traj = resolve_traj(args.traj)
     except (PathError, ValueError) as e:
-        print(f"pytwip sil: {e}", file=sys.stderr)
-        return 2
-    params = _parse_set(args.set)
+        return _bad("sil", e)
     try:
+        params = _parse_set(args.set)
         plant_over = _parse_kv_list("--plant", args.plant)
         sensor_over = _parse_kv_list("--sensor", args.sensor)
         _validate_world(args.profile, args.fault, plant_over, sensor_over)
     except (KeyError, ValueError) as e:
         msg = e.args[0] if isinstance(e, KeyError) and e.args else e
-        print(f"pytwip sil: {msg}", file=sys.stderr)
-        return 2
+        return _bad("sil", msg)
     kwargs = dict(traj=traj, ctrl=args.ctrl.upper(), duration_s=args.duration, seed=args.seed,
                   profile=args.profile, params=params, link=args.link, realtime=args.realtime,
                   link_options={"preset": args.link_preset} if args.link_preset else None,
                   faults=tuple(args.fault or ()), plant_overrides=plant_over or None,
                   sensor_overrides=sensor_over or None, signing_key=signing_key)
-    bridge = None
     try:
-        if args.gcs:
-            from hil_sim.bridge import TcpBridge, parse_endpoint, wait_for_client
+        # the rig's configuration (--set values, the run's length) is checked
+        # before anything runs or anyone connects
+        _validate_rig(kwargs)
+        out = OutDir.check(args.out, "sil",
+                           _new_run_dir(Path(traj_label).stem, args.ctrl.upper()))
+    except (TwipError, KeyError, ValueError) as e:
+        msg = e.args[0] if isinstance(e, KeyError) and e.args else e
+        return _bad("sil", msg)
+    bridge = None
+    written = False
+    try:
+        try:
+            out.prepare()
+        except BadInput as e:
+            return _bad("sil", e)
+        try:
+            if args.gcs:
+                from hil_sim.bridge import TcpBridge, parse_endpoint, wait_for_client
 
-            try:
-                host, port = parse_endpoint(args.gcs)
-                bridge = TcpBridge(host, port)
-            except (ValueError, OSError) as e:
-                print(f"pytwip sil: {e}", file=sys.stderr)
-                return 2
-            # the rig's configuration is checked before anyone connects
-            _validate_rig(kwargs)
-            conn = wait_for_client(bridge, args.wait_timeout)
-            if conn is None:
-                print(f"pytwip sil: no client connected to {bridge.address} within "
-                      f"{args.wait_timeout:g} s", file=sys.stderr)
-                return 2
-            kwargs.update(ground=bridge.attach(conn, signing_key=signing_key), wait_wall_s=args.wait_timeout)
-        result = run_sil(**kwargs)
-    except (TwipError, KeyError, ValueError, SilError) as e:
-        print(f"pytwip sil: {e}", file=sys.stderr)
-        return 2
+                try:
+                    host, port = parse_endpoint(args.gcs)
+                    bridge = TcpBridge(host, port)
+                except (ValueError, OSError) as e:
+                    return _bad("sil", e)
+                conn = wait_for_client(bridge, args.wait_timeout)
+                if conn is None:
+                    return _bad("sil", f"no client connected to {bridge.address} within "
+                                       f"{args.wait_timeout:g} s")
+                kwargs.update(ground=bridge.attach(conn, signing_key=signing_key),
+                              wait_wall_s=args.wait_timeout)
+            result = run_sil(**kwargs)
+        except (TwipError, KeyError, ValueError, SilError) as e:
+            return _bad("sil", e)
+        finally:
+            if bridge is not None:
+                bridge.close()
+        released = result.summary.get("released", True)
+        out.clear_previous()
+        write_outputs(result, out.path, plot=not args.no_plot and released)
+        written = True
     finally:
-        if bridge is not None:
-            bridge.close()
-    out = Path(args.out) if args.out else _new_run_dir(Path(traj_label).stem, args.ctrl.upper())
-    released = result.summary.get("released", True)
-    write_outputs(result, out, plot=not args.no_plot and released)
+        if not written:
+            out.discard()
+    out = out.path
     if args.json:
         print(json.dumps(json_safe(result.summary), indent=2))
     else:
+        print(_run_header("sil", args, f"{traj_label} with {args.ctrl.upper()}"))
         if released:
             print(format_summary(result.summary))
         if not isinstance(traj, str):
@@ -323,8 +355,24 @@ def cmd_sil(args) -> int:
     if not released:
         print(f"pytwip sil: the vehicle was never armed into BALANCE/TRACK "
               f"({result.summary.get('ended_by')})", file=sys.stderr)
-        return 1
+        return EXIT_NOT_RELEASED
+    if result.summary.get("diverged"):
+        at = result.summary.get("diverged_at_s")
+        print("pytwip sil: the vehicle diverged (fell)"
+              + (f" at t = {at:.3f} s" if isinstance(at, (int, float)) else "")
+              + f"; the outputs are written (exit status {EXIT_DIVERGED})", file=sys.stderr)
+        return EXIT_DIVERGED
     return 0
+
+
+def _run_header(cmd: str, args, what: str) -> str:
+    """The first printed line: what ran, in which world (and whose default that is)."""
+    other = "compare" if cmd == "sil" else "sil"
+    prof = f"{args.profile} profile"
+    if args.profile == PROFILE_DEFAULT[cmd]:
+        prof += (f" ({cmd}'s default; pytwip {other} defaults to "
+                 f"{PROFILE_DEFAULT[other]})")
+    return f"pytwip {cmd}: {what}; world: {prof}; seed {args.seed}; link {args.link}"
 
 
 def _validate_world(profile, faults, plant_over, sensor_over) -> None:
@@ -339,7 +387,7 @@ def _validate_world(profile, faults, plant_over, sensor_over) -> None:
 
 def _validate_rig(kwargs) -> None:
     """Refuse bad --traj/--set before waiting for a client (same checks as run_sil)."""
-    from pytwip.firmware import TRAJ_PATH, TRAJECTORIES, Firmware, parse_ctrl
+    from pytwip.firmware import TRAJ_PATH, TRAJECTORIES, Firmware, TwipError, parse_ctrl
 
     inner, outer = parse_ctrl(kwargs["ctrl"])
     traj = kwargs["traj"]
@@ -348,11 +396,20 @@ def _validate_rig(kwargs) -> None:
     else:                                  # a user's path (PathSpec)
         fw = Firmware({"TRAJ_TYPE": TRAJ_PATH, "CTRL_INNER": inner, "CTRL_OUTER": outer}, path=traj)
     for name, value in (kwargs.get("params") or {}).items():
-        fw.set_param(name, value)
+        try:
+            fw.set_param(name, value)
+        except TwipError as e:
+            raise ValueError(f"--set {name}={value:g}: {e}") from None
+    from hil_sim.runner import check_run_length, default_duration_s
+
+    duration = kwargs.get("duration_s")
+    check_run_length(default_duration_s(traj) if duration is None else duration,
+                     fw.get_param("SYS_RATE_HZ"))
 
 
-def _split_list(text: str):
-    return [p.strip() for p in str(text).split(",") if p.strip()]
+def _split_list(values):
+    """A --traj/--ctrl value: a comma list, or (repeated option) a list of them."""
+    return split_items([values] if isinstance(values, str) else values)
 
 
 def compare_config(args):
@@ -362,10 +419,12 @@ def compare_config(args):
     from pytwip.firmware import parse_ctrl
     from pytwip.paper import canonical_ctrl
 
-    trajs = _split_list(args.traj)
+    trajs = _split_list(args.traj if args.traj is not None else DEFAULT_COMPARE_TRAJS)
     if not trajs:
         raise ValueError("--traj needs at least one trajectory")
     for tr in trajs:
+        if Path(tr).is_dir():
+            raise ValueError(f"--traj {tr!r} is a folder, not a .csv file")
         try:
             resolve_traj(tr)
         except ImportError as e:
@@ -373,7 +432,7 @@ def compare_config(args):
         except OSError as e:
             raise ValueError(f"--traj {tr}: {e}") from None
     ctrls = []
-    for c in _split_list(args.ctrl):
+    for c in _split_list(args.ctrl if args.ctrl is not None else DEFAULT_COMPARE_CTRLS):
         c = canonical_ctrl(c)
         parse_ctrl(c)
         if c not in ctrls:
@@ -385,15 +444,18 @@ def compare_config(args):
     if args.jobs is not None and args.jobs < 1:
         raise ValueError("--jobs must be at least 1")
     params = _parse_set(args.set)
-    if params:                 # the firmware range-checks them once, before any run
-        from pytwip.firmware import Firmware, TwipError
+    from pytwip.firmware import Firmware, TwipError
 
-        fw = Firmware()
-        for name, value in params.items():
-            try:
-                fw.set_param(name, value)
-            except (TwipError, KeyError) as e:
-                raise ValueError(f"--set {name}={value:g}: {e}") from None
+    fw = Firmware()
+    for name, value in params.items():     # the firmware range-checks them once, before any run
+        try:
+            fw.set_param(name, value)
+        except (TwipError, KeyError) as e:
+            raise ValueError(f"--set {name}={value:g}: {e}") from None
+    if args.duration is not None:
+        from hil_sim.runner import check_run_length
+
+        check_run_length(args.duration, fw.get_param("SYS_RATE_HZ"))
     return CompareConfig(trajs=tuple(trajs), ctrls=tuple(ctrls), profile=args.profile,
                          seed=args.seed, jobs=args.jobs, link=args.link, params=params,
                          duration_s=args.duration)
@@ -405,23 +467,34 @@ def cmd_compare(args, argv=None) -> int:
 
     try:
         cfg = compare_config(args)
-    except ValueError as e:
-        print(f"pytwip compare: {e}", file=sys.stderr)
-        return 2
-    if args.results_md and args.no_plot:
-        print("pytwip compare: --results-md needs the figures (drop --no-plot)", file=sys.stderr)
-        return 2
-    show_bar = not args.json and sys.stderr.isatty()
-    result = cmp.run_compare(cfg, progress=show_bar)
-    if args.out:
-        out = Path(args.out)
-    else:
-        out = Path("runs") / f"{time.strftime('%Y%m%d-%H%M%S')}-compare"
+        if args.results_md and args.no_plot:
+            raise BadInput("--results-md needs the figures (drop --no-plot)")
+        if args.results_md:
+            check_writable_file(args.results_md, "--results-md")
+        stamp = time.strftime("%Y%m%d-%H%M%S")
+        default = Path("runs") / f"{stamp}-compare"
         k = 1
-        while out.exists():
+        while default.exists():
             k += 1
-            out = out.with_name(f"{time.strftime('%Y%m%d-%H%M%S')}-compare-{k}")
-    figs = cmp.write_outputs(result, out, plot=not args.no_plot)
+            default = default.with_name(f"{stamp}-compare-{k}")
+        out = OutDir.check(args.out, "compare", default)
+        out.prepare()
+    except ValueError as e:
+        return _bad("compare", e)
+    written = False
+    try:
+        if not args.json:
+            print(_run_header("compare", args, f"{len(cfg.trajs) * len(cfg.ctrls)} runs "
+                                               f"({', '.join(cfg.trajs)} x {', '.join(cfg.ctrls)})"),
+                  flush=True)
+        result = cmp.run_compare(cfg, progress=not args.json)
+        out.clear_previous()
+        figs = cmp.write_outputs(result, out.path, plot=not args.no_plot)
+        written = True
+    finally:
+        if not written:
+            out.discard()
+    out = out.path
     if args.results_md:
         cmp.write_results_md(result, args.results_md, figs,
                              cmp.command_line(argv if argv is not None else sys.argv[2:]))
@@ -438,23 +511,51 @@ def cmd_compare(args, argv=None) -> int:
     if n_ok < len(result.runs):
         print(f"pytwip compare: {len(result.runs) - n_ok} of {len(result.runs)} runs could not "
               f"start (error rows in the table)", file=sys.stderr)
-    return 0 if n_ok else 1
+    return 0 if n_ok else EXIT_NOT_RELEASED
+
+
+_DURATION = float_arg(0.0, limits.MAX_DURATION_S, lo_open=True, unit="s")
+_WAIT = float_arg(0.0, limits.MAX_WAIT_TIMEOUT_S, lo_open=True, unit="s")
+_SEED = int_arg(0, limits.MAX_SEED)
+_JOBS = int_arg(1, limits.MAX_JOBS)
+_RUNS = int_arg(1, limits.MAX_RUNS)
+_REPEAT = int_arg(1, limits.MAX_REPEAT)
+DEFAULT_COMPARE_TRAJS = "circle,trifolium,hexagon"
+DEFAULT_COMPARE_CTRLS = "P-D,P-B,S-D,S-B,2S-D,2S-B"
+_OUT_HELP = ("output folder: new, empty, or the folder of a previous run of the same command "
+             "(its files are replaced); anything else is refused (default: a new folder under runs/)")
+
+
+def _version() -> str:
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("pytwip")
+    except PackageNotFoundError:
+        return "(not installed: a source checkout)"
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="pytwip", description=__doc__.split("\n\n")[0])
-    sub = p.add_subparsers(dest="cmd", required=True)
-    s = sub.add_parser("sil", help="run the firmware in the loop against the simulated vehicle")
+    fmt = argparse.RawDescriptionHelpFormatter
+    p = Parser(prog="pytwip", description=__doc__.split("\n\n")[0], epilog=EXIT_CODES_TEXT,
+               formatter_class=fmt)
+    p.add_argument("--version", action="version", version=f"%(prog)s {_version()}")
+    sub = p.add_subparsers(dest="cmd", required=True, metavar="{sil,compare,sweep,bench,keygen}")
+    s = sub.add_parser("sil", help="run the firmware in the loop against the simulated vehicle",
+                       epilog=EXIT_CODES_TEXT, formatter_class=fmt)
     s.add_argument("--traj", type=_traj_arg, default="hexagon", metavar="{circle,trifolium,hexagon,FILE.csv}",
                    help="reference trajectory: a built-in one, or a .csv file with a header "
                         "'t,x,y' (a timed path) or 'x,y,speed' (waypoints), e.g. examples/paths/figure8.csv")
     s.add_argument("--ctrl", default="2S-B", help="INNER-OUTER controller (default 2S-B)")
-    s.add_argument("--duration", type=float, default=None,
-                   help="simulated seconds after release (default: circle 30, trifolium one period, hexagon two "
-                        "laps, a path file its duration, +5 s of final hold when it is not closed)")
-    s.add_argument("--seed", type=int, default=0, help="random seed (noise-free paper profile ignores it)")
-    s.add_argument("--profile", choices=PROFILES, default="realistic",
-                   help="simulated world: realistic (default: MPU-6050 device model with noise, bias and "
+    s.add_argument("--duration", type=_DURATION, default=None, metavar="S",
+                   help="simulated seconds after release, at most %g (default: circle 30, trifolium one "
+                        "period, hexagon two laps, a path file its duration, +5 s of final hold when it "
+                        "is not closed)" % limits.MAX_DURATION_S)
+    s.add_argument("--seed", type=_SEED, default=0,
+                   help="random seed, 0..2**32-1 (noise-free paper profile ignores it)")
+    s.add_argument("--profile", choices=PROFILES, default=PROFILE_DEFAULT["sil"],
+                   help="simulated world: realistic (the default of sil; pytwip compare defaults to paper: "
+                        "MPU-6050 device model with noise, bias and "
                         "DLPF delay, UWB noise/bias/NLOS/outliers/dropouts, motor lag, torque limit, one "
                         "tick of delay) or paper (exact sensors, ideal motors: the paper's simulation)")
     s.add_argument("--fault", action="append", metavar="SPEC",
@@ -470,7 +571,7 @@ def build_parser() -> argparse.ArgumentParser:
                         "realistic profile; repeatable")
     s.add_argument("--set", action="append", metavar="NAME=VALUE",
                    help="override a firmware parameter (range-checked by the firmware); repeatable")
-    s.add_argument("--out", default=None, help="output folder (default: a new folder under runs/)")
+    s.add_argument("--out", default=None, metavar="DIR", help=_OUT_HELP)
     s.add_argument("--json", action="store_true", help="print summary.json to stdout")
     s.add_argument("--no-plot", action="store_true", help="skip plot.png")
     s.add_argument("--link", choices=LINK_CHOICES, default="spp",
@@ -483,31 +584,36 @@ def build_parser() -> argparse.ArgumentParser:
                    help="listen there for one MAVLink client (pymavlink, MAVProxy) and bridge it to "
                         "the vehicle through the link, instead of the scripted ground station")
     s.add_argument("--realtime", action="store_true", help="pace simulated time to the wall clock")
-    s.add_argument("--wait-timeout", type=float, default=300.0, metavar="S",
+    s.add_argument("--wait-timeout", type=_WAIT, default=300.0, metavar="S",
                    help="with --gcs: wall-clock seconds to wait for the client to connect, and "
-                        "again for it to arm the vehicle into BALANCE/TRACK (default 300)")
+                        "again for it to arm the vehicle into BALANCE/TRACK (default 300, "
+                        "at most %g)" % limits.MAX_WAIT_TIMEOUT_S)
     s.add_argument("--signing-key", metavar="FILE", default=None,
                    help="provision the firmware with this key (pytwip keygen) and sign the "
                         "ground station's frames (docs/security.md)")
     s.set_defaults(func=cmd_sil)
 
-    c = sub.add_parser("compare", help="the paper's six-controller comparison (Table 7, Figs 10-12)")
-    c.add_argument("--traj", default="circle,trifolium,hexagon", metavar="LIST",
-                   help="comma list of trajectories (default circle,trifolium,hexagon)")
-    c.add_argument("--ctrl", default="P-D,P-B,S-D,S-B,2S-D,2S-B", metavar="LIST",
-                   help="comma list of INNER-OUTER combinations (default all six)")
-    c.add_argument("--profile", choices=PROFILES, default="paper",
-                   help="simulated world: paper (default: the paper's simulation) or realistic")
-    c.add_argument("--seed", type=int, default=0, help="random seed (every run)")
-    c.add_argument("--jobs", type=int, default=None,
-                   help="worker processes (default os.cpu_count())")
+    c = sub.add_parser("compare", help="the paper's six-controller comparison (Table 7, Figs 10-12)",
+                       epilog=EXIT_CODES_TEXT, formatter_class=fmt)
+    c.add_argument("--traj", action="append", default=None, metavar="LIST",
+                   help="trajectories: built-in names or .csv files, comma-separated and/or "
+                        "repeated (default %s)" % DEFAULT_COMPARE_TRAJS)
+    c.add_argument("--ctrl", action="append", default=None, metavar="LIST",
+                   help="INNER-OUTER combinations, comma-separated and/or repeated (default all six)")
+    c.add_argument("--profile", choices=PROFILES, default=PROFILE_DEFAULT["compare"],
+                   help="simulated world: paper (the default of compare, which reproduces the paper's "
+                        "Table 7; pytwip sil defaults to realistic) or realistic")
+    c.add_argument("--seed", type=_SEED, default=0, help="random seed (every run), 0..2**32-1")
+    c.add_argument("-j", "--jobs", type=_JOBS, default=None, metavar="N",
+                   help="worker processes, 1..%d (default: every core)" % limits.MAX_JOBS)
     c.add_argument("--link", choices=LINK_CHOICES, default="spp",
                    help="command link of every run (default spp; none: direct C API)")
     c.add_argument("--set", action="append", metavar="NAME=VALUE",
                    help="override a firmware parameter in every run; repeatable")
-    c.add_argument("--duration", type=float, default=None,
-                   help="simulated seconds after release (default per trajectory, as sil)")
-    c.add_argument("--out", default=None, help="output folder (default: a new folder under runs/)")
+    c.add_argument("--duration", type=_DURATION, default=None, metavar="S",
+                   help="simulated seconds after release, at most %g (default per trajectory, "
+                        "as sil)" % limits.MAX_DURATION_S)
+    c.add_argument("--out", default=None, metavar="DIR", help=_OUT_HELP)
     c.add_argument("--json", action="store_true",
                    help="print the per-run summaries as a JSON list (no table, no progress bar)")
     c.add_argument("--no-plot", action="store_true", help="skip the compare_<traj>.png figures")
@@ -515,32 +621,43 @@ def build_parser() -> argparse.ArgumentParser:
                    help="write the results document there (figures copied to FILE's stem/ "
                         "beside it; discussion from <stem>_discussion.md)")
     c.set_defaults(func=cmd_compare)
-    w = sub.add_parser("sweep", help="run a Monte Carlo study (a TOML file) on the batch runner")
+    w = sub.add_parser("sweep", help="run a Monte Carlo study (a TOML file) on the batch runner",
+                       epilog="the world is the study file's [study] profile (default paper).\n\n"
+                              + EXIT_CODES_TEXT, formatter_class=fmt)
     w.add_argument("study", help="study file (TOML; see examples/studies/ and docs/performance.md)")
     w.add_argument("--engine", choices=("local", "dask"), default="local",
                    help="local: worker processes on every core of this machine (default); "
                         "dask: a Dask distributed cluster (a LocalCluster, or --address)")
     w.add_argument("--address", default=None, metavar="tcp://HOST:8786",
                    help="with --engine dask: the scheduler of an existing cluster")
-    w.add_argument("--workers", type=int, default=None,
-                   help="worker processes (local engine / LocalCluster; default: all cores)")
-    w.add_argument("--runs", type=int, default=None,
-                   help="override the study's runs per controller x trajectory")
-    w.add_argument("--out", default=None, help="output folder (default: a new folder under runs/)")
+    w.add_argument("-j", "--jobs", type=_JOBS, default=None, metavar="N", dest="jobs",
+                   help="worker processes, 1..%d (local engine / LocalCluster; default: every "
+                        "core)" % limits.MAX_JOBS)
+    # the former spelling, kept as a hidden alias of --jobs (README)
+    w.add_argument("--workers", type=_JOBS, dest="jobs", help=argparse.SUPPRESS)
+    w.add_argument("--runs", type=_RUNS, default=None, metavar="N",
+                   help="override the study's runs per controller x trajectory (1..%d)"
+                        % limits.MAX_RUNS)
+    w.add_argument("--out", default=None, metavar="DIR", help=_OUT_HELP)
     w.add_argument("--format", choices=("auto", "parquet", "csv"), default="auto",
                    help="result file: parquet when pyarrow is installed (auto), else csv")
     w.add_argument("--no-plot", action="store_true", help="skip the summary plots")
     w.add_argument("--json", action="store_true", help="print study.json to stdout")
     w.set_defaults(func=cmd_sweep)
     b = sub.add_parser("bench", help="measure the SIL's speed: real-time factor per trajectory, "
-                                     "end-to-end time, per-tick split, pure-Python reference")
-    b.add_argument("--traj", action="append", choices=TRAJ_CHOICES, metavar="TRAJ",
-                   help="trajectory to measure (repeatable; default: hexagon, circle, trifolium)")
-    b.add_argument("--json", action="store_true", help="print the figures as JSON")
-    b.add_argument("--repeat", type=int, default=3, metavar="N",
-                   help="runs per figure, the best is reported (default 3)")
+                                     "end-to-end time, per-tick split, pure-Python reference",
+                       epilog="bench always runs sil's default world (the realistic profile).\n\n"
+                              + EXIT_CODES_TEXT, formatter_class=fmt)
+    b.add_argument("--traj", action="append", default=None, metavar="LIST",
+                   help="built-in trajectories to measure, comma-separated and/or repeated "
+                        "(default: hexagon,circle,trifolium)")
+    b.add_argument("--json", action="store_true", help="print the figures as JSON (no progress bar)")
+    b.add_argument("--repeat", type=_REPEAT, default=3, metavar="N",
+                   help="runs per figure, the best is reported (default 3, at most %d)"
+                        % limits.MAX_REPEAT)
     b.set_defaults(func=cmd_bench)
-    k = sub.add_parser("keygen", help="write a new MAVLink 2 signing key (64 hex characters, mode 0600)")
+    k = sub.add_parser("keygen", help="write a new MAVLink 2 signing key (64 hex characters, mode 0600)",
+                       epilog=EXIT_CODES_TEXT, formatter_class=fmt)
     k.add_argument("file", help="key file to create")
     k.add_argument("--force", action="store_true", help="overwrite an existing file")
     k.set_defaults(func=cmd_keygen)
@@ -549,45 +666,62 @@ def build_parser() -> argparse.ArgumentParser:
 
 def cmd_sweep(args) -> int:
     from pytwip.metrics import json_safe
-    from pytwip.sweep import StudyError, format_summary, load_study, run_sweep
+    from pytwip.sweep import StudyError, check_engine, check_format, format_summary, load_study, run_sweep
 
     try:
         study = load_study(args.study)
         if args.runs is not None:
-            if args.runs < 1:
-                raise StudyError("--runs must be >= 1")
             study.runs = args.runs
-        if args.workers is not None and args.workers < 1:
-            raise StudyError("--workers must be >= 1")
-        out = Path(args.out) if args.out else _new_run_dir("sweep", study.name)
-        res = run_sweep(study, engine=args.engine, workers=args.workers, address=args.address,
-                        out_dir=out, fmt=args.format, plots=not args.no_plot)
-    except StudyError as e:
-        print(f"pytwip sweep: {e}", file=sys.stderr)
-        return 2
+        check_format(args.format)
+        check_engine(args.engine, args.address)
+        out = OutDir.check(args.out, "sweep", _new_run_dir("sweep", study.name))
+        out.prepare()
+    except (StudyError, BadInput) as e:
+        return _bad("sweep", e)
+    written = False
+    try:
+        try:
+            res = run_sweep(study, engine=args.engine, workers=args.jobs, address=args.address,
+                            out_dir=out.path, fmt=args.format, plots=not args.no_plot,
+                            progress=not args.json, before_write=out.clear_previous)
+        except StudyError as e:
+            return _bad("sweep", e)
+        written = True
+    finally:
+        if not written:
+            out.discard()
     if args.json:
         print(json.dumps(json_safe(res.summary), indent=2))
     else:
         print(format_summary(res.summary))
-        print(f"  output: {out}")
+        print(f"  output: {out.path}")
     return 0
 
 
 def cmd_bench(args) -> int:
     from pytwip.bench import main_bench
 
-    if args.repeat < 1:
-        print("pytwip bench: --repeat must be >= 1", file=sys.stderr)
-        return 2
-    return main_bench(args.traj, args.json, args.repeat)
+    trajs = split_items(args.traj)
+    bad = [t for t in trajs if t not in TRAJ_CHOICES]
+    if bad:
+        return _bad("bench", f"--traj: unknown trajectory {bad[0]!r} (bench measures the "
+                             f"built-in ones: {', '.join(TRAJ_CHOICES)})")
+    if args.traj is not None and not trajs:
+        return _bad("bench", "--traj needs at least one trajectory")
+    return main_bench(trajs or None, args.json, args.repeat)
 
 
-def main(argv=None) -> int:
+def _main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     if args.func is cmd_compare:
         raw = list(sys.argv[1:] if argv is None else argv)
         return cmd_compare(args, raw[raw.index("compare") + 1:] if "compare" in raw else [])
     return args.func(args)
+
+
+def main(argv=None) -> int:
+    """The ``pytwip`` entry point (exit codes: ``pytwip --help``, README)."""
+    return run_main(_main, argv)
 
 
 if __name__ == "__main__":

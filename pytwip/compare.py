@@ -39,7 +39,6 @@ import math
 import os
 import shlex
 import shutil
-import sys
 import time
 from pathlib import Path
 from typing import Any, Dict, List, Mapping, Optional, Sequence, Tuple
@@ -241,48 +240,23 @@ def run_one(spec: Mapping[str, Any]) -> RunResult:
                      time.perf_counter() - t0)
 
 
-class Progress:
-    """A minimal progress bar on a stream (off when disabled)."""
-
-    def __init__(self, total: int, stream=None, enabled: bool = True, width: int = 30):
-        self.total, self.done, self.width = total, 0, width
-        self.stream = stream if stream is not None else sys.stderr
-        self.enabled = enabled and total > 0
-        self.t0 = time.perf_counter()
-        self._draw("")
-
-    def _draw(self, label: str):
-        if not self.enabled:
-            return
-        n = int(round(self.width * self.done / self.total))
-        el = time.perf_counter() - self.t0
-        self.stream.write(f"\r[{'#' * n}{'.' * (self.width - n)}] {self.done}/{self.total} "
-                          f"{el:5.1f} s {label:<24}")
-        self.stream.flush()
-
-    def update(self, label: str = ""):
-        self.done += 1
-        self._draw(label)
-
-    def close(self):
-        if self.enabled:
-            self.stream.write("\n")
-            self.stream.flush()
-
-
-def run_compare(cfg: CompareConfig, progress: bool = False, stream=None) -> CompareResult:
+def run_compare(cfg: CompareConfig, progress: bool = False) -> CompareResult:
     """Run every cell of ``cfg`` (``cfg.jobs`` processes; 1 = in this process)
-    and return the results in table order (trajectory, then combination)."""
+    and return the results in table order (trajectory, then combination).
+    ``progress``: a tqdm bar on stderr, drawn only when stderr is a terminal."""
+    from .cliutil import progress as _progress
+
     specs = cfg.specs()
     jobs = max(1, int(cfg.jobs or os.cpu_count() or 1))
-    bar = Progress(len(specs), stream=stream, enabled=progress)
+    bar = _progress(len(specs), "compare", enabled=progress)
     t0 = time.perf_counter()
     results: List[Optional[RunResult]] = [None] * len(specs)
     try:
         if jobs == 1 or len(specs) == 1:
             for i, spec in enumerate(specs):
                 results[i] = run_one(spec)
-                bar.update(f"{spec['traj']} {spec['ctrl']}")
+                bar.set_postfix_str(f"{spec['traj']} {spec['ctrl']}", refresh=False)
+                bar.update(1)
         else:
             with cf.ProcessPoolExecutor(max_workers=min(jobs, len(specs))) as pool:
                 futs = {pool.submit(run_one, spec): i for i, spec in enumerate(specs)}
@@ -293,7 +267,8 @@ def run_compare(cfg: CompareConfig, progress: bool = False, stream=None) -> Comp
                     except Exception as e:     # a worker died (e.g. killed): an error row
                         results[i] = RunResult(specs[i]["traj"], specs[i]["ctrl"],
                                                _error_summary(specs[i], e), None, 0.0)
-                    bar.update(f"{specs[i]['traj']} {specs[i]['ctrl']}")
+                    bar.set_postfix_str(f"{specs[i]['traj']} {specs[i]['ctrl']}", refresh=False)
+                    bar.update(1)
     finally:
         bar.close()
     return CompareResult(cfg, [r for r in results if r is not None], time.perf_counter() - t0,

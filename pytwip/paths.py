@@ -312,14 +312,44 @@ def fit_path(t, x, y, lines, *, closed: bool, source: str, kind: str,
 # ---------------------------------------------------------------- CSV
 
 def _rows(text: str, name: str):
-    """(line number, fields) of the non-blank, non-comment lines."""
+    """(line number, fields) of the non-blank, non-comment lines (at most
+    ``MAX_PATH_ROWS`` + the header: PathError beyond, while reading)."""
+    from pytwip.limits import MAX_PATH_ROWS
+
     out = []
     for lineno, line in enumerate(text.splitlines(), start=1):
         s = line.strip()
         if not s or s.startswith("#"):
             continue
+        if len(out) > MAX_PATH_ROWS:
+            raise PathError(f"{name}:{lineno}: more than {MAX_PATH_ROWS} data rows (the fit has at "
+                            f"most {MAX_SEG} cubic segments: resample the path)")
         out.append((lineno, [f.strip() for f in s.split(",")]))
     return out
+
+
+def _read_text(file) -> str:
+    """The file's text: at most ``MAX_PATH_FILE_BYTES`` (checked before and while
+    reading), UTF-8 with or without a byte-order mark."""
+    from pytwip.limits import MAX_PATH_FILE_BYTES
+
+    p = Path(file)
+    if p.is_dir():
+        raise PathError(f"{file}: is a folder, not a .csv file")
+    try:
+        with open(p, "rb") as f:
+            data = f.read(MAX_PATH_FILE_BYTES + 1)
+    except FileNotFoundError:
+        raise PathError(f"{file}: no such file") from None
+    except OSError as e:
+        raise PathError(f"{file}: cannot read: {e.strerror or e}") from None
+    if len(data) > MAX_PATH_FILE_BYTES:
+        raise PathError(f"{file}: larger than {MAX_PATH_FILE_BYTES // (1024 * 1024)} MiB (the fit "
+                        f"has at most {MAX_SEG} cubic segments: resample the path)")
+    try:
+        return data.decode("utf-8-sig")
+    except UnicodeDecodeError as e:
+        raise PathError(f"{file}: cannot read: not UTF-8 text (byte {e.start})") from None
 
 
 def _number(name: str, lineno: int, col: str, text: str, *, allow_empty: bool = False):
@@ -349,15 +379,12 @@ def load_path_csv(file, *, tol_m: float = DEFAULT_TOL_M, closed: Optional[bool] 
     if hasattr(file, "read"):
         name = Path(getattr(file, "name", "<path>")).name
         text = file.read()
+        if isinstance(text, bytes):
+            text = text.decode("utf-8-sig")
+        text = text.lstrip("\ufeff")
     else:
-        p = Path(file)
-        name = p.name
-        try:
-            text = p.read_text()
-        except FileNotFoundError:
-            raise PathError(f"{file}: no such file") from None
-        except (OSError, UnicodeDecodeError) as e:
-            raise PathError(f"{file}: cannot read: {e}") from None
+        name = Path(file).name
+        text = _read_text(file)
     rows = _rows(text, name)
     if not rows:
         raise PathError(f"{name}: empty file: expected a header 't,x,y' or 'x,y,speed'")
@@ -436,6 +463,9 @@ def _load_waypoints(name, body, tol_m, closed, max_seg) -> PathSpec:
         else:
             if not sv > 0:
                 raise PathError(f"{name}:{lineno}: speed {sv:g} m/s must be > 0")
+            if not FW_SPEED_MIN_MPS <= sv <= FW_SPEED_MAX_MPS:
+                raise PathError(f"{name}:{lineno}: speed {sv:g} m/s is outside the firmware's "
+                                f"{FW_SPEED_MIN_MPS:g} .. {FW_SPEED_MAX_MPS:g} m/s")
             speed = sv
         if pts and _same(pts[-1], (xv, yv)):
             raise PathError(f"{name}:{lineno}: zero-length leg: ({xv:g}, {yv:g}) repeats the "
@@ -444,6 +474,15 @@ def _load_waypoints(name, body, tol_m, closed, max_seg) -> PathSpec:
         speeds.append(speed)
         lines.append(lineno)
     is_closed = _decide_closed(name, pts, closed, lines[-1])
+    # the path's length in time, before it is sampled: at most MAX_SEG segments
+    # of FW_SEG_MAX_S
+    t_total = 0.0
+    for i in range(len(pts) - 1):
+        t_total += math.hypot(pts[i + 1][0] - pts[i][0], pts[i + 1][1] - pts[i][1]) / speeds[i]
+        if t_total > MAX_SEG * FW_SEG_MAX_S:
+            raise PathError(f"{name}:{lines[i]}: the path lasts more than "
+                            f"{MAX_SEG * FW_SEG_MAX_S:g} s by this leg (at most {MAX_SEG} "
+                            f"segments of {FW_SEG_MAX_S:g} s): raise the speeds or shorten it")
     # time-parametrise the polyline by arc length at the legs' speeds
     ts, xs, ys, ls = [0.0], [pts[0][0]], [pts[0][1]], [lines[0]]
     t0 = 0.0

@@ -70,7 +70,7 @@ import time
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Dict, List, Optional
+from typing import Callable, Dict, List, Optional
 
 import numpy as np
 
@@ -248,9 +248,14 @@ def parse_study(text: str, source: Optional[str] = None) -> Study:
         raise StudyError(f"[study] seed must be an integer >= 0, got {seed!r}")
     dur = st.get("duration_s")
     if dur is not None:
+        from pytwip.limits import MAX_DURATION_S
+
         dur = _num("[study] duration_s", dur)
         if dur <= 0:
             raise StudyError("[study] duration_s must be > 0")
+        if dur > MAX_DURATION_S:
+            raise StudyError(f"[study] duration_s {dur:g} s is longer than the "
+                             f"{MAX_DURATION_S:g} s a run may last")
     prate = _num("[study] plant_rate_hz", st.get("plant_rate_hz", 200.0))
     if not 100.0 <= prate <= 10000.0:
         raise StudyError("[study] plant_rate_hz must be within 100..10000 Hz")
@@ -289,11 +294,28 @@ def parse_study(text: str, source: Optional[str] = None) -> Study:
 
 
 def load_study(path) -> Study:
+    """Read and parse a study file; :class:`StudyError` for a missing, oversized
+    (``pytwip.limits.MAX_STUDY_FILE_BYTES``), binary or malformed file."""
+    from pytwip.limits import MAX_STUDY_FILE_BYTES
+
     p = Path(path)
+    if p.is_dir():
+        raise StudyError(f"study file {p} is a folder")
     try:
-        text = p.read_text()
+        with open(p, "rb") as f:
+            data = f.read(MAX_STUDY_FILE_BYTES + 1)
     except OSError as e:
-        raise StudyError(f"cannot read study file {p}: {e}") from None
+        raise StudyError(f"cannot read study file {p}: {e.strerror or e}") from None
+    if len(data) > MAX_STUDY_FILE_BYTES:
+        raise StudyError(f"study file {p} is larger than {MAX_STUDY_FILE_BYTES // 1024} KiB: "
+                         f"not a study")
+    try:
+        text = data.decode("utf-8")
+    except UnicodeDecodeError as e:
+        raise StudyError(f"study file {p} is not UTF-8 text (byte {e.start}): not a TOML "
+                         f"study") from None
+    if "\x00" in text:
+        raise StudyError(f"study file {p} holds NUL bytes: not a TOML study")
     return parse_study(text, source=str(p))
 
 
@@ -419,27 +441,6 @@ def run_task(task: dict) -> dict:
 
 
 # ----------------------------------------------------------------- engines
-class Progress:
-    """A text progress bar on stderr (runs done / total, elapsed, ETA)."""
-
-    def __init__(self, total: int, stream=None, width: int = 30):
-        self.total, self.done, self.width = total, 0, width
-        self.stream = stream if stream is not None else sys.stderr
-        self.t0 = time.perf_counter()
-
-    def update(self, k: int) -> None:
-        self.done += k
-        el = time.perf_counter() - self.t0
-        frac = self.done / max(self.total, 1)
-        eta = el / frac - el if frac > 0 else float("nan")
-        bar = "#" * int(round(frac * self.width))
-        self.stream.write(f"\r[{bar:<{self.width}}] {self.done}/{self.total} runs "
-                          f"{el:6.1f} s (ETA {eta:5.1f} s)")
-        if self.done >= self.total:
-            self.stream.write("\n")
-        self.stream.flush()
-
-
 def _run_local(tasks, workers, progress):
     from concurrent.futures import ProcessPoolExecutor, as_completed
 
@@ -486,6 +487,36 @@ def _run_dask(tasks, workers, address, progress):
 
 
 # ----------------------------------------------------------------- results
+FORMATS = ("auto", "parquet", "csv")
+
+
+def check_format(fmt: str) -> None:
+    """Refuse a result format this installation cannot write (before the study runs)."""
+    if fmt not in FORMATS:
+        raise StudyError(f"unknown format {fmt!r}; choose from {', '.join(FORMATS)}")
+    if fmt == "parquet":
+        try:
+            import pyarrow  # noqa: F401
+            import pyarrow.parquet  # noqa: F401
+        except ImportError:
+            raise StudyError("--format parquet needs pyarrow (pip install 'pytwip[parquet]'); "
+                             "--format csv or auto writes results.csv") from None
+
+
+def check_engine(engine: str, address: Optional[str]) -> None:
+    """Refuse an engine this installation cannot run (before the study runs)."""
+    if engine not in ENGINES:
+        raise StudyError(f"unknown engine {engine!r}; choose from {', '.join(ENGINES)}")
+    if address and engine != "dask":
+        raise StudyError("--address is for --engine dask")
+    if engine == "dask":
+        try:
+            import distributed  # noqa: F401
+        except ImportError:
+            raise StudyError("--engine dask needs dask's distributed scheduler: "
+                             "pip install 'pytwip[cluster]' (or 'dask[distributed]')") from None
+
+
 def _write_table(cols: Dict[str, np.ndarray], out: Path, fmt: str) -> Path:
     names = list(cols)
     if fmt in ("auto", "parquet"):
@@ -545,17 +576,21 @@ class SweepResult:
 
 def run_sweep(study: Study, engine: str = "local", workers: Optional[int] = None,
               address: Optional[str] = None, out_dir=None, fmt: str = "auto",
-              plots: bool = True, progress_stream=None) -> SweepResult:
-    """Run a study; returns the result columns (one row per run) and writes them."""
-    if engine not in ENGINES:
-        raise StudyError(f"unknown engine {engine!r}; choose from {', '.join(ENGINES)}")
-    if address and engine != "dask":
-        raise StudyError("--address is for --engine dask")
+              plots: bool = True, progress: bool = True,
+              before_write: Optional[Callable[[], None]] = None) -> SweepResult:
+    """Run a study; returns the result columns (one row per run) and writes them.
+    ``progress``: a tqdm bar on stderr when it is a terminal; ``before_write``:
+    called once the runs are done, before the first output is written."""
+    check_engine(engine, address)
+    if out_dir is not None:
+        check_format(fmt)
     cols = expand(study)
     tasks = make_tasks(study, cols)
     workers = workers or os.cpu_count() or 1
     n = cols["run"].size
-    prog = Progress(n, stream=progress_stream)
+    from pytwip.cliutil import progress as _progress
+
+    prog = _progress(n, f"sweep {study.name}", enabled=progress)
     t0 = time.perf_counter()
     gen = (_run_local(tasks, workers, prog) if engine == "local"
            else _run_dask(tasks, workers, address, prog))
@@ -578,6 +613,7 @@ def run_sweep(study: Study, engine: str = "local", workers: Optional[int] = None
                     np.zeros(n, dtype=r[k].dtype)
             metrics[k][idx] = r[k]
         duration.update({int(i): r["_duration_s"] for i in idx})
+    prog.close()
     wall = time.perf_counter() - t0
     table = {k: cols[k] for k in ("run", "controller", "trajectory")}
     table["profile"] = np.array([study.profile] * n, dtype=object)
@@ -602,6 +638,8 @@ def run_sweep(study: Study, engine: str = "local", workers: Optional[int] = None
     }
     path = None
     if out_dir is not None:
+        if before_write is not None:
+            before_write()
         out = Path(out_dir)
         out.mkdir(parents=True, exist_ok=True)
         path = _write_table(table, out, fmt)
@@ -639,7 +677,8 @@ def success_table(table) -> list:
 
 
 def format_summary(summary: dict) -> str:
-    lines = [f"study {summary['study']}: {summary['runs']} runs ({summary['profile']} profile) "
+    lines = [f"study {summary['study']}: {summary['runs']} runs ({summary['profile']} profile, "
+             f"the study file's [study] profile) "
              f"on engine {summary['engine']} in {summary['wall_s']:.1f} s "
              f"(aggregate {summary['aggregate_rtf']:.0f}x real time)"]
     for r in summary["success_rate"]:

@@ -4,6 +4,7 @@ import json
 import subprocess
 import sys
 from pathlib import Path
+import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -35,5 +36,8 @@ def test_bench_json_prints_the_keys(tmp_path):
 def test_bench_refuses_bad_repeat(capsys):
     from pytwip.cli import main
 
-    assert main(["bench", "--repeat", "0"]) == 2
+    # refused by the parser (argparse exits with status 2), before anything runs
+    with pytest.raises(SystemExit) as e:
+        main(["bench", "--repeat", "0"])
+    assert e.value.code == 2
     assert "--repeat" in capsys.readouterr().err

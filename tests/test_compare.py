@@ -96,19 +96,19 @@ def test_progress_bar_on_a_tty_and_off_with_json(tmp_path, capsys, monkeypatch):
     fake = _FakeTty()
     monkeypatch.setattr(sys, "stderr", fake)
     assert main(["compare"] + args + ["--out", str(tmp_path / "a")]) == 0
-    assert "] 1/1" in fake.getvalue()                 # the bar, on stderr
+    assert "| 1/1 [" in fake.getvalue() and "\r" in fake.getvalue()   # tqdm's bar, on stderr
     capsys.readouterr()
     fake2 = _FakeTty()
     monkeypatch.setattr(sys, "stderr", fake2)
     assert main(["compare"] + args + ["--out", str(tmp_path / "b"), "--json"]) == 0
-    assert "] 1/1" not in fake2.getvalue() and "[" not in fake2.getvalue()
+    assert "1/1" not in fake2.getvalue() and "\r" not in fake2.getvalue()
     assert isinstance(json.loads(capsys.readouterr().out), list)
 
 
 def test_progress_bar_off_when_stderr_is_not_a_tty(tmp_path, capsys):
     code, _, err = _run_cli(["--traj", "circle", "--ctrl", "2S-B", "--duration", "1",
                              "--link", "none", "--no-plot", "--out", str(tmp_path)], capsys)
-    assert code == 0 and "] 1/1" not in err
+    assert code == 0 and "1/1" not in err and "\r" not in err
 
 
 def test_a_run_that_cannot_start_is_an_error_row(tmp_path, capsys, monkeypatch):
@@ -171,13 +171,16 @@ def test_parallel_matches_serial(tmp_path):
     (["--traj", "figure8"], "unknown trajectory 'figure8'"),
     (["--ctrl", "2S-B,LQR"], "unknown controller 'LQR'"),
     (["--traj", ""], "--traj needs at least one"),
-    (["--duration", "-1"], "--duration must be positive"),
-    (["--jobs", "0"], "--jobs must be at least 1"),
+    (["--duration", "-1"], "argument --duration: '-1' is out of range (a finite number > 0 s"),
+    (["--jobs", "0"], "argument -j/--jobs: '0' is out of range (an integer 1..256)"),
     (["--set", "SYS_RATE_HZ=5"], "SYS_RATE_HZ"),
     (["--results-md", "x.md", "--no-plot"], "--results-md needs the figures"),
 ])
 def test_bad_arguments_are_clear_errors(args, msg, capsys, tmp_path):
-    code, _, err = _run_cli(args + ["--out", str(tmp_path)], capsys)
+    try:
+        code, _, err = _run_cli(args + ["--out", str(tmp_path)], capsys)
+    except SystemExit as e:            # refused by the parser (a number out of its range)
+        code, err = e.code, capsys.readouterr().err
     assert code == 2 and msg in err
 
 
