@@ -51,9 +51,9 @@ class BadInput(ValueError):
 
 
 # ----------------------------------------------------------------- numbers
-_FLOAT_RE = re.compile(r"[+-]?(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?|[+-]?(?:nan|inf|infinity)",
-                       re.IGNORECASE)
-_INT_RE = re.compile(r"[+-]?\d+")
+_FLOAT_RE = re.compile(r"[+-]?(?:[0-9]+\.?[0-9]*|\.[0-9]+)(?:[eE][+-]?[0-9]+)?"
+                       r"|[+-]?(?:nan|inf|infinity)", re.IGNORECASE)
+_INT_RE = re.compile(r"[+-]?[0-9]+")
 
 
 def strict_float(text: str, what: str) -> float:
@@ -266,7 +266,11 @@ def run_main(fn, argv: Optional[Sequence[str]] = None) -> int:
     """Run ``fn(argv)`` with the CLI's conventions: a closed stdout is a quiet
     exit 141, Ctrl-C a one-line exit 130."""
     try:
-        rc = fn(argv)
+        try:
+            rc = fn(argv)
+        except SystemExit as e:     # argparse's --help, --version and errors
+            sys.stdout.flush()
+            raise e
         sys.stdout.flush()          # a broken pipe shows here when the output was buffered
         return rc
     except BrokenPipeError:

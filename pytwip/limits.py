@@ -13,8 +13,8 @@ MAX_DURATION_S = 1800.0
 MAX_RUN_TICKS = 360_000
 #: a ``--traj FILE.csv`` larger than this, or with more data rows, is refused
 #: while it is read (the fit needs at most 64 cubic segments: resample the data)
-MAX_PATH_FILE_BYTES = 4 * 1024 * 1024
-MAX_PATH_ROWS = 50_000
+MAX_PATH_FILE_BYTES = 2 * 1024 * 1024
+MAX_PATH_ROWS = 20_000
 #: a study file (``pytwip sweep``) larger than this is refused
 MAX_STUDY_FILE_BYTES = 1024 * 1024
 #: ``--wait-timeout`` (wall-clock seconds) at most one day
