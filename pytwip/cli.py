@@ -81,7 +81,9 @@ def _traj_arg(value: str) -> str:
 
 def _new_run_dir(traj: str, ctrl: str) -> Path:
     stamp = time.strftime("%Y%m%d-%H%M%S")
-    base = Path("runs") / f"{stamp}-{traj}-{ctrl}"
+    # one folder under runs/ whatever the labels hold (a study's name, a file's stem)
+    safe = "".join(ch if ch.isalnum() or ch in "-_." else "_" for ch in f"{traj}-{ctrl}")
+    base = Path("runs") / f"{stamp}-{safe.strip('.') or 'run'}"
     d, k = base, 1
     while d.exists():
         k += 1
@@ -671,7 +673,10 @@ def cmd_sweep(args) -> int:
     try:
         study = load_study(args.study)
         if args.runs is not None:
+            from pytwip.sweep import expand
+
             study.runs = args.runs
+            expand(study)          # the study's size and draws, checked again with --runs
         check_format(args.format)
         check_engine(args.engine, args.address)
         out = OutDir.check(args.out, "sweep", _new_run_dir("sweep", study.name))

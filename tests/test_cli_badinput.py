@@ -206,6 +206,10 @@ CASES = [
      "act.tau_max_nm"),
     ("sweep-runs-0", lambda ws: ["sweep", str(ws / "study.toml"), "--runs", "0"], "--runs"),
     ("sweep-runs-neg", lambda ws: ["sweep", str(ws / "study.toml"), "--runs", "-3"], "--runs"),
+    ("sweep-runs-total", lambda ws: ["sweep", _study(ws, STUDY.replace('["2S-B"]', '["2S-B", "S-D"]')
+                                                    + '[vary.m]\ndist = "grid"\nvalues = [1.9, 2.0, 2.1, '
+                                                      '2.2, 2.3, 2.4]\n'),
+                                     "--runs", "1000000"], "10 million"),
     ("sweep-jobs-0", lambda ws: ["sweep", str(ws / "study.toml"), "--jobs", "0"], "--jobs"),
     ("sweep-workers-0", lambda ws: ["sweep", str(ws / "study.toml"), "--workers", "0"], "--workers"),
     ("sweep-address", lambda ws: ["sweep", str(ws / "study.toml"), "--address", "tcp://x:1"],
@@ -349,6 +353,15 @@ def test_out_accepts_a_previous_run_of_the_same_command_and_replaces_it(tmp_path
     (tmp_path / "c" / "summaries.json").write_text("[]")
     assert main(args[:-1] + [str(tmp_path / "c")]) == 2
     assert "not a previous pytwip sil run folder" in capsys.readouterr().err
+
+
+def test_the_default_folder_stays_under_runs(tmp_path, monkeypatch):
+    from pytwip.cli import _new_run_dir
+
+    monkeypatch.chdir(tmp_path)
+    for name in ("../../etc", "/abs/x", "a/b", "..", ""):
+        d = _new_run_dir("sweep", name)
+        assert d.parent == Path("runs") and ".." not in d.parts and len(d.parts) == 2, d
 
 
 def test_a_failed_start_leaves_no_output_folder(tmp_path, monkeypatch, capsys):
