@@ -433,3 +433,28 @@ def test_a_run_that_holds_exits_0(tmp_path, capsys):
     assert json.loads((out / "summary.json").read_text())["diverged"] is False
     head = capsys.readouterr().out.splitlines()[0]
     assert "world: paper profile" in head and "seed 0" in head
+
+
+def test_in_compare_and_sweep_a_diverged_run_is_a_result_exit_0(tmp_path, capsys):
+    out = tmp_path / "c"
+    assert main(["compare", "--traj", "circle", "--ctrl", "2S-B", "--duration", "3", "--link", "none",
+                 "--set", "CTRL_TAU_MAX=0.05", "--no-plot", "--out", str(out)]) == 0
+    assert json.loads((out / "summaries.json").read_text())[0]["diverged"] is True
+    study = tmp_path / "s.toml"
+    study.write_text(STUDY.replace('profile = "realistic"', 'profile = "paper"')
+                     .replace("1.5", "3.0") + "[fixed]\nCTRL_TAU_MAX = 0.05\n")
+    assert main(["sweep", str(study), "--jobs", "1", "--no-plot", "--format", "csv", "--json",
+                 "--out", str(tmp_path / "w")]) == 0
+    s = json.loads((tmp_path / "w" / "study.json").read_text())
+    assert s["success_rate"][0]["success"] == 0 and s["runs"] == 1
+
+
+def test_ctrl_c_is_one_line_and_exit_130(tmp_path, monkeypatch, capsys):
+    import hil_sim.runner
+
+    def interrupted(**kw):
+        raise KeyboardInterrupt
+    monkeypatch.setattr(hil_sim.runner, "run_sil", interrupted)
+    assert main(["sil", "--duration", "1", "--out", str(tmp_path / "o")]) == 130
+    assert capsys.readouterr().err.strip().splitlines() == ["pytwip: interrupted"]
+    assert not (tmp_path / "o").exists()
