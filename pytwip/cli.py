@@ -42,6 +42,12 @@ the world's sensor and actuator figures.
 measures the SIL's speed (``pytwip.bench``): the real-time factor of
 ``pytwip sil`` per trajectory, the end-to-end time of one ``pytwip sil``, the
 cost per control tick by component and the pure-Python reference loop's ratio.
+
+Every command checks its input before any work starts (one line on stderr,
+exit status 2; the limits are ``pytwip.limits``); the exit codes are those of
+``pytwip.cliutil`` (``pytwip --help``). ``--traj``/``--ctrl`` lists are
+comma-separated and/or repeated; ``--jobs`` is the one spelling of the worker
+count (``sweep --workers`` a hidden alias).
 """
 from __future__ import annotations
 
@@ -374,7 +380,7 @@ def _run_header(cmd: str, args, what: str) -> str:
     if args.profile == PROFILE_DEFAULT[cmd]:
         prof += (f" ({cmd}'s default; pytwip {other} defaults to "
                  f"{PROFILE_DEFAULT[other]})")
-    return f"pytwip {cmd}: {what}; world: {prof}; seed {args.seed}; link {args.link}"
+    return f"pytwip {cmd}: {what}, {prof}, seed {args.seed}, link {args.link}"
 
 
 def _validate_world(profile, faults, plant_over, sensor_over) -> None:

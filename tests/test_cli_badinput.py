@@ -432,7 +432,7 @@ def test_a_run_that_holds_exits_0(tmp_path, capsys):
                  "paper", "--no-plot", "--out", str(out)]) == 0
     assert json.loads((out / "summary.json").read_text())["diverged"] is False
     head = capsys.readouterr().out.splitlines()[0]
-    assert "world: paper profile" in head and "seed 0" in head
+    assert head.startswith("pytwip sil: circle with 2S-B, paper profile,") and "seed 0" in head
 
 
 def test_in_compare_and_sweep_a_diverged_run_is_a_result_exit_0(tmp_path, capsys):
