@@ -11,7 +11,7 @@ One tick of the whole batch is
   2. **one** C call, ``twip_step_batch(fws, in, out, N)``, steps the N
      firmware instances (a ``twip_fw_t[N]`` array) and writes
      ``twip_outputs_t[N]``, again a numpy structured array;
-  3. the actuators (numpy) and the plant (model.md 1.3, simcore.c's
+  3. the actuators (numpy) and the plant (docs/model.md §1.3, simcore.c's
      equations: one C call for all vehicles) advance every vehicle. By default
      one RK4 step per 200 Hz tick with the motor lag solved exactly at the
      stage times (``plant_lag="exact"``); ``**RUN_SIL_PLANT`` is run_sil's

@@ -1,4 +1,4 @@
-"""Nonlinear TWIP plant of model.md section 1.3 (the simulated world).
+"""Nonlinear TWIP plant of docs/model.md §1.3 (the simulated world).
 
 State (9 floats, in this order, see ``STATE_NAMES``)::
 
@@ -14,7 +14,7 @@ State (9 floats, in this order, see ``STATE_NAMES``)::
 Input: wheel torques tau_l, tau_r [N m] applied between body and wheel
 (tau_v = tau_l + tau_r, tau_w = tau_r - tau_l).
 
-Dynamics (model.md 1.3, explicit form)::
+Dynamics (docs/model.md §1.3, explicit form)::
 
     w_dot     = f1 + g1 tau_w
     v_dot     = f2 + g2 tau_v
@@ -41,7 +41,7 @@ INPUT_NAMES = ("tau_l", "tau_r")
 
 @dataclass(frozen=True)
 class PlantParams:
-    """Physical parameters (model.md Table 1), SI units."""
+    """Physical parameters (docs/model.md §1.2, Table 1), SI units."""
 
     m: float = 2.0           #: body mass [kg]
     M_w: float = 0.03        #: mass of each wheel [kg]
@@ -234,7 +234,7 @@ class Plant:
         return v_dot, w_dot, th_dd
 
     def explicit_terms(self, state: Sequence[float]) -> dict:
-        """f1, f2, f3, g1, g2, g3 of model.md 1.3 at ``state``."""
+        """f1, f2, f3, g1, g2, g3 of docs/model.md §1.3 at ``state``."""
         w, th, thd = state[IW], state[ITHETA], state[ITHETA_RATE]
         v0, w0, t0 = self._acc(w, th, thd, 0.0, 0.0)
         p = self.params
@@ -319,7 +319,7 @@ class Plant:
 
     # ------------------------------------------------------------------
     def energy(self, state: Sequence[float] | None = None) -> float:
-        """T + V of model.md 1.3 (V = m g l cos(theta), zero at the axle)."""
+        """T + V of docs/model.md §1.3 (V = m g l cos(theta), zero at the axle)."""
         s = self.state if state is None else state
         p = self.params
         v, w, th, thd = s[IV], s[IW], s[ITHETA], s[ITHETA_RATE]

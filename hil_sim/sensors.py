@@ -1,6 +1,6 @@
 """Sensor synthesis for the simulated world: MPU-6050, wheel encoders, UWB.
 
-Profile ``paper`` (model.md 1.5): noise-free, exact, but in the formats the
+Profile ``paper`` (docs/model.md §1.5): noise-free, exact, but in the formats the
 firmware decodes (register bytes, wrapping counters, ranges at their own rate).
 
 Seams: every sensor model has the same two methods, so a ``realistic`` model

@@ -1,4 +1,4 @@
-"""Figures of merit for a twip run (model.md section 4).
+"""Figures of merit for a twip run (docs/model.md §4).
 
 A *run log* is a mapping of column name -> 1-D numpy float array, all of equal
 length, written by the SIL runner (and to ``log.csv`` with the names as the
@@ -62,9 +62,9 @@ __all__ = [
     "write_log_csv",
 ]
 
-#: Absolute floor of the settling band for angles (model.md 4).
+#: Absolute floor of the settling band for angles (docs/model.md §4).
 DEFAULT_FLOOR_RAD = 0.01
-#: Absolute floor of the settling band for positions (model.md 4).
+#: Absolute floor of the settling band for positions (docs/model.md §4).
 DEFAULT_FLOOR_M = 0.01
 #: Position error (inertial distance to the reference) that counts as divergence.
 DEFAULT_DIVERGE_POS_ERR_M = 2.0
@@ -103,7 +103,7 @@ LOG_COLUMNS = (
 # --------------------------------------------------------------------------
 
 
-#: The paper experiment's tilt criterion (model.md 5): within +/-1.5 deg after settling.
+#: The paper experiment's tilt criterion (docs/model.md §5): within +/-1.5 deg after settling.
 EXPERIMENT_TILT_BAND_RAD = math.radians(1.5)
 
 def wrap_pi(a):
@@ -118,7 +118,7 @@ def wrap_pi(a):
 
 
 def kanayama_errors(x, y, delta, xr, yr, deltar):
-    """Kanayama body-frame tracking errors (model.md 2.1), vectorised.
+    """Kanayama body-frame tracking errors (docs/model.md §2.1), vectorised.
 
     ::
 
@@ -172,7 +172,7 @@ def settling_band(s0: float, floor: float) -> float:
 
 
 def settling_time(t, s, floor: float = DEFAULT_FLOOR_RAD) -> float:
-    """Settling time of ``s`` (model.md 4), in the units of ``t``.
+    """Settling time of ``s`` (docs/model.md §4), in the units of ``t``.
 
     Only samples with ``t >= 0`` are used; ``s(0)`` is the first of them.  The
     band is ``+/- max(0.02 * |s(0)|, floor)`` (floor 0.01 rad for angles,
@@ -205,7 +205,7 @@ def settling_time(t, s, floor: float = DEFAULT_FLOOR_RAD) -> float:
 
 
 def overshoot_pct(t, s) -> float:
-    """Overshoot of ``s`` in percent of ``|s(0)|`` (model.md 4).
+    """Overshoot of ``s`` in percent of ``|s(0)|`` (docs/model.md §4).
 
     The largest excursion past zero on the side opposite to the sign of
     ``s(0)`` (first sample with ``t >= 0``), as ``100 * max(-sign(s0) * s) /
@@ -227,7 +227,7 @@ def overshoot_pct(t, s) -> float:
 
 
 def cfi(t, ex, ey) -> float:
-    """Coincidence factor indicator (model.md 4; paper section 5).
+    """Coincidence factor indicator (docs/model.md §4; paper section 5).
 
     ``d = sqrt(e_x^2 + e_y^2)``, ``d* = (d - min d) / (max d - min d)``,
     ``CFI = (1/T) * integral d* dt`` with the trapezoid rule on the (possibly

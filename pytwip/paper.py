@@ -1,4 +1,4 @@
-"""The paper's reference numbers as data (model.md section 5).
+"""The paper's reference numbers as data (docs/model.md §5).
 
 Xia, Yao, Cheng, "Indoor Autonomous Control of a Two-Wheeled Inverted Pendulum
 Vehicle Using Ultra Wide Band Technology", Sensors 2017, 17(6), 1401.
@@ -17,8 +17,8 @@ Caveats:
 
 * The paper's "tracking error of x / y" in its figures may be the inertial
   error x - x_r rather than the Kanayama body-frame e_x; we compare it with
-  our Kanayama ``ex_settling_s`` (model.md 4 defines settling on e_x, e_y).
-* The paper's settling-time band is not stated; ours is model.md 4's
+  our Kanayama ``ex_settling_s`` (docs/model.md §4 defines settling on e_x, e_y).
+* The paper's settling-time band is not stated; ours is docs/model.md §4's
   (2 % of the initial magnitude, floor 0.01 rad / 0.01 m).
 * The simulation figures belong to the paper's world (our ``paper``
   profile); the experiment's to a real robot (compare with ``realistic``).
@@ -171,7 +171,7 @@ class PaperClaim:
 
 _OVERSHOOTS = ("tilt_overshoot_pct", "ex_overshoot_pct", "ey_overshoot_pct")
 
-#: Every comparative claim of the paper's section 5 (model.md 5 and TRAJECTORY_NOTES).
+#: Every comparative claim of the paper's section 5 (docs/model.md §5 and TRAJECTORY_NOTES).
 CLAIMS: Tuple[PaperClaim, ...] = (
     PaperClaim("circle", "2S-B has the shortest tilt settling of the six (about 1.55 s)", "min",
                ("tilt_settling_s",), "2S-B", CONTROLLERS, source="sec. 5, Fig. 10a"),

@@ -1,4 +1,4 @@
-"""Tests of firmware/src/control.c (2S inner x B outer, model.md sections 1.3, 2)."""
+"""Tests of firmware/src/control.c (2S inner x B outer, docs/model.md §1.3, §2)."""
 import math
 import sys
 from pathlib import Path
@@ -18,7 +18,7 @@ ALPHA = D * D * (2 * MW + JW / R ** 2) + JD
 
 
 def ref_terms(th, thd, w):
-    """model.md 1.3 explicit form, written out independently in double."""
+    """docs/model.md §1.3 explicit form, written out independently in double."""
     s, c = math.sin(th), math.cos(th)
     s2 = math.sin(2 * th)
     iw = ALPHA + M * L * L * s * s
@@ -76,12 +76,12 @@ def test_model_terms_at_upright_match_model_md():
     t = ffi.new("twip_model_terms_t *")
     pp = ffi.addressof(lib.twip_plant_params_default)
     assert lib.twip_control_model_terms(pp, 0.0, 0.0, 0.0, t) == lib.TWIP_OK
-    # numbers quoted in model.md 1.3
+    # numbers quoted in docs/model.md §1.3
     assert t.g1_radps2_per_nm == pytest.approx(986.9, abs=0.1)
     assert t.g2_mps2_per_nm == pytest.approx(93.47, abs=0.01)
     assert t.g3_radps2_per_nm == pytest.approx(-856.3, abs=0.1)
     assert (t.f1_radps2, t.f2_mps2, t.f3_radps2) == (0.0, 0.0, 0.0)
-    # and the intermediate constants of model.md
+    # and the intermediate constants of docs/model.md §1.3
     ctl = make_ctl()
     assert ctl.P_kgm2 == pytest.approx(0.0230, abs=1e-6)
     assert ctl.Q_kg == pytest.approx(2.0996, abs=1e-4)
@@ -100,7 +100,7 @@ def test_model_terms_off_upright_against_independent_formula(th, thd, w):
 
 
 def test_open_loop_tilt_pole_from_terms():
-    """Linearised open-loop tilt pole sqrt(d f3 / d theta) ~ +22.3 rad/s (model.md)."""
+    """Linearised open-loop tilt pole sqrt(d f3 / d theta) ~ +22.3 rad/s (docs/model.md §1.3)."""
     t = ffi.new("twip_model_terms_t *")
     pp = ffi.addressof(lib.twip_plant_params_default)
     h = 1e-3
@@ -114,7 +114,7 @@ def test_open_loop_tilt_pole_from_terms():
 
 def sliding_poles_4x4(c2, c3, c4, K=5.0):
     """Closed loop of (e_s, v, theta, theta_rate) about upright, v_d = 0, with
-    the equivalent control and a linear reaching term s2' = -K s2 (model.md 2.5),
+    the equivalent control and a linear reaching term s2' = -K s2 (docs/model.md §2.5),
     built independently of the C code."""
     f1, f2, f3, g1, g2, g3 = ref_terms(0.0, 0.0, 0.0)
     beta0 = P_ * Q_ - (M * L) ** 2
@@ -156,14 +156,14 @@ def test_default_surface_gains_are_hurwitz_and_match_independent_4x4():
 
 
 def test_positive_c4_has_rhp_pole_and_model_md_examples():
-    # model.md: ~ +0.5 rad/s at c4 = 0.2 with the 3p gains (c2, c3) = (0.4, 4)
+    # docs/model.md §2.5: ~ +0.5 rad/s at c4 = 0.2 with the 3p gains (c2, c3) = (0.4, 4)
     full = sliding_poles_4x4(0.4, 4.0, 0.2)
     assert np.max(full.real) == pytest.approx(0.53, abs=0.05)
     assert np.max(c_poles(0.4, 4.0, 0.2).real) == pytest.approx(0.53, abs=0.05)
     for c2, c3 in [(1, 5), (2, 8), (0.4, 4), (3, 8)]:
         for c4 in [0.05, 0.2, 1.0, 3.0]:
             assert np.max(sliding_poles_4x4(c2, c3, c4).real) > 0
-    # the two stable examples quoted in model.md
+    # the two stable examples quoted in docs/model.md §2.5
     assert np.max(sliding_poles_4x4(2, 8, -5).real) == pytest.approx(-3.5, abs=0.05)
     assert np.max(sliding_poles_4x4(1, 5, -2).real) == pytest.approx(-1.77, abs=0.05)
 

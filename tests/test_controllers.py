@@ -1,4 +1,4 @@
-"""The six inner x outer combinations (model.md 2): outer D, inner S and P,
+"""The six inner x outer combinations (docs/model.md §2): outer D, inner S and P,
 checked against hand computations in Python, their selection and parameter
 rules, and a closed-loop run of each combination on each path."""
 import math
@@ -120,7 +120,7 @@ def test_outer_d_speed_law_by_hand():
     ex = (xr - x) * math.cos(d) + (yr - y) * math.sin(d)
     ey = -(xr - x) * math.sin(d) + (yr - y) * math.cos(d)
     ed = dr - d
-    # D ignores lambda1 and the w e_y term (model.md 2.2)
+    # D ignores lambda1 and the w e_y term (docs/model.md §2.2)
     assert out.v_d_mps == pytest.approx(vr * math.cos(ed) + l2 * ex, rel=1e-5)
     assert out.w_d_radps == pytest.approx(wr + 2 * l3 * vr * ey * math.cos(ed / 2) + l4 * math.sin(ed / 2),
                                           rel=1e-5)
@@ -161,7 +161,7 @@ def test_d_equals_b_when_lambda1_and_w_ey_are_zero():
 # ------------------------------------------------------------------ inner S
 
 def s_reference(c, est, vf, dvf, wf, dwf, e_s, e_psi):
-    """model.md 2.5 in the brief's form: tau_w = [c1 e_w + w_d' - f1 + K1 sat(s1/phi1)]/g1,
+    """docs/model.md §2.5 in the brief's form: tau_w = [c1 e_w + w_d' - f1 + K1 sat(s1/phi1)]/g1,
     tau_v = [c4 (c2 e_v + v_d' - f2) + c3 theta' + f3 + K2 sat(s2/phi2)]/(c4 g2 - g3)."""
     th, thd, w, v = est["theta_rad"], est["theta_rate_radps"], est["w_radps"], est["v_mps"]
     f1, f2, f3, g1, g2, g3 = ref_terms(th, thd, w)

@@ -554,7 +554,7 @@ def _est_from(plant, est):
 def push_circle(J, tau_max, aw=1, t_push=10.0, T=25.0):
     """Track the circle; at t_push a forward impulse J (N s) at the body's CoM:
     the generalised impulse (J, J l cos theta) on (x, theta) through the planar
-    mass matrix [[Q, m l cos], [m l cos, P]] (model.md 1.2)."""
+    mass matrix [[Q, m l cos], [m l cos, P]] (docs/model.md §1.3)."""
     ctl = _ctl(outer_aw=aw, tau_wheel_max_nm=tau_max)
     tcfg = ffi.new("twip_traj_cfg_t *", lib.twip_traj_cfg_default)
     tcfg.type = lib.TWIP_TRAJ_CIRCLE

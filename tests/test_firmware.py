@@ -102,7 +102,7 @@ def test_balance_pushes_back_against_tilt():
     fw.set_mode("BALANCE")
     out = feed(fw, tilted(0.1), 1)
     # leaning forward: the wheels must drive forward (positive torque on both wheels
-    # pushes the body back by reaction, model.md 1.3: the body feels -tau_v)
+    # pushes the body back by reaction, docs/model.md §1.3: the body feels -tau_v)
     assert out.tau_left_nm > 0 and out.tau_right_nm > 0
     assert out.flags & lib.TWIP_FLAG_ARMED
 

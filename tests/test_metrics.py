@@ -19,7 +19,7 @@ def test_kanayama_hand_cases():
     # heading +90 deg: a reference 1 m along +X is 1 m to the vehicle's right
     ex, ey, ed = M.kanayama_errors(0.0, 0.0, math.pi / 2, 1.0, 0.0, math.pi / 2)
     assert (ex, ey, ed) == pytest.approx((0.0, -1.0, 0.0), abs=1e-12)
-    # circle start of model.md 3: (1.3, -0.3), delta0 = 2pi/3, ref (1, 0), pi/2
+    # circle start of docs/model.md §3: (1.3, -0.3), delta0 = 2pi/3, ref (1, 0), pi/2
     ex, ey, ed = M.kanayama_errors(1.3, -0.3, 2 * math.pi / 3, 1.0, 0.0, math.pi / 2)
     c, s = math.cos(2 * math.pi / 3), math.sin(2 * math.pi / 3)
     assert ex == pytest.approx(-0.3 * c + 0.3 * s, abs=1e-12)

@@ -1,4 +1,4 @@
-"""Tests of the nonlinear plant (hil_sim/plant.py) against model.md 1.3."""
+"""Tests of the nonlinear plant (hil_sim/plant.py) against docs/model.md §1.3."""
 import math
 import random
 
@@ -22,7 +22,7 @@ def test_table1_defaults():
 
 
 def test_model_md_check_values_at_upright():
-    # printed precision of model.md: P=0.0230, Q=2.0996, alpha=0.004307,
+    # printed precision of docs/model.md §1.3: P=0.0230, Q=2.0996, alpha=0.004307,
     # beta=0.008291, g1=986.9, g2=93.47, g3=-856.3
     assert round(P0.P, 4) == 0.0230
     assert round(P0.Q, 4) == 2.0996
@@ -75,9 +75,9 @@ def _random_state(rng):
 def _lagrange_mass_matrix_accelerations(p, state, tau_l, tau_r):
     """Independent derivation: Lagrange's equations in q = [phi_l, phi_r, theta].
 
-    The kinetic energy is built body by body (not from model.md's T formula):
+    The kinetic energy is built body by body (not from the T formula of docs/model.md §1.3):
     body CoM velocity from its position, body rotation, wheel translation and
-    spin. The yaw inertia is the one model.md codes (alpha), which is the
+    spin. The yaw inertia is the one docs/model.md §1.2 codes (alpha), which is the
     physical wheel term 2 D^2 (M_w + J_w/r^2) minus D^2 J_w / r^2; that
     documented correction is added explicitly. The mass matrix M(theta) is
     extracted from T by polarisation, dM/dtheta by a central difference, and

@@ -11,8 +11,8 @@ from pytwip import plots
 
 def _closed_loop_log(t_end=20.0, dt=0.01, lam=(1.0, 1.0, 20.0, 5.0), t_pre=0.5,
                      diverge_at=None):
-    """Kinematic unicycle on the circle of model.md 3 driven by the D outer law
-    (model.md 2.2), with a decaying synthetic tilt; enough to exercise the plots."""
+    """Kinematic unicycle on the circle of docs/model.md §3 driven by the D outer law
+    (docs/model.md §2.2), with a decaying synthetic tilt; enough to exercise the plots."""
     _, l2, l3, l4 = lam
     w_r, v_r = 0.5, 0.5
     n_pre = int(round(t_pre / dt))

@@ -1,7 +1,7 @@
 """Closed loop through the whole firmware (sensing, estimation, 2S-B) against
 the simulated vehicle in the paper profile — the targets of issue 2.
 
-Settling times follow model.md §4 (last time outside ±max(2 % of |s(0)|,
+Settling times follow docs/model.md §4 (last time outside ±max(2 % of |s(0)|,
 0.01 rad / 0.01 m)). The hexagon's 60° heading jumps kick the tilt out of that
 band at every vertex, so for it the release transient (before the first
 vertex) is what the paper's 2.3 s is compared with; the vertices are tested

@@ -1,4 +1,4 @@
-"""Tests of firmware/src/trajectory.c (model.md section 3)."""
+"""Tests of firmware/src/trajectory.c (docs/model.md §3)."""
 import math
 
 import numpy as np

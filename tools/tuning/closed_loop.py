@@ -1,7 +1,7 @@
 """Closed-loop harness for tuning the 2S-B controller against hil_sim.plant.
 
 Plant RK4 at 1 kHz, controller (C firmware through cffi) at 200 Hz fed the
-TRUE state (delta wrapped), start pose of model.md 3 with theta0 = 0.2 rad,
+TRUE state (delta wrapped), start pose of docs/model.md §3 with theta0 = 0.2 rad,
 zero rates, trajectory time t = 0 at release.
 
     PYTHONPATH=. python tools/tuning/closed_loop.py          # report defaults

@@ -7,7 +7,7 @@ lean limit; this script runs the final grid that picked the defaults and then
 prints the metrics of the defaults on the three trajectories.
 
 Closed loop: hil_sim.plant RK4 at 1 kHz, firmware controller at 200 Hz fed
-the true state, start pose of model.md 3, theta0 = 0.2 rad, zero rates.
+the true state, start pose of docs/model.md §3, theta0 = 0.2 rad, zero rates.
 Settling: last time outside +-max(2 % of |initial|, 0.01 rad / 0.01 m).
 
     PYTHONPATH=. python tools/tuning/tune_2sb.py [--grid]

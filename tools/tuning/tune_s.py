@@ -1,7 +1,7 @@
 """Grid search of the S inner loop's reaching gains and boundary layers.
 
 The surfaces c1..c4 are the 2S ones (system defaults, twip_cfg_defaults());
-only K1, K2 (model.md 2.5; 3p ranges K1 5-20, K2 21-30) and the
+only K1, K2 (docs/model.md §2.5; 3p ranges K1 5-20, K2 21-30) and the
 boundary-layer widths phi1 = phi2 = phi are searched. Each candidate runs
 the full SIL (``run_sil``, paper profile, no link) on the circle (30 s) and
 the hexagon (48 s), controller S-B. Cost (smaller is better):

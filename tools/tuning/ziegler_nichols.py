@@ -1,4 +1,4 @@
-"""Ziegler-Nichols tuning of the P inner loop (model.md 2.4), as the paper did.
+"""Ziegler-Nichols tuning of the P inner loop (docs/model.md §2.4), as the paper did.
 
 The loop is closed the way every SIL run closes it (``hil_sim.runner.run_sil``:
 the C firmware through ``pytwip.Firmware`` at 200 Hz, its own attitude filter,
