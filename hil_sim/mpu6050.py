@@ -4,8 +4,8 @@ The firmware talks to it through ``i2c_write`` / ``i2c_read`` exactly as to the
 real part; the simulation feeds it the physical specific force and angular
 rate at the mount point (body axes, ``hil_sim.sensors.specific_force_body`` /
 ``body_angular_velocity``) through ``update``. Numbers are from
-``shared/reference/sensors-and-platform.md`` §1 (datasheet PS-MPU-6000A rev 3.4,
-register map RM-MPU-6000A rev 4.2)::
+the InvenSense datasheet PS-MPU-6000A rev 3.4 and the
+register map RM-MPU-6000A rev 4.2::
 
     dev = Mpu6050Device(seed=0)                     # one simulated unit
     dev.i2c_write(0x6B, b"\\x01")                    # wake, PLL on gyro X

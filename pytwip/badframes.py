@@ -1,7 +1,7 @@
 """MAVLink 2 frames for the link's security tests, the fuzz corpus and the
 differential check (docs/security.md): valid frames of every message the
 firmware handles, signed and unsigned, and one input per known bug class of
-MAVLink parsers (``../shared/reference/anchors.md`` §4).
+MAVLink parsers (the classes are listed in docs/security.md).
 
 Frames are built byte by byte (:func:`raw_frame`) so that a test controls every
 field — length, incompat flags, CRC, signature, timestamp — and, for well-formed
