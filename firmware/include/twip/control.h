@@ -121,7 +121,7 @@
  * w_filter_hz); the inner loop tracks the filtered commands and uses the
  * filter's own derivative state as v_d', w_d' (a filtered derivative that is
  * consistent with the tracked signal and continuous at command steps). On the
- * first tick after init/reset the filter starts at the command with zero
+ * first tick after init/reset the filter starts at the measured v (w) with zero
  * derivative.
  *
  * Torques: tau_v, tau_w -> wheels tau_l = (tau_v - tau_w)/2,
