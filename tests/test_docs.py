@@ -467,3 +467,46 @@ def test_readme_sil_command_runs_and_does_not_diverge(cmd, tmp_path):
         f"{cmd}: diverged at {summary['diverged_at_s']} s ({summary['diverged_reason']})")
     assert summary["t_end_s"] >= 2.9
     assert math.isfinite(summary["max_abs_tilt_rad"])
+
+
+def test_readme_world_and_firmware_figures_match_the_code():
+    from hil_sim import runner, world
+    from pytwip.firmware import Firmware
+
+    text = " ".join(readme().split())              # line breaks do not matter
+    params = {e["name"]: e for e in Firmware().param_table()}
+    u, a, e = world.UwbConfig(), world.ActuatorConfig(), world.EncoderConfig()
+    claims = {
+        f"each anchor ranges at {u.rate_hz:g} Hz": True,
+        f"noise σ {u.sigma_m:g} m": True,
+        f"bias U(−{u.bias_max_m:g}, {u.bias_max_m:g}) m": True,
+        f"{u.sig_bias_m:g}·log10(d / {u.sig_ref_m:g} m)": True,
+        f"enter with p {u.nlos_p:g} per range, mean {u.nlos_len:g} ranges, "
+        f"extra path Exp(mean {u.nlos_mean_m:g} m)": True,
+        f"gross outliers ({u.outlier_p * 100:g} %, U(±{u.outlier_m:g} m)); "
+        f"dropouts ({u.dropout_p * 100:g} %)": True,
+        f"`ODO_CPR` ({params['ODO_CPR']['default']:g})": True,
+        f"`CTRL_TAU_MAX` ({params['CTRL_TAU_MAX']['default']:g} N·m": True,
+        f"motor lag of {a.lag_s * 1000:g} ms": True,
+        f"`enc.glitch_counts` ({e.glitch_counts})": True,
+        f"`CAL_TIME_S` + {runner.CAL_MARGIN_S:g} s": True,
+        f"within {runner.RELEASE_TIMEOUT_S:g} s of simulated time": True,
+        f"({params['SYS_RATE_HZ']['default']:g} Hz default, {params['SYS_RATE_HZ']['min']:g}–"
+        f"{params['SYS_RATE_HZ']['max']:g} Hz)": True,
+    }
+    assert a.delay_ticks == 1 and "one control tick of computation delay" in text
+    missing = [c for c in claims if c not in text]
+    assert not missing, f"README states other figures than the code: {missing}"
+
+
+def test_link_md_parameter_stream_time():
+    from pytwip.firmware import Firmware
+
+    table = Firmware().param_table()
+    hz = next(e["default"] for e in table if e["name"] == "LINK_PARAM_HZ")
+    text = (ROOT / "docs" / "link.md").read_text(encoding="utf-8")
+    m = re.search(r"default (\d+) Hz; the table's (\d+) entries take (\d+(?:\.\d+)?) s", text)
+    assert m, "docs/link.md states how long the parameter stream takes"
+    assert float(m.group(1)) == hz
+    assert int(m.group(2)) == len(table)
+    assert float(m.group(3)) == pytest.approx(len(table) / hz, abs=0.05)
