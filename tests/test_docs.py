@@ -115,11 +115,13 @@ def test_model_md_exists_and_has_numbered_sections():
 
 #: any mention of model.md; group "pre" is what stands right before it
 MENTION = re.compile(r"(?P<pre>[\w./-]*)model\.md")
-#: a citation of docs/model.md with one or more section numbers after it
+#: a citation of docs/model.md with one or more section numbers after it: "§2.5" (or, in
+#: the ASCII C sources, "section 2.5"), lists as "§1.3, §2"
+_SEC = r"(?:§|section\s)\s*\d+(?:\.\d+)*"
 CITATION = re.compile(
-    r"docs/model\.md[`'s)]*\s*(?:,\s*)?(?P<secs>§\s*\d+(?:\.\d+)*(?:\s*(?:,|and|\+)\s*§\s*\d+(?:\.\d+)*)*)")
-#: a section number given without the section sign ("model.md 1.3", "model.md section 2")
-BARE_NUMBER = re.compile(r"docs/model\.md[`'s)]*\s+(?:section\s+|sections\s+)?\d")
+    r"docs/model\.md[`'s)]*\s*(?:,\s*)?(?P<secs>" + _SEC + r"(?:\s*(?:,|and|\+)\s*" + _SEC + r")*)")
+#: a section number given without "§" or "section" ("model.md 1.3")
+BARE_NUMBER = re.compile(r"docs/model\.md[`'s)]*\s+(?:sections\s+)?\d")
 
 
 def citations():
@@ -131,7 +133,7 @@ def citations():
         text = p.read_text(encoding="utf-8")
         for m in CITATION.finditer(text):
             line = text.count("\n", 0, m.start()) + 1
-            for num in re.findall(r"§\s*(\d+(?:\.\d+)*)", m.group("secs")):
+            for num in re.findall(r"(?:§|section\s)\s*(\d+(?:\.\d+)*)", m.group("secs")):
                 out.append((rel(p), line, num))
     return out
 
@@ -155,7 +157,7 @@ def test_no_section_number_without_section_sign():
         text = p.read_text(encoding="utf-8")
         for m in BARE_NUMBER.finditer(text):
             bad.append(f"{rel(p)}:{text.count(chr(10), 0, m.start()) + 1}: {m.group(0)!r}")
-    assert not bad, "write 'docs/model.md §N.M':\n" + "\n".join(bad)
+    assert not bad, "write 'docs/model.md §N.M' (or 'section N.M'):\n" + "\n".join(bad)
 
 
 def test_every_citation_resolves_to_a_heading():

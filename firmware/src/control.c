@@ -123,7 +123,7 @@ static consts_t make_consts(const twip_plant_params_t *p)
   return k;
 }
 
-/* f/g terms of docs/model.md §1.3. */
+/* f/g terms of docs/model.md section 1.3. */
 static void terms(const consts_t *k, const twip_plant_params_t *p, float th, float thd, float w,
                   twip_model_terms_t *o)
 {
@@ -256,7 +256,7 @@ static twip_status_t validate_cfg(const twip_control_cfg_t *c)
       !(c->c3 > 0.0f) || c->c3 > 1000.0f) {
     return TWIP_ERR_RANGE;
   }
-  /* c4 > 0 is unstable (docs/model.md §2.5); c4 = 0 decouples speed from s2 */
+  /* c4 > 0 is unstable (docs/model.md section 2.5); c4 = 0 decouples speed from s2 */
   if (!(c->c4 < 0.0f) || c->c4 < -1000.0f) {
     return TWIP_ERR_RANGE;
   }
@@ -757,7 +757,7 @@ twip_status_t twip_control_step_track(twip_control_t *ctx, const twip_state_t *e
   const twip_control_cfg_t *c = &n.cfg;
   const bool first = n.have_prev == 0;
 
-  /* Kanayama errors (docs/model.md §2.1) */
+  /* Kanayama errors (docs/model.md section 2.1) */
   const float cd = cosf(est->delta_rad);
   const float sd = sinf(est->delta_rad);
   const float dx = ref->x_m - est->x_m;
@@ -780,7 +780,7 @@ twip_status_t twip_control_step_track(twip_control_t *ctx, const twip_state_t *e
 
   float v_d;
   if (c->outer == TWIP_OUTER_D) {
-    /* D speed law (docs/model.md §2.2): the Lyapunov law, lambda1 = 0 case of B */
+    /* D speed law (docs/model.md section 2.2): the Lyapunov law, lambda1 = 0 case of B */
     v_d = clampf(v_r * cosf(e_d) + c->lambda2 * e_x, -c->v_d_max_mps, c->v_d_max_mps);
   } else {
     /* B speed law, derived from z = e_x - l1 tanh(w) e_y, z' = -l2 z (control.h) */

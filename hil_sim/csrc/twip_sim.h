@@ -11,7 +11,7 @@ enum {
 };
 
 /**
- * Advance n plants (docs/model.md §1.3, hil_sim.plant.Plant's equations and RK4,
+ * Advance n plants (docs/model.md section 1.3, hil_sim.plant.Plant's equations and RK4,
  * the same operations in the same order) by `substeps` RK4 steps of h seconds.
  * state: 9 x n row-major (x, y, delta, v, w, theta, theta_rate, phi_l, phi_r).
  * cmd: 2 x n, the torque command per wheel held over the tick; y_act: 2 x n,

@@ -3,7 +3,7 @@
  * @brief Complementary filter for the body tilt theta, its rate and the
  *        heading (yaw) rate, from one MPU-6050 sample per control tick.
  *
- * Per update (dt = cfg.dt_s, K = tau/(tau + dt), docs/model.md §6):
+ * Per update (dt = cfg.dt_s, K = tau/(tau + dt), docs/model.md section 6):
  *   gyro  = sample gyro - gyro bias                  (bias: calibration hook)
  *   theta_rate  = gyro_y                             (pitch rate, body y)
  *   theta_ddot  = (theta_rate - previous theta_rate)/dt   (0 on the first update)

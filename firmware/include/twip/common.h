@@ -58,7 +58,7 @@ typedef struct {
   float dw_radps2;     /**< d(omega_r)/dt */
 } twip_ref_t;
 
-/** Physical parameters of the vehicle (docs/model.md §1.2). */
+/** Physical parameters of the vehicle (docs/model.md section 1.2). */
 typedef struct {
   float m_kg;          /**< body mass m */
   float mw_kg;         /**< mass of each wheel M_w */
@@ -71,7 +71,7 @@ typedef struct {
   float g_mps2;        /**< gravity g */
 } twip_plant_params_t;
 
-/** Table 1 of the paper (docs/model.md §1.2), as an initializer, so every const
+/** Table 1 of the paper (docs/model.md section 1.2), as an initializer, so every const
  *  default config that embeds the model uses the one set of numbers (C does
  *  not allow one const object to initialise another). */
 #define TWIP_PLANT_PARAMS_TABLE1                                              \
@@ -81,7 +81,7 @@ typedef struct {
     .d_m = 0.17f, .g_mps2 = 9.8f                                              \
   }
 
-/** Table 1 of the paper (docs/model.md §1.2). */
+/** Table 1 of the paper (docs/model.md section 1.2). */
 extern const twip_plant_params_t twip_plant_params_default;
 
 /** Wrap an angle to (-pi, pi]. Non-finite input is returned unchanged. */

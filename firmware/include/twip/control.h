@@ -1,10 +1,10 @@
 /**
  * @file control.h
- * @brief Dual-loop trajectory controller (docs/model.md §2): an outer
+ * @brief Dual-loop trajectory controller (docs/model.md section 2): an outer
  *        kinematic loop (reference + pose -> v_d, omega_d) and an inner
  *        dynamic loop (balance theta and track v_d, omega_d -> wheel torques).
  *
- * Six combinations inner x outer (docs/model.md §2): inner TWIP_INNER_P (PID),
+ * Six combinations inner x outer (docs/model.md section 2): inner TWIP_INNER_P (PID),
  * TWIP_INNER_S (sliding mode with a boundary-layer reaching term, 2.5) or
  * TWIP_INNER_2S (robust adaptive second-order sliding mode, 2.5 + 2.6);
  * outer TWIP_OUTER_D (direct Lyapunov law, 2.2) or TWIP_OUTER_B
@@ -20,7 +20,7 @@
  * (lambda1 = 0, b_w_ey_gain = 0) the two laws coincide exactly, so every -D
  * run with default gains equals the -B run.
  *
- * Outer B. Kanayama body-frame errors (docs/model.md §2.1)
+ * Outer B. Kanayama body-frame errors (docs/model.md section 2.1)
  *     e_x = (x_r - x) cos d + (y_r - y) sin d,  e_y = -(x_r - x) sin d + (y_r - y) cos d,
  *     e_d = wrap(d_r - d),
  * with the error kinematics  e_x' = w e_y - v + v_r cos e_d,
@@ -44,7 +44,7 @@
  * prefilter (the inner loop makes w follow it; the true w' is not measured).
  * v_d is clamped to +-v_d_max_mps and w_d to +-w_d_max_radps.
  *
- * Inner 2S. Surfaces (docs/model.md §2.5)
+ * Inner 2S. Surfaces (docs/model.md section 2.5)
  *     s1 = c1 e_psi + e_w,          e_w = w_d - w,  e_psi = int e_w dt
  *     s2 = c4 (c2 e_s + e_v) + c3 theta + theta_rate,  e_v = v_d - v, e_s = int e_v dt
  * (s1 uses the integral of the yaw-rate error, not the outer loop's heading
@@ -64,7 +64,7 @@
  *     k1' = varpi sqrt(gamma/2) sgn(|s| - mu) if k1 > k1_min, else eta;
  *     k1 clamped to [k1_min, k1_max], |z| <= z_max.
  * c4 must be negative (c4 > 0 gives a right-half-plane pole of the sliding
- * dynamics, docs/model.md §2.5); init also refuses surface gains whose linearised
+ * dynamics, docs/model.md section 2.5); init also refuses surface gains whose linearised
  * sliding dynamics are not Hurwitz, and c4 so negative that b2 could vanish
  * for |theta| <= pi/2.
  *
@@ -82,7 +82,7 @@
  * (tools/tuning/tune_s.py, full SIL, paper profile; costs 3.86-5.09: the
  * layer width matters most, thinner settles faster; K1, K2 hardly matter).
  *
- * Inner P (docs/model.md §2.4), a cascade: the speed PI commands a lean,
+ * Inner P (docs/model.md section 2.4), a cascade: the speed PI commands a lean,
  *     theta_ref = clamp(VKP e_v + VKI e_s, +-theta_cmd_max_rad),
  * the tilt PID tracks it with the derivative on the measured tilt rate,
  *     tau_v = Kp (theta - theta_ref) + Ki int (theta - theta_ref) dt + Kd theta_rate,
@@ -154,7 +154,7 @@ typedef enum { TWIP_INNER_P = 0, TWIP_INNER_S = 1, TWIP_INNER_2S = 2 } twip_inne
 /** Outer loop type: D (direct Lyapunov), B (backstepping). */
 typedef enum { TWIP_OUTER_D = 0, TWIP_OUTER_B = 1 } twip_outer_type_t;
 
-/** Adaptive super-twisting gains of one channel (docs/model.md §2.6). With s in
+/** Adaptive super-twisting gains of one channel (docs/model.md section 2.6). With s in
  *  rad/s: k1 in (rad/s^2)/(rad/s)^1/2, k2 and k4 in 1/s and 1/s^2, k3 = 2 eps k1,
  *  varpi sqrt(gamma/2) and eta are rates of k1 per second, mu in rad/s. */
 typedef struct {
@@ -176,7 +176,7 @@ typedef struct {
   twip_inner_type_t inner;      /**< TWIP_INNER_P, _S or _2S (default 2S) */
   twip_outer_type_t outer;      /**< TWIP_OUTER_D or _B (default B) */
   float dt_s;                   /**< control period, (0, 0.1] s; default 0.005 */
-  twip_plant_params_t plant;    /**< model parameters (f/g terms of docs/model.md §1.3) */
+  twip_plant_params_t plant;    /**< model parameters (f/g terms of docs/model.md section 1.3) */
   float lambda1;                /**< outer B: tanh(w) coupling, [0, 100] */
   float lambda2;                /**< outer: e_x gain, (0, 100] 1/s */
   float lambda3;                /**< outer: e_y gain, (0, 1000] 1/m^2 */
@@ -272,7 +272,7 @@ typedef struct {
                                    PI output; S, 2S -(clamped speed part of s2)/c3 */
 } twip_control_out_t;
 
-/** The f/g terms of docs/model.md §1.3 at a state (omega' = f1 + g1 tau_w,
+/** The f/g terms of docs/model.md section 1.3 at a state (omega' = f1 + g1 tau_w,
  *  v' = f2 + g2 tau_v, theta'' = f3 + g3 tau_v). */
 typedef struct {
   float f1_radps2, f2_mps2, f3_radps2;
@@ -311,7 +311,7 @@ twip_status_t twip_control_model_terms(const twip_plant_params_t *plant, float t
 
 /** Characteristic polynomial s^3 + a2 s^2 + a1 s + a0 of the linearised
  *  sliding dynamics of (e_s, v, theta) on s2 = 0 (upright, v_d = 0, equivalent
- *  control; docs/model.md §2.5). The full closed loop with a linear reaching term
+ *  control; docs/model.md section 2.5). The full closed loop with a linear reaching term
  *  s2' = -K s2 has these three poles plus -K. Errors: NULL, NAN, RANGE. */
 twip_status_t twip_control_sliding_charpoly(const twip_plant_params_t *plant, float c2, float c3,
                                             float c4, float *a2, float *a1, float *a0);

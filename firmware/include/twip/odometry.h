@@ -4,7 +4,7 @@
  *        acceleration dv/dt and a dead-reckoned pose.
  *
  * The encoders sit on the motor shafts, so they measure each wheel's angle
- * RELATIVE TO THE BODY, phi_rel = phi - theta (docs/model.md §1.4). Their raw values
+ * RELATIVE TO THE BODY, phi_rel = phi - theta (docs/model.md section 1.4). Their raw values
  * are 16-bit hardware counters that wrap; both count up when the wheel turns
  * forward relative to the body (sign_left/sign_right = -1 flips reversed
  * wiring).

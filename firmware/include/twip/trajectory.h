@@ -1,6 +1,6 @@
 /**
  * @file trajectory.h
- * @brief Reference trajectories of docs/model.md §3 (circle, trifolium,
+ * @brief Reference trajectories of docs/model.md section 3 (circle, trifolium,
  *        hexagon), evaluated analytically at a time t.
  *
  * Every evaluation returns position, heading (wrapped to (-pi, pi]), speed
@@ -107,7 +107,7 @@ typedef struct {
 } twip_traj_t;
 
 /** Default: the paper's circle (R = 1 m, 0.5 m/s) with the other shapes'
- *  defaults of docs/model.md §3 filled in. */
+ *  defaults of docs/model.md section 3 filled in. */
 extern const twip_traj_cfg_t twip_traj_cfg_default;
 
 /** Validate cfg and set up traj. Errors: NULL, NAN (non-finite field),
@@ -132,7 +132,7 @@ twip_status_t twip_traj_eval(const twip_traj_t *traj, float t_s, twip_ref_t *out
  *  hexagon 6 R / v, path n_seg x seg_s. Errors: NULL, STATE. */
 twip_status_t twip_traj_period(const twip_traj_t *traj, float *period_s);
 
-/** Start pose of docs/model.md §3 (the vehicle's pose at release), defined
+/** Start pose of docs/model.md section 3 (the vehicle's pose at release), defined
  *  relative to the reference point at t = 0 so that it equals the paper's
  *  values for the default sizes:
  *  - circle: (R + 0.3, -0.3), delta = 2 pi / 3        -> (1.3, -0.3) [3p]

@@ -5,7 +5,7 @@
  * Solver (twip_uwb_solve, pure):
  *  1. The used anchors (use_mask bits 0..3) are shifted to their centroid
  *     (float32 precision). The first used anchor's squared-range equation is
- *     subtracted from the others (docs/model.md §6):
+ *     subtracted from the others (docs/model.md section 6):
  *        2 (a_i - a_0)^T p = d_0^2 - d_i^2 + |a_i|^2 - |a_0|^2
  *     and the normal equations (A^T A) p = A^T b are solved (Cramer).
  *     In 2-D the tag height h is known and d_i^2 is replaced by the horizontal
