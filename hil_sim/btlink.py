@@ -25,7 +25,7 @@ Kinds
     No delay, infinite bandwidth, no faults: bytes written at t are readable at t.
 
 ``spp`` -- Bluetooth Classic Serial Port Profile, HC-05/HC-06 class module
-    (figures from sensors-and-platform.md section 8.1):
+    (figures from the sources cited inline below):
 
     * **Throughput.** One bottleneck per direction at
       ``min(baud / bits_per_byte, radio_Bps)``. The module's TTL UART runs

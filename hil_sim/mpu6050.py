@@ -156,7 +156,7 @@ WRITABLE_REGISTERS = frozenset(
 # FIFO_R_W (0x74) feeds the FIFO, which is not modelled: writes are dropped.
 
 #: DLPF_CFG -> (accel BW Hz, accel delay s, gyro BW Hz, gyro delay s, gyro output rate Hz)
-#: (RM CONFIG table, sensors-and-platform.md §1.4); 7 is reserved and behaves as 0.
+#: (register map RM-MPU-6000A, CONFIG table); 7 is reserved and behaves as 0.
 DLPF_TABLE = {
     0: (260.0, 0.0e-3, 256.0, 0.98e-3, 8000.0),
     1: (184.0, 2.0e-3, 188.0, 1.9e-3, 1000.0),

@@ -63,7 +63,7 @@ def _check_cfg(cfg) -> None:
 
 @dataclass(frozen=True)
 class UwbConfig:
-    """Realistic two-way-ranging UWB (sensors-and-platform.md 2.1-2.2)."""
+    """Realistic two-way-ranging UWB (DW1000-class: the figures below and their sources)."""
 
     rate_hz: float = 10.0          #: ranges per anchor per second
     sigma_m: float = 0.1           #: white range noise (DW1000 "10 cm")
@@ -112,10 +112,10 @@ class ActuatorConfig:
     """Per-wheel torque limit, first-order motor lag, computation delay.
 
     tau_max_nm 0 means the firmware's CTRL_TAU_MAX (0.8 N m: about 60 % of the
-    1.37 N m stall of a Pololu 37D 30:1 gearmotor, sensors-and-platform.md 3.4).
+    1.37 N m stall of a Pololu 37D 30:1 gearmotor, pololu.com product 1442).
     lag_s 10 ms: the torque (current) of an iron-core gearmotor driven by a
     voltage-mode H-bridge rises with the electrical time constant plus the
-    driver's current filtering; 5-20 ms covers small TWIP drives (3.4).
+    driver's current filtering; 5-20 ms covers small TWIP drives.
     delay_ticks 1: the torque computed at tick k reaches the motors at k + 1.
     """
 

@@ -512,3 +512,27 @@ def test_link_md_parameter_stream_time():
     assert float(m.group(1)) == hz
     assert int(m.group(2)) == len(table)
     assert float(m.group(3)) == pytest.approx(len(table) / hz, abs=0.05)
+
+
+#: .md files the tools write (named in the docs as outputs, not as references)
+OUTPUT_MD = {"table.md"}
+
+
+def test_every_markdown_file_the_prose_names_is_in_the_repository():
+    """The project stands alone: a comment, docstring or document that names a .md
+    file names one of the repository's (or an output the tools write)."""
+    # a file name (not a pattern such as ``<stem>_discussion.md``)
+    name = re.compile(r"(?<![\w.<>-])((?:[\w.-]+/)*[A-Za-z0-9][\w-]*\.md)\b")
+    bad = []
+    for p in product_files():
+        prose = {".c": _prose_c, ".h": _prose_c, ".py": _prose_py}.get(p.suffix)
+        text = p.read_text(encoding="utf-8")
+        chunks = prose(text) if prose else ([text] if p.suffix == ".md" else [])
+        for chunk in chunks:
+            for m in name.finditer(chunk):
+                ref = m.group(1)
+                if Path(ref).name in OUTPUT_MD:
+                    continue
+                if not any((base / ref).is_file() for base in (ROOT, ROOT / "docs", p.parent)):
+                    bad.append(f"{rel(p)}: {ref}")
+    assert not bad, "names of files that are not in the repository:\n" + "\n".join(sorted(set(bad)))

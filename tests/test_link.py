@@ -784,7 +784,7 @@ def test_library_builds_without_the_link(tmp_path):
     assert "TWIP_LINK:BOOL=OFF" in cache
 
 
-# ---- robustness against arbitrary input (structure-aware, anchors.md §4) -------------------
+# ---- robustness against arbitrary input (structure-aware, docs/security.md) -------------------
 from hypothesis import HealthCheck, given, settings, strategies as hst
 
 HANDLED_IDS = (0, 11, 20, 21, 23, 69, 75, 76)

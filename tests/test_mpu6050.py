@@ -1,7 +1,7 @@
 """The register-level MPU-6050 device model (hil_sim/mpu6050.py).
 
-Expected numbers are typed in from sensors-and-platform.md §1 (datasheet /
-register map) or computed by hand here, not taken from the module's tables.
+Expected numbers are typed in from the datasheet PS-MPU-6000A / the register map
+RM-MPU-6000A or computed by hand here, not taken from the module's tables.
 """
 import math
 import random
@@ -213,7 +213,7 @@ def test_temperature_register():
 @pytest.mark.parametrize("cfg", [0, 2, 3, 4])
 def test_noise_sigma_after_the_dlpf_matches_the_density(cfg):
     """sigma = ND sqrt(pi/2 BW): gyro 0.005 deg/s/rtHz, accel 400 ug/rtHz
-    (DLPF 3: 0.041 deg/s and 3.2 mg, sensors-and-platform.md 1.5)."""
+    (DLPF 3, 44 Hz: 0.041 deg/s and 3.2 mg)."""
     dev = booted(seed=21, dlpf_cfg=cfg, accel_fs_sel=0, gyro_fs_sel=0)
     n = 30000
     rows = np.empty((n, 7))
