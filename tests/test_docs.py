@@ -230,8 +230,15 @@ def test_model_md_sliding_poles_match_the_firmware():
     assert f"+{slowest(0.4, 4.0, 0.2):.2f} rad/s" in text
     assert f"−{-slowest(2.0, 8.0, -5.0):.1f} ± " in text
     assert f"−{-slowest(1.0, 5.0, -2.0):.2f} rad/s" in text
-    cfg = lib.twip_control_cfg_default
-    assert f"defaults ({cfg.c2:g}, {cfg.c3:g}, {cfg.c4:g})".replace("-", "−") in text
+    cfg = lib.twip_control_cfg_default             # the module's standalone defaults
+    assert (f"defaults ({cfg.c2:g}, {cfg.c3:g}, {cfg.c4:g}) give "
+            f"−{-slowest(cfg.c2, cfg.c3, cfg.c4):.2f}".replace("-", "−")
+            in text.replace("\n", " "))
+    from pytwip.firmware import Firmware               # the firmware's defaults
+    fw = {e["name"]: e["default"] for e in Firmware().param_table()}
+    c2, c3, c4 = (round(fw[k], 4) for k in ("CTRL_C2", "CTRL_C3", "CTRL_C4"))
+    assert (f"firmware's defaults ({c2:g}, {c3:g}, {c4:g}) give −{-slowest(c2, c3, c4):.2f}"
+            .replace("-", "−") in text.replace("\n", " "))
 
 
 # ------------------------------------------------------------------ tags
@@ -536,3 +543,25 @@ def test_every_markdown_file_the_prose_names_is_in_the_repository():
                 if not any((base / ref).is_file() for base in (ROOT, ROOT / "docs", p.parent)):
                     bad.append(f"{rel(p)}: {ref}")
     assert not bad, "names of files that are not in the repository:\n" + "\n".join(sorted(set(bad)))
+
+
+def test_model_md_parameter_defaults_are_the_firmwares():
+    """Every "`NAME` = value" of docs/model.md (§0.3) is the firmware's default."""
+    from pytwip.firmware import Firmware
+
+    table = {e["name"]: e["default"] for e in Firmware().param_table()}
+    pin = re.compile(r"`([A-Z][A-Z0-9_]{2,})` = (−?\d+(?:\.\d+)?)")
+    seen, bad = 0, []
+    for m in pin.finditer(model_text()):
+        name, txt = m.group(1), m.group(2).replace("−", "-")
+        if name not in table:
+            bad.append(f"{name}: not a firmware parameter")
+            continue
+        seen += 1
+        decimals = len(txt.split(".")[1]) if "." in txt else 0
+        tol = 0.5 * 10 ** -decimals + 1e-6 * abs(table[name])   # as printed
+        if abs(float(txt) - table[name]) > tol:
+            bad.append(f"{name} = {txt} in docs/model.md, the firmware's default is "
+                       f"{table[name]:.6g}")
+    assert seen >= 60
+    assert not bad, "\n".join(bad)
