@@ -4,8 +4,8 @@ The firmware talks to it through ``i2c_write`` / ``i2c_read`` exactly as to the
 real part; the simulation feeds it the physical specific force and angular
 rate at the mount point (body axes, ``hil_sim.sensors.specific_force_body`` /
 ``body_angular_velocity``) through ``update``. Numbers are from
-``shared/reference/sensors-and-platform.md`` §1 (datasheet PS-MPU-6000A rev 3.4,
-register map RM-MPU-6000A rev 4.2)::
+the InvenSense datasheet PS-MPU-6000A rev 3.4 and the
+register map RM-MPU-6000A rev 4.2::
 
     dev = Mpu6050Device(seed=0)                     # one simulated unit
     dev.i2c_write(0x6B, b"\\x01")                    # wake, PLL on gyro X
@@ -156,7 +156,7 @@ WRITABLE_REGISTERS = frozenset(
 # FIFO_R_W (0x74) feeds the FIFO, which is not modelled: writes are dropped.
 
 #: DLPF_CFG -> (accel BW Hz, accel delay s, gyro BW Hz, gyro delay s, gyro output rate Hz)
-#: (RM CONFIG table, sensors-and-platform.md §1.4); 7 is reserved and behaves as 0.
+#: (register map RM-MPU-6000A, CONFIG table); 7 is reserved and behaves as 0.
 DLPF_TABLE = {
     0: (260.0, 0.0e-3, 256.0, 0.98e-3, 8000.0),
     1: (184.0, 2.0e-3, 188.0, 1.9e-3, 1000.0),

@@ -826,7 +826,7 @@ def test_auto_without_pymavlink_builds_without_the_link_and_says_so(tmp_path):
     assert "TWIP_LINK=ON needs pymavlink" in r.stderr and "pip install pymavlink" in r.stderr
 
 
-# ---- robustness against arbitrary input (structure-aware, anchors.md §4) -------------------
+# ---- robustness against arbitrary input (structure-aware, docs/security.md) -------------------
 from hypothesis import HealthCheck, given, settings, strategies as hst
 
 HANDLED_IDS = (0, 11, 20, 21, 23, 69, 75, 76)
