@@ -235,7 +235,7 @@ def _settling_raw(t, s, floor: float):
 
 
 def settling_time(t, s, floor: float = DEFAULT_FLOOR_RAD, min_dwell_s: float = 0.0) -> float:
-    """Settling time of ``s`` (docs/model.md 4), in the units of ``t``.
+    """Settling time of ``s`` (docs/model.md §4.1), in the units of ``t``.
 
     Only samples with ``t >= 0`` are used; ``s(0)`` is the first of them.  The
     band is ``+/- max(0.02 * |s(0)|, floor)`` (floor 0.01 rad for angles,
