@@ -52,6 +52,13 @@ def _drop_stale_cache(fw_build: Path, cmake: str, ninja):
 
 
 class CMakeCffiBuild(build_ext):
+    def get_source_files(self):
+        """The extensions' sources for the manifest (egg_info, sdist): the files in
+        the tree, relative to it. run() points ext.sources at absolute paths,
+        partly generated in build_temp; setuptools refuses absolute paths in its
+        manifest (``pip install -e .`` writes one after building)."""
+        return sorted(p.relative_to(ROOT).as_posix() for p in (ROOT / "hil_sim" / "csrc").glob("*.[ch]"))
+
     def run(self):
         build_root = Path(self.build_temp).resolve() / "twip"
         fw_build = build_root / "firmware"
@@ -63,6 +70,9 @@ class CMakeCffiBuild(build_ext):
         subprocess.check_call([cmake, "-S", str(ROOT / "firmware"), "-B", str(fw_build), *gen,
                                "-DCMAKE_BUILD_TYPE=Release",
                                "-DCMAKE_POSITION_INDEPENDENT_CODE=ON",
+                               # the extension needs the command link (pymavlink is a
+                               # build requirement): never a build without it
+                               "-DTWIP_LINK=ON",
                                f"-DPython3_EXECUTABLE={sys.executable}"])
         subprocess.check_call([cmake, "--build", str(fw_build), "--parallel"])
         lib = fw_build / "libtwip.a"

@@ -1,7 +1,7 @@
 """``pytwip sweep STUDY.toml``: Monte Carlo studies on the batch runner.
 
-A study file (TOML, read with :mod:`tomllib`) says which controllers and
-trajectories to run, how many runs, which parameters vary and how::
+A study file (TOML, read with :mod:`tomllib`; ``tomli`` on Python 3.10) says which
+controllers and trajectories to run, how many runs, which parameters vary and how::
 
     [study]
     name = "mass"                 # optional; the output directory's default name
@@ -67,12 +67,16 @@ import math
 import os
 import sys
 import time
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Dict, List, Optional
 
 import numpy as np
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # Python 3.10: the same parser, from PyPI (a dependency on < 3.11)
+    import tomli as tomllib
 
 DISTS = ("uniform", "normal", "choice", "grid")
 ENGINES = ("local", "dask")
