@@ -72,6 +72,7 @@ def _torques(k):
     return 0.05 * math.sin(0.01 * k), 0.04 * math.cos(0.013 * k) - 0.01
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("engine", ["numpy", "c"])
 def test_vectorised_plant_equals_scalar(engine):
     """2 s at 1 kHz with time-varying torques: every vehicle of the vectorised
@@ -111,6 +112,7 @@ def test_c_kernel_accelerations_and_substeps():
     np.testing.assert_allclose(acc[:, 0], p.accelerations(), atol=1e-12)
 
 
+@pytest.mark.slow
 def test_batch_of_one_equals_run_sil_paper():
     """Same firmware, same plant, same (paper) sensors: the trajectories agree."""
     b = run_batch("circle", "2S-B", n=1, duration_s=6.0, profile="paper", log_every=1,
@@ -130,6 +132,7 @@ def test_batch_of_one_equals_run_sil_paper():
     assert bool(m["diverged"][0]) is s["diverged"] is False
 
 
+@pytest.mark.slow
 def test_numpy_and_c_plant_engines_agree():
     a = run_batch("hexagon", "2S-B", n=2, duration_s=3.0, profile="paper", plant_engine="c",
                   log_every=1, plant={"m": [1.6, 2.5]})
@@ -139,6 +142,7 @@ def test_numpy_and_c_plant_engines_agree():
     np.testing.assert_allclose(a.log["x_m"], b.log["x_m"], atol=1e-9)
 
 
+@pytest.mark.slow
 def test_batch_metrics_match_summarize():
     b = run_batch("circle", "2S-B", n=2, duration_s=12.0, profile="paper", log_every=1,
                   plant={"m": [2.0, 2.4]})
@@ -156,6 +160,7 @@ def test_batch_metrics_match_summarize():
         assert bool(m["diverged"]) is s["diverged"]
 
 
+@pytest.mark.slow
 def test_vehicle_k_equals_batch_of_one():
     """Realistic world (noise, per-vehicle parameters, seeds): vehicle k of a
     batch of three is the same run as a batch of one with its seed/parameters."""
@@ -221,6 +226,7 @@ def test_bad_batch_inputs_are_refused():
         run_batch(ctrl="3S-Q", n=1, duration_s=1.0)
 
 
+@pytest.mark.slow
 def test_uwb_dropout_fault_starves_the_estimator():
     """A UWB outage (per vehicle) lets the position estimate drift on odometry
     only; with the realistic profile's noise the position error grows."""
@@ -235,6 +241,7 @@ def test_uwb_dropout_fault_starves_the_estimator():
     assert not np.array_equal(b.log["x_m"][0][~before], b.log["x_m"][1][~before])
 
 
+@pytest.mark.slow
 def test_realistic_imu_and_actuators_keep_balance():
     """The realistic subset's IMU (per-unit errors, noise, DLPF lag) and
     actuators (limit, delay, lag) with error-free UWB: every seed stays up and
@@ -266,6 +273,7 @@ def test_batch_metrics_flag_divergence():
     assert m["diverged_at_s"][1] == pytest.approx(1.5)
 
 
+@pytest.mark.slow
 def test_c_sensors_equal_numpy_sensors_realistic():
     """The C sensor pass (twip_sim_sense: IMU with the realistic DLPF lag, per-unit
     errors and noise, encoders) and the C plant reproduce the numpy engine's run
@@ -283,6 +291,7 @@ def test_c_sensors_equal_numpy_sensors_realistic():
         run_batch(n=1, duration_s=1.0, plant_lag="held")
 
 
+@pytest.mark.slow
 def test_default_integrator_open_loop_accuracy():
     """Open loop: 0.2 s windows of a realistic closed-loop run (10 ms motor lag)
     replayed with the same commands. The default (one RK4 step per 200 Hz tick,
@@ -312,6 +321,7 @@ def test_default_integrator_open_loop_accuracy():
     assert th_400 < th / 8             # fourth order: 2x the rate, ~16x smaller
 
 
+@pytest.mark.slow
 def test_default_integrator_paper_metrics_match_run_sil_plant():
     """Paper profile (no motor lag), circle 12 s, three masses: the default
     integrator's metrics against run_sil's 1 kHz plant (measured |d| 8.1e-6 rad
@@ -331,6 +341,7 @@ def test_default_integrator_paper_metrics_match_run_sil_plant():
     assert d["max_abs_tilt_rad"] > 0          # a different integrator, not the same one
 
 
+@pytest.mark.slow
 def test_default_integrator_realistic_distribution():
     """Realistic profile, 40 seeds, circle 10 s: the metric means of the default
     integrator and of RK4 at 1 kHz with the same exact lag agree (measured:

@@ -5,9 +5,12 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 ROOT = Path(__file__).resolve().parents[1]
 
 
+@pytest.mark.slow
 def test_bench_json_prints_the_keys(tmp_path):
     # the pytwip this test imported (installed, or the in-place build), not
     # whatever a working directory would shadow it with

@@ -171,6 +171,7 @@ def _kill(p):
         p.wait(timeout=10)
 
 
+@pytest.mark.slow
 def test_real_pymavlink_client_arms_and_tracks_through_the_bridge(tmp_path):
     port = free_port()
     env = dict(os.environ, PYTHONPATH=str(PKG_ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))

@@ -185,6 +185,7 @@ def test_ideal_is_immediate_and_in_order():
 
 
 # ----------------------------------------------------------------- SPP
+@pytest.mark.slow
 @pytest.mark.parametrize("kw,rate", [
     ({}, 10000.0),                                    # radio-limited
     ({"baud": 57600}, 5760.0),                        # UART-limited, 8N1
@@ -294,6 +295,7 @@ def test_spp_loss_rate_and_subsequence():
     assert all(b in it for b in got)
 
 
+@pytest.mark.slow
 def test_spp_loss_counts_across_tiny_writes():
     """The geometric skip carries over between writes: 1-byte writes see the same rate."""
     p = 0.02
@@ -359,6 +361,7 @@ def test_spp_loss_and_corruption_together():
     assert abs(s["bytes_corrupted"] - m * 0.01) < 4 * math.sqrt(m * 0.01 * 0.99)
 
 
+@pytest.mark.slow
 def test_spp_stalls():
     lam = 0.5
     link = make_link("spp", seed=21, stall_rate_hz=lam, latency_jitter_mean_s=0.0,
@@ -410,6 +413,7 @@ def _event_grid(phase, ci, t0, t1):
     return phase + ci * np.arange(k0, math.floor((t1 - phase) / ci) + 1)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("kw", [{}, {"mtu": 247, "packets_per_event": 2},
                                 {"conn_interval_s": 0.0075, "packets_per_event": 6},
                                 {"conn_interval_s": 0.05}])
@@ -600,6 +604,7 @@ def _traffic(link, seconds=20.0):
     return out
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("kind,kw", [
     ("spp", {"preset": "hc05-115200-softserial"}), ("spp", {"preset": "hc05-57600"}),
     ("ble", {"disconnect_at": [(5.0, 4.5)]}), ("ble", {"packing": "per_write"}),
@@ -612,6 +617,7 @@ def test_determinism_per_seed(kind, kw):
     assert a != c
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("kind,kw", [
     ("ideal", {}), ("spp", {}), ("spp", {"preset": "hc05-115200-softserial"}),
     ("ble", {}), ("ble", {"disconnect_at": [(3.0, 5.0)]}),
@@ -653,6 +659,7 @@ def test_runner_pattern_at_10kBps_does_not_overflow():
 
 
 # ----------------------------------------------------------------- MAVLink over the mock
+@pytest.mark.slow
 @pytest.mark.parametrize("kind,kw", [("spp", {}), ("ble", {}),
                                      ("spp", {"preset": "hc05-115200-softserial"})])
 def test_mavlink_frames_cross_the_link(kind, kw):

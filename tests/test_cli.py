@@ -13,6 +13,7 @@ REQUIRED_KEYS = {"traj", "ctrl", "profile", "duration_s", "diverged", "tilt_sett
                  "peak_tau_v_nm", "peak_tau_w_nm", "wall_s", "realtime_factor"}
 
 
+@pytest.mark.slow
 def test_sil_writes_outputs_and_json(tmp_path, capsys):
     out = tmp_path / "run"
     assert main(["sil", "--traj", "circle", "--duration", "4", "--out", str(out), "--json"]) == 0
@@ -53,6 +54,7 @@ def test_bad_parameter_override_is_refused(tmp_path, capsys):
     assert "SYS_RATE_HZ" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_module_entry_point_runs_a_simulation(tmp_path):
     """`python -m pytwip.cli` from a neutral folder runs the same build as this test."""
     import os

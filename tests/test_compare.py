@@ -26,6 +26,7 @@ def _run_cli(args, capsys):
     return code, cap.out, cap.err
 
 
+@pytest.mark.slow
 def test_cli_subset_writes_table_csv_json_and_figure(tmp_path, capsys):
     out = tmp_path / "cmp"
     code, text, _ = _run_cli(["--traj", "circle", "--ctrl", "2S-B", "--duration", "4",
@@ -111,6 +112,7 @@ def test_progress_bar_off_when_stderr_is_not_a_tty(tmp_path, capsys):
     assert code == 0 and "] 1/1" not in err
 
 
+@pytest.mark.slow
 def test_a_run_that_cannot_start_is_an_error_row(tmp_path, capsys, monkeypatch):
     """A controller the firmware refuses becomes an error row, not a crash (jobs 1:
     in this process, so the refusal can be injected whatever the firmware has)."""
@@ -347,6 +349,7 @@ def test_decimate_log_keeps_released_part_and_last_sample():
     assert np.array_equal(d["x_m"], np.nonzero(np.isin(t, d["t_s"]))[0].astype(float))
 
 
+@pytest.mark.slow
 def test_trajectory_figure_overlays_runs_in_fixed_colours(tmp_path):
     from matplotlib.colors import to_rgb
     from matplotlib.image import imread

@@ -491,6 +491,7 @@ def runs():
     return out
 
 
+@pytest.mark.slow
 def test_closed_loop_no_divergence_and_torque_limits(runs):
     for kind, (log, div, m) in runs.items():
         assert not div, kind
@@ -499,6 +500,7 @@ def test_closed_loop_no_divergence_and_torque_limits(runs):
         assert np.max(np.abs(log[:, 3])) < 0.3  # lean limit 0.25 rad + transient
 
 
+@pytest.mark.slow
 def test_closed_loop_circle_targets(runs):
     m = runs["circle"][2]
     assert m["ts_theta"] <= 1.55          # paper: 1.55 s
@@ -507,6 +509,7 @@ def test_closed_loop_circle_targets(runs):
     assert m["max_pos_err_after5"] < 0.05
 
 
+@pytest.mark.slow
 def test_closed_loop_trifolium_tracks(runs):
     m = runs["trifolium"][2]
     for k in ("ts_ex", "ts_ey", "ts_ed"):
@@ -516,6 +519,7 @@ def test_closed_loop_trifolium_tracks(runs):
     assert m["max_theta_after5"] < 0.02
 
 
+@pytest.mark.slow
 def test_closed_loop_hexagon_initial_transient(runs):
     """Tilt settles from theta0 = 0.2 rad well before the first vertex (t = 4 s)."""
     m = runs["hexagon"][2]

@@ -454,6 +454,7 @@ def runs():
     return get
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("traj", list(DURATION))
 @pytest.mark.parametrize("combo", COMBOS)
 def test_closed_loop(runs, combo, traj):

@@ -122,6 +122,7 @@ def test_exact_ranges_remove_odometry_scale_error_and_gyro_bias():
     assert np.max(pos_err(dr_log)) > 0.3   # so the ranges are what does it
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("yaw_err,t_conv,tol", [(0.5, 15.0, 0.005), (-0.8, 15.0, 0.005), (1.5, 28.0, 0.01)])
 def test_heading_converges_from_a_wrong_prior_while_moving(yaw_err, t_conv, tol):
     """EST_YAW0 wrong by yaw_err (prior sigma 1 rad): the heading is observed
@@ -136,6 +137,7 @@ def test_heading_converges_from_a_wrong_prior_while_moving(yaw_err, t_conv, tol)
         assert est.n_range_gated == 0
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("seed", [1, 2, 3])
 def test_noisy_ranges_rms_well_below_single_fix_error(seed):
     rng = np.random.default_rng(seed)
@@ -328,6 +330,7 @@ def test_tag_under_an_anchor_is_degenerate_not_nan():
     assert bytes(ffi.buffer(est)) == before
 
 
+@pytest.mark.slow
 def test_covariance_stays_finite_symmetric_psd_under_abuse():
     rng = np.random.default_rng(3)
     est = make()
@@ -452,6 +455,7 @@ def outlier_fault(tick, i, r, rng):
     return r + rng.uniform(1.0, 5.0) if rng.random() < 0.05 else r
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_closed_loop_circle_with_noisy_uwb_meets_the_targets(seed):
     """sigma 0.1 m ranges. Measured (seeds 0/1/2): RMS x 0.014/0.016/0.014 m,
@@ -468,6 +472,7 @@ def test_closed_loop_circle_with_noisy_uwb_meets_the_targets(seed):
     assert len(d["anchors"]) == 4 and all(a["n_accepted"] > 250 for a in d["anchors"])
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("seed", [0, 1])
 def test_closed_loop_nlos_anchor_is_gated_and_tracking_holds(seed):
     """20 s of +0.5 m on anchor 2. Measured est error max 0.10/0.08 m."""
@@ -479,6 +484,7 @@ def test_closed_loop_nlos_anchor_is_gated_and_tracking_holds(seed):
     assert m["rms_x"] <= 0.05 and m["rms_y"] <= 0.05
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("seed", [0, 1])
 def test_closed_loop_dropout_dead_reckons_and_recovers(seed):
     m = sil(seed, dropout_fault)
@@ -490,6 +496,7 @@ def test_closed_loop_dropout_dead_reckons_and_recovers(seed):
     assert m["rms_x"] <= 0.05 and m["rms_y"] <= 0.05
 
 
+@pytest.mark.slow
 def test_closed_loop_gross_outliers_are_gated():
     m = sil(3, outlier_fault)
     d = m["diag"]
@@ -590,6 +597,7 @@ def push_circle(J, tau_max, aw=1, t_push=10.0, T=25.0):
     return np.array(rows), ctl
 
 
+@pytest.mark.slow
 def test_push_with_a_clamping_actuator_stays_upright_and_returns():
     """5 N s push with 0.1 N m wheels: the torque clamps for ~24 ticks; the
     vehicle stays up and is back within 5 cm of the path in 6.8 s (measured)."""
@@ -613,6 +621,7 @@ def test_push_with_a_clamping_actuator_stays_upright_and_returns():
     assert np.max(np.abs(L[L[:, 0] > 20.0, 1])) < 0.02
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("aw", [1, 0])
 def test_outer_anti_windup_holds_the_yaw_command_while_clamped(aw):
     """Hold mode, 0.1 N m wheels, a step to v = 1 m/s, w = 4 rad/s: the yaw
@@ -670,6 +679,7 @@ def test_estimator_parameters_are_validated_through_the_table():
     assert fw.raw.est.cfg.axle_height_m == pytest.approx(0.05)
 
 
+@pytest.mark.slow
 def test_closed_loop_wrong_stand_heading_is_corrected_while_tracking():
     """The vehicle stands 0.3 rad away from EST_YAW0. Measured: heading error
     0.062 rad at 5 s, 0.006 at 10 s (after 10 s: RMS 0.014, max 0.038 with the range noise);

@@ -110,6 +110,7 @@ def frames(world, ticks, t_of, dt=0.005):
     return out
 
 
+@pytest.mark.slow
 def test_uwb_nlos_fault_biases_one_anchor_only_during_its_span():
     t_of = lambda k: k * 0.005
     clean = frames(make_world("realistic", seed=3), range(2000), t_of)
@@ -153,6 +154,7 @@ def test_faults_do_nothing_before_release():
     assert world.encoders.n_glitches == 0
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("wheel, dl, dr", [("left", 1000, 0), ("right", 0, 1000), ("both", 1000, 1000)])
 def test_encoder_glitch_is_a_one_sample_jump(wheel, dl, dr):
     t_of = lambda k: k * 0.005
@@ -214,6 +216,7 @@ def test_push_3ns_vehicle_stays_upright_paper():
     assert np.nanmax(np.abs(r.log["theta_rad"])) < 0.8
 
 
+@pytest.mark.slow
 def test_link_loss_passes_nothing_both_ways_during_its_span():
     kw = dict(traj="circle", profile="paper", duration_s=6.0, link="ideal")
     base = run_sil(**kw)

@@ -210,6 +210,7 @@ def spp_run():
     return run_sil("circle", duration_s=10.0, link="spp")
 
 
+@pytest.mark.slow
 @needs_link
 def test_scripted_run_arms_and_tracks_over_spp(spp_run):
     r = spp_run
@@ -247,6 +248,7 @@ def test_scripted_run_arms_and_tracks_over_spp(spp_run):
     assert pos_err[t > 8].max() < 0.01                 # as tests/test_sil.py asks of the direct path
 
 
+@pytest.mark.slow
 @needs_link
 def test_summary_link_stats_agree_with_each_other(spp_run):
     s = spp_run.summary
@@ -264,6 +266,7 @@ def test_summary_link_stats_agree_with_each_other(spp_run):
     assert L["release_at_boot_s"] == pytest.approx(s["hold_s"])
 
 
+@pytest.mark.slow
 @needs_link
 def test_command_latency_is_the_links_round_trip(spp_run):
     cfg = spp_run.link.config
@@ -294,6 +297,7 @@ def test_ble_run_also_arms_and_tracks():
     assert s["link"]["mock"]["kind"] == "ble"
 
 
+@pytest.mark.slow
 @needs_link
 def test_link_does_not_degrade_the_closed_loop():
     """The same circle through the direct API and through SPP: only the release
@@ -340,6 +344,7 @@ TELEMETRY_RATE_PARAMS = {"ATTITUDE": "TEL_ATT_HZ", "LOCAL_POSITION_NED": "TEL_PO
                          "SYS_STATUS": "TEL_SYS_HZ", "TWIP_TRACKING": "TEL_TRK_HZ"}
 
 
+@pytest.mark.slow
 @needs_link
 def test_telemetry_arrives_at_its_configured_rates(spp_run):
     g, params = spp_run.gcs, spp_run.params
@@ -356,6 +361,7 @@ def test_telemetry_arrives_at_its_configured_rates(spp_run):
         assert abs(n - want) <= 2 + 0.02 * want, (name, n, want)
 
 
+@pytest.mark.slow
 @needs_link
 def test_telemetry_content_matches_the_firmware(spp_run):
     """ATTITUDE pitch is theta; LOCAL_POSITION_NED is (X, -Y); times in controller ms."""
@@ -372,6 +378,7 @@ def test_telemetry_content_matches_the_firmware(spp_run):
             np.testing.assert_allclose(arr[field], sign * log[col][k], atol=1e-5)
 
 
+@pytest.mark.slow
 @needs_link
 def test_heartbeat_loss_in_track_balances_then_stops_upright():
     """A ground station that stops its heartbeat 3 s into the run: the vehicle
@@ -415,6 +422,7 @@ def test_heartbeat_loss_in_track_balances_then_stops_upright():
     assert np.abs(log["theta_rad"][late]).max() < 0.01
 
 
+@pytest.mark.slow
 @needs_link
 def test_lossy_link_still_gets_the_vehicle_tracking():
     """SPP through a soft UART (0.5 % byte loss + 0.5 % corruption, stalls): frames

@@ -680,6 +680,7 @@ class Rig:
         return self
 
 
+@pytest.mark.slow
 def test_failsafe_hold_then_controlled_stop_stays_upright_and_recovers_only_on_command():
     rig = Rig({"TRAJ_TYPE": 0})
     gcs, fw = rig.gcs, rig.fw
@@ -735,6 +736,7 @@ def test_failsafe_hold_then_controlled_stop_stays_upright_and_recovers_only_on_c
     assert fw.mode == "TRACK"
 
 
+@pytest.mark.slow
 def test_manual_control_drives_speed_and_yaw_rate_and_times_out():
     rig = Rig()
     gcs, fw = rig.gcs, rig.fw
@@ -772,6 +774,7 @@ def test_manual_control_drives_speed_and_yaw_rate_and_times_out():
 
 
 # ---- building without the link ---------------------------------------------------------------
+@pytest.mark.slow
 @pytest.mark.skipif(shutil.which("cmake") is None, reason="needs cmake")
 def test_library_builds_without_the_link(tmp_path):
     fw_dir = Path(__file__).resolve().parents[1] / "firmware"
@@ -807,6 +810,7 @@ def hostile_stream(draw):
     return b"".join(parts)
 
 
+@pytest.mark.slow
 @settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(hostile_stream())
 def test_hostile_input_never_breaks_the_parser_or_the_vehicle(data):

@@ -210,6 +210,7 @@ def test_temperature_register():
 
 
 # ----------------------------------------------------------------- signal model
+@pytest.mark.slow
 @pytest.mark.parametrize("cfg", [0, 2, 3, 4])
 def test_noise_sigma_after_the_dlpf_matches_the_density(cfg):
     """sigma = ND sqrt(pi/2 BW): gyro 0.005 deg/s/rtHz, accel 400 ug/rtHz
@@ -388,6 +389,7 @@ def test_per_unit_errors_reproducible_by_seed_and_different_across_seeds():
     assert u.accel_offset_mps2 == v.accel_offset_mps2 and u.gyro_matrix == v.gyro_matrix
 
 
+@pytest.mark.slow
 def test_per_unit_error_statistics():
     units = [Mpu6050Device(seed=s).unit for s in range(600)]
     gb = np.array([u.gyro_bias_radps for u in units]) / DEG

@@ -12,13 +12,15 @@ import pytest
 import pytwip
 
 ROOT = Path(__file__).resolve().parents[1]
+#: where the pytwip under test lives (this tree, or site-packages after pip install .)
+PKG_ROOT = Path(pytwip.__file__).resolve().parents[1]
 TINY_STUDY = ROOT / "examples" / "studies" / "tiny.toml"
 
 
 def _python(code: str, **kw):
-    """Runs ``code`` in a fresh interpreter that imports this tree's pytwip."""
+    """Runs ``code`` in a fresh interpreter that imports the pytwip under test."""
     env = dict(os.environ)
-    env["PYTHONPATH"] = str(ROOT) + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
+    env["PYTHONPATH"] = str(PKG_ROOT) + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
     return subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
                           timeout=120, **kw)
 
@@ -65,6 +67,7 @@ def test_study_loader_works_with_the_running_python():
     assert sweep.tomllib.__name__ == expected
 
 
+@pytest.mark.slow
 def test_study_loader_falls_back_to_tomli_without_tomllib():
     """What Python 3.10 sees: no tomllib in the standard library."""
     pytest.importorskip("tomli")

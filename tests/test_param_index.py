@@ -166,6 +166,7 @@ def random_buffers(rng: random.Random, n: int):
         yield b + noise(16 - len(b))
 
 
+@pytest.mark.slow
 def test_random_buffers_fast_equals_linear(fw):
     rng = random.Random(20261214)
     hits = misses = 0

@@ -200,6 +200,7 @@ def refused_cases(spec):
             ("not closed", false_closed, lib.TWIP_ERR_INVALID, 0)]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("case", range(12))
 def test_refused_path_changes_nothing(case):
     good = load_path_csv(FIG8)
@@ -427,6 +428,7 @@ BOUNDS = {"figure8.csv": dict(max_m=0.012, rms_m=0.007, final_m=0.004),
           "square_waypoints.csv": dict(max_m=0.07, rms_m=0.022, final_m=0.012)}
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", ["figure8.csv", "square_waypoints.csv"])
 @pytest.mark.parametrize("link", ["none", "spp"])
 def test_closed_loop_tracks_the_example_paths(runs, name, link):
@@ -451,6 +453,7 @@ def test_closed_loop_tracks_the_example_paths(runs, name, link):
     assert np.max(np.abs(log["theta_rad"][run][t > 5.0])) < 0.25
 
 
+@pytest.mark.slow
 def test_open_path_ends_holding_the_final_point(tmp_path):
     from hil_sim.runner import run_sil
 
@@ -496,6 +499,7 @@ def test_cli_runs_a_path_file(tmp_path, capsys):
     assert summary["traj"] == "figure8.csv" and summary["path"]["closed"] is True
 
 
+@pytest.mark.slow
 def test_figure8_in_the_realistic_world():
     """The CLI's default world (noisy sensors, motor lag, a tick of delay) over the
     default link: observed max 51 mm, RMS 22 mm after 10 s, tilt <= 0.03 rad."""

@@ -123,6 +123,7 @@ def _lagrange_mass_matrix_accelerations(p, state, tau_l, tau_r):
     return v_dot, w_dot, qdd[2]
 
 
+@pytest.mark.slow
 def test_explicit_form_equals_mass_matrix_lagrange():
     rng = random.Random(1234)
     plant = Plant(P0)
@@ -217,6 +218,7 @@ def test_energy_formula_by_hand():
     assert plant.energy() == pytest.approx(T + 2 * 9.8 * 0.1 * c, rel=1e-14)
 
 
+@pytest.mark.slow
 def test_energy_conserved_falling_tilted_moving_turning():
     """Free fall from a tilted, moving, turning state: the body falls over and
     swings through the bottom at up to ~44 rad/s (there is no ground), the

@@ -13,6 +13,7 @@ from hil_sim.runner import run_sil
 METRICS = ("max_pos_err_m", "est_rms_pos_err_m", "est_rms_theta_err_rad")
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("traj,profile", [("hexagon", "paper"), ("circle", "realistic")])
 def test_400hz_plant_matches_the_1khz_reference(traj, profile):
     ref = run_sil(traj, profile=profile, link="none", plant_rate_hz=1000.0)

@@ -76,6 +76,7 @@ def test_closed_loop_log_tracks():
     assert s["cfi"] is not None and 0.0 < s["cfi"] < 0.5
 
 
+@pytest.mark.slow
 def test_plot_run_writes_png(tmp_path):
     log = _closed_loop_log()
     s = M.summarize(log, traj="circle", ctrl="2S-B", profile="paper", duration_s=20.0, wall_s=1.0)
@@ -86,6 +87,7 @@ def test_plot_run_writes_png(tmp_path):
     _check_png(out, 1500, 1000)
 
 
+@pytest.mark.slow
 def test_plot_run_without_summary_estimate_or_torques(tmp_path):
     log = _closed_loop_log(t_pre=0.0)
     for k in list(log):
@@ -95,6 +97,7 @@ def test_plot_run_without_summary_estimate_or_torques(tmp_path):
     _check_png(out, 1500, 1000)
 
 
+@pytest.mark.slow
 def test_plot_run_with_overlays_and_divergence(tmp_path):
     good = _closed_loop_log()
     bad = _closed_loop_log(diverge_at=4.0)
@@ -107,6 +110,7 @@ def test_plot_run_with_overlays_and_divergence(tmp_path):
     _check_png(out2, 1500, 1000)
 
 
+@pytest.mark.slow
 def test_plot_compare(tmp_path):
     logs = {
         "2S-B": _closed_loop_log(),
@@ -119,6 +123,7 @@ def test_plot_compare(tmp_path):
         plots.plot_compare({}, tmp_path / "none.png")
 
 
+@pytest.mark.slow
 def test_plot_run_from_csv_roundtrip(tmp_path):
     log = _closed_loop_log(t_end=5.0)
     M.write_log_csv(log, tmp_path / "log.csv")

@@ -15,6 +15,7 @@ from hil_sim.pyref import run_pyref, tracking_errors
 from hil_sim.runner import run_sil
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("traj,rms_max,max_max,tilt_max",
                          [("hexagon", 0.10, 0.35, 0.65), ("circle", 0.08, 0.15, 0.05)])
 def test_pyref_balances_and_tracks_like_the_firmware(traj, rms_max, max_max, tilt_max):

@@ -27,6 +27,7 @@ def circles():
     return {s: run_sil("circle", seed=s, profile="realistic", link="none") for s in SEEDS}
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("seed", SEEDS)
 def test_circle_beats_the_papers_experiment(circles, seed):
     r = circles[seed]
@@ -39,6 +40,7 @@ def test_circle_beats_the_papers_experiment(circles, seed):
     assert np.sqrt(np.mean((log["y_m"] - log["ref_y_m"])[a] ** 2)) <= 0.05   # paper: 0.0841 m
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("seed", SEEDS)
 def test_wheel_torque_never_exceeds_its_limit(circles, seed):
     log = circles[seed].log
@@ -47,6 +49,7 @@ def test_wheel_torque_never_exceeds_its_limit(circles, seed):
         assert np.nanmax(np.abs(log[col])) <= limit + 1e-6, col
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("seed", (1, 2))
 @pytest.mark.parametrize("fault", ["uwb-dropout@10+2", "uwb-nlos@10+20:0.5:0"])
 def test_uwb_faults_keep_tracking(seed, fault):
@@ -58,6 +61,7 @@ def test_uwb_faults_keep_tracking(seed, fault):
     assert e[t > t[-1] - 2].mean() < 0.1              # and recovers
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("seed", (1, 2))
 def test_push_keeps_it_upright_and_back_on_the_path(seed):
     r = run_sil("circle", seed=seed, profile="realistic", link="none", faults=["push@10:3"])
@@ -68,6 +72,7 @@ def test_push_keeps_it_upright_and_back_on_the_path(seed):
     assert pos_err(log)[t > 25].max() < 0.15          # back on the path
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("traj", ["hexagon", "trifolium"])
 def test_other_paths_do_not_diverge(traj):
     r = run_sil(traj, seed=1, profile="realistic", link="none")

@@ -39,6 +39,7 @@ def comparison():
     return argv, args, cmp.run_compare(cfg)
 
 
+@pytest.mark.slow
 def test_results_md_is_regenerated_identically(comparison, tmp_path):
     argv, args, result = comparison
     md = tmp_path / Path(args.results_md).name
@@ -75,6 +76,7 @@ def _expected_diverged(traj, ctrl):
     return ctrl.startswith("P-")
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("traj", cmp.DEFAULT_TRAJS)
 @pytest.mark.parametrize("ctrl", paper.CONTROLLERS)
 def test_each_combination_is_classified_correctly(comparison, traj, ctrl):

@@ -269,6 +269,7 @@ def test_bug_class_factory(name):
     assert snapshot(fw) == before, what
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", sorted(KEYED))
 def test_bug_class_keyed(name):
     data, what = bf.bug_class_inputs(KEY)[name]
@@ -292,6 +293,7 @@ def test_replay_after_disarm_does_not_rearm():
     assert run(fw, arm) == {"sig_replay": 1} and not fw.armed
 
 
+@pytest.mark.slow
 def test_bug_classes_are_in_the_committed_corpus_generator():
     import importlib.util
     from pathlib import Path
@@ -366,6 +368,7 @@ def _documented_difference(data):
     return msgid in md.mavlink_map and data[1] > md.mavlink_map[msgid].unpacker.size
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("keyed", [False, True])
 def test_differential_firmware_and_pymavlink_agree_on_valid_frames(keyed):
     rng = random.Random(6 + keyed)
@@ -445,6 +448,7 @@ def _expected_param(fw, name, value):
     return v if d["min"] <= v <= d["max"] else None
 
 
+@pytest.mark.slow
 @settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(actions())
 def test_only_valid_signed_commands_change_anything(acts):
@@ -567,6 +571,7 @@ def steps(fw):
     return fw.link_stats()["sig_blocks"]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("blocks", [1, 3])
 def test_signature_work_per_tick_is_bounded_and_only_signed_frames_leave(blocks):
     """Heavy keyed telemetry plus a parameter list stream: no tick does more
@@ -639,6 +644,7 @@ def test_a_signed_frame_is_checked_over_ticks_while_the_parser_waits():
     assert fw2.get_param("TEL_ATT_HZ") == 9.0
 
 
+@pytest.mark.slow
 def test_every_payload_length_is_checked_right():
     """The time-sliced SHA-256 (its own padding split over ticks) against
     hashlib for every payload length 0..255, i.e. every position of the last
@@ -656,6 +662,7 @@ def test_every_payload_length_is_checked_right():
         assert d.get("sig_ok") == 1 and d.get("sig_bad") == 1, (n, d)
 
 
+@pytest.mark.slow
 def test_a_keyed_parameter_download_skips_no_parameter_under_telemetry_load():
     """PARAM_REQUEST_LIST while keyed, with more telemetry than one compression
     per tick signs: the stream waits for TX room (50 bytes signed) and a

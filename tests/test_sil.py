@@ -26,6 +26,7 @@ def pos_err(log):
     return np.hypot(log["x_m"] - log["ref_x_m"], log["y_m"] - log["ref_y_m"])
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("traj", ["circle", "trifolium", "hexagon"])
 def test_no_divergence_and_torques_within_limit(runs, traj):
     r = runs[traj]
@@ -39,6 +40,7 @@ def test_no_divergence_and_torques_within_limit(runs, traj):
     assert np.all(log["mode"][t < 0] == 0)                                # IDLE while held
 
 
+@pytest.mark.slow
 def test_circle_meets_paper_targets(runs):
     s, log = runs["circle"].summary, runs["circle"].log
     assert s["tilt_settling_s"] <= 1.55                  # paper: 1.55 s
@@ -49,6 +51,7 @@ def test_circle_meets_paper_targets(runs):
     assert np.abs(log["theta_rad"][t > 2]).max() < 0.01
 
 
+@pytest.mark.slow
 def test_hexagon_release_transient_and_vertices(runs):
     s, log = runs["hexagon"].summary, runs["hexagon"].log
     assert s["n_reference_jumps"] == 12                  # two laps: vertices at 4, 8, ..., 48 s
@@ -63,6 +66,7 @@ def test_hexagon_release_transient_and_vertices(runs):
     assert np.abs(log["theta_rad"][(t > 43) & (t < 44)]).max() < 0.01
 
 
+@pytest.mark.slow
 def test_trifolium_tracks(runs):
     s, log = runs["trifolium"].summary, runs["trifolium"].log
     t = log["t_s"]
@@ -72,6 +76,7 @@ def test_trifolium_tracks(runs):
     assert np.abs(log["theta_rad"][t > 8]).max() < 0.02
 
 
+@pytest.mark.slow
 def test_estimator_follows_truth(runs):
     for traj, r in runs.items():
         s = r.summary
@@ -87,6 +92,7 @@ def test_runs_are_deterministic():
         assert np.array_equal(a.log[k], b.log[k], equal_nan=True), k
 
 
+@pytest.mark.slow
 def test_model_mismatch_still_balances():
     """A vehicle 30 % heavier than the controller's model still tracks the circle."""
     from hil_sim.plant import PlantParams

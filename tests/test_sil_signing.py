@@ -64,6 +64,7 @@ def runs():
     return signed, holder["intruder"]
 
 
+@pytest.mark.slow
 def test_signed_run_reaches_track_and_tracks(runs):
     r, _ = runs
     s = r.summary
@@ -82,6 +83,7 @@ def test_signed_run_reaches_track_and_tracks(runs):
     assert (modes[t >= 0] == 2).all() and (t >= 10).any()  # TRACK from the release to the end
 
 
+@pytest.mark.slow
 def test_intruder_changed_nothing_and_was_counted(runs):
     r, intr = runs
     fw = r.summary["link"]["firmware"]

@@ -71,6 +71,7 @@ def _inputs(k):
             [0.2 * math.sin(0.015 * k), 0.4 * math.cos(0.01 * k), -0.1 + 0.05 * math.sin(0.04 * k)])
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("dlpf,div", [(1, 4), (3, 0), (0, 0), (6, 1)])
 def test_update_block_and_compiled_device_match_pure_python_updates(dlpf, div):
     """Block updates on the compiled device == per-sample updates on the
@@ -168,6 +169,7 @@ def test_general_update_after_compiled_blocks_matches_pure_python():
         t = math.floor(t * 1000.0 + 1e-6) / 1000.0  # back onto the 1 kHz grid
 
 
+@pytest.mark.slow
 def test_runner_log_growth_gives_the_same_log(monkeypatch):
     """The tick loop's preallocated records (columns, raw struct rows, state
     references) grow when a hold runs long: starting them tiny changes nothing."""

@@ -106,6 +106,7 @@ def test_malformed_studies_are_clear_errors(text, msg):
         parse_study(text)
 
 
+@pytest.mark.slow
 def test_sweep_local_end_to_end(tmp_path):
     s = parse_study(TINY)
     res = run_sweep(s, engine="local", workers=2, out_dir=tmp_path, fmt="csv")
@@ -126,6 +127,7 @@ def test_sweep_local_end_to_end(tmp_path):
     assert {r["trajectory"] for r in res.summary["success_rate"]} == {"circle", "hexagon"}
 
 
+@pytest.mark.slow
 def test_results_do_not_depend_on_batching():
     """Run k is the same whether it shares a batch with others or not."""
     a = run_sweep(parse_study(TINY), workers=1, plots=False)
@@ -135,6 +137,7 @@ def test_results_do_not_depend_on_batching():
         np.testing.assert_array_equal(a.columns[k], b.columns[k], err_msg=k)
 
 
+@pytest.mark.slow
 def test_the_varied_parameters_reach_the_runs():
     """A firmware torque limit far below what the recovery needs must show in
     the commanded torques of exactly those runs."""
@@ -146,6 +149,7 @@ def test_the_varied_parameters_reach_the_runs():
     assert np.all(r["peak_tau_l_nm"][~low] > 0.05)
 
 
+@pytest.mark.slow
 def test_sweep_on_a_dask_local_cluster(tmp_path, monkeypatch):
     pytest.importorskip("distributed")
     # the cluster's worker processes import the pytwip this test imported (not a

@@ -42,6 +42,7 @@ def firmware_lib(tmp_path_factory):
     return b / "libtwip.a"
 
 
+@pytest.mark.slow
 def test_firmware_library_calls_only_float_libm_and_mem(firmware_lib):
     out = subprocess.run(["nm", "--undefined-only", str(firmware_lib)], capture_output=True,
                          text=True, check=True).stdout

@@ -178,6 +178,7 @@ def _tool(name, *args):
     return subprocess.run([f"arm-none-eabi-{name}", *args], check=True, capture_output=True, text=True).stdout
 
 
+@pytest.mark.slow
 @needs_arm
 def test_checker_fails_on_a_real_double_op_and_passes_float(tmp_path):
     # a float times a double constant (1.1 is not exact in float): promoted
@@ -236,6 +237,7 @@ def _compile_flags(b, source):
     return shlex.split(hits[0])
 
 
+@pytest.mark.slow
 @needs_arm
 @pytest.mark.skipif(shutil.which("cmake") is None or _cmake_version() < (3, 21), reason="needs CMake >= 3.21")
 def test_the_variants_compile_at_their_own_optimisation_level(tmp_path):
@@ -263,6 +265,7 @@ def test_both_presets_gate_every_check_and_ci_builds_both():
     assert 'cmake --preset "$preset" && cmake --build --preset "$preset"' in ci
 
 
+@pytest.mark.slow
 def test_image_has_no_parameter_descriptions_but_the_host_library_does(image):
     # TWIP_PARAM_DOCS is OFF in the image: every name and unit is in the flashed
     # bytes, no description is; the host/Python build keeps them all
@@ -279,6 +282,7 @@ def test_image_has_no_parameter_descriptions_but_the_host_library_does(image):
     assert "-DTWIP_PARAM_DOCS=0" in flags
 
 
+@pytest.mark.slow
 def test_image_has_the_vector_table_and_no_heap_or_double(image):
     elf = image / "firmware" / "target" / "firmware.elf"
     for ext in ("bin", "hex", "map"):
@@ -304,6 +308,7 @@ def _report(image, *extra):
                            "--no-callgrind", "--no-qemu", *extra], capture_output=True, text=True)
 
 
+@pytest.mark.slow
 def test_report_passes_on_the_image_and_fails_over_budget(image):
     ok = _report(image)
     assert ok.returncode == 0, ok.stdout + ok.stderr
@@ -313,6 +318,7 @@ def test_report_passes_on_the_image_and_fails_over_budget(image):
         assert bad.returncode == 1 and "OVER BUDGET" in bad.stdout, budget
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(shutil.which("qemu-system-arm") is None, reason="needs qemu-system-arm")
 def test_tick_scenarios_run_on_qemu_stm32f405(image):
     p = subprocess.run([sys.executable, str(ROOT / "tools/target/qemu_tick.py"), "--build-dir", str(image)],
@@ -327,6 +333,7 @@ def test_tick_scenarios_run_on_qemu_stm32f405(image):
 
 # ---- host instruction counts ---------------------------------------------------------
 
+@pytest.mark.slow
 @pytest.mark.skipif(shutil.which("valgrind") is None or shutil.which("cmake") is None,
                     reason="needs valgrind (apt-get install valgrind) and cmake")
 def test_tick_driver_runs_under_callgrind(tmp_path):

@@ -214,6 +214,7 @@ def test_residual_flags_corrupted_range():
         assert fix.residual_m > 0.5 and fix.n_used == 4
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("mode,anchors", [(KNOWN, DEFAULT_ANCHORS), (AUTO, FLAT_ANCHORS)])
 def test_noisy_ranges_match_nonlinear_least_squares(mode, anchors):
     """2-D: Gauss-Newton reaches the least-squares optimum scipy finds."""

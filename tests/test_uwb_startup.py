@@ -264,6 +264,7 @@ def _batch(seeds, params=None, duration_s=8.0):
                      params=params)
 
 
+@pytest.mark.slow
 def test_realistic_mirror_seeds_track_in_closed_loop():
     """The 6 vehicles of the realistic N = 1000 batch that diverged (position error
     > 2 m at 2.8-3.8 s) now track; with the old start-up they still diverge."""

@@ -33,6 +33,7 @@ def collect(cfg, n_ticks, seed=1, tick_hz=None):
 CLEAN = dict(nlos_p=0.0, outlier_p=0.0, dropout_p=0.0, stagger=0)
 
 
+@pytest.mark.slow
 def test_uwb_noise_sigma_and_per_anchor_bias():
     uwb, true, r = collect(UwbConfig(**CLEAN), 20000)
     assert not np.isnan(r).any()
@@ -63,6 +64,7 @@ def test_signal_bias_is_log_of_range():
     assert u.signal_bias_m(0.5) == pytest.approx(-0.05)
 
 
+@pytest.mark.slow
 def test_uwb_outlier_rate_and_spread():
     cfg = UwbConfig(sigma_m=0.0, nlos_p=0.0, dropout_p=0.0, outlier_p=0.01, outlier_m=3.0, stagger=0)
     uwb, true, r = collect(cfg, 25000)
@@ -76,6 +78,7 @@ def test_uwb_outlier_rate_and_spread():
     assert uwb.stats["outliers"] == out.sum()
 
 
+@pytest.mark.slow
 def test_uwb_dropout_rate():
     cfg = UwbConfig(sigma_m=0.0, nlos_p=0.0, outlier_p=0.0, dropout_p=0.02, stagger=0)
     uwb, _, r = collect(cfg, 25000)
@@ -84,6 +87,7 @@ def test_uwb_dropout_rate():
     assert uwb.stats["dropped"] == miss.sum()
 
 
+@pytest.mark.slow
 def test_uwb_nlos_bursts_positive_exponential():
     p, L, mean = 0.005, 10.0, 0.3
     cfg = UwbConfig(sigma_m=0.0, outlier_p=0.0, dropout_p=0.0, nlos_p=p, nlos_len=L,
@@ -284,6 +288,7 @@ def test_unknown_profile():
 
 
 # ----------------------------------------------------------------- reproducibility
+@pytest.mark.slow
 def test_runs_reproducible_by_seed():
     kw = dict(traj="circle", profile="realistic", duration_s=4.0, link="none")
     a = run_sil(seed=5, **kw).log
@@ -300,6 +305,7 @@ def test_different_seeds_different_anchor_bias():
 
 
 # ----------------------------------------------------------------- end to end
+@pytest.mark.slow
 def test_realistic_circle_cli_end_to_end(tmp_path, capsys):
     from pytwip.cli import main
     from pytwip.metrics import read_log_csv
