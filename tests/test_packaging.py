@@ -99,6 +99,31 @@ def test_pyproject_requires_tomli_before_3_11():
     assert meta["project"]["requires-python"] == ">=3.10"
 
 
+# -- setup.py --------------------------------------------------------------------
+
+def test_manifest_sources_stay_relative_after_the_build_sets_absolute_ones():
+    """``pip install -e .`` runs build_ext, then writes the manifest in the same
+    process: setuptools refuses an absolute path there, and build_ext.run() gives
+    the extensions absolute (partly generated) sources."""
+    if not (ROOT / "setup.py").is_file():
+        pytest.skip("not a source tree")
+    code = (
+        "from pathlib import Path\n"
+        "from setuptools._distutils.core import run_setup\n"
+        "dist = run_setup('setup.py', stop_after='init')\n"
+        "cmd = dist.get_command_obj('build_ext')\n"
+        "cmd.ensure_finalized()\n"
+        "for ext in cmd.extensions:  # as CMakeCffiBuild.run() leaves them\n"
+        "    ext.sources = [str(Path('/tmp/build/twip/_gen.c')), str(Path.cwd() / 'hil_sim/csrc/simcore.c')]\n"
+        "print('\\n'.join(cmd.get_source_files()))\n")
+    r = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    files = r.stdout.split()
+    assert "hil_sim/csrc/simcore.c" in files and "hil_sim/csrc/twip_sim.h" in files
+    for f in files:
+        assert not os.path.isabs(f) and (ROOT / f).is_file(), f
+
+
 # -- the sdist -------------------------------------------------------------------
 
 #: what the build of the wheel from the sdist reads (setup.py, firmware/CMakeLists.txt,
