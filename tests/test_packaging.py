@@ -107,6 +107,7 @@ def test_manifest_sources_stay_relative_after_the_build_sets_absolute_ones():
     the extensions absolute (partly generated) sources."""
     if not (ROOT / "setup.py").is_file():
         pytest.skip("not a source tree")
+    pytest.importorskip("setuptools")
     code = (
         "from pathlib import Path\n"
         "from setuptools._distutils.core import run_setup\n"
@@ -140,6 +141,7 @@ SDIST_NEEDS = ["setup.py", "pyproject.toml", "README.md", "LICENSE", "MANIFEST.i
 def sdist(tmp_path_factory):
     if not (ROOT / "setup.py").is_file() or not (ROOT / "firmware").is_dir():
         pytest.skip("not a source tree")
+    pytest.importorskip("setuptools")
     out = tmp_path_factory.mktemp("sdist")
     # setuptools' own sdist (what python -m build runs in its isolated environment)
     r = subprocess.run([sys.executable, "setup.py", "-q", "sdist", "-d", str(out)], cwd=ROOT,
