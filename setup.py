@@ -2,7 +2,8 @@
 list), then a cffi API-mode extension is generated from the public headers and
 linked against that static library.
 
-Dev loop inside a checkout:  python setup.py build_ext --inplace
+Dev loop inside a checkout:  pip install -e '.[test]'  (or python setup.py build_ext --inplace);
+the sdist's contents: MANIFEST.in.
 """
 import shutil
 import subprocess
