@@ -808,6 +808,7 @@ def _python_without_pymavlink(tmp_path):
     return py
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(shutil.which("cmake") is None, reason="needs cmake")
 def test_auto_without_pymavlink_builds_without_the_link_and_says_so(tmp_path):
     """The default TWIP_LINK=AUTO: a C developer without pymavlink gets the

@@ -61,6 +61,7 @@ def _free_port():
         return sk.getsockname()[1]
 
 
+@pytest.mark.slow
 def test_unreleased_run_says_so_and_agrees_with_summary_json(tmp_path, capsys):
     port = _free_port()
 
