@@ -4,6 +4,19 @@ A value beyond one of these is refused before anything runs, with one line on
 stderr and exit status 2. No imports: the parser reads these at start-up.
 """
 
+
+def read_capped(path, max_bytes: int) -> bytes:
+    """The bytes of the file ``path``, read only up to ``max_bytes`` + 1 (so a huge
+    file costs nothing). Raises ``IsADirectoryError``, ``FileNotFoundError`` or
+    another ``OSError`` as ``open`` does, and ``OverflowError`` when the file holds
+    more than ``max_bytes``: each caller words its own message."""
+    with open(path, "rb") as f:
+        data = f.read(max_bytes + 1)
+    if len(data) > max_bytes:
+        raise OverflowError(f"{path}: more than {max_bytes} bytes")
+    return data
+
+
 #: the longest run (simulated seconds after release) ``pytwip sil``/``compare``
 #: and a study's ``duration_s`` accept: a run logs about 2 kB per control tick
 #: (0.75 GB for 30 min at 200 Hz)

@@ -331,21 +331,19 @@ def _rows(text: str, name: str):
 def _read_text(file) -> str:
     """The file's text: at most ``MAX_PATH_FILE_BYTES`` (checked before and while
     reading), UTF-8 with or without a byte-order mark."""
-    from pytwip.limits import MAX_PATH_FILE_BYTES
+    from pytwip.limits import MAX_PATH_FILE_BYTES, read_capped
 
-    p = Path(file)
-    if p.is_dir():
+    if Path(file).is_dir():
         raise PathError(f"{file}: is a folder, not a .csv file")
     try:
-        with open(p, "rb") as f:
-            data = f.read(MAX_PATH_FILE_BYTES + 1)
+        data = read_capped(file, MAX_PATH_FILE_BYTES)
     except FileNotFoundError:
         raise PathError(f"{file}: no such file") from None
+    except OverflowError:
+        raise PathError(f"{file}: larger than {MAX_PATH_FILE_BYTES // (1024 * 1024)} MiB (the fit "
+                        f"has at most {MAX_SEG} cubic segments: resample the path)") from None
     except OSError as e:
         raise PathError(f"{file}: cannot read: {e.strerror or e}") from None
-    if len(data) > MAX_PATH_FILE_BYTES:
-        raise PathError(f"{file}: larger than {MAX_PATH_FILE_BYTES // (1024 * 1024)} MiB (the fit "
-                        f"has at most {MAX_SEG} cubic segments: resample the path)")
     try:
         return data.decode("utf-8-sig")
     except UnicodeDecodeError as e:

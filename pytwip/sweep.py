@@ -300,19 +300,18 @@ def parse_study(text: str, source: Optional[str] = None) -> Study:
 def load_study(path) -> Study:
     """Read and parse a study file; :class:`StudyError` for a missing, oversized
     (``pytwip.limits.MAX_STUDY_FILE_BYTES``), binary or malformed file."""
-    from pytwip.limits import MAX_STUDY_FILE_BYTES
+    from pytwip.limits import MAX_STUDY_FILE_BYTES, read_capped
 
     p = Path(path)
     if p.is_dir():
         raise StudyError(f"study file {p} is a folder")
     try:
-        with open(p, "rb") as f:
-            data = f.read(MAX_STUDY_FILE_BYTES + 1)
+        data = read_capped(p, MAX_STUDY_FILE_BYTES)
+    except OverflowError:
+        raise StudyError(f"study file {p} is larger than {MAX_STUDY_FILE_BYTES // 1024} KiB: "
+                         f"not a study") from None
     except OSError as e:
         raise StudyError(f"cannot read study file {p}: {e.strerror or e}") from None
-    if len(data) > MAX_STUDY_FILE_BYTES:
-        raise StudyError(f"study file {p} is larger than {MAX_STUDY_FILE_BYTES // 1024} KiB: "
-                         f"not a study")
     try:
         text = data.decode("utf-8")
     except UnicodeDecodeError as e:
