@@ -379,15 +379,20 @@ def test_a_failed_start_leaves_no_output_folder(tmp_path, monkeypatch, capsys):
 
 
 # ---------------------------------------------------------------- exit codes
+#: where the pytwip under test lives (this tree after an in-place build, or
+#: site-packages after pip install .): what a subprocess must import
+PKG_ROOT = Path(limits.__file__).resolve().parents[1]
+
+
 def _env():
-    return dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    return dict(os.environ, PYTHONPATH=str(PKG_ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
 
 
 def test_version_is_the_package_metadata():
     from importlib.metadata import version
 
     r = subprocess.run([sys.executable, "-m", "pytwip.cli", "--version"], capture_output=True,
-                       text=True, env=_env(), timeout=60)
+                       text=True, env=_env(), cwd=PKG_ROOT, timeout=60)
     assert r.returncode == 0 and r.stdout.strip() == f"pytwip {version('pytwip')}"
 
 
@@ -405,7 +410,8 @@ def test_a_closed_stdout_is_a_quiet_exit(argv, code, tmp_path):
     os.close(r_fd)
     try:
         p = subprocess.run([sys.executable, "-m", "pytwip.cli", *argv], stdout=w_fd,
-                           stderr=subprocess.PIPE, text=True, env=_env(), timeout=120)
+                           stderr=subprocess.PIPE, text=True, env=_env(), cwd=tmp_path,
+                           timeout=120)
     finally:
         os.close(w_fd)
     assert "Traceback" not in p.stderr and "BrokenPipe" not in p.stderr, p.stderr

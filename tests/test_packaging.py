@@ -21,6 +21,9 @@ def _python(code: str, **kw):
     """Runs ``code`` in a fresh interpreter that imports the pytwip under test."""
     env = dict(os.environ)
     env["PYTHONPATH"] = str(PKG_ROOT) + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
+    # cwd: `python -c` puts the current folder first on sys.path, so a run from the
+    # checkout would import its uncompiled pytwip instead of the installed one
+    kw.setdefault("cwd", PKG_ROOT)
     return subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
                           timeout=120, **kw)
 
