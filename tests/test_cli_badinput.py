@@ -397,7 +397,9 @@ def test_version_is_the_package_metadata():
 
 
 @pytest.mark.parametrize("argv, code", [
-    (["sil", "--help"], 0), (["--version"], 0),      # argparse drops the text quietly itself
+    # argparse writes --help/--version itself: Python 3.11 swallows the write error
+    # (exit 0), 3.10 raises it and run_main makes it the quiet 141
+    (["sil", "--help"], (0, 141)), (["--version"], (0, 141)),
     (["sil", "--traj", "circle", "--duration", "1", "--link", "none", "--profile", "paper",
       "--no-plot", "--json", "--out", "OUT"], 141),
     (["sil", "--traj", "circle", "--duration", "1", "--link", "none", "--profile", "paper",
@@ -416,7 +418,7 @@ def test_a_closed_stdout_is_a_quiet_exit(argv, code, tmp_path):
         os.close(w_fd)
     assert "Traceback" not in p.stderr and "BrokenPipe" not in p.stderr, p.stderr
     assert p.stderr == ""
-    assert p.returncode == code
+    assert p.returncode in (code if isinstance(code, tuple) else (code,))
 
 
 def test_a_diverged_run_exits_3_with_its_outputs(tmp_path, capsys):
