@@ -69,8 +69,7 @@ from typing import Dict, Mapping, Optional, Sequence
 import numpy as np
 
 from pytwip.firmware import MODES, TRAJECTORIES, Firmware, ffi, lib, parse_ctrl
-from pytwip.metrics import (DEFAULT_DIVERGE_POS_ERR_M, DEFAULT_FLOOR_M, DEFAULT_FLOOR_RAD,
-                            EXPERIMENT_TILT_BAND_RAD, kanayama_errors, wrap_pi)
+from pytwip.metrics import DEFAULT_DIVERGE_POS_ERR_M, summarize, wrap_pi
 
 from .plant import PlantParams
 from .runner import CAL_MARGIN_S, HOLD_S, PLANT_RATE_HZ, THETA0_RAD, default_duration_s
@@ -911,108 +910,33 @@ def _norm_ppf(u):
     return x
 
 
-# ----------------------------------------------------------------- metrics, vectorised
-def _settling_rows(t, s, floor):
-    """pytwip.metrics.settling_time per row of s (N, T) over t (T,) (t >= 0 only)."""
-    run = t >= 0
-    t = t[run]
-    s = s[:, run]
-    n, m = s.shape
-    out = np.full(n, np.nan)
-    if m == 0:
-        return out
-    s0 = s[:, 0]
-    band = np.where(np.isfinite(s0), np.maximum(0.02 * np.abs(s0), floor), floor)
-    with np.errstate(invalid="ignore"):
-        outside = ~(np.abs(s) <= band[:, None])
-    anyo = outside.any(axis=1)
-    last = m - 1 - np.argmax(outside[:, ::-1], axis=1)
-    out[~anyo] = 0.0
-    still = anyo & (last == m - 1)
-    out[still] = np.inf
-    mid = anyo & ~still
-    if mid.any():
-        i = last[mid]
-        rows = np.nonzero(mid)[0]
-        si, sj = s[rows, i], s[rows, i + 1]
-        bd = band[mid]
-        with np.errstate(invalid="ignore", divide="ignore"):
-            target = np.copysign(bd, si)
-            lam = (si - target) / (si - sj)
-            val = t[i] + lam * (t[i + 1] - t[i])
-        out[rows] = np.where(np.isfinite(si), val, t[i + 1])
-    return out
-
-
-def _rms_rows(t, s, t_from):
-    """pytwip.metrics.rms per row: trapezoidal time-weighted RMS over t >= t_from (per row)."""
-    n = s.shape[0]
-    out = np.full(n, np.nan)
-    for_ok = np.isfinite(t_from)
-    if not for_ok.any():
-        return out
-    w = (t[None, :] >= np.where(for_ok, t_from, np.inf)[:, None]) & (t[None, :] >= 0)
-    s2 = np.where(w, s, np.nan) ** 2
-    # trapezoid over consecutive samples that are both inside the window and finite
-    a, b = s2[:, :-1], s2[:, 1:]
-    dtv = np.diff(t)[None, :]
-    ok = np.isfinite(a) & np.isfinite(b)
-    area = np.where(ok, 0.5 * (a + b) * dtv, 0.0).sum(axis=1)
-    span = np.where(ok, dtv, 0.0).sum(axis=1)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        res = np.sqrt(area / span)
-    return np.where(for_ok & (span > 0), res, np.nan)
+# ----------------------------------------------------------------- metrics
+#: the per-vehicle figures of a batch: each is ``pytwip.metrics.summarize``'s key
+#: of the same name, computed by ``summarize`` itself on that vehicle's log
+#: (NaN where it gives ``None``: not settled, undefined)
+BATCH_SUMMARY_KEYS = ("diverged_at_s", "tilt_settling_s", "tilt_settling_1p5deg_s",
+                      "ex_settling_s", "ey_settling_s", "rms_x_m", "rms_y_m",
+                      "rms_x_full_m", "rms_y_full_m", "steady_rms_x_m", "steady_rms_y_m",
+                      "steady_rms_pos_m", "steady_max_abs_tilt_rad", "max_pos_err_m",
+                      "max_abs_tilt_rad", "peak_tau_l_nm", "peak_tau_r_nm")
 
 
 def batch_metrics(log: Mapping[str, np.ndarray],
                   max_pos_err_m: float = DEFAULT_DIVERGE_POS_ERR_M) -> Dict[str, np.ndarray]:
-    """Per-vehicle figures from a batch log, with the definitions of
-    pytwip.metrics.summarize: ``diverged`` / ``diverged_at_s`` (fell |theta| >
-    pi/2, position error > 2 m, non-finite tilt), ``tilt_settling_s`` (band
-    max(2 % |theta(0)|, 0.01 rad)), ``tilt_settling_1p5deg_s``,
-    ``ex_settling_s`` / ``ey_settling_s``, ``rms_x_m`` / ``rms_y_m`` (inertial
-    errors after e_x/e_y settling, NaN if they never settle), ``rms_pos_m``
-    (hypot of the two), ``rms_x_full_m`` / ``rms_y_full_m`` / ``rms_pos_full_m``
-    (whole run), ``max_pos_err_m``,
-    ``max_abs_tilt_rad``, ``peak_tau_l_nm`` / ``peak_tau_r_nm``."""
-    t = log["t_s"][0]
-    run = t >= 0
-    x, y, th = log["x_m"], log["y_m"], log["theta_rad"]
-    xr, yr, dr = log["ref_x_m"], log["ref_y_m"], log["ref_delta_rad"]
-    ex, ey, _ = kanayama_errors(x, y, log["delta_rad"], xr, yr, dr)
-    dx, dy = x - xr, y - yr
-    dpos = np.hypot(dx, dy)
-    thr = th[:, run]
-    with np.errstate(invalid="ignore"):
-        fell = np.abs(thr) > math.pi / 2
-        lost = np.abs(dpos[:, run]) > max_pos_err_m
-    bad = ~np.isfinite(thr)
-    anyb = fell | lost | bad
-    diverged = anyb.any(axis=1)
-    first = np.argmax(anyb, axis=1)
-    tr = t[run]
-    m = {}
-    m["diverged"] = diverged
-    m["diverged_at_s"] = np.where(diverged, tr[first], np.nan)
-    m["tilt_settling_s"] = _settling_rows(t, th, DEFAULT_FLOOR_RAD)
-    m["tilt_settling_1p5deg_s"] = _settling_rows(t, th, EXPERIMENT_TILT_BAND_RAD)
-    m["ex_settling_s"] = _settling_rows(t, ex, DEFAULT_FLOOR_M)
-    m["ey_settling_s"] = _settling_rows(t, ey, DEFAULT_FLOOR_M)
-    t_from = np.maximum(m["ex_settling_s"], m["ey_settling_s"])
-    m["rms_x_m"] = _rms_rows(t, dx, t_from)
-    m["rms_y_m"] = _rms_rows(t, dy, t_from)
+    """Per-vehicle figures of a batch log (arrays of shape (N,)): ``diverged``
+    and the ``BATCH_SUMMARY_KEYS``, each from ``pytwip.metrics.summarize`` run
+    on that vehicle's own log, so that a sweep row carries the figures a
+    single run's summary gives for the same samples (one metric code); plus
+    ``rms_pos_m`` / ``rms_pos_full_m``, the hypot of the x and y figures."""
+    n = int(np.shape(log["t_s"])[0])
+    rows = [summarize({k: v[i] for k, v in log.items()}, max_pos_err_m=max_pos_err_m)
+            for i in range(n)]
+    m: Dict[str, np.ndarray] = {"diverged": np.array([bool(r["diverged"]) for r in rows],
+                                                     dtype=bool)}
+    for key in BATCH_SUMMARY_KEYS:
+        m[key] = np.array([math.nan if r[key] is None else float(r[key]) for r in rows])
     m["rms_pos_m"] = np.hypot(m["rms_x_m"], m["rms_y_m"])
-    zeros = np.zeros(x.shape[0])
-    m["rms_x_full_m"] = _rms_rows(t, dx, zeros)
-    m["rms_y_full_m"] = _rms_rows(t, dy, zeros)
     m["rms_pos_full_m"] = np.hypot(m["rms_x_full_m"], m["rms_y_full_m"])
-    with np.errstate(invalid="ignore"):
-        m["max_pos_err_m"] = np.nanmax(np.where(np.isfinite(dpos[:, run]), dpos[:, run], -np.inf),
-                                       axis=1)
-        m["max_abs_tilt_rad"] = np.nanmax(np.abs(thr), axis=1)
-        m["peak_tau_l_nm"] = np.nanmax(np.abs(log["tau_l_nm"][:, run]), axis=1)
-        m["peak_tau_r_nm"] = np.nanmax(np.abs(log["tau_r_nm"][:, run]), axis=1)
-    m["max_pos_err_m"] = np.where(np.isfinite(m["max_pos_err_m"]), m["max_pos_err_m"], np.nan)
     return m
 
 

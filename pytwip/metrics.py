@@ -216,14 +216,14 @@ def _settling_raw(t, s, floor: float):
     # from the first inside sample after an outside one (or t = 0) to the
     # next outside sample
     flips = np.flatnonzero(np.diff(outside.astype(np.int8)))   # k: outside[k] != outside[k+1]
-    stay = 0.0
-    enter = None if outside[0] else float(t[0])
-    for k in flips:
-        if outside[k]:                      # enters at k + 1
-            enter = float(t[k + 1])
-        elif enter is not None:             # leaves at k + 1
-            stay = max(stay, float(t[k + 1]) - enter)
-            enter = None
+    enters = t[flips[outside[flips]] + 1]          # outside at k, inside from k + 1
+    leaves = t[flips[~outside[flips]] + 1]         # inside at k, outside from k + 1
+    if not outside[0]:
+        enters = np.concatenate(([t[0]], enters))
+    # enters and leaves alternate, starting with an enter: the k-th leave ends the
+    # k-th stay (a last enter without a leave is the final stay, not counted here)
+    stays = leaves - enters[:leaves.size]
+    stay = float(stays.max()) if stays.size else 0.0
     if i == t.size - 1:
         return math.inf, t_end, stay
     si, sj = s[i], s[i + 1]

@@ -17,6 +17,8 @@ import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
+from pytwip.metrics import STEADY_FROM_S
+
 _DEG = 180.0 / math.pi
 
 
@@ -31,12 +33,13 @@ def _cells(table):
 
 
 def _err_metric(table):
-    """RMS position error after settling [mm] if any run settled, else over the
-    whole run (short studies never settle): (values, label)."""
-    r = np.asarray(table["rms_pos_m"], dtype=float)
+    """RMS position error in the steady state [mm] (pytwip.metrics.STEADY_FROM_S)
+    if most runs last that long, else over the whole run (short studies):
+    (values, label)."""
+    r = np.asarray(table["steady_rms_pos_m"], dtype=float)
     ok = table["success"].astype(bool)
     if ok.any() and np.isfinite(r[ok]).mean() >= 0.5:
-        return r * 1000, "RMS position error after settling [mm]"
+        return r * 1000, f"RMS position error, steady state (t >= {STEADY_FROM_S:g} s) [mm]"
     full = np.asarray(table["rms_pos_full_m"], dtype=float)
     return full * 1000, "RMS position error, whole run [mm] (most runs never settle in 1 cm)"
 

@@ -78,6 +78,8 @@ if sys.version_info >= (3, 11):
 else:  # Python 3.10: the same parser, from PyPI (a dependency on < 3.11)
     import tomli as tomllib
 
+from pytwip.metrics import STEADY_FROM_S
+
 DISTS = ("uniform", "normal", "choice", "grid")
 ENGINES = ("local", "dask")
 STUDY_KEYS = {"name", "profile", "controllers", "trajectories", "runs", "seed", "duration_s",
@@ -85,7 +87,8 @@ STUDY_KEYS = {"name", "profile", "controllers", "trajectories", "runs", "seed", 
 #: metric columns of the result file (hil_sim.batch.batch_metrics)
 METRIC_COLUMNS = ("success", "diverged", "diverged_at_s", "arm_failed", "tilt_settling_s",
                   "tilt_settling_1p5deg_s", "ex_settling_s", "ey_settling_s", "rms_x_m", "rms_y_m",
-                  "rms_pos_m", "rms_x_full_m", "rms_y_full_m", "rms_pos_full_m", "max_pos_err_m",
+                  "rms_pos_m", "rms_x_full_m", "rms_y_full_m", "rms_pos_full_m", "steady_rms_x_m",
+                  "steady_rms_y_m", "steady_rms_pos_m", "steady_max_abs_tilt_rad", "max_pos_err_m",
                   "max_abs_tilt_rad", "peak_tau_l_nm", "peak_tau_r_nm", "fw_error_ticks")
 INPUT_COLUMNS = ("run", "controller", "trajectory", "profile", "seed", "duration_s")
 
@@ -670,8 +673,14 @@ def success_table(table) -> list:
             rms = rms[np.isfinite(rms)]
             full = table["rms_pos_full_m"][sel][ok]
             full = full[np.isfinite(full)]
+            steady = table["steady_rms_pos_m"][sel][ok]
+            steady = steady[np.isfinite(steady)]
             rows.append({"controller": c, "trajectory": t, "runs": int(sel.sum()),
                          "success": int(ok.sum()), "success_rate": float(ok.mean()),
+                         "steady_rms_pos_median_m": (float(np.median(steady)) if steady.size
+                                                     else None),
+                         "steady_rms_pos_p95_m": (float(np.percentile(steady, 95)) if steady.size
+                                                  else None),
                          "settled": settled,
                          "rms_pos_median_m": float(np.median(rms)) if rms.size else None,
                          "rms_pos_p95_m": float(np.percentile(rms, 95)) if rms.size else None,
@@ -687,9 +696,13 @@ def format_summary(summary: dict) -> str:
     for r in summary["success_rate"]:
         med = r["rms_pos_median_m"]
         full = r["rms_pos_full_median_m"]
+        ss_med, ss_p95 = r.get("steady_rms_pos_median_m"), r.get("steady_rms_pos_p95_m")
         lines.append(f"  {r['controller']:>5} {r['trajectory']:<10} success {r['success']}/{r['runs']}"
                      f" ({100 * r['success_rate']:.1f} %)"
-                     + (f", RMS position error median {1000 * full:.1f} mm (whole run)"
+                     + (f", RMS position error median {1000 * ss_med:.1f} mm, p95 "
+                        f"{1000 * ss_p95:.1f} mm (steady state, t >= {STEADY_FROM_S:g} s)"
+                        if ss_med is not None else "")
+                     + (f", median {1000 * full:.1f} mm (whole run)"
                         if full is not None else "")
                      + (f", {1000 * med:.1f} mm after settling ({r['settled']} settled)"
                         if med is not None else ""))

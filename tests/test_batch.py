@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from hil_sim.batch import (INPUTS_DTYPE, OUTPUTS_DTYPE, RUN_SIL_PLANT, BatchError, BatchPlant,
-                           batch_metrics, plant_step_c, run_batch)
+                           BATCH_SUMMARY_KEYS, batch_metrics, plant_step_c, run_batch)
 from hil_sim.plant import Plant, PlantParams
 from hil_sim.runner import run_sil
 from pytwip.firmware import Firmware, ffi, lib
@@ -150,14 +150,36 @@ def test_batch_metrics_match_summarize():
         log = {k: v[i] for k, v in b.log.items()}
         s = summarize(log)
         m = {k: v[i] for k, v in b.metrics.items()}
-        for key in ("tilt_settling_s", "tilt_settling_1p5deg_s", "ex_settling_s", "ey_settling_s",
-                    "rms_x_m", "rms_y_m", "rms_x_full_m", "max_abs_tilt_rad", "max_pos_err_m"):
+        for key in BATCH_SUMMARY_KEYS:
             want = s[key]
             if want is None:
-                assert not math.isfinite(m[key]), key
+                assert math.isnan(m[key]), key
             else:
-                assert m[key] == pytest.approx(want, rel=1e-9, abs=1e-12), key
+                assert m[key] == want, key      # the same code: equal, not close
         assert bool(m["diverged"]) is s["diverged"]
+        assert m["rms_pos_m"] == math.hypot(m["rms_x_m"], m["rms_y_m"]) or math.isnan(m["rms_pos_m"])
+
+
+def test_batch_metrics_are_summarize_on_each_vehicle():
+    """batch_metrics is summarize per vehicle (the sweep rows and a single run's
+    summary use one metric code): on a synthetic two-vehicle log where one
+    settles only for a moment at the end (the dwell rule: not settled) and the
+    other settles, every figure equals summarize's."""
+    t = np.arange(0.0, 20.0, 0.005)
+    th = np.vstack([0.2 * np.exp(-t / 0.5), np.where(t < 19.8, 0.2, 0.0)])
+    x = np.vstack([np.cos(t), np.cos(t) + 0.3 * np.exp(-t)])
+    y = np.vstack([np.sin(t), np.sin(t)])
+    log = {"t_s": np.vstack([t, t]), "theta_rad": th, "x_m": x, "y_m": y,
+           "delta_rad": np.vstack([t + np.pi / 2] * 2), "ref_x_m": np.vstack([np.cos(t)] * 2),
+           "ref_y_m": np.vstack([np.sin(t)] * 2), "ref_delta_rad": np.vstack([t + np.pi / 2] * 2),
+           "tau_l_nm": np.vstack([np.sin(t), 0.5 * np.sin(t)]),
+           "tau_r_nm": np.vstack([np.cos(t), 0.5 * np.cos(t)])}
+    m = batch_metrics(log)
+    assert math.isfinite(m["tilt_settling_s"][0]) and math.isnan(m["tilt_settling_s"][1])
+    for i in range(2):
+        s = summarize({k: v[i] for k, v in log.items()})
+        for key in BATCH_SUMMARY_KEYS:
+            assert (math.isnan(m[key][i]) if s[key] is None else m[key][i] == s[key]), key
 
 
 @pytest.mark.slow

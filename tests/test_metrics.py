@@ -502,3 +502,35 @@ def test_experiment_tilt_criterion_in_summary():
     assert s["not_settled_why"]["tilt_settling_s"].startswith("inside the band only for the last")
     want = M.settling_time(t, theta, math.radians(1.5))
     assert s["tilt_settling_1p5deg_s"] == pytest.approx(want) and 0.5 < want < 2.0
+
+
+def _longest_earlier_stay_by_walking(t, inside):
+    """The longest stay inside the band that ended with the signal leaving it,
+    by walking the samples one by one (the definition, written plainly)."""
+    best, enter = 0.0, (t[0] if inside[0] else None)
+    for k in range(1, len(t)):
+        if inside[k] and not inside[k - 1]:
+            enter = t[k]
+        elif not inside[k] and inside[k - 1] and enter is not None:
+            best = max(best, t[k] - enter)
+            enter = None
+    return best
+
+
+@pytest.mark.parametrize("seed", range(40))
+def test_settling_earlier_stays_against_a_sample_walk(seed):
+    """_settling_raw's longest earlier stay (the dwell rule's comparison) equals
+    a sample-by-sample walk on random in/out patterns, starting inside or
+    outside, ending inside or outside, with uneven time steps."""
+    rng = np.random.default_rng(seed)
+    n = int(rng.integers(2, 200))
+    t = np.cumsum(rng.uniform(0.001, 0.02, n))
+    t -= t[0]
+    s = np.where(rng.random(n) < rng.uniform(0.2, 0.8), 0.0, 1.0)   # 0 inside, 1 outside
+    s[0] = float(rng.integers(0, 2)) if n > 2 else s[0]
+    _, _, stay = M._settling_raw(t, s, floor=0.5)
+    inside = np.abs(s) <= M.settling_band(s[0], 0.5)
+    if inside.all():
+        assert stay == 0.0
+    else:
+        assert stay == pytest.approx(_longest_earlier_stay_by_walking(t, inside), abs=1e-15)

@@ -205,3 +205,26 @@ def test_cli_sweep(tmp_path, capsys):
     assert "CTRL_TAU_MAX" in err and "range" in err
     assert not (tmp_path / "o2").exists()          # nothing ran
     assert main(["sweep", str(tmp_path / "missing.toml")]) == 2
+
+
+def test_success_table_reports_steady_state_percentiles_over_successful_runs():
+    """study.json's per-cell figures: the steady-state RMS median and p95 over the
+    successful runs only (a diverged run's figure is left out), and the printed
+    summary says which window they are."""
+    from pytwip.sweep import format_summary, success_table
+
+    n = 21
+    steady = np.linspace(0.010, 0.030, n)
+    success = np.ones(n, dtype=bool)
+    success[-1] = False                       # the largest value is a failed run
+    table = {"controller": np.array(["2S-B"] * n), "trajectory": np.array(["circle"] * n),
+             "success": success, "rms_pos_m": np.full(n, np.nan),
+             "rms_pos_full_m": steady + 0.01, "steady_rms_pos_m": steady}
+    (row,) = success_table(table)
+    ok = steady[:-1]
+    assert row["success"] == n - 1 and row["settled"] == 0
+    assert row["steady_rms_pos_median_m"] == float(np.median(ok))
+    assert row["steady_rms_pos_p95_m"] == float(np.percentile(ok, 95))
+    text = format_summary({"study": "t", "runs": n, "profile": "realistic", "engine": "local",
+                           "wall_s": 1.0, "aggregate_rtf": 1.0, "success_rate": [row]})
+    assert "steady state, t >= 10 s" in text and f"{1000 * np.median(ok):.1f} mm" in text
