@@ -69,6 +69,13 @@ if(TWIP_HAS_PARENT)
   set(TWIP_WARNING_FLAGS ${TWIP_WARNING_FLAGS} PARENT_SCOPE)
 endif()
 target_compile_options(twip PRIVATE ${TWIP_WARNING_FLAGS})
+# No floating-point contraction (a*b + c fused into one FMA, rounded once): the
+# firmware's float32 results are then those of the C source on every compiler
+# and host, as the golden trace (tests/golden/, docs/firmware.md "The golden
+# trace") and the simulator's C (setup.py) assume. GCC in ISO C mode (-std=c11)
+# already does not contract, clang does by default (e.g. on arm64 hosts);
+# GCC 12 makes the same code with and without it, host and Cortex-M4F.
+target_compile_options(twip PRIVATE -ffp-contract=off)
 if(NOT TWIP_PARAM_DOCS)
   set_property(SOURCE src/twip.c APPEND PROPERTY COMPILE_DEFINITIONS TWIP_PARAM_DOCS=0)
 endif()
