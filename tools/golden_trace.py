@@ -23,7 +23,8 @@ firmware's tick number, ``t_s`` = k / SYS_RATE_HZ; then the fields of
 in the order of the C structs (read from the cffi declarations, so a new field is a
 new column). A float32 is written as its shortest decimal that reads back to the same
 float32 (numpy), or as ``float.hex`` in the rare case where reading through a double
-would round it elsewhere; reading gives the identical bits (-0.0 and NaN included).
+would round it elsewhere, a NaN as ``nan:`` and its bits in hex; reading gives the
+identical bits (-0.0 and NaN included).
 """
 from __future__ import annotations
 
@@ -36,7 +37,9 @@ from typing import Dict, List, Optional, Sequence
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
-if str(ROOT) not in sys.path:          # run as a script from a checkout
+try:  # the installed pytwip, or (an in-place build) the checkout's; never shadow an install
+    import pytwip  # noqa: F401
+except ImportError:
     sys.path.insert(0, str(ROOT))
 
 from hil_sim.runner import run_sil  # noqa: E402
@@ -87,6 +90,9 @@ class Trace:
     @property
     def n(self) -> int:
         return len(self.cols["k"])
+
+    def __repr__(self) -> str:
+        return f"Trace({self.n} ticks x {len(self.cols)} columns, run {self.run})"
 
 
 class _Recorder(Firmware):
@@ -154,13 +160,18 @@ def _fmt_run_value(v) -> str:
 # ---- the file ------------------------------------------------------------------------
 
 def _fmt_f32(x: np.float32) -> str:
+    bits = int(x.view(np.uint32))
+    if np.isnan(x):                             # its sign and payload: the bits
+        return f"nan:{bits:08x}"
     s = str(x)                                  # numpy: the shortest that reads back as x
-    if np.float32(float(s)).view(np.uint32) == x.view(np.uint32):
+    if int(np.float32(float(s)).view(np.uint32)) == bits:
         return s
     return float(x).hex()                       # exact, read with float.fromhex
 
 
 def _parse_f32(s: str) -> np.float32:
+    if s.startswith("nan:"):
+        return np.array([int(s[4:], 16)], np.uint32).view(np.float32)[0]
     if s.lstrip("+-").startswith("0x"):
         return np.float32(float.fromhex(s))
     return np.float32(float(s))
@@ -286,7 +297,8 @@ def diff(stored: Trace, new: Trace) -> Diff:
         nan_one = np.zeros(len(common), bool)
         if kind == "f":
             differs = a.view(np.uint32) != b.view(np.uint32)
-            fa, fb = a.astype(np.float64), b.astype(np.float64)
+            with np.errstate(invalid="ignore"):      # a signalling NaN widens quietly
+                fa, fb = a.astype(np.float64), b.astype(np.float64)
             nan_one = np.isnan(fa) != np.isnan(fb)
             both = differs & ~np.isnan(fa) & ~np.isnan(fb)
             max_abs = float(np.max(np.abs(fb[both] - fa[both]))) if both.any() else 0.0
