@@ -65,6 +65,19 @@ def test_the_trace_is_the_hold_and_10_s_after_the_release_of_the_paper_hexagon(s
     assert gt.TRACE.stat().st_size < 1_000_000
 
 
+def test_the_trace_is_what_the_rigs_ordinary_run_logs(stored):
+    """Recording changes nothing: run_sil without the recorder logs the same torques,
+    mode and estimate, tick for tick (float32 widened exactly)."""
+    log = gt.run_sil(**gt.RUN).log
+    assert len(log["t_s"]) == stored.n
+    assert np.array_equal(np.round(log["t_s"] * stored.rate_hz).astype(np.int64), stored.cols["k"])
+    for col, logged in (("tau_left_nm", "tau_l_nm"), ("tau_right_nm", "tau_r_nm"),
+                        ("mode", "mode")):
+        assert np.array_equal(stored.cols[col].astype(np.float64), log[logged]), col
+    for name, _ in gt.ffi.typeof("twip_state_t").fields:
+        assert np.array_equal(stored.cols["est_" + name].astype(np.float64), log["est_" + name]), name
+
+
 def _copy(tr: gt.Trace) -> gt.Trace:
     return gt.Trace(run=dict(tr.run), rate_hz=tr.rate_hz,
                     cols={name: col.copy() for name, col in tr.cols.items()})
