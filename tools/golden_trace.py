@@ -124,8 +124,9 @@ def record() -> Trace:
     if len(made) != 1:
         raise RuntimeError(f"the rig made {len(made)} firmware objects, expected 1")
     rows, log, summary = made[0].rows, res.log, res.summary
-    if not summary.get("released") or summary.get("ended_by") != "duration":
-        raise RuntimeError(f"the trace's run did not run its course: released "
+    # a build whose vehicle falls ends the run early: fewer rows, which the diff reports
+    if not summary.get("released") or summary.get("ended_by") not in ("duration", "fell"):
+        raise RuntimeError(f"the trace's run did not run: released "
                            f"{summary.get('released')}, ended by {summary.get('ended_by')}")
     n = len(rows)
     if n != len(log["t_s"]):
