@@ -527,7 +527,7 @@ class Mpu6050Device:
         if not isinstance(compiled, bool):
             raise ValueError(f"compiled must be a bool, got {compiled!r}")
         #: use the compiled core (hil_sim._simcore) when built; False: pure Python
-        #: (the same numbers; hil_sim.pyref uses it for its all-Python loop)
+        #: (the same numbers; the benchmark tools/bench/pyref_loop.py uses it for its all-Python loop)
         self.compiled = compiled and _clib is not None
         if isinstance(who_am_i, bool) or not isinstance(who_am_i, int) or not 0 <= who_am_i <= 255:
             raise ValueError(f"who_am_i must be an int 0..255, got {who_am_i!r}")

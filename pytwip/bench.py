@@ -14,10 +14,6 @@ sensitive to other load on the machine). For the first trajectory also:
   logging, from ``time.perf_counter_ns`` accumulators inside the tick loop that
   exist only in this mode (``hil_sim.runner.tick_timing``; "other" is the rest
   of the loop body);
-* the pure-Python reference of the same closed loop (``hil_sim.pyref``: the
-  same world and plant, the firmware's algorithms ported to Python), timed
-  interleaved with ``run_sil(..., link="none")`` (the same closed loop without
-  the command link), as the ratio python / ours;
 * ``batch_rtf``: the batch runner's aggregate real-time factor, from
   ``hil_sim.batch`` when that module provides ``batch_rtf()`` (a number or a
   dict with ``batch_rtf``/``rtf``); null with a note otherwise.
@@ -103,37 +99,6 @@ def end_to_end(traj: str, repeat: int, bar=None) -> dict:
             "cpu_best_s": min(cpus)}
 
 
-def python_ref(traj: str, repeat: int, bar=None) -> dict:
-    """pyref against run_sil(link="none"), interleaved; ratio of the best walls."""
-    from hil_sim.pyref import firmware_config, run_pyref, tracking_errors
-    from hil_sim.runner import run_sil
-
-    cfg = firmware_config(traj)
-    py_w, py_c, ours_w, ours_c = [], [], [], []
-    ref = ours = None
-    for _ in range(repeat):
-        ref, w, c = _timed(lambda: run_pyref(traj, config=cfg))
-        py_w.append(w / ref["simulated_s"])
-        py_c.append(c / ref["simulated_s"])
-        ours, w, c = _timed(lambda: run_sil(traj, profile="realistic", link="none"))
-        ours_w.append(w / ours.summary["simulated_s"])
-        ours_c.append(c / ours.summary["simulated_s"])
-        _tick(bar, "python reference")
-    err = tracking_errors(ref, t_from_s=10.0)
-    return {"ratio": min(py_w) / min(ours_w), "ratio_cpu": min(py_c) / min(ours_c),
-            "python_rtf": 1.0 / min(py_w), "ours_rtf": 1.0 / min(ours_w),
-            "python_fell": ref["fell"], "python_rms_path_error_m": err["rms_m"],
-            "ours_rms_path_error_m": _rms_path_error(ours.log, 10.0)}
-
-
-def _rms_path_error(log, t_from_s: float) -> float:
-    import numpy as np
-
-    m = log["t_s"] >= t_from_s
-    d = np.hypot(log["x_m"] - log["ref_x_m"], log["y_m"] - log["ref_y_m"])[m]
-    return float(np.sqrt(np.nanmean(d ** 2)))
-
-
 def batch_figure() -> dict:
     """The batch runner's aggregate RTF, if hil_sim.batch offers batch_rtf()."""
     try:
@@ -155,18 +120,16 @@ def run_bench(trajs: Sequence[str], repeat: int = 3, progress: bool = False) -> 
     from pytwip.cliutil import progress as _progress
 
     first = trajs[0]
-    steps = len(trajs) * repeat + 1 + 2 * repeat
+    steps = len(trajs) * repeat + 1 + repeat
     with _progress(steps, "bench", enabled=progress) as bar:
         per = {t: sil_rtf(t, repeat, bar) for t in trajs}
         split = tick_split(first)
         _tick(bar, "tick split")
         e2e = end_to_end(first, repeat, bar)
-        pyr = python_ref(first if first in ("circle", "hexagon") else "hexagon", repeat, bar)
     batch = batch_figure()
     out = {
         "rtf_hexagon": per["hexagon"]["rtf_best"] if "hexagon" in per else None,
         "batch_rtf": batch["batch_rtf"],
-        "python_ref_ratio": pyr["ratio"],
         "rtf": {t: v["rtf_best"] for t, v in per.items()},
         "rtf_median": {t: v["rtf_median"] for t, v in per.items()},
         "rtf_cpu": {t: v["rtf_cpu_best"] for t, v in per.items()},
@@ -175,7 +138,6 @@ def run_bench(trajs: Sequence[str], repeat: int = 3, progress: bool = False) -> 
         "end_to_end_median_s": e2e["median_s"],
         "end_to_end_cpu_s": e2e["cpu_best_s"],
         "tick_us": split,
-        "python_ref": pyr,
         "batch_note": batch["note"],
         "repeat": repeat,
         "load_avg": os.getloadavg()[0] if hasattr(os, "getloadavg") else None,
@@ -196,12 +158,6 @@ def format_bench(b: dict) -> str:
     lines.append(f"  per control tick ({s['ticks']} ticks, {s['total']:.1f} us): " + ", ".join(
         f"{k} {s[k]:.1f}" for k in ("firmware", "plant", "sensors", "link", "logging", "other"))
         + " us")
-    p = b["python_ref"]
-    lines.append(f"  pure-Python reference: {p['python_rtf']:.1f}x vs ours {p['ours_rtf']:.1f}x "
-                 f"(link none) -> ratio {p['ratio']:.1f} (CPU time {p['ratio_cpu']:.1f}); "
-                 f"path error RMS after 10 s {p['python_rms_path_error_m']:.3f} m "
-                 f"(ours {p['ours_rms_path_error_m']:.3f} m)"
-                 + (", FELL" if p["python_fell"] else ""))
     br = b["batch_rtf"]
     lines.append(f"  batch: {'%.0fx' % br if br is not None else 'n/a'} ({b['batch_note']})")
     return "\n".join(lines)

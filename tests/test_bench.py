@@ -4,7 +4,6 @@ import json
 import subprocess
 import sys
 from pathlib import Path
-import pytest
 
 import pytest
 
@@ -22,16 +21,16 @@ def test_bench_json_prints_the_keys(tmp_path):
                        env={**__import__("os").environ, "PYTHONPATH": where})
     assert p.returncode == 0, p.stderr
     b = json.loads(p.stdout)
-    for key in ("rtf_hexagon", "batch_rtf", "python_ref_ratio", "rtf", "end_to_end_s", "tick_us",
-                "python_ref"):
+    for key in ("rtf_hexagon", "batch_rtf", "rtf", "end_to_end_s", "tick_us"):
         assert key in b
+    # the pure-Python port is a benchmark tool (tools/bench/pyref_loop.py), not the product's
+    assert "python_ref_ratio" not in b and "python_ref" not in b
     assert b["rtf_hexagon"] is None                      # hexagon was not measured
-    assert b["rtf"]["circle"] > 0 and b["end_to_end_s"] > 0 and b["python_ref_ratio"] > 0
+    assert b["rtf"]["circle"] > 0 and b["end_to_end_s"] > 0
     split = b["tick_us"]
     for part in ("firmware", "plant", "sensors", "link", "logging", "other"):
         assert split[part] >= 0.0
     assert all(split[p] > 0.0 for p in ("firmware", "plant", "sensors", "logging"))
-    assert not b["python_ref"]["python_fell"]
     if b["batch_rtf"] is None:
         assert b["batch_note"]
 

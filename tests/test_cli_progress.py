@@ -40,16 +40,8 @@ def _fake_bench(monkeypatch):
             bench._tick(bar, "end to end")
         return {"wall_s": [1.0], "best_s": 1.0, "median_s": 1.0, "cpu_best_s": 1.0}
 
-    def python_ref(traj, repeat, bar=None):
-        for _ in range(repeat):
-            bench._tick(bar, "python reference")
-        return {"ratio": 1.0, "ratio_cpu": 1.0, "python_rtf": 1.0, "ours_rtf": 1.0,
-                "python_fell": False, "python_rms_path_error_m": 0.0,
-                "ours_rms_path_error_m": 0.0}
-
     monkeypatch.setattr(bench, "sil_rtf", sil_rtf)
     monkeypatch.setattr(bench, "end_to_end", end_to_end)
-    monkeypatch.setattr(bench, "python_ref", python_ref)
     monkeypatch.setattr(bench, "tick_split", lambda traj: {"ticks": 1, "total": 1.0})
     monkeypatch.setattr(bench, "batch_figure", lambda: {"batch_rtf": None, "note": "skipped"})
 
@@ -59,8 +51,9 @@ def test_bench_shows_its_progress_on_a_terminal(monkeypatch):
     tty = FakeTty()
     monkeypatch.setattr(sys, "stderr", tty)
     bench.run_bench(["hexagon", "circle"], repeat=2, progress=True)
-    # 2 trajectories x 2 runs, the tick split, 2 end-to-end runs, 2 reference runs
-    assert "9/9" in tty.getvalue()
+    # 2 trajectories x 2 runs, the tick split, 2 end-to-end runs (the pure-Python
+    # reference is no longer part of bench: tools/bench/pyref_loop.py)
+    assert "7/7" in tty.getvalue()
     quiet = FakeTty()
     monkeypatch.setattr(sys, "stderr", quiet)
     bench.run_bench(["hexagon"], repeat=1, progress=False)          # --json

@@ -1,6 +1,20 @@
-"""A pure-Python reference of the SIL closed loop (for ``pytwip bench``).
+#!/usr/bin/env python3
+"""A benchmark, not part of the product: a pure-Python port of the SIL closed
+loop, to put the compiled loop's speed in proportion.
 
-The same simulated world as ``run_sil(..., link="none")`` (the Python
+    python tools/bench/pyref_loop.py [--traj hexagon|circle] [--repeat 3] [--json]
+
+Times this loop interleaved with ``run_sil(traj, profile="realistic",
+link="none")`` (the same closed loop without the command link, which this port
+does not have) and prints the ratio of the best walls (and CPU times), python /
+ours. Before it prints the ratio it checks itself (``self_check``): the port
+must stay upright and track the path within 20 % of the firmware's RMS path
+error and peak tilt in the same world, or the speed comparison would be
+against a loop that does not do the same work; a failed check is exit status 1.
+Nothing in ``pytwip/`` or ``hil_sim/`` (nor in ``tests/``) imports this file:
+a firmware change can leave the port behind, and then its self-check says so.
+
+The loop: the same simulated world as ``run_sil(..., link="none")`` (the Python
 :class:`~hil_sim.plant.Plant` RK4 at the plant rate, the actuators, the
 MPU-6050 register model in its pure-Python mode, encoders and UWB from
 :func:`hil_sim.world.make_world`) driven by a port to Python of the firmware's
@@ -29,20 +43,32 @@ parameter table (``Firmware().params()``) at set-up, so the port runs the
 firmware's numbers; the arithmetic is double precision, not float32, so the
 runs are close to, not bit-identical with, the firmware's. Not ported (not
 needed to balance and track): the command link, the mode machine beyond hold
--> TRACK, failsafes, the trifolium, manual mode. ``tests/test_pyref.py``
-checks that it balances and tracks.
+-> TRACK, failsafes, the trifolium, manual mode.
 """
 from __future__ import annotations
 
+import argparse
+import json
 import math
+import statistics
 import struct
+import sys
 import time
+from pathlib import Path
 from typing import Dict, Optional
 
-from .mpu6050 import Mpu6050Device, wake_and_configure
-from .plant import Plant
-from .runner import THETA0_RAD, default_duration_s
-from .world import make_world
+try:  # the installed pytwip, or (an in-place build) the checkout's; never shadow an install
+    import pytwip  # noqa: F401
+except ImportError:
+    sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
+
+import numpy as np
+
+from hil_sim.mpu6050 import Mpu6050Device, wake_and_configure
+from hil_sim.plant import Plant
+from hil_sim.runner import THETA0_RAD, default_duration_s, run_sil
+from hil_sim.world import make_world
+from pytwip.firmware import TRAJECTORIES, Firmware
 
 TWO_PI = 2.0 * math.pi
 _BE7 = struct.Struct(">7h")
@@ -540,8 +566,6 @@ class Control2SB:
 def firmware_config(traj: str) -> Dict[str, float]:
     """The firmware's parameter values for this trajectory (read once, via cffi,
     before the loop), with the SIL rig's stand settings."""
-    from pytwip.firmware import TRAJECTORIES, Firmware
-
     fw = Firmware({"TRAJ_TYPE": TRAJECTORIES[traj]})
     x0, y0, d0 = fw.start_pose()
     p = dict(fw.params())
@@ -702,3 +726,88 @@ def tracking_errors(result: dict, t_from_s: float = 0.0) -> dict:
     if not d:
         return {"rms_m": math.nan, "max_m": math.nan, "n": 0}
     return {"rms_m": math.sqrt(sum(v * v for v in d) / len(d)), "max_m": max(d), "n": len(d)}
+
+
+# ------------------------------------------------- the benchmark and its self-check
+def _timed(fn):
+    c0, w0 = time.process_time(), time.perf_counter()
+    out = fn()
+    return out, time.perf_counter() - w0, time.process_time() - c0
+
+
+def rms_path_error(log, t_from_s: float) -> float:
+    """RMS distance of the vehicle from its reference after ``t_from_s`` (a run_sil log)."""
+    m = log["t_s"] >= t_from_s
+    d = np.hypot(log["x_m"] - log["ref_x_m"], log["y_m"] - log["ref_y_m"])[m]
+    return float(np.sqrt(np.nanmean(d ** 2)))
+
+
+def self_check(ref: dict, ours_log, t_from_s: float = 10.0) -> list:
+    """Why the port is not doing the firmware's work (empty: it is): it fell, it
+    did not run the whole duration, or its RMS path error after ``t_from_s`` or
+    its peak tilt after 2 s differ from the firmware's (``ours_log``, run_sil in
+    the same world) by 20 % or more."""
+    why = []
+    if ref["fell"]:
+        why.append("the Python port fell")
+        return why
+    L = ref["log"]
+    if L["t_s"][-1] < ours_log["t_s"][-1] - 0.1:
+        why.append(f"ran to t = {L['t_s'][-1]:.1f} s, not {ours_log['t_s'][-1]:.1f} s")
+    err = tracking_errors(ref, t_from_s=t_from_s)
+    fw_rms = rms_path_error(ours_log, t_from_s)
+    if not abs(err["rms_m"] - fw_rms) < 0.2 * fw_rms:
+        why.append(f"path error RMS {err['rms_m']:.3f} m vs the firmware's {fw_rms:.3f} m")
+    tilt = max(abs(th) for t, th in zip(L["t_s"], L["theta_rad"]) if t >= 2.0)
+    fw_tilt = float(np.nanmax(np.abs(ours_log["theta_rad"][ours_log["t_s"] >= 2.0])))
+    if not abs(tilt - fw_tilt) < 0.2 * fw_tilt:
+        why.append(f"peak tilt {tilt:.3f} rad vs the firmware's {fw_tilt:.3f} rad")
+    return why
+
+
+def python_ref(traj: str, repeat: int) -> dict:
+    """The port against run_sil(link="none"), interleaved; ratio of the best walls."""
+    cfg = firmware_config(traj)
+    py_w, py_c, ours_w, ours_c = [], [], [], []
+    ref = ours = None
+    for _ in range(repeat):
+        ref, w, c = _timed(lambda: run_pyref(traj, config=cfg))
+        py_w.append(w / ref["simulated_s"])
+        py_c.append(c / ref["simulated_s"])
+        ours, w, c = _timed(lambda: run_sil(traj, profile="realistic", link="none"))
+        ours_w.append(w / ours.summary["simulated_s"])
+        ours_c.append(c / ours.summary["simulated_s"])
+    err = tracking_errors(ref, t_from_s=10.0)
+    return {"traj": traj, "ratio": min(py_w) / min(ours_w), "ratio_cpu": min(py_c) / min(ours_c),
+            "python_rtf": 1.0 / min(py_w), "ours_rtf": 1.0 / min(ours_w),
+            "python_fell": ref["fell"], "python_rms_path_error_m": err["rms_m"],
+            "ours_rms_path_error_m": rms_path_error(ours.log, 10.0),
+            "self_check_failures": self_check(ref, ours.log), "repeat": repeat}
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--traj", default="hexagon", choices=("hexagon", "circle"))
+    ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--json", action="store_true")
+    a = ap.parse_args(argv)
+    if not 1 <= a.repeat <= 100:
+        ap.error("--repeat must be 1..100")
+    p = python_ref(a.traj, a.repeat)
+    if a.json:
+        print(json.dumps(p, indent=2))
+    else:
+        print(f"pure-Python port (benchmark, tools/bench/pyref_loop.py), {p['traj']}, best of "
+              f"{p['repeat']}: {p['python_rtf']:.1f}x real time vs ours {p['ours_rtf']:.1f}x "
+              f"(run_sil, link none) -> ratio {p['ratio']:.1f} (CPU time {p['ratio_cpu']:.1f}); "
+              f"path error RMS after 10 s {p['python_rms_path_error_m']:.3f} m "
+              f"(ours {p['ours_rms_path_error_m']:.3f} m)")
+    for why in p["self_check_failures"]:
+        print(f"self-check FAILED: {why} (the port no longer does the firmware's work; "
+              f"the ratio is not meaningful)", file=sys.stderr)
+    return 1 if p["self_check_failures"] else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
