@@ -164,13 +164,20 @@ class _StructLog:
         self.size = ffi.sizeof(self.ctype)
         self.n = max(16, n)
         self.rows = np.zeros((self.n, self.size), np.uint8)
-        self.dst = ffi.cast("uint8_t *", ffi.from_buffer(self.rows))
+        self._point()
+
+    def _point(self) -> None:
+        """``dst``: the rows as bytes; ``typed``: as an array of the struct
+        (``typed + k`` is row k, for a C getter that fills it)."""
+        buf = self.ffi.from_buffer(self.rows)
+        self.dst = self.ffi.cast("uint8_t *", buf)
+        self.typed = self.ffi.cast(self.ffi.getctype(self.ctype, "*"), buf)
 
     def ensure(self, k: int) -> None:
         if k >= self.n:
             self.rows = np.concatenate([self.rows, np.zeros_like(self.rows)])
             self.n = len(self.rows)
-            self.dst = self.ffi.cast("uint8_t *", self.ffi.from_buffer(self.rows))
+            self._point()
 
     def field(self, *path, k_end: int = None) -> np.ndarray:
         """A scalar field (``field("x_m", k_end=n)``; nested:
@@ -209,32 +216,6 @@ class tick_timing:
     def __exit__(self, *exc) -> None:
         global _TICK_TIMING
         _TICK_TIMING = None
-
-
-class _SpanLog(_StructLog):
-    """Per-tick copies of one contiguous span of a C struct (the firmware
-    object's members ``first`` .. ``last``: one ``ffi.memmove`` per tick);
-    ``field("state", "x_m", k_end=n)`` addresses a member by its path."""
-
-    def __init__(self, ffi, obj, first: str, last: str, n: int):
-        self.ffi = ffi
-        self.otype = ffi.typeof(obj).item
-        self.lo = ffi.offsetof(self.otype, first)
-        hi = ffi.offsetof(self.otype, last) + ffi.sizeof(dict(self.otype.fields)[last].type)
-        self.size = hi - self.lo
-        self.src = ffi.cast("uint8_t *", obj) + self.lo
-        self.n = max(16, n)
-        self.rows = np.zeros((self.n, self.size), np.uint8)
-        self.dst = ffi.cast("uint8_t *", ffi.from_buffer(self.rows))
-
-    def field(self, *path, k_end: int) -> np.ndarray:
-        t = self.otype
-        for p in path:
-            t = t.item if isinstance(p, int) else dict(t.fields)[p].type
-        off = self.ffi.offsetof(self.otype, *path) - self.lo
-        dt = np.dtype(self._NP[t.cname])
-        raw = np.ascontiguousarray(self.rows[:k_end, off:off + dt.itemsize])
-        return raw.view(dt)[:, 0].astype(np.float64)
 
 
 def _config_dict(cfg):
@@ -475,23 +456,23 @@ def run_sil(traj: str = "hexagon", ctrl: str = "2S-B", duration_s: Optional[floa
     n_log = logbuf.n
     states = [None] * n_log
     ref_on = np.zeros(n_log, np.uint8)
-    # the firmware object's uwb .. ctrl_out members (UWB and estimator counters,
-    # estimate, reference, controller) are one contiguous span: one copy per tick
-    fwlog = _SpanLog(fw_ffi, fwp, "uwb" if fw_uwb is not None else "state", "ctrl_out", n_log)
+    # the firmware's log record (twip_log_t: estimate, reference, controller,
+    # UWB and estimator counters, by name) filled by twip_get_log into row k
+    fwlog = _StructLog(fw_ffi, fw_ffi.new("twip_log_t *"), n_log)
     slogs = {"fw": fwlog, "out": _StructLog(fw_ffi, fw.outputs, n_log)}
 
     def _grow_logs(k):
-        nonlocal states, ref_on, fw_dst, out_dst, applied
+        nonlocal states, ref_on, fw_rows, out_dst, applied
         logbuf.ensure(k)
         states += [None] * (logbuf.n - len(states))
         applied += [_ZERO2] * (logbuf.n - len(applied))
         ref_on = np.concatenate([ref_on, np.zeros(logbuf.n - len(ref_on), np.uint8)])
         for sl in slogs.values():
             sl.ensure(k)
-        fw_dst, out_dst = slogs["fw"].dst, slogs["out"].dst
+        fw_rows, out_dst = slogs["fw"].typed, slogs["out"].dst
         return logbuf.n
 
-    fw_dst, fw_src, fw_size = fwlog.dst, fwlog.src, fwlog.size
+    fw_rows, get_log = fwlog.typed, lib.twip_get_log
     out_dst, out_src, out_size = slogs["out"].dst, slogs["out"].src, slogs["out"].size
     applied = [_ZERO2] * n_log
     # hoisted look-ups for the tick loop
@@ -588,7 +569,7 @@ def run_sil(traj: str = "hexagon", ctrl: str = "2S-B", duration_s: Optional[floa
         # (estimate, reference, controller, outputs, UWB and estimator counters)
         # copied raw into preallocated rows (columns after the loop)
         states[k] = s
-        memmove(fw_dst + k * fw_size, fw_src, fw_size)
+        get_log(fwp, fw_rows + k)
         memmove(out_dst + k * out_size, out_src, out_size)
         if released and mode == track_code:
             ref_on[k] = 1
@@ -697,16 +678,16 @@ def run_sil(traj: str = "hexagon", ctrl: str = "2S-B", duration_s: Optional[floa
     fmask[np.isnan(fmask)] = 0.0
     if fw_uwb is not None:
         n_anch = len(fw_uwb.n_accepted)
-        cols["fw_uwb_accepted"][:k_end] = sum(fwlog.field("uwb", "n_accepted", i, k_end=k_end)
+        cols["fw_uwb_accepted"][:k_end] = sum(fwlog.field("uwb_accepted", i, k_end=k_end)
                                               for i in range(n_anch))
-        cols["fw_uwb_rejected"][:k_end] = sum(fwlog.field("uwb", "n_rejected", i, k_end=k_end)
+        cols["fw_uwb_rejected"][:k_end] = sum(fwlog.field("uwb_rejected", i, k_end=k_end)
                                               for i in range(n_anch))
     if est_ranges:
-        cols["fw_range_accepted"][:k_end] = fwlog.field("est", "n_range_accepted", k_end=k_end)
-        cols["fw_range_gated"][:k_end] = fwlog.field("est", "n_range_gated", k_end=k_end)
+        cols["fw_range_accepted"][:k_end] = fwlog.field("est_range_accepted", k_end=k_end)
+        cols["fw_range_gated"][:k_end] = fwlog.field("est_range_gated", k_end=k_end)
         gm = np.zeros(k_end, np.int64)
         for i in range(n_est_anchors):
-            g = fwlog.field("est", "anchor", i, "n_gated", k_end=k_end)
+            g = fwlog.field("est_anchor_gated", i, k_end=k_end)
             prev = np.concatenate([[gated_prev[i]], g[:-1]])
             gm |= (g != prev).astype(np.int64) << i
         cols["fw_gated_mask"][:k_end] = gm
@@ -778,9 +759,9 @@ def _fill_columns(cols, k_end: int, states, slogs, ref_on, pos_init_bit: int) ->
     tl, tr = out.field("tau_left_nm", k_end), out.field("tau_right_nm", k_end)
     cols["tau_l_nm"][:k_end], cols["tau_r_nm"][:k_end] = tl, tr
     cols["tau_v_nm"][:k_end], cols["tau_w_nm"][:k_end] = tl + tr, tr - tl
-    cols["s1"][:k_end], cols["s2"][:k_end] = f("ctrl_out", "s1_radps"), f("ctrl_out", "s2_radps")
-    cols["v_d_mps"][:k_end] = f("ctrl_out", "v_d_mps")
-    cols["w_d_radps"][:k_end] = f("ctrl_out", "w_d_radps")
+    cols["s1"][:k_end], cols["s2"][:k_end] = f("ctrl", "s1_radps"), f("ctrl", "s2_radps")
+    cols["v_d_mps"][:k_end] = f("ctrl", "v_d_mps")
+    cols["w_d_radps"][:k_end] = f("ctrl", "w_d_radps")
     cols["mode"][:k_end] = out.field("mode", k_end)
 
 

@@ -1132,6 +1132,26 @@ twip_status_t twip_get_ref(const twip_fw_t *fw, twip_ref_t *out)
   return TWIP_OK;
 }
 
+twip_status_t twip_get_log(const twip_fw_t *fw, twip_log_t *out)
+{
+  if (fw == NULL || out == NULL) {
+    return TWIP_ERR_NULL;
+  }
+  out->state = fw->state;
+  out->ref = fw->ref;
+  out->ctrl = fw->ctrl_out;
+  for (uint32_t i = 0u; i < (uint32_t)TWIP_UWB_N_ANCHORS; i++) {
+    out->uwb_accepted[i] = fw->uwb.n_accepted[i];
+    out->uwb_rejected[i] = fw->uwb.n_rejected[i];
+  }
+  out->est_range_accepted = fw->est.n_range_accepted;
+  out->est_range_gated = fw->est.n_range_gated;
+  for (uint32_t i = 0u; i < (uint32_t)TWIP_EST_N_ANCHORS; i++) {
+    out->est_anchor_gated[i] = fw->est.anchor[i].n_gated;
+  }
+  return TWIP_OK;
+}
+
 twip_status_t twip_get_start_pose(const twip_fw_t *fw, float *x_m, float *y_m, float *delta_rad)
 {
   if (fw == NULL) {

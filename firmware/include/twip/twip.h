@@ -130,6 +130,20 @@ typedef struct {
   int32_t status;      /**< first error of this tick, TWIP_OK if none */
 } twip_outputs_t;
 
+/** What a data logger records per tick (twip_get_log): the estimate, the
+ *  reference, the controller's output and the cumulative UWB / estimator
+ *  counters, by name, so a logger does not depend on the layout of twip_fw_t. */
+typedef struct {
+  twip_state_t state;                            /**< estimate used this tick */
+  twip_ref_t ref;                                /**< reference this tick (TRACK) */
+  twip_control_out_t ctrl;                       /**< the controller's output this tick */
+  uint32_t uwb_accepted[TWIP_UWB_N_ANCHORS];     /**< uwb module: ranges stored, per anchor */
+  uint32_t uwb_rejected[TWIP_UWB_N_ANCHORS];     /**< uwb module: NaN / out-of-range ranges */
+  uint32_t est_range_accepted;                   /**< estimator: ranges used in an update */
+  uint32_t est_range_gated;                      /**< estimator: ranges gated */
+  uint32_t est_anchor_gated[TWIP_EST_N_ANCHORS]; /**< estimator: gated ranges per anchor */
+} twip_log_t;
+
 /** Top-level configuration: the firmware's own settings and every module's. */
 typedef struct {
   float rate_hz;             /**< control rate, 100 .. 1000; sets every module's dt */
@@ -309,6 +323,8 @@ bool twip_get_armed(const twip_fw_t *fw);
 twip_status_t twip_get_state(const twip_fw_t *fw, twip_state_t *out);
 twip_status_t twip_get_control(const twip_fw_t *fw, twip_control_out_t *out);
 twip_status_t twip_get_ref(const twip_fw_t *fw, twip_ref_t *out);
+/** Copy this tick's log record (twip_log_t) into out; NULL -> TWIP_ERR_NULL. */
+twip_status_t twip_get_log(const twip_fw_t *fw, twip_log_t *out);
 /** Start pose of the configured trajectory (where the SIL places the vehicle). */
 twip_status_t twip_get_start_pose(const twip_fw_t *fw, float *x_m, float *y_m, float *delta_rad);
 
