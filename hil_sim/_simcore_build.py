@@ -5,12 +5,12 @@ Used by setup.py (``python setup.py build_ext --inplace``) to build the
 dropped)."""
 from pathlib import Path
 
+from cffi import FFI
+
 CSRC = Path(__file__).resolve().parent / "csrc"
 
 
 def make_ffi():
-    from cffi import FFI
-
     ffi = FFI()
     header = (CSRC / "simcore.h").read_text()
     # the cdef: the header without its include guard (cffi takes integer #defines)

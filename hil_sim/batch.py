@@ -63,19 +63,22 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
 import time
+from concurrent.futures import ProcessPoolExecutor
 from typing import Dict, Mapping, Optional, Sequence
 
 import numpy as np
 
-from pytwip.firmware import MODES, TRAJECTORIES, Firmware, ffi, lib, parse_ctrl
+from pytwip.firmware import MODES, TRAJECTORIES, Firmware, boot_imu, ffi, lib, parse_ctrl
 from pytwip.metrics import (DEFAULT_DIVERGE_POS_ERR_M, DEFAULT_FLOOR_M, DEFAULT_FLOOR_RAD,
                             EXPERIMENT_TILT_BAND_RAD, kanayama_errors, wrap_pi)
 
+from .mpu6050 import DLPF_TABLE, Mpu6050Device
 from .plant import PlantParams
 from .runner import CAL_MARGIN_S, HOLD_S, PLANT_RATE_HZ, THETA0_RAD, default_duration_s
 from .sensors import (ACCEL_LSB_PER_G, G0_MPS2, GYRO_LSB_PER_DPS, MPU6050_TEMP_LSB_PER_C,
-                      MPU6050_TEMP_OFFSET_C, _to_int16)
+                      MPU6050_TEMP_OFFSET_C, to_int16)
 from .world import UwbConfig
 
 PROFILES = ("paper", "realistic")
@@ -158,7 +161,9 @@ def _vec(name: str, v, n: int) -> np.ndarray:
     return a
 
 
-def _check_sensor(name: str, a: np.ndarray) -> None:
+def check_sensor(name: str, a: np.ndarray) -> None:
+    """Refuse values of sensor parameter ``name`` (canonical, see ALIASES) out of
+    its range (BatchError); pytwip sweep checks a study's draws with it."""
     nonneg = not name.startswith("fault.nlos_anchor")
     if nonneg and np.any(a < 0):
         raise BatchError(f"sensor parameter {name} must be >= 0")
@@ -489,7 +494,7 @@ def run_batch(traj: str = "circle", ctrl: str = "2S-B", n: Optional[int] = None,
             raise BatchError(f"sensor parameter {k!r} needs profile realistic (the paper "
                              f"profile's sensors are exact; it accepts {', '.join(PAPER_OK)})")
         a = _vec(f"sensor {k}", v, n)
-        _check_sensor(name, a)
+        check_sensor(name, a)
         sv[name] = a
     S = {k: sv.get(k, np.full(n, float(d))) for k, d in SENSOR_DEFAULTS.items()}
 
@@ -561,22 +566,15 @@ def run_batch(traj: str = "circle", ctrl: str = "2S-B", n: Optional[int] = None,
     anchors = np.array([[fwparam(f"UWB_A{j}_{a}") for a in "XYZ"] for j in range(N_ANCHORS)])
     a_k = np.array(ACCEL_LSB_PER_G)[acc_fs] / G0_MPS2
     g_k = np.array(GYRO_LSB_PER_DPS)[gyr_fs] * (180.0 / math.pi)
-    temp_raw = _to_int16((25.0 - MPU6050_TEMP_OFFSET_C) * MPU6050_TEMP_LSB_PER_C)
+    temp_raw = to_int16((25.0 - MPU6050_TEMP_OFFSET_C) * MPU6050_TEMP_LSB_PER_C)
     cal_time = max(fwparam("CAL_TIME_S", i) for i in range(n))
     hold_s = max(hold_s, cal_time + CAL_MARGIN_S)
 
     # the firmware's own IMU start-up, on an ideal register model (once per vehicle)
     if any(fwparam("IMU_BOOT_REQ", i) for i in range(n)):
-        from .mpu6050 import Mpu6050Device
-
-        class _Shim:                    # Firmware.boot_imu only needs ._fw
-            pass
-
         for i, fw in enumerate(fw_ptrs):
-            shim = _Shim()
-            shim._fw = fw
             try:
-                Firmware.boot_imu(shim, Mpu6050Device(seed=0, ideal=True, h_imu_m=float(h_imu[i])))
+                boot_imu(fw, Mpu6050Device(seed=0, ideal=True, h_imu_m=float(h_imu[i])))
             except Exception as e:
                 raise BatchError(f"vehicle {i}: IMU start-up failed: {e}") from None
 
@@ -609,7 +607,6 @@ def run_batch(traj: str = "circle", ctrl: str = "2S-B", n: Optional[int] = None,
     phase = np.array([(j * uwb_period) // N_ANCHORS if realistic else 0 for j in range(N_ANCHORS)])
 
     # IMU noise sigma per vehicle (white, the DLPF's nominal bandwidth) and the DLPF lag
-    from .mpu6050 import DLPF_TABLE
     bw_a = np.array([DLPF_TABLE[int(c)][0] for c in dlpf])
     bw_g = np.array([DLPF_TABLE[int(c)][2] for c in dlpf])
     dly_a = np.array([DLPF_TABLE[int(c)][1] for c in dlpf])
@@ -1026,8 +1023,6 @@ def _bench_part(args):
 
 
 def _bench_warm(_=None) -> int:
-    import os
-
     return os.getpid()
 
 
@@ -1045,9 +1040,6 @@ def measure_batch_rtf(ns=(1, 10, 100, 1000), profiles=("paper", "realistic"),
     (CPU time per part, summed over workers). ``report(row)`` is called per row.
     The plant defaults to run_batch's (:data:`BATCH_PLANT_RATE_HZ`, exact lag);
     ``**RUN_SIL_PLANT`` measures run_sil's 1 kHz plant."""
-    import os
-    from concurrent.futures import ProcessPoolExecutor
-
     workers = workers or os.cpu_count() or 1
     rows = []
     with ProcessPoolExecutor(max_workers=workers) as ex:

@@ -35,7 +35,7 @@ import sys
 import time
 from typing import Dict, List, Optional, Tuple
 
-from .gcs import _lat_stats, _enum_name, load_dialect
+from .gcs import enum_name, lat_stats, load_dialect
 
 
 def parse_endpoint(spec: str) -> Tuple[str, int]:
@@ -125,7 +125,7 @@ class BridgeClient:
                     t0 = self._pending.pop(int(m.command))
                     self.commands.append({"id": int(m.command), "t_send_s": t0, "t_ack_s": t_s,
                                           "latency_s": t_s - t0, "result": int(m.result),
-                                          "result_name": _enum_name(self.dialect, "MAV_RESULT", int(m.result))})
+                                          "result_name": enum_name(self.dialect, "MAV_RESULT", int(m.result))})
             self._out += data
         if self._out and not self.closed:
             try:
@@ -162,7 +162,7 @@ class BridgeClient:
             "frames_rx_by_type": dict(self.down.counts), "frames_tx_by_type": dict(self.up.counts),
             "bad_frames_rx": self.down.bad, "bad_frames_tx": self.up.bad,
             "commands": list(self.commands),
-            "command_latency_s": _lat_stats([c["latency_s"] for c in self.commands]),
+            "command_latency_s": lat_stats([c["latency_s"] for c in self.commands]),
             "signing": None if self.signing_key is None else {
                 "client_frames_unsigned_or_bad": int(getattr(self.up.mav.signing, "reject_count", 0)
                                                      + getattr(self.up.mav.signing, "badsig_count", 0)),

@@ -129,6 +129,8 @@ import random
 from collections import deque
 from typing import Any, Dict, List, Optional, Tuple
 
+import numpy as np
+
 __all__ = ["SppConfig", "BleConfig", "IdealConfig", "Link", "Endpoint", "make_link",
            "PRESETS", "DEFAULT_PRESET"]
 
@@ -452,7 +454,6 @@ class _Direction:
     def stats(self) -> Dict[str, Any]:
         lat = [l for tc, l in self._lat if tc <= self._t + _EPS_S]
         if lat:
-            import numpy as np
             a = np.asarray(lat)
             p50, p95 = np.percentile(a, [50.0, 95.0])
             lat_d = {"count": len(lat), "mean": float(a.mean()), "p50": float(p50),

@@ -34,6 +34,7 @@ tracking message) with times, command and parameter round-trip latencies
 from __future__ import annotations
 
 import dataclasses
+import importlib
 import math
 import struct
 from typing import Dict, List, Optional, Sequence
@@ -63,8 +64,6 @@ def load_dialect(dialect=None):
     a name under ``pymavlink.dialects.v20`` when a string is given, else
     ``pytwip.mavlink_dialect`` (generated from firmware/mavlink/twip.xml at
     build time) falling back to ``pymavlink.dialects.v20.common``."""
-    import importlib
-
     if dialect is not None and not isinstance(dialect, str):
         return dialect
     if isinstance(dialect, str):
@@ -433,7 +432,7 @@ class GroundStation:
                     self.command_log.append({"command": step.name, "id": step.command, "t_send_s": self._sent_t,
                                              "t_ack_s": t_s, "latency_s": t_s - self._sent_t,
                                              "attempt": self._attempts, "result": result,
-                                             "result_name": _enum_name(d, "MAV_RESULT", result)})
+                                             "result_name": enum_name(d, "MAV_RESULT", result)})
                     if result == d.MAV_RESULT_ACCEPTED:
                         self._next_step(t_s, step.name)
                         return True
@@ -443,7 +442,7 @@ class GroundStation:
                         self._sent_t = None
                         self._attempts = 0
                         return False
-                    self._fail(t_s, f"COMMAND_ACK {_enum_name(d, 'MAV_RESULT', result)}")
+                    self._fail(t_s, f"COMMAND_ACK {enum_name(d, 'MAV_RESULT', result)}")
                     return False
             if self._sent_t is None:
                 if self._rejects and t_s < getattr(self, "_retry_at", -math.inf):
@@ -499,8 +498,8 @@ class GroundStation:
             "foreign_frames_rx": self.foreign_frames,
             "telemetry_rates_hz": self.rates_hz(),
             "commands": list(self.command_log),
-            "command_latency_s": _lat_stats(lat),
-            "param_latency_s": _lat_stats(plat),
+            "command_latency_s": lat_stats(lat),
+            "param_latency_s": lat_stats(plat),
             "params_set": [p["param"] for p in self.param_log
                            if p["op"] == "set" and p["value"] == self.params_seen.get(p["param"])],
             "events": [{"t_s": t, "event": e} for t, e in self.events],
@@ -510,13 +509,17 @@ class GroundStation:
         }
 
 
-def _lat_stats(v: List[float]) -> dict:
+def lat_stats(v: List[float]) -> dict:
+    """Count, min, mean and max of latencies (s); None for each of an empty list.
+    The summaries' latency blocks (this module's and hil_sim.bridge's)."""
     if not v:
         return {"n": 0, "min": None, "mean": None, "max": None}
     return {"n": len(v), "min": float(min(v)), "mean": float(sum(v) / len(v)), "max": float(max(v))}
 
 
-def _enum_name(dialect, enum: str, value: int) -> str:
+def enum_name(dialect, enum: str, value: int) -> str:
+    """The name of ``value`` in the dialect's MAVLink enum ``enum`` (its number as
+    text when the dialect does not know it)."""
     try:
         return dialect.enums[enum][value].name
     except (AttributeError, KeyError):

@@ -110,7 +110,7 @@ try:                                   # the compiled world core (setup.py)
 except ImportError:                    # pragma: no cover - an unbuilt checkout
     _cffi = _clib = _CDATA = None
 from .sensors import (ACCEL_LSB_PER_G, G0_MPS2, GYRO_LSB_PER_DPS, H_IMU_DEFAULT_M,
-                      MPU6050_TEMP_LSB_PER_C, MPU6050_TEMP_OFFSET_C, _to_int16,
+                      MPU6050_TEMP_LSB_PER_C, MPU6050_TEMP_OFFSET_C, to_int16,
                       body_angular_velocity, specific_force_body)
 
 # ----------------------------------------------------------------- register map
@@ -555,7 +555,7 @@ class Mpu6050Device:
         self.temp_c = _num("temp_c", cfg["temp_c"])
         if not -40.0 <= self.temp_c <= 85.0:
             raise ValueError(f"temp_c must be within the operating range -40..85, got {self.temp_c}")
-        self._temp_raw = _to_int16((self.temp_c - MPU6050_TEMP_OFFSET_C) * MPU6050_TEMP_LSB_PER_C)
+        self._temp_raw = to_int16((self.temp_c - MPU6050_TEMP_OFFSET_C) * MPU6050_TEMP_LSB_PER_C)
         ss = np.random.SeedSequence(seed)
         unit_ss, noise_ss = ss.spawn(2)
         self.unit = self._draw_unit(np.random.default_rng(unit_ss), cfg)
@@ -1004,7 +1004,7 @@ class Mpu6050Device:
         else:
             traw = self._temp_raw
         if not self.stuck:
-            # as sensors._to_int16 (inlined): round half away from zero, saturate
+            # as sensors.to_int16 (inlined): round half away from zero, saturate
             v = [(32767 if x >= 32766.5 else int(x + 0.5)) if x >= 0.0 else
                  (-32768 if x <= -32767.5 else -int(0.5 - x))
                  for x in ((ax + ao[0] + an[0]) * ak, (ay + ao[1] + an[1]) * ak,

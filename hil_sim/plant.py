@@ -33,6 +33,8 @@ import math
 from dataclasses import dataclass
 from typing import Mapping, NamedTuple, Sequence
 
+import numpy as np
+
 STATE_NAMES = ("x", "y", "delta", "v", "w", "theta", "theta_rate", "phi_l", "phi_r")
 IX, IY, IDELTA, IV, IW, ITHETA, ITHETA_RATE, IPHI_L, IPHI_R = range(9)
 N_STATE = 9
@@ -330,8 +332,6 @@ class Plant:
 
     def linearize(self, eps: float = 1e-6) -> Linearization:
         """A, B about upright rest (central-difference Jacobian) and the tilt pole."""
-        import numpy as np
-
         x0 = [0.0] * N_STATE
         A = np.zeros((N_STATE, N_STATE))
         B = np.zeros((N_STATE, 2))
@@ -414,7 +414,7 @@ class PlantCore:
             if self._lag_h != h:
                 self._lag_h = h
                 self._a_lag = -1.0 if a.lag_s <= 0.0 else 1.0 - math.exp(-h / a.lag_s)
-            c, y = a._cmd, a.y
+            c, y = a.cmd, a.y
             if y is self._y_out and a.max_abs_applied_nm == self._max_out:
                 self._actv[0:3] = (self._a_lag, c[0], c[1])
             else:

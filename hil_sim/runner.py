@@ -27,19 +27,20 @@ firmware and sets TRACK itself after ``hold_s``.
 from __future__ import annotations
 
 import dataclasses
-import json
 import math
 import time
-from pathlib import Path
 from typing import Callable, Dict, List, Optional, Sequence
 
 import numpy as np
 
 from pytwip.firmware import MODES, TRAJ_PATH, Firmware, TRAJECTORIES, ffi as fw_ffi, lib, parse_ctrl
-from pytwip.metrics import LOG_COLUMNS, kanayama_errors, summarize, write_log_csv
+from pytwip.limits import MAX_DURATION_S, MAX_RUN_TICKS
+from pytwip.metrics import LOG_COLUMNS, kanayama_errors, summarize
 from pytwip.paths import PathSpec, resolve_traj
 
+from .btlink import make_link
 from .faults import FaultSchedule
+from .gcs import GroundStation, default_script, load_dialect
 from .plant import Accelerations, Plant, PlantCore, PlantParams, core_available
 from .sensors import body_angular_velocity, specific_force_body
 from .world import make_world
@@ -57,8 +58,6 @@ def check_run_length(duration_s: float, rate_hz: float) -> None:
     """Refuse a run longer than the documented limits (``pytwip.limits``):
     ``MAX_DURATION_S`` and ``MAX_RUN_TICKS`` control ticks after release (the
     log holds about 2 kB per tick); ValueError, before anything is allocated."""
-    from pytwip.limits import MAX_DURATION_S, MAX_RUN_TICKS
-
     if not (duration_s > 0 and math.isfinite(duration_s)):
         raise ValueError("duration must be positive")
     if duration_s > MAX_DURATION_S:
@@ -112,8 +111,6 @@ class SilError(RuntimeError):
 def make_command_link(kind: str, seed: int = 0, options: Optional[dict] = None):
     """The mocked command link (``hil_sim.btlink``): ``spp``, ``ble`` or ``ideal``;
     ``options``: ``preset=`` and config overrides (SppConfig / BleConfig fields)."""
-    from .btlink import make_link
-
     if kind not in ("spp", "ble", "ideal"):
         raise ValueError(f"unknown link {kind!r}; choose from {list(LINK_KINDS)}")
     return make_link(kind, seed=seed, **(options or {}))
@@ -337,8 +334,6 @@ def run_sil(traj: str = "hexagon", ctrl: str = "2S-B", duration_s: Optional[floa
         if intruder is not None:
             ground_ep = _Sniffed(cmd_link.ground)
         if ground is None:
-            from .gcs import GroundStation, default_script, load_dialect
-
             script_params = dict(base)
             script_params.update(stand)
             script_params.update(overrides)
@@ -836,33 +831,3 @@ def link_summary(kind: str, cmd_link, fw, client, t_release_boot_s=None) -> dict
         "mock": mock,
         "ground": ground,
     }
-
-
-def _anchors_worth_drawing(log, anchors_m):
-    """The UWB anchors, unless drawing them would shrink the path to a speck
-    (the path's extent is under a third of the anchors')."""
-    xs = np.concatenate([log["x_m"], log["ref_x_m"]])
-    ys = np.concatenate([log["y_m"], log["ref_y_m"]])
-    ax = np.array([a[0] for a in anchors_m])
-    ay = np.array([a[1] for a in anchors_m])
-    path = max(np.nanmax(xs) - np.nanmin(xs), np.nanmax(ys) - np.nanmin(ys))
-    span = max(ax.max() - ax.min(), ay.max() - ay.min())
-    return [a[:2] for a in anchors_m] if path * 3 >= span else None
-
-
-def write_outputs(result: SilResult, out_dir, plot: bool = True) -> Path:
-    """summary.json, log.csv, params.json and (optionally) plot.png into out_dir."""
-    from pytwip.metrics import json_safe
-
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "summary.json").write_text(json.dumps(json_safe(result.summary), indent=2) + "\n")
-    (out / "params.json").write_text(json.dumps(json_safe(result.params), indent=2) + "\n")
-    write_log_csv(result.log, out / "log.csv")
-    if plot:
-        from pytwip.plots import plot_run
-
-        plot_run(result.log, result.summary, out / "plot.png",
-                 anchors=_anchors_worth_drawing(result.log, result.anchors_m),
-                 spans=[tuple(sp) for sp in result.summary.get("fault_spans") or ()] or None)
-    return out

@@ -49,7 +49,8 @@ UWB_RATE_DEFAULT_HZ = 10.0
 TICK_RATE_DEFAULT_HZ = 1000.0
 
 _BE7 = struct.Struct(">7h")
-_TWO_PI = 2.0 * math.pi
+#: 2 pi (encoder counts per wheel turn: counts = phi * cpr / TWO_PI; hil_sim.world uses it too)
+TWO_PI = 2.0 * math.pi
 
 
 # ----------------------------------------------------------------- geometry
@@ -107,8 +108,9 @@ def _check_fs(name: str, fs) -> int:
     return fs
 
 
-def _to_int16(x: float) -> int:
-    """Round to nearest (halves away from zero) and saturate to int16."""
+def to_int16(x: float) -> int:
+    """Round to nearest (halves away from zero) and saturate to int16 (the
+    MPU-6050's registers; hil_sim.mpu6050 and hil_sim.batch use it too)."""
     if not math.isfinite(x):
         raise ValueError(f"non-finite sensor value {x!r}")
     if x >= 32767.0:
@@ -128,11 +130,11 @@ def encode_mpu6050(accel_mps2: Sequence[float], gyro_radps: Sequence[float],
     a_k = ACCEL_LSB_PER_G[_check_fs("accel_fs_sel", accel_fs_sel)] / G0_MPS2
     g_k = GYRO_LSB_PER_DPS[_check_fs("gyro_fs_sel", gyro_fs_sel)] * (180.0 / math.pi)
     return _BE7.pack(
-        _to_int16(accel_mps2[0] * a_k), _to_int16(accel_mps2[1] * a_k),
-        _to_int16(accel_mps2[2] * a_k),
-        _to_int16((temp_c - MPU6050_TEMP_OFFSET_C) * MPU6050_TEMP_LSB_PER_C),
-        _to_int16(gyro_radps[0] * g_k), _to_int16(gyro_radps[1] * g_k),
-        _to_int16(gyro_radps[2] * g_k))
+        to_int16(accel_mps2[0] * a_k), to_int16(accel_mps2[1] * a_k),
+        to_int16(accel_mps2[2] * a_k),
+        to_int16((temp_c - MPU6050_TEMP_OFFSET_C) * MPU6050_TEMP_LSB_PER_C),
+        to_int16(gyro_radps[0] * g_k), to_int16(gyro_radps[1] * g_k),
+        to_int16(gyro_radps[2] * g_k))
 
 
 class Mpu6050Reading(NamedTuple):
@@ -194,7 +196,7 @@ class PaperImu:
         self._g = self.params.g
         self._a_k = ACCEL_LSB_PER_G[self.accel_fs_sel] / G0_MPS2
         self._g_k = GYRO_LSB_PER_DPS[self.gyro_fs_sel] * (180.0 / math.pi)
-        self._temp_raw = _to_int16((self.temp_c - MPU6050_TEMP_OFFSET_C) * MPU6050_TEMP_LSB_PER_C)
+        self._temp_raw = to_int16((self.temp_c - MPU6050_TEMP_OFFSET_C) * MPU6050_TEMP_LSB_PER_C)
 
     def reset(self, seed: int | None = None) -> None:
         """Nothing random in the paper profile."""
@@ -208,7 +210,7 @@ class PaperImu:
         # same result as encode_mpu6050(*self.truth(state, acc), ...), inlined for speed
         fx, fy, fz = specific_force_body(state, acc, self.h_imu_m, self._g)
         th, w = state[ITHETA], state[IW]
-        a_k, g_k, q = self._a_k, self._g_k, _to_int16
+        a_k, g_k, q = self._a_k, self._g_k, to_int16
         return _BE7.pack(q(fx * a_k), q(fy * a_k), q(fz * a_k), self._temp_raw,
                          q(-w * math.sin(th) * g_k), q(state[ITHETA_RATE] * g_k),
                          q(w * math.cos(th) * g_k))
@@ -216,7 +218,7 @@ class PaperImu:
 
 def encoder_count(phi_rel_rad: float, cpr: int) -> int:
     """Unwrapped count floor(phi_rel * CPR / 2 pi)."""
-    return math.floor(phi_rel_rad * cpr / _TWO_PI)
+    return math.floor(phi_rel_rad * cpr / TWO_PI)
 
 
 class PaperEncoders:

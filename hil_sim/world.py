@@ -39,8 +39,7 @@ from typing import Dict, Mapping, NamedTuple, Optional, Sequence, Tuple
 
 from .faults import Fault, FaultSchedule
 from .plant import IPHI_L, IPHI_R, ITHETA, ITHETA_RATE, IV, Plant, PlantParams
-from .sensors import _TWO_PI
-from .sensors import (ENCODER_CPR_DEFAULT, H_IMU_DEFAULT_M, H_TAG_DEFAULT_M, TICK_RATE_DEFAULT_HZ,
+from .sensors import (ENCODER_CPR_DEFAULT, H_IMU_DEFAULT_M, H_TAG_DEFAULT_M, TICK_RATE_DEFAULT_HZ, TWO_PI,
                       UWB_ANCHORS_DEFAULT, PaperEncoders, PaperImu, PaperUwb, UwbSample,
                       body_angular_velocity, body_point_position, specific_force_body)
 
@@ -400,6 +399,11 @@ class RealisticActuators:
         else:
             self._cmd = (cl, cr)
 
+    @property
+    def cmd(self) -> tuple:
+        """The clamped command acting now (after ``delay_ticks``), (left, right) N m."""
+        return self._cmd
+
     def substep(self, h_s: float) -> tuple:
         c = self._cmd
         if self.lag_s <= 0.0:
@@ -558,8 +562,8 @@ class World:
             self._last_burst = raw
             # PaperEncoders.counts inlined: floor((phi - theta) CPR / 2 pi), 16-bit
             th, cpr = state[ITHETA], self.encoders.inner.cpr
-            el = math.floor((state[IPHI_L] - th) * cpr / _TWO_PI) & 0xFFFF
-            er = math.floor((state[IPHI_R] - th) * cpr / _TWO_PI) & 0xFFFF
+            el = math.floor((state[IPHI_L] - th) * cpr / TWO_PI) & 0xFFFF
+            er = math.floor((state[IPHI_R] - th) * cpr / TWO_PI) & 0xFFFF
             u = self.uwb.sample(tick, state, acc, faults=f, t_run_s=t_run_s)
             return WorldFrame(raw, imu_ok, el, er, u.ranges_m, u.new_mask,
                               self.uwb.last_corrupt_mask)

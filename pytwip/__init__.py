@@ -4,6 +4,8 @@
 loaded on first use: ``import pytwip`` alone does not load the compiled
 extension.
 """
+import importlib
+
 __version__ = "0.1.0"
 
 #: names served from pytwip.firmware on first access (PEP 562)
@@ -16,8 +18,6 @@ def __getattr__(name):
     module = _LAZY.get(name)
     if module is None:
         raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-    import importlib
-
     value = getattr(importlib.import_module(module), name)
     globals()[name] = value  # later accesses skip this hook
     return value

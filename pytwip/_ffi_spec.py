@@ -10,6 +10,8 @@ import subprocess
 import sysconfig
 from pathlib import Path
 
+from cffi import FFI
+
 
 def include_dirs(fw_dir: Path, fw_build: Path):
     dirs = [str(Path(fw_dir) / "include"), str(SIM_DIR)]
@@ -44,8 +46,6 @@ SIM_SOURCES = [str(SIM_DIR / "twip_sim.c"), str(SIM_DIR / "simcore.c")]  # the p
 
 
 def make_ffi(fw_dir: Path, fw_build: Path):
-    from cffi import FFI
-
     ffi = FFI()
     ffi.cdef(preprocess_cdef(fw_dir))
     ffi.cdef(PY_CALLBACKS)

@@ -25,6 +25,7 @@ GCS = (255, 190)
 
 
 def dialect():
+    # the generated dialect is 1.8 MB of Python: loaded on first use, not at import
     from pytwip import mavlink_dialect as md
     return md
 

@@ -20,7 +20,9 @@ sensitive to other load on the machine). For the first trajectory also:
 """
 from __future__ import annotations
 
+import json
 import os
+import resource
 import statistics
 import subprocess
 import sys
@@ -28,6 +30,10 @@ import tempfile
 import time
 from pathlib import Path
 from typing import Dict, List, Optional, Sequence
+
+from hil_sim import batch as batch_runner
+from hil_sim.runner import TIMING_PARTS, run_sil, tick_timing
+from pytwip.cliutil import progress as _progress
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -46,8 +52,6 @@ def _tick(bar, label: str) -> None:
 
 def sil_rtf(traj: str, repeat: int, bar=None) -> dict:
     """RTF of run_sil(traj, profile="realistic", link="spp") over ``repeat`` runs."""
-    from hil_sim.runner import run_sil
-
     walls, cpus, sim = [], [], None
     for _ in range(repeat):
         r, w, c = _timed(lambda: run_sil(traj, profile="realistic", link="spp"))
@@ -62,8 +66,6 @@ def sil_rtf(traj: str, repeat: int, bar=None) -> dict:
 
 def tick_split(traj: str) -> dict:
     """Microseconds per control tick per component (one instrumented run)."""
-    from hil_sim.runner import TIMING_PARTS, run_sil, tick_timing
-
     with tick_timing() as t:
         r = run_sil(traj, profile="realistic", link="spp")
     n = int(round(r.summary["simulated_s"] * r.summary["rate_hz"]))
@@ -79,8 +81,6 @@ def end_to_end(traj: str, repeat: int, bar=None) -> dict:
     """Wall time of ``pytwip sil --traj T --no-plot`` as a subprocess."""
     env = dict(os.environ)
     env["PYTHONPATH"] = str(ROOT) + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
-    import resource
-
     walls, cpus = [], []
     with tempfile.TemporaryDirectory() as d:
         for i in range(repeat):
@@ -101,11 +101,7 @@ def end_to_end(traj: str, repeat: int, bar=None) -> dict:
 
 def batch_figure() -> dict:
     """The batch runner's aggregate RTF, if hil_sim.batch offers batch_rtf()."""
-    try:
-        import hil_sim.batch as batch
-    except ImportError:
-        return {"batch_rtf": None, "note": "hil_sim.batch is not in this build"}
-    fn = getattr(batch, "batch_rtf", None)
+    fn = getattr(batch_runner, "batch_rtf", None)
     if not callable(fn):
         return {"batch_rtf": None, "note": "hil_sim.batch has no batch_rtf()"}
     v = fn()
@@ -117,8 +113,6 @@ def batch_figure() -> dict:
 def run_bench(trajs: Sequence[str], repeat: int = 3, progress: bool = False) -> dict:
     """Every figure of ``pytwip bench``; ``progress``: a tqdm bar on stderr (on a
     terminal only), one step per measured run."""
-    from pytwip.cliutil import progress as _progress
-
     first = trajs[0]
     steps = len(trajs) * repeat + 1 + repeat
     with _progress(steps, "bench", enabled=progress) as bar:
@@ -164,8 +158,6 @@ def format_bench(b: dict) -> str:
 
 
 def main_bench(trajs: Optional[List[str]], as_json: bool, repeat: int) -> int:
-    import json
-
     trajs = list(dict.fromkeys(trajs or ["hexagon", "circle", "trifolium"]))
     b = run_bench(trajs, repeat, progress=not as_json)
     if as_json:

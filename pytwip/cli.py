@@ -41,18 +41,27 @@ the world's sensor and actuator figures.
 
 measures the SIL's speed (``pytwip.bench``): the real-time factor of
 ``pytwip sil`` per trajectory, the end-to-end time of one ``pytwip sil``, the
-cost per control tick by component and the pure-Python reference loop's ratio.
+cost per control tick by component.
 
 Every command checks its input before any work starts (one line on stderr,
 exit status 2; the limits are ``pytwip.limits``); the exit codes are those of
 ``pytwip.cliutil`` (``pytwip --help``). ``--traj``/``--ctrl`` lists are
 comma-separated and/or repeated; ``--jobs`` is the one spelling of the worker
 count (``sweep --workers`` a hidden alias).
+
+Start-up: this module's top imports only argparse, ``pytwip.limits`` and
+``pytwip.cliutil``, so that ``pytwip --help`` (and a refused option) answers
+without loading the compiled firmware, the simulator (``hil_sim``), numpy or
+matplotlib. Each sub-command imports what it needs when it runs; those imports
+are marked ``# LAZY`` (tests/test_layers.py checks that --help loads none of it).
 """
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
+import os
+import secrets
 import sys
 import time
 from pathlib import Path
@@ -216,14 +225,10 @@ def read_key_file(path) -> bytes:
 
 def key_id(key: bytes) -> str:
     """The firmware's fingerprint of a key (twip_link_key_id): SHA-256's first 48 bits."""
-    import hashlib
     return hashlib.sha256(key).hexdigest()[:12]
 
 
 def cmd_keygen(args) -> int:
-    import os
-    import secrets
-
     if not str(args.file).strip():
         print("pytwip keygen: the key file name is empty", file=sys.stderr)
         return EXIT_BAD_INPUT
@@ -254,9 +259,13 @@ def _bad(cmd: str, msg) -> int:
 
 
 def cmd_sil(args) -> int:
-    from hil_sim.runner import SilError, run_sil, write_outputs
+    # LAZY: loaded when this sub-command runs (module docstring, "Start-up")
+    from hil_sim.bridge import TcpBridge, parse_endpoint, wait_for_client
+    from hil_sim.runner import SilError, make_command_link, run_sil
     from pytwip.firmware import TwipError, parse_ctrl
     from pytwip.metrics import format_summary, json_safe
+    from pytwip.paths import PathError, resolve_traj
+    from pytwip.report import write_outputs
 
     try:
         parse_ctrl(args.ctrl)
@@ -267,8 +276,6 @@ def cmd_sil(args) -> int:
     if args.link_preset and args.link == "none":
         return _bad("sil", "--link-preset needs a link")
     if args.link_preset:
-        from hil_sim.runner import make_command_link
-
         try:
             make_command_link(args.link, options={"preset": args.link_preset})
         except ValueError as e:
@@ -281,8 +288,6 @@ def cmd_sil(args) -> int:
             signing_key = read_key_file(args.signing_key)
         except (OSError, ValueError) as e:
             return _bad("sil", f"--signing-key {e}")
-    from pytwip.paths import PathError, resolve_traj
-
     try:
         traj_label, traj = resolve_traj(args.traj)
     except (PathError, ValueError) as e:
@@ -318,8 +323,6 @@ def cmd_sil(args) -> int:
             return _bad("sil", e)
         try:
             if args.gcs:
-                from hil_sim.bridge import TcpBridge, parse_endpoint, wait_for_client
-
                 try:
                     host, port = parse_endpoint(args.gcs)
                     bridge = TcpBridge(host, port)
@@ -385,6 +388,7 @@ def _run_header(cmd: str, args, what: str) -> str:
 
 def _validate_world(profile, faults, plant_over, sensor_over) -> None:
     """Refuse bad --fault/--plant/--sensor before anything runs (clear messages)."""
+    # LAZY: loaded when this sub-command runs (module docstring, "Start-up")
     from hil_sim.faults import FaultSchedule
     from hil_sim.world import make_world
 
@@ -395,6 +399,8 @@ def _validate_world(profile, faults, plant_over, sensor_over) -> None:
 
 def _validate_rig(kwargs) -> None:
     """Refuse bad --traj/--set before waiting for a client (same checks as run_sil)."""
+    # LAZY: loaded when this sub-command runs (module docstring, "Start-up")
+    from hil_sim.runner import check_run_length, default_duration_s
     from pytwip.firmware import TRAJ_PATH, TRAJECTORIES, Firmware, TwipError, parse_ctrl
 
     inner, outer = parse_ctrl(kwargs["ctrl"])
@@ -408,8 +414,6 @@ def _validate_rig(kwargs) -> None:
             fw.set_param(name, value)
         except TwipError as e:
             raise ValueError(f"--set {name}={value:g}: {e}") from None
-    from hil_sim.runner import check_run_length, default_duration_s
-
     duration = kwargs.get("duration_s")
     check_run_length(default_duration_s(traj) if duration is None else duration,
                      fw.get_param("SYS_RATE_HZ"))
@@ -423,8 +427,10 @@ def _split_list(values):
 def compare_config(args):
     """The parsed ``compare`` arguments -> :class:`pytwip.compare.CompareConfig`
     (ValueError with a clear message for a bad list, duration or --set)."""
+    # LAZY: loaded when this sub-command runs (module docstring, "Start-up")
+    from hil_sim.runner import check_run_length
     from pytwip.compare import CompareConfig, resolve_traj
-    from pytwip.firmware import parse_ctrl
+    from pytwip.firmware import Firmware, TwipError, parse_ctrl
     from pytwip.paper import canonical_ctrl
 
     trajs = _split_list(args.traj if args.traj is not None else DEFAULT_COMPARE_TRAJS)
@@ -452,8 +458,6 @@ def compare_config(args):
     if args.jobs is not None and args.jobs < 1:
         raise ValueError("--jobs must be at least 1")
     params = _parse_set(args.set)
-    from pytwip.firmware import Firmware, TwipError
-
     fw = Firmware()
     for name, value in params.items():     # the firmware range-checks them once, before any run
         try:
@@ -461,8 +465,6 @@ def compare_config(args):
         except (TwipError, KeyError) as e:
             raise ValueError(f"--set {name}={value:g}: {e}") from None
     if args.duration is not None:
-        from hil_sim.runner import check_run_length
-
         check_run_length(args.duration, fw.get_param("SYS_RATE_HZ"))
     return CompareConfig(trajs=tuple(trajs), ctrls=tuple(ctrls), profile=args.profile,
                          seed=args.seed, jobs=args.jobs, link=args.link, params=params,
@@ -470,6 +472,7 @@ def compare_config(args):
 
 
 def cmd_compare(args, argv=None) -> int:
+    # LAZY: loaded when this sub-command runs (module docstring, "Start-up")
     from pytwip import compare as cmp
     from pytwip.metrics import json_safe
 
@@ -535,6 +538,7 @@ _OUT_HELP = ("output folder: new, empty, or the folder of a previous run of the 
 
 
 def _version() -> str:
+    # LAZY: importlib.metadata (about 10 ms) only for --version
     from importlib.metadata import PackageNotFoundError, version
 
     try:
@@ -673,14 +677,14 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def cmd_sweep(args) -> int:
+    # LAZY: loaded when this sub-command runs (module docstring, "Start-up")
     from pytwip.metrics import json_safe
-    from pytwip.sweep import StudyError, check_engine, check_format, format_summary, load_study, run_sweep
+    from pytwip.sweep import (StudyError, check_engine, check_format, expand, format_summary,
+                              load_study, run_sweep)
 
     try:
         study = load_study(args.study)
         if args.runs is not None:
-            from pytwip.sweep import expand
-
             study.runs = args.runs
             expand(study)          # the study's size and draws, checked again with --runs
         check_format(args.format)
@@ -710,6 +714,7 @@ def cmd_sweep(args) -> int:
 
 
 def cmd_bench(args) -> int:
+    # LAZY: loaded when this sub-command runs (module docstring, "Start-up")
     from pytwip.bench import main_bench
 
     trajs = split_items(args.traj)

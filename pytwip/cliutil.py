@@ -255,6 +255,7 @@ def check_writable_file(arg: str, flag: str) -> Path:
 def progress(total: int, desc: str, *, enabled: bool = True, unit: str = "run"):
     """A tqdm bar on stderr: only on a terminal (tqdm's ``disable=None``), never
     when ``enabled`` is false (``--json``)."""
+    # LAZY: tqdm loads when a bar is made, not with the CLI (``pytwip --help``)
     from tqdm import tqdm
 
     return tqdm(total=total, desc=desc, unit=unit, file=sys.stderr, leave=True,

@@ -45,8 +45,12 @@ from typing import Any, Dict, List, Mapping, Optional, Sequence, Tuple
 
 import numpy as np
 
+from hil_sim import runner as _runner   # run_sil through the module: tests replace it
+
 from . import metrics as _m
 from . import paper as _paper
+from . import paths as _paths
+from .cliutil import progress as _progress
 
 __all__ = [
     "DEFAULT_TRAJS", "DEFAULT_CTRLS", "TABLE_COLUMNS", "FIG_COLUMNS", "REL_TOL",
@@ -191,11 +195,10 @@ def resolve_traj(arg):
     """``--traj`` item -> ``(label, traj)`` for :func:`run_sil`.
 
     A built-in name passes through; a path ending in ``.csv`` is resolved by
-    ``pytwip.paths.resolve_traj`` (user trajectories), imported only then.
+    ``pytwip.paths.resolve_traj`` (user trajectories).
     """
     if isinstance(arg, str) and arg.lower().endswith(".csv"):
-        from pytwip.paths import resolve_traj as _resolve   # user paths (CSV)
-        return _resolve(arg)
+        return _paths.resolve_traj(arg)
     name = _paper.canonical_traj(arg)
     if name not in DEFAULT_TRAJS:
         raise ValueError(f"unknown trajectory {arg!r}; choose from {', '.join(DEFAULT_TRAJS)} "
@@ -228,12 +231,10 @@ def _error_summary(spec: Mapping[str, Any], err: BaseException) -> dict:
 def run_one(spec: Mapping[str, Any]) -> RunResult:
     """Run one cell (in a worker process): ``run_sil`` and the decimated log,
     or an error row if the run could not start or failed."""
-    from hil_sim.runner import run_sil
-
     t0 = time.perf_counter()
     try:
         _, traj = resolve_traj(spec["traj_arg"])
-        res = run_sil(traj=traj, ctrl=spec["ctrl"], duration_s=spec["duration_s"],
+        res = _runner.run_sil(traj=traj, ctrl=spec["ctrl"], duration_s=spec["duration_s"],
                       seed=spec["seed"], profile=spec["profile"], params=spec["params"] or None,
                       link=spec["link"])
     except Exception as e:                 # reported as an error row, never a crash
@@ -252,8 +253,6 @@ def run_compare(cfg: CompareConfig, progress: bool = False) -> CompareResult:
     """Run every cell of ``cfg`` (``cfg.jobs`` processes; 1 = in this process)
     and return the results in table order (trajectory, then combination).
     ``progress``: a tqdm bar on stderr, drawn only when stderr is a terminal."""
-    from .cliutil import progress as _progress
-
     specs = cfg.specs()
     jobs = max(1, int(cfg.jobs or os.cpu_count() or 1))
     bar = _progress(len(specs), "compare", enabled=progress)
@@ -467,6 +466,7 @@ def _num(v: float) -> str:
 def plot_trajectory(runs: Sequence[RunResult], path, traj: str, profile: str) -> Optional[Path]:
     """``compare_<traj>.png``: every run of one trajectory overlaid (the
     paper's Figures 10-12); error rows are listed in the title."""
+    # matplotlib (pytwip.plots) is loaded only when a figure is drawn (--no-plot: never)
     from .plots import plot_compare
 
     ok = [r for r in runs if r.log is not None]
@@ -633,8 +633,7 @@ def _durations_text(result: CompareResult) -> str:
     for traj, runs in result.by_traj().items():
         d = next((r.summary.get("duration_s") for r in runs if not r.error), None)
         if d is None and traj in DEFAULT_TRAJS:
-            from hil_sim.runner import default_duration_s
-            d = default_duration_s(traj)
+            d = _runner.default_duration_s(traj)
         parts.append(f"{traj} {d:.1f} s" if d is not None else f"{traj} (default)")
     return "durations after release: " + ", ".join(parts)
 

@@ -9,6 +9,7 @@ from __future__ import annotations
 from typing import Dict, Iterable, Optional
 
 from ._twip import ffi, lib
+from .paths import path_to_struct
 
 MODES = {"IDLE": lib.TWIP_MODE_IDLE, "BALANCE": lib.TWIP_MODE_BALANCE,
          "TRACK": lib.TWIP_MODE_TRACK, "MANUAL": lib.TWIP_MODE_MANUAL}
@@ -101,6 +102,30 @@ def twip_py_i2c_read(user, dev_addr, reg, data, n):
     return True
 
 
+def boot_imu(fw, device) -> None:
+    """:meth:`Firmware.boot_imu` on a bare ``twip_fw_t *`` (e.g. one vehicle of a
+    ``twip_fw_t[N]`` batch array that no Firmware object owns)."""
+    bus = _Bus(device)
+    handle = ffi.new_handle(bus)
+    board = ffi.new("twip_board_t *")
+    board.i2c_write = lib.twip_py_i2c_write
+    board.i2c_read = lib.twip_py_i2c_read
+    board.user = handle
+    st = lib.twip_imu_boot(fw, board)
+    if bus.exc is not None:
+        raise bus.exc
+    if st != lib.TWIP_OK:
+        b = fw.boot
+        why = BOOT_ERRORS.get(b.error, f"error {b.error}")
+        if b.error == lib.TWIP_BOOT_ERR_WRONG_ID:
+            why += f" (WHO_AM_I 0x{b.who_am_i:02X}, expected 0x68)"
+        elif b.state == lib.TWIP_BOOT_FAILED and b.error != lib.TWIP_BOOT_ERR_NONE:
+            why += f" (register 0x{b.failed_reg:02X}, {b.attempts} attempt(s))"
+        elif st == lib.TWIP_ERR_STATE:
+            why = "refused while armed"
+        raise TwipError(st, f"boot_imu: {why}")
+
+
 def parse_ctrl(ctrl: str):
     """'2S-B' → (inner, outer) codes; clear error otherwise."""
     try:
@@ -154,25 +179,7 @@ class Firmware:
         with the reason on a dead bus, a wrong WHO_AM_I or a verify failure
         (arming then stays refused with IMU_BOOT_FAILED). On success the gyro
         calibration runs over the next CAL_TIME_S of still IDLE ticks."""
-        bus = _Bus(device)
-        handle = ffi.new_handle(bus)
-        board = ffi.new("twip_board_t *")
-        board.i2c_write = lib.twip_py_i2c_write
-        board.i2c_read = lib.twip_py_i2c_read
-        board.user = handle
-        st = lib.twip_imu_boot(self._fw, board)
-        if bus.exc is not None:
-            raise bus.exc
-        if st != lib.TWIP_OK:
-            b = self._fw.boot
-            why = BOOT_ERRORS.get(b.error, f"error {b.error}")
-            if b.error == lib.TWIP_BOOT_ERR_WRONG_ID:
-                why += f" (WHO_AM_I 0x{b.who_am_i:02X}, expected 0x68)"
-            elif b.state == lib.TWIP_BOOT_FAILED and b.error != lib.TWIP_BOOT_ERR_NONE:
-                why += f" (register 0x{b.failed_reg:02X}, {b.attempts} attempt(s))"
-            elif st == lib.TWIP_ERR_STATE:
-                why = "refused while armed"
-            raise TwipError(st, f"boot_imu: {why}")
+        boot_imu(self._fw, device)
 
     def boot_info(self) -> Dict[str, object]:
         """The last start-up result (twip_mpu_boot_info_t fields) plus the
@@ -254,8 +261,6 @@ class Firmware:
         seg_s, closed, coeffs[k, 0|1, i]) into the firmware (twip_path_load,
         disarmed only). Select it with TRAJ_TYPE = 3. A refused path raises
         TwipError naming the failing segment and changes nothing."""
-        from .paths import path_to_struct
-
         p = path_to_struct(spec, ffi, self._path)
         st = lib.twip_path_load(self._fw, p)
         if st != lib.TWIP_OK:

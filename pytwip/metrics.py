@@ -41,6 +41,8 @@ from typing import Any, Mapping, Optional
 
 import numpy as np
 
+from . import paper as _paper
+
 __all__ = [
     "CFI_DEFINITION",
     "SETTLING_DEFINITION",
@@ -769,7 +771,6 @@ def format_summary(summary: Mapping[str, Any], paper_numbers: Any = None) -> str
     real-robot experiment).  The CFI definition is always printed.
     """
     if paper_numbers is None:
-        from . import paper as _paper
         paper_numbers = _paper.numbers_for(summary.get("traj"), summary.get("ctrl"))
     paper_numbers = paper_numbers or {}
     sim = dict(paper_numbers.get("simulation") or {})

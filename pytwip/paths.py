@@ -35,6 +35,8 @@ from typing import List, Optional, Sequence, Tuple, Union
 
 import numpy as np
 
+from pytwip.limits import MAX_PATH_FILE_BYTES, MAX_PATH_ROWS, read_capped
+
 #: the firmware's limits (firmware/include/twip/trajectory.h)
 MAX_SEG = 64
 FW_SEG_MIN_S = 0.05
@@ -314,8 +316,6 @@ def fit_path(t, x, y, lines, *, closed: bool, source: str, kind: str,
 def _rows(text: str, name: str):
     """(line number, fields) of the non-blank, non-comment lines (at most
     ``MAX_PATH_ROWS`` + the header: PathError beyond, while reading)."""
-    from pytwip.limits import MAX_PATH_ROWS
-
     out = []
     for lineno, line in enumerate(text.splitlines(), start=1):
         s = line.strip()
@@ -331,8 +331,6 @@ def _rows(text: str, name: str):
 def _read_text(file) -> str:
     """The file's text: at most ``MAX_PATH_FILE_BYTES`` (checked before and while
     reading), UTF-8 with or without a byte-order mark."""
-    from pytwip.limits import MAX_PATH_FILE_BYTES, read_capped
-
     if Path(file).is_dir():
         raise PathError(f"{file}: is a folder, not a .csv file")
     try:

@@ -64,14 +64,23 @@ import csv
 import itertools
 import json
 import math
+import multiprocessing as mp
 import os
 import sys
 import time
+from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable, Dict, List, Optional
 
 import numpy as np
+
+from hil_sim.batch import ALIASES, PAPER_OK, SENSOR_DEFAULTS, BatchError, check_sensor, run_batch
+from hil_sim.plant import PlantParams
+from pytwip.cliutil import progress as _progress
+from pytwip.firmware import TRAJECTORIES, Firmware, parse_ctrl
+from pytwip.limits import MAX_DURATION_S, MAX_STUDY_FILE_BYTES, read_capped
+from pytwip.metrics import json_safe
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -122,9 +131,6 @@ class Study:
 
 # ----------------------------------------------------------------- parsing
 def _kind(name: str) -> str:
-    from hil_sim.batch import SENSOR_DEFAULTS, ALIASES
-    from hil_sim.plant import PlantParams
-
     if name in PlantParams.field_names():
         return "plant"
     if "." in name:
@@ -148,8 +154,6 @@ _TABLE = None
 def _param_table() -> dict:
     global _TABLE
     if _TABLE is None:
-        from pytwip.firmware import Firmware
-
         _TABLE = {r["name"]: r for r in Firmware.param_table()}
     return _TABLE
 
@@ -205,8 +209,6 @@ def _check_vary(name: str, spec) -> Vary:
 
 def parse_study(text: str, source: Optional[str] = None) -> Study:
     """Parse and validate a study (TOML text); :class:`StudyError` on anything wrong."""
-    from pytwip.firmware import TRAJECTORIES, parse_ctrl
-
     try:
         doc = tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:
@@ -252,8 +254,6 @@ def parse_study(text: str, source: Optional[str] = None) -> Study:
         raise StudyError(f"[study] seed must be an integer >= 0, got {seed!r}")
     dur = st.get("duration_s")
     if dur is not None:
-        from pytwip.limits import MAX_DURATION_S
-
         dur = _num("[study] duration_s", dur)
         if dur <= 0:
             raise StudyError("[study] duration_s must be > 0")
@@ -281,8 +281,6 @@ def parse_study(text: str, source: Optional[str] = None) -> Study:
     if dup:
         raise StudyError(f"parameter(s) {sorted(dup)} both fixed and varied")
     if profile == "paper":
-        from hil_sim.batch import PAPER_OK, ALIASES
-
         for name in list(fixed_clean) + [v.name for v in vary]:
             if "." in name and ALIASES.get(name.lower(), name.lower()) not in PAPER_OK:
                 raise StudyError(f"{name}: the paper profile's sensors are exact; use "
@@ -300,8 +298,6 @@ def parse_study(text: str, source: Optional[str] = None) -> Study:
 def load_study(path) -> Study:
     """Read and parse a study file; :class:`StudyError` for a missing, oversized
     (``pytwip.limits.MAX_STUDY_FILE_BYTES``), binary or malformed file."""
-    from pytwip.limits import MAX_STUDY_FILE_BYTES, read_capped
-
     p = Path(path)
     if p.is_dir():
         raise StudyError(f"study file {p} is a folder")
@@ -324,9 +320,6 @@ def load_study(path) -> Study:
 
 # ----------------------------------------------------------------- expansion
 def _nominal(v: Vary) -> float:
-    from hil_sim.batch import SENSOR_DEFAULTS, ALIASES
-    from hil_sim.plant import PlantParams
-
     if v.kind == "plant":
         return getattr(PlantParams(), v.name)
     if v.kind == "sensor":
@@ -388,10 +381,8 @@ def expand(study: Study) -> Dict[str, np.ndarray]:
         elif kind == "plant" and np.any(vals <= 0):
             raise StudyError(f"plant parameter {name} must be positive (a draw gave {vals.min():g})")
         elif kind == "sensor":
-            from hil_sim.batch import BatchError, _check_sensor, ALIASES
-
             try:
-                _check_sensor(ALIASES.get(name.lower(), name.lower()), vals)
+                check_sensor(ALIASES.get(name.lower(), name.lower()), vals)
             except BatchError as e:
                 raise StudyError(f"{name}: {e}") from None
     return cols
@@ -424,8 +415,6 @@ def make_tasks(study: Study, cols: Dict[str, np.ndarray]) -> List[dict]:
 
 def run_task(task: dict) -> dict:
     """One batch (runs in a worker): per-run metric columns plus timing."""
-    from hil_sim.batch import run_batch
-
     t0 = time.perf_counter()
     res = run_batch(task["traj"], task["ctrl"], seeds=task["seeds"], duration_s=task["duration_s"],
                     profile=task["profile"], plant=task["plant"], sensor=task["sensor"],
@@ -445,16 +434,12 @@ def run_task(task: dict) -> dict:
 
 # ----------------------------------------------------------------- engines
 def _run_local(tasks, workers, progress):
-    from concurrent.futures import ProcessPoolExecutor, as_completed
-
     if workers == 1:
         for t in tasks:
             r = run_task(t)
             progress.update(r["run"].size)
             yield r
         return
-    import multiprocessing as mp
-
     ctx = mp.get_context("spawn" if sys.platform == "darwin" else "fork")
     with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as ex:
         futs = [ex.submit(run_task, t) for t in tasks]
@@ -465,7 +450,7 @@ def _run_local(tasks, workers, progress):
 
 
 def _run_dask(tasks, workers, address, progress):
-    try:
+    try:   # dask is an optional dependency (pip install 'pytwip[cluster]')
         from distributed import Client, LocalCluster, as_completed
     except ImportError:
         raise StudyError("--engine dask needs dask's distributed scheduler: "
@@ -498,7 +483,7 @@ def check_format(fmt: str) -> None:
     if fmt not in FORMATS:
         raise StudyError(f"unknown format {fmt!r}; choose from {', '.join(FORMATS)}")
     if fmt == "parquet":
-        try:
+        try:   # pyarrow is an optional dependency (pip install 'pytwip[parquet]')
             import pyarrow  # noqa: F401
             import pyarrow.parquet  # noqa: F401
         except ImportError:
@@ -513,7 +498,7 @@ def check_engine(engine: str, address: Optional[str]) -> None:
     if address and engine != "dask":
         raise StudyError("--address is for --engine dask")
     if engine == "dask":
-        try:
+        try:   # dask is an optional dependency (pip install 'pytwip[cluster]')
             import distributed  # noqa: F401
         except ImportError:
             raise StudyError("--engine dask needs dask's distributed scheduler: "
@@ -523,7 +508,7 @@ def check_engine(engine: str, address: Optional[str]) -> None:
 def _write_table(cols: Dict[str, np.ndarray], out: Path, fmt: str) -> Path:
     names = list(cols)
     if fmt in ("auto", "parquet"):
-        try:
+        try:   # pyarrow is an optional dependency: results.csv without it
             import pyarrow as pa
             import pyarrow.parquet as pq
         except ImportError:
@@ -549,7 +534,7 @@ def read_results(path) -> Dict[str, np.ndarray]:
     """Read results.csv / results.parquet back into columns."""
     p = Path(path)
     if p.suffix == ".parquet":
-        import pyarrow.parquet as pq
+        import pyarrow.parquet as pq   # optional dependency: only a .parquet file needs it
 
         t = pq.read_table(p)
         return {k: np.asarray(t[k].to_pylist()) for k in t.column_names}
@@ -591,8 +576,6 @@ def run_sweep(study: Study, engine: str = "local", workers: Optional[int] = None
     tasks = make_tasks(study, cols)
     workers = workers or os.cpu_count() or 1
     n = cols["run"].size
-    from pytwip.cliutil import progress as _progress
-
     prog = _progress(n, f"sweep {study.name}", enabled=progress)
     t0 = time.perf_counter()
     gen = (_run_local(tasks, workers, prog) if engine == "local"
@@ -648,11 +631,10 @@ def run_sweep(study: Study, engine: str = "local", workers: Optional[int] = None
         path = _write_table(table, out, fmt)
         summary["results"] = path.name
         if plots:
+            # matplotlib (pytwip.plots_sweep) is loaded only when plots are drawn
             from pytwip.plots_sweep import plot_sweep
 
             summary["plots"] = plot_sweep(table, [v.name for v in study.vary], out)
-        from pytwip.metrics import json_safe
-
         (out / "study.json").write_text(json.dumps(json_safe(summary), indent=2) + "\n")
     return SweepResult(columns=table, path=path, summary=summary)
 

@@ -199,11 +199,9 @@ def test_ctrl_list_is_canonical_and_deduplicated(capsys):
 
 
 def test_csv_trajectory_goes_through_pytwip_paths(monkeypatch):
-    import types
+    import pytwip.paths as mod     # compare imports it at its top: the function is replaced
     calls = []
-    mod = types.ModuleType("pytwip.paths")
-    mod.resolve_traj = lambda arg: calls.append(arg) or ("mypath", {"csv": arg})
-    monkeypatch.setitem(sys.modules, "pytwip.paths", mod)
+    monkeypatch.setattr(mod, "resolve_traj", lambda arg: calls.append(arg) or ("mypath", {"csv": arg}))
     assert cmp.resolve_traj("/data/my_path.CSV") == ("mypath", {"csv": "/data/my_path.CSV"})
     assert calls == ["/data/my_path.CSV"]
     assert cmp.resolve_traj("Circle") == ("circle", "circle")

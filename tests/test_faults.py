@@ -238,7 +238,7 @@ def test_link_loss_passes_nothing_both_ways_during_its_span():
 
 def test_fault_spans_go_into_summary_and_plot(tmp_path, monkeypatch):
     import pytwip.plots as plots
-    from hil_sim.runner import write_outputs
+    from pytwip.report import write_outputs
 
     got = {}
 

@@ -50,7 +50,6 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import statistics
 import struct
 import sys
 import time
