@@ -560,9 +560,9 @@ def run_sil(traj: str = "hexagon", ctrl: str = "2S-B", duration_s: Optional[floa
             tn0 = clock_ns()
             timing["link"] += tn0 - tn1
 
-        # the log: the plant's state tuple by reference, the firmware's structs
-        # (estimate, reference, controller, outputs, UWB and estimator counters)
-        # copied raw into preallocated rows (columns after the loop)
+        # the log: the plant's state tuple by reference, the firmware's log record
+        # (twip_get_log: estimate, reference, controller, UWB and estimator
+        # counters) and its outputs into preallocated rows (columns after the loop)
         states[k] = s
         get_log(fwp, fw_rows + k)
         memmove(out_dst + k * out_size, out_src, out_size)
