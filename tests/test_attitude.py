@@ -6,18 +6,15 @@ import pytest
 
 from pytwip._twip import ffi, lib
 
+from twiptest import make_module, module_cfg, snapshot
+
 G = 9.80665
 DT = 0.005
 TAU = 0.4
 
 
 def make_att(**kw):
-    cfg = ffi.new("twip_attitude_cfg_t *", lib.twip_attitude_cfg_default)
-    for k, v in kw.items():
-        setattr(cfg, k, v)
-    ctx = ffi.new("twip_attitude_t *")
-    assert lib.twip_attitude_init(ctx, cfg) == lib.TWIP_OK
-    return ctx
+    return make_module("attitude", **kw)
 
 
 def sample(accel, gyro=(0.0, 0.0, 0.0)):
@@ -39,10 +36,6 @@ def update(ctx, accel, gyro=(0.0, 0.0, 0.0), a_fwd=0.0):
     st = lib.twip_attitude_update(ctx, sample(accel, gyro), a_fwd)
     assert st == lib.TWIP_OK
     return ctx.theta_rad
-
-
-def snapshot(ctx):
-    return bytes(ffi.buffer(ctx))
 
 
 def test_defaults():
@@ -295,8 +288,7 @@ def test_bad_config_refused(field, value, expect):
     ctx = make_att(tau_s=0.3)
     update(ctx, static_accel(0.2))
     before = snapshot(ctx)
-    cfg = ffi.new("twip_attitude_cfg_t *", lib.twip_attitude_cfg_default)
-    setattr(cfg, field, value)
+    cfg = module_cfg("attitude", **{field: value})
     assert lib.twip_attitude_init(ctx, cfg) == getattr(lib, expect)
     assert snapshot(ctx) == before
     assert lib.twip_attitude_init(ctx, ffi.NULL) == lib.TWIP_ERR_NULL

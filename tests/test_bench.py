@@ -1,25 +1,17 @@
 """``pytwip bench`` prints its figures (no speed is asserted: the figures
 depend on the machine and its load; the bench only has to measure them)."""
 import json
-import subprocess
-import sys
-from pathlib import Path
-import pytest
 
 import pytest
 
-ROOT = Path(__file__).resolve().parents[1]
+from twiptest import run_pytwip
 
 
 @pytest.mark.slow
 def test_bench_json_prints_the_keys(tmp_path):
-    # the pytwip this test imported (installed, or the in-place build), not
-    # whatever a working directory would shadow it with
-    import pytwip
-    where = str(Path(pytwip.__file__).resolve().parents[1])
-    p = subprocess.run([sys.executable, "-m", "pytwip.cli", "bench", "--json", "--repeat", "1",
-                        "--traj", "circle"], cwd=tmp_path, capture_output=True, text=True,
-                       env={**__import__("os").environ, "PYTHONPATH": where})
+    # run_pytwip: the pytwip this test imported (installed, or the in-place
+    # build), not whatever a working directory would shadow it with
+    p = run_pytwip("bench", "--json", "--repeat", "1", "--traj", "circle", cwd=tmp_path, timeout=None)
     assert p.returncode == 0, p.stderr
     b = json.loads(p.stdout)
     for key in ("rtf_hexagon", "batch_rtf", "python_ref_ratio", "rtf", "end_to_end_s", "tick_us",

@@ -10,21 +10,11 @@ Everything is bounded in time; both processes are killed on failure.
 """
 import json
 import math
-import os
-import socket
 import subprocess
 import sys
 import time
-from pathlib import Path
 
 import pytest
-
-import pytwip
-
-# The folder holding the pytwip this test imported (site-packages after
-# `pip install`, the checkout for an in-place build), so the subprocesses run
-# the same build and never a source tree without the compiled extension.
-PKG_ROOT = Path(pytwip.__file__).resolve().parents[1]
 
 CLIENT = r'''
 import json, math, os, sys, time
@@ -159,12 +149,6 @@ done(True)
 '''
 
 
-def free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 def _kill(p):
     if p.poll() is None:
         p.kill()
@@ -172,9 +156,12 @@ def _kill(p):
 
 
 @pytest.mark.slow
-def test_real_pymavlink_client_arms_and_tracks_through_the_bridge(tmp_path):
-    port = free_port()
-    env = dict(os.environ, PYTHONPATH=str(PKG_ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+def test_real_pymavlink_client_arms_and_tracks_through_the_bridge(tmp_path, free_port, pkg_env):
+    # pkg_env: the subprocesses run the pytwip this test imported (site-packages
+    # after `pip install`, the checkout for an in-place build), never a source
+    # tree without the compiled extension
+    port = free_port
+    env = pkg_env
     out_dir = tmp_path / "run"
     sim = subprocess.Popen([sys.executable, "-m", "pytwip.cli", "sil", "--traj", "circle",
                             "--gcs", f"tcp:127.0.0.1:{port}", "--realtime", "--duration", "5",

@@ -1,11 +1,11 @@
 """The pytwip CLI: outputs, JSON, and clear errors."""
 import json
-import subprocess
-import sys
 
 import pytest
 
 from pytwip.cli import main
+
+from twiptest import run_pytwip  # python -m pytwip.cli, importing the pytwip under test
 
 REQUIRED_KEYS = {"traj", "ctrl", "profile", "duration_s", "diverged", "tilt_settling_s",
                  "tilt_overshoot_pct", "ex_settling_s", "ey_settling_s", "edelta_settling_s",
@@ -57,14 +57,8 @@ def test_bad_parameter_override_is_refused(tmp_path, capsys):
 @pytest.mark.slow
 def test_module_entry_point_runs_a_simulation(tmp_path):
     """`python -m pytwip.cli` from a neutral folder runs the same build as this test."""
-    import os
-    from pathlib import Path
-
-    import pytwip
-    env = dict(os.environ, PYTHONPATH=str(Path(pytwip.__file__).resolve().parents[1]))
-    r = subprocess.run([sys.executable, "-m", "pytwip.cli", "sil", "--traj", "circle", "--duration", "1",
-                        "--no-plot", "--json", "--out", "out"], capture_output=True, text=True, cwd=tmp_path,
-                       env=env, timeout=120)
+    r = run_pytwip("sil", "--traj", "circle", "--duration", "1", "--no-plot", "--json", "--out", "out",
+                   cwd=tmp_path, timeout=120)
     assert r.returncode == 0, r.stderr
     assert json.loads(r.stdout)["traj"] == "circle"
     assert (tmp_path / "out" / "summary.json").exists()

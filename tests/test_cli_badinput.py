@@ -17,7 +17,9 @@ import pytest
 from pytwip import limits
 from pytwip.cli import main
 
-ROOT = Path(__file__).resolve().parents[1]
+# PKG_ROOT: where the pytwip under test lives (this tree after an in-place
+# build, or site-packages after pip install .): what a subprocess must import
+from twiptest import PKG_ROOT, ROOT, run_pytwip
 
 STUDY = """
 [study]
@@ -379,20 +381,10 @@ def test_a_failed_start_leaves_no_output_folder(tmp_path, monkeypatch, capsys):
 
 
 # ---------------------------------------------------------------- exit codes
-#: where the pytwip under test lives (this tree after an in-place build, or
-#: site-packages after pip install .): what a subprocess must import
-PKG_ROOT = Path(limits.__file__).resolve().parents[1]
-
-
-def _env():
-    return dict(os.environ, PYTHONPATH=str(PKG_ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
-
-
 def test_version_is_the_package_metadata():
     from importlib.metadata import version
 
-    r = subprocess.run([sys.executable, "-m", "pytwip.cli", "--version"], capture_output=True,
-                       text=True, env=_env(), cwd=PKG_ROOT, timeout=60)
+    r = run_pytwip("--version", cwd=PKG_ROOT, timeout=60)
     assert r.returncode == 0 and r.stdout.strip() == f"pytwip {version('pytwip')}"
 
 
@@ -409,9 +401,7 @@ def test_a_closed_stdout_is_a_quiet_exit(argv, code, tmp_path):
     r_fd, w_fd = os.pipe()
     os.close(r_fd)
     try:
-        p = subprocess.run([sys.executable, "-m", "pytwip.cli", *argv], stdout=w_fd,
-                           stderr=subprocess.PIPE, text=True, env=_env(), cwd=tmp_path,
-                           timeout=120)
+        p = run_pytwip(*argv, stdout=w_fd, stderr=subprocess.PIPE, cwd=tmp_path, timeout=120)
     finally:
         os.close(w_fd)
     assert "Traceback" not in p.stderr and "BrokenPipe" not in p.stderr, p.stderr

@@ -3,9 +3,8 @@ release, one number: firmware/CMakeLists.txt's project(VERSION) makes
 twipConfigVersion.cmake). The package itself is exercised by CTest's
 c_consumer_find_package (tests/c/consumer_check.cmake, run by .ci/run)."""
 import re
-from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
+from twiptest import ROOT
 
 
 def test_cmake_project_version_matches_pyproject():

@@ -358,7 +358,7 @@ def test_decimate_log_keeps_released_part_and_last_sample():
 def test_trajectory_figure_overlays_runs_in_fixed_colours(tmp_path):
     from matplotlib.colors import to_rgb
     from matplotlib.image import imread
-    from test_plots import _closed_loop_log
+    from twiptest import closed_loop_log as _closed_loop_log
 
     good = _closed_loop_log()
     bad = _closed_loop_log(diverge_at=4.0)

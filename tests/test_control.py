@@ -1,73 +1,19 @@
 """Tests of firmware/src/control.c (2S inner x B outer, docs/model.md §1.3, §2)."""
 import math
 import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
 
 from pytwip._twip import ffi, lib
 
-ROOT = Path(__file__).resolve().parents[1]
-
-# Table 1 in double precision, for independent reference computations.
-M, MW, R, L, JW, JT, JD, D, G = 2.0, 0.03, 0.04, 0.1, 3.17e-5, 0.003, 0.002, 0.17, 9.8
-P_ = M * L * L + JT
-Q_ = M + 2 * MW + 2 * JW / R ** 2
-ALPHA = D * D * (2 * MW + JW / R ** 2) + JD
-
-
-def ref_terms(th, thd, w):
-    """docs/model.md §1.3 explicit form, written out independently in double."""
-    s, c = math.sin(th), math.cos(th)
-    s2 = math.sin(2 * th)
-    iw = ALPHA + M * L * L * s * s
-    beta = P_ * Q_ - M * M * L * L * c * c
-    f1 = -M * L * L * s2 * thd * w / iw
-    f2 = (-M * M * G * L * L * s2 - M * M * L ** 3 * s2 * c * w * w
-          + 2 * P_ * M * L * s * thd * thd) / (2 * beta)
-    f3 = (-M * M * L * L * s2 * thd * thd + Q_ * M * L * L * s2 * w * w
-          + 2 * Q_ * M * G * L * s) / (2 * beta)
-    g1 = D / (R * iw)
-    g2 = (P_ + M * L * R * c) / (beta * R)
-    g3 = -(Q_ * R + M * L * c) / (beta * R)
-    return f1, f2, f3, g1, g2, g3
-
-
-def cfg_default(**over):
-    cfg = ffi.new("twip_control_cfg_t *")
-    cfg[0] = lib.twip_control_cfg_default
-    for k, v in over.items():
-        if "." in k:
-            a, b = k.split(".")
-            setattr(getattr(cfg, a), b, v)
-        else:
-            setattr(cfg, k, v)
-    return cfg
+# the independent model (docs/model.md §1.3, Table 1 in double) and the factories
+from twiptest import G, L, M, P_, Q_, ROOT, make_module, ref, ref_terms, snapshot, state
+from twiptest import control_cfg as cfg_default
 
 
 def make_ctl(**over):
-    ctl = ffi.new("twip_control_t *")
-    assert lib.twip_control_init(ctl, cfg_default(**over)) == lib.TWIP_OK
-    return ctl
-
-
-def state(**kw):
-    s = ffi.new("twip_state_t *")
-    for k, v in kw.items():
-        setattr(s, k, v)
-    return s
-
-
-def ref(**kw):
-    r = ffi.new("twip_ref_t *")
-    for k, v in kw.items():
-        setattr(r, k, v)
-    return r
-
-
-def snapshot(ctl):
-    return bytes(ffi.buffer(ctl))
+    return make_module("control", **over)
 
 
 # ------------------------------------------------------------ model terms

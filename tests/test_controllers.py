@@ -7,21 +7,15 @@ import numpy as np
 import pytest
 
 from pytwip._twip import ffi, lib
-from pytwip.firmware import Firmware as _Firmware, TwipError
+from pytwip.firmware import TwipError
 
-from test_control import cfg_default, ref, ref_terms, snapshot, state
-from test_firmware import feed, hold_upright, tilted
+from twiptest import BareFirmware as Firmware  # hand-fed bursts (no MPU-6050 start-up)
+from twiptest import ROOT, feed, hold_upright, ref, ref_terms, snapshot, state, tilted
+from twiptest import control_cfg as cfg_default
 
 INNERS = {"P": lib.TWIP_INNER_P, "S": lib.TWIP_INNER_S, "2S": lib.TWIP_INNER_2S}
 OUTERS = {"D": lib.TWIP_OUTER_D, "B": lib.TWIP_OUTER_B}
 COMBOS = [f"{i}-{o}" for i in INNERS for o in OUTERS]
-
-
-class Firmware(_Firmware):
-    """Hand-fed bursts (no MPU-6050 start-up), as in test_firmware.py."""
-
-    def __init__(self, params=None):
-        super().__init__({"IMU_BOOT_REQ": 0, **(params or {})})
 
 
 def f32(x):
@@ -496,8 +490,7 @@ def test_closed_loop(runs, combo, traj):
 
 def _zn():
     import importlib.util
-    from pathlib import Path
-    path = Path(__file__).resolve().parents[1] / "tools" / "tuning" / "ziegler_nichols.py"
+    path = ROOT / "tools" / "tuning" / "ziegler_nichols.py"
     spec = importlib.util.spec_from_file_location("ziegler_nichols", path)
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)

@@ -15,17 +15,16 @@ from __future__ import annotations
 import io
 import json
 import math
-import os
 import re
 import shlex
 import subprocess
-import sys
 import tokenize
 from pathlib import Path
 
 import pytest
 
-ROOT = Path(__file__).resolve().parents[1]
+from twiptest import ROOT, pkg_env, run_pytwip
+
 MODEL = ROOT / "docs" / "model.md"
 README = ROOT / "README.md"
 SELF = Path(__file__).resolve()
@@ -454,8 +453,6 @@ def test_readme_sil_commands_are_found():
 @pytest.mark.slow
 @pytest.mark.parametrize("cmd", readme_sil_commands())
 def test_readme_sil_command_runs_and_does_not_diverge(cmd, tmp_path):
-    import pytwip
-
     argv = shlex.split(cmd)[2:]                        # after "pytwip sil"
     # paths in the README are relative to the repository root
     argv = [str(ROOT / a) if (ROOT / a).is_file() else a for a in argv]
@@ -465,11 +462,7 @@ def test_readme_sil_command_runs_and_does_not_diverge(cmd, tmp_path):
         argv += ["--no-plot"]
     argv += ["--out", str(tmp_path / "run")]
     # the pytwip this test process imports (an in-place build or the installed one)
-    pkg_root = str(Path(pytwip.__file__).resolve().parents[1])
-    env = dict(os.environ, MPLBACKEND="Agg",
-               PYTHONPATH=os.pathsep.join([pkg_root, os.environ.get("PYTHONPATH", "")]))
-    p = subprocess.run([sys.executable, "-m", "pytwip.cli", "sil", *argv], cwd=tmp_path,
-                       capture_output=True, text=True, env=env, timeout=600)
+    p = run_pytwip("sil", *argv, cwd=tmp_path, env=pkg_env(MPLBACKEND="Agg"), timeout=600)
     assert p.returncode == 0, f"{cmd}: exit {p.returncode}\n{p.stderr[-2000:]}"
     summary = json.loads((tmp_path / "run" / "summary.json").read_text())
     assert summary["diverged"] is False, (

@@ -15,13 +15,16 @@ import pytest
 
 from pytwip._twip import ffi, lib
 
+from twiptest import make_module, module_cfg
+
 ANCHORS = np.array([(6.0, 6.0, 2.0), (-6.0, 6.0, 2.5), (-6.0, -6.0, 2.0), (6.0, -6.0, 2.5)])
 H_TAG, R_AXLE, DT = 0.15, 0.04, 0.005
 V, W, THETA = 0.5, 0.5, 0.05
 UWB_EVERY = 20  # 10 Hz at 200 Hz
 
 
-from test_estimator import make  # noqa: E402  (one helper for both estimator test files)
+def make(**over):
+    return make_module("estimator", **over)
 
 
 def truth(n, d0=0.0):
@@ -84,7 +87,7 @@ def pos_err(log):
 def single_fix_rms(rng, n_fix, sig_r):
     """RMS error of independent least-squares fixes (uwb.c) with the same noise."""
     ctx = ffi.new("twip_uwb_t *")
-    ucfg = ffi.new("twip_uwb_cfg_t *", lib.twip_uwb_cfg_default)
+    ucfg = module_cfg("uwb")
     ucfg.tag_height_m = R_AXLE + H_TAG * math.cos(THETA)
     assert lib.twip_uwb_init(ctx, ucfg) == lib.TWIP_OK
     fix = ffi.new("twip_uwb_fix_t *")
@@ -295,15 +298,14 @@ BAD = [("q_v_mps", float("nan"), lib.TWIP_ERR_NAN), ("q_w_radps", -0.1, lib.TWIP
 def test_init_refuses_bad_config_ctx_unchanged(field, val, code):
     est, _ = run(100)
     before = bytes(ffi.buffer(est))
-    cfg = ffi.new("twip_estimator_cfg_t *", lib.twip_estimator_cfg_default)
-    setattr(cfg, field, val)
+    cfg = module_cfg("estimator", **{field: val})
     assert lib.twip_estimator_init(est, cfg) == code
     assert bytes(ffi.buffer(est)) == before
 
 
 def test_init_refuses_bad_anchor_and_range_calls_change_nothing():
     est, _ = run(100)
-    cfg = ffi.new("twip_estimator_cfg_t *", lib.twip_estimator_cfg_default)
+    cfg = module_cfg("estimator")
     cfg.anchor_m[1][2] = float("nan")
     before = bytes(ffi.buffer(est))
     assert lib.twip_estimator_init(est, cfg) == lib.TWIP_ERR_NAN
@@ -544,12 +546,7 @@ from hil_sim.plant import Plant, PlantParams  # noqa: E402
 
 
 def _ctl(**over):
-    cfg = ffi.new("twip_control_cfg_t *", lib.twip_control_cfg_default)
-    for k, v in over.items():
-        setattr(cfg, k, v)
-    ctl = ffi.new("twip_control_t *")
-    assert lib.twip_control_init(ctl, cfg) == lib.TWIP_OK
-    return ctl
+    return make_module("control", **over)
 
 
 def _est_from(plant, est):
@@ -563,7 +560,7 @@ def push_circle(J, tau_max, aw=1, t_push=10.0, T=25.0):
     the generalised impulse (J, J l cos theta) on (x, theta) through the planar
     mass matrix [[Q, m l cos], [m l cos, P]] (docs/model.md §1.3)."""
     ctl = _ctl(outer_aw=aw, tau_wheel_max_nm=tau_max)
-    tcfg = ffi.new("twip_traj_cfg_t *", lib.twip_traj_cfg_default)
+    tcfg = module_cfg("traj")
     tcfg.type = lib.TWIP_TRAJ_CIRCLE
     tr = ffi.new("twip_traj_t *")
     assert lib.twip_traj_init(tr, tcfg) == lib.TWIP_OK
@@ -649,7 +646,7 @@ def test_outer_anti_windup_holds_the_yaw_command_while_clamped(aw):
 
 
 def test_outer_aw_parameter_is_validated():
-    cfg = ffi.new("twip_control_cfg_t *", lib.twip_control_cfg_default)
+    cfg = module_cfg("control")
     cfg.outer_aw = 2
     ctl = ffi.new("twip_control_t *")
     assert lib.twip_control_init(ctl, cfg) == lib.TWIP_ERR_RANGE

@@ -5,20 +5,17 @@ import pytest
 
 from pytwip._twip import ffi, lib
 
+from twiptest import make_module, module_cfg
+
 
 def make(**over):
-    cfg = ffi.new("twip_estimator_cfg_t *", lib.twip_estimator_cfg_default)
-    for k, v in over.items():
-        setattr(cfg, k, v)
-    est = ffi.new("twip_estimator_t *")
-    assert lib.twip_estimator_init(est, cfg) == lib.TWIP_OK
-    return est
+    return make_module("estimator", **over)
 
 
 def test_init_refuses_bad_config_and_leaves_ctx():
     est = make()
     est.s.x_m = 1.25
-    cfg = ffi.new("twip_estimator_cfg_t *", lib.twip_estimator_cfg_default)
+    cfg = module_cfg("estimator")
     cfg.uwb_sigma_m = float("nan")
     assert lib.twip_estimator_init(est, cfg) == lib.TWIP_ERR_NAN
     cfg.uwb_sigma_m = 0.0

@@ -1,61 +1,15 @@
 """The top-level firmware object: step function, mode machine, safety cut-offs,
 determinism and instance independence — driven with hand-made raw inputs."""
 import math
-import struct
 
 import pytest
 
 from pytwip._twip import ffi, lib
-from pytwip.firmware import Firmware as _Firmware, TwipError
+from pytwip.firmware import TwipError
 
-
-class Firmware(_Firmware):
-    """These tests feed hand-made bursts like a board that configured the
-    MPU-6050 itself: no start-up over I2C, so IMU_BOOT_REQ = 0 whatever its
-    default (the start-up and calibration are tests/test_imuboot.py's)."""
-
-    def __init__(self, params=None):
-        super().__init__({"IMU_BOOT_REQ": 0, **(params or {})})
-
-G0 = 9.80665
-ACC_LSB_PER_G = 8192.0      # default ACCEL_FS_SEL = 1 (±4 g)
-GYRO_LSB_PER_DPS = 65.5     # default FS_SEL = 1 (±500 °/s)
-ANCHORS = [(6, 6, 2.0), (-6, 6, 2.5), (-6, -6, 2.0), (6, -6, 2.5)]
-
-
-def burst(acc_mps2=(0.0, 0.0, G0), gyro_radps=(0.0, 0.0, 0.0), temp_c=25.0):
-    def i16(v):
-        return max(-32768, min(32767, int(round(v))))
-    a = [i16(x / G0 * ACC_LSB_PER_G) for x in acc_mps2]
-    g = [i16(math.degrees(x) * GYRO_LSB_PER_DPS) for x in gyro_radps]
-    t = i16((temp_c - 36.53) * 340.0)
-    return struct.pack(">7h", a[0], a[1], a[2], t, g[0], g[1], g[2])
-
-
-def tilted(theta):
-    return burst(acc_mps2=(-G0 * math.sin(theta), 0.0, G0 * math.cos(theta)))
-
-
-def feed(fw, imu=None, ticks=1, imu_ok=1, pos=(0.0, 0.0, 0.19), uwb_every=20):
-    inp = fw.inputs
-    for _ in range(ticks):
-        k = getattr(fw, "_k", 0)
-        inp.tick = k
-        inp.imu_ok = imu_ok
-        fw.set_imu_burst(imu if imu is not None else tilted(0.0))
-        if k % uwb_every == 0:
-            for i, a in enumerate(ANCHORS):
-                inp.uwb_range_m[i] = math.dist(pos, a)
-            inp.uwb_new_mask = 0xF
-        else:
-            inp.uwb_new_mask = 0
-        fw.step()
-        fw._k = k + 1
-    return fw.outputs
-
-
-def hold_upright(fw, ticks=100):
-    return feed(fw, tilted(0.0), ticks)
+# hand-made bursts like a board that configured the MPU-6050 itself (no I2C start-up)
+from twiptest import BareFirmware as Firmware
+from twiptest import ANCHORS, feed, hold_upright, tilted
 
 
 def test_idle_outputs_zero_torque_and_flags():

@@ -6,6 +6,8 @@ import pytest
 
 from pytwip._twip import ffi, lib
 
+from twiptest import make_module, module_cfg, snapshot
+
 DEG = math.pi / 180.0
 G0 = 9.80665
 GYRO_LSB_PER_DPS = [131.0, 65.5, 32.8, 16.4]
@@ -13,14 +15,8 @@ ACCEL_LSB_PER_G = [16384.0, 8192.0, 4096.0, 2048.0]
 
 
 def make_imu(gyro_fs=1, accel_fs=1, axis_map=(0, 1, 2), axis_sign=(1, 1, 1)):
-    cfg = ffi.new("twip_imu_cfg_t *")
-    cfg.gyro_fs_sel = gyro_fs
-    cfg.accel_fs_sel = accel_fs
-    cfg.axis_map = list(axis_map)
-    cfg.axis_sign = list(axis_sign)
-    ctx = ffi.new("twip_imu_t *")
-    assert lib.twip_imu_init(ctx, cfg) == lib.TWIP_OK
-    return ctx
+    return make_module("imu", gyro_fs_sel=gyro_fs, accel_fs_sel=accel_fs, axis_map=list(axis_map),
+                       axis_sign=list(axis_sign))
 
 
 def decode(ctx, burst):
@@ -142,10 +138,6 @@ def test_upside_down_mount():
     assert s.gyro_radps[1] == pytest.approx(-10 * DEG, rel=1e-6)
 
 
-def snapshot(ctx):
-    return bytes(ffi.buffer(ctx))
-
-
 @pytest.mark.parametrize("field,value,expect", [
     ("gyro_fs_sel", 4, "TWIP_ERR_RANGE"),
     ("accel_fs_sel", 255, "TWIP_ERR_RANGE"),
@@ -159,15 +151,14 @@ def snapshot(ctx):
 def test_invalid_config_refused_ctx_unchanged(field, value, expect):
     ctx = make_imu(gyro_fs=2, accel_fs=3)
     before = snapshot(ctx)
-    cfg = ffi.new("twip_imu_cfg_t *", lib.twip_imu_cfg_default)
-    setattr(cfg, field, value)
+    cfg = module_cfg("imu", **{field: value})
     assert lib.twip_imu_init(ctx, cfg) == getattr(lib, expect)
     assert snapshot(ctx) == before
 
 
 def test_null_and_uninitialised():
     ctx = make_imu()
-    cfg = ffi.new("twip_imu_cfg_t *", lib.twip_imu_cfg_default)
+    cfg = module_cfg("imu")
     assert lib.twip_imu_init(ffi.NULL, cfg) == lib.TWIP_ERR_NULL
     assert lib.twip_imu_init(ctx, ffi.NULL) == lib.TWIP_ERR_NULL
     buf = ffi.new("uint8_t[14]")

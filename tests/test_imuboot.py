@@ -15,8 +15,7 @@ from pytwip import mavlink_dialect as md
 from pytwip._twip import ffi, lib
 from pytwip.firmware import Firmware, TwipError
 
-from test_firmware import ANCHORS, G0
-from test_link import Gcs, acks
+from twiptest import ANCHORS, G0, Gcs, acks, module_cfg
 
 RATE = 200
 CAL_TICKS = 100            # default CAL_TIME_S 0.5 s x 200 Hz
@@ -561,7 +560,7 @@ def test_model_faults_at_start_up():
 
 def test_boot_run_and_calibration_validate_their_inputs():
     info = ffi.new("twip_mpu_boot_info_t *")
-    cfg = ffi.new("twip_mpu_boot_cfg_t *", lib.twip_mpu_boot_cfg_default)
+    cfg = module_cfg("mpu_boot")
     board = ffi.new("twip_board_t *")          # no I2C functions
     assert lib.twip_mpu_boot_run(board, cfg, info) == lib.TWIP_ERR_NULL
     assert info.state == lib.TWIP_BOOT_FAILED and info.error == lib.TWIP_BOOT_ERR_CONFIG
@@ -569,8 +568,7 @@ def test_boot_run_and_calibration_validate_their_inputs():
     assert lib.twip_mpu_boot_run(board, cfg, ffi.NULL) == lib.TWIP_ERR_NULL
     for field, bad in (("dlpf_cfg", 7), ("gyro_fs_sel", 4), ("accel_fs_sel", 4), ("attempts", 0),
                        ("attempts", 11), ("reset_polls", 0), ("reset_polls", 101)):
-        c = ffi.new("twip_mpu_boot_cfg_t *", lib.twip_mpu_boot_cfg_default)
-        setattr(c, field, bad)
+        c = module_cfg("mpu_boot", **{field: bad})
         assert lib.twip_mpu_boot_cfg_check(c) == lib.TWIP_ERR_RANGE, field
     assert lib.twip_mpu_boot_cfg_check(cfg) == lib.TWIP_OK
 
@@ -581,8 +579,7 @@ def test_boot_run_and_calibration_validate_their_inputs():
                            ("max_bias_radps", -1.0, lib.TWIP_ERR_RANGE),
                            ("max_accel_dev_mps2", float("nan"), lib.TWIP_ERR_NAN),
                            ("g_mps2", float("inf"), lib.TWIP_ERR_NAN)):
-        c = ffi.new("twip_gyrocal_cfg_t *", lib.twip_gyrocal_cfg_default)
-        setattr(c, field, bad)
+        c = module_cfg("gyrocal", **{field: bad})
         assert lib.twip_gyrocal_init(cal, c) == st, field
         assert cal.restarts == 77
     # a non-finite sample restarts the window and says so

@@ -9,7 +9,6 @@ import shutil
 import struct
 import subprocess
 import sys
-from pathlib import Path
 
 import pytest
 
@@ -17,104 +16,22 @@ from pymavlink.generator.mavcrc import x25crc
 
 from pytwip import mavlink_dialect as md
 from pytwip._twip import lib
-from pytwip.firmware import Firmware as _Firmware, TwipError
+from pytwip.firmware import TwipError
 
-
-class Firmware(_Firmware):
-    """These tests feed hand-made bursts like a board that configured the
-    MPU-6050 itself: no start-up over I2C, so IMU_BOOT_REQ = 0 whatever its
-    default (the start-up and calibration are tests/test_imuboot.py's)."""
-
-    def __init__(self, params=None):
-        super().__init__({"IMU_BOOT_REQ": 0, **(params or {})})
-
-from test_firmware import feed, hold_upright, tilted
+# hand-made bursts like a board that configured the MPU-6050 itself (no I2C start-up)
+from twiptest import BareFirmware as Firmware
+from twiptest import (ALLOWED_UNDEFINED, ROOT, Gcs, acks, feed, hold_upright, rx_pending, split_frames,
+                      tick, tilted)
 
 RATE = 200  # default SYS_RATE_HZ
 
 
-# ---- helpers ---------------------------------------------------------------------
-def split_frames(data: bytes):
-    """Cut a TX byte stream into frames by the MAVLink 2 header alone; asserts
-    it is made of whole unsigned v2 frames only."""
-    frames, i = [], 0
-    while i < len(data):
-        assert data[i] == 0xFD, f"not a MAVLink 2 frame start at {i}: {data[i]:#x}"
-        assert i + 12 <= len(data), "truncated frame"
-        n = data[i + 1]
-        assert data[i + 2] == 0, "firmware frames carry no incompat flags"
-        frames.append(data[i:i + 12 + n])
-        i += 12 + n
-    assert i == len(data), "partial frame at the end of a drain"
-    return frames
-
-
-class Gcs:
-    """A pymavlink ground station: encodes what it sends, decodes what it gets."""
-
-    def __init__(self, fw: Firmware, sysid=255, compid=190):
-        self.fw = fw
-        self.tx = md.MAVLink(None, srcSystem=sysid, srcComponent=compid)
-        self.rx = md.MAVLink(None)
-        self.rx.robust_parsing = True
-        self.msgs = []
-
-    def send(self, msg):
-        data = msg.pack(self.tx)
-        assert self.fw.link_rx(data) == len(data)
-        return data
-
-    def heartbeat(self):
-        return self.send(self.tx.heartbeat_encode(md.MAV_TYPE_GCS, md.MAV_AUTOPILOT_INVALID, 0, 0,
-                                                  md.MAV_STATE_ACTIVE))
-
-    def command(self, cmd, *params, target=(1, 1)):
-        p = list(params) + [0.0] * (7 - len(params))
-        return self.send(self.tx.command_long_encode(target[0], target[1], cmd, 0, *p))
-
-    def poll(self):
-        """Drain the firmware's TX queue and decode it; returns the new messages."""
-        data = self.fw.link_tx(1 << 16)
-        split_frames(data)
-        new = self.rx.parse_buffer(data) or []
-        for m in new:
-            assert m.get_type() != "BAD_DATA", m
-            assert m.get_srcSystem() == 1 and m.get_srcComponent() == 1
-        self.msgs.extend(new)
-        return new
-
-    def of(self, kind, msgs=None):
-        return [m for m in (self.msgs if msgs is None else msgs) if m.get_type() == kind]
-
-
-def rx_pending(fw):
-    st = fw.link_stats()
-    return st["rx_bytes"] - st["rx_parsed_bytes"]
-
-
-def tick(fw, gcs=None, n=1, imu=None, drain=True):
-    """n control ticks, then (drain) more until the RX ring is empty: the
-    firmware finishes at most LINK_RX_FRAMES frames per tick, so frames sent
-    together may take a few ticks (a flood bound, docs/target.md)."""
-    out = []
-    k = 0
-    while k < n or (drain and rx_pending(fw) > 0 and k < n + 4096):
-        feed(fw, imu if imu is not None else tilted(0.0), 1)
-        if gcs is not None:
-            out.extend(gcs.poll())
-        k += 1
-    return out
-
-
+# ---- helpers (the ground station Gcs, tick, acks, split_frames: tests/twiptest.py) ------
 def ready_fw(params=None):
     fw = Firmware(params)
     hold_upright(fw, 300)          # attitude initialised, UWB position acquired
     fw.link_tx(1 << 16)           # discard boot telemetry
     return fw, Gcs(fw)
-
-
-def acks(msgs, cmd):
-    return [m for m in msgs if m.get_type() == "COMMAND_ACK" and m.command == cmd]
 
 
 def frame(msgid, payload, incompat=0, seq=0, sysid=255, compid=190, crc_extra=None):
@@ -778,7 +695,7 @@ def test_manual_control_drives_speed_and_yaw_rate_and_times_out():
 @pytest.mark.slow
 @pytest.mark.skipif(shutil.which("cmake") is None, reason="needs cmake")
 def test_library_builds_without_the_link(tmp_path):
-    fw_dir = Path(__file__).resolve().parents[1] / "firmware"
+    fw_dir = ROOT / "firmware"
     subprocess.run(["cmake", "-S", str(fw_dir), "-B", str(tmp_path), "-DTWIP_LINK=OFF",
                     "-DTWIP_TESTS=OFF", "-DCMAKE_BUILD_TYPE=Release"], check=True, capture_output=True)
     subprocess.run(["cmake", "--build", str(tmp_path)], check=True, capture_output=True)
@@ -788,7 +705,6 @@ def test_library_builds_without_the_link(tmp_path):
     assert "TWIP_LINK:STRING=OFF" in cache
     # the firmware's rules hold without the link too: float libm and mem* only
     if shutil.which("nm"):
-        from test_symbols import ALLOWED_UNDEFINED
         out = subprocess.run(["nm", "--undefined-only", str(tmp_path / "libtwip.a")],
                              capture_output=True, text=True, check=True).stdout
         undefined = {ln.split()[-1] for ln in out.splitlines() if ln.strip().startswith("U ")}
@@ -813,7 +729,7 @@ def _python_without_pymavlink(tmp_path):
 def test_auto_without_pymavlink_builds_without_the_link_and_says_so(tmp_path):
     """The default TWIP_LINK=AUTO: a C developer without pymavlink gets the
     library without the link and one line saying what is missing; ON refuses."""
-    fw_dir = Path(__file__).resolve().parents[1] / "firmware"
+    fw_dir = ROOT / "firmware"
     py = _python_without_pymavlink(tmp_path)
     b = tmp_path / "auto"
     r = subprocess.run(["cmake", "-S", str(fw_dir), "-B", str(b), "-DTWIP_TESTS=OFF",

@@ -6,6 +6,8 @@ import pytest
 
 from pytwip._twip import ffi, lib
 
+from twiptest import make_module, module_cfg, snapshot
+
 CPR = 1560
 Q = 2 * math.pi / CPR
 R = 0.04
@@ -14,12 +16,7 @@ DT = 0.005
 
 
 def make_odo(**kw):
-    cfg = ffi.new("twip_odometry_cfg_t *", lib.twip_odometry_cfg_default)
-    for k, v in kw.items():
-        setattr(cfg, k, v)
-    ctx = ffi.new("twip_odometry_t *")
-    assert lib.twip_odometry_init(ctx, cfg) == lib.TWIP_OK
-    return ctx
+    return make_module("odometry", **kw)
 
 
 def counter(phi_rel, offset=0, sign=1):
@@ -55,10 +52,6 @@ def counts(ctx):
     l, r = ffi.new("int32_t *"), ffi.new("int32_t *")
     assert lib.twip_odometry_get_counts(ctx, l, r) == lib.TWIP_OK
     return l[0], r[0]
-
-
-def snapshot(ctx):
-    return bytes(ffi.buffer(ctx))
 
 
 def test_defaults():
@@ -432,7 +425,6 @@ def test_bad_config_refused(field, value, expect):
     ctx = make_odo(counts_per_rev=1000)
     step(ctx, 1, 2)
     before = snapshot(ctx)
-    cfg = ffi.new("twip_odometry_cfg_t *", lib.twip_odometry_cfg_default)
-    setattr(cfg, field, value)
+    cfg = module_cfg("odometry", **{field: value})
     assert lib.twip_odometry_init(ctx, cfg) == getattr(lib, expect)
     assert snapshot(ctx) == before

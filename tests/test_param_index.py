@@ -10,18 +10,11 @@ import pytest
 
 from pytwip import mavlink_dialect as md
 from pytwip._twip import ffi, lib
-from pytwip.firmware import Firmware as _Firmware
-
-from test_link import Gcs, tick
+# no start-up over I2C (hand-fed, as in test_link / test_params)
+from twiptest import BareFirmware as Firmware
+from twiptest import Gcs, tick
 
 NAME_MAX = 16
-
-
-class Firmware(_Firmware):
-    """No start-up over I2C (as in test_link / test_params)."""
-
-    def __init__(self, params=None):
-        super().__init__({"IMU_BOOT_REQ": 0, **(params or {})})
 
 
 N = lib.twip_param_count()

@@ -6,14 +6,9 @@ import pytest
 from pytwip._twip import ffi, lib
 from pytwip.firmware import Firmware as _Firmware, TwipError
 
-
-class Firmware(_Firmware):
-    """These tests feed hand-made bursts like a board that configured the
-    MPU-6050 itself: no start-up over I2C, so IMU_BOOT_REQ = 0 whatever its
-    default (the start-up and calibration are tests/test_imuboot.py's)."""
-
-    def __init__(self, params=None):
-        super().__init__({"IMU_BOOT_REQ": 0, **(params or {})})
+# hand-made bursts like a board that configured the MPU-6050 itself (no I2C start-up)
+from twiptest import BareFirmware as Firmware
+from twiptest import hold_upright
 
 
 def desc(type_, lo, hi):
@@ -94,7 +89,6 @@ def test_defaults_match_table_and_writes_read_back():
 
 
 def test_params_locked_while_armed():
-    from test_firmware import hold_upright
     fw = Firmware()
     hold_upright(fw, ticks=50)
     fw.arm()

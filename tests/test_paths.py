@@ -3,7 +3,6 @@ validation (through cffi), pytwip.paths' CSV parsing and spline fit, the
 closed loop on the example files, and the CLI's error for a bad file."""
 import dataclasses
 import math
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -12,9 +11,8 @@ from pytwip._twip import ffi, lib
 from pytwip.firmware import TRAJ_PATH, Firmware, TwipError
 from pytwip.paths import PathError, PathSpec, fit_path, load_path_csv, path_to_struct, resolve_traj
 
-from test_firmware import Firmware as BareFirmware, hold_upright  # noqa: E402  (no I2C start-up)
+from twiptest import ROOT, BareFirmware, hold_upright  # BareFirmware: no I2C start-up
 
-ROOT = Path(__file__).resolve().parents[1]
 FIG8 = ROOT / "examples" / "paths" / "figure8.csv"
 SQUARE = ROOT / "examples" / "paths" / "square_waypoints.csv"
 

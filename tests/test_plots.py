@@ -1,6 +1,4 @@
 """Plot files are written and non-trivial for synthetic logs."""
-import math
-
 import numpy as np
 import pytest
 from matplotlib.image import imread
@@ -8,50 +6,7 @@ from matplotlib.image import imread
 from pytwip import metrics as M
 from pytwip import plots
 
-
-def _closed_loop_log(t_end=20.0, dt=0.01, lam=(1.0, 1.0, 20.0, 5.0), t_pre=0.5,
-                     diverge_at=None):
-    """Kinematic unicycle on the circle of docs/model.md §3 driven by the D outer law
-    (docs/model.md §2.2), with a decaying synthetic tilt; enough to exercise the plots."""
-    _, l2, l3, l4 = lam
-    w_r, v_r = 0.5, 0.5
-    n_pre = int(round(t_pre / dt))
-    n = int(round(t_end / dt)) + 1
-    t = np.concatenate([-dt * np.arange(n_pre, 0, -1), dt * np.arange(n)])
-    N = t.size
-    cols = {k: np.zeros(N) for k in M.LOG_COLUMNS}
-    cols["t_s"] = t
-    x, y, d = 1.3, -0.3, 2 * math.pi / 3
-    rng = np.random.default_rng(0)
-    for i, ti in enumerate(t):
-        tp = max(ti, 0.0)
-        xr, yr, dr = math.cos(w_r * tp), math.sin(w_r * tp), w_r * tp + math.pi / 2
-        ex, ey, ed = M.kanayama_errors(x, y, d, xr, yr, dr)
-        if ti < 0:
-            v, w = 0.0, 0.0
-        else:
-            v = v_r * math.cos(ed) + l2 * ex
-            w = w_r + 2 * l3 * v_r * ey * math.cos(ed / 2) + l4 * math.sin(ed / 2)
-        th = 0.2 if ti < 0 else 0.2 * math.exp(-1.5 * tp) * math.cos(3.0 * tp)
-        if diverge_at is not None and ti > diverge_at:
-            th = 0.2 + 2.0 * (ti - diverge_at)
-        row = dict(x_m=x, y_m=y, delta_rad=d, v_mps=v, w_radps=w, theta_rad=th,
-                   est_x_m=x + 0.02 * rng.standard_normal(), est_y_m=y + 0.02 * rng.standard_normal(),
-                   est_delta_rad=d, est_v_mps=v, est_w_radps=w,
-                   est_theta_rad=th + 0.003 * rng.standard_normal(),
-                   ref_x_m=xr, ref_y_m=yr, ref_delta_rad=dr, ref_v_mps=v_r, ref_w_radps=w_r,
-                   e_x_m=ex, e_y_m=ey, e_delta_rad=ed,
-                   tau_v_nm=-2.0 * th, tau_w_nm=0.05 * (w - w_r),
-                   v_d_mps=v, w_d_radps=w, mode=1.0 if ti < 0 else 2.0)
-        for k, val in row.items():
-            cols[k][i] = val
-        if ti >= 0:
-            x += v * math.cos(d) * dt
-            y += v * math.sin(d) * dt
-            d += w * dt
-    cols["tau_l_nm"] = 0.5 * (cols["tau_v_nm"] - cols["tau_w_nm"])
-    cols["tau_r_nm"] = 0.5 * (cols["tau_v_nm"] + cols["tau_w_nm"])
-    return cols
+from twiptest import closed_loop_log as _closed_loop_log  # a synthetic run
 
 
 def _check_png(path, min_w, min_h):

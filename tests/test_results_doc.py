@@ -16,7 +16,9 @@ from pytwip import compare as cmp
 from pytwip import paper
 from pytwip.cli import build_parser, compare_config
 
-DOCS = Path(__file__).resolve().parents[1] / "docs"
+from twiptest import ROOT
+
+DOCS = ROOT / "docs"
 RESULTS_MD = DOCS / "results.md"
 
 

@@ -15,8 +15,8 @@ from pytwip import mavlink_dialect as md
 from pytwip._twip import lib
 from pytwip.firmware import TwipError
 
-from test_link import Firmware, hold_upright, tilted
-from test_firmware import feed
+from twiptest import BareFirmware as Firmware  # hand-fed, no I2C start-up (as test_link)
+from twiptest import ROOT, feed, hold_upright, tilted
 
 KEY = bf.CORPUS_KEY
 OTHER = bytes(range(200, 232))
@@ -296,8 +296,7 @@ def test_replay_after_disarm_does_not_rearm():
 @pytest.mark.slow
 def test_bug_classes_are_in_the_committed_corpus_generator():
     import importlib.util
-    from pathlib import Path
-    p = Path(__file__).resolve().parents[1] / "fuzz" / "make_corpus.py"
+    p = ROOT / "fuzz" / "make_corpus.py"
     spec = importlib.util.spec_from_file_location("make_corpus", p)
     mc = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mc)
@@ -306,7 +305,7 @@ def test_bug_classes_are_in_the_committed_corpus_generator():
         assert f"c1_bug_{k}" in names
     for k in FACTORY:
         assert f"c0_bug_{k}" in names
-    corpus = Path(__file__).resolve().parents[1] / "fuzz" / "corpus"
+    corpus = ROOT / "fuzz" / "corpus"
     files = list(corpus.iterdir())
     assert 20 <= len(files) and sum(f.stat().st_size for f in files) < 512 * 1024
 

@@ -1,6 +1,5 @@
 """pytwip sweep: the study file, its expansion, the engines and the result file."""
 import math
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -9,7 +8,9 @@ from pytwip.cli import main
 from pytwip.sweep import (METRIC_COLUMNS, StudyError, expand, load_study, parse_study,
                           read_results, run_sweep)
 
-EXAMPLES = Path(__file__).resolve().parents[1] / "examples" / "studies"
+from twiptest import PKG_ROOT, ROOT
+
+EXAMPLES = ROOT / "examples" / "studies"
 
 TINY = """
 [study]
@@ -154,9 +155,8 @@ def test_sweep_on_a_dask_local_cluster(tmp_path, monkeypatch):
     pytest.importorskip("distributed")
     # the cluster's worker processes import the pytwip this test imported (not a
     # source tree without its compiled extension in the working directory)
-    import pytwip
     monkeypatch.chdir(tmp_path)
-    monkeypatch.setenv("PYTHONPATH", str(Path(pytwip.__file__).resolve().parents[1]))
+    monkeypatch.setenv("PYTHONPATH", str(PKG_ROOT))
     text = TINY.replace("runs = 3", "runs = 1")
     local = run_sweep(parse_study(text), workers=1, plots=False)
     dask = run_sweep(parse_study(text), engine="dask", workers=2, plots=False)

@@ -3,13 +3,15 @@ friends would otherwise interpose), and the firmware core uses no heap/stdio."""
 import re
 import shutil
 import subprocess
-from pathlib import Path
 
 import pytest
 
 import pytwip._twip as ext
 
-FIRMWARE_SRC = Path(__file__).resolve().parents[1] / "firmware" / "src"
+# What the firmware objects may call: float libm, and memory/string helpers.
+from twiptest import ALLOWED_UNDEFINED, ROOT
+
+FIRMWARE_SRC = ROOT / "firmware" / "src"
 
 
 @pytest.mark.skipif(shutil.which("nm") is None, reason="needs binutils' nm")
@@ -24,11 +26,6 @@ def test_exported_symbols_are_prefixed():
 
 
 FIRMWARE_DIR = FIRMWARE_SRC.parent
-# What the firmware objects may call: float libm, and memory/string helpers.
-ALLOWED_UNDEFINED = {"sinf", "cosf", "tanf", "atan2f", "atanf", "asinf", "acosf", "sqrtf", "fabsf",
-                     "tanhf", "coshf", "sinhf", "sincosf", "expf", "logf", "powf", "floorf", "ceilf", "fmodf", "roundf", "lroundf",
-                     "fminf", "fmaxf", "copysignf", "hypotf", "memcpy", "memset", "memmove", "memcmp",
-                     "strncmp", "strlen", "__stack_chk_fail", "_GLOBAL_OFFSET_TABLE_"}
 
 
 @pytest.fixture(scope="module")

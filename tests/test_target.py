@@ -11,7 +11,8 @@ from pathlib import Path
 
 import pytest
 
-ROOT = Path(__file__).resolve().parents[1]
+from twiptest import ROOT
+
 sys.path.insert(0, str(ROOT / "tools" / "target"))
 import targetcheck as tc  # noqa: E402
 

@@ -6,19 +6,14 @@ import pytest
 
 from pytwip._twip import ffi, lib
 
+from twiptest import make_module
+
 TYPES = {"circle": lib.TWIP_TRAJ_CIRCLE, "trifolium": lib.TWIP_TRAJ_TRIFOLIUM,
          "hexagon": lib.TWIP_TRAJ_HEXAGON}
 
 
 def make(kind, **over):
-    cfg = ffi.new("twip_traj_cfg_t *")
-    cfg[0] = lib.twip_traj_cfg_default
-    cfg.type = TYPES[kind]
-    for k, v in over.items():
-        setattr(cfg, k, v)
-    tr = ffi.new("twip_traj_t *")
-    assert lib.twip_traj_init(tr, cfg) == lib.TWIP_OK
-    return tr
+    return make_module("traj", type=TYPES[kind], **over)
 
 
 def ev(tr, t):

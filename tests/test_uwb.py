@@ -7,6 +7,8 @@ from scipy.optimize import least_squares
 
 from pytwip._twip import ffi, lib
 
+from twiptest import make_module, module_cfg, snapshot
+
 KNOWN, AUTO, FREE = lib.TWIP_UWB_HEIGHT_KNOWN, lib.TWIP_UWB_HEIGHT_AUTO, lib.TWIP_UWB_HEIGHT_FREE
 DEFAULT_ANCHORS = np.array([[6, 6, 2.0], [-6, 6, 2.5], [-6, -6, 2.0], [6, -6, 2.5]])
 FLAT_ANCHORS = np.array([[6, 6, 2.0], [-6, 6, 2.0], [-6, -6, 2.0], [6, -6, 2.0]])
@@ -14,15 +16,9 @@ ALL = 0b1111
 
 
 def make_uwb(mode=KNOWN, anchors=None, **kw):
-    cfg = ffi.new("twip_uwb_cfg_t *", lib.twip_uwb_cfg_default)
-    cfg.height_mode = mode
     if anchors is not None:
-        cfg.anchor_m = [[float(c) for c in a] for a in anchors]
-    for k, v in kw.items():
-        setattr(cfg, k, v)
-    ctx = ffi.new("twip_uwb_t *")
-    assert lib.twip_uwb_init(ctx, cfg) == lib.TWIP_OK
-    return ctx
+        kw = {"anchor_m": [[float(c) for c in a] for a in anchors], **kw}
+    return make_module("uwb", height_mode=mode, **kw)
 
 
 def ranges_to(p, anchors=DEFAULT_ANCHORS):
@@ -38,10 +34,6 @@ def solve(ctx, ranges, mask=ALL):
 
 def pos(fix):
     return np.array([fix.pos_m[0], fix.pos_m[1], fix.pos_m[2]])
-
-
-def snapshot(ctx):
-    return bytes(ffi.buffer(ctx))
 
 
 def test_defaults():
@@ -377,8 +369,7 @@ def test_update_refusals_leave_ctx_unchanged():
 def test_bad_config_refused(field, value, expect):
     ctx = make_uwb(AUTO)
     before = snapshot(ctx)
-    cfg = ffi.new("twip_uwb_cfg_t *", lib.twip_uwb_cfg_default)
-    setattr(cfg, field, value)
+    cfg = module_cfg("uwb", **{field: value})
     assert lib.twip_uwb_init(ctx, cfg) == getattr(lib, expect)
     assert snapshot(ctx) == before
 
@@ -386,7 +377,7 @@ def test_bad_config_refused(field, value, expect):
 def test_bad_anchor_refused():
     ctx = make_uwb(AUTO)
     before = snapshot(ctx)
-    cfg = ffi.new("twip_uwb_cfg_t *", lib.twip_uwb_cfg_default)
+    cfg = module_cfg("uwb")
     cfg.anchor_m[2][1] = math.nan
     assert lib.twip_uwb_init(ctx, cfg) == lib.TWIP_ERR_NAN
     cfg.anchor_m[2][1] = 2000.0

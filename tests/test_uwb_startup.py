@@ -22,10 +22,9 @@ import numpy as np
 import pytest
 
 from pytwip._twip import ffi, lib
-from pytwip.firmware import Firmware as _Firmware, TwipError
+from pytwip.firmware import TwipError
 
-from test_estimator import make as make_estimator
-from test_firmware import tilted
+from twiptest import BareFirmware, make_module, module_cfg, tilted
 
 TRUTH = (1.3, -0.3)
 MIRROR = (-0.3, 1.3)             # TRUTH reflected across y = x
@@ -47,11 +46,11 @@ SEED3 = [
 ]
 
 
-class Firmware(_Firmware):
-    """Hand-made bursts (no MPU-6050 start-up over I2C), as tests/test_firmware.py."""
+class Firmware(BareFirmware):
+    """Hand-made bursts (no MPU-6050 start-up over I2C), starting at the yaw YAW0."""
 
     def __init__(self, params=None):
-        super().__init__({"IMU_BOOT_REQ": 0, "EST_YAW0": YAW0, **(params or {})})
+        super().__init__({"EST_YAW0": YAW0, **(params or {})})
 
 
 def dist(p, q):
@@ -134,7 +133,7 @@ def test_seed3_old_start_up_locks_onto_the_mirror():
 
 
 def _est(**over):
-    est = make_estimator(**over)
+    est = make_module("estimator", **over)
     lib.twip_estimator_set_heading(est, 0.0)
     return est
 
@@ -234,8 +233,7 @@ def test_offer_fix_input_validation_changes_nothing():
                                        ("init_tol_m", float("nan")), ("fix_gate_m", 0.05),
                                        ("fix_gate_m", float("inf")), ("fix_lost_n", 1001)])
 def test_estimator_refuses_bad_start_up_config(field, bad):
-    cfg = ffi.new("twip_estimator_cfg_t *", lib.twip_estimator_cfg_default)
-    setattr(cfg, field, bad)
+    cfg = module_cfg("estimator", **{field: bad})
     est = ffi.new("twip_estimator_t *")
     assert lib.twip_estimator_init(est, cfg) in (lib.TWIP_ERR_RANGE, lib.TWIP_ERR_NAN)
 

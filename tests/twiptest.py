@@ -1,0 +1,323 @@
+"""What the tests share: the repository's paths, subprocesses that import the
+pytwip under test, the cffi factories of the firmware's modules, the hand-fed
+firmware (raw MPU-6050 bursts and UWB ranges, no I2C start-up), the pymavlink
+ground station of the link tests, and a synthetic closed-loop log.
+
+Test files import it by name (``from twiptest import ...``): tests/conftest.py
+puts this folder on ``sys.path``, so it is found from every subfolder and under
+any import mode. Fixtures built on it are in tests/conftest.py. Nothing here is
+collected (the name does not start with ``test_``)."""
+import math
+import os
+import socket
+import struct
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+
+import pytwip
+from pytwip import mavlink_dialect as md
+from pytwip import metrics
+from pytwip._twip import ffi, lib
+from pytwip.firmware import Firmware
+
+# ---- paths and subprocesses -------------------------------------------------------
+
+#: the repository checkout the tests run from (tests/ is not installed)
+ROOT = Path(__file__).resolve().parents[1]
+#: where the pytwip under test lives: this tree after an in-place build, or
+#: site-packages after ``pip install .``; what a subprocess must import
+PKG_ROOT = Path(pytwip.__file__).resolve().parents[1]
+
+
+def pkg_env(**extra):
+    """The environment of a subprocess that imports the pytwip under test:
+    PKG_ROOT first on PYTHONPATH (before whatever PYTHONPATH already holds).
+    Give the subprocess a ``cwd`` off the checkout (tmp_path, or PKG_ROOT):
+    ``python -c`` and ``python -m`` put the current folder first on sys.path,
+    so a run from the checkout would import its uncompiled source tree."""
+    env = dict(os.environ, **extra)
+    old = env.get("PYTHONPATH")
+    env["PYTHONPATH"] = str(PKG_ROOT) + (os.pathsep + old if old else "")
+    return env
+
+
+def run_pytwip(*argv, cwd, env=None, timeout=120, **kw):
+    """``python -m pytwip.cli ARGV`` in ``cwd`` with pkg_env(), output captured as text."""
+    kw.setdefault("capture_output", "stdout" not in kw and "stderr" not in kw)
+    return subprocess.run([sys.executable, "-m", "pytwip.cli", *argv], cwd=cwd,
+                          env=pkg_env() if env is None else env, text=True, timeout=timeout, **kw)
+
+
+def free_port() -> int:
+    """A loopback TCP port that was free a moment ago."""
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+# ---- the firmware's modules through cffi ------------------------------------------
+
+def module_cfg(name, **over):
+    """``twip_<name>_cfg_t`` from ``twip_<name>_cfg_default`` with fields
+    overridden (``"a.b"`` sets field b of sub-struct a)."""
+    cfg = ffi.new(f"twip_{name}_cfg_t *", getattr(lib, f"twip_{name}_cfg_default"))
+    for k, v in over.items():
+        if "." in k:
+            a, b = k.split(".")
+            setattr(getattr(cfg, a), b, v)
+        else:
+            setattr(cfg, k, v)
+    return cfg
+
+
+def make_module(name, **over):
+    """A ``twip_<name>_t`` initialised by ``twip_<name>_init`` from
+    module_cfg(name, **over); the init must succeed."""
+    ctx = ffi.new(f"twip_{name}_t *")
+    assert getattr(lib, f"twip_{name}_init")(ctx, module_cfg(name, **over)) == lib.TWIP_OK
+    return ctx
+
+
+def snapshot(ctx):
+    """The bytes of a cffi struct (for "a refused call changes nothing")."""
+    return bytes(ffi.buffer(ctx))
+
+
+def cstruct(ctype, **fields):
+    """A new zeroed ``ctype`` (e.g. "twip_state_t") with the given fields set."""
+    s = ffi.new(f"{ctype} *")
+    for k, v in fields.items():
+        setattr(s, k, v)
+    return s
+
+
+def control_cfg(**over):
+    """The controller's ``twip_control_cfg_t`` (module_cfg("control", ...))."""
+    return module_cfg("control", **over)
+
+
+def state(**kw):
+    """A ``twip_state_t`` (the estimate the controller gets)."""
+    return cstruct("twip_state_t", **kw)
+
+
+def ref(**kw):
+    """A ``twip_ref_t`` (the trajectory's reference)."""
+    return cstruct("twip_ref_t", **kw)
+
+
+#: the C library functions the firmware core may call (no heap, no stdio);
+#: tests/firmware/test_symbols.py and the link-less build of test_link.py
+ALLOWED_UNDEFINED = {"sinf", "cosf", "tanf", "atan2f", "atanf", "asinf", "acosf", "sqrtf", "fabsf",
+                     "tanhf", "coshf", "sinhf", "sincosf", "expf", "logf", "powf", "floorf", "ceilf", "fmodf", "roundf", "lroundf",
+                     "fminf", "fmaxf", "copysignf", "hypotf", "memcpy", "memset", "memmove", "memcmp",
+                     "strncmp", "strlen", "__stack_chk_fail", "_GLOBAL_OFFSET_TABLE_"}
+
+# ---- the plant model in double precision (docs/model.md §1.3) ---------------------
+
+# Table 1 in double precision, for independent reference computations.
+M, MW, R, L, JW, JT, JD, D, G = 2.0, 0.03, 0.04, 0.1, 3.17e-5, 0.003, 0.002, 0.17, 9.8
+P_ = M * L * L + JT
+Q_ = M + 2 * MW + 2 * JW / R ** 2
+ALPHA = D * D * (2 * MW + JW / R ** 2) + JD
+
+
+def ref_terms(th, thd, w):
+    """docs/model.md §1.3 explicit form, written out independently in double."""
+    s, c = math.sin(th), math.cos(th)
+    s2 = math.sin(2 * th)
+    iw = ALPHA + M * L * L * s * s
+    beta = P_ * Q_ - M * M * L * L * c * c
+    f1 = -M * L * L * s2 * thd * w / iw
+    f2 = (-M * M * G * L * L * s2 - M * M * L ** 3 * s2 * c * w * w
+          + 2 * P_ * M * L * s * thd * thd) / (2 * beta)
+    f3 = (-M * M * L * L * s2 * thd * thd + Q_ * M * L * L * s2 * w * w
+          + 2 * Q_ * M * G * L * s) / (2 * beta)
+    g1 = D / (R * iw)
+    g2 = (P_ + M * L * R * c) / (beta * R)
+    g3 = -(Q_ * R + M * L * c) / (beta * R)
+    return f1, f2, f3, g1, g2, g3
+
+
+# ---- the hand-fed firmware --------------------------------------------------------
+
+G0 = 9.80665
+ACC_LSB_PER_G = 8192.0      # default ACCEL_FS_SEL = 1 (±4 g)
+GYRO_LSB_PER_DPS = 65.5     # default FS_SEL = 1 (±500 °/s)
+ANCHORS = [(6, 6, 2.0), (-6, 6, 2.5), (-6, -6, 2.0), (6, -6, 2.5)]
+
+
+class BareFirmware(Firmware):
+    """The firmware fed hand-made bursts like a board that configured the
+    MPU-6050 itself: no start-up over I2C, so IMU_BOOT_REQ = 0 whatever its
+    default (the start-up and calibration are tests/firmware/test_imuboot.py's)."""
+
+    def __init__(self, params=None):
+        super().__init__({"IMU_BOOT_REQ": 0, **(params or {})})
+
+
+def burst(acc_mps2=(0.0, 0.0, G0), gyro_radps=(0.0, 0.0, 0.0), temp_c=25.0):
+    """A raw 14-byte MPU-6050 burst at the default full-scale ranges."""
+    def i16(v):
+        return max(-32768, min(32767, int(round(v))))
+    a = [i16(x / G0 * ACC_LSB_PER_G) for x in acc_mps2]
+    g = [i16(math.degrees(x) * GYRO_LSB_PER_DPS) for x in gyro_radps]
+    t = i16((temp_c - 36.53) * 340.0)
+    return struct.pack(">7h", a[0], a[1], a[2], t, g[0], g[1], g[2])
+
+
+def tilted(theta):
+    """The burst of a vehicle standing still at tilt theta."""
+    return burst(acc_mps2=(-G0 * math.sin(theta), 0.0, G0 * math.cos(theta)))
+
+
+def feed(fw, imu=None, ticks=1, imu_ok=1, pos=(0.0, 0.0, 0.19), uwb_every=20):
+    """Steps fw `ticks` times with the burst `imu` (upright by default) and,
+    every `uwb_every` ticks, the exact ranges from ANCHORS to `pos`."""
+    inp = fw.inputs
+    for _ in range(ticks):
+        k = getattr(fw, "_k", 0)
+        inp.tick = k
+        inp.imu_ok = imu_ok
+        fw.set_imu_burst(imu if imu is not None else tilted(0.0))
+        if k % uwb_every == 0:
+            for i, a in enumerate(ANCHORS):
+                inp.uwb_range_m[i] = math.dist(pos, a)
+            inp.uwb_new_mask = 0xF
+        else:
+            inp.uwb_new_mask = 0
+        fw.step()
+        fw._k = k + 1
+    return fw.outputs
+
+
+def hold_upright(fw, ticks=100):
+    return feed(fw, tilted(0.0), ticks)
+
+
+# ---- the ground station of the link tests -----------------------------------------
+
+def split_frames(data: bytes):
+    """Cut a TX byte stream into frames by the MAVLink 2 header alone; asserts
+    it is made of whole unsigned v2 frames only."""
+    frames, i = [], 0
+    while i < len(data):
+        assert data[i] == 0xFD, f"not a MAVLink 2 frame start at {i}: {data[i]:#x}"
+        assert i + 12 <= len(data), "truncated frame"
+        n = data[i + 1]
+        assert data[i + 2] == 0, "firmware frames carry no incompat flags"
+        frames.append(data[i:i + 12 + n])
+        i += 12 + n
+    assert i == len(data), "partial frame at the end of a drain"
+    return frames
+
+
+class Gcs:
+    """A pymavlink ground station: encodes what it sends, decodes what it gets."""
+
+    def __init__(self, fw: Firmware, sysid=255, compid=190):
+        self.fw = fw
+        self.tx = md.MAVLink(None, srcSystem=sysid, srcComponent=compid)
+        self.rx = md.MAVLink(None)
+        self.rx.robust_parsing = True
+        self.msgs = []
+
+    def send(self, msg):
+        data = msg.pack(self.tx)
+        assert self.fw.link_rx(data) == len(data)
+        return data
+
+    def heartbeat(self):
+        return self.send(self.tx.heartbeat_encode(md.MAV_TYPE_GCS, md.MAV_AUTOPILOT_INVALID, 0, 0,
+                                                  md.MAV_STATE_ACTIVE))
+
+    def command(self, cmd, *params, target=(1, 1)):
+        p = list(params) + [0.0] * (7 - len(params))
+        return self.send(self.tx.command_long_encode(target[0], target[1], cmd, 0, *p))
+
+    def poll(self):
+        """Drain the firmware's TX queue and decode it; returns the new messages."""
+        data = self.fw.link_tx(1 << 16)
+        split_frames(data)
+        new = self.rx.parse_buffer(data) or []
+        for m in new:
+            assert m.get_type() != "BAD_DATA", m
+            assert m.get_srcSystem() == 1 and m.get_srcComponent() == 1
+        self.msgs.extend(new)
+        return new
+
+    def of(self, kind, msgs=None):
+        return [m for m in (self.msgs if msgs is None else msgs) if m.get_type() == kind]
+
+
+def rx_pending(fw):
+    st = fw.link_stats()
+    return st["rx_bytes"] - st["rx_parsed_bytes"]
+
+
+def tick(fw, gcs=None, n=1, imu=None, drain=True):
+    """n control ticks, then (drain) more until the RX ring is empty: the
+    firmware finishes at most LINK_RX_FRAMES frames per tick, so frames sent
+    together may take a few ticks (a flood bound, docs/target.md)."""
+    out = []
+    k = 0
+    while k < n or (drain and rx_pending(fw) > 0 and k < n + 4096):
+        feed(fw, imu if imu is not None else tilted(0.0), 1)
+        if gcs is not None:
+            out.extend(gcs.poll())
+        k += 1
+    return out
+
+
+def acks(msgs, cmd):
+    return [m for m in msgs if m.get_type() == "COMMAND_ACK" and m.command == cmd]
+
+
+# ---- a synthetic closed-loop log --------------------------------------------------
+
+def closed_loop_log(t_end=20.0, dt=0.01, lam=(1.0, 1.0, 20.0, 5.0), t_pre=0.5,
+                    diverge_at=None):
+    """Kinematic unicycle on the circle of docs/model.md §3 driven by the D outer law
+    (docs/model.md §2.2), with a decaying synthetic tilt; enough to exercise the plots."""
+    _, l2, l3, l4 = lam
+    w_r, v_r = 0.5, 0.5
+    n_pre = int(round(t_pre / dt))
+    n = int(round(t_end / dt)) + 1
+    t = np.concatenate([-dt * np.arange(n_pre, 0, -1), dt * np.arange(n)])
+    N = t.size
+    cols = {k: np.zeros(N) for k in metrics.LOG_COLUMNS}
+    cols["t_s"] = t
+    x, y, d = 1.3, -0.3, 2 * math.pi / 3
+    rng = np.random.default_rng(0)
+    for i, ti in enumerate(t):
+        tp = max(ti, 0.0)
+        xr, yr, dr = math.cos(w_r * tp), math.sin(w_r * tp), w_r * tp + math.pi / 2
+        ex, ey, ed = metrics.kanayama_errors(x, y, d, xr, yr, dr)
+        if ti < 0:
+            v, w = 0.0, 0.0
+        else:
+            v = v_r * math.cos(ed) + l2 * ex
+            w = w_r + 2 * l3 * v_r * ey * math.cos(ed / 2) + l4 * math.sin(ed / 2)
+        th = 0.2 if ti < 0 else 0.2 * math.exp(-1.5 * tp) * math.cos(3.0 * tp)
+        if diverge_at is not None and ti > diverge_at:
+            th = 0.2 + 2.0 * (ti - diverge_at)
+        row = dict(x_m=x, y_m=y, delta_rad=d, v_mps=v, w_radps=w, theta_rad=th,
+                   est_x_m=x + 0.02 * rng.standard_normal(), est_y_m=y + 0.02 * rng.standard_normal(),
+                   est_delta_rad=d, est_v_mps=v, est_w_radps=w,
+                   est_theta_rad=th + 0.003 * rng.standard_normal(),
+                   ref_x_m=xr, ref_y_m=yr, ref_delta_rad=dr, ref_v_mps=v_r, ref_w_radps=w_r,
+                   e_x_m=ex, e_y_m=ey, e_delta_rad=ed,
+                   tau_v_nm=-2.0 * th, tau_w_nm=0.05 * (w - w_r),
+                   v_d_mps=v, w_d_radps=w, mode=1.0 if ti < 0 else 2.0)
+        for k, val in row.items():
+            cols[k][i] = val
+        if ti >= 0:
+            x += v * math.cos(d) * dt
+            y += v * math.sin(d) * dt
+            d += w * dt
+    cols["tau_l_nm"] = 0.5 * (cols["tau_v_nm"] - cols["tau_w_nm"])
+    cols["tau_r_nm"] = 0.5 * (cols["tau_v_nm"] + cols["tau_w_nm"])
+    return cols
