@@ -5,26 +5,23 @@ import os
 import subprocess
 import sys
 import tarfile
-from pathlib import Path
 
 import pytest
 
 import pytwip
 
-ROOT = Path(__file__).resolve().parents[1]
-#: where the pytwip under test lives (this tree, or site-packages after pip install .)
-PKG_ROOT = Path(pytwip.__file__).resolve().parents[1]
+# PKG_ROOT: where the pytwip under test lives (this tree, or site-packages after pip install .)
+from twiptest import PKG_ROOT, ROOT, pkg_env
+
 TINY_STUDY = ROOT / "examples" / "studies" / "tiny.toml"
 
 
 def _python(code: str, **kw):
     """Runs ``code`` in a fresh interpreter that imports the pytwip under test."""
-    env = dict(os.environ)
-    env["PYTHONPATH"] = str(PKG_ROOT) + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
     # cwd: `python -c` puts the current folder first on sys.path, so a run from the
     # checkout would import its uncompiled pytwip instead of the installed one
     kw.setdefault("cwd", PKG_ROOT)
-    return subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
+    return subprocess.run([sys.executable, "-c", code], env=pkg_env(), capture_output=True, text=True,
                           timeout=120, **kw)
 
 
