@@ -1,6 +1,6 @@
 /* Shared helpers of the C unit tests (cmocka): a firmware object fed with
  * hand-made raw inputs, like a board that configured the MPU-6050 itself
- * (IMU_BOOT_REQ = 0), as tests/test_firmware.py does from Python. */
+ * (IMU_BOOT_REQ = 0), as tests/firmware/test_firmware.py does from Python. */
 #ifndef TWIP_TEST_H
 #define TWIP_TEST_H
 

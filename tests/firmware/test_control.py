@@ -140,7 +140,7 @@ def test_init_null_and_unknown_types():
     cfg = cfg_default()
     assert lib.twip_control_init(ffi.NULL, cfg) == lib.TWIP_ERR_NULL
     assert lib.twip_control_init(ctl, ffi.NULL) == lib.TWIP_ERR_NULL
-    # (the six implemented combinations: tests/test_controllers.py)
+    # (the six implemented combinations: tests/system/test_controllers.py)
     for inner, outer in [(3, lib.TWIP_OUTER_B), (7, lib.TWIP_OUTER_D), (lib.TWIP_INNER_P, 2),
                          (lib.TWIP_INNER_2S, 9)]:
         assert lib.twip_control_init(ctl, cfg_default(inner=inner, outer=outer)) == \

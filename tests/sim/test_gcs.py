@@ -245,7 +245,7 @@ def test_scripted_run_arms_and_tracks_over_spp(spp_run):
     # ... and it tracks as well as ever
     assert s["tilt_settling_s"] <= 1.55
     pos_err = np.hypot(log["x_m"] - log["ref_x_m"], log["y_m"] - log["ref_y_m"])
-    assert pos_err[t > 8].max() < 0.01                 # as tests/test_sil.py asks of the direct path
+    assert pos_err[t > 8].max() < 0.01                 # as tests/system/test_sil.py asks of the direct path
 
 
 @pytest.mark.slow

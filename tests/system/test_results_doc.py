@@ -70,7 +70,7 @@ def test_results_md_records_the_definitions_and_discussion():
     assert disc in text
 
 
-#: What our firmware does with its default gains (tests/test_controllers.py checks the
+#: What our firmware does with its default gains (tests/system/test_controllers.py checks the
 #: same per combination): with the Ziegler-Nichols gains P-D and P-B fall on every path
 #: (the paper: on the trifolium and the hexagon; docs/results.md discusses the circle),
 #: S-* and 2S-* never diverge. Not the paper's table: a difference is reported, not hidden.
