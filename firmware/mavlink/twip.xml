@@ -15,7 +15,7 @@
   next block to be handed out starts at 52100 and grows upwards. 59900 sits
   at the top of the unallocated 52100-59999 gap, the last part of it to be
   assigned, and clashes with no dialect in all.xml today (checked by
-  tests/test_link.py against pymavlink's all dialect).
+  tests/firmware/test_link.py against pymavlink's all dialect).
 
   The C headers and the Python module (pytwip.mavlink_dialect) are generated
   from this file at build time by pymavlink's mavgen; nothing generated is

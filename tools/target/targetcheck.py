@@ -1,7 +1,7 @@
 """Parsers and checks of the Cortex-M4F target image (docs/target.md).
 
 Pure text processing, so every check can be unit-tested on synthetic objdump,
-nm, map, .su and .ci text (tests/test_target.py). tools/target/report.py runs
+nm, map, .su and .ci text (tests/firmware/test_target.py). tools/target/report.py runs
 the tools and prints the figures; tools/target/check.py is the checks alone.
 
 Checks (each returns a list of human-readable failures, empty = pass):

@@ -26,7 +26,7 @@
  * Not compensated: the IMU's centripetal terms from yawing (they act mostly on
  * body y, which theta_acc does not use) and accelerometer bias (calibrate).
  *
- * Measured (tests/test_attitude.py, defaults):
+ * Measured (tests/firmware/test_attitude.py, defaults):
  *   - static tilt with 3 mg accel and 0.04 deg/s gyro noise per sample:
  *     0.014 deg RMS (theory sigma_a/g sqrt((1-K)/(1+K)) = 2.4e-4 rad);
  *   - step response: 1 - K^n, 63.0 % after tau (effective time constant

@@ -49,7 +49,7 @@
  * The first update only latches the counters and the tilt.
  *
  * Measured performance of the defaults (10 Hz, zeta 0.8, 200 Hz, 1560
- * counts/rev, r = 0.04 m; tests/test_odometry.py):
+ * counts/rev, r = 0.04 m; tests/firmware/test_odometry.py):
  *   - constant speed: no steady-state error (type-2 loop);
  *   - constant acceleration: the rate lags by T (alpha/beta - 1/2) = 23.2 ms
  *     (~2 zeta/wn - T/2), i.e. v is 23 mm/s low per 1 m/s^2 of acceleration;

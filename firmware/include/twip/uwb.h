@@ -33,7 +33,7 @@
  *    matrix has an eigenvalue ratio of ~1/1300, the range equations have a
  *    second (mirror) minimum above the anchors, and near the anchors' height
  *    the z gradient vanishes. Measured inside the square with sigma = 0.1 m
- *    range noise (tests/test_uwb.py): KNOWN xy RMS error 0.106 m; FREE xy
+ *    range noise (tests/firmware/test_uwb.py): KNOWN xy RMS error 0.106 m; FREE xy
  *    0.112 m but z RMS 1.4 m with 28 % of fixes more than 0.5 m off in z.
  *  - AUTO: 2-D when the used anchors are coplanar within coplanar_tol_m
  *    (the smallest height of the tetrahedron they span; any 3 anchors are
