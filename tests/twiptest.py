@@ -174,6 +174,17 @@ def tilted(theta):
     return burst(acc_mps2=(-G0 * math.sin(theta), 0.0, G0 * math.cos(theta)))
 
 
+def uwb_ranges(inp, k, pos=(0.0, 0.0, 0.19), every=20):
+    """Tick k's UWB inputs: every `every` ticks the exact ranges from ANCHORS
+    to `pos`, all four new; none otherwise."""
+    if k % every == 0:
+        for i, a in enumerate(ANCHORS):
+            inp.uwb_range_m[i] = math.dist(pos, a)
+        inp.uwb_new_mask = 0xF
+    else:
+        inp.uwb_new_mask = 0
+
+
 def feed(fw, imu=None, ticks=1, imu_ok=1, pos=(0.0, 0.0, 0.19), uwb_every=20):
     """Steps fw `ticks` times with the burst `imu` (upright by default) and,
     every `uwb_every` ticks, the exact ranges from ANCHORS to `pos`."""
@@ -183,12 +194,7 @@ def feed(fw, imu=None, ticks=1, imu_ok=1, pos=(0.0, 0.0, 0.19), uwb_every=20):
         inp.tick = k
         inp.imu_ok = imu_ok
         fw.set_imu_burst(imu if imu is not None else tilted(0.0))
-        if k % uwb_every == 0:
-            for i, a in enumerate(ANCHORS):
-                inp.uwb_range_m[i] = math.dist(pos, a)
-            inp.uwb_new_mask = 0xF
-        else:
-            inp.uwb_new_mask = 0
+        uwb_ranges(inp, k, pos, uwb_every)
         fw.step()
         fw._k = k + 1
     return fw.outputs

@@ -15,7 +15,7 @@ from pytwip import mavlink_dialect as md
 from pytwip._twip import ffi, lib
 from pytwip.firmware import Firmware, TwipError
 
-from twiptest import ANCHORS, G0, Gcs, acks, module_cfg
+from twiptest import G0, Gcs, acks, module_cfg, uwb_ranges
 
 RATE = 200
 CAL_TICKS = 100            # default CAL_TIME_S 0.5 s x 200 Hz
@@ -110,12 +110,7 @@ def run(fw, dev, ticks, acc=(0.0, 0.0, G0), gyro=(0.0, 0.0, 0.0), gcs=None, imu_
         inp.imu_ok = 1 if b is not None else 0
         if b is not None:
             fw.set_imu_burst(b)
-        if k % 20 == 0:
-            for i, a in enumerate(ANCHORS):
-                inp.uwb_range_m[i] = math.dist((0.0, 0.0, 0.19), a)
-            inp.uwb_new_mask = 0xF
-        else:
-            inp.uwb_new_mask = 0
+        uwb_ranges(inp, k)
         fw.step()
         if gcs is not None:
             gcs.poll()
