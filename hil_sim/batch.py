@@ -37,7 +37,7 @@ Profiles:
            noise-free, no DLPF, quantised to the LSB; exact encoders; UWB on
            all anchors every 100 ms); torques as commanded (clamped to
            CTRL_TAU_MAX). A batch of one reproduces ``run_sil(profile="paper",
-           link="none")`` (tests/test_batch.py).
+           link="none")`` (tests/sim/test_batch.py).
 ``realistic``  a vectorised subset of run_sil's realistic world (the
            statistics, not the random streams, of hil_sim.world): UWB white
            noise, per-anchor bias U(-b, b), signal-level bias, NLOS bursts
@@ -421,7 +421,7 @@ def run_batch(traj: str = "circle", ctrl: str = "2S-B", n: Optional[int] = None,
     ``twip_sim_plant_step`` of hil_sim/csrc, one call per tick for all
     vehicles and substeps) or ``"numpy"`` (:class:`BatchPlant`, the same
     equations vectorised with numpy: the reference, ~5x slower at N = 500).
-    Both reproduce :class:`hil_sim.plant.Plant` (tests/test_batch.py).
+    Both reproduce :class:`hil_sim.plant.Plant` (tests/sim/test_batch.py).
     ``plant_rate_hz`` (default :data:`BATCH_PLANT_RATE_HZ`, one RK4 step per
     tick) and ``plant_lag``: ``"exact"`` (default; the first-order motor lag
     solved analytically at the RK4 stage times, C engine only) or ``"step"``

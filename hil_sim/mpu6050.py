@@ -850,7 +850,7 @@ class Mpu6050Device:
         ``PlantCore.imu``).
 
         The same result, register for register and noise draw for noise draw, as
-        the separate calls (tests/test_mpu6050.py checks it). When every sample
+        the separate calls (tests/sim/test_mpu6050.py checks it). When every sample
         is one 1 kHz sample at its own instant (the fast path of ``update``), the
         filters and noise run over the block in one go and only the last
         data-register update of the block is written: nothing can read the

@@ -24,7 +24,7 @@ Integration is classical RK4 with the torques held constant over the step.
 Plain Python floats and ``math`` are used on purpose: for a 9-state system
 they are several times faster than numpy. The SIL runner's hot loop uses
 :class:`PlantCore` instead: the same RK4, operation for operation, compiled
-(``hil_sim/csrc/simcore.c``, bit-identical results; ``tests/test_simcore.py``).
+(``hil_sim/csrc/simcore.c``, bit-identical results; ``tests/sim/test_simcore.py``).
 """
 from __future__ import annotations
 

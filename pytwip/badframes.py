@@ -5,7 +5,7 @@ MAVLink parsers (the classes are listed in docs/security.md).
 
 Frames are built byte by byte (:func:`raw_frame`) so that a test controls every
 field — length, incompat flags, CRC, signature, timestamp — and, for well-formed
-frames, they are checked against pymavlink's own packer in tests/test_security.py.
+frames, they are checked against pymavlink's own packer in tests/firmware/test_security.py.
 """
 from __future__ import annotations
 
@@ -148,7 +148,7 @@ def frame_with_ck1(msg, byte: int, signer: Signer) -> bytes:
 def bug_class_inputs(key: Optional[bytes]) -> Dict[str, Tuple[bytes, str]]:
     """name → (link bytes, what it is). ``key``: the vehicle's key (the signed
     frames are signed with it), or None for the factory state. Each is also a
-    fuzz seed and a pytest regression (tests/test_security.py)."""
+    fuzz seed and a pytest regression (tests/firmware/test_security.py)."""
     md = dialect()
     msgs = handled_messages()
     s = Signer(key)

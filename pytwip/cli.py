@@ -53,7 +53,7 @@ Start-up: this module's top imports only argparse, ``pytwip.limits`` and
 ``pytwip.cliutil``, so that ``pytwip --help`` (and a refused option) answers
 without loading the compiled firmware, the simulator (``hil_sim``), numpy or
 matplotlib. Each sub-command imports what it needs when it runs; those imports
-are marked ``# LAZY`` (tests/test_layers.py checks that --help loads none of it).
+are marked ``# LAZY`` (tests/apps/test_layers.py checks that --help loads none of it).
 """
 from __future__ import annotations
 

@@ -5,7 +5,7 @@ Every control tick of one fixed run — the paper-profile hexagon with the defau
 controller 2S-B, the rig's direct path (``link="none"``), the 1 s hold on the stand and
 the first 10 s after the release — the firmware's whole ``twip_outputs_t`` and its
 estimate (``twip_get_state``), stored in ``tests/golden/firmware_hexagon_paper.csv``
-with every float32 exactly. ``tests/test_golden_trace.py`` compares a fresh run with
+with every float32 exactly. ``tests/system/test_golden_trace.py`` compares a fresh run with
 it bit for bit, so every change of the control or the estimation shows up as a change
 of that file, to be reviewed and committed with the change.
 
@@ -183,7 +183,7 @@ def format_trace(tr: Trace) -> str:
         "# twip golden trace: the firmware's twip_outputs_t and estimate (twip_get_state) per control tick",
         "# run: " + " ".join(f"{k}={v}" for k, v in tr.run.items()) + f" rate_hz={tr.rate_hz:g}",
         "# k: ticks from the release (negative: held on the stand); compared exactly by "
-        "tests/test_golden_trace.py",
+        "tests/system/test_golden_trace.py",
         f"# regenerate after a reviewed change: {COMMAND} (docs/firmware.md, \"The golden trace\")",
         ",".join(name for name, _, _ in COLUMNS),
     ]

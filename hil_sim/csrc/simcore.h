@@ -5,7 +5,7 @@
  * (specific_force_body, body_angular_velocity) and the AR(1) recursion of
  * hil_sim/mpu6050.py (_Noise._refill), operation for operation in double
  * precision, compiled with -ffp-contract=off: the results are bit-identical
- * to the Python reference (tests/test_simcore.py checks it). This header is
+ * to the Python reference (tests/sim/test_simcore.py checks it). This header is
  * also the cffi cdef (plain declarations only). */
 #ifndef TWIP_SIMCORE_H
 #define TWIP_SIMCORE_H
