@@ -390,15 +390,16 @@ def run_sil(traj: str = "hexagon", ctrl: str = "2S-B", duration_s: Optional[floa
         core = PlantCore(plant, actuators if per_substep else None,
                          h_imu_m=world.imu_paper.h_imu_m)
     dev_block = (core is not None and imu_dev is not None and hasattr(imu_dev, "update_block"))
-    stuck_faults = [f for f in world.faults.faults if f.kind == "imu-stuck"]
+    faults = world.faults
+    has_stuck = any(f.kind == "imu-stuck" for f in faults.faults)
 
     def imu_update_block(t_base_s, x, t_run_s):
         """The device's inputs of one tick (``substeps`` samples of 6 in ``x``);
         with imu-stuck faults, the stuck flag of every substep (run clock
         ``t_run_s + (j + 1) h_sub``, as ``world.advance_imu``)."""
-        if stuck_faults:
-            flags = [t_run_s is not None and any(f.active(t_run_s + (j + 1) * h_sub)
-                                                 for f in stuck_faults)
+        if has_stuck:
+            flags = [t_run_s is not None
+                     and faults.any_active("imu-stuck", t_run_s + (j + 1) * h_sub)
                      for j in range(substeps)]
             if any(fl != flags[0] for fl in flags):     # the flag changes within this tick
                 for j, fl in enumerate(flags):

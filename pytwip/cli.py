@@ -437,8 +437,6 @@ def compare_config(args):
     if not trajs:
         raise ValueError("--traj needs at least one trajectory")
     for tr in trajs:
-        if Path(tr).is_dir():
-            raise ValueError(f"--traj {tr!r} is a folder, not a .csv file")
         try:
             resolve_traj(tr)
         except ImportError as e:

@@ -177,26 +177,17 @@ class OutDir:
             out.previous = [p / e for e in entries]
             _check_writable(p, what)
             return out
-        anc = p
-        while not anc.exists():
-            if anc.is_symlink():
-                raise BadInput(f"{what}: {anc} is a dangling link")
-            if anc.parent == anc:
-                break
-            anc = anc.parent
+        anc, missing = _existing_ancestor(p)
+        for q in missing:
+            if q.is_symlink():
+                raise BadInput(f"{what}: {q} is a dangling link")
         if anc.exists() and not anc.is_dir():
             raise BadInput(f"{what}: {anc} is a file, not a folder")
         return cls(p, cmd)
 
     def prepare(self) -> Path:
         """Create the folder (and missing parents); BadInput if that fails."""
-        missing = []
-        q = self.path
-        while not q.exists():
-            missing.append(q)
-            if q.parent == q:
-                break
-            q = q.parent
+        _, missing = _existing_ancestor(self.path)
         try:
             self.path.mkdir(parents=True, exist_ok=True)
         except OSError as e:
@@ -225,6 +216,17 @@ class OutDir:
         self.created = []
 
 
+def _existing_ancestor(p: Path):
+    """``(anc, missing)``: the nearest of ``p`` and its parents that exists (the
+    root if none does) and the ones below it that don't, deepest first."""
+    missing = []
+    anc = p
+    while not anc.exists() and anc.parent != anc:
+        missing.append(anc)
+        anc = anc.parent
+    return anc, missing
+
+
 def _check_writable(p: Path, what: str) -> None:
     try:
         with tempfile.TemporaryFile(dir=p):
@@ -241,9 +243,7 @@ def check_writable_file(arg: str, flag: str) -> Path:
     p = Path(arg)
     if p.is_dir():
         raise BadInput(f"{flag} {p} is a folder, not a file")
-    anc = p.parent
-    while not anc.exists() and anc.parent != anc:
-        anc = anc.parent
+    anc, _ = _existing_ancestor(p.parent)
     if anc.exists() and not anc.is_dir():
         raise BadInput(f"{flag} {p}: {anc} is a file, not a folder")
     if anc.exists():

@@ -194,16 +194,13 @@ class CompareResult:
 def resolve_traj(arg):
     """``--traj`` item -> ``(label, traj)`` for :func:`run_sil`.
 
-    A built-in name passes through; a path ending in ``.csv`` is resolved by
-    ``pytwip.paths.resolve_traj`` (user trajectories).
+    A built-in name (any case) passes through; anything else is
+    ``pytwip.paths.resolve_traj``'s (a ``.csv`` user path, or its errors).
     """
-    if isinstance(arg, str) and arg.lower().endswith(".csv"):
-        return _paths.resolve_traj(arg)
-    name = _paper.canonical_traj(arg)
-    if name not in DEFAULT_TRAJS:
-        raise ValueError(f"unknown trajectory {arg!r}; choose from {', '.join(DEFAULT_TRAJS)} "
-                         f"or give a .csv path")
-    return name, name
+    name = _paper.canonical_traj(arg) if isinstance(arg, str) else None
+    if name in DEFAULT_TRAJS:
+        return name, name
+    return _paths.resolve_traj(arg)
 
 
 def decimate_log(log: Mapping[str, Any], columns: Sequence[str] = FIG_COLUMNS,

@@ -516,6 +516,8 @@ def resolve_traj(arg) -> Tuple[str, Union[str, PathSpec]]:
     if is_path_arg(arg):
         spec = load_path_csv(arg)
         return spec.source, spec
+    if isinstance(arg, str) and Path(arg).is_dir():
+        raise PathError(f"{arg}: is a folder, not a .csv file")
     raise ValueError(f"unknown trajectory {arg!r}; choose from {list(BUILTIN_TRAJECTORIES)} "
                      f"or a .csv file (t,x,y or x,y,speed)")
 

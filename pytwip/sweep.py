@@ -80,14 +80,12 @@ from hil_sim.plant import PlantParams
 from pytwip.cliutil import progress as _progress
 from pytwip.firmware import TRAJECTORIES, Firmware, parse_ctrl
 from pytwip.limits import MAX_DURATION_S, MAX_STUDY_FILE_BYTES, read_capped
-from pytwip.metrics import json_safe
+from pytwip.metrics import STEADY_FROM_S, json_safe
 
 if sys.version_info >= (3, 11):
     import tomllib
 else:  # Python 3.10: the same parser, from PyPI (a dependency on < 3.11)
     import tomli as tomllib
-
-from pytwip.metrics import STEADY_FROM_S
 
 DISTS = ("uniform", "normal", "choice", "grid")
 ENGINES = ("local", "dask")

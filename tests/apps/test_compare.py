@@ -208,6 +208,7 @@ def test_csv_trajectory_goes_through_pytwip_paths(monkeypatch):
     monkeypatch.setattr(mod, "resolve_traj", lambda arg: open(arg))
     code = main(["compare", "--traj", "/nonexistent/x.csv"])
     assert code == 2
+    monkeypatch.undo()             # an unknown name is pytwip.paths' own refusal
     with pytest.raises(ValueError, match="unknown trajectory"):
         cmp.resolve_traj("square")
 
