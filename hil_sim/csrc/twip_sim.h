@@ -64,3 +64,137 @@ void twip_sim_sense(unsigned int n, const double *state, const double *acc, cons
 void twip_sim_pack_inputs(twip_inputs_t *in, unsigned int n, uint32_t tick, const double *imu_lsb,
                           int16_t temp_raw, const double *enc_counts, const double *ranges_m,
                           const uint8_t *new_mask);
+
+/* ======================================================================
+ * The world (hil_sim.world): every model outside the firmware for N
+ * vehicles, one struct per vehicle (docs/model.md section 5). Python fills
+ * the configuration fields (hil_sim.world.World), twip_sim_vehicle_init
+ * draws the unit's errors from its seed, then per control tick:
+ * twip_sim_world_sense (sensors -> twip_inputs_t[n]), the firmware step,
+ * twip_sim_world_act (twip_outputs_t[n] -> actuators -> plant).
+ * ====================================================================== */
+#define TWIP_SIM_MAX_FAULTS 16
+#define TWIP_SIM_MAX_DELAY 100
+#define TWIP_SIM_IMU_HIST 32
+#define TWIP_SIM_N_ANCHORS 4
+
+/* fault kinds (hil_sim.faults.FAULT_KINDS; link-loss stays with the rig) */
+enum {
+  TWIP_SIM_F_UWB_DROPOUT = 1, TWIP_SIM_F_UWB_NLOS = 2, TWIP_SIM_F_PUSH = 3,
+  TWIP_SIM_F_IMU_STUCK = 4, TWIP_SIM_F_ENC_GLITCH = 5
+};
+
+typedef struct {
+  uint64_t s[4];                 /* xoshiro256** state */
+} twip_sim_rng_t;
+
+typedef struct {
+  int kind;                      /* TWIP_SIM_F_* */
+  double t0_s, t1_s;             /* span faults: active for t0 <= t < t1 */
+  int arg;                       /* nlos: anchor; glitch: wheel mask (1 left, 2 right) */
+  double value;                  /* nlos bias m, push impulse N s, glitch counts */
+  int fired;                     /* instantaneous faults: done */
+  double dv_mps, dthd_radps, dps_ns;   /* a push's velocity and momentum jump */
+} twip_sim_fault_t;
+
+typedef struct {
+  /* ---- plant (docs/model.md section 1.3): state x, y, delta, v, w, theta, theta_rate,
+   * phi_l, phi_r; consts rows TWIP_SIM_M.. ; acc (v_dot, w_dot, theta_ddot) at the state */
+  double state[9];
+  double state_tick[9];          /* the state at the last sense (the tick's start) */
+  double consts[12];
+  double acc[3];
+  /* ---- actuators: clamp -> delay_ticks FIFO -> first-order lag (lag_s; 0: none) */
+  double tau_max_nm;
+  double lag_s;
+  int delay_ticks;
+  int fifo_head;
+  double fifo[TWIP_SIM_MAX_DELAY][2];
+  double cmd_nm[2];              /* the command acting over this tick */
+  double y_nm[2];                /* motor torques (state of the lag) */
+  double applied_nm[2];          /* the torques at the end of the last tick */
+  double max_applied_nm;
+  long n_saturated;
+  /* ---- IMU (MPU-6050 signal model; imu_real 0: exact, the paper world's) */
+  int imu_real;
+  double h_imu_m;
+  double lsb_per_unit[6];        /* accel LSB per m/s^2 (x3), gyro LSB per rad/s (x3) */
+  int16_t temp_raw;
+  double gyro_bias_sigma_dps, accel_offset_sigma_mg[3], scale_sigma, cross_sigma;
+  double offset[6];              /* accel zero-g offset m/s^2, gyro ZRO rad/s (drawn) */
+  double matrix[2][9];           /* accel, gyro: I + diag(scale) + cross (drawn) */
+  double filt_alpha[6];          /* DLPF: y += alpha (x_delayed - y) at 1 kHz */
+  double filt_delay_smp[6];      /* DLPF: pure delay in 1 kHz samples */
+  double noise_sigma[6];         /* stationary sigma of the band-limited noise */
+  double noise_a[6];             /* its AR(1) coefficient over one tick */
+  int smplrt_div;                /* data registers update every 1 + div samples */
+  int imu_init;
+  long imu_sample;               /* 1 kHz sample counter */
+  int hist_head;
+  double hist[TWIP_SIM_IMU_HIST][6];
+  double filt[6];
+  double x_prev[6];
+  double noise[6];
+  double emitted[6];             /* the last register sample (physical units) */
+  uint8_t burst[14];
+  /* ---- encoders */
+  double cpr;
+  double glitch_counts;
+  long n_glitches;
+  /* ---- UWB (two-way ranging): anchors, tag height, error model */
+  double anchor_m[TWIP_SIM_N_ANCHORS][3];
+  double h_tag_m;
+  int uwb_real;
+  double sigma_m, bias_max_m, sig_bias_m, sig_ref_m, nlos_p, nlos_len, nlos_mean_m,
+      outlier_p, outlier_m, dropout_p;
+  int period_ticks;
+  int phase_ticks[TWIP_SIM_N_ANCHORS];
+  double bias_m[TWIP_SIM_N_ANCHORS];  /* drawn */
+  int nlos_on[TWIP_SIM_N_ANCHORS];
+  double range_m[TWIP_SIM_N_ANCHORS];  /* the latest range per anchor */
+  uint8_t new_mask, corrupt_mask;
+  long st_ranges, st_dropped, st_fault_dropped, st_nlos, st_outliers, st_fault_biased;
+  /* ---- floor bumps: Poisson rate bump_rate_hz, impulse N(0, bump_sigma_ns) at the CoM */
+  double bump_rate_hz, bump_sigma_ns;
+  long n_bumps;
+  /* ---- faults */
+  int n_faults;
+  twip_sim_fault_t fault[TWIP_SIM_MAX_FAULTS];
+  /* ---- random streams: unit draws, IMU noise, UWB, bumps */
+  twip_sim_rng_t rng_unit, rng_imu, rng_uwb, rng_bump;
+} twip_sim_vehicle_t;
+
+/* uniform [0, 1) and standard normal draws (for tests) */
+void twip_sim_rng_seed(twip_sim_rng_t *r, uint64_t seed, uint64_t stream);
+double twip_sim_rng_uniform(twip_sim_rng_t *r);
+double twip_sim_rng_normal(twip_sim_rng_t *r);
+
+/* Seed the streams and draw the unit's errors (IMU offsets, scale and
+ * cross-axis with the sigmas set, UWB anchor biases); zeroes the run state.
+ * Call after the configuration fields are set. */
+void twip_sim_vehicle_init(twip_sim_vehicle_t *v, uint64_t seed);
+
+/* The sensors of n vehicles at tick `tick` (the state and accelerations of
+ * each vehicle now) into in[0..n-1]; t_run_s: the run clock (NaN before
+ * release: no fault acts). */
+void twip_sim_world_sense(twip_sim_vehicle_t *v, unsigned int n, uint32_t tick, double t_run_s,
+                          double dt_s, twip_inputs_t *in);
+
+/* The firmware's torques of this tick through the actuators, the pushes
+ * and bumps due, and the plant over the tick (substeps steps of h_s;
+ * lag_exact: the motor lag solved at the RK4 stage times, else stepped
+ * per substep and held). released 0: the rig holds the vehicles (nothing
+ * moves, accelerations stay 0). */
+void twip_sim_world_act(twip_sim_vehicle_t *v, unsigned int n, const twip_outputs_t *out,
+                        int released, double t_run_s, double dt_s, unsigned int substeps,
+                        double h_s, int lag_exact);
+
+/* What the rig logs of tick k, after twip_sim_world_act: per vehicle
+ * TWIP_SIM_REC_LEN doubles at rec[i * TWIP_SIM_REC_LEN]: the state at the tick's
+ * start (9), its heading wrapped to [-pi, pi] (atan2(sin, cos)), the torques
+ * applied at the tick's end (2), the UWB new and corrupt masks of the tick. */
+#define TWIP_SIM_REC_LEN 14
+void twip_sim_world_record(const twip_sim_vehicle_t *v, unsigned int n, double *rec);
+
+/* twip_get_log of n firmware instances into out[0..n-1] */
+void twip_sim_get_logs(const twip_fw_t *fws, unsigned int n, twip_log_t *out);

@@ -1,0 +1,550 @@
+/* The world of hil_sim.world for n vehicles (see twip_sim.h): sensors,
+ * actuators, faults, bumps and the plant, one struct per vehicle. Simulator
+ * code (double precision), not firmware. */
+#include <math.h>
+#include <stdint.h>
+#include <string.h>
+#include "twip/twip.h"
+#include "twip_sim.h"
+#include "simcore.h"
+
+static const double TWO_PI = 2.0 * 3.141592653589793;
+static const double IMU_RATE_HZ = 1000.0;   /* the MPU-6050's internal sample clock */
+
+/* ------------------------------------------------------------------ random */
+static uint64_t splitmix64(uint64_t *x)
+{
+  uint64_t z = (*x += 0x9E3779B97F4A7C15ull);
+  z = (z ^ (z >> 30)) * 0xBF58476D1CE4E5B9ull;
+  z = (z ^ (z >> 27)) * 0x94D049BB133111EBull;
+  return z ^ (z >> 31);
+}
+
+void twip_sim_rng_seed(twip_sim_rng_t *r, uint64_t seed, uint64_t stream)
+{
+  uint64_t x = seed * 0x9E3779B97F4A7C15ull ^ (stream + 1u) * 0xD1B54A32D192ED03ull;
+  for (int i = 0; i < 4; i++) {
+    r->s[i] = splitmix64(&x);
+  }
+}
+
+static inline uint64_t rotl(uint64_t x, int k) { return (x << k) | (x >> (64 - k)); }
+
+static inline uint64_t next_u64(twip_sim_rng_t *r)
+{
+  uint64_t *s = r->s;
+  const uint64_t out = rotl(s[1] * 5u, 7) * 9u;
+  const uint64_t t = s[1] << 17;
+  s[2] ^= s[0];
+  s[3] ^= s[1];
+  s[1] ^= s[2];
+  s[0] ^= s[3];
+  s[2] ^= t;
+  s[3] = rotl(s[3], 45);
+  return out;
+}
+
+double twip_sim_rng_uniform(twip_sim_rng_t *r)
+{
+  return (double)(next_u64(r) >> 11) * (1.0 / 9007199254740992.0);
+}
+
+double twip_sim_rng_normal(twip_sim_rng_t *r)
+{
+  /* Box-Muller, one value per call (no cached spare: the stream's position
+   * depends only on the number of draws) */
+  const double u1 = 1.0 - twip_sim_rng_uniform(r);    /* (0, 1] */
+  const double u2 = twip_sim_rng_uniform(r);
+  return sqrt(-2.0 * log(u1)) * cos(TWO_PI * u2);
+}
+
+static double clipped_normal(twip_sim_rng_t *r, double sigma, double limit)
+{
+  const double z = twip_sim_rng_normal(r) * sigma;
+  return z > limit ? limit : (z < -limit ? -limit : z);
+}
+
+/* ------------------------------------------------------------------ init */
+void twip_sim_vehicle_init(twip_sim_vehicle_t *v, uint64_t seed)
+{
+  twip_sim_rng_seed(&v->rng_unit, seed, 0u);
+  twip_sim_rng_seed(&v->rng_imu, seed, 1u);
+  twip_sim_rng_seed(&v->rng_uwb, seed, 2u);
+  twip_sim_rng_seed(&v->rng_bump, seed, 3u);
+  /* the unit's errors, always drawn in this order (a sigma of 0 gives 0) */
+  const double deg = 3.141592653589793 / 180.0, g0 = 9.80665;
+  static const double ao_lim_mg[3] = {50.0, 50.0, 80.0};
+  for (int a = 0; a < 3; a++) {
+    v->offset[3 + a] = clipped_normal(&v->rng_unit, v->gyro_bias_sigma_dps, 20.0) * deg;
+  }
+  for (int a = 0; a < 3; a++) {
+    v->offset[a] = clipped_normal(&v->rng_unit, v->accel_offset_sigma_mg[a], ao_lim_mg[a])
+        * 1e-3 * g0;
+  }
+  for (int s = 0; s < 2; s++) {           /* accel, gyro */
+    for (int i = 0; i < 3; i++) {
+      for (int j = 0; j < 3; j++) {
+        v->matrix[s][3 * i + j] = i == j ? 1.0 + clipped_normal(&v->rng_unit, v->scale_sigma, 0.03)
+                                         : clipped_normal(&v->rng_unit, v->cross_sigma, 0.02);
+      }
+    }
+  }
+  for (int j = 0; j < TWIP_SIM_N_ANCHORS; j++) {
+    v->bias_m[j] = (2.0 * twip_sim_rng_uniform(&v->rng_unit) - 1.0) * v->bias_max_m;
+    v->nlos_on[j] = 0;
+    v->range_m[j] = 0.0;
+  }
+  v->acc[0] = v->acc[1] = v->acc[2] = 0.0;
+  v->fifo_head = 0;
+  memset(v->fifo, 0, sizeof v->fifo);
+  v->cmd_nm[0] = v->cmd_nm[1] = 0.0;
+  v->y_nm[0] = v->y_nm[1] = 0.0;
+  v->applied_nm[0] = v->applied_nm[1] = 0.0;
+  v->max_applied_nm = 0.0;
+  v->n_saturated = 0;
+  v->imu_init = 0;
+  v->imu_sample = 0;
+  v->hist_head = 0;
+  memset(v->burst, 0, sizeof v->burst);
+  v->n_glitches = 0;
+  v->new_mask = v->corrupt_mask = 0u;
+  v->st_ranges = v->st_dropped = v->st_fault_dropped = 0;
+  v->st_nlos = v->st_outliers = v->st_fault_biased = 0;
+  v->n_bumps = 0;
+  for (int f = 0; f < v->n_faults && f < TWIP_SIM_MAX_FAULTS; f++) {
+    v->fault[f].fired = 0;
+    v->fault[f].dv_mps = v->fault[f].dthd_radps = v->fault[f].dps_ns = 0.0;
+  }
+}
+
+/* ------------------------------------------------------------------ faults */
+static int span_active(const twip_sim_vehicle_t *v, int kind, double t)
+{
+  if (!(t == t)) {                /* NaN: before release */
+    return 0;
+  }
+  for (int f = 0; f < v->n_faults; f++) {
+    const twip_sim_fault_t *q = &v->fault[f];
+    if (q->kind == kind && t >= q->t0_s && t < q->t1_s) {
+      return 1;
+    }
+  }
+  return 0;
+}
+
+/* ------------------------------------------------------------------ sensors */
+static int16_t q16(double x)
+{
+  /* round half away from zero, saturate (hil_sim.sensors.to_int16) */
+  const double r = x >= 0.0 ? floor(x + 0.5) : -floor(0.5 - x);
+  if (r >= 32767.0) {
+    return 32767;
+  }
+  if (r <= -32768.0) {
+    return -32768;
+  }
+  return (int16_t)r;
+}
+
+static void put_burst(uint8_t *b, const int16_t *v7)
+{
+  for (int j = 0; j < 7; j++) {
+    const uint16_t u = (uint16_t)v7[j];
+    b[2 * j] = (uint8_t)(u >> 8);
+    b[2 * j + 1] = (uint8_t)(u & 0xFFu);
+  }
+}
+
+static void imu_sense(twip_sim_vehicle_t *v, double dt_s, int stuck)
+{
+  const double *st = v->state;
+  const double vv = st[3], w = st[4], th = st[5], thd = st[6];
+  const double vd = v->acc[0], wd = v->acc[1], thdd = v->acc[2];
+  const double s = sin(th), c = cos(th);
+  const double h = v->h_imu_m, gi = v->consts[TWIP_SIM_G];
+  double x[6];
+  /* specific force and body rates at the mount (docs/model.md section 5.2) */
+  x[0] = c * vd + h * (thdd - w * w * s * c) - gi * s;
+  x[1] = vv * w + h * (wd * s + 2.0 * w * c * thd);
+  x[2] = s * vd - h * (w * w * s * s + thd * thd) + gi * c;
+  x[3] = -w * s;
+  x[4] = thd;
+  x[5] = w * c;
+  int16_t o[7];
+  if (!v->imu_real) {
+    /* the exact part: the signal now, quantised */
+    for (int j = 0; j < 3; j++) {
+      o[j] = q16(x[j] * v->lsb_per_unit[j]);
+      o[4 + j] = q16(x[3 + j] * v->lsb_per_unit[3 + j]);
+    }
+    o[3] = v->temp_raw;
+    if (!stuck) {
+      put_burst(v->burst, o);
+    }
+    return;
+  }
+  if (!v->imu_init) {
+    /* the filters start in steady state on the first input; the noise at its
+     * stationary distribution */
+    for (int k = 0; k < TWIP_SIM_IMU_HIST; k++) {
+      memcpy(v->hist[k], x, sizeof x);
+    }
+    memcpy(v->filt, x, sizeof x);
+    memcpy(v->x_prev, x, sizeof x);
+    memcpy(v->emitted, x, sizeof x);
+    for (int j = 0; j < 6; j++) {
+      v->noise[j] = v->noise_sigma[j] * twip_sim_rng_normal(&v->rng_imu);
+    }
+    v->imu_init = 1;
+  }
+  /* the 1 kHz samples since the last tick: the input interpolated linearly,
+   * the DLPF's delay line and first-order stage per sample */
+  int n_smp = (int)floor(dt_s * IMU_RATE_HZ + 0.5);
+  if (n_smp < 1) {
+    n_smp = 1;
+  }
+  const long div1 = 1 + (long)v->smplrt_div;
+  for (int k = 1; k <= n_smp; k++) {
+    const double f = (double)k / (double)n_smp;
+    v->hist_head = (v->hist_head + 1) % TWIP_SIM_IMU_HIST;
+    double *hx = v->hist[v->hist_head];
+    for (int j = 0; j < 6; j++) {
+      hx[j] = v->x_prev[j] + (x[j] - v->x_prev[j]) * f;
+    }
+    for (int j = 0; j < 6; j++) {
+      const double d = v->filt_delay_smp[j];
+      const int i0 = (int)floor(d);
+      const double fr = d - (double)i0;
+      const int a = (v->hist_head - i0 + 2 * TWIP_SIM_IMU_HIST) % TWIP_SIM_IMU_HIST;
+      const int b = (a - 1 + TWIP_SIM_IMU_HIST) % TWIP_SIM_IMU_HIST;
+      const double xd = v->hist[a][j] * (1.0 - fr) + v->hist[b][j] * fr;
+      v->filt[j] += v->filt_alpha[j] * (xd - v->filt[j]);
+    }
+    v->imu_sample++;
+    if (v->imu_sample % div1 == 0) {
+      memcpy(v->emitted, v->filt, sizeof v->filt);
+    }
+  }
+  memcpy(v->x_prev, x, sizeof x);
+  /* band-limited noise: AR(1) over the tick, drawn every tick */
+  double nz[6];
+  for (int j = 0; j < 6; j++) {
+    const double a = v->noise_a[j];
+    v->noise[j] = a * v->noise[j]
+        + v->noise_sigma[j] * sqrt(1.0 - a * a) * twip_sim_rng_normal(&v->rng_imu);
+    nz[j] = v->noise[j];
+  }
+  if (stuck) {                      /* the data registers keep their contents */
+    return;
+  }
+  for (int s3 = 0; s3 < 2; s3++) {
+    const double *m = v->matrix[s3];
+    const double *e = v->emitted + 3 * s3;
+    for (int i = 0; i < 3; i++) {
+      const int q = 3 * s3 + i;
+      const double y = m[3 * i] * e[0] + m[3 * i + 1] * e[1] + m[3 * i + 2] * e[2];
+      o[s3 == 0 ? i : 4 + i] = q16((y + v->offset[q] + nz[q]) * v->lsb_per_unit[q]);
+    }
+  }
+  o[3] = v->temp_raw;
+  put_burst(v->burst, o);
+}
+
+static void encoders_sense(twip_sim_vehicle_t *v, double t, uint16_t *el, uint16_t *er)
+{
+  const double th = v->state[5];
+  int64_t cl = (int64_t)floor((v->state[7] - th) * v->cpr / TWO_PI);
+  int64_t cr = (int64_t)floor((v->state[8] - th) * v->cpr / TWO_PI);
+  if (t == t) {
+    int glitch = 0;
+    for (int f = 0; f < v->n_faults; f++) {
+      twip_sim_fault_t *q = &v->fault[f];
+      if (q->kind == TWIP_SIM_F_ENC_GLITCH && !q->fired && t >= q->t0_s - 1e-9) {
+        q->fired = 1;
+        glitch |= q->arg;
+      }
+    }
+    if (glitch & 1) {
+      cl += (int64_t)v->glitch_counts;
+    }
+    if (glitch & 2) {
+      cr += (int64_t)v->glitch_counts;
+    }
+    if (glitch) {
+      v->n_glitches++;
+    }
+  }
+  *el = (uint16_t)((uint64_t)cl & 0xFFFFu);
+  *er = (uint16_t)((uint64_t)cr & 0xFFFFu);
+}
+
+static void uwb_sense(twip_sim_vehicle_t *v, uint32_t tick, double t)
+{
+  v->new_mask = 0u;
+  v->corrupt_mask = 0u;
+  int due[TWIP_SIM_N_ANCHORS], any = 0;
+  for (int j = 0; j < TWIP_SIM_N_ANCHORS; j++) {
+    const long ph = v->phase_ticks[j];
+    due[j] = (long)tick >= ph && ((long)tick - ph) % v->period_ticks == 0;
+    any |= due[j];
+  }
+  if (!any) {
+    return;
+  }
+  const double *st = v->state;
+  const double th = st[5];
+  const double hs = v->h_tag_m * sin(th);
+  const double px = st[0] + hs * cos(st[2]);
+  const double py = st[1] + hs * sin(st[2]);
+  const double pz = v->consts[TWIP_SIM_R] + v->h_tag_m * cos(th);
+  const int drop_f = span_active(v, TWIP_SIM_F_UWB_DROPOUT, t);
+  double fbias[TWIP_SIM_N_ANCHORS] = {0.0, 0.0, 0.0, 0.0};
+  if (t == t) {
+    for (int f = 0; f < v->n_faults; f++) {
+      const twip_sim_fault_t *q = &v->fault[f];
+      if (q->kind == TWIP_SIM_F_UWB_NLOS && t >= q->t0_s && t < q->t1_s && q->arg >= 0
+          && q->arg < TWIP_SIM_N_ANCHORS) {
+        fbias[q->arg] += q->value;
+      }
+    }
+  }
+  const double p_exit = 1.0 / v->nlos_len;
+  for (int j = 0; j < TWIP_SIM_N_ANCHORS; j++) {
+    if (!due[j]) {
+      continue;
+    }
+    const double *an = v->anchor_m[j];
+    const double d = sqrt((px - an[0]) * (px - an[0]) + (py - an[1]) * (py - an[1])
+                          + (pz - an[2]) * (pz - an[2]));
+    double r = d;
+    int corrupt = 0;
+    if (v->uwb_real) {
+      /* every draw happens whatever the faults do (a fault does not shift the
+       * noise of the rest of the run) */
+      twip_sim_rng_t *g = &v->rng_uwb;
+      const double u_drop = twip_sim_rng_uniform(g);
+      const double u_nlos = twip_sim_rng_uniform(g);
+      const double e_nlos = -v->nlos_mean_m * log1p(-twip_sim_rng_uniform(g));
+      const double u_out = twip_sim_rng_uniform(g);
+      const double e_out = (2.0 * twip_sim_rng_uniform(g) - 1.0) * v->outlier_m;
+      const double noise = twip_sim_rng_normal(g) * v->sigma_m;
+      v->nlos_on[j] = v->nlos_on[j] ? (u_nlos >= p_exit) : (u_nlos < v->nlos_p);
+      if (drop_f) {
+        v->st_fault_dropped++;
+        continue;
+      }
+      if (u_drop < v->dropout_p) {
+        v->st_dropped++;
+        continue;
+      }
+      r = d + v->bias_m[j] + v->sig_bias_m * log10((d > 0.1 ? d : 0.1) / v->sig_ref_m) + noise;
+      if (v->nlos_on[j]) {
+        r += e_nlos;
+        v->st_nlos++;
+        corrupt = 1;
+      }
+      if (u_out < v->outlier_p) {
+        r += e_out;
+        v->st_outliers++;
+        corrupt = 1;
+      }
+    } else if (drop_f) {
+      v->st_fault_dropped++;
+      continue;
+    }
+    if (fbias[j] > 0.0) {
+      r += fbias[j];
+      v->st_fault_biased++;
+      corrupt = 1;
+    }
+    if (v->uwb_real && r < 0.0) {
+      r = 0.0;
+    }
+    v->st_ranges++;
+    v->range_m[j] = r;
+    v->new_mask |= (uint8_t)(1u << j);
+    if (corrupt) {
+      v->corrupt_mask |= (uint8_t)(1u << j);
+    }
+  }
+}
+
+void twip_sim_world_sense(twip_sim_vehicle_t *v, unsigned int n, uint32_t tick, double t_run_s,
+                          double dt_s, twip_inputs_t *in)
+{
+  for (unsigned int i = 0; i < n; i++) {
+    twip_sim_vehicle_t *q = &v[i];
+    twip_inputs_t *p = &in[i];
+    memcpy(q->state_tick, q->state, sizeof q->state);
+    imu_sense(q, dt_s, span_active(q, TWIP_SIM_F_IMU_STUCK, t_run_s));
+    uint16_t el, er;
+    encoders_sense(q, t_run_s, &el, &er);
+    uwb_sense(q, tick, t_run_s);
+    p->tick = tick;
+    p->imu_ok = 1u;
+    memcpy(p->imu_burst, q->burst, 14);
+    p->enc_left = el;
+    p->enc_right = er;
+    p->uwb_new_mask = q->new_mask;
+    if (q->new_mask != 0u) {
+      for (unsigned int j = 0; j < TWIP_SIM_N_ANCHORS; j++) {
+        p->uwb_range_m[j] = (float)q->range_m[j];
+      }
+    }
+  }
+}
+
+/* ------------------------------------------------------------------ actuators, plant */
+static void load_plant(const twip_sim_vehicle_t *v, twip_sim_plant_t *k)
+{
+  const double *c = v->consts;
+  k->l_m = c[TWIP_SIM_L];
+  k->r_m = c[TWIP_SIM_R];
+  k->d_m = c[TWIP_SIM_D];
+  k->g_mps2 = c[TWIP_SIM_G];
+  k->P = c[TWIP_SIM_P];
+  k->Q = c[TWIP_SIM_Q];
+  k->alpha = c[TWIP_SIM_ALPHA];
+  k->PQ = c[TWIP_SIM_PQ];
+  k->ml = c[TWIP_SIM_ML];
+  k->ml2 = c[TWIP_SIM_ML2];
+  k->m2l2 = c[TWIP_SIM_M2L2];
+}
+
+static void push(twip_sim_vehicle_t *v, double impulse_ns, double *dv, double *dthd, double *dps)
+{
+  /* a horizontal impulse at the CoM (docs/model.md section 5.6) */
+  const double *c = v->consts;
+  const double m = c[TWIP_SIM_M], l = c[TWIP_SIM_L], P = c[TWIP_SIM_P], Q = c[TWIP_SIM_Q];
+  const double cs = cos(v->state[5]);
+  const double m12 = m * l * cs;
+  const double det = Q * P - m12 * m12;
+  const double b1 = impulse_ns, b2 = impulse_ns * l * cs;
+  const double p0 = Q * v->state[3] + m12 * v->state[6];
+  *dv = (P * b1 - m12 * b2) / det;
+  *dthd = (-m12 * b1 + Q * b2) / det;
+  v->state[3] += *dv;
+  v->state[6] += *dthd;
+  *dps = (Q * v->state[3] + m12 * v->state[6]) - p0;
+}
+
+void twip_sim_world_act(twip_sim_vehicle_t *v, unsigned int n, const twip_outputs_t *out,
+                        int released, double t_run_s, double dt_s, unsigned int substeps,
+                        double h_s, int lag_exact)
+{
+  (void)dt_s;
+  if (!released) {
+    return;
+  }
+  for (unsigned int i = 0; i < n; i++) {
+    twip_sim_vehicle_t *q = &v[i];
+    /* clamp (the driver's current limit); a non-finite command drives nothing */
+    double tl = (double)out[i].tau_left_nm, tr = (double)out[i].tau_right_nm;
+    if (!isfinite(tl)) {
+      tl = 0.0;
+    }
+    if (!isfinite(tr)) {
+      tr = 0.0;
+    }
+    const double lim = q->tau_max_nm;
+    const double cl = fmin(fmax(tl, -lim), lim), cr = fmin(fmax(tr, -lim), lim);
+    if (cl != tl || cr != tr) {
+      q->n_saturated++;
+    }
+    /* the computation delay: the command of tick k acts from tick k + delay */
+    if (q->delay_ticks > 0) {
+      double *slot = q->fifo[q->fifo_head];
+      q->cmd_nm[0] = slot[0];
+      q->cmd_nm[1] = slot[1];
+      slot[0] = cl;
+      slot[1] = cr;
+      q->fifo_head = (q->fifo_head + 1) % q->delay_ticks;
+    } else {
+      q->cmd_nm[0] = cl;
+      q->cmd_nm[1] = cr;
+    }
+    /* pushes due, then the floor's bumps */
+    for (int f = 0; f < q->n_faults; f++) {
+      twip_sim_fault_t *fq = &q->fault[f];
+      if (fq->kind == TWIP_SIM_F_PUSH && !fq->fired && t_run_s >= fq->t0_s - 1e-9) {
+        fq->fired = 1;
+        push(q, fq->value, &fq->dv_mps, &fq->dthd_radps, &fq->dps_ns);
+      }
+    }
+    if (q->bump_rate_hz > 0.0 && q->bump_sigma_ns > 0.0) {
+      const double u = twip_sim_rng_uniform(&q->rng_bump);
+      const double z = twip_sim_rng_normal(&q->rng_bump);
+      if (u < 1.0 - exp(-q->bump_rate_hz * dt_s)) {
+        double a, b, c;
+        push(q, z * q->bump_sigma_ns, &a, &b, &c);
+        q->n_bumps++;
+      }
+    }
+    /* the plant over the tick, the motor lag per substep */
+    twip_sim_plant_t k;
+    load_plant(q, &k);
+    double *s = q->state;
+    double yl = q->y_nm[0], yr = q->y_nm[1];
+    const double ccl = q->cmd_nm[0], ccr = q->cmd_nm[1];
+    double mx = q->max_applied_nm;
+    if (!(q->lag_s > 0.0)) {
+      yl = ccl;
+      yr = ccr;
+      for (unsigned int j = 0; j < substeps; j++) {
+        twip_sim_rk4(&k, s, yl + yr, yr - yl, h_s);
+      }
+      const double m = fmax(fabs(yl), fabs(yr));
+      mx = m > mx ? m : mx;
+    } else if (lag_exact) {
+      const double eh = exp(-0.5 * h_s / q->lag_s), ef = exp(-h_s / q->lag_s);
+      for (unsigned int j = 0; j < substeps; j++) {
+        const double dl = yl - ccl, dr = yr - ccr;
+        const double l2 = ccl + dl * eh, r2 = ccr + dr * eh;
+        const double l4 = ccl + dl * ef, r4 = ccr + dr * ef;
+        const double tv[3] = {yl + yr, l2 + r2, l4 + r4};
+        const double tw[3] = {yr - yl, r2 - l2, r4 - l4};
+        twip_sim_rk4_ts(&k, s, tv, tw, h_s);
+        yl = l4;
+        yr = r4;
+        const double m = fmax(fabs(yl), fabs(yr));
+        mx = m > mx ? m : mx;
+      }
+    } else {
+      const double a = 1.0 - exp(-h_s / q->lag_s);
+      for (unsigned int j = 0; j < substeps; j++) {
+        yl = yl + a * (ccl - yl);
+        yr = yr + a * (ccr - yr);
+        twip_sim_rk4(&k, s, yl + yr, yr - yl, h_s);
+        const double m = fmax(fabs(yl), fabs(yr));
+        mx = m > mx ? m : mx;
+      }
+    }
+    q->max_applied_nm = mx;
+    q->y_nm[0] = yl;
+    q->y_nm[1] = yr;
+    q->applied_nm[0] = yl;
+    q->applied_nm[1] = yr;
+    twip_sim_acc(&k, s[4], s[5], s[6], yl + yr, yr - yl, q->acc);
+  }
+}
+
+void twip_sim_world_record(const twip_sim_vehicle_t *v, unsigned int n, double *rec)
+{
+  for (unsigned int i = 0; i < n; i++) {
+    const twip_sim_vehicle_t *q = &v[i];
+    double *r = rec + (size_t)i * TWIP_SIM_REC_LEN;
+    memcpy(r, q->state_tick, sizeof q->state_tick);
+    r[9] = atan2(sin(q->state_tick[2]), cos(q->state_tick[2]));
+    r[10] = q->applied_nm[0];
+    r[11] = q->applied_nm[1];
+    r[12] = (double)q->new_mask;
+    r[13] = (double)q->corrupt_mask;
+  }
+}
+
+void twip_sim_get_logs(const twip_fw_t *fws, unsigned int n, twip_log_t *out)
+{
+  for (unsigned int i = 0; i < n; i++) {
+    (void)twip_get_log(&fws[i], &out[i]);
+  }
+}

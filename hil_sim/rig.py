@@ -1,0 +1,507 @@
+"""The test stand: one rig for single runs and batches (docs/model.md §5.1).
+
+The rig does, once for every kind of run (``run_sil``, ``run_batch`` and so
+``pytwip compare`` and ``pytwip sweep``):
+
+* :func:`make_stand` — the vehicle's configuration: trajectory, controller
+  and the user's parameter overrides, validated by a scratch firmware before
+  anything runs; the start pose the firmware defines for the trajectory; the
+  stand's surveyed position (the firmware's UWB range-offset calibration,
+  ``UWB_CAL_*``) and heading (``EST_YAW0``, written last); the hold (at
+  least the firmware's ``CAL_TIME_S`` + :data:`CAL_MARGIN_S` of gyro
+  calibration) and the run length.
+* :func:`configure` — those parameters into one firmware instance.
+* :func:`board_config` / :func:`boot_imu` — the world is built to the
+  firmware's configuration (ranges, CPR, mount heights, anchors, torque
+  limit); when the firmware boots its IMU itself (``IMU_BOOT_REQ``), it does
+  so over I2C on the MPU-6050 register model, and the world's IMU takes the
+  DLPF, sample-rate divider and full-scale ranges the firmware wrote.
+* :class:`Loop` — the tick loop: sensors, firmware, (link), log, actuators
+  and plant, in that order, for N vehicles; the release (t = 0) and the end.
+* :class:`RunLog` — what a run records per logged tick and the log columns
+  made from it (the same columns for a single run and a batch).
+"""
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field, replace
+from typing import Callable, Dict, List, Mapping, Optional, Sequence
+
+import numpy as np
+
+from pytwip.firmware import TRAJ_PATH, TRAJECTORIES, Firmware, boot_imu as fw_boot_imu, ffi, lib
+from pytwip.firmware import parse_ctrl
+from pytwip.limits import MAX_DURATION_S, MAX_RUN_TICKS
+from pytwip.metrics import LOG_COLUMNS, kanayama_errors
+from pytwip.paths import PathSpec
+
+from .mpu6050 import REG_ACCEL_CONFIG, REG_CONFIG, REG_GYRO_CONFIG, REG_SMPLRT_DIV, Mpu6050Device
+from .world import N_ANCHORS, BoardConfig, World, cstruct_dtype
+
+THETA0_RAD = 0.2
+HOLD_S = 1.0
+FELL_RAD = math.pi / 2
+AFTER_FALL_S = 0.5
+#: extra hold beyond the firmware's CAL_TIME_S (gyro calibration while still)
+CAL_MARGIN_S = 0.5
+#: the parts of a tick, for the bench's per-part timing (Loop(timing=...))
+TIMING_PARTS = ("sensors", "firmware", "link", "logging", "plant")
+
+
+class RigError(ValueError):
+    """The stand could not be set up (a parameter the firmware refuses, ...)."""
+
+
+def check_run_length(duration_s: float, rate_hz: float) -> None:
+    """Refuse a run longer than the documented limits (``pytwip.limits``):
+    ``MAX_DURATION_S`` and ``MAX_RUN_TICKS`` control ticks after release (the
+    log holds about 2 kB per tick); ValueError, before anything is allocated."""
+    if not (duration_s > 0 and math.isfinite(duration_s)):
+        raise ValueError("duration must be positive")
+    if duration_s > MAX_DURATION_S:
+        raise ValueError(f"duration {duration_s:g} s is longer than the {MAX_DURATION_S:g} s "
+                         f"a run may last")
+    ticks = duration_s * rate_hz
+    if ticks > MAX_RUN_TICKS:
+        raise ValueError(f"duration {duration_s:g} s at {rate_hz:g} Hz is {ticks:.0f} control "
+                         f"ticks, more than the {MAX_RUN_TICKS} a run may log "
+                         f"(at most {MAX_RUN_TICKS / rate_hz:g} s at this rate)")
+
+
+def default_duration_s(traj) -> float:
+    """Durations that show the whole path: circle 30 s, trifolium one period
+    (pi/c), hexagon two laps (2 x 6 sides x side/speed); a user's path
+    (PathSpec) its duration, plus a few seconds of the final hold when open."""
+    if isinstance(traj, PathSpec):
+        return traj.default_duration_s()
+    if traj == "circle":
+        return 30.0
+    if traj == "trifolium":
+        return math.pi / 0.05
+    if traj == "hexagon":
+        return 2 * 6 * 2.0 / 0.5
+    raise ValueError(f"unknown trajectory {traj!r}; choose from {sorted(TRAJECTORIES)}")
+
+
+# ----------------------------------------------------------------- the stand
+@dataclass
+class Stand:
+    """The configuration every vehicle of a run gets (see :func:`make_stand`)."""
+
+    traj: object                 #: a built-in name or a PathSpec
+    path: Optional[PathSpec]
+    ctrl: str
+    base: Dict[str, float]       #: TRAJ_TYPE, CTRL_INNER, CTRL_OUTER
+    overrides: Dict[str, np.ndarray]   #: the user's parameters, one value per vehicle
+    pose: tuple                  #: start pose (x, y, delta) the firmware defines
+    stand: Dict[str, float]      #: the stand's surveyed position (UWB_CAL_*)
+    rate_hz: float
+    duration_s: float
+    hold_s: float
+    theta0_rad: float
+    scratch: Firmware = field(repr=False)   #: vehicle 0's configuration
+
+    @property
+    def dt(self) -> float:
+        return 1.0 / self.rate_hz
+
+    @property
+    def n_hold(self) -> int:
+        return int(round(self.hold_s * self.rate_hz))
+
+    @property
+    def n_run(self) -> int:
+        return int(math.floor(self.duration_s * self.rate_hz + 1e-9)) + 1
+
+    def params(self, i: int = 0) -> Dict[str, float]:
+        """Vehicle i's parameters in the order they are written (EST_YAW0 last:
+        its write re-initialises the estimator)."""
+        out = dict(self.base)
+        out.update(self.stand)
+        out.update({k: float(v[i]) for k, v in self.overrides.items()})
+        out.pop("EST_YAW0", None)
+        out["EST_YAW0"] = self.pose[2]
+        return out
+
+    def state0(self, n: int) -> np.ndarray:
+        """(9, n): every vehicle on the start pose at the initial tilt, still."""
+        s = np.zeros((9, n))
+        s[0], s[1], s[2], s[5] = self.pose[0], self.pose[1], self.pose[2], self.theta0_rad
+        return s
+
+
+def make_stand(traj, ctrl: str, n: int = 1, params: Optional[Mapping[str, object]] = None,
+               duration_s: Optional[float] = None, hold_s: float = HOLD_S,
+               theta0_rad: float = THETA0_RAD, path: Optional[PathSpec] = None) -> Stand:
+    """The stand for n vehicles: ``params`` name -> a value or n values (the
+    firmware's parameter table; validated by a scratch firmware with vehicle
+    0's values, each vehicle's when written)."""
+    inner, outer = parse_ctrl(ctrl)
+    base = {"TRAJ_TYPE": float(TRAJ_PATH if path is not None else TRAJECTORIES[traj]),
+            "CTRL_INNER": float(inner), "CTRL_OUTER": float(outer)}
+    overrides = {}
+    for name, v in (params or {}).items():
+        a = np.asarray(v, dtype=float)
+        a = np.full(n, float(a)) if a.ndim == 0 else a.ravel()
+        if a.shape != (n,):
+            raise RigError(f"parameter {name}: expected a scalar or {n} values")
+        if not np.all(np.isfinite(a)):
+            raise RigError(f"parameter {name}: values must be finite")
+        overrides[name.upper()] = a
+    scratch = Firmware(base, path=path)
+    for name, a in overrides.items():
+        scratch.set_param(name, float(a[0]))
+    pose = scratch.start_pose()
+    rate_hz = scratch.get_param("SYS_RATE_HZ")
+    if duration_s is None:
+        duration_s = default_duration_s(path if path is not None else traj)
+    check_run_length(duration_s, rate_hz)
+    cal = scratch.params().get("CAL_TIME_S")
+    if "CAL_TIME_S" in overrides:
+        cal = float(np.max(overrides["CAL_TIME_S"]))
+    if cal is not None:                 # the firmware calibrates the gyro while held still
+        hold_s = max(hold_s, cal + CAL_MARGIN_S)
+    stand = {"UWB_CAL_X": pose[0], "UWB_CAL_Y": pose[1], "UWB_CAL_EN": 1.0}
+    return Stand(traj=traj, path=path, ctrl=ctrl, base=base, overrides=overrides, pose=pose,
+                 stand=stand, rate_hz=rate_hz, duration_s=float(duration_s), hold_s=hold_s,
+                 theta0_rad=theta0_rad, scratch=scratch)
+
+
+def configure(set_param: Callable[[str, float], None], stand: Stand, i: int = 0) -> None:
+    """Vehicle i's parameters into a firmware (``set_param(name, value)``)."""
+    for name, value in stand.params(i).items():
+        set_param(name, value)
+
+
+def board_config(get_param: Callable[[str], float]) -> BoardConfig:
+    """What the world takes from a configured firmware."""
+    return BoardConfig(
+        rate_hz=get_param("SYS_RATE_HZ"), h_imu_m=get_param("ATT_MOUNT_H"),
+        h_tag_m=get_param("EST_TAG_H"), cpr=get_param("ODO_CPR"),
+        tau_max_nm=get_param("CTRL_TAU_MAX"), accel_fs_sel=int(get_param("IMU_ACC_FS")),
+        gyro_fs_sel=int(get_param("IMU_GYRO_FS")), dlpf_cfg=int(get_param("IMU_DLPF")),
+        smplrt_div=int(get_param("IMU_SMPLRT_DIV")),
+        anchors_m=tuple(tuple(get_param(f"UWB_A{j}_{a}") for a in "XYZ")
+                        for j in range(N_ANCHORS)))
+
+
+def boot_imu(fw, board: BoardConfig) -> BoardConfig:
+    """The firmware's own IMU start-up over I2C on the MPU-6050 register model
+    (``fw``: a Firmware or a bare ``twip_fw_t *``); returns the board with the
+    DLPF, divider and ranges the firmware wrote into the part."""
+    dev = Mpu6050Device(seed=0, ideal=True, h_imu_m=board.h_imu_m)
+    if isinstance(fw, Firmware):
+        fw.boot_imu(dev)
+    else:
+        fw_boot_imu(fw, dev)
+    r = dev.registers
+    return replace(board, dlpf_cfg=r[REG_CONFIG] & 7, smplrt_div=r[REG_SMPLRT_DIV],
+                   gyro_fs_sel=(r[REG_GYRO_CONFIG] >> 3) & 3,
+                   accel_fs_sel=(r[REG_ACCEL_CONFIG] >> 3) & 3)
+
+
+def needs_boot(get_param: Callable[[str], float]) -> bool:
+    try:
+        return bool(get_param("IMU_BOOT_REQ"))
+    except Exception:                   # a firmware without the parameter
+        return False
+
+
+# ----------------------------------------------------------------- the log
+LOG_DTYPE = cstruct_dtype("twip_log_t")
+#: the plant-state columns, in the state's order (None: the unwrapped heading)
+STATE_COLUMNS = ("x_m", "y_m", "delta_rad", "v_mps", "w_radps", "theta_rad",
+                 "theta_rate_radps", "phi_l_rad", "phi_r_rad")
+OUT_DTYPE = cstruct_dtype("twip_outputs_t")
+#: the world's columns beside pytwip.metrics.LOG_COLUMNS: the torques the motors
+#: applied (end of the tick), the UWB ranges delivered this tick (bit mask), those
+#: carrying an NLOS / outlier / fault error, the firmware's cumulative UWB
+#: counters (ranges accepted / rejected by the uwb module, ranges accepted /
+#: gated by the estimator, bit i of fw_gated_mask: anchor i gated since the
+#: previous sample) and the active faults (bit i: fault i of the summary)
+WORLD_COLUMNS = ("tau_l_applied_nm", "tau_r_applied_nm", "uwb_new_mask", "uwb_corrupt_mask",
+                 "fw_uwb_accepted", "fw_uwb_rejected",
+                 "fw_range_accepted", "fw_range_gated", "fw_gated_mask", "fault_mask")
+
+
+#: every column a run can log (pytwip.metrics.LOG_COLUMNS + WORLD_COLUMNS)
+ALL_COLUMNS = LOG_COLUMNS + WORLD_COLUMNS
+#: a batch's default columns: what its per-vehicle metrics need
+BATCH_COLUMNS = ("t_s", "x_m", "y_m", "delta_rad", "theta_rad", "ref_x_m", "ref_y_m",
+                 "ref_delta_rad", "est_x_m", "est_y_m", "est_theta_rad", "tau_l_nm", "tau_r_nm")
+#: the raw per-tick values each derived column is made of
+_NEEDS = {"e_x_m": ("x_m", "y_m", "delta_rad", "ref_x_m", "ref_y_m", "ref_delta_rad"),
+          "tau_v_nm": ("tau_l_nm", "tau_r_nm"), "fw_gated_mask": ("_gated",)}
+_NEEDS["e_y_m"] = _NEEDS["e_delta_rad"] = _NEEDS["e_x_m"]
+_NEEDS["tau_w_nm"] = _NEEDS["tau_v_nm"]
+
+
+class RunLog:
+    """Per logged tick: the plant states, the firmware's log record
+    (``twip_log_t``: estimate, reference, controller, UWB and estimator
+    counters), its outputs and the world's per-tick values. Raw records are
+    collected in chunks and reduced to the raw values of the kept ``columns``
+    (default all: :data:`ALL_COLUMNS`); :meth:`columns` makes the log
+    (arrays (N, samples)) from them."""
+
+    CHUNK_ELEMS = 1 << 16
+
+    def __init__(self, world: World, fws, outputs, n: int, log_every: int = 1,
+                 columns: Optional[Sequence[str]] = None) -> None:
+        self.world, self.fws, self.outputs, self.n = world, fws, outputs, n
+        self.every = log_every
+        keep = tuple(ALL_COLUMNS if columns is None else columns)
+        unknown = [c for c in keep if c not in ALL_COLUMNS]
+        if unknown:
+            raise ValueError(f"unknown log column(s) {unknown}; choose from {list(ALL_COLUMNS)}")
+        self.keep = keep
+        raw = set(keep)
+        for c in keep:
+            raw.update(_NEEDS.get(c, ()))
+        raw.update(("mode", "flags"))
+        self._raw_names = raw
+        self.chunk = max(1, self.CHUNK_ELEMS // n)
+        self._parts: Dict[str, list] = {}
+        self._ticks: List[int] = []
+        self._wview = world.view
+        self._out_bytes = n * ffi.sizeof("twip_outputs_t")
+        self._rec_len = int(lib.TWIP_SIM_REC_LEN)
+        self._new_chunk()
+
+    def _new_chunk(self) -> None:
+        c, n = self.chunk, self.n
+        self._rec = np.zeros((c, n), dtype=LOG_DTYPE)
+        self._out = np.zeros((c, n), dtype=OUT_DTYPE)
+        self._st = np.zeros((c, n, int(lib.TWIP_SIM_REC_LEN)))
+        self._st_p = ffi.cast("double *", ffi.from_buffer(self._st))
+        self._rec_p = ffi.cast("twip_log_t *", ffi.from_buffer(self._rec))
+        self._out_p = ffi.cast("uint8_t *", ffi.from_buffer(self._out))
+        self._j = 0
+
+    def _flush(self) -> None:
+        """The chunk's raw values of the kept columns, (n, j) each."""
+        j = self._j
+        if not j:
+            return
+        rec, out, st = self._rec[:j].T, self._out[:j].T, self._st[:j].transpose(1, 2, 0)
+        want = self._raw_names
+        got: Dict[str, np.ndarray] = {}
+        for i, name in enumerate(STATE_COLUMNS):
+            if name in want and name != "delta_rad":
+                got[name] = st[:, i].copy()
+        if "delta_rad" in want:
+            got["delta_rad"] = st[:, 9].copy()     # wrapped by atan2(sin, cos), in C
+        for name in ("x_m", "y_m", "delta_rad", "v_mps", "w_radps", "theta_rad",
+                     "theta_rate_radps"):
+            if "est_" + name in want:
+                got["est_" + name] = rec["state"][name]
+        for name in ("x_m", "y_m", "delta_rad", "v_mps", "w_radps"):
+            if "ref_" + name in want:
+                got["ref_" + name] = rec["ref"][name]
+        for col, src in (("tau_l_nm", "tau_left_nm"), ("tau_r_nm", "tau_right_nm"),
+                         ("mode", "mode"), ("flags", "flags")):
+            if col in want:
+                got[col] = out[src]
+        for col, src in (("s1", "s1_radps"), ("s2", "s2_radps"), ("v_d_mps", "v_d_mps"),
+                         ("w_d_radps", "w_d_radps")):
+            if col in want:
+                got[col] = rec["ctrl"][src]
+        if "tau_l_applied_nm" in want:
+            got["tau_l_applied_nm"], got["tau_r_applied_nm"] = st[:, 10].copy(), st[:, 11].copy()
+        if "uwb_new_mask" in want:
+            got["uwb_new_mask"] = st[:, 12].copy()
+        if "uwb_corrupt_mask" in want:
+            got["uwb_corrupt_mask"] = st[:, 13].copy()
+        if "fw_uwb_accepted" in want:
+            got["fw_uwb_accepted"] = rec["uwb_accepted"].sum(axis=-1, dtype=np.float64)
+        if "fw_uwb_rejected" in want:
+            got["fw_uwb_rejected"] = rec["uwb_rejected"].sum(axis=-1, dtype=np.float64)
+        if "fw_range_accepted" in want:
+            got["fw_range_accepted"] = rec["est_range_accepted"]
+        if "fw_range_gated" in want:
+            got["fw_range_gated"] = rec["est_range_gated"]
+        if "_gated" in want:
+            got["_gated"] = rec["est_anchor_gated"]
+        for k, v in got.items():
+            self._parts.setdefault(k, []).append(np.array(v))
+        self._new_chunk()
+
+    def record(self, k: int) -> None:
+        """Tick k, after the world's act: the state at the tick's start, the
+        torques applied over it, the firmware's values of this tick."""
+        if k % self.every:
+            return
+        j = self._j
+        n = self.n
+        lib.twip_sim_get_logs(self.fws, n, self._rec_p + j * n)
+        ffi.memmove(self._out_p + j * self._out_bytes, self.outputs, self._out_bytes)
+        lib.twip_sim_world_record(self.world.veh, n, self._st_p + j * n * self._rec_len)
+        self._ticks.append(k)
+        self._j = j + 1
+        if self._j == self.chunk:
+            self._flush()
+
+    def columns(self, k_zero: int, dt: float, released: bool) -> Dict[str, np.ndarray]:
+        """The kept log columns, float64 (N, samples): t_s = (tick - k_zero) dt;
+        the reference only in TRACK after release; the position estimate from
+        the first UWB fix (TWIP_FLAG_POS_INIT)."""
+        self._flush()
+        n = self.n
+        ticks = np.asarray(self._ticks, dtype=np.int64)
+        t = (ticks - k_zero) * dt
+        raw = {k: np.concatenate(v, axis=1) for k, v in self._parts.items()}
+        f64 = lambda a: np.asarray(a, dtype=np.float64)  # noqa: E731
+        mode = raw.get("mode", np.zeros((n, 0), np.uint8))
+        run = np.broadcast_to(t >= 0, mode.shape)
+        on = run & (mode == lib.TWIP_MODE_TRACK) if released else np.zeros(mode.shape, bool)
+        pos_ok = (raw["flags"].astype(np.int64) & lib.TWIP_FLAG_POS_INIT) != 0
+        L: Dict[str, np.ndarray] = {}
+        for name, a in raw.items():
+            if name in ("flags", "_gated"):
+                continue
+            if name in ("est_x_m", "est_y_m"):
+                L[name] = np.where(pos_ok, f64(a), np.nan)
+            elif name.startswith("ref_"):
+                L[name] = np.where(on, f64(a), np.nan)
+            else:
+                L[name] = f64(a)
+        L["t_s"] = np.broadcast_to(t, (n, t.size)).copy()
+        if "e_x_m" in self.keep or "e_y_m" in self.keep or "e_delta_rad" in self.keep:
+            ex, ey, ed = kanayama_errors(L["x_m"], L["y_m"], L["delta_rad"], L["ref_x_m"],
+                                         L["ref_y_m"], L["ref_delta_rad"])
+            for name, e in (("e_x_m", ex), ("e_y_m", ey), ("e_delta_rad", ed)):
+                L[name] = np.where(run, e, np.nan)
+        if "tau_v_nm" in self.keep or "tau_w_nm" in self.keep:
+            L["tau_v_nm"] = L["tau_l_nm"] + L["tau_r_nm"]
+            L["tau_w_nm"] = L["tau_r_nm"] - L["tau_l_nm"]
+        if "fw_gated_mask" in self.keep:
+            g = raw["_gated"].astype(np.int64)            # (n, samples, anchors)
+            prev = np.concatenate([np.zeros_like(g[:, :1]), g[:, :-1]], axis=1)
+            bits = (g != prev).astype(np.int64) << np.arange(g.shape[-1])
+            L["fw_gated_mask"] = f64(bits.sum(axis=-1))
+        if "fault_mask" in self.keep:
+            fm = np.zeros((n, t.size))
+            for i in range(n):
+                for b, f in enumerate(self.world.faults[i].faults):
+                    act = (t >= f.t_s) & ((t < f.t_s + f.duration_s)
+                                          | ((f.duration_s == 0.0) & (t < f.t_s + dt)))
+                    fm[i] += np.where(act, float(1 << b), 0.0)
+            L["fault_mask"] = fm
+        return {name: L[name] for name in self.keep}
+
+
+# ----------------------------------------------------------------- the loop
+class Loop:
+    """The tick loop for N vehicles (``fws``: ``twip_fw_t *`` to N contiguous
+    instances, ``inputs`` / ``outputs`` their arrays). Per tick k:
+
+    1. ``link.rx(k, t_boot)`` (a command link: bytes into the firmware);
+    2. the world's sensors at t_k (:meth:`World.sense`);
+    3. the firmware's ``twip_step`` for every vehicle (``step`` overrides it
+       for a Firmware subclass that wraps its step);
+    4. ``link.tx(k, t_boot, outputs)`` -> True on the tick the vehicle is
+       released (a link run); without a link, the rig arms every vehicle and
+       sets TRACK at tick ``n_hold`` (before its sensors);
+    5. the actuators and the plant (:meth:`World.act`); 6. the log record
+       (the state at the tick's start, the torques applied over the tick).
+
+    ``timing``: a dict that gets the CPU seconds per part (TIMING_PARTS): the
+    parts are wrapped with timers before the loop starts; the loop itself has
+    no timing code.
+    """
+
+    def __init__(self, world: World, fws, inputs, outputs, n: int, log: RunLog,
+                 step: Optional[Callable] = None, link=None, timing: Optional[dict] = None,
+                 realtime: bool = False) -> None:
+        self.world, self.fws, self.inputs, self.outputs, self.n = world, fws, inputs, outputs, n
+        self.log, self.link, self.realtime = log, link, realtime
+        self.step = step or (lambda: lib.twip_step_batch(fws, inputs, outputs, n))
+        self.sense, self.act, self.record = world.sense, world.act, log.record
+        self.link_rx = link.rx if link is not None else None
+        self.link_tx = link.tx if link is not None else None
+        if timing is not None:
+            self._time(timing)
+        self.k_rel: Optional[int] = None
+        self.k_end = 0
+        self.ended_by = "duration"
+        self.arm_failed = np.zeros(n, dtype=bool)
+        self.fell_at = np.full(n, -1, dtype=np.int64)
+
+    def _time(self, timing: dict) -> None:
+        clock = time.perf_counter
+
+        def timed(part, fn):
+            def w(*a):
+                t0 = clock()
+                r = fn(*a)
+                timing[part] += clock() - t0
+                return r
+            return w
+        for part in TIMING_PARTS:
+            timing.setdefault(part, 0.0)
+        self.sense, self.act = timed("sensors", self.sense), timed("plant", self.act)
+        self.step, self.record = timed("firmware", self.step), timed("logging", self.record)
+        if self.link_rx is not None:
+            self.link_rx, self.link_tx = timed("link", self.link_rx), timed("link", self.link_tx)
+
+    def release_all(self) -> None:
+        """The rig's release without a link: arm and TRACK through the C API."""
+        track = lib.TWIP_MODE_TRACK
+        for i in range(self.n):
+            fw = self.fws + i
+            if lib.twip_arm(fw, True) != lib.TWIP_OK or lib.twip_set_mode(fw, track) != lib.TWIP_OK:
+                self.arm_failed[i] = True
+
+    def run(self, n_hold: Optional[int], n_run: int, stop_after_fall: bool,
+            check: Optional[Callable] = None) -> None:
+        """Until n_run ticks after the release (``n_hold``: the release tick
+        without a link); ``stop_after_fall``: end AFTER_FALL_S after the first
+        vehicle falls (single runs). ``check(k, released)`` -> an end reason
+        or None, at the end of every tick (a link run's timeouts)."""
+        world, dt = self.world, self.world.dt_s
+        sense, step, act, record = self.sense, self.step, self.act, self.record
+        rx, tx = self.link_rx, self.link_tx
+        nan = math.nan
+        after_fall = AFTER_FALL_S * world.rate_hz
+        theta = world.view["state"][:, 5]
+        k_rel = None
+        wall0 = time.perf_counter()
+        k = 0
+        while True:
+            t_boot = k * dt
+            if self.realtime:
+                ahead = t_boot - (time.perf_counter() - wall0)
+                if ahead > 0.0005:
+                    time.sleep(ahead)
+            if rx is None and k == n_hold:
+                self.release_all()
+                k_rel = k
+            t_run = (k - k_rel) * dt if k_rel is not None else nan
+            if rx is not None:
+                rx(k, t_boot, t_run)
+            sense(k, t_run, self.inputs)
+            step()
+            if tx is not None and tx(k, t_boot, t_run) and k_rel is None:
+                k_rel = k
+            act(self.outputs, k_rel is not None, t_run)
+            record(k)
+            if k_rel is not None:
+                fell = (np.abs(theta) > FELL_RAD) & (self.fell_at < 0)
+                if fell.any():
+                    self.fell_at[fell] = k
+                if stop_after_fall and (self.fell_at >= 0).any() \
+                        and k - self.fell_at[self.fell_at >= 0].min() > after_fall:
+                    self.k_end, self.ended_by = k + 1, "fell"
+                    break
+                if k - k_rel + 1 >= n_run:
+                    self.k_end = k + 1
+                    break
+            if check is not None:
+                why = check(k, k_rel is not None)
+                if why:
+                    self.k_end, self.ended_by = k + 1, why
+                    break
+            k += 1
+        self.k_rel = k_rel
+        self.wall_s = time.perf_counter() - wall0
