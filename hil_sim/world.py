@@ -403,6 +403,8 @@ class World:
         v.cross_sigma = V["imu.cross_axis_sigma"]
         if V["imu.dlpf_filter"]:
             aa, ad, ga, gd = dlpf_filter(b.dlpf_cfg)
+            if max(ad, gd) > int(lib.TWIP_SIM_IMU_HIST) - 2:
+                raise WorldError(f"DLPF_CFG {b.dlpf_cfg}: delay longer than the model's history")
         else:
             aa, ad, ga, gd = 1.0, 0.0, 1.0, 0.0
         v.filt_alpha[0:6] = [aa, aa, aa, ga, ga, ga]

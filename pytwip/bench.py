@@ -10,10 +10,9 @@ sensitive to other load on the machine). For the first trajectory also:
 * the end-to-end wall time of ``pytwip sil --traj T --no-plot`` in a fresh
   interpreter (start-up, imports, the run, writing summary.json and log.csv),
   and its CPU time (user + system of the child);
-* the cost per control tick split into firmware / plant / sensors / link /
-  logging, from ``time.perf_counter_ns`` accumulators inside the tick loop that
-  exist only in this mode (``hil_sim.runner.tick_timing``; "other" is the rest
-  of the loop body);
+* the cost per control tick split into sensors / firmware / link / logging /
+  plant (``run_sil(timing=...)``: the rig wraps each part of the tick with a
+  timer before the loop starts; "other" is the rest of the loop);
 * ``batch_rtf``: the batch runner's aggregate real-time factor, from
   ``hil_sim.batch`` when that module provides ``batch_rtf()`` (a number or a
   dict with ``batch_rtf``/``rtf``); null with a note otherwise.
@@ -32,7 +31,7 @@ from pathlib import Path
 from typing import Dict, List, Optional, Sequence
 
 from hil_sim import batch as batch_runner
-from hil_sim.runner import TIMING_PARTS, run_sil, tick_timing
+from hil_sim.runner import TIMING_PARTS, run_sil
 from pytwip.cliutil import progress as _progress
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -66,13 +65,13 @@ def sil_rtf(traj: str, repeat: int, bar=None) -> dict:
 
 def tick_split(traj: str) -> dict:
     """Microseconds per control tick per component (one instrumented run)."""
-    with tick_timing() as t:
-        r = run_sil(traj, profile="realistic", link="spp")
+    t: Dict[str, float] = {}
+    r = run_sil(traj, profile="realistic", link="spp", timing=t)
     n = int(round(r.summary["simulated_s"] * r.summary["rate_hz"]))
-    loop_ns = r.summary["wall_s"] * 1e9
-    out = {k: t[k] / n / 1e3 for k in TIMING_PARTS}
-    out["other"] = max(0.0, loop_ns / n / 1e3 - sum(out.values()))
-    out["total"] = loop_ns / n / 1e3
+    loop_us = r.summary["wall_s"] * 1e6
+    out = {k: t.get(k, 0.0) * 1e6 / n for k in TIMING_PARTS}
+    out["other"] = max(0.0, loop_us / n - sum(out.values()))
+    out["total"] = loop_us / n
     out["ticks"] = n
     return out
 

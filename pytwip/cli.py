@@ -390,11 +390,13 @@ def _validate_world(profile, faults, plant_over, sensor_over) -> None:
     """Refuse bad --fault/--plant/--sensor before anything runs (clear messages)."""
     # LAZY: loaded when this sub-command runs (module docstring, "Start-up")
     from hil_sim.faults import FaultSchedule
-    from hil_sim.world import make_world
+    from hil_sim.world import WorldError, resolve
 
-    make_world(profile, seed=0, plant_overrides=plant_over or None,
-               sensor_overrides=sensor_over or None,
-               faults=FaultSchedule.from_specs(faults or ()))
+    try:
+        resolve(profile, 1, sensor=sensor_over or None, plant=plant_over or None)
+    except WorldError as e:
+        raise ValueError(str(e)) from None
+    FaultSchedule.from_specs(faults or ())
 
 
 def _validate_rig(kwargs) -> None:

@@ -12,9 +12,11 @@ controllers and trajectories to run, how many runs, which parameters vary and ho
     seed = 1                      # master seed: run seeds and parameter draws
     duration_s = 30.0             # optional, default: the trajectory's (run_sil's)
     batch_size = 250              # optional: vehicles per batch (one task of the engine)
-    log_every = 4                 # optional: log decimation of the metrics (ticks)
-    plant_rate_hz = 200.0         # optional: the plant's RK4 rate (default run_batch's; docs/performance.md)
-    plant_lag = "exact"           # optional: motor lag exact at the RK4 stages, or "step" (run_sil's)
+    log_every = 1                 # optional: log decimation of the metrics (ticks; 1: every
+                                  # tick, so that `pytwip sil` reproduces a row's figures)
+    plant_rate_hz = 200.0         # optional: the plant's RK4 rate (default: the profile's,
+                                  # hil_sim.world.PLANT_INTEGRATOR; docs/performance.md)
+    plant_lag = "exact"           # optional: motor lag exact at the RK4 stages, or "step"
 
     [fixed]                       # optional constant overrides
     "act.lag_s" = 0.015
@@ -25,7 +27,7 @@ controllers and trajectories to run, how many runs, which parameters vary and ho
     high = 1.3
     relative = true               # x the nominal value (m = 2.0 kg)
 
-    [vary."uwb.sigma_m"]          # sensor parameter (hil_sim.batch.SENSOR_DEFAULTS)
+    [vary."uwb.sigma_m"]          # world parameter (hil_sim.world.PARAMS, docs/model.md §5)
     dist = "normal"
     mean = 0.1
     sd = 0.02
@@ -75,7 +77,8 @@ from typing import Callable, Dict, List, Optional
 
 import numpy as np
 
-from hil_sim.batch import ALIASES, PAPER_OK, SENSOR_DEFAULTS, BatchError, check_sensor, run_batch
+from hil_sim.batch import BatchError, run_batch
+from hil_sim.world import PAPER_OK, PARAMS, PLANT_LAGS, WorldError, canonical, sensor_names
 from hil_sim.plant import PlantParams
 from pytwip.cliutil import progress as _progress
 from pytwip.firmware import TRAJECTORIES, Firmware, parse_ctrl
@@ -123,8 +126,8 @@ class Study:
     duration_s: Optional[float]
     batch_size: int
     log_every: int
-    plant_rate_hz: float = 200.0
-    plant_lag: str = "exact"
+    plant_rate_hz: Optional[float] = None
+    plant_lag: Optional[str] = None
     fixed: Dict[str, float] = field(default_factory=dict)
     vary: List[Vary] = field(default_factory=list)
     source: Optional[str] = None
@@ -135,11 +138,12 @@ def _kind(name: str) -> str:
     if name in PlantParams.field_names():
         return "plant"
     if "." in name:
-        n = ALIASES.get(name.lower(), name.lower())
-        if n in SENSOR_DEFAULTS:
-            return "sensor"
-        raise StudyError(f"unknown world parameter {name!r}; valid: "
-                         f"{', '.join(sorted(SENSOR_DEFAULTS))}")
+        try:
+            canonical(name)
+        except WorldError:
+            raise StudyError(f"unknown world parameter {name!r}; valid: "
+                             f"{', '.join(sensor_names())}") from None
+        return "sensor"
     if name.upper() == name:
         if name not in _param_table():
             raise StudyError(f"unknown firmware parameter {name!r} (see `pytwip params`)")
@@ -261,11 +265,13 @@ def parse_study(text: str, source: Optional[str] = None) -> Study:
         if dur > MAX_DURATION_S:
             raise StudyError(f"[study] duration_s {dur:g} s is longer than the "
                              f"{MAX_DURATION_S:g} s a run may last")
-    prate = _num("[study] plant_rate_hz", st.get("plant_rate_hz", 200.0))
-    if not 100.0 <= prate <= 10000.0:
-        raise StudyError("[study] plant_rate_hz must be within 100..10000 Hz")
-    plag = st.get("plant_lag", "exact")
-    if plag not in ("exact", "step"):
+    prate = st.get("plant_rate_hz")
+    if prate is not None:
+        prate = _num("[study] plant_rate_hz", prate)
+        if not 100.0 <= prate <= 10000.0:
+            raise StudyError("[study] plant_rate_hz must be within 100..10000 Hz")
+    plag = st.get("plant_lag")
+    if plag is not None and plag not in PLANT_LAGS:
         raise StudyError(f"[study] plant_lag must be \"exact\" or \"step\", got {plag!r}")
     fixed = doc.get("fixed", {})
     if not isinstance(fixed, dict):
@@ -283,13 +289,13 @@ def parse_study(text: str, source: Optional[str] = None) -> Study:
         raise StudyError(f"parameter(s) {sorted(dup)} both fixed and varied")
     if profile == "paper":
         for name in list(fixed_clean) + [v.name for v in vary]:
-            if "." in name and ALIASES.get(name.lower(), name.lower()) not in PAPER_OK:
+            if "." in name and canonical(name) not in PAPER_OK:
                 raise StudyError(f"{name}: the paper profile's sensors are exact; use "
                                  f"profile = \"realistic\" (paper accepts {', '.join(PAPER_OK)})")
     study = Study(name=str(st.get("name", Path(source).stem if source else "study")),
                   profile=profile, controllers=list(ctrls), trajectories=list(trajs), runs=runs,
                   seed=seed, duration_s=dur, batch_size=posint("batch_size", 250),
-                  log_every=posint("log_every", 4), plant_rate_hz=prate, plant_lag=plag,
+                  log_every=posint("log_every", 1), plant_rate_hz=prate, plant_lag=plag,
                   fixed=fixed_clean,
                   vary=vary, source=source)
     expand(study)          # draws every value and checks it before anything runs
@@ -324,7 +330,7 @@ def _nominal(v: Vary) -> float:
     if v.kind == "plant":
         return getattr(PlantParams(), v.name)
     if v.kind == "sensor":
-        return float(SENSOR_DEFAULTS[ALIASES.get(v.name.lower(), v.name.lower())])
+        return float(PARAMS[canonical(v.name)].default)
     return float(_param_table()[v.name]["default"])
 
 
@@ -383,8 +389,8 @@ def expand(study: Study) -> Dict[str, np.ndarray]:
             raise StudyError(f"plant parameter {name} must be positive (a draw gave {vals.min():g})")
         elif kind == "sensor":
             try:
-                check_sensor(ALIASES.get(name.lower(), name.lower()), vals)
-            except BatchError as e:
+                PARAMS[canonical(name)].check(np.asarray(vals, dtype=float), name)
+            except WorldError as e:
                 raise StudyError(f"{name}: {e}") from None
     return cols
 
@@ -407,7 +413,6 @@ def make_tasks(study: Study, cols: Dict[str, np.ndarray]) -> List[dict]:
                 tasks.append({"ctrl": c, "traj": t, "profile": study.profile,
                               "duration_s": study.duration_s, "log_every": study.log_every,
                               "plant_rate_hz": study.plant_rate_hz,
-        "plant_lag": study.plant_lag,
                               "plant_lag": study.plant_lag,
                               "runs": sel, "seeds": cols["seed"][sel], "plant": plant,
                               "sensor": sensor, "params": params})
@@ -420,8 +425,8 @@ def run_task(task: dict) -> dict:
     res = run_batch(task["traj"], task["ctrl"], seeds=task["seeds"], duration_s=task["duration_s"],
                     profile=task["profile"], plant=task["plant"], sensor=task["sensor"],
                     params=task["params"], log_every=task["log_every"],
-                    plant_rate_hz=task.get("plant_rate_hz", 200.0),
-                    plant_lag=task.get("plant_lag", "exact"))
+                    plant_rate_hz=task.get("plant_rate_hz"),
+                    plant_lag=task.get("plant_lag"))
     m = res.metrics
     out = {k: np.asarray(m[k]) for k in METRIC_COLUMNS if k in m}
     out["success"] = ~(np.asarray(m["diverged"]) | np.asarray(m["arm_failed"]))

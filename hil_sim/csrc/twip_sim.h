@@ -75,7 +75,7 @@ void twip_sim_pack_inputs(twip_inputs_t *in, unsigned int n, uint32_t tick, cons
  * ====================================================================== */
 #define TWIP_SIM_MAX_FAULTS 16
 #define TWIP_SIM_MAX_DELAY 100
-#define TWIP_SIM_IMU_HIST 32
+#define TWIP_SIM_IMU_HIST 8    /* a power of two, > the longest DLPF delay + 1 */
 #define TWIP_SIM_N_ANCHORS 4
 
 /* fault kinds (hil_sim.faults.FAULT_KINDS; link-loss stays with the rig) */
@@ -86,6 +86,8 @@ enum {
 
 typedef struct {
   uint64_t s[4];                 /* xoshiro256** state */
+  double spare;                  /* the second normal of the last polar pair */
+  int has_spare;
 } twip_sim_rng_t;
 
 typedef struct {
@@ -109,7 +111,6 @@ typedef struct {
   double lag_s;
   int delay_ticks;
   int fifo_head;
-  double fifo[TWIP_SIM_MAX_DELAY][2];
   double cmd_nm[2];              /* the command acting over this tick */
   double y_nm[2];                /* motor torques (state of the lag) */
   double applied_nm[2];          /* the torques at the end of the last tick */
@@ -127,11 +128,11 @@ typedef struct {
   double filt_delay_smp[6];      /* DLPF: pure delay in 1 kHz samples */
   double noise_sigma[6];         /* stationary sigma of the band-limited noise */
   double noise_a[6];             /* its AR(1) coefficient over one tick */
+  double noise_b[6];             /* the innovation's sigma, sigma sqrt(1 - a^2) */
   int smplrt_div;                /* data registers update every 1 + div samples */
   int imu_init;
   long imu_sample;               /* 1 kHz sample counter */
   int hist_head;
-  double hist[TWIP_SIM_IMU_HIST][6];
   double filt[6];
   double x_prev[6];
   double noise[6];
@@ -162,6 +163,9 @@ typedef struct {
   twip_sim_fault_t fault[TWIP_SIM_MAX_FAULTS];
   /* ---- random streams: unit draws, IMU noise, UWB, bumps */
   twip_sim_rng_t rng_unit, rng_imu, rng_uwb, rng_bump;
+  /* ---- the long buffers last: the IMU's 1 kHz input history, the actuators' delay line */
+  double hist[TWIP_SIM_IMU_HIST][6];
+  double fifo[TWIP_SIM_MAX_DELAY][2];
 } twip_sim_vehicle_t;
 
 /* uniform [0, 1) and standard normal draws (for tests) */

@@ -26,6 +26,8 @@ void twip_sim_rng_seed(twip_sim_rng_t *r, uint64_t seed, uint64_t stream)
   for (int i = 0; i < 4; i++) {
     r->s[i] = splitmix64(&x);
   }
+  r->spare = 0.0;
+  r->has_spare = 0;
 }
 
 static inline uint64_t rotl(uint64_t x, int k) { return (x << k) | (x >> (64 - k)); }
@@ -51,11 +53,22 @@ double twip_sim_rng_uniform(twip_sim_rng_t *r)
 
 double twip_sim_rng_normal(twip_sim_rng_t *r)
 {
-  /* Box-Muller, one value per call (no cached spare: the stream's position
-   * depends only on the number of draws) */
-  const double u1 = 1.0 - twip_sim_rng_uniform(r);    /* (0, 1] */
-  const double u2 = twip_sim_rng_uniform(r);
-  return sqrt(-2.0 * log(u1)) * cos(TWO_PI * u2);
+  /* Marsaglia's polar method: two normals per accepted pair, the second kept
+   * for the next call (part of the stream's state) */
+  if (r->has_spare) {
+    r->has_spare = 0;
+    return r->spare;
+  }
+  double u, v, s;
+  do {
+    u = 2.0 * twip_sim_rng_uniform(r) - 1.0;
+    v = 2.0 * twip_sim_rng_uniform(r) - 1.0;
+    s = u * u + v * v;
+  } while (s >= 1.0 || s == 0.0);
+  const double f = sqrt(-2.0 * log(s) / s);
+  r->spare = v * f;
+  r->has_spare = 1;
+  return u * f;
 }
 
 static double clipped_normal(twip_sim_rng_t *r, double sigma, double limit)
@@ -194,6 +207,7 @@ static void imu_sense(twip_sim_vehicle_t *v, double dt_s, int stuck)
     memcpy(v->emitted, x, sizeof x);
     for (int j = 0; j < 6; j++) {
       v->noise[j] = v->noise_sigma[j] * twip_sim_rng_normal(&v->rng_imu);
+      v->noise_b[j] = v->noise_sigma[j] * sqrt(1.0 - v->noise_a[j] * v->noise_a[j]);
     }
     v->imu_init = 1;
   }
@@ -204,20 +218,27 @@ static void imu_sense(twip_sim_vehicle_t *v, double dt_s, int stuck)
     n_smp = 1;
   }
   const long div1 = 1 + (long)v->smplrt_div;
+  const int mask = TWIP_SIM_IMU_HIST - 1;
+  /* the delay of each axis: whole samples i0 and the fraction fr */
+  int i0[6];
+  double fr[6];
+  for (int j = 0; j < 6; j++) {
+    const double d = v->filt_delay_smp[j];
+    i0[j] = (int)floor(d);
+    fr[j] = d - (double)i0[j];
+  }
   for (int k = 1; k <= n_smp; k++) {
     const double f = (double)k / (double)n_smp;
-    v->hist_head = (v->hist_head + 1) % TWIP_SIM_IMU_HIST;
-    double *hx = v->hist[v->hist_head];
+    v->hist_head = (v->hist_head + 1) & mask;
+    const int head = v->hist_head;
+    double *hx = v->hist[head];
     for (int j = 0; j < 6; j++) {
       hx[j] = v->x_prev[j] + (x[j] - v->x_prev[j]) * f;
     }
     for (int j = 0; j < 6; j++) {
-      const double d = v->filt_delay_smp[j];
-      const int i0 = (int)floor(d);
-      const double fr = d - (double)i0;
-      const int a = (v->hist_head - i0 + 2 * TWIP_SIM_IMU_HIST) % TWIP_SIM_IMU_HIST;
-      const int b = (a - 1 + TWIP_SIM_IMU_HIST) % TWIP_SIM_IMU_HIST;
-      const double xd = v->hist[a][j] * (1.0 - fr) + v->hist[b][j] * fr;
+      const int a = (head - i0[j]) & mask;
+      const int b = (a - 1) & mask;
+      const double xd = v->hist[a][j] * (1.0 - fr[j]) + v->hist[b][j] * fr[j];
       v->filt[j] += v->filt_alpha[j] * (xd - v->filt[j]);
     }
     v->imu_sample++;
@@ -229,9 +250,7 @@ static void imu_sense(twip_sim_vehicle_t *v, double dt_s, int stuck)
   /* band-limited noise: AR(1) over the tick, drawn every tick */
   double nz[6];
   for (int j = 0; j < 6; j++) {
-    const double a = v->noise_a[j];
-    v->noise[j] = a * v->noise[j]
-        + v->noise_sigma[j] * sqrt(1.0 - a * a) * twip_sim_rng_normal(&v->rng_imu);
+    v->noise[j] = v->noise_a[j] * v->noise[j] + v->noise_b[j] * twip_sim_rng_normal(&v->rng_imu);
     nz[j] = v->noise[j];
   }
   if (stuck) {                      /* the data registers keep their contents */
