@@ -95,7 +95,7 @@ def run_batch(traj: str = "circle", ctrl: str = "2S-B", n: Optional[int] = None,
               params: Optional[Mapping[str, object]] = None,
               hold_s: float = HOLD_S, theta0_rad: float = THETA0_RAD,
               plant_rate_hz: Optional[float] = None, plant_lag: Optional[str] = None,
-              log_every: int = 4, progress=None, faults=None,
+              log_every: int = 1, progress=None, faults=None,
               columns: Optional[Sequence[str]] = BATCH_COLUMNS,
               timing: Optional[dict] = None) -> BatchResult:
     """Run N closed-loop vehicles together; returns per-vehicle metrics.
