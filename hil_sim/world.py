@@ -80,8 +80,15 @@ class Param:
         low = np.any(a <= self.lo) if self.lo_open else np.any(a < self.lo)
         if low or np.any(a > self.hi):
             lo = f"> {self.lo:g}" if self.lo_open else f">= {self.lo:g}"
-            raise WorldError(f"world parameter {key} must be {lo} and <= {self.hi:g} "
-                             f"[{self.unit}]")
+            if self.lo == 0.0 and self.lo_open and self.hi == _INF:
+                what = "positive"
+            elif self.hi == _INF:
+                what = lo
+            elif self.unit == "1" and (self.lo, self.hi) == (0.0, 1.0):
+                what = "a probability, >= 0 and <= 1"
+            else:
+                what = f"{lo} and <= {self.hi:g}"
+            raise WorldError(f"world parameter {key} must be {what} [{self.unit}]")
         if self.integer and np.any(a != np.round(a)):
             raise WorldError(f"world parameter {key} must be an integer")
 
@@ -225,6 +232,17 @@ def resolve(profile: str, n: int, sensor: Optional[Mapping[str, object]] = None,
             p.check(a, key)
             vals[name] = a.copy()
     return vals
+
+
+def uwb_period_ticks(uwb_rate_hz: float, tick_hz: float) -> int:
+    """Control ticks per UWB ranging period; WorldError when ``uwb.rate_hz``
+    does not divide the tick rate (``SYS_RATE_HZ``)."""
+    period = tick_hz / uwb_rate_hz
+    pt = max(1, int(round(period)))
+    if abs(period - pt) > 1e-6 * period:
+        raise WorldError(f"uwb.rate_hz {uwb_rate_hz:g} does not divide the tick rate "
+                         f"{tick_hz:g}")
+    return pt
 
 
 def plant_params(vals: Mapping[str, np.ndarray], i: int) -> PlantParams:
@@ -428,11 +446,7 @@ class World:
         for f in ("sigma_m", "bias_max_m", "sig_bias_m", "sig_ref_m", "nlos_p", "nlos_len",
                   "nlos_mean_m", "outlier_p", "outlier_m", "dropout_p"):
             setattr(v, f, V["uwb." + f])
-        period = self.rate_hz / V["uwb.rate_hz"]
-        pt = max(1, int(round(period)))
-        if abs(period - pt) > 1e-6 * period:
-            raise WorldError(f"uwb.rate_hz {V['uwb.rate_hz']:g} does not divide the tick rate "
-                             f"{self.rate_hz:g}")
+        pt = uwb_period_ticks(V["uwb.rate_hz"], self.rate_hz)
         v.period_ticks = pt
         v.phase_ticks[0:N_ANCHORS] = [(j * pt) // N_ANCHORS if V["uwb.stagger"] else 0
                                       for j in range(N_ANCHORS)]

@@ -403,6 +403,7 @@ def _validate_rig(kwargs) -> None:
     """Refuse bad --traj/--set before waiting for a client (same checks as run_sil)."""
     # LAZY: loaded when this sub-command runs (module docstring, "Start-up")
     from hil_sim.runner import check_run_length, default_duration_s
+    from hil_sim.world import resolve, uwb_period_ticks
     from pytwip.firmware import TRAJ_PATH, TRAJECTORIES, Firmware, TwipError, parse_ctrl
 
     inner, outer = parse_ctrl(kwargs["ctrl"])
@@ -417,8 +418,11 @@ def _validate_rig(kwargs) -> None:
         except TwipError as e:
             raise ValueError(f"--set {name}={value:g}: {e}") from None
     duration = kwargs.get("duration_s")
-    check_run_length(default_duration_s(traj) if duration is None else duration,
-                     fw.get_param("SYS_RATE_HZ"))
+    rate = fw.get_param("SYS_RATE_HZ")
+    check_run_length(default_duration_s(traj) if duration is None else duration, rate)
+    # the world's UWB ranging period is a whole number of these control ticks
+    world = resolve(kwargs["profile"], 1, sensor=kwargs.get("sensor_overrides"))
+    uwb_period_ticks(float(world["uwb.rate_hz"][0]), rate)
 
 
 def _split_list(values):
