@@ -13,7 +13,6 @@ vehicle fell about 0.2 s later whatever T was.
 import numpy as np
 import pytest
 
-import hil_sim.runner as runner
 from hil_sim.faults import FAULT_KINDS
 from hil_sim.runner import run_sil
 
@@ -79,22 +78,33 @@ def test_fault_mask_is_zero_without_faults():
 
 
 @pytest.mark.parametrize("profile", ["paper", "realistic"])
-@pytest.mark.parametrize("spec", ["imu-stuck@1+0.2", "imu-stuck@1.0012+0.2"])
-def test_imu_stuck_on_the_compiled_path_equals_the_per_substep_path(profile, spec, monkeypatch):
-    """The compiled core feeds the IMU a block per tick; the stuck flag is
-    applied per substep (a start inside a tick included) exactly as the
-    per-substep Python path (world.advance_imu) does."""
-    kw = dict(traj="circle", duration_s=2.0, profile=profile, link="none", faults=(spec,))
-    fast = run_sil(**kw)
-    monkeypatch.setattr(runner, "core_available", lambda: False)
-    slow = run_sil(**kw)
-    assert len(fast.log["t_s"]) == len(slow.log["t_s"])
-    assert _first_difference(fast.log, slow.log, np.inf) is None
+def test_imu_stuck_single_run_equals_batch_vehicle_and_starts_inside_a_tick(profile):
+    """One compiled world for both runners: an imu-stuck fault (at a tick, and
+    starting inside a tick) gives the single run and the batch vehicle the same
+    log in every column; the start inside the tick (1.0012 s, the IMU's 1 kHz
+    clock freezes the burst from its next sample) changes nothing before the
+    tick it falls in and does change the run against a start at 1.0 s."""
+    from hil_sim.batch import run_batch
+
+    logs = {}
+    for spec in ("imu-stuck@1+0.2", "imu-stuck@1.0012+0.2"):
+        kw = dict(traj="circle", duration_s=2.0, profile=profile, faults=(spec,))
+        single = run_sil(link="none", **kw)
+        b = run_batch(seeds=[0], columns=None, log_every=1, **kw)
+        n = len(single.log["t_s"])       # a fall ends the single run 0.5 s later
+        assert b.log["t_s"][0].size >= n
+        vehicle = {k: v[0][:n] for k, v in b.log.items()}
+        assert _first_difference(single.log, vehicle, np.inf) is None
+        logs[spec] = single.log
+    a, c = logs["imu-stuck@1+0.2"], logs["imu-stuck@1.0012+0.2"]
+    assert _first_difference(a, c, 1.0) is None
+    assert _first_difference(a, c, np.inf) is not None
 
 
 @pytest.mark.parametrize("profile", ["paper", "realistic"])
 def test_batch_faults_before_their_start_change_nothing(profile):
-    from hil_sim.batch import SENSOR_DEFAULTS, run_batch
+    from hil_sim.batch import run_batch
+    from hil_sim.world import PARAMS
 
     faults = {
         "uwb-dropout": {"fault.uwb_dropout_t_s": T_S, "fault.uwb_dropout_s": 0.5},
@@ -102,10 +112,10 @@ def test_batch_faults_before_their_start_change_nothing(profile):
                      "fault.nlos_anchor": 1},
     }
     # every fault the batch runner has is exercised here
-    starts = {k for k in SENSOR_DEFAULTS if k.startswith("fault.") and k.endswith("_t_s")}
+    starts = {k for k in PARAMS if k.startswith("fault.") and k.endswith("_t_s")}
     assert starts == {k for f in faults.values() for k in f if k.endswith("_t_s")}
     kw = dict(traj="circle", n=2, duration_s=DURATION_S, profile=profile, log_every=1,
-              log_state=True)
+              columns=None)
     base = run_batch(**kw)
     t = base.log["t_s"]
     for sensor in faults.values():
