@@ -30,7 +30,11 @@ TRUTH = (1.3, -0.3)
 MIRROR = (-0.3, 1.3)             # TRUTH reflected across y = x
 YAW0 = 2.094395160675049
 THETA0 = 0.2
-MIRROR_SEEDS = [3, 303, 405, 472, 546, 673]   # the realistic batch's 6 divergences
+MIRROR_SEEDS = [3, 303, 405, 472, 546, 673]   # the old realistic batch's 6 divergences
+#: the one world's (issue 14) mirror start: of seeds 0..999 (realistic, circle, 8 s,
+#: 2S-B) only seed 8 diverges with OLD_STARTUP and not with the default start-up
+#: (A1 and A3 gated from the start, position error 2.1 m at 6.56 s)
+WORLD_MIRROR_SEED = 8
 OLD_STARTUP = {"EST_INIT_FIXES": 1, "EST_FIX_LOST_N": 0}   # snap on the first fix, no fix check
 
 # seed 3, realistic batch: (tick, anchor, range_m) as the firmware received them
@@ -264,10 +268,11 @@ def _batch(seeds, params=None, duration_s=8.0):
 
 @pytest.mark.slow
 def test_realistic_mirror_seeds_track_in_closed_loop():
-    """The 6 vehicles of the realistic N = 1000 batch that diverged (position error
-    > 2 m at 2.8-3.8 s) now track; with the old start-up they still diverge."""
-    new = _batch(MIRROR_SEEDS).metrics
-    old = _batch(MIRROR_SEEDS, OLD_STARTUP).metrics
+    """The realistic world's mirror start (WORLD_MIRROR_SEED; in the world before
+    issue 14 these were the 6 vehicles of MIRROR_SEEDS, position error > 2 m at
+    2.8-3.8 s) tracks; with the old start-up it diverges."""
+    new = _batch([WORLD_MIRROR_SEED]).metrics
+    old = _batch([WORLD_MIRROR_SEED], OLD_STARTUP).metrics
     assert not new["diverged"].any(), new["max_pos_err_m"]
     assert np.all(new["max_pos_err_m"] < 0.6)
     assert old["diverged"].all()
@@ -277,18 +282,21 @@ def test_realistic_mirror_seeds_track_in_closed_loop():
 def test_realistic_fix_check_alone_recovers_a_mirror_start():
     """Second line of defence: with EST_INIT_FIXES = 1 (mirror accepted at start-up)
     the fix check declares the filter lost and re-acquires the true position."""
-    m = _batch([3], {"EST_INIT_FIXES": 1}).metrics
+    m = _batch([WORLD_MIRROR_SEED], {"EST_INIT_FIXES": 1}).metrics
     assert not m["diverged"][0] and m["max_pos_err_m"][0] < 0.6
 
 
 def test_run_sil_realistic_mirror_start_is_recovered():
-    """hil_sim.world's realistic world (run_sil, not the batch subset) has the same
-    mirror start: circle seed 61 diverged at 3.3 s with A1/A3 gated throughout."""
+    """run_sil has the same mirror start (the same world as the batch): with the
+    old start-up, circle seed WORLD_MIRROR_SEED diverges at 6.56 s with A1/A3
+    gated throughout (before issue 14: seed 61 of run_sil's world, at 3.3 s)."""
     from hil_sim.runner import run_sil
-    new = run_sil("circle", "2S-B", duration_s=8.0, seed=61, profile="realistic", link="none")
-    old = run_sil("circle", "2S-B", duration_s=8.0, seed=61, profile="realistic", link="none",
-                  params=OLD_STARTUP)
+    kw = dict(duration_s=8.0, seed=WORLD_MIRROR_SEED, profile="realistic", link="none")
+    new = run_sil("circle", "2S-B", **kw)
+    old = run_sil("circle", "2S-B", params=OLD_STARTUP, **kw)
     u = new.summary["uwb_rejections"]
+    lost = run_sil("circle", "2S-B", params={"EST_INIT_FIXES": 1}, **kw).summary
+    assert not lost["diverged"] and lost["uwb_rejections"]["est_lost_by_fix"] == 1
     assert not new.summary["diverged"] and new.summary["max_pos_err_m"] < 0.6
     assert u["est_init_restarts"] == 1 and u["est_lost_by_fix"] == 0 and u["est_fix_snaps"] == 2
     assert min(u["est_range_accepted"]) > 50                 # every anchor in use
