@@ -362,73 +362,33 @@ def test_long_dropout_hits_the_covariance_ceiling_not_inf():
 
 
 # --------------------------------------------------------------- firmware in the loop
-# The SIL (paper profile: ideal IMU and encoders) with the UWB model wrapped to
-# add range noise and faults, so the firmware's EKF is exercised in closed loop
-# before the realistic world exists. Times in the fault functions are sensor
-# ticks / 200 Hz from the start of the run (the rig hold is ~1.7 s of them).
-import contextlib  # noqa: E402
-
+# The SIL in the realistic world with every error switched off but the UWB
+# range noise (hil_sim.world.PAPER_VALUES are the paper profile's "off" values:
+# no IMU noise, offsets or DLPF lag, no motor lag or delay, no UWB bias, NLOS
+# bursts, outliers or dropouts, anchors on one tick), so the firmware's EKF is
+# exercised in closed loop on noisy ranges alone; the faults are the world's
+# (--fault specs, run clock: t = 0 at release) and its outlier model.
 import hil_sim.runner as runner  # noqa: E402
-from hil_sim.sensors import UwbSample  # noqa: E402
+from hil_sim.world import PAPER_VALUES  # noqa: E402
 from pytwip.firmware import Firmware  # noqa: E402
 
 
-class NoisyUwb:
-    """The paper UWB plus Gaussian noise on every new range; fault(tick, i, r, rng)
-    returns the range to deliver or None (dropped)."""
-
-    def __init__(self, base, sig, seed, fault=None):
-        self.base, self.sig, self.seed, self.fault = base, sig, seed, fault
-        self.reset()
-
-    def reset(self, seed=None):
-        self.base.reset(seed)
-        self.rng = np.random.default_rng(self.seed)
-        self.last = None
-
-    def sample(self, tick, state, acc=None):
-        u = self.base.sample(tick, state, acc)
-        if self.last is None:
-            self.last = list(u.ranges_m)
-        mask = 0
-        for i in range(len(u.ranges_m)):
-            if u.new_mask >> i & 1:
-                r = u.ranges_m[i] + self.sig * self.rng.standard_normal()
-                if self.fault is not None:
-                    r = self.fault(tick, i, r, self.rng)
-                if r is not None:
-                    self.last[i] = r
-                    mask |= 1 << i
-        return UwbSample(tuple(self.last), mask)
+def uwb_only(sig, **extra):
+    """Sensor overrides: the realistic world with only UWB range noise ``sig``."""
+    return {**PAPER_VALUES, "uwb.sigma_m": sig, **extra}
 
 
-@contextlib.contextmanager
-def noisy_uwb(sig, seed, fault=None):
-    """Paper world, but the exact UWB ranges get this test's noise/faults."""
-    orig = runner.make_world
-
-    def mk(*a, **k):
-        world = orig(*a, **k)
-        world.uwb.uwb = NoisyUwb(world.uwb.uwb, sig, seed, fault)
-        return world
-
-    runner.make_world = mk
-    try:
-        yield
-    finally:
-        runner.make_world = orig
-
-
-def sil(seed, fault=None, sig=0.1, kind="circle"):
+def sil(seed, faults=(), sig=0.1, kind="circle", **extra):
     fws = []
 
     def factory(*a, **k):
         fws.append(Firmware(*a, **k))
         return fws[-1]
 
-    with noisy_uwb(sig, seed, fault):
-        # the EKF alone: no stand calibration of range offsets (this world has none)
-        r = runner.run_sil(kind, seed=seed, firmware_factory=factory, params={"UWB_CAL_EN": 0})
+    # the EKF alone: no stand calibration of range offsets (this world has none)
+    r = runner.run_sil(kind, seed=seed, profile="realistic", firmware_factory=factory,
+                       params={"UWB_CAL_EN": 0}, faults=faults,
+                       sensor_overrides=uwb_only(sig, **extra))
     L = r.log
     t = L["t_s"]
     ok = np.isfinite(L["ref_x_m"])
@@ -445,23 +405,21 @@ def sil(seed, fault=None, sig=0.1, kind="circle"):
     return m
 
 
-def nlos_fault(tick, i, r, rng):
-    return r + 0.5 if (i == 2 and 8.0 <= tick / 200.0 < 28.0) else r
-
-
-def dropout_fault(tick, i, r, rng):
-    return None if 12.0 <= tick / 200.0 < 14.0 else r
-
-
-def outlier_fault(tick, i, r, rng):
-    return r + rng.uniform(1.0, 5.0) if rng.random() < 0.05 else r
+#: 20 s of +0.5 m on anchor 2 from 6.3 s (the old test's 8..28 s of sensor time,
+#: which counted the ~1.7 s hold)
+NLOS = ("uwb-nlos@6.3+20:0.5:2",)
+#: 2 s without any range from 10.3 s
+DROPOUT_T_S, DROPOUT_S = 10.3, 2.0
+DROPOUT = (f"uwb-dropout@{DROPOUT_T_S:g}+{DROPOUT_S:g}",)
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_closed_loop_circle_with_noisy_uwb_meets_the_targets(seed):
-    """sigma 0.1 m ranges. Measured (seeds 0/1/2): RMS x 0.014/0.016/0.014 m,
-    y 0.018/0.009/0.010 m, max |theta| after 3.5 s 1.12/1.04/1.34 deg."""
+    """sigma 0.1 m ranges. Measured (seeds 0/1/2; issue 14's world): RMS x
+    0.017/0.013/0.014 m, y 0.020/0.014/0.015 m, max |theta| after 3.5 s
+    1.22/1.37/1.04 deg (the old world's paper UWB + test noise: 0.014/0.016/0.014,
+    0.018/0.009/0.010 m, 1.12/1.04/1.34 deg)."""
     m = sil(seed)
     assert m["t_end"] >= 29.9 and not m["summary"]["diverged"]
     assert m["rms_x"] <= 0.05 and m["rms_y"] <= 0.05
@@ -477,8 +435,9 @@ def test_closed_loop_circle_with_noisy_uwb_meets_the_targets(seed):
 @pytest.mark.slow
 @pytest.mark.parametrize("seed", [0, 1])
 def test_closed_loop_nlos_anchor_is_gated_and_tracking_holds(seed):
-    """20 s of +0.5 m on anchor 2. Measured est error max 0.10/0.08 m."""
-    m = sil(seed, nlos_fault)
+    """20 s of +0.5 m on anchor 2. Measured est error max 0.075/0.080 m (before
+    issue 14: 0.10/0.08 m); anchor 2 gated 203/209 times, the others 0."""
+    m = sil(seed, NLOS)
     a2 = m["diag"]["anchors"][2]
     assert a2["n_gated"] >= 180                       # of ~200 biased ranges
     assert max(m["diag"]["anchors"][i]["n_gated"] for i in (0, 1, 3)) <= 10
@@ -489,10 +448,10 @@ def test_closed_loop_nlos_anchor_is_gated_and_tracking_holds(seed):
 @pytest.mark.slow
 @pytest.mark.parametrize("seed", [0, 1])
 def test_closed_loop_dropout_dead_reckons_and_recovers(seed):
-    m = sil(seed, dropout_fault)
+    m = sil(seed, DROPOUT)
     t, e = m["t"], m["est_e"]
     assert m["est_max"] < 0.3
-    after = t > (14.0 - 1.7) + 3.0            # 3 s after the ranges return
+    after = t > DROPOUT_T_S + DROPOUT_S + 3.0     # 3 s after the ranges return
     assert np.max(e[after]) < 0.12
     assert m["diag"]["n_reacquired"] == 0
     assert m["rms_x"] <= 0.05 and m["rms_y"] <= 0.05
@@ -500,7 +459,9 @@ def test_closed_loop_dropout_dead_reckons_and_recovers(seed):
 
 @pytest.mark.slow
 def test_closed_loop_gross_outliers_are_gated():
-    m = sil(3, outlier_fault)
+    # 5 % gross outliers U(-5, 5) m (the world's outlier model; the test had
+    # its own +U(1, 5) m before issue 14)
+    m = sil(3, **{"uwb.outlier_p": 0.05, "uwb.outlier_m": 5.0})
     d = m["diag"]
     assert d["n_range_gated"] >= 0.04 * (d["n_range_accepted"] + d["n_range_gated"])
     assert m["est_max"] < 0.3
@@ -685,8 +646,8 @@ def test_closed_loop_wrong_stand_heading_is_corrected_while_tracking():
         def set_param(self, name, value):
             return super().set_param(name, value + 0.3 if name == "EST_YAW0" else value)
 
-    with noisy_uwb(0.1, 0):
-        r = runner.run_sil("circle", seed=0, link="none", firmware_factory=OffsetYaw)
+    r = runner.run_sil("circle", seed=0, link="none", firmware_factory=OffsetYaw,
+                       profile="realistic", sensor_overrides=uwb_only(0.1))
     L, t = r.log, r.log["t_s"]
     ok = np.isfinite(L["ref_x_m"])
     ed = np.abs(np.remainder(L["est_delta_rad"] - L["delta_rad"] + np.pi, 2 * np.pi) - np.pi)
