@@ -151,6 +151,8 @@ def make_stand(traj, ctrl: str, n: int = 1, params: Optional[Mapping[str, object
         overrides[name.upper()] = a
     scratch = Firmware(base, path=path)
     for name, a in overrides.items():
+        if lib.twip_param_index(name.encode()) < 0:
+            raise RigError(f"unknown firmware parameter {name!r}")
         scratch.set_param(name, float(a[0]))
     pose = scratch.start_pose()
     rate_hz = scratch.get_param("SYS_RATE_HZ")

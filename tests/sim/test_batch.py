@@ -1,23 +1,31 @@
 """The batch runner (hil_sim.batch): one C call steps every firmware of a
-batch, the vectorised plant equals the scalar one, a batch of one equals
-run_sil, and vehicle k of a batch equals a batch of one."""
+batch, N vehicles of the one world (hil_sim.world.World) on the one rig; a
+batch of one equals run_sil, vehicle k of a batch equals a batch of one, the
+metrics are pytwip.metrics.summarize per vehicle, bad input is refused
+before anything runs. (Batch == single runs on the realistic profile, the
+issue's acceptance test: tests/system/test_batch_single.py.)"""
 import math
 
 import numpy as np
 import pytest
 
-from hil_sim.batch import (INPUTS_DTYPE, OUTPUTS_DTYPE, RUN_SIL_PLANT, BatchError, BatchPlant,
-                           BATCH_SUMMARY_KEYS, batch_metrics, plant_step_c, run_batch)
-from hil_sim.plant import Plant, PlantParams
+from hil_sim.batch import BATCH_SUMMARY_KEYS, BatchError, batch_metrics, run_batch
+from hil_sim.rig import OUT_DTYPE
 from hil_sim.runner import run_sil
+from hil_sim.world import cstruct_dtype
 from pytwip.firmware import Firmware, ffi, lib
 from pytwip.metrics import summarize
+
+INPUTS_DTYPE = cstruct_dtype("twip_inputs_t")
+OUTPUTS_DTYPE = OUT_DTYPE
 
 
 def test_numpy_dtypes_have_the_c_layout():
     inp = np.zeros(3, dtype=INPUTS_DTYPE)
     inp["tick"] = [7, 8, 9]
-    inp["imu_burst"][1] = [1, -2, 300, -4000, 5, 6, -32768]
+    # the burst is the MPU-6050's 14 register bytes (big-endian int16 words)
+    inp["imu_burst"][1] = np.frombuffer(
+        np.array([1, -2, 300, -4000, 5, 6, -32768], dtype=">i2").tobytes(), dtype=np.uint8)
     inp["enc_right"][2] = 0xBEEF
     inp["uwb_range_m"][0] = [1.5, 2.5, 3.5, 4.5]
     inp["uwb_new_mask"][0] = 0b1011
@@ -47,11 +55,11 @@ def test_step_batch_equals_single_steps():
     for k in range(50):
         inp["tick"] = k
         inp["imu_ok"] = 1
-        burst = np.zeros((n, 7))
+        burst = np.zeros((n, 7), dtype=">i2")
         burst[:, 0] = rng.integers(-300, 300, n)
         burst[:, 2] = 8192 + rng.integers(-50, 50, n)
         burst[:, 5] = rng.integers(-100, 100, n)
-        inp["imu_burst"] = burst
+        inp["imu_burst"] = burst.view(np.uint8).reshape(n, 14)
         inp["enc_left"] = rng.integers(0, 65535, n)
         inp["enc_right"] = rng.integers(0, 65535, n)
         inp["imu_ok"][3] = 0 if k % 7 == 0 else 1      # some failures: statuses differ
@@ -68,78 +76,23 @@ def test_step_batch_equals_single_steps():
     assert lib.twip_step_batch(ffi.NULL, ffi.NULL, ffi.NULL, 3) == 3
 
 
-def _torques(k):
-    return 0.05 * math.sin(0.01 * k), 0.04 * math.cos(0.013 * k) - 0.01
-
-
-@pytest.mark.slow
-@pytest.mark.parametrize("engine", ["numpy", "c"])
-def test_vectorised_plant_equals_scalar(engine):
-    """2 s at 1 kHz with time-varying torques: every vehicle of the vectorised
-    plant follows the scalar plant with its own parameters to ~1e-9."""
-    masses = [1.4, 2.0, 2.6]
-    pp = {k: np.full(3, v) for k, v in PlantParams().as_dict().items()}
-    pp["m"] = np.array(masses)
-    pp["l"] = np.array([0.09, 0.1, 0.12])
-    s0 = {"x": 1.0, "y": -0.5, "delta": 0.3, "theta": 0.2, "v": 0.1}
-    scal = [Plant(PlantParams(m=m, l=pp["l"][i]), s0) for i, m in enumerate(masses)]
-    st = np.array([[s0.get(name, 0.0)] * 3 for name in
-                   ("x", "y", "delta", "v", "w", "theta", "theta_rate", "phi_l", "phi_r")])
-    bp = BatchPlant(pp, st)
-    for k in range(2000):
-        tl, tr = _torques(k)
-        for p in scal:
-            p.step(tl, tr, 0.001)
-        if engine == "numpy":
-            bp.rk4(np.full(3, tl), np.full(3, tr), 0.001)
-        else:
-            plant_step_c(bp, tl, tr, 0.001, 1)
-    for i, p in enumerate(scal):
-        np.testing.assert_allclose(bp.state[:, i], p.state, rtol=0, atol=1e-9)
-    # and the motion is not trivial (the test can fail)
-    assert abs(scal[0].state[0] - 1.0) > 0.01
-    assert abs(scal[0].state[5] - scal[2].state[5]) > 1e-3
-
-
-def test_c_kernel_accelerations_and_substeps():
-    p = Plant(PlantParams(), {"theta": 0.1, "w": 0.3})
-    bp = BatchPlant({k: np.full(1, v) for k, v in PlantParams().as_dict().items()},
-                    np.array(p.state)[:, None])
-    acc = plant_step_c(bp, 0.1, -0.05, 0.001, 5)
-    for _ in range(5):
-        p.step(0.1, -0.05, 0.001)
-    np.testing.assert_allclose(bp.state[:, 0], p.state, atol=1e-12)
-    np.testing.assert_allclose(acc[:, 0], p.accelerations(), atol=1e-12)
-
-
 @pytest.mark.slow
 def test_batch_of_one_equals_run_sil_paper():
     """Same firmware, same plant, same (paper) sensors: the trajectories agree."""
     b = run_batch("circle", "2S-B", n=1, duration_s=6.0, profile="paper", log_every=1,
-                  **RUN_SIL_PLANT)
+                  columns=None)
     r = run_sil("circle", "2S-B", duration_s=6.0, profile="paper", link="none")
-    for col in ("x_m", "y_m", "theta_rad", "ref_x_m", "ref_y_m", "tau_l_nm", "tau_r_nm"):
-        a, q = b.log[col][0], r.log[col]
+    assert set(b.log) == set(r.log)
+    for col, q in r.log.items():
+        a = b.log[col][0]
         assert a.shape == q.shape
-        np.testing.assert_allclose(a, q, rtol=0, atol=1e-9, equal_nan=True, err_msg=col)
-    # the metrics follow pytwip.metrics' definitions
+        assert np.array_equal(a, q, equal_nan=True), col
+    # the metrics are the summary's figures, equal
     s = r.summary
     m = b.metrics
-    assert m["tilt_settling_s"][0] == pytest.approx(s["tilt_settling_s"], abs=1e-9)
-    assert m["max_abs_tilt_rad"][0] == pytest.approx(s["max_abs_tilt_rad"], abs=1e-12)
-    assert m["max_pos_err_m"][0] == pytest.approx(s["max_pos_err_m"], abs=1e-12)
-    assert m["rms_x_full_m"][0] == pytest.approx(s["rms_x_full_m"], rel=1e-9)
+    for key in BATCH_SUMMARY_KEYS:
+        assert (math.isnan(m[key][0]) if s[key] is None else m[key][0] == s[key]), key
     assert bool(m["diverged"][0]) is s["diverged"] is False
-
-
-@pytest.mark.slow
-def test_numpy_and_c_plant_engines_agree():
-    a = run_batch("hexagon", "2S-B", n=2, duration_s=3.0, profile="paper", plant_engine="c",
-                  log_every=1, plant={"m": [1.6, 2.5]})
-    b = run_batch("hexagon", "2S-B", n=2, duration_s=3.0, profile="paper", plant_engine="numpy",
-                  log_every=1, plant={"m": [1.6, 2.5]})
-    np.testing.assert_allclose(a.log["theta_rad"], b.log["theta_rad"], atol=1e-9)
-    np.testing.assert_allclose(a.log["x_m"], b.log["x_m"], atol=1e-9)
 
 
 @pytest.mark.slow
@@ -211,12 +164,12 @@ def test_randomised_mass_changes_the_lean():
     needs a larger torque to recover the same initial tilt. Each vehicle equals
     the scalar plant's physics (run_sil with plant_overrides)."""
     b = run_batch("circle", "2S-B", n=2, duration_s=2.0, profile="paper", log_every=1,
-                  plant={"m": [1.4, 2.6]}, **RUN_SIL_PLANT)
+                  plant={"m": [1.4, 2.6]})
     light, heavy = b.log["theta_rad"]
     assert np.max(np.abs(light - heavy)) > 1e-3
     r = run_sil("circle", "2S-B", duration_s=2.0, profile="paper", link="none",
                 plant_overrides={"m": 2.6})
-    np.testing.assert_allclose(heavy, r.log["theta_rad"], atol=1e-9)
+    assert np.array_equal(heavy, r.log["theta_rad"])
     assert b.metrics["peak_tau_l_nm"][1] > b.metrics["peak_tau_l_nm"][0]
 
 
@@ -234,6 +187,18 @@ def test_bad_batch_inputs_are_refused():
         run_batch(n=1, duration_s=1.0, plant={"mass": 2.0})
     with pytest.raises(BatchError, match="positive"):
         run_batch(n=1, duration_s=1.0, plant={"m": -1.0})
+    with pytest.raises(BatchError, match="does not divide"):
+        run_batch(n=1, duration_s=1.0, profile="realistic", sensor={"uwb.rate_hz": 7.0})
+    with pytest.raises(BatchError, match="fault"):
+        run_batch(n=2, duration_s=1.0, faults=["push@1+2:0.3"])
+    with pytest.raises(BatchError, match="2 lists"):
+        run_batch(n=2, duration_s=1.0, faults=[["push@1:0.3"]])
+    with pytest.raises(BatchError, match="plant_lag"):
+        run_batch(n=1, duration_s=1.0, plant_lag="held")
+    with pytest.raises(BatchError, match="log_every"):
+        run_batch(n=1, duration_s=1.0, log_every=0)
+    with pytest.raises(BatchError, match="seeds"):
+        run_batch(seeds=[-1], duration_s=1.0)
     with pytest.raises(BatchError, match="needs profile realistic"):
         run_batch(n=1, duration_s=1.0, profile="paper", sensor={"uwb.sigma_m": 0.2})
     with pytest.raises(BatchError, match="unknown sensor parameter"):
@@ -296,63 +261,16 @@ def test_batch_metrics_flag_divergence():
 
 
 @pytest.mark.slow
-def test_c_sensors_equal_numpy_sensors_realistic():
-    """The C sensor pass (twip_sim_sense: IMU with the realistic DLPF lag, per-unit
-    errors and noise, encoders) and the C plant reproduce the numpy engine's run
-    exactly (run_sil's stepped lag, which both engines have)."""
-    kw = dict(traj="circle", ctrl="2S-B", seeds=[4, 9], duration_s=3.0, profile="realistic",
-              log_every=1, plant_lag="step", plant={"m": [1.7, 2.3]})
-    a = run_batch(plant_engine="c", **kw)
-    b = run_batch(plant_engine="numpy", **kw)
-    for col in ("x_m", "theta_rad", "tau_l_nm", "est_theta_rad"):
-        np.testing.assert_array_equal(a.log[col], b.log[col], err_msg=col)
-    assert np.nanmax(np.abs(a.log["tau_l_nm"])) > 0.01
-    with pytest.raises(BatchError, match="plant_lag"):
-        run_batch(plant_engine="numpy", **{**kw, "plant_lag": "exact"})
-    with pytest.raises(BatchError, match="plant_lag"):
-        run_batch(n=1, duration_s=1.0, plant_lag="held")
-
-
-@pytest.mark.slow
-def test_default_integrator_open_loop_accuracy():
-    """Open loop: 0.2 s windows of a realistic closed-loop run (10 ms motor lag)
-    replayed with the same commands. The default (one RK4 step per 200 Hz tick,
-    lag exact at the stage times) stays within 5e-5 rad / 5e-6 m of RK4 at
-    5 kHz (measured 5.1e-5 rad, 4.8e-6 m max over 22 windows; 6.3e-5 rad over the
-    study's 240); stepping the lag per substep and holding it (run_sil's 1 kHz
-    scheme) is first order in the step: 0.05 rad."""
-    from hil_sim.batch import replay_open_loop
-
-    r = run_batch("circle", "2S-B", seeds=[0, 1], duration_s=6.0, profile="realistic",
-                  log_every=1, log_state=True, **RUN_SIL_PLANT)
-    t = r.log["t_s"][0]
-    starts = [int(np.searchsorted(t, s)) for s in np.arange(0.0, 5.5, 0.5)]
-    veh, i0 = np.repeat([0, 1], len(starts)), np.tile(starts, 2)
-    ref = replay_open_loop(r.log, veh, i0, 40, 5000.0, "exact", 0.010)
-
-    def err(hz, lag):
-        o = replay_open_loop(r.log, veh, i0, 40, hz, lag, 0.010)
-        return (np.abs(o[:, 3] - ref[:, 3]).max(),
-                np.hypot(o[:, 0] - ref[:, 0], o[:, 1] - ref[:, 1]).max())
-
-    th, pos = err(200.0, "exact")
-    assert th < 3e-4 and pos < 3e-5
-    th_step, _ = err(1000.0, "step")
-    assert th_step > 100 * th          # the reference tells the schemes apart
-    th_400, _ = err(400.0, "exact")
-    assert th_400 < th / 8             # fourth order: 2x the rate, ~16x smaller
-
-
-@pytest.mark.slow
-def test_default_integrator_paper_metrics_match_run_sil_plant():
-    """Paper profile (no motor lag), circle 12 s, three masses: the default
-    integrator's metrics against run_sil's 1 kHz plant (measured |d| 8.1e-6 rad
-    max tilt, 5.4e-7 m max position error, 1.8e-5 m RMS after settling, 3.9e-4 m
-    whole-run RMS)."""
+def test_paper_integrator_at_200_hz_metrics_match_the_1_khz_default():
+    """Paper profile (no motor lag), circle 12 s, three masses: RK4 at 200 Hz (the
+    realistic profile's integrator) against the paper profile's RK4 at 1 kHz
+    (measured |d| 8.1e-6 rad max tilt, 5.0e-7 m max position error, 3.2e-5 m RMS
+    after settling, 3.9e-4 m whole-run RMS)."""
     kw = dict(traj="circle", ctrl="2S-B", n=3, duration_s=12.0, profile="paper",
               plant={"m": [1.4, 2.0, 2.6]})
-    a = run_batch(**kw, **RUN_SIL_PLANT)
-    b = run_batch(**kw)
+    a = run_batch(**kw)
+    b = run_batch(plant_rate_hz=200.0, plant_lag="exact", **kw)
+    assert a.world.plant_rate_hz == 1000.0 and b.world.plant_rate_hz == 200.0
     d = {k: np.max(np.abs(a.metrics[k] - b.metrics[k]))
          for k in ("max_abs_tilt_rad", "max_pos_err_m", "rms_pos_m", "rms_pos_full_m")}
     assert d["max_abs_tilt_rad"] < 1e-4
@@ -366,10 +284,11 @@ def test_default_integrator_paper_metrics_match_run_sil_plant():
 @pytest.mark.slow
 def test_default_integrator_realistic_distribution():
     """Realistic profile, 40 seeds, circle 10 s: the metric means of the default
-    integrator and of RK4 at 1 kHz with the same exact lag agree (measured:
-    max |theta| 0.4505 vs 0.4506 rad, whole-run RMS 215.5 vs 215.4 mm, one
-    divergence each); holding the lag over a 5 ms step instead shifts the peak
-    tilt by -5 %."""
+    integrator and of RK4 at 1 kHz with the same exact lag agree (measured on
+    issue 14's world: max |theta| 0.46627 vs 0.46626 rad, whole-run RMS 182.66 vs
+    182.62 mm, no divergence; before: 0.4505 vs 0.4506 rad, 215.5 vs 215.4 mm,
+    one divergence each); holding the lag over a 5 ms step instead shifts the
+    peak tilt by -5.7 % (before: -5 %)."""
     kw = dict(traj="circle", ctrl="2S-B", duration_s=10.0, profile="realistic", seeds=range(40))
     ref = run_batch(plant_rate_hz=1000.0, **kw).metrics
     new = run_batch(**kw).metrics
