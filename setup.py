@@ -18,17 +18,6 @@ sys.path.insert(0, str(ROOT / "pytwip"))
 import _ffi_spec  # noqa: E402  (pure-Python helper that makes the cdef)
 
 
-def _simcore_spec():
-    """hil_sim/_simcore_build.py (the simulated world's compiled core, not firmware)."""
-    import importlib.util
-
-    spec = importlib.util.spec_from_file_location("_simcore_build",
-                                                  ROOT / "hil_sim" / "_simcore_build.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
-
-
 def _drop_stale_cache(fw_build: Path, cmake: str, ninja):
     """pip builds in a fresh isolated environment each time, so a CMake cache
     left in the tree by an earlier build may name tools that no longer exist
@@ -85,19 +74,13 @@ class CMakeCffiBuild(build_ext):
                 ext.sources = [str(c_file)] + _ffi_spec.SIM_SOURCES
                 ext.include_dirs = _ffi_spec.include_dirs(ROOT / "firmware", fw_build)
                 ext.extra_objects = [str(lib)]
-                ext.depends = [str(lib)]  # relink when only a firmware .c changed
+                # relink when only a firmware .c changed; rebuild on a world header change
+                ext.depends = [str(lib)] + [str(_ffi_spec.SIM_DIR / h)
+                                            for h in ("twip_sim.h", "simcore.h")]
                 ext.libraries = ["m"]
-                # the simulator's C (twip_sim.c, simcore.c) as in hil_sim._simcore
+                # the simulator's C (twip_world.c, simcore.c): the plant's arithmetic
+                # exactly as hil_sim/plant.py's (no fused multiply-add, no fast math)
                 ext.extra_compile_args = ["-O2", "-ffp-contract=off", "-fno-fast-math"]
-            elif ext.name == "hil_sim._simcore":
-                sim = _simcore_spec()
-                sim_c = build_root / "_simcore.c"
-                sim.make_ffi().emit_c_code(str(sim_c))
-                ext.sources = [str(sim_c), str(sim.CSRC / "simcore.c")]
-                ext.include_dirs = [str(sim.CSRC)]
-                ext.depends = [str(sim.CSRC / "simcore.h")]
-                ext.extra_compile_args = ["-O2", "-ffp-contract=off", "-fno-fast-math"]
-                ext.libraries = ["m"]
         self._make_python_dialect(build_root)
         super().run()
 
@@ -127,6 +110,6 @@ class CMakeCffiBuild(build_ext):
 
 
 setup(
-    ext_modules=[Extension("pytwip._twip", sources=[]), Extension("hil_sim._simcore", sources=[])],
+    ext_modules=[Extension("pytwip._twip", sources=[])],
     cmdclass={"build_ext": CMakeCffiBuild},
 )

@@ -22,9 +22,10 @@ Dynamics (docs/model.md §1.3, explicit form)::
 
 Integration is classical RK4 with the torques held constant over the step.
 Plain Python floats and ``math`` are used on purpose: for a 9-state system
-they are several times faster than numpy. The SIL runner's hot loop uses
-:class:`PlantCore` instead: the same RK4, operation for operation, compiled
-(``hil_sim/csrc/simcore.c``, bit-identical results; ``tests/sim/test_simcore.py``).
+they are several times faster than numpy. This class is the equations'
+statement in Python; every run integrates the same RK4, operation for
+operation, compiled in the world (``hil_sim/csrc/simcore.c``, called by
+``twip_world.c``; ``tests/sim/test_simcore.py`` checks the two bit for bit).
 """
 from __future__ import annotations
 
@@ -348,96 +349,3 @@ class Plant:
         ev = np.linalg.eigvals(A)
         tilt = float(max(ev.real))
         return Linearization(A, B, tilt, ev)
-
-
-# ----------------------------------------------------------------- compiled core
-try:                                   # built by setup.py (hil_sim/csrc/simcore.c)
-    from ._simcore import ffi as _cffi, lib as _clib
-except ImportError:                    # pragma: no cover - an unbuilt checkout
-    _cffi = _clib = None
-
-
-def core_available() -> bool:
-    """True when the compiled world core (``hil_sim._simcore``) is built."""
-    return _clib is not None
-
-
-class PlantCore:
-    """A :class:`Plant` (and optionally its actuators) advanced by the compiled
-    core: ``advance(tau_l, tau_r, h, n)`` runs ``n`` substeps of ``h`` exactly as
-    ``n`` calls of ``Plant.step(tau, h)`` (with ``actuators.substep(h)`` before
-    each when actuators are given) would, and returns the torques of the last
-    substep; the accelerations at the end are in ``acc`` (a tuple), the IMU
-    inputs (specific force, body rate at ``h_imu_m``) of every substep in
-    ``imu`` (a flat cffi double array, 6 per substep). All buffers are
-    allocated once here; the plant's ``state``/``t``/``tau_*`` and the
-    actuators' ``y``/``max_abs_applied_nm`` are kept in step.
-    """
-
-    MAX_SUB = 64
-
-    def __init__(self, plant: "Plant", actuators=None, h_imu_m: float = 0.0) -> None:
-        if _clib is None:
-            raise RuntimeError("hil_sim._simcore is not built (python setup.py build_ext --inplace)")
-        self.plant = plant
-        self.actuators = actuators
-        self.h_imu_m = float(h_imu_m)
-        p = _cffi.new("twip_sim_plant_t *")
-        pl = plant
-        p.l_m, p.r_m, p.d_m, p.g_mps2 = pl._l, pl._r, pl._D, pl._g
-        p.P, p.Q, p.alpha, p.PQ = pl._P, pl._Q, pl._alpha, pl._PQ
-        p.ml, p.ml2, p.m2l2 = pl._ml, pl._ml2, pl._m2l2
-        self._p = p
-        self._state = _cffi.new("double[9]")
-        self._acc = _cffi.new("double[3]")
-        self._tau = _cffi.new("double[2]")
-        self.imu = _cffi.new("double[]", 6 * self.MAX_SUB)
-        self._act = _cffi.new("twip_sim_act_t *") if actuators is not None else _cffi.NULL
-        # the same struct seen as 6 doubles (one slice copy per tick)
-        self._actv = (_cffi.cast("double *", self._act) if actuators is not None else None)
-        self._lag_h = None
-        self._state_out = self._y_out = self._max_out = None
-        self.acc = (0.0, 0.0, 0.0)
-
-    def advance(self, tau_l: float, tau_r: float, h: float, n: int, imu: bool = True,
-                dt_total: float | None = None) -> tuple:
-        if not (0 < n <= self.MAX_SUB and 0.0 < h < math.inf):
-            raise ValueError(f"substeps must be 1..{self.MAX_SUB} and dt positive and finite, "
-                             f"got {n}, {h}")
-        plant, st, act = self.plant, self._state, self._act
-        # the C buffers still hold what the last call left unless someone changed
-        # the plant's state or the actuators' output since (a push, a reset)
-        if plant.state is not self._state_out:
-            st[0:9] = plant.state
-        a = self.actuators
-        if a is not None:
-            if self._lag_h != h:
-                self._lag_h = h
-                self._a_lag = -1.0 if a.lag_s <= 0.0 else 1.0 - math.exp(-h / a.lag_s)
-            c, y = a.cmd, a.y
-            if y is self._y_out and a.max_abs_applied_nm == self._max_out:
-                self._actv[0:3] = (self._a_lag, c[0], c[1])
-            else:
-                self._actv[0:6] = (self._a_lag, c[0], c[1], y[0], y[1], a.max_abs_applied_nm)
-        rc = _clib.twip_sim_advance(self._p, st, act, tau_l, tau_r, h, n, self.h_imu_m,
-                                    self._acc, self._tau, self.imu if imu else _cffi.NULL)
-        unpack = _cffi.unpack
-        tl, tr = unpack(self._tau, 2)
-        if rc != 0:                     # the plant and actuators keep their state
-            self._state_out = self._y_out = None      # the C buffers are stale
-            raise ValueError(f"non-finite torque or state (torques {tl}, {tr})")
-        if a is not None:
-            _, _, _, y0, y1, m = unpack(self._actv, 6)
-            a.y = self._y_out = [y0, y1]
-            a.max_abs_applied_nm = self._max_out = m
-        plant.state = self._state_out = tuple(unpack(st, 9))
-        if dt_total is not None:        # as one Plant.step(dt_total) with n substeps
-            plant.t += dt_total
-        else:
-            t = plant.t
-            for _ in range(n):          # the same float sums as n Plant.step calls
-                t += h
-            plant.t = t
-        plant.tau_l, plant.tau_r = tl, tr
-        self.acc = tuple(unpack(self._acc, 3))
-        return tl, tr

@@ -190,7 +190,7 @@ def boot_imu(fw, board: BoardConfig) -> BoardConfig:
     """The firmware's own IMU start-up over I2C on the MPU-6050 register model
     (``fw``: a Firmware or a bare ``twip_fw_t *``); returns the board with the
     DLPF, divider and ranges the firmware wrote into the part."""
-    dev = Mpu6050Device(seed=0, ideal=True, h_imu_m=board.h_imu_m)
+    dev = Mpu6050Device()
     if isinstance(fw, Firmware):
         fw.boot_imu(dev)
     else:

@@ -15,7 +15,10 @@ from pytwip import mavlink_dialect as md
 from pytwip._twip import ffi, lib
 from pytwip.firmware import Firmware, TwipError
 
-from twiptest import G0, Gcs, acks, module_cfg, uwb_ranges
+from hil_sim import rig
+from hil_sim.mpu6050 import Mpu6050Device
+from hil_sim.world import World, resolve
+from twiptest import G0, Gcs, acks, burst, module_cfg, uwb_ranges
 
 RATE = 200
 CAL_TICKS = 100            # default CAL_TIME_S 0.5 s x 200 Hz
@@ -481,59 +484,63 @@ def test_refusals_are_visible_over_mavlink():
     assert a.result_param2 == md.TWIP_CMD_REASON_IMU_NOT_BOOTED
 
 
-# ---- against the hil_sim MPU-6050 model (branch mpu), when present ---------------------
+# ---- against the simulator: its MPU-6050 register model and the world's IMU -------
 
-def _run_model(fw, dev, ticks, t0=0.0, k0=0, omega=(0.0, 0.0, 0.0)):
-    """Plant at 1 kHz, firmware at 200 Hz reading the 14-byte burst each tick."""
+def _run_model(fw, dev, ticks, k0=0, omega=(0.0, 0.0, 0.0)):
+    """The firmware at 200 Hz reading the 14-byte burst from the register
+    model each tick; the part samples a still vehicle (rate ``omega``)."""
     inp = fw.inputs
-    t = t0
     for k in range(k0, k0 + ticks):
-        for _ in range(5):
-            t += 0.001
-            dev.update(t, (0.0, 0.0, G0), omega)
+        dev.set_burst(burst(gyro_radps=omega))
         b = dev.i2c_read(0x3B, 14)
         inp.tick = k
         inp.imu_ok = 0 if b is None else 1
         if b is not None:
             fw.set_imu_burst(b)
         fw.step()
-    return t, k0 + ticks
+    return k0 + ticks
 
 
-def test_boot_and_calibrate_against_the_mpu6050_model():
-    mpu = pytest.importorskip("hil_sim.mpu6050")
-    # ideal part (paper profile): configured as written, zero bias found
+def test_boot_and_calibrate_against_the_mpu6050_register_model():
+    # an exact part: configured as written, zero bias found
     fw = Firmware()
-    dev = mpu.Mpu6050Device(seed=3, ideal=True)
+    dev = Mpu6050Device()
     fw.boot_imu(dev)
     assert dev.registers[0x6B] == 0x01 and bytes(dev.registers[0x19:0x1D]) == b"\x04\x01\x08\x08"
     _run_model(fw, dev, CAL_TICKS)
     assert fw.boot_info()["cal_state"] == "done" and np.all(np.abs(cal_bias_dps(fw)) < 1e-6)
     assert fw.arm_reason() == "NONE"
-    # realistic parts (noise, per-unit ZRO/offset/scale, DLPF delay), several seeds:
-    # the calibrated bias is the unit's ZRO within the noise of a 0.5 s mean
-    # (0.005 deg/s/rtHz / sqrt(0.5 s) = 0.007 deg/s) and half an LSB (0.0076 deg/s)
+
+
+def test_calibration_finds_the_realistic_worlds_gyro_offset():
+    """The rig's start-up (the firmware boots on the register model, the world
+    takes its configuration), then the world's realistic MPU-6050 (noise,
+    per-unit ZRO / offset / scale, DLPF delay) while held, several seeds: the
+    calibrated bias is the unit's ZRO within the noise of a 0.5 s mean
+    (0.005 deg/s/rtHz / sqrt(0.5 s) = 0.007 deg/s) and half an LSB (0.0076 deg/s)."""
     for seed in range(5):
         fw = Firmware()
-        dev = mpu.Mpu6050Device(seed=seed)
-        fw.boot_imu(dev)
-        _run_model(fw, dev, CAL_TICKS)
+        board = rig.boot_imu(fw, rig.board_config(fw.get_param))
+        world = World("realistic", [seed], resolve("realistic", 1), [board], np.zeros((9, 1)))
+        for k in range(CAL_TICKS):
+            world.sense(k, math.nan, fw.inputs)
+            fw.step()
         info = fw.boot_info()
         assert info["cal_state"] == "done" and info["cal_restarts"] == 0, info
-        true = np.degrees(np.array(dev.unit.gyro_bias_radps))
+        true = np.degrees(world.view["offset"][0][3:6])
+        assert np.all(np.abs(true) > 0.01), true          # a unit's ZRO, drawn from its seed
         assert np.all(np.abs(cal_bias_dps(fw) - true) < 4 * 0.007 + 0.0076), (seed, true)
         assert fw.arm_reason() == "NONE"
 
 
 def test_model_faults_at_start_up():
-    mpu = pytest.importorskip("hil_sim.mpu6050")
     fw = Firmware()
-    dev = mpu.Mpu6050Device(seed=1, who_am_i=0x70)
+    dev = Mpu6050Device(who_am_i=0x70)
     with pytest.raises(TwipError, match="WHO_AM_I 0x70"):
         fw.boot_imu(dev)
     assert fw.arm_reason() == "IMU_BOOT_FAILED"
     fw = Firmware()
-    dev = mpu.Mpu6050Device(seed=1)
+    dev = Mpu6050Device()
     dev.set_fault(bus_dead=True)
     with pytest.raises(TwipError, match="no device"):
         fw.boot_imu(dev)
@@ -541,13 +548,13 @@ def test_model_faults_at_start_up():
     assert fw.arm_reason() == "IMU_BOOT_FAILED" and not fw.armed
     # a part rotating during the calibration (vehicle not held) keeps it running
     fw = Firmware()
-    dev = mpu.Mpu6050Device(seed=2)
+    dev = Mpu6050Device()
     fw.boot_imu(dev)
-    t, k = _run_model(fw, dev, 50)
-    t, k = _run_model(fw, dev, 20, t, k, omega=(0.0, 1.0, 0.0))
-    t, k = _run_model(fw, dev, CAL_TICKS - 10, t, k)
+    k = _run_model(fw, dev, 50)
+    k = _run_model(fw, dev, 20, k, omega=(0.0, 1.0, 0.0))
+    k = _run_model(fw, dev, CAL_TICKS - 10, k)
     assert fw.boot_info()["cal_restarts"] >= 1 and fw.arm_reason() == "NOT_CALIBRATED"
-    _run_model(fw, dev, 20, t, k)
+    _run_model(fw, dev, 20, k)
     assert fw.boot_info()["cal_state"] == "done"
 
 
