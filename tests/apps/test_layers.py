@@ -10,8 +10,7 @@ import is checked, also those inside functions:
 2. **no private names of another module**: no ``from m import _x``, no
    ``m._x`` on an imported module ``m`` or on a name imported from another
    module (``Firmware._index``), no private module of another package
-   (``pytwip._twip`` is the bindings' own: only ``pytwip.*`` imports it;
-   ``hil_sim._simcore`` likewise only ``hil_sim.*``).
+   (``pytwip._twip`` is the bindings' own: only ``pytwip.*`` imports it).
 3. **imports at module top**: an import inside a function or class carries a
    reason, a comment of at least three words on its line or the line above
    (an optional dependency, a documented start-up cost, ...); one comment
@@ -257,7 +256,7 @@ def test_checker_reports_private_names():
     assert len(bad) == 1 and "private module" in bad[0]
     # a package's own extension, public and dunder names are fine
     assert check(_mods(pytwip__firmware="from ._twip import ffi, lib\n",
-                       hil_sim__plant="from ._simcore import lib as _clib\nimport pytwip\n"
+                       hil_sim__plant="from ._core import lib as _clib\nimport pytwip\n"
                                       "v = pytwip.__version__\n")) == []
 
 

@@ -128,11 +128,11 @@ def test_manifest_sources_stay_relative_after_the_build_sets_absolute_ones():
 # -- the sdist -------------------------------------------------------------------
 
 #: what the build of the wheel from the sdist reads (setup.py, firmware/CMakeLists.txt,
-#: pytwip/_ffi_spec.py, hil_sim/_simcore_build.py) and what the README's commands use
+#: pytwip/_ffi_spec.py, the world's C in hil_sim/csrc/) and what the README's commands use
 SDIST_NEEDS = ["setup.py", "pyproject.toml", "README.md", "LICENSE", "MANIFEST.in",
                "firmware/CMakeLists.txt", "firmware/mavlink/twip.xml",
                "hil_sim/csrc/simcore.c", "hil_sim/csrc/simcore.h",
-               "hil_sim/csrc/twip_sim.c", "hil_sim/csrc/twip_sim.h",
+               "hil_sim/csrc/twip_world.c", "hil_sim/csrc/twip_sim.h",
                "CMakeLists.txt", "CMakePresets.json", "cmake/arm-none-eabi.cmake",
                "examples/paths/figure8.csv", "examples/studies/tiny.toml"]
 
