@@ -207,45 +207,12 @@ def run_sil(traj: str = "hexagon", ctrl: str = "2S-B", duration_s: Optional[floa
     except WorldError as e:
         raise ValueError(str(e)) from None
 
-    make_fw = firmware_factory or Firmware
-    cmd_link = client = intr = None
-    overrides = {k: float(v[0]) for k, v in stand.overrides.items()}
     if use_link:
-        fw = make_fw()                  # boots with its defaults, configured over the link
-        if not hasattr(fw, "link_rx"):
-            raise SilError("this firmware build has no command link; run with link='none'")
-        if path is not None:            # the user's path, as if stored in the vehicle's flash
-            _load_path(fw, path)
-        cmd_link = make_command_link(link, seed, link_options)
-        if signing_key is not None:
-            fw.set_signing_key(bytes(signing_key))     # the wired/USB provisioning path
-        ground_ep = cmd_link.ground
-        if intruder is not None:
-            ground_ep = _Sniffed(cmd_link.ground)
-        if ground is None:
-            dialect = load_dialect()
-            client = GroundStation(ground_ep, dialect=dialect, script=default_script(
-                dialect, stand.params(0), mode="TRACK", settle_s=stand.hold_s),
-                signing_key=signing_key)
-            release = tuple(release_modes or ("TRACK",))
-            if release_timeout_s is None:
-                release_timeout_s = RELEASE_TIMEOUT_S
-        else:
-            # an external ground station finds the vehicle configured for the rig
-            # (--traj/--ctrl/--set and the stand's heading, as if stored in its
-            # flash); it may change anything over the link before arming
-            configure(fw.set_param, stand)
-            client = ground(ground_ep)
-            release = tuple(release_modes or ("BALANCE", "TRACK"))
-        release_codes = {MODES[m.upper()] for m in release}
-        intr = intruder(cmd_link.ground, ground_ep.sent) if intruder is not None else None
+        fw, cmd_link, client, intr, release, release_codes, release_timeout_s = _link_vehicle(
+            stand, path, firmware_factory or Firmware, link, seed, link_options, signing_key,
+            ground, intruder, release_modes, release_timeout_s)
     else:
-        if path is None:
-            fw = make_fw(dict(stand.base))
-        else:                           # the path first: TRAJ_TYPE = 3 needs it loaded
-            fw = make_fw()
-            _load_path(fw, path)
-        configure(fw.set_param, stand)
+        fw, cmd_link, client = _api_vehicle(stand, path, firmware_factory or Firmware), None, None
 
     # the world is built to the firmware's configuration the vehicle will have
     # (the stand's: same ranges, CPR, mount, anchors, torque limit); the
@@ -288,6 +255,61 @@ def run_sil(traj: str = "hexagon", ctrl: str = "2S-B", duration_s: Optional[floa
     loop = Loop(world, raw, inp, out, 1, log, step=step, link=link_side, timing=timing,
                 realtime=realtime)
     loop.run(None if use_link else stand.n_hold, stand.n_run, stop_after_fall=True, check=check)
+    return _result(stand, world, loop, log, fw, fw_uwb, fw_est, sch, traj_label, path, ctrl,
+                   profile, seed, link, cmd_link, client, board)
+
+
+def _link_vehicle(stand, path, make_fw, link, seed, link_options, signing_key, ground,
+                  intruder, release_modes, release_timeout_s):
+    """A vehicle commanded over the mocked link: the firmware boots with its
+    defaults (the user's path as if in its flash, the signing key provisioned
+    over the wired path) and a ground station on the link's other end, the
+    scripted one (configure, settle, arm, TRACK) or an external client."""
+    fw = make_fw()
+    if not hasattr(fw, "link_rx"):
+        raise SilError("this firmware build has no command link; run with link='none'")
+    if path is not None:
+        _load_path(fw, path)
+    cmd_link = make_command_link(link, seed, link_options)
+    if signing_key is not None:
+        fw.set_signing_key(bytes(signing_key))
+    ground_ep = cmd_link.ground
+    if intruder is not None:
+        ground_ep = _Sniffed(cmd_link.ground)
+    if ground is None:
+        dialect = load_dialect()
+        client = GroundStation(ground_ep, dialect=dialect, script=default_script(
+            dialect, stand.params(0), mode="TRACK", settle_s=stand.hold_s),
+            signing_key=signing_key)
+        release = tuple(release_modes or ("TRACK",))
+        if release_timeout_s is None:
+            release_timeout_s = RELEASE_TIMEOUT_S
+    else:
+        # an external ground station finds the vehicle configured for the rig
+        # (--traj/--ctrl/--set and the stand's heading, as if stored in its
+        # flash); it may change anything over the link before arming
+        configure(fw.set_param, stand)
+        client = ground(ground_ep)
+        release = tuple(release_modes or ("BALANCE", "TRACK"))
+    release_codes = {MODES[m.upper()] for m in release}
+    intr = intruder(cmd_link.ground, ground_ep.sent) if intruder is not None else None
+    return fw, cmd_link, client, intr, release, release_codes, release_timeout_s
+
+
+def _api_vehicle(stand, path, make_fw):
+    """A vehicle configured through the C API (no link), as a batch's vehicles."""
+    if path is None:
+        fw = make_fw(dict(stand.base))
+    else:                           # the path first: TRAJ_TYPE = 3 needs it loaded
+        fw = make_fw()
+        _load_path(fw, path)
+    configure(fw.set_param, stand)
+    return fw
+
+
+def _result(stand, world, loop, log, fw, fw_uwb, fw_est, sch, traj_label, path, ctrl, profile,
+            seed, link, cmd_link, client, board) -> SilResult:
+    """The run's log and summary."""
     k_end, k_rel = loop.k_end, loop.k_rel
     released = k_rel is not None
     dt = stand.dt
@@ -296,9 +318,10 @@ def run_sil(traj: str = "hexagon", ctrl: str = "2S-B", duration_s: Optional[floa
     wall_s = loop.wall_s
     if released:
         summary = summarize(log_cols, traj=traj_label, ctrl=ctrl, profile=profile,
-                            duration_s=duration_s, wall_s=wall_s)
+                            duration_s=stand.duration_s, wall_s=wall_s)
     else:
-        summary = {"traj": traj_label, "ctrl": ctrl, "profile": profile, "duration_s": duration_s,
+        summary = {"traj": traj_label, "ctrl": ctrl, "profile": profile,
+                   "duration_s": stand.duration_s,
                    "t_end_s": None, "n_samples": 0, "diverged": False, "wall_s": wall_s,
                    "simulated_s": k_end * dt, "realtime_factor": k_end * dt / max(wall_s, 1e-9)}
     if path is not None:
@@ -314,7 +337,7 @@ def run_sil(traj: str = "hexagon", ctrl: str = "2S-B", duration_s: Optional[floa
     summary["faults"] = sch.as_list()
     summary["fault_spans"] = sch.spans()
     summary["uwb_rejections"] = uwb_rejections(fw_uwb, fw_est, world)
-    if use_link:
+    if cmd_link is not None:
         summary["link"] = link_summary(link, cmd_link, fw, client, t_release_boot_s=(
             k_rel * dt if released else None))
     anchors = [list(a) for a in board.anchors_m]
