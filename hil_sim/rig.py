@@ -406,9 +406,9 @@ class Loop:
     5. the actuators and the plant (:meth:`World.act`); 6. the log record
        (the state at the tick's start, the torques applied over the tick).
 
-    ``timing``: a dict that gets the CPU seconds per part (TIMING_PARTS): the
-    parts are wrapped with timers before the loop starts; the loop itself has
-    no timing code.
+    ``timing``: a dict that gets the CPU seconds (``time.process_time``) per
+    part (TIMING_PARTS): the parts are wrapped with timers before the loop
+    starts; the loop itself has no timing code.
     """
 
     def __init__(self, world: World, fws, inputs, outputs, n: int, log: RunLog,
@@ -429,7 +429,7 @@ class Loop:
         self.fell_at = np.full(n, -1, dtype=np.int64)
 
     def _time(self, timing: dict) -> None:
-        clock = time.perf_counter
+        clock = time.process_time
 
         def timed(part, fn):
             def w(*a):

@@ -9,8 +9,9 @@ For every N and profile: N vehicles on the circle (2S-B) for --duration s
 engine of ``pytwip sweep``: one twip_step_batch call per tick per batch).
 Prints the aggregate real-time factor = simulated vehicle-seconds (hold
 included) / wall seconds, and the cost per vehicle-tick split into firmware
-(the C call), plant (the C RK4 kernel), sensors (numpy + the C packing),
-actuators, logging (decimated) and the rest (set-up, noise blocks, metrics),
+(twip_step_batch), sensors (the world's sensors, one C call per tick), plant
+(the world's actuators and plant, one C call), logging and the rest (set-up,
+metrics),
 summed over the workers, in CPU time (time.process_time), so a busy shared
 machine does not inflate them. "CPU-bound" RTF = simulated vehicle-seconds /
 the busiest worker's CPU seconds: the wall-clock figure when each worker has
@@ -30,7 +31,7 @@ try:  # the installed pytwip, or (an in-place build) the checkout's; never shado
 except ImportError:
     sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 
-PARTS = ("firmware", "plant", "sensors", "actuators", "logging")
+PARTS = ("firmware", "plant", "sensors", "logging")
 
 
 def _print(row):
@@ -51,16 +52,16 @@ def main(argv=None) -> int:
                     choices=["paper", "realistic"])
     ap.add_argument("--duration", type=float, default=30.0)
     ap.add_argument("--workers", type=int, default=os.cpu_count() or 1)
-    ap.add_argument("--plant-rate", type=float, default=200.0,
-                    help="plant RK4 rate [Hz] (default 200, run_batch's: one step per tick; "
-                         "1000 = run_sil's)")
-    ap.add_argument("--plant-lag", default="exact", choices=["exact", "step"],
-                    help="motor lag: exact at the RK4 stage times (default, run_batch's) or "
-                         "stepped per substep and held (run_sil's)")
+    ap.add_argument("--plant-rate", type=float, default=None,
+                    help="plant RK4 rate [Hz] (default: the profile's, hil_sim.world."
+                         "PLANT_INTEGRATOR: paper 1000, realistic 200)")
+    ap.add_argument("--plant-lag", default=None, choices=["exact", "step"],
+                    help="motor lag: exact at the RK4 stage times or stepped per substep "
+                         "(default: the profile's)")
     ap.add_argument("--json", action="store_true", help="also print the figures as JSON")
     a = ap.parse_args(argv)
     print(f"batch RTF: circle, 2S-B, {a.duration:g} s (+ 1 s hold) per vehicle, "
-          f"plant {a.plant_rate:g} Hz, lag {a.plant_lag}, "
+          f"plant {a.plant_rate or 'the profile'} Hz, lag {a.plant_lag or 'the profile'}, "
           f"{a.workers} worker process(es), {os.cpu_count()} cores; load average "
           f"{os.getloadavg()[0]:.2f} at start")
     rows = measure_batch_rtf(a.n, a.profiles, a.duration, a.workers, report=_print,
