@@ -307,7 +307,8 @@ def run_ab(base: Path, new: Path, runs: int = 3, batch_runs: int = 1, warmup: in
                                         + ("default duration" if single_duration is None
                                            else f"duration {single_duration} s")
                                         + f"; {warmup} uncounted warm-up run(s) per interpreter"),
-                     "batch_setting": ("pytwip bench's batch_rtf (hil_sim.batch.batch_rtf() "
+                     "batch_setting": "not measured (--batch-runs 0)" if batch_runs == 0 else
+                                      ("pytwip bench's batch_rtf (hil_sim.batch.batch_rtf() "
                                        "defaults: realistic, N = 1000, circle, 30 s, one batch "
                                        "per core)" if batch_n is None and batch_duration is None
                                        else f"realistic, N = {batch_n or 'default'}, duration "
