@@ -7,6 +7,9 @@ a fresh interpreter, so machine load hits both alike.
 Prints per case (hexagon realistic + SPP link, hexagon paper + SPP link, the
 end-to-end ``pytwip sil --traj hexagon --no-plot``) the best and median wall
 real-time factor and the best CPU-time one.
+
+The two figures of ``pytwip bench`` that the targets are stated in (single
+hexagon RTF, batch_rtf at N = 1000), old against new: tools/bench/ab_bench.py.
 """
 import argparse
 import json
