@@ -117,3 +117,24 @@ def test_one_run_on_the_same_tree_twice(tmp_path):
         got = r["raw"]["rtf_hexagon"][t][0]["pytwip_file"]
         assert str(PKG_ROOT.resolve()) in got
     assert r["raw"]["batch_rtf"]["new"][0]["n"] == 2
+
+
+@pytest.mark.slow
+def test_default_single_figure_is_the_bench_s_own(tmp_path):
+    # no shortened duration: the figure comes from the tree's pytwip.bench.sil_rtf
+    # (what pytwip bench reports as rtf_hexagon), one hexagon run per tree
+    p = subprocess.run([sys.executable, str(TOOL), "--base", str(PKG_ROOT), "--new", str(PKG_ROOT),
+                        "--runs", "1", "--batch-runs", "0", "--warmup", "0", "--json"],
+                       cwd=tmp_path, env=pkg_env(), capture_output=True, text=True, timeout=300)
+    assert p.returncode == 0, p.stderr
+    r = json.loads(p.stdout)
+    f = r["figures"]["rtf_hexagon"]
+    for t in ("old", "new"):
+        run = r["raw"]["rtf_hexagon"][t][0]
+        assert run["via"] == "pytwip.bench.sil_rtf"
+        assert run["simulated_s"] > 40.0          # the hexagon's default two laps (48 s)
+        assert run["value"] == pytest.approx(run["simulated_s"] / run["wall_s"])
+        assert math.isfinite(f[t]["best"]) and f[t]["best"] > 0
+    assert math.isfinite(f["ratio_best"]) and f["ratio_best"] > 0
+    assert r["figures"]["batch_rtf"]["ratio_best"] is None        # --batch-runs 0
+    assert r["raw"]["batch_rtf"] == {"old": [], "new": []}

@@ -80,8 +80,13 @@ out["pytwip_file"] = pytwip.__file__
 if job["kind"] == "single":
     traj, warm, dur = job["traj"], job["warmup"], job["duration_s"]
     from pytwip import bench
+    r = None
     if dur is None and callable(getattr(bench, "sil_rtf", None)):
         r = bench.sil_rtf(traj, warm + 1)
+        if not (isinstance(r, dict) and {"wall_s", "cpu_s", "simulated_s"} <= set(r)):
+            out["note"] = "pytwip.bench.sil_rtf returned no wall_s/cpu_s/simulated_s"
+            r = None
+    if r is not None:
         walls, cpus, sim = r["wall_s"][warm:], r["cpu_s"][warm:], r["simulated_s"]
         out["via"] = "pytwip.bench.sil_rtf"
     else:
@@ -124,7 +129,7 @@ else:
         if row.get("batch_rtf_cpu") is not None:
             out["cpu_value"] = float(row["batch_rtf_cpu"])
     else:
-        from hil_sim import batch
+        from hil_sim import batch  # the shortened settings need batch_rtf's keywords
         kw = {"profile": "realistic"}
         if n is not None:
             kw["n"] = n
