@@ -1,7 +1,7 @@
 """The figures of ``pytwip bench`` for two source trees, side by side in one run.
 
     python tools/bench/ab_bench.py --base /path/to/old-checkout [--new .] [--build]
-                                   [--runs 3] [--batch-runs 1] [--json]
+                                   [--runs 3] [--batch-runs 2] [--json]
 
 Measures, for an older tree ("old", ``--base``) and a newer one ("new",
 ``--new``, default this checkout), the two figures the issue's targets are
@@ -29,7 +29,9 @@ stated in:
 The measurements alternate between the trees (old, new, then new, old in the
 next round, ...), so a change of the machine's load hits both alike; ``--runs``
 rounds for the single run (default 3), ``--batch-runs`` for the batch (default
-1; about 10 s per tree at N = 1000 on free cores). The table gives per figure
+2; about 10 s per tree and round at N = 1000 on free cores: with one worker per
+core, a neighbour's process on either core slows the whole batch, so one round
+alone can be far off). The table gives per figure
 and tree the best and the median, the ratios new/old of both, and the target
 with pass/fail of each tree's best (the bench reports the best, too). ``--json``
 prints everything as JSON instead, raw per-run figures included.
@@ -281,7 +283,7 @@ def format_table(result: dict) -> str:
     return "\n".join(lines)
 
 
-def run_ab(base: Path, new: Path, runs: int = 3, batch_runs: int = 1, warmup: int = 1,
+def run_ab(base: Path, new: Path, runs: int = 3, batch_runs: int = 2, warmup: int = 1,
            single_duration: Optional[float] = None, batch_n: Optional[int] = None,
            batch_duration: Optional[float] = None, log=None) -> dict:
     """Every measurement, alternating; returns the result :func:`format_table` prints."""
@@ -358,8 +360,8 @@ def parse_args(argv=None):
                     help="python setup.py build_ext --inplace in both trees first")
     ap.add_argument("--runs", type=_positive_int, default=3,
                     help="rounds of the single hexagon run (default 3)")
-    ap.add_argument("--batch-runs", type=int, default=1,
-                    help="rounds of the batch (default 1; 0: no batch)")
+    ap.add_argument("--batch-runs", type=int, default=2,
+                    help="rounds of the batch (default 2; 0: no batch)")
     ap.add_argument("--warmup", type=int, default=1,
                     help="uncounted single runs per interpreter before the counted one (default 1)")
     ap.add_argument("--single-duration", type=_positive_float, default=None, metavar="S",
