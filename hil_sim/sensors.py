@@ -3,8 +3,9 @@
 The sensor *models* are the world's (hil_sim.world, in C: hil_sim/csrc/twip_world.c);
 this module holds the part's fixed numbers — full-scale sensitivities, the
 temperature scale, the burst's register layout — and the conversions between
-physical values and the 14-byte burst the firmware decodes (for the register
-model hil_sim.mpu6050, tools and tests; the firmware has its own decoder).
+physical values and the 14-byte burst the firmware decodes (for tools and
+tests, e.g. a sample put into the register model hil_sim.mpu6050; the firmware
+has its own decoder).
 
 Frames (project convention): inertial X forward, Y left, Z up; body x forward,
 y left, z up along the body (axle -> CoM); R = Rz(delta) Ry(theta); tilt

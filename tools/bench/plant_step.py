@@ -1,15 +1,15 @@
 """Plant step-size study: the same SIL run with the plant (RK4, motor lag and
-the MPU-6050's input samples) at 1 kHz (the reference), 400 Hz and 200 Hz
+the IMU's input samples) at 1 kHz (the reference), 400 Hz and 200 Hz
 (whole substeps of the 200 Hz tick: 5, 2, 1).
 Prints, per trajectory and profile, the summary metrics and the largest
 difference of the vehicle's path and tilt from the 1 kHz run.
 
     PYTHONPATH=. python tools/bench/plant_step.py [--link spp|none]
 
-At 400 / 200 Hz the IMU device model still samples at 1 kHz internally (it
-interpolates its inputs linearly between plant steps, hil_sim/mpu6050.py) and
-the motor lag is applied per plant step (exact discretisation at the start of
-each step), so the lag's torque profile within a tick changes with the step.
+At 400 / 200 Hz the world's MPU-6050 still samples at 1 kHz (it interpolates
+its inputs linearly between ticks, hil_sim/csrc/twip_world.c) and the motor lag
+is applied per plant step, so the lag's torque profile within a tick changes
+with the step.
 """
 import argparse
 import time
