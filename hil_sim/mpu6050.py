@@ -109,6 +109,16 @@ DLPF_TABLE = {
 DLPF_TABLE[7] = DLPF_TABLE[0]
 
 
+def _as_bytes(data) -> bytes:
+    """``data`` as bytes (a bytes-like object or a sequence of 0..255); ValueError otherwise."""
+    try:
+        if isinstance(data, (int, str)):
+            raise TypeError
+        return bytes(data)
+    except (TypeError, ValueError):
+        raise ValueError(f"data must be bytes (values 0..255), got {data!r}") from None
+
+
 class Mpu6050Device:
     """One MPU-6050's register file on the board's I2C bus (see the module
     docstring). ``registers``: the 128 registers as they are."""
@@ -175,12 +185,7 @@ class Mpu6050Device:
         it: only while the sample clock runs (True; False when asleep or
         stopped: the registers keep their contents), setting DATA_RDY when
         INT_ENABLE's DATA_RDY_EN is set."""
-        try:
-            if isinstance(data, (int, str)):
-                raise TypeError
-            raw = bytes(data)
-        except (TypeError, ValueError):
-            raise ValueError(f"a burst must be {BURST_LEN} bytes, got {data!r}") from None
+        raw = _as_bytes(data)
         if len(raw) != BURST_LEN:
             raise ValueError(f"a burst must be {BURST_LEN} bytes, got {len(raw)}")
         if not self.running:
@@ -201,12 +206,7 @@ class Mpu6050Device:
             raise ValueError(f"register address must be an int 0..255, got {reg!r}")
         if reg > 0x7F:
             return False
-        try:
-            if isinstance(data, (int, str)):
-                raise TypeError
-            vals = bytes(data)
-        except (TypeError, ValueError):
-            raise ValueError(f"data must be bytes (values 0..255), got {data!r}") from None
+        vals = _as_bytes(data)
         r = self.registers
         for k, b in enumerate(vals):
             a = (reg + k) & 0x7F
