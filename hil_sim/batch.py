@@ -70,12 +70,12 @@ from typing import Dict, Mapping, Optional, Sequence
 
 import numpy as np
 
-from pytwip.firmware import MODES, TRAJECTORIES, Firmware, boot_imu, ffi, lib, parse_ctrl
+from pytwip.firmware import MODES, TRAJECTORIES, Firmware, boot_imu, ffi, lib, parse_ctrl, run_duration_s
 from pytwip.metrics import DEFAULT_DIVERGE_POS_ERR_M, summarize, wrap_pi
 
 from .mpu6050 import DLPF_TABLE, Mpu6050Device
 from .plant import PlantParams
-from .runner import CAL_MARGIN_S, HOLD_S, PLANT_RATE_HZ, THETA0_RAD, default_duration_s
+from .runner import CAL_MARGIN_S, HOLD_S, PLANT_RATE_HZ, THETA0_RAD
 from .sensors import (ACCEL_LSB_PER_G, G0_MPS2, GYRO_LSB_PER_DPS, MPU6050_TEMP_LSB_PER_C,
                       MPU6050_TEMP_OFFSET_C, to_int16)
 from .world import UwbConfig
@@ -461,9 +461,7 @@ def run_batch(traj: str = "circle", ctrl: str = "2S-B", n: Optional[int] = None,
         raise BatchError(f"need n >= 1 and one seed per vehicle (n={n}, {seeds.size} seeds)")
     if np.any(seeds < 0):
         raise BatchError("seeds must be >= 0")
-    if duration_s is None:
-        duration_s = default_duration_s(traj)
-    if not (duration_s > 0 and math.isfinite(duration_s)):
+    if duration_s is not None and not (duration_s > 0 and math.isfinite(duration_s)):
         raise BatchError("duration must be positive")
     if isinstance(log_every, bool) or not isinstance(log_every, int) or log_every < 1:
         raise BatchError("log_every must be a positive int")
@@ -540,6 +538,12 @@ def run_batch(traj: str = "circle", ctrl: str = "2S-B", n: Optional[int] = None,
         for name, arr in overrides.items():
             write(fw, name, arr[i], i)
         write(fw, "EST_YAW0", d0, i)
+    if duration_s is None:   # the firmware's default for each vehicle's trajectory (run_sil's)
+        lengths = {run_duration_s(fw) for fw in fw_ptrs}
+        if len(lengths) > 1:
+            raise BatchError("the vehicles' default run lengths differ (their trajectory "
+                             "parameters differ): give duration_s")
+        duration_s = lengths.pop()
 
     def fwparam(name, i=0):
         v = ffi.new("float *")

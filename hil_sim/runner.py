@@ -34,6 +34,8 @@ from typing import Callable, Dict, List, Optional, Sequence
 import numpy as np
 
 from pytwip.firmware import MODES, TRAJ_PATH, Firmware, TRAJECTORIES, ffi as fw_ffi, lib, parse_ctrl
+# a run's default length after release: the firmware's (twip_traj_run_time, docs/model.md §3.6)
+from pytwip.firmware import default_duration_s
 from pytwip.limits import MAX_DURATION_S, MAX_RUN_TICKS
 from pytwip.metrics import LOG_COLUMNS, kanayama_errors, summarize
 from pytwip.paths import PathSpec, resolve_traj
@@ -68,21 +70,6 @@ def check_run_length(duration_s: float, rate_hz: float) -> None:
         raise ValueError(f"duration {duration_s:g} s at {rate_hz:g} Hz is {ticks:.0f} control "
                          f"ticks, more than the {MAX_RUN_TICKS} a run may log "
                          f"(at most {MAX_RUN_TICKS / rate_hz:g} s at this rate)")
-
-
-def default_duration_s(traj) -> float:
-    """Durations that show the whole path: circle 30 s, trifolium one period
-    (pi/c), hexagon two laps (2 x 6 sides x side/speed); a user's path
-    (PathSpec) its duration, plus a few seconds of the final hold when open."""
-    if isinstance(traj, PathSpec):
-        return traj.default_duration_s()
-    if traj == "circle":
-        return 30.0
-    if traj == "trifolium":
-        return math.pi / 0.05
-    if traj == "hexagon":
-        return 2 * 6 * 2.0 / 0.5
-    raise ValueError(f"unknown trajectory {traj!r}; choose from {sorted(TRAJECTORIES)}")
 
 
 @dataclasses.dataclass
@@ -277,7 +264,7 @@ def run_sil(traj: str = "hexagon", ctrl: str = "2S-B", duration_s: Optional[floa
         raise ValueError(f"unknown link {link!r}; choose from {list(LINK_KINDS)}")
     inner, outer = parse_ctrl(ctrl)
     if duration_s is None:
-        duration_s = default_duration_s(traj)
+        duration_s = default_duration_s(traj, params)
     if not (duration_s > 0 and math.isfinite(duration_s)):
         raise ValueError("duration must be positive")
     use_link = link != "none"

@@ -400,7 +400,7 @@ def _validate_world(profile, faults, plant_over, sensor_over) -> None:
 def _validate_rig(kwargs) -> None:
     """Refuse bad --traj/--set before waiting for a client (same checks as run_sil)."""
     # LAZY: loaded when this sub-command runs (module docstring, "Start-up")
-    from hil_sim.runner import check_run_length, default_duration_s
+    from hil_sim.runner import check_run_length
     from pytwip.firmware import TRAJ_PATH, TRAJECTORIES, Firmware, TwipError, parse_ctrl
 
     inner, outer = parse_ctrl(kwargs["ctrl"])
@@ -415,7 +415,7 @@ def _validate_rig(kwargs) -> None:
         except TwipError as e:
             raise ValueError(f"--set {name}={value:g}: {e}") from None
     duration = kwargs.get("duration_s")
-    check_run_length(default_duration_s(traj) if duration is None else duration,
+    check_run_length(fw.run_duration_s() if duration is None else duration,
                      fw.get_param("SYS_RATE_HZ"))
 
 

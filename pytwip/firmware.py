@@ -136,6 +136,30 @@ def parse_ctrl(ctrl: str):
                          f"{sorted(INNER)} and OUTER in {sorted(OUTER)}, e.g. 2S-B") from None
 
 
+def run_duration_s(fw) -> float:
+    """:meth:`Firmware.run_duration_s` on a bare ``twip_fw_t *`` (e.g. one
+    vehicle of a ``twip_fw_t[N]`` batch array that no Firmware object owns)."""
+    r = ffi.new("twip_traj_run_t *")
+    check(lib.twip_get_run_time(fw, r), "run time")
+    return int(r.n_units) * float(r.unit_s) + float(r.hold_s)
+
+
+def default_duration_s(traj, params: Optional[Dict[str, float]] = None) -> float:
+    """The default run length after release of ``traj`` (a built-in name or a
+    fitted path, pytwip.paths.PathSpec) with the firmware parameters ``params``
+    (e.g. ``{"TRAJ_HEX_V": 1.0}``): what the firmware says
+    (:meth:`Firmware.run_duration_s`) on a scratch instance so configured."""
+    if isinstance(traj, str):
+        if traj not in TRAJECTORIES:
+            raise ValueError(f"unknown trajectory {traj!r}; choose from {sorted(TRAJECTORIES)}")
+        fw = Firmware({"TRAJ_TYPE": TRAJECTORIES[traj]})
+    else:
+        fw = Firmware({"TRAJ_TYPE": TRAJ_PATH}, path=traj)
+    for name, value in (params or {}).items():
+        fw.set_param(name, value)
+    return fw.run_duration_s()
+
+
 class Firmware:
     """One firmware instance (one vehicle)."""
 
@@ -367,6 +391,15 @@ class Firmware:
             "gated_mask": int(e.gated_mask),         # this tick's gated ranges
             "anchors": [struct_to_dict(ffi.addressof(e.anchor, i)) for i in range(lib.TWIP_EST_NUM_ANCHORS)],
         }
+
+    def run_duration_s(self) -> float:
+        """The default length of a run after release for the configured
+        trajectory (``twip_get_run_time``, docs/model.md §3.6: circle 30 s,
+        trifolium one period, hexagon two laps, a path one lap when closed or
+        itself plus 5 s of final hold when open). The firmware's parts
+        ``n_units x unit_s + hold_s`` are combined here in double, so a path of
+        n_seg segments lasts exactly n_seg x seg_s (not its float32 rounding)."""
+        return run_duration_s(self._fw)
 
     def start_pose(self):
         f = self._f

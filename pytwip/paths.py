@@ -54,8 +54,6 @@ DEFAULT_TOL_M = 0.002
 SAME_POINT_M = 1e-3
 #: waypoint polylines are sampled at this time step for the fit
 WAYPOINT_DT_S = 0.05
-#: an open path's default run lasts its duration plus this (the final hold)
-OPEN_PATH_EXTRA_S = 5.0
 
 BUILTIN_TRAJECTORIES = ("circle", "trifolium", "hexagon")
 
@@ -103,10 +101,6 @@ class PathSpec:
     @property
     def duration_s(self) -> float:
         return self.n_seg * self.seg_s
-
-    def default_duration_s(self) -> float:
-        """A run's default length: one lap when closed, else the path plus the final hold."""
-        return self.duration_s if self.closed else self.duration_s + OPEN_PATH_EXTRA_S
 
     def eval(self, t, order: int = 0) -> Tuple[np.ndarray, np.ndarray]:
         """The fitted x, y (or their ``order``-th derivative) at times t, in float64

@@ -453,6 +453,41 @@ twip_status_t twip_traj_period(const twip_traj_t *traj, float *period_s)
   return TWIP_OK;
 }
 
+twip_status_t twip_traj_run_time(const twip_traj_t *traj, twip_traj_run_t *run)
+{
+  twip_status_t st = check_traj(traj);
+  if (st != TWIP_OK) {
+    return st;
+  }
+  if (run == NULL) {
+    return TWIP_ERR_NULL;
+  }
+  twip_traj_run_t r = {.run_s = 0.0f, .n_units = 1u, .unit_s = traj->period_s, .hold_s = 0.0f};
+  switch (traj->cfg.type) {
+  case TWIP_TRAJ_CIRCLE:
+    r.unit_s = TWIP_TRAJ_CIRCLE_RUN_S;
+    break;
+  case TWIP_TRAJ_TRIFOLIUM:
+    break;
+  case TWIP_TRAJ_HEXAGON:
+    r.n_units = TWIP_TRAJ_HEXAGON_RUN_LAPS;
+    break;
+  case TWIP_TRAJ_PATH:
+    if (traj->path == NULL) {
+      return TWIP_ERR_STATE;
+    }
+    r.n_units = traj->path->n_seg;
+    r.unit_s = traj->path->seg_s;
+    r.hold_s = traj->path->closed != 0u ? 0.0f : TWIP_TRAJ_OPEN_HOLD_S;
+    break;
+  default:
+    return TWIP_ERR_INVALID;
+  }
+  r.run_s = (float)r.n_units * r.unit_s + r.hold_s;
+  *run = r;
+  return TWIP_OK;
+}
+
 twip_status_t twip_traj_start_pose(const twip_traj_t *traj, float *x_m, float *y_m,
                                    float *delta_rad)
 {

@@ -1160,6 +1160,14 @@ twip_status_t twip_get_start_pose(const twip_fw_t *fw, float *x_m, float *y_m, f
   return twip_traj_start_pose(&fw->traj, x_m, y_m, delta_rad);
 }
 
+twip_status_t twip_get_run_time(const twip_fw_t *fw, twip_traj_run_t *out)
+{
+  if (fw == NULL) {
+    return TWIP_ERR_NULL;
+  }
+  return twip_traj_run_time(&fw->traj, out);
+}
+
 uint32_t twip_step_batch(twip_fw_t *fws, const twip_inputs_t *in, twip_outputs_t *out, uint32_t n)
 {
   uint32_t n_err = 0u;

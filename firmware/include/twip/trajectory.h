@@ -132,6 +132,44 @@ twip_status_t twip_traj_eval(const twip_traj_t *traj, float t_s, twip_ref_t *out
  *  hexagon 6 R / v, path n_seg x seg_s. Errors: NULL, STATE. */
 twip_status_t twip_traj_period(const twip_traj_t *traj, float *period_s);
 
+/** The circle's default run length after release, whatever R and v are:
+ *  about as long as the paper's experiment (docs/model.md sections 3.6, 5). */
+#define TWIP_TRAJ_CIRCLE_RUN_S 30.0f
+/** Laps of the hexagon's default run (docs/model.md section 3.6). */
+#define TWIP_TRAJ_HEXAGON_RUN_LAPS 2u
+/** Final hold at the end of an open path's default run (docs/model.md section 3.6). */
+#define TWIP_TRAJ_OPEN_HOLD_S 5.0f
+
+/** The default length of a run after release (twip_traj_run_time), and the
+ *  parts it is made of: run_s = n_units x unit_s + hold_s. A host that wants
+ *  the length in double precision multiplies the parts itself: n_units x
+ *  unit_s is then exact (unit_s is a float32, n_units at most 64), so e.g. a
+ *  path of 6 segments of float32(40/6) s lasts exactly 6 x that long and not
+ *  its float32 rounding. */
+typedef struct {
+  float run_s;      /**< n_units x unit_s + hold_s, evaluated in float32 (s) */
+  uint32_t n_units; /**< how many units the run lasts (1 .. TWIP_PATH_MAX_SEG) */
+  float unit_s;     /**< one unit (s): a fixed length, a lap, or a path's segment */
+  float hold_s;     /**< final hold after the path's end (s); 0 but for an open path */
+} twip_traj_run_t;
+
+/**
+ * Default length of a run after release for the configured trajectory (the
+ * rig's run when no duration is given; docs/model.md section 3.6):
+ * - circle: TWIP_TRAJ_CIRCLE_RUN_S (30 s, the length of the paper's
+ *   experiment [paper]); 1 unit of 30 s;
+ * - trifolium: one period pi / c (62.8 s at the defaults); 1 unit of the period;
+ * - hexagon: TWIP_TRAJ_HEXAGON_RUN_LAPS = 2 laps, 2 x 6 R / v (48 s at the
+ *   defaults); 2 units of a lap;
+ * - path, closed: one lap, n_seg units of seg_s;
+ * - path, open: the path, n_seg units of seg_s, plus TWIP_TRAJ_OPEN_HOLD_S of
+ *   final hold.
+ * The periods are twip_traj_period's (float32). Errors: NULL (traj or run),
+ * STATE (traj not initialised; a path trajectory without its path), INVALID
+ * (an unknown type in traj). *run is left unchanged on error.
+ */
+twip_status_t twip_traj_run_time(const twip_traj_t *traj, twip_traj_run_t *run);
+
 /** Start pose of docs/model.md section 3 (the vehicle's pose at release), defined
  *  relative to the reference point at t = 0 so that it equals the paper's
  *  values for the default sizes:

@@ -327,6 +327,10 @@ twip_status_t twip_get_ref(const twip_fw_t *fw, twip_ref_t *out);
 twip_status_t twip_get_log(const twip_fw_t *fw, twip_log_t *out);
 /** Start pose of the configured trajectory (where the SIL places the vehicle). */
 twip_status_t twip_get_start_pose(const twip_fw_t *fw, float *x_m, float *y_m, float *delta_rad);
+/** Default run length after release of the configured trajectory
+ *  (twip_traj_run_time on the firmware's trajectory: the parameters and the
+ *  loaded path in force). Errors: NULL (fw or out), twip_traj_run_time's. */
+twip_status_t twip_get_run_time(const twip_fw_t *fw, twip_traj_run_t *out);
 
 /**
  * Step n firmware instances (a batch of vehicles, one tick each): fws[i] runs
