@@ -133,7 +133,7 @@ twip_status_t twip_traj_eval(const twip_traj_t *traj, float t_s, twip_ref_t *out
 twip_status_t twip_traj_period(const twip_traj_t *traj, float *period_s);
 
 /** The circle's default run length after release, whatever R and v are:
- *  about as long as the paper's experiment (docs/model.md sections 3.6, 5). */
+ *  about as long as the paper's experiment (docs/model.md section 3.6). */
 #define TWIP_TRAJ_CIRCLE_RUN_S 30.0f
 /** Laps of the hexagon's default run (docs/model.md section 3.6). */
 #define TWIP_TRAJ_HEXAGON_RUN_LAPS 2u
