@@ -558,7 +558,8 @@ def build_parser() -> argparse.ArgumentParser:
                         "'t,x,y' (a timed path) or 'x,y,speed' (waypoints), e.g. examples/paths/figure8.csv")
     s.add_argument("--ctrl", default="2S-B", help="INNER-OUTER controller (default 2S-B)")
     s.add_argument("--duration", type=_DURATION, default=None, metavar="S",
-                   help="simulated seconds after release, at most %g (default: circle 30, trifolium one "
+                   help="simulated seconds after release, at most %g (default: the firmware's for the "
+                        "configured trajectory: circle 30, trifolium one "
                         "period, hexagon two laps, a path file its duration, +5 s of final hold when it "
                         "is not closed)" % limits.MAX_DURATION_S)
     s.add_argument("--seed", type=_SEED, default=0,
