@@ -402,7 +402,7 @@ def _validate_world(profile, faults, plant_over, sensor_over) -> None:
 def _validate_rig(kwargs) -> None:
     """Refuse bad --traj/--set before waiting for a client (same checks as run_sil)."""
     # LAZY: loaded when this sub-command runs (module docstring, "Start-up")
-    from hil_sim.runner import check_run_length, default_duration_s
+    from hil_sim.runner import check_run_length
     from pytwip.firmware import TRAJ_PATH, TRAJECTORIES, Firmware, TwipError, parse_ctrl
 
     inner, outer = parse_ctrl(kwargs["ctrl"])
@@ -417,7 +417,7 @@ def _validate_rig(kwargs) -> None:
         except TwipError as e:
             raise ValueError(f"--set {name}={value:g}: {e}") from None
     duration = kwargs.get("duration_s")
-    check_run_length(default_duration_s(traj) if duration is None else duration,
+    check_run_length(fw.run_duration_s() if duration is None else duration,
                      fw.get_param("SYS_RATE_HZ"))
 
 
@@ -560,7 +560,8 @@ def build_parser() -> argparse.ArgumentParser:
                         "'t,x,y' (a timed path) or 'x,y,speed' (waypoints), e.g. examples/paths/figure8.csv")
     s.add_argument("--ctrl", default="2S-B", help="INNER-OUTER controller (default 2S-B)")
     s.add_argument("--duration", type=_DURATION, default=None, metavar="S",
-                   help="simulated seconds after release, at most %g (default: circle 30, trifolium one "
+                   help="simulated seconds after release, at most %g (default: the firmware's for the "
+                        "configured trajectory: circle 30, trifolium one "
                         "period, hexagon two laps, a path file its duration, +5 s of final hold when it "
                         "is not closed)" % limits.MAX_DURATION_S)
     s.add_argument("--seed", type=_SEED, default=0,
