@@ -37,6 +37,8 @@ from typing import Callable, Dict, List, Optional, Sequence
 import numpy as np
 
 from pytwip.firmware import MODES, Firmware, lib
+# a run's default length after release: the firmware's (twip_traj_run_time, docs/model.md §3.6)
+from pytwip.firmware import default_duration_s
 from pytwip.metrics import summarize
 from pytwip.paths import PathSpec, resolve_traj
 
@@ -46,7 +48,7 @@ from .gcs import GroundStation, default_script, load_dialect
 from .plant import PlantParams
 from .rig import (AFTER_FALL_S, CAL_MARGIN_S, FELL_RAD, HOLD_S, THETA0_RAD, TIMING_PARTS,
                   WORLD_COLUMNS, Loop, RunLog, board_config, boot_imu, check_run_length,
-                  configure, default_duration_s, make_stand, needs_boot)
+                  configure, make_stand, needs_boot)
 from .world import N_ANCHORS, World, WorldError, resolve
 
 __all__ = ["run_sil", "SilResult", "SilError", "LINK_KINDS", "RELEASE_TIMEOUT_S",
