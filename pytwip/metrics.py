@@ -133,7 +133,7 @@ LOG_COLUMNS = (
 # --------------------------------------------------------------------------
 
 
-#: The paper experiment's tilt criterion (docs/model.md §5): within +/-1.5 deg after settling.
+#: The paper experiment's tilt criterion (docs/model.md §7): within +/-1.5 deg after settling.
 EXPERIMENT_TILT_BAND_RAD = math.radians(1.5)
 
 def wrap_pi(a):

@@ -1,4 +1,4 @@
-"""The paper's reference numbers as data (docs/model.md §5).
+"""The paper's reference numbers as data (docs/model.md §7).
 
 Xia, Yao, Cheng, "Indoor Autonomous Control of a Two-Wheeled Inverted Pendulum
 Vehicle Using Ultra Wide Band Technology", Sensors 2017, 17(6), 1401.
@@ -182,7 +182,7 @@ class PaperClaim:
 
 _OVERSHOOTS = ("tilt_overshoot_pct", "ex_overshoot_pct", "ey_overshoot_pct")
 
-#: Every comparative claim of the paper's section 5 (docs/model.md §5 and TRAJECTORY_NOTES).
+#: Every comparative claim of the paper's section 5 (docs/model.md §7 and TRAJECTORY_NOTES).
 CLAIMS: Tuple[PaperClaim, ...] = (
     PaperClaim("circle", "2S-B has the shortest tilt settling of the six (about 1.55 s)", "min",
                ("tilt_settling_s",), "2S-B", CONTROLLERS, source="sec. 5, Fig. 10a"),

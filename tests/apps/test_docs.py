@@ -106,7 +106,7 @@ def section_with_subsections(num: str) -> str:
 def test_model_md_exists_and_has_numbered_sections():
     secs = model_sections()
     for num in ("0.1", "0.2", "1.1", "1.2", "1.3", "1.4", "1.5", "2", "2.1", "2.2", "2.3",
-                "2.4", "2.5", "2.6", "3", "4", "5", "6"):
+                "2.4", "2.5", "2.6", "3", "4", "5", "5.1", "5.2", "5.6", "5.10", "6", "7"):
         assert num in secs, f"docs/model.md has no section {num}"
 
 
@@ -186,7 +186,15 @@ SECTION_CONTRACT = {
     "2.6": ("super-twisting", "k3 = 2 ε k1", "STW_", "STV_"),
     "3": ("(1.3, −0.3)", "2π/3", "0.6π", "θ0 = 0.2 rad", "62.8 s", "48 s"),
     "4": ("0.01 rad", "0.01 m", "2 %", "CFI", "RMS", "π/2"),
-    "5": ("1.55", "7.06", "4.37", "3.3 s", "0.1036", "0.0841", "±1.5°"),
+    "5": ("BoardConfig", "twip_sim_vehicle_t", "World.sense", "World.act"),
+    "5.1": ("UWB_CAL_X", "EST_YAW0", "CAL_TIME_S", "IMU_BOOT_REQ", "θ0 = 0.2 rad", "t = 0"),
+    "5.2": ("f_x =", "f_y =", "f_z =", "DLPF_TABLE", "α = T/(τ + T)", "N_d √(π/2 · BW)",
+            "AR(1)", "TEMP_OUT"),
+    "5.5": ("RK4 at 1 kHz", "one RK4 step per 200 Hz tick", "*exact*", "*step*"),
+    "5.6": ("M(θ)⁻¹ (J, J l cosθ)", "[[Q, m l cosθ], [m l cosθ, P]]"),
+    "5.8": ("xoshiro256**", "--link none"),
+    "5.10": ("world-table:begin",),
+    "7": ("1.55", "7.06", "4.37", "3.3 s", "0.1036", "0.0841", "±1.5°"),
     "6": ("atan2", "2 (a_i − a_0)ᵀ p", "Gauss–Newton", "K = τ/(τ + Δt)", "NIS"),
 }
 

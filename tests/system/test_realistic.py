@@ -1,6 +1,6 @@
 """Closed loop in the realistic world (issue 4's targets), 2S-B, several seeds.
 
-Figures follow the paper's experiment (docs/model.md §5): the tilt is "settled"
+Figures follow the paper's experiment (docs/model.md §7): the tilt is "settled"
 once it stays within ±1.5°, and the RMS position error in x and y is taken
 after t = 5 s. Every run uses the firmware's own I2C start-up and gyro
 calibration, the EKF, the MPU-6050 device model, noisy/biased UWB with NLOS
