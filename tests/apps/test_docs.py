@@ -389,17 +389,31 @@ def test_readme_sensor_and_plant_names_match_the_world():
     from hil_sim import world
     from hil_sim.plant import PlantParams
 
-    text = readme()
+    text = " ".join(readme().split())              # line breaks do not matter
     m = re.search(r"Table 1\s+names: `([^`]+)`\)", text)
     assert m, "README lists the --plant names"
     assert [s.strip() for s in m.group(1).split(",")] == list(PlantParams.field_names())
-    for group, cls in (("uwb", world.UwbConfig), ("enc", world.EncoderConfig),
-                       ("act", world.ActuatorConfig)):
-        m = re.search(rf"`{group}\.\*` \(`([^`]+)`\)", text)
+    groups = {}
+    for name in world.sensor_names():
+        g, field = name.split(".", 1)
+        groups.setdefault(g, []).append(field)
+    for group in groups:
+        m = re.search(rf"`{group}\.\*` \(`([^`]+)`", text)
         assert m, f"README lists the {group}.* names"
         listed = [s.strip() for s in m.group(1).split(",")]
-        fields = [f.name for f in __import__("dataclasses").fields(cls)]
-        assert listed == fields, f"{group}.*: README {listed} vs {cls.__name__} {fields}"
+        fields = [n.split(".", 1)[1] for n in world.PARAMS if n.startswith(group + ".")]
+        assert listed == fields, f"{group}.*: README {listed} vs hil_sim.world.PARAMS {fields}"
+    # what the README says the paper profile accepts is the registry's PAPER_OK
+    m = re.search(r"the paper profile accepts ([^,]+(?:, `[^`]+`)*) and `([a-z]+)\.\*`", text)
+    assert m, "README says which world parameters the paper profile accepts"
+    said = re.findall(r"`([a-z_.*]+)`", m.group(0))
+    ok = set(world.PAPER_OK)
+    for item in said:
+        covered = {n for n in ok if n == item or (item.endswith(".*")
+                                                  and n.startswith(item[:-1]))}
+        assert covered, f"README: the paper profile accepts {item}, the registry does not"
+        ok -= covered
+    assert not ok, f"README omits paper-profile parameters {sorted(ok)}"
 
 
 def test_readme_fault_table_matches_faults_py():
@@ -480,31 +494,36 @@ def test_readme_sil_command_runs_and_does_not_diverge(cmd, tmp_path):
 
 
 def test_readme_world_and_firmware_figures_match_the_code():
-    from hil_sim import runner, world
+    from hil_sim import rig, runner, world
     from pytwip.firmware import Firmware
 
     text = " ".join(readme().split())              # line breaks do not matter
     params = {e["name"]: e for e in Firmware().param_table()}
-    u, a, e = world.UwbConfig(), world.ActuatorConfig(), world.EncoderConfig()
+    V = {n: p.default for n, p in world.PARAMS.items()}
     claims = {
-        f"each anchor ranges at {u.rate_hz:g} Hz": True,
-        f"noise σ {u.sigma_m:g} m": True,
-        f"bias U(−{u.bias_max_m:g}, {u.bias_max_m:g}) m": True,
-        f"{u.sig_bias_m:g}·log10(d / {u.sig_ref_m:g} m)": True,
-        f"enter with p {u.nlos_p:g} per range, mean {u.nlos_len:g} ranges, "
-        f"extra path Exp(mean {u.nlos_mean_m:g} m)": True,
-        f"gross outliers ({u.outlier_p * 100:g} %, U(±{u.outlier_m:g} m)); "
-        f"dropouts ({u.dropout_p * 100:g} %)": True,
+        f"each anchor ranges at {V['uwb.rate_hz']:g} Hz": True,
+        f"noise σ {V['uwb.sigma_m']:g} m": True,
+        f"bias U(−{V['uwb.bias_max_m']:g}, {V['uwb.bias_max_m']:g}) m": True,
+        f"{V['uwb.sig_bias_m']:g}·log10(d / {V['uwb.sig_ref_m']:g} m)": True,
+        f"enter with p {V['uwb.nlos_p']:g} per range, mean {V['uwb.nlos_len']:g} ranges, "
+        f"extra path Exp(mean {V['uwb.nlos_mean_m']:g} m)": True,
+        f"gross outliers ({V['uwb.outlier_p'] * 100:g} %, U(±{V['uwb.outlier_m']:g} m)); "
+        f"dropouts ({V['uwb.dropout_p'] * 100:g} %)": True,
         f"`ODO_CPR` ({params['ODO_CPR']['default']:g})": True,
         f"`CTRL_TAU_MAX` ({params['CTRL_TAU_MAX']['default']:g} N·m": True,
-        f"motor lag of {a.lag_s * 1000:g} ms": True,
-        f"`enc.glitch_counts` ({e.glitch_counts})": True,
-        f"`CAL_TIME_S` + {runner.CAL_MARGIN_S:g} s": True,
+        f"motor lag of {V['act.lag_s'] * 1000:g} ms": True,
+        f"`enc.glitch_counts` ({V['enc.glitch_counts']:g})": True,
+        f"`CAL_TIME_S` + {rig.CAL_MARGIN_S:g} s": True,
         f"within {runner.RELEASE_TIMEOUT_S:g} s of simulated time": True,
         f"({params['SYS_RATE_HZ']['default']:g} Hz default, {params['SYS_RATE_HZ']['min']:g}–"
         f"{params['SYS_RATE_HZ']['max']:g} Hz)": True,
     }
-    assert a.delay_ticks == 1 and "one control tick of computation delay" in text
+    assert V["enc.cpr"] == 0 and V["act.tau_max_nm"] == 0     # the firmware's figures
+    assert V["act.delay_ticks"] == 1 and "one control tick of computation delay" in text
+    rate, lag = world.PLANT_INTEGRATOR["realistic"]
+    assert (rate, lag) == (200.0, "exact") and (
+        "one RK4 step per 200 Hz tick with the lag solved exactly" in text)
+    assert world.PLANT_INTEGRATOR["paper"][0] == 1000.0 and "RK4 at 1 kHz" in text
     missing = [c for c in claims if c not in text]
     assert not missing, f"README states other figures than the code: {missing}"
 
