@@ -31,7 +31,8 @@ from typing import Callable, Dict, List, Mapping, Optional, Sequence
 import numpy as np
 
 from pytwip.firmware import TRAJ_PATH, TRAJECTORIES, Firmware, boot_imu as fw_boot_imu, ffi, lib
-from pytwip.firmware import parse_ctrl
+# a run's default length after release is the firmware's (twip_traj_run_time, docs/model.md §3.6)
+from pytwip.firmware import parse_ctrl, run_duration_s
 from pytwip.limits import MAX_DURATION_S, MAX_RUN_TICKS
 from pytwip.metrics import LOG_COLUMNS, kanayama_errors
 from pytwip.paths import PathSpec
@@ -69,21 +70,6 @@ def check_run_length(duration_s: float, rate_hz: float) -> None:
                          f"(at most {MAX_RUN_TICKS / rate_hz:g} s at this rate)")
 
 
-def default_duration_s(traj) -> float:
-    """Durations that show the whole path: circle 30 s, trifolium one period
-    (pi/c), hexagon two laps (2 x 6 sides x side/speed); a user's path
-    (PathSpec) its duration, plus a few seconds of the final hold when open."""
-    if isinstance(traj, PathSpec):
-        return traj.default_duration_s()
-    if traj == "circle":
-        return 30.0
-    if traj == "trifolium":
-        return math.pi / 0.05
-    if traj == "hexagon":
-        return 2 * 6 * 2.0 / 0.5
-    raise ValueError(f"unknown trajectory {traj!r}; choose from {sorted(TRAJECTORIES)}")
-
-
 # ----------------------------------------------------------------- the stand
 @dataclass
 class Stand:
@@ -101,6 +87,14 @@ class Stand:
     hold_s: float
     theta0_rad: float
     scratch: Firmware = field(repr=False)   #: vehicle 0's configuration
+    default_duration: bool = False          #: duration_s is the firmware's default
+
+    def check_vehicle(self, fw) -> None:
+        """A configured vehicle (``twip_fw_t *``) fits the stand: with the
+        default duration, its firmware's default run length is the stand's."""
+        if self.default_duration and run_duration_s(fw) != self.duration_s:
+            raise RigError("the vehicles' default run lengths differ (their trajectory "
+                           "parameters differ): give duration_s")
 
     @property
     def dt(self) -> float:
@@ -156,8 +150,9 @@ def make_stand(traj, ctrl: str, n: int = 1, params: Optional[Mapping[str, object
         scratch.set_param(name, float(a[0]))
     pose = scratch.start_pose()
     rate_hz = scratch.get_param("SYS_RATE_HZ")
-    if duration_s is None:
-        duration_s = default_duration_s(path if path is not None else traj)
+    default = duration_s is None
+    if default:                     # the firmware's default for the configured trajectory
+        duration_s = scratch.run_duration_s()
     check_run_length(duration_s, rate_hz)
     cal = scratch.params().get("CAL_TIME_S")
     if "CAL_TIME_S" in overrides:
@@ -167,7 +162,7 @@ def make_stand(traj, ctrl: str, n: int = 1, params: Optional[Mapping[str, object
     stand = {"UWB_CAL_X": pose[0], "UWB_CAL_Y": pose[1], "UWB_CAL_EN": 1.0}
     return Stand(traj=traj, path=path, ctrl=ctrl, base=base, overrides=overrides, pose=pose,
                  stand=stand, rate_hz=rate_hz, duration_s=float(duration_s), hold_s=hold_s,
-                 theta0_rad=theta0_rad, scratch=scratch)
+                 theta0_rad=theta0_rad, scratch=scratch, default_duration=default)
 
 
 def configure(set_param: Callable[[str, float], None], stand: Stand, i: int = 0) -> None:
@@ -192,7 +187,7 @@ def boot_imu(fw, board: BoardConfig) -> BoardConfig:
     """The firmware's own IMU start-up over I2C on the MPU-6050 register model
     (``fw``: a Firmware or a bare ``twip_fw_t *``); returns the board with the
     DLPF, divider and ranges the firmware wrote into the part."""
-    dev = Mpu6050Device(seed=0, ideal=True, h_imu_m=board.h_imu_m)
+    dev = Mpu6050Device()
     if isinstance(fw, Firmware):
         fw.boot_imu(dev)
     else:
@@ -408,9 +403,9 @@ class Loop:
     5. the actuators and the plant (:meth:`World.act`); 6. the log record
        (the state at the tick's start, the torques applied over the tick).
 
-    ``timing``: a dict that gets the CPU seconds per part (TIMING_PARTS): the
-    parts are wrapped with timers before the loop starts; the loop itself has
-    no timing code.
+    ``timing``: a dict that gets the CPU seconds (``time.process_time``) per
+    part (TIMING_PARTS): the parts are wrapped with timers before the loop
+    starts; the loop itself has no timing code.
     """
 
     def __init__(self, world: World, fws, inputs, outputs, n: int, log: RunLog,
@@ -431,7 +426,7 @@ class Loop:
         self.fell_at = np.full(n, -1, dtype=np.int64)
 
     def _time(self, timing: dict) -> None:
-        clock = time.perf_counter
+        clock = time.process_time
 
         def timed(part, fn):
             def w(*a):

@@ -402,7 +402,7 @@ def _validate_world(profile, faults, plant_over, sensor_over) -> None:
 def _validate_rig(kwargs) -> None:
     """Refuse bad --traj/--set before waiting for a client (same checks as run_sil)."""
     # LAZY: loaded when this sub-command runs (module docstring, "Start-up")
-    from hil_sim.runner import check_run_length, default_duration_s
+    from hil_sim.runner import check_run_length
     from hil_sim.world import resolve, uwb_period_ticks
     from pytwip.firmware import TRAJ_PATH, TRAJECTORIES, Firmware, TwipError, parse_ctrl
 
@@ -419,7 +419,7 @@ def _validate_rig(kwargs) -> None:
             raise ValueError(f"--set {name}={value:g}: {e}") from None
     duration = kwargs.get("duration_s")
     rate = fw.get_param("SYS_RATE_HZ")
-    check_run_length(default_duration_s(traj) if duration is None else duration, rate)
+    check_run_length(fw.run_duration_s() if duration is None else duration, rate)
     # the world's UWB ranging period is a whole number of these control ticks
     world = resolve(kwargs["profile"], 1, sensor=kwargs.get("sensor_overrides"))
     uwb_period_ticks(float(world["uwb.rate_hz"][0]), rate)
@@ -564,7 +564,8 @@ def build_parser() -> argparse.ArgumentParser:
                         "'t,x,y' (a timed path) or 'x,y,speed' (waypoints), e.g. examples/paths/figure8.csv")
     s.add_argument("--ctrl", default="2S-B", help="INNER-OUTER controller (default 2S-B)")
     s.add_argument("--duration", type=_DURATION, default=None, metavar="S",
-                   help="simulated seconds after release, at most %g (default: circle 30, trifolium one "
+                   help="simulated seconds after release, at most %g (default: the firmware's for the "
+                        "configured trajectory: circle 30, trifolium one "
                         "period, hexagon two laps, a path file its duration, +5 s of final hold when it "
                         "is not closed)" % limits.MAX_DURATION_S)
     s.add_argument("--seed", type=_SEED, default=0,
