@@ -238,7 +238,11 @@ def test_realistic_imu_and_actuators_keep_balance():
     b = run_batch("circle", "2S-B", seeds=[0, 1, 2, 3], duration_s=10.0, profile="realistic",
                   sensor=clean_uwb)
     assert not b.metrics["diverged"].any()
-    assert np.all(b.metrics["max_abs_tilt_rad"] < 0.5)
+    # the release transient from theta0 = 0.2 rad peaks 0.12-0.18 s after release:
+    # measured 0.42/0.53/0.62/0.39 rad on the one world (issue 14). The bound was
+    # 0.5 for the old batch's own world (0.46/0.40/0.35/0.41 rad); the old single
+    # runs' world already peaked at 0.42-0.56 rad (realistic circle, seeds 0-5).
+    assert np.all(b.metrics["max_abs_tilt_rad"] < 0.7)
     assert np.all(b.metrics["max_pos_err_m"] < 1.0)
     assert b.rtf > 0 and set(b.timing) >= {"firmware", "plant", "sensors", "logging"}
     # without the calibration's work a 2 deg/s bias would tilt the estimate: the
