@@ -10,6 +10,7 @@ import struct
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 
 from pymavlink.generator.mavcrc import x25crc
@@ -541,28 +542,28 @@ def test_no_failsafe_before_any_gcs_heartbeat():
 
 # ---- closed loop with the simulated vehicle ---------------------------------------------
 class Rig:
-    """Firmware + hil_sim plant and sensors in lockstep, and a pymavlink GCS on
-    an ideal link (bytes delivered the same tick). The rig holds the vehicle
-    upright until released."""
+    """Firmware + the simulated world (hil_sim.world.World, paper profile: exact
+    sensors, torques as commanded) in lockstep, and a pymavlink GCS on an ideal
+    link (bytes delivered the same tick). The rig holds the vehicle upright
+    until released."""
 
     def __init__(self, params=None, theta0=0.0):
-        from hil_sim.plant import Accelerations, Plant, PlantParams
-        from hil_sim.sensors import make_sensors
+        from hil_sim.rig import board_config, boot_imu, needs_boot
+        from hil_sim.world import World, resolve
 
         self.fw = fw = Firmware(params)
         self.rate = fw.get_param("SYS_RATE_HZ")
         x0, y0, d0 = fw.start_pose()
         fw.set_param("EST_YAW0", d0)
-        pp = PlantParams()
-        anchors = [[fw.get_param(f"UWB_A{i}_{a}") for a in "XYZ"] for i in range(4)]
-        self.sensors = make_sensors("paper", pp, tick_hz=self.rate,
-                                    h_imu_m=fw.get_param("ATT_MOUNT_H"), cpr=int(fw.get_param("ODO_CPR")),
-                                    anchors_m=anchors, h_tag_m=fw.get_param("EST_TAG_H"))
-        self.sensors.reset(0)
-        self.plant = Plant(pp, {"x": x0, "y": y0, "delta": d0, "theta": theta0}, substeps=5)
-        self.acc = Accelerations(0.0, 0.0, 0.0)
+        board = board_config(fw.get_param)
+        if needs_boot(fw.get_param):            # the firmware's IMU start-up over I2C
+            board = boot_imu(fw, board)
+        s0 = np.zeros((9, 1))
+        s0[0], s0[1], s0[2], s0[5] = x0, y0, d0, theta0
+        self.world = World("paper", [0], resolve("paper", 1), [board], s0)
         self.held = True
         self.k = 0
+        self.k_rel = None
         self.gcs = Gcs(fw)
         self.hb_on = True
         self.log = []
@@ -573,27 +574,20 @@ class Rig:
                 self.gcs.heartbeat()
             if every is not None:
                 every(self)
-            fw, inp = self.fw, self.fw.inputs
-            frame = self.sensors.sample(self.k, self.plant.state, self.acc)
-            inp.tick = self.k
-            inp.imu_ok = 1
-            fw.set_imu_burst(frame.imu_raw)
-            inp.enc_left, inp.enc_right = frame.enc_left, frame.enc_right
-            inp.uwb_new_mask = frame.uwb_new_mask
-            if frame.uwb_new_mask:
-                for i, r in enumerate(frame.uwb_ranges_m):
-                    inp.uwb_range_m[i] = r
+            fw, world = self.fw, self.world
+            t_run = math.nan if self.k_rel is None else (self.k - self.k_rel) / self.rate
+            world.sense(self.k, t_run, fw.inputs)
             out = fw.step()
             self.gcs.poll()
-            s = self.plant.state
+            s = world.state[0]
             self.log.append((self.k, out.mode, s[3], s[4], s[5], self.fw.link_stats()["failsafe"],
                              fw.raw.ctrl_out.v_d_mps))
             # the rig lets go once the firmware reports armed and balancing
             if self.held and fw.armed and fw.mode in ("BALANCE", "TRACK", "MANUAL"):
                 self.held = False
-            if not self.held:
-                self.plant.step(out.tau_left_nm, out.tau_right_nm, 1.0 / self.rate)
-                self.acc = self.plant.accelerations()
+                self.k_rel = self.k
+                t_run = 0.0
+            world.act(fw.outputs, not self.held, t_run)
             self.k += 1
         return self
 
