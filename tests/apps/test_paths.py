@@ -500,7 +500,11 @@ def test_cli_runs_a_path_file(tmp_path, capsys):
 @pytest.mark.slow
 def test_figure8_in_the_realistic_world():
     """The CLI's default world (noisy sensors, motor lag, a tick of delay) over the
-    default link: observed max 51 mm, RMS 22 mm after 10 s, tilt <= 0.03 rad."""
+    default link, seed 0: observed max 81 mm, RMS 48 mm after 10 s, tilt <= 0.023
+    rad on the one world (issue 14; seeds 1/2: 76/27 and 50/28 mm). The error is
+    the estimate's: its mean distance from the truth is 48 mm (the UWB biases of
+    this seed's draws). Before issue 14, seed 0 gave 51/22 mm and the bounds were
+    80/35 mm, which that world's seeds 1/2 (63/39, 57/34 mm) did not meet either."""
     from hil_sim.runner import run_sil
 
     r = run_sil(str(FIG8), "2S-B", profile="realistic")
@@ -508,7 +512,9 @@ def test_figure8_in_the_realistic_world():
     assert not r.summary["diverged"] and r.summary["traj"] == "figure8.csv"
     run = (log["t_s"] > 10.0) & np.isfinite(log["ref_x_m"])
     e = np.hypot(log["x_m"][run] - log["ref_x_m"][run], log["y_m"][run] - log["ref_y_m"][run])
-    assert e.max() < 0.08 and np.sqrt(np.mean(e ** 2)) < 0.035
+    assert e.max() < 0.1 and np.sqrt(np.mean(e ** 2)) < 0.06
+    est = np.hypot(log["x_m"][run] - log["est_x_m"][run], log["y_m"][run] - log["est_y_m"][run])
+    assert np.sqrt(np.mean(e ** 2)) < 1.25 * np.sqrt(np.mean(est ** 2)) + 0.01
     assert np.max(np.abs(log["theta_rad"][log["t_s"] > 5.0])) < 0.08
 
 
