@@ -245,6 +245,25 @@ def test_checker_reports_an_upward_import():
                        hil_sim__batch="from .runner import HOLD_S\nfrom pytwip.firmware import lib\n")) == []
 
 
+def test_the_one_world_and_the_rig_are_the_simulator_layer():
+    """hil_sim.world and hil_sim.rig (issue 14) are the simulator layer: they may
+    import the bindings and shared pieces, and nothing below may import them;
+    they may not import an application."""
+    mods = package_modules()
+    for m in ("hil_sim.world", "hil_sim.rig", "hil_sim.batch", "hil_sim.runner"):
+        assert m in mods and layer_of(m) == 1, m
+    # what they import today is their own layer or below
+    assert check({m: mods[m] for m in ("hil_sim.world", "hil_sim.rig")}) == []
+    bad = check(_mods(pytwip__metrics="from hil_sim.rig import RunLog\n",
+                      pytwip__firmware="from hil_sim import world\n"))
+    assert len(bad) == 2 and all("upwards" in b for b in bad)
+    bad = check(_mods(hil_sim__rig="from pytwip.sweep import run_sweep\n",
+                      hil_sim__world="from pytwip import plots\n"))
+    assert len(bad) == 2 and all("upwards" in b for b in bad)
+    assert check(_mods(hil_sim__rig="from .world import World\nfrom pytwip.metrics import LOG_COLUMNS\n",
+                       hil_sim__batch="from .rig import Loop\nfrom .world import resolve\n")) == []
+
+
 def test_checker_reports_private_names():
     bad = check(_mods(pytwip__sweep="from hil_sim.batch import _check_sensor\n"))
     assert len(bad) == 1 and "_check_sensor" in bad[0]
