@@ -327,3 +327,88 @@ def closed_loop_log(t_end=20.0, dt=0.01, lam=(1.0, 1.0, 20.0, 5.0), t_pre=0.5,
     cols["tau_l_nm"] = 0.5 * (cols["tau_v_nm"] - cols["tau_w_nm"])
     cols["tau_r_nm"] = 0.5 * (cols["tau_v_nm"] + cols["tau_w_nm"])
     return cols
+
+
+# ---- the simulated world driven directly (tests/sim: world, sensors, faults) ------
+# (hil_sim.world.World without the rig: a board from the default firmware, the
+# inputs/outputs arrays, a tick driver that keeps what the sensors delivered)
+
+def default_board(**over):
+    """The default firmware's :class:`hil_sim.world.BoardConfig` (what
+    hil_sim.rig.board_config reads from a configured firmware), fields replaced."""
+    import dataclasses
+
+    from hil_sim.rig import board_config
+    return dataclasses.replace(board_config(Firmware().get_param), **over)
+
+
+def make_world(profile="realistic", n=1, seeds=None, sensor=None, plant=None, faults=None,
+               board=None, state0=None, **kw):
+    """A :class:`hil_sim.world.World` of n vehicles on the default firmware's board:
+    ``seeds`` default 1..n; ``sensor``/``plant`` overrides as hil_sim.world.resolve
+    takes them; ``faults``: one list of spec strings (or Fault) for every vehicle,
+    or a list of such lists (one per vehicle); ``state0``: one 9-state for all or
+    (9, n); ``kw``: World's plant_rate_hz / plant_lag."""
+    from hil_sim.faults import FaultSchedule
+    from hil_sim.world import World, resolve
+
+    seeds = list(range(1, n + 1)) if seeds is None else list(seeds)
+    vals = resolve(profile, n, sensor=sensor, plant=plant)
+    if faults is not None:
+        per = faults if faults and isinstance(faults[0], (list, tuple)) else [faults] * n
+        faults = [FaultSchedule.from_specs(f).faults for f in per]
+    s0 = np.zeros((9, n))
+    if state0 is not None:
+        s = np.asarray(state0, dtype=float)
+        s0[:] = s.reshape(9, 1) if s.size == 9 else s.reshape(9, n)
+    return World(profile, seeds, vals, [board or default_board()] * n, s0, faults=faults, **kw)
+
+
+def drive(world, ticks, release_tick=None, tau=None, before=None):
+    """Run ``world`` for ticks 0..ticks-1 the way the rig's loop does (sense, then
+    act; no firmware): released from ``release_tick`` on (run clock
+    t = (k - release_tick) dt; None: held all along, t NaN); ``tau(k)`` -> the
+    commanded torques (n, 2) of tick k (default 0); ``before(k)``: called
+    before each tick's sensors (to set a state or an acceleration). Returns
+    what the sensors delivered per tick: ``imu`` (ticks, n, 7) int16 register
+    values, ``enc`` (ticks, n, 2), ``ranges`` (ticks, n, 4) float32 (held),
+    ``new`` (ticks, n) UWB new masks, ``corrupt`` (ticks, n) corrupt masks,
+    ``t`` the run clock, ``bursts`` the raw 14 bytes of every tick, and after
+    each tick's act ``applied`` (ticks, n, 2) the motor torques and ``state``
+    (ticks, n, 9) the plant states."""
+    import math
+
+    from hil_sim.world import cstruct_dtype
+
+    n = world.n
+    inputs = ffi.new("twip_inputs_t[]", n)
+    outputs = ffi.new("twip_outputs_t[]", n)
+    iv = np.frombuffer(ffi.buffer(inputs), dtype=cstruct_dtype("twip_inputs_t"))
+    ov = np.frombuffer(ffi.buffer(outputs), dtype=cstruct_dtype("twip_outputs_t"))
+    rows = []
+    corrupt = np.zeros((ticks, n), dtype=np.uint8)
+    applied = np.zeros((ticks, n, 2))
+    states = np.zeros((ticks, n, 9))
+    t_run = np.full(ticks, np.nan)
+    for k in range(ticks):
+        if before is not None:
+            before(k)
+        rel = release_tick is not None and k >= release_tick
+        t = (k - release_tick) * world.dt_s if rel else math.nan
+        t_run[k] = t
+        world.sense(k, t, inputs)
+        rows.append(iv.copy())
+        corrupt[k] = world.view["corrupt_mask"]
+        if tau is not None:
+            cmd = np.broadcast_to(np.asarray(tau(k), dtype=float), (n, 2))
+            ov["tau_left_nm"], ov["tau_right_nm"] = cmd[:, 0], cmd[:, 1]
+        world.act(outputs, rel, t)
+        applied[k] = world.view["applied_nm"]
+        states[k] = world.view["state"]
+    a = np.stack(rows)
+    burst = a["imu_burst"]
+    return {"imu": burst.copy().view(">i2").astype(np.int16), "bursts": burst,
+            "enc": np.stack([a["enc_left"], a["enc_right"]], axis=-1).astype(np.int64),
+            "ranges": a["uwb_range_m"], "new": a["uwb_new_mask"].astype(np.int64),
+            "corrupt": corrupt.astype(np.int64), "t": t_run, "applied": applied,
+            "state": states}
