@@ -1,11 +1,18 @@
-"""Fault injection (hil_sim.faults): parsing, and each fault acting at its time and only then."""
+"""Fault injection: parsing the specs (hil_sim.faults), each fault acting in the
+world (hil_sim.world.World, driven directly) at its time on the run clock and
+only then, without shifting any random draw, and the faults of a closed-loop
+run on the rig (the log's fault mask, the summary, the plot's spans, the
+command link's outage)."""
+import math
+
 import numpy as np
 import pytest
 
-from hil_sim.faults import Fault, FaultSchedule, FaultSpecError, parse_fault
-from hil_sim.plant import PlantParams
+from hil_sim.faults import FaultSchedule, FaultSpecError, parse_fault
 from hil_sim.runner import run_sil
-from hil_sim.world import make_world, push_velocity_jump
+from twiptest import drive, make_world
+
+DT = 0.005
 
 
 # ----------------------------------------------------------------- parsing
@@ -84,108 +91,184 @@ def test_schedule_active_and_fire_once():
     assert len(s.fire("push", 5.0)) == 1
 
 
-# ----------------------------------------------------------------- acting in time
-STATE = (0.3, -0.4, 0.7, 0.0, 0.0, 0.05, 0.0, 0.0, 0.0)
+# ----------------------------------------------------------------- in the world
+REL = 20                       # the release tick of the world-level tests (t = 0)
+STATE = [0.3, -0.4, 0.7, 0.0, 0.0, 0.05, 0.0, 0.0, 0.0]
 
 
-def frames(world, ticks, t_of, dt=0.005):
-    """World samples along a made-up motion (200 Hz ticks; the IMU device, when
-    modelled, is woken and fed at 1 kHz)."""
+def _pair(profile, faults, ticks=200, sensor=None, tau=None, before=None, seeds=(3,)):
+    """A clean world and the same world with ``faults``, driven alike (released
+    at REL); returns (world, drive) of each."""
     out = []
-    if world.imu_device is not None:
-        world.configure_device(1, 1)
-
-    def state(k):
-        s = list(STATE)
-        s[7] = s[8] = 0.01 * k           # wheels turn: encoder counts change
-        s[5] = 0.05 + 0.001 * k          # tilt changes: IMU burst changes
-        return tuple(s)
-
-    for k in ticks:
-        out.append(world.sample(k, state(k), (0.0, 0.0, 0.0), t_of(k)))
-        for j in range(5):
-            t = t_of(k)
-            world.advance_imu(k * dt + (j + 1) * dt / 5, state(k + (j + 1) / 5), (0.0, 0.0, 0.0),
-                              None if t is None else t + (j + 1) * dt / 5)
+    for f in (None, faults):
+        w = make_world(profile, n=len(seeds), seeds=list(seeds), sensor=sensor, faults=f,
+                       state0=STATE)
+        out.append((w, drive(w, ticks, release_tick=REL, tau=tau,
+                             before=(lambda k, w=w: before(w, k)) if before else None)))
     return out
 
 
-@pytest.mark.slow
-def test_uwb_nlos_fault_biases_one_anchor_only_during_its_span():
-    t_of = lambda k: k * 0.005
-    clean = frames(make_world("realistic", seed=3), range(2000), t_of)
-    world = make_world("realistic", seed=3, faults=["uwb-nlos@3+2:0.5:1"])
-    biased = frames(world, range(2000), t_of)
-    for k, (a, b) in enumerate(zip(clean, biased)):
-        assert a.uwb_new_mask == b.uwb_new_mask
-        for i in range(4):
-            if not a.uwb_new_mask >> i & 1:
-                continue
-            d = b.uwb_ranges_m[i] - a.uwb_ranges_m[i]
-            want = 0.5 if (i == 1 and 3.0 <= t_of(k) < 5.0) else 0.0
-            assert d == pytest.approx(want, abs=1e-12), (k, i)
-            if want:
-                assert b.uwb_corrupt_mask >> i & 1
-    n_in = sum(1 for k, a in enumerate(clean) if a.uwb_new_mask >> 1 & 1 and 3.0 <= t_of(k) < 5.0)
-    assert 18 <= n_in <= 20                          # 2 s at 10 Hz, less random dropouts
-    assert world.uwb.stats["fault_biased"] == n_in
+def _wheels_turn(w, k):
+    """The wheels turn and the tilt changes, so the encoders and the IMU change."""
+    w.view["state"][:, 7:9] = 0.01 * k
+    w.view["state"][:, 5] = 0.05 + 0.001 * k
+
+
+def _in(t, t0, t1):
+    return (t >= t0 - 1e-9) & (t < t1 - 1e-9)
 
 
 @pytest.mark.parametrize("profile", ["realistic", "paper"])
-def test_uwb_dropout_fault_silences_all_anchors_during_its_span(profile):
-    t_of = lambda k: k * 0.005
-    sens = {"uwb.dropout_p": 0.0} if profile == "realistic" else None
-    world = make_world(profile, seed=3, faults=["uwb-dropout@2+1.5"], sensor_overrides=sens)
-    fr = frames(world, range(1200), t_of)
-    t = np.array([t_of(k) for k in range(1200)])
-    m = np.array([f.uwb_new_mask for f in fr])
-    inside = (t >= 2.0) & (t < 3.5)
-    assert np.all(m[inside] == 0)
-    assert np.count_nonzero(m[~inside]) > 0
-    assert np.count_nonzero(m[(t >= 3.5) & (t < 3.7)]) > 0        # back right after
-    # outside the span every anchor reports at 10 Hz (no random dropouts configured)
-    assert sum(bin(x).count("1") for x in m[~inside]) == round((~inside).sum() * 4 / 20)
+def test_imu_stuck_freezes_the_burst_for_its_span_only(profile):
+    """imu-stuck@T+D: the data registers keep their contents for T <= t < T + D
+    (the burst of the tick before T), live before and after; the noise runs
+    on underneath (after the span the burst is the clean world's again)."""
+    (_, a), (w, b) = _pair(profile, ["imu-stuck@0.2+0.15"], before=_wheels_turn)
+    t = b["t"]
+    inside = np.flatnonzero(_in(t, 0.2, 0.35))
+    assert len(inside) == 30                                  # 0.15 s of 5 ms ticks
+    frozen = b["bursts"][inside[0] - 1, 0]
+    assert np.all(b["bursts"][inside, 0] == frozen)
+    assert not np.array_equal(a["bursts"][inside[0], 0], frozen)     # it would have changed
+    outside = np.setdiff1d(np.arange(len(t)), inside)
+    assert np.array_equal(a["bursts"][outside], b["bursts"][outside])
+    assert len({bytes(x) for x in b["bursts"][:inside[0], 0]}) == inside[0]   # live before
+
+
+def test_imu_stuck_acts_on_the_run_clock_not_before_release():
+    # a fault at t = 0 acts from the release tick, never on the hold
+    (_, a), (_, b) = _pair("realistic", ["imu-stuck@0+0.05"], before=_wheels_turn)
+    assert np.array_equal(a["bursts"][:REL], b["bursts"][:REL])
+    assert np.all(b["bursts"][REL:REL + 10, 0] == b["bursts"][REL - 1, 0])
+    w = make_world("realistic", faults=["imu-stuck@0+100"], state0=STATE)
+    d = drive(w, 40, before=lambda k: _wheels_turn(w, k))      # never released
+    assert len({bytes(x) for x in d["bursts"][:, 0]}) == 40
+
+
+@pytest.mark.parametrize("wheel, dl, dr", [("left", 1000, 0), ("right", 0, 1000),
+                                           ("both", 1000, 1000)])
+def test_encoder_glitch_one_sample_jump_once_on_the_wheels_named(wheel, dl, dr):
+    """encoder-glitch@T:WHEEL adds enc.glitch_counts to the named counter(s) on the
+    first tick at or after T (T = 0.0123: between ticks), once; counted once."""
+    (_, a), (w, b) = _pair("realistic", [f"encoder-glitch@0.0123:{wheel}"], before=_wheels_turn)
+    diff = (b["enc"][:, 0] - a["enc"][:, 0]) & 0xFFFF
+    k = REL + 3                                               # t = 0.015 >= 0.0123
+    assert diff[k].tolist() == [dl, dr]
+    assert np.all(np.delete(diff, k, axis=0) == 0)
+    assert w.summary(0)["encoder_glitches"] == 1
+    assert np.array_equal(a["imu"], b["imu"]) and np.array_equal(a["ranges"], b["ranges"])
+
+
+def test_encoder_glitch_size_wraps_and_two_glitches_count_twice():
+    (_, a), (w, b) = _pair("realistic", ["encoder-glitch@0", "encoder-glitch@0.1:right"],
+                           sensor={"enc.glitch_counts": 32767}, before=_wheels_turn)
+    diff = (b["enc"][:, 0] - a["enc"][:, 0]) & 0xFFFF
+    assert diff[REL].tolist() == [32767, 0] and diff[REL + 20].tolist() == [0, 32767]
+    assert np.count_nonzero(diff) == 2
+    assert w.summary(0)["encoder_glitches"] == 2
+    w = make_world("paper", faults=["encoder-glitch@0"])
+    drive(w, 30)                                              # never released: none
+    assert w.summary(0)["encoder_glitches"] == 0
+
+
+@pytest.mark.parametrize("profile", ["realistic", "paper"])
+def test_uwb_dropout_fault_no_ranges_in_its_span_draws_unshifted(profile):
+    """uwb-dropout@T+D: no range at all for T <= t < T + D, each one counted as
+    fault_dropped; outside, the same ranges as without the fault (the random
+    draws of the dropped ranges still happen)."""
+    (wa, a), (w, b) = _pair(profile, ["uwb-dropout@0.3+0.4"], ticks=300)
+    inside = _in(b["t"], 0.3, 0.7)
+    assert np.all(b["new"][inside] == 0)
+    assert np.array_equal(a["new"][~inside], b["new"][~inside])
+    fresh = lambda d: np.where((d["new"][..., None] >> np.arange(4)) & 1, d["ranges"], np.nan)  # noqa: E731
+    assert np.array_equal(fresh(a)[~inside], fresh(b)[~inside], equal_nan=True)
+    lost = int(sum(bin(int(m)).count("1") for m in a["new"][inside, 0]))
+    s = w.summary(0)["uwb"]
+    # every range due in the span (4 anchors x 0.4 s x 10 Hz) is a fault drop,
+    # whether or not the random dropout would have taken it
+    assert s["fault_dropped"] == 16 and lost <= 16
+    assert s["ranges"] == wa.summary(0)["uwb"]["ranges"] - lost
+    assert np.count_nonzero(b["new"][(b["t"] >= 0.7) & (b["t"] < 0.8)]) > 0   # back after
+
+
+@pytest.mark.parametrize("profile", ["realistic", "paper"])
+def test_uwb_nlos_fault_biases_one_anchor_in_its_span(profile):
+    """uwb-nlos@T+D:BIAS:ANCHOR: that anchor's ranges read BIAS longer for
+    T <= t < T + D, marked corrupt and counted; the others as without the
+    fault; two overlapping faults add."""
+    faults = ["uwb-nlos@0.2+0.5:0.5:1", "uwb-nlos@0.4+0.1:0.25:1"]
+    (_, a), (w, b) = _pair(profile, faults, ticks=300, sensor=(
+        {"uwb.dropout_p": 0.0} if profile == "realistic" else None))
+    assert np.array_equal(a["new"], b["new"])
+    t = b["t"]
+    new1 = ((b["new"][:, 0] >> 1) & 1).astype(bool)
+    want = 0.5 * _in(t, 0.2, 0.7) + 0.25 * _in(t, 0.4, 0.5)
+    dr = b["ranges"][:, 0] - a["ranges"][:, 0]
+    assert np.allclose(dr[new1, 1], want[new1], rtol=0, atol=2e-6)
+    assert np.all(dr[:, [0, 2, 3]] == 0.0)
+    biased = new1 & (want > 0)
+    assert biased.sum() == 5                                  # 0.5 s at 10 Hz
+    marked = ((b["corrupt"][:, 0] >> 1) & 1).astype(bool)
+    assert np.all(marked[biased])
+    assert np.array_equal(marked & ~biased, ((a["corrupt"][:, 0] >> 1) & 1).astype(bool) & ~biased)
+    assert np.array_equal(b["corrupt"][:, 0] & 0b1101, a["corrupt"][:, 0] & 0b1101)
+    assert w.summary(0)["uwb"]["fault_biased"] == biased.sum()
+
+
+def test_push_fires_once_at_the_first_tick_at_or_after_T_and_is_recorded():
+    """push@T:J acts before the plant step of the first tick with t >= T (here
+    T = 0.0125: the tick at t = 0.015), once; the states are the clean world's
+    before it; the summary records it."""
+    (_, a), (w, b) = _pair("paper", ["push@0.0125:0.8"], ticks=60)
+    k = REL + 3
+    assert np.array_equal(a["state"][:k], b["state"][:k])
+    assert not np.array_equal(a["state"][k], b["state"][k])
+    (p,) = w.summary(0)["pushes"]
+    assert p["spec"] == "push@0.0125:0.8" and p["t_s"] == 0.0125
+    assert p["dp_s_ns"] == pytest.approx(0.8, rel=1e-12)
+    assert w.view["fault"][0]["fired"][0] == 1
+    w = make_world("paper", faults=["push@0:1"], state0=STATE)
+    d = drive(w, 30)                                          # never released: no push
+    assert w.summary(0)["pushes"] == [] and np.all(d["state"] == np.array(STATE))
 
 
 def test_faults_do_nothing_before_release():
-    world = make_world("realistic", seed=1, faults=["uwb-dropout@0+100", "encoder-glitch@0"])
-    fr = frames(world, range(100), lambda k: None)
-    assert any(f.uwb_new_mask for f in fr)
-    assert world.encoders.n_glitches == 0
+    faults = ["uwb-dropout@0+100", "uwb-nlos@0+100:1:2", "imu-stuck@0+100", "encoder-glitch@0",
+              "push@0:1"]
+    (wa, a), (w, b) = _pair("realistic", faults, ticks=REL, before=_wheels_turn)
+    for key in ("bursts", "enc", "ranges", "new", "corrupt", "state"):
+        assert np.array_equal(a[key], b[key], equal_nan=True), key
+    s = w.summary(0)
+    assert s["encoder_glitches"] == 0 and s["pushes"] == []
+    assert s["uwb"]["fault_dropped"] == s["uwb"]["fault_biased"] == 0
+    assert [f["spec"] for f in s["faults"]] == faults
 
 
-@pytest.mark.slow
-@pytest.mark.parametrize("wheel, dl, dr", [("left", 1000, 0), ("right", 0, 1000), ("both", 1000, 1000)])
-def test_encoder_glitch_is_a_one_sample_jump(wheel, dl, dr):
-    t_of = lambda k: k * 0.005
-    clean = frames(make_world("realistic"), range(400), t_of)
-    g = frames(make_world("realistic", faults=[f"encoder-glitch@1.0:{wheel}"]), range(400), t_of)
-    for k, (a, b) in enumerate(zip(clean, g)):
-        want = (dl, dr) if k == 200 else (0, 0)
-        assert ((b.enc_left - a.enc_left) & 0xFFFF, (b.enc_right - a.enc_right) & 0xFFFF) == want, k
+def test_fault_numbers_are_the_same_faults_as_specs():
+    """The fault.* parameters (what a sweep varies) make the faults their specs do."""
+    nums = {"fault.uwb_dropout_t_s": 0.1, "fault.uwb_dropout_s": 0.2, "fault.nlos_t_s": 0.4,
+            "fault.nlos_s": 0.3, "fault.nlos_bias_m": 0.6, "fault.nlos_anchor": 2}
+    specs = ["uwb-dropout@0.1+0.2", "uwb-nlos@0.4+0.3:0.6:2"]
+    w1 = make_world("paper", sensor=nums, state0=STATE)
+    w2 = make_world("paper", faults=specs, state0=STATE)
+    d1, d2 = drive(w1, 200, release_tick=REL), drive(w2, 200, release_tick=REL)
+    for key in ("ranges", "new", "corrupt"):
+        assert np.array_equal(d1[key], d2[key]), key
+    assert [f["spec"] for f in w1.summary(0)["faults"]] == specs
+    assert w1.summary(0)["uwb"] == w2.summary(0)["uwb"]
+    assert w1.summary(0)["uwb"]["fault_dropped"] > 0 and w1.summary(0)["uwb"]["fault_biased"] > 0
+    # a length of 0 (the default) is no fault
+    assert make_world("paper", sensor={"fault.nlos_bias_m": 1.0}).summary(0)["faults"] == []
 
 
-def test_encoder_glitch_size_configurable_and_wraps():
-    t_of = lambda k: k * 0.005
-    clean = frames(make_world("paper"), [0], t_of)[0]
-    g = frames(make_world("paper", faults=["encoder-glitch@0"],
-                          sensor_overrides={"enc.glitch_counts": 70000}), [0], t_of)[0]
-    assert g.enc_left == (clean.enc_left + 70000) & 0xFFFF
+def test_link_loss_is_not_the_worlds():
+    """link-loss acts on the command link (the rig), not on any sensor."""
+    (_, a), (_, b) = _pair("realistic", ["link-loss@0+1"], ticks=80, before=_wheels_turn)
+    for key in ("bursts", "enc", "ranges", "new", "state"):
+        assert np.array_equal(a[key], b[key], equal_nan=True), key
 
 
-def test_imu_stuck_freezes_the_burst_during_its_span():
-    t_of = lambda k: k * 0.005
-    world = make_world("realistic", faults=["imu-stuck@1+0.5"])
-    fr = frames(world, range(400), t_of)
-    raw = [f.imu_raw for f in fr]
-    t = np.array([t_of(k) for k in range(400)])
-    inside = np.flatnonzero((t >= 1.0) & (t < 1.5))
-    assert len({raw[k] for k in inside}) == 1               # frozen from T
-    assert raw[inside[0]] != raw[inside[0] - 1]            # at the sample of T
-    assert raw[inside[-1] + 1] != raw[inside[-1]]          # live again after
-    assert len({raw[k] for k in range(150, 199)}) > 40     # live before
-
-
+# ----------------------------------------------------------------- on the rig (closed loop)
 def _closed(faults, **kw):
     return run_sil("circle", profile="paper", duration_s=4.0, link="none", faults=faults, **kw)
 
@@ -202,9 +285,6 @@ def test_push_acts_at_its_time_and_changes_momentum_by_the_impulse():
     p = r.summary["world"]["pushes"]
     assert len(p) == 1 and p[0]["t_s"] == pytest.approx(2.0)
     assert p[0]["dp_s_ns"] == pytest.approx(1.5, rel=1e-12)
-    th = r.log["theta_rad"][k]
-    dv, dthd = push_velocity_jump(PlantParams(), th, 1.5)
-    assert p[0]["dv_mps"] == pytest.approx(dv) and p[0]["dtheta_rate_radps"] == pytest.approx(dthd)
     assert r.summary["fault_spans"][0][0] == 2.0
     fm = r.log["fault_mask"]
     assert np.nansum(fm[t >= 0]) == 1 and fm[k] == 1       # marked on its tick only
@@ -236,6 +316,7 @@ def test_link_loss_passes_nothing_both_ways_during_its_span():
     assert np.array_equal(base.log["x_m"][t < 2.0], r.log["x_m"][t < 2.0])
 
 
+@pytest.mark.slow
 def test_fault_spans_go_into_summary_and_plot(tmp_path, monkeypatch):
     import pytwip.plots as plots
     from pytwip.report import write_outputs

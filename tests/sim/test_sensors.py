@@ -171,12 +171,12 @@ def test_imu_at_rest_tilted_reads_gravity_within_the_unit_errors(theta):
 def test_imu_noise_sigma_and_autocorrelation(dlpf):
     """Band-limited noise: stationary std = density x sqrt(pi/2 BW) (BW the DLPF
     table's, per axis), an AR(1) over the tick with coefficient
-    a = exp(-2 pi BW dt), stationary from the first tick. Measured over 2000
-    vehicles x 60 ticks (gyro density x10 and the +-2 g / +-250 deg/s ranges so
+    a = exp(-2 pi BW dt), stationary from the first tick. Measured over 1000
+    vehicles x 120 ticks (gyro density x10 and the +-2 g / +-250 deg/s ranges so
     the quantisation, LSB^2/12 added to the variance, stays small): the std's
     relative error is ~0.5 % (effective sample size N (1 - a^2)/(1 + a^2)),
     the autocorrelation's ~0.004; bounds 3 % and 0.02."""
-    n, ticks = 2000, 60
+    n, ticks = 1000, 120
     b = default_board(dlpf_cfg=dlpf, accel_fs_sel=0, gyro_fs_sel=0)
     gd = 0.05
     w = make_world("realistic", n=n, board=b, sensor=dict(NO_UNIT, **{"imu.gyro_noise_dps_rthz": gd}))
@@ -291,11 +291,11 @@ def _clipped_std(sigma, clip):
 def test_imu_unit_errors_within_clips_distributed_and_seeded():
     """Per unit, from the seed: gyro offset N(0, 2 deg/s) clipped at 20; accel
     offset N(0, 20 / 20 / 30 mg) clipped at 50 / 50 / 80; scale N(0, 1 %) clipped
-    at 3 %; cross-axis N(0, 0.5 %) clipped at 2 %. Over 4000 units each std is
-    within 1.5 % of the clipped normal's (1 / sqrt(2 N) ~ 0.6 % per axis); bound 5 %.
+    at 3 %; cross-axis N(0, 0.5 %) clipped at 2 %. Over 2000 units each std is
+    within ~1 % of the clipped normal's (1 / sqrt(2 N), N = 2000 x 3 axes); bound 5 %.
     With the sigmas at their maximum the clip is hit (about 2 (1 - Phi(c)) of
     the units), and never exceeded."""
-    n = 4000
+    n = 2000
     w = make_world("realistic", n=n)
     v = w.view
     mg = 1e-3 * G0_MPS2

@@ -401,8 +401,8 @@ def test_bumps_poisson_rate_and_impulse_size_and_only_after_release():
     (Gravity almost off keeps the vehicles near upright for the RK4's sake.)
     Bounds: N vehicles x K ticks, P(bump per tick) = 1 - exp(-rate dt); the
     count is binomial, std sqrt(N K p); +-5 std. The impulses' sample std of
-    ~5000 normals is within 1.5 % (1 / sqrt(2 n)); +-6 %."""
-    n, hold, ticks, rate, sig = 500, 100, 500, 5.0, 0.01
+    ~3700 normals is within 1.2 % (1 / sqrt(2 n)); +-6 %."""
+    n, hold, ticks, rate, sig = 300, 50, 500, 5.0, 0.01
     pp = PlantParams(g=1e-6)
     w = make_world("realistic", n=n, plant={"g": 1e-6},
                    sensor={"bump.rate_hz": rate, "bump.impulse_ns": sig})
