@@ -135,6 +135,26 @@ def test_imu_stuck_freezes_the_burst_for_its_span_only(profile):
     assert len({bytes(x) for x in b["bursts"][:inside[0], 0]}) == inside[0]   # live before
 
 
+@pytest.mark.parametrize("kind", ["imu-stuck", "uwb-dropout"])
+def test_span_is_half_open_on_the_run_clock(kind):
+    """A span fault acts for T <= t < T + D: T = 0.25 and T + D = 0.375 fall exactly
+    on ticks (50 and 75 after release): the first is inside, the second not
+    (every anchor reports on every tick here)."""
+    (_, a), (_, b) = _pair("realistic", [f"{kind}@0.25+0.125"], before=_wheels_turn,
+                           sensor={"uwb.rate_hz": 200.0, "uwb.dropout_p": 0.0})
+    t = b["t"]
+    k0, k1 = REL + 50, REL + 75
+    assert t[k0] == 0.25 and t[k1] == 0.375
+    if kind == "imu-stuck":
+        frozen = b["bursts"][k0 - 1, 0]
+        assert np.all(b["bursts"][k0:k1, 0] == frozen)
+        assert not np.array_equal(b["bursts"][k1, 0], frozen)
+        assert not np.array_equal(a["bursts"][k0, 0], frozen)
+    else:
+        assert b["new"][k0 - 1, 0] == 0xF and np.all(b["new"][k0:k1, 0] == 0)
+        assert b["new"][k1, 0] == 0xF and np.all(a["new"][k0:k1, 0] == 0xF)
+
+
 def test_imu_stuck_acts_on_the_run_clock_not_before_release():
     # a fault at t = 0 acts from the release tick, never on the hold
     (_, a), (_, b) = _pair("realistic", ["imu-stuck@0+0.05"], before=_wheels_turn)
