@@ -185,6 +185,10 @@ def run_batch(traj: str = "circle", ctrl: str = "2S-B", n: Optional[int] = None,
 
         for name, value in stand.params(i).items():
             write(name, value)
+        try:
+            stand.check_vehicle(fw)
+        except RigError as e:
+            raise BatchError(str(e)) from None
         board = board_config(read)
         if needs_boot(read):       # the firmware's own IMU start-up, on the register model
             try:
