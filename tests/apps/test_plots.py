@@ -85,3 +85,19 @@ def test_plot_run_from_csv_roundtrip(tmp_path):
     back = M.read_log_csv(tmp_path / "log.csv")
     out = plots.plot_run(back, M.summarize(back), tmp_path / "csv.png")
     _check_png(out, 1500, 1000)
+
+
+def test_plot_uwb_event_times():
+    """The plot's UWB markers: rejections from the firmware's counters (the EKF's
+    gated mask when it has one), corrupted ranges from the world's mask.
+    (Moved here from tests/sim/test_world.py, which now tests the world only.)"""
+    t = np.arange(6) * 0.1
+    nan = np.full(6, np.nan)
+    log = {"t_s": t, "fw_gated_mask": nan, "fw_fix_rejected": np.array([0, 0, 1, 1, 3, 3.0]),
+           "fw_uwb_rejected": np.array([0, 1, 1, 1, 1, 1.0]),
+           "uwb_corrupt_mask": np.array([0, 0, 0, 4, 0, 1.0])}
+    rej, cor = plots._uwb_event_times(log)
+    assert np.allclose(rej, [0.1, 0.2, 0.4]) and np.allclose(cor, [0.3, 0.5])
+    log["fw_gated_mask"] = np.array([0, 0, 0, 0, 0, 2.0])      # the EKF's mask wins
+    rej, _ = plots._uwb_event_times(log)
+    assert np.allclose(rej, [0.5])

@@ -541,3 +541,59 @@ def test_imu_delivers_real_samples_from_the_first_tick(seed):
                 sensor_overrides=zero)
     k = int(np.flatnonzero(r.log["t_s"] >= 0)[0])
     assert r.log["est_theta_rad"][k] == pytest.approx(0.2, abs=0.002)
+
+
+@pytest.mark.parametrize("argv, msg", [
+    (["--sensor", "uwb.sgma=1"], r"unknown sensor parameter 'uwb.sgma'; valid names: act\.delay_ticks"),
+    (["--sensor", "uwb.sigma_m"], "expects NAME=VALUE"),
+    (["--sensor", "uwb.sigma_m=abc"], "is not a number"),
+    (["--profile", "paper", "--sensor", "uwb.sigma_m=0.2"], "needs profile realistic"),
+    (["--plant", "mass=2"], "valid names: m, M_w"),
+    (["--plant", "m=0"], "m must be (> 0|positive)"),
+    (["--sensor", "enc.cpr=0"], "leave it out for the firmware's ODO_CPR"),
+    (["--sensor", "uwb.rate=7"], "does not divide the tick rate 200"),
+    (["--fault", "uwb-nlos@1+2:0.5:9"], "ANCHOR must be 0..3"),
+])
+def test_cli_refuses_bad_world_options(argv, msg, capsys, tmp_path):
+    """The registry's refusals reach the user before anything runs (exit 2)."""
+    import re
+
+    from pytwip.cli import main
+
+    rc = main(["sil", "--profile", "realistic", "--out", str(tmp_path / "o")] + argv)
+    assert rc == 2
+    assert re.search(msg, capsys.readouterr().err)
+    assert not (tmp_path / "o").exists()
+
+
+@pytest.mark.slow
+def test_realistic_circle_cli_end_to_end(tmp_path, capsys):
+    """pytwip sil in the realistic world with faults: the world's block of the
+    printed summary and summary.json, its log columns, its counters."""
+    import json
+
+    from hil_sim.rig import WORLD_COLUMNS
+    from pytwip.cli import main
+    from pytwip.metrics import read_log_csv
+
+    rc = main(["sil", "--traj", "circle", "--profile", "realistic", "--seed", "1",
+               "--out", str(tmp_path), "--fault", "uwb-dropout@10+2", "--fault", "push@20:1"])
+    assert rc == 0
+    text = capsys.readouterr().out
+    assert "world: realistic" in text and "fault uwb-dropout@10+2" in text
+    s = json.loads((tmp_path / "summary.json").read_text())
+    assert s["profile"] == "realistic" and s["released"] and not s["diverged"]
+    assert s["t_end_s"] == pytest.approx(30.0, abs=0.01)
+    assert [f["spec"] for f in s["faults"]] == ["uwb-dropout@10+2", "push@20:1"]
+    assert s["fault_spans"][0][:2] == [10.0, 12.0]
+    u = s["world"]["uwb"]
+    assert u["fault_dropped"] == 4 * 10 * 2          # every range of the 2 s outage
+    assert u["outliers"] > 0 and u["nlos"] > 0 and u["dropped"] > 0
+    (p,) = s["world"]["pushes"]
+    assert p["t_s"] == 20.0 and p["dp_s_ns"] == pytest.approx(1.0, rel=1e-12)
+    log = read_log_csv(tmp_path / "log.csv")
+    for c in WORLD_COLUMNS:
+        assert c in log
+    run = log["t_s"] >= 0
+    assert np.nanmax(np.abs(log["tau_l_applied_nm"][run])) <= s["world"]["actuators"]["tau_max_nm"]
+    assert np.nansum(log["uwb_corrupt_mask"] > 0) > 0
