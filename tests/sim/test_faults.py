@@ -3,7 +3,6 @@ world (hil_sim.world.World, driven directly) at its time on the run clock and
 only then, without shifting any random draw, and the faults of a closed-loop
 run on the rig (the log's fault mask, the summary, the plot's spans, the
 command link's outage)."""
-import math
 
 import numpy as np
 import pytest

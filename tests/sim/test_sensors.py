@@ -326,7 +326,7 @@ def test_imu_unit_errors_within_clips_distributed_and_seeded():
         p = 1 - math.erf(c / math.sqrt(2))               # 2 (1 - Phi(c))
         assert at == pytest.approx(p, abs=5 * math.sqrt(p * (1 - p) / x.size))
     # the same seed draws the same unit, another seed another
-    again = make_world("realistic", n=3, seeds=[1, 2, 3]).view
+    again = make_world("realistic", n=3, seeds=list(w.seeds[:3])).view
     assert np.array_equal(again["offset"], v["offset"][:3])
     assert np.array_equal(again["matrix"], v["matrix"][:3])
     assert len(np.unique(gyro[:, 0])) == n
@@ -547,7 +547,8 @@ def test_uwb_nlos_bursts_positive_exponential_markov():
                                             "uwb.nlos_mean_m": mean})
     corrupt = ((d["corrupt"][..., None] >> np.arange(4)) & 1).astype(bool)   # in a burst
     assert np.abs(err[~corrupt]).max() < 2e-6
-    assert np.all(err[corrupt] > 0.0) and np.mean(err[corrupt] > 1e-4) > 0.99   # only longer
+    # only longer (>= 0: an Exp draw below float32's resolution at ~8 m reads 0)
+    assert np.all(err[corrupt] >= 0.0) and np.mean(err[corrupt] > 1e-4) > 0.99
     e, nl = err[100:], corrupt[100:]
     assert nl.mean() == pytest.approx(p / (p + 1 / L), rel=0.12)
     starts = (nl[1:] & ~nl[:-1]).sum()

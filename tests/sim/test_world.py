@@ -222,7 +222,7 @@ def test_world_takes_the_board_and_the_registry():
     assert v["h_imu_m"] == b.h_imu_m and v["h_tag_m"] == b.h_tag_m
     assert [tuple(a) for a in v["anchor_m"]] == [tuple(a) for a in b.anchors_m]
     s = w.summary(0)
-    assert s["profile"] == "realistic" and s["seed"] == 1
+    assert s["profile"] == "realistic" and s["seed"] == w.seeds[0]
     assert s["imu_model"] == "mpu6050-signal-model"
     assert s["plant"]["m"] == 2.0 and s["config"]["uwb.sigma_m"] == 0.1
     assert s["integrator"] == {"plant_rate_hz": 200.0, "plant_lag": "exact"}
