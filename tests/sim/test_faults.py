@@ -3,15 +3,12 @@ world (hil_sim.world.World, driven directly) at its time on the run clock and
 only then, without shifting any random draw, and the faults of a closed-loop
 run on the rig (the log's fault mask, the summary, the plot's spans, the
 command link's outage)."""
-
 import numpy as np
 import pytest
 
 from hil_sim.faults import FaultSchedule, FaultSpecError, parse_fault
 from hil_sim.runner import run_sil
 from twiptest import drive, make_world
-
-DT = 0.005
 
 
 # ----------------------------------------------------------------- parsing
