@@ -573,3 +573,27 @@ def test_uwb_ranges_never_negative():
     zero = (r0 == 0.0).mean()
     pz = (3.0 - d0) / 6.0
     assert zero == pytest.approx(pz, abs=5 * math.sqrt(pz * (1 - pz) / r0.size))
+
+
+def test_uwb_counters_in_the_summary():
+    """Every due range is delivered, dropped at random or dropped by a fault; the
+    corrupted ones (NLOS, outlier, fault bias: a range can be several) are
+    the corrupt-mask bits; World.summary and World.uwb_corrupted report them."""
+    n, ticks = 60, 300
+    st, _ = _still(n)
+    s = {"uwb.rate_hz": 200.0, "uwb.nlos_p": 0.02, "uwb.outlier_p": 0.05, "uwb.dropout_p": 0.05}
+    w = make_world("realistic", n=n, sensor=s, state0=st.T,
+                   faults=["uwb-dropout@0.25+0.125", "uwb-nlos@0.5+0.5:0.5:3"])
+    d = drive(w, ticks, release_tick=20)
+    bits = lambda m: ((m[..., None] >> np.arange(4)) & 1).sum(axis=(0, -1))   # noqa: E731
+    new, corrupt = bits(d["new"]), bits(d["corrupt"])
+    for i in range(n):
+        u = w.summary(i)["uwb"]
+        assert u["ranges"] == new[i]
+        assert u["ranges"] + u["dropped"] + u["fault_dropped"] == 4 * ticks
+        assert u["fault_dropped"] == 4 * 25                       # 0.125 s, every tick
+        assert u["fault_biased"] > 0 and u["nlos"] > 0 and u["outliers"] > 0 and u["dropped"] > 0
+        assert max(u["nlos"], u["outliers"], u["fault_biased"]) <= corrupt[i] \
+            <= u["nlos"] + u["outliers"] + u["fault_biased"]
+    assert np.array_equal(w.uwb_corrupted, w.view["st_nlos"] + w.view["st_outliers"]
+                          + w.view["st_fault_biased"])
