@@ -479,7 +479,8 @@ class World:
         for j, f in enumerate(fs):
             q = v["fault"][j]
             if f.kind == "push" and q["fired"]:
-                pushes.append({"spec": f.spec, "t_s": f.t_s, "dv_mps": float(q["dv_mps"]),
+                pushes.append({"spec": f.spec, "t_s": float(q["t_fired_s"]),
+                               "dv_mps": float(q["dv_mps"]),
                                "dtheta_rate_radps": float(q["dthd_radps"]),
                                "dp_s_ns": float(q["dps_ns"])})
         real = self.profile == "realistic"

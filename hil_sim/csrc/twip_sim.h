@@ -42,6 +42,7 @@ typedef struct {
   int arg;                       /* nlos: anchor; glitch: wheel mask (1 left, 2 right) */
   double value;                  /* nlos bias m, push impulse N s, glitch counts */
   int fired;                     /* instantaneous faults: done */
+  double t_fired_s;              /* ... on the tick of this run-clock time */
   double dv_mps, dthd_radps, dps_ns;   /* a push's velocity and momentum jump */
 } twip_sim_fault_t;
 

@@ -127,6 +127,7 @@ void twip_sim_vehicle_init(twip_sim_vehicle_t *v, uint64_t seed)
   for (int f = 0; f < v->n_faults && f < TWIP_SIM_MAX_FAULTS; f++) {
     v->fault[f].fired = 0;
     v->fault[f].dv_mps = v->fault[f].dthd_radps = v->fault[f].dps_ns = 0.0;
+    v->fault[f].t_fired_s = NAN;
   }
 }
 
@@ -219,6 +220,7 @@ static void imu_sense(twip_sim_vehicle_t *v, double dt_s, int stuck)
   }
   const long div1 = 1 + (long)v->smplrt_div;
   const int mask = TWIP_SIM_IMU_HIST - 1;
+  int emitted_now = 0;
   /* the delay of each axis: whole samples i0 and the fraction fr */
   int i0[6];
   double fr[6];
@@ -244,6 +246,7 @@ static void imu_sense(twip_sim_vehicle_t *v, double dt_s, int stuck)
     v->imu_sample++;
     if (v->imu_sample % div1 == 0) {
       memcpy(v->emitted, v->filt, sizeof v->filt);
+      emitted_now = 1;
     }
   }
   memcpy(v->x_prev, x, sizeof x);
@@ -253,7 +256,8 @@ static void imu_sense(twip_sim_vehicle_t *v, double dt_s, int stuck)
     v->noise[j] = v->noise_a[j] * v->noise[j] + v->noise_b[j] * twip_sim_rng_normal(&v->rng_imu);
     nz[j] = v->noise[j];
   }
-  if (stuck) {                      /* the data registers keep their contents */
+  if (stuck || !emitted_now) {      /* the data registers keep their contents (a
+                                     * frozen part, or no new sample this tick) */
     return;
   }
   for (int s3 = 0; s3 < 2; s3++) {
@@ -280,6 +284,7 @@ static void encoders_sense(twip_sim_vehicle_t *v, double t, uint16_t *el, uint16
       twip_sim_fault_t *q = &v->fault[f];
       if (q->kind == TWIP_SIM_F_ENC_GLITCH && !q->fired && t >= q->t0_s - 1e-9) {
         q->fired = 1;
+        q->t_fired_s = t;
         glitch |= q->arg;
       }
     }
@@ -487,6 +492,7 @@ void twip_sim_world_act(twip_sim_vehicle_t *v, unsigned int n, const twip_output
       twip_sim_fault_t *fq = &q->fault[f];
       if (fq->kind == TWIP_SIM_F_PUSH && !fq->fired && t_run_s >= fq->t0_s - 1e-9) {
         fq->fired = 1;
+        fq->t_fired_s = t_run_s;
         push(q, fq->value, &fq->dv_mps, &fq->dthd_radps, &fq->dps_ns);
       }
     }

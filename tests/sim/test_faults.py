@@ -240,7 +240,8 @@ def test_push_fires_once_at_the_first_tick_at_or_after_T_and_is_recorded():
     assert np.array_equal(a["state"][:k], b["state"][:k])
     assert not np.array_equal(a["state"][k], b["state"][k])
     (p,) = w.summary(0)["pushes"]
-    assert p["spec"] == "push@0.0125:0.8" and p["t_s"] == 0.0125
+    # the run-clock time of the tick it acted on, not the spec's T
+    assert p["spec"] == "push@0.0125:0.8" and p["t_s"] == pytest.approx(3 * w.dt_s, abs=1e-12)
     assert p["dp_s_ns"] == pytest.approx(0.8, rel=1e-12)
     assert w.view["fault"][0]["fired"][0] == 1
     w = make_world("paper", faults=["push@0:1"], state0=STATE)

@@ -597,3 +597,17 @@ def test_uwb_counters_in_the_summary():
             <= u["nlos"] + u["outliers"] + u["fault_biased"]
     assert np.array_equal(w.uwb_corrupted, w.view["st_nlos"] + w.view["st_outliers"]
                           + w.view["st_fault_biased"])
+
+
+def test_imu_registers_hold_between_samples_below_the_tick_rate():
+    """SMPLRT_DIV 9: the part delivers 100 Hz, the board reads it at 200 Hz, so
+    every other read returns the same bytes (noise and all: a register holds its
+    sample), and the bytes change on the ticks with a new sample."""
+    s0 = np.zeros(9)
+    s0[5] = 0.2                                     # held still, tilted
+    w = make_world("realistic", board=default_board(smplrt_div=9), state0=s0)
+    d = drive(w, 200)
+    b = d["bursts"]
+    same = np.array([b[k] == b[k - 1] for k in range(1, len(b))])
+    assert same[1::2].all() or same[0::2].all()
+    assert (~same[0::2]).sum() + (~same[1::2]).sum() >= 90      # new samples do differ (noise)
