@@ -228,7 +228,7 @@ def run_batch(traj: str = "circle", ctrl: str = "2S-B", n: Optional[int] = None,
     loop.run(n_hold, n_run, stop_after_fall=False, check=check)
     dt = stand.dt
     t_m = time.process_time()
-    L = log.columns(n_hold, dt, True)
+    L = log.columns(n_hold, dt)
     metrics = batch_metrics(L)
     metrics["seed"] = seeds.copy()
     metrics["arm_failed"] = loop.arm_failed
@@ -264,8 +264,8 @@ def batch_metrics(log: Mapping[str, np.ndarray],
     single run's summary gives for the same samples (one metric code); plus
     ``rms_pos_m`` / ``rms_pos_full_m``, the hypot of the x and y figures."""
     n = int(np.shape(log["t_s"])[0])
-    rows = [summarize({k: v[i] for k, v in log.items()}, max_pos_err_m=max_pos_err_m)
-            for i in range(n)]
+    rows = [summarize({k: v[i] for k, v in log.items()}, max_pos_err_m=max_pos_err_m,
+                      figures=BATCH_SUMMARY_KEYS) for i in range(n)]
     m: Dict[str, np.ndarray] = {"diverged": np.array([bool(r["diverged"]) for r in rows],
                                                      dtype=bool)}
     for key in BATCH_SUMMARY_KEYS:

@@ -206,10 +206,6 @@ def needs_boot(get_param: Callable[[str], float]) -> bool:
 
 
 # ----------------------------------------------------------------- the log
-LOG_DTYPE = cstruct_dtype("twip_log_t")
-#: the plant-state columns, in the state's order (None: the unwrapped heading)
-STATE_COLUMNS = ("x_m", "y_m", "delta_rad", "v_mps", "w_radps", "theta_rad",
-                 "theta_rate_radps", "phi_l_rad", "phi_r_rad")
 OUT_DTYPE = cstruct_dtype("twip_outputs_t")
 #: the world's columns beside pytwip.metrics.LOG_COLUMNS: the torques the motors
 #: applied (end of the tick), the UWB ranges delivered this tick (bit mask), those
@@ -227,20 +223,33 @@ ALL_COLUMNS = LOG_COLUMNS + WORLD_COLUMNS
 #: a batch's default columns: what its per-vehicle metrics need
 BATCH_COLUMNS = ("t_s", "x_m", "y_m", "delta_rad", "theta_rad", "ref_x_m", "ref_y_m",
                  "ref_delta_rad", "est_x_m", "est_y_m", "est_theta_rad", "tau_l_nm", "tau_r_nm")
-#: the raw per-tick values each derived column is made of
+#: the raw values the world's C logger writes per vehicle and tick (twip_sim.h,
+#: TWIP_SIM_LOG_*, in this order)
+RAW_FIELDS = ("x_m", "y_m", "delta_raw_rad", "v_mps", "w_radps", "theta_rad",
+              "theta_rate_radps", "phi_l_rad", "phi_r_rad", "delta_rad", "tau_l_applied_nm",
+              "tau_r_applied_nm", "uwb_new_mask", "uwb_corrupt_mask", "est_x_m", "est_y_m",
+              "est_delta_rad", "est_v_mps", "est_w_radps", "est_theta_rad",
+              "est_theta_rate_radps", "ref_x_m", "ref_y_m", "ref_delta_rad", "ref_v_mps",
+              "ref_w_radps", "s1", "s2", "v_d_mps", "w_d_radps", "tau_l_nm", "tau_r_nm", "mode",
+              "flags", "fw_uwb_accepted", "fw_uwb_rejected", "fw_range_accepted",
+              "fw_range_gated", "gated0", "gated1", "gated2", "gated3")
+if len(RAW_FIELDS) != lib.TWIP_SIM_LOG_NFIELDS or any(
+        getattr(lib, "TWIP_SIM_LOG_" + f.upper()) != i for i, f in enumerate(RAW_FIELDS)):
+    raise RuntimeError("hil_sim.rig.RAW_FIELDS and twip_sim.h's TWIP_SIM_LOG_* disagree")
+#: the raw values each derived column is made of
 _NEEDS = {"e_x_m": ("x_m", "y_m", "delta_rad", "ref_x_m", "ref_y_m", "ref_delta_rad"),
-          "tau_v_nm": ("tau_l_nm", "tau_r_nm"), "fw_gated_mask": ("_gated",)}
+          "tau_v_nm": ("tau_l_nm", "tau_r_nm"),
+          "fw_gated_mask": ("gated0", "gated1", "gated2", "gated3")}
 _NEEDS["e_y_m"] = _NEEDS["e_delta_rad"] = _NEEDS["e_x_m"]
 _NEEDS["tau_w_nm"] = _NEEDS["tau_v_nm"]
 
 
 class RunLog:
-    """Per logged tick: the plant states, the firmware's log record
-    (``twip_log_t``: estimate, reference, controller, UWB and estimator
-    counters), its outputs and the world's per-tick values. Raw records are
-    collected in chunks and reduced to the raw values of the kept ``columns``
-    (default all: :data:`ALL_COLUMNS`); :meth:`columns` makes the log
-    (arrays (N, samples)) from them."""
+    """Per logged tick, the raw values of the kept ``columns`` (default all:
+    :data:`ALL_COLUMNS`) for every vehicle, written by the world's C logger
+    (``twip_sim_log_rows``: the plant state at the tick's start, the torques
+    applied over it, the firmware's log record ``twip_get_log`` and outputs) into
+    chunks; :meth:`columns` makes the log (arrays (N, samples)) from them."""
 
     CHUNK_ELEMS = 1 << 16
 
@@ -253,76 +262,23 @@ class RunLog:
         if unknown:
             raise ValueError(f"unknown log column(s) {unknown}; choose from {list(ALL_COLUMNS)}")
         self.keep = keep
-        raw = set(keep)
+        raw = set(c for c in keep if c in RAW_FIELDS)
         for c in keep:
             raw.update(_NEEDS.get(c, ()))
-        raw.update(("mode", "flags"))
-        self._raw_names = raw
+        self.raw = tuple(f for f in RAW_FIELDS if f in raw)
+        self._fields = np.array([RAW_FIELDS.index(f) for f in self.raw], dtype=np.int32)
+        self._fields_p = ffi.cast("int32_t *", ffi.from_buffer(self._fields))
+        self.nf = len(self.raw)
         self.chunk = max(1, self.CHUNK_ELEMS // n)
-        self._parts: Dict[str, list] = {}
+        self._chunks: List[np.ndarray] = []
         self._ticks: List[int] = []
-        self._wview = world.view
-        self._out_bytes = n * ffi.sizeof("twip_outputs_t")
-        self._rec_len = int(lib.TWIP_SIM_REC_LEN)
+        self.released = False
         self._new_chunk()
 
     def _new_chunk(self) -> None:
-        c, n = self.chunk, self.n
-        self._rec = np.zeros((c, n), dtype=LOG_DTYPE)
-        self._out = np.zeros((c, n), dtype=OUT_DTYPE)
-        self._st = np.zeros((c, n, int(lib.TWIP_SIM_REC_LEN)))
-        self._st_p = ffi.cast("double *", ffi.from_buffer(self._st))
-        self._rec_p = ffi.cast("twip_log_t *", ffi.from_buffer(self._rec))
-        self._out_p = ffi.cast("uint8_t *", ffi.from_buffer(self._out))
+        self._buf = np.empty((self.nf, self.n, self.chunk))      # per field, per vehicle
+        self._buf_p = ffi.cast("double *", ffi.from_buffer(self._buf))
         self._j = 0
-
-    def _flush(self) -> None:
-        """The chunk's raw values of the kept columns, (n, j) each."""
-        j = self._j
-        if not j:
-            return
-        rec, out, st = self._rec[:j].T, self._out[:j].T, self._st[:j].transpose(1, 2, 0)
-        want = self._raw_names
-        got: Dict[str, np.ndarray] = {}
-        for i, name in enumerate(STATE_COLUMNS):
-            if name in want and name != "delta_rad":
-                got[name] = st[:, i].copy()
-        if "delta_rad" in want:
-            got["delta_rad"] = st[:, 9].copy()     # wrapped by atan2(sin, cos), in C
-        for name in ("x_m", "y_m", "delta_rad", "v_mps", "w_radps", "theta_rad",
-                     "theta_rate_radps"):
-            if "est_" + name in want:
-                got["est_" + name] = rec["state"][name]
-        for name in ("x_m", "y_m", "delta_rad", "v_mps", "w_radps"):
-            if "ref_" + name in want:
-                got["ref_" + name] = rec["ref"][name]
-        for col, src in (("tau_l_nm", "tau_left_nm"), ("tau_r_nm", "tau_right_nm"),
-                         ("mode", "mode"), ("flags", "flags")):
-            if col in want:
-                got[col] = out[src]
-        for col, src in (("s1", "s1_radps"), ("s2", "s2_radps"), ("v_d_mps", "v_d_mps"),
-                         ("w_d_radps", "w_d_radps")):
-            if col in want:
-                got[col] = rec["ctrl"][src]
-        if "tau_l_applied_nm" in want:
-            got["tau_l_applied_nm"], got["tau_r_applied_nm"] = st[:, 10].copy(), st[:, 11].copy()
-        if "uwb_new_mask" in want:
-            got["uwb_new_mask"] = st[:, 12].copy()
-        if "uwb_corrupt_mask" in want:
-            got["uwb_corrupt_mask"] = st[:, 13].copy()
-        if "fw_uwb_accepted" in want:
-            got["fw_uwb_accepted"] = rec["uwb_accepted"].sum(axis=-1, dtype=np.float64)
-        if "fw_uwb_rejected" in want:
-            got["fw_uwb_rejected"] = rec["uwb_rejected"].sum(axis=-1, dtype=np.float64)
-        if "fw_range_accepted" in want:
-            got["fw_range_accepted"] = rec["est_range_accepted"]
-        if "fw_range_gated" in want:
-            got["fw_range_gated"] = rec["est_range_gated"]
-        if "_gated" in want:
-            got["_gated"] = rec["est_anchor_gated"]
-        for k, v in got.items():
-            self._parts.setdefault(k, []).append(np.array(v))
-        self._new_chunk()
 
     def record(self, k: int) -> None:
         """Tick k, after the world's act: the state at the tick's start, the
@@ -330,40 +286,25 @@ class RunLog:
         if k % self.every:
             return
         j = self._j
-        n = self.n
-        lib.twip_sim_get_logs(self.fws, n, self._rec_p + j * n)
-        ffi.memmove(self._out_p + j * self._out_bytes, self.outputs, self._out_bytes)
-        lib.twip_sim_world_record(self.world.veh, n, self._st_p + j * n * self._rec_len)
+        lib.twip_sim_log_rows(self.world.veh, self.fws, self.outputs, self.n, self.released,
+                              self._fields_p, self.nf, self._buf_p, self.chunk, j)
         self._ticks.append(k)
         self._j = j + 1
         if self._j == self.chunk:
-            self._flush()
+            self._chunks.append(self._buf)
+            self._new_chunk()
 
-    def columns(self, k_zero: int, dt: float, released: bool) -> Dict[str, np.ndarray]:
-        """The kept log columns, float64 (N, samples): t_s = (tick - k_zero) dt;
-        the reference only in TRACK after release; the position estimate from
-        the first UWB fix (TWIP_FLAG_POS_INIT)."""
-        self._flush()
+    def columns(self, k_zero: int, dt: float) -> Dict[str, np.ndarray]:
+        """The kept log columns, float64 (N, samples): t_s = (tick - k_zero) dt."""
+        parts = self._chunks + [self._buf[:, :, :self._j]]
+        buf = np.concatenate(parts, axis=2)                       # (nf, n, samples)
         n = self.n
         ticks = np.asarray(self._ticks, dtype=np.int64)
         t = (ticks - k_zero) * dt
-        raw = {k: np.concatenate(v, axis=1) for k, v in self._parts.items()}
-        f64 = lambda a: np.asarray(a, dtype=np.float64)  # noqa: E731
-        mode = raw.get("mode", np.zeros((n, 0), np.uint8))
-        run = np.broadcast_to(t >= 0, mode.shape)
-        on = run & (mode == lib.TWIP_MODE_TRACK) if released else np.zeros(mode.shape, bool)
-        pos_ok = (raw["flags"].astype(np.int64) & lib.TWIP_FLAG_POS_INIT) != 0
-        L: Dict[str, np.ndarray] = {}
-        for name, a in raw.items():
-            if name in ("flags", "_gated"):
-                continue
-            if name in ("est_x_m", "est_y_m"):
-                L[name] = np.where(pos_ok, f64(a), np.nan)
-            elif name.startswith("ref_"):
-                L[name] = np.where(on, f64(a), np.nan)
-            else:
-                L[name] = f64(a)
+        raw = {f: buf[i] for i, f in enumerate(self.raw)}
+        L: Dict[str, np.ndarray] = dict(raw)
         L["t_s"] = np.broadcast_to(t, (n, t.size)).copy()
+        run = np.broadcast_to(t >= 0, (n, t.size))
         if "e_x_m" in self.keep or "e_y_m" in self.keep or "e_delta_rad" in self.keep:
             ex, ey, ed = kanayama_errors(L["x_m"], L["y_m"], L["delta_rad"], L["ref_x_m"],
                                          L["ref_y_m"], L["ref_delta_rad"])
@@ -373,10 +314,10 @@ class RunLog:
             L["tau_v_nm"] = L["tau_l_nm"] + L["tau_r_nm"]
             L["tau_w_nm"] = L["tau_r_nm"] - L["tau_l_nm"]
         if "fw_gated_mask" in self.keep:
-            g = raw["_gated"].astype(np.int64)            # (n, samples, anchors)
+            g = np.stack([raw[f"gated{j}"] for j in range(4)], axis=-1).astype(np.int64)
             prev = np.concatenate([np.zeros_like(g[:, :1]), g[:, :-1]], axis=1)
             bits = (g != prev).astype(np.int64) << np.arange(g.shape[-1])
-            L["fw_gated_mask"] = f64(bits.sum(axis=-1))
+            L["fw_gated_mask"] = bits.sum(axis=-1).astype(np.float64)
         if "fault_mask" in self.keep:
             fm = np.zeros((n, t.size))
             for i in range(n):
@@ -474,6 +415,7 @@ class Loop:
             if rx is None and k == n_hold:
                 self.release_all()
                 k_rel = k
+                self.log.released = True
             t_run = (k - k_rel) * dt if k_rel is not None else nan
             if rx is not None:
                 rx(k, t_boot, t_run)
@@ -481,6 +423,7 @@ class Loop:
             step()
             if tx is not None and tx(k, t_boot, t_run) and k_rel is None:
                 k_rel = k
+                self.log.released = True
             act(self.outputs, k_rel is not None, t_run)
             record(k)
             if k_rel is not None:

@@ -315,7 +315,7 @@ def _result(stand, world, loop, log, fw, fw_uwb, fw_est, sch, traj_label, path, 
     k_end, k_rel = loop.k_end, loop.k_rel
     released = k_rel is not None
     dt = stand.dt
-    L = log.columns(k_rel if released else k_end, dt, released)
+    L = log.columns(k_rel if released else k_end, dt)
     log_cols = {name: col[0] for name, col in L.items()}
     wall_s = loop.wall_s
     if released:

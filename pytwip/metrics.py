@@ -37,7 +37,7 @@ from __future__ import annotations
 
 import csv
 import math
-from typing import Any, Mapping, Optional
+from typing import Any, Mapping, Optional, Sequence
 
 import numpy as np
 
@@ -187,6 +187,8 @@ def _released(t, *signals):
         if s.shape != t.shape:
             raise ValueError(f"signal length {s.shape[0]} != time length {t.shape[0]}")
     keep = t >= 0.0
+    if keep.all():                      # nothing before the release: the arrays as given
+        return (t, *sig)
     return (t[keep], *[s[keep] for s in sig])
 
 
@@ -491,8 +493,13 @@ def summarize(log: Mapping[str, Any], *, traj: Optional[str] = None,
               duration_s: Optional[float] = None, wall_s: Optional[float] = None,
               rms_from_s: Optional[float] = None,
               floor_rad: float = DEFAULT_FLOOR_RAD, floor_m: float = DEFAULT_FLOOR_M,
-              max_pos_err_m: float = DEFAULT_DIVERGE_POS_ERR_M) -> dict:
+              max_pos_err_m: float = DEFAULT_DIVERGE_POS_ERR_M,
+              figures: Optional[Sequence[str]] = None) -> dict:
     """Compute every figure of merit of a run; returns a strict-JSON dict.
+
+    ``figures``: compute only the groups of figures these keys belong to (the
+    same code and values; a batch's per-vehicle metrics use it, see
+    hil_sim.batch.BATCH_SUMMARY_KEYS); the other keys may then be missing.
 
     Required columns: ``t_s, x_m, y_m, theta_rad, ref_x_m, ref_y_m``; if the
     Kanayama errors ``e_x_m, e_y_m, e_delta_rad`` are missing they are
@@ -556,6 +563,13 @@ def summarize(log: Mapping[str, Any], *, traj: Optional[str] = None,
     for k, v in log.items():
         if np.asarray(v).size != n:
             raise ValueError(f"column {k!r} has {np.asarray(v).size} samples, t_s has {n}")
+    # every figure is of t >= 0: the samples before the release are dropped once
+    # here (the same samples, in the same order, as each figure would keep)
+    sim_span = float(t_all[-1] - t_all[0]) if n else 0.0
+    keep = t_all >= 0.0
+    if not keep.all():
+        log = {k: _col(log, k)[keep] for k in log}
+        t_all = log["t_s"]
 
     x, y = _col(log, "x_m"), _col(log, "y_m")
     xr, yr = _col(log, "ref_x_m"), _col(log, "ref_y_m")
@@ -590,6 +604,8 @@ def summarize(log: Mapping[str, Any], *, traj: Optional[str] = None,
                diverge_pos_err_m=float(max_pos_err_m))
 
     why = {}
+    full = figures is None
+    want = set(figures or ())
 
     def settle(key, sig, floor):
         out[key], why[key] = settling_status(t_all, sig, floor, SETTLE_MIN_DWELL_S)
@@ -597,27 +613,29 @@ def summarize(log: Mapping[str, Any], *, traj: Optional[str] = None,
     settle("tilt_settling_s", theta, floor_rad)
     # the paper's experiment: tilt settled once it stays within +/-1.5 deg
     settle("tilt_settling_1p5deg_s", theta, EXPERIMENT_TILT_BAND_RAD)
-    seg, seg_why = _segment_tilt_metrics(log, t_all, theta, floor_rad)
-    out.update(seg)
-    why.update(seg_why)
+    if full:
+        seg, seg_why = _segment_tilt_metrics(log, t_all, theta, floor_rad)
+        out.update(seg)
+        why.update(seg_why)
     settle("ex_settling_s", ex, floor_m)
     settle("ey_settling_s", ey, floor_m)
-    settle("edelta_settling_s", ed, floor_rad)
-    out["settling_min_dwell_s"] = SETTLE_MIN_DWELL_S
-    out["settled"] = {k: v is None for k, v in why.items()}
-    out["not_settled_why"] = {k: v for k, v in why.items() if v is not None}
-    out["tilt_band_rad"] = settling_band(first(theta), floor_rad)
-    out["ex_band_m"] = settling_band(first(ex), floor_m)
-    out["ey_band_m"] = settling_band(first(ey), floor_m)
-    out["edelta_band_rad"] = settling_band(first(ed), floor_rad)
+    if full:
+        settle("edelta_settling_s", ed, floor_rad)
+        out["settling_min_dwell_s"] = SETTLE_MIN_DWELL_S
+        out["settled"] = {k: v is None for k, v in why.items()}
+        out["not_settled_why"] = {k: v for k, v in why.items() if v is not None}
+        out["tilt_band_rad"] = settling_band(first(theta), floor_rad)
+        out["ex_band_m"] = settling_band(first(ex), floor_m)
+        out["ey_band_m"] = settling_band(first(ey), floor_m)
+        out["edelta_band_rad"] = settling_band(first(ed), floor_rad)
 
-    out["tilt_overshoot_pct"] = overshoot_pct(t_all, theta)
-    out["ex_overshoot_pct"] = overshoot_pct(t_all, ex)
-    out["ey_overshoot_pct"] = overshoot_pct(t_all, ey)
-    out["edelta_overshoot_pct"] = overshoot_pct(t_all, ed)
+        out["tilt_overshoot_pct"] = overshoot_pct(t_all, theta)
+        out["ex_overshoot_pct"] = overshoot_pct(t_all, ex)
+        out["ey_overshoot_pct"] = overshoot_pct(t_all, ey)
+        out["edelta_overshoot_pct"] = overshoot_pct(t_all, ed)
 
-    out["cfi"] = cfi(t_all, ex, ey)
-    out["cfi_definition"] = CFI_DEFINITION
+        out["cfi"] = cfi(t_all, ex, ey)
+        out["cfi_definition"] = CFI_DEFINITION
 
     if rms_from_s is not None:
         t_from = float(rms_from_s)
@@ -632,13 +650,14 @@ def summarize(log: Mapping[str, Any], *, traj: Optional[str] = None,
     out["rms_y_m"] = rms(t_all, dy, t_from)
     out["rms_x_full_m"] = rms(t_all, dx, 0.0)
     out["rms_y_full_m"] = rms(t_all, dy, 0.0)
-    out["max_abs_x_err_m"] = peak_abs(t_all, dx)
-    out["max_abs_y_err_m"] = peak_abs(t_all, dy)
     out["max_pos_err_m"] = peak_abs(t_all, dpos)
-    _, dw = _released(t_all, dpos)
-    out["frac_within_0p1m"] = float(np.mean(dw < WITHIN_RADIUS_M))
     out["max_abs_tilt_rad"] = peak_abs(t_all, theta)
-    out["max_abs_tilt_after_settling_rad"] = peak_abs(t_all, theta, out["tilt_settling_s"])
+    if full:
+        out["max_abs_x_err_m"] = peak_abs(t_all, dx)
+        out["max_abs_y_err_m"] = peak_abs(t_all, dy)
+        _, dw = _released(t_all, dpos)
+        out["frac_within_0p1m"] = float(np.mean(dw < WITHIN_RADIUS_M))
+        out["max_abs_tilt_after_settling_rad"] = peak_abs(t_all, theta, out["tilt_settling_s"])
     # the steady state: a fixed window after the release transient, the same
     # for every run (both profiles), so that runs compare like with like
     t_ss = STEADY_FROM_S
@@ -654,8 +673,11 @@ def summarize(log: Mapping[str, Any], *, traj: Optional[str] = None,
 
     for key, col in (("peak_tau_v_nm", "tau_v_nm"), ("peak_tau_w_nm", "tau_w_nm"),
                      ("peak_tau_l_nm", "tau_l_nm"), ("peak_tau_r_nm", "tau_r_nm")):
-        c = _col(log, col)
-        out[key] = peak_abs(t_all, c) if c is not None else None
+        if full or key in want:
+            c = _col(log, col)
+            out[key] = peak_abs(t_all, c) if c is not None else None
+    if not full:
+        return json_safe({k: out.get(k) for k in ("diverged",) + tuple(want)})
 
     ex_, ey_ = _col(log, "est_x_m"), _col(log, "est_y_m")
     out["est_rms_pos_err_m"] = (rms(t_all, np.hypot(ex_ - x, ey_ - y))
@@ -667,7 +689,6 @@ def summarize(log: Mapping[str, Any], *, traj: Optional[str] = None,
                                     if edl is not None and dl is not None else None)
 
     out["wall_s"] = float(wall_s) if wall_s is not None else None
-    sim_span = float(t_all[-1] - t_all[0]) if n else 0.0
     out["simulated_s"] = sim_span
     out["realtime_factor"] = (sim_span / float(wall_s)
                               if wall_s is not None and wall_s > 0 else None)

@@ -140,12 +140,63 @@ void twip_sim_world_act(twip_sim_vehicle_t *v, unsigned int n, const twip_output
                         int released, double t_run_s, double dt_s, unsigned int substeps,
                         double h_s, int lag_exact);
 
-/* What the rig logs of tick k, after twip_sim_world_act: per vehicle
- * TWIP_SIM_REC_LEN doubles at rec[i * TWIP_SIM_REC_LEN]: the state at the tick's
- * start (9), its heading wrapped to [-pi, pi] (atan2(sin, cos)), the torques
- * applied at the tick's end (2), the UWB new and corrupt masks of the tick. */
-#define TWIP_SIM_REC_LEN 14
-void twip_sim_world_record(const twip_sim_vehicle_t *v, unsigned int n, double *rec);
+/* The raw values a run can log, one double each (hil_sim.rig.RAW_FIELDS names them
+ * in this order): the state at the tick's start, its wrapped heading, the applied
+ * torques and the UWB masks, the firmware's estimate
+ * (x, y NaN before its first fix: TWIP_FLAG_POS_INIT), reference (NaN unless
+ * released and in TRACK), controller output, torques, mode, flags and counters
+ * (twip_get_log, twip_outputs_t). */
+enum {
+  TWIP_SIM_LOG_X_M = 0,
+  TWIP_SIM_LOG_Y_M = 1,
+  TWIP_SIM_LOG_DELTA_RAW_RAD = 2,
+  TWIP_SIM_LOG_V_MPS = 3,
+  TWIP_SIM_LOG_W_RADPS = 4,
+  TWIP_SIM_LOG_THETA_RAD = 5,
+  TWIP_SIM_LOG_THETA_RATE_RADPS = 6,
+  TWIP_SIM_LOG_PHI_L_RAD = 7,
+  TWIP_SIM_LOG_PHI_R_RAD = 8,
+  TWIP_SIM_LOG_DELTA_RAD = 9,
+  TWIP_SIM_LOG_TAU_L_APPLIED_NM = 10,
+  TWIP_SIM_LOG_TAU_R_APPLIED_NM = 11,
+  TWIP_SIM_LOG_UWB_NEW_MASK = 12,
+  TWIP_SIM_LOG_UWB_CORRUPT_MASK = 13,
+  TWIP_SIM_LOG_EST_X_M = 14,
+  TWIP_SIM_LOG_EST_Y_M = 15,
+  TWIP_SIM_LOG_EST_DELTA_RAD = 16,
+  TWIP_SIM_LOG_EST_V_MPS = 17,
+  TWIP_SIM_LOG_EST_W_RADPS = 18,
+  TWIP_SIM_LOG_EST_THETA_RAD = 19,
+  TWIP_SIM_LOG_EST_THETA_RATE_RADPS = 20,
+  TWIP_SIM_LOG_REF_X_M = 21,
+  TWIP_SIM_LOG_REF_Y_M = 22,
+  TWIP_SIM_LOG_REF_DELTA_RAD = 23,
+  TWIP_SIM_LOG_REF_V_MPS = 24,
+  TWIP_SIM_LOG_REF_W_RADPS = 25,
+  TWIP_SIM_LOG_S1 = 26,
+  TWIP_SIM_LOG_S2 = 27,
+  TWIP_SIM_LOG_V_D_MPS = 28,
+  TWIP_SIM_LOG_W_D_RADPS = 29,
+  TWIP_SIM_LOG_TAU_L_NM = 30,
+  TWIP_SIM_LOG_TAU_R_NM = 31,
+  TWIP_SIM_LOG_MODE = 32,
+  TWIP_SIM_LOG_FLAGS = 33,
+  TWIP_SIM_LOG_FW_UWB_ACCEPTED = 34,
+  TWIP_SIM_LOG_FW_UWB_REJECTED = 35,
+  TWIP_SIM_LOG_FW_RANGE_ACCEPTED = 36,
+  TWIP_SIM_LOG_FW_RANGE_GATED = 37,
+  TWIP_SIM_LOG_GATED0 = 38,
+  TWIP_SIM_LOG_GATED1 = 39,
+  TWIP_SIM_LOG_GATED2 = 40,
+  TWIP_SIM_LOG_GATED3 = 41,
+  TWIP_SIM_LOG_NFIELDS = 42
+};
 
-/* twip_get_log of n firmware instances into out[0..n-1] */
-void twip_sim_get_logs(const twip_fw_t *fws, unsigned int n, twip_log_t *out);
+/* Per vehicle i the nf raw values fields[0..nf-1] (TWIP_SIM_LOG_*) of this tick
+ * into dst[(m * n + i) * cap + j] for field m (a column-major chunk of cap
+ * samples, this tick's sample j); call after twip_sim_world_act. released: the
+ * rig has released the vehicles (the reference is logged only then). */
+void twip_sim_log_rows(const twip_sim_vehicle_t *v, const twip_fw_t *fws,
+                       const twip_outputs_t *out, unsigned int n, int released,
+                       const int32_t *fields, unsigned int nf, double *dst,
+                       unsigned int cap, unsigned int j);

@@ -553,23 +553,61 @@ void twip_sim_world_act(twip_sim_vehicle_t *v, unsigned int n, const twip_output
   }
 }
 
-void twip_sim_world_record(const twip_sim_vehicle_t *v, unsigned int n, double *rec)
+void twip_sim_log_rows(const twip_sim_vehicle_t *v, const twip_fw_t *fws,
+                       const twip_outputs_t *out, unsigned int n, int released,
+                       const int32_t *fields, unsigned int nf, double *dst,
+                       unsigned int cap, unsigned int j)
 {
   for (unsigned int i = 0; i < n; i++) {
     const twip_sim_vehicle_t *q = &v[i];
-    double *r = rec + (size_t)i * TWIP_SIM_REC_LEN;
-    memcpy(r, q->state_tick, sizeof q->state_tick);
-    r[9] = atan2(sin(q->state_tick[2]), cos(q->state_tick[2]));
-    r[10] = q->applied_nm[0];
-    r[11] = q->applied_nm[1];
-    r[12] = (double)q->new_mask;
-    r[13] = (double)q->corrupt_mask;
-  }
-}
-
-void twip_sim_get_logs(const twip_fw_t *fws, unsigned int n, twip_log_t *out)
-{
-  for (unsigned int i = 0; i < n; i++) {
-    (void)twip_get_log(&fws[i], &out[i]);
+    const twip_outputs_t *o = &out[i];
+    twip_log_t lg;
+    (void)twip_get_log(&fws[i], &lg);
+    const int pos_ok = (o->flags & TWIP_FLAG_POS_INIT) != 0u;
+    const int ref_ok = released && o->mode == TWIP_MODE_TRACK;
+    double r[TWIP_SIM_LOG_NFIELDS];
+    for (int s = 0; s < 9; s++) {
+      r[s] = q->state_tick[s];
+    }
+    r[TWIP_SIM_LOG_DELTA_RAD] = atan2(sin(q->state_tick[2]), cos(q->state_tick[2]));
+    r[TWIP_SIM_LOG_TAU_L_APPLIED_NM] = q->applied_nm[0];
+    r[TWIP_SIM_LOG_TAU_R_APPLIED_NM] = q->applied_nm[1];
+    r[TWIP_SIM_LOG_UWB_NEW_MASK] = (double)q->new_mask;
+    r[TWIP_SIM_LOG_UWB_CORRUPT_MASK] = (double)q->corrupt_mask;
+    r[TWIP_SIM_LOG_EST_X_M] = pos_ok ? (double)lg.state.x_m : NAN;
+    r[TWIP_SIM_LOG_EST_Y_M] = pos_ok ? (double)lg.state.y_m : NAN;
+    r[TWIP_SIM_LOG_EST_DELTA_RAD] = (double)lg.state.delta_rad;
+    r[TWIP_SIM_LOG_EST_V_MPS] = (double)lg.state.v_mps;
+    r[TWIP_SIM_LOG_EST_W_RADPS] = (double)lg.state.w_radps;
+    r[TWIP_SIM_LOG_EST_THETA_RAD] = (double)lg.state.theta_rad;
+    r[TWIP_SIM_LOG_EST_THETA_RATE_RADPS] = (double)lg.state.theta_rate_radps;
+    r[TWIP_SIM_LOG_REF_X_M] = ref_ok ? (double)lg.ref.x_m : NAN;
+    r[TWIP_SIM_LOG_REF_Y_M] = ref_ok ? (double)lg.ref.y_m : NAN;
+    r[TWIP_SIM_LOG_REF_DELTA_RAD] = ref_ok ? (double)lg.ref.delta_rad : NAN;
+    r[TWIP_SIM_LOG_REF_V_MPS] = ref_ok ? (double)lg.ref.v_mps : NAN;
+    r[TWIP_SIM_LOG_REF_W_RADPS] = ref_ok ? (double)lg.ref.w_radps : NAN;
+    r[TWIP_SIM_LOG_S1] = (double)lg.ctrl.s1_radps;
+    r[TWIP_SIM_LOG_S2] = (double)lg.ctrl.s2_radps;
+    r[TWIP_SIM_LOG_V_D_MPS] = (double)lg.ctrl.v_d_mps;
+    r[TWIP_SIM_LOG_W_D_RADPS] = (double)lg.ctrl.w_d_radps;
+    r[TWIP_SIM_LOG_TAU_L_NM] = (double)o->tau_left_nm;
+    r[TWIP_SIM_LOG_TAU_R_NM] = (double)o->tau_right_nm;
+    r[TWIP_SIM_LOG_MODE] = (double)o->mode;
+    r[TWIP_SIM_LOG_FLAGS] = (double)o->flags;
+    double acc = 0.0, rej = 0.0;
+    for (int a = 0; a < TWIP_UWB_N_ANCHORS; a++) {
+      acc += (double)lg.uwb_accepted[a];
+      rej += (double)lg.uwb_rejected[a];
+    }
+    r[TWIP_SIM_LOG_FW_UWB_ACCEPTED] = acc;
+    r[TWIP_SIM_LOG_FW_UWB_REJECTED] = rej;
+    r[TWIP_SIM_LOG_FW_RANGE_ACCEPTED] = (double)lg.est_range_accepted;
+    r[TWIP_SIM_LOG_FW_RANGE_GATED] = (double)lg.est_range_gated;
+    for (int a = 0; a < 4; a++) {
+      r[TWIP_SIM_LOG_GATED0 + a] = a < TWIP_EST_N_ANCHORS ? (double)lg.est_anchor_gated[a] : 0.0;
+    }
+    for (unsigned int m = 0; m < nf; m++) {
+      dst[((size_t)m * n + i) * cap + j] = r[fields[m]];
+    }
   }
 }
