@@ -204,7 +204,8 @@ def run_batch(traj: str = "circle", ctrl: str = "2S-B", n: Optional[int] = None,
     inputs = ffi.new("twip_inputs_t[]", n)
     outputs = ffi.new("twip_outputs_t[]", n)
     try:
-        log = RunLog(world, fws, outputs, n, log_every=log_every, columns=columns)
+        log = RunLog(world, fws, outputs, n, log_every=log_every, columns=columns,
+                     capacity=(stand.n_hold + stand.n_run - 1) // log_every + 1)
     except ValueError as e:
         raise BatchError(str(e)) from None
     n_hold, n_run = stand.n_hold, stand.n_run

@@ -248,13 +248,15 @@ class RunLog:
     """Per logged tick, the raw values of the kept ``columns`` (default all:
     :data:`ALL_COLUMNS`) for every vehicle, written by the world's C logger
     (``twip_sim_log_rows``: the plant state at the tick's start, the torques
-    applied over it, the firmware's log record ``twip_get_log`` and outputs) into
-    chunks; :meth:`columns` makes the log (arrays (N, samples)) from them."""
+    applied over it, the firmware's log record ``twip_get_log`` and outputs)
+    into one buffer per run (``capacity`` samples, doubled when a run is longer);
+    :meth:`columns` makes the log (arrays (N, samples)) from it."""
 
-    CHUNK_ELEMS = 1 << 16
+    CHUNK_ELEMS = 1 << 16              #: the first buffer's samples x vehicles without a capacity
 
     def __init__(self, world: World, fws, outputs, n: int, log_every: int = 1,
-                 columns: Optional[Sequence[str]] = None) -> None:
+                 columns: Optional[Sequence[str]] = None,
+                 capacity: Optional[int] = None) -> None:
         self.world, self.fws, self.outputs, self.n = world, fws, outputs, n
         self.every = log_every
         keep = tuple(ALL_COLUMNS if columns is None else columns)
@@ -269,16 +271,18 @@ class RunLog:
         self._fields = np.array([RAW_FIELDS.index(f) for f in self.raw], dtype=np.int32)
         self._fields_p = ffi.cast("int32_t *", ffi.from_buffer(self._fields))
         self.nf = len(self.raw)
-        self.chunk = max(1, self.CHUNK_ELEMS // n)
-        self._chunks: List[np.ndarray] = []
         self._ticks: List[int] = []
         self.released = False
-        self._new_chunk()
-
-    def _new_chunk(self) -> None:
-        self._buf = np.empty((self.nf, self.n, self.chunk))      # per field, per vehicle
-        self._buf_p = ffi.cast("double *", ffi.from_buffer(self._buf))
         self._j = 0
+        self._alloc(max(1, int(capacity or self.CHUNK_ELEMS // n)))
+
+    def _alloc(self, cap: int) -> None:
+        """A buffer for ``cap`` samples per field and vehicle (the samples so far kept)."""
+        buf = np.empty((cap, self.nf, self.n))           # per sample, field, vehicle
+        if self._j:
+            buf[:self._j] = self._buf[:self._j]
+        self._buf, self.cap = buf, cap
+        self._buf_p = ffi.cast("double *", ffi.from_buffer(buf))
 
     def record(self, k: int) -> None:
         """Tick k, after the world's act: the state at the tick's start, the
@@ -286,22 +290,20 @@ class RunLog:
         if k % self.every:
             return
         j = self._j
+        if j == self.cap:                    # a longer run than expected: twice the room
+            self._alloc(2 * self.cap)
         lib.twip_sim_log_rows(self.world.veh, self.fws, self.outputs, self.n, self.released,
-                              self._fields_p, self.nf, self._buf_p, self.chunk, j)
+                              self._fields_p, self.nf, self._buf_p, self.cap, j)
         self._ticks.append(k)
         self._j = j + 1
-        if self._j == self.chunk:
-            self._chunks.append(self._buf)
-            self._new_chunk()
 
     def columns(self, k_zero: int, dt: float) -> Dict[str, np.ndarray]:
         """The kept log columns, float64 (N, samples): t_s = (tick - k_zero) dt."""
-        parts = self._chunks + [self._buf[:, :, :self._j]]
-        buf = np.concatenate(parts, axis=2)                       # (nf, n, samples)
+        buf = self._buf[:self._j]                          # (samples, nf, n)
         n = self.n
         ticks = np.asarray(self._ticks, dtype=np.int64)
         t = (ticks - k_zero) * dt
-        raw = {f: buf[i] for i, f in enumerate(self.raw)}
+        raw = {f: _transpose(buf[:, i, :]) for i, f in enumerate(self.raw)}
         L: Dict[str, np.ndarray] = dict(raw)
         L["t_s"] = np.broadcast_to(t, (n, t.size)).copy()
         run = np.broadcast_to(t >= 0, (n, t.size))
@@ -327,6 +329,15 @@ class RunLog:
                     fm[i] += np.where(act, float(1 << b), 0.0)
             L["fault_mask"] = fm
         return {name: L[name] for name in self.keep}
+
+
+def _transpose(a: np.ndarray, block: int = 1024) -> np.ndarray:
+    """``a.T`` as a C-contiguous copy, by blocks of samples (a plain copy of a
+    large transposed view reads it with a stride of a whole row per element)."""
+    out = np.empty((a.shape[1], a.shape[0]), dtype=a.dtype)
+    for j in range(0, a.shape[0], block):
+        out[:, j:j + block] = a[j:j + block].T
+    return out
 
 
 # ----------------------------------------------------------------- the loop

@@ -230,7 +230,7 @@ def run_sil(traj: str = "hexagon", ctrl: str = "2S-B", duration_s: Optional[floa
     fw_uwb, fw_est = fwp_uwb_est(fw)
     raw, inp, out = fw.raw, fw.inputs, fw.outputs
     step = None if type(fw).step is Firmware.step else fw.step
-    log = RunLog(world, raw, out, 1)
+    log = RunLog(world, raw, out, 1, capacity=stand.n_hold + stand.n_run)
     link_side = None
     check = None
     if use_link:

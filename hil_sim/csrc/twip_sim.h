@@ -193,9 +193,10 @@ enum {
 };
 
 /* Per vehicle i the nf raw values fields[0..nf-1] (TWIP_SIM_LOG_*) of this tick
- * into dst[(m * n + i) * cap + j] for field m (a column-major chunk of cap
- * samples, this tick's sample j); call after twip_sim_world_act. released: the
- * rig has released the vehicles (the reference is logged only then). */
+ * into dst[(j * nf + m) * n + i] for field m (a buffer of cap samples, this
+ * tick's sample j; each field's row of n vehicles contiguous); call after
+ * twip_sim_world_act. released: the rig has released the vehicles (the
+ * reference is logged only then). */
 void twip_sim_log_rows(const twip_sim_vehicle_t *v, const twip_fw_t *fws,
                        const twip_outputs_t *out, unsigned int n, int released,
                        const int32_t *fields, unsigned int nf, double *dst,

@@ -558,56 +558,77 @@ void twip_sim_log_rows(const twip_sim_vehicle_t *v, const twip_fw_t *fws,
                        const int32_t *fields, unsigned int nf, double *dst,
                        unsigned int cap, unsigned int j)
 {
+  (void)cap;
+  /* the firmware's log record is needed unless every field is the world's or
+   * an output's */
+  int need_log = 0;
+  for (unsigned int m = 0; m < nf; m++) {
+    const int f = fields[m];
+    need_log |= (f >= TWIP_SIM_LOG_EST_X_M && f <= TWIP_SIM_LOG_W_D_RADPS)
+        || f >= TWIP_SIM_LOG_FW_UWB_ACCEPTED;
+  }
   for (unsigned int i = 0; i < n; i++) {
     const twip_sim_vehicle_t *q = &v[i];
     const twip_outputs_t *o = &out[i];
     twip_log_t lg;
-    (void)twip_get_log(&fws[i], &lg);
+    if (need_log) {
+      (void)twip_get_log(&fws[i], &lg);
+    }
     const int pos_ok = (o->flags & TWIP_FLAG_POS_INIT) != 0u;
     const int ref_ok = released && o->mode == TWIP_MODE_TRACK;
-    double r[TWIP_SIM_LOG_NFIELDS];
-    for (int s = 0; s < 9; s++) {
-      r[s] = q->state_tick[s];
-    }
-    r[TWIP_SIM_LOG_DELTA_RAD] = atan2(sin(q->state_tick[2]), cos(q->state_tick[2]));
-    r[TWIP_SIM_LOG_TAU_L_APPLIED_NM] = q->applied_nm[0];
-    r[TWIP_SIM_LOG_TAU_R_APPLIED_NM] = q->applied_nm[1];
-    r[TWIP_SIM_LOG_UWB_NEW_MASK] = (double)q->new_mask;
-    r[TWIP_SIM_LOG_UWB_CORRUPT_MASK] = (double)q->corrupt_mask;
-    r[TWIP_SIM_LOG_EST_X_M] = pos_ok ? (double)lg.state.x_m : NAN;
-    r[TWIP_SIM_LOG_EST_Y_M] = pos_ok ? (double)lg.state.y_m : NAN;
-    r[TWIP_SIM_LOG_EST_DELTA_RAD] = (double)lg.state.delta_rad;
-    r[TWIP_SIM_LOG_EST_V_MPS] = (double)lg.state.v_mps;
-    r[TWIP_SIM_LOG_EST_W_RADPS] = (double)lg.state.w_radps;
-    r[TWIP_SIM_LOG_EST_THETA_RAD] = (double)lg.state.theta_rad;
-    r[TWIP_SIM_LOG_EST_THETA_RATE_RADPS] = (double)lg.state.theta_rate_radps;
-    r[TWIP_SIM_LOG_REF_X_M] = ref_ok ? (double)lg.ref.x_m : NAN;
-    r[TWIP_SIM_LOG_REF_Y_M] = ref_ok ? (double)lg.ref.y_m : NAN;
-    r[TWIP_SIM_LOG_REF_DELTA_RAD] = ref_ok ? (double)lg.ref.delta_rad : NAN;
-    r[TWIP_SIM_LOG_REF_V_MPS] = ref_ok ? (double)lg.ref.v_mps : NAN;
-    r[TWIP_SIM_LOG_REF_W_RADPS] = ref_ok ? (double)lg.ref.w_radps : NAN;
-    r[TWIP_SIM_LOG_S1] = (double)lg.ctrl.s1_radps;
-    r[TWIP_SIM_LOG_S2] = (double)lg.ctrl.s2_radps;
-    r[TWIP_SIM_LOG_V_D_MPS] = (double)lg.ctrl.v_d_mps;
-    r[TWIP_SIM_LOG_W_D_RADPS] = (double)lg.ctrl.w_d_radps;
-    r[TWIP_SIM_LOG_TAU_L_NM] = (double)o->tau_left_nm;
-    r[TWIP_SIM_LOG_TAU_R_NM] = (double)o->tau_right_nm;
-    r[TWIP_SIM_LOG_MODE] = (double)o->mode;
-    r[TWIP_SIM_LOG_FLAGS] = (double)o->flags;
-    double acc = 0.0, rej = 0.0;
-    for (int a = 0; a < TWIP_UWB_N_ANCHORS; a++) {
-      acc += (double)lg.uwb_accepted[a];
-      rej += (double)lg.uwb_rejected[a];
-    }
-    r[TWIP_SIM_LOG_FW_UWB_ACCEPTED] = acc;
-    r[TWIP_SIM_LOG_FW_UWB_REJECTED] = rej;
-    r[TWIP_SIM_LOG_FW_RANGE_ACCEPTED] = (double)lg.est_range_accepted;
-    r[TWIP_SIM_LOG_FW_RANGE_GATED] = (double)lg.est_range_gated;
-    for (int a = 0; a < 4; a++) {
-      r[TWIP_SIM_LOG_GATED0 + a] = a < TWIP_EST_N_ANCHORS ? (double)lg.est_anchor_gated[a] : 0.0;
-    }
     for (unsigned int m = 0; m < nf; m++) {
-      dst[((size_t)m * n + i) * cap + j] = r[fields[m]];
+      const int f = fields[m];
+      double x;
+      if (f <= TWIP_SIM_LOG_PHI_R_RAD) {
+        x = q->state_tick[f];
+      } else {
+        switch (f) {
+        case TWIP_SIM_LOG_DELTA_RAD:
+          x = atan2(sin(q->state_tick[2]), cos(q->state_tick[2]));
+          break;
+        case TWIP_SIM_LOG_TAU_L_APPLIED_NM: x = q->applied_nm[0]; break;
+        case TWIP_SIM_LOG_TAU_R_APPLIED_NM: x = q->applied_nm[1]; break;
+        case TWIP_SIM_LOG_UWB_NEW_MASK: x = (double)q->new_mask; break;
+        case TWIP_SIM_LOG_UWB_CORRUPT_MASK: x = (double)q->corrupt_mask; break;
+        case TWIP_SIM_LOG_EST_X_M: x = pos_ok ? (double)lg.state.x_m : NAN; break;
+        case TWIP_SIM_LOG_EST_Y_M: x = pos_ok ? (double)lg.state.y_m : NAN; break;
+        case TWIP_SIM_LOG_EST_DELTA_RAD: x = (double)lg.state.delta_rad; break;
+        case TWIP_SIM_LOG_EST_V_MPS: x = (double)lg.state.v_mps; break;
+        case TWIP_SIM_LOG_EST_W_RADPS: x = (double)lg.state.w_radps; break;
+        case TWIP_SIM_LOG_EST_THETA_RAD: x = (double)lg.state.theta_rad; break;
+        case TWIP_SIM_LOG_EST_THETA_RATE_RADPS: x = (double)lg.state.theta_rate_radps; break;
+        case TWIP_SIM_LOG_REF_X_M: x = ref_ok ? (double)lg.ref.x_m : NAN; break;
+        case TWIP_SIM_LOG_REF_Y_M: x = ref_ok ? (double)lg.ref.y_m : NAN; break;
+        case TWIP_SIM_LOG_REF_DELTA_RAD: x = ref_ok ? (double)lg.ref.delta_rad : NAN; break;
+        case TWIP_SIM_LOG_REF_V_MPS: x = ref_ok ? (double)lg.ref.v_mps : NAN; break;
+        case TWIP_SIM_LOG_REF_W_RADPS: x = ref_ok ? (double)lg.ref.w_radps : NAN; break;
+        case TWIP_SIM_LOG_S1: x = (double)lg.ctrl.s1_radps; break;
+        case TWIP_SIM_LOG_S2: x = (double)lg.ctrl.s2_radps; break;
+        case TWIP_SIM_LOG_V_D_MPS: x = (double)lg.ctrl.v_d_mps; break;
+        case TWIP_SIM_LOG_W_D_RADPS: x = (double)lg.ctrl.w_d_radps; break;
+        case TWIP_SIM_LOG_TAU_L_NM: x = (double)o->tau_left_nm; break;
+        case TWIP_SIM_LOG_TAU_R_NM: x = (double)o->tau_right_nm; break;
+        case TWIP_SIM_LOG_MODE: x = (double)o->mode; break;
+        case TWIP_SIM_LOG_FLAGS: x = (double)o->flags; break;
+        case TWIP_SIM_LOG_FW_UWB_ACCEPTED:
+        case TWIP_SIM_LOG_FW_UWB_REJECTED: {
+          const uint32_t *c = f == TWIP_SIM_LOG_FW_UWB_ACCEPTED ? lg.uwb_accepted : lg.uwb_rejected;
+          x = 0.0;
+          for (int a = 0; a < TWIP_UWB_N_ANCHORS; a++) {
+            x += (double)c[a];
+          }
+          break;
+        }
+        case TWIP_SIM_LOG_FW_RANGE_ACCEPTED: x = (double)lg.est_range_accepted; break;
+        case TWIP_SIM_LOG_FW_RANGE_GATED: x = (double)lg.est_range_gated; break;
+        default: {
+          const int a = f - TWIP_SIM_LOG_GATED0;
+          x = a >= 0 && a < TWIP_EST_N_ANCHORS ? (double)lg.est_anchor_gated[a] : NAN;
+          break;
+        }
+        }
+      }
+      dst[((size_t)j * nf + m) * n + i] = x;
     }
   }
 }
