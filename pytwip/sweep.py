@@ -78,7 +78,8 @@ from typing import Callable, Dict, List, Optional
 import numpy as np
 
 from hil_sim.batch import BatchError, run_batch
-from hil_sim.world import PAPER_OK, PARAMS, PLANT_LAGS, WorldError, canonical, sensor_names
+from hil_sim.world import (PAPER_OK, PARAMS, PLANT_LAGS, WorldError, canonical, sensor_names,
+                           uwb_period_ticks)
 from hil_sim.plant import PlantParams
 from pytwip.cliutil import progress as _progress
 from pytwip.firmware import TRAJECTORIES, Firmware, parse_ctrl
@@ -390,6 +391,11 @@ def expand(study: Study) -> Dict[str, np.ndarray]:
         elif kind == "sensor":
             try:
                 PARAMS[canonical(name)].check(np.asarray(vals, dtype=float), name)
+                if canonical(name) == "uwb.rate_hz":     # it must divide the tick rate
+                    tick = study.fixed.get("SYS_RATE_HZ", _param_table()["SYS_RATE_HZ"]["default"])
+                    ticks = cols.get("SYS_RATE_HZ", np.full(np.size(vals), tick))
+                    for r, t in zip(np.ravel(vals), np.broadcast_to(ticks, np.shape(np.ravel(vals)))):
+                        uwb_period_ticks(float(r), float(t))
             except WorldError as e:
                 raise StudyError(f"{name}: {e}") from None
     return cols

@@ -94,6 +94,10 @@ BAD = [
     ("[study]\nruns=1\nprofile='realistic'\n[vary.\"uwb.dropout_p\"]\ndist='uniform'\nlow=0\nhigh=2",
      "probability"),
     ("[study]\nruns=1\n[vary.m]\ndist='uniform'\nlow=-1\nhigh=0", "must be positive"),
+    # a UWB rate must divide the tick rate (the world refuses it; checked before anything runs)
+    ("[study]\nruns=2\nprofile='realistic'\n[vary.\"uwb.rate_hz\"]\ndist='choice'\nvalues=[10, 7]",
+     "does not divide the tick rate"),
+    ("[study]\nruns=1\nprofile='realistic'\n[fixed]\n\"uwb.rate_hz\"=7", "does not divide"),
     ("[study]\nruns=1\n[fixed]\nm=2.0\n[vary.m]\ndist='uniform'\nlow=1\nhigh=2", "both fixed"),
     ("[study]\nruns=1\n[extra]\na=1", "unknown top-level"),
     ("[study]\nruns=1\nplant_rate_hz=50", "plant_rate_hz"),
