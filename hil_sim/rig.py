@@ -207,6 +207,8 @@ def needs_boot(get_param: Callable[[str], float]) -> bool:
 
 # ----------------------------------------------------------------- the log
 OUT_DTYPE = cstruct_dtype("twip_outputs_t")
+#: the plant-state columns of a log, in the state's order (delta_rad wrapped)
+STATE_COLUMNS = ("x_m", "y_m", "delta_rad", "v_mps", "w_radps", "theta_rad", "theta_rate_radps")
 #: the world's columns beside pytwip.metrics.LOG_COLUMNS: the torques the motors
 #: applied (end of the tick), the UWB ranges delivered this tick (bit mask), those
 #: carrying an NLOS / outlier / fault error, the firmware's cumulative UWB
