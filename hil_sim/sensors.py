@@ -37,7 +37,9 @@ _BE7 = struct.Struct(">7h")
 IV, IW, ITHETA, ITHETA_RATE = 3, 4, 5, 6
 
 
-# ----------------------------------------------------------------- motion at the mount (the register model's signal path)
+# ----------------------------------------------------------------- motion at the mount
+# The Python statement of the IMU kinematics of docs/model.md §5.2: the world computes
+# them in C (twip_world.c, imu_sense); tests/sim/test_sensors.py checks one against the other.
 def body_angular_velocity(state: Sequence[float]) -> tuple:
     """Body-frame angular velocity (-w sin(theta), theta_rate, w cos(theta)) [rad/s]."""
     th, w = state[ITHETA], state[IW]

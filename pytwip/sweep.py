@@ -77,7 +77,7 @@ from typing import Callable, Dict, List, Optional
 
 import numpy as np
 
-from hil_sim.batch import BatchError, run_batch
+from hil_sim.batch import run_batch
 from hil_sim.world import (PAPER_OK, PARAMS, PLANT_LAGS, WorldError, canonical, sensor_names,
                            uwb_period_ticks)
 from hil_sim.plant import PlantParams
