@@ -139,8 +139,9 @@ def run_batch(traj: str = "circle", ctrl: str = "2S-B", n: Optional[int] = None,
     if isinstance(log_every, bool) or not isinstance(log_every, int) or log_every < 1:
         raise BatchError("log_every must be a positive int")
     for k in (plant or {}):
-        if k not in PLANT_NAMES:
-            raise BatchError(f"unknown plant parameter {k!r}; valid names: {', '.join(PLANT_NAMES)}")
+        if k not in PLANT_NAMES + ("model",):
+            raise BatchError(f"unknown plant parameter {k!r}; valid names: "
+                             f"{', '.join(PLANT_NAMES + ('model',))}")
     try:
         vals = resolve(profile, n, sensor=sensor, plant=plant)
         stand = make_stand(traj, ctrl, n, params, duration_s, hold_s, theta0_rad)

@@ -1,4 +1,4 @@
-"""Nonlinear TWIP plant of docs/model.md §1.3 (the simulated world).
+"""Nonlinear TWIP plant of docs/model.md §1.3 and §1.6 (the simulated world).
 
 State (9 floats, in this order, see ``STATE_NAMES``)::
 
@@ -14,11 +14,15 @@ State (9 floats, in this order, see ``STATE_NAMES``)::
 Input: wheel torques tau_l, tau_r [N m] applied between body and wheel
 (tau_v = tau_l + tau_r, tau_w = tau_r - tau_l).
 
-Dynamics (docs/model.md §1.3, explicit form)::
+Dynamics, two models (``Plant(params, model=...)``):
 
-    w_dot     = f1 + g1 tau_w
-    v_dot     = f2 + g2 tau_v
-    theta_ddot = f3 + g3 tau_v
+* ``"paper"``: the paper's equations, docs/model.md §1.3 (explicit form
+  w_dot = f1 + g1 tau_w, v_dot = f2 + g2 tau_v, theta_ddot = f3 + g3 tau_v);
+  the paper profile's plant.
+* ``"full"``: the full no-slip model, docs/model.md §1.6 (the realistic
+  profile's plant): the paper's terms plus -m l sin(theta) w^2 in the forward
+  equation and +m l sin(theta) v w in the yaw equation, and the yaw inertia
+  with both wheels' spin and diametral inertia (:attr:`PlantParams.alpha_full`).
 
 Integration is classical RK4 with the torques held constant over the step.
 Plain Python floats and ``math`` are used on purpose: for a 9-state system
@@ -76,6 +80,13 @@ class PlantParams:
         """alpha = D^2 (2 M_w + J_w / r^2) + J_delta (as coded in [3p])."""
         return self.D ** 2 * (2.0 * self.M_w + self.J_w / self.r ** 2) + self.J_delta
 
+    @property
+    def alpha_full(self) -> float:
+        """The full model's upright yaw inertia (docs/model.md §1.6):
+        J_delta + 2 D^2 (M_w + J_w / r^2) + J_w (two wheels: mass, spin, and
+        the diametral inertia J_w / 2 of a thin wheel each)."""
+        return self.D ** 2 * (2.0 * self.M_w + 2.0 * self.J_w / self.r ** 2) + self.J_w + self.J_delta
+
     def beta(self, theta: float) -> float:
         """beta(theta) = P Q - m^2 l^2 cos^2(theta)."""
         c = math.cos(theta)
@@ -115,6 +126,11 @@ class PlantParams:
         return {c: getattr(self, p) for p, c in _FW_FIELDS.items()}
 
 
+#: the plant's equations: docs/model.md §1.3 (paper) and §1.6 (full no-slip);
+#: the value is the registry's ``plant.model`` (hil_sim.world)
+MODELS = {"paper": 0, "full": 1}
+
+
 #: Python field name -> twip_plant_params_t field name (firmware/common.h)
 _FW_FIELDS = {
     "m": "m_kg", "M_w": "mw_kg", "r": "r_m", "l": "l_m", "J_w": "jw_kgm2",
@@ -150,11 +166,17 @@ class Plant:
 
     ``state0`` may be a 9-sequence in ``STATE_NAMES`` order, a mapping with any
     subset of those names (others are 0), or None (all zero: upright at rest).
+    ``model``: ``"paper"`` (docs/model.md §1.3, the default) or ``"full"`` (§1.6).
     """
 
     def __init__(self, params: PlantParams | None = None, state0=None,
-                 substeps: int = 1) -> None:
+                 substeps: int = 1, model: str = "paper") -> None:
         self.params = params if params is not None else PlantParams()
+        if model not in MODELS:
+            raise ValueError(f"unknown plant model {model!r}; choose from {list(MODELS)}")
+        #: "paper" or "full"
+        self.model = model
+        self._full = model == "full"
         if isinstance(substeps, bool) or not isinstance(substeps, int) or substeps < 1:
             raise ValueError(f"substeps must be a positive int, got {substeps!r}")
         #: RK4 sub-steps per ``step`` call (torques held over all of them)
@@ -170,7 +192,8 @@ class Plant:
     def _bind_constants(self) -> None:
         p = self.params
         self._m, self._l, self._r, self._D, self._g = p.m, p.l, p.r, p.D, p.g
-        self._P, self._Q, self._alpha = p.P, p.Q, p.alpha
+        self._P, self._Q = p.P, p.Q
+        self._alpha = p.alpha_full if self._full else p.alpha
         self._PQ = p.P * p.Q
         self._ml = p.m * p.l
         self._ml2 = p.m * p.l * p.l
@@ -211,9 +234,10 @@ class Plant:
         s = self.state if state is None else state
         tl = self.tau_l if tau_l is None else tau_l
         tr = self.tau_r if tau_r is None else tau_r
-        return Accelerations(*self._acc(s[IW], s[ITHETA], s[ITHETA_RATE], tl + tr, tr - tl))
+        return Accelerations(*self._acc(s[IV], s[IW], s[ITHETA], s[ITHETA_RATE], tl + tr,
+                                        tr - tl))
 
-    def _acc(self, w: float, th: float, thd: float, tau_v: float, tau_w: float):
+    def _acc(self, v: float, w: float, th: float, thd: float, tau_v: float, tau_w: float):
         m_l, ml2 = self._ml, self._ml2
         s = math.sin(th)
         c = math.cos(th)
@@ -224,6 +248,16 @@ class Plant:
         w2 = w * w
         thd2 = thd * thd
         inv2b = 0.5 / beta
+        if self._full:
+            # docs/model.md §1.6; the same operations as simcore.c's full branch
+            w_dot = (-ml2 * s2 * thd * w - m_l * s * v * w + self._D * tau_w / r) / iw
+            v_dot = ((-self._m2l2 * self._g * s2 - self._m2l2 * self._l * s2 * c * w2
+                      + 2.0 * self._P * m_l * s * (thd2 + w2)) * inv2b
+                     + (self._P + m_l * r * c) * tau_v / (beta * r))
+            th_dd = ((-self._m2l2 * s2 * (thd2 + w2) + self._Q * ml2 * s2 * w2
+                      + 2.0 * self._Q * m_l * self._g * s) * inv2b
+                     - (self._Q * r + m_l * c) * tau_v / (beta * r))
+            return v_dot, w_dot, th_dd
         # f1 + g1 tau_w
         w_dot = (-ml2 * s2 * thd * w + self._D * tau_w / r) / iw
         # f2 + g2 tau_v
@@ -237,15 +271,16 @@ class Plant:
         return v_dot, w_dot, th_dd
 
     def explicit_terms(self, state: Sequence[float]) -> dict:
-        """f1, f2, f3, g1, g2, g3 of docs/model.md §1.3 at ``state``."""
-        w, th, thd = state[IW], state[ITHETA], state[ITHETA_RATE]
-        v0, w0, t0 = self._acc(w, th, thd, 0.0, 0.0)
+        """f1, f2, f3, g1, g2, g3 of docs/model.md §1.3 at ``state`` (for the
+        full model: its drift terms and input gains, §1.6)."""
+        v, w, th, thd = state[IV], state[IW], state[ITHETA], state[ITHETA_RATE]
+        v0, w0, t0 = self._acc(v, w, th, thd, 0.0, 0.0)
         p = self.params
         c = math.cos(th)
         beta = p.beta(th)
         return {
             "f1": w0, "f2": v0, "f3": t0,
-            "g1": p.D / (p.r * p.I_w(th)),
+            "g1": p.D / (p.r * (self._alpha + p.m * p.l ** 2 * math.sin(th) ** 2)),
             "g2": (p.P + p.m * p.l * p.r * c) / (beta * p.r),
             "g3": -(p.Q * p.r + p.m * p.l * c) / (beta * p.r),
         }
@@ -253,7 +288,7 @@ class Plant:
     def derivatives(self, state: Sequence[float], tau_l: float, tau_r: float) -> tuple:
         """d(state)/dt as a 9-tuple."""
         x, y, dl, v, w, th, thd, pl, pr = state
-        v_dot, w_dot, th_dd = self._acc(w, th, thd, tau_l + tau_r, tau_r - tau_l)
+        v_dot, w_dot, th_dd = self._acc(v, w, th, thd, tau_l + tau_r, tau_r - tau_l)
         r, D = self._r, self._D
         return (v * math.cos(dl), v * math.sin(dl), w, v_dot, w_dot, thd, th_dd,
                 (v - D * w) / r, (v + D * w) / r)
@@ -287,22 +322,22 @@ class Plant:
         h2 = 0.5 * dt
 
         # k1
-        a1v, a1w, a1t = acc(w, th, thd, tv, tw)
+        a1v, a1w, a1t = acc(v, w, th, thd, tv, tw)
         k1x = v * cos(dl); k1y = v * sin(dl)
         # k2 (midpoint with k1)
         dl2 = dl + h2 * w; v2 = v + h2 * a1v; w2 = w + h2 * a1w
         th2 = th + h2 * thd; thd2 = thd + h2 * a1t
-        a2v, a2w, a2t = acc(w2, th2, thd2, tv, tw)
+        a2v, a2w, a2t = acc(v2, w2, th2, thd2, tv, tw)
         k2x = v2 * cos(dl2); k2y = v2 * sin(dl2)
         # k3 (midpoint with k2)
         dl3 = dl + h2 * w2; v3 = v + h2 * a2v; w3 = w + h2 * a2w
         th3 = th + h2 * thd2; thd3 = thd + h2 * a2t
-        a3v, a3w, a3t = acc(w3, th3, thd3, tv, tw)
+        a3v, a3w, a3t = acc(v3, w3, th3, thd3, tv, tw)
         k3x = v3 * cos(dl3); k3y = v3 * sin(dl3)
         # k4 (end with k3)
         dl4 = dl + dt * w3; v4 = v + dt * a3v; w4 = w + dt * a3w
         th4 = th + dt * thd3; thd4 = thd + dt * a3t
-        a4v, a4w, a4t = acc(w4, th4, thd4, tv, tw)
+        a4v, a4w, a4t = acc(v4, w4, th4, thd4, tv, tw)
         k4x = v4 * cos(dl4); k4y = v4 * sin(dl4)
 
         h6 = dt / 6.0
@@ -322,13 +357,15 @@ class Plant:
 
     # ------------------------------------------------------------------
     def energy(self, state: Sequence[float] | None = None) -> float:
-        """T + V of docs/model.md §1.3 (V = m g l cos(theta), zero at the axle)."""
+        """T + V of docs/model.md §1.3 / §1.6 (V = m g l cos(theta), zero at the
+        axle); the yaw inertia is the model's (alpha or alpha_full)."""
         s = self.state if state is None else state
         p = self.params
         v, w, th, thd = s[IV], s[IW], s[ITHETA], s[ITHETA_RATE]
         c = math.cos(th)
+        sn = math.sin(th)
         T = (0.5 * p.Q * v * v + p.m * p.l * c * v * thd + 0.5 * p.P * thd * thd
-             + 0.5 * p.I_w(th) * w * w)
+             + 0.5 * (self._alpha + p.m * p.l ** 2 * sn * sn) * w * w)
         return T + p.m * p.g * p.l * c
 
     def linearize(self, eps: float = 1e-6) -> Linearization:

@@ -17,9 +17,11 @@ faults — is defined here once:
   firmware, then :meth:`World.act` (``twip_outputs_t[N]`` -> actuators ->
   plant). Vehicle k of a batch is, bit for bit, the single run with its seed.
 
-The plant's equations are docs/model.md §1.3 (``hil_sim.plant.Plant`` is
-their Python statement, the C kernel their compiled one, checked equal by
-tests/sim/test_plant.py); the sensor and actuator models are §5.
+The plant's equations are docs/model.md §1.3 (the paper's; profile paper) or
+§1.6 (the full no-slip model; ``plant.model`` = 1, the realistic default):
+``hil_sim.plant.Plant(params, model=...)`` is their Python statement, the C
+kernel their compiled one, checked equal by tests/sim/test_simcore.py; the
+sensor and actuator models are §5.
 """
 from __future__ import annotations
 
@@ -34,6 +36,7 @@ from pytwip.firmware import ffi, lib
 
 from .faults import Fault, FaultSchedule
 from .mpu6050 import DLPF_TABLE
+from .plant import MODELS as PLANT_MODELS
 from .plant import PlantParams
 from .sensors import (ACCEL_LSB_PER_G, G0_MPS2, GYRO_LSB_PER_DPS, MPU6050_TEMP_LSB_PER_C,
                       MPU6050_TEMP_OFFSET_C, to_int16)
@@ -104,7 +107,11 @@ _PLANT_DOC = {"m": ("kg", "body mass"), "M_w": ("kg", "mass of each wheel"),
 PLANT_PARAMS = tuple(
     Param(f"plant.{f.name}", getattr(_P, f.name), _PLANT_DOC[f.name][0], 0.0, _INF,
           _PLANT_DOC[f.name][1], lo_open=True, aliases=(f.name,), paper=True)
-    for f in dataclasses.fields(PlantParams))
+    for f in dataclasses.fields(PlantParams)) + (
+    # the equations (not a vehicle property): the paper profile keeps the paper's
+    Param("plant.model", 1.0, "0/1", 0.0, 1.0,
+          "plant equations: 0 the paper's (§1.3), 1 the full no-slip model (§1.6)",
+          integer=True, aliases=("model",)),)
 
 SENSOR_PARAMS = (
     # UWB two-way ranging (DW1000 class)
@@ -171,7 +178,7 @@ PARAMS: Dict[str, Param] = {p.name: p for p in PLANT_PARAMS + SENSOR_PARAMS}
 ALIASES: Dict[str, str] = {a: p.name for p in PARAMS.values() for a in p.aliases}
 PLANT_NAMES = tuple(f.name for f in dataclasses.fields(PlantParams))
 #: what the paper profile's exact world sets (and refuses to change)
-PAPER_VALUES = {"uwb.sigma_m": 0.0, "uwb.bias_max_m": 0.0, "uwb.sig_bias_m": 0.0,
+PAPER_VALUES = {"plant.model": 0.0, "uwb.sigma_m": 0.0, "uwb.bias_max_m": 0.0, "uwb.sig_bias_m": 0.0,
                 "uwb.nlos_p": 0.0, "uwb.outlier_p": 0.0, "uwb.dropout_p": 0.0,
                 "uwb.stagger": 0.0, "act.lag_s": 0.0, "act.delay_ticks": 0.0,
                 "imu.gyro_noise_dps_rthz": 0.0, "imu.accel_noise_ug_rthz": 0.0,
@@ -193,7 +200,8 @@ def canonical(key: str, group: str = "sensor") -> str:
         name = k if k.startswith("plant.") else "plant." + k
         if name in PARAMS:
             return name
-        raise WorldError(f"unknown plant parameter {key!r}; valid names: {', '.join(PLANT_NAMES)}")
+        raise WorldError(f"unknown plant parameter {key!r}; valid names: "
+                         f"{', '.join(PLANT_NAMES + ('model',))}")
     k = k.lower()
     name = ALIASES.get(k, k)
     if name in PARAMS and not name.startswith("plant."):
@@ -250,15 +258,20 @@ def plant_params(vals: Mapping[str, np.ndarray], i: int) -> PlantParams:
     return PlantParams(**{k: float(vals["plant." + k][i]) for k in PLANT_NAMES})
 
 
-def plant_consts(pp: PlantParams) -> list:
-    """The C kernel's constants (twip_sim.h TWIP_SIM_M..M2L2) of a plant, computed
-    as hil_sim.plant.Plant does."""
+def plant_model(vals: Mapping[str, np.ndarray], i: int) -> str:
+    """Vehicle i's plant equations, ``"paper"`` or ``"full"`` (``plant.model``)."""
+    return "full" if vals["plant.model"][i] else "paper"
+
+
+def plant_consts(pp: PlantParams, model: str = "paper") -> list:
+    """The C kernel's constants (twip_sim.h TWIP_SIM_M..MODEL) of a plant, computed
+    as hil_sim.plant.Plant(pp, model=model) does."""
     P = pp.m * pp.l ** 2 + pp.J_theta
     Q = pp.m + 2.0 * pp.M_w + 2.0 * pp.J_w / pp.r ** 2
-    alpha = pp.D ** 2 * (2.0 * pp.M_w + pp.J_w / pp.r ** 2) + pp.J_delta
+    alpha = pp.alpha_full if model == "full" else pp.alpha
     ml = pp.m * pp.l
     return [pp.m, pp.l, pp.r, pp.D, pp.g, P, Q, alpha, P * Q, ml, pp.m * pp.l * pp.l,
-            (pp.m * pp.l) ** 2]
+            (pp.m * pp.l) ** 2, float(PLANT_MODELS[model])]
 
 
 def faults_from_params(vals: Mapping[str, np.ndarray], i: int) -> List[Fault]:
@@ -389,6 +402,8 @@ class World:
         self.plant_lag = plag
         self.plant_rate_hz = self.rate_hz * self.substeps
         self.plants = [plant_params(vals, i) for i in range(n)]
+        #: per vehicle: "paper" or "full" (the plant's equations, ``plant.model``)
+        self.plant_models = [plant_model(vals, i) for i in range(n)]
         fl = [list(faults[i]) if faults is not None else [] for i in range(n)]
         self.faults = [FaultSchedule(tuple(fl[i] + faults_from_params(vals, i))) for i in range(n)]
         self.veh = ffi.new("twip_sim_vehicle_t[]", n)
@@ -402,7 +417,7 @@ class World:
         v, b, V = self.veh[i], self.board[i], {k: float(a[i]) for k, a in self.vals.items()}
         real = self.profile == "realistic"
         v.state[0:9] = [float(x) for x in s0]
-        v.consts[0:12] = plant_consts(self.plants[i])
+        v.consts[0:13] = plant_consts(self.plants[i], self.plant_models[i])
         # actuators
         v.tau_max_nm = V["act.tau_max_nm"] or b.tau_max_nm
         v.lag_s = V["act.lag_s"]
@@ -504,6 +519,7 @@ class World:
             "imu_model": "mpu6050-signal-model" if real else "exact",
             "plant": self.plants[i].as_dict(),
             "integrator": {"plant_rate_hz": self.plant_rate_hz, "plant_lag": self.plant_lag},
+            "plant_model": self.plant_models[i],
             "config": {name: V[name] for name in sensor_names()},
             "board": dataclasses.asdict(b),
             "uwb": {"ranges": int(v["st_ranges"]), "dropped": int(v["st_dropped"]),

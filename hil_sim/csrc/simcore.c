@@ -2,7 +2,7 @@
 #include <math.h>
 #include "simcore.h"
 
-void twip_sim_acc(const twip_sim_plant_t *p, double w, double th, double thd,
+void twip_sim_acc(const twip_sim_plant_t *p, double v, double w, double th, double thd,
                   double tau_v, double tau_w, double *acc)
 {
     const double m_l = p->ml, ml2 = p->ml2;
@@ -15,11 +15,29 @@ void twip_sim_acc(const twip_sim_plant_t *p, double w, double th, double thd,
     const double w2 = w * w;
     const double thd2 = thd * thd;
     const double inv2b = 0.5 / beta;
-    const double w_dot = (-ml2 * s2 * thd * w + p->d_m * tau_w / r) / iw;
+    if (!p->full) {
+        /* the paper's equations (docs/model.md section 1.3) */
+        (void)v;
+        const double w_dot = (-ml2 * s2 * thd * w + p->d_m * tau_w / r) / iw;
+        const double v_dot = ((-p->m2l2 * p->g_mps2 * s2 - p->m2l2 * p->l_m * s2 * c * w2
+                               + 2.0 * p->P * m_l * s * thd2) * inv2b
+                              + (p->P + m_l * r * c) * tau_v / (beta * r));
+        const double th_dd = ((-p->m2l2 * s2 * thd2 + p->Q * ml2 * s2 * w2
+                               + 2.0 * p->Q * m_l * p->g_mps2 * s) * inv2b
+                              - (p->Q * r + m_l * c) * tau_v / (beta * r));
+        acc[0] = v_dot;
+        acc[1] = w_dot;
+        acc[2] = th_dd;
+        return;
+    }
+    /* the full no-slip model (docs/model.md section 1.6): the paper's terms plus
+     * m l sin(th) v w in the yaw equation and m l sin(th) w^2 in the forward one
+     * (alpha, hence iw, is the full model's: hil_sim.world.plant_consts) */
+    const double w_dot = (-ml2 * s2 * thd * w - m_l * s * v * w + p->d_m * tau_w / r) / iw;
     const double v_dot = ((-p->m2l2 * p->g_mps2 * s2 - p->m2l2 * p->l_m * s2 * c * w2
-                           + 2.0 * p->P * m_l * s * thd2) * inv2b
+                           + 2.0 * p->P * m_l * s * (thd2 + w2)) * inv2b
                           + (p->P + m_l * r * c) * tau_v / (beta * r));
-    const double th_dd = ((-p->m2l2 * s2 * thd2 + p->Q * ml2 * s2 * w2
+    const double th_dd = ((-p->m2l2 * s2 * (thd2 + w2) + p->Q * ml2 * s2 * w2
                            + 2.0 * p->Q * m_l * p->g_mps2 * s) * inv2b
                           - (p->Q * r + m_l * c) * tau_v / (beta * r));
     acc[0] = v_dot;
@@ -43,19 +61,19 @@ void twip_sim_rk4_ts(const twip_sim_plant_t *p, double *st, const double *tv, co
     const double h2 = 0.5 * dt;
     double a1[3], a2[3], a3[3], a4[3];
 
-    twip_sim_acc(p, w, th, thd, tv[0], tw[0], a1);
+    twip_sim_acc(p, v, w, th, thd, tv[0], tw[0], a1);
     const double k1x = v * cos(dl), k1y = v * sin(dl);
     const double dl2 = dl + h2 * w, v2 = v + h2 * a1[0], w2 = w + h2 * a1[1];
     const double th2 = th + h2 * thd, thd2 = thd + h2 * a1[2];
-    twip_sim_acc(p, w2, th2, thd2, tv[1], tw[1], a2);
+    twip_sim_acc(p, v2, w2, th2, thd2, tv[1], tw[1], a2);
     const double k2x = v2 * cos(dl2), k2y = v2 * sin(dl2);
     const double dl3 = dl + h2 * w2, v3 = v + h2 * a2[0], w3 = w + h2 * a2[1];
     const double th3 = th + h2 * thd2, thd3 = thd + h2 * a2[2];
-    twip_sim_acc(p, w3, th3, thd3, tv[1], tw[1], a3);
+    twip_sim_acc(p, v3, w3, th3, thd3, tv[1], tw[1], a3);
     const double k3x = v3 * cos(dl3), k3y = v3 * sin(dl3);
     const double dl4 = dl + dt * w3, v4 = v + dt * a3[0], w4 = w + dt * a3[1];
     const double th4 = th + dt * thd3, thd4 = thd + dt * a3[2];
-    twip_sim_acc(p, w4, th4, thd4, tv[2], tw[2], a4);
+    twip_sim_acc(p, v4, w4, th4, thd4, tv[2], tw[2], a4);
     const double k4x = v4 * cos(dl4), k4y = v4 * sin(dl4);
 
     const double h6 = dt / 6.0;

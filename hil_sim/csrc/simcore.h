@@ -1,5 +1,5 @@
 /* The simulated plant in C (not firmware): docs/model.md section 1.3's
- * equations and their RK4, the same arithmetic as hil_sim/plant.py
+ * equations (the paper profile) or section 1.6's (the realistic one) and their RK4, the same arithmetic as hil_sim/plant.py
  * (Plant._acc / Plant._rk4), operation for operation in double precision,
  * compiled with -ffp-contract=off into pytwip._twip beside the world that
  * calls it (twip_world.c): the results are bit-identical to the Python
@@ -11,10 +11,12 @@ typedef struct {
     /* derived constants of hil_sim.plant.Plant._bind_constants */
     double l_m, r_m, d_m, g_mps2;
     double P, Q, alpha, PQ, ml, ml2, m2l2;
+    /* 0: the paper's equations (section 1.3); 1: the full no-slip model (section 1.6) */
+    int full;
 } twip_sim_plant_t;
 
 /* (v_dot, w_dot, theta_ddot) into acc[3] */
-void twip_sim_acc(const twip_sim_plant_t *p, double w, double th, double thd,
+void twip_sim_acc(const twip_sim_plant_t *p, double v, double w, double th, double thd,
                   double tau_v, double tau_w, double *acc);
 
 /* one RK4 step of the 9-state, torques held */

@@ -8,7 +8,7 @@
 enum {
   TWIP_SIM_M = 0, TWIP_SIM_L = 1, TWIP_SIM_R = 2, TWIP_SIM_D = 3, TWIP_SIM_G = 4,
   TWIP_SIM_P = 5, TWIP_SIM_Q = 6, TWIP_SIM_ALPHA = 7, TWIP_SIM_PQ = 8, TWIP_SIM_ML = 9,
-  TWIP_SIM_ML2 = 10, TWIP_SIM_M2L2 = 11, TWIP_SIM_NCONST = 12
+  TWIP_SIM_ML2 = 10, TWIP_SIM_M2L2 = 11, TWIP_SIM_MODEL = 12, TWIP_SIM_NCONST = 13
 };
 
 /* ======================================================================
@@ -51,7 +51,7 @@ typedef struct {
    * phi_l, phi_r; consts rows TWIP_SIM_M.. ; acc (v_dot, w_dot, theta_ddot) at the state */
   double state[9];
   double state_tick[9];          /* the state at the last sense (the tick's start) */
-  double consts[12];
+  double consts[13];             /* [TWIP_SIM_MODEL]: 0 paper equations, 1 full no-slip */
   double acc[3];
   /* ---- actuators: clamp -> delay_ticks FIFO -> first-order lag (lag_s; 0: none) */
   double tau_max_nm;

@@ -433,6 +433,7 @@ static void load_plant(const twip_sim_vehicle_t *v, twip_sim_plant_t *k)
   k->ml = c[TWIP_SIM_ML];
   k->ml2 = c[TWIP_SIM_ML2];
   k->m2l2 = c[TWIP_SIM_M2L2];
+  k->full = c[TWIP_SIM_MODEL] != 0.0;
 }
 
 static void push(twip_sim_vehicle_t *v, double impulse_ns, double *dv, double *dthd, double *dps)
@@ -549,7 +550,7 @@ void twip_sim_world_act(twip_sim_vehicle_t *v, unsigned int n, const twip_output
     q->y_nm[1] = yr;
     q->applied_nm[0] = yl;
     q->applied_nm[1] = yr;
-    twip_sim_acc(&k, s[4], s[5], s[6], yl + yr, yr - yl, q->acc);
+    twip_sim_acc(&k, s[3], s[4], s[5], s[6], yl + yr, yr - yl, q->acc);
   }
 }
 

@@ -73,7 +73,9 @@ def test_sensor_names_are_the_non_plant_parameters():
         assert must in names
     for n in names:
         assert canonical(n) == n
-    assert {f"plant.{n}" for n in PLANT_NAMES} == {n for n in PARAMS if n.startswith("plant.")}
+    # the vehicle's parameters and the equations' selector (docs/model.md §1.6)
+    assert ({f"plant.{n}" for n in PLANT_NAMES} | {"plant.model"}
+            == {n for n in PARAMS if n.startswith("plant.")})
 
 
 def test_resolve_defaults_per_vehicle_arrays_and_overrides():
