@@ -178,12 +178,14 @@ PARAMS: Dict[str, Param] = {p.name: p for p in PLANT_PARAMS + SENSOR_PARAMS}
 ALIASES: Dict[str, str] = {a: p.name for p in PARAMS.values() for a in p.aliases}
 PLANT_NAMES = tuple(f.name for f in dataclasses.fields(PlantParams))
 #: what the paper profile's exact world sets (and refuses to change)
-PAPER_VALUES = {"plant.model": 0.0, "uwb.sigma_m": 0.0, "uwb.bias_max_m": 0.0, "uwb.sig_bias_m": 0.0,
+PAPER_VALUES = {"uwb.sigma_m": 0.0, "uwb.bias_max_m": 0.0, "uwb.sig_bias_m": 0.0,
                 "uwb.nlos_p": 0.0, "uwb.outlier_p": 0.0, "uwb.dropout_p": 0.0,
                 "uwb.stagger": 0.0, "act.lag_s": 0.0, "act.delay_ticks": 0.0,
                 "imu.gyro_noise_dps_rthz": 0.0, "imu.accel_noise_ug_rthz": 0.0,
                 "imu.gyro_bias_sigma_dps": 0.0, "imu.accel_offset_sigma_mg": 0.0,
                 "imu.scale_sigma": 0.0, "imu.cross_axis_sigma": 0.0, "imu.dlpf_filter": 0.0}
+#: ... and of the plant: the paper's equations (docs/model.md §1.3), not §1.6's
+PAPER_PLANT_VALUES = {"plant.model": 0.0}
 PAPER_OK = tuple(n for n, p in PARAMS.items() if p.paper and not n.startswith("plant."))
 
 
@@ -219,7 +221,7 @@ def resolve(profile: str, n: int, sensor: Optional[Mapping[str, object]] = None,
         raise WorldError(f"unknown profile {profile!r}; choose from {list(PROFILES)}")
     vals = {name: np.full(n, float(p.default)) for name, p in PARAMS.items()}
     if profile == "paper":
-        for name, v in PAPER_VALUES.items():
+        for name, v in {**PAPER_VALUES, **PAPER_PLANT_VALUES}.items():
             vals[name][:] = v
     for group, over in (("plant", plant), ("sensor", sensor)):
         for key, v in (over or {}).items():
