@@ -186,9 +186,11 @@ def test_full_model_conserves_its_energy_to_the_integrators_accuracy():
 
 def test_the_yaw_term_in_a_hexagon_vertex():
     """At a hexagon vertex the body leans and turns at once (realistic runs:
-    tilt up to ~0.5 rad, 0.5 m/s, yaw rate ~2 rad/s, ω̇ from the yaw torque
-    ~10 rad/s²): the new yaw term m l sinθ v ω is several percent of I ω̇ —
-    the issue's 'up to 8 %' (here with a 0.1 N m yaw torque, θ = 0.3 rad)."""
+    the tilt rings to ~0.5 rad at up to 0.5-1.7 m/s and yaw rates of several
+    rad/s). At θ = 0.3 rad, v = 0.5 m/s, ω = 2 rad/s with a 0.1 N m yaw torque
+    (D τ_ω / r = 0.425 N m) the new yaw term m l sinθ v ω = 0.059 N m takes
+    13.9 % of the yaw torque budget, so ω̇ is 16 % smaller than the paper
+    model's (docs/model.md §1.6 gives the closed-loop figures)."""
     pp = P0
     s = [0.0] * 9
     s[IV], s[IW], s[ITHETA], s[ITHETA_RATE] = 0.5, 2.0, 0.3, 0.0
@@ -196,8 +198,9 @@ def test_the_yaw_term_in_a_hexagon_vertex():
     a = Plant(pp, model="full").accelerations(s, tl, tr)
     term = pp.m * pp.l * math.sin(0.3) * 0.5 * 2.0
     i_full = pp.alpha_full + pp.m * pp.l ** 2 * math.sin(0.3) ** 2
-    ratio = term / abs(i_full * a.w_dot + term)          # share of the yaw torque budget
-    assert 0.05 < ratio < 0.20, ratio
+    budget = pp.D * (tr - tl) / pp.r                     # θ̇ = 0: no Coriolis term
+    assert i_full * a.w_dot + term == pytest.approx(budget, rel=1e-12)
+    assert term / budget == pytest.approx(0.1391, abs=1e-4)
     # and the paper model, without it, turns faster by that share
     ap = Plant(pp, model="paper").accelerations(s, tl, tr)
     assert ap.w_dot * pp.I_w(0.3) == pytest.approx(i_full * a.w_dot + term, rel=1e-12)
