@@ -116,8 +116,9 @@ def test_paper_model_is_not_the_constrained_lagrangian():
         ref = oracle_accelerations(P0, s, tl, tr)
         got = np.array(plant.accelerations(s, tl, tr))
         worst = np.maximum(worst, np.abs(got - ref))
-    # v̇, ω̇ and θ̈ are all off, by far more than the oracle's accuracy (1e-7)
-    assert worst[0] > 1e-2 and worst[1] > 1e-1 and worst[2] > 1e-2, worst
+    # v̇, ω̇ and θ̈ are all off, by far more than the oracle's accuracy (1e-7);
+    # measured 1.1 m/s², 140 rad/s², 8.7 rad/s²
+    assert worst[0] > 0.5 and worst[1] > 50.0 and worst[2] > 4.0, worst
 
 
 def test_full_minus_paper_is_the_two_terms_and_the_inertia():
