@@ -37,8 +37,8 @@ def test_circle_beats_the_papers_experiment(circles, seed):
     assert np.abs(log["theta_rad"][t >= 3.5]).max() <= TILT_BAND        # then within ±1.5°
     rx, ry = rms_after_5s(log)
     # each seed beats the paper's experiment (0.1036 / 0.0841 m). Measured on the
-    # one world (issue 14), seeds 1-5: x 0.072/0.011/0.014/0.071/0.021 m, y
-    # 0.027/0.036/0.025/0.024/0.022 m; seeds 1 and 4 carry the estimate's UWB
+    # one world (issue 14; full no-slip plant), seeds 1-5: x 0.072/0.011/0.014/0.072/0.020 m, y
+    # 0.027/0.036/0.025/0.025/0.022 m; seeds 1 and 4 carry the estimate's UWB
     # bias (about 0.07 m: per-anchor and signal-level bias of their draws) into
     # x. The old world's draws gave x <= 0.036 m, y <= 0.049 m, and the bound
     # was 0.05 m per seed; the mean over the seeds keeps that (next test).
