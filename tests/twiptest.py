@@ -412,3 +412,14 @@ def drive(world, ticks, release_tick=None, tau=None, before=None):
             "ranges": a["uwb_range_m"], "new": a["uwb_new_mask"].astype(np.int64),
             "corrupt": corrupt.astype(np.int64), "t": t_run, "applied": applied,
             "state": states}
+
+
+def max_rel_energy_drift(plant, seconds, dt):
+    """The largest |E(t) - E(0)| / |E(0)| of ``plant`` stepped with zero torques
+    for ``seconds`` in steps of ``dt`` (hil_sim.plant.Plant's energy)."""
+    e0 = plant.energy()
+    worst = 0.0
+    for _ in range(int(round(seconds / dt))):
+        plant.step(0.0, 0.0, dt)
+        worst = max(worst, abs(plant.energy() - e0))
+    return worst / abs(e0)

@@ -7,6 +7,7 @@ import pytest
 
 from hil_sim.plant import (IDELTA, IPHI_L, IPHI_R, ITHETA, ITHETA_RATE, IV, IW, IX, IY,
                            STATE_NAMES, Plant, PlantParams)
+from twiptest import max_rel_energy_drift
 
 P0 = PlantParams()
 
@@ -201,15 +202,6 @@ def test_upright_is_unstable():
 
 
 # ---------------------------------------------------------------- energy
-def _max_rel_energy_drift(plant, seconds, dt):
-    e0 = plant.energy()
-    worst = 0.0
-    for _ in range(int(round(seconds / dt))):
-        plant.step(0.0, 0.0, dt)
-        worst = max(worst, abs(plant.energy() - e0))
-    return worst / abs(e0)
-
-
 def test_energy_formula_by_hand():
     plant = Plant(P0, {"theta": 0.3, "v": 0.5, "w": 1.0, "theta_rate": 0.5})
     c = math.cos(0.3)
@@ -225,9 +217,9 @@ def test_energy_conserved_falling_tilted_moving_turning():
     worst case for the integrator. 5 s at a 1 kHz call rate."""
     s0 = {"theta": 0.2, "v": 0.5, "w": 1.0, "theta_rate": 0.3}
     # one RK4 step per 1 ms: truncation-limited (measured ~5e-6)
-    d1 = _max_rel_energy_drift(Plant(P0, s0, substeps=1), 5.0, 1e-3)
+    d1 = max_rel_energy_drift(Plant(P0, s0, substeps=1), 5.0, 1e-3)
     # two RK4 sub-steps per 1 ms call meet the 1e-6 requirement
-    d2 = _max_rel_energy_drift(Plant(P0, s0, substeps=2), 5.0, 1e-3)
+    d2 = max_rel_energy_drift(Plant(P0, s0, substeps=2), 5.0, 1e-3)
     assert d2 < 1e-6
     # the drift is integration error, not a model inconsistency: it shrinks
     # with the step like a 4th/5th-order method (a wrong term would not)
@@ -238,7 +230,7 @@ def test_energy_conserved_hanging_swing_one_step_per_ms():
     """Tilted (hanging side), moving and turning free motion at 1 kHz, one
     RK4 step per tick: relative drift < 1e-6 over 5 s."""
     s0 = {"theta": math.pi - 0.5, "v": 0.4, "w": 1.5, "theta_rate": 1.0}
-    assert _max_rel_energy_drift(Plant(P0, s0), 5.0, 1e-3) < 1e-6
+    assert max_rel_energy_drift(Plant(P0, s0), 5.0, 1e-3) < 1e-6
 
 
 def test_energy_balance_with_torque():

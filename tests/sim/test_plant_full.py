@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 
 from hil_sim.plant import ITHETA, ITHETA_RATE, IV, IW, Plant, PlantParams
+from twiptest import max_rel_energy_drift
 
 P0 = PlantParams()
 
@@ -152,13 +153,7 @@ def test_alpha_full_by_hand():
 
 def _energy_drift(model, h, seconds=2.0):
     s0 = {"theta": 0.3, "v": 0.6, "w": 1.5, "theta_rate": -0.8}
-    p = Plant(P0, s0, model=model)
-    e0 = p.energy()
-    worst = 0.0
-    for _ in range(int(round(seconds / h))):
-        p.step(0.0, 0.0, h)
-        worst = max(worst, abs(p.energy() - e0))
-    return worst / abs(e0)
+    return max_rel_energy_drift(Plant(P0, s0, model=model), seconds, h)
 
 
 def test_full_model_conserves_its_energy_to_the_integrators_accuracy():
