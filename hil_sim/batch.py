@@ -34,7 +34,7 @@ from pytwip.metrics import DEFAULT_DIVERGE_POS_ERR_M, summarize
 from .faults import FaultSchedule, FaultSpecError
 from .rig import (BATCH_COLUMNS, HOLD_S, OUT_DTYPE, THETA0_RAD, Loop, RigError, RunLog,
                   board_config, boot_imu, make_stand, needs_boot)
-from .world import N_ANCHORS, PLANT_NAMES, World, WorldError, resolve
+from .world import N_ANCHORS, World, WorldError, resolve
 
 PROFILES = ("paper", "realistic")
 
@@ -138,10 +138,6 @@ def run_batch(traj: str = "circle", ctrl: str = "2S-B", n: Optional[int] = None,
         raise BatchError("duration must be positive")
     if isinstance(log_every, bool) or not isinstance(log_every, int) or log_every < 1:
         raise BatchError("log_every must be a positive int")
-    for k in (plant or {}):
-        if k not in PLANT_NAMES + ("model",):
-            raise BatchError(f"unknown plant parameter {k!r}; valid names: "
-                             f"{', '.join(PLANT_NAMES + ('model',))}")
     try:
         vals = resolve(profile, n, sensor=sensor, plant=plant)
         stand = make_stand(traj, ctrl, n, params, duration_s, hold_s, theta0_rad)

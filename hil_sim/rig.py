@@ -38,11 +38,10 @@ from pytwip.metrics import LOG_COLUMNS, kanayama_errors
 from pytwip.paths import PathSpec
 
 from .mpu6050 import REG_ACCEL_CONFIG, REG_CONFIG, REG_GYRO_CONFIG, REG_SMPLRT_DIV, Mpu6050Device
-from .world import N_ANCHORS, BoardConfig, World, cstruct_dtype
+from .world import FELL_RAD, N_ANCHORS, BoardConfig, World, cstruct_dtype
 
 THETA0_RAD = 0.2
 HOLD_S = 1.0
-FELL_RAD = math.pi / 2
 AFTER_FALL_S = 0.5
 #: extra hold beyond the firmware's CAL_TIME_S (gyro calibration while still)
 CAL_MARGIN_S = 0.5
@@ -295,7 +294,7 @@ class RunLog:
         if j == self.cap:                    # a longer run than expected: twice the room
             self._alloc(2 * self.cap)
         lib.twip_sim_log_rows(self.world.veh, self.fws, self.outputs, self.n, self.released,
-                              self._fields_p, self.nf, self._buf_p, self.cap, j)
+                              self._fields_p, self.nf, self._buf_p, j)
         self._ticks.append(k)
         self._j = j + 1
 
@@ -416,7 +415,7 @@ class Loop:
         nan = math.nan
         after_fall = AFTER_FALL_S * world.rate_hz
         theta = world.view["state"][:, 5]
-        k_rel = None
+        k_rel = first_fall = None
         wall0 = time.perf_counter()
         k = 0
         while True:
@@ -437,14 +436,16 @@ class Loop:
             if tx is not None and tx(k, t_boot, t_run) and k_rel is None:
                 k_rel = k
                 self.log.released = True
-            act(self.outputs, k_rel is not None, t_run)
+            fallen = act(self.outputs, k_rel is not None, t_run)
             record(k)
             if k_rel is not None:
-                fell = (np.abs(theta) > FELL_RAD) & (self.fell_at < 0)
-                if fell.any():
-                    self.fell_at[fell] = k
-                if stop_after_fall and (self.fell_at >= 0).any() \
-                        and k - self.fell_at[self.fell_at >= 0].min() > after_fall:
+                if fallen:                   # the world counts them; which ones, only then
+                    fell = (np.abs(theta) > FELL_RAD) & (self.fell_at < 0)
+                    if fell.any():
+                        self.fell_at[fell] = k
+                        if first_fall is None:
+                            first_fall = k
+                if stop_after_fall and first_fall is not None and k - first_fall > after_fall:
                     self.k_end, self.ended_by = k + 1, "fell"
                     break
                 if k - k_rel + 1 >= n_run:

@@ -50,6 +50,8 @@ MAX_FAULTS = int(lib.TWIP_SIM_MAX_FAULTS)
 #: (the accuracy study: docs/performance.md, "Plant integrator").
 PLANT_INTEGRATOR = {"paper": (1000.0, "step"), "realistic": (200.0, "exact")}
 PLANT_LAGS = ("exact", "step")
+#: a vehicle has fallen once its tilt exceeds this [rad]
+FELL_RAD = math.pi / 2
 
 
 class WorldError(ValueError):
@@ -488,11 +490,13 @@ class World:
         ``t_run_s`` NaN before release."""
         lib.twip_sim_world_sense(self.veh, self.n, tick, t_run_s, self.dt_s, inputs)
 
-    def act(self, outputs, released: bool, t_run_s: float) -> None:
+    def act(self, outputs, released: bool, t_run_s: float) -> int:
         """The firmware's torques (twip_outputs_t[N]) through the actuators and
-        the plant over one tick (nothing moves while the rig holds the vehicles)."""
-        lib.twip_sim_world_act(self.veh, self.n, outputs, int(released), t_run_s, self.dt_s,
-                               self.substeps, self.h_s, int(self.plant_lag == "exact"))
+        the plant over one tick (nothing moves while the rig holds the vehicles);
+        returns how many vehicles lie past |theta| > FELL_RAD after it."""
+        return lib.twip_sim_world_act(self.veh, self.n, outputs, int(released), t_run_s,
+                                      self.dt_s, self.substeps, self.h_s,
+                                      int(self.plant_lag == "exact"), FELL_RAD)
 
     # -- views and summaries ----------------------------------------------------
     @property

@@ -135,10 +135,11 @@ void twip_sim_world_sense(twip_sim_vehicle_t *v, unsigned int n, uint32_t tick, 
  * and bumps due, and the plant over the tick (substeps steps of h_s;
  * lag_exact: the motor lag solved at the RK4 stage times, else stepped
  * per substep and held). released 0: the rig holds the vehicles (nothing
- * moves, accelerations stay 0). */
-void twip_sim_world_act(twip_sim_vehicle_t *v, unsigned int n, const twip_outputs_t *out,
-                        int released, double t_run_s, double dt_s, unsigned int substeps,
-                        double h_s, int lag_exact);
+ * moves, accelerations stay 0). Returns how many vehicles are past
+ * |theta| > fell_rad after the tick (the rig's fall detection). */
+unsigned int twip_sim_world_act(twip_sim_vehicle_t *v, unsigned int n, const twip_outputs_t *out,
+                                int released, double t_run_s, double dt_s, unsigned int substeps,
+                                double h_s, int lag_exact, double fell_rad);
 
 /* The raw values a run can log, one double each (hil_sim.rig.RAW_FIELDS names them
  * in this order): the state at the tick's start, its wrapped heading, the applied
@@ -193,11 +194,11 @@ enum {
 };
 
 /* Per vehicle i the nf raw values fields[0..nf-1] (TWIP_SIM_LOG_*) of this tick
- * into dst[(j * nf + m) * n + i] for field m (a buffer of cap samples, this
- * tick's sample j; each field's row of n vehicles contiguous); call after
+ * into dst[(j * nf + m) * n + i] for field m (this tick's sample j of a
+ * buffer; each field's row of n vehicles contiguous); call after
  * twip_sim_world_act. released: the rig has released the vehicles (the
  * reference is logged only then). */
 void twip_sim_log_rows(const twip_sim_vehicle_t *v, const twip_fw_t *fws,
                        const twip_outputs_t *out, unsigned int n, int released,
                        const int32_t *fields, unsigned int nf, double *dst,
-                       unsigned int cap, unsigned int j);
+                       unsigned int j);

@@ -453,13 +453,13 @@ static void push(twip_sim_vehicle_t *v, double impulse_ns, double *dv, double *d
   *dps = (Q * v->state[3] + m12 * v->state[6]) - p0;
 }
 
-void twip_sim_world_act(twip_sim_vehicle_t *v, unsigned int n, const twip_outputs_t *out,
-                        int released, double t_run_s, double dt_s, unsigned int substeps,
-                        double h_s, int lag_exact)
+unsigned int twip_sim_world_act(twip_sim_vehicle_t *v, unsigned int n, const twip_outputs_t *out,
+                                int released, double t_run_s, double dt_s, unsigned int substeps,
+                                double h_s, int lag_exact, double fell_rad)
 {
-  (void)dt_s;
+  unsigned int fallen = 0;
   if (!released) {
-    return;
+    return 0;
   }
   for (unsigned int i = 0; i < n; i++) {
     twip_sim_vehicle_t *q = &v[i];
@@ -551,15 +551,16 @@ void twip_sim_world_act(twip_sim_vehicle_t *v, unsigned int n, const twip_output
     q->applied_nm[0] = yl;
     q->applied_nm[1] = yr;
     twip_sim_acc(&k, s[3], s[4], s[5], s[6], yl + yr, yr - yl, q->acc);
+    fallen += fabs(s[5]) > fell_rad;
   }
+  return fallen;
 }
 
 void twip_sim_log_rows(const twip_sim_vehicle_t *v, const twip_fw_t *fws,
                        const twip_outputs_t *out, unsigned int n, int released,
                        const int32_t *fields, unsigned int nf, double *dst,
-                       unsigned int cap, unsigned int j)
+                       unsigned int j)
 {
-  (void)cap;
   /* the firmware's log record is needed unless every field is the world's or
    * an output's */
   int need_log = 0;
