@@ -34,7 +34,7 @@ from pytwip.metrics import DEFAULT_DIVERGE_POS_ERR_M, summarize
 from .faults import FaultSchedule, FaultSpecError
 from .rig import (BATCH_COLUMNS, HOLD_S, OUT_DTYPE, THETA0_RAD, Loop, RigError, RunLog,
                   board_config, boot_imu, make_stand, needs_boot)
-from .world import N_ANCHORS, World, WorldError, resolve
+from .world import N_ANCHORS, PROFILE_POPULATION, World, WorldError, resolve
 
 PROFILES = ("paper", "realistic")
 
@@ -61,6 +61,7 @@ class BatchResult:
     ctrl: str
     cpu_s: float = 0.0            #: CPU seconds of this process for the whole batch
     world: object = None          #: the hil_sim.world.World
+    population: str = ""          #: the population the vehicles were drawn from
 
     @property
     def rtf(self) -> float:
@@ -97,7 +98,7 @@ def run_batch(traj: str = "circle", ctrl: str = "2S-B", n: Optional[int] = None,
               plant_rate_hz: Optional[float] = None, plant_lag: Optional[str] = None,
               log_every: int = 1, progress=None, faults=None,
               columns: Optional[Sequence[str]] = BATCH_COLUMNS,
-              timing: Optional[dict] = None) -> BatchResult:
+              timing: Optional[dict] = None, population: Optional[str] = None) -> BatchResult:
     """Run N closed-loop vehicles together; returns per-vehicle metrics.
 
     ``seeds``: N ints (default 0..N-1); ``n`` defaults to len(seeds). ``plant``
@@ -105,7 +106,9 @@ def run_batch(traj: str = "circle", ctrl: str = "2S-B", n: Optional[int] = None,
     :class:`PlantParams`; world parameters of ``hil_sim.world.PARAMS``;
     firmware parameter table names, written through the firmware's
     range-checked table: an out-of-range value raises :class:`BatchError`
-    before anything runs). ``faults``: fault specs for every vehicle, or one
+    before anything runs). ``population``: the vehicles drawn from their seeds
+    (``hil_sim.world.POPULATIONS``; default the profile's, as a single run; the
+    names given in ``plant`` / ``sensor`` are not drawn). ``faults``: fault specs for every vehicle, or one
     list per vehicle. ``plant_rate_hz`` / ``plant_lag``: the integrator
     (default: the profile's, as a single run). ``log_every``: log decimation
     in ticks (metrics are computed from the decimated log); ``columns``: the
@@ -139,7 +142,8 @@ def run_batch(traj: str = "circle", ctrl: str = "2S-B", n: Optional[int] = None,
     if isinstance(log_every, bool) or not isinstance(log_every, int) or log_every < 1:
         raise BatchError("log_every must be a positive int")
     try:
-        vals = resolve(profile, n, sensor=sensor, plant=plant)
+        vals = resolve(profile, n, sensor=sensor, plant=plant, seeds=seeds,
+                       population=population)
         stand = make_stand(traj, ctrl, n, params, duration_s, hold_s, theta0_rad)
     except (WorldError, RigError) as e:
         raise BatchError(str(e)) from None
@@ -240,7 +244,8 @@ def run_batch(traj: str = "circle", ctrl: str = "2S-B", n: Optional[int] = None,
         progress(1.0)
     return BatchResult(metrics=metrics, log=L, n=n, seeds=seeds, simulated_s=n_ticks * dt,
                        run_s=n_run * dt, wall_s=wall, timing=tm, profile=profile, traj=traj,
-                       ctrl=ctrl, cpu_s=cpu, world=world)
+                       ctrl=ctrl, cpu_s=cpu, world=world,
+                       population=population or PROFILE_POPULATION[profile])
 
 
 # ----------------------------------------------------------------- metrics

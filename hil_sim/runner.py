@@ -49,7 +49,8 @@ from .plant import PlantParams
 from .rig import (AFTER_FALL_S, CAL_MARGIN_S, FELL_RAD, HOLD_S, THETA0_RAD, TIMING_PARTS,
                   WORLD_COLUMNS, Loop, RunLog, board_config, boot_imu, check_run_length,
                   configure, make_stand, needs_boot)
-from .world import N_ANCHORS, World, WorldError, resolve
+from .world import (N_ANCHORS, PROFILE_POPULATION, World, WorldError, overridden, resolve,
+                    vehicle_summary)
 
 __all__ = ["run_sil", "SilResult", "SilError", "LINK_KINDS", "RELEASE_TIMEOUT_S",
            "make_command_link", "link_summary", "uwb_rejections", "check_run_length",
@@ -148,7 +149,8 @@ def run_sil(traj: str = "hexagon", ctrl: str = "2S-B", duration_s: Optional[floa
             faults: Sequence = (), plant_overrides: Optional[Dict[str, float]] = None,
             sensor_overrides: Optional[Dict[str, float]] = None,
             signing_key: Optional[bytes] = None, intruder: Optional[Callable] = None,
-            plant_lag: Optional[str] = None, timing: Optional[dict] = None) -> SilResult:
+            plant_lag: Optional[str] = None, timing: Optional[dict] = None,
+            population: Optional[str] = None) -> SilResult:
     """Run one closed-loop simulation; returns the log and the summary.
 
     ``link="none"``: the rig arms the firmware and switches it to TRACK through
@@ -174,7 +176,9 @@ def run_sil(traj: str = "hexagon", ctrl: str = "2S-B", duration_s: Optional[floa
     ``faults``: ``--fault`` specs (``hil_sim.faults``; times on the run clock,
     t = 0 at release); ``plant_overrides`` (e.g. ``{"m": 2.4}``) or
     ``plant_params`` change the simulated vehicle only (the firmware keeps its
-    nominal model); ``sensor_overrides`` (e.g. ``{"uwb.sigma_m": 0.2}``) the
+    nominal model); ``population`` (``hil_sim.world.POPULATIONS``; default the
+    profile's: ``default`` in realistic, ``nominal`` in paper) draws the vehicle
+    from ``seed`` (the overridden names are not drawn); ``sensor_overrides`` (e.g. ``{"uwb.sigma_m": 0.2}``) the
     world's sensors and actuators (``hil_sim.world.PARAMS``). ``plant_rate_hz``
     / ``plant_lag``: the plant integrator (default: the profile's). Every run
     is reproducible from ``seed``. ``timing``: a dict that gets the CPU
@@ -205,7 +209,10 @@ def run_sil(traj: str = "hexagon", ctrl: str = "2S-B", duration_s: Optional[floa
     if plant_params is not None:
         plant_overrides = {**dataclasses.asdict(plant_params), **(plant_overrides or {})}
     try:
-        vals = resolve(profile, 1, sensor=sensor_overrides, plant=plant_overrides)
+        vals = resolve(profile, 1, sensor=sensor_overrides, plant=plant_overrides, seeds=[seed],
+                       population=population)
+        vehicle = vehicle_summary(vals, 0, population or PROFILE_POPULATION.get(profile, ""),
+                                  overridden(sensor_overrides, plant_overrides))
     except WorldError as e:
         raise ValueError(str(e)) from None
 
@@ -257,8 +264,10 @@ def run_sil(traj: str = "hexagon", ctrl: str = "2S-B", duration_s: Optional[floa
     loop = Loop(world, raw, inp, out, 1, log, step=step, link=link_side, timing=timing,
                 realtime=realtime)
     loop.run(None if use_link else stand.n_hold, stand.n_run, stop_after_fall=True, check=check)
-    return _result(stand, world, loop, log, fw, fw_uwb, fw_est, sch, traj_label, path, ctrl,
-                   profile, seed, link, cmd_link, client, board)
+    res = _result(stand, world, loop, log, fw, fw_uwb, fw_est, sch, traj_label, path, ctrl,
+                  profile, seed, link, cmd_link, client, board)
+    res.summary["vehicle"] = vehicle
+    return res
 
 
 def _link_vehicle(stand, path, make_fw, link, seed, link_options, signing_key, ground,

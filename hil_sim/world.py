@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import zlib
 from dataclasses import dataclass
 from typing import Dict, List, Mapping, Optional, Sequence, Tuple
 
@@ -214,17 +215,33 @@ def canonical(key: str, group: str = "sensor") -> str:
 
 
 def resolve(profile: str, n: int, sensor: Optional[Mapping[str, object]] = None,
-            plant: Optional[Mapping[str, object]] = None) -> Dict[str, np.ndarray]:
+            plant: Optional[Mapping[str, object]] = None, seeds: Optional[Sequence[int]] = None,
+            population: Optional[str] = None) -> Dict[str, np.ndarray]:
     """Every parameter of the registry for ``n`` vehicles (arrays of length n):
-    the defaults, the profile's values, then the overrides (a scalar or n
-    values each), range-checked. WorldError for unknown names, values out of
-    range, or a sensor override the paper profile does not allow."""
+    the defaults, the profile's values, the vehicles drawn from ``population``
+    (default the profile's, :data:`PROFILE_POPULATION`; needs ``seeds``, one per
+    vehicle; without seeds and population the nominal vehicle), then the
+    overrides (a scalar or n values each; an overridden name is not drawn),
+    range-checked. WorldError for unknown names, values out of range, or a
+    sensor override the paper profile does not allow."""
     if profile not in PROFILES:
         raise WorldError(f"unknown profile {profile!r}; choose from {list(PROFILES)}")
     vals = {name: np.full(n, float(p.default)) for name, p in PARAMS.items()}
     if profile == "paper":
         for name, v in {**PAPER_VALUES, **PAPER_PLANT_VALUES}.items():
             vals[name][:] = v
+    if population is not None or seeds is not None:
+        pop = PROFILE_POPULATION[profile] if population is None else population
+        if seeds is None or len(seeds) != n:
+            raise WorldError(f"population {pop!r}: needs one seed per vehicle ({n})")
+        skip = overridden(sensor, plant)
+        drawn = draw_population(pop, seeds, vals, skip)
+        if profile == "paper":
+            bad = [k for k in drawn if not PARAMS[k].paper]
+            if bad:
+                raise WorldError(f"population {pop!r} draws {', '.join(bad)}, which the "
+                                 f"paper profile keeps exact; use profile realistic")
+        vals.update(drawn)
     for group, over in (("plant", plant), ("sensor", sensor)):
         for key, v in (over or {}).items():
             name = canonical(key, group)
@@ -244,6 +261,141 @@ def resolve(profile: str, n: int, sensor: Optional[Mapping[str, object]] = None,
             p.check(a, key)
             vals[name] = a.copy()
     return vals
+
+
+# ----------------------------------------------------------------- vehicle populations
+@dataclass(frozen=True)
+class Draw:
+    """One entry of a population: registry parameter ``name`` drawn per vehicle
+    from a uniform distribution over [lo, hi]: relative to the vehicle's nominal
+    value (``rel``: value = nominal * (1 + U(lo, hi))) or absolute (value =
+    U(lo, hi)). ``corner``: the entry takes part in the population's corner rule
+    (:func:`draw_population`). ``why``: where the range comes from."""
+
+    name: str
+    lo: float
+    hi: float
+    rel: bool
+    why: str
+    corner: bool = False
+
+
+#: a seed's own stream for its vehicle's draws (beside the world's other streams)
+POP_STREAM = 0x504F50            # "POP"
+#: corner rule: a population with k corner entries gives the seeds whose
+#: seed % CORNER_PERIOD < 2**k the 2**k corners of those entries' box (bit j of
+#: seed % CORNER_PERIOD: entry j at its hi end, else its lo end); every other
+#: seed draws them uniformly
+CORNER_PERIOD = 20
+
+_DEFAULT_POP = (
+    Draw("plant.m", -0.05, 0.25, True,
+         "body mass 1.9 .. 2.5 kg: -5 % a lighter build, +25 % = +0.5 kg a payload"),
+    Draw("plant.l", -0.10, 0.10, True, "CoM height +-10 % (battery and payload placement)"),
+    Draw("plant.J_theta", -0.20, 0.20, True, "pitch inertia +-20 % (mass distribution)"),
+    Draw("wheel.radius_scale_l", -0.01, 0.01, True, "left tyre radius +-1 % (wear)"),
+    Draw("wheel.radius_scale_r", -0.01, 0.01, True,
+         "right tyre radius +-1 %, drawn apart from the left"),
+    Draw("motor.kt_scale_l", -0.10, 0.10, True, "left motor torque constant +-10 %"),
+    Draw("motor.kt_scale_r", -0.10, 0.10, True, "right motor torque constant +-10 %"),
+    Draw("motor.r_scale_l", -0.10, 0.10, True, "left winding resistance +-10 %"),
+    Draw("motor.r_scale_r", -0.10, 0.10, True, "right winding resistance +-10 %"),
+    Draw("batt.soc", 0.2, 1.0, False, "battery state of charge: full to 20 %"),
+    Draw("floor.mu", 0.5, 0.9, False, "floor friction coefficient (carpet .. dry tile)"),
+)
+#: the named populations: registry parameter -> distribution, drawn per vehicle
+#: from its seed (docs/model.md §5.11). ``nominal`` draws nothing (the vehicle of
+#: the registry's defaults); ``default`` is the realistic profile's (ranges as wide
+#: as real builds differ); ``stress`` is ``default`` with m and l each +-30 % and
+#: their four corners included (CORNER_PERIOD)
+POPULATIONS: Dict[str, Tuple[Draw, ...]] = {
+    "nominal": (),
+    "default": _DEFAULT_POP,
+    "stress": tuple(
+        Draw(d.name, -0.30, 0.30, True, f"stress: {d.name[6:]} +-30 %, corners included",
+             corner=True) if d.name in ("plant.m", "plant.l") else d
+        for d in _DEFAULT_POP),
+}
+#: each profile's population unless one is asked for (paper: the paper's vehicle)
+PROFILE_POPULATION = {"realistic": "default", "paper": "nominal"}
+#: table entries naming parameters other pieces of issue 15 add to the registry
+#: (the motor, battery, wheel and floor models): skipped while the registry lacks
+#: them, drawn as soon as it has them (tests/sim/test_population.py checks that
+#: every table entry is a registry parameter or listed here)
+POPULATION_PENDING = frozenset({
+    "wheel.radius_scale_l", "wheel.radius_scale_r", "motor.kt_scale_l", "motor.kt_scale_r",
+    "motor.r_scale_l", "motor.r_scale_r", "batt.soc", "floor.mu"})
+
+
+def population_names() -> List[str]:
+    """The names of :data:`POPULATIONS`."""
+    return list(POPULATIONS)
+
+
+def _population(name: str) -> Tuple[Draw, ...]:
+    if name not in POPULATIONS:
+        raise WorldError(f"unknown population {name!r}; choose from {population_names()}")
+    return POPULATIONS[name]
+
+
+def drawn_names(population: str, skip=()) -> List[str]:
+    """The registry names ``population`` draws (in table order): its entries the
+    registry has, less ``skip`` (the overridden names)."""
+    skip = set(skip)
+    return [d.name for d in _population(population) if d.name in PARAMS and d.name not in skip]
+
+
+def _unit_draw(seed: int, name: str) -> float:
+    """U(0, 1) for parameter ``name`` of the vehicle of ``seed``: a sub-stream of
+    its own (keyed by the seed, POP_STREAM and a CRC-32 of the name), so that an
+    entry's draw does not depend on the other entries, their order or number."""
+    s = int(seed)
+    key = [s & 0xFFFFFFFF, (s >> 32) & 0xFFFFFFFF, POP_STREAM, zlib.crc32(name.encode())]
+    return float(np.random.default_rng(np.random.SeedSequence(key)).random())
+
+
+def draw_population(population: str, seeds: Sequence[int], nominal: Mapping[str, np.ndarray],
+                    skip=()) -> Dict[str, np.ndarray]:
+    """The drawn values of every vehicle (``seeds``: one per vehicle) for the
+    names :func:`drawn_names` gives: name -> array (len(seeds)). ``nominal``: the
+    vehicles' values before the draw (relative draws scale them). A vehicle's
+    draws depend on its seed only (vehicle k of a batch = the single run with
+    seed k). Corner entries follow :data:`CORNER_PERIOD`'s rule."""
+    table = _population(population)
+    names = set(drawn_names(population, skip))
+    corners = [d.name for d in table if d.corner]
+    out: Dict[str, np.ndarray] = {}
+    for d in table:
+        if d.name not in names:
+            continue
+        a = np.empty(len(seeds))
+        for i, seed in enumerate(seeds):
+            c = int(seed) % CORNER_PERIOD
+            if d.corner and c < 2 ** len(corners):
+                frac = float((c >> corners.index(d.name)) & 1)
+            else:
+                frac = _unit_draw(int(seed), d.name)
+            x = d.lo + (d.hi - d.lo) * frac
+            a[i] = nominal[d.name][i] * (1.0 + x) if d.rel else x
+        PARAMS[d.name].check(a, f"{d.name} (population {population})")
+        out[d.name] = a
+    return out
+
+
+def vehicle_summary(vals: Mapping[str, np.ndarray], i: int, population: str,
+                    skip=()) -> dict:
+    """Vehicle i's drawn vehicle for the run summary: the population, the drawn
+    values, and the table's entries the registry does not have yet."""
+    return {"population": population,
+            "drawn": {name: float(vals[name][i]) for name in drawn_names(population, skip)},
+            "pending": [d.name for d in _population(population) if d.name not in PARAMS]}
+
+
+def overridden(sensor: Optional[Mapping[str, object]] = None,
+               plant: Optional[Mapping[str, object]] = None) -> List[str]:
+    """The registry names the overrides set (they are not drawn)."""
+    return ([canonical(k, "plant") for k in (plant or {})]
+            + [canonical(k, "sensor") for k in (sensor or {})])
 
 
 def uwb_period_ticks(uwb_rate_hz: float, tick_hz: float) -> int:

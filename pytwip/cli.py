@@ -144,6 +144,10 @@ def _format_world(summary) -> str:
     if w.get("config", {}).get("plant_overrides"):
         lines.append("  plant overrides: " + ", ".join(
             f"{k}={v:g}" for k, v in w["config"]["plant_overrides"].items()))
+    veh = summary.get("vehicle") or {}
+    if veh.get("drawn"):
+        lines.append(f"  vehicle drawn from population {veh.get('population')}: " + ", ".join(
+            f"{k}={v:.4g}" for k, v in veh["drawn"].items()))
     u = w.get("uwb") or {}
     lines.append("  UWB ranges: " + ", ".join(f"{k} {v}" for k, v in u.items()))
     rj = summary.get("uwb_rejections") or {}
@@ -296,7 +300,8 @@ def cmd_sil(args) -> int:
         params = _parse_set(args.set)
         plant_over = _parse_kv_list("--plant", args.plant)
         sensor_over = _parse_kv_list("--sensor", args.sensor)
-        _validate_world(args.profile, args.fault, plant_over, sensor_over)
+        _validate_world(args.profile, args.fault, plant_over, sensor_over, args.population,
+                        args.seed)
     except (KeyError, ValueError) as e:
         msg = e.args[0] if isinstance(e, KeyError) and e.args else e
         return _bad("sil", msg)
@@ -304,7 +309,8 @@ def cmd_sil(args) -> int:
                   profile=args.profile, params=params, link=args.link, realtime=args.realtime,
                   link_options={"preset": args.link_preset} if args.link_preset else None,
                   faults=tuple(args.fault or ()), plant_overrides=plant_over or None,
-                  sensor_overrides=sensor_over or None, signing_key=signing_key)
+                  sensor_overrides=sensor_over or None, signing_key=signing_key,
+                  population=args.population)
     try:
         # the rig's configuration (--set values, the run's length) is checked
         # before anything runs or anyone connects
@@ -386,14 +392,16 @@ def _run_header(cmd: str, args, what: str) -> str:
     return f"pytwip {cmd}: {what}, {prof}, seed {args.seed}, link {args.link}"
 
 
-def _validate_world(profile, faults, plant_over, sensor_over) -> None:
-    """Refuse bad --fault/--plant/--sensor before anything runs (clear messages)."""
+def _validate_world(profile, faults, plant_over, sensor_over, population=None,
+                    seed=0) -> None:
+    """Refuse bad --fault/--plant/--sensor/--population before anything runs (clear messages)."""
     # LAZY: loaded when this sub-command runs (module docstring, "Start-up")
     from hil_sim.faults import FaultSchedule
     from hil_sim.world import WorldError, resolve
 
     try:
-        resolve(profile, 1, sensor=sensor_over or None, plant=plant_over or None)
+        resolve(profile, 1, sensor=sensor_over or None, plant=plant_over or None, seeds=[seed],
+                population=population)
     except WorldError as e:
         raise ValueError(str(e)) from None
     FaultSchedule.from_specs(faults or ())
@@ -582,6 +590,10 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--plant", action="append", metavar="NAME=V[,NAME=V]",
                    help="override the simulated vehicle's parameters (m, M_w, r, l, J_w, J_theta, "
                         "J_delta, D, g); the firmware keeps its nominal model; repeatable")
+    s.add_argument("--population", default=None, metavar="NAME",
+                   help="the population the vehicle is drawn from by its seed (nominal, default, "
+                        "stress; hil_sim.world.POPULATIONS; default: the profile's, realistic "
+                        "'default', paper 'nominal'); --plant/--sensor names are not drawn")
     s.add_argument("--sensor", action="append", metavar="GROUP.NAME=V[,...]",
                    help="override the world's sensor/actuator figures (uwb.sigma_m, uwb.outlier_p, "
                         "enc.cpr, act.tau_max_nm, act.lag_s, act.delay_ticks, imu.<device option>, ...); "
