@@ -69,7 +69,7 @@ from pathlib import Path
 from pytwip import limits
 from pytwip.cliutil import (EXIT_BAD_INPUT, EXIT_CODES_TEXT, EXIT_DIVERGED, EXIT_NOT_RELEASED,
                             BadInput, OutDir, Parser, check_writable_file, float_arg, int_arg,
-                            run_main, split_items, strict_float)
+                            progress, run_main, split_items, strict_float)
 
 TRAJ_CHOICES = ("circle", "trifolium", "hexagon")
 PROFILES = ("paper", "realistic")
@@ -543,6 +543,7 @@ _SEED = int_arg(0, limits.MAX_SEED)
 _JOBS = int_arg(1, limits.MAX_JOBS)
 _RUNS = int_arg(1, limits.MAX_RUNS)
 _REPEAT = int_arg(1, limits.MAX_REPEAT)
+_PUSH = float_arg(0.0, 100.0, unit="N s")
 DEFAULT_COMPARE_TRAJS = "circle,trifolium,hexagon"
 DEFAULT_COMPARE_CTRLS = "P-D,P-B,S-D,S-B,2S-D,2S-B"
 _OUT_HELP = ("output folder: new, empty, or the folder of a previous run of the same command "
@@ -564,7 +565,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = Parser(prog="pytwip", description=__doc__.split("\n\n")[0], epilog=EXIT_CODES_TEXT,
                formatter_class=fmt)
     p.add_argument("--version", action="version", version=f"%(prog)s {_version()}")
-    sub = p.add_subparsers(dest="cmd", required=True, metavar="{sil,compare,sweep,bench,keygen}")
+    sub = p.add_subparsers(dest="cmd", required=True, metavar="{sil,compare,sweep,mc,bench,keygen}")
     s = sub.add_parser("sil", help="run the firmware in the loop against the simulated vehicle",
                        epilog=EXIT_CODES_TEXT, formatter_class=fmt)
     s.add_argument("--traj", type=_traj_arg, default="hexagon", metavar="{circle,trifolium,hexagon,FILE.csv}",
@@ -673,6 +674,43 @@ def build_parser() -> argparse.ArgumentParser:
     w.add_argument("--no-plot", action="store_true", help="skip the summary plots")
     w.add_argument("--json", action="store_true", help="print study.json to stdout")
     w.set_defaults(func=cmd_sweep)
+    m = sub.add_parser("mc", help="a population benchmark: N vehicles of a population on a path "
+                                  "(percentiles, falls, the issue's targets, histograms, report)",
+                       epilog="vehicle k is `pytwip sil --seed SEED0+k --population POP --link none`."
+                              "\n\n" + EXIT_CODES_TEXT, formatter_class=fmt)
+    m.add_argument("--population", default=None, metavar="NAME",
+                   help="nominal, default or stress (hil_sim.world.POPULATIONS; default: the "
+                        "profile's, realistic 'default', paper 'nominal')")
+    m.add_argument("--path", "--traj", dest="path", choices=TRAJ_CHOICES, default="circle",
+                   help="the built-in path (default circle)")
+    m.add_argument("-n", type=_RUNS, default=500, metavar="N",
+                   help="vehicles (default 500, at most %d)" % limits.MAX_RUNS)
+    m.add_argument("--seed0", type=_SEED, default=0, help="seed of vehicle 0 (default 0)")
+    m.add_argument("--profile", choices=PROFILES, default="realistic",
+                   help="simulated world (default realistic)")
+    m.add_argument("--controller", "--ctrl", dest="ctrl", default="2S-B",
+                   help="INNER-OUTER controller (default 2S-B)")
+    m.add_argument("--push", type=_PUSH, default=0.0, metavar="J",
+                   help="shove each vehicle once with J N s at a random time and direction "
+                        "(pytwip.mc; default 0: no push)")
+    m.add_argument("--duration", type=_DURATION, default=None, metavar="S",
+                   help="simulated seconds after release (default: the path's, as sil)")
+    m.add_argument("--plant", action="append", metavar="NAME=V[,NAME=V]",
+                   help="fix plant parameters of every vehicle (not drawn then); repeatable")
+    m.add_argument("--sensor", action="append", metavar="GROUP.NAME=V[,...]",
+                   help="fix world parameters of every vehicle (not drawn then); repeatable")
+    m.add_argument("--set", action="append", metavar="NAME=VALUE",
+                   help="override a firmware parameter (every vehicle); repeatable")
+    m.add_argument("-j", "--jobs", type=_JOBS, default=None, metavar="N",
+                   help="worker processes, 1..%d (default: every core)" % limits.MAX_JOBS)
+    m.add_argument("--dask", action="store_true",
+                   help="run the batches on a Dask cluster (a LocalCluster, or --scheduler)")
+    m.add_argument("--scheduler", default=None, metavar="tcp://HOST:8786",
+                   help="the scheduler of an existing Dask cluster (implies --dask)")
+    m.add_argument("--out", default=None, metavar="DIR", help=_OUT_HELP)
+    m.add_argument("--json", action="store_true", help="print report.json to stdout")
+    m.add_argument("--no-plot", action="store_true", help="skip hist.png and cdf.png")
+    m.set_defaults(func=cmd_mc)
     b = sub.add_parser("bench", help="measure the SIL's speed: real-time factor per trajectory, "
                                      "end-to-end time, per-tick split, pure-Python reference",
                        epilog="bench always runs sil's default world (the realistic profile).\n\n"
@@ -730,6 +768,54 @@ def cmd_sweep(args) -> int:
     return 0
 
 
+def cmd_mc(args, argv=None) -> int:
+    # LAZY: loaded when this sub-command runs (module docstring, "Start-up")
+    from hil_sim.batch import BatchError
+    from pytwip.firmware import TwipError
+    from pytwip.mc import (McError, build_report, check_engine, command_line, format_report,
+                           git_revision, run_mc, write_report)
+
+    engine = "dask" if (args.dask or args.scheduler) else "local"
+    try:
+        params = _parse_set(args.set)
+        plant_over = _parse_kv_list("--plant", args.plant)
+        sensor_over = _parse_kv_list("--sensor", args.sensor)
+        _validate_world(args.profile, (), plant_over, sensor_over, args.population, args.seed0)
+        check_engine(engine)
+        out = OutDir.check(args.out, "mc", _new_run_dir("mc", f"{args.population or args.profile}"
+                                                              f"-{args.path}"))
+    except (KeyError, ValueError, McError) as e:
+        msg = e.args[0] if isinstance(e, KeyError) and e.args else e
+        return _bad("mc", msg)
+    bar = progress(args.n, "mc", enabled=not args.json, unit="vehicle")
+    written = False
+    try:
+        try:
+            out.prepare()
+            res = run_mc(args.population, args.path, args.n, args.seed0, args.profile,
+                         args.ctrl.upper(), args.push, args.duration, args.jobs, engine,
+                         args.scheduler, plant=plant_over or None, sensor=sensor_over or None,
+                         params=params or None, progress=bar.update)
+        except (McError, BatchError, TwipError, BadInput, ValueError) as e:
+            return _bad("mc", e)
+        finally:
+            bar.close()
+        rep = build_report(res, command_line(argv), git_revision())
+        out.clear_previous()
+        write_report(res, rep, out.path, plots=not args.no_plot)
+        written = True
+    finally:
+        if not written:
+            out.discard()
+    if args.json:
+        print(json.dumps(rep, indent=2))
+    else:
+        print(format_report(rep))
+        print(f"wrote {out.path}/report.md, report.json, vehicles.csv"
+              + ("" if args.no_plot else ", hist.png, cdf.png"))
+    return 0
+
+
 def cmd_bench(args) -> int:
     # LAZY: loaded when this sub-command runs (module docstring, "Start-up")
     from pytwip.bench import main_bench
@@ -749,6 +835,8 @@ def _main(argv=None) -> int:
     if args.func is cmd_compare:
         raw = list(sys.argv[1:] if argv is None else argv)
         return cmd_compare(args, raw[raw.index("compare") + 1:] if "compare" in raw else [])
+    if args.func is cmd_mc:
+        return cmd_mc(args, list(sys.argv[1:] if argv is None else argv))
     return args.func(args)
 
 

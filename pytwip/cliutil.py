@@ -140,6 +140,7 @@ OUTPUTS = {
     "compare": (("table.md", "table.csv", "summaries.json", "compare_*.png"), "summaries.json"),
     "sweep": (("results.csv", "results.parquet", "study.json", "success.png", "errors.png",
                "sensitivity.png", "*.png"), "study.json"),
+    "mc": (("report.json", "report.md", "vehicles.csv", "hist.png", "cdf.png"), "report.json"),
 }
 
 

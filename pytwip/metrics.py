@@ -66,6 +66,8 @@ __all__ = [
     "rms",
     "peak_abs",
     "divergence",
+    "wheel_rates",
+    "back_within",
     "summarize",
     "format_summary",
     "fmt_num",
@@ -398,6 +400,37 @@ def divergence(t, theta, pos_err, *, max_pos_err_m: float = DEFAULT_DIVERGE_POS_
     i = int(np.nonzero(any_bad)[0][0])
     reason = "non_finite" if bad[i] else ("fell" if fell[i] else "position_error")
     return True, float(t[i]), reason
+
+
+def wheel_rates(v, w, theta_rate, r_l_m: float, r_r_m: float, d_m: float):
+    """The two motor shafts' speeds at the wheel [rad/s] (left, right): each
+    wheel's rolling rate (v -/+ D w) / r less the body's pitch rate (the motor
+    turns the wheel against the body, as its encoder sees it; docs/model.md
+    §1.1, §5.3), from the plant's v, w and theta rate on the no-slip kinematics."""
+    v, w, q = (np.asarray(a, dtype=float) for a in (v, w, theta_rate))
+    return (v - d_m * w) / r_l_m - q, (v + d_m * w) / r_r_m - q
+
+
+def back_within(t, err, t_push_s: float, band: float) -> float:
+    """How long after ``t_push_s`` the signal ``err`` (e.g. the distance to the
+    reference) took to come back within ``band`` for good: the time from the
+    push to the first sample from which every later sample is below ``band``
+    (0 if it never left the band after the push); ``nan`` if the last sample
+    is not below ``band`` (not back by the end) or there is no sample after
+    the push."""
+    t, e = _released(t, err)
+    keep = t >= t_push_s
+    t, e = t[keep], e[keep]
+    if t.size == 0:
+        return math.nan
+    with np.errstate(invalid="ignore"):
+        out = ~(np.abs(e) < band)          # NaN counts as out of the band
+    if out[-1]:
+        return math.nan
+    if not out.any():
+        return 0.0
+    i = int(np.nonzero(out)[0][-1]) + 1
+    return float(t[i] - t_push_s)
 
 
 # --------------------------------------------------------------------------

@@ -385,8 +385,10 @@ def sil(seed, faults=(), sig=0.1, kind="circle", **extra):
         fws.append(Firmware(*a, **k))
         return fws[-1]
 
-    # the EKF alone: no stand calibration of range offsets (this world has none)
+    # the EKF alone: no stand calibration of range offsets (this world has none),
+    # on the nominal vehicle (the estimator's checks, not a population's)
     r = runner.run_sil(kind, seed=seed, profile="realistic", firmware_factory=factory,
+                       population="nominal",
                        params={"UWB_CAL_EN": 0}, faults=faults,
                        sensor_overrides=uwb_only(sig, **extra))
     L = r.log

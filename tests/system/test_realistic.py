@@ -5,7 +5,13 @@ once it stays within ±1.5°, and the RMS position error in x and y is taken
 after t = 5 s. Every run uses the firmware's own I2C start-up and gyro
 calibration, the EKF, the MPU-6050 device model, noisy/biased UWB with NLOS
 bursts, outliers and dropouts, motor lag, the torque limit and one tick of
-computation delay."""
+computation delay.
+
+Every run drives the nominal vehicle (``population="nominal"``): these are issue 4's
+targets for the realistic sensors and actuators on the vehicle the firmware's model
+describes, seed by seed. A population of vehicles (``default``: each seed draws its
+own mass, CoM height, inertia ...; docs/model.md §5.11) is measured by ``pytwip mc``
+(a benchmark, its figures in docs/performance.md), not by timed tests."""
 import math
 
 import numpy as np
@@ -24,7 +30,8 @@ def pos_err(log):
 
 @pytest.fixture(scope="module")
 def circles():
-    return {s: run_sil("circle", seed=s, profile="realistic", link="none") for s in SEEDS}
+    return {s: run_sil("circle", seed=s, profile="realistic", link="none",
+                population="nominal") for s in SEEDS}
 
 
 @pytest.mark.slow
@@ -72,7 +79,8 @@ def test_wheel_torque_never_exceeds_its_limit(circles, seed):
 @pytest.mark.parametrize("seed", (1, 2))
 @pytest.mark.parametrize("fault", ["uwb-dropout@10+2", "uwb-nlos@10+20:0.5:0"])
 def test_uwb_faults_keep_tracking(seed, fault):
-    r = run_sil("circle", seed=seed, profile="realistic", link="none", faults=[fault])
+    r = run_sil("circle", seed=seed, profile="realistic", link="none",
+                population="nominal", faults=[fault])
     log, t = r.log, r.log["t_s"]
     assert not r.summary["diverged"]
     e = pos_err(log)
@@ -83,7 +91,8 @@ def test_uwb_faults_keep_tracking(seed, fault):
 @pytest.mark.slow
 @pytest.mark.parametrize("seed", (1, 2))
 def test_push_keeps_it_upright_and_back_on_the_path(seed):
-    r = run_sil("circle", seed=seed, profile="realistic", link="none", faults=["push@10:3"])
+    r = run_sil("circle", seed=seed, profile="realistic", link="none",
+                population="nominal", faults=["push@10:3"])
     log, t = r.log, r.log["t_s"]
     assert not r.summary["diverged"]
     assert np.abs(log["theta_rad"]).max() < math.radians(45)
@@ -94,6 +103,7 @@ def test_push_keeps_it_upright_and_back_on_the_path(seed):
 @pytest.mark.slow
 @pytest.mark.parametrize("traj", ["hexagon", "trifolium"])
 def test_other_paths_do_not_diverge(traj):
-    r = run_sil(traj, seed=1, profile="realistic", link="none")
+    r = run_sil(traj, seed=1, profile="realistic", link="none",
+                population="nominal")
     assert not r.summary["diverged"]
     assert pos_err(r.log)[r.log["t_s"] > 15].max() < 0.5

@@ -82,9 +82,10 @@ REC_COLUMNS = tuple(dict.fromkeys(BATCH_COLUMNS + PLANT_COLUMNS + (
 
 def record(profile: str, seeds: Sequence[int], duration_s: float, traj: str = "circle"):
     """Closed-loop runs at the recording integrator; returns (log, the batch's world)."""
+    # the nominal vehicle: the replay's world (resolve without seeds) is the nominal one
     r = run_batch(traj, "2S-B", seeds=list(seeds), duration_s=duration_s, profile=profile,
                   plant_rate_hz=RECORD[0], plant_lag=RECORD[1], columns=REC_COLUMNS,
-                  log_every=1)
+                  log_every=1, population="nominal")
     return r.log, r.world
 
 
