@@ -542,7 +542,7 @@ def test_link_md_parameter_stream_time():
 
 
 #: .md files the tools write (named in the docs as outputs, not as references)
-OUTPUT_MD = {"table.md"}
+OUTPUT_MD = {"table.md", "report.md"}
 
 
 def test_every_markdown_file_the_prose_names_is_in_the_repository():

@@ -1,0 +1,165 @@
+"""pytwip mc: the population benchmark's figures, percentiles, targets and report."""
+import json
+import math
+
+import numpy as np
+import pytest
+
+from hil_sim.runner import run_sil
+from pytwip import mc
+from pytwip.cli import main
+from pytwip.metrics import back_within, rms, wheel_rates
+
+from twiptest import run_pytwip
+
+
+def test_nearest_rank_percentile_counts_missing_figures_as_failures():
+    a = np.arange(1, 101, dtype=float)            # 1 .. 100
+    assert mc.percentile(a, 50) == 50 and mc.percentile(a, 95) == 95
+    assert mc.percentile(a, 99) == 99 and mc.percentile(a, 100) == 100
+    assert mc.percentile([3.0, 1.0, 2.0], 50) == 2.0
+    b = a.copy()
+    b[:6] = np.nan                                # 6 % of the figures do not exist
+    assert mc.percentile(b, 95) == math.inf and mc.percentile(b, 94) == 100
+
+
+def _figs(n=500, **over):
+    f = {"fell": np.zeros(n, dtype=bool), "rms_x_5s_m": np.full(n, 0.03),
+         "rms_y_5s_m": np.full(n, 0.03), "max_tilt_3p5s_rad": np.full(n, math.radians(1.0)),
+         "max_tilt_2s_rad": np.full(n, math.radians(5.0)), "peak_wheel_frac": np.full(n, 0.5)}
+    f.update(over)
+    return f
+
+
+def test_targets_pass_and_fail_on_synthetic_figures():
+    tg = mc.TARGETS[("default", "circle", False)]
+    rows = mc.check_targets(tg, _figs(), 500)
+    assert [r["verdict"] for r in rows] == ["PASS"] * 4
+    assert all(r["note"] == "" for r in rows)
+    # one fall fails the falls target; 6 % of the vehicles above 0.05 m fail the p95
+    rx = np.full(500, 0.03)
+    rx[:30] = 0.06
+    fell = np.zeros(500, dtype=bool)
+    fell[7] = True
+    rows = mc.check_targets(tg, _figs(fell=fell, rms_x_5s_m=rx), 500)
+    assert [r["verdict"] for r in rows] == ["FAIL", "FAIL", "PASS", "PASS"]
+    assert rows[0]["measured"] == 1.0 and rows[1]["measured"] == 0.06
+    # 4 % above: the p95 holds
+    rx[20:] = 0.03
+    assert mc.check_targets(tg, _figs(rms_x_5s_m=rx), 500)[1]["verdict"] == "PASS"
+    # a tilt figure that does not exist (NaN) counts as +inf
+    th = np.full(500, math.radians(1.0))
+    th[:26] = np.nan
+    r = mc.check_targets(tg, _figs(max_tilt_3p5s_rad=th), 500)[3]
+    assert r["verdict"] == "FAIL" and r["measured"] == "inf"
+    # fewer vehicles than the target asks for: said so
+    assert "N = 4 < the 500" in mc.check_targets(tg, _figs(4), 4)[0]["note"]
+
+
+def test_hexagon_targets_lift_off_is_not_measured_until_a_column_exists():
+    tg = mc.TARGETS[("default", "hexagon", False)]
+    rows = {r["target"]: r for r in mc.check_targets(tg, _figs(), 500)}
+    assert rows["no lift-off"]["verdict"] == "NOT MEASURED"
+    lift = np.zeros(500)
+    lift[3] = 0.01
+    rows = {r["target"]: r for r in mc.check_targets(tg, _figs(peak_lift_off_m=lift), 500)}
+    assert rows["no lift-off"]["verdict"] == "FAIL" and rows["no lift-off"]["measured"] == 1
+    wheel = np.full(500, 0.5)
+    wheel[0] = 0.91                               # one vehicle over 90 % of free run
+    rows = {r["target"]: r for r in mc.check_targets(tg, _figs(peak_wheel_frac=wheel), 500)}
+    assert rows["peak wheel speed <= 90 % of free run (every vehicle)"]["verdict"] == "FAIL"
+
+
+def test_targets_exist_for_the_issues_cases_only():
+    res = mc.McResult("default", "circle", "2S-B", "realistic", 4, 0, 0.0, 30.0, {}, [], 0, 0)
+    assert len(mc.targets_for(res)) == 4
+    res.push_ns = 3.0
+    assert [t.n_ref for t in mc.targets_for(res)] == [200, 200]
+    res.population = "nominal"
+    assert mc.targets_for(res) == ()
+    res.population, res.push_ns, res.ctrl = "default", 0.0, "P-D"
+    assert mc.targets_for(res) == ()
+
+
+def test_push_plan_is_per_seed_within_the_window():
+    plans = [mc.push_plan(s, 30.0, 3.0) for s in range(300)]
+    t = np.array([p[0] for p in plans])
+    psi = np.array([p[1] for p in plans])
+    assert t.min() >= 3.0 and t.max() <= 27.0 and t.max() - t.min() > 22.0
+    assert psi.min() >= 0 and psi.max() < 2 * math.pi
+    for (tt, ps, fwd) in plans:
+        assert fwd == pytest.approx(3.0 * math.cos(ps))
+    assert mc.push_plan(5, 30.0, 3.0) == plans[5]
+    with pytest.raises(mc.McError):
+        mc.push_plan(0, 6.0, 3.0)
+
+
+def test_back_within_and_wheel_rates():
+    t = np.arange(-1.0, 10.0, 0.005)
+    e = np.where((t > 4.0) & (t < 5.2), 0.3, 0.05)
+    assert back_within(t, e, 4.0, 0.15) == pytest.approx(1.2, abs=0.006)
+    assert back_within(t, np.full(t.size, 0.05), 4.0, 0.15) == 0.0
+    assert math.isnan(back_within(t, np.where(t > 9.9, 0.2, 0.05), 4.0, 0.15))
+    wl, wr = wheel_rates(np.array([0.4]), np.array([1.0]), np.array([2.0]), 0.04, 0.05, 0.17)
+    assert wl[0] == pytest.approx((0.4 - 0.17) / 0.04 - 2.0)
+    assert wr[0] == pytest.approx((0.4 + 0.17) / 0.05 - 2.0)
+
+
+def test_a_vehicle_of_mc_is_the_single_run_with_its_seed():
+    """The figures of vehicle k come from the log `pytwip sil --seed SEED0+k` gives."""
+    res = mc.run_mc("default", "circle", n=3, seed0=11, duration_s=7.0, jobs=1, push_ns=3.0)
+    assert list(res.figures["seed"]) == [11, 12, 13]
+    assert res.drawn[:3] == ["plant.m", "plant.l", "plant.J_theta"]
+    r = run_sil("circle", seed=12, profile="realistic", link="none", duration_s=7.0,
+                faults=[f"push@{mc.push_plan(12, 7.0, 3.0)[0]!r}:"
+                        f"{mc.push_plan(12, 7.0, 3.0)[2]!r}"])
+    L = r.log
+    assert res.figures["rms_x_5s_m"][1] == rms(L["t_s"], L["x_m"] - L["ref_x_m"], 5.0)
+    assert res.figures["vehicle.plant.m"][1] == r.summary["vehicle"]["drawn"]["plant.m"]
+    assert res.figures["push_t_s"][1] == r.summary["world"]["pushes"][0]["t_s"] or \
+        abs(res.figures["push_t_s"][1] - r.summary["world"]["pushes"][0]["t_s"]) <= 0.005
+    rep = mc.build_report(res, "pytwip mc test", "abc")
+    assert [row["key"] for row in rep["table"]][:6] == [r[0] for r in mc.ROWS]
+
+
+def test_mc_cli_end_to_end_tiny(tmp_path):
+    out = tmp_path / "mc"
+    p = run_pytwip("mc", "--population", "default", "--path", "circle", "-n", "4",
+                   "--duration", "6", "-j", "2", "--out", str(out), cwd=tmp_path, timeout=300)
+    assert p.returncode == 0, p.stderr
+    assert "Percentiles" in p.stdout and "Falls:" in p.stdout and "Targets (issue 15)" in p.stdout
+    for name in ("report.json", "report.md", "vehicles.csv", "hist.png", "cdf.png"):
+        assert (out / name).stat().st_size > 0, name
+    rep = json.loads((out / "report.json").read_text())
+    assert rep["command"].startswith("pytwip mc --population default --path circle -n 4")
+    assert "revision" in rep and rep["n"] == 4 and rep["population"] == "default"
+    assert {r["key"] for r in rep["table"]} >= {"rms_x_5s_m", "rms_y_5s_m", "max_tilt_3p5s_rad",
+                                                "max_tilt_2s_rad", "peak_wheel_frac"}
+    for row in rep["table"]:
+        assert set(row) >= {"p50", "p95", "p99", "max", "label", "unit"}
+    assert [t["target"] for t in rep["targets"]][0] == "falls (0 of 500)"
+    assert all(t["verdict"] in ("PASS", "FAIL", "NOT MEASURED") for t in rep["targets"])
+    assert rep["n_falls"] == len(rep["falls"])
+    lines = (out / "vehicles.csv").read_text().splitlines()
+    assert len(lines) == 5 and lines[0].startswith("seed,")
+    md = (out / "report.md").read_text()
+    assert "| figure | unit | p50 | p95 | p99 | max |" in md and rep["command"] in md
+    # the same folder again (a previous mc run) is accepted; a sil folder is not
+    assert run_pytwip("mc", "-n", "1", "--duration", "1", "--no-plot", "--out", str(out),
+                      cwd=tmp_path, timeout=300).returncode == 0
+
+
+@pytest.mark.parametrize("argv, msg", [
+    (["--population", "heavy"], "unknown population"),
+    (["--push", "3", "--duration", "5"], "--push needs a run longer than 6 s"),
+    (["--push", "-1"], "out of range"),
+    (["--plant", "mass=3"], "unknown plant parameter"),
+])
+def test_mc_refuses_bad_input(tmp_path, capsys, argv, msg):
+    try:
+        rc = main(["mc", "-n", "2", "--out", str(tmp_path / "o"), *argv])
+    except SystemExit as e:                      # argparse's own refusals
+        rc = e.code
+    assert rc == 2
+    assert msg in capsys.readouterr().err
+    assert not (tmp_path / "o").exists()
