@@ -461,6 +461,8 @@ def build_report(res: McResult, command: str, revision: Optional[str]) -> dict:
                              for d in POPULATIONS[res.population]],
         "percentile_method": "nearest rank over all N vehicles; a missing figure counts as +inf",
         "table": table_rows(f),
+        "n_upright": int(np.sum(~f["fell"])),
+        "table_upright": table_rows({k: np.asarray(v)[~f["fell"]] for k, v in f.items()}),
         "falls": falls, "n_falls": len(falls), "n_diverged": int(np.sum(f["diverged"])),
         "n_arm_failed": int(np.sum(f["arm_failed"])),
         "targets": check_targets(targets_for(res), f, res.n),
@@ -484,6 +486,19 @@ def _fmt(v, scale=1.0) -> str:
     return f"{v * scale:.4g}"
 
 
+def _table_lines(rows, markdown: bool) -> List[str]:
+    L = ["", "| figure | unit | p50 | p95 | p99 | max |", "|---|---|---|---|---|---|"] \
+        if markdown else [f"  {'':<52}" + "".join(f"{c:>10}" for c in ("p50", "p95", "p99", "max"))]
+    for r in rows:
+        vals = [_fmt(r[k], r["scale"]) for k in ("p50", "p95", "p99", "max")]
+        if markdown:
+            L.append(f"| {r['label']} | {r['unit']} | " + " | ".join(vals) + " |")
+        else:
+            L.append(f"  {r['label'] + (' [' + r['unit'] + ']' if r['unit'] else ''):<52}"
+                     + "".join(f"{v:>10}" for v in vals))
+    return L
+
+
 def format_report(rep: dict, markdown: bool = False) -> str:
     """The report as text (the terminal) or markdown (report.md)."""
     L = []
@@ -499,16 +514,12 @@ def format_report(rep: dict, markdown: bool = False) -> str:
                  f"run length {rep['duration_s']:g} s after release.")
         L.append("")
     L.append(f"{h}Percentiles ({rep['percentile_method']})")
-    if markdown:
-        L += ["", "| figure | unit | p50 | p95 | p99 | max |", "|---|---|---|---|---|---|"]
-    for r in rep["table"]:
-        unit = r["unit"]
-        vals = [_fmt(r[k], r["scale"]) for k in ("p50", "p95", "p99", "max")]
-        if markdown:
-            L.append(f"| {r['label']} | {unit} | " + " | ".join(vals) + " |")
-        else:
-            L.append(f"  {r['label'] + (' [' + unit + ']' if unit else ''):<52}"
-                     + "".join(f"{v:>10}" for v in vals))
+    L += _table_lines(rep["table"], markdown)
+    if rep["n_falls"] and rep["n_upright"]:
+        L.append("")
+        L.append(f"{h}The same over the {rep['n_upright']} vehicles that did not fall "
+                 f"(information only: the targets count every vehicle)")
+        L += _table_lines(rep["table_upright"], markdown)
     L.append("")
     falls = rep["falls"]
     fell = ", ".join(f"seed {x['seed']} at {_fmt(x['at_s'])} s" for x in falls[:50])

@@ -17,6 +17,9 @@ controllers and trajectories to run, how many runs, which parameters vary and ho
     plant_rate_hz = 200.0         # optional: the plant's RK4 rate (default: the profile's,
                                   # hil_sim.world.PLANT_INTEGRATOR; docs/performance.md)
     plant_lag = "exact"           # optional: motor lag exact at the RK4 stages, or "step"
+    population = "default"        # optional: the vehicles drawn per seed (hil_sim.world.
+                                  # POPULATIONS; default the profile's, docs/model.md §5.11);
+                                  # a varied or fixed name is not drawn
 
     [fixed]                       # optional constant overrides
     "act.lag_s" = 0.015
@@ -78,7 +81,8 @@ from typing import Callable, Dict, List, Optional
 import numpy as np
 
 from hil_sim.batch import run_batch
-from hil_sim.world import (PAPER_OK, PARAMS, PLANT_LAGS, WorldError, canonical, sensor_names,
+from hil_sim.world import (PAPER_OK, PARAMS, PLANT_LAGS, POPULATIONS, PROFILE_POPULATION,
+                           WorldError, canonical, sensor_names,
                            uwb_period_ticks)
 from hil_sim.plant import PlantParams
 from pytwip.cliutil import progress as _progress
@@ -94,7 +98,7 @@ else:  # Python 3.10: the same parser, from PyPI (a dependency on < 3.11)
 DISTS = ("uniform", "normal", "choice", "grid")
 ENGINES = ("local", "dask")
 STUDY_KEYS = {"name", "profile", "controllers", "trajectories", "runs", "seed", "duration_s",
-              "batch_size", "log_every", "plant_rate_hz", "plant_lag"}
+              "batch_size", "log_every", "plant_rate_hz", "plant_lag", "population"}
 #: metric columns of the result file (hil_sim.batch.batch_metrics)
 METRIC_COLUMNS = ("success", "diverged", "diverged_at_s", "arm_failed", "tilt_settling_s",
                   "tilt_settling_1p5deg_s", "ex_settling_s", "ey_settling_s", "rms_x_m", "rms_y_m",
@@ -132,6 +136,7 @@ class Study:
     fixed: Dict[str, float] = field(default_factory=dict)
     vary: List[Vary] = field(default_factory=list)
     source: Optional[str] = None
+    population: Optional[str] = None
 
 
 # ----------------------------------------------------------------- parsing
@@ -271,6 +276,9 @@ def parse_study(text: str, source: Optional[str] = None) -> Study:
         prate = _num("[study] plant_rate_hz", prate)
         if not 100.0 <= prate <= 10000.0:
             raise StudyError("[study] plant_rate_hz must be within 100..10000 Hz")
+    pop = st.get("population")
+    if pop is not None and pop not in POPULATIONS:
+        raise StudyError(f"[study] population must be one of {list(POPULATIONS)}, got {pop!r}")
     plag = st.get("plant_lag")
     if plag is not None and plag not in PLANT_LAGS:
         raise StudyError(f"[study] plant_lag must be \"exact\" or \"step\", got {plag!r}")
@@ -298,7 +306,7 @@ def parse_study(text: str, source: Optional[str] = None) -> Study:
                   seed=seed, duration_s=dur, batch_size=posint("batch_size", 250),
                   log_every=posint("log_every", 1), plant_rate_hz=prate, plant_lag=plag,
                   fixed=fixed_clean,
-                  vary=vary, source=source)
+                  vary=vary, source=source, population=pop)
     expand(study)          # draws every value and checks it before anything runs
     return study
 
@@ -420,6 +428,7 @@ def make_tasks(study: Study, cols: Dict[str, np.ndarray]) -> List[dict]:
                               "duration_s": study.duration_s, "log_every": study.log_every,
                               "plant_rate_hz": study.plant_rate_hz,
                               "plant_lag": study.plant_lag,
+                              "population": study.population,
                               "runs": sel, "seeds": cols["seed"][sel], "plant": plant,
                               "sensor": sensor, "params": params})
     return tasks
@@ -432,7 +441,7 @@ def run_task(task: dict) -> dict:
                     profile=task["profile"], plant=task["plant"], sensor=task["sensor"],
                     params=task["params"], log_every=task["log_every"],
                     plant_rate_hz=task.get("plant_rate_hz"),
-                    plant_lag=task.get("plant_lag"))
+                    plant_lag=task.get("plant_lag"), population=task.get("population"))
     m = res.metrics
     out = {k: np.asarray(m[k]) for k in METRIC_COLUMNS if k in m}
     out["success"] = ~(np.asarray(m["diverged"]) | np.asarray(m["arm_failed"]))
@@ -626,6 +635,7 @@ def run_sweep(study: Study, engine: str = "local", workers: Optional[int] = None
             table[k] = metrics[k]
     summary = {
         "study": study.name, "source": study.source, "profile": study.profile,
+        "population": study.population or PROFILE_POPULATION[study.profile],
         "engine": engine, "address": address, "workers": workers, "runs": n,
         "plant_rate_hz": study.plant_rate_hz,
         "tasks": len(tasks), "wall_s": wall, "simulated_vehicle_s": sim_s,

@@ -163,3 +163,4 @@ def test_mc_refuses_bad_input(tmp_path, capsys, argv, msg):
     assert rc == 2
     assert msg in capsys.readouterr().err
     assert not (tmp_path / "o").exists()
+

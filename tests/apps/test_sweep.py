@@ -4,6 +4,7 @@ import math
 import numpy as np
 import pytest
 
+from hil_sim.batch import run_batch
 from pytwip.cli import main
 from pytwip.sweep import (METRIC_COLUMNS, StudyError, expand, load_study, parse_study,
                           read_results, run_sweep)
@@ -232,3 +233,36 @@ def test_success_table_reports_steady_state_percentiles_over_successful_runs():
     text = format_summary({"study": "t", "runs": n, "profile": "realistic", "engine": "local",
                            "wall_s": 1.0, "aggregate_rtf": 1.0, "success_rate": [row]})
     assert "steady state, t >= 10 s" in text and f"{1000 * np.median(ok):.1f} mm" in text
+
+
+def test_a_study_draws_its_population():
+    """[study] population: the sweep's vehicles are drawn from it (a vehicle of
+    the study = run_batch with that population and seed)."""
+    text = TINY_STUDY
+    st = parse_study(text.replace('population = "stress"', ""))
+    assert st.population is None
+    st = parse_study(text)
+    assert st.population == "stress"
+    res = run_sweep(st, workers=1, plots=False)
+    assert res.summary["population"] == "stress"
+    seeds = res.columns["seed"]
+    b = run_batch("circle", "2S-B", seeds=seeds, duration_s=1.0, profile="realistic",
+                  population="stress")
+    assert np.array_equal(res.columns["max_abs_tilt_rad"], b.metrics["max_abs_tilt_rad"])
+    nominal = run_batch("circle", "2S-B", seeds=seeds, duration_s=1.0, profile="realistic",
+                        population="nominal")
+    assert not np.array_equal(res.columns["max_abs_tilt_rad"], nominal.metrics["max_abs_tilt_rad"])
+    with pytest.raises(StudyError, match="population must be one of"):
+        parse_study(text.replace('"stress"', '"heavy"'))
+
+
+TINY_STUDY = """
+[study]
+profile = "realistic"
+controllers = ["2S-B"]
+trajectories = ["circle"]
+runs = 3
+seed = 0
+duration_s = 1.0
+population = "stress"
+"""
