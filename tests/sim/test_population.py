@@ -148,3 +148,27 @@ def test_the_run_summary_names_the_vehicle_and_batch_equals_single():
     r = run_sil("circle", seed=6, profile="paper", link="none", duration_s=0.2)
     assert r.summary["vehicle"] == {"population": "nominal", "drawn": {}, "pending": []}
     assert math.isclose(r.summary["world"]["plant"]["m"], 2.0)
+
+
+#: issue 15's widths of the default population (relative, or absolute where noted):
+#: the table may be wider, never narrower
+ISSUE_DEFAULT = {"plant.m": (-0.05, 0.25), "plant.l": (-0.10, 0.10),
+                 "plant.J_theta": (-0.20, 0.20), "wheel.radius_scale_l": (-0.01, 0.01),
+                 "wheel.radius_scale_r": (-0.01, 0.01), "motor.kt_scale_l": (-0.10, 0.10),
+                 "motor.kt_scale_r": (-0.10, 0.10), "motor.r_scale_l": (-0.10, 0.10),
+                 "motor.r_scale_r": (-0.10, 0.10), "batt.soc": (0.2, 1.0),
+                 "floor.mu": (0.5, 0.9)}
+ABSOLUTE = {"batt.soc", "floor.mu"}
+
+
+def test_the_populations_are_at_least_as_wide_as_the_issue_asks():
+    for pop in ("default", "stress"):
+        table = {d.name: d for d in POPULATIONS[pop]}
+        assert set(ISSUE_DEFAULT) <= set(table), pop
+        for name, (lo, hi) in ISSUE_DEFAULT.items():
+            d = table[name]
+            assert d.rel == (name not in ABSOLUTE), name
+            assert d.lo <= lo and d.hi >= hi, (pop, name)
+    stress = {d.name: d for d in POPULATIONS["stress"]}
+    for name in ("plant.m", "plant.l"):
+        assert stress[name].lo <= -0.30 and stress[name].hi >= 0.30 and stress[name].corner
