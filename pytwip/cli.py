@@ -37,6 +37,12 @@ injects repeatable faults (``uwb-dropout@T+D``, ``uwb-nlos@T+D:BIAS[:ANCHOR]``,
 simulated vehicle (not the firmware's model); ``--sensor uwb.sigma_m=0.2``
 the world's sensor and actuator figures.
 
+    pytwip mc [--population NAME] [--path P] [-n N] [--seed0 S] [--push J] [--out DIR]
+
+runs N vehicles of a population (hil_sim.world.POPULATIONS) on a path through the
+batch runner (``pytwip.mc``): percentiles, falls, issue 15's targets, histograms,
+a report.
+
     pytwip bench [--traj T ...] [--json] [--repeat N]
 
 measures the SIL's speed (``pytwip.bench``): the real-time factor of
