@@ -105,6 +105,7 @@ def test_back_within_and_wheel_rates():
     assert wr[0] == pytest.approx((0.4 + 0.17) / 0.05 - 2.0)
 
 
+@pytest.mark.slow
 def test_a_vehicle_of_mc_is_the_single_run_with_its_seed():
     """The figures of vehicle k come from the log `pytwip sil --seed SEED0+k` gives."""
     res = mc.run_mc("default", "circle", n=3, seed0=11, duration_s=7.0, jobs=1, push_ns=3.0)
@@ -122,6 +123,7 @@ def test_a_vehicle_of_mc_is_the_single_run_with_its_seed():
     assert [row["key"] for row in rep["table"]][:6] == [r[0] for r in mc.ROWS]
 
 
+@pytest.mark.slow
 def test_mc_cli_end_to_end_tiny(tmp_path):
     out = tmp_path / "mc"
     p = run_pytwip("mc", "--population", "default", "--path", "circle", "-n", "4",
@@ -164,3 +166,16 @@ def test_mc_refuses_bad_input(tmp_path, capsys, argv, msg):
     assert msg in capsys.readouterr().err
     assert not (tmp_path / "o").exists()
 
+
+
+@pytest.mark.slow
+def test_dask_engine_gives_the_local_figures():
+    pytest.importorskip("distributed")
+    kw = dict(population="stress", traj="circle", n=3, seed0=2, duration_s=1.0, jobs=2,
+              batch_size=2)
+    a = mc.run_mc(engine="local", **kw)
+    b = mc.run_mc(engine="dask", **kw)
+    assert b.engine == "dask" and b.jobs == 2
+    assert set(a.figures) == set(b.figures)
+    for k in a.figures:
+        assert np.array_equal(a.figures[k], b.figures[k], equal_nan=True), k

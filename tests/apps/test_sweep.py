@@ -235,6 +235,7 @@ def test_success_table_reports_steady_state_percentiles_over_successful_runs():
     assert "steady state, t >= 10 s" in text and f"{1000 * np.median(ok):.1f} mm" in text
 
 
+@pytest.mark.slow
 def test_a_study_draws_its_population():
     """[study] population: the sweep's vehicles are drawn from it (a vehicle of
     the study = run_batch with that population and seed)."""

@@ -123,6 +123,7 @@ def test_overrides_win_over_the_draws():
     assert np.all(v["plant.l"] == 0.1) and np.array_equal(v["plant.m"], base["plant.m"])
 
 
+@pytest.mark.slow
 def test_the_run_summary_names_the_vehicle_and_batch_equals_single():
     seeds = [6, 7]
     b = run_batch("circle", "2S-B", seeds=seeds, duration_s=0.5, profile="realistic",
