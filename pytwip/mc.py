@@ -111,6 +111,9 @@ def vehicle_figures(log: Mapping[str, np.ndarray], *, r_l_m: float, r_r_m: float
     dy = log["y_m"] - log["ref_y_m"]
     th = log["theta_rad"]
     out = {"rms_x_5s_m": rms(t, dx, RMS_FROM_S), "rms_y_5s_m": rms(t, dy, RMS_FROM_S)}
+    with np.errstate(invalid="ignore"):
+        down = (t >= 0) & ~(np.abs(th) <= FELL_RAD)          # past pi/2, or not a number
+    out["fell_at_s"] = float(t[np.argmax(down)]) if down.any() else math.nan
     for t0 in TILT_FROM_S:
         out[f"max_tilt_{t0:g}s_rad".replace(".", "p")] = peak_abs(t, th, t0)
     wl, wr = wheel_rates(log["v_mps"], log["w_radps"], log["theta_rate_radps"], r_l_m, r_r_m,
@@ -151,9 +154,7 @@ def run_task(task: dict) -> dict:
                                   for k in rows[0]}
     m = res.metrics
     out["seed"] = np.asarray(seeds, dtype=np.int64)
-    out["fell"] = np.asarray(m["max_abs_tilt_rad"] > FELL_RAD) | ~np.isfinite(
-        m["max_abs_tilt_rad"])
-    out["fell_at_s"] = np.where(out["fell"], m["diverged_at_s"], np.nan)
+    out["fell"] = np.isfinite(out["fell_at_s"])
     out["diverged"] = np.asarray(m["diverged"], dtype=bool)
     out["arm_failed"] = np.asarray(m["arm_failed"], dtype=bool)
     for k, v in m.items():

@@ -117,8 +117,13 @@ def test_a_vehicle_of_mc_is_the_single_run_with_its_seed():
     L = r.log
     assert res.figures["rms_x_5s_m"][1] == rms(L["t_s"], L["x_m"] - L["ref_x_m"], 5.0)
     assert res.figures["vehicle.plant.m"][1] == r.summary["vehicle"]["drawn"]["plant.m"]
-    assert res.figures["push_t_s"][1] == r.summary["world"]["pushes"][0]["t_s"] or \
-        abs(res.figures["push_t_s"][1] - r.summary["world"]["pushes"][0]["t_s"]) <= 0.005
+    # the push acts on the first tick at or after its time
+    assert 0 <= r.summary["world"]["pushes"][0]["t_s"] - res.figures["push_t_s"][1] <= 0.005
+    assert res.figures["push_back_s"][1] == back_within(
+        L["t_s"], np.hypot(L["x_m"] - L["ref_x_m"], L["y_m"] - L["ref_y_m"]),
+        res.figures["push_t_s"][1], 0.15)
+    fell = np.abs(L["theta_rad"][L["t_s"] >= 0]) > math.pi / 2
+    assert res.figures["fell"][1] == fell.any()
     rep = mc.build_report(res, "pytwip mc test", "abc")
     assert [row["key"] for row in rep["table"]][:6] == [r[0] for r in mc.ROWS]
 
@@ -179,3 +184,19 @@ def test_dask_engine_gives_the_local_figures():
     assert set(a.figures) == set(b.figures)
     for k in a.figures:
         assert np.array_equal(a.figures[k], b.figures[k], equal_nan=True), k
+
+
+def test_vehicle_figures_of_a_synthetic_log():
+    t = np.arange(-0.5, 8.0, 0.005)
+    z = np.zeros(t.size)
+    th = np.where(t >= 6.0, 2.0, np.where(t >= 3.0, 0.05, 0.2))
+    log = {"t_s": t, "x_m": np.where(t >= 5.0, 0.02, 0.5), "y_m": z, "ref_x_m": z,
+           "ref_y_m": z, "theta_rad": th, "v_mps": np.full(t.size, 0.4), "w_radps": z,
+           "theta_rate_radps": z}
+    f = mc.vehicle_figures(log, r_l_m=0.04, r_r_m=0.04, d_m=0.17, push_t_s=4.0)
+    assert f["rms_x_5s_m"] == pytest.approx(0.02) and f["rms_y_5s_m"] == 0.0
+    assert f["max_tilt_3p5s_rad"] == 2.0 and f["fell_at_s"] == pytest.approx(6.0)
+    assert f["peak_wheel_frac"] == pytest.approx(10.0 / mc.MOTOR_FREE_RUN_RADPS)
+    assert f["push_back_s"] == pytest.approx(1.0)
+    log["theta_rad"] = np.minimum(th, 0.3)
+    assert math.isnan(mc.vehicle_figures(log, r_l_m=0.04, r_r_m=0.04, d_m=0.17)["fell_at_s"])
