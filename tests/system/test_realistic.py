@@ -11,7 +11,11 @@ Every run drives the nominal vehicle (``population="nominal"``): these are issue
 targets for the realistic sensors and actuators on the vehicle the firmware's model
 describes, seed by seed. A population of vehicles (``default``: each seed draws its
 own mass, CoM height, inertia ...; docs/model.md §5.11) is measured by ``pytwip mc``
-(a benchmark, its figures in docs/performance.md), not by timed tests."""
+(a benchmark, its figures in docs/performance.md), not by timed tests. With the default
+population these seeds draw m = 2.01 / 2.46 / 2.43 / 2.22 / 2.39 kg (seeds 1-5): seed 2
+falls 0.29 s after release and seeds 1, 3, 5 leave the +-1.5 deg band after 3.5 s
+(1.56, 1.75, 2.34 deg), which is the population's finding, not a regression of the
+sensors or the estimator these tests check."""
 import math
 
 import numpy as np
