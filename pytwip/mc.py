@@ -158,8 +158,9 @@ def run_task(task: dict) -> dict:
     out["diverged"] = np.asarray(m["diverged"], dtype=bool)
     out["arm_failed"] = np.asarray(m["arm_failed"], dtype=bool)
     for k, v in m.items():
-        if k not in out and any(p in k for p in EXTRA_PATTERNS) and np.asarray(v).dtype.kind in "fiub":
-            out["peak_" + k if not k.startswith("peak_") else k] = np.asarray(v, dtype=float)
+        numeric = np.asarray(v).dtype.kind in "fiub"
+        if k not in out and numeric and any(p in k for p in EXTRA_PATTERNS):
+            out[k if k.startswith("peak_") else "peak_" + k] = np.asarray(v, dtype=float)
     if pushes:
         out["push_t_s"] = np.array([p[0] for p in pushes])
         out["push_dir_rad"] = np.array([p[1] for p in pushes])
@@ -334,8 +335,8 @@ def table_rows(figs: Mapping[str, np.ndarray]) -> List[dict]:
     ``peak_*`` extra figure)."""
     rows = [r for r in ROWS if r[0] in figs]
     known = {r[0] for r in ROWS}
-    rows += [(k, k[5:], "", 1.0) for k in figs
-             if k.startswith("peak_") and k not in known and not k.startswith("peak_wheel")]
+    rows += [(k, "peak |" + k[5:] + "|", "", 1.0) for k in figs
+             if k.startswith("peak_") and k not in known]
     out = []
     for key, label, unit, scale in rows:
         out.append({"key": key, "label": label, "unit": unit, "scale": scale,

@@ -200,3 +200,24 @@ def test_vehicle_figures_of_a_synthetic_log():
     assert f["push_back_s"] == pytest.approx(1.0)
     log["theta_rad"] = np.minimum(th, 0.3)
     assert math.isnan(mc.vehicle_figures(log, r_l_m=0.04, r_r_m=0.04, d_m=0.17)["fell_at_s"])
+
+
+def test_new_columns_are_picked_up(monkeypatch):
+    """The slip / lift-off / current columns of the motor and contact models become
+    figures of their own once the world logs them."""
+    assert mc.extra_columns() == tuple(c for c in mc.ALL_COLUMNS if c not in mc.MC_COLUMNS
+                                       and any(p in c for p in mc.EXTRA_PATTERNS))
+    monkeypatch.setattr(mc, "ALL_COLUMNS", mc.ALL_COLUMNS + ("slip_l_mps", "motor_current_l_a",
+                                                             "tau_x_nm"))
+    assert {"slip_l_mps", "motor_current_l_a"} <= set(mc.extra_columns())
+    assert "tau_x_nm" not in mc.extra_columns()
+    t = np.arange(0.0, 6.0, 0.005)
+    z = np.zeros(t.size)
+    log = {"t_s": t, "x_m": z, "y_m": z, "ref_x_m": z, "ref_y_m": z, "theta_rad": z,
+           "v_mps": z, "w_radps": z, "theta_rate_radps": z, "slip_l_mps": np.sin(t),
+           "motor_current_l_a": np.where(t > 3, -4.0, 1.0)}
+    f = mc.vehicle_figures(log, r_l_m=0.04, r_r_m=0.04, d_m=0.17)
+    assert f["peak_slip_l_mps"] == pytest.approx(1.0, abs=1e-4)
+    assert f["peak_motor_current_l_a"] == 4.0
+    rows = mc.table_rows({k: np.array([v]) for k, v in f.items()})
+    assert [r["key"] for r in rows][-2:] == ["peak_slip_l_mps", "peak_motor_current_l_a"]
