@@ -221,3 +221,21 @@ def test_new_columns_are_picked_up(monkeypatch):
     assert f["peak_motor_current_l_a"] == 4.0
     rows = mc.table_rows({k: np.array([v]) for k, v in f.items()})
     assert [r["key"] for r in rows][-2:] == ["peak_slip_l_mps", "peak_motor_current_l_a"]
+
+
+@pytest.mark.slow
+def test_sil_population_option(tmp_path, capsys):
+    """`pytwip sil --population stress --seed 1`: seed 1 is the stress corner
+    (m +30 %, l -30 %); the summary names the vehicle; --plant wins over the draw."""
+    argv = ["sil", "--traj", "circle", "--population", "stress", "--seed", "1", "--duration",
+            "0.5", "--link", "none", "--no-plot", "--json"]
+    assert main(argv + ["--out", str(tmp_path / "a")]) in (0, 3)
+    s = json.loads(capsys.readouterr().out)
+    assert s["vehicle"]["population"] == "stress"
+    assert s["vehicle"]["drawn"]["plant.m"] == pytest.approx(2.6)
+    assert s["vehicle"]["drawn"]["plant.l"] == pytest.approx(0.07)
+    assert s["world"]["plant"]["m"] == pytest.approx(2.6)
+    assert main(argv + ["--plant", "m=2.1", "--out", str(tmp_path / "b")]) in (0, 3)
+    s = json.loads(capsys.readouterr().out)
+    assert "plant.m" not in s["vehicle"]["drawn"] and s["world"]["plant"]["m"] == 2.1
+    assert s["vehicle"]["drawn"]["plant.l"] == pytest.approx(0.07)
