@@ -8,6 +8,9 @@ faults — is defined here once:
   allowed range and aliases (``--sensor`` / ``--plant`` names, a sweep's
   ``vary`` names). The ``paper`` profile's exact sensors are the registry's
   values with the noise, lags and delays switched off (:data:`PAPER_VALUES`).
+* :data:`POPULATIONS`, the vehicles: each seed draws its own vehicle around the
+  nominal one (``default`` in the realistic profile, ``nominal`` in the paper's;
+  docs/model.md §5.11), from a stream of its own; overrides win over the draws.
 * :class:`World`, N vehicles (N = 1 for ``pytwip sil``): one C struct per
   vehicle (``twip_sim_vehicle_t``, hil_sim/csrc/twip_world.c) holding its
   parameters, its random streams (seeded from the vehicle's seed; one stream
