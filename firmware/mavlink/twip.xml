@@ -82,6 +82,15 @@
       <entry value="12" name="TWIP_CMD_REASON_CAL_FAILED">
         <description>Arming refused (DENIED): the calibrated gyro bias exceeded CAL_MAX_BIAS; boot the IMU again.</description>
       </entry>
+      <entry value="13" name="TWIP_CMD_REASON_BATTERY_LOW">
+        <description>Arming refused (TEMPORARILY_REJECTED): the filtered battery voltage is below BATT_LOW_VOLT or its failsafe is active; also TRACK/MANUAL while a battery failsafe holds or brakes the vehicle.</description>
+      </entry>
+      <entry value="14" name="TWIP_CMD_REASON_BATTERY_CRITICAL">
+        <description>As BATTERY_LOW for BATT_CRT_VOLT (the critical stage).</description>
+      </entry>
+      <entry value="15" name="TWIP_CMD_REASON_MOTOR_OVERCURRENT">
+        <description>Motion modes refused while braking to a disarm after a motor overcurrent (SAFE_OC_A for SAFE_OC_TIME).</description>
+      </entry>
     </enum>
     <enum name="TWIP_FAILSAFE">
       <description>Ground-station heartbeat failsafe stage (TWIP_TRACKING.failsafe).</description>

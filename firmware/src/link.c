@@ -157,7 +157,9 @@ twip_status_t twip_link_get_stats(const twip_fw_t *fw, twip_link_stats_t *out)
   const twip_link_t *l = &fw->link;
   *out = l->stats;
   out->tx_pending_bytes = l->tx_count;
-  out->failsafe = l->fs_stage;
+  out->failsafe = twip_supervisor_gcs_stage(&fw->sup); /* the supervisor owns the failsafe */
+  out->failsafe_holds = fw->sup.n_fs_holds;
+  out->failsafe_stops = fw->sup.n_fs_stops;
   out->gcs_seen = l->gcs_seen ? 1u : 0u;
   if (l->gcs_seen && fw->cfg.rate_hz > 0.0f) {
     const uint32_t age = (fw->tick >= l->gcs_hb_tick) ? fw->tick - l->gcs_hb_tick : 0u;
@@ -287,7 +289,10 @@ _Static_assert((int)TWIP_REASON_ATTITUDE_NOT_READY == (int)TWIP_CMD_REASON_ATTIT
                (int)TWIP_REASON_IMU_NOT_BOOTED == (int)TWIP_CMD_REASON_IMU_NOT_BOOTED &&
                (int)TWIP_REASON_IMU_BOOT_FAILED == (int)TWIP_CMD_REASON_IMU_BOOT_FAILED &&
                (int)TWIP_REASON_NOT_CALIBRATED == (int)TWIP_CMD_REASON_NOT_CALIBRATED &&
-               (int)TWIP_REASON_CAL_FAILED == (int)TWIP_CMD_REASON_CAL_FAILED,
+               (int)TWIP_REASON_CAL_FAILED == (int)TWIP_CMD_REASON_CAL_FAILED &&
+               (int)TWIP_REASON_BATTERY_LOW == (int)TWIP_CMD_REASON_BATTERY_LOW &&
+               (int)TWIP_REASON_BATTERY_CRITICAL == (int)TWIP_CMD_REASON_BATTERY_CRITICAL &&
+               (int)TWIP_REASON_MOTOR_OVERCURRENT == (int)TWIP_CMD_REASON_MOTOR_OVERCURRENT,
                "refusal reasons differ from the dialect's TWIP_CMD_REASON");
 _Static_assert((int)TWIP_FS_STOP == (int)TWIP_FAILSAFE_STOP && (int)TWIP_FS_HOLD == (int)TWIP_FAILSAFE_HOLD,
                "failsafe stages differ from the dialect's TWIP_FAILSAFE");
@@ -359,7 +364,7 @@ twip_status_t twip_link_set_key(twip_fw_t *fw, const uint8_t *key, uint32_t key_
   if (timestamp_10us > TS_MAX) {
     return TWIP_ERR_RANGE;
   }
-  if (fw->armed) {
+  if (twip_get_armed(fw)) {
     return TWIP_ERR_STATE;
   }
   install_key(mav(&fw->link), key, timestamp_10us);
@@ -372,7 +377,7 @@ twip_status_t twip_link_clear_key(twip_fw_t *fw)
   if (fw == NULL) {
     return TWIP_ERR_NULL;
   }
-  if (fw->armed) {
+  if (twip_get_armed(fw)) {
     return TWIP_ERR_STATE;
   }
   twip_link_t *l = &fw->link;
@@ -596,29 +601,29 @@ static void send_ack(twip_fw_t *fw, uint16_t command, uint8_t result, uint8_t re
 
 static uint8_t system_status(const twip_fw_t *fw)
 {
-  if (fw->link.fs_stage != TWIP_FS_NONE || fw->tip_latched || fw->imu_failsafe) {
+  if (twip_supervisor_critical(&fw->sup)) { /* a failsafe or a latch */
     return MAV_STATE_CRITICAL;
   }
-  return fw->armed ? (uint8_t)MAV_STATE_ACTIVE : (uint8_t)MAV_STATE_STANDBY;
+  return twip_get_armed(fw) ? (uint8_t)MAV_STATE_ACTIVE : (uint8_t)MAV_STATE_STANDBY;
 }
 
 static void send_heartbeat(twip_fw_t *fw)
 {
   uint8_t base = MAV_MODE_FLAG_CUSTOM_MODE_ENABLED;
-  if (fw->armed) {
+  if (twip_get_armed(fw)) {
     base |= MAV_MODE_FLAG_SAFETY_ARMED;
-    if (fw->mode != TWIP_MODE_IDLE) {
+    if (twip_get_mode(fw) != TWIP_MODE_IDLE) {
       base |= MAV_MODE_FLAG_STABILIZE_ENABLED;
     }
-    if (fw->mode == TWIP_MODE_TRACK) {
+    if (twip_get_mode(fw) == TWIP_MODE_TRACK) {
       base |= MAV_MODE_FLAG_AUTO_ENABLED;
-    } else if (fw->mode == TWIP_MODE_MANUAL) {
+    } else if (twip_get_mode(fw) == TWIP_MODE_MANUAL) {
       base |= MAV_MODE_FLAG_MANUAL_INPUT_ENABLED;
     }
   }
   mav_state_t *m = mav(&fw->link);
   mavlink_msg_heartbeat_pack_status(SYSID, COMPID, &m->tx_status, &m->tx_msg, MAV_TYPE_GROUND_ROVER,
-                                    MAV_AUTOPILOT_GENERIC, base, (uint32_t)fw->mode, system_status(fw));
+                                    MAV_AUTOPILOT_GENERIC, base, (uint32_t)twip_get_mode(fw), system_status(fw));
   (void)queue_msg(fw);
 }
 
@@ -678,17 +683,17 @@ static void send_sys_status(twip_fw_t *fw)
                            MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION |
                            MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL | MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS;
   uint32_t enabled = MAV_SYS_STATUS_SENSOR_3D_GYRO | MAV_SYS_STATUS_SENSOR_3D_ACCEL;
-  if (fw->armed && fw->mode != TWIP_MODE_IDLE) {
+  if (twip_get_armed(fw) && twip_get_mode(fw) != TWIP_MODE_IDLE) {
     enabled |= MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION | MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS;
   }
-  if (fw->armed && fw->mode == TWIP_MODE_TRACK) {
+  if (twip_get_armed(fw) && twip_get_mode(fw) == TWIP_MODE_TRACK) {
     enabled |= MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL;
   }
   uint32_t health = present;
-  if (fw->imu_fail_run > 0u || fw->imu_failsafe) {
+  if (twip_supervisor_imu_fail_run(&fw->sup) > 0u || twip_supervisor_imu_failsafe(&fw->sup)) {
     health &= ~(uint32_t)(MAV_SYS_STATUS_SENSOR_3D_GYRO | MAV_SYS_STATUS_SENSOR_3D_ACCEL);
   }
-  if (fw->tip_latched) {
+  if (twip_supervisor_tip_latched(&fw->sup)) {
     health &= ~(uint32_t)MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION;
   }
   if (!fw->est.pos_valid) {
@@ -700,8 +705,13 @@ static void send_sys_status(twip_fw_t *fw)
   const uint32_t seen = drops + s->rx_frames;
   const uint16_t drop_rate = ratio_1e4(drops, seen);
   mav_state_t *m = mav(&fw->link);
+  /* the supervisor's filtered battery voltage in mV (UINT16_MAX: unknown) */
+  const float vb = twip_supervisor_vbatt_v(&fw->sup);
+  const uint16_t vb_mv = (twip_isfinite(vb) && vb >= 0.0f && vb < 65.0f)
+                             ? (uint16_t)(vb * 1000.0f + 0.5f)
+                             : (uint16_t)UINT16_MAX;
   mavlink_msg_sys_status_pack_status(SYSID, COMPID, &m->tx_status, &m->tx_msg, present, enabled, health,
-                                     0u, UINT16_MAX, -1, -1, drop_rate, sat16(rx_drops(s)),
+                                     0u, vb_mv, -1, -1, drop_rate, sat16(rx_drops(s)),
                                      sat16(fw->n_imu_failures), sat16(fw->n_input_errors),
                                      sat16(s->tx_overflow_frames), sat16(s->rx_overflow_bytes), 0u, 0u, 0u);
   (void)queue_msg(fw);
@@ -710,13 +720,14 @@ static void send_sys_status(twip_fw_t *fw)
 static void send_tracking(twip_fw_t *fw, uint32_t now)
 {
   const twip_control_out_t *c = &fw->ctrl_out;
-  const bool track = fw->armed && fw->mode == TWIP_MODE_TRACK;
+  const bool track = twip_get_armed(fw) && twip_get_mode(fw) == TWIP_MODE_TRACK;
   mav_state_t *m = mav(&fw->link);
   mavlink_msg_twip_tracking_pack_status(
       SYSID, COMPID, &m->tx_status, &m->tx_msg, time_boot_ms(fw, now), track ? fw->traj_t_s : 0.0f,
       c->e_x_m, c->e_y_m, c->e_delta_rad, c->s1_radps, c->s2_radps, c->tau_l_nm, c->tau_r_nm,
-      c->v_d_mps, c->w_d_radps, fw->last_flags, fw->mode, (uint8_t)fw->cfg.ctrl.inner,
-      (uint8_t)fw->cfg.ctrl.outer, (uint8_t)fw->cfg.traj.type, fw->link.fs_stage);
+      c->v_d_mps, c->w_d_radps, fw->last_flags, twip_get_mode(fw), (uint8_t)fw->cfg.ctrl.inner,
+      (uint8_t)fw->cfg.ctrl.outer, (uint8_t)fw->cfg.traj.type,
+      twip_supervisor_gcs_stage(&fw->sup));
   (void)queue_msg(fw);
 }
 
@@ -771,9 +782,28 @@ static const char *rate_param_of_stream(int32_t k)
   }
 }
 
+/* The supervisor's notices (battery stages, overcurrent, brake-and-disarm) as STATUSTEXT. */
+static void send_notices(twip_fw_t *fw)
+{
+  const uint8_t n = twip_supervisor_take_notices(&fw->sup);
+  if ((n & TWIP_SUP_NOTE_BATT_LOW) != 0u) {
+    send_text(fw, MAV_SEVERITY_WARNING, "Battery low", "", "");
+  }
+  if ((n & TWIP_SUP_NOTE_BATT_CRIT) != 0u) {
+    send_text(fw, MAV_SEVERITY_CRITICAL, "Battery critical", "", "");
+  }
+  if ((n & TWIP_SUP_NOTE_OVERCURRENT) != 0u) {
+    send_text(fw, MAV_SEVERITY_CRITICAL, "Motor overcurrent: braking to disarm", "", "");
+  }
+  if ((n & TWIP_SUP_NOTE_BRAKE_DISARM) != 0u) {
+    send_text(fw, MAV_SEVERITY_CRITICAL, "Failsafe: stopped and disarmed", "", "");
+  }
+}
+
 void twip_link_telemetry(twip_fw_t *fw, uint32_t now)
 {
   twip_link_t *l = &fw->link;
+  send_notices(fw);
   const twip_link_cfg_t *c = &fw->cfg.link;
   const float rate = fw->cfg.rate_hz;
   const float hz[TWIP_LINK_N_STREAMS] = {1.0f, c->tel_att_hz, c->tel_pos_hz, c->tel_sys_hz,
@@ -846,7 +876,7 @@ static void cmd_arm(twip_fw_t *fw, const mavlink_command_long_t *c, uint8_t *res
     *result = MAV_RESULT_ACCEPTED;
     return;
   }
-  if (!fw->armed) {
+  if (!twip_get_armed(fw)) {
     const uint8_t why = twip_arm_check(fw);
     if (why != TWIP_REASON_NONE) {
       /* a failed start-up or calibration does not heal by waiting: DENIED */
@@ -957,7 +987,11 @@ static void handle_command_long(twip_fw_t *fw, const mavlink_message_t *msg)
   if (result == MAV_RESULT_TEMPORARILY_REJECTED || result == MAV_RESULT_DENIED) {
     static const char *const k_why[] = {"", ": attitude not ready", ": tilt too large",
                                         ": IMU failing", ": not armed", ": GCS link lost",
-                                        ": bad parameter", ": internal"};
+                                        ": bad parameter", ": internal", ": no position",
+                                        ": IMU not booted", ": IMU boot failed",
+                                        ": not calibrated", ": calibration failed",
+                                        ": battery low", ": battery critical",
+                                        ": motor overcurrent"};
     const char *why = (reason < (uint8_t)(sizeof k_why / sizeof k_why[0])) ? k_why[reason] : "";
     const char *what = (c.command == MAV_CMD_COMPONENT_ARM_DISARM) ? "Arm/disarm refused"
                        : (c.command == MAV_CMD_DO_SET_MODE)        ? "Mode change refused"
@@ -1120,9 +1154,9 @@ static void handle_setup_signing(twip_fw_t *fw, const mavlink_message_t *msg)
     return;
   }
   l->stats.rx_handled++;
-  if (fw->armed || !key_nonzero(s.secret_key) || s.initial_timestamp > TS_MAX) {
+  if (twip_get_armed(fw) || !key_nonzero(s.secret_key) || s.initial_timestamp > TS_MAX) {
     l->stats.key_refused++;
-    send_text(fw, MAV_SEVERITY_WARNING, "SETUP_SIGNING refused", fw->armed ? ": armed" : ": bad key",
+    send_text(fw, MAV_SEVERITY_WARNING, "SETUP_SIGNING refused", twip_get_armed(fw) ? ": armed" : ": bad key",
               "");
     return;
   }

@@ -207,6 +207,17 @@ static const twip_param_desc_t k_params[] = {
   PF("MAN_V_MAX", link.man_v_max_mps, 0, 0.0f, 2.0f, "m/s", "MANUAL: forward speed at joystick x = 1000"),
   PF("MAN_W_MAX", link.man_w_max_radps, 0, 0.0f, 6.0f, "rad/s", "MANUAL: yaw rate at joystick r = 1000 (CCW)"),
   PF("MAN_TIMEOUT_S", link.man_timeout_s, 0, 0.05f, 5.0f, "s", "MANUAL: joystick older than this gives zero speed"),
+  /* the supervisor's battery and motor-overcurrent protection (supervisor.h) */
+  PF("BATT_LOW_VOLT", sup.batt_low_v, 0, 0.0f, 60.0f, "V", "battery LOW stage below this filtered voltage (0 off)"),
+  PF("BATT_CRT_VOLT", sup.batt_crt_v, 0, 0.0f, 60.0f, "V", "battery CRITICAL stage below this filtered voltage (0 off)"),
+  PF("BATT_LOW_TIMER", sup.batt_low_timer_s, 0, 0.0f, 120.0f, "s", "time below a battery threshold before its stage rises"),
+  PF("BATT_FILT_TAU", sup.batt_filt_tau_s, 0, 0.0f, 60.0f, "s", "time constant of the battery-voltage low-pass"),
+  PU("BATT_FS_LOW_ACT", sup.batt_fs_low_act, 0, 0.0f, 2.0f, "", "battery LOW action: 0 report, 1 hold (stop in place), 2 brake and disarm"),
+  PU("BATT_FS_CRT_ACT", sup.batt_fs_crt_act, 0, 0.0f, 2.0f, "", "battery CRITICAL action: 0 report, 1 hold (stop in place), 2 brake and disarm"),
+  PF("SAFE_OC_A", sup.oc_limit_a, 0, 0.0f, 100.0f, "A", "motor overcurrent: per-wheel |current| limit (0 off)"),
+  PF("SAFE_OC_TIME", sup.oc_time_s, 0, 0.0f, 60.0f, "s", "motor overcurrent: time above SAFE_OC_A before brake and disarm"),
+  PF("SAFE_STOPPED_V", sup.stopped_v_mps, 0, 0.0f, 2.0f, "m/s", "brake-and-disarm: disarm once |v| is below this with the ramp at zero"),
+  PF("SAFE_BRAKE_TMO", sup.brake_timeout_s, 0, 0.0f, 60.0f, "s", "brake-and-disarm: disarm at the latest this long after the ramp reached zero"),
 };
 
 #define N_PARAMS ((uint32_t)(sizeof k_params / sizeof k_params[0]))
@@ -251,6 +262,7 @@ void twip_cfg_defaults(twip_cfg_t *cfg)
   cfg->traj = twip_traj_cfg_default;
   cfg->ctrl = twip_control_cfg_default;
   cfg->link = twip_link_cfg_default;
+  cfg->sup = twip_supervisor_cfg_default;
 
   /* System tuning. The module defaults above are each module's standalone
    * values (the controller's were tuned on the true state). With the
@@ -319,7 +331,16 @@ static twip_status_t derive(twip_cfg_t *c)
   c->uwb.max_age_ticks = (uint32_t)ceilf(c->uwb_max_age_s * c->rate_hz);
   c->cal.n_samples = (uint32_t)ceilf(c->cal_time_s * c->rate_hz);
   c->cal.g_mps2 = c->att.g_mps2;
-  return TWIP_OK;
+  /* the supervisor's settings that are top-level parameters */
+  c->sup.dt_s = dt;
+  c->sup.tip_angle_rad = c->tip_angle_rad;
+  c->sup.arm_max_tilt_rad = c->arm_max_tilt_rad;
+  c->sup.imu_fault_ticks = c->imu_fault_ticks;
+  c->sup.stop_decel_mps2 = c->stop_decel_mps2;
+  c->sup.stop_wdecel_radps2 = c->stop_wdecel_radps2;
+  c->sup.fs_hold_ticks = (uint32_t)ceilf(c->link.fs_hold_s * c->rate_hz);
+  c->sup.fs_stop_ticks = (uint32_t)ceilf(c->link.fs_stop_s * c->rate_hz);
+  return twip_supervisor_cfg_check(&c->sup);
 }
 
 /* Where init_into() puts each module's context: the live modules, or the
@@ -422,7 +443,9 @@ twip_status_t twip_init(twip_fw_t *fw, const twip_cfg_t *cfg)
   if (st == TWIP_OK) {
     st = twip_link_init(&fw->link, &fw->cfg.link);
   }
-  fw->mode = TWIP_MODE_IDLE;
+  if (st == TWIP_OK) {
+    st = twip_supervisor_init(&fw->sup, &fw->cfg.sup);
+  }
   return st;
 }
 
@@ -462,7 +485,7 @@ twip_status_t twip_imu_boot(twip_fw_t *fw, const twip_board_t *board)
   if (fw == NULL) {
     return TWIP_ERR_NULL;
   }
-  if (fw->armed) {
+  if (twip_supervisor_armed(&fw->sup)) {
     return TWIP_ERR_STATE;
   }
   fw->boot_attempted = true;
@@ -513,7 +536,7 @@ static uint8_t boot_check(const twip_fw_t *fw)
  * when the window completes and the filter restarts from the accelerometer. */
 static void cal_step(twip_fw_t *fw, bool imu_good)
 {
-  if (fw->cal.state != TWIP_CAL_RUNNING || fw->armed) {
+  if (fw->cal.state != TWIP_CAL_RUNNING || twip_supervisor_armed(&fw->sup)) {
     return;
   }
   (void)twip_gyrocal_update(&fw->cal, imu_good ? &fw->imu_sample : NULL);
@@ -596,7 +619,8 @@ static void uwb_cal_clear(twip_fw_t *fw)
 static void uwb_cal_step(twip_fw_t *fw, const twip_inputs_t *in, float theta)
 {
   const twip_cfg_t *c = &fw->cfg;
-  if (c->uwb_cal_en == 0u || fw->armed || fw->mode != TWIP_MODE_IDLE || !fw->att.initialised) {
+  if (c->uwb_cal_en == 0u || twip_supervisor_armed(&fw->sup) ||
+      twip_supervisor_mode(&fw->sup) != TWIP_MODE_IDLE || !fw->att.initialised) {
     return;
   }
   const float lean = c->tag_height_m * sinf(theta);
@@ -629,7 +653,7 @@ twip_status_t twip_param_write(twip_fw_t *fw, uint32_t index, float value)
     return TWIP_ERR_NOT_FOUND;
   }
   const twip_param_desc_t *d = &k_params[index];
-  if (fw->armed && (d->groups & P_ARMED) == 0u) {
+  if (twip_supervisor_armed(&fw->sup) && (d->groups & P_ARMED) == 0u) {
     return TWIP_ERR_STATE;
   }
   twip_cfg_t *trial = &fw->scratch_cfg;
@@ -645,6 +669,7 @@ twip_status_t twip_param_write(twip_fw_t *fw, uint32_t index, float value)
     return st;
   }
   fw->cfg = *trial;
+  (void)twip_supervisor_set_cfg(&fw->sup, &fw->cfg.sup); /* checked by derive; keeps the state */
   st = init_modules(fw, &fw->cfg, (uint32_t)(d->groups & G_ALL));
   after_reinit(fw, d->groups);
   if ((d->groups & (G_UWB | G_EST)) != 0u) {
@@ -658,7 +683,7 @@ twip_status_t twip_path_load(twip_fw_t *fw, const twip_path_t *path)
   if (fw == NULL || path == NULL) {
     return TWIP_ERR_NULL;
   }
-  if (fw->armed) {
+  if (twip_supervisor_armed(&fw->sup)) {
     return TWIP_ERR_STATE;
   }
   const twip_status_t st = twip_path_validate(path, NULL);
@@ -673,14 +698,7 @@ twip_status_t twip_path_load(twip_fw_t *fw, const twip_path_t *path)
   return TWIP_OK;
 }
 
-/* ---- mode machine ------------------------------------------------------------ */
-static void disarm(twip_fw_t *fw)
-{
-  fw->armed = false;
-  fw->mode = TWIP_MODE_IDLE;
-  fw->link.fs_stage = TWIP_FS_NONE; /* nothing left to hold */
-}
-
+/* ---- the supervisor (supervisor.h): arming, modes, failsafes ------------------- */
 /* Ticks a GCS heartbeat is old at tick now (0 if it is from a later tick). */
 static uint32_t gcs_age_ticks(const twip_fw_t *fw, uint32_t now)
 {
@@ -693,11 +711,31 @@ static uint32_t seconds_to_ticks(const twip_fw_t *fw, float s)
   return (uint32_t)ceilf(s * fw->cfg.rate_hz);
 }
 
-/* A GCS was seen and its heartbeat is older than FS_GCS_HOLD_S at tick now. */
-static bool gcs_lost(const twip_fw_t *fw, uint32_t now)
+/* What the supervisor's guards and actions see at tick now. */
+static twip_sup_ctx_t sup_ctx(const twip_fw_t *fw, uint32_t now)
 {
-  return fw->link.gcs_seen &&
-         gcs_age_ticks(fw, now) >= seconds_to_ticks(fw, fw->cfg.link.fs_hold_s);
+  twip_sup_ctx_t x;
+  x.now_tick = now;
+  x.have_tick = fw->have_tick;
+  x.boot_reason = boot_check(fw);
+  x.att_ready = fw->att.initialised;
+  x.theta_rad = fw->att.theta_rad;
+  x.pos_valid = fw->est.pos_valid;
+  x.gcs_seen = fw->link.gcs_seen;
+  x.gcs_age_ticks = gcs_age_ticks(fw, now);
+  x.v_ref_mps = fw->ctrl_out.v_ref_mps;
+  x.w_ref_radps = fw->ctrl_out.w_ref_radps;
+  x.v_mps = fw->state.v_mps;
+  return x;
+}
+
+/* Carry out the effects of an accepted transition. */
+static twip_status_t sup_effects(twip_fw_t *fw, uint32_t fx)
+{
+  if ((fx & TWIP_SUP_FX_RESET_CTRL) != 0u) {
+    return twip_control_reset(&fw->ctrl);
+  }
+  return TWIP_OK;
 }
 
 uint8_t twip_arm_check(const twip_fw_t *fw)
@@ -705,23 +743,8 @@ uint8_t twip_arm_check(const twip_fw_t *fw)
   if (fw == NULL) {
     return TWIP_REASON_INTERNAL;
   }
-  const uint8_t why = boot_check(fw);
-  if (why != TWIP_REASON_NONE) {
-    return why;
-  }
-  if (!fw->att.initialised) {
-    return TWIP_REASON_ATTITUDE_NOT_READY;
-  }
-  if (fw->imu_fail_run > 0u) {
-    return TWIP_REASON_IMU_FAILING;
-  }
-  if (fabsf(fw->att.theta_rad) > fw->cfg.arm_max_tilt_rad) {
-    return TWIP_REASON_TILT_TOO_LARGE;
-  }
-  if (gcs_lost(fw, fw->tick)) {
-    return TWIP_REASON_GCS_LINK_LOST;
-  }
-  return TWIP_REASON_NONE;
+  const twip_sup_ctx_t x = sup_ctx(fw, fw->tick);
+  return twip_supervisor_prearm(&fw->sup, &x);
 }
 
 uint8_t twip_mode_check(const twip_fw_t *fw, uint8_t mode)
@@ -732,45 +755,9 @@ uint8_t twip_mode_check(const twip_fw_t *fw, uint8_t mode)
   if (mode > TWIP_MODE_MANUAL) {
     return TWIP_REASON_BAD_PARAM;
   }
-  if (mode == TWIP_MODE_IDLE) {
-    return TWIP_REASON_NONE;
-  }
-  if (!fw->armed) {
-    return TWIP_REASON_NOT_ARMED;
-  }
-  if ((mode == TWIP_MODE_TRACK || mode == TWIP_MODE_MANUAL) && gcs_lost(fw, fw->tick)) {
-    return TWIP_REASON_GCS_LINK_LOST;
-  }
-  if (mode == TWIP_MODE_TRACK && !fw->est.pos_valid) {
-    return TWIP_REASON_NO_POSITION; /* tracking needs to know where the vehicle is */
-  }
-  return TWIP_REASON_NONE;
-}
-
-/* Switch to BALANCE; from TRACK/MANUAL the commands in force become the
- * start of the braking ramp (no step in v_d, w_d). */
-static void enter_balance(twip_fw_t *fw)
-{
-  if (fw->mode == TWIP_MODE_TRACK || fw->mode == TWIP_MODE_MANUAL) {
-    fw->brake_v_mps = fw->ctrl_out.v_ref_mps;
-    fw->brake_w_radps = fw->ctrl_out.w_ref_radps;
-  } else if (fw->mode != TWIP_MODE_BALANCE) {
-    fw->brake_v_mps = 0.0f;
-    fw->brake_w_radps = 0.0f;
-  }
-  fw->mode = TWIP_MODE_BALANCE;
-}
-
-/* Move x toward 0 by at most step. */
-static float toward_zero(float x, float step)
-{
-  if (x > step) {
-    return x - step;
-  }
-  if (x < -step) {
-    return x + step;
-  }
-  return 0.0f;
+  const twip_sup_ctx_t x = sup_ctx(fw, fw->tick);
+  const uint8_t why = twip_supervisor_check(&fw->sup, &x, (uint8_t)(TWIP_SUP_EV_MODE_IDLE + mode));
+  return (why == TWIP_SUP_IGNORED) ? (uint8_t)TWIP_REASON_INTERNAL : why;
 }
 
 twip_status_t twip_arm(twip_fw_t *fw, bool arm)
@@ -778,29 +765,20 @@ twip_status_t twip_arm(twip_fw_t *fw, bool arm)
   if (fw == NULL) {
     return TWIP_ERR_NULL;
   }
+  const twip_sup_ctx_t x = sup_ctx(fw, fw->tick);
+  uint32_t fx = 0u;
   if (!arm) {
-    disarm(fw);
+    (void)twip_supervisor_dispatch(&fw->sup, &x, TWIP_SUP_EV_DISARM, &fx);
     return TWIP_OK;
   }
-  if (fw->armed) {
-    if (!gcs_lost(fw, fw->tick)) {
-      fw->link.fs_stage = TWIP_FS_NONE; /* a command with the link back clears the latch */
-    }
-    return TWIP_OK;
-  }
-  if (twip_arm_check(fw) != TWIP_REASON_NONE) {
+  if (twip_supervisor_dispatch(&fw->sup, &x, TWIP_SUP_EV_ARM, &fx) != TWIP_REASON_NONE) {
     return TWIP_ERR_STATE;
   }
-  twip_status_t st = twip_control_reset(&fw->ctrl);
+  const twip_status_t st = sup_effects(fw, fx);
   if (st != TWIP_OK) {
-    return st;
+    (void)twip_supervisor_dispatch(&fw->sup, &x, TWIP_SUP_EV_DISARM, NULL);
   }
-  fw->armed = true;
-  fw->tip_latched = false;
-  fw->imu_failsafe = false;
-  fw->link.fs_stage = TWIP_FS_NONE;
-  fw->mode = TWIP_MODE_IDLE;
-  return TWIP_OK;
+  return st;
 }
 
 twip_status_t twip_set_mode(twip_fw_t *fw, uint8_t mode)
@@ -811,62 +789,14 @@ twip_status_t twip_set_mode(twip_fw_t *fw, uint8_t mode)
   if (mode > TWIP_MODE_MANUAL) {
     return TWIP_ERR_RANGE;
   }
-  if (twip_mode_check(fw, mode) != TWIP_REASON_NONE) {
+  const twip_sup_ctx_t x = sup_ctx(fw, fw->tick);
+  uint32_t fx = 0u;
+  if (twip_supervisor_dispatch(&fw->sup, &x, (uint8_t)(TWIP_SUP_EV_MODE_IDLE + mode), &fx) !=
+      TWIP_REASON_NONE) {
     return TWIP_ERR_STATE;
   }
-  if (mode == TWIP_MODE_IDLE) {
-    fw->mode = TWIP_MODE_IDLE;
-  } else if (mode != fw->mode) {
-    if (fw->mode == TWIP_MODE_IDLE) {
-      const twip_status_t st = twip_control_reset(&fw->ctrl);
-      if (st != TWIP_OK) {
-        return st;
-      }
-    }
-    if (mode == TWIP_MODE_TRACK) {
-      fw->track_start_tick = fw->have_tick ? fw->tick + 1u : 0u;
-    }
-    if (mode == TWIP_MODE_BALANCE) {
-      enter_balance(fw);
-    } else {
-      fw->mode = mode;
-    }
-  }
-  if (!gcs_lost(fw, fw->tick)) {
-    fw->link.fs_stage = TWIP_FS_NONE; /* an accepted command with the link back clears the latch */
-  }
-  return TWIP_OK;
+  return sup_effects(fw, fx);
 }
-
-#if defined(TWIP_HAVE_MAVLINK)
-/* The GCS heartbeat failsafe at tick now (after this tick's link input). */
-static void gcs_failsafe(twip_fw_t *fw, uint32_t now)
-{
-  twip_link_t *l = &fw->link;
-  if (!l->gcs_seen || !fw->armed) {
-    return;
-  }
-  const uint32_t age = gcs_age_ticks(fw, now);
-  if (age < seconds_to_ticks(fw, fw->cfg.link.fs_hold_s)) {
-    if (l->fs_stage == TWIP_FS_HOLD) {
-      l->fs_stage = TWIP_FS_NONE; /* link back; the vehicle stays in BALANCE until commanded */
-    }
-    return;
-  }
-  if (fw->mode == TWIP_MODE_TRACK || fw->mode == TWIP_MODE_MANUAL) {
-    enter_balance(fw); /* stop in place, braking along the ramp */
-  }
-  if (l->fs_stage == TWIP_FS_NONE) {
-    l->fs_stage = TWIP_FS_HOLD;
-    l->stats.failsafe_holds++;
-  }
-  if (l->fs_stage != TWIP_FS_STOP && age >= seconds_to_ticks(fw, fw->cfg.link.fs_stop_s)) {
-    l->fs_stage = TWIP_FS_STOP;
-    l->stats.failsafe_stops++;
-  }
-}
-#endif /* TWIP_HAVE_MAVLINK */
-
 /* MANUAL: the joystick's speed and yaw-rate commands at tick now (zero when stale). */
 static void manual_command(const twip_fw_t *fw, uint32_t now, float *v_d, float *w_d)
 {
@@ -902,7 +832,7 @@ twip_status_t twip_step(twip_fw_t *fw, const twip_inputs_t *in, twip_outputs_t *
     out->status = TWIP_ERR_NULL;
     return TWIP_ERR_NULL;
   }
-  out->mode = fw->mode;
+  out->mode = twip_supervisor_mode(&fw->sup);
   if (fw->have_tick && in->tick <= fw->tick) {
     /* a repeated or backwards tick is a board fault: refuse the tick */
     fw->n_input_errors++;
@@ -914,7 +844,10 @@ twip_status_t twip_step(twip_fw_t *fw, const twip_inputs_t *in, twip_outputs_t *
    *    previous tick and this one; then the GCS heartbeat failsafe */
 #if defined(TWIP_HAVE_MAVLINK) /* (built without the link: no GCS, no failsafe) */
   twip_link_poll(fw, in->tick);
-  gcs_failsafe(fw, in->tick);
+  {
+    const twip_sup_ctx_t x = sup_ctx(fw, in->tick);
+    twip_supervisor_gcs_tick(&fw->sup, &x);
+  }
 #endif
   fw->tick = in->tick;
   fw->have_tick = true;
@@ -938,18 +871,13 @@ twip_status_t twip_step(twip_fw_t *fw, const twip_inputs_t *in, twip_outputs_t *
     }
   }
   cal_step(fw, imu_good);
-  if (imu_good) {
-    fw->imu_fail_run = 0u;
-  } else {
+  if (!imu_good) {
     flags |= TWIP_FLAG_IMU_FAULT;
     fw->n_imu_failures++;
-    if (fw->imu_fail_run < UINT16_MAX) {
-      fw->imu_fail_run++;
-    }
-    if (fw->imu_fail_run > c->imu_fault_ticks && fw->armed) {
-      disarm(fw);
-      fw->imu_failsafe = true;
-    }
+  }
+  {
+    const twip_sup_ctx_t x = sup_ctx(fw, in->tick);
+    twip_supervisor_imu_tick(&fw->sup, &x, imu_good); /* IMU failsafe beyond SAFE_IMU_FAULT_N */
   }
   const float theta = twip_attitude_theta_rad(&fw->att);
   const float theta_rate = twip_attitude_theta_rate_radps(&fw->att);
@@ -1020,27 +948,32 @@ twip_status_t twip_step(twip_fw_t *fw, const twip_inputs_t *in, twip_outputs_t *
   }
   fw->state = fw->est.s;
 
-  /* 5. safety */
-  if (fw->armed && fw->mode != TWIP_MODE_IDLE && fabsf(theta) > c->tip_angle_rad) {
-    disarm(fw);
-    fw->tip_latched = true;
+  /* 5. safety (supervisor.h): tip-over, motor overcurrent, battery, the end
+   *    of a brake-to-disarm. The battery voltage and the wheel currents: NaN
+   *    (no information) until the motor-drive module supplies them. */
+  (void)twip_supervisor_set_power(&fw->sup, NAN, NAN, NAN);
+  {
+    const twip_sup_ctx_t x = sup_ctx(fw, in->tick);
+    twip_supervisor_tick(&fw->sup, &x);
   }
+  const uint8_t mode = twip_supervisor_mode(&fw->sup);
+  const bool armed = twip_supervisor_armed(&fw->sup);
 
   /* 6. control */
   twip_control_out_t *co = &fw->ctrl_out;
   twip_status_t cst = TWIP_OK;
-  if (fw->armed && fw->mode == TWIP_MODE_BALANCE) {
-    cst = twip_control_step_hold(&fw->ctrl, &fw->state, fw->brake_v_mps, fw->brake_w_radps, co);
-    const float dt = 1.0f / c->rate_hz;
-    fw->brake_v_mps = toward_zero(fw->brake_v_mps, c->stop_decel_mps2 * dt);
-    fw->brake_w_radps = toward_zero(fw->brake_w_radps, c->stop_wdecel_radps2 * dt);
-  } else if (fw->armed && fw->mode == TWIP_MODE_MANUAL) {
+  if (armed && mode == TWIP_MODE_BALANCE) {
+    float v_d = 0.0f;
+    float w_d = 0.0f;
+    (void)twip_supervisor_brake_cmd(&fw->sup, &v_d, &w_d); /* then one ramp step */
+    cst = twip_control_step_hold(&fw->ctrl, &fw->state, v_d, w_d, co);
+  } else if (armed && mode == TWIP_MODE_MANUAL) {
     float v_d = 0.0f;
     float w_d = 0.0f;
     manual_command(fw, in->tick, &v_d, &w_d);
     cst = twip_control_step_hold(&fw->ctrl, &fw->state, v_d, w_d, co);
-  } else if (fw->armed && fw->mode == TWIP_MODE_TRACK) {
-    fw->traj_t_s = (float)(in->tick - fw->track_start_tick) / c->rate_hz;
+  } else if (armed && mode == TWIP_MODE_TRACK) {
+    fw->traj_t_s = (float)(in->tick - twip_supervisor_track_start_tick(&fw->sup)) / c->rate_hz;
     cst = twip_traj_eval(&fw->traj, fw->traj_t_s, &fw->ref);
     if (cst == TWIP_OK) {
       cst = twip_control_step_track(&fw->ctrl, &fw->state, &fw->ref, co);
@@ -1058,15 +991,7 @@ twip_status_t twip_step(twip_fw_t *fw, const twip_inputs_t *in, twip_outputs_t *
     }
   }
 
-  if (fw->armed) {
-    flags |= TWIP_FLAG_ARMED;
-  }
-  if (fw->tip_latched) {
-    flags |= TWIP_FLAG_TIP_LATCHED;
-  }
-  if (fw->imu_failsafe) {
-    flags |= TWIP_FLAG_IMU_FAILSAFE;
-  }
+  flags |= twip_supervisor_flags(&fw->sup); /* ARMED, the latches, the failsafes */
   if (fw->att.initialised) {
     flags |= TWIP_FLAG_ATT_VALID;
   }
@@ -1076,15 +1001,12 @@ twip_status_t twip_step(twip_fw_t *fw, const twip_inputs_t *in, twip_outputs_t *
   if (fw->est.pos_init) {
     flags |= TWIP_FLAG_POS_INIT;
   }
-  if (fw->link.fs_stage != TWIP_FS_NONE) {
-    flags |= TWIP_FLAG_GCS_FAILSAFE;
-  }
   if (first != TWIP_OK) {
     flags |= TWIP_FLAG_INPUT_ERROR;
     fw->n_input_errors++;
   }
   fw->last_flags = flags;
-  out->mode = fw->mode;
+  out->mode = twip_supervisor_mode(&fw->sup);
   out->flags = flags;
   out->status = first;
   /* 7. telemetry of this tick's state */
@@ -1097,12 +1019,12 @@ twip_status_t twip_step(twip_fw_t *fw, const twip_inputs_t *in, twip_outputs_t *
 /* ---- getters ----------------------------------------------------------------- */
 uint8_t twip_get_mode(const twip_fw_t *fw)
 {
-  return (fw != NULL) ? fw->mode : (uint8_t)TWIP_MODE_IDLE;
+  return (fw != NULL) ? twip_supervisor_mode(&fw->sup) : (uint8_t)TWIP_MODE_IDLE;
 }
 
 bool twip_get_armed(const twip_fw_t *fw)
 {
-  return (fw != NULL) && fw->armed;
+  return (fw != NULL) && twip_supervisor_armed(&fw->sup);
 }
 
 twip_status_t twip_get_state(const twip_fw_t *fw, twip_state_t *out)

@@ -175,7 +175,6 @@ typedef struct {
   twip_link_stats_t stats;
   bool gcs_seen;
   uint32_t gcs_hb_tick;           /**< tick of the last GCS heartbeat */
-  uint8_t fs_stage;               /**< twip_fs_stage_t */
   bool man_seen;
   uint32_t man_tick;              /**< tick of the last MANUAL_CONTROL */
   float man_x;                    /**< last joystick x, -1..1 */

@@ -58,6 +58,7 @@
 #include "twip/control.h"
 #include "twip/link.h"
 #include "twip/board.h"
+#include "twip/supervisor.h"
 
 /** Operating modes (MAVLink custom_mode values). */
 typedef enum {
@@ -82,7 +83,12 @@ typedef enum {
   TWIP_FLAG_INPUT_ERROR = 1 << 10,   /**< some input was refused this tick */
   TWIP_FLAG_IMU_FAILSAFE = 1 << 11,  /**< disarmed by consecutive IMU failures (latched) */
   TWIP_FLAG_GCS_FAILSAFE = 1 << 12,  /**< GCS heartbeat failsafe active (HOLD or STOP) */
-  TWIP_FLAG_POS_INIT = 1 << 13       /**< a UWB fix initialised the estimate (provisional until POS_VALID) */
+  TWIP_FLAG_POS_INIT = 1 << 13,      /**< a UWB fix initialised the estimate (provisional until POS_VALID) */
+  /* the supervisor's block (supervisor.h) */
+  TWIP_FLAG_BATT_LOW = 1 << 20,      /**< battery LOW (or CRITICAL) stage */
+  TWIP_FLAG_BATT_CRITICAL = 1 << 21, /**< battery CRITICAL stage */
+  TWIP_FLAG_OVERCURRENT = 1 << 22,   /**< a motor overcurrent braked and disarmed (latched until an accepted arm) */
+  TWIP_FLAG_BRAKING = 1 << 23        /**< braking to a standstill, then disarm (battery / overcurrent failsafe) */
 } twip_flag_t;
 
 /** Why an arm or mode request is refused (twip_arm_check, twip_mode_check);
@@ -100,12 +106,15 @@ typedef enum {
   TWIP_REASON_IMU_NOT_BOOTED = 9,  /**< IMU_BOOT_REQ = 1 and twip_imu_boot() not run (or an IMU_* parameter changed since) */
   TWIP_REASON_IMU_BOOT_FAILED = 10, /**< the MPU-6050 start-up failed (no device, wrong WHO_AM_I, verify) */
   TWIP_REASON_NOT_CALIBRATED = 11, /**< gyro calibration still running: hold the vehicle still */
-  TWIP_REASON_CAL_FAILED = 12      /**< gyro bias implausible (> CAL_MAX_BIAS); boot again */
+  TWIP_REASON_CAL_FAILED = 12,     /**< gyro bias implausible (> CAL_MAX_BIAS); boot again */
+  TWIP_REASON_BATTERY_LOW = 13,    /**< battery below BATT_LOW_VOLT (or its failsafe holds the vehicle) */
+  TWIP_REASON_BATTERY_CRITICAL = 14, /**< battery below BATT_CRT_VOLT (or its failsafe is braking) */
+  TWIP_REASON_MOTOR_OVERCURRENT = 15 /**< braking after a motor overcurrent (SAFE_OC_A, SAFE_OC_TIME) */
 } twip_reason_t;
 
 /** Number of entries of the parameter table (twip_param_count(); twip.c
  *  fails to compile when the table has another number of entries). */
-#define TWIP_PARAM_COUNT 158
+#define TWIP_PARAM_COUNT 168
 
 /** Bit of twip_param_desc_t.groups: the entry may be written while armed. */
 enum { TWIP_PARAM_ARMED_OK = 0x8000 };
@@ -171,6 +180,7 @@ typedef struct {
   twip_traj_cfg_t traj;
   twip_control_cfg_t ctrl;
   twip_link_cfg_t link;
+  twip_supervisor_cfg_t sup; /**< BATT_*, SAFE_OC_*, SAFE_STOPPED_V, SAFE_BRAKE_TMO; the rest derived */
 } twip_cfg_t;
 
 /** The firmware object; caller-owned, one per vehicle (twip_fw_t, typedef in link.h). */
@@ -185,15 +195,12 @@ struct twip_fw_s {
   twip_control_t ctrl;
   twip_gyrocal_t cal;        /**< still-rig gyro calibration (runs in IDLE after a boot) */
   twip_mpu_boot_info_t boot; /**< result of the last twip_imu_boot() */
-  uint8_t mode;
-  bool armed;
-  bool tip_latched;
-  bool imu_failsafe;
+  /** The supervisor (supervisor.h): armed state, mode, latches, failsafes,
+   *  brake ramp; read through twip_get_mode / twip_get_armed / its getters. */
+  twip_supervisor_t sup;
   bool boot_attempted;       /**< twip_imu_boot() was called (or a boot was invalidated) */
   bool have_tick;
   uint32_t tick;             /**< last tick stepped */
-  uint32_t track_start_tick; /**< tick TRACK was entered (trajectory t = 0) */
-  uint16_t imu_fail_run;     /**< consecutive IMU failures */
   uint32_t n_steps;
   uint32_t n_imu_failures;
   uint32_t n_input_errors;
@@ -202,8 +209,6 @@ struct twip_fw_s {
   twip_state_t state;        /**< estimate used this tick */
   twip_ref_t ref;            /**< reference this tick (TRACK) */
   float traj_t_s;            /**< trajectory time this tick (TRACK) */
-  float brake_v_mps;         /**< BALANCE: speed command still ramping down to 0 */
-  float brake_w_radps;       /**< BALANCE: yaw-rate command still ramping down to 0 */
   twip_control_out_t ctrl_out;
   twip_uwb_fix_t uwb_fix;    /**< last UWB fix */
   /** Per-anchor range offsets measured at the stand (see UWB_CAL_EN): the mean

@@ -1,0 +1,809 @@
+/**
+ * @file supervisor.c
+ * @brief The table-driven supervisor state machine. See supervisor.h and
+ *        docs/firmware.md ("The supervisor"), whose state table is generated
+ *        from k_rows below by tools/supervisor_table.py.
+ */
+#include "twip/supervisor.h"
+
+#include "twip/twip.h"
+
+#include <math.h>
+#include <stddef.h>
+
+const twip_supervisor_cfg_t twip_supervisor_cfg_default = {
+  .dt_s = 0.005f,
+  .tip_angle_rad = 0.7f,
+  .arm_max_tilt_rad = 0.35f,
+  .imu_fault_ticks = 10u,
+  .stop_decel_mps2 = 0.5f,
+  .stop_wdecel_radps2 = 3.0f,
+  .fs_hold_ticks = 400u,
+  .fs_stop_ticks = 2000u,
+  /* a 3S lithium pack: 3.5 V per cell low, 3.3 V per cell critical */
+  .batt_low_v = 10.5f,
+  .batt_crt_v = 9.9f,
+  .batt_low_timer_s = 10.0f, /* ArduPilot's BATT_LOW_TIMER default */
+  .batt_filt_tau_s = 1.0f,
+  .batt_fs_low_act = (uint8_t)TWIP_BATT_ACT_NONE,
+  .batt_fs_crt_act = (uint8_t)TWIP_BATT_ACT_DISARM,
+  /* the 37D 30:1 gearmotor stalls at 5.5 A (12 V); 5 A for a whole second is a
+   * blocked wheel or a short, not a manoeuvre (0.8 N.m is about 3.2 A) */
+  .oc_limit_a = 5.0f,
+  .oc_time_s = 1.0f,
+  .stopped_v_mps = 0.05f,
+  .brake_timeout_s = 3.0f,
+};
+
+/* ---- states, events ------------------------------------------------------- */
+#define S(k) ((uint16_t)(1u << (unsigned)(k)))
+#define S_DISARMED_ALL (S(TWIP_SUP_DISARMED) | S(TWIP_SUP_TIPPED) | S(TWIP_SUP_IMU_FS))
+#define S_ARMED_ALL                                                                          \
+  (S(TWIP_SUP_IDLE) | S(TWIP_SUP_BALANCE) | S(TWIP_SUP_TRACK) | S(TWIP_SUP_MANUAL) |       \
+   S(TWIP_SUP_BRAKING))
+
+static const char *const k_state_names[TWIP_SUP_N_STATES] = {
+  "DISARMED", "TIPPED", "IMU_FS", "IDLE", "BALANCE", "TRACK", "MANUAL", "BRAKING"};
+static const char *const k_event_names[TWIP_SUP_N_EVENTS] = {
+  "ARM", "DISARM", "MODE_IDLE", "MODE_BALANCE", "MODE_TRACK", "MODE_MANUAL", "GCS_LOST",
+  "GCS_STOP", "GCS_BACK", "IMU_FAULT", "TIP", "BATT_LOW", "BATT_CRIT", "OVERCURRENT", "STOPPED"};
+
+static bool is_armed_state(uint8_t st)
+{
+  return (S(st) & S_ARMED_ALL) != 0u;
+}
+
+/* A GCS was seen and its heartbeat is at least FS_GCS_HOLD_S old. */
+static bool gcs_lost(const twip_supervisor_t *s, const twip_sup_ctx_t *x)
+{
+  return x->gcs_seen && x->gcs_age_ticks >= s->cfg.fs_hold_ticks;
+}
+
+/* The battery failsafe action of the current stage. */
+static uint8_t batt_act(const twip_supervisor_t *s)
+{
+  switch (s->batt_stage) {
+  case TWIP_BATT_LOW: return s->cfg.batt_fs_low_act;
+  case TWIP_BATT_CRITICAL: return s->cfg.batt_fs_crt_act;
+  default: return (uint8_t)TWIP_BATT_ACT_NONE;
+  }
+}
+
+static uint8_t batt_reason(const twip_supervisor_t *s)
+{
+  return (s->batt_stage == TWIP_BATT_CRITICAL) ? (uint8_t)TWIP_REASON_BATTERY_CRITICAL
+                                               : (uint8_t)TWIP_REASON_BATTERY_LOW;
+}
+
+/* ---- guards: TWIP_REASON_NONE passes --------------------------------------- */
+/* Pre-arm checks, in ArduPilot's spirit: each failing check has its reason. */
+static uint8_t g_prearm(const twip_supervisor_t *s, const twip_sup_ctx_t *x)
+{
+  if (x->boot_reason != TWIP_REASON_NONE) {
+    return x->boot_reason;
+  }
+  if (!x->att_ready) {
+    return TWIP_REASON_ATTITUDE_NOT_READY;
+  }
+  if (s->imu_fail_run > 0u) {
+    return TWIP_REASON_IMU_FAILING;
+  }
+  if (fabsf(x->theta_rad) > s->cfg.arm_max_tilt_rad) {
+    return TWIP_REASON_TILT_TOO_LARGE;
+  }
+  if (gcs_lost(s, x)) {
+    return TWIP_REASON_GCS_LINK_LOST;
+  }
+  const float v = s->vbatt_filt_v;
+  if (s->batt_stage == TWIP_BATT_CRITICAL ||
+      (s->cfg.batt_crt_v > 0.0f && twip_isfinite(v) && v < s->cfg.batt_crt_v)) {
+    return TWIP_REASON_BATTERY_CRITICAL;
+  }
+  if (s->batt_stage == TWIP_BATT_LOW ||
+      (s->cfg.batt_low_v > 0.0f && twip_isfinite(v) && v < s->cfg.batt_low_v)) {
+    return TWIP_REASON_BATTERY_LOW;
+  }
+  return TWIP_REASON_NONE;
+}
+
+static uint8_t g_not_armed(const twip_supervisor_t *s, const twip_sup_ctx_t *x)
+{
+  (void)s;
+  (void)x;
+  return TWIP_REASON_NOT_ARMED;
+}
+
+static uint8_t g_manual(const twip_supervisor_t *s, const twip_sup_ctx_t *x)
+{
+  if (gcs_lost(s, x)) {
+    return TWIP_REASON_GCS_LINK_LOST;
+  }
+  if (batt_act(s) != TWIP_BATT_ACT_NONE) {
+    return batt_reason(s); /* a battery failsafe holds the vehicle in place */
+  }
+  return TWIP_REASON_NONE;
+}
+
+static uint8_t g_track(const twip_supervisor_t *s, const twip_sup_ctx_t *x)
+{
+  const uint8_t why = g_manual(s, x);
+  if (why != TWIP_REASON_NONE) {
+    return why;
+  }
+  if (!x->pos_valid) {
+    return TWIP_REASON_NO_POSITION; /* tracking needs to know where the vehicle is */
+  }
+  return TWIP_REASON_NONE;
+}
+
+/* BRAKING to a disarm: motion requests are refused with the cause. */
+static uint8_t g_braking(const twip_supervisor_t *s, const twip_sup_ctx_t *x)
+{
+  (void)x;
+  return (s->brake_cause != TWIP_REASON_NONE) ? s->brake_cause : (uint8_t)TWIP_REASON_INTERNAL;
+}
+
+static uint8_t g_batt_hold(const twip_supervisor_t *s, const twip_sup_ctx_t *x)
+{
+  (void)x;
+  return (batt_act(s) == TWIP_BATT_ACT_HOLD) ? (uint8_t)TWIP_REASON_NONE : batt_reason(s);
+}
+
+static uint8_t g_batt_disarm(const twip_supervisor_t *s, const twip_sup_ctx_t *x)
+{
+  (void)x;
+  return (batt_act(s) == TWIP_BATT_ACT_DISARM) ? (uint8_t)TWIP_REASON_NONE : batt_reason(s);
+}
+
+/* ---- actions: run before the state changes (they see the from-state) -------- */
+/* An accepted command with the GCS heartbeat fresh clears the GCS latch. */
+static uint32_t a_cmd(twip_supervisor_t *s, const twip_sup_ctx_t *x)
+{
+  if (!gcs_lost(s, x)) {
+    s->fs_stage = TWIP_FS_NONE;
+  }
+  return 0u;
+}
+
+static uint32_t a_arm(twip_supervisor_t *s, const twip_sup_ctx_t *x)
+{
+  (void)x;
+  s->fs_stage = TWIP_FS_NONE;
+  s->oc_latched = false;
+  s->oc_s[0] = 0.0f;
+  s->oc_s[1] = 0.0f;
+  return TWIP_SUP_FX_RESET_CTRL;
+}
+
+static uint32_t a_disarm(twip_supervisor_t *s, const twip_sup_ctx_t *x)
+{
+  (void)x;
+  s->fs_stage = TWIP_FS_NONE; /* nothing left to hold */
+  return 0u;
+}
+
+/* BALANCE from TRACK/MANUAL: the commands in force start the brake ramp. */
+static void brake_from_commands(twip_supervisor_t *s, const twip_sup_ctx_t *x)
+{
+  s->brake_v_mps = x->v_ref_mps;
+  s->brake_w_radps = x->w_ref_radps;
+}
+
+static uint32_t a_balance_from_idle(twip_supervisor_t *s, const twip_sup_ctx_t *x)
+{
+  s->brake_v_mps = 0.0f;
+  s->brake_w_radps = 0.0f;
+  return a_cmd(s, x) | TWIP_SUP_FX_RESET_CTRL;
+}
+
+static uint32_t a_balance_from_motion(twip_supervisor_t *s, const twip_sup_ctx_t *x)
+{
+  brake_from_commands(s, x);
+  return a_cmd(s, x);
+}
+
+static void track_start(twip_supervisor_t *s, const twip_sup_ctx_t *x)
+{
+  s->track_start_tick = x->have_tick ? x->now_tick + 1u : 0u; /* t = 0 on the next tick */
+}
+
+static uint32_t a_track_from_idle(twip_supervisor_t *s, const twip_sup_ctx_t *x)
+{
+  track_start(s, x);
+  return a_cmd(s, x) | TWIP_SUP_FX_RESET_CTRL | TWIP_SUP_FX_TRACK_START;
+}
+
+static uint32_t a_track(twip_supervisor_t *s, const twip_sup_ctx_t *x)
+{
+  track_start(s, x);
+  return a_cmd(s, x) | TWIP_SUP_FX_TRACK_START;
+}
+
+static uint32_t a_manual_from_idle(twip_supervisor_t *s, const twip_sup_ctx_t *x)
+{
+  return a_cmd(s, x) | TWIP_SUP_FX_RESET_CTRL;
+}
+
+static uint32_t a_fs_hold(twip_supervisor_t *s, const twip_sup_ctx_t *x)
+{
+  (void)x;
+  if (s->fs_stage == TWIP_FS_NONE) {
+    s->fs_stage = TWIP_FS_HOLD;
+    s->n_fs_holds++;
+  }
+  return 0u;
+}
+
+static uint32_t a_fs_hold_from_motion(twip_supervisor_t *s, const twip_sup_ctx_t *x)
+{
+  brake_from_commands(s, x); /* stop in place, braking along the ramp */
+  return a_fs_hold(s, x);
+}
+
+static uint32_t a_fs_stop(twip_supervisor_t *s, const twip_sup_ctx_t *x)
+{
+  (void)x;
+  s->fs_stage = TWIP_FS_STOP;
+  s->n_fs_stops++;
+  return 0u;
+}
+
+static uint32_t a_fs_back(twip_supervisor_t *s, const twip_sup_ctx_t *x)
+{
+  (void)x;
+  s->fs_stage = TWIP_FS_NONE; /* link back; the vehicle stays in BALANCE until commanded */
+  return 0u;
+}
+
+/* Start BRAKING: from TRACK/MANUAL the commands in force start the ramp; from
+ * BALANCE the ramp already running continues. */
+static void brake_start(twip_supervisor_t *s, const twip_sup_ctx_t *x, uint8_t cause)
+{
+  if (s->state == TWIP_SUP_TRACK || s->state == TWIP_SUP_MANUAL) {
+    brake_from_commands(s, x);
+  }
+  s->brake_zero_s = 0.0f;
+  s->brake_cause = cause;
+}
+
+static uint32_t a_brake_batt(twip_supervisor_t *s, const twip_sup_ctx_t *x)
+{
+  brake_start(s, x, batt_reason(s));
+  return 0u;
+}
+
+static uint32_t a_oc_latch(twip_supervisor_t *s, const twip_sup_ctx_t *x)
+{
+  (void)x;
+  s->oc_latched = true;
+  s->brake_cause = TWIP_REASON_MOTOR_OVERCURRENT;
+  return 0u;
+}
+
+static uint32_t a_brake_oc(twip_supervisor_t *s, const twip_sup_ctx_t *x)
+{
+  brake_start(s, x, TWIP_REASON_MOTOR_OVERCURRENT);
+  return a_oc_latch(s, x);
+}
+
+static uint32_t a_oc_disarm(twip_supervisor_t *s, const twip_sup_ctx_t *x)
+{
+  (void)a_oc_latch(s, x);
+  s->notices = (uint8_t)(s->notices | TWIP_SUP_NOTE_BRAKE_DISARM);
+  return a_disarm(s, x);
+}
+
+static uint32_t a_power_disarm(twip_supervisor_t *s, const twip_sup_ctx_t *x)
+{
+  s->notices = (uint8_t)(s->notices | TWIP_SUP_NOTE_BRAKE_DISARM);
+  return a_disarm(s, x);
+}
+
+/* ---- the transition table ---------------------------------------------------
+ * One row per line (tools/supervisor_table.py reads them for docs/firmware.md):
+ * {from states, event, guard, to, action}. The first row whose from-set holds
+ * the state, whose event matches and whose guard passes is taken. */
+#define ROW(from, ev, guard, to, action) {(uint16_t)(from), (uint8_t)(ev), guard, (uint8_t)(to), action}
+static const twip_sup_row_t k_rows[] = {
+  ROW(S_DISARMED_ALL, TWIP_SUP_EV_ARM, g_prearm, TWIP_SUP_IDLE, a_arm),
+  ROW(S_ARMED_ALL, TWIP_SUP_EV_ARM, NULL, TWIP_SUP_SAME, a_cmd),
+  ROW(S_ARMED_ALL, TWIP_SUP_EV_DISARM, NULL, TWIP_SUP_DISARMED, a_disarm),
+  ROW(S_DISARMED_ALL, TWIP_SUP_EV_DISARM, NULL, TWIP_SUP_SAME, a_disarm),
+  ROW(S_DISARMED_ALL, TWIP_SUP_EV_MODE_IDLE, NULL, TWIP_SUP_SAME, a_cmd),
+  ROW(S_ARMED_ALL, TWIP_SUP_EV_MODE_IDLE, NULL, TWIP_SUP_IDLE, a_cmd),
+  ROW(S_DISARMED_ALL, TWIP_SUP_EV_MODE_BALANCE, g_not_armed, TWIP_SUP_SAME, NULL),
+  ROW(S(TWIP_SUP_IDLE), TWIP_SUP_EV_MODE_BALANCE, NULL, TWIP_SUP_BALANCE, a_balance_from_idle),
+  ROW(S(TWIP_SUP_BALANCE), TWIP_SUP_EV_MODE_BALANCE, NULL, TWIP_SUP_SAME, a_cmd),
+  ROW(S(TWIP_SUP_TRACK) | S(TWIP_SUP_MANUAL), TWIP_SUP_EV_MODE_BALANCE, NULL, TWIP_SUP_BALANCE, a_balance_from_motion),
+  ROW(S(TWIP_SUP_BRAKING), TWIP_SUP_EV_MODE_BALANCE, g_braking, TWIP_SUP_SAME, NULL),
+  ROW(S_DISARMED_ALL, TWIP_SUP_EV_MODE_TRACK, g_not_armed, TWIP_SUP_SAME, NULL),
+  ROW(S(TWIP_SUP_IDLE), TWIP_SUP_EV_MODE_TRACK, g_track, TWIP_SUP_TRACK, a_track_from_idle),
+  ROW(S(TWIP_SUP_BALANCE) | S(TWIP_SUP_MANUAL), TWIP_SUP_EV_MODE_TRACK, g_track, TWIP_SUP_TRACK, a_track),
+  ROW(S(TWIP_SUP_TRACK), TWIP_SUP_EV_MODE_TRACK, g_track, TWIP_SUP_SAME, a_cmd),
+  ROW(S(TWIP_SUP_BRAKING), TWIP_SUP_EV_MODE_TRACK, g_braking, TWIP_SUP_SAME, NULL),
+  ROW(S_DISARMED_ALL, TWIP_SUP_EV_MODE_MANUAL, g_not_armed, TWIP_SUP_SAME, NULL),
+  ROW(S(TWIP_SUP_IDLE), TWIP_SUP_EV_MODE_MANUAL, g_manual, TWIP_SUP_MANUAL, a_manual_from_idle),
+  ROW(S(TWIP_SUP_BALANCE) | S(TWIP_SUP_TRACK), TWIP_SUP_EV_MODE_MANUAL, g_manual, TWIP_SUP_MANUAL, a_cmd),
+  ROW(S(TWIP_SUP_MANUAL), TWIP_SUP_EV_MODE_MANUAL, g_manual, TWIP_SUP_SAME, a_cmd),
+  ROW(S(TWIP_SUP_BRAKING), TWIP_SUP_EV_MODE_MANUAL, g_braking, TWIP_SUP_SAME, NULL),
+  ROW(S(TWIP_SUP_TRACK) | S(TWIP_SUP_MANUAL), TWIP_SUP_EV_GCS_LOST, NULL, TWIP_SUP_BALANCE, a_fs_hold_from_motion),
+  ROW(S(TWIP_SUP_IDLE) | S(TWIP_SUP_BALANCE) | S(TWIP_SUP_BRAKING), TWIP_SUP_EV_GCS_LOST, NULL, TWIP_SUP_SAME, a_fs_hold),
+  ROW(S_ARMED_ALL, TWIP_SUP_EV_GCS_STOP, NULL, TWIP_SUP_SAME, a_fs_stop),
+  ROW(S_ARMED_ALL, TWIP_SUP_EV_GCS_BACK, NULL, TWIP_SUP_SAME, a_fs_back),
+  ROW(S_ARMED_ALL, TWIP_SUP_EV_IMU_FAULT, NULL, TWIP_SUP_IMU_FS, a_disarm),
+  ROW(S(TWIP_SUP_BALANCE) | S(TWIP_SUP_TRACK) | S(TWIP_SUP_MANUAL) | S(TWIP_SUP_BRAKING), TWIP_SUP_EV_TIP, NULL, TWIP_SUP_TIPPED, a_disarm),
+  ROW(S(TWIP_SUP_TRACK) | S(TWIP_SUP_MANUAL), TWIP_SUP_EV_BATT_LOW, g_batt_hold, TWIP_SUP_BALANCE, a_balance_from_motion),
+  ROW(S(TWIP_SUP_IDLE), TWIP_SUP_EV_BATT_LOW, g_batt_disarm, TWIP_SUP_DISARMED, a_power_disarm),
+  ROW(S(TWIP_SUP_BALANCE) | S(TWIP_SUP_TRACK) | S(TWIP_SUP_MANUAL), TWIP_SUP_EV_BATT_LOW, g_batt_disarm, TWIP_SUP_BRAKING, a_brake_batt),
+  ROW(S(TWIP_SUP_TRACK) | S(TWIP_SUP_MANUAL), TWIP_SUP_EV_BATT_CRIT, g_batt_hold, TWIP_SUP_BALANCE, a_balance_from_motion),
+  ROW(S(TWIP_SUP_IDLE), TWIP_SUP_EV_BATT_CRIT, g_batt_disarm, TWIP_SUP_DISARMED, a_power_disarm),
+  ROW(S(TWIP_SUP_BALANCE) | S(TWIP_SUP_TRACK) | S(TWIP_SUP_MANUAL), TWIP_SUP_EV_BATT_CRIT, g_batt_disarm, TWIP_SUP_BRAKING, a_brake_batt),
+  ROW(S(TWIP_SUP_IDLE), TWIP_SUP_EV_OVERCURRENT, NULL, TWIP_SUP_DISARMED, a_oc_disarm),
+  ROW(S(TWIP_SUP_BALANCE) | S(TWIP_SUP_TRACK) | S(TWIP_SUP_MANUAL), TWIP_SUP_EV_OVERCURRENT, NULL, TWIP_SUP_BRAKING, a_brake_oc),
+  ROW(S(TWIP_SUP_BRAKING), TWIP_SUP_EV_OVERCURRENT, NULL, TWIP_SUP_SAME, a_oc_latch),
+  ROW(S(TWIP_SUP_BRAKING), TWIP_SUP_EV_STOPPED, NULL, TWIP_SUP_DISARMED, a_power_disarm),
+};
+#define N_ROWS ((uint32_t)(sizeof k_rows / sizeof k_rows[0]))
+
+const twip_sup_row_t *twip_supervisor_table(uint32_t *n_rows)
+{
+  if (n_rows != NULL) {
+    *n_rows = N_ROWS;
+  }
+  return k_rows;
+}
+
+const char *twip_supervisor_state_name(uint8_t state)
+{
+  return (state < (uint8_t)TWIP_SUP_N_STATES) ? k_state_names[state] : "?";
+}
+
+const char *twip_supervisor_event_name(uint8_t event)
+{
+  return (event < (uint8_t)TWIP_SUP_N_EVENTS) ? k_event_names[event] : "?";
+}
+
+/* ---- configuration ----------------------------------------------------------- */
+static bool in_range(float x, float lo, float hi)
+{
+  return twip_isfinite(x) && x >= lo && x <= hi;
+}
+
+twip_status_t twip_supervisor_cfg_check(const twip_supervisor_cfg_t *c)
+{
+  if (c == NULL) {
+    return TWIP_ERR_NULL;
+  }
+  const float f[] = {c->dt_s, c->tip_angle_rad, c->arm_max_tilt_rad, c->stop_decel_mps2,
+                     c->stop_wdecel_radps2, c->batt_low_v, c->batt_crt_v, c->batt_low_timer_s,
+                     c->batt_filt_tau_s, c->oc_limit_a, c->oc_time_s, c->stopped_v_mps,
+                     c->brake_timeout_s};
+  for (uint32_t i = 0; i < (uint32_t)(sizeof f / sizeof f[0]); i++) {
+    if (!twip_isfinite(f[i])) {
+      return TWIP_ERR_NAN;
+    }
+  }
+  if (!in_range(c->dt_s, 0.001f, 0.01f) || !in_range(c->tip_angle_rad, 0.1f, 1.5f) ||
+      !in_range(c->arm_max_tilt_rad, 0.0f, c->tip_angle_rad) ||
+      !in_range(c->stop_decel_mps2, 0.05f, 10.0f) || !in_range(c->stop_wdecel_radps2, 0.1f, 50.0f) ||
+      c->fs_hold_ticks == 0u || c->fs_stop_ticks <= c->fs_hold_ticks ||
+      !in_range(c->batt_low_v, 0.0f, 60.0f) || !in_range(c->batt_crt_v, 0.0f, 60.0f) ||
+      !in_range(c->batt_low_timer_s, 0.0f, 120.0f) || !in_range(c->batt_filt_tau_s, 0.0f, 60.0f) ||
+      c->batt_fs_low_act > (uint8_t)TWIP_BATT_ACT_DISARM ||
+      c->batt_fs_crt_act > (uint8_t)TWIP_BATT_ACT_DISARM || !in_range(c->oc_limit_a, 0.0f, 100.0f) ||
+      !in_range(c->oc_time_s, 0.0f, 60.0f) || !in_range(c->stopped_v_mps, 0.0f, 2.0f) ||
+      !in_range(c->brake_timeout_s, 0.0f, 60.0f)) {
+    return TWIP_ERR_RANGE;
+  }
+  /* the critical threshold lies below the low one when both are on */
+  if (c->batt_low_v > 0.0f && c->batt_crt_v > 0.0f && !(c->batt_crt_v < c->batt_low_v)) {
+    return TWIP_ERR_RANGE;
+  }
+  return TWIP_OK;
+}
+
+twip_status_t twip_supervisor_init(twip_supervisor_t *s, const twip_supervisor_cfg_t *cfg)
+{
+  if (s == NULL || cfg == NULL) {
+    return TWIP_ERR_NULL;
+  }
+  const twip_status_t st = twip_supervisor_cfg_check(cfg);
+  if (st != TWIP_OK) {
+    return st;
+  }
+  const twip_supervisor_t zero = {0};
+  *s = zero;
+  s->cfg = *cfg;
+  s->state = TWIP_SUP_DISARMED;
+  s->fs_stage = TWIP_FS_NONE;
+  s->batt_stage = TWIP_BATT_OK;
+  s->vbatt_in_v = NAN;
+  s->i_in_a[0] = NAN;
+  s->i_in_a[1] = NAN;
+  s->vbatt_filt_v = NAN;
+  s->last_event = TWIP_SUP_IGNORED;
+  return TWIP_OK;
+}
+
+twip_status_t twip_supervisor_set_cfg(twip_supervisor_t *s, const twip_supervisor_cfg_t *cfg)
+{
+  if (s == NULL || cfg == NULL) {
+    return TWIP_ERR_NULL;
+  }
+  const twip_status_t st = twip_supervisor_cfg_check(cfg);
+  if (st == TWIP_OK) {
+    s->cfg = *cfg;
+  }
+  return st;
+}
+
+/* ---- dispatch ------------------------------------------------------------------ */
+/* The row dispatch would take (NULL if none); *why: the first refusal. */
+static const twip_sup_row_t *find_row(const twip_supervisor_t *s, const twip_sup_ctx_t *x,
+                                      uint8_t event, uint8_t *why)
+{
+  *why = TWIP_SUP_IGNORED;
+  const uint16_t here = S(s->state);
+  for (uint32_t i = 0; i < N_ROWS; i++) {
+    const twip_sup_row_t *r = &k_rows[i];
+    if (r->event != event || (r->from_mask & here) == 0u) {
+      continue;
+    }
+    const uint8_t g = (r->guard != NULL) ? r->guard(s, x) : (uint8_t)TWIP_REASON_NONE;
+    if (g == TWIP_REASON_NONE) {
+      *why = TWIP_REASON_NONE;
+      return r;
+    }
+    if (*why == TWIP_SUP_IGNORED) {
+      *why = g;
+    }
+  }
+  return NULL;
+}
+
+uint8_t twip_supervisor_dispatch(twip_supervisor_t *s, const twip_sup_ctx_t *x, uint8_t event,
+                                 uint32_t *fx)
+{
+  if (fx != NULL) {
+    *fx = 0u;
+  }
+  if (s == NULL || x == NULL || event >= (uint8_t)TWIP_SUP_N_EVENTS ||
+      s->state >= (uint8_t)TWIP_SUP_N_STATES) {
+    return TWIP_REASON_INTERNAL;
+  }
+  uint8_t why = TWIP_SUP_IGNORED;
+  const twip_sup_row_t *r = find_row(s, x, event, &why);
+  s->last_event = event;
+  s->last_reason = why;
+  if (r == NULL) {
+    if (why != TWIP_SUP_IGNORED) {
+      s->n_refused++;
+    }
+    return why;
+  }
+  const uint32_t e = (r->action != NULL) ? r->action(s, x) : 0u;
+  if (r->to != TWIP_SUP_SAME) {
+    s->state = r->to;
+  }
+  s->n_transitions++;
+  if (fx != NULL) {
+    *fx = e;
+  }
+  return TWIP_REASON_NONE;
+}
+
+uint8_t twip_supervisor_check(const twip_supervisor_t *s, const twip_sup_ctx_t *x, uint8_t event)
+{
+  if (s == NULL || x == NULL || event >= (uint8_t)TWIP_SUP_N_EVENTS ||
+      s->state >= (uint8_t)TWIP_SUP_N_STATES) {
+    return TWIP_REASON_INTERNAL;
+  }
+  uint8_t why = TWIP_SUP_IGNORED;
+  (void)find_row(s, x, event, &why);
+  return why;
+}
+
+uint8_t twip_supervisor_prearm(const twip_supervisor_t *s, const twip_sup_ctx_t *x)
+{
+  if (s == NULL || x == NULL) {
+    return TWIP_REASON_INTERNAL;
+  }
+  return g_prearm(s, x);
+}
+
+/* ---- per-tick monitors ------------------------------------------------------------ */
+void twip_supervisor_gcs_tick(twip_supervisor_t *s, const twip_sup_ctx_t *x)
+{
+  if (s == NULL || x == NULL || !x->gcs_seen || !is_armed_state(s->state)) {
+    return;
+  }
+  if (x->gcs_age_ticks < s->cfg.fs_hold_ticks) {
+    if (s->fs_stage == TWIP_FS_HOLD) {
+      (void)twip_supervisor_dispatch(s, x, TWIP_SUP_EV_GCS_BACK, NULL);
+    }
+    return;
+  }
+  (void)twip_supervisor_dispatch(s, x, TWIP_SUP_EV_GCS_LOST, NULL);
+  if (s->fs_stage != TWIP_FS_STOP && x->gcs_age_ticks >= s->cfg.fs_stop_ticks) {
+    (void)twip_supervisor_dispatch(s, x, TWIP_SUP_EV_GCS_STOP, NULL);
+  }
+}
+
+void twip_supervisor_imu_tick(twip_supervisor_t *s, const twip_sup_ctx_t *x, bool imu_good)
+{
+  if (s == NULL || x == NULL) {
+    return;
+  }
+  if (imu_good) {
+    s->imu_fail_run = 0u;
+    return;
+  }
+  if (s->imu_fail_run < UINT16_MAX) {
+    s->imu_fail_run++;
+  }
+  if (s->imu_fail_run > s->cfg.imu_fault_ticks) {
+    (void)twip_supervisor_dispatch(s, x, TWIP_SUP_EV_IMU_FAULT, NULL); /* ignored disarmed */
+  }
+}
+
+/* A battery voltage or current the supervisor accepts (NaN: unknown). */
+#define VBATT_MAX_V 100.0f
+#define CURRENT_MAX_A 1000.0f
+
+static float power_value(twip_supervisor_t *s, float v, float lo, float hi)
+{
+  if (isnan(v)) {
+    s->n_power_unknown++;
+    return NAN;
+  }
+  if (!twip_isfinite(v) || v < lo || v > hi) {
+    s->n_power_invalid++;
+    return NAN;
+  }
+  return v;
+}
+
+twip_status_t twip_supervisor_set_power(twip_supervisor_t *s, float vbatt_v, float i_left_a,
+                                        float i_right_a)
+{
+  if (s == NULL) {
+    return TWIP_ERR_NULL;
+  }
+  s->vbatt_in_v = power_value(s, vbatt_v, 0.0f, VBATT_MAX_V);
+  s->i_in_a[0] = power_value(s, i_left_a, -CURRENT_MAX_A, CURRENT_MAX_A);
+  s->i_in_a[1] = power_value(s, i_right_a, -CURRENT_MAX_A, CURRENT_MAX_A);
+  return TWIP_OK;
+}
+
+static void overcurrent_tick(twip_supervisor_t *s, const twip_sup_ctx_t *x)
+{
+  const float dt = s->cfg.dt_s;
+  if (s->cfg.oc_limit_a <= 0.0f || !is_armed_state(s->state)) {
+    s->oc_s[0] = 0.0f;
+    s->oc_s[1] = 0.0f;
+    return;
+  }
+  bool trip = false;
+  for (uint32_t k = 0; k < 2u; k++) {
+    const float i = s->i_in_a[k];
+    if (isnan(i)) {
+      continue; /* no information: the timer holds */
+    }
+    if (fabsf(i) > s->cfg.oc_limit_a) {
+      const bool was_over = s->oc_s[k] > s->cfg.oc_time_s;
+      s->oc_s[k] += dt;
+      if (!was_over && s->oc_s[k] > s->cfg.oc_time_s) {
+        trip = true;
+      }
+    } else {
+      s->oc_s[k] = 0.0f;
+    }
+  }
+  if (trip) {
+    s->n_overcurrent++;
+    s->notices = (uint8_t)(s->notices | TWIP_SUP_NOTE_OVERCURRENT);
+    (void)twip_supervisor_dispatch(s, x, TWIP_SUP_EV_OVERCURRENT, NULL);
+  }
+}
+
+static void battery_tick(twip_supervisor_t *s, const twip_sup_ctx_t *x)
+{
+  const twip_supervisor_cfg_t *c = &s->cfg;
+  const float v = s->vbatt_in_v;
+  if (isnan(v)) {
+    return; /* no information: the filter and the timers hold */
+  }
+  const float dt = c->dt_s;
+  if (isnan(s->vbatt_filt_v)) {
+    s->vbatt_filt_v = v;
+  } else {
+    s->vbatt_filt_v += (v - s->vbatt_filt_v) * (dt / (c->batt_filt_tau_s + dt));
+  }
+  const float f = s->vbatt_filt_v;
+  const bool low_on = c->batt_low_v > 0.0f;
+  const bool crt_on = c->batt_crt_v > 0.0f;
+  s->batt_low_s = (low_on && f < c->batt_low_v) ? s->batt_low_s + dt : 0.0f;
+  s->batt_crt_s = (crt_on && f < c->batt_crt_v) ? s->batt_crt_s + dt : 0.0f;
+  if (s->batt_stage < TWIP_BATT_CRITICAL && crt_on && s->batt_crt_s >= c->batt_low_timer_s) {
+    s->batt_stage = TWIP_BATT_CRITICAL;
+    s->n_batt_crit++;
+    s->notices = (uint8_t)(s->notices | TWIP_SUP_NOTE_BATT_CRIT);
+    (void)twip_supervisor_dispatch(s, x, TWIP_SUP_EV_BATT_CRIT, NULL);
+  } else if (s->batt_stage < TWIP_BATT_LOW && low_on && s->batt_low_s >= c->batt_low_timer_s) {
+    s->batt_stage = TWIP_BATT_LOW;
+    s->n_batt_low++;
+    s->notices = (uint8_t)(s->notices | TWIP_SUP_NOTE_BATT_LOW);
+    (void)twip_supervisor_dispatch(s, x, TWIP_SUP_EV_BATT_LOW, NULL);
+  }
+  /* the stage is latched while armed; disarmed, a voltage back above the
+   * thresholds for BATT_LOW_TIMER (a charged pack) clears it */
+  const float ok_v = low_on ? c->batt_low_v : c->batt_crt_v;
+  if (s->batt_stage != TWIP_BATT_OK && !is_armed_state(s->state) && f >= ok_v) {
+    s->batt_ok_s += dt;
+    if (s->batt_ok_s >= c->batt_low_timer_s) {
+      s->batt_stage = TWIP_BATT_OK;
+      s->batt_ok_s = 0.0f;
+    }
+  } else {
+    s->batt_ok_s = 0.0f;
+  }
+}
+
+static void braking_tick(twip_supervisor_t *s, const twip_sup_ctx_t *x)
+{
+  if (s->state != TWIP_SUP_BRAKING || s->brake_v_mps != 0.0f || s->brake_w_radps != 0.0f) {
+    return;
+  }
+  s->brake_zero_s += s->cfg.dt_s;
+  if (fabsf(x->v_mps) <= s->cfg.stopped_v_mps || s->brake_zero_s >= s->cfg.brake_timeout_s) {
+    (void)twip_supervisor_dispatch(s, x, TWIP_SUP_EV_STOPPED, NULL);
+  }
+}
+
+void twip_supervisor_tick(twip_supervisor_t *s, const twip_sup_ctx_t *x)
+{
+  if (s == NULL || x == NULL) {
+    return;
+  }
+  if (is_armed_state(s->state) && s->state != TWIP_SUP_IDLE &&
+      fabsf(x->theta_rad) > s->cfg.tip_angle_rad) {
+    (void)twip_supervisor_dispatch(s, x, TWIP_SUP_EV_TIP, NULL);
+  }
+  overcurrent_tick(s, x);
+  battery_tick(s, x);
+  braking_tick(s, x);
+}
+
+/* Move v toward 0 by at most step. */
+static float toward_zero(float v, float step)
+{
+  if (v > step) {
+    return v - step;
+  }
+  if (v < -step) {
+    return v + step;
+  }
+  return 0.0f;
+}
+
+twip_status_t twip_supervisor_brake_cmd(twip_supervisor_t *s, float *v_mps, float *w_radps)
+{
+  if (s == NULL || v_mps == NULL || w_radps == NULL) {
+    return TWIP_ERR_NULL;
+  }
+  *v_mps = s->brake_v_mps;
+  *w_radps = s->brake_w_radps;
+  const float dt = s->cfg.dt_s;
+  s->brake_v_mps = toward_zero(s->brake_v_mps, s->cfg.stop_decel_mps2 * dt);
+  s->brake_w_radps = toward_zero(s->brake_w_radps, s->cfg.stop_wdecel_radps2 * dt);
+  return TWIP_OK;
+}
+
+/* ---- getters --------------------------------------------------------------------- */
+uint8_t twip_supervisor_state(const twip_supervisor_t *s)
+{
+  return (s != NULL) ? s->state : (uint8_t)TWIP_SUP_DISARMED;
+}
+
+uint8_t twip_supervisor_mode(const twip_supervisor_t *s)
+{
+  switch (twip_supervisor_state(s)) {
+  case TWIP_SUP_BALANCE:
+  case TWIP_SUP_BRAKING: return TWIP_MODE_BALANCE;
+  case TWIP_SUP_TRACK: return TWIP_MODE_TRACK;
+  case TWIP_SUP_MANUAL: return TWIP_MODE_MANUAL;
+  default: return TWIP_MODE_IDLE;
+  }
+}
+
+bool twip_supervisor_armed(const twip_supervisor_t *s)
+{
+  return (s != NULL) && is_armed_state(s->state);
+}
+
+uint8_t twip_supervisor_gcs_stage(const twip_supervisor_t *s)
+{
+  return (s != NULL) ? s->fs_stage : (uint8_t)TWIP_FS_NONE;
+}
+
+uint8_t twip_supervisor_batt_stage(const twip_supervisor_t *s)
+{
+  return (s != NULL) ? s->batt_stage : (uint8_t)TWIP_BATT_OK;
+}
+
+bool twip_supervisor_tip_latched(const twip_supervisor_t *s)
+{
+  return (s != NULL) && s->state == TWIP_SUP_TIPPED;
+}
+
+bool twip_supervisor_imu_failsafe(const twip_supervisor_t *s)
+{
+  return (s != NULL) && s->state == TWIP_SUP_IMU_FS;
+}
+
+uint16_t twip_supervisor_imu_fail_run(const twip_supervisor_t *s)
+{
+  return (s != NULL) ? s->imu_fail_run : 0u;
+}
+
+uint32_t twip_supervisor_track_start_tick(const twip_supervisor_t *s)
+{
+  return (s != NULL) ? s->track_start_tick : 0u;
+}
+
+float twip_supervisor_vbatt_v(const twip_supervisor_t *s)
+{
+  return (s != NULL) ? s->vbatt_filt_v : NAN;
+}
+
+bool twip_supervisor_critical(const twip_supervisor_t *s)
+{
+  if (s == NULL) {
+    return false;
+  }
+  return s->fs_stage != TWIP_FS_NONE || s->state == TWIP_SUP_TIPPED || s->state == TWIP_SUP_IMU_FS ||
+         s->state == TWIP_SUP_BRAKING || s->batt_stage != TWIP_BATT_OK || s->oc_latched;
+}
+
+uint32_t twip_supervisor_flags(const twip_supervisor_t *s)
+{
+  if (s == NULL) {
+    return 0u;
+  }
+  uint32_t f = 0u;
+  if (is_armed_state(s->state)) {
+    f |= TWIP_FLAG_ARMED;
+  }
+  if (s->state == TWIP_SUP_TIPPED) {
+    f |= TWIP_FLAG_TIP_LATCHED;
+  }
+  if (s->state == TWIP_SUP_IMU_FS) {
+    f |= TWIP_FLAG_IMU_FAILSAFE;
+  }
+  if (s->fs_stage != TWIP_FS_NONE) {
+    f |= TWIP_FLAG_GCS_FAILSAFE;
+  }
+  if (s->batt_stage != TWIP_BATT_OK) {
+    f |= TWIP_FLAG_BATT_LOW;
+  }
+  if (s->batt_stage == TWIP_BATT_CRITICAL) {
+    f |= TWIP_FLAG_BATT_CRITICAL;
+  }
+  if (s->oc_latched) {
+    f |= TWIP_FLAG_OVERCURRENT;
+  }
+  if (s->state == TWIP_SUP_BRAKING) {
+    f |= TWIP_FLAG_BRAKING;
+  }
+  return f;
+}
+
+uint8_t twip_supervisor_take_notices(twip_supervisor_t *s)
+{
+  if (s == NULL) {
+    return 0u;
+  }
+  const uint8_t n = s->notices;
+  s->notices = 0u;
+  return n;
+}
