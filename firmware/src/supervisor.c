@@ -299,49 +299,95 @@ static uint32_t a_power_disarm(twip_supervisor_t *s, const twip_sup_ctx_t *x)
   return a_disarm(s, x);
 }
 
+/* ---- guard and action ids -> functions (a switch, not function pointers: the
+ * tick's call graph stays static, docs/target.md) ------------------------------ */
+static uint8_t run_guard(uint8_t g, const twip_supervisor_t *s, const twip_sup_ctx_t *x)
+{
+  switch (g) {
+  case TWIP_SUP_G_NONE: return TWIP_REASON_NONE;
+  case TWIP_SUP_G_PREARM: return g_prearm(s, x);
+  case TWIP_SUP_G_NOT_ARMED: return g_not_armed(s, x);
+  case TWIP_SUP_G_MANUAL: return g_manual(s, x);
+  case TWIP_SUP_G_TRACK: return g_track(s, x);
+  case TWIP_SUP_G_BRAKING: return g_braking(s, x);
+  case TWIP_SUP_G_BATT_HOLD: return g_batt_hold(s, x);
+  case TWIP_SUP_G_BATT_DISARM: return g_batt_disarm(s, x);
+  default: return TWIP_REASON_INTERNAL;
+  }
+}
+
+static uint32_t run_action(uint8_t a, twip_supervisor_t *s, const twip_sup_ctx_t *x)
+{
+  switch (a) {
+  case TWIP_SUP_A_CMD: return a_cmd(s, x);
+  case TWIP_SUP_A_ARM: return a_arm(s, x);
+  case TWIP_SUP_A_DISARM: return a_disarm(s, x);
+  case TWIP_SUP_A_BALANCE_FROM_IDLE: return a_balance_from_idle(s, x);
+  case TWIP_SUP_A_BALANCE_FROM_MOTION: return a_balance_from_motion(s, x);
+  case TWIP_SUP_A_TRACK_FROM_IDLE: return a_track_from_idle(s, x);
+  case TWIP_SUP_A_TRACK: return a_track(s, x);
+  case TWIP_SUP_A_MANUAL_FROM_IDLE: return a_manual_from_idle(s, x);
+  case TWIP_SUP_A_FS_HOLD: return a_fs_hold(s, x);
+  case TWIP_SUP_A_FS_HOLD_FROM_MOTION: return a_fs_hold_from_motion(s, x);
+  case TWIP_SUP_A_FS_STOP: return a_fs_stop(s, x);
+  case TWIP_SUP_A_FS_BACK: return a_fs_back(s, x);
+  case TWIP_SUP_A_BRAKE_BATT: return a_brake_batt(s, x);
+  case TWIP_SUP_A_OC_LATCH: return a_oc_latch(s, x);
+  case TWIP_SUP_A_BRAKE_OC: return a_brake_oc(s, x);
+  case TWIP_SUP_A_OC_DISARM: return a_oc_disarm(s, x);
+  case TWIP_SUP_A_POWER_DISARM: return a_power_disarm(s, x);
+  default: return 0u;
+  }
+}
+
+static const char *const k_guard_names[TWIP_SUP_N_GUARDS] = {"-", "prearm", "not_armed", "manual", "track", "braking", "batt_hold", "batt_disarm"};
+static const char *const k_action_names[TWIP_SUP_N_ACTIONS] = {"-", "cmd", "arm", "disarm", "balance_from_idle", "balance_from_motion", "track_from_idle", "track", "manual_from_idle", "fs_hold", "fs_hold_from_motion", "fs_stop", "fs_back", "brake_batt", "oc_latch", "brake_oc", "oc_disarm", "power_disarm"};
+
 /* ---- the transition table ---------------------------------------------------
  * One row per line (tools/supervisor_table.py reads them for docs/firmware.md):
  * {from states, event, guard, to, action}. The first row whose from-set holds
  * the state, whose event matches and whose guard passes is taken. */
-#define ROW(from, ev, guard, to, action) {(uint16_t)(from), (uint8_t)(ev), guard, (uint8_t)(to), action}
+#define ROW(from, ev, guard, to, action)                                                   \
+  {(uint16_t)(from), (uint8_t)(ev), (uint8_t)TWIP_SUP_##guard, (uint8_t)(to),               \
+   (uint8_t)TWIP_SUP_##action}
 static const twip_sup_row_t k_rows[] = {
-  ROW(S_DISARMED_ALL, TWIP_SUP_EV_ARM, g_prearm, TWIP_SUP_IDLE, a_arm),
-  ROW(S_ARMED_ALL, TWIP_SUP_EV_ARM, NULL, TWIP_SUP_SAME, a_cmd),
-  ROW(S_ARMED_ALL, TWIP_SUP_EV_DISARM, NULL, TWIP_SUP_DISARMED, a_disarm),
-  ROW(S_DISARMED_ALL, TWIP_SUP_EV_DISARM, NULL, TWIP_SUP_SAME, a_disarm),
-  ROW(S_DISARMED_ALL, TWIP_SUP_EV_MODE_IDLE, NULL, TWIP_SUP_SAME, a_cmd),
-  ROW(S_ARMED_ALL, TWIP_SUP_EV_MODE_IDLE, NULL, TWIP_SUP_IDLE, a_cmd),
-  ROW(S_DISARMED_ALL, TWIP_SUP_EV_MODE_BALANCE, g_not_armed, TWIP_SUP_SAME, NULL),
-  ROW(S(TWIP_SUP_IDLE), TWIP_SUP_EV_MODE_BALANCE, NULL, TWIP_SUP_BALANCE, a_balance_from_idle),
-  ROW(S(TWIP_SUP_BALANCE), TWIP_SUP_EV_MODE_BALANCE, NULL, TWIP_SUP_SAME, a_cmd),
-  ROW(S(TWIP_SUP_TRACK) | S(TWIP_SUP_MANUAL), TWIP_SUP_EV_MODE_BALANCE, NULL, TWIP_SUP_BALANCE, a_balance_from_motion),
-  ROW(S(TWIP_SUP_BRAKING), TWIP_SUP_EV_MODE_BALANCE, g_braking, TWIP_SUP_SAME, NULL),
-  ROW(S_DISARMED_ALL, TWIP_SUP_EV_MODE_TRACK, g_not_armed, TWIP_SUP_SAME, NULL),
-  ROW(S(TWIP_SUP_IDLE), TWIP_SUP_EV_MODE_TRACK, g_track, TWIP_SUP_TRACK, a_track_from_idle),
-  ROW(S(TWIP_SUP_BALANCE) | S(TWIP_SUP_MANUAL), TWIP_SUP_EV_MODE_TRACK, g_track, TWIP_SUP_TRACK, a_track),
-  ROW(S(TWIP_SUP_TRACK), TWIP_SUP_EV_MODE_TRACK, g_track, TWIP_SUP_SAME, a_cmd),
-  ROW(S(TWIP_SUP_BRAKING), TWIP_SUP_EV_MODE_TRACK, g_braking, TWIP_SUP_SAME, NULL),
-  ROW(S_DISARMED_ALL, TWIP_SUP_EV_MODE_MANUAL, g_not_armed, TWIP_SUP_SAME, NULL),
-  ROW(S(TWIP_SUP_IDLE), TWIP_SUP_EV_MODE_MANUAL, g_manual, TWIP_SUP_MANUAL, a_manual_from_idle),
-  ROW(S(TWIP_SUP_BALANCE) | S(TWIP_SUP_TRACK), TWIP_SUP_EV_MODE_MANUAL, g_manual, TWIP_SUP_MANUAL, a_cmd),
-  ROW(S(TWIP_SUP_MANUAL), TWIP_SUP_EV_MODE_MANUAL, g_manual, TWIP_SUP_SAME, a_cmd),
-  ROW(S(TWIP_SUP_BRAKING), TWIP_SUP_EV_MODE_MANUAL, g_braking, TWIP_SUP_SAME, NULL),
-  ROW(S(TWIP_SUP_TRACK) | S(TWIP_SUP_MANUAL), TWIP_SUP_EV_GCS_LOST, NULL, TWIP_SUP_BALANCE, a_fs_hold_from_motion),
-  ROW(S(TWIP_SUP_IDLE) | S(TWIP_SUP_BALANCE) | S(TWIP_SUP_BRAKING), TWIP_SUP_EV_GCS_LOST, NULL, TWIP_SUP_SAME, a_fs_hold),
-  ROW(S_ARMED_ALL, TWIP_SUP_EV_GCS_STOP, NULL, TWIP_SUP_SAME, a_fs_stop),
-  ROW(S_ARMED_ALL, TWIP_SUP_EV_GCS_BACK, NULL, TWIP_SUP_SAME, a_fs_back),
-  ROW(S_ARMED_ALL, TWIP_SUP_EV_IMU_FAULT, NULL, TWIP_SUP_IMU_FS, a_disarm),
-  ROW(S(TWIP_SUP_BALANCE) | S(TWIP_SUP_TRACK) | S(TWIP_SUP_MANUAL) | S(TWIP_SUP_BRAKING), TWIP_SUP_EV_TIP, NULL, TWIP_SUP_TIPPED, a_disarm),
-  ROW(S(TWIP_SUP_TRACK) | S(TWIP_SUP_MANUAL), TWIP_SUP_EV_BATT_LOW, g_batt_hold, TWIP_SUP_BALANCE, a_balance_from_motion),
-  ROW(S(TWIP_SUP_IDLE), TWIP_SUP_EV_BATT_LOW, g_batt_disarm, TWIP_SUP_DISARMED, a_power_disarm),
-  ROW(S(TWIP_SUP_BALANCE) | S(TWIP_SUP_TRACK) | S(TWIP_SUP_MANUAL), TWIP_SUP_EV_BATT_LOW, g_batt_disarm, TWIP_SUP_BRAKING, a_brake_batt),
-  ROW(S(TWIP_SUP_TRACK) | S(TWIP_SUP_MANUAL), TWIP_SUP_EV_BATT_CRIT, g_batt_hold, TWIP_SUP_BALANCE, a_balance_from_motion),
-  ROW(S(TWIP_SUP_IDLE), TWIP_SUP_EV_BATT_CRIT, g_batt_disarm, TWIP_SUP_DISARMED, a_power_disarm),
-  ROW(S(TWIP_SUP_BALANCE) | S(TWIP_SUP_TRACK) | S(TWIP_SUP_MANUAL), TWIP_SUP_EV_BATT_CRIT, g_batt_disarm, TWIP_SUP_BRAKING, a_brake_batt),
-  ROW(S(TWIP_SUP_IDLE), TWIP_SUP_EV_OVERCURRENT, NULL, TWIP_SUP_DISARMED, a_oc_disarm),
-  ROW(S(TWIP_SUP_BALANCE) | S(TWIP_SUP_TRACK) | S(TWIP_SUP_MANUAL), TWIP_SUP_EV_OVERCURRENT, NULL, TWIP_SUP_BRAKING, a_brake_oc),
-  ROW(S(TWIP_SUP_BRAKING), TWIP_SUP_EV_OVERCURRENT, NULL, TWIP_SUP_SAME, a_oc_latch),
-  ROW(S(TWIP_SUP_BRAKING), TWIP_SUP_EV_STOPPED, NULL, TWIP_SUP_DISARMED, a_power_disarm),
+  ROW(S_DISARMED_ALL, TWIP_SUP_EV_ARM, G_PREARM, TWIP_SUP_IDLE, A_ARM),
+  ROW(S_ARMED_ALL, TWIP_SUP_EV_ARM, G_NONE, TWIP_SUP_SAME, A_CMD),
+  ROW(S_ARMED_ALL, TWIP_SUP_EV_DISARM, G_NONE, TWIP_SUP_DISARMED, A_DISARM),
+  ROW(S_DISARMED_ALL, TWIP_SUP_EV_DISARM, G_NONE, TWIP_SUP_SAME, A_DISARM),
+  ROW(S_DISARMED_ALL, TWIP_SUP_EV_MODE_IDLE, G_NONE, TWIP_SUP_SAME, A_CMD),
+  ROW(S_ARMED_ALL, TWIP_SUP_EV_MODE_IDLE, G_NONE, TWIP_SUP_IDLE, A_CMD),
+  ROW(S_DISARMED_ALL, TWIP_SUP_EV_MODE_BALANCE, G_NOT_ARMED, TWIP_SUP_SAME, A_NONE),
+  ROW(S(TWIP_SUP_IDLE), TWIP_SUP_EV_MODE_BALANCE, G_NONE, TWIP_SUP_BALANCE, A_BALANCE_FROM_IDLE),
+  ROW(S(TWIP_SUP_BALANCE), TWIP_SUP_EV_MODE_BALANCE, G_NONE, TWIP_SUP_SAME, A_CMD),
+  ROW(S(TWIP_SUP_TRACK) | S(TWIP_SUP_MANUAL), TWIP_SUP_EV_MODE_BALANCE, G_NONE, TWIP_SUP_BALANCE, A_BALANCE_FROM_MOTION),
+  ROW(S(TWIP_SUP_BRAKING), TWIP_SUP_EV_MODE_BALANCE, G_BRAKING, TWIP_SUP_SAME, A_NONE),
+  ROW(S_DISARMED_ALL, TWIP_SUP_EV_MODE_TRACK, G_NOT_ARMED, TWIP_SUP_SAME, A_NONE),
+  ROW(S(TWIP_SUP_IDLE), TWIP_SUP_EV_MODE_TRACK, G_TRACK, TWIP_SUP_TRACK, A_TRACK_FROM_IDLE),
+  ROW(S(TWIP_SUP_BALANCE) | S(TWIP_SUP_MANUAL), TWIP_SUP_EV_MODE_TRACK, G_TRACK, TWIP_SUP_TRACK, A_TRACK),
+  ROW(S(TWIP_SUP_TRACK), TWIP_SUP_EV_MODE_TRACK, G_TRACK, TWIP_SUP_SAME, A_CMD),
+  ROW(S(TWIP_SUP_BRAKING), TWIP_SUP_EV_MODE_TRACK, G_BRAKING, TWIP_SUP_SAME, A_NONE),
+  ROW(S_DISARMED_ALL, TWIP_SUP_EV_MODE_MANUAL, G_NOT_ARMED, TWIP_SUP_SAME, A_NONE),
+  ROW(S(TWIP_SUP_IDLE), TWIP_SUP_EV_MODE_MANUAL, G_MANUAL, TWIP_SUP_MANUAL, A_MANUAL_FROM_IDLE),
+  ROW(S(TWIP_SUP_BALANCE) | S(TWIP_SUP_TRACK), TWIP_SUP_EV_MODE_MANUAL, G_MANUAL, TWIP_SUP_MANUAL, A_CMD),
+  ROW(S(TWIP_SUP_MANUAL), TWIP_SUP_EV_MODE_MANUAL, G_MANUAL, TWIP_SUP_SAME, A_CMD),
+  ROW(S(TWIP_SUP_BRAKING), TWIP_SUP_EV_MODE_MANUAL, G_BRAKING, TWIP_SUP_SAME, A_NONE),
+  ROW(S(TWIP_SUP_TRACK) | S(TWIP_SUP_MANUAL), TWIP_SUP_EV_GCS_LOST, G_NONE, TWIP_SUP_BALANCE, A_FS_HOLD_FROM_MOTION),
+  ROW(S(TWIP_SUP_IDLE) | S(TWIP_SUP_BALANCE) | S(TWIP_SUP_BRAKING), TWIP_SUP_EV_GCS_LOST, G_NONE, TWIP_SUP_SAME, A_FS_HOLD),
+  ROW(S_ARMED_ALL, TWIP_SUP_EV_GCS_STOP, G_NONE, TWIP_SUP_SAME, A_FS_STOP),
+  ROW(S_ARMED_ALL, TWIP_SUP_EV_GCS_BACK, G_NONE, TWIP_SUP_SAME, A_FS_BACK),
+  ROW(S_ARMED_ALL, TWIP_SUP_EV_IMU_FAULT, G_NONE, TWIP_SUP_IMU_FS, A_DISARM),
+  ROW(S(TWIP_SUP_BALANCE) | S(TWIP_SUP_TRACK) | S(TWIP_SUP_MANUAL) | S(TWIP_SUP_BRAKING), TWIP_SUP_EV_TIP, G_NONE, TWIP_SUP_TIPPED, A_DISARM),
+  ROW(S(TWIP_SUP_TRACK) | S(TWIP_SUP_MANUAL), TWIP_SUP_EV_BATT_LOW, G_BATT_HOLD, TWIP_SUP_BALANCE, A_BALANCE_FROM_MOTION),
+  ROW(S(TWIP_SUP_IDLE), TWIP_SUP_EV_BATT_LOW, G_BATT_DISARM, TWIP_SUP_DISARMED, A_POWER_DISARM),
+  ROW(S(TWIP_SUP_BALANCE) | S(TWIP_SUP_TRACK) | S(TWIP_SUP_MANUAL), TWIP_SUP_EV_BATT_LOW, G_BATT_DISARM, TWIP_SUP_BRAKING, A_BRAKE_BATT),
+  ROW(S(TWIP_SUP_TRACK) | S(TWIP_SUP_MANUAL), TWIP_SUP_EV_BATT_CRIT, G_BATT_HOLD, TWIP_SUP_BALANCE, A_BALANCE_FROM_MOTION),
+  ROW(S(TWIP_SUP_IDLE), TWIP_SUP_EV_BATT_CRIT, G_BATT_DISARM, TWIP_SUP_DISARMED, A_POWER_DISARM),
+  ROW(S(TWIP_SUP_BALANCE) | S(TWIP_SUP_TRACK) | S(TWIP_SUP_MANUAL), TWIP_SUP_EV_BATT_CRIT, G_BATT_DISARM, TWIP_SUP_BRAKING, A_BRAKE_BATT),
+  ROW(S(TWIP_SUP_IDLE), TWIP_SUP_EV_OVERCURRENT, G_NONE, TWIP_SUP_DISARMED, A_OC_DISARM),
+  ROW(S(TWIP_SUP_BALANCE) | S(TWIP_SUP_TRACK) | S(TWIP_SUP_MANUAL), TWIP_SUP_EV_OVERCURRENT, G_NONE, TWIP_SUP_BRAKING, A_BRAKE_OC),
+  ROW(S(TWIP_SUP_BRAKING), TWIP_SUP_EV_OVERCURRENT, G_NONE, TWIP_SUP_SAME, A_OC_LATCH),
+  ROW(S(TWIP_SUP_BRAKING), TWIP_SUP_EV_STOPPED, G_NONE, TWIP_SUP_DISARMED, A_POWER_DISARM),
 };
 #define N_ROWS ((uint32_t)(sizeof k_rows / sizeof k_rows[0]))
 
@@ -361,6 +407,16 @@ const char *twip_supervisor_state_name(uint8_t state)
 const char *twip_supervisor_event_name(uint8_t event)
 {
   return (event < (uint8_t)TWIP_SUP_N_EVENTS) ? k_event_names[event] : "?";
+}
+
+const char *twip_supervisor_guard_name(uint8_t guard)
+{
+  return (guard < (uint8_t)TWIP_SUP_N_GUARDS) ? k_guard_names[guard] : "?";
+}
+
+const char *twip_supervisor_action_name(uint8_t action)
+{
+  return (action < (uint8_t)TWIP_SUP_N_ACTIONS) ? k_action_names[action] : "?";
 }
 
 /* ---- configuration ----------------------------------------------------------- */
@@ -449,7 +505,7 @@ static const twip_sup_row_t *find_row(const twip_supervisor_t *s, const twip_sup
     if (r->event != event || (r->from_mask & here) == 0u) {
       continue;
     }
-    const uint8_t g = (r->guard != NULL) ? r->guard(s, x) : (uint8_t)TWIP_REASON_NONE;
+    const uint8_t g = run_guard(r->guard, s, x);
     if (g == TWIP_REASON_NONE) {
       *why = TWIP_REASON_NONE;
       return r;
@@ -481,7 +537,7 @@ uint8_t twip_supervisor_dispatch(twip_supervisor_t *s, const twip_sup_ctx_t *x, 
     }
     return why;
   }
-  const uint32_t e = (r->action != NULL) ? r->action(s, x) : 0u;
+  const uint32_t e = run_action(r->action, s, x);
   if (r->to != TWIP_SUP_SAME) {
     s->state = r->to;
   }

@@ -171,15 +171,51 @@ typedef struct {
   uint32_t n_refused;       /**< events refused by a guard */
 } twip_supervisor_t;
 
-/** A row of the transition table (exposed for the documentation tool and tests). */
-typedef uint8_t (*twip_sup_guard_fn)(const twip_supervisor_t *s, const twip_sup_ctx_t *x);
-typedef uint32_t (*twip_sup_action_fn)(twip_supervisor_t *s, const twip_sup_ctx_t *x);
+/** Guards of the transition table (supervisor.c; docs/firmware.md says what each checks). */
+typedef enum {
+  TWIP_SUP_G_NONE = 0, /**< always passes */
+  TWIP_SUP_G_PREARM = 1,
+  TWIP_SUP_G_NOT_ARMED = 2,
+  TWIP_SUP_G_MANUAL = 3,
+  TWIP_SUP_G_TRACK = 4,
+  TWIP_SUP_G_BRAKING = 5,
+  TWIP_SUP_G_BATT_HOLD = 6,
+  TWIP_SUP_G_BATT_DISARM = 7,
+  TWIP_SUP_N_GUARDS = 8
+} twip_sup_guard_t;
+
+/** Actions of the transition table (supervisor.c). */
+typedef enum {
+  TWIP_SUP_A_NONE = 0, /**< nothing */
+  TWIP_SUP_A_CMD = 1,
+  TWIP_SUP_A_ARM = 2,
+  TWIP_SUP_A_DISARM = 3,
+  TWIP_SUP_A_BALANCE_FROM_IDLE = 4,
+  TWIP_SUP_A_BALANCE_FROM_MOTION = 5,
+  TWIP_SUP_A_TRACK_FROM_IDLE = 6,
+  TWIP_SUP_A_TRACK = 7,
+  TWIP_SUP_A_MANUAL_FROM_IDLE = 8,
+  TWIP_SUP_A_FS_HOLD = 9,
+  TWIP_SUP_A_FS_HOLD_FROM_MOTION = 10,
+  TWIP_SUP_A_FS_STOP = 11,
+  TWIP_SUP_A_FS_BACK = 12,
+  TWIP_SUP_A_BRAKE_BATT = 13,
+  TWIP_SUP_A_OC_LATCH = 14,
+  TWIP_SUP_A_BRAKE_OC = 15,
+  TWIP_SUP_A_OC_DISARM = 16,
+  TWIP_SUP_A_POWER_DISARM = 17,
+  TWIP_SUP_N_ACTIONS = 18
+} twip_sup_action_t;
+
+/** A row of the transition table (exposed for the documentation tool and
+ *  the tests). Guards and actions are ids dispatched by a switch, not
+ *  function pointers, so the tick's call graph stays static. */
 typedef struct {
-  uint16_t from_mask;           /**< bit k: the row applies in state k */
-  uint8_t event;                /**< twip_sup_event_t */
-  twip_sup_guard_fn guard;      /**< NULL: always; else TWIP_REASON_NONE passes */
-  uint8_t to;                   /**< twip_sup_state_t, or TWIP_SUP_SAME */
-  twip_sup_action_fn action;    /**< NULL: none; returns TWIP_SUP_FX_* bits */
+  uint16_t from_mask; /**< bit k: the row applies in state k */
+  uint8_t event;      /**< twip_sup_event_t */
+  uint8_t guard;      /**< twip_sup_guard_t; TWIP_REASON_NONE from it passes */
+  uint8_t to;         /**< twip_sup_state_t, or TWIP_SUP_SAME */
+  uint8_t action;     /**< twip_sup_action_t; returns TWIP_SUP_FX_* bits */
 } twip_sup_row_t;
 
 /** to-state of a row that keeps the state. */
@@ -258,5 +294,7 @@ const twip_sup_row_t *twip_supervisor_table(uint32_t *n_rows);
 /** Names for the documentation ("?" when out of range). */
 const char *twip_supervisor_state_name(uint8_t state);
 const char *twip_supervisor_event_name(uint8_t event);
+const char *twip_supervisor_guard_name(uint8_t guard);
+const char *twip_supervisor_action_name(uint8_t action);
 
 #endif /* TWIP_SUPERVISOR_H */
