@@ -78,7 +78,7 @@ target_compile_options(twip PRIVATE ${TWIP_WARNING_FLAGS})
 # GCC 12 makes the same code with and without it, host and Cortex-M4F.
 target_compile_options(twip PRIVATE -ffp-contract=off)
 if(NOT TWIP_PARAM_DOCS)
-  set_property(SOURCE src/twip.c APPEND PROPERTY COMPILE_DEFINITIONS TWIP_PARAM_DOCS=0)
+  set_property(SOURCE src/twip.c src/supervisor.c APPEND PROPERTY COMPILE_DEFINITIONS TWIP_PARAM_DOCS=0)
 endif()
 if(TWIP_WERROR)
   target_compile_options(twip PRIVATE -Werror)

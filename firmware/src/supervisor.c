@@ -10,6 +10,7 @@
 
 #include <math.h>
 #include <stddef.h>
+#include <string.h>
 
 const twip_supervisor_cfg_t twip_supervisor_cfg_default = {
   .dt_s = 0.005f,
@@ -42,11 +43,19 @@ const twip_supervisor_cfg_t twip_supervisor_cfg_default = {
   (S(TWIP_SUP_IDLE) | S(TWIP_SUP_BALANCE) | S(TWIP_SUP_TRACK) | S(TWIP_SUP_MANUAL) |       \
    S(TWIP_SUP_BRAKING))
 
+/* The names are for the host's documentation tool (tools/supervisor_table.py);
+ * TWIP_PARAM_DOCS=0 (the Cortex-M4F image, like the parameter descriptions)
+ * leaves them out: every name is then "". */
+#ifndef TWIP_PARAM_DOCS
+#define TWIP_PARAM_DOCS 1
+#endif
+#if TWIP_PARAM_DOCS
 static const char *const k_state_names[TWIP_SUP_N_STATES] = {
   "DISARMED", "TIPPED", "IMU_FS", "IDLE", "BALANCE", "TRACK", "MANUAL", "BRAKING"};
 static const char *const k_event_names[TWIP_SUP_N_EVENTS] = {
   "ARM", "DISARM", "MODE_IDLE", "MODE_BALANCE", "MODE_TRACK", "MODE_MANUAL", "GCS_LOST",
   "GCS_STOP", "GCS_BACK", "IMU_FAULT", "TIP", "BATT_LOW", "BATT_CRIT", "OVERCURRENT", "STOPPED"};
+#endif
 
 static bool is_armed_state(uint8_t st)
 {
@@ -170,8 +179,8 @@ static uint32_t a_arm(twip_supervisor_t *s, const twip_sup_ctx_t *x)
   (void)x;
   s->fs_stage = TWIP_FS_NONE;
   s->oc_latched = false;
-  s->oc_s[0] = 0.0f;
-  s->oc_s[1] = 0.0f;
+  s->oc_ticks[0] = 0u;
+  s->oc_ticks[1] = 0u;
   return TWIP_SUP_FX_RESET_CTRL;
 }
 
@@ -262,7 +271,7 @@ static void brake_start(twip_supervisor_t *s, const twip_sup_ctx_t *x, uint8_t c
   if (s->state == TWIP_SUP_TRACK || s->state == TWIP_SUP_MANUAL) {
     brake_from_commands(s, x);
   }
-  s->brake_zero_s = 0.0f;
+  s->brake_zero_ticks = 0u;
   s->brake_cause = cause;
 }
 
@@ -340,8 +349,10 @@ static uint32_t run_action(uint8_t a, twip_supervisor_t *s, const twip_sup_ctx_t
   }
 }
 
+#if TWIP_PARAM_DOCS
 static const char *const k_guard_names[TWIP_SUP_N_GUARDS] = {"-", "prearm", "not_armed", "manual", "track", "braking", "batt_hold", "batt_disarm"};
 static const char *const k_action_names[TWIP_SUP_N_ACTIONS] = {"-", "cmd", "arm", "disarm", "balance_from_idle", "balance_from_motion", "track_from_idle", "track", "manual_from_idle", "fs_hold", "fs_hold_from_motion", "fs_stop", "fs_back", "brake_batt", "oc_latch", "brake_oc", "oc_disarm", "power_disarm"};
+#endif
 
 /* ---- the transition table ---------------------------------------------------
  * One row per line (tools/supervisor_table.py reads them for docs/firmware.md):
@@ -390,6 +401,7 @@ static const twip_sup_row_t k_rows[] = {
   ROW(S(TWIP_SUP_BRAKING), TWIP_SUP_EV_STOPPED, G_NONE, TWIP_SUP_DISARMED, A_POWER_DISARM),
 };
 #define N_ROWS ((uint32_t)(sizeof k_rows / sizeof k_rows[0]))
+_Static_assert(sizeof k_rows / sizeof k_rows[0] < (size_t)TWIP_SUP_IGNORED, "a row index fits last_row");
 
 const twip_sup_row_t *twip_supervisor_table(uint32_t *n_rows)
 {
@@ -401,61 +413,88 @@ const twip_sup_row_t *twip_supervisor_table(uint32_t *n_rows)
 
 const char *twip_supervisor_state_name(uint8_t state)
 {
+#if TWIP_PARAM_DOCS
   return (state < (uint8_t)TWIP_SUP_N_STATES) ? k_state_names[state] : "?";
+#else
+  (void)state;
+  return "";
+#endif
 }
 
 const char *twip_supervisor_event_name(uint8_t event)
 {
+#if TWIP_PARAM_DOCS
   return (event < (uint8_t)TWIP_SUP_N_EVENTS) ? k_event_names[event] : "?";
+#else
+  (void)event;
+  return "";
+#endif
 }
 
 const char *twip_supervisor_guard_name(uint8_t guard)
 {
+#if TWIP_PARAM_DOCS
   return (guard < (uint8_t)TWIP_SUP_N_GUARDS) ? k_guard_names[guard] : "?";
+#else
+  (void)guard;
+  return "";
+#endif
 }
 
 const char *twip_supervisor_action_name(uint8_t action)
 {
+#if TWIP_PARAM_DOCS
   return (action < (uint8_t)TWIP_SUP_N_ACTIONS) ? k_action_names[action] : "?";
+#else
+  (void)action;
+  return "";
+#endif
 }
 
 /* ---- configuration ----------------------------------------------------------- */
-static bool in_range(float x, float lo, float hi)
-{
-  return twip_isfinite(x) && x >= lo && x <= hi;
-}
+/* The float settings and their ranges (lo, hi; hi < 0: at most tip_angle_rad). */
+typedef struct {
+  uint16_t off;
+  float lo;
+  float hi;
+} frange_t;
+#define FR(field, lo, hi) {(uint16_t)offsetof(twip_supervisor_cfg_t, field), lo, hi}
+static const frange_t k_franges[] = {
+  FR(dt_s, 0.001f, 0.01f),           FR(tip_angle_rad, 0.1f, 1.5f),
+  FR(arm_max_tilt_rad, 0.0f, -1.0f), FR(stop_decel_mps2, 0.05f, 10.0f),
+  FR(stop_wdecel_radps2, 0.1f, 50.0f), FR(batt_low_v, 0.0f, 60.0f),
+  FR(batt_crt_v, 0.0f, 60.0f),       FR(batt_low_timer_s, 0.0f, 120.0f),
+  FR(batt_filt_tau_s, 0.0f, 60.0f),  FR(oc_limit_a, 0.0f, 100.0f),
+  FR(oc_time_s, 0.0f, 60.0f),        FR(stopped_v_mps, 0.0f, 2.0f),
+  FR(brake_timeout_s, 0.0f, 60.0f),
+};
 
 twip_status_t twip_supervisor_cfg_check(const twip_supervisor_cfg_t *c)
 {
   if (c == NULL) {
     return TWIP_ERR_NULL;
   }
-  const float f[] = {c->dt_s, c->tip_angle_rad, c->arm_max_tilt_rad, c->stop_decel_mps2,
-                     c->stop_wdecel_radps2, c->batt_low_v, c->batt_crt_v, c->batt_low_timer_s,
-                     c->batt_filt_tau_s, c->oc_limit_a, c->oc_time_s, c->stopped_v_mps,
-                     c->brake_timeout_s};
-  for (uint32_t i = 0; i < (uint32_t)(sizeof f / sizeof f[0]); i++) {
-    if (!twip_isfinite(f[i])) {
+  twip_status_t st = TWIP_OK;
+  for (uint32_t i = 0; i < (uint32_t)(sizeof k_franges / sizeof k_franges[0]); i++) {
+    const frange_t *r = &k_franges[i];
+    float v;
+    memcpy(&v, (const unsigned char *)c + r->off, sizeof v);
+    const float hi = (r->hi < 0.0f) ? c->tip_angle_rad : r->hi;
+    if (!twip_isfinite(v)) {
       return TWIP_ERR_NAN;
     }
+    if (v < r->lo || v > hi) {
+      st = TWIP_ERR_RANGE;
+    }
   }
-  if (!in_range(c->dt_s, 0.001f, 0.01f) || !in_range(c->tip_angle_rad, 0.1f, 1.5f) ||
-      !in_range(c->arm_max_tilt_rad, 0.0f, c->tip_angle_rad) ||
-      !in_range(c->stop_decel_mps2, 0.05f, 10.0f) || !in_range(c->stop_wdecel_radps2, 0.1f, 50.0f) ||
-      c->fs_hold_ticks == 0u || c->fs_stop_ticks <= c->fs_hold_ticks ||
-      !in_range(c->batt_low_v, 0.0f, 60.0f) || !in_range(c->batt_crt_v, 0.0f, 60.0f) ||
-      !in_range(c->batt_low_timer_s, 0.0f, 120.0f) || !in_range(c->batt_filt_tau_s, 0.0f, 60.0f) ||
+  if (c->fs_hold_ticks == 0u || c->fs_stop_ticks <= c->fs_hold_ticks ||
       c->batt_fs_low_act > (uint8_t)TWIP_BATT_ACT_DISARM ||
-      c->batt_fs_crt_act > (uint8_t)TWIP_BATT_ACT_DISARM || !in_range(c->oc_limit_a, 0.0f, 100.0f) ||
-      !in_range(c->oc_time_s, 0.0f, 60.0f) || !in_range(c->stopped_v_mps, 0.0f, 2.0f) ||
-      !in_range(c->brake_timeout_s, 0.0f, 60.0f)) {
-    return TWIP_ERR_RANGE;
+      c->batt_fs_crt_act > (uint8_t)TWIP_BATT_ACT_DISARM ||
+      /* the critical threshold lies below the low one when both are on */
+      (c->batt_low_v > 0.0f && c->batt_crt_v > 0.0f && !(c->batt_crt_v < c->batt_low_v))) {
+    st = TWIP_ERR_RANGE;
   }
-  /* the critical threshold lies below the low one when both are on */
-  if (c->batt_low_v > 0.0f && c->batt_crt_v > 0.0f && !(c->batt_crt_v < c->batt_low_v)) {
-    return TWIP_ERR_RANGE;
-  }
-  return TWIP_OK;
+  return st;
 }
 
 twip_status_t twip_supervisor_init(twip_supervisor_t *s, const twip_supervisor_cfg_t *cfg)
@@ -478,6 +517,7 @@ twip_status_t twip_supervisor_init(twip_supervisor_t *s, const twip_supervisor_c
   s->i_in_a[1] = NAN;
   s->vbatt_filt_v = NAN;
   s->last_event = TWIP_SUP_IGNORED;
+  s->last_row = TWIP_SUP_IGNORED;
   return TWIP_OK;
 }
 
@@ -531,6 +571,7 @@ uint8_t twip_supervisor_dispatch(twip_supervisor_t *s, const twip_sup_ctx_t *x, 
   const twip_sup_row_t *r = find_row(s, x, event, &why);
   s->last_event = event;
   s->last_reason = why;
+  s->last_row = (r != NULL) ? (uint8_t)(r - k_rows) : (uint8_t)TWIP_SUP_IGNORED;
   if (r == NULL) {
     if (why != TWIP_SUP_IGNORED) {
       s->n_refused++;
@@ -606,39 +647,44 @@ void twip_supervisor_imu_tick(twip_supervisor_t *s, const twip_sup_ctx_t *x, boo
 #define VBATT_MAX_V 100.0f
 #define CURRENT_MAX_A 1000.0f
 
-static float power_value(twip_supervisor_t *s, float v, float lo, float hi)
-{
-  if (isnan(v)) {
-    s->n_power_unknown++;
-    return NAN;
-  }
-  if (!twip_isfinite(v) || v < lo || v > hi) {
-    s->n_power_invalid++;
-    return NAN;
-  }
-  return v;
-}
-
 twip_status_t twip_supervisor_set_power(twip_supervisor_t *s, float vbatt_v, float i_left_a,
                                         float i_right_a)
 {
   if (s == NULL) {
     return TWIP_ERR_NULL;
   }
-  s->vbatt_in_v = power_value(s, vbatt_v, 0.0f, VBATT_MAX_V);
-  s->i_in_a[0] = power_value(s, i_left_a, -CURRENT_MAX_A, CURRENT_MAX_A);
-  s->i_in_a[1] = power_value(s, i_right_a, -CURRENT_MAX_A, CURRENT_MAX_A);
+  const float in[3] = {vbatt_v, i_left_a, i_right_a};
+  float *const dst[3] = {&s->vbatt_in_v, &s->i_in_a[0], &s->i_in_a[1]};
+  for (uint32_t k = 0; k < 3u; k++) {
+    const float v = in[k];
+    const float lo = (k == 0u) ? 0.0f : -CURRENT_MAX_A;
+    const float hi = (k == 0u) ? VBATT_MAX_V : CURRENT_MAX_A;
+    *dst[k] = NAN;
+    if (isnan(v)) {
+      s->n_power_unknown++; /* no information */
+    } else if (!twip_isfinite(v) || v < lo || v > hi) {
+      s->n_power_invalid++;
+    } else {
+      *dst[k] = v;
+    }
+  }
   return TWIP_OK;
+}
+
+/* A time in ticks, to the nearest tick. */
+static uint32_t ticks_of(const twip_supervisor_cfg_t *c, float t_s)
+{
+  return (uint32_t)(t_s / c->dt_s + 0.5f);
 }
 
 static void overcurrent_tick(twip_supervisor_t *s, const twip_sup_ctx_t *x)
 {
-  const float dt = s->cfg.dt_s;
   if (s->cfg.oc_limit_a <= 0.0f || !is_armed_state(s->state)) {
-    s->oc_s[0] = 0.0f;
-    s->oc_s[1] = 0.0f;
+    s->oc_ticks[0] = 0u;
+    s->oc_ticks[1] = 0u;
     return;
   }
+  const uint32_t limit = ticks_of(&s->cfg, s->cfg.oc_time_s);
   bool trip = false;
   for (uint32_t k = 0; k < 2u; k++) {
     const float i = s->i_in_a[k];
@@ -646,13 +692,14 @@ static void overcurrent_tick(twip_supervisor_t *s, const twip_sup_ctx_t *x)
       continue; /* no information: the timer holds */
     }
     if (fabsf(i) > s->cfg.oc_limit_a) {
-      const bool was_over = s->oc_s[k] > s->cfg.oc_time_s;
-      s->oc_s[k] += dt;
-      if (!was_over && s->oc_s[k] > s->cfg.oc_time_s) {
+      if (s->oc_ticks[k] < UINT32_MAX) {
+        s->oc_ticks[k]++;
+      }
+      if (s->oc_ticks[k] == limit + 1u) { /* above for longer than SAFE_OC_TIME: once */
         trip = true;
       }
     } else {
-      s->oc_s[k] = 0.0f;
+      s->oc_ticks[k] = 0u;
     }
   }
   if (trip) {
@@ -676,16 +723,17 @@ static void battery_tick(twip_supervisor_t *s, const twip_sup_ctx_t *x)
     s->vbatt_filt_v += (v - s->vbatt_filt_v) * (dt / (c->batt_filt_tau_s + dt));
   }
   const float f = s->vbatt_filt_v;
-  const bool low_on = c->batt_low_v > 0.0f;
-  const bool crt_on = c->batt_crt_v > 0.0f;
-  s->batt_low_s = (low_on && f < c->batt_low_v) ? s->batt_low_s + dt : 0.0f;
-  s->batt_crt_s = (crt_on && f < c->batt_crt_v) ? s->batt_crt_s + dt : 0.0f;
-  if (s->batt_stage < TWIP_BATT_CRITICAL && crt_on && s->batt_crt_s >= c->batt_low_timer_s) {
+  const bool low = c->batt_low_v > 0.0f && f < c->batt_low_v;
+  const bool crt = c->batt_crt_v > 0.0f && f < c->batt_crt_v;
+  const uint32_t limit = ticks_of(c, c->batt_low_timer_s);
+  s->batt_low_ticks = low ? s->batt_low_ticks + (s->batt_low_ticks < UINT32_MAX ? 1u : 0u) : 0u;
+  s->batt_crt_ticks = crt ? s->batt_crt_ticks + (s->batt_crt_ticks < UINT32_MAX ? 1u : 0u) : 0u;
+  if (s->batt_stage < TWIP_BATT_CRITICAL && crt && s->batt_crt_ticks >= limit) {
     s->batt_stage = TWIP_BATT_CRITICAL;
     s->n_batt_crit++;
     s->notices = (uint8_t)(s->notices | TWIP_SUP_NOTE_BATT_CRIT);
     (void)twip_supervisor_dispatch(s, x, TWIP_SUP_EV_BATT_CRIT, NULL);
-  } else if (s->batt_stage < TWIP_BATT_LOW && low_on && s->batt_low_s >= c->batt_low_timer_s) {
+  } else if (s->batt_stage < TWIP_BATT_LOW && low && s->batt_low_ticks >= limit) {
     s->batt_stage = TWIP_BATT_LOW;
     s->n_batt_low++;
     s->notices = (uint8_t)(s->notices | TWIP_SUP_NOTE_BATT_LOW);
@@ -693,15 +741,14 @@ static void battery_tick(twip_supervisor_t *s, const twip_sup_ctx_t *x)
   }
   /* the stage is latched while armed; disarmed, a voltage back above the
    * thresholds for BATT_LOW_TIMER (a charged pack) clears it */
-  const float ok_v = low_on ? c->batt_low_v : c->batt_crt_v;
-  if (s->batt_stage != TWIP_BATT_OK && !is_armed_state(s->state) && f >= ok_v) {
-    s->batt_ok_s += dt;
-    if (s->batt_ok_s >= c->batt_low_timer_s) {
+  if (s->batt_stage != TWIP_BATT_OK && !is_armed_state(s->state) && !low && !crt) {
+    s->batt_ok_ticks++;
+    if (s->batt_ok_ticks >= limit) {
       s->batt_stage = TWIP_BATT_OK;
-      s->batt_ok_s = 0.0f;
+      s->batt_ok_ticks = 0u;
     }
   } else {
-    s->batt_ok_s = 0.0f;
+    s->batt_ok_ticks = 0u;
   }
 }
 
@@ -710,8 +757,11 @@ static void braking_tick(twip_supervisor_t *s, const twip_sup_ctx_t *x)
   if (s->state != TWIP_SUP_BRAKING || s->brake_v_mps != 0.0f || s->brake_w_radps != 0.0f) {
     return;
   }
-  s->brake_zero_s += s->cfg.dt_s;
-  if (fabsf(x->v_mps) <= s->cfg.stopped_v_mps || s->brake_zero_s >= s->cfg.brake_timeout_s) {
+  if (s->brake_zero_ticks < UINT32_MAX) {
+    s->brake_zero_ticks++;
+  }
+  if (fabsf(x->v_mps) <= s->cfg.stopped_v_mps ||
+      s->brake_zero_ticks >= ticks_of(&s->cfg, s->cfg.brake_timeout_s)) {
     (void)twip_supervisor_dispatch(s, x, TWIP_SUP_EV_STOPPED, NULL);
   }
 }

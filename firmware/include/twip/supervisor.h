@@ -119,6 +119,9 @@ typedef struct {
   float brake_timeout_s;       /**< SAFE_BRAKE_TMO: ... or this long after the ramp reached zero */
 } twip_supervisor_cfg_t;
 
+/* Times (BATT_LOW_TIMER, SAFE_OC_TIME, SAFE_BRAKE_TMO) are counted in ticks:
+ * t_s / dt_s rounded to the nearest tick. */
+
 /** Defaults (a 3S pack: 3.5 V and 3.3 V per cell; 37D motor stall 5.5 A). */
 extern const twip_supervisor_cfg_t twip_supervisor_cfg_default;
 
@@ -149,16 +152,17 @@ typedef struct {
   uint32_t track_start_tick;/**< tick TRACK was entered (trajectory t = 0) */
   float brake_v_mps;        /**< BALANCE/BRAKING: speed command ramping down to 0 */
   float brake_w_radps;      /**< BALANCE/BRAKING: yaw-rate command ramping down to 0 */
-  float brake_zero_s;       /**< BRAKING: time since the ramp reached zero */
+  uint32_t brake_zero_ticks;/**< BRAKING: ticks since the ramp reached zero */
   float vbatt_in_v;         /**< last battery voltage given (NaN: unknown) */
   float i_in_a[2];          /**< last wheel currents given (NaN: unknown) */
   float vbatt_filt_v;       /**< low-passed battery voltage (NaN until a first value) */
-  float batt_low_s;         /**< time the filtered voltage has been below BATT_LOW_VOLT */
-  float batt_crt_s;         /**< ... below BATT_CRT_VOLT */
-  float batt_ok_s;          /**< ... above BATT_LOW_VOLT (clears the stage while disarmed) */
-  float oc_s[2];            /**< time each wheel has been above SAFE_OC_A */
+  uint32_t batt_low_ticks;  /**< ticks the filtered voltage has been below BATT_LOW_VOLT */
+  uint32_t batt_crt_ticks;  /**< ... below BATT_CRT_VOLT */
+  uint32_t batt_ok_ticks;   /**< ... at or above BATT_LOW_VOLT (clears the stage while disarmed) */
+  uint32_t oc_ticks[2];     /**< ticks each wheel has been above SAFE_OC_A */
   uint8_t notices;          /**< TWIP_SUP_NOTE_* not yet taken */
   uint8_t last_event;       /**< last event dispatched */
+  uint8_t last_row;         /**< index of the table row it took (TWIP_SUP_IGNORED: none) */
   uint8_t last_reason;      /**< its guard's refusal (TWIP_REASON_NONE when accepted) */
   uint32_t n_fs_holds;      /**< times the GCS HOLD stage was entered */
   uint32_t n_fs_stops;      /**< times the GCS STOP stage was entered */
