@@ -9,7 +9,9 @@
  * wheel torque commands. Time is the tick count times the configured period;
  * nothing reads a clock.
  *
- * Mode machine (custom_mode numbers are the MAVLink link's):
+ * Mode machine (custom_mode numbers are the MAVLink link's; the supervisor,
+ * supervisor.h, decides every change through its transition table, and adds
+ * the battery-low/critical and motor-overcurrent failsafes):
  *   IDLE (0): torques zero. Sensing and estimation keep running.
  *   BALANCE (1): balance in place (v_d = omega_d = 0). Needs armed. Entered
  *              from TRACK or MANUAL (command or failsafe), the commands in force
@@ -276,7 +278,9 @@ twip_status_t twip_get_imu_boot(const twip_fw_t *fw, twip_mpu_boot_info_t *boot,
 twip_status_t twip_step(twip_fw_t *fw, const twip_inputs_t *in, twip_outputs_t *out);
 
 /** Arm (true) or disarm (false). Arming is refused with TWIP_ERR_STATE when
- *  the attitude is not initialised, |theta| > arm_max_tilt_rad or the IMU is failing. */
+ *  a pre-arm check fails (twip_arm_check says which): the IMU start-up, the
+ *  attitude, IMU failures, |theta| > arm_max_tilt_rad, the GCS heartbeat,
+ *  the battery. */
 twip_status_t twip_arm(twip_fw_t *fw, bool arm);
 
 /** Request a mode (twip_mode_t). BALANCE/TRACK/MANUAL need armed; TRACK and
