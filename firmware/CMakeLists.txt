@@ -50,7 +50,7 @@ if(TWIP_FUZZ)
   # machine); the sensing/control modules stay plain -O2 so a tick is cheap
   # (ASan works with uninstrumented code, and the sensor inputs are fixed).
   set(TWIP_SAN -fsanitize=address,undefined -fno-sanitize-recover=all -fno-omit-frame-pointer -g)
-  set_source_files_properties(src/link.c src/twip.c src/params.c src/common.c
+  set_source_files_properties(src/link.c src/twip.c src/supervisor.c src/params.c src/common.c
     PROPERTIES COMPILE_OPTIONS "${TWIP_SAN};-fsanitize=fuzzer-no-link")
   add_link_options(${TWIP_SAN})
 endif()

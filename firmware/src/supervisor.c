@@ -460,7 +460,7 @@ typedef struct {
 } frange_t;
 #define FR(field, lo, hi) {(uint16_t)offsetof(twip_supervisor_cfg_t, field), lo, hi}
 static const frange_t k_franges[] = {
-  FR(dt_s, 0.001f, 0.01f),           FR(tip_angle_rad, 0.1f, 1.5f),
+  FR(dt_s, 0.001f, 0.01f),           FR(tip_angle_rad, 1.0e-6f, 1.5f),
   FR(arm_max_tilt_rad, 0.0f, -1.0f), FR(stop_decel_mps2, 0.05f, 10.0f),
   FR(stop_wdecel_radps2, 0.1f, 50.0f), FR(batt_low_v, 0.0f, 60.0f),
   FR(batt_crt_v, 0.0f, 60.0f),       FR(batt_low_timer_s, 0.0f, 120.0f),
@@ -487,7 +487,7 @@ twip_status_t twip_supervisor_cfg_check(const twip_supervisor_cfg_t *c)
       st = TWIP_ERR_RANGE;
     }
   }
-  if (c->fs_hold_ticks == 0u || c->fs_stop_ticks <= c->fs_hold_ticks ||
+  if (c->fs_hold_ticks == 0u || c->fs_stop_ticks < c->fs_hold_ticks ||
       c->batt_fs_low_act > (uint8_t)TWIP_BATT_ACT_DISARM ||
       c->batt_fs_crt_act > (uint8_t)TWIP_BATT_ACT_DISARM ||
       /* the critical threshold lies below the low one when both are on */
@@ -628,11 +628,14 @@ void twip_supervisor_gcs_tick(twip_supervisor_t *s, const twip_sup_ctx_t *x)
 
 void twip_supervisor_imu_tick(twip_supervisor_t *s, const twip_sup_ctx_t *x, bool imu_good)
 {
-  if (s == NULL || x == NULL) {
+  if (s == NULL) {
     return;
   }
   if (imu_good) {
     s->imu_fail_run = 0u;
+    return;
+  }
+  if (x == NULL) {
     return;
   }
   if (s->imu_fail_run < UINT16_MAX) {
@@ -652,6 +655,13 @@ twip_status_t twip_supervisor_set_power(twip_supervisor_t *s, float vbatt_v, flo
 {
   if (s == NULL) {
     return TWIP_ERR_NULL;
+  }
+  if (isnan(vbatt_v) && isnan(i_left_a) && isnan(i_right_a)) { /* the common case: nothing known */
+    s->vbatt_in_v = NAN;
+    s->i_in_a[0] = NAN;
+    s->i_in_a[1] = NAN;
+    s->n_power_unknown += 3u;
+    return TWIP_OK;
   }
   const float in[3] = {vbatt_v, i_left_a, i_right_a};
   float *const dst[3] = {&s->vbatt_in_v, &s->i_in_a[0], &s->i_in_a[1]};

@@ -9,6 +9,7 @@
 
 #include <math.h>
 #include <stddef.h>
+#include <string.h>
 
 /* ---- module groups re-initialised by a parameter write -------------------- */
 #define G_IMU 0x01u
@@ -669,7 +670,9 @@ twip_status_t twip_param_write(twip_fw_t *fw, uint32_t index, float value)
     return st;
   }
   fw->cfg = *trial;
-  (void)twip_supervisor_set_cfg(&fw->sup, &fw->cfg.sup); /* checked by derive; keeps the state */
+  if (memcmp(&fw->sup.cfg, &fw->cfg.sup, sizeof fw->cfg.sup) != 0) {
+    (void)twip_supervisor_set_cfg(&fw->sup, &fw->cfg.sup); /* checked by derive; keeps the state */
+  }
   st = init_modules(fw, &fw->cfg, (uint32_t)(d->groups & G_ALL));
   after_reinit(fw, d->groups);
   if ((d->groups & (G_UWB | G_EST)) != 0u) {
@@ -844,7 +847,7 @@ twip_status_t twip_step(twip_fw_t *fw, const twip_inputs_t *in, twip_outputs_t *
    *    previous tick and this one; then the GCS heartbeat failsafe */
 #if defined(TWIP_HAVE_MAVLINK) /* (built without the link: no GCS, no failsafe) */
   twip_link_poll(fw, in->tick);
-  {
+  if (fw->link.gcs_seen && twip_supervisor_armed(&fw->sup)) { /* else no failsafe (supervisor.h) */
     const twip_sup_ctx_t x = sup_ctx(fw, in->tick);
     twip_supervisor_gcs_tick(&fw->sup, &x);
   }
@@ -871,13 +874,13 @@ twip_status_t twip_step(twip_fw_t *fw, const twip_inputs_t *in, twip_outputs_t *
     }
   }
   cal_step(fw, imu_good);
-  if (!imu_good) {
+  if (imu_good) {
+    twip_supervisor_imu_tick(&fw->sup, NULL, true); /* (a good read needs no context) */
+  } else {
     flags |= TWIP_FLAG_IMU_FAULT;
     fw->n_imu_failures++;
-  }
-  {
     const twip_sup_ctx_t x = sup_ctx(fw, in->tick);
-    twip_supervisor_imu_tick(&fw->sup, &x, imu_good); /* IMU failsafe beyond SAFE_IMU_FAULT_N */
+    twip_supervisor_imu_tick(&fw->sup, &x, false); /* IMU failsafe beyond SAFE_IMU_FAULT_N */
   }
   const float theta = twip_attitude_theta_rad(&fw->att);
   const float theta_rate = twip_attitude_theta_rate_radps(&fw->att);

@@ -550,8 +550,10 @@ static void config_checks(void **state)
   c.batt_fs_crt_act = 3u;
   assert_int_equal(twip_supervisor_cfg_check(&c), TWIP_ERR_RANGE);
   c = twip_supervisor_cfg_default;
-  c.fs_stop_ticks = c.fs_hold_ticks;
+  c.fs_stop_ticks = c.fs_hold_ticks - 1u;
   assert_int_equal(twip_supervisor_cfg_check(&c), TWIP_ERR_RANGE);
+  c.fs_stop_ticks = c.fs_hold_ticks; /* FS_GCS_STOP_S > FS_GCS_HOLD_S within one tick */
+  assert_int_equal(twip_supervisor_cfg_check(&c), TWIP_OK);
   c = twip_supervisor_cfg_default;
   c.arm_max_tilt_rad = c.tip_angle_rad + 0.1f;
   assert_int_equal(twip_supervisor_cfg_check(&c), TWIP_ERR_RANGE);

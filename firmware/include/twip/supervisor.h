@@ -252,7 +252,7 @@ uint8_t twip_supervisor_prearm(const twip_supervisor_t *s, const twip_sup_ctx_t 
 void twip_supervisor_gcs_tick(twip_supervisor_t *s, const twip_sup_ctx_t *x);
 
 /** This tick's IMU read: counts consecutive failures, raises IMU_FAULT
- *  beyond SAFE_IMU_FAULT_N. */
+ *  beyond SAFE_IMU_FAULT_N. x may be NULL for a good read (no event). */
 void twip_supervisor_imu_tick(twip_supervisor_t *s, const twip_sup_ctx_t *x, bool imu_good);
 
 /**
