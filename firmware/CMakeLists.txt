@@ -14,6 +14,7 @@ set(TWIP_SOURCES
   src/estimator.c
   src/trajectory.c
   src/control.c
+  src/supervisor.c
   src/twip.c
   src/link.c
   src/board.c
@@ -49,7 +50,7 @@ if(TWIP_FUZZ)
   # machine); the sensing/control modules stay plain -O2 so a tick is cheap
   # (ASan works with uninstrumented code, and the sensor inputs are fixed).
   set(TWIP_SAN -fsanitize=address,undefined -fno-sanitize-recover=all -fno-omit-frame-pointer -g)
-  set_source_files_properties(src/link.c src/twip.c src/params.c src/common.c
+  set_source_files_properties(src/link.c src/twip.c src/supervisor.c src/params.c src/common.c
     PROPERTIES COMPILE_OPTIONS "${TWIP_SAN};-fsanitize=fuzzer-no-link")
   add_link_options(${TWIP_SAN})
 endif()
@@ -77,7 +78,7 @@ target_compile_options(twip PRIVATE ${TWIP_WARNING_FLAGS})
 # GCC 12 makes the same code with and without it, host and Cortex-M4F.
 target_compile_options(twip PRIVATE -ffp-contract=off)
 if(NOT TWIP_PARAM_DOCS)
-  set_property(SOURCE src/twip.c APPEND PROPERTY COMPILE_DEFINITIONS TWIP_PARAM_DOCS=0)
+  set_property(SOURCE src/twip.c src/supervisor.c APPEND PROPERTY COMPILE_DEFINITIONS TWIP_PARAM_DOCS=0)
 endif()
 if(TWIP_WERROR)
   target_compile_options(twip PRIVATE -Werror)
