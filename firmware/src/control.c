@@ -54,16 +54,22 @@ const twip_control_cfg_t twip_control_cfg_default = {
   .s_k2_radps2 = 21.0f,
   .s_phi1_radps = 0.5f,
   .s_phi2_radps = 0.5f,
-  /* inner P: Ziegler-Nichols on the tilt loop (tools/tuning/ziegler_nichols.py) */
-  .p_kp_nm_per_rad = 2.56678f,
-  .p_ki_nm_per_rads = 46.2121f,
-  .p_kd_nms_per_rad = 0.035642f,
-  .p_vkp_rad_per_mps = 0.001f,
-  .p_vki_rad_per_m = 2.51189f,
-  .p_wkp_nms_per_rad = 0.0143285f,
-  .p_wki_nm_per_rad = 0.0405217f,
+  /* inner P: discrete LQR on the linearised model, mapped onto the PID cascade
+   * (tools/tuning/lqr_p.py; the Ziegler-Nichols set of tools/tuning/ziegler_nichols.py
+   * is the documented alternative, control.h) */
+  .p_kp_nm_per_rad = 5.2238f,
+  .p_ki_nm_per_rads = 0.0f,
+  .p_kd_nms_per_rad = 0.33648f,
+  .p_vkp_rad_per_mps = 0.16586f,
+  .p_vki_rad_per_m = 0.0811927f,
+  .p_wkp_nms_per_rad = 0.204368f,
+  .p_wki_nm_per_rad = 0.996822f,
   .p_wkd_nms2_per_rad = 0.0f,
   .p_i_max_nm = 0.4f,
+  /* outer D: tools/tuning/tune_outer.py (full SIL, paper profile) */
+  .d_lambda2 = 0.5f,
+  .d_lambda3 = 10.0f,
+  .d_lambda4 = 10.0f,
 };
 
 /* ------------------------------------------------------------------ helpers */
@@ -221,11 +227,12 @@ static twip_status_t validate_sp(const twip_control_cfg_t *c)
 
 static twip_status_t validate_cfg(const twip_control_cfg_t *c)
 {
-  const float v[18] = {c->dt_s, c->lambda1, c->lambda2, c->lambda3, c->lambda4, c->c1, c->c2,
+  const float v[21] = {c->dt_s, c->lambda1, c->lambda2, c->lambda3, c->lambda4, c->c1, c->c2,
                        c->c3, c->c4, c->tau_wheel_max_nm, c->v_filter_hz, c->w_filter_hz,
                        c->e_s_max_m, c->e_psi_max_rad, c->v_d_max_mps, c->w_d_max_radps,
-                       c->b_w_ey_gain, c->theta_cmd_max_rad};
-  if (!all_finite(v, 18)) {
+                       c->b_w_ey_gain, c->theta_cmd_max_rad, c->d_lambda2, c->d_lambda3,
+                       c->d_lambda4};
+  if (!all_finite(v, 21)) {
     return TWIP_ERR_NAN;
   }
   twip_status_t st = validate_plant(&c->plant);
@@ -250,6 +257,10 @@ static twip_status_t validate_cfg(const twip_control_cfg_t *c)
   if (c->lambda1 < 0.0f || c->lambda1 > 100.0f || !(c->lambda2 > 0.0f) || c->lambda2 > 100.0f ||
       !(c->lambda3 > 0.0f) || c->lambda3 > 1000.0f || !(c->lambda4 > 0.0f) ||
       c->lambda4 > 100.0f) {
+    return TWIP_ERR_RANGE;
+  }
+  if (!(c->d_lambda2 > 0.0f) || c->d_lambda2 > 100.0f || !(c->d_lambda3 > 0.0f) ||
+      c->d_lambda3 > 1000.0f || !(c->d_lambda4 > 0.0f) || c->d_lambda4 > 100.0f) {
     return TWIP_ERR_RANGE;
   }
   if (!(c->c1 > 0.0f) || c->c1 > 1000.0f || !(c->c2 > 0.0f) || c->c2 > 1000.0f ||
@@ -767,9 +778,12 @@ twip_status_t twip_control_step_track(twip_control_t *ctx, const twip_state_t *e
   const float e_d = twip_wrap_pi(ref->delta_rad - est->delta_rad);
   const float v_r = ref->v_mps;
 
-  /* yaw law (shared by D and B) */
-  const float w_d = clampf(ref->w_radps + 2.0f * c->lambda3 * v_r * e_y * cosf(0.5f * e_d) +
-                               c->lambda4 * sinf(0.5f * e_d),
+  /* yaw law (the same form for D and B, each with its own gains) */
+  const bool is_d = c->outer == TWIP_OUTER_D;
+  const float l3 = is_d ? c->d_lambda3 : c->lambda3;
+  const float l4 = is_d ? c->d_lambda4 : c->lambda4;
+  const float w_d = clampf(ref->w_radps + 2.0f * l3 * v_r * e_y * cosf(0.5f * e_d) +
+                               l4 * sinf(0.5f * e_d),
                            -c->w_d_max_radps, c->w_d_max_radps);
   const float w_f_old = n.w_f_radps;
   prefilter(&n.w_f_radps, &n.dw_f_radps2, w_d, est->w_radps, c->w_filter_hz, c->dt_s, first);
@@ -779,9 +793,9 @@ twip_status_t twip_control_step_track(twip_control_t *ctx, const twip_state_t *e
   }
 
   float v_d;
-  if (c->outer == TWIP_OUTER_D) {
-    /* D speed law (docs/model.md section 2.2): the Lyapunov law, lambda1 = 0 case of B */
-    v_d = clampf(v_r * cosf(e_d) + c->lambda2 * e_x, -c->v_d_max_mps, c->v_d_max_mps);
+  if (is_d) {
+    /* D speed law (docs/model.md section 2.2): the Lyapunov law, its own lambda2 */
+    v_d = clampf(v_r * cosf(e_d) + c->d_lambda2 * e_x, -c->v_d_max_mps, c->v_d_max_mps);
   } else {
     /* B speed law, derived from z = e_x - l1 tanh(w) e_y, z' = -l2 z (control.h) */
     const float w = est->w_radps;

@@ -184,6 +184,9 @@ static const twip_param_desc_t k_params[] = {
   PF("CTRL_P_WKI", ctrl.p_wki_nm_per_rad, G_CTRL, 0.0f, 1000.0f, "N.m/rad", "inner P: yaw-rate integral gain"),
   PF("CTRL_P_WKD", ctrl.p_wkd_nms2_per_rad, G_CTRL, 0.0f, 10.0f, "N.m.s^2/rad", "inner P: yaw-rate derivative gain (on the measured yaw rate)"),
   PF("CTRL_P_I_MAX", ctrl.p_i_max_nm, G_CTRL, 0.001f, 100.0f, "N.m", "inner P: bound of the tilt and yaw I terms"),
+  PF("CTRL_D_L2", ctrl.d_lambda2, G_CTRL, 0.01f, 100.0f, "1/s", "outer D: its own lambda2 (e_x gain)"),
+  PF("CTRL_D_L3", ctrl.d_lambda3, G_CTRL, 0.01f, 1000.0f, "1/m^2", "outer D: its own lambda3 (e_y gain of the yaw law)"),
+  PF("CTRL_D_L4", ctrl.d_lambda4, G_CTRL, 0.01f, 100.0f, "rad/s", "outer D: its own lambda4 (heading gain)"),
   PF("MDL_M", ctrl.plant.m_kg, G_CTRL, 0.01f, 100.0f, "kg", "controller model: body mass m"),
   PF("MDL_MW", ctrl.plant.mw_kg, G_CTRL, 0.001f, 10.0f, "kg", "controller model: wheel mass M_w"),
   PF("MDL_R", ctrl.plant.r_m, G_CTRL | G_EST, 0.005f, 1.0f, "m", "controller model: wheel radius r"),
@@ -267,6 +270,12 @@ void twip_cfg_defaults(twip_cfg_t *cfg)
   cfg->ctrl.lambda2 = 0.357f;
   cfg->ctrl.lambda3 = 23.09f;
   cfg->ctrl.lambda4 = 19.49f;
+  /* outer D's own gains: tools/tuning/tune_outer.py (the same procedure as B's,
+   * over D's gains; it ends at the same values, and B at lambda1 = 0,
+   * CTRL_B_WEY = 0: docs/results.md discusses it) */
+  cfg->ctrl.d_lambda2 = 0.357f;
+  cfg->ctrl.d_lambda3 = 23.09f;
+  cfg->ctrl.d_lambda4 = 19.49f;
   cfg->ctrl.c2 = 1.45f;
   cfg->ctrl.c3 = 6.94f;
   cfg->ctrl.c4 = -6.44f;

@@ -103,8 +103,10 @@ def test_surface_checks_apply_to_s_and_2s_not_p():
 
 def test_outer_d_speed_law_by_hand():
     l2, l3, l4 = 0.7, 12.0, 9.0
-    ctl = init(inner=lib.TWIP_INNER_S, outer=lib.TWIP_OUTER_D, lambda1=1.5, lambda2=l2,
-               lambda3=l3, lambda4=l4, b_w_ey_gain=1.0)
+    # D reads its own gains (d_lambda*); B's lambda1..4 set to other values must not matter
+    ctl = init(inner=lib.TWIP_INNER_S, outer=lib.TWIP_OUTER_D, lambda1=1.5, lambda2=2 * l2,
+               lambda3=2 * l3, lambda4=2 * l4, b_w_ey_gain=1.0, d_lambda2=l2, d_lambda3=l3,
+               d_lambda4=l4)
     x, y, d = 0.2, -0.1, 0.3
     xr, yr, dr, vr, wr = 0.5, 0.1, 0.6, 0.4, 0.2
     out = ffi.new("twip_control_out_t *")
@@ -114,13 +116,14 @@ def test_outer_d_speed_law_by_hand():
     ex = (xr - x) * math.cos(d) + (yr - y) * math.sin(d)
     ey = -(xr - x) * math.sin(d) + (yr - y) * math.cos(d)
     ed = dr - d
-    # D ignores lambda1 and the w e_y term (docs/model.md §2.2)
+    # D ignores lambda1..4 and the w e_y term of B (docs/model.md §2.2)
     assert out.v_d_mps == pytest.approx(vr * math.cos(ed) + l2 * ex, rel=1e-5)
     assert out.w_d_radps == pytest.approx(wr + 2 * l3 * vr * ey * math.cos(ed / 2) + l4 * math.sin(ed / 2),
                                           rel=1e-5)
-    # B with the same gains differs (lambda1, w e_y), and has the same w_d
+    # B with the same lambda2..4 differs (lambda1, w e_y), and has the same w_d
     ctb = init(inner=lib.TWIP_INNER_S, outer=lib.TWIP_OUTER_B, lambda1=1.5, lambda2=l2,
-               lambda3=l3, lambda4=l4, b_w_ey_gain=1.0)
+               lambda3=l3, lambda4=l4, b_w_ey_gain=1.0, d_lambda2=2 * l2, d_lambda3=2 * l3,
+               d_lambda4=2 * l4)
     ob = ffi.new("twip_control_out_t *")
     lib.twip_control_step_track(ctb, state(x_m=x, y_m=y, delta_rad=d, w_radps=0.8),
                                 ref(x_m=xr, y_m=yr, delta_rad=dr, v_mps=vr, w_radps=wr), ob)
@@ -137,10 +140,12 @@ def test_outer_d_clamps_v_d():
 
 
 def test_d_equals_b_when_lambda1_and_w_ey_are_zero():
-    """With lambda1 = 0 and CTRL_B_WEY = 0 (the tuned defaults) the B law is
-    the D law: the -D and -B runs with default gains coincide."""
-    a = init(outer=lib.TWIP_OUTER_D, lambda1=0.0, b_w_ey_gain=0.0)
-    b = init(outer=lib.TWIP_OUTER_B, lambda1=0.0, b_w_ey_gain=0.0)
+    """With lambda1 = 0, CTRL_B_WEY = 0 and D's gains equal to B's, the B law is
+    the D law (the defaults differ: test_d_and_b_defaults_differ_as_the_laws_do)."""
+    g = dict(lambda2=0.6, lambda3=15.0, lambda4=12.0)
+    d = dict(d_lambda2=0.6, d_lambda3=15.0, d_lambda4=12.0)
+    a = init(outer=lib.TWIP_OUTER_D, lambda1=0.0, b_w_ey_gain=0.0, **g, **d)
+    b = init(outer=lib.TWIP_OUTER_B, lambda1=0.0, b_w_ey_gain=0.0, **g, **d)
     oa, ob = ffi.new("twip_control_out_t *"), ffi.new("twip_control_out_t *")
     rng = np.random.default_rng(1)
     for _ in range(50):
@@ -429,10 +434,9 @@ def test_switching_refused_while_armed_and_changes_nothing():
 # ------------------------------------------------------------------ closed loop
 
 DURATION = {"circle": 30.0, "trifolium": 62.8, "hexagon": 48.0}
-#: observed with the defaults (docs/firmware.md): the ZN-tuned P inner loop
-#: falls shortly after the release from 0.2 rad on every path; S and 2S track
-#: every path
-EXPECT_DIVERGED = {"P": True, "S": False, "2S": False}
+#: with the defaults every combination tracks every path of the paper world (the
+#: LQR-tuned P included; the Ziegler-Nichols P falls: test_zn_alternative_falls_...)
+EXPECT_DIVERGED = {"P": False, "S": False, "2S": False}
 
 
 @pytest.fixture(scope="module")
@@ -464,7 +468,12 @@ def test_closed_loop(runs, combo, traj):
     # (the trifolium's own accelerations need ~0.011 rad of lean, just outside the
     # strict 0.01 rad band: there the experiment's +-1.5 deg criterion is used)
     key = "tilt_settling_1p5deg_s" if traj == "trifolium" else "tilt_settling_release_s"
-    assert s[key] < 1.5
+    if inner != "P":
+        assert s[key] < 1.5
+    elif traj != "hexagon":
+        # the LQR-tuned P is slower: its bound is the design's own (the hexagon's
+        # first vertex comes at 4 s, before the predicted 4.4 s: checked per vertex below)
+        assert s[key] < _p_tilt_bound_s()
     t = r.log["t_s"]
     # the tilt stays small once the transient is over (the whole-run settling, on
     # which this used to rest, is 'not settled' on the trifolium and the hexagon:
@@ -481,7 +490,9 @@ def test_closed_loop(runs, combo, traj):
         assert s["steady_max_abs_tilt_rad"] < 0.02
     end = t > t[np.isfinite(t)].max() - 5.0
     err = np.hypot(r.log["e_x_m"][end], r.log["e_y_m"][end])
-    assert np.nanmax(err) < (0.1 if traj == "hexagon" else 0.02)
+    # (P, a linear cascade without the reference's acceleration as feed-forward, lags
+    # on the trifolium's curves: 0.055 m; it gets the hexagon's bound on every path)
+    assert np.nanmax(err) < (0.1 if traj == "hexagon" or inner == "P" else 0.02)
     assert s["peak_tau_v_nm"] <= 1.6 + 1e-6
     assert s["cfi"] < 0.2
 
@@ -497,9 +508,10 @@ def _zn():
     return mod
 
 
-def test_p_defaults_follow_the_zn_rules():
-    c = lib.twip_control_cfg_default
-    kp, ki, kd = c.p_kp_nm_per_rad, c.p_ki_nm_per_rads, c.p_kd_nms_per_rad
+def test_zn_alternative_follows_the_zn_rules():
+    """The Ziegler-Nichols set (no longer the default: ZN_PARAMS of the script)."""
+    g = _zn().ZN_PARAMS
+    kp, ki, kd = g["CTRL_P_KP"], g["CTRL_P_KI"], g["CTRL_P_KD"]
     # Kp = 0.6 Ku, Ti = Tu/2, Td = Tu/8 -> Ki Kd = Kp^2 / 4, and Tu = 8 Kd / Kp
     assert ki * kd == pytest.approx(kp * kp / 4.0, rel=1e-4)
     tu = 8.0 * kd / kp
@@ -507,26 +519,163 @@ def test_p_defaults_follow_the_zn_rules():
     # yaw: WKP = w_c / g1 with w_c = w_u / 4, WKI = WKP w_c / 5, WKD = 0
     g1 = 986.86
     wc = 2 * math.pi / tu / 4
-    assert c.p_wkp_nms_per_rad == pytest.approx(wc / g1, rel=1e-3)
-    assert c.p_wki_nm_per_rad == pytest.approx(c.p_wkp_nms_per_rad * wc / 5, rel=1e-3)
-    assert c.p_wkd_nms2_per_rad == 0.0
+    assert g["CTRL_P_WKP"] == pytest.approx(wc / g1, rel=1e-3)
+    assert g["CTRL_P_WKI"] == pytest.approx(g["CTRL_P_WKP"] * wc / 5, rel=1e-3)
+    assert g["CTRL_P_WKD"] == 0.0
 
 
 def test_zn_ultimate_gain_brackets_the_observed_limit():
     """Below Ku the tilt-only experiment (KD0 damping) decays, above it the
     oscillation grows, at the period Tu."""
     zn = _zn()
-    ku = lib.twip_control_cfg_default.p_kp_nm_per_rad / 0.6
+    g = zn.ZN_PARAMS
+    ku = g["CTRL_P_KP"] / 0.6
     r_lo, _ = zn.growth(*zn.experiment(0.95 * ku))
     r_hi, p_hi = zn.growth(*zn.experiment(1.05 * ku))
     assert r_lo < 0.0 < r_hi
-    tu = 8.0 * lib.twip_control_cfg_default.p_kd_nms_per_rad / lib.twip_control_cfg_default.p_kp_nm_per_rad
+    tu = 8.0 * g["CTRL_P_KD"] / g["CTRL_P_KP"]
     assert p_hi == pytest.approx(tu, rel=0.05)
 
 
 def test_p_speed_rule_on_the_linearised_cascade():
     zn = _zn()
-    c = lib.twip_control_cfg_default
-    g = (c.p_kp_nm_per_rad, c.p_ki_nm_per_rads, c.p_kd_nms_per_rad)
-    assert zn.slowest_decay(*g, c.p_vkp_rad_per_mps, c.p_vki_rad_per_m) < -0.1    # stable
-    assert zn.slowest_decay(*g, 0.82, 1.16) > 100.0      # the rejected bandwidth rule
+    g = zn.ZN_PARAMS
+    k = (g["CTRL_P_KP"], g["CTRL_P_KI"], g["CTRL_P_KD"])
+    assert zn.slowest_decay(*k, g["CTRL_P_VKP"], g["CTRL_P_VKI"]) < -0.1    # stable
+    assert zn.slowest_decay(*k, 0.82, 1.16) > 100.0      # the rejected bandwidth rule
+
+
+def test_zn_alternative_falls_from_the_papers_release():
+    """The finding docs/results.md keeps: with the ZN gains P-B falls soon after the
+    0.2 rad release on the paper circle (its dominant pair is nearly undamped)."""
+    from hil_sim.runner import run_sil
+    s = run_sil("circle", ctrl="P-B", profile="paper", link="none", duration_s=3.0,
+                params=_zn().ZN_PARAMS).summary
+    assert s["diverged"] and s["diverged_reason"] == "fell" and s["diverged_at_s"] < 1.0
+
+
+# ------------------------------------------------------------------ the tuning scripts
+
+def _tool(name):
+    import importlib.util
+    import sys
+    path = ROOT / "tools" / "tuning" / f"{name}.py"
+    sys.path.insert(0, str(path.parent))
+    try:
+        spec = importlib.util.spec_from_file_location(name, path)
+        mod = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(mod)
+    finally:
+        sys.path.remove(str(path.parent))
+    return mod
+
+
+def test_lqr_script_gives_the_p_defaults():
+    """tools/tuning/lqr_p.py (discrete LQR on the linearised model, mapped onto the
+    PID cascade) reproduces the firmware's P defaults."""
+    g = _tool("lqr_p").gains(verbose=False)
+    fw = Firmware()
+    for name, v in g.items():
+        assert fw.get_param(name) == pytest.approx(v, rel=1e-5, abs=1e-9), name
+
+
+def test_lqr_mapping_is_the_state_feedback():
+    """The mapping of lqr_p.py is exact: at v_d = 0 the firmware's P cascade gives the
+    LQR's tau_v = -K s (s = x, v, theta, theta'; x = -e_s) on a mid-run state."""
+    lq = _tool("lqr_p")
+    m = lq.model()
+    import numpy as np_
+    a = np_.array([[0, 1, 0, 0], [0, 0, m["A2"], 0], [0, 0, 0, 1], [0, 0, m["A3"], 0]], float)
+    b = np_.array([[0], [m["g2"]], [0], [m["g3"]]], float)
+    ad, bd = lq.zoh(a, b, m["dt"])
+    q = np_.diag([1 / lq.X_M ** 2, 1 / lq.V_M ** 2, 1 / lq.TH_M ** 2, 1 / lq.THD_M ** 2])
+    k, _ = lq.dlqr(ad, bd, q, np_.array([[1 / m["tau_m"] ** 2]]))
+    fw = Firmware()
+    ctl = init(inner=lib.TWIP_INNER_P, tau_wheel_max_nm=50.0,
+               **{f: getattr(fw.raw.ctrl.cfg, f) for f in (
+                   "p_kp_nm_per_rad", "p_ki_nm_per_rads", "p_kd_nms_per_rad", "p_vkp_rad_per_mps",
+                   "p_vki_rad_per_m", "p_wkp_nms_per_rad", "p_wki_nm_per_rad",
+                   "p_wkd_nms2_per_rad", "p_i_max_nm")})
+    ctl.have_prev = 1                 # prefilters at rest on v_d = 0
+    x, v, th, thd = 0.07, -0.12, 0.03, 0.4
+    ctl.e_s_m = -x
+    out = ffi.new("twip_control_out_t *")
+    assert lib.twip_control_step_hold(ctl, state(v_mps=v, theta_rad=th, theta_rate_radps=thd),
+                                      0.0, 0.0, out) == lib.TWIP_OK
+    assert out.tau_v_nm == pytest.approx(float(-(k @ np_.array([x, v, th, thd]))[0]), rel=1e-4)
+
+
+def _p_tilt_bound_s(theta0=0.2, band=0.01):
+    """Tilt settling predicted by the LQR design: the slowest closed-loop mode of the
+    linearised speed-tilt loop decays from theta0 into the band; the run may take half
+    as long again (the outer loop's commands and the torque clamp are not in it)."""
+    lq = _tool("lqr_p")
+    m = lq.model()
+    a = np.array([[0, 1, 0, 0], [0, 0, m["A2"], 0], [0, 0, 0, 1], [0, 0, m["A3"], 0]], float)
+    b = np.array([[0], [m["g2"]], [0], [m["g3"]]], float)
+    ad, bd = lq.zoh(a, b, m["dt"])
+    q = np.diag([1 / lq.X_M ** 2, 1 / lq.V_M ** 2, 1 / lq.TH_M ** 2, 1 / lq.THD_M ** 2])
+    _, z = lq.dlqr(ad, bd, q, np.array([[1 / m["tau_m"] ** 2]]))
+    slowest = min(abs((z / m["dt"]).real))
+    return 1.5 * math.log(theta0 / band) / slowest
+
+
+@pytest.mark.parametrize("combo", ["P-D", "P-B"])
+def test_p_balances_on_the_paper_circle(runs, combo):
+    """With the LQR gains P stays up from the paper's 0.2 rad release and its tilt
+    settles within the design's prediction (with the ZN gains it falls at 0.27 s)."""
+    s = runs(combo, "circle").summary
+    assert not s["diverged"], (s["diverged_reason"], s["diverged_at_s"])
+    assert s["tilt_settling_s"] is not None
+    assert s["tilt_settling_s"] <= _p_tilt_bound_s()
+    assert s["steady_max_abs_tilt_rad"] < 0.01
+
+
+def _outer_neighbours(mod, law):
+    """The shipped defaults and, per gain, the grid points one step either side."""
+    d = mod.defaults(law)
+    pts = [dict(d)]
+    for k, vals in mod.GRIDS[law].items():
+        vals = list(vals)
+        i = min(range(len(vals)), key=lambda j: abs(vals[j] - d[k]))
+        assert vals[i] == pytest.approx(d[k], rel=1e-6), f"{k} = {d[k]} is not a grid point"
+        for j in (i - 1, i + 1):
+            if 0 <= j < len(vals):
+                pts.append(dict(d, **{k: vals[j]}))
+    return pts
+
+
+@pytest.mark.parametrize("law", ["D", "B"])
+def test_outer_defaults_are_the_tuning_optimum(law):
+    """tools/tuning/tune_outer.py: each law's shipped gains are grid points of its own
+    search, inside the cascade constraint, and no grid neighbour has a smaller cost
+    (the full grid is the script's; this re-runs the cheap part)."""
+    mod = _tool("tune_outer")
+    d = mod.defaults(law)
+    l2 = d["CTRL_D_L2" if law == "D" else "CTRL_L2"]
+    assert l2 <= mod.L2_MAX
+    costs = [mod.evaluate((law, p))[0] for p in _outer_neighbours(mod, law)]
+    assert costs[0] < 1e3
+    assert costs[0] <= min(costs) + 1e-12, costs
+
+
+def test_d_reads_its_own_gains_at_the_defaults():
+    """The firmware's defaults give D its own parameters (CTRL_D_L2..L4): changing B's
+    lambda2..4 changes no -D command, changing D's does."""
+    fw = Firmware()
+    base = {f: getattr(fw.raw.ctrl.cfg, f) for f in ("lambda2", "lambda3", "lambda4",
+                                                      "d_lambda2", "d_lambda3", "d_lambda4")}
+    est = state(x_m=0.2, y_m=-0.1, delta_rad=0.3, w_radps=0.8)
+    r = ref(x_m=0.5, y_m=0.1, delta_rad=0.6, v_mps=0.4, w_radps=0.2)
+
+    def vw(**over):
+        c = init(outer=lib.TWIP_OUTER_D, **dict(base, **over))
+        o = ffi.new("twip_control_out_t *")
+        assert lib.twip_control_step_track(c, est, r, o) == lib.TWIP_OK
+        return o.v_d_mps, o.w_d_radps
+    ref_vw = vw()
+    assert vw(lambda2=2 * base["lambda2"], lambda3=2 * base["lambda3"],
+              lambda4=2 * base["lambda4"]) == ref_vw
+    v2, w2 = vw(d_lambda2=2 * base["d_lambda2"], d_lambda3=2 * base["d_lambda3"],
+                d_lambda4=2 * base["d_lambda4"])
+    assert v2 != ref_vw[0] and w2 != ref_vw[1]

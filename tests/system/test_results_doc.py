@@ -71,11 +71,12 @@ def test_results_md_records_the_definitions_and_discussion():
 
 
 #: What our firmware does with its default gains (tests/system/test_controllers.py checks the
-#: same per combination): with the Ziegler-Nichols gains P-D and P-B fall on every path
-#: (the paper: on the trifolium and the hexagon; docs/results.md discusses the circle),
-#: S-* and 2S-* never diverge. Not the paper's table: a difference is reported, not hidden.
+#: same per combination): with the LQR-tuned P (tools/tuning/lqr_p.py) no combination
+#: diverges on any path (the paper: P-D and P-B diverge on the trifolium and the hexagon;
+#: docs/results.md discusses it; with the Ziegler-Nichols gains they fall on every path).
+#: Not the paper's table: a difference is reported, not hidden.
 def _expected_diverged(traj, ctrl):
-    return ctrl.startswith("P-")
+    return False
 
 
 @pytest.mark.slow

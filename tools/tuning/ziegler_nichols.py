@@ -44,8 +44,10 @@ profile, no command link), controller P-B, released from a small tilt.
 
     PYTHONPATH=. python tools/tuning/ziegler_nichols.py
 
-prints every figure and the gains (the firmware's defaults in
-``twip_control_cfg_default``, ``firmware/src/control.c``).
+prints every figure and the gains. They were the firmware's P defaults until the
+LQR gains of ``tools/tuning/lqr_p.py`` replaced them (with these, P-D and P-B fall
+from the paper's 0.2 rad release: docs/results.md); ``ZN_PARAMS`` records them,
+to be set through the parameters (``--set CTRL_P_KP=...``).
 """
 from __future__ import annotations
 
@@ -55,6 +57,11 @@ import numpy as np
 
 from hil_sim.runner import run_sil
 from pytwip._twip import ffi, lib
+
+#: the gains this script prints (Ku = 4.278 N m/rad, Tu = 111.1 ms), as parameters
+ZN_PARAMS = {"CTRL_P_KP": 2.56678, "CTRL_P_KI": 46.2121, "CTRL_P_KD": 0.035642,
+             "CTRL_P_VKP": 0.001, "CTRL_P_VKI": 2.51189, "CTRL_P_WKP": 0.0143285,
+             "CTRL_P_WKI": 0.0405217, "CTRL_P_WKD": 0.0, "CTRL_P_I_MAX": 0.4}
 
 THETA0_RAD = 0.02      # small release tilt: the experiment stays linear (no torque clamp)
 T_EXP_S = 3.0          # experiment length after release

@@ -14,11 +14,12 @@
  * resets, the controller). The prefilters, clamps, outer-loop anti-windup
  * and torque allocation below are shared by all six.
  *
- * Outer D. v_d = v_r cos e_d + l2 e_x, w_d as B (shared code); V = (e_x^2 +
+ * Outer D. v_d = v_r cos e_d + l2 e_x, w_d = w_r + 2 l3 v_r e_y cos(e_d/2) +
+ * l4 sin(e_d/2) (the yaw law's form is B's, shared code); V = (e_x^2 +
  * e_y^2)/2 + (2/l3)(1 - cos(e_d/2)) gives V' = -l2 e_x^2 - (l4/l3) sin^2(e_d/2).
- * D is B with l1 = 0 and without the w e_y term: with the tuned defaults
- * (lambda1 = 0, b_w_ey_gain = 0) the two laws coincide exactly, so every -D
- * run with default gains equals the -B run.
+ * D has its own gains cfg.d_lambda2..4 (CTRL_D_L2..L4), B uses cfg.lambda1..4
+ * and b_w_ey_gain; each set is tuned for its own law (tools/tuning/tune_outer.py).
+ * With d_lambda = lambda, lambda1 = 0 and b_w_ey_gain = 0 the two laws coincide.
  *
  * Outer B. Kanayama body-frame errors (docs/model.md section 2.1)
  *     e_x = (x_r - x) cos d + (y_r - y) sin d,  e_y = -(x_r - x) sin d + (y_r - y) cos d,
@@ -97,7 +98,19 @@
  * lean clamp in the direction it would grow. Same allocation and limits as 2S.
  * Init checks the ranges of the P gains and, for P only, skips the surface
  * conditions (the surfaces are not used).
- * Tuning (tools/tuning/ziegler_nichols.py, as the paper: Ziegler-Nichols on
+ * Tuning, default (tools/tuning/lqr_p.py): discrete LQR (ZOH at dt) on the
+ * firmware's own model linearised at upright, state (x, v, theta, theta'),
+ * Bryson weights (x 0.5 m, v 0.5 m/s, theta 0.05 rad, theta' 1 rad/s,
+ * tau_v 1.6 N m). With v_d = 0, e_s = -x and e_v = -v, so the cascade is
+ * tau_v = Kp VKI x + Kp VKP v + Kp theta + Kd theta' (+ Ki int): the LQR law
+ * tau_v = -K s maps one to one onto Kp = -K_theta, Kd = -K_theta',
+ * VKP = K_v/K_theta, VKI = K_x/K_theta, Ki = 0 (the speed PI's integral is the
+ * loop's integral action): Kp = 5.224 N m/rad, Kd = 0.3365 N m s/rad,
+ * VKP = 0.1659 rad/(m/s), VKI = 0.08119 rad/m. Yaw: the same on (psi, w)
+ * (psi 0.1 rad, w 0.5 rad/s): WKP = 0.2044 N m s/rad, WKI = 0.9968 N m/rad,
+ * WKD = 0. I_MAX = 0.4 N m. P-D and P-B balance and track every path of the
+ * paper world from the 0.2 rad release (docs/results.md).
+ * Alternative (tools/tuning/ziegler_nichols.py, as the paper: Ziegler-Nichols on
  * the tilt loop, in the full SIL, paper profile, released from 0.02 rad with
  * the speed PI, the tilt integral and the yaw PID off). Pure P has no oscillatory stability limit here (the
  * loop jumps from decaying to falling between Kp = 2.2 and 2.4 N m/rad), so the
@@ -109,7 +122,7 @@
  * sampled cascade decay fastest: VKP = 0.001 rad/(m/s), VKI = 2.512 rad/m
  * (slowest mode -0.18 1/s). Yaw: crossover w_u/4 on w' = g1 tau_w:
  * WKP = 0.01433 N m s/rad, WKI = 0.04052 N m/rad (zero at w_c/5), WKD = 0.
- * I_MAX = 0.4 N m. Result (docs/firmware.md): released from the paper's
+ * With these gains (set through CTRL_P_*), released from the paper's
  * 0.2 rad, P-D and P-B fall within 0.28 s on every path (the ZN tilt loop's
  * dominant pair is nearly undamped, the swing exceeds the gyro's 8.7 rad/s
  * range); released from 0.02-0.05 rad, P-B stays up on the circle but its
@@ -225,6 +238,10 @@ typedef struct {
                                      [0, 10] N m/(rad/s^2) */
   float p_i_max_nm;             /**< P: bound of the tilt and yaw I terms |Ki int e|,
                                      (0, 100] N m */
+  /* outer D: its own gain set (CTRL_D_L2..L4; lambda2..4 above are B's) */
+  float d_lambda2;              /**< outer D: e_x gain, (0, 100] 1/s */
+  float d_lambda3;              /**< outer D: e_y gain of its yaw law, (0, 1000] 1/m^2 */
+  float d_lambda4;              /**< outer D: heading gain of its yaw law, (0, 100] rad/s */
 } twip_control_cfg_t;
 
 /** Tuned default 2S-B configuration (see tools/tuning/tune_2sb.py). */
