@@ -35,6 +35,8 @@ objective, each over its own gains:
     PYTHONPATH=. python tools/tuning/tune_outer.py            # both laws, full grids
     PYTHONPATH=. python tools/tuning/tune_outer.py --law D    # one law
     PYTHONPATH=. python tools/tuning/tune_outer.py --check    # J at the shipped defaults
+    PYTHONPATH=. python tools/tuning/tune_outer.py --separation 3   # a looser constraint
+    PYTHONPATH=. python tools/tuning/tune_outer.py --separation 0   # no constraint
 
 The last lines printed are the chosen values as firmware parameters.
 """
@@ -119,6 +121,16 @@ def evaluate(args):
     return cost(fig), params, fig
 
 
+def set_separation(factor: float):
+    """The constraint lambda2 <= slowest sliding pole / factor (0: none)."""
+    global L2_MAX, L2, SEPARATION
+    SEPARATION = factor
+    L2_MAX = slowest_sliding_pole() / factor if factor > 0 else float("inf")
+    L2 = tuple(v for v in L2_ALL if v <= L2_MAX)
+    GRID_D["CTRL_D_L2"] = L2
+    GRID_B["CTRL_L2"] = L2
+
+
 def points(law: str):
     grid = GRIDS[law]
     return [dict(zip(grid, v)) for v in itertools.product(*grid.values())]
@@ -146,7 +158,7 @@ def tune(law: str, jobs: int = 2, top: int = 8):
         res = pool.map(evaluate, [(law, p) for p in pts])
     res.sort(key=lambda r: r[0])
     print(f"outer {law}: {len(pts)} grid points, inner {INNER}, lambda2 <= {L2_MAX:.4f} 1/s "
-          f"(slowest sliding pole / {SEPARATION:g}), best {top}:")
+          f"(slowest sliding pole / {SEPARATION:g}; 0: none), best {top}:")
     for r in res[:top]:
         print("  " + fmt(*r))
     return res[0]
@@ -157,7 +169,10 @@ def main(argv=None):
     ap.add_argument("--law", choices=("D", "B"), action="append")
     ap.add_argument("--check", action="store_true", help="J at the shipped defaults only")
     ap.add_argument("-j", "--jobs", type=int, default=2)
+    ap.add_argument("--separation", type=float, default=SEPARATION,
+                    help="inner slowest pole / lambda2 at least this (0: no constraint)")
     a = ap.parse_args(argv)
+    set_separation(a.separation)
     laws = a.law or ["D", "B"]
     chosen = {}
     for law in laws:
