@@ -679,3 +679,22 @@ def test_d_reads_its_own_gains_at_the_defaults():
     v2, w2 = vw(d_lambda2=2 * base["d_lambda2"], d_lambda3=2 * base["d_lambda3"],
                 d_lambda4=2 * base["d_lambda4"])
     assert v2 != ref_vw[0] and w2 != ref_vw[1]
+
+
+#: tools/tuning/tune_outer.py --separation 0 (no cascade constraint): each law's optimum
+UNCONSTRAINED = {"B": {"CTRL_L1": 0.3, "CTRL_B_WEY": 1.0, "CTRL_L2": 2.0, "CTRL_L3": 23.09,
+                       "CTRL_L4": 10.0},
+                 "D": {"CTRL_D_L2": 2.0, "CTRL_D_L3": 40.0, "CTRL_D_L4": 10.0}}
+
+
+def test_b_law_tracks_better_than_d_once_the_outer_loop_is_fast():
+    """The finding docs/results.md reports: without the cascade constraint each law's own
+    optimum differs, and B's (with lambda1 tanh(w) and the derived w e_y term active)
+    has the lower cost; the same B gains without those two terms lose that advantage, so
+    it is the terms that buy it."""
+    mod = _tool("tune_outer")
+    j_b = mod.evaluate(("B", UNCONSTRAINED["B"]))[0]
+    j_d = mod.evaluate(("D", UNCONSTRAINED["D"]))[0]
+    j_b0 = mod.evaluate(("B", dict(UNCONSTRAINED["B"], CTRL_L1=0.0, CTRL_B_WEY=0.0)))[0]
+    assert j_b < j_d < 1e3
+    assert j_b < j_b0
