@@ -43,8 +43,14 @@ def test_released_run_says_nothing_about_never_being_released(tmp_path, capsys):
 
 
 def test_diverged_run_prints_the_time_of_summary_json_readably(tmp_path, capsys):
+    # P-D with the Ziegler-Nichols gains (tools/tuning/ziegler_nichols.py's ZN_PARAMS)
+    # falls soon after the release; the LQR defaults balance
+    zn = {"CTRL_P_KP": 2.56678, "CTRL_P_KI": 46.2121, "CTRL_P_KD": 0.035642,
+          "CTRL_P_VKP": 0.001, "CTRL_P_VKI": 2.51189, "CTRL_P_WKP": 0.0143285,
+          "CTRL_P_WKI": 0.0405217}
+    sets = [a for k, v in zn.items() for a in ("--set", f"{k}={v}")]
     rc, out, err, s = _sil(tmp_path, capsys, "--traj", "circle", "--ctrl", "P-D",
-                           "--profile", "paper", "--duration", "3")
+                           "--profile", "paper", "--duration", "3", *sets)
     assert s["released"] is True and s["diverged"] is True
     assert NEVER not in out
     line = next(ln for ln in out.splitlines() if "DIVERGED" in ln)
