@@ -620,6 +620,7 @@ def _p_tilt_bound_s(theta0=0.2, band=0.01):
     return 1.5 * math.log(theta0 / band) / slowest
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("combo", ["P-D", "P-B"])
 def test_p_balances_on_the_paper_circle(runs, combo):
     """With the LQR gains P stays up from the paper's 0.2 rad release and its tilt
@@ -645,6 +646,7 @@ def _outer_neighbours(mod, law):
     return pts
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("law", ["D", "B"])
 def test_outer_defaults_are_the_tuning_optimum(law):
     """tools/tuning/tune_outer.py: each law's shipped gains are grid points of its own
@@ -687,6 +689,7 @@ UNCONSTRAINED = {"B": {"CTRL_L1": 0.3, "CTRL_B_WEY": 1.0, "CTRL_L2": 2.0, "CTRL_
                  "D": {"CTRL_D_L2": 2.0, "CTRL_D_L3": 40.0, "CTRL_D_L4": 10.0}}
 
 
+@pytest.mark.slow
 def test_b_law_tracks_better_than_d_once_the_outer_loop_is_fast():
     """The finding docs/results.md reports: without the cascade constraint each law's own
     optimum differs, and B's (with lambda1 tanh(w) and the derived w e_y term active)
