@@ -1,6 +1,7 @@
 """Nonlinear TWIP plant of docs/model.md §1.3 and §1.6 (the simulated world).
 
-State (9 floats, in this order, see ``STATE_NAMES``)::
+State (11 floats, in this order, see ``STATE_NAMES``; the first 9 are the
+rigid vehicle's, the last two each wheel's spin rate)::
 
     x, y        axle-centre position in the inertial frame [m]
     delta       heading from X toward Y [rad]  (continuous, NOT wrapped)
@@ -9,7 +10,11 @@ State (9 floats, in this order, see ``STATE_NAMES``)::
     theta       body tilt, positive leaning forward [rad]
     theta_rate  d(theta)/dt [rad/s]
     phi_l/phi_r absolute wheel angles [rad] (not relative to the body);
-                d(phi_l)/dt = (v - D w)/r,  d(phi_r)/dt = (v + D w)/r
+                d(phi_l)/dt = phi_l_rate, d(phi_r)/dt = phi_r_rate
+    phi_l_rate, phi_r_rate
+                each wheel's spin rate [rad/s]: (v - D w)/r_l and (v + D w)/r_r
+                while it rolls (always, in the paper's model); a state of its own
+                while it slips or is off the floor (docs/model.md §1.7)
 
 Input: wheel torques tau_l, tau_r [N m] applied between body and wheel
 (tau_v = tau_l + tau_r, tau_w = tau_r - tau_l).
@@ -19,10 +24,13 @@ Dynamics, two models (``Plant(params, model=...)``):
 * ``"paper"``: the paper's equations, docs/model.md §1.3 (explicit form
   w_dot = f1 + g1 tau_w, v_dot = f2 + g2 tau_v, theta_ddot = f3 + g3 tau_v);
   the paper profile's plant.
-* ``"full"``: the full no-slip model, docs/model.md §1.6 (the realistic
-  profile's plant): the paper's terms plus -m l sin(theta) w^2 in the forward
-  equation and +m l sin(theta) v w in the yaw equation, and the yaw inertia
-  with both wheels' spin and diametral inertia (:attr:`PlantParams.alpha_full`).
+* ``"full"``: the full model, docs/model.md §1.6 (the realistic profile's
+  plant): the paper's terms plus -m l sin(theta) w^2 in the forward equation
+  and +m l sin(theta) v w in the yaw equation, and the yaw inertia with both
+  wheels' spin and diametral inertia (:attr:`PlantParams.alpha_full`), with
+  the wheel-floor contact of §1.7 (:class:`ContactParams`: traction up to
+  mu N per wheel, slip, lift-off, each wheel's own radius). It steps with
+  :meth:`Plant.step` as the world does (``twip_sim_contact_step``).
 
 Integration is classical RK4 with the torques held constant over the step.
 Plain Python floats and ``math`` are used on purpose: for a 9-state system
@@ -40,10 +48,33 @@ from typing import Mapping, NamedTuple, Sequence
 
 import numpy as np
 
-STATE_NAMES = ("x", "y", "delta", "v", "w", "theta", "theta_rate", "phi_l", "phi_r")
-IX, IY, IDELTA, IV, IW, ITHETA, ITHETA_RATE, IPHI_L, IPHI_R = range(9)
-N_STATE = 9
+STATE_NAMES = ("x", "y", "delta", "v", "w", "theta", "theta_rate", "phi_l", "phi_r",
+               "phi_l_rate", "phi_r_rate")
+IX, IY, IDELTA, IV, IW, ITHETA, ITHETA_RATE, IPHI_L, IPHI_R, IPHI_L_RATE, IPHI_R_RATE = range(11)
+N_STATE = 11
+#: the rigid vehicle's states (the first 9; :meth:`Plant.linearize`'s)
+N_RIGID = 9
 INPUT_NAMES = ("tau_l", "tau_r")
+
+#: a wheel's contact mode (twip_sim.h TWIP_SIM_CM_*): rolling, slipping with a
+#: positive / negative slip velocity, off the floor
+STICK, SLIP_POS, SLIP_NEG, OFF = 0, 1, 2, 3
+#: fine RK4 steps per step while a wheel slips or is off (simcore.h TWIP_SIM_SLIP_SUBSTEPS)
+SLIP_SUBSTEPS = 8
+_E_SIDE = (-1.0, 1.0)
+
+
+@dataclass(frozen=True)
+class ContactParams:
+    """The wheel-floor contact of docs/model.md §1.7 (the full model only)."""
+
+    mu: float = 0.7               #: friction coefficient (floor.mu) [1]
+    radius_scale_l: float = 1.0   #: left wheel radius / r (wheel.radius_scale_l) [1]
+    radius_scale_r: float = 1.0   #: right wheel radius / r [1]
+
+    def __post_init__(self) -> None:
+        for f in dataclasses.fields(self):
+            _check_positive_finite(f.name, getattr(self, f.name))
 
 
 @dataclass(frozen=True)
@@ -170,8 +201,11 @@ class Plant:
     """
 
     def __init__(self, params: PlantParams | None = None, state0=None,
-                 substeps: int = 1, model: str = "paper") -> None:
+                 substeps: int = 1, model: str = "paper",
+                 contact: ContactParams | None = None) -> None:
         self.params = params if params is not None else PlantParams()
+        #: the wheel-floor contact (the full model's; docs/model.md §1.7)
+        self.contact = contact if contact is not None else ContactParams()
         if model not in MODELS:
             raise ValueError(f"unknown plant model {model!r}; choose from {list(MODELS)}")
         #: "paper" or "full"
@@ -182,6 +216,11 @@ class Plant:
         #: RK4 sub-steps per ``step`` call (torques held over all of them)
         self.substeps = substeps
         self._bind_constants()
+        #: each wheel's contact mode (STICK, SLIP_POS, SLIP_NEG, OFF)
+        self.mode = [STICK, STICK]
+        #: the friction work while slipping so far [J]; slip / lift-off events
+        self.work_j = 0.0
+        self.n_ev = [0, 0]
         self.state: tuple = self._coerce_state(state0)
         self.t: float = 0.0
         #: torques applied during the most recent step (held by the actuators)
@@ -198,20 +237,36 @@ class Plant:
         self._ml = p.m * p.l
         self._ml2 = p.m * p.l * p.l
         self._m2l2 = (p.m * p.l) ** 2
+        # the contact model's (hil_sim.world.contact_consts, twip_sim.h TWIP_SIM_C_*)
+        c = self.contact
+        self._q0 = p.m + 2.0 * p.M_w
+        self._i0 = p.J_delta + 2.0 * p.D ** 2 * p.M_w + p.J_w
+        self._jw = p.J_w
+        self._mw2r = 2.0 * p.M_w * p.r
+        self._mu = c.mu
+        self._rw = ((p.r * c.radius_scale_l, p.r * c.radius_scale_r) if self._full
+                    else (p.r, p.r))
 
-    @staticmethod
-    def _coerce_state(state0) -> tuple:
+    def _coerce_state(self, state0) -> tuple:
+        """A state from 9 or 11 values or a mapping: the wheels' spin rates left
+        out are those of rolling."""
         if state0 is None:
             return (0.0,) * N_STATE
         if isinstance(state0, Mapping):
             unknown = [k for k in state0 if k not in STATE_NAMES]
             if unknown:
                 raise KeyError(f"unknown state name(s) {unknown}; valid: {STATE_NAMES}")
-            s = [float(state0.get(k, 0.0)) for k in STATE_NAMES]
+            s = [float(state0.get(k, 0.0)) for k in STATE_NAMES[:N_RIGID]]
+            rates = [state0.get(k) for k in STATE_NAMES[N_RIGID:]]
         else:
             s = [float(v) for v in state0]
-            if len(s) != N_STATE:
-                raise ValueError(f"state must have {N_STATE} entries, got {len(s)}")
+            if len(s) not in (N_RIGID, N_STATE):
+                raise ValueError(f"state must have {N_RIGID} or {N_STATE} entries, got {len(s)}")
+            rates = s[N_RIGID:] or [None, None]
+            s = s[:N_RIGID]
+        for i in range(2):
+            s.append(float(rates[i]) if rates[i] is not None
+                     else (s[IV] + _E_SIDE[i] * self._D * s[IW]) / self._rw[i])
         if not all(math.isfinite(v) for v in s):
             raise ValueError("state must be finite")
         return tuple(s)
@@ -220,6 +275,9 @@ class Plant:
         self.state = self._coerce_state(state0)
         self.t = 0.0
         self.tau_l = self.tau_r = 0.0
+        self.mode = [STICK, STICK]
+        self.work_j = 0.0
+        self.n_ev = [0, 0]
 
     def state_dict(self) -> dict:
         return dict(zip(STATE_NAMES, self.state))
@@ -234,8 +292,238 @@ class Plant:
         s = self.state if state is None else state
         tl = self.tau_l if tau_l is None else tau_l
         tr = self.tau_r if tau_r is None else tau_r
+        if self._full:
+            if len(s) < N_STATE:
+                s = self._coerce_state(s)
+            a, _ = self.acc_contact((s[IV], s[IW], s[ITHETA], s[ITHETA_RATE], s[IPHI_L_RATE],
+                                     s[IPHI_R_RATE]), tl, tr, self.mode)
+            return Accelerations(a[0], a[1], a[2])
         return Accelerations(*self._acc(s[IV], s[IW], s[ITHETA], s[ITHETA_RATE], tl + tr,
                                         tr - tl))
+
+    def floor_forces(self, state: Sequence[float] | None = None, tau_l: float | None = None,
+                     tau_r: float | None = None, mode: Sequence[int] | None = None) -> tuple:
+        """(F_l, F_r, N_l, N_r) [N]: the floor's forward and normal force on each
+        wheel at ``state`` (the full model's contact, docs/model.md §1.7)."""
+        s = self._coerce_state(self.state if state is None else state)
+        tl = self.tau_l if tau_l is None else tau_l
+        tr = self.tau_r if tau_r is None else tau_r
+        _, fn = self.acc_contact((s[IV], s[IW], s[ITHETA], s[ITHETA_RATE], s[IPHI_L_RATE],
+                                  s[IPHI_R_RATE]), tl, tr, self.mode if mode is None else mode)
+        return tuple(fn)
+
+    def slip_mps(self, state: Sequence[float] | None = None) -> tuple:
+        """Each wheel's slip velocity r_i phi_i_rate - (v -+ D w) [m/s]."""
+        s = self.state if state is None else state
+        return tuple(self._slip(s, i) for i in range(2))
+
+    # ---- the contact model (docs/model.md §1.7; simcore.c, operation for operation)
+    def acc_contact(self, x, tl: float, tr: float, mode):
+        """((v_dot, w_dot, theta_ddot, phi_l_ddot, phi_r_ddot), (F_l, F_r, N_l, N_r))
+        at x = (v, w, theta, theta_rate, phi_l_rate, phi_r_rate), modes held."""
+        v, w, th, thd = x[0], x[1], x[2], x[3]
+        s = math.sin(th)
+        c = math.cos(th)
+        ml, ml2, D = self._ml, self._ml2, self._D
+        thd2 = thd * thd
+        w2 = w * w
+        mlc = ml * c
+        h = self._r + self._l * c
+        half_n0 = 0.5 * (self._q0 * self._g - mlc * thd2)
+        roll0 = (self._m * h * (v * w + 2.0 * self._l * c * thd * w) + self._mw2r * v * w) / (2.0 * D)
+        nth = -0.5 * ml * s
+        nw = self._m * h * self._l * s / (2.0 * D)
+        tq = (tl, tr)
+        f0 = [0.0, 0.0]; fv = [0.0, 0.0]; fth = [0.0, 0.0]; fw = [0.0, 0.0]
+        n0 = [0.0, 0.0]; nwi = [0.0, 0.0]
+        for i in range(2):
+            e = _E_SIDE[i]
+            n0[i] = half_n0 + e * roll0
+            nwi[i] = e * nw
+            md = mode[i]
+            if md == STICK:
+                ri = self._rw[i]
+                k = self._jw / (ri * ri)
+                f0[i] = tq[i] / ri
+                fv[i] = -k
+                fth[i] = 0.0
+                fw[i] = -e * D * k
+            elif md == OFF:
+                pass
+            else:
+                ms = self._mu if md == SLIP_POS else -self._mu
+                f0[i] = ms * n0[i]
+                fth[i] = ms * nth
+                fw[i] = ms * nwi[i]
+        a11 = self._q0 - fv[0] - fv[1]
+        a12 = mlc - fth[0] - fth[1]
+        a13 = -fw[0] - fw[1]
+        b1 = ml * s * (thd2 + w2) + f0[0] + f0[1]
+        a21 = mlc
+        a22 = self._P
+        b2 = -(tl + tr) + ml * self._g * s + ml2 * s * c * w2
+        a31 = D * (fv[0] - fv[1])
+        a32 = D * (fth[0] - fth[1])
+        a33 = self._i0 + ml2 * s * s + D * (fw[0] - fw[1])
+        b3 = -ml2 * 2.0 * s * c * thd * w - ml * s * v * w + D * (f0[1] - f0[0])
+        det = a11 * a22 * a33 - a12 * a21 * a33 + a13 * (a21 * a32 - a22 * a31)
+        vd = (b1 * a22 * a33 - a12 * b2 * a33 + a13 * (b2 * a32 - a22 * b3)) / det
+        tdd = (a11 * b2 * a33 - b1 * a21 * a33 + a13 * (a21 * b3 - b2 * a31)) / det
+        wd = (a11 * (a22 * b3 - b2 * a32) - a12 * (a21 * b3 - b2 * a31)
+              + b1 * (a21 * a32 - a22 * a31)) / det
+        acc = [vd, wd, tdd, 0.0, 0.0]
+        fn = [0.0, 0.0, 0.0, 0.0]
+        for i in range(2):
+            F = f0[i] + fv[i] * vd + fth[i] * tdd + fw[i] * wd
+            fn[i] = F
+            fn[2 + i] = n0[i] + nth * tdd + nwi[i] * wd
+            acc[3 + i] = ((vd + _E_SIDE[i] * D * wd) / self._rw[i] if mode[i] == STICK
+                          else (tq[i] - self._rw[i] * F) / self._jw)
+        return acc, fn
+
+    def _slip(self, st, i: int) -> float:
+        return self._rw[i] * st[9 + i] - (st[3] + _E_SIDE[i] * self._D * st[4])
+
+    def _fric_power(self, mode, fn, v, w, ol, orr) -> float:
+        pw = 0.0
+        om = (ol, orr)
+        for i in range(2):
+            if mode[i] == SLIP_POS or mode[i] == SLIP_NEG:
+                pw += fn[i] * (self._rw[i] * om[i] - (v + _E_SIDE[i] * self._D * w))
+        return pw
+
+    def _rk4_contact(self, st, mode, tl, tr, dt):
+        """One RK4 step of the 11-state, modes held: (new state, friction work)."""
+        cos, sin = math.cos, math.sin
+        acc, fp = self.acc_contact, self._fric_power
+        x, y, dl, v, w, th, thd, pl, pr, ol, orr = st
+        h2 = 0.5 * dt
+        a1, fn = acc((v, w, th, thd, ol, orr), tl[0], tr[0], mode)
+        p1 = fp(mode, fn, v, w, ol, orr)
+        k1x = v * cos(dl); k1y = v * sin(dl)
+        dl2 = dl + h2 * w; v2 = v + h2 * a1[0]; w2 = w + h2 * a1[1]
+        th2 = th + h2 * thd; thd2 = thd + h2 * a1[2]
+        ol2 = ol + h2 * a1[3]; or2 = orr + h2 * a1[4]
+        a2, fn = acc((v2, w2, th2, thd2, ol2, or2), tl[1], tr[1], mode)
+        p2 = fp(mode, fn, v2, w2, ol2, or2)
+        k2x = v2 * cos(dl2); k2y = v2 * sin(dl2)
+        dl3 = dl + h2 * w2; v3 = v + h2 * a2[0]; w3 = w + h2 * a2[1]
+        th3 = th + h2 * thd2; thd3 = thd + h2 * a2[2]
+        ol3 = ol + h2 * a2[3]; or3 = orr + h2 * a2[4]
+        a3, fn = acc((v3, w3, th3, thd3, ol3, or3), tl[1], tr[1], mode)
+        p3 = fp(mode, fn, v3, w3, ol3, or3)
+        k3x = v3 * cos(dl3); k3y = v3 * sin(dl3)
+        dl4 = dl + dt * w3; v4 = v + dt * a3[0]; w4 = w + dt * a3[1]
+        th4 = th + dt * thd3; thd4 = thd + dt * a3[2]
+        ol4 = ol + dt * a3[3]; or4 = orr + dt * a3[4]
+        a4, fn = acc((v4, w4, th4, thd4, ol4, or4), tl[2], tr[2], mode)
+        p4 = fp(mode, fn, v4, w4, ol4, or4)
+        k4x = v4 * cos(dl4); k4y = v4 * sin(dl4)
+        h6 = dt / 6.0
+        out = [
+            x + h6 * (k1x + 2.0 * (k2x + k3x) + k4x),
+            y + h6 * (k1y + 2.0 * (k2y + k3y) + k4y),
+            dl + h6 * (w + 2.0 * (w2 + w3) + w4),
+            v + h6 * (a1[0] + 2.0 * (a2[0] + a3[0]) + a4[0]),
+            w + h6 * (a1[1] + 2.0 * (a2[1] + a3[1]) + a4[1]),
+            th + h6 * (thd + 2.0 * (thd2 + thd3) + thd4),
+            thd + h6 * (a1[2] + 2.0 * (a2[2] + a3[2]) + a4[2]),
+            pl + h6 * (ol + 2.0 * (ol2 + ol3) + ol4),
+            pr + h6 * (orr + 2.0 * (or2 + or3) + or4),
+            ol + h6 * (a1[3] + 2.0 * (a2[3] + a3[3]) + a4[3]),
+            orr + h6 * (a1[4] + 2.0 * (a2[4] + a3[4]) + a4[4]),
+        ]
+        for i in range(2):
+            if mode[i] == STICK:
+                out[9 + i] = (out[3] + _E_SIDE[i] * self._D * out[4]) / self._rw[i]
+        return out, h6 * (p1 + 2.0 * (p2 + p3) + p4)
+
+    def _decide_modes(self, st, mode, tl, tr) -> None:
+        for _ in range(3):
+            _, fn = self.acc_contact((st[3], st[4], st[5], st[6], st[9], st[10]), tl, tr, mode)
+            changed = False
+            for i in range(2):
+                F, N = fn[i], fn[2 + i]
+                md = mode[i]
+                if md != OFF and not (N > 0.0):
+                    mode[i] = OFF
+                    self.n_ev[1] += 1
+                    changed = True
+                elif md == STICK and abs(F) > self._mu * N:
+                    mode[i] = SLIP_POS if F > 0.0 else SLIP_NEG
+                    self.n_ev[0] += 1
+                    changed = True
+                elif md == OFF and N > 0.0:
+                    u = self._slip(st, i)
+                    mode[i] = SLIP_POS if u > 0.0 else (SLIP_NEG if u < 0.0 else STICK)
+                    changed = True
+            if not changed:
+                return
+
+    @staticmethod
+    def _tq_at(t3, f: float) -> float:
+        if t3[0] == t3[1] and t3[1] == t3[2]:
+            return t3[0]
+        return (t3[0] + f * (-3.0 * t3[0] + 4.0 * t3[1] - t3[2])
+                + f * f * (2.0 * t3[0] - 4.0 * t3[1] + 2.0 * t3[2]))
+
+    def contact_step(self, tl, tr, h: float) -> None:
+        """One plant step of h of the contact model (twip_sim_contact_step):
+        ``tl``, ``tr`` the wheel torques at the step's start, middle and end."""
+        st = list(self.state)
+        mode = self.mode
+        tq = self._tq_at
+        self._decide_modes(st, mode, tl[0], tr[0])
+        if mode[0] == STICK and mode[1] == STICK:
+            st, wk = self._rk4_contact(st, mode, tl, tr, h)
+            self.work_j += wk
+            self.state = tuple(st)
+            return
+        nf = SLIP_SUBSTEPS
+        hf = h / float(nf)
+        for j in range(nf):
+            f0 = float(j) / float(nf)
+            f1 = float(j + 1) / float(nf)
+            if j > 0:
+                self._decide_modes(st, mode, tq(tl, f0), tq(tr, f0))
+            s0 = list(st)
+            u0 = (self._slip(st, 0), self._slip(st, 1))
+            fm = 0.5 * (f0 + f1)
+            tlf = (tq(tl, f0), tq(tl, fm), tq(tl, f1))
+            trf = (tq(tr, f0), tq(tr, fm), tq(tr, f1))
+            st, wk = self._rk4_contact(st, mode, tlf, trf, hf)
+            frac = 2.0
+            wi = -1
+            for i in range(2):
+                if not (mode[i] == SLIP_POS or mode[i] == SLIP_NEG):
+                    continue
+                u1 = self._slip(st, i)
+                sg = 1.0 if mode[i] == SLIP_POS else -1.0
+                if sg * u1 <= 0.0:
+                    fr = u0[i] / (u0[i] - u1)
+                    if fr < frac:
+                        frac = fr
+                        wi = i
+            if wi < 0:
+                self.work_j += wk
+                continue
+            st = s0
+            frac = 0.0 if frac < 0.0 else (1.0 if frac > 1.0 else frac)
+            fc = f0 + frac * (f1 - f0)
+            if frac > 0.0:
+                fa = 0.5 * (f0 + fc)
+                st, wk = self._rk4_contact(st, mode, (tlf[0], tq(tl, fa), tq(tl, fc)),
+                                           (trf[0], tq(tr, fa), tq(tr, fc)), hf * frac)
+                self.work_j += wk
+            mode[wi] = STICK
+            st[9 + wi] = (st[3] + _E_SIDE[wi] * self._D * st[4]) / self._rw[wi]
+            if frac < 1.0:
+                self._decide_modes(st, mode, tq(tl, fc), tq(tr, fc))
+                fb = 0.5 * (fc + f1)
+                st, wk = self._rk4_contact(st, mode, (tq(tl, fc), tq(tl, fb), tlf[2]),
+                                           (tq(tr, fc), tq(tr, fb), trf[2]), hf * (1.0 - frac))
+                self.work_j += wk
+        self.state = tuple(st)
 
     def _acc(self, v: float, w: float, th: float, thd: float, tau_v: float, tau_w: float):
         m_l, ml2 = self._ml, self._ml2
@@ -286,12 +574,12 @@ class Plant:
         }
 
     def derivatives(self, state: Sequence[float], tau_l: float, tau_r: float) -> tuple:
-        """d(state)/dt as a 9-tuple."""
-        x, y, dl, v, w, th, thd, pl, pr = state
+        """d(state)/dt of the rigid vehicle rolling (no slip) as a 9-tuple."""
+        x, y, dl, v, w, th, thd, pl, pr = state[:N_RIGID]
         v_dot, w_dot, th_dd = self._acc(v, w, th, thd, tau_l + tau_r, tau_r - tau_l)
-        r, D = self._r, self._D
+        D = self._D
         return (v * math.cos(dl), v * math.sin(dl), w, v_dot, w_dot, thd, th_dd,
-                (v - D * w) / r, (v + D * w) / r)
+                (v - D * w) / self._rw[0], (v + D * w) / self._rw[1])
 
     def step(self, tau_l: float, tau_r: float, dt: float) -> tuple:
         """Advance by ``dt`` with RK4, torques held; returns the new state tuple."""
@@ -302,7 +590,12 @@ class Plant:
         if not (dt > 0.0 and math.isfinite(dt)):
             raise ValueError(f"dt must be positive and finite, got {dt}")
         n = self.substeps
-        if n == 1:
+        if self._full:
+            t3l, t3r = (tau_l, tau_l, tau_l), (tau_r, tau_r, tau_r)
+            h = dt if n == 1 else dt / n
+            for _ in range(n):
+                self.contact_step(t3l, t3r, h)
+        elif n == 1:
             self._rk4(tau_l + tau_r, tau_r - tau_l, dt)
         else:
             h = dt / n
@@ -318,7 +611,7 @@ class Plant:
         cos, sin = math.cos, math.sin
         ir = 1.0 / self._r
         D = self._D
-        x, y, dl, v, w, th, thd, pl, pr = self.state
+        x, y, dl, v, w, th, thd, pl, pr = self.state[:N_RIGID]
         h2 = 0.5 * dt
 
         # k1
@@ -343,6 +636,8 @@ class Plant:
         h6 = dt / 6.0
         sv = v + 2.0 * (v2 + v3) + v4        # sum of weighted v   (for phi)
         sw = w + 2.0 * (w2 + w3) + w4        # sum of weighted w   (for delta, phi)
+        vn = v + h6 * (a1v + 2.0 * (a2v + a3v) + a4v)
+        wn = w + h6 * (a1w + 2.0 * (a2w + a3w) + a4w)
         self.state = (
             x + h6 * (k1x + 2.0 * (k2x + k3x) + k4x),
             y + h6 * (k1y + 2.0 * (k2y + k3y) + k4y),
@@ -353,6 +648,9 @@ class Plant:
             thd + h6 * (a1t + 2.0 * (a2t + a3t) + a4t),
             pl + h6 * (sv - D * sw) * ir,
             pr + h6 * (sv + D * sw) * ir,
+            # the wheels roll: their spin rates follow (twip_world.c sync_spin)
+            (vn + (-D) * wn) / self._r,
+            (vn + D * wn) / self._r,
         )
 
     # ------------------------------------------------------------------
@@ -364,16 +662,23 @@ class Plant:
         v, w, th, thd = s[IV], s[IW], s[ITHETA], s[ITHETA_RATE]
         c = math.cos(th)
         sn = math.sin(th)
+        if self._full:
+            # docs/model.md §1.7: the wheels' spin energy from their own rates
+            s = self._coerce_state(s)
+            T = (0.5 * self._q0 * v * v + p.m * p.l * c * v * thd + 0.5 * p.P * thd * thd
+                 + 0.5 * (self._i0 + p.m * p.l ** 2 * sn * sn) * w * w
+                 + 0.5 * p.J_w * (s[IPHI_L_RATE] ** 2 + s[IPHI_R_RATE] ** 2))
+            return T + p.m * p.g * p.l * c
         T = (0.5 * p.Q * v * v + p.m * p.l * c * v * thd + 0.5 * p.P * thd * thd
              + 0.5 * (self._alpha + p.m * p.l ** 2 * sn * sn) * w * w)
         return T + p.m * p.g * p.l * c
 
     def linearize(self, eps: float = 1e-6) -> Linearization:
         """A, B about upright rest (central-difference Jacobian) and the tilt pole."""
-        x0 = [0.0] * N_STATE
-        A = np.zeros((N_STATE, N_STATE))
-        B = np.zeros((N_STATE, 2))
-        for j in range(N_STATE):
+        x0 = [0.0] * N_RIGID
+        A = np.zeros((N_RIGID, N_RIGID))
+        B = np.zeros((N_RIGID, 2))
+        for j in range(N_RIGID):
             xp = list(x0); xm = list(x0)
             xp[j] += eps; xm[j] -= eps
             A[:, j] = (np.array(self.derivatives(xp, 0.0, 0.0))

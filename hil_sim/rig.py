@@ -233,7 +233,9 @@ RAW_FIELDS = ("x_m", "y_m", "delta_raw_rad", "v_mps", "w_radps", "theta_rad",
               "est_theta_rate_radps", "ref_x_m", "ref_y_m", "ref_delta_rad", "ref_v_mps",
               "ref_w_radps", "s1", "s2", "v_d_mps", "w_d_radps", "tau_l_nm", "tau_r_nm", "mode",
               "flags", "fw_uwb_accepted", "fw_uwb_rejected", "fw_range_accepted",
-              "fw_range_gated", "gated0", "gated1", "gated2", "gated3")
+              "fw_range_gated", "gated0", "gated1", "gated2", "gated3",
+              # wheel-floor contact (docs/model.md §1.7)
+              "slip_l_mps", "slip_r_mps", "load_l_n", "load_r_n", "contact")
 if len(RAW_FIELDS) != lib.TWIP_SIM_LOG_NFIELDS or any(
         getattr(lib, "TWIP_SIM_LOG_" + f.upper()) != i for i, f in enumerate(RAW_FIELDS)):
     raise RuntimeError("hil_sim.rig.RAW_FIELDS and twip_sim.h's TWIP_SIM_LOG_* disagree")

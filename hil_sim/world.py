@@ -37,7 +37,7 @@ from pytwip.firmware import ffi, lib
 from .faults import Fault, FaultSchedule
 from .mpu6050 import DLPF_TABLE
 from .plant import MODELS as PLANT_MODELS
-from .plant import PlantParams
+from .plant import ContactParams, PlantParams
 from .sensors import (ACCEL_LSB_PER_G, G0_MPS2, GYRO_LSB_PER_DPS, MPU6050_TEMP_LSB_PER_C,
                       MPU6050_TEMP_OFFSET_C, to_int16)
 
@@ -176,7 +176,21 @@ SENSOR_PARAMS = (
           "NLOS fault's anchor", integer=True, paper=True),
 )
 
-PARAMS: Dict[str, Param] = {p.name: p for p in PLANT_PARAMS + SENSOR_PARAMS}
+#: wheel-floor contact and each wheel's own radius (docs/model.md §1.7; the
+#: realistic profile's full model only: plant.model = 1)
+CONTACT_PARAMS = (
+    Param("floor.mu", 0.7, "1", 0.05, 1.5,
+          "tyre-floor friction coefficient (rolling: up to mu N; slipping: mu N); "
+          "0.7 sealed wood / tile, docs/model.md §1.7", aliases=("mu", "floor.friction")),
+    Param("wheel.radius_scale_l", 1.0, "1", 0.5, 1.5,
+          "left wheel radius / plant.r (tyre wear; the firmware keeps its nominal r)"),
+    Param("wheel.radius_scale_r", 1.0, "1", 0.5, 1.5,
+          "right wheel radius / plant.r (tyre wear; the firmware keeps its nominal r)"),
+)
+#: floor.surface names for floor.mu (docs/model.md §1.7's table)
+FLOOR_MU = {"tile": 0.6, "wood": 0.7, "carpet": 0.9, "ice": 0.1}
+
+PARAMS: Dict[str, Param] = {p.name: p for p in PLANT_PARAMS + SENSOR_PARAMS + CONTACT_PARAMS}
 ALIASES: Dict[str, str] = {a: p.name for p in PARAMS.values() for a in p.aliases}
 PLANT_NAMES = tuple(f.name for f in dataclasses.fields(PlantParams))
 #: what the paper profile's exact world sets (and refuses to change)
@@ -276,6 +290,21 @@ def plant_consts(pp: PlantParams, model: str = "paper") -> list:
     ml = pp.m * pp.l
     return [pp.m, pp.l, pp.r, pp.D, pp.g, P, Q, alpha, P * Q, ml, pp.m * pp.l * pp.l,
             (pp.m * pp.l) ** 2, float(PLANT_MODELS[model])]
+
+
+def contact_consts(pp: PlantParams, mu: float = 0.7, scale_l: float = 1.0,
+                   scale_r: float = 1.0) -> list:
+    """The contact model's constants (twip_sim.h TWIP_SIM_C_M..RR), computed as
+    hil_sim.plant.Plant(pp, model="full", contact=...) does."""
+    return [pp.m, pp.m + 2.0 * pp.M_w, pp.J_delta + 2.0 * pp.D ** 2 * pp.M_w + pp.J_w, pp.J_w,
+            2.0 * pp.M_w * pp.r, float(mu), pp.r * scale_l, pp.r * scale_r]
+
+
+def contact_params(vals: Mapping[str, np.ndarray], i: int) -> "ContactParams":
+    """Vehicle i's :class:`hil_sim.plant.ContactParams` from :func:`resolve`'s values."""
+    return ContactParams(mu=float(vals["floor.mu"][i]),
+                         radius_scale_l=float(vals["wheel.radius_scale_l"][i]),
+                         radius_scale_r=float(vals["wheel.radius_scale_r"][i]))
 
 
 def faults_from_params(vals: Mapping[str, np.ndarray], i: int) -> List[Fault]:
@@ -412,7 +441,11 @@ class World:
         self.faults = [FaultSchedule(tuple(fl[i] + faults_from_params(vals, i))) for i in range(n)]
         self.veh = ffi.new("twip_sim_vehicle_t[]", n)
         self.view = np.frombuffer(ffi.buffer(self.veh), dtype=VEHICLE_DTYPE)
-        state0 = np.asarray(state0, dtype=float).reshape(9, n)
+        state0 = np.asarray(state0, dtype=float)
+        # 9 rows (the wheels' spin rates follow from rolling) or all 11
+        state0 = state0.reshape(-1, n)
+        if state0.shape[0] not in (9, 11):
+            raise WorldError(f"state0 must have 9 or 11 rows, got {state0.shape[0]}")
         for i in range(n):
             self._configure(i, state0[:, i])
         self._in_ptr = None
@@ -420,8 +453,17 @@ class World:
     def _configure(self, i: int, s0) -> None:
         v, b, V = self.veh[i], self.board[i], {k: float(a[i]) for k, a in self.vals.items()}
         real = self.profile == "realistic"
-        v.state[0:9] = [float(x) for x in s0]
-        v.consts[0:13] = plant_consts(self.plants[i], self.plant_models[i])
+        pp = self.plants[i]
+        v.consts[0:13] = plant_consts(pp, self.plant_models[i])
+        cp = contact_params(self.vals, i)
+        v.cconsts[0:8] = contact_consts(pp, cp.mu, cp.radius_scale_l, cp.radius_scale_r)
+        s0 = [float(x) for x in s0]
+        if len(s0) == 9:
+            full = self.plant_models[i] == "full"
+            rl = pp.r * cp.radius_scale_l if full else pp.r
+            rr = pp.r * cp.radius_scale_r if full else pp.r
+            s0 += [(s0[3] - pp.D * s0[4]) / rl, (s0[3] + pp.D * s0[4]) / rr]
+        v.state[0:11] = s0
         # actuators
         v.tau_max_nm = V["act.tau_max_nm"] or b.tau_max_nm
         v.lag_s = V["act.lag_s"]
@@ -537,6 +579,7 @@ class World:
                          "accel_matrix": [float(x) for x in v["matrix"][0]],
                          "gyro_matrix": [float(x) for x in v["matrix"][1]]},
             "encoder_glitches": int(v["n_glitches"]),
+            "contact": self.contact_summary(i),
             "bumps": int(v["n_bumps"]),
             "actuators": {"tau_max_nm": float(v["tau_max_nm"]), "lag_s": float(v["lag_s"]),
                           "delay_ticks": int(v["delay_ticks"]),
@@ -545,6 +588,24 @@ class World:
             "faults": self.faults[i].as_list(),
             "pushes": pushes,
         }
+
+    def contact_summary(self, i: int = 0) -> dict:
+        """Vehicle i's wheel-floor contact over the run (docs/model.md §1.7):
+        slip and lift-off events and ticks, the largest slip velocity, the
+        smallest normal load, the friction work."""
+        v = self.view[i]
+        V = {k: float(a[i]) for k, a in self.vals.items()}
+        on = self.plant_models[i] == "full"
+        return {"model": "mu-N stick/slip, lift-off" if on else "none (rolling, the paper's)",
+                "mu": V["floor.mu"] if on else None,
+                "radius_scale": [V["wheel.radius_scale_l"], V["wheel.radius_scale_r"]],
+                "slip_events": int(v["n_slip_events"]),
+                "slip_ticks": [int(x) for x in v["slip_ticks"]],
+                "liftoff_events": int(v["n_lift_events"]),
+                "liftoff_ticks": [int(x) for x in v["lift_ticks"]],
+                "max_slip_mps": float(v["max_slip_mps"]),
+                "min_load_n": float(v["min_load_n"]) if np.isfinite(v["min_load_n"]) else None,
+                "friction_work_j": float(v["fric_work_j"])}
 
     @property
     def uwb_corrupted(self) -> np.ndarray:

@@ -375,7 +375,7 @@ def drive(world, ticks, release_tick=None, tau=None, before=None):
     ``new`` (ticks, n) UWB new masks, ``corrupt`` (ticks, n) corrupt masks,
     ``t`` the run clock, ``bursts`` the raw 14 bytes of every tick, and after
     each tick's act ``applied`` (ticks, n, 2) the motor torques and ``state``
-    (ticks, n, 9) the plant states."""
+    (ticks, n, 11) the plant states."""
     import math
 
     from hil_sim.world import cstruct_dtype
@@ -388,7 +388,7 @@ def drive(world, ticks, release_tick=None, tau=None, before=None):
     rows = []
     corrupt = np.zeros((ticks, n), dtype=np.uint8)
     applied = np.zeros((ticks, n, 2))
-    states = np.zeros((ticks, n, 9))
+    states = np.zeros((ticks, n, world.view["state"].shape[1]))
     t_run = np.full(ticks, np.nan)
     for k in range(ticks):
         if before is not None:

@@ -1,5 +1,6 @@
 /* See simcore.h. Kept in the order of operations of hil_sim/plant.py. */
 #include <math.h>
+#include <string.h>
 #include "simcore.h"
 
 void twip_sim_acc(const twip_sim_plant_t *p, double v, double w, double th, double thd,
@@ -88,4 +89,268 @@ void twip_sim_rk4_ts(const twip_sim_plant_t *p, double *st, const double *tv, co
     st[6] = thd + h6 * (a1[2] + 2.0 * (a2[2] + a3[2]) + a4[2]);
     st[7] = pl + h6 * (sv - D * sw) * ir;
     st[8] = pr + h6 * (sv + D * sw) * ir;
+}
+
+/* ---------------------------------------------------------------- contact (section 1.7) */
+/* the sign of D of each wheel in its ground speed v -+ D w: left -, right + */
+static const double E_SIDE[2] = {-1.0, 1.0};
+
+void twip_sim_acc_contact(const twip_sim_plant_t *p, const double *x, double tl, double tr,
+                          const int *mode, double *acc, double *fn)
+{
+    const double v = x[0], w = x[1], th = x[2], thd = x[3];
+    const double s = sin(th);
+    const double c = cos(th);
+    const double ml = p->ml, ml2 = p->ml2, D = p->d_m;
+    const double thd2 = thd * thd;
+    const double w2 = w * w;
+    const double mlc = ml * c;
+    /* the normal loads, linear in the accelerations: N_i = n0_i + nth th_dd + nw_i w_dot
+     * (vertical balance of the CoM; the roll moment of the lateral accelerations
+     * at the CoM height h = r + l cos(theta) and of the wheels at r, over 2 D) */
+    const double h = p->r_m + p->l_m * c;
+    const double half_n0 = 0.5 * (p->q0 * p->g_mps2 - mlc * thd2);
+    const double roll0 = (p->m_kg * h * (v * w + 2.0 * p->l_m * c * thd * w) + p->mw2r * v * w)
+                         / (2.0 * D);
+    const double nth = -0.5 * ml * s;
+    const double nw = p->m_kg * h * p->l_m * s / (2.0 * D);
+    const double tq[2] = {tl, tr};
+    double f0[2], fv[2], fth[2], fw[2], n0[2], nwi[2];
+    for (int i = 0; i < 2; i++) {
+        const double e = E_SIDE[i];
+        n0[i] = half_n0 + e * roll0;
+        nwi[i] = e * nw;
+        const int md = mode[i];
+        if (md == TWIP_SIM_STICK) {
+            const double ri = p->rw[i];
+            const double k = p->jw / (ri * ri);
+            f0[i] = tq[i] / ri;
+            fv[i] = -k;
+            fth[i] = 0.0;
+            fw[i] = -e * D * k;
+        } else if (md == TWIP_SIM_OFF) {
+            f0[i] = 0.0;
+            fv[i] = 0.0;
+            fth[i] = 0.0;
+            fw[i] = 0.0;
+        } else {
+            const double ms = md == TWIP_SIM_SLIP_POS ? p->mu : -p->mu;
+            f0[i] = ms * n0[i];
+            fv[i] = 0.0;
+            fth[i] = ms * nth;
+            fw[i] = ms * nwi[i];
+        }
+    }
+    /* forward, pitch and yaw balances with F_i = f0 + fv v_dot + fth th_dd + fw w_dot */
+    const double a11 = p->q0 - fv[0] - fv[1];
+    const double a12 = mlc - fth[0] - fth[1];
+    const double a13 = -fw[0] - fw[1];
+    const double b1 = ml * s * (thd2 + w2) + f0[0] + f0[1];
+    const double a21 = mlc;
+    const double a22 = p->P;
+    const double b2 = -(tl + tr) + ml * p->g_mps2 * s + ml2 * s * c * w2;
+    const double a31 = D * (fv[0] - fv[1]);
+    const double a32 = D * (fth[0] - fth[1]);
+    const double a33 = p->i0 + ml2 * s * s + D * (fw[0] - fw[1]);
+    const double b3 = -ml2 * 2.0 * s * c * thd * w - ml * s * v * w + D * (f0[1] - f0[0]);
+    const double det = a11 * a22 * a33 - a12 * a21 * a33 + a13 * (a21 * a32 - a22 * a31);
+    const double vd = (b1 * a22 * a33 - a12 * b2 * a33 + a13 * (b2 * a32 - a22 * b3)) / det;
+    const double tdd = (a11 * b2 * a33 - b1 * a21 * a33 + a13 * (a21 * b3 - b2 * a31)) / det;
+    const double wd = (a11 * (a22 * b3 - b2 * a32) - a12 * (a21 * b3 - b2 * a31)
+                       + b1 * (a21 * a32 - a22 * a31)) / det;
+    acc[0] = vd;
+    acc[1] = wd;
+    acc[2] = tdd;
+    for (int i = 0; i < 2; i++) {
+        const double F = f0[i] + fv[i] * vd + fth[i] * tdd + fw[i] * wd;
+        fn[i] = F;
+        fn[2 + i] = n0[i] + nth * tdd + nwi[i] * wd;
+        acc[3 + i] = mode[i] == TWIP_SIM_STICK ? (vd + E_SIDE[i] * D * wd) / p->rw[i]
+                                               : (tq[i] - p->rw[i] * F) / p->jw;
+    }
+}
+
+/* a wheel's slip velocity r_i phi_i_rate - (v -+ D w) */
+static double slip_mps(const twip_sim_plant_t *p, const double *st, int i)
+{
+    return p->rw[i] * st[9 + i] - (st[3] + E_SIDE[i] * p->d_m * st[4]);
+}
+
+/* the friction power F_i u_i of the slipping wheels at a stage */
+static double fric_power(const twip_sim_plant_t *p, const int *mode, const double *fn, double v,
+                         double w, const double *om)
+{
+    double pw = 0.0;
+    for (int i = 0; i < 2; i++) {
+        if (mode[i] == TWIP_SIM_SLIP_POS || mode[i] == TWIP_SIM_SLIP_NEG) {
+            pw += fn[i] * (p->rw[i] * om[i] - (v + E_SIDE[i] * p->d_m * w));
+        }
+    }
+    return pw;
+}
+
+/* one RK4 step of the 11-state, modes held; returns the friction work */
+static double rk4_contact(const twip_sim_plant_t *p, double *st, const int *mode,
+                          const double *tl, const double *tr, double dt)
+{
+    const double x = st[0], y = st[1], dl = st[2], v = st[3], w = st[4];
+    const double th = st[5], thd = st[6], pl = st[7], pr = st[8], ol = st[9], orr = st[10];
+    const double h2 = 0.5 * dt;
+    double a1[5], a2[5], a3[5], a4[5], fn[4];
+
+    double xs[6] = {v, w, th, thd, ol, orr};
+    twip_sim_acc_contact(p, xs, tl[0], tr[0], mode, a1, fn);
+    const double p1 = fric_power(p, mode, fn, v, w, xs + 4);
+    const double k1x = v * cos(dl), k1y = v * sin(dl);
+    const double dl2 = dl + h2 * w, v2 = v + h2 * a1[0], w2 = w + h2 * a1[1];
+    const double th2 = th + h2 * thd, thd2 = thd + h2 * a1[2];
+    const double ol2 = ol + h2 * a1[3], or2 = orr + h2 * a1[4];
+    xs[0] = v2; xs[1] = w2; xs[2] = th2; xs[3] = thd2; xs[4] = ol2; xs[5] = or2;
+    twip_sim_acc_contact(p, xs, tl[1], tr[1], mode, a2, fn);
+    const double p2 = fric_power(p, mode, fn, v2, w2, xs + 4);
+    const double k2x = v2 * cos(dl2), k2y = v2 * sin(dl2);
+    const double dl3 = dl + h2 * w2, v3 = v + h2 * a2[0], w3 = w + h2 * a2[1];
+    const double th3 = th + h2 * thd2, thd3 = thd + h2 * a2[2];
+    const double ol3 = ol + h2 * a2[3], or3 = orr + h2 * a2[4];
+    xs[0] = v3; xs[1] = w3; xs[2] = th3; xs[3] = thd3; xs[4] = ol3; xs[5] = or3;
+    twip_sim_acc_contact(p, xs, tl[1], tr[1], mode, a3, fn);
+    const double p3 = fric_power(p, mode, fn, v3, w3, xs + 4);
+    const double k3x = v3 * cos(dl3), k3y = v3 * sin(dl3);
+    const double dl4 = dl + dt * w3, v4 = v + dt * a3[0], w4 = w + dt * a3[1];
+    const double th4 = th + dt * thd3, thd4 = thd + dt * a3[2];
+    const double ol4 = ol + dt * a3[3], or4 = orr + dt * a3[4];
+    xs[0] = v4; xs[1] = w4; xs[2] = th4; xs[3] = thd4; xs[4] = ol4; xs[5] = or4;
+    twip_sim_acc_contact(p, xs, tl[2], tr[2], mode, a4, fn);
+    const double p4 = fric_power(p, mode, fn, v4, w4, xs + 4);
+    const double k4x = v4 * cos(dl4), k4y = v4 * sin(dl4);
+
+    const double h6 = dt / 6.0;
+    st[0] = x + h6 * (k1x + 2.0 * (k2x + k3x) + k4x);
+    st[1] = y + h6 * (k1y + 2.0 * (k2y + k3y) + k4y);
+    st[2] = dl + h6 * (w + 2.0 * (w2 + w3) + w4);
+    st[3] = v + h6 * (a1[0] + 2.0 * (a2[0] + a3[0]) + a4[0]);
+    st[4] = w + h6 * (a1[1] + 2.0 * (a2[1] + a3[1]) + a4[1]);
+    st[5] = th + h6 * (thd + 2.0 * (thd2 + thd3) + thd4);
+    st[6] = thd + h6 * (a1[2] + 2.0 * (a2[2] + a3[2]) + a4[2]);
+    st[7] = pl + h6 * (ol + 2.0 * (ol2 + ol3) + ol4);
+    st[8] = pr + h6 * (orr + 2.0 * (or2 + or3) + or4);
+    st[9] = ol + h6 * (a1[3] + 2.0 * (a2[3] + a3[3]) + a4[3]);
+    st[10] = orr + h6 * (a1[4] + 2.0 * (a2[4] + a3[4]) + a4[4]);
+    /* a rolling wheel turns with the ground (the constraint, kept exact) */
+    for (int i = 0; i < 2; i++) {
+        if (mode[i] == TWIP_SIM_STICK) {
+            st[9 + i] = (st[3] + E_SIDE[i] * p->d_m * st[4]) / p->rw[i];
+        }
+    }
+    return h6 * (p1 + 2.0 * (p2 + p3) + p4);
+}
+
+/* the modes at the state st with the torques tl, tr (see twip_sim_contact_step) */
+static void decide_modes(const twip_sim_plant_t *p, const double *st, int *mode, double tl,
+                         double tr, long *n_ev)
+{
+    for (int it = 0; it < 3; it++) {
+        double a[5], fn[4];
+        const double xs[6] = {st[3], st[4], st[5], st[6], st[9], st[10]};
+        twip_sim_acc_contact(p, xs, tl, tr, mode, a, fn);
+        int changed = 0;
+        for (int i = 0; i < 2; i++) {
+            const double F = fn[i], N = fn[2 + i];
+            const int md = mode[i];
+            if (md != TWIP_SIM_OFF && !(N > 0.0)) {
+                mode[i] = TWIP_SIM_OFF;
+                n_ev[1]++;
+                changed = 1;
+            } else if (md == TWIP_SIM_STICK && fabs(F) > p->mu * N) {
+                mode[i] = F > 0.0 ? TWIP_SIM_SLIP_POS : TWIP_SIM_SLIP_NEG;
+                n_ev[0]++;
+                changed = 1;
+            } else if (md == TWIP_SIM_OFF && N > 0.0) {
+                const double u = slip_mps(p, st, i);
+                mode[i] = u > 0.0 ? TWIP_SIM_SLIP_POS
+                                  : (u < 0.0 ? TWIP_SIM_SLIP_NEG : TWIP_SIM_STICK);
+                changed = 1;
+            }
+        }
+        if (!changed) {
+            return;
+        }
+    }
+}
+
+/* a torque at the fraction f of the step from its values at 0, 1/2 and 1 */
+static double tq_at(const double *t3, double f)
+{
+    if (t3[0] == t3[1] && t3[1] == t3[2]) {
+        return t3[0];
+    }
+    return t3[0] + f * (-3.0 * t3[0] + 4.0 * t3[1] - t3[2])
+           + f * f * (2.0 * t3[0] - 4.0 * t3[1] + 2.0 * t3[2]);
+}
+
+static int slipping(int md) { return md == TWIP_SIM_SLIP_POS || md == TWIP_SIM_SLIP_NEG; }
+
+void twip_sim_contact_step(const twip_sim_plant_t *p, double *st, int *mode, const double *tl,
+                           const double *tr, double h, double *work_j, long *n_ev)
+{
+    decide_modes(p, st, mode, tl[0], tr[0], n_ev);
+    if (mode[0] == TWIP_SIM_STICK && mode[1] == TWIP_SIM_STICK) {
+        *work_j += rk4_contact(p, st, mode, tl, tr, h);
+        return;
+    }
+    const int nf = TWIP_SIM_SLIP_SUBSTEPS;
+    const double hf = h / (double)nf;
+    for (int j = 0; j < nf; j++) {
+        const double f0 = (double)j / (double)nf, f1 = (double)(j + 1) / (double)nf;
+        if (j > 0) {
+            decide_modes(p, st, mode, tq_at(tl, f0), tq_at(tr, f0), n_ev);
+        }
+        double s0[11];
+        memcpy(s0, st, sizeof s0);
+        const double u0[2] = {slip_mps(p, st, 0), slip_mps(p, st, 1)};
+        const double fm = 0.5 * (f0 + f1);
+        const double tlf[3] = {tq_at(tl, f0), tq_at(tl, fm), tq_at(tl, f1)};
+        const double trf[3] = {tq_at(tr, f0), tq_at(tr, fm), tq_at(tr, f1)};
+        const double wk = rk4_contact(p, st, mode, tlf, trf, hf);
+        /* a slipping wheel whose slip velocity crossed zero: the first crossing */
+        double frac = 2.0;
+        int wi = -1;
+        for (int i = 0; i < 2; i++) {
+            if (!slipping(mode[i])) {
+                continue;
+            }
+            const double u1 = slip_mps(p, st, i);
+            const double sg = mode[i] == TWIP_SIM_SLIP_POS ? 1.0 : -1.0;
+            if (sg * u1 <= 0.0) {
+                const double fr = u0[i] / (u0[i] - u1);
+                if (fr < frac) {
+                    frac = fr;
+                    wi = i;
+                }
+            }
+        }
+        if (wi < 0) {
+            *work_j += wk;
+            continue;
+        }
+        /* redo the step up to the crossing, re-stick the wheel there, then the rest */
+        memcpy(st, s0, sizeof s0);
+        frac = frac < 0.0 ? 0.0 : (frac > 1.0 ? 1.0 : frac);
+        const double fc = f0 + frac * (f1 - f0);
+        if (frac > 0.0) {
+            const double fa = 0.5 * (f0 + fc);
+            const double tla[3] = {tlf[0], tq_at(tl, fa), tq_at(tl, fc)};
+            const double tra[3] = {trf[0], tq_at(tr, fa), tq_at(tr, fc)};
+            *work_j += rk4_contact(p, st, mode, tla, tra, hf * frac);
+        }
+        mode[wi] = TWIP_SIM_STICK;
+        st[9 + wi] = (st[3] + E_SIDE[wi] * p->d_m * st[4]) / p->rw[wi];
+        if (frac < 1.0) {
+            decide_modes(p, st, mode, tq_at(tl, fc), tq_at(tr, fc), n_ev);
+            const double fb = 0.5 * (fc + f1);
+            const double tlb[3] = {tq_at(tl, fc), tq_at(tl, fb), tlf[2]};
+            const double trb[3] = {tq_at(tr, fc), tq_at(tr, fb), trf[2]};
+            *work_j += rk4_contact(p, st, mode, tlb, trb, hf * (1.0 - frac));
+        }
+    }
 }

@@ -10,6 +10,16 @@ enum {
   TWIP_SIM_P = 5, TWIP_SIM_Q = 6, TWIP_SIM_ALPHA = 7, TWIP_SIM_PQ = 8, TWIP_SIM_ML = 9,
   TWIP_SIM_ML2 = 10, TWIP_SIM_M2L2 = 11, TWIP_SIM_MODEL = 12, TWIP_SIM_NCONST = 13
 };
+/** The contact model's constants (twip_sim_vehicle_t.cconsts, hil_sim.world.contact_consts;
+ *  docs/model.md section 1.7): body mass, m + 2 M_w, J_delta + 2 D^2 M_w + J_w, J_w,
+ *  2 M_w r, the floor's mu, the left and right wheel radii. */
+enum {
+  TWIP_SIM_C_M = 0, TWIP_SIM_C_Q0 = 1, TWIP_SIM_C_I0 = 2, TWIP_SIM_C_JW = 3, TWIP_SIM_C_MW2R = 4,
+  TWIP_SIM_C_MU = 5, TWIP_SIM_C_RL = 6, TWIP_SIM_C_RR = 7, TWIP_SIM_NCCONST = 8
+};
+/** A wheel's contact mode (twip_sim_vehicle_t.cmode; simcore.h). */
+enum { TWIP_SIM_CM_STICK = 0, TWIP_SIM_CM_SLIP_POS = 1, TWIP_SIM_CM_SLIP_NEG = 2,
+       TWIP_SIM_CM_OFF = 3 };
 
 /* ======================================================================
  * The world (hil_sim.world): every model outside the firmware for N
@@ -48,11 +58,22 @@ typedef struct {
 
 typedef struct {
   /* ---- plant (docs/model.md section 1.3): state x, y, delta, v, w, theta, theta_rate,
-   * phi_l, phi_r; consts rows TWIP_SIM_M.. ; acc (v_dot, w_dot, theta_ddot) at the state */
-  double state[9];
-  double state_tick[9];          /* the state at the last sense (the tick's start) */
-  double consts[13];             /* [TWIP_SIM_MODEL]: 0 paper equations, 1 full no-slip */
+   * phi_l, phi_r, then each wheel's spin rate phi_l_rate, phi_r_rate (section 1.7: a
+   * separate state while the wheel slips; (v -+ D w) / r_i while it rolls); consts rows
+   * TWIP_SIM_M.. ; acc (v_dot, w_dot, theta_ddot) at the state */
+  double state[11];
+  double state_tick[11];         /* the state at the last sense (the tick's start) */
+  double consts[13];             /* [TWIP_SIM_MODEL]: 0 paper equations, 1 full + contact */
   double acc[3];
+  /* ---- wheel-floor contact (section 1.7; plant.model 1 only) */
+  double cconsts[8];             /* rows TWIP_SIM_C_M.. */
+  int cmode[2];                  /* TWIP_SIM_CM_* per wheel (left, right) */
+  double fn_n[4];                /* floor forces at the tick's end: F_l, F_r, N_l, N_r [N] */
+  double fric_work_j;            /* friction work while slipping, cumulative [J] */
+  long n_slip_events, n_lift_events;   /* a wheel started slipping / lifted off */
+  long slip_ticks[2], lift_ticks[2];   /* ticks ending with the wheel slipping / off */
+  double max_slip_mps;           /* largest |slip velocity| at a tick's end [m/s] */
+  double min_load_n;             /* smallest normal load at a tick's end [N] */
   /* ---- actuators: clamp -> delay_ticks FIFO -> first-order lag (lag_s; 0: none) */
   double tau_max_nm;
   double lag_s;
@@ -143,7 +164,9 @@ unsigned int twip_sim_world_act(twip_sim_vehicle_t *v, unsigned int n, const twi
 
 /* The raw values a run can log, one double each (hil_sim.rig.RAW_FIELDS names them
  * in this order): the state at the tick's start, its wrapped heading, the applied
- * torques and the UWB masks, the firmware's estimate
+ * torques and the UWB masks, (last) each wheel's slip velocity at the tick's start,
+ * its normal load at the tick's end and the contact bits (1, 2: left, right
+ * slipping; 4, 8: left, right off the floor), the firmware's estimate
  * (x, y NaN before its first fix: TWIP_FLAG_POS_INIT), reference (NaN unless
  * released and in TRACK), controller output, torques, mode, flags and counters
  * (twip_get_log, twip_outputs_t). */
@@ -190,7 +213,12 @@ enum {
   TWIP_SIM_LOG_GATED1 = 39,
   TWIP_SIM_LOG_GATED2 = 40,
   TWIP_SIM_LOG_GATED3 = 41,
-  TWIP_SIM_LOG_NFIELDS = 42
+  TWIP_SIM_LOG_SLIP_L_MPS = 42,
+  TWIP_SIM_LOG_SLIP_R_MPS = 43,
+  TWIP_SIM_LOG_LOAD_L_N = 44,
+  TWIP_SIM_LOG_LOAD_R_N = 45,
+  TWIP_SIM_LOG_CONTACT = 46,
+  TWIP_SIM_LOG_NFIELDS = 47
 };
 
 /* Per vehicle i the nf raw values fields[0..nf-1] (TWIP_SIM_LOG_*) of this tick

@@ -124,6 +124,13 @@ void twip_sim_vehicle_init(twip_sim_vehicle_t *v, uint64_t seed)
   v->st_ranges = v->st_dropped = v->st_fault_dropped = 0;
   v->st_nlos = v->st_outliers = v->st_fault_biased = 0;
   v->n_bumps = 0;
+  v->cmode[0] = v->cmode[1] = TWIP_SIM_CM_STICK;
+  memset(v->fn_n, 0, sizeof v->fn_n);
+  v->fric_work_j = 0.0;
+  v->n_slip_events = v->n_lift_events = 0;
+  v->slip_ticks[0] = v->slip_ticks[1] = v->lift_ticks[0] = v->lift_ticks[1] = 0;
+  v->max_slip_mps = 0.0;
+  v->min_load_n = INFINITY;
   for (int f = 0; f < v->n_faults && f < TWIP_SIM_MAX_FAULTS; f++) {
     v->fault[f].fired = 0;
     v->fault[f].dv_mps = v->fault[f].dthd_radps = v->fault[f].dps_ns = 0.0;
@@ -434,6 +441,47 @@ static void load_plant(const twip_sim_vehicle_t *v, twip_sim_plant_t *k)
   k->ml2 = c[TWIP_SIM_ML2];
   k->m2l2 = c[TWIP_SIM_M2L2];
   k->full = c[TWIP_SIM_MODEL] != 0.0;
+  const double *cc = v->cconsts;
+  k->m_kg = cc[TWIP_SIM_C_M];
+  k->q0 = cc[TWIP_SIM_C_Q0];
+  k->i0 = cc[TWIP_SIM_C_I0];
+  k->jw = cc[TWIP_SIM_C_JW];
+  k->mw2r = cc[TWIP_SIM_C_MW2R];
+  k->mu = cc[TWIP_SIM_C_MU];
+  k->rw[0] = cc[TWIP_SIM_C_RL];
+  k->rw[1] = cc[TWIP_SIM_C_RR];
+}
+
+/* the spin rate of each rolling wheel from the ground speed (the paper's
+ * model: both, always; the contact model: the wheels that stick) */
+static void sync_spin(twip_sim_vehicle_t *v, const twip_sim_plant_t *k)
+{
+  double *s = v->state;
+  for (int i = 0; i < 2; i++) {
+    if (!k->full) {
+      s[9 + i] = (s[3] + (i ? k->d_m : -k->d_m) * s[4]) / k->r_m;
+    } else if (v->cmode[i] == TWIP_SIM_CM_STICK) {
+      s[9 + i] = (s[3] + (i ? k->d_m : -k->d_m) * s[4]) / k->rw[i];
+    }
+  }
+}
+
+/* one plant step of h: the paper's equations (twip_sim_rk4_ts, the torques as
+ * tau_v, tau_w) or the full model with the contact (twip_sim_contact_step, per
+ * wheel); torques at the step's start, middle and end */
+static void plant_step(twip_sim_vehicle_t *v, const twip_sim_plant_t *k, const double *tl,
+                       const double *tr, double h)
+{
+  if (!k->full) {
+    const double tv[3] = {tl[0] + tr[0], tl[1] + tr[1], tl[2] + tr[2]};
+    const double tw[3] = {tr[0] - tl[0], tr[1] - tl[1], tr[2] - tl[2]};
+    twip_sim_rk4_ts(k, v->state, tv, tw, h);
+    return;
+  }
+  long ev[2] = {0, 0};
+  twip_sim_contact_step(k, v->state, v->cmode, tl, tr, h, &v->fric_work_j, ev);
+  v->n_slip_events += ev[0];
+  v->n_lift_events += ev[1];
 }
 
 static void push(twip_sim_vehicle_t *v, double impulse_ns, double *dv, double *dthd, double *dps)
@@ -451,6 +499,9 @@ static void push(twip_sim_vehicle_t *v, double impulse_ns, double *dv, double *d
   v->state[3] += *dv;
   v->state[6] += *dthd;
   *dps = (Q * v->state[3] + m12 * v->state[6]) - p0;
+  twip_sim_plant_t k;
+  load_plant(v, &k);
+  sync_spin(v, &k);
 }
 
 unsigned int twip_sim_world_act(twip_sim_vehicle_t *v, unsigned int n, const twip_outputs_t *out,
@@ -516,8 +567,9 @@ unsigned int twip_sim_world_act(twip_sim_vehicle_t *v, unsigned int n, const twi
     if (!(q->lag_s > 0.0)) {
       yl = ccl;
       yr = ccr;
+      const double tl3[3] = {yl, yl, yl}, tr3[3] = {yr, yr, yr};
       for (unsigned int j = 0; j < substeps; j++) {
-        twip_sim_rk4(&k, s, yl + yr, yr - yl, h_s);
+        plant_step(q, &k, tl3, tr3, h_s);
       }
       const double m = fmax(fabs(yl), fabs(yr));
       mx = m > mx ? m : mx;
@@ -527,9 +579,8 @@ unsigned int twip_sim_world_act(twip_sim_vehicle_t *v, unsigned int n, const twi
         const double dl = yl - ccl, dr = yr - ccr;
         const double l2 = ccl + dl * eh, r2 = ccr + dr * eh;
         const double l4 = ccl + dl * ef, r4 = ccr + dr * ef;
-        const double tv[3] = {yl + yr, l2 + r2, l4 + r4};
-        const double tw[3] = {yr - yl, r2 - l2, r4 - l4};
-        twip_sim_rk4_ts(&k, s, tv, tw, h_s);
+        const double tl3[3] = {yl, l2, l4}, tr3[3] = {yr, r2, r4};
+        plant_step(q, &k, tl3, tr3, h_s);
         yl = l4;
         yr = r4;
         const double m = fmax(fabs(yl), fabs(yr));
@@ -540,7 +591,8 @@ unsigned int twip_sim_world_act(twip_sim_vehicle_t *v, unsigned int n, const twi
       for (unsigned int j = 0; j < substeps; j++) {
         yl = yl + a * (ccl - yl);
         yr = yr + a * (ccr - yr);
-        twip_sim_rk4(&k, s, yl + yr, yr - yl, h_s);
+        const double tl3[3] = {yl, yl, yl}, tr3[3] = {yr, yr, yr};
+        plant_step(q, &k, tl3, tr3, h_s);
         const double m = fmax(fabs(yl), fabs(yr));
         mx = m > mx ? m : mx;
       }
@@ -550,7 +602,25 @@ unsigned int twip_sim_world_act(twip_sim_vehicle_t *v, unsigned int n, const twi
     q->y_nm[1] = yr;
     q->applied_nm[0] = yl;
     q->applied_nm[1] = yr;
-    twip_sim_acc(&k, s[3], s[4], s[5], s[6], yl + yr, yr - yl, q->acc);
+    if (!k.full) {
+      twip_sim_acc(&k, s[3], s[4], s[5], s[6], yl + yr, yr - yl, q->acc);
+      sync_spin(q, &k);
+    } else {
+      double a5[5];
+      const double xs[6] = {s[3], s[4], s[5], s[6], s[9], s[10]};
+      twip_sim_acc_contact(&k, xs, yl, yr, q->cmode, a5, q->fn_n);
+      q->acc[0] = a5[0];
+      q->acc[1] = a5[1];
+      q->acc[2] = a5[2];
+      for (int w = 0; w < 2; w++) {
+        const int md = q->cmode[w];
+        q->slip_ticks[w] += md == TWIP_SIM_CM_SLIP_POS || md == TWIP_SIM_CM_SLIP_NEG;
+        q->lift_ticks[w] += md == TWIP_SIM_CM_OFF;
+        const double u = fabs(k.rw[w] * s[9 + w] - (s[3] + (w ? k.d_m : -k.d_m) * s[4]));
+        q->max_slip_mps = u > q->max_slip_mps ? u : q->max_slip_mps;
+        q->min_load_n = q->fn_n[2 + w] < q->min_load_n ? q->fn_n[2 + w] : q->min_load_n;
+      }
+    }
     fallen += fabs(s[5]) > fell_rad;
   }
   return fallen;
@@ -567,7 +637,7 @@ void twip_sim_log_rows(const twip_sim_vehicle_t *v, const twip_fw_t *fws,
   for (unsigned int m = 0; m < nf; m++) {
     const int f = fields[m];
     need_log |= (f >= TWIP_SIM_LOG_EST_X_M && f <= TWIP_SIM_LOG_W_D_RADPS)
-        || f >= TWIP_SIM_LOG_FW_UWB_ACCEPTED;
+        || (f >= TWIP_SIM_LOG_FW_UWB_ACCEPTED && f <= TWIP_SIM_LOG_GATED3);
   }
   for (unsigned int i = 0; i < n; i++) {
     const twip_sim_vehicle_t *q = &v[i];
@@ -623,6 +693,28 @@ void twip_sim_log_rows(const twip_sim_vehicle_t *v, const twip_fw_t *fws,
         }
         case TWIP_SIM_LOG_FW_RANGE_ACCEPTED: x = (double)lg.est_range_accepted; break;
         case TWIP_SIM_LOG_FW_RANGE_GATED: x = (double)lg.est_range_gated; break;
+        case TWIP_SIM_LOG_SLIP_L_MPS:
+        case TWIP_SIM_LOG_SLIP_R_MPS: {
+          const int w = f - TWIP_SIM_LOG_SLIP_L_MPS;
+          const double *st = q->state_tick;
+          const double rw = q->consts[TWIP_SIM_MODEL] != 0.0 ? q->cconsts[TWIP_SIM_C_RL + w]
+                                                            : q->consts[TWIP_SIM_R];
+          const double d = q->consts[TWIP_SIM_D];
+          x = rw * st[9 + w] - (st[3] + (w ? d : -d) * st[4]);
+          break;
+        }
+        case TWIP_SIM_LOG_LOAD_L_N: x = q->fn_n[2]; break;
+        case TWIP_SIM_LOG_LOAD_R_N: x = q->fn_n[3]; break;
+        case TWIP_SIM_LOG_CONTACT: {
+          int b = 0;
+          for (int w = 0; w < 2; w++) {
+            const int md = q->cmode[w];
+            b |= (md == TWIP_SIM_CM_SLIP_POS || md == TWIP_SIM_CM_SLIP_NEG) ? (1 << w) : 0;
+            b |= md == TWIP_SIM_CM_OFF ? (4 << w) : 0;
+          }
+          x = (double)b;
+          break;
+        }
         default: {
           const int a = f - TWIP_SIM_LOG_GATED0;
           x = a >= 0 && a < TWIP_EST_N_ANCHORS ? (double)lg.est_anchor_gated[a] : NAN;

@@ -246,7 +246,7 @@ def test_push_fires_once_at_the_first_tick_at_or_after_T_and_is_recorded():
     assert w.view["fault"][0]["fired"][0] == 1
     w = make_world("paper", faults=["push@0:1"], state0=STATE)
     d = drive(w, 30)                                          # never released: no push
-    assert w.summary(0)["pushes"] == [] and np.all(d["state"] == np.array(STATE))
+    assert w.summary(0)["pushes"] == [] and np.all(d["state"][..., :9] == np.array(STATE))
 
 
 def test_faults_do_nothing_before_release():

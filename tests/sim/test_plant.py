@@ -303,7 +303,8 @@ def test_state_input_validation():
     assert plant.state == s0 and plant.t == 0.0
     with pytest.raises(ValueError):
         Plant(P0, substeps=0)
-    assert STATE_NAMES[ITHETA] == "theta" and len(STATE_NAMES) == 9
+    # 9 rigid states, then each wheel's spin rate (docs/model.md §1.7)
+    assert STATE_NAMES[ITHETA] == "theta" and len(STATE_NAMES) == 11
     plant = Plant(P0, {"theta": 0.2})
     assert plant.state_dict()["theta"] == 0.2
 

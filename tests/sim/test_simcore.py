@@ -32,7 +32,7 @@ def world_and_plant(plant=None, model="paper"):
         profile = "realistic"
     board = board_config(Firmware().get_param)
     p = Plant(plant_params(vals, 0), S0, model=model)
-    world = World(profile, [0], vals, [board], np.array(p.state).reshape(9, 1),
+    world = World(profile, [0], vals, [board], np.array(p.state).reshape(-1, 1),
                   plant_rate_hz=1000.0, plant_lag="step")
     assert world.plant_models == [model]
     assert world.substeps == 5 and world.plant_lag == "step"

@@ -320,7 +320,10 @@ def test_actuator_lag_integrators_exact_converged_step_first_order():
     stepped one holds the substep's end value (an error of order h). So the
     exact lag at one step per tick is already close to the converged motion
     (RK4 at 20 kHz), while the stepped one is off and shrinks ~10x per 10x rate."""
-    kw = dict(sensor={"act.lag_s": 0.02, "act.delay_ticks": 0})
+    # floor.mu 1.5: 0.3 N m per wheel needs 7.5 N of traction, above the default
+    # floor's 0.7 x 10 N (the wheels would slip, docs/model.md §1.7); the lag
+    # integrators are this test's subject, so the wheels roll
+    kw = dict(sensor={"act.lag_s": 0.02, "act.delay_ticks": 0, "floor.mu": 1.5})
     got = {}
     for lag, rate in (("exact", 200.0), ("exact", 20000.0), ("step", 200.0), ("step", 2000.0)):
         d = drive(make_world("realistic", plant_lag=lag, plant_rate_hz=rate, **kw), 20,
@@ -406,7 +409,10 @@ def test_bumps_poisson_rate_and_impulse_size_and_only_after_release():
     ~3700 normals is within 1.2 % (1 / sqrt(2 n)); +-6 %."""
     n, hold, ticks, rate, sig = 300, 50, 500, 5.0, 0.01
     pp = PlantParams(g=1e-6)
-    w = make_world("realistic", n=n, plant={"g": 1e-6},
+    # the rolling plant (plant.model 0): with gravity almost off the wheels carry
+    # almost no load, so on the contact model (§1.7) they would slip at once
+    # and p_s would not be conserved between the bumps
+    w = make_world("realistic", n=n, plant={"g": 1e-6, "model": 0},
                    sensor={"bump.rate_hz": rate, "bump.impulse_ns": sig})
     d = drive(w, hold + ticks, release_tick=hold)
     ps = p_s(pp, d["state"][:, :, :])
