@@ -13,7 +13,7 @@ import math
 import numpy as np
 import pytest
 
-from hil_sim.plant import IV, ITHETA, ITHETA_RATE, Plant, PlantParams
+from hil_sim.plant import IV, IW, ITHETA, ITHETA_RATE, Plant, PlantParams
 from hil_sim.world import (ALIASES, PAPER_OK, PAPER_VALUES, PARAMS, PLANT_INTEGRATOR,
                            PLANT_NAMES, DLPF_TABLE, World, WorldError, canonical, dlpf_filter,
                            resolve, sensor_names)
@@ -320,19 +320,23 @@ def test_actuator_lag_integrators_exact_converged_step_first_order():
     stepped one holds the substep's end value (an error of order h). So the
     exact lag at one step per tick is already close to the converged motion
     (RK4 at 20 kHz), while the stepped one is off and shrinks ~10x per 10x rate."""
-    # floor.mu 1.5: 0.3 N m per wheel needs 7.5 N of traction, above the default
-    # floor's 0.7 x 10 N (the wheels would slip, docs/model.md §1.7); the lag
-    # integrators are this test's subject, so the wheels roll
+    # open loop from rest on the contact model (docs/model.md §1.7): a forward
+    # torque flips the light body backward until the wheels leave the floor
+    # within the 0.1 s, so the torques are a pure yaw couple (no pitch reaction),
+    # on a mu 1.5 floor (0.3 N m per wheel needs 7.5 N of traction, above the
+    # default floor's 0.7 x 10 N): the wheels roll and the lag integrators are
+    # compared on the yaw rate
     kw = dict(sensor={"act.lag_s": 0.02, "act.delay_ticks": 0, "floor.mu": 1.5})
     got = {}
     for lag, rate in (("exact", 200.0), ("exact", 20000.0), ("step", 200.0), ("step", 2000.0)):
-        d = drive(make_world("realistic", plant_lag=lag, plant_rate_hz=rate, **kw), 20,
-                  release_tick=0, tau=lambda k: [0.3, 0.3])
+        w = make_world("realistic", plant_lag=lag, plant_rate_hz=rate, **kw)
+        d = drive(w, 20, release_tick=0, tau=lambda k: [0.3, -0.3])
+        assert w.contact_summary(0)["slip_events"] == 0
         got[lag, rate] = d
     assert np.allclose(got["exact", 200.0]["applied"], got["step", 200.0]["applied"],
                        rtol=1e-14, atol=0)
-    ref = got["exact", 20000.0]["state"][:, 0, IV]
-    err = {k: np.abs(d["state"][:, 0, IV] - ref).max() for k, d in got.items()}
+    ref = got["exact", 20000.0]["state"][:, 0, IW]
+    err = {k: np.abs(d["state"][:, 0, IW] - ref).max() for k, d in got.items()}
     scale = np.abs(ref).max()
     assert err["exact", 200.0] < 1e-3 * scale
     assert err["step", 200.0] > 0.02 * scale
