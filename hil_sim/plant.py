@@ -334,51 +334,59 @@ class Plant:
         nth = -0.5 * ml * s
         nw = self._m * h * self._l * s / (2.0 * D)
         tq = (tl, tr)
-        f0 = [0.0, 0.0]; fv = [0.0, 0.0]; fth = [0.0, 0.0]; fw = [0.0, 0.0]
-        n0 = [0.0, 0.0]; nwi = [0.0, 0.0]
-        for i in range(2):
-            e = _E_SIDE[i]
-            n0[i] = half_n0 + e * roll0
-            nwi[i] = e * nw
-            md = mode[i]
-            if md == STICK:
-                ri = self._rw[i]
-                k = self._jw / (ri * ri)
-                f0[i] = tq[i] / ri
-                fv[i] = -k
-                fth[i] = 0.0
-                fw[i] = -e * D * k
-            elif md == OFF:
-                pass
-            else:
-                ms = self._mu if md == SLIP_POS else -self._mu
-                f0[i] = ms * n0[i]
-                fth[i] = ms * nth
-                fw[i] = ms * nwi[i]
-        a11 = self._q0 - fv[0] - fv[1]
-        a12 = mlc - fth[0] - fth[1]
-        a13 = -fw[0] - fw[1]
-        b1 = ml * s * (thd2 + w2) + f0[0] + f0[1]
-        a21 = mlc
-        a22 = self._P
-        b2 = -(tl + tr) + ml * self._g * s + ml2 * s * c * w2
-        a31 = D * (fv[0] - fv[1])
-        a32 = D * (fth[0] - fth[1])
-        a33 = self._i0 + ml2 * s * s + D * (fw[0] - fw[1])
-        b3 = -ml2 * 2.0 * s * c * thd * w - ml * s * v * w + D * (f0[1] - f0[0])
-        det = a11 * a22 * a33 - a12 * a21 * a33 + a13 * (a21 * a32 - a22 * a31)
-        vd = (b1 * a22 * a33 - a12 * b2 * a33 + a13 * (b2 * a32 - a22 * b3)) / det
-        tdd = (a11 * b2 * a33 - b1 * a21 * a33 + a13 * (a21 * b3 - b2 * a31)) / det
-        wd = (a11 * (a22 * b3 - b2 * a32) - a12 * (a21 * b3 - b2 * a31)
-              + b1 * (a21 * a32 - a22 * a31)) / det
-        acc = [vd, wd, tdd, 0.0, 0.0]
-        fn = [0.0, 0.0, 0.0, 0.0]
-        for i in range(2):
-            F = f0[i] + fv[i] * vd + fth[i] * tdd + fw[i] * wd
-            fn[i] = F
-            fn[2 + i] = n0[i] + nth * tdd + nwi[i] * wd
-            acc[3 + i] = ((vd + _E_SIDE[i] * D * wd) / self._rw[i] if mode[i] == STICK
-                          else (tq[i] - self._rw[i] * F) / self._jw)
+        posed = True
+        for _pass in range(2):
+            f0 = [0.0, 0.0]; fv = [0.0, 0.0]; fth = [0.0, 0.0]; fw = [0.0, 0.0]
+            n0 = [0.0, 0.0]; nwi = [0.0, 0.0]
+            for i in range(2):
+                e = _E_SIDE[i]
+                n0[i] = half_n0 + e * roll0
+                nwi[i] = e * nw
+                md = mode[i]
+                if md == STICK:
+                    ri = self._rw[i]
+                    k = self._jw / (ri * ri)
+                    f0[i] = tq[i] / ri
+                    fv[i] = -k
+                    fth[i] = 0.0
+                    fw[i] = -e * D * k
+                elif md == OFF:
+                    pass
+                else:
+                    ms = self._mu if md == SLIP_POS else -self._mu
+                    f0[i] = ms * n0[i]
+                    fth[i] = ms * nth if posed else 0.0
+                    fw[i] = ms * nwi[i] if posed else 0.0
+            a11 = self._q0 - fv[0] - fv[1]
+            a12 = mlc - fth[0] - fth[1]
+            a13 = -fw[0] - fw[1]
+            b1 = ml * s * (thd2 + w2) + f0[0] + f0[1]
+            a21 = mlc
+            a22 = self._P
+            b2 = -(tl + tr) + ml * self._g * s + ml2 * s * c * w2
+            a31 = D * (fv[0] - fv[1])
+            a32 = D * (fth[0] - fth[1])
+            a33 = self._i0 + ml2 * s * s + D * (fw[0] - fw[1])
+            b3 = -ml2 * 2.0 * s * c * thd * w - ml * s * v * w + D * (f0[1] - f0[0])
+            det = a11 * a22 * a33 - a12 * a21 * a33 + a13 * (a21 * a32 - a22 * a31)
+            # Painleve (simcore.c): a singular or inconsistent slipping contact
+            if posed and not (det > 0.02 * a11 * a22 * a33):
+                posed = False
+                continue
+            vd = (b1 * a22 * a33 - a12 * b2 * a33 + a13 * (b2 * a32 - a22 * b3)) / det
+            tdd = (a11 * b2 * a33 - b1 * a21 * a33 + a13 * (a21 * b3 - b2 * a31)) / det
+            wd = (a11 * (a22 * b3 - b2 * a32) - a12 * (a21 * b3 - b2 * a31)
+                  + b1 * (a21 * a32 - a22 * a31)) / det
+            acc = [vd, wd, tdd, 0.0, 0.0]
+            fn = [0.0, 0.0, 0.0, 0.0]
+            for i in range(2):
+                F = f0[i] + fv[i] * vd + fth[i] * tdd + fw[i] * wd
+                fn[i] = F
+                fn[2 + i] = n0[i] + nth * tdd + nwi[i] * wd
+                acc[3 + i] = ((vd + _E_SIDE[i] * D * wd) / self._rw[i] if mode[i] == STICK
+                              else (tq[i] - self._rw[i] * F) / self._jw)
+            break
+        self._posed = posed
         return acc, fn
 
     def _slip(self, st, i: int) -> float:
@@ -441,6 +449,13 @@ class Plant:
     def _decide_modes(self, st, mode, tl, tr) -> None:
         for _ in range(3):
             _, fn = self.acc_contact((st[3], st[4], st[5], st[6], st[9], st[10]), tl, tr, mode)
+            if not self._posed:
+                # Painleve: the slipping wheels jam (stick, a tangential impact)
+                for i in range(2):
+                    if mode[i] == SLIP_POS or mode[i] == SLIP_NEG:
+                        mode[i] = STICK
+                        st[9 + i] = (st[3] + _E_SIDE[i] * self._D * st[4]) / self._rw[i]
+                return
             changed = False
             for i in range(2):
                 F, N = fn[i], fn[2 + i]

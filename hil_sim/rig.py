@@ -216,7 +216,11 @@ STATE_COLUMNS = ("x_m", "y_m", "delta_rad", "v_mps", "w_radps", "theta_rad", "th
 #: previous sample) and the active faults (bit i: fault i of the summary)
 WORLD_COLUMNS = ("tau_l_applied_nm", "tau_r_applied_nm", "uwb_new_mask", "uwb_corrupt_mask",
                  "fw_uwb_accepted", "fw_uwb_rejected",
-                 "fw_range_accepted", "fw_range_gated", "fw_gated_mask", "fault_mask")
+                 "fw_range_accepted", "fw_range_gated", "fw_gated_mask", "fault_mask",
+                 # wheel-floor contact (docs/model.md §1.7) and traction control
+                 "slip_l_mps", "slip_r_mps", "load_l_n", "load_r_n", "contact",
+                 "fw_tc_events", "fw_tc_gain_l", "fw_tc_gain_r", "fw_tc_slip_l_mps",
+                 "fw_tc_slip_r_mps")
 
 
 #: every column a run can log (pytwip.metrics.LOG_COLUMNS + WORLD_COLUMNS)
@@ -235,7 +239,10 @@ RAW_FIELDS = ("x_m", "y_m", "delta_raw_rad", "v_mps", "w_radps", "theta_rad",
               "flags", "fw_uwb_accepted", "fw_uwb_rejected", "fw_range_accepted",
               "fw_range_gated", "gated0", "gated1", "gated2", "gated3",
               # wheel-floor contact (docs/model.md §1.7)
-              "slip_l_mps", "slip_r_mps", "load_l_n", "load_r_n", "contact")
+              "slip_l_mps", "slip_r_mps", "load_l_n", "load_r_n", "contact",
+              # the firmware's traction control (firmware/include/twip/traction.h)
+              "fw_tc_events", "fw_tc_gain_l", "fw_tc_gain_r", "fw_tc_slip_l_mps",
+              "fw_tc_slip_r_mps")
 if len(RAW_FIELDS) != lib.TWIP_SIM_LOG_NFIELDS or any(
         getattr(lib, "TWIP_SIM_LOG_" + f.upper()) != i for i, f in enumerate(RAW_FIELDS)):
     raise RuntimeError("hil_sim.rig.RAW_FIELDS and twip_sim.h's TWIP_SIM_LOG_* disagree")

@@ -207,6 +207,14 @@ static const twip_param_desc_t k_params[] = {
   PF("MAN_V_MAX", link.man_v_max_mps, 0, 0.0f, 2.0f, "m/s", "MANUAL: forward speed at joystick x = 1000"),
   PF("MAN_W_MAX", link.man_w_max_radps, 0, 0.0f, 6.0f, "rad/s", "MANUAL: yaw rate at joystick r = 1000 (CCW)"),
   PF("MAN_TIMEOUT_S", link.man_timeout_s, 0, 0.05f, 5.0f, "s", "MANUAL: joystick older than this gives zero speed"),
+  /* traction control (traction.h) */
+  PU("TC_ENABLE", tc.enable, G_CTRL, 0.0f, 1.0f, "", "traction control: 1 on (back a slipping wheel's torque off), 0 off"),
+  PF("TC_SLIP_ON", tc.slip_on_mps, G_CTRL, 0.01f, 5.0f, "m/s", "traction control: |rim - ground speed| that starts a slip"),
+  PF("TC_SLIP_OFF", tc.slip_off_mps, G_CTRL, 0.005f, 5.0f, "m/s", "traction control: ... below which the slip ends (< TC_SLIP_ON)"),
+  PF("TC_GAIN_MIN", tc.gain_min, G_CTRL, 0.0f, 0.99f, "", "traction control: torque gain a slip ramps down to"),
+  PF("TC_T_DOWN", tc.t_down_s, G_CTRL, 0.001f, 2.0f, "s", "traction control: ramp time 1 -> TC_GAIN_MIN while slipping"),
+  PF("TC_T_UP", tc.t_up_s, G_CTRL, 0.001f, 10.0f, "s", "traction control: ramp time TC_GAIN_MIN -> 1 after a slip"),
+  PF("TC_TAU", tc.tau_s, G_CTRL, 0.005f, 10.0f, "s", "traction control: ground-speed filter time constant (IMU held to the encoders)"),
 };
 
 #define N_PARAMS ((uint32_t)(sizeof k_params / sizeof k_params[0]))
@@ -251,6 +259,7 @@ void twip_cfg_defaults(twip_cfg_t *cfg)
   cfg->traj = twip_traj_cfg_default;
   cfg->ctrl = twip_control_cfg_default;
   cfg->link = twip_link_cfg_default;
+  cfg->tc = twip_traction_cfg_default;
 
   /* System tuning. The module defaults above are each module's standalone
    * values (the controller's were tuned on the true state). With the
@@ -309,6 +318,10 @@ static twip_status_t derive(twip_cfg_t *c)
   c->odo.dt_s = dt;
   c->est.dt_s = dt;
   c->ctrl.dt_s = dt;
+  c->tc.dt_s = dt;
+  c->tc.wheel_radius_m = c->odo.wheel_radius_m;
+  c->tc.half_track_m = c->odo.half_track_m;
+  c->tc.mount_height_m = c->att.mount_height_m;
   c->est.tag_height_m = c->tag_height_m;
   c->est.axle_height_m = c->ctrl.plant.r_m;
   for (uint32_t i = 0; i < TWIP_UWB_N_ANCHORS; i++) {
@@ -334,6 +347,7 @@ typedef struct {
   twip_control_t *ctrl;
   twip_gyrocal_t *cal;
   const twip_path_t *path; /* the loaded path, NULL if none */
+  twip_traction_t *tc;
 } module_set_t;
 
 /* Initialise the modules of `groups` from `c`; stops at the first refusal. */
@@ -364,6 +378,10 @@ static twip_status_t init_into(const module_set_t *m, const twip_cfg_t *c, uint3
   if (st == TWIP_OK && (groups & G_CTRL) != 0u) {
     st = twip_control_init(m->ctrl, &c->ctrl);
   }
+  /* traction control: its own TC_* (G_CTRL) and the r, D, h it derives */
+  if (st == TWIP_OK && (groups & (G_CTRL | G_ODO | G_ATT)) != 0u) {
+    st = twip_traction_init(m->tc, &c->tc);
+  }
   if (st == TWIP_OK && (groups & G_CAL) != 0u) {
     st = twip_gyrocal_init(m->cal, &c->cal);
   }
@@ -374,7 +392,7 @@ static twip_status_t init_into(const module_set_t *m, const twip_cfg_t *c, uint3
 static twip_status_t init_modules(twip_fw_t *fw, const twip_cfg_t *c, uint32_t groups)
 {
   const module_set_t m = {&fw->imu, &fw->att, &fw->odo, &fw->uwb, &fw->est, &fw->traj, &fw->ctrl, &fw->cal,
-                          fw->path_loaded ? &fw->path : NULL};
+                          fw->path_loaded ? &fw->path : NULL, &fw->tc};
   return init_into(&m, c, groups);
 }
 
@@ -385,7 +403,7 @@ static twip_status_t try_modules_path(twip_fw_t *fw, const twip_cfg_t *c, uint32
 {
   const module_set_t m = {&fw->scratch.imu, &fw->scratch.att, &fw->scratch.odo, &fw->scratch.uwb,
                           &fw->scratch.est, &fw->scratch.traj, &fw->scratch.ctrl, &fw->scratch.cal,
-                          path};
+                          path, &fw->tc_scratch};
   return init_into(&m, c, groups);
 }
 
@@ -1050,9 +1068,22 @@ twip_status_t twip_step(twip_fw_t *fw, const twip_inputs_t *in, twip_outputs_t *
     *co = zero;
   }
   note(&first, cst);
+  /* 6b. traction control: a slipping wheel's torque backed off (traction.h) */
+  float tau_tc[2] = {co->tau_l_nm, co->tau_r_nm};
+  if (cst == TWIP_OK && fw->armed && fw->mode != TWIP_MODE_IDLE && imu_good) {
+    float wr[2] = {0.0f, 0.0f};
+    (void)twip_odometry_get_wheel_rates(&fw->odo, &wr[0], &wr[1]);
+    const int trc = twip_traction_update(&fw->tc, fw->imu_sample.accel_mps2, theta, theta_rate,
+                                         fw->att.theta_accel_radps2, yaw_rate, wr, tau_tc);
+    if (trc == 1) {
+      flags |= TWIP_FLAG_WHEEL_SLIP;
+    }
+  } else {
+    twip_traction_reset(&fw->tc);
+  }
   if (cst == TWIP_OK) {
-    out->tau_left_nm = co->tau_l_nm;
-    out->tau_right_nm = co->tau_r_nm;
+    out->tau_left_nm = tau_tc[0];
+    out->tau_right_nm = tau_tc[1];
     if (co->saturated) {
       flags |= TWIP_FLAG_TORQUE_SAT;
     }
@@ -1148,6 +1179,11 @@ twip_status_t twip_get_log(const twip_fw_t *fw, twip_log_t *out)
   out->est_range_gated = fw->est.n_range_gated;
   for (uint32_t i = 0u; i < (uint32_t)TWIP_EST_N_ANCHORS; i++) {
     out->est_anchor_gated[i] = fw->est.anchor[i].n_gated;
+  }
+  out->tc_events = fw->tc.n_events;
+  for (uint32_t i = 0u; i < 2u; i++) {
+    out->tc_gain[i] = fw->tc.gain[i];
+    out->tc_slip_mps[i] = fw->tc.slip_mps[i];
   }
   return TWIP_OK;
 }

@@ -95,8 +95,8 @@ void twip_sim_rk4_ts(const twip_sim_plant_t *p, double *st, const double *tv, co
 /* the sign of D of each wheel in its ground speed v -+ D w: left -, right + */
 static const double E_SIDE[2] = {-1.0, 1.0};
 
-void twip_sim_acc_contact(const twip_sim_plant_t *p, const double *x, double tl, double tr,
-                          const int *mode, double *acc, double *fn)
+int twip_sim_acc_contact(const twip_sim_plant_t *p, const double *x, double tl, double tr,
+                         const int *mode, double *acc, double *fn)
 {
     const double v = x[0], w = x[1], th = x[2], thd = x[3];
     const double s = sin(th);
@@ -116,6 +116,8 @@ void twip_sim_acc_contact(const twip_sim_plant_t *p, const double *x, double tl,
     const double nw = p->m_kg * h * p->l_m * s / (2.0 * D);
     const double tq[2] = {tl, tr};
     double f0[2], fv[2], fth[2], fw[2], n0[2], nwi[2];
+    int posed = 1;
+    for (int pass = 0; pass < 2; pass++) {
     for (int i = 0; i < 2; i++) {
         const double e = E_SIDE[i];
         n0[i] = half_n0 + e * roll0;
@@ -137,8 +139,8 @@ void twip_sim_acc_contact(const twip_sim_plant_t *p, const double *x, double tl,
             const double ms = md == TWIP_SIM_SLIP_POS ? p->mu : -p->mu;
             f0[i] = ms * n0[i];
             fv[i] = 0.0;
-            fth[i] = ms * nth;
-            fw[i] = ms * nwi[i];
+            fth[i] = posed ? ms * nth : 0.0;
+            fw[i] = posed ? ms * nwi[i] : 0.0;
         }
     }
     /* forward, pitch and yaw balances with F_i = f0 + fv v_dot + fth th_dd + fw w_dot */
@@ -154,6 +156,15 @@ void twip_sim_acc_contact(const twip_sim_plant_t *p, const double *x, double tl,
     const double a33 = p->i0 + ml2 * s * s + D * (fw[0] - fw[1]);
     const double b3 = -ml2 * 2.0 * s * c * thd * w - ml * s * v * w + D * (f0[1] - f0[0]);
     const double det = a11 * a22 * a33 - a12 * a21 * a33 + a13 * (a21 * a32 - a22 * a31);
+    /* Painleve: a slipping wheel's friction mu N, with N depending on the
+     * accelerations, can make the balances singular or inconsistent (det <= 0;
+     * with Table 1 at about 23 deg of lean slipping forward). Then this
+     * evaluation drops that dependence (N from the velocities only) and says
+     * so: twip_sim_contact_step jams the wheel (sticks it, a tangential impact) */
+    if (posed && !(det > 0.02 * a11 * a22 * a33)) {
+        posed = 0;
+        continue;
+    }
     const double vd = (b1 * a22 * a33 - a12 * b2 * a33 + a13 * (b2 * a32 - a22 * b3)) / det;
     const double tdd = (a11 * b2 * a33 - b1 * a21 * a33 + a13 * (a21 * b3 - b2 * a31)) / det;
     const double wd = (a11 * (a22 * b3 - b2 * a32) - a12 * (a21 * b3 - b2 * a31)
@@ -168,6 +179,9 @@ void twip_sim_acc_contact(const twip_sim_plant_t *p, const double *x, double tl,
         acc[3 + i] = mode[i] == TWIP_SIM_STICK ? (vd + E_SIDE[i] * D * wd) / p->rw[i]
                                                : (tq[i] - p->rw[i] * F) / p->jw;
     }
+    break;
+    }
+    return posed;
 }
 
 /* a wheel's slip velocity r_i phi_i_rate - (v -+ D w) */
@@ -245,14 +259,25 @@ static double rk4_contact(const twip_sim_plant_t *p, double *st, const int *mode
     return h6 * (p1 + 2.0 * (p2 + p3) + p4);
 }
 
+static int slipping(int md) { return md == TWIP_SIM_SLIP_POS || md == TWIP_SIM_SLIP_NEG; }
+
 /* the modes at the state st with the torques tl, tr (see twip_sim_contact_step) */
-static void decide_modes(const twip_sim_plant_t *p, const double *st, int *mode, double tl,
+static void decide_modes(const twip_sim_plant_t *p, double *st, int *mode, double tl,
                          double tr, long *n_ev)
 {
     for (int it = 0; it < 3; it++) {
         double a[5], fn[4];
         const double xs[6] = {st[3], st[4], st[5], st[6], st[9], st[10]};
-        twip_sim_acc_contact(p, xs, tl, tr, mode, a, fn);
+        if (!twip_sim_acc_contact(p, xs, tl, tr, mode, a, fn)) {
+            /* Painleve (see twip_sim_acc_contact): the slipping wheels jam */
+            for (int i = 0; i < 2; i++) {
+                if (slipping(mode[i])) {
+                    mode[i] = TWIP_SIM_STICK;
+                    st[9 + i] = (st[3] + E_SIDE[i] * p->d_m * st[4]) / p->rw[i];
+                }
+            }
+            return;
+        }
         int changed = 0;
         for (int i = 0; i < 2; i++) {
             const double F = fn[i], N = fn[2 + i];
@@ -288,7 +313,6 @@ static double tq_at(const double *t3, double f)
            + f * f * (2.0 * t3[0] - 4.0 * t3[1] + 2.0 * t3[2]);
 }
 
-static int slipping(int md) { return md == TWIP_SIM_SLIP_POS || md == TWIP_SIM_SLIP_NEG; }
 
 void twip_sim_contact_step(const twip_sim_plant_t *p, double *st, int *mode, const double *tl,
                            const double *tr, double h, double *work_j, long *n_ev)

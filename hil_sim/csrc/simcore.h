@@ -31,9 +31,11 @@ enum { TWIP_SIM_STICK = 0, TWIP_SIM_SLIP_POS = 1, TWIP_SIM_SLIP_NEG = 2, TWIP_SI
 /* The contact model's accelerations at x = (v, w, theta, theta_rate, phi_l_rate,
  * phi_r_rate) with the wheel torques tl, tr and the wheels' modes held:
  * acc = (v_dot, w_dot, theta_ddot, phi_l_ddot, phi_r_ddot), fn = (F_l, F_r,
- * N_l, N_r), the floor's forward and normal forces on each wheel. */
-void twip_sim_acc_contact(const twip_sim_plant_t *p, const double *x, double tl, double tr,
-                          const int *mode, double *acc, double *fn);
+ * N_l, N_r), the floor's forward and normal forces on each wheel. Returns 0
+ * when a slipping wheel makes the balances singular (Painleve; the slipping
+ * wheels' friction then uses N without its acceleration terms), else 1. */
+int twip_sim_acc_contact(const twip_sim_plant_t *p, const double *x, double tl, double tr,
+                         const int *mode, double *acc, double *fn);
 
 /* One plant step of h of the 11-state (the 9 of section 1.3 and each wheel's
  * spin rate) with the contact model: tl[3], tr[3] the wheel torques at the

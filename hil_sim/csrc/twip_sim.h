@@ -166,7 +166,8 @@ unsigned int twip_sim_world_act(twip_sim_vehicle_t *v, unsigned int n, const twi
  * in this order): the state at the tick's start, its wrapped heading, the applied
  * torques and the UWB masks, (last) each wheel's slip velocity at the tick's start,
  * its normal load at the tick's end and the contact bits (1, 2: left, right
- * slipping; 4, 8: left, right off the floor), the firmware's estimate
+ * slipping; 4, 8: left, right off the floor) and the firmware's traction control
+ * (slips detected, torque gains, slip velocity estimates), the firmware's estimate
  * (x, y NaN before its first fix: TWIP_FLAG_POS_INIT), reference (NaN unless
  * released and in TRACK), controller output, torques, mode, flags and counters
  * (twip_get_log, twip_outputs_t). */
@@ -218,7 +219,12 @@ enum {
   TWIP_SIM_LOG_LOAD_L_N = 44,
   TWIP_SIM_LOG_LOAD_R_N = 45,
   TWIP_SIM_LOG_CONTACT = 46,
-  TWIP_SIM_LOG_NFIELDS = 47
+  TWIP_SIM_LOG_FW_TC_EVENTS = 47,
+  TWIP_SIM_LOG_FW_TC_GAIN_L = 48,
+  TWIP_SIM_LOG_FW_TC_GAIN_R = 49,
+  TWIP_SIM_LOG_FW_TC_SLIP_L_MPS = 50,
+  TWIP_SIM_LOG_FW_TC_SLIP_R_MPS = 51,
+  TWIP_SIM_LOG_NFIELDS = 52
 };
 
 /* Per vehicle i the nf raw values fields[0..nf-1] (TWIP_SIM_LOG_*) of this tick

@@ -637,7 +637,8 @@ void twip_sim_log_rows(const twip_sim_vehicle_t *v, const twip_fw_t *fws,
   for (unsigned int m = 0; m < nf; m++) {
     const int f = fields[m];
     need_log |= (f >= TWIP_SIM_LOG_EST_X_M && f <= TWIP_SIM_LOG_W_D_RADPS)
-        || (f >= TWIP_SIM_LOG_FW_UWB_ACCEPTED && f <= TWIP_SIM_LOG_GATED3);
+        || (f >= TWIP_SIM_LOG_FW_UWB_ACCEPTED && f <= TWIP_SIM_LOG_GATED3)
+        || f >= TWIP_SIM_LOG_FW_TC_EVENTS;
   }
   for (unsigned int i = 0; i < n; i++) {
     const twip_sim_vehicle_t *q = &v[i];
@@ -703,6 +704,11 @@ void twip_sim_log_rows(const twip_sim_vehicle_t *v, const twip_fw_t *fws,
           x = rw * st[9 + w] - (st[3] + (w ? d : -d) * st[4]);
           break;
         }
+        case TWIP_SIM_LOG_FW_TC_EVENTS: x = (double)lg.tc_events; break;
+        case TWIP_SIM_LOG_FW_TC_GAIN_L: x = (double)lg.tc_gain[0]; break;
+        case TWIP_SIM_LOG_FW_TC_GAIN_R: x = (double)lg.tc_gain[1]; break;
+        case TWIP_SIM_LOG_FW_TC_SLIP_L_MPS: x = (double)lg.tc_slip_mps[0]; break;
+        case TWIP_SIM_LOG_FW_TC_SLIP_R_MPS: x = (double)lg.tc_slip_mps[1]; break;
         case TWIP_SIM_LOG_LOAD_L_N: x = q->fn_n[2]; break;
         case TWIP_SIM_LOG_LOAD_R_N: x = q->fn_n[3]; break;
         case TWIP_SIM_LOG_CONTACT: {

@@ -56,6 +56,7 @@
 #include "twip/estimator.h"
 #include "twip/trajectory.h"
 #include "twip/control.h"
+#include "twip/traction.h"
 #include "twip/link.h"
 #include "twip/board.h"
 
@@ -82,7 +83,8 @@ typedef enum {
   TWIP_FLAG_INPUT_ERROR = 1 << 10,   /**< some input was refused this tick */
   TWIP_FLAG_IMU_FAILSAFE = 1 << 11,  /**< disarmed by consecutive IMU failures (latched) */
   TWIP_FLAG_GCS_FAILSAFE = 1 << 12,  /**< GCS heartbeat failsafe active (HOLD or STOP) */
-  TWIP_FLAG_POS_INIT = 1 << 13       /**< a UWB fix initialised the estimate (provisional until POS_VALID) */
+  TWIP_FLAG_POS_INIT = 1 << 13,      /**< a UWB fix initialised the estimate (provisional until POS_VALID) */
+  TWIP_FLAG_WHEEL_SLIP = 1 << 14     /**< traction control: a wheel slips this tick (torque backed off) */
 } twip_flag_t;
 
 /** Why an arm or mode request is refused (twip_arm_check, twip_mode_check);
@@ -105,7 +107,7 @@ typedef enum {
 
 /** Number of entries of the parameter table (twip_param_count(); twip.c
  *  fails to compile when the table has another number of entries). */
-#define TWIP_PARAM_COUNT 158
+#define TWIP_PARAM_COUNT 165
 
 /** Bit of twip_param_desc_t.groups: the entry may be written while armed. */
 enum { TWIP_PARAM_ARMED_OK = 0x8000 };
@@ -142,6 +144,9 @@ typedef struct {
   uint32_t est_range_accepted;                   /**< estimator: ranges used in an update */
   uint32_t est_range_gated;                      /**< estimator: ranges gated */
   uint32_t est_anchor_gated[TWIP_EST_N_ANCHORS]; /**< estimator: gated ranges per anchor */
+  uint32_t tc_events;                            /**< traction control: slips detected */
+  float tc_gain[2];                              /**< traction control: torque gains (left, right) */
+  float tc_slip_mps[2];                          /**< traction control: slip velocity estimates */
 } twip_log_t;
 
 /** Top-level configuration: the firmware's own settings and every module's. */
@@ -171,6 +176,7 @@ typedef struct {
   twip_traj_cfg_t traj;
   twip_control_cfg_t ctrl;
   twip_link_cfg_t link;
+  twip_traction_cfg_t tc;    /**< traction control (TC_*; r, D, h, dt derived) */
 } twip_cfg_t;
 
 /** The firmware object; caller-owned, one per vehicle (twip_fw_t, typedef in link.h). */
@@ -236,6 +242,8 @@ struct twip_fw_s {
    *  global, so any number of firmware objects coexist without shared state. */
   uint8_t param_by_name[TWIP_PARAM_COUNT];
   uint8_t param_first[TWIP_PARAM_BUCKETS]; /**< its first-char buckets (twip_param_sort) */
+  twip_traction_t tc;        /**< traction control (traction.h) */
+  twip_traction_t tc_scratch; /**< where a TC_* write is validated */
 };
 
 /** Fill cfg with the firmware's defaults (every module's default config). */
