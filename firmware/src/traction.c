@@ -5,12 +5,12 @@
 
 const twip_traction_cfg_t twip_traction_cfg_default = {
   .enable = 1u,
-  .slip_on_mps = 0.25f,
-  .slip_off_mps = 0.08f,
-  .gain_min = 0.3f,
+  .slip_on_mps = 0.5f,
+  .slip_off_mps = 0.15f,
+  .gain_min = 0.6f,
   .t_down_s = 0.04f,
-  .t_up_s = 0.25f,
-  .tau_s = 0.2f,
+  .t_up_s = 0.05f,
+  .tau_s = 0.05f,
   .wheel_radius_m = 0.04f,
   .half_track_m = 0.17f,
   .mount_height_m = 0.1f,
@@ -60,10 +60,14 @@ void twip_traction_reset(twip_traction_t *ctx)
 
 int twip_traction_update(twip_traction_t *ctx, const float accel_mps2[3], float theta_rad,
                          float theta_rate_radps, float theta_ddot_radps2, float yaw_rate_radps,
-                         const float wheel_radps[2], float tau_nm[2])
+                         const float wheel_radps[2], float loop_alpha, float loop_beta,
+                         float tau_nm[2])
 {
   if (ctx == NULL || accel_mps2 == NULL || wheel_radps == NULL || tau_nm == NULL) {
     return TWIP_ERR_NULL;
+  }
+  if (!twip_isfinite(loop_alpha) || !twip_isfinite(loop_beta)) {
+    return TWIP_ERR_NAN;
   }
   const float in[8] = {accel_mps2[0], accel_mps2[2], theta_rad, theta_rate_radps,
                        theta_ddot_radps2, yaw_rate_radps, wheel_radps[0], wheel_radps[1]};
@@ -81,6 +85,9 @@ int twip_traction_update(twip_traction_t *ctx, const float accel_mps2[3], float 
   const float v_enc = 0.5f * r * (wheel_radps[0] + wheel_radps[1]);
   if (!ctx->active) {
     ctx->v_g_mps = v_enc;
+    ctx->loop_err_rad[0] = ctx->loop_err_rad[1] = 0.0f;
+    ctx->loop_rate_radps[0] = wheel_radps[0];
+    ctx->loop_rate_radps[1] = wheel_radps[1];
     ctx->active = true;
   }
   /* the axle's horizontal acceleration from the IMU (traction.h) */
@@ -103,7 +110,13 @@ int twip_traction_update(twip_traction_t *ctx, const float accel_mps2[3], float 
   int slip_now = 0;
   for (int i = 0; i < 2; i++) {
     const float side = (i == 0) ? -1.0f : 1.0f;
-    const float e = r * wheel_radps[i] - (ctx->v_g_mps + side * c->half_track_m * yaw_rate_radps);
+    /* the wheel's rotation the IMU predicts, through the odometry's tracking
+     * loop (the same alpha, beta): its lag is the encoders' rate's */
+    const float dpsi = (ctx->v_g_mps + side * c->half_track_m * yaw_rate_radps) / r * dt;
+    const float le = ctx->loop_err_rad[i] + ctx->loop_rate_radps[i] * dt - dpsi;
+    ctx->loop_err_rad[i] = le - loop_alpha * le;
+    ctx->loop_rate_radps[i] -= (loop_beta / dt) * le;
+    const float e = r * (wheel_radps[i] - ctx->loop_rate_radps[i]);
     ctx->slip_mps[i] = e;
     if (ctx->slipping[i] == 0u && fabsf(e) > c->slip_on_mps) {
       ctx->slipping[i] = 1u;

@@ -1074,7 +1074,8 @@ twip_status_t twip_step(twip_fw_t *fw, const twip_inputs_t *in, twip_outputs_t *
     float wr[2] = {0.0f, 0.0f};
     (void)twip_odometry_get_wheel_rates(&fw->odo, &wr[0], &wr[1]);
     const int trc = twip_traction_update(&fw->tc, fw->imu_sample.accel_mps2, theta, theta_rate,
-                                         fw->att.theta_accel_radps2, yaw_rate, wr, tau_tc);
+                                         fw->att.theta_accel_radps2, yaw_rate, wr,
+                                         fw->odo.loop_alpha, fw->odo.loop_beta, tau_tc);
     if (trc == 1) {
       flags |= TWIP_FLAG_WHEEL_SLIP;
     }

@@ -19,8 +19,11 @@
  *         mean speed v_enc = r (phidot_l + phidot_r) / 2 with time constant
  *         tau while they can be trusted; an accelerometer offset b biases
  *         it by b tau only)
- *   e_i = r phidot_i - (v_g -+ D yaw_rate)   (wheel i's rim speed against
- *         the ground speed the IMU says its contact has: the slip velocity)
+ *   e_i = r (phidot_i - psidot_i)   (wheel i's rim speed against the ground
+ *         speed the IMU says its contact has, v_g -+ D yaw_rate: the slip
+ *         velocity; psidot_i is that ground speed / r passed through a copy
+ *         of the odometry's tracking loop, same alpha and beta, so that both
+ *         sides lag alike and a hard acceleration is not taken for a slip)
  *   slip_i: on when |e_i| > slip_on, off when |e_i| < slip_off (hysteresis);
  *   gain_i: while slipping ramps down to gain_min in t_down, else back up to
  *           1 in t_up; the wheel's torque command is multiplied by gain_i.
@@ -41,12 +44,12 @@
 /** Configuration (parameters TC_*). */
 typedef struct {
   uint8_t enable;        /**< TC_ENABLE: 1 on, 0 off (torques pass through) */
-  float slip_on_mps;     /**< TC_SLIP_ON: |slip velocity| that starts a slip (0.25 m/s) */
-  float slip_off_mps;    /**< TC_SLIP_OFF: ... below which it ends, < slip_on (0.08 m/s) */
-  float gain_min;        /**< TC_GAIN_MIN: the torque gain a slip ramps down to (0.3) */
+  float slip_on_mps;     /**< TC_SLIP_ON: |slip velocity| that starts a slip (0.5 m/s) */
+  float slip_off_mps;    /**< TC_SLIP_OFF: ... below which it ends, < slip_on (0.15 m/s) */
+  float gain_min;        /**< TC_GAIN_MIN: the torque gain a slip ramps down to (0.6) */
   float t_down_s;        /**< TC_T_DOWN: 1 -> gain_min ramp time (0.04 s) */
-  float t_up_s;          /**< TC_T_UP: gain_min -> 1 ramp time (0.25 s) */
-  float tau_s;           /**< TC_TAU: ground-speed filter time constant (0.2 s) */
+  float t_up_s;          /**< TC_T_UP: gain_min -> 1 ramp time (0.05 s) */
+  float tau_s;           /**< TC_TAU: ground-speed filter time constant (0.05 s) */
   float wheel_radius_m;  /**< r (derived: ODO_WHEEL_R) */
   float half_track_m;    /**< D (derived: ODO_HALF_TRACK) */
   float mount_height_m;  /**< h of the IMU (derived: ATT_MOUNT_H) */
@@ -61,6 +64,8 @@ typedef struct {
   bool active;           /**< v_g seeded (first tick after a reset done) */
   float v_g_mps;         /**< ground speed estimate */
   float slip_mps[2];     /**< e_i, left, right */
+  float loop_err_rad[2]; /**< the IMU-side tracking loops' phase error (as odometry.h's) */
+  float loop_rate_radps[2]; /**< ... and their rate: the IMU's wheel rate, lagged as the encoders' */
   float gain[2];         /**< torque gains, left, right */
   uint8_t slipping[2];   /**< 1 while wheel i slips */
   float slip_time_s;     /**< how long both wheels have slipped */
@@ -77,13 +82,15 @@ void twip_traction_reset(twip_traction_t *ctx);
 /**
  * One tick: accel_mps2 the accelerometer's specific force (body x, y, z),
  * theta / theta_rate / theta_ddot the attitude, yaw_rate_radps the gyro's,
- * wheel_radps the odometry's absolute wheel rates (left, right); tau_nm
+ * wheel_radps the odometry's absolute wheel rates (left, right), loop_alpha /
+ * loop_beta its tracking loop's gains (twip_odometry_t); tau_nm
  * (left, right) the controller's torques, scaled in place by the gains.
  * Returns 1 when a wheel slips this tick, 0 if not, TWIP_ERR_* on a NULL or
  * non-finite input (torques untouched).
  */
 int twip_traction_update(twip_traction_t *ctx, const float accel_mps2[3], float theta_rad,
                          float theta_rate_radps, float theta_ddot_radps2, float yaw_rate_radps,
-                         const float wheel_radps[2], float tau_nm[2]);
+                         const float wheel_radps[2], float loop_alpha, float loop_beta,
+                         float tau_nm[2]);
 
 #endif /* TWIP_TRACTION_H */
