@@ -101,6 +101,12 @@ int twip_traction_update(twip_traction_t *ctx, const float accel_mps2[3], float 
   ctx->slip_time_s = both ? ctx->slip_time_s + dt : 0.0f;
   if (!any) {
     ctx->v_g_mps += (dt / c->tau_s) * (v_enc - ctx->v_g_mps);
+  } else if (!both) {
+    /* one wheel slips: the other one's rim speed is the ground's (-+ D yaw) */
+    const int j = ctx->slipping[0] != 0u ? 1 : 0;
+    const float side = (j == 0) ? -1.0f : 1.0f;
+    const float v_ref = r * wheel_radps[j] - side * c->half_track_m * yaw_rate_radps;
+    ctx->v_g_mps += (dt / c->tau_s) * (v_ref - ctx->v_g_mps);
   } else if (ctx->slip_time_s > TWIP_TC_MAX_SLIP_S) {
     ctx->v_g_mps = v_enc;
     ctx->slip_time_s = 0.0f;

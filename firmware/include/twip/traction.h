@@ -17,8 +17,10 @@
  *   v_g += a dt; while no wheel slips, v_g += dt / tau (v_enc - v_g)
  *         (the ground speed: the IMU's acceleration, held to the encoders'
  *         mean speed v_enc = r (phidot_l + phidot_r) / 2 with time constant
- *         tau while they can be trusted; an accelerometer offset b biases
- *         it by b tau only)
+ *         tau while they can be trusted; while one wheel slips, to the other
+ *         one's r phidot_j -+ D yaw_rate; while both slip, the IMU alone; an
+ *         accelerometer offset or a tilt error eps biases it by b tau or
+ *         g eps tau only)
  *   e_i = r (phidot_i - psidot_i)   (wheel i's rim speed against the ground
  *         speed the IMU says its contact has, v_g -+ D yaw_rate: the slip
  *         velocity; psidot_i is that ground speed / r passed through a copy
