@@ -61,6 +61,8 @@ INPUT_NAMES = ("tau_l", "tau_r")
 STICK, SLIP_POS, SLIP_NEG, OFF = 0, 1, 2, 3
 #: fine RK4 steps per step while a wheel slips or is off (simcore.h TWIP_SIM_SLIP_SUBSTEPS)
 SLIP_SUBSTEPS = 8
+#: a rolling wheel's |slip velocity| above this [m/s] (a state set from outside) slips
+STICK_TOL_MPS = 1e-9
 _E_SIDE = (-1.0, 1.0)
 
 
@@ -460,7 +462,12 @@ class Plant:
             for i in range(2):
                 F, N = fn[i], fn[2 + i]
                 md = mode[i]
-                if md != OFF and not (N > 0.0):
+                u = self._slip(st, i)
+                if md == STICK and abs(u) > STICK_TOL_MPS:
+                    mode[i] = SLIP_POS if u > 0.0 else SLIP_NEG
+                    self.n_ev[0] += 1
+                    changed = True
+                elif md != OFF and not (N > 0.0):
                     mode[i] = OFF
                     self.n_ev[1] += 1
                     changed = True
@@ -469,7 +476,6 @@ class Plant:
                     self.n_ev[0] += 1
                     changed = True
                 elif md == OFF and N > 0.0:
-                    u = self._slip(st, i)
                     mode[i] = SLIP_POS if u > 0.0 else (SLIP_NEG if u < 0.0 else STICK)
                     changed = True
             if not changed:
@@ -481,6 +487,12 @@ class Plant:
             return t3[0]
         return (t3[0] + f * (-3.0 * t3[0] + 4.0 * t3[1] - t3[2])
                 + f * f * (2.0 * t3[0] - 4.0 * t3[1] + 2.0 * t3[2]))
+
+    def _piece(self, st, mode, tl, tr, h, fa, fb):
+        tq = self._tq_at
+        fm = 0.5 * (fa + fb)
+        return self._rk4_contact(st, mode, (tq(tl, fa), tq(tl, fm), tq(tl, fb)),
+                                 (tq(tr, fa), tq(tr, fm), tq(tr, fb)), h * (fb - fa))
 
     def contact_step(self, tl, tr, h: float) -> None:
         """One plant step of h of the contact model (twip_sim_contact_step):
@@ -495,48 +507,55 @@ class Plant:
             self.state = tuple(st)
             return
         nf = SLIP_SUBSTEPS
-        hf = h / float(nf)
         for j in range(nf):
             f0 = float(j) / float(nf)
             f1 = float(j + 1) / float(nf)
             if j > 0:
                 self._decide_modes(st, mode, tq(tl, f0), tq(tr, f0))
-            s0 = list(st)
-            u0 = (self._slip(st, 0), self._slip(st, 1))
-            fm = 0.5 * (f0 + f1)
-            tlf = (tq(tl, f0), tq(tl, fm), tq(tl, f1))
-            trf = (tq(tr, f0), tq(tr, fm), tq(tr, f1))
-            st, wk = self._rk4_contact(st, mode, tlf, trf, hf)
-            frac = 2.0
-            wi = -1
-            for i in range(2):
-                if not (mode[i] == SLIP_POS or mode[i] == SLIP_NEG):
-                    continue
-                u1 = self._slip(st, i)
-                sg = 1.0 if mode[i] == SLIP_POS else -1.0
-                if sg * u1 <= 0.0:
-                    fr = u0[i] / (u0[i] - u1)
-                    if fr < frac:
-                        frac = fr
-                        wi = i
-            if wi < 0:
+            fa = f0
+            for _ev in range(4):
+                if not fa < f1:
+                    break
+                s0 = list(st)
+                u0 = (self._slip(st, 0), self._slip(st, 1))
+                st, wk = self._piece(s0, mode, tl, tr, h, fa, f1)
+                frac, ulo, uhi, sg, wi = 2.0, 0.0, 0.0, 0.0, -1
+                for i in range(2):
+                    if not (mode[i] == SLIP_POS or mode[i] == SLIP_NEG):
+                        continue
+                    u1 = self._slip(st, i)
+                    si = 1.0 if mode[i] == SLIP_POS else -1.0
+                    if si * u1 <= 0.0:
+                        fr = u0[i] / (u0[i] - u1)
+                        if fr < frac:
+                            frac, wi, ulo, uhi, sg = fr, i, u0[i], u1, si
+                if wi < 0:
+                    self.work_j += wk
+                    fa = f1
+                    break
+                lo, hi = 0.0, 1.0
+                x = 0.0 if frac < 0.0 else (1.0 if frac > 1.0 else frac)
+                for it in range(3):
+                    st, wk = self._piece(s0, mode, tl, tr, h, fa, fa + x * (f1 - fa))
+                    ux = self._slip(st, wi)
+                    if abs(ux) < STICK_TOL_MPS:
+                        break
+                    if sg * ux > 0.0:
+                        lo, ulo = x, ux
+                    else:
+                        hi, uhi = x, ux
+                    if ulo - uhi == 0.0:
+                        break
+                    x = lo + (hi - lo) * ulo / (ulo - uhi)
+                    if it == 2:
+                        st, wk = self._piece(s0, mode, tl, tr, h, fa, fa + x * (f1 - fa))
                 self.work_j += wk
-                continue
-            st = s0
-            frac = 0.0 if frac < 0.0 else (1.0 if frac > 1.0 else frac)
-            fc = f0 + frac * (f1 - f0)
-            if frac > 0.0:
-                fa = 0.5 * (f0 + fc)
-                st, wk = self._rk4_contact(st, mode, (tlf[0], tq(tl, fa), tq(tl, fc)),
-                                           (trf[0], tq(tr, fa), tq(tr, fc)), hf * frac)
-                self.work_j += wk
-            mode[wi] = STICK
-            st[9 + wi] = (st[3] + _E_SIDE[wi] * self._D * st[4]) / self._rw[wi]
-            if frac < 1.0:
-                self._decide_modes(st, mode, tq(tl, fc), tq(tr, fc))
-                fb = 0.5 * (fc + f1)
-                st, wk = self._rk4_contact(st, mode, (tq(tl, fc), tq(tl, fb), tlf[2]),
-                                           (tq(tr, fc), tq(tr, fb), trf[2]), hf * (1.0 - frac))
+                mode[wi] = STICK
+                st[9 + wi] = (st[3] + _E_SIDE[wi] * self._D * st[4]) / self._rw[wi]
+                fa = fa + x * (f1 - fa)
+                self._decide_modes(st, mode, tq(tl, fa), tq(tr, fa))
+            if fa < f1:
+                st, wk = self._piece(st, mode, tl, tr, h, fa, f1)
                 self.work_j += wk
         self.state = tuple(st)
 

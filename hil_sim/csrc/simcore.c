@@ -282,7 +282,14 @@ static void decide_modes(const twip_sim_plant_t *p, double *st, int *mode, doubl
         for (int i = 0; i < 2; i++) {
             const double F = fn[i], N = fn[2 + i];
             const int md = mode[i];
-            if (md != TWIP_SIM_OFF && !(N > 0.0)) {
+            const double u = slip_mps(p, st, i);
+            if (md == TWIP_SIM_STICK && fabs(u) > TWIP_SIM_STICK_TOL_MPS) {
+                /* a "rolling" wheel whose rim does not move with the ground (a
+                 * start state, a state set from outside): it slips */
+                mode[i] = u > 0.0 ? TWIP_SIM_SLIP_POS : TWIP_SIM_SLIP_NEG;
+                n_ev[0]++;
+                changed = 1;
+            } else if (md != TWIP_SIM_OFF && !(N > 0.0)) {
                 mode[i] = TWIP_SIM_OFF;
                 n_ev[1]++;
                 changed = 1;
@@ -291,7 +298,6 @@ static void decide_modes(const twip_sim_plant_t *p, double *st, int *mode, doubl
                 n_ev[0]++;
                 changed = 1;
             } else if (md == TWIP_SIM_OFF && N > 0.0) {
-                const double u = slip_mps(p, st, i);
                 mode[i] = u > 0.0 ? TWIP_SIM_SLIP_POS
                                   : (u < 0.0 ? TWIP_SIM_SLIP_NEG : TWIP_SIM_STICK);
                 changed = 1;
@@ -314,6 +320,17 @@ static double tq_at(const double *t3, double f)
 }
 
 
+/* a piece of the plant step from the fraction fa to fb of h, modes held,
+ * the torques interpolated; returns its friction work */
+static double piece(const twip_sim_plant_t *p, double *st, const int *mode, const double *tl,
+                    const double *tr, double h, double fa, double fb)
+{
+    const double fm = 0.5 * (fa + fb);
+    const double tla[3] = {tq_at(tl, fa), tq_at(tl, fm), tq_at(tl, fb)};
+    const double tra[3] = {tq_at(tr, fa), tq_at(tr, fm), tq_at(tr, fb)};
+    return rk4_contact(p, st, mode, tla, tra, h * (fb - fa));
+}
+
 void twip_sim_contact_step(const twip_sim_plant_t *p, double *st, int *mode, const double *tl,
                            const double *tr, double h, double *work_j, long *n_ev)
 {
@@ -323,58 +340,77 @@ void twip_sim_contact_step(const twip_sim_plant_t *p, double *st, int *mode, con
         return;
     }
     const int nf = TWIP_SIM_SLIP_SUBSTEPS;
-    const double hf = h / (double)nf;
     for (int j = 0; j < nf; j++) {
         const double f0 = (double)j / (double)nf, f1 = (double)(j + 1) / (double)nf;
         if (j > 0) {
             decide_modes(p, st, mode, tq_at(tl, f0), tq_at(tr, f0), n_ev);
         }
-        double s0[11];
-        memcpy(s0, st, sizeof s0);
-        const double u0[2] = {slip_mps(p, st, 0), slip_mps(p, st, 1)};
-        const double fm = 0.5 * (f0 + f1);
-        const double tlf[3] = {tq_at(tl, f0), tq_at(tl, fm), tq_at(tl, f1)};
-        const double trf[3] = {tq_at(tr, f0), tq_at(tr, fm), tq_at(tr, f1)};
-        const double wk = rk4_contact(p, st, mode, tlf, trf, hf);
-        /* a slipping wheel whose slip velocity crossed zero: the first crossing */
-        double frac = 2.0;
-        int wi = -1;
-        for (int i = 0; i < 2; i++) {
-            if (!slipping(mode[i])) {
-                continue;
-            }
-            const double u1 = slip_mps(p, st, i);
-            const double sg = mode[i] == TWIP_SIM_SLIP_POS ? 1.0 : -1.0;
-            if (sg * u1 <= 0.0) {
-                const double fr = u0[i] / (u0[i] - u1);
-                if (fr < frac) {
-                    frac = fr;
-                    wi = i;
+        double fa = f0;
+        for (int ev = 0; ev < 4 && fa < f1; ev++) {
+            double s0[11];
+            memcpy(s0, st, sizeof s0);
+            const double u0[2] = {slip_mps(p, st, 0), slip_mps(p, st, 1)};
+            double wk = piece(p, st, mode, tl, tr, h, fa, f1);
+            /* the first slipping wheel whose slip velocity crossed zero */
+            double frac = 2.0, ulo = 0.0, uhi = 0.0, sg = 0.0;
+            int wi = -1;
+            for (int i = 0; i < 2; i++) {
+                if (!slipping(mode[i])) {
+                    continue;
+                }
+                const double u1 = slip_mps(p, st, i);
+                const double si = mode[i] == TWIP_SIM_SLIP_POS ? 1.0 : -1.0;
+                if (si * u1 <= 0.0) {
+                    const double fr = u0[i] / (u0[i] - u1);
+                    if (fr < frac) {
+                        frac = fr;
+                        wi = i;
+                        ulo = u0[i];
+                        uhi = u1;
+                        sg = si;
+                    }
                 }
             }
-        }
-        if (wi < 0) {
+            if (wi < 0) {
+                *work_j += wk;
+                fa = f1;
+                break;
+            }
+            /* locate the crossing (regula falsi on the piece's fraction, bracketed),
+             * end the piece there and re-stick the wheel */
+            double lo = 0.0, hi = 1.0;
+            double x = frac < 0.0 ? 0.0 : (frac > 1.0 ? 1.0 : frac);
+            for (int it = 0; it < 3; it++) {
+                memcpy(st, s0, sizeof s0);
+                wk = piece(p, st, mode, tl, tr, h, fa, fa + x * (f1 - fa));
+                const double ux = slip_mps(p, st, wi);
+                if (fabs(ux) < TWIP_SIM_STICK_TOL_MPS) {
+                    break;
+                }
+                if (sg * ux > 0.0) {
+                    lo = x;
+                    ulo = ux;
+                } else {
+                    hi = x;
+                    uhi = ux;
+                }
+                if (ulo - uhi == 0.0) {
+                    break;
+                }
+                x = lo + (hi - lo) * ulo / (ulo - uhi);
+                if (it == 2) {
+                    memcpy(st, s0, sizeof s0);
+                    wk = piece(p, st, mode, tl, tr, h, fa, fa + x * (f1 - fa));
+                }
+            }
             *work_j += wk;
-            continue;
+            mode[wi] = TWIP_SIM_STICK;
+            st[9 + wi] = (st[3] + E_SIDE[wi] * p->d_m * st[4]) / p->rw[wi];
+            fa = fa + x * (f1 - fa);
+            decide_modes(p, st, mode, tq_at(tl, fa), tq_at(tr, fa), n_ev);
         }
-        /* redo the step up to the crossing, re-stick the wheel there, then the rest */
-        memcpy(st, s0, sizeof s0);
-        frac = frac < 0.0 ? 0.0 : (frac > 1.0 ? 1.0 : frac);
-        const double fc = f0 + frac * (f1 - f0);
-        if (frac > 0.0) {
-            const double fa = 0.5 * (f0 + fc);
-            const double tla[3] = {tlf[0], tq_at(tl, fa), tq_at(tl, fc)};
-            const double tra[3] = {trf[0], tq_at(tr, fa), tq_at(tr, fc)};
-            *work_j += rk4_contact(p, st, mode, tla, tra, hf * frac);
-        }
-        mode[wi] = TWIP_SIM_STICK;
-        st[9 + wi] = (st[3] + E_SIDE[wi] * p->d_m * st[4]) / p->rw[wi];
-        if (frac < 1.0) {
-            decide_modes(p, st, mode, tq_at(tl, fc), tq_at(tr, fc), n_ev);
-            const double fb = 0.5 * (fc + f1);
-            const double tlb[3] = {tq_at(tl, fc), tq_at(tl, fb), tlf[2]};
-            const double trb[3] = {tq_at(tr, fc), tq_at(tr, fb), trf[2]};
-            *work_j += rk4_contact(p, st, mode, tlb, trb, hf * (1.0 - frac));
+        if (fa < f1) {
+            *work_j += piece(p, st, mode, tl, tr, h, fa, f1);
         }
     }
 }

@@ -27,6 +27,8 @@ typedef struct {
 enum { TWIP_SIM_STICK = 0, TWIP_SIM_SLIP_POS = 1, TWIP_SIM_SLIP_NEG = 2, TWIP_SIM_OFF = 3 };
 /* fine RK4 steps per plant step while a wheel slips or is off the floor */
 #define TWIP_SIM_SLIP_SUBSTEPS 8
+/* a rolling wheel's |slip velocity| above this [m/s] (set from outside) slips */
+#define TWIP_SIM_STICK_TOL_MPS 1e-9
 
 /* The contact model's accelerations at x = (v, w, theta, theta_rate, phi_l_rate,
  * phi_r_rate) with the wheel torques tl, tr and the wheels' modes held:
