@@ -18,7 +18,8 @@ faults — is defined here once:
   plant). Vehicle k of a batch is, bit for bit, the single run with its seed.
 
 The plant's equations are docs/model.md §1.3 (the paper's; profile paper) or
-§1.6 (the full no-slip model; ``plant.model`` = 1, the realistic default):
+§1.6 (the full model; ``plant.model`` = 1, the realistic default) with §1.7's
+wheel-floor contact (``floor.mu``, ``wheel.radius_scale_l/r``: slip, lift-off):
 ``hil_sim.plant.Plant(params, model=...)`` is their Python statement, the C
 kernel their compiled one, checked equal by tests/sim/test_simcore.py; the
 sensor and actuator models are §5.
@@ -187,9 +188,6 @@ CONTACT_PARAMS = (
     Param("wheel.radius_scale_r", 1.0, "1", 0.5, 1.5,
           "right wheel radius / plant.r (tyre wear; the firmware keeps its nominal r)"),
 )
-#: floor.surface names for floor.mu (docs/model.md §1.7's table)
-FLOOR_MU = {"tile": 0.6, "wood": 0.7, "carpet": 0.9, "ice": 0.1}
-
 PARAMS: Dict[str, Param] = {p.name: p for p in PLANT_PARAMS + SENSOR_PARAMS + CONTACT_PARAMS}
 ALIASES: Dict[str, str] = {a: p.name for p in PARAMS.values() for a in p.aliases}
 PLANT_NAMES = tuple(f.name for f in dataclasses.fields(PlantParams))

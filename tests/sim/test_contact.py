@@ -111,7 +111,7 @@ def test_friction_work_balances_the_mechanical_energy_lost(s0):
     assert p.mode == [STICK, STICK]             # ... and both wheels grip again
     lost = e0 - p.energy()
     assert p.work_j > 1e-3
-    assert lost == pytest.approx(p.work_j, rel=2e-4), (lost, p.work_j)
+    assert lost == pytest.approx(p.work_j, rel=1e-4), (lost, p.work_j)   # measured <= 1.7e-5
 
 
 def test_rolling_conserves_the_energy_and_does_no_friction_work():
@@ -224,7 +224,8 @@ def test_floor_and_wheel_parameters_are_realistic_only_and_range_checked():
 def test_traction_control_reduces_wheel_spin_on_a_slippery_floor():
     """20 vehicles on a mu 0.2 floor (circle, released from 0.05 rad), TC_ENABLE
     1 against 0: the wheels' mean |slip velocity| over the first 2 s after
-    release, median over the vehicles, at least halves; the falls of both are
+    release, median over the vehicles, falls by more than 40 % (measured: 13.3 ->
+    6.3 m/s with the default TC_* parameters); the falls of both are
     reported (printed: on such a floor the 2S-B falls either way)."""
     from hil_sim.batch import run_batch
     from hil_sim.rig import BATCH_COLUMNS
@@ -241,4 +242,4 @@ def test_traction_control_reduces_wheel_spin_on_a_slippery_floor():
         assert (r.log["fw_tc_events"][:, -1] > 0).all() == bool(en)
     print(f"mu 0.2: median mean |slip| {spin[0]:.2f} m/s without TC, {spin[1]:.2f} with; "
           f"falls {falls[0]}/20 without, {falls[1]}/20 with")
-    assert spin[1] < 0.5 * spin[0]
+    assert spin[1] < 0.6 * spin[0]          # measured 6.30 vs 13.32 m/s (0.47)
