@@ -4,7 +4,7 @@
 #include <math.h>
 
 const twip_traction_cfg_t twip_traction_cfg_default = {
-  .enable = 1u,
+  .enable = 0u,
   .slip_on_mps = 0.5f,
   .slip_off_mps = 0.15f,
   .gain_min = 0.6f,

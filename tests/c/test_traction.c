@@ -29,7 +29,9 @@ static void rolling_wheels_are_left_alone(void **state)
   float al, be;
   loop_gains(&al, &be);
   twip_traction_t tc;
-  assert_int_equal(twip_traction_init(&tc, &twip_traction_cfg_default), TWIP_OK);
+  twip_traction_cfg_t on = twip_traction_cfg_default;
+  on.enable = 1u;
+  assert_int_equal(twip_traction_init(&tc, &on), TWIP_OK);
   const float dt = tc.cfg.dt_s, r = tc.cfg.wheel_radius_m;
   float v = 0.0f;
   for (int k = 0; k < 400; k++) {
@@ -53,7 +55,9 @@ static void a_spinning_wheel_is_backed_off_then_recovers(void **state)
   float al, be;
   loop_gains(&al, &be);
   twip_traction_t tc;
-  assert_int_equal(twip_traction_init(&tc, &twip_traction_cfg_default), TWIP_OK);
+  twip_traction_cfg_t on = twip_traction_cfg_default;
+  on.enable = 1u;
+  assert_int_equal(twip_traction_init(&tc, &on), TWIP_OK);
   const twip_traction_cfg_t *c = &tc.cfg;
   const float dt = c->dt_s, r = c->wheel_radius_m;
   float f[3];
@@ -134,7 +138,7 @@ static void the_firmware_has_the_parameters_and_the_flag(void **state)
   const int32_t gm = twip_param_index("TC_GAIN_MIN");
   assert_true(en >= 0 && off >= 0 && gm >= 0);
   assert_int_equal(twip_param_read(&fw, (uint32_t)en, &v), TWIP_OK);
-  assert_true(v == 1.0f);
+  assert_true(v == 0.0f);                  /* off by default (docs/firmware.md) */
   assert_int_equal(twip_param_write(&fw, (uint32_t)off, 9.0f), TWIP_ERR_RANGE);
   assert_int_equal(twip_param_write(&fw, (uint32_t)off, 0.6f), TWIP_ERR_RANGE); /* > ON */
   assert_int_equal(twip_param_write(&fw, (uint32_t)gm, 0.5f), TWIP_OK);

@@ -511,7 +511,7 @@ def _ctl(**over):
 
 
 def _est_from(plant, est):
-    x, y, dl, v, w, th, thd, _, _ = plant.state
+    x, y, dl, v, w, th, thd = plant.state[:7]
     est.x_m, est.y_m, est.delta_rad = x, y, math.remainder(dl, 2 * math.pi)
     est.v_mps, est.w_radps, est.theta_rad, est.theta_rate_radps = v, w, th, thd
 

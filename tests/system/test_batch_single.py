@@ -111,9 +111,10 @@ def test_batch_equals_single_with_a_fault_and_a_sensor_override():
     # with these, seed 2**31 - 2 falls after the push (its single run ends 0.5 s
     # after the fall, the batch goes on to 8 s) and seed 1548154768 does not
     # (on the wheel-floor contact of docs/model.md §1.7 a 0.3 N s push no longer
-    # fells it; 0.4 to 0.6 N s do, 0.8 does not: 0.5)
+    # fells it; of 0.3 .. 3 N s only 0.55 and 0.6 do: this test needs one fall and
+    # one survivor, the fall's size does not matter)
     seeds = [SEEDS[0], SEEDS[3]]
-    faults = ["uwb-nlos@2+3:0.8:1", "push@4:0.5"]
+    faults = ["uwb-nlos@2+3:0.8:1", "push@4:0.6"]
     sensor = {"uwb.sigma_m": 0.2, "act.lag_s": 0.012}
     b = run_batch(TRAJ, CTRL, seeds=seeds, duration_s=DURATION_S, profile="realistic",
                   faults=faults, sensor=sensor, columns=None, log_every=1)

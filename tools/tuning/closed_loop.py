@@ -62,7 +62,7 @@ def run(kind="circle", T=None, cfg=None, theta0=0.2, plant_dt=1e-3, ratio=5, par
     diverged = False
     for i in range(n):
         t = i * dtc
-        x, y, dl, v, w, th, thd, _, _ = plant.state
+        x, y, dl, v, w, th, thd = plant.state[:7]
         est.x_m, est.y_m, est.delta_rad = x, y, wrap(dl)
         est.v_mps, est.w_radps, est.theta_rad, est.theta_rate_radps = v, w, th, thd
         assert lib.twip_traj_eval(tr, t, ref) == lib.TWIP_OK

@@ -41,11 +41,11 @@
 #include "twip/common.h"
 
 /** the longest slip of both wheels before v_g is re-seated on the encoders [s] */
-#define TWIP_TC_MAX_SLIP_S 1.0f
+#define TWIP_TC_MAX_SLIP_S 0.1f
 
 /** Configuration (parameters TC_*). */
 typedef struct {
-  uint8_t enable;        /**< TC_ENABLE: 1 on, 0 off (torques pass through) */
+  uint8_t enable;        /**< TC_ENABLE: 1 on, 0 off (torques pass through; the default) */
   float slip_on_mps;     /**< TC_SLIP_ON: |slip velocity| that starts a slip (0.5 m/s) */
   float slip_off_mps;    /**< TC_SLIP_OFF: ... below which it ends, < slip_on (0.15 m/s) */
   float gain_min;        /**< TC_GAIN_MIN: the torque gain a slip ramps down to (0.6) */
