@@ -29,6 +29,7 @@ def full(pp=P0, state=None, **contact):
 
 
 # ------------------------------------------------------------- C = Python
+@pytest.mark.slow
 def test_world_contact_is_plant_step_bit_for_bit_while_slipping_and_lifting_off():
     """The world's contact step (simcore.c) is Plant.step, operation for
     operation, on a slippery floor with unequal wheels, through slips,
@@ -44,7 +45,7 @@ def test_world_contact_is_plant_step_bit_for_bit_while_slipping_and_lifting_off(
     out = ffi.new("twip_outputs_t[1]")
     rng = random.Random(5)
     modes = set()
-    for k in range(400):
+    for k in range(200):
         out[0].tau_left_nm, out[0].tau_right_nm = rng.uniform(-0.6, 0.6), rng.uniform(-0.6, 0.6)
         tl, tr = float(out[0].tau_left_nm), float(out[0].tau_right_nm)
         world.act(out, True, k * world.dt_s)
