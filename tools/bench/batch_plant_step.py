@@ -136,7 +136,7 @@ def replay(profile: str, state0: np.ndarray, y0: np.ndarray, cmd: np.ndarray,
         ov["tau_left_nm"] = cmd[j, :, 0]         # the firmware's float32 values, exactly
         ov["tau_right_nm"] = cmd[j, :, 1]
         world.act(out, True, 1.0 + j * world.dt_s)
-        states[j] = world.view["state"]
+        states[j] = world.view["state"][:, :9]   # the rigid states (the 11-state's first 9)
     return states
 
 
