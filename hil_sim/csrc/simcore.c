@@ -204,8 +204,9 @@ static double fric_power(const twip_sim_plant_t *p, const int *mode, const doubl
 }
 
 /* one RK4 step of the 11-state, modes held; returns the friction work */
-static double rk4_contact(const twip_sim_plant_t *p, double *st, const int *mode,
-                          const double *tl, const double *tr, double dt)
+static double rk4_contact_pre(const twip_sim_plant_t *p, double *st, const int *mode,
+                              const double *tl, const double *tr, double dt, const double *pre_a,
+                              const double *pre_fn)
 {
     const double x = st[0], y = st[1], dl = st[2], v = st[3], w = st[4];
     const double th = st[5], thd = st[6], pl = st[7], pr = st[8], ol = st[9], orr = st[10];
@@ -213,7 +214,13 @@ static double rk4_contact(const twip_sim_plant_t *p, double *st, const int *mode
     double a1[5], a2[5], a3[5], a4[5], fn[4];
 
     double xs[6] = {v, w, th, thd, ol, orr};
-    twip_sim_acc_contact(p, xs, tl[0], tr[0], mode, a1, fn);
+    if (pre_a != NULL) {
+        /* stage 1 already evaluated (the same state, torques and modes) */
+        memcpy(a1, pre_a, sizeof a1);
+        memcpy(fn, pre_fn, sizeof fn);
+    } else {
+        twip_sim_acc_contact(p, xs, tl[0], tr[0], mode, a1, fn);
+    }
     const double p1 = fric_power(p, mode, fn, v, w, xs + 4);
     const double k1x = v * cos(dl), k1y = v * sin(dl);
     const double dl2 = dl + h2 * w, v2 = v + h2 * a1[0], w2 = w + h2 * a1[1];
@@ -259,14 +266,19 @@ static double rk4_contact(const twip_sim_plant_t *p, double *st, const int *mode
     return h6 * (p1 + 2.0 * (p2 + p3) + p4);
 }
 
+static double rk4_contact(const twip_sim_plant_t *p, double *st, const int *mode,
+                          const double *tl, const double *tr, double dt)
+{
+    return rk4_contact_pre(p, st, mode, tl, tr, dt, NULL, NULL);
+}
+
 static int slipping(int md) { return md == TWIP_SIM_SLIP_POS || md == TWIP_SIM_SLIP_NEG; }
 
 /* the modes at the state st with the torques tl, tr (see twip_sim_contact_step) */
-static void decide_modes(const twip_sim_plant_t *p, double *st, int *mode, double tl,
-                         double tr, long *n_ev)
+static int decide_modes_eval(const twip_sim_plant_t *p, double *st, int *mode, double tl,
+                             double tr, long *n_ev, double *a, double *fn)
 {
     for (int it = 0; it < 3; it++) {
-        double a[5], fn[4];
         const double xs[6] = {st[3], st[4], st[5], st[6], st[9], st[10]};
         if (!twip_sim_acc_contact(p, xs, tl, tr, mode, a, fn)) {
             /* Painleve (see twip_sim_acc_contact): the slipping wheels jam */
@@ -276,7 +288,7 @@ static void decide_modes(const twip_sim_plant_t *p, double *st, int *mode, doubl
                     st[9 + i] = (st[3] + E_SIDE[i] * p->d_m * st[4]) / p->rw[i];
                 }
             }
-            return;
+            return 0;
         }
         int changed = 0;
         for (int i = 0; i < 2; i++) {
@@ -304,9 +316,17 @@ static void decide_modes(const twip_sim_plant_t *p, double *st, int *mode, doubl
             }
         }
         if (!changed) {
-            return;
+            return 1;   /* a, fn: the accelerations and forces in the final modes */
         }
     }
+    return 0;
+}
+
+static void decide_modes(const twip_sim_plant_t *p, double *st, int *mode, double tl,
+                         double tr, long *n_ev)
+{
+    double a[5], fn[4];
+    (void)decide_modes_eval(p, st, mode, tl, tr, n_ev, a, fn);
 }
 
 /* a torque at the fraction f of the step from its values at 0, 1/2 and 1 */
@@ -334,9 +354,10 @@ static double piece(const twip_sim_plant_t *p, double *st, const int *mode, cons
 void twip_sim_contact_step(const twip_sim_plant_t *p, double *st, int *mode, const double *tl,
                            const double *tr, double h, double *work_j, long *n_ev)
 {
-    decide_modes(p, st, mode, tl[0], tr[0], n_ev);
+    double a0[5], fn0[4];
+    const int have = decide_modes_eval(p, st, mode, tl[0], tr[0], n_ev, a0, fn0);
     if (mode[0] == TWIP_SIM_STICK && mode[1] == TWIP_SIM_STICK) {
-        *work_j += rk4_contact(p, st, mode, tl, tr, h);
+        *work_j += rk4_contact_pre(p, st, mode, tl, tr, h, have ? a0 : NULL, have ? fn0 : NULL);
         return;
     }
     const int nf = TWIP_SIM_SLIP_SUBSTEPS;
