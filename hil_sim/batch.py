@@ -231,6 +231,13 @@ def run_batch(traj: str = "circle", ctrl: str = "2S-B", n: Optional[int] = None,
     metrics["seed"] = seeds.copy()
     metrics["arm_failed"] = loop.arm_failed
     metrics["fw_error_ticks"] = err_ticks
+    # the wheel-floor contact over the run (docs/model.md §1.7; World.contact_summary)
+    v = world.view
+    metrics["slip_events"] = v["n_slip_events"].copy()
+    metrics["liftoff_events"] = v["n_lift_events"].copy()
+    metrics["max_slip_mps"] = v["max_slip_mps"].copy()
+    metrics["min_load_n"] = np.where(np.isfinite(v["min_load_n"]), v["min_load_n"], np.nan)
+    metrics["friction_work_j"] = v["fric_work_j"].copy()
     tm = dict(timing or {})
     tm["setup"] = t_setup
     tm["metrics"] = time.process_time() - t_m

@@ -171,6 +171,23 @@ def test_lift_off_in_a_hard_turn_is_detected_counted_and_logged():
     assert int(world.view["cmode"][0][0]) == OFF
 
 
+@pytest.mark.slow
+def test_the_batch_metrics_have_the_contact_counters():
+    """run_batch's per-vehicle contact figures are the world's counters (an
+    slippery floor: the release on mu 0.15 slips)."""
+    from hil_sim.batch import run_batch
+    r = run_batch("hexagon", "2S-B", profile="realistic", seeds=[0, 1], duration_s=4.0,
+                  sensor={"floor.mu": [0.7, 0.15]})
+    for i in range(2):
+        c = r.world.contact_summary(i)
+        assert r.metrics["slip_events"][i] == c["slip_events"]
+        assert r.metrics["liftoff_events"][i] == c["liftoff_events"]
+        assert r.metrics["max_slip_mps"][i] == c["max_slip_mps"]
+        assert r.metrics["friction_work_j"][i] == c["friction_work_j"]
+    assert r.metrics["slip_events"][1] > 0 and r.metrics["friction_work_j"][1] > 0
+
+
+@pytest.mark.slow
 def test_the_log_has_the_contact_columns():
     from hil_sim.batch import run_batch
     from hil_sim.rig import BATCH_COLUMNS
