@@ -15,6 +15,7 @@ set(TWIP_SOURCES
   src/trajectory.c
   src/control.c
   src/supervisor.c
+  src/traction.c
   src/twip.c
   src/link.c
   src/board.c

@@ -58,6 +58,7 @@
 #include "twip/estimator.h"
 #include "twip/trajectory.h"
 #include "twip/control.h"
+#include "twip/traction.h"
 #include "twip/link.h"
 #include "twip/board.h"
 #include "twip/supervisor.h"
@@ -90,7 +91,8 @@ typedef enum {
   TWIP_FLAG_BATT_LOW = 1 << 20,      /**< battery LOW (or CRITICAL) stage */
   TWIP_FLAG_BATT_CRITICAL = 1 << 21, /**< battery CRITICAL stage */
   TWIP_FLAG_OVERCURRENT = 1 << 22,   /**< a motor overcurrent braked and disarmed (latched until an accepted arm) */
-  TWIP_FLAG_BRAKING = 1 << 23        /**< braking to a standstill, then disarm (battery / overcurrent failsafe) */
+  TWIP_FLAG_BRAKING = 1 << 23,       /**< braking to a standstill, then disarm (battery / overcurrent failsafe) */
+  TWIP_FLAG_WHEEL_SLIP = 1 << 14     /**< traction control: a wheel slips this tick (torque backed off) */
 } twip_flag_t;
 
 /** Why an arm or mode request is refused (twip_arm_check, twip_mode_check);
@@ -116,7 +118,7 @@ typedef enum {
 
 /** Number of entries of the parameter table (twip_param_count(); twip.c
  *  fails to compile when the table has another number of entries). */
-#define TWIP_PARAM_COUNT 171
+#define TWIP_PARAM_COUNT 178
 
 /** Bit of twip_param_desc_t.groups: the entry may be written while armed. */
 enum { TWIP_PARAM_ARMED_OK = 0x8000 };
@@ -153,6 +155,9 @@ typedef struct {
   uint32_t est_range_accepted;                   /**< estimator: ranges used in an update */
   uint32_t est_range_gated;                      /**< estimator: ranges gated */
   uint32_t est_anchor_gated[TWIP_EST_N_ANCHORS]; /**< estimator: gated ranges per anchor */
+  uint32_t tc_events;                            /**< traction control: slips detected */
+  float tc_gain[2];                              /**< traction control: torque gains (left, right) */
+  float tc_slip_mps[2];                          /**< traction control: slip velocity estimates */
 } twip_log_t;
 
 /** Top-level configuration: the firmware's own settings and every module's. */
@@ -183,6 +188,7 @@ typedef struct {
   twip_control_cfg_t ctrl;
   twip_link_cfg_t link;
   twip_supervisor_cfg_t sup; /**< BATT_*, SAFE_OC_*, SAFE_STOPPED_V, SAFE_BRAKE_TMO; the rest derived */
+  twip_traction_cfg_t tc;    /**< traction control (TC_*; r, D, h, dt derived) */
 } twip_cfg_t;
 
 /** The firmware object; caller-owned, one per vehicle (twip_fw_t, typedef in link.h). */
@@ -243,6 +249,8 @@ struct twip_fw_s {
    *  global, so any number of firmware objects coexist without shared state. */
   uint8_t param_by_name[TWIP_PARAM_COUNT];
   uint8_t param_first[TWIP_PARAM_BUCKETS]; /**< its first-char buckets (twip_param_sort) */
+  twip_traction_t tc;        /**< traction control (traction.h) */
+  twip_traction_t tc_scratch; /**< where a TC_* write is validated */
 };
 
 /** Fill cfg with the firmware's defaults (every module's default config). */
