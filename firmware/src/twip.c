@@ -1015,7 +1015,7 @@ twip_status_t twip_step(twip_fw_t *fw, const twip_inputs_t *in, twip_outputs_t *
   note(&first, cst);
   /* 6b. traction control: a slipping wheel's torque backed off (traction.h) */
   float tau_tc[2] = {co->tau_l_nm, co->tau_r_nm};
-  if (cst == TWIP_OK && fw->armed && fw->mode != TWIP_MODE_IDLE && imu_good) {
+  if (cst == TWIP_OK && armed && mode != TWIP_MODE_IDLE && imu_good) {
     float wr[2] = {0.0f, 0.0f};
     (void)twip_odometry_get_wheel_rates(&fw->odo, &wr[0], &wr[1]);
     const int trc = twip_traction_update(&fw->tc, fw->imu_sample.accel_mps2, theta, theta_rate,
