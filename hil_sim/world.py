@@ -338,8 +338,7 @@ PROFILE_POPULATION = {"realistic": "default", "paper": "nominal"}
 #: them, drawn as soon as it has them (tests/sim/test_population.py checks that
 #: every table entry is a registry parameter or listed here)
 POPULATION_PENDING = frozenset({
-    "wheel.radius_scale_l", "wheel.radius_scale_r", "motor.kt_scale_l", "motor.kt_scale_r",
-    "motor.r_scale_l", "motor.r_scale_r", "batt.soc", "floor.mu"})
+    "motor.kt_scale_l", "motor.kt_scale_r", "motor.r_scale_l", "motor.r_scale_r", "batt.soc"})
 
 
 def population_names() -> List[str]:

@@ -117,8 +117,10 @@ def test_overrides_win_over_the_draws():
     v = resolve("realistic", 20, seeds=range(20), plant={"m": 2.6})
     assert np.all(v["plant.m"] == 2.6)
     assert np.array_equal(v["plant.l"], base["plant.l"])
-    assert drawn_names("default", world.overridden(plant={"m": 2.6})) == ["plant.l",
-                                                                         "plant.J_theta"]
+    every = drawn_names("default", ())
+    assert "plant.m" in every
+    assert drawn_names("default", world.overridden(plant={"m": 2.6})) == [
+        n for n in every if n != "plant.m"]
     v = resolve("realistic", 20, seeds=range(20), plant={"plant.l": [0.1] * 20})
     assert np.all(v["plant.l"] == 0.1) and np.array_equal(v["plant.m"], base["plant.m"])
 
