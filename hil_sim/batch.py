@@ -140,7 +140,7 @@ def run_batch(traj: str = "circle", ctrl: str = "2S-B", n: Optional[int] = None,
         raise BatchError("log_every must be a positive int")
     try:
         vals = resolve(profile, n, sensor=sensor, plant=plant)
-        stand = make_stand(traj, ctrl, n, params, duration_s, hold_s, theta0_rad)
+        stand = make_stand(traj, ctrl, n, params, duration_s, hold_s, theta0_rad, profile=profile)
     except (WorldError, RigError) as e:
         raise BatchError(str(e)) from None
     except Exception as e:           # the scratch firmware refused a parameter

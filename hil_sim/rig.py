@@ -41,6 +41,11 @@ from .mpu6050 import REG_ACCEL_CONFIG, REG_CONFIG, REG_GYRO_CONFIG, REG_SMPLRT_D
 from .world import FELL_RAD, N_ANCHORS, BoardConfig, World, cstruct_dtype
 
 THETA0_RAD = 0.2
+#: the reference each world's vehicle drives (REF_MODE, docs/model.md §3.7): the
+#: realistic world's vehicle the feasible reference; the paper's ideal world keeps
+#: the firmware's default, the paper's raw references (REF_MODE = 0; not written,
+#: so its runs' parameter traffic, and with it every figure, stay as they were)
+REF_MODE_BY_PROFILE = {"realistic": 1.0}
 HOLD_S = 1.0
 AFTER_FALL_S = 0.5
 #: extra hold beyond the firmware's CAL_TIME_S (gyro calibration while still)
@@ -126,13 +131,19 @@ class Stand:
 
 def make_stand(traj, ctrl: str, n: int = 1, params: Optional[Mapping[str, object]] = None,
                duration_s: Optional[float] = None, hold_s: float = HOLD_S,
-               theta0_rad: float = THETA0_RAD, path: Optional[PathSpec] = None) -> Stand:
+               theta0_rad: float = THETA0_RAD, path: Optional[PathSpec] = None,
+               profile: Optional[str] = None) -> Stand:
     """The stand for n vehicles: ``params`` name -> a value or n values (the
     firmware's parameter table; validated by a scratch firmware with vehicle
-    0's values, each vehicle's when written)."""
+    0's values, each vehicle's when written). ``profile``: the world's
+    reference mode (:data:`REF_MODE_BY_PROFILE`) joins the base parameters
+    (a ``REF_MODE`` in ``params`` still wins); None or ``paper`` leave the
+    firmware's (the raw references)."""
     inner, outer = parse_ctrl(ctrl)
     base = {"TRAJ_TYPE": float(TRAJ_PATH if path is not None else TRAJECTORIES[traj]),
             "CTRL_INNER": float(inner), "CTRL_OUTER": float(outer)}
+    if profile in REF_MODE_BY_PROFILE:
+        base["REF_MODE"] = REF_MODE_BY_PROFILE[profile]
     overrides = {}
     for name, v in (params or {}).items():
         a = np.asarray(v, dtype=float)

@@ -17,6 +17,15 @@ const twip_traj_cfg_t twip_traj_cfg_default = {
   .trifolium_c_radps = 0.05f,
   .hexagon_radius_m = 2.0f,
   .hexagon_speed_mps = 0.5f,
+  .ref_mode = (uint8_t)TWIP_REF_RAW,
+  .hex_corner = (uint8_t)TWIP_CORNER_ROUND,
+  .ref_vmax_mps = 0.7f,
+  .ref_amax_mps2 = 0.5f,
+  .ref_wmax_radps = 1.5f,
+  .ref_wdmax_radps2 = 3.0f,
+  .ref_lean_max_rad = 0.1f,
+  .ref_alat_max_mps2 = 1.0f,
+  .ref_start_s = 1.5f,
 };
 
 static twip_status_t check_pos(float x, float max)
@@ -187,6 +196,9 @@ twip_status_t twip_path_validate(const twip_path_t *path, uint32_t *bad_seg)
   return st;
 }
 
+static twip_status_t plan_feasible(const twip_traj_cfg_t *c, const twip_path_t *path,
+                                   float raw_period_s, twip_ref_plan_t *pl, float *period_s);
+
 twip_status_t twip_traj_init(twip_traj_t *traj, const twip_traj_cfg_t *cfg)
 {
   return twip_traj_init_path(traj, cfg, NULL);
@@ -212,6 +224,22 @@ twip_status_t twip_traj_init_path(twip_traj_t *traj, const twip_traj_cfg_t *cfg,
       return st;
     }
   }
+  const float lims[6] = {cfg->ref_vmax_mps, cfg->ref_amax_mps2, cfg->ref_wmax_radps,
+                         cfg->ref_wdmax_radps2, cfg->ref_lean_max_rad, cfg->ref_alat_max_mps2};
+  const float lmax[6] = {10.0f, 20.0f, 20.0f, 100.0f, 1.2f, 20.0f};
+  for (int i = 0; i < 6; ++i) {
+    twip_status_t st = check_pos(lims[i], lmax[i]);
+    if (st != TWIP_OK) {
+      return st;
+    }
+  }
+  if (!twip_isfinite(cfg->ref_start_s)) {
+    return TWIP_ERR_NAN;
+  }
+  if (cfg->ref_mode > (uint8_t)TWIP_REF_FEASIBLE || cfg->hex_corner > (uint8_t)TWIP_CORNER_ROUND ||
+      cfg->ref_start_s < 0.0f || cfg->ref_start_s > 30.0f) {
+    return TWIP_ERR_RANGE;
+  }
   if (cfg->type != TWIP_TRAJ_CIRCLE && cfg->type != TWIP_TRAJ_TRIFOLIUM &&
       cfg->type != TWIP_TRAJ_HEXAGON && cfg->type != TWIP_TRAJ_PATH) {
     return TWIP_ERR_INVALID;
@@ -233,10 +261,20 @@ twip_status_t twip_traj_init_path(twip_traj_t *traj, const twip_traj_cfg_t *cfg,
   if (!twip_isfinite(period) || !(period > 0.0f)) {
     return TWIP_ERR_RANGE;
   }
+  twip_ref_plan_t plan = {0};
+  plan.k = 1.0f;
+  plan.raw_period_s = period;
+  if (cfg->ref_mode == (uint8_t)TWIP_REF_FEASIBLE) {
+    const twip_status_t sst = plan_feasible(cfg, path, period, &plan, &period);
+    if (sst != TWIP_OK) {
+      return sst;
+    }
+  }
   traj->cfg = *cfg;
   traj->period_s = period;
   traj->initialised = 1;
   traj->path = path;
+  traj->plan = plan;
   return TWIP_OK;
 }
 
@@ -401,6 +439,472 @@ static void eval_path(const twip_path_t *p, float period_s, float t_s, twip_ref_
   o->dw_radps2 = (dx[1] * dy[3] - dy[1] * dx[3]) / v2 - 2.0f * cross * dot / (v2 * v2);
 }
 
+/* The raw reference of sections 3.1-3.4 (type and path checked by the caller). */
+static void eval_raw(const twip_traj_cfg_t *c, const twip_path_t *path, float period_s, float t_s,
+                     twip_ref_t *r)
+{
+  switch (c->type) {
+  case TWIP_TRAJ_CIRCLE:
+    eval_circle(c, period_s, t_s, r);
+    break;
+  case TWIP_TRAJ_TRIFOLIUM:
+    eval_trifolium(c, period_s, t_s, r);
+    break;
+  case TWIP_TRAJ_PATH:
+    eval_path(path, period_s, t_s, r);
+    break;
+  case TWIP_TRAJ_HEXAGON:
+  default:
+    eval_hexagon(c, period_s, t_s, r);
+    break;
+  }
+}
+
+/* ---- the feasible reference (docs/model.md section 3.7) ---------------------- */
+/* Samples of a smooth raw reference per period (trifolium) or per segment
+ * (path) when its peaks are measured, and the allowance on those peaks for a
+ * peak falling between two samples. */
+#define REF_SAMPLES 512u
+#define REF_SAMPLES_PER_SEG 16u
+#define REF_PEAK_MARGIN 1.02f
+/* Shortest start ramp (s). */
+#define REF_RAMP_MIN_S 0.05f
+
+/* smoothstep S(x) = 3x^2 - 2x^3 on [0, 1], its integral and its slope */
+static float sstep(float x)
+{
+  return x * x * (3.0f - 2.0f * x);
+}
+
+static float sstep_int(float x)
+{
+  return x * x * x * (1.0f - 0.5f * x);
+}
+
+static float sstep_slope(float x)
+{
+  return 6.0f * x * (1.0f - x);
+}
+
+/* Plan a rate profile covering distance len from rate r0 to r1, its plateau
+ * at most rmax, every change at peak rate of change a (twip_ref_prof_t).
+ * A change of |dr| lasts 1.5 |dr| / a and covers (r_from + r_to) / 2 of its
+ * duration, so a rise and a fall to a plateau rp cover 0.75 (2 rp^2 - r0^2 -
+ * r1^2) / a: when that exceeds len at rmax, rp solves it with no plateau.
+ * TWIP_ERR_RANGE when len is too short to go from r0 to r1 at all. */
+static twip_status_t prof_plan(twip_ref_prof_t *p, float len, float r0, float r1, float rmax,
+                               float a)
+{
+  const float ramps_max = 0.75f * (2.0f * rmax * rmax - r0 * r0 - r1 * r1) / a;
+  float rp = rmax;
+  if (ramps_max > len) {
+    const float rp2 = 0.5f * (len * a / 0.75f + r0 * r0 + r1 * r1);
+    rp = sqrtf(rp2);
+    if (!(rp >= fmaxf(r0, r1) * (1.0f - 1.0e-5f))) {
+      return TWIP_ERR_RANGE;
+    }
+    rp = fmaxf(rp, fmaxf(r0, r1));
+  }
+  p->r0 = r0;
+  p->rp = rp;
+  p->r1 = r1;
+  p->t1 = 1.5f * fabsf(rp - r0) / a;
+  p->t2 = 1.5f * fabsf(rp - r1) / a;
+  p->q1 = 0.5f * (r0 + rp) * p->t1;
+  const float d2 = 0.5f * (rp + r1) * p->t2;
+  const float rest = len - p->q1 - d2;
+  p->tc = (rp > 0.0f && rest > 0.0f) ? rest / rp : 0.0f;
+  p->q2 = p->q1 + rp * p->tc;
+  p->len = p->q2 + d2;
+  p->dur = p->t1 + p->tc + p->t2;
+  return TWIP_OK;
+}
+
+/* The profile at time tau in [0, dur] (clamped): distance q, rate r and its rate of change a. */
+static void prof_eval(const twip_ref_prof_t *p, float tau, float *q, float *r, float *a)
+{
+  if (tau <= 0.0f) {
+    *q = 0.0f;
+    *r = p->r0;
+    *a = 0.0f;
+  } else if (tau < p->t1) {
+    const float x = tau / p->t1;
+    const float d = p->rp - p->r0;
+    *q = p->r0 * tau + d * p->t1 * sstep_int(x);
+    *r = p->r0 + d * sstep(x);
+    *a = d * sstep_slope(x) / p->t1;
+  } else if (tau < p->t1 + p->tc) {
+    *q = p->q1 + p->rp * (tau - p->t1);
+    *r = p->rp;
+    *a = 0.0f;
+  } else if (tau < p->dur) {
+    const float u = tau - p->t1 - p->tc;
+    const float x = u / p->t2;
+    const float d = p->r1 - p->rp;
+    *q = p->q2 + p->rp * u + d * p->t2 * sstep_int(x);
+    *r = p->rp + d * sstep(x);
+    *a = d * sstep_slope(x) / p->t2;
+  } else {
+    *q = p->len;
+    *r = p->r1;
+    *a = 0.0f;
+  }
+}
+
+/* 5-point Gauss-Legendre on [0, 1]: nodes and weights */
+static const float k_gl_x[5] = {0.0469100770f, 0.2307653449f, 0.5f, 0.7692346551f, 0.9530899230f};
+static const float k_gl_w[5] = {0.1184634425f, 0.2393143352f, 0.2844444444f, 0.2393143352f,
+                                0.1184634425f};
+
+/* Integral of (cos phi, sin phi) over [t0, t1] of the yaw profile's time
+ * (phi its heading change): the blend's displacement per unit speed. Each
+ * call stays inside one part of the profile, where phi is a polynomial of
+ * degree at most 4 and the heading change is at most pi/3. */
+static void blend_int(const twip_ref_prof_t *yaw, float t0, float t1, float *dx, float *dy)
+{
+  const float h = t1 - t0;
+  float sx = 0.0f;
+  float sy = 0.0f;
+  for (int i = 0; i < 5; ++i) {
+    float phi;
+    float w;
+    float a;
+    prof_eval(yaw, t0 + h * k_gl_x[i], &phi, &w, &a);
+    sx += k_gl_w[i] * cosf(phi);
+    sy += k_gl_w[i] * sinf(phi);
+  }
+  *dx = h * sx;
+  *dy = h * sy;
+}
+
+/* The blend's displacement per unit speed at yaw time tau, incoming frame. */
+static void blend_pos(const twip_ref_plan_t *pl, float tau, float *dx, float *dy)
+{
+  const twip_ref_prof_t *y = &pl->yaw;
+  const float ends[3] = {y->t1, y->t1 + y->tc, y->dur};
+  float t0 = 0.0f;
+  float bx = 0.0f;
+  float by = 0.0f;
+  for (int i = 0; i < 3; ++i) {
+    if (tau < ends[i] || i == 2) {
+      break;
+    }
+    t0 = ends[i];
+    bx = pl->cpos[i][0];
+    by = pl->cpos[i][1];
+  }
+  if (tau > y->dur) {
+    tau = y->dur;
+  }
+  float ix = 0.0f;
+  float iy = 0.0f;
+  if (tau > t0) {
+    blend_int(y, t0, tau, &ix, &iy);
+  }
+  *dx = bx + ix;
+  *dy = by + iy;
+}
+
+/* Peak rate of change of the speed: REF_AMAX and the lean limit, atan(a / g)
+ * <= REF_LEAN_MAX. */
+static float accel_limit(const twip_traj_cfg_t *c)
+{
+  return fminf(c->ref_amax_mps2, TWIP_REF_G_MPS2 * tanf(c->ref_lean_max_rad));
+}
+
+#define HEX_DTURN (TRAJ_PI / 3.0f)
+
+static twip_status_t plan_hexagon(const twip_traj_cfg_t *c, twip_ref_plan_t *pl, float *lap_s)
+{
+  const float R = c->hexagon_radius_m;
+  const float a = accel_limit(c);
+  const float vs = fminf(c->hexagon_speed_mps, c->ref_vmax_mps);
+  twip_status_t st = prof_plan(&pl->yaw, HEX_DTURN, 0.0f, 0.0f, c->ref_wmax_radps,
+                               c->ref_wdmax_radps2);
+  if (st != TWIP_OK) {
+    return st;
+  }
+  if (c->hex_corner == (uint8_t)TWIP_CORNER_STOP_TURN) {
+    st = prof_plan(&pl->side, R, 0.0f, 0.0f, vs, a);
+    if (st != TWIP_OK) {
+      return st;
+    }
+    pl->cyc_s = pl->side.dur + pl->yaw.dur;
+    pl->lead_s = 0.0f;
+    *lap_s = 6.0f * pl->cyc_s;
+    return TWIP_OK;
+  }
+  /* round: the blend at unit speed, then the corner speed */
+  const float ends[3] = {pl->yaw.t1, pl->yaw.t1 + pl->yaw.tc, pl->yaw.dur};
+  float t0 = 0.0f;
+  float bx = 0.0f;
+  float by = 0.0f;
+  for (int i = 0; i < 3; ++i) {
+    float ix = 0.0f;
+    float iy = 0.0f;
+    if (ends[i] > t0) {
+      blend_int(&pl->yaw, t0, ends[i], &ix, &iy);
+    }
+    bx += ix;
+    by += iy;
+    pl->cpos[i][0] = bx;
+    pl->cpos[i][1] = by;
+    t0 = ends[i];
+  }
+  /* symmetric about the bisector: exit - entry = tan (u_in + u_out), |u_in + u_out| = 2 cos(pi/6) */
+  const float tan_per_v = sqrtf(bx * bx + by * by) / (2.0f * cosf(0.5f * HEX_DTURN));
+  float vc = fminf(vs, c->ref_alat_max_mps2 / pl->yaw.rp);
+  for (int it = 0; it < 200; ++it) {
+    const float tan_m = vc * tan_per_v;
+    if (R - 2.0f * tan_m >= 0.0f &&
+        prof_plan(&pl->first, R - tan_m, 0.0f, vc, vs, a) == TWIP_OK &&
+        prof_plan(&pl->side, R - 2.0f * tan_m, vc, vc, vs, a) == TWIP_OK) {
+      pl->vc_mps = vc;
+      pl->tan_m = tan_m;
+      pl->cyc_s = pl->yaw.dur + pl->side.dur;
+      pl->lead_s = pl->first.dur;
+      *lap_s = 6.0f * pl->cyc_s;
+      return TWIP_OK;
+    }
+    vc *= 0.95f;
+  }
+  return TWIP_ERR_RANGE;
+}
+
+/* Peaks of a smooth raw reference over one period: |v|, |w|, |v w|, |dv|, |dw|. */
+static void raw_peaks(const twip_traj_cfg_t *c, const twip_path_t *path, float period_s,
+                      float pk[5])
+{
+  uint32_t n = REF_SAMPLES;
+  if (c->type == TWIP_TRAJ_PATH) {
+    n = path->n_seg * REF_SAMPLES_PER_SEG;
+  }
+  for (int i = 0; i < 5; ++i) {
+    pk[i] = 0.0f;
+  }
+  for (uint32_t j = 0; j < n; ++j) {
+    twip_ref_t r;
+    eval_raw(c, path, period_s, period_s * (float)j / (float)n, &r);
+    const float v[5] = {fabsf(r.v_mps), fabsf(r.w_radps), fabsf(r.v_mps * r.w_radps),
+                        fabsf(r.dv_mps2), fabsf(r.dw_radps2)};
+    for (int i = 0; i < 5; ++i) {
+      pk[i] = fmaxf(pk[i], v[i]);
+    }
+  }
+  for (int i = 0; i < 5; ++i) {
+    pk[i] *= REF_PEAK_MARGIN;
+  }
+}
+
+/* The start ramp for scale k: during it |dv| <= pk_dv k^2 + pk_v 1.5 k / T <= a, likewise dw. */
+static float ramp_for(float k, const float pk[5], float a, float wd)
+{
+  float T = REF_RAMP_MIN_S;
+  const float ra = a - pk[3] * k * k;
+  const float rw = wd - pk[4] * k * k;
+  if (pk[0] > 0.0f) {
+    T = fmaxf(T, 1.5f * k * pk[0] / ra);
+  }
+  if (pk[1] > 0.0f) {
+    T = fmaxf(T, 1.5f * k * pk[1] / rw);
+  }
+  return T;
+}
+
+static twip_status_t plan_smooth(const twip_traj_cfg_t *c, const twip_path_t *path,
+                                 float raw_period_s, twip_ref_plan_t *pl, float *period_s)
+{
+  float pk[5];
+  raw_peaks(c, path, raw_period_s, pk);
+  const float a = accel_limit(c);
+  const float wd = c->ref_wdmax_radps2;
+  /* the scale: the limits on |v|, |w| (~k), |v w| (~k^2), and half the
+   * acceleration limits for |dv|, |dw| (~k^2; the other half is the ramp's) */
+  float k = 1.0f;
+  if (pk[0] > 0.0f) {
+    k = fminf(k, c->ref_vmax_mps / pk[0]);
+  }
+  if (pk[1] > 0.0f) {
+    k = fminf(k, c->ref_wmax_radps / pk[1]);
+  }
+  if (pk[2] > 0.0f) {
+    k = fminf(k, sqrtf(c->ref_alat_max_mps2 / pk[2]));
+  }
+  if (pk[3] > 0.0f) {
+    k = fminf(k, sqrtf(0.5f * a / pk[3]));
+  }
+  if (pk[4] > 0.0f) {
+    k = fminf(k, sqrtf(0.5f * wd / pk[4]));
+  }
+  float T = ramp_for(k, pk, a, wd);
+  const bool open = (c->type == TWIP_TRAJ_PATH) && path->closed == 0u;
+  /* an open path stops with the same ramp: the two must not overlap */
+  for (int it = 0; open && it < 200 && raw_period_s / k < T; ++it) {
+    k *= 0.9f;
+    T = ramp_for(k, pk, a, wd);
+  }
+  if (!(k > 0.0f) || !twip_isfinite(T) || (open && raw_period_s / k < T)) {
+    return TWIP_ERR_RANGE;
+  }
+  pl->k = k;
+  pl->ramp_s = T;
+  pl->lead_s = open ? T : 0.5f * T;
+  *period_s = raw_period_s / k;
+  return TWIP_OK;
+}
+
+static twip_status_t plan_feasible(const twip_traj_cfg_t *c, const twip_path_t *path,
+                                   float raw_period_s, twip_ref_plan_t *pl, float *period_s)
+{
+  const twip_status_t st = (c->type == TWIP_TRAJ_HEXAGON)
+                               ? plan_hexagon(c, pl, period_s)
+                               : plan_smooth(c, path, raw_period_s, pl, period_s);
+  if (st == TWIP_OK) {
+    pl->lead_s += c->ref_start_s; /* the wait at the start */
+  }
+  return st;
+}
+
+/* The feasible hexagon at t. */
+static void eval_hexagon_feasible(const twip_traj_cfg_t *c, const twip_ref_plan_t *pl,
+                                  float lap_s, float t_s, twip_ref_t *o)
+{
+  const float R = c->hexagon_radius_m;
+  const bool round = c->hex_corner == (uint8_t)TWIP_CORNER_ROUND;
+  float q;
+  float r;
+  float a;
+  if (round && t_s < pl->first.dur) {
+    /* the first leg: from rest at vertex 0 along side 0 to the first blend */
+    const float hd = 2.0f * TRAJ_PI / 3.0f;
+    prof_eval(&pl->first, t_s, &q, &r, &a);
+    o->x_m = R + q * cosf(hd);
+    o->y_m = q * sinf(hd);
+    o->delta_rad = twip_wrap_pi(hd);
+    o->v_mps = r;
+    o->w_radps = 0.0f;
+    o->dv_mps2 = a;
+    o->dw_radps2 = 0.0f;
+    return;
+  }
+  const float u = reduce_time(round ? t_s - pl->first.dur : t_s, lap_s);
+  int k = (int)(u / pl->cyc_s);
+  if (k < 0) {
+    k = 0;
+  }
+  if (k > 5) {
+    k = 5;
+  }
+  float tau = u - (float)k * pl->cyc_s;
+  if (tau < 0.0f) {
+    tau = 0.0f;
+  }
+  /* stop-turn: side k, then the turn at vertex k + 1; round: the blend at
+   * vertex k + 1 (from side k to side k + 1), then the straight part of side k + 1 */
+  const float h_k = (float)k * (TRAJ_PI / 3.0f) + 2.0f * TRAJ_PI / 3.0f; /* side k's heading */
+  const float ang1 = (float)(k + 1) * (TRAJ_PI / 3.0f);                  /* vertex k + 1 */
+  const float v1x = R * cosf(ang1);
+  const float v1y = R * sinf(ang1);
+  if (!round) {
+    if (tau < pl->side.dur) {
+      const float ang0 = (float)k * (TRAJ_PI / 3.0f);
+      prof_eval(&pl->side, tau, &q, &r, &a);
+      o->x_m = R * cosf(ang0) + q * cosf(h_k);
+      o->y_m = R * sinf(ang0) + q * sinf(h_k);
+      o->delta_rad = twip_wrap_pi(h_k);
+      o->v_mps = r;
+      o->w_radps = 0.0f;
+      o->dv_mps2 = a;
+      o->dw_radps2 = 0.0f;
+    } else {
+      prof_eval(&pl->yaw, tau - pl->side.dur, &q, &r, &a);
+      o->x_m = v1x;
+      o->y_m = v1y;
+      o->delta_rad = twip_wrap_pi(h_k + q);
+      o->v_mps = 0.0f;
+      o->w_radps = r;
+      o->dv_mps2 = 0.0f;
+      o->dw_radps2 = a;
+    }
+    return;
+  }
+  const float ch = cosf(h_k);
+  const float sh = sinf(h_k);
+  if (tau < pl->yaw.dur) {
+    float bx;
+    float by;
+    blend_pos(pl, tau, &bx, &by);
+    prof_eval(&pl->yaw, tau, &q, &r, &a);
+    const float vc = pl->vc_mps;
+    const float ex = v1x - pl->tan_m * ch; /* the blend's entry on side k */
+    const float ey = v1y - pl->tan_m * sh;
+    o->x_m = ex + vc * (bx * ch - by * sh);
+    o->y_m = ey + vc * (bx * sh + by * ch);
+    o->delta_rad = twip_wrap_pi(h_k + q);
+    o->v_mps = vc;
+    o->w_radps = r;
+    o->dv_mps2 = 0.0f;
+    o->dw_radps2 = a;
+    return;
+  }
+  const float h1 = h_k + TRAJ_PI / 3.0f;
+  const float c1 = cosf(h1);
+  const float s1 = sinf(h1);
+  prof_eval(&pl->side, tau - pl->yaw.dur, &q, &r, &a);
+  o->x_m = v1x + (pl->tan_m + q) * c1;
+  o->y_m = v1y + (pl->tan_m + q) * s1;
+  o->delta_rad = twip_wrap_pi(h1);
+  o->v_mps = r;
+  o->w_radps = 0.0f;
+  o->dv_mps2 = a;
+  o->dw_radps2 = 0.0f;
+}
+
+/* A smooth raw reference through the time map tau(t): rate tau' = k S(t / T)
+ * over the start ramp, then k; an open path's rate falls back to 0 the same
+ * way over its last T. v = v_raw tau', w = w_raw tau', dv = dv_raw tau'^2 +
+ * v_raw tau'', dw = dw_raw tau'^2 + w_raw tau''. */
+static void eval_warped(const twip_traj_t *traj, float t_s, twip_ref_t *o)
+{
+  const twip_ref_plan_t *pl = &traj->plan;
+  const float k = pl->k;
+  const float T = pl->ramp_s;
+  const float P = pl->raw_period_s;
+  const bool open = traj->cfg.type == TWIP_TRAJ_PATH && traj->path->closed == 0u;
+  float tau;
+  float d1;
+  float d2 = 0.0f;
+  if (t_s < T) {
+    const float x = t_s / T;
+    tau = k * T * sstep_int(x);
+    d1 = k * sstep(x);
+    d2 = k * sstep_slope(x) / T;
+  } else if (!open || t_s < P / k) {
+    tau = k * (t_s - 0.5f * T);
+    d1 = k;
+  } else if (t_s < P / k + T) {
+    const float x = (t_s - P / k) / T;
+    tau = P - 0.5f * k * T + k * T * (x - sstep_int(x));
+    d1 = k * (1.0f - sstep(x));
+    d2 = -k * sstep_slope(x) / T;
+  } else {
+    tau = P; /* the raw path's hold */
+    d1 = 0.0f;
+  }
+  if (open && tau >= P) {
+    tau = P;
+  }
+  twip_ref_t r;
+  eval_raw(&traj->cfg, traj->path, P, tau, &r);
+  o->x_m = r.x_m;
+  o->y_m = r.y_m;
+  o->delta_rad = r.delta_rad;
+  o->v_mps = r.v_mps * d1;
+  o->w_radps = r.w_radps * d1;
+  o->dv_mps2 = r.dv_mps2 * d1 * d1 + r.v_mps * d2;
+  o->dw_radps2 = r.dw_radps2 * d1 * d1 + r.w_radps * d2;
+}
+
 twip_status_t twip_traj_eval(const twip_traj_t *traj, float t_s, twip_ref_t *out)
 {
   twip_status_t st = check_traj(traj);
@@ -416,25 +920,24 @@ twip_status_t twip_traj_eval(const twip_traj_t *traj, float t_s, twip_ref_t *out
   if (t_s < 0.0f) {
     return TWIP_ERR_RANGE;
   }
-  twip_ref_t r;
-  switch (traj->cfg.type) {
-  case TWIP_TRAJ_CIRCLE:
-    eval_circle(&traj->cfg, traj->period_s, t_s, &r);
-    break;
-  case TWIP_TRAJ_TRIFOLIUM:
-    eval_trifolium(&traj->cfg, traj->period_s, t_s, &r);
-    break;
-  case TWIP_TRAJ_HEXAGON:
-    eval_hexagon(&traj->cfg, traj->period_s, t_s, &r);
-    break;
-  case TWIP_TRAJ_PATH:
-    if (traj->path == NULL) {
-      return TWIP_ERR_STATE;
-    }
-    eval_path(traj->path, traj->period_s, t_s, &r);
-    break;
-  default:
+  if (traj->cfg.type == TWIP_TRAJ_PATH && traj->path == NULL) {
+    return TWIP_ERR_STATE;
+  }
+  if (traj->cfg.type != TWIP_TRAJ_CIRCLE && traj->cfg.type != TWIP_TRAJ_TRIFOLIUM &&
+      traj->cfg.type != TWIP_TRAJ_HEXAGON && traj->cfg.type != TWIP_TRAJ_PATH) {
     return TWIP_ERR_INVALID;
+  }
+  twip_ref_t r;
+  if (traj->cfg.ref_mode != (uint8_t)TWIP_REF_FEASIBLE) {
+    eval_raw(&traj->cfg, traj->path, traj->period_s, t_s, &r);
+  } else {
+    /* the wait at the start: the t = 0 point, at rest */
+    const float tm = (t_s > traj->cfg.ref_start_s) ? t_s - traj->cfg.ref_start_s : 0.0f;
+    if (traj->cfg.type == TWIP_TRAJ_HEXAGON) {
+      eval_hexagon_feasible(&traj->cfg, &traj->plan, traj->period_s, tm, &r);
+    } else {
+      eval_warped(traj, tm, &r);
+    }
   }
   *out = r;
   return TWIP_OK;
@@ -463,22 +966,28 @@ twip_status_t twip_traj_run_time(const twip_traj_t *traj, twip_traj_run_t *run)
     return TWIP_ERR_NULL;
   }
   twip_traj_run_t r = {.run_s = 0.0f, .n_units = 1u, .unit_s = traj->period_s, .hold_s = 0.0f};
+  const bool feasible = traj->cfg.ref_mode == (uint8_t)TWIP_REF_FEASIBLE;
   switch (traj->cfg.type) {
   case TWIP_TRAJ_CIRCLE:
     r.unit_s = TWIP_TRAJ_CIRCLE_RUN_S;
     break;
   case TWIP_TRAJ_TRIFOLIUM:
+    r.hold_s = feasible ? traj->plan.lead_s : 0.0f;
     break;
   case TWIP_TRAJ_HEXAGON:
     r.n_units = TWIP_TRAJ_HEXAGON_RUN_LAPS;
+    r.hold_s = feasible ? traj->plan.lead_s : 0.0f;
     break;
   case TWIP_TRAJ_PATH:
     if (traj->path == NULL) {
       return TWIP_ERR_STATE;
     }
     r.n_units = traj->path->n_seg;
-    r.unit_s = traj->path->seg_s;
+    r.unit_s = feasible ? traj->path->seg_s / traj->plan.k : traj->path->seg_s;
     r.hold_s = traj->path->closed != 0u ? 0.0f : TWIP_TRAJ_OPEN_HOLD_S;
+    if (feasible) {
+      r.hold_s += traj->plan.lead_s;
+    }
     break;
   default:
     return TWIP_ERR_INVALID;
@@ -503,7 +1012,7 @@ twip_status_t twip_traj_start_pose(const twip_traj_t *traj, float *x_m, float *y
     if (traj->path == NULL) {
       return TWIP_ERR_STATE;
     }
-    eval_path(traj->path, traj->period_s, 0.0f, &r);
+    eval_path(traj->path, traj->plan.raw_period_s, 0.0f, &r);
     *x_m = r.x_m;
     *y_m = r.y_m;
     *delta_rad = r.delta_rad;

@@ -129,6 +129,16 @@ static const twip_param_desc_t k_params[] = {
   PF("TRAJ_TRI_C", traj.trifolium_c_radps, G_TRAJ, 0.001f, 10.0f, "rad/s", "trifolium rate c"),
   PF("TRAJ_HEX_R", traj.hexagon_radius_m, G_TRAJ, 0.01f, 1000.0f, "m", "hexagon circumradius"),
   PF("TRAJ_HEX_V", traj.hexagon_speed_mps, G_TRAJ, 0.01f, 10.0f, "m/s", "hexagon speed"),
+  /* the feasible reference (trajectory.h, docs/model.md section 3.7) */
+  PU("REF_MODE", traj.ref_mode, G_TRAJ, 0.0f, 1.0f, "", "reference: 0 raw (the paper's), 1 feasible (the REF_* limits from rest)"),
+  PU("REF_HEX_CORNER", traj.hex_corner, G_TRAJ, 0.0f, 1.0f, "", "feasible hexagon at a vertex: 0 stop and turn in place, 1 round the corner"),
+  PF("REF_VMAX", traj.ref_vmax_mps, G_TRAJ, 0.01f, 10.0f, "m/s", "feasible reference: speed limit"),
+  PF("REF_AMAX", traj.ref_amax_mps2, G_TRAJ, 0.01f, 20.0f, "m/s^2", "feasible reference: acceleration limit"),
+  PF("REF_WMAX", traj.ref_wmax_radps, G_TRAJ, 0.01f, 20.0f, "rad/s", "feasible reference: yaw-rate limit"),
+  PF("REF_WDMAX", traj.ref_wdmax_radps2, G_TRAJ, 0.01f, 100.0f, "rad/s^2", "feasible reference: yaw-acceleration limit"),
+  PF("REF_LEAN_MAX", traj.ref_lean_max_rad, G_TRAJ, 0.001f, 1.2f, "rad", "feasible reference: quasi-static lean atan(a/g) limit"),
+  PF("REF_ALAT_MAX", traj.ref_alat_max_mps2, G_TRAJ, 0.01f, 20.0f, "m/s^2", "feasible reference: centripetal acceleration v w limit"),
+  PF("REF_START_S", traj.ref_start_s, G_TRAJ, 0.0f, 30.0f, "s", "feasible reference: wait at the start point, at rest, after the release"),
   PU("CTRL_INNER", ctrl.inner, G_CTRL, 0.0f, 2.0f, "", "inner loop: 0 P (PID), 1 S (SMC), 2 2S (2-RASMC)"),
   PU("CTRL_OUTER", ctrl.outer, G_CTRL, 0.0f, 1.0f, "", "outer loop: 0 D (Lyapunov), 1 B (backstepping)"),
   PF("CTRL_L1", ctrl.lambda1, G_CTRL, 0.0f, 100.0f, "", "outer-loop gain lambda1"),
@@ -248,7 +258,7 @@ void twip_cfg_defaults(twip_cfg_t *cfg)
   cfg->odo = twip_odometry_cfg_default;
   cfg->uwb = twip_uwb_cfg_default;
   cfg->est = twip_estimator_cfg_default;
-  cfg->traj = twip_traj_cfg_default;
+  cfg->traj = twip_traj_cfg_default; /* REF_MODE 0: the paper's raw references (section 3.7) */
   cfg->ctrl = twip_control_cfg_default;
   cfg->link = twip_link_cfg_default;
 

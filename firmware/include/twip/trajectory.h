@@ -96,7 +96,66 @@ typedef struct {
   float trifolium_c_radps;   /**< c, (0, 10] rad/s; default 0.05 */
   float hexagon_radius_m;    /**< circumradius = side length, (0, 1000] m; default 2 */
   float hexagon_speed_mps;   /**< v_r, (0, 10] m/s; default 0.5 */
+  /* The feasible reference (docs/model.md section 3.7): used when ref_mode is
+   * TWIP_REF_FEASIBLE, validated always. */
+  uint8_t ref_mode;          /**< twip_ref_mode_t; default TWIP_REF_RAW (the paper's; a vehicle sets FEASIBLE) */
+  uint8_t hex_corner;        /**< twip_corner_t: what the hexagon does at a vertex; default TWIP_CORNER_ROUND */
+  float ref_vmax_mps;        /**< |v_r| limit, (0, 10] m/s; default 0.7 */
+  float ref_amax_mps2;       /**< |dv_r/dt| limit, (0, 20] m/s^2; default 0.5 */
+  float ref_wmax_radps;      /**< |omega_r| limit, (0, 20] rad/s; default 1.5 */
+  float ref_wdmax_radps2;    /**< |d omega_r/dt| limit, (0, 100] rad/s^2; default 3 */
+  float ref_lean_max_rad;    /**< quasi-static lean atan(|dv_r/dt| / g) limit, (0, 1.2] rad; default 0.1 */
+  float ref_alat_max_mps2;   /**< |v_r omega_r| (centripetal) limit, (0, 20] m/s^2; default 1.0 */
+  float ref_start_s;         /**< the reference waits this long at its t = 0 point, at rest, before it
+                                  moves, [0, 30] s; default 1.5 */
 } twip_traj_cfg_t;
+
+/** Reference modes (REF_MODE). */
+typedef enum {
+  TWIP_REF_RAW = 0,      /**< the paper's references, exactly as sections 3.1-3.4 */
+  TWIP_REF_FEASIBLE = 1  /**< shaped: speed, acceleration, yaw rate, yaw acceleration, lean and
+                              lateral limits respected from rest at t = 0 (section 3.7) */
+} twip_ref_mode_t;
+
+/** What the feasible hexagon does at a vertex (REF_HEX_CORNER). */
+typedef enum {
+  TWIP_CORNER_STOP_TURN = 0, /**< stop on the vertex, turn in place, drive on */
+  TWIP_CORNER_ROUND = 1      /**< slow to a corner speed and drive a blend curve (smooth yaw-rate
+                                  profile, symmetric about the vertex bisector) */
+} twip_corner_t;
+
+/** Gravity the lean limit uses (m/s^2). */
+#define TWIP_REF_G_MPS2 9.8f
+
+/** A rate profile: from r0 up (or down) to rp, hold, then to r1, each change a
+ *  smoothstep r0 + (rp - r0)(3x^2 - 2x^3) of 1.5 |rp - r0| / A seconds (peak
+ *  rate of change A). Used for the speed along a side and the heading change
+ *  at a vertex. Filled by the feasible reference's planner. */
+typedef struct {
+  float r0, rp, r1;  /**< start, plateau and end rate */
+  float t1, tc, t2;  /**< durations of the rise, the plateau and the fall (s) */
+  float q1, q2;      /**< distance covered at the end of the rise and of the plateau */
+  float len;         /**< distance covered at the end */
+  float dur;         /**< t1 + tc + t2 (s) */
+} twip_ref_prof_t;
+
+/** The feasible reference's plan (twip_traj_init, ref_mode FEASIBLE). */
+typedef struct {
+  /* smooth shapes (circle, trifolium, path): t -> tau(t), tau' = k S(t/T) */
+  float k;           /**< time scale of the raw reference (<= 1) */
+  float ramp_s;      /**< T: the start ramp (and an open path's stop ramp) (s) */
+  float raw_period_s;/**< the raw reference's period (s) */
+  float lead_s;      /**< the run's part beyond n_units x unit_s (s) */
+  /* the hexagon */
+  twip_ref_prof_t side;  /**< speed along a side (stop-turn) / a straight part (round) */
+  twip_ref_prof_t first; /**< round: the first leg, from rest at vertex 0 */
+  twip_ref_prof_t yaw;   /**< heading change at a vertex */
+  float vc_mps;      /**< round: the corner speed */
+  float tan_m;       /**< round: distance from the vertex where the blend starts / ends */
+  float cyc_s;       /**< one side and one vertex (s) */
+  float cpos[3][2];  /**< round: the blend's position at the ends of the yaw profile's
+                          three parts, per unit speed, in the incoming side's frame (s) */
+} twip_ref_plan_t;
 
 /** Trajectory object (caller owned). Treat as opaque; fill by twip_traj_init. */
 typedef struct {
@@ -104,6 +163,7 @@ typedef struct {
   float period_s;   /**< time of one lap / period (a path: its duration) */
   int initialised;  /**< 1 after a successful init */
   const twip_path_t *path; /**< TWIP_TRAJ_PATH: the path (must outlive traj, unchanged) */
+  twip_ref_plan_t plan;    /**< ref_mode FEASIBLE: the shaped reference's plan */
 } twip_traj_t;
 
 /** Default: the paper's circle (R = 1 m, 0.5 m/s) with the other shapes'
