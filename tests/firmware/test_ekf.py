@@ -385,9 +385,12 @@ def sil(seed, faults=(), sig=0.1, kind="circle", **extra):
         fws.append(Firmware(*a, **k))
         return fws[-1]
 
-    # the EKF alone: no stand calibration of range offsets (this world has none)
+    # the EKF alone: no stand calibration of range offsets (this world has none);
+    # on the paper's raw circle (REF_MODE = 0), where these targets' windows (after
+    # 3.5 s, 10 s) were measured: the feasible reference (docs/model.md §3.7) waits
+    # 2 s and ramps up to 3.53 s, moving the transient into the 3.5 s window
     r = runner.run_sil(kind, seed=seed, profile="realistic", firmware_factory=factory,
-                       params={"UWB_CAL_EN": 0}, faults=faults,
+                       params={"UWB_CAL_EN": 0, "REF_MODE": 0}, faults=faults,
                        sensor_overrides=uwb_only(sig, **extra))
     L = r.log
     t = L["t_s"]

@@ -235,8 +235,12 @@ def test_realistic_imu_and_actuators_keep_balance():
     on its path; the per-unit gyro bias is what the firmware's calibration removes."""
     clean_uwb = {"uwb.sigma_m": 0.0, "uwb.bias_max_m": 0.0, "uwb.sig_bias_m": 0.0,
                  "uwb.nlos_p": 0.0, "uwb.outlier_p": 0.0, "uwb.dropout_p": 0.0}
+    # on the paper's raw circle, where these bounds were measured: on the feasible
+    # reference (docs/model.md §3.7), at rest during the release, a vehicle's catch
+    # of the 0.2 rad release can carry it ~1 m behind (seed 3: 1.05 m; realistic
+    # circle seeds 0-59: p99 0.97 m), which tests/system/test_reference.py covers
     b = run_batch("circle", "2S-B", seeds=[0, 1, 2, 3], duration_s=10.0, profile="realistic",
-                  sensor=clean_uwb, timing={})
+                  sensor=clean_uwb, params={"REF_MODE": 0.0}, timing={})
     assert not b.metrics["diverged"].any()
     # the release transient from theta0 = 0.2 rad peaks 0.12-0.18 s after release:
     # measured 0.42/0.53/0.62/0.39 rad on the one world (issue 14). The bound was

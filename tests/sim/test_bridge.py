@@ -163,7 +163,10 @@ def test_real_pymavlink_client_arms_and_tracks_through_the_bridge(tmp_path, free
     port = free_port
     env = pkg_env
     out_dir = tmp_path / "run"
+    # REF_MODE=0: the paper's raw circle, moving from the release (the feasible
+    # reference waits 2 s of these 5 at the start point; docs/model.md §3.7)
     sim = subprocess.Popen([sys.executable, "-m", "pytwip.cli", "sil", "--traj", "circle",
+                            "--set", "REF_MODE=0",
                             "--gcs", f"tcp:127.0.0.1:{port}", "--realtime", "--duration", "5",
                             "--wait-timeout", "30", "--no-plot", "--out", str(out_dir), "--json"],
                            cwd=tmp_path, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)

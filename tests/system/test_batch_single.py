@@ -110,16 +110,19 @@ def test_pytwip_sil_cli_reproduces_a_batch_vehicle(realistic_batch, tmp_path):
 def test_batch_equals_single_with_a_fault_and_a_sensor_override():
     # with these, seed 2**31 - 2 falls after the push (its single run ends 0.5 s
     # after the fall, the batch goes on to 8 s) and seed 1548154768 does not
+    # (on the paper's raw hexagon, REF_MODE = 0, where the second seed was found
+    # to fall; on the realistic profile's feasible reference it stays up)
     seeds = [SEEDS[0], SEEDS[3]]
     faults = ["uwb-nlos@2+3:0.8:1", "push@4:0.3"]
     sensor = {"uwb.sigma_m": 0.2, "act.lag_s": 0.012}
+    raw = {"REF_MODE": 0.0}
     b = run_batch(TRAJ, CTRL, seeds=seeds, duration_s=DURATION_S, profile="realistic",
-                  faults=faults, sensor=sensor, columns=None, log_every=1)
+                  faults=faults, sensor=sensor, params=raw, columns=None, log_every=1)
     base = run_batch(TRAJ, CTRL, seeds=seeds[:1], duration_s=DURATION_S, profile="realistic",
-                     columns=None, log_every=1)
+                     params=raw, columns=None, log_every=1)
     for i, s in enumerate(seeds):
         r = run_sil(TRAJ, CTRL, duration_s=DURATION_S, seed=s, profile="realistic", link="none",
-                    faults=faults, sensor_overrides=sensor)
+                    faults=faults, sensor_overrides=sensor, params=raw)
         _assert_vehicle_is_single(b, i, r, f"seed {s} with faults")
         _assert_metrics_are_summary(b, i, r.summary, f"seed {s} with faults")
         assert [f["spec"] for f in r.summary["faults"]] == faults

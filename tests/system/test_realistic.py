@@ -24,7 +24,12 @@ def pos_err(log):
 
 @pytest.fixture(scope="module")
 def circles():
-    return {s: run_sil("circle", seed=s, profile="realistic", link="none") for s in SEEDS}
+    # the paper's experiment drove the paper's circle from the release: these
+    # comparisons with it keep that reference (REF_MODE = 0); the realistic
+    # profile's default, the feasible reference, waits 2 s and ramps the speed
+    # up (docs/model.md §3.7; tests/system/test_reference.py)
+    return {s: run_sil("circle", seed=s, profile="realistic", link="none",
+                       params={"REF_MODE": 0.0}) for s in SEEDS}
 
 
 @pytest.mark.slow

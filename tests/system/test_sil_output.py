@@ -111,7 +111,9 @@ def test_realistic_circle_noise_crossing_is_not_a_settling_time():
     """The realistic circle's tilt is noise inside and outside the 0.01 rad band;
     its last crossing into it, 0.2 s before the end, used to print as a
     settling time of 29.8 s."""
-    s = run_sil("circle", profile="realistic").summary
+    # (the paper's raw circle, REF_MODE = 0, where the 3.5 s below was measured:
+    # the feasible reference's start ramp ends at 3.53 s)
+    s = run_sil("circle", profile="realistic", params={"REF_MODE": 0.0}).summary
     assert s["tilt_settling_s"] is None
     assert s["settled"]["tilt_settling_s"] is False
     why = s["not_settled_why"]["tilt_settling_s"]

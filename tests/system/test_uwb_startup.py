@@ -260,10 +260,17 @@ def test_start_up_parameters_are_in_the_table_and_range_checked():
     assert fw.raw.est.cfg.init_fixes == 5 and fw.raw.est.cfg.fix_gate_m == pytest.approx(2.0)
 
 
+#: the estimator's start-up cases were measured on the paper's raw circle: a
+#: vehicle that believes a mirror position diverges as the reference moves off;
+#: the realistic profile's feasible reference (docs/model.md §3.7) waits 2 s at
+#: the start point first, so the same divergence comes later than these runs last
+RAW_REF = {"REF_MODE": 0.0}
+
+
 def _batch(seeds, params=None, duration_s=8.0):
     from hil_sim.batch import run_batch
     return run_batch("circle", "2S-B", seeds=seeds, duration_s=duration_s, profile="realistic",
-                     params=params)
+                     params={**RAW_REF, **(params or {})})
 
 
 @pytest.mark.slow
@@ -292,10 +299,10 @@ def test_run_sil_realistic_mirror_start_is_recovered():
     gated throughout (before issue 14: seed 61 of run_sil's world, at 3.3 s)."""
     from hil_sim.runner import run_sil
     kw = dict(duration_s=8.0, seed=WORLD_MIRROR_SEED, profile="realistic", link="none")
-    new = run_sil("circle", "2S-B", **kw)
-    old = run_sil("circle", "2S-B", params=OLD_STARTUP, **kw)
+    new = run_sil("circle", "2S-B", params=RAW_REF, **kw)
+    old = run_sil("circle", "2S-B", params={**RAW_REF, **OLD_STARTUP}, **kw)
     u = new.summary["uwb_rejections"]
-    lost = run_sil("circle", "2S-B", params={"EST_INIT_FIXES": 1}, **kw).summary
+    lost = run_sil("circle", "2S-B", params={**RAW_REF, "EST_INIT_FIXES": 1}, **kw).summary
     assert not lost["diverged"] and lost["uwb_rejections"]["est_lost_by_fix"] == 1
     assert not new.summary["diverged"] and new.summary["max_pos_err_m"] < 0.6
     assert u["est_init_restarts"] == 1 and u["est_lost_by_fix"] == 0 and u["est_fix_snaps"] == 2

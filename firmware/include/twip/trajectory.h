@@ -107,7 +107,7 @@ typedef struct {
   float ref_lean_max_rad;    /**< quasi-static lean atan(|dv_r/dt| / g) limit, (0, 1.2] rad; default 0.1 */
   float ref_alat_max_mps2;   /**< |v_r omega_r| (centripetal) limit, (0, 20] m/s^2; default 1.0 */
   float ref_start_s;         /**< the reference waits this long at its t = 0 point, at rest, before it
-                                  moves, [0, 30] s; default 1.5 */
+                                  moves, [0, 30] s; default 2 */
 } twip_traj_cfg_t;
 
 /** Reference modes (REF_MODE). */
