@@ -470,6 +470,17 @@ static void eval_raw(const twip_traj_cfg_t *c, const twip_path_t *path, float pe
 /* Shortest start ramp (s). */
 #define REF_RAMP_MIN_S 0.05f
 
+/* (local: newlib's fminf/fmaxf/tanf would add members to the image's libm) */
+static float minf(float a, float b)
+{
+  return (a < b) ? a : b;
+}
+
+static float maxf(float a, float b)
+{
+  return (a > b) ? a : b;
+}
+
 /* smoothstep S(x) = 3x^2 - 2x^3 on [0, 1], its integral and its slope */
 static float sstep(float x)
 {
@@ -500,10 +511,10 @@ static twip_status_t prof_plan(twip_ref_prof_t *p, float len, float r0, float r1
   if (ramps_max > len) {
     const float rp2 = 0.5f * (len * a / 0.75f + r0 * r0 + r1 * r1);
     rp = sqrtf(rp2);
-    if (!(rp >= fmaxf(r0, r1) * (1.0f - 1.0e-5f))) {
+    if (!(rp >= maxf(r0, r1) * (1.0f - 1.0e-5f))) {
       return TWIP_ERR_RANGE;
     }
-    rp = fmaxf(rp, fmaxf(r0, r1));
+    rp = maxf(rp, maxf(r0, r1));
   }
   p->r0 = r0;
   p->rp = rp;
@@ -609,32 +620,29 @@ static void blend_pos(const twip_ref_plan_t *pl, float tau, float *dx, float *dy
  * <= REF_LEAN_MAX. */
 static float accel_limit(const twip_traj_cfg_t *c)
 {
-  return fminf(c->ref_amax_mps2, TWIP_REF_G_MPS2 * tanf(c->ref_lean_max_rad));
+  const float lean = c->ref_lean_max_rad;
+  return minf(c->ref_amax_mps2, TWIP_REF_G_MPS2 * sinf(lean) / cosf(lean));
 }
 
 #define HEX_DTURN (TRAJ_PI / 3.0f)
 
+/* Both strategies are one cycle: a vertex (the yaw profile driven at the corner
+ * speed vc, starting tan_m before the vertex on the incoming side), then the
+ * straight part of the next side (a speed profile from vc up to the side
+ * speed and back). Stop-and-turn is the case vc = 0 (tan_m = 0: the turn in
+ * place on the vertex, each side from rest to rest); round has vc > 0. A
+ * first leg from rest at vertex 0 leads into the first vertex. */
 static twip_status_t plan_hexagon(const twip_traj_cfg_t *c, twip_ref_plan_t *pl, float *lap_s)
 {
   const float R = c->hexagon_radius_m;
   const float a = accel_limit(c);
-  const float vs = fminf(c->hexagon_speed_mps, c->ref_vmax_mps);
+  const float vs = minf(c->hexagon_speed_mps, c->ref_vmax_mps);
   twip_status_t st = prof_plan(&pl->yaw, HEX_DTURN, 0.0f, 0.0f, c->ref_wmax_radps,
                                c->ref_wdmax_radps2);
   if (st != TWIP_OK) {
     return st;
   }
-  if (c->hex_corner == (uint8_t)TWIP_CORNER_STOP_TURN) {
-    st = prof_plan(&pl->side, R, 0.0f, 0.0f, vs, a);
-    if (st != TWIP_OK) {
-      return st;
-    }
-    pl->cyc_s = pl->side.dur + pl->yaw.dur;
-    pl->lead_s = 0.0f;
-    *lap_s = 6.0f * pl->cyc_s;
-    return TWIP_OK;
-  }
-  /* round: the blend at unit speed, then the corner speed */
+  /* the blend at unit speed: its position at the ends of the yaw profile's parts */
   const float ends[3] = {pl->yaw.t1, pl->yaw.t1 + pl->yaw.tc, pl->yaw.dur};
   float t0 = 0.0f;
   float bx = 0.0f;
@@ -653,7 +661,10 @@ static twip_status_t plan_hexagon(const twip_traj_cfg_t *c, twip_ref_plan_t *pl,
   }
   /* symmetric about the bisector: exit - entry = tan (u_in + u_out), |u_in + u_out| = 2 cos(pi/6) */
   const float tan_per_v = sqrtf(bx * bx + by * by) / (2.0f * cosf(0.5f * HEX_DTURN));
-  float vc = fminf(vs, c->ref_alat_max_mps2 / pl->yaw.rp);
+  float vc = 0.0f;
+  if (c->hex_corner == (uint8_t)TWIP_CORNER_ROUND) {
+    vc = minf(vs, c->ref_alat_max_mps2 / pl->yaw.rp);
+  }
   for (int it = 0; it < 200; ++it) {
     const float tan_m = vc * tan_per_v;
     if (R - 2.0f * tan_m >= 0.0f &&
@@ -688,7 +699,7 @@ static void raw_peaks(const twip_traj_cfg_t *c, const twip_path_t *path, float p
     const float v[5] = {fabsf(r.v_mps), fabsf(r.w_radps), fabsf(r.v_mps * r.w_radps),
                         fabsf(r.dv_mps2), fabsf(r.dw_radps2)};
     for (int i = 0; i < 5; ++i) {
-      pk[i] = fmaxf(pk[i], v[i]);
+      pk[i] = maxf(pk[i], v[i]);
     }
   }
   for (int i = 0; i < 5; ++i) {
@@ -703,10 +714,10 @@ static float ramp_for(float k, const float pk[5], float a, float wd)
   const float ra = a - pk[3] * k * k;
   const float rw = wd - pk[4] * k * k;
   if (pk[0] > 0.0f) {
-    T = fmaxf(T, 1.5f * k * pk[0] / ra);
+    T = maxf(T, 1.5f * k * pk[0] / ra);
   }
   if (pk[1] > 0.0f) {
-    T = fmaxf(T, 1.5f * k * pk[1] / rw);
+    T = maxf(T, 1.5f * k * pk[1] / rw);
   }
   return T;
 }
@@ -722,19 +733,19 @@ static twip_status_t plan_smooth(const twip_traj_cfg_t *c, const twip_path_t *pa
    * acceleration limits for |dv|, |dw| (~k^2; the other half is the ramp's) */
   float k = 1.0f;
   if (pk[0] > 0.0f) {
-    k = fminf(k, c->ref_vmax_mps / pk[0]);
+    k = minf(k, c->ref_vmax_mps / pk[0]);
   }
   if (pk[1] > 0.0f) {
-    k = fminf(k, c->ref_wmax_radps / pk[1]);
+    k = minf(k, c->ref_wmax_radps / pk[1]);
   }
   if (pk[2] > 0.0f) {
-    k = fminf(k, sqrtf(c->ref_alat_max_mps2 / pk[2]));
+    k = minf(k, sqrtf(c->ref_alat_max_mps2 / pk[2]));
   }
   if (pk[3] > 0.0f) {
-    k = fminf(k, sqrtf(0.5f * a / pk[3]));
+    k = minf(k, sqrtf(0.5f * a / pk[3]));
   }
   if (pk[4] > 0.0f) {
-    k = fminf(k, sqrtf(0.5f * wd / pk[4]));
+    k = minf(k, sqrtf(0.5f * wd / pk[4]));
   }
   float T = ramp_for(k, pk, a, wd);
   const bool open = (c->type == TWIP_TRAJ_PATH) && path->closed == 0u;
@@ -765,94 +776,65 @@ static twip_status_t plan_feasible(const twip_traj_cfg_t *c, const twip_path_t *
   return st;
 }
 
-/* The feasible hexagon at t. */
+/* The feasible hexagon at t: the first leg, then cycles of a vertex and a
+ * straight part (plan_hexagon). */
 static void eval_hexagon_feasible(const twip_traj_cfg_t *c, const twip_ref_plan_t *pl,
                                   float lap_s, float t_s, twip_ref_t *o)
 {
   const float R = c->hexagon_radius_m;
-  const bool round = c->hex_corner == (uint8_t)TWIP_CORNER_ROUND;
+  int k = -1; /* the vertex k + 1 ... */
+  float tau = t_s;
+  if (t_s >= pl->first.dur) {
+    const float u = reduce_time(t_s - pl->first.dur, lap_s);
+    k = (int)(u / pl->cyc_s);
+    if (k < 0) {
+      k = 0;
+    }
+    if (k > 5) {
+      k = 5;
+    }
+    tau = u - (float)k * pl->cyc_s;
+    if (tau < 0.0f) {
+      tau = 0.0f;
+    }
+  }
+  /* side k + 1 runs from vertex k + 1 with heading h1 (k = -1: side 0, the first leg) */
+  const float ang1 = (float)(k + 1) * (TRAJ_PI / 3.0f);
+  const float h1 = ang1 + 2.0f * TRAJ_PI / 3.0f;
+  const float v1x = R * cosf(ang1);
+  const float v1y = R * sinf(ang1);
   float q;
   float r;
   float a;
-  if (round && t_s < pl->first.dur) {
-    /* the first leg: from rest at vertex 0 along side 0 to the first blend */
-    const float hd = 2.0f * TRAJ_PI / 3.0f;
-    prof_eval(&pl->first, t_s, &q, &r, &a);
-    o->x_m = R + q * cosf(hd);
-    o->y_m = q * sinf(hd);
-    o->delta_rad = twip_wrap_pi(hd);
-    o->v_mps = r;
-    o->w_radps = 0.0f;
-    o->dv_mps2 = a;
-    o->dw_radps2 = 0.0f;
-    return;
-  }
-  const float u = reduce_time(round ? t_s - pl->first.dur : t_s, lap_s);
-  int k = (int)(u / pl->cyc_s);
-  if (k < 0) {
-    k = 0;
-  }
-  if (k > 5) {
-    k = 5;
-  }
-  float tau = u - (float)k * pl->cyc_s;
-  if (tau < 0.0f) {
-    tau = 0.0f;
-  }
-  /* stop-turn: side k, then the turn at vertex k + 1; round: the blend at
-   * vertex k + 1 (from side k to side k + 1), then the straight part of side k + 1 */
-  const float h_k = (float)k * (TRAJ_PI / 3.0f) + 2.0f * TRAJ_PI / 3.0f; /* side k's heading */
-  const float ang1 = (float)(k + 1) * (TRAJ_PI / 3.0f);                  /* vertex k + 1 */
-  const float v1x = R * cosf(ang1);
-  const float v1y = R * sinf(ang1);
-  if (!round) {
-    if (tau < pl->side.dur) {
-      const float ang0 = (float)k * (TRAJ_PI / 3.0f);
-      prof_eval(&pl->side, tau, &q, &r, &a);
-      o->x_m = R * cosf(ang0) + q * cosf(h_k);
-      o->y_m = R * sinf(ang0) + q * sinf(h_k);
-      o->delta_rad = twip_wrap_pi(h_k);
-      o->v_mps = r;
-      o->w_radps = 0.0f;
-      o->dv_mps2 = a;
-      o->dw_radps2 = 0.0f;
-    } else {
-      prof_eval(&pl->yaw, tau - pl->side.dur, &q, &r, &a);
-      o->x_m = v1x;
-      o->y_m = v1y;
-      o->delta_rad = twip_wrap_pi(h_k + q);
-      o->v_mps = 0.0f;
-      o->w_radps = r;
-      o->dv_mps2 = 0.0f;
-      o->dw_radps2 = a;
-    }
-    return;
-  }
-  const float ch = cosf(h_k);
-  const float sh = sinf(h_k);
-  if (tau < pl->yaw.dur) {
+  if (k >= 0 && tau < pl->yaw.dur) {
+    /* the vertex k + 1: from side k (heading h0 = h1 - pi/3) to side k + 1 */
+    const float h0 = h1 - TRAJ_PI / 3.0f;
+    const float ch = cosf(h0);
+    const float sh = sinf(h0);
     float bx;
     float by;
     blend_pos(pl, tau, &bx, &by);
     prof_eval(&pl->yaw, tau, &q, &r, &a);
     const float vc = pl->vc_mps;
-    const float ex = v1x - pl->tan_m * ch; /* the blend's entry on side k */
-    const float ey = v1y - pl->tan_m * sh;
-    o->x_m = ex + vc * (bx * ch - by * sh);
-    o->y_m = ey + vc * (bx * sh + by * ch);
-    o->delta_rad = twip_wrap_pi(h_k + q);
+    o->x_m = v1x - pl->tan_m * ch + vc * (bx * ch - by * sh);
+    o->y_m = v1y - pl->tan_m * sh + vc * (bx * sh + by * ch);
+    o->delta_rad = twip_wrap_pi(h0 + q);
     o->v_mps = vc;
     o->w_radps = r;
     o->dv_mps2 = 0.0f;
     o->dw_radps2 = a;
     return;
   }
-  const float h1 = h_k + TRAJ_PI / 3.0f;
-  const float c1 = cosf(h1);
-  const float s1 = sinf(h1);
-  prof_eval(&pl->side, tau - pl->yaw.dur, &q, &r, &a);
-  o->x_m = v1x + (pl->tan_m + q) * c1;
-  o->y_m = v1y + (pl->tan_m + q) * s1;
+  /* the straight part of side k + 1 (the first leg: from vertex 0, no blend before it) */
+  float d0 = 0.0f;
+  if (k >= 0) {
+    prof_eval(&pl->side, tau - pl->yaw.dur, &q, &r, &a);
+    d0 = pl->tan_m;
+  } else {
+    prof_eval(&pl->first, tau, &q, &r, &a);
+  }
+  o->x_m = v1x + (d0 + q) * cosf(h1);
+  o->y_m = v1y + (d0 + q) * sinf(h1);
   o->delta_rad = twip_wrap_pi(h1);
   o->v_mps = r;
   o->w_radps = 0.0f;

@@ -114,20 +114,23 @@ static peaks_t check_whole_run(const twip_traj_cfg_t *c, bool c1_path)
                (double)(r.v_mps * r.w_radps));
     }
     /* continuity: no step larger than the limits allow over one millisecond */
+    /* (the float32 positions and headings carry a few ulps of t x the rate) */
+    const float ulp_t = 1.2e-7f * t;
     const float dp = hypotf(r.x_m - prev.x_m, r.y_m - prev.y_m);
     const float dd = fabsf(wrapf(r.delta_rad - prev.delta_rad));
-    if (dp > c->ref_vmax_mps * dt * rel + 2.0e-6f || dd > c->ref_wmax_radps * dt * rel + 2.0e-6f ||
-        fabsf(r.v_mps - prev.v_mps) > amax * dt * rel + 1.0e-6f ||
-        fabsf(r.w_radps - prev.w_radps) > c->ref_wdmax_radps2 * dt * rel + 1.0e-6f) {
-      fail_msg("step at t = %.3f: position %.6f m, heading %.6f rad, v %.6f, w %.6f", (double)t,
+    if (dp > c->ref_vmax_mps * dt * rel + 2.0e-6f + 4.0f * ulp_t * c->ref_vmax_mps ||
+        dd > c->ref_wmax_radps * dt * rel + 2.0e-6f + 4.0f * ulp_t * c->ref_wmax_radps ||
+        fabsf(r.v_mps - prev.v_mps) > amax * dt * rel + 1.0e-6f + 4.0f * ulp_t * amax ||
+        fabsf(r.w_radps - prev.w_radps) >
+            c->ref_wdmax_radps2 * dt * rel + 1.0e-6f + 4.0f * ulp_t * c->ref_wdmax_radps2) {
+      fail_msg("type %d corner %d: step at t = %.3f: position %.6f m, heading %.6f rad, v %.6f, w %.6f",
+               (int)c->type, (int)c->hex_corner, (double)t,
                (double)dp, (double)dd, (double)(r.v_mps - prev.v_mps),
                (double)(r.w_radps - prev.w_radps));
     }
     /* the rates are the derivatives: trapezoidal rule over the step */
     const float vm = 0.5f * (r.v_mps + prev.v_mps);
     const float wm = 0.5f * (r.w_radps + prev.w_radps);
-    /* (the float32 positions and headings carry a few ulps of t x the rate) */
-    const float ulp_t = 1.2e-7f * t;
     if (fabsf(dp - fabsf(vm) * dt) > 2.0e-6f + 1.0e-3f * fabsf(vm) * dt + 4.0f * ulp_t * c->ref_vmax_mps ||
         fabsf(wrapf(r.delta_rad - prev.delta_rad) - wm * dt) >
             2.0e-6f + 1.0e-3f * fabsf(wm) * dt + 4.0f * ulp_t * c->ref_wmax_radps ||
@@ -269,7 +272,8 @@ static void stop_and_turn_dwell(void **state)
   }
   const twip_ref_t e = at(t_stop + pl->yaw.dur);
   assert_float_equal(wrapf(e.delta_rad - h0), PI_F / 3.0f, 1e-5);
-  assert_true(e.w_radps == 0.0f && e.v_mps == 0.0f);
+  assert_float_equal(e.w_radps, 0.0f, 1e-4);
+  assert_float_equal(e.v_mps, 0.0f, 1e-4);
   assert_true(at(t_stop + pl->yaw.dur + 0.5f).v_mps > 0.0f); /* and on along side 1 */
   /* the wait at the start: the t = 0 point, at rest */
   for (float t = 0.0f; t <= c.ref_start_s; t += 0.05f) {

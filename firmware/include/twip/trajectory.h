@@ -146,15 +146,16 @@ typedef struct {
   float ramp_s;      /**< T: the start ramp (and an open path's stop ramp) (s) */
   float raw_period_s;/**< the raw reference's period (s) */
   float lead_s;      /**< the run's part beyond n_units x unit_s (s) */
-  /* the hexagon */
-  twip_ref_prof_t side;  /**< speed along a side (stop-turn) / a straight part (round) */
-  twip_ref_prof_t first; /**< round: the first leg, from rest at vertex 0 */
+  /* the hexagon: a first leg, then cycles of a vertex and a straight part
+   * (stop-and-turn is the corner speed 0: the blend is the turn on the vertex) */
+  twip_ref_prof_t side;  /**< speed along a straight part, vc -> side speed -> vc */
+  twip_ref_prof_t first; /**< the first leg, from rest at vertex 0 to the first vertex */
   twip_ref_prof_t yaw;   /**< heading change at a vertex */
-  float vc_mps;      /**< round: the corner speed */
-  float tan_m;       /**< round: distance from the vertex where the blend starts / ends */
-  float cyc_s;       /**< one side and one vertex (s) */
-  float cpos[3][2];  /**< round: the blend's position at the ends of the yaw profile's
-                          three parts, per unit speed, in the incoming side's frame (s) */
+  float vc_mps;      /**< the corner speed (0: stop and turn) */
+  float tan_m;       /**< distance from the vertex where the blend starts / ends (vc x ...) */
+  float cyc_s;       /**< one vertex and one straight part (s) */
+  float cpos[3][2];  /**< the blend's position at the ends of the yaw profile's three
+                          parts, per unit speed, in the incoming side's frame (s) */
 } twip_ref_plan_t;
 
 /** Trajectory object (caller owned). Treat as opaque; fill by twip_traj_init. */
