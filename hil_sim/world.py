@@ -161,6 +161,36 @@ SENSOR_PARAMS = (
     Param("imu.dlpf_filter", 1.0, "0/1", 0.0, 1.0,
           "1: the DLPF's delay and low-pass act on the signal", integer=True),
     Param("imu.temp_c", 25.0, "degC", -40.0, 85.0, "die temperature (TEMP_OUT)"),
+    # time-correlated and geometric errors (docs/model.md §5.11)
+    Param("uwb.gm_sigma_m", 0.05, "m", 0.0, 10.0,
+          "per-anchor Gauss-Markov range bias: stationary sigma"),
+    Param("uwb.gm_tau_s", 2.0, "s", 0.0, 1e6, "its correlation time", lo_open=True),
+    Param("uwb.latency_s", 0.02, "s", 0.0, 0.1,
+          "ranging latency: a range reports the geometry of this long ago"),
+    Param("uwb.survey_sigma_m", 0.02, "m", 0.0, 1.0,
+          "anchor survey error per axis ~ N(0, s): true anchor - the firmware's"),
+    Param("uwb.body_radius_m", 0.05, "m", 0.0, 1.0,
+          "radius of the body's shadow cylinder (0: no body shadowing)"),
+    Param("uwb.body_top_m", 0.20, "m", 0.0, 10.0,
+          "its top, above the axle along the body's axis"),
+    Param("uwb.body_back_m", 0.06, "m", 0.0, 1.0,
+          "its axis behind the tag's (the tag on the body's front face)"),
+    Param("uwb.shadow_mean_m", 0.2, "m", 0.0, 100.0,
+          "a shadowed range's extra path ~ Exp(mean), positive"),
+    Param("uwb.shadow_drop_p", 0.1, "1", 0.0, 1.0,
+          "probability a shadowed range is missing"),
+    Param("imu.gyro_rw_dps_rts", 0.001, "deg/s/rts", 0.0, 1.0,
+          "gyro bias random walk (rate random walk density), per axis"),
+    Param("imu.vib_accel_mg_per_radps", 1.5, "mg/(rad/s)", 0.0, 100.0,
+          "vibration: accel line amplitude per rad/s of each wheel's speed"),
+    Param("imu.vib_gyro_dps_per_radps", 0.03, "(deg/s)/(rad/s)", 0.0, 10.0,
+          "vibration: gyro line amplitude per rad/s of each wheel's speed"),
+    Param("imu.vib_h2", 0.5, "1", 0.0, 10.0,
+          "vibration: second harmonic's amplitude / the first's"),
+    Param("imu.misalign_sigma_deg", 1.0, "deg", 0.0, 10.0,
+          "mount misalignment per axis ~ N(0, s), clipped to +-3 s"),
+    Param("imu.jitter_max_s", 0.0005, "s", 0.0, 0.002,
+          "read-time jitter: the sample is the signal at t + U(-j, j)"),
     # floor
     Param("bump.rate_hz", 0.0, "1/s", 0.0, 1000.0,
           "Poisson rate of horizontal impulses at the CoM", paper=True),
@@ -185,7 +215,12 @@ PAPER_VALUES = {"uwb.sigma_m": 0.0, "uwb.bias_max_m": 0.0, "uwb.sig_bias_m": 0.0
                 "uwb.stagger": 0.0, "act.lag_s": 0.0, "act.delay_ticks": 0.0,
                 "imu.gyro_noise_dps_rthz": 0.0, "imu.accel_noise_ug_rthz": 0.0,
                 "imu.gyro_bias_sigma_dps": 0.0, "imu.accel_offset_sigma_mg": 0.0,
-                "imu.scale_sigma": 0.0, "imu.cross_axis_sigma": 0.0, "imu.dlpf_filter": 0.0}
+                "imu.scale_sigma": 0.0, "imu.cross_axis_sigma": 0.0, "imu.dlpf_filter": 0.0,
+                # §5.11's time-correlated and geometric errors
+                "uwb.gm_sigma_m": 0.0, "uwb.latency_s": 0.0, "uwb.survey_sigma_m": 0.0,
+                "uwb.body_radius_m": 0.0, "imu.gyro_rw_dps_rts": 0.0,
+                "imu.vib_accel_mg_per_radps": 0.0, "imu.vib_gyro_dps_per_radps": 0.0,
+                "imu.misalign_sigma_deg": 0.0, "imu.jitter_max_s": 0.0}
 #: ... and of the plant: the paper's equations (docs/model.md §1.3), not §1.6's
 PAPER_PLANT_VALUES = {"plant.model": 0.0}
 PAPER_OK = tuple(n for n, p in PARAMS.items() if p.paper and not n.startswith("plant."))
@@ -454,6 +489,16 @@ class World:
         v.noise_sigma[0:6] = [sa, sa, sa, sg, sg, sg]
         v.noise_a[0:6] = [na, na, na, ng, ng, ng]
         v.smplrt_div = int(b.smplrt_div)
+        # §5.11: gyro bias random walk (a step every 0.1 s), vibration, misalignment, jitter
+        rw_every = max(1, int(round(0.1 * self.rate_hz)))
+        v.rw_every = rw_every
+        v.gyro_rw_step = (V["imu.gyro_rw_dps_rts"] * (math.pi / 180.0)
+                          * math.sqrt(rw_every * self.dt_s))
+        v.vib_accel_k = V["imu.vib_accel_mg_per_radps"] * 1e-3 * G0_MPS2
+        v.vib_gyro_k = V["imu.vib_gyro_dps_per_radps"] * (math.pi / 180.0)
+        v.vib_h2 = V["imu.vib_h2"]
+        v.misalign_sigma_rad = math.radians(V["imu.misalign_sigma_deg"])
+        v.jitter_max_s = V["imu.jitter_max_s"]
         # encoders
         v.cpr = V["enc.cpr"] or b.cpr
         v.glitch_counts = V["enc.glitch_counts"]
@@ -467,6 +512,24 @@ class World:
             setattr(v, f, V["uwb." + f])
         pt = uwb_period_ticks(V["uwb.rate_hz"], self.rate_hz)
         v.period_ticks = pt
+        # §5.11: Gauss-Markov bias stepped once per ranging period, latency, survey, body
+        v.gm_sigma_m = V["uwb.gm_sigma_m"]
+        v.gm_a = math.exp(-pt * self.dt_s / V["uwb.gm_tau_s"])
+        lat = V["uwb.latency_s"] * self.rate_hz
+        if lat > int(lib.TWIP_SIM_TAG_HIST) - 2:
+            raise WorldError(f"uwb.latency_s {V['uwb.latency_s']:g}: longer than the model's "
+                             f"history at {self.rate_hz:g} Hz "
+                             f"({(int(lib.TWIP_SIM_TAG_HIST) - 2) / self.rate_hz:g} s)")
+        v.latency_ticks = lat
+        v.survey_sigma_m = V["uwb.survey_sigma_m"]
+        rho, top, back = V["uwb.body_radius_m"], V["uwb.body_top_m"], V["uwb.body_back_m"]
+        if rho > 0 and back < rho and 0.0 <= b.h_tag_m <= top:
+            raise WorldError(f"the UWB tag (EST_TAG_H {b.h_tag_m:g} m on the body's axis) is "
+                             f"inside the body's shadow cylinder (uwb.body_back_m {back:g} < "
+                             f"uwb.body_radius_m {rho:g}, below uwb.body_top_m {top:g})")
+        v.body_radius_m, v.body_top_m, v.body_back_m = rho, top, back
+        v.shadow_mean_m = V["uwb.shadow_mean_m"]
+        v.shadow_drop_p = V["uwb.shadow_drop_p"]
         v.phase_ticks[0:N_ANCHORS] = [(j * pt) // N_ANCHORS if V["uwb.stagger"] else 0
                                       for j in range(N_ANCHORS)]
         # floor, faults
@@ -530,8 +593,12 @@ class World:
             "board": dataclasses.asdict(b),
             "uwb": {"ranges": int(v["st_ranges"]), "dropped": int(v["st_dropped"]),
                     "fault_dropped": int(v["st_fault_dropped"]), "nlos": int(v["st_nlos"]),
-                    "outliers": int(v["st_outliers"]), "fault_biased": int(v["st_fault_biased"])},
+                    "outliers": int(v["st_outliers"]), "fault_biased": int(v["st_fault_biased"]),
+                    "shadowed": int(v["st_shadowed"]),
+                    "shadow_dropped": int(v["st_shadow_dropped"])},
             "uwb_anchor_bias_m": [float(x) for x in v["bias_m"]],
+            "uwb_anchor_survey_error_m": [[float(c) for c in a] for a in v["survey_m"]],
+            "imu_misalign_rad": [float(x) for x in v["misalign_rad"]],
             "imu_unit": {"accel_offset_mps2": [float(x) for x in v["offset"][:3]],
                          "gyro_bias_radps": [float(x) for x in v["offset"][3:]],
                          "accel_matrix": [float(x) for x in v["matrix"][0]],
@@ -548,6 +615,6 @@ class World:
 
     @property
     def uwb_corrupted(self) -> np.ndarray:
-        """Per vehicle: ranges the world corrupted (NLOS, outliers, fault bias)."""
+        """Per vehicle: ranges the world corrupted (NLOS, outliers, fault bias, body shadow)."""
         v = self.view
-        return v["st_nlos"] + v["st_outliers"] + v["st_fault_biased"]
+        return v["st_nlos"] + v["st_outliers"] + v["st_fault_biased"] + v["st_shadowed"]

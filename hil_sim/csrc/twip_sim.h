@@ -23,6 +23,7 @@ enum {
 #define TWIP_SIM_MAX_DELAY 100
 #define TWIP_SIM_IMU_HIST 8    /* a power of two, > the longest DLPF delay + 1 */
 #define TWIP_SIM_N_ANCHORS 4
+#define TWIP_SIM_TAG_HIST 32   /* a power of two, > the longest UWB latency in ticks + 1 */
 
 /* fault kinds (hil_sim.faults.FAULT_KINDS; link-loss stays with the rig) */
 enum {
@@ -85,6 +86,21 @@ typedef struct {
   double noise[6];
   double emitted[6];             /* the last register sample (physical units) */
   uint8_t burst[14];
+  /* time-correlated and geometric IMU errors (docs/model.md section 5.11): gyro bias
+   * random walk, vibration with wheel speed, mount misalignment, read-time jitter */
+  double gyro_rw_step;           /* the walk's step sigma, rad/s (K sqrt(rw_every dt)) */
+  int rw_every, rw_count;        /* the walk steps every rw_every ticks */
+  double vib_accel_k;            /* accel line amplitude per rad/s of wheel speed, m/s^2 */
+  double vib_gyro_k;             /* gyro line amplitude per rad/s of wheel speed, rad/s */
+  double vib_h2;                 /* the second harmonic's amplitude / the first's */
+  double misalign_sigma_rad;     /* mount misalignment per axis ~ N(0, s), clipped 3 s */
+  double jitter_max_s;           /* read-time offset ~ U(-j, j) */
+  double misalign_rad[3];        /* drawn: roll, pitch, yaw of the sensor frame */
+  double gyro_rw[3];             /* the random-walk part of the gyro bias, rad/s */
+  double wheel_psi_prev[2];      /* wheel angle relative to the body at the last tick */
+  double emitted_slope[6];       /* the filter's slope at the emitted sample, per s */
+  double jitter_s;               /* this tick's read-time offset */
+  int vib_init;
   /* ---- encoders */
   double cpr;
   double glitch_counts;
@@ -102,6 +118,19 @@ typedef struct {
   double range_m[TWIP_SIM_N_ANCHORS];  /* the latest range per anchor */
   uint8_t new_mask, corrupt_mask;
   long st_ranges, st_dropped, st_fault_dropped, st_nlos, st_outliers, st_fault_biased;
+  /* time-correlated and geometric UWB errors (docs/model.md section 5.11) */
+  double gm_sigma_m;             /* per-anchor Gauss-Markov bias: stationary sigma */
+  double gm_a;                   /* its AR(1) coefficient over one ranging period */
+  double latency_ticks;          /* a range reports the geometry this many ticks back */
+  double survey_sigma_m;         /* anchor survey error per axis ~ N(0, s) */
+  double body_radius_m, body_top_m, body_back_m;  /* the body's shadow cylinder */
+  double shadow_mean_m;          /* shadowed: extra path ~ Exp(mean), positive */
+  double shadow_drop_p;          /* shadowed: probability the range is missing */
+  double gm_bias_m[TWIP_SIM_N_ANCHORS];      /* the Gauss-Markov state */
+  double survey_m[TWIP_SIM_N_ANCHORS][3];    /* drawn: true anchor - surveyed anchor */
+  int shadow_on[TWIP_SIM_N_ANCHORS];         /* the last range's shadowing */
+  int pose_head, pose_init;
+  long st_shadowed, st_shadow_dropped;
   /* ---- floor bumps: Poisson rate bump_rate_hz, impulse N(0, bump_sigma_ns) at the CoM */
   double bump_rate_hz, bump_sigma_ns;
   long n_bumps;
@@ -110,9 +139,11 @@ typedef struct {
   twip_sim_fault_t fault[TWIP_SIM_MAX_FAULTS];
   /* ---- random streams: unit draws, IMU noise, UWB, bumps */
   twip_sim_rng_t rng_unit, rng_imu, rng_uwb, rng_bump;
+  twip_sim_rng_t rng_uwb_tc, rng_imu_tc;     /* streams 4, 5: section 5.11's UWB, IMU draws */
   /* ---- the long buffers last: the IMU's 1 kHz input history, the actuators' delay line */
   double hist[TWIP_SIM_IMU_HIST][6];
   double fifo[TWIP_SIM_MAX_DELAY][2];
+  double pose_hist[TWIP_SIM_TAG_HIST][4];    /* x, y, delta, theta at each tick's start */
 } twip_sim_vehicle_t;
 
 /* uniform [0, 1) and standard normal draws (for tests) */

@@ -107,6 +107,53 @@ void twip_sim_vehicle_init(twip_sim_vehicle_t *v, uint64_t seed)
     v->nlos_on[j] = 0;
     v->range_m[j] = 0.0;
   }
+  /* section 5.11's draws, on streams of their own (4: UWB, 5: IMU) so that the
+   * draws above are the same whatever these models do; each made whatever its
+   * sigma (a sigma of 0 gives 0) */
+  twip_sim_rng_seed(&v->rng_uwb_tc, seed, 4u);
+  twip_sim_rng_seed(&v->rng_imu_tc, seed, 5u);
+  for (int j = 0; j < TWIP_SIM_N_ANCHORS; j++) {
+    for (int a = 0; a < 3; a++) {
+      v->survey_m[j][a] = twip_sim_rng_normal(&v->rng_uwb_tc) * v->survey_sigma_m;
+    }
+  }
+  for (int j = 0; j < TWIP_SIM_N_ANCHORS; j++) {
+    v->gm_bias_m[j] = twip_sim_rng_normal(&v->rng_uwb_tc) * v->gm_sigma_m;  /* stationary */
+    v->shadow_on[j] = 0;
+  }
+  for (int a = 0; a < 3; a++) {
+    v->misalign_rad[a] = clipped_normal(&v->rng_imu_tc, v->misalign_sigma_rad,
+                                        3.0 * v->misalign_sigma_rad);
+    v->gyro_rw[a] = 0.0;
+  }
+  if (v->misalign_rad[0] != 0.0 || v->misalign_rad[1] != 0.0 || v->misalign_rad[2] != 0.0) {
+    /* the sensor frame is the body frame rotated by R = Rz(c) Ry(b) Rx(a): a body
+     * vector x reads R^T x in the sensor's axes, so each matrix becomes M R^T */
+    const double ca = cos(v->misalign_rad[0]), sa = sin(v->misalign_rad[0]);
+    const double cb = cos(v->misalign_rad[1]), sb = sin(v->misalign_rad[1]);
+    const double cc = cos(v->misalign_rad[2]), sc = sin(v->misalign_rad[2]);
+    const double R[9] = {cc * cb, cc * sb * sa - sc * ca, cc * sb * ca + sc * sa,
+                         sc * cb, sc * sb * sa + cc * ca, sc * sb * ca - cc * sa,
+                         -sb, cb * sa, cb * ca};
+    for (int s = 0; s < 2; s++) {
+      double m[9];
+      memcpy(m, v->matrix[s], sizeof m);
+      for (int i = 0; i < 3; i++) {
+        for (int j = 0; j < 3; j++) {
+          /* (M R^T)_ij = sum_k M_ik R_jk */
+          v->matrix[s][3 * i + j] = m[3 * i] * R[3 * j] + m[3 * i + 1] * R[3 * j + 1]
+              + m[3 * i + 2] * R[3 * j + 2];
+        }
+      }
+    }
+  }
+  v->rw_count = 0;
+  v->vib_init = 0;
+  v->jitter_s = 0.0;
+  memset(v->emitted_slope, 0, sizeof v->emitted_slope);
+  v->pose_head = 0;
+  v->pose_init = 0;
+  v->st_shadowed = v->st_shadow_dropped = 0;
   v->acc[0] = v->acc[1] = v->acc[2] = 0.0;
   v->fifo_head = 0;
   memset(v->fifo, 0, sizeof v->fifo);
@@ -220,6 +267,7 @@ static void imu_sense(twip_sim_vehicle_t *v, double dt_s, int stuck)
   }
   const long div1 = 1 + (long)v->smplrt_div;
   const int mask = TWIP_SIM_IMU_HIST - 1;
+  const int jit = v->jitter_max_s > 0.0;
   int emitted_now = 0;
   /* the delay of each axis: whole samples i0 and the fraction fr */
   int i0[6];
@@ -237,6 +285,10 @@ static void imu_sense(twip_sim_vehicle_t *v, double dt_s, int stuck)
     for (int j = 0; j < 6; j++) {
       hx[j] = v->x_prev[j] + (x[j] - v->x_prev[j]) * f;
     }
+    double f0[6];
+    if (jit) {
+      memcpy(f0, v->filt, sizeof f0);
+    }
     for (int j = 0; j < 6; j++) {
       const int a = (head - i0[j]) & mask;
       const int b = (a - 1) & mask;
@@ -247,6 +299,11 @@ static void imu_sense(twip_sim_vehicle_t *v, double dt_s, int stuck)
     if (v->imu_sample % div1 == 0) {
       memcpy(v->emitted, v->filt, sizeof v->filt);
       emitted_now = 1;
+      if (jit) {
+        for (int j = 0; j < 6; j++) {
+          v->emitted_slope[j] = (v->filt[j] - f0[j]) * IMU_RATE_HZ;
+        }
+      }
     }
   }
   memcpy(v->x_prev, x, sizeof x);
@@ -256,17 +313,58 @@ static void imu_sense(twip_sim_vehicle_t *v, double dt_s, int stuck)
     v->noise[j] = v->noise_a[j] * v->noise[j] + v->noise_b[j] * twip_sim_rng_normal(&v->rng_imu);
     nz[j] = v->noise[j];
   }
+  /* section 5.11: the gyro bias's random walk (a step every rw_every ticks), the
+   * read-time offset of this tick, the vibration lines of the two wheels */
+  if (++v->rw_count >= v->rw_every) {
+    v->rw_count = 0;
+    for (int a = 0; a < 3; a++) {
+      v->gyro_rw[a] += v->gyro_rw_step * twip_sim_rng_normal(&v->rng_imu_tc);
+    }
+  }
+  v->jitter_s = (2.0 * twip_sim_rng_uniform(&v->rng_imu_tc) - 1.0) * v->jitter_max_s;
+  double extra[6] = {0.0, 0.0, 0.0, v->gyro_rw[0], v->gyro_rw[1], v->gyro_rw[2]};
+  {
+    const double psi[2] = {st[7] - th, st[8] - th};
+    if (!v->vib_init) {
+      v->wheel_psi_prev[0] = psi[0];
+      v->wheel_psi_prev[1] = psi[1];
+      v->vib_init = 1;
+    }
+    if (v->vib_accel_k != 0.0 || v->vib_gyro_k != 0.0) {
+      for (int w2 = 0; w2 < 2; w2++) {
+        /* the wheel's mean speed over the last tick, its angle now: lines at the
+         * wheel's rotation frequency and twice it */
+        const double spd = fabs(psi[w2] - v->wheel_psi_prev[w2]) / dt_s;
+        const double s1 = sin(psi[w2]), c1 = cos(psi[w2]);
+        const double ls = s1 + v->vib_h2 * 2.0 * s1 * c1;
+        const double lc = c1 + v->vib_h2 * (c1 * c1 - s1 * s1);
+        extra[0] += v->vib_accel_k * spd * ls;
+        extra[2] += v->vib_accel_k * spd * lc;
+        extra[4] += v->vib_gyro_k * spd * ls;
+      }
+    }
+    v->wheel_psi_prev[0] = psi[0];
+    v->wheel_psi_prev[1] = psi[1];
+  }
   if (stuck || !emitted_now) {      /* the data registers keep their contents (a
                                      * frozen part, or no new sample this tick) */
     return;
   }
+  double ej[6];
+  const double *eb = v->emitted;
+  if (jit) {                        /* the signal at the read time t + jitter */
+    for (int j = 0; j < 6; j++) {
+      ej[j] = v->emitted[j] + v->jitter_s * v->emitted_slope[j];
+    }
+    eb = ej;
+  }
   for (int s3 = 0; s3 < 2; s3++) {
     const double *m = v->matrix[s3];
-    const double *e = v->emitted + 3 * s3;
+    const double *e = eb + 3 * s3;
     for (int i = 0; i < 3; i++) {
       const int q = 3 * s3 + i;
       const double y = m[3 * i] * e[0] + m[3 * i + 1] * e[1] + m[3 * i + 2] * e[2];
-      o[s3 == 0 ? i : 4 + i] = q16((y + v->offset[q] + nz[q]) * v->lsb_per_unit[q]);
+      o[s3 == 0 ? i : 4 + i] = q16((y + v->offset[q] + nz[q] + extra[q]) * v->lsb_per_unit[q]);
     }
   }
   o[3] = v->temp_raw;
@@ -302,10 +400,69 @@ static void encoders_sense(twip_sim_vehicle_t *v, double t, uint16_t *el, uint16
   *er = (uint16_t)((uint64_t)cr & 0xFFFFu);
 }
 
+/* Does the body's shadow cylinder (docs/model.md section 5.11) cut the segment
+ * from the tag to the anchor? q: the anchor relative to the axle midpoint;
+ * xb, yb, zb: the body's axes. In the body's frame the cylinder's axis is the
+ * line (-back, 0, z), 0 <= z <= top, of radius rho; the tag is at (0, 0, h_tag). */
+static int body_blocks(const twip_sim_vehicle_t *v, const double *q, const double *xb,
+                       const double *yb, const double *zb)
+{
+  const double rho = v->body_radius_m, c = v->body_back_m, top = v->body_top_m;
+  /* the segment P + t (Q - P), t in [0, 1], in coordinates centred on the axis */
+  const double px = c, py = 0.0, pz = v->h_tag_m;
+  const double dx = q[0] * xb[0] + q[1] * xb[1] + q[2] * xb[2] + c - px;
+  const double dy = q[0] * yb[0] + q[1] * yb[1] + q[2] * yb[2] - py;
+  const double dz = q[0] * zb[0] + q[1] * zb[1] + q[2] * zb[2] - pz;
+  double lo = 0.0, hi = 1.0;
+  /* inside the radius: a t^2 + b t + c0 <= 0 */
+  const double a = dx * dx + dy * dy, b = 2.0 * (px * dx + py * dy);
+  const double c0 = px * px + py * py - rho * rho;
+  if (a > 0.0) {
+    const double disc = b * b - 4.0 * a * c0;
+    if (disc <= 0.0) {
+      return 0;
+    }
+    const double sq = sqrt(disc);
+    lo = fmax(lo, (-b - sq) / (2.0 * a));
+    hi = fmin(hi, (-b + sq) / (2.0 * a));
+  } else if (c0 > 0.0) {
+    return 0;
+  }
+  /* between the axle's plane and the top: 0 <= pz + t dz <= top */
+  if (dz != 0.0) {
+    const double t0 = -pz / dz, t1 = (top - pz) / dz;
+    lo = fmax(lo, fmin(t0, t1));
+    hi = fmin(hi, fmax(t0, t1));
+  } else if (pz < 0.0 || pz > top) {
+    return 0;
+  }
+  return lo < hi;
+}
+
 static void uwb_sense(twip_sim_vehicle_t *v, uint32_t tick, double t)
 {
   v->new_mask = 0u;
   v->corrupt_mask = 0u;
+  const int lat = v->uwb_real && v->latency_ticks > 0.0;
+  const int hmask = TWIP_SIM_TAG_HIST - 1;
+  if (lat) {                        /* the pose history, every tick */
+    const double *s0 = v->state;
+    if (!v->pose_init) {
+      for (int k = 0; k < TWIP_SIM_TAG_HIST; k++) {
+        v->pose_hist[k][0] = s0[0];
+        v->pose_hist[k][1] = s0[1];
+        v->pose_hist[k][2] = s0[2];
+        v->pose_hist[k][3] = s0[5];
+      }
+      v->pose_init = 1;
+    }
+    v->pose_head = (v->pose_head + 1) & hmask;
+    double *ph = v->pose_hist[v->pose_head];
+    ph[0] = s0[0];
+    ph[1] = s0[1];
+    ph[2] = s0[2];
+    ph[3] = s0[5];
+  }
   int due[TWIP_SIM_N_ANCHORS], any = 0;
   for (int j = 0; j < TWIP_SIM_N_ANCHORS; j++) {
     const long ph = v->phase_ticks[j];
@@ -315,12 +472,26 @@ static void uwb_sense(twip_sim_vehicle_t *v, uint32_t tick, double t)
   if (!any) {
     return;
   }
-  const double *st = v->state;
-  const double th = st[5];
-  const double hs = v->h_tag_m * sin(th);
-  const double px = st[0] + hs * cos(st[2]);
-  const double py = st[1] + hs * sin(st[2]);
-  const double pz = v->consts[TWIP_SIM_R] + v->h_tag_m * cos(th);
+  /* the pose the ranges see: now, or latency_ticks ago (linear between ticks) */
+  double pose[4] = {v->state[0], v->state[1], v->state[2], v->state[5]};
+  if (lat) {
+    const int i0 = (int)floor(v->latency_ticks);
+    const double fr = v->latency_ticks - (double)i0;
+    const double *pa = v->pose_hist[(v->pose_head - i0) & hmask];
+    const double *pb = v->pose_hist[(v->pose_head - i0 - 1) & hmask];
+    for (int k = 0; k < 4; k++) {
+      pose[k] = pa[k] + (pb[k] - pa[k]) * fr;
+    }
+  }
+  const double th = pose[3];
+  const double sth = sin(th), cth = cos(th), sdl = sin(pose[2]), cdl = cos(pose[2]);
+  const double hs = v->h_tag_m * sth;
+  const double px = pose[0] + hs * cdl;
+  const double py = pose[1] + hs * sdl;
+  const double pz = v->consts[TWIP_SIM_R] + v->h_tag_m * cth;
+  const int shadow = v->uwb_real && v->body_radius_m > 0.0;
+  const double xb[3] = {cth * cdl, cth * sdl, -sth}, yb[3] = {-sdl, cdl, 0.0};
+  const double zb[3] = {sth * cdl, sth * sdl, cth};
   const int drop_f = span_active(v, TWIP_SIM_F_UWB_DROPOUT, t);
   double fbias[TWIP_SIM_N_ANCHORS] = {0.0, 0.0, 0.0, 0.0};
   if (t == t) {
@@ -337,7 +508,12 @@ static void uwb_sense(twip_sim_vehicle_t *v, uint32_t tick, double t)
     if (!due[j]) {
       continue;
     }
-    const double *an = v->anchor_m[j];
+    /* the anchor where it really is: the surveyed position the firmware knows
+     * plus the survey error (0 in the paper profile) */
+    double an[3];
+    for (int a = 0; a < 3; a++) {
+      an[a] = v->anchor_m[j][a] + (v->uwb_real ? v->survey_m[j][a] : 0.0);
+    }
     const double d = sqrt((px - an[0]) * (px - an[0]) + (py - an[1]) * (py - an[1])
                           + (pz - an[2]) * (pz - an[2]));
     double r = d;
@@ -353,6 +529,18 @@ static void uwb_sense(twip_sim_vehicle_t *v, uint32_t tick, double t)
       const double e_out = (2.0 * twip_sim_rng_uniform(g) - 1.0) * v->outlier_m;
       const double noise = twip_sim_rng_normal(g) * v->sigma_m;
       v->nlos_on[j] = v->nlos_on[j] ? (u_nlos >= p_exit) : (u_nlos < v->nlos_p);
+      /* section 5.11's draws (stream 4), also whatever is used: the Gauss-Markov
+       * step, the shadowed range's dropout and extra path */
+      twip_sim_rng_t *g4 = &v->rng_uwb_tc;
+      const double w_gm = twip_sim_rng_normal(g4);
+      const double u_sdrop = twip_sim_rng_uniform(g4);
+      const double e_shadow = -v->shadow_mean_m * log1p(-twip_sim_rng_uniform(g4));
+      v->gm_bias_m[j] = v->gm_a * v->gm_bias_m[j]
+          + v->gm_sigma_m * sqrt(1.0 - v->gm_a * v->gm_a) * w_gm;
+      if (shadow) {
+        const double q[3] = {an[0] - pose[0], an[1] - pose[1], an[2] - v->consts[TWIP_SIM_R]};
+        v->shadow_on[j] = body_blocks(v, q, xb, yb, zb);
+      }
       if (drop_f) {
         v->st_fault_dropped++;
         continue;
@@ -361,7 +549,17 @@ static void uwb_sense(twip_sim_vehicle_t *v, uint32_t tick, double t)
         v->st_dropped++;
         continue;
       }
-      r = d + v->bias_m[j] + v->sig_bias_m * log10((d > 0.1 ? d : 0.1) / v->sig_ref_m) + noise;
+      if (v->shadow_on[j] && u_sdrop < v->shadow_drop_p) {
+        v->st_shadow_dropped++;
+        continue;
+      }
+      r = d + v->bias_m[j] + v->sig_bias_m * log10((d > 0.1 ? d : 0.1) / v->sig_ref_m) + noise
+          + v->gm_bias_m[j];
+      if (v->shadow_on[j]) {
+        r += e_shadow;
+        v->st_shadowed++;
+        corrupt = 1;
+      }
       if (v->nlos_on[j]) {
         r += e_nlos;
         v->st_nlos++;

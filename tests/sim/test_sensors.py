@@ -18,12 +18,18 @@ from twiptest import default_board, drive, make_world
 DT = 0.005                      # the default firmware's tick (SYS_RATE_HZ 200)
 G = 9.8                         # the plant's gravity (Table 1)
 #: the unit's errors off (offsets, scale, cross-axis) and the IMU's noise off
+#: the unit's errors off (offsets, scale, cross-axis, mount misalignment: docs/model.md
+#: §5.2, §5.11) and the IMU's noise off (white noise; §5.11's gyro bias random walk,
+#: vibration and read-time jitter); tests/sim/test_sensor_errors.py tests §5.11's
 NO_UNIT = {"imu.gyro_bias_sigma_dps": 0, "imu.accel_offset_sigma_mg": 0, "imu.scale_sigma": 0,
-           "imu.cross_axis_sigma": 0}
-NO_NOISE = {"imu.gyro_noise_dps_rthz": 0, "imu.accel_noise_ug_rthz": 0}
+           "imu.cross_axis_sigma": 0, "imu.misalign_sigma_deg": 0}
+NO_NOISE = {"imu.gyro_noise_dps_rthz": 0, "imu.accel_noise_ug_rthz": 0, "imu.gyro_rw_dps_rts": 0,
+            "imu.vib_accel_mg_per_radps": 0, "imu.vib_gyro_dps_per_radps": 0,
+            "imu.jitter_max_s": 0}
 #: every UWB error off (each test switches on the one it measures)
 UWB_CLEAN = {"uwb.sigma_m": 0.0, "uwb.bias_max_m": 0.0, "uwb.sig_bias_m": 0.0, "uwb.nlos_p": 0.0,
-             "uwb.outlier_p": 0.0, "uwb.dropout_p": 0.0}
+             "uwb.outlier_p": 0.0, "uwb.dropout_p": 0.0, "uwb.gm_sigma_m": 0.0,
+             "uwb.latency_s": 0.0, "uwb.survey_sigma_m": 0.0, "uwb.body_radius_m": 0.0}
 
 
 def _hex(b):
@@ -145,7 +151,10 @@ def test_imu_at_rest_tilted_reads_gravity_within_the_unit_errors(theta):
     other axes, plus one LSB."""
     n = 400
     b = default_board()
-    w = make_world("realistic", n=n, sensor=NO_NOISE, state0=[0, 0, 1.1, 0, 0, theta, 0, 0, 0])
+    # the mount misalignment (§5.11) off: its rotation is outside these clips (its own
+    # test is tests/sim/test_sensor_errors.py's)
+    w = make_world("realistic", n=n, sensor=dict(NO_NOISE, **{"imu.misalign_sigma_deg": 0}),
+                   state0=[0, 0, 1.1, 0, 0, theta, 0, 0, 0])
     d = drive(w, 3)
     ka, kg = lsb(b)
     acc, gyro = physical(d["imu"][-1], b)
@@ -296,7 +305,9 @@ def test_imu_unit_errors_within_clips_distributed_and_seeded():
     With the sigmas at their maximum the clip is hit (about 2 (1 - Phi(c)) of
     the units), and never exceeded."""
     n = 2000
-    w = make_world("realistic", n=n)
+    # the matrices without the mount misalignment composed in (§5.11; its own test)
+    nomis = {"imu.misalign_sigma_deg": 0}
+    w = make_world("realistic", n=n, sensor=nomis)
     v = w.view
     mg = 1e-3 * G0_MPS2
     gyro = v["offset"][:, 3:]
@@ -315,7 +326,8 @@ def test_imu_unit_errors_within_clips_distributed_and_seeded():
     # scale 1 sigma, cross-axis 1 sigma
     big = make_world("realistic", n=n, sensor={"imu.gyro_bias_sigma_dps": 20.0,
                                              "imu.accel_offset_sigma_mg": 80.0,
-                                             "imu.scale_sigma": 0.03, "imu.cross_axis_sigma": 0.02})
+                                             "imu.scale_sigma": 0.03, "imu.cross_axis_sigma": 0.02,
+                                             **nomis})
     bv = big.view
     Mb = bv["matrix"].reshape(n, 2, 3, 3)
     for x, clip, c in ((bv["offset"][:, 3:], math.radians(20.0), 1.0),
@@ -326,7 +338,7 @@ def test_imu_unit_errors_within_clips_distributed_and_seeded():
         p = 1 - math.erf(c / math.sqrt(2))               # 2 (1 - Phi(c))
         assert at == pytest.approx(p, abs=5 * math.sqrt(p * (1 - p) / x.size))
     # the same seed draws the same unit, another seed another
-    again = make_world("realistic", n=3, seeds=list(w.seeds[:3])).view
+    again = make_world("realistic", n=3, seeds=list(w.seeds[:3]), sensor=nomis).view
     assert np.array_equal(again["offset"], v["offset"][:3])
     assert np.array_equal(again["matrix"], v["matrix"][:3])
     assert len(np.unique(gyro[:, 0])) == n
@@ -405,9 +417,12 @@ def _due(d):
 
 
 @pytest.mark.parametrize("profile, sensor, period, phases", [
-    ("realistic", {"uwb.dropout_p": 0.0}, 20, (0, 5, 10, 15)),        # staggered over 100 ms
-    ("realistic", {"uwb.dropout_p": 0.0, "uwb.rate": 20.0}, 10, (0, 2, 5, 7)),
-    ("realistic", {"uwb.dropout_p": 0.0, "uwb.stagger": 0}, 20, (0, 0, 0, 0)),
+    # (no random dropout, none of a body-shadowed range either: §5.11)
+    ("realistic", {"uwb.dropout_p": 0.0, "uwb.shadow_drop_p": 0.0}, 20, (0, 5, 10, 15)),
+    ("realistic", {"uwb.dropout_p": 0.0, "uwb.shadow_drop_p": 0.0, "uwb.rate": 20.0}, 10,
+     (0, 2, 5, 7)),
+    ("realistic", {"uwb.dropout_p": 0.0, "uwb.shadow_drop_p": 0.0, "uwb.stagger": 0}, 20,
+     (0, 0, 0, 0)),
     ("paper", None, 20, (0, 0, 0, 0)),                                # all at once, 10 Hz
 ])
 def test_uwb_period_and_stagger_phases(profile, sensor, period, phases):
@@ -576,9 +591,10 @@ def test_uwb_ranges_never_negative():
 
 
 def test_uwb_counters_in_the_summary():
-    """Every due range is delivered, dropped at random or dropped by a fault; the
-    corrupted ones (NLOS, outlier, fault bias: a range can be several) are
-    the corrupt-mask bits; World.summary and World.uwb_corrupted report them."""
+    """Every due range is delivered, dropped at random, dropped by a fault or
+    dropped while body-shadowed (§5.11); the corrupted ones (NLOS, outlier,
+    fault bias, body shadow: a range can be several) are the corrupt-mask bits;
+    World.summary and World.uwb_corrupted report them."""
     n, ticks = 60, 300
     st, _ = _still(n)
     s = {"uwb.rate_hz": 200.0, "uwb.nlos_p": 0.02, "uwb.outlier_p": 0.05, "uwb.dropout_p": 0.05}
@@ -590,13 +606,14 @@ def test_uwb_counters_in_the_summary():
     for i in range(n):
         u = w.summary(i)["uwb"]
         assert u["ranges"] == new[i]
-        assert u["ranges"] + u["dropped"] + u["fault_dropped"] == 4 * ticks
+        assert u["ranges"] + u["dropped"] + u["fault_dropped"] + u["shadow_dropped"] == 4 * ticks
         assert u["fault_dropped"] == 4 * 25                       # 0.125 s, every tick
         assert u["fault_biased"] > 0 and u["nlos"] > 0 and u["outliers"] > 0 and u["dropped"] > 0
-        assert max(u["nlos"], u["outliers"], u["fault_biased"]) <= corrupt[i] \
-            <= u["nlos"] + u["outliers"] + u["fault_biased"]
+        kinds = (u["nlos"], u["outliers"], u["fault_biased"], u["shadowed"])
+        assert max(kinds) <= corrupt[i] <= sum(kinds)
+    assert (w.view["st_shadowed"] > 0).any() and (w.view["st_shadow_dropped"] > 0).any()
     assert np.array_equal(w.uwb_corrupted, w.view["st_nlos"] + w.view["st_outliers"]
-                          + w.view["st_fault_biased"])
+                          + w.view["st_fault_biased"] + w.view["st_shadowed"])
 
 
 def test_imu_registers_hold_between_samples_below_the_tick_rate():

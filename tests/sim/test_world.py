@@ -538,7 +538,9 @@ def test_imu_delivers_real_samples_from_the_first_tick(seed):
     from hil_sim.runner import run_sil
 
     zero = {"imu.gyro_bias_sigma_dps": 0, "imu.accel_offset_sigma_mg": 0, "imu.scale_sigma": 0,
-            "imu.cross_axis_sigma": 0, "imu.gyro_noise_dps_rthz": 0, "imu.accel_noise_ug_rthz": 0}
+            "imu.cross_axis_sigma": 0, "imu.gyro_noise_dps_rthz": 0, "imu.accel_noise_ug_rthz": 0,
+            # the mount misalignment tilts the reading too (§5.11), the bias walk adds
+            "imu.misalign_sigma_deg": 0, "imu.gyro_rw_dps_rts": 0}
     r = run_sil("circle", profile="realistic", seed=seed, link="none", duration_s=0.05,
                 sensor_overrides=zero)
     k = int(np.flatnonzero(r.log["t_s"] >= 0)[0])
