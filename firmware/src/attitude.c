@@ -11,6 +11,7 @@ const twip_attitude_cfg_t twip_attitude_cfg_default = {
 };
 
 static const float k_max_bias_radps = 1.0f;
+static const float k_ref_deadband = 0.005f;   /* twip_attitude_set_accel_ref */
 static const float k_max_fwd_accel_mps2 = 100.0f;
 
 static bool in_range(float x, float lo, float hi)
@@ -61,6 +62,7 @@ twip_status_t twip_attitude_init(twip_attitude_t *ctx, const twip_attitude_cfg_t
   for (int i = 0; i < 3; ++i) {
     ctx->gyro_bias_radps[i] = 0.0f;
   }
+  ctx->accel_ref_mps2 = cfg->g_mps2;
   clear_estimate(ctx);
   return TWIP_OK;
 }
@@ -125,7 +127,7 @@ twip_status_t twip_attitude_update(twip_attitude_t *ctx, const twip_imu_sample_t
     theta_ddot = (rate - ctx->theta_rate_radps) / dt;
     float theta_pred = ctx->theta_rad + 0.5f * (ctx->theta_rate_radps + rate) * dt; /* trapezoid */
     theta_acc = accel_tilt(s->accel_mps2, theta_pred, fwd_accel_mps2, h, rate, theta_ddot, &norm);
-    used = fabsf(norm / ctx->cfg.g_mps2 - 1.0f) < ctx->cfg.accel_gate;
+    used = fabsf(norm / ctx->accel_ref_mps2 - 1.0f) < ctx->cfg.accel_gate;
     if (used) {
       float innov = twip_wrap_pi(theta_acc - theta_pred);
       theta = theta_pred + (1.0f - ctx->k) * innov;
@@ -146,6 +148,24 @@ twip_status_t twip_attitude_update(twip_attitude_t *ctx, const twip_imu_sample_t
   if (!used) {
     ctx->n_gated += 1u;
   }
+  return TWIP_OK;
+}
+
+twip_status_t twip_attitude_set_accel_ref(twip_attitude_t *ctx, float ref_mps2)
+{
+  if (ctx == NULL) {
+    return TWIP_ERR_NULL;
+  }
+  if (!twip_isfinite(ref_mps2)) {
+    return TWIP_ERR_NAN;
+  }
+  if (!(ref_mps2 >= 0.5f * ctx->cfg.g_mps2 && ref_mps2 <= 1.5f * ctx->cfg.g_mps2)) {
+    return TWIP_ERR_RANGE;
+  }
+  /* within local gravity's own spread of ATT_G (9.78 .. 9.83 m/s^2 over the
+   * Earth, +-0.3 %; 0.5 % kept) the reading is gravity, not an error: keep g */
+  ctx->accel_ref_mps2 = fabsf(ref_mps2 / ctx->cfg.g_mps2 - 1.0f) > k_ref_deadband
+      ? ref_mps2 : ctx->cfg.g_mps2;
   return TWIP_OK;
 }
 

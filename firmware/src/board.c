@@ -180,6 +180,7 @@ twip_status_t twip_mpu_boot_run(const twip_board_t *board, const twip_mpu_boot_c
 static void window_clear(twip_gyrocal_t *ctx)
 {
   ctx->count = 0u;
+  ctx->sum_norm_mps2 = 0.0f;
   for (int i = 0; i < 3; i++) {
     ctx->sum_radps[i] = 0.0f;
     ctx->min_radps[i] = 0.0f;
@@ -204,6 +205,7 @@ twip_status_t twip_gyrocal_init(twip_gyrocal_t *ctx, const twip_gyrocal_cfg_t *c
   *ctx = zero;
   ctx->cfg = *cfg;
   ctx->state = TWIP_CAL_IDLE;
+  ctx->accel_norm_mps2 = cfg->g_mps2;
   return TWIP_OK;
 }
 
@@ -280,10 +282,12 @@ twip_status_t twip_gyrocal_update(twip_gyrocal_t *ctx, const twip_imu_sample_t *
     ctx->max_radps[i] = (g > ctx->max_radps[i]) ? g : ctx->max_radps[i];
     ctx->sum_radps[i] += g;
   }
+  ctx->sum_norm_mps2 += sqrtf(f2);
   ctx->count++;
   if (ctx->count >= c->n_samples) {
     const float n = (float)ctx->count;
     bool plausible = true;
+    ctx->accel_norm_mps2 = ctx->sum_norm_mps2 / n;
     for (int i = 0; i < 3; i++) {
       ctx->bias_radps[i] = ctx->sum_radps[i] / n;
       if (fabsf(ctx->bias_radps[i]) > c->max_bias_radps) {

@@ -454,6 +454,7 @@ static void after_reinit(twip_fw_t *fw, uint32_t groups)
   }
   if ((groups & G_ATT) != 0u && fw->cal.state == TWIP_CAL_DONE) {
     (void)twip_attitude_set_gyro_bias(&fw->att, fw->cal.bias_radps); /* init zeroed it */
+    (void)twip_attitude_set_accel_ref(&fw->att, fw->cal.accel_norm_mps2); /* ... and this */
   }
 }
 
@@ -522,6 +523,9 @@ static void cal_step(twip_fw_t *fw, bool imu_good)
       fw->cal.state = TWIP_CAL_FAILED;
       return;
     }
+    /* the accelerometer gate compares with this unit's own 1 g (its offsets and
+     * scale errors would otherwise close the gate for good: docs/firmware.md) */
+    (void)twip_attitude_set_accel_ref(&fw->att, fw->cal.accel_norm_mps2);
     /* restart what integrated the biased rate: the tilt (from the
      * accelerometer) and the odometry's velocity loop (wheel speed uses the
      * tilt rate), so neither carries a transient of the bias step */

@@ -38,6 +38,9 @@ UWB_CLEAN = {"uwb.sigma_m": 0.0, "uwb.bias_max_m": 0.0, "uwb.sig_bias_m": 0.0, "
              "uwb.outlier_p": 0.0, "uwb.dropout_p": 0.0, "uwb.gm_sigma_m": 0.0,
              "uwb.latency_s": 0.0, "uwb.survey_sigma_m": 0.0, "uwb.body_radius_m": 0.0,
              "uwb.rate_hz": 200.0, "uwb.stagger": 0}
+#: the tag on the body's front face: the body's cylinder 6 cm behind the tag's axis,
+#: radius 5 cm, up to 20 cm (the tag at EST_TAG_H = 15 cm)
+FRONT = {"uwb.body_radius_m": 0.05, "uwb.body_back_m": 0.06, "uwb.body_top_m": 0.20}
 NEW = ("uwb.gm_sigma_m", "uwb.gm_tau_s", "uwb.latency_s", "uwb.survey_sigma_m",
        "uwb.body_radius_m", "uwb.body_top_m", "uwb.body_back_m", "uwb.shadow_mean_m",
        "uwb.shadow_drop_p", "imu.gyro_rw_dps_rts", "imu.vib_accel_mg_per_radps",
@@ -94,7 +97,8 @@ def test_latency_longer_than_the_history_and_a_tag_inside_the_body_are_refused()
         make_world(board=default_board(rate_hz=1000.0), sensor={"uwb.latency_s": 0.05})
     make_world(board=default_board(rate_hz=1000.0), sensor={"uwb.latency_s": 0.025})
     with pytest.raises(WorldError, match="inside the body's shadow cylinder"):
-        make_world(sensor={"uwb.body_back_m": 0.03, "uwb.body_radius_m": 0.05})
+        make_world(sensor={"uwb.body_back_m": 0.03, "uwb.body_radius_m": 0.05,
+                           "uwb.body_top_m": 0.2})
     make_world(sensor={"uwb.body_back_m": 0.03, "uwb.body_radius_m": 0.05,
                        "uwb.body_top_m": 0.1})                    # the tag above the top
 
@@ -207,25 +211,41 @@ def _blocked_by_sampling(st, anchor, h, rho, top, back, m=20001):
 
 
 def test_uwb_anchor_behind_the_body_is_shadowed_one_in_front_is_not():
-    """Default geometry (the tag on the body's front face: a cylinder of radius
-    5 cm, 6 cm behind the tag's axis, up to 20 cm): facing +x, the anchors at
+    """The tag on the body's front face (a cylinder of radius 5 cm, 6 cm behind
+    the tag's axis, up to 20 cm; FRONT): facing +x, the anchors at
     x = -6 m are behind the body, those at x = +6 m in front; turned round, the
     other way; an anchor behind but high above and close is seen over the top."""
     b = _board()
     anchors = ((6, 6, 2.0), (-6, 6, 2.5), (-6, -6, 2.0), (6, -6, 2.5))
     for heading, want in ((0.0, [0, 1, 1, 0]), (math.pi, [1, 0, 0, 1]),
                           (math.pi / 2, [0, 0, 1, 1])):
-        w = make_world(sensor=dict(UWB_CLEAN, **{"uwb.body_radius_m": 0.05}),
+        w = make_world(sensor=dict(UWB_CLEAN, **FRONT),
                        board=default_board(anchors_m=anchors),
                        state0=[0, 0, heading, 0, 0, 0, 0, 0, 0])
         drive(w, 2)
         assert list(w.view["shadow_on"][0]) == want, heading
     over = ((-0.3, 0.0, 3.0), (0.3, 0.0, 3.0), (-3.0, 0.0, 0.04), (3.0, 0.0, 0.04))
-    w = make_world(sensor=dict(UWB_CLEAN, **{"uwb.body_radius_m": 0.05}),
+    w = make_world(sensor=dict(UWB_CLEAN, **FRONT),
                    board=default_board(anchors_m=over))
     drive(w, 2)
     # high and close behind: the line clears the 20 cm top; low behind: blocked
     assert list(w.view["shadow_on"][0]) == [0, 0, 1, 0]
+
+
+def test_uwb_default_body_shadows_only_a_strong_lean_toward_the_anchor():
+    """The default build: the tag on the body's axis 1 cm above its top (a cylinder of
+    radius 6 cm up to 14 cm). Upright it sees every anchor; leaning 40 deg toward
+    anchor 0 (heading 45 deg) the body hides anchor 2 behind it (about 12 deg above
+    the horizon, so 28 deg below the tilted top's plane, more than the 9.5 deg the
+    top's 6 cm radius covers from 1 cm above), not the others; leaning back, anchor
+    0; leaning 15 deg (anchor 2 3 deg below the top's plane) none."""
+    for lean, want in ((0.0, [0, 0, 0, 0]), (math.radians(15), [0, 0, 0, 0]),
+                       (math.radians(40), [0, 0, 1, 0]), (-math.radians(40), [1, 0, 0, 0])):
+        w = make_world(sensor=UWB_CLEAN | {"uwb.body_radius_m": PARAMS["uwb.body_radius_m"].default},
+                       state0=[0, 0, math.pi / 4, 0, 0, lean, 0, 0, 0])
+        drive(w, 2)
+        assert list(w.view["shadow_on"][0]) == want, lean
+    assert PARAMS["uwb.body_top_m"].default < w.board[0].h_tag_m
 
 
 def test_uwb_shadow_geometry_matches_dense_sampling():
@@ -260,7 +280,7 @@ def test_uwb_shadow_geometry_matches_dense_sampling():
 
 
 def test_uwb_shadowed_range_is_long_by_an_exponential_or_missing():
-    """Facing +x with the default body: anchors 1 and 2 (x = -6 m) are shadowed,
+    """Facing +x with the tag on the body's front face: anchors 1 and 2 (x = -6 m) are shadowed,
     0 and 3 not. A shadowed range is dropped with probability shadow_drop_p, else
     long by Exp(mean shadow_mean_m) and marked corrupt; the others are exact.
     200 vehicles x 2 shadowed anchors x 300 ranges: the dropout fraction within
@@ -269,8 +289,7 @@ def test_uwb_shadowed_range_is_long_by_an_exponential_or_missing():
     n, ticks = 200, 300
     st = np.zeros((n, 9))
     st[:, 0] = np.linspace(-1, 1, n)
-    s = dict(UWB_CLEAN, **{"uwb.body_radius_m": 0.05, "uwb.shadow_mean_m": 0.2,
-                           "uwb.shadow_drop_p": 0.1})
+    s = dict(UWB_CLEAN, **FRONT, **{"uwb.shadow_mean_m": 0.2, "uwb.shadow_drop_p": 0.1})
     w = make_world(n=n, sensor=s, state0=st.T)
     d = drive(w, ticks)
     clean = drive(make_world(n=n, sensor=UWB_CLEAN, state0=st.T), ticks)["ranges"].astype(float)

@@ -68,6 +68,7 @@ typedef struct {
   bool accel_used;            /**< the last update blended the accelerometer */
   uint32_t n_updates;         /**< successful updates since init/reset */
   uint32_t n_gated;           /**< updates whose accelerometer was gated out */
+  float accel_ref_mps2;       /**< |f| at rest the gate compares with (init: cfg g_mps2) */
 } twip_attitude_t;
 
 /** Validate cfg and start ctx uninitialised with zero gyro bias. */
@@ -87,6 +88,16 @@ twip_status_t twip_attitude_update(twip_attitude_t *ctx, const twip_imu_sample_t
  * worst-case zero-rate offset) -> TWIP_ERR_RANGE.
  */
 twip_status_t twip_attitude_set_gyro_bias(twip_attitude_t *ctx, const float bias_radps[3]);
+
+/**
+ * Set the accelerometer's reading of 1 g at rest (m/s^2; the gyro calibration's
+ * mean |f|): the gate then passes ||f|/ref - 1| < accel_gate, so a unit's own
+ * offset and scale errors do not close it. A reading within 0.5 % of g_mps2
+ * (local gravity's spread over the Earth is +-0.3 %) keeps g_mps2. NaN ->
+ * TWIP_ERR_NAN; outside 0.5 .. 1.5 g_mps2 -> TWIP_ERR_RANGE. Kept by reset, set
+ * to g_mps2 by init.
+ */
+twip_status_t twip_attitude_set_accel_ref(twip_attitude_t *ctx, float ref_mps2);
 
 /** Forget the estimate (next update re-initialises from the accelerometer);
  *  keeps cfg and gyro bias, zeroes the counters. */

@@ -156,6 +156,8 @@ typedef struct {
   float min_radps[3];
   float max_radps[3];
   float bias_radps[3];      /**< result (DONE), or the implausible mean (FAILED) */
+  float sum_norm_mps2;      /**< sum of |f| over the current window */
+  float accel_norm_mps2;    /**< result (DONE): the mean |f| at rest, this unit's 1 g */
 } twip_gyrocal_t;
 
 /** Validate cfg, state IDLE. NULL -> TWIP_ERR_NULL, NaN -> TWIP_ERR_NAN,
