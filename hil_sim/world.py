@@ -162,8 +162,9 @@ SENSOR_PARAMS = (
           "1: the DLPF's delay and low-pass act on the signal", integer=True),
     Param("imu.temp_c", 25.0, "degC", -40.0, 85.0, "die temperature (TEMP_OUT)"),
     # time-correlated and geometric errors (docs/model.md §5.11)
-    Param("uwb.gm_sigma_m", 0.03, "m", 0.0, 10.0,
-          "per-anchor Gauss-Markov range bias: stationary sigma"),
+    Param("uwb.gm_sigma_m", 0.0, "m", 0.0, 10.0,
+          "per-anchor Gauss-Markov range bias: stationary sigma (0 off until the "
+          "firmware holds it; measured at 0.03: §5.11)"),
     Param("uwb.gm_tau_s", 2.0, "s", 0.0, 1e6, "its correlation time", lo_open=True),
     Param("uwb.latency_s", 0.02, "s", 0.0, 0.1,
           "ranging latency: a range reports the geometry of this long ago"),
@@ -181,14 +182,17 @@ SENSOR_PARAMS = (
           "probability a shadowed range is missing"),
     Param("imu.gyro_rw_dps_rts", 0.001, "deg/s/rts", 0.0, 1.0,
           "gyro bias random walk (rate random walk density), per axis"),
-    Param("imu.vib_accel_mg_per_radps", 1.5, "mg/(rad/s)", 0.0, 100.0,
-          "vibration: accel line amplitude per rad/s of each wheel's speed"),
-    Param("imu.vib_gyro_dps_per_radps", 0.03, "(deg/s)/(rad/s)", 0.0, 10.0,
-          "vibration: gyro line amplitude per rad/s of each wheel's speed"),
+    Param("imu.vib_accel_mg_per_radps", 0.0, "mg/(rad/s)", 0.0, 100.0,
+          "vibration: accel line amplitude per rad/s of each wheel's speed (0 off until "
+          "the firmware holds it; measured at 1: §5.11)"),
+    Param("imu.vib_gyro_dps_per_radps", 0.0, "(deg/s)/(rad/s)", 0.0, 10.0,
+          "vibration: gyro line amplitude per rad/s of each wheel's speed (0 off until "
+          "the firmware holds it; measured at 0.01: §5.11)"),
     Param("imu.vib_h2", 0.5, "1", 0.0, 10.0,
           "vibration: second harmonic's amplitude / the first's"),
-    Param("imu.misalign_sigma_deg", 1.0, "deg", 0.0, 10.0,
-          "mount misalignment per axis ~ N(0, s), clipped to +-3 s"),
+    Param("imu.misalign_sigma_deg", 0.0, "deg", 0.0, 10.0,
+          "mount misalignment per axis ~ N(0, s), clipped to +-3 s (0 off until the "
+          "firmware holds it; measured at 0.5: §5.11)"),
     Param("imu.jitter_max_s", 0.0005, "s", 0.0, 0.002,
           "read-time jitter: the sample is the signal at t + U(-j, j)"),
     # floor

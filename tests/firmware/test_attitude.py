@@ -292,3 +292,42 @@ def test_bad_config_refused(field, value, expect):
     assert lib.twip_attitude_init(ctx, cfg) == getattr(lib, expect)
     assert snapshot(ctx) == before
     assert lib.twip_attitude_init(ctx, ffi.NULL) == lib.TWIP_ERR_NULL
+
+
+def test_gate_compares_with_the_units_own_one_g():
+    """A unit whose accelerometer reads 1 g as 1.04 g (a +40 mg z offset) at a 3 %
+    gate: against the nominal g every sample is gated out and the tilt is the gyro's
+    alone; with twip_attitude_set_accel_ref(1.04 g) (the calibration's mean |f|) the
+    accelerometer is used. A reference within 0.5 % of g keeps g (local gravity);
+    reset keeps the reference, init restores g; NaN, NULL and values outside
+    0.5 .. 1.5 g are refused and change nothing."""
+    high = 1.04
+    ctx = make_att(accel_gate=0.03)
+    assert ctx.accel_ref_mps2 == pytest.approx(G)
+    update(ctx, [high * c for c in static_accel(0.1)])
+    for _ in range(20):
+        update(ctx, [high * c for c in static_accel(0.1)])
+    assert not ctx.accel_used and ctx.n_gated == 20
+    assert lib.twip_attitude_set_accel_ref(ctx, high * G) == lib.TWIP_OK
+    assert ctx.accel_ref_mps2 == pytest.approx(high * G)
+    before = ctx.theta_rad
+    update(ctx, [high * c for c in static_accel(0.3)])
+    assert ctx.accel_used and ctx.theta_rad > before and ctx.n_gated == 20
+    # the gate is relative to the reference: 1.04 g x (1 +- 4 %) is gated again
+    update(ctx, [1.04 * high * c for c in static_accel(0.3)])
+    assert not ctx.accel_used
+    # within 0.5 % of g: g itself
+    assert lib.twip_attitude_set_accel_ref(ctx, 1.004 * G) == lib.TWIP_OK
+    assert ctx.accel_ref_mps2 == pytest.approx(G)
+    assert lib.twip_attitude_set_accel_ref(ctx, 0.99 * G) == lib.TWIP_OK
+    assert ctx.accel_ref_mps2 == pytest.approx(0.99 * G)
+    assert lib.twip_attitude_reset(ctx) == lib.TWIP_OK
+    assert ctx.accel_ref_mps2 == pytest.approx(0.99 * G)
+    snap = snapshot(ctx)
+    for bad, st in ((float("nan"), lib.TWIP_ERR_NAN), (0.49 * G, lib.TWIP_ERR_RANGE),
+                    (1.51 * G, lib.TWIP_ERR_RANGE)):
+        assert lib.twip_attitude_set_accel_ref(ctx, bad) == st
+        assert snapshot(ctx) == snap
+    assert lib.twip_attitude_set_accel_ref(ffi.NULL, G) == lib.TWIP_ERR_NULL
+    assert lib.twip_attitude_init(ctx, module_cfg("attitude")) == lib.TWIP_OK
+    assert ctx.accel_ref_mps2 == pytest.approx(G)

@@ -296,6 +296,27 @@ def test_calibration_finds_a_noise_free_bias(bias_dps, fs):
     assert fw.armed
 
 
+@pytest.mark.parametrize("one_g", [1.04, 0.965, 1.002])
+def test_calibration_gives_the_attitude_gate_the_units_own_one_g(one_g):
+    """The calibration's window also averages |f|: a unit reading 1 g as 1.04 g
+    (or 0.965 g) at rest would otherwise stay outside the firmware's 3 % gate
+    (ATT_ACC_GATE) for good and its tilt would be the gyro's alone; after the
+    calibration the gate compares with the unit's own 1 g and the accelerometer is
+    used. Within 0.5 % of g (1.002 g) the gate keeps g."""
+    fw = Firmware()
+    dev = FakeMpu()
+    fw.boot_imu(dev)
+    acc = (0.0, 0.0, one_g * G0)
+    run(fw, dev, CAL_TICKS, acc=acc)
+    assert fw.boot_info()["cal_state"] == "done"
+    want = one_g * G0 if abs(one_g - 1) > 0.005 else G0
+    assert fw.raw.cal.accel_norm_mps2 == pytest.approx(one_g * G0, abs=2 * 9.80665 / 8192)
+    assert fw.raw.att.accel_ref_mps2 == pytest.approx(want, abs=2 * 9.80665 / 8192)
+    gated = fw.raw.att.n_gated
+    run(fw, dev, 100, acc=acc)
+    assert fw.raw.att.accel_used and fw.raw.att.n_gated == gated
+
+
 def test_calibration_with_noise_is_within_the_noise_of_the_mean():
     sigma = 0.05                      # deg/s per sample, ~ the MPU-6050 at DLPF 44 Hz
     bias = np.array([2.0, -1.5, 0.7])

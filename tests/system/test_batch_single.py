@@ -108,10 +108,15 @@ def test_pytwip_sil_cli_reproduces_a_batch_vehicle(realistic_batch, tmp_path):
 
 
 def test_batch_equals_single_with_a_fault_and_a_sensor_override():
-    # with these, seed 2**31 - 2 falls after the push (its single run ends 0.5 s
-    # after the fall, the batch goes on to 8 s) and seed 1548154768 does not
-    seeds = [SEEDS[0], SEEDS[3]]
-    faults = ["uwb-nlos@2+3:0.8:1", "push@4:0.3"]
+    # one fault list per vehicle: seed 1548154768 gets a 0.3 N s push it survives,
+    # seed 3 an 8 N s push that fells it (its single run ends 0.5 s after the fall,
+    # the batch goes on to 8 s). (Before, both got a 0.3 N s push and seed 2**31 - 2
+    # fell from it: its accelerometer was gated out for good and its tilt was the
+    # gyro's alone; with the gate against the unit's own 1 g (docs/firmware.md) none
+    # of SEEDS falls from such a push, so the falling vehicle gets a push that fells
+    # any vehicle.)
+    seeds = [SEEDS[0], SEEDS[1]]
+    faults = [["uwb-nlos@2+3:0.8:1", "push@4:0.3"], ["uwb-nlos@2+3:0.8:1", "push@4:8"]]
     sensor = {"uwb.sigma_m": 0.2, "act.lag_s": 0.012}
     b = run_batch(TRAJ, CTRL, seeds=seeds, duration_s=DURATION_S, profile="realistic",
                   faults=faults, sensor=sensor, columns=None, log_every=1)
@@ -119,10 +124,10 @@ def test_batch_equals_single_with_a_fault_and_a_sensor_override():
                      columns=None, log_every=1)
     for i, s in enumerate(seeds):
         r = run_sil(TRAJ, CTRL, duration_s=DURATION_S, seed=s, profile="realistic", link="none",
-                    faults=faults, sensor_overrides=sensor)
+                    faults=faults[i], sensor_overrides=sensor)
         _assert_vehicle_is_single(b, i, r, f"seed {s} with faults")
         _assert_metrics_are_summary(b, i, r.summary, f"seed {s} with faults")
-        assert [f["spec"] for f in r.summary["faults"]] == faults
+        assert [f["spec"] for f in r.summary["faults"]] == faults[i]
         assert b.world.summary(i)["pushes"] == r.summary["world"]["pushes"]
         assert len(r.summary["world"]["pushes"]) == 1
     assert [bool(d) for d in b.metrics["diverged"]] == [False, True]

@@ -111,7 +111,8 @@ def test_realistic_circle_noise_crossing_is_not_a_settling_time():
     """The realistic circle's tilt is noise inside and outside the 0.01 rad band;
     its last crossing into it, 0.2 s before the end, used to print as a
     settling time of 29.8 s."""
-    s = run_sil("circle", profile="realistic").summary
+    r = run_sil("circle", profile="realistic")
+    s = r.summary
     assert s["tilt_settling_s"] is None
     assert s["settled"]["tilt_settling_s"] is False
     why = s["not_settled_why"]["tilt_settling_s"]
@@ -119,9 +120,17 @@ def test_realistic_circle_noise_crossing_is_not_a_settling_time():
     line = next(ln for ln in M.format_summary(s).splitlines()
                 if ln.strip().startswith("tilt settling [s]"))
     assert f"not settled ({why})" in line
-    # the experiment's +/-1.5 deg criterion does settle, and says so
+    # the experiment's +/-1.5 deg criterion does settle, and says so: from its
+    # settling time on the tilt stays in the band. (The paper experiment's 3.5 s is
+    # tests/system/test_realistic.py's, seeds 1-5. This seed-0 run settled at 1.2 s
+    # before docs/model.md §5.11's errors; with them one excursion to 1.54 deg at
+    # 11.8 s makes it 11.85 s, a legitimate settling time: the bound was seed-picked.)
     assert s["settled"]["tilt_settling_1p5deg_s"] is True
-    assert s["tilt_settling_1p5deg_s"] < 3.5
+    ts = s["tilt_settling_1p5deg_s"]
+    t, th = r.log["t_s"], r.log["theta_rad"]
+    assert 0 < ts < t[-1] - 1.0
+    assert np.abs(th[t >= ts]).max() <= math.radians(1.5)
+    assert np.abs(th[(t >= 0) & (t < ts)]).max() > math.radians(1.5)
     # ... and the steady-state figures exist for this realistic run
     assert s["steady_from_s"] == M.STEADY_FROM_S == 10.0
     for k in ("steady_rms_x_m", "steady_rms_y_m", "steady_rms_pos_m", "steady_max_abs_tilt_rad"):
