@@ -285,25 +285,28 @@ static void imu_sense(twip_sim_vehicle_t *v, double dt_s, int stuck)
     for (int j = 0; j < 6; j++) {
       hx[j] = v->x_prev[j] + (x[j] - v->x_prev[j]) * f;
     }
-    double f0[6];
-    if (jit) {
-      memcpy(f0, v->filt, sizeof f0);
-    }
-    for (int j = 0; j < 6; j++) {
-      const int a = (head - i0[j]) & mask;
-      const int b = (a - 1) & mask;
-      const double xd = v->hist[a][j] * (1.0 - fr[j]) + v->hist[b][j] * fr[j];
-      v->filt[j] += v->filt_alpha[j] * (xd - v->filt[j]);
-    }
     v->imu_sample++;
-    if (v->imu_sample % div1 == 0) {
+    const int emit = v->imu_sample % div1 == 0;
+    if (jit && emit) {             /* this sample is read: keep its slope too */
+      for (int j = 0; j < 6; j++) {
+        const int a = (head - i0[j]) & mask;
+        const int b = (a - 1) & mask;
+        const double xd = v->hist[a][j] * (1.0 - fr[j]) + v->hist[b][j] * fr[j];
+        const double f0 = v->filt[j];
+        v->filt[j] += v->filt_alpha[j] * (xd - v->filt[j]);
+        v->emitted_slope[j] = (v->filt[j] - f0) * IMU_RATE_HZ;
+      }
+    } else {
+      for (int j = 0; j < 6; j++) {
+        const int a = (head - i0[j]) & mask;
+        const int b = (a - 1) & mask;
+        const double xd = v->hist[a][j] * (1.0 - fr[j]) + v->hist[b][j] * fr[j];
+        v->filt[j] += v->filt_alpha[j] * (xd - v->filt[j]);
+      }
+    }
+    if (emit) {
       memcpy(v->emitted, v->filt, sizeof v->filt);
       emitted_now = 1;
-      if (jit) {
-        for (int j = 0; j < 6; j++) {
-          v->emitted_slope[j] = (v->filt[j] - f0[j]) * IMU_RATE_HZ;
-        }
-      }
     }
   }
   memcpy(v->x_prev, x, sizeof x);
