@@ -185,7 +185,7 @@ def test_uwb_range_of_a_moving_tag_lags_by_the_latency(latency_s):
         return s
 
     def move(k):
-        w.view["state"][0] = pose(np.array((k - k0) * DT))
+        w.view["state"][0][:9] = pose(np.array((k - k0) * DT))
 
     d = drive(w, ticks, before=move)
     t = (np.arange(ticks) - k0) * DT
