@@ -14,6 +14,7 @@ set(TWIP_SOURCES
   src/estimator.c
   src/trajectory.c
   src/control.c
+  src/motor.c
   src/twip.c
   src/link.c
   src/board.c

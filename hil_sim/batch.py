@@ -33,7 +33,7 @@ from pytwip.metrics import DEFAULT_DIVERGE_POS_ERR_M, summarize
 
 from .faults import FaultSchedule, FaultSpecError
 from .rig import (BATCH_COLUMNS, HOLD_S, OUT_DTYPE, THETA0_RAD, Loop, RigError, RunLog,
-                  board_config, boot_imu, make_stand, needs_boot)
+                  board_config, board_params, boot_imu, make_stand, needs_boot)
 from .world import N_ANCHORS, World, WorldError, resolve
 
 PROFILES = ("paper", "realistic")
@@ -180,6 +180,8 @@ def run_batch(traj: str = "circle", ctrl: str = "2S-B", n: Optional[int] = None,
             lib.twip_param_read(fw, pidx(name), val)
             return float(val[0])
 
+        for name, value in board_params(vals, i, params).items():   # the board's, then the run's
+            write(name, value)
         for name, value in stand.params(i).items():
             write(name, value)
         try:

@@ -170,6 +170,20 @@ def configure(set_param: Callable[[str, float], None], stand: Stand, i: int = 0)
         set_param(name, value)
 
 
+def board_params(vals: Mapping[str, np.ndarray], i: int = 0,
+                 params: Optional[Mapping[str, object]] = None) -> Dict[str, float]:
+    """The firmware parameters vehicle i's board fixes, as if stored in its flash
+    before it boots (written through the C API, never over the command link):
+    the motor driver. A world with the ideal torque actuator (``motor.model`` 0,
+    the paper profile) has a torque-controlled driver: ``MOT_DRIVE`` = 0 (the
+    firmware's limits stay +-CTRL_TAU_MAX, motor.h); the gearmotor world keeps
+    the firmware's default PWM H-bridge drive. A ``MOT_DRIVE`` in ``params``
+    (the user's) wins."""
+    if any(str(k).upper() == "MOT_DRIVE" for k in (params or {})):
+        return {}
+    return {} if int(vals["motor.model"][i]) else {"MOT_DRIVE": 0.0}
+
+
 def board_config(get_param: Callable[[str], float]) -> BoardConfig:
     """What the world takes from a configured firmware."""
     return BoardConfig(
@@ -178,6 +192,7 @@ def board_config(get_param: Callable[[str], float]) -> BoardConfig:
         tau_max_nm=get_param("CTRL_TAU_MAX"), accel_fs_sel=int(get_param("IMU_ACC_FS")),
         gyro_fs_sel=int(get_param("IMU_GYRO_FS")), dlpf_cfg=int(get_param("IMU_DLPF")),
         smplrt_div=int(get_param("IMU_SMPLRT_DIV")),
+        adc_vref_v=get_param("ADC_VREF"), batt_vdiv=get_param("BATT_VDIV"),
         anchors_m=tuple(tuple(get_param(f"UWB_A{j}_{a}") for a in "XYZ")
                         for j in range(N_ANCHORS)))
 
@@ -216,7 +231,12 @@ STATE_COLUMNS = ("x_m", "y_m", "delta_rad", "v_mps", "w_radps", "theta_rad", "th
 #: previous sample) and the active faults (bit i: fault i of the summary)
 WORLD_COLUMNS = ("tau_l_applied_nm", "tau_r_applied_nm", "uwb_new_mask", "uwb_corrupt_mask",
                  "fw_uwb_accepted", "fw_uwb_rejected",
-                 "fw_range_accepted", "fw_range_gated", "fw_gated_mask", "fault_mask")
+                 "fw_range_accepted", "fw_range_gated", "fw_gated_mask", "fault_mask",
+                 "duty_l", "duty_r", "i_l_a", "i_r_a", "vbatt_v")
+#: ... of which the gearmotor world's (hil_sim/csrc/twip_motor.c): the firmware's
+#: H-bridge duties (twip_outputs_t.duty_*), the armature currents and the battery's
+#: terminal voltage at the tick's last plant substep (NaN in the ideal-torque world)
+MOTOR_COLUMNS = ("duty_l", "duty_r", "i_l_a", "i_r_a", "vbatt_v")
 
 
 #: every column a run can log (pytwip.metrics.LOG_COLUMNS + WORLD_COLUMNS)
@@ -233,7 +253,8 @@ RAW_FIELDS = ("x_m", "y_m", "delta_raw_rad", "v_mps", "w_radps", "theta_rad",
               "est_theta_rate_radps", "ref_x_m", "ref_y_m", "ref_delta_rad", "ref_v_mps",
               "ref_w_radps", "s1", "s2", "v_d_mps", "w_d_radps", "tau_l_nm", "tau_r_nm", "mode",
               "flags", "fw_uwb_accepted", "fw_uwb_rejected", "fw_range_accepted",
-              "fw_range_gated", "gated0", "gated1", "gated2", "gated3")
+              "fw_range_gated", "gated0", "gated1", "gated2", "gated3",
+              "duty_l", "duty_r", "i_l_a", "i_r_a", "vbatt_v")
 if len(RAW_FIELDS) != lib.TWIP_SIM_LOG_NFIELDS or any(
         getattr(lib, "TWIP_SIM_LOG_" + f.upper()) != i for i, f in enumerate(RAW_FIELDS)):
     raise RuntimeError("hil_sim.rig.RAW_FIELDS and twip_sim.h's TWIP_SIM_LOG_* disagree")

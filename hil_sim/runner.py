@@ -48,7 +48,7 @@ from .gcs import GroundStation, default_script, load_dialect
 from .plant import PlantParams
 from .rig import (AFTER_FALL_S, CAL_MARGIN_S, FELL_RAD, HOLD_S, THETA0_RAD, TIMING_PARTS,
                   WORLD_COLUMNS, Loop, RunLog, board_config, boot_imu, check_run_length,
-                  configure, make_stand, needs_boot)
+                  board_params, configure, make_stand, needs_boot)
 from .world import N_ANCHORS, World, WorldError, resolve
 
 __all__ = ["run_sil", "SilResult", "SilError", "LINK_KINDS", "RELEASE_TIMEOUT_S",
@@ -212,9 +212,10 @@ def run_sil(traj: str = "hexagon", ctrl: str = "2S-B", duration_s: Optional[floa
     if use_link:
         fw, cmd_link, client, intr, release, release_codes, release_timeout_s = _link_vehicle(
             stand, path, firmware_factory or Firmware, link, seed, link_options, signing_key,
-            ground, intruder, release_modes, release_timeout_s)
+            ground, intruder, release_modes, release_timeout_s, board_params(vals, 0, params))
     else:
-        fw, cmd_link, client = _api_vehicle(stand, path, firmware_factory or Firmware), None, None
+        fw, cmd_link, client = _api_vehicle(stand, path, firmware_factory or Firmware,
+                                            board_params(vals, 0, params)), None, None
 
     # the world is built to the firmware's configuration the vehicle will have
     # (the stand's: same ranges, CPR, mount, anchors, torque limit); the
@@ -262,7 +263,7 @@ def run_sil(traj: str = "hexagon", ctrl: str = "2S-B", duration_s: Optional[floa
 
 
 def _link_vehicle(stand, path, make_fw, link, seed, link_options, signing_key, ground,
-                  intruder, release_modes, release_timeout_s):
+                  intruder, release_modes, release_timeout_s, board=None):
     """A vehicle commanded over the mocked link: the firmware boots with its
     defaults (the user's path as if in its flash, the signing key provisioned
     over the wired path) and a ground station on the link's other end, the
@@ -270,6 +271,8 @@ def _link_vehicle(stand, path, make_fw, link, seed, link_options, signing_key, g
     fw = make_fw()
     if not hasattr(fw, "link_rx"):
         raise SilError("this firmware build has no command link; run with link='none'")
+    for name, value in (board or {}).items():     # the board's, as if in its flash
+        fw.set_param(name, value)
     if path is not None:
         _load_path(fw, path)
     cmd_link = make_command_link(link, seed, link_options)
@@ -298,13 +301,15 @@ def _link_vehicle(stand, path, make_fw, link, seed, link_options, signing_key, g
     return fw, cmd_link, client, intr, release, release_codes, release_timeout_s
 
 
-def _api_vehicle(stand, path, make_fw):
+def _api_vehicle(stand, path, make_fw, board=None):
     """A vehicle configured through the C API (no link), as a batch's vehicles."""
     if path is None:
         fw = make_fw(dict(stand.base))
     else:                           # the path first: TRAJ_TYPE = 3 needs it loaded
         fw = make_fw()
         _load_path(fw, path)
+    for name, value in (board or {}).items():     # the board's (rig.board_params)
+        fw.set_param(name, value)
     configure(fw.set_param, stand)
     return fw
 

@@ -176,7 +176,56 @@ SENSOR_PARAMS = (
           "NLOS fault's anchor", integer=True, paper=True),
 )
 
-PARAMS: Dict[str, Param] = {p.name: p for p in PLANT_PARAMS + SENSOR_PARAMS}
+#: the gearmotors, H-bridges and battery (docs/model.md, "Gearmotor, H-bridge and
+#: battery"; hil_sim/csrc/twip_motor.c). The motor's constants are derived from its
+#: datasheet figures (motor_constants); Pololu 37D 30:1 metal gearmotor at 12 V.
+MOTOR_PARAMS = (
+    Param("motor.model", 1.0, "0/1", 0.0, 1.0,
+          "0 the ideal torque actuator (clamp + lag, the paper's), 1 duty -> H-bridge -> "
+          "battery -> gearmotor", integer=True),
+    Param("motor.v_rated_v", 12.0, "V", 0.0, 100.0, "voltage of the datasheet figures",
+          lo_open=True),
+    Param("motor.stall_torque_nm", 1.37, "N m", 0.0, 100.0,
+          "stall torque at the output at v_rated (37D 30:1: 1.37 N m = 14 kg cm)", lo_open=True),
+    Param("motor.stall_current_a", 5.5, "A", 0.0, 100.0, "stall current at v_rated",
+          lo_open=True),
+    Param("motor.free_speed_radps", 34.6, "rad/s", 0.0, 1000.0,
+          "free-run speed at the output at v_rated (330 rpm)", lo_open=True),
+    Param("motor.free_current_a", 0.2, "A", 0.0, 100.0, "free-run current at v_rated"),
+    Param("motor.coulomb_frac", 0.5, "1", 0.0, 1.0,
+          "share of the free-run friction that is Coulomb (the rest viscous)"),
+    Param("motor.w_stick_radps", 0.05, "rad/s", 0.0, 10.0,
+          "Coulomb friction's stick band at the output", lo_open=True),
+    Param("motor.backlash_deg", 1.0, "deg", 0.0, 30.0,
+          "gearbox free play at the output (a dead zone of +-half)"),
+    Param("motor.jm_kgm2", 2.7e-3, "kg m^2", 0.0, 1.0,
+          "motor side's inertia at the output, rotor x ratio^2 (about 3e-6 x 30^2)",
+          lo_open=True),
+    Param("motor.kt_scale_l", 1.0, "1", 0.0, 10.0,
+          "left motor's Kt (and Ke) / nominal (unit spread)", lo_open=True),
+    Param("motor.kt_scale_r", 1.0, "1", 0.0, 10.0, "right motor's Kt (and Ke) / nominal",
+          lo_open=True),
+    Param("motor.r_scale_l", 1.0, "1", 0.0, 10.0, "left motor's armature R / nominal",
+          lo_open=True),
+    Param("motor.r_scale_r", 1.0, "1", 0.0, 10.0, "right motor's armature R / nominal",
+          lo_open=True),
+    Param("hbridge.f_pwm_hz", 20000.0, "Hz", 0.0, 1e6, "PWM frequency", lo_open=True),
+    Param("hbridge.t_dead_s", 1e-6, "s", 0.0, 1e-4,
+          "dead time per PWM period (duty lost: f_pwm t_dead)"),
+    Param("hbridge.duty_min", 0.01, "1", 0.0, 0.5, "|duty| below this gives no pulse"),
+    Param("hbridge.i_max_a", 6.5, "A", 0.0, 100.0,
+          "driver's current limit (TB9051FTG class, ~6.5 A)", lo_open=True),
+    Param("batt.cells", 3.0, "cells", 1.0, 12.0, "LiPo cells in series", integer=True),
+    Param("batt.capacity_ah", 2.2, "A h", 0.0, 100.0, "capacity (2200 mA h 3S pack)",
+          lo_open=True),
+    Param("batt.r_int_ohm", 0.05, "ohm", 0.0, 10.0,
+          "pack internal resistance with wiring (3 x ~12 mOhm cells + ~15 mOhm)"),
+    Param("batt.soc", 1.0, "1", 0.0, 1.0, "state of charge at the start (1 = full, 12.6 V)"),
+    Param("batt.i_aux_a", 0.15, "A", 0.0, 10.0,
+          "electronics' draw (MCU, IMU, UWB, Bluetooth, encoders)"),
+)
+
+PARAMS: Dict[str, Param] = {p.name: p for p in PLANT_PARAMS + SENSOR_PARAMS + MOTOR_PARAMS}
 ALIASES: Dict[str, str] = {a: p.name for p in PARAMS.values() for a in p.aliases}
 PLANT_NAMES = tuple(f.name for f in dataclasses.fields(PlantParams))
 #: what the paper profile's exact world sets (and refuses to change)
@@ -185,7 +234,9 @@ PAPER_VALUES = {"uwb.sigma_m": 0.0, "uwb.bias_max_m": 0.0, "uwb.sig_bias_m": 0.0
                 "uwb.stagger": 0.0, "act.lag_s": 0.0, "act.delay_ticks": 0.0,
                 "imu.gyro_noise_dps_rthz": 0.0, "imu.accel_noise_ug_rthz": 0.0,
                 "imu.gyro_bias_sigma_dps": 0.0, "imu.accel_offset_sigma_mg": 0.0,
-                "imu.scale_sigma": 0.0, "imu.cross_axis_sigma": 0.0, "imu.dlpf_filter": 0.0}
+                "imu.scale_sigma": 0.0, "imu.cross_axis_sigma": 0.0, "imu.dlpf_filter": 0.0,
+                # the paper's ideal torque actuator, not the gearmotor
+                "motor.model": 0.0}
 #: ... and of the plant: the paper's equations (docs/model.md §1.3), not §1.6's
 PAPER_PLANT_VALUES = {"plant.model": 0.0}
 PAPER_OK = tuple(n for n, p in PARAMS.items() if p.paper and not n.startswith("plant."))
@@ -278,6 +329,29 @@ def plant_consts(pp: PlantParams, model: str = "paper") -> list:
             (pp.m * pp.l) ** 2, float(PLANT_MODELS[model])]
 
 
+def motor_constants(vals: Mapping[str, np.ndarray], i: int) -> dict:
+    """Vehicle i's nominal gearmotor constants at the output shaft from the
+    datasheet figures (docs/model.md, "Gearmotor, H-bridge and battery"):
+    R = V / I_stall, Ke = (V - I_free R) / w_free, Kt = Ke (SI units); the
+    free-run friction eta Kt I_free splits into Coulomb Tc (coulomb_frac) and
+    viscous b w_free; the stall torque eta Kt I_stall - Tc fixes eta."""
+    g = {k: float(vals["motor." + k][i]) for k in
+         ("v_rated_v", "stall_torque_nm", "stall_current_a", "free_speed_radps",
+          "free_current_a", "coulomb_frac")}
+    R = g["v_rated_v"] / g["stall_current_a"]
+    ke = (g["v_rated_v"] - g["free_current_a"] * R) / g["free_speed_radps"]
+    if not ke > 0:
+        raise WorldError("motor: free_current_a x R must be below v_rated_v")
+    fr = g["coulomb_frac"]
+    eta = g["stall_torque_nm"] / (ke * (g["stall_current_a"] - fr * g["free_current_a"]))
+    if not 0 < eta <= 1:
+        raise WorldError(f"motor: the datasheet figures give a gearbox efficiency {eta:.3f} "
+                         f"outside (0, 1]")
+    f0 = eta * ke * g["free_current_a"]
+    return {"r_ohm": R, "ke_vs_per_rad": ke, "kt_nm_per_a": ke, "eta": eta,
+            "tc_nm": fr * f0, "b_nms_per_rad": (1.0 - fr) * f0 / g["free_speed_radps"]}
+
+
 def faults_from_params(vals: Mapping[str, np.ndarray], i: int) -> List[Fault]:
     """The faults the ``fault.*`` numbers of vehicle i describe (none when a
     length is 0)."""
@@ -343,6 +417,8 @@ class BoardConfig:
     dlpf_cfg: int
     smplrt_div: int
     anchors_m: Tuple[Tuple[float, float, float], ...]
+    adc_vref_v: float = 3.3        #: the battery ADC's reference (ADC_VREF)
+    batt_vdiv: float = 5.0         #: its divider ratio (BATT_VDIV)
 
 
 def dlpf_filter(dlpf_cfg: int) -> Tuple[float, float, float, float]:
@@ -426,6 +502,23 @@ class World:
         v.tau_max_nm = V["act.tau_max_nm"] or b.tau_max_nm
         v.lag_s = V["act.lag_s"]
         v.delay_ticks = int(V["act.delay_ticks"])
+        # gearmotors, H-bridges, battery (twip_motor.c)
+        v.motor_model = int(V["motor.model"])
+        mc = motor_constants(self.vals, i)
+        for k, side in enumerate("lr"):
+            v.mot_kt[k] = mc["kt_nm_per_a"] * V["motor.kt_scale_" + side]
+            v.mot_ke[k] = mc["ke_vs_per_rad"] * V["motor.kt_scale_" + side]
+            v.mot_r[k] = mc["r_ohm"] * V["motor.r_scale_" + side]
+        v.mot_eta, v.mot_tc_nm, v.mot_b_nms = mc["eta"], mc["tc_nm"], mc["b_nms_per_rad"]
+        v.mot_w_stick_radps = V["motor.w_stick_radps"]
+        v.mot_backlash_rad = math.radians(V["motor.backlash_deg"])
+        v.mot_jm_kgm2 = V["motor.jm_kgm2"]
+        v.hb_f_pwm_hz, v.hb_t_dead_s = V["hbridge.f_pwm_hz"], V["hbridge.t_dead_s"]
+        v.hb_duty_min, v.hb_i_max_a = V["hbridge.duty_min"], V["hbridge.i_max_a"]
+        v.batt_cells, v.batt_capacity_ah = V["batt.cells"], V["batt.capacity_ah"]
+        v.batt_r_int_ohm, v.batt_soc0 = V["batt.r_int_ohm"], V["batt.soc"]
+        v.batt_i_aux_a = V["batt.i_aux_a"]
+        v.adc_vref_v, v.adc_vdiv = b.adc_vref_v, b.batt_vdiv
         # IMU
         v.imu_real = int(real)
         v.h_imu_m = b.h_imu_m
@@ -544,7 +637,29 @@ class World:
                           "saturated_ticks": int(v["n_saturated"])},
             "faults": self.faults[i].as_list(),
             "pushes": pushes,
+            "motor": self.motor_summary(i),
         }
+
+    def motor_summary(self, i: int = 0) -> Optional[dict]:
+        """Vehicle i's gearmotors and battery over the run (None in the ideal
+        torque world): peak armature current, lowest terminal voltage, peak
+        |wheel speed relative to the body| against the free-run speed at the
+        rated voltage, charge drawn, the driver's current-limit substeps, the
+        backlash gap closures and the largest |duty| commanded."""
+        v = self.view[i]
+        if not int(v["motor_model"]):
+            return None
+        free = float(self.vals["motor.free_speed_radps"][i])
+        peak_w = float(v["max_wheel_radps"])
+        mc = motor_constants(self.vals, i)
+        return {"peak_current_a": float(v["max_i_a"]), "min_batt_v": float(v["min_batt_v"]),
+                "batt_v_end": float(v["batt_v"]), "soc_start": float(v["batt_soc0"]),
+                "soc_end": float(v["batt_soc"]), "charge_used_mah": float(v["charge_used_as"]) / 3.6,
+                "peak_wheel_speed_radps": peak_w, "free_speed_radps": free,
+                "peak_wheel_speed_frac_free": peak_w / free,
+                "current_limited_substeps": int(v["n_i_limited"]),
+                "backlash_closures": int(v["n_engage"]), "max_abs_duty": float(v["max_abs_duty"]),
+                "constants": {k: float(x) for k, x in mc.items()}}
 
     @property
     def uwb_corrupted(self) -> np.ndarray:

@@ -43,7 +43,8 @@ extern "Python" bool twip_py_i2c_read(void *user, uint8_t dev_addr, uint8_t reg,
 #: compiled into the same extension: twip_world.c and the plant it integrates,
 #: simcore.c; twip_sim.h, the world's interface, is its cdef
 SIM_DIR = Path(__file__).resolve().parents[1] / "hil_sim" / "csrc"
-SIM_SOURCES = [str(SIM_DIR / "twip_world.c"), str(SIM_DIR / "simcore.c")]
+SIM_SOURCES = [str(SIM_DIR / "twip_world.c"), str(SIM_DIR / "simcore.c"),
+               str(SIM_DIR / "twip_motor.c")]
 
 
 def make_ffi(fw_dir: Path, fw_build: Path):

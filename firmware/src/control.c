@@ -353,7 +353,42 @@ twip_status_t twip_control_init(twip_control_t *ctx, const twip_control_cfg_t *c
   ctx->ml2_kgm2 = k.ml2;
   ctx->m2l2_kg2m2 = k.m2l2;
   reset_state(ctx);
+  ctx->wheel_lim_on = 0;
+  for (int j = 0; j < 2; j++) {
+    ctx->wheel_lo_nm[j] = -cfg->tau_wheel_max_nm;
+    ctx->wheel_hi_nm[j] = cfg->tau_wheel_max_nm;
+  }
   ctx->initialised = 1;
+  return TWIP_OK;
+}
+
+twip_status_t twip_control_set_wheel_limits(twip_control_t *ctx, bool on, float lo_l_nm,
+                                            float hi_l_nm, float lo_r_nm, float hi_r_nm)
+{
+  if (ctx == NULL) {
+    return TWIP_ERR_NULL;
+  }
+  if (ctx->initialised != 1) {
+    return TWIP_ERR_STATE;
+  }
+  if (!on) {
+    ctx->wheel_lim_on = 0;
+    return TWIP_OK;
+  }
+  if (!twip_isfinite(lo_l_nm) || !twip_isfinite(hi_l_nm) || !twip_isfinite(lo_r_nm) ||
+      !twip_isfinite(hi_r_nm)) {
+    return TWIP_ERR_NAN;
+  }
+  const float t = ctx->cfg.tau_wheel_max_nm;
+  if (lo_l_nm > hi_l_nm || lo_r_nm > hi_r_nm) {
+    return TWIP_ERR_RANGE;
+  }
+  /* always within the configured +-tau_wheel_max_nm */
+  ctx->wheel_lo_nm[0] = clampf(lo_l_nm, -t, t);
+  ctx->wheel_hi_nm[0] = clampf(hi_l_nm, -t, t);
+  ctx->wheel_lo_nm[1] = clampf(lo_r_nm, -t, t);
+  ctx->wheel_hi_nm[1] = clampf(hi_r_nm, -t, t);
+  ctx->wheel_lim_on = 1;
   return TWIP_OK;
 }
 
@@ -479,7 +514,7 @@ typedef struct {
   bool sat_v, sat_w;
 } alloc_t;
 
-static alloc_t allocate(float tau_v_cmd, float tau_w_cmd, float tmax)
+static alloc_t allocate_sym(float tau_v_cmd, float tau_w_cmd, float tmax)
 {
   alloc_t a;
   a.tau_v = clampf(tau_v_cmd, -2.0f * tmax, 2.0f * tmax);
@@ -490,6 +525,35 @@ static alloc_t allocate(float tau_v_cmd, float tau_w_cmd, float tmax)
   a.sat_v = a.tau_v != tau_v_cmd;
   a.sat_w = a.tau_w != tau_w_cmd;
   return a;
+}
+
+/* The same allocation with the per-wheel ranges [lo, hi] of the motor drive
+ * (twip_control_set_wheel_limits): tau_v within [lo_l + lo_r, hi_l + hi_r]
+ * first, then tau_w within what both wheels still allow at that tau_v. With
+ * lo = -hi = -tmax this is allocate_sym's rule. */
+static alloc_t allocate_lim(float tau_v_cmd, float tau_w_cmd, const float *lo, const float *hi)
+{
+  alloc_t a;
+  a.tau_v = clampf(tau_v_cmd, lo[0] + lo[1], hi[0] + hi[1]);
+  /* tau_r = (tau_v + tau_w)/2 in [lo_r, hi_r], tau_l = (tau_v - tau_w)/2 in [lo_l, hi_l] */
+  const float w_lo = fmaxf(2.0f * lo[1] - a.tau_v, a.tau_v - 2.0f * hi[0]);
+  const float w_hi = fminf(2.0f * hi[1] - a.tau_v, a.tau_v - 2.0f * lo[0]);
+  a.tau_w = w_lo <= w_hi ? clampf(tau_w_cmd, w_lo, w_hi) : 0.5f * (w_lo + w_hi);
+  a.tau_l = clampf(0.5f * (a.tau_v - a.tau_w), lo[0], hi[0]);
+  a.tau_r = clampf(0.5f * (a.tau_v + a.tau_w), lo[1], hi[1]);
+  a.sat_v = a.tau_v != tau_v_cmd;
+  a.sat_w = a.tau_w != tau_w_cmd;
+  return a;
+}
+
+/* The allocation in force: the motor drive's ranges when given for this
+ * tick, else the symmetric +-tau_wheel_max_nm. */
+static alloc_t allocate(const twip_control_t *n, float tau_v_cmd, float tau_w_cmd)
+{
+  if (n->wheel_lim_on != 0) {
+    return allocate_lim(tau_v_cmd, tau_w_cmd, n->wheel_lo_nm, n->wheel_hi_nm);
+  }
+  return allocate_sym(tau_v_cmd, tau_w_cmd, n->cfg.tau_wheel_max_nm);
 }
 
 /* Fill the outputs common to every inner loop and remember the saturation. */
@@ -580,7 +644,7 @@ static twip_status_t reach(twip_control_t *n, const surf_t *sf, float w1, float 
   if (!twip_isfinite(*tau_w_cmd) || !twip_isfinite(*tau_v_cmd)) {
     return TWIP_ERR_DEGENERATE;
   }
-  *a = allocate(*tau_v_cmd, *tau_w_cmd, n->cfg.tau_wheel_max_nm);
+  *a = allocate(n, *tau_v_cmd, *tau_w_cmd);
   put_alloc(n, a, o);
   put_surfaces(n, sf, o);
   return TWIP_OK;
@@ -662,7 +726,7 @@ static twip_status_t inner_p(twip_control_t *n, const twip_state_t *est, bool fi
   if (!twip_isfinite(tau_w_cmd) || !twip_isfinite(tau_v_cmd)) {
     return TWIP_ERR_DEGENERATE;
   }
-  const alloc_t a = allocate(tau_v_cmd, tau_w_cmd, c->tau_wheel_max_nm);
+  const alloc_t a = allocate(n, tau_v_cmd, tau_w_cmd);
   put_alloc(n, &a, o);
   o->s1_radps = 0.0f;
   o->s2_radps = 0.0f;

@@ -19,7 +19,9 @@
 #define G_TRAJ 0x20u
 #define G_CTRL 0x40u
 #define G_CAL 0x80u
-#define G_ALL 0xFFu
+/* the motor drive (motor.h) */
+#define G_MOT 0x200u
+#define G_ALL (0xFFu | G_MOT)
 /* not a module: the MPU-6050's start-up registers (a boot no longer matches) */
 #define G_BOOT 0x100u
 /* not a module: the entry may be written while armed (see twip.h) */
@@ -207,6 +209,25 @@ static const twip_param_desc_t k_params[] = {
   PF("MAN_V_MAX", link.man_v_max_mps, 0, 0.0f, 2.0f, "m/s", "MANUAL: forward speed at joystick x = 1000"),
   PF("MAN_W_MAX", link.man_w_max_radps, 0, 0.0f, 6.0f, "rad/s", "MANUAL: yaw rate at joystick r = 1000 (CCW)"),
   PF("MAN_TIMEOUT_S", link.man_timeout_s, 0, 0.05f, 5.0f, "s", "MANUAL: joystick older than this gives zero speed"),
+  /* the motor drive (motor.h; defaults: Pololu 37D 30:1 at 12 V, docs/model.md) */
+  PU("MOT_DRIVE", mot.drive, G_MOT, 0.0f, 1.0f, "0/1", "0 torque-controlled driver (limits +-CTRL_TAU_MAX), 1 voltage PWM H-bridge"),
+  PF("MOT_KT", mot.kt_nm_per_a, G_MOT, 0.001f, 10.0f, "N.m/A", "motor torque constant at the gearbox output"),
+  PF("MOT_KE", mot.ke_vs_per_rad, G_MOT, 0.001f, 10.0f, "V.s/rad", "motor back-EMF constant at the gearbox output"),
+  PF("MOT_R", mot.r_ohm, G_MOT, 0.01f, 100.0f, "Ohm", "motor armature resistance"),
+  PF("MOT_ETA", mot.eta, G_MOT, 0.05f, 1.0f, "1", "gearbox efficiency"),
+  PF("MOT_TC", mot.tc_nm, G_MOT, 0.0f, 1.0f, "N.m", "gearbox Coulomb friction (feed-forward)"),
+  PF("MOT_B", mot.b_nms_per_rad, G_MOT, 0.0f, 0.1f, "N.m.s/rad", "gearbox viscous friction (feed-forward)"),
+  PF("MOT_W_STICK", mot.w_stick_radps, G_MOT, 0.01f, 10.0f, "rad/s", "friction feed-forward's sign blends over |w| below this"),
+  PF("MOT_FF", mot.ff_friction, G_MOT, 0.0f, 1.0f, "1", "weight of the friction feed-forward"),
+  PF("MOT_I_MAX", mot.i_max_a, G_MOT, 0.1f, 50.0f, "A", "motor current limit of the drive"),
+  PF("MOT_DUTY_MAX", mot.duty_max, G_MOT, 0.1f, 1.0f, "1", "PWM duty limit"),
+  PF("MOT_DUTY_DEAD", mot.duty_dead, G_MOT, 0.0f, 0.2f, "1", "H-bridge dead-time compensation added to |duty|"),
+  PF("BATT_V_NOM", mot.vbat_nom_v, G_MOT, 1.0f, 100.0f, "V", "battery voltage used while the ADC reading is invalid"),
+  PF("BATT_V_MIN", mot.vbat_min_v, G_MOT, 0.5f, 100.0f, "V", "a battery reading below this is invalid"),
+  PF("BATT_V_MAX", mot.vbat_max_v, G_MOT, 1.0f, 100.0f, "V", "a battery reading above this is invalid"),
+  PF("BATT_VDIV", mot.batt_vdiv, G_MOT, 1.0f, 100.0f, "1", "battery divider ratio V_batt / V_adc"),
+  PF("BATT_TAU_S", mot.vbat_tau_s, G_MOT, 0.0f, 10.0f, "s", "low-pass time constant of the battery voltage"),
+  PF("ADC_VREF", mot.adc_vref_v, G_MOT, 0.5f, 10.0f, "V", "ADC reference voltage (12-bit conversion)"),
 };
 
 #define N_PARAMS ((uint32_t)(sizeof k_params / sizeof k_params[0]))
@@ -251,6 +272,7 @@ void twip_cfg_defaults(twip_cfg_t *cfg)
   cfg->traj = twip_traj_cfg_default;
   cfg->ctrl = twip_control_cfg_default;
   cfg->link = twip_link_cfg_default;
+  cfg->mot = twip_motor_cfg_default;
 
   /* System tuning. The module defaults above are each module's standalone
    * values (the controller's were tuned on the true state). With the
@@ -309,6 +331,7 @@ static twip_status_t derive(twip_cfg_t *c)
   c->odo.dt_s = dt;
   c->est.dt_s = dt;
   c->ctrl.dt_s = dt;
+  c->mot.dt_s = dt;
   c->est.tag_height_m = c->tag_height_m;
   c->est.axle_height_m = c->ctrl.plant.r_m;
   for (uint32_t i = 0; i < TWIP_UWB_N_ANCHORS; i++) {
@@ -334,6 +357,7 @@ typedef struct {
   twip_control_t *ctrl;
   twip_gyrocal_t *cal;
   const twip_path_t *path; /* the loaded path, NULL if none */
+  twip_motor_t *mot;
 } module_set_t;
 
 /* Initialise the modules of `groups` from `c`; stops at the first refusal. */
@@ -367,6 +391,9 @@ static twip_status_t init_into(const module_set_t *m, const twip_cfg_t *c, uint3
   if (st == TWIP_OK && (groups & G_CAL) != 0u) {
     st = twip_gyrocal_init(m->cal, &c->cal);
   }
+  if (st == TWIP_OK && (groups & G_MOT) != 0u) {
+    st = twip_motor_init(m->mot, &c->mot);
+  }
   return st;
 }
 
@@ -374,7 +401,7 @@ static twip_status_t init_into(const module_set_t *m, const twip_cfg_t *c, uint3
 static twip_status_t init_modules(twip_fw_t *fw, const twip_cfg_t *c, uint32_t groups)
 {
   const module_set_t m = {&fw->imu, &fw->att, &fw->odo, &fw->uwb, &fw->est, &fw->traj, &fw->ctrl, &fw->cal,
-                          fw->path_loaded ? &fw->path : NULL};
+                          fw->path_loaded ? &fw->path : NULL, &fw->mot};
   return init_into(&m, c, groups);
 }
 
@@ -385,7 +412,7 @@ static twip_status_t try_modules_path(twip_fw_t *fw, const twip_cfg_t *c, uint32
 {
   const module_set_t m = {&fw->scratch.imu, &fw->scratch.att, &fw->scratch.odo, &fw->scratch.uwb,
                           &fw->scratch.est, &fw->scratch.traj, &fw->scratch.ctrl, &fw->scratch.cal,
-                          path};
+                          path, &fw->scratch.mot};
   return init_into(&m, c, groups);
 }
 
@@ -889,6 +916,29 @@ static void note(twip_status_t *first, twip_status_t st)
   }
 }
 
+/* The battery ADC and the achievable wheel torques into the controller
+ * (motor.h). MOT_DRIVE = 0: the fixed +-CTRL_TAU_MAX (nothing else changes). */
+static void motor_limits(twip_fw_t *fw, const twip_inputs_t *in, float theta_rate,
+                         uint32_t *flags)
+{
+  const bool pwm = fw->cfg.mot.drive != 0u;
+  if (twip_motor_battery(&fw->mot, in->adc_vbat_raw, in->adc_vbat_valid) != TWIP_OK && pwm) {
+    *flags |= TWIP_FLAG_VBAT_INVALID;
+  }
+  float wl = 0.0f;
+  float wr = 0.0f;
+  (void)twip_odometry_get_wheel_rates(&fw->odo, &wl, &wr);
+  /* the motors sit on the body: their speed is the wheel's relative to it */
+  (void)twip_motor_limits(&fw->mot, wl - theta_rate, wr - theta_rate,
+                          fw->cfg.ctrl.tau_wheel_max_nm);
+  float lo_l = 0.0f;
+  float hi_l = 0.0f;
+  float lo_r = 0.0f;
+  float hi_r = 0.0f;
+  (void)twip_motor_get_limits(&fw->mot, &lo_l, &hi_l, &lo_r, &hi_r);
+  (void)twip_control_set_wheel_limits(&fw->ctrl, pwm, lo_l, hi_l, lo_r, hi_r);
+}
+
 twip_status_t twip_step(twip_fw_t *fw, const twip_inputs_t *in, twip_outputs_t *out)
 {
   if (out == NULL) {
@@ -896,6 +946,8 @@ twip_status_t twip_step(twip_fw_t *fw, const twip_inputs_t *in, twip_outputs_t *
   }
   out->tau_left_nm = 0.0f;
   out->tau_right_nm = 0.0f;
+  out->duty_left = 0.0f;
+  out->duty_right = 0.0f;
   out->flags = 0u;
   out->status = TWIP_OK;
   if (fw == NULL || in == NULL) {
@@ -1026,6 +1078,10 @@ twip_status_t twip_step(twip_fw_t *fw, const twip_inputs_t *in, twip_outputs_t *
     fw->tip_latched = true;
   }
 
+  /* 5b. the battery reading and the motor drive's achievable torque range at
+   *     the wheels' speeds relative to the body: the controller's limits */
+  motor_limits(fw, in, theta_rate, &flags);
+
   /* 6. control */
   twip_control_out_t *co = &fw->ctrl_out;
   twip_status_t cst = TWIP_OK;
@@ -1055,6 +1111,11 @@ twip_status_t twip_step(twip_fw_t *fw, const twip_inputs_t *in, twip_outputs_t *
     out->tau_right_nm = co->tau_r_nm;
     if (co->saturated) {
       flags |= TWIP_FLAG_TORQUE_SAT;
+    }
+    /* 6b. the requested torques -> H-bridge duties (none while nothing is commanded) */
+    if (fw->armed && fw->mode != TWIP_MODE_IDLE) {
+      note(&first, twip_motor_drive(&fw->mot, out->tau_left_nm, out->tau_right_nm,
+                                    &out->duty_left, &out->duty_right));
     }
   }
 

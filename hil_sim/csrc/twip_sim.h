@@ -63,6 +63,37 @@ typedef struct {
   double applied_nm[2];          /* the torques at the end of the last tick */
   double max_applied_nm;
   long n_saturated;
+  /* ---- gearmotor, H-bridge and battery (twip_motor.c; docs/model.md "Gearmotor,
+   * H-bridge and battery"). motor_model 0: the ideal torque actuator above (the
+   * paper's); 1: the firmware's duty (twip_outputs_t.duty_*, through the same
+   * delay_ticks FIFO) -> H-bridge -> battery -> armature current -> shaft torque,
+   * evaluated per plant substep from the state at its start (the clamp and lag
+   * above are then not used). Index 0 left, 1 right. */
+  int motor_model;
+  double mot_kt[2];              /* torque constant at the output shaft, N m/A (x kt_scale) */
+  double mot_ke[2];              /* back-EMF constant at the output shaft, V s/rad (x kt_scale) */
+  double mot_r[2];               /* armature resistance, ohm (x r_scale) */
+  double mot_eta;                /* gearbox efficiency */
+  double mot_tc_nm, mot_b_nms;   /* gearbox Coulomb and viscous friction at the output */
+  double mot_w_stick_radps;      /* the Coulomb friction's stick band */
+  double mot_backlash_rad;       /* total free play at the output (a dead zone of +-half) */
+  double mot_jm_kgm2;            /* motor side's inertia at the output (rotor x ratio^2) */
+  double hb_f_pwm_hz, hb_t_dead_s, hb_duty_min, hb_i_max_a;
+  double batt_cells, batt_capacity_ah, batt_r_int_ohm, batt_soc0, batt_i_aux_a;
+  double adc_vref_v, adc_vdiv;   /* the board's battery ADC (the firmware's ADC_VREF, BATT_VDIV) */
+  double batt_soc;               /* state of charge now, 0..1 */
+  double batt_v;                 /* terminal voltage at the last substep */
+  double batt_i_a;               /* battery current at the last substep (motors + aux) */
+  double duty_cmd[2];            /* the duties acting over this tick (after the delay) */
+  double duty_eff[2];            /* after the H-bridge (dead time, minimum duty) */
+  double mot_i_a[2];             /* armature currents at the last substep */
+  double mot_gap_rad[2];         /* backlash: motor side minus wheel, within +-backlash/2 */
+  double mot_wm_radps[2];        /* motor side's speed at the output (= the wheel's when engaged) */
+  int mot_engaged[2];            /* 1: the gap is closed and the torque passes */
+  double max_i_a, min_batt_v, max_wheel_radps, charge_used_as, max_abs_duty;
+  long n_i_limited;              /* substep-wheels the driver's current limit clipped */
+  long n_engage;                 /* backlash gap closures (impacts) */
+  double fifo_duty[TWIP_SIM_MAX_DELAY][2];
   /* ---- IMU (MPU-6050 signal model; imu_real 0: exact, the paper world's) */
   int imu_real;
   double h_imu_m;
@@ -141,6 +172,27 @@ unsigned int twip_sim_world_act(twip_sim_vehicle_t *v, unsigned int n, const twi
                                 int released, double t_run_s, double dt_s, unsigned int substeps,
                                 double h_s, int lag_exact, double fell_rad);
 
+/* ---- gearmotor, H-bridge and battery (twip_motor.c), for the world and tests */
+/* the battery's open-circuit voltage per cell at state of charge soc (0..1), V */
+double twip_sim_batt_ocv_cell(double soc);
+/* one motor's shaft torque at the output (N m) from the H-bridge's effective duty,
+ * the bus voltage and the motor side's speed relative to the body (rad/s);
+ * *current_a: the armature current after the driver's limit (may be NULL) */
+double twip_sim_motor_torque(const twip_sim_vehicle_t *v, int wheel, double duty_eff,
+                             double v_bus, double w_m_radps, double *current_a);
+/* the H-bridge: commanded duty -> effective duty (clamp to +-1, minimum duty,
+ * dead time f_pwm t_dead) */
+double twip_sim_hbridge(const twip_sim_vehicle_t *v, double duty);
+/* one substep of both motors and the battery: the wheel torques transmitted
+ * (tau[2], after backlash) over a step of h_s from the vehicle's state now */
+void twip_sim_motor_step(twip_sim_vehicle_t *v, double h_s, double *tau);
+/* the battery ADC's conversion of the terminal voltage now (12 bit) */
+uint16_t twip_sim_adc_vbat(const twip_sim_vehicle_t *v);
+/* the wheel's speed relative to the body (the motor's), rad/s, of wheel 0/1 */
+double twip_sim_wheel_rel_radps(const twip_sim_vehicle_t *v, int wheel);
+/* reset the motor/battery run state (twip_sim_vehicle_init calls it) */
+void twip_sim_motor_init(twip_sim_vehicle_t *v);
+
 /* The raw values a run can log, one double each (hil_sim.rig.RAW_FIELDS names them
  * in this order): the state at the tick's start, its wrapped heading, the applied
  * torques and the UWB masks, the firmware's estimate
@@ -190,7 +242,12 @@ enum {
   TWIP_SIM_LOG_GATED1 = 39,
   TWIP_SIM_LOG_GATED2 = 40,
   TWIP_SIM_LOG_GATED3 = 41,
-  TWIP_SIM_LOG_NFIELDS = 42
+  TWIP_SIM_LOG_DUTY_L = 42,
+  TWIP_SIM_LOG_DUTY_R = 43,
+  TWIP_SIM_LOG_I_L_A = 44,
+  TWIP_SIM_LOG_I_R_A = 45,
+  TWIP_SIM_LOG_VBATT_V = 46,
+  TWIP_SIM_LOG_NFIELDS = 47
 };
 
 /* Per vehicle i the nf raw values fields[0..nf-1] (TWIP_SIM_LOG_*) of this tick

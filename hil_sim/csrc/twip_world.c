@@ -115,6 +115,7 @@ void twip_sim_vehicle_init(twip_sim_vehicle_t *v, uint64_t seed)
   v->applied_nm[0] = v->applied_nm[1] = 0.0;
   v->max_applied_nm = 0.0;
   v->n_saturated = 0;
+  twip_sim_motor_init(v);
   v->imu_init = 0;
   v->imu_sample = 0;
   v->hist_head = 0;
@@ -410,6 +411,9 @@ void twip_sim_world_sense(twip_sim_vehicle_t *v, unsigned int n, uint32_t tick, 
     p->enc_left = el;
     p->enc_right = er;
     p->uwb_new_mask = q->new_mask;
+    /* the battery ADC (gearmotor world; the ideal torque actuator has no battery) */
+    p->adc_vbat_raw = q->motor_model ? twip_sim_adc_vbat(q) : 0u;
+    p->adc_vbat_valid = q->motor_model ? 1u : 0u;
     if (q->new_mask != 0u) {
       for (unsigned int j = 0; j < TWIP_SIM_N_ANCHORS; j++) {
         p->uwb_range_m[j] = (float)q->range_m[j];
@@ -488,6 +492,27 @@ unsigned int twip_sim_world_act(twip_sim_vehicle_t *v, unsigned int n, const twi
       q->cmd_nm[0] = cl;
       q->cmd_nm[1] = cr;
     }
+    if (q->motor_model) {
+      /* the duties through the same computation delay, then the H-bridges */
+      double dl = (double)out[i].duty_left, dr = (double)out[i].duty_right;
+      dl = isfinite(dl) ? dl : 0.0;
+      dr = isfinite(dr) ? dr : 0.0;
+      if (q->delay_ticks > 0) {
+        double *slot = q->fifo_duty[q->fifo_head == 0 ? q->delay_ticks - 1 : q->fifo_head - 1];
+        q->duty_cmd[0] = slot[0];
+        q->duty_cmd[1] = slot[1];
+        slot[0] = dl;
+        slot[1] = dr;
+      } else {
+        q->duty_cmd[0] = dl;
+        q->duty_cmd[1] = dr;
+      }
+      for (int k = 0; k < 2; k++) {
+        q->duty_eff[k] = twip_sim_hbridge(q, q->duty_cmd[k]);
+        const double ad = fabs(q->duty_cmd[k]);
+        q->max_abs_duty = ad > q->max_abs_duty ? ad : q->max_abs_duty;
+      }
+    }
     /* pushes due, then the floor's bumps */
     for (int f = 0; f < q->n_faults; f++) {
       twip_sim_fault_t *fq = &q->fault[f];
@@ -513,7 +538,18 @@ unsigned int twip_sim_world_act(twip_sim_vehicle_t *v, unsigned int n, const twi
     double yl = q->y_nm[0], yr = q->y_nm[1];
     const double ccl = q->cmd_nm[0], ccr = q->cmd_nm[1];
     double mx = q->max_applied_nm;
-    if (!(q->lag_s > 0.0)) {
+    if (q->motor_model) {
+      /* the gearmotors per substep, from the state at its start */
+      for (unsigned int j = 0; j < substeps; j++) {
+        double tq[2];
+        twip_sim_motor_step(q, h_s, tq);
+        yl = tq[0];
+        yr = tq[1];
+        twip_sim_rk4(&k, s, yl + yr, yr - yl, h_s);
+        const double m = fmax(fabs(yl), fabs(yr));
+        mx = m > mx ? m : mx;
+      }
+    } else if (!(q->lag_s > 0.0)) {
       yl = ccl;
       yr = ccr;
       for (unsigned int j = 0; j < substeps; j++) {
@@ -567,7 +603,7 @@ void twip_sim_log_rows(const twip_sim_vehicle_t *v, const twip_fw_t *fws,
   for (unsigned int m = 0; m < nf; m++) {
     const int f = fields[m];
     need_log |= (f >= TWIP_SIM_LOG_EST_X_M && f <= TWIP_SIM_LOG_W_D_RADPS)
-        || f >= TWIP_SIM_LOG_FW_UWB_ACCEPTED;
+        || (f >= TWIP_SIM_LOG_FW_UWB_ACCEPTED && f <= TWIP_SIM_LOG_GATED3);
   }
   for (unsigned int i = 0; i < n; i++) {
     const twip_sim_vehicle_t *q = &v[i];
@@ -623,6 +659,11 @@ void twip_sim_log_rows(const twip_sim_vehicle_t *v, const twip_fw_t *fws,
         }
         case TWIP_SIM_LOG_FW_RANGE_ACCEPTED: x = (double)lg.est_range_accepted; break;
         case TWIP_SIM_LOG_FW_RANGE_GATED: x = (double)lg.est_range_gated; break;
+        case TWIP_SIM_LOG_DUTY_L: x = (double)o->duty_left; break;
+        case TWIP_SIM_LOG_DUTY_R: x = (double)o->duty_right; break;
+        case TWIP_SIM_LOG_I_L_A: x = q->motor_model ? q->mot_i_a[0] : NAN; break;
+        case TWIP_SIM_LOG_I_R_A: x = q->motor_model ? q->mot_i_a[1] : NAN; break;
+        case TWIP_SIM_LOG_VBATT_V: x = q->motor_model ? q->batt_v : NAN; break;
         default: {
           const int a = f - TWIP_SIM_LOG_GATED0;
           x = a >= 0 && a < TWIP_EST_N_ANCHORS ? (double)lg.est_anchor_gated[a] : NAN;

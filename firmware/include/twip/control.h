@@ -254,6 +254,10 @@ typedef struct {
   float p_i_theta_rads; /**< P: int (theta - theta_ref) dt */
   float p_w_prev_radps; /**< P: measured w of the previous tick (yaw D term) */
   int initialised;      /**< 1 after a successful init */
+  /* the motor drive's achievable per-wheel torque ranges (twip_control_set_wheel_limits) */
+  int wheel_lim_on;     /**< 1: allocate within wheel_lo/hi, 0: within +-tau_wheel_max_nm */
+  float wheel_lo_nm[2]; /**< left, right: lowest achievable torque (within +-tau_wheel_max_nm) */
+  float wheel_hi_nm[2]; /**< left, right: highest achievable torque */
 } twip_control_t;
 
 /** Output of one control tick. */
@@ -290,6 +294,15 @@ twip_status_t twip_control_init(twip_control_t *ctx, const twip_control_cfg_t *c
 /** Zero the integrators (e_s, e_psi, z, P's tilt integral), set k1 back to k1_init and restart
  *  the derivative filter. Call on entering BALANCE or TRACK. Errors: NULL, STATE. */
 twip_status_t twip_control_reset(twip_control_t *ctx);
+
+/** The achievable torque range of each wheel for the following ticks (the
+ *  motor drive's, motor.h: at speed a gearmotor gives less forward torque
+ *  than at rest). on = true: the allocation and every anti-windup use
+ *  [lo, hi] per wheel (clipped to +-tau_wheel_max_nm); on = false: the
+ *  symmetric +-tau_wheel_max_nm (the default after init). Errors: NULL,
+ *  STATE, NAN, RANGE (lo > hi); nothing changes on error. */
+twip_status_t twip_control_set_wheel_limits(twip_control_t *ctx, bool on, float lo_l_nm,
+                                            float hi_l_nm, float lo_r_nm, float hi_r_nm);
 
 /** One tick of outer + inner loop. Errors: NULL; STATE (not initialised);
  *  NAN (non-finite est or ref: ctx unchanged, *out all zero);

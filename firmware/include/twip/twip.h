@@ -56,6 +56,7 @@
 #include "twip/estimator.h"
 #include "twip/trajectory.h"
 #include "twip/control.h"
+#include "twip/motor.h"
 #include "twip/link.h"
 #include "twip/board.h"
 
@@ -82,7 +83,9 @@ typedef enum {
   TWIP_FLAG_INPUT_ERROR = 1 << 10,   /**< some input was refused this tick */
   TWIP_FLAG_IMU_FAILSAFE = 1 << 11,  /**< disarmed by consecutive IMU failures (latched) */
   TWIP_FLAG_GCS_FAILSAFE = 1 << 12,  /**< GCS heartbeat failsafe active (HOLD or STOP) */
-  TWIP_FLAG_POS_INIT = 1 << 13       /**< a UWB fix initialised the estimate (provisional until POS_VALID) */
+  TWIP_FLAG_POS_INIT = 1 << 13,      /**< a UWB fix initialised the estimate (provisional until POS_VALID) */
+  TWIP_FLAG_VBAT_INVALID = 1 << 14   /**< MOT_DRIVE = 1 and the battery ADC reading was invalid this
+                                          tick (motor.h): the duty uses BATT_V_NOM */
 } twip_flag_t;
 
 /** Why an arm or mode request is refused (twip_arm_check, twip_mode_check);
@@ -105,7 +108,7 @@ typedef enum {
 
 /** Number of entries of the parameter table (twip_param_count(); twip.c
  *  fails to compile when the table has another number of entries). */
-#define TWIP_PARAM_COUNT 158
+#define TWIP_PARAM_COUNT 176
 
 /** Bit of twip_param_desc_t.groups: the entry may be written while armed. */
 enum { TWIP_PARAM_ARMED_OK = 0x8000 };
@@ -119,6 +122,10 @@ typedef struct {
   uint16_t enc_right;                          /**< raw 16-bit right encoder counter */
   uint8_t uwb_new_mask;                        /**< bit i: uwb_range_m[i] is a new range */
   float uwb_range_m[TWIP_UWB_N_ANCHORS];       /**< latest tag-anchor ranges */
+  uint16_t adc_vbat_raw;                       /**< battery voltage ADC conversion, 12 bit
+                                                    (0..4095) behind the BATT_VDIV divider */
+  uint8_t adc_vbat_valid;                      /**< 1 when adc_vbat_raw is a new conversion;
+                                                    0: none (motor.h: BATT_V_NOM is used) */
 } twip_inputs_t;
 
 /** What the firmware returns every tick. */
@@ -128,6 +135,9 @@ typedef struct {
   uint8_t mode;        /**< twip_mode_t */
   uint32_t flags;      /**< twip_flag_t bits */
   int32_t status;      /**< first error of this tick, TWIP_OK if none */
+  float duty_left;     /**< left H-bridge PWM duty, signed, -1..1 (motor.h; 0 while no torque
+                            is commanded: disarmed, IDLE or a control error) */
+  float duty_right;    /**< right H-bridge PWM duty, signed, -1..1 */
 } twip_outputs_t;
 
 /** What a data logger records per tick (twip_get_log): the estimate, the
@@ -171,6 +181,7 @@ typedef struct {
   twip_traj_cfg_t traj;
   twip_control_cfg_t ctrl;
   twip_link_cfg_t link;
+  twip_motor_cfg_t mot;      /**< motor drive (MOT_*, BATT_*, ADC_VREF; dt derived) */
 } twip_cfg_t;
 
 /** The firmware object; caller-owned, one per vehicle (twip_fw_t, typedef in link.h). */
@@ -223,6 +234,7 @@ struct twip_fw_s {
     twip_traj_t traj;
     twip_control_t ctrl;
     twip_gyrocal_t cal;
+    twip_motor_t mot;
   } scratch;
   twip_cfg_t scratch_cfg;
   twip_link_t link;          /**< the MAVLink command link */
@@ -236,6 +248,7 @@ struct twip_fw_s {
    *  global, so any number of firmware objects coexist without shared state. */
   uint8_t param_by_name[TWIP_PARAM_COUNT];
   uint8_t param_first[TWIP_PARAM_BUCKETS]; /**< its first-char buckets (twip_param_sort) */
+  twip_motor_t mot;          /**< the motor drive: torque requests -> duties (motor.h) */
 };
 
 /** Fill cfg with the firmware's defaults (every module's default config). */

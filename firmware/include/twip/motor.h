@@ -1,0 +1,131 @@
+/**
+ * @file motor.h
+ * @brief Motor drive: wheel torque request -> signed PWM duty per wheel
+ *        (docs/model.md, "Gearmotor, H-bridge and battery"; docs/firmware.md).
+ *
+ * The vehicle's wheels are driven by brushed DC gearmotors (Pololu 37D 30:1
+ * class) through H-bridges switched at a PWM duty, from a 3S battery whose
+ * voltage the board measures through a resistor divider on a 12-bit ADC
+ * input. With drive = 1 (MOT_DRIVE, the default: a voltage PWM drive) the
+ * module inverts the motor's quasi-static electrical model per wheel, with
+ * the constants at the gearbox output shaft:
+ *
+ *     tau = eta Kt i - f(w),   f(w) = ff (Tc sat(w / w_stick) + b w)
+ *     i   = (tau + f(w)) / (eta Kt),          clamped to +-i_max_a
+ *     V   = i R + Ke w,                        w: the wheel's speed RELATIVE
+ *                                              to the body (the motor is on it)
+ *     duty = V / V_batt + sgn(V) duty_dead,    clamped to +-duty_max
+ *
+ * (duty_dead compensates the H-bridge's dead time; V_batt is the ADC
+ * reading, low-passed with vbat_tau_s). The torque the clamped duty and the
+ * current limit actually give is reported per wheel (twip_motor_get_achieved),
+ * and before the controller runs, twip_motor_limits() gives the achievable
+ * torque range of each wheel at its present speed,
+ *
+ *     [eta Kt i_lo - f(w), eta Kt i_hi - f(w)],
+ *     i_hi = min(i_max, ((duty_max - duty_dead) V_batt - Ke w) / R),
+ *     i_lo = max(-i_max, (-(duty_max - duty_dead) V_batt - Ke w) / R),
+ *
+ * which twip.c hands to the controller's allocation and anti-windup
+ * (twip_control_set_wheel_limits) in place of the fixed +-CTRL_TAU_MAX (the
+ * range is also intersected with +-CTRL_TAU_MAX). At speed the forward
+ * limit shrinks along the motor's torque-speed line and reaches 0 at the
+ * free-run speed; braking torque grows.
+ *
+ * drive = 0: a torque-controlled driver (the paper's ideal actuator: the
+ * current loop is in the driver). The achievable range is +-CTRL_TAU_MAX and
+ * the duty is the command as a fraction of it, tau / CTRL_TAU_MAX; the
+ * battery reading is not used and not checked.
+ *
+ * Battery ADC (twip_motor_battery, every tick): V_batt = raw / 4095 *
+ * adc_vref_v * batt_vdiv. Invalid -> the status says why and the module
+ * uses vbat_nom_v (the documented fallback) in place of the filtered
+ * value, counting the tick (n_adc_invalid):
+ *   flag off (the board had no conversion)  -> TWIP_ERR_UNAVAILABLE,
+ *   raw > 4095 (not a 12-bit value)          -> TWIP_ERR_RANGE,
+ *   V outside [vbat_min_v, vbat_max_v]       -> TWIP_ERR_INVALID (a
+ *     disconnected divider reads ~0, a shorted one full scale).
+ * The first valid reading initialises the filter; a valid reading after
+ * invalid ones re-initialises it.
+ */
+#ifndef TWIP_MOTOR_H
+#define TWIP_MOTOR_H
+#include "twip/common.h"
+
+/** Full scale of the battery ADC (12 bit). */
+#define TWIP_MOTOR_ADC_MAX 4095
+
+enum { TWIP_MOTOR_LEFT = 0, TWIP_MOTOR_RIGHT = 1 };
+
+/** Configuration (validated by twip_motor_init). Defaults: Pololu 37D 30:1
+ *  at 12 V (1.37 N m stall, 5.5 A stall, 34.6 rad/s free run, 0.2 A free-run
+ *  current), constants at the gearbox output (docs/model.md). */
+typedef struct {
+  uint8_t drive;          /**< 0 torque-controlled driver, 1 voltage PWM H-bridge (MOT_DRIVE) */
+  float kt_nm_per_a;      /**< torque constant at the output shaft, (0, 10] (0.3342) */
+  float ke_vs_per_rad;    /**< back-EMF constant at the output shaft, (0, 10] (0.3342) */
+  float r_ohm;            /**< armature resistance, (0, 100] (2.182) */
+  float eta;              /**< gearbox efficiency, (0, 1] (0.759) */
+  float tc_nm;            /**< Coulomb friction at the output, [0, 1] (0.0254) */
+  float b_nms_per_rad;    /**< viscous friction at the output, [0, 0.1] (7.33e-4) */
+  float w_stick_radps;    /**< friction's sign blends over |w| < this, (0, 10] (0.5) */
+  float ff_friction;      /**< weight of the friction feed-forward, [0, 1] (1) */
+  float i_max_a;          /**< current limit of the drive, (0, 50] A (5.0) */
+  float duty_max;         /**< |duty| limit, (0, 1] (0.98) */
+  float duty_dead;        /**< dead-time compensation added to |duty|, [0, 0.2] (0.02) */
+  float vbat_nom_v;       /**< fallback battery voltage, [vbat_min_v, vbat_max_v] (11.1) */
+  float vbat_min_v;       /**< a reading below this is implausible, (0, 100) (6) */
+  float vbat_max_v;       /**< a reading above this is implausible, (vbat_min_v, 100] (13.5) */
+  float adc_vref_v;       /**< ADC reference, (0, 10] V (3.3) */
+  float batt_vdiv;        /**< divider ratio V_batt / V_adc, [1, 100] (5.0) */
+  float vbat_tau_s;       /**< low-pass time constant of V_batt, [0, 10] s (0.05) */
+  float dt_s;             /**< update period, (0, 0.1] s (0.005; twip.c derives it) */
+} twip_motor_cfg_t;
+
+extern const twip_motor_cfg_t twip_motor_cfg_default;
+
+/** Motor-drive state (caller-owned). */
+typedef struct {
+  twip_motor_cfg_t cfg;
+  bool initialised;
+  bool vbat_valid;        /**< the filter holds a valid reading */
+  float vbat_v;           /**< filtered battery voltage (valid readings only) */
+  float vbat_used_v;      /**< what the duty is computed with this tick */
+  int32_t vbat_status;    /**< status of the last reading (TWIP_OK or why invalid) */
+  uint32_t n_adc_invalid; /**< ticks with an invalid reading */
+  float omega_radps[2];   /**< wheel speeds relative to the body given to twip_motor_limits */
+  float tau_lo_nm[2];     /**< achievable torque range this tick */
+  float tau_hi_nm[2];
+  float duty[2];          /**< last duties */
+  float current_a[2];     /**< the current the last duties give (model) */
+  float tau_ach_nm[2];    /**< the torque the last duties give (model) */
+  uint32_t n_current_limited; /**< wheel-ticks where the current limit clipped a request */
+  uint32_t n_duty_limited;    /**< wheel-ticks where the duty limit clipped a request */
+} twip_motor_t;
+
+/** Validate cfg and start (no battery reading yet: the fallback voltage). */
+twip_status_t twip_motor_init(twip_motor_t *ctx, const twip_motor_cfg_t *cfg);
+
+/** One battery ADC reading (see above). Returns TWIP_OK or why it was
+ *  refused; the fallback applies until the next valid reading. */
+twip_status_t twip_motor_battery(twip_motor_t *ctx, uint16_t raw, uint8_t valid);
+
+/** The achievable torque range of each wheel at relative speeds w_l, w_r
+ *  (rad/s), intersected with +-tau_cap_nm (CTRL_TAU_MAX); remembers the speeds
+ *  for twip_motor_drive. NaN -> TWIP_ERR_NAN (speeds taken as 0). */
+twip_status_t twip_motor_limits(twip_motor_t *ctx, float w_l_radps, float w_r_radps,
+                                float tau_cap_nm);
+
+/** Duties for the torque requests (at the speeds of the last
+ *  twip_motor_limits); non-finite request -> 0 duty and TWIP_ERR_NAN. */
+twip_status_t twip_motor_drive(twip_motor_t *ctx, float tau_l_nm, float tau_r_nm, float *duty_l,
+                               float *duty_r);
+
+/** Getters (NULL ctx: TWIP_ERR_NULL). */
+twip_status_t twip_motor_get_limits(const twip_motor_t *ctx, float *lo_l, float *hi_l,
+                                    float *lo_r, float *hi_r);
+twip_status_t twip_motor_get_achieved(const twip_motor_t *ctx, float *tau_l_nm, float *tau_r_nm);
+float twip_motor_vbat_v(const twip_motor_t *ctx);
+uint32_t twip_motor_adc_invalid_count(const twip_motor_t *ctx);
+
+#endif /* TWIP_MOTOR_H */

@@ -1,0 +1,269 @@
+#include "twip/motor.h"
+
+#include <math.h>
+
+/* Pololu 37D 30:1 metal gearmotor at 12 V (docs/model.md, "Gearmotor,
+ * H-bridge and battery"): R = 12 V / 5.5 A; Ke = (12 V - 0.2 A R) / 34.6 rad/s;
+ * Kt = Ke (SI); eta, Tc, b from the stall torque and the free-run current
+ * with the free-run friction split half Coulomb, half viscous. */
+const twip_motor_cfg_t twip_motor_cfg_default = {
+  .drive = 1u,
+  .kt_nm_per_a = 0.334188f,
+  .ke_vs_per_rad = 0.334188f,
+  .r_ohm = 2.181818f,
+  .eta = 0.759143f,
+  .tc_nm = 0.025369f,
+  .b_nms_per_rad = 7.3322e-4f,
+  .w_stick_radps = 0.5f,
+  .ff_friction = 1.0f,
+  .i_max_a = 5.0f,
+  .duty_max = 0.98f,
+  .duty_dead = 0.02f,
+  .vbat_nom_v = 11.1f,
+  .vbat_min_v = 6.0f,
+  .vbat_max_v = 13.5f,
+  .adc_vref_v = 3.3f,
+  .batt_vdiv = 5.0f,
+  .vbat_tau_s = 0.05f,
+  .dt_s = 0.005f,
+};
+
+static float clampf(float x, float lo, float hi)
+{
+  return x < lo ? lo : (x > hi ? hi : x);
+}
+
+static bool finite_all(const twip_motor_cfg_t *c)
+{
+  const float v[] = {c->kt_nm_per_a, c->ke_vs_per_rad, c->r_ohm, c->eta, c->tc_nm,
+                     c->b_nms_per_rad, c->w_stick_radps, c->ff_friction, c->i_max_a,
+                     c->duty_max, c->duty_dead, c->vbat_nom_v, c->vbat_min_v, c->vbat_max_v,
+                     c->adc_vref_v, c->batt_vdiv, c->vbat_tau_s, c->dt_s};
+  for (size_t i = 0; i < sizeof v / sizeof v[0]; i++) {
+    if (!twip_isfinite(v[i])) {
+      return false;
+    }
+  }
+  return true;
+}
+
+twip_status_t twip_motor_init(twip_motor_t *ctx, const twip_motor_cfg_t *cfg)
+{
+  if (ctx == NULL || cfg == NULL) {
+    return TWIP_ERR_NULL;
+  }
+  if (!finite_all(cfg)) {
+    return TWIP_ERR_NAN;
+  }
+  const twip_motor_cfg_t *c = cfg;
+  if (c->drive > 1u || c->kt_nm_per_a <= 0.0f || c->kt_nm_per_a > 10.0f ||
+      c->ke_vs_per_rad <= 0.0f || c->ke_vs_per_rad > 10.0f || c->r_ohm <= 0.0f ||
+      c->r_ohm > 100.0f || c->eta <= 0.0f || c->eta > 1.0f || c->tc_nm < 0.0f ||
+      c->tc_nm > 1.0f || c->b_nms_per_rad < 0.0f || c->b_nms_per_rad > 0.1f ||
+      c->w_stick_radps <= 0.0f || c->w_stick_radps > 10.0f || c->ff_friction < 0.0f ||
+      c->ff_friction > 1.0f || c->i_max_a <= 0.0f || c->i_max_a > 50.0f ||
+      c->duty_max <= 0.0f || c->duty_max > 1.0f || c->duty_dead < 0.0f ||
+      c->duty_dead > 0.2f || c->duty_dead >= c->duty_max || c->vbat_min_v <= 0.0f ||
+      c->vbat_max_v <= c->vbat_min_v || c->vbat_max_v > 100.0f ||
+      c->vbat_nom_v < c->vbat_min_v || c->vbat_nom_v > c->vbat_max_v ||
+      c->adc_vref_v <= 0.0f || c->adc_vref_v > 10.0f || c->batt_vdiv < 1.0f ||
+      c->batt_vdiv > 100.0f || c->vbat_tau_s < 0.0f || c->vbat_tau_s > 10.0f ||
+      c->dt_s <= 0.0f || c->dt_s > 0.1f) {
+    return TWIP_ERR_RANGE;
+  }
+  const twip_motor_t zero = {0};
+  *ctx = zero;
+  ctx->cfg = *cfg;
+  ctx->vbat_v = cfg->vbat_nom_v;
+  ctx->vbat_used_v = cfg->vbat_nom_v;
+  ctx->vbat_status = TWIP_ERR_UNAVAILABLE;
+  ctx->initialised = true;
+  for (int w = 0; w < 2; w++) {
+    ctx->tau_lo_nm[w] = 0.0f;
+    ctx->tau_hi_nm[w] = 0.0f;
+  }
+  return TWIP_OK;
+}
+
+twip_status_t twip_motor_battery(twip_motor_t *ctx, uint16_t raw, uint8_t valid)
+{
+  if (ctx == NULL) {
+    return TWIP_ERR_NULL;
+  }
+  if (!ctx->initialised) {
+    return TWIP_ERR_STATE;
+  }
+  const twip_motor_cfg_t *c = &ctx->cfg;
+  twip_status_t st = TWIP_OK;
+  float v = 0.0f;
+  if (valid == 0u) {
+    st = TWIP_ERR_UNAVAILABLE;
+  } else if (raw > (uint16_t)TWIP_MOTOR_ADC_MAX) {
+    st = TWIP_ERR_RANGE;
+  } else {
+    v = (float)raw * (c->adc_vref_v / (float)TWIP_MOTOR_ADC_MAX) * c->batt_vdiv;
+    if (v < c->vbat_min_v || v > c->vbat_max_v) {
+      st = TWIP_ERR_INVALID;
+    }
+  }
+  ctx->vbat_status = st;
+  if (st != TWIP_OK) {
+    ctx->n_adc_invalid++;
+    ctx->vbat_valid = false;
+    ctx->vbat_used_v = c->vbat_nom_v;
+    return st;
+  }
+  if (!ctx->vbat_valid || c->vbat_tau_s <= 0.0f) {
+    ctx->vbat_v = v;
+  } else {
+    ctx->vbat_v += (c->dt_s / (c->vbat_tau_s + c->dt_s)) * (v - ctx->vbat_v);
+  }
+  ctx->vbat_valid = true;
+  ctx->vbat_used_v = ctx->vbat_v;
+  return TWIP_OK;
+}
+
+/* Friction feed-forward f(w) at the output shaft. */
+static float friction_nm(const twip_motor_cfg_t *c, float w)
+{
+  return c->ff_friction * (c->tc_nm * clampf(w / c->w_stick_radps, -1.0f, 1.0f) +
+                           c->b_nms_per_rad * w);
+}
+
+twip_status_t twip_motor_limits(twip_motor_t *ctx, float w_l_radps, float w_r_radps,
+                                float tau_cap_nm)
+{
+  if (ctx == NULL) {
+    return TWIP_ERR_NULL;
+  }
+  if (!ctx->initialised) {
+    return TWIP_ERR_STATE;
+  }
+  twip_status_t st = TWIP_OK;
+  const float cap = twip_isfinite(tau_cap_nm) && tau_cap_nm > 0.0f ? tau_cap_nm : 0.0f;
+  const float w_in[2] = {w_l_radps, w_r_radps};
+  const twip_motor_cfg_t *c = &ctx->cfg;
+  for (int k = 0; k < 2; k++) {
+    float w = w_in[k];
+    if (!twip_isfinite(w)) {
+      w = 0.0f;
+      st = TWIP_ERR_NAN;
+    }
+    ctx->omega_radps[k] = w;
+    if (c->drive == 0u) {
+      ctx->tau_lo_nm[k] = -cap;
+      ctx->tau_hi_nm[k] = cap;
+      continue;
+    }
+    const float vmax = (c->duty_max - c->duty_dead) * ctx->vbat_used_v;
+    const float emf = c->ke_vs_per_rad * w;
+    const float i_hi = fminf(c->i_max_a, (vmax - emf) / c->r_ohm);
+    const float i_lo = fmaxf(-c->i_max_a, (-vmax - emf) / c->r_ohm);
+    const float gain = c->eta * c->kt_nm_per_a;
+    const float f = friction_nm(c, w);
+    /* within the cap; never an empty range (a wheel beyond its free speed
+     * gets [-cap, -cap .. ] clipped to one point rather than lo > hi) */
+    const float hi = clampf(gain * i_hi - f, -cap, cap);
+    const float lo = clampf(gain * i_lo - f, -cap, hi);
+    ctx->tau_lo_nm[k] = lo;
+    ctx->tau_hi_nm[k] = hi;
+  }
+  return st;
+}
+
+twip_status_t twip_motor_drive(twip_motor_t *ctx, float tau_l_nm, float tau_r_nm, float *duty_l,
+                               float *duty_r)
+{
+  if (ctx == NULL || duty_l == NULL || duty_r == NULL) {
+    return TWIP_ERR_NULL;
+  }
+  *duty_l = 0.0f;
+  *duty_r = 0.0f;
+  if (!ctx->initialised) {
+    return TWIP_ERR_STATE;
+  }
+  const twip_motor_cfg_t *c = &ctx->cfg;
+  const float req[2] = {tau_l_nm, tau_r_nm};
+  float duty[2] = {0.0f, 0.0f};
+  twip_status_t st = TWIP_OK;
+  for (int k = 0; k < 2; k++) {
+    float tau = req[k];
+    if (!twip_isfinite(tau)) {
+      st = TWIP_ERR_NAN;
+      tau = 0.0f;
+    }
+    if (c->drive == 0u) {
+      const float cap = fmaxf(fabsf(ctx->tau_lo_nm[k]), fabsf(ctx->tau_hi_nm[k]));
+      duty[k] = cap > 0.0f ? clampf(tau / cap, -1.0f, 1.0f) : 0.0f;
+      ctx->current_a[k] = 0.0f;
+      ctx->tau_ach_nm[k] = cap > 0.0f ? duty[k] * cap : 0.0f;
+      continue;
+    }
+    const float w = ctx->omega_radps[k];
+    const float gain = c->eta * c->kt_nm_per_a;
+    const float f = friction_nm(c, w);
+    float i = (tau + f) / gain;
+    if (fabsf(i) > c->i_max_a) {
+      i = clampf(i, -c->i_max_a, c->i_max_a);
+      ctx->n_current_limited++;
+    }
+    const float vb = ctx->vbat_used_v;
+    const float v = i * c->r_ohm + c->ke_vs_per_rad * w;
+    float d = v / vb;
+    if (d > 0.0f) {
+      d += c->duty_dead;
+    } else if (d < 0.0f) {
+      d -= c->duty_dead;
+    }
+    if (fabsf(d) > c->duty_max) {
+      d = clampf(d, -c->duty_max, c->duty_max);
+      ctx->n_duty_limited++;
+    }
+    duty[k] = d;
+    /* what that duty gives (the model, at the voltage it was computed with) */
+    const float d_eff = d > 0.0f ? fmaxf(d - c->duty_dead, 0.0f)
+                                 : (d < 0.0f ? fminf(d + c->duty_dead, 0.0f) : 0.0f);
+    const float i_got = clampf((d_eff * vb - c->ke_vs_per_rad * w) / c->r_ohm, -c->i_max_a,
+                               c->i_max_a);
+    ctx->current_a[k] = i_got;
+    ctx->tau_ach_nm[k] = gain * i_got - f;
+  }
+  ctx->duty[0] = duty[0];
+  ctx->duty[1] = duty[1];
+  *duty_l = duty[0];
+  *duty_r = duty[1];
+  return st;
+}
+
+twip_status_t twip_motor_get_limits(const twip_motor_t *ctx, float *lo_l, float *hi_l,
+                                    float *lo_r, float *hi_r)
+{
+  if (ctx == NULL || lo_l == NULL || hi_l == NULL || lo_r == NULL || hi_r == NULL) {
+    return TWIP_ERR_NULL;
+  }
+  *lo_l = ctx->tau_lo_nm[0];
+  *hi_l = ctx->tau_hi_nm[0];
+  *lo_r = ctx->tau_lo_nm[1];
+  *hi_r = ctx->tau_hi_nm[1];
+  return TWIP_OK;
+}
+
+twip_status_t twip_motor_get_achieved(const twip_motor_t *ctx, float *tau_l_nm, float *tau_r_nm)
+{
+  if (ctx == NULL || tau_l_nm == NULL || tau_r_nm == NULL) {
+    return TWIP_ERR_NULL;
+  }
+  *tau_l_nm = ctx->tau_ach_nm[0];
+  *tau_r_nm = ctx->tau_ach_nm[1];
+  return TWIP_OK;
+}
+
+float twip_motor_vbat_v(const twip_motor_t *ctx)
+{
+  return ctx != NULL ? ctx->vbat_used_v : 0.0f;
+}
+
+uint32_t twip_motor_adc_invalid_count(const twip_motor_t *ctx)
+{
+  return ctx != NULL ? ctx->n_adc_invalid : 0u;
+}
