@@ -180,9 +180,10 @@ SENSOR_PARAMS = (
 #: battery"; hil_sim/csrc/twip_motor.c). The motor's constants are derived from its
 #: datasheet figures (motor_constants); Pololu 37D 30:1 metal gearmotor at 12 V.
 MOTOR_PARAMS = (
-    Param("motor.model", 1.0, "0/1", 0.0, 1.0,
-          "0 the ideal torque actuator (clamp + lag, the paper's), 1 duty -> H-bridge -> "
-          "battery -> gearmotor", integer=True),
+    Param("motor.model", 0.0, "0/1", 0.0, 1.0,
+          "0 the ideal torque actuator (act.*: clamp, lag), 1 duty -> H-bridge -> battery -> "
+          "gearmotor (not yet the realistic default: 2S-B falls in it, docs/model.md)",
+          integer=True),
     Param("motor.v_rated_v", 12.0, "V", 0.0, 100.0, "voltage of the datasheet figures",
           lo_open=True),
     Param("motor.stall_torque_nm", 1.37, "N m", 0.0, 100.0,

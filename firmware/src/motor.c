@@ -8,12 +8,12 @@
  * with the free-run friction split half Coulomb, half viscous. */
 const twip_motor_cfg_t twip_motor_cfg_default = {
   .drive = 1u,
-  .kt_nm_per_a = 0.334188f,
-  .ke_vs_per_rad = 0.334188f,
+  .kt_nm_per_a = 0.3342091f,
+  .ke_vs_per_rad = 0.3342091f,
   .r_ohm = 2.181818f,
-  .eta = 0.759143f,
-  .tc_nm = 0.025369f,
-  .b_nms_per_rad = 7.3322e-4f,
+  .eta = 0.7591166f,
+  .tc_nm = 0.02537037f,
+  .b_nms_per_rad = 7.332477e-4f,
   .w_stick_radps = 0.5f,
   .ff_friction = 1.0f,
   .i_max_a = 5.0f,
@@ -25,6 +25,8 @@ const twip_motor_cfg_t twip_motor_cfg_default = {
   .adc_vref_v = 3.3f,
   .batt_vdiv = 5.0f,
   .vbat_tau_s = 0.05f,
+  .lead_s = 0.005f,
+  .accel_tau_s = 0.01f,
   .dt_s = 0.005f,
 };
 
@@ -38,7 +40,8 @@ static bool finite_all(const twip_motor_cfg_t *c)
   const float v[] = {c->kt_nm_per_a, c->ke_vs_per_rad, c->r_ohm, c->eta, c->tc_nm,
                      c->b_nms_per_rad, c->w_stick_radps, c->ff_friction, c->i_max_a,
                      c->duty_max, c->duty_dead, c->vbat_nom_v, c->vbat_min_v, c->vbat_max_v,
-                     c->adc_vref_v, c->batt_vdiv, c->vbat_tau_s, c->dt_s};
+                     c->adc_vref_v, c->batt_vdiv, c->vbat_tau_s, c->dt_s, c->lead_s,
+                     c->accel_tau_s};
   for (size_t i = 0; i < sizeof v / sizeof v[0]; i++) {
     if (!twip_isfinite(v[i])) {
       return false;
@@ -68,7 +71,8 @@ twip_status_t twip_motor_init(twip_motor_t *ctx, const twip_motor_cfg_t *cfg)
       c->vbat_nom_v < c->vbat_min_v || c->vbat_nom_v > c->vbat_max_v ||
       c->adc_vref_v <= 0.0f || c->adc_vref_v > 10.0f || c->batt_vdiv < 1.0f ||
       c->batt_vdiv > 100.0f || c->vbat_tau_s < 0.0f || c->vbat_tau_s > 10.0f ||
-      c->dt_s <= 0.0f || c->dt_s > 0.1f) {
+      c->dt_s <= 0.0f || c->dt_s > 0.1f || c->lead_s < 0.0f || c->lead_s > 0.1f ||
+      c->accel_tau_s < 0.0f || c->accel_tau_s > 1.0f) {
     return TWIP_ERR_RANGE;
   }
   const twip_motor_t zero = {0};
@@ -149,6 +153,11 @@ twip_status_t twip_motor_limits(twip_motor_t *ctx, float w_l_radps, float w_r_ra
       w = 0.0f;
       st = TWIP_ERR_NAN;
     }
+    /* the speed when the duty acts: predicted lead_s ahead */
+    const float a_new = ctx->have_prev ? (w - ctx->omega_meas_radps[k]) / c->dt_s : 0.0f;
+    ctx->alpha_radps2[k] += (c->dt_s / (c->accel_tau_s + c->dt_s)) * (a_new - ctx->alpha_radps2[k]);
+    ctx->omega_meas_radps[k] = w;
+    w += c->lead_s * ctx->alpha_radps2[k];
     ctx->omega_radps[k] = w;
     if (c->drive == 0u) {
       ctx->tau_lo_nm[k] = -cap;
@@ -168,6 +177,7 @@ twip_status_t twip_motor_limits(twip_motor_t *ctx, float w_l_radps, float w_r_ra
     ctx->tau_lo_nm[k] = lo;
     ctx->tau_hi_nm[k] = hi;
   }
+  ctx->have_prev = true;
   return st;
 }
 

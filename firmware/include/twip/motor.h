@@ -17,7 +17,11 @@
  *     duty = V / V_batt + sgn(V) duty_dead,    clamped to +-duty_max
  *
  * (duty_dead compensates the H-bridge's dead time; V_batt is the ADC
- * reading, low-passed with vbat_tau_s). The torque the clamped duty and the
+ * reading, low-passed with vbat_tau_s). The duty acts from the next tick
+ * (the computation delay) and the measured speed lags, while at speed the
+ * back-EMF Ke w is most of V: a 1 rad/s error at 0.33 V s/rad is 0.15 A, 0.04
+ * N m. So w is the measured speed predicted lead_s ahead with its filtered
+ * rate of change, w + lead_s dw/dt. The torque the clamped duty and the
  * current limit actually give is reported per wheel (twip_motor_get_achieved),
  * and before the controller runs, twip_motor_limits() gives the achievable
  * torque range of each wheel at its present speed,
@@ -79,6 +83,11 @@ typedef struct {
   float adc_vref_v;       /**< ADC reference, (0, 10] V (3.3) */
   float batt_vdiv;        /**< divider ratio V_batt / V_adc, [1, 100] (5.0) */
   float vbat_tau_s;       /**< low-pass time constant of V_batt, [0, 10] s (0.05) */
+  float lead_s;           /**< the back-EMF uses the speed predicted this far ahead (the
+                               computation delay until the duty acts, plus the speed
+                               estimate's lag), [0, 0.1] s (0.005) */
+  float accel_tau_s;      /**< low-pass time constant of the wheel acceleration used by
+                               the prediction, [0, 1] s (0.01) */
   float dt_s;             /**< update period, (0, 0.1] s (0.005; twip.c derives it) */
 } twip_motor_cfg_t;
 
@@ -93,7 +102,11 @@ typedef struct {
   float vbat_used_v;      /**< what the duty is computed with this tick */
   int32_t vbat_status;    /**< status of the last reading (TWIP_OK or why invalid) */
   uint32_t n_adc_invalid; /**< ticks with an invalid reading */
-  float omega_radps[2];   /**< wheel speeds relative to the body given to twip_motor_limits */
+  float omega_radps[2];   /**< wheel speeds relative to the body the back-EMF is computed
+                               with: the given ones predicted lead_s ahead */
+  float omega_meas_radps[2]; /**< the speeds given to the last twip_motor_limits */
+  float alpha_radps2[2];  /**< their filtered rate of change */
+  bool have_prev;         /**< omega_meas_radps holds a previous tick's speeds */
   float tau_lo_nm[2];     /**< achievable torque range this tick */
   float tau_hi_nm[2];
   float duty[2];          /**< last duties */
