@@ -81,6 +81,15 @@ twip_status_t twip_motor_init(twip_motor_t *ctx, const twip_motor_cfg_t *cfg)
   ctx->vbat_v = cfg->vbat_nom_v;
   ctx->vbat_used_v = cfg->vbat_nom_v;
   ctx->vbat_status = TWIP_ERR_UNAVAILABLE;
+  ctx->inv_r = 1.0f / c->r_ohm;
+  ctx->gain_nm_per_a = c->eta * c->kt_nm_per_a;
+  ctx->inv_gain = 1.0f / ctx->gain_nm_per_a;
+  ctx->inv_w_stick = 1.0f / c->w_stick_radps;
+  ctx->v_per_count = c->adc_vref_v / (float)TWIP_MOTOR_ADC_MAX * c->batt_vdiv;
+  ctx->k_vbat = c->dt_s / (c->vbat_tau_s + c->dt_s);
+  ctx->k_acc = c->dt_s / (c->accel_tau_s + c->dt_s);
+  ctx->inv_dt = 1.0f / c->dt_s;
+  ctx->inv_vbat = 1.0f / c->vbat_nom_v;
   ctx->initialised = true;
   for (int w = 0; w < 2; w++) {
     ctx->tau_lo_nm[w] = 0.0f;
@@ -105,7 +114,7 @@ twip_status_t twip_motor_battery(twip_motor_t *ctx, uint16_t raw, uint8_t valid)
   } else if (raw > (uint16_t)TWIP_MOTOR_ADC_MAX) {
     st = TWIP_ERR_RANGE;
   } else {
-    v = (float)raw * (c->adc_vref_v / (float)TWIP_MOTOR_ADC_MAX) * c->batt_vdiv;
+    v = (float)raw * ctx->v_per_count;
     if (v < c->vbat_min_v || v > c->vbat_max_v) {
       st = TWIP_ERR_INVALID;
     }
@@ -114,23 +123,28 @@ twip_status_t twip_motor_battery(twip_motor_t *ctx, uint16_t raw, uint8_t valid)
   if (st != TWIP_OK) {
     ctx->n_adc_invalid++;
     ctx->vbat_valid = false;
-    ctx->vbat_used_v = c->vbat_nom_v;
+    if (ctx->vbat_used_v != c->vbat_nom_v) {
+      ctx->vbat_used_v = c->vbat_nom_v;
+      ctx->inv_vbat = 1.0f / c->vbat_nom_v;
+    }
     return st;
   }
-  if (!ctx->vbat_valid || c->vbat_tau_s <= 0.0f) {
+  if (!ctx->vbat_valid) {
     ctx->vbat_v = v;
   } else {
-    ctx->vbat_v += (c->dt_s / (c->vbat_tau_s + c->dt_s)) * (v - ctx->vbat_v);
+    ctx->vbat_v += ctx->k_vbat * (v - ctx->vbat_v);
   }
   ctx->vbat_valid = true;
   ctx->vbat_used_v = ctx->vbat_v;
+  ctx->inv_vbat = 1.0f / ctx->vbat_v;
   return TWIP_OK;
 }
 
 /* Friction feed-forward f(w) at the output shaft. */
-static float friction_nm(const twip_motor_cfg_t *c, float w)
+static float friction_nm(const twip_motor_t *ctx, float w)
 {
-  return c->ff_friction * (c->tc_nm * clampf(w / c->w_stick_radps, -1.0f, 1.0f) +
+  const twip_motor_cfg_t *c = &ctx->cfg;
+  return c->ff_friction * (c->tc_nm * clampf(w * ctx->inv_w_stick, -1.0f, 1.0f) +
                            c->b_nms_per_rad * w);
 }
 
@@ -154,8 +168,8 @@ twip_status_t twip_motor_limits(twip_motor_t *ctx, float w_l_radps, float w_r_ra
       st = TWIP_ERR_NAN;
     }
     /* the speed when the duty acts: predicted lead_s ahead */
-    const float a_new = ctx->have_prev ? (w - ctx->omega_meas_radps[k]) / c->dt_s : 0.0f;
-    ctx->alpha_radps2[k] += (c->dt_s / (c->accel_tau_s + c->dt_s)) * (a_new - ctx->alpha_radps2[k]);
+    const float a_new = ctx->have_prev ? (w - ctx->omega_meas_radps[k]) * ctx->inv_dt : 0.0f;
+    ctx->alpha_radps2[k] += ctx->k_acc * (a_new - ctx->alpha_radps2[k]);
     ctx->omega_meas_radps[k] = w;
     w += c->lead_s * ctx->alpha_radps2[k];
     ctx->omega_radps[k] = w;
@@ -166,10 +180,10 @@ twip_status_t twip_motor_limits(twip_motor_t *ctx, float w_l_radps, float w_r_ra
     }
     const float vmax = (c->duty_max - c->duty_dead) * ctx->vbat_used_v;
     const float emf = c->ke_vs_per_rad * w;
-    const float i_hi = fminf(c->i_max_a, (vmax - emf) / c->r_ohm);
-    const float i_lo = fmaxf(-c->i_max_a, (-vmax - emf) / c->r_ohm);
-    const float gain = c->eta * c->kt_nm_per_a;
-    const float f = friction_nm(c, w);
+    const float i_hi = fminf(c->i_max_a, (vmax - emf) * ctx->inv_r);
+    const float i_lo = fmaxf(-c->i_max_a, (-vmax - emf) * ctx->inv_r);
+    const float gain = ctx->gain_nm_per_a;
+    const float f = friction_nm(ctx, w);
     /* within the cap; never an empty range (a wheel beyond its free speed
      * gets [-cap, -cap .. ] clipped to one point rather than lo > hi) */
     const float hi = clampf(gain * i_hi - f, -cap, cap);
@@ -210,16 +224,16 @@ twip_status_t twip_motor_drive(twip_motor_t *ctx, float tau_l_nm, float tau_r_nm
       continue;
     }
     const float w = ctx->omega_radps[k];
-    const float gain = c->eta * c->kt_nm_per_a;
-    const float f = friction_nm(c, w);
-    float i = (tau + f) / gain;
+    const float gain = ctx->gain_nm_per_a;
+    const float f = friction_nm(ctx, w);
+    float i = (tau + f) * ctx->inv_gain;
     if (fabsf(i) > c->i_max_a) {
       i = clampf(i, -c->i_max_a, c->i_max_a);
       ctx->n_current_limited++;
     }
     const float vb = ctx->vbat_used_v;
     const float v = i * c->r_ohm + c->ke_vs_per_rad * w;
-    float d = v / vb;
+    float d = v * ctx->inv_vbat;
     if (d > 0.0f) {
       d += c->duty_dead;
     } else if (d < 0.0f) {
@@ -233,7 +247,7 @@ twip_status_t twip_motor_drive(twip_motor_t *ctx, float tau_l_nm, float tau_r_nm
     /* what that duty gives (the model, at the voltage it was computed with) */
     const float d_eff = d > 0.0f ? fmaxf(d - c->duty_dead, 0.0f)
                                  : (d < 0.0f ? fminf(d + c->duty_dead, 0.0f) : 0.0f);
-    const float i_got = clampf((d_eff * vb - c->ke_vs_per_rad * w) / c->r_ohm, -c->i_max_a,
+    const float i_got = clampf((d_eff * vb - c->ke_vs_per_rad * w) * ctx->inv_r, -c->i_max_a,
                                c->i_max_a);
     ctx->current_a[k] = i_got;
     ctx->tau_ach_nm[k] = gain * i_got - f;

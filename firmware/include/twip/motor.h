@@ -107,6 +107,16 @@ typedef struct {
   float omega_meas_radps[2]; /**< the speeds given to the last twip_motor_limits */
   float alpha_radps2[2];  /**< their filtered rate of change */
   bool have_prev;         /**< omega_meas_radps holds a previous tick's speeds */
+  /* derived from cfg at init (no division on the tick) */
+  float inv_r;            /**< 1 / r_ohm */
+  float gain_nm_per_a;    /**< eta kt */
+  float inv_gain;         /**< 1 / (eta kt) */
+  float inv_w_stick;      /**< 1 / w_stick_radps */
+  float v_per_count;      /**< adc_vref_v / 4095 x batt_vdiv */
+  float k_vbat;           /**< dt / (vbat_tau_s + dt) */
+  float k_acc;            /**< dt / (accel_tau_s + dt) */
+  float inv_dt;           /**< 1 / dt_s */
+  float inv_vbat;         /**< 1 / vbat_used_v */
   float tau_lo_nm[2];     /**< achievable torque range this tick */
   float tau_hi_nm[2];
   float duty[2];          /**< last duties */
