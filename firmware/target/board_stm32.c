@@ -221,9 +221,9 @@ static void pwm_init(const twip_tgt_clock_t *clk)
   TIM_CR1(TIM2_BASE) = TIM_CR1_ARPE | TIM_CR1_CEN;
 }
 
-static uint32_t duty_of(float tau_nm, float tau_max_nm, uint32_t arr)
+static uint32_t duty_of(float duty, uint32_t arr)
 {
-  float f = (tau_max_nm > 0.0f) ? (tau_nm < 0.0f ? -tau_nm : tau_nm) / tau_max_nm : 0.0f;
+  float f = duty < 0.0f ? -duty : duty;
   if (!(f > 0.0f)) { /* NaN too */
     f = 0.0f;
   }
@@ -233,14 +233,34 @@ static uint32_t duty_of(float tau_nm, float tau_max_nm, uint32_t arr)
   return (uint32_t)(f * (float)arr + 0.5f);
 }
 
-void twip_tgt_motors(float tau_left_nm, float tau_right_nm, float tau_max_nm)
+void twip_tgt_motors(float duty_left, float duty_right)
 {
   const uint32_t arr = TIM_ARR(TIM2_BASE);
   /* direction first (PC0 left, PC1 right: set = forward), then the duty */
-  GPIO_BSRR(GPIOC_BASE) = (tau_left_nm >= 0.0f) ? (1u << 0) : (1u << 16);
-  GPIO_BSRR(GPIOC_BASE) = (tau_right_nm >= 0.0f) ? (1u << 1) : (1u << 17);
-  TIM_CCR1(TIM2_BASE) = duty_of(tau_left_nm, tau_max_nm, arr);
-  TIM_CCR2(TIM2_BASE) = duty_of(tau_right_nm, tau_max_nm, arr);
+  GPIO_BSRR(GPIOC_BASE) = (duty_left >= 0.0f) ? (1u << 0) : (1u << 16);
+  GPIO_BSRR(GPIOC_BASE) = (duty_right >= 0.0f) ? (1u << 1) : (1u << 17);
+  TIM_CCR1(TIM2_BASE) = duty_of(duty_left, arr);
+  TIM_CCR2(TIM2_BASE) = duty_of(duty_right, arr);
+}
+
+/* ---- battery ADC (ADC1 IN4 on PA4, 480-cycle sampling, software start) ---- */
+static void adc_init(void)
+{
+  ADC_SQR1(ADC1_BASE) = 0u;          /* one conversion */
+  ADC_SQR3(ADC1_BASE) = 4u;          /* channel 4 */
+  ADC_SMPR2(ADC1_BASE) = 7u << 12;   /* channel 4: 480 cycles (a divider's source impedance) */
+  ADC_CR2(ADC1_BASE) = ADC_CR2_ADON;
+  ADC_CR2(ADC1_BASE) = ADC_CR2_ADON | ADC_CR2_SWSTART;
+}
+
+bool twip_tgt_vbat(uint16_t *raw)
+{
+  if ((ADC_SR(ADC1_BASE) & ADC_SR_EOC) == 0u) {
+    return false;
+  }
+  *raw = (uint16_t)(ADC_DR(ADC1_BASE) & 0x0FFFu); /* reading DR clears EOC */
+  ADC_CR2(ADC1_BASE) = ADC_CR2_ADON | ADC_CR2_SWSTART;
+  return true;
 }
 
 /* ---- UARTs ---------------------------------------------------------------- */
@@ -347,7 +367,9 @@ void twip_tgt_board_init(twip_tgt_clock_t *clk)
   RCC_AHB1ENR |= RCC_AHB1ENR_GPIOAEN | RCC_AHB1ENR_GPIOBEN | RCC_AHB1ENR_GPIOCEN;
   RCC_APB1ENR |= RCC_APB1ENR_TIM2EN | RCC_APB1ENR_TIM3EN | RCC_APB1ENR_TIM4EN |
                  RCC_APB1ENR_USART2EN | RCC_APB1ENR_USART3EN | RCC_APB1ENR_I2C1EN;
+  RCC_APB2ENR |= RCC_APB2ENR_ADC1EN;
   (void)RCC_APB1ENR; /* read back: the clock is on before the first register access */
+  (void)RCC_APB2ENR;
   pin_af(GPIOB_BASE, 8u, 4u, true);   /* I2C1 SCL */
   pin_af(GPIOB_BASE, 9u, 4u, true);   /* I2C1 SDA */
   pin_af(GPIOA_BASE, 6u, 2u, false);  /* TIM3 CH1 */
@@ -362,10 +384,12 @@ void twip_tgt_board_init(twip_tgt_clock_t *clk)
   pin_af(GPIOB_BASE, 11u, 7u, false); /* USART3 RX */
   pin_out(GPIOC_BASE, 0u);            /* left motor direction */
   pin_out(GPIOC_BASE, 1u);            /* right motor direction */
+  GPIO_MODER(GPIOA_BASE) |= 3u << (2u * 4u); /* PA4 analog: the battery divider */
   i2c_init(&s_clk);
   encoder_init(TIM3_BASE);
   encoder_init(TIM4_BASE);
   pwm_init(&s_clk);
+  adc_init();
   uart_init(USART2_BASE, s_clk.apb1_hz, 115200u);
   uart_init(USART3_BASE, s_clk.apb1_hz, 115200u);
 }

@@ -40,9 +40,10 @@ void SysTick_Handler(void)
   s_in.imu_ok = twip_tgt_i2c_read(NULL, TWIP_MPU_I2C_ADDR, TWIP_MPU_REG_ACCEL_XOUT_H, s_in.imu_burst,
                                   TWIP_IMU_BURST_LEN) ? 1u : 0u;
   twip_tgt_encoders(&s_in.enc_left, &s_in.enc_right);
+  s_in.adc_vbat_valid = twip_tgt_vbat(&s_in.adc_vbat_raw) ? 1u : 0u;
   twip_tgt_uwb_take(&s_uwb, &s_in);
   (void)twip_step(&s_fw, &s_in, &s_out);
-  twip_tgt_motors(s_out.tau_left_nm, s_out.tau_right_nm, s_fw.cfg.ctrl.tau_wheel_max_nm);
+  twip_tgt_motors(s_out.duty_left, s_out.duty_right);
   if (twip_tgt_uart_idle()) {
     uint8_t chunk[TWIP_TGT_UART_TX_CHUNK];
     const uint32_t n = twip_link_tx(&s_fw, chunk, TWIP_TGT_UART_TX_CHUNK);

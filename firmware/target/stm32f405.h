@@ -25,6 +25,7 @@
 #define USART2_BASE 0x40004400u
 #define USART3_BASE 0x40004800u
 #define I2C1_BASE   0x40005400u
+#define ADC1_BASE   0x40012000u
 #define GPIOA_BASE  0x40020000u
 #define GPIOB_BASE  0x40020400u
 #define GPIOC_BASE  0x40020800u
@@ -54,6 +55,18 @@
 #define RCC_APB1ENR_USART2EN (1u << 17)
 #define RCC_APB1ENR_USART3EN (1u << 18)
 #define RCC_APB1ENR_I2C1EN   (1u << 21)
+#define RCC_APB2ENR_ADC1EN   (1u << 8)
+
+/* ---- ADC1 (RM0090 13.13): one regular channel, software start -------------- */
+#define ADC_SR(b)    TWIP_REG((b) + 0x00u)
+#define ADC_CR2(b)   TWIP_REG((b) + 0x08u)
+#define ADC_SMPR2(b) TWIP_REG((b) + 0x10u)
+#define ADC_SQR1(b)  TWIP_REG((b) + 0x2Cu)
+#define ADC_SQR3(b)  TWIP_REG((b) + 0x34u)
+#define ADC_DR(b)    TWIP_REG((b) + 0x4Cu)
+#define ADC_SR_EOC      (1u << 1)
+#define ADC_CR2_ADON    (1u << 0)
+#define ADC_CR2_SWSTART (1u << 30)
 
 /* ---- FLASH interface (RM0090 3.9.1) -------------------------------------- */
 #define FLASH_ACR TWIP_REG(FLASH_BASE_R + 0x00u)

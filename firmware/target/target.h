@@ -10,6 +10,7 @@
  *   TIM3  PA6 / PA7 (AF2) left encoder A/B, encoder mode 3, 16-bit CNT
  *   TIM4  PB6 / PB7 (AF2) right encoder A/B
  *   TIM2  PA0 CH1 / PA1 CH2 (AF1) left/right motor PWM, 20 kHz; PC0 / PC1 direction
+ *   ADC1  PA4 (IN4, analog) battery voltage behind the BATT_VDIV divider, 12 bit
  *   USART2 PA2 TX / PA3 RX (AF7) Bluetooth module (HC-05 style SPP), 115200 8N1
  *   USART3 PB10 TX / PB11 RX (AF7) UWB ranging module -- a STUB, see below
  * Clock: HSE 8 MHz -> PLL 168 MHz (AHB 168, APB1 42, APB2 84 MHz); if the HSE
@@ -60,8 +61,13 @@ bool twip_tgt_i2c_read(void *user, uint8_t dev, uint8_t reg, uint8_t *data, uint
 bool twip_tgt_i2c_write(void *user, uint8_t dev, uint8_t reg, const uint8_t *data, uint16_t len);
 /** The raw 16-bit encoder counters (TIM3, TIM4 CNT). */
 void twip_tgt_encoders(uint16_t *left, uint16_t *right);
-/** Wheel torques to PWM duty and direction pins; |tau| / tau_max of full scale. */
-void twip_tgt_motors(float tau_left_nm, float tau_right_nm, float tau_max_nm);
+/** The firmware's signed duties (twip_outputs_t.duty_*) to PWM and direction pins:
+ *  |duty| of full scale, the sign on the direction pin. */
+void twip_tgt_motors(float duty_left, float duty_right);
+/** The battery ADC: true and the 12-bit result when the conversion started on the
+ *  previous tick has finished (then the next one is started); false otherwise
+ *  (never waits: the firmware then uses BATT_V_NOM, motor.h). */
+bool twip_tgt_vbat(uint16_t *raw);
 /** Feed one byte from USART3 into the UWB stub parser. */
 void twip_tgt_uwb_byte(twip_tgt_uwb_t *u, uint8_t b);
 /** Move the stub's new ranges into the inputs (and clear them). */
