@@ -108,7 +108,7 @@ def test_a_one_ulp_change_fails_with_the_summary_and_the_command(stored, tmp_pat
     assert (tr.n_diff, tr.first_k) == (3, 500)
     assert tr.max_abs == pytest.approx(2 * np.max(np.abs(stored.cols["tau_right_nm"][i:i + 3])))
     text = gt.format_summary(d)
-    assert "3 of 15 columns differ" in text
+    assert "3 of 17 columns differ" in text
     assert f"est_theta_rad  {1:>6}  {700:>10}  {500:>6}  {'2.5000':>8}  {ulp:.9g}" in text
 
     # the golden test's own assertion fails on it, with that summary and the command
@@ -117,7 +117,7 @@ def test_a_one_ulp_change_fails_with_the_summary_and_the_command(stored, tmp_pat
     with pytest.raises(pytest.fail.Exception) as e:
         check_against_stored(new, path)
     msg = str(e.value)
-    assert gt.COMMAND in msg and "est_theta_rad" in msg and "3 of 15 columns differ" in msg
+    assert gt.COMMAND in msg and "est_theta_rad" in msg and "3 of 17 columns differ" in msg
 
 
 def test_rows_and_columns_that_appear_or_vanish_are_reported(stored):
@@ -170,7 +170,7 @@ def test_check_writes_nothing_and_update_rewrites_the_trace(recorded, tmp_path, 
 
     assert gt.main(["--check", "--trace", str(path)]) == 1
     out = capsys.readouterr().out
-    assert "1 of 15 columns differ" in out and "tau_left_nm" in out and gt.COMMAND in out
+    assert "1 of 17 columns differ" in out and "tau_left_nm" in out and gt.COMMAND in out
     assert path.read_bytes() == before
     assert gt.main(["--trace", str(path)]) == 1              # --check is the default
     assert path.read_bytes() == before
