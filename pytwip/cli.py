@@ -151,7 +151,17 @@ def _format_world(summary) -> str:
         lines.append("  firmware: " + ", ".join(
             f"{k} {v}" for k, v in rj.items() if k != "world_corrupted"))
     a = w.get("actuators") or {}
-    if a:
+    mo = w.get("motor")
+    if a and mo:                          # the gearmotor world (docs/model.md §5.11)
+        lines.append(f"  gearmotors: delay {a['delay_ticks']} tick(s); max applied "
+                     f"{a['max_abs_applied_nm']:.3f} N m, peak current {mo['peak_current_a']:.2f} A "
+                     f"(driver limit hit in {mo['current_limited_substeps']} substeps), peak wheel "
+                     f"speed {mo['peak_wheel_speed_radps']:.1f} rad/s = "
+                     f"{100 * mo['peak_wheel_speed_frac_free']:.0f} % of free run, max |duty| "
+                     f"{mo['max_abs_duty']:.2f}, backlash closures {mo['backlash_closures']}")
+        lines.append(f"  battery: min {mo['min_batt_v']:.2f} V, end {mo['batt_v_end']:.2f} V, charge "
+                     f"{mo['soc_start']:.2f} -> {mo['soc_end']:.4f} ({mo['charge_used_mah']:.1f} mA h)")
+    elif a:
         lines.append(f"  actuators: limit {a['tau_max_nm']:.3f} N m, lag {a['lag_s'] * 1e3:.1f} ms, "
                      f"delay {a['delay_ticks']} tick(s); max applied {a['max_abs_applied_nm']:.3f} N m, "
                      f"saturated ticks {a['saturated_ticks']}")
