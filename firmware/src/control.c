@@ -536,8 +536,12 @@ static alloc_t allocate_lim(float tau_v_cmd, float tau_w_cmd, const float *lo, c
   alloc_t a;
   a.tau_v = clampf(tau_v_cmd, lo[0] + lo[1], hi[0] + hi[1]);
   /* tau_r = (tau_v + tau_w)/2 in [lo_r, hi_r], tau_l = (tau_v - tau_w)/2 in [lo_l, hi_l] */
-  const float w_lo = fmaxf(2.0f * lo[1] - a.tau_v, a.tau_v - 2.0f * hi[0]);
-  const float w_hi = fminf(2.0f * hi[1] - a.tau_v, a.tau_v - 2.0f * lo[0]);
+  const float w_lo_r = 2.0f * lo[1] - a.tau_v;
+  const float w_lo_l = a.tau_v - 2.0f * hi[0];
+  const float w_hi_r = 2.0f * hi[1] - a.tau_v;
+  const float w_hi_l = a.tau_v - 2.0f * lo[0];
+  const float w_lo = w_lo_r > w_lo_l ? w_lo_r : w_lo_l;
+  const float w_hi = w_hi_r < w_hi_l ? w_hi_r : w_hi_l;
   a.tau_w = w_lo <= w_hi ? clampf(tau_w_cmd, w_lo, w_hi) : 0.5f * (w_lo + w_hi);
   a.tau_l = clampf(0.5f * (a.tau_v - a.tau_w), lo[0], hi[0]);
   a.tau_r = clampf(0.5f * (a.tau_v + a.tau_w), lo[1], hi[1]);

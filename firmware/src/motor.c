@@ -1,6 +1,7 @@
 #include "twip/motor.h"
 
 #include <math.h>
+#include <string.h>
 
 /* Pololu 37D 30:1 metal gearmotor at 12 V (docs/model.md, "Gearmotor,
  * H-bridge and battery"): R = 12 V / 5.5 A; Ke = (12 V - 0.2 A R) / 34.6 rad/s;
@@ -35,19 +36,41 @@ static float clampf(float x, float lo, float hi)
   return x < lo ? lo : (x > hi ? hi : x);
 }
 
-static bool finite_all(const twip_motor_cfg_t *c)
+/* min / max without libm's NaN rules (the operands are finite here) */
+static float minf(float a, float b)
 {
-  const float v[] = {c->kt_nm_per_a, c->ke_vs_per_rad, c->r_ohm, c->eta, c->tc_nm,
-                     c->b_nms_per_rad, c->w_stick_radps, c->ff_friction, c->i_max_a,
-                     c->duty_max, c->duty_dead, c->vbat_nom_v, c->vbat_min_v, c->vbat_max_v,
-                     c->adc_vref_v, c->batt_vdiv, c->vbat_tau_s, c->dt_s, c->lead_s,
-                     c->accel_tau_s};
-  for (size_t i = 0; i < sizeof v / sizeof v[0]; i++) {
-    if (!twip_isfinite(v[i])) {
-      return false;
-    }
-  }
-  return true;
+  return a < b ? a : b;
+}
+
+static float maxf(float a, float b)
+{
+  return a > b ? a : b;
+}
+
+/* The float fields' ranges: (offset, lo, hi, lo_open) — lo_open: the value must be > lo. */
+#define MOFF(f) ((uint8_t)offsetof(twip_motor_cfg_t, f))
+static const struct {
+  uint8_t off;
+  uint8_t lo_open;
+  float lo, hi;
+} k_range[] = {
+  {MOFF(kt_nm_per_a), 1u, 0.0f, 10.0f},  {MOFF(ke_vs_per_rad), 1u, 0.0f, 10.0f},
+  {MOFF(r_ohm), 1u, 0.0f, 100.0f},       {MOFF(eta), 1u, 0.0f, 1.0f},
+  {MOFF(tc_nm), 0u, 0.0f, 1.0f},         {MOFF(b_nms_per_rad), 0u, 0.0f, 0.1f},
+  {MOFF(w_stick_radps), 1u, 0.0f, 10.0f}, {MOFF(ff_friction), 0u, 0.0f, 1.0f},
+  {MOFF(i_max_a), 1u, 0.0f, 50.0f},      {MOFF(duty_max), 1u, 0.0f, 1.0f},
+  {MOFF(duty_dead), 0u, 0.0f, 0.2f},     {MOFF(vbat_nom_v), 1u, 0.0f, 100.0f},
+  {MOFF(vbat_min_v), 1u, 0.0f, 100.0f},  {MOFF(vbat_max_v), 1u, 0.0f, 100.0f},
+  {MOFF(adc_vref_v), 1u, 0.0f, 10.0f},   {MOFF(batt_vdiv), 0u, 1.0f, 100.0f},
+  {MOFF(vbat_tau_s), 0u, 0.0f, 10.0f},   {MOFF(lead_s), 0u, 0.0f, 0.1f},
+  {MOFF(accel_tau_s), 0u, 0.0f, 1.0f},   {MOFF(dt_s), 1u, 0.0f, 0.1f},
+};
+
+static float field(const twip_motor_cfg_t *c, uint8_t off)
+{
+  float v;
+  memcpy(&v, (const uint8_t *)c + off, sizeof v);
+  return v;
 }
 
 twip_status_t twip_motor_init(twip_motor_t *ctx, const twip_motor_cfg_t *cfg)
@@ -55,24 +78,22 @@ twip_status_t twip_motor_init(twip_motor_t *ctx, const twip_motor_cfg_t *cfg)
   if (ctx == NULL || cfg == NULL) {
     return TWIP_ERR_NULL;
   }
-  if (!finite_all(cfg)) {
-    return TWIP_ERR_NAN;
+  const size_t n = sizeof k_range / sizeof k_range[0];
+  for (size_t i = 0; i < n; i++) {
+    if (!twip_isfinite(field(cfg, k_range[i].off))) {
+      return TWIP_ERR_NAN;
+    }
+  }
+  for (size_t i = 0; i < n; i++) {
+    const float v = field(cfg, k_range[i].off);
+    const bool low = k_range[i].lo_open != 0u ? v <= k_range[i].lo : v < k_range[i].lo;
+    if (low || v > k_range[i].hi) {
+      return TWIP_ERR_RANGE;
+    }
   }
   const twip_motor_cfg_t *c = cfg;
-  if (c->drive > 1u || c->kt_nm_per_a <= 0.0f || c->kt_nm_per_a > 10.0f ||
-      c->ke_vs_per_rad <= 0.0f || c->ke_vs_per_rad > 10.0f || c->r_ohm <= 0.0f ||
-      c->r_ohm > 100.0f || c->eta <= 0.0f || c->eta > 1.0f || c->tc_nm < 0.0f ||
-      c->tc_nm > 1.0f || c->b_nms_per_rad < 0.0f || c->b_nms_per_rad > 0.1f ||
-      c->w_stick_radps <= 0.0f || c->w_stick_radps > 10.0f || c->ff_friction < 0.0f ||
-      c->ff_friction > 1.0f || c->i_max_a <= 0.0f || c->i_max_a > 50.0f ||
-      c->duty_max <= 0.0f || c->duty_max > 1.0f || c->duty_dead < 0.0f ||
-      c->duty_dead > 0.2f || c->duty_dead >= c->duty_max || c->vbat_min_v <= 0.0f ||
-      c->vbat_max_v <= c->vbat_min_v || c->vbat_max_v > 100.0f ||
-      c->vbat_nom_v < c->vbat_min_v || c->vbat_nom_v > c->vbat_max_v ||
-      c->adc_vref_v <= 0.0f || c->adc_vref_v > 10.0f || c->batt_vdiv < 1.0f ||
-      c->batt_vdiv > 100.0f || c->vbat_tau_s < 0.0f || c->vbat_tau_s > 10.0f ||
-      c->dt_s <= 0.0f || c->dt_s > 0.1f || c->lead_s < 0.0f || c->lead_s > 0.1f ||
-      c->accel_tau_s < 0.0f || c->accel_tau_s > 1.0f) {
+  if (c->drive > 1u || c->duty_dead >= c->duty_max || c->vbat_max_v <= c->vbat_min_v ||
+      c->vbat_nom_v < c->vbat_min_v || c->vbat_nom_v > c->vbat_max_v) {
     return TWIP_ERR_RANGE;
   }
   const twip_motor_t zero = {0};
@@ -159,11 +180,16 @@ twip_status_t twip_motor_limits(twip_motor_t *ctx, float w_l_radps, float w_r_ra
   }
   twip_status_t st = TWIP_OK;
   const float cap = twip_isfinite(tau_cap_nm) && tau_cap_nm > 0.0f ? tau_cap_nm : 0.0f;
-  const float w_in[2] = {w_l_radps, w_r_radps};
   const twip_motor_cfg_t *c = &ctx->cfg;
+  if (c->drive == 0u) { /* a torque-controlled driver: the cap, nothing to predict */
+    ctx->tau_lo_nm[0] = ctx->tau_lo_nm[1] = -cap;
+    ctx->tau_hi_nm[0] = ctx->tau_hi_nm[1] = cap;
+    return TWIP_OK;
+  }
+  const float w_in[2] = {w_l_radps, w_r_radps};
   for (int k = 0; k < 2; k++) {
     float w = w_in[k];
-    if (!twip_isfinite(w)) {
+    if (!(w - w == 0.0f)) { /* NaN or infinite */
       w = 0.0f;
       st = TWIP_ERR_NAN;
     }
@@ -173,15 +199,10 @@ twip_status_t twip_motor_limits(twip_motor_t *ctx, float w_l_radps, float w_r_ra
     ctx->omega_meas_radps[k] = w;
     w += c->lead_s * ctx->alpha_radps2[k];
     ctx->omega_radps[k] = w;
-    if (c->drive == 0u) {
-      ctx->tau_lo_nm[k] = -cap;
-      ctx->tau_hi_nm[k] = cap;
-      continue;
-    }
     const float vmax = (c->duty_max - c->duty_dead) * ctx->vbat_used_v;
     const float emf = c->ke_vs_per_rad * w;
-    const float i_hi = fminf(c->i_max_a, (vmax - emf) * ctx->inv_r);
-    const float i_lo = fmaxf(-c->i_max_a, (-vmax - emf) * ctx->inv_r);
+    const float i_hi = minf(c->i_max_a, (vmax - emf) * ctx->inv_r);
+    const float i_lo = maxf(-c->i_max_a, (-vmax - emf) * ctx->inv_r);
     const float gain = ctx->gain_nm_per_a;
     const float f = friction_nm(ctx, w);
     /* within the cap; never an empty range (a wheel beyond its free speed
@@ -212,12 +233,12 @@ twip_status_t twip_motor_drive(twip_motor_t *ctx, float tau_l_nm, float tau_r_nm
   twip_status_t st = TWIP_OK;
   for (int k = 0; k < 2; k++) {
     float tau = req[k];
-    if (!twip_isfinite(tau)) {
+    if (!(tau - tau == 0.0f)) { /* NaN or infinite */
       st = TWIP_ERR_NAN;
       tau = 0.0f;
     }
     if (c->drive == 0u) {
-      const float cap = fmaxf(fabsf(ctx->tau_lo_nm[k]), fabsf(ctx->tau_hi_nm[k]));
+      const float cap = maxf(fabsf(ctx->tau_lo_nm[k]), fabsf(ctx->tau_hi_nm[k]));
       duty[k] = cap > 0.0f ? clampf(tau / cap, -1.0f, 1.0f) : 0.0f;
       ctx->current_a[k] = 0.0f;
       ctx->tau_ach_nm[k] = cap > 0.0f ? duty[k] * cap : 0.0f;
@@ -245,8 +266,8 @@ twip_status_t twip_motor_drive(twip_motor_t *ctx, float tau_l_nm, float tau_r_nm
     }
     duty[k] = d;
     /* what that duty gives (the model, at the voltage it was computed with) */
-    const float d_eff = d > 0.0f ? fmaxf(d - c->duty_dead, 0.0f)
-                                 : (d < 0.0f ? fminf(d + c->duty_dead, 0.0f) : 0.0f);
+    const float d_eff = d > 0.0f ? maxf(d - c->duty_dead, 0.0f)
+                                 : (d < 0.0f ? minf(d + c->duty_dead, 0.0f) : 0.0f);
     const float i_got = clampf((d_eff * vb - c->ke_vs_per_rad * w) * ctx->inv_r, -c->i_max_a,
                                c->i_max_a);
     ctx->current_a[k] = i_got;

@@ -923,8 +923,12 @@ static void note(twip_status_t *first, twip_status_t st)
 static void motor_limits(twip_fw_t *fw, const twip_inputs_t *in, float theta_rate,
                          uint32_t *flags)
 {
-  const bool pwm = fw->cfg.mot.drive != 0u;
-  if (twip_motor_battery(&fw->mot, in->adc_vbat_raw, in->adc_vbat_valid) != TWIP_OK && pwm) {
+  if (fw->cfg.mot.drive == 0u) { /* a torque-controlled driver: the battery is not used */
+    (void)twip_motor_limits(&fw->mot, 0.0f, 0.0f, fw->cfg.ctrl.tau_wheel_max_nm);
+    (void)twip_control_set_wheel_limits(&fw->ctrl, false, 0.0f, 0.0f, 0.0f, 0.0f);
+    return;
+  }
+  if (twip_motor_battery(&fw->mot, in->adc_vbat_raw, in->adc_vbat_valid) != TWIP_OK) {
     *flags |= TWIP_FLAG_VBAT_INVALID;
   }
   float wl = 0.0f;
@@ -938,7 +942,7 @@ static void motor_limits(twip_fw_t *fw, const twip_inputs_t *in, float theta_rat
   float lo_r = 0.0f;
   float hi_r = 0.0f;
   (void)twip_motor_get_limits(&fw->mot, &lo_l, &hi_l, &lo_r, &hi_r);
-  (void)twip_control_set_wheel_limits(&fw->ctrl, pwm, lo_l, hi_l, lo_r, hi_r);
+  (void)twip_control_set_wheel_limits(&fw->ctrl, true, lo_l, hi_l, lo_r, hi_r);
 }
 
 twip_status_t twip_step(twip_fw_t *fw, const twip_inputs_t *in, twip_outputs_t *out)
