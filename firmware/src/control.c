@@ -514,23 +514,13 @@ typedef struct {
   bool sat_v, sat_w;
 } alloc_t;
 
-static alloc_t allocate_sym(float tau_v_cmd, float tau_w_cmd, float tmax)
-{
-  alloc_t a;
-  a.tau_v = clampf(tau_v_cmd, -2.0f * tmax, 2.0f * tmax);
-  const float room = 2.0f * tmax - fabsf(a.tau_v);
-  a.tau_w = clampf(tau_w_cmd, -room, room);
-  a.tau_l = clampf(0.5f * (a.tau_v - a.tau_w), -tmax, tmax);
-  a.tau_r = clampf(0.5f * (a.tau_v + a.tau_w), -tmax, tmax);
-  a.sat_v = a.tau_v != tau_v_cmd;
-  a.sat_w = a.tau_w != tau_w_cmd;
-  return a;
-}
-
-/* The same allocation with the per-wheel ranges [lo, hi] of the motor drive
- * (twip_control_set_wheel_limits): tau_v within [lo_l + lo_r, hi_l + hi_r]
- * first, then tau_w within what both wheels still allow at that tau_v. With
- * lo = -hi = -tmax this is allocate_sym's rule. */
+/* Torque allocation with balance priority (control.h) within the per-wheel ranges
+ * [lo, hi]: tau_v within [lo_l + lo_r, hi_l + hi_r] first, then tau_w within what
+ * both wheels still allow at that tau_v. With lo = -hi = -tau_wheel_max_nm (the
+ * default; the motor drive's ranges when given, twip_control_set_wheel_limits) this
+ * is tau_v within +-2 tau_max, tau_w within +-(2 tau_max - |tau_v|), bit for bit:
+ * 2 tau_max - |tau_v| and its negation are the same roundings as the two bounds
+ * below (IEEE subtraction is sign-symmetric, addition commutative). */
 static alloc_t allocate_lim(float tau_v_cmd, float tau_w_cmd, const float *lo, const float *hi)
 {
   alloc_t a;
@@ -554,10 +544,12 @@ static alloc_t allocate_lim(float tau_v_cmd, float tau_w_cmd, const float *lo, c
  * tick, else the symmetric +-tau_wheel_max_nm. */
 static alloc_t allocate(const twip_control_t *n, float tau_v_cmd, float tau_w_cmd)
 {
-  if (n->wheel_lim_on != 0) {
-    return allocate_lim(tau_v_cmd, tau_w_cmd, n->wheel_lo_nm, n->wheel_hi_nm);
-  }
-  return allocate_sym(tau_v_cmd, tau_w_cmd, n->cfg.tau_wheel_max_nm);
+  const float t = n->cfg.tau_wheel_max_nm;
+  const float sym_lo[2] = {-t, -t};
+  const float sym_hi[2] = {t, t};
+  const bool on = n->wheel_lim_on != 0;
+  return allocate_lim(tau_v_cmd, tau_w_cmd, on ? n->wheel_lo_nm : sym_lo,
+                      on ? n->wheel_hi_nm : sym_hi);
 }
 
 /* Fill the outputs common to every inner loop and remember the saturation. */
