@@ -166,10 +166,10 @@ SENSOR_PARAMS = (
     Param("imu.dlpf_filter", 1.0, "0/1", 0.0, 1.0,
           "1: the DLPF's delay and low-pass act on the signal", integer=True),
     Param("imu.temp_c", 25.0, "degC", -40.0, 85.0, "die temperature (TEMP_OUT)"),
-    # time-correlated and geometric errors (docs/model.md §5.11)
+    # time-correlated and geometric errors (docs/model.md §5.12)
     Param("uwb.gm_sigma_m", 0.0, "m", 0.0, 10.0,
           "per-anchor Gauss-Markov range bias: stationary sigma (0 off until the "
-          "firmware holds it; measured at 0.03: §5.11)"),
+          "firmware holds it; measured at 0.03: §5.12)"),
     Param("uwb.gm_tau_s", 2.0, "s", 0.0, 1e6, "its correlation time", lo_open=True),
     Param("uwb.latency_s", 0.02, "s", 0.0, 0.1,
           "ranging latency: a range reports the geometry of this long ago"),
@@ -189,15 +189,15 @@ SENSOR_PARAMS = (
           "gyro bias random walk (rate random walk density), per axis"),
     Param("imu.vib_accel_mg_per_radps", 0.0, "mg/(rad/s)", 0.0, 100.0,
           "vibration: accel line amplitude per rad/s of each wheel's speed (0 off until "
-          "the firmware holds it; measured at 1: §5.11)"),
+          "the firmware holds it; measured at 1: §5.12)"),
     Param("imu.vib_gyro_dps_per_radps", 0.0, "(deg/s)/(rad/s)", 0.0, 10.0,
           "vibration: gyro line amplitude per rad/s of each wheel's speed (0 off until "
-          "the firmware holds it; measured at 0.01: §5.11)"),
+          "the firmware holds it; measured at 0.01: §5.12)"),
     Param("imu.vib_h2", 0.5, "1", 0.0, 10.0,
           "vibration: second harmonic's amplitude / the first's"),
     Param("imu.misalign_sigma_deg", 0.0, "deg", 0.0, 10.0,
           "mount misalignment per axis ~ N(0, s), clipped to +-3 s (0 off until the "
-          "firmware holds it; measured at 0.5: §5.11)"),
+          "firmware holds it; measured at 0.5: §5.12)"),
     Param("imu.jitter_max_s", 0.0005, "s", 0.0, 0.002,
           "read-time jitter: the sample is the signal at t + U(-j, j)"),
     # floor
@@ -226,7 +226,58 @@ CONTACT_PARAMS = (
     Param("wheel.radius_scale_r", 1.0, "1", 0.5, 1.5,
           "right wheel radius / plant.r (tyre wear; the firmware keeps its nominal r)"),
 )
-PARAMS: Dict[str, Param] = {p.name: p for p in PLANT_PARAMS + SENSOR_PARAMS + CONTACT_PARAMS}
+#: the gearmotors, H-bridges and battery (docs/model.md, "Gearmotor, H-bridge and
+#: battery"; hil_sim/csrc/twip_motor.c). The motor's constants are derived from its
+#: datasheet figures (motor_constants); Pololu 37D 30:1 metal gearmotor at 12 V.
+MOTOR_PARAMS = (
+    Param("motor.model", 0.0, "0/1", 0.0, 1.0,
+          "0 the ideal torque actuator (act.*: clamp, lag), 1 duty -> H-bridge -> battery -> "
+          "gearmotor (not yet the realistic default: 2S-B falls in it, docs/model.md)",
+          integer=True),
+    Param("motor.v_rated_v", 12.0, "V", 0.0, 100.0, "voltage of the datasheet figures",
+          lo_open=True),
+    Param("motor.stall_torque_nm", 1.37, "N m", 0.0, 100.0,
+          "stall torque at the output at v_rated (37D 30:1: 1.37 N m = 14 kg cm)", lo_open=True),
+    Param("motor.stall_current_a", 5.5, "A", 0.0, 100.0, "stall current at v_rated",
+          lo_open=True),
+    Param("motor.free_speed_radps", 34.6, "rad/s", 0.0, 1000.0,
+          "free-run speed at the output at v_rated (330 rpm)", lo_open=True),
+    Param("motor.free_current_a", 0.2, "A", 0.0, 100.0, "free-run current at v_rated"),
+    Param("motor.coulomb_frac", 0.5, "1", 0.0, 1.0,
+          "share of the free-run friction that is Coulomb (the rest viscous)"),
+    Param("motor.w_stick_radps", 0.05, "rad/s", 0.0, 10.0,
+          "Coulomb friction's stick band at the output", lo_open=True),
+    Param("motor.backlash_deg", 1.0, "deg", 0.0, 30.0,
+          "gearbox free play at the output (a dead zone of +-half)"),
+    Param("motor.jm_kgm2", 2.7e-3, "kg m^2", 0.0, 1.0,
+          "motor side's inertia at the output, rotor x ratio^2 (about 3e-6 x 30^2)",
+          lo_open=True),
+    Param("motor.kt_scale_l", 1.0, "1", 0.0, 10.0,
+          "left motor's Kt (and Ke) / nominal (unit spread)", lo_open=True),
+    Param("motor.kt_scale_r", 1.0, "1", 0.0, 10.0, "right motor's Kt (and Ke) / nominal",
+          lo_open=True),
+    Param("motor.r_scale_l", 1.0, "1", 0.0, 10.0, "left motor's armature R / nominal",
+          lo_open=True),
+    Param("motor.r_scale_r", 1.0, "1", 0.0, 10.0, "right motor's armature R / nominal",
+          lo_open=True),
+    Param("hbridge.f_pwm_hz", 20000.0, "Hz", 0.0, 1e6, "PWM frequency", lo_open=True),
+    Param("hbridge.t_dead_s", 1e-6, "s", 0.0, 1e-4,
+          "dead time per PWM period (duty lost: f_pwm t_dead)"),
+    Param("hbridge.duty_min", 0.01, "1", 0.0, 0.5, "|duty| below this gives no pulse"),
+    Param("hbridge.i_max_a", 6.5, "A", 0.0, 100.0,
+          "driver's current limit (TB9051FTG class, ~6.5 A)", lo_open=True),
+    Param("batt.cells", 3.0, "cells", 1.0, 12.0, "LiPo cells in series", integer=True),
+    Param("batt.capacity_ah", 2.2, "A h", 0.0, 100.0, "capacity (2200 mA h 3S pack)",
+          lo_open=True),
+    Param("batt.r_int_ohm", 0.05, "ohm", 0.0, 10.0,
+          "pack internal resistance with wiring (3 x ~12 mOhm cells + ~15 mOhm)"),
+    Param("batt.soc", 1.0, "1", 0.0, 1.0, "state of charge at the start (1 = full, 12.6 V)"),
+    Param("batt.i_aux_a", 0.15, "A", 0.0, 10.0,
+          "electronics' draw (MCU, IMU, UWB, Bluetooth, encoders)"),
+)
+
+PARAMS: Dict[str, Param] = {p.name: p for p in
+                         PLANT_PARAMS + SENSOR_PARAMS + CONTACT_PARAMS + MOTOR_PARAMS}
 ALIASES: Dict[str, str] = {a: p.name for p in PARAMS.values() for a in p.aliases}
 PLANT_NAMES = tuple(f.name for f in dataclasses.fields(PlantParams))
 #: what the paper profile's exact world sets (and refuses to change)
@@ -236,11 +287,13 @@ PAPER_VALUES = {"uwb.sigma_m": 0.0, "uwb.bias_max_m": 0.0, "uwb.sig_bias_m": 0.0
                 "imu.gyro_noise_dps_rthz": 0.0, "imu.accel_noise_ug_rthz": 0.0,
                 "imu.gyro_bias_sigma_dps": 0.0, "imu.accel_offset_sigma_mg": 0.0,
                 "imu.scale_sigma": 0.0, "imu.cross_axis_sigma": 0.0, "imu.dlpf_filter": 0.0,
-                # §5.11's time-correlated and geometric errors
+                # §5.12's time-correlated and geometric errors
                 "uwb.gm_sigma_m": 0.0, "uwb.latency_s": 0.0, "uwb.survey_sigma_m": 0.0,
                 "uwb.body_radius_m": 0.0, "imu.gyro_rw_dps_rts": 0.0,
                 "imu.vib_accel_mg_per_radps": 0.0, "imu.vib_gyro_dps_per_radps": 0.0,
-                "imu.misalign_sigma_deg": 0.0, "imu.jitter_max_s": 0.0}
+                "imu.misalign_sigma_deg": 0.0, "imu.jitter_max_s": 0.0,
+                # the paper's ideal torque actuator, not the gearmotor
+                "motor.model": 0.0}
 #: ... and of the plant: the paper's equations (docs/model.md §1.3), not §1.6's
 PAPER_PLANT_VALUES = {"plant.model": 0.0}
 PAPER_OK = tuple(n for n, p in PARAMS.items() if p.paper and not n.startswith("plant."))
@@ -498,6 +551,29 @@ def contact_params(vals: Mapping[str, np.ndarray], i: int) -> "ContactParams":
                          radius_scale_r=float(vals["wheel.radius_scale_r"][i]))
 
 
+def motor_constants(vals: Mapping[str, np.ndarray], i: int) -> dict:
+    """Vehicle i's nominal gearmotor constants at the output shaft from the
+    datasheet figures (docs/model.md, "Gearmotor, H-bridge and battery"):
+    R = V / I_stall, Ke = (V - I_free R) / w_free, Kt = Ke (SI units); the
+    free-run friction eta Kt I_free splits into Coulomb Tc (coulomb_frac) and
+    viscous b w_free; the stall torque eta Kt I_stall - Tc fixes eta."""
+    g = {k: float(vals["motor." + k][i]) for k in
+         ("v_rated_v", "stall_torque_nm", "stall_current_a", "free_speed_radps",
+          "free_current_a", "coulomb_frac")}
+    R = g["v_rated_v"] / g["stall_current_a"]
+    ke = (g["v_rated_v"] - g["free_current_a"] * R) / g["free_speed_radps"]
+    if not ke > 0:
+        raise WorldError("motor: free_current_a x R must be below v_rated_v")
+    fr = g["coulomb_frac"]
+    eta = g["stall_torque_nm"] / (ke * (g["stall_current_a"] - fr * g["free_current_a"]))
+    if not 0 < eta <= 1:
+        raise WorldError(f"motor: the datasheet figures give a gearbox efficiency {eta:.3f} "
+                         f"outside (0, 1]")
+    f0 = eta * ke * g["free_current_a"]
+    return {"r_ohm": R, "ke_vs_per_rad": ke, "kt_nm_per_a": ke, "eta": eta,
+            "tc_nm": fr * f0, "b_nms_per_rad": (1.0 - fr) * f0 / g["free_speed_radps"]}
+
+
 def faults_from_params(vals: Mapping[str, np.ndarray], i: int) -> List[Fault]:
     """The faults the ``fault.*`` numbers of vehicle i describe (none when a
     length is 0)."""
@@ -563,6 +639,8 @@ class BoardConfig:
     dlpf_cfg: int
     smplrt_div: int
     anchors_m: Tuple[Tuple[float, float, float], ...]
+    adc_vref_v: float = 3.3        #: the battery ADC's reference (ADC_VREF)
+    batt_vdiv: float = 5.0         #: its divider ratio (BATT_VDIV)
 
 
 def dlpf_filter(dlpf_cfg: int) -> Tuple[float, float, float, float]:
@@ -659,6 +737,23 @@ class World:
         v.tau_max_nm = V["act.tau_max_nm"] or b.tau_max_nm
         v.lag_s = V["act.lag_s"]
         v.delay_ticks = int(V["act.delay_ticks"])
+        # gearmotors, H-bridges, battery (twip_motor.c)
+        v.motor_model = int(V["motor.model"])
+        mc = motor_constants(self.vals, i)
+        for k, side in enumerate("lr"):
+            v.mot_kt[k] = mc["kt_nm_per_a"] * V["motor.kt_scale_" + side]
+            v.mot_ke[k] = mc["ke_vs_per_rad"] * V["motor.kt_scale_" + side]
+            v.mot_r[k] = mc["r_ohm"] * V["motor.r_scale_" + side]
+        v.mot_eta, v.mot_tc_nm, v.mot_b_nms = mc["eta"], mc["tc_nm"], mc["b_nms_per_rad"]
+        v.mot_w_stick_radps = V["motor.w_stick_radps"]
+        v.mot_backlash_rad = math.radians(V["motor.backlash_deg"])
+        v.mot_jm_kgm2 = V["motor.jm_kgm2"]
+        v.hb_f_pwm_hz, v.hb_t_dead_s = V["hbridge.f_pwm_hz"], V["hbridge.t_dead_s"]
+        v.hb_duty_min, v.hb_i_max_a = V["hbridge.duty_min"], V["hbridge.i_max_a"]
+        v.batt_cells, v.batt_capacity_ah = V["batt.cells"], V["batt.capacity_ah"]
+        v.batt_r_int_ohm, v.batt_soc0 = V["batt.r_int_ohm"], V["batt.soc"]
+        v.batt_i_aux_a = V["batt.i_aux_a"]
+        v.adc_vref_v, v.adc_vdiv = b.adc_vref_v, b.batt_vdiv
         # IMU
         v.imu_real = int(real)
         v.h_imu_m = b.h_imu_m
@@ -687,7 +782,7 @@ class World:
         v.noise_sigma[0:6] = [sa, sa, sa, sg, sg, sg]
         v.noise_a[0:6] = [na, na, na, ng, ng, ng]
         v.smplrt_div = int(b.smplrt_div)
-        # §5.11: gyro bias random walk (a step every 0.1 s), vibration, misalignment, jitter
+        # §5.12: gyro bias random walk (a step every 0.1 s), vibration, misalignment, jitter
         rw_every = max(1, int(round(0.1 * self.rate_hz)))
         v.rw_every = rw_every
         v.gyro_rw_step = (V["imu.gyro_rw_dps_rts"] * (math.pi / 180.0)
@@ -710,7 +805,7 @@ class World:
             setattr(v, f, V["uwb." + f])
         pt = uwb_period_ticks(V["uwb.rate_hz"], self.rate_hz)
         v.period_ticks = pt
-        # §5.11: Gauss-Markov bias stepped once per ranging period, latency, survey, body
+        # §5.12: Gauss-Markov bias stepped once per ranging period, latency, survey, body
         v.gm_sigma_m = V["uwb.gm_sigma_m"]
         v.gm_a = math.exp(-pt * self.dt_s / V["uwb.gm_tau_s"])
         lat = V["uwb.latency_s"] * self.rate_hz
@@ -810,6 +905,7 @@ class World:
                           "saturated_ticks": int(v["n_saturated"])},
             "faults": self.faults[i].as_list(),
             "pushes": pushes,
+            "motor": self.motor_summary(i),
         }
 
     def contact_summary(self, i: int = 0) -> dict:
@@ -829,6 +925,28 @@ class World:
                 "max_slip_mps": float(v["max_slip_mps"]),
                 "min_load_n": float(v["min_load_n"]) if np.isfinite(v["min_load_n"]) else None,
                 "friction_work_j": float(v["fric_work_j"])}
+
+
+    def motor_summary(self, i: int = 0) -> Optional[dict]:
+        """Vehicle i's gearmotors and battery over the run (None in the ideal
+        torque world): peak armature current, lowest terminal voltage, peak
+        |wheel speed relative to the body| against the free-run speed at the
+        rated voltage, charge drawn, the driver's current-limit substeps, the
+        backlash gap closures and the largest |duty| commanded."""
+        v = self.view[i]
+        if not int(v["motor_model"]):
+            return None
+        free = float(self.vals["motor.free_speed_radps"][i])
+        peak_w = float(v["max_wheel_radps"])
+        mc = motor_constants(self.vals, i)
+        return {"peak_current_a": float(v["max_i_a"]), "min_batt_v": float(v["min_batt_v"]),
+                "batt_v_end": float(v["batt_v"]), "soc_start": float(v["batt_soc0"]),
+                "soc_end": float(v["batt_soc"]), "charge_used_mah": float(v["charge_used_as"]) / 3.6,
+                "peak_wheel_speed_radps": peak_w, "free_speed_radps": free,
+                "peak_wheel_speed_frac_free": peak_w / free,
+                "current_limited_substeps": int(v["n_i_limited"]),
+                "backlash_closures": int(v["n_engage"]), "max_abs_duty": float(v["max_abs_duty"]),
+                "constants": {k: float(x) for k, x in mc.items()}}
 
     @property
     def uwb_corrupted(self) -> np.ndarray:

@@ -20,7 +20,9 @@
 #define G_TRAJ 0x20u
 #define G_CTRL 0x40u
 #define G_CAL 0x80u
-#define G_ALL 0xFFu
+/* the motor drive (motor.h) */
+#define G_MOT 0x200u
+#define G_ALL (0xFFu | G_MOT)
 /* not a module: the MPU-6050's start-up registers (a boot no longer matches) */
 #define G_BOOT 0x100u
 /* not a module: the entry may be written while armed (see twip.h) */
@@ -240,6 +242,27 @@ static const twip_param_desc_t k_params[] = {
   PF("TC_T_DOWN", tc.t_down_s, G_CTRL, 0.001f, 2.0f, "s", "traction control: ramp time 1 -> TC_GAIN_MIN while slipping"),
   PF("TC_T_UP", tc.t_up_s, G_CTRL, 0.001f, 10.0f, "s", "traction control: ramp time TC_GAIN_MIN -> 1 after a slip"),
   PF("TC_TAU", tc.tau_s, G_CTRL, 0.005f, 10.0f, "s", "traction control: ground-speed filter time constant (IMU held to the encoders)"),
+  /* the motor drive (motor.h; defaults: Pololu 37D 30:1 at 12 V, docs/model.md) */
+  PU("MOT_DRIVE", mot.drive, G_MOT, 0.0f, 1.0f, "0/1", "0 torque-controlled driver (limits +-CTRL_TAU_MAX), 1 voltage PWM H-bridge"),
+  PF("MOT_KT", mot.kt_nm_per_a, G_MOT, 0.001f, 10.0f, "N.m/A", "motor torque constant at the gearbox output"),
+  PF("MOT_KE", mot.ke_vs_per_rad, G_MOT, 0.001f, 10.0f, "V.s/rad", "motor back-EMF constant at the gearbox output"),
+  PF("MOT_R", mot.r_ohm, G_MOT, 0.01f, 100.0f, "Ohm", "motor armature resistance"),
+  PF("MOT_ETA", mot.eta, G_MOT, 0.05f, 1.0f, "1", "gearbox efficiency"),
+  PF("MOT_TC", mot.tc_nm, G_MOT, 0.0f, 1.0f, "N.m", "gearbox Coulomb friction (feed-forward)"),
+  PF("MOT_B", mot.b_nms_per_rad, G_MOT, 0.0f, 0.1f, "N.m.s/rad", "gearbox viscous friction (feed-forward)"),
+  PF("MOT_W_STICK", mot.w_stick_radps, G_MOT, 0.01f, 10.0f, "rad/s", "friction feed-forward's sign blends over |w| below this"),
+  PF("MOT_FF", mot.ff_friction, G_MOT, 0.0f, 1.0f, "1", "weight of the friction feed-forward"),
+  PF("MOT_I_MAX", mot.i_max_a, G_MOT, 0.1f, 50.0f, "A", "motor current limit of the drive"),
+  PF("MOT_DUTY_MAX", mot.duty_max, G_MOT, 0.1f, 1.0f, "1", "PWM duty limit"),
+  PF("MOT_DUTY_DEAD", mot.duty_dead, G_MOT, 0.0f, 0.2f, "1", "H-bridge dead-time compensation added to |duty|"),
+  PF("BATT_V_NOM", mot.vbat_nom_v, G_MOT, 1.0f, 100.0f, "V", "battery voltage used while the ADC reading is invalid"),
+  PF("BATT_V_MIN", mot.vbat_min_v, G_MOT, 0.5f, 100.0f, "V", "a battery reading below this is invalid"),
+  PF("BATT_V_MAX", mot.vbat_max_v, G_MOT, 1.0f, 100.0f, "V", "a battery reading above this is invalid"),
+  PF("BATT_VDIV", mot.batt_vdiv, G_MOT, 1.0f, 100.0f, "1", "battery divider ratio V_batt / V_adc"),
+  PF("BATT_TAU_S", mot.vbat_tau_s, G_MOT, 0.0f, 10.0f, "s", "low-pass time constant of the battery voltage"),
+  PF("ADC_VREF", mot.adc_vref_v, G_MOT, 0.5f, 10.0f, "V", "ADC reference voltage (12-bit conversion)"),
+  PF("MOT_LEAD_S", mot.lead_s, G_MOT, 0.0f, 0.1f, "s", "back-EMF uses the wheel speed predicted this far ahead"),
+  PF("MOT_ACC_TAU", mot.accel_tau_s, G_MOT, 0.0f, 1.0f, "s", "low-pass time constant of the predicted wheel acceleration"),
 };
 
 #define N_PARAMS ((uint32_t)(sizeof k_params / sizeof k_params[0]))
@@ -286,6 +309,7 @@ void twip_cfg_defaults(twip_cfg_t *cfg)
   cfg->link = twip_link_cfg_default;
   cfg->sup = twip_supervisor_cfg_default;
   cfg->tc = twip_traction_cfg_default;
+  cfg->mot = twip_motor_cfg_default;
 
   /* System tuning. The module defaults above are each module's standalone
    * values (the controller's were tuned on the true state). With the
@@ -354,6 +378,7 @@ static twip_status_t derive(twip_cfg_t *c)
   c->tc.wheel_radius_m = c->odo.wheel_radius_m;
   c->tc.half_track_m = c->odo.half_track_m;
   c->tc.mount_height_m = c->att.mount_height_m;
+  c->mot.dt_s = dt;
   c->est.tag_height_m = c->tag_height_m;
   c->est.axle_height_m = c->ctrl.plant.r_m;
   for (uint32_t i = 0; i < TWIP_UWB_N_ANCHORS; i++) {
@@ -389,6 +414,7 @@ typedef struct {
   twip_gyrocal_t *cal;
   const twip_path_t *path; /* the loaded path, NULL if none */
   twip_traction_t *tc;
+  twip_motor_t *mot;
 } module_set_t;
 
 /* Initialise the modules of `groups` from `c`; stops at the first refusal. */
@@ -426,6 +452,9 @@ static twip_status_t init_into(const module_set_t *m, const twip_cfg_t *c, uint3
   if (st == TWIP_OK && (groups & G_CAL) != 0u) {
     st = twip_gyrocal_init(m->cal, &c->cal);
   }
+  if (st == TWIP_OK && (groups & G_MOT) != 0u) {
+    st = twip_motor_init(m->mot, &c->mot);
+  }
   return st;
 }
 
@@ -433,7 +462,8 @@ static twip_status_t init_into(const module_set_t *m, const twip_cfg_t *c, uint3
 static twip_status_t init_modules(twip_fw_t *fw, const twip_cfg_t *c, uint32_t groups)
 {
   const module_set_t m = {&fw->imu, &fw->att, &fw->odo, &fw->uwb, &fw->est, &fw->traj, &fw->ctrl, &fw->cal,
-                          fw->path_loaded ? &fw->path : NULL, &fw->tc};
+                          fw->path_loaded ? &fw->path : NULL, &fw->tc,
+                          &fw->mot};
   return init_into(&m, c, groups);
 }
 
@@ -444,7 +474,7 @@ static twip_status_t try_modules_path(twip_fw_t *fw, const twip_cfg_t *c, uint32
 {
   const module_set_t m = {&fw->scratch.imu, &fw->scratch.att, &fw->scratch.odo, &fw->scratch.uwb,
                           &fw->scratch.est, &fw->scratch.traj, &fw->scratch.ctrl, &fw->scratch.cal,
-                          path, &fw->tc_scratch};
+                          path, &fw->tc_scratch, &fw->scratch.mot};
   return init_into(&m, c, groups);
 }
 
@@ -863,6 +893,33 @@ static void note(twip_status_t *first, twip_status_t st)
   }
 }
 
+/* The battery ADC and the achievable wheel torques into the controller
+ * (motor.h). MOT_DRIVE = 0: the fixed +-CTRL_TAU_MAX (nothing else changes). */
+static void motor_limits(twip_fw_t *fw, const twip_inputs_t *in, float theta_rate,
+                         uint32_t *flags)
+{
+  if (fw->cfg.mot.drive == 0u) { /* a torque-controlled driver: the battery is not used */
+    (void)twip_motor_limits(&fw->mot, 0.0f, 0.0f, fw->cfg.ctrl.tau_wheel_max_nm);
+    (void)twip_control_set_wheel_limits(&fw->ctrl, false, 0.0f, 0.0f, 0.0f, 0.0f);
+    return;
+  }
+  if (twip_motor_battery(&fw->mot, in->adc_vbat_raw, in->adc_vbat_valid) != TWIP_OK) {
+    *flags |= TWIP_FLAG_VBAT_INVALID;
+  }
+  float wl = 0.0f;
+  float wr = 0.0f;
+  (void)twip_odometry_get_wheel_rates(&fw->odo, &wl, &wr);
+  /* the motors sit on the body: their speed is the wheel's relative to it */
+  (void)twip_motor_limits(&fw->mot, wl - theta_rate, wr - theta_rate,
+                          fw->cfg.ctrl.tau_wheel_max_nm);
+  float lo_l = 0.0f;
+  float hi_l = 0.0f;
+  float lo_r = 0.0f;
+  float hi_r = 0.0f;
+  (void)twip_motor_get_limits(&fw->mot, &lo_l, &hi_l, &lo_r, &hi_r);
+  (void)twip_control_set_wheel_limits(&fw->ctrl, true, lo_l, hi_l, lo_r, hi_r);
+}
+
 twip_status_t twip_step(twip_fw_t *fw, const twip_inputs_t *in, twip_outputs_t *out)
 {
   if (out == NULL) {
@@ -870,6 +927,8 @@ twip_status_t twip_step(twip_fw_t *fw, const twip_inputs_t *in, twip_outputs_t *
   }
   out->tau_left_nm = 0.0f;
   out->tau_right_nm = 0.0f;
+  out->duty_left = 0.0f;
+  out->duty_right = 0.0f;
   out->flags = 0u;
   out->status = TWIP_OK;
   if (fw == NULL || in == NULL) {
@@ -1003,6 +1062,10 @@ twip_status_t twip_step(twip_fw_t *fw, const twip_inputs_t *in, twip_outputs_t *
   const uint8_t mode = twip_supervisor_mode(&fw->sup);
   const bool armed = twip_supervisor_armed(&fw->sup);
 
+  /* 5b. the battery reading and the motor drive's achievable torque range at
+   *     the wheels' speeds relative to the body: the controller's limits */
+  motor_limits(fw, in, theta_rate, &flags);
+
   /* 6. control */
   twip_control_out_t *co = &fw->ctrl_out;
   twip_status_t cst = TWIP_OK;
@@ -1046,6 +1109,11 @@ twip_status_t twip_step(twip_fw_t *fw, const twip_inputs_t *in, twip_outputs_t *
     out->tau_right_nm = tau_tc[1];
     if (co->saturated) {
       flags |= TWIP_FLAG_TORQUE_SAT;
+    }
+    /* 6b. the requested torques -> H-bridge duties (none while nothing is commanded) */
+    if (fw->armed && fw->mode != TWIP_MODE_IDLE) {
+      note(&first, twip_motor_drive(&fw->mot, out->tau_left_nm, out->tau_right_nm,
+                                    &out->duty_left, &out->duty_right));
     }
   }
 

@@ -1,4 +1,4 @@
-"""The world's time-correlated and geometric sensor errors (docs/model.md §5.11),
+"""The world's time-correlated and geometric sensor errors (docs/model.md §5.12),
 each against its own specification, driving the world's C sensors directly
 (hil_sim.world.World through twiptest.drive, no firmware):
 
@@ -27,7 +27,7 @@ DT = 0.005                      # the default firmware's tick (SYS_RATE_HZ 200)
 G = 9.8
 R_WHEEL = 0.04
 #: the IMU's other errors off: the unit's (offsets, scale, cross-axis, misalignment),
-#: the white noise and §5.11's time-varying ones (each test switches on its own)
+#: the white noise and §5.12's time-varying ones (each test switches on its own)
 IMU_CLEAN = {"imu.gyro_bias_sigma_dps": 0, "imu.accel_offset_sigma_mg": 0, "imu.scale_sigma": 0,
              "imu.cross_axis_sigma": 0, "imu.misalign_sigma_deg": 0,
              "imu.gyro_noise_dps_rthz": 0, "imu.accel_noise_ug_rthz": 0,
@@ -41,7 +41,7 @@ UWB_CLEAN = {"uwb.sigma_m": 0.0, "uwb.bias_max_m": 0.0, "uwb.sig_bias_m": 0.0, "
 #: the tag on the body's front face: the body's cylinder 6 cm behind the tag's axis,
 #: radius 5 cm, up to 20 cm (the tag at EST_TAG_H = 15 cm)
 FRONT = {"uwb.body_radius_m": 0.05, "uwb.body_back_m": 0.06, "uwb.body_top_m": 0.20}
-#: §5.11's models whose default is 0 for now (docs/model.md §5.11 gives their measured
+#: §5.12's models whose default is 0 for now (docs/model.md §5.12 gives their measured
 #: effect at realistic values)
 OFF_BY_DEFAULT = ("uwb.gm_sigma_m", "imu.misalign_sigma_deg", "imu.vib_accel_mg_per_radps",
                   "imu.vib_gyro_dps_per_radps")
@@ -85,13 +85,13 @@ def test_new_parameters_have_units_and_are_off_in_the_paper_profile():
     for name in NEW:
         p = PARAMS[name]
         assert p.unit.strip() and p.doc.strip() and not p.paper, name
-    # the switches: every §5.11 error is 0 in the paper profile, and it refuses them
+    # the switches: every §5.12 error is 0 in the paper profile, and it refuses them
     for name in ("uwb.gm_sigma_m", "uwb.latency_s", "uwb.survey_sigma_m", "uwb.body_radius_m",
                  "imu.gyro_rw_dps_rts", "imu.vib_accel_mg_per_radps",
                  "imu.vib_gyro_dps_per_radps", "imu.misalign_sigma_deg", "imu.jitter_max_s"):
         assert PAPER_VALUES[name] == 0.0, name
         assert resolve("paper", 1)[name][0] == 0.0
-        # on by default, but for the two the firmware does not hold yet (§5.11)
+        # on by default, but for the two the firmware does not hold yet (§5.12)
         assert (resolve("realistic", 1)[name][0] > 0.0) == (name not in OFF_BY_DEFAULT), name
         with pytest.raises(WorldError, match="needs profile realistic"):
             resolve("paper", 1, sensor={name: 0.01})
@@ -109,7 +109,7 @@ def test_latency_longer_than_the_history_and_a_tag_inside_the_body_are_refused()
 
 
 def test_new_streams_leave_the_old_draws_alone():
-    """§5.11's draws are on streams 4 and 5: switching its models on changes none of
+    """§5.12's draws are on streams 4 and 5: switching its models on changes none of
     the unit's draws (offsets, matrices, anchor biases) nor the old noise."""
     n = 20
     st = _poses(n)

@@ -19,8 +19,8 @@ DT = 0.005                      # the default firmware's tick (SYS_RATE_HZ 200)
 G = 9.8                         # the plant's gravity (Table 1)
 #: the unit's errors off (offsets, scale, cross-axis) and the IMU's noise off
 #: the unit's errors off (offsets, scale, cross-axis, mount misalignment: docs/model.md
-#: §5.2, §5.11) and the IMU's noise off (white noise; §5.11's gyro bias random walk,
-#: vibration and read-time jitter); tests/sim/test_sensor_errors.py tests §5.11's
+#: §5.2, §5.12) and the IMU's noise off (white noise; §5.12's gyro bias random walk,
+#: vibration and read-time jitter); tests/sim/test_sensor_errors.py tests §5.12's
 NO_UNIT = {"imu.gyro_bias_sigma_dps": 0, "imu.accel_offset_sigma_mg": 0, "imu.scale_sigma": 0,
            "imu.cross_axis_sigma": 0, "imu.misalign_sigma_deg": 0}
 NO_NOISE = {"imu.gyro_noise_dps_rthz": 0, "imu.accel_noise_ug_rthz": 0, "imu.gyro_rw_dps_rts": 0,
@@ -151,7 +151,7 @@ def test_imu_at_rest_tilted_reads_gravity_within_the_unit_errors(theta):
     other axes, plus one LSB."""
     n = 400
     b = default_board()
-    # the mount misalignment (§5.11) off: its rotation is outside these clips (its own
+    # the mount misalignment (§5.12) off: its rotation is outside these clips (its own
     # test is tests/sim/test_sensor_errors.py's)
     w = make_world("realistic", n=n, sensor=dict(NO_NOISE, **{"imu.misalign_sigma_deg": 0}),
                    state0=[0, 0, 1.1, 0, 0, theta, 0, 0, 0])
@@ -305,7 +305,7 @@ def test_imu_unit_errors_within_clips_distributed_and_seeded():
     With the sigmas at their maximum the clip is hit (about 2 (1 - Phi(c)) of
     the units), and never exceeded."""
     n = 2000
-    # the matrices without the mount misalignment composed in (§5.11; its own test)
+    # the matrices without the mount misalignment composed in (§5.12; its own test)
     nomis = {"imu.misalign_sigma_deg": 0}
     w = make_world("realistic", n=n, sensor=nomis)
     v = w.view
@@ -417,7 +417,7 @@ def _due(d):
 
 
 @pytest.mark.parametrize("profile, sensor, period, phases", [
-    # (no random dropout, none of a body-shadowed range either: §5.11)
+    # (no random dropout, none of a body-shadowed range either: §5.12)
     ("realistic", {"uwb.dropout_p": 0.0, "uwb.shadow_drop_p": 0.0}, 20, (0, 5, 10, 15)),
     ("realistic", {"uwb.dropout_p": 0.0, "uwb.shadow_drop_p": 0.0, "uwb.rate": 20.0}, 10,
      (0, 2, 5, 7)),
@@ -592,7 +592,7 @@ def test_uwb_ranges_never_negative():
 
 def test_uwb_counters_in_the_summary():
     """Every due range is delivered, dropped at random, dropped by a fault or
-    dropped while body-shadowed (§5.11); the corrupted ones (NLOS, outlier,
+    dropped while body-shadowed (§5.12); the corrupted ones (NLOS, outlier,
     fault bias, body shadow: a range can be several) are the corrupt-mask bits;
     World.summary and World.uwb_corrupted report them."""
     n, ticks = 60, 300

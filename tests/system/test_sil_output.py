@@ -131,7 +131,7 @@ def test_realistic_circle_noise_crossing_is_not_a_settling_time():
     # the experiment's +/-1.5 deg criterion does settle, and says so: from its
     # settling time on the tilt stays in the band. (The paper experiment's 3.5 s is
     # tests/system/test_realistic.py's, seeds 1-5. This seed-0 run settled at 1.2 s
-    # before docs/model.md §5.11's errors; with them one excursion to 1.54 deg at
+    # before docs/model.md §5.12's errors; with them one excursion to 1.54 deg at
     # 11.8 s makes it 11.85 s, a legitimate settling time: the bound was seed-picked.)
     assert s["settled"]["tilt_settling_1p5deg_s"] is True
     ts = s["tilt_settling_1p5deg_s"]
