@@ -308,6 +308,22 @@ float twip_motor_vbat_v(const twip_motor_t *ctx)
   return ctx != NULL ? ctx->vbat_used_v : 0.0f;
 }
 
+twip_status_t twip_motor_get_power(const twip_motor_t *ctx, float *vbat_v, float *i_l_a,
+                                   float *i_r_a)
+{
+  if (ctx == NULL || vbat_v == NULL || i_l_a == NULL || i_r_a == NULL) {
+    return TWIP_ERR_NULL;
+  }
+  if (ctx->cfg.drive == 0u) {
+    *vbat_v = *i_l_a = *i_r_a = NAN;
+    return TWIP_OK;
+  }
+  *vbat_v = ctx->vbat_valid ? ctx->vbat_v : NAN;
+  *i_l_a = ctx->current_a[0];
+  *i_r_a = ctx->current_a[1];
+  return TWIP_OK;
+}
+
 uint32_t twip_motor_adc_invalid_count(const twip_motor_t *ctx)
 {
   return ctx != NULL ? ctx->n_adc_invalid : 0u;

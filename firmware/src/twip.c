@@ -1052,9 +1052,14 @@ twip_status_t twip_step(twip_fw_t *fw, const twip_inputs_t *in, twip_outputs_t *
   fw->state = fw->est.s;
 
   /* 5. safety (supervisor.h): tip-over, motor overcurrent, battery, the end
-   *    of a brake-to-disarm. The battery voltage and the wheel currents: NaN
-   *    (no information) until the motor-drive module supplies them. */
-  (void)twip_supervisor_set_power(&fw->sup, NAN, NAN, NAN);
+   *    of a brake-to-disarm. The battery voltage and the wheel currents from
+   *    the motor-drive module (NaN = no information with a torque-controlled
+   *    driver, MOT_DRIVE 0). */
+  {
+    float vb = NAN, il = NAN, ir = NAN;
+    (void)twip_motor_get_power(&fw->mot, &vb, &il, &ir);
+    (void)twip_supervisor_set_power(&fw->sup, vb, il, ir);
+  }
   {
     const twip_sup_ctx_t x = sup_ctx(fw, in->tick);
     twip_supervisor_tick(&fw->sup, &x);
@@ -1111,7 +1116,7 @@ twip_status_t twip_step(twip_fw_t *fw, const twip_inputs_t *in, twip_outputs_t *
       flags |= TWIP_FLAG_TORQUE_SAT;
     }
     /* 6b. the requested torques -> H-bridge duties (none while nothing is commanded) */
-    if (fw->armed && fw->mode != TWIP_MODE_IDLE) {
+    if (armed && mode != TWIP_MODE_IDLE) {
       note(&first, twip_motor_drive(&fw->mot, out->tau_left_nm, out->tau_right_nm,
                                     &out->duty_left, &out->duty_right));
     }

@@ -149,6 +149,14 @@ twip_status_t twip_motor_get_limits(const twip_motor_t *ctx, float *lo_l, float 
                                     float *lo_r, float *hi_r);
 twip_status_t twip_motor_get_achieved(const twip_motor_t *ctx, float *tau_l_nm, float *tau_r_nm);
 float twip_motor_vbat_v(const twip_motor_t *ctx);
+/** What the supervisor's battery and overcurrent checks get (supervisor.h,
+ *  twip_supervisor_set_power): with MOT_DRIVE 1 the filtered battery voltage
+ *  (NaN while no valid reading has arrived) and each wheel's armature current
+ *  of the last duties (the drive's model, A); with MOT_DRIVE 0 (a torque-
+ *  controlled driver: no ADC, no duty) NaN for all three = no information.
+ *  NULL ctx or outputs: TWIP_ERR_NULL. */
+twip_status_t twip_motor_get_power(const twip_motor_t *ctx, float *vbat_v, float *i_l_a,
+                                   float *i_r_a);
 uint32_t twip_motor_adc_invalid_count(const twip_motor_t *ctx);
 
 #endif /* TWIP_MOTOR_H */
