@@ -167,9 +167,8 @@ SENSOR_PARAMS = (
           "1: the DLPF's delay and low-pass act on the signal", integer=True),
     Param("imu.temp_c", 25.0, "degC", -40.0, 85.0, "die temperature (TEMP_OUT)"),
     # time-correlated and geometric errors (docs/model.md §5.12)
-    Param("uwb.gm_sigma_m", 0.0, "m", 0.0, 10.0,
-          "per-anchor Gauss-Markov range bias: stationary sigma (0 off until the "
-          "firmware holds it; measured at 0.03: §5.12)"),
+    Param("uwb.gm_sigma_m", 0.03, "m", 0.0, 10.0,
+          "per-anchor Gauss-Markov range bias: stationary sigma (§5.12)"),
     Param("uwb.gm_tau_s", 2.0, "s", 0.0, 1e6, "its correlation time", lo_open=True),
     Param("uwb.latency_s", 0.02, "s", 0.0, 0.1,
           "ranging latency: a range reports the geometry of this long ago"),
@@ -187,17 +186,14 @@ SENSOR_PARAMS = (
           "probability a shadowed range is missing"),
     Param("imu.gyro_rw_dps_rts", 0.001, "deg/s/rts", 0.0, 1.0,
           "gyro bias random walk (rate random walk density), per axis"),
-    Param("imu.vib_accel_mg_per_radps", 0.0, "mg/(rad/s)", 0.0, 100.0,
-          "vibration: accel line amplitude per rad/s of each wheel's speed (0 off until "
-          "the firmware holds it; measured at 1: §5.12)"),
-    Param("imu.vib_gyro_dps_per_radps", 0.0, "(deg/s)/(rad/s)", 0.0, 10.0,
-          "vibration: gyro line amplitude per rad/s of each wheel's speed (0 off until "
-          "the firmware holds it; measured at 0.01: §5.12)"),
+    Param("imu.vib_accel_mg_per_radps", 1.0, "mg/(rad/s)", 0.0, 100.0,
+          "vibration: accel line amplitude per rad/s of each wheel's speed (§5.12)"),
+    Param("imu.vib_gyro_dps_per_radps", 0.01, "(deg/s)/(rad/s)", 0.0, 10.0,
+          "vibration: gyro line amplitude per rad/s of each wheel's speed (§5.12)"),
     Param("imu.vib_h2", 0.5, "1", 0.0, 10.0,
           "vibration: second harmonic's amplitude / the first's"),
-    Param("imu.misalign_sigma_deg", 0.0, "deg", 0.0, 10.0,
-          "mount misalignment per axis ~ N(0, s), clipped to +-3 s (0 off until the "
-          "firmware holds it; measured at 0.5: §5.12)"),
+    Param("imu.misalign_sigma_deg", 0.5, "deg", 0.0, 10.0,
+          "mount misalignment per axis ~ N(0, s), clipped to +-3 s (§5.12)"),
     Param("imu.jitter_max_s", 0.0005, "s", 0.0, 0.002,
           "read-time jitter: the sample is the signal at t + U(-j, j)"),
     # floor
@@ -230,9 +226,9 @@ CONTACT_PARAMS = (
 #: battery"; hil_sim/csrc/twip_motor.c). The motor's constants are derived from its
 #: datasheet figures (motor_constants); Pololu 37D 30:1 metal gearmotor at 12 V.
 MOTOR_PARAMS = (
-    Param("motor.model", 0.0, "0/1", 0.0, 1.0,
+    Param("motor.model", 1.0, "0/1", 0.0, 1.0,
           "0 the ideal torque actuator (act.*: clamp, lag), 1 duty -> H-bridge -> battery -> "
-          "gearmotor (not yet the realistic default: 2S-B falls in it, docs/model.md)",
+          "gearmotor (the realistic default; docs/model.md §5.13)",
           integer=True),
     Param("motor.v_rated_v", 12.0, "V", 0.0, 100.0, "voltage of the datasheet figures",
           lo_open=True),
@@ -429,8 +425,7 @@ PROFILE_POPULATION = {"realistic": "default", "paper": "nominal"}
 #: (the motor, battery, wheel and floor models): skipped while the registry lacks
 #: them, drawn as soon as it has them (tests/sim/test_population.py checks that
 #: every table entry is a registry parameter or listed here)
-POPULATION_PENDING = frozenset({
-    "motor.kt_scale_l", "motor.kt_scale_r", "motor.r_scale_l", "motor.r_scale_r", "batt.soc"})
+POPULATION_PENDING: frozenset = frozenset()
 
 
 def population_names() -> List[str]:

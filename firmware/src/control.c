@@ -36,7 +36,7 @@ const twip_control_cfg_t twip_control_cfg_default = {
   },
   .sta_v = {
     .k1_init = 2.0f, .k1_min = 1.0f, .k1_max = 20.0f,
-    .k2 = 10.0f, .k4 = 0.0f,
+    .k2 = 45.0f, .k4 = 0.0f, /* robust to the vehicle population: docs/model.md §2.6.1 */
     .varpi = 5.0f, .gamma = 2.0f, .mu = 0.05f, .eps = 1.0f, .eta = 1.0f,
     .z_max = 50.0f,
   },

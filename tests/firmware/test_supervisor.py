@@ -77,7 +77,15 @@ def test_power_unknown_raises_nothing_and_sys_status_says_unknown():
     assert sys_status and all(m.voltage_battery == 65535 for m in sys_status)
     bad = lib.TWIP_FLAG_BATT_LOW | lib.TWIP_FLAG_BATT_CRITICAL | lib.TWIP_FLAG_OVERCURRENT | lib.TWIP_FLAG_BRAKING
     assert fw.outputs.flags & bad == 0
-    assert fw.raw.sup.n_power_unknown == 3 * 700
+    # the motor drive (MOT_DRIVE 1, no battery ADC reading in this bare firmware)
+    # gives no voltage but its wheel currents: one unknown per tick
+    assert fw.raw.sup.n_power_unknown == 700
+    fw2 = Firmware({"TEL_SYS_HZ": 10, "MOT_DRIVE": 0})   # a torque-controlled driver:
+    hold_upright(fw2, 300)                                # nothing known, three per tick
+    fw2.arm()
+    fw2.set_mode("BALANCE")
+    tick(fw2, Gcs(fw2), 400)
+    assert fw2.raw.sup.n_power_unknown == 3 * 700
 
 
 def test_battery_critical_brakes_disarms_reports_and_refuses_arming():
