@@ -21,7 +21,7 @@ from pathlib import Path
 
 # ---- budgets (issue 7's targets) ----------------------------------------------
 BUDGETS = {
-    "flash": 64 * 1024,          # bytes, whole image
+    "flash": 128 * 1024,         # bytes, whole image (sectors 0-4 of the F405: docs/target.md)
     "ram": 16 * 1024,            # bytes, static RAM (.data + .bss) incl. the MAVLink link
     "tick_stack": 2 * 1024,      # bytes, worst-case stack of one control tick (ISR entry incl.)
     "frame": 1024,               # bytes, largest single stack frame
