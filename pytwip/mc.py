@@ -42,7 +42,6 @@ import shlex
 import subprocess
 import sys
 import time
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Dict, List, Mapping, Optional, Sequence
@@ -53,6 +52,7 @@ from hil_sim.batch import run_batch
 from hil_sim.rig import ALL_COLUMNS, BATCH_COLUMNS, RigError, make_stand
 from hil_sim.world import (FELL_RAD, POPULATIONS, PROFILE_POPULATION, WorldError, drawn_names,
                            overridden)
+from pytwip import engines
 from pytwip.firmware import TRAJECTORIES, parse_ctrl
 from pytwip.metrics import back_within, json_safe, peak_abs, rms, wheel_rates
 
@@ -175,41 +175,15 @@ def run_task(task: dict) -> dict:
 
 # ----------------------------------------------------------------- engines
 def _local(tasks, jobs, progress):
-    if jobs == 1 or len(tasks) == 1:
-        for t in tasks:
-            r = run_task(t)
-            progress(len(r["seed"]))
-            yield r
-        return
-    with ProcessPoolExecutor(max_workers=jobs) as ex:
-        for f in as_completed([ex.submit(run_task, t) for t in tasks]):
-            r = f.result()
-            progress(len(r["seed"]))
-            yield r
+    for r in engines.run_local(run_task, tasks, jobs):
+        progress(len(r["seed"]))
+        yield r
 
 
 def _dask(tasks, jobs, address, progress):
-    try:   # dask is an optional dependency (pip install 'pytwip[cluster]')
-        from distributed import Client, LocalCluster, as_completed as dask_completed
-    except ImportError:
-        raise McError("--dask needs dask's distributed scheduler: "
-                      "pip install 'pytwip[cluster]' (or 'dask[distributed]')") from None
-    cluster = None
-    if address:
-        client = Client(address)
-    else:
-        cluster = LocalCluster(n_workers=jobs, threads_per_worker=1, processes=True,
-                               dashboard_address=None)
-        client = Client(cluster)
-    try:
-        for f in dask_completed(client.map(run_task, tasks, pure=False)):
-            r = f.result()
-            progress(len(r["seed"]))
-            yield r
-    finally:
-        client.close()
-        if cluster is not None:
-            cluster.close()
+    for r in engines.run_dask(run_task, tasks, jobs, address, McError, "--dask"):
+        progress(len(r["seed"]))
+        yield r
 
 
 def check_engine(engine: str) -> None:

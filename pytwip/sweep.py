@@ -69,11 +69,9 @@ import csv
 import itertools
 import json
 import math
-import multiprocessing as mp
 import os
 import sys
 import time
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable, Dict, List, Optional
@@ -85,6 +83,7 @@ from hil_sim.world import (PAPER_OK, PARAMS, PLANT_LAGS, POPULATIONS, PROFILE_PO
                            WorldError, canonical, sensor_names,
                            uwb_period_ticks)
 from hil_sim.plant import PlantParams
+from pytwip import engines
 from pytwip.cliutil import progress as _progress
 from pytwip.firmware import TRAJECTORIES, Firmware, parse_ctrl
 from pytwip.limits import MAX_DURATION_S, MAX_STUDY_FILE_BYTES, read_capped
@@ -455,44 +454,15 @@ def run_task(task: dict) -> dict:
 
 # ----------------------------------------------------------------- engines
 def _run_local(tasks, workers, progress):
-    if workers == 1:
-        for t in tasks:
-            r = run_task(t)
-            progress.update(r["run"].size)
-            yield r
-        return
-    ctx = mp.get_context("spawn" if sys.platform == "darwin" else "fork")
-    with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as ex:
-        futs = [ex.submit(run_task, t) for t in tasks]
-        for f in as_completed(futs):
-            r = f.result()
-            progress.update(r["run"].size)
-            yield r
+    for r in engines.run_local(run_task, tasks, workers):
+        progress.update(r["run"].size)
+        yield r
 
 
 def _run_dask(tasks, workers, address, progress):
-    try:   # dask is an optional dependency (pip install 'pytwip[cluster]')
-        from distributed import Client, LocalCluster, as_completed
-    except ImportError:
-        raise StudyError("--engine dask needs dask's distributed scheduler: "
-                         "pip install 'pytwip[cluster]' (or 'dask[distributed]')") from None
-    cluster = None
-    if address:
-        client = Client(address)
-    else:
-        cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                               dashboard_address=None)
-        client = Client(cluster)
-    try:
-        futs = client.map(run_task, tasks, pure=False)
-        for f in as_completed(futs):
-            r = f.result()
-            progress.update(r["run"].size)
-            yield r
-    finally:
-        client.close()
-        if cluster is not None:
-            cluster.close()
+    for r in engines.run_dask(run_task, tasks, workers, address, StudyError, "--engine dask"):
+        progress.update(r["run"].size)
+        yield r
 
 
 # ----------------------------------------------------------------- results

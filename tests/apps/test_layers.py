@@ -33,7 +33,8 @@ BOTTOM = ("pytwip", "pytwip._ffi_spec", "pytwip._twip", "pytwip.firmware", "pytw
           "pytwip.metrics", "pytwip.paper", "pytwip.limits", "pytwip.mavlink_dialect",
           "pytwip.badframes")
 APPS = ("pytwip.cli", "pytwip.cliutil", "pytwip.compare", "pytwip.sweep", "pytwip.bench",
-        "pytwip.plots", "pytwip.plots_sweep", "pytwip.report", "pytwip.mc", "pytwip.plots_mc")
+        "pytwip.plots", "pytwip.plots_sweep", "pytwip.report", "pytwip.mc", "pytwip.plots_mc",
+        "pytwip.engines")
 LAYER_NAMES = {0: "bindings and shared pieces", 1: "simulator", 2: "applications"}
 
 
