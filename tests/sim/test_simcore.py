@@ -27,8 +27,10 @@ def world_and_plant(plant=None, model="paper"):
         vals = resolve("paper", 1, plant=plant)
         profile = "paper"
     else:
+        # motor.model 0: the ideal torque actuator (the realistic default, the gearmotor,
+        # turns duty into torque itself; this compares the plant, not the drive)
         vals = resolve("realistic", 1, plant=plant,
-                       sensor={"act.lag_s": 0.0, "act.delay_ticks": 0})
+                       sensor={"act.lag_s": 0.0, "act.delay_ticks": 0, "motor.model": 0})
         profile = "realistic"
     board = board_config(Firmware().get_param)
     p = Plant(plant_params(vals, 0), S0, model=model)

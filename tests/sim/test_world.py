@@ -253,7 +253,8 @@ def same_fields(a, b, path=""):
 
 @pytest.mark.parametrize("tau_max", [None, 0.5])
 def test_actuators_clamp_at_tau_max_count_saturation_and_max_applied(tau_max):
-    sensor = {"act.lag_s": 0.0, "act.delay_ticks": 0}
+    # motor.model 0: the ideal torque actuator this tests (the realistic default is the gearmotor)
+    sensor = {"act.lag_s": 0.0, "act.delay_ticks": 0, "motor.model": 0}
     if tau_max is not None:
         sensor["act.tau_max_nm"] = tau_max
     lim = tau_max if tau_max is not None else default_board().tau_max_nm   # CTRL_TAU_MAX
@@ -273,7 +274,8 @@ def test_actuators_clamp_at_tau_max_count_saturation_and_max_applied(tau_max):
 
 
 def test_actuators_non_finite_command_drives_nothing_and_hold_moves_nothing():
-    w = make_world("realistic", sensor={"act.lag_s": 0.0, "act.delay_ticks": 0},
+    # motor.model 0: the ideal torque actuator this tests (the realistic default is the gearmotor)
+    w = make_world("realistic", sensor={"act.lag_s": 0.0, "act.delay_ticks": 0, "motor.model": 0},
                    state0=[0.1, 0.2, 0.3, 0, 0, 0.2, 0, 0, 0])
     s0 = w.view["state"].copy()
     d = drive(w, 40, tau=lambda k: [5.0, -5.0])            # held: never released
@@ -286,7 +288,9 @@ def test_actuators_non_finite_command_drives_nothing_and_hold_moves_nothing():
 @pytest.mark.parametrize("delay", [1, 3])
 def test_actuators_delay_in_ticks(delay):
     """The command of tick k acts from tick k + delay (zeros before)."""
-    w = make_world("realistic", sensor={"act.lag_s": 0.0, "act.delay_ticks": delay})
+    # motor.model 0: the ideal torque actuator this tests (the realistic default is the gearmotor)
+    w = make_world("realistic", sensor={"act.lag_s": 0.0, "act.delay_ticks": delay,
+                                        "motor.model": 0})
     c, tau = _cmds(100, lo=-0.7, hi=0.7)
     d = drive(w, 100, release_tick=0, tau=tau)
     assert np.all(d["applied"][:delay] == 0.0)
@@ -300,7 +304,8 @@ def test_actuator_lag_time_constant(lag_method, plant_rate):
     at every tick's end (exact at the substep ends for both integrators), so it
     reaches 63.2 % at t = lag_s."""
     lag, u = 0.02, float(f32(0.6))
-    w = make_world("realistic", sensor={"act.lag_s": lag, "act.delay_ticks": 0},
+    # motor.model 0: the ideal torque actuator this tests (the realistic default is the gearmotor)
+    w = make_world("realistic", sensor={"act.lag_s": lag, "act.delay_ticks": 0, "motor.model": 0},
                    plant_lag=lag_method, plant_rate_hz=plant_rate)
     d = drive(w, 40, release_tick=0, tau=lambda k: [u, -u / 2])
     t = DT * np.arange(1, 41)
@@ -326,7 +331,9 @@ def test_actuator_lag_integrators_exact_converged_step_first_order():
     # on a mu 1.5 floor (0.3 N m per wheel needs 7.5 N of traction, above the
     # default floor's 0.7 x 10 N): the wheels roll and the lag integrators are
     # compared on the yaw rate
-    kw = dict(sensor={"act.lag_s": 0.02, "act.delay_ticks": 0, "floor.mu": 1.5})
+    # motor.model 0: the ideal torque actuator this tests (the realistic default is the gearmotor)
+    kw = dict(sensor={"act.lag_s": 0.02, "act.delay_ticks": 0, "floor.mu": 1.5,
+                      "motor.model": 0})
     got = {}
     for lag, rate in (("exact", 200.0), ("exact", 20000.0), ("step", 200.0), ("step", 2000.0)):
         w = make_world("realistic", plant_lag=lag, plant_rate_hz=rate, **kw)
@@ -417,7 +424,9 @@ def test_bumps_poisson_rate_and_impulse_size_and_only_after_release():
     # almost no load, so on the contact model (§1.7) they would slip at once
     # and p_s would not be conserved between the bumps
     w = make_world("realistic", n=n, plant={"g": 1e-6, "model": 0},
-                   sensor={"bump.rate_hz": rate, "bump.impulse_ns": sig})
+                   # motor.model 0: no torque at all (the gearmotor's friction and back-EMF
+                   # would change p_s between the bumps)
+                   sensor={"bump.rate_hz": rate, "bump.impulse_ns": sig, "motor.model": 0})
     d = drive(w, hold + ticks, release_tick=hold)
     ps = p_s(pp, d["state"][:, :, :])
     assert np.all(ps[:hold] == 0.0) and np.all(d["state"][:hold] == 0.0)   # held: none
@@ -471,8 +480,11 @@ def test_streams_are_independent_switching_bumps_on_shifts_no_other_draw():
     """One stream per model: bumps on moves the vehicles (so the signals differ)
     but leaves the unit's errors, the IMU noise and every UWB draw as they were."""
     kw = dict(n=3, seeds=[1, 2, 3])
-    off = _busy(**kw)
-    on = _busy(sensor={"bump.rate_hz": 20.0, "bump.impulse_ns": 0.05}, **kw)
+    # motor.model 0: the ideal actuator under the commanded torques; with the gearmotor
+    # (no duty here) the bumped vehicles tip far enough for the body to shadow anchors,
+    # a geometric (motion-dependent) effect, not a draw of another stream
+    off = _busy(sensor={"motor.model": 0}, **kw)
+    on = _busy(sensor={"bump.rate_hz": 20.0, "bump.impulse_ns": 0.05, "motor.model": 0}, **kw)
     da = drive(off, 150, release_tick=10, tau=_tau(3))
     db = drive(on, 150, release_tick=10, tau=_tau(3))
     assert on.view["n_bumps"].min() > 0
