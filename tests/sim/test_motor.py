@@ -280,7 +280,10 @@ def test_rig_tells_the_firmware_its_driver():
     from hil_sim.runner import run_sil
     kw = dict(traj="circle", link="none", duration_s=0.2)
     assert run_sil(profile="paper", **kw).params["MOT_DRIVE"] == 0
-    assert run_sil(profile="realistic", **kw).params["MOT_DRIVE"] == 0     # ideal actuator
+    # the realistic default is the gearmotor (motor.model 1; it was the ideal actuator)
+    assert run_sil(profile="realistic", **kw).params["MOT_DRIVE"] == 1
+    assert run_sil(profile="realistic", sensor_overrides={"motor.model": 0},
+                   **kw).params["MOT_DRIVE"] == 0                         # ideal actuator
     r = run_sil(profile="realistic", sensor_overrides=GEAR, **kw)
     assert r.params["MOT_DRIVE"] == 1
     assert run_sil(profile="realistic", params={"MOT_DRIVE": 0}, sensor_overrides=GEAR,
@@ -311,6 +314,7 @@ def test_gearmotor_world_logs_and_summarises_currents_voltage_and_duty():
     assert m["peak_wheel_speed_frac_free"] == pytest.approx(m["peak_wheel_speed_radps"] / 34.6)
     assert m["soc_end"] < m["soc_start"] == 0.5
     # the ideal actuator: no motor block, NaN currents
-    r0 = run_sil(traj="circle", profile="realistic", link="none", duration_s=0.3)
+    r0 = run_sil(traj="circle", profile="realistic", link="none", duration_s=0.3,
+                 sensor_overrides={"motor.model": 0})      # no longer the realistic default
     assert r0.summary["world"]["motor"] is None
     assert np.all(np.isnan(r0.log["i_l_a"]))

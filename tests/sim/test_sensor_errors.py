@@ -41,10 +41,9 @@ UWB_CLEAN = {"uwb.sigma_m": 0.0, "uwb.bias_max_m": 0.0, "uwb.sig_bias_m": 0.0, "
 #: the tag on the body's front face: the body's cylinder 6 cm behind the tag's axis,
 #: radius 5 cm, up to 20 cm (the tag at EST_TAG_H = 15 cm)
 FRONT = {"uwb.body_radius_m": 0.05, "uwb.body_back_m": 0.06, "uwb.body_top_m": 0.20}
-#: §5.12's models whose default is 0 for now (docs/model.md §5.12 gives their measured
-#: effect at realistic values)
-OFF_BY_DEFAULT = ("uwb.gm_sigma_m", "imu.misalign_sigma_deg", "imu.vib_accel_mg_per_radps",
-                  "imu.vib_gyro_dps_per_radps")
+#: §5.12's models whose default is 0 (none since the realistic world's defaults became the
+#: hard ones: the GM bias, the misalignment and the vibration were 0 until then)
+OFF_BY_DEFAULT = ()
 NEW = ("uwb.gm_sigma_m", "uwb.gm_tau_s", "uwb.latency_s", "uwb.survey_sigma_m",
        "uwb.body_radius_m", "uwb.body_top_m", "uwb.body_back_m", "uwb.shadow_mean_m",
        "uwb.shadow_drop_p", "imu.gyro_rw_dps_rts", "imu.vib_accel_mg_per_radps",
@@ -91,7 +90,7 @@ def test_new_parameters_have_units_and_are_off_in_the_paper_profile():
                  "imu.vib_gyro_dps_per_radps", "imu.misalign_sigma_deg", "imu.jitter_max_s"):
         assert PAPER_VALUES[name] == 0.0, name
         assert resolve("paper", 1)[name][0] == 0.0
-        # on by default, but for the two the firmware does not hold yet (§5.12)
+        # on by default in the realistic profile (§5.12)
         assert (resolve("realistic", 1)[name][0] > 0.0) == (name not in OFF_BY_DEFAULT), name
         with pytest.raises(WorldError, match="needs profile realistic"):
             resolve("paper", 1, sensor={name: 0.01})
@@ -118,7 +117,10 @@ def test_new_streams_leave_the_old_draws_alone():
                           "imu.vib_accel_mg_per_radps", "imu.vib_gyro_dps_per_radps",
                           "imu.misalign_sigma_deg", "imu.jitter_max_s")}
     a = make_world(n=n, sensor=dict(off), state0=st.T)
-    b = make_world(n=n, sensor={"uwb.gm_sigma_m": 0.03}, state0=st.T)   # the others at default
+    # the others at default but the misalignment, which rotates the unit's matrices by design
+    # (M R^T, §5.12: on by default since the hard defaults; it draws on its own stream)
+    b = make_world(n=n, sensor={"uwb.gm_sigma_m": 0.03, "imu.misalign_sigma_deg": 0},
+                   state0=st.T)
     for f in ("offset", "matrix", "bias_m", "noise_sigma"):
         assert np.array_equal(a.view[f], b.view[f]), f
     da, db = drive(a, 60), drive(b, 60)
