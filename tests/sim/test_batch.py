@@ -170,7 +170,12 @@ def test_randomised_mass_changes_the_lean():
     r = run_sil("circle", "2S-B", duration_s=2.0, profile="paper", link="none",
                 plant_overrides={"m": 2.6})
     assert np.array_equal(heavy, r.log["theta_rad"])
-    assert b.metrics["peak_tau_l_nm"][1] > b.metrics["peak_tau_l_nm"][0]
+    # the release tick's command depends only on the (same) start state, and with STV_K2 45
+    # (was 10) it is both vehicles' peak; the recovery after it is where the mass tells
+    assert b.metrics["peak_tau_l_nm"][1] >= b.metrics["peak_tau_l_nm"][0]
+    after = b.log["t_s"][0] > 0
+    tau = np.abs(b.log["tau_l_nm"][:, after])
+    assert tau[1].max() > tau[0].max()
 
 
 def test_firmware_params_are_range_checked_before_running():

@@ -211,8 +211,10 @@ def test_unequal_wheels_at_equal_spin_rates_drive_the_predicted_curve():
     sl, sr, om = 0.99, 1.01, 10.0
     rl, rr = P0.r * sl, P0.r * sr
     v, w = 0.5 * (rl + rr) * om, (rr - rl) * om / (2 * P0.D)
+    # motor.model 0: free wheels under no torque (the gearmotor's friction and back-EMF,
+    # the realistic default now, would brake them off the constant rate)
     world = make_world("realistic", sensor={"wheel.radius_scale_l": sl,
-                                            "wheel.radius_scale_r": sr},
+                                            "wheel.radius_scale_r": sr, "motor.model": 0},
                        state0=[0, 0, 0, v, w, 0, 0, 0, 0])
     assert world.view["state"][0, IPHI_L_RATE] == pytest.approx(om, rel=1e-14)
     assert world.view["state"][0, IPHI_R_RATE] == pytest.approx(om, rel=1e-14)
