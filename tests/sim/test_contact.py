@@ -34,7 +34,9 @@ def test_world_contact_is_plant_step_bit_for_bit_while_slipping_and_lifting_off(
     """The world's contact step (simcore.c) is Plant.step, operation for
     operation, on a slippery floor with unequal wheels, through slips,
     re-sticks and lift-offs (asserted to happen)."""
-    sensor = {"act.lag_s": 0.0, "act.delay_ticks": 0, "floor.mu": 0.3,
+    # motor.model 0: the torque commands drive the plant (the gearmotor, the realistic
+    # default now, reads duty; this compares the contact step, not the drive)
+    sensor = {"act.lag_s": 0.0, "act.delay_ticks": 0, "floor.mu": 0.3, "motor.model": 0,
               "wheel.radius_scale_l": 0.99, "wheel.radius_scale_r": 1.01}
     vals = resolve("realistic", 1, sensor=sensor)
     s0 = {"theta": 0.1, "v": 0.6, "w": 2.5, "theta_rate": 0.3}
