@@ -253,8 +253,16 @@ def test_traction_control_reduces_wheel_spin_on_a_slippery_floor():
     from hil_sim.rig import BATCH_COLUMNS
     spin, falls = {}, {}
     for en in (0, 1):
+        # pinned to the world the 13.3 -> 6.3 m/s was measured on (the contact merge; here
+        # 14.0 -> 6.4): the nominal vehicle, the ideal actuator, no GM bias, misalignment or
+        # vibration, the raw reference and STV_K2 10. On today's defaults nothing slips
+        # (feasible reference); with REF_MODE 0 and STV_K2 45 the drop is 25.1 -> 20.8 only
         r = run_batch("circle", "2S-B", profile="realistic", seeds=range(20), duration_s=3.0,
-                      theta0_rad=0.05, sensor={"floor.mu": 0.2}, params={"TC_ENABLE": en},
+                      theta0_rad=0.05, population="nominal",
+                      sensor={"floor.mu": 0.2, "motor.model": 0, "uwb.gm_sigma_m": 0.0,
+                              "imu.misalign_sigma_deg": 0.0, "imu.vib_accel_mg_per_radps": 0.0,
+                              "imu.vib_gyro_dps_per_radps": 0.0},
+                      params={"TC_ENABLE": en, "REF_MODE": 0, "STV_K2": 10.0},
                       columns=BATCH_COLUMNS + ("slip_l_mps", "slip_r_mps", "fw_tc_events"))
         t = r.log["t_s"][0]
         w = (t >= 0) & (t < 2.0)
