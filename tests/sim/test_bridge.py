@@ -165,8 +165,13 @@ def test_real_pymavlink_client_arms_and_tracks_through_the_bridge(tmp_path, free
     out_dir = tmp_path / "run"
     # REF_MODE=0: the paper's raw circle, moving from the release (the feasible
     # reference waits 2 s of these 5 at the start point; docs/model.md §3.7)
+    # --sensor: the world the radius bounds were set on (the ideal actuator, no GM range
+    # bias, misalignment or vibration; the realistic defaults since the hard-defaults
+    # commit: motor.model 1, 0.03 m, 0.5 deg, on, where the radius drifts to ~0.6 m)
     sim = subprocess.Popen([sys.executable, "-m", "pytwip.cli", "sil", "--traj", "circle",
-                            "--set", "REF_MODE=0",
+                            "--set", "REF_MODE=0", "--sensor",
+                            "motor.model=0,uwb.gm_sigma_m=0,imu.misalign_sigma_deg=0,"
+                            "imu.vib_accel_mg_per_radps=0,imu.vib_gyro_dps_per_radps=0",
                             "--gcs", f"tcp:127.0.0.1:{port}", "--realtime", "--duration", "5",
                             "--wait-timeout", "30", "--no-plot", "--out", str(out_dir), "--json"],
                            cwd=tmp_path, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
