@@ -83,9 +83,12 @@ REC_COLUMNS = tuple(dict.fromkeys(BATCH_COLUMNS + PLANT_COLUMNS + (
 def record(profile: str, seeds: Sequence[int], duration_s: float, traj: str = "circle"):
     """Closed-loop runs at the recording integrator; returns (log, the batch's world)."""
     # the nominal vehicle: the replay's world (resolve without seeds) is the nominal one
+    # the ideal actuator (motor.model 0): the replay drives the world with the logged torques
+    # and the lag's state; the gearmotor (the realistic default) is driven by duty
     r = run_batch(traj, "2S-B", seeds=list(seeds), duration_s=duration_s, profile=profile,
                   plant_rate_hz=RECORD[0], plant_lag=RECORD[1], columns=REC_COLUMNS,
-                  log_every=1, population="nominal")
+                  log_every=1, population="nominal",
+                  sensor={"motor.model": 0} if profile == "realistic" else None)
     return r.log, r.world
 
 
@@ -126,7 +129,8 @@ def replay(profile: str, state0: np.ndarray, y0: np.ndarray, cmd: np.ndarray,
     fw = Firmware()
     board = board_config(fw.get_param)
     # the commands are already delayed (the paper profile has no delay anyway)
-    vals = resolve(profile, w, sensor={"act.delay_ticks": 0} if profile == "realistic" else None)
+    vals = resolve(profile, w, sensor={"act.delay_ticks": 0, "motor.model": 0}
+                   if profile == "realistic" else None)
     world = World(profile, list(range(w)), vals, [board] * w, state0,
                   plant_rate_hz=plant_rate_hz, plant_lag=plant_lag)
     world.view["y_nm"][:] = y0
