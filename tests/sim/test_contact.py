@@ -34,7 +34,9 @@ def test_world_contact_is_plant_step_bit_for_bit_while_slipping_and_lifting_off(
     """The world's contact step (simcore.c) is Plant.step, operation for
     operation, on a slippery floor with unequal wheels, through slips,
     re-sticks and lift-offs (asserted to happen)."""
-    sensor = {"act.lag_s": 0.0, "act.delay_ticks": 0, "floor.mu": 0.3,
+    # motor.model 0: the torque commands drive the plant (the gearmotor, the realistic
+    # default now, reads duty; this compares the contact step, not the drive)
+    sensor = {"act.lag_s": 0.0, "act.delay_ticks": 0, "floor.mu": 0.3, "motor.model": 0,
               "wheel.radius_scale_l": 0.99, "wheel.radius_scale_r": 1.01}
     vals = resolve("realistic", 1, sensor=sensor)
     s0 = {"theta": 0.1, "v": 0.6, "w": 2.5, "theta_rate": 0.3}
@@ -211,8 +213,10 @@ def test_unequal_wheels_at_equal_spin_rates_drive_the_predicted_curve():
     sl, sr, om = 0.99, 1.01, 10.0
     rl, rr = P0.r * sl, P0.r * sr
     v, w = 0.5 * (rl + rr) * om, (rr - rl) * om / (2 * P0.D)
+    # motor.model 0: free wheels under no torque (the gearmotor's friction and back-EMF,
+    # the realistic default now, would brake them off the constant rate)
     world = make_world("realistic", sensor={"wheel.radius_scale_l": sl,
-                                            "wheel.radius_scale_r": sr},
+                                            "wheel.radius_scale_r": sr, "motor.model": 0},
                        state0=[0, 0, 0, v, w, 0, 0, 0, 0])
     assert world.view["state"][0, IPHI_L_RATE] == pytest.approx(om, rel=1e-14)
     assert world.view["state"][0, IPHI_R_RATE] == pytest.approx(om, rel=1e-14)
@@ -249,8 +253,16 @@ def test_traction_control_reduces_wheel_spin_on_a_slippery_floor():
     from hil_sim.rig import BATCH_COLUMNS
     spin, falls = {}, {}
     for en in (0, 1):
+        # pinned to the world the 13.3 -> 6.3 m/s was measured on (the contact merge; here
+        # 14.0 -> 6.4): the nominal vehicle, the ideal actuator, no GM bias, misalignment or
+        # vibration, the raw reference and STV_K2 10. On today's defaults nothing slips
+        # (feasible reference); with REF_MODE 0 and STV_K2 45 the drop is 25.1 -> 20.8 only
         r = run_batch("circle", "2S-B", profile="realistic", seeds=range(20), duration_s=3.0,
-                      theta0_rad=0.05, sensor={"floor.mu": 0.2}, params={"TC_ENABLE": en},
+                      theta0_rad=0.05, population="nominal",
+                      sensor={"floor.mu": 0.2, "motor.model": 0, "uwb.gm_sigma_m": 0.0,
+                              "imu.misalign_sigma_deg": 0.0, "imu.vib_accel_mg_per_radps": 0.0,
+                              "imu.vib_gyro_dps_per_radps": 0.0},
+                      params={"TC_ENABLE": en, "REF_MODE": 0, "STV_K2": 10.0},
                       columns=BATCH_COLUMNS + ("slip_l_mps", "slip_r_mps", "fw_tc_events"))
         t = r.log["t_s"][0]
         w = (t >= 0) & (t < 2.0)
