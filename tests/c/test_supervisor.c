@@ -594,8 +594,29 @@ static void firmware_power_unknown_is_no_failsafe(void **state)
   assert_int_equal(out.flags & (uint32_t)(TWIP_FLAG_BATT_LOW | TWIP_FLAG_BATT_CRITICAL |
                                           TWIP_FLAG_OVERCURRENT | TWIP_FLAG_BRAKING),
                    0u);
-  assert_int_equal(tt_fw.sup.n_power_unknown, 3u * 3300u);
+  /* the motor drive (MOT_DRIVE 1, no battery ADC reading here) gives no voltage
+   * but its wheel currents: one unknown per tick (was 3 per tick before the
+   * supervisor got the drive's power figures) */
+  assert_int_equal(tt_fw.sup.n_power_unknown, 3300u);
   assert_true(isnan(twip_supervisor_vbatt_v(&tt_fw.sup)));
+  {
+    /* a torque-controlled driver (MOT_DRIVE 0): nothing known, three per tick */
+    twip_cfg_t cfg;
+    twip_cfg_defaults(&cfg);
+    cfg.imu_boot_req = 0u;
+    cfg.mot.drive = 0u;
+    assert_int_equal(twip_init(&tt_fw, &cfg), TWIP_OK);
+    tt_k = 0u;
+    (void)tt_feed(0.0f, 300u, 1u);
+    assert_int_equal(twip_arm(&tt_fw, true), TWIP_OK);
+    assert_int_equal(twip_set_mode(&tt_fw, TWIP_MODE_BALANCE), TWIP_OK);
+    const twip_outputs_t out0 = tt_feed(0.0f, 3000u, 1u);
+    assert_int_equal(out0.flags & (uint32_t)(TWIP_FLAG_BATT_LOW | TWIP_FLAG_BATT_CRITICAL |
+                                             TWIP_FLAG_OVERCURRENT | TWIP_FLAG_BRAKING),
+                     0u);
+    assert_int_equal(tt_fw.sup.n_power_unknown, 3u * 3300u);
+    assert_true(isnan(twip_supervisor_vbatt_v(&tt_fw.sup)));
+  }
   /* the parameters reach the supervisor; a refused combination changes nothing */
   assert_int_equal(twip_arm(&tt_fw, false), TWIP_OK);
   const int32_t lo = twip_param_index("BATT_LOW_VOLT");
