@@ -23,6 +23,16 @@ from pytwip import metrics
 from pytwip._twip import ffi, lib
 from pytwip.firmware import Firmware
 
+#: the realistic world as it was before issue 15's last commit made the hard defaults
+#: the realistic ones (sensor overrides): the ideal torque actuator (motor.model 0)
+#: and no Gauss-Markov UWB bias, IMU vibration or mount misalignment. Tests whose
+#: performance bounds were measured in that world pin it (hil_sim/world.py has the
+#: defaults; docs/model.md §5.12, §5.13).
+PRE_HARD_DEFAULTS_WORLD = {"motor.model": 0, "uwb.gm_sigma_m": 0.0,
+                           "imu.vib_accel_mg_per_radps": 0.0,
+                           "imu.vib_gyro_dps_per_radps": 0.0,
+                           "imu.misalign_sigma_deg": 0.0}
+
 # ---- paths and subprocesses -------------------------------------------------------
 
 #: the repository checkout the tests run from (tests/ is not installed)

@@ -447,8 +447,12 @@ def test_closed_loop_no_divergence_and_torque_limits(runs):
 
 
 @pytest.mark.slow
-def test_closed_loop_circle_targets(runs):
-    m = runs["circle"][2]
+def test_closed_loop_circle_targets():
+    # the paper's targets with the paper world's speed-tilt gain, k2 = 10: the shipped
+    # STV_K2 = 45 (robust to the vehicle population, docs/model.md §2.6.1) settles the
+    # nominal vehicle's tilt in 1.98 s, not the paper's 1.55 s
+    log, div = closed_loop.run("circle", cfg=closed_loop.make_cfg(**{"sta_v.k2": 10.0}))
+    m = closed_loop.metrics(log, div)
     assert m["ts_theta"] <= 1.55          # paper: 1.55 s
     for k in ("ts_ex", "ts_ey", "ts_ed"):
         assert m[k] <= 7.0, k

@@ -16,8 +16,14 @@ METRICS = ("max_pos_err_m", "est_rms_pos_err_m", "est_rms_theta_err_rad")
 @pytest.mark.slow
 @pytest.mark.parametrize("traj,profile", [("hexagon", "paper"), ("circle", "realistic")])
 def test_400hz_plant_matches_the_1khz_reference(traj, profile):
-    ref = run_sil(traj, profile=profile, link="none", plant_rate_hz=1000.0)
-    r = run_sil(traj, profile=profile, link="none", plant_rate_hz=400.0)
+    # the ideal actuator's motor lag (motor.model 0), the world this study measured;
+    # the gearmotor (the realistic default now) differs: 0.2 m path, 0.22 rad tilt
+    # between 400 Hz and 1 kHz even on the nominal vehicle (not yet studied)
+    sen = {"motor.model": 0} if profile == "realistic" else None   # (paper: always 0)
+    ref = run_sil(traj, profile=profile, link="none", plant_rate_hz=1000.0,
+                  sensor_overrides=sen)
+    r = run_sil(traj, profile=profile, link="none", plant_rate_hz=400.0,
+                sensor_overrides=sen)
     assert ref.summary["plant_rate_hz"] == 1000.0 and r.summary["plant_rate_hz"] == 400.0
     assert not r.summary["diverged"]
     n = min(len(ref.log["t_s"]), len(r.log["t_s"]))

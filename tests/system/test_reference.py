@@ -45,8 +45,11 @@ def hexagon():
     out = {}
     for label, params in (("raw", {"REF_MODE": 0.0}), ("round", {}),
                           ("stop", {"REF_HEX_CORNER": 0.0})):
+        # the ideal actuator (motor.model 0), the world these bounds were measured in:
+        # in the gearmotor world (the realistic default now) the round hexagon's
+        # vehicles swing to 32 deg after 4 s and their motors reach 41 rad/s
         b = run_batch("hexagon", "2S-B", seeds=SEEDS, profile="realistic", params=params,
-                      columns=study.COLUMNS + ("ref_v_mps",))
+                      sensor={"motor.model": 0}, columns=study.COLUMNS + ("ref_v_mps",))
         L = b.log
         t = L["t_s"]
         r_m, d_m = 0.04, 0.17

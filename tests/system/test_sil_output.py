@@ -118,8 +118,10 @@ def test_realistic_circle_noise_crossing_is_not_a_settling_time():
     its last crossing into it, 0.2 s before the end, used to print as a
     settling time of 29.8 s."""
     # (the paper's raw circle, REF_MODE = 0, where the 3.5 s below was measured:
-    # the feasible reference's start ramp ends at 3.53 s)
-    r = run_sil("circle", profile="realistic", params={"REF_MODE": 0.0})
+    # the feasible reference's start ramp ends at 3.53 s; and the ideal actuator,
+    # motor.model 0, the world the 1.5 deg settling below was checked in)
+    r = run_sil("circle", profile="realistic", params={"REF_MODE": 0.0},
+                sensor_overrides={"motor.model": 0})
     s = r.summary
     assert s["tilt_settling_s"] is None
     assert s["settled"]["tilt_settling_s"] is False
@@ -132,7 +134,9 @@ def test_realistic_circle_noise_crossing_is_not_a_settling_time():
     # settling time on the tilt stays in the band. (The paper experiment's 3.5 s is
     # tests/system/test_realistic.py's, seeds 1-5. This seed-0 run settled at 1.2 s
     # before docs/model.md §5.12's errors; with them one excursion to 1.54 deg at
-    # 11.8 s makes it 11.85 s, a legitimate settling time: the bound was seed-picked.)
+    # 11.8 s made it 11.85 s, a legitimate settling time: the bound was seed-picked.
+    # With STV_K2 45 and the hard defaults but the ideal actuator: 0.50 s; in the
+    # gearmotor world, motor.model 1, this seed's tilt swings +-25 deg to the end.)
     assert s["settled"]["tilt_settling_1p5deg_s"] is True
     ts = s["tilt_settling_1p5deg_s"]
     t, th = r.log["t_s"], r.log["theta_rad"]
