@@ -29,6 +29,7 @@ const twip_motor_cfg_t twip_motor_cfg_default = {
   .lead_s = 0.005f,
   .accel_tau_s = 0.01f,
   .dt_s = 0.005f,
+  .bemf_comp = 1.0f,
 };
 
 static float clampf(float x, float lo, float hi)
@@ -64,6 +65,7 @@ static const struct {
   {MOFF(adc_vref_v), 1u, 0.0f, 10.0f},   {MOFF(batt_vdiv), 0u, 1.0f, 100.0f},
   {MOFF(vbat_tau_s), 0u, 0.0f, 10.0f},   {MOFF(lead_s), 0u, 0.0f, 0.1f},
   {MOFF(accel_tau_s), 0u, 0.0f, 1.0f},   {MOFF(dt_s), 1u, 0.0f, 0.1f},
+  {MOFF(bemf_comp), 0u, 0.0f, 1.0f},
 };
 
 static float field(const twip_motor_cfg_t *c, uint8_t off)
@@ -200,7 +202,7 @@ twip_status_t twip_motor_limits(twip_motor_t *ctx, float w_l_radps, float w_r_ra
     w += c->lead_s * ctx->alpha_radps2[k];
     ctx->omega_radps[k] = w;
     const float vmax = (c->duty_max - c->duty_dead) * ctx->vbat_used_v;
-    const float emf = c->ke_vs_per_rad * w;
+    const float emf = c->bemf_comp * c->ke_vs_per_rad * w; /* what the duty adds for it */
     const float i_hi = minf(c->i_max_a, (vmax - emf) * ctx->inv_r);
     const float i_lo = maxf(-c->i_max_a, (-vmax - emf) * ctx->inv_r);
     const float gain = ctx->gain_nm_per_a;
@@ -253,7 +255,7 @@ twip_status_t twip_motor_drive(twip_motor_t *ctx, float tau_l_nm, float tau_r_nm
       ctx->n_current_limited++;
     }
     const float vb = ctx->vbat_used_v;
-    const float v = i * c->r_ohm + c->ke_vs_per_rad * w;
+    const float v = i * c->r_ohm + c->bemf_comp * c->ke_vs_per_rad * w;
     float d = v * ctx->inv_vbat;
     if (d > 0.0f) {
       d += c->duty_dead;

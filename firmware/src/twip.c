@@ -262,6 +262,7 @@ static const twip_param_desc_t k_params[] = {
   PF("BATT_TAU_S", mot.vbat_tau_s, G_MOT, 0.0f, 10.0f, "s", "low-pass time constant of the battery voltage"),
   PF("ADC_VREF", mot.adc_vref_v, G_MOT, 0.5f, 10.0f, "V", "ADC reference voltage (12-bit conversion)"),
   PF("MOT_LEAD_S", mot.lead_s, G_MOT, 0.0f, 0.1f, "s", "back-EMF uses the wheel speed predicted this far ahead"),
+  PF("MOT_BEMF_COMP", mot.bemf_comp, G_MOT, 0.0f, 1.0f, "1", "share of the back-EMF the duty compensates (< 1 keeps motor damping)"),
   PF("MOT_ACC_TAU", mot.accel_tau_s, G_MOT, 0.0f, 1.0f, "s", "low-pass time constant of the predicted wheel acceleration"),
 };
 

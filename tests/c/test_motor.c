@@ -10,6 +10,7 @@ static twip_motor_cfg_t cfg_at(float dt)
 {
   twip_motor_cfg_t c = twip_motor_cfg_default;
   c.dt_s = dt;
+  c.bemf_comp = 1.0f; /* the exact inverse of the model (partial compensation: its own test) */
   return c;
 }
 
@@ -103,6 +104,35 @@ static void duty_inverts_the_motor_model(void **state)
       assert_float_equal(al, taus[b], 2e-3);
     }
   }
+}
+
+static void partial_bemf_compensation_leaves_damping(void **state)
+{
+  /* MOT_BEMF_COMP k < 1 (default 1): the duty compensates k Ke w, so the model's
+   * torque is the request less eta Kt (1 - k) Ke w / R, a damping the motor keeps
+   * whatever its Ke spread (docs/model.md §5.13) */
+  (void)state;
+  twip_motor_cfg_t c = twip_motor_cfg_default;
+  c.dt_s = 0.005f;
+  assert_float_equal(c.bemf_comp, 1.0f, 0.0);
+  c.bemf_comp = 0.85f;
+  static const float ws[] = {-20.0f, 5.0f, 15.0f};
+  for (size_t a = 0; a < sizeof ws / sizeof ws[0]; a++) {
+    assert_int_equal(twip_motor_init(&mot, &c), TWIP_OK);
+    assert_int_equal(twip_motor_battery(&mot, raw_of(12.0f), 1u), TWIP_OK);
+    const float vb = twip_motor_vbat_v(&mot);
+    assert_int_equal(twip_motor_limits(&mot, ws[a], ws[a], 0.8f), TWIP_OK);
+    float dl, dr;
+    assert_int_equal(twip_motor_drive(&mot, 0.1f, 0.1f, &dl, &dr), TWIP_OK);
+    const float damp = c.eta * c.kt_nm_per_a * (1.0f - c.bemf_comp) * c.ke_vs_per_rad * ws[a] /
+                       c.r_ohm;
+    assert_float_equal(forward_torque(&c, dl, vb, ws[a]), 0.1f - damp, 2e-3);
+    float al, ar;
+    assert_int_equal(twip_motor_get_achieved(&mot, &al, &ar), TWIP_OK);
+    assert_float_equal(al, 0.1f - damp, 2e-3);
+  }
+  c.bemf_comp = 1.5f; /* out of [0, 1]: refused */
+  assert_int_equal(twip_motor_init(&mot, &c), TWIP_ERR_RANGE);
 }
 
 static void limits_follow_the_torque_speed_line(void **state)
@@ -215,6 +245,7 @@ int main(void)
     cmocka_unit_test(adc_is_validated_with_fallback),
     cmocka_unit_test(bad_config_is_refused),
     cmocka_unit_test(duty_inverts_the_motor_model),
+    cmocka_unit_test(partial_bemf_compensation_leaves_damping),
     cmocka_unit_test(limits_follow_the_torque_speed_line),
     cmocka_unit_test(current_and_duty_limits_clip),
     cmocka_unit_test(allocation_stays_in_the_achievable_range),

@@ -220,16 +220,26 @@ def fw_drive(fw, tau, w_rel, vbat_raw):
     return dl[0], m
 
 
+def bemf_damping_nm(fw, comp, w_rel):
+    """The torque the drive leaves uncompensated at speed w_rel with a share comp
+    of the back-EMF compensated: eta Kt (1 - comp) Ke w / R (nominal constants)."""
+    p = fw.get_param
+    return p("MOT_ETA") * p("MOT_KT") * (1.0 - comp) * p("MOT_KE") * w_rel / p("MOT_R")
+
+
+@pytest.mark.parametrize("comp", [1.0, 0.85])
 @pytest.mark.parametrize("soc", [1.0, 0.2])
-def test_firmware_drive_delivers_the_requested_torque_in_the_world(soc):
+def test_firmware_drive_delivers_the_requested_torque_in_the_world(soc, comp):
     """Closed loop: the firmware's duty for (tau, w) through the world's H-bridge and
     motor at the world's battery voltage (read through the ADC) gives tau, within
     0.01 N m (the ADC's 12-bit step and float32) wherever tau is achievable;
     outside the stick band (|w| >= 0.5 rad/s, where the world's Coulomb friction
-    depends on the drive)."""
+    depends on the drive). With MOT_BEMF_COMP = comp < 1 (the default is 1) it gives
+    tau less the uncompensated back-EMF, eta Kt (1 - comp) Ke w / R: the damping the
+    drive leaves the motor on purpose (docs/model.md §5.13)."""
     _, v = vehicle({"batt.soc": soc, "batt.i_aux_a": 0.0, "motor.backlash_deg": 0.0})
     raw = lib.twip_sim_adc_vbat(v)
-    fw = Firmware()
+    fw = Firmware({"MOT_BEMF_COMP": comp})
     worst = 0.0
     for w_rel in (-25.0, -8.0, -1.0, 1.0, 6.0, 15.0, 25.0):
         for tau in (-0.6, -0.3, -0.1, 0.05, 0.2, 0.5):
@@ -237,7 +247,7 @@ def test_firmware_drive_delivers_the_requested_torque_in_the_world(soc):
             if not (m.tau_lo_nm[0] <= tau <= m.tau_hi_nm[0]):
                 continue
             got, _ = torque(v, lib.twip_sim_hbridge(v, duty), v.batt_v, w_rel)
-            worst = max(worst, abs(got - tau))
+            worst = max(worst, abs(got - (tau - bemf_damping_nm(fw, comp, w_rel))))
     assert worst < 0.01
 
 
@@ -247,13 +257,17 @@ def test_firmware_limits_match_the_worlds_reachable_torque():
     binds (the drive's own current limit, 5 A, is below the driver's 6.5 A)."""
     _, v = vehicle({"batt.i_aux_a": 0.0, "motor.backlash_deg": 0.0})
     raw = lib.twip_sim_adc_vbat(v)
-    fw = Firmware()
-    for w_rel in (5.0, 15.0, 25.0, 32.0):
-        _, m = fw_drive(fw, 0.0, w_rel, raw)
-        hi = m.tau_hi_nm[0]
-        full, _ = torque(v, lib.twip_sim_hbridge(v, fw.get_param("MOT_DUTY_MAX")), v.batt_v, w_rel)
-        # above 3.6 rad/s the voltage line, not the firmware's 5 A, binds
-        assert hi == pytest.approx(full, abs=0.01)
+    for comp in (1.0, 0.85):
+        fw = Firmware({"MOT_BEMF_COMP": comp})
+        for w_rel in (5.0, 15.0, 25.0, 32.0):
+            _, m = fw_drive(fw, 0.0, w_rel, raw)
+            hi = m.tau_hi_nm[0]
+            full, _ = torque(v, lib.twip_sim_hbridge(v, fw.get_param("MOT_DUTY_MAX")), v.batt_v,
+                             w_rel)
+            # above 3.6 rad/s the voltage line, not the firmware's 5 A, binds; the
+            # limit is in request terms: full duty is asked for at hi, and gives hi less
+            # the uncompensated back-EMF
+            assert hi - bemf_damping_nm(fw, comp, w_rel) == pytest.approx(full, abs=0.01)
 
 
 # ------------------------------------------------------------- the firmware in the loop

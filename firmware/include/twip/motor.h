@@ -12,7 +12,7 @@
  *
  *     tau = eta Kt i - f(w),   f(w) = ff (Tc sat(w / w_stick) + b w)
  *     i   = (tau + f(w)) / (eta Kt),          clamped to +-i_max_a
- *     V   = i R + Ke w,                        w: the wheel's speed RELATIVE
+ *     V   = i R + k_bemf Ke w,                 w: the wheel's speed RELATIVE
  *                                              to the body (the motor is on it)
  *     duty = V / V_batt + sgn(V) duty_dead,    clamped to +-duty_max
  *
@@ -27,7 +27,7 @@
  * torque range of each wheel at its present speed,
  *
  *     [eta Kt i_lo - f(w), eta Kt i_hi - f(w)],
- *     i_hi = min(i_max, ((duty_max - duty_dead) V_batt - Ke w) / R),
+ *     i_hi = min(i_max, ((duty_max - duty_dead) V_batt - k_bemf Ke w) / R),
  *     i_lo = max(-i_max, (-(duty_max - duty_dead) V_batt - Ke w) / R),
  *
  * which twip.c hands to the controller's allocation and anti-windup
@@ -89,6 +89,10 @@ typedef struct {
   float accel_tau_s;      /**< low-pass time constant of the wheel acceleration used by
                                the prediction, [0, 1] s (0.01) */
   float dt_s;             /**< update period, (0, 0.1] s (0.005; twip.c derives it) */
+  float bemf_comp;        /**< share of the back-EMF the duty compensates, [0, 1] (1): below 1
+                               a motor whose Ke is under the nominal keeps some of its own
+                               back-EMF damping, at a cost of torque at speed (the measured
+                               trade-off: docs/model.md §5.13) */
 } twip_motor_cfg_t;
 
 extern const twip_motor_cfg_t twip_motor_cfg_default;
