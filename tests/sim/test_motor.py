@@ -19,6 +19,8 @@ STALL_NM, STALL_A, FREE_RADPS = 1.37, 5.5, 34.6      # Pololu 37D 30:1 at 12 V
 
 
 def vehicle(sensor=None, **kw):
+    """A gearmotor world and a pointer to its vehicle 0: keep the world (the first
+    value) alive as long as the pointer is used, it owns the memory."""
     w = make_world("realistic", sensor={**GEAR, **(sensor or {})}, **kw)
     return w, ffi.addressof(w.veh, 0)
 
@@ -39,7 +41,7 @@ def free_speed(v, duty_eff=1.0, v_bus=12.0):
 
 
 def test_datasheet_stall_torque_current_and_free_run_within_2_percent():
-    _, v = vehicle()
+    world, v = vehicle()
     t, i = torque(v, 1.0, 12.0, 0.0)
     assert t == pytest.approx(STALL_NM, rel=0.02)
     assert i == pytest.approx(STALL_A, rel=0.02)
@@ -66,7 +68,7 @@ def test_constants_derivation_is_the_documented_one():
 
 @pytest.mark.parametrize("duty", [0.25, 0.5, 0.75, 1.0])
 def test_torque_speed_line_is_linear_between_stall_and_free_run(duty):
-    _, v = vehicle()
+    world, v = vehicle()
     c = motor_constants(resolve("realistic", 1, sensor=GEAR), 0)
     slope = c["eta"] * c["kt_nm_per_a"] * c["ke_vs_per_rad"] / c["r_ohm"] + c["b_nms_per_rad"]
     # the stall end: the duty's share of the stall torque (less the Coulomb friction)
@@ -84,7 +86,7 @@ def test_torque_speed_line_is_linear_between_stall_and_free_run(duty):
 
 
 def test_per_wheel_kt_and_r_scales():
-    _, v = vehicle({"motor.kt_scale_r": 1.1, "motor.r_scale_r": 0.9})
+    world, v = vehicle({"motor.kt_scale_r": 1.1, "motor.r_scale_r": 0.9})
     tl, il = torque(v, 1.0, 12.0, 0.0, wheel=0)
     tr, ir = torque(v, 1.0, 12.0, 0.0, wheel=1)
     assert ir == pytest.approx(il / 0.9)
@@ -92,7 +94,7 @@ def test_per_wheel_kt_and_r_scales():
 
 
 def test_current_limit_clips_the_current_and_so_the_torque():
-    _, v = vehicle({"hbridge.i_max_a": 3.0})
+    world, v = vehicle({"hbridge.i_max_a": 3.0})
     t, i = torque(v, 1.0, 12.0, 0.0)
     assert i == 3.0
     assert t == pytest.approx(v.mot_eta * v.mot_kt[0] * 3.0 - v.mot_tc_nm)
@@ -107,7 +109,7 @@ def test_current_limit_clips_the_current_and_so_the_torque():
 
 
 def test_hbridge_dead_time_and_minimum_duty():
-    _, v = vehicle({"hbridge.f_pwm_hz": 20000.0, "hbridge.t_dead_s": 1e-6,
+    world, v = vehicle({"hbridge.f_pwm_hz": 20000.0, "hbridge.t_dead_s": 1e-6,
                     "hbridge.duty_min": 0.01})
     assert lib.twip_sim_hbridge(v, 0.5) == pytest.approx(0.5 - 0.02)
     assert lib.twip_sim_hbridge(v, -0.5) == pytest.approx(-0.48)
@@ -115,7 +117,7 @@ def test_hbridge_dead_time_and_minimum_duty():
     assert lib.twip_sim_hbridge(v, 0.009) == 0.0                      # below the minimum
     assert lib.twip_sim_hbridge(v, 0.015) == 0.0                      # eaten by the dead time
     assert lib.twip_sim_hbridge(v, float("nan")) == 0.0
-    _, v = vehicle({"hbridge.t_dead_s": 0.0, "hbridge.duty_min": 0.0})
+    world, v = vehicle({"hbridge.t_dead_s": 0.0, "hbridge.duty_min": 0.0})
     assert lib.twip_sim_hbridge(v, 0.5) == 0.5
 
 
@@ -237,7 +239,7 @@ def test_firmware_drive_delivers_the_requested_torque_in_the_world(soc, comp):
     depends on the drive). With MOT_BEMF_COMP = comp < 1 (the default is 1) it gives
     tau less the uncompensated back-EMF, eta Kt (1 - comp) Ke w / R: the damping the
     drive leaves the motor on purpose (docs/model.md §5.13)."""
-    _, v = vehicle({"batt.soc": soc, "batt.i_aux_a": 0.0, "motor.backlash_deg": 0.0})
+    world, v = vehicle({"batt.soc": soc, "batt.i_aux_a": 0.0, "motor.backlash_deg": 0.0})
     raw = lib.twip_sim_adc_vbat(v)
     fw = Firmware({"MOT_BEMF_COMP": comp})
     worst = 0.0
@@ -255,7 +257,7 @@ def test_firmware_limits_match_the_worlds_reachable_torque():
     """The achievable range the firmware reports (its anti-windup's limit) is what
     the world's motor gives at full duty, within 0.01 N m, where the voltage line
     binds (the drive's own current limit, 5 A, is below the driver's 6.5 A)."""
-    _, v = vehicle({"batt.i_aux_a": 0.0, "motor.backlash_deg": 0.0})
+    world, v = vehicle({"batt.i_aux_a": 0.0, "motor.backlash_deg": 0.0})
     raw = lib.twip_sim_adc_vbat(v)
     for comp in (1.0, 0.85):
         fw = Firmware({"MOT_BEMF_COMP": comp})
