@@ -659,7 +659,7 @@ static twip_status_t plan_hexagon(const twip_traj_cfg_t *c, twip_ref_plan_t *pl,
     pl->cpos[i][1] = by;
     t0 = ends[i];
   }
-  /* symmetric about the bisector: exit - entry = tan (u_in + u_out), |u_in + u_out| = 2 cos(pi/6) */
+  /* symmetric about the bisector: exit - entry = tangent of (u_in + u_out), |u_in + u_out| = 2 cosine of pi/6 */
   const float tan_per_v = sqrtf(bx * bx + by * by) / (2.0f * cosf(0.5f * HEX_DTURN));
   float vc = 0.0f;
   if (c->hex_corner == (uint8_t)TWIP_CORNER_ROUND) {

@@ -475,7 +475,7 @@ static twip_status_t try_modules_path(twip_fw_t *fw, const twip_cfg_t *c, uint32
 {
   const module_set_t m = {&fw->scratch.imu, &fw->scratch.att, &fw->scratch.odo, &fw->scratch.uwb,
                           &fw->scratch.est, &fw->scratch.traj, &fw->scratch.ctrl, &fw->scratch.cal,
-                          path, &fw->tc_scratch, &fw->scratch.mot};
+                          path, &fw->scratch.tc, &fw->scratch.mot};
   return init_into(&m, c, groups);
 }
 

@@ -248,6 +248,7 @@ struct twip_fw_s {
     twip_control_t ctrl;
     twip_gyrocal_t cal;
     twip_motor_t mot;
+    twip_traction_t tc;
   } scratch;
   twip_cfg_t scratch_cfg;
   twip_link_t link;          /**< the MAVLink command link */
@@ -262,7 +263,6 @@ struct twip_fw_s {
   uint8_t param_by_name[TWIP_PARAM_COUNT];
   uint8_t param_first[TWIP_PARAM_BUCKETS]; /**< its first-char buckets (twip_param_sort) */
   twip_traction_t tc;        /**< traction control (traction.h) */
-  twip_traction_t tc_scratch; /**< where a TC_* write is validated */
   twip_motor_t mot;          /**< the motor drive: torque requests -> duties (motor.h) */
 };
 
