@@ -38,7 +38,7 @@ from pytwip.metrics import LOG_COLUMNS, kanayama_errors
 from pytwip.paths import PathSpec
 
 from .mpu6050 import REG_ACCEL_CONFIG, REG_CONFIG, REG_GYRO_CONFIG, REG_SMPLRT_DIV, Mpu6050Device
-from .world import FELL_RAD, N_ANCHORS, BoardConfig, World, cstruct_dtype
+from .world import FELL_RAD, N_ANCHORS, PARAMS, BoardConfig, World, cstruct_dtype
 
 THETA0_RAD = 0.2
 #: the reference each world's vehicle drives (REF_MODE, docs/model.md §3.7): the
@@ -46,6 +46,13 @@ THETA0_RAD = 0.2
 #: the firmware's default, the paper's raw references (REF_MODE = 0; not written,
 #: so its runs' parameter traffic, and with it every figure, stay as they were)
 REF_MODE_BY_PROFILE = {"realistic": 1.0}
+#: the controller's model of the realistic world's vehicle includes its
+#: gearmotors' rotors (MDL_JM, docs/model.md §1.8): the nominal 37D 30:1's,
+#: the registry's default of ``motor.jm_kgm2``. The paper's world and model have
+#: none (MDL_JM = 0, the firmware's default: not written). With the ideal
+#: actuator in the realistic world (``--sensor motor.model=0``) the model still
+#: has them unless ``--set MDL_JM=0``.
+MDL_JM_BY_PROFILE = {"realistic": PARAMS["motor.jm_kgm2"].default}
 HOLD_S = 1.0
 AFTER_FALL_S = 0.5
 #: extra hold beyond the firmware's CAL_TIME_S (gyro calibration while still)
@@ -144,6 +151,8 @@ def make_stand(traj, ctrl: str, n: int = 1, params: Optional[Mapping[str, object
             "CTRL_INNER": float(inner), "CTRL_OUTER": float(outer)}
     if profile in REF_MODE_BY_PROFILE:
         base["REF_MODE"] = REF_MODE_BY_PROFILE[profile]
+    if profile in MDL_JM_BY_PROFILE:
+        base["MDL_JM"] = MDL_JM_BY_PROFILE[profile]
     overrides = {}
     for name, v in (params or {}).items():
         a = np.asarray(v, dtype=float)

@@ -248,6 +248,10 @@ MOTOR_PARAMS = (
     Param("motor.jm_kgm2", 2.7e-3, "kg m^2", 0.0, 1.0,
           "motor side's inertia at the output, rotor x ratio^2 (about 3e-6 x 30^2)",
           lo_open=True),
+    Param("motor.rotor_in_plant", 1.0, "0/1", 0.0, 1.0,
+          "1: the rotor turns with its wheel (relative to the body) in the plant while "
+          "the gear train is engaged; 0: only in the backlash gap (docs/model.md §1.8)",
+          integer=True),
     Param("motor.kt_scale_l", 1.0, "1", 0.0, 10.0,
           "left motor's Kt (and Ke) / nominal (unit spread)", lo_open=True),
     Param("motor.kt_scale_r", 1.0, "1", 0.0, 10.0, "right motor's Kt (and Ke) / nominal",
@@ -743,6 +747,7 @@ class World:
         v.mot_w_stick_radps = V["motor.w_stick_radps"]
         v.mot_backlash_rad = math.radians(V["motor.backlash_deg"])
         v.mot_jm_kgm2 = V["motor.jm_kgm2"]
+        v.mot_rotor_in_plant = int(V["motor.rotor_in_plant"])
         v.hb_f_pwm_hz, v.hb_t_dead_s = V["hbridge.f_pwm_hz"], V["hbridge.t_dead_s"]
         v.hb_duty_min, v.hb_i_max_a = V["hbridge.duty_min"], V["hbridge.i_max_a"]
         v.batt_cells, v.batt_capacity_ah = V["batt.cells"], V["batt.capacity_ah"]

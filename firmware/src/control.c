@@ -96,10 +96,13 @@ static bool all_finite(const float *v, int n)
 
 static twip_status_t validate_plant(const twip_plant_params_t *p)
 {
-  const float v[9] = {p->m_kg, p->mw_kg, p->r_m, p->l_m, p->jw_kgm2,
-                      p->jtheta_kgm2, p->jdelta_kgm2, p->d_m, p->g_mps2};
-  if (!all_finite(v, 9)) {
+  const float v[10] = {p->m_kg, p->mw_kg, p->r_m, p->l_m, p->jw_kgm2,
+                       p->jtheta_kgm2, p->jdelta_kgm2, p->d_m, p->g_mps2, p->jm_kgm2};
+  if (!all_finite(v, 10)) {
     return TWIP_ERR_NAN;
+  }
+  if (p->jm_kgm2 < 0.0f || p->jm_kgm2 > 1.0f) {
+    return TWIP_ERR_RANGE;
   }
   if (!(p->m_kg > 0.0f) || !(p->r_m > 0.0f) || !(p->l_m > 0.0f) || !(p->jtheta_kgm2 > 0.0f) ||
       !(p->jdelta_kgm2 > 0.0f) || !(p->d_m > 0.0f) || !(p->g_mps2 > 0.0f) ||
@@ -113,8 +116,10 @@ static twip_status_t validate_plant(const twip_plant_params_t *p)
   return TWIP_OK;
 }
 
+/* jc = 2 J_m / r: the rotors' constant forward-pitch coupling (section 1.8;
+ * 0 without rotors: the paper's equations exactly) */
 typedef struct {
-  float P, Q, alpha, ml, ml2, m2l2;
+  float P, Q, alpha, ml, ml2, m2l2, jc;
 } consts_t;
 
 static consts_t make_consts(const twip_plant_params_t *p)
@@ -126,6 +131,16 @@ static consts_t make_consts(const twip_plant_params_t *p)
   k.ml = p->m_kg * p->l_m;
   k.ml2 = k.ml * p->l_m;
   k.m2l2 = k.ml * k.ml;
+  k.jc = 0.0f;
+  if (p->jm_kgm2 > 0.0f) {
+    /* the two rotors turn at (v -+ D w) / r - theta_rate: kinetic energy
+     * J_m [(v^2 + D^2 w^2) / r^2 - 2 v theta_rate / r + theta_rate^2] */
+    const float j2 = 2.0f * p->jm_kgm2;
+    k.P += j2;
+    k.Q += j2 / (p->r_m * p->r_m);
+    k.alpha += p->d_m * p->d_m * j2 / (p->r_m * p->r_m);
+    k.jc = j2 / p->r_m;
+  }
   return k;
 }
 
@@ -149,6 +164,18 @@ static void terms(const consts_t *k, const twip_plant_params_t *p, float th, flo
   o->g1_radps2_per_nm = p->d_m / (p->r_m * iw);
   o->g2_mps2_per_nm = (k->P + k->ml * p->r_m * c) / (beta * p->r_m);
   o->g3_radps2_per_nm = -(k->Q * p->r_m + k->ml * c) / (beta * p->r_m);
+  if (k->jc > 0.0f) {
+    /* with the rotors the forward-pitch coupling m l cos(theta) of the mass
+     * matrix is M = m l cos(theta) - jc (section 1.8); the same balances */
+    const float M = k->ml * c - k->jc;
+    const float bm = k->P * k->Q - M * M;
+    const float grav = k->ml * p->g_mps2 * s + k->ml2 * s * c * w2; /* pitch-side terms */
+    const float cent = k->ml * s * thd2;                            /* forward-side term */
+    o->f2_mps2 = (k->P * cent - M * grav) / bm;
+    o->f3_radps2 = (k->Q * grav - M * cent) / bm;
+    o->g2_mps2_per_nm = (k->P + M * p->r_m) / (bm * p->r_m);
+    o->g3_radps2_per_nm = -(k->Q * p->r_m + M) / (bm * p->r_m);
+  }
 }
 
 /* Coefficients of the sliding-dynamics characteristic polynomial (control.h). */
@@ -157,8 +184,10 @@ static void charpoly(const consts_t *k, const twip_plant_params_t *p, float c2, 
 {
   twip_model_terms_t t0;
   terms(k, p, 0.0f, 0.0f, 0.0f, &t0);
-  const float beta0 = k->P * k->Q - k->m2l2;
-  const float A2 = -k->m2l2 * p->g_mps2 / beta0; /* d f2 / d theta at 0 */
+  const float M0 = k->ml - k->jc; /* the coupling upright (section 1.8) */
+  const float beta0 = k->jc > 0.0f ? k->P * k->Q - M0 * M0 : k->P * k->Q - k->m2l2;
+  const float A2 = k->jc > 0.0f ? -M0 * k->ml * p->g_mps2 / beta0
+                                : -k->m2l2 * p->g_mps2 / beta0; /* d f2 / d theta at 0 */
   const float A3 = k->Q * k->ml * p->g_mps2 / beta0; /* d f3 / d theta at 0 */
   const float b2 = t0.g3_radps2_per_nm - c4 * t0.g2_mps2_per_nm;
   const float G = t0.g2_mps2_per_nm / b2;
@@ -311,8 +340,9 @@ static twip_status_t validate_cfg(const twip_control_cfg_t *c)
    * bracket at cosf(CTL_THETA_B_MAX) to be at least 10 % of its upright value. */
   const consts_t k = make_consts(&c->plant);
   const float n_side = k.Q * c->plant.r_m + c->c4 * k.P;
-  const float n_up = n_side + k.ml * (1.0f + c->c4 * c->plant.r_m);
-  const float n_lim = n_side + k.ml * (1.0f + c->c4 * c->plant.r_m) * cosf(CTL_THETA_B_MAX);
+  const float n_up = n_side + (k.ml - k.jc) * (1.0f + c->c4 * c->plant.r_m);
+  const float n_lim =
+      n_side + (k.ml * cosf(CTL_THETA_B_MAX) - k.jc) * (1.0f + c->c4 * c->plant.r_m);
   if (!(n_up > 0.0f) || !(n_lim > 0.1f * n_up)) {
     return TWIP_ERR_RANGE;
   }
@@ -363,6 +393,7 @@ twip_status_t twip_control_init(twip_control_t *ctx, const twip_control_cfg_t *c
   ctx->ml_kgm = k.ml;
   ctx->ml2_kgm2 = k.ml2;
   ctx->m2l2_kg2m2 = k.m2l2;
+  ctx->jc_kgm = k.jc;
   reset_state(ctx);
   ctx->wheel_lim_on = 0;
   for (int j = 0; j < 2; j++) {
@@ -589,7 +620,8 @@ typedef struct {
 static surf_t surfaces(const twip_control_t *n, const twip_state_t *est)
 {
   const twip_control_cfg_t *c = &n->cfg;
-  const consts_t k = {n->P_kgm2, n->Q_kg, n->alpha_kgm2, n->ml_kgm, n->ml2_kgm2, n->m2l2_kg2m2};
+  const consts_t k = {n->P_kgm2, n->Q_kg, n->alpha_kgm2, n->ml_kgm, n->ml2_kgm2, n->m2l2_kg2m2,
+                      n->jc_kgm};
   surf_t sf;
   sf.e_w = n->w_f_radps - est->w_radps;
   sf.e_v = n->v_f_mps - est->v_mps;

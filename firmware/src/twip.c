@@ -209,6 +209,7 @@ static const twip_param_desc_t k_params[] = {
   PF("MDL_JDELTA", ctrl.plant.jdelta_kgm2, G_CTRL, 1.0e-06f, 10.0f, "kg.m^2", "controller model: body yaw inertia J_delta"),
   PF("MDL_D", ctrl.plant.d_m, G_CTRL, 0.01f, 5.0f, "m", "controller model: half wheel distance D"),
   PF("MDL_G", ctrl.plant.g_mps2, G_CTRL, 9.0f, 10.5f, "m/s^2", "controller model: gravity g"),
+  PF("MDL_JM", ctrl.plant.jm_kgm2, G_CTRL, 0.0f, 1.0f, "kg.m^2", "controller model: each gearmotor's rotor at the wheel, J_rotor N^2 (0: none)"),
   /* the command link (docs/link.md); P_ARMED: may change while armed */
   PU("LINK_RX_BUDGET", link.rx_budget, 0, 16.0f, 2048.0f, "bytes", "link bytes parsed per tick at most"),
   PU("LINK_RX_FRAMES", link.rx_frames_max, 0, 1.0f, 32.0f, "frames", "link frames finished (acted on) per tick at most"),

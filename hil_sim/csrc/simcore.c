@@ -117,30 +117,52 @@ int twip_sim_acc_contact(const twip_sim_plant_t *p, const double *x, double tl, 
     const double tq[2] = {tl, tr};
     double f0[2], fv[2], fth[2], fw[2], n0[2], nwi[2];
     int posed = 1;
+    const int rot = p->jm[0] > 0.0 || p->jm[1] > 0.0;
     for (int pass = 0; pass < 2; pass++) {
+    double p21 = 0.0, p22 = 0.0, p23 = 0.0, pb2 = 0.0;
     for (int i = 0; i < 2; i++) {
         const double e = E_SIDE[i];
         n0[i] = half_n0 + e * roll0;
         nwi[i] = e * nw;
         const int md = mode[i];
+        const double jmi = p->jm[i];
         if (md == TWIP_SIM_STICK) {
             const double ri = p->rw[i];
-            const double k = p->jw / (ri * ri);
+            const double k = (rot ? p->jw + jmi : p->jw) / (ri * ri);
             f0[i] = tq[i] / ri;
             fv[i] = -k;
-            fth[i] = 0.0;
+            fth[i] = rot ? jmi / ri : 0.0;
             fw[i] = -e * D * k;
-        } else if (md == TWIP_SIM_OFF) {
-            f0[i] = 0.0;
-            fv[i] = 0.0;
-            fth[i] = 0.0;
-            fw[i] = 0.0;
+            if (rot) {
+                /* the rotor's reaction J_m (theta_dd - phi_i_dd) on the pitch */
+                p21 -= jmi / ri;
+                p22 += jmi;
+                p23 -= jmi * e * D / ri;
+            }
         } else {
-            const double ms = md == TWIP_SIM_SLIP_POS ? p->mu : -p->mu;
-            f0[i] = ms * n0[i];
-            fv[i] = 0.0;
-            fth[i] = posed ? ms * nth : 0.0;
-            fw[i] = posed ? ms * nwi[i] : 0.0;
+            if (md == TWIP_SIM_OFF) {
+                f0[i] = 0.0;
+                fv[i] = 0.0;
+                fth[i] = 0.0;
+                fw[i] = 0.0;
+            } else {
+                const double ms = md == TWIP_SIM_SLIP_POS ? p->mu : -p->mu;
+                f0[i] = ms * n0[i];
+                fv[i] = 0.0;
+                fth[i] = posed ? ms * nth : 0.0;
+                fw[i] = posed ? ms * nwi[i] : 0.0;
+            }
+            if (rot) {
+                /* a free wheel: (J_w + J_m) phi_dd = tau - r F + J_m theta_dd, so the
+                 * pitch's J_m (theta_dd - phi_dd) = J_m J_w / (J_w + J_m) theta_dd
+                 * - rho (tau - r F), rho = J_m / (J_w + J_m), F = f0 + fth theta_dd
+                 * + fw w_dot */
+                const double ri = p->rw[i];
+                const double rho = jmi / (p->jw + jmi);
+                p22 += jmi * p->jw / (p->jw + jmi) + rho * ri * fth[i];
+                p23 += rho * ri * fw[i];
+                pb2 += rho * (tq[i] - ri * f0[i]);
+            }
         }
     }
     /* forward, pitch and yaw balances with F_i = f0 + fv v_dot + fth th_dd + fw w_dot */
@@ -148,14 +170,18 @@ int twip_sim_acc_contact(const twip_sim_plant_t *p, const double *x, double tl, 
     const double a12 = mlc - fth[0] - fth[1];
     const double a13 = -fw[0] - fw[1];
     const double b1 = ml * s * (thd2 + w2) + f0[0] + f0[1];
-    const double a21 = mlc;
-    const double a22 = p->P;
-    const double b2 = -(tl + tr) + ml * p->g_mps2 * s + ml2 * s * c * w2;
+    const double a21 = rot ? mlc + p21 : mlc;
+    const double a22 = rot ? p->P + p22 : p->P;
+    const double a23 = p23;
+    const double b2 = rot ? -(tl + tr) + ml * p->g_mps2 * s + ml2 * s * c * w2 + pb2
+                          : -(tl + tr) + ml * p->g_mps2 * s + ml2 * s * c * w2;
     const double a31 = D * (fv[0] - fv[1]);
     const double a32 = D * (fth[0] - fth[1]);
     const double a33 = p->i0 + ml2 * s * s + D * (fw[0] - fw[1]);
     const double b3 = -ml2 * 2.0 * s * c * thd * w - ml * s * v * w + D * (f0[1] - f0[0]);
-    const double det = a11 * a22 * a33 - a12 * a21 * a33 + a13 * (a21 * a32 - a22 * a31);
+    const double det = rot ? a11 * (a22 * a33 - a23 * a32) - a12 * (a21 * a33 - a23 * a31)
+                                 + a13 * (a21 * a32 - a22 * a31)
+                           : a11 * a22 * a33 - a12 * a21 * a33 + a13 * (a21 * a32 - a22 * a31);
     /* Painleve: a slipping wheel's friction mu N, with N depending on the
      * accelerations, can make the balances singular or inconsistent (det <= 0;
      * with Table 1 at about 23 deg of lean slipping forward). Then this
@@ -165,10 +191,21 @@ int twip_sim_acc_contact(const twip_sim_plant_t *p, const double *x, double tl, 
         posed = 0;
         continue;
     }
-    const double vd = (b1 * a22 * a33 - a12 * b2 * a33 + a13 * (b2 * a32 - a22 * b3)) / det;
-    const double tdd = (a11 * b2 * a33 - b1 * a21 * a33 + a13 * (a21 * b3 - b2 * a31)) / det;
-    const double wd = (a11 * (a22 * b3 - b2 * a32) - a12 * (a21 * b3 - b2 * a31)
-                       + b1 * (a21 * a32 - a22 * a31)) / det;
+    double vd, tdd, wd;
+    if (!rot) {
+        vd = (b1 * a22 * a33 - a12 * b2 * a33 + a13 * (b2 * a32 - a22 * b3)) / det;
+        tdd = (a11 * b2 * a33 - b1 * a21 * a33 + a13 * (a21 * b3 - b2 * a31)) / det;
+        wd = (a11 * (a22 * b3 - b2 * a32) - a12 * (a21 * b3 - b2 * a31)
+              + b1 * (a21 * a32 - a22 * a31)) / det;
+    } else {
+        /* Cramer's rule with the pitch row's w_dot term a23 */
+        vd = (b1 * (a22 * a33 - a23 * a32) - a12 * (b2 * a33 - a23 * b3)
+              + a13 * (b2 * a32 - a22 * b3)) / det;
+        tdd = (a11 * (b2 * a33 - a23 * b3) - b1 * (a21 * a33 - a23 * a31)
+               + a13 * (a21 * b3 - b2 * a31)) / det;
+        wd = (a11 * (a22 * b3 - b2 * a32) - a12 * (a21 * b3 - b2 * a31)
+              + b1 * (a21 * a32 - a22 * a31)) / det;
+    }
     acc[0] = vd;
     acc[1] = wd;
     acc[2] = tdd;
@@ -177,7 +214,8 @@ int twip_sim_acc_contact(const twip_sim_plant_t *p, const double *x, double tl, 
         fn[i] = F;
         fn[2 + i] = n0[i] + nth * tdd + nwi[i] * wd;
         acc[3 + i] = mode[i] == TWIP_SIM_STICK ? (vd + E_SIDE[i] * D * wd) / p->rw[i]
-                                               : (tq[i] - p->rw[i] * F) / p->jw;
+                     : (rot ? (tq[i] - p->rw[i] * F + p->jm[i] * tdd) / (p->jw + p->jm[i])
+                            : (tq[i] - p->rw[i] * F) / p->jw);
     }
     break;
     }

@@ -19,6 +19,13 @@ typedef struct {
      * share J_delta + 2 D^2 M_w + J_w, J_w, 2 M_w r (the wheels' roll moment
      * arm), the floor's mu and each wheel's own radius (left, right) */
     double m_kg, q0, i0, jw, mw2r, mu, rw[2];
+    /* each wheel's gearmotor rotor, reflected to the output (J_rotor N^2), when
+     * its gear train is engaged (section 1.8; 0: none, or the backlash gap is
+     * open and the motor side turns on its own, twip_motor.c). It turns with
+     * the wheel RELATIVE to the body: kinetic energy J_m (phi_i_rate -
+     * theta_rate)^2 / 2, so it adds to the wheel's spin inertia and reacts on
+     * the body's pitch. Contact model (full) only. */
+    double jm[2];
 } twip_sim_plant_t;
 
 /* a wheel's contact (section 1.7): rolling (the constraint force carries it),

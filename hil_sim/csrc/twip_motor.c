@@ -237,6 +237,12 @@ void twip_sim_motor_step(twip_sim_vehicle_t *v, double h_s, double *tau)
       v->mot_engaged[k] = 1;
       v->mot_wm_radps[k] = w[k];
       v->n_engage++;
+      if (v->mot_rotor_in_plant) {
+        /* the plastic impact: the motor side's momentum relative to the wheel,
+         * J_m (w_m - w), passes to the wheel over this substep (the rotor joins
+         * the plant's inertia from now on: section 1.8) */
+        tau[k] = jm * (w1 - w[k]) / h_s;
+      }
     }
     v->mot_gap_rad[k] = g;
   }

@@ -115,6 +115,8 @@ typedef struct {
   double max_i_a, min_batt_v, max_wheel_radps, charge_used_as, max_abs_duty;
   long n_i_limited;              /* substep-wheels the driver's current limit clipped */
   long n_engage;                 /* backlash gap closures (impacts) */
+  int mot_rotor_in_plant;        /* 1: the rotor's J_m turns with its wheel in the plant while
+                                    the gear train is engaged (docs/model.md section 1.8) */
   double fifo_duty[TWIP_SIM_MAX_DELAY][2];
   /* ---- IMU (MPU-6050 signal model; imu_real 0: exact, the paper world's) */
   int imu_real;
@@ -244,6 +246,15 @@ uint16_t twip_sim_adc_vbat(const twip_sim_vehicle_t *v);
 double twip_sim_wheel_rel_radps(const twip_sim_vehicle_t *v, int wheel);
 /* reset the motor/battery run state (twip_sim_vehicle_init calls it) */
 void twip_sim_motor_init(twip_sim_vehicle_t *v);
+/* the contact model's accelerations (v_dot, w_dot, theta_ddot, phi_l_ddot,
+ * phi_r_ddot) and floor forces (F_l, F_r, N_l, N_r) of vehicle v at x = (v, w,
+ * theta, theta_rate, phi_l_rate, phi_r_rate) with the wheel torques tl, tr and
+ * the contact modes mode[2] (0 roll, 1/2 slip +/-, 3 off), with its rotors in
+ * the plant as its gear trains are engaged now (docs/model.md section 1.8; for
+ * tests). Returns 0 when the full model is not in use, else as
+ * twip_sim_acc_contact. */
+int twip_sim_contact_acc(const twip_sim_vehicle_t *v, const double *x, double tl, double tr,
+                         const int *mode, double *acc, double *fn);
 
 /* The raw values a run can log, one double each (hil_sim.rig.RAW_FIELDS names them
  * in this order): the state at the tick's start, its wrapped heading, the applied

@@ -631,6 +631,16 @@ void twip_sim_world_sense(twip_sim_vehicle_t *v, unsigned int n, uint32_t tick, 
 }
 
 /* ------------------------------------------------------------------ actuators, plant */
+/* the rotors in the plant: each engaged gear train's J_m (the contact model
+ * with the gearmotors only; docs/model.md section 1.8) */
+static void set_rotors(const twip_sim_vehicle_t *v, twip_sim_plant_t *k)
+{
+  const int on = k->full && v->motor_model && v->mot_rotor_in_plant;
+  for (int i = 0; i < 2; i++) {
+    k->jm[i] = on && v->mot_engaged[i] ? v->mot_jm_kgm2 : 0.0;
+  }
+}
+
 static void load_plant(const twip_sim_vehicle_t *v, twip_sim_plant_t *k)
 {
   const double *c = v->consts;
@@ -655,6 +665,18 @@ static void load_plant(const twip_sim_vehicle_t *v, twip_sim_plant_t *k)
   k->mu = cc[TWIP_SIM_C_MU];
   k->rw[0] = cc[TWIP_SIM_C_RL];
   k->rw[1] = cc[TWIP_SIM_C_RR];
+  set_rotors(v, k);
+}
+
+int twip_sim_contact_acc(const twip_sim_vehicle_t *v, const double *x, double tl, double tr,
+                         const int *mode, double *acc, double *fn)
+{
+  twip_sim_plant_t k;
+  load_plant(v, &k);
+  if (!k.full) {
+    return 0;
+  }
+  return twip_sim_acc_contact(&k, x, tl, tr, mode, acc, fn);
 }
 
 /* the spin rate of each rolling wheel from the ground speed (the paper's
@@ -693,9 +715,24 @@ static void push(twip_sim_vehicle_t *v, double impulse_ns, double *dv, double *d
 {
   /* a horizontal impulse at the CoM (docs/model.md section 5.6) */
   const double *c = v->consts;
-  const double m = c[TWIP_SIM_M], l = c[TWIP_SIM_L], P = c[TWIP_SIM_P], Q = c[TWIP_SIM_Q];
+  double P = c[TWIP_SIM_P], Q = c[TWIP_SIM_Q];
+  const double m = c[TWIP_SIM_M], l = c[TWIP_SIM_L];
   const double cs = cos(v->state[5]);
-  const double m12 = m * l * cs;
+  double m12 = m * l * cs;
+  {
+    /* the engaged rotors turn with their (rolling) wheels relative to the body:
+     * J_m / r^2 more mass forward, J_m more pitch inertia, -J_m / r coupling */
+    twip_sim_plant_t kr;
+    load_plant(v, &kr);
+    for (int i = 0; i < 2; i++) {
+      if (kr.jm[i] > 0.0) {
+        const double ri = kr.rw[i];
+        Q += kr.jm[i] / (ri * ri);
+        P += kr.jm[i];
+        m12 -= kr.jm[i] / ri;
+      }
+    }
+  }
   const double det = Q * P - m12 * m12;
   const double b1 = impulse_ns, b2 = impulse_ns * l * cs;
   const double p0 = Q * v->state[3] + m12 * v->state[6];
@@ -795,6 +832,7 @@ unsigned int twip_sim_world_act(twip_sim_vehicle_t *v, unsigned int n, const twi
       for (unsigned int j = 0; j < substeps; j++) {
         double tq[2];
         twip_sim_motor_step(q, h_s, tq);
+        set_rotors(q, &k);
         yl = tq[0];
         yr = tq[1];
         const double tl3[3] = {yl, yl, yl}, tr3[3] = {yr, yr, yr};

@@ -70,6 +70,9 @@ typedef struct {
   float jdelta_kgm2;   /**< body yaw inertia J_delta */
   float d_m;           /**< half the distance between the wheels D */
   float g_mps2;        /**< gravity g */
+  float jm_kgm2;       /**< each wheel's gearmotor rotor reflected to the wheel, J_rotor N^2,
+                            turning with the wheel relative to the body (docs/model.md
+                            section 1.8); 0: none (Table 1: the paper's model) */
 } twip_plant_params_t;
 
 /** Table 1 of the paper (docs/model.md section 1.2), as an initializer, so every const

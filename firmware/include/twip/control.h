@@ -253,6 +253,7 @@ typedef struct {
   twip_control_cfg_t cfg;
   /* constants derived from cfg.plant at init */
   float P_kgm2, Q_kg, alpha_kgm2, ml_kgm, ml2_kgm2, m2l2_kg2m2;
+  float jc_kgm;                 /**< 2 J_m / r: the rotors' forward-pitch coupling (0: none) */
   /* integrators and adaptation */
   float e_s_m;          /**< int e_v dt */
   float e_psi_rad;      /**< int e_w dt */
