@@ -144,7 +144,8 @@ def run_batch(traj: str = "circle", ctrl: str = "2S-B", n: Optional[int] = None,
     try:
         vals = resolve(profile, n, sensor=sensor, plant=plant, seeds=seeds,
                        population=population)
-        stand = make_stand(traj, ctrl, n, params, duration_s, hold_s, theta0_rad, profile=profile)
+        stand = make_stand(traj, ctrl, n, params, duration_s, hold_s, theta0_rad, profile=profile,
+                           sensor=sensor)
     except (WorldError, RigError) as e:
         raise BatchError(str(e)) from None
     except Exception as e:           # the scratch firmware refused a parameter

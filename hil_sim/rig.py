@@ -38,7 +38,8 @@ from pytwip.metrics import LOG_COLUMNS, kanayama_errors
 from pytwip.paths import PathSpec
 
 from .mpu6050 import REG_ACCEL_CONFIG, REG_CONFIG, REG_GYRO_CONFIG, REG_SMPLRT_DIV, Mpu6050Device
-from .world import FELL_RAD, N_ANCHORS, PARAMS, BoardConfig, World, cstruct_dtype
+from .world import (FELL_RAD, N_ANCHORS, PARAMS, BoardConfig, World, WorldError,
+                    cstruct_dtype, resolve)
 
 THETA0_RAD = 0.2
 #: the reference each world's vehicle drives (REF_MODE, docs/model.md §3.7): the
@@ -48,11 +49,24 @@ THETA0_RAD = 0.2
 REF_MODE_BY_PROFILE = {"realistic": 1.0}
 #: the controller's model of the realistic world's vehicle includes its
 #: gearmotors' rotors (MDL_JM, docs/model.md §1.8): the nominal 37D 30:1's,
-#: the registry's default of ``motor.jm_kgm2``. The paper's world and model have
-#: none (MDL_JM = 0, the firmware's default: not written). With the ideal
-#: actuator in the realistic world (``--sensor motor.model=0``) the model still
-#: has them unless ``--set MDL_JM=0``.
+#: the registry's default of ``motor.jm_kgm2`` (not the vehicle's own value: the
+#: firmware keeps its nominal model), when the world has them (``motor.model`` 1
+#: and ``motor.rotor_in_plant`` 1). The paper's world and model have none
+#: (MDL_JM = 0, the firmware's default: not written), nor has the ideal actuator.
 MDL_JM_BY_PROFILE = {"realistic": PARAMS["motor.jm_kgm2"].default}
+
+
+def world_has_rotors(profile: Optional[str], sensor: Optional[Mapping[str, float]]) -> bool:
+    """Does the ``profile`` world with the ``sensor`` overrides carry the
+    gearmotors' rotors in its plant (docs/model.md §1.8)? (Bad overrides: the
+    profile's default; resolving them later says what is wrong.)"""
+    if profile not in MDL_JM_BY_PROFILE:
+        return False
+    try:
+        vals = resolve(profile, 1, sensor=sensor)
+    except WorldError:
+        vals = resolve(profile, 1)
+    return bool(vals["motor.model"][0] == 1.0 and vals["motor.rotor_in_plant"][0] == 1.0)
 HOLD_S = 1.0
 AFTER_FALL_S = 0.5
 #: extra hold beyond the firmware's CAL_TIME_S (gyro calibration while still)
@@ -139,19 +153,22 @@ class Stand:
 def make_stand(traj, ctrl: str, n: int = 1, params: Optional[Mapping[str, object]] = None,
                duration_s: Optional[float] = None, hold_s: float = HOLD_S,
                theta0_rad: float = THETA0_RAD, path: Optional[PathSpec] = None,
-               profile: Optional[str] = None) -> Stand:
+               profile: Optional[str] = None,
+               sensor: Optional[Mapping[str, float]] = None) -> Stand:
     """The stand for n vehicles: ``params`` name -> a value or n values (the
     firmware's parameter table; validated by a scratch firmware with vehicle
     0's values, each vehicle's when written). ``profile``: the world's
     reference mode (:data:`REF_MODE_BY_PROFILE`) joins the base parameters
     (a ``REF_MODE`` in ``params`` still wins); None or ``paper`` leave the
-    firmware's (the raw references)."""
+    firmware's (the raw references). So does the model's rotor inertia
+    (:data:`MDL_JM_BY_PROFILE`) when that world, with the ``sensor`` overrides,
+    has the gearmotors' rotors (:func:`world_has_rotors`)."""
     inner, outer = parse_ctrl(ctrl)
     base = {"TRAJ_TYPE": float(TRAJ_PATH if path is not None else TRAJECTORIES[traj]),
             "CTRL_INNER": float(inner), "CTRL_OUTER": float(outer)}
     if profile in REF_MODE_BY_PROFILE:
         base["REF_MODE"] = REF_MODE_BY_PROFILE[profile]
-    if profile in MDL_JM_BY_PROFILE:
+    if world_has_rotors(profile, sensor):
         base["MDL_JM"] = MDL_JM_BY_PROFILE[profile]
     overrides = {}
     for name, v in (params or {}).items():

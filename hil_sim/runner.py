@@ -203,7 +203,7 @@ def run_sil(traj: str = "hexagon", ctrl: str = "2S-B", duration_s: Optional[floa
     if duration_s is not None and not (duration_s > 0 and math.isfinite(duration_s)):
         raise ValueError("duration must be positive")
     stand = make_stand(traj if path is None else None, ctrl, 1, params, duration_s, hold_s,
-                       theta0_rad, path=path, profile=profile)
+                       theta0_rad, path=path, profile=profile, sensor=sensor_overrides)
     duration_s = stand.duration_s
     sch = FaultSchedule.from_specs(faults, N_ANCHORS)
     if plant_params is not None:

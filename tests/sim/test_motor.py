@@ -156,7 +156,8 @@ def test_backlash_is_a_dead_zone_on_a_reversal():
     """Wheel held still (the state stays 0): a forward drive passes at once (the
     gap starts closed on the forward flank); on reversal the torque is 0 until the
     motor side has crossed the whole gap, then the reverse torque passes."""
-    w, v = vehicle({"motor.backlash_deg": 2.0})
+    # the gap model alone (motor.rotor_in_plant 0: the impact passes nothing on)
+    w, v = vehicle({"motor.backlash_deg": 2.0, "motor.rotor_in_plant": 0})
     tau = ffi.new("double[2]")
     h = 0.001
     v.duty_eff[0] = v.duty_eff[1] = 0.3
@@ -180,6 +181,27 @@ def test_backlash_is_a_dead_zone_on_a_reversal():
     # (less its back-EMF): at least the frictionless, EMF-free bound
     t_min = math.sqrt(2 * 2 * half * v.mot_jm_kgm2 / abs(torque(v, -0.3, v.batt_v, 0.0)[0]))
     assert first * h >= t_min * 0.95
+    # with the rotor in the plant (the default) the closing impact passes the
+    # motor side's momentum relative to the (held) wheel, J_m w_m, over its substep
+    w, v = vehicle({"motor.backlash_deg": 2.0})
+    v.duty_eff[0] = v.duty_eff[1] = -0.3
+    out2, wm = [], []
+    for _ in range(400):
+        wm.append(v.mot_wm_radps[0])
+        lib.twip_sim_motor_step(v, h, tau)
+        out2.append(tau[0])
+    out2 = np.array(out2)
+    k = int(np.argmax(out2 != 0.0))
+    assert k == first - 1                                 # the same crossing, closed at k
+    assert v.n_engage == 2
+    # J_m w1 / h, w1 the motor side's speed at the end of that substep: between its
+    # speed at the substep's start and that plus two more substeps' gain
+    jm = v.mot_jm_kgm2
+    dw = wm[k] - wm[k - 1]
+    assert wm[k] < 0.0 and dw < 0.0
+    assert jm * (wm[k] + 2.0 * dw) / h <= out2[k] <= jm * wm[k] / h
+    assert out2[k] < -5.0                                 # an impact, far above the drive
+    assert np.all(out2[k + 1:] < -0.3)                    # then the reverse torque, engaged
     # no backlash: no dead zone
     w, v = vehicle({"motor.backlash_deg": 0.0})
     v.duty_eff[0] = v.duty_eff[1] = -0.3
