@@ -53,7 +53,7 @@ REF_MODE_BY_PROFILE = {"realistic": 1.0}
 #: firmware keeps its nominal model), when the world has them (``motor.model`` 1
 #: and ``motor.rotor_in_plant`` 1). The paper's world and model have none
 #: (MDL_JM = 0, the firmware's default: not written), nor has the ideal actuator.
-MDL_JM_BY_PROFILE = {"realistic": PARAMS["motor.jm_kgm2"].default}
+MDL_JM_BY_PROFILE = {"realistic": 0.5 * PARAMS["motor.jm_kgm2"].default}
 
 
 def world_has_rotors(profile: Optional[str], sensor: Optional[Mapping[str, float]]) -> bool:

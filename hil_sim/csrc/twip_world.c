@@ -835,7 +835,12 @@ unsigned int twip_sim_world_act(twip_sim_vehicle_t *v, unsigned int n, const twi
         set_rotors(q, &k);
         yl = tq[0];
         yr = tq[1];
-        const double tl3[3] = {yl, yl, yl}, tr3[3] = {yr, yr, yr};
+        double im[2] = {0.0, 0.0};
+        if (q->mot_rotor_in_plant) {
+          twip_sim_motor_impact(q, h_s, im);
+        }
+        const double pl = yl + im[0], pr = yr + im[1];
+        const double tl3[3] = {pl, pl, pl}, tr3[3] = {pr, pr, pr};
         plant_step(q, &k, tl3, tr3, h_s);
         const double m = fmax(fabs(yl), fabs(yr));
         mx = m > mx ? m : mx;

@@ -115,13 +115,15 @@ def test_a_vehicle_of_mc_is_the_single_run_with_its_seed():
                 faults=[f"push@{mc.push_plan(12, 7.0, 3.0)[0]!r}:"
                         f"{mc.push_plan(12, 7.0, 3.0)[2]!r}"])
     L = r.log
-    assert res.figures["rms_x_5s_m"][1] == rms(L["t_s"], L["x_m"] - L["ref_x_m"], 5.0)
+    # (NaN when it fell: the same NaN)
+    np.testing.assert_equal(res.figures["rms_x_5s_m"][1],
+                            rms(L["t_s"], L["x_m"] - L["ref_x_m"], 5.0))
     assert res.figures["vehicle.plant.m"][1] == r.summary["vehicle"]["drawn"]["plant.m"]
     # the push acts on the first tick at or after its time
     assert 0 <= r.summary["world"]["pushes"][0]["t_s"] - res.figures["push_t_s"][1] <= 0.005
-    assert res.figures["push_back_s"][1] == back_within(
+    np.testing.assert_equal(res.figures["push_back_s"][1], back_within(
         L["t_s"], np.hypot(L["x_m"] - L["ref_x_m"], L["y_m"] - L["ref_y_m"]),
-        res.figures["push_t_s"][1], 0.15)
+        res.figures["push_t_s"][1], 0.15))
     fell = np.abs(L["theta_rad"][L["t_s"] >= 0]) > math.pi / 2
     assert res.figures["fell"][1] == fell.any()
     rep = mc.build_report(res, "pytwip mc test", "abc")

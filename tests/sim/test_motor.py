@@ -156,8 +156,7 @@ def test_backlash_is_a_dead_zone_on_a_reversal():
     """Wheel held still (the state stays 0): a forward drive passes at once (the
     gap starts closed on the forward flank); on reversal the torque is 0 until the
     motor side has crossed the whole gap, then the reverse torque passes."""
-    # the gap model alone (motor.rotor_in_plant 0: the impact passes nothing on)
-    w, v = vehicle({"motor.backlash_deg": 2.0, "motor.rotor_in_plant": 0})
+    w, v = vehicle({"motor.backlash_deg": 2.0})
     tau = ffi.new("double[2]")
     h = 0.001
     v.duty_eff[0] = v.duty_eff[1] = 0.3
@@ -181,27 +180,41 @@ def test_backlash_is_a_dead_zone_on_a_reversal():
     # (less its back-EMF): at least the frictionless, EMF-free bound
     t_min = math.sqrt(2 * 2 * half * v.mot_jm_kgm2 / abs(torque(v, -0.3, v.batt_v, 0.0)[0]))
     assert first * h >= t_min * 0.95
-    # with the rotor in the plant (the default) the closing impact passes the
-    # motor side's momentum relative to the (held) wheel, J_m w_m, over its substep
+    # with the rotor in the plant (the default) the closing impact's momentum, the
+    # motor side's relative to the (held) wheel, J_m w1, is kept to pass to the
+    # wheel through the mesh (motor.mesh_s): released exponentially, all of it
     w, v = vehicle({"motor.backlash_deg": 2.0})
     v.duty_eff[0] = v.duty_eff[1] = -0.3
     out2, wm = [], []
-    for _ in range(400):
+    for _ in range(first + 5):
         wm.append(v.mot_wm_radps[0])
         lib.twip_sim_motor_step(v, h, tau)
         out2.append(tau[0])
-    out2 = np.array(out2)
-    k = int(np.argmax(out2 != 0.0))
-    assert k == first - 1                                 # the same crossing, closed at k
-    assert v.n_engage == 2
-    # J_m w1 / h, w1 the motor side's speed at the end of that substep: between its
-    # speed at the substep's start and that plus two more substeps' gain
-    jm = v.mot_jm_kgm2
-    dw = wm[k] - wm[k - 1]
-    assert wm[k] < 0.0 and dw < 0.0
-    assert jm * (wm[k] + 2.0 * dw) / h <= out2[k] <= jm * wm[k] / h
-    assert out2[k] < -5.0                                 # an impact, far above the drive
-    assert np.all(out2[k + 1:] < -0.3)                    # then the reverse torque, engaged
+        if v.mot_imp_nms[0] != 0.0:
+            break
+    k = len(out2) - 1
+    assert np.array_equal(out2, out[:k + 1])              # the same shaft torques
+    assert k == first - 1 and v.mot_engaged[0] == 1       # closed at the same substep
+    jm, dw = v.mot_jm_kgm2, wm[k] - wm[k - 1]
+    p = v.mot_imp_nms[0]                                  # J_m w1, w1 within a substep's gain
+    assert jm * (wm[k] + 2.0 * dw) <= p <= jm * wm[k] < 0.0
+    imp = ffi.new("double[2]")
+    T = v.mot_mesh_s
+    assert T == 0.005
+    passed = []
+    for _ in range(200):
+        lib.twip_sim_motor_impact(v, h, imp)
+        passed.append(imp[0] * h)
+    assert passed[0] == pytest.approx(p * (1 - math.exp(-h / T)), rel=1e-12)
+    assert passed[1] == pytest.approx(passed[0] * math.exp(-h / T), rel=1e-9)
+    assert sum(passed) == pytest.approx(p, rel=1e-12)     # momentum is conserved
+    assert v.mot_imp_nms[0] == 0.0
+    # without the rotor in the plant the impact passes nothing on
+    w, v = vehicle({"motor.backlash_deg": 2.0, "motor.rotor_in_plant": 0})
+    v.duty_eff[0] = v.duty_eff[1] = -0.3
+    for _ in range(first + 5):
+        lib.twip_sim_motor_step(v, h, tau)
+    assert v.n_engage == 2 and v.mot_imp_nms[0] == 0.0
     # no backlash: no dead zone
     w, v = vehicle({"motor.backlash_deg": 0.0})
     v.duty_eff[0] = v.duty_eff[1] = -0.3

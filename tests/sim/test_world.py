@@ -538,8 +538,10 @@ def test_plant_overrides_change_the_world_not_the_firmware():
 def test_realistic_run_torque_within_limit_and_delayed():
     from hil_sim.runner import run_sil
 
+    # act.* is the ideal torque actuator's (motor.model 0): the gearmotor world's
+    # torque is the motor's, not clamped by act.tau_max_nm (tests/sim/test_motor.py)
     r = run_sil("circle", profile="realistic", seed=2, duration_s=3.0, link="none",
-                sensor_overrides={"act.tau_max_nm": 0.3})
+                sensor_overrides={"act.tau_max_nm": 0.3, "motor.model": 0})
     log = r.log
     run = log["t_s"] >= 0
     for side in ("l", "r"):
@@ -603,23 +605,34 @@ def test_realistic_circle_cli_end_to_end(tmp_path, capsys):
     from pytwip.metrics import read_log_csv
 
     rc = main(["sil", "--traj", "circle", "--profile", "realistic", "--seed", "1",
-               "--out", str(tmp_path), "--fault", "uwb-dropout@10+2", "--fault", "push@20:1"])
+               "--out", str(tmp_path), "--fault", "uwb-dropout@10+2", "--fault", "push@20:0.5"])
+    # (a 0.5 N s push: this test is the CLI's report of a faulted run. Its 1 N s
+    # push at 20 s fells this vehicle in the world with the rotors, docs/model.md
+    # §1.8; pushes against the population are pytwip mc's, docs/performance.md)
     assert rc == 0
     text = capsys.readouterr().out
     assert "world: realistic" in text and "fault uwb-dropout@10+2" in text
     s = json.loads((tmp_path / "summary.json").read_text())
     assert s["profile"] == "realistic" and s["released"] and not s["diverged"]
     assert s["t_end_s"] == pytest.approx(30.0, abs=0.01)
-    assert [f["spec"] for f in s["faults"]] == ["uwb-dropout@10+2", "push@20:1"]
+    assert [f["spec"] for f in s["faults"]] == ["uwb-dropout@10+2", "push@20:0.5"]
     assert s["fault_spans"][0][:2] == [10.0, 12.0]
     u = s["world"]["uwb"]
     assert u["fault_dropped"] == 4 * 10 * 2          # every range of the 2 s outage
     assert u["outliers"] > 0 and u["nlos"] > 0 and u["dropped"] > 0
     (p,) = s["world"]["pushes"]
-    assert p["t_s"] == 20.0 and p["dp_s_ns"] == pytest.approx(1.0, rel=1e-12)
+    assert p["t_s"] == 20.0 and p["dp_s_ns"] == pytest.approx(0.5, rel=1e-12)
     log = read_log_csv(tmp_path / "log.csv")
     for c in WORLD_COLUMNS:
         assert c in log
     run = log["t_s"] >= 0
-    assert np.nanmax(np.abs(log["tau_l_applied_nm"][run])) <= s["world"]["actuators"]["tau_max_nm"]
+    # the gearmotor's shaft torque (not capped at the firmware's CTRL_TAU_MAX: a
+    # back-driven motor brakes harder) within what the driver's current gives:
+    # eta Kt i less the friction, Kt drawn within +-10 % (docs/model.md §5.13)
+    mo = s["world"]["motor"]
+    c = mo["constants"]
+    bound = (c["eta"] * c["kt_nm_per_a"] * 1.1 * mo["peak_current_a"] + c["tc_nm"]
+             + c["b_nms_per_rad"] * mo["peak_wheel_speed_radps"])
+    assert mo["peak_current_a"] <= 6.5                    # the driver's limit
+    assert np.nanmax(np.abs(log["tau_l_applied_nm"][run])) <= bound
     assert np.nansum(log["uwb_corrupt_mask"] > 0) > 0
