@@ -252,9 +252,6 @@ MOTOR_PARAMS = (
           "1: the rotor turns with its wheel (relative to the body) in the plant while "
           "the gear train is engaged; 0: only in the backlash gap (docs/model.md §1.8)",
           integer=True),
-    Param("motor.mesh_s", 0.005, "s", 0.0, 1.0,
-          "time constant over which a backlash closure passes the motor side's momentum "
-          "to the wheel (gear mesh and tyre compliance; 0: at once; docs/model.md §1.8)"),
     Param("motor.kt_scale_l", 1.0, "1", 0.0, 10.0,
           "left motor's Kt (and Ke) / nominal (unit spread)", lo_open=True),
     Param("motor.kt_scale_r", 1.0, "1", 0.0, 10.0, "right motor's Kt (and Ke) / nominal",
@@ -751,7 +748,6 @@ class World:
         v.mot_backlash_rad = math.radians(V["motor.backlash_deg"])
         v.mot_jm_kgm2 = V["motor.jm_kgm2"]
         v.mot_rotor_in_plant = int(V["motor.rotor_in_plant"])
-        v.mot_mesh_s = V["motor.mesh_s"]
         v.hb_f_pwm_hz, v.hb_t_dead_s = V["hbridge.f_pwm_hz"], V["hbridge.t_dead_s"]
         v.hb_duty_min, v.hb_i_max_a = V["hbridge.duty_min"], V["hbridge.i_max_a"]
         v.batt_cells, v.batt_capacity_ah = V["batt.cells"], V["batt.capacity_ah"]

@@ -160,19 +160,12 @@ void twip_sim_motor_init(twip_sim_vehicle_t *v)
 
 void twip_sim_motor_impact(twip_sim_vehicle_t *v, double h_s, double *imp_nm)
 {
+  /* the plastic impact is instantaneous against the plant's dynamics: all of
+   * it over the substep that follows the closure (a longer release would keep
+   * pushing after the flanks part; docs/model.md section 1.8) */
   for (int k = 0; k < 2; k++) {
-    double t = 0.0;
-    if (v->mot_imp_nms[k] != 0.0) {
-      /* exponential release, exact over the substep: a share 1 - exp(-h/T) */
-      const double T = v->mot_mesh_s;
-      const double passed = T > 0.0 ? v->mot_imp_nms[k] * (1.0 - exp(-h_s / T))
-                                    : v->mot_imp_nms[k];
-      v->mot_imp_nms[k] -= passed;
-      if (fabs(v->mot_imp_nms[k]) < 1e-12) {
-        v->mot_imp_nms[k] = 0.0;
-      }
-      t = passed / h_s;
-    }
+    const double t = v->mot_imp_nms[k] / h_s;
+    v->mot_imp_nms[k] = 0.0;
     v->mot_imp_nm[k] = t;
     imp_nm[k] = t;
   }
@@ -260,9 +253,10 @@ void twip_sim_motor_step(twip_sim_vehicle_t *v, double h_s, double *tau)
       v->mot_wm_radps[k] = w[k];
       v->n_engage++;
       if (v->mot_rotor_in_plant) {
-        /* the impact: the motor side's momentum relative to the wheel, J_m (w_m -
-         * w), passes to the wheel through the compliant mesh and tyre (the rotor
-         * joins the plant's inertia from now on: section 1.8) */
+        /* the plastic impact: the motor side's momentum relative to the wheel,
+         * J_m (w_m - w), passes to the wheel (over the next substep,
+         * twip_sim_motor_impact; the rotor joins the plant's inertia from now on:
+         * section 1.8) */
         v->mot_imp_nms[k] += jm * (w1 - w[k]);
       }
     }

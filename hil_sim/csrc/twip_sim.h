@@ -117,9 +117,7 @@ typedef struct {
   long n_engage;                 /* backlash gap closures (impacts) */
   int mot_rotor_in_plant;        /* 1: the rotor's J_m turns with its wheel in the plant while
                                     the gear train is engaged (docs/model.md section 1.8) */
-  double mot_mesh_s;             /* the gap's closing impact passes the motor side's relative
-                                    momentum to the wheel over this time constant, s */
-  double mot_imp_nms[2];         /* momentum still to pass, N m s (rotor_in_plant only) */
+  double mot_imp_nms[2];         /* a closure's momentum still to pass, N m s (rotor_in_plant) */
   double mot_imp_nm[2];          /* the impact torque on the wheel over the last substep, N m */
   double fifo_duty[TWIP_SIM_MAX_DELAY][2];
   /* ---- IMU (MPU-6050 signal model; imu_real 0: exact, the paper world's) */
@@ -248,8 +246,9 @@ void twip_sim_motor_step(twip_sim_vehicle_t *v, double h_s, double *tau);
 uint16_t twip_sim_adc_vbat(const twip_sim_vehicle_t *v);
 /* the wheel's speed relative to the body (the motor's), rad/s, of wheel 0/1 */
 double twip_sim_wheel_rel_radps(const twip_sim_vehicle_t *v, int wheel);
-/* the torques on the wheels, over a substep of h_s, that pass the gap closures'
- * impact momentum (motor.rotor_in_plant; docs/model.md section 1.8): imp_nm[2] */
+/* the torques on the wheels, over the substep of h_s after a gap closure, that
+ * pass its impact momentum (motor.rotor_in_plant; docs/model.md section 1.8):
+ * imp_nm[2] (0 without a closure) */
 void twip_sim_motor_impact(twip_sim_vehicle_t *v, double h_s, double *imp_nm);
 /* reset the motor/battery run state (twip_sim_vehicle_init calls it) */
 void twip_sim_motor_init(twip_sim_vehicle_t *v);

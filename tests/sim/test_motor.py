@@ -182,7 +182,7 @@ def test_backlash_is_a_dead_zone_on_a_reversal():
     assert first * h >= t_min * 0.95
     # with the rotor in the plant (the default) the closing impact's momentum, the
     # motor side's relative to the (held) wheel, J_m w1, is kept to pass to the
-    # wheel through the mesh (motor.mesh_s): released exponentially, all of it
+    # wheel over the next substep (twip_sim_motor_impact), all of it
     w, v = vehicle({"motor.backlash_deg": 2.0})
     v.duty_eff[0] = v.duty_eff[1] = -0.3
     out2, wm = [], []
@@ -198,17 +198,14 @@ def test_backlash_is_a_dead_zone_on_a_reversal():
     jm, dw = v.mot_jm_kgm2, wm[k] - wm[k - 1]
     p = v.mot_imp_nms[0]                                  # J_m w1, w1 within a substep's gain
     assert jm * (wm[k] + 2.0 * dw) <= p <= jm * wm[k] < 0.0
+    p_r = v.mot_imp_nms[1]                                # (the right wheel closed too)
     imp = ffi.new("double[2]")
-    T = v.mot_mesh_s
-    assert T == 0.005
-    passed = []
-    for _ in range(200):
-        lib.twip_sim_motor_impact(v, h, imp)
-        passed.append(imp[0] * h)
-    assert passed[0] == pytest.approx(p * (1 - math.exp(-h / T)), rel=1e-12)
-    assert passed[1] == pytest.approx(passed[0] * math.exp(-h / T), rel=1e-9)
-    assert sum(passed) == pytest.approx(p, rel=1e-12)     # momentum is conserved
-    assert v.mot_imp_nms[0] == 0.0
+    lib.twip_sim_motor_impact(v, h, imp)
+    assert imp[0] * h == pytest.approx(p, rel=1e-12)      # momentum is conserved
+    assert imp[1] * h == pytest.approx(p_r, rel=1e-12)
+    assert v.mot_imp_nms[0] == 0.0 and v.mot_imp_nm[0] == imp[0]
+    lib.twip_sim_motor_impact(v, h, imp)
+    assert imp[0] == 0.0 and imp[1] == 0.0                # passed once
     # without the rotor in the plant the impact passes nothing on
     w, v = vehicle({"motor.backlash_deg": 2.0, "motor.rotor_in_plant": 0})
     v.duty_eff[0] = v.duty_eff[1] = -0.3
