@@ -152,30 +152,32 @@ static void terms(const consts_t *k, const twip_plant_params_t *p, float th, flo
   const float c = cosf(th);
   const float s2 = 2.0f * s * c;
   const float iw = k->alpha + k->ml2 * s * s;
-  const float beta = k->P * k->Q - k->m2l2 * c * c;
-  const float inv2b = 0.5f / beta;
   const float w2 = w * w;
   const float thd2 = thd * thd;
   o->f1_radps2 = -k->ml2 * s2 * thd * w / iw;
-  o->f2_mps2 = (-k->m2l2 * p->g_mps2 * s2 - k->m2l2 * p->l_m * s2 * c * w2 +
-                2.0f * k->P * k->ml * s * thd2) * inv2b;
-  o->f3_radps2 = (-k->m2l2 * s2 * thd2 + k->Q * k->ml2 * s2 * w2 +
-                  2.0f * k->Q * k->ml * p->g_mps2 * s) * inv2b;
   o->g1_radps2_per_nm = p->d_m / (p->r_m * iw);
-  o->g2_mps2_per_nm = (k->P + k->ml * p->r_m * c) / (beta * p->r_m);
-  o->g3_radps2_per_nm = -(k->Q * p->r_m + k->ml * c) / (beta * p->r_m);
   if (k->jc > 0.0f) {
     /* with the rotors the forward-pitch coupling m l cos(theta) of the mass
      * matrix is M = m l cos(theta) - jc (section 1.8); the same balances */
     const float M = k->ml * c - k->jc;
-    const float bm = k->P * k->Q - M * M;
+    const float inv_bm = 1.0f / (k->P * k->Q - M * M);
     const float grav = k->ml * p->g_mps2 * s + k->ml2 * s * c * w2; /* pitch-side terms */
     const float cent = k->ml * s * thd2;                            /* forward-side term */
-    o->f2_mps2 = (k->P * cent - M * grav) / bm;
-    o->f3_radps2 = (k->Q * grav - M * cent) / bm;
-    o->g2_mps2_per_nm = (k->P + M * p->r_m) / (bm * p->r_m);
-    o->g3_radps2_per_nm = -(k->Q * p->r_m + M) / (bm * p->r_m);
+    const float inv_bmr = inv_bm / p->r_m;
+    o->f2_mps2 = (k->P * cent - M * grav) * inv_bm;
+    o->f3_radps2 = (k->Q * grav - M * cent) * inv_bm;
+    o->g2_mps2_per_nm = (k->P + M * p->r_m) * inv_bmr;
+    o->g3_radps2_per_nm = -(k->Q * p->r_m + M) * inv_bmr;
+    return;
   }
+  const float beta = k->P * k->Q - k->m2l2 * c * c;
+  const float inv2b = 0.5f / beta;
+  o->f2_mps2 = (-k->m2l2 * p->g_mps2 * s2 - k->m2l2 * p->l_m * s2 * c * w2 +
+                2.0f * k->P * k->ml * s * thd2) * inv2b;
+  o->f3_radps2 = (-k->m2l2 * s2 * thd2 + k->Q * k->ml2 * s2 * w2 +
+                  2.0f * k->Q * k->ml * p->g_mps2 * s) * inv2b;
+  o->g2_mps2_per_nm = (k->P + k->ml * p->r_m * c) / (beta * p->r_m);
+  o->g3_radps2_per_nm = -(k->Q * p->r_m + k->ml * c) / (beta * p->r_m);
 }
 
 /* Coefficients of the sliding-dynamics characteristic polynomial (control.h). */
