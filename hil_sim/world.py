@@ -271,9 +271,29 @@ MOTOR_PARAMS = (
     Param("batt.i_aux_a", 0.15, "A", 0.0, 10.0,
           "electronics' draw (MCU, IMU, UWB, Bluetooth, encoders)"),
 )
+#: the motor current-sense channels (docs/model.md §5.13, "Current sensing";
+#: hil_sim/csrc/twip_motor.c): per motor a shunt and a current-sense amplifier
+#: referenced to mid-rail (INA240A1 class: 20 V/V on 10 mOhm), read by the
+#: board's 12-bit ADC (its reference: the firmware's ADC_VREF) in step with the
+#: PWM. Gain error and offset are drawn per channel from the vehicle's seed.
+ISENSE_PARAMS = (
+    Param("isense.gain_v_per_a", 0.2, "V/A", 0.0, 10.0,
+          "shunt x amplifier gain (10 mOhm x 20 V/V)", lo_open=True),
+    Param("isense.zero_v", 1.65, "V", 0.0, 10.0,
+          "output at 0 A (the amplifier's REF at mid-rail of 3.3 V)"),
+    Param("isense.gain_err_max", 0.02, "1", 0.0, 0.5,
+          "each channel's gain error ~ U(-max, max): shunt 1 % + amplifier 0.2 % + "
+          "wiring, with margin"),
+    Param("isense.offset_max_v", 0.02, "V", 0.0, 1.0,
+          "each channel's zero offset ~ U(-max, max): mid-rail divider 1 % resistors "
+          "(+-16 mV) + amplifier offset x gain"),
+    Param("isense.noise_lsb", 2.0, "LSB", 0.0, 100.0,
+          "white noise at the ADC, rms (PWM ripple residue, amplifier and ADC noise)"),
+)
 
 PARAMS: Dict[str, Param] = {p.name: p for p in
-                         PLANT_PARAMS + SENSOR_PARAMS + CONTACT_PARAMS + MOTOR_PARAMS}
+                         PLANT_PARAMS + SENSOR_PARAMS + CONTACT_PARAMS + MOTOR_PARAMS
+                         + ISENSE_PARAMS}
 ALIASES: Dict[str, str] = {a: p.name for p in PARAMS.values() for a in p.aliases}
 PLANT_NAMES = tuple(f.name for f in dataclasses.fields(PlantParams))
 #: what the paper profile's exact world sets (and refuses to change)
@@ -289,7 +309,10 @@ PAPER_VALUES = {"uwb.sigma_m": 0.0, "uwb.bias_max_m": 0.0, "uwb.sig_bias_m": 0.0
                 "imu.vib_accel_mg_per_radps": 0.0, "imu.vib_gyro_dps_per_radps": 0.0,
                 "imu.misalign_sigma_deg": 0.0, "imu.jitter_max_s": 0.0,
                 # the paper's ideal torque actuator, not the gearmotor
-                "motor.model": 0.0}
+                "motor.model": 0.0,
+                # ... and no current-sense errors (the paper's drive does not read it)
+                "isense.gain_err_max": 0.0, "isense.offset_max_v": 0.0,
+                "isense.noise_lsb": 0.0}
 #: ... and of the plant: the paper's equations (docs/model.md §1.3), not §1.6's
 PAPER_PLANT_VALUES = {"plant.model": 0.0}
 PAPER_OK = tuple(n for n, p in PARAMS.items() if p.paper and not n.startswith("plant."))
@@ -749,6 +772,10 @@ class World:
         v.batt_r_int_ohm, v.batt_soc0 = V["batt.r_int_ohm"], V["batt.soc"]
         v.batt_i_aux_a = V["batt.i_aux_a"]
         v.adc_vref_v, v.adc_vdiv = b.adc_vref_v, b.batt_vdiv
+        # the motor current-sense channels (twip_motor.c)
+        v.is_gain_v_per_a, v.is_zero_v = V["isense.gain_v_per_a"], V["isense.zero_v"]
+        v.is_gain_err_max, v.is_offset_max_v = V["isense.gain_err_max"], V["isense.offset_max_v"]
+        v.is_noise_lsb = V["isense.noise_lsb"]
         # IMU
         v.imu_real = int(real)
         v.h_imu_m = b.h_imu_m

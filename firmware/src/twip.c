@@ -243,7 +243,7 @@ static const twip_param_desc_t k_params[] = {
   PF("TC_T_UP", tc.t_up_s, G_CTRL, 0.001f, 10.0f, "s", "traction control: ramp time TC_GAIN_MIN -> 1 after a slip"),
   PF("TC_TAU", tc.tau_s, G_CTRL, 0.005f, 10.0f, "s", "traction control: ground-speed filter time constant (IMU held to the encoders)"),
   /* the motor drive (motor.h; defaults: Pololu 37D 30:1 at 12 V, docs/model.md) */
-  PU("MOT_DRIVE", mot.drive, G_MOT, 0.0f, 1.0f, "0/1", "0 torque-controlled driver (limits +-CTRL_TAU_MAX), 1 voltage PWM H-bridge"),
+  PU("MOT_DRIVE", mot.drive, G_MOT, 0.0f, 2.0f, "0/1/2", "0 torque-controlled driver (limits +-CTRL_TAU_MAX), 1 voltage PWM H-bridge, 2 ... with a current loop"),
   PF("MOT_KT", mot.kt_nm_per_a, G_MOT, 0.001f, 10.0f, "N.m/A", "motor torque constant at the gearbox output"),
   PF("MOT_KE", mot.ke_vs_per_rad, G_MOT, 0.001f, 10.0f, "V.s/rad", "motor back-EMF constant at the gearbox output"),
   PF("MOT_R", mot.r_ohm, G_MOT, 0.01f, 100.0f, "Ohm", "motor armature resistance"),
@@ -264,6 +264,19 @@ static const twip_param_desc_t k_params[] = {
   PF("MOT_LEAD_S", mot.lead_s, G_MOT, 0.0f, 0.1f, "s", "back-EMF uses the wheel speed predicted this far ahead"),
   PF("MOT_BEMF_COMP", mot.bemf_comp, G_MOT, 0.0f, 1.0f, "1", "share of the back-EMF the duty compensates (< 1 keeps motor damping)"),
   PF("MOT_ACC_TAU", mot.accel_tau_s, G_MOT, 0.0f, 1.0f, "s", "low-pass time constant of the predicted wheel acceleration"),
+  /* the current loop (MOT_DRIVE 2; motor.h) */
+  PF("MOT_CUR_GAIN", mot.cur_gain_v_per_a, G_MOT, 0.001f, 10.0f, "V/A", "current-sense gain (shunt x amplifier)"),
+  PF("MOT_CUR_ZERO", mot.cur_zero_v, G_MOT, 0.0f, 10.0f, "V", "current-sense output at 0 A (before the calibrated offset)"),
+  PF("MOT_CUR_KP", mot.cur_kp_v_per_a, G_MOT, 0.0f, 100.0f, "V/A", "current loop: proportional gain"),
+  PF("MOT_CUR_KI", mot.cur_ki_v_per_as, G_MOT, 0.0f, 100000.0f, "V/A/s", "current loop: integral gain (ki dt / MOT_R per tick)"),
+  PF("MOT_CUR_UMAX", mot.cur_u_max_v, G_MOT, 0.0f, 100.0f, "V", "current loop: |correction voltage| limit"),
+  PF("MOT_CUR_VALID", mot.cur_valid_a, G_MOT, 0.1f, 100.0f, "A", "a current reading beyond this is invalid (feed-forward only)"),
+  PF("MOT_CUR_CAL_S", mot.cur_cal_s, G_MOT, 0.01f, 10.0f, "s", "current-sense zero-offset calibration window (disarmed, no duty)"),
+  PF("MOT_CUR_CAL_MAX", mot.cur_cal_max_v, G_MOT, 0.001f, 2.0f, "V", "a calibrated |offset| beyond this is implausible (feed-forward only)"),
+  PU("MOT_CUR_ADAPT", mot.cur_adapt, G_MOT, 0.0f, 2.0f, "0/1/2", "feed-forward constants from the current readings: 0 nominal, 1 identify each motor's Ke, 2 Ke and R"),
+  PF("MOT_CUR_ID_T", mot.cur_adapt_t_s, G_MOT, 0.05f, 1000.0f, "s", "motor identification: memory (random-walk time to the prior's spread)"),
+  PF("MOT_CUR_ID_N", mot.cur_adapt_noise_v, G_MOT, 0.001f, 10.0f, "V", "motor identification: voltage-equation noise it assumes"),
+  PU("MOT_CUR_LAG", mot.cur_lag_ticks, G_MOT, 1.0f, 4.0f, "ticks", "ticks from a duty to the reading of its current"),
 };
 
 #define N_PARAMS ((uint32_t)(sizeof k_params / sizeof k_params[0]))
@@ -896,7 +909,7 @@ static void note(twip_status_t *first, twip_status_t st)
 
 /* The battery ADC and the achievable wheel torques into the controller
  * (motor.h). MOT_DRIVE = 0: the fixed +-CTRL_TAU_MAX (nothing else changes). */
-static void motor_limits(twip_fw_t *fw, const twip_inputs_t *in, float theta_rate,
+static void motor_limits(twip_fw_t *fw, const twip_inputs_t *in, float theta_rate, bool armed,
                          uint32_t *flags)
 {
   if (fw->cfg.mot.drive == 0u) { /* a torque-controlled driver: the battery is not used */
@@ -906,6 +919,15 @@ static void motor_limits(twip_fw_t *fw, const twip_inputs_t *in, float theta_rat
   }
   if (twip_motor_battery(&fw->mot, in->adc_vbat_raw, in->adc_vbat_valid) != TWIP_OK) {
     *flags |= TWIP_FLAG_VBAT_INVALID;
+  }
+  if (fw->cfg.mot.drive == 2u) {
+    /* the current-sense readings (calibrated while disarmed): an invalid one,
+     * or no calibration, leaves that wheel feed-forward only (motor.h) */
+    const twip_status_t cst = twip_motor_current(&fw->mot, in->adc_cur_raw, in->adc_cur_valid,
+                                                 !armed, fw->odo.counts, fw->odo.rad_per_count);
+    if (cst != TWIP_OK || fw->mot.cur_cal != (uint8_t)TWIP_MOTOR_CAL_OK) {
+      *flags |= TWIP_FLAG_CUR_FALLBACK;
+    }
   }
   float wl = 0.0f;
   float wr = 0.0f;
@@ -1070,7 +1092,7 @@ twip_status_t twip_step(twip_fw_t *fw, const twip_inputs_t *in, twip_outputs_t *
 
   /* 5b. the battery reading and the motor drive's achievable torque range at
    *     the wheels' speeds relative to the body: the controller's limits */
-  motor_limits(fw, in, theta_rate, &flags);
+  motor_limits(fw, in, theta_rate, armed, &flags);
 
   /* 6. control */
   twip_control_out_t *co = &fw->ctrl_out;

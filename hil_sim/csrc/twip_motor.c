@@ -133,6 +133,32 @@ uint16_t twip_sim_adc_vbat(const twip_sim_vehicle_t *v)
   return r >= (double)TWIP_MOTOR_ADC_MAX ? (uint16_t)TWIP_MOTOR_ADC_MAX : (uint16_t)r;
 }
 
+/* The current-sense channel (docs/model.md §5.13): the amplifier's output
+ * V = zero + offset + gain (1 + gain_err) i, plus white noise at the ADC, read
+ * as round(V / vref 4095) within the 12-bit rails. i: the armature current at
+ * the tick's last substep (the quasi-static current is the PWM period's
+ * average, which a conversion synchronous with the PWM centre reads). */
+uint16_t twip_sim_adc_isense(const twip_sim_vehicle_t *v, int wheel, double i_a, double z_lsb)
+{
+  const int k = wheel ? 1 : 0;
+  const double vo = v->is_zero_v + v->is_offset_v[k] + v->is_gain_v_per_a * (1.0 + v->is_gain_err[k]) * i_a;
+  const double x = vo / v->adc_vref_v * (double)TWIP_MOTOR_ADC_MAX + z_lsb;
+  const double r = floor(x + 0.5);
+  if (!(r > 0.0)) {
+    return 0u;
+  }
+  return r >= (double)TWIP_MOTOR_ADC_MAX ? (uint16_t)TWIP_MOTOR_ADC_MAX : (uint16_t)r;
+}
+
+void twip_sim_isense_draw(twip_sim_vehicle_t *v, uint64_t seed)
+{
+  twip_sim_rng_seed(&v->rng_isense, seed, 6u);
+  for (int k = 0; k < 2; k++) {   /* always drawn, in this order (a max of 0 gives 0) */
+    v->is_gain_err[k] = (2.0 * twip_sim_rng_uniform(&v->rng_isense) - 1.0) * v->is_gain_err_max;
+    v->is_offset_v[k] = (2.0 * twip_sim_rng_uniform(&v->rng_isense) - 1.0) * v->is_offset_max_v;
+  }
+}
+
 void twip_sim_motor_init(twip_sim_vehicle_t *v)
 {
   v->batt_soc = v->batt_soc0;

@@ -116,6 +116,18 @@ typedef struct {
   long n_i_limited;              /* substep-wheels the driver's current limit clipped */
   long n_engage;                 /* backlash gap closures (impacts) */
   double fifo_duty[TWIP_SIM_MAX_DELAY][2];
+  /* ---- motor current sensing (twip_motor.c, docs/model.md §5.13): per motor a
+   * shunt and a current-sense amplifier referenced to mid-rail, read by the
+   * board's 12-bit ADC (reference adc_vref_v) synchronously with the PWM. Index
+   * 0 left, 1 right; the unit's errors drawn at init from stream 6. */
+  double is_gain_v_per_a;        /* nominal gain, shunt x amplifier */
+  double is_zero_v;              /* nominal output at 0 A */
+  double is_gain_err_max;        /* each channel's gain error ~ U(-max, max) */
+  double is_offset_max_v;        /* each channel's offset ~ U(-max, max) */
+  double is_noise_lsb;           /* white noise at the ADC, rms LSB */
+  double is_gain_err[2];         /* drawn */
+  double is_offset_v[2];         /* drawn */
+  twip_sim_rng_t rng_isense;     /* stream 6: the draws above, then the noise */
   /* ---- IMU (MPU-6050 signal model; imu_real 0: exact, the paper world's) */
   int imu_real;
   double h_imu_m;
@@ -240,6 +252,11 @@ double twip_sim_hbridge(const twip_sim_vehicle_t *v, double duty);
 void twip_sim_motor_step(twip_sim_vehicle_t *v, double h_s, double *tau);
 /* the battery ADC's conversion of the terminal voltage now (12 bit) */
 uint16_t twip_sim_adc_vbat(const twip_sim_vehicle_t *v);
+/* the current-sense conversion of motor `wheel` for an armature current i_a
+ * (its gain and offset errors, the noise sample z in LSB, rounding and the
+ * 0..4095 rails); twip_sim_isense_draw: the unit's errors from stream 6 */
+uint16_t twip_sim_adc_isense(const twip_sim_vehicle_t *v, int wheel, double i_a, double z_lsb);
+void twip_sim_isense_draw(twip_sim_vehicle_t *v, uint64_t seed);
 /* the wheel's speed relative to the body (the motor's), rad/s, of wheel 0/1 */
 double twip_sim_wheel_rel_radps(const twip_sim_vehicle_t *v, int wheel);
 /* reset the motor/battery run state (twip_sim_vehicle_init calls it) */

@@ -112,6 +112,7 @@ void twip_sim_vehicle_init(twip_sim_vehicle_t *v, uint64_t seed)
    * sigma (a sigma of 0 gives 0) */
   twip_sim_rng_seed(&v->rng_uwb_tc, seed, 4u);
   twip_sim_rng_seed(&v->rng_imu_tc, seed, 5u);
+  twip_sim_isense_draw(v, seed);     /* stream 6: the current-sense channels */
   for (int j = 0; j < TWIP_SIM_N_ANCHORS; j++) {
     for (int a = 0; a < 3; a++) {
       v->survey_m[j][a] = twip_sim_rng_normal(&v->rng_uwb_tc) * v->survey_sigma_m;
@@ -622,6 +623,18 @@ void twip_sim_world_sense(twip_sim_vehicle_t *v, unsigned int n, uint32_t tick, 
     /* the battery ADC (gearmotor world; the ideal torque actuator has no battery) */
     p->adc_vbat_raw = q->motor_model ? twip_sim_adc_vbat(q) : 0u;
     p->adc_vbat_valid = q->motor_model ? 1u : 0u;
+    /* the motor current-sense ADC (gearmotor world): the last substep's current */
+    if (q->motor_model) {
+      for (int k = 0; k < 2; k++) {
+        const double z = q->is_noise_lsb > 0.0 ? q->is_noise_lsb * twip_sim_rng_normal(&q->rng_isense)
+                                               : 0.0;
+        p->adc_cur_raw[k] = twip_sim_adc_isense(q, k, q->mot_i_a[k], z);
+      }
+      p->adc_cur_valid = 1u;
+    } else {
+      p->adc_cur_raw[0] = p->adc_cur_raw[1] = 0u;
+      p->adc_cur_valid = 0u;
+    }
     if (q->new_mask != 0u) {
       for (unsigned int j = 0; j < TWIP_SIM_N_ANCHORS; j++) {
         p->uwb_range_m[j] = (float)q->range_m[j];

@@ -253,23 +253,27 @@ def test_firmware_drive_delivers_the_requested_torque_in_the_world(soc, comp):
     assert worst < 0.01
 
 
-def test_firmware_limits_match_the_worlds_reachable_torque():
+@pytest.mark.parametrize("drive", [1, 2])
+def test_firmware_limits_match_the_worlds_reachable_torque(drive):
     """The achievable range the firmware reports (its anti-windup's limit) is what
     the world's motor gives at full duty, within 0.01 N m, where the voltage line
-    binds (the drive's own current limit, 5 A, is below the driver's 6.5 A)."""
+    binds (the drive's own current limit, 5 A, is below the driver's 6.5 A).
+    MOT_DRIVE 1 states it in request terms (full duty is asked for at hi and gives
+    hi less the uncompensated back-EMF); MOT_DRIVE 2 (the current loop) with the
+    physical back-EMF, whatever share the feed-forward compensates: hi is what
+    full duty gives."""
     world, v = vehicle({"batt.i_aux_a": 0.0, "motor.backlash_deg": 0.0})
     raw = lib.twip_sim_adc_vbat(v)
     for comp in (1.0, 0.85):
-        fw = Firmware({"MOT_BEMF_COMP": comp})
+        fw = Firmware({"MOT_BEMF_COMP": comp, "MOT_DRIVE": drive})
         for w_rel in (5.0, 15.0, 25.0, 32.0):
             _, m = fw_drive(fw, 0.0, w_rel, raw)
             hi = m.tau_hi_nm[0]
             full, _ = torque(v, lib.twip_sim_hbridge(v, fw.get_param("MOT_DUTY_MAX")), v.batt_v,
                              w_rel)
-            # above 3.6 rad/s the voltage line, not the firmware's 5 A, binds; the
-            # limit is in request terms: full duty is asked for at hi, and gives hi less
-            # the uncompensated back-EMF
-            assert hi - bemf_damping_nm(fw, comp, w_rel) == pytest.approx(full, abs=0.01)
+            # above 3.6 rad/s the voltage line, not the firmware's 5 A, binds
+            unc = bemf_damping_nm(fw, comp, w_rel) if drive == 1 else 0.0
+            assert hi - unc == pytest.approx(full, abs=0.01)
 
 
 # ------------------------------------------------------------- the firmware in the loop
@@ -297,11 +301,12 @@ def test_rig_tells_the_firmware_its_driver():
     kw = dict(traj="circle", link="none", duration_s=0.2)
     assert run_sil(profile="paper", **kw).params["MOT_DRIVE"] == 0
     # the realistic default is the gearmotor (motor.model 1; it was the ideal actuator)
-    assert run_sil(profile="realistic", **kw).params["MOT_DRIVE"] == 1
+    # and the firmware's default drive, the PWM drive with its current loop
+    assert run_sil(profile="realistic", **kw).params["MOT_DRIVE"] == 2
     assert run_sil(profile="realistic", sensor_overrides={"motor.model": 0},
                    **kw).params["MOT_DRIVE"] == 0                         # ideal actuator
     r = run_sil(profile="realistic", sensor_overrides=GEAR, **kw)
-    assert r.params["MOT_DRIVE"] == 1
+    assert r.params["MOT_DRIVE"] == 2
     assert run_sil(profile="realistic", params={"MOT_DRIVE": 0}, sensor_overrides=GEAR,
                    **kw).params["MOT_DRIVE"] == 0                         # the user's wins
 

@@ -58,6 +58,15 @@
 
 /** Full scale of the battery ADC (12 bit). */
 #define TWIP_MOTOR_ADC_MAX 4095
+/** Length of the current loop's request history (the largest cur_lag_ticks). */
+#define TWIP_MOTOR_CUR_HIST 4
+
+/** State of the current sensor's zero-offset calibration (twip_motor_t.cur_cal). */
+enum {
+  TWIP_MOTOR_CAL_NONE = 0,        /**< no window completed yet: feed-forward only */
+  TWIP_MOTOR_CAL_OK = 1,          /**< offsets from the last complete window */
+  TWIP_MOTOR_CAL_IMPLAUSIBLE = 2  /**< the last window's |offset| > cur_cal_max_v: feed-forward only */
+};
 
 enum { TWIP_MOTOR_LEFT = 0, TWIP_MOTOR_RIGHT = 1 };
 
@@ -93,6 +102,26 @@ typedef struct {
                                a motor whose Ke is under the nominal keeps some of its own
                                back-EMF damping, at a cost of torque at speed (the measured
                                trade-off: docs/model.md §5.13) */
+  /* ---- the current loop (drive = 2, MOT_CUR_*; see "Current loop" above) */
+  float cur_gain_v_per_a; /**< current-sense gain, shunt x amplifier, (0, 10] V/A (0.2:
+                               10 mOhm x 20 V/V) (MOT_CUR_GAIN) */
+  float cur_zero_v;       /**< current-sense output at 0 A, [0, 10] V (1.65: mid-rail) */
+  float cur_kp_v_per_a;   /**< proportional gain of the current loop, [0, 100] V/A (0) */
+  float cur_ki_v_per_as;  /**< integral gain, [0, 1e5] V/(A s) (130: ki dt / R = 0.3 per tick) */
+  float cur_u_max_v;      /**< |correction voltage| limit, [0, 100] V (4) */
+  float cur_valid_a;      /**< |reading| above this is invalid (a railed or open sensor),
+                               (0, 100] A (7.5) */
+  float cur_cal_s;        /**< zero-offset calibration window, [0.01, 10] s (0.25) */
+  float cur_cal_max_v;    /**< a calibrated |offset| above this is implausible, (0, 2] V (0.1) */
+  uint8_t cur_adapt;      /**< 1: identify each motor's R and Ke from the readings and use
+                               them in the feed-forward (MOT_CUR_ADAPT), 0: nominal (1) */
+  float cur_adapt_t_s;    /**< the identification's memory: its parameter random walk
+                               reaches the prior's spread in this time, [0.05, 1000] s (2) */
+  float cur_adapt_noise_v; /**< voltage-equation noise the identification assumes (speed
+                               and timing errors), (0, 10] V (0.5) */
+  uint8_t cur_lag_ticks;  /**< ticks from a duty's computation to the reading of its
+                               current, 1 .. TWIP_MOTOR_CUR_HIST (2: the duty acts one tick
+                               later and is sampled at the end of that tick) */
 } twip_motor_cfg_t;
 
 extern const twip_motor_cfg_t twip_motor_cfg_default;
@@ -128,6 +157,45 @@ typedef struct {
   float tau_ach_nm[2];    /**< the torque the last duties give (model) */
   uint32_t n_current_limited; /**< wheel-ticks where the current limit clipped a request */
   uint32_t n_duty_limited;    /**< wheel-ticks where the duty limit clipped a request */
+  /* ---- the current loop (drive = 2) */
+  float cur_v_per_count;  /**< adc_vref_v / 4095 */
+  float cur_inv_gain;     /**< 1 / cur_gain_v_per_a */
+  float cur_offset_v[2];  /**< calibrated zero offset beyond cur_zero_v (V) */
+  float cur_cal_sum_v[2]; /**< the calibration window's running sums */
+  uint16_t cur_cal_n;     /**< samples in the window so far */
+  uint16_t cur_cal_len;   /**< samples per window (cur_cal_s / dt_s) */
+  uint8_t cur_cal;        /**< TWIP_MOTOR_CAL_* */
+  uint8_t cur_idle;       /**< consecutive ticks without a duty (saturating) */
+  bool cur_drove;         /**< twip_motor_drive ran since the last twip_motor_current */
+  bool cur_meas_ok[2];    /**< this tick's reading is valid */
+  bool cur_err_ok[2];     /**< cur_err_a holds this tick's loop error (the loop is closed) */
+  int32_t cur_status[2];  /**< status of this tick's reading (TWIP_OK or why invalid) */
+  float cur_meas_a[2];    /**< this tick's measured current (valid readings only) */
+  float cur_err_a[2];     /**< request cur_lag_ticks ago - measured */
+  float cur_int_v[2];     /**< the integral correction */
+  int8_t cur_sat[2];      /**< the last duty at a limit: +1 / -1 (duty or current), 0 not */
+  float cur_corr_v[2];    /**< the correction voltage of the last duties */
+  float cur_req_a[2];     /**< the current requests of the last duties */
+  float cur_hist_a[TWIP_MOTOR_CUR_HIST][2];   /**< the corrections the last duties applied, a ring */
+  float cur_req_hist[TWIP_MOTOR_CUR_HIST][2]; /**< ... and their current requests */
+  uint8_t cur_hist_ok[TWIP_MOTOR_CUR_HIST]; /**< ... 1 where a duty was driven */
+  uint8_t cur_head;       /**< the ring's next slot */
+  bool cur_fallback[2];   /**< the last duty of the wheel was feed-forward only */
+  uint32_t n_cur_invalid; /**< wheel-ticks with an invalid current reading */
+  uint32_t n_cur_fallback; /**< wheel-ticks driven feed-forward only in drive 2 */
+  /* ---- the motor identification (drive 2, cur_adapt) */
+  float id_r_ohm[2];      /**< each motor's R estimate (the feed-forward's R) */
+  float id_ke[2];         /**< each motor's Ke estimate (V s/rad) */
+  float id_p[2][3];       /**< their covariance: P11 (R), P12, P22 (Ke) */
+  float id_q[2];          /**< its random walk per tick: R, Ke */
+  float id_p0[2];         /**< the prior's variance (the cap): R, Ke */
+  float id_inv_rn;        /**< 1 / cur_adapt_noise_v^2 */
+  int32_t id_counts[2];   /**< encoder counts of the last tick */
+  float id_w_avg[2];      /**< relative wheel speed over the last tick (counts) */
+  bool id_have_counts;    /**< id_counts holds a previous tick's counts */
+  float cur_vapp_hist[TWIP_MOTOR_CUR_HIST][2]; /**< the voltage each of the last duties
+                                                    applied (d_eff V_batt) */
+  uint32_t n_id_updates;  /**< wheel-ticks the identification used */
 } twip_motor_t;
 
 /** Validate cfg and start (no battery reading yet: the fallback voltage). */
@@ -162,5 +230,26 @@ float twip_motor_vbat_v(const twip_motor_t *ctx);
 twip_status_t twip_motor_get_power(const twip_motor_t *ctx, float *vbat_v, float *i_l_a,
                                    float *i_r_a);
 uint32_t twip_motor_adc_invalid_count(const twip_motor_t *ctx);
+
+/** The current-sense ADC readings of this tick (drive 2; every tick, before
+ *  twip_motor_drive; with drive 0 / 1 it only validates). raw: 12-bit
+ *  conversions, valid: the board's "new conversion" flag, cal_allowed: the
+ *  vehicle is disarmed (the zero-offset calibration may run). Each reading
+ *  i = (raw / 4095 x adc_vref_v - cur_zero_v - offset) / cur_gain_v_per_a is
+ *  validated: flag off -> TWIP_ERR_UNAVAILABLE, raw > 4095 -> TWIP_ERR_RANGE,
+ *  |i| > cur_valid_a -> TWIP_ERR_INVALID (counted, n_cur_invalid). Returns
+ *  TWIP_OK or the first wheel's reason. */
+twip_status_t twip_motor_current(twip_motor_t *ctx, const uint16_t raw[2], uint8_t valid,
+                                 bool cal_allowed, const int32_t counts[2],
+                                 float rad_per_count);
+/** The identified motor constants (drive 2 with cur_adapt; else the nominal). */
+twip_status_t twip_motor_get_ident(const twip_motor_t *ctx, float r_ohm[2], float ke[2]);
+/** Each wheel's current-loop state: measured current (NaN while invalid), the
+ *  reading's status, 1 while the loop is closed (0: feed-forward only), the
+ *  calibration state (TWIP_MOTOR_CAL_*) and the fallback count. NULL outputs
+ *  are skipped; NULL ctx: TWIP_ERR_NULL. */
+twip_status_t twip_motor_get_current(const twip_motor_t *ctx, float i_meas_a[2],
+                                     int32_t status[2], uint8_t closed[2], uint8_t *cal,
+                                     uint32_t *n_fallback);
 
 #endif /* TWIP_MOTOR_H */

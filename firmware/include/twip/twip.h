@@ -94,8 +94,11 @@ typedef enum {
   TWIP_FLAG_OVERCURRENT = 1 << 22,   /**< a motor overcurrent braked and disarmed (latched until an accepted arm) */
   TWIP_FLAG_BRAKING = 1 << 23,       /**< braking to a standstill, then disarm (battery / overcurrent failsafe) */
   TWIP_FLAG_WHEEL_SLIP = 1 << 14,    /**< traction control: a wheel slips this tick (torque backed off) */
-  TWIP_FLAG_VBAT_INVALID = 1 << 15   /**< MOT_DRIVE = 1 and the battery ADC reading was invalid this
+  TWIP_FLAG_VBAT_INVALID = 1 << 15,  /**< MOT_DRIVE = 1 and the battery ADC reading was invalid this
                                           tick (motor.h): the duty uses BATT_V_NOM */
+  TWIP_FLAG_CUR_FALLBACK = 1 << 16   /**< MOT_DRIVE = 2 and a wheel's current loop is not closed this
+                                          tick (reading invalid, sensor not or implausibly
+                                          calibrated; motor.h): that duty is feed-forward only */
 } twip_flag_t;
 
 /** Why an arm or mode request is refused (twip_arm_check, twip_mode_check);
@@ -121,7 +124,7 @@ typedef enum {
 
 /** Number of entries of the parameter table (twip_param_count(); twip.c
  *  fails to compile when the table has another number of entries). */
-#define TWIP_PARAM_COUNT 208
+#define TWIP_PARAM_COUNT 220
 
 /** Bit of twip_param_desc_t.groups: the entry may be written while armed. */
 enum { TWIP_PARAM_ARMED_OK = 0x8000 };
@@ -139,6 +142,12 @@ typedef struct {
                                                     (0..4095) behind the BATT_VDIV divider */
   uint8_t adc_vbat_valid;                      /**< 1 when adc_vbat_raw is a new conversion;
                                                     0: none (motor.h: BATT_V_NOM is used) */
+  uint16_t adc_cur_raw[2];                     /**< motor current-sense ADC conversions, 12 bit
+                                                    (0..4095), left, right: the shunt amplifier's
+                                                    output (MOT_CUR_GAIN V/A about MOT_CUR_ZERO),
+                                                    sampled with the PWM (the period's average) */
+  uint8_t adc_cur_valid;                       /**< 1 when adc_cur_raw are new conversions; 0:
+                                                    none (MOT_DRIVE 2 drives feed-forward only) */
 } twip_inputs_t;
 
 /** What the firmware returns every tick. */
