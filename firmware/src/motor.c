@@ -134,6 +134,7 @@ twip_status_t twip_motor_init(twip_motor_t *ctx, const twip_motor_cfg_t *cfg)
   ctx->inv_dt = 1.0f / c->dt_s;
   ctx->inv_vbat = 1.0f / c->vbat_nom_v;
   ctx->cur_v_per_count = c->adc_vref_v / (float)TWIP_MOTOR_ADC_MAX;
+  ctx->lim_emf_k = c->drive == 2u ? 1.0f : c->bemf_comp;
   ctx->cur_inv_gain = 1.0f / c->cur_gain_v_per_a;
   {
     const float nw = c->cur_cal_s / c->dt_s + 0.5f;
@@ -152,6 +153,7 @@ twip_status_t twip_motor_init(twip_motor_t *ctx, const twip_motor_cfg_t *cfg)
     ctx->id_inv_rn = 1.0f / (c->cur_adapt_noise_v * c->cur_adapt_noise_v);
     for (int k = 0; k < 2; k++) {
       ctx->id_r_ohm[k] = c->r_ohm;
+      ctx->id_inv_r[k] = ctx->inv_r;
       ctx->id_ke[k] = c->ke_vs_per_rad;
       ctx->id_p[k][0] = ctx->id_p0[0];
       ctx->id_p[k][1] = 0.0f;
@@ -252,11 +254,9 @@ twip_status_t twip_motor_limits(twip_motor_t *ctx, float w_l_radps, float w_r_ra
      * back-EMF (the current loop makes the current follow the request
      * whatever the feed-forward compensates, so the voltage left for it is
      * what the motor's own Ke w leaves) */
-    const bool d2 = c->drive == 2u;
-    const float emf = d2 ? ctx->id_ke[k] * w : c->bemf_comp * c->ke_vs_per_rad * w;
-    const float inv_r = d2 ? 1.0f / ctx->id_r_ohm[k] : ctx->inv_r;
-    const float i_hi = minf(c->i_max_a, (vmax - emf) * inv_r);
-    const float i_lo = maxf(-c->i_max_a, (-vmax - emf) * inv_r);
+    const float emf = ctx->lim_emf_k * ctx->id_ke[k] * w;
+    const float i_hi = minf(c->i_max_a, (vmax - emf) * ctx->id_inv_r[k]);
+    const float i_lo = maxf(-c->i_max_a, (-vmax - emf) * ctx->id_inv_r[k]);
     const float gain = ctx->gain_nm_per_a;
     const float f = friction_nm(ctx, w);
     /* within the cap; never an empty range (a wheel beyond its free speed
@@ -375,7 +375,10 @@ static void id_update(twip_motor_t *ctx, int k, float y, float i, float w)
   const float s = (i * pf0 + w * pf1) * ctx->id_inv_rn + 1.0f; /* in units of the noise */
   const float g = ctx->id_inv_rn / s;
   const float e = y - (ctx->id_r_ohm[k] * i + ctx->id_ke[k] * w);
-  ctx->id_r_ohm[k] = clampf(ctx->id_r_ohm[k] + g * pf0 * e, 0.5f * c->r_ohm, 1.5f * c->r_ohm);
+  if (c->cur_adapt == 2u) {
+    ctx->id_r_ohm[k] = clampf(ctx->id_r_ohm[k] + g * pf0 * e, 0.5f * c->r_ohm, 1.5f * c->r_ohm);
+    ctx->id_inv_r[k] = 1.0f / ctx->id_r_ohm[k];
+  }
   ctx->id_ke[k] = clampf(ctx->id_ke[k] + g * pf1 * e, 0.5f * c->ke_vs_per_rad,
                          1.5f * c->ke_vs_per_rad);
   p[0] = maxf(p[0] - g * pf0 * pf0, 0.0f);
@@ -396,16 +399,10 @@ twip_status_t twip_motor_get_ident(const twip_motor_t *ctx, float r_ohm[2], floa
   return TWIP_OK;
 }
 
-twip_status_t twip_motor_current(twip_motor_t *ctx, const uint16_t raw[2], uint8_t valid,
-                                 bool cal_allowed, const int32_t counts[2], float rad_per_count)
+/* a new tick of readings: last tick's history slot (empty when it had no
+ * duty) and the count of ticks without a duty */
+static void cur_tick_start(twip_motor_t *ctx)
 {
-  if (ctx == NULL || raw == NULL || counts == NULL) {
-    return TWIP_ERR_NULL;
-  }
-  if (!ctx->initialised) {
-    return TWIP_ERR_STATE;
-  }
-  const twip_motor_cfg_t *c = &ctx->cfg;
   if (!ctx->cur_drove) { /* the last tick had no duty: its slot is empty */
     const unsigned h = ctx->cur_head;
     ctx->cur_hist_a[h][0] = ctx->cur_hist_a[h][1] = 0.0f;
@@ -421,14 +418,63 @@ twip_status_t twip_motor_current(twip_motor_t *ctx, const uint16_t raw[2], uint8
     ctx->cur_idle = 0u;
   }
   ctx->cur_drove = false;
+}
+
+void twip_motor_current_none(twip_motor_t *ctx, bool cal_allowed)
+{
+  if (ctx == NULL || !ctx->initialised) {
+    return;
+  }
+  /* no conversion this tick (the short path): feed-forward only; the loop
+   * closes again L ticks after the readings are back (the history is dropped,
+   * the drive records nothing this tick: cur_skip) */
+  cur_tick_start(ctx);
+  ctx->cur_status[0] = ctx->cur_status[1] = TWIP_ERR_UNAVAILABLE;
+  ctx->cur_meas_ok[0] = ctx->cur_meas_ok[1] = false;
+  ctx->cur_err_ok[0] = ctx->cur_err_ok[1] = false;
+  memset(ctx->cur_hist_ok, 0, sizeof ctx->cur_hist_ok);
+  ctx->cur_skip = true;
+  ctx->id_n_counts = 0u;
+  ctx->n_cur_invalid += 2u;
+  if (!cal_allowed) { /* armed: no calibration; both wheels feed-forward only */
+    ctx->cur_cal_n = 0u;
+    ctx->n_cur_fallback += 2u;
+  }
+}
+
+twip_status_t twip_motor_current(twip_motor_t *ctx, const uint16_t raw[2], uint8_t valid,
+                                 bool cal_allowed, const int32_t counts[2], float rad_per_count)
+{
+  if (ctx == NULL || raw == NULL || counts == NULL) {
+    return TWIP_ERR_NULL;
+  }
+  if (!ctx->initialised) {
+    return TWIP_ERR_STATE;
+  }
+  if (valid == 0u) {
+    twip_motor_current_none(ctx, cal_allowed);
+    return TWIP_ERR_UNAVAILABLE;
+  }
+  const twip_motor_cfg_t *c = &ctx->cfg;
+  cur_tick_start(ctx);
+  ctx->cur_skip = false;
+  /* the relative wheel speeds over the last tick (the identification's) */
+  const bool have = ctx->id_n_counts >= 2u; /* this speed and the last one are of counts */
+  float w_prev[2];
+  for (int k = 0; k < 2; k++) {
+    w_prev[k] = ctx->id_w_avg[k];
+    ctx->id_w_avg[k] = (float)(counts[k] - ctx->id_counts[k]) * rad_per_count * ctx->inv_dt;
+    ctx->id_counts[k] = counts[k];
+  }
+  if (ctx->id_n_counts < 2u) {
+    ctx->id_n_counts++;
+  }
   twip_status_t first = TWIP_OK;
   float v_adc[2] = {0.0f, 0.0f};
   bool raw_ok[2] = {false, false};
   for (int k = 0; k < 2; k++) {
     twip_status_t st = TWIP_OK;
-    if (valid == 0u) {
-      st = TWIP_ERR_UNAVAILABLE;
-    } else if (raw[k] > (uint16_t)TWIP_MOTOR_ADC_MAX) {
+    if (raw[k] > (uint16_t)TWIP_MOTOR_ADC_MAX) {
       st = TWIP_ERR_RANGE;
     } else {
       v_adc[k] = (float)raw[k] * ctx->cur_v_per_count;
@@ -455,6 +501,9 @@ twip_status_t twip_motor_current(twip_motor_t *ctx, const uint16_t raw[2], uint8
                      fabsf(ctx->omega_meas_radps[1]) < 1.0f;
   if (c->drive == 2u && cal_allowed && ctx->cur_idle > c->cur_lag_ticks && still && raw_ok[0] &&
       raw_ok[1]) {
+    if (ctx->cur_cal_n == 0u) { /* a new window */
+      ctx->cur_cal_sum_v[0] = ctx->cur_cal_sum_v[1] = 0.0f;
+    }
     ctx->cur_cal_sum_v[0] += v_adc[0];
     ctx->cur_cal_sum_v[1] += v_adc[1];
     if (++ctx->cur_cal_n >= ctx->cur_cal_len) {
@@ -470,11 +519,9 @@ twip_status_t twip_motor_current(twip_motor_t *ctx, const uint16_t raw[2], uint8
         ctx->cur_offset_v[1] = o1;
       }
       ctx->cur_cal_n = 0u;
-      ctx->cur_cal_sum_v[0] = ctx->cur_cal_sum_v[1] = 0.0f;
     }
   } else if (!cal_allowed) {
     ctx->cur_cal_n = 0u; /* a window is taken whole while disarmed */
-    ctx->cur_cal_sum_v[0] = ctx->cur_cal_sum_v[1] = 0.0f;
   }
   /* this tick's loop error (closed only with a valid, calibrated reading and
    * L driven ticks behind it) */
@@ -490,21 +537,13 @@ twip_status_t twip_motor_current(twip_motor_t *ctx, const uint16_t raw[2], uint8
       ctx->current_a[k] = ctx->cur_meas_a[k]; /* the supervisor's overcurrent check */
     }
   }
-  /* the relative wheel speeds at the sample, then the identification */
-  float w_s[2] = {0.0f, 0.0f};
-  const bool have = ctx->id_have_counts;
-  for (int k = 0; k < 2; k++) {
-    const float w_avg =
-        have ? (float)(counts[k] - ctx->id_counts[k]) * rad_per_count * ctx->inv_dt : 0.0f;
-    w_s[k] = 1.5f * w_avg - 0.5f * ctx->id_w_avg[k];
-    ctx->id_w_avg[k] = w_avg;
-    ctx->id_counts[k] = counts[k];
-  }
-  ctx->id_have_counts = true;
+  /* the identification, with the speed at the sample: the last tick's
+   * average extrapolated half a tick */
   if (c->drive == 2u && c->cur_adapt != 0u && have) {
     for (int k = 0; k < 2; k++) {
-      if (ctx->cur_err_ok[k] && twip_isfinite(w_s[k])) {
-        id_update(ctx, k, ctx->cur_vapp_hist[cur_slot(ctx, L)][k], ctx->cur_meas_a[k], w_s[k]);
+      const float w_s = 1.5f * ctx->id_w_avg[k] - 0.5f * w_prev[k];
+      if (ctx->cur_err_ok[k] && twip_isfinite(w_s)) {
+        id_update(ctx, k, ctx->cur_vapp_hist[cur_slot(ctx, L)][k], ctx->cur_meas_a[k], w_s);
       }
     }
   }
@@ -550,6 +589,8 @@ twip_status_t twip_motor_drive(twip_motor_t *ctx, float tau_l_nm, float tau_r_nm
     return TWIP_ERR_STATE;
   }
   const twip_motor_cfg_t *c = &ctx->cfg;
+  /* drive 2 with this tick's readings: the loop's bookkeeping */
+  const bool book = c->drive == 2u && !ctx->cur_skip;
   const float req[2] = {tau_l_nm, tau_r_nm};
   float duty[2] = {0.0f, 0.0f};
   twip_status_t st = TWIP_OK;
@@ -576,7 +617,7 @@ twip_status_t twip_motor_drive(twip_motor_t *ctx, float tau_l_nm, float tau_r_nm
     }
     const float vb = ctx->vbat_used_v;
     const float v_ff = i * ctx->id_r_ohm[k] + c->bemf_comp * ctx->id_ke[k] * w;
-    const float u = c->drive == 2u ? cur_correction(ctx, k) : 0.0f;
+    const float u = book ? cur_correction(ctx, k) : 0.0f;
     const float v = v_ff + u;
     float d = v * ctx->inv_vbat;
     if (d > 0.0f) {
@@ -595,20 +636,20 @@ twip_status_t twip_motor_drive(twip_motor_t *ctx, float tau_l_nm, float tau_r_nm
     /* what that duty gives (the model, at the voltage it was computed with) */
     const float d_eff = d > 0.0f ? maxf(d - c->duty_dead, 0.0f)
                                  : (d < 0.0f ? minf(d + c->duty_dead, 0.0f) : 0.0f);
+    /* (id_*: the nominal constants unless drive 2 identified them) */
     const float i_got =
-        c->drive == 2u
-            ? clampf((d_eff * vb - ctx->id_ke[k] * w) / ctx->id_r_ohm[k], -c->i_max_a, c->i_max_a)
-            : clampf((d_eff * vb - c->ke_vs_per_rad * w) * ctx->inv_r, -c->i_max_a, c->i_max_a);
+        clampf((d_eff * vb - ctx->id_ke[k] * w) * ctx->id_inv_r[k], -c->i_max_a, c->i_max_a);
     ctx->current_a[k] = i_got;
     ctx->tau_ach_nm[k] = gain * i_got - f;
-    if (c->drive == 2u) {
+    if (book) {
       cur_after_duty(ctx, k, i, d_eff * vb - v_ff, f, sat);
       ctx->cur_vapp_hist[ctx->cur_head][k] = d_eff * vb;
     }
   }
-  if (c->drive == 2u) {
+  if (book) {
     cur_push(ctx);
   }
+  ctx->cur_drove = true;
   ctx->duty[0] = duty[0];
   ctx->duty[1] = duty[1];
   *duty_l = duty[0];

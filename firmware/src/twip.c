@@ -923,9 +923,12 @@ static void motor_limits(twip_fw_t *fw, const twip_inputs_t *in, float theta_rat
   if (fw->cfg.mot.drive == 2u) {
     /* the current-sense readings (calibrated while disarmed): an invalid one,
      * or no calibration, leaves that wheel feed-forward only (motor.h) */
-    const twip_status_t cst = twip_motor_current(&fw->mot, in->adc_cur_raw, in->adc_cur_valid,
-                                                 !armed, fw->odo.counts, fw->odo.rad_per_count);
-    if (cst != TWIP_OK || fw->mot.cur_cal != (uint8_t)TWIP_MOTOR_CAL_OK) {
+    if (in->adc_cur_valid == 0u) {
+      twip_motor_current_none(&fw->mot, !armed);
+      *flags |= TWIP_FLAG_CUR_FALLBACK;
+    } else if (twip_motor_current(&fw->mot, in->adc_cur_raw, 1u, !armed, fw->odo.counts,
+                                  fw->odo.rad_per_count) != TWIP_OK ||
+               fw->mot.cur_cal != (uint8_t)TWIP_MOTOR_CAL_OK) {
       *flags |= TWIP_FLAG_CUR_FALLBACK;
     }
   }

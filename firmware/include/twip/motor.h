@@ -159,6 +159,7 @@ typedef struct {
   uint32_t n_duty_limited;    /**< wheel-ticks where the duty limit clipped a request */
   /* ---- the current loop (drive = 2) */
   float cur_v_per_count;  /**< adc_vref_v / 4095 */
+  float lim_emf_k;        /**< the limits' back-EMF share: bemf_comp (drive 1), 1 (drive 2) */
   float cur_inv_gain;     /**< 1 / cur_gain_v_per_a */
   float cur_offset_v[2];  /**< calibrated zero offset beyond cur_zero_v (V) */
   float cur_cal_sum_v[2]; /**< the calibration window's running sums */
@@ -167,6 +168,8 @@ typedef struct {
   uint8_t cur_cal;        /**< TWIP_MOTOR_CAL_* */
   uint8_t cur_idle;       /**< consecutive ticks without a duty (saturating) */
   bool cur_drove;         /**< twip_motor_drive ran since the last twip_motor_current */
+  bool cur_skip;          /**< this tick had no conversion: the drive records nothing */
+  uint8_t id_n_counts;    /**< consecutive ticks with counts (saturates at 2) */
   bool cur_meas_ok[2];    /**< this tick's reading is valid */
   bool cur_err_ok[2];     /**< cur_err_a holds this tick's loop error (the loop is closed) */
   int32_t cur_status[2];  /**< status of this tick's reading (TWIP_OK or why invalid) */
@@ -185,6 +188,7 @@ typedef struct {
   uint32_t n_cur_fallback; /**< wheel-ticks driven feed-forward only in drive 2 */
   /* ---- the motor identification (drive 2, cur_adapt) */
   float id_r_ohm[2];      /**< each motor's R estimate (the feed-forward's R) */
+  float id_inv_r[2];      /**< 1 / id_r_ohm */
   float id_ke[2];         /**< each motor's Ke estimate (V s/rad) */
   float id_p[2][3];       /**< their covariance: P11 (R), P12, P22 (Ke) */
   float id_q[2];          /**< its random walk per tick: R, Ke */
@@ -192,7 +196,6 @@ typedef struct {
   float id_inv_rn;        /**< 1 / cur_adapt_noise_v^2 */
   int32_t id_counts[2];   /**< encoder counts of the last tick */
   float id_w_avg[2];      /**< relative wheel speed over the last tick (counts) */
-  bool id_have_counts;    /**< id_counts holds a previous tick's counts */
   float cur_vapp_hist[TWIP_MOTOR_CUR_HIST][2]; /**< the voltage each of the last duties
                                                     applied (d_eff V_batt) */
   uint32_t n_id_updates;  /**< wheel-ticks the identification used */
@@ -242,6 +245,9 @@ uint32_t twip_motor_adc_invalid_count(const twip_motor_t *ctx);
 twip_status_t twip_motor_current(twip_motor_t *ctx, const uint16_t raw[2], uint8_t valid,
                                  bool cal_allowed, const int32_t counts[2],
                                  float rad_per_count);
+/** A tick without current-sense conversions (the board's flag off): what
+ *  twip_motor_current does then, without its other arguments. */
+void twip_motor_current_none(twip_motor_t *ctx, bool cal_allowed);
 /** The identified motor constants (drive 2 with cur_adapt; else the nominal). */
 twip_status_t twip_motor_get_ident(const twip_motor_t *ctx, float r_ohm[2], float ke[2]);
 /** Each wheel's current-loop state: measured current (NaN while invalid), the
