@@ -34,15 +34,11 @@ const twip_motor_cfg_t twip_motor_cfg_default = {
    * referenced to mid-rail; ki dt = 0.5 R per tick (docs/firmware.md) */
   .cur_gain_v_per_a = 0.2f,
   .cur_zero_v = 1.65f,
-  .cur_kp_v_per_a = 0.0f,
   .cur_ki_v_per_as = 0.0f,
-  .cur_u_max_v = 4.0f,
-  .cur_valid_a = 7.5f,
   .cur_cal_s = 0.25f,
   .cur_cal_max_v = 0.1f,
   .cur_adapt = 1u,
   .cur_adapt_t_s = 5.0f,
-  .cur_adapt_noise_v = 2.0f,
   .cur_lag_ticks = 2u,
 };
 
@@ -81,10 +77,9 @@ static const struct {
   {MOFF(accel_tau_s), 0u, 0.0f, 1.0f},   {MOFF(dt_s), 1u, 0.0f, 0.1f},
   {MOFF(bemf_comp), 0u, 0.0f, 1.0f},
   {MOFF(cur_gain_v_per_a), 1u, 0.0f, 10.0f}, {MOFF(cur_zero_v), 0u, 0.0f, 10.0f},
-  {MOFF(cur_kp_v_per_a), 0u, 0.0f, 100.0f},  {MOFF(cur_ki_v_per_as), 0u, 0.0f, 1e5f},
-  {MOFF(cur_u_max_v), 0u, 0.0f, 100.0f},     {MOFF(cur_valid_a), 1u, 0.0f, 100.0f},
+  {MOFF(cur_ki_v_per_as), 0u, 0.0f, 1e5f},
   {MOFF(cur_cal_s), 0u, 0.01f, 10.0f},       {MOFF(cur_cal_max_v), 1u, 0.0f, 2.0f},
-  {MOFF(cur_adapt_t_s), 0u, 0.05f, 1000.0f}, {MOFF(cur_adapt_noise_v), 1u, 0.0f, 10.0f},
+  {MOFF(cur_adapt_t_s), 0u, 0.05f, 1000.0f},
 };
 
 static float field(const twip_motor_cfg_t *c, uint8_t off)
@@ -150,7 +145,7 @@ twip_status_t twip_motor_init(twip_motor_t *ctx, const twip_motor_cfg_t *cfg)
     const float f = c->dt_s / c->cur_adapt_t_s;
     ctx->id_q[0] = ctx->id_p0[0] * f;
     ctx->id_q[1] = ctx->id_p0[1] * f;
-    ctx->id_inv_rn = 1.0f / (c->cur_adapt_noise_v * c->cur_adapt_noise_v);
+    ctx->id_inv_rn = 1.0f / (TWIP_MOTOR_ID_NOISE_V * TWIP_MOTOR_ID_NOISE_V);
     for (int k = 0; k < 2; k++) {
       ctx->id_r_ohm[k] = c->r_ohm;
       ctx->id_inv_r[k] = ctx->inv_r;
@@ -280,7 +275,7 @@ twip_status_t twip_motor_limits(twip_motor_t *ctx, float w_l_radps, float w_r_ra
  *
  *   e(n)   = i_req(n - L) - i_meas(n)
  *   e_c(n) = e(n) - (a(n - 1) - a(n - L)) / R
- *   u(n)   = clamp(a(n - 1) + ki dt e_c(n), +-cur_u_max_v) + kp e_c(n)
+ *   u(n)   = clamp(u(n - 1) + ki dt e_c(n), +-TWIP_MOTOR_CUR_UMAX_V)
  *
  * where a(k) is the correction the clamped duty of tick k actually applied
  * (d_eff V_batt - V_ff): the integral's state is what went out, so a duty or
@@ -321,10 +316,11 @@ static float cur_correction(twip_motor_t *ctx, int k)
   const int8_t sat = ctx->cur_sat[k];
   float xi = ctx->cur_int_v[k];
   if (!((sat > 0 && e_c > 0.0f) || (sat < 0 && e_c < 0.0f))) {
-    xi = clampf(xi + c->cur_ki_v_per_as * c->dt_s * e_c, -c->cur_u_max_v, c->cur_u_max_v);
+    xi = clampf(xi + c->cur_ki_v_per_as * c->dt_s * e_c, -TWIP_MOTOR_CUR_UMAX_V,
+                TWIP_MOTOR_CUR_UMAX_V);
   }
   ctx->cur_int_v[k] = xi;
-  return xi + c->cur_kp_v_per_a * e_c;
+  return xi;
 }
 
 /* after wheel k's duty: what it requested and applied; the measured current
@@ -476,15 +472,13 @@ twip_status_t twip_motor_current(twip_motor_t *ctx, const uint16_t raw[2], uint8
     twip_status_t st = TWIP_OK;
     if (raw[k] > (uint16_t)TWIP_MOTOR_ADC_MAX) {
       st = TWIP_ERR_RANGE;
+    } else if (raw[k] == 0u || raw[k] == (uint16_t)TWIP_MOTOR_ADC_MAX) {
+      st = TWIP_ERR_INVALID; /* railed: beyond the sensor's range, or open / shorted */
     } else {
       v_adc[k] = (float)raw[k] * ctx->cur_v_per_count;
       raw_ok[k] = true;
       const float i = (v_adc[k] - c->cur_zero_v - ctx->cur_offset_v[k]) * ctx->cur_inv_gain;
-      if (!(fabsf(i) <= c->cur_valid_a)) {
-        st = TWIP_ERR_INVALID;
-      } else {
-        ctx->cur_meas_a[k] = i;
-      }
+      ctx->cur_meas_a[k] = i;
     }
     ctx->cur_status[k] = st;
     ctx->cur_meas_ok[k] = st == TWIP_OK;

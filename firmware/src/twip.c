@@ -267,15 +267,11 @@ static const twip_param_desc_t k_params[] = {
   /* the current loop (MOT_DRIVE 2; motor.h) */
   PF("MOT_CUR_GAIN", mot.cur_gain_v_per_a, G_MOT, 0.001f, 10.0f, "V/A", "current-sense gain (shunt x amplifier)"),
   PF("MOT_CUR_ZERO", mot.cur_zero_v, G_MOT, 0.0f, 10.0f, "V", "current-sense output at 0 A (before the calibrated offset)"),
-  PF("MOT_CUR_KP", mot.cur_kp_v_per_a, G_MOT, 0.0f, 100.0f, "V/A", "current loop: proportional gain"),
   PF("MOT_CUR_KI", mot.cur_ki_v_per_as, G_MOT, 0.0f, 100000.0f, "V/A/s", "current loop: integral gain (ki dt / MOT_R per tick)"),
-  PF("MOT_CUR_UMAX", mot.cur_u_max_v, G_MOT, 0.0f, 100.0f, "V", "current loop: |correction voltage| limit"),
-  PF("MOT_CUR_VALID", mot.cur_valid_a, G_MOT, 0.1f, 100.0f, "A", "a current reading beyond this is invalid (feed-forward only)"),
   PF("MOT_CUR_CAL_S", mot.cur_cal_s, G_MOT, 0.01f, 10.0f, "s", "current-sense zero-offset calibration window (disarmed, no duty)"),
   PF("MOT_CUR_CAL_MAX", mot.cur_cal_max_v, G_MOT, 0.001f, 2.0f, "V", "a calibrated |offset| beyond this is implausible (feed-forward only)"),
   PU("MOT_CUR_ADAPT", mot.cur_adapt, G_MOT, 0.0f, 2.0f, "0/1/2", "feed-forward constants from the current readings: 0 nominal, 1 identify each motor's Ke, 2 Ke and R"),
   PF("MOT_CUR_ID_T", mot.cur_adapt_t_s, G_MOT, 0.05f, 1000.0f, "s", "motor identification: memory (random-walk time to the prior's spread)"),
-  PF("MOT_CUR_ID_N", mot.cur_adapt_noise_v, G_MOT, 0.001f, 10.0f, "V", "motor identification: voltage-equation noise it assumes"),
   PU("MOT_CUR_LAG", mot.cur_lag_ticks, G_MOT, 1.0f, 4.0f, "ticks", "ticks from a duty to the reading of its current"),
 };
 

@@ -193,7 +193,7 @@ static void invalid_reading_falls_back_to_feed_forward(void **state)
   twip_motor_cfg_t c1 = c;
   c1.drive = 1u;
   const uint16_t r_high[2] = {4096u, 4096u}; /* not a 12-bit value */
-  const uint16_t r_rail[2] = {0u, 0u};       /* railed: -8.25 A, beyond MOT_CUR_VALID */
+  const uint16_t r_rail[2] = {0u, 0u};       /* railed: -8.25 A or an open sensor */
   const struct {
     uint8_t valid;
     const uint16_t *raw;

@@ -58,6 +58,11 @@
 
 /** Full scale of the battery ADC (12 bit). */
 #define TWIP_MOTOR_ADC_MAX 4095
+/** |correction| limit of the current loop's integral, V. */
+#define TWIP_MOTOR_CUR_UMAX_V 4.0f
+/** Voltage-equation noise the motor identification assumes (the speed's and the
+ *  timing's errors at speed: measured, docs/firmware.md), V. */
+#define TWIP_MOTOR_ID_NOISE_V 2.0f
 /** Length of the current loop's request history (the largest cur_lag_ticks). */
 #define TWIP_MOTOR_CUR_HIST 4
 
@@ -106,19 +111,15 @@ typedef struct {
   float cur_gain_v_per_a; /**< current-sense gain, shunt x amplifier, (0, 10] V/A (0.2:
                                10 mOhm x 20 V/V) (MOT_CUR_GAIN) */
   float cur_zero_v;       /**< current-sense output at 0 A, [0, 10] V (1.65: mid-rail) */
-  float cur_kp_v_per_a;   /**< proportional gain of the current loop, [0, 100] V/A (0) */
-  float cur_ki_v_per_as;  /**< integral gain, [0, 1e5] V/(A s) (130: ki dt / R = 0.3 per tick) */
-  float cur_u_max_v;      /**< |correction voltage| limit, [0, 100] V (4) */
-  float cur_valid_a;      /**< |reading| above this is invalid (a railed or open sensor),
-                               (0, 100] A (7.5) */
+  float cur_ki_v_per_as;  /**< integral gain of the PI correction, [0, 1e5] V/(A s) (0: off,
+                               measured harmful in the world, docs/firmware.md; 218 =
+                               0.5 R / dt converges on a quasi-static motor in a few ticks) */
   float cur_cal_s;        /**< zero-offset calibration window, [0.01, 10] s (0.25) */
   float cur_cal_max_v;    /**< a calibrated |offset| above this is implausible, (0, 2] V (0.1) */
-  uint8_t cur_adapt;      /**< 1: identify each motor's R and Ke from the readings and use
-                               them in the feed-forward (MOT_CUR_ADAPT), 0: nominal (1) */
   float cur_adapt_t_s;    /**< the identification's memory: its parameter random walk
-                               reaches the prior's spread in this time, [0.05, 1000] s (2) */
-  float cur_adapt_noise_v; /**< voltage-equation noise the identification assumes (speed
-                               and timing errors), (0, 10] V (0.5) */
+                               reaches the prior's spread in this time, [0.05, 1000] s (5) */
+  uint8_t cur_adapt;      /**< feed-forward constants from the readings (MOT_CUR_ADAPT): 0 the
+                               nominal, 1 each motor's Ke identified (default), 2 Ke and R */
   uint8_t cur_lag_ticks;  /**< ticks from a duty's computation to the reading of its
                                current, 1 .. TWIP_MOTOR_CUR_HIST (2: the duty acts one tick
                                later and is sampled at the end of that tick) */
@@ -193,7 +194,7 @@ typedef struct {
   float id_p[2][3];       /**< their covariance: P11 (R), P12, P22 (Ke) */
   float id_q[2];          /**< its random walk per tick: R, Ke */
   float id_p0[2];         /**< the prior's variance (the cap): R, Ke */
-  float id_inv_rn;        /**< 1 / cur_adapt_noise_v^2 */
+  float id_inv_rn;        /**< 1 / TWIP_MOTOR_ID_NOISE_V^2 */
   int32_t id_counts[2];   /**< encoder counts of the last tick */
   float id_w_avg[2];      /**< relative wheel speed over the last tick (counts) */
   float cur_vapp_hist[TWIP_MOTOR_CUR_HIST][2]; /**< the voltage each of the last duties
@@ -240,7 +241,8 @@ uint32_t twip_motor_adc_invalid_count(const twip_motor_t *ctx);
  *  vehicle is disarmed (the zero-offset calibration may run). Each reading
  *  i = (raw / 4095 x adc_vref_v - cur_zero_v - offset) / cur_gain_v_per_a is
  *  validated: flag off -> TWIP_ERR_UNAVAILABLE, raw > 4095 -> TWIP_ERR_RANGE,
- *  |i| > cur_valid_a -> TWIP_ERR_INVALID (counted, n_cur_invalid). Returns
+ *  raw 0 or 4095 (railed: beyond +-8.25 A, or the sensor open / shorted) ->
+ *  TWIP_ERR_INVALID (counted, n_cur_invalid). Returns
  *  TWIP_OK or the first wheel's reason. */
 twip_status_t twip_motor_current(twip_motor_t *ctx, const uint16_t raw[2], uint8_t valid,
                                  bool cal_allowed, const int32_t counts[2],
