@@ -6,7 +6,8 @@
  * The vehicle's wheels are driven by brushed DC gearmotors (Pololu 37D 30:1
  * class) through H-bridges switched at a PWM duty, from a 3S battery whose
  * voltage the board measures through a resistor divider on a 12-bit ADC
- * input. With drive = 1 (MOT_DRIVE, the default: a voltage PWM drive) the
+ * input. With drive = 1 or 2 (MOT_DRIVE; 2, the default, adds the current
+ * loop below) the
  * module inverts the motor's quasi-static electrical model per wheel, with
  * the constants at the gearbox output shaft:
  *
@@ -51,6 +52,32 @@
  *     disconnected divider reads ~0, a shorted one full scale).
  * The first valid reading initialises the filter; a valid reading after
  * invalid ones re-initialises it.
+ *
+ * Current loop (drive = 2, MOT_DRIVE's default; docs/firmware.md, "The
+ * drive's current loop"). The board measures each motor's armature current
+ * (a shunt and an amplifier about mid-rail, cur_gain_v_per_a V/A about
+ * cur_zero_v, read by the 12-bit ADC in step with the PWM) and delivers the
+ * raw conversions every tick (twip_inputs_t.adc_cur_raw, adc_cur_valid).
+ * twip_motor_current validates them (flag, 12 bit, not railed) and, while
+ * disarmed with no duty for longer than the lag and the wheels at rest,
+ * averages cur_cal_s of them into each channel's zero offset (|offset| >
+ * cur_cal_max_v: TWIP_MOTOR_CAL_IMPLAUSIBLE). With a valid reading of a
+ * calibrated sensor:
+ *   - the identification (cur_adapt 1) fits each motor's Ke to the voltage
+ *     equation of its readings, V_applied(n - L) = R i_meas(n) + Ke' w(n)
+ *     (a Kalman filter with a random walk of memory cur_adapt_t_s), and the
+ *     feed-forward above and the limits use that Ke' (cur_adapt 2: R' too);
+ *   - the PI correction (cur_ki_v_per_as > 0) adds to the feed-forward the
+ *     integral of request - measured current, Smith-predictor style (the
+ *     reading of tick n is the current of the duty of tick n - L, L =
+ *     cur_lag_ticks), with conditional integration at the duty limit;
+ *   - the supervisor's overcurrent check and the achieved torque use the
+ *     measured current.
+ * An invalid reading, or no calibration (yet, or an implausible one), leaves
+ * that wheel feed-forward only (with the identified constants so far):
+ * status per wheel, counters n_cur_invalid / n_cur_fallback, and twip.c sets
+ * TWIP_FLAG_CUR_FALLBACK. The limits in drive 2 use the physical back-EMF,
+ * Ke' w, whatever share of it the feed-forward compensates.
  */
 #ifndef TWIP_MOTOR_H
 #define TWIP_MOTOR_H
@@ -79,7 +106,8 @@ enum { TWIP_MOTOR_LEFT = 0, TWIP_MOTOR_RIGHT = 1 };
  *  at 12 V (1.37 N m stall, 5.5 A stall, 34.6 rad/s free run, 0.2 A free-run
  *  current), constants at the gearbox output (docs/model.md). */
 typedef struct {
-  uint8_t drive;          /**< 0 torque-controlled driver, 1 voltage PWM H-bridge (MOT_DRIVE) */
+  uint8_t drive;          /**< 0 torque-controlled driver, 1 voltage PWM H-bridge, 2 (default)
+                               the same with the current loop (MOT_DRIVE) */
   float kt_nm_per_a;      /**< torque constant at the output shaft, (0, 10] (0.3342) */
   float ke_vs_per_rad;    /**< back-EMF constant at the output shaft, (0, 10] (0.3342) */
   float r_ohm;            /**< armature resistance, (0, 100] (2.182) */
@@ -228,7 +256,8 @@ float twip_motor_vbat_v(const twip_motor_t *ctx);
 /** What the supervisor's battery and overcurrent checks get (supervisor.h,
  *  twip_supervisor_set_power): with MOT_DRIVE 1 the filtered battery voltage
  *  (NaN while no valid reading has arrived) and each wheel's armature current
- *  of the last duties (the drive's model, A); with MOT_DRIVE 0 (a torque-
+ *  of the last duties (the drive's model, A; MOT_DRIVE 2: the measured current
+ *  while the reading is valid and the sensor calibrated); with MOT_DRIVE 0 (a torque-
  *  controlled driver: no ADC, no duty) NaN for all three = no information.
  *  NULL ctx or outputs: TWIP_ERR_NULL. */
 twip_status_t twip_motor_get_power(const twip_motor_t *ctx, float *vbat_v, float *i_l_a,
