@@ -54,7 +54,8 @@ from hil_sim.world import (FELL_RAD, POPULATIONS, PROFILE_POPULATION, WorldError
                            overridden)
 from pytwip import engines
 from pytwip.firmware import TRAJECTORIES, parse_ctrl
-from pytwip.metrics import back_within, json_safe, peak_abs, rms, wheel_rates
+from pytwip.metrics import (back_within, json_safe, peak_abs, rms, tilt_estimate_error,
+                            wheel_rates)
 
 #: the gearmotor's free-run speed at the wheel [rad/s]: Pololu 37D 30:1 at 12 V
 MOTOR_FREE_RUN_RADPS = 34.6
@@ -62,6 +63,9 @@ MOTOR_FREE_RUN_RADPS = 34.6
 #: after 3.5 s (the paper's experiment) and after 2 s (the release transient over)
 RMS_FROM_S = 5.0
 TILT_FROM_S = (3.5, 2.0)
+#: the tilt estimate's error est_theta - theta is measured after the release
+#: transient, from this time on [s]
+TILT_EST_FROM_S = 2.0
 #: the push: drawn from the vehicle's seed on its own stream; at least this far
 #: from the release and from the end of the run [s]
 PUSH_STREAM = 0x505553           # "PUS"
@@ -116,6 +120,9 @@ def vehicle_figures(log: Mapping[str, np.ndarray], *, r_l_m: float, r_r_m: float
     out["fell_at_s"] = float(t[np.argmax(down)]) if down.any() else math.nan
     for t0 in TILT_FROM_S:
         out[f"max_tilt_{t0:g}s_rad".replace(".", "p")] = peak_abs(t, th, t0)
+    if "est_theta_rad" in log:
+        out["tilt_est_rms_rad"], out["tilt_est_max_rad"] = tilt_estimate_error(
+            t, log["est_theta_rad"], th, TILT_EST_FROM_S)
     wl, wr = wheel_rates(log["v_mps"], log["w_radps"], log["theta_rate_radps"], r_l_m, r_r_m,
                          d_m)
     out["peak_wheel_frac"] = max(peak_abs(t, wl), peak_abs(t, wr)) / MOTOR_FREE_RUN_RADPS
@@ -289,6 +296,8 @@ ROWS = (
     ("rms_y_5s_m", f"RMS y - y_r after {RMS_FROM_S:g} s", "m", 1.0),
     ("max_tilt_3p5s_rad", f"max |theta| after {TILT_FROM_S[0]:g} s", "deg", _DEG),
     ("max_tilt_2s_rad", f"max |theta| after {TILT_FROM_S[1]:g} s", "deg", _DEG),
+    ("tilt_est_rms_rad", f"RMS tilt-estimate error after {TILT_EST_FROM_S:g} s", "deg", _DEG),
+    ("tilt_est_max_rad", f"max |tilt-estimate error| after {TILT_EST_FROM_S:g} s", "deg", _DEG),
     ("peak_wheel_frac", f"peak wheel speed / free run ({MOTOR_FREE_RUN_RADPS:g} rad/s)", "1", 1.0),
     ("push_back_s", f"back within {PUSH_BAND_M:g} m after the push", "s", 1.0),
 )

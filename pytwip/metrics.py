@@ -377,6 +377,15 @@ def peak_abs(t, s, t_from: float = 0.0) -> float:
     return float(np.max(a))
 
 
+def tilt_estimate_error(t, est_theta, theta, t_from: float = 2.0):
+    """``(RMS, max |.|)`` of the firmware's tilt estimate less the true tilt,
+    ``est_theta - theta`` [rad], over samples with ``t >= max(t_from, 0)``
+    (:func:`rms`, :func:`peak_abs`; ``nan`` if none). The default 2 s leaves out
+    the release transient."""
+    e = np.asarray(est_theta, dtype=float) - np.asarray(theta, dtype=float)
+    return rms(t, e, t_from), peak_abs(t, e, t_from)
+
+
 def divergence(t, theta, pos_err, *, max_pos_err_m: float = DEFAULT_DIVERGE_POS_ERR_M):
     """Detect divergence over samples with ``t >= 0``.
 

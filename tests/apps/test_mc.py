@@ -125,7 +125,7 @@ def test_a_vehicle_of_mc_is_the_single_run_with_its_seed():
     fell = np.abs(L["theta_rad"][L["t_s"] >= 0]) > math.pi / 2
     assert res.figures["fell"][1] == fell.any()
     rep = mc.build_report(res, "pytwip mc test", "abc")
-    assert [row["key"] for row in rep["table"]][:6] == [r[0] for r in mc.ROWS]
+    assert [row["key"] for row in rep["table"]][:len(mc.ROWS)] == [r[0] for r in mc.ROWS]
 
 
 @pytest.mark.slow
@@ -198,6 +198,14 @@ def test_vehicle_figures_of_a_synthetic_log():
     assert f["max_tilt_3p5s_rad"] == 2.0 and f["fell_at_s"] == pytest.approx(6.0)
     assert f["peak_wheel_frac"] == pytest.approx(10.0 / mc.MOTOR_FREE_RUN_RADPS)
     assert f["push_back_s"] == pytest.approx(1.0)
+    assert "tilt_est_rms_rad" not in f                # no estimate logged: no figure
+    # the tilt-estimate error est_theta - theta after 2 s: 0.01 rad from 2 s to 4 s,
+    # -0.03 rad (and 0.5 rad before 2 s, left out) after
+    est = th + np.where(t >= 4.0, -0.03, np.where(t >= 2.0, 0.01, 0.5))
+    f = mc.vehicle_figures({**log, "est_theta_rad": est}, r_l_m=0.04, r_r_m=0.04, d_m=0.17)
+    assert f["tilt_est_max_rad"] == pytest.approx(0.03)
+    assert f["tilt_est_rms_rad"] == pytest.approx(math.sqrt((2 * 0.01**2 + 4 * 0.03**2) / 6),
+                                                  rel=5e-3)
     log["theta_rad"] = np.minimum(th, 0.3)
     assert math.isnan(mc.vehicle_figures(log, r_l_m=0.04, r_r_m=0.04, d_m=0.17)["fell_at_s"])
 
