@@ -46,6 +46,12 @@ THETA0_RAD = 0.2
 #: the firmware's default, the paper's raw references (REF_MODE = 0; not written,
 #: so its runs' parameter traffic, and with it every figure, stay as they were)
 REF_MODE_BY_PROFILE = {"realistic": 1.0}
+#: the worlds whose vehicles are level-calibrated on the stand (docs/model.md §5.1):
+#: the gyro calibration's still window also measures the accelerometer's level
+#: trim ATT_TRIM_Y against the stand's tilt (ATT_TRIM_CAL = 1, ATT_CAL_TILT = the
+#: stand's theta0, known as UWB_CAL_X/Y is: the fixture's design angle). The paper's
+#: ideal IMU needs no trim (not written there, so its runs stay as they were).
+LEVEL_CAL_PROFILES = ("realistic",)
 HOLD_S = 1.0
 AFTER_FALL_S = 0.5
 #: extra hold beyond the firmware's CAL_TIME_S (gyro calibration while still)
@@ -85,7 +91,7 @@ class Stand:
     base: Dict[str, float]       #: TRAJ_TYPE, CTRL_INNER, CTRL_OUTER
     overrides: Dict[str, np.ndarray]   #: the user's parameters, one value per vehicle
     pose: tuple                  #: start pose (x, y, delta) the firmware defines
-    stand: Dict[str, float]      #: the stand's surveyed position (UWB_CAL_*)
+    stand: Dict[str, float]      #: the stand's surveyed position (UWB_CAL_*) and tilt (ATT_CAL_*)
     rate_hz: float
     duration_s: float
     hold_s: float
@@ -170,6 +176,8 @@ def make_stand(traj, ctrl: str, n: int = 1, params: Optional[Mapping[str, object
     if cal is not None:                 # the firmware calibrates the gyro while held still
         hold_s = max(hold_s, cal + CAL_MARGIN_S)
     stand = {"UWB_CAL_X": pose[0], "UWB_CAL_Y": pose[1], "UWB_CAL_EN": 1.0}
+    if profile in LEVEL_CAL_PROFILES:
+        stand.update({"ATT_TRIM_CAL": 1.0, "ATT_CAL_TILT": float(theta0_rad)})
     return Stand(traj=traj, path=path, ctrl=ctrl, base=base, overrides=overrides, pose=pose,
                  stand=stand, rate_hz=rate_hz, duration_s=float(duration_s), hold_s=hold_s,
                  theta0_rad=theta0_rad, scratch=scratch, default_duration=default)

@@ -8,11 +8,13 @@ const twip_attitude_cfg_t twip_attitude_cfg_default = {
   .accel_gate = 0.15f,
   .mount_height_m = 0.1f,
   .g_mps2 = 9.80665f,
+  .trim_y_rad = 0.0f,
 };
 
 static const float k_max_bias_radps = 1.0f;
 static const float k_ref_deadband = 0.005f;   /* twip_attitude_set_accel_ref */
 static const float k_max_fwd_accel_mps2 = 100.0f;
+static const float k_max_trim_rad = 0.1745f;   /* 10 deg, as ArduPilot's AHRS_TRIM_Y */
 
 static bool in_range(float x, float lo, float hi)
 {
@@ -21,18 +23,27 @@ static bool in_range(float x, float lo, float hi)
 
 static twip_status_t check_cfg(const twip_attitude_cfg_t *cfg)
 {
-  const float v[5] = {cfg->dt_s, cfg->tau_s, cfg->accel_gate, cfg->mount_height_m, cfg->g_mps2};
-  for (int i = 0; i < 5; ++i) {
+  const float v[6] = {cfg->dt_s, cfg->tau_s, cfg->accel_gate, cfg->mount_height_m, cfg->g_mps2,
+                      cfg->trim_y_rad};
+  for (int i = 0; i < 6; ++i) {
     if (!twip_isfinite(v[i])) {
       return TWIP_ERR_NAN;
     }
   }
   if (!in_range(cfg->dt_s, 1e-3f, 1e-2f) || !in_range(cfg->tau_s, 0.01f, 10.0f) ||
       !(cfg->accel_gate > 0.0f && cfg->accel_gate <= 1.0f) ||
-      !in_range(cfg->mount_height_m, -1.0f, 1.0f) || !in_range(cfg->g_mps2, 9.0f, 10.5f)) {
+      !in_range(cfg->mount_height_m, -1.0f, 1.0f) || !in_range(cfg->g_mps2, 9.0f, 10.5f) ||
+      !in_range(cfg->trim_y_rad, -k_max_trim_rad, k_max_trim_rad)) {
     return TWIP_ERR_RANGE;
   }
   return TWIP_OK;
+}
+
+static void set_trim(twip_attitude_t *ctx, float trim_rad)
+{
+  ctx->cfg.trim_y_rad = trim_rad;
+  ctx->trim_cos = cosf(trim_rad);
+  ctx->trim_sin = sinf(trim_rad);
 }
 
 static void clear_estimate(twip_attitude_t *ctx)
@@ -63,6 +74,10 @@ twip_status_t twip_attitude_init(twip_attitude_t *ctx, const twip_attitude_cfg_t
     ctx->gyro_bias_radps[i] = 0.0f;
   }
   ctx->accel_ref_mps2 = cfg->g_mps2;
+  set_trim(ctx, cfg->trim_y_rad);
+  for (int i = 0; i < 3; ++i) {
+    ctx->accel_body_mps2[i] = 0.0f;
+  }
   clear_estimate(ctx);
   return TWIP_OK;
 }
@@ -104,8 +119,22 @@ twip_status_t twip_attitude_update(twip_attitude_t *ctx, const twip_imu_sample_t
   const float dt = ctx->cfg.dt_s;
   const float h = ctx->cfg.mount_height_m;
   float gyro[3];
+  float acc[3];
   for (int i = 0; i < 3; ++i) {
     gyro[i] = s->gyro_radps[i] - ctx->gyro_bias_radps[i];
+    acc[i] = s->accel_mps2[i];
+  }
+  if (ctx->cfg.trim_y_rad != 0.0f) {
+    /* the level trim: sensor axes -> body axes, a rotation by -trim about y
+     * (the sensor reads the tilt theta + trim; trim 0 leaves the sample as is) */
+    const float c = ctx->trim_cos;
+    const float sn = ctx->trim_sin;
+    const float ax = acc[0];
+    const float gx = gyro[0];
+    acc[0] = ax * c + acc[2] * sn;
+    acc[2] = acc[2] * c - ax * sn;
+    gyro[0] = gx * c + gyro[2] * sn;
+    gyro[2] = gyro[2] * c - gx * sn;
   }
   const float rate = gyro[1];
   float norm = 0.0f;
@@ -119,14 +148,14 @@ twip_status_t twip_attitude_update(twip_attitude_t *ctx, const twip_imu_sample_t
     theta = 0.0f;
     theta_acc = 0.0f;
     for (int pass = 0; pass < 3; ++pass) {
-      theta_acc = accel_tilt(s->accel_mps2, theta, fwd_accel_mps2, h, rate, theta_ddot, &norm);
+      theta_acc = accel_tilt(acc, theta, fwd_accel_mps2, h, rate, theta_ddot, &norm);
       theta = theta_acc;
     }
     used = true;
   } else {
     theta_ddot = (rate - ctx->theta_rate_radps) / dt;
     float theta_pred = ctx->theta_rad + 0.5f * (ctx->theta_rate_radps + rate) * dt; /* trapezoid */
-    theta_acc = accel_tilt(s->accel_mps2, theta_pred, fwd_accel_mps2, h, rate, theta_ddot, &norm);
+    theta_acc = accel_tilt(acc, theta_pred, fwd_accel_mps2, h, rate, theta_ddot, &norm);
     used = fabsf(norm / ctx->accel_ref_mps2 - 1.0f) < ctx->cfg.accel_gate;
     if (used) {
       float innov = twip_wrap_pi(theta_acc - theta_pred);
@@ -141,6 +170,9 @@ twip_status_t twip_attitude_update(twip_attitude_t *ctx, const twip_imu_sample_t
   ctx->theta_rate_radps = rate;
   ctx->theta_accel_radps2 = theta_ddot;
   ctx->theta_acc_rad = theta_acc;
+  for (int i = 0; i < 3; ++i) {
+    ctx->accel_body_mps2[i] = acc[i];
+  }
   ctx->yaw_rate_radps = gyro[2] * cosf(theta) - gyro[0] * sinf(theta);
   ctx->accel_used = used;
   ctx->initialised = true;
@@ -187,6 +219,46 @@ twip_status_t twip_attitude_set_gyro_bias(twip_attitude_t *ctx, const float bias
   for (int i = 0; i < 3; ++i) {
     ctx->gyro_bias_radps[i] = bias_radps[i];
   }
+  return TWIP_OK;
+}
+
+twip_status_t twip_attitude_set_trim(twip_attitude_t *ctx, float trim_y_rad)
+{
+  if (ctx == NULL) {
+    return TWIP_ERR_NULL;
+  }
+  if (!twip_isfinite(trim_y_rad)) {
+    return TWIP_ERR_NAN;
+  }
+  if (!(fabsf(trim_y_rad) <= k_max_trim_rad)) {
+    return TWIP_ERR_RANGE;
+  }
+  set_trim(ctx, trim_y_rad);
+  return TWIP_OK;
+}
+
+twip_status_t twip_attitude_level_trim(const float accel_mean_mps2[3], float stand_tilt_rad,
+                                       float *trim_y_rad)
+{
+  if (accel_mean_mps2 == NULL || trim_y_rad == NULL) {
+    return TWIP_ERR_NULL;
+  }
+  for (int i = 0; i < 3; ++i) {
+    if (!twip_isfinite(accel_mean_mps2[i])) {
+      return TWIP_ERR_NAN;
+    }
+  }
+  if (!twip_isfinite(stand_tilt_rad)) {
+    return TWIP_ERR_NAN;
+  }
+  if (!(accel_mean_mps2[2] > 0.0f)) {
+    return TWIP_ERR_RANGE;      /* upside down, or no gravity: no level reading */
+  }
+  const float trim = twip_wrap_pi(atan2f(-accel_mean_mps2[0], accel_mean_mps2[2]) - stand_tilt_rad);
+  if (!(fabsf(trim) <= k_max_trim_rad)) {
+    return TWIP_ERR_RANGE;
+  }
+  *trim_y_rad = trim;
   return TWIP_OK;
 }
 

@@ -182,6 +182,7 @@ static void window_clear(twip_gyrocal_t *ctx)
   ctx->count = 0u;
   ctx->sum_norm_mps2 = 0.0f;
   for (int i = 0; i < 3; i++) {
+    ctx->sum_accel_mps2[i] = 0.0f;
     ctx->sum_radps[i] = 0.0f;
     ctx->min_radps[i] = 0.0f;
     ctx->max_radps[i] = 0.0f;
@@ -281,6 +282,7 @@ twip_status_t twip_gyrocal_update(twip_gyrocal_t *ctx, const twip_imu_sample_t *
     ctx->min_radps[i] = (g < ctx->min_radps[i]) ? g : ctx->min_radps[i];
     ctx->max_radps[i] = (g > ctx->max_radps[i]) ? g : ctx->max_radps[i];
     ctx->sum_radps[i] += g;
+    ctx->sum_accel_mps2[i] += s->accel_mps2[i];
   }
   ctx->sum_norm_mps2 += sqrtf(f2);
   ctx->count++;
@@ -289,6 +291,7 @@ twip_status_t twip_gyrocal_update(twip_gyrocal_t *ctx, const twip_imu_sample_t *
     bool plausible = true;
     ctx->accel_norm_mps2 = ctx->sum_norm_mps2 / n;
     for (int i = 0; i < 3; i++) {
+      ctx->accel_mean_mps2[i] = ctx->sum_accel_mps2[i] / n;
       ctx->bias_radps[i] = ctx->sum_radps[i] / n;
       if (fabsf(ctx->bias_radps[i]) > c->max_bias_radps) {
         plausible = false;

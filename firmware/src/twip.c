@@ -90,6 +90,9 @@ static const twip_param_desc_t k_params[] = {
   PF("ATT_ACC_GATE", att.accel_gate, G_ATT, 0.01f, 1.0f, "", "accelerometer used while ||f|/g-1| below this"),
   PF("ATT_MOUNT_H", att.mount_height_m, G_ATT, -1.0f, 1.0f, "m", "IMU height above the axle along body z"),
   PF("ATT_G", att.g_mps2, G_ATT, 9.0f, 10.5f, "m/s^2", "gravity used by the attitude filter"),
+  PF("ATT_TRIM_Y", att.trim_y_rad, G_ATT, -0.1745f, 0.1745f, "rad", "level trim: accelerometer tilt with the body level (as AHRS_TRIM_Y)"),
+  PU("ATT_TRIM_CAL", att_trim_cal, G_CAL, 0.0f, 1.0f, "", "1: the gyro calibration also sets ATT_TRIM_Y (held still at ATT_CAL_TILT)"),
+  PF("ATT_CAL_TILT", att_cal_tilt_rad, G_CAL, -0.5f, 0.5f, "rad", "the stand's tilt during the level calibration (0: level)"),
   PU("ODO_CPR", odo.counts_per_rev, G_ODO, 1.0f, 65535.0f, "counts", "encoder counts per wheel revolution"),
   PF("ODO_WHEEL_R", odo.wheel_radius_m, G_ODO, 0.005f, 1.0f, "m", "wheel radius"),
   PF("ODO_HALF_TRACK", odo.half_track_m, G_ODO, 0.01f, 5.0f, "m", "half the distance between the wheels"),
@@ -293,6 +296,8 @@ void twip_cfg_defaults(twip_cfg_t *cfg)
   cfg->stop_wdecel_radps2 = 3.0f;
   cfg->imu_boot_req = 1u; /* arming needs the IMU start-up and gyro calibration (twip_imu_boot) */
   cfg->cal_time_s = 0.5f;
+  cfg->att_trim_cal = 0u;
+  cfg->att_cal_tilt_rad = 0.0f;
   cfg->boot = twip_mpu_boot_cfg_default;
   /* System tuning: DLPF_CFG 1 (188 Hz, 1.9 ms gyro delay) rather than the
    * module default 3 (42 Hz, 4.8 ms). With a 5 ms computation delay and a
@@ -347,7 +352,8 @@ static twip_status_t derive(twip_cfg_t *c)
       !twip_isfinite(c->tag_height_m) || !twip_isfinite(c->uwb_max_age_s) ||
       !twip_isfinite(c->stop_decel_mps2) || !twip_isfinite(c->stop_wdecel_radps2) ||
       !twip_isfinite(c->cal_time_s) || !twip_isfinite(c->uwb_cal_x_m) ||
-      !twip_isfinite(c->uwb_cal_y_m) || !twip_isfinite(c->uwb_cal_gate_m)) {
+      !twip_isfinite(c->uwb_cal_y_m) || !twip_isfinite(c->uwb_cal_gate_m) ||
+      !twip_isfinite(c->att_cal_tilt_rad)) {
     return TWIP_ERR_NAN;
   }
   if (c->rate_hz < 100.0f || c->rate_hz > 1000.0f || c->tip_angle_rad <= 0.0f ||
@@ -357,7 +363,8 @@ static twip_status_t derive(twip_cfg_t *c)
       c->stop_decel_mps2 < 0.05f || c->stop_decel_mps2 > 10.0f || c->stop_wdecel_radps2 < 0.1f ||
       c->stop_wdecel_radps2 > 50.0f || c->imu_boot_req > 1u || c->cal_time_s < 0.05f ||
       c->cal_time_s > 30.0f || c->uwb_cal_en > 1u || fabsf(c->uwb_cal_x_m) > 1000.0f ||
-      fabsf(c->uwb_cal_y_m) > 1000.0f || c->uwb_cal_gate_m < 0.01f || c->uwb_cal_gate_m > 5.0f) {
+      fabsf(c->uwb_cal_y_m) > 1000.0f || c->uwb_cal_gate_m < 0.01f || c->uwb_cal_gate_m > 5.0f ||
+      c->att_trim_cal > 1u || fabsf(c->att_cal_tilt_rad) > 0.5f) {
     return TWIP_ERR_RANGE;
   }
   c->boot.gyro_fs_sel = c->imu.gyro_fs_sel;
@@ -614,6 +621,19 @@ static void cal_step(twip_fw_t *fw, bool imu_good)
     if (twip_attitude_set_gyro_bias(&fw->att, fw->cal.bias_radps) != TWIP_OK) {
       fw->cal.state = TWIP_CAL_FAILED;
       return;
+    }
+    if (fw->cfg.att_trim_cal != 0u) {
+      /* the level calibration (as ArduPilot's accelerometer level calibration
+       * sets AHRS_TRIM_Y): the still window's mean specific force against the
+       * stand's known tilt gives the trim, kept as the parameter ATT_TRIM_Y */
+      float trim = 0.0f;
+      if (twip_attitude_level_trim(fw->cal.accel_mean_mps2, fw->cfg.att_cal_tilt_rad, &trim) !=
+              TWIP_OK ||
+          twip_attitude_set_trim(&fw->att, trim) != TWIP_OK) {
+        fw->cal.state = TWIP_CAL_FAILED;
+        return;
+      }
+      fw->cfg.att.trim_y_rad = trim;
     }
     /* the accelerometer gate compares with this unit's own 1 g (its offsets and
      * scale errors would otherwise close the gate for good: docs/firmware.md) */
@@ -1101,7 +1121,7 @@ twip_status_t twip_step(twip_fw_t *fw, const twip_inputs_t *in, twip_outputs_t *
   if (cst == TWIP_OK && armed && mode != TWIP_MODE_IDLE && imu_good) {
     float wr[2] = {0.0f, 0.0f};
     (void)twip_odometry_get_wheel_rates(&fw->odo, &wr[0], &wr[1]);
-    const int trc = twip_traction_update(&fw->tc, fw->imu_sample.accel_mps2, theta, theta_rate,
+    const int trc = twip_traction_update(&fw->tc, fw->att.accel_body_mps2, theta, theta_rate,
                                          fw->att.theta_accel_radps2, yaw_rate, wr,
                                          fw->odo.loop_alpha, fw->odo.loop_beta, tau_tc);
     if (trc == 1) {

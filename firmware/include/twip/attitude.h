@@ -5,6 +5,10 @@
  *
  * Per update (dt = cfg.dt_s, K = tau/(tau + dt), docs/model.md section 6):
  *   gyro  = sample gyro - gyro bias                  (bias: calibration hook)
+ *   accel, gyro rotated by -trim about body y        (trim = cfg.trim_y_rad, the
+ *                 level trim: the tilt the accelerometer reads when the body is
+ *                 level; x' = x cos(trim) + z sin(trim), z' = z cos(trim) - x sin(trim);
+ *                 skipped for trim 0, so a zero trim leaves the sample bit for bit)
  *   theta_rate  = gyro_y                             (pitch rate, body y)
  *   theta_ddot  = (theta_rate - previous theta_rate)/dt   (0 on the first update)
  *   theta_pred  = theta + (theta_rate + previous theta_rate)/2 dt   (trapezoid:
@@ -49,6 +53,8 @@ typedef struct {
   float accel_gate;      /**< relative |f|/g deviation allowed, (0, 1] (default 0.15) */
   float mount_height_m;  /**< IMU height above the axle along body z, |h| <= 1 m (default 0.1) */
   float g_mps2;          /**< gravity, 9 .. 10.5 (default 9.80665, as the IMU scale) */
+  float trim_y_rad;      /**< level trim (ATT_TRIM_Y): the accelerometer's tilt reading with the
+                              body level, |trim| <= 0.1745 rad (10 deg; default 0) */
 } twip_attitude_cfg_t;
 
 /** Defaults: dt 5 ms (200 Hz), tau 0.4 s, gate 0.15, h 0.1 m, g 9.80665. */
@@ -69,6 +75,9 @@ typedef struct {
   uint32_t n_updates;         /**< successful updates since init/reset */
   uint32_t n_gated;           /**< updates whose accelerometer was gated out */
   float accel_ref_mps2;       /**< |f| at rest the gate compares with (init: cfg g_mps2) */
+  float trim_cos;             /**< cos(cfg.trim_y_rad) */
+  float trim_sin;             /**< sin(cfg.trim_y_rad) */
+  float accel_body_mps2[3];   /**< the last sample's specific force in body axes (trimmed) */
 } twip_attitude_t;
 
 /** Validate cfg and start ctx uninitialised with zero gyro bias. */
@@ -98,6 +107,24 @@ twip_status_t twip_attitude_set_gyro_bias(twip_attitude_t *ctx, const float bias
  * to g_mps2 by init.
  */
 twip_status_t twip_attitude_set_accel_ref(twip_attitude_t *ctx, float ref_mps2);
+
+/**
+ * Set the level trim (cfg.trim_y_rad) without forgetting the estimate.
+ * NaN -> TWIP_ERR_NAN; |trim| > 0.1745 rad -> TWIP_ERR_RANGE (unchanged).
+ */
+twip_status_t twip_attitude_set_trim(twip_attitude_t *ctx, float trim_y_rad);
+
+/**
+ * The level trim from the mean specific force of a still window (body axes,
+ * untrimmed) with the body held at stand_tilt_rad (0: a level stand):
+ * trim = atan2(-f_x, f_z) - stand_tilt. The one pitch angle absorbs what
+ * tilts the accelerometer's reading at rest: the mount's pitch misalignment,
+ * the x zero-g offset (about offset/g) and the z-into-x cross-axis term.
+ * NULL -> TWIP_ERR_NULL, NaN -> TWIP_ERR_NAN, f_z <= 0 or |trim| > 0.1745 rad
+ * -> TWIP_ERR_RANGE (*trim_y_rad unchanged).
+ */
+twip_status_t twip_attitude_level_trim(const float accel_mean_mps2[3], float stand_tilt_rad,
+                                       float *trim_y_rad);
 
 /** Forget the estimate (next update re-initialises from the accelerometer);
  *  keeps cfg and gyro bias, zeroes the counters. */

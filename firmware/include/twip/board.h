@@ -158,6 +158,8 @@ typedef struct {
   float bias_radps[3];      /**< result (DONE), or the implausible mean (FAILED) */
   float sum_norm_mps2;      /**< sum of |f| over the current window */
   float accel_norm_mps2;    /**< result (DONE): the mean |f| at rest, this unit's 1 g */
+  float sum_accel_mps2[3];  /**< sum of f (body axes) over the current window */
+  float accel_mean_mps2[3]; /**< result (DONE): the mean f at rest (the level trim's input) */
 } twip_gyrocal_t;
 
 /** Validate cfg, state IDLE. NULL -> TWIP_ERR_NULL, NaN -> TWIP_ERR_NAN,

@@ -121,7 +121,7 @@ typedef enum {
 
 /** Number of entries of the parameter table (twip_param_count(); twip.c
  *  fails to compile when the table has another number of entries). */
-#define TWIP_PARAM_COUNT 208
+#define TWIP_PARAM_COUNT 211
 
 /** Bit of twip_param_desc_t.groups: the entry may be written while armed. */
 enum { TWIP_PARAM_ARMED_OK = 0x8000 };
@@ -187,6 +187,9 @@ typedef struct {
   float stop_wdecel_radps2;  /**< ... and w_d at this rate */
   uint8_t imu_boot_req;      /**< IMU_BOOT_REQ: 1 = arming needs twip_imu_boot() first */
   float cal_time_s;          /**< CAL_TIME_S: still time the gyro calibration averages */
+  uint8_t att_trim_cal;      /**< 1: each gyro calibration also measures the level trim ATT_TRIM_Y
+                                  (ATT_TRIM_CAL; the vehicle held still at ATT_CAL_TILT) */
+  float att_cal_tilt_rad;    /**< ATT_CAL_TILT: the stand's tilt during that calibration (0: level) */
   twip_mpu_boot_cfg_t boot;  /**< start-up register values (fs fields derived from imu) */
   twip_gyrocal_cfg_t cal;    /**< n_samples derived from cal_time_s x rate_hz */
   twip_imu_cfg_t imu;
