@@ -33,7 +33,8 @@ from pytwip.metrics import DEFAULT_DIVERGE_POS_ERR_M, summarize
 
 from .faults import FaultSchedule, FaultSpecError
 from .rig import (BATCH_COLUMNS, HOLD_S, OUT_DTYPE, THETA0_RAD, Loop, RigError, RunLog,
-                  board_config, board_params, boot_imu, make_stand, needs_boot)
+                  board_config, board_params, boot_imu, level_calibrate, make_stand,
+                  needs_boot)
 from .world import N_ANCHORS, PROFILE_POPULATION, World, WorldError, resolve
 
 PROFILES = ("paper", "realistic")
@@ -145,6 +146,7 @@ def run_batch(traj: str = "circle", ctrl: str = "2S-B", n: Optional[int] = None,
         vals = resolve(profile, n, sensor=sensor, plant=plant, seeds=seeds,
                        population=population)
         stand = make_stand(traj, ctrl, n, params, duration_s, hold_s, theta0_rad, profile=profile)
+        level_calibrate(stand, profile, seeds, vals, params)
     except (WorldError, RigError) as e:
         raise BatchError(str(e)) from None
     except Exception as e:           # the scratch firmware refused a parameter

@@ -46,11 +46,11 @@ THETA0_RAD = 0.2
 #: the firmware's default, the paper's raw references (REF_MODE = 0; not written,
 #: so its runs' parameter traffic, and with it every figure, stay as they were)
 REF_MODE_BY_PROFILE = {"realistic": 1.0}
-#: the worlds whose vehicles are level-calibrated on the stand (docs/model.md §5.1):
-#: the gyro calibration's still window also measures the accelerometer's level
-#: trim ATT_TRIM_Y against the stand's tilt (ATT_TRIM_CAL = 1, ATT_CAL_TILT = the
-#: stand's theta0, known as UWB_CAL_X/Y is: the fixture's design angle). The paper's
-#: ideal IMU needs no trim (not written there, so its runs stay as they were).
+#: the worlds whose vehicles were level-calibrated (docs/model.md §5.1,
+#: :func:`level_calibrate`): before its run, each vehicle stands level and still
+#: while its firmware's gyro calibration with ATT_TRIM_CAL = 1 measures the
+#: accelerometer's level trim; the run gets that ATT_TRIM_Y as a stored parameter.
+#: The paper's ideal IMU needs no trim (not written there, so its runs stay as they were).
 LEVEL_CAL_PROFILES = ("realistic",)
 HOLD_S = 1.0
 AFTER_FALL_S = 0.5
@@ -91,7 +91,7 @@ class Stand:
     base: Dict[str, float]       #: TRAJ_TYPE, CTRL_INNER, CTRL_OUTER
     overrides: Dict[str, np.ndarray]   #: the user's parameters, one value per vehicle
     pose: tuple                  #: start pose (x, y, delta) the firmware defines
-    stand: Dict[str, float]      #: the stand's surveyed position (UWB_CAL_*) and tilt (ATT_CAL_*)
+    stand: Dict[str, float]      #: the stand's surveyed position (UWB_CAL_*)
     rate_hz: float
     duration_s: float
     hold_s: float
@@ -176,8 +176,6 @@ def make_stand(traj, ctrl: str, n: int = 1, params: Optional[Mapping[str, object
     if cal is not None:                 # the firmware calibrates the gyro while held still
         hold_s = max(hold_s, cal + CAL_MARGIN_S)
     stand = {"UWB_CAL_X": pose[0], "UWB_CAL_Y": pose[1], "UWB_CAL_EN": 1.0}
-    if profile in LEVEL_CAL_PROFILES:
-        stand.update({"ATT_TRIM_CAL": 1.0, "ATT_CAL_TILT": float(theta0_rad)})
     return Stand(traj=traj, path=path, ctrl=ctrl, base=base, overrides=overrides, pose=pose,
                  stand=stand, rate_hz=rate_hz, duration_s=float(duration_s), hold_s=hold_s,
                  theta0_rad=theta0_rad, scratch=scratch, default_duration=default)
@@ -229,6 +227,68 @@ def boot_imu(fw, board: BoardConfig) -> BoardConfig:
     return replace(board, dlpf_cfg=r[REG_CONFIG] & 7, smplrt_div=r[REG_SMPLRT_DIV],
                    gyro_fs_sel=(r[REG_GYRO_CONFIG] >> 3) & 3,
                    accel_fs_sel=(r[REG_ACCEL_CONFIG] >> 3) & 3)
+
+
+def level_calibrate(stand: Stand, profile: str, seeds: Sequence[int],
+                    vals: Mapping[str, np.ndarray], params=None) -> Optional[np.ndarray]:
+    """The level calibration each vehicle of a :data:`LEVEL_CAL_PROFILES` world had
+    before its run, as a user runs it once on a built vehicle (docs/firmware.md,
+    "Level calibration"): vehicle i (its seed's world, its parameters) stands
+    level (theta = 0) and still on the bench while its firmware boots the IMU and
+    runs the gyro calibration with ``ATT_TRIM_CAL`` = 1 and ``ATT_CAL_TILT`` = 0;
+    the ``ATT_TRIM_Y`` the firmware measured (0 if its calibration failed) joins the
+    stand's per-vehicle parameters, as if stored in its flash. Returns the trims,
+    or None (another profile, or the user gave ``ATT_TRIM_Y`` / ``ATT_TRIM_CAL``:
+    the user's wins). Each vehicle's trim depends on its own seed and values only,
+    so a batch's vehicle k gets the single run's trim for seed k."""
+    if profile not in LEVEL_CAL_PROFILES or {"ATT_TRIM_Y", "ATT_TRIM_CAL"} & set(stand.overrides):
+        return None
+    n = len(seeds)
+    fws = ffi.new("twip_fw_t[]", n)
+    cfg = ffi.new("twip_cfg_t *")
+    lib.twip_cfg_defaults(cfg)
+    val = ffi.new("float *")
+    boards = []
+    cal_s = 0.0
+    for i in range(n):
+        fw = fws + i
+        if lib.twip_init(fw, cfg) != lib.TWIP_OK:
+            raise RigError("twip_init failed")
+
+        def read(name, fw=fw):
+            lib.twip_param_read(fw, lib.twip_param_index(name.encode()), val)
+            return float(val[0])
+
+        names = dict(board_params(vals, i, params))
+        names.update(stand.params(i))
+        if stand.path is not None:
+            names.pop("TRAJ_TYPE", None)     # the bench needs no path
+        names.update({"ATT_TRIM_CAL": 1.0, "ATT_CAL_TILT": 0.0})
+        for name, value in names.items():
+            st = lib.twip_param_write(fw, lib.twip_param_index(name.encode()), float(value))
+            if st != lib.TWIP_OK:
+                raise RigError(f"level calibration, vehicle {i}: firmware refused {name}={value:g}")
+        board = board_config(read)
+        if needs_boot(read):
+            board = boot_imu(fw, board)
+        boards.append(board)
+        cal_s = max(cal_s, read("CAL_TIME_S"))
+    state0 = np.zeros((9, n))
+    state0[0], state0[1], state0[2] = stand.pose[0], stand.pose[1], stand.pose[2]
+    world = World(profile, list(seeds), vals, boards, state0)
+    inputs = ffi.new("twip_inputs_t[]", n)
+    outputs = ffi.new("twip_outputs_t[]", n)
+    nan = math.nan
+    for k in range(int(math.ceil((cal_s + CAL_MARGIN_S) * stand.rate_hz))):
+        world.sense(k, nan, inputs)
+        lib.twip_step_batch(fws, inputs, outputs, n)
+        world.act(outputs, False, nan)
+    trims = np.array([0.0] * n)
+    for i in range(n):
+        lib.twip_param_read(fws + i, lib.twip_param_index(b"ATT_TRIM_Y"), val)
+        trims[i] = float(val[0])
+    stand.overrides["ATT_TRIM_Y"] = trims
+    return trims
 
 
 def needs_boot(get_param: Callable[[str], float]) -> bool:

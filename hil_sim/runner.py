@@ -48,7 +48,7 @@ from .gcs import GroundStation, default_script, load_dialect
 from .plant import PlantParams
 from .rig import (AFTER_FALL_S, CAL_MARGIN_S, FELL_RAD, HOLD_S, THETA0_RAD, TIMING_PARTS,
                   WORLD_COLUMNS, Loop, RunLog, board_config, boot_imu, check_run_length,
-                  board_params, configure, make_stand, needs_boot)
+                  board_params, configure, level_calibrate, make_stand, needs_boot, RigError)
 from .world import (N_ANCHORS, PROFILE_POPULATION, World, WorldError, overridden, resolve,
                     vehicle_summary)
 
@@ -213,7 +213,8 @@ def run_sil(traj: str = "hexagon", ctrl: str = "2S-B", duration_s: Optional[floa
                        population=population)
         vehicle = vehicle_summary(vals, 0, population or PROFILE_POPULATION.get(profile, ""),
                                   overridden(sensor_overrides, plant_overrides))
-    except WorldError as e:
+        level_calibrate(stand, profile, [seed], vals, params)
+    except (WorldError, RigError) as e:
         raise ValueError(str(e)) from None
 
     if use_link:
