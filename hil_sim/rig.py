@@ -46,6 +46,11 @@ THETA0_RAD = 0.2
 #: the firmware's default, the paper's raw references (REF_MODE = 0; not written,
 #: so its runs' parameter traffic, and with it every figure, stay as they were)
 REF_MODE_BY_PROFILE = {"realistic": 1.0}
+#: the attitude filter's online pitch-rate bias estimate (ATT_BIAS_TAU, s;
+#: docs/firmware.md, "The tilt estimate in the realistic world"): on in the
+#: realistic world, whose gyro drifts, is misaligned and cross-axis sensitive; the
+#: paper's ideal IMU keeps the firmware's default (off, not written)
+ATT_BIAS_TAU_BY_PROFILE = {"realistic": 5.0}
 #: the worlds whose vehicles were level-calibrated (docs/model.md §5.1,
 #: :func:`level_calibrate`): before its run, each vehicle stands level and still
 #: while its firmware's gyro calibration with ATT_TRIM_CAL = 1 measures the
@@ -142,7 +147,7 @@ def make_stand(traj, ctrl: str, n: int = 1, params: Optional[Mapping[str, object
     """The stand for n vehicles: ``params`` name -> a value or n values (the
     firmware's parameter table; validated by a scratch firmware with vehicle
     0's values, each vehicle's when written). ``profile``: the world's
-    reference mode (:data:`REF_MODE_BY_PROFILE`) joins the base parameters
+    reference mode (:data:`REF_MODE_BY_PROFILE`) and bias estimate (:data:`ATT_BIAS_TAU_BY_PROFILE`) join the base parameters
     (a ``REF_MODE`` in ``params`` still wins); None or ``paper`` leave the
     firmware's (the raw references)."""
     inner, outer = parse_ctrl(ctrl)
@@ -150,6 +155,8 @@ def make_stand(traj, ctrl: str, n: int = 1, params: Optional[Mapping[str, object
             "CTRL_INNER": float(inner), "CTRL_OUTER": float(outer)}
     if profile in REF_MODE_BY_PROFILE:
         base["REF_MODE"] = REF_MODE_BY_PROFILE[profile]
+    if profile in ATT_BIAS_TAU_BY_PROFILE:
+        base["ATT_BIAS_TAU"] = ATT_BIAS_TAU_BY_PROFILE[profile]
     overrides = {}
     for name, v in (params or {}).items():
         a = np.asarray(v, dtype=float)

@@ -9,12 +9,14 @@ const twip_attitude_cfg_t twip_attitude_cfg_default = {
   .mount_height_m = 0.1f,
   .g_mps2 = 9.80665f,
   .trim_y_rad = 0.0f,
+  .bias_tau_s = 0.0f,
 };
 
 static const float k_max_bias_radps = 1.0f;
 static const float k_ref_deadband = 0.005f;   /* twip_attitude_set_accel_ref */
 static const float k_max_fwd_accel_mps2 = 100.0f;
 static const float k_max_trim_rad = 0.1745f;   /* 10 deg, as ArduPilot's AHRS_TRIM_Y */
+static const float k_max_bias_est_radps = 0.05f; /* the online pitch-rate bias estimate's clamp */
 
 static bool in_range(float x, float lo, float hi)
 {
@@ -23,9 +25,9 @@ static bool in_range(float x, float lo, float hi)
 
 static twip_status_t check_cfg(const twip_attitude_cfg_t *cfg)
 {
-  const float v[6] = {cfg->dt_s, cfg->tau_s, cfg->accel_gate, cfg->mount_height_m, cfg->g_mps2,
-                      cfg->trim_y_rad};
-  for (int i = 0; i < 6; ++i) {
+  const float v[7] = {cfg->dt_s, cfg->tau_s, cfg->accel_gate, cfg->mount_height_m, cfg->g_mps2,
+                      cfg->trim_y_rad, cfg->bias_tau_s};
+  for (int i = 0; i < 7; ++i) {
     if (!twip_isfinite(v[i])) {
       return TWIP_ERR_NAN;
     }
@@ -33,7 +35,8 @@ static twip_status_t check_cfg(const twip_attitude_cfg_t *cfg)
   if (!in_range(cfg->dt_s, 1e-3f, 1e-2f) || !in_range(cfg->tau_s, 0.01f, 10.0f) ||
       !(cfg->accel_gate > 0.0f && cfg->accel_gate <= 1.0f) ||
       !in_range(cfg->mount_height_m, -1.0f, 1.0f) || !in_range(cfg->g_mps2, 9.0f, 10.5f) ||
-      !in_range(cfg->trim_y_rad, -k_max_trim_rad, k_max_trim_rad)) {
+      !in_range(cfg->trim_y_rad, -k_max_trim_rad, k_max_trim_rad) ||
+      !(cfg->bias_tau_s == 0.0f || in_range(cfg->bias_tau_s, 1.0f, 1000.0f))) {
     return TWIP_ERR_RANGE;
   }
   return TWIP_OK;
@@ -53,6 +56,7 @@ static void clear_estimate(twip_attitude_t *ctx)
   ctx->theta_accel_radps2 = 0.0f;
   ctx->yaw_rate_radps = 0.0f;
   ctx->theta_acc_rad = 0.0f;
+  ctx->rate_bias_radps = 0.0f;
   ctx->initialised = false;
   ctx->accel_used = false;
   ctx->n_updates = 0u;
@@ -136,7 +140,7 @@ twip_status_t twip_attitude_update(twip_attitude_t *ctx, const twip_imu_sample_t
     gyro[0] = gx * c + gyro[2] * sn;
     gyro[2] = gyro[2] * c - gx * sn;
   }
-  const float rate = gyro[1];
+  const float rate = gyro[1] - ctx->rate_bias_radps;
   float norm = 0.0f;
   float theta;
   float theta_acc;
@@ -160,6 +164,13 @@ twip_status_t twip_attitude_update(twip_attitude_t *ctx, const twip_imu_sample_t
     if (used) {
       float innov = twip_wrap_pi(theta_acc - theta_pred);
       theta = theta_pred + (1.0f - ctx->k) * innov;
+      if (ctx->cfg.bias_tau_s > 0.0f) {
+        /* the integral path (ATT_BIAS_TAU): what the gyro's pitch rate keeps
+         * adding that the accelerometer keeps taking back is a rate bias */
+        float b = ctx->rate_bias_radps - (1.0f - ctx->k) * innov / ctx->cfg.bias_tau_s;
+        b = (b > k_max_bias_est_radps) ? k_max_bias_est_radps : b;
+        ctx->rate_bias_radps = (b < -k_max_bias_est_radps) ? -k_max_bias_est_radps : b;
+      }
     } else {
       theta = theta_pred;
     }

@@ -90,6 +90,7 @@ static const twip_param_desc_t k_params[] = {
   PF("ATT_ACC_GATE", att.accel_gate, G_ATT, 0.01f, 1.0f, "", "accelerometer used while ||f|/g-1| below this"),
   PF("ATT_MOUNT_H", att.mount_height_m, G_ATT, -1.0f, 1.0f, "m", "IMU height above the axle along body z"),
   PF("ATT_G", att.g_mps2, G_ATT, 9.0f, 10.5f, "m/s^2", "gravity used by the attitude filter"),
+  PF("ATT_BIAS_TAU", att.bias_tau_s, G_ATT, 0.0f, 1000.0f, "s", "online pitch-rate bias estimate's time constant (0: off; else >= 1)"),
   PF("ATT_TRIM_Y", att.trim_y_rad, G_ATT, -0.1745f, 0.1745f, "rad", "level trim: accelerometer tilt with the body level (as AHRS_TRIM_Y)"),
   PU("ATT_TRIM_CAL", att_trim_cal, G_CAL, 0.0f, 1.0f, "", "1: the gyro calibration also sets ATT_TRIM_Y (held still at ATT_CAL_TILT)"),
   PF("ATT_CAL_TILT", att_cal_tilt_rad, G_CAL, -0.5f, 0.5f, "rad", "the stand's tilt during the level calibration (0: level)"),

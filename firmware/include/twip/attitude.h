@@ -9,7 +9,8 @@
  *                 level trim: the tilt the accelerometer reads when the body is
  *                 level; x' = x cos(trim) + z sin(trim), z' = z cos(trim) - x sin(trim);
  *                 skipped for trim 0, so a zero trim leaves the sample bit for bit)
- *   theta_rate  = gyro_y                             (pitch rate, body y)
+ *   theta_rate  = gyro_y - b                         (pitch rate, body y; b the online
+ *                 bias estimate, 0 unless bias_tau_s > 0)
  *   theta_ddot  = (theta_rate - previous theta_rate)/dt   (0 on the first update)
  *   theta_pred  = theta + (theta_rate + previous theta_rate)/2 dt   (trapezoid:
  *                 the rectangle rule would put the estimate dt/2 ahead)
@@ -23,6 +24,13 @@
  *   accel used only while | |f|/g - 1 | < accel_gate (|f| the 3-axis norm);
  *   otherwise the sample is "gated": theta = theta_pred and n_gated += 1.
  *   theta = K theta_pred + (1 - K) theta_acc   (blended on the short arc), wrapped
+ *   b -= (1 - K) (theta_acc - theta_pred) / bias_tau_s   (bias_tau_s > 0, accel used;
+ *                 |b| <= 0.05 rad/s): the integral path of a PI complementary
+ *                 filter, theta' = w - b + kp e, b' = -kp e / T_b with kp = 1/tau.
+ *                 A constant rate error (the calibration's residue, the bias's
+ *                 random walk, the yaw rate the gyro's misalignment and cross-axis
+ *                 sensitivity put on its y axis) then leaves no tilt error; without
+ *                 it a rate error c tilts the estimate by c tau.
  *   yaw_rate    = gyro_z cos(theta) - gyro_x sin(theta)
  * The first update after init/reset sets theta from the accelerometer alone
  * (no gate; three fixed-point passes of the fwd_accel compensation).
@@ -55,6 +63,8 @@ typedef struct {
   float g_mps2;          /**< gravity, 9 .. 10.5 (default 9.80665, as the IMU scale) */
   float trim_y_rad;      /**< level trim (ATT_TRIM_Y): the accelerometer's tilt reading with the
                               body level, |trim| <= 0.1745 rad (10 deg; default 0) */
+  float bias_tau_s;      /**< time constant of the online pitch-rate bias estimate (ATT_BIAS_TAU),
+                              0 (off, the default) or 1 .. 1000 s */
 } twip_attitude_cfg_t;
 
 /** Defaults: dt 5 ms (200 Hz), tau 0.4 s, gate 0.15, h 0.1 m, g 9.80665. */
@@ -70,6 +80,7 @@ typedef struct {
   float theta_accel_radps2;   /**< differenced gyro y (0 on first update) */
   float yaw_rate_radps;       /**< heading rate from body rates */
   float theta_acc_rad;        /**< last accelerometer tilt (compensated) */
+  float rate_bias_radps;      /**< online pitch-rate bias estimate (0 unless bias_tau_s > 0) */
   bool initialised;           /**< false until the first update after init/reset */
   bool accel_used;            /**< the last update blended the accelerometer */
   uint32_t n_updates;         /**< successful updates since init/reset */
