@@ -626,3 +626,49 @@ def test_bad_boot_and_cal_parameters_are_refused_and_change_nothing(name, bad):
     with pytest.raises(TwipError):
         fw.set_param(name, bad)
     assert (fw.params(), fw.boot_info()) == before
+
+
+# ---- the level calibration (ATT_TRIM_CAL -> ATT_TRIM_Y) ---------------------------
+
+def _pitched(theta, alpha):
+    """The specific force a still vehicle at tilt theta gives a sensor pitched by
+    alpha about body y (a mount's misalignment; an x zero-g offset b reads alike,
+    alpha ~ -b/g)."""
+    return (-G0 * math.sin(theta + alpha), 0.0, G0 * math.cos(theta + alpha))
+
+
+@pytest.mark.parametrize("stand", [0.0, 0.2])
+def test_level_calibration_measures_the_trim_and_the_tilt_reads_true(stand):
+    """With ATT_TRIM_CAL = 1 the gyro calibration's still window also measures the
+    level trim against the stand's tilt ATT_CAL_TILT (the ArduPilot accelerometer
+    level calibration's AHRS_TRIM_Y): a sensor pitched by 1.5 deg then reads the
+    level body as level. Without it (the default) the tilt reads 1.5 deg."""
+    alpha = math.radians(1.5)
+    lsb = G0 / 8192                          # one accelerometer count (+-4 g)
+    for cal in (0, 1):
+        fw = Firmware({"ATT_TRIM_CAL": cal, "ATT_CAL_TILT": stand})
+        dev = FakeMpu()
+        fw.boot_imu(dev)
+        run(fw, dev, CAL_TICKS, acc=_pitched(stand, alpha))
+        assert fw.boot_info()["cal_state"] == "done"
+        trim = fw.get_param("ATT_TRIM_Y")
+        if cal:
+            assert trim == pytest.approx(alpha, abs=2 * lsb / G0)
+            assert fw.raw.att.cfg.trim_y_rad == trim
+        else:
+            assert trim == 0.0
+        run(fw, dev, 2000, acc=_pitched(0.0, alpha))          # then level, 10 s
+        th = fw.raw.att.theta_rad
+        assert th == pytest.approx(alpha - trim, abs=2 * lsb / G0)
+    assert abs(th) < math.radians(0.02)
+
+
+def test_level_calibration_refuses_a_vehicle_that_is_not_on_its_stand():
+    """A reading 30 deg off the stand's tilt is no trim (|ATT_TRIM_Y| <= 10 deg):
+    the calibration fails (arming refused: calibration failed) and the trim stays."""
+    fw = Firmware({"ATT_TRIM_CAL": 1, "ATT_TRIM_Y": 0.01})
+    dev = FakeMpu()
+    fw.boot_imu(dev)
+    run(fw, dev, CAL_TICKS, acc=_pitched(0.0, math.radians(30)))
+    assert fw.boot_info()["cal_state"] == "failed"
+    assert fw.get_param("ATT_TRIM_Y") == pytest.approx(0.01)
