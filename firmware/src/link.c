@@ -980,6 +980,17 @@ static void handle_command_long(twip_fw_t *fw, const mavlink_message_t *msg)
   case MAV_CMD_SET_MESSAGE_INTERVAL:
     cmd_message_interval(fw, &c, &result, &reason);
     break;
+  case MAV_CMD_PREFLIGHT_CALIBRATION:
+    /* param5 = 2, everything else 0: the level calibration (ATT_TRIM_Y) */
+    if (c.param5 == 2.0f && c.param1 == 0.0f && c.param2 == 0.0f && c.param3 == 0.0f &&
+        c.param4 == 0.0f && c.param6 == 0.0f && c.param7 == 0.0f) {
+      const twip_status_t st = twip_level_calibrate(fw);
+      result = (st == TWIP_OK) ? (uint8_t)MAV_RESULT_ACCEPTED : (uint8_t)MAV_RESULT_TEMPORARILY_REJECTED;
+      reason = (st == TWIP_OK) ? (uint8_t)TWIP_REASON_NONE
+               : twip_supervisor_armed(&fw->sup) ? (uint8_t)TWIP_REASON_NONE
+                                                  : (uint8_t)TWIP_REASON_IMU_NOT_BOOTED;
+    }
+    break;
   default:
     break;
   }

@@ -575,6 +575,23 @@ twip_status_t twip_imu_boot(twip_fw_t *fw, const twip_board_t *board)
   return st;
 }
 
+twip_status_t twip_level_calibrate(twip_fw_t *fw)
+{
+  if (fw == NULL) {
+    return TWIP_ERR_NULL;
+  }
+  if (twip_supervisor_armed(&fw->sup) || fw->boot.state != TWIP_BOOT_OK) {
+    return TWIP_ERR_STATE;
+  }
+  const int32_t idx = twip_param_index("ATT_TRIM_CAL");
+  const twip_status_t st = (idx < 0) ? TWIP_ERR_NOT_FOUND
+                                     : twip_param_write(fw, (uint32_t)idx, 1.0f); /* restarts the calibration */
+  if (st == TWIP_OK) {
+    fw->level_cal_once = true;
+  }
+  return st;
+}
+
 twip_status_t twip_get_imu_boot(const twip_fw_t *fw, twip_mpu_boot_info_t *boot, twip_gyrocal_t *cal)
 {
   if (fw == NULL) {
@@ -628,9 +645,14 @@ static void cal_step(twip_fw_t *fw, bool imu_good)
        * sets AHRS_TRIM_Y): the still window's mean specific force against the
        * stand's known tilt gives the trim, kept as the parameter ATT_TRIM_Y */
       float trim = 0.0f;
-      if (twip_attitude_level_trim(fw->cal.accel_mean_mps2, fw->cfg.att_cal_tilt_rad, &trim) !=
-              TWIP_OK ||
-          twip_attitude_set_trim(&fw->att, trim) != TWIP_OK) {
+      const bool ok = twip_attitude_level_trim(fw->cal.accel_mean_mps2, fw->cfg.att_cal_tilt_rad,
+                                               &trim) == TWIP_OK &&
+                      twip_attitude_set_trim(&fw->att, trim) == TWIP_OK;
+      if (fw->level_cal_once) {
+        fw->level_cal_once = false; /* the one-shot calibration: done, good or not */
+        fw->cfg.att_trim_cal = 0u;
+      }
+      if (!ok) {
         fw->cal.state = TWIP_CAL_FAILED;
         return;
       }

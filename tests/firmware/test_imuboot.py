@@ -672,3 +672,34 @@ def test_level_calibration_refuses_a_vehicle_that_is_not_on_its_stand():
     run(fw, dev, CAL_TICKS, acc=_pitched(0.0, math.radians(30)))
     assert fw.boot_info()["cal_state"] == "failed"
     assert fw.get_param("ATT_TRIM_Y") == pytest.approx(0.01)
+
+
+def test_level_calibration_over_mavlink_is_one_shot():
+    """MAV_CMD_PREFLIGHT_CALIBRATION with param5 = 2 (ArduPilot's "level"): ACCEPTED
+    disarmed after a boot; the restarted calibration measures ATT_TRIM_Y and
+    ATT_TRIM_CAL is 0 again after it. Before a boot it is TEMPORARILY_REJECTED
+    (IMU_NOT_BOOTED); another calibration (param1 = 1, the gyro) is UNSUPPORTED."""
+    alpha = math.radians(-2.0)
+    fw = Firmware()
+    dev = FakeMpu()
+    g = Gcs(fw)
+    g.heartbeat()
+    g.command(md.MAV_CMD_PREFLIGHT_CALIBRATION, 0, 0, 0, 0, 2)
+    run(fw, dev, 1, gcs=g)
+    a = acks(g.msgs, md.MAV_CMD_PREFLIGHT_CALIBRATION)
+    assert [x.result for x in a] == [md.MAV_RESULT_TEMPORARILY_REJECTED]
+    assert a[0].result_param2 == lib.TWIP_REASON_IMU_NOT_BOOTED
+    fw.boot_imu(dev)
+    run(fw, dev, CAL_TICKS, acc=_pitched(0.0, alpha), gcs=g)      # the boot's own calibration
+    assert fw.boot_info()["cal_state"] == "done" and fw.get_param("ATT_TRIM_Y") == 0.0
+    g.command(md.MAV_CMD_PREFLIGHT_CALIBRATION, 1)
+    g.command(md.MAV_CMD_PREFLIGHT_CALIBRATION, 0, 0, 0, 0, 2)
+    run(fw, dev, 2, acc=_pitched(0.0, alpha), gcs=g)
+    a = acks(g.msgs, md.MAV_CMD_PREFLIGHT_CALIBRATION)
+    assert [x.result for x in a[1:]] == [md.MAV_RESULT_UNSUPPORTED, md.MAV_RESULT_ACCEPTED]
+    assert fw.get_param("ATT_TRIM_CAL") == 1.0 and fw.boot_info()["cal_state"] == "running"
+    run(fw, dev, CAL_TICKS, acc=_pitched(0.0, alpha), gcs=g)
+    assert fw.boot_info()["cal_state"] == "done"
+    assert fw.get_param("ATT_TRIM_Y") == pytest.approx(alpha, abs=2 / 8192)
+    assert fw.get_param("ATT_TRIM_CAL") == 0.0
+    assert abs(fw.raw.att.theta_rad) < 2 / 8192

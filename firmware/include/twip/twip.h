@@ -221,6 +221,7 @@ struct twip_fw_s {
    *  brake ramp; read through twip_get_mode / twip_get_armed / its getters. */
   twip_supervisor_t sup;
   bool boot_attempted;       /**< twip_imu_boot() was called (or a boot was invalidated) */
+  bool level_cal_once;       /**< twip_level_calibrate(): ATT_TRIM_CAL back to 0 after this window */
   bool have_tick;
   uint32_t tick;             /**< last tick stepped */
   uint32_t n_steps;
@@ -294,6 +295,18 @@ twip_status_t twip_init(twip_fw_t *fw, const twip_cfg_t *cfg);
  * fw->boot.
  */
 twip_status_t twip_imu_boot(twip_fw_t *fw, const twip_board_t *board);
+
+/**
+ * The level calibration, once (MAVLink: MAV_CMD_PREFLIGHT_CALIBRATION with
+ * param5 = 2, as ArduPilot's "level"): the vehicle stands still at ATT_CAL_TILT
+ * (0: level); the gyro calibration restarts and its window also measures the
+ * level trim ATT_TRIM_Y (docs/firmware.md, "Level calibration"); ATT_TRIM_CAL
+ * is 1 for that window and 0 again after it, whatever the result (a failed one
+ * keeps the old trim, cal state FAILED). NULL -> TWIP_ERR_NULL; armed ->
+ * TWIP_ERR_STATE; no successful IMU start-up (IMU_BOOT_REQ = 1) ->
+ * TWIP_ERR_STATE (nothing done).
+ */
+twip_status_t twip_level_calibrate(twip_fw_t *fw);
 
 /** Copy the last start-up result and the calibration state. */
 twip_status_t twip_get_imu_boot(const twip_fw_t *fw, twip_mpu_boot_info_t *boot, twip_gyrocal_t *cal);
