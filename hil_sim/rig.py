@@ -286,10 +286,15 @@ def level_calibrate(stand: Stand, profile: str, seeds: Sequence[int],
     inputs = ffi.new("twip_inputs_t[]", n)
     outputs = ffi.new("twip_outputs_t[]", n)
     nan = math.nan
+    n_cal = int(math.ceil(cal_s * stand.rate_hz))
+    running = lib.TWIP_CAL_RUNNING
     for k in range(int(math.ceil((cal_s + CAL_MARGIN_S) * stand.rate_hz))):
         world.sense(k, nan, inputs)
         lib.twip_step_batch(fws, inputs, outputs, n)
         world.act(outputs, False, nan)
+        # every window is done after its CAL_TIME_S of still ticks (a restarted one later)
+        if k >= n_cal and not any(fws[i].cal.state == running for i in range(n)):
+            break
     trims = np.array([0.0] * n)
     for i in range(n):
         lib.twip_param_read(fws + i, lib.twip_param_index(b"ATT_TRIM_Y"), val)
