@@ -67,6 +67,17 @@ def world_has_rotors(profile: Optional[str], sensor: Optional[Mapping[str, float
     except WorldError:
         vals = resolve(profile, 1)
     return bool(vals["motor.model"][0] == 1.0 and vals["motor.rotor_in_plant"][0] == 1.0)
+#: the attitude filter's online pitch-rate bias estimate (ATT_BIAS_TAU, s;
+#: docs/firmware.md, "The tilt estimate in the realistic world"): on in the
+#: realistic world, whose gyro drifts, is misaligned and cross-axis sensitive; the
+#: paper's ideal IMU keeps the firmware's default (off, not written)
+ATT_BIAS_TAU_BY_PROFILE = {"realistic": 5.0}
+#: the worlds whose vehicles were level-calibrated (docs/model.md §5.1,
+#: :func:`level_calibrate`): before its run, each vehicle stands level and still
+#: while its firmware's gyro calibration with ATT_TRIM_CAL = 1 measures the
+#: accelerometer's level trim; the run gets that ATT_TRIM_Y as a stored parameter.
+#: The paper's ideal IMU needs no trim (not written there, so its runs stay as they were).
+LEVEL_CAL_PROFILES = ("realistic",)
 HOLD_S = 1.0
 AFTER_FALL_S = 0.5
 #: extra hold beyond the firmware's CAL_TIME_S (gyro calibration while still)
@@ -158,7 +169,7 @@ def make_stand(traj, ctrl: str, n: int = 1, params: Optional[Mapping[str, object
     """The stand for n vehicles: ``params`` name -> a value or n values (the
     firmware's parameter table; validated by a scratch firmware with vehicle
     0's values, each vehicle's when written). ``profile``: the world's
-    reference mode (:data:`REF_MODE_BY_PROFILE`) joins the base parameters
+    reference mode (:data:`REF_MODE_BY_PROFILE`) and bias estimate (:data:`ATT_BIAS_TAU_BY_PROFILE`) join the base parameters
     (a ``REF_MODE`` in ``params`` still wins); None or ``paper`` leave the
     firmware's (the raw references). So does the model's rotor inertia
     (:data:`MDL_JM_BY_PROFILE`) when that world, with the ``sensor`` overrides,
@@ -170,6 +181,8 @@ def make_stand(traj, ctrl: str, n: int = 1, params: Optional[Mapping[str, object
         base["REF_MODE"] = REF_MODE_BY_PROFILE[profile]
     if world_has_rotors(profile, sensor):
         base["MDL_JM"] = MDL_JM_BY_PROFILE[profile]
+    if profile in ATT_BIAS_TAU_BY_PROFILE:
+        base["ATT_BIAS_TAU"] = ATT_BIAS_TAU_BY_PROFILE[profile]
     overrides = {}
     for name, v in (params or {}).items():
         a = np.asarray(v, dtype=float)
@@ -247,6 +260,73 @@ def boot_imu(fw, board: BoardConfig) -> BoardConfig:
     return replace(board, dlpf_cfg=r[REG_CONFIG] & 7, smplrt_div=r[REG_SMPLRT_DIV],
                    gyro_fs_sel=(r[REG_GYRO_CONFIG] >> 3) & 3,
                    accel_fs_sel=(r[REG_ACCEL_CONFIG] >> 3) & 3)
+
+
+def level_calibrate(stand: Stand, profile: str, seeds: Sequence[int],
+                    vals: Mapping[str, np.ndarray], params=None) -> Optional[np.ndarray]:
+    """The level calibration each vehicle of a :data:`LEVEL_CAL_PROFILES` world had
+    before its run, as a user runs it once on a built vehicle (docs/firmware.md,
+    "Level calibration"): vehicle i (its seed's world, its parameters) stands
+    level (theta = 0) and still on the bench while its firmware boots the IMU and
+    runs the gyro calibration with ``ATT_TRIM_CAL`` = 1 and ``ATT_CAL_TILT`` = 0;
+    the ``ATT_TRIM_Y`` the firmware measured (0 if its calibration failed) joins the
+    stand's per-vehicle parameters, as if stored in its flash. Returns the trims,
+    or None (another profile, or the user gave ``ATT_TRIM_Y`` / ``ATT_TRIM_CAL``:
+    the user's wins). Each vehicle's trim depends on its own seed and values only,
+    so a batch's vehicle k gets the single run's trim for seed k."""
+    if profile not in LEVEL_CAL_PROFILES or {"ATT_TRIM_Y", "ATT_TRIM_CAL"} & set(stand.overrides):
+        return None
+    n = len(seeds)
+    fws = ffi.new("twip_fw_t[]", n)
+    cfg = ffi.new("twip_cfg_t *")
+    lib.twip_cfg_defaults(cfg)
+    val = ffi.new("float *")
+    boards = []
+    cal_s = 0.0
+    for i in range(n):
+        fw = fws + i
+        if lib.twip_init(fw, cfg) != lib.TWIP_OK:
+            raise RigError("twip_init failed")
+
+        def read(name, fw=fw):
+            lib.twip_param_read(fw, lib.twip_param_index(name.encode()), val)
+            return float(val[0])
+
+        names = dict(board_params(vals, i, params))
+        names.update(stand.params(i))
+        if stand.path is not None:
+            names.pop("TRAJ_TYPE", None)     # the bench needs no path
+        names.update({"ATT_TRIM_CAL": 1.0, "ATT_CAL_TILT": 0.0})
+        for name, value in names.items():
+            st = lib.twip_param_write(fw, lib.twip_param_index(name.encode()), float(value))
+            if st != lib.TWIP_OK:
+                raise RigError(f"level calibration, vehicle {i}: firmware refused {name}={value:g}")
+        board = board_config(read)
+        if needs_boot(read):
+            board = boot_imu(fw, board)
+        boards.append(board)
+        cal_s = max(cal_s, read("CAL_TIME_S"))
+    state0 = np.zeros((9, n))
+    state0[0], state0[1], state0[2] = stand.pose[0], stand.pose[1], stand.pose[2]
+    world = World(profile, list(seeds), vals, boards, state0)
+    inputs = ffi.new("twip_inputs_t[]", n)
+    outputs = ffi.new("twip_outputs_t[]", n)
+    nan = math.nan
+    n_cal = int(math.ceil(cal_s * stand.rate_hz))
+    running = lib.TWIP_CAL_RUNNING
+    for k in range(int(math.ceil((cal_s + CAL_MARGIN_S) * stand.rate_hz))):
+        world.sense(k, nan, inputs)
+        lib.twip_step_batch(fws, inputs, outputs, n)
+        world.act(outputs, False, nan)
+        # every window is done after its CAL_TIME_S of still ticks (a restarted one later)
+        if k >= n_cal and not any(fws[i].cal.state == running for i in range(n)):
+            break
+    trims = np.array([0.0] * n)
+    for i in range(n):
+        lib.twip_param_read(fws + i, lib.twip_param_index(b"ATT_TRIM_Y"), val)
+        trims[i] = float(val[0])
+    stand.overrides["ATT_TRIM_Y"] = trims
+    return trims
 
 
 def needs_boot(get_param: Callable[[str], float]) -> bool:

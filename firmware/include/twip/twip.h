@@ -124,7 +124,7 @@ typedef enum {
 
 /** Number of entries of the parameter table (twip_param_count(); twip.c
  *  fails to compile when the table has another number of entries). */
-#define TWIP_PARAM_COUNT 217
+#define TWIP_PARAM_COUNT 221
 
 /** Bit of twip_param_desc_t.groups: the entry may be written while armed. */
 enum { TWIP_PARAM_ARMED_OK = 0x8000 };
@@ -196,6 +196,9 @@ typedef struct {
   float stop_wdecel_radps2;  /**< ... and w_d at this rate */
   uint8_t imu_boot_req;      /**< IMU_BOOT_REQ: 1 = arming needs twip_imu_boot() first */
   float cal_time_s;          /**< CAL_TIME_S: still time the gyro calibration averages */
+  uint8_t att_trim_cal;      /**< 1: each gyro calibration also measures the level trim ATT_TRIM_Y
+                                  (ATT_TRIM_CAL; the vehicle held still at ATT_CAL_TILT) */
+  float att_cal_tilt_rad;    /**< ATT_CAL_TILT: the stand's tilt during that calibration (0: level) */
   twip_mpu_boot_cfg_t boot;  /**< start-up register values (fs fields derived from imu) */
   twip_gyrocal_cfg_t cal;    /**< n_samples derived from cal_time_s x rate_hz */
   twip_imu_cfg_t imu;
@@ -227,6 +230,7 @@ struct twip_fw_s {
    *  brake ramp; read through twip_get_mode / twip_get_armed / its getters. */
   twip_supervisor_t sup;
   bool boot_attempted;       /**< twip_imu_boot() was called (or a boot was invalidated) */
+  bool level_cal_once;       /**< twip_level_calibrate(): ATT_TRIM_CAL back to 0 after this window */
   bool have_tick;
   uint32_t tick;             /**< last tick stepped */
   uint32_t n_steps;
@@ -300,6 +304,18 @@ twip_status_t twip_init(twip_fw_t *fw, const twip_cfg_t *cfg);
  * fw->boot.
  */
 twip_status_t twip_imu_boot(twip_fw_t *fw, const twip_board_t *board);
+
+/**
+ * The level calibration, once (MAVLink: MAV_CMD_PREFLIGHT_CALIBRATION with
+ * param5 = 2, as ArduPilot's "level"): the vehicle stands still at ATT_CAL_TILT
+ * (0: level); the gyro calibration restarts and its window also measures the
+ * level trim ATT_TRIM_Y (docs/firmware.md, "Level calibration"); ATT_TRIM_CAL
+ * is 1 for that window and 0 again after it, whatever the result (a failed one
+ * keeps the old trim, cal state FAILED). NULL -> TWIP_ERR_NULL; armed ->
+ * TWIP_ERR_STATE; no successful IMU start-up (IMU_BOOT_REQ = 1) ->
+ * TWIP_ERR_STATE (nothing done).
+ */
+twip_status_t twip_level_calibrate(twip_fw_t *fw);
 
 /** Copy the last start-up result and the calibration state. */
 twip_status_t twip_get_imu_boot(const twip_fw_t *fw, twip_mpu_boot_info_t *boot, twip_gyrocal_t *cal);
