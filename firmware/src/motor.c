@@ -278,8 +278,9 @@ twip_status_t twip_motor_limits(twip_motor_t *ctx, float w_l_radps, float w_r_ra
  *   u(n)   = clamp(u(n - 1) + ki dt e_c(n), +-TWIP_MOTOR_CUR_UMAX_V)
  *
  * where a(k) is the correction the clamped duty of tick k actually applied
- * (d_eff V_batt - V_ff): the integral's state is what went out, so a duty or
- * current limit cannot wind it up. With the true motor i = (V - Ke' w) / R',
+ * (d_eff V_batt - V_ff: what is in flight, limits included), and u is not
+ * integrated further in the direction of a duty limit the last duty hit
+ * (conditional integration: no wind-up). With the true motor i = (V - Ke' w) / R',
  * u converges to (R' - R) i_req + (Ke' - Ke) w (a first-order recursion,
  * 1 - ki dt / R per tick, whatever L), i.e. the delivered current to the
  * request whatever the motor's Ke, R and the battery's voltage. The loop is
