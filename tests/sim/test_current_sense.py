@@ -176,3 +176,36 @@ def test_drive_2_finds_the_back_emf_of_a_motor_10_percent_off(seed):
             assert max(err) < 0.03, err
         else:
             assert err[0] == pytest.approx(1.0 / 0.9 - 1.0, rel=1e-4)
+
+
+@pytest.mark.parametrize("seed", [1, 3])
+def test_drive_2_delivers_the_requested_current_whatever_the_motors_back_emf(seed):
+    """The delivered current against the request, on a vehicle whose left motor
+    has Kt = Ke 10 % below nominal (the nominal population otherwise), on the
+    circle, t >= 5 s. With the friction feed-forward off (MOT_FF 0) the request is
+    tau / (eta Kt); the world's armature current over tick n is the duty of tick
+    n - 1's. Feed-forward with the nominal Ke (MOT_DRIVE 1) leaves a current error
+    proportional to the wheel's relative speed, (Ke_nom - Ke) w / R: a slope of
+    0.0153 A/(rad/s), the negative damping; MOT_DRIVE 2 must leave less than 3 %
+    of Ke_nom / R (0.0046 A/(rad/s)): the sensor's +-2 % gain error plus the 1 %
+    its identification keeps with an exact sensor. Measured (seeds 1-3): 0.016-0.017
+    against 0.0023-0.0028."""
+    from hil_sim.plant import PlantParams
+    from hil_sim.runner import run_sil
+
+    p = PlantParams()
+    fw = Firmware()
+    eta, kt, R = fw.get_param("MOT_ETA"), fw.get_param("MOT_KT"), fw.get_param("MOT_R")
+    slope = {}
+    for drive in (1, 2):
+        r = run_sil(traj="circle", seed=seed, profile="realistic", duration_s=15, link="none",
+                    params={"MOT_DRIVE": drive, "MOT_FF": 0}, population="nominal",
+                    sensor_overrides={"motor.kt_scale_l": 0.9})
+        L = {k: np.asarray(v) for k, v in r.log.items()}
+        w_rel = (L["v_mps"] - p.D * L["w_radps"]) / p.r - L["theta_rate_radps"]
+        err = L["i_l_a"][1:] - (L["tau_l_nm"] / (eta * kt))[:-1]
+        m = L["t_s"][1:] >= 5.0
+        A = np.vstack([w_rel[1:][m], np.ones(m.sum())]).T
+        slope[drive] = np.linalg.lstsq(A, err[m], rcond=None)[0][0]
+    assert slope[1] > 0.8 * 0.1 * KE_NOM / R          # the feed-forward's damping error
+    assert abs(slope[2]) < 0.03 * KE_NOM / R, slope   # the current loop's residual
