@@ -1,4 +1,5 @@
 #include "twip/attitude.h"
+#include "common_priv.h"
 
 #include <math.h>
 
@@ -20,7 +21,7 @@ static const float k_max_bias_est_radps = 0.05f; /* the online pitch-rate bias e
 
 static bool in_range(float x, float lo, float hi)
 {
-  return twip_isfinite(x) && x >= lo && x <= hi;
+  return twip_finite(x) && x >= lo && x <= hi;
 }
 
 static twip_status_t check_cfg(const twip_attitude_cfg_t *cfg)
@@ -28,7 +29,7 @@ static twip_status_t check_cfg(const twip_attitude_cfg_t *cfg)
   const float v[7] = {cfg->dt_s, cfg->tau_s, cfg->accel_gate, cfg->mount_height_m, cfg->g_mps2,
                       cfg->trim_y_rad, cfg->bias_tau_s};
   for (int i = 0; i < 7; ++i) {
-    if (!twip_isfinite(v[i])) {
+    if (!twip_finite(v[i])) {
       return TWIP_ERR_NAN;
     }
   }
@@ -109,11 +110,11 @@ twip_status_t twip_attitude_update(twip_attitude_t *ctx, const twip_imu_sample_t
     return TWIP_ERR_STATE;
   }
   for (int i = 0; i < 3; ++i) {
-    if (!twip_isfinite(s->accel_mps2[i]) || !twip_isfinite(s->gyro_radps[i])) {
+    if (!twip_finite(s->accel_mps2[i]) || !twip_finite(s->gyro_radps[i])) {
       return TWIP_ERR_NAN;
     }
   }
-  if (!twip_isfinite(fwd_accel_mps2)) {
+  if (!twip_finite(fwd_accel_mps2)) {
     return TWIP_ERR_NAN;
   }
   if (fabsf(fwd_accel_mps2) > k_max_fwd_accel_mps2) {
@@ -199,7 +200,7 @@ twip_status_t twip_attitude_set_accel_ref(twip_attitude_t *ctx, float ref_mps2)
   if (ctx == NULL) {
     return TWIP_ERR_NULL;
   }
-  if (!twip_isfinite(ref_mps2)) {
+  if (!twip_finite(ref_mps2)) {
     return TWIP_ERR_NAN;
   }
   if (!(ref_mps2 >= 0.5f * ctx->cfg.g_mps2 && ref_mps2 <= 1.5f * ctx->cfg.g_mps2)) {
@@ -218,7 +219,7 @@ twip_status_t twip_attitude_set_gyro_bias(twip_attitude_t *ctx, const float bias
     return TWIP_ERR_NULL;
   }
   for (int i = 0; i < 3; ++i) {
-    if (!twip_isfinite(bias_radps[i])) {
+    if (!twip_finite(bias_radps[i])) {
       return TWIP_ERR_NAN;
     }
   }
@@ -238,7 +239,7 @@ twip_status_t twip_attitude_set_trim(twip_attitude_t *ctx, float trim_y_rad)
   if (ctx == NULL) {
     return TWIP_ERR_NULL;
   }
-  if (!twip_isfinite(trim_y_rad)) {
+  if (!twip_finite(trim_y_rad)) {
     return TWIP_ERR_NAN;
   }
   if (!(fabsf(trim_y_rad) <= k_max_trim_rad)) {
@@ -255,11 +256,11 @@ twip_status_t twip_attitude_level_trim(const float accel_mean_mps2[3], float sta
     return TWIP_ERR_NULL;
   }
   for (int i = 0; i < 3; ++i) {
-    if (!twip_isfinite(accel_mean_mps2[i])) {
+    if (!twip_finite(accel_mean_mps2[i])) {
       return TWIP_ERR_NAN;
     }
   }
-  if (!twip_isfinite(stand_tilt_rad)) {
+  if (!twip_finite(stand_tilt_rad)) {
     return TWIP_ERR_NAN;
   }
   if (!(accel_mean_mps2[2] > 0.0f)) {

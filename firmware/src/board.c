@@ -4,6 +4,7 @@
  *        gyro-bias calibration. See board.h.
  */
 #include "twip/board.h"
+#include "common_priv.h"
 
 #include <math.h>
 
@@ -194,8 +195,8 @@ twip_status_t twip_gyrocal_init(twip_gyrocal_t *ctx, const twip_gyrocal_cfg_t *c
   if (ctx == NULL || cfg == NULL) {
     return TWIP_ERR_NULL;
   }
-  if (!twip_isfinite(cfg->max_spread_radps) || !twip_isfinite(cfg->max_accel_dev_mps2) ||
-      !twip_isfinite(cfg->max_bias_radps) || !twip_isfinite(cfg->g_mps2)) {
+  if (!twip_finite(cfg->max_spread_radps) || !twip_finite(cfg->max_accel_dev_mps2) ||
+      !twip_finite(cfg->max_bias_radps) || !twip_finite(cfg->g_mps2)) {
     return TWIP_ERR_NAN;
   }
   if (cfg->n_samples == 0u || cfg->n_samples > 1000000u || cfg->max_spread_radps <= 0.0f ||
@@ -243,7 +244,7 @@ twip_status_t twip_gyrocal_update(twip_gyrocal_t *ctx, const twip_imu_sample_t *
   }
   float f2 = 0.0f;
   for (int i = 0; i < 3; i++) {
-    if (!twip_isfinite(s->gyro_radps[i]) || !twip_isfinite(s->accel_mps2[i])) {
+    if (!twip_finite(s->gyro_radps[i]) || !twip_finite(s->accel_mps2[i])) {
       restart(ctx);
       return TWIP_ERR_NAN;
     }

@@ -1,4 +1,5 @@
 #include "twip/common.h"
+#include "common_priv.h"
 
 #include <math.h>
 
@@ -30,7 +31,7 @@ float twip_wrap_pi(float a_rad)
 {
   static const float pi = 3.14159265358979f;
   static const float two_pi = 6.28318530717959f;
-  if (!twip_isfinite(a_rad)) {
+  if (!twip_finite(a_rad)) {
     return a_rad;
   }
   if (a_rad > pi || a_rad <= -pi) {

@@ -4,6 +4,7 @@
  *        for the laws).
  */
 #include "twip/control.h"
+#include "common_priv.h"
 
 #include <math.h>
 
@@ -87,7 +88,7 @@ static float sgnf(float x)
 static bool all_finite(const float *v, int n)
 {
   for (int i = 0; i < n; ++i) {
-    if (!twip_isfinite(v[i])) {
+    if (!twip_finite(v[i])) {
       return false;
     }
   }
@@ -419,8 +420,8 @@ twip_status_t twip_control_set_wheel_limits(twip_control_t *ctx, bool on, float 
     ctx->wheel_lim_on = 0;
     return TWIP_OK;
   }
-  if (!twip_isfinite(lo_l_nm) || !twip_isfinite(hi_l_nm) || !twip_isfinite(lo_r_nm) ||
-      !twip_isfinite(hi_r_nm)) {
+  if (!twip_finite(lo_l_nm) || !twip_finite(hi_l_nm) || !twip_finite(lo_r_nm) ||
+      !twip_finite(hi_r_nm)) {
     return TWIP_ERR_NAN;
   }
   const float t = ctx->cfg.tau_wheel_max_nm;
@@ -682,7 +683,7 @@ static twip_status_t reach(twip_control_t *n, const surf_t *sf, float w1, float 
 {
   *tau_w_cmd = (w1 - sf->phi1) / sf->b1;
   *tau_v_cmd = (w2 - sf->phi2) / sf->b2;
-  if (!twip_isfinite(*tau_w_cmd) || !twip_isfinite(*tau_v_cmd)) {
+  if (!twip_finite(*tau_w_cmd) || !twip_finite(*tau_v_cmd)) {
     return TWIP_ERR_DEGENERATE;
   }
   *a = allocate(n, *tau_v_cmd, *tau_w_cmd);
@@ -764,7 +765,7 @@ static twip_status_t inner_p(twip_control_t *n, const twip_state_t *est, bool fi
   const float dw_meas = first ? 0.0f : (est->w_radps - n->p_w_prev_radps) / dt;
   const float tau_w_cmd = c->p_wkp_nms_per_rad * e_w + c->p_wki_nm_per_rad * n->e_psi_rad -
                           c->p_wkd_nms2_per_rad * dw_meas;
-  if (!twip_isfinite(tau_w_cmd) || !twip_isfinite(tau_v_cmd)) {
+  if (!twip_finite(tau_w_cmd) || !twip_finite(tau_v_cmd)) {
     return TWIP_ERR_DEGENERATE;
   }
   const alloc_t a = allocate(n, tau_v_cmd, tau_w_cmd);
@@ -919,7 +920,7 @@ twip_status_t twip_control_step_hold(twip_control_t *ctx, const twip_state_t *es
     zero_out(out);
     return TWIP_ERR_STATE;
   }
-  if (!state_finite(est) || !twip_isfinite(v_d_mps) || !twip_isfinite(w_d_radps)) {
+  if (!state_finite(est) || !twip_finite(v_d_mps) || !twip_finite(w_d_radps)) {
     zero_out(out);
     return TWIP_ERR_NAN;
   }

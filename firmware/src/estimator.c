@@ -1,4 +1,5 @@
 #include "twip/estimator.h"
+#include "common_priv.h"
 
 #include <math.h>
 
@@ -40,13 +41,13 @@ static twip_status_t check_cfg(const twip_estimator_cfg_t *c)
                      c->yaw0_sigma_rad, c->pos0_sigma_m, c->quarantine_nis, c->init_tol_m,
                      c->fix_gate_m};
   for (uint32_t i = 0; i < sizeof f / sizeof f[0]; i++) {
-    if (!twip_isfinite(f[i])) {
+    if (!twip_finite(f[i])) {
       return TWIP_ERR_NAN;
     }
   }
   for (uint32_t i = 0; i < TWIP_EST_N_ANCHORS; i++) {
     for (uint32_t j = 0; j < 3u; j++) {
-      if (!twip_isfinite(c->anchor_m[i][j])) {
+      if (!twip_finite(c->anchor_m[i][j])) {
         return TWIP_ERR_NAN;
       }
     }
@@ -128,7 +129,7 @@ twip_status_t twip_estimator_set_heading(twip_estimator_t *est, float delta_rad)
   if (est == NULL) {
     return TWIP_ERR_NULL;
   }
-  if (!twip_isfinite(delta_rad)) {
+  if (!twip_finite(delta_rad)) {
     return TWIP_ERR_NAN;
   }
   est->s.delta_rad = twip_wrap_pi(delta_rad);
@@ -145,7 +146,7 @@ twip_status_t twip_estimator_set_position(twip_estimator_t *est, float x_m, floa
   if (est == NULL) {
     return TWIP_ERR_NULL;
   }
-  if (!twip_isfinite(x_m) || !twip_isfinite(y_m)) {
+  if (!twip_finite(x_m) || !twip_finite(y_m)) {
     return TWIP_ERR_NAN;
   }
   est->s.x_m = x_m;
@@ -164,8 +165,8 @@ twip_status_t twip_estimator_predict(twip_estimator_t *est, float theta_rad,
   if (est == NULL) {
     return TWIP_ERR_NULL;
   }
-  if (!twip_isfinite(theta_rad) || !twip_isfinite(theta_rate_radps) || !twip_isfinite(v_mps) ||
-      !twip_isfinite(w_radps)) {
+  if (!twip_finite(theta_rad) || !twip_finite(theta_rate_radps) || !twip_finite(v_mps) ||
+      !twip_finite(w_radps)) {
     return TWIP_ERR_NAN;
   }
   const float dt = est->cfg.dt_s;
@@ -225,7 +226,7 @@ static void tag_to_axle(const twip_estimator_t *est, float tag_x_m, float tag_y_
 
 static twip_status_t check_fix_input(float tag_x_m, float tag_y_m)
 {
-  if (!twip_isfinite(tag_x_m) || !twip_isfinite(tag_y_m)) {
+  if (!twip_finite(tag_x_m) || !twip_finite(tag_y_m)) {
     return TWIP_ERR_NAN;
   }
   if (fabsf(tag_x_m) > 1000.0f || fabsf(tag_y_m) > 1000.0f) {
@@ -364,7 +365,7 @@ int twip_estimator_uwb_range(twip_estimator_t *est, uint8_t anchor, float range_
   if (anchor >= TWIP_EST_N_ANCHORS) {
     return (int)TWIP_ERR_INVALID;
   }
-  if (!twip_isfinite(range_m)) {
+  if (!twip_finite(range_m)) {
     return (int)TWIP_ERR_NAN;
   }
   if (range_m < 0.0f || range_m > 1000.0f) {
@@ -395,7 +396,7 @@ int twip_estimator_uwb_range(twip_estimator_t *est, uint8_t anchor, float range_
   const float S = H[0] * PH[0] + H[1] * PH[1] + H[2] * PH[2] + R;
   const float nu = range_m - h;
   const float nis = nu * nu / S;
-  if (!twip_isfinite(S) || !(S > 0.0f) || !twip_isfinite(nis)) {
+  if (!twip_finite(S) || !(S > 0.0f) || !twip_finite(nis)) {
     return (int)TWIP_ERR_DEGENERATE;
   }
   twip_est_anchor_diag_t *d = &est->anchor[anchor];

@@ -27,6 +27,7 @@
  * SHA-256 compression itself is the generated mavlink_sha256_calc().
  */
 #include "twip/twip.h"
+#include "common_priv.h"
 
 #include "link_priv.h"
 
@@ -63,7 +64,7 @@ twip_status_t twip_link_cfg_check(const twip_link_cfg_t *c)
                      c->fs_hold_s, c->fs_stop_s, c->man_v_max_mps, c->man_w_max_radps,
                      c->man_timeout_s};
   for (uint32_t i = 0; i < (uint32_t)(sizeof f / sizeof f[0]); i++) {
-    if (!twip_isfinite(f[i])) {
+    if (!twip_finite(f[i])) {
       return TWIP_ERR_NAN;
     }
   }
@@ -707,7 +708,7 @@ static void send_sys_status(twip_fw_t *fw)
   mav_state_t *m = mav(&fw->link);
   /* the supervisor's filtered battery voltage in mV (UINT16_MAX: unknown) */
   const float vb = twip_supervisor_vbatt_v(&fw->sup);
-  const uint16_t vb_mv = (twip_isfinite(vb) && vb >= 0.0f && vb < 65.0f)
+  const uint16_t vb_mv = (twip_finite(vb) && vb >= 0.0f && vb < 65.0f)
                              ? (uint16_t)(vb * 1000.0f + 0.5f)
                              : (uint16_t)UINT16_MAX;
   mavlink_msg_sys_status_pack_status(SYSID, COMPID, &m->tx_status, &m->tx_msg, present, enabled, health,
@@ -758,7 +759,7 @@ static void send_stream(twip_fw_t *fw, uint32_t k, uint32_t now)
 /* Stream of a message id, or -1. */
 static int32_t stream_of_msgid(float id)
 {
-  if (!twip_isfinite(id)) {
+  if (!twip_finite(id)) {
     return -1;
   }
   if (id == (float)MAVLINK_MSG_ID_HEARTBEAT) return S_HB;
@@ -861,12 +862,12 @@ static bool for_us(uint8_t sys, uint8_t comp)
 /* An integral float in [lo, hi]. */
 static bool integral_in(float x, float lo, float hi)
 {
-  return twip_isfinite(x) && x >= lo && x <= hi && floorf(x) == x;
+  return twip_finite(x) && x >= lo && x <= hi && floorf(x) == x;
 }
 
 static void cmd_arm(twip_fw_t *fw, const mavlink_command_long_t *c, uint8_t *result, uint8_t *reason)
 {
-  if (!twip_isfinite(c->param1) || (c->param1 != 0.0f && c->param1 != 1.0f)) {
+  if (!twip_finite(c->param1) || (c->param1 != 0.0f && c->param1 != 1.0f)) {
     *result = MAV_RESULT_DENIED;
     *reason = TWIP_REASON_BAD_PARAM;
     return;
@@ -928,7 +929,7 @@ static void cmd_message_interval(twip_fw_t *fw, const mavlink_command_long_t *c,
   const float us = c->param2;
   *result = MAV_RESULT_DENIED;
   *reason = TWIP_REASON_BAD_PARAM;
-  if (name == NULL || !twip_isfinite(us)) {
+  if (name == NULL || !twip_finite(us)) {
     return;
   }
   const int32_t idx = twip_param_index_fw(fw, name);

@@ -1,4 +1,5 @@
 #include "twip/motor.h"
+#include "common_priv.h"
 
 #include <math.h>
 #include <string.h>
@@ -96,7 +97,7 @@ twip_status_t twip_motor_init(twip_motor_t *ctx, const twip_motor_cfg_t *cfg)
   }
   const size_t n = sizeof k_range / sizeof k_range[0];
   for (size_t i = 0; i < n; i++) {
-    if (!twip_isfinite(field(cfg, k_range[i].off))) {
+    if (!twip_finite(field(cfg, k_range[i].off))) {
       return TWIP_ERR_NAN;
     }
   }
@@ -224,7 +225,7 @@ twip_status_t twip_motor_limits(twip_motor_t *ctx, float w_l_radps, float w_r_ra
     return TWIP_ERR_STATE;
   }
   twip_status_t st = TWIP_OK;
-  const float cap = twip_isfinite(tau_cap_nm) && tau_cap_nm > 0.0f ? tau_cap_nm : 0.0f;
+  const float cap = twip_finite(tau_cap_nm) && tau_cap_nm > 0.0f ? tau_cap_nm : 0.0f;
   const twip_motor_cfg_t *c = &ctx->cfg;
   if (c->drive == 0u) { /* a torque-controlled driver: the cap, nothing to predict */
     ctx->tau_lo_nm[0] = ctx->tau_lo_nm[1] = -cap;
@@ -537,7 +538,7 @@ twip_status_t twip_motor_current(twip_motor_t *ctx, const uint16_t raw[2], uint8
   if (c->drive == 2u && c->cur_adapt != 0u && have) {
     for (int k = 0; k < 2; k++) {
       const float w_s = 1.5f * ctx->id_w_avg[k] - 0.5f * w_prev[k];
-      if (ctx->cur_err_ok[k] && twip_isfinite(w_s)) {
+      if (ctx->cur_err_ok[k] && twip_finite(w_s)) {
         id_update(ctx, k, ctx->cur_vapp_hist[cur_slot(ctx, L)][k], ctx->cur_meas_a[k], w_s);
       }
     }

@@ -1,4 +1,5 @@
 #include "twip/odometry.h"
+#include "common_priv.h"
 
 #include <math.h>
 
@@ -31,7 +32,7 @@ static twip_status_t check_cfg(const twip_odometry_cfg_t *c)
   const float f[7] = {c->wheel_radius_m, c->half_track_m, c->dt_s, c->max_wheel_speed_radps,
                       c->vel_bandwidth_hz, c->vel_damping, c->accel_tau_s};
   for (int i = 0; i < 7; ++i) {
-    if (!twip_isfinite(f[i])) {
+    if (!twip_finite(f[i])) {
       return TWIP_ERR_NAN;
     }
   }
@@ -119,7 +120,7 @@ twip_status_t twip_odometry_update(twip_odometry_t *ctx, uint16_t cnt_left, uint
   if (!(ctx->rad_per_count > 0.0f) || !(ctx->max_counts_per_tick > 0.0f)) {
     return TWIP_ERR_STATE;
   }
-  if (!twip_isfinite(theta_rad) || !twip_isfinite(theta_rate_radps)) {
+  if (!twip_finite(theta_rad) || !twip_finite(theta_rate_radps)) {
     return TWIP_ERR_NAN;
   }
   if (fabsf(theta_rad) > k_max_theta_rad || fabsf(theta_rate_radps) > k_max_theta_rate_radps) {
@@ -205,7 +206,7 @@ twip_status_t twip_odometry_set_pose(twip_odometry_t *ctx, float x_m, float y_m,
   if (ctx == NULL) {
     return TWIP_ERR_NULL;
   }
-  if (!twip_isfinite(x_m) || !twip_isfinite(y_m) || !twip_isfinite(delta_rad)) {
+  if (!twip_finite(x_m) || !twip_finite(y_m) || !twip_finite(delta_rad)) {
     return TWIP_ERR_NAN;
   }
   if (fabsf(x_m) > k_max_pos_m || fabsf(y_m) > k_max_pos_m || fabsf(delta_rad) > k_max_heading_rad) {

@@ -1,4 +1,5 @@
 #include "twip/params.h"
+#include "common_priv.h"
 
 #include <math.h>
 #include <string.h>
@@ -8,7 +9,7 @@ twip_status_t twip_param_check(const twip_param_desc_t *d, float value)
   if (d == NULL) {
     return TWIP_ERR_NULL;
   }
-  if (!twip_isfinite(value)) {
+  if (!twip_finite(value)) {
     return TWIP_ERR_NAN;
   }
   if (value < d->min || value > d->max) {

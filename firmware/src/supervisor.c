@@ -5,6 +5,7 @@
  *        from k_rows below by tools/supervisor_table.py.
  */
 #include "twip/supervisor.h"
+#include "common_priv.h"
 
 #include "twip/twip.h"
 
@@ -105,11 +106,11 @@ static uint8_t g_prearm(const twip_supervisor_t *s, const twip_sup_ctx_t *x)
   }
   const float v = s->vbatt_filt_v;
   if (s->batt_stage == TWIP_BATT_CRITICAL ||
-      (s->cfg.batt_crt_v > 0.0f && twip_isfinite(v) && v < s->cfg.batt_crt_v)) {
+      (s->cfg.batt_crt_v > 0.0f && twip_finite(v) && v < s->cfg.batt_crt_v)) {
     return TWIP_REASON_BATTERY_CRITICAL;
   }
   if (s->batt_stage == TWIP_BATT_LOW ||
-      (s->cfg.batt_low_v > 0.0f && twip_isfinite(v) && v < s->cfg.batt_low_v)) {
+      (s->cfg.batt_low_v > 0.0f && twip_finite(v) && v < s->cfg.batt_low_v)) {
     return TWIP_REASON_BATTERY_LOW;
   }
   return TWIP_REASON_NONE;
@@ -480,7 +481,7 @@ twip_status_t twip_supervisor_cfg_check(const twip_supervisor_cfg_t *c)
     float v;
     memcpy(&v, (const unsigned char *)c + r->off, sizeof v);
     const float hi = (r->hi < 0.0f) ? c->tip_angle_rad : r->hi;
-    if (!twip_isfinite(v)) {
+    if (!twip_finite(v)) {
       return TWIP_ERR_NAN;
     }
     if (v < r->lo || v > hi) {
@@ -672,7 +673,7 @@ twip_status_t twip_supervisor_set_power(twip_supervisor_t *s, float vbatt_v, flo
     *dst[k] = NAN;
     if (isnan(v)) {
       s->n_power_unknown++; /* no information */
-    } else if (!twip_isfinite(v) || v < lo || v > hi) {
+    } else if (!twip_finite(v) || v < lo || v > hi) {
       s->n_power_invalid++;
     } else {
       *dst[k] = v;

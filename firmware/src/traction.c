@@ -1,5 +1,6 @@
 /* Traction control (traction.h). */
 #include "twip/traction.h"
+#include "common_priv.h"
 
 #include <math.h>
 
@@ -25,7 +26,7 @@ twip_status_t twip_traction_init(twip_traction_t *ctx, const twip_traction_cfg_t
   const float v[9] = {cfg->slip_on_mps, cfg->slip_off_mps, cfg->gain_min, cfg->t_down_s,
                       cfg->t_up_s, cfg->tau_s, cfg->wheel_radius_m, cfg->half_track_m, cfg->dt_s};
   for (int i = 0; i < 9; i++) {
-    if (!twip_isfinite(v[i])) {
+    if (!twip_finite(v[i])) {
       return TWIP_ERR_NAN;
     }
   }
@@ -33,7 +34,7 @@ twip_status_t twip_traction_init(twip_traction_t *ctx, const twip_traction_cfg_t
       !(cfg->slip_off_mps < cfg->slip_on_mps) || !(cfg->gain_min >= 0.0f && cfg->gain_min < 1.0f) ||
       !(cfg->t_down_s >= cfg->dt_s) || !(cfg->t_up_s >= cfg->dt_s) || !(cfg->tau_s >= cfg->dt_s) ||
       !(cfg->wheel_radius_m > 0.0f) || !(cfg->half_track_m > 0.0f) || !(cfg->dt_s > 0.0f) ||
-      !twip_isfinite(cfg->mount_height_m)) {
+      !twip_finite(cfg->mount_height_m)) {
     return TWIP_ERR_RANGE;
   }
   ctx->cfg = *cfg;
@@ -66,13 +67,13 @@ int twip_traction_update(twip_traction_t *ctx, const float accel_mps2[3], float 
   if (ctx == NULL || accel_mps2 == NULL || wheel_radps == NULL || tau_nm == NULL) {
     return TWIP_ERR_NULL;
   }
-  if (!twip_isfinite(loop_alpha) || !twip_isfinite(loop_beta)) {
+  if (!twip_finite(loop_alpha) || !twip_finite(loop_beta)) {
     return TWIP_ERR_NAN;
   }
   const float in[8] = {accel_mps2[0], accel_mps2[2], theta_rad, theta_rate_radps,
                        theta_ddot_radps2, yaw_rate_radps, wheel_radps[0], wheel_radps[1]};
   for (int i = 0; i < 8; i++) {
-    if (!twip_isfinite(in[i])) {
+    if (!twip_finite(in[i])) {
       return TWIP_ERR_NAN;
     }
   }

@@ -3,6 +3,7 @@
  * @brief Analytic reference trajectories (see trajectory.h).
  */
 #include "twip/trajectory.h"
+#include "common_priv.h"
 
 #include <math.h>
 
@@ -30,7 +31,7 @@ const twip_traj_cfg_t twip_traj_cfg_default = {
 
 static twip_status_t check_pos(float x, float max)
 {
-  if (!twip_isfinite(x)) {
+  if (!twip_finite(x)) {
     return TWIP_ERR_NAN;
   }
   if (!(x > 0.0f) || x > max) {
@@ -84,7 +85,7 @@ static twip_status_t check_coeffs(const twip_path_seg_t *s)
 {
   const float lim[4] = {PATH_POS_MAX_M, PATH_C1_MAX, PATH_C2_MAX, PATH_C3_MAX};
   for (int i = 0; i < 4; ++i) {
-    if (!twip_isfinite(s->x[i]) || !twip_isfinite(s->y[i])) {
+    if (!twip_finite(s->x[i]) || !twip_finite(s->y[i])) {
       return TWIP_ERR_NAN;
     }
   }
@@ -145,7 +146,7 @@ static twip_status_t path_validate(const twip_path_t *p, uint32_t *bad)
     return TWIP_ERR_RANGE;
   }
   *bad = p->n_seg;
-  if (!twip_isfinite(p->seg_s)) {
+  if (!twip_finite(p->seg_s)) {
     return TWIP_ERR_NAN;
   }
   if (p->seg_s < PATH_SEG_MIN_S || p->seg_s > PATH_SEG_MAX_S) {
@@ -214,7 +215,7 @@ twip_status_t twip_traj_init_path(twip_traj_t *traj, const twip_traj_cfg_t *cfg,
                          cfg->trifolium_c_radps, cfg->hexagon_radius_m, cfg->hexagon_speed_mps};
   const float maxs[6] = {1000.0f, 10.0f, 1000.0f, 10.0f, 1000.0f, 10.0f};
   for (int i = 0; i < 6; ++i) {
-    if (!twip_isfinite(vals[i])) {
+    if (!twip_finite(vals[i])) {
       return TWIP_ERR_NAN;
     }
   }
@@ -233,7 +234,7 @@ twip_status_t twip_traj_init_path(twip_traj_t *traj, const twip_traj_cfg_t *cfg,
       return st;
     }
   }
-  if (!twip_isfinite(cfg->ref_start_s)) {
+  if (!twip_finite(cfg->ref_start_s)) {
     return TWIP_ERR_NAN;
   }
   if (cfg->ref_mode > (uint8_t)TWIP_REF_FEASIBLE || cfg->hex_corner > (uint8_t)TWIP_CORNER_ROUND ||
@@ -258,7 +259,7 @@ twip_status_t twip_traj_init_path(twip_traj_t *traj, const twip_traj_cfg_t *cfg,
     path = NULL;
     period = traj_period(cfg);
   }
-  if (!twip_isfinite(period) || !(period > 0.0f)) {
+  if (!twip_finite(period) || !(period > 0.0f)) {
     return TWIP_ERR_RANGE;
   }
   twip_ref_plan_t plan = {0};
@@ -754,7 +755,7 @@ static twip_status_t plan_smooth(const twip_traj_cfg_t *c, const twip_path_t *pa
     k *= 0.9f;
     T = ramp_for(k, pk, a, wd);
   }
-  if (!(k > 0.0f) || !twip_isfinite(T) || (open && raw_period_s / k < T)) {
+  if (!(k > 0.0f) || !twip_finite(T) || (open && raw_period_s / k < T)) {
     return TWIP_ERR_RANGE;
   }
   pl->k = k;
@@ -896,7 +897,7 @@ twip_status_t twip_traj_eval(const twip_traj_t *traj, float t_s, twip_ref_t *out
   if (out == NULL) {
     return TWIP_ERR_NULL;
   }
-  if (!twip_isfinite(t_s)) {
+  if (!twip_finite(t_s)) {
     return TWIP_ERR_NAN;
   }
   if (t_s < 0.0f) {

@@ -4,6 +4,7 @@
  *        machine and the fixed-rate step. See twip.h.
  */
 #include "twip/twip.h"
+#include "common_priv.h"
 
 #include "link_priv.h"
 
@@ -358,13 +359,13 @@ void twip_cfg_defaults(twip_cfg_t *cfg)
 /** Fill the fields derived from the top-level settings (periods, heights). */
 static twip_status_t derive(twip_cfg_t *c)
 {
-  if (!twip_isfinite(c->rate_hz) || !twip_isfinite(c->tip_angle_rad) ||
-      !twip_isfinite(c->arm_max_tilt_rad) || !twip_isfinite(c->yaw0_rad) ||
-      !twip_isfinite(c->tag_height_m) || !twip_isfinite(c->uwb_max_age_s) ||
-      !twip_isfinite(c->stop_decel_mps2) || !twip_isfinite(c->stop_wdecel_radps2) ||
-      !twip_isfinite(c->cal_time_s) || !twip_isfinite(c->uwb_cal_x_m) ||
-      !twip_isfinite(c->uwb_cal_y_m) || !twip_isfinite(c->uwb_cal_gate_m) ||
-      !twip_isfinite(c->att_cal_tilt_rad)) {
+  if (!twip_finite(c->rate_hz) || !twip_finite(c->tip_angle_rad) ||
+      !twip_finite(c->arm_max_tilt_rad) || !twip_finite(c->yaw0_rad) ||
+      !twip_finite(c->tag_height_m) || !twip_finite(c->uwb_max_age_s) ||
+      !twip_finite(c->stop_decel_mps2) || !twip_finite(c->stop_wdecel_radps2) ||
+      !twip_finite(c->cal_time_s) || !twip_finite(c->uwb_cal_x_m) ||
+      !twip_finite(c->uwb_cal_y_m) || !twip_finite(c->uwb_cal_gate_m) ||
+      !twip_finite(c->att_cal_tilt_rad)) {
     return TWIP_ERR_NAN;
   }
   if (c->rate_hz < 100.0f || c->rate_hz > 1000.0f || c->tip_angle_rad <= 0.0f ||
@@ -755,7 +756,7 @@ static void uwb_cal_step(twip_fw_t *fw, const twip_inputs_t *in, float theta)
   const float tz = c->ctrl.plant.r_m + c->tag_height_m * cosf(theta);
   for (uint32_t i = 0; i < TWIP_UWB_N_ANCHORS; i++) {
     const float r = in->uwb_range_m[i];
-    if ((in->uwb_new_mask & (1u << i)) == 0u || !twip_isfinite(r)) {
+    if ((in->uwb_new_mask & (1u << i)) == 0u || !twip_finite(r)) {
       continue;
     }
     const float dx = tx - c->uwb.anchor_m[i][0];

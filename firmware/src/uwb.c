@@ -1,4 +1,5 @@
 #include "twip/uwb.h"
+#include "common_priv.h"
 
 #include <math.h>
 
@@ -31,7 +32,7 @@ static twip_status_t check_cfg(const twip_uwb_cfg_t *c)
 {
   for (int i = 0; i < TWIP_UWB_N_ANCHORS; ++i) {
     for (int k = 0; k < 3; ++k) {
-      if (!twip_isfinite(c->anchor_m[i][k])) {
+      if (!twip_finite(c->anchor_m[i][k])) {
         return TWIP_ERR_NAN;
       }
     }
@@ -39,7 +40,7 @@ static twip_status_t check_cfg(const twip_uwb_cfg_t *c)
   const float f[6] = {c->tag_height_m, c->coplanar_tol_m, c->min_range_m,
                       c->max_range_m, c->max_residual_m, c->min_rel_det};
   for (int i = 0; i < 6; ++i) {
-    if (!twip_isfinite(f[i])) {
+    if (!twip_finite(f[i])) {
       return TWIP_ERR_NAN;
     }
   }
@@ -159,7 +160,7 @@ static bool solve_normal(int n, float m[3][3], const float g[3], float min_rel_d
     x[0] = (g[0] * m[1][1] - m[0][1] * g[1]) / det;
     x[1] = (m[0][0] * g[1] - g[0] * m[1][0]) / det;
     x[2] = 0.0f;
-    return twip_isfinite(x[0]) && twip_isfinite(x[1]);
+    return twip_finite(x[0]) && twip_finite(x[1]);
   }
   float c0[3] = {m[0][0], m[1][0], m[2][0]};
   float c1[3] = {m[0][1], m[1][1], m[2][1]};
@@ -177,7 +178,7 @@ static bool solve_normal(int n, float m[3][3], const float g[3], float min_rel_d
   x[0] = dot3(g, k12) / det;
   x[1] = -dot3(g, k02) / det;
   x[2] = dot3(g, k01) / det;
-  return twip_isfinite(x[0]) && twip_isfinite(x[1]) && twip_isfinite(x[2]);
+  return twip_finite(x[0]) && twip_finite(x[1]) && twip_finite(x[2]);
 }
 
 static void fail_fix(twip_uwb_fix_t *fix, twip_status_t st)
@@ -215,7 +216,7 @@ twip_status_t twip_uwb_solve(const twip_uwb_t *ctx, const float ranges_m[TWIP_UW
   }
   out.n_used = (uint8_t)n;
   for (int k = 0; k < n; ++k) {
-    if (!twip_isfinite(ranges_m[idx[k]])) {
+    if (!twip_finite(ranges_m[idx[k]])) {
       fail_fix(&out, TWIP_ERR_NAN);
       *fix = out;
       return TWIP_ERR_NAN;
@@ -378,8 +379,8 @@ twip_status_t twip_uwb_solve(const twip_uwb_t *ctx, const float ranges_m[TWIP_UW
   if (two_d) {
     out.pos_m[2] = cfg->tag_height_m;
   }
-  if (!twip_isfinite(out.residual_m) || !twip_isfinite(out.pos_m[0]) ||
-      !twip_isfinite(out.pos_m[1]) || !twip_isfinite(out.pos_m[2])) {
+  if (!twip_finite(out.residual_m) || !twip_finite(out.pos_m[0]) ||
+      !twip_finite(out.pos_m[1]) || !twip_finite(out.pos_m[2])) {
     fail_fix(&out, TWIP_ERR_DEGENERATE);
     *fix = out;
     return TWIP_ERR_DEGENERATE;
@@ -422,7 +423,7 @@ int twip_uwb_update(twip_uwb_t *ctx, const float ranges_m[TWIP_UWB_N_ANCHORS], u
       continue;
     }
     float r = ranges_m[i];
-    if (!twip_isfinite(r) || r < ctx->cfg.min_range_m || r > ctx->cfg.max_range_m) {
+    if (!twip_finite(r) || r < ctx->cfg.min_range_m || r > ctx->cfg.max_range_m) {
       ctx->n_rejected[i] += 1u;
       continue;
     }
@@ -465,7 +466,7 @@ twip_status_t twip_uwb_set_tag_height(twip_uwb_t *ctx, float tag_height_m)
   if (ctx == NULL) {
     return TWIP_ERR_NULL;
   }
-  if (!twip_isfinite(tag_height_m)) {
+  if (!twip_finite(tag_height_m)) {
     return TWIP_ERR_NAN;
   }
   if (fabsf(tag_height_m) > k_max_tag_height_m) {
