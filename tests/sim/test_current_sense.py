@@ -189,7 +189,11 @@ def test_drive_2_delivers_the_requested_current_whatever_the_motors_back_emf(see
     0.0153 A/(rad/s), the negative damping; MOT_DRIVE 2 must leave less than 3 %
     of Ke_nom / R (0.0046 A/(rad/s)): the sensor's +-2 % gain error plus the 1 %
     its identification keeps with an exact sensor. Measured (seeds 1-3): 0.016-0.017
-    against 0.0023-0.0028."""
+    against 0.0023-0.0028. The backlash is set to 0: with the rotors in the plant
+    (docs/model.md §1.8) the gap crossings, where the motor side turns at its own
+    speed and not the wheel's, add about 0.009 A/(rad/s) to both drives' slope
+    against the wheel's speed (seeds 1-3, 1 deg: 0.024-0.025 and 0.0072-0.0088);
+    without them 0.0157-0.0159 and -0.0013 to -0.0019."""
     from hil_sim.plant import PlantParams
     from hil_sim.runner import run_sil
 
@@ -200,7 +204,7 @@ def test_drive_2_delivers_the_requested_current_whatever_the_motors_back_emf(see
     for drive in (1, 2):
         r = run_sil(traj="circle", seed=seed, profile="realistic", duration_s=15, link="none",
                     params={"MOT_DRIVE": drive, "MOT_FF": 0}, population="nominal",
-                    sensor_overrides={"motor.kt_scale_l": 0.9})
+                    sensor_overrides={"motor.kt_scale_l": 0.9, "motor.backlash_deg": 0.0})
         L = {k: np.asarray(v) for k, v in r.log.items()}
         w_rel = (L["v_mps"] - p.D * L["w_radps"]) / p.r - L["theta_rate_radps"]
         err = L["i_l_a"][1:] - (L["tau_l_nm"] / (eta * kt))[:-1]
