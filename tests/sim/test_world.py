@@ -538,14 +538,20 @@ def test_plant_overrides_change_the_world_not_the_firmware():
 def test_realistic_run_torque_within_limit_and_delayed():
     from hil_sim.runner import run_sil
 
+    # the act.* clamp and lag are the ideal torque actuator's (motor.model 0); the
+    # gearmotor world's limit is its driver's current (hbridge.i_max_a), where an
+    # act.tau_max_nm of 0.3 held only for seed 2 (0.28 N m; seeds 0, 1, 3-7 applied
+    # 0.35-0.71 N m before the tilt-estimate work, and seed 2 0.32 after it). The
+    # release transient commands up to 0.23 N m here, so 0.15 binds.
     r = run_sil("circle", profile="realistic", seed=2, duration_s=3.0, link="none",
-                sensor_overrides={"act.tau_max_nm": 0.3})
+                sensor_overrides={"act.tau_max_nm": 0.15, "motor.model": 0})
     log = r.log
     run = log["t_s"] >= 0
     for side in ("l", "r"):
-        assert np.nanmax(np.abs(log[f"tau_{side}_applied_nm"][run])) <= 0.3
-    assert r.summary["world"]["actuators"]["max_abs_applied_nm"] <= 0.3
-    assert r.summary["world"]["actuators"]["tau_max_nm"] == 0.3
+        assert np.nanmax(np.abs(log[f"tau_{side}_applied_nm"][run])) <= 0.15
+    assert np.nanmax(np.abs(log["tau_l_applied_nm"][run])) > 0.14     # the clamp binds
+    assert r.summary["world"]["actuators"]["max_abs_applied_nm"] <= 0.15
+    assert r.summary["world"]["actuators"]["tau_max_nm"] == 0.15
     # the release tick's command acts from the next tick (one tick of delay)
     assert log["tau_l_applied_nm"][run][0] == 0.0
 
