@@ -11,6 +11,13 @@ import pytest
 from hil_sim.runner import run_sil
 
 METRICS = ("max_pos_err_m", "est_rms_pos_err_m", "est_rms_theta_err_rad")
+#: absolute floors of the 3 % (same unit as the metric). The tilt estimate's RMS
+#: error on the realistic circle was 41.8 mrad before the level trim and the online
+#: rate bias (docs/firmware.md, "The tilt estimate in the realistic world"; 3 % of
+#: it 1.25 mrad) and is 3.3 mrad with them, where 3 % (0.1 mrad) is what the plant
+#: step itself moves it (1000 Hz 3.26, 400 Hz 3.16 mrad): 0.5 mrad, still tighter
+#: than the bound was.
+FLOOR = {"est_rms_theta_err_rad": 0.0005}
 
 
 @pytest.mark.slow
@@ -32,4 +39,4 @@ def test_400hz_plant_matches_the_1khz_reference(traj, profile):
     assert np.nanmax(np.abs(r.log["theta_rad"][:n] - ref.log["theta_rad"][:n])) < 0.05
     for m in METRICS:
         a, b = ref.summary[m], r.summary[m]
-        assert abs(a - b) <= 0.03 * abs(a), (m, a, b)
+        assert abs(a - b) <= max(0.03 * abs(a), FLOOR.get(m, 0.0)), (m, a, b)
