@@ -509,22 +509,33 @@ twip_status_t twip_init(twip_fw_t *fw, const twip_cfg_t *cfg)
   if (fw == NULL || cfg == NULL) {
     return TWIP_ERR_NULL;
   }
-  twip_cfg_t c = *cfg;
-  twip_status_t st = derive(&c);
+  /* the candidate configuration in the object's scratch copy, not on the
+   * stack (a twip_cfg_t is about 1 KiB: the -O2 image's frame budget is 1,024 B,
+   * docs/target.md); a refused cfg leaves only scratch written, as before */
+  twip_cfg_t *c = &fw->scratch_cfg;
+  if (c != cfg) {
+    *c = *cfg;
+  }
+  twip_status_t st = derive(c);
   if (st != TWIP_OK) {
     return st;
   }
-  st = try_modules_path(fw, &c, G_ALL, NULL); /* fw not initialised yet: no path */
+  st = try_modules_path(fw, c, G_ALL, NULL); /* fw not initialised yet: no path */
   if (st != TWIP_OK) {
     return st;
   }
-  /* zero in place: a zero-initialised twip_fw_t on the stack would double the
-   * object's 10.9 KiB (the path alone is 2 KiB) against a 16 KiB RAM budget */
+  /* zero in place, all but the candidate: a zero-initialised twip_fw_t on the
+   * stack would double the object's 10.9 KiB (the path alone is 2 KiB) against
+   * a 16 KiB RAM budget */
   unsigned char *bytes = (unsigned char *)fw;
+  const size_t keep0 = offsetof(twip_fw_t, scratch_cfg);
+  const size_t keep1 = keep0 + sizeof fw->scratch_cfg;
   for (size_t i = 0; i < sizeof *fw; ++i) {
-    bytes[i] = 0u;
+    if (i < keep0 || i >= keep1) {
+      bytes[i] = 0u;
+    }
   }
-  fw->cfg = c;
+  fw->cfg = *c;
   /* the name index (cannot fail: N_PARAMS == TWIP_PARAM_COUNT <= 255, checked above) */
   (void)twip_param_sort(k_params, N_PARAMS, fw->param_by_name, TWIP_PARAM_COUNT, fw->param_first);
   st = init_modules(fw, &fw->cfg, G_ALL);
