@@ -13,6 +13,20 @@ from concurrent.futures import ProcessPoolExecutor, as_completed
 from typing import Callable, Iterator, Sequence, Type
 
 
+#: the engines a study can run on
+ENGINES = ("local", "dask")
+
+
+def require_dask(error: Type[Exception], option: str) -> None:
+    """Raise ``error`` naming ``option`` when dask's distributed scheduler is not
+    installed (an optional dependency: pip install 'pytwip[cluster]')."""
+    try:   # dask is an optional dependency: imported only to see it is there
+        import distributed  # noqa: F401
+    except ImportError:
+        raise error(f"{option} needs dask's distributed scheduler: "
+                    "pip install 'pytwip[cluster]' (or 'dask[distributed]')") from None
+
+
 def run_local(fn: Callable, tasks: Sequence, workers: int) -> Iterator:
     """The results of ``fn`` over ``tasks`` in ``workers`` processes (in this
     process when there is one worker or one task)."""
@@ -31,12 +45,10 @@ def run_dask(fn: Callable, tasks: Sequence, workers: int, address, error: Type[E
     """The same on Dask: the scheduler at ``address``, or a local cluster of
     ``workers`` single-threaded processes. Raises ``error`` naming ``option``
     when dask's distributed scheduler is not installed."""
-    try:   # dask is an optional dependency (pip install 'pytwip[cluster]')
-        from distributed import Client, LocalCluster
-        from distributed import as_completed as dask_completed
-    except ImportError:
-        raise error(f"{option} needs dask's distributed scheduler: "
-                    "pip install 'pytwip[cluster]' (or 'dask[distributed]')") from None
+    require_dask(error, option)
+    # dask is optional (require_dask checked it is installed): imported here
+    from distributed import Client, LocalCluster
+    from distributed import as_completed as dask_completed  # (optional, as above)
     cluster = None
     if address:
         client = Client(address)

@@ -77,7 +77,7 @@ PUSH_BACK_S = 2.0
 BATCH_SIZE = 50
 #: a log column or batch metric whose name holds one of these is a figure too
 EXTRA_PATTERNS = ("slip", "lift", "current", "spin", "duty", "wheel_speed", "batt")
-ENGINES = ("local", "dask")
+ENGINES = engines.ENGINES
 
 
 class McError(ValueError):
@@ -198,11 +198,7 @@ def check_engine(engine: str) -> None:
     if engine not in ENGINES:
         raise McError(f"unknown engine {engine!r}")
     if engine == "dask":
-        try:   # dask is an optional dependency (pip install 'pytwip[cluster]')
-            import distributed  # noqa: F401
-        except ImportError:
-            raise McError("--dask needs dask's distributed scheduler: "
-                          "pip install 'pytwip[cluster]' (or 'dask[distributed]')") from None
+        engines.require_dask(McError, "--dask")
 
 
 # ----------------------------------------------------------------- the population

@@ -95,7 +95,7 @@ else:  # Python 3.10: the same parser, from PyPI (a dependency on < 3.11)
     import tomli as tomllib
 
 DISTS = ("uniform", "normal", "choice", "grid")
-ENGINES = ("local", "dask")
+ENGINES = engines.ENGINES
 STUDY_KEYS = {"name", "profile", "controllers", "trajectories", "runs", "seed", "duration_s",
               "batch_size", "log_every", "plant_rate_hz", "plant_lag", "population"}
 #: metric columns of the result file (hil_sim.batch.batch_metrics)
@@ -489,11 +489,7 @@ def check_engine(engine: str, address: Optional[str]) -> None:
     if address and engine != "dask":
         raise StudyError("--address is for --engine dask")
     if engine == "dask":
-        try:   # dask is an optional dependency (pip install 'pytwip[cluster]')
-            import distributed  # noqa: F401
-        except ImportError:
-            raise StudyError("--engine dask needs dask's distributed scheduler: "
-                             "pip install 'pytwip[cluster]' (or 'dask[distributed]')") from None
+        engines.require_dask(StudyError, "--engine dask")
 
 
 def _write_table(cols: Dict[str, np.ndarray], out: Path, fmt: str) -> Path:

@@ -24,7 +24,7 @@ const char *twip_status_str(int status)
 
 bool twip_isfinite(float x)
 {
-  return isfinite(x) != 0;
+  return twip_finite(x);
 }
 
 float twip_wrap_pi(float a_rad)

@@ -158,8 +158,8 @@ static void terms(const consts_t *k, const twip_plant_params_t *p, float th, flo
   o->f1_radps2 = -k->ml2 * s2 * thd * w / iw;
   o->g1_radps2_per_nm = p->d_m / (p->r_m * iw);
   if (k->jc > 0.0f) {
-    /* with the rotors the forward-pitch coupling m l cos(theta) of the mass
-     * matrix is M = m l cos(theta) - jc (section 1.8); the same balances */
+    /* with the rotors the mass matrix's forward-pitch coupling m l c becomes
+     * M = m l c - jc (section 1.8, c the cosine of the tilt); the same balances */
     const float M = k->ml * c - k->jc;
     const float inv_bm = 1.0f / (k->P * k->Q - M * M);
     const float grav = k->ml * p->g_mps2 * s + k->ml2 * s * c * w2; /* pitch-side terms */
