@@ -67,6 +67,16 @@ def world_has_rotors(profile: Optional[str], sensor: Optional[Mapping[str, float
     except WorldError:
         vals = resolve(profile, 1)
     return bool(vals["motor.model"][0] == 1.0 and vals["motor.rotor_in_plant"][0] == 1.0)
+def uwb_rate_hz(profile: Optional[str], sensor: Optional[Mapping[str, float]]) -> float:
+    """The ranging rate per anchor of the ``profile`` world with the ``sensor``
+    overrides (the slowest vehicle's; bad overrides: the profile's default)."""
+    try:
+        vals = resolve(profile, 1, sensor=sensor)
+    except WorldError:
+        vals = resolve(profile, 1)
+    return float(np.min(vals["uwb.rate_hz"]))
+
+
 #: the attitude filter's online pitch-rate bias estimate (ATT_BIAS_TAU, s;
 #: docs/firmware.md, "The tilt estimate in the realistic world"): on in the
 #: realistic world, whose gyro drifts, is misaligned and cross-axis sensitive; the
@@ -78,6 +88,15 @@ ATT_BIAS_TAU_BY_PROFILE = {"realistic": 5.0}
 #: accelerometer's level trim; the run gets that ATT_TRIM_Y as a stored parameter.
 #: The paper's ideal IMU needs no trim (not written there, so its runs stay as they were).
 LEVEL_CAL_PROFILES = ("realistic",)
+#: ranges per anchor the stand's UWB range-offset calibration averages before
+#: TRACK (UWB_CAL_N; docs/firmware.md "UWB range calibration at the stand"): the
+#: realistic world's ranges carry white noise and a time-correlated bias, which a
+#: short average leaves in the offsets for the whole run; the paper's exact
+#: ranges need one (the firmware's default, no minimum: not written)
+UWB_CAL_N_BY_PROFILE = {"realistic": 100}
+#: the hold covers UWB_CAL_N ranges at the world's ranging rate with this factor
+#: to spare (dropped, shadowed or gated ranges), plus CAL_MARGIN_S
+UWB_CAL_SPARE = 1.15
 HOLD_S = 1.0
 AFTER_FALL_S = 0.5
 #: extra hold beyond the firmware's CAL_TIME_S (gyro calibration while still)
@@ -209,6 +228,12 @@ def make_stand(traj, ctrl: str, n: int = 1, params: Optional[Mapping[str, object
     if cal is not None:                 # the firmware calibrates the gyro while held still
         hold_s = max(hold_s, cal + CAL_MARGIN_S)
     stand = {"UWB_CAL_X": pose[0], "UWB_CAL_Y": pose[1], "UWB_CAL_EN": 1.0}
+    if profile in UWB_CAL_N_BY_PROFILE:  # ... and its ranges' offsets at the stand
+        n_cal = float(np.max(overrides["UWB_CAL_N"])) if "UWB_CAL_N" in overrides \
+            else float(UWB_CAL_N_BY_PROFILE[profile])
+        if "UWB_CAL_N" not in overrides:
+            stand["UWB_CAL_N"] = n_cal
+        hold_s = max(hold_s, UWB_CAL_SPARE * n_cal / uwb_rate_hz(profile, sensor) + CAL_MARGIN_S)
     return Stand(traj=traj, path=path, ctrl=ctrl, base=base, overrides=overrides, pose=pose,
                  stand=stand, rate_hz=rate_hz, duration_s=float(duration_s), hold_s=hold_s,
                  theta0_rad=theta0_rad, scratch=scratch, default_duration=default)

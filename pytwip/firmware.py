@@ -376,7 +376,7 @@ class Firmware:
         return {
             "pos_valid": bool(e.pos_valid),
             "reacquire_pending": bool(e.reacquire_pending),
-            "P": [[float(e.P[i][j]) for j in range(3)] for i in range(3)],
+            "P": [[float(e.P[i][j]) for j in range(lib.TWIP_EST_NUM_STATES)] for i in range(lib.TWIP_EST_NUM_STATES)],
             "n_range_accepted": int(e.n_range_accepted),
             "n_range_gated": int(e.n_range_gated),
             "n_consecutive_gated": int(e.n_consecutive_gated),

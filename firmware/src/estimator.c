@@ -7,13 +7,15 @@
 #define VAR_FLOOR 1.0e-9f
 #define POS_VAR_MAX 1.0e4f
 #define YAW_VAR_MAX 10.0f
+#define SCALE_VAR_MAX 0.25f
+#define N TWIP_EST_N_STATES
 
 const twip_estimator_cfg_t twip_estimator_cfg_default = {
   .dt_s = 0.005f,
-  .q_v_mps = 0.05f,
-  .q_w_radps = 0.02f,
-  .q_p_m = 0.02f,
-  .uwb_sigma_m = 0.1f,
+  .q_v_mps = 0.005f,
+  .q_w_radps = 0.002f,
+  .q_p_m = 0.002f,
+  .uwb_sigma_m = 0.2f,
   .gate_nis = 10.83f,
   .uwb_reacquire_n = 40u,
   .tag_height_m = 0.15f,
@@ -27,7 +29,18 @@ const twip_estimator_cfg_t twip_estimator_cfg_default = {
   .init_tol_m = 0.5f,
   .fix_gate_m = 1.0f,
   .fix_lost_n = 5u,
+  .kv0_sigma = 0.01f,
+  .kw0_sigma = 0.015f,
+  .q_kv_rts = 1.0e-4f,
+  .q_kw_rts = 1.0e-3f,
+  .scale_max = 0.1f,
+  .cov_ticks = 20u,
 };
+
+static float clamp_scale(float k, float lo, float hi)
+{
+  return (k < lo) ? lo : ((k > hi) ? hi : k);
+}
 
 static bool in_range(float v, float lo, float hi)
 {
@@ -39,7 +52,8 @@ static twip_status_t check_cfg(const twip_estimator_cfg_t *c)
   const float f[] = {c->dt_s,         c->q_v_mps,        c->q_w_radps,     c->q_p_m,
                      c->uwb_sigma_m,  c->gate_nis,       c->tag_height_m,  c->axle_height_m,
                      c->yaw0_sigma_rad, c->pos0_sigma_m, c->quarantine_nis, c->init_tol_m,
-                     c->fix_gate_m};
+                     c->fix_gate_m,   c->kv0_sigma,      c->kw0_sigma,     c->q_kv_rts,
+                     c->q_kw_rts,     c->scale_max};
   for (uint32_t i = 0; i < sizeof f / sizeof f[0]; i++) {
     if (!twip_finite(f[i])) {
       return TWIP_ERR_NAN;
@@ -60,7 +74,10 @@ static twip_status_t check_cfg(const twip_estimator_cfg_t *c)
       !in_range(c->pos0_sigma_m, 0.001f, 10.0f) || c->quarantine_n > 1000u ||
       c->quarantine_nis < 0.1f || c->quarantine_nis > c->gate_nis || c->init_fixes < 1u ||
       c->init_fixes > 100u || !in_range(c->init_tol_m, 0.01f, 10.0f) ||
-      !in_range(c->fix_gate_m, 0.1f, 100.0f) || c->fix_lost_n > 1000u) {
+      !in_range(c->fix_gate_m, 0.1f, 100.0f) || c->fix_lost_n > 1000u ||
+      !in_range(c->kv0_sigma, 0.0f, 0.5f) || !in_range(c->kw0_sigma, 0.0f, 0.5f) ||
+      !in_range(c->q_kv_rts, 0.0f, 0.1f) || !in_range(c->q_kw_rts, 0.0f, 0.1f) ||
+      !in_range(c->scale_max, 0.001f, 0.5f) || c->cov_ticks < 1u || c->cov_ticks > 200u) {
     return TWIP_ERR_RANGE;
   }
   for (uint32_t i = 0; i < TWIP_EST_N_ANCHORS; i++) {
@@ -74,36 +91,93 @@ static twip_status_t check_cfg(const twip_estimator_cfg_t *c)
 }
 
 /* Symmetrise P and keep its diagonal within the floors/ceilings; a
- * correlation above 1 (rounding) is pulled back so P stays positive. */
-static void condition(float P[TWIP_EST_N_STATES][TWIP_EST_N_STATES])
+ * correlation above 0.999 (rounding) is pulled back so P stays positive. A
+ * state that is off (prior sigma 0: its row and column are 0) stays off. */
+static void condition(float P[N][N], const twip_estimator_cfg_t *c)
 {
-  const float vmax[TWIP_EST_N_STATES] = {POS_VAR_MAX, POS_VAR_MAX, YAW_VAR_MAX};
-  for (uint32_t i = 0; i < TWIP_EST_N_STATES; i++) {
+  const float vmax[N] = {POS_VAR_MAX, POS_VAR_MAX, YAW_VAR_MAX, SCALE_VAR_MAX, SCALE_VAR_MAX};
+  const bool on[N] = {true, true, true, c->kv0_sigma > 0.0f, c->kw0_sigma > 0.0f};
+  for (uint32_t i = 0; i < N; i++) {
+    if (!on[i]) {
+      continue;
+    }
     if (P[i][i] < VAR_FLOOR) {
       P[i][i] = VAR_FLOOR;
     }
     if (P[i][i] > vmax[i]) {
       const float k = sqrtf(vmax[i] / P[i][i]);
-      for (uint32_t j = 0; j < TWIP_EST_N_STATES; j++) {
+      for (uint32_t j = 0; j < N; j++) {
         P[i][j] *= k;
         P[j][i] *= k;
       }
       P[i][i] = vmax[i];
     }
   }
-  for (uint32_t i = 0; i < TWIP_EST_N_STATES; i++) {
-    for (uint32_t j = i + 1u; j < TWIP_EST_N_STATES; j++) {
+  for (uint32_t i = 0; i < N; i++) {
+    for (uint32_t j = i + 1u; j < N; j++) {
       float p = 0.5f * (P[i][j] + P[j][i]);
-      const float lim = 0.999f * sqrtf(P[i][i] * P[j][j]);
-      if (p > lim) {
-        p = lim;
-      } else if (p < -lim) {
-        p = -lim;
+      const float l2 = 0.998001f * P[i][i] * P[j][j]; /* (0.999 sigma_i sigma_j)^2 */
+      if (p * p > l2) {
+        const float lim = sqrtf(l2);
+        p = (p > 0.0f) ? lim : -lim;
       }
       P[i][j] = p;
       P[j][i] = p;
     }
   }
+}
+
+/* P = Phi P Phi^T + Q of the pending ticks (into out; P and out may alias). */
+static void propagated(const twip_estimator_t *est, float out[N][N])
+{
+  const float *f = est->phi;
+  /* Phi = I + rows 0, 1: columns 2, 3, 4 (xd xv xw / yd yv yw); row 2: column 4 (dw) */
+  float A[N][N];
+  for (uint32_t j = 0; j < N; j++) { /* A = Phi P */
+    const float p2 = est->P[2][j];
+    const float p3 = est->P[3][j];
+    const float p4 = est->P[4][j];
+    A[0][j] = est->P[0][j] + f[0] * p2 + f[1] * p3 + f[2] * p4;
+    A[1][j] = est->P[1][j] + f[3] * p2 + f[4] * p3 + f[5] * p4;
+    A[2][j] = p2 + f[6] * p4;
+    A[3][j] = p3;
+    A[4][j] = p4;
+  }
+  for (uint32_t i = 0; i < N; i++) { /* out = A Phi^T */
+    const float a2 = A[i][2];
+    const float a3 = A[i][3];
+    const float a4 = A[i][4];
+    out[i][0] = A[i][0] + f[0] * a2 + f[1] * a3 + f[2] * a4;
+    out[i][1] = A[i][1] + f[3] * a2 + f[4] * a3 + f[5] * a4;
+    out[i][2] = a2 + f[6] * a4;
+    out[i][3] = a3;
+    out[i][4] = a4;
+  }
+  const float *q = est->qacc;
+  out[0][0] += q[0];
+  out[0][1] += q[1];
+  out[1][0] += q[1];
+  out[1][1] += q[2];
+  out[2][2] += q[3];
+  out[3][3] += q[4];
+  out[4][4] += q[5];
+}
+
+/* Bring P up to now (the pending ticks' transition and noise). */
+static void flush(twip_estimator_t *est)
+{
+  if (est->n_pending == 0u) {
+    return;
+  }
+  propagated(est, est->P);
+  condition(est->P, &est->cfg);
+  for (uint32_t i = 0; i < 7u; i++) {
+    est->phi[i] = 0.0f;
+  }
+  for (uint32_t i = 0; i < 6u; i++) {
+    est->qacc[i] = 0.0f;
+  }
+  est->n_pending = 0u;
 }
 
 twip_status_t twip_estimator_init(twip_estimator_t *est, const twip_estimator_cfg_t *cfg)
@@ -121,6 +195,8 @@ twip_status_t twip_estimator_init(twip_estimator_t *est, const twip_estimator_cf
   est->P[0][0] = POS_VAR_MAX;
   est->P[1][1] = POS_VAR_MAX;
   est->P[2][2] = cfg->yaw0_sigma_rad * cfg->yaw0_sigma_rad;
+  est->P[3][3] = cfg->kv0_sigma * cfg->kv0_sigma;
+  est->P[4][4] = cfg->kw0_sigma * cfg->kw0_sigma;
   return TWIP_OK;
 }
 
@@ -132,8 +208,9 @@ twip_status_t twip_estimator_set_heading(twip_estimator_t *est, float delta_rad)
   if (!twip_finite(delta_rad)) {
     return TWIP_ERR_NAN;
   }
+  flush(est);
   est->s.delta_rad = twip_wrap_pi(delta_rad);
-  for (uint32_t i = 0; i < 2u; i++) {
+  for (uint32_t i = 0; i < N; i++) {
     est->P[i][2] = 0.0f;
     est->P[2][i] = 0.0f;
   }
@@ -169,49 +246,57 @@ twip_status_t twip_estimator_predict(twip_estimator_t *est, float theta_rad,
       !twip_finite(w_radps)) {
     return TWIP_ERR_NAN;
   }
-  const float dt = est->cfg.dt_s;
-  const float d_mid = est->s.delta_rad + 0.5f * w_radps * dt;
+  const twip_estimator_cfg_t *cf = &est->cfg;
+  const float dt = cf->dt_s;
+  const float vc = (1.0f + est->kv) * v_mps; /* corrected by the scale states */
+  const float hw = w_radps * dt;
+  const float wc = (1.0f + est->kw) * w_radps;
+  const float d_mid = est->s.delta_rad + 0.5f * wc * dt;
   const float c = cosf(d_mid);
   const float s = sinf(d_mid);
-  est->s.x_m += v_mps * c * dt;
-  est->s.y_m += v_mps * s * dt;
+  est->s.x_m += vc * c * dt;
+  est->s.y_m += vc * s * dt;
   if (est->cand_n > 0u) { /* a start-up candidate moves with the vehicle */
-    est->cand_x_m += v_mps * c * dt;
-    est->cand_y_m += v_mps * s * dt;
+    est->cand_x_m += vc * c * dt;
+    est->cand_y_m += vc * s * dt;
   }
-  est->s.delta_rad = twip_wrap_pi(est->s.delta_rad + w_radps * dt);
-  est->s.v_mps = v_mps;
-  est->s.w_radps = w_radps;
+  est->s.delta_rad = twip_wrap_pi(est->s.delta_rad + wc * dt);
+  est->s.v_mps = vc;
+  est->s.w_radps = wc;
   est->s.theta_rad = theta_rad;
   est->s.theta_rate_radps = theta_rate_radps;
   est->accepted_mask = 0u;
   est->gated_mask = 0u;
 
-  /* P = F P F^T + Q with F = I + e * [f0, f1, 0] (e = column of delta) */
-  float (*P)[TWIP_EST_N_STATES] = est->P;
-  const float f0 = -v_mps * s * dt;
-  const float f1 = v_mps * c * dt;
-  /* A = F P: rows 0, 1 gain f * row 2 */
-  float A[TWIP_EST_N_STATES][TWIP_EST_N_STATES];
-  for (uint32_t j = 0; j < TWIP_EST_N_STATES; j++) {
-    A[0][j] = P[0][j] + f0 * P[2][j];
-    A[1][j] = P[1][j] + f1 * P[2][j];
-    A[2][j] = P[2][j];
+  /* Phi <- F Phi (the header's recursion; phi[6] = Phi_dw before this tick) */
+  float *f = est->phi;
+  const float f0 = -vc * s * dt;
+  const float f1 = vc * c * dt;
+  const float kw_arm = f[6] + 0.5f * hw;
+  f[0] += f0;
+  f[1] += v_mps * c * dt;
+  f[2] += f0 * kw_arm;
+  f[3] += f1;
+  f[4] += v_mps * s * dt;
+  f[5] += f1 * kw_arm;
+  f[6] += hw;
+  float *q = est->qacc;
+  const float qv = cf->q_v_mps * cf->q_v_mps * dt;
+  const float qp = cf->q_p_m * cf->q_p_m * dt;
+  q[0] += qv * c * c + qp;
+  q[1] += qv * c * s;
+  q[2] += qv * s * s + qp;
+  q[3] += cf->q_w_radps * cf->q_w_radps * dt;
+  if (cf->kv0_sigma > 0.0f) {
+    q[4] += cf->q_kv_rts * cf->q_kv_rts * dt;
   }
-  /* P' = A F^T: columns 0, 1 gain f * column 2 */
-  for (uint32_t i = 0; i < TWIP_EST_N_STATES; i++) {
-    P[i][0] = A[i][0] + f0 * A[i][2];
-    P[i][1] = A[i][1] + f1 * A[i][2];
-    P[i][2] = A[i][2];
+  if (cf->kw0_sigma > 0.0f) {
+    q[5] += cf->q_kw_rts * cf->q_kw_rts * dt;
   }
-  const float qv = est->cfg.q_v_mps * est->cfg.q_v_mps * dt;
-  const float qp = est->cfg.q_p_m * est->cfg.q_p_m * dt;
-  P[0][0] += qv * c * c + qp;
-  P[0][1] += qv * c * s;
-  P[1][0] += qv * c * s;
-  P[1][1] += qv * s * s + qp;
-  P[2][2] += est->cfg.q_w_radps * est->cfg.q_w_radps * dt;
-  condition(P);
+  est->n_pending++;
+  if (est->n_pending >= cf->cov_ticks) {
+    flush(est);
+  }
   return TWIP_OK;
 }
 
@@ -247,14 +332,19 @@ static void set_confirmed(twip_estimator_t *est, uint32_t n)
 /* (Re)initialise the position at the axle position (ax, ay). */
 static void snap_axle(twip_estimator_t *est, float ax, float ay)
 {
+  flush(est);
   est->s.x_m = ax;
   est->s.y_m = ay;
   const float pv = est->cfg.pos0_sigma_m * est->cfg.pos0_sigma_m;
   const float yv_min = est->cfg.yaw0_sigma_rad * est->cfg.yaw0_sigma_rad;
   const float yv = (est->P[2][2] > yv_min) ? est->P[2][2] : yv_min;
-  for (uint32_t i = 0; i < TWIP_EST_N_STATES; i++) {
-    for (uint32_t j = 0; j < TWIP_EST_N_STATES; j++) {
-      est->P[i][j] = 0.0f;
+  /* the position and heading forget their correlations; the scales keep
+   * their variances and their correlation with each other */
+  for (uint32_t i = 0; i < N; i++) {
+    for (uint32_t j = 0; j < N; j++) {
+      if (i < 3u || j < 3u) {
+        est->P[i][j] = (i == j) ? est->P[i][j] : 0.0f;
+      }
     }
   }
   est->P[0][0] = pv;
@@ -386,14 +476,17 @@ int twip_estimator_uwb_range(twip_estimator_t *est, uint8_t anchor, float range_
   if (!(h > 1e-3f) || !(hxy > 1e-3f * h)) {
     return (int)TWIP_ERR_DEGENERATE; /* no horizontal information */
   }
-  const float H[TWIP_EST_N_STATES] = {dx / h, dy / h, a * (-dx * sd + dy * cd) / h};
-  float (*P)[TWIP_EST_N_STATES] = est->P;
-  float PH[TWIP_EST_N_STATES];
-  for (uint32_t i = 0; i < TWIP_EST_N_STATES; i++) {
-    PH[i] = P[i][0] * H[0] + P[i][1] * H[1] + P[i][2] * H[2];
+  flush(est);
+  const float H0 = dx / h;
+  const float H1 = dy / h;
+  const float H2 = a * (-dx * sd + dy * cd) / h;
+  float (*P)[N] = est->P;
+  float PH[N];
+  for (uint32_t i = 0; i < N; i++) {
+    PH[i] = P[i][0] * H0 + P[i][1] * H1 + P[i][2] * H2;
   }
   const float R = c->uwb_sigma_m * c->uwb_sigma_m;
-  const float S = H[0] * PH[0] + H[1] * PH[1] + H[2] * PH[2] + R;
+  const float S = H0 * PH[0] + H1 * PH[1] + H2 * PH[2] + R;
   const float nu = range_m - h;
   const float nis = nu * nu / S;
   if (!twip_finite(S) || !(S > 0.0f) || !twip_finite(nis)) {
@@ -417,32 +510,21 @@ int twip_estimator_uwb_range(twip_estimator_t *est, uint8_t anchor, float range_
     }
     return 0;
   }
-  float K[TWIP_EST_N_STATES];
-  for (uint32_t i = 0; i < TWIP_EST_N_STATES; i++) {
-    K[i] = PH[i] / S;
-  }
-  est->s.x_m += K[0] * nu;
-  est->s.y_m += K[1] * nu;
-  est->s.delta_rad = twip_wrap_pi(est->s.delta_rad + K[2] * nu);
-  /* Joseph form: P = (I - K H) P (I - K H)^T + K R K^T */
-  float IKH[TWIP_EST_N_STATES][TWIP_EST_N_STATES];
-  for (uint32_t i = 0; i < TWIP_EST_N_STATES; i++) {
-    for (uint32_t j = 0; j < TWIP_EST_N_STATES; j++) {
-      IKH[i][j] = ((i == j) ? 1.0f : 0.0f) - K[i] * H[j];
+  const float inv_s = 1.0f / S;
+  est->s.x_m += PH[0] * inv_s * nu;
+  est->s.y_m += PH[1] * inv_s * nu;
+  est->s.delta_rad = twip_wrap_pi(est->s.delta_rad + PH[2] * inv_s * nu);
+  est->kv = clamp_scale(est->kv + PH[3] * inv_s * nu, -c->scale_max, c->scale_max);
+  est->kw = clamp_scale(est->kw + PH[4] * inv_s * nu, -c->scale_max, c->scale_max);
+  /* P -= (P H^T)(P H^T)^T / S, upper triangle mirrored */
+  for (uint32_t i = 0; i < N; i++) {
+    const float ki = PH[i] * inv_s;
+    for (uint32_t j = i; j < N; j++) {
+      P[i][j] -= ki * PH[j];
+      P[j][i] = P[i][j];
     }
   }
-  float A[TWIP_EST_N_STATES][TWIP_EST_N_STATES];
-  for (uint32_t i = 0; i < TWIP_EST_N_STATES; i++) {
-    for (uint32_t j = 0; j < TWIP_EST_N_STATES; j++) {
-      A[i][j] = IKH[i][0] * P[0][j] + IKH[i][1] * P[1][j] + IKH[i][2] * P[2][j];
-    }
-  }
-  for (uint32_t i = 0; i < TWIP_EST_N_STATES; i++) {
-    for (uint32_t j = 0; j < TWIP_EST_N_STATES; j++) {
-      P[i][j] = A[i][0] * IKH[j][0] + A[i][1] * IKH[j][1] + A[i][2] * IKH[j][2] + K[i] * R * K[j];
-    }
-  }
-  condition(P);
+  condition(P, c);
   d->n_accepted++;
   if (d->quarantine_left > 0u) {
     d->quarantine_left--;
@@ -453,6 +535,29 @@ int twip_estimator_uwb_range(twip_estimator_t *est, uint8_t anchor, float range_
   est->accepted_mask = (uint8_t)(est->accepted_mask | (1u << anchor));
   est->n_consecutive_gated = 0u;
   return 1;
+}
+
+twip_status_t twip_estimator_get_cov(const twip_estimator_t *est, float out[N][N])
+{
+  if (est == NULL || out == NULL) {
+    return TWIP_ERR_NULL;
+  }
+  propagated(est, out);
+  return TWIP_OK;
+}
+
+twip_status_t twip_estimator_get_scales(const twip_estimator_t *est, float *kv, float *kw)
+{
+  if (est == NULL) {
+    return TWIP_ERR_NULL;
+  }
+  if (kv != NULL) {
+    *kv = est->kv;
+  }
+  if (kw != NULL) {
+    *kw = est->kw;
+  }
+  return TWIP_OK;
 }
 
 twip_status_t twip_estimator_get(const twip_estimator_t *est, twip_state_t *out)

@@ -293,7 +293,8 @@ _Static_assert((int)TWIP_REASON_ATTITUDE_NOT_READY == (int)TWIP_CMD_REASON_ATTIT
                (int)TWIP_REASON_CAL_FAILED == (int)TWIP_CMD_REASON_CAL_FAILED &&
                (int)TWIP_REASON_BATTERY_LOW == (int)TWIP_CMD_REASON_BATTERY_LOW &&
                (int)TWIP_REASON_BATTERY_CRITICAL == (int)TWIP_CMD_REASON_BATTERY_CRITICAL &&
-               (int)TWIP_REASON_MOTOR_OVERCURRENT == (int)TWIP_CMD_REASON_MOTOR_OVERCURRENT,
+               (int)TWIP_REASON_MOTOR_OVERCURRENT == (int)TWIP_CMD_REASON_MOTOR_OVERCURRENT &&
+               (int)TWIP_REASON_UWB_NOT_CALIBRATED == (int)TWIP_CMD_REASON_UWB_NOT_CALIBRATED,
                "refusal reasons differ from the dialect's TWIP_CMD_REASON");
 _Static_assert((int)TWIP_FS_STOP == (int)TWIP_FAILSAFE_STOP && (int)TWIP_FS_HOLD == (int)TWIP_FAILSAFE_HOLD,
                "failsafe stages differ from the dialect's TWIP_FAILSAFE");

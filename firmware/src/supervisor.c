@@ -143,6 +143,9 @@ static uint8_t g_track(const twip_supervisor_t *s, const twip_sup_ctx_t *x)
   if (!x->pos_valid) {
     return TWIP_REASON_NO_POSITION; /* tracking needs to know where the vehicle is */
   }
+  if (!x->uwb_cal_done) {
+    return TWIP_REASON_UWB_NOT_CALIBRATED; /* the stand's range offsets are not averaged enough */
+  }
   return TWIP_REASON_NONE;
 }
 

@@ -26,7 +26,7 @@ const twip_traj_cfg_t twip_traj_cfg_default = {
   .ref_wdmax_radps2 = 3.0f,
   .ref_lean_max_rad = 0.1f,
   .ref_alat_max_mps2 = 1.0f,
-  .ref_start_s = 2.0f,
+  .ref_start_s = 1.5f,
 };
 
 static twip_status_t check_pos(float x, float max)

@@ -63,6 +63,10 @@ static const twip_param_desc_t k_params[] = {
   PF("EST_Q_V", est.q_v_mps, G_EST, 0.0f, 10.0f, "m/s/rtHz", "EKF odometry speed noise density"),
   PF("EST_Q_W", est.q_w_radps, G_EST, 0.0f, 10.0f, "rad/s/rtHz", "EKF yaw-rate noise density"),
   PF("EST_Q_P", est.q_p_m, G_EST, 0.0f, 10.0f, "m/rts", "EKF position random walk (wheel slip)"),
+  PF("EST_VSCL_SIG", est.kv0_sigma, G_EST, 0.0f, 0.5f, "", "EKF speed-scale (wheel radius) prior standard deviation (0: no speed-scale state)"),
+  PF("EST_GSCL_SIG", est.kw0_sigma, G_EST, 0.0f, 0.5f, "", "EKF gyro yaw-rate scale prior standard deviation (0: no gyro-scale state)"),
+  PF("EST_VSCL_NSE", est.q_kv_rts, G_EST, 0.0f, 0.1f, "1/rts", "EKF speed-scale random walk"),
+  PF("EST_GSCL_NSE", est.q_kw_rts, G_EST, 0.0f, 0.1f, "1/rts", "EKF gyro yaw-rate scale random walk"),
   PF("EST_UWB_SIG", est.uwb_sigma_m, G_EST, 0.001f, 10.0f, "m", "EKF UWB range noise standard deviation"),
   PF("EST_UWB_GATE", est.gate_nis, G_EST, 0.1f, 1000.0f, "", "chi^2 (1 dof) gate on a range's normalised innovation squared"),
   PU("EST_QUAR_N", est.quarantine_n, G_EST, 0.0f, 1000.0f, "ranges", "after a gated range, the anchor's next N ranges must pass EST_QUAR_GATE (0 off)"),
@@ -128,6 +132,7 @@ static const twip_param_desc_t k_params[] = {
   PU("UWB_CAL_EN", uwb_cal_en, G_UWB, 0.0f, 1.0f, "", "1: measure per-anchor range offsets while held at the stand"),
   PF("UWB_CAL_X", uwb_cal_x_m, G_UWB, -1000.0f, 1000.0f, "m", "surveyed stand position X (range-offset calibration)"),
   PF("UWB_CAL_Y", uwb_cal_y_m, G_UWB, -1000.0f, 1000.0f, "m", "surveyed stand position Y (range-offset calibration)"),
+  PU("UWB_CAL_N", uwb_cal_n_min, G_UWB, 0.0f, 10000.0f, "ranges", "ranges per anchor the stand calibration averages before TRACK is allowed (0: no minimum)"),
   PF("UWB_CAL_GATE", uwb_cal_gate_m, G_UWB, 0.01f, 5.0f, "m", "ranges further than this from the expected one are not averaged"),
   PF("UWB_MIN_DET", uwb.min_rel_det, G_UWB, 1.0e-09f, 0.1f, "", "conditioning limit of the solver"),
   PU("TRAJ_TYPE", traj.type, G_TRAJ, 0.0f, 3.0f, "", "0 circle, 1 trifolium, 2 hexagon, 3 the loaded path (twip_path_load)"),
@@ -304,6 +309,7 @@ void twip_cfg_defaults(twip_cfg_t *cfg)
   cfg->uwb_cal_x_m = 0.0f;
   cfg->uwb_cal_y_m = 0.0f;
   cfg->uwb_cal_gate_m = 0.5f;
+  cfg->uwb_cal_n_min = 0u; /* no minimum (the calibration itself is off); docs/firmware.md */
   cfg->stop_decel_mps2 = 0.5f;
   cfg->stop_wdecel_radps2 = 3.0f;
   cfg->imu_boot_req = 1u; /* arming needs the IMU start-up and gyro calibration (twip_imu_boot) */
@@ -376,6 +382,7 @@ static twip_status_t derive(twip_cfg_t *c)
       c->stop_wdecel_radps2 > 50.0f || c->imu_boot_req > 1u || c->cal_time_s < 0.05f ||
       c->cal_time_s > 30.0f || c->uwb_cal_en > 1u || fabsf(c->uwb_cal_x_m) > 1000.0f ||
       fabsf(c->uwb_cal_y_m) > 1000.0f || c->uwb_cal_gate_m < 0.01f || c->uwb_cal_gate_m > 5.0f ||
+      c->uwb_cal_n_min > 10000u ||
       c->att_trim_cal > 1u || fabsf(c->att_cal_tilt_rad) > 0.5f) {
     return TWIP_ERR_RANGE;
   }
@@ -851,6 +858,21 @@ static uint32_t seconds_to_ticks(const twip_fw_t *fw, float s)
   return (uint32_t)ceilf(s * fw->cfg.rate_hz);
 }
 
+/* The stand's range calibration has what TRACK needs (UWB_CAL_N per anchor),
+ * or none is asked for. */
+static bool uwb_cal_done(const twip_fw_t *fw)
+{
+  if (fw->cfg.uwb_cal_en == 0u) {
+    return true;
+  }
+  for (uint32_t i = 0; i < TWIP_UWB_N_ANCHORS; i++) {
+    if (fw->uwb_cal_n[i] < (uint32_t)fw->cfg.uwb_cal_n_min) {
+      return false;
+    }
+  }
+  return true;
+}
+
 /* What the supervisor's guards and actions see at tick now. */
 static twip_sup_ctx_t sup_ctx(const twip_fw_t *fw, uint32_t now)
 {
@@ -861,6 +883,7 @@ static twip_sup_ctx_t sup_ctx(const twip_fw_t *fw, uint32_t now)
   x.att_ready = fw->att.initialised;
   x.theta_rad = fw->att.theta_rad;
   x.pos_valid = fw->est.pos_valid;
+  x.uwb_cal_done = uwb_cal_done(fw);
   x.gcs_seen = fw->link.gcs_seen;
   x.gcs_age_ticks = gcs_age_ticks(fw, now);
   x.v_ref_mps = fw->ctrl_out.v_ref_mps;

@@ -18,6 +18,7 @@ static twip_sup_ctx_t ok_ctx(void)
   x.att_ready = true;
   x.theta_rad = 0.0f;
   x.pos_valid = true;
+  x.uwb_cal_done = true;
   x.gcs_seen = false;
   x.gcs_age_ticks = 0u;
   x.v_ref_mps = 0.3f;
@@ -175,6 +176,14 @@ static void mode_guard_refusals(void **state)
   sup.state = TWIP_SUP_IDLE;
   x.pos_valid = false;
   assert_int_equal(twip_supervisor_dispatch(&sup, &x, TWIP_SUP_EV_MODE_TRACK, NULL), TWIP_REASON_NO_POSITION);
+  /* the position first, then the stand's range calibration; BALANCE needs neither */
+  x.uwb_cal_done = false;
+  assert_int_equal(twip_supervisor_dispatch(&sup, &x, TWIP_SUP_EV_MODE_TRACK, NULL), TWIP_REASON_NO_POSITION);
+  x.pos_valid = true;
+  assert_int_equal(twip_supervisor_dispatch(&sup, &x, TWIP_SUP_EV_MODE_TRACK, NULL), TWIP_REASON_UWB_NOT_CALIBRATED);
+  assert_int_equal(sup.state, TWIP_SUP_IDLE);
+  x.pos_valid = false;
+  x.uwb_cal_done = true;
   x.gcs_seen = true;
   x.gcs_age_ticks = sup.cfg.fs_hold_ticks; /* the link's refusal comes first */
   assert_int_equal(twip_supervisor_dispatch(&sup, &x, TWIP_SUP_EV_MODE_TRACK, NULL), TWIP_REASON_GCS_LINK_LOST);

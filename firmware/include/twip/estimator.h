@@ -6,39 +6,61 @@
  *        corrected by every UWB range as it arrives (one scalar update per
  *        anchor), with per-anchor innovation gating.
  *
- * State and why only three: x, y (axle centre) and delta (heading). v, omega,
- * theta and theta_dot are passed through from odometry and the attitude filter
- * (they are measured directly at the control rate; the UWB ranges carry no
- * information about them at 10 Hz). A gyro yaw-bias state was considered and
- * left out: the gyro bias is calibrated at start-up while the vehicle is held
- * still, the residual (< 0.01 deg/s after calibration of an MPU-6050) drifts
- * the heading by < 0.6 deg/min, and with four anchors the heading is corrected
- * through the position ranges whenever the vehicle moves; a bias state would
- * only be observable while moving and would wander during standstill. A speed
- * scale state (wheel radius error) was left out for the same reason: a 2 %
- * radius error is a 2 % along-track drift that the ranges remove at 10 Hz.
+ * State: x, y (axle centre), delta (heading), and the two scale errors of
+ * the dead reckoning, k_v (odometry speed: the wheels' mean radius against
+ * the nominal one) and k_w (the gyro's yaw-rate sensitivity): the vehicle
+ * moves at (1 + k_v) v and turns at (1 + k_w) w for the measured v and w.
+ * v, omega, theta and theta_dot are passed through (v and omega corrected by
+ * the scales) from odometry and the attitude filter: they are measured
+ * directly at the control rate, and the UWB ranges carry no information on
+ * them at 10 Hz. The scales are why the filter can trust its dead reckoning:
+ * an MPU-6050's gyro sensitivity is only specified to +-3 % and a worn tyre
+ * changes the wheel radius by 1 %, and on a circle a 1 % yaw-rate error turns
+ * the heading 3.6 deg per lap; without k_w the filter has to keep its process
+ * noise high enough to follow that drift, and then follows the range noise
+ * too (docs/performance.md, "The estimator's scale states"). Both are
+ * observable while the vehicle moves (through the position increments) and
+ * keep their value at standstill (their random walk is tiny), clamped to
+ * |k| <= scale_max. A gyro yaw-bias state was considered and left out: the
+ * bias is calibrated at start-up while the vehicle is held still, and its
+ * residual drifts the heading by < 0.6 deg/min, which the ranges correct.
  *
- * Prediction (every control tick, dt = cfg.dt_s), midpoint heading
- * d_m = delta + w dt / 2:
- *     x += v cos(d_m) dt,  y += v sin(d_m) dt,  delta += w dt
- *     F = [[1, 0, -v sin(d_m) dt], [0, 1, v cos(d_m) dt], [0, 0, 1]]
- *     P = F P F^T + Q,  Q = q_v^2 dt u u^T + q_p^2 dt I2 (position) , q_w^2 dt (heading)
- * with u = (cos d_m, sin d_m) (odometry speed noise is along the track) and
- * q_p a small isotropic position random walk (wheel slip). P is kept
- * symmetric, its diagonal within [var_floor, pos_var_max] / [var_floor,
- * yaw_var_max] (covariance floors and ceilings), so dead reckoning through a
- * UWB dropout grows the covariance without bound problems.
+ * Prediction (every control tick, dt = cfg.dt_s), with v' = (1 + k_v) v,
+ * w' = (1 + k_w) w and the midpoint heading d_m = delta + w' dt / 2:
+ *     x += v' cos(d_m) dt,  y += v' sin(d_m) dt,  delta += w' dt
+ * The state moves every tick; the covariance does not. Its transition is
+ * accumulated, Phi = F_n ... F_1 with F = dstate'/dstate, which keeps the
+ * structure I + (rows x, y: columns delta, k_v, k_w; row delta: column k_w):
+ *     Phi_xd += -v' sin(d_m) dt      Phi_xv += v cos(d_m) dt
+ *     Phi_xw += -v' sin(d_m) dt (Phi_dw + w dt / 2)   (and y with cos, sin)
+ *     Phi_dw += w dt
+ * together with the process noise of those ticks (q_v^2 dt u u^T + q_p^2 dt I2
+ * on the position, u = (cos d_m, sin d_m): odometry speed noise is along the
+ * track; q_w^2 dt on the heading; q_kv^2 dt and q_kw^2 dt on the scales), and
+ * P = Phi P Phi^T + Q is formed only when it is needed: before a range
+ * update, a snap or a new heading prior, and at least every cov_ticks ticks
+ * (a UWB dropout). Between two ranges (25 ms at 4 x 10 Hz) this is the
+ * product of the per-tick EKF steps, except that each tick's process noise
+ * enters at the end of the interval instead of being carried through the
+ * later ticks' F (a second-order term: a heading noise's effect on the
+ * position within the interval). It keeps the typical control tick free of
+ * the 5 x 5 matrix products. twip_estimator_get_cov returns the covariance
+ * as of now. P is kept symmetric, its diagonal within [var_floor,
+ * pos_var_max] / [var_floor, yaw_var_max] / [var_floor, scale_var_max]
+ * (covariance floors and ceilings), so dead reckoning through a UWB dropout
+ * grows the covariance without bound problems.
  *
  * Measurement (twip_estimator_uwb_range, anchor i at A_i): the tag sits on the
  * body at tag_height_m above the axle, so with a = tag_height_m sin(theta)
  *     tag = (x + a cos delta, y + a sin delta, axle_height_m + tag_height_m cos theta)
  *     h_i = |tag - A_i|,  H = [dx/h, dy/h, a (-dx sin delta + dy cos delta)/h]
- * (dx, dy: horizontal components of tag - A_i). Innovation nu = r - h_i,
+ * (H is 0 on k_v and k_w: the ranges see the scales only through their
+ * correlation with the pose). (dx, dy: horizontal components of tag - A_i). Innovation nu = r - h_i,
  * S = H P H^T + uwb_sigma_m^2, NIS = nu^2 / S. NIS > gate_nis (a chi^2 1-dof
  * threshold; 10.83 = 99.9 %) rejects the range as an outlier / NLOS range:
  * counted per anchor, nothing else changes. Otherwise K = P H^T / S,
- * state += K nu, P = (I - K H) P (I - K H)^T + K R K^T (Joseph form), then
- * symmetrised and floored.
+ * state += K nu, P = P - (P H^T)(P H^T)^T / S (the upper triangle, mirrored),
+ * then conditioned (symmetric, floored, correlations below 1).
  * NLOS quarantine: a biased anchor (NLOS, e.g. +0.5 m with sigma 0.1 m) is
  * mostly gated, but the few biased ranges whose noise brings them under the
  * gate would pull the estimate toward the bias, which lets more through. So a
@@ -96,10 +118,13 @@
 #include "twip/common.h"
 
 #define TWIP_EST_N_ANCHORS 4
-#define TWIP_EST_N_STATES 3
+#define TWIP_EST_N_STATES 5
 
 /** TWIP_EST_N_ANCHORS again, visible to cffi. */
-enum { TWIP_EST_NUM_ANCHORS = TWIP_EST_N_ANCHORS };
+enum { TWIP_EST_NUM_ANCHORS = TWIP_EST_N_ANCHORS, TWIP_EST_NUM_STATES = TWIP_EST_N_STATES };
+
+/** Index of each state in P. */
+enum { TWIP_EST_X = 0, TWIP_EST_Y = 1, TWIP_EST_DELTA = 2, TWIP_EST_KV = 3, TWIP_EST_KW = 4 };
 
 /** Outcome of the last range of an anchor (twip_est_anchor_diag_t.last_result). */
 enum {
@@ -128,6 +153,12 @@ typedef struct {
   float init_tol_m;        /**< a fix confirms an unconfirmed estimate within this distance [0.01, 10] (0.5) */
   float fix_gate_m;        /**< a running filter disagrees with a fix beyond this distance [0.1, 100] (1.0) */
   uint16_t fix_lost_n;     /**< disagreeing fixes in a row before the filter is lost (0 off) [0, 1000] (5) */
+  float kv0_sigma;         /**< standard deviation of the speed-scale prior k_v [0, 0.5] (0: the state is off) */
+  float kw0_sigma;         /**< standard deviation of the yaw-rate-scale prior k_w [0, 0.5] (0: off) */
+  float q_kv_rts;          /**< random walk of k_v, 1/sqrt(s) [0, 0.1] */
+  float q_kw_rts;          /**< random walk of k_w, 1/sqrt(s) [0, 0.1] */
+  float scale_max;         /**< |k_v|, |k_w| clamp [0.001, 0.5] */
+  uint16_t cov_ticks;      /**< the covariance is propagated at least every this many ticks [1, 200] */
 } twip_estimator_cfg_t;
 
 extern const twip_estimator_cfg_t twip_estimator_cfg_default;
@@ -147,7 +178,13 @@ typedef struct {
 typedef struct {
   twip_estimator_cfg_t cfg;
   twip_state_t s;          /**< current estimate */
-  float P[TWIP_EST_N_STATES][TWIP_EST_N_STATES]; /**< covariance of (x, y, delta) */
+  float kv;                /**< speed scale error k_v: the vehicle moves at (1 + k_v) v_odometry */
+  float kw;                /**< yaw-rate scale error k_w: it turns at (1 + k_w) w_gyro */
+  float P[TWIP_EST_N_STATES][TWIP_EST_N_STATES]; /**< covariance of (x, y, delta, k_v, k_w) as of
+                                the last propagation (twip_estimator_get_cov: as of now) */
+  float phi[7];            /**< accumulated transition since then: xd, xv, xw, yd, yv, yw, dw */
+  float qacc[6];           /**< accumulated process noise: xx, xy, yy, dd, kv, kw */
+  uint16_t n_pending;      /**< ticks accumulated in phi / qacc */
   bool pos_valid;          /**< the position is confirmed (init_fixes agreeing UWB fixes) */
   bool pos_init;           /**< a UWB fix has initialised the estimate (ranges are used) */
   bool reacquire_pending;  /**< lost: the next LS fix re-snaps the position */
@@ -221,6 +258,14 @@ int twip_estimator_uwb_offer_fix(twip_estimator_t *est, float tag_x_m, float tag
  * TWIP_ERR_DEGENERATE (tag on the anchor's vertical, or numerics).
  */
 int twip_estimator_uwb_range(twip_estimator_t *est, uint8_t anchor, float range_m);
+
+/** The covariance of (x, y, delta, k_v, k_w) as of now (the pending ticks
+ *  included; nothing changes in est). */
+twip_status_t twip_estimator_get_cov(const twip_estimator_t *est,
+                                     float out[TWIP_EST_N_STATES][TWIP_EST_N_STATES]);
+
+/** The scale estimates k_v (speed) and k_w (yaw rate); either pointer may be NULL. */
+twip_status_t twip_estimator_get_scales(const twip_estimator_t *est, float *kv, float *kw);
 
 /** Copy of the current estimate. */
 twip_status_t twip_estimator_get(const twip_estimator_t *est, twip_state_t *out);
