@@ -23,6 +23,13 @@ V, W, THETA = 0.5, 0.5, 0.05
 UWB_EVERY = 20  # 10 Hz at 200 Hz
 
 
+#: the filter before its scale states (kv0_sigma = kw0_sigma = 0) with that filter's
+#: tuning: higher process noise (it had to follow the odometry's scale errors
+#: with it), the range noise the world's white noise and the 99.9 % chi^2 gate
+POSE_ONLY = {"kv0_sigma": 0.0, "kw0_sigma": 0.0, "q_v_mps": 0.05, "q_w_radps": 0.02,
+             "q_p_m": 0.02, "uwb_sigma_m": 0.1, "gate_nis": 10.83, "quarantine_nis": 2.7}
+
+
 def make(**over):
     return make_module("estimator", **over)
 
@@ -49,7 +56,7 @@ def ranges_at(x, y, d, theta=THETA):
 
 
 def run(n, *, d0=0.0, yaw_prior=None, init_off=(0.0, 0.0), rng=None, sig_r=0.0, v_scale=1.0,
-        sig_v=0.0, w_bias=0.0, sig_w=0.0, range_fn=None, est=None, **over):
+        sig_v=0.0, w_bias=0.0, sig_w=0.0, range_fn=None, est=None, w_scale=1.0, **over):
     """Simulate n ticks; returns (est, log) with log rows
     (t, x, y, d, ex, ey, ed, trace_pos, accepted_total, gated_total)."""
     rng = rng or np.random.default_rng(0)
@@ -61,9 +68,10 @@ def run(n, *, d0=0.0, yaw_prior=None, init_off=(0.0, 0.0), rng=None, sig_r=0.0, 
         tg = tag(x[0], y[0], d[0])
         assert lib.twip_estimator_uwb_fix(est, tg[0] + init_off[0], tg[1] + init_off[1]) == lib.TWIP_OK
     log = np.zeros((n, 10))
+    cov = ffi.new("float[5][5]")
     for k in range(1, n):
         v_meas = V * v_scale + sig_v * rng.standard_normal()
-        w_meas = W + w_bias + sig_w * rng.standard_normal()
+        w_meas = W * w_scale + w_bias + sig_w * rng.standard_normal()
         assert lib.twip_estimator_predict(est, THETA, 0.0, v_meas, w_meas) == lib.TWIP_OK
         if k % UWB_EVERY == 0:
             r = ranges_at(x[k], y[k], d[k]) + sig_r * rng.standard_normal(4)
@@ -74,8 +82,9 @@ def run(n, *, d0=0.0, yaw_prior=None, init_off=(0.0, 0.0), rng=None, sig_r=0.0, 
                     rc = lib.twip_estimator_uwb_range(est, i, float(r[i]))
                     assert rc in (0, 1)
         ed = math.remainder(est.s.delta_rad - d[k], 2 * math.pi)
+        assert lib.twip_estimator_get_cov(est, cov) == lib.TWIP_OK   # P as of this tick
         log[k] = (t[k], x[k], y[k], d[k], est.s.x_m - x[k], est.s.y_m - y[k], ed,
-                  est.P[0][0] + est.P[1][1], est.n_range_accepted, est.n_range_gated)
+                  cov[0][0] + cov[1][1], est.n_range_accepted, est.n_range_gated)
     log[0, :4] = (t[0], x[0], y[0], d[0])
     return est, log
 
@@ -106,23 +115,106 @@ def single_fix_rms(rng, n_fix, sig_r):
 
 # --------------------------------------------------------------- accuracy
 def test_exact_ranges_pull_a_wrong_start_to_the_truth_within_mm():
-    # 0.2 m initial position error, exact odometry: the ranges remove it
-    est, log = run(4000, init_off=(0.2, -0.15), q_v_mps=0.01, q_p_m=0.005, q_w_radps=0.005)
-    e = pos_err(log)
-    assert e[1] > 0.2                       # it really started off
-    assert np.max(e[log[:, 0] > 10.0]) < 1e-3
-    assert np.max(np.abs(log[log[:, 0] > 10.0, 6])) < 1e-3
-    assert est.n_range_gated == 0
+    # 0.2 m initial position error, exact odometry: the ranges remove it. The pose
+    # filter alone (no scale states) within 1 mm after 10 s; with the scale states
+    # the start's correction leaks into k_v and k_w for a while (their correlation
+    # with the pose), which costs a few mm at 10 s and is gone by 20 s
+    for scales, t1, tol in ((False, 10.0, 1e-3), (True, 10.0, 5e-3), (True, 19.0, 3e-3)):
+        over = {} if scales else {k: POSE_ONLY[k] for k in ("kv0_sigma", "kw0_sigma",
+                                                             "uwb_sigma_m", "gate_nis")}
+        est, log = run(4000, init_off=(0.2, -0.15), q_v_mps=0.01, q_p_m=0.005, q_w_radps=0.005,
+                       **over)
+        e = pos_err(log)
+        assert e[1] > 0.2                       # it really started off
+        assert np.max(e[log[:, 0] > t1]) < tol
+        assert np.max(np.abs(log[log[:, 0] > t1, 6])) < tol
+        assert est.n_range_gated == 0
+        assert (est.kv, est.kw) == (0.0, 0.0) if not scales else max(abs(est.kv), abs(est.kw)) < 1e-3
 
 
 def test_exact_ranges_remove_odometry_scale_error_and_gyro_bias():
-    # 5 % speed scale error and 0.02 rad/s gyro bias: dead reckoning alone is
-    # metres off after 20 s; with the ranges the error stays at the cm level
-    est, log = run(4000, v_scale=1.05, w_bias=0.02)
+    # 5 % speed scale error and 0.02 rad/s gyro bias, far outside what the scale
+    # states' priors expect: dead reckoning alone is metres off after 20 s; with the
+    # ranges the pose filter tuned for such errors (the pre-scale-state process noise)
+    # stays at the cm level, and so, more slowly, do the defaults, whose low process
+    # noise trusts the dead reckoning: their k_v and k_w move towards the errors
+    # (k_v -> 1/1.05 - 1 = -0.048; the bias looks like a yaw-rate scale of -0.038)
+    est, log = run(4000, v_scale=1.05, w_bias=0.02, **POSE_ONLY)
     e = pos_err(log)
     assert np.max(e[log[:, 0] > 3.0]) < 0.03
+    est, log = run(4000, v_scale=1.05, w_bias=0.02)
+    e = pos_err(log)
+    assert np.max(e[log[:, 0] > 3.0]) < 0.06 and np.max(e[log[:, 0] > 18.0]) < 0.04
+    assert est.kv < -0.015 and est.kw < -0.025
     dr_est, dr_log = run(4000, v_scale=1.05, w_bias=0.02, range_fn=lambda k, r: [None] * 4)
     assert np.max(pos_err(dr_log)) > 0.3   # so the ranges are what does it
+
+
+def test_scale_states_learn_the_wheel_radius_and_the_gyro_sensitivity():
+    """Odometry reading 1 % fast (a larger wheel) and a gyro 2 % too sensitive, with
+    10 cm range noise: k_w converges on the truth and knows it; k_v is weakly
+    observable on a circle (with the gyro fixing the angular progress, a speed
+    scale only changes the radius, by 1 cm here) and stays consistent with its
+    variance; the position is better than the pose filter's with the same process
+    noise, which has to explain the drift with its heading."""
+    kv_true, kw_true = 1 / 1.01 - 1, 1 / 1.02 - 1
+    est, log = run(6000, rng=np.random.default_rng(3), sig_r=0.1, v_scale=1.01, w_scale=1.02)
+    sd = ffi.new("float[5][5]")
+    lib.twip_estimator_get_cov(est, sd)
+    assert abs(est.kw - kw_true) < 0.002 and math.sqrt(sd[4][4]) < 0.005
+    assert abs(est.kv - kv_true) < 3 * math.sqrt(sd[3][3]) and est.kv < 0.0
+    late = log[:, 0] > 10.0
+    rms = math.sqrt(np.mean(pos_err(log)[late] ** 2))
+    _, log0 = run(6000, rng=np.random.default_rng(3), sig_r=0.1, v_scale=1.01, w_scale=1.02,
+                  kv0_sigma=0.0, kw0_sigma=0.0)
+    rms0 = math.sqrt(np.mean(pos_err(log0)[late] ** 2))
+    assert rms < 0.6 * rms0, (rms, rms0)
+    kv, kw = ffi.new("float *"), ffi.new("float *")
+    assert lib.twip_estimator_get_scales(est, kv, kw) == lib.TWIP_OK
+    assert (kv[0], kw[0]) == (est.kv, est.kw)
+    # the state moves at (1 + k_v) v and turns at (1 + k_w) w: what the controllers get
+    assert est.s.v_mps == pytest.approx(0.5 * 1.01 * (1 + est.kv), rel=1e-6)
+    assert est.s.w_radps == pytest.approx(0.5 * 1.02 * (1 + est.kw), rel=1e-6)
+
+
+def test_deferred_covariance_equals_the_per_tick_ekf():
+    """P = Phi P Phi^T + sum Q, formed once per range (estimator.h), against the
+    per-tick EKF propagation P = F P F^T + Q in double precision over the same
+    ticks: the same up to the process noise's ordering (second order) and float32."""
+    est = make(q_p_m=0.0, q_w_radps=0.0, q_v_mps=0.0, q_kv_rts=0.0, q_kw_rts=0.0, cov_ticks=200)
+    lib.twip_estimator_set_heading(est, 0.3)
+    lib.twip_estimator_predict(est, 0.0, 0.0, 0.0, 0.0)
+    assert lib.twip_estimator_uwb_fix(est, 1.0, 0.5) == lib.TWIP_OK
+    est.kv, est.kw = 0.01, -0.02
+    P = np.diag([0.01, 0.02, 0.003, 1e-4, 4e-4])
+    P[0, 2] = P[2, 0] = 0.002
+    P[3, 4] = P[4, 3] = 5e-5
+    for i in range(5):
+        for j in range(5):
+            est.P[i][j] = P[i, j]
+    d, dt = 0.3, 0.005
+    rng = np.random.default_rng(1)
+    for k in range(150):
+        v, w = 0.5 + 0.2 * rng.standard_normal(), 0.8 + 0.5 * rng.standard_normal()
+        vc, wc = (1 + est.kv) * v, (1 + est.kw) * w
+        dm = d + 0.5 * wc * dt
+        F = np.eye(5)
+        F[0, 2], F[1, 2] = -vc * math.sin(dm) * dt, vc * math.cos(dm) * dt
+        F[0, 3], F[1, 3] = v * math.cos(dm) * dt, v * math.sin(dm) * dt
+        F[0, 4], F[1, 4] = F[0, 2] * 0.5 * w * dt, F[1, 2] * 0.5 * w * dt
+        F[2, 4] = w * dt
+        P = F @ P @ F.T
+        d += wc * dt
+        assert lib.twip_estimator_predict(est, 0.0, 0.0, v, w) == lib.TWIP_OK
+    got = ffi.new("float[5][5]")
+    lib.twip_estimator_get_cov(est, got)
+    G = np.array([[got[i][j] for j in range(5)] for i in range(5)])
+    assert np.allclose(G, P, rtol=2e-4, atol=1e-8), np.abs(G - P).max()
+    assert est.P[0][0] == pytest.approx(0.01)   # not yet propagated (150 < cov_ticks)
+    # the first range forms it, before its update
+    r = float(np.linalg.norm(ANCHORS[0] - np.array([est.s.x_m, est.s.y_m, R_AXLE + H_TAG])))
+    assert lib.twip_estimator_uwb_range(est, 0, r) == 1
+    assert est.n_pending == 0
 
 
 @pytest.mark.slow
@@ -240,18 +332,21 @@ def test_nlos_quarantine_keeps_a_biased_anchor_out():
 
 
 # --------------------------------------------------------------- dropout, re-acquisition
-def test_dropout_dead_reckons_covariance_grows_and_recovers():
+@pytest.mark.parametrize("tuning", ["pose_only", "default"])
+def test_dropout_dead_reckons_covariance_grows_and_recovers(tuning):
     rng = np.random.default_rng(5)
     k0, k1 = 2000, 2400                  # 2 s without ranges from t = 10 s
 
     def drop(k, r):
         return [None] * 4 if k0 <= k < k1 else r
 
+    over = POSE_ONLY if tuning == "pose_only" else {}
     est, log = run(4000, rng=rng, sig_r=0.1, v_scale=1.03, sig_v=0.02, w_bias=0.01, sig_w=0.01,
-                   range_fn=drop)
+                   range_fn=drop, **over)
     tr = log[:, 7]
     assert np.all(np.diff(tr[k0:k1]) > 0)          # covariance grows every tick
-    assert tr[k1 - 1] > 3 * tr[k0 - 1]
+    # (the defaults' lower process noise trusts the dead reckoning more)
+    assert tr[k1 - 1] > (3 if tuning == "pose_only" else 1.5) * tr[k0 - 1]
     e = pos_err(log)
     assert np.max(e[k0:k1]) < 0.3
     assert e[k1 - 1] > e[k0 - 1]                   # it really drifted

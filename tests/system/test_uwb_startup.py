@@ -31,10 +31,12 @@ MIRROR = (-0.3, 1.3)             # TRUTH reflected across y = x
 YAW0 = 2.094395160675049
 THETA0 = 0.2
 MIRROR_SEEDS = [3, 303, 405, 472, 546, 673]   # the old realistic batch's 6 divergences
-#: the one world's (issue 14) mirror start: of seeds 0..999 (realistic, circle, 8 s,
-#: 2S-B) only seed 8 diverges with OLD_STARTUP and not with the default start-up
-#: (A1 and A3 gated from the start, position error 2.1 m at 6.56 s)
-WORLD_MIRROR_SEED = 8
+#: the one world's mirror start: of seeds 0..999 (realistic, circle, 8 s, 2S-B, the
+#: 1 s stand hold of UWB_CAL_N = 0) only seed 949 diverges with OLD_STARTUP and not
+#: with the default start-up. (Issue 14's world: seed 8. With the stand's 100-range
+#: calibration, its 12 s hold, none of the 1000 diverges even with OLD_STARTUP: the
+#: mirror's gated anchors re-acquire the position before the release.)
+WORLD_MIRROR_SEED = 949
 OLD_STARTUP = {"EST_INIT_FIXES": 1, "EST_FIX_LOST_N": 0}   # snap on the first fix, no fix check
 
 # seed 3, realistic batch: (tick, anchor, range_m) as the firmware received them
@@ -264,7 +266,7 @@ def test_start_up_parameters_are_in_the_table_and_range_checked():
 #: vehicle that believes a mirror position diverges as the reference moves off;
 #: the realistic profile's feasible reference (docs/model.md §3.7) waits 2 s at
 #: the start point first, so the same divergence comes later than these runs last
-RAW_REF = {"REF_MODE": 0.0}
+RAW_REF = {"REF_MODE": 0.0, "UWB_CAL_N": 0}
 
 
 def _batch(seeds, params=None, duration_s=8.0):
@@ -277,13 +279,15 @@ def _batch(seeds, params=None, duration_s=8.0):
 def test_realistic_mirror_seeds_track_in_closed_loop():
     """The realistic world's mirror start (WORLD_MIRROR_SEED; in the world before
     issue 14 these were the 6 vehicles of MIRROR_SEEDS, position error > 2 m at
-    2.8-3.8 s) tracks; with the old start-up it diverges."""
+    2.8-3.8 s) tracks; with the old start-up it diverges (now: it falls at 1.03 s,
+    driving towards a reference it believes is elsewhere; issue 14's seed 8 strayed
+    2.1 m first)."""
     new = _batch([WORLD_MIRROR_SEED]).metrics
     old = _batch([WORLD_MIRROR_SEED], OLD_STARTUP).metrics
     assert not new["diverged"].any(), new["max_pos_err_m"]
     assert np.all(new["max_pos_err_m"] < 0.6)
     assert old["diverged"].all()
-    assert np.all(old["max_pos_err_m"] > 2.0)
+    assert not np.any(old["max_pos_err_m"] < 2.0)   # fell (NaN) or strayed > 2 m
 
 
 def test_realistic_fix_check_alone_recovers_a_mirror_start():
@@ -295,8 +299,9 @@ def test_realistic_fix_check_alone_recovers_a_mirror_start():
 
 def test_run_sil_realistic_mirror_start_is_recovered():
     """run_sil has the same mirror start (the same world as the batch): with the
-    old start-up, circle seed WORLD_MIRROR_SEED diverges at 6.56 s with A1/A3
-    gated throughout (before issue 14: seed 61 of run_sil's world, at 3.3 s)."""
+    old start-up, circle seed WORLD_MIRROR_SEED falls with A1/A3 gated throughout
+    (issue 14's seed 8 strayed to 2.1 m at 6.56 s; before issue 14: seed 61 of
+    run_sil's world, at 3.3 s)."""
     from hil_sim.runner import run_sil
     kw = dict(duration_s=8.0, seed=WORLD_MIRROR_SEED, profile="realistic", link="none")
     new = run_sil("circle", "2S-B", params=RAW_REF, **kw)
@@ -307,6 +312,6 @@ def test_run_sil_realistic_mirror_start_is_recovered():
     assert not new.summary["diverged"] and new.summary["max_pos_err_m"] < 0.6
     assert u["est_init_restarts"] == 1 and u["est_lost_by_fix"] == 0 and u["est_fix_snaps"] == 2
     assert min(u["est_range_accepted"]) > 50                 # every anchor in use
-    assert old.summary["diverged"] and old.summary["diverged_reason"] == "position_error"
+    assert old.summary["diverged"] and old.summary["diverged_reason"] in ("fell", "position_error")
     assert old.summary["uwb_rejections"]["est_range_accepted"][1] == 0
     assert old.summary["uwb_rejections"]["est_range_accepted"][3] == 0
