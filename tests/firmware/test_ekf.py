@@ -484,7 +484,7 @@ def sil(seed, faults=(), sig=0.1, kind="circle", **extra):
     # on the nominal vehicle (the estimator's checks, not a population's) and on the
     # paper's raw circle (REF_MODE = 0), where these targets' windows (after
     # 3.5 s, 10 s) were measured: the feasible reference (docs/model.md §3.7) waits
-    # 2 s and ramps up to 3.53 s, moving the transient into the 3.5 s window
+    # 1.5 s (REF_START_S) and ramps up to 3.03 s, moving the transient into that window
     r = runner.run_sil(kind, seed=seed, profile="realistic", firmware_factory=factory,
                        population="nominal",
                        params={"UWB_CAL_EN": 0, "REF_MODE": 0}, faults=faults,

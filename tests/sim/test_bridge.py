@@ -164,7 +164,7 @@ def test_real_pymavlink_client_arms_and_tracks_through_the_bridge(tmp_path, free
     env = pkg_env
     out_dir = tmp_path / "run"
     # REF_MODE=0: the paper's raw circle, moving from the release (the feasible
-    # reference waits 2 s of these 5 at the start point; docs/model.md §3.7)
+    # reference waits 1.5 s (REF_START_S) of these 5 at the start point; docs/model.md §3.7)
     # --sensor: the world the radius bounds were set on (the ideal actuator, no GM range
     # bias, misalignment or vibration; the realistic defaults since the hard-defaults
     # commit: motor.model 1, 0.03 m, 0.5 deg, on, where the radius drifts to ~0.6 m)

@@ -45,7 +45,7 @@ def pos_err(log):
 def circles():
     # the paper's experiment drove the paper's circle from the release: these
     # comparisons with it keep that reference (REF_MODE = 0); the realistic
-    # profile's default, the feasible reference, waits 2 s and ramps the speed
+    # profile's default, the feasible reference, waits 1.5 s and ramps the speed
     # up (docs/model.md §3.7; tests/system/test_reference.py)
     return {s: run_sil("circle", seed=s, profile="realistic", link="none",
                        population="nominal", params={"REF_MODE": 0.0},

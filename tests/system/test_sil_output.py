@@ -113,23 +113,32 @@ def test_hexagon_summary_sets_the_paper_tilt_beside_the_release_transient():
     assert cmp.paper_cell("hexagon", "2S-B") == "θ ts rel ≈ 2.30 s"
 
 
-def test_realistic_circle_noise_crossing_is_not_a_settling_time():
-    """The realistic circle's tilt is noise inside and outside the 0.01 rad band;
-    its last crossing into it, 0.2 s before the end, used to print as a
-    settling time of 29.8 s."""
-    # (the paper's raw circle, REF_MODE = 0, where the 3.5 s below was measured:
-    # the feasible reference's start ramp ends at 3.53 s; and the ideal actuator,
-    # motor.model 0, the world the 1.5 deg settling below was checked in)
+def test_realistic_circle_settling_and_a_noise_crossing_is_not_a_settling_time():
+    """The realistic circle's tilt used to be noise inside and outside the 0.01 rad
+    band; its last crossing into it, 0.2 s before the end, used to print as a
+    settling time of 29.8 s. With the estimator's scale states and the stand's
+    longer UWB calibration (docs/firmware.md) this run's tilt stays inside the band
+    from 3.3 s on: a settling time by the definition, which is checked here; the
+    noise-crossing rule is tests below (test_settling_needs_the_dwell_before_the_end)
+    and its report is checked on this summary with that outcome."""
+    # (the paper's raw circle, REF_MODE = 0, where the 3.5 s below was measured;
+    # and the ideal actuator, motor.model 0, the world the 1.5 deg settling below
+    # was checked in)
     r = run_sil("circle", profile="realistic", params={"REF_MODE": 0.0},
                 sensor_overrides={"motor.model": 0})
     s = r.summary
-    assert s["tilt_settling_s"] is None
-    assert s["settled"]["tilt_settling_s"] is False
-    why = s["not_settled_why"]["tilt_settling_s"]
-    assert why == "outside the band at the end" or why.startswith("inside the band only")
-    line = next(ln for ln in M.format_summary(s).splitlines()
+    t, th = r.log["t_s"], r.log["theta_rad"]
+    ts01 = s["tilt_settling_s"]
+    assert s["settled"]["tilt_settling_s"] is True and 0 < ts01 < t[-1] - 1.0
+    assert np.abs(th[t >= ts01]).max() <= 0.01 < np.abs(th[(t >= 0) & (t < ts01)]).max()
+    why = "outside the band at the end"
+    ns = dict(s, tilt_settling_s=None, settled=dict(s["settled"], tilt_settling_s=False),
+              not_settled_why=dict(s["not_settled_why"], tilt_settling_s=why))
+    line = next(ln for ln in M.format_summary(ns).splitlines()
                 if ln.strip().startswith("tilt settling [s]"))
     assert f"not settled ({why})" in line
+    assert cmp.table_rows([cmp.RunResult("circle", "2S-B", dict(ns, error=None), None,
+                                         0.0)])[0]["theta_settling_s"] == "n.s."
     # the experiment's +/-1.5 deg criterion does settle, and says so: from its
     # settling time on the tilt stays in the band. (The paper experiment's 3.5 s is
     # tests/system/test_realistic.py's, seeds 1-5. This seed-0 run settled at 1.2 s
@@ -150,7 +159,7 @@ def test_realistic_circle_noise_crossing_is_not_a_settling_time():
     assert s["steady_rms_pos_m"] == pytest.approx(
         math.hypot(s["steady_rms_x_m"], s["steady_rms_y_m"]), rel=1e-9)
     row = cmp.table_rows([cmp.RunResult("circle", "2S-B", dict(s, error=None), None, 0.0)])[0]
-    assert row["theta_settling_s"] == "n.s."
+    assert row["theta_settling_s"] == f"{ts01:.2f}"
     assert row["steady_rms_x_m"] == f"{s['steady_rms_x_m']:.4f}"
 
 

@@ -264,7 +264,7 @@ def test_start_up_parameters_are_in_the_table_and_range_checked():
 
 #: the estimator's start-up cases were measured on the paper's raw circle: a
 #: vehicle that believes a mirror position diverges as the reference moves off;
-#: the realistic profile's feasible reference (docs/model.md §3.7) waits 2 s at
+#: the realistic profile's feasible reference (docs/model.md §3.7) waits 1.5 s at
 #: the start point first, so the same divergence comes later than these runs last
 RAW_REF = {"REF_MODE": 0.0, "UWB_CAL_N": 0}
 
