@@ -197,3 +197,78 @@ def test_uwb_stand_calibration_off_by_default():
     fw = Firmware({"IMU_BOOT_REQ": 0})
     feed(fw, tilted(0.0), 100)
     assert list(fw.raw.uwb_cal_n) == [0, 0, 0, 0]
+
+
+def test_track_waits_for_uwb_cal_n_ranges_of_every_anchor():
+    """UWB_CAL_N: TRACK is refused (TWIP_REASON_UWB_NOT_CALIBRATED) until the stand's
+    calibration has that many ranges of every anchor; BALANCE does not wait; with the
+    calibration off, or UWB_CAL_N = 0, TRACK does not wait either."""
+    assert lib.TWIP_REASON_UWB_NOT_CALIBRATED == 16
+    fw = Firmware({"IMU_BOOT_REQ": 0, "UWB_CAL_X": 1.0, "UWB_CAL_Y": -2.0, "UWB_CAL_EN": 1,
+                   "UWB_CAL_N": 12})
+    stand = (1.0, -2.0, 0.04 + 0.15)
+    inp = fw.inputs
+
+    def ranges(k0, k1, mask_of=lambda k: 0xF):
+        for k in range(k0, k1):
+            inp.tick = k
+            inp.imu_ok = 1
+            fw.set_imu_burst(tilted(0.0))
+            inp.uwb_new_mask = mask_of(k) if k % 20 == 0 else 0
+            for i, a in enumerate(ANCHORS):
+                inp.uwb_range_m[i] = math.dist(stand, a)
+            fw.step()
+        fw._k = k1
+
+    # anchor 3 reports every other period: 11 of 12 ranges on A0..A2 at k = 220
+    ranges(0, 221, lambda k: 0x7 | (0x8 if k % 40 == 0 else 0))
+    assert list(fw.raw.uwb_cal_n) == [12, 12, 12, 6]
+    assert fw.outputs.flags & lib.TWIP_FLAG_POS_VALID
+    fw.arm()
+    assert lib.twip_mode_check(fw.raw, lib.TWIP_MODE_TRACK) == lib.TWIP_REASON_UWB_NOT_CALIBRATED
+    with pytest.raises(TwipError):
+        fw.set_mode("TRACK")
+    fw.set_mode("BALANCE")                                # balancing needs no ranges
+    assert fw.mode == "BALANCE"
+    fw.set_mode("IDLE")
+    fw.disarm()
+    ranges(221, 221 + 20 * 12)                            # all four, twelve periods more
+    assert min(fw.raw.uwb_cal_n) >= 12
+    fw.arm()
+    assert lib.twip_mode_check(fw.raw, lib.TWIP_MODE_TRACK) == lib.TWIP_REASON_NONE
+    # no minimum, or no calibration: TRACK needs only the position
+    for extra in ({"UWB_CAL_N": 0}, {"UWB_CAL_EN": 0}):
+        f2 = Firmware({"IMU_BOOT_REQ": 0, "UWB_CAL_X": 1.0, "UWB_CAL_Y": -2.0, "UWB_CAL_EN": 1,
+                       "UWB_CAL_N": 12, **extra})
+        feed(f2, tilted(0.0), 61, uwb_every=20, pos=stand)
+        f2.arm()
+        assert lib.twip_mode_check(f2.raw, lib.TWIP_MODE_TRACK) == lib.TWIP_REASON_NONE, extra
+    with pytest.raises(TwipError):
+        fw.set_param("UWB_CAL_N", 10001)
+
+
+def test_the_realistic_rig_holds_the_vehicle_for_its_uwb_calibration():
+    """The realistic stand asks for UWB_CAL_N = 100 and holds long enough for them at
+    the world's ranging rate (hil_sim.rig); the paper's stand asks for none and keeps
+    the 1 s hold; a run's firmware has them all when it is released into TRACK."""
+    from hil_sim import rig
+    from hil_sim.runner import run_sil
+    s = rig.make_stand("circle", "2S-B", profile="realistic")
+    assert s.params()["UWB_CAL_N"] == 100
+    assert s.hold_s == pytest.approx(rig.UWB_CAL_SPARE * 100 / 10.0 + rig.CAL_MARGIN_S)
+    s5 = rig.make_stand("circle", "2S-B", profile="realistic", sensor={"uwb.rate_hz": 20.0})
+    assert s5.hold_s == pytest.approx(rig.UWB_CAL_SPARE * 100 / 20.0 + rig.CAL_MARGIN_S)
+    s0 = rig.make_stand("circle", "2S-B", profile="realistic", params={"UWB_CAL_N": 0})
+    assert s0.hold_s == rig.HOLD_S and s0.params()["UWB_CAL_N"] == 0
+    p = rig.make_stand("circle", "2S-B", profile="paper")
+    assert "UWB_CAL_N" not in p.params() and p.hold_s == rig.HOLD_S
+    fws = []
+
+    def factory(*a, **k):
+        fws.append(Firmware(*a, **k))
+        return fws[-1]
+
+    r = run_sil("circle", profile="realistic", link="none", duration_s=2.0,
+                firmware_factory=factory)
+    assert r.summary["hold_s"] == pytest.approx(s.hold_s, abs=0.01)
+    assert min(fws[-1].raw.uwb_cal_n) >= 100 and fws[-1].mode == "TRACK"
