@@ -362,10 +362,17 @@ class Firmware:
         lib.twip_get_control(self._fw, self._ctrl)
         return struct_to_dict(self._ctrl)
 
+    def _est_cov(self):
+        n = int(lib.TWIP_EST_NUM_STATES)
+        c = ffi.new(f"float[{n}][{n}]")
+        check(lib.twip_estimator_get_cov(ffi.addressof(self._fw.est), c), "estimator covariance")
+        return [[float(c[i][j]) for j in range(n)] for i in range(n)]
+
     def estimator_diag(self) -> Dict[str, object]:
         """The EKF's diagnostics (firmware/include/twip/estimator.h), cheap enough
         to read every tick: position valid / re-acquisition pending, the
-        covariance P of (x, y, delta) as a 3x3 list, totals of accepted and
+        covariance P of (x, y, delta, k_v, k_w) as a 5x5 list (as of this tick), the
+        scale estimates kv and kw, totals of accepted and
         gated ranges, LS-fix snaps and re-acquisitions, this tick's accepted /
         gated anchors as bit masks, the start-up confirmation / fix check
         (pos_init, n_confirm, n_init_restarts, n_lost_by_fix, last_fix_dist_m), and per anchor
@@ -376,7 +383,9 @@ class Firmware:
         return {
             "pos_valid": bool(e.pos_valid),
             "reacquire_pending": bool(e.reacquire_pending),
-            "P": [[float(e.P[i][j]) for j in range(lib.TWIP_EST_NUM_STATES)] for i in range(lib.TWIP_EST_NUM_STATES)],
+            "P": self._est_cov(),                    # (x, y, delta, k_v, k_w) as of this tick
+            "kv": float(e.kv),                       # speed-scale estimate: moves at (1 + kv) v
+            "kw": float(e.kw),                       # yaw-rate-scale estimate: turns at (1 + kw) w
             "n_range_accepted": int(e.n_range_accepted),
             "n_range_gated": int(e.n_range_gated),
             "n_consecutive_gated": int(e.n_consecutive_gated),
