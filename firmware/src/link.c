@@ -936,7 +936,7 @@ static void cmd_message_interval(twip_fw_t *fw, const mavlink_command_long_t *c,
   const int32_t idx = twip_param_index_fw(fw, name);
   float hz = 0.0f;
   if (us == 0.0f) {
-    if (idx < 0 || twip_param_default((uint32_t)idx, &hz) != TWIP_OK) {
+    if (idx < 0 || twip_param_default_fw(fw, (uint32_t)idx, &hz) != TWIP_OK) {
       return;
     }
   } else if (us > 0.0f) {

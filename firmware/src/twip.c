@@ -749,6 +749,19 @@ twip_status_t twip_param_default(uint32_t index, float *value)
   return TWIP_OK;
 }
 
+twip_status_t twip_param_default_fw(twip_fw_t *fw, uint32_t index, float *value)
+{
+  if (fw == NULL || value == NULL) {
+    return TWIP_ERR_NULL;
+  }
+  if (index >= N_PARAMS) {
+    return TWIP_ERR_NOT_FOUND;
+  }
+  twip_cfg_defaults(&fw->scratch_cfg);
+  *value = twip_param_get(&k_params[index], &fw->scratch_cfg);
+  return TWIP_OK;
+}
+
 /* ---- UWB range-offset calibration at the stand --------------------------------- */
 static void uwb_cal_clear(twip_fw_t *fw)
 {

@@ -59,10 +59,13 @@ void SysTick_Handler(void)
 int main(void)
 {
   twip_tgt_board_init(&s_clock);
-  twip_cfg_t cfg;
-  twip_cfg_defaults(&cfg);
-  cfg.rate_hz = (float)TWIP_TGT_TICK_HZ;
-  if (twip_init(&s_fw, &cfg) != TWIP_OK) {
+  /* the configuration is built in the firmware object's scratch copy, which
+   * twip_init validates in place: a twip_cfg_t (about 1 KiB) on main's stack
+   * was the largest frame of the image (docs/target.md) */
+  twip_cfg_t *cfg = &s_fw.scratch_cfg;
+  twip_cfg_defaults(cfg);
+  cfg->rate_hz = (float)TWIP_TGT_TICK_HZ;
+  if (twip_init(&s_fw, cfg) != TWIP_OK) {
     for (;;) {
     }
   }

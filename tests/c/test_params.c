@@ -18,6 +18,9 @@ static void table_is_well_formed_and_defaults_hold(void **state)
     float def = NAN;
     float now = NAN;
     assert_int_equal(twip_param_default(i, &def), TWIP_OK);
+    float def_fw = NAN; /* the scratch-built default: the same, and the object unchanged */
+    assert_int_equal(twip_param_default_fw(&tt_fw, i, &def_fw), TWIP_OK);
+    assert_float_equal(def_fw, def, 0.0);
     assert_int_equal(twip_param_check(d, def), TWIP_OK);
     assert_true(d->min <= def && def <= d->max);
     /* a fresh object holds every default */
@@ -35,6 +38,7 @@ static void table_is_well_formed_and_defaults_hold(void **state)
   assert_int_equal(twip_param_index_fw(&tt_fw, "CTRL_TAU_MA"), -1); /* a prefix is not a match */
   float v = 0.0f;
   assert_int_equal(twip_param_default(TWIP_PARAM_COUNT, &v), TWIP_ERR_NOT_FOUND);
+  assert_int_equal(twip_param_default_fw(NULL, 0u, &v), TWIP_ERR_NULL);
   assert_int_equal(twip_param_read(&tt_fw, TWIP_PARAM_COUNT, &v), TWIP_ERR_NOT_FOUND);
 }
 

@@ -285,7 +285,9 @@ struct twip_fw_s {
 /** Fill cfg with the firmware's defaults (every module's default config). */
 void twip_cfg_defaults(twip_cfg_t *cfg);
 
-/** Initialise a firmware object; the cfg is validated by every module. */
+/** Initialise a firmware object; the cfg is validated by every module. cfg may be
+ *  the object's own scratch_cfg (filled by twip_cfg_defaults and edited): a board
+ *  with a small stack then needs no twip_cfg_t of its own (firmware/target/main.c). */
 twip_status_t twip_init(twip_fw_t *fw, const twip_cfg_t *cfg);
 
 /**
@@ -357,8 +359,12 @@ int32_t twip_param_index(const char *name);
 int32_t twip_param_index_fw(const twip_fw_t *fw, const char *name);
 /** Current value of entry index. */
 twip_status_t twip_param_read(const twip_fw_t *fw, uint32_t index, float *value);
-/** Default value of entry index. */
+/** Default value of entry index (builds a twip_cfg_t of defaults on the stack,
+ *  about 1 KiB: for hosts; the firmware's own code uses twip_param_default_fw). */
 twip_status_t twip_param_default(uint32_t index, float *value);
+/** The same, built in fw->scratch_cfg (overwritten; nothing else of fw changes):
+ *  what the link's MESSAGE_INTERVAL 0 (the default rate) uses in the tick. */
+twip_status_t twip_param_default_fw(twip_fw_t *fw, uint32_t index, float *value);
 /** Write entry index (disarmed only, unless the entry is TWIP_PARAM_ARMED_OK);
  *  the affected modules are re-initialised. */
 twip_status_t twip_param_write(twip_fw_t *fw, uint32_t index, float value);
