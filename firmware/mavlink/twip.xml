@@ -92,7 +92,7 @@
         <description>Motion modes refused while braking to a disarm after a motor overcurrent (SAFE_OC_A for SAFE_OC_TIME).</description>
       </entry>
       <entry value="16" name="TWIP_CMD_REASON_UWB_NOT_CALIBRATED">
-        <description>TRACK refused: the UWB range-offset calibration at the stand (UWB_CAL_EN = 1) has fewer than UWB_CAL_N ranges of some anchor; keep the vehicle disarmed at the stand until it has them.</description>
+        <description>Arming refused (TEMPORARILY_REJECTED): the UWB range-offset calibration at the stand (UWB_CAL_EN = 1) has fewer than UWB_CAL_N ranges of some anchor; keep the vehicle disarmed and still at the stand until it has them (UWB_CAL_N = 0: no minimum).</description>
       </entry>
     </enum>
     <enum name="TWIP_FAILSAFE">

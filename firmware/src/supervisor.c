@@ -95,6 +95,9 @@ static uint8_t g_prearm(const twip_supervisor_t *s, const twip_sup_ctx_t *x)
   if (!x->att_ready) {
     return TWIP_REASON_ATTITUDE_NOT_READY;
   }
+  if (!x->uwb_cal_done) {
+    return TWIP_REASON_UWB_NOT_CALIBRATED; /* the stand's range offsets are not averaged enough */
+  }
   if (s->imu_fail_run > 0u) {
     return TWIP_REASON_IMU_FAILING;
   }
@@ -142,9 +145,6 @@ static uint8_t g_track(const twip_supervisor_t *s, const twip_sup_ctx_t *x)
   }
   if (!x->pos_valid) {
     return TWIP_REASON_NO_POSITION; /* tracking needs to know where the vehicle is */
-  }
-  if (!x->uwb_cal_done) {
-    return TWIP_REASON_UWB_NOT_CALIBRATED; /* the stand's range offsets are not averaged enough */
   }
   return TWIP_REASON_NONE;
 }

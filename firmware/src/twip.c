@@ -132,7 +132,7 @@ static const twip_param_desc_t k_params[] = {
   PU("UWB_CAL_EN", uwb_cal_en, G_UWB, 0.0f, 1.0f, "", "1: measure per-anchor range offsets while held at the stand"),
   PF("UWB_CAL_X", uwb_cal_x_m, G_UWB, -1000.0f, 1000.0f, "m", "surveyed stand position X (range-offset calibration)"),
   PF("UWB_CAL_Y", uwb_cal_y_m, G_UWB, -1000.0f, 1000.0f, "m", "surveyed stand position Y (range-offset calibration)"),
-  PU("UWB_CAL_N", uwb_cal_n_min, G_UWB, 0.0f, 10000.0f, "ranges", "ranges per anchor the stand calibration averages before TRACK is allowed (0: no minimum)"),
+  PU("UWB_CAL_N", uwb_cal_n_min, G_UWB, 0.0f, 10000.0f, "ranges", "ranges per anchor the stand calibration averages before arming is allowed (0: no minimum)"),
   PF("UWB_CAL_GATE", uwb_cal_gate_m, G_UWB, 0.01f, 5.0f, "m", "ranges further than this from the expected one are not averaged"),
   PF("UWB_MIN_DET", uwb.min_rel_det, G_UWB, 1.0e-09f, 0.1f, "", "conditioning limit of the solver"),
   PU("TRAJ_TYPE", traj.type, G_TRAJ, 0.0f, 3.0f, "", "0 circle, 1 trifolium, 2 hexagon, 3 the loaded path (twip_path_load)"),

@@ -135,6 +135,9 @@ static void prearm_refusals_in_order(void **state)
   x.boot_reason = TWIP_REASON_NONE;
   assert_int_equal(twip_supervisor_dispatch(&sup, &x, TWIP_SUP_EV_ARM, NULL), TWIP_REASON_ATTITUDE_NOT_READY);
   x.att_ready = true;
+  x.uwb_cal_done = false; /* the stand's UWB range calibration (UWB_CAL_N) still running */
+  assert_int_equal(twip_supervisor_dispatch(&sup, &x, TWIP_SUP_EV_ARM, NULL), TWIP_REASON_UWB_NOT_CALIBRATED);
+  x.uwb_cal_done = true;
   sup.imu_fail_run = 1u;
   assert_int_equal(twip_supervisor_dispatch(&sup, &x, TWIP_SUP_EV_ARM, NULL), TWIP_REASON_IMU_FAILING);
   sup.imu_fail_run = 0u;
@@ -159,7 +162,7 @@ static void prearm_refusals_in_order(void **state)
   assert_int_equal(twip_supervisor_prearm(&sup, &x), TWIP_REASON_NONE);
   sup.vbatt_filt_v = NAN; /* unknown: no information, no refusal */
   sup.cfg.batt_low_v = twip_supervisor_cfg_default.batt_low_v;
-  assert_int_equal(sup.n_refused, 7u);
+  assert_int_equal(sup.n_refused, 8u);
   assert_int_equal(twip_supervisor_dispatch(&sup, &x, TWIP_SUP_EV_ARM, NULL), TWIP_REASON_NONE);
   assert_int_equal(sup.state, TWIP_SUP_IDLE);
   assert_int_equal(twip_supervisor_prearm(NULL, &x), TWIP_REASON_INTERNAL);
@@ -176,14 +179,6 @@ static void mode_guard_refusals(void **state)
   sup.state = TWIP_SUP_IDLE;
   x.pos_valid = false;
   assert_int_equal(twip_supervisor_dispatch(&sup, &x, TWIP_SUP_EV_MODE_TRACK, NULL), TWIP_REASON_NO_POSITION);
-  /* the position first, then the stand's range calibration; BALANCE needs neither */
-  x.uwb_cal_done = false;
-  assert_int_equal(twip_supervisor_dispatch(&sup, &x, TWIP_SUP_EV_MODE_TRACK, NULL), TWIP_REASON_NO_POSITION);
-  x.pos_valid = true;
-  assert_int_equal(twip_supervisor_dispatch(&sup, &x, TWIP_SUP_EV_MODE_TRACK, NULL), TWIP_REASON_UWB_NOT_CALIBRATED);
-  assert_int_equal(sup.state, TWIP_SUP_IDLE);
-  x.pos_valid = false;
-  x.uwb_cal_done = true;
   x.gcs_seen = true;
   x.gcs_age_ticks = sup.cfg.fs_hold_ticks; /* the link's refusal comes first */
   assert_int_equal(twip_supervisor_dispatch(&sup, &x, TWIP_SUP_EV_MODE_TRACK, NULL), TWIP_REASON_GCS_LINK_LOST);

@@ -199,10 +199,11 @@ def test_uwb_stand_calibration_off_by_default():
     assert list(fw.raw.uwb_cal_n) == [0, 0, 0, 0]
 
 
-def test_track_waits_for_uwb_cal_n_ranges_of_every_anchor():
-    """UWB_CAL_N: TRACK is refused (TWIP_REASON_UWB_NOT_CALIBRATED) until the stand's
-    calibration has that many ranges of every anchor; BALANCE does not wait; with the
-    calibration off, or UWB_CAL_N = 0, TRACK does not wait either."""
+def test_arming_waits_for_uwb_cal_n_ranges_of_every_anchor():
+    """UWB_CAL_N: arming is refused (TWIP_REASON_UWB_NOT_CALIBRATED; the calibration
+    runs only while disarmed at the stand) until the stand's calibration has that
+    many ranges of every anchor; with the calibration off, or UWB_CAL_N = 0, arming
+    does not wait."""
     assert lib.TWIP_REASON_UWB_NOT_CALIBRATED == 16
     fw = Firmware({"IMU_BOOT_REQ": 0, "UWB_CAL_X": 1.0, "UWB_CAL_Y": -2.0, "UWB_CAL_EN": 1,
                    "UWB_CAL_N": 12})
@@ -220,29 +221,25 @@ def test_track_waits_for_uwb_cal_n_ranges_of_every_anchor():
             fw.step()
         fw._k = k1
 
-    # anchor 3 reports every other period: 11 of 12 ranges on A0..A2 at k = 220
+    # anchor 3 reports every other period: 12 ranges on A0..A2, 6 on A3 at k = 220
     ranges(0, 221, lambda k: 0x7 | (0x8 if k % 40 == 0 else 0))
     assert list(fw.raw.uwb_cal_n) == [12, 12, 12, 6]
     assert fw.outputs.flags & lib.TWIP_FLAG_POS_VALID
-    fw.arm()
-    assert lib.twip_mode_check(fw.raw, lib.TWIP_MODE_TRACK) == lib.TWIP_REASON_UWB_NOT_CALIBRATED
+    assert lib.twip_arm_check(fw.raw) == lib.TWIP_REASON_UWB_NOT_CALIBRATED
     with pytest.raises(TwipError):
-        fw.set_mode("TRACK")
-    fw.set_mode("BALANCE")                                # balancing needs no ranges
-    assert fw.mode == "BALANCE"
-    fw.set_mode("IDLE")
-    fw.disarm()
-    ranges(221, 221 + 20 * 12)                            # all four, twelve periods more
-    assert min(fw.raw.uwb_cal_n) >= 12
+        fw.arm()
+    ranges(221, 221 + 20 * 6)                             # all four, six periods more
+    assert min(fw.raw.uwb_cal_n) == 12
+    assert lib.twip_arm_check(fw.raw) == lib.TWIP_REASON_NONE
     fw.arm()
-    assert lib.twip_mode_check(fw.raw, lib.TWIP_MODE_TRACK) == lib.TWIP_REASON_NONE
-    # no minimum, or no calibration: TRACK needs only the position
+    fw.set_mode("TRACK")
+    assert fw.mode == "TRACK"
+    # no minimum, or no calibration: arming needs nothing of the ranges
     for extra in ({"UWB_CAL_N": 0}, {"UWB_CAL_EN": 0}):
         f2 = Firmware({"IMU_BOOT_REQ": 0, "UWB_CAL_X": 1.0, "UWB_CAL_Y": -2.0, "UWB_CAL_EN": 1,
                        "UWB_CAL_N": 12, **extra})
-        feed(f2, tilted(0.0), 61, uwb_every=20, pos=stand)
-        f2.arm()
-        assert lib.twip_mode_check(f2.raw, lib.TWIP_MODE_TRACK) == lib.TWIP_REASON_NONE, extra
+        feed(f2, tilted(0.0), 21)
+        assert lib.twip_arm_check(f2.raw) == lib.TWIP_REASON_NONE, extra
     with pytest.raises(TwipError):
         fw.set_param("UWB_CAL_N", 10001)
 
@@ -250,7 +247,7 @@ def test_track_waits_for_uwb_cal_n_ranges_of_every_anchor():
 def test_the_realistic_rig_holds_the_vehicle_for_its_uwb_calibration():
     """The realistic stand asks for UWB_CAL_N = 100 and holds long enough for them at
     the world's ranging rate (hil_sim.rig); the paper's stand asks for none and keeps
-    the 1 s hold; a run's firmware has them all when it is released into TRACK."""
+    the 1 s hold; a run's firmware has them all when it is armed and released."""
     from hil_sim import rig
     from hil_sim.runner import run_sil
     s = rig.make_stand("circle", "2S-B", profile="realistic")

@@ -92,7 +92,10 @@ def test_paper_and_realistic_runs_drive_their_references():
         t = b.log["t_s"][0]
         assert b.log["ref_v_mps"][0][np.searchsorted(t, 0.0)] == pytest.approx(v0)
     t = real.log["t_s"][0]
-    assert np.all(real.log["ref_v_mps"][0][(t >= 0) & (t <= 2.0)] == 0.0)   # the wait
+    wait = Firmware({}).get_param("REF_START_S")
+    assert wait == pytest.approx(1.5)
+    assert np.all(real.log["ref_v_mps"][0][(t >= 0) & (t <= wait)] == 0.0)   # the wait
+    assert np.any(real.log["ref_v_mps"][0][(t > wait) & (t < wait + 0.5)] > 0.0)
 
 
 @pytest.mark.slow

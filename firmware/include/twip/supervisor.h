@@ -133,7 +133,7 @@ typedef struct {
   bool att_ready;         /**< attitude filter initialised */
   float theta_rad;        /**< tilt estimate */
   bool pos_valid;         /**< position confirmed by UWB (TRACK needs it) */
-  bool uwb_cal_done;      /**< the stand's UWB range calibration is complete or not asked for (TRACK needs it) */
+  bool uwb_cal_done;      /**< the stand's UWB range calibration is complete or not asked for (arming needs it) */
   bool gcs_seen;          /**< a GCS heartbeat was ever received */
   uint32_t gcs_age_ticks; /**< its age at now_tick */
   float v_ref_mps;        /**< the speed command in force (start of a brake ramp) */

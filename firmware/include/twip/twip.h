@@ -120,7 +120,7 @@ typedef enum {
   TWIP_REASON_BATTERY_LOW = 13,    /**< battery below BATT_LOW_VOLT (or its failsafe holds the vehicle) */
   TWIP_REASON_BATTERY_CRITICAL = 14, /**< battery below BATT_CRT_VOLT (or its failsafe is braking) */
   TWIP_REASON_MOTOR_OVERCURRENT = 15, /**< braking after a motor overcurrent (SAFE_OC_A, SAFE_OC_TIME) */
-  TWIP_REASON_UWB_NOT_CALIBRATED = 16 /**< TRACK: the stand's UWB range calibration (UWB_CAL_EN = 1)
+  TWIP_REASON_UWB_NOT_CALIBRATED = 16 /**< arming: the stand's UWB range calibration (UWB_CAL_EN = 1)
                                           has fewer than UWB_CAL_N ranges of an anchor */
 } twip_reason_t;
 
@@ -194,7 +194,7 @@ typedef struct {
   float uwb_cal_x_m;         /**< surveyed stand position X (UWB_CAL_X) */
   float uwb_cal_y_m;         /**< surveyed stand position Y (UWB_CAL_Y) */
   float uwb_cal_gate_m;      /**< |range - expected| beyond this is not averaged (UWB_CAL_GATE) */
-  uint16_t uwb_cal_n_min;    /**< ranges per anchor the calibration needs before TRACK (UWB_CAL_N; 0: none) */
+  uint16_t uwb_cal_n_min;    /**< ranges per anchor the calibration needs before arming (UWB_CAL_N; 0: none) */
   float stop_decel_mps2;     /**< BALANCE entered while moving: v_d ramps to 0 at this rate */
   float stop_wdecel_radps2;  /**< ... and w_d at this rate */
   uint8_t imu_boot_req;      /**< IMU_BOOT_REQ: 1 = arming needs twip_imu_boot() first */
