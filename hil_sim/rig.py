@@ -93,10 +93,11 @@ LEVEL_CAL_PROFILES = ("realistic",)
 #: realistic world's ranges carry white noise and a time-correlated bias, which a
 #: short average leaves in the offsets for the whole run; the paper's exact
 #: ranges need one (the firmware's default, no minimum: not written)
-UWB_CAL_N_BY_PROFILE = {"realistic": 100}
+UWB_CAL_N_BY_PROFILE = {"realistic": 150}
 #: the hold covers UWB_CAL_N ranges at the world's ranging rate with this factor
-#: to spare (dropped, shadowed or gated ranges), plus CAL_MARGIN_S
-UWB_CAL_SPARE = 1.15
+#: to spare (dropped, shadowed or gated ranges: an unlucky anchor keeps 90 % of
+#: them, docs/firmware.md), plus CAL_MARGIN_S
+UWB_CAL_SPARE = 1.3
 HOLD_S = 1.0
 AFTER_FALL_S = 0.5
 #: extra hold beyond the firmware's CAL_TIME_S (gyro calibration while still)

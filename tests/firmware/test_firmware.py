@@ -245,16 +245,16 @@ def test_arming_waits_for_uwb_cal_n_ranges_of_every_anchor():
 
 
 def test_the_realistic_rig_holds_the_vehicle_for_its_uwb_calibration():
-    """The realistic stand asks for UWB_CAL_N = 100 and holds long enough for them at
+    """The realistic stand asks for UWB_CAL_N = 150 and holds long enough for them at
     the world's ranging rate (hil_sim.rig); the paper's stand asks for none and keeps
     the 1 s hold; a run's firmware has them all when it is armed and released."""
     from hil_sim import rig
     from hil_sim.runner import run_sil
     s = rig.make_stand("circle", "2S-B", profile="realistic")
-    assert s.params()["UWB_CAL_N"] == 100
-    assert s.hold_s == pytest.approx(rig.UWB_CAL_SPARE * 100 / 10.0 + rig.CAL_MARGIN_S)
+    assert s.params()["UWB_CAL_N"] == 150
+    assert s.hold_s == pytest.approx(rig.UWB_CAL_SPARE * 150 / 10.0 + rig.CAL_MARGIN_S)
     s5 = rig.make_stand("circle", "2S-B", profile="realistic", sensor={"uwb.rate_hz": 20.0})
-    assert s5.hold_s == pytest.approx(rig.UWB_CAL_SPARE * 100 / 20.0 + rig.CAL_MARGIN_S)
+    assert s5.hold_s == pytest.approx(rig.UWB_CAL_SPARE * 150 / 20.0 + rig.CAL_MARGIN_S)
     s0 = rig.make_stand("circle", "2S-B", profile="realistic", params={"UWB_CAL_N": 0})
     assert s0.hold_s == rig.HOLD_S and s0.params()["UWB_CAL_N"] == 0
     p = rig.make_stand("circle", "2S-B", profile="paper")
@@ -268,4 +268,4 @@ def test_the_realistic_rig_holds_the_vehicle_for_its_uwb_calibration():
     r = run_sil("circle", profile="realistic", link="none", duration_s=2.0,
                 firmware_factory=factory)
     assert r.summary["hold_s"] == pytest.approx(s.hold_s, abs=0.01)
-    assert min(fws[-1].raw.uwb_cal_n) >= 100 and fws[-1].mode == "TRACK"
+    assert min(fws[-1].raw.uwb_cal_n) >= 150 and fws[-1].mode == "TRACK"
