@@ -16,6 +16,7 @@ set(TWIP_SOURCES
   src/control.c
   src/supervisor.c
   src/traction.c
+  src/recovery.c
   src/motor.c
   src/twip.c
   src/link.c

@@ -375,6 +375,7 @@ static void reset_state(twip_control_t *ctx)
   ctx->sat_w_prev = 0;
   ctx->p_i_theta_rads = 0.0f;
   ctx->p_w_prev_radps = 0.0f;
+  ctx->rcv_tau_nm = 0.0f;
 }
 
 /* ------------------------------------------------------------------ public */
@@ -424,16 +425,34 @@ twip_status_t twip_control_set_wheel_limits(twip_control_t *ctx, bool on, float 
       !twip_finite(hi_r_nm)) {
     return TWIP_ERR_NAN;
   }
-  const float t = ctx->cfg.tau_wheel_max_nm;
+  const float t = ctx->rcv_tau_nm > 0.0f ? ctx->rcv_tau_nm : ctx->cfg.tau_wheel_max_nm;
   if (lo_l_nm > hi_l_nm || lo_r_nm > hi_r_nm) {
     return TWIP_ERR_RANGE;
   }
-  /* always within the configured +-tau_wheel_max_nm */
+  /* always within the configured +-tau_wheel_max_nm (recovery: its cap) */
   ctx->wheel_lo_nm[0] = clampf(lo_l_nm, -t, t);
   ctx->wheel_hi_nm[0] = clampf(hi_l_nm, -t, t);
   ctx->wheel_lo_nm[1] = clampf(lo_r_nm, -t, t);
   ctx->wheel_hi_nm[1] = clampf(hi_r_nm, -t, t);
   ctx->wheel_lim_on = 1;
+  return TWIP_OK;
+}
+
+twip_status_t twip_control_set_recovery(twip_control_t *ctx, float tau_cap_nm)
+{
+  if (ctx == NULL) {
+    return TWIP_ERR_NULL;
+  }
+  if (ctx->initialised != 1) {
+    return TWIP_ERR_STATE;
+  }
+  if (!twip_finite(tau_cap_nm) || tau_cap_nm < 0.0f) {
+    return TWIP_ERR_RANGE;
+  }
+  if (tau_cap_nm == 0.0f && ctx->rcv_tau_nm > 0.0f) {
+    ctx->e_s_m = 0.0f;
+  }
+  ctx->rcv_tau_nm = tau_cap_nm;
   return TWIP_OK;
 }
 
@@ -589,7 +608,7 @@ static alloc_t allocate_lim(float tau_v_cmd, float tau_w_cmd, const float *lo, c
  * tick, else the symmetric +-tau_wheel_max_nm. */
 static alloc_t allocate(const twip_control_t *n, float tau_v_cmd, float tau_w_cmd)
 {
-  const float t = n->cfg.tau_wheel_max_nm;
+  const float t = n->rcv_tau_nm > 0.0f ? n->rcv_tau_nm : n->cfg.tau_wheel_max_nm;
   const float sym_lo[2] = {-t, -t};
   const float sym_hi[2] = {t, t};
   const bool on = n->wheel_lim_on != 0;
@@ -633,8 +652,10 @@ static surf_t surfaces(const twip_control_t *n, const twip_state_t *est)
    * leans at most theta_cmd_max to correct a speed error */
   const float us_raw = c->c4 * (c->c2 * n->e_s_m + sf.e_v);
   const float us_lim = c->c3 * c->theta_cmd_max_rad;
-  sf.us_clamped = fabsf(us_raw) > us_lim;
-  sf.us = clampf(us_raw, -us_lim, us_lim);
+  /* push recovery: balance only (the speed part off, held like a clamped one) */
+  const bool rcv = n->rcv_tau_nm > 0.0f;
+  sf.us_clamped = rcv || fabsf(us_raw) > us_lim;
+  sf.us = rcv ? 0.0f : clampf(us_raw, -us_lim, us_lim);
   sf.s2 = sf.us + c->c3 * est->theta_rad + est->theta_rate_radps;
   twip_model_terms_t t;
   terms(&k, &c->plant, est->theta_rad, est->theta_rate_radps, est->w_radps, &t);
@@ -753,9 +774,10 @@ static twip_status_t inner_p(twip_control_t *n, const twip_state_t *est, bool fi
   const float e_v = n->v_f_mps - est->v_mps;
   const float e_w = n->w_f_radps - est->w_radps;
   /* speed PI: lean command (positive lean accelerates forward) */
-  const float th_raw = c->p_vkp_rad_per_mps * e_v + c->p_vki_rad_per_m * n->e_s_m;
+  const bool rcv = n->rcv_tau_nm > 0.0f; /* push recovery: no lean command, e_s held */
+  const float th_raw = rcv ? 0.0f : c->p_vkp_rad_per_mps * e_v + c->p_vki_rad_per_m * n->e_s_m;
   const float th_ref = clampf(th_raw, -c->theta_cmd_max_rad, c->theta_cmd_max_rad);
-  const bool th_clamped = th_ref != th_raw;
+  const bool th_clamped = rcv || th_ref != th_raw;
   /* tilt PID: positive error (leaning forward of the command) drives the
    * wheels forward, under the body */
   const float e_th = est->theta_rad - th_ref;
@@ -784,7 +806,7 @@ static twip_status_t inner_p(twip_control_t *n, const twip_state_t *est, bool fi
     n->p_i_theta_rads = clampf(n->p_i_theta_rads + dt * e_th, -lim, lim);
   }
   /* e_s raises theta_ref, which lowers tau_v: d tau_v / d e_s = -Kp VKI */
-  if (!(a.sat_v && ex_v * e_v < 0.0f) && !(th_clamped && th_raw * e_v > 0.0f)) {
+  if (!rcv && !(a.sat_v && ex_v * e_v < 0.0f) && !(th_clamped && th_raw * e_v > 0.0f)) {
     n->e_s_m = clampf(n->e_s_m + dt * e_v, -c->e_s_max_m, c->e_s_max_m);
   }
   if (!(a.sat_w && ex_w * e_w > 0.0f)) {

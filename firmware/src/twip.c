@@ -248,6 +248,16 @@ static const twip_param_desc_t k_params[] = {
   PF("TC_T_DOWN", tc.t_down_s, G_CTRL, 0.001f, 2.0f, "s", "traction control: ramp time 1 -> TC_GAIN_MIN while slipping"),
   PF("TC_T_UP", tc.t_up_s, G_CTRL, 0.001f, 10.0f, "s", "traction control: ramp time TC_GAIN_MIN -> 1 after a slip"),
   PF("TC_TAU", tc.tau_s, G_CTRL, 0.005f, 10.0f, "s", "traction control: ground-speed filter time constant (IMU held to the encoders)"),
+  /* push recovery in TRACK (recovery.h) */
+  PU("RCV_ENABLE", rcv.enable, G_CTRL, 0.0f, 1.0f, "", "push recovery: 1 on (balance first after a large disturbance, then rejoin the path), 0 off"),
+  PF("RCV_TILT", rcv.tilt_on_rad, G_CTRL, 0.05f, 1.5f, "rad", "push recovery: |tilt| that starts a recovery"),
+  PF("RCV_RATE", rcv.rate_on_radps, G_CTRL, 0.1f, 50.0f, "rad/s", "push recovery: |tilt rate| that starts a recovery"),
+  PF("RCV_TILT_OFF", rcv.tilt_off_rad, G_CTRL, 0.005f, 1.0f, "rad", "push recovery: balance-only ends below this |tilt| (< RCV_TILT) ..."),
+  PF("RCV_RATE_OFF", rcv.rate_off_radps, G_CTRL, 0.01f, 20.0f, "rad/s", "push recovery: ... and this |tilt rate| (< RCV_RATE)"),
+  PF("RCV_CATCH_MAX", rcv.catch_max_s, G_CTRL, 0.05f, 10.0f, "s", "push recovery: longest balance-only phase"),
+  PF("RCV_TAU_MAX", rcv.tau_max_nm, G_CTRL, 0.01f, 100.0f, "N.m", "push recovery: per-wheel torque cap while balancing only (the drive's range within it)"),
+  PF("RCV_V_TOL", rcv.v_tol_mps, G_CTRL, 0.01f, 5.0f, "m/s", "push recovery: rejoining the path ends once |v - v_r| is below this"),
+  PF("RCV_REJOIN_MAX", rcv.rejoin_max_s, G_CTRL, 0.05f, 30.0f, "s", "push recovery: longest rejoin phase"),
   /* the motor drive (motor.h; defaults: Pololu 37D 30:1 at 12 V, docs/model.md) */
   PU("MOT_DRIVE", mot.drive, G_MOT, 0.0f, 2.0f, "0/1/2", "0 torque-controlled driver (limits +-CTRL_TAU_MAX), 1 voltage PWM H-bridge, 2 ... with a current loop"),
   PF("MOT_KT", mot.kt_nm_per_a, G_MOT, 0.001f, 10.0f, "N.m/A", "motor torque constant at the gearbox output"),
@@ -327,6 +337,7 @@ void twip_cfg_defaults(twip_cfg_t *cfg)
   cfg->link = twip_link_cfg_default;
   cfg->sup = twip_supervisor_cfg_default;
   cfg->tc = twip_traction_cfg_default;
+  cfg->rcv = twip_recovery_cfg_default;
   cfg->mot = twip_motor_cfg_default;
 
   /* System tuning. The module defaults above are each module's standalone
@@ -399,6 +410,7 @@ static twip_status_t derive(twip_cfg_t *c)
   c->tc.half_track_m = c->odo.half_track_m;
   c->tc.mount_height_m = c->att.mount_height_m;
   c->mot.dt_s = dt;
+  c->rcv.dt_s = dt;
   c->est.tag_height_m = c->tag_height_m;
   c->est.axle_height_m = c->ctrl.plant.r_m;
   for (uint32_t i = 0; i < TWIP_UWB_N_ANCHORS; i++) {
@@ -435,6 +447,7 @@ typedef struct {
   const twip_path_t *path; /* the loaded path, NULL if none */
   twip_traction_t *tc;
   twip_motor_t *mot;
+  twip_recovery_t *rcv;
 } module_set_t;
 
 /* Initialise the modules of `groups` from `c`; stops at the first refusal. */
@@ -469,6 +482,9 @@ static twip_status_t init_into(const module_set_t *m, const twip_cfg_t *c, uint3
   if (st == TWIP_OK && (groups & (G_CTRL | G_ODO | G_ATT)) != 0u) {
     st = twip_traction_init(m->tc, &c->tc);
   }
+  if (st == TWIP_OK && (groups & G_CTRL) != 0u) {
+    st = twip_recovery_init(m->rcv, &c->rcv);
+  }
   if (st == TWIP_OK && (groups & G_CAL) != 0u) {
     st = twip_gyrocal_init(m->cal, &c->cal);
   }
@@ -483,7 +499,7 @@ static twip_status_t init_modules(twip_fw_t *fw, const twip_cfg_t *c, uint32_t g
 {
   const module_set_t m = {&fw->imu, &fw->att, &fw->odo, &fw->uwb, &fw->est, &fw->traj, &fw->ctrl, &fw->cal,
                           fw->path_loaded ? &fw->path : NULL, &fw->tc,
-                          &fw->mot};
+                          &fw->mot, &fw->rcv};
   return init_into(&m, c, groups);
 }
 
@@ -494,7 +510,7 @@ static twip_status_t try_modules_path(twip_fw_t *fw, const twip_cfg_t *c, uint32
 {
   const module_set_t m = {&fw->scratch.imu, &fw->scratch.att, &fw->scratch.odo, &fw->scratch.uwb,
                           &fw->scratch.est, &fw->scratch.traj, &fw->scratch.ctrl, &fw->scratch.cal,
-                          path, &fw->scratch.tc, &fw->scratch.mot};
+                          path, &fw->scratch.tc, &fw->scratch.mot, &fw->scratch.rcv};
   return init_into(&m, c, groups);
 }
 
@@ -988,8 +1004,9 @@ static void motor_limits(twip_fw_t *fw, const twip_inputs_t *in, float theta_rat
   float wr = 0.0f;
   (void)twip_odometry_get_wheel_rates(&fw->odo, &wl, &wr);
   /* the motors sit on the body: their speed is the wheel's relative to it */
-  (void)twip_motor_limits(&fw->mot, wl - theta_rate, wr - theta_rate,
-                          fw->cfg.ctrl.tau_wheel_max_nm);
+  /* the cap: CTRL_TAU_MAX, or RCV_TAU_MAX while a push recovery balances only */
+  const float cap = fw->ctrl.rcv_tau_nm > 0.0f ? fw->ctrl.rcv_tau_nm : fw->cfg.ctrl.tau_wheel_max_nm;
+  (void)twip_motor_limits(&fw->mot, wl - theta_rate, wr - theta_rate, cap);
   float lo_l = 0.0f;
   float hi_l = 0.0f;
   float lo_r = 0.0f;
@@ -1145,6 +1162,18 @@ twip_status_t twip_step(twip_fw_t *fw, const twip_inputs_t *in, twip_outputs_t *
   const uint8_t mode = twip_supervisor_mode(&fw->sup);
   const bool armed = twip_supervisor_armed(&fw->sup);
 
+  /* 5a. push recovery (recovery.h): its phase for this tick in TRACK; CATCH
+   *     gives the balance priority (the controller's recovery setting) */
+  uint8_t rcv_phase = (uint8_t)TWIP_RCV_NORMAL;
+  if (armed && mode == TWIP_MODE_TRACK) {
+    rcv_phase = twip_recovery_update(&fw->rcv, fw->state.theta_rad, fw->state.theta_rate_radps,
+                                     fw->state.v_mps - fw->ref.v_mps);
+  } else {
+    twip_recovery_reset(&fw->rcv);
+  }
+  (void)twip_control_set_recovery(
+      &fw->ctrl, rcv_phase == (uint8_t)TWIP_RCV_CATCH ? fw->cfg.rcv.tau_max_nm : 0.0f);
+
   /* 5b. the battery reading and the motor drive's achievable torque range at
    *     the wheels' speeds relative to the body: the controller's limits */
   motor_limits(fw, in, theta_rate, armed, &flags);
@@ -1163,9 +1192,21 @@ twip_status_t twip_step(twip_fw_t *fw, const twip_inputs_t *in, twip_outputs_t *
     manual_command(fw, in->tick, &v_d, &w_d);
     cst = twip_control_step_hold(&fw->ctrl, &fw->state, v_d, w_d, co);
   } else if (armed && mode == TWIP_MODE_TRACK) {
-    fw->traj_t_s = (float)(in->tick - twip_supervisor_track_start_tick(&fw->sup)) / c->rate_hz;
+    /* REJOIN: the clock moves to the path's point nearest the vehicle (from
+     * the last tick's reference point; recovery.h) */
+    (void)twip_recovery_rejoin(&fw->rcv, fw->state.x_m - fw->ref.x_m, fw->state.y_m - fw->ref.y_m,
+                               fw->ref.delta_rad, fw->ref.v_mps);
+    float t_traj = (float)(in->tick - twip_supervisor_track_start_tick(&fw->sup)) / c->rate_hz +
+                   twip_recovery_clock_shift_s(&fw->rcv);
+    fw->traj_t_s = t_traj > 0.0f ? t_traj : 0.0f;
     cst = twip_traj_eval(&fw->traj, fw->traj_t_s, &fw->ref);
-    if (cst == TWIP_OK) {
+    if (cst == TWIP_OK && rcv_phase == (uint8_t)TWIP_RCV_CATCH) {
+      /* balance only: the commands follow what the vehicle does */
+      const float vm = fw->cfg.ctrl.v_d_max_mps, wm = fw->cfg.ctrl.w_d_max_radps;
+      const float v = fw->state.v_mps, w = fw->state.w_radps;
+      cst = twip_control_step_hold(&fw->ctrl, &fw->state, v > vm ? vm : (v < -vm ? -vm : v),
+                                   w > wm ? wm : (w < -wm ? -wm : w), co);
+    } else if (cst == TWIP_OK) {
       cst = twip_control_step_track(&fw->ctrl, &fw->state, &fw->ref, co);
     }
   } else {

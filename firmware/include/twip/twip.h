@@ -59,6 +59,7 @@
 #include "twip/trajectory.h"
 #include "twip/control.h"
 #include "twip/traction.h"
+#include "twip/recovery.h"
 #include "twip/motor.h"
 #include "twip/link.h"
 #include "twip/board.h"
@@ -124,7 +125,7 @@ typedef enum {
 
 /** Number of entries of the parameter table (twip_param_count(); twip.c
  *  fails to compile when the table has another number of entries). */
-#define TWIP_PARAM_COUNT 221
+#define TWIP_PARAM_COUNT 230
 
 /** Bit of twip_param_desc_t.groups: the entry may be written while armed. */
 enum { TWIP_PARAM_ARMED_OK = 0x8000 };
@@ -212,6 +213,7 @@ typedef struct {
   twip_supervisor_cfg_t sup; /**< BATT_*, SAFE_OC_*, SAFE_STOPPED_V, SAFE_BRAKE_TMO; the rest derived */
   twip_traction_cfg_t tc;    /**< traction control (TC_*; r, D, h, dt derived) */
   twip_motor_cfg_t mot;      /**< motor drive (MOT_*, BATT_*, ADC_VREF; dt derived) */
+  twip_recovery_cfg_t rcv;   /**< push recovery (RCV_*; dt derived) */
 } twip_cfg_t;
 
 /** The firmware object; caller-owned, one per vehicle (twip_fw_t, typedef in link.h). */
@@ -262,6 +264,7 @@ struct twip_fw_s {
     twip_gyrocal_t cal;
     twip_motor_t mot;
     twip_traction_t tc;
+    twip_recovery_t rcv;
   } scratch;
   twip_cfg_t scratch_cfg;
   twip_link_t link;          /**< the MAVLink command link */
@@ -277,6 +280,7 @@ struct twip_fw_s {
   uint8_t param_first[TWIP_PARAM_BUCKETS]; /**< its first-char buckets (twip_param_sort) */
   twip_traction_t tc;        /**< traction control (traction.h) */
   twip_motor_t mot;          /**< the motor drive: torque requests -> duties (motor.h) */
+  twip_recovery_t rcv;       /**< push recovery in TRACK (recovery.h) */
 };
 
 /** Fill cfg with the firmware's defaults (every module's default config). */
