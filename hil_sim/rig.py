@@ -72,6 +72,10 @@ def world_has_rotors(profile: Optional[str], sensor: Optional[Mapping[str, float
 #: realistic world, whose gyro drifts, is misaligned and cross-axis sensitive; the
 #: paper's ideal IMU keeps the firmware's default (off, not written)
 ATT_BIAS_TAU_BY_PROFILE = {"realistic": 5.0}
+#: push recovery (RCV_ENABLE, firmware/include/twip/recovery.h; docs/firmware.md,
+#: "Push recovery"): on in the realistic world; the paper's controller has none
+#: (the firmware's default, off, not written there)
+RCV_ENABLE_BY_PROFILE = {"realistic": 1.0}
 #: the worlds whose vehicles were level-calibrated (docs/model.md §5.1,
 #: :func:`level_calibrate`): before its run, each vehicle stands level and still
 #: while its firmware's gyro calibration with ATT_TRIM_CAL = 1 measures the
@@ -183,6 +187,8 @@ def make_stand(traj, ctrl: str, n: int = 1, params: Optional[Mapping[str, object
         base["MDL_JM"] = MDL_JM_BY_PROFILE[profile]
     if profile in ATT_BIAS_TAU_BY_PROFILE:
         base["ATT_BIAS_TAU"] = ATT_BIAS_TAU_BY_PROFILE[profile]
+    if profile in RCV_ENABLE_BY_PROFILE:
+        base["RCV_ENABLE"] = RCV_ENABLE_BY_PROFILE[profile]
     overrides = {}
     for name, v in (params or {}).items():
         a = np.asarray(v, dtype=float)
