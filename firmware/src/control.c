@@ -376,6 +376,7 @@ static void reset_state(twip_control_t *ctx)
   ctx->p_i_theta_rads = 0.0f;
   ctx->p_w_prev_radps = 0.0f;
   ctx->rcv_tau_nm = 0.0f;
+  ctx->rcv_speed = 0;
 }
 
 /* ------------------------------------------------------------------ public */
@@ -438,7 +439,7 @@ twip_status_t twip_control_set_wheel_limits(twip_control_t *ctx, bool on, float 
   return TWIP_OK;
 }
 
-twip_status_t twip_control_set_recovery(twip_control_t *ctx, float tau_cap_nm)
+twip_status_t twip_control_set_recovery(twip_control_t *ctx, float tau_cap_nm, bool speed_loop)
 {
   if (ctx == NULL) {
     return TWIP_ERR_NULL;
@@ -453,6 +454,7 @@ twip_status_t twip_control_set_recovery(twip_control_t *ctx, float tau_cap_nm)
     ctx->e_s_m = 0.0f;
   }
   ctx->rcv_tau_nm = tau_cap_nm;
+  ctx->rcv_speed = speed_loop ? 1 : 0;
   return TWIP_OK;
 }
 
@@ -650,12 +652,14 @@ static surf_t surfaces(const twip_control_t *n, const twip_state_t *est)
   sf.s1 = c->c1 * n->e_psi_rad + sf.e_w;
   /* speed part of s2, limited to +-c3 theta_cmd_max: on s2 = 0 the vehicle
    * leans at most theta_cmd_max to correct a speed error */
-  const float us_raw = c->c4 * (c->c2 * n->e_s_m + sf.e_v);
-  const float us_lim = c->c3 * c->theta_cmd_max_rad;
-  /* push recovery: balance only (the speed part off, held like a clamped one) */
+  /* push recovery: e_s held (out of the speed part); balance only: the speed
+   * part off as well, held like a clamped one */
   const bool rcv = n->rcv_tau_nm > 0.0f;
-  sf.us_clamped = rcv || fabsf(us_raw) > us_lim;
-  sf.us = rcv ? 0.0f : clampf(us_raw, -us_lim, us_lim);
+  const bool bal = rcv && n->rcv_speed == 0;
+  const float us_raw = c->c4 * ((rcv ? 0.0f : c->c2 * n->e_s_m) + sf.e_v);
+  const float us_lim = c->c3 * c->theta_cmd_max_rad;
+  sf.us_clamped = bal || fabsf(us_raw) > us_lim;
+  sf.us = bal ? 0.0f : clampf(us_raw, -us_lim, us_lim);
   sf.s2 = sf.us + c->c3 * est->theta_rad + est->theta_rate_radps;
   twip_model_terms_t t;
   terms(&k, &c->plant, est->theta_rad, est->theta_rate_radps, est->w_radps, &t);
@@ -682,7 +686,7 @@ static surf_t surfaces(const twip_control_t *n, const twip_state_t *est)
 static void surface_integrators(twip_control_t *n, const surf_t *sf, const alloc_t *a)
 {
   const twip_control_cfg_t *c = &n->cfg;
-  if (!a->sat_v && !sf->us_clamped) {
+  if (!a->sat_v && !sf->us_clamped && !(n->rcv_tau_nm > 0.0f)) {
     n->e_s_m = clampf(n->e_s_m + c->dt_s * sf->e_v, -c->e_s_max_m, c->e_s_max_m);
   }
   if (!a->sat_w) {
@@ -774,10 +778,12 @@ static twip_status_t inner_p(twip_control_t *n, const twip_state_t *est, bool fi
   const float e_v = n->v_f_mps - est->v_mps;
   const float e_w = n->w_f_radps - est->w_radps;
   /* speed PI: lean command (positive lean accelerates forward) */
-  const bool rcv = n->rcv_tau_nm > 0.0f; /* push recovery: no lean command, e_s held */
-  const float th_raw = rcv ? 0.0f : c->p_vkp_rad_per_mps * e_v + c->p_vki_rad_per_m * n->e_s_m;
+  const bool rcv = n->rcv_tau_nm > 0.0f; /* push recovery: e_s held (and out) */
+  const bool bal = rcv && n->rcv_speed == 0; /* ... balance only: no lean command */
+  const float th_raw = bal ? 0.0f
+                           : c->p_vkp_rad_per_mps * e_v + (rcv ? 0.0f : c->p_vki_rad_per_m * n->e_s_m);
   const float th_ref = clampf(th_raw, -c->theta_cmd_max_rad, c->theta_cmd_max_rad);
-  const bool th_clamped = rcv || th_ref != th_raw;
+  const bool th_clamped = bal || th_ref != th_raw;
   /* tilt PID: positive error (leaning forward of the command) drives the
    * wheels forward, under the body */
   const float e_th = est->theta_rad - th_ref;

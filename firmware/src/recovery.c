@@ -11,16 +11,15 @@
  * reach them after the release transient; a 1 N s push at the CoM already sets
  * the body pitching at about 3 rad/s). */
 const twip_recovery_cfg_t twip_recovery_cfg_default = {
-  .enable = 0u,
   .tilt_on_rad = 0.35f,
   .rate_on_radps = 2.5f,
   .tilt_off_rad = 0.08f,
   .rate_off_radps = 1.0f,
   .catch_max_s = 1.5f,
   .tau_max_nm = 1.25f,
-  .v_tol_mps = 0.1f,
   .rejoin_max_s = 3.0f,
-  .dt_s = 0.005f,
+  .enable = 0u,
+  .speed_loop = 0u,
 };
 
 static bool pos_finite(float x)
@@ -28,19 +27,27 @@ static bool pos_finite(float x)
   return twip_finite(x) && x > 0.0f;
 }
 
-twip_status_t twip_recovery_init(twip_recovery_t *ctx, const twip_recovery_cfg_t *cfg)
+static uint32_t ticks_of(float t_s, float dt_s)
+{
+  return (uint32_t)(t_s / dt_s + 0.5f);
+}
+
+twip_status_t twip_recovery_init(twip_recovery_t *ctx, const twip_recovery_cfg_t *cfg,
+                                 float dt_s)
 {
   if (ctx == NULL || cfg == NULL) {
     return TWIP_ERR_NULL;
   }
-  if (cfg->enable > 1u || !pos_finite(cfg->tilt_on_rad) || !pos_finite(cfg->rate_on_radps) ||
+  if (cfg->enable > 1u || cfg->speed_loop > 1u || !pos_finite(cfg->tilt_on_rad) || !pos_finite(cfg->rate_on_radps) ||
       !pos_finite(cfg->tilt_off_rad) || !pos_finite(cfg->rate_off_radps) ||
       cfg->tilt_off_rad >= cfg->tilt_on_rad || cfg->rate_off_radps >= cfg->rate_on_radps ||
       !pos_finite(cfg->catch_max_s) || !pos_finite(cfg->tau_max_nm) ||
-      !pos_finite(cfg->v_tol_mps) || !pos_finite(cfg->rejoin_max_s) || !pos_finite(cfg->dt_s)) {
+      !pos_finite(cfg->rejoin_max_s) || !pos_finite(dt_s) || dt_s > 0.1f) {
     return TWIP_ERR_RANGE;
   }
   ctx->cfg = *cfg;
+  ctx->catch_max_ticks = ticks_of(cfg->catch_max_s, dt_s);
+  ctx->rejoin_max_ticks = ticks_of(cfg->rejoin_max_s, dt_s);
   ctx->n_events = 0u;
   ctx->n_timeouts = 0u;
   ctx->n_catch_ticks = 0u;
@@ -67,11 +74,6 @@ static void enter(twip_recovery_t *ctx, twip_rcv_phase_t p)
   ctx->phase_ticks = 0u;
 }
 
-static uint32_t ticks_of(float t_s, float dt_s)
-{
-  return (uint32_t)(t_s / dt_s + 0.5f);
-}
-
 uint8_t twip_recovery_update(twip_recovery_t *ctx, float theta_rad, float theta_rate_radps,
                              float v_err_mps)
 {
@@ -96,7 +98,7 @@ uint8_t twip_recovery_update(twip_recovery_t *ctx, float theta_rad, float theta_
   case TWIP_RCV_CATCH:
     if (calm_off) {
       enter(ctx, TWIP_RCV_REJOIN);
-    } else if (ctx->phase_ticks >= ticks_of(c->catch_max_s, c->dt_s)) {
+    } else if (ctx->phase_ticks >= ctx->catch_max_ticks) {
       ctx->n_timeouts++;
       enter(ctx, TWIP_RCV_REJOIN);
     }
@@ -104,9 +106,9 @@ uint8_t twip_recovery_update(twip_recovery_t *ctx, float theta_rad, float theta_
   case TWIP_RCV_REJOIN:
     if (!calm_on) {
       enter(ctx, TWIP_RCV_CATCH);
-    } else if (fabsf(v_err_mps) < c->v_tol_mps) {
+    } else if (fabsf(v_err_mps) < TWIP_RCV_V_TOL_MPS) {
       enter(ctx, TWIP_RCV_NORMAL);
-    } else if (ctx->phase_ticks >= ticks_of(c->rejoin_max_s, c->dt_s)) {
+    } else if (ctx->phase_ticks >= ctx->rejoin_max_ticks) {
       ctx->n_timeouts++;
       enter(ctx, TWIP_RCV_NORMAL);
     }

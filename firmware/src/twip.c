@@ -256,7 +256,7 @@ static const twip_param_desc_t k_params[] = {
   PF("RCV_RATE_OFF", rcv.rate_off_radps, G_CTRL, 0.01f, 20.0f, "rad/s", "push recovery: ... and this |tilt rate| (< RCV_RATE)"),
   PF("RCV_CATCH_MAX", rcv.catch_max_s, G_CTRL, 0.05f, 10.0f, "s", "push recovery: longest balance-only phase"),
   PF("RCV_TAU_MAX", rcv.tau_max_nm, G_CTRL, 0.01f, 100.0f, "N.m", "push recovery: per-wheel torque cap while balancing only (the drive's range within it)"),
-  PF("RCV_V_TOL", rcv.v_tol_mps, G_CTRL, 0.01f, 5.0f, "m/s", "push recovery: rejoining the path ends once |v - v_r| is below this"),
+  PU("RCV_SPEED", rcv.speed_loop, G_CTRL, 0.0f, 1.0f, "", "push recovery: 0 balance only while catching, 1 keep the speed loop on the reference's speed (no position loop)"),
   PF("RCV_REJOIN_MAX", rcv.rejoin_max_s, G_CTRL, 0.05f, 30.0f, "s", "push recovery: longest rejoin phase"),
   /* the motor drive (motor.h; defaults: Pololu 37D 30:1 at 12 V, docs/model.md) */
   PU("MOT_DRIVE", mot.drive, G_MOT, 0.0f, 2.0f, "0/1/2", "0 torque-controlled driver (limits +-CTRL_TAU_MAX), 1 voltage PWM H-bridge, 2 ... with a current loop"),
@@ -410,7 +410,6 @@ static twip_status_t derive(twip_cfg_t *c)
   c->tc.half_track_m = c->odo.half_track_m;
   c->tc.mount_height_m = c->att.mount_height_m;
   c->mot.dt_s = dt;
-  c->rcv.dt_s = dt;
   c->est.tag_height_m = c->tag_height_m;
   c->est.axle_height_m = c->ctrl.plant.r_m;
   for (uint32_t i = 0; i < TWIP_UWB_N_ANCHORS; i++) {
@@ -483,7 +482,7 @@ static twip_status_t init_into(const module_set_t *m, const twip_cfg_t *c, uint3
     st = twip_traction_init(m->tc, &c->tc);
   }
   if (st == TWIP_OK && (groups & G_CTRL) != 0u) {
-    st = twip_recovery_init(m->rcv, &c->rcv);
+    st = twip_recovery_init(m->rcv, &c->rcv, 1.0f / c->rate_hz);
   }
   if (st == TWIP_OK && (groups & G_CAL) != 0u) {
     st = twip_gyrocal_init(m->cal, &c->cal);
@@ -1172,7 +1171,8 @@ twip_status_t twip_step(twip_fw_t *fw, const twip_inputs_t *in, twip_outputs_t *
     twip_recovery_reset(&fw->rcv);
   }
   (void)twip_control_set_recovery(
-      &fw->ctrl, rcv_phase == (uint8_t)TWIP_RCV_CATCH ? fw->cfg.rcv.tau_max_nm : 0.0f);
+      &fw->ctrl, rcv_phase == (uint8_t)TWIP_RCV_CATCH ? fw->cfg.rcv.tau_max_nm : 0.0f,
+      fw->cfg.rcv.speed_loop != 0u);
 
   /* 5b. the battery reading and the motor drive's achievable torque range at
    *     the wheels' speeds relative to the body: the controller's limits */
@@ -1201,9 +1201,11 @@ twip_status_t twip_step(twip_fw_t *fw, const twip_inputs_t *in, twip_outputs_t *
     fw->traj_t_s = t_traj > 0.0f ? t_traj : 0.0f;
     cst = twip_traj_eval(&fw->traj, fw->traj_t_s, &fw->ref);
     if (cst == TWIP_OK && rcv_phase == (uint8_t)TWIP_RCV_CATCH) {
-      /* balance only: the commands follow what the vehicle does */
+      /* no position loop: the speed command is the measured speed (balance
+       * only) or the reference's (RCV_SPEED 1), the yaw rate's the measured one */
       const float vm = fw->cfg.ctrl.v_d_max_mps, wm = fw->cfg.ctrl.w_d_max_radps;
-      const float v = fw->state.v_mps, w = fw->state.w_radps;
+      const float v = fw->cfg.rcv.speed_loop != 0u ? fw->ref.v_mps : fw->state.v_mps;
+      const float w = fw->state.w_radps;
       cst = twip_control_step_hold(&fw->ctrl, &fw->state, v > vm ? vm : (v < -vm ? -vm : v),
                                    w > wm ? wm : (w < -wm ? -wm : w), co);
     } else if (cst == TWIP_OK) {

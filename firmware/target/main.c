@@ -59,10 +59,13 @@ void SysTick_Handler(void)
 int main(void)
 {
   twip_tgt_board_init(&s_clock);
-  twip_cfg_t cfg;
-  twip_cfg_defaults(&cfg);
-  cfg.rate_hz = (float)TWIP_TGT_TICK_HZ;
-  if (twip_init(&s_fw, &cfg) != TWIP_OK) {
+  /* the configuration is filled in the object's own scratch copy, where
+   * twip_init validates it anyway: a twip_cfg_t (about 1 KiB) on main's stack
+   * would be over the 1,024 B frame budget (docs/target.md) */
+  twip_cfg_t *cfg = &s_fw.scratch_cfg;
+  twip_cfg_defaults(cfg);
+  cfg->rate_hz = (float)TWIP_TGT_TICK_HZ;
+  if (twip_init(&s_fw, cfg) != TWIP_OK) {
     for (;;) {
     }
   }

@@ -18,7 +18,7 @@ static void detection_and_phases(void **state)
   (void)state;
   twip_recovery_t r;
   const twip_recovery_cfg_t c = on_cfg();
-  assert_int_equal(twip_recovery_init(&r, &c), TWIP_OK);
+  assert_int_equal(twip_recovery_init(&r, &c, 0.005f), TWIP_OK);
   /* ordinary balancing (a few degrees, under 1 rad/s): NORMAL */
   for (int k = 0; k < 200; k++) {
     const float th = 0.05f * sinf(0.1f * (float)k);
@@ -43,7 +43,7 @@ static void detection_and_phases(void **state)
   assert_int_equal(r.n_events, 2u);
   assert_int_equal(twip_recovery_update(&r, 0.0f, 0.0f, 0.5f), TWIP_RCV_REJOIN);
   /* the speed back within RCV_V_TOL of the reference's: NORMAL */
-  assert_int_equal(twip_recovery_update(&r, 0.0f, 0.0f, 0.5f * c.v_tol_mps), TWIP_RCV_NORMAL);
+  assert_int_equal(twip_recovery_update(&r, 0.0f, 0.0f, 0.5f * TWIP_RCV_V_TOL_MPS), TWIP_RCV_NORMAL);
   /* a NaN estimate is a disturbance */
   assert_int_equal(twip_recovery_update(&r, NAN, 0.0f, 0.0f), TWIP_RCV_CATCH);
 }
@@ -53,15 +53,16 @@ static void time_limits(void **state)
   (void)state;
   twip_recovery_t r;
   const twip_recovery_cfg_t c = on_cfg();
-  assert_int_equal(twip_recovery_init(&r, &c), TWIP_OK);
+  assert_int_equal(twip_recovery_init(&r, &c, 0.005f), TWIP_OK);
   assert_int_equal(twip_recovery_update(&r, 0.6f, 0.0f, 0.0f), TWIP_RCV_CATCH);
-  const int n_catch = (int)(c.catch_max_s / c.dt_s + 0.5f);
+  const int n_catch = (int)r.catch_max_ticks;
   for (int k = 1; k < n_catch; k++) { /* never calm: CATCH for RCV_CATCH_MAX */
     assert_int_equal(twip_recovery_update(&r, 0.2f, 0.0f, 0.0f), TWIP_RCV_CATCH);
   }
   assert_int_equal(twip_recovery_update(&r, 0.2f, 0.0f, 0.0f), TWIP_RCV_REJOIN);
   assert_int_equal(r.n_timeouts, 1u);
-  const int n_rej = (int)(c.rejoin_max_s / c.dt_s + 0.5f);
+  const int n_rej = (int)r.rejoin_max_ticks;
+  assert_int_equal(n_rej, 600); /* 3 s at 200 Hz */
   for (int k = 1; k < n_rej; k++) { /* never at speed: REJOIN for RCV_REJOIN_MAX */
     assert_int_equal(twip_recovery_update(&r, 0.0f, 0.0f, 1.0f), TWIP_RCV_REJOIN);
   }
@@ -74,7 +75,7 @@ static void rejoin_moves_the_clock_along_the_path(void **state)
   (void)state;
   twip_recovery_t r;
   const twip_recovery_cfg_t c = on_cfg();
-  assert_int_equal(twip_recovery_init(&r, &c), TWIP_OK);
+  assert_int_equal(twip_recovery_init(&r, &c, 0.005f), TWIP_OK);
   /* outside REJOIN nothing moves */
   assert_true(twip_recovery_rejoin(&r, 1.0f, 0.0f, 0.0f, 0.5f) == 0.0f);
   (void)twip_recovery_update(&r, 0.0f, 5.0f, 0.0f);
@@ -98,20 +99,23 @@ static void disabled_and_bad_cfg(void **state)
 {
   (void)state;
   twip_recovery_t r;
-  assert_int_equal(twip_recovery_init(&r, &twip_recovery_cfg_default), TWIP_OK);
+  assert_int_equal(twip_recovery_init(&r, &twip_recovery_cfg_default, 0.005f), TWIP_OK);
   assert_int_equal(r.cfg.enable, 0u); /* off by default: the paper's controller */
   assert_int_equal(twip_recovery_update(&r, 1.0f, 20.0f, 0.0f), TWIP_RCV_NORMAL);
   assert_int_equal(r.n_events, 0u);
   twip_recovery_cfg_t c = on_cfg();
   c.tilt_off_rad = c.tilt_on_rad; /* no hysteresis */
-  assert_int_equal(twip_recovery_init(&r, &c), TWIP_ERR_RANGE);
+  assert_int_equal(twip_recovery_init(&r, &c, 0.005f), TWIP_ERR_RANGE);
   c = on_cfg();
   c.tau_max_nm = 0.0f;
-  assert_int_equal(twip_recovery_init(&r, &c), TWIP_ERR_RANGE);
+  assert_int_equal(twip_recovery_init(&r, &c, 0.005f), TWIP_ERR_RANGE);
   c = on_cfg();
   c.rate_on_radps = NAN;
-  assert_int_equal(twip_recovery_init(&r, &c), TWIP_ERR_RANGE);
-  assert_int_equal(twip_recovery_init(NULL, &c), TWIP_ERR_NULL);
+  assert_int_equal(twip_recovery_init(&r, &c, 0.005f), TWIP_ERR_RANGE);
+  c = on_cfg();
+  assert_int_equal(twip_recovery_init(&r, &c, 0.0f), TWIP_ERR_RANGE);
+  assert_true(sizeof(twip_recovery_cfg_t) <= 32u); /* the twip_cfg_t frame budget */
+  assert_int_equal(twip_recovery_init(NULL, &c, 0.005f), TWIP_ERR_NULL);
 }
 
 /* the controller's side: a state falling back (0.4 rad, 8 rad/s) with a 1 m/s speed
@@ -142,7 +146,7 @@ static void controller_balances_only(void **state)
   /* recovery: no lean command, the integral held, the torque up to the cap */
   const float cap = 1.25f;
   assert_true(cap > twip_control_cfg_default.tau_wheel_max_nm);
-  assert_int_equal(twip_control_set_recovery(&ctl, cap), TWIP_OK);
+  assert_int_equal(twip_control_set_recovery(&ctl, cap, false), TWIP_OK);
   assert_int_equal(twip_control_step_hold(&ctl, &est, 1.0f, 0.0f, &o), TWIP_OK);
   assert_true(o.theta_ref_rad == 0.0f);
   assert_true(ctl.e_s_m == es);
@@ -156,9 +160,9 @@ static void controller_balances_only(void **state)
   assert_int_equal(twip_control_set_wheel_limits(&ctl, true, -3.0f, 3.0f, -3.0f, 3.0f), TWIP_OK);
   assert_true(ctl.wheel_lo_nm[0] == -cap && ctl.wheel_hi_nm[1] == cap);
   /* off: the speed integral restarts from 0 */
-  assert_int_equal(twip_control_set_recovery(&ctl, 0.0f), TWIP_OK);
+  assert_int_equal(twip_control_set_recovery(&ctl, 0.0f, false), TWIP_OK);
   assert_true(ctl.e_s_m == 0.0f && ctl.rcv_tau_nm == 0.0f);
-  assert_int_equal(twip_control_set_recovery(&ctl, -1.0f), TWIP_ERR_RANGE);
+  assert_int_equal(twip_control_set_recovery(&ctl, -1.0f, false), TWIP_ERR_RANGE);
 }
 
 static void the_firmware_has_the_parameters(void **state)

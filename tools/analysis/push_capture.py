@@ -262,13 +262,15 @@ def main(argv=None) -> int:
     ap.add_argument("--push", type=float, default=3.0)
     ap.add_argument("--population", default="default")
     ap.add_argument("--no-sim", action="store_true", help="the necessary condition only")
+    ap.add_argument("--csv", help="write per vehicle: seed, forward impulse, catchable, caught")
+    ap.add_argument("--no-corners", action="store_true", help="skip the corner table")
     a = ap.parse_args(argv)
     v0 = V0_CIRCLE_MPS
     print(f"Pushed at v0 = {v0:g} m/s along the heading (the circle's cruise speed)")
     print(f"{'vehicle':24s} {'r w0 [m/s]':>10s} {'v* per N s':>10s} "
           f"{'bound fwd':>9s} {'bound back':>10s} "
           + ("" if a.no_sim else f"{'sim fwd':>8s} {'sim back':>8s}"))
-    for name, veh in corners(a.population):
+    for name, veh in ([] if a.no_corners else corners(a.population)):
         per = speed_after(veh, 1.0, 0.0)
         row = (f"{name:24s} {veh['r'] * no_torque_speed(veh):10.3f} {per:10.3f} "
                f"{threshold(veh, v0, False):9.2f} {threshold(veh, v0, False, -1.0):10.2f} ")
@@ -279,14 +281,21 @@ def main(argv=None) -> int:
     vals = resolve("realistic", a.n, seeds=seeds, population=a.population)
     n_bound = n_sim = 0
     jf_all = []
+    rows = []
     for i, s in enumerate(seeds):
         _, _, jf = push_plan(s, T_CIRCLE_S, a.push)
         jf_all.append(jf)
         veh = vehicle(vals, i)
         b = catchable_bound(veh, jf, v0)
         n_bound += b
-        if b and not a.no_sim:
-            n_sim += bool(simulate(veh, jf, v0).any())
+        c = bool(b and not a.no_sim and simulate(veh, jf, v0).any())
+        n_sim += c
+        rows.append((s, jf, int(b), int(c)))
+    if a.csv:
+        with open(a.csv, "w", encoding="utf-8") as f:
+            f.write("seed,push_fwd_ns,catchable,caught_sim\n")
+            for r in rows:
+                f.write(f"{r[0]},{r[1]!r},{r[2]},{r[3]}\n")
     jf_all = np.array(jf_all)
     print(f"\n{a.n} vehicles of population {a.population}, a {a.push:g} N s push each "
           f"(pytwip mc -n {a.n} --push {a.push:g} --path circle):")

@@ -276,7 +276,8 @@ typedef struct {
   int wheel_lim_on;     /**< 1: allocate within wheel_lo/hi, 0: within +-tau_wheel_max_nm */
   float wheel_lo_nm[2]; /**< left, right: lowest achievable torque (within +-tau_wheel_max_nm) */
   float wheel_hi_nm[2]; /**< left, right: highest achievable torque */
-  float rcv_tau_nm;     /**< > 0: push recovery (twip_control_set_recovery): balance only, this torque cap */
+  float rcv_tau_nm;     /**< > 0: push recovery (twip_control_set_recovery): this torque cap, e_s held */
+  int rcv_speed;        /**< push recovery: 1 keeps the speed part of s2 (the lean command), 0 balance only */
 } twip_control_t;
 
 /** Output of one control tick. */
@@ -315,13 +316,14 @@ twip_status_t twip_control_init(twip_control_t *ctx, const twip_control_cfg_t *c
 twip_status_t twip_control_reset(twip_control_t *ctx);
 
 /** Push recovery (recovery.h, CATCH): tau_cap_nm > 0 turns it on: the speed
- *  part of s2 (S, 2S; P: the lean command) is 0 and the speed integral e_s is
- *  held, and the per-wheel torque cap is tau_cap_nm instead of
+ *  integral e_s is held, and the per-wheel torque cap is tau_cap_nm instead of
  *  tau_wheel_max_nm (the symmetric range, and the clamp of the drive's ranges
- *  given after this call). 0 turns it off and clears e_s (the speed loop
+ *  given after this call); with speed_loop false the speed part of s2 (S, 2S;
+ *  P: the lean command) is 0 as well (balance only), with true it stays (on
+ *  the speed error alone). 0 turns it off and clears e_s (the speed loop
  *  restarts from the present speed error). TWIP_ERR_RANGE for a negative or
  *  non-finite cap. */
-twip_status_t twip_control_set_recovery(twip_control_t *ctx, float tau_cap_nm);
+twip_status_t twip_control_set_recovery(twip_control_t *ctx, float tau_cap_nm, bool speed_loop);
 
 /** The achievable torque range of each wheel for the following ticks (the
  *  motor drive's, motor.h: at speed a gearmotor gives less forward torque

@@ -32,7 +32,7 @@
  *                      TWIP_RCV_SHIFT_MAX_S), so the vehicle regains the
  *                      reference's speed where it is instead of running back
  *                      to where the push left the reference;
- *   REJOIN  -> NORMAL  once |v - v_r| < RCV_V_TOL, or after RCV_REJOIN_MAX s;
+ *   REJOIN  -> NORMAL  once |v - v_r| < TWIP_RCV_V_TOL_MPS, or after RCV_REJOIN_MAX s;
  *   a new disturbance in REJOIN goes back to CATCH.
  *
  * The trajectory time therefore lags (or leads) the clock by the accumulated
@@ -46,6 +46,8 @@
 
 /** The largest clock shift of one REJOIN tick [s] (one Newton step). */
 #define TWIP_RCV_SHIFT_MAX_S 0.25f
+/** REJOIN ends once |v - v_r| is below this [m/s]. */
+#define TWIP_RCV_V_TOL_MPS 0.1f
 
 /** Phases. */
 typedef enum {
@@ -54,18 +56,19 @@ typedef enum {
   TWIP_RCV_REJOIN = 2  /**< tracking from the path's nearest point */
 } twip_rcv_phase_t;
 
-/** Configuration (parameters RCV_*). */
+/** Configuration (parameters RCV_*). Kept to 32 B: a twip_cfg_t is copied on
+ *  the stack by twip_param_default, whose frame is at its 1,024 B budget
+ *  (docs/target.md); the tick comes to twip_recovery_init separately. */
 typedef struct {
-  uint8_t enable;        /**< RCV_ENABLE: 1 on, 0 off (the default: the paper's controller) */
   float tilt_on_rad;     /**< RCV_TILT: |theta| that starts a recovery */
   float rate_on_radps;   /**< RCV_RATE: |theta_rate| that starts a recovery */
   float tilt_off_rad;    /**< RCV_TILT_OFF: CATCH ends below this |theta| ... */
   float rate_off_radps;  /**< RCV_RATE_OFF: ... and below this |theta_rate| */
   float catch_max_s;     /**< RCV_CATCH_MAX: CATCH lasts at most this long */
   float tau_max_nm;      /**< RCV_TAU_MAX: per-wheel torque cap in CATCH */
-  float v_tol_mps;       /**< RCV_V_TOL: REJOIN ends once |v - v_r| is below this */
   float rejoin_max_s;    /**< RCV_REJOIN_MAX: REJOIN lasts at most this long */
-  float dt_s;            /**< tick (derived) */
+  uint8_t enable;        /**< RCV_ENABLE: 1 on, 0 off (the default: the paper's controller) */
+  uint8_t speed_loop;    /**< RCV_SPEED: CATCH keeps the speed loop on the reference's speed (1) or balances only (0) */
 } twip_recovery_cfg_t;
 
 extern const twip_recovery_cfg_t twip_recovery_cfg_default;
@@ -73,6 +76,8 @@ extern const twip_recovery_cfg_t twip_recovery_cfg_default;
 /** State (caller-owned). */
 typedef struct {
   twip_recovery_cfg_t cfg;
+  uint32_t catch_max_ticks;  /**< RCV_CATCH_MAX in ticks */
+  uint32_t rejoin_max_ticks; /**< RCV_REJOIN_MAX in ticks */
   uint8_t phase;          /**< twip_rcv_phase_t */
   uint32_t phase_ticks;   /**< ticks in the current phase */
   float shift_s;          /**< trajectory time = clock time + shift_s */
@@ -81,8 +86,9 @@ typedef struct {
   uint32_t n_catch_ticks; /**< ticks spent in CATCH */
 } twip_recovery_t;
 
-/** Validate cfg (TWIP_ERR_RANGE) and reset. */
-twip_status_t twip_recovery_init(twip_recovery_t *ctx, const twip_recovery_cfg_t *cfg);
+/** Validate cfg and the tick dt_s (TWIP_ERR_RANGE) and reset. */
+twip_status_t twip_recovery_init(twip_recovery_t *ctx, const twip_recovery_cfg_t *cfg,
+                                 float dt_s);
 
 /** Back to NORMAL with no clock shift (the counters stay). */
 void twip_recovery_reset(twip_recovery_t *ctx);

@@ -213,7 +213,7 @@ typedef struct {
   twip_supervisor_cfg_t sup; /**< BATT_*, SAFE_OC_*, SAFE_STOPPED_V, SAFE_BRAKE_TMO; the rest derived */
   twip_traction_cfg_t tc;    /**< traction control (TC_*; r, D, h, dt derived) */
   twip_motor_cfg_t mot;      /**< motor drive (MOT_*, BATT_*, ADC_VREF; dt derived) */
-  twip_recovery_cfg_t rcv;   /**< push recovery (RCV_*; dt derived) */
+  twip_recovery_cfg_t rcv;   /**< push recovery (RCV_*) */
 } twip_cfg_t;
 
 /** The firmware object; caller-owned, one per vehicle (twip_fw_t, typedef in link.h). */
