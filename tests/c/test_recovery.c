@@ -125,7 +125,7 @@ static void controller_balances_only(void **state)
 {
   (void)state;
   static twip_control_t ctl, ctl2;
-  /* the realistic world's model with the rotors (MDL_JM, docs/model.md 1.8):
+  /* the realistic world's model with the rotors (MDL_JM, docs/model.md §1.8):
    * the fall asks for more torque than CTRL_TAU_MAX */
   twip_control_cfg_t cc = twip_control_cfg_default;
   cc.plant.jm_kgm2 = 1.35e-3f;
