@@ -1170,9 +1170,13 @@ twip_status_t twip_step(twip_fw_t *fw, const twip_inputs_t *in, twip_outputs_t *
   } else {
     twip_recovery_reset(&fw->rcv);
   }
-  (void)twip_control_set_recovery(
-      &fw->ctrl, rcv_phase == (uint8_t)TWIP_RCV_CATCH ? fw->cfg.rcv.tau_max_nm : 0.0f,
-      fw->cfg.rcv.speed_loop != 0u);
+  {
+    const bool want = rcv_phase == (uint8_t)TWIP_RCV_CATCH;
+    if (want != (fw->ctrl.rcv_tau_nm > 0.0f)) { /* only on a change of phase */
+      (void)twip_control_set_recovery(&fw->ctrl, want ? fw->cfg.rcv.tau_max_nm : 0.0f,
+                                      fw->cfg.rcv.speed_loop != 0u);
+    }
+  }
 
   /* 5b. the battery reading and the motor drive's achievable torque range at
    *     the wheels' speeds relative to the body: the controller's limits */
@@ -1194,10 +1198,12 @@ twip_status_t twip_step(twip_fw_t *fw, const twip_inputs_t *in, twip_outputs_t *
   } else if (armed && mode == TWIP_MODE_TRACK) {
     /* REJOIN: the clock moves to the path's point nearest the vehicle (from
      * the last tick's reference point; recovery.h) */
-    (void)twip_recovery_rejoin(&fw->rcv, fw->state.x_m - fw->ref.x_m, fw->state.y_m - fw->ref.y_m,
-                               fw->ref.delta_rad, fw->ref.v_mps);
+    if (rcv_phase == (uint8_t)TWIP_RCV_REJOIN) {
+      (void)twip_recovery_rejoin(&fw->rcv, fw->state.x_m - fw->ref.x_m,
+                                 fw->state.y_m - fw->ref.y_m, fw->ref.delta_rad, fw->ref.v_mps);
+    }
     float t_traj = (float)(in->tick - twip_supervisor_track_start_tick(&fw->sup)) / c->rate_hz +
-                   twip_recovery_clock_shift_s(&fw->rcv);
+                   fw->rcv.shift_s;
     fw->traj_t_s = t_traj > 0.0f ? t_traj : 0.0f;
     cst = twip_traj_eval(&fw->traj, fw->traj_t_s, &fw->ref);
     if (cst == TWIP_OK && rcv_phase == (uint8_t)TWIP_RCV_CATCH) {
