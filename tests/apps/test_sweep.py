@@ -146,8 +146,12 @@ def test_results_do_not_depend_on_batching():
 @pytest.mark.slow
 def test_the_varied_parameters_reach_the_runs():
     """A firmware torque limit far below what the recovery needs must show in
-    the commanded torques of exactly those runs."""
-    text = TINY.replace("values = [0.6, 0.8]", "values = [0.05, 0.8]")
+    the commanded torques of exactly those runs. (CTRL_TAU_MAX is the limit
+    of the tracking controller; a push recovery, on in the realistic world,
+    catches a falling body with its own RCV_TAU_MAX, recovery.h, so it is off
+    here: the release from 0.2 rad with 0.05 N m would start one.)"""
+    text = TINY.replace("values = [0.6, 0.8]", "values = [0.05, 0.8]").replace(
+        '[fixed]\n', '[fixed]\nRCV_ENABLE = 0\n')
     r = run_sweep(parse_study(text), workers=1, plots=False).columns
     low = r["CTRL_TAU_MAX"] == 0.05
     assert low.any() and (~low).any()
