@@ -47,7 +47,12 @@ def hexagon():
                           ("stop", {"REF_HEX_CORNER": 0.0})):
         # the ideal actuator (motor.model 0), the world these bounds were measured in:
         # in the gearmotor world (the realistic default now) the round hexagon's
-        # vehicles swing to 32 deg after 4 s and their motors reach 41 rad/s
+        # vehicles swing to 32 deg after 4 s and their motors reach 41 rad/s. And
+        # the firmware they were measured with: no push recovery (RCV_ENABLE 0,
+        # recovery.h), which catches the raw hexagon's vertex kicks too (with it,
+        # the raw runs' median max tilt after 4 s is 9.1 deg): these figures are
+        # the references' own
+        params = {**params, "RCV_ENABLE": 0.0}
         b = run_batch("hexagon", "2S-B", seeds=SEEDS, profile="realistic", params=params,
                       sensor={"motor.model": 0}, columns=study.COLUMNS + ("ref_v_mps",))
         L = b.log
