@@ -70,7 +70,8 @@ class SilResult:
 
 
 LINK_KINDS = ("spp", "ble", "ideal", "none")
-#: sim seconds the scripted ground station has to get the vehicle into TRACK
+#: sim seconds the scripted ground station has to get the vehicle into TRACK,
+#: beyond the stand's hold (the realistic stand's UWB calibration alone holds it 20 s)
 RELEASE_TIMEOUT_S = 20.0
 
 
@@ -298,7 +299,7 @@ def _link_vehicle(stand, path, make_fw, link, seed, link_options, signing_key, g
             signing_key=signing_key)
         release = tuple(release_modes or ("TRACK",))
         if release_timeout_s is None:
-            release_timeout_s = RELEASE_TIMEOUT_S
+            release_timeout_s = stand.hold_s + RELEASE_TIMEOUT_S
     else:
         # an external ground station finds the vehicle configured for the rig
         # (--traj/--ctrl/--set and the stand's heading, as if stored in its

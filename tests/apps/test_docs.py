@@ -514,7 +514,7 @@ def test_readme_world_and_firmware_figures_match_the_code():
         f"motor lag of {V['act.lag_s'] * 1000:g} ms": True,
         f"`enc.glitch_counts` ({V['enc.glitch_counts']:g})": True,
         f"`CAL_TIME_S` + {rig.CAL_MARGIN_S:g} s": True,
-        f"within {runner.RELEASE_TIMEOUT_S:g} s of simulated time": True,
+        f"within {runner.RELEASE_TIMEOUT_S:g} s of simulated time after the stand's hold": True,
         f"({params['SYS_RATE_HZ']['default']:g} Hz default, {params['SYS_RATE_HZ']['min']:g}–"
         f"{params['SYS_RATE_HZ']['max']:g} Hz)": True,
     }
