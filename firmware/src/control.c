@@ -892,13 +892,18 @@ twip_status_t twip_control_step_track(twip_control_t *ctx, const twip_state_t *e
     /* D speed law (docs/model.md section 2.2): the Lyapunov law, its own lambda2 */
     v_d = clampf(v_r * cosf(e_d) + c->d_lambda2 * e_x, -c->v_d_max_mps, c->v_d_max_mps);
   } else {
-    /* B speed law, derived from z = e_x - l1 tanh(w) e_y, z' = -l2 z (control.h) */
-    const float w = est->w_radps;
+    /* B speed law (docs/model.md section 2.3, control.h): the virtual error
+     * z = e_x - l1 tanh(w_r) e_y with z' = -l2 z. The coupling is scheduled on
+     * the reference's yaw rate w_r, whose derivative dw_r the reference gives
+     * exactly, and the yaw rate of the error kinematics is taken as w_r too (the
+     * inner loop tracks it): no measured yaw rate and no prefilter derivative,
+     * which spike at the release and carry the gyro's and UWB's noise. */
+    const float w = ref->w_radps;
     const float th = tanhf(w);
     const float l1 = c->lambda1, l2 = c->lambda2;
     v_d = clampf(v_r * cosf(e_d) + l2 * e_x + c->b_w_ey_gain * w * e_y + l1 * th * w * e_x -
                      l1 * th * (v_r * sinf(e_d) + l2 * e_y) -
-                     l1 * (1.0f - th * th) * n.dw_f_radps2 * e_y,
+                     l1 * (1.0f - th * th) * ref->dw_radps2 * e_y,
                  -c->v_d_max_mps, c->v_d_max_mps);
   }
   const float v_f_old = n.v_f_mps;

@@ -237,29 +237,73 @@ def test_heading_error_is_wrapped():
     assert out.e_delta_rad == pytest.approx(2 * math.pi - 6.0, abs=1e-5)
 
 
-def b_law(ex, ey, ed, vr, wr, w, dw, l1, l2, l3, l4, gain):
-    th = math.tanh(w)
+def b_law(ex, ey, ed, vr, wr, dwr, l1, l2, l3, l4, gain):
+    """docs/model.md §2.3: z = e_x - l1 tanh(w_r) e_y, z' = -l2 z, with the yaw rate of
+    the error kinematics at w = w_r and the reference's own dw_r."""
+    th = math.tanh(wr)
     wd = wr + 2 * l3 * vr * ey * math.cos(ed / 2) + l4 * math.sin(ed / 2)
-    vd = (vr * math.cos(ed) + l2 * ex + gain * w * ey + l1 * th * w * ex
-          - l1 * th * (vr * math.sin(ed) + l2 * ey) - l1 * (1 - th * th) * dw * ey)
+    vd = (vr * math.cos(ed) + l2 * ex + gain * wr * ey + l1 * th * wr * ex
+          - l1 * th * (vr * math.sin(ed) + l2 * ey) - l1 * (1 - th * th) * dwr * ey)
     return vd, wd
 
 
 @pytest.mark.parametrize("gain", [0.0, 1.0])
 def test_b_law_outputs_first_tick(gain):
-    """First tick after init: the w_d prefilter derivative is 0, so w' = 0 in v_d."""
+    """The B law by hand, with the reference's yaw acceleration in the l1 term."""
     l1, l2, l3, l4 = 0.4, 1.3, 2.0, 3.0
     ctl = make_ctl(lambda1=l1, lambda2=l2, lambda3=l3, lambda4=l4, b_w_ey_gain=gain,
                    v_d_max_mps=10.0, w_d_max_radps=50.0)
     out = ffi.new("twip_control_out_t *")
     est = state(x_m=0.1, y_m=-0.2, delta_rad=0.3, w_radps=0.8, v_mps=0.2)
-    rf = ref(x_m=0.5, y_m=0.1, delta_rad=0.9, v_mps=0.6, w_radps=0.2)
+    rf = ref(x_m=0.5, y_m=0.1, delta_rad=0.9, v_mps=0.6, w_radps=0.2, dw_radps2=0.7)
     assert lib.twip_control_step_track(ctl, est, rf, out) == lib.TWIP_OK
-    vd, wd = b_law(out.e_x_m, out.e_y_m, out.e_delta_rad, 0.6, 0.2, 0.8, 0.0, l1, l2, l3, l4, gain)
+    vd, wd = b_law(out.e_x_m, out.e_y_m, out.e_delta_rad, 0.6, 0.2, 0.7, l1, l2, l3, l4, gain)
     assert out.v_d_mps == pytest.approx(vd, rel=1e-5)
     assert out.w_d_radps == pytest.approx(wd, rel=1e-5)
     assert out.dv_d_mps2 == 0.0 and out.dw_d_radps2 == 0.0  # first tick: zero
     assert out.v_ref_mps == pytest.approx(0.2) and out.w_ref_radps == pytest.approx(0.8)
+
+
+def test_b_law_ignores_measured_yaw_rate_and_prefilter_derivative():
+    """B's v_d depends on the reference's w_r and dw_r, not on the measured yaw rate nor on
+    the w_d prefilter's derivative state (which steps with w_d; docs/model.md §2.3): two
+    ticks whose measured w differs by 2 rad/s, the second after a w_d step, give the
+    same v_d as the formula."""
+    l1, l2, l3, l4 = 0.8, 0.3, 20.0, 25.0
+    rf = ref(x_m=0.3, y_m=0.15, delta_rad=0.5, v_mps=0.5, w_radps=0.5, dw_radps2=-0.4)
+    for w_meas in (-1.0, 1.0):
+        ctl = make_ctl(lambda1=l1, lambda2=l2, lambda3=l3, lambda4=l4,
+                       v_d_max_mps=10.0, w_d_max_radps=50.0)
+        out = ffi.new("twip_control_out_t *")
+        assert lib.twip_control_step_track(ctl, state(w_radps=0.0), ref(), out) == lib.TWIP_OK
+        est = state(x_m=0.05, y_m=-0.1, delta_rad=0.1, w_radps=w_meas, v_mps=0.3)
+        assert lib.twip_control_step_track(ctl, est, rf, out) == lib.TWIP_OK
+        assert abs(out.dw_d_radps2) > 10.0            # the prefilter derivative moved
+        vd, _ = b_law(out.e_x_m, out.e_y_m, out.e_delta_rad, 0.5, 0.5, -0.4, l1, l2, l3, l4, 0.0)
+        assert out.v_d_mps == pytest.approx(vd, rel=1e-5)
+
+
+def test_b_law_lambda1_term_moves_v_d():
+    """B's own term is active at the firmware's defaults: on the paper circle's
+    w_r = 0.5 rad/s, a 0.1 m lateral error (e_x = e_d = 0) moves B's v_d by
+    -lambda1 tanh(w_r) lambda2 e_y against the same B with lambda1 = 0
+    (docs/model.md §2.3)."""
+    from pytwip.firmware import Firmware
+    fw = Firmware()
+    names = ("CTRL_L1", "CTRL_L2", "CTRL_L3", "CTRL_L4", "CTRL_B_WEY")
+    l1, l2, l3, l4, gain = (fw.get_param(k) for k in names)
+    assert l1 >= 0.2 / math.tanh(0.5)           # the bound of docs/model.md §2.3
+    est = state(x_m=0.0, y_m=0.0, delta_rad=0.0, w_radps=0.5, v_mps=0.5)
+    rf = ref(x_m=0.0, y_m=0.1, delta_rad=0.0, v_mps=0.5, w_radps=0.5)
+    vds = {}
+    for lam1 in (l1, 0.0):
+        ctl = make_ctl(lambda1=lam1, lambda2=l2, lambda3=l3, lambda4=l4, b_w_ey_gain=gain)
+        out = ffi.new("twip_control_out_t *")
+        assert lib.twip_control_step_track(ctl, est, rf, out) == lib.TWIP_OK
+        vds[lam1] = out.v_d_mps
+    th = math.tanh(0.5)
+    assert vds[l1] - vds[0.0] == pytest.approx(-l1 * th * l2 * 0.1, rel=1e-4)
+    assert vds[l1] - vds[0.0] < -0.005          # 5 mm/s for a 0.1 m lateral error
 
 
 def kanayama(x, y, d, xr, yr, dr):
@@ -270,27 +314,28 @@ def kanayama(x, y, d, xr, yr, dr):
 
 @pytest.mark.parametrize("gain,exact", [(1.0, True), (0.0, False)])
 def test_backstepping_derivation_zdot(gain, exact):
-    """Drive the true kinematics with v = v_d (omega constant, omega' = 0, a
-    straight reference) and check z' = -l2 z for z = e_x - l1 tanh(w) e_y by
-    finite differences: exact with the derived w e_y term, off by +w e_y without (3p)."""
+    """Drive the true kinematics with v = v_d and the vehicle turning at the reference's
+    w_r (which itself accelerates, dw_r != 0, on a turning reference) and check
+    z' = -l2 z for z = e_x - l1 tanh(w_r) e_y by finite differences: exact with the
+    derived w e_y term, off by +w_r e_y without (3p)."""
     l1, l2 = 0.5, 1.5
-    w, vr, dr = 0.9, 0.5, 0.4
+    wr, dwr, vr, dr = 0.9, 0.6, 0.5, 0.4
     x, y, d = 0.0, 0.0, 0.1
     xr, yr = 0.3, 0.25
     ex, ey, ed = kanayama(x, y, d, xr, yr, dr)
-    vd, _ = b_law(ex, ey, ed, vr, 0.0, w, 0.0, l1, l2, 1.0, 1.0, gain)
+    vd, _ = b_law(ex, ey, ed, vr, wr, dwr, l1, l2, 1.0, 1.0, gain)
     h = 1e-6
-    x2, y2, d2 = x + h * vd * math.cos(d), y + h * vd * math.sin(d), d + h * w
-    xr2, yr2 = xr + h * vr * math.cos(dr), yr + h * vr * math.sin(dr)
-    ex2, ey2, _ = kanayama(x2, y2, d2, xr2, yr2, dr)
-    z1 = ex - l1 * math.tanh(w) * ey
-    z2 = ex2 - l1 * math.tanh(w) * ey2
+    x2, y2, d2 = x + h * vd * math.cos(d), y + h * vd * math.sin(d), d + h * wr
+    xr2, yr2, dr2 = xr + h * vr * math.cos(dr), yr + h * vr * math.sin(dr), dr + h * wr
+    ex2, ey2, _ = kanayama(x2, y2, d2, xr2, yr2, dr2)
+    z1 = ex - l1 * math.tanh(wr) * ey
+    z2 = ex2 - l1 * math.tanh(wr + h * dwr) * ey2
     zdot = (z2 - z1) / h
     if exact:
         assert zdot == pytest.approx(-l2 * z1, abs=1e-5)
     else:
-        assert zdot == pytest.approx(-l2 * z1 + w * ey, abs=1e-5)
-        assert abs(w * ey) > 1e-2
+        assert zdot == pytest.approx(-l2 * z1 + wr * ey, abs=1e-5)
+        assert abs(wr * ey) > 1e-2
 
 
 # ------------------------------------------------------------ inner loop

@@ -108,7 +108,8 @@ def test_outer_d_speed_law_by_hand():
                lambda3=2 * l3, lambda4=2 * l4, b_w_ey_gain=1.0, d_lambda2=l2, d_lambda3=l3,
                d_lambda4=l4)
     x, y, d = 0.2, -0.1, 0.3
-    xr, yr, dr, vr, wr = 0.5, 0.1, 0.6, 0.4, 0.2
+    # a turning reference: B's coupling is scheduled on w_r (docs/model.md §2.3)
+    xr, yr, dr, vr, wr = 0.5, 0.1, 0.6, 0.4, 0.8
     out = ffi.new("twip_control_out_t *")
     assert lib.twip_control_step_track(ctl, state(x_m=x, y_m=y, delta_rad=d, w_radps=0.8),
                                        ref(x_m=xr, y_m=yr, delta_rad=dr, v_mps=vr, w_radps=wr),
@@ -605,6 +606,31 @@ def test_lqr_mapping_is_the_state_feedback():
     assert out.tau_v_nm == pytest.approx(float(-(k @ np_.array([x, v, th, thd]))[0]), rel=1e-4)
 
 
+def test_d_and_b_defaults_differ_as_the_laws_do(runs):
+    """At the defaults the -D and -B runs differ (they were identical to the last digit
+    while B's tuning ended at lambda1 = 0): on the paper circle 2S-B's speed command
+    differs from 2S-D's, and it is B's own term that makes B differ from B at lambda1 = 0;
+    both balance and track (test_closed_loop checks every combination and path)."""
+    from hil_sim.runner import run_sil
+    d, b = runs("2S-D", "circle"), runs("2S-B", "circle")
+    b0 = run_sil("circle", ctrl="2S-B", profile="paper", link="none",
+                 duration_s=DURATION["circle"], params={"CTRL_L1": 0.0})
+    for r in (d, b, b0):
+        assert not r.summary["diverged"]
+    t = np.asarray(b.log["t_s"])
+    after = t >= 1.0
+    vd = {k: np.asarray(r.log["v_d_mps"])[after] for k, r in (("D", d), ("B", b), ("B0", b0))}
+    assert np.abs(vd["B"] - vd["D"]).max() > 0.01
+    assert np.abs(vd["B"] - vd["B0"]).max() > 0.01
+    assert d.summary["cfi"] != b.summary["cfi"]
+    # the paths differ, and both vehicles end on the circle (test_closed_loop's bound)
+    assert np.abs(np.asarray(b.log["x_m"]) - np.asarray(d.log["x_m"]))[after].max() > 1e-3
+    for r in (d, b):
+        end = t > t.max() - 5.0
+        assert np.nanmax(np.hypot(np.asarray(r.log["e_x_m"])[end],
+                                  np.asarray(r.log["e_y_m"])[end])) < 0.02
+
+
 def _p_tilt_bound_s(theta0=0.2, band=0.01):
     """Tilt settling predicted by the LQR design: the slowest closed-loop mode of the
     linearised speed-tilt loop decays from theta0 into the band; the run may take half
@@ -643,6 +669,8 @@ def _outer_neighbours(mod, law):
         for j in (i - 1, i + 1):
             if 0 <= j < len(vals):
                 pts.append(dict(d, **{k: vals[j]}))
+    if law == "B":      # B's grid is constrained on its whole e_x gain (tune_outer.points)
+        pts = [p for p in pts if mod.b_ex_gain(p) <= mod.L2_MAX]
     return pts
 
 
@@ -656,6 +684,8 @@ def test_outer_defaults_are_the_tuning_optimum(law):
     d = mod.defaults(law)
     l2 = d["CTRL_D_L2" if law == "D" else "CTRL_L2"]
     assert l2 <= mod.L2_MAX
+    if law == "B":      # B's own term active, its whole e_x gain in the constraint
+        assert d["CTRL_L1"] >= mod.L1_MIN and mod.b_ex_gain(d) <= mod.L2_MAX
     costs = [mod.evaluate((law, p))[0] for p in _outer_neighbours(mod, law)]
     assert costs[0] < 1e3
     assert costs[0] <= min(costs) + 1e-12, costs
@@ -678,8 +708,8 @@ def test_d_reads_its_own_gains_at_the_defaults():
     ref_vw = vw()
     assert vw(lambda2=2 * base["lambda2"], lambda3=2 * base["lambda3"],
               lambda4=2 * base["lambda4"]) == ref_vw
-    v2, w2 = vw(d_lambda2=2 * base["d_lambda2"], d_lambda3=2 * base["d_lambda3"],
-                d_lambda4=2 * base["d_lambda4"])
+    v2, w2 = vw(d_lambda2=0.5 * base["d_lambda2"], d_lambda3=0.5 * base["d_lambda3"],
+                d_lambda4=0.5 * base["d_lambda4"])     # halved: doubled, w_d clamps
     assert v2 != ref_vw[0] and w2 != ref_vw[1]
 
 

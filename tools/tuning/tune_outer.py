@@ -28,7 +28,16 @@ objective, each over its own gains:
   B_WEY = 1 for B): better CFI in the paper world, but with the realistic world's
   motor lag and computation delay that B fell at every hexagon release (100 of 100
   seeds) and that D at 1 of 100 hexagon vertices; the constraint itself is the
-  model's, not a realistic-world fit;
+  model's, not a realistic-world fit. For B it bounds B's whole e_x feedback gain
+  λ2 + λ1 ω_r tanh(ω_r) (the backstepping term λ1 tanh(ω_r) ω_r e_x adds to λ2), at the
+  paper paths' largest ω_r tanh(ω_r) = 0.231 rad/s (circle, ω_r = 0.5 rad/s): a first
+  grid without it chose λ1 = 2 (e_x gain 0.82 1/s), whose realistic populations fell
+  (1 of 200 default and 4 of 200 stress vehicles on the hexagon) and tilted 10-16°;
+* constraint, B is backstepping and not D: the coupling of its virtual error
+  z = e_x - λ1 tanh(ω_r) e_y is active, λ1 >= L1_MIN = 0.2 / tanh(0.5) = 0.433 (on the
+  paper's circle a lateral error moves v_d by at least a fifth of what the same
+  along-track error does; below that B's tuning ended at λ1 = 0, the D law, and every
+  -D run equalled the -B run);
 * search: the full grid GRID_D (D) or GRID_B (B) below; the grid point with the
   smallest J is the default.
 
@@ -79,8 +88,25 @@ L2 = tuple(v for v in L2_ALL if v <= L2_MAX)
 L3 = (5.0, 10.0, 23.09, 40.0)
 L4 = (5.0, 10.0, 19.49, 30.0)
 GRID_D = {"CTRL_D_L2": L2, "CTRL_D_L3": L3, "CTRL_D_L4": L4}
-GRID_B = {"CTRL_L1": (0.0, 0.1, 0.3, 1.0), "CTRL_B_WEY": (0.0, 1.0),
+#: B's backstepping coupling must be active: lambda1 >= L1_MIN (docs/model.md §2.3).
+#: z = e_x - lambda1 tanh(w_r) e_y; on the paper's circle (w_r = v_r / R = 0.5 rad/s) a
+#: lateral error must move B's speed command by at least a fifth of what the same
+#: along-track error does: lambda1 tanh(0.5) lambda2 >= lambda2 / 5, lambda1 >= 0.433.
+L1_COUPLING_MIN = 0.2
+L1_MIN = L1_COUPLING_MIN / float(np.tanh(0.5))
+L1 = tuple(v for v in (0.0, 0.1, 0.3, 0.5, 0.6, 0.7, 0.8, 1.0, 1.2, 1.5, 2.0) if v >= L1_MIN)
+#: B's speed law feeds e_x back with lambda2 + lambda1 w_r tanh(w_r) (the term
+#: lambda1 tanh(w_r) w_r e_x, from e_y' = -w e_x + ...): the cascade constraint holds for
+#: that whole gain, at the largest w_r tanh(w_r) of the three paper paths (circle and
+#: trifolium peak: w_r = 0.5 rad/s, 0.231 rad/s; hexagon: w_r = 0)
+W_TANH_MAX = 0.5 * float(np.tanh(0.5))
+GRID_B = {"CTRL_L1": L1, "CTRL_B_WEY": (0.0, 1.0),
           "CTRL_L2": L2, "CTRL_L3": L3, "CTRL_L4": L4}
+
+
+def b_ex_gain(p: dict) -> float:
+    """B's e_x feedback gain at the paper paths' largest w_r tanh(w_r)."""
+    return p["CTRL_L2"] + p["CTRL_L1"] * W_TANH_MAX
 GRIDS = {"D": GRID_D, "B": GRID_B}
 
 
@@ -133,7 +159,10 @@ def set_separation(factor: float):
 
 def points(law: str):
     grid = GRIDS[law]
-    return [dict(zip(grid, v)) for v in itertools.product(*grid.values())]
+    pts = [dict(zip(grid, v)) for v in itertools.product(*grid.values())]
+    if law == "B":
+        pts = [p for p in pts if b_ex_gain(p) <= L2_MAX]
+    return pts
 
 
 def defaults(law: str) -> dict:

@@ -27,22 +27,28 @@
  * with the error kinematics  e_x' = w e_y - v + v_r cos e_d,
  * e_y' = -w e_x + v_r sin e_d.  Yaw law (same as D):
  *     w_d = w_r + 2 l3 v_r e_y cos(e_d/2) + l4 sin(e_d/2).
- * Speed law: with z = e_x - l1 tanh(w) e_y, imposing z' = -l2 z gives
- *     v_d = v_r cos e_d + l2 e_x + w e_y + l1 tanh(w) w e_x
- *           - l1 tanh(w) (v_r sin e_d + l2 e_y) - l1 (1 - tanh^2 w) w' e_y.
- * The "w e_y" term comes from e_x' and is required for z' = -l2 z to hold
- * exactly (derivation: z' = e_x' - l1 (1 - tanh^2 w) w' e_y - l1 tanh(w) e_y',
- * substitute the error kinematics and solve z' = -l2 z for v); the 3p MATLAB
- * code omits it, so there z' = -l2 z + w e_y. The derived law is the correct
- * backstepping law; both are stable (for l1 = 0 the 3p law is the Lyapunov
+ * Speed law: with the virtual error z = e_x - l1 tanh(w_r) e_y, imposing
+ * z' = -l2 z gives
+ *     v_d = v_r cos e_d + l2 e_x + w e_y + l1 tanh(w_r) w e_x
+ *           - l1 tanh(w_r) (v_r sin e_d + l2 e_y) - l1 (1 - tanh^2 w_r) w_r' e_y
+ * (derivation: z' = e_x' - l1 (1 - tanh^2 w_r) w_r' e_y - l1 tanh(w_r) e_y',
+ * substitute the error kinematics and solve z' = -l2 z for v). The paper's
+ * form schedules the coupling on the vehicle's yaw rate w; its derivative w'
+ * is not measured, and the stand-in this firmware used before (the w_d
+ * prefilter's derivative state) steps with w_d at the release and at hexagon
+ * vertices: with l1 = 1 its term alone put up to 2.3 m/s into v_d after the
+ * release (the clamp is 1.5) and the realistic circle fell 1.7 s after
+ * release. Scheduled on the reference's w_r, the derivative
+ * w_r' is known exactly (twip_ref_t.dw_radps2). The remaining w of the error
+ * kinematics is evaluated at w = w_r, the yaw rate the inner loop tracks
+ * (the measured w carries the yaw wobble and gyro noise into v_d); z' = -l2 z
+ * then holds exactly while the vehicle turns at w_r, and the mismatch
+ * (w - w_r) (b e_y + l1 tanh(w_r) e_x) is of second order in the errors.
+ * The "w e_y" term comes from e_x'; the 3p MATLAB code omits it, so there
+ * z' = -l2 z + w e_y. Both are stable (for l1 = 0 the 3p law is the Lyapunov
  * law D, whose V = (e_x^2 + e_y^2)/2 + ... does not need the term). The term
- * is weighted by cfg.b_w_ey_gain: 1 = as derived, 0 = 3p. The tuned default
- * is 0 because in closed loop the term feeds the measured yaw rate times the
- * lateral error straight into v_d, which at hexagon vertices (w up to
- * w_d_max) gives v_d spikes: circle tilt settling 1.12 s (0) vs 1.85 s (1),
- * hexagon vertex tilt peaks 0.13 vs 0.20 rad (tools/tuning, true state).
- * w is the measured yaw rate; w' is the derivative state of the w_d
- * prefilter (the inner loop makes w follow it; the true w' is not measured).
+ * is weighted by cfg.b_w_ey_gain: 1 = as derived, 0 = 3p. The gains l1..l4 and
+ * the weight are tuned for B (tools/tuning/tune_outer.py, docs/model.md 2.3).
  * v_d is clamped to +-v_d_max_mps and w_d to +-w_d_max_radps.
  *
  * Inner 2S. Surfaces (docs/model.md section 2.5)
