@@ -342,7 +342,7 @@ void twip_cfg_defaults(twip_cfg_t *cfg)
   cfg->odo.vel_bandwidth_hz = 25.0f;
   cfg->odo.accel_tau_s = 0.02f;
   /* outer B and outer D, each with its own gains: tools/tuning/tune_outer.py,
-   * the same procedure for both laws (docs/model.md sections 2.2, 2.3); B with
+   * the same procedure for both laws (docs/model.md section 2.2 and section 2.3); B with
    * its backstepping coupling active (lambda1 >= 0.433) and its whole e_x gain
    * lambda2 + lambda1 w_r tanh(w_r) within the cascade constraint */
   cfg->ctrl.lambda1 = 0.5f;
@@ -350,8 +350,8 @@ void twip_cfg_defaults(twip_cfg_t *cfg)
   cfg->ctrl.lambda3 = 23.09f;
   cfg->ctrl.lambda4 = 30.0f;
   cfg->ctrl.d_lambda2 = 0.357f;
-  cfg->ctrl.d_lambda3 = 40.0f;
-  cfg->ctrl.d_lambda4 = 30.0f;
+  cfg->ctrl.d_lambda3 = 23.09f;
+  cfg->ctrl.d_lambda4 = 19.49f;
   cfg->ctrl.c2 = 1.45f;
   cfg->ctrl.c3 = 6.94f;
   cfg->ctrl.c4 = -6.44f;

@@ -1,4 +1,4 @@
-/* The outer loops (firmware/include/twip/control.h, docs/model.md 2.2-2.3):
+/* The outer loops (firmware/include/twip/control.h, docs/model.md section 2.2 and section 2.3):
  * at the firmware's defaults B's backstepping term is active -- its v_d on a
  * known error state moves with lambda1 by the amount the law says, and differs
  * from D's -- and the term is scheduled on the reference's yaw rate and yaw
@@ -24,13 +24,13 @@ static float v_d_of(const twip_control_cfg_t *c, const twip_state_t *est, const 
 }
 
 /* On the paper circle's w_r = 0.5 rad/s, a 0.1 m lateral error with e_x = e_d = 0:
- * B's v_d is D's form minus lambda1 tanh(w_r) lambda2 e_y (docs/model.md 2.3). */
+ * B's v_d is D's form minus lambda1 tanh(w_r) lambda2 e_y (docs/model.md section 2.3). */
 static void lambda1_term_moves_v_d_at_the_defaults(void **state)
 {
   (void)state;
   twip_control_cfg_t b = system_ctrl();
   assert_int_equal((int)b.outer, (int)TWIP_OUTER_B);
-  /* the bound of docs/model.md 2.3: lambda1 tanh(0.5) >= 0.2 */
+  /* the bound of docs/model.md section 2.3: lambda1 tanh(0.5) >= 0.2 */
   assert_true(b.lambda1 * tanhf(0.5f) >= 0.2f);
   twip_state_t est;
   memset(&est, 0, sizeof est);

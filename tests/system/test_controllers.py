@@ -714,17 +714,17 @@ def test_d_reads_its_own_gains_at_the_defaults():
 
 
 #: tools/tuning/tune_outer.py --separation 0 (no cascade constraint): each law's optimum
-UNCONSTRAINED = {"B": {"CTRL_L1": 0.3, "CTRL_B_WEY": 1.0, "CTRL_L2": 2.0, "CTRL_L3": 23.09,
-                       "CTRL_L4": 10.0},
+UNCONSTRAINED = {"B": {"CTRL_L1": 1.2, "CTRL_B_WEY": 0.0, "CTRL_L2": 1.4, "CTRL_L3": 40.0,
+                       "CTRL_L4": 5.0},
                  "D": {"CTRL_D_L2": 2.0, "CTRL_D_L3": 40.0, "CTRL_D_L4": 10.0}}
 
 
 @pytest.mark.slow
 def test_b_law_tracks_better_than_d_once_the_outer_loop_is_fast():
     """The finding docs/results.md reports: without the cascade constraint each law's own
-    optimum differs, and B's (with lambda1 tanh(w) and the derived w e_y term active)
-    has the lower cost; the same B gains without those two terms lose that advantage, so
-    it is the terms that buy it."""
+    optimum differs, and B's (with its lambda1 tanh(w_r) coupling active) has the lower
+    cost; the same B gains without the coupling lose that advantage, so it is the term
+    that buys it."""
     mod = _tool("tune_outer")
     j_b = mod.evaluate(("B", UNCONSTRAINED["B"]))[0]
     j_d = mod.evaluate(("D", UNCONSTRAINED["D"]))[0]

@@ -39,7 +39,8 @@ objective, each over its own gains:
   along-track error does; below that B's tuning ended at λ1 = 0, the D law, and every
   -D run equalled the -B run);
 * search: the full grid GRID_D (D) or GRID_B (B) below; the grid point with the
-  smallest J is the default.
+  smallest J is the default (a tie to 1e-6 keeps the shipped point: D's 0.357, 40, 30
+  and 0.357, 23.09, 19.49 both cost J = 0.0801226).
 
     PYTHONPATH=. python tools/tuning/tune_outer.py            # both laws, full grids
     PYTHONPATH=. python tools/tuning/tune_outer.py --law D    # one law
@@ -185,7 +186,10 @@ def tune(law: str, jobs: int = 2, top: int = 8):
     pts = points(law)
     with Pool(jobs) as pool:
         res = pool.map(evaluate, [(law, p) for p in pts])
-    res.sort(key=lambda r: r[0])
+    # a tie (J equal to 1e-6: within the figures' own rounding) keeps the shipped point
+    shipped = defaults(law)
+    res.sort(key=lambda r: (round(r[0], 6), any(abs(r[1][k] - shipped[k]) > 1e-4 * abs(shipped[k])
+                                                for k in r[1])))
     print(f"outer {law}: {len(pts)} grid points, inner {INNER}, lambda2 <= {L2_MAX:.4f} 1/s "
           f"(slowest sliding pole / {SEPARATION:g}; 0: none), best {top}:")
     for r in res[:top]:

@@ -48,7 +48,7 @@
  * z' = -l2 z + w e_y. Both are stable (for l1 = 0 the 3p law is the Lyapunov
  * law D, whose V = (e_x^2 + e_y^2)/2 + ... does not need the term). The term
  * is weighted by cfg.b_w_ey_gain: 1 = as derived, 0 = 3p. The gains l1..l4 and
- * the weight are tuned for B (tools/tuning/tune_outer.py, docs/model.md 2.3).
+ * the weight are tuned for B (tools/tuning/tune_outer.py, docs/model.md section 2.3).
  * v_d is clamped to +-v_d_max_mps and w_d to +-w_d_max_radps.
  *
  * Inner 2S. Surfaces (docs/model.md section 2.5)
