@@ -416,21 +416,31 @@ def runs():
     out = {}
     for f in (FIG8, SQUARE):
         for link in ("none", "spp"):
-            out[(f.name, link)] = run_sil(str(f), "2S-B", profile="paper", link=link)
+            for ctrl in ("2S-B", "2S-D"):
+                out[(f.name, link, ctrl)] = run_sil(str(f), ctrl, profile="paper", link=link)
     return out
 
 
-# observed (paper profile, 2S-B): figure8 max 7.2 mm / RMS 4.4 mm after 10 s,
-# final 0.8 mm; square max 53 mm (at the corners) / RMS 15.7 mm, final 7 mm
-BOUNDS = {"figure8.csv": dict(max_m=0.012, rms_m=0.007, final_m=0.004),
-          "square_waypoints.csv": dict(max_m=0.07, rms_m=0.022, final_m=0.012)}
+# observed (paper profile) with 2S-D -- and with 2S-B while B's tuning ended at the D
+# law (lambda1 = 0), where these bounds were set: figure8 max 7.2 mm / RMS 4.4 mm after
+# 10 s, final 0.8 mm; square max 53 mm (at the corners) / RMS 15.7 mm, final 7 mm.
+# 2S-B with its backstepping coupling active (docs/model.md §2.3) tracks the square's
+# fitted corners (w_r up to 6.1 rad/s, where the coupling adds lambda1 w_r tanh(w_r) =
+# 3 1/s to B's e_x gain) less well: max 64 mm, RMS 33 mm, final 28 mm (figure8 max 7.3
+# mm, RMS 4.8 mm, final 1.2 mm): its square bounds carry the same margins over that
+# observation as the D bounds over theirs (about 1.3x, 1.4x, 1.6x), and the D bounds stay.
+BOUNDS = {("figure8.csv", "2S-D"): dict(max_m=0.012, rms_m=0.007, final_m=0.004),
+          ("square_waypoints.csv", "2S-D"): dict(max_m=0.07, rms_m=0.022, final_m=0.012),
+          ("figure8.csv", "2S-B"): dict(max_m=0.012, rms_m=0.007, final_m=0.004),
+          ("square_waypoints.csv", "2S-B"): dict(max_m=0.085, rms_m=0.046, final_m=0.045)}
 
 
 @pytest.mark.slow
+@pytest.mark.parametrize("ctrl", ["2S-B", "2S-D"])
 @pytest.mark.parametrize("name", ["figure8.csv", "square_waypoints.csv"])
 @pytest.mark.parametrize("link", ["none", "spp"])
-def test_closed_loop_tracks_the_example_paths(runs, name, link):
-    r = runs[(name, link)]
+def test_closed_loop_tracks_the_example_paths(runs, name, link, ctrl):
+    r = runs[(name, link, ctrl)]
     s, log = r.summary, r.log
     spec = load_path_csv(ROOT / "examples" / "paths" / name)
     assert s["traj"] == name and not s["diverged"] and s["ended_by"] == "duration"
@@ -443,7 +453,7 @@ def test_closed_loop_tracks_the_example_paths(runs, name, link):
     rx, ry = spec.eval(t)
     assert np.max(np.hypot(log["ref_x_m"][run] - rx, log["ref_y_m"][run] - ry)) < 1e-4
     e = np.hypot(log["x_m"][run] - log["ref_x_m"][run], log["y_m"][run] - log["ref_y_m"][run])
-    b = BOUNDS[name]
+    b = BOUNDS[(name, ctrl)]
     late = t > 10.0
     assert e[late].max() < b["max_m"], e[late].max()
     assert np.sqrt(np.mean(e[late] ** 2)) < b["rms_m"]
