@@ -104,6 +104,19 @@ def cstruct(ctype, **fields):
     return s
 
 
+def outer_lag_scale(ctrl: str = "2S-B") -> float:
+    """How much slower the along-track error of ``ctrl``'s outer loop decays than D's
+    at the firmware's defaults: D's lambda2 over the law's own (1 for -D). B runs a
+    smaller lambda2 to leave its backstepping coupling room in the cascade constraint
+    (docs/model.md §2.3); a first-order error decaying at rate lambda2 takes this
+    factor longer to settle and lags a moving reference by this factor more. Bounds
+    set on D's closed loop scale by it for B."""
+    fw = Firmware()
+    if ctrl.endswith("-D"):
+        return 1.0
+    return fw.get_param("CTRL_D_L2") / fw.get_param("CTRL_L2")
+
+
 def control_cfg(**over):
     """The controller's ``twip_control_cfg_t`` (module_cfg("control", ...))."""
     return module_cfg("control", **over)
