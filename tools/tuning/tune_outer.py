@@ -32,7 +32,8 @@ objective, each over its own gains:
   λ2 + λ1 ω_r tanh(ω_r) (the backstepping term λ1 tanh(ω_r) ω_r e_x adds to λ2), at the
   paper paths' largest ω_r tanh(ω_r) = 0.231 rad/s (circle, ω_r = 0.5 rad/s): a first
   grid without it chose λ1 = 2 (e_x gain 0.82 1/s), whose realistic populations fell
-  (1 of 200 default and 4 of 200 stress vehicles on the hexagon) and tilted 10-16°;
+  (1 of 200 default and 4 of 200 stress vehicles on the hexagon) and tilted
+  7.7-16.5° (p95 after 3.5 s);
 * constraint, B is backstepping and not D: the coupling of its virtual error
   z = e_x - λ1 tanh(ω_r) e_y is active, λ1 >= L1_MIN = 0.2 / tanh(0.5) = 0.433 (on the
   paper's circle a lateral error moves v_d by at least a fifth of what the same
