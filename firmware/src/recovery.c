@@ -51,6 +51,7 @@ twip_status_t twip_recovery_init(twip_recovery_t *ctx, const twip_recovery_cfg_t
   ctx->n_events = 0u;
   ctx->n_timeouts = 0u;
   ctx->n_catch_ticks = 0u;
+  ctx->dt_s = dt_s;
   twip_recovery_reset(ctx);
   return TWIP_OK;
 }
@@ -63,12 +64,18 @@ void twip_recovery_reset(twip_recovery_t *ctx)
   ctx->phase = (uint8_t)TWIP_RCV_NORMAL;
   ctx->phase_ticks = 0u;
   ctx->shift_s = 0.0f;
+  ctx->ev_shift0_s = 0.0f;
+  ctx->ev_ticks = 0u;
 }
 
 static void enter(twip_recovery_t *ctx, twip_rcv_phase_t p)
 {
   if (p == TWIP_RCV_CATCH) {
     ctx->n_events++;
+    if (ctx->phase == (uint8_t)TWIP_RCV_NORMAL) { /* a new recovery: its shift starts here */
+      ctx->ev_shift0_s = ctx->shift_s;
+      ctx->ev_ticks = 0u;
+    }
   }
   ctx->phase = (uint8_t)p;
   ctx->phase_ticks = 0u;
@@ -89,6 +96,9 @@ uint8_t twip_recovery_update(twip_recovery_t *ctx, float theta_rad, float theta_
   const bool calm_on = fabsf(theta_rad) <= c->tilt_on_rad && fabsf(theta_rate_radps) <= c->rate_on_radps;
   const bool calm_off = fabsf(theta_rad) < c->tilt_off_rad && fabsf(theta_rate_radps) < c->rate_off_radps;
   ctx->phase_ticks++;
+  if (ctx->phase != (uint8_t)TWIP_RCV_NORMAL && ctx->ev_ticks < UINT32_MAX) {
+    ctx->ev_ticks++;
+  }
   switch ((twip_rcv_phase_t)ctx->phase) {
   case TWIP_RCV_NORMAL:
     if (!calm_on) {
@@ -138,8 +148,26 @@ float twip_recovery_rejoin(twip_recovery_t *ctx, float dx_m, float dy_m, float d
   } else if (d < -TWIP_RCV_SHIFT_MAX_S) {
     d = -TWIP_RCV_SHIFT_MAX_S;
   }
-  ctx->shift_s += d;
-  return d;
+  /* one recovery's shift within twice its elapsed time (recovery.h) */
+  const float lim = 2.0f * (float)ctx->ev_ticks * ctx->dt_s;
+  const float lo = ctx->ev_shift0_s - lim;
+  const float hi = ctx->ev_shift0_s + lim;
+  const float before = ctx->shift_s;
+  float s = before + d;
+  s = (s < lo) ? lo : ((s > hi) ? hi : s);
+  ctx->shift_s = s;
+  return s - before;
+}
+
+float twip_recovery_floor_shift(twip_recovery_t *ctx, float min_shift_s)
+{
+  if (ctx == NULL) {
+    return 0.0f;
+  }
+  if (twip_finite(min_shift_s) && ctx->shift_s < min_shift_s) {
+    ctx->shift_s = min_shift_s;
+  }
+  return ctx->shift_s;
 }
 
 float twip_recovery_clock_shift_s(const twip_recovery_t *ctx)

@@ -1240,8 +1240,8 @@ twip_status_t twip_step(twip_fw_t *fw, const twip_inputs_t *in, twip_outputs_t *
       (void)twip_recovery_rejoin(&fw->rcv, fw->state.x_m - fw->ref.x_m,
                                  fw->state.y_m - fw->ref.y_m, fw->ref.delta_rad, fw->ref.v_mps);
     }
-    float t_traj = (float)(in->tick - twip_supervisor_track_start_tick(&fw->sup)) / c->rate_hz +
-                   fw->rcv.shift_s;
+    const float t_clock = (float)(in->tick - twip_supervisor_track_start_tick(&fw->sup)) / c->rate_hz;
+    float t_traj = t_clock + twip_recovery_floor_shift(&fw->rcv, -t_clock);
     fw->traj_t_s = t_traj > 0.0f ? t_traj : 0.0f;
     cst = twip_traj_eval(&fw->traj, fw->traj_t_s, &fw->ref);
     if (cst == TWIP_OK && rcv_phase == (uint8_t)TWIP_RCV_CATCH) {

@@ -81,6 +81,17 @@ static void rejoin_moves_the_clock_along_the_path(void **state)
   (void)twip_recovery_update(&r, 0.0f, 5.0f, 0.0f);
   (void)twip_recovery_update(&r, 0.0f, 0.0f, 1.0f);
   assert_int_equal(r.phase, TWIP_RCV_REJOIN);
+  /* one tick into the recovery (the tick that began it counts 0) its shift may
+   * move by at most 2 x 1 x 5 ms */
+  assert_true(fabsf(twip_recovery_rejoin(&r, 0.0f, -1.0f, 1.5707963f, 0.5f) + 0.01f) < 1e-6f);
+  assert_true(fabsf(twip_recovery_clock_shift_s(&r) + 0.01f) < 1e-6f);
+  assert_true(twip_recovery_rejoin(&r, 0.0f, -1.0f, 1.5707963f, 0.5f) == 0.0f); /* at the bound */
+  for (int k = 0; k < 98; k++) { /* 0.5 s into it: up to 1 s either way */
+    (void)twip_recovery_update(&r, 0.0f, 0.0f, 1.0f);
+  }
+  assert_int_equal(r.phase, TWIP_RCV_REJOIN);
+  (void)twip_recovery_rejoin(&r, 0.0f, 0.005f, 1.5707963f, 0.5f); /* back to 0 */
+  assert_true(fabsf(twip_recovery_clock_shift_s(&r)) < 1e-6f);
   /* the path heads +y (delta_r = pi/2) at 0.5 m/s; the vehicle 0.05 m ahead
    * along it and 0.3 m to the side: the clock moves 0.1 s forward */
   const float d = twip_recovery_rejoin(&r, 0.3f, 0.05f, 1.5707963f, 0.5f);
@@ -90,6 +101,11 @@ static void rejoin_moves_the_clock_along_the_path(void **state)
   assert_true(twip_recovery_rejoin(&r, 0.0f, -1.0f, 1.5707963f, 0.5f) == -TWIP_RCV_SHIFT_MAX_S);
   /* a reference at rest: no projection */
   assert_true(twip_recovery_rejoin(&r, 0.0f, -1.0f, 1.5707963f, 0.01f) == 0.0f);
+  /* the caller keeps the trajectory time at or after the path's start */
+  assert_true(fabsf(twip_recovery_floor_shift(&r, 0.0f)) < 1e-6f);
+  assert_true(twip_recovery_clock_shift_s(&r) == 0.0f);
+  assert_true(fabsf(twip_recovery_floor_shift(&r, -1.0f)) < 1e-6f); /* above the floor: kept */
+  assert_true(twip_recovery_floor_shift(NULL, 0.0f) == 0.0f);
   /* leaving TRACK: the shift is gone */
   twip_recovery_reset(&r);
   assert_true(twip_recovery_clock_shift_s(&r) == 0.0f && r.phase == TWIP_RCV_NORMAL);

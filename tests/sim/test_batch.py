@@ -301,15 +301,19 @@ def test_default_integrator_realistic_distribution():
     integrator and of RK4 at 1 kHz with the same exact lag agree (measured on
     issue 14's world: max |theta| 0.46627 vs 0.46626 rad, whole-run RMS 182.66 vs
     182.62 mm, no divergence; before: 0.4505 vs 0.4506 rad, 215.5 vs 215.4 mm,
-    one divergence each); holding the lag over a 5 ms step instead shifts the
-    peak tilt by -5.7 % (before: -5 %)."""
+    one divergence each; with issue 15's estimator and stand calibration: 0.47746
+    vs 0.47748 rad, 172.03 vs 172.00 mm); holding the lag over a 5 ms step instead
+    shifts the peak tilt by -5.7 % (now -5.6 %). The push recovery is off, as in the
+    world these were measured in: it starts at the release's tilt rate, a threshold
+    that makes each run's path depend on the integrator's rounding (with it on the
+    whole-run RMS means differ by 2 %, seed by seed by up to 0.07 m)."""
     # issue 14's world, which the figures and bounds are of (here: 0.456 rad, held -5.4 %):
     # the nominal vehicle, the ideal actuator (its first-order lag is what the integrators
     # differ on; the gearmotor is the default now), no GM bias, misalignment or vibration,
     # the raw reference and STV_K2 10. On the defaults with motor.model 0 the held lag
     # shifts the (smaller, 0.21 rad) peak tilt by -1.4 % only
     kw = dict(traj="circle", ctrl="2S-B", duration_s=10.0, profile="realistic", seeds=range(40),
-              population="nominal", params={"STV_K2": 10.0, "REF_MODE": 0},
+              population="nominal", params={"STV_K2": 10.0, "REF_MODE": 0, "RCV_ENABLE": 0},
               sensor={"motor.model": 0, "uwb.gm_sigma_m": 0.0, "imu.misalign_sigma_deg": 0.0,
                       "imu.vib_accel_mg_per_radps": 0.0, "imu.vib_gyro_dps_per_radps": 0.0})
     ref = run_batch(plant_rate_hz=1000.0, **kw).metrics

@@ -38,3 +38,36 @@ def test_push_recovery_brings_half_the_pushed_vehicles_back_within_2_s():
     assert back_off < N // 2, (back_off, "the firmware without recovery was expected to miss it")
     assert back_on >= N // 2, (falls_on, back_on)
     assert falls_on <= falls_off, (falls_on, falls_off)
+
+
+def test_a_recovery_at_the_release_does_not_rewind_the_path_past_its_start():
+    """The raw circle (REF_MODE 0) moves from the release, where the release's tilt
+    rate starts a recovery; its rejoin projection, seen from inside the circle, used
+    to walk the trajectory clock back by 13 s in one second (seed 36 with the 1 kHz
+    plant; seed 33 here), and the vehicle then stood while the reference, held at
+    the path's start, pulled it 1.07 m behind. One recovery's shift is now bounded by
+    twice its elapsed time, and the trajectory time by the path's start
+    (firmware/include/twip/recovery.h)."""
+    from hil_sim.runner import run_sil
+    from pytwip.firmware import Firmware
+    fws = []
+
+    def factory(*a, **k):
+        fws.append(Firmware(*a, **k))
+        return fws[-1]
+
+    r = run_sil("circle", seed=33, duration_s=10.0, profile="realistic", link="none",
+                population="nominal", params={"STV_K2": 10.0, "REF_MODE": 0},
+                firmware_factory=factory,
+                sensor_overrides={"motor.model": 0, "uwb.gm_sigma_m": 0.0,
+                                  "imu.misalign_sigma_deg": 0.0,
+                                  "imu.vib_accel_mg_per_radps": 0.0,
+                                  "imu.vib_gyro_dps_per_radps": 0.0})
+    L = r.log
+    t = L["t_s"]
+    err = np.hypot(L["x_m"] - L["ref_x_m"], L["y_m"] - L["ref_y_m"])
+    rcv = fws[-1].raw.rcv
+    assert rcv.n_events >= 1                       # the recovery did start
+    assert err[t > 8.0].max() < 0.1                # and the vehicle is back on the path
+    assert rcv.shift_s >= -float(t[-1])            # the path never rewound past its start
+    assert np.all(np.diff(L["ref_x_m"][t > 5.0]) != 0.0)   # the reference moves on

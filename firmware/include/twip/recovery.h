@@ -31,7 +31,14 @@
  *                      Newton step of the projection per tick, at most
  *                      TWIP_RCV_SHIFT_MAX_S), so the vehicle regains the
  *                      reference's speed where it is instead of running back
- *                      to where the push left the reference;
+ *                      to where the push left the reference. One recovery's
+ *                      shift stays within twice the time since it began (the
+ *                      vehicle cannot have moved along the path further than
+ *                      that relative to a reference at speed v_r: a bound
+ *                      for the projection, which on a closed path seen from
+ *                      inside it can walk round the path), and the caller
+ *                      keeps the trajectory time at or after the path's start
+ *                      (twip_recovery_floor_shift);
  *   REJOIN  -> NORMAL  once |v - v_r| < TWIP_RCV_V_TOL_MPS, or after RCV_REJOIN_MAX s;
  *   a new disturbance in REJOIN goes back to CATCH.
  *
@@ -84,6 +91,9 @@ typedef struct {
   uint32_t n_events;      /**< recoveries started (NORMAL or REJOIN -> CATCH) */
   uint32_t n_timeouts;    /**< CATCH or REJOIN phases ended by their time limit */
   uint32_t n_catch_ticks; /**< ticks spent in CATCH */
+  float dt_s;             /**< the tick */
+  float ev_shift0_s;      /**< shift_s when the current recovery began (NORMAL -> CATCH) */
+  uint32_t ev_ticks;      /**< ticks since then (CATCH and REJOIN) */
 } twip_recovery_t;
 
 /** Validate cfg and the tick dt_s (TWIP_ERR_RANGE) and reset. */
@@ -105,6 +115,10 @@ uint8_t twip_recovery_update(twip_recovery_t *ctx, float theta_rad, float theta_
  *  0.05 m/s. Returns the shift applied this tick [s] (0 outside REJOIN). */
 float twip_recovery_rejoin(twip_recovery_t *ctx, float dx_m, float dy_m, float delta_r_rad,
                            float v_r_mps);
+
+/** Keep the trajectory time at or after the path's start: shift_s >= min_shift_s
+ *  (the caller passes minus its clock time). Returns the shift. */
+float twip_recovery_floor_shift(twip_recovery_t *ctx, float min_shift_s);
 
 /** The accumulated trajectory clock shift [s]. */
 float twip_recovery_clock_shift_s(const twip_recovery_t *ctx);
