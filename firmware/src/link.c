@@ -1004,7 +1004,9 @@ static void handle_command_long(twip_fw_t *fw, const mavlink_message_t *msg)
                                         ": IMU not booted", ": IMU boot failed",
                                         ": not calibrated", ": calibration failed",
                                         ": battery low", ": battery critical",
-                                        ": motor overcurrent"};
+                                        ": motor overcurrent", ": UWB not calibrated"};
+    _Static_assert(sizeof k_why / sizeof k_why[0] == (size_t)TWIP_REASON_UWB_NOT_CALIBRATED + 1u,
+                   "a refusal reason without its text");
     const char *why = (reason < (uint8_t)(sizeof k_why / sizeof k_why[0])) ? k_why[reason] : "";
     const char *what = (c.command == MAV_CMD_COMPONENT_ARM_DISARM) ? "Arm/disarm refused"
                        : (c.command == MAV_CMD_DO_SET_MODE)        ? "Mode change refused"

@@ -42,8 +42,22 @@ def test_every_refusal_reason_has_its_words_in_the_statustext():
     assert "Mode change refused: no position" in texts(gcs, msgs)
 
 
+def test_an_unfinished_uwb_stand_calibration_refuses_arming_with_its_words():
+    # reason 16 (UWB_NOT_CALIBRATED): UWB_CAL_EN = 1 with fewer than UWB_CAL_N ranges
+    fw = Firmware({"UWB_CAL_EN": 1, "UWB_CAL_N": 1000})
+    gcs = Gcs(fw)
+    tick(fw, None, 300)
+    gcs.command(md.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+    msgs = tick(fw, gcs)
+    a = acks(msgs, md.MAV_CMD_COMPONENT_ARM_DISARM)[0]
+    assert a.result == md.MAV_RESULT_TEMPORARILY_REJECTED
+    assert a.result_param2 == md.TWIP_CMD_REASON_UWB_NOT_CALIBRATED == 16
+    assert texts(gcs, msgs) == ["Arm/disarm refused: UWB not calibrated"]
+    assert fw.arm_reason() == "UWB_NOT_CALIBRATED"
+
+
 def test_the_new_reasons_are_the_dialects_and_pytwips():
-    for name in ("BATTERY_LOW", "BATTERY_CRITICAL", "MOTOR_OVERCURRENT"):
+    for name in ("BATTERY_LOW", "BATTERY_CRITICAL", "MOTOR_OVERCURRENT", "UWB_NOT_CALIBRATED"):
         code = getattr(lib, "TWIP_REASON_" + name)
         assert getattr(md, "TWIP_CMD_REASON_" + name) == code
         assert REASONS[code] == name

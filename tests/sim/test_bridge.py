@@ -115,7 +115,7 @@ out["steps"].append("params")
 
 def command(cmd, *params):
     p = list(params) + [0] * (7 - len(params))
-    for attempt in range(40):
+    for attempt in range(150):   # the realistic stand's calibration refuses arming for ~20 s
         conn.mav.command_long_send(1, 1, cmd, 0, *p)
         t_end = time.monotonic() + 1.0
         ack = None
@@ -173,15 +173,15 @@ def test_real_pymavlink_client_arms_and_tracks_through_the_bridge(tmp_path, free
                             "motor.model=0,uwb.gm_sigma_m=0,imu.misalign_sigma_deg=0,"
                             "imu.vib_accel_mg_per_radps=0,imu.vib_gyro_dps_per_radps=0",
                             "--gcs", f"tcp:127.0.0.1:{port}", "--realtime", "--duration", "5",
-                            "--wait-timeout", "30", "--no-plot", "--out", str(out_dir), "--json"],
+                            "--wait-timeout", "60", "--no-plot", "--out", str(out_dir), "--json"],
                            cwd=tmp_path, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     script = tmp_path / "client.py"
     script.write_text(CLIENT)
-    client = subprocess.Popen([sys.executable, str(script), str(port), "40"], cwd=tmp_path, env=env,
+    client = subprocess.Popen([sys.executable, str(script), str(port), "80"], cwd=tmp_path, env=env,
                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         try:
-            c_out, c_err = client.communicate(timeout=60)
+            c_out, c_err = client.communicate(timeout=120)
         finally:
             _kill(client)
         if client.returncode != 0:
@@ -194,6 +194,10 @@ def test_real_pymavlink_client_arms_and_tracks_through_the_bridge(tmp_path, free
     res = json.loads(c_out.strip().splitlines()[-1])
     assert res["ok"], res["why"]
     assert res["steps"] == ["heartbeat", "params", "armed", "track", "watched"]
+    # the stand's UWB calibration (UWB_CAL_N, a pre-arm check) refused the first arming
+    # attempts as TEMPORARILY_REJECTED (1); the client's retries armed it once done
+    arms = [a[1] for a in res["acks"] if a[0] == 400]
+    assert arms[0] == 1 and arms[-1] == 0 and set(arms[:-1]) == {1}
     assert sim.returncode == 0, s_err[-3000:]
     assert "listening on tcp:127.0.0.1:%d" % port in s_err
 
