@@ -17,6 +17,7 @@ set(TWIP_SOURCES
   src/supervisor.c
   src/traction.c
   src/recovery.c
+  src/tick.c
   src/motor.c
   src/twip.c
   src/link.c

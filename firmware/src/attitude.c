@@ -103,8 +103,17 @@ static float accel_tilt(const float f[3], float theta, float a_fwd, float h, flo
 twip_status_t twip_attitude_update(twip_attitude_t *ctx, const twip_imu_sample_t *s,
                                    float fwd_accel_mps2)
 {
+  return twip_attitude_update_n(ctx, s, fwd_accel_mps2, 1u);
+}
+
+twip_status_t twip_attitude_update_n(twip_attitude_t *ctx, const twip_imu_sample_t *s,
+                                     float fwd_accel_mps2, uint32_t n_ticks)
+{
   if (ctx == NULL || s == NULL) {
     return TWIP_ERR_NULL;
+  }
+  if (n_ticks < 1u || n_ticks > 1000u) {
+    return TWIP_ERR_RANGE;
   }
   if (!(ctx->k > 0.0f && ctx->k < 1.0f)) {
     return TWIP_ERR_STATE;
@@ -121,7 +130,9 @@ twip_status_t twip_attitude_update(twip_attitude_t *ctx, const twip_imu_sample_t
     return TWIP_ERR_RANGE;
   }
 
-  const float dt = ctx->cfg.dt_s;
+  /* the real time since the last sample: n_ticks periods (1: the fixed gain) */
+  const float dt = ctx->cfg.dt_s * (float)n_ticks;
+  const float k = (n_ticks == 1u) ? ctx->k : ctx->cfg.tau_s / (ctx->cfg.tau_s + dt);
   const float h = ctx->cfg.mount_height_m;
   float gyro[3];
   float acc[3];
@@ -164,11 +175,11 @@ twip_status_t twip_attitude_update(twip_attitude_t *ctx, const twip_imu_sample_t
     used = fabsf(norm / ctx->accel_ref_mps2 - 1.0f) < ctx->cfg.accel_gate;
     if (used) {
       float innov = twip_wrap_pi(theta_acc - theta_pred);
-      theta = theta_pred + (1.0f - ctx->k) * innov;
+      theta = theta_pred + (1.0f - k) * innov;
       if (ctx->cfg.bias_tau_s > 0.0f) {
         /* the integral path (ATT_BIAS_TAU): what the gyro's pitch rate keeps
          * adding that the accelerometer keeps taking back is a rate bias */
-        float b = ctx->rate_bias_radps - (1.0f - ctx->k) * innov / ctx->cfg.bias_tau_s;
+        float b = ctx->rate_bias_radps - (1.0f - k) * innov / ctx->cfg.bias_tau_s;
         b = (b > k_max_bias_est_radps) ? k_max_bias_est_radps : b;
         ctx->rate_bias_radps = (b < -k_max_bias_est_radps) ? -k_max_bias_est_radps : b;
       }

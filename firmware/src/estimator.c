@@ -239,15 +239,25 @@ twip_status_t twip_estimator_set_position(twip_estimator_t *est, float x_m, floa
 twip_status_t twip_estimator_predict(twip_estimator_t *est, float theta_rad,
                                      float theta_rate_radps, float v_mps, float w_radps)
 {
+  return twip_estimator_predict_n(est, theta_rad, theta_rate_radps, v_mps, w_radps, 1u);
+}
+
+twip_status_t twip_estimator_predict_n(twip_estimator_t *est, float theta_rad,
+                                       float theta_rate_radps, float v_mps, float w_radps,
+                                       uint32_t n_ticks)
+{
   if (est == NULL) {
     return TWIP_ERR_NULL;
+  }
+  if (n_ticks < 1u || n_ticks > 1000u) {
+    return TWIP_ERR_RANGE;
   }
   if (!twip_finite(theta_rad) || !twip_finite(theta_rate_radps) || !twip_finite(v_mps) ||
       !twip_finite(w_radps)) {
     return TWIP_ERR_NAN;
   }
   const twip_estimator_cfg_t *cf = &est->cfg;
-  const float dt = cf->dt_s;
+  const float dt = cf->dt_s * (float)n_ticks; /* the real elapsed time (tick.h) */
   const float vc = (1.0f + est->kv) * v_mps; /* corrected by the scale states */
   const float hw = w_radps * dt;
   const float wc = (1.0f + est->kw) * w_radps;

@@ -163,7 +163,8 @@ twip_status_t twip_link_get_stats(const twip_fw_t *fw, twip_link_stats_t *out)
   out->failsafe_stops = fw->sup.n_fs_stops;
   out->gcs_seen = l->gcs_seen ? 1u : 0u;
   if (l->gcs_seen && fw->cfg.rate_hz > 0.0f) {
-    const uint32_t age = (fw->tick >= l->gcs_hb_tick) ? fw->tick - l->gcs_hb_tick : 0u;
+    const int32_t d = twip_tick_diff(fw->tick, l->gcs_hb_tick); /* wrap-safe (tick.h) */
+    const uint32_t age = (d > 0) ? (uint32_t)d : 0u;
     out->gcs_hb_age_s = (float)age / fw->cfg.rate_hz;
   } else {
     out->gcs_hb_age_s = -1.0f;
@@ -294,7 +295,8 @@ _Static_assert((int)TWIP_REASON_ATTITUDE_NOT_READY == (int)TWIP_CMD_REASON_ATTIT
                (int)TWIP_REASON_BATTERY_LOW == (int)TWIP_CMD_REASON_BATTERY_LOW &&
                (int)TWIP_REASON_BATTERY_CRITICAL == (int)TWIP_CMD_REASON_BATTERY_CRITICAL &&
                (int)TWIP_REASON_MOTOR_OVERCURRENT == (int)TWIP_CMD_REASON_MOTOR_OVERCURRENT &&
-               (int)TWIP_REASON_UWB_NOT_CALIBRATED == (int)TWIP_CMD_REASON_UWB_NOT_CALIBRATED,
+               (int)TWIP_REASON_UWB_NOT_CALIBRATED == (int)TWIP_CMD_REASON_UWB_NOT_CALIBRATED &&
+               (int)TWIP_REASON_TICK_FAULT == (int)TWIP_CMD_REASON_TICK_FAULT,
                "refusal reasons differ from the dialect's TWIP_CMD_REASON");
 _Static_assert((int)TWIP_FS_STOP == (int)TWIP_FAILSAFE_STOP && (int)TWIP_FS_HOLD == (int)TWIP_FAILSAFE_HOLD,
                "failsafe stages differ from the dialect's TWIP_FAILSAFE");
@@ -800,6 +802,15 @@ static void send_notices(twip_fw_t *fw)
   if ((n & TWIP_SUP_NOTE_BRAKE_DISARM) != 0u) {
     send_text(fw, MAV_SEVERITY_CRITICAL, "Failsafe: stopped and disarmed", "", "");
   }
+  if ((n & TWIP_SUP_NOTE_TICK_STALL) != 0u) {
+    send_text(fw, MAV_SEVERITY_CRITICAL, "Clock fault: tick counter stalled, holding", "", "");
+  }
+  if ((n & TWIP_SUP_NOTE_TICK_JUMP) != 0u) {
+    send_text(fw, MAV_SEVERITY_CRITICAL, "Clock fault: tick counter jumped, holding", "", "");
+  }
+  if ((n & TWIP_SUP_NOTE_TICK_BACK) != 0u) {
+    send_text(fw, MAV_SEVERITY_CRITICAL, "Clock fault: tick counter went back, holding", "", "");
+  }
 }
 
 void twip_link_telemetry(twip_fw_t *fw, uint32_t now)
@@ -1004,7 +1015,8 @@ static void handle_command_long(twip_fw_t *fw, const mavlink_message_t *msg)
                                         ": IMU not booted", ": IMU boot failed",
                                         ": not calibrated", ": calibration failed",
                                         ": battery low", ": battery critical",
-                                        ": motor overcurrent"};
+                                        ": motor overcurrent", ": UWB not calibrated",
+                                        ": clock fault"};
     const char *why = (reason < (uint8_t)(sizeof k_why / sizeof k_why[0])) ? k_why[reason] : "";
     const char *what = (c.command == MAV_CMD_COMPONENT_ARM_DISARM) ? "Arm/disarm refused"
                        : (c.command == MAV_CMD_DO_SET_MODE)        ? "Mode change refused"
@@ -1510,7 +1522,7 @@ static bool sig_run(twip_fw_t *fw, mav_state_t *m, uint32_t *steps, uint32_t now
 /* Advance our signing timestamp with the tick counter (10 us units). */
 static void advance_timestamp(twip_fw_t *fw, mav_state_t *m, uint32_t now)
 {
-  if (now > m->sign_tick && fw->cfg.rate_hz > 0.0f) {
+  if (twip_tick_newer(now, m->sign_tick) && fw->cfg.rate_hz > 0.0f) { /* wrap-safe (tick.h) */
     /* via uint32_t: a float -> uint64_t conversion is libgcc's __aeabi_f2ulz,
      * which works in doubles on a Cortex-M4F (rate_hz >= 1: at most 1e5) */
     const uint64_t per_tick = (uint64_t)(uint32_t)(100000.0f / fw->cfg.rate_hz);

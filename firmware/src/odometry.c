@@ -114,8 +114,17 @@ static void kahan_add(float *sum, float *comp, float inc)
 twip_status_t twip_odometry_update(twip_odometry_t *ctx, uint16_t cnt_left, uint16_t cnt_right,
                                    float theta_rad, float theta_rate_radps)
 {
+  return twip_odometry_update_n(ctx, cnt_left, cnt_right, theta_rad, theta_rate_radps, 1u);
+}
+
+twip_status_t twip_odometry_update_n(twip_odometry_t *ctx, uint16_t cnt_left, uint16_t cnt_right,
+                                     float theta_rad, float theta_rate_radps, uint32_t n_ticks)
+{
   if (ctx == NULL) {
     return TWIP_ERR_NULL;
+  }
+  if (n_ticks < 1u || n_ticks > 1000u) {
+    return TWIP_ERR_RANGE;
   }
   if (!(ctx->rad_per_count > 0.0f) || !(ctx->max_counts_per_tick > 0.0f)) {
     return TWIP_ERR_STATE;
@@ -137,7 +146,7 @@ twip_status_t twip_odometry_update(twip_odometry_t *ctx, uint16_t cnt_left, uint
     return TWIP_OK;
   }
 
-  const float dt = ctx->cfg.dt_s;
+  const float dt = ctx->cfg.dt_s * (float)n_ticks; /* the real elapsed time (tick.h) */
   const float r = ctx->cfg.wheel_radius_m;
   const float q = ctx->rad_per_count;
   const int8_t sign[2] = {ctx->cfg.sign_left, ctx->cfg.sign_right};
@@ -148,7 +157,7 @@ twip_status_t twip_odometry_update(twip_odometry_t *ctx, uint16_t cnt_left, uint
     uint16_t du = (uint16_t)(cnt[w] - ctx->last_cnt[w]);
     int32_t raw = (du >= 32768u) ? (int32_t)du - 65536 : (int32_t)du; /* int16 difference */
     int32_t d = (int32_t)sign[w] * raw;
-    float allowance = ctx->max_counts_per_tick * (float)(ctx->glitch_run[w] + 1u);
+    float allowance = ctx->max_counts_per_tick * (float)(ctx->glitch_run[w] + 1u) * (float)n_ticks;
     /* tracking loop: predict. The loop's rate is the ABSOLUTE wheel rate; the
      * relative angle the encoder sees moves by (rate - theta_rate) dt, with the
      * gyro's tilt rate integrated by the trapezoid rule. */

@@ -55,7 +55,8 @@ static const char *const k_state_names[TWIP_SUP_N_STATES] = {
   "DISARMED", "TIPPED", "IMU_FS", "IDLE", "BALANCE", "TRACK", "MANUAL", "BRAKING"};
 static const char *const k_event_names[TWIP_SUP_N_EVENTS] = {
   "ARM", "DISARM", "MODE_IDLE", "MODE_BALANCE", "MODE_TRACK", "MODE_MANUAL", "GCS_LOST",
-  "GCS_STOP", "GCS_BACK", "IMU_FAULT", "TIP", "BATT_LOW", "BATT_CRIT", "OVERCURRENT", "STOPPED"};
+  "GCS_STOP", "GCS_BACK", "IMU_FAULT", "TIP", "BATT_LOW", "BATT_CRIT", "OVERCURRENT", "STOPPED",
+  "TICK_FAULT"};
 #endif
 
 static bool is_armed_state(uint8_t st)
@@ -95,6 +96,9 @@ static uint8_t g_prearm(const twip_supervisor_t *s, const twip_sup_ctx_t *x)
   if (!x->att_ready) {
     return TWIP_REASON_ATTITUDE_NOT_READY;
   }
+  if (x->tick_fault) {
+    return TWIP_REASON_TICK_FAULT; /* the board's clock is not to be trusted (tick.h) */
+  }
   if (!x->uwb_cal_done) {
     return TWIP_REASON_UWB_NOT_CALIBRATED; /* the stand's range offsets are not averaged enough */
   }
@@ -128,6 +132,9 @@ static uint8_t g_not_armed(const twip_supervisor_t *s, const twip_sup_ctx_t *x)
 
 static uint8_t g_manual(const twip_supervisor_t *s, const twip_sup_ctx_t *x)
 {
+  if (x->tick_fault) {
+    return TWIP_REASON_TICK_FAULT; /* motion waits for a healthy clock (tick.h) */
+  }
   if (gcs_lost(s, x)) {
     return TWIP_REASON_GCS_LINK_LOST;
   }
@@ -312,6 +319,13 @@ static uint32_t a_power_disarm(twip_supervisor_t *s, const twip_sup_ctx_t *x)
   return a_disarm(s, x);
 }
 
+/* A tick fault in TRACK / MANUAL: stop in place along the brake ramp. */
+static uint32_t a_tick_hold(twip_supervisor_t *s, const twip_sup_ctx_t *x)
+{
+  brake_from_commands(s, x);
+  return 0u;
+}
+
 /* ---- guard and action ids -> functions (a switch, not function pointers: the
  * tick's call graph stays static, docs/target.md) ------------------------------ */
 static uint8_t run_guard(uint8_t g, const twip_supervisor_t *s, const twip_sup_ctx_t *x)
@@ -349,13 +363,14 @@ static uint32_t run_action(uint8_t a, twip_supervisor_t *s, const twip_sup_ctx_t
   case TWIP_SUP_A_BRAKE_OC: return a_brake_oc(s, x);
   case TWIP_SUP_A_OC_DISARM: return a_oc_disarm(s, x);
   case TWIP_SUP_A_POWER_DISARM: return a_power_disarm(s, x);
+  case TWIP_SUP_A_TICK_HOLD: return a_tick_hold(s, x);
   default: return 0u;
   }
 }
 
 #if TWIP_PARAM_DOCS
 static const char *const k_guard_names[TWIP_SUP_N_GUARDS] = {"-", "prearm", "not_armed", "manual", "track", "braking", "batt_hold", "batt_disarm"};
-static const char *const k_action_names[TWIP_SUP_N_ACTIONS] = {"-", "cmd", "arm", "disarm", "balance_from_idle", "balance_from_motion", "track_from_idle", "track", "manual_from_idle", "fs_hold", "fs_hold_from_motion", "fs_stop", "fs_back", "brake_batt", "oc_latch", "brake_oc", "oc_disarm", "power_disarm"};
+static const char *const k_action_names[TWIP_SUP_N_ACTIONS] = {"-", "cmd", "arm", "disarm", "balance_from_idle", "balance_from_motion", "track_from_idle", "track", "manual_from_idle", "fs_hold", "fs_hold_from_motion", "fs_stop", "fs_back", "brake_batt", "oc_latch", "brake_oc", "oc_disarm", "power_disarm", "tick_hold"};
 #endif
 
 /* ---- the transition table ---------------------------------------------------
@@ -403,6 +418,8 @@ static const twip_sup_row_t k_rows[] = {
   ROW(S(TWIP_SUP_BALANCE) | S(TWIP_SUP_TRACK) | S(TWIP_SUP_MANUAL), TWIP_SUP_EV_OVERCURRENT, G_NONE, TWIP_SUP_BRAKING, A_BRAKE_OC),
   ROW(S(TWIP_SUP_BRAKING), TWIP_SUP_EV_OVERCURRENT, G_NONE, TWIP_SUP_SAME, A_OC_LATCH),
   ROW(S(TWIP_SUP_BRAKING), TWIP_SUP_EV_STOPPED, G_NONE, TWIP_SUP_DISARMED, A_POWER_DISARM),
+  ROW(S(TWIP_SUP_TRACK) | S(TWIP_SUP_MANUAL), TWIP_SUP_EV_TICK_FAULT, G_NONE, TWIP_SUP_BALANCE, A_TICK_HOLD),
+  ROW(S(TWIP_SUP_IDLE) | S(TWIP_SUP_BALANCE) | S(TWIP_SUP_BRAKING), TWIP_SUP_EV_TICK_FAULT, G_NONE, TWIP_SUP_SAME, A_NONE),
 };
 #define N_ROWS ((uint32_t)(sizeof k_rows / sizeof k_rows[0]))
 _Static_assert(sizeof k_rows / sizeof k_rows[0] < (size_t)TWIP_SUP_IGNORED, "a row index fits last_row");
@@ -628,6 +645,22 @@ void twip_supervisor_gcs_tick(twip_supervisor_t *s, const twip_sup_ctx_t *x)
   if (s->fs_stage != TWIP_FS_STOP && x->gcs_age_ticks >= s->cfg.fs_stop_ticks) {
     (void)twip_supervisor_dispatch(s, x, TWIP_SUP_EV_GCS_STOP, NULL);
   }
+}
+
+void twip_supervisor_tick_fault(twip_supervisor_t *s, const twip_sup_ctx_t *x, uint8_t tick_event)
+{
+  if (s == NULL || x == NULL) {
+    return;
+  }
+  const uint8_t note = (tick_event == 1u)   ? (uint8_t)TWIP_SUP_NOTE_TICK_STALL
+                       : (tick_event == 2u) ? (uint8_t)TWIP_SUP_NOTE_TICK_JUMP
+                       : (tick_event == 3u) ? (uint8_t)TWIP_SUP_NOTE_TICK_BACK
+                                            : 0u;
+  if (note == 0u) {
+    return;
+  }
+  s->notices = (uint8_t)(s->notices | note);
+  (void)twip_supervisor_dispatch(s, x, TWIP_SUP_EV_TICK_FAULT, NULL); /* ignored disarmed */
 }
 
 void twip_supervisor_imu_tick(twip_supervisor_t *s, const twip_sup_ctx_t *x, bool imu_good)

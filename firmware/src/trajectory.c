@@ -926,6 +926,35 @@ twip_status_t twip_traj_eval(const twip_traj_t *traj, float t_s, twip_ref_t *out
   return TWIP_OK;
 }
 
+float twip_traj_fold_s(const twip_traj_t *traj, float t_s, float margin_s)
+{
+  if (check_traj(traj) != TWIP_OK || !twip_finite(t_s) || !twip_finite(margin_s) ||
+      (traj->cfg.type == TWIP_TRAJ_PATH && traj->path == NULL) ||
+      !(traj->period_s > 0.0f) || !twip_finite(traj->period_s)) {
+    return t_s;
+  }
+  const bool feasible = traj->cfg.ref_mode == (uint8_t)TWIP_REF_FEASIBLE;
+  const float m = fabsf(margin_s);
+  /* where the repeating part starts (or an open path's hold) */
+  float lead = 0.0f;
+  if (feasible) {
+    lead = traj->cfg.ref_start_s +
+           ((traj->cfg.type == TWIP_TRAJ_HEXAGON) ? traj->plan.first.dur : traj->plan.ramp_s);
+  }
+  if (traj->cfg.type == TWIP_TRAJ_PATH && traj->path->closed == 0u) {
+    const float hold = feasible ? traj->cfg.ref_start_s + traj->period_s + traj->plan.ramp_s
+                                : traj->period_s;
+    const float cap = hold + 1.0f + m;
+    return (t_s > cap) ? cap : t_s;
+  }
+  const float P = traj->period_s;
+  const float keep = lead + m + P; /* the folded time stays at or after this */
+  if (!(t_s > keep + P)) {
+    return t_s;
+  }
+  return keep + fmodf(t_s - keep, P);
+}
+
 twip_status_t twip_traj_period(const twip_traj_t *traj, float *period_s)
 {
   twip_status_t st = check_traj(traj);

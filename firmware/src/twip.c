@@ -56,6 +56,8 @@ static const twip_param_desc_t k_params[] = {
   PF("SAFE_TIP_RAD", tip_angle_rad, 0, 0.1f, 1.5f, "rad", "tilt beyond which BALANCE/TRACK cut to IDLE (latched)"),
   PF("SAFE_ARM_TILT", arm_max_tilt_rad, 0, 0.0f, 1.0f, "rad", "arming refused while |tilt| exceeds this"),
   PU("SAFE_IMU_FAULT_N", imu_fault_ticks, 0, 0.0f, 1000.0f, "ticks", "consecutive IMU failures tolerated before disarm"),
+  PU("SAFE_TICK_GAP", tick_gap, 0, 1.0f, 50.0f, "ticks", "most board ticks one step may advance (missed ticks, integrated); beyond: a tick fault"),
+  PF("SAFE_TICK_STALL_S", tick_stall_s, 0, 0.01f, 5.0f, "s", "a board tick counter stalled longer than this is a tick fault"),
   PF("EST_YAW0", yaw0_rad, G_EST, -3.2f, 3.2f, "rad", "heading the vehicle is placed at"),
   PF("EST_TAG_H", tag_height_m, G_EST, 0.0f, 2.0f, "m", "UWB tag height above the axle along body z"),
   PF("EST_YAW0_SIG", est.yaw0_sigma_rad, G_EST, 0.001f, 4.0f, "rad", "standard deviation of the EST_YAW0 heading prior"),
@@ -312,6 +314,8 @@ void twip_cfg_defaults(twip_cfg_t *cfg)
   cfg->tip_angle_rad = 0.7f;
   cfg->arm_max_tilt_rad = 0.35f;
   cfg->imu_fault_ticks = 10u;
+  cfg->tick_gap = 10u;       /* 50 ms at 200 Hz: missed ticks up to this are integrated */
+  cfg->tick_stall_s = 0.25f; /* a counter stalled longer: a tick fault (tick.h) */
   cfg->yaw0_rad = 0.0f;
   cfg->tag_height_m = 0.15f;
   cfg->uwb_max_age_s = 0.25f;
@@ -382,7 +386,7 @@ static twip_status_t derive(twip_cfg_t *c)
       !twip_finite(c->stop_decel_mps2) || !twip_finite(c->stop_wdecel_radps2) ||
       !twip_finite(c->cal_time_s) || !twip_finite(c->uwb_cal_x_m) ||
       !twip_finite(c->uwb_cal_y_m) || !twip_finite(c->uwb_cal_gate_m) ||
-      !twip_finite(c->att_cal_tilt_rad)) {
+      !twip_finite(c->att_cal_tilt_rad) || !twip_finite(c->tick_stall_s)) {
     return TWIP_ERR_NAN;
   }
   if (c->rate_hz < 100.0f || c->rate_hz > 1000.0f || c->tip_angle_rad <= 0.0f ||
@@ -394,7 +398,8 @@ static twip_status_t derive(twip_cfg_t *c)
       c->cal_time_s > 30.0f || c->uwb_cal_en > 1u || fabsf(c->uwb_cal_x_m) > 1000.0f ||
       fabsf(c->uwb_cal_y_m) > 1000.0f || c->uwb_cal_gate_m < 0.01f || c->uwb_cal_gate_m > 5.0f ||
       c->uwb_cal_n_min > 10000u ||
-      c->att_trim_cal > 1u || fabsf(c->att_cal_tilt_rad) > 0.5f) {
+      c->att_trim_cal > 1u || fabsf(c->att_cal_tilt_rad) > 0.5f || c->tick_gap < 1u ||
+      c->tick_gap > TWIP_TICK_GAP_MAX || c->tick_stall_s < 0.01f || c->tick_stall_s > 5.0f) {
     return TWIP_ERR_RANGE;
   }
   c->boot.gyro_fs_sel = c->imu.gyro_fs_sel;
@@ -436,6 +441,14 @@ static twip_status_t derive(twip_cfg_t *c)
   c->sup.stop_wdecel_radps2 = c->stop_wdecel_radps2;
   c->sup.fs_hold_ticks = (uint32_t)ceilf(c->link.fs_hold_s * c->rate_hz);
   c->sup.fs_stop_ticks = (uint32_t)ceilf(c->link.fs_stop_s * c->rate_hz);
+  /* the tick policy (tick.h) */
+  c->clk.gap_max = c->tick_gap;
+  c->clk.stall_max = (uint32_t)ceilf(c->tick_stall_s * c->rate_hz);
+  c->clk.ok_ticks = (uint32_t)ceilf(TWIP_TICK_OK_S * c->rate_hz);
+  const twip_status_t kst = twip_tick_cfg_check(&c->clk);
+  if (kst != TWIP_OK) {
+    return kst;
+  }
   return twip_supervisor_cfg_check(&c->sup);
 }
 
@@ -566,6 +579,9 @@ twip_status_t twip_init(twip_fw_t *fw, const twip_cfg_t *cfg)
   }
   if (st == TWIP_OK) {
     st = twip_supervisor_init(&fw->sup, &fw->cfg.sup);
+  }
+  if (st == TWIP_OK) {
+    st = twip_tick_init(&fw->clk, &fw->cfg.clk);
   }
   return st;
 }
@@ -845,6 +861,9 @@ twip_status_t twip_param_write(twip_fw_t *fw, uint32_t index, float value)
   if (memcmp(&fw->sup.cfg, &fw->cfg.sup, sizeof fw->cfg.sup) != 0) {
     (void)twip_supervisor_set_cfg(&fw->sup, &fw->cfg.sup); /* checked by derive; keeps the state */
   }
+  if (memcmp(&fw->clk.cfg, &fw->cfg.clk, sizeof fw->cfg.clk) != 0) {
+    (void)twip_tick_set_cfg(&fw->clk, &fw->cfg.clk); /* checked by derive; keeps the clock */
+  }
   st = init_modules(fw, &fw->cfg, (uint32_t)(d->groups & G_ALL));
   after_reinit(fw, d->groups);
   if ((d->groups & (G_UWB | G_EST)) != 0u) {
@@ -874,11 +893,12 @@ twip_status_t twip_path_load(twip_fw_t *fw, const twip_path_t *path)
 }
 
 /* ---- the supervisor (supervisor.h): arming, modes, failsafes ------------------- */
-/* Ticks a GCS heartbeat is old at tick now (0 if it is from a later tick). */
+/* Ticks a GCS heartbeat is old at tick now (0 if it is from a later tick;
+ * wrap-safe: tick.h). */
 static uint32_t gcs_age_ticks(const twip_fw_t *fw, uint32_t now)
 {
-  const uint32_t hb = fw->link.gcs_hb_tick;
-  return (now >= hb) ? now - hb : 0u;
+  const int32_t d = twip_tick_diff(now, fw->link.gcs_hb_tick);
+  return (d > 0) ? (uint32_t)d : 0u;
 }
 
 static uint32_t seconds_to_ticks(const twip_fw_t *fw, float s)
@@ -917,6 +937,7 @@ static twip_sup_ctx_t sup_ctx(const twip_fw_t *fw, uint32_t now)
   x.v_ref_mps = fw->ctrl_out.v_ref_mps;
   x.w_ref_radps = fw->ctrl_out.w_ref_radps;
   x.v_mps = fw->state.v_mps;
+  x.tick_fault = twip_tick_fault(&fw->clk);
   return x;
 }
 
@@ -994,8 +1015,8 @@ static void manual_command(const twip_fw_t *fw, uint32_t now, float *v_d, float 
   const twip_link_t *l = &fw->link;
   *v_d = 0.0f;
   *w_d = 0.0f;
-  if (!l->man_seen || now < l->man_tick ||
-      now - l->man_tick > seconds_to_ticks(fw, fw->cfg.link.man_timeout_s)) {
+  const int32_t age = twip_tick_diff(now, l->man_tick); /* wrap-safe (tick.h) */
+  if (!l->man_seen || age < 0 || (uint32_t)age > seconds_to_ticks(fw, fw->cfg.link.man_timeout_s)) {
     return;
   }
   *v_d = l->man_x * fw->cfg.link.man_v_max_mps;
@@ -1003,6 +1024,35 @@ static void manual_command(const twip_fw_t *fw, uint32_t now, float *v_d, float 
 }
 
 /* ---- the control tick -------------------------------------------------------- */
+/* Ticks of trajectory clock after which whole laps are folded out (2^17: 655 s
+ * at 200 Hz, where a float32 time still resolves 0.06 ms). */
+#define TRAJ_FOLD_TICKS 131072u
+
+/* The trajectory time at tick now (TRACK): counted in integer ticks from the
+ * TRACK start (wrap-safe), plus a float base that holds what whole laps were
+ * folded out (twip_traj_fold_s), plus the push recovery's shift. Until the
+ * first fold it is exactly (now - start) / rate + shift. */
+static float traj_clock_s(twip_fw_t *fw, uint32_t now)
+{
+  const uint32_t start = twip_supervisor_track_start_tick(&fw->sup);
+  if (start != fw->traj_start_tick) { /* a new TRACK: its clock from 0 */
+    fw->traj_start_tick = start;
+    fw->traj_base_tick = start;
+    fw->traj_base_s = 0.0f;
+  }
+  const float rate = fw->cfg.rate_hz;
+  uint32_t n = now - fw->traj_base_tick;
+  if (twip_tick_diff(now, fw->traj_base_tick) < 0) {
+    n = 0u; /* before the start (t = 0 is the tick after the mode change) */
+  } else if (n >= TRAJ_FOLD_TICKS) {
+    const float t = fw->traj_base_s + (float)n / rate;
+    fw->traj_base_s = twip_traj_fold_s(&fw->traj, t, fabsf(fw->rcv.shift_s));
+    fw->traj_base_tick = now;
+    n = 0u;
+  }
+  return fw->traj_base_s + (float)n / rate + fw->rcv.shift_s;
+}
+
 static void note(twip_status_t *first, twip_status_t st)
 {
   if (*first == TWIP_OK && st != TWIP_OK) {
@@ -1066,25 +1116,28 @@ twip_status_t twip_step(twip_fw_t *fw, const twip_inputs_t *in, twip_outputs_t *
     return TWIP_ERR_NULL;
   }
   out->mode = twip_supervisor_mode(&fw->sup);
-  if (fw->have_tick && in->tick <= fw->tick) {
-    /* a repeated or backwards tick is a board fault: refuse the tick */
-    fw->n_input_errors++;
-    out->flags = fw->last_flags | TWIP_FLAG_INPUT_ERROR;
-    out->status = TWIP_ERR_INVALID;
-    return TWIP_ERR_INVALID;
-  }
-  /* 0. the command link: this tick's bytes act as commands issued between the
+  /* 0. the firmware's clock from the board's tick (tick.h): missed ticks are
+   *    integrated, a repeated, stalled, backwards or jumping counter advances
+   *    it by one period per call and is a tick fault (a controlled stop) */
+  const uint8_t tick_ev = twip_tick_advance(&fw->clk, in->tick);
+  const uint32_t now = fw->clk.now;
+  const uint32_t n_el = fw->clk.elapsed; /* ticks since the last step, 1..SAFE_TICK_GAP */
+  /* 0a. the command link: this tick's bytes act as commands issued between the
    *    previous tick and this one; then the GCS heartbeat failsafe */
 #if defined(TWIP_HAVE_MAVLINK) /* (built without the link: no GCS, no failsafe) */
-  twip_link_poll(fw, in->tick);
+  twip_link_poll(fw, now);
   if (fw->link.gcs_seen && twip_supervisor_armed(&fw->sup)) { /* else no failsafe (supervisor.h) */
-    const twip_sup_ctx_t x = sup_ctx(fw, in->tick);
+    const twip_sup_ctx_t x = sup_ctx(fw, now);
     twip_supervisor_gcs_tick(&fw->sup, &x);
   }
 #endif
-  fw->tick = in->tick;
+  fw->tick = now;
   fw->have_tick = true;
   fw->n_steps++;
+  if (tick_ev != (uint8_t)TWIP_TICK_EV_NONE) {
+    const twip_sup_ctx_t x = sup_ctx(fw, now);
+    twip_supervisor_tick_fault(&fw->sup, &x, tick_ev); /* TRACK / MANUAL: stop in BALANCE */
+  }
 
   uint32_t flags = 0u;
   twip_status_t first = TWIP_OK;
@@ -1095,10 +1148,17 @@ twip_status_t twip_step(twip_fw_t *fw, const twip_inputs_t *in, twip_outputs_t *
   if (in->imu_ok != 0u) {
     twip_status_t st = twip_imu_decode(&fw->imu, in->imu_burst, &fw->imu_sample);
     if (st == TWIP_OK) {
-      st = twip_attitude_update(&fw->att, &fw->imu_sample, twip_odometry_dv_mps2(&fw->odo));
+      /* the filter integrates the real time since its last good sample */
+      uint32_t n_att = fw->att.initialised ? fw->tick - fw->att_tick : 1u;
+      n_att = (n_att < 1u) ? 1u : (n_att > TWIP_TICK_GAP_MAX ? TWIP_TICK_GAP_MAX : n_att);
+      st = twip_attitude_update_n(&fw->att, &fw->imu_sample, twip_odometry_dv_mps2(&fw->odo),
+                                  n_att);
     }
     note(&first, st);
     imu_good = (st == TWIP_OK);
+    if (imu_good) {
+      fw->att_tick = fw->tick;
+    }
     if (imu_good && fw->imu_sample.saturated_mask != 0u) {
       flags |= TWIP_FLAG_IMU_SATURATED;
     }
@@ -1109,7 +1169,7 @@ twip_status_t twip_step(twip_fw_t *fw, const twip_inputs_t *in, twip_outputs_t *
   } else {
     flags |= TWIP_FLAG_IMU_FAULT;
     fw->n_imu_failures++;
-    const twip_sup_ctx_t x = sup_ctx(fw, in->tick);
+    const twip_sup_ctx_t x = sup_ctx(fw, now);
     twip_supervisor_imu_tick(&fw->sup, &x, false); /* IMU failsafe beyond SAFE_IMU_FAULT_N */
   }
   const float theta = twip_attitude_theta_rad(&fw->att);
@@ -1118,7 +1178,8 @@ twip_status_t twip_step(twip_fw_t *fw, const twip_inputs_t *in, twip_outputs_t *
 
   /* 2. encoders → odometry */
   const uint32_t glitches = twip_odometry_glitch_count(&fw->odo);
-  note(&first, twip_odometry_update(&fw->odo, in->enc_left, in->enc_right, theta, theta_rate));
+  note(&first, twip_odometry_update_n(&fw->odo, in->enc_left, in->enc_right, theta, theta_rate,
+                                      n_el));
   if (twip_odometry_glitch_count(&fw->odo) != glitches) {
     flags |= TWIP_FLAG_ENC_GLITCH;
   }
@@ -1136,7 +1197,7 @@ twip_status_t twip_step(twip_fw_t *fw, const twip_inputs_t *in, twip_outputs_t *
   for (uint32_t i = 0; i < TWIP_UWB_N_ANCHORS; i++) {
     ranges_m[i] = in->uwb_range_m[i] - fw->uwb_bias_m[i];
   }
-  const int urc = twip_uwb_update(&fw->uwb, ranges_m, in->uwb_new_mask, in->tick, &fw->uwb_fix);
+  const int urc = twip_uwb_update(&fw->uwb, ranges_m, in->uwb_new_mask, now, &fw->uwb_fix);
   uint8_t range_mask = 0u; /* new ranges the UWB module accepted (finite, in range) */
   if (urc < 0) {
     note(&first, (twip_status_t)urc);
@@ -1158,8 +1219,8 @@ twip_status_t twip_step(twip_fw_t *fw, const twip_inputs_t *in, twip_outputs_t *
 
   /* 4. estimator: predict, then (re)initialise from the fix if needed, else
    *    one scalar update per new range */
-  note(&first, twip_estimator_predict(&fw->est, theta, theta_rate,
-                                      twip_odometry_v_mps(&fw->odo), yaw_rate));
+  note(&first, twip_estimator_predict_n(&fw->est, theta, theta_rate,
+                                        twip_odometry_v_mps(&fw->odo), yaw_rate, n_el));
   bool snapped = false;
   if (have_fix) {
     flags |= TWIP_FLAG_UWB_FIX;
@@ -1191,7 +1252,7 @@ twip_status_t twip_step(twip_fw_t *fw, const twip_inputs_t *in, twip_outputs_t *
     (void)twip_supervisor_set_power(&fw->sup, vb, il, ir);
   }
   {
-    const twip_sup_ctx_t x = sup_ctx(fw, in->tick);
+    const twip_sup_ctx_t x = sup_ctx(fw, now);
     twip_supervisor_tick(&fw->sup, &x);
   }
   const uint8_t mode = twip_supervisor_mode(&fw->sup);
@@ -1229,7 +1290,7 @@ twip_status_t twip_step(twip_fw_t *fw, const twip_inputs_t *in, twip_outputs_t *
   } else if (armed && mode == TWIP_MODE_MANUAL) {
     float v_d = 0.0f;
     float w_d = 0.0f;
-    manual_command(fw, in->tick, &v_d, &w_d);
+    manual_command(fw, now, &v_d, &w_d);
     cst = twip_control_step_hold(&fw->ctrl, &fw->state, v_d, w_d, co);
   } else if (armed && mode == TWIP_MODE_TRACK) {
     /* REJOIN: the clock moves to the path's point nearest the vehicle (from
@@ -1238,8 +1299,7 @@ twip_status_t twip_step(twip_fw_t *fw, const twip_inputs_t *in, twip_outputs_t *
       (void)twip_recovery_rejoin(&fw->rcv, fw->state.x_m - fw->ref.x_m,
                                  fw->state.y_m - fw->ref.y_m, fw->ref.delta_rad, fw->ref.v_mps);
     }
-    float t_traj = (float)(in->tick - twip_supervisor_track_start_tick(&fw->sup)) / c->rate_hz +
-                   fw->rcv.shift_s;
+    const float t_traj = traj_clock_s(fw, now);
     fw->traj_t_s = t_traj > 0.0f ? t_traj : 0.0f;
     cst = twip_traj_eval(&fw->traj, fw->traj_t_s, &fw->ref);
     if (cst == TWIP_OK && rcv_phase == (uint8_t)TWIP_RCV_CATCH) {
@@ -1295,6 +1355,9 @@ twip_status_t twip_step(twip_fw_t *fw, const twip_inputs_t *in, twip_outputs_t *
   if (fw->est.pos_init) {
     flags |= TWIP_FLAG_POS_INIT;
   }
+  if (twip_tick_fault(&fw->clk)) {
+    flags |= TWIP_FLAG_TICK_FAULT;
+  }
   if (first != TWIP_OK) {
     flags |= TWIP_FLAG_INPUT_ERROR;
     fw->n_input_errors++;
@@ -1305,7 +1368,7 @@ twip_status_t twip_step(twip_fw_t *fw, const twip_inputs_t *in, twip_outputs_t *
   out->status = first;
   /* 7. telemetry of this tick's state */
 #if defined(TWIP_HAVE_MAVLINK)
-  twip_link_telemetry(fw, in->tick);
+  twip_link_telemetry(fw, now);
 #endif
   return first;
 }

@@ -101,6 +101,12 @@ twip_status_t twip_attitude_init(twip_attitude_t *ctx, const twip_attitude_cfg_t
  */
 twip_status_t twip_attitude_update(twip_attitude_t *ctx, const twip_imu_sample_t *s,
                                    float fwd_accel_mps2);
+/** The same step over n_ticks periods since the last sample (missed ticks or
+ *  failed reads: the gyro is integrated over n_ticks x dt_s and the blend gain
+ *  is tau / (tau + n_ticks dt); n_ticks = 1 is twip_attitude_update exactly).
+ *  n_ticks outside 1..1000 -> TWIP_ERR_RANGE. */
+twip_status_t twip_attitude_update_n(twip_attitude_t *ctx, const twip_imu_sample_t *s,
+                                     float fwd_accel_mps2, uint32_t n_ticks);
 
 /**
  * Set the gyro bias (body axes, rad/s) subtracted from every later sample.

@@ -225,6 +225,12 @@ twip_status_t twip_estimator_set_position(twip_estimator_t *est, float x_m, floa
  */
 twip_status_t twip_estimator_predict(twip_estimator_t *est, float theta_rad,
                                      float theta_rate_radps, float v_mps, float w_radps);
+/** The same over n_ticks control periods (missed ticks, tick.h): the pose,
+ *  Phi and Q integrate n_ticks x dt_s; n_ticks = 1 is twip_estimator_predict
+ *  exactly. n_ticks outside 1..1000 -> TWIP_ERR_RANGE. */
+twip_status_t twip_estimator_predict_n(twip_estimator_t *est, float theta_rad,
+                                       float theta_rate_radps, float v_mps, float w_radps,
+                                       uint32_t n_ticks);
 
 /**
  * Offer a least-squares UWB fix of the tag's horizontal position (from uwb.c).

@@ -123,6 +123,12 @@ twip_status_t twip_odometry_init(twip_odometry_t *ctx, const twip_odometry_cfg_t
  */
 twip_status_t twip_odometry_update(twip_odometry_t *ctx, uint16_t cnt_left, uint16_t cnt_right,
                                    float theta_rad, float theta_rate_radps);
+/** The same over n_ticks control periods since the last update (missed ticks,
+ *  tick.h): the counts' change covers n_ticks x dt_s (the glitch allowance
+ *  and the tracking loop's step scale with it); n_ticks = 1 is
+ *  twip_odometry_update exactly. n_ticks outside 1..1000 -> TWIP_ERR_RANGE. */
+twip_status_t twip_odometry_update_n(twip_odometry_t *ctx, uint16_t cnt_left, uint16_t cnt_right,
+                                     float theta_rad, float theta_rate_radps, uint32_t n_ticks);
 
 /** Overwrite the dead-reckoned pose (e.g. from a UWB fix). NaN -> TWIP_ERR_NAN,
  *  |x|,|y| > 1e5 m or |delta| > 100 rad -> TWIP_ERR_RANGE; delta is wrapped. */

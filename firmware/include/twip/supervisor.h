@@ -60,7 +60,8 @@ typedef enum {
   TWIP_SUP_EV_BATT_CRIT = 12,   /**< filtered battery voltage below BATT_CRT_VOLT for BATT_LOW_TIMER */
   TWIP_SUP_EV_OVERCURRENT = 13, /**< a wheel current above SAFE_OC_A for longer than SAFE_OC_TIME */
   TWIP_SUP_EV_STOPPED = 14,     /**< BRAKING: the ramp is at zero and the vehicle stopped (or SAFE_BRAKE_TMO) */
-  TWIP_SUP_N_EVENTS = 15
+  TWIP_SUP_EV_TICK_FAULT = 15,  /**< the board's tick counter stalled, jumped or went back (tick.h) */
+  TWIP_SUP_N_EVENTS = 16
 } twip_sup_event_t;
 
 /** GCS failsafe stage values are twip_fs_stage_t (link.h). */
@@ -93,7 +94,10 @@ enum {
   TWIP_SUP_NOTE_BATT_LOW = 1u << 0,
   TWIP_SUP_NOTE_BATT_CRIT = 1u << 1,
   TWIP_SUP_NOTE_OVERCURRENT = 1u << 2,
-  TWIP_SUP_NOTE_BRAKE_DISARM = 1u << 3
+  TWIP_SUP_NOTE_BRAKE_DISARM = 1u << 3,
+  TWIP_SUP_NOTE_TICK_STALL = 1u << 4, /**< a tick fault: the counter stalled (tick.h) */
+  TWIP_SUP_NOTE_TICK_JUMP = 1u << 5,  /**< ... jumped forward beyond SAFE_TICK_GAP */
+  TWIP_SUP_NOTE_TICK_BACK = 1u << 6   /**< ... went back */
 };
 
 /** Configuration. The first block is derived by twip.c from the top-level
@@ -139,6 +143,7 @@ typedef struct {
   float v_ref_mps;        /**< the speed command in force (start of a brake ramp) */
   float w_ref_radps;      /**< the yaw-rate command in force */
   float v_mps;            /**< speed estimate (BRAKING's end) */
+  bool tick_fault;        /**< a tick fault is active (tick.h): motion modes and arming refused */
 } twip_sup_ctx_t;
 
 /** The supervisor's state; caller-owned. */
@@ -209,7 +214,8 @@ typedef enum {
   TWIP_SUP_A_BRAKE_OC = 15,
   TWIP_SUP_A_OC_DISARM = 16,
   TWIP_SUP_A_POWER_DISARM = 17,
-  TWIP_SUP_N_ACTIONS = 18
+  TWIP_SUP_A_TICK_HOLD = 18,
+  TWIP_SUP_N_ACTIONS = 19
 } twip_sup_action_t;
 
 /** A row of the transition table (exposed for the documentation tool and
@@ -251,6 +257,11 @@ uint8_t twip_supervisor_prearm(const twip_supervisor_t *s, const twip_sup_ctx_t 
 /** The GCS heartbeat failsafe for this tick (after the link's input): raises
  *  GCS_LOST / GCS_STOP / GCS_BACK from x->gcs_seen and x->gcs_age_ticks. */
 void twip_supervisor_gcs_tick(twip_supervisor_t *s, const twip_sup_ctx_t *x);
+
+/** A tick fault (tick.h's twip_tick_event_t, STALL / JUMP / BACK): its
+ *  STATUSTEXT notice, then TWIP_SUP_EV_TICK_FAULT (TRACK / MANUAL stop in
+ *  place in BALANCE; the other states keep theirs). */
+void twip_supervisor_tick_fault(twip_supervisor_t *s, const twip_sup_ctx_t *x, uint8_t tick_event);
 
 /** This tick's IMU read: counts consecutive failures, raises IMU_FAULT
  *  beyond SAFE_IMU_FAULT_N. x may be NULL for a good read (no event). */

@@ -189,6 +189,18 @@ twip_status_t twip_traj_init_path(twip_traj_t *traj, const twip_traj_cfg_t *cfg,
  *  unchanged. */
 twip_status_t twip_traj_eval(const twip_traj_t *traj, float t_s, twip_ref_t *out);
 
+/**
+ * An equivalent, smaller trajectory time (the firmware's long-run clock,
+ * tick.h): for a reference that repeats (every shape but an open path) the
+ * whole laps beyond its lead-in (the feasible reference's wait, start ramp or
+ * first leg) are removed, keeping at least margin_s + one lap ahead of the
+ * lead-in, so twip_traj_eval(t') equals twip_traj_eval(t) up to float32
+ * rounding of t, and t' + any shift within +-margin_s stays in the repeating
+ * part; an open path's final hold is capped at 1 s + margin_s after its end.
+ * t_s below that, not finite, or an unusable traj: t_s unchanged.
+ */
+float twip_traj_fold_s(const twip_traj_t *traj, float t_s, float margin_s);
+
 /** Period (lap time) in seconds: circle 2 pi R / v, trifolium pi / c,
  *  hexagon 6 R / v, path n_seg x seg_s. Errors: NULL, STATE. */
 twip_status_t twip_traj_period(const twip_traj_t *traj, float *period_s);

@@ -64,6 +64,7 @@
 #include "twip/link.h"
 #include "twip/board.h"
 #include "twip/supervisor.h"
+#include "twip/tick.h"
 
 /** Operating modes (MAVLink custom_mode values). */
 typedef enum {
@@ -97,6 +98,8 @@ typedef enum {
   TWIP_FLAG_WHEEL_SLIP = 1 << 14,    /**< traction control: a wheel slips this tick (torque backed off) */
   TWIP_FLAG_VBAT_INVALID = 1 << 15,  /**< MOT_DRIVE = 1 and the battery ADC reading was invalid this
                                           tick (motor.h): the duty uses BATT_V_NOM */
+  TWIP_FLAG_TICK_FAULT = 1 << 30,    /**< a tick fault is active (tick.h: the board's counter stalled,
+                                          jumped or went back; TRACK/MANUAL stopped in BALANCE) */
   TWIP_FLAG_CUR_FALLBACK = 1 << 16   /**< MOT_DRIVE = 2 and a wheel's current loop is not closed this
                                           tick (reading invalid, sensor not or implausibly
                                           calibrated; motor.h): that duty is feed-forward only */
@@ -121,13 +124,15 @@ typedef enum {
   TWIP_REASON_BATTERY_LOW = 13,    /**< battery below BATT_LOW_VOLT (or its failsafe holds the vehicle) */
   TWIP_REASON_BATTERY_CRITICAL = 14, /**< battery below BATT_CRT_VOLT (or its failsafe is braking) */
   TWIP_REASON_MOTOR_OVERCURRENT = 15, /**< braking after a motor overcurrent (SAFE_OC_A, SAFE_OC_TIME) */
-  TWIP_REASON_UWB_NOT_CALIBRATED = 16 /**< arming: the stand's UWB range calibration (UWB_CAL_EN = 1)
+  TWIP_REASON_UWB_NOT_CALIBRATED = 16, /**< arming: the stand's UWB range calibration (UWB_CAL_EN = 1)
                                           has fewer than UWB_CAL_N ranges of an anchor */
+  TWIP_REASON_TICK_FAULT = 17 /**< the board's tick counter stalled, jumped or went back (tick.h):
+                                   motion modes and arming wait for TWIP_TICK_OK_S of good ticks */
 } twip_reason_t;
 
 /** Number of entries of the parameter table (twip_param_count(); twip.c
  *  fails to compile when the table has another number of entries). */
-#define TWIP_PARAM_COUNT 235
+#define TWIP_PARAM_COUNT 237
 
 /** Bit of twip_param_desc_t.groups: the entry may be written while armed. */
 enum { TWIP_PARAM_ARMED_OK = 0x8000 };
@@ -188,6 +193,10 @@ typedef struct {
   float tip_angle_rad;       /**< |theta| beyond this in BALANCE/TRACK → IDLE, latched */
   float arm_max_tilt_rad;    /**< arming refused while |theta| exceeds this */
   uint16_t imu_fault_ticks;  /**< consecutive IMU failures tolerated before disarm */
+  uint16_t tick_gap;         /**< SAFE_TICK_GAP: most board ticks one step may advance (missed ticks,
+                                  integrated); beyond it a tick-jump fault (tick.h) */
+  float tick_stall_s;        /**< SAFE_TICK_STALL_S: a board counter stalled longer is a tick fault */
+  twip_tick_cfg_t clk;       /**< derived from SAFE_TICK_GAP, SAFE_TICK_STALL_S and the rate */
   float yaw0_rad;            /**< heading the vehicle is placed at (EST_YAW0) */
   float tag_height_m;        /**< UWB tag height above the axle along body z */
   float uwb_max_age_s;       /**< staleness limit of a stored UWB range */
@@ -237,7 +246,13 @@ struct twip_fw_s {
   bool boot_attempted;       /**< twip_imu_boot() was called (or a boot was invalidated) */
   bool level_cal_once;       /**< twip_level_calibrate(): ATT_TRIM_CAL back to 0 after this window */
   bool have_tick;
-  uint32_t tick;             /**< last tick stepped */
+  uint32_t tick;             /**< the firmware's clock at the last step (tick.h: the board's
+                                  tick while its counter is healthy) */
+  twip_tick_t clk;           /**< the tick policy (tick.h): the clock and the counter's health */
+  uint32_t att_tick;         /**< clock of the last good attitude update (its dt) */
+  uint32_t traj_start_tick;  /**< the TRACK start the trajectory clock counts from */
+  uint32_t traj_base_tick;   /**< trajectory time = traj_base_s + (tick - traj_base_tick) / rate */
+  float traj_base_s;         /**< ... + the push recovery's shift (whole laps folded out: tick.h) */
   uint32_t n_steps;
   uint32_t n_imu_failures;
   uint32_t n_input_errors;
