@@ -9,10 +9,14 @@ trajectory's start; ``T`` >= 0, ``D`` > 0)::
     imu-stuck@T+D                 the MPU-6050 data registers freeze for D s
     encoder-glitch@T[:WHEEL]      one-sample jump of a counter (left|right|both, default left)
     link-loss@T+D                 the command link passes nothing, both ways, for D s
+    tick-stall@T+D                the board delivers the same tick number for D s (then the
+                                  counter's true value: it kept counting)
+    tick-jump@T:N                 the board's tick counter jumps by N ticks (an integer;
+                                  negative: set back)
 
 Several faults may be given; all are deterministic (the noise of the run comes
 from its seed, the faults from their specs). An instantaneous fault (push,
-encoder-glitch) acts on the first control tick at or after T.
+encoder-glitch, tick-jump) acts on the first control tick at or after T.
 """
 from __future__ import annotations
 
@@ -21,9 +25,14 @@ import re
 from dataclasses import dataclass, field
 from typing import Iterable, List, Optional, Sequence, Tuple
 
-FAULT_KINDS = ("uwb-dropout", "uwb-nlos", "push", "imu-stuck", "encoder-glitch", "link-loss")
-SPAN_KINDS = ("uwb-dropout", "uwb-nlos", "imu-stuck", "link-loss")
-INSTANT_KINDS = ("push", "encoder-glitch")
+FAULT_KINDS = ("uwb-dropout", "uwb-nlos", "push", "imu-stuck", "encoder-glitch", "link-loss",
+               "tick-stall", "tick-jump")
+SPAN_KINDS = ("uwb-dropout", "uwb-nlos", "imu-stuck", "link-loss", "tick-stall")
+INSTANT_KINDS = ("push", "encoder-glitch", "tick-jump")
+#: the faults of the board's tick counter (docs/firmware.md, "Time: the tick policy")
+TICK_KINDS = ("tick-stall", "tick-jump")
+#: the largest |N| of a tick-jump (the counter is 32 bits)
+TICK_JUMP_MAX = 2 ** 32 - 1
 WHEELS = ("left", "right", "both")
 SYNTAX = {
     "uwb-dropout": "uwb-dropout@T+D",
@@ -32,6 +41,8 @@ SYNTAX = {
     "imu-stuck": "imu-stuck@T+D",
     "encoder-glitch": "encoder-glitch@T[:WHEEL]",
     "link-loss": "link-loss@T+D",
+    "tick-stall": "tick-stall@T+D",
+    "tick-jump": "tick-jump@T:N",
 }
 #: a displayed span for instantaneous faults in the plot [s]
 INSTANT_SPAN_S = 0.05
@@ -50,6 +61,7 @@ class Fault:
     anchor: int = 0             #: uwb-nlos
     impulse_ns: float = 0.0     #: push [N s], forward > 0
     wheel: str = "left"         #: encoder-glitch
+    ticks: int = 0              #: tick-jump: the counter's jump [ticks]
     spec: str = ""
 
     @property
@@ -70,6 +82,8 @@ class Fault:
             d["impulse_ns"] = self.impulse_ns
         if self.kind == "encoder-glitch":
             d["wheel"] = self.wheel
+        if self.kind == "tick-jump":
+            d["ticks"] = self.ticks
         return d
 
 
@@ -117,7 +131,8 @@ def parse_fault(spec: str, n_anchors: int = 4) -> Fault:
     if t < 0.0:
         raise FaultSpecError(f"fault {spec!r}: time T must be >= 0 (t = 0 is the release)")
     n_extra = {"uwb-dropout": (0, 0), "imu-stuck": (0, 0), "link-loss": (0, 0),
-               "uwb-nlos": (1, 2), "push": (1, 1), "encoder-glitch": (0, 1)}[kind]
+               "uwb-nlos": (1, 2), "push": (1, 1), "encoder-glitch": (0, 1),
+               "tick-stall": (0, 0), "tick-jump": (1, 1)}[kind]
     if not n_extra[0] <= len(extra) <= n_extra[1]:
         raise FaultSpecError(f"fault {spec!r}: wrong number of ':' fields (syntax: {SYNTAX[kind]})")
     kw = {}
@@ -143,6 +158,12 @@ def parse_fault(spec: str, n_anchors: int = 4) -> Fault:
         if wheel not in WHEELS:
             raise FaultSpecError(f"fault {spec!r}: WHEEL must be one of {', '.join(WHEELS)}")
         kw = dict(wheel=wheel)
+    elif kind == "tick-jump":
+        n = _num(kind, "N", extra[0])
+        if n != int(n) or n == 0 or abs(n) > TICK_JUMP_MAX:
+            raise FaultSpecError(f"fault {spec!r}: N must be a non-zero whole number of ticks, "
+                                 f"|N| < 2^32 (syntax: {SYNTAX[kind]})")
+        kw = dict(ticks=int(n))
     return Fault(kind=kind, t_s=t, duration_s=d, spec=text, **kw)
 
 

@@ -385,7 +385,10 @@ WORLD_COLUMNS = ("tau_l_applied_nm", "tau_r_applied_nm", "uwb_new_mask", "uwb_co
                  "slip_l_mps", "slip_r_mps", "load_l_n", "load_r_n", "contact",
                  "fw_tc_events", "fw_tc_gain_l", "fw_tc_gain_r", "fw_tc_slip_l_mps",
                  "fw_tc_slip_r_mps",
-                 "duty_l", "duty_r", "i_l_a", "i_r_a", "vbatt_v")
+                 "duty_l", "duty_r", "i_l_a", "i_r_a", "vbatt_v",
+                 # the firmware's flag word (twip_outputs_t.flags, TWIP_FLAG_*): what it
+                 # reported, for the summary's fault reactions and fell_while_armed
+                 "fw_flags")
 #: ... of which the gearmotor world's (hil_sim/csrc/twip_motor.c): the firmware's
 #: H-bridge duties (twip_outputs_t.duty_*), the armature currents and the battery's
 #: terminal voltage at the tick's last plant substep (NaN in the ideal-torque world)
@@ -420,7 +423,8 @@ if len(RAW_FIELDS) != lib.TWIP_SIM_LOG_NFIELDS or any(
 #: the raw values each derived column is made of
 _NEEDS = {"e_x_m": ("x_m", "y_m", "delta_rad", "ref_x_m", "ref_y_m", "ref_delta_rad"),
           "tau_v_nm": ("tau_l_nm", "tau_r_nm"),
-          "fw_gated_mask": ("gated0", "gated1", "gated2", "gated3")}
+          "fw_gated_mask": ("gated0", "gated1", "gated2", "gated3"),
+          "fw_flags": ("flags",)}
 _NEEDS["e_y_m"] = _NEEDS["e_delta_rad"] = _NEEDS["e_x_m"]
 _NEEDS["tau_w_nm"] = _NEEDS["tau_v_nm"]
 
@@ -501,6 +505,8 @@ class RunLog:
             prev = np.concatenate([np.zeros_like(g[:, :1]), g[:, :-1]], axis=1)
             bits = (g != prev).astype(np.int64) << np.arange(g.shape[-1])
             L["fw_gated_mask"] = bits.sum(axis=-1).astype(np.float64)
+        if "fw_flags" in self.keep:
+            L["fw_flags"] = raw["flags"]
         if "fault_mask" in self.keep:
             fm = np.zeros((n, t.size))
             for i in range(n):

@@ -151,7 +151,7 @@ def run_sil(traj: str = "hexagon", ctrl: str = "2S-B", duration_s: Optional[floa
             sensor_overrides: Optional[Dict[str, float]] = None,
             signing_key: Optional[bytes] = None, intruder: Optional[Callable] = None,
             plant_lag: Optional[str] = None, timing: Optional[dict] = None,
-            population: Optional[str] = None) -> SilResult:
+            population: Optional[str] = None, start_tick: int = 0) -> SilResult:
     """Run one closed-loop simulation; returns the log and the summary.
 
     ``link="none"``: the rig arms the firmware and switches it to TRACK through
@@ -184,6 +184,10 @@ def run_sil(traj: str = "hexagon", ctrl: str = "2S-B", duration_s: Optional[floa
     / ``plant_lag``: the plant integrator (default: the profile's). Every run
     is reproducible from ``seed``. ``timing``: a dict that gets the CPU
     seconds per part of the tick (``TIMING_PARTS``, for ``pytwip bench``).
+    ``start_tick``: the board's tick counter at the run's first tick (0 ..
+    2^32 - 1; e.g. 2^32 - 2000 crosses the counter's wrap 10 s into the run at
+    200 Hz); the firmware's clock starts there (docs/firmware.md, "Time: the
+    tick policy").
 
     ``signing_key`` (32 bytes, docs/security.md): the firmware is provisioned
     with it over the wired path (``twip_link_set_key``) before it boots, and
@@ -234,7 +238,7 @@ def run_sil(traj: str = "hexagon", ctrl: str = "2S-B", duration_s: Optional[floa
         board = boot_imu(fw, board)
     try:
         world = World(profile, [seed], vals, [board], stand.state0(1), faults=[sch.faults],
-                      plant_rate_hz=plant_rate_hz, plant_lag=plant_lag)
+                      plant_rate_hz=plant_rate_hz, plant_lag=plant_lag, start_tick=start_tick)
     except WorldError as e:
         raise ValueError(str(e)) from None
     fw_uwb, fw_est = fwp_uwb_est(fw)
@@ -354,6 +358,11 @@ def _result(stand, world, loop, log, fw, fw_uwb, fw_est, sch, traj_label, path, 
     summary["world"] = world.summary(0)
     summary["faults"] = sch.as_list()
     summary["fault_spans"] = sch.spans()
+    summary["start_tick"] = int(world.start_tick)
+    tip = float(fw.params().get("SAFE_TIP_RAD", 0.7))
+    summary.update(fell_while_armed(log_cols, tip))
+    summary["fault_reactions"] = fault_reactions(log_cols, sch.faults, dt)
+    summary["clock"] = firmware_clock(fw)
     summary["uwb_rejections"] = uwb_rejections(fw_uwb, fw_est, world)
     if cmd_link is not None:
         summary["link"] = link_summary(link, cmd_link, fw, client, t_release_boot_s=(
@@ -361,6 +370,95 @@ def _result(stand, world, loop, log, fw, fw_uwb, fw_est, sch, traj_label, path, 
     anchors = [list(a) for a in board.anchors_m]
     return SilResult(log=log_cols, summary=summary, params=fw.params(), anchors_m=anchors,
                      gcs=client, link=cmd_link, world=world)
+
+
+#: fell_while_armed: the body past the firmware's tip angle by more than this while
+#: it reports itself armed (the cut-off acts on the estimate, a few ticks behind
+#: a falling body: about 0.05 rad at 5 rad/s)
+FELL_ARMED_MARGIN_RAD = 0.15
+
+#: flags that describe one tick, not a state (left out of a fault's reaction)
+_TICK_FLAGS = ("IMU_FAULT", "IMU_SATURATED", "ATT_VALID", "POS_VALID", "UWB_FIX",
+               "UWB_REJECTED", "TORQUE_SAT", "ENC_GLITCH", "INPUT_ERROR", "POS_INIT",
+               "WHEEL_SLIP", "VBAT_INVALID", "CUR_FALLBACK")
+FLAG_NAMES = {getattr(lib, n): n[len("TWIP_FLAG_"):] for n in dir(lib)
+              if n.startswith("TWIP_FLAG_")}
+_STATE_MASK = sum(b for b, n in FLAG_NAMES.items() if n not in _TICK_FLAGS)
+_MODE_NAMES = {v: k for k, v in MODES.items()}
+
+
+def _flag_names(bits: int) -> List[str]:
+    return [FLAG_NAMES[b] for b in sorted(FLAG_NAMES) if bits & b]
+
+
+def fell_while_armed(log: Dict[str, np.ndarray], tip_rad: float) -> dict:
+    """``fell_while_armed``: the body passed the tip angle (SAFE_TIP_RAD +
+    FELL_ARMED_MARGIN_RAD) while the firmware reported itself armed; with the
+    first such time (run clock) or None."""
+    if "fw_flags" not in log or "theta_rad" not in log:
+        return {"fell_while_armed": None, "fell_while_armed_t_s": None}
+    flags = np.asarray(log["fw_flags"]).astype(np.int64)
+    bad = (np.abs(log["theta_rad"]) > tip_rad + FELL_ARMED_MARGIN_RAD) & (
+        (flags & int(lib.TWIP_FLAG_ARMED)) != 0)
+    idx = np.flatnonzero(bad)
+    return {"fell_while_armed": bool(idx.size),
+            "fell_while_armed_t_s": float(log["t_s"][idx[0]]) if idx.size else None}
+
+
+def fault_reactions(log: Dict[str, np.ndarray], faults, dt: float) -> List[dict]:
+    """What the firmware did about each fault: the first tick at or after its
+    onset where its mode or its state flags (armed, latches, failsafes, tick
+    fault, ...; not the per-tick flags) differ from the tick before the onset:
+    the reaction's time, how long after the onset, the mode, armed, the flags
+    raised and cleared. ``reaction`` "none": nothing changed to the end (it
+    kept working)."""
+    out = []
+    if "fw_flags" not in log or "mode" not in log:
+        return out
+    t = np.asarray(log["t_s"])
+    flags = np.asarray(log["fw_flags"]).astype(np.int64) & _STATE_MASK
+    mode = np.asarray(log["mode"]).astype(np.int64)
+    for f in faults:
+        k0 = int(np.searchsorted(t, f.t_s - 1e-9))
+        r = {"spec": f.spec or f.kind, "t_s": f.t_s}
+        if k0 >= t.size:
+            r.update(reaction="not reached", t_reaction_s=None)
+            out.append(r)
+            continue
+        kb = max(k0 - 1, 0)
+        f0, m0 = flags[kb], mode[kb]
+        ch = np.flatnonzero((flags[k0:] != f0) | (mode[k0:] != m0))
+        if ch.size == 0:
+            r.update(reaction="none", t_reaction_s=None, after_s=None,
+                     mode=_MODE_NAMES.get(int(m0), str(m0)),
+                     armed=bool(f0 & int(lib.TWIP_FLAG_ARMED)))
+            out.append(r)
+            continue
+        k = k0 + int(ch[0])
+        fk, mk = int(flags[k]), int(mode[k])
+        armed = bool(fk & int(lib.TWIP_FLAG_ARMED))
+        raised = _flag_names(fk & ~int(f0))
+        cleared = _flag_names(int(f0) & ~fk)
+        name = _MODE_NAMES.get(mk, str(mk)) + ("" if armed else ", disarmed")
+        extra = [n.lower() for n in raised if n != "ARMED"]
+        r.update(reaction=name + (f" ({', '.join(extra)})" if extra else ""),
+                 t_reaction_s=float(t[k]), after_s=float(t[k] - f.t_s),
+                 mode=_MODE_NAMES.get(mk, str(mk)), armed=armed, raised=raised,
+                 cleared=cleared)
+        out.append(r)
+    return out
+
+
+def firmware_clock(fw) -> Optional[dict]:
+    """The firmware's tick policy counters (tick.h) at the end of the run."""
+    raw = getattr(fw, "raw", None)
+    c = getattr(raw, "clk", None) if raw is not None else None
+    if c is None:
+        return None
+    return {"now": int(c.now), "board": int(c.board), "missed": int(c.n_missed),
+            "repeated": int(c.n_repeated), "stalls": int(c.n_stalls), "jumps": int(c.n_jumps),
+            "back": int(c.n_back), "fault_active": bool(c.fault),
+            "last_jump": int(c.last_jump)}
 
 
 def _timeout_message(client, fw, release, release_timeout_s) -> str:

@@ -641,7 +641,8 @@ def cstruct_dtype(ctype) -> np.dtype:
 VEHICLE_DTYPE = cstruct_dtype("twip_sim_vehicle_t")
 _FAULT_KIND = {"uwb-dropout": lib.TWIP_SIM_F_UWB_DROPOUT, "uwb-nlos": lib.TWIP_SIM_F_UWB_NLOS,
                "push": lib.TWIP_SIM_F_PUSH, "imu-stuck": lib.TWIP_SIM_F_IMU_STUCK,
-               "encoder-glitch": lib.TWIP_SIM_F_ENC_GLITCH}
+               "encoder-glitch": lib.TWIP_SIM_F_ENC_GLITCH,
+               "tick-stall": lib.TWIP_SIM_F_TICK_STALL, "tick-jump": lib.TWIP_SIM_F_TICK_JUMP}
 _WHEEL = {"left": 1, "right": 2, "both": 3}
 
 
@@ -700,8 +701,13 @@ class World:
     def __init__(self, profile: str, seeds: Sequence[int], vals: Mapping[str, np.ndarray],
                  board: Sequence[BoardConfig], state0: np.ndarray,
                  faults: Optional[Sequence[Sequence[Fault]]] = None,
-                 plant_rate_hz: Optional[float] = None, plant_lag: Optional[str] = None) -> None:
+                 plant_rate_hz: Optional[float] = None, plant_lag: Optional[str] = None,
+                 start_tick: int = 0) -> None:
         n = len(seeds)
+        if not (isinstance(start_tick, (int, np.integer)) and 0 <= int(start_tick) < 2 ** 32):
+            raise WorldError(f"start_tick must be an integer 0 .. 2^32 - 1, got {start_tick!r}")
+        #: the board's tick counter at the rig's tick 0 (the firmware's counter starts there)
+        self.start_tick = int(start_tick)
         if n < 1 or len(board) != n:
             raise WorldError("a world needs one seed and one board configuration per vehicle")
         rate = board[0].rate_hz
@@ -864,7 +870,9 @@ class World:
             q.kind = _FAULT_KIND[f.kind]
             q.t0_s, q.t1_s = f.t_s, f.t_s + f.duration_s
             q.arg = f.anchor if f.kind == "uwb-nlos" else _WHEEL.get(f.wheel, 1)
-            q.value = {"uwb-nlos": f.bias_m, "push": f.impulse_ns}.get(f.kind, 0.0)
+            q.value = {"uwb-nlos": f.bias_m, "push": f.impulse_ns,
+                       "tick-jump": float(f.ticks)}.get(f.kind, 0.0)
+        v.tick0 = self.start_tick
         lib.twip_sim_vehicle_init(ffi.addressof(self.veh, i), int(self.seeds[i]) & (2 ** 64 - 1))
 
     # -- per tick ---------------------------------------------------------------

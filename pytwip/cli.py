@@ -177,6 +177,15 @@ def _format_world(summary) -> str:
                      f"saturated ticks {a['saturated_ticks']}")
     for f in summary.get("faults") or []:
         lines.append(f"  fault {f['spec']}: {f['t_s']:g} .. {f['t_end_s']:g} s")
+    for r in summary.get("fault_reactions") or []:
+        when = (f" at {r['t_reaction_s']:.3f} s ({r['after_s']:.3f} s after the onset)"
+                if r.get("t_reaction_s") is not None else "")
+        lines.append(f"  firmware's reaction to {r['spec']}: {r['reaction']}{when}")
+    if summary.get("start_tick"):
+        lines.append(f"  firmware tick counter started at {summary['start_tick']}")
+    if summary.get("fell_while_armed"):
+        lines.append(f"  FELL WHILE ARMED at {summary['fell_while_armed_t_s']:.3f} s (the body past "
+                     f"the tip angle while the firmware reported itself armed)")
     for p in w.get("pushes") or []:
         lines.append(f"  push at {p['t_s']:.3f} s: dv {p['dv_mps']:+.3f} m/s, "
                      f"dtheta_rate {p['dtheta_rate_radps']:+.3f} rad/s")
@@ -326,7 +335,7 @@ def cmd_sil(args) -> int:
                   link_options={"preset": args.link_preset} if args.link_preset else None,
                   faults=tuple(args.fault or ()), plant_overrides=plant_over or None,
                   sensor_overrides=sensor_over or None, signing_key=signing_key,
-                  population=args.population)
+                  population=args.population, start_tick=args.start_tick)
     try:
         # the rig's configuration (--set values, the run's length) is checked
         # before anything runs or anyone connects
@@ -556,6 +565,7 @@ def cmd_compare(args, argv=None) -> int:
 _DURATION = float_arg(0.0, limits.MAX_DURATION_S, lo_open=True, unit="s")
 _WAIT = float_arg(0.0, limits.MAX_WAIT_TIMEOUT_S, lo_open=True, unit="s")
 _SEED = int_arg(0, limits.MAX_SEED)
+_TICK = int_arg(0, 2 ** 32 - 1)
 _JOBS = int_arg(1, limits.MAX_JOBS)
 _RUNS = int_arg(1, limits.MAX_RUNS)
 _REPEAT = int_arg(1, limits.MAX_REPEAT)
@@ -603,7 +613,12 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--fault", action="append", metavar="SPEC",
                    help="inject a fault (t = 0 at release): uwb-dropout@T+D, uwb-nlos@T+D:BIAS[:ANCHOR], "
                         "push@T:IMPULSE (N s, forward), imu-stuck@T+D, encoder-glitch@T[:left|right|both], "
-                        "link-loss@T+D; repeatable")
+                        "link-loss@T+D, tick-stall@T+D (the board repeats its tick number), "
+                        "tick-jump@T:N (the tick counter jumps by N, negative: back); repeatable")
+    s.add_argument("--start-tick", type=_TICK, default=0, metavar="N",
+                   help="the board's tick counter at the run's first tick (the boot), 0..2**32-1 "
+                        "(e.g. 4294961296 = 2**32 - 6000 crosses the counter's wrap 30 s after the "
+                        "boot at 200 Hz: about 10 s after the realistic stand's release)")
     s.add_argument("--plant", action="append", metavar="NAME=V[,NAME=V]",
                    help="override the simulated vehicle's parameters (m, M_w, r, l, J_w, J_theta, "
                         "J_delta, D, g); the firmware keeps its nominal model; repeatable")

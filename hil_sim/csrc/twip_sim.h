@@ -38,7 +38,9 @@ enum { TWIP_SIM_CM_STICK = 0, TWIP_SIM_CM_SLIP_POS = 1, TWIP_SIM_CM_SLIP_NEG = 2
 /* fault kinds (hil_sim.faults.FAULT_KINDS; link-loss stays with the rig) */
 enum {
   TWIP_SIM_F_UWB_DROPOUT = 1, TWIP_SIM_F_UWB_NLOS = 2, TWIP_SIM_F_PUSH = 3,
-  TWIP_SIM_F_IMU_STUCK = 4, TWIP_SIM_F_ENC_GLITCH = 5
+  TWIP_SIM_F_IMU_STUCK = 4, TWIP_SIM_F_ENC_GLITCH = 5,
+  /* the board's tick counter (docs/firmware.md, "Time: the tick policy") */
+  TWIP_SIM_F_TICK_STALL = 20, TWIP_SIM_F_TICK_JUMP = 21
 };
 
 typedef struct {
@@ -205,6 +207,12 @@ typedef struct {
   /* ---- faults */
   int n_faults;
   twip_sim_fault_t fault[TWIP_SIM_MAX_FAULTS];
+  /* ---- the board's tick counter: tick0 + the rig's tick + the tick-jumps fired;
+   * a tick-stall holds the value it had when the stall began */
+  uint32_t tick0;                /* the counter at the rig's tick 0 (pytwip sil --start-tick) */
+  uint32_t tick_offset;          /* the tick-jump faults fired so far, modulo 2^32 */
+  uint32_t tick_held;            /* a tick-stall's frozen value */
+  int tick_holding;
   /* ---- random streams: unit draws, IMU noise, UWB, bumps */
   twip_sim_rng_t rng_unit, rng_imu, rng_uwb, rng_bump;
   twip_sim_rng_t rng_uwb_tc, rng_imu_tc;     /* streams 4, 5: section 5.11's UWB, IMU draws */

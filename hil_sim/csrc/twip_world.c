@@ -180,6 +180,9 @@ void twip_sim_vehicle_init(twip_sim_vehicle_t *v, uint64_t seed)
   v->slip_ticks[0] = v->slip_ticks[1] = v->lift_ticks[0] = v->lift_ticks[1] = 0;
   v->max_slip_mps = 0.0;
   v->min_load_n = INFINITY;
+  v->tick_offset = 0u;
+  v->tick_held = 0u;
+  v->tick_holding = 0;
   for (int f = 0; f < v->n_faults && f < TWIP_SIM_MAX_FAULTS; f++) {
     v->fault[f].fired = 0;
     v->fault[f].dv_mps = v->fault[f].dthd_radps = v->fault[f].dps_ns = 0.0;
@@ -603,6 +606,33 @@ static void uwb_sense(twip_sim_vehicle_t *v, uint32_t tick, double t)
   }
 }
 
+/* The board's tick number at the rig's tick `tick`: tick0 + tick + the
+ * tick-jumps fired by now (each once, N ticks, modulo 2^32), held at its value
+ * while a tick-stall lasts. */
+static uint32_t board_tick(twip_sim_vehicle_t *q, uint32_t tick, double t)
+{
+  if (t == t) {
+    for (int f = 0; f < q->n_faults; f++) {
+      twip_sim_fault_t *fq = &q->fault[f];
+      if (fq->kind == TWIP_SIM_F_TICK_JUMP && !fq->fired && t >= fq->t0_s - 1e-9) {
+        fq->fired = 1;
+        fq->t_fired_s = t;
+        q->tick_offset += (uint32_t)(int64_t)fq->value;
+      }
+    }
+  }
+  const uint32_t b = q->tick0 + tick + q->tick_offset;
+  if (span_active(q, TWIP_SIM_F_TICK_STALL, t)) {
+    if (!q->tick_holding) {
+      q->tick_holding = 1;
+      q->tick_held = b;
+    }
+    return q->tick_held;
+  }
+  q->tick_holding = 0;
+  return b;
+}
+
 void twip_sim_world_sense(twip_sim_vehicle_t *v, unsigned int n, uint32_t tick, double t_run_s,
                           double dt_s, twip_inputs_t *in)
 {
@@ -614,7 +644,7 @@ void twip_sim_world_sense(twip_sim_vehicle_t *v, unsigned int n, uint32_t tick, 
     uint16_t el, er;
     encoders_sense(q, t_run_s, &el, &er);
     uwb_sense(q, tick, t_run_s);
-    p->tick = tick;
+    p->tick = board_tick(q, tick, t_run_s);
     p->imu_ok = 1u;
     memcpy(p->imu_burst, q->burst, 14);
     p->enc_left = el;
