@@ -95,7 +95,7 @@
         <description>Arming refused (TEMPORARILY_REJECTED): the UWB range-offset calibration at the stand (UWB_CAL_EN = 1) has fewer than UWB_CAL_N ranges of some anchor; keep the vehicle disarmed and still at the stand until it has them (UWB_CAL_N = 0: no minimum).</description>
       </entry>
       <entry value="17" name="TWIP_CMD_REASON_TICK_FAULT">
-        <description>Arming and the motion modes refused: the board's tick counter stalled (beyond SAFE_TICK_STALL_S), jumped (beyond SAFE_TICK_GAP) or went back, and has not yet advanced by one per step for 1 s (docs/firmware.md, "Time: the tick policy").</description>
+        <description>Arming and the motion modes refused: the board's tick counter stalled (beyond SAFE_TICK_STALL), jumped (beyond SAFE_TICK_GAP) or went back, and has not yet advanced by one per step for 1 s (docs/firmware.md, "Time: the tick policy").</description>
       </entry>
     </enum>
     <enum name="TWIP_FAILSAFE">

@@ -57,7 +57,7 @@ static const twip_param_desc_t k_params[] = {
   PF("SAFE_ARM_TILT", arm_max_tilt_rad, 0, 0.0f, 1.0f, "rad", "arming refused while |tilt| exceeds this"),
   PU("SAFE_IMU_FAULT_N", imu_fault_ticks, 0, 0.0f, 1000.0f, "ticks", "consecutive IMU failures tolerated before disarm"),
   PU("SAFE_TICK_GAP", tick_gap, 0, 1.0f, 50.0f, "ticks", "most board ticks one step may advance (missed ticks, integrated); beyond: a tick fault"),
-  PF("SAFE_TICK_STALL_S", tick_stall_s, 0, 0.01f, 5.0f, "s", "a board tick counter stalled longer than this is a tick fault"),
+  PF("SAFE_TICK_STALL", tick_stall_s, 0, 0.01f, 5.0f, "s", "a board tick counter stalled longer than this is a tick fault"),
   PF("EST_YAW0", yaw0_rad, G_EST, -3.2f, 3.2f, "rad", "heading the vehicle is placed at"),
   PF("EST_TAG_H", tag_height_m, G_EST, 0.0f, 2.0f, "m", "UWB tag height above the axle along body z"),
   PF("EST_YAW0_SIG", est.yaw0_sigma_rad, G_EST, 0.001f, 4.0f, "rad", "standard deviation of the EST_YAW0 heading prior"),

@@ -1,7 +1,7 @@
 # C unit tests of the firmware library (cmocka), registered with CTest.
 # Built by firmware/CMakeLists.txt when TWIP_TESTS=ON:
 #   cmake -S firmware -B build && cmake --build build && ctest --test-dir build --output-on-failure
-set(TWIP_C_TESTS params modes uwb attitude trajectory supervisor traction recovery reference motor curloop)
+set(TWIP_C_TESTS params modes uwb attitude trajectory supervisor traction recovery reference motor curloop tick)
 if(TWIP_LINK_ENABLED)
   list(APPEND TWIP_C_TESTS link)    # the MAVLink parser, framing, commands, failsafe
 else()

@@ -105,15 +105,19 @@ static void imu_failures_disarm(void **state)
   assert_true((out.flags & TWIP_FLAG_IMU_FAILSAFE) != 0u);
 }
 
-static void repeated_tick_is_refused(void **state)
+/* A repeated tick is one period of the firmware's own clock (tick.h), not a
+ * refused step: refusing it gave zero torque while armed (issue 16). */
+static void repeated_tick_is_a_period(void **state)
 {
   (void)state;
   tt_new_fw();
   (void)tt_feed(0.0f, 5u, 1u);
   tt_k--; /* the same tick again */
   const twip_outputs_t out = tt_feed(0.0f, 1u, 1u);
-  assert_int_equal(out.status, TWIP_ERR_INVALID);
-  assert_true((out.flags & TWIP_FLAG_INPUT_ERROR) != 0u);
+  assert_int_equal(out.status, TWIP_OK);
+  assert_true((out.flags & TWIP_FLAG_INPUT_ERROR) == 0u);
+  assert_int_equal(tt_fw.clk.n_repeated, 1u);
+  assert_int_equal(tt_fw.tick, 5u); /* the clock went on */
 }
 
 int main(void)
@@ -124,7 +128,7 @@ int main(void)
     cmocka_unit_test(track_needs_a_position),
     cmocka_unit_test(tip_over_latches),
     cmocka_unit_test(imu_failures_disarm),
-    cmocka_unit_test(repeated_tick_is_refused),
+    cmocka_unit_test(repeated_tick_is_a_period),
   };
   return cmocka_run_group_tests_name("modes", tests, NULL, NULL);
 }

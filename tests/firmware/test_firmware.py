@@ -95,13 +95,19 @@ def test_imu_failure_disarms():
 
 
 def test_null_and_backwards_tick():
+    """A counter set back is a tick fault (tick.h), not a refused step: the old
+    refusal (TWIP_ERR_INVALID, zero torque) left an armed vehicle uncontrolled
+    until the counter caught up (issue 16). The firmware's clock goes on."""
     fw = Firmware()
     hold_upright(fw, 10)
     assert lib.twip_step(ffi.NULL, fw.inputs, fw.outputs) == lib.TWIP_ERR_NULL
     assert lib.twip_step(fw.raw, ffi.NULL, fw.outputs) == lib.TWIP_ERR_NULL
+    now = fw.raw.tick
     fw.inputs.tick = 3                        # went backwards
-    assert lib.twip_step(fw.raw, fw.inputs, fw.outputs) == lib.TWIP_ERR_INVALID
-    assert fw.outputs.tau_left_nm == 0.0 and fw.outputs.flags & lib.TWIP_FLAG_INPUT_ERROR
+    assert lib.twip_step(fw.raw, fw.inputs, fw.outputs) == lib.TWIP_OK
+    assert fw.outputs.flags & lib.TWIP_FLAG_TICK_FAULT
+    assert not fw.outputs.flags & lib.TWIP_FLAG_INPUT_ERROR
+    assert fw.raw.tick == now + 1 and fw.raw.clk.n_back == 1
 
 
 def test_bad_uwb_range_refused_but_step_runs():

@@ -18,7 +18,7 @@
  *   missed ticks; the clock advances by d and the filters (attitude,
  *   odometry, estimator) integrate the real elapsed time d / SYS_RATE_HZ.
  * - d = 0: a repeated tick (the counter stalls); one call is one period, the
- *   clock advances by 1. After more than SAFE_TICK_STALL_S of calls without
+ *   clock advances by 1. After more than SAFE_TICK_STALL of calls without
  *   an advance: a STALL fault (once per stall).
  * - d < 0 (set back) or d beyond the gap: a discontinuity; the clock advances
  *   by 1, the board's counter is taken as the new reference, and it is a
@@ -47,15 +47,15 @@ bool twip_tick_newer(uint32_t a, uint32_t b);
 /** What one call found (twip_tick_advance's event). */
 typedef enum {
   TWIP_TICK_EV_NONE = 0,  /**< nothing to report */
-  TWIP_TICK_EV_STALL = 1, /**< the counter has not advanced for more than SAFE_TICK_STALL_S */
+  TWIP_TICK_EV_STALL = 1, /**< the counter has not advanced for more than SAFE_TICK_STALL */
   TWIP_TICK_EV_JUMP = 2,  /**< the counter jumped forward beyond SAFE_TICK_GAP */
   TWIP_TICK_EV_BACK = 3   /**< the counter went back */
 } twip_tick_event_t;
 
-/** Configuration (derived by twip.c from SAFE_TICK_GAP, SAFE_TICK_STALL_S, SYS_RATE_HZ). */
+/** Configuration (derived by twip.c from SAFE_TICK_GAP, SAFE_TICK_STALL, SYS_RATE_HZ). */
 typedef struct {
   uint32_t gap_max;   /**< SAFE_TICK_GAP: most ticks one call may advance (1..TWIP_TICK_GAP_MAX) */
-  uint32_t stall_max; /**< ceil(SAFE_TICK_STALL_S x rate): calls without an advance tolerated */
+  uint32_t stall_max; /**< ceil(SAFE_TICK_STALL x rate): calls without an advance tolerated */
   uint32_t ok_ticks;  /**< ceil(TWIP_TICK_OK_S x rate): good calls that clear a fault */
 } twip_tick_cfg_t;
 

@@ -195,8 +195,8 @@ typedef struct {
   uint16_t imu_fault_ticks;  /**< consecutive IMU failures tolerated before disarm */
   uint16_t tick_gap;         /**< SAFE_TICK_GAP: most board ticks one step may advance (missed ticks,
                                   integrated); beyond it a tick-jump fault (tick.h) */
-  float tick_stall_s;        /**< SAFE_TICK_STALL_S: a board counter stalled longer is a tick fault */
-  twip_tick_cfg_t clk;       /**< derived from SAFE_TICK_GAP, SAFE_TICK_STALL_S and the rate */
+  float tick_stall_s;        /**< SAFE_TICK_STALL: a board counter stalled longer is a tick fault */
+  twip_tick_cfg_t clk;       /**< derived from SAFE_TICK_GAP, SAFE_TICK_STALL and the rate */
   float yaw0_rad;            /**< heading the vehicle is placed at (EST_YAW0) */
   float tag_height_m;        /**< UWB tag height above the axle along body z */
   float uwb_max_age_s;       /**< staleness limit of a stored UWB range */
