@@ -61,7 +61,7 @@ class Fault:
     anchor: int = 0             #: uwb-nlos
     impulse_ns: float = 0.0     #: push [N s], forward > 0
     wheel: str = "left"         #: encoder-glitch
-    ticks: int = 0              #: tick-jump: the counter's jump [ticks]
+    ticks: int = 0              #: tick-jump: how many ticks the counter jumps (negative: back)
     spec: str = ""
 
     @property

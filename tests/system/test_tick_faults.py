@@ -45,7 +45,7 @@ def _same_run(a, b):
         if k == "fault_mask":          # the fault's span (the only difference allowed)
             continue
         assert np.array_equal(a.log[k], b.log[k], equal_nan=True), k
-    for k in ("rms_pos_m", "t_end_s", "diverged"):
+    for k in ("steady_rms_pos_m", "rms_x_full_m", "rms_y_full_m", "t_end_s", "diverged"):
         assert a.summary.get(k) == b.summary.get(k), k
 
 
