@@ -99,7 +99,8 @@ def run_batch(traj: str = "circle", ctrl: str = "2S-B", n: Optional[int] = None,
               plant_rate_hz: Optional[float] = None, plant_lag: Optional[str] = None,
               log_every: int = 1, progress=None, faults=None,
               columns: Optional[Sequence[str]] = BATCH_COLUMNS,
-              timing: Optional[dict] = None, population: Optional[str] = None) -> BatchResult:
+              timing: Optional[dict] = None, population: Optional[str] = None,
+              start_tick: int = 0) -> BatchResult:
     """Run N closed-loop vehicles together; returns per-vehicle metrics.
 
     ``seeds``: N ints (default 0..N-1); ``n`` defaults to len(seeds). ``plant``
@@ -116,6 +117,8 @@ def run_batch(traj: str = "circle", ctrl: str = "2S-B", n: Optional[int] = None,
     log columns kept (default :data:`hil_sim.rig.BATCH_COLUMNS`; None: all of
     a single run's). ``progress``: optional callable(fraction), called every
     200 ticks. ``timing``: a dict that gets CPU seconds per part of the tick.
+    ``start_tick``: every board's tick counter at the first tick (as
+    ``run_sil``'s; docs/firmware.md, "Time: the tick policy").
     """
     t_wall0 = time.perf_counter()
     t_cpu0 = time.process_time()
@@ -204,7 +207,7 @@ def run_batch(traj: str = "circle", ctrl: str = "2S-B", n: Optional[int] = None,
         boards.append(board)
     try:
         world = World(profile, seeds, vals, boards, stand.state0(n), faults=fault_lists,
-                      plant_rate_hz=plant_rate_hz, plant_lag=plant_lag)
+                      plant_rate_hz=plant_rate_hz, plant_lag=plant_lag, start_tick=start_tick)
     except WorldError as e:
         raise BatchError(str(e)) from None
     inputs = ffi.new("twip_inputs_t[]", n)

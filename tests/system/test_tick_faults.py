@@ -174,3 +174,16 @@ def test_cli_start_tick_and_tick_faults(tmp_path, capsys):
     assert main(["sil", "--traj", "circle", "--fault", "tick-jump@4:0.5",
                  "--out", str(tmp_path / "y")]) == 2
     assert not (tmp_path / "x").exists() and not (tmp_path / "y").exists()
+
+
+def test_a_batch_vehicle_with_a_start_tick_and_a_tick_fault_is_the_single_run():
+    from hil_sim.batch import run_batch
+    start = 2 ** 32 - int(22 * RATE)                  # wraps 2 s after the 20 s hold
+    faults = [["tick-jump@4:2000"]]
+    b = run_batch("circle", "2S-B", seeds=[2], duration_s=6.0, profile="realistic",
+                  faults=faults, columns=None, log_every=1, start_tick=start)
+    r = run_sil("circle", "2S-B", duration_s=6.0, seed=2, profile="realistic", link="none",
+                faults=faults[0], start_tick=start)
+    for col, want in r.log.items():
+        assert np.array_equal(b.log[col][0], want, equal_nan=True), col
+    assert r.summary["fault_reactions"][0]["mode"] == "BALANCE"
