@@ -278,6 +278,83 @@ static void trajectory_clock_days_of_track(void **state)
   }
 }
 
+/* One step at board tick `tick` with the given burst (no UWB). */
+static twip_outputs_t step_at(uint32_t tick, const float acc[3], const float gyro[3],
+                              uint8_t imu_ok, uint16_t enc)
+{
+  twip_inputs_t in;
+  twip_outputs_t out;
+  memset(&in, 0, sizeof in);
+  in.tick = tick;
+  in.imu_ok = imu_ok;
+  tt_burst(in.imu_burst, acc, gyro);
+  in.enc_left = enc;
+  in.enc_right = enc;
+  (void)twip_step(&tt_fw, &in, &out);
+  return out;
+}
+
+static void attitude_integrates_the_real_time(void **state)
+{
+  (void)state;
+  /* a pitch rate of 0.2 rad/s with the accelerometer gated out (|f| = g / 2):
+   * the tilt is the gyro's integral. Every 2nd IMU read fails (issue 16: the
+   * filter integrated one period per good sample, half the real time) */
+  tt_new_fw();
+  const float acc[3] = {0.0f, 0.0f, 0.5f * TT_G0};
+  const float still[3] = {0.0f, 0.0f, 0.0f};
+  const float gyro[3] = {0.0f, 0.2f, 0.0f};
+  (void)step_at(0u, acc, still, 1u, 0u); /* initialises at the accelerometer's tilt */
+  const float th0 = tt_fw.att.theta_rad;
+  for (uint32_t k = 1u; k <= 100u; k++) {
+    (void)step_at(k, acc, gyro, (k % 2u == 0u) ? 1u : 0u, 0u);
+  }
+  /* 100 ticks of 5 ms at 0.2 rad/s: 0.1 rad (the first good sample's trapezoid
+   * starts from a zero rate: half a gap less) */
+  const float dth = tt_fw.att.theta_rad - th0;
+  assert_true(fabsf(dth - (0.1f - 0.5f * 2.0f * 0.005f * 0.2f)) < 1e-3f);
+  /* update_n over 3 periods is three single periods of the same rate */
+  twip_attitude_t a, b;
+  const twip_attitude_cfg_t cfg = tt_fw.cfg.att;
+  assert_int_equal(twip_attitude_init(&a, &cfg), TWIP_OK);
+  assert_int_equal(twip_attitude_init(&b, &cfg), TWIP_OK);
+  twip_imu_sample_t sm;
+  memset(&sm, 0, sizeof sm);
+  sm.accel_mps2[2] = 0.5f * TT_G0;
+  sm.gyro_radps[1] = 0.3f;
+  assert_int_equal(twip_attitude_update(&a, &sm, 0.0f), TWIP_OK);
+  assert_int_equal(twip_attitude_update(&b, &sm, 0.0f), TWIP_OK);
+  assert_int_equal(twip_attitude_update_n(&a, &sm, 0.0f, 3u), TWIP_OK);
+  for (int k = 0; k < 3; k++) {
+    assert_int_equal(twip_attitude_update(&b, &sm, 0.0f), TWIP_OK);
+  }
+  assert_true(fabsf(a.theta_rad - b.theta_rad) < 1e-6f);
+  assert_int_equal(twip_attitude_update_n(&a, &sm, 0.0f, 0u), TWIP_ERR_RANGE);
+}
+
+static void missed_ticks_integrate_odometry_and_estimate(void **state)
+{
+  (void)state;
+  /* the board delivers every 2nd tick (d = 2, within SAFE_TICK_GAP): the
+   * encoders turn 2 counts per real tick, 4 per call; the speed is the real one */
+  tt_new_fw();
+  const float acc[3] = {0.0f, 0.0f, TT_G0};
+  const float still[3] = {0.0f, 0.0f, 0.0f};
+  uint16_t enc = 0u;
+  for (uint32_t k = 0u; k <= 400u; k += 2u) {
+    const twip_outputs_t out = step_at(k, acc, still, 1u, enc);
+    assert_true((out.flags & TWIP_FLAG_TICK_FAULT) == 0u && (out.flags & TWIP_FLAG_ENC_GLITCH) == 0u);
+    enc = (uint16_t)(enc + 4u);
+  }
+  const float w = 2.0f * (6.2831853f / (float)tt_fw.cfg.odo.counts_per_rev) * 200.0f;
+  const float v = w * tt_fw.cfg.odo.wheel_radius_m;
+  assert_true(fabsf(twip_odometry_v_mps(&tt_fw.odo) - v) < 0.02f * v);
+  assert_int_equal(tt_fw.clk.n_missed, 200u);
+  assert_int_equal(tt_fw.tick, 400u);
+  /* the estimate moved v x 2 s (not half of it); its start heading is EST_YAW0 = 0 */
+  assert_true(fabsf(tt_fw.est.s.x_m - v * 2.0f) < 0.05f * v * 2.0f);
+}
+
 int main(void)
 {
   const struct CMUnitTest tests[] = {
@@ -290,6 +367,8 @@ int main(void)
     cmocka_unit_test(firmware_tracks_across_the_wrap),
     cmocka_unit_test(trajectory_fold),
     cmocka_unit_test(trajectory_clock_days_of_track),
+    cmocka_unit_test(attitude_integrates_the_real_time),
+    cmocka_unit_test(missed_ticks_integrate_odometry_and_estimate),
   };
   return cmocka_run_group_tests(tests, NULL, NULL);
 }
