@@ -33,7 +33,8 @@ outliers, dropouts; the MPU-6050 device model when present) and motors with a
 torque limit, a first-order lag and a tick of computation delay; ``--fault``
 injects repeatable faults (``uwb-dropout@T+D``, ``uwb-nlos@T+D:BIAS[:ANCHOR]``,
 ``push@T:IMPULSE``, ``imu-stuck@T+D``, ``encoder-glitch@T[:WHEEL]``,
-``link-loss@T+D``; t = 0 at release); ``--plant m=2.4,l=0.12`` changes the
+``link-loss@T+D``, ``tick-stall@T+D``, ``tick-jump@T:N``; t = 0 at release;
+``--start-tick N`` starts the board's tick counter at N); ``--plant m=2.4,l=0.12`` changes the
 simulated vehicle (not the firmware's model); ``--sensor uwb.sigma_m=0.2``
 the world's sensor and actuator figures.
 
