@@ -1522,6 +1522,9 @@ static bool sig_run(twip_fw_t *fw, mav_state_t *m, uint32_t *steps, uint32_t now
 /* Advance our signing timestamp with the tick counter (10 us units). */
 static void advance_timestamp(twip_fw_t *fw, mav_state_t *m, uint32_t now)
 {
+  if (!fw->have_tick) {
+    m->sign_tick = now; /* the first step: the timestamp counts from here, whatever the counter */
+  }
   if (twip_tick_newer(now, m->sign_tick) && fw->cfg.rate_hz > 0.0f) { /* wrap-safe (tick.h) */
     /* via uint32_t: a float -> uint64_t conversion is libgcc's __aeabi_f2ulz,
      * which works in doubles on a Cortex-M4F (rate_hz >= 1: at most 1e5) */

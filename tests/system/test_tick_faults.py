@@ -187,3 +187,35 @@ def test_a_batch_vehicle_with_a_start_tick_and_a_tick_fault_is_the_single_run():
     for col, want in r.log.items():
         assert np.array_equal(b.log[col][0], want, equal_nan=True), col
     assert r.summary["fault_reactions"][0]["mode"] == "BALANCE"
+
+
+def test_a_keyed_run_across_the_wrap_is_the_run_from_tick_0():
+    """A signed session (docs/security.md) whose counter wraps while tracking, or
+    starts elsewhere, is the one from tick 0: the same frames checked and
+    accepted, the same signing timestamp at the end. (The firmware's timestamp
+    advances with its clock from its first step, wrap-safe; here the ground
+    station's newer timestamps also carry it forward, so this run alone would not
+    see a timestamp that failed to advance across the wrap.)"""
+    from pytwip.firmware import Firmware
+    key = bytes(range(1, 33))
+    made = []
+
+    def factory(*args, **kwargs):
+        made.append(Firmware(*args, **kwargs))
+        return made[-1]
+
+    kw = dict(traj="circle", profile="realistic", link="spp", seed=4, duration_s=12.0,
+              signing_key=key, firmware_factory=factory)
+    a = run_sil(**kw)
+    b = run_sil(**kw, start_tick=2 ** 32 - int(30 * RATE))   # wraps ~8 s after the release
+    c = run_sil(**kw, start_tick=12345)
+    _same_run(a, b)
+    _same_run(a, c)
+    ts = [fw.signing_timestamp() for fw in made]
+    assert ts[0] > 0 and ts[0] == ts[1] == ts[2]
+    fa = a.summary["link"]["firmware"]
+    assert fa["sig_ok"] > 0
+    for r in (b, c):
+        f = r.summary["link"]["firmware"]
+        assert f["rx_frames"] == fa["rx_frames"] and f["tx_frames"] == fa["tx_frames"]
+        assert f["sig_ok"] == fa["sig_ok"]
