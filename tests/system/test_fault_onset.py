@@ -26,6 +26,9 @@ SPECS = {
     "imu-stuck": f"imu-stuck@{T_S:g}+0.5",
     "encoder-glitch": f"encoder-glitch@{T_S:g}:both",
     "link-loss": f"link-loss@{T_S:g}+0.5",
+    # (a stall acts once it outlasts SAFE_TICK_STALL, 0.25 s: a tick fault)
+    "tick-stall": f"tick-stall@{T_S:g}+0.5",
+    "tick-jump": f"tick-jump@{T_S:g}:2000",
 }
 
 
