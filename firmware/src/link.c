@@ -163,7 +163,7 @@ twip_status_t twip_link_get_stats(const twip_fw_t *fw, twip_link_stats_t *out)
   out->failsafe_stops = fw->sup.n_fs_stops;
   out->gcs_seen = l->gcs_seen ? 1u : 0u;
   if (l->gcs_seen && fw->cfg.rate_hz > 0.0f) {
-    const int32_t d = twip_tick_diff(fw->tick, l->gcs_hb_tick); /* wrap-safe (tick.h) */
+    const int32_t d = tick_diff(fw->tick, l->gcs_hb_tick); /* wrap-safe (tick.h) */
     const uint32_t age = (d > 0) ? (uint32_t)d : 0u;
     out->gcs_hb_age_s = (float)age / fw->cfg.rate_hz;
   } else {
@@ -1525,7 +1525,7 @@ static void advance_timestamp(twip_fw_t *fw, mav_state_t *m, uint32_t now)
   if (!fw->have_tick) {
     m->sign_tick = now; /* the first step: the timestamp counts from here, whatever the counter */
   }
-  if (twip_tick_newer(now, m->sign_tick) && fw->cfg.rate_hz > 0.0f) { /* wrap-safe (tick.h) */
+  if (tick_diff(now, m->sign_tick) > 0 && fw->cfg.rate_hz > 0.0f) { /* wrap-safe (tick.h) */
     /* via uint32_t: a float -> uint64_t conversion is libgcc's __aeabi_f2ulz,
      * which works in doubles on a Cortex-M4F (rate_hz >= 1: at most 1e5) */
     const uint64_t per_tick = (uint64_t)(uint32_t)(100000.0f / fw->cfg.rate_hz);

@@ -4,19 +4,18 @@
  *        board's wrapping tick counter.
  */
 #include "twip/tick.h"
+#include "common_priv.h"
 
 #include <stddef.h>
 
 int32_t twip_tick_diff(uint32_t a, uint32_t b)
 {
-  const uint32_t d = a - b; /* modulo 2^32 */
-  /* two's complement without an implementation-defined conversion */
-  return (d <= (uint32_t)INT32_MAX) ? (int32_t)d : -(int32_t)(~d) - 1;
+  return tick_diff(a, b);
 }
 
 bool twip_tick_newer(uint32_t a, uint32_t b)
 {
-  return twip_tick_diff(a, b) > 0;
+  return tick_diff(a, b) > 0;
 }
 
 twip_status_t twip_tick_cfg_check(const twip_tick_cfg_t *cfg)
@@ -74,6 +73,18 @@ uint8_t twip_tick_advance(twip_tick_t *t, uint32_t board_tick)
     return TWIP_TICK_EV_NONE;
   }
   t->elapsed = 1u;
+  if (board_tick - t->board == 1u && t->stall_run == 0u && t->have) {
+    /* the normal tick (the common case, first) */
+    t->board = board_tick;
+    t->now++;
+    if (t->ok_run < UINT32_MAX) {
+      t->ok_run++;
+    }
+    if (t->fault != (uint8_t)TWIP_TICK_EV_NONE && t->ok_run >= t->cfg.ok_ticks) {
+      t->fault = TWIP_TICK_EV_NONE; /* the counter is healthy again */
+    }
+    return TWIP_TICK_EV_NONE;
+  }
   if (!t->have) {
     t->have = true;
     t->board = board_tick;
@@ -82,7 +93,7 @@ uint8_t twip_tick_advance(twip_tick_t *t, uint32_t board_tick)
   }
   uint8_t ev = TWIP_TICK_EV_NONE;
   bool good = false;
-  const int32_t d = twip_tick_diff(board_tick, t->board);
+  const int32_t d = tick_diff(board_tick, t->board);
   if (d == 0) {
     /* a repeated tick: one call is one period; a fault once the stall lasts */
     t->n_repeated++;

@@ -897,7 +897,7 @@ twip_status_t twip_path_load(twip_fw_t *fw, const twip_path_t *path)
  * wrap-safe: tick.h). */
 static uint32_t gcs_age_ticks(const twip_fw_t *fw, uint32_t now)
 {
-  const int32_t d = twip_tick_diff(now, fw->link.gcs_hb_tick);
+  const int32_t d = tick_diff(now, fw->link.gcs_hb_tick);
   return (d > 0) ? (uint32_t)d : 0u;
 }
 
@@ -937,7 +937,7 @@ static twip_sup_ctx_t sup_ctx(const twip_fw_t *fw, uint32_t now)
   x.v_ref_mps = fw->ctrl_out.v_ref_mps;
   x.w_ref_radps = fw->ctrl_out.w_ref_radps;
   x.v_mps = fw->state.v_mps;
-  x.tick_fault = twip_tick_fault(&fw->clk);
+  x.tick_fault = fw->clk.fault != (uint8_t)TWIP_TICK_EV_NONE;
   return x;
 }
 
@@ -1015,7 +1015,7 @@ static void manual_command(const twip_fw_t *fw, uint32_t now, float *v_d, float 
   const twip_link_t *l = &fw->link;
   *v_d = 0.0f;
   *w_d = 0.0f;
-  const int32_t age = twip_tick_diff(now, l->man_tick); /* wrap-safe (tick.h) */
+  const int32_t age = tick_diff(now, l->man_tick); /* wrap-safe (tick.h) */
   if (!l->man_seen || age < 0 || (uint32_t)age > seconds_to_ticks(fw, fw->cfg.link.man_timeout_s)) {
     return;
   }
@@ -1042,7 +1042,7 @@ static float traj_clock_s(twip_fw_t *fw, uint32_t now)
   }
   const float rate = fw->cfg.rate_hz;
   uint32_t n = now - fw->traj_base_tick;
-  if (twip_tick_diff(now, fw->traj_base_tick) < 0) {
+  if (tick_diff(now, fw->traj_base_tick) < 0) {
     n = 0u; /* before the start (t = 0 is the tick after the mode change) */
   } else if (n >= TRAJ_FOLD_TICKS) {
     const float t = fw->traj_base_s + (float)n / rate;
@@ -1355,7 +1355,7 @@ twip_status_t twip_step(twip_fw_t *fw, const twip_inputs_t *in, twip_outputs_t *
   if (fw->est.pos_init) {
     flags |= TWIP_FLAG_POS_INIT;
   }
-  if (twip_tick_fault(&fw->clk)) {
+  if (fw->clk.fault != (uint8_t)TWIP_TICK_EV_NONE) {
     flags |= TWIP_FLAG_TICK_FAULT;
   }
   if (first != TWIP_OK) {
