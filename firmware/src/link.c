@@ -1550,18 +1550,25 @@ void twip_link_poll(twip_fw_t *fw, uint32_t now)
   uint32_t steps = fw->cfg.link.sig_blocks;
   const bool acted = sig_run(fw, m, &steps, now);
   const uint32_t budget = (m->rx_pending != 0u || acted) ? 0u : fw->cfg.link.rx_budget;
-  const uint32_t avail = (l->rx_count < budget) ? l->rx_count : budget;
   /* at most rx_frames_max frames are finished per tick (each may cost a
    * parameter re-initialisation and a signature check): the tick's cost stays
    * bounded under a flood, and the bytes after the last one wait for the next
-   * tick (docs/target.md, the flood tick) */
+   * tick (docs/target.md, the flood tick). The budget counts every byte fed to
+   * the parser, rescanned ones too. */
   uint32_t frames = 0u;
   uint32_t n = 0u;
-  while (n < avail && frames < fw->cfg.link.rx_frames_max && m->rx_pending == 0u) {
+  while (n < budget && l->rx_scan < l->rx_count && frames < fw->cfg.link.rx_frames_max &&
+         m->rx_pending == 0u) {
     n++;
-    const uint8_t c = l->rx_buf[l->rx_head];
-    l->rx_head = (l->rx_head + 1u) % TWIP_LINK_RX_BUF;
-    l->rx_count--;
+    const uint8_t c = l->rx_buf[(l->rx_head + l->rx_scan) % TWIP_LINK_RX_BUF];
+    if (l->rx_scan < l->rx_seen) {
+      l->stats.rx_rescanned_bytes++;
+    } else {
+      l->stats.rx_parsed_bytes++;
+      l->rx_seen = l->rx_scan + 1u;
+    }
+    l->rx_scan++;
+    const bool was_idle = m->rx_status.parse_state <= MAVLINK_PARSE_STATE_IDLE;
     /* the parser drops a frame with an unknown incompat bit silently and
      * resynchronises: count it here, where it decides */
     if (m->rx_status.parse_state == MAVLINK_PARSE_STATE_GOT_LENGTH &&
@@ -1569,19 +1576,36 @@ void twip_link_poll(twip_fw_t *fw, uint32_t now)
       l->stats.drop_incompat++;
     }
     const uint8_t r = mavlink_frame_char_buffer(&m->rx_work, &m->rx_status, c, &m->rx_msg, NULL);
+    if (m->rx_status.parse_state > MAVLINK_PARSE_STATE_IDLE) {
+      continue; /* a frame under way: its bytes stay in the ring from its start byte on */
+    }
     /* A signed frame with a bad CRC makes the generated parser return BAD_CRC
      * twice: at the second CRC byte (the signature still to come, rx_msg not yet
      * written: a stale frame) and after the 13 signature bytes. Only a frame the
      * parser has finished (back to IDLE) is classified, so it counts once and
      * is never judged on the previous frame's bytes (found by the regression
      * input bad_crc_signed, docs/security.md). */
-    if (r != MAVLINK_FRAMING_INCOMPLETE && m->rx_status.parse_state == MAVLINK_PARSE_STATE_IDLE) {
+    if (r != MAVLINK_FRAMING_INCOMPLETE) {
       frame_done(fw, r, now);
       frames++;
     }
+    /* The rescan: a frame that ended without a good MAVLink 2 CRC (a bad
+     * CRC, an unknown id, a MAVLink 1 frame, an impossible incompat byte)
+     * may have been a false start byte in noise, its fake length swallowing
+     * real frames: free only its start byte and feed the rest again. A frame
+     * with a good CRC (whatever frame_done made of it) and bytes between
+     * frames are freed. */
+    const bool rescan = !was_idle && !(r == MAVLINK_FRAMING_OK && m->rx_msg.magic == MAVLINK_STX);
+    const uint32_t drop = rescan ? 1u : l->rx_scan;
+    if (rescan) {
+      l->stats.rx_rescans++;
+    }
+    l->rx_head = (l->rx_head + drop) % TWIP_LINK_RX_BUF;
+    l->rx_count -= drop;
+    l->rx_seen -= drop;
+    l->rx_scan = 0u;
   }
   (void)sig_run(fw, m, &steps, now);
-  l->stats.rx_parsed_bytes += n;
   l->stats.last_tick_parsed_bytes = n;
   if (n > l->stats.max_tick_parsed_bytes) {
     l->stats.max_tick_parsed_bytes = n;

@@ -208,6 +208,81 @@ static void garbage_then_frames(void **state)
   assert_int_equal(st.gcs_heartbeats, 1u); /* back in sync */
 }
 
+/* A false start byte whose fake length swallows a real frame: the parser
+ * rescans the bytes after it once the false frame fails, and the real frame
+ * is taken (the old parser discarded them with the false frame). Both a
+ * MAVLink 2 and a MAVLink 1 false start. */
+static void false_start_swallowing_a_frame_is_rescanned(void **state)
+{
+  (void)state;
+  lk_reset();
+  static const uint8_t v2_false[] = {0xFD, 40u, 0x00, 0x00}; /* 52 bytes long, it claims */
+  static const uint8_t v1_false[] = {0xFE, 60u};             /* 68 bytes long */
+  static uint8_t filler[80];
+  memset(filler, 0x00, sizeof filler);
+  pack_heartbeat();
+  send_bytes(v2_false, sizeof v2_false);
+  send_frame(); /* inside the false frame's length */
+  send_bytes(filler, sizeof filler);
+  lk_ticks(3u);
+  twip_link_stats_t st = stats();
+  assert_int_equal(st.gcs_heartbeats, 1u);
+  assert_int_equal(st.rx_frames, 1u);
+  assert_true(st.rx_rescans >= 1u);
+  assert_true(st.drop_bad_crc + st.drop_unknown_msgid >= 1u);
+  assert_int_equal(st.rx_parsed_bytes, sizeof v2_false + frame_len + sizeof filler);
+  assert_true(st.rx_rescanned_bytes >= frame_len);
+  send_bytes(v1_false, sizeof v1_false);
+  send_frame();
+  send_bytes(filler, sizeof filler);
+  lk_ticks(3u);
+  st = stats();
+  assert_int_equal(st.gcs_heartbeats, 2u);
+  assert_int_equal(st.rx_frames, 2u);
+  assert_int_equal(st.rx_parsed_bytes, sizeof v1_false + sizeof v2_false + 2u * (frame_len + sizeof filler));
+}
+
+/* Random bytes (fixed seeds) interleaved with frames, about 40 bytes a tick
+ * (8 KB/s at 200 Hz): every frame is taken, no false one. */
+static void random_bytes_between_frames_lose_no_frame(void **state)
+{
+  (void)state;
+  static const uint32_t seeds[] = {1u, 2u, 3u, 12345u};
+  for (uint32_t s = 0; s < (uint32_t)(sizeof seeds / sizeof seeds[0]); s++) {
+    lk_reset();
+    uint32_t x = seeds[s];
+    uint32_t sent = 0u;
+    uint32_t junk_total = 0u;
+    for (uint32_t k = 0; k < 200u; k++) {
+      uint8_t junk[200];
+      x = x * 1103515245u + 12345u;
+      const uint32_t n = (x >> 16) % 200u; /* 0..199 random bytes before each frame */
+      for (uint32_t i = 0; i < n; i++) {
+        x = x * 1103515245u + 12345u;
+        junk[i] = (uint8_t)(x >> 16);
+      }
+      send_bytes(junk, n);
+      junk_total += n;
+      pack_heartbeat();
+      send_frame();
+      sent++;
+      lk_ticks(3u);
+    }
+    static uint8_t tail[300]; /* the last false frame, if any, ends in this */
+    memset(tail, 0x00, sizeof tail);
+    send_bytes(tail, sizeof tail);
+    lk_ticks(10u);
+    const twip_link_stats_t st = stats();
+    assert_true(junk_total > 15000u);
+    assert_int_equal(st.gcs_heartbeats, sent);
+    assert_int_equal(st.rx_frames, sent); /* no false frame accepted */
+    assert_int_equal(st.rx_handled, sent); /* and nothing acted on but the heartbeats */
+    assert_int_equal(st.rx_parsed_bytes, st.rx_bytes);
+    assert_true(st.rx_rescans > 0u);
+    assert_false(twip_get_armed(&tt_fw));
+  }
+}
+
 static void foreign_and_v1_frames_are_dropped(void **state)
 {
   (void)state;
@@ -345,6 +420,8 @@ int main(void)
     cmocka_unit_test(truncated_frame_then_resync),
     cmocka_unit_test(garbage_then_frames),
     cmocka_unit_test(foreign_and_v1_frames_are_dropped),
+    cmocka_unit_test(false_start_swallowing_a_frame_is_rescanned),
+    cmocka_unit_test(random_bytes_between_frames_lose_no_frame),
     cmocka_unit_test(arm_refusal_over_the_link),
     cmocka_unit_test(param_set_over_the_link),
     cmocka_unit_test(gcs_heartbeat_failsafe),

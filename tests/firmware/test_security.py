@@ -21,7 +21,7 @@ from twiptest import ROOT, feed, hold_upright, tilted
 KEY = bf.CORPUS_KEY
 OTHER = bytes(range(200, 232))
 #: counters that move with any traffic (bytes, telemetry), left out of exact comparisons
-NOISE = {"rx_bytes", "rx_parsed_bytes", "tx_frames", "tx_bytes", "tx_pending_bytes",
+NOISE = {"rx_bytes", "rx_parsed_bytes", "rx_rescans", "rx_rescanned_bytes", "tx_frames", "tx_bytes", "tx_pending_bytes",
          "max_tick_parsed_bytes", "last_tick_parsed_bytes", "param_values_sent", "gcs_hb_age_s",
          "failsafe", "enabled", "keyed", "gcs_seen",
          # the time-sliced signature work (its own tests below)
@@ -220,11 +220,14 @@ FACTORY = {
     "bad_crc_signed": {"drop_bad_crc": 1},
     "bad_crc_garbage_signed_flag": {"drop_bad_crc": 1},
     "bad_crc_unsigned": {"drop_bad_crc": 1},
-    "crc_stx_resync": {"drop_bad_crc": 1, **BASE, "gcs_heartbeats": 1},
+    # the rescan (docs/link.md): the bad frame's last byte 0xFD is tried as a start byte, the
+    # good frame's length byte then fails as its incompat byte, and the good frame is taken
+    "crc_stx_resync": {"drop_bad_crc": 1, "drop_incompat": 1, **BASE, "gcs_heartbeats": 1},
     "crc_stx_good": {"rx_frames": 2, "rx_handled": 2, "gcs_heartbeats": 2},
     "over_length": {"drop_bad_length": 1},
     "over_length_255": {"drop_bad_length": 1},
-    "truncated_then_good": {"drop_bad_crc": 1, **BASE, "gcs_heartbeats": 1},
+    # the cut frame used to swallow the next two; the rescan gives them back (docs/link.md)
+    "truncated_then_good": {"drop_bad_crc": 1, "rx_frames": 3, "rx_handled": 3, "gcs_heartbeats": 3},
     "short_len_zero": {**BASE, "cmd_unsupported": 1},
     "incompat_0x02": {"drop_incompat": 1, **BASE, "gcs_heartbeats": 1},
     "incompat_0x80": {"drop_incompat": 1},

@@ -101,7 +101,9 @@ extern const twip_link_cfg_t twip_link_cfg_default;
 typedef struct {
   uint32_t rx_bytes;              /**< bytes accepted by twip_link_rx */
   uint32_t rx_overflow_bytes;     /**< bytes refused by twip_link_rx (RX ring full) */
-  uint32_t rx_parsed_bytes;       /**< bytes the parser consumed */
+  uint32_t rx_parsed_bytes;       /**< bytes the parser consumed (each byte once, however often rescanned) */
+  uint32_t rx_rescans;            /**< failed frames whose bytes after the start byte were rescanned */
+  uint32_t rx_rescanned_bytes;    /**< bytes fed to the parser again by those rescans */
   uint32_t rx_frames;             /**< complete MAVLink 2 frames with a good CRC and known id */
   uint32_t rx_handled;            /**< frames addressed to us that a handler acted on */
   uint32_t rx_unhandled;          /**< good frames of a message we do not act on (ignored) */
@@ -166,8 +168,10 @@ typedef struct {
     uint8_t bytes[TWIP_LINK_MAV_STATE_SIZE];
   } mav;
   uint8_t rx_buf[TWIP_LINK_RX_BUF];
-  uint32_t rx_head;               /**< next byte to parse (index mod size) */
-  uint32_t rx_count;              /**< bytes waiting */
+  uint32_t rx_head;               /**< oldest byte kept: the start byte of the frame under way, or the next to parse */
+  uint32_t rx_count;              /**< bytes in the ring: the frame being parsed, then those waiting */
+  uint32_t rx_scan;               /**< bytes from rx_head fed to the parser for the frame under way (kept for a rescan) */
+  uint32_t rx_seen;               /**< bytes from rx_head fed at least once (rx_scan <= rx_seen after a rescan) */
   uint8_t tx_buf[TWIP_LINK_TX_BUF];
   uint32_t tx_head;               /**< next byte to drain */
   uint32_t tx_count;              /**< bytes queued */
