@@ -13,6 +13,9 @@ trajectory's start; ``T`` >= 0, ``D`` > 0)::
                                   counter's true value: it kept counting)
     tick-jump@T:N                 the board's tick counter jumps by N ticks (an integer;
                                   negative: set back)
+    link-garbage@T+D:BYTES_PER_S  a second transmitter on the ground side of the command
+                                  link sends random bytes at BYTES_PER_S (> 0) for D s,
+                                  between the ground station's frames (seeded by the run)
 
 Several faults may be given; all are deterministic (the noise of the run comes
 from its seed, the faults from their specs). An instantaneous fault (push,
@@ -26,8 +29,8 @@ from dataclasses import dataclass, field
 from typing import Iterable, List, Optional, Sequence, Tuple
 
 FAULT_KINDS = ("uwb-dropout", "uwb-nlos", "push", "imu-stuck", "encoder-glitch", "link-loss",
-               "tick-stall", "tick-jump")
-SPAN_KINDS = ("uwb-dropout", "uwb-nlos", "imu-stuck", "link-loss", "tick-stall")
+               "tick-stall", "tick-jump", "link-garbage")
+SPAN_KINDS = ("uwb-dropout", "uwb-nlos", "imu-stuck", "link-loss", "tick-stall", "link-garbage")
 INSTANT_KINDS = ("push", "encoder-glitch", "tick-jump")
 #: the faults of the board's tick counter (docs/firmware.md, "Time: the tick policy")
 TICK_KINDS = ("tick-stall", "tick-jump")
@@ -43,7 +46,10 @@ SYNTAX = {
     "link-loss": "link-loss@T+D",
     "tick-stall": "tick-stall@T+D",
     "tick-jump": "tick-jump@T:N",
+    "link-garbage": "link-garbage@T+D:BYTES_PER_S",
 }
+#: the highest BYTES_PER_S of a link-garbage (well above any mocked link's capacity)
+LINK_GARBAGE_MAX_BPS = 1.0e6
 #: a displayed span for instantaneous faults in the plot [s]
 INSTANT_SPAN_S = 0.05
 
@@ -62,6 +68,7 @@ class Fault:
     impulse_ns: float = 0.0     #: push [N s], forward > 0
     wheel: str = "left"         #: encoder-glitch
     ticks: int = 0              #: tick-jump: how many ticks the counter jumps (negative: back)
+    rate_Bps: float = 0.0       #: link-garbage: random bytes per second
     spec: str = ""
 
     @property
@@ -84,6 +91,8 @@ class Fault:
             d["wheel"] = self.wheel
         if self.kind == "tick-jump":
             d["ticks"] = self.ticks
+        if self.kind == "link-garbage":
+            d["bytes_per_s"] = self.rate_Bps
         return d
 
 
@@ -132,7 +141,7 @@ def parse_fault(spec: str, n_anchors: int = 4) -> Fault:
         raise FaultSpecError(f"fault {spec!r}: time T must be >= 0 (t = 0 is the release)")
     n_extra = {"uwb-dropout": (0, 0), "imu-stuck": (0, 0), "link-loss": (0, 0),
                "uwb-nlos": (1, 2), "push": (1, 1), "encoder-glitch": (0, 1),
-               "tick-stall": (0, 0), "tick-jump": (1, 1)}[kind]
+               "tick-stall": (0, 0), "tick-jump": (1, 1), "link-garbage": (1, 1)}[kind]
     if not n_extra[0] <= len(extra) <= n_extra[1]:
         raise FaultSpecError(f"fault {spec!r}: wrong number of ':' fields (syntax: {SYNTAX[kind]})")
     kw = {}
@@ -164,6 +173,12 @@ def parse_fault(spec: str, n_anchors: int = 4) -> Fault:
             raise FaultSpecError(f"fault {spec!r}: N must be a non-zero whole number of ticks, "
                                  f"|N| < 2^32 (syntax: {SYNTAX[kind]})")
         kw = dict(ticks=int(n))
+    elif kind == "link-garbage":
+        rate = _num(kind, "BYTES_PER_S", extra[0])
+        if not 0.0 < rate <= LINK_GARBAGE_MAX_BPS:
+            raise FaultSpecError(f"fault {spec!r}: BYTES_PER_S must be > 0 and <= "
+                                 f"{LINK_GARBAGE_MAX_BPS:g} (syntax: {SYNTAX[kind]})")
+        kw = dict(rate_Bps=rate)
     return Fault(kind=kind, t_s=t, duration_s=d, spec=text, **kw)
 
 

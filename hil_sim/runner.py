@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import random
 import time
 from typing import Callable, Dict, List, Optional, Sequence
 
@@ -95,14 +96,49 @@ def _config_dict(cfg):
     return dict(cfg) if isinstance(cfg, dict) else str(cfg)
 
 
+class _Garbage:
+    """The ``link-garbage`` faults: a second transmitter on the ground side of
+    the link sending random bytes at the fault's rate during its span, written
+    each tick before the ground station's poll (between its frames, never
+    inside one), so they share the link's capacity with the station's traffic.
+    The bytes of fault i come from their own stream of the run's seed:
+    deterministic, and the same whatever else the run does."""
+
+    def __init__(self, faults: FaultSchedule, ground, seed: int) -> None:
+        self.faults = [f for f in faults.faults if f.kind == "link-garbage"]
+        self.ground = ground
+        self.rngs = [random.Random(f"twip-link-garbage:{seed}:{i}") for i in range(len(self.faults))]
+        self.offered = [0] * len(self.faults)
+        self.accepted = [0] * len(self.faults)
+
+    def send(self, t_boot: float, t_run: Optional[float]) -> None:
+        if t_run is None or not t_run >= 0.0:    # before the release (None or NaN)
+            return
+        for i, f in enumerate(self.faults):
+            if t_run < f.t_s:
+                continue
+            due = int(math.floor((min(t_run, f.t_end_s) - f.t_s) * f.rate_Bps))
+            n = due - self.offered[i]
+            if n <= 0:
+                continue
+            self.offered[i] = due
+            got = self.ground.write(self.rngs[i].randbytes(n), t_boot)
+            self.accepted[i] += int(got) if got is not None else n
+
+    def summary(self) -> List[dict]:
+        return [{"spec": f.spec, "bytes_per_s": f.rate_Bps, "bytes_offered": self.offered[i],
+                 "bytes_accepted": self.accepted[i]} for i, f in enumerate(self.faults)]
+
+
 class _LinkSide:
     """The command link's two steps of a tick (rig.Loop's ``link``): the bytes
     that reached the vehicle into its RX queue, its TX bytes into the link and
     the ground station's poll; ``tx`` is True on the release tick."""
 
     def __init__(self, fw, cmd_link, client, intr, faults: FaultSchedule, release_codes,
-                 gcs_rate_hz: Optional[float]) -> None:
+                 gcs_rate_hz: Optional[float], seed: int = 0) -> None:
         self.fw, self.client, self.intr, self.faults = fw, client, intr, faults
+        self.garbage = _Garbage(faults, cmd_link.ground, seed)
         self.release_codes = release_codes
         self.read, self.write = cmd_link.vehicle.read, cmd_link.vehicle.write
         self.period = None if gcs_rate_hz is None else 1.0 / gcs_rate_hz
@@ -124,6 +160,8 @@ class _LinkSide:
                 break
             if not down:
                 self.write(tx, t_boot)
+        if self.garbage.faults:
+            self.garbage.send(t_boot, t_run)
         if self.period is None or t_boot >= self.next_poll - 1e-12:
             self.client.poll(t_boot)
             if self.intr is not None:
@@ -249,7 +287,7 @@ def run_sil(traj: str = "hexagon", ctrl: str = "2S-B", duration_s: Optional[floa
     check = None
     if use_link:
         link_side = _LinkSide(fw, cmd_link, client, intr, world.faults[0], release_codes,
-                              gcs_rate_hz)
+                              gcs_rate_hz, seed=seed)
         max_hold = (int(math.ceil(release_timeout_s * stand.rate_hz))
                     if release_timeout_s is not None else None)
         wall0 = time.perf_counter()
@@ -274,6 +312,8 @@ def run_sil(traj: str = "hexagon", ctrl: str = "2S-B", duration_s: Optional[floa
     res = _result(stand, world, loop, log, fw, fw_uwb, fw_est, sch, traj_label, path, ctrl,
                   profile, seed, link, cmd_link, client, board)
     res.summary["vehicle"] = vehicle
+    if link_side is not None and link_side.garbage.faults:
+        res.summary["link"]["garbage"] = link_side.garbage.summary()
     return res
 
 

@@ -33,7 +33,7 @@ outliers, dropouts; the MPU-6050 device model when present) and motors with a
 torque limit, a first-order lag and a tick of computation delay; ``--fault``
 injects repeatable faults (``uwb-dropout@T+D``, ``uwb-nlos@T+D:BIAS[:ANCHOR]``,
 ``push@T:IMPULSE``, ``imu-stuck@T+D``, ``encoder-glitch@T[:WHEEL]``,
-``link-loss@T+D``, ``tick-stall@T+D``, ``tick-jump@T:N``; t = 0 at release;
+``link-loss@T+D``, ``tick-stall@T+D``, ``tick-jump@T:N``, ``link-garbage@T+D:BYTES_PER_S``; t = 0 at release;
 ``--start-tick N`` starts the board's tick counter at N); ``--plant m=2.4,l=0.12`` changes the
 simulated vehicle (not the firmware's model); ``--sensor uwb.sigma_m=0.2``
 the world's sensor and actuator figures.
@@ -615,7 +615,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="inject a fault (t = 0 at release): uwb-dropout@T+D, uwb-nlos@T+D:BIAS[:ANCHOR], "
                         "push@T:IMPULSE (N s, forward), imu-stuck@T+D, encoder-glitch@T[:left|right|both], "
                         "link-loss@T+D, tick-stall@T+D (the board repeats its tick number), "
-                        "tick-jump@T:N (the tick counter jumps by N, negative: back); repeatable")
+                        "tick-jump@T:N (the tick counter jumps by N, negative: back), "
+                        "link-garbage@T+D:BYTES_PER_S (random bytes into the vehicle's link); repeatable")
     s.add_argument("--start-tick", type=_TICK, default=0, metavar="N",
                    help="the board's tick counter at the run's first tick (the boot), 0..2**32-1 "
                         "(e.g. 4294961296 = 2**32 - 6000 crosses the counter's wrap 30 s after the "

@@ -1557,6 +1557,20 @@ void twip_link_poll(twip_fw_t *fw, uint32_t now)
    * the parser, rescanned ones too. */
   uint32_t frames = 0u;
   uint32_t n = 0u;
+  /* a frame under way, every byte of it parsed, for longer than the timeout:
+   * abandon it (a false start whose fake length waits for bytes that may not
+   * come for seconds) and rescan its bytes after the start byte */
+  const int32_t tout = (int32_t)(TWIP_LINK_RX_FRAME_TIMEOUT_S * fw->cfg.rate_hz);
+  if (budget > 0u && l->rx_scan > 0u && l->rx_scan == l->rx_count &&
+      tick_diff(now, l->rx_start_tick) > tout) {
+    m->rx_status.parse_state = MAVLINK_PARSE_STATE_IDLE;
+    l->stats.rx_frame_timeouts++;
+    l->stats.rx_rescans++;
+    l->rx_head = (l->rx_head + 1u) % TWIP_LINK_RX_BUF;
+    l->rx_count--;
+    l->rx_seen--;
+    l->rx_scan = 0u;
+  }
   while (n < budget && l->rx_scan < l->rx_count && frames < fw->cfg.link.rx_frames_max &&
          m->rx_pending == 0u) {
     n++;
@@ -1577,6 +1591,9 @@ void twip_link_poll(twip_fw_t *fw, uint32_t now)
     }
     const uint8_t r = mavlink_frame_char_buffer(&m->rx_work, &m->rx_status, c, &m->rx_msg, NULL);
     if (m->rx_status.parse_state > MAVLINK_PARSE_STATE_IDLE) {
+      if (was_idle) {
+        l->rx_start_tick = now;
+      }
       continue; /* a frame under way: its bytes stay in the ring from its start byte on */
     }
     /* A signed frame with a bad CRC makes the generated parser return BAD_CRC

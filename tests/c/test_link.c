@@ -283,6 +283,30 @@ static void random_bytes_between_frames_lose_no_frame(void **state)
   }
 }
 
+/* A false start byte at the end of a burst of noise: its fake length would
+ * hold the real frame after it until more bytes came (seconds, at one
+ * heartbeat a second). Once every byte of it is parsed and it has been under
+ * way TWIP_LINK_RX_FRAME_TIMEOUT_S, it is abandoned and the rest rescanned. */
+static void stale_false_start_times_out(void **state)
+{
+  (void)state;
+  lk_reset();
+  static const uint8_t v1_false[] = {0xFE, 250u}; /* 258 bytes long, it claims */
+  pack_heartbeat();
+  send_bytes(v1_false, sizeof v1_false);
+  send_frame();
+  const uint32_t tout = (uint32_t)(TWIP_LINK_RX_FRAME_TIMEOUT_S * tt_fw.cfg.rate_hz);
+  lk_ticks(tout - 5u);
+  twip_link_stats_t st = stats();
+  assert_int_equal(st.gcs_heartbeats, 0u); /* still inside the false frame */
+  assert_int_equal(st.rx_frame_timeouts, 0u);
+  lk_ticks(10u);
+  st = stats();
+  assert_int_equal(st.gcs_heartbeats, 1u);
+  assert_int_equal(st.rx_frame_timeouts, 1u);
+  assert_int_equal(st.rx_parsed_bytes, sizeof v1_false + frame_len);
+}
+
 static void foreign_and_v1_frames_are_dropped(void **state)
 {
   (void)state;
@@ -422,6 +446,7 @@ int main(void)
     cmocka_unit_test(foreign_and_v1_frames_are_dropped),
     cmocka_unit_test(false_start_swallowing_a_frame_is_rescanned),
     cmocka_unit_test(random_bytes_between_frames_lose_no_frame),
+    cmocka_unit_test(stale_false_start_times_out),
     cmocka_unit_test(arm_refusal_over_the_link),
     cmocka_unit_test(param_set_over_the_link),
     cmocka_unit_test(gcs_heartbeat_failsafe),

@@ -43,6 +43,12 @@
 
 /** RX ring buffer size in bytes (what twip_link_rx can hold between ticks). */
 #define TWIP_LINK_RX_BUF 2048
+/** A frame under way whose every byte so far was parsed and that has been under
+ *  way this long [s] is abandoned and its bytes after the start byte rescanned
+ *  (a false start byte at the end of a burst of noise would otherwise hold the
+ *  real frames after it until its fake length is filled). A 280-byte frame
+ *  takes 24 ms at 115200 baud. */
+#define TWIP_LINK_RX_FRAME_TIMEOUT_S 0.5f
 /** TX queue size in bytes (whole frames only). */
 #define TWIP_LINK_TX_BUF 2048
 /** Bytes reserved for the MAVLink parser/packer state (checked in link.c). */
@@ -104,6 +110,7 @@ typedef struct {
   uint32_t rx_parsed_bytes;       /**< bytes the parser consumed (each byte once, however often rescanned) */
   uint32_t rx_rescans;            /**< failed frames whose bytes after the start byte were rescanned */
   uint32_t rx_rescanned_bytes;    /**< bytes fed to the parser again by those rescans */
+  uint32_t rx_frame_timeouts;     /**< frames under way abandoned (and rescanned): no byte for TWIP_LINK_RX_FRAME_TIMEOUT_S */
   uint32_t rx_frames;             /**< complete MAVLink 2 frames with a good CRC and known id */
   uint32_t rx_handled;            /**< frames addressed to us that a handler acted on */
   uint32_t rx_unhandled;          /**< good frames of a message we do not act on (ignored) */
@@ -172,6 +179,7 @@ typedef struct {
   uint32_t rx_count;              /**< bytes in the ring: the frame being parsed, then those waiting */
   uint32_t rx_scan;               /**< bytes from rx_head fed to the parser for the frame under way (kept for a rescan) */
   uint32_t rx_seen;               /**< bytes from rx_head fed at least once (rx_scan <= rx_seen after a rescan) */
+  uint32_t rx_start_tick;         /**< tick the frame under way started on */
   uint8_t tx_buf[TWIP_LINK_TX_BUF];
   uint32_t tx_head;               /**< next byte to drain */
   uint32_t tx_count;              /**< bytes queued */
