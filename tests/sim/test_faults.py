@@ -23,6 +23,8 @@ from twiptest import drive, make_world
     ("encoder-glitch@4:Right", dict(kind="encoder-glitch", t_s=4.0, wheel="right")),
     ("encoder-glitch@4:both", dict(kind="encoder-glitch", wheel="both")),
     ("link-loss@1+1", dict(kind="link-loss", t_s=1.0, duration_s=1.0)),
+    ("link-garbage@2+20:8000", dict(kind="link-garbage", t_s=2.0, duration_s=20.0, rate_Bps=8000.0)),
+    ("link-garbage@0+0.5:1e4", dict(kind="link-garbage", t_s=0.0, duration_s=0.5, rate_Bps=1e4)),
     ("  UWB-Dropout@1+2 ", dict(kind="uwb-dropout", t_s=1.0, duration_s=2.0)),
 ])
 def test_parse_good(spec, want):
@@ -54,6 +56,12 @@ def test_parse_good(spec, want):
     ("encoder-glitch@1:top", "left, right, both"),
     ("encoder-glitch@1+1", "instantaneous"),
     ("link-loss@2", "needs a duration"),
+    ("link-garbage@2+1", "wrong number of ':'.*BYTES_PER_S"),
+    ("link-garbage@2:8000", "needs a duration"),
+    ("link-garbage@2+1:0", "BYTES_PER_S must be > 0"),
+    ("link-garbage@2+1:-5", "BYTES_PER_S must be > 0"),
+    ("link-garbage@2+1:2e6", "BYTES_PER_S must be > 0 and <= 1e\\+06"),
+    ("link-garbage@2+1:x", "BYTES_PER_S 'x' is not a number"),
     ("imu-stuck@1+x", "duration D 'x' is not a number"),
 ])
 def test_parse_malformed(spec, msg):

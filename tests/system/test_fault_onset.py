@@ -29,6 +29,7 @@ SPECS = {
     # (a stall acts once it outlasts SAFE_TICK_STALL, 0.25 s: a tick fault)
     "tick-stall": f"tick-stall@{T_S:g}+0.5",
     "tick-jump": f"tick-jump@{T_S:g}:2000",
+    "link-garbage": f"link-garbage@{T_S:g}+0.5:8000",
 }
 
 

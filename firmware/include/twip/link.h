@@ -108,12 +108,12 @@ typedef struct {
   uint32_t rx_bytes;              /**< bytes accepted by twip_link_rx */
   uint32_t rx_overflow_bytes;     /**< bytes refused by twip_link_rx (RX ring full) */
   uint32_t rx_parsed_bytes;       /**< bytes the parser consumed (each byte once, however often rescanned) */
-  uint32_t rx_rescans;            /**< failed frames whose bytes after the start byte were rescanned */
-  uint32_t rx_rescanned_bytes;    /**< bytes fed to the parser again by those rescans */
-  uint32_t rx_frame_timeouts;     /**< frames under way abandoned (and rescanned): no byte for TWIP_LINK_RX_FRAME_TIMEOUT_S */
   uint32_t rx_frames;             /**< complete MAVLink 2 frames with a good CRC and known id */
   uint32_t rx_handled;            /**< frames addressed to us that a handler acted on */
   uint32_t rx_unhandled;          /**< good frames of a message we do not act on (ignored) */
+  uint32_t rx_rescans;            /**< failed frames whose bytes after the start byte were rescanned */
+  uint32_t rx_rescanned_bytes;    /**< bytes fed to the parser again by those rescans */
+  uint32_t rx_frame_timeouts;     /**< frames under way abandoned and rescanned: every byte parsed, under way longer than TWIP_LINK_RX_FRAME_TIMEOUT_S */
   uint32_t drop_bad_crc;          /**< CRC mismatch (known message id) */
   uint32_t drop_unknown_msgid;    /**< message id not in our dialect (its CRC_EXTRA is unknown) */
   uint32_t drop_v1;               /**< MAVLink 1 frames (0xFE): v1 is not accepted */
