@@ -1557,70 +1557,88 @@ void twip_link_poll(twip_fw_t *fw, uint32_t now)
    * the parser, rescanned ones too. */
   uint32_t frames = 0u;
   uint32_t n = 0u;
-  /* a frame under way, every byte of it parsed, for longer than the timeout:
-   * abandon it (a false start whose fake length waits for bytes that may not
-   * come for seconds) and rescan its bytes after the start byte */
-  const int32_t tout = (int32_t)(TWIP_LINK_RX_FRAME_TIMEOUT_S * fw->cfg.rate_hz);
-  if (budget > 0u && l->rx_scan > 0u && l->rx_scan == l->rx_count &&
-      tick_diff(now, l->rx_start_tick) > tout) {
-    m->rx_status.parse_state = MAVLINK_PARSE_STATE_IDLE;
-    l->stats.rx_frame_timeouts++;
-    l->stats.rx_rescans++;
-    l->rx_head = (l->rx_head + 1u) % TWIP_LINK_RX_BUF;
-    l->rx_count--;
-    l->rx_seen--;
-    l->rx_scan = 0u;
-  }
-  while (n < budget && l->rx_scan < l->rx_count && frames < fw->cfg.link.rx_frames_max &&
-         m->rx_pending == 0u) {
-    n++;
-    const uint8_t c = l->rx_buf[(l->rx_head + l->rx_scan) % TWIP_LINK_RX_BUF];
-    if (l->rx_scan < l->rx_seen) {
-      l->stats.rx_rescanned_bytes++;
-    } else {
-      l->stats.rx_parsed_bytes++;
-      l->rx_seen = l->rx_scan + 1u;
-    }
-    l->rx_scan++;
-    const bool was_idle = m->rx_status.parse_state <= MAVLINK_PARSE_STATE_IDLE;
-    /* the parser drops a frame with an unknown incompat bit silently and
-     * resynchronises: count it here, where it decides */
-    if (m->rx_status.parse_state == MAVLINK_PARSE_STATE_GOT_LENGTH &&
-        (c & (uint8_t)~MAVLINK_IFLAG_MASK) != 0u) {
-      l->stats.drop_incompat++;
-    }
-    const uint8_t r = mavlink_frame_char_buffer(&m->rx_work, &m->rx_status, c, &m->rx_msg, NULL);
-    if (m->rx_status.parse_state > MAVLINK_PARSE_STATE_IDLE) {
-      if (was_idle) {
-        l->rx_start_tick = now;
-      }
-      continue; /* a frame under way: its bytes stay in the ring from its start byte on */
-    }
-    /* A signed frame with a bad CRC makes the generated parser return BAD_CRC
-     * twice: at the second CRC byte (the signature still to come, rx_msg not yet
-     * written: a stale frame) and after the 13 signature bytes. Only a frame the
-     * parser has finished (back to IDLE) is classified, so it counts once and
-     * is never judged on the previous frame's bytes (found by the regression
-     * input bad_crc_signed, docs/security.md). */
-    if (r != MAVLINK_FRAMING_INCOMPLETE) {
-      frame_done(fw, r, now);
-      frames++;
-    }
-    /* The rescan: a frame that ended without a good MAVLink 2 CRC (a bad
-     * CRC, an unknown id, a MAVLink 1 frame, an impossible incompat byte)
-     * may have been a false start byte in noise, its fake length swallowing
-     * real frames: free only its start byte and feed the rest again. A frame
-     * with a good CRC (whatever frame_done made of it) and bytes between
-     * frames are freed. */
-    const bool rescan = !was_idle && !(r == MAVLINK_FRAMING_OK && m->rx_msg.magic == MAVLINK_STX);
-    const uint32_t drop = rescan ? 1u : l->rx_scan;
-    if (rescan) {
+  if (budget > 0u && l->rx_count > 0u) { /* (an empty ring: no frame under way either) */
+    /* the ring's bytes from head on: scan of them fed for the frame under way
+     * (kept for its rescan), seen of them fed at least once; in locals (the
+     * parser's stores could alias the fields), written back after the loop */
+    uint32_t head = l->rx_head;
+    uint32_t count = l->rx_count;
+    uint32_t scan = l->rx_scan;
+    uint32_t seen = l->rx_seen;
+    const uint32_t count0 = count;
+    const uint32_t seen0 = seen;
+    /* a frame under way, every byte of it parsed, for longer than the timeout:
+     * abandon it (a false start whose fake length waits for bytes that may not
+     * come for seconds) and rescan its bytes after the start byte */
+    if (scan > 0u && scan == count &&
+        tick_diff(now, l->rx_start_tick) > (int32_t)(TWIP_LINK_RX_FRAME_TIMEOUT_S * fw->cfg.rate_hz)) {
+      m->rx_status.parse_state = MAVLINK_PARSE_STATE_IDLE;
+      l->stats.rx_frame_timeouts++;
       l->stats.rx_rescans++;
+      head = (head + 1u) % TWIP_LINK_RX_BUF;
+      count--;
+      seen--;
+      scan = 0u;
     }
-    l->rx_head = (l->rx_head + drop) % TWIP_LINK_RX_BUF;
-    l->rx_count -= drop;
-    l->rx_seen -= drop;
-    l->rx_scan = 0u;
+    while (n < budget && scan < count && frames < fw->cfg.link.rx_frames_max && m->rx_pending == 0u) {
+      n++;
+      const uint8_t c = l->rx_buf[(head + scan) % TWIP_LINK_RX_BUF];
+      scan++;
+      const bool was_idle = m->rx_status.parse_state <= MAVLINK_PARSE_STATE_IDLE;
+      /* the parser drops a frame with an unknown incompat bit silently and
+       * resynchronises: count it here, where it decides */
+      if (m->rx_status.parse_state == MAVLINK_PARSE_STATE_GOT_LENGTH &&
+          (c & (uint8_t)~MAVLINK_IFLAG_MASK) != 0u) {
+        l->stats.drop_incompat++;
+      }
+      const uint8_t r = mavlink_frame_char_buffer(&m->rx_work, &m->rx_status, c, &m->rx_msg, NULL);
+      if (m->rx_status.parse_state > MAVLINK_PARSE_STATE_IDLE) {
+        if (was_idle) {
+          l->rx_start_tick = now;
+        }
+        continue; /* a frame under way: its bytes stay in the ring from its start byte on */
+      }
+      /* A signed frame with a bad CRC makes the generated parser return BAD_CRC
+       * twice: at the second CRC byte (the signature still to come, rx_msg not yet
+       * written: a stale frame) and after the 13 signature bytes. Only a frame the
+       * parser has finished (back to IDLE) is classified, so it counts once and
+       * is never judged on the previous frame's bytes (found by the regression
+       * input bad_crc_signed, docs/security.md). */
+      if (r != MAVLINK_FRAMING_INCOMPLETE) {
+        frame_done(fw, r, now);
+        frames++;
+      }
+      /* The rescan: a frame that ended without a good MAVLink 2 CRC (a bad
+       * CRC, an unknown id, a MAVLink 1 frame, an impossible incompat byte)
+       * may have been a false start byte in noise, its fake length swallowing
+       * real frames: free only its start byte and feed the rest again. A frame
+       * with a good CRC (whatever frame_done made of it) and bytes between
+       * frames are freed. */
+      const bool rescan = !was_idle && !(r == MAVLINK_FRAMING_OK && m->rx_msg.magic == MAVLINK_STX);
+      const uint32_t drop = rescan ? 1u : scan;
+      if (rescan) {
+        l->stats.rx_rescans++;
+      }
+      if (scan > seen) {
+        seen = scan;
+      }
+      head = (head + drop) % TWIP_LINK_RX_BUF;
+      count -= drop;
+      seen -= drop;
+      scan = 0u;
+    }
+    if (scan > seen) {
+      seen = scan;
+    }
+    /* bytes fed for the first time: those freed, and those newly seen of the
+     * ones still kept; the rest of n were fed again by a rescan */
+    const uint32_t first = (count0 - count) + seen - seen0;
+    l->stats.rx_parsed_bytes += first;
+    l->stats.rx_rescanned_bytes += n - first;
+    l->rx_head = head;
+    l->rx_count = count;
+    l->rx_scan = scan;
+    l->rx_seen = seen;
   }
   (void)sig_run(fw, m, &steps, now);
   l->stats.last_tick_parsed_bytes = n;
