@@ -249,6 +249,8 @@ def run_sil(traj: str = "hexagon", ctrl: str = "2S-B", duration_s: Optional[floa
                        theta0_rad, path=path, profile=profile, sensor=sensor_overrides)
     duration_s = stand.duration_s
     sch = FaultSchedule.from_specs(faults, N_ANCHORS)
+    if not use_link and any(f.kind == "link-garbage" for f in sch.faults):
+        raise ValueError("a link-garbage fault needs a link (link='none' has none)")
     if plant_params is not None:
         plant_overrides = {**dataclasses.asdict(plant_params), **(plant_overrides or {})}
     try:

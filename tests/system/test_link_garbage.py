@@ -56,6 +56,12 @@ def test_random_bytes_on_spp_lose_no_frame(tmp_path, clean, rate):
     assert fw["max_tick_parsed_bytes"] <= 256
 
 
+def test_garbage_needs_a_link():
+    from hil_sim.runner import run_sil
+    with pytest.raises(ValueError, match="link-garbage fault needs a link"):
+        run_sil("circle", link="none", duration_s=1.0, faults=["link-garbage@0+1:100"])
+
+
 class _Ground:
     def __init__(self):
         self.chunks = []
