@@ -205,5 +205,6 @@ def bug_class_inputs(key: Optional[bytes]) -> Dict[str, Tuple[bytes, str]]:
         out["unsigned_setup_signing"] = (Signer(None).frame(msgs["setup_signing"]), "SETUP_SIGNING unsigned")
         out["unsigned_heartbeat"] = (Signer(None).frame(hb), "HEARTBEAT unsigned (allow-listed)")
         out["streams_full"] = (b"".join(Signer(key, compid=100 + i, t0=2_000_000).frame(hb)
-                                        for i in range(9)), "9 signed streams (table holds 8)")
+                                        for i in range(9)),
+                               "9 signed streams (table holds 8): the 9th evicts the least recently used")
     return out

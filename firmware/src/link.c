@@ -48,6 +48,7 @@ const twip_link_cfg_t twip_link_cfg_default = {
   .man_v_max_mps = 0.5f,
   .man_w_max_radps = 1.5f,
   .man_timeout_s = 0.5f,
+  .sign_ahead_s = 60u,
 };
 
 static bool in_range(float x, float lo, float hi)
@@ -74,7 +75,8 @@ twip_status_t twip_link_cfg_check(const twip_link_cfg_t *c)
       !in_range(c->tel_sys_hz, 0.0f, 10.0f) || !in_range(c->tel_trk_hz, 0.0f, 50.0f) ||
       !in_range(c->fs_hold_s, 0.5f, 60.0f) || !in_range(c->fs_stop_s, 1.0f, 600.0f) ||
       !(c->fs_stop_s > c->fs_hold_s) || !in_range(c->man_v_max_mps, 0.0f, 2.0f) ||
-      !in_range(c->man_w_max_radps, 0.0f, 6.0f) || !in_range(c->man_timeout_s, 0.05f, 5.0f)) {
+      !in_range(c->man_w_max_radps, 0.0f, 6.0f) || !in_range(c->man_timeout_s, 0.05f, 5.0f) ||
+      c->sign_ahead_s < 1u || c->sign_ahead_s > 86400u) {
     return TWIP_ERR_RANGE;
   }
   return TWIP_OK;
@@ -259,7 +261,10 @@ typedef struct {
   mavlink_signing_t signing;   /* key, our timestamp, link id 0; never given to the generated code:
                                 * rx_status/tx_status.signing stay NULL (zeroed by twip_link_init),
                                 * so the parser never checks and the packer never signs */
-  mavlink_signing_streams_t streams; /* replay protection, TWIP_LINK_SIGN_STREAMS entries */
+  mavlink_signing_streams_t streams; /* replay protection, TWIP_LINK_SIGN_STREAMS entries, kept in
+                                      * order of use: stream[0] the least recently used */
+  uint64_t evict_floor;        /* newest last timestamp of any stream evicted so far: a new stream
+                                * must be newer (else it could be an evicted stream's replay) */
   uint32_t sign_tick;          /* tick up to which the timestamp was advanced */
   sig_job_t rx_job;            /* the check of rx_msg while rx_pending */
   sig_job_t tx_job;            /* the signature of the oldest frame awaiting one */
@@ -271,6 +276,9 @@ typedef struct {
   uint8_t rx_pending;          /* 1: rx_msg is a signed frame awaiting its check (parser paused) */
   uint8_t turn_tx;             /* round robin between the RX check and TX signing */
   uint8_t keyed;               /* 1: a key is installed, signing required */
+  uint8_t ts_synced;           /* 1: a signed frame was accepted since the last key install
+                                * (wired or SETUP_SIGNING): the LINK_TS_AHEAD bound holds */
+  uint8_t ahead_told;          /* 1: the "too far ahead" STATUSTEXT was sent since the last accepted frame */
 } mav_state_t;
 
 _Static_assert(sizeof(mav_state_t) <= TWIP_LINK_MAV_STATE_SIZE,
@@ -341,7 +349,12 @@ static bool key_nonzero(const uint8_t *key)
   return acc != 0u;
 }
 
-/* Install key (32 bytes) and move our timestamp forward to ts if it is later. */
+/* Install key (32 bytes) and move our timestamp forward to ts if it is later.
+ * A key install (the wired path at boot, or an accepted SETUP_SIGNING) is a
+ * first contact: our timestamp is then only a lower bound (the persisted
+ * value, or the GCS's initial_timestamp), so the first signed frame accepted
+ * after it may move it any distance ahead; the LINK_TS_AHEAD bound holds from
+ * that frame on (docs/security.md, "Timestamp policy"). */
 static void install_key(mav_state_t *m, const uint8_t *key, uint64_t ts)
 {
   memcpy(m->signing.secret_key, key, TWIP_LINK_KEY_LEN);
@@ -349,6 +362,7 @@ static void install_key(mav_state_t *m, const uint8_t *key, uint64_t ts)
     m->signing.timestamp = ts;
   }
   m->keyed = 1u;
+  m->ts_synced = 0u;
   /* a hash under way started with the old key: start it again with this one
    * (frames awaiting their signature are signed with the key current when
    * their hash starts; a received frame is checked against it) */
@@ -388,7 +402,9 @@ twip_status_t twip_link_clear_key(twip_fw_t *fw)
   mav_state_t *m = mav(l);
   memset(m->signing.secret_key, 0, sizeof m->signing.secret_key);
   memset(&m->streams, 0, sizeof m->streams);
+  m->evict_floor = 0u;
   m->keyed = 0u;
+  m->ts_synced = 0u;
   /* frames awaiting a signature cannot be sent any more: drop them from the
    * end of the TX queue (what is before them is signed and complete) */
   l->tx_count -= l->tx_hold;
@@ -665,7 +681,7 @@ static uint32_t rx_drops(const twip_link_stats_t *s)
 {
   return s->drop_bad_crc + s->drop_unknown_msgid + s->drop_v1 + s->drop_incompat + s->drop_signed +
          s->drop_bad_length + s->rx_overflow_bytes + s->sig_bad + s->sig_replay + s->sig_old +
-         s->sig_streams_full + s->unsigned_dropped;
+         s->sig_ahead + s->unsigned_dropped;
 }
 
 /* The integer part of 10000 * x / y for x <= y, y > 0 (0 for y = 0), in 32-bit steps:
@@ -1397,12 +1413,34 @@ static bool sig_step(twip_link_t *l, mav_state_t *m, sig_job_t *j, bool rx, uint
   return true;
 }
 
+/* Our verdict on a correctly signed frame that the stream rules refuse for
+ * being too far ahead (not a status of the generated library). */
+#define SIG_AHEAD ((mavlink_signing_status_t)100)
+_Static_assert(sizeof(((mavlink_signing_streams_t *)0)->stream[0]) == 9u, "a signing stream entry");
+
+static uint64_t stream_last(const mavlink_signing_streams_t *ss, uint32_t i)
+{
+  uint64_t last = 0u;
+  for (uint32_t k = 0; k < 6u; k++) {
+    last |= (uint64_t)ss->stream[i].timestamp_bytes[k] << (8u * k);
+  }
+  return last;
+}
+
 /* The replay rules of the generated mavlink_signature_check(), for a frame
  * whose signature matched: streams by (sysid, compid, link id), a new stream
  * accepted only within MAVLINK_SIGNING_TIMESTAMP_LIMIT (60 s) of our
  * timestamp, a known one only with a newer timestamp; our timestamp moves up
- * to the frame's. Returns the verdict as the generated code's last_status. */
-static mavlink_signing_status_t sig_check_streams(mav_state_t *m, const mavlink_message_t *msg)
+ * to the frame's. Two additions (docs/security.md, "Timestamp policy"):
+ * once our timestamp is synchronised (ts_synced), a frame more than
+ * ahead_units ahead of it is refused (SIG_AHEAD) and changes nothing; and a
+ * new stream with the table full evicts the least recently used one
+ * (stream[0]: the table is kept in order of use) instead of being refused,
+ * provided it is newer than every timestamp evicted so far (evict_floor: an
+ * evicted stream's captured frames are no new stream). Returns the verdict as
+ * the generated code's last_status; *evicted is set when a stream was. */
+static mavlink_signing_status_t sig_check_streams(mav_state_t *m, const mavlink_message_t *msg,
+                                                  uint64_t ahead_units, bool *evicted)
 {
   const uint8_t *psig = msg->signature;
   const uint8_t link_id = psig[0];
@@ -1411,36 +1449,54 @@ static mavlink_signing_status_t sig_check_streams(mav_state_t *m, const mavlink_
     ts |= (uint64_t)psig[1u + i] << (8u * i);
   }
   mavlink_signing_streams_t *ss = &m->streams;
+  const uint32_t n = ss->num_signing_streams;
   uint32_t i = 0u;
-  while (i < ss->num_signing_streams &&
-         !(ss->stream[i].sysid == msg->sysid && ss->stream[i].compid == msg->compid &&
-           ss->stream[i].link_id == link_id)) {
+  while (i < n && !(ss->stream[i].sysid == msg->sysid && ss->stream[i].compid == msg->compid &&
+                    ss->stream[i].link_id == link_id)) {
     i++;
   }
-  if (i == ss->num_signing_streams) {
-    if (ss->num_signing_streams >= MAVLINK_MAX_SIGNING_STREAMS) {
-      return MAVLINK_SIGNING_STATUS_TOO_MANY_STREAMS;
-    }
+  if (i == n) {
     if (ts + (uint64_t)MAVLINK_SIGNING_TIMESTAMP_LIMIT * 100000u < m->signing.timestamp) {
       return MAVLINK_SIGNING_STATUS_OLD_TIMESTAMP;
     }
-    ss->stream[i].sysid = msg->sysid;
-    ss->stream[i].compid = msg->compid;
-    ss->stream[i].link_id = link_id;
-    ss->num_signing_streams++;
-  } else {
-    uint64_t last = 0u;
-    for (uint32_t k = 0; k < 6u; k++) {
-      last |= (uint64_t)ss->stream[i].timestamp_bytes[k] << (8u * k);
-    }
-    if (ts <= last) {
+    if (ts <= m->evict_floor) {
       return MAVLINK_SIGNING_STATUS_REPLAY;
     }
+  } else if (ts <= stream_last(ss, i)) {
+    return MAVLINK_SIGNING_STATUS_REPLAY;
   }
-  memcpy(ss->stream[i].timestamp_bytes, psig + 1, 6);
+  if (m->ts_synced != 0u && ts > m->signing.timestamp + ahead_units) {
+    return SIG_AHEAD;
+  }
+  /* accepted: the stream moves to the end (most recently used) */
+  struct __mavlink_signing_stream e;
+  if (i == n) {
+    e.sysid = msg->sysid;
+    e.compid = msg->compid;
+    e.link_id = link_id;
+    if (n >= MAVLINK_MAX_SIGNING_STREAMS) {
+      const uint64_t gone = stream_last(ss, 0u);
+      if (gone > m->evict_floor) {
+        m->evict_floor = gone;
+      }
+      i = 0u; /* the least recently used one goes */
+      *evicted = true;
+    } else {
+      ss->num_signing_streams++;
+    }
+  } else {
+    e = ss->stream[i];
+  }
+  const uint32_t last = (uint32_t)ss->num_signing_streams - 1u;
+  for (uint32_t k = i; k < last; k++) {
+    ss->stream[k] = ss->stream[k + 1u];
+  }
+  memcpy(e.timestamp_bytes, psig + 1, 6);
+  ss->stream[last] = e;
   if (ts > m->signing.timestamp) {
     m->signing.timestamp = ts;
   }
+  m->ts_synced = 1u;
   return MAVLINK_SIGNING_STATUS_OK;
 }
 
@@ -1454,17 +1510,29 @@ static void rx_checked(twip_fw_t *fw, mav_state_t *m, uint32_t now)
   if (waited > l->stats.sig_rx_wait_ticks_max) {
     l->stats.sig_rx_wait_ticks_max = waited;
   }
+  bool evicted = false;
+  const uint64_t ahead = (uint64_t)fw->cfg.link.sign_ahead_s * 100000u; /* 10 us units */
   const mavlink_signing_status_t v = (memcmp(m->rx_job.out, &msg->signature[7], 6) != 0)
                                          ? MAVLINK_SIGNING_STATUS_BAD_SIGNATURE
-                                         : sig_check_streams(m, msg);
+                                         : sig_check_streams(m, msg, ahead, &evicted);
   if (v != MAVLINK_SIGNING_STATUS_OK) {
-    switch (v) {
-    case MAVLINK_SIGNING_STATUS_REPLAY: l->stats.sig_replay++; break;
-    case MAVLINK_SIGNING_STATUS_OLD_TIMESTAMP: l->stats.sig_old++; break;
-    case MAVLINK_SIGNING_STATUS_TOO_MANY_STREAMS: l->stats.sig_streams_full++; break;
+    switch ((int)v) {
+    case (int)MAVLINK_SIGNING_STATUS_REPLAY: l->stats.sig_replay++; break;
+    case (int)MAVLINK_SIGNING_STATUS_OLD_TIMESTAMP: l->stats.sig_old++; break;
+    case (int)SIG_AHEAD:
+      l->stats.sig_ahead++;
+      if (m->ahead_told == 0u) { /* once, until a signed frame is accepted again */
+        m->ahead_told = 1u;
+        send_text(fw, MAV_SEVERITY_WARNING, "Signing: timestamp too far ahead", "", "");
+      }
+      break;
     default: l->stats.sig_bad++; break;
     }
     return;
+  }
+  m->ahead_told = 0u;
+  if (evicted) {
+    l->stats.sig_evicted++;
   }
   l->stats.sig_ok++; /* OK while keyed is only ever a correctly signed, fresh frame */
   frame_accept(fw, msg, now);

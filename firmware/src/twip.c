@@ -226,6 +226,7 @@ static const twip_param_desc_t k_params[] = {
   PU("LINK_RX_BUDGET", link.rx_budget, 0, 16.0f, 2048.0f, "bytes", "link bytes parsed per tick at most"),
   PU("LINK_RX_FRAMES", link.rx_frames_max, 0, 1.0f, 32.0f, "frames", "link frames finished (acted on) per tick at most"),
   PU("LINK_SIG_BLOCKS", link.sig_blocks, 0, 1.0f, 16.0f, "blocks", "SHA-256 blocks per tick for signing/checking (keyed)"),
+  PU("LINK_TS_AHEAD", link.sign_ahead_s, 0, 1.0f, 86400.0f, "s", "keyed: refuse a signed frame this far ahead of our timestamp (once synchronised)"),
   PF("LINK_PARAM_HZ", link.param_hz, P_ARMED, 1.0f, 200.0f, "Hz", "PARAM_VALUE rate answering PARAM_REQUEST_LIST"),
   PF("TEL_ATT_HZ", link.tel_att_hz, P_ARMED, 0.0f, 50.0f, "Hz", "ATTITUDE telemetry rate (0 off)"),
   PF("TEL_POS_HZ", link.tel_pos_hz, P_ARMED, 0.0f, 50.0f, "Hz", "LOCAL_POSITION_NED telemetry rate (0 off)"),

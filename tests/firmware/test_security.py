@@ -256,8 +256,10 @@ KEYED = {**{k: _signed(v) for k, v in FACTORY.items()},
          "unsigned_manual": {"unsigned_dropped": 1, "refused_unsigned_manual": 1},
          "unsigned_setup_signing": {"unsigned_dropped": 1, "refused_unsigned_key": 1},
          "unsigned_heartbeat": {"unsigned_allowed": 1},
-         "streams_full": {"rx_frames": 8, "rx_handled": 8, "sig_ok": 8, "gcs_heartbeats": 8,
-                          "sig_streams_full": 1}}
+         # the 9th stream evicts the least recently used one (it was refused, sig_streams_full,
+         # before the LRU policy of issue 16: a lockout once 8 streams were taken)
+         "streams_full": {"rx_frames": 9, "rx_handled": 9, "sig_ok": 9, "gcs_heartbeats": 9,
+                          "sig_evicted": 1}}
 
 
 @pytest.mark.parametrize("name", sorted(FACTORY))

@@ -93,6 +93,9 @@ typedef struct {
   float man_v_max_mps;       /**< MANUAL_CONTROL x = ±1000 → ±this forward speed, 0..2 */
   float man_w_max_radps;     /**< MANUAL_CONTROL r = ±1000 → ±this yaw rate (r > 0 counter-clockwise), 0..6 */
   float man_timeout_s;       /**< joystick older than this → zero speed, 0.05..5 */
+  uint32_t sign_ahead_s;     /**< keyed: a signed frame more than this far ahead of our signing timestamp is
+                                  refused once the clock is synchronised (LINK_TS_AHEAD), 1..86400 s
+                                  (docs/security.md, "Timestamp policy") */
 } twip_link_cfg_t;
 
 extern const twip_link_cfg_t twip_link_cfg_default;
@@ -135,7 +138,8 @@ typedef struct {
   uint32_t sig_bad;               /**< signed frames whose signature does not match our key */
   uint32_t sig_replay;            /**< correctly signed, timestamp not newer than its stream's last */
   uint32_t sig_old;               /**< correctly signed new stream more than 1 min behind our timestamp */
-  uint32_t sig_streams_full;      /**< correctly signed new stream, stream table full */
+  uint32_t sig_ahead;             /**< correctly signed, more than LINK_TS_AHEAD ahead of our timestamp (refused) */
+  uint32_t sig_evicted;           /**< streams evicted (least recently used) to admit a new one; not a drop */
   uint32_t unsigned_allowed;      /**< unsigned allow-listed frames while keyed (HEARTBEAT: counted, no effect) */
   uint32_t unsigned_dropped;      /**< unsigned frames of any other message while keyed (all of these below included) */
   uint32_t refused_unsigned_arm;  /**< unsigned COMMAND_LONG ARM_DISARM while keyed */
