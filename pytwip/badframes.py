@@ -204,6 +204,18 @@ def bug_class_inputs(key: Optional[bytes]) -> Dict[str, Tuple[bytes, str]]:
         out["unsigned_manual"] = (Signer(None).frame(msgs["manual"]), "MANUAL_CONTROL unsigned")
         out["unsigned_setup_signing"] = (Signer(None).frame(msgs["setup_signing"]), "SETUP_SIGNING unsigned")
         out["unsigned_heartbeat"] = (Signer(None).frame(hb), "HEARTBEAT unsigned (allow-listed)")
+        day = 86_400 * 100_000   # 10 us units
+        owner = Signer(key, t0=2_000_000)
+        ahead = Signer(key, t0=2_000_000 + day)
+        out["far_ahead"] = (owner.frame(hb) + ahead.frame(arm) + owner.frame(hb),
+                            "a signed HEARTBEAT (the vehicle's clock synchronised), then the same "
+                            "stream's signed ARM a day ahead (refused: LINK_TS_AHEAD), then the "
+                            "owner's next HEARTBEAT (accepted: not a replay)")
+        lru = [Signer(key, compid=100 + i, t0=2_000_000) for i in range(9)]
+        first = lru[0].frame(arm)
+        out["lru_evict_replay"] = (b"".join(f.frame(hb) for f in lru) + first,
+                                   "9 signed streams (the 9th evicts the first), then the evicted "
+                                   "stream's ARM older than its last, as a captured one is (a replay)")
         out["streams_full"] = (b"".join(Signer(key, compid=100 + i, t0=2_000_000).frame(hb)
                                         for i in range(9)),
                                "9 signed streams (table holds 8): the 9th evicts the least recently used")

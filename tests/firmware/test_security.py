@@ -259,7 +259,11 @@ KEYED = {**{k: _signed(v) for k, v in FACTORY.items()},
          # the 9th stream evicts the least recently used one (it was refused, sig_streams_full,
          # before the LRU policy of issue 16: a lockout once 8 streams were taken)
          "streams_full": {"rx_frames": 9, "rx_handled": 9, "sig_ok": 9, "gcs_heartbeats": 9,
-                          "sig_evicted": 1}}
+                          "sig_evicted": 1},
+         # issue 16's signing policy (tests/firmware/test_signing_policy.py has the details)
+         "far_ahead": {"rx_frames": 2, "rx_handled": 2, "sig_ok": 2, "gcs_heartbeats": 2, "sig_ahead": 1},
+         "lru_evict_replay": {"rx_frames": 9, "rx_handled": 9, "sig_ok": 9, "gcs_heartbeats": 9,
+                              "sig_evicted": 1, "sig_replay": 1}}
 
 
 @pytest.mark.parametrize("name", sorted(FACTORY))
