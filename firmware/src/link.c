@@ -23,7 +23,8 @@
  * SHA-256 of a frame is 2..5 compressions of ~5,000 host instructions each, so
  * a whole signature inside one tick would break the tick's cycle budget
  * (docs/target.md). sig_step() follows mavlink_sha256_final_48()'s padding and
- * sig_check_streams() mavlink_signature_check()'s replay rules exactly; the
+ * sig_check_streams() mavlink_signature_check()'s replay rules, plus the
+ * LINK_TS_AHEAD bound and least-recently-used eviction (docs/security.md); the
  * SHA-256 compression itself is the generated mavlink_sha256_calc().
  */
 #include "twip/twip.h"
@@ -1416,7 +1417,6 @@ static bool sig_step(twip_link_t *l, mav_state_t *m, sig_job_t *j, bool rx, uint
 /* Our verdict on a correctly signed frame that the stream rules refuse for
  * being too far ahead (not a status of the generated library). */
 #define SIG_AHEAD ((mavlink_signing_status_t)100)
-_Static_assert(sizeof(((mavlink_signing_streams_t *)0)->stream[0]) == 9u, "a signing stream entry");
 
 static uint64_t stream_last(const mavlink_signing_streams_t *ss, uint32_t i)
 {

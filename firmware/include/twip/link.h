@@ -198,7 +198,9 @@ typedef struct twip_fw_s twip_fw_t;
  *  TWIP_ERR_STATE); key_len must be TWIP_LINK_KEY_LEN and the key not all zero
  *  (TWIP_ERR_INVALID). timestamp_10us: the signing timestamp the board persisted
  *  (MAVLink units of 10 us since 2015-01-01), or 0; ours becomes the larger of
- *  it and the current one (it never goes back). Streams are kept. On error
+ *  it and the current one (it never goes back). Streams are kept. The next
+ *  accepted signed frame may move the timestamp any distance ahead (a first
+ *  contact); the LINK_TS_AHEAD bound holds from then on. On error
  *  nothing changes. From the next frame on, signing is required. */
 twip_status_t twip_link_set_key(twip_fw_t *fw, const uint8_t *key, uint32_t key_len,
                                 uint64_t timestamp_10us);
@@ -214,7 +216,9 @@ twip_status_t twip_link_key_id(const twip_fw_t *fw, uint64_t *id_out);
 
 /** The firmware's signing timestamp (10 us units since 2015-01-01): advances
  *  with the tick counter and +1 per signed frame sent, jumps forward to the
- *  newest correctly signed inbound timestamp. A board persists it to restore it
+ *  newest correctly signed inbound timestamp (after the first accepted frame
+ *  since a key install, never more than LINK_TS_AHEAD at once: frames further
+ *  ahead are refused, docs/security.md). A board persists it to restore it
  *  with twip_link_set_key() after a reset (replay protection across resets).
  *  NULL → 0. */
 uint64_t twip_link_sign_timestamp(const twip_fw_t *fw);
