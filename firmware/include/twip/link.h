@@ -99,6 +99,9 @@ typedef struct {
   float man_v_max_mps;       /**< MANUAL_CONTROL x = ±1000 → ±this forward speed, 0..2 */
   float man_w_max_radps;     /**< MANUAL_CONTROL r = ±1000 → ±this yaw rate (r > 0 counter-clockwise), 0..6 */
   float man_timeout_s;       /**< joystick older than this → zero speed, 0.05..5 */
+  uint32_t sign_ahead_s;     /**< keyed: a signed frame more than this far ahead of our signing timestamp is
+                                  refused once the clock is synchronised (LINK_TS_AHEAD), 1..86400 s
+                                  (docs/security.md, "Timestamp policy") */
 } twip_link_cfg_t;
 
 extern const twip_link_cfg_t twip_link_cfg_default;
@@ -144,7 +147,8 @@ typedef struct {
   uint32_t sig_bad;               /**< signed frames whose signature does not match our key */
   uint32_t sig_replay;            /**< correctly signed, timestamp not newer than its stream's last */
   uint32_t sig_old;               /**< correctly signed new stream more than 1 min behind our timestamp */
-  uint32_t sig_streams_full;      /**< correctly signed new stream, stream table full */
+  uint32_t sig_ahead;             /**< correctly signed, more than LINK_TS_AHEAD ahead of our timestamp (refused) */
+  uint32_t sig_evicted;           /**< streams evicted (least recently used) to admit a new one; not a drop */
   uint32_t unsigned_allowed;      /**< unsigned allow-listed frames while keyed (HEARTBEAT: counted, no effect) */
   uint32_t unsigned_dropped;      /**< unsigned frames of any other message while keyed (all of these below included) */
   uint32_t refused_unsigned_arm;  /**< unsigned COMMAND_LONG ARM_DISARM while keyed */
@@ -206,7 +210,9 @@ typedef struct twip_fw_s twip_fw_t;
  *  TWIP_ERR_STATE); key_len must be TWIP_LINK_KEY_LEN and the key not all zero
  *  (TWIP_ERR_INVALID). timestamp_10us: the signing timestamp the board persisted
  *  (MAVLink units of 10 us since 2015-01-01), or 0; ours becomes the larger of
- *  it and the current one (it never goes back). Streams are kept. On error
+ *  it and the current one (it never goes back). Streams are kept. The next
+ *  accepted signed frame may move the timestamp any distance ahead (a first
+ *  contact); the LINK_TS_AHEAD bound holds from then on. On error
  *  nothing changes. From the next frame on, signing is required. */
 twip_status_t twip_link_set_key(twip_fw_t *fw, const uint8_t *key, uint32_t key_len,
                                 uint64_t timestamp_10us);
@@ -222,7 +228,9 @@ twip_status_t twip_link_key_id(const twip_fw_t *fw, uint64_t *id_out);
 
 /** The firmware's signing timestamp (10 us units since 2015-01-01): advances
  *  with the tick counter and +1 per signed frame sent, jumps forward to the
- *  newest correctly signed inbound timestamp. A board persists it to restore it
+ *  newest correctly signed inbound timestamp (after the first accepted frame
+ *  since a key install, never more than LINK_TS_AHEAD at once: frames further
+ *  ahead are refused, docs/security.md). A board persists it to restore it
  *  with twip_link_set_key() after a reset (replay protection across resets).
  *  NULL → 0. */
 uint64_t twip_link_sign_timestamp(const twip_fw_t *fw);
