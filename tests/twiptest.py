@@ -446,3 +446,18 @@ def max_rel_energy_drift(plant, seconds, dt):
         plant.step(0.0, 0.0, dt)
         worst = max(worst, abs(plant.energy() - e0))
     return worst / abs(e0)
+
+
+def link_settle(fw, data):
+    """Feed link bytes and tick (upright, still) until they are parsed and the last
+    signed frame is checked (LINK_RX_FRAMES frames, LINK_SIG_BLOCKS blocks per
+    tick), then one tick more; returns the link counters from before the bytes."""
+    s0 = fw.link_stats()
+    assert fw.link_rx(data) == len(data)
+    for _ in range(8 * len(data) + 2):
+        hold_upright(fw, 1)
+        st = fw.link_stats()
+        if st["rx_parsed_bytes"] - s0["rx_parsed_bytes"] >= len(data) and not st["sig_rx_pending"]:
+            break
+    hold_upright(fw, 1)
+    return s0

@@ -16,7 +16,7 @@ from pytwip._twip import lib
 from pytwip.firmware import TwipError
 
 from twiptest import BareFirmware as Firmware  # hand-fed, no I2C start-up (as test_link)
-from twiptest import ROOT, feed, hold_upright, tilted
+from twiptest import ROOT, feed, hold_upright, link_settle, tilted
 
 KEY = bf.CORPUS_KEY
 OTHER = bytes(range(200, 232))
@@ -43,18 +43,11 @@ def delta(fw, s0):
 
 
 def run(fw, data, ticks=None):
+    if ticks is None:       # until parsed and checked (twiptest.link_settle)
+        return delta(fw, link_settle(fw, data))
     s0 = fw.link_stats()
     assert fw.link_rx(data) == len(data)
-    if ticks is not None:
-        hold_upright(fw, ticks)
-    else:   # until the RX ring is empty (LINK_RX_FRAMES frames per tick) and the
-        # last signed frame is checked (LINK_SIG_BLOCKS per tick), then one more
-        for _ in range(8 * len(data) + 2):
-            hold_upright(fw, 1)
-            st = fw.link_stats()
-            if st["rx_parsed_bytes"] - s0["rx_parsed_bytes"] >= len(data) and not st["sig_rx_pending"]:
-                break
-        hold_upright(fw, 1)
+    hold_upright(fw, ticks)
     return delta(fw, s0)
 
 

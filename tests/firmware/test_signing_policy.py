@@ -8,7 +8,7 @@ from pytwip import badframes as bf
 from pytwip import mavlink_dialect as md
 
 from twiptest import BareFirmware as Firmware
-from twiptest import hold_upright
+from twiptest import hold_upright, link_settle
 
 KEY = bf.CORPUS_KEY
 MSGS = bf.handled_messages()
@@ -33,14 +33,7 @@ def make(**params):
 def run(fw, data):
     """Feed data, tick until it is parsed and its last signed frame checked
     (then one tick more); the change of the non-traffic counters."""
-    s0 = fw.link_stats()
-    assert fw.link_rx(data) == len(data)
-    for _ in range(8 * len(data) + 2):
-        hold_upright(fw, 1)
-        st = fw.link_stats()
-        if st["rx_parsed_bytes"] - s0["rx_parsed_bytes"] >= len(data) and not st["sig_rx_pending"]:
-            break
-    hold_upright(fw, 1)
+    s0 = link_settle(fw, data)
     s1 = fw.link_stats()
     return {k: s1[k] - s0[k] for k in s1 if k not in NOISE and s1[k] != s0[k]}
 
