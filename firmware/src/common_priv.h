@@ -14,6 +14,12 @@ static inline bool twip_finite(float x)
   return isfinite(x) != 0;
 }
 
+/* x limited to [lo, hi] (lo <= hi); a NaN x stays NaN (both comparisons false). */
+static inline float twip_clampf(float x, float lo, float hi)
+{
+  return x < lo ? lo : (x > hi ? hi : x);
+}
+
 /* twip_tick_diff (tick.h), inline: the tick compares ticks several times (the
  * supervisor's context alone is built a few times per tick). */
 static inline int32_t tick_diff(uint32_t a, uint32_t b)

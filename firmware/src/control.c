@@ -75,11 +75,6 @@ const twip_control_cfg_t twip_control_cfg_default = {
 
 /* ------------------------------------------------------------------ helpers */
 
-static float clampf(float x, float lo, float hi)
-{
-  return x < lo ? lo : (x > hi ? hi : x);
-}
-
 static float sgnf(float x)
 {
   return x > 0.0f ? 1.0f : (x < 0.0f ? -1.0f : 0.0f);
@@ -431,10 +426,10 @@ twip_status_t twip_control_set_wheel_limits(twip_control_t *ctx, bool on, float 
     return TWIP_ERR_RANGE;
   }
   /* always within the configured +-tau_wheel_max_nm (recovery: its cap) */
-  ctx->wheel_lo_nm[0] = clampf(lo_l_nm, -t, t);
-  ctx->wheel_hi_nm[0] = clampf(hi_l_nm, -t, t);
-  ctx->wheel_lo_nm[1] = clampf(lo_r_nm, -t, t);
-  ctx->wheel_hi_nm[1] = clampf(hi_r_nm, -t, t);
+  ctx->wheel_lo_nm[0] = twip_clampf(lo_l_nm, -t, t);
+  ctx->wheel_hi_nm[0] = twip_clampf(hi_l_nm, -t, t);
+  ctx->wheel_lo_nm[1] = twip_clampf(lo_r_nm, -t, t);
+  ctx->wheel_hi_nm[1] = twip_clampf(hi_r_nm, -t, t);
   ctx->wheel_lim_on = 1;
   return TWIP_OK;
 }
@@ -531,7 +526,7 @@ static void sta_update(const twip_sta_cfg_t *g, float dt, float s, float b, floa
   const float excess = tau_cmd - tau_applied;
   const bool freeze = sat && (excess * (zdot / b) > 0.0f);
   if (!freeze) {
-    *z = clampf(*z + dt * zdot, -g->z_max, g->z_max);
+    *z = twip_clampf(*z + dt * zdot, -g->z_max, g->z_max);
   }
   float rate;
   if (*k1 > g->k1_min) {
@@ -542,7 +537,7 @@ static void sta_update(const twip_sta_cfg_t *g, float dt, float s, float b, floa
   if (sat && rate > 0.0f) {
     rate = 0.0f; /* no gain growth while the actuator cannot deliver */
   }
-  *k1 = clampf(*k1 + dt * rate, g->k1_min, g->k1_max);
+  *k1 = twip_clampf(*k1 + dt * rate, g->k1_min, g->k1_max);
 }
 
 /* Critically damped second-order prefilter x'' = wf^2 (u - x) - 2 wf x'
@@ -590,7 +585,7 @@ typedef struct {
 static alloc_t allocate_lim(float tau_v_cmd, float tau_w_cmd, const float *lo, const float *hi)
 {
   alloc_t a;
-  a.tau_v = clampf(tau_v_cmd, lo[0] + lo[1], hi[0] + hi[1]);
+  a.tau_v = twip_clampf(tau_v_cmd, lo[0] + lo[1], hi[0] + hi[1]);
   /* tau_r = (tau_v + tau_w)/2 in [lo_r, hi_r], tau_l = (tau_v - tau_w)/2 in [lo_l, hi_l] */
   const float w_lo_r = 2.0f * lo[1] - a.tau_v;
   const float w_lo_l = a.tau_v - 2.0f * hi[0];
@@ -598,9 +593,9 @@ static alloc_t allocate_lim(float tau_v_cmd, float tau_w_cmd, const float *lo, c
   const float w_hi_l = a.tau_v - 2.0f * lo[0];
   const float w_lo = w_lo_r > w_lo_l ? w_lo_r : w_lo_l;
   const float w_hi = w_hi_r < w_hi_l ? w_hi_r : w_hi_l;
-  a.tau_w = w_lo <= w_hi ? clampf(tau_w_cmd, w_lo, w_hi) : 0.5f * (w_lo + w_hi);
-  a.tau_l = clampf(0.5f * (a.tau_v - a.tau_w), lo[0], hi[0]);
-  a.tau_r = clampf(0.5f * (a.tau_v + a.tau_w), lo[1], hi[1]);
+  a.tau_w = w_lo <= w_hi ? twip_clampf(tau_w_cmd, w_lo, w_hi) : 0.5f * (w_lo + w_hi);
+  a.tau_l = twip_clampf(0.5f * (a.tau_v - a.tau_w), lo[0], hi[0]);
+  a.tau_r = twip_clampf(0.5f * (a.tau_v + a.tau_w), lo[1], hi[1]);
   a.sat_v = a.tau_v != tau_v_cmd;
   a.sat_w = a.tau_w != tau_w_cmd;
   return a;
@@ -659,7 +654,7 @@ static surf_t surfaces(const twip_control_t *n, const twip_state_t *est)
   const float us_raw = c->c4 * ((rcv ? 0.0f : c->c2 * n->e_s_m) + sf.e_v);
   const float us_lim = c->c3 * c->theta_cmd_max_rad;
   sf.us_clamped = bal || fabsf(us_raw) > us_lim;
-  sf.us = bal ? 0.0f : clampf(us_raw, -us_lim, us_lim);
+  sf.us = bal ? 0.0f : twip_clampf(us_raw, -us_lim, us_lim);
   sf.s2 = sf.us + c->c3 * est->theta_rad + est->theta_rate_radps;
   twip_model_terms_t t;
   terms(&k, &c->plant, est->theta_rad, est->theta_rate_radps, est->w_radps, &t);
@@ -687,10 +682,10 @@ static void surface_integrators(twip_control_t *n, const surf_t *sf, const alloc
 {
   const twip_control_cfg_t *c = &n->cfg;
   if (!a->sat_v && !sf->us_clamped && !(n->rcv_tau_nm > 0.0f)) {
-    n->e_s_m = clampf(n->e_s_m + c->dt_s * sf->e_v, -c->e_s_max_m, c->e_s_max_m);
+    n->e_s_m = twip_clampf(n->e_s_m + c->dt_s * sf->e_v, -c->e_s_max_m, c->e_s_max_m);
   }
   if (!a->sat_w) {
-    n->e_psi_rad = clampf(n->e_psi_rad + c->dt_s * sf->e_w, -c->e_psi_max_rad, c->e_psi_max_rad);
+    n->e_psi_rad = twip_clampf(n->e_psi_rad + c->dt_s * sf->e_w, -c->e_psi_max_rad, c->e_psi_max_rad);
   }
 }
 
@@ -746,7 +741,7 @@ static twip_status_t inner_2s(twip_control_t *n, const twip_state_t *est,
 /* Boundary-layer saturation sat(s / phi), phi > 0. */
 static float sat_bl(float s, float phi)
 {
-  return clampf(s / phi, -1.0f, 1.0f);
+  return twip_clampf(s / phi, -1.0f, 1.0f);
 }
 
 /* Inner S loop: same surfaces and equivalent control as 2S, reaching term
@@ -782,7 +777,7 @@ static twip_status_t inner_p(twip_control_t *n, const twip_state_t *est, bool fi
   const bool bal = rcv && n->rcv_speed == 0; /* ... balance only: no lean command */
   const float th_raw = bal ? 0.0f
                            : c->p_vkp_rad_per_mps * e_v + (rcv ? 0.0f : c->p_vki_rad_per_m * n->e_s_m);
-  const float th_ref = clampf(th_raw, -c->theta_cmd_max_rad, c->theta_cmd_max_rad);
+  const float th_ref = twip_clampf(th_raw, -c->theta_cmd_max_rad, c->theta_cmd_max_rad);
   const bool th_clamped = bal || th_ref != th_raw;
   /* tilt PID: positive error (leaning forward of the command) drives the
    * wheels forward, under the body */
@@ -809,18 +804,18 @@ static twip_status_t inner_p(twip_control_t *n, const twip_state_t *est, bool fi
   const float ex_w = tau_w_cmd - a.tau_w;
   if (c->p_ki_nm_per_rads > 0.0f && !(a.sat_v && ex_v * e_th > 0.0f)) {
     const float lim = c->p_i_max_nm / c->p_ki_nm_per_rads;
-    n->p_i_theta_rads = clampf(n->p_i_theta_rads + dt * e_th, -lim, lim);
+    n->p_i_theta_rads = twip_clampf(n->p_i_theta_rads + dt * e_th, -lim, lim);
   }
   /* e_s raises theta_ref, which lowers tau_v: d tau_v / d e_s = -Kp VKI */
   if (!rcv && !(a.sat_v && ex_v * e_v < 0.0f) && !(th_clamped && th_raw * e_v > 0.0f)) {
-    n->e_s_m = clampf(n->e_s_m + dt * e_v, -c->e_s_max_m, c->e_s_max_m);
+    n->e_s_m = twip_clampf(n->e_s_m + dt * e_v, -c->e_s_max_m, c->e_s_max_m);
   }
   if (!(a.sat_w && ex_w * e_w > 0.0f)) {
     float lim = c->e_psi_max_rad;
     if (c->p_wki_nm_per_rad > 0.0f && c->p_i_max_nm / c->p_wki_nm_per_rad < lim) {
       lim = c->p_i_max_nm / c->p_wki_nm_per_rad;
     }
-    n->e_psi_rad = clampf(n->e_psi_rad + dt * e_w, -lim, lim);
+    n->e_psi_rad = twip_clampf(n->e_psi_rad + dt * e_w, -lim, lim);
   }
   return TWIP_OK;
 }
@@ -905,7 +900,7 @@ twip_status_t twip_control_step_track(twip_control_t *ctx, const twip_state_t *e
   const bool is_d = c->outer == TWIP_OUTER_D;
   const float l3 = is_d ? c->d_lambda3 : c->lambda3;
   const float l4 = is_d ? c->d_lambda4 : c->lambda4;
-  const float w_d = clampf(ref->w_radps + 2.0f * l3 * v_r * e_y * cosf(0.5f * e_d) +
+  const float w_d = twip_clampf(ref->w_radps + 2.0f * l3 * v_r * e_y * cosf(0.5f * e_d) +
                                l4 * sinf(0.5f * e_d),
                            -c->w_d_max_radps, c->w_d_max_radps);
   const float w_f_old = n.w_f_radps;
@@ -918,7 +913,7 @@ twip_status_t twip_control_step_track(twip_control_t *ctx, const twip_state_t *e
   float v_d;
   if (is_d) {
     /* D speed law (docs/model.md section 2.2): the Lyapunov law, its own lambda2 */
-    v_d = clampf(v_r * cosf(e_d) + c->d_lambda2 * e_x, -c->v_d_max_mps, c->v_d_max_mps);
+    v_d = twip_clampf(v_r * cosf(e_d) + c->d_lambda2 * e_x, -c->v_d_max_mps, c->v_d_max_mps);
   } else {
     /* B speed law (docs/model.md section 2.3, control.h): the virtual error
      * z = e_x - l1 tanh(w_r) e_y with z' = -l2 z. The coupling is scheduled on
@@ -929,7 +924,7 @@ twip_status_t twip_control_step_track(twip_control_t *ctx, const twip_state_t *e
     const float w = ref->w_radps;
     const float th = tanhf(w);
     const float l1 = c->lambda1, l2 = c->lambda2;
-    v_d = clampf(v_r * cosf(e_d) + l2 * e_x + c->b_w_ey_gain * w * e_y + l1 * th * w * e_x -
+    v_d = twip_clampf(v_r * cosf(e_d) + l2 * e_x + c->b_w_ey_gain * w * e_y + l1 * th * w * e_x -
                      l1 * th * (v_r * sinf(e_d) + l2 * e_y) -
                      l1 * (1.0f - th * th) * ref->dw_radps2 * e_y,
                  -c->v_d_max_mps, c->v_d_max_mps);
@@ -967,12 +962,12 @@ twip_status_t twip_control_step_hold(twip_control_t *ctx, const twip_state_t *es
   const float w_f_old = n.w_f_radps;
   const float v_f_old = n.v_f_mps;
   prefilter(&n.w_f_radps, &n.dw_f_radps2,
-            clampf(w_d_radps, -n.cfg.w_d_max_radps, n.cfg.w_d_max_radps), est->w_radps,
+            twip_clampf(w_d_radps, -n.cfg.w_d_max_radps, n.cfg.w_d_max_radps), est->w_radps,
             n.cfg.w_filter_hz, n.cfg.dt_s, first);
   if (aw_hold(&n.w_f_radps, &n.dw_f_radps2, w_f_old, est->w_radps, aw && n.sat_w_prev != 0)) {
     n.n_aw_hold_w++;
   }
-  prefilter(&n.v_f_mps, &n.dv_f_mps2, clampf(v_d_mps, -n.cfg.v_d_max_mps, n.cfg.v_d_max_mps),
+  prefilter(&n.v_f_mps, &n.dv_f_mps2, twip_clampf(v_d_mps, -n.cfg.v_d_max_mps, n.cfg.v_d_max_mps),
             est->v_mps, n.cfg.v_filter_hz, n.cfg.dt_s, first);
   if (aw_hold(&n.v_f_mps, &n.dv_f_mps2, v_f_old, est->v_mps, aw && n.sat_v_prev != 0)) {
     n.n_aw_hold_v++;

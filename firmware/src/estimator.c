@@ -37,11 +37,6 @@ const twip_estimator_cfg_t twip_estimator_cfg_default = {
   .cov_ticks = 20u,
 };
 
-static float clamp_scale(float k, float lo, float hi)
-{
-  return (k < lo) ? lo : ((k > hi) ? hi : k);
-}
-
 static bool in_range(float v, float lo, float hi)
 {
   return v >= lo && v <= hi;
@@ -524,8 +519,8 @@ int twip_estimator_uwb_range(twip_estimator_t *est, uint8_t anchor, float range_
   est->s.x_m += PH[0] * inv_s * nu;
   est->s.y_m += PH[1] * inv_s * nu;
   est->s.delta_rad = twip_wrap_pi(est->s.delta_rad + PH[2] * inv_s * nu);
-  est->kv = clamp_scale(est->kv + PH[3] * inv_s * nu, -c->scale_max, c->scale_max);
-  est->kw = clamp_scale(est->kw + PH[4] * inv_s * nu, -c->scale_max, c->scale_max);
+  est->kv = twip_clampf(est->kv + PH[3] * inv_s * nu, -c->scale_max, c->scale_max);
+  est->kw = twip_clampf(est->kw + PH[4] * inv_s * nu, -c->scale_max, c->scale_max);
   /* P -= (P H^T)(P H^T)^T / S, upper triangle mirrored */
   for (uint32_t i = 0; i < N; i++) {
     const float ki = PH[i] * inv_s;

@@ -806,27 +806,27 @@ static const char *rate_param_of_stream(int32_t k)
 /* The supervisor's notices (battery stages, overcurrent, brake-and-disarm) as STATUSTEXT. */
 static void send_notices(twip_fw_t *fw)
 {
+  static const struct {
+    uint8_t bit;
+    uint8_t severity;
+    const char *text;
+  } k_notes[] = {
+    {TWIP_SUP_NOTE_BATT_LOW, MAV_SEVERITY_WARNING, "Battery low"},
+    {TWIP_SUP_NOTE_BATT_CRIT, MAV_SEVERITY_CRITICAL, "Battery critical"},
+    {TWIP_SUP_NOTE_OVERCURRENT, MAV_SEVERITY_CRITICAL, "Motor overcurrent: braking to disarm"},
+    {TWIP_SUP_NOTE_BRAKE_DISARM, MAV_SEVERITY_CRITICAL, "Failsafe: stopped and disarmed"},
+    {TWIP_SUP_NOTE_TICK_STALL, MAV_SEVERITY_CRITICAL, "Clock fault: tick counter stalled, holding"},
+    {TWIP_SUP_NOTE_TICK_JUMP, MAV_SEVERITY_CRITICAL, "Clock fault: tick counter jumped, holding"},
+    {TWIP_SUP_NOTE_TICK_BACK, MAV_SEVERITY_CRITICAL, "Clock fault: tick counter went back, holding"},
+  };
   const uint8_t n = twip_supervisor_take_notices(&fw->sup);
-  if ((n & TWIP_SUP_NOTE_BATT_LOW) != 0u) {
-    send_text(fw, MAV_SEVERITY_WARNING, "Battery low", "", "");
+  if (n == 0u) { /* the usual tick */
+    return;
   }
-  if ((n & TWIP_SUP_NOTE_BATT_CRIT) != 0u) {
-    send_text(fw, MAV_SEVERITY_CRITICAL, "Battery critical", "", "");
-  }
-  if ((n & TWIP_SUP_NOTE_OVERCURRENT) != 0u) {
-    send_text(fw, MAV_SEVERITY_CRITICAL, "Motor overcurrent: braking to disarm", "", "");
-  }
-  if ((n & TWIP_SUP_NOTE_BRAKE_DISARM) != 0u) {
-    send_text(fw, MAV_SEVERITY_CRITICAL, "Failsafe: stopped and disarmed", "", "");
-  }
-  if ((n & TWIP_SUP_NOTE_TICK_STALL) != 0u) {
-    send_text(fw, MAV_SEVERITY_CRITICAL, "Clock fault: tick counter stalled, holding", "", "");
-  }
-  if ((n & TWIP_SUP_NOTE_TICK_JUMP) != 0u) {
-    send_text(fw, MAV_SEVERITY_CRITICAL, "Clock fault: tick counter jumped, holding", "", "");
-  }
-  if ((n & TWIP_SUP_NOTE_TICK_BACK) != 0u) {
-    send_text(fw, MAV_SEVERITY_CRITICAL, "Clock fault: tick counter went back, holding", "", "");
+  for (uint32_t i = 0; i < sizeof k_notes / sizeof k_notes[0]; i++) {
+    if ((n & k_notes[i].bit) != 0u) {
+      send_text(fw, k_notes[i].severity, k_notes[i].text, "", "");
+    }
   }
 }
 

@@ -43,11 +43,6 @@ const twip_motor_cfg_t twip_motor_cfg_default = {
   .cur_lag_ticks = 2u,
 };
 
-static float clampf(float x, float lo, float hi)
-{
-  return x < lo ? lo : (x > hi ? hi : x);
-}
-
 /* min / max without libm's NaN rules (the operands are finite here) */
 static float minf(float a, float b)
 {
@@ -211,7 +206,7 @@ twip_status_t twip_motor_battery(twip_motor_t *ctx, uint16_t raw, uint8_t valid)
 static float friction_nm(const twip_motor_t *ctx, float w)
 {
   const twip_motor_cfg_t *c = &ctx->cfg;
-  return c->ff_friction * (c->tc_nm * clampf(w * ctx->inv_w_stick, -1.0f, 1.0f) +
+  return c->ff_friction * (c->tc_nm * twip_clampf(w * ctx->inv_w_stick, -1.0f, 1.0f) +
                            c->b_nms_per_rad * w);
 }
 
@@ -257,8 +252,8 @@ twip_status_t twip_motor_limits(twip_motor_t *ctx, float w_l_radps, float w_r_ra
     const float f = friction_nm(ctx, w);
     /* within the cap; never an empty range (a wheel beyond its free speed
      * gets [-cap, -cap .. ] clipped to one point rather than lo > hi) */
-    const float hi = clampf(gain * i_hi - f, -cap, cap);
-    const float lo = clampf(gain * i_lo - f, -cap, hi);
+    const float hi = twip_clampf(gain * i_hi - f, -cap, cap);
+    const float lo = twip_clampf(gain * i_lo - f, -cap, hi);
     ctx->tau_lo_nm[k] = lo;
     ctx->tau_hi_nm[k] = hi;
   }
@@ -318,7 +313,7 @@ static float cur_correction(twip_motor_t *ctx, int k)
   const int8_t sat = ctx->cur_sat[k];
   float xi = ctx->cur_int_v[k];
   if (!((sat > 0 && e_c > 0.0f) || (sat < 0 && e_c < 0.0f))) {
-    xi = clampf(xi + c->cur_ki_v_per_as * c->dt_s * e_c, -TWIP_MOTOR_CUR_UMAX_V,
+    xi = twip_clampf(xi + c->cur_ki_v_per_as * c->dt_s * e_c, -TWIP_MOTOR_CUR_UMAX_V,
                 TWIP_MOTOR_CUR_UMAX_V);
   }
   ctx->cur_int_v[k] = xi;
@@ -374,10 +369,10 @@ static void id_update(twip_motor_t *ctx, int k, float y, float i, float w)
   const float g = ctx->id_inv_rn / s;
   const float e = y - (ctx->id_r_ohm[k] * i + ctx->id_ke[k] * w);
   if (c->cur_adapt == 2u) {
-    ctx->id_r_ohm[k] = clampf(ctx->id_r_ohm[k] + g * pf0 * e, 0.5f * c->r_ohm, 1.5f * c->r_ohm);
+    ctx->id_r_ohm[k] = twip_clampf(ctx->id_r_ohm[k] + g * pf0 * e, 0.5f * c->r_ohm, 1.5f * c->r_ohm);
     ctx->id_inv_r[k] = 1.0f / ctx->id_r_ohm[k];
   }
-  ctx->id_ke[k] = clampf(ctx->id_ke[k] + g * pf1 * e, 0.5f * c->ke_vs_per_rad,
+  ctx->id_ke[k] = twip_clampf(ctx->id_ke[k] + g * pf1 * e, 0.5f * c->ke_vs_per_rad,
                          1.5f * c->ke_vs_per_rad);
   p[0] = maxf(p[0] - g * pf0 * pf0, 0.0f);
   p[1] -= g * pf0 * pf1;
@@ -598,7 +593,7 @@ twip_status_t twip_motor_drive(twip_motor_t *ctx, float tau_l_nm, float tau_r_nm
     }
     if (c->drive == 0u) {
       const float cap = maxf(fabsf(ctx->tau_lo_nm[k]), fabsf(ctx->tau_hi_nm[k]));
-      duty[k] = cap > 0.0f ? clampf(tau / cap, -1.0f, 1.0f) : 0.0f;
+      duty[k] = cap > 0.0f ? twip_clampf(tau / cap, -1.0f, 1.0f) : 0.0f;
       ctx->current_a[k] = 0.0f;
       ctx->tau_ach_nm[k] = cap > 0.0f ? duty[k] * cap : 0.0f;
       continue;
@@ -608,7 +603,7 @@ twip_status_t twip_motor_drive(twip_motor_t *ctx, float tau_l_nm, float tau_r_nm
     const float f = friction_nm(ctx, w);
     float i = (tau + f) * ctx->inv_gain;
     if (fabsf(i) > c->i_max_a) {
-      i = clampf(i, -c->i_max_a, c->i_max_a);
+      i = twip_clampf(i, -c->i_max_a, c->i_max_a);
       ctx->n_current_limited++;
     }
     const float vb = ctx->vbat_used_v;
@@ -624,7 +619,7 @@ twip_status_t twip_motor_drive(twip_motor_t *ctx, float tau_l_nm, float tau_r_nm
     int8_t sat = 0;
     if (fabsf(d) > c->duty_max) {
       sat = d > 0.0f ? (int8_t)1 : (int8_t)-1;
-      d = clampf(d, -c->duty_max, c->duty_max);
+      d = twip_clampf(d, -c->duty_max, c->duty_max);
       ctx->n_duty_limited++;
     }
 
@@ -634,7 +629,7 @@ twip_status_t twip_motor_drive(twip_motor_t *ctx, float tau_l_nm, float tau_r_nm
                                  : (d < 0.0f ? minf(d + c->duty_dead, 0.0f) : 0.0f);
     /* (id_*: the nominal constants unless drive 2 identified them) */
     const float i_got =
-        clampf((d_eff * vb - ctx->id_ke[k] * w) * ctx->id_inv_r[k], -c->i_max_a, c->i_max_a);
+        twip_clampf((d_eff * vb - ctx->id_ke[k] * w) * ctx->id_inv_r[k], -c->i_max_a, c->i_max_a);
     ctx->current_a[k] = i_got;
     ctx->tau_ach_nm[k] = gain * i_got - f;
     if (book) {

@@ -142,21 +142,14 @@ float twip_recovery_rejoin(twip_recovery_t *ctx, float dx_m, float dy_m, float d
     return 0.0f;
   }
   const float along = dx_m * cosf(delta_r_rad) + dy_m * sinf(delta_r_rad);
-  float d = along / v_r_mps;
-  if (d > TWIP_RCV_SHIFT_MAX_S) {
-    d = TWIP_RCV_SHIFT_MAX_S;
-  } else if (d < -TWIP_RCV_SHIFT_MAX_S) {
-    d = -TWIP_RCV_SHIFT_MAX_S;
-  }
+  const float d = twip_clampf(along / v_r_mps, -TWIP_RCV_SHIFT_MAX_S, TWIP_RCV_SHIFT_MAX_S);
   /* one recovery's shift within twice its elapsed time (recovery.h) */
   const float lim = 2.0f * (float)ctx->ev_ticks * ctx->dt_s;
   const float lo = ctx->ev_shift0_s - lim;
   const float hi = ctx->ev_shift0_s + lim;
   const float before = ctx->shift_s;
-  float s = before + d;
-  s = (s < lo) ? lo : ((s > hi) ? hi : s);
-  ctx->shift_s = s;
-  return s - before;
+  ctx->shift_s = twip_clampf(before + d, lo, hi);
+  return ctx->shift_s - before;
 }
 
 float twip_recovery_floor_shift(twip_recovery_t *ctx, float min_shift_s)

@@ -769,7 +769,8 @@ twip_status_t twip_param_read(const twip_fw_t *fw, uint32_t index, float *value)
   return TWIP_OK;
 }
 
-twip_status_t twip_param_default(uint32_t index, float *value)
+/* Entry index's default, built in the caller's scratch configuration c. */
+static twip_status_t param_default_in(twip_cfg_t *c, uint32_t index, float *value)
 {
   if (value == NULL) {
     return TWIP_ERR_NULL;
@@ -777,23 +778,23 @@ twip_status_t twip_param_default(uint32_t index, float *value)
   if (index >= N_PARAMS) {
     return TWIP_ERR_NOT_FOUND;
   }
-  twip_cfg_t c;
-  twip_cfg_defaults(&c);
-  *value = twip_param_get(&k_params[index], &c);
+  twip_cfg_defaults(c);
+  *value = twip_param_get(&k_params[index], c);
   return TWIP_OK;
+}
+
+twip_status_t twip_param_default(uint32_t index, float *value)
+{
+  twip_cfg_t c;
+  return param_default_in(&c, index, value);
 }
 
 twip_status_t twip_param_default_fw(twip_fw_t *fw, uint32_t index, float *value)
 {
-  if (fw == NULL || value == NULL) {
+  if (fw == NULL) {
     return TWIP_ERR_NULL;
   }
-  if (index >= N_PARAMS) {
-    return TWIP_ERR_NOT_FOUND;
-  }
-  twip_cfg_defaults(&fw->scratch_cfg);
-  *value = twip_param_get(&k_params[index], &fw->scratch_cfg);
-  return TWIP_OK;
+  return param_default_in(&fw->scratch_cfg, index, value);
 }
 
 /* ---- UWB range-offset calibration at the stand --------------------------------- */
@@ -1313,8 +1314,8 @@ twip_status_t twip_step(twip_fw_t *fw, const twip_inputs_t *in, twip_outputs_t *
       const float vm = fw->cfg.ctrl.v_d_max_mps, wm = fw->cfg.ctrl.w_d_max_radps;
       const float v = fw->cfg.rcv.speed_loop != 0u ? fw->ref.v_mps : fw->state.v_mps;
       const float w = fw->state.w_radps;
-      cst = twip_control_step_hold(&fw->ctrl, &fw->state, v > vm ? vm : (v < -vm ? -vm : v),
-                                   w > wm ? wm : (w < -wm ? -wm : w), co);
+      cst = twip_control_step_hold(&fw->ctrl, &fw->state, twip_clampf(v, -vm, vm),
+                                   twip_clampf(w, -wm, wm), co);
     } else if (cst == TWIP_OK) {
       cst = twip_control_step_track(&fw->ctrl, &fw->state, &fw->ref, co);
     }
